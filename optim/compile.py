@@ -1,0 +1,168 @@
+"""Optional compiled-C cache for CasADi functions (CasADi's own code generation + a C compiler).
+
+``compiled(functions, tag)`` writes the functions as one C file, compiles it to a shared library
+in the cache folder (``$STEPMAP_CACHE``, default ``~/.cache/stepmap``) and loads them back with
+``casadi.external``.  The library's name carries a hash of the functions' serialisation, so a
+changed model or engine never reuses a stale library.  Without a compiler (or with
+``STEPMAP_JIT=0``) the CasADi virtual machine runs the same functions, only slower.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+log = logging.getLogger(__name__)
+_warned = False
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("STEPMAP_CACHE", Path.home() / ".cache" / "stepmap"))
+
+
+def jit_enabled() -> bool:
+    return os.environ.get("STEPMAP_JIT", "1") != "0" and compiler() is not None
+
+
+def compiler() -> str | None:
+    for cc in (os.environ.get("CC"), "gcc", "cc", "clang"):
+        if cc and shutil.which(cc):
+            return cc
+    return None
+
+
+def _key(functions: Sequence[ca.Function]) -> str:
+    h = hashlib.sha256(ca.__version__.encode())
+    for f in functions:
+        h.update(f.name().encode())
+        h.update(f.serialize().encode())
+    return h.hexdigest()[:20]
+
+
+def library(functions: Sequence[ca.Function], tag: str, opt: str = "-O3",
+            max_c_bytes: int | None = None) -> Path | None:
+    """The shared library holding ``functions`` (built on first use), or None when there is no
+    compiler, compilation fails, or the C source exceeds ``max_c_bytes`` (too slow to compile to
+    be worth it; remembered with a marker file)."""
+    global _warned
+    if not jit_enabled():
+        if not _warned:
+            log.warning("no C compiler (or STEPMAP_JIT=0): CasADi functions run interpreted, slower")
+            _warned = True
+        return None
+    lib = cache_dir() / f"{tag}_{_key(functions)}.so"
+    skip = lib.with_suffix(".skip")
+    if skip.exists():
+        return None
+    if not lib.exists():
+        try:
+            if not _build(functions, lib, opt, max_c_bytes):
+                skip.touch()
+                return None
+        except (OSError, subprocess.CalledProcessError) as exc:  # a broken toolchain must not stop the user
+            log.warning("compiling %s failed (%s); using interpreted CasADi functions", tag, exc)
+            return None
+    return lib
+
+
+def compiled(functions: Sequence[ca.Function], tag: str, **kw) -> dict[str, ca.Function] | None:
+    """Compiled copies of ``functions`` by name (casadi.external), or None (see :func:`library`)."""
+    lib = library(functions, tag, **kw)
+    return None if lib is None else {f.name(): ca.external(f.name(), str(lib)) for f in functions}
+
+
+def _build(functions: Sequence[ca.Function], lib: Path, opt: str, max_c_bytes: int | None) -> bool:
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        name = lib.stem
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        for f in functions:
+            cg.add(f)
+        cg.generate(tmp + os.sep)
+        source = Path(tmp) / f"{name}.c"
+        if max_c_bytes is not None and source.stat().st_size > max_c_bytes:
+            return False
+        out = Path(tmp) / f"{name}.so"
+        subprocess.run([compiler(), opt, "-shared", "-fPIC", str(source), "-o", str(out), "-lm"],
+                       check=True, capture_output=True)
+        # atomic: parallel workers may compile the same library at once
+        partial = lib.with_suffix(f".{os.getpid()}.tmp")
+        shutil.copy(out, partial)
+        os.replace(partial, lib)
+    return True
+
+
+class NativeFunction:
+    """A compiled CasADi function called directly through ctypes.
+
+    CasADi's Python call converts every argument to a DM and back (tens of microseconds); this
+    calls the generated C entry point with preallocated buffers (about a microsecond), and
+    releases the GIL during the call, so threads evaluate batches on several cores.  Inputs and
+    outputs must be dense; matrices are column-major (CasADi's order).
+    """
+
+    def __init__(self, lib: Path, f: ca.Function):
+        import ctypes
+
+        self._ct = ctypes
+        self.name = f.name()
+        for i in range(f.n_in()):
+            if not f.sparsity_in(i).is_dense():
+                raise ValueError(f"{self.name}: input {i} is not dense")
+        for i in range(f.n_out()):
+            if not f.sparsity_out(i).is_dense():
+                raise ValueError(f"{self.name}: output {i} is not dense")
+        self.in_shapes = [f.size_in(i) for i in range(f.n_in())]
+        self.out_shapes = [f.size_out(i) for i in range(f.n_out())]
+        self._lib = ctypes.CDLL(str(lib))
+        fn = getattr(self._lib, self.name)
+        dp = ctypes.POINTER(ctypes.c_double)
+        fn.argtypes = [ctypes.POINTER(dp), ctypes.POINTER(dp), ctypes.POINTER(ctypes.c_longlong), dp, ctypes.c_int]
+        fn.restype = ctypes.c_int
+        self._fn = fn
+        sizes = [ctypes.c_longlong() for _ in range(4)]
+        getattr(self._lib, f"{self.name}_work")(*[ctypes.byref(s) for s in sizes])
+        self._sizes = [s.value for s in sizes]
+        import threading
+
+        self._local = threading.local()
+
+    def _buffers(self):
+        b = getattr(self._local, "b", None)
+        if b is None:
+            ct = self._ct
+            n_arg, n_res, n_iw, n_w = self._sizes
+            dp = ct.POINTER(ct.c_double)
+            ins = [np.zeros(r * c) for r, c in self.in_shapes]
+            outs = [np.zeros(r * c) for r, c in self.out_shapes]
+            arg = (dp * max(n_arg, 1))(*[x.ctypes.data_as(dp) for x in ins])
+            res = (dp * max(n_res, 1))(*[x.ctypes.data_as(dp) for x in outs])
+            iw = np.zeros(max(n_iw, 1), dtype=np.int64)
+            w = np.zeros(max(n_w, 1))
+            b = (ins, outs, arg, res, iw.ctypes.data_as(ct.POINTER(ct.c_longlong)), w.ctypes.data_as(dp), iw, w)
+            self._local.b = b
+        return b
+
+    def __call__(self, *inputs) -> list[np.ndarray]:
+        """Evaluate; returns copies of the outputs as flat column-major arrays."""
+        ins, outs, arg, res, iw_p, w_p, _, _ = self._buffers()
+        for buf, x in zip(ins, inputs):
+            buf[:] = np.ravel(x, order="F")
+        if self._fn(arg, res, iw_p, w_p, 0) != 0:
+            raise RuntimeError(f"{self.name}: evaluation failed")
+        return [o.copy() for o in outs]
+
+
+def native(functions: Sequence[ca.Function], tag: str, **kw) -> dict[str, "NativeFunction"] | None:
+    """Like :func:`compiled` but callable through ctypes (see :class:`NativeFunction`)."""
+    lib = library(functions, tag, **kw)
+    return None if lib is None else {f.name(): NativeFunction(lib, f) for f in functions}

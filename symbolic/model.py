@@ -1,0 +1,502 @@
+"""Model declaration API: a builder, validation and an immutable (frozen) model.
+
+A step is a fixed schedule of phases between two crossings of the Poincare section:
+
+    section state x_k --entry--> phase 1 --transition--> phase 2 ... phase n --exit--> x_{k+1}
+
+* A *numeric* phase integrates a flow dz/dt = f(z, t, c, u, p) together with the model's
+  quadratures (energy integrands) until its terminal event.
+* A *closed-form* phase (e.g. ballistic flight) gives its duration and end state directly.
+* Events are scalar guards with ONE sign convention: an event fires when its guard goes from
+  positive to zero (kind "guard"); a "kink" marks a sign change either way of the argument of an
+  absolute value (the integrator steps exactly onto it so quadratures stay accurate). A guard
+  event may be internal (``terminal=False``: applies a reset, e.g. a force switch) or end the phase.
+* Failure conditions are named inequalities ``expr >= 0``; a negative value is a failure with
+  the given code name (see ``stepmap.optim.failures.Failure``).
+
+Symbols: section states are ``<name>_k``; phase states, controls, parameters, step constants,
+quadratures and durations ``T_<phase>`` use their own names.  ``t`` is the time since the start
+of the current phase.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from typing import Iterable, Mapping
+
+import sympy as sp
+
+#: time since the start of the current phase
+t = sp.Symbol("t", real=True)
+
+PHASE_KINDS = ("numeric", "closed_form")
+EVENT_KINDS = ("guard", "kink")
+PATH_OUTPUT_KINDS = ("max", "min")
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """A named scalar: a parameter, control, section state or phase state."""
+
+    name: str
+    symbol: sp.Symbol
+    default: float | None = None
+    units: str = ""
+    bounds: tuple[float | None, float | None] = (None, None)
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Failure:
+    """A failure condition: the step fails with ``code`` where ``expr < 0``."""
+
+    code: str
+    expr: sp.Expr
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Event:
+    """A scalar event of a numeric phase (fires when ``guard`` goes from > 0 to <= 0)."""
+
+    name: str
+    guard: sp.Expr
+    kind: str = "guard"
+    terminal: bool = False
+    once: bool = True
+    reset: tuple[tuple[sp.Symbol, sp.Expr], ...] = ()
+    enabled: sp.Expr | None = None
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Phase:
+    name: str
+    kind: str
+    states: tuple[sp.Symbol, ...]
+    doc: str = ""
+    # numeric phases
+    flow: tuple[sp.Expr, ...] = ()
+    quadratures: tuple[tuple[sp.Symbol, sp.Expr], ...] = ()
+    events: tuple[Event, ...] = ()
+    path_failures: tuple[Failure, ...] = ()
+    path_outputs: tuple[tuple[sp.Symbol, str, sp.Expr], ...] = ()
+    time_scale: sp.Expr = sp.Integer(1)
+    max_duration: float = 10.0
+    steps_per_scale: int = 8
+    timeout_failure: str = "EVENT_NOT_FOUND"
+    # closed-form phases
+    duration: sp.Expr | None = None
+    end_state: tuple[sp.Expr, ...] = ()
+    # map from this phase's end state to the next phase's start (or to the section)
+    transition: tuple[sp.Expr, ...] = ()
+    transition_failures: tuple[Failure, ...] = ()
+
+    @property
+    def terminal_event(self) -> Event | None:
+        return next((e for e in self.events if e.terminal), None)
+
+
+@dataclass(frozen=True)
+class Model:
+    """An immutable model: what ``stepmap codegen`` prints and hashes."""
+
+    name: str
+    doc: str
+    thesis: str
+    parameters: tuple[Quantity, ...]
+    controls: tuple[Quantity, ...]
+    section: tuple[Quantity, ...]
+    section_doc: str
+    constants: tuple[tuple[sp.Symbol, sp.Expr], ...]
+    entry: tuple[sp.Expr, ...]
+    entry_failures: tuple[Failure, ...]
+    phases: tuple[Phase, ...]
+    exit_failures: tuple[Failure, ...]
+    quadratures: tuple[sp.Symbol, ...]
+    outputs: tuple[tuple[str, sp.Expr, str], ...]
+    options: tuple[tuple[str, str], ...] = ()
+
+    # -- names ---------------------------------------------------------------------------
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return tuple(q.name for q in self.parameters)
+
+    @property
+    def control_names(self) -> tuple[str, ...]:
+        return tuple(q.name for q in self.controls)
+
+    @property
+    def section_names(self) -> tuple[str, ...]:
+        return tuple(q.name for q in self.section)
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        return tuple(name for name, _, _ in self.outputs)
+
+    def phase(self, name: str) -> Phase:
+        for ph in self.phases:
+            if ph.name == name:
+                return ph
+        raise KeyError(f"model {self.name!r} has no phase {name!r}")
+
+    def duration_symbol(self, phase: str) -> sp.Symbol:
+        return sp.Symbol(f"T_{phase}", real=True)
+
+    def final_states(self) -> list[tuple[Phase, tuple[sp.Symbol, ...]]]:
+        """For the outputs: per phase, its states not overwritten by a later phase (a state
+        symbol in an output means its value at the end of the last phase that has it)."""
+        out = []
+        for i, ph in enumerate(self.phases):
+            later = {s for p in self.phases[i + 1:] for s in p.states}
+            out.append((ph, tuple(s for s in ph.states if s not in later)))
+        return out
+
+    def formulation_hash(self) -> str:
+        """SHA-256 of a canonical text of everything codegen prints (not of the printout)."""
+        return hashlib.sha256(canonical_text(self).encode()).hexdigest()
+
+
+def canonical_text(model: Model) -> str:
+    """A deterministic text of the whole formulation (sympy ``srepr`` of every expression)."""
+    parts: list[str] = [model.name, model.doc, model.thesis, repr(model.options)]
+
+    def q(qs: Iterable[Quantity]) -> None:
+        for x in qs:
+            parts.append(repr((x.name, sp.srepr(x.symbol), x.default, x.units, x.bounds, x.doc)))
+
+    def f(fs: Iterable[Failure]) -> None:
+        for x in fs:
+            parts.append(repr((x.code, sp.srepr(x.expr), x.doc)))
+
+    q(model.parameters)
+    q(model.controls)
+    q(model.section)
+    parts.append(model.section_doc)
+    parts += [sp.srepr(s) + "=" + sp.srepr(e) for s, e in model.constants]
+    parts += [sp.srepr(e) for e in model.entry]
+    f(model.entry_failures)
+    for ph in model.phases:
+        parts.append(repr((ph.name, ph.kind, ph.doc, ph.max_duration, ph.steps_per_scale, ph.timeout_failure)))
+        parts += [sp.srepr(s) for s in ph.states]
+        parts += [sp.srepr(e) for e in ph.flow]
+        parts += [sp.srepr(s) + "=" + sp.srepr(e) for s, e in ph.quadratures]
+        for ev in ph.events:
+            parts.append(repr((ev.name, sp.srepr(ev.guard), ev.kind, ev.terminal, ev.once, ev.doc)))
+            parts += [sp.srepr(s) + "=" + sp.srepr(e) for s, e in ev.reset]
+            parts.append(sp.srepr(ev.enabled) if ev.enabled is not None else "None")
+        f(ph.path_failures)
+        parts += [repr((sp.srepr(s), k, sp.srepr(e))) for s, k, e in ph.path_outputs]
+        parts.append(sp.srepr(ph.time_scale))
+        parts.append(sp.srepr(ph.duration) if ph.duration is not None else "None")
+        parts += [sp.srepr(e) for e in ph.end_state]
+        parts += [sp.srepr(e) for e in ph.transition]
+        f(ph.transition_failures)
+    f(model.exit_failures)
+    parts += [sp.srepr(s) for s in model.quadratures]
+    parts += [repr((n, sp.srepr(e), d)) for n, e, d in model.outputs]
+    return "\n".join(parts)
+
+
+class ModelError(ValueError):
+    """A model declaration that does not validate."""
+
+
+@dataclass
+class PhaseBuilder:
+    """Collects one phase's declaration; created by :meth:`ModelBuilder.numeric_phase` etc."""
+
+    owner: "ModelBuilder"
+    name: str
+    kind: str
+    states: tuple[sp.Symbol, ...]
+    doc: str = ""
+    flow: dict[sp.Symbol, sp.Expr] = field(default_factory=dict)
+    quadratures: dict[sp.Symbol, sp.Expr] = field(default_factory=dict)
+    events: list[Event] = field(default_factory=list)
+    path_failures: list[Failure] = field(default_factory=list)
+    path_outputs: list[tuple[sp.Symbol, str, sp.Expr]] = field(default_factory=list)
+    time_scale: sp.Expr = sp.Integer(1)
+    max_duration: float = 10.0
+    steps_per_scale: int = 8
+    timeout_failure: str = "EVENT_NOT_FOUND"
+    duration: sp.Expr | None = None
+    end_state: dict[sp.Symbol, sp.Expr] = field(default_factory=dict)
+    transition: dict[sp.Symbol, sp.Expr] | None = None
+    transition_failures: list[Failure] = field(default_factory=list)
+
+    @property
+    def T(self) -> sp.Symbol:
+        """This phase's duration symbol ``T_<name>`` (usable in its solution and transition)."""
+        return sp.Symbol(f"T_{self.name}", real=True)
+
+    def set_flow(self, derivatives: Mapping[sp.Symbol, sp.Expr]) -> "PhaseBuilder":
+        """dz/dt for every state (states left out are constant, e.g. flags)."""
+        self.flow.update({s: sp.sympify(e) for s, e in derivatives.items()})
+        return self
+
+    def integrate(self, quadratures: Mapping[sp.Symbol, sp.Expr]) -> "PhaseBuilder":
+        """Integrands of step quadratures (summed over phases by name)."""
+        self.quadratures.update({s: sp.sympify(e) for s, e in quadratures.items()})
+        return self
+
+    def event(self, name: str, guard: sp.Expr, *, terminal: bool = False, once: bool = True,
+              reset: Mapping[sp.Symbol, sp.Expr] | None = None, enabled: sp.Expr | None = None,
+              doc: str = "") -> "PhaseBuilder":
+        """A guard event: fires where ``guard`` goes from positive to zero."""
+        self.events.append(Event(name, sp.sympify(guard), "guard", terminal, once,
+                                 tuple((s, sp.sympify(e)) for s, e in (reset or {}).items()),
+                                 None if enabled is None else sp.sympify(enabled), doc))
+        return self
+
+    def kink(self, name: str, argument: sp.Expr, doc: str = "") -> "PhaseBuilder":
+        """A zero of the argument of an absolute value in a quadrature or flow."""
+        self.events.append(Event(name, sp.sympify(argument), "kink", False, False, (), None, doc))
+        return self
+
+    def fail_if_negative(self, code: str, expr: sp.Expr, doc: str = "") -> "PhaseBuilder":
+        """Path failure, checked at every integration step and event."""
+        self.path_failures.append(Failure(code, sp.sympify(expr), doc))
+        return self
+
+    def track(self, symbol: sp.Symbol, kind: str, expr: sp.Expr) -> "PhaseBuilder":
+        """A path output: the max or min of ``expr`` over the phase (at steps and events)."""
+        self.path_outputs.append((symbol, kind, sp.sympify(expr)))
+        return self
+
+    def integration(self, time_scale: sp.Expr, max_duration: float, steps_per_scale: int,
+                    timeout_failure: str = "EVENT_NOT_FOUND") -> "PhaseBuilder":
+        """Fixed step h = time_scale / steps_per_scale; give up after max_duration time scales."""
+        self.time_scale = sp.sympify(time_scale)
+        self.max_duration = float(max_duration)
+        self.steps_per_scale = int(steps_per_scale)
+        self.timeout_failure = timeout_failure
+        return self
+
+    def solution(self, duration: sp.Expr, end_state: Mapping[sp.Symbol, sp.Expr]) -> "PhaseBuilder":
+        """Closed form: duration and end state in terms of the start state."""
+        self.duration = sp.sympify(duration)
+        self.end_state.update({s: sp.sympify(e) for s, e in end_state.items()})
+        return self
+
+    def then(self, transition: Mapping[sp.Symbol, sp.Expr],
+             failures: Iterable[Failure] = ()) -> "PhaseBuilder":
+        """Reset to the next phase's states (or to the section states after the last phase)."""
+        self.transition = {s: sp.sympify(e) for s, e in transition.items()}
+        self.transition_failures.extend(failures)
+        return self
+
+
+class ModelBuilder:
+    """Declare a model, then :meth:`freeze` it (validation happens there)."""
+
+    def __init__(self, name: str, doc: str, thesis: str):
+        self.name, self.doc, self.thesis = name, doc, thesis
+        self._parameters: list[Quantity] = []
+        self._controls: list[Quantity] = []
+        self._section: list[Quantity] = []
+        self.section_doc = ""
+        self._constants: list[tuple[sp.Symbol, sp.Expr]] = []
+        self._entry: dict[sp.Symbol, sp.Expr] = {}
+        self._entry_failures: list[Failure] = []
+        self._phases: list[PhaseBuilder] = []
+        self._exit_failures: list[Failure] = []
+        self._quadratures: list[sp.Symbol] = []
+        self._outputs: list[tuple[str, sp.Expr, str]] = []
+        self._options: dict[str, str] = {}
+
+    # -- quantities ----------------------------------------------------------------------
+    def parameter(self, name: str, default: float, units: str = "", bounds=(None, None),
+                  doc: str = "") -> sp.Symbol:
+        s = sp.Symbol(name, real=True)
+        self._parameters.append(Quantity(name, s, float(default), units, tuple(bounds), doc))
+        return s
+
+    def control(self, name: str, default: float, units: str = "", bounds=(None, None),
+                doc: str = "") -> sp.Symbol:
+        s = sp.Symbol(name, real=True)
+        self._controls.append(Quantity(name, s, float(default), units, tuple(bounds), doc))
+        return s
+
+    def section_state(self, name: str, units: str = "", bounds=(None, None), doc: str = "",
+                      guess: float | None = None) -> sp.Symbol:
+        """A coordinate of the Poincare section; its symbol is ``<name>_k``.  ``guess`` is only a
+        starting point for fixed-point searches (never a result)."""
+        s = sp.Symbol(f"{name}_k", real=True)
+        self._section.append(Quantity(name, s, None if guess is None else float(guess), units, tuple(bounds), doc))
+        return s
+
+    def quadrature(self, name: str) -> sp.Symbol:
+        s = sp.Symbol(name, real=True)
+        self._quadratures.append(s)
+        return s
+
+    def constant(self, name: str, expr: sp.Expr) -> sp.Symbol:
+        """A step constant: computed once from (x_k, u, p), usable everywhere after."""
+        s = sp.Symbol(name, real=True)
+        self._constants.append((s, sp.sympify(expr)))
+        return s
+
+    def option(self, name: str, value: str) -> None:
+        self._options[name] = str(value)
+
+    # -- schedule ------------------------------------------------------------------------
+    def enter(self, start: Mapping[sp.Symbol, sp.Expr], failures: Iterable[Failure] = ()) -> None:
+        """Map the section state to the first phase's start state."""
+        self._entry = {s: sp.sympify(e) for s, e in start.items()}
+        self._entry_failures.extend(failures)
+
+    def numeric_phase(self, name: str, states: Iterable[sp.Symbol], doc: str = "") -> PhaseBuilder:
+        ph = PhaseBuilder(self, name, "numeric", tuple(states), doc)
+        self._phases.append(ph)
+        return ph
+
+    def closed_form_phase(self, name: str, states: Iterable[sp.Symbol], doc: str = "") -> PhaseBuilder:
+        ph = PhaseBuilder(self, name, "closed_form", tuple(states), doc)
+        self._phases.append(ph)
+        return ph
+
+    def exit_failure(self, code: str, expr: sp.Expr, doc: str = "") -> None:
+        """Failure checked on the next section state (symbols ``<name>_k`` mean x_{k+1} here)."""
+        self._exit_failures.append(Failure(code, sp.sympify(expr), doc))
+
+    def output(self, name: str, expr: sp.Expr, doc: str = "") -> sp.Symbol:
+        self._outputs.append((name, sp.sympify(expr), doc))
+        return sp.Symbol(name, real=True)
+
+    # -- freeze --------------------------------------------------------------------------
+    def freeze(self) -> Model:
+        """Validate the declaration and return the immutable model."""
+        phases = []
+        for ph in self._phases:
+            flow = tuple(ph.flow.get(s, sp.Integer(0)) for s in ph.states) if ph.kind == "numeric" else ()
+            end = tuple(ph.end_state.get(s, s) for s in ph.states) if ph.kind == "closed_form" else ()
+            quads = tuple((q, ph.quadratures[q]) for q in self._quadratures if q in ph.quadratures)
+            phases.append(Phase(
+                name=ph.name, kind=ph.kind, states=ph.states, doc=ph.doc, flow=flow, quadratures=quads,
+                events=tuple(ph.events), path_failures=tuple(ph.path_failures),
+                path_outputs=tuple(ph.path_outputs), time_scale=ph.time_scale,
+                max_duration=ph.max_duration, steps_per_scale=ph.steps_per_scale,
+                timeout_failure=ph.timeout_failure, duration=ph.duration, end_state=end,
+                transition=self._ordered_transition(ph, phases_so_far=len(phases)),
+                transition_failures=tuple(ph.transition_failures)))
+        model = Model(
+            name=self.name, doc=self.doc, thesis=self.thesis, parameters=tuple(self._parameters),
+            controls=tuple(self._controls), section=tuple(self._section), section_doc=self.section_doc,
+            constants=tuple(self._constants),
+            entry=tuple(self._entry[s] for s in self._phases[0].states) if self._phases and
+            all(s in self._entry for s in self._phases[0].states) else (),
+            entry_failures=tuple(self._entry_failures), phases=tuple(phases),
+            exit_failures=tuple(self._exit_failures), quadratures=tuple(self._quadratures),
+            outputs=tuple(self._outputs), options=tuple(sorted(self._options.items())))
+        validate(model, self)
+        return model
+
+    def _ordered_transition(self, ph: PhaseBuilder, phases_so_far: int) -> tuple[sp.Expr, ...]:
+        if ph.transition is None:
+            raise ModelError(f"{self.name}: phase {ph.name!r} has no transition (call .then(...))")
+        last = phases_so_far == len(self._phases) - 1
+        targets = [q.symbol for q in self._section] if last else list(self._phases[phases_so_far + 1].states)
+        missing = [str(s) for s in targets if s not in ph.transition]
+        if missing:
+            where = "the section" if last else f"phase {self._phases[phases_so_far + 1].name!r}"
+            raise ModelError(f"{self.name}: transition after {ph.name!r} misses {missing} of {where}")
+        return tuple(ph.transition[s] for s in targets)
+
+
+def _free(expr: sp.Expr) -> set[sp.Symbol]:
+    return set(sp.sympify(expr).free_symbols)
+
+
+def validate(model: Model, builder: ModelBuilder | None = None) -> None:
+    """Check names, shapes and that every expression uses only symbols in scope."""
+    from ..failures import FAILURE_NAMES
+
+    names = [q.name for q in model.parameters + model.controls + model.section]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise ModelError(f"{model.name}: duplicate names {sorted(dup)}")
+    if not model.phases:
+        raise ModelError(f"{model.name}: no phases")
+    if builder is not None and len(model.entry) != len(model.phases[0].states):
+        raise ModelError(f"{model.name}: entry map must give every state of phase {model.phases[0].name!r}")
+    for q in model.parameters:
+        lo, hi = q.bounds
+        if (lo is not None and q.default < lo) or (hi is not None and q.default > hi):
+            raise ModelError(f"{model.name}: default of parameter {q.name} = {q.default} outside {q.bounds}")
+
+    base = {q.symbol for q in model.parameters + model.controls}
+    section = {q.symbol for q in model.section}
+    consts: set[sp.Symbol] = set()
+    for s, e in model.constants:
+        _scope(model, f"constant {s}", e, base | section | consts)
+        consts.add(s)
+    scope0 = base | section | consts
+    for e in model.entry:
+        _scope(model, "entry map", e, scope0)
+    for fl in model.entry_failures + model.exit_failures:
+        _scope(model, f"failure {fl.code}", fl.expr, scope0)
+    failures = list(model.entry_failures + model.exit_failures)
+    durations = set()
+    for ph in model.phases:
+        if ph.kind not in PHASE_KINDS:
+            raise ModelError(f"{model.name}: phase {ph.name} has unknown kind {ph.kind}")
+        sc = base | consts | set(ph.states) | {t}
+        if ph.kind == "numeric":
+            if ph.terminal_event is None:
+                raise ModelError(f"{model.name}: numeric phase {ph.name!r} needs a terminal event")
+            if sum(e.terminal for e in ph.events) != 1:
+                raise ModelError(f"{model.name}: phase {ph.name!r} must have exactly one terminal event")
+            for e in ph.flow:
+                _scope(model, f"flow of {ph.name}", e, sc)
+            for q, e in ph.quadratures:
+                _scope(model, f"quadrature {q} in {ph.name}", e, sc)
+            for ev in ph.events:
+                if ev.kind not in EVENT_KINDS:
+                    raise ModelError(f"{model.name}: event {ev.name} has unknown kind {ev.kind}")
+                _scope(model, f"event {ev.name}", ev.guard, sc)
+                for s, e in ev.reset:
+                    if s not in ph.states:
+                        raise ModelError(f"{model.name}: event {ev.name} resets {s}, not a state of {ph.name}")
+                    _scope(model, f"reset of {ev.name}", e, sc)
+                if ev.enabled is not None:
+                    _scope(model, f"enabled of {ev.name}", ev.enabled, sc)
+            for fl in ph.path_failures:
+                _scope(model, f"path failure {fl.code}", fl.expr, sc)
+            for s, kind, e in ph.path_outputs:
+                if kind not in PATH_OUTPUT_KINDS:
+                    raise ModelError(f"{model.name}: path output {s} kind {kind!r} not in {PATH_OUTPUT_KINDS}")
+                _scope(model, f"path output {s}", e, sc)
+            _scope(model, f"time scale of {ph.name}", ph.time_scale, base | consts)
+            if ph.max_duration <= 0 or ph.steps_per_scale < 1:
+                raise ModelError(f"{model.name}: phase {ph.name} needs max_duration > 0, steps_per_scale >= 1")
+            failures += list(ph.path_failures)
+            failures.append(Failure(ph.timeout_failure, sp.Integer(0)))
+        else:
+            if ph.duration is None:
+                raise ModelError(f"{model.name}: closed-form phase {ph.name!r} needs .solution(...)")
+            tsym = model.duration_symbol(ph.name)
+            _scope(model, f"duration of {ph.name}", ph.duration, sc - {t})
+            for e in ph.end_state:
+                _scope(model, f"end state of {ph.name}", e, (sc - {t}) | {tsym})
+        for e in ph.transition:
+            _scope(model, f"transition after {ph.name}", e, sc | {model.duration_symbol(ph.name)})
+        for fl in ph.transition_failures:
+            _scope(model, f"transition failure {fl.code}", fl.expr, sc)
+        failures += list(ph.transition_failures)
+        durations.add(model.duration_symbol(ph.name))
+    unknown = {fl.code for fl in failures} - set(FAILURE_NAMES)
+    if unknown:
+        raise ModelError(f"{model.name}: unknown failure codes {sorted(unknown)}; known: {FAILURE_NAMES}")
+    ends = {s for ph in model.phases for s in ph.states}
+    path = {s for ph in model.phases for s, _, _ in ph.path_outputs}
+    out_scope = scope0 | ends | durations | set(model.quadratures) | path
+    for name, e, _ in model.outputs:
+        _scope(model, f"output {name}", e, out_scope)
+
+
+def _scope(model: Model, what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> None:
+    extra = _free(expr) - allowed
+    if extra:
+        raise ModelError(f"{model.name}: {what} uses {sorted(map(str, extra))}, not in scope")

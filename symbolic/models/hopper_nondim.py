@@ -1,0 +1,84 @@
+"""Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.1).
+
+Lengths in l0, time in sqrt(l0/g), forces in m g; the only free parameter is beta = k l0/(m g).
+Flight: xddot = 0, yddot = -1 (eq 7.4).  Stance in polar coordinates about the foot (eq 7.5):
+l'' = l psi'^2 - cos psi + F, l psi'' = -2 l' psi' + sin psi, with F = beta (1 - l) + P, psi the
+leg angle from the vertical (psi = -theta at touchdown: the foot lands ahead of the body).
+Failure rules of 7.4.1: (1) xdot < 0 (falling backwards), (2) the body below the ground,
+(3) ydot < 0 at take-off, (4) next apex below l0.  The compression/restitution switch rule is
+the same option as for ``hopper`` (ydot = 0 by default).
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+
+from ..model import Failure, Model, ModelBuilder, ModelError, t
+from . import flight
+from .hopper import SWITCH_RULES
+
+
+def build(switch: str = "ydot") -> Model:
+    if switch not in SWITCH_RULES:
+        raise ModelError(f"hopper_nondim: switch must be one of {SWITCH_RULES}, not {switch!r}")
+    b = ModelBuilder("hopper_nondim", doc=__doc__.strip().splitlines()[0], thesis="ch. 7, eqs 7.3-7.5, 7.4.1")
+    b.option("switch", switch)
+    beta = b.parameter("beta", 40.0, "", (0, None), "k l0 / (m g)")
+    eps = b.parameter("eps", 1e-4, "m g l0 / time", (0, None), "smoothing of |a| in the work integrals (0: exact)")
+    xdot_k = b.section_state("xdot", "sqrt(g l0)", (0, None), "forward speed at the apex", guess=1.0)
+    y_k = b.section_state("y", "l0", (0, None), "apex height", guess=1.1)
+    b.section_doc = "apex of flight, ydot = 0"
+    theta = b.control("theta", 0.3, "rad", (-1.5, 1.5), "leg angle from the vertical at touchdown")
+    Pb = b.control("Pb", 0.0, "m g", (0, None), "constant extra leg force in compression")
+    Pt = b.control("Pt", 0.0, "m g", (0, None), "constant extra leg force in restitution")
+    E_k, E_b, E_t = (b.quadrature(n) for n in ("E_k", "E_b", "E_t"))
+    x, xdot, y, ydot = sp.symbols("x xdot y ydot", real=True)
+    l, psi, l_dot, psi_dot, xc, sw, t_sw = sp.symbols("l psi l_dot psi_dot x_c sw t_switch", real=True)
+    F_max = sp.Symbol("F_max", real=True)
+
+    fly = (x, xdot, y, ydot)
+    one = sp.Integer(1)
+    fall = flight.fall(b, fly, (xdot_k, y_k), sp.cos(theta), one)
+    X, Y = -sp.sin(theta), sp.cos(theta)          # body relative to the foot at touchdown (l = 1)
+    fall.then({l: 1, psi: -theta, l_dot: X * xdot + Y * ydot, psi_dot: Y * xdot - X * ydot,
+               xc: x + sp.sin(theta), sw: 0, t_sw: 0})
+
+    st = b.numeric_phase("stance", (l, psi, l_dot, psi_dot, xc, sw, t_sw), "touchdown to take-off, polar")
+    P = Pb * (1 - sw) + Pt * sw
+    F = beta * (1 - l) + P
+    st.set_flow({l: l_dot, psi: psi_dot, l_dot: l * psi_dot**2 - sp.cos(psi) + F,
+                 psi_dot: (-2 * l_dot * psi_dot + sp.sin(psi)) / l})
+    st.integrate({E_k: sp.sqrt((beta * (1 - l) * l_dot)**2 + eps**2),
+                  E_b: (1 - sw) * sp.sqrt((Pb * l_dot)**2 + eps**2),
+                  E_t: sw * sp.sqrt((Pt * l_dot)**2 + eps**2)})
+    vx = l_dot * sp.sin(psi) + l * psi_dot * sp.cos(psi)
+    vy = l_dot * sp.cos(psi) - l * psi_dot * sp.sin(psi)
+    if switch == "ydot":
+        st.event("switch", -vy, reset={sw: 1, t_sw: t}, doc="compression -> restitution where ydot = 0")
+        st.kink("max_compression", l_dot, "l' = 0: kink of |F l'|")
+    else:
+        st.event("switch", -l_dot, reset={sw: 1, t_sw: t}, doc="compression -> restitution where l' = 0")
+    st.event("takeoff", 1 - l, terminal=True, doc="leg back at its rest length")
+    st.fail_if_negative("BELOW_GROUND", l * sp.cos(psi), "rule (2): body below the ground")
+    st.fail_if_negative("FELL_BACKWARDS", vx, "rule (1): xdot < 0")
+    st.track(F_max, "max", F)
+    st.integration(1 / sp.sqrt(beta), max_duration=12.0, steps_per_scale=5)
+    st.then({x: xc + l * sp.sin(psi), xdot: vx, y: l * sp.cos(psi), ydot: vy},
+            failures=[Failure("TOOK_OFF_DOWNWARDS", vy, "rule (3): ydot < 0 at take-off")])
+    flight.rise(b, fly, (xdot_k, y_k), one)
+    b.exit_failure("APEX_BELOW_LEG_LENGTH", y_k - 1, "rule (4): next apex below l0")
+
+    T_fall, T_stance, T_rise = (sp.Symbol(f"T_{n}", real=True) for n in ("fall", "stance", "rise"))
+    b.output("E_k", E_k, "spring work (m g l0)")
+    b.output("E_b", E_b, "work of P^b (m g l0)")
+    b.output("E_t", E_t, "work of P^t (m g l0)")
+    b.output("energy", E_k + E_b + E_t, "mechanical energy of the step, E_i of eq 7.3 (m g l0)")
+    b.output("step_length", x, "horizontal distance apex to apex (l0)")
+    b.output("mcot", (E_k + E_b + E_t) / x, "mechanical cost of transport")
+    b.output("t_fall", T_fall, "apex to touchdown")
+    b.output("t_stance", T_stance, "touchdown to take-off")
+    b.output("t_compression", t_sw, "touchdown to the switch")
+    b.output("t_restitution", T_stance - t_sw, "switch to take-off")
+    b.output("t_rise", T_rise, "take-off to apex")
+    b.output("F_max", F_max, "largest leg force in stance (m g)")
+    return b.freeze()

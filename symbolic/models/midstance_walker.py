@@ -1,0 +1,126 @@
+"""A mid-stance-to-mid-stance step of the point-foot walkers of thesis ch. 2-3.
+
+Shared by ``simplest_walker`` (slope, eqs 2.2-2.10) and ``kuo_walker`` (level ground, hip spring,
+push-off, eqs 3.1-3.8).  The equations come from :func:`compass_gait.derive` in the limit
+m/M -> 0 with the foot masses at the feet (a = 0), taken symbolically, time in units of
+sqrt(l/g).  Hip torque and spring constant are scaled by m g l: only then do they stay finite in
+the limit (the thesis writes M g l; with that scaling the limit of a non-zero torque is undefined).
+
+Step: mid-stance (theta = 0, eq 2.2) -> swing with the stance leg falling until foot-strike
+(eq 2.5, step-down h) -> impact and relabelling (eqs 2.6-2.9 / 3.3-3.6) -> swing until the next
+mid-stance.  The section state is (theta_dot, phi, phi_dot) at theta = 0; the control is the swing
+angle at foot-strike phi_minus (through the inner-loop hip torque of ``swing_control``, active when
+``actuated`` = 1) and, for the Kuo walker, the push-off impulse P.
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+
+from ..mechanics import relabel, symbolic_limit
+from ..model import Failure, Model, ModelBuilder, t
+from .compass_gait import BipedEquations, derive, phi, phi_dot, theta, theta_dot
+from .swing_control import Cubic, hip_torque, pendulum_time
+
+tau_hat, k_hat, P_hat, gamma_s = sp.symbols("tau_hat k_hat P_hat gamma_s", real=True)
+
+
+def point_foot_limit(level_ground: bool) -> BipedEquations:
+    """The compass gait with masses at the feet, m = mu M, mu -> 0 (Garcia et al. 1998).
+
+    Returns the equations in nondimensional form (l = g = 1) in terms of ``tau_hat``
+    (torque / m g l), ``k_hat`` (spring / m g l), ``P_hat`` (push-off / M sqrt(g l)) and ``gamma_s``.
+    """
+    M, mu = sp.symbols("M mu", positive=True)
+    l = g = sp.Integer(1)
+    gamma = sp.Integer(0) if level_ground else gamma_s
+    eq = derive(M, mu * M, l, 0, g, gamma, mu * M * g * l * tau_hat, mu * M * g * l * k_hat, M * sp.sqrt(g * l) * P_hat)
+    return BipedEquations(
+        theta_ddot=symbolic_limit(eq.theta_ddot, mu),
+        phi_ddot=symbolic_limit(eq.phi_ddot, mu),
+        theta_dot_plus=symbolic_limit(eq.theta_dot_plus, mu),
+        phi_dot_plus=sp.factor(symbolic_limit(eq.phi_dot_plus, mu)),
+        foot_height=eq.foot_height)
+
+
+def build(name: str, doc: str, thesis: str, level_ground: bool) -> Model:
+    b = ModelBuilder(name, doc, thesis)
+    if level_ground:
+        gamma = sp.Integer(0)
+        k = b.parameter("k", 2.11, "m g l / rad", (0, None), "hip spring constant (3.5.1: human swing frequency)")
+    else:
+        gamma = b.parameter("gamma", 0.009, "rad", (-0.5, 0.5), "ramp slope (2.5)")
+        k = sp.Integer(0)
+    h = b.parameter("h", 0.0, "l", (-0.5, 0.5), "step down at the next foot-strike (eq 2.5); negative steps up")
+    actuated = b.parameter("actuated", 0.0, "", (0, 1), "1: hip torque realises phi_minus (2.4.3); 0: passive swing")
+    kp = b.parameter("Kp", 100.0, "1/time^2", (0, None), "swing PD stiffness")
+    kd = b.parameter("Kd", 20.0, "1/time", (0, None), "swing PD damping")
+    phi_ref = b.parameter("phi_ref", 0.0, "rad", (-1.5, 1.5), "swing angle the second trajectory ends at (mid-stance)")
+    phi_dot_ref = b.parameter("phi_dot_ref", 0.0, "rad/time", (None, None), "swing rate at mid-stance")
+    phi_minus = b.control("phi_minus", -0.4, "rad", (-1.5, 0), "swing-leg angle at foot-strike (foot placement)")
+    push = b.control("P", 0.0, "M sqrt(g l)", (0, None), "impulsive push-off just before foot-strike (3.3.1)") \
+        if level_ground else sp.Integer(0)
+    thd_k = b.section_state("theta_dot", "rad/time", (None, 0), "stance-leg rate at mid-stance (negative walks forward)",
+                            guess=-0.1)
+    ph_k = b.section_state("phi", "rad", (-1.5, 1.5), "swing angle relative to the stance leg at mid-stance", guess=-0.1)
+    phd_k = b.section_state("phi_dot", "rad/time", (None, None), "swing rate at mid-stance", guess=-0.4)
+    b.section_doc = "mid-stance, theta = 0 (stance leg normal to the ground, eqs 2.2, 3.7)"
+
+    eq = point_foot_limit(level_ground)
+    subs = {gamma_s: gamma, k_hat: k, P_hat: push}
+    th_dd = eq.theta_ddot.xreplace(subs)
+    passive = eq.phi_ddot.xreplace({**subs, tau_hat: 0})
+
+    hip_work = b.quadrature("hip_work")
+    T1 = b.constant("T_mid_fs", pendulum_time(0, phi_minus / 2, thd_k, gamma))   # eq 2.19
+    phi_start = b.constant("phi_start", ph_k)
+    phi_dot_start = b.constant("phi_dot_start", phd_k)
+    stance = (theta, phi, theta_dot, phi_dot)
+    phi_s, phi_dot_s, T2, d_step, thd_m, ph_m = sp.symbols(
+        "phi_s phi_dot_s T_fs_mid step_length_s theta_dot_minus_s phi_minus_s", real=True)
+    tau_max_1, tau_max_2 = sp.symbols("tau_max_1 tau_max_2", real=True)
+
+    def swing_phase(ph, traj: Cubic, T_end, tau_max):
+        tau = hip_torque(traj, t, phi, phi_dot, passive, actuated, kp, kd)
+        ph.set_flow({theta: theta_dot, phi: phi_dot, theta_dot: th_dd, phi_dot: passive + tau})
+        ph.integrate({hip_work: sp.Abs(tau * phi_dot)})
+        ph.kink("trajectory_end", T_end - t, "the swing trajectory switches to holding")
+        ph.kink("torque_zero", tau, "|tau phi_dot| kink")
+        ph.kink("swing_rate_zero", phi_dot, "|tau phi_dot| kink")
+        ph.fail_if_negative("FELL_BACKWARDS", -theta_dot, "falling backwards: theta_dot >= 0 (2.3.2)")
+        ph.fail_if_negative("FLIGHT_PHASE", sp.cos(theta - gamma) - theta_dot**2, "R_y <= 0 (eq 2.10)")
+        ph.track(tau_max, "max", sp.Abs(tau))
+        return ph
+
+    b.enter({theta: 0, phi: ph_k, theta_dot: thd_k, phi_dot: phd_k},
+            failures=[Failure("FELL_BACKWARDS", -thd_k, "theta_dot must be negative"),
+                      Failure("FLIGHT_PHASE", sp.cos(gamma) - thd_k**2, "eq 2.10 at mid-stance")])
+    first = swing_phase(b.numeric_phase("to_strike", stance, "mid-stance to foot-strike"),
+                        Cubic(phi_start, phi_dot_start, phi_minus, 0, T1), T1, tau_max_1)
+    first.event("foot_strike", eq.foot_height + h, terminal=True,
+                doc="swing foot reaches the ground h below the stance foot (eq 2.5)")
+    first.integration(1, max_duration=12.0, steps_per_scale=8, timeout_failure="NO_FOOT_STRIKE")
+    th_p, ph_p = relabel(theta, phi)
+    thd_p = eq.theta_dot_plus.xreplace(subs)
+    phd_p = eq.phi_dot_plus.xreplace(subs)
+    second_states = stance + (phi_s, phi_dot_s, T2, d_step, thd_m, ph_m)
+    first.then({theta: th_p, phi: ph_p, theta_dot: thd_p, phi_dot: phd_p, phi_s: ph_p, phi_dot_s: phd_p,
+                T2: pendulum_time(th_p, 0, thd_p, gamma),                                    # eq 2.20
+                d_step: sp.sin(theta - phi) - sp.sin(theta), thd_m: theta_dot, ph_m: phi})
+    second = swing_phase(b.numeric_phase("from_strike", second_states, "foot-strike to mid-stance"),
+                         Cubic(phi_s, phi_dot_s, phi_ref, phi_dot_ref, T2), T2, tau_max_2)
+    second.event("mid_stance", theta, terminal=True, doc="theta = 0 (eq 2.2)")
+    second.integration(1, max_duration=12.0, steps_per_scale=8, timeout_failure="EVENT_NOT_FOUND")
+    second.then({thd_k: theta_dot, ph_k: phi, phd_k: phi_dot})
+
+    Ta, Tb = sp.Symbol("T_to_strike", real=True), sp.Symbol("T_from_strike", real=True)
+    b.output("step_time", Ta + Tb, "mid-stance to mid-stance time (units of sqrt(l/g))")
+    b.output("step_length", d_step, "distance along the ground from the stance foot to the new contact (units of l)")
+    b.output("speed", d_step / (Ta + Tb), "step length / step time")
+    b.output("hip_work", hip_work, "integral of |tau phi_dot| (units of m g l)")
+    b.output("tau_max", sp.Max(tau_max_1, tau_max_2), "largest |tau| over the step")
+    b.output("t_to_strike", Ta, "mid-stance to foot-strike time")
+    b.output("phi_at_strike", ph_m, "swing angle at foot-strike (phi^-)")
+    b.output("theta_dot_minus", thd_m, "stance rate just before foot-strike")
+    b.output("T_mid_fs", T1, "predicted mid-stance to foot-strike time (eq 2.19)")
+    return b.freeze()
