@@ -1,1 +1,1 @@
-"""placeholder"""
+"""Generated CasADi modules (see MANIFEST.json). Regenerate with `stepmap codegen`."""

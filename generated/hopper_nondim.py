@@ -6,7 +6,7 @@ Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.
 
 import casadi as ca
 
-FORMULATION_HASH = '3e7231ab6446ddf570c5b46efe6760f49992d3bc10b0581b27f42bc709300beb'
+FORMULATION_HASH = 'b8df730631bbad5defe31df7bd9708a5555bc4b75935e33e8ff25de765ef6405'
 
 META = {'constants': [],
  'controls': [{'bounds': [-1.5, 1.5],
@@ -27,7 +27,7 @@ META = {'constants': [],
  'doc': 'Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.1).',
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': '3e7231ab6446ddf570c5b46efe6760f49992d3bc10b0581b27f42bc709300beb',
+ 'formulation_hash': 'b8df730631bbad5defe31df7bd9708a5555bc4b75935e33e8ff25de765ef6405',
  'name': 'hopper_nondim',
  'options': {'switch': 'ydot'},
  'outputs': [{'doc': 'spring work (m g l0)', 'name': 'E_k'},
@@ -48,8 +48,9 @@ META = {'constants': [],
                  'name': 'beta',
                  'units': ''},
                 {'bounds': [0, None],
-                 'default': 0.0001,
-                 'doc': 'smoothing of |a| in the work integrals (0: exact)',
+                 'default': 0.0,
+                 'doc': 'smoothing of |a| as sqrt(a^2 + eps^2) in the work integrals; 0 (ch. 7): '
+                        'exact |a|',
                  'name': 'eps',
                  'units': 'm g l0 / time'}],
  'phases': [{'doc': 'apex to touchdown (ballistic)',

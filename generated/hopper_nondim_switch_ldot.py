@@ -6,7 +6,7 @@ Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.
 
 import casadi as ca
 
-FORMULATION_HASH = '3cb27e99c5bd95b943d4d498164145c6fb303f5dacbd6342dc8e05157cac847a'
+FORMULATION_HASH = '4058d397c7bd436336ed8f1b579a988e8cf86eaea18c3f750a3ba62b428c6a4e'
 
 META = {'constants': [],
  'controls': [{'bounds': [-1.5, 1.5],
@@ -27,7 +27,7 @@ META = {'constants': [],
  'doc': 'Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.1).',
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': '3cb27e99c5bd95b943d4d498164145c6fb303f5dacbd6342dc8e05157cac847a',
+ 'formulation_hash': '4058d397c7bd436336ed8f1b579a988e8cf86eaea18c3f750a3ba62b428c6a4e',
  'name': 'hopper_nondim',
  'options': {'switch': 'ldot'},
  'outputs': [{'doc': 'spring work (m g l0)', 'name': 'E_k'},
@@ -48,8 +48,9 @@ META = {'constants': [],
                  'name': 'beta',
                  'units': ''},
                 {'bounds': [0, None],
-                 'default': 0.0001,
-                 'doc': 'smoothing of |a| in the work integrals (0: exact)',
+                 'default': 0.0,
+                 'doc': 'smoothing of |a| as sqrt(a^2 + eps^2) in the work integrals; 0 (ch. 7): '
+                        'exact |a|',
                  'name': 'eps',
                  'units': 'm g l0 / time'}],
  'phases': [{'doc': 'apex to touchdown (ballistic)',

@@ -200,9 +200,8 @@ def generate(out_dir: Path, only: str | None = None) -> list[GeneratedModule]:
         written.append(GeneratedModule(module_name, model_name, dict(options), model.formulation_hash(),
                                        time.perf_counter() - t0))
     _write_manifest(out_dir, written)
-    init = out_dir / "__init__.py"
-    if not init.exists():
-        init.write_text('"""Generated CasADi modules (see MANIFEST.json). Regenerate with `stepmap codegen`."""\n')
+    (out_dir / "__init__.py").write_text('"""Generated CasADi modules (see MANIFEST.json). '
+                                         'Regenerate with `stepmap codegen`."""\n')
     return written
 
 

@@ -24,7 +24,8 @@ def build(switch: str = "ydot") -> Model:
     b = ModelBuilder("hopper_nondim", doc=__doc__.strip().splitlines()[0], thesis="ch. 7, eqs 7.3-7.5, 7.4.1")
     b.option("switch", switch)
     beta = b.parameter("beta", 40.0, "", (0, None), "k l0 / (m g)")
-    eps = b.parameter("eps", 1e-4, "m g l0 / time", (0, None), "smoothing of |a| in the work integrals (0: exact)")
+    eps = b.parameter("eps", 0.0, "m g l0 / time", (0, None),
+                      "smoothing of |a| as sqrt(a^2 + eps^2) in the work integrals; 0 (ch. 7): exact |a|")
     xdot_k = b.section_state("xdot", "sqrt(g l0)", (0, None), "forward speed at the apex", guess=1.0)
     y_k = b.section_state("y", "l0", (0, None), "apex height", guess=1.1)
     b.section_doc = "apex of flight, ydot = 0"

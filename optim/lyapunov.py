@@ -1,0 +1,82 @@
+"""Quadratic orbital Lyapunov functions at the Poincare section (thesis eqs 2.15, 4.3, 5.3, 6.3).
+
+V(x) = (x - x*)' S (x - x*); the OCLF condition for exponential orbital stability is
+V(F(x, u)) <= (1 - alpha) V(x) with 0 < alpha <= 1 (eqs 4.4-4.5; alpha = 1 is one-step dead-beat).
+Level sets V = c are sampled at equally spaced angles (4.3.3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def check_alpha(alpha: float, name: str = "alpha") -> float:
+    a = float(alpha)
+    if not (0.0 < a <= 1.0) or not np.isfinite(a):
+        raise ValueError(f"{name} must be in (0, 1], got {alpha}")
+    return a
+
+
+@dataclass(frozen=True)
+class QuadraticLyapunov:
+    """V(x) = (x - x_star)' S (x - x_star) with S symmetric positive definite."""
+
+    x_star: np.ndarray
+    S: np.ndarray
+
+    def __post_init__(self):
+        x = np.asarray(self.x_star, dtype=float).ravel()
+        S = np.asarray(self.S, dtype=float)
+        if S.ndim == 1:
+            S = np.diag(S)
+        if S.shape != (x.size, x.size):
+            raise ValueError(f"S must be {x.size}x{x.size} (or {x.size} diagonal entries), got shape {S.shape}")
+        if not np.all(np.isfinite(S)) or not np.all(np.isfinite(x)):
+            raise ValueError("x_star and S must be finite")
+        if not np.allclose(S, S.T):
+            raise ValueError("S must be symmetric")
+        if np.linalg.eigvalsh(S).min() <= 0:
+            raise ValueError(f"S must be positive definite; eigenvalues {np.linalg.eigvalsh(S)}")
+        object.__setattr__(self, "x_star", x)
+        object.__setattr__(self, "S", S)
+
+    @classmethod
+    def from_axes(cls, x_star, axes) -> "QuadraticLyapunov":
+        """S = diag(1/s_1^2, ...): the level-1 ellipse has semi-axes s_i (eq 6.3)."""
+        axes = np.asarray(axes, dtype=float)
+        if np.any(axes <= 0):
+            raise ValueError(f"ellipse semi-axes must be positive, got {axes}")
+        return cls(np.asarray(x_star, dtype=float), np.diag(1.0 / axes**2))
+
+    def __call__(self, x) -> np.ndarray | float:
+        d = np.asarray(x, dtype=float) - self.x_star
+        v = np.einsum("...i,ij,...j->...", d, self.S, d)
+        return float(v) if np.ndim(v) == 0 else v
+
+    def decrease_holds(self, x, x_next, alpha: float, tol: float = 1e-9) -> np.ndarray | bool:
+        """V(x_next) <= (1 - alpha) V(x) (+ tol), eq 4.5."""
+        return self(x_next) <= (1 - check_alpha(alpha)) * self(x) + tol
+
+    def level_set(self, c: float, n: int) -> np.ndarray:
+        """n points on V = c at equally spaced angles (the first and last coincide, as in 4.3.3)."""
+        if c < 0:
+            raise ValueError(f"level c must be >= 0, got {c}")
+        if n < 1:
+            raise ValueError(f"n must be >= 1, got {n}")
+        ang = np.linspace(0.0, 2 * np.pi, n)
+        L = np.linalg.cholesky(np.linalg.inv(self.S))
+        circle = np.stack([np.cos(ang), np.sin(ang)], axis=1) if self.x_star.size == 2 else None
+        if circle is None:
+            raise ValueError("level_set is defined for 2-D sections")
+        return self.x_star + np.sqrt(c) * circle @ L.T
+
+    def sample_inside(self, n: int, rng: np.random.Generator, c: float = 1.0) -> np.ndarray:
+        """n points uniformly distributed inside V <= c."""
+        d = self.x_star.size
+        g = rng.standard_normal((n, d))
+        g /= np.linalg.norm(g, axis=1, keepdims=True)
+        r = rng.random(n) ** (1.0 / d)
+        L = np.linalg.cholesky(np.linalg.inv(self.S))
+        return self.x_star + np.sqrt(c) * (g * r[:, None]) @ L.T

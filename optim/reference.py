@@ -1,0 +1,164 @@
+"""Independent reference steps with scipy's adaptive DOP853 and event location.
+
+These are written by hand from the thesis's printed equations (not from the generated
+functions), for the tests of the exact step map and as the baseline of ``stepmap bench``:
+
+* :func:`hopper_step`: eqs 4.10-4.12 (Cartesian stance), the ydot = 0 or ldot = 0 switch;
+* :func:`hopper_nondim_step`: eqs 7.4-7.5 (polar stance);
+* :func:`walker_step`: eqs 2.3-2.9 (simplest walker) or 3.1-3.6 (Kuo walker), passive swing.
+
+The integration is split at every event and at the zeros of ldot, so that the absolute values
+in the work integrals are integrated piecewise smoothly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from ..failures import Failure
+
+
+@dataclass(frozen=True)
+class ReferenceStep:
+    next_state: np.ndarray
+    failure: Failure
+    outputs: dict
+
+
+def _segment(f, t0, z0, events, rtol, atol, t_max):
+    """Integrate until the first of ``events`` (callables with .direction); returns (t, z, index)."""
+    fns = []
+    for ev, direction in events:
+        g = (lambda ev: (lambda t, z: ev(t, z)))(ev)
+        g.terminal, g.direction = True, direction
+        fns.append(g)
+    sol = solve_ivp(f, (t0, t0 + t_max), z0, method="DOP853", rtol=rtol, atol=atol, events=fns)
+    hits = [(te[0], i) for i, te in enumerate(sol.t_events) if len(te)]
+    if not hits:
+        return None
+    t, i = min(hits)
+    return t, sol.y_events[i][0], i
+
+
+def hopper_step(xdot, y, theta, Pb, Pt, m=80.0, l0=1.0, k=32000.0, g=10.0, eps=0.01, c_v=0.0,
+                switch="ydot", rtol=1e-12, atol=1e-12) -> ReferenceStep:
+    """One apex-to-apex step of the ch. 4 hopper (eqs 4.10-4.12)."""
+    if y < l0 * np.cos(theta):
+        return ReferenceStep(np.full(2, np.nan), Failure.NO_TOUCHDOWN, {})
+    t_fall = np.sqrt(2 * (y - l0 * np.cos(theta)) / g)
+    xc = t_fall * xdot + l0 * np.sin(theta)
+
+    def f(t, z, P, sw):
+        x, xd, yy, yd = z[:4]
+        dx = x - xc
+        l = np.hypot(dx, yy)
+        ld = (dx * xd + yy * yd) / l
+        F = P + k * (l0 - l) - c_v * ld
+        sa = lambda a: np.sqrt(a * a + eps * eps)
+        return [xd, F * dx / (m * l), yd, F * yy / (m * l) - g,
+                sa(k * (l0 - l) * ld), (1 - sw) * sa(P * ld), sw * sa(P * ld)]
+
+    ldot = lambda t, z: (z[0] - xc) * z[1] + z[2] * z[3]
+    z = np.array([xdot * t_fall, xdot, l0 * np.cos(theta), -g * t_fall, 0.0, 0.0, 0.0])
+    switch_guard = (lambda t, z: z[3]) if switch == "ydot" else ldot
+    pending = {"switch": (switch_guard, 1)}
+    if switch == "ydot":
+        pending["kink"] = (ldot, 0)                      # zero of ldot: kink of |F ldot|
+    t, sw, t_switch = 0.0, 0, None
+    while True:
+        P = Pt if sw else Pb
+        names = ["takeoff"] + list(pending)
+        events = [(lambda t, z: l0 - np.hypot(z[0] - xc, z[2]), -1)] + [pending[n] for n in pending]
+        seg = _segment(lambda t, z: f(t, z, P, sw), t, z, events, rtol, atol, 2.0)
+        if seg is None:
+            return ReferenceStep(np.full(2, np.nan), Failure.EVENT_NOT_FOUND, {})
+        t, z, i = seg
+        name = names[i]
+        if name == "takeoff":
+            break
+        del pending[name]
+        if name == "switch":
+            sw, t_switch = 1, t
+    if z[3] < 0:
+        return ReferenceStep(np.full(2, np.nan), Failure.TOOK_OFF_DOWNWARDS, {})
+    t_rise = z[3] / g
+    x_apex = z[0] + z[1] * t_rise
+    y_apex = z[2] + z[3] ** 2 / (2 * g)
+    E = z[4] + z[5] + z[6]
+    out = {"E_k": z[4], "E_b": z[5], "E_t": z[6], "step_length": x_apex, "mcot": E / (m * g * x_apex),
+           "t_fall": t_fall, "t_compression": t_switch, "t_restitution": t - t_switch, "t_rise": t_rise}
+    fail = Failure.APEX_BELOW_LEG_LENGTH if y_apex < l0 else Failure.NONE
+    return ReferenceStep(np.array([z[1], y_apex]), fail, out)
+
+
+def hopper_nondim_step(xdot, y, theta, Pb, Pt, beta=40.0, eps=0.0, rtol=1e-12, atol=1e-12) -> ReferenceStep:
+    """One apex-to-apex step of the ch. 7 hopper (eqs 7.4-7.5, polar stance, ydot = 0 switch)."""
+    if y < np.cos(theta):
+        return ReferenceStep(np.full(2, np.nan), Failure.NO_TOUCHDOWN, {})
+    t_fall = np.sqrt(2 * (y - np.cos(theta)))
+    xdt, ydt = xdot, -t_fall
+
+    def f(t, z, P, sw):
+        l, psi, ld, psid = z[:4]
+        F = beta * (1 - l) + P
+        sa = lambda a: np.sqrt(a * a + eps * eps)
+        return [ld, psid, l * psid**2 - np.cos(psi) + F, (-2 * ld * psid + np.sin(psi)) / l,
+                sa(beta * (1 - l) * ld), (1 - sw) * sa(P * ld), sw * sa(P * ld)]
+
+    vy = lambda z: z[2] * np.cos(z[1]) - z[0] * z[3] * np.sin(z[1])
+    X, Y = -np.sin(theta), np.cos(theta)
+    z = np.array([1.0, -theta, X * xdt + Y * ydt, Y * xdt - X * ydt, 0, 0, 0])
+    pending = {"switch": (lambda t, z: vy(z), 1), "kink": (lambda t, z: z[2], 0)}
+    t, sw, t_switch = 0.0, 0, None
+    while True:
+        P = Pt if sw else Pb
+        names = ["takeoff"] + list(pending)
+        events = [(lambda t, z: 1 - z[0], -1)] + [pending[n] for n in pending]
+        seg = _segment(lambda t, z: f(t, z, P, sw), t, z, events, rtol, atol, 20.0)
+        if seg is None:
+            return ReferenceStep(np.full(2, np.nan), Failure.EVENT_NOT_FOUND, {})
+        t, z, i = seg
+        name = names[i]
+        if name == "takeoff":
+            break
+        del pending[name]
+        if name == "switch":
+            sw, t_switch = 1, t
+    l, psi, ld, psid = z[:4]
+    vx = ld * np.sin(psi) + l * psid * np.cos(psi)
+    vyv = vy(z)
+    x_to = xdot * t_fall + np.sin(theta) + l * np.sin(psi)
+    t_rise = vyv
+    x_apex = x_to + vx * t_rise
+    y_apex = l * np.cos(psi) + vyv**2 / 2
+    E = z[4] + z[5] + z[6]
+    out = {"energy": E, "step_length": x_apex, "t_fall": t_fall, "t_stance": t, "t_rise": t_rise}
+    fail = Failure.TOOK_OFF_DOWNWARDS if vyv < 0 else (Failure.APEX_BELOW_LEG_LENGTH if y_apex < 1 else Failure.NONE)
+    return ReferenceStep(np.array([vx, y_apex]), fail, out)
+
+
+def walker_step(theta_dot, phi, phi_dot, gamma=0.009, h=0.0, k=0.0, P=0.0, rtol=1e-12, atol=1e-12) -> ReferenceStep:
+    """Mid-stance to mid-stance with a passive swing: eqs 2.3-2.9 (k = P = 0) or 3.1-3.6 (gamma = 0)."""
+
+    def f(t, z):
+        th, ph, thd, phd = z
+        return [thd, phd, np.sin(th - gamma), np.sin(th - gamma) + (thd**2 - np.cos(th - gamma)) * np.sin(ph) - k * ph]
+
+    strike = lambda t, z: np.cos(z[0]) - np.cos(z[1] - z[0]) + h         # eq 2.5: foot height + h
+    seg = _segment(f, 0.0, np.array([0.0, phi, theta_dot, phi_dot]), [(strike, -1)], rtol, atol, 12.0)
+    if seg is None:
+        return ReferenceStep(np.full(3, np.nan), Failure.NO_FOOT_STRIKE, {})
+    t1, z, _ = seg
+    th, ph, thd, phd = z
+    thd_p = thd * np.cos(ph) + P * np.sin(ph)                             # eqs 2.8 / 3.5
+    z2 = np.array([th - ph, -ph, thd_p, thd_p * (1 - np.cos(ph))])        # eqs 2.6, 2.7, 2.9 / 3.6
+    seg = _segment(f, 0.0, z2, [(lambda t, z: z[0], -1)], rtol, atol, 12.0)
+    if seg is None:
+        return ReferenceStep(np.full(3, np.nan), Failure.EVENT_NOT_FOUND, {})
+    t2, z, _ = seg
+    out = {"step_time": t1 + t2, "t_to_strike": t1, "phi_at_strike": ph, "theta_dot_minus": thd,
+           "step_length": np.sin(th - ph) - np.sin(th)}
+    return ReferenceStep(np.array([z[2], z[1], z[3]]), Failure.NONE, out)

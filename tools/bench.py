@@ -1,0 +1,105 @@
+"""``stepmap bench``: time the real workloads beside scipy's solve_ivp in the same run.
+
+Every figure is measured here, now; nothing is asserted.  Ratios are stepmap / baseline.
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _rate(fn, n: int) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return n / (time.perf_counter() - t0)
+
+
+def hopper_inputs(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Apex states and controls around the {5, 1.3} cycle (the ROA of thesis 4.4.2)."""
+    rng = np.random.default_rng(seed)
+    X = np.c_[rng.uniform(4.0, 6.0, n), rng.uniform(1.0, 1.6, n)]
+    U = np.c_[rng.uniform(0.25, 0.42, n), rng.uniform(0, 1500, n), rng.uniform(0, 1500, n)]
+    return X, U
+
+
+def bench_hopper(quick: bool) -> dict:
+    from ..optim import reference
+    from ..optim.stepmap import step_map
+
+    F = step_map("hopper")
+    n_batch = 20_000 if quick else 100_000
+    X, U = hopper_inputs(n_batch)
+    F.batch(X[:300], U[:300])                       # compile / warm up
+    batched = max(_rate(lambda: F.batch(X, U), n_batch) for _ in range(2))
+    n_single = 2_000 if quick else 10_000
+    x, u = X[0], U[0]
+    single = _rate(lambda: [F(x, u) for _ in range(n_single)], n_single)
+    # scipy at the same accuracy: rtol 1e-10 matches the step map's ~1e-10 relative state error
+    n_ref = 40 if quick else 150
+    Xr, Ur = hopper_inputs(n_ref, seed=1)
+    ref = _rate(lambda: [reference.hopper_step(*Xr[i], *Ur[i], rtol=1e-10, atol=1e-12) for i in range(n_ref)], n_ref)
+    return {"hopper_steps_per_s_batched": batched, "hopper_steps_per_s_single": single,
+            "scipy_hopper_steps_per_s": ref, "hopper_batched_over_scipy": batched / ref,
+            "hopper_single_over_scipy": single / ref}
+
+
+def bench_walker(quick: bool) -> dict:
+    from ..optim import reference
+    from ..optim.stepmap import step_map
+
+    F = step_map("simplest_walker")
+    x = np.array([-0.0594, -0.0532, -0.3398])
+    u = np.array([-0.4006])
+    F(x, u)
+    n = 500 if quick else 3000
+    single = _rate(lambda: [F(x, u) for _ in range(n)], n)
+    n_ref = 20 if quick else 80
+    ref = _rate(lambda: [reference.walker_step(*x, rtol=1e-10, atol=1e-12) for _ in range(n_ref)], n_ref)
+    return {"walker_steps_per_s_single": single, "scipy_walker_steps_per_s": ref, "walker_single_over_scipy": single / ref}
+
+
+def bench_fixed_point(quick: bool) -> dict:
+    from ..optim.limit_cycle import hopper_fixed_point
+
+    hopper_fixed_point(5.0, 1.3)                    # compile / warm up
+    times = []
+    for xdot in np.linspace(2.0, 6.0, 5 if quick else 17):
+        t0 = time.perf_counter()
+        lc = hopper_fixed_point(float(xdot), 1.3)
+        times.append(1e3 * (time.perf_counter() - t0))
+        if not lc.converged:
+            raise RuntimeError(f"bench: hopper fixed point at {xdot} did not converge ({lc.status})")
+    return {"hopper_fixed_point_ms": statistics.median(times), "hopper_fixed_point_ms_max": max(times)}
+
+
+def bench_codegen() -> dict:
+    from ..symbolic import codegen
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        codegen.generate(Path(tmp))
+        return {"codegen_s": time.perf_counter() - t0}
+
+
+BENCHMARKS = (bench_hopper, bench_walker, bench_fixed_point)
+
+
+def run_benchmarks(quick: bool = False) -> dict:
+    """All benchmarks; extended by later issues through ``EXTRA``."""
+    from .reproduce import load_targets
+
+    load_targets()                                  # experiment modules append to EXTRA
+    out: dict = {}
+    for b in BENCHMARKS + tuple(EXTRA):
+        out.update(b(quick))
+    out.update(bench_codegen())
+    return out
+
+
+#: benchmark functions (quick: bool) -> dict added by the experiment modules
+EXTRA: list = []

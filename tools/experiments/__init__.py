@@ -1,0 +1,1 @@
+"""``stepmap reproduce`` targets, one module per experiment family (see tools/reproduce.py)."""
