@@ -249,7 +249,7 @@ class StepMap:
             stop = min(start + BATCH_CHUNK, n)
             k = stop - start
             pad = lambda A: np.vstack([A[start:stop], np.repeat(A[stop - 1:stop], BATCH_CHUNK - k, axis=0)])
-            res = f(pad(X), pad(U), pad(P))
+            res = f(pad(X).T, pad(U).T, pad(P).T)
             for o, r, wd in zip(out, res[:4], widths):
                 o[start:stop] = r.reshape(BATCH_CHUNK, wd)[:k]
 
