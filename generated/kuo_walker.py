@@ -6,7 +6,7 @@ Point-mass hip, massless point feet, level ground, hip spring k; section at mid-
 
 import casadi as ca
 
-FORMULATION_HASH = 'fb33ee505c0873ceec529ef8344a01cf4fb769eb9bf608244e4a65f815fbd7eb'
+FORMULATION_HASH = '275bab831da9535bf71dcfebc03ccc9030db376f6655c1edd16c685020f51ff7'
 
 META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
  'controls': [{'bounds': [-1.5, 0],
@@ -23,7 +23,7 @@ META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
         'controls: foot placement phi_minus and push-off P (3.4).',
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
- 'formulation_hash': 'fb33ee505c0873ceec529ef8344a01cf4fb769eb9bf608244e4a65f815fbd7eb',
+ 'formulation_hash': '275bab831da9535bf71dcfebc03ccc9030db376f6655c1edd16c685020f51ff7',
  'name': 'kuo_walker',
  'options': {},
  'outputs': [{'doc': 'mid-stance to mid-stance time (units of sqrt(l/g))', 'name': 'step_time'},
@@ -104,7 +104,7 @@ META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
              'path_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
              'path_outputs': [{'kind': 'max', 'name': 'tau_max_1'}],
              'states': ['theta', 'phi', 'theta_dot', 'phi_dot'],
-             'steps_per_scale': 8,
+             'steps_per_scale': 10,
              'timeout_failure': 'NO_FOOT_STRIKE',
              'transition_failures': []},
             {'doc': 'foot-strike to mid-stance',
@@ -148,7 +148,7 @@ META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
                         'step_length_s',
                         'theta_dot_minus_s',
                         'phi_minus_s'],
-             'steps_per_scale': 8,
+             'steps_per_scale': 10,
              'timeout_failure': 'EVENT_NOT_FOUND',
              'transition_failures': []}],
  'quadratures': ['hip_work'],

@@ -6,7 +6,7 @@ Point-mass hip, massless point feet, slope gamma; section at mid-stance; foot pl
 
 import casadi as ca
 
-FORMULATION_HASH = '2e8133e54a099bc42ac618624e9bfd70eae7e092c1afd6ce2f35b8dab4a35cd5'
+FORMULATION_HASH = 'fede344a7a34d69dce3c56babc61d24bce26c748c7c4a29095deda2af7500af3'
 
 META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
  'controls': [{'bounds': [-1.5, 0],
@@ -18,7 +18,7 @@ META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
         'phi_minus through a time-based swing trajectory (2.4.3).',
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
- 'formulation_hash': '2e8133e54a099bc42ac618624e9bfd70eae7e092c1afd6ce2f35b8dab4a35cd5',
+ 'formulation_hash': 'fede344a7a34d69dce3c56babc61d24bce26c748c7c4a29095deda2af7500af3',
  'name': 'simplest_walker',
  'options': {},
  'outputs': [{'doc': 'mid-stance to mid-stance time (units of sqrt(l/g))', 'name': 'step_time'},
@@ -99,7 +99,7 @@ META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
              'path_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
              'path_outputs': [{'kind': 'max', 'name': 'tau_max_1'}],
              'states': ['theta', 'phi', 'theta_dot', 'phi_dot'],
-             'steps_per_scale': 8,
+             'steps_per_scale': 10,
              'timeout_failure': 'NO_FOOT_STRIKE',
              'transition_failures': []},
             {'doc': 'foot-strike to mid-stance',
@@ -143,7 +143,7 @@ META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
                         'step_length_s',
                         'theta_dot_minus_s',
                         'phi_minus_s'],
-             'steps_per_scale': 8,
+             'steps_per_scale': 10,
              'timeout_failure': 'EVENT_NOT_FOUND',
              'transition_failures': []}],
  'quadratures': ['hip_work'],

@@ -114,7 +114,11 @@ def _newton(F: StepMap, x, u, p, idx, solve_state, tol, max_iter, free) -> Limit
             delta = np.linalg.solve(J.dx_dx - np.eye(m.nx), -g)
         else:
             delta = np.linalg.lstsq(J.dx_du[:, idx], -g, rcond=None)[0]
-        x, u = _damped(F, x, u, p, delta, idx, solve_state, res)
+        moved = _damped(F, x, u, p, delta, idx, solve_state, res)
+        if moved is None:
+            status = "no descent: every damped Newton step fails or increases the residual"
+            break
+        x, u = moved
         J = None
     return _cycle(F, x, u, p, res, it, status, J)
 
@@ -130,9 +134,9 @@ def _settle(F: StepMap, x, u, p, n: int) -> np.ndarray:
 
 
 def _damped(F: StepMap, x, u, p, delta, idx, solve_state, res0):
-    """Backtracking on the residual: take the longest of 1, 1/2, ... that reduces it."""
+    """Backtracking on the residual: the longest of 1, 1/2, ... that reduces it (None if none)."""
     step = 1.0
-    for _ in range(12):
+    for _ in range(16):
         xt, ut = x.copy(), u.copy()
         if solve_state:
             xt = x + step * delta
@@ -142,13 +146,7 @@ def _damped(F: StepMap, x, u, p, delta, idx, solve_state, res0):
         if r.ok and np.abs(r.next_vector - xt).max() < res0:
             return xt, ut
         step /= 2
-    return (x + step * delta, u) if solve_state else (x, _with(u, idx, u[idx] + step * delta))
-
-
-def _with(u, idx, values):
-    out = u.copy()
-    out[idx] = values
-    return out
+    return None
 
 
 def _cycle(F: StepMap, x, u, p, res, it, status, J=None) -> LimitCycle:

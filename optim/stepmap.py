@@ -48,7 +48,8 @@ class StepResult:
 
 @dataclass(frozen=True)
 class BatchResult:
-    """Many steps: arrays with one row per step."""
+    """Many steps: arrays with one row per step.  A row with non-finite input fails with
+    ``Failure.NON_FINITE_INPUT`` (one bad row does not stop a batch)."""
 
     next_state: np.ndarray   # (n, nx)
     failure: np.ndarray      # (n,) integer Failure codes
@@ -106,7 +107,7 @@ def build_step_function(model: Model) -> ca.Function:
     z, entry_fail = fns["entry"](x, u, p, c)
     fail = _first_failure(fail, entry_fail, model.failure_codes(meta["entry_failures"]))
     q = ca.MX.zeros(len(meta["quadratures"]))
-    ends, durations, tracks = [], [], []
+    ends, durations, tracks, raw_ends = [], [], [], []
     for i, ph in enumerate(meta["phases"]):
         if ph["kind"] == "numeric":
             z_end, q, dur, fail, track = PhaseIntegrator(model, i).integrate(z, q, c, u, p, fail)
@@ -116,6 +117,7 @@ def build_step_function(model: Model) -> ca.Function:
         z, trans_fail = fns[f"{ph['name']}_transition"](z_end, dur, c, u, p)
         fail = _first_failure(fail, trans_fail, model.failure_codes(ph["transition_failures"]))
         ends.append(ca.vertcat(*[z_end[j] for j in ph["final_states"]]) if ph["final_states"] else ca.MX(0, 1))
+        raw_ends.append(z_end)
         durations.append(dur)
     x_next = z
     fail = _first_failure(fail, fns["exit_failures"](x_next, u, p, c), model.failure_codes(meta["exit_failures"]))
@@ -126,8 +128,8 @@ def build_step_function(model: Model) -> ca.Function:
     return ca.Function("step", [x, u, p],
                        [ca.if_else(ok, x_next, nan * ca.DM.ones(model.nx)), fail,
                         ca.if_else(ok, y, nan * ca.DM.ones(y.numel())), ca.if_else(ok, T, nan * ca.DM.ones(T.numel())),
-                        ca.if_else(ok, q, nan * ca.DM.ones(q.numel()))],
-                       ["x", "u", "p"], ["x_next", "fail", "y", "T", "q"])
+                        ca.if_else(ok, q, nan * ca.DM.ones(q.numel())), ca.vertcat(*raw_ends)],
+                       ["x", "u", "p"], ["x_next", "fail", "y", "T", "q", "phase_ends"])
 
 
 class StepMap:
@@ -212,7 +214,12 @@ class StepMap:
     def __call__(self, x, u=None, p=None) -> StepResult:
         """One step from section state x (mapping or vector) with controls u and parameters p."""
         xv, uv, pv = self._inputs(x, u, p)
-        xn, fail, y, T, _ = self._fast["single"](xv, uv, pv)
+        for what, v, names in (("state", xv, self.model.state_names), ("control", uv, self.model.control_names),
+                               ("parameter", pv, self.model.parameter_names)):
+            bad = [n for n, val in zip(names, v) if not np.isfinite(val)]
+            if bad:
+                raise ValueError(f"{self.model.name}: {what} {', '.join(bad)} must be finite, got {v.tolist()}")
+        xn, fail, y, T, _, _ = self._fast["single"](xv, uv, pv)
         return self._result(xv, uv, xn, float(fail[0]), y, T)
 
     def _result(self, xv, uv, xn, fail, y, T) -> StepResult:
@@ -278,8 +285,20 @@ class StepMap:
 
     def symbolic(self, x, u, p):
         """The step as CasADi expressions (for building NLPs): (x_next, fail, y)."""
-        xn, fail, y, _, _ = self.function(x, u, p)
+        xn, fail, y = self.function(x, u, p)[:3]
         return xn, fail, y
+
+    def phase_ends(self, x, u=None, p=None) -> dict[str, np.ndarray]:
+        """The full state at the end of each phase (before its transition), e.g. for checking
+        that the terminal guard is zero there."""
+        xv, uv, pv = self._inputs(x, u, p)
+        flat = np.asarray(self.function(xv, uv, pv)[5]).ravel()
+        out, i = {}, 0
+        for ph in self.model.meta["phases"]:
+            n = len(ph["states"])
+            out[ph["name"]] = flat[i:i + n]
+            i += n
+        return out
 
 
 def threads() -> int:

@@ -228,19 +228,24 @@ def _casadi_version() -> str:
         return "not installed"
 
 
-def check(generated_dir: Path) -> list[str]:
-    """Regenerate into a temporary folder; return the differing files (empty: up to date)."""
+def check(generated_dir: Path, only: str | None = None) -> list[str]:
+    """Regenerate into a temporary folder; return the differing files (empty: up to date).
+
+    With ``only`` just that model's modules are compared (MANIFEST.json and left-over files are
+    checked only for a full check)."""
     generated_dir = Path(generated_dir)
     with tempfile.TemporaryDirectory() as tmp:
         tmp_dir = Path(tmp)
-        generate(tmp_dir)
+        generate(tmp_dir, only=only)
         diffs = []
-        for new in sorted(tmp_dir.glob("*.py")) + [tmp_dir / "MANIFEST.json"]:
+        extra = [] if only else [tmp_dir / "MANIFEST.json"]
+        for new in sorted(tmp_dir.glob("*.py")) + extra:
             old = generated_dir / new.name
             if not old.exists() or not filecmp.cmp(new, old, shallow=False):
                 diffs.append(new.name)
-        expected = {p.name for p in tmp_dir.glob("*.py")}
-        diffs += sorted(p.name for p in generated_dir.glob("*.py") if p.name not in expected)
+        if only is None:
+            expected = {p.name for p in tmp_dir.glob("*.py")}
+            diffs += sorted(p.name for p in generated_dir.glob("*.py") if p.name not in expected)
         return diffs
 
 

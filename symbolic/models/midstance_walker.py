@@ -99,7 +99,7 @@ def build(name: str, doc: str, thesis: str, level_ground: bool) -> Model:
                         Cubic(phi_start, phi_dot_start, phi_minus, 0, T1), T1, tau_max_1)
     first.event("foot_strike", eq.foot_height + h, terminal=True,
                 doc="swing foot reaches the ground h below the stance foot (eq 2.5)")
-    first.integration(1, max_duration=12.0, steps_per_scale=8, timeout_failure="NO_FOOT_STRIKE")
+    first.integration(1, max_duration=12.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
     th_p, ph_p = relabel(theta, phi)
     thd_p = eq.theta_dot_plus.xreplace(subs)
     phd_p = eq.phi_dot_plus.xreplace(subs)
@@ -110,7 +110,7 @@ def build(name: str, doc: str, thesis: str, level_ground: bool) -> Model:
     second = swing_phase(b.numeric_phase("from_strike", second_states, "foot-strike to mid-stance"),
                          Cubic(phi_s, phi_dot_s, phi_ref, phi_dot_ref, T2), T2, tau_max_2)
     second.event("mid_stance", theta, terminal=True, doc="theta = 0 (eq 2.2)")
-    second.integration(1, max_duration=12.0, steps_per_scale=8, timeout_failure="EVENT_NOT_FOUND")
+    second.integration(1, max_duration=12.0, steps_per_scale=10, timeout_failure="EVENT_NOT_FOUND")
     second.then({thd_k: theta_dot, ph_k: phi, phd_k: phi_dot})
 
     Ta, Tb = sp.Symbol("T_to_strike", real=True), sp.Symbol("T_from_strike", real=True)

@@ -1,0 +1,86 @@
+"""The command line: JSON keys, exit codes, CSV batch form (issue 2, item 5)."""
+
+import csv
+import json
+
+import pytest
+
+from stepmap.tools.cli import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_limit_cycle_hopper_json(capsys):
+    code, out, _ = run(capsys, "limit-cycle", "hopper", "--state", "xdot=5", "y=1.3", "--json")
+    assert code == 0
+    data = json.loads(out)
+    assert {"state", "controls", "multipliers", "residual", "period", "outputs"} <= set(data)
+    assert abs(data["controls"]["theta"] - 0.3465) < 1e-4
+    assert data["multipliers"] == sorted(data["multipliers"], reverse=True)
+
+
+def test_limit_cycle_walker_json(capsys):
+    code, out, _ = run(capsys, "limit-cycle", "simplest_walker", "--param", "gamma=0.009", "--json")
+    assert code == 0
+    assert abs(json.loads(out)["state"]["phi"] + 0.0532) < 1e-4
+
+
+def test_step_json_and_failure_name(capsys):
+    code, out, _ = run(capsys, "step", "hopper", "--state", "xdot=5", "y=1.3", "--control", "theta=0.3465",
+                       "Pb=0", "Pt=0", "--json")
+    data = json.loads(out)
+    assert code == 0 and data["failure"] is None and set(data["next_state"]) == {"xdot", "y"}
+    assert {"E_k", "E_b", "E_t", "step_length", "mcot", "t_fall", "t_compression", "t_restitution",
+            "t_rise"} <= set(data["outputs"])
+    code, out, _ = run(capsys, "step", "hopper", "--state", "xdot=5", "y=0.8", "--control", "theta=0.3", "--json")
+    assert code == 0 and json.loads(out)["failure"] == "NO_TOUCHDOWN"
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["step", "biped", "--state", "x=1"], "unknown model"),
+    (["step", "hopper", "--state", "xdot=5", "height=1"], "height"),
+    (["step", "hopper", "--state", "xdot=5", "y=1.3", "--param", "mass=3"], "mass"),
+    (["step", "hopper", "--state", "xdot=nan", "y=1.3"], "xdot"),
+    (["step", "hopper", "--state", "xdot=5"], "'y' is required"),
+    (["step", "hopper", "--state", "xdot"], "NAME=VALUE"),
+    (["limit-cycle", "hopper", "--state", "xdot=5"], "--state"),
+    (["reproduce", "nothing-like-this"], "unknown reproduce target"),
+])
+def test_bad_usage_exits_2_naming_the_argument(capsys, argv, needle):
+    code, _, err = run(capsys, *argv)
+    assert code == 2
+    assert needle in err
+
+
+def test_argparse_usage_errors_exit_2(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["step"])
+    assert e.value.code == 2
+
+
+def test_step_csv_batch(tmp_path, capsys):
+    src, dst = tmp_path / "in.csv", tmp_path / "out.csv"
+    with src.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["xdot", "y", "theta", "Pb", "Pt", "g"])
+        w.writerow([5, 1.3, 0.3465, 0, 0, 10])
+        w.writerow([5, 0.8, 0.3, 0, 0, 10])
+        w.writerow([5, 1.3, 0.3465, 0, 0, 9.81])
+    code, _, _ = run(capsys, "step", "hopper", "--input", str(src), "--output", str(dst))
+    assert code == 0
+    rows = list(csv.DictReader(dst.open()))
+    assert [r["failure"] for r in rows] == ["", "NO_TOUCHDOWN", ""]
+    assert abs(float(rows[0]["next_y"]) - 1.3) < 1e-3
+    assert float(rows[0]["next_y"]) != float(rows[2]["next_y"])        # per-row parameter g used
+    assert {"next_xdot", "next_y", "step_length", "mcot", "E_k", "E_b", "E_t", "t_fall"} <= set(rows[0])
+
+
+def test_step_csv_missing_column(tmp_path, capsys):
+    src = tmp_path / "in.csv"
+    src.write_text("xdot,theta,Pb,Pt\n5,0.3,0,0\n")
+    code, _, err = run(capsys, "step", "hopper", "--input", str(src), "--output", str(tmp_path / "o.csv"))
+    assert code == 2 and "missing columns ['y']" in err
