@@ -136,6 +136,8 @@ class Model:
     def as_vector(self, what: str, values, n: int) -> np.ndarray:
         """A float vector of length n; raises naming ``what`` on the wrong shape (NaN passes:
         a step with non-finite input reports ``Failure.NON_FINITE_INPUT``)."""
+        if isinstance(values, np.ndarray) and values.dtype == float and values.shape == (n,):
+            return values
         arr = np.asarray(values, dtype=float)
         if arr.shape != (n,):
             raise ValueError(f"{self.name}: {what} must have {n} entries "

@@ -198,14 +198,25 @@ class StepMap:
     def _inputs(self, x, u, p) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = self.model
         xv = m.state_vector(x) if isinstance(x, Mapping) else m.as_vector("state", x, m.nx)
-        uv = m.control_vector(u) if isinstance(u, Mapping) or u is None else m.as_vector("controls", u, m.nu)
+        if u is None:
+            uv = self._default_controls
+        else:
+            uv = m.control_vector(u) if isinstance(u, Mapping) else m.as_vector("controls", u, m.nu)
         if p is None:
-            pv = m.parameter_vector()
+            pv = self._default_parameters
         elif isinstance(p, Mapping):
             pv = m.parameter_vector(p)
         else:
             pv = m.as_vector("parameters", p, m.np)
         return xv, uv, pv
+
+    @cached_property
+    def _default_parameters(self) -> np.ndarray:
+        return self.model.parameter_vector()
+
+    @cached_property
+    def _default_controls(self) -> np.ndarray:
+        return self.model.control_vector()
 
     def parameters(self, **values: float) -> np.ndarray:
         return self.model.parameter_vector(values)
@@ -214,11 +225,13 @@ class StepMap:
     def __call__(self, x, u=None, p=None) -> StepResult:
         """One step from section state x (mapping or vector) with controls u and parameters p."""
         xv, uv, pv = self._inputs(x, u, p)
-        for what, v, names in (("state", xv, self.model.state_names), ("control", uv, self.model.control_names),
-                               ("parameter", pv, self.model.parameter_names)):
-            bad = [n for n, val in zip(names, v) if not np.isfinite(val)]
-            if bad:
-                raise ValueError(f"{self.model.name}: {what} {', '.join(bad)} must be finite, got {v.tolist()}")
+        if not (np.isfinite(xv).all() and np.isfinite(uv).all() and np.isfinite(pv).all()):
+            m = self.model
+            for what, v, names in (("state", xv, m.state_names), ("control", uv, m.control_names),
+                                   ("parameter", pv, m.parameter_names)):
+                bad = [n for n, val in zip(names, v) if not np.isfinite(val)]
+                if bad:
+                    raise ValueError(f"{m.name}: {what} {', '.join(bad)} must be finite, got {v.tolist()}")
         xn, fail, y, T, _, _ = self._fast["single"](xv, uv, pv)
         return self._result(xv, uv, xn, float(fail[0]), y, T)
 
