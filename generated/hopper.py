@@ -6,7 +6,7 @@ Spring-mass hopper with an axial leg actuator (thesis ch. 4-6, eqs 4.10-4.12, 5.
 
 import casadi as ca
 
-FORMULATION_HASH = 'f155603f9b64d5e533031146dcc7ae10fe383ebed2a087b173daeec1fdfbebe1'
+FORMULATION_HASH = '0acfe9c2b25ad31916cadaa6a6024ac1c1fbc6f6af694c16615506b3104adc55'
 
 META = {'constants': [],
  'controls': [{'bounds': [-1.5, 1.5],
@@ -27,15 +27,17 @@ META = {'constants': [],
  'doc': 'Spring-mass hopper with an axial leg actuator (thesis ch. 4-6, eqs 4.10-4.12, 5.4).',
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': 'f155603f9b64d5e533031146dcc7ae10fe383ebed2a087b173daeec1fdfbebe1',
+ 'formulation_hash': '0acfe9c2b25ad31916cadaa6a6024ac1c1fbc6f6af694c16615506b3104adc55',
  'name': 'hopper',
  'options': {'switch': 'ydot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (J)', 'name': 'E_k'},
              {'doc': 'work of P^b, integral of |P^b ldot| over compression (J)', 'name': 'E_b'},
              {'doc': 'work of P^t, integral of |P^t ldot| over restitution (J)', 'name': 'E_t'},
+             {'doc': 'mechanical energy of the step, E_i of eq 7.3 (J)', 'name': 'energy'},
              {'doc': 'horizontal distance apex to apex (m)', 'name': 'step_length'},
              {'doc': 'mechanical cost of transport (eq 4.12)', 'name': 'mcot'},
              {'doc': 'apex to touchdown (s)', 'name': 't_fall'},
+             {'doc': 'touchdown to take-off (s)', 'name': 't_stance'},
              {'doc': 'touchdown to the switch (s)', 'name': 't_compression'},
              {'doc': 'switch to take-off (s)', 'name': 't_restitution'},
              {'doc': 'take-off to apex (s)', 'name': 't_rise'},
@@ -508,7 +510,8 @@ def _outputs():
     v23 = q[2]  # E_t
     track = ca.SX.sym('track', 1)
     v24 = track[0]  # F_max
-    return ca.Function('outputs', [x, u, p, c, z_fall, z_stance, z_rise, T, q, track], [ca.SX(ca.vertcat(v21, v22, v23, v14, (v22 + v21 + v23)/(v8*v5*v14), v18, v13, v19 - v13, v20, v24))],
+    w25 = v22 + v21 + v23
+    return ca.Function('outputs', [x, u, p, c, z_fall, z_stance, z_rise, T, q, track], [ca.SX(ca.vertcat(v21, v22, v23, w25, v14, w25/(v8*v5*v14), v18, v19, v13, v19 - v13, v20, v24))],
                        ['x', 'u', 'p', 'c', 'z_fall', 'z_stance', 'z_rise', 'T', 'q', 'track'], ['y'])
 
 

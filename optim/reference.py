@@ -43,6 +43,26 @@ def _segment(f, t0, z0, events, rtol, atol, t_max):
     return t, sol.y_events[i][0], i
 
 
+def _stance(f, z, Pb, Pt, takeoff, pending, rtol, atol, t_max):
+    """Integrate f(t, z, P, sw) from touchdown to take-off, splitting at the switch (P: Pb -> Pt)
+    and at the kink; returns (t_takeoff, z_takeoff, t_switch) or None."""
+    pending = dict(pending)
+    t, sw, t_switch = 0.0, 0, None
+    while True:
+        P = Pt if sw else Pb
+        names = ["takeoff"] + list(pending)
+        events = [(takeoff, -1)] + [pending[n] for n in pending]
+        seg = _segment(lambda t, z: f(t, z, P, sw), t, z, events, rtol, atol, t_max)
+        if seg is None:
+            return None
+        t, z, i = seg
+        if names[i] == "takeoff":
+            return t, z, t_switch
+        del pending[names[i]]
+        if names[i] == "switch":
+            sw, t_switch = 1, t
+
+
 def hopper_step(xdot, y, theta, Pb, Pt, m=80.0, l0=1.0, k=32000.0, g=10.0, eps=0.01, c_v=0.0,
                 switch="ydot", rtol=1e-12, atol=1e-12) -> ReferenceStep:
     """One apex-to-apex step of the ch. 4 hopper (eqs 4.10-4.12)."""
@@ -67,21 +87,11 @@ def hopper_step(xdot, y, theta, Pb, Pt, m=80.0, l0=1.0, k=32000.0, g=10.0, eps=0
     pending = {"switch": (switch_guard, 1)}
     if switch == "ydot":
         pending["kink"] = (ldot, 0)                      # zero of ldot: kink of |F ldot|
-    t, sw, t_switch = 0.0, 0, None
-    while True:
-        P = Pt if sw else Pb
-        names = ["takeoff"] + list(pending)
-        events = [(lambda t, z: l0 - np.hypot(z[0] - xc, z[2]), -1)] + [pending[n] for n in pending]
-        seg = _segment(lambda t, z: f(t, z, P, sw), t, z, events, rtol, atol, 2.0)
-        if seg is None:
-            return ReferenceStep(np.full(2, np.nan), Failure.EVENT_NOT_FOUND, {})
-        t, z, i = seg
-        name = names[i]
-        if name == "takeoff":
-            break
-        del pending[name]
-        if name == "switch":
-            sw, t_switch = 1, t
+    takeoff = lambda t, z: l0 - np.hypot(z[0] - xc, z[2])
+    seg = _stance(f, z, Pb, Pt, takeoff, pending, rtol, atol, 2.0)
+    if seg is None:
+        return ReferenceStep(np.full(2, np.nan), Failure.EVENT_NOT_FOUND, {})
+    t, z, t_switch = seg
     if z[3] < 0:
         return ReferenceStep(np.full(2, np.nan), Failure.TOOK_OFF_DOWNWARDS, {})
     t_rise = z[3] / g
@@ -112,21 +122,10 @@ def hopper_nondim_step(xdot, y, theta, Pb, Pt, beta=40.0, eps=0.0, rtol=1e-12, a
     X, Y = -np.sin(theta), np.cos(theta)
     z = np.array([1.0, -theta, X * xdt + Y * ydt, Y * xdt - X * ydt, 0, 0, 0])
     pending = {"switch": (lambda t, z: vy(z), 1), "kink": (lambda t, z: z[2], 0)}
-    t, sw, t_switch = 0.0, 0, None
-    while True:
-        P = Pt if sw else Pb
-        names = ["takeoff"] + list(pending)
-        events = [(lambda t, z: 1 - z[0], -1)] + [pending[n] for n in pending]
-        seg = _segment(lambda t, z: f(t, z, P, sw), t, z, events, rtol, atol, 20.0)
-        if seg is None:
-            return ReferenceStep(np.full(2, np.nan), Failure.EVENT_NOT_FOUND, {})
-        t, z, i = seg
-        name = names[i]
-        if name == "takeoff":
-            break
-        del pending[name]
-        if name == "switch":
-            sw, t_switch = 1, t
+    seg = _stance(f, z, Pb, Pt, lambda t, z: 1 - z[0], pending, rtol, atol, 20.0)
+    if seg is None:
+        return ReferenceStep(np.full(2, np.nan), Failure.EVENT_NOT_FOUND, {})
+    t, z, t_switch = seg
     l, psi, ld, psid = z[:4]
     vx = ld * np.sin(psi) + l * psid * np.cos(psi)
     vyv = vy(z)

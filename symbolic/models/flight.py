@@ -33,3 +33,25 @@ def rise(b: ModelBuilder, states, section, g) -> PhaseBuilder:
     ph.solution(ydot / g, {x: x + xdot * T, y: y + ydot * T - g * T**2 / 2, ydot: ydot - g * T})
     ph.then({section[0]: xdot, section[1]: y})
     return ph
+
+
+def step_outputs(b: ModelBuilder, quadratures, x, t_switch, F_max, weight, units: dict) -> None:
+    """The hoppers' step outputs (eq 4.12 / 7.3): work terms, step length, MCOT, phase times.
+
+    ``weight`` is m g (1 when nondimensional); ``units`` maps "energy", "length", "time",
+    "force" to unit strings for the docs."""
+    E_k, E_b, E_t = quadratures
+    T_fall, T_stance, T_rise = (sp.Symbol(f"T_{n}", real=True) for n in ("fall", "stance", "rise"))
+    u = {k: f" ({v})" if v else "" for k, v in units.items()}
+    b.output("E_k", E_k, f"spring work, integral of |k (l0 - l) ldot|{u['energy']}")
+    b.output("E_b", E_b, f"work of P^b, integral of |P^b ldot| over compression{u['energy']}")
+    b.output("E_t", E_t, f"work of P^t, integral of |P^t ldot| over restitution{u['energy']}")
+    b.output("energy", E_k + E_b + E_t, f"mechanical energy of the step, E_i of eq 7.3{u['energy']}")
+    b.output("step_length", x, f"horizontal distance apex to apex{u['length']}")
+    b.output("mcot", (E_k + E_b + E_t) / (weight * x), "mechanical cost of transport (eq 4.12)")
+    b.output("t_fall", T_fall, f"apex to touchdown{u['time']}")
+    b.output("t_stance", T_stance, f"touchdown to take-off{u['time']}")
+    b.output("t_compression", t_switch, f"touchdown to the switch{u['time']}")
+    b.output("t_restitution", T_stance - t_switch, f"switch to take-off{u['time']}")
+    b.output("t_rise", T_rise, f"take-off to apex{u['time']}")
+    b.output("F_max", F_max, f"largest leg force in stance{u['force']}")

@@ -80,15 +80,6 @@ def build(switch: str = "ydot") -> Model:
     flight.rise(b, fly, (xdot_k, y_k), g)
     b.exit_failure("APEX_BELOW_LEG_LENGTH", y_k - l0, "next apex below l0 (no swing-leg clearance)")
 
-    T_fall, T_stance, T_rise = (sp.Symbol(f"T_{n}", real=True) for n in ("fall", "stance", "rise"))
-    b.output("E_k", E_k, "spring work, integral of |k (l0 - l) ldot| (J)")
-    b.output("E_b", E_b, "work of P^b, integral of |P^b ldot| over compression (J)")
-    b.output("E_t", E_t, "work of P^t, integral of |P^t ldot| over restitution (J)")
-    b.output("step_length", x, "horizontal distance apex to apex (m)")
-    b.output("mcot", (E_k + E_b + E_t) / (m * g * x), "mechanical cost of transport (eq 4.12)")
-    b.output("t_fall", T_fall, "apex to touchdown (s)")
-    b.output("t_compression", t_sw, "touchdown to the switch (s)")
-    b.output("t_restitution", T_stance - t_sw, "switch to take-off (s)")
-    b.output("t_rise", T_rise, "take-off to apex (s)")
-    b.output("F_max", F_max, "largest leg force in stance (N)")
+    flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, m * g,
+                        {"energy": "J", "length": "m", "time": "s", "force": "N"})
     return b.freeze()
