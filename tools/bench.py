@@ -64,17 +64,31 @@ def bench_walker(quick: bool) -> dict:
 
 
 def bench_fixed_point(quick: bool) -> dict:
+    """Our Newton on the exact map (AD Jacobian) beside the thesis's recipe with scipy: a root
+    finder (fsolve) on y_next(theta) - y* of the DOP853 reference step (2.5, 5.4.1)."""
+    from scipy.optimize import fsolve
+
+    from ..optim import reference
     from ..optim.limit_cycle import hopper_fixed_point
 
     hopper_fixed_point(5.0, 1.3)                    # compile / warm up
-    times = []
-    for xdot in np.linspace(2.0, 6.0, 5 if quick else 17):
+    times, ref_times = [], []
+    speeds = np.linspace(2.0, 6.0, 5 if quick else 17)
+    for xdot in speeds:
         t0 = time.perf_counter()
         lc = hopper_fixed_point(float(xdot), 1.3)
         times.append(1e3 * (time.perf_counter() - t0))
         if not lc.converged:
             raise RuntimeError(f"bench: hopper fixed point at {xdot} did not converge ({lc.status})")
-    return {"hopper_fixed_point_ms": statistics.median(times), "hopper_fixed_point_ms_max": max(times)}
+    for xdot in speeds[:3]:
+        guess = float(np.arcsin(min(0.95, xdot * np.pi * np.sqrt(80 / 32000) / 2)))
+        t0 = time.perf_counter()
+        fsolve(lambda th: reference.hopper_step(xdot, 1.3, th[0], 0, 0, rtol=1e-10).next_state[1] - 1.3, [guess],
+               xtol=1e-11)
+        ref_times.append(1e3 * (time.perf_counter() - t0))
+    ms, ref = statistics.median(times), statistics.median(ref_times)
+    return {"hopper_fixed_point_ms": ms, "hopper_fixed_point_ms_max": max(times),
+            "scipy_hopper_fixed_point_ms": ref, "hopper_fixed_point_speedup": ref / ms}
 
 
 def bench_codegen() -> dict:
