@@ -6,9 +6,13 @@ Point-mass hip, massless point feet, level ground, hip spring k; section at mid-
 
 import casadi as ca
 
-FORMULATION_HASH = '275bab831da9535bf71dcfebc03ccc9030db376f6655c1edd16c685020f51ff7'
+FORMULATION_HASH = '8ce4a6c324034390b592c38e2c7911b729f53c71921cd3d558d72f5d30abdb09'
 
-META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
+META = {'constants': ['T_mid_fs',
+               'phi_start',
+               'phi_dot_start',
+               'theta_dot_minus_sq_energy',
+               'theta_dot_next_sq_energy'],
  'controls': [{'bounds': [-1.5, 0],
                'default': -0.4,
                'doc': 'swing-leg angle at foot-strike (foot placement)',
@@ -23,7 +27,7 @@ META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
         'controls: foot placement phi_minus and push-off P (3.4).',
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
- 'formulation_hash': '275bab831da9535bf71dcfebc03ccc9030db376f6655c1edd16c685020f51ff7',
+ 'formulation_hash': '8ce4a6c324034390b592c38e2c7911b729f53c71921cd3d558d72f5d30abdb09',
  'name': 'kuo_walker',
  'options': {},
  'outputs': [{'doc': 'mid-stance to mid-stance time (units of sqrt(l/g))', 'name': 'step_time'},
@@ -36,7 +40,11 @@ META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
              {'doc': 'mid-stance to foot-strike time', 'name': 't_to_strike'},
              {'doc': 'swing angle at foot-strike (phi^-)', 'name': 'phi_at_strike'},
              {'doc': 'stance rate just before foot-strike', 'name': 'theta_dot_minus'},
-             {'doc': 'predicted mid-stance to foot-strike time (eq 2.19)', 'name': 'T_mid_fs'}],
+             {'doc': 'predicted mid-stance to foot-strike time (eq 2.19)', 'name': 'T_mid_fs'},
+             {'doc': 'next mid-stance rate predicted by the energy map (eqs 2.12-2.13 / 3.10-3.11, '
+                     'h = 0)',
+              'name': 'theta_dot_energy_map'},
+             {'doc': 'work of the push-off impulse (units of M g l)', 'name': 'push_off_work'}],
  'parameters': [{'bounds': [0, None],
                  'default': 2.11,
                  'doc': 'hip spring constant (3.5.1: human swing frequency)',
@@ -53,13 +61,13 @@ META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
                  'name': 'actuated',
                  'units': ''},
                 {'bounds': [0, None],
-                 'default': 100.0,
-                 'doc': 'swing PD stiffness',
+                 'default': 25.0,
+                 'doc': 'swing PD stiffness (the thesis gives no value)',
                  'name': 'Kp',
                  'units': '1/time^2'},
                 {'bounds': [0, None],
-                 'default': 20.0,
-                 'doc': 'swing PD damping',
+                 'default': 10.0,
+                 'doc': 'swing PD damping (the thesis gives no value)',
                  'name': 'Kd',
                  'units': '1/time'},
                 {'bounds': [-1.5, 1.5],
@@ -73,19 +81,20 @@ META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
                  'name': 'phi_dot_ref',
                  'units': 'rad/time'}],
  'phases': [{'doc': 'mid-stance to foot-strike',
-             'events': [{'doc': 'the swing trajectory switches to holding',
-                         'has_reset': False,
-                         'kind': 'kink',
+             'events': [{'doc': 'predicted time reached: the swing trajectory switches to holding '
+                                'its end angle',
+                         'has_reset': True,
+                         'kind': 'guard',
                          'name': 'trajectory_end',
-                         'once': False,
+                         'once': True,
                          'terminal': False},
-                        {'doc': '|tau phi_dot| kink',
+                        {'doc': '|tau phi_dot| kink (tau = its feed-forward part when tracking)',
                          'has_reset': False,
                          'kind': 'kink',
                          'name': 'torque_zero',
                          'once': False,
                          'terminal': False},
-                        {'doc': '|tau phi_dot| kink',
+                        {'doc': '|tau phi_dot| kink (phi_dot = the desired rate when tracking)',
                          'has_reset': False,
                          'kind': 'kink',
                          'name': 'swing_rate_zero',
@@ -97,30 +106,31 @@ META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
                          'name': 'foot_strike',
                          'once': True,
                          'terminal': True}],
-             'final_states': [],
+             'final_states': [4],
              'kind': 'numeric',
              'max_duration': 12.0,
              'name': 'to_strike',
              'path_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
              'path_outputs': [{'kind': 'max', 'name': 'tau_max_1'}],
-             'states': ['theta', 'phi', 'theta_dot', 'phi_dot'],
+             'states': ['theta', 'phi', 'theta_dot', 'phi_dot', 'held_1'],
              'steps_per_scale': 10,
              'timeout_failure': 'NO_FOOT_STRIKE',
              'transition_failures': []},
             {'doc': 'foot-strike to mid-stance',
-             'events': [{'doc': 'the swing trajectory switches to holding',
-                         'has_reset': False,
-                         'kind': 'kink',
+             'events': [{'doc': 'predicted time reached: the swing trajectory switches to holding '
+                                'its end angle',
+                         'has_reset': True,
+                         'kind': 'guard',
                          'name': 'trajectory_end',
-                         'once': False,
+                         'once': True,
                          'terminal': False},
-                        {'doc': '|tau phi_dot| kink',
+                        {'doc': '|tau phi_dot| kink (tau = its feed-forward part when tracking)',
                          'has_reset': False,
                          'kind': 'kink',
                          'name': 'torque_zero',
                          'once': False,
                          'terminal': False},
-                        {'doc': '|tau phi_dot| kink',
+                        {'doc': '|tau phi_dot| kink (phi_dot = the desired rate when tracking)',
                          'has_reset': False,
                          'kind': 'kink',
                          'name': 'swing_rate_zero',
@@ -132,7 +142,7 @@ META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
                          'name': 'mid_stance',
                          'once': True,
                          'terminal': True}],
-             'final_states': [0, 1, 2, 3, 4, 5, 6, 7, 8, 9],
+             'final_states': [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10],
              'kind': 'numeric',
              'max_duration': 12.0,
              'name': 'from_strike',
@@ -147,7 +157,8 @@ META = {'constants': ['T_mid_fs', 'phi_start', 'phi_dot_start'],
                         'T_fs_mid',
                         'step_length_s',
                         'theta_dot_minus_s',
-                        'phi_minus_s'],
+                        'phi_minus_s',
+                        'held_2'],
              'steps_per_scale': 10,
              'timeout_failure': 'EVENT_NOT_FOUND',
              'transition_failures': []}],
@@ -189,7 +200,9 @@ def _constants():
     v10 = p[5]  # phi_ref
     v11 = p[6]  # phi_dot_ref
     w12 = v0**2 + 2
-    return ca.Function('constants', [x, u, p], [ca.SX(ca.vertcat((0.013576229705877048/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4973502337479125*v3))) + 0.031126761969323947/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.48614375576830815*v3))) + 0.04757925584124639/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4664078005969579*v3))) + 0.06231448562776694/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4388511020887508*v3))) + 0.07479799440828837/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.40446906110066094*v3))) + 0.08457825969750127/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.36450419441430687*v3))) + 0.09130170752246179/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.32040088769481473*v3))) + 0.09472530522753425/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.2737531274594094*v3))) + 0.09472530522753425/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.22624687254059064*v3))) + 0.09130170752246179/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.17959911230518527*v3))) + 0.08457825969750127/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.13549580558569316*v3))) + 0.07479799440828837/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.09553093889933906*v3))) + 0.06231448562776694/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.06114889791124924*v3))) + 0.04757925584124639/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.03359219940304206*v3))) + 0.031126761969323947/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.013856244231691855*v3))) + 0.013576229705877048/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.0026497662520875167*v3))))*ca.fabs(v3)/2, v1, v2))],
+    w13 = 2*ca.cos(v3/2)
+    w14 = w12 - w13
+    return ca.Function('constants', [x, u, p], [ca.SX(ca.vertcat((0.003509305004735048/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4993159654623704*v3))) + 0.008137197365452835/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4964028778863171*v3))) + 0.01269603265463103/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4911905638968766*v3))) + 0.017136931456510716/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4837265189844349*v3))) + 0.02141794901111334/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.47408028894151305*v3))) + 0.025499029631188087/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.46234190343314246*v3))) + 0.029342046739267772/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4486209489919856*v3))) + 0.032911111388180925/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.43304552968507243*v3))) + 0.03617289705442425/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4157610667325538*v3))) + 0.039096947893535156/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.3969289393101906*v3))) + 0.041655962113473374/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.37672497723305737*v3))) + 0.043826046502201906/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.3553378190326588*v3))) + 0.045586939347881945/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.3329671505705319*v3))) + 0.04692219954040228/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.30982184056303425*v3))) + 0.04781936003963743/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.28611799039569913*v3))) + 0.0482700442573639/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.2620769164219346*v3))) + 0.0482700442573639/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.2379230835780654*v3))) + 0.04781936003963743/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.21388200960430087*v3))) + 0.04692219954040228/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.19017815943696573*v3))) + 0.045586939347881945/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.16703284942946808*v3))) + 0.043826046502201906/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.14466218096734115*v3))) + 0.041655962113473374/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.12327502276694265*v3))) + 0.039096947893535156/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.10307106068980942*v3))) + 0.03617289705442425/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.0842389332674462*v3))) + 0.032911111388180925/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.06695447031492759*v3))) + 0.029342046739267772/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.0513790510080144*v3))) + 0.025499029631188087/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.03765809656685751*v3))) + 0.02141794901111334/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.02591971105848697*v3))) + 0.017136931456510716/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.016273481015565076*v3))) + 0.01269603265463103/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.008809436103123392*v3))) + 0.008137197365452835/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.0035971221136829163*v3))) + 0.003509305004735048/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.0006840345376296092*v3))))*ca.fabs(v3)/2, v1, v2, w14, w13 + (v4*ca.sin(v3) - ca.cos(v3)*ca.sqrt(ca.fmax(0, w14)))**2 - 2))],
                        ['x', 'u', 'p'], ['c'])
 
 
@@ -210,210 +223,249 @@ def _entry():
     v9 = p[4]  # Kd
     v10 = p[5]  # phi_ref
     v11 = p[6]  # phi_dot_ref
-    c = ca.SX.sym('c', 3)
+    c = ca.SX.sym('c', 5)
     v12 = c[0]  # T_mid_fs
     v13 = c[1]  # phi_start
     v14 = c[2]  # phi_dot_start
-    return ca.Function('entry', [x, u, p, c], [ca.SX(ca.vertcat(0, v1, v0, v2)), ca.SX(ca.vertcat(-v0, 1 - v0**2))],
+    v15 = c[3]  # theta_dot_minus_sq_energy
+    v16 = c[4]  # theta_dot_next_sq_energy
+    return ca.Function('entry', [x, u, p, c], [ca.SX(ca.vertcat(0, v1, v0, v2, 0)), ca.SX(ca.vertcat(-v0, 1 - v0**2))],
                        ['x', 'u', 'p', 'c'], ['z0', 'fail'])
 
 
 def _to_strike_flow():
     'flow of to_strike'
-    z = ca.SX.sym('z', 4)
+    z = ca.SX.sym('z', 5)
     v0 = z[0]  # theta
     v1 = z[1]  # phi
     v2 = z[2]  # theta_dot
     v3 = z[3]  # phi_dot
+    v4 = z[4]  # held_1
     t = ca.SX.sym('t', 1)
-    v4 = t[0]  # t
-    c = ca.SX.sym('c', 3)
-    v5 = c[0]  # T_mid_fs
-    v6 = c[1]  # phi_start
-    v7 = c[2]  # phi_dot_start
+    v5 = t[0]  # t
+    c = ca.SX.sym('c', 5)
+    v6 = c[0]  # T_mid_fs
+    v7 = c[1]  # phi_start
+    v8 = c[2]  # phi_dot_start
+    v9 = c[3]  # theta_dot_minus_sq_energy
+    v10 = c[4]  # theta_dot_next_sq_energy
     u = ca.SX.sym('u', 2)
-    v8 = u[0]  # phi_minus
-    v9 = u[1]  # P
+    v11 = u[0]  # phi_minus
+    v12 = u[1]  # P
     p = ca.SX.sym('p', 7)
-    v10 = p[0]  # k
-    v11 = p[1]  # h
-    v12 = p[2]  # actuated
-    v13 = p[3]  # Kp
-    v14 = p[4]  # Kd
-    v15 = p[5]  # phi_ref
-    v16 = p[6]  # phi_dot_ref
-    w17 = ca.sin(v0)
-    w18 = v10*v1
-    w19 = ca.sin(v1)
-    w20 = w19*ca.cos(v0)
-    w21 = w19*v2**2
-    w22 = v5**-2
-    w23 = v5*v7
-    w24 = 2*w23 - 3*v8 + 3*v6
-    w25 = -w22*w24
-    w26 = 2*w25
-    w27 = v5**-3
-    w28 = w23 - 2*v8 + 2*v6
-    w29 = w27*w28
-    w30 = (v5 > v4)
-    w31 = v4**2
-    w32 = v3 - ca.if_else(w30, 3*w29*w31 + w26*v4 + v7, 0)
-    w33 = v1 - ca.if_else(w30, w29*v4**3 + w31*w25 + v7*v4 + v6, v8)
-    w34 = w17 - w18 - w20 + w21
-    return ca.Function('to_strike_flow', [z, t, c, u, p], [ca.SX(ca.vertcat(v2, v3, w17, v12*(-v14*w32 - v13*w33 - w17 + w18 + w20 - w21 + ca.if_else(w30, 6*w29*v4 + w26, 0)) + w34)), ca.SX(ca.vertcat(ca.fabs(v12*v3*(v14*w32 + v13*w33 + w34 - ca.if_else(w30, 6*w27*w28*v4 - 2*w22*w24, 0)))))],
+    v13 = p[0]  # k
+    v14 = p[1]  # h
+    v15 = p[2]  # actuated
+    v16 = p[3]  # Kp
+    v17 = p[4]  # Kd
+    v18 = p[5]  # phi_ref
+    v19 = p[6]  # phi_dot_ref
+    w20 = ca.sin(v0)
+    w21 = v4 - 1
+    w22 = -w21
+    w23 = v6**-2
+    w24 = v6*v8
+    w25 = 2*w24 - 3*v11 + 3*v7
+    w26 = -w23*w25
+    w27 = 2*w26
+    w28 = v5**2
+    w29 = v6**-3
+    w30 = w24 - 2*v11 + 2*v7
+    w31 = w30*w29
+    w32 = -w22*(3*w31*w28 + w27*v5 + v8) + v3
+    w33 = -v11
+    w34 = w31*v5**3 + w33 + v8*v5 + v7
+    w35 = v13*v1
+    w36 = ca.sin(v1)
+    w37 = w36*ca.cos(v0)
+    w38 = w36*v2**2
+    w39 = w20 - w35 - w37 + w38
+    w40 = w23*w25
+    return ca.Function('to_strike_flow', [z, t, c, u, p], [ca.SX(ca.vertcat(v2, v3, w20, v15*(-v17*w32 + v16*(w22*(w34 + w26*w28) - v1 + v11)) + v15*(-w20 + w35 + w37 - w38 + w22*(6*w31*v5 + w27)) + w39, 0)), ca.SX(ca.vertcat(ca.fabs(v3*(v15*(v17*w32 + v16*(w21*(w34 - w40*w28) + w33 + v1)) + v15*(w21*(6*w30*w29*v5 - 2*w40) + w39)))))],
                        ['z', 't', 'c', 'u', 'p'], ['dz', 'dq'])
 
 
 def _to_strike_events():
     'event guards of to_strike and their time derivatives'
-    z = ca.SX.sym('z', 4)
+    z = ca.SX.sym('z', 5)
     v0 = z[0]  # theta
     v1 = z[1]  # phi
     v2 = z[2]  # theta_dot
     v3 = z[3]  # phi_dot
+    v4 = z[4]  # held_1
     t = ca.SX.sym('t', 1)
-    v4 = t[0]  # t
-    c = ca.SX.sym('c', 3)
-    v5 = c[0]  # T_mid_fs
-    v6 = c[1]  # phi_start
-    v7 = c[2]  # phi_dot_start
+    v5 = t[0]  # t
+    c = ca.SX.sym('c', 5)
+    v6 = c[0]  # T_mid_fs
+    v7 = c[1]  # phi_start
+    v8 = c[2]  # phi_dot_start
+    v9 = c[3]  # theta_dot_minus_sq_energy
+    v10 = c[4]  # theta_dot_next_sq_energy
     u = ca.SX.sym('u', 2)
-    v8 = u[0]  # phi_minus
-    v9 = u[1]  # P
+    v11 = u[0]  # phi_minus
+    v12 = u[1]  # P
     p = ca.SX.sym('p', 7)
-    v10 = p[0]  # k
-    v11 = p[1]  # h
-    v12 = p[2]  # actuated
-    v13 = p[3]  # Kp
-    v14 = p[4]  # Kd
-    v15 = p[5]  # phi_ref
-    v16 = p[6]  # phi_dot_ref
-    w17 = v10*v1
-    w18 = ca.sin(v0)
-    w19 = ca.sin(v1)
-    w20 = ca.cos(v0)
-    w21 = w19*w20
-    w22 = v2**2
-    w23 = w19*w22
-    w24 = v5*v7
-    w25 = (-2*w24 + 3*v8 - 3*v6)/v5**2
-    w26 = 2*w25
-    w27 = (w24 - 2*v8 + 2*v6)/v5**3
+    v13 = p[0]  # k
+    v14 = p[1]  # h
+    v15 = p[2]  # actuated
+    v16 = p[3]  # Kp
+    v17 = p[4]  # Kd
+    v18 = p[5]  # phi_ref
+    v19 = p[6]  # phi_dot_ref
+    w20 = ca.sin(v0)
+    w21 = ca.sin(v1)
+    w22 = ca.cos(v0)
+    w23 = v2**2
+    w24 = 1 - v4
+    w25 = v6*v8
+    w26 = 2*(-2*w25 + 3*v11 - 3*v7)/v6**2
+    w27 = (w25 - 2*v11 + 2*v7)/v6**3
     w28 = 6*w27
-    w29 = (v5 > v4)
-    w30 = ca.if_else(w29, w28*v4 + w26, 0)
-    w31 = v4**2
-    w32 = ca.if_else(w29, 3*w27*w31 + w26*v4 + v7, 0)
-    w33 = v12*(v14*(w32 - v3) + v13*(-v1 + ca.if_else(w29, w27*v4**3 + w31*w25 + v7*v4 + v6, v8)) + w17 - w18 + w30 + w21 - w23)
-    w34 = v1 - v0
-    w35 = w18*w19
-    w36 = v12*v2
-    w37 = ca.cos(v1)
-    w38 = -w17 + w18 + w33 - w21 + w23
-    w39 = ca.sin(w34)
-    return ca.Function('to_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v5 - v4, w33, v3, w20 + v11 - ca.cos(w34))), ca.SX(ca.vertcat(-1, -v14*v12*w38 + v12*v3*(-v13 + w37*w20 - w37*w22 + v10) + v12*(v14*w30 + v13*w32 + ca.if_else(w29, w28, 0)) - 2*w35*w36 + w36*(-w35 - w20), w38, w39*v3 + v2*(-w18 - w39))), ca.SX(ca.vertcat(1, 1, 1, 1))],
+    w29 = w24*(w26 + w28*v5)
+    w30 = v1 - v0
+    w31 = w20*w21
+    w32 = v15*v2
+    w33 = ca.cos(v1)
+    w34 = ca.sin(w30)
+    return ca.Function('to_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v5, v15*(-w20 + w21*w22 - w21*w23 + w29 + v13*v1), w24*(w26*v5 + 3*w27*v5**2 + v8), w22 + v14 - ca.cos(w30))), ca.SX(ca.vertcat(-1, v15*w24*w28 + v15*v3*(w33*w22 - w33*w23 + v13) - 2*w31*w32 + w32*(-w31 - w22), w29, w34*v3 + v2*(-w20 - w34))), ca.SX(ca.vertcat(1, 1, 1, 1))],
                        ['z', 't', 'c', 'u', 'p'], ['g', 'gdot', 'enabled'])
+
+
+def _to_strike_reset_trajectory_end():
+    'reset at trajectory_end'
+    z = ca.SX.sym('z', 5)
+    v0 = z[0]  # theta
+    v1 = z[1]  # phi
+    v2 = z[2]  # theta_dot
+    v3 = z[3]  # phi_dot
+    v4 = z[4]  # held_1
+    t = ca.SX.sym('t', 1)
+    v5 = t[0]  # t
+    c = ca.SX.sym('c', 5)
+    v6 = c[0]  # T_mid_fs
+    v7 = c[1]  # phi_start
+    v8 = c[2]  # phi_dot_start
+    v9 = c[3]  # theta_dot_minus_sq_energy
+    v10 = c[4]  # theta_dot_next_sq_energy
+    u = ca.SX.sym('u', 2)
+    v11 = u[0]  # phi_minus
+    v12 = u[1]  # P
+    p = ca.SX.sym('p', 7)
+    v13 = p[0]  # k
+    v14 = p[1]  # h
+    v15 = p[2]  # actuated
+    v16 = p[3]  # Kp
+    v17 = p[4]  # Kd
+    v18 = p[5]  # phi_ref
+    v19 = p[6]  # phi_dot_ref
+    return ca.Function('to_strike_reset_trajectory_end', [z, t, c, u, p], [ca.SX(ca.vertcat(v0, v1, v2, v3, 1))],
+                       ['z', 't', 'c', 'u', 'p'], ['z_reset'])
 
 
 def _to_strike_path():
     'path checks of to_strike'
-    z = ca.SX.sym('z', 4)
+    z = ca.SX.sym('z', 5)
     v0 = z[0]  # theta
     v1 = z[1]  # phi
     v2 = z[2]  # theta_dot
     v3 = z[3]  # phi_dot
+    v4 = z[4]  # held_1
     t = ca.SX.sym('t', 1)
-    v4 = t[0]  # t
-    c = ca.SX.sym('c', 3)
-    v5 = c[0]  # T_mid_fs
-    v6 = c[1]  # phi_start
-    v7 = c[2]  # phi_dot_start
+    v5 = t[0]  # t
+    c = ca.SX.sym('c', 5)
+    v6 = c[0]  # T_mid_fs
+    v7 = c[1]  # phi_start
+    v8 = c[2]  # phi_dot_start
+    v9 = c[3]  # theta_dot_minus_sq_energy
+    v10 = c[4]  # theta_dot_next_sq_energy
     u = ca.SX.sym('u', 2)
-    v8 = u[0]  # phi_minus
-    v9 = u[1]  # P
+    v11 = u[0]  # phi_minus
+    v12 = u[1]  # P
     p = ca.SX.sym('p', 7)
-    v10 = p[0]  # k
-    v11 = p[1]  # h
-    v12 = p[2]  # actuated
-    v13 = p[3]  # Kp
-    v14 = p[4]  # Kd
-    v15 = p[5]  # phi_ref
-    v16 = p[6]  # phi_dot_ref
-    w17 = v2**2
-    w18 = ca.cos(v0)
-    w19 = ca.sin(v1)
-    w20 = v5*v7
-    w21 = 2*w20 - 3*v8 + 3*v6
-    w22 = v5**-2
-    w23 = 2*w22
-    w24 = v5**-3
-    w25 = w20 - 2*v8 + 2*v6
-    w26 = (v5 > v4)
-    w27 = -w21
-    w28 = v4**2
-    w29 = w24*w25
-    return ca.Function('to_strike_path', [z, t, c, u, p], [ca.SX(ca.vertcat(-v2, -w17 + w18)), ca.SX(ca.vertcat(ca.fabs(v12*(v14*(v3 - ca.if_else(w26, w27*w23*v4 + 3*w28*w29 + v7, 0)) + v13*(v1 - ca.if_else(w26, w27*w28*w22 + w29*v4**3 + v7*v4 + v6, v8)) + w17*w19 - w18*w19 - v10*v1 - ca.if_else(w26, -(w21*w23 - 6*w24*w25*v4), 0) + ca.sin(v0)))))],
+    v13 = p[0]  # k
+    v14 = p[1]  # h
+    v15 = p[2]  # actuated
+    v16 = p[3]  # Kp
+    v17 = p[4]  # Kd
+    v18 = p[5]  # phi_ref
+    v19 = p[6]  # phi_dot_ref
+    w20 = v2**2
+    w21 = ca.cos(v0)
+    w22 = ca.sin(v1)
+    w23 = v4 - 1
+    w24 = v6*v8
+    w25 = (2*w24 - 3*v11 + 3*v7)/v6**2
+    w26 = 2*w25
+    w27 = (w24 - 2*v11 + 2*v7)/v6**3
+    w28 = v5**2
+    w29 = -v11
+    return ca.Function('to_strike_path', [z, t, c, u, p], [ca.SX(ca.vertcat(-v2, -w20 + w21)), ca.SX(ca.vertcat(ca.fabs(v15*(v17*(w23*(-w26*v5 + 3*w27*w28 + v8) + v3) + v16*(w23*(-w25*w28 + w27*v5**3 + w29 + v8*v5 + v7) + w29 + v1)) - v15*(-w20*w22 + w21*w22 + w23*(w26 - 6*w27*v5) + v13*v1 - ca.sin(v0)))))],
                        ['z', 't', 'c', 'u', 'p'], ['fail', 'track'])
 
 
 def _to_strike_timescale():
     'integration time scale of to_strike'
-    c = ca.SX.sym('c', 3)
+    c = ca.SX.sym('c', 5)
     v0 = c[0]  # T_mid_fs
     v1 = c[1]  # phi_start
     v2 = c[2]  # phi_dot_start
+    v3 = c[3]  # theta_dot_minus_sq_energy
+    v4 = c[4]  # theta_dot_next_sq_energy
     u = ca.SX.sym('u', 2)
-    v3 = u[0]  # phi_minus
-    v4 = u[1]  # P
+    v5 = u[0]  # phi_minus
+    v6 = u[1]  # P
     p = ca.SX.sym('p', 7)
-    v5 = p[0]  # k
-    v6 = p[1]  # h
-    v7 = p[2]  # actuated
-    v8 = p[3]  # Kp
-    v9 = p[4]  # Kd
-    v10 = p[5]  # phi_ref
-    v11 = p[6]  # phi_dot_ref
+    v7 = p[0]  # k
+    v8 = p[1]  # h
+    v9 = p[2]  # actuated
+    v10 = p[3]  # Kp
+    v11 = p[4]  # Kd
+    v12 = p[5]  # phi_ref
+    v13 = p[6]  # phi_dot_ref
     return ca.Function('to_strike_timescale', [c, u, p], [ca.SX(ca.vertcat(1))],
                        ['c', 'u', 'p'], ['tau'])
 
 
 def _to_strike_transition():
     'end of to_strike -> next'
-    z = ca.SX.sym('z', 4)
+    z = ca.SX.sym('z', 5)
     v0 = z[0]  # theta
     v1 = z[1]  # phi
     v2 = z[2]  # theta_dot
     v3 = z[3]  # phi_dot
+    v4 = z[4]  # held_1
     t = ca.SX.sym('t', 1)
-    v4 = t[0]  # t
-    c = ca.SX.sym('c', 3)
-    v5 = c[0]  # T_mid_fs
-    v6 = c[1]  # phi_start
-    v7 = c[2]  # phi_dot_start
+    v5 = t[0]  # t
+    c = ca.SX.sym('c', 5)
+    v6 = c[0]  # T_mid_fs
+    v7 = c[1]  # phi_start
+    v8 = c[2]  # phi_dot_start
+    v9 = c[3]  # theta_dot_minus_sq_energy
+    v10 = c[4]  # theta_dot_next_sq_energy
     u = ca.SX.sym('u', 2)
-    v8 = u[0]  # phi_minus
-    v9 = u[1]  # P
+    v11 = u[0]  # phi_minus
+    v12 = u[1]  # P
     p = ca.SX.sym('p', 7)
-    v10 = p[0]  # k
-    v11 = p[1]  # h
-    v12 = p[2]  # actuated
-    v13 = p[3]  # Kp
-    v14 = p[4]  # Kd
-    v15 = p[5]  # phi_ref
-    v16 = p[6]  # phi_dot_ref
-    w17 = v1 - v0
-    w18 = -v1
-    w19 = ca.cos(v1)
-    w20 = v9*ca.sin(v1) + w19*v2
-    w21 = -v9*ca.sin(2*v1)/2 - w19**2*v2 + w20
-    w22 = w20**2 + 2*ca.cos(w17)
-    return ca.Function('to_strike_transition', [z, t, c, u, p], [ca.SX(ca.vertcat(-w17, w18, w20, w21, w18, w21, (0.013576229705877048/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.994700467495825*v1 - 0.994700467495825*v0))) + 0.031126761969323947/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.9722875115366163*v1 - 0.9722875115366163*v0))) + 0.04757925584124639/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.9328156011939158*v1 - 0.9328156011939158*v0))) + 0.06231448562776694/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.8777022041775016*v1 - 0.8777022041775016*v0))) + 0.07479799440828837/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.8089381222013219*v1 - 0.8089381222013219*v0))) + 0.08457825969750127/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.7290083888286137*v1 - 0.7290083888286137*v0))) + 0.09130170752246179/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.6408017753896295*v1 - 0.6408017753896295*v0))) + 0.09472530522753425/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.5475062549188188*v1 - 0.5475062549188188*v0))) + 0.09472530522753425/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.4524937450811813*v1 - 0.4524937450811813*v0))) + 0.09130170752246179/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.35919822461037054*v1 - 0.35919822461037054*v0))) + 0.08457825969750127/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.2709916111713863*v1 - 0.2709916111713863*v0))) + 0.07479799440828837/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.19106187779867811*v1 - 0.19106187779867811*v0))) + 0.06231448562776694/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.12229779582249849*v1 - 0.12229779582249849*v0))) + 0.04757925584124639/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.06718439880608412*v1 - 0.06718439880608412*v0))) + 0.031126761969323947/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.02771248846338371*v1 - 0.02771248846338371*v0))) + 0.013576229705877048/ca.sqrt(ca.fmax(1e-12, w22 - 2*ca.cos(0.005299532504175033*v1 - 0.005299532504175033*v0))))*ca.fabs(w17), -ca.sin(w17) - ca.sin(v0), v2, v1)), ca.SX(0, 1)],
+    v13 = p[0]  # k
+    v14 = p[1]  # h
+    v15 = p[2]  # actuated
+    v16 = p[3]  # Kp
+    v17 = p[4]  # Kd
+    v18 = p[5]  # phi_ref
+    v19 = p[6]  # phi_dot_ref
+    w20 = v1 - v0
+    w21 = -v1
+    w22 = ca.cos(v1)
+    w23 = v12*ca.sin(v1) + w22*v2
+    w24 = -v12*ca.sin(2*v1)/2 - w22**2*v2 + w23
+    w25 = w23**2 + 2*ca.cos(w20)
+    return ca.Function('to_strike_transition', [z, t, c, u, p], [ca.SX(ca.vertcat(-w20, w21, w23, w24, w21, w24, (0.003509305004735048/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.9986319309247408*v1 - 0.9986319309247408*v0))) + 0.008137197365452835/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.9928057557726342*v1 - 0.9928057557726342*v0))) + 0.01269603265463103/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.9823811277937532*v1 - 0.9823811277937532*v0))) + 0.017136931456510716/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.9674530379688698*v1 - 0.9674530379688698*v0))) + 0.02141794901111334/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.9481605778830261*v1 - 0.9481605778830261*v0))) + 0.025499029631188087/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.9246838068662849*v1 - 0.9246838068662849*v0))) + 0.029342046739267772/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.8972418979839712*v1 - 0.8972418979839712*v0))) + 0.032911111388180925/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.8660910593701449*v1 - 0.8660910593701449*v0))) + 0.03617289705442425/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.8315221334651076*v1 - 0.8315221334651076*v0))) + 0.039096947893535156/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.7938578786203812*v1 - 0.7938578786203812*v0))) + 0.041655962113473374/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.7534499544661147*v1 - 0.7534499544661147*v0))) + 0.043826046502201906/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.7106756380653176*v1 - 0.7106756380653176*v0))) + 0.045586939347881945/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.6659343011410638*v1 - 0.6659343011410638*v0))) + 0.04692219954040228/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.6196436811260685*v1 - 0.6196436811260685*v0))) + 0.04781936003963743/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.5722359807913983*v1 - 0.5722359807913983*v0))) + 0.0482700442573639/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.5241538328438692*v1 - 0.5241538328438692*v0))) + 0.0482700442573639/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.4758461671561308*v1 - 0.4758461671561308*v0))) + 0.04781936003963743/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.42776401920860174*v1 - 0.42776401920860174*v0))) + 0.04692219954040228/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.38035631887393145*v1 - 0.38035631887393145*v0))) + 0.045586939347881945/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.33406569885893617*v1 - 0.33406569885893617*v0))) + 0.043826046502201906/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.2893243619346823*v1 - 0.2893243619346823*v0))) + 0.041655962113473374/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.2465500455338853*v1 - 0.2465500455338853*v0))) + 0.039096947893535156/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.20614212137961885*v1 - 0.20614212137961885*v0))) + 0.03617289705442425/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.1684778665348924*v1 - 0.1684778665348924*v0))) + 0.032911111388180925/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.13390894062985517*v1 - 0.13390894062985517*v0))) + 0.029342046739267772/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.1027581020160288*v1 - 0.1027581020160288*v0))) + 0.025499029631188087/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.07531619313371501*v1 - 0.07531619313371501*v0))) + 0.02141794901111334/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.05183942211697394*v1 - 0.05183942211697394*v0))) + 0.017136931456510716/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.03254696203113015*v1 - 0.03254696203113015*v0))) + 0.01269603265463103/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.017618872206246784*v1 - 0.017618872206246784*v0))) + 0.008137197365452835/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.007194244227365833*v1 - 0.007194244227365833*v0))) + 0.003509305004735048/ca.sqrt(ca.fmax(1e-12, w25 - 2*ca.cos(0.0013680690752592183*v1 - 0.0013680690752592183*v0))))*ca.fabs(w20), -ca.sin(w20) - ca.sin(v0), v2, v1, 0)), ca.SX(0, 1)],
                        ['z', 't', 'c', 'u', 'p'], ['z_next', 'fail'])
 
 
 def _from_strike_flow():
     'flow of from_strike'
-    z = ca.SX.sym('z', 10)
+    z = ca.SX.sym('z', 11)
     v0 = z[0]  # theta
     v1 = z[1]  # phi
     v2 = z[2]  # theta_dot
@@ -424,47 +476,53 @@ def _from_strike_flow():
     v7 = z[7]  # step_length_s
     v8 = z[8]  # theta_dot_minus_s
     v9 = z[9]  # phi_minus_s
+    v10 = z[10]  # held_2
     t = ca.SX.sym('t', 1)
-    v10 = t[0]  # t
-    c = ca.SX.sym('c', 3)
-    v11 = c[0]  # T_mid_fs
-    v12 = c[1]  # phi_start
-    v13 = c[2]  # phi_dot_start
+    v11 = t[0]  # t
+    c = ca.SX.sym('c', 5)
+    v12 = c[0]  # T_mid_fs
+    v13 = c[1]  # phi_start
+    v14 = c[2]  # phi_dot_start
+    v15 = c[3]  # theta_dot_minus_sq_energy
+    v16 = c[4]  # theta_dot_next_sq_energy
     u = ca.SX.sym('u', 2)
-    v14 = u[0]  # phi_minus
-    v15 = u[1]  # P
+    v17 = u[0]  # phi_minus
+    v18 = u[1]  # P
     p = ca.SX.sym('p', 7)
-    v16 = p[0]  # k
-    v17 = p[1]  # h
-    v18 = p[2]  # actuated
-    v19 = p[3]  # Kp
-    v20 = p[4]  # Kd
-    v21 = p[5]  # phi_ref
-    v22 = p[6]  # phi_dot_ref
-    w23 = ca.sin(v0)
-    w24 = v16*v1
-    w25 = ca.sin(v1)
-    w26 = w25*ca.cos(v0)
-    w27 = w25*v2**2
-    w28 = v6**-3
-    w29 = v6*(v22 + v5) - 2*v21 + 2*v4
-    w30 = w28*w29
-    w31 = v6**-2
-    w32 = v6*(v22 + 2*v5) - 3*v21 + 3*v4
-    w33 = -w31*w32
-    w34 = 2*w33
-    w35 = (v6 > v10)
-    w36 = v10**2
-    w37 = v3 - ca.if_else(w35, w34*v10 + 3*w36*w30 + v5, 0)
-    w38 = v1 - ca.if_else(w35, w33*w36 + w30*v10**3 + v5*v10 + v4, v21)
-    w39 = w23 - w24 - w26 + w27
-    return ca.Function('from_strike_flow', [z, t, c, u, p], [ca.SX(ca.vertcat(v2, v3, w23, v18*(-v20*w37 - v19*w38 - w23 + w24 + w26 - w27 + ca.if_else(w35, w34 + 6*w30*v10, 0)) + w39, 0, 0, 0, 0, 0, 0)), ca.SX(ca.vertcat(ca.fabs(v18*v3*(v20*w37 + v19*w38 + w39 - ca.if_else(w35, 6*w28*w29*v10 - 2*w31*w32, 0)))))],
+    v19 = p[0]  # k
+    v20 = p[1]  # h
+    v21 = p[2]  # actuated
+    v22 = p[3]  # Kp
+    v23 = p[4]  # Kd
+    v24 = p[5]  # phi_ref
+    v25 = p[6]  # phi_dot_ref
+    w26 = ca.sin(v0)
+    w27 = v10 - 1
+    w28 = -w27
+    w29 = v11**2
+    w30 = v6**-3
+    w31 = v6*(v25 + v5) - 2*v24 + 2*v4
+    w32 = w30*w31
+    w33 = v6**-2
+    w34 = v6*(v25 + 2*v5) - 3*v24 + 3*v4
+    w35 = -w33*w34
+    w36 = 2*w35
+    w37 = -w28*(w36*v11 + 3*w29*w32 + v5) + v3
+    w38 = -v24
+    w39 = w38 + w32*v11**3 + v5*v11 + v4
+    w40 = v19*v1
+    w41 = ca.sin(v1)
+    w42 = w41*ca.cos(v0)
+    w43 = w41*v2**2
+    w44 = w26 - w40 - w42 + w43
+    w45 = w33*w34
+    return ca.Function('from_strike_flow', [z, t, c, u, p], [ca.SX(ca.vertcat(v2, v3, w26, v21*(-v23*w37 + v22*(w28*(w39 + w29*w35) - v1 + v24)) + v21*(-w26 + w40 + w42 - w43 + w28*(w36 + 6*w32*v11)) + w44, 0, 0, 0, 0, 0, 0, 0)), ca.SX(ca.vertcat(ca.fabs(v3*(v21*(v23*w37 + v22*(w27*(w39 - w45*w29) + w38 + v1)) + v21*(-w27*(2*w45 - 6*w30*w31*v11) + w44)))))],
                        ['z', 't', 'c', 'u', 'p'], ['dz', 'dq'])
 
 
 def _from_strike_events():
     'event guards of from_strike and their time derivatives'
-    z = ca.SX.sym('z', 10)
+    z = ca.SX.sym('z', 11)
     v0 = z[0]  # theta
     v1 = z[1]  # phi
     v2 = z[2]  # theta_dot
@@ -475,50 +533,82 @@ def _from_strike_events():
     v7 = z[7]  # step_length_s
     v8 = z[8]  # theta_dot_minus_s
     v9 = z[9]  # phi_minus_s
+    v10 = z[10]  # held_2
     t = ca.SX.sym('t', 1)
-    v10 = t[0]  # t
-    c = ca.SX.sym('c', 3)
-    v11 = c[0]  # T_mid_fs
-    v12 = c[1]  # phi_start
-    v13 = c[2]  # phi_dot_start
+    v11 = t[0]  # t
+    c = ca.SX.sym('c', 5)
+    v12 = c[0]  # T_mid_fs
+    v13 = c[1]  # phi_start
+    v14 = c[2]  # phi_dot_start
+    v15 = c[3]  # theta_dot_minus_sq_energy
+    v16 = c[4]  # theta_dot_next_sq_energy
     u = ca.SX.sym('u', 2)
-    v14 = u[0]  # phi_minus
-    v15 = u[1]  # P
+    v17 = u[0]  # phi_minus
+    v18 = u[1]  # P
     p = ca.SX.sym('p', 7)
-    v16 = p[0]  # k
-    v17 = p[1]  # h
-    v18 = p[2]  # actuated
-    v19 = p[3]  # Kp
-    v20 = p[4]  # Kd
-    v21 = p[5]  # phi_ref
-    v22 = p[6]  # phi_dot_ref
-    w23 = v16*v1
-    w24 = ca.sin(v0)
-    w25 = ca.sin(v1)
-    w26 = ca.cos(v0)
-    w27 = w25*w26
-    w28 = v2**2
-    w29 = w25*w28
-    w30 = (v6*(v22 + v5) - 2*v21 + 2*v4)/v6**3
-    w31 = 6*w30
-    w32 = (-v6*(v22 + 2*v5) + 3*v21 - 3*v4)/v6**2
-    w33 = 2*w32
-    w34 = (v6 > v10)
-    w35 = ca.if_else(w34, w33 + w31*v10, 0)
-    w36 = v10**2
-    w37 = ca.if_else(w34, w33*v10 + 3*w36*w30 + v5, 0)
-    w38 = v18*(v20*(w37 - v3) + v19*(-v1 + ca.if_else(w34, w36*w32 + w30*v10**3 + v5*v10 + v4, v21)) + w23 - w24 + w35 + w27 - w29)
-    w39 = w24*w25
-    w40 = v18*v2
-    w41 = ca.cos(v1)
-    w42 = -w23 + w24 + w38 - w27 + w29
-    return ca.Function('from_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v10, w38, v3, v0)), ca.SX(ca.vertcat(-1, -v20*v18*w42 + v18*v3*(-v19 + w41*w26 - w41*w28 + v16) + v18*(v20*w35 + v19*w37 + ca.if_else(w34, w31, 0)) - 2*w39*w40 + w40*(-w39 - w26), w42, v2)), ca.SX(ca.vertcat(1, 1, 1, 1))],
+    v19 = p[0]  # k
+    v20 = p[1]  # h
+    v21 = p[2]  # actuated
+    v22 = p[3]  # Kp
+    v23 = p[4]  # Kd
+    v24 = p[5]  # phi_ref
+    v25 = p[6]  # phi_dot_ref
+    w26 = ca.sin(v0)
+    w27 = ca.sin(v1)
+    w28 = ca.cos(v0)
+    w29 = v2**2
+    w30 = 1 - v10
+    w31 = (v6*(v25 + v5) - 2*v24 + 2*v4)/v6**3
+    w32 = 6*w31
+    w33 = 2*(-v6*(v25 + 2*v5) + 3*v24 - 3*v4)/v6**2
+    w34 = w30*(w32*v11 + w33)
+    w35 = w26*w27
+    w36 = v21*v2
+    w37 = ca.cos(v1)
+    return ca.Function('from_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v11, v21*(-w26 + w27*w28 - w27*w29 + w34 + v19*v1), w30*(3*w31*v11**2 + w33*v11 + v5), v0)), ca.SX(ca.vertcat(-1, v21*w30*w32 + v21*v3*(w37*w28 - w37*w29 + v19) - 2*w36*w35 + w36*(-w28 - w35), w34, v2)), ca.SX(ca.vertcat(1, 1, 1, 1))],
                        ['z', 't', 'c', 'u', 'p'], ['g', 'gdot', 'enabled'])
+
+
+def _from_strike_reset_trajectory_end():
+    'reset at trajectory_end'
+    z = ca.SX.sym('z', 11)
+    v0 = z[0]  # theta
+    v1 = z[1]  # phi
+    v2 = z[2]  # theta_dot
+    v3 = z[3]  # phi_dot
+    v4 = z[4]  # phi_s
+    v5 = z[5]  # phi_dot_s
+    v6 = z[6]  # T_fs_mid
+    v7 = z[7]  # step_length_s
+    v8 = z[8]  # theta_dot_minus_s
+    v9 = z[9]  # phi_minus_s
+    v10 = z[10]  # held_2
+    t = ca.SX.sym('t', 1)
+    v11 = t[0]  # t
+    c = ca.SX.sym('c', 5)
+    v12 = c[0]  # T_mid_fs
+    v13 = c[1]  # phi_start
+    v14 = c[2]  # phi_dot_start
+    v15 = c[3]  # theta_dot_minus_sq_energy
+    v16 = c[4]  # theta_dot_next_sq_energy
+    u = ca.SX.sym('u', 2)
+    v17 = u[0]  # phi_minus
+    v18 = u[1]  # P
+    p = ca.SX.sym('p', 7)
+    v19 = p[0]  # k
+    v20 = p[1]  # h
+    v21 = p[2]  # actuated
+    v22 = p[3]  # Kp
+    v23 = p[4]  # Kd
+    v24 = p[5]  # phi_ref
+    v25 = p[6]  # phi_dot_ref
+    return ca.Function('from_strike_reset_trajectory_end', [z, t, c, u, p], [ca.SX(ca.vertcat(v0, v1, v2, v3, v4, v5, v6, v7, v8, v9, 1))],
+                       ['z', 't', 'c', 'u', 'p'], ['z_reset'])
 
 
 def _from_strike_path():
     'path checks of from_strike'
-    z = ca.SX.sym('z', 10)
+    z = ca.SX.sym('z', 11)
     v0 = z[0]  # theta
     v1 = z[1]  # phi
     v2 = z[2]  # theta_dot
@@ -529,63 +619,65 @@ def _from_strike_path():
     v7 = z[7]  # step_length_s
     v8 = z[8]  # theta_dot_minus_s
     v9 = z[9]  # phi_minus_s
+    v10 = z[10]  # held_2
     t = ca.SX.sym('t', 1)
-    v10 = t[0]  # t
-    c = ca.SX.sym('c', 3)
-    v11 = c[0]  # T_mid_fs
-    v12 = c[1]  # phi_start
-    v13 = c[2]  # phi_dot_start
+    v11 = t[0]  # t
+    c = ca.SX.sym('c', 5)
+    v12 = c[0]  # T_mid_fs
+    v13 = c[1]  # phi_start
+    v14 = c[2]  # phi_dot_start
+    v15 = c[3]  # theta_dot_minus_sq_energy
+    v16 = c[4]  # theta_dot_next_sq_energy
     u = ca.SX.sym('u', 2)
-    v14 = u[0]  # phi_minus
-    v15 = u[1]  # P
+    v17 = u[0]  # phi_minus
+    v18 = u[1]  # P
     p = ca.SX.sym('p', 7)
-    v16 = p[0]  # k
-    v17 = p[1]  # h
-    v18 = p[2]  # actuated
-    v19 = p[3]  # Kp
-    v20 = p[4]  # Kd
-    v21 = p[5]  # phi_ref
-    v22 = p[6]  # phi_dot_ref
-    w23 = v2**2
-    w24 = ca.cos(v0)
-    w25 = ca.sin(v1)
-    w26 = v6**-3
-    w27 = v6*(v22 + v5) - 2*v21 + 2*v4
-    w28 = v6*(v22 + 2*v5) - 3*v21 + 3*v4
-    w29 = v6**-2
-    w30 = 2*w29
-    w31 = (v6 > v10)
-    w32 = v10**2
-    w33 = w26*w27
-    w34 = -w28
-    return ca.Function('from_strike_path', [z, t, c, u, p], [ca.SX(ca.vertcat(-v2, -w23 + w24)), ca.SX(ca.vertcat(ca.fabs(v18*(v20*(v3 - ca.if_else(w31, 3*w33*w32 + w34*w30*v10 + v5, 0)) + v19*(v1 - ca.if_else(w31, w33*v10**3 + w34*w29*w32 + v5*v10 + v4, v21)) + w23*w25 - w24*w25 - v16*v1 - ca.if_else(w31, 6*w26*w27*v10 - w28*w30, 0) + ca.sin(v0)))))],
+    v19 = p[0]  # k
+    v20 = p[1]  # h
+    v21 = p[2]  # actuated
+    v22 = p[3]  # Kp
+    v23 = p[4]  # Kd
+    v24 = p[5]  # phi_ref
+    v25 = p[6]  # phi_dot_ref
+    w26 = v2**2
+    w27 = ca.cos(v0)
+    w28 = ca.sin(v1)
+    w29 = v10 - 1
+    w30 = (v6*(v25 + v5) - 2*v24 + 2*v4)/v6**3
+    w31 = (v6*(v25 + 2*v5) - 3*v24 + 3*v4)/v6**2
+    w32 = 2*w31
+    w33 = v11**2
+    w34 = -v24
+    return ca.Function('from_strike_path', [z, t, c, u, p], [ca.SX(ca.vertcat(-v2, -w26 + w27)), ca.SX(ca.vertcat(ca.fabs(v21*(v23*(w29*(3*w30*w33 - w32*v11 + v5) + v3) + v22*(w29*(w30*v11**3 - w31*w33 + w34 + v5*v11 + v4) + w34 + v1)) - v21*(-w26*w28 + w27*w28 + w29*(-6*w30*v11 + w32) + v19*v1 - ca.sin(v0)))))],
                        ['z', 't', 'c', 'u', 'p'], ['fail', 'track'])
 
 
 def _from_strike_timescale():
     'integration time scale of from_strike'
-    c = ca.SX.sym('c', 3)
+    c = ca.SX.sym('c', 5)
     v0 = c[0]  # T_mid_fs
     v1 = c[1]  # phi_start
     v2 = c[2]  # phi_dot_start
+    v3 = c[3]  # theta_dot_minus_sq_energy
+    v4 = c[4]  # theta_dot_next_sq_energy
     u = ca.SX.sym('u', 2)
-    v3 = u[0]  # phi_minus
-    v4 = u[1]  # P
+    v5 = u[0]  # phi_minus
+    v6 = u[1]  # P
     p = ca.SX.sym('p', 7)
-    v5 = p[0]  # k
-    v6 = p[1]  # h
-    v7 = p[2]  # actuated
-    v8 = p[3]  # Kp
-    v9 = p[4]  # Kd
-    v10 = p[5]  # phi_ref
-    v11 = p[6]  # phi_dot_ref
+    v7 = p[0]  # k
+    v8 = p[1]  # h
+    v9 = p[2]  # actuated
+    v10 = p[3]  # Kp
+    v11 = p[4]  # Kd
+    v12 = p[5]  # phi_ref
+    v13 = p[6]  # phi_dot_ref
     return ca.Function('from_strike_timescale', [c, u, p], [ca.SX(ca.vertcat(1))],
                        ['c', 'u', 'p'], ['tau'])
 
 
 def _from_strike_transition():
     'end of from_strike -> next'
-    z = ca.SX.sym('z', 10)
+    z = ca.SX.sym('z', 11)
     v0 = z[0]  # theta
     v1 = z[1]  # phi
     v2 = z[2]  # theta_dot
@@ -596,23 +688,26 @@ def _from_strike_transition():
     v7 = z[7]  # step_length_s
     v8 = z[8]  # theta_dot_minus_s
     v9 = z[9]  # phi_minus_s
+    v10 = z[10]  # held_2
     t = ca.SX.sym('t', 1)
-    v10 = t[0]  # t
-    c = ca.SX.sym('c', 3)
-    v11 = c[0]  # T_mid_fs
-    v12 = c[1]  # phi_start
-    v13 = c[2]  # phi_dot_start
+    v11 = t[0]  # t
+    c = ca.SX.sym('c', 5)
+    v12 = c[0]  # T_mid_fs
+    v13 = c[1]  # phi_start
+    v14 = c[2]  # phi_dot_start
+    v15 = c[3]  # theta_dot_minus_sq_energy
+    v16 = c[4]  # theta_dot_next_sq_energy
     u = ca.SX.sym('u', 2)
-    v14 = u[0]  # phi_minus
-    v15 = u[1]  # P
+    v17 = u[0]  # phi_minus
+    v18 = u[1]  # P
     p = ca.SX.sym('p', 7)
-    v16 = p[0]  # k
-    v17 = p[1]  # h
-    v18 = p[2]  # actuated
-    v19 = p[3]  # Kp
-    v20 = p[4]  # Kd
-    v21 = p[5]  # phi_ref
-    v22 = p[6]  # phi_dot_ref
+    v19 = p[0]  # k
+    v20 = p[1]  # h
+    v21 = p[2]  # actuated
+    v22 = p[3]  # Kp
+    v23 = p[4]  # Kd
+    v24 = p[5]  # phi_ref
+    v25 = p[6]  # phi_dot_ref
     return ca.Function('from_strike_transition', [z, t, c, u, p], [ca.SX(ca.vertcat(v2, v1, v3)), ca.SX(0, 1)],
                        ['z', 't', 'c', 'u', 'p'], ['z_next', 'fail'])
 
@@ -634,10 +729,12 @@ def _exit_failures():
     v9 = p[4]  # Kd
     v10 = p[5]  # phi_ref
     v11 = p[6]  # phi_dot_ref
-    c = ca.SX.sym('c', 3)
+    c = ca.SX.sym('c', 5)
     v12 = c[0]  # T_mid_fs
     v13 = c[1]  # phi_start
     v14 = c[2]  # phi_dot_start
+    v15 = c[3]  # theta_dot_minus_sq_energy
+    v16 = c[4]  # theta_dot_next_sq_energy
     return ca.Function('exit_failures', [x, u, p, c], [ca.SX(0, 1)],
                        ['x', 'u', 'p', 'c'], ['fail'])
 
@@ -659,32 +756,36 @@ def _outputs():
     v9 = p[4]  # Kd
     v10 = p[5]  # phi_ref
     v11 = p[6]  # phi_dot_ref
-    c = ca.SX.sym('c', 3)
+    c = ca.SX.sym('c', 5)
     v12 = c[0]  # T_mid_fs
     v13 = c[1]  # phi_start
     v14 = c[2]  # phi_dot_start
-    z_to_strike = ca.SX.sym('z_to_strike', 0)
-    z_from_strike = ca.SX.sym('z_from_strike', 10)
-    v15 = z_from_strike[0]  # theta
-    v16 = z_from_strike[1]  # phi
-    v17 = z_from_strike[2]  # theta_dot
-    v18 = z_from_strike[3]  # phi_dot
-    v19 = z_from_strike[4]  # phi_s
-    v20 = z_from_strike[5]  # phi_dot_s
-    v21 = z_from_strike[6]  # T_fs_mid
-    v22 = z_from_strike[7]  # step_length_s
-    v23 = z_from_strike[8]  # theta_dot_minus_s
-    v24 = z_from_strike[9]  # phi_minus_s
+    v15 = c[3]  # theta_dot_minus_sq_energy
+    v16 = c[4]  # theta_dot_next_sq_energy
+    z_to_strike = ca.SX.sym('z_to_strike', 1)
+    v17 = z_to_strike[0]  # held_1
+    z_from_strike = ca.SX.sym('z_from_strike', 11)
+    v18 = z_from_strike[0]  # theta
+    v19 = z_from_strike[1]  # phi
+    v20 = z_from_strike[2]  # theta_dot
+    v21 = z_from_strike[3]  # phi_dot
+    v22 = z_from_strike[4]  # phi_s
+    v23 = z_from_strike[5]  # phi_dot_s
+    v24 = z_from_strike[6]  # T_fs_mid
+    v25 = z_from_strike[7]  # step_length_s
+    v26 = z_from_strike[8]  # theta_dot_minus_s
+    v27 = z_from_strike[9]  # phi_minus_s
+    v28 = z_from_strike[10]  # held_2
     T = ca.SX.sym('T', 2)
-    v25 = T[0]  # T_to_strike
-    v26 = T[1]  # T_from_strike
+    v29 = T[0]  # T_to_strike
+    v30 = T[1]  # T_from_strike
     q = ca.SX.sym('q', 1)
-    v27 = q[0]  # hip_work
+    v31 = q[0]  # hip_work
     track = ca.SX.sym('track', 2)
-    v28 = track[0]  # tau_max_1
-    v29 = track[1]  # tau_max_2
-    w30 = v26 + v25
-    return ca.Function('outputs', [x, u, p, c, z_to_strike, z_from_strike, T, q, track], [ca.SX(ca.vertcat(w30, v22, v22/w30, v27, ca.fmax(v28, v29), v25, v24, v23, v12))],
+    v32 = track[0]  # tau_max_1
+    v33 = track[1]  # tau_max_2
+    w34 = v30 + v29
+    return ca.Function('outputs', [x, u, p, c, z_to_strike, z_from_strike, T, q, track], [ca.SX(ca.vertcat(w34, v25, v25/w34, v31, ca.fmax(v32, v33), v29, v27, v26, v12, -ca.sqrt(ca.fmax(0, v16)), v4**2/2))],
                        ['x', 'u', 'p', 'c', 'z_to_strike', 'z_from_strike', 'T', 'q', 'track'], ['y'])
 
 
@@ -695,11 +796,13 @@ def build():
         'entry': _entry(),
         'to_strike_flow': _to_strike_flow(),
         'to_strike_events': _to_strike_events(),
+        'to_strike_reset_trajectory_end': _to_strike_reset_trajectory_end(),
         'to_strike_path': _to_strike_path(),
         'to_strike_timescale': _to_strike_timescale(),
         'to_strike_transition': _to_strike_transition(),
         'from_strike_flow': _from_strike_flow(),
         'from_strike_events': _from_strike_events(),
+        'from_strike_reset_trajectory_end': _from_strike_reset_trajectory_end(),
         'from_strike_path': _from_strike_path(),
         'from_strike_timescale': _from_strike_timescale(),
         'from_strike_transition': _from_strike_transition(),

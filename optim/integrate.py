@@ -3,13 +3,25 @@
 Fixed-step 8th-order Runge-Kutta (the Dormand-Prince 8(5,3) tableau that scipy's DOP853 uses,
 without its error control) over a grid h = time_scale / steps_per_scale, inside a CasADi
 ``fold`` of a fixed number of iterations.  Each iteration is a short-circuit conditional:
-after the phase has ended (or failed) it does nothing.  When a guard crosses zero within a step
-(or a kink argument changes sign), the step is replaced by one Henon step: the same RK stages
-integrate dz/dg = f(z) / gdot(z) from the last grid state to g = 0, which lands on the event
-exactly (Henon 1982).  The event state therefore depends smoothly on the start state, and
-automatic differentiation through the graph gives saltation-correct Jacobians.  Internal events
-apply their reset (e.g. the compression -> restitution force switch) and integration goes on
-from the event state.
+after the phase has ended (or failed) it does nothing.  When a guard crosses zero within a step,
+the step is replaced by an ordinary RK step to the root of the cubic Hermite interpolant of the
+guard over the step, followed by one Henon step: the same RK stages integrate dz/dg = f(z) / gdot(z)
+from there to g = 0, which lands on the event exactly (Henon 1982).  The event state
+therefore depends smoothly on the start state, and automatic differentiation through the graph
+gives saltation-correct Jacobians.  Internal events apply their reset (e.g. the compression ->
+restitution force switch) and integration goes on from the event state.
+
+Where the argument of an absolute value in a quadrature changes sign (a kink), the step stops at
+the Hermite root: the quadrature is split there (to ~h^4 in time, far below the integration error)
+while the state stays an ordinary RK solution, even where the kink argument's rate is near zero
+or involves stiff feedback gains (a Henon step in such an argument loses accuracy).
+
+The earliest crossing is chosen by a linear estimate, which cannot order events that (nearly)
+coincide, e.g. a walker's foot-strike and the end of its swing trajectory (equal by design on
+level ground).  So a landing is accepted only if it lies in the step (no backward or runaway
+Henon step) and no other guard has gone below zero on the way; otherwise that event is set aside
+for this step and the crossings are probed again.  A guard within ``EVENT_TOL`` of zero has not
+fired yet, so an event that coincides with the one just located is still found.
 
 Path failure conditions are checked at every grid and event state (as the thesis checks "at each
 integration step"); path outputs (maxima/minima) are tracked there too.
@@ -27,8 +39,12 @@ import numpy as np
 from ..failures import Failure
 from .model import Model
 
-ENGINE_VERSION = "integrate/1"
+ENGINE_VERSION = "integrate/3"
 _BIG = 1e300
+#: a guard in (-EVENT_TOL, 0] at the start of a step has not fired yet; below -EVENT_TOL it has
+EVENT_TOL = 1e-12
+#: a Henon landing may lie this share of a step before the grid state (a guard just below zero)
+BACKWARD_SHARE = 1e-6
 
 
 @lru_cache(maxsize=1)
@@ -55,6 +71,19 @@ def rk_step(f, w, h):
         if bi != 0.0:
             out = out + (h * float(bi)) * k[i]
     return out
+
+
+def hermite_root(g0, d0, g1, d1, newton: int = 4):
+    """A root in [0, 1] of the cubic with values g0, g1 and slopes d0, d1 (per unit step) at
+    0 and 1 (g0, g1 of opposite signs): Newton from the secant root, kept in [0, 1]."""
+    secant = g0 / (g0 - g1)
+    s = secant
+    for _ in range(newton):
+        h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+        p = h00 * g0 + h10 * d0 + h01 * g1 + h11 * d1
+        dp = (6 * s**2 - 6 * s) * (g0 - g1) + (3 * s**2 - 4 * s + 1) * d0 + (3 * s**2 - 2 * s) * d1
+        s = ca.fmin(ca.fmax(s - p / ca.if_else(dp == 0, 1, dp), 0), 1)
+    return ca.if_else(s == s, s, secant)
 
 
 @dataclass(frozen=True)
@@ -158,7 +187,7 @@ class PhaseIntegrator:
         crossed, frac = [], []
         for i, e in enumerate(ev_meta):
             if e["kind"] == "guard":
-                cr = ca.logic_and(ca.logic_and(g0[i] > 0, g1[i] <= 0), en1[i] > 0)
+                cr = ca.logic_and(ca.logic_and(g0[i] > -EVENT_TOL, g1[i] <= 0), ca.logic_and(g1[i] < g0[i], en1[i] > 0))
                 if e["once"]:
                     cr = ca.logic_and(cr, fired_s[i] < 0.5)
             else:
@@ -177,16 +206,32 @@ class PhaseIntegrator:
         any_cross = taken > 0.5
         probe = ca.Function("probe", [w_s, c_s, u_s, p_s, h_s, fired_s, cool_s], [w1, sel_v, any_cross])
 
-        # Henon step onto the selected event: integrate dw/dg = f / gdot_sel from g_sel(w) to 0
+        # An ordinary RK step to the root of the cubic Hermite interpolant of the selected guard
+        # over the step, then (guards only) a Henon step from there onto g = 0: it integrates
+        # dw/dg = f / gdot_sel over the small remaining |g|, so it stays accurate where gdot is
+        # small at the grid state (a guard crossed just after its extremum).  A kink only needs
+        # the quadrature split near it, so it stops at the Hermite root (the state stays an
+        # ordinary RK solution even where the kink argument's rate involves stiff feedback gains).
         sel_s = ca.SX.sym("sel", L.n_events)
+        w1_s = ca.SX.sym("w1", L.nw)
 
         def fg(w):
             _, gd, _ = self.events(w[:L.nz], w[L.nw - 1], c_s, u_s, p_s)
             return f(w) / ca.dot(sel_s, gd)
 
-        g_sel = ca.dot(sel_s, g0) if L.n_events else ca.SX(0)
-        w_e = rk_step(fg, w_s, -g_sel)
+        if L.n_events:
+            _, gd0, _ = self.events(z_s, t_s, c_s, u_s, p_s)
+            ga1, gda1, _ = self.events(w1_s[:L.nz], w1_s[L.nw - 1], c_s, u_s, p_s)
+            s_root = hermite_root(ca.dot(sel_s, g0), ca.dot(sel_s, gd0) * h_s, ca.dot(sel_s, ga1),
+                                  ca.dot(sel_s, gda1) * h_s)
+            w_mid = rk_step(f, w_s, s_root * h_s)
+            g_mid, _, _ = self.events(w_mid[:L.nz], w_mid[L.nw - 1], c_s, u_s, p_s)
+            kink = ca.vertcat(*[float(e["kind"] == "kink") for e in ev_meta])
+            w_e = ca.if_else(ca.dot(sel_s, kink) > 0.5, w_mid, rk_step(fg, w_mid, -ca.dot(sel_s, g_mid)))
+        else:
+            w_e = w_s
         z_e = w_e[:L.nz]
+        valid = self._landing_ok(w_s, w_e, g0, c_s, u_s, p_s, h_s, sel_s, fired_s, cool_s, ev_meta)
         for i, e in enumerate(ev_meta):
             if e["has_reset"]:
                 z_r = self.resets[e["name"]](z_e, w_e[L.nw - 1], c_s, u_s, p_s)
@@ -195,8 +240,8 @@ class PhaseIntegrator:
         terminal = ca.vertcat(*[float(e["terminal"]) for e in ev_meta]) if ev_meta else ca.SX(0, 1)
         once = ca.vertcat(*[float(e["once"]) for e in ev_meta]) if ev_meta else ca.SX(0, 1)
         ended = ca.dot(sel_s, terminal) > 0.5 if L.n_events else ca.SX(0)
-        henon = ca.Function("henon", [w_s, c_s, u_s, p_s, sel_s, fired_s],
-                            [w_e, ended, ca.fmax(fired_s, sel_s * once)])
+        henon = ca.Function("henon", [w_s, w1_s, c_s, u_s, p_s, h_s, sel_s, fired_s, cool_s],
+                            [w_e, ended, ca.fmax(fired_s, sel_s * once), valid])
 
         # path checks and tracked extrema at a new state
         track_s = ca.SX.sym("track", L.n_track)
@@ -217,16 +262,38 @@ class PhaseIntegrator:
         w, done, fail, fired, cool, track = self._split(carry)
         c, u, p, h = self._par(par)
         w1m, selm, anym = probe(w, c, u, p, h, fired, cool)
-        we, endedm, firedm = henon(w, c, u, p, selm, fired)
+        we, endedm, firedm, validm = henon(w, w1m, c, u, p, h, selm, fired, cool)
         ne = L.n_events
-        moved = ca.if_else(anym, ca.vertcat(we, endedm, firedm, selm),
-                           ca.vertcat(w1m, 0, fired, ca.DM.zeros(ne)), True)
+        # a rejected landing: stay, set the event aside for this step, probe again
+        located = ca.if_else(validm, ca.vertcat(we, endedm, firedm, selm),
+                             ca.vertcat(w, 0, fired, ca.fmax(cool, selm)), True)
+        moved = ca.if_else(anym, located, ca.vertcat(w1m, 0, fired, ca.DM.zeros(ne)), True)
         w_next, ended_next = moved[:L.nw], moved[L.nw]
         fired_next, cool_next = moved[L.nw + 1:L.nw + 1 + ne], moved[L.nw + 1 + ne:]
         code_m, track_next = self.check(w_next, c, u, p, track)
         done_next = ca.fmax(ended_next, code_m > 0)
         body = ca.vertcat(w_next, done_next, code_m, fired_next, cool_next, track_next)
         return ca.if_else(done > 0.5, carry, body, True)
+
+    def _landing_ok(self, w0, w_e, g0, c, u, p, h, sel, fired, cool, ev_meta):
+        """The Henon landing w_e (from w0) is in the step, finite, and no other enabled guard
+        that had not fired went below -EVENT_TOL on the way (it came first)."""
+        L = self.layout
+        dt = w_e[L.nw - 1] - w0[L.nw - 1]
+        ok = ca.logic_and(ca.logic_and(dt >= -BACKWARD_SHARE * h, dt <= h * (1 + BACKWARD_SHARE)),
+                          ca.mmin(w_e == w_e) > 0.5)
+        if not L.n_events:
+            return ok
+        g_e, _, en_e = self.events(w_e[:L.nz], w_e[L.nw - 1], c, u, p)
+        for j, e in enumerate(ev_meta):
+            if e["kind"] != "guard":
+                continue
+            came_first = ca.logic_and(ca.logic_and(g0[j] > -EVENT_TOL, g_e[j] < -EVENT_TOL), en_e[j] > 0)
+            came_first = ca.logic_and(came_first, ca.logic_and(sel[j] < 0.5, cool[j] < 0.5))
+            if e["once"]:
+                came_first = ca.logic_and(came_first, fired[j] < 0.5)
+            ok = ca.logic_and(ok, ca.logic_not(came_first))
+        return ok
 
     # -- use -----------------------------------------------------------------------------
     def integrate(self, z0, q0, c, u, p, failed):

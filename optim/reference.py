@@ -161,3 +161,113 @@ def walker_step(theta_dot, phi, phi_dot, gamma=0.009, h=0.0, k=0.0, P=0.0, rtol=
     out = {"step_time": t1 + t2, "t_to_strike": t1, "phi_at_strike": ph, "theta_dot_minus": thd,
            "step_length": np.sin(th - ph) - np.sin(th)}
     return ReferenceStep(np.array([z[2], z[1], z[3]]), Failure.NONE, out)
+
+
+def _pendulum_time(theta_a, theta_b, speed_a, gamma):
+    """Eqs 2.19-2.20 by adaptive quadrature: time for theta'' = sin(theta - gamma) from theta_a
+    (speed speed_a) to theta_b; 1e6 where the stance leg cannot get there (the generated model's
+    floored radicand gives a similarly long time: the trajectory then barely moves)."""
+    from scipy.integrate import quad
+
+    rad = lambda th: speed_a**2 + 2 * (np.cos(theta_a - gamma) - np.cos(th - gamma))
+    lo, hi = sorted((theta_a, theta_b))
+    if min(rad(th) for th in np.linspace(lo, hi, 201)) <= 0:
+        return 1e6
+    return quad(lambda th: 1 / np.sqrt(rad(th)), lo, hi, epsabs=1e-14, epsrel=1e-13, limit=200)[0]
+
+
+def _cubic(q0, v0, q1, v1, T):
+    """The swing trajectory of thesis 2.4.3: (pos, vel, acc) at t, held at (q1, 0, 0) once held."""
+    c2 = (3 * (q1 - q0) - (2 * v0 + v1) * T) / T**2
+    c3 = (2 * (q0 - q1) + (v0 + v1) * T) / T**3
+
+    def desired(t, held):
+        if held:
+            return q1, 0.0, 0.0
+        return q0 + v0 * t + c2 * t * t + c3 * t**3, v0 + 2 * c2 * t + 3 * c3 * t * t, 2 * c2 + 6 * c3 * t
+    return desired
+
+
+def controlled_walker_step(theta_dot, phi, phi_dot, phi_minus, phi_ref, phi_dot_ref, gamma=0.009, h=0.0, k=0.0,
+                           P=0.0, Kp=25.0, Kd=10.0, rtol=1e-12, atol=1e-12) -> ReferenceStep:
+    """Mid-stance to mid-stance with the inner loop of 2.4.3 / 3.4.5: two cubic swing trajectories
+    (durations eqs 2.19-2.20 by adaptive quadrature), computed torque + PD, holding after the
+    predicted time; hip work = integral |tau phi_dot|.  Eqs 2.3-2.10 (k = P = 0) or 3.1-3.8."""
+
+    def passive(z):
+        th, ph, thd, _ = z[:4]
+        return np.sin(th - gamma) + (thd**2 - np.cos(th - gamma)) * np.sin(ph) - k * ph
+
+    def torque(t, z, desired, held):
+        pos, vel, acc = desired(t, held)
+        return acc - passive(z) + Kp * (pos - z[1]) + Kd * (vel - z[3])
+
+    def flow(desired, held):
+        def f(t, z):
+            tau = torque(t, z, desired, held)
+            return [z[2], z[3], np.sin(z[0] - gamma), passive(z) + tau, abs(tau * z[3])]
+        return f
+
+    fails = [(lambda t, z: z[2], 1), (lambda t, z: np.cos(z[0] - gamma) - z[2]**2, -1)]
+    codes = [Failure.FELL_BACKWARDS, Failure.FLIGHT_PHASE]
+    if theta_dot >= 0:
+        return ReferenceStep(np.full(3, np.nan), Failure.FELL_BACKWARDS, {})
+    if np.cos(gamma) - theta_dot**2 <= 0:
+        return ReferenceStep(np.full(3, np.nan), Failure.FLIGHT_PHASE, {})
+
+    def phase(z, desired, T_end, end_event, timeout):
+        """Integrate to end_event, switching to holding at T_end; (t, z, tau_max) or a Failure."""
+        t, held, tau_max = 0.0, False, 0.0
+        while True:
+            f = flow(desired, held)
+            events = [end_event] + fails + ([] if held else [(lambda t, z: T_end - t, -1)])
+            seg = _segment_dense(f, t, z, events, rtol, atol, 12.0 - t)
+            if seg is None:
+                return timeout
+            t_new, z_new, i, sol = seg
+            ts = np.linspace(t, t_new, 200)
+            tau_max = max(tau_max, max(abs(torque(s, zs, desired, held)) for s, zs in zip(ts, sol(ts).T)))
+            t, z = t_new, z_new
+            if i == 0:
+                return t, z, tau_max
+            if i <= len(fails):
+                return codes[i - 1]
+            held = True
+            if abs(end_event[0](t, z)) < 1e-10:        # the end coincides with the switch (h = 0)
+                return t, z, tau_max
+
+    T1 = _pendulum_time(0.0, phi_minus / 2, theta_dot, gamma)
+    strike = (lambda t, z: np.cos(z[0]) - np.cos(z[0] - z[1]) + h, -1)               # eq 2.5
+    first = phase(np.array([0.0, phi, theta_dot, phi_dot, 0.0]), _cubic(phi, phi_dot, phi_minus, 0.0, T1), T1,
+                  strike, Failure.NO_FOOT_STRIKE)
+    if isinstance(first, Failure):
+        return ReferenceStep(np.full(3, np.nan), first, {})
+    t1, z, tau1 = first
+    th, ph, thd, phd, work = z
+    thd_p = thd * np.cos(ph) + P * np.sin(ph)                                          # eqs 2.8 / 3.5
+    z2 = np.array([th - ph, -ph, thd_p, thd_p * (1 - np.cos(ph)), work])              # eqs 2.6, 2.7, 2.9 / 3.6
+    T2 = _pendulum_time(th - ph, 0.0, thd_p, gamma)
+    second = phase(z2, _cubic(-ph, z2[3], phi_ref, phi_dot_ref, T2), T2, (lambda t, z: z[0], -1),
+                   Failure.EVENT_NOT_FOUND)
+    if isinstance(second, Failure):
+        return ReferenceStep(np.full(3, np.nan), second, {})
+    t2, z_end, tau2 = second
+    out = {"step_time": t1 + t2, "t_to_strike": t1, "phi_at_strike": ph, "theta_dot_minus": thd,
+           "step_length": np.sin(th - ph) - np.sin(th), "hip_work": z_end[4], "tau_max": max(tau1, tau2),
+           "T_mid_fs": T1}
+    return ReferenceStep(np.array([z_end[2], z_end[1], z_end[3]]), Failure.NONE, out)
+
+
+def _segment_dense(f, t0, z0, events, rtol, atol, t_max):
+    """As :func:`_segment`, also returning the dense solution (for path maxima)."""
+    fns = []
+    for ev, direction in events:
+        g = (lambda ev: (lambda t, z: ev(t, z)))(ev)
+        g.terminal, g.direction = True, direction
+        fns.append(g)
+    sol = solve_ivp(f, (t0, t0 + t_max), z0, method="DOP853", rtol=rtol, atol=atol, events=fns, dense_output=True)
+    hits = [(te[0], i) for i, te in enumerate(sol.t_events) if len(te) and te[0] > t0]
+    if not hits:
+        return None
+    t, i = min(hits)
+    return t, sol.y_events[i][0], i, sol.sol

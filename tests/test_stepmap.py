@@ -194,7 +194,10 @@ def test_failure_codes_not_exceptions():
     F = step_map("hopper")
     cases = [([5.0, 0.8], [0.3, 0, 0], Failure.NO_TOUCHDOWN),                # apex below touchdown height
              ([2.254, 1.66], [0.762, 1003.0, 1948.3], Failure.FELL_BACKWARDS),  # slow with a far foot
-             ([4.335, 0.988], [-0.164, 1006.9, 2797.3], Failure.BELOW_GROUND),
+             ([5.33, 2.119], [1.2, 696.5, 1176.7], Failure.BELOW_GROUND),       # leg near horizontal
+             # foot behind, leg lengthening at touchdown: takes off at once (the scipy reference
+             # agrees; before the take-off guard counted only when it started above zero)
+             ([4.335, 0.988], [-0.164, 1006.9, 2797.3], Failure.TOOK_OFF_DOWNWARDS),
              ([4.707, 1.685], [-0.161, 696.6, 905.0], Failure.TOOK_OFF_DOWNWARDS),   # foot behind the body
              ([5.242, 1.508], [0.066, 1880.4, 3237.2], Failure.APEX_BELOW_LEG_LENGTH)]
     for x, u, code in cases:

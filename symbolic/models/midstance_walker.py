@@ -11,14 +11,19 @@ Step: mid-stance (theta = 0, eq 2.2) -> swing with the stance leg falling until 
 mid-stance.  The section state is (theta_dot, phi, phi_dot) at theta = 0; the control is the swing
 angle at foot-strike phi_minus (through the inner-loop hip torque of ``swing_control``, active when
 ``actuated`` = 1) and, for the Kuo walker, the push-off impulse P.
+
+The step constants include the controller's model of the step, the stance-leg energy map of eqs
+2.12-2.13 (3.10-3.11 with push-off): the predicted theta_dot^2 just before foot-strike and at the
+next mid-stance, assuming level contact (h = 0, so phi^- = 2 theta^-).  The stance dynamics do not
+depend on the swing leg, so with h = 0 and exact tracking the step map's theta_dot equals it.
 """
 
 from __future__ import annotations
 
 import sympy as sp
 
-from ..mechanics import relabel, symbolic_limit
-from ..model import Failure, Model, ModelBuilder, t
+from ..mechanics import relabel, symbolic_limit, velocity
+from ..model import Failure, Model, ModelBuilder, ModelError, t
 from .compass_gait import BipedEquations, derive, phi, phi_dot, theta, theta_dot
 from .swing_control import Cubic, hip_torque, pendulum_time
 
@@ -43,6 +48,41 @@ def point_foot_limit(level_ground: bool) -> BipedEquations:
         foot_height=eq.foot_height)
 
 
+def stance_energy(th: sp.Expr, thd: sp.Expr, gamma: sp.Expr) -> sp.Expr:
+    """theta_dot^2 / 2 + cos(theta - gamma): the first integral of eq 2.3 (3.1 with gamma = 0)."""
+    return thd**2 / 2 + sp.cos(th - gamma)
+
+
+def energy_map(eq: BipedEquations, subs: dict, thd_k: sp.Expr, phi_minus: sp.Expr,
+               gamma: sp.Expr) -> tuple[sp.Expr, sp.Expr]:
+    """(theta_dot^-^2, theta_dot_{k+1}^2) predicted by eqs 2.12-2.13 (3.10-3.11) for contact at
+    phi^- = 2 theta^- (h = 0): energy balance to foot-strike, the derived impact map, energy
+    balance from theta^+ = -phi^-/2 to the next mid-stance."""
+    th_dd = eq.theta_ddot.xreplace(subs)
+    drift = sp.simplify(sp.diff(stance_energy(theta, theta_dot, gamma), theta) * theta_dot
+                        + sp.diff(stance_energy(theta, theta_dot, gamma), theta_dot) * th_dd)
+    if drift != 0:
+        raise ModelError(f"stance_energy is not a first integral of theta_ddot = {th_dd} (drift {drift})")
+    th_m = phi_minus / 2
+    thd_m_sq = 2 * (stance_energy(0, thd_k, gamma) - sp.cos(th_m - gamma))            # eq 2.12
+    plus = eq.theta_dot_plus.xreplace(subs)
+    if phi_dot in plus.free_symbols:
+        raise ModelError("the energy map needs theta_dot^+ free of the swing rate")
+    thd_p = plus.xreplace({theta: th_m, phi: phi_minus, theta_dot: -sp.sqrt(sp.Max(thd_m_sq, 0))})
+    th_p, _ = relabel(th_m, phi_minus)
+    thd_next_sq = 2 * (stance_energy(th_p, thd_p, gamma) - sp.cos(-gamma))              # eq 2.13
+    return thd_m_sq, thd_next_sq
+
+
+def push_off_work(push: sp.Expr) -> sp.Expr:
+    """Work of the impulse ``push`` along the stance leg on the unit hip mass just before
+    foot-strike (Kuo 2002): the change of the hip's kinetic energy, in units of M g l."""
+    hip = sp.Matrix([-sp.sin(theta), sp.cos(theta)])          # stance foot at the origin, l = 1
+    v = velocity(hip, [theta], [theta_dot])
+    after = v + push * hip
+    return sp.simplify(((after.T * after)[0] - (v.T * v)[0]) / 2)
+
+
 def build(name: str, doc: str, thesis: str, level_ground: bool) -> Model:
     b = ModelBuilder(name, doc, thesis)
     if level_ground:
@@ -53,8 +93,10 @@ def build(name: str, doc: str, thesis: str, level_ground: bool) -> Model:
         k = sp.Integer(0)
     h = b.parameter("h", 0.0, "l", (-0.5, 0.5), "step down at the next foot-strike (eq 2.5); negative steps up")
     actuated = b.parameter("actuated", 0.0, "", (0, 1), "1: hip torque realises phi_minus (2.4.3); 0: passive swing")
-    kp = b.parameter("Kp", 100.0, "1/time^2", (0, None), "swing PD stiffness")
-    kd = b.parameter("Kd", 20.0, "1/time", (0, None), "swing PD damping")
+    # critically damped at 5 rad per unit time: on the plan the tracking error is zero and the PD
+    # only holds phi^- after the predicted time; stiffer gains cost RK8 accuracy at h = 1/8
+    kp = b.parameter("Kp", 25.0, "1/time^2", (0, None), "swing PD stiffness (the thesis gives no value)")
+    kd = b.parameter("Kd", 10.0, "1/time", (0, None), "swing PD damping (the thesis gives no value)")
     phi_ref = b.parameter("phi_ref", 0.0, "rad", (-1.5, 1.5), "swing angle the second trajectory ends at (mid-stance)")
     phi_dot_ref = b.parameter("phi_dot_ref", 0.0, "rad/time", (None, None), "swing rate at mid-stance")
     phi_minus = b.control("phi_minus", -0.4, "rad", (-1.5, 0), "swing-leg angle at foot-strike (foot placement)")
@@ -75,40 +117,46 @@ def build(name: str, doc: str, thesis: str, level_ground: bool) -> Model:
     T1 = b.constant("T_mid_fs", pendulum_time(0, phi_minus / 2, thd_k, gamma))   # eq 2.19
     phi_start = b.constant("phi_start", ph_k)
     phi_dot_start = b.constant("phi_dot_start", phd_k)
+    thd_m_sq, thd_next_sq = energy_map(eq, subs, thd_k, phi_minus, gamma)
+    b.constant("theta_dot_minus_sq_energy", thd_m_sq)
+    thd_next_sq = b.constant("theta_dot_next_sq_energy", thd_next_sq)
+    held_1, held_2 = sp.symbols("held_1 held_2", real=True)
     stance = (theta, phi, theta_dot, phi_dot)
     phi_s, phi_dot_s, T2, d_step, thd_m, ph_m = sp.symbols(
         "phi_s phi_dot_s T_fs_mid step_length_s theta_dot_minus_s phi_minus_s", real=True)
     tau_max_1, tau_max_2 = sp.symbols("tau_max_1 tau_max_2", real=True)
 
-    def swing_phase(ph, traj: Cubic, T_end, tau_max):
-        tau = hip_torque(traj, t, phi, phi_dot, passive, actuated, kp, kd)
+    def swing_phase(ph, traj: Cubic, T_end, held, tau_max):
+        torque = hip_torque(traj, t, held, phi, phi_dot, passive, actuated, kp, kd)
+        tau = torque.tau
         ph.set_flow({theta: theta_dot, phi: phi_dot, theta_dot: th_dd, phi_dot: passive + tau})
         ph.integrate({hip_work: sp.Abs(tau * phi_dot)})
-        ph.kink("trajectory_end", T_end - t, "the swing trajectory switches to holding")
-        ph.kink("torque_zero", tau, "|tau phi_dot| kink")
-        ph.kink("swing_rate_zero", phi_dot, "|tau phi_dot| kink")
+        ph.event("trajectory_end", T_end - t, reset={held: 1},
+                 doc="predicted time reached: the swing trajectory switches to holding its end angle")
+        ph.kink("torque_zero", torque.feedforward, "|tau phi_dot| kink (tau = its feed-forward part when tracking)")
+        ph.kink("swing_rate_zero", torque.rate, "|tau phi_dot| kink (phi_dot = the desired rate when tracking)")
         ph.fail_if_negative("FELL_BACKWARDS", -theta_dot, "falling backwards: theta_dot >= 0 (2.3.2)")
         ph.fail_if_negative("FLIGHT_PHASE", sp.cos(theta - gamma) - theta_dot**2, "R_y <= 0 (eq 2.10)")
         ph.track(tau_max, "max", sp.Abs(tau))
         return ph
 
-    b.enter({theta: 0, phi: ph_k, theta_dot: thd_k, phi_dot: phd_k},
+    b.enter({theta: 0, phi: ph_k, theta_dot: thd_k, phi_dot: phd_k, held_1: 0},
             failures=[Failure("FELL_BACKWARDS", -thd_k, "theta_dot must be negative"),
                       Failure("FLIGHT_PHASE", sp.cos(gamma) - thd_k**2, "eq 2.10 at mid-stance")])
-    first = swing_phase(b.numeric_phase("to_strike", stance, "mid-stance to foot-strike"),
-                        Cubic(phi_start, phi_dot_start, phi_minus, 0, T1), T1, tau_max_1)
+    first = swing_phase(b.numeric_phase("to_strike", stance + (held_1,), "mid-stance to foot-strike"),
+                        Cubic(phi_start, phi_dot_start, phi_minus, 0, T1), T1, held_1, tau_max_1)
     first.event("foot_strike", eq.foot_height + h, terminal=True,
                 doc="swing foot reaches the ground h below the stance foot (eq 2.5)")
     first.integration(1, max_duration=12.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
     th_p, ph_p = relabel(theta, phi)
     thd_p = eq.theta_dot_plus.xreplace(subs)
     phd_p = eq.phi_dot_plus.xreplace(subs)
-    second_states = stance + (phi_s, phi_dot_s, T2, d_step, thd_m, ph_m)
+    second_states = stance + (phi_s, phi_dot_s, T2, d_step, thd_m, ph_m, held_2)
     first.then({theta: th_p, phi: ph_p, theta_dot: thd_p, phi_dot: phd_p, phi_s: ph_p, phi_dot_s: phd_p,
                 T2: pendulum_time(th_p, 0, thd_p, gamma),                                    # eq 2.20
-                d_step: sp.sin(theta - phi) - sp.sin(theta), thd_m: theta_dot, ph_m: phi})
+                d_step: sp.sin(theta - phi) - sp.sin(theta), thd_m: theta_dot, ph_m: phi, held_2: 0})
     second = swing_phase(b.numeric_phase("from_strike", second_states, "foot-strike to mid-stance"),
-                         Cubic(phi_s, phi_dot_s, phi_ref, phi_dot_ref, T2), T2, tau_max_2)
+                         Cubic(phi_s, phi_dot_s, phi_ref, phi_dot_ref, T2), T2, held_2, tau_max_2)
     second.event("mid_stance", theta, terminal=True, doc="theta = 0 (eq 2.2)")
     second.integration(1, max_duration=12.0, steps_per_scale=10, timeout_failure="EVENT_NOT_FOUND")
     second.then({thd_k: theta_dot, ph_k: phi, phd_k: phi_dot})
@@ -123,4 +171,8 @@ def build(name: str, doc: str, thesis: str, level_ground: bool) -> Model:
     b.output("phi_at_strike", ph_m, "swing angle at foot-strike (phi^-)")
     b.output("theta_dot_minus", thd_m, "stance rate just before foot-strike")
     b.output("T_mid_fs", T1, "predicted mid-stance to foot-strike time (eq 2.19)")
+    b.output("theta_dot_energy_map", -sp.sqrt(sp.Max(thd_next_sq, 0)),
+             "next mid-stance rate predicted by the energy map (eqs 2.12-2.13 / 3.10-3.11, h = 0)")
+    if level_ground:
+        b.output("push_off_work", push_off_work(push), "work of the push-off impulse (units of M g l)")
     return b.freeze()
