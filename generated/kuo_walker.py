@@ -6,7 +6,7 @@ Point-mass hip, massless point feet, level ground, hip spring k; section at mid-
 
 import casadi as ca
 
-FORMULATION_HASH = '8ce4a6c324034390b592c38e2c7911b729f53c71921cd3d558d72f5d30abdb09'
+FORMULATION_HASH = 'cbe1f1df4b1345b8c0c89faa2d5a4cae44350ab717639bb15b7fb7d12ed72e7d'
 
 META = {'constants': ['T_mid_fs',
                'phi_start',
@@ -27,7 +27,7 @@ META = {'constants': ['T_mid_fs',
         'controls: foot placement phi_minus and push-off P (3.4).',
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
- 'formulation_hash': '8ce4a6c324034390b592c38e2c7911b729f53c71921cd3d558d72f5d30abdb09',
+ 'formulation_hash': 'cbe1f1df4b1345b8c0c89faa2d5a4cae44350ab717639bb15b7fb7d12ed72e7d',
  'name': 'kuo_walker',
  'options': {},
  'outputs': [{'doc': 'mid-stance to mid-stance time (units of sqrt(l/g))', 'name': 'step_time'},
@@ -81,8 +81,8 @@ META = {'constants': ['T_mid_fs',
                  'name': 'phi_dot_ref',
                  'units': 'rad/time'}],
  'phases': [{'doc': 'mid-stance to foot-strike',
-             'events': [{'doc': 'predicted time reached: the swing trajectory switches to holding '
-                                'its end angle',
+             'events': [{'doc': 'predicted time reached: the trajectory switches to holding its '
+                                'end (angle, rate)',
                          'has_reset': True,
                          'kind': 'guard',
                          'name': 'trajectory_end',
@@ -117,8 +117,8 @@ META = {'constants': ['T_mid_fs',
              'timeout_failure': 'NO_FOOT_STRIKE',
              'transition_failures': []},
             {'doc': 'foot-strike to mid-stance',
-             'events': [{'doc': 'predicted time reached: the swing trajectory switches to holding '
-                                'its end angle',
+             'events': [{'doc': 'predicted time reached: the trajectory switches to holding its '
+                                'end (angle, rate)',
                          'has_reset': True,
                          'kind': 'guard',
                          'name': 'trajectory_end',
@@ -499,24 +499,28 @@ def _from_strike_flow():
     w26 = ca.sin(v0)
     w27 = v10 - 1
     w28 = -w27
-    w29 = v11**2
-    w30 = v6**-3
-    w31 = v6*(v25 + v5) - 2*v24 + 2*v4
-    w32 = w30*w31
-    w33 = v6**-2
-    w34 = v6*(v25 + 2*v5) - 3*v24 + 3*v4
-    w35 = -w33*w34
-    w36 = 2*w35
-    w37 = -w28*(w36*v11 + 3*w29*w32 + v5) + v3
-    w38 = -v24
-    w39 = w38 + w32*v11**3 + v5*v11 + v4
-    w40 = v19*v1
-    w41 = ca.sin(v1)
-    w42 = w41*ca.cos(v0)
-    w43 = w41*v2**2
-    w44 = w26 - w40 - w42 + w43
-    w45 = w33*w34
-    return ca.Function('from_strike_flow', [z, t, c, u, p], [ca.SX(ca.vertcat(v2, v3, w26, v21*(-v23*w37 + v22*(w28*(w39 + w29*w35) - v1 + v24)) + v21*(-w26 + w40 + w42 - w43 + w28*(w36 + 6*w32*v11)) + w44, 0, 0, 0, 0, 0, 0, 0)), ca.SX(ca.vertcat(ca.fabs(v3*(v21*(v23*w37 + v22*(w27*(w39 - w45*w29) + w38 + v1)) + v21*(-w27*(2*w45 - 6*w30*w31*v11) + w44)))))],
+    w29 = -v25
+    w30 = v11**2
+    w31 = v6**-3
+    w32 = v6*(v25 + v5) - 2*v24 + 2*v4
+    w33 = w31*w32
+    w34 = v6**-2
+    w35 = v6*(v25 + 2*v5) - 3*v24 + 3*v4
+    w36 = -w34*w35
+    w37 = 2*w36
+    w38 = v6 - v11
+    w39 = -w38*v25
+    w40 = -v24
+    w41 = w33*v11**3 + v5*v11 + v4
+    w42 = v19*v1
+    w43 = ca.sin(v1)
+    w44 = w43*ca.cos(v0)
+    w45 = w43*v2**2
+    w46 = w26 - w42 - w44 + w45
+    w47 = w34*w35
+    w48 = 2*w47
+    w49 = w38*v25 + w40
+    return ca.Function('from_strike_flow', [z, t, c, u, p], [ca.SX(ca.vertcat(v2, v3, w26, v21*(v23*(w28*(w37*v11 + w29 + 3*w30*w33 + v5) - v3 + v25) + v22*(w39 + w28*(w36*w30 - w39 + w40 + w41) - v1 + v24)) + v21*(-w26 + w42 + w44 - w45 + w28*(w37 + 6*w33*v11)) + w46, 0, 0, 0, 0, 0, 0, 0)), ca.SX(ca.vertcat(ca.fabs(v3*(v21*(v23*(w27*(-w48*v11 + 3*w30*w31*w32 - v25 + v5) + w29 + v3) + v22*(w27*(w41 - w47*w30 + w49) + w49 + v1)) + v21*(-w27*(w48 - 6*w31*w32*v11) + w46)))))],
                        ['z', 't', 'c', 'u', 'p'], ['dz', 'dq'])
 
 
@@ -565,7 +569,7 @@ def _from_strike_events():
     w35 = w26*w27
     w36 = v21*v2
     w37 = ca.cos(v1)
-    return ca.Function('from_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v11, v21*(-w26 + w27*w28 - w27*w29 + w34 + v19*v1), w30*(3*w31*v11**2 + w33*v11 + v5), v0)), ca.SX(ca.vertcat(-1, v21*w30*w32 + v21*v3*(w37*w28 - w37*w29 + v19) - 2*w36*w35 + w36*(-w28 - w35), w34, v2)), ca.SX(ca.vertcat(1, 1, 1, 1))],
+    return ca.Function('from_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v11, v21*(-w26 + w27*w28 - w27*w29 + w34 + v19*v1), w30*(3*w31*v11**2 + w33*v11 - v25 + v5) + v25, v0)), ca.SX(ca.vertcat(-1, v21*w30*w32 + v21*v3*(w37*w28 - w37*w29 + v19) - 2*w36*w35 + w36*(-w28 - w35), w34, v2)), ca.SX(ca.vertcat(1, 1, 1, 1))],
                        ['z', 't', 'c', 'u', 'p'], ['g', 'gdot', 'enabled'])
 
 
@@ -647,8 +651,8 @@ def _from_strike_path():
     w31 = (v6*(v25 + 2*v5) - 3*v24 + 3*v4)/v6**2
     w32 = 2*w31
     w33 = v11**2
-    w34 = -v24
-    return ca.Function('from_strike_path', [z, t, c, u, p], [ca.SX(ca.vertcat(-v2, -w26 + w27)), ca.SX(ca.vertcat(ca.fabs(v21*(v23*(w29*(3*w30*w33 - w32*v11 + v5) + v3) + v22*(w29*(w30*v11**3 - w31*w33 + w34 + v5*v11 + v4) + w34 + v1)) - v21*(-w26*w28 + w27*w28 + w29*(-6*w30*v11 + w32) + v19*v1 - ca.sin(v0)))))],
+    w34 = v25*(v6 - v11) - v24
+    return ca.Function('from_strike_path', [z, t, c, u, p], [ca.SX(ca.vertcat(-v2, -w26 + w27)), ca.SX(ca.vertcat(ca.fabs(v21*(-v23*(w29*(3*w30*w33 - w32*v11 - v25 + v5) + v3 - v25) - v22*(w29*(w30*v11**3 - w31*w33 + w34 + v5*v11 + v4) + w34 + v1)) - v21*(w26*w28 - w27*w28 + w29*(6*w30*v11 - w32) - v19*v1 + ca.sin(v0)))))],
                        ['z', 't', 'c', 'u', 'p'], ['fail', 'track'])
 
 

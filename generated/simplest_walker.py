@@ -6,7 +6,7 @@ Point-mass hip, massless point feet, slope gamma; section at mid-stance; foot pl
 
 import casadi as ca
 
-FORMULATION_HASH = 'dd436332112fab592e9cdc57158bd033cc4dd54c8c7f5bd0657ca3921805998b'
+FORMULATION_HASH = '93cba140c4dde34bdcae1780f0901d113add163305ca955777c7c2fa6de2b15a'
 
 META = {'constants': ['T_mid_fs',
                'phi_start',
@@ -22,7 +22,7 @@ META = {'constants': ['T_mid_fs',
         'phi_minus through a time-based swing trajectory (2.4.3).',
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
- 'formulation_hash': 'dd436332112fab592e9cdc57158bd033cc4dd54c8c7f5bd0657ca3921805998b',
+ 'formulation_hash': '93cba140c4dde34bdcae1780f0901d113add163305ca955777c7c2fa6de2b15a',
  'name': 'simplest_walker',
  'options': {},
  'outputs': [{'doc': 'mid-stance to mid-stance time (units of sqrt(l/g))', 'name': 'step_time'},
@@ -75,8 +75,8 @@ META = {'constants': ['T_mid_fs',
                  'name': 'phi_dot_ref',
                  'units': 'rad/time'}],
  'phases': [{'doc': 'mid-stance to foot-strike',
-             'events': [{'doc': 'predicted time reached: the swing trajectory switches to holding '
-                                'its end angle',
+             'events': [{'doc': 'predicted time reached: the trajectory switches to holding its '
+                                'end (angle, rate)',
                          'has_reset': True,
                          'kind': 'guard',
                          'name': 'trajectory_end',
@@ -111,8 +111,8 @@ META = {'constants': ['T_mid_fs',
              'timeout_failure': 'NO_FOOT_STRIKE',
              'transition_failures': []},
             {'doc': 'foot-strike to mid-stance',
-             'events': [{'doc': 'predicted time reached: the swing trajectory switches to holding '
-                                'its end angle',
+             'events': [{'doc': 'predicted time reached: the trajectory switches to holding its '
+                                'end (angle, rate)',
                          'has_reset': True,
                          'kind': 'guard',
                          'name': 'trajectory_end',
@@ -491,23 +491,27 @@ def _from_strike_flow():
     w27 = -w26
     w28 = v10 - 1
     w29 = -w28
-    w30 = v11**2
-    w31 = v6**-3
-    w32 = v6*(v24 + v5) - 2*v23 + 2*v4
-    w33 = w31*w32
-    w34 = v6**-2
-    w35 = v6*(v24 + 2*v5) - 3*v23 + 3*v4
-    w36 = -w35*w34
-    w37 = 2*w36
-    w38 = -w29*(w37*v11 + 3*w30*w33 + v5) + v3
-    w39 = -v23
-    w40 = w39 + w33*v11**3 + v5*v11 + v4
-    w41 = ca.sin(v1)
-    w42 = w41*v2**2
-    w43 = w41*ca.cos(w25)
-    w44 = w42 - w43 + w27
-    w45 = w35*w34
-    return ca.Function('from_strike_flow', [z, t, c, u, p], [ca.SX(ca.vertcat(v2, v3, w27, v20*(-v22*w38 + v21*(w29*(w36*w30 + w40) - v1 + v23)) + v20*(w26 - w42 + w43 + w29*(w37 + 6*w33*v11)) + w44, 0, 0, 0, 0, 0, 0, 0)), ca.SX(ca.vertcat(ca.fabs(v3*(v20*(w44 - w28*(2*w45 - 6*w31*w32*v11)) + v20*(v22*w38 + v21*(w39 + w28*(w40 - w45*w30) + v1))))))],
+    w30 = -v24
+    w31 = v11**2
+    w32 = v6**-3
+    w33 = v6*(v24 + v5) - 2*v23 + 2*v4
+    w34 = w32*w33
+    w35 = v6**-2
+    w36 = v6*(v24 + 2*v5) - 3*v23 + 3*v4
+    w37 = -w35*w36
+    w38 = 2*w37
+    w39 = v6 - v11
+    w40 = -w39*v24
+    w41 = -v23
+    w42 = w34*v11**3 + v5*v11 + v4
+    w43 = ca.sin(v1)
+    w44 = w43*v2**2
+    w45 = w43*ca.cos(w25)
+    w46 = w44 + w27 - w45
+    w47 = w35*w36
+    w48 = 2*w47
+    w49 = w39*v24 + w41
+    return ca.Function('from_strike_flow', [z, t, c, u, p], [ca.SX(ca.vertcat(v2, v3, w27, v20*(v22*(w29*(w38*v11 + w30 + 3*w31*w34 + v5) - v3 + v24) + v21*(w40 + w29*(w37*w31 - w40 + w41 + w42) - v1 + v23)) + v20*(w26 - w44 + w45 + w29*(w38 + 6*w34*v11)) + w46, 0, 0, 0, 0, 0, 0, 0)), ca.SX(ca.vertcat(ca.fabs(v3*(v20*(w46 - w28*(w48 - 6*w32*w33*v11)) + v20*(v22*(w28*(-w48*v11 + 3*w31*w32*w33 - v24 + v5) + w30 + v3) + v21*(w49 + w28*(w42 - w47*w31 + w49) + v1))))))],
                        ['z', 't', 'c', 'u', 'p'], ['dz', 'dq'])
 
 
@@ -556,7 +560,7 @@ def _from_strike_events():
     w35 = w26*w27
     w36 = v20*v2
     w37 = ca.cos(v1)
-    return ca.Function('from_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v11, v20*(w26 - w27*w28 + w27*w29 + w34), w30*(3*w31*v11**2 + w33*v11 + v5), v0)), ca.SX(ca.vertcat(-1, v20*w30*w32 + v20*v3*(-w37*w28 + w37*w29) + 2*w35*w36 + w36*(w35 - w29), w34, v2)), ca.SX(ca.vertcat(1, 1, 1, 1))],
+    return ca.Function('from_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v11, v20*(w26 - w27*w28 + w27*w29 + w34), w30*(3*w31*v11**2 + w33*v11 - v24 + v5) + v24, v0)), ca.SX(ca.vertcat(-1, v20*w30*w32 + v20*v3*(-w37*w28 + w37*w29) + 2*w35*w36 + w36*(w35 - w29), w34, v2)), ca.SX(ca.vertcat(1, 1, 1, 1))],
                        ['z', 't', 'c', 'u', 'p'], ['g', 'gdot', 'enabled'])
 
 
@@ -637,8 +641,8 @@ def _from_strike_path():
     w31 = (v6*(v24 + 2*v5) - 3*v23 + 3*v4)/v6**2
     w32 = 2*w31
     w33 = v11**2
-    w34 = -v23
-    return ca.Function('from_strike_path', [z, t, c, u, p], [ca.SX(ca.vertcat(-v2, -w25 + w27)), ca.SX(ca.vertcat(ca.fabs(v20*(v22*(w29*(3*w30*w33 - w32*v11 + v5) + v3) + v21*(w29*(w30*v11**3 - w31*w33 + w34 + v5*v11 + v4) + w34 + v1)) - v20*(-w25*w28 + w27*w28 + w29*(-6*w30*v11 + w32) + ca.sin(w26)))))],
+    w34 = v24*(v6 - v11) - v23
+    return ca.Function('from_strike_path', [z, t, c, u, p], [ca.SX(ca.vertcat(-v2, -w25 + w27)), ca.SX(ca.vertcat(ca.fabs(v20*(-v22*(w29*(3*w30*w33 - w32*v11 - v24 + v5) + v3 - v24) - v21*(w29*(w30*v11**3 - w31*w33 + w34 + v5*v11 + v4) + w34 + v1)) - v20*(w25*w28 - w27*w28 + w29*(6*w30*v11 - w32) - ca.sin(w26)))))],
                        ['z', 't', 'c', 'u', 'p'], ['fail', 'track'])
 
 

@@ -24,7 +24,8 @@ for this step and the crossings are probed again.  A guard within ``EVENT_TOL`` 
 fired yet, so an event that coincides with the one just located is still found.
 
 Path failure conditions are checked at every grid and event state (as the thesis checks "at each
-integration step"); path outputs (maxima/minima) are tracked there too.
+integration step"); path outputs (maxima/minima) are tracked there too, at an event both before
+and after its reset (e.g. a force or torque that switches there).
 """
 
 from __future__ import annotations
@@ -73,17 +74,49 @@ def rk_step(f, w, h):
     return out
 
 
-def hermite_root(g0, d0, g1, d1, newton: int = 4):
+def _hermite(s, g0, d0, g1, d1):
+    """Value and slope at s of the cubic with values g0, g1 and slopes d0, d1 at 0 and 1."""
+    value = (2 * s**3 - 3 * s**2 + 1) * g0 + (s**3 - 2 * s**2 + s) * d0 + (-2 * s**3 + 3 * s**2) * g1 \
+        + (s**3 - s**2) * d1
+    slope = (6 * s**2 - 6 * s) * (g0 - g1) + (3 * s**2 - 4 * s + 1) * d0 + (3 * s**2 - 2 * s) * d1
+    return value, slope
+
+
+def hermite_root(g0, d0, g1, d1, iterations: int = 12):
     """A root in [0, 1] of the cubic with values g0, g1 and slopes d0, d1 (per unit step) at
-    0 and 1 (g0, g1 of opposite signs): Newton from the secant root, kept in [0, 1]."""
-    secant = g0 / (g0 - g1)
-    s = secant
-    for _ in range(newton):
-        h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
-        p = h00 * g0 + h10 * d0 + h01 * g1 + h11 * d1
-        dp = (6 * s**2 - 6 * s) * (g0 - g1) + (3 * s**2 - 4 * s + 1) * d0 + (3 * s**2 - 2 * s) * d1
-        s = ca.fmin(ca.fmax(s - p / ca.if_else(dp == 0, 1, dp), 0), 1)
-    return ca.if_else(s == s, s, secant)
+    0 and 1: safeguarded Newton (rtsafe, Numerical Recipes 9.4) from the secant root, bisecting
+    the sign-change bracket when Newton would leave it or is slow; 0 if g0, g1 have one sign."""
+    lo, hi = ca.SX(0), ca.SX(1)
+    s = g0 / (g0 - g1)
+    dx = dx_old = ca.SX(1)
+    scale = 1e-15 * (ca.fabs(g0) + ca.fabs(g1) + ca.fabs(d0) + ca.fabs(d1))
+    for _ in range(iterations):
+        p, dp = _hermite(s, g0, d0, g1, d1)
+        left = p * g0 > 0                       # still on g0's side: the root is to the right
+        lo, hi = ca.if_else(left, s, lo), ca.if_else(left, hi, s)
+        leaves = ((s - hi) * dp - p) * ((s - lo) * dp - p) > 0
+        slow = ca.fabs(2 * p) > ca.fabs(dx_old * dp)
+        bisect = ca.logic_or(ca.logic_or(leaves, slow), dp == 0)
+        dx_old = dx
+        dx = ca.if_else(bisect, (hi - lo) / 2, p / ca.if_else(dp == 0, 1, dp))
+        s = ca.if_else(ca.fabs(p) <= scale, s, ca.if_else(bisect, lo + dx, s - dx))    # converged: stay
+    # no sign change (a guard within EVENT_TOL below zero at the start): it is reached at once
+    return ca.if_else(g0 * g1 < 0, s, 0)
+
+
+def hermite_peak(g0, d0, g1, d1):
+    """(s, value) of the interior maximum in (0, 1) of the cubic with values g0, g1 and slopes
+    d0, d1 at 0 and 1 (s = 2 where it has none: d0 <= 0 or d1 >= 0)."""
+    a = 6 * (g0 - g1) + 3 * (d0 + d1)
+    b = -6 * (g0 - g1) - 4 * d0 - 2 * d1
+    disc = ca.fmax(b * b - 4 * a * d0, 0)
+    # p' = a s^2 + b s + d0 goes from + (s = 0) to - (s = 1): its one root in (0, 1), in the form
+    # that stays finite as a -> 0
+    den = -b + ca.sqrt(disc)
+    s = ca.fmin(ca.fmax(2 * d0 / ca.if_else(den > 0, den, 1), 0), 1)
+    value = _hermite(s, g0, d0, g1, d1)[0]
+    has = ca.logic_and(d0 > 0, d1 < 0)
+    return ca.if_else(has, s, 2.0), ca.if_else(has, value, -ca.inf)
 
 
 @dataclass(frozen=True)
@@ -180,8 +213,8 @@ class PhaseIntegrator:
         f = self._aug_flow(c_s, u_s, p_s)
         z_s, t_s = w_s[:L.nz], w_s[L.nw - 1]
         w1 = rk_step(f, w_s, h_s)
-        g0, _, _ = self.events(z_s, t_s, c_s, u_s, p_s)
-        g1, _, en1 = self.events(w1[:L.nz], w1[L.nw - 1], c_s, u_s, p_s)
+        g0, gd0_p, _ = self.events(z_s, t_s, c_s, u_s, p_s)
+        g1, gd1_p, en1 = self.events(w1[:L.nz], w1[L.nw - 1], c_s, u_s, p_s)
         fired_s = ca.SX.sym("fired", L.n_events)
         cool_s = ca.SX.sym("cool", L.n_events)   # 1 for the event just located: not again this step
         crossed, frac = [], []
@@ -204,7 +237,20 @@ class PhaseIntegrator:
             taken = taken + s
         sel_v = ca.vertcat(*sel) if sel else ca.SX(0, 1)
         any_cross = taken > 0.5
-        probe = ca.Function("probe", [w_s, c_s, u_s, p_s, h_s, fired_s, cool_s], [w1, sel_v, any_cross])
+        # a guard below zero at both ends of the step may have risen above zero and come back
+        # inside it (a foot that just clears a step up): if its Hermite interpolant peaks above
+        # zero, the step stops at the peak so that the next probe finds the downward crossing
+        peak = ca.SX(2.0)
+        for i, e in enumerate(ev_meta):
+            if e["kind"] != "guard":
+                continue
+            s_pk, g_pk = hermite_peak(g0[i], gd0_p[i] * h_s, g1[i], gd1_p[i] * h_s)
+            up = ca.logic_and(ca.logic_and(g0[i] < -EVENT_TOL, g1[i] < 0), ca.logic_and(g_pk > 0, en1[i] > 0))
+            if e["once"]:
+                up = ca.logic_and(up, fired_s[i] < 0.5)
+            peak = ca.fmin(peak, ca.if_else(up, s_pk, 2.0))
+        probe = ca.Function("probe", [w_s, c_s, u_s, p_s, h_s, fired_s, cool_s], [w1, sel_v, any_cross, peak])
+        partial = ca.Function("partial_step", [w_s, c_s, u_s, p_s, h_s], [rk_step(f, w_s, h_s)])
 
         # An ordinary RK step to the root of the cubic Hermite interpolant of the selected guard
         # over the step, then (guards only) a Henon step from there onto g = 0: it integrates
@@ -227,11 +273,16 @@ class PhaseIntegrator:
             w_mid = rk_step(f, w_s, s_root * h_s)
             g_mid, _, _ = self.events(w_mid[:L.nz], w_mid[L.nw - 1], c_s, u_s, p_s)
             kink = ca.vertcat(*[float(e["kind"] == "kink") for e in ev_meta])
-            w_e = ca.if_else(ca.dot(sel_s, kink) > 0.5, w_mid, rk_step(fg, w_mid, -ca.dot(sel_s, g_mid)))
+            at_kink = ca.dot(sel_s, kink) > 0.5
+            w_e = ca.if_else(at_kink, w_mid, rk_step(fg, w_mid, -ca.dot(sel_s, g_mid)))
+            # kinks located since the last grid step or guard stay set aside: two kinks at one
+            # instant (e.g. tau and phi_dot at a trajectory's end) must not take turns forever
+            cool_next = ca.if_else(at_kink, ca.fmax(cool_s, sel_s), sel_s)
         else:
-            w_e = w_s
+            w_e, cool_next = w_s, sel_s
         z_e = w_e[:L.nz]
         valid = self._landing_ok(w_s, w_e, g0, c_s, u_s, p_s, h_s, sel_s, fired_s, cool_s, ev_meta)
+        w_pre = w_e                       # the event state before its reset (tracked too)
         for i, e in enumerate(ev_meta):
             if e["has_reset"]:
                 z_r = self.resets[e["name"]](z_e, w_e[L.nw - 1], c_s, u_s, p_s)
@@ -241,7 +292,7 @@ class PhaseIntegrator:
         once = ca.vertcat(*[float(e["once"]) for e in ev_meta]) if ev_meta else ca.SX(0, 1)
         ended = ca.dot(sel_s, terminal) > 0.5 if L.n_events else ca.SX(0)
         henon = ca.Function("henon", [w_s, w1_s, c_s, u_s, p_s, h_s, sel_s, fired_s, cool_s],
-                            [w_e, ended, ca.fmax(fired_s, sel_s * once), valid])
+                            [w_e, ended, ca.fmax(fired_s, sel_s * once), valid, cool_next, w_pre])
 
         # path checks and tracked extrema at a new state
         track_s = ca.SX.sym("track", L.n_track)
@@ -261,16 +312,18 @@ class PhaseIntegrator:
         # each branch is evaluated once)
         w, done, fail, fired, cool, track = self._split(carry)
         c, u, p, h = self._par(par)
-        w1m, selm, anym = probe(w, c, u, p, h, fired, cool)
-        we, endedm, firedm, validm = henon(w, w1m, c, u, p, h, selm, fired, cool)
+        w1m, selm, anym, peakm = probe(w, c, u, p, h, fired, cool)
+        w1m = ca.if_else(peakm < 1.5, partial(w, c, u, p, ca.fmax(peakm, 1e-3) * h), w1m, True)
+        we, endedm, firedm, validm, coolm, wprem = henon(w, w1m, c, u, p, h, selm, fired, cool)
         ne = L.n_events
         # a rejected landing: stay, set the event aside for this step, probe again
-        located = ca.if_else(validm, ca.vertcat(we, endedm, firedm, selm),
-                             ca.vertcat(w, 0, fired, ca.fmax(cool, selm)), True)
-        moved = ca.if_else(anym, located, ca.vertcat(w1m, 0, fired, ca.DM.zeros(ne)), True)
+        located = ca.if_else(validm, ca.vertcat(we, endedm, firedm, coolm, wprem),
+                             ca.vertcat(w, 0, fired, ca.fmax(cool, selm), w), True)
+        moved = ca.if_else(anym, located, ca.vertcat(w1m, 0, fired, ca.DM.zeros(ne), w1m), True)
         w_next, ended_next = moved[:L.nw], moved[L.nw]
-        fired_next, cool_next = moved[L.nw + 1:L.nw + 1 + ne], moved[L.nw + 1 + ne:]
-        code_m, track_next = self.check(w_next, c, u, p, track)
+        fired_next, cool_next = moved[L.nw + 1:L.nw + 1 + ne], moved[L.nw + 1 + ne:L.nw + 1 + 2 * ne]
+        _, track_pre = self.check(moved[L.nw + 1 + 2 * ne:], c, u, p, track)
+        code_m, track_next = self.check(w_next, c, u, p, track_pre)
         done_next = ca.fmax(ended_next, code_m > 0)
         body = ca.vertcat(w_next, done_next, code_m, fired_next, cool_next, track_next)
         return ca.if_else(done > 0.5, carry, body, True)

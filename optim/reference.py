@@ -177,13 +177,13 @@ def _pendulum_time(theta_a, theta_b, speed_a, gamma):
 
 
 def _cubic(q0, v0, q1, v1, T):
-    """The swing trajectory of thesis 2.4.3: (pos, vel, acc) at t, held at (q1, 0, 0) once held."""
+    """The swing trajectory of thesis 2.4.3: (pos, vel, acc) at t; once held, q1 + v1 (t - T)."""
     c2 = (3 * (q1 - q0) - (2 * v0 + v1) * T) / T**2
     c3 = (2 * (q0 - q1) + (v0 + v1) * T) / T**3
 
     def desired(t, held):
         if held:
-            return q1, 0.0, 0.0
+            return q1 + v1 * (t - T), v1, 0.0
         return q0 + v0 * t + c2 * t * t + c3 * t**3, v0 + 2 * c2 * t + 3 * c3 * t * t, 2 * c2 + 6 * c3 * t
     return desired
 

@@ -11,13 +11,14 @@ exact step map at once (compiled, threaded).  An episode stops at its first fail
 Controllers and disturbances are plain callables (see :class:`Disturbance`); randomness comes
 only from the ``numpy.random.Generator`` passed in, so results are reproducible from the seed.
 A controller returns NaN controls for a row it has no control for: that episode fails with
-``Failure.SOLVER_FAILED``.
+``Failure.SOLVER_FAILED``.  Episodes may use different controllers: pass a sequence of them and
+``groups`` (one index per episode), e.g. every controller of a comparison in one lockstep batch.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
@@ -69,10 +70,11 @@ class Rollout:
         return self.failure == int(Failure.NONE)
 
 
-def rollout(F: StepMap, controller: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, n_steps: int,
-            params: np.ndarray | None = None, disturbance: Disturbance | None = None, seed: int = 0,
-            rng: np.random.Generator | None = None) -> Rollout:
-    """Run episodes from the rows of ``x0`` (n, nx) for ``n_steps`` steps (see module doc)."""
+def rollout(F: StepMap, controller: Callable[[np.ndarray], np.ndarray] | Sequence[Callable], x0: np.ndarray,
+            n_steps: int, params: np.ndarray | None = None, disturbance: Disturbance | None = None, seed: int = 0,
+            rng: np.random.Generator | None = None, groups: np.ndarray | None = None) -> Rollout:
+    """Run episodes from the rows of ``x0`` (n, nx) for ``n_steps`` steps (see module doc);
+    ``params`` is (np,) or (n, np); with ``groups``, episode i uses ``controller[groups[i]]``."""
     m = F.model
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     n = x0.shape[0]
@@ -84,6 +86,7 @@ def rollout(F: StepMap, controller: Callable[[np.ndarray], np.ndarray], x0: np.n
     P0 = np.broadcast_to(base, (n, m.np)).copy()
     rng = np.random.default_rng(seed) if rng is None else rng
     dist = disturbance or Disturbance()
+    control = _grouped(controller, groups, n, m.nu)
     ny = len(m.output_names)
     states = np.full((n, n_steps + 1, m.nx), np.nan)
     controls = np.full((n, n_steps, m.nu), np.nan)
@@ -97,7 +100,7 @@ def rollout(F: StepMap, controller: Callable[[np.ndarray], np.ndarray], x0: np.n
             break
         inp = StepInputs(k, states[live, k].copy(), states[live, k].copy(), P0[live].copy(), live)
         dist.before_control(inp, rng)
-        u = np.asarray(controller(inp.measured), dtype=float).reshape(live.size, m.nu)
+        u = control(inp.measured, live)
         no_control = ~np.isfinite(u).all(axis=1)      # the controller found no control: its failure
         u = dist.applied_controls(u, inp, rng)
         res = F.batch(inp.true_state, np.where(no_control[:, None], 0.0, u), inp.params)
@@ -110,3 +113,25 @@ def rollout(F: StepMap, controller: Callable[[np.ndarray], np.ndarray], x0: np.n
         survived[live[bad]] = k
         live = live[~bad]
     return Rollout(states, controls, outputs, failure, survived, m.output_names)
+
+
+def _grouped(controller, groups, n: int, nu: int) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """(measured rows, their episode indices) -> (rows, nu) controls."""
+    if groups is None:
+        if not callable(controller):
+            raise ValueError("controller: a sequence of controllers needs groups (one index per episode)")
+        return lambda X, rows: np.asarray(controller(X), dtype=float).reshape(len(rows), nu)
+    groups = np.asarray(groups)
+    controllers = list(controller) if not callable(controller) else [controller]
+    if groups.shape != (n,) or groups.min(initial=0) < 0 or groups.max(initial=0) >= len(controllers):
+        raise ValueError(f"groups must be {n} indices into the {len(controllers)} controllers, got shape "
+                         f"{groups.shape}")
+
+    def control(X, rows):
+        u = np.empty((len(rows), nu))
+        g = groups[rows]
+        for i in np.unique(g):
+            sel = g == i
+            u[sel] = np.asarray(controllers[i](X[sel]), dtype=float).reshape(int(sel.sum()), nu)
+        return u
+    return control

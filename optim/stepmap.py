@@ -23,6 +23,9 @@ from .integrate import ENGINE_VERSION, PhaseIntegrator
 from .model import Model, load_model
 
 BATCH_CHUNK = 256
+#: rows left over after the full chunks go in chunks of this size (a lockstep rollout's shrinking
+#: set of live episodes would otherwise pay for 256 padded steps whatever its size)
+SMALL_CHUNK = 16
 JACOBIAN_MAX_C_BYTES = 1_200_000
 
 
@@ -151,14 +154,15 @@ class StepMap:
     def _fast(self) -> dict:
         """Callables returning flat (column-major) output arrays: compiled C through ctypes, or
         the CasADi virtual machine when no compiler is available."""
-        fns = [self.function, self.function.map(BATCH_CHUNK, "serial")]
+        fns = [self.function, self.function.map(BATCH_CHUNK, "serial"), self.function.map(SMALL_CHUNK, "serial")]
         tag = f"{self.model.module}_{ENGINE_VERSION.replace('/', '')}"
         out = native(fns, tag) if self._compile else None
         if out is None:
             def vm(f):
                 return lambda *a: [np.asarray(r).ravel(order="F") for r in f(*a)]
-            return {"single": vm(fns[0]), "batch": vm(fns[1]), "native": False}
-        return {"single": out[fns[0].name()], "batch": out[fns[1].name()], "native": True}
+            return {"single": vm(fns[0]), BATCH_CHUNK: vm(fns[1]), SMALL_CHUNK: vm(fns[2]), "native": False}
+        return {"single": out[fns[0].name()], BATCH_CHUNK: out[fns[1].name()], SMALL_CHUNK: out[fns[2].name()],
+                "native": True}
 
     @cached_property
     def jacobian_function(self) -> ca.Function:
@@ -263,22 +267,23 @@ class StepMap:
                 raise ValueError(f"{m.name}: P must have shape ({m.np},) or ({n}, {m.np}) for {m.parameter_names}")
         widths = (m.nx, 1, len(m.output_names), len(m.phase_names))
         out = [np.empty((n, k)) for k in widths]
-        f = self._fast["batch"]
-
-        def chunk(start):
-            stop = min(start + BATCH_CHUNK, n)
+        def chunk(piece):
+            start, size = piece
+            stop = min(start + size, n)
             k = stop - start
-            pad = lambda A: np.vstack([A[start:stop], np.repeat(A[stop - 1:stop], BATCH_CHUNK - k, axis=0)])
-            res = f(pad(X).T, pad(U).T, pad(P).T)
+            pad = lambda A: np.vstack([A[start:stop], np.repeat(A[stop - 1:stop], size - k, axis=0)])
+            res = self._fast[size](pad(X).T, pad(U).T, pad(P).T)
             for o, r, wd in zip(out, res[:4], widths):
-                o[start:stop] = r.reshape(BATCH_CHUNK, wd)[:k]
+                o[start:stop] = r.reshape(size, wd)[:k]
 
-        starts = range(0, n, BATCH_CHUNK)
-        if self._fast["native"] and len(starts) > 1 and threads() > 1:
-            list(_pool().map(chunk, starts))
+        full = n - n % BATCH_CHUNK
+        pieces = [(s0, BATCH_CHUNK) for s0 in range(0, full, BATCH_CHUNK)]
+        pieces += [(s0, SMALL_CHUNK) for s0 in range(full, n, SMALL_CHUNK)]
+        if self._fast["native"] and len(pieces) > 1 and threads() > 1:
+            list(_pool().map(chunk, pieces))
         else:
-            for s0 in starts:
-                chunk(s0)
+            for piece in pieces:
+                chunk(piece)
         return BatchResult(out[0], np.rint(out[1][:, 0]).astype(int), out[2], out[3],
                            m.state_names, m.output_names, m.phase_names)
 

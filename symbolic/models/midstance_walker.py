@@ -129,10 +129,11 @@ def build(name: str, doc: str, thesis: str, level_ground: bool) -> Model:
     def swing_phase(ph, traj: Cubic, T_end, held, tau_max):
         torque = hip_torque(traj, t, held, phi, phi_dot, passive, actuated, kp, kd)
         tau = torque.tau
-        ph.set_flow({theta: theta_dot, phi: phi_dot, theta_dot: th_dd, phi_dot: passive + tau})
+        flow = {theta: theta_dot, phi: phi_dot, theta_dot: th_dd, phi_dot: passive + tau}
+        ph.set_flow(flow)
         ph.integrate({hip_work: sp.Abs(tau * phi_dot)})
         ph.event("trajectory_end", T_end - t, reset={held: 1},
-                 doc="predicted time reached: the swing trajectory switches to holding its end angle")
+                 doc="predicted time reached: the trajectory switches to holding its end (angle, rate)")
         ph.kink("torque_zero", torque.feedforward, "|tau phi_dot| kink (tau = its feed-forward part when tracking)")
         ph.kink("swing_rate_zero", torque.rate, "|tau phi_dot| kink (phi_dot = the desired rate when tracking)")
         ph.fail_if_negative("FELL_BACKWARDS", -theta_dot, "falling backwards: theta_dot >= 0 (2.3.2)")

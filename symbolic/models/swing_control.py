@@ -4,7 +4,8 @@ Two third-order, time-based swing trajectories per step (mid-stance -> foot-stri
 foot-strike -> mid-stance), each fixed by the position and velocity at its two ends and its
 duration.  The durations are the stance-leg pendulum times of eqs 2.19-2.20, evaluated by
 Gauss-Legendre quadrature.  The hip torque is computed-torque tracking of the trajectory with a
-PD term; after the predicted time it holds the final swing angle (the PD "takes over").
+PD term; after the predicted time it holds the final swing angle (the PD "takes over"; the
+second trajectory, which ends at the nominal mid-stance rate, goes on at that rate).
 
 The switch from tracking to holding is a phase-state flag (0 tracking, 1 holding) set by an
 internal event at the predicted time, not a ``Piecewise`` in time: the flow is then smooth inside
@@ -41,7 +42,9 @@ def pendulum_time(theta_a: sp.Expr, theta_b: sp.Expr, speed_a: sp.Expr, gamma: s
 
 @dataclass(frozen=True)
 class Cubic:
-    """p(t) with p(0) = q0, p'(0) = v0, p(T) = q1, p'(T) = v1; held at (q1, 0) once ``held`` = 1."""
+    """p(t) with p(0) = q0, p'(0) = v0, p(T) = q1, p'(T) = v1; once ``held`` = 1 (after T) it goes
+    on at the end rate, q1 + v1 (t - T): the first trajectory (v1 = 0) holds phi^-, the second
+    (v1 = the nominal mid-stance rate) does not ask for a jump in the swing rate."""
 
     q0: sp.Expr
     v0: sp.Expr
@@ -57,11 +60,13 @@ class Cubic:
         return q0, v0, c2, c3
 
     def desired(self, t: sp.Symbol, held: sp.Expr) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
-        """Desired (position, velocity, acceleration): the cubic while ``held`` = 0, (q1, 0, 0) at 1."""
+        """Desired (position, velocity, acceleration): the cubic while ``held`` = 0, then
+        (q1 + v1 (t - T), v1, 0)."""
         a0, a1, a2, a3 = self.coefficients()
         track = 1 - held
-        pos = self.q1 + track * (a0 + a1 * t + a2 * t**2 + a3 * t**3 - self.q1)
-        vel = track * (a1 + 2 * a2 * t + 3 * a3 * t**2)
+        after = self.q1 + self.v1 * (t - self.T)
+        pos = after + track * (a0 + a1 * t + a2 * t**2 + a3 * t**3 - after)
+        vel = self.v1 + track * (a1 + 2 * a2 * t + 3 * a3 * t**2 - self.v1)
         acc = track * (2 * a2 + 6 * a3 * t)
         return pos, vel, acc
 
