@@ -1,0 +1,75 @@
+"""Walker robustness on random step terrain and basins of attraction (thesis 2.5.1-2.5.2, 3.5.3)."""
+
+import numpy as np
+import pytest
+
+from stepmap.optim import basin, walker_control as wc
+from stepmap.optim.walker_robustness import ControllerSpec, Terrain, robustness_study
+
+SPECS = [ControllerSpec("passive"), ControllerSpec("oclf", 0.5), ControllerSpec("oclf", 1.0)]
+
+
+@pytest.fixture(scope="module")
+def cycle():
+    return wc.passive_cycle()
+
+
+@pytest.fixture(scope="module")
+def study(cycle):
+    return robustness_study(cycle, SPECS, [0.0, 0.01, 0.03], n_terrains=3, n_steps=30, seed=5,
+                            controllers_per_task=3)
+
+
+def test_counts_reproducible_from_seed(cycle, study):
+    again = robustness_study(cycle, SPECS, [0.0, 0.01, 0.03], n_terrains=3, n_steps=30, seed=5)
+    for k in ("steps", "failure", "hip_work", "distance", "tau_max"):
+        np.testing.assert_array_equal(study.episodes[k], again.episodes[k])
+    other = robustness_study(cycle, SPECS[:1], [0.01], n_terrains=3, n_steps=30, seed=6)
+    assert not np.array_equal(Terrain.random(3, 30, 5).unit, Terrain.random(3, 30, 6).unit)
+    assert other.rows[0].steps_to_failure >= 0
+
+
+def test_rows_follow_the_thesis_definitions(study):
+    """Flat ground: nobody falls and the passive walker does no hip work; step-downs: the passive
+    walker falls within a few steps (thesis: 4 at sigma = 0.005) while the OCLF keeps walking."""
+    flat = [study.row(s.label, 0.0) for s in SPECS]
+    assert all(r.steps_to_failure == 30 for r in flat)
+    assert study.row("passive", 0.0).energy_per_step == 0
+    assert study.row("passive", 0.03).steps_to_failure < 5
+    assert study.row("oclf-1", 0.03).steps_to_failure == 30
+    # c = 1 uses less hip work per step than c = 0.5 on rough ground (Fig. 5b)
+    assert study.row("oclf-1", 0.03).energy_per_step < study.row("oclf-0.5", 0.03).energy_per_step
+    ep = study.episodes
+    sel = (ep["spec"] == 1) & np.isclose(ep["sigma"], 0.03)
+    r = study.row("oclf-0.5", 0.03)
+    assert r.energy_per_step == pytest.approx(ep["hip_work"][sel].sum() / ep["steps"][sel].sum())
+    assert r.step_length == pytest.approx(ep["distance"][sel].sum() / ep["steps"][sel].sum())
+
+
+def test_terrain_is_common_to_controllers(cycle):
+    """Every controller and every sigma walks the same unit draws (common random numbers)."""
+    t = Terrain.random(2, 5, 1)
+    np.testing.assert_allclose(t.heights(0.02), 2 * t.heights(0.01))
+    assert (t.unit >= 0).all() and (t.unit < 1).all()
+
+
+def test_bad_input(cycle):
+    with pytest.raises(ValueError, match="only step-downs"):
+        robustness_study(cycle, SPECS, [-0.01, 0.01], n_terrains=1, n_steps=2)
+    with pytest.raises(ValueError, match="kind"):
+        ControllerSpec("lqr")
+    with pytest.raises(ValueError, match="c must be"):
+        robustness_study(cycle, [ControllerSpec("oclf", 2.0)], [0.01], n_terrains=1, n_steps=2)
+    with pytest.raises(ValueError, match="unique"):
+        robustness_study(cycle, [SPECS[1], SPECS[1]], [0.01], n_terrains=1, n_steps=2)
+    with pytest.raises(ValueError, match="n_terrains"):
+        Terrain.random(0, 5, 1)
+
+
+def test_basin_oclf_contains_passive(cycle):
+    """Fig. 3 at one slope: the passive basin lies around theta_dot_0, the OCLF's is wider."""
+    passive, oclf = basin.basins([cycle], [ControllerSpec("passive"), ControllerSpec("oclf", 0.5)],
+                                 n_steps=20, points=6, tol=2e-3)
+    p, o = passive.slices[0], oclf.slices[0]
+    assert p.lower < cycle.state["theta_dot"] < p.upper
+    assert o.lower <= p.lower and o.upper >= p.upper and o.width > 5 * p.width
