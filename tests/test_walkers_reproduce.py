@@ -1,0 +1,39 @@
+"""The ch. 2-3 reproduce targets (--quick): files written and the JSON keys the issue fixes."""
+
+import json
+
+import pytest
+
+from stepmap.tools.reproduce import Context, run_target
+
+
+def _run(name, tmp_path):
+    report = run_target(name, Context(out=tmp_path, quick=True, seed=3, workers=1))
+    out = tmp_path / name
+    assert (out / "report.md").exists() and any(out.glob("*.png")) and any(out.glob("*.csv"))
+    return report, json.loads((out / "result.json").read_text())
+
+
+def test_walker_robustness_json(tmp_path):
+    _, data = _run("walker-robustness", tmp_path)
+    assert {r["controller"] for r in data["rows"]} == {"passive", "oclf-0.25", "oclf-0.5", "oclf-1"}
+    for r in data["rows"]:
+        assert {"controller", "sigma", "steps_to_failure", "energy_per_step", "step_length", "max_torque"} <= set(r)
+
+
+def test_kuo_nominal_json(tmp_path):
+    _, data = _run("kuo-nominal", tmp_path)
+    assert set(data["state"]) == {"theta_dot", "phi", "phi_dot"} and set(data["controls"]) == {"phi_minus", "P"}
+    assert data["speed"] == pytest.approx(0.41) and data["step_length"] > 0 and data["step_time"] > 0
+
+
+def test_walker_basin_json(tmp_path):
+    _, data = _run("walker-basin", tmp_path)
+    assert set(data["ratios"]) == {"0.25", "0.5", "1"} and all(v > 1 for v in data["ratios"].values())
+    assert len(data["slope_range"]) == 2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["walker-convergence", "walker-model-error", "walker-eigen", "kuo-robustness"])
+def test_other_targets_run(name, tmp_path):
+    _run(name, tmp_path)
