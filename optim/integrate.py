@@ -125,6 +125,7 @@ class PhaseIntegrator:
         carry = ca.MX.sym("carry", L.size)
         par = ca.MX.sym("par", self.nc + self.model.nu + self.model.np + 1)
         step = ca.Function(f"{self.meta['name']}_iteration", [carry, par], [self._iteration(carry, par, ev)])
+        self.iteration = step
         return step.fold(L.iterations)
 
     def _split(self, carry):
@@ -187,6 +188,12 @@ class PhaseIntegrator:
         g_sel = ca.dot(sel_s, g0) if L.n_events else ca.SX(0)
         w_e = rk_step(fg, w_s, -g_sel)
         z_e = w_e[:L.nz]
+        # path outputs also at the event state before its reset (e.g. the leg force just before
+        # the compression -> restitution switch)
+        track_s = ca.SX.sym("track", L.n_track)
+        _, tr_pre = self.path(z_e, w_e[L.nw - 1], c_s, u_s, p_s)
+        track_pre = ca.vertcat(*[ca.fmax(track_s[i], tr_pre[i]) if kind == "max" else ca.fmin(track_s[i], tr_pre[i])
+                                 for i, kind in enumerate(L.track_kinds)]) if L.n_track else ca.SX(0, 1)
         for i, e in enumerate(ev_meta):
             if e["has_reset"]:
                 z_r = self.resets[e["name"]](z_e, w_e[L.nw - 1], c_s, u_s, p_s)
@@ -195,11 +202,10 @@ class PhaseIntegrator:
         terminal = ca.vertcat(*[float(e["terminal"]) for e in ev_meta]) if ev_meta else ca.SX(0, 1)
         once = ca.vertcat(*[float(e["once"]) for e in ev_meta]) if ev_meta else ca.SX(0, 1)
         ended = ca.dot(sel_s, terminal) > 0.5 if L.n_events else ca.SX(0)
-        henon = ca.Function("henon", [w_s, c_s, u_s, p_s, sel_s, fired_s],
-                            [w_e, ended, ca.fmax(fired_s, sel_s * once)])
+        henon = ca.Function("henon", [w_s, c_s, u_s, p_s, sel_s, fired_s, track_s],
+                            [w_e, ended, ca.fmax(fired_s, sel_s * once), track_pre])
 
         # path checks and tracked extrema at a new state
-        track_s = ca.SX.sym("track", L.n_track)
         pf, tr = self.path(z_s, t_s, c_s, u_s, p_s)
         code, hit = ca.SX(0), ca.SX(0)
         for i, cd in enumerate(L.path_codes):
@@ -217,20 +223,20 @@ class PhaseIntegrator:
         w, done, fail, fired, cool, track = self._split(carry)
         c, u, p, h = self._par(par)
         w1m, selm, anym = probe(w, c, u, p, h, fired, cool)
-        we, endedm, firedm = henon(w, c, u, p, selm, fired)
+        we, endedm, firedm, track_e = henon(w, c, u, p, selm, fired, track)
         ne = L.n_events
-        moved = ca.if_else(anym, ca.vertcat(we, endedm, firedm, selm),
-                           ca.vertcat(w1m, 0, fired, ca.DM.zeros(ne)), True)
+        moved = ca.if_else(anym, ca.vertcat(we, endedm, firedm, selm, track_e),
+                           ca.vertcat(w1m, 0, fired, ca.DM.zeros(ne), track), True)
         w_next, ended_next = moved[:L.nw], moved[L.nw]
-        fired_next, cool_next = moved[L.nw + 1:L.nw + 1 + ne], moved[L.nw + 1 + ne:]
-        code_m, track_next = self.check(w_next, c, u, p, track)
+        fired_next, cool_next = moved[L.nw + 1:L.nw + 1 + ne], moved[L.nw + 1 + ne:L.nw + 1 + 2 * ne]
+        code_m, track_next = self.check(w_next, c, u, p, moved[L.nw + 1 + 2 * ne:])
         done_next = ca.fmax(ended_next, code_m > 0)
         body = ca.vertcat(w_next, done_next, code_m, fired_next, cool_next, track_next)
         return ca.if_else(done > 0.5, carry, body, True)
 
     # -- use -----------------------------------------------------------------------------
-    def integrate(self, z0, q0, c, u, p, failed):
-        """Integrate from z0 (MX).  Returns (z_end, q_end, duration, fail_code, track)."""
+    def _start(self, z0, q0, c, u, p, failed):
+        """The fold's first carry and its parameter vector."""
         L = self.layout
         tau = self.timescale(c, u, p)
         h = tau / L.steps_per_scale
@@ -240,8 +246,55 @@ class PhaseIntegrator:
         code0, track0 = self.check(w0, c, u, p, track0)
         failed = ca.if_else(failed > 0, failed, code0)
         carry0 = ca.vertcat(w0, failed > 0, failed, ca.DM.zeros(2 * L.n_events), track0)
-        out = self.fold(carry0, ca.vertcat(c, u, p, h))
+        return carry0, ca.vertcat(c, u, p, h)
+
+    def integrate(self, z0, q0, c, u, p, failed):
+        """Integrate from z0 (MX).  Returns (z_end, q_end, duration, fail_code, track)."""
+        L = self.layout
+        carry0, par = self._start(z0, q0, c, u, p, failed)
+        out = self.fold(carry0, par)
         w, done, fail, _, _, track = self._split(out)
         code = ca.if_else(failed > 0, failed,
                           ca.if_else(fail > 0, fail, ca.if_else(done > 0.5, 0, L.timeout_code)))
         return w[:L.nz], w[L.nz:L.nz + L.nq], w[L.nw - 1], code, track
+
+
+@dataclass(frozen=True)
+class PhaseTrace:
+    """Every grid and event state of one integrated phase (numeric values, in time order)."""
+
+    t: np.ndarray        # (n,) phase time of each recorded state
+    z: np.ndarray        # (n, nz) phase state (after the reset at an event)
+    event: np.ndarray    # (n,) index of the event located at that state, -1 for a grid step
+    fail: int            # failure code (0: reached the terminal event)
+
+
+class PhaseTracer:
+    """Records the event-located integration of a numeric phase (for event schedules and
+    initial guesses of transcriptions): the fold's iterations, kept with ``mapaccum``."""
+
+    def __init__(self, integrator: PhaseIntegrator):
+        self.integrator = integrator
+        L = integrator.layout
+        m = integrator.model
+        z0, q0 = ca.MX.sym("z0", L.nz), ca.MX.sym("q0", L.nq)
+        c, u, p = ca.MX.sym("c", integrator.nc), ca.MX.sym("u", m.nu), ca.MX.sym("p", m.np)
+        carry0, par = integrator._start(z0, q0, c, u, p, ca.MX(0))
+        carries = integrator.iteration.mapaccum(L.iterations)(carry0, ca.repmat(par, 1, L.iterations))
+        self.function = ca.Function(f"{integrator.meta['name']}_trace", [z0, q0, c, u, p],
+                                    [ca.horzcat(carry0, carries)], ["z0", "q0", "c", "u", "p"], ["carries"])
+
+    def __call__(self, z0, q0, c, u, p) -> PhaseTrace:
+        L = self.integrator.layout
+        C = np.asarray(self.function(z0, q0, c, u, p), dtype=float)
+        done = C[L.nw]
+        fail = C[L.nw + 1]
+        cool = C[L.nw + 2 + L.n_events:L.nw + 2 + 2 * L.n_events]
+        # keep the states up to (and including) the one where the phase ended
+        n = int(np.argmax(done > 0.5)) + 1 if (done > 0.5).any() else C.shape[1]
+        event = np.full(n, -1)
+        if L.n_events:
+            hit = cool[:, :n].max(axis=0) > 0.5
+            event[hit] = cool[:, :n].argmax(axis=0)[hit]
+        code = int(round(fail[n - 1])) if (done > 0.5).any() else L.timeout_code
+        return PhaseTrace(t=C[L.nw - 1, :n], z=C[:L.nz, :n].T.copy(), event=event, fail=code)
