@@ -166,3 +166,38 @@ def native(functions: Sequence[ca.Function], tag: str, **kw) -> dict[str, "Nativ
     """Like :func:`compiled` but callable through ctypes (see :class:`NativeFunction`)."""
     lib = library(functions, tag, **kw)
     return None if lib is None else {f.name(): NativeFunction(lib, f) for f in functions}
+
+
+def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, opt: str = "-O1") -> ca.Function:
+    """``casadi.nlpsol`` whose NLP functions (objective, constraints and the derivatives the
+    solver needs) are compiled C from the cache (built on first use, keyed by a hash of the
+    problem and the options); the interpreted solver without a compiler or if compiling fails."""
+    import json
+
+    solver = ca.nlpsol(name, plugin, nlp, options)
+    if not jit_enabled():
+        return solver
+    problem = ca.Function("nlp_problem", [nlp["x"], nlp.get("p", ca.MX(0, 1))], [nlp["f"], nlp["g"]])
+    h = hashlib.sha256(ca.__version__.encode())
+    h.update(plugin.encode())
+    h.update(json.dumps(options, sort_keys=True, default=str).encode())
+    h.update(problem.serialize().encode())
+    lib = cache_dir() / f"{tag}_{h.hexdigest()[:20]}.so"
+    if not lib.exists():
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        cwd = os.getcwd()
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                os.chdir(tmp)
+                source = solver.generate_dependencies(f"{lib.stem}.c", {"with_header": False})
+                subprocess.run([compiler(), opt, "-shared", "-fPIC", source, "-o", "nlp.so", "-lm"],
+                               check=True, capture_output=True)
+                partial = lib.with_suffix(f".{os.getpid()}.tmp")
+                shutil.copy("nlp.so", partial)
+                os.replace(partial, lib)
+        except (OSError, subprocess.CalledProcessError) as exc:
+            log.warning("compiling the NLP %s failed (%s); using interpreted CasADi functions", tag, exc)
+            return solver
+        finally:
+            os.chdir(cwd)
+    return ca.nlpsol(name, plugin, str(lib), options)
