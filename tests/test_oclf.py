@@ -1,0 +1,129 @@
+"""OCLF trajectory optimisation (optim/oclf.py; thesis eqs 4.6-4.8, 5.3-5.4, 6.5-6.8; issue 4).
+
+Every solution reported "solved" is re-simulated here with the exact step map and with the
+independent scipy DOP853 reference: the OCLF condition V(x_{k+1}) <= (1 - alpha) V(x_k) must hold
+there.  Published anchor: thesis 5.5.1, from x0 = {4.20, 1.48} (V = 1) the controller reaches
+V(x1) = 0.1 and V(x2) = 0.01 (alpha = 0.9)."""
+
+import numpy as np
+import pytest
+
+from stepmap.optim import reference
+from stepmap.optim.oclf import FAILED, INFEASIBLE, OCLF, SOLVED, OCLFBounds, OCLFSolution
+from stepmap.optim.stepmap import step_map
+
+S0 = np.diag([1.0, 11.1])     # thesis 4.4.1
+
+
+@pytest.fixture(scope="module")
+def oc():
+    return OCLF([5.0, 1.3], S=S0, alpha=0.9)
+
+
+def _holds(oc: OCLF, sol: OCLFSolution, tol: float = 1e-9) -> None:
+    """The OCLF condition and the bounds at the solution, on the exact map and on scipy's."""
+    x, u = sol.state_vector, sol.control_vector
+    r = step_map("hopper")(x, u)
+    assert r.ok
+    V, Vn = oc.V(x), oc.V(r.next_vector)
+    assert Vn <= 0.1 * V + tol
+    assert sol.V_next == pytest.approx(Vn, abs=1e-15) and sol.mcot == pytest.approx(r.outputs["mcot"])
+    assert np.all(u >= oc.lower - 1e-9) and np.all(u <= oc.upper + 1e-9)
+    assert r.outputs["F_max"] <= oc.bounds.path_max["F_max"] * (1 + 1e-9)
+    ref = reference.hopper_step(*x, *u)
+    assert oc.V(ref.next_state) <= 0.1 * V + 1e-7          # scipy agrees to ~1e-9 in the state
+
+
+def test_samples_inside_the_roa_are_solved_and_hold_on_the_exact_map(oc, rng):
+    X = oc.lyapunov.sample_inside(8, rng, c=1.0)
+    for sol in oc.solve_many(X):
+        assert sol.status == SOLVED, (sol.state, sol.message)
+        assert sol.solver_status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        _holds(oc, sol)
+
+
+def test_thesis_example_two_steps(oc):
+    """5.5.1: x0 = {4.20, 1.48}, V(x0) = 1 (printed to 2 decimals: 0.9996 here); V(x1) <= 0.1,
+    V(x2) <= 0.01."""
+    s1 = oc.solve({"xdot": 4.20, "y": 1.48})
+    assert s1.V == pytest.approx(1.0, abs=5e-3)
+    assert s1.ok and s1.V_next <= 0.1 * s1.V + 1e-9
+    s2 = oc.solve(s1.next_state, warm=s1)
+    assert s2.ok and s2.V_next <= 0.01 * s1.V + 1e-9
+    _holds(oc, s1)
+    _holds(oc, s2)
+
+
+def test_at_the_fixed_point_the_step_returns_to_it(oc):
+    sol = oc.solve([5.0, 1.3])
+    assert sol.ok and sol.V == 0.0
+    np.testing.assert_allclose(list(sol.next_state.values()), [5.0, 1.3], atol=1e-8)
+
+
+def test_warm_start_reaches_the_same_solution(oc):
+    a = oc.solve([4.6, 1.45])
+    b = oc.solve([4.6, 1.45], warm=a)
+    c = oc.solve([4.6, 1.45], warm={"theta": 0.3, "Pb": 100.0, "Pt": 100.0})
+    assert a.ok and b.ok and c.ok
+    assert b.mcot == pytest.approx(a.mcot, abs=1e-7) and c.mcot == pytest.approx(a.mcot, abs=1e-6)
+    assert b.iterations <= a.iterations
+
+
+def test_impossible_bounds_are_a_status_not_a_solution():
+    """From V = 1 with almost no force and a pinned angle the condition cannot be met."""
+    tight = OCLFBounds({"theta": (0.34, 0.35), "Pb": (0.0, 1.0), "Pt": (0.0, 1.0)}, {"F_max": 10000.0})
+    oc = OCLF([5.0, 1.3], S=S0, alpha=0.9, bounds=tight)
+    sol = oc.solve([4.2, 1.48])
+    assert sol.status in (INFEASIBLE, FAILED)
+    assert sol.message and sol.solver_status
+    if np.all(np.isfinite(sol.control_vector)):
+        assert not sol.V_next <= 0.1 * sol.V      # what it found really violates the condition
+
+
+def test_leg_force_bound_is_enforced_along_the_step(oc):
+    """F_max (largest leg force along stance, including just before the switch) <= the bound."""
+    free = oc.solve([5.6, 1.45])
+    assert free.ok
+    bound = 0.97 * free.outputs["F_max"]
+    capped = OCLF([5.0, 1.3], S=S0, alpha=0.9, bounds=OCLFBounds.default(oc.model, path_max={"F_max": bound}))
+    sol = capped.solve([5.6, 1.45], warm=free)
+    assert sol.ok, sol.message
+    assert sol.outputs["F_max"] <= bound * (1 + 1e-9)
+    assert sol.mcot >= free.mcot - 1e-9
+    _holds(capped, sol)
+
+
+def test_multiple_shooting_agrees_with_single_shooting(oc):
+    ms = OCLF([5.0, 1.3], S=S0, alpha=0.9, formulation="multiple")
+    for x in ([4.5, 1.4], [5.5, 1.2]):
+        a, b = oc.solve(x), ms.solve(x)
+        assert a.ok and b.ok, b.message
+        assert b.mcot == pytest.approx(a.mcot, abs=1e-5)
+        _holds(ms, b)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"alpha": 0.0}, "alpha"), ({"alpha": 1.5}, "alpha"), ({"alpha": float("nan")}, "alpha"),
+    ({"S": [[1.0, 2.0], [2.0, 1.0]]}, "S:.*positive definite"), ({"S": [1.0, -1.0]}, "S"),
+    ({"S": [1.0, 2.0, 3.0]}, "S"), ({"fixed_point": [-1.0, 1.3]}, "fixed_point"),
+    ({"bounds": OCLFBounds({"phi": (0, 1)})}, "phi"), ({"bounds": OCLFBounds({"Pb": (10, 0)})}, "Pb"),
+    ({"cost": "speed"}, "cost"), ({"formulation": "collocation"}, "formulation"),
+])
+def test_bad_problem_raises(kwargs, match):
+    args = {"fixed_point": [5.0, 1.3], "S": S0, "alpha": 0.9, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        OCLF(args.pop("fixed_point"), **args)
+
+
+@pytest.mark.parametrize("state, match", [([-1.0, 1.3], "state: xdot"), ([5.0, -0.2], "state: y"),
+                                          ([float("nan"), 1.3], "state"), ([5.0], "state"),
+                                          ({"xdot": 5.0}, "state")])
+def test_bad_state_raises(oc, state, match):
+    with pytest.raises(ValueError, match=match):
+        oc.solve(state)
+
+
+def test_a_state_that_cannot_step_is_a_failure_not_an_exception(oc):
+    sol = oc.solve([5.0, 0.3])         # apex below any touchdown height
+    assert sol.status in (INFEASIBLE, FAILED) and not sol.ok
+    assert np.isnan(sol.V_next) or not sol.V_next <= 0.1 * sol.V
