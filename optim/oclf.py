@@ -180,7 +180,8 @@ class _NLP:
     ubw: np.ndarray
     lbg: np.ndarray             # bounds of the constraint rows before the OCLF rows
     ubg: np.ndarray
-    path_rows: dict             # path output name -> number of rows (after the OCLF rows, sorted by name)
+    path_rows: dict             # path output name -> number of rows (after the OCLF rows, sorted by name),
+    #                             each divided by the parameter path_scale (the last NLP parameters)
     transcription: StepTranscription | None
     problem: dict = field(repr=False)   # x, p, f, g expressions (for inspection and tests)
 
@@ -222,8 +223,9 @@ def _single_nlp(F: StepMap, cost: str) -> _NLP:
         x_next, y = out[0], out[2]
         names = m.output_names
         path = sorted(n for n in DEFAULT_BOUNDS.get(m.name, {}).get("path_max", {}))
-        g = ca.vertcat(_oclf_rows(m, x, x_next, P), *[y[names.index(n)] for n in path])
-        problem = {"x": v, "p": ca.vertcat(P, p), "f": y[names.index(cost)], "g": g}
+        ps = ca.MX.sym("path_scale", len(path))
+        g = ca.vertcat(_oclf_rows(m, x, x_next, P), *[y[names.index(n)] / ps[i] for i, n in enumerate(path)])
+        problem = {"x": v, "p": ca.vertcat(P, p, ps), "f": y[names.index(cost)], "g": g}
         opts = dict(IPOPT_OPTIONS, **{"ipopt.hessian_approximation": "limited-memory"})
         tag = f"oclf_single_{m.module}"
         solver = compiled_nlpsol(tag, "ipopt", problem, opts, tag)
@@ -241,8 +243,10 @@ def _multiple_nlp(model: Model, schedule: Schedule, mesh: Mesh, cost: str) -> _N
         def sub(e):
             return ca.substitute([e], [T.x, T.u, T.p], [x, v * _scale(model, P), p])[0]
         path = sorted(T.path)
-        g = ca.vertcat(sub(T.g), _oclf_rows(model, x, sub(T.x_next), P), *[sub(T.path[n]) for n in path])
-        problem = {"x": ca.vertcat(v, T.w), "p": ca.vertcat(P, p), "f": sub(T.output(cost)), "g": g}
+        ps = ca.SX.sym("path_scale", len(path))
+        g = ca.vertcat(sub(T.g), _oclf_rows(model, x, sub(T.x_next), P),
+                       *[sub(T.path[n]) / ps[i] for i, n in enumerate(path)])
+        problem = {"x": ca.vertcat(v, T.w), "p": ca.vertcat(P, p, ps), "f": sub(T.output(cost)), "g": g}
         solver = ca.nlpsol(f"oclf_multiple_{model.module}", "ipopt", problem, IPOPT_OPTIONS)
         return _NLP(solver, model.nu, T.lbw, T.ubw, T.lbg, T.ubg, {n: T.path[n].numel() for n in path}, T, problem)
     return _cached(("multiple", model.module, schedule, mesh, cost), build)
@@ -461,11 +465,15 @@ class OCLF:
         zero = self.V(x) < V_ZERO
         lbg = [nlp.lbg, [-np.inf], np.full(nx, 0.0 if zero else -np.inf)]
         ubg = [nlp.ubg, [np.inf if zero else -backoff], np.full(nx, 0.0 if zero else np.inf)]
+        scales = []          # each path row is divided by its bound (1 when unbounded)
         for name, n in nlp.path_rows.items():
+            bound = float(self.bounds.path_max.get(name, np.inf))
+            scale = abs(bound) if np.isfinite(bound) and bound != 0 else 1.0
+            scales.append(scale)
             lbg.append(np.full(n, -np.inf))
-            ubg.append(np.full(n, float(self.bounds.path_max.get(name, np.inf))))
+            ubg.append(np.full(n, bound / scale))
         sc = np.asarray(self.u_scale)
-        res = nlp.solver(x0=np.r_[u0 / sc, w0], p=np.r_[x, self._P, self.p],
+        res = nlp.solver(x0=np.r_[u0 / sc, w0], p=np.r_[x, self._P, self.p, scales],
                          lbx=np.r_[self.lower / sc, nlp.lbw], ubx=np.r_[self.upper / sc, nlp.ubw],
                          lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
         st = nlp.solver.stats()

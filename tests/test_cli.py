@@ -84,3 +84,27 @@ def test_step_csv_missing_column(tmp_path, capsys):
     src.write_text("xdot,theta,Pb,Pt\n5,0.3,0,0\n")
     code, _, err = run(capsys, "step", "hopper", "--input", str(src), "--output", str(tmp_path / "o.csv"))
     assert code == 2 and "missing columns ['y']" in err
+
+
+def test_oclf_json(capsys):
+    """issue 4 item 1: JSON keys controls, next_state, V, V_next, mcot, status."""
+    code, out, _ = run(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48",
+                       "--alpha", "0.9", "--S", "1,11.1", "--max-force", "9000", "--json")
+    data = json.loads(out)
+    assert code == 0 and data["status"] == "solved"
+    assert {"controls", "next_state", "V", "V_next", "mcot", "status"} <= set(data)
+    assert set(data["controls"]) == {"theta", "Pb", "Pt"} and set(data["next_state"]) == {"xdot", "y"}
+    assert data["V_next"] <= 0.1 * data["V"] + 1e-9
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--alpha", "1.2"], "alpha"), (["--S", "1,-2"], "S"), (["--S", "1,x"], "--S"),
+    (["--range", "theta=0.1"], "--range"), (["--range", "phi=0,1"], "phi")])
+def test_oclf_bad_usage_exits_2(capsys, argv, match):
+    code, _, err = run(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48", *argv)
+    assert code == 2 and match in err
+
+
+def test_oclf_state_outside_the_domain_exits_2(capsys):
+    code, _, err = run(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=-1", "y=1.48")
+    assert code == 2 and "state: xdot" in err

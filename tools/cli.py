@@ -4,6 +4,8 @@
     stepmap limit-cycle MODEL [--param NAME=VALUE ...] [--state NAME=VALUE ...] [--control ...] [--json]
     stepmap step MODEL --state NAME=VALUE ... --control NAME=VALUE ... [--param ...] [--json]
     stepmap step MODEL --input IN.csv --output OUT.csv [--param ...]
+    stepmap oclf MODEL --fixed NAME=VALUE ... --state NAME=VALUE ... [--alpha A] [--S s1,s2] [--max-force F]
+                 [--range NAME=LO,HI ...] [--formulation single|multiple] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap bench [--quick] [--json]
 
@@ -182,6 +184,50 @@ def _step_csv(F, src: Path, dst: Path, params: dict) -> int:
     return 0
 
 
+def _floats(text: str, what: str) -> list[float]:
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise UsageError(f"--{what}: expected comma-separated numbers, got {text!r}") from None
+
+
+def cmd_oclf(args) -> int:
+    from ..optim.oclf import OCLF, OCLFBounds
+    from ..optim.stepmap import step_map
+
+    F = step_map(args.model, **_options(args.option))
+    m = F.model
+    fixed, state = _pairs(args.fixed, "fixed"), _pairs(args.state, "state")
+    for what, d in (("fixed", fixed), ("state", state)):
+        if set(d) != set(m.state_names):
+            raise UsageError(f"--{what}: give {' '.join(n + '=V' for n in m.state_names)}")
+    ranges = {}
+    for item in args.range or ():
+        if "=" not in item:
+            raise UsageError(f"--range expects NAME=LO,HI, got {item!r}")
+        name, text = item.split("=", 1)
+        lo_hi = _floats(text, "range")
+        if len(lo_hi) != 2:
+            raise UsageError(f"--range {name}: expected LO,HI, got {text!r}")
+        ranges[name] = tuple(lo_hi)
+    path_max = {}
+    if args.max_force is not None:
+        if "F_max" not in m.output_names:
+            raise UsageError(f"--max-force: {m.name} has no leg-force output F_max")
+        path_max["F_max"] = args.max_force
+    S = _floats(args.S, "S") if args.S else (1.0, 1 / 0.09)
+    oc = OCLF(m.state_vector(fixed), S=S, alpha=args.alpha, model=F, parameters=_pairs(args.param, "param"),
+              bounds=OCLFBounds.default(m, controls=ranges, path_max=path_max), formulation=args.formulation)
+    sol = oc.solve(m.state_vector(state))
+    data = sol.as_json()
+    text = (f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {sol.solve_ms:.1f} ms)\n"
+            f"  controls   {sol.controls}\n  next state {sol.next_state}\n"
+            f"  V {sol.V:.6g} -> V_next {sol.V_next:.6g} (needs <= {(1 - oc.alpha) * sol.V:.6g})\n"
+            f"  mcot {sol.mcot:.6g}" + (f"\n  {sol.message}" if sol.message else ""))
+    _print(data, args.json, text)
+    return 0 if sol.ok else 1
+
+
 def cmd_reproduce(args) -> int:
     from .reproduce import Context, load_targets, run_all, run_target
 
@@ -241,6 +287,21 @@ def parser() -> argparse.ArgumentParser:
     st.add_argument("--input", help="CSV with state, control (and parameter) columns, one step per row")
     st.add_argument("--output", help="CSV to write: the input plus next_<state>, failure and the outputs")
     st.set_defaults(func=cmd_step)
+
+    o = sub.add_parser("oclf", help="OCLF trajectory optimisation of one step (thesis eqs 4.6-4.8)")
+    o.add_argument("model", help="hopper (any generated model with a section state)")
+    o.add_argument("--fixed", nargs="+", required=True, metavar="NAME=VALUE", help="the fixed point x*")
+    o.add_argument("--state", nargs="+", required=True, metavar="NAME=VALUE", help="the start state x_k")
+    o.add_argument("--alpha", type=float, default=0.9, help="decay rate, 0 < alpha <= 1 (default 0.9)")
+    o.add_argument("--S", help="diagonal of S, comma-separated (default 1,11.1111 = diag(1, 1/0.3^2))")
+    o.add_argument("--max-force", type=float, help="upper bound on the leg force along the step (N)")
+    o.add_argument("--range", nargs="*", metavar="NAME=LO,HI", help="control ranges, e.g. theta=0,0.6 Pb=0,3000")
+    o.add_argument("--formulation", choices=("single", "multiple"), default="single",
+                   help="single shooting on the exact map (default) or multiple shooting")
+    o.add_argument("--param", nargs="*", metavar="NAME=VALUE", help="model parameters")
+    o.add_argument("--option", nargs="*", metavar="NAME=VALUE", help="model options, e.g. switch=ldot")
+    o.add_argument("--json", action="store_true", help="print JSON")
+    o.set_defaults(func=cmd_oclf)
 
     r = sub.add_parser("reproduce", help="run a thesis experiment (NAME, 'all' or 'list')")
     r.add_argument("name")
