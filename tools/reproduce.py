@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 #: modules whose import registers targets (one per experiment family)
-TARGET_MODULES = ("stepmap.tools.experiments.fixed_points",)
+TARGET_MODULES = ("stepmap.tools.experiments.fixed_points", "stepmap.tools.experiments.peer_oclf")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,180 @@
+"""``stepmap reproduce peer-oclf``: the published SNOPT OCLF solutions solved again by stepmap
+(issue 4 item 2), and the OCLF solve-time benchmark (``stepmap bench``)."""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+
+from ...optim.oclf import OCLF, OCLFBounds
+from ...optim.peer import MCOT_MARGIN, PeerComparison, compare_with_peer, load_peer, local_improvement, quick_rows
+from ..bench import EXTRA
+from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
+
+#: published solve times (thesis 4.4.2: 131 min for 451 solves; data/peer/README.md: 596-1700 s
+#: per 105 solves)
+THESIS_SOLVE_S = 17.0
+PEER_SOLVE_S = (6.0, 16.0)
+#: bounds inside the peer's apparent ones (angles seen 0.05-0.43 rad, forces < 2800 N): a check
+#: that stepmap's lower costs do not come from wider bounds alone
+PEER_LIKE = {"theta": (0.05, 0.44), "Pb": (0.0, 2800.0), "Pt": (0.0, 2800.0)}
+
+
+def _rows_table(s: dict) -> str:
+    rows = []
+    for fp, v in s["per_fixed_point"].items():
+        rows.append([f"{{{fp}}}", str(v["rows"]), str(v["peer_solved"]), str(v["stepmap_solved_where_peer_solved"]),
+                     str(v["stepmap_solved"]), v["share_mcot_within_1e-3"], v["mcot_difference_min"],
+                     v["mcot_difference_median"], v["mcot_difference_max"], v["median_solve_ms"], v["p90_solve_ms"]])
+    rows.append(["all", str(s["rows"]), str(s["peer_solved"]), str(s["stepmap_solved_where_peer_solved"]),
+                 str(s["stepmap_solved"]),
+                 s["share_mcot_within_1e-3"], s["mcot_difference_min"], s["mcot_difference_median"],
+                 s["mcot_difference_max"], s["median_solve_ms"], s["p90_solve_ms"]])
+    return table(["fixed point", "rows", "SNOPT solved", "stepmap solved there", "stepmap solved",
+                  "share MCOT <= SNOPT + 1e-3", "dMCOT min", "dMCOT median", "dMCOT max", "ms median", "ms p90"],
+                 rows, 4)
+
+
+def _control_maps(cmp: PeerComparison, path):
+    plt = pyplot()
+    fig, ax = plt.subplots(2, 3, figsize=(13, 7), sharex=True, sharey=True)
+    peer_ok, ok = cmp.peer.solved, cmp.ok
+    X = cmp.peer.state
+    for j, (name, unit) in enumerate((("theta", "rad"), ("Pb", "N"), ("Pt", "N"))):
+        both = np.r_[cmp.peer.controls[peer_ok, j], cmp.controls[ok, j]]
+        vmin, vmax = float(np.nanmin(both)), float(np.nanmax(both))
+        for i, (label, U, sel) in enumerate((("SNOPT (peer)", cmp.peer.controls, peer_ok), ("stepmap", cmp.controls, ok))):
+            a = ax[i, j]
+            sc = a.scatter(X[sel, 0], X[sel, 1], c=U[sel, j], s=14, cmap="viridis", vmin=vmin, vmax=vmax)
+            a.scatter(X[~sel, 0], X[~sel, 1], marker="x", c="r", s=18, label="not solved")
+            a.plot(*np.array(cmp.peer.fixed_points()).T, "k+", ms=10)
+            a.set_title(f"{label}: {name} ({unit})")
+            if i == 1:
+                a.set_xlabel("apex speed xdot (m/s)")
+            if j == 0:
+                a.set_ylabel("apex height y (m)")
+            fig.colorbar(sc, ax=a)
+    ax[0, 0].legend(loc="lower right", fontsize=7)
+    return save_figure(fig, path)
+
+
+def _mcot_figure(cmp: PeerComparison, path):
+    plt = pyplot()
+    both = cmp.peer.solved & cmp.ok
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    ax.plot(cmp.peer.mcot[both], cmp.mcot[both], ".", ms=4)
+    lim = [min(cmp.peer.mcot[both].min(), cmp.mcot[both].min()), cmp.peer.mcot[both].max()]
+    ax.plot(lim, lim, "k-", lw=0.7, label="equal")
+    ax.set(xlabel="SNOPT MCOT (peer)", ylabel="stepmap MCOT", title="same start states, same problem")
+    ax.legend()
+    return save_figure(fig, path)
+
+
+@target("peer-oclf", "OCLF trajectory optimisation against the published SNOPT solutions (issue 4 item 2)")
+def run(ctx: Context) -> Report:
+    peer = load_peer()
+    rows = quick_rows(peer, stride=5) if ctx.quick else np.arange(len(peer))
+    cmp = compare_with_peer(peer, rows)
+    s = cmp.summary()
+    narrow = compare_with_peer(peer, rows, bounds=OCLFBounds.default(_hopper(), controls=PEER_LIKE, path_max={}))
+    sn = narrow.summary()
+    ms_rows = rows[::35] if ctx.quick else rows[::15]
+    ms = compare_with_peer(peer, ms_rows, formulation="multiple")
+    ss = compare_with_peer(peer, ms_rows)
+    sm, s1 = ms.summary(), ss.summary()
+    gain = local_improvement(peer, rows)
+    gain = gain[np.isfinite(gain)]
+    U = cmp.controls[cmp.ok]
+    hi = np.array([b for _, b in (cmp.bounds["controls"][n] for n in ("Pb", "Pt"))])
+    at_bound = float(np.mean(np.any(U[:, 1:] >= hi * (1 - 1e-6), axis=1)))
+    both_forces = float(np.mean(np.all(U[:, 1:] > 10.0, axis=1)))
+
+    f1 = _control_maps(cmp, ctx.out / "control_maps.png")
+    f2 = _mcot_figure(cmp, ctx.out / "mcot.png")
+    b = s["bounds"]
+    md = [f"{s['rows_compared']} peer rows ({'every 5th point of each level, --quick' if ctx.quick else 'all'}), "
+          f"7 fixed points, S = diag(1, 1/0.3^2), alpha = 0.9, single shooting on the exact step map (IPOPT, "
+          f"compiled NLP), each solve warm-started from the nearest solved state.  Bounds: "
+          f"{', '.join(f'{k} in [{lo:g}, {hi:g}]' for k, (lo, hi) in b['controls'].items())}, "
+          f"leg force <= {b['path_max'].get('F_max', float('inf')):g} N.  dMCOT = stepmap - SNOPT.", "",
+          _rows_table(s), "",
+          f"**Criteria** (issue 4): feasible wherever SNOPT was: {s['feasible_where_peer_feasible']:.3f} (needs 1); "
+          f"MCOT <= SNOPT + {MCOT_MARGIN:g} on {s['share_mcot_within_1e-3']:.3f} of those rows (needs >= 0.95).  "
+          f"stepmap also solves {s['stepmap_solved_where_peer_failed']} of the "
+          f"{s['rows'] - s['peer_solved']} rows SNOPT did not.", "",
+          f"**Solve time**: median {s['median_solve_ms']:.1f} ms, p90 {s['p90_solve_ms']:.1f} ms, max "
+          f"{s['max_solve_ms']:.0f} ms a solve (one core); thesis {THESIS_SOLVE_S:g} s (4.4.2), peer "
+          f"{PEER_SOLVE_S[0]:g}-{PEER_SOLVE_S[1]:g} s (data/peer/README.md).", "",
+          "The lower costs are better local optima of the same problem, not wider bounds alone: with bounds "
+          f"inside the peer's apparent ones ({', '.join(f'{k} in [{lo:g}, {hi:g}]' for k, (lo, hi) in PEER_LIKE.items())}, "
+          f"no leg-force bound) stepmap is feasible on {sn['feasible_where_peer_feasible']:.3f} of the SNOPT-solved rows "
+          f"with MCOT <= SNOPT + 1e-3 on {sn['share_mcot_within_1e-3']:.3f} (dMCOT median "
+          f"{sn['mcot_difference_median']:.4f}, max {sn['mcot_difference_max']:.2e}).  At V = 0 SNOPT stops at the "
+          "passive cycle (theta*, 0, 0): there the inequality V_next <= 0 has a zero gradient, while stepmap imposes "
+          "F(x*, u) = x* and moves along that curve to larger braking and thrust forces, which cost less.", "",
+          f"SNOPT's solutions are not local minima: from each of the {gain.size} SNOPT-solved rows, within +-0.01 rad "
+          f"and +-50 N of its controls, stepmap finds a lower MCOT on {np.mean(gain > 1e-4):.3f} of them (by "
+          f"{np.median(gain):.4f} median, {gain.max():.4f} at most).  stepmap's optima run into the force bounds: "
+          f"{at_bound:.3f} of its solutions have Pb or Pt at its upper bound, and {both_forces:.3f} use braking and "
+          "thrust together (above 10 N each), unlike the energy-switched pattern (Pb only above the cycle's "
+          "energy, Pt only below) of thesis Fig. 19 and the peer data.", "",
+          figure(f1, "Control maps: SNOPT (top) and stepmap (bottom) over the start states of all fixed points (+); "
+                     "x: not solved"), "",
+          figure(f2, "MCOT per row, stepmap against SNOPT (rows both solved)"), "",
+          "**Formulations** on the same subset of rows "
+          f"({sm['rows']} rows): single shooting solved {s1['stepmap_solved']}, median {s1['median_solve_ms']:.1f} ms; "
+          f"multiple shooting (optim.shooting, exact Hessian, interpreted) solved {sm['stepmap_solved']}, median "
+          f"{sm['median_solve_ms']:.0f} ms, p90 {sm['p90_solve_ms']:.0f} ms.  Multiple shooting stalls where the "
+          "stance's event order (the kink ldot = 0 before or after the ydot = 0 switch) changes between start and "
+          "optimum, as it does around every nominal gait, and must re-solve in the other order; single shooting "
+          "lets the exact map's event location handle the order and is faster and more robust here."]
+    data = {**{k: v for k, v in s.items()}, "peer_like_bounds": sn,
+            "snopt_local_improvement": {"rows": int(gain.size), "share_improved": float(np.mean(gain > 1e-4)),
+                                        "median": float(np.median(gain)), "max": float(gain.max())},
+            "share_force_at_upper_bound": at_bound, "share_braking_and_thrust": both_forces, "formulations": {"single": s1, "multiple": sm},
+            "thesis_solve_s": THESIS_SOLVE_S, "peer_solve_s": list(PEER_SOLVE_S)}
+    _save_rows(ctx, cmp)
+    return Report("peer-oclf", "OCLF trajectory optimisation against the published SNOPT solutions", "\n".join(md),
+                  data, [f1, f2, ctx.out / "rows.csv"])
+
+
+def _hopper():
+    from ...optim.model import load_model
+
+    return load_model("hopper")
+
+
+def _save_rows(ctx: Context, cmp: PeerComparison) -> None:
+    from ...optim.store import save_table
+
+    p = cmp.peer
+    cols = {"fixed_xdot": p.fixed[:, 0], "fixed_y": p.fixed[:, 1], "level": p.level, "index": p.index,
+            "xdot": p.state[:, 0], "y": p.state[:, 1], "V": p.V, "peer_exitflag": p.exitflag,
+            "peer_theta": p.controls[:, 0], "peer_Pb": p.controls[:, 1], "peer_Pt": p.controls[:, 2],
+            "peer_mcot": p.mcot, "status": np.array([s.status for s in cmp.solutions]),
+            "theta": cmp.controls[:, 0], "Pb": cmp.controls[:, 1], "Pt": cmp.controls[:, 2],
+            "V_next": np.array([s.V_next for s in cmp.solutions]), "mcot": cmp.mcot, "solve_ms": cmp.solve_ms}
+    save_table(ctx.out / "rows", cols, {"what": "peer OCLF rows solved by stepmap", "bounds": cmp.bounds})
+
+
+def bench_oclf(quick: bool) -> dict:
+    """OCLF solves on the level sets of the {5, 1.3} cycle (S0 = diag(1, 11.1), alpha = 0.9, the
+    tabulation of thesis 4.4.2), in sequence with nearest-neighbour warm starts."""
+    oc = OCLF([5.0, 1.3], S=[1.0, 11.1], alpha=0.9)
+    n_levels, per = (4, 11) if quick else (10, 41)
+    X = np.vstack([oc.lyapunov.level_set(c, per) for c in np.linspace(0.1, 1.0, n_levels)])
+    oc.solve(X[0])                                     # compile / load the NLP
+    t0 = time.perf_counter()
+    sols = oc.solve_many(X)
+    wall = time.perf_counter() - t0
+    ms = [s.solve_ms for s in sols]
+    med = statistics.median(ms)
+    return {"oclf_solve_ms_median": med, "oclf_solve_ms_p90": float(np.percentile(ms, 90)),
+            "oclf_solves": len(sols), "oclf_solved_share": float(np.mean([s.ok for s in sols])),
+            "oclf_sequence_s": wall, "oclf_thesis_solve_s": THESIS_SOLVE_S,
+            "oclf_peer_solve_s_range": list(PEER_SOLVE_S), "oclf_speedup_over_thesis": THESIS_SOLVE_S * 1e3 / med}
+
+
+EXTRA.append(bench_oclf)
