@@ -126,10 +126,15 @@ def run(ctx: Context) -> Report:
           "**Formulations** on the same subset of rows "
           f"({sm['rows']} rows): single shooting solved {s1['stepmap_solved']}, median {s1['median_solve_ms']:.1f} ms; "
           f"multiple shooting (optim.shooting, exact Hessian, interpreted) solved {sm['stepmap_solved']}, median "
-          f"{sm['median_solve_ms']:.0f} ms, p90 {sm['p90_solve_ms']:.0f} ms.  Multiple shooting stalls where the "
+          f"{sm['median_solve_ms']:.0f} ms, p90 {sm['p90_solve_ms']:.0f} ms; IPOPT iterations per solve "
+          f"{_mean(ss, 'iterations'):.0f} against {_mean(ms, 'iterations'):.0f}, NLP solves per row "
+          f"{_mean(ss, 'attempts'):.2f} against {_mean(ms, 'attempts'):.2f}.  Multiple shooting stalls where the "
           "stance's event order (the kink ldot = 0 before or after the ydot = 0 switch) changes between start and "
           "optimum, as it does around every nominal gait, and must re-solve in the other order; single shooting "
-          "lets the exact map's event location handle the order and is faster and more robust here."]
+          f"lets the exact map's event location handle the order, and is "
+          f"{sm['median_solve_ms'] / s1['median_solve_ms']:.0f} times faster here (medians)."]
+    for summary, c in ((s1, ss), (sm, ms)):
+        summary.update(mean_iterations=_mean(c, "iterations"), mean_attempts=_mean(c, "attempts"))
     data = {**{k: v for k, v in s.items()}, "peer_like_bounds": sn,
             "snopt_local_improvement": {"rows": int(gain.size), "share_improved": float(np.mean(gain > 1e-4)),
                                         "median": float(np.median(gain)), "max": float(gain.max())},
@@ -138,6 +143,10 @@ def run(ctx: Context) -> Report:
     _save_rows(ctx, cmp)
     return Report("peer-oclf", "OCLF trajectory optimisation against the published SNOPT solutions", "\n".join(md),
                   data, [f1, f2, ctx.out / "rows.csv"])
+
+
+def _mean(cmp: PeerComparison, what: str) -> float:
+    return float(np.mean([getattr(s, what) for s in cmp.solutions]))
 
 
 def _hopper():
