@@ -59,7 +59,8 @@ SOLVED, INFEASIBLE, FAILED = "solved", "infeasible", "failed"
 _IPOPT_SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 _IPOPT_INFEASIBLE = ("Infeasible_Problem_Detected",)
 
-IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "show_eval_warnings": False, "ipopt.sb": "yes",
+IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "show_eval_warnings": False, "calc_lam_p": False,
+                 "ipopt.sb": "yes",
                  "ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-7, "ipopt.acceptable_iter": 5,
                  "ipopt.max_iter": 200, "ipopt.constr_viol_tol": 1e-10, "ipopt.honor_original_bounds": "yes",
                  "ipopt.max_wall_time": 5.0}
