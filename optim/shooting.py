@@ -117,7 +117,7 @@ class StepTrace:
         the following segment)."""
         if self.schedule is None:
             return self
-        keep, d, acc = [], [], 0.0
+        d, acc = [], 0.0
         for (_, ev), dur in zip(self.schedule.segments, self.durations):
             acc += dur
             if ev not in events:
