@@ -6,7 +6,7 @@ Point-mass hip, massless point feet, level ground, hip spring k; section at mid-
 
 import casadi as ca
 
-FORMULATION_HASH = 'cbe1f1df4b1345b8c0c89faa2d5a4cae44350ab717639bb15b7fb7d12ed72e7d'
+FORMULATION_HASH = '5fe368e37de187bad1ff1f903603f9a42db04a74dee11f478d7ce7fb7ff1927f'
 
 META = {'constants': ['T_mid_fs',
                'phi_start',
@@ -27,7 +27,7 @@ META = {'constants': ['T_mid_fs',
         'controls: foot placement phi_minus and push-off P (3.4).',
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
- 'formulation_hash': 'cbe1f1df4b1345b8c0c89faa2d5a4cae44350ab717639bb15b7fb7d12ed72e7d',
+ 'formulation_hash': '5fe368e37de187bad1ff1f903603f9a42db04a74dee11f478d7ce7fb7ff1927f',
  'name': 'kuo_walker',
  'options': {},
  'outputs': [{'doc': 'mid-stance to mid-stance time (units of sqrt(l/g))', 'name': 'step_time'},
@@ -322,12 +322,13 @@ def _to_strike_events():
     w27 = (w25 - 2*v11 + 2*v7)/v6**3
     w28 = 6*w27
     w29 = w24*(w26 + w28*v5)
-    w30 = v1 - v0
-    w31 = w20*w21
-    w32 = v15*v2
-    w33 = ca.cos(v1)
-    w34 = ca.sin(w30)
-    return ca.Function('to_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v5, v15*(-w20 + w21*w22 - w21*w23 + w29 + v13*v1), w24*(w26*v5 + 3*w27*v5**2 + v8), w22 + v14 - ca.cos(w30))), ca.SX(ca.vertcat(-1, v15*w24*w28 + v15*v3*(w33*w22 - w33*w23 + v13) - 2*w31*w32 + w32*(-w31 - w22), w29, w34*v3 + v2*(-w20 - w34))), ca.SX(ca.vertcat(1, 1, 1, 1))],
+    w30 = v15*w24
+    w31 = v1 - v0
+    w32 = w20*w21
+    w33 = v15*v2
+    w34 = ca.cos(v1)
+    w35 = ca.sin(w31)
+    return ca.Function('to_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v5, v15*(-w20 + w21*w22 - w21*w23 + w29 + v13*v1), w30*(w26*v5 + 3*w27*v5**2 + v8), w22 + v14 - ca.cos(w31))), ca.SX(ca.vertcat(-1, v15*v3*(w34*w22 - w34*w23 + v13) + w30*w28 - 2*w32*w33 + w33*(-w32 - w22), v15*w29, w35*v3 + v2*(-w20 - w35))), ca.SX(ca.vertcat(1, 1, 1, 1))],
                        ['z', 't', 'c', 'u', 'p'], ['g', 'gdot', 'enabled'])
 
 
@@ -569,7 +570,7 @@ def _from_strike_events():
     w35 = w26*w27
     w36 = v21*v2
     w37 = ca.cos(v1)
-    return ca.Function('from_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v11, v21*(-w26 + w27*w28 - w27*w29 + w34 + v19*v1), w30*(3*w31*v11**2 + w33*v11 - v25 + v5) + v25, v0)), ca.SX(ca.vertcat(-1, v21*w30*w32 + v21*v3*(w37*w28 - w37*w29 + v19) - 2*w36*w35 + w36*(-w28 - w35), w34, v2)), ca.SX(ca.vertcat(1, 1, 1, 1))],
+    return ca.Function('from_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v11, v21*(-w26 + w27*w28 - w27*w29 + w34 + v19*v1), v21*(w30*(3*w31*v11**2 + w33*v11 - v25 + v5) + v25), v0)), ca.SX(ca.vertcat(-1, v21*w30*w32 + v21*v3*(w37*w28 - w37*w29 + v19) - 2*w36*w35 + w36*(-w28 - w35), v21*w34, v2)), ca.SX(ca.vertcat(1, 1, 1, 1))],
                        ['z', 't', 'c', 'u', 'p'], ['g', 'gdot', 'enabled'])
 
 

@@ -6,7 +6,7 @@ Point-mass hip, massless point feet, slope gamma; section at mid-stance; foot pl
 
 import casadi as ca
 
-FORMULATION_HASH = '93cba140c4dde34bdcae1780f0901d113add163305ca955777c7c2fa6de2b15a'
+FORMULATION_HASH = '63c12a64b31ca9ff6aef026f4cbab95a7bdb51bf4eb2862924671b0e8042c0f7'
 
 META = {'constants': ['T_mid_fs',
                'phi_start',
@@ -22,7 +22,7 @@ META = {'constants': ['T_mid_fs',
         'phi_minus through a time-based swing trajectory (2.4.3).',
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
- 'formulation_hash': '93cba140c4dde34bdcae1780f0901d113add163305ca955777c7c2fa6de2b15a',
+ 'formulation_hash': '63c12a64b31ca9ff6aef026f4cbab95a7bdb51bf4eb2862924671b0e8042c0f7',
  'name': 'simplest_walker',
  'options': {},
  'outputs': [{'doc': 'mid-stance to mid-stance time (units of sqrt(l/g))', 'name': 'step_time'},
@@ -316,12 +316,13 @@ def _to_strike_events():
     w28 = (w26 - 2*v11 + 2*v7)/v6**3
     w29 = 6*w28
     w30 = w25*(w29*v5 + w27)
-    w31 = w19 + v1
-    w32 = w21*w22
-    w33 = v14*v2
-    w34 = ca.cos(v1)
-    w35 = ca.sin(w31)
-    return ca.Function('to_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v5, v14*(w30 + w21 - w22*w23 + w22*w24), w25*(w27*v5 + 3*w28*v5**2 + v8), v13 - ca.cos(w31) + ca.cos(v0))), ca.SX(ca.vertcat(-1, v14*w29*w25 + v14*v3*(-w34*w23 + w34*w24) + 2*w32*w33 + w33*(w32 - w24), w30, w35*v3 + v2*(-w35 - ca.sin(v0)))), ca.SX(ca.vertcat(1, 1, 1, 1))],
+    w31 = v14*w25
+    w32 = w19 + v1
+    w33 = w21*w22
+    w34 = v14*v2
+    w35 = ca.cos(v1)
+    w36 = ca.sin(w32)
+    return ca.Function('to_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v5, v14*(w30 + w21 - w22*w23 + w22*w24), w31*(w27*v5 + 3*w28*v5**2 + v8), v13 - ca.cos(w32) + ca.cos(v0))), ca.SX(ca.vertcat(-1, v14*v3*(-w35*w23 + w35*w24) + w29*w31 + 2*w33*w34 + w34*(w33 - w24), v14*w30, w36*v3 + v2*(-w36 - ca.sin(v0)))), ca.SX(ca.vertcat(1, 1, 1, 1))],
                        ['z', 't', 'c', 'u', 'p'], ['g', 'gdot', 'enabled'])
 
 
@@ -560,7 +561,7 @@ def _from_strike_events():
     w35 = w26*w27
     w36 = v20*v2
     w37 = ca.cos(v1)
-    return ca.Function('from_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v11, v20*(w26 - w27*w28 + w27*w29 + w34), w30*(3*w31*v11**2 + w33*v11 - v24 + v5) + v24, v0)), ca.SX(ca.vertcat(-1, v20*w30*w32 + v20*v3*(-w37*w28 + w37*w29) + 2*w35*w36 + w36*(w35 - w29), w34, v2)), ca.SX(ca.vertcat(1, 1, 1, 1))],
+    return ca.Function('from_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v11, v20*(w26 - w27*w28 + w27*w29 + w34), v20*(w30*(3*w31*v11**2 + w33*v11 - v24 + v5) + v24), v0)), ca.SX(ca.vertcat(-1, v20*w30*w32 + v20*v3*(-w37*w28 + w37*w29) + 2*w35*w36 + w36*(w35 - w29), v20*w34, v2)), ca.SX(ca.vertcat(1, 1, 1, 1))],
                        ['z', 't', 'c', 'u', 'p'], ['g', 'gdot', 'enabled'])
 
 

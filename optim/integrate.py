@@ -11,10 +11,11 @@ therefore depends smoothly on the start state, and automatic differentiation thr
 gives saltation-correct Jacobians.  Internal events apply their reset (e.g. the compression ->
 restitution force switch) and integration goes on from the event state.
 
-Where the argument of an absolute value in a quadrature changes sign (a kink), the step stops at
-the Hermite root: the quadrature is split there (to ~h^4 in time, far below the integration error)
-while the state stays an ordinary RK solution, even where the kink argument's rate is near zero
-or involves stiff feedback gains (a Henon step in such an argument loses accuracy).
+Where the argument of an absolute value in a quadrature changes sign (a kink), the step goes to
+the Hermite root and, where that is a small move, Henon-corrects onto the exact zero; otherwise it
+stops at the Hermite root (the quadrature is still split to ~h^4 in time) so that the state stays
+an ordinary RK solution where the kink argument's rate is near zero or involves stiff feedback
+gains (a long Henon step in such an argument loses accuracy).
 
 The earliest crossing is chosen by a linear estimate, which cannot order events that (nearly)
 coincide, e.g. a walker's foot-strike and the end of its swing trajectory (equal by design on
@@ -187,6 +188,7 @@ class PhaseIntegrator:
         carry = ca.MX.sym("carry", L.size)
         par = ca.MX.sym("par", self.nc + self.model.nu + self.model.np + 1)
         step = ca.Function(f"{self.meta['name']}_iteration", [carry, par], [self._iteration(carry, par, ev)])
+        self.iteration = step
         return step.fold(L.iterations)
 
     def _split(self, carry):
@@ -253,11 +255,12 @@ class PhaseIntegrator:
         partial = ca.Function("partial_step", [w_s, c_s, u_s, p_s, h_s], [rk_step(f, w_s, h_s)])
 
         # An ordinary RK step to the root of the cubic Hermite interpolant of the selected guard
-        # over the step, then (guards only) a Henon step from there onto g = 0: it integrates
-        # dw/dg = f / gdot_sel over the small remaining |g|, so it stays accurate where gdot is
-        # small at the grid state (a guard crossed just after its extremum).  A kink only needs
-        # the quadrature split near it, so it stops at the Hermite root (the state stays an
-        # ordinary RK solution even where the kink argument's rate involves stiff feedback gains).
+        # over the step, then a Henon step from there onto g = 0: it integrates dw/dg = f / gdot_sel
+        # over the small remaining |g|, so it stays accurate where gdot is small at the grid state
+        # (a guard crossed just after its extremum).  A kink only needs the quadrature split near
+        # it: it takes the Henon correction only where that moves less than 1e-3 of a step, and
+        # otherwise stops at the Hermite root (an ordinary RK solution even where the kink
+        # argument's rate involves stiff feedback gains).
         sel_s = ca.SX.sym("sel", L.n_events)
         w1_s = ca.SX.sym("w1", L.nw)
 
@@ -271,10 +274,13 @@ class PhaseIntegrator:
             s_root = hermite_root(ca.dot(sel_s, g0), ca.dot(sel_s, gd0) * h_s, ca.dot(sel_s, ga1),
                                   ca.dot(sel_s, gda1) * h_s)
             w_mid = rk_step(f, w_s, s_root * h_s)
-            g_mid, _, _ = self.events(w_mid[:L.nz], w_mid[L.nw - 1], c_s, u_s, p_s)
+            g_mid, gd_mid, _ = self.events(w_mid[:L.nz], w_mid[L.nw - 1], c_s, u_s, p_s)
             kink = ca.vertcat(*[float(e["kind"] == "kink") for e in ev_meta])
             at_kink = ca.dot(sel_s, kink) > 0.5
-            w_e = ca.if_else(at_kink, w_mid, rk_step(fg, w_mid, -ca.dot(sel_s, g_mid)))
+            # a kink gets the Henon correction only where it is a small move (well conditioned)
+            small = ca.fabs(ca.dot(sel_s, g_mid)) < 1e-3 * h_s * ca.fabs(ca.dot(sel_s, gd_mid))
+            w_e = ca.if_else(ca.logic_and(at_kink, ca.logic_not(small)), w_mid,
+                             rk_step(fg, w_mid, -ca.dot(sel_s, g_mid)))
             # kinks located since the last grid step or guard stay set aside: two kinks at one
             # instant (e.g. tau and phi_dot at a trajectory's end) must not take turns forever
             cool_next = ca.if_else(at_kink, ca.fmax(cool_s, sel_s), sel_s)
@@ -349,8 +355,8 @@ class PhaseIntegrator:
         return ok
 
     # -- use -----------------------------------------------------------------------------
-    def integrate(self, z0, q0, c, u, p, failed):
-        """Integrate from z0 (MX).  Returns (z_end, q_end, duration, fail_code, track)."""
+    def _start(self, z0, q0, c, u, p, failed):
+        """The fold's first carry and its parameter vector."""
         L = self.layout
         tau = self.timescale(c, u, p)
         h = tau / L.steps_per_scale
@@ -360,8 +366,61 @@ class PhaseIntegrator:
         code0, track0 = self.check(w0, c, u, p, track0)
         failed = ca.if_else(failed > 0, failed, code0)
         carry0 = ca.vertcat(w0, failed > 0, failed, ca.DM.zeros(2 * L.n_events), track0)
-        out = self.fold(carry0, ca.vertcat(c, u, p, h))
+        return carry0, ca.vertcat(c, u, p, h)
+
+    def integrate(self, z0, q0, c, u, p, failed):
+        """Integrate from z0 (MX).  Returns (z_end, q_end, duration, fail_code, track)."""
+        L = self.layout
+        carry0, par = self._start(z0, q0, c, u, p, failed)
+        out = self.fold(carry0, par)
         w, done, fail, _, _, track = self._split(out)
         code = ca.if_else(failed > 0, failed,
                           ca.if_else(fail > 0, fail, ca.if_else(done > 0.5, 0, L.timeout_code)))
         return w[:L.nz], w[L.nz:L.nz + L.nq], w[L.nw - 1], code, track
+
+
+@dataclass(frozen=True)
+class PhaseTrace:
+    """Every grid and event state of one integrated phase (numeric values, in time order)."""
+
+    t: np.ndarray        # (n,) phase time of each recorded state
+    z: np.ndarray        # (n, nz) phase state (after the reset at an event)
+    event: np.ndarray    # (n,) index of the event located at that state, -1 for a grid step
+    fail: int            # failure code (0: reached the terminal event)
+
+
+class PhaseTracer:
+    """Records the event-located integration of a numeric phase (for event schedules and
+    initial guesses of transcriptions): the fold's iterations, kept with ``mapaccum``."""
+
+    def __init__(self, integrator: PhaseIntegrator):
+        self.integrator = integrator
+        L = integrator.layout
+        m = integrator.model
+        z0, q0 = ca.MX.sym("z0", L.nz), ca.MX.sym("q0", L.nq)
+        c, u, p = ca.MX.sym("c", integrator.nc), ca.MX.sym("u", m.nu), ca.MX.sym("p", m.np)
+        carry0, par = integrator._start(z0, q0, c, u, p, ca.MX(0))
+        carries = integrator.iteration.mapaccum(L.iterations)(carry0, ca.repmat(par, 1, L.iterations))
+        self.function = ca.Function(f"{integrator.meta['name']}_trace", [z0, q0, c, u, p],
+                                    [ca.horzcat(carry0, carries)], ["z0", "q0", "c", "u", "p"], ["carries"])
+
+    def __call__(self, z0, q0, c, u, p) -> PhaseTrace:
+        L = self.integrator.layout
+        C = np.asarray(self.function(z0, q0, c, u, p), dtype=float)
+        done = C[L.nw]
+        fail = C[L.nw + 1]
+        cool = C[L.nw + 2 + L.n_events:L.nw + 2 + 2 * L.n_events]
+        # keep the states up to (and including) the one where the phase ended
+        n = int(np.argmax(done > 0.5)) + 1 if (done > 0.5).any() else C.shape[1]
+        # an iteration that did not move was a rejected landing (the event waits): not a state;
+        # the event located at a state is the flag newly set there (located kinks accumulate)
+        moved = np.r_[True, np.any(C[:L.nw, 1:n] != C[:L.nw, :n - 1], axis=0)]
+        event = np.full(n, -1)
+        if L.n_events:
+            new = (cool[:, :n] > 0.5) & ~np.c_[np.zeros((L.n_events, 1), bool), cool[:, :n - 1] > 0.5]
+            hit = new.any(axis=0)
+            event[hit] = new.argmax(axis=0)[hit]
+        code = int(round(fail[n - 1])) if (done > 0.5).any() else L.timeout_code
+        keep = moved
+        keep[n - 1] = True
+        return PhaseTrace(t=C[L.nw - 1, :n][keep], z=C[:L.nz, :n].T[keep].copy(), event=event[keep], fail=code)

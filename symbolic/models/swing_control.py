@@ -77,8 +77,9 @@ class SwingTorque:
 
     On the tracked trajectory the tracking error is zero (the trajectory starts at the measured
     swing state), so ``tau`` equals ``feedforward`` and phi_dot equals ``rate``; their zeros are the
-    kinks of |tau phi_dot|.  Located through them, the event rates do not involve the PD gains,
-    which would make the Henon step stiff (d tau/dt changes by kp kd per unit tracking error)."""
+    kinks of |tau phi_dot| (both zero without the inner loop, actuated = 0: no kinks).  Located
+    through them, the event rates do not involve the PD gains, which would make the Henon step
+    stiff (d tau/dt changes by kp kd per unit tracking error)."""
 
     tau: sp.Expr
     feedforward: sp.Expr
@@ -90,4 +91,4 @@ def hip_torque(traj: Cubic, t: sp.Symbol, held: sp.Expr, phi: sp.Expr, phi_dot: 
     """tau = actuated * (phi_ddot_des - passive phi_ddot + kp (phi_des - phi) + kd (phi_dot_des - phi_dot))."""
     pos, vel, acc = traj.desired(t, held)
     feedforward = actuated * (acc - passive_phi_ddot)
-    return SwingTorque(feedforward + actuated * (kp * (pos - phi) + kd * (vel - phi_dot)), feedforward, vel)
+    return SwingTorque(feedforward + actuated * (kp * (pos - phi) + kd * (vel - phi_dot)), feedforward, actuated * vel)
