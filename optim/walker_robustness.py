@@ -85,6 +85,8 @@ class ControllerSpec:
     def __post_init__(self):
         if self.kind not in CONTROLLER_KINDS:
             raise ValueError(f"kind must be one of {CONTROLLER_KINDS}, got {self.kind!r}")
+        if self.belief and self.kind != "oclf":
+            raise ValueError(f"belief: only the OCLF takes a believed model, not {self.kind!r}")
         if not self.label:
             object.__setattr__(self, "label", self.default_label())
 

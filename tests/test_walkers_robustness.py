@@ -58,6 +58,8 @@ def test_bad_input(cycle):
         robustness_study(cycle, SPECS, [-0.01, 0.01], n_terrains=1, n_steps=2)
     with pytest.raises(ValueError, match="kind"):
         ControllerSpec("lqr")
+    with pytest.raises(ValueError, match="belief"):
+        ControllerSpec("eigen", 0.9, belief=(("gamma", 0.01),))
     with pytest.raises(ValueError, match="c must be"):
         robustness_study(cycle, [ControllerSpec("oclf", 2.0)], [0.01], n_terrains=1, n_steps=2)
     with pytest.raises(ValueError, match="unique"):
