@@ -3,16 +3,30 @@
 Fixed-step 8th-order Runge-Kutta (the Dormand-Prince 8(5,3) tableau that scipy's DOP853 uses,
 without its error control) over a grid h = time_scale / steps_per_scale, inside a CasADi
 ``fold`` of a fixed number of iterations.  Each iteration is a short-circuit conditional:
-after the phase has ended (or failed) it does nothing.  When a guard crosses zero within a step
-(or a kink argument changes sign), the step is replaced by one Henon step: the same RK stages
-integrate dz/dg = f(z) / gdot(z) from the last grid state to g = 0, which lands on the event
-exactly (Henon 1982).  The event state therefore depends smoothly on the start state, and
-automatic differentiation through the graph gives saltation-correct Jacobians.  Internal events
-apply their reset (e.g. the compression -> restitution force switch) and integration goes on
-from the event state.
+after the phase has ended (or failed) it does nothing.  When a guard crosses zero within a step,
+the step is replaced by an ordinary RK step to the root of the cubic Hermite interpolant of the
+guard over the step, followed by one Henon step: the same RK stages integrate dz/dg = f(z) / gdot(z)
+from there to g = 0, which lands on the event exactly (Henon 1982).  The event state
+therefore depends smoothly on the start state, and automatic differentiation through the graph
+gives saltation-correct Jacobians.  Internal events apply their reset (e.g. the compression ->
+restitution force switch) and integration goes on from the event state.
+
+Where the argument of an absolute value in a quadrature changes sign (a kink), the step goes to
+the Hermite root and, where that is a small move, Henon-corrects onto the exact zero; otherwise it
+stops at the Hermite root (the quadrature is still split to ~h^4 in time) so that the state stays
+an ordinary RK solution where the kink argument's rate is near zero or involves stiff feedback
+gains (a long Henon step in such an argument loses accuracy).
+
+The earliest crossing is chosen by a linear estimate, which cannot order events that (nearly)
+coincide, e.g. a walker's foot-strike and the end of its swing trajectory (equal by design on
+level ground).  So a landing is accepted only if it lies in the step (no backward or runaway
+Henon step) and no other guard has gone below zero on the way; otherwise that event is set aside
+for this step and the crossings are probed again.  A guard within ``EVENT_TOL`` of zero has not
+fired yet, so an event that coincides with the one just located is still found.
 
 Path failure conditions are checked at every grid and event state (as the thesis checks "at each
-integration step"); path outputs (maxima/minima) are tracked there too.
+integration step"); path outputs (maxima/minima) are tracked there too, at an event both before
+and after its reset (e.g. a force or torque that switches there).
 """
 
 from __future__ import annotations
@@ -27,8 +41,12 @@ import numpy as np
 from ..failures import Failure
 from .model import Model
 
-ENGINE_VERSION = "integrate/1"
+ENGINE_VERSION = "integrate/3"
 _BIG = 1e300
+#: a guard in (-EVENT_TOL, 0] at the start of a step has not fired yet; below -EVENT_TOL it has
+EVENT_TOL = 1e-12
+#: a Henon landing may lie this share of a step before the grid state (a guard just below zero)
+BACKWARD_SHARE = 1e-6
 
 
 @lru_cache(maxsize=1)
@@ -55,6 +73,51 @@ def rk_step(f, w, h):
         if bi != 0.0:
             out = out + (h * float(bi)) * k[i]
     return out
+
+
+def _hermite(s, g0, d0, g1, d1):
+    """Value and slope at s of the cubic with values g0, g1 and slopes d0, d1 at 0 and 1."""
+    value = (2 * s**3 - 3 * s**2 + 1) * g0 + (s**3 - 2 * s**2 + s) * d0 + (-2 * s**3 + 3 * s**2) * g1 \
+        + (s**3 - s**2) * d1
+    slope = (6 * s**2 - 6 * s) * (g0 - g1) + (3 * s**2 - 4 * s + 1) * d0 + (3 * s**2 - 2 * s) * d1
+    return value, slope
+
+
+def hermite_root(g0, d0, g1, d1, iterations: int = 12):
+    """A root in [0, 1] of the cubic with values g0, g1 and slopes d0, d1 (per unit step) at
+    0 and 1: safeguarded Newton (rtsafe, Numerical Recipes 9.4) from the secant root, bisecting
+    the sign-change bracket when Newton would leave it or is slow; 0 if g0, g1 have one sign."""
+    lo, hi = ca.SX(0), ca.SX(1)
+    s = g0 / (g0 - g1)
+    dx = dx_old = ca.SX(1)
+    scale = 1e-15 * (ca.fabs(g0) + ca.fabs(g1) + ca.fabs(d0) + ca.fabs(d1))
+    for _ in range(iterations):
+        p, dp = _hermite(s, g0, d0, g1, d1)
+        left = p * g0 > 0                       # still on g0's side: the root is to the right
+        lo, hi = ca.if_else(left, s, lo), ca.if_else(left, hi, s)
+        leaves = ((s - hi) * dp - p) * ((s - lo) * dp - p) > 0
+        slow = ca.fabs(2 * p) > ca.fabs(dx_old * dp)
+        bisect = ca.logic_or(ca.logic_or(leaves, slow), dp == 0)
+        dx_old = dx
+        dx = ca.if_else(bisect, (hi - lo) / 2, p / ca.if_else(dp == 0, 1, dp))
+        s = ca.if_else(ca.fabs(p) <= scale, s, ca.if_else(bisect, lo + dx, s - dx))    # converged: stay
+    # no sign change (a guard within EVENT_TOL below zero at the start): it is reached at once
+    return ca.if_else(g0 * g1 < 0, s, 0)
+
+
+def hermite_peak(g0, d0, g1, d1):
+    """(s, value) of the interior maximum in (0, 1) of the cubic with values g0, g1 and slopes
+    d0, d1 at 0 and 1 (s = 2 where it has none: d0 <= 0 or d1 >= 0)."""
+    a = 6 * (g0 - g1) + 3 * (d0 + d1)
+    b = -6 * (g0 - g1) - 4 * d0 - 2 * d1
+    disc = ca.fmax(b * b - 4 * a * d0, 0)
+    # p' = a s^2 + b s + d0 goes from + (s = 0) to - (s = 1): its one root in (0, 1), in the form
+    # that stays finite as a -> 0
+    den = -b + ca.sqrt(disc)
+    s = ca.fmin(ca.fmax(2 * d0 / ca.if_else(den > 0, den, 1), 0), 1)
+    value = _hermite(s, g0, d0, g1, d1)[0]
+    has = ca.logic_and(d0 > 0, d1 < 0)
+    return ca.if_else(has, s, 2.0), ca.if_else(has, value, -ca.inf)
 
 
 @dataclass(frozen=True)
@@ -152,14 +215,14 @@ class PhaseIntegrator:
         f = self._aug_flow(c_s, u_s, p_s)
         z_s, t_s = w_s[:L.nz], w_s[L.nw - 1]
         w1 = rk_step(f, w_s, h_s)
-        g0, _, _ = self.events(z_s, t_s, c_s, u_s, p_s)
-        g1, _, en1 = self.events(w1[:L.nz], w1[L.nw - 1], c_s, u_s, p_s)
+        g0, gd0_p, _ = self.events(z_s, t_s, c_s, u_s, p_s)
+        g1, gd1_p, en1 = self.events(w1[:L.nz], w1[L.nw - 1], c_s, u_s, p_s)
         fired_s = ca.SX.sym("fired", L.n_events)
         cool_s = ca.SX.sym("cool", L.n_events)   # 1 for the event just located: not again this step
         crossed, frac = [], []
         for i, e in enumerate(ev_meta):
             if e["kind"] == "guard":
-                cr = ca.logic_and(ca.logic_and(g0[i] > 0, g1[i] <= 0), en1[i] > 0)
+                cr = ca.logic_and(ca.logic_and(g0[i] > -EVENT_TOL, g1[i] <= 0), ca.logic_and(g1[i] < g0[i], en1[i] > 0))
                 if e["once"]:
                     cr = ca.logic_and(cr, fired_s[i] < 0.5)
             else:
@@ -176,24 +239,56 @@ class PhaseIntegrator:
             taken = taken + s
         sel_v = ca.vertcat(*sel) if sel else ca.SX(0, 1)
         any_cross = taken > 0.5
-        probe = ca.Function("probe", [w_s, c_s, u_s, p_s, h_s, fired_s, cool_s], [w1, sel_v, any_cross])
+        # a guard below zero at both ends of the step may have risen above zero and come back
+        # inside it (a foot that just clears a step up): if its Hermite interpolant peaks above
+        # zero, the step stops at the peak so that the next probe finds the downward crossing
+        peak = ca.SX(2.0)
+        for i, e in enumerate(ev_meta):
+            if e["kind"] != "guard":
+                continue
+            s_pk, g_pk = hermite_peak(g0[i], gd0_p[i] * h_s, g1[i], gd1_p[i] * h_s)
+            up = ca.logic_and(ca.logic_and(g0[i] < -EVENT_TOL, g1[i] < 0), ca.logic_and(g_pk > 0, en1[i] > 0))
+            if e["once"]:
+                up = ca.logic_and(up, fired_s[i] < 0.5)
+            peak = ca.fmin(peak, ca.if_else(up, s_pk, 2.0))
+        probe = ca.Function("probe", [w_s, c_s, u_s, p_s, h_s, fired_s, cool_s], [w1, sel_v, any_cross, peak])
+        partial = ca.Function("partial_step", [w_s, c_s, u_s, p_s, h_s], [rk_step(f, w_s, h_s)])
 
-        # Henon step onto the selected event: integrate dw/dg = f / gdot_sel from g_sel(w) to 0
+        # An ordinary RK step to the root of the cubic Hermite interpolant of the selected guard
+        # over the step, then a Henon step from there onto g = 0: it integrates dw/dg = f / gdot_sel
+        # over the small remaining |g|, so it stays accurate where gdot is small at the grid state
+        # (a guard crossed just after its extremum).  A kink only needs the quadrature split near
+        # it: it takes the Henon correction only where that moves less than 1e-3 of a step, and
+        # otherwise stops at the Hermite root (an ordinary RK solution even where the kink
+        # argument's rate involves stiff feedback gains).
         sel_s = ca.SX.sym("sel", L.n_events)
+        w1_s = ca.SX.sym("w1", L.nw)
 
         def fg(w):
             _, gd, _ = self.events(w[:L.nz], w[L.nw - 1], c_s, u_s, p_s)
             return f(w) / ca.dot(sel_s, gd)
 
-        g_sel = ca.dot(sel_s, g0) if L.n_events else ca.SX(0)
-        w_e = rk_step(fg, w_s, -g_sel)
+        if L.n_events:
+            _, gd0, _ = self.events(z_s, t_s, c_s, u_s, p_s)
+            ga1, gda1, _ = self.events(w1_s[:L.nz], w1_s[L.nw - 1], c_s, u_s, p_s)
+            s_root = hermite_root(ca.dot(sel_s, g0), ca.dot(sel_s, gd0) * h_s, ca.dot(sel_s, ga1),
+                                  ca.dot(sel_s, gda1) * h_s)
+            w_mid = rk_step(f, w_s, s_root * h_s)
+            g_mid, gd_mid, _ = self.events(w_mid[:L.nz], w_mid[L.nw - 1], c_s, u_s, p_s)
+            kink = ca.vertcat(*[float(e["kind"] == "kink") for e in ev_meta])
+            at_kink = ca.dot(sel_s, kink) > 0.5
+            # a kink gets the Henon correction only where it is a small move (well conditioned)
+            small = ca.fabs(ca.dot(sel_s, g_mid)) < 1e-3 * h_s * ca.fabs(ca.dot(sel_s, gd_mid))
+            w_e = ca.if_else(ca.logic_and(at_kink, ca.logic_not(small)), w_mid,
+                             rk_step(fg, w_mid, -ca.dot(sel_s, g_mid)))
+            # kinks located since the last grid step or guard stay set aside: two kinks at one
+            # instant (e.g. tau and phi_dot at a trajectory's end) must not take turns forever
+            cool_next = ca.if_else(at_kink, ca.fmax(cool_s, sel_s), sel_s)
+        else:
+            w_e, cool_next = w_s, sel_s
         z_e = w_e[:L.nz]
-        # path outputs also at the event state before its reset (e.g. the leg force just before
-        # the compression -> restitution switch)
-        track_s = ca.SX.sym("track", L.n_track)
-        _, tr_pre = self.path(z_e, w_e[L.nw - 1], c_s, u_s, p_s)
-        track_pre = ca.vertcat(*[ca.fmax(track_s[i], tr_pre[i]) if kind == "max" else ca.fmin(track_s[i], tr_pre[i])
-                                 for i, kind in enumerate(L.track_kinds)]) if L.n_track else ca.SX(0, 1)
+        valid = self._landing_ok(w_s, w_e, g0, c_s, u_s, p_s, h_s, sel_s, fired_s, cool_s, ev_meta)
+        w_pre = w_e                       # the event state before its reset (tracked too)
         for i, e in enumerate(ev_meta):
             if e["has_reset"]:
                 z_r = self.resets[e["name"]](z_e, w_e[L.nw - 1], c_s, u_s, p_s)
@@ -202,10 +297,11 @@ class PhaseIntegrator:
         terminal = ca.vertcat(*[float(e["terminal"]) for e in ev_meta]) if ev_meta else ca.SX(0, 1)
         once = ca.vertcat(*[float(e["once"]) for e in ev_meta]) if ev_meta else ca.SX(0, 1)
         ended = ca.dot(sel_s, terminal) > 0.5 if L.n_events else ca.SX(0)
-        henon = ca.Function("henon", [w_s, c_s, u_s, p_s, sel_s, fired_s, track_s],
-                            [w_e, ended, ca.fmax(fired_s, sel_s * once), track_pre])
+        henon = ca.Function("henon", [w_s, w1_s, c_s, u_s, p_s, h_s, sel_s, fired_s, cool_s],
+                            [w_e, ended, ca.fmax(fired_s, sel_s * once), valid, cool_next, w_pre])
 
         # path checks and tracked extrema at a new state
+        track_s = ca.SX.sym("track", L.n_track)
         pf, tr = self.path(z_s, t_s, c_s, u_s, p_s)
         code, hit = ca.SX(0), ca.SX(0)
         for i, cd in enumerate(L.path_codes):
@@ -222,17 +318,41 @@ class PhaseIntegrator:
         # each branch is evaluated once)
         w, done, fail, fired, cool, track = self._split(carry)
         c, u, p, h = self._par(par)
-        w1m, selm, anym = probe(w, c, u, p, h, fired, cool)
-        we, endedm, firedm, track_e = henon(w, c, u, p, selm, fired, track)
+        w1m, selm, anym, peakm = probe(w, c, u, p, h, fired, cool)
+        w1m = ca.if_else(peakm < 1.5, partial(w, c, u, p, ca.fmax(peakm, 1e-3) * h), w1m, True)
+        we, endedm, firedm, validm, coolm, wprem = henon(w, w1m, c, u, p, h, selm, fired, cool)
         ne = L.n_events
-        moved = ca.if_else(anym, ca.vertcat(we, endedm, firedm, selm, track_e),
-                           ca.vertcat(w1m, 0, fired, ca.DM.zeros(ne), track), True)
+        # a rejected landing: stay, set the event aside for this step, probe again
+        located = ca.if_else(validm, ca.vertcat(we, endedm, firedm, coolm, wprem),
+                             ca.vertcat(w, 0, fired, ca.fmax(cool, selm), w), True)
+        moved = ca.if_else(anym, located, ca.vertcat(w1m, 0, fired, ca.DM.zeros(ne), w1m), True)
         w_next, ended_next = moved[:L.nw], moved[L.nw]
         fired_next, cool_next = moved[L.nw + 1:L.nw + 1 + ne], moved[L.nw + 1 + ne:L.nw + 1 + 2 * ne]
-        code_m, track_next = self.check(w_next, c, u, p, moved[L.nw + 1 + 2 * ne:])
+        _, track_pre = self.check(moved[L.nw + 1 + 2 * ne:], c, u, p, track)
+        code_m, track_next = self.check(w_next, c, u, p, track_pre)
         done_next = ca.fmax(ended_next, code_m > 0)
         body = ca.vertcat(w_next, done_next, code_m, fired_next, cool_next, track_next)
         return ca.if_else(done > 0.5, carry, body, True)
+
+    def _landing_ok(self, w0, w_e, g0, c, u, p, h, sel, fired, cool, ev_meta):
+        """The Henon landing w_e (from w0) is in the step, finite, and no other enabled guard
+        that had not fired went below -EVENT_TOL on the way (it came first)."""
+        L = self.layout
+        dt = w_e[L.nw - 1] - w0[L.nw - 1]
+        ok = ca.logic_and(ca.logic_and(dt >= -BACKWARD_SHARE * h, dt <= h * (1 + BACKWARD_SHARE)),
+                          ca.mmin(w_e == w_e) > 0.5)
+        if not L.n_events:
+            return ok
+        g_e, _, en_e = self.events(w_e[:L.nz], w_e[L.nw - 1], c, u, p)
+        for j, e in enumerate(ev_meta):
+            if e["kind"] != "guard":
+                continue
+            came_first = ca.logic_and(ca.logic_and(g0[j] > -EVENT_TOL, g_e[j] < -EVENT_TOL), en_e[j] > 0)
+            came_first = ca.logic_and(came_first, ca.logic_and(sel[j] < 0.5, cool[j] < 0.5))
+            if e["once"]:
+                came_first = ca.logic_and(came_first, fired[j] < 0.5)
+            ok = ca.logic_and(ok, ca.logic_not(came_first))
+        return ok
 
     # -- use -----------------------------------------------------------------------------
     def _start(self, z0, q0, c, u, p, failed):
@@ -292,9 +412,15 @@ class PhaseTracer:
         cool = C[L.nw + 2 + L.n_events:L.nw + 2 + 2 * L.n_events]
         # keep the states up to (and including) the one where the phase ended
         n = int(np.argmax(done > 0.5)) + 1 if (done > 0.5).any() else C.shape[1]
+        # an iteration that did not move was a rejected landing (the event waits): not a state;
+        # the event located at a state is the flag newly set there (located kinks accumulate)
+        moved = np.r_[True, np.any(C[:L.nw, 1:n] != C[:L.nw, :n - 1], axis=0)]
         event = np.full(n, -1)
         if L.n_events:
-            hit = cool[:, :n].max(axis=0) > 0.5
-            event[hit] = cool[:, :n].argmax(axis=0)[hit]
+            new = (cool[:, :n] > 0.5) & ~np.c_[np.zeros((L.n_events, 1), bool), cool[:, :n - 1] > 0.5]
+            hit = new.any(axis=0)
+            event[hit] = new.argmax(axis=0)[hit]
         code = int(round(fail[n - 1])) if (done > 0.5).any() else L.timeout_code
-        return PhaseTrace(t=C[L.nw - 1, :n], z=C[:L.nz, :n].T.copy(), event=event, fail=code)
+        keep = moved
+        keep[n - 1] = True
+        return PhaseTrace(t=C[L.nw - 1, :n][keep], z=C[:L.nz, :n].T[keep].copy(), event=event[keep], fail=code)
