@@ -28,6 +28,9 @@ Whatever the formulation, the controls are re-simulated with the exact step map:
 
 from __future__ import annotations
 
+import contextlib
+import io
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Iterator, Mapping, Sequence
@@ -37,6 +40,7 @@ import numpy as np
 
 from ..failures import Failure
 from .compile import compiled_nlpsol
+from .energy_switch import EnergySwitch
 from .lyapunov import QuadraticLyapunov, check_alpha
 from .model import Model
 from .shooting import Mesh, Schedule, StepTrace, StepTranscription, trace_step, transcribe
@@ -253,6 +257,19 @@ def _multiple_nlp(model: Model, schedule: Schedule, mesh: Mesh, cost: str) -> _N
     return _cached(("multiple", model.module, schedule, mesh, cost), build)
 
 
+def _quiet_overconstrained(solver: ca.Function, args: dict) -> dict:
+    """Call ``solver`` without CasADi's "NLP is overconstrained" warning, which is expected at
+    x_k = x* when controls are fixed (the energy switch's tie): F(x*, u) = x* has more rows than
+    free controls but is consistent (the passive hopper conserves energy).  Other output passes."""
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+        res = solver(**args)
+    rest = "".join(line for line in buf.getvalue().splitlines(keepends=True) if "overconstrained" not in line)
+    if rest:
+        sys.stderr.write(rest)
+    return res
+
+
 # -- the problem -----------------------------------------------------------------------------------
 class OCLF:
     """The OCLF trajectory optimisation of one step around the fixed point ``fixed_point``.
@@ -265,12 +282,15 @@ class OCLF:
     ``S``: a positive-definite matrix or its diagonal; ``bounds``: :class:`OCLFBounds` (default
     :meth:`OCLFBounds.default`); ``u_star``: the fixed point's controls (default: solved with
     :func:`~stepmap.optim.limit_cycle.hopper_fixed_point` for the hoppers); ``cost``: the output
-    minimised.
+    minimised; ``energy_switch``: impose the energy-switched structure of thesis Fig. 19 per start
+    state (:class:`~stepmap.optim.energy_switch.EnergySwitch`: Pt = 0 above the fixed point's total
+    energy TE0, Pb = 0 below, both 0 at TE0; hoppers only).  Off by default: the bounds alone.
     """
 
     def __init__(self, fixed_point, S=(1.0, 1 / 0.09), alpha: float = 0.9, bounds: OCLFBounds | None = None,
                  model: StepMap | str = "hopper", parameters=None, u_star=None, cost: str = "mcot",
-                 formulation: str = "single", mesh: Mesh | None = None, split_kinks: bool = True):
+                 formulation: str = "single", mesh: Mesh | None = None, split_kinks: bool = True,
+                 energy_switch: bool = False):
         self.F = step_map(model) if isinstance(model, str) else model
         m = self.model = self.F.model
         self.p = m.parameter_vector(parameters) if (parameters is None or isinstance(parameters, Mapping)) \
@@ -295,6 +315,7 @@ class OCLF:
         mag = np.maximum(np.where(np.isfinite(self.lower), np.abs(self.lower), 0),
                          np.where(np.isfinite(self.upper), np.abs(self.upper), 0))
         self.u_scale = tuple(float(s) for s in np.maximum(1.0, mag))     # NLP variables u / u_scale
+        self.switch = EnergySwitch.for_model(m, self.x_star, self.p) if energy_switch else None
         self.u_star = self._u_star(u_star)
         self._P = np.r_[self.x_star, self.lyapunov.S.ravel(order="F"), self.alpha, self.u_scale]
 
@@ -337,6 +358,13 @@ class OCLF:
     def V(self, x) -> float:
         return float(self.lyapunov(x))
 
+    def control_bounds(self, state) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) controls at start state ``state``: the bounds, with the force the energy
+        switch disallows there fixed at 0 (when ``energy_switch``)."""
+        if self.switch is None:
+            return self.lower, self.upper
+        return self.switch.bounds_at(self._state(state, "state"), self.lower, self.upper)
+
     # -- solving ---------------------------------------------------------------------------------
     def solve(self, state, warm=None) -> OCLFSolution:
         """Solve from section state ``state`` (mapping or vector).  ``warm``: controls to start
@@ -351,9 +379,10 @@ class OCLF:
                 warm_u = None                       # e.g. a failed neighbour: no controls
         t0 = time.perf_counter()
         Vk = self.V(x)
+        box = self.control_bounds(x)
         best, attempts, iters = None, 0, 0
-        for u0 in self._starts(x, warm_u):
-            for att in self._attempts(x, Vk, u0):
+        for u0 in self._starts(x, warm_u, box):
+            for att in self._attempts(x, Vk, u0, box):
                 attempts += 1
                 iters += att[0].iterations
                 if att[1].better_than(best):
@@ -382,25 +411,25 @@ class OCLF:
                 solved.append(sol)
         return out
 
-    def _starts(self, x, warm_u) -> Iterator[np.ndarray]:
-        """Start controls, clipped to the bounds: warm, the fixed point's, then a grid point."""
+    def _starts(self, x, warm_u, box) -> Iterator[np.ndarray]:
+        """Start controls, clipped to the bounds ``box``: warm, the fixed point's, then a grid point."""
         seen = []
         for u in (warm_u, self.u_star):
             if u is None:
                 continue
-            u = np.clip(u, self.lower, self.upper)
+            u = np.clip(u, *box)
             if not any(np.array_equal(u, s) for s in seen):
                 seen.append(u)
                 yield u
-        g = self._grid_start(x)
+        g = self._grid_start(x, box)
         if g is not None:
             yield g
 
-    def _grid_start(self, x) -> np.ndarray | None:
+    def _grid_start(self, x, box) -> np.ndarray | None:
         """The controls of a coarse grid over the bounds whose exact step comes closest to the
         OCLF condition (the grid spans u* +- 50% where a bound is infinite)."""
         axes = []
-        for lo, hi, us in zip(self.lower, self.upper, self.u_star):
+        for lo, hi, us in zip(*box, self.u_star):
             span = max(abs(us), 1.0) * 0.5
             a, b = (lo if np.isfinite(lo) else us - span), (hi if np.isfinite(hi) else us + span)
             axes.append(np.linspace(a, b, 5))
@@ -411,15 +440,15 @@ class OCLF:
         V = np.where(r.ok, self.lyapunov(np.where(r.ok[:, None], r.next_state, self.x_star)), np.inf)
         return U[int(np.argmin(V))]
 
-    def _attempts(self, x, Vk, u0) -> Iterator[tuple[_Attempt, _Verdict]]:
+    def _attempts(self, x, Vk, u0, box) -> Iterator[tuple[_Attempt, _Verdict]]:
         if self.formulation == "single":
             if self.F(x, u0, self.p).ok:            # IPOPT cannot start from a failing step
-                att = self._run(_single_nlp(self.F, self.cost), x, u0, np.zeros(0), BACKOFF)
-                yield att, self._judge(x, Vk, att)
+                att = self._run(_single_nlp(self.F, self.cost), x, u0, np.zeros(0), BACKOFF, box)
+                yield att, self._judge(x, Vk, att, box)
             return
-        yield from self._attempts_multiple(x, Vk, u0)
+        yield from self._attempts_multiple(x, Vk, u0, box)
 
-    def _attempts_multiple(self, x, Vk, u0):
+    def _attempts_multiple(self, x, Vk, u0, box):
         """Multiple shooting: follow the event order of the exact map at the solution, try the
         swapped order across a segment that shrank to zero, and tighten the margin of the OCLF
         row by the transcription error seen on the exact map."""
@@ -430,8 +459,8 @@ class OCLF:
         for _ in range(5):
             nlp = _multiple_nlp(self.model, schedule, self.mesh, self.cost)
             w0 = nlp.transcription.guess(x, u, self.p, durations)
-            att = self._run(nlp, x, u, w0, backoff)
-            verdict = self._judge(x, Vk, att)
+            att = self._run(nlp, x, u, w0, backoff, box)
+            verdict = self._judge(x, Vk, att, box)
             yield att, verdict
             seen.add((schedule, backoff))
             if att.solver_status in _IPOPT_INFEASIBLE or not np.all(np.isfinite(att.u)):
@@ -439,7 +468,7 @@ class OCLF:
             # where next: the exact map's event order at the iterate, else the neighbouring order
             # across a segment that shrank to zero (IPOPT stalls at that corner), else a larger
             # margin on the OCLF row if the exact map found the transcription slightly off
-            tr = self._trace(x, np.clip(att.u, self.lower, self.upper))
+            tr = self._trace(x, np.clip(att.u, *box))
             d = nlp.transcription.seconds(att.u, self.p, att.w)
             swaps = [schedule.swapped(int(s)) for s in np.flatnonzero(d < 1e-6)]
             swaps = [s for s in swaps if s is not None and (s, backoff) not in seen]
@@ -461,7 +490,7 @@ class OCLF:
         return tr.without({e["name"] for ph in self.model.meta["phases"] if ph["kind"] == "numeric"
                            for e in ph["events"] if e["kind"] == "kink"})
 
-    def _run(self, nlp: _NLP, x, u0, w0, backoff: float) -> _Attempt:
+    def _run(self, nlp: _NLP, x, u0, w0, backoff: float, box) -> _Attempt:
         nx = self.model.nx
         zero = self.V(x) < V_ZERO
         lbg = [nlp.lbg, [-np.inf], np.full(nx, 0.0 if zero else -np.inf)]
@@ -474,15 +503,19 @@ class OCLF:
             lbg.append(np.full(n, -np.inf))
             ubg.append(np.full(n, bound / scale))
         sc = np.asarray(self.u_scale)
-        res = nlp.solver(x0=np.r_[u0 / sc, w0], p=np.r_[x, self._P, self.p, scales],
-                         lbx=np.r_[self.lower / sc, nlp.lbw], ubx=np.r_[self.upper / sc, nlp.ubw],
-                         lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+        args = dict(x0=np.r_[u0 / sc, w0], p=np.r_[x, self._P, self.p, scales],
+                    lbx=np.r_[box[0] / sc, nlp.lbw], ubx=np.r_[box[1] / sc, nlp.ubw],
+                    lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+        if zero and np.count_nonzero(box[0] == box[1]) + nx > self.model.nu:
+            res = _quiet_overconstrained(nlp.solver, args)
+        else:
+            res = nlp.solver(**args)
         st = nlp.solver.stats()
         z = np.asarray(res["x"], dtype=float).ravel()
         return _Attempt(z[:nlp.n_u] * sc, z[nlp.n_u:], st["return_status"], int(st.get("iter_count", 0)))
 
     # -- the exact re-simulation ------------------------------------------------------------------
-    def _judge(self, x, Vk, att: _Attempt) -> _Verdict:
+    def _judge(self, x, Vk, att: _Attempt, box) -> _Verdict:
         u = att.u
         if att.solver_status in _IPOPT_INFEASIBLE:
             return _Verdict(INFEASIBLE, np.inf, u, att.solver_status, "IPOPT: locally infeasible")
@@ -497,7 +530,7 @@ class OCLF:
         if not excess <= FEASIBILITY_TOL:
             msgs.append(f"OCLF condition violated on the exact map by {excess:.3g}")
         tol = 1e-9 * np.maximum(1.0, np.maximum(np.abs(self.lower), np.abs(self.upper)))
-        if np.any(u < self.lower - tol) or np.any(u > self.upper + tol):
+        if np.any(u < box[0] - tol) or np.any(u > box[1] + tol):
             msgs.append("controls outside their bounds")
         for name, ub in self.bounds.path_max.items():
             if not r.outputs[name] <= ub * (1 + 1e-9):

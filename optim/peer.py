@@ -77,6 +77,7 @@ class PeerComparison:
     solutions: tuple[OCLFSolution, ...] = field(repr=False)
     bounds: dict
     formulation: str
+    energy_switch: bool = False
 
     @property
     def ok(self) -> np.ndarray:
@@ -120,25 +121,27 @@ class PeerComparison:
         per = {f"{a:g},{b:g}": self._stats(np.all(self.peer.fixed == (a, b), axis=1))
                for a, b in self.peer.fixed_points()}
         return {"rows_compared": total["rows"], **total, "per_fixed_point": per, "bounds": self.bounds,
-                "formulation": self.formulation}
+                "formulation": self.formulation, "energy_switch": self.energy_switch}
 
 
 def compare_with_peer(table: PeerTable | None = None, rows=None, bounds: OCLFBounds | None = None,
-                      formulation: str = "single") -> PeerComparison:
+                      formulation: str = "single", energy_switch: bool = False) -> PeerComparison:
     """Solve the peer's problem at each chosen row: per fixed point, in the file's order (level
-    by level), each solve warm-started from the nearest state already solved."""
+    by level), each solve warm-started from the nearest state already solved.  ``energy_switch``:
+    with the energy-switched force structure (:class:`~stepmap.optim.energy_switch.EnergySwitch`)."""
     table = load_peer() if table is None else table
     sub = table if rows is None else table.take(rows)
     solutions: list[OCLFSolution | None] = [None] * len(sub)
     used = None
     for fp in sub.fixed_points():
         sel = np.flatnonzero(np.all(sub.fixed == fp, axis=1))
-        oc = OCLF(fp, S=PEER_S, alpha=PEER_ALPHA, bounds=bounds, formulation=formulation)
+        oc = OCLF(fp, S=PEER_S, alpha=PEER_ALPHA, bounds=bounds, formulation=formulation,
+                  energy_switch=energy_switch)
         used = oc.bounds
         for i, sol in zip(sel, oc.solve_many(sub.state[sel])):
             solutions[i] = sol
     desc = {"controls": {k: list(v) for k, v in used.controls.items()}, "path_max": dict(used.path_max)} if used else {}
-    return PeerComparison(sub, tuple(solutions), desc, formulation)
+    return PeerComparison(sub, tuple(solutions), desc, formulation, energy_switch)
 
 
 def local_improvement(table: PeerTable, rows, dtheta: float = 0.01, dP: float = 50.0) -> np.ndarray:

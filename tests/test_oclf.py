@@ -127,3 +127,30 @@ def test_a_state_that_cannot_step_is_a_failure_not_an_exception(oc):
     sol = oc.solve([5.0, 0.3])         # apex below any touchdown height
     assert sol.status in (INFEASIBLE, FAILED) and not sol.ok
     assert np.isnan(sol.V_next) or not sol.V_next <= 0.1 * sol.V
+
+
+def test_energy_switch_uses_one_force_by_the_start_state_energy():
+    """Thesis 4.4.2 / Fig. 19 (and every solved row of data/peer): Pb > 0 only where
+    TE = 0.5 m xdot^2 + m g y exceeds the fixed point's TE0, Pt > 0 only below; both 0 at x*."""
+    sw = OCLF([5.0, 1.3], S=S0, alpha=0.9, energy_switch=True)
+    TE = lambda x: 0.5 * 80.0 * x[0] ** 2 + 80.0 * 10.0 * x[1]
+    TE0 = TE([5.0, 1.3])
+    for x in ([5.6, 1.35], [4.4, 1.25], [4.2, 1.48], [5.0, 1.3]):
+        sol = sw.solve(x)
+        assert sol.ok, sol.message
+        _holds(sw, sol)
+        pb, pt = sol.controls["Pb"], sol.controls["Pt"]
+        if TE(x) > TE0:
+            assert pt == 0.0 and pb > 0.0
+        elif TE(x) < TE0:
+            assert pb == 0.0 and pt > 0.0
+        else:
+            assert pb == pt == 0.0
+    lo, hi = sw.control_bounds([5.6, 1.35])
+    assert hi[2] == 0.0 and hi[1] == sw.upper[1]
+    assert np.array_equal(OCLF([5.0, 1.3], S=S0).control_bounds([5.6, 1.35])[1], sw.upper)
+
+
+def test_energy_switch_is_refused_for_models_without_the_forces():
+    with pytest.raises(ValueError, match="energy_switch"):
+        OCLF([-0.06, -0.05, -0.34], S=[1.0, 1.0, 1.0], model="simplest_walker", energy_switch=True, u_star=[-0.4])

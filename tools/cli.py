@@ -5,7 +5,7 @@
     stepmap step MODEL --state NAME=VALUE ... --control NAME=VALUE ... [--param ...] [--json]
     stepmap step MODEL --input IN.csv --output OUT.csv [--param ...]
     stepmap oclf MODEL --fixed NAME=VALUE ... --state NAME=VALUE ... [--alpha A] [--S s1,s2] [--max-force F]
-                 [--range NAME=LO,HI ...] [--formulation single|multiple] [--json]
+                 [--range NAME=LO,HI ...] [--formulation single|multiple] [--energy-switch] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap bench [--quick] [--json]
 
@@ -217,7 +217,8 @@ def cmd_oclf(args) -> int:
         path_max["F_max"] = args.max_force
     S = _floats(args.S, "S") if args.S else (1.0, 1 / 0.09)
     oc = OCLF(m.state_vector(fixed), S=S, alpha=args.alpha, model=F, parameters=_pairs(args.param, "param"),
-              bounds=OCLFBounds.default(m, controls=ranges, path_max=path_max), formulation=args.formulation)
+              bounds=OCLFBounds.default(m, controls=ranges, path_max=path_max), formulation=args.formulation,
+              energy_switch=args.energy_switch)
     sol = oc.solve(m.state_vector(state))
     data = sol.as_json()
     text = (f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {sol.solve_ms:.1f} ms)\n"
@@ -298,6 +299,8 @@ def parser() -> argparse.ArgumentParser:
     o.add_argument("--range", nargs="*", metavar="NAME=LO,HI", help="control ranges, e.g. theta=0,0.6 Pb=0,3000")
     o.add_argument("--formulation", choices=("single", "multiple"), default="single",
                    help="single shooting on the exact map (default) or multiple shooting")
+    o.add_argument("--energy-switch", action="store_true",
+                   help="Pb only above the fixed point's total energy, Pt only below (thesis Fig. 19)")
     o.add_argument("--param", nargs="*", metavar="NAME=VALUE", help="model parameters")
     o.add_argument("--option", nargs="*", metavar="NAME=VALUE", help="model options, e.g. switch=ldot")
     o.add_argument("--json", action="store_true", help="print JSON")
