@@ -153,4 +153,5 @@ def test_energy_switch_uses_one_force_by_the_start_state_energy():
 
 def test_energy_switch_is_refused_for_models_without_the_forces():
     with pytest.raises(ValueError, match="energy_switch"):
-        OCLF([-0.06, -0.05, -0.34], S=[1.0, 1.0, 1.0], model="simplest_walker", energy_switch=True, u_star=[-0.4])
+        OCLF([-0.06, -0.05, -0.34], S=[1.0, 1.0, 1.0], model="simplest_walker", energy_switch=True, u_star=[-0.4],
+             cost="step_length")
