@@ -133,6 +133,18 @@ class Model:
             out[i] = v
         return out
 
+    def section_point(self, values, what: str = "state") -> np.ndarray:
+        """A section state (mapping or sequence) inside the model's domain; ValueError naming
+        ``what`` and the coordinate otherwise (NaN included)."""
+        try:
+            v = self.state_vector(values) if isinstance(values, Mapping) else self.as_vector("state", values, self.nx)
+        except ValueError as exc:
+            raise ValueError(f"{what}: {exc}") from None
+        for q, xi in zip(self.section, v):
+            if not (np.isfinite(xi) and q.lower <= xi <= q.upper):
+                raise ValueError(f"{what}: {q.name} = {xi} is outside the model's domain [{q.lower}, {q.upper}]")
+        return v
+
     def as_vector(self, what: str, values, n: int) -> np.ndarray:
         """A float vector of length n; raises naming ``what`` on the wrong shape (NaN passes:
         a step with non-finite input reports ``Failure.NON_FINITE_INPUT``)."""

@@ -321,15 +321,7 @@ class OCLF:
 
     # -- inputs ----------------------------------------------------------------------------------
     def _state(self, x, what: str) -> np.ndarray:
-        m = self.model
-        try:
-            v = m.state_vector(x) if isinstance(x, Mapping) else m.as_vector("state", x, m.nx)
-        except ValueError as exc:
-            raise ValueError(f"{what}: {exc}") from None
-        for q, xi in zip(m.section, v):
-            if not (np.isfinite(xi) and q.lower <= xi <= q.upper):
-                raise ValueError(f"{what}: {q.name} = {xi} is outside the model's domain [{q.lower}, {q.upper}]")
-        return v
+        return self.model.section_point(x, what)
 
     def _controls(self, u, what: str) -> np.ndarray:
         m = self.model
