@@ -23,6 +23,9 @@ from .integrate import ENGINE_VERSION, PhaseIntegrator
 from .model import Model, load_model
 
 BATCH_CHUNK = 256
+#: batches up to this size are evaluated row by row with the single-step function (a padded
+#: chunk of BATCH_CHUNK rows costs as much as that many single steps)
+SMALL_BATCH = 32
 JACOBIAN_MAX_C_BYTES = 1_200_000
 
 
@@ -263,6 +266,13 @@ class StepMap:
                 raise ValueError(f"{m.name}: P must have shape ({m.np},) or ({n}, {m.np}) for {m.parameter_names}")
         widths = (m.nx, 1, len(m.output_names), len(m.phase_names))
         out = [np.empty((n, k)) for k in widths]
+        if n <= SMALL_BATCH and self._fast["native"]:
+            single = self._fast["single"]
+            for i in range(n):
+                for o, r in zip(out, single(X[i], U[i], P[i])[:4]):
+                    o[i] = r
+            return BatchResult(out[0], np.rint(out[1][:, 0]).astype(int), out[2], out[3],
+                               m.state_names, m.output_names, m.phase_names)
         f = self._fast["batch"]
 
         def chunk(start):

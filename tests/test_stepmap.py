@@ -190,6 +190,20 @@ def test_batch_equals_single_calls(rng):
             np.testing.assert_array_equal(b.outputs[i], list(r.outputs.values()))
 
 
+def test_small_batches_equal_the_chunked_path(rng):
+    """Batches up to SMALL_BATCH rows go row by row through the single-step function: the same
+    numbers, bit for bit, as the padded chunks (failures and NaN rows included)."""
+    from stepmap.optim.stepmap import SMALL_BATCH
+
+    F = step_map("hopper")
+    X, U = hopper_samples(rng, SMALL_BATCH + 40)
+    X[2, 1], U[4, 0] = 0.3, np.nan
+    big, small = F.batch(X, U), F.batch(X[:SMALL_BATCH], U[:SMALL_BATCH])
+    for k in ("next_state", "failure", "outputs", "durations"):
+        np.testing.assert_array_equal(getattr(small, k), getattr(big, k)[:SMALL_BATCH], err_msg=k)
+    assert small.failure[2] != 0 and small.failure[4] == int(Failure.NON_FINITE_INPUT)
+
+
 def test_failure_codes_not_exceptions():
     F = step_map("hopper")
     cases = [([5.0, 0.8], [0.3, 0, 0], Failure.NO_TOUCHDOWN),                # apex below touchdown height
