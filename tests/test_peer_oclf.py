@@ -35,6 +35,28 @@ def test_peer_subset():
     assert s["rows_compared"] == 7 * 5 * 5
 
 
+def test_peer_subset_with_the_energy_switch():
+    """The same criteria with the energy-switched structure of thesis Fig. 19 (which every solved
+    peer row follows): Pb only above the cycle's total energy, Pt only below."""
+    table = load_peer()
+    cmp = compare_with_peer(table, quick_rows(table, stride=5), energy_switch=True)
+    _check(cmp)
+    TE = lambda X: 0.5 * 80.0 * X[:, 0] ** 2 + 800.0 * X[:, 1]
+    d = TE(cmp.peer.state) - TE(cmp.peer.fixed)
+    U = cmp.controls
+    assert np.all(U[d <= 0, 1] == 0.0) and np.all(U[d >= 0, 2] == 0.0)
+    # SNOPT's rows (all structured): the same pattern, as the finding says
+    peer = table.controls[table.solved]
+    dp = (TE(table.state) - TE(table.fixed))[table.solved]
+    assert np.all(peer[dp < 0, 1] == 0.0) and np.all(peer[dp > 0, 2] == 0.0)
+
+
+@pytest.mark.slow
+def test_peer_all_rows_with_the_energy_switch():
+    s = _check(compare_with_peer(energy_switch=True))
+    assert s["rows_compared"] == 735
+
+
 @pytest.mark.slow
 def test_peer_all_rows():
     s = _check(compare_with_peer())
