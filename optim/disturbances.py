@@ -88,6 +88,30 @@ class ParameterChange(Disturbance):
         inputs.params[:, self.idx] = self.values
 
 
+@dataclass(frozen=True)
+class Factor:
+    """One factor of a noise study: ``make(sigma)`` builds its disturbance."""
+
+    name: str
+    label: str
+    units: str
+    make: Callable[[float], Disturbance] = field(repr=False)
+
+
+def hopper_factors(state_names: Sequence[str], control_names: Sequence[str]) -> dict[str, Factor]:
+    """The five factors of thesis 4.4.3.5, each varied alone: foot placement angle (theta + sigma
+    U(-1, 1)), stance forces (Pb and Pt each + sigma U(0, 1)), apex speed and apex height sensors
+    (+ sigma U(-1, 1)), step height at touchdown (sigma U(-1, 1))."""
+    S, C = tuple(state_names), tuple(control_names)
+    return {
+        "theta": Factor("theta", "foot placement angle", "rad", lambda s: ControlNoise(C, ["theta"], s)),
+        "P": Factor("P", "stance forces", "N", lambda s: ControlNoise(C, ["Pb", "Pt"], s, 0.0, 1.0)),
+        "xdot": Factor("xdot", "apex speed sensor", "m/s", lambda s: SensorNoise(S, ["xdot"], s)),
+        "y": Factor("y", "apex height sensor", "m", lambda s: SensorNoise(S, ["y"], s)),
+        "h": Factor("h", "step height at touchdown", "m", lambda s: StepHeight(S, s)),
+    }
+
+
 # -- studies -----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class NoiseStudy:
@@ -202,5 +226,6 @@ def damping_study(F: StepMap, controller: Callable, states, parameter: str, valu
     return DampingStudy(parameter, np.asarray(values, dtype=float), np.array(Vs), np.array(fails), np.array(drops))
 
 
-__all__ = ["ControlNoise", "SensorNoise", "StepHeight", "ParameterChange", "NoiseStudy", "noise_study",
+__all__ = ["ControlNoise", "SensorNoise", "StepHeight", "ParameterChange", "Factor", "hopper_factors",
+           "NoiseStudy", "noise_study",
            "DampingStudy", "damping_study"]

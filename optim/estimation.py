@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
+from .disturbances import SensorNoise
 from .robustness import Disturbance, StepInputs
 from .stepmap import StepMap
 
@@ -120,4 +121,20 @@ def uniform_variance(sigma: float) -> float:
     return float(sigma) ** 2 / 3.0
 
 
-__all__ = ["SectionUKF", "ApexEstimator", "EstimatedSensor", "uniform_variance"]
+#: process-noise variance per state of :func:`filtered_sensor` ((1 cm/s)^2, (1 cm)^2 for the
+#: hopper): the step map is exact, Q only keeps the filter listening to the measurements
+DEFAULT_Q = 1e-4
+#: measurement variance floor of the coordinates without noise (keeps R positive definite)
+R_FLOOR = 1e-8
+
+
+def filtered_sensor(F: StepMap, names, sigma: float, Q: float = DEFAULT_Q, params=None) -> EstimatedSensor:
+    """Sensor noise sigma U(-1, 1) on the states ``names``, seen through the UKF (R: the uniform
+    noise's variance, floored at R_FLOOR)."""
+    S = F.model.state_names
+    var = [max(uniform_variance(sigma) if n in names else 0.0, R_FLOOR) for n in S]
+    return EstimatedSensor(SensorNoise(S, names, sigma), ApexEstimator(F, var, [Q] * len(S), params))
+
+
+__all__ = ["SectionUKF", "ApexEstimator", "EstimatedSensor", "uniform_variance", "filtered_sensor", "DEFAULT_Q",
+           "R_FLOOR"]

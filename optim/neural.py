@@ -197,6 +197,8 @@ def generate_c(functions: Sequence[ca.Function], path) -> Path:
     path = Path(path)
     if path.suffix != ".c":
         path = path.with_suffix(".c")
+    if not path.stem.isidentifier():
+        raise ValueError(f"path: the file name {path.stem!r} must be a C identifier (letters, digits, _)")
     path.parent.mkdir(parents=True, exist_ok=True)
     cg = ca.CodeGenerator(path.name, {"with_header": True})
     for f in functions:
