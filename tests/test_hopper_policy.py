@@ -10,7 +10,7 @@ from stepmap.tools.cli import main
 
 
 def test_reproduce_hopper_policy_quick(tmp_path):
-    assert main(["reproduce", "hopper-policy", "--quick", "--out", str(tmp_path), "--workers", "2"]) == 0
+    assert main(["reproduce", "hopper-policy", "--quick", "--out", str(tmp_path), "--workers", "1"]) == 0
     out = tmp_path / "hopper-policy"
     data = json.loads((out / "result.json").read_text())
     ver = data["verification"]

@@ -62,7 +62,7 @@ class Sizes:
 
     @classmethod
     def of(cls, quick: bool) -> "Sizes":
-        return cls(5, 21, 5, 1500, 1414, 1, 0) if quick else cls(11, 41, None, 1500, 1414, 3, 1)
+        return cls(5, 21, 10, 1500, 1414, 1, 0) if quick else cls(11, 41, None, 1500, 1414, 3, 1)
 
 
 # -- numbers -------------------------------------------------------------------------------------
