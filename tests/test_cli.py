@@ -97,6 +97,15 @@ def test_oclf_json(capsys):
     assert data["V_next"] <= 0.1 * data["V"] + 1e-9
 
 
+def test_oclf_energy_switch(capsys):
+    """--energy-switch: a start state below the cycle's energy (thesis Fig. 19) is pushed, never braked."""
+    code, out, _ = run(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48",
+                       "--S", "1,11.1", "--energy-switch", "--json")
+    data = json.loads(out)
+    assert code == 0 and data["status"] == "solved"
+    assert data["controls"]["Pb"] == 0.0 and data["controls"]["Pt"] > 0.0
+
+
 @pytest.mark.parametrize("argv, match", [
     (["--alpha", "1.2"], "alpha"), (["--S", "1,-2"], "S"), (["--S", "1,x"], "--S"),
     (["--range", "theta=0.1"], "--range"), (["--range", "phi=0,1"], "phi")])
