@@ -274,6 +274,8 @@ def _data(tab, free, t_tab, peer, policies, ver, rob) -> dict:
         "ukf": {k: st.summary() for k, st in ukf.items()}, "ukf_Q": DEFAULT_Q,
         "thresholds": {k: st.threshold() for k, st in noise.items()},
         "thresholds_ukf": {k: st.threshold() for k, st in ukf.items()},
+        "ukf_failures": {k: {"first_step": int(np.sum(st.steps == 0)),
+                             "later": int(np.sum((st.steps > 0) & (st.steps < st.n_steps)))} for k, st in ukf.items()},
         "thesis": THESIS,
     }
 
@@ -371,6 +373,9 @@ def _markdown(ctx: Context, sz: Sizes, d: dict, files) -> str:
         table(["sensor", "raw: largest sigma, all 100 steps", "UKF: largest sigma, all 100 steps", "thesis (raw)"],
               [[k, d["thresholds"][k], d["thresholds_ukf"][k], "~" + fmt(THESIS["threshold"][k], 3)] for k in SENSOR],
               3), "",
+        "Failed UKF runs over the whole grid: "
+        + ", ".join(f"{k}: {v['first_step']} in the first step, {v['later']} later" for k, v in d["ukf_failures"].items())
+        + " (the filter starts from the first raw measurement, so its first step is the raw policy's).", "",
         figure(files[5], "Sensor-noise study with the raw measurement and with the UKF estimate"),
     ]
     return "\n".join(lines)
