@@ -190,6 +190,21 @@ def test_batch_equals_single_calls(rng):
             np.testing.assert_array_equal(b.outputs[i], list(r.outputs.values()))
 
 
+def test_small_batches_equal_the_chunked_path(rng):
+    """Rows after the full chunks go in SMALL_CHUNK-row chunks: the same numbers, bit for bit, as
+    the full chunks (failures and NaN rows included)."""
+    from stepmap.optim.stepmap import BATCH_CHUNK, SMALL_CHUNK
+
+    F = step_map("hopper")
+    n = SMALL_CHUNK + 5
+    X, U = hopper_samples(rng, BATCH_CHUNK)
+    X[2, 1], U[4, 0] = 0.3, np.nan
+    big, small = F.batch(X, U), F.batch(X[:n], U[:n])
+    for k in ("next_state", "failure", "outputs", "durations"):
+        np.testing.assert_array_equal(getattr(small, k), getattr(big, k)[:n], err_msg=k)
+    assert small.failure[2] != 0 and small.failure[4] == int(Failure.NON_FINITE_INPUT)
+
+
 def test_failure_codes_not_exceptions():
     F = step_map("hopper")
     cases = [([5.0, 0.8], [0.3, 0, 0], Failure.NO_TOUCHDOWN),                # apex below touchdown height
