@@ -22,7 +22,7 @@ from typing import Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from .dataset import INPUT_NAMES, StepDataset
+from .dataset import INPUT_NAMES, THESIS_RANGES, StepDataset
 from .store import load_table, save_table
 
 MAP_OUTPUTS = ("next_xdot", "next_y")
@@ -253,12 +253,17 @@ def train_test_split(n: int, train_fraction: float, seed: int) -> tuple[np.ndarr
 
 
 def fit_step_surrogate(data: StepDataset, seed: int = 0, train_fraction: float = 0.75, map_degree: int = 2,
-                       aux_degree: int = 3, min_values: Mapping[str, float] | None = None) -> SurrogateFit:
+                       aux_degree: int = 3, min_values: Mapping[str, float] | None = None,
+                       select: np.ndarray | None = None, label: str = "all successful steps") -> SurrogateFit:
     """Fit the map (``map_degree``) and auxiliary (``aux_degree``) polynomials on the successful
-    steps of ``data`` (7.4.2.2); ``min_values`` (output -> bound) constrains outputs from below."""
-    ok = np.flatnonzero(data.ok)
+    steps of ``data`` (7.4.2.2), or on those of them where the boolean row mask ``select`` holds;
+    ``min_values`` (output -> bound) constrains outputs from below."""
+    use = data.ok if select is None else data.ok & np.asarray(select, dtype=bool)
+    if select is not None and np.shape(select) != data.ok.shape:
+        raise ValueError(f"fit_step_surrogate: select must have one entry per row ({len(data)}), got {np.shape(select)}")
+    ok = np.flatnonzero(use)
     if len(ok) == 0:
-        raise ValueError("fit_step_surrogate: the dataset has no successful steps")
+        raise ValueError("fit_step_surrogate: no successful steps to fit")
     tr, te = train_test_split(len(ok), train_fraction, seed)
     tr, te = ok[tr], ok[te]
     X = data.inputs
@@ -273,10 +278,28 @@ def fit_step_surrogate(data: StepDataset, seed: int = 0, train_fraction: float =
         quality[name] = fit_quality(truth[name], pred[name])
     meta = {k: data.metadata.get(k) for k in ("model", "formulation_hash", "parameters", "rules", "engine")}
     meta.update(seed=seed, train_fraction=train_fraction, n_train=int(len(tr)), n_test=int(len(te)),
-                thesis="7.4.2.2", min_values=dict(min_values or {}))
+                thesis="7.4.2.2", min_values=dict(min_values or {}), fitted_on=label)
     return SurrogateFit(StepSurrogate(polys, lo, hi, meta, data.input_names), quality, tr, te, truth, pred)
 
 
-__all__ = ["monomials", "Polynomial", "fit_polynomial", "FitQuality", "fit_quality", "StepSurrogate",
+#: the apex states of the 7.4.2.1 data: lower (xdot, y), upper (xdot, y)
+DATA_BOX = ((THESIS_RANGES["xdot"][0], THESIS_RANGES["y"][0]), (THESIS_RANGES["xdot"][1], THESIS_RANGES["y"][1]))
+
+
+def in_box(data: StepDataset, lower: Sequence[float] = DATA_BOX[0], upper: Sequence[float] = DATA_BOX[1]) -> np.ndarray:
+    """Rows whose next apex state (xdot, y) lies in [lower, upper] (default: the data's box)."""
+    nx, ny = data.outputs["next_xdot"], data.outputs["next_y"]
+    with np.errstate(invalid="ignore"):
+        return (nx >= lower[0]) & (nx <= upper[0]) & (ny >= lower[1]) & (ny <= upper[1])
+
+
+def fit_planning_surrogate(data: StepDataset, seed: int = 0) -> SurrogateFit:
+    """The fit the stepping-stone planner uses: as 7.4.2.2, on the successful steps whose next apex
+    stays in the data box (the planner keeps every apex there, so steps leaving it are never planned)."""
+    return fit_step_surrogate(data, seed=seed, select=in_box(data),
+                              label="successful steps whose next apex stays in the data box")
+
+
+__all__ = ["in_box", "fit_planning_surrogate", "DATA_BOX", "monomials", "Polynomial", "fit_polynomial", "FitQuality", "fit_quality", "StepSurrogate",
            "SurrogateFit", "fit_step_surrogate", "train_test_split", "MAP_OUTPUTS", "AUX_OUTPUTS",
            "THESIS_WITHIN_90"]

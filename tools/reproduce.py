@@ -18,7 +18,8 @@ from typing import Callable, Sequence
 
 #: modules whose import registers targets (one per experiment family)
 TARGET_MODULES = ("stepmap.tools.experiments.fixed_points", "stepmap.tools.experiments.peer_oclf",
-                  "stepmap.tools.experiments.walkers", "stepmap.tools.experiments.hopper_policy")
+                  "stepmap.tools.experiments.walkers", "stepmap.tools.experiments.hopper_policy",
+                  "stepmap.tools.experiments.surrogate", "stepmap.tools.experiments.stepping_stones")
 
 
 @dataclass(frozen=True)
@@ -124,6 +125,8 @@ def fmt(v, digits: int = 4) -> str:
         return v
     if isinstance(v, (bool,)):
         return "yes" if v else "no"
+    if isinstance(v, int) or type(v).__name__.startswith(("int", "uint")):   # counts stay integers
+        return str(int(v))
     try:
         f = float(v)
     except (TypeError, ValueError):

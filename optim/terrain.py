@@ -1,0 +1,165 @@
+"""Stepping-stone terrains and the terrain cost as a cubic spline (thesis 7.3.3, Fig. 37).
+
+The stones are the allowed foothold intervals; instead of constraining each foothold to a stone
+(a mixed-integer problem) the planner adds a terrain cost that is zero on the stones and high in
+the gaps.  The cost here is a C1 piecewise-cubic (Hermite) spline with knots at the stone edges
+and the gap centres: on a gap of centre c and half-width r it is
+``height * (1 - t)^2 (1 + 2 t)`` with ``t = min(|x - c| / r, 1)`` (``height`` at the centre, value
+and slope 0 at the edges), zero elsewhere.  ``margin`` shrinks each stone by a safety margin on
+both sides (the cost already rises there), so that an optimiser trading a little terrain cost
+against energy still lands on the stone.  It evaluates in numpy and as a CasADi expression.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Stone:
+    """An allowed foothold interval [start, end] (in l0)."""
+
+    start: float
+    end: float
+
+    def __post_init__(self):
+        if not (np.isfinite(self.start) and np.isfinite(self.end)) or self.end <= self.start:
+            raise ValueError(f"Stone: need finite start < end, got [{self.start}, {self.end}]")
+
+    @property
+    def width(self) -> float:
+        return self.end - self.start
+
+
+@dataclass(frozen=True)
+class Terrain:
+    """Stones in increasing order (no overlaps) and the goal: the apex position to reach."""
+
+    stones: tuple[Stone, ...]
+    goal: float
+    name: str = "terrain"
+
+    def __post_init__(self):
+        if not self.stones:
+            raise ValueError("Terrain: stones must not be empty")
+        for a, b in zip(self.stones, self.stones[1:]):
+            if b.start <= a.end:
+                raise ValueError(f"Terrain: stones must be ordered and separated by gaps; [{a.start}, {a.end}] "
+                                 f"and [{b.start}, {b.end}] touch or overlap")
+        if not np.isfinite(self.goal):
+            raise ValueError(f"Terrain: goal must be finite, got {self.goal}")
+
+    @property
+    def gaps(self) -> tuple[tuple[float, float], ...]:
+        return tuple((a.end, b.start) for a, b in zip(self.stones, self.stones[1:]))
+
+    def on_stone(self, x, margin: float = 0.0) -> np.ndarray:
+        """True where x lies on a stone (shrunk by ``margin`` on each side)."""
+        x = np.asarray(x, dtype=float)
+        hit = np.zeros(x.shape, dtype=bool)
+        for s in self.stones:
+            hit |= (x >= s.start + margin) & (x <= s.end - margin)
+        return hit
+
+    def stones_within(self, lo: float, hi: float, margin: float = 0.0) -> list[Stone]:
+        """Stones whose (shrunk) part meets [lo, hi]."""
+        return [s for s in self.stones if s.start + margin <= hi and s.end - margin >= lo and s.width > 2 * margin]
+
+    def as_json(self) -> dict:
+        return {"name": self.name, "goal": self.goal, "stones": [[s.start, s.end] for s in self.stones]}
+
+
+def random_terrain(seed: int, length: float = 12.0, width: tuple[float, float] = (0.3, 0.7),
+                   gap: tuple[float, float] = (0.15, 0.5), start: tuple[float, float] = (-1.0, 0.7),
+                   end_platform: float = 1.5, name: str | None = None) -> Terrain:
+    """Random stones (uniform widths and gaps) between a start platform and a final platform
+    that holds the goal ``length`` (reproducible from ``seed``)."""
+    for nm, (lo, hi) in (("width", width), ("gap", gap)):
+        if not 0 < lo <= hi:
+            raise ValueError(f"random_terrain: {nm} must be (lo, hi) with 0 < lo <= hi, got {(lo, hi)}")
+    if length <= start[1]:
+        raise ValueError(f"random_terrain: length must exceed the start platform's end {start[1]}, got {length}")
+    rng = np.random.default_rng(seed)
+    stones = [Stone(*start)]
+    x = start[1]
+    while True:
+        a = x + rng.uniform(*gap)
+        if a >= length - width[0]:
+            break
+        b = a + rng.uniform(*width)
+        if b >= length - gap[0]:
+            break
+        stones.append(Stone(a, b))
+        x = b
+    a = x + rng.uniform(*gap)
+    stones.append(Stone(min(a, length - 0.5), length + end_platform))
+    return Terrain(tuple(stones), float(length), name or f"random stones (seed {seed})")
+
+
+def thesis_terrain(seed: int = 0) -> Terrain:
+    """The kind of layout of Figs. 37-38: randomly assigned stones of similar size over about
+    three planning horizons, the hopper starting at x = 0 above a start platform."""
+    return random_terrain(seed, length=12.0, width=(0.35, 0.6), gap=(0.2, 0.45), start=(-1.0, 0.75),
+                          name=f"thesis-like stones (seed {seed})")
+
+
+@dataclass(frozen=True)
+class TerrainCost:
+    """C_terrain(x): zero on the stones (shrunk by ``margin``), a cubic bump of ``height`` in each gap."""
+
+    terrain: Terrain
+    height: float = 1.0
+    margin: float = 0.05
+
+    def __post_init__(self):
+        if not (np.isfinite(self.height) and self.height > 0):
+            raise ValueError(f"TerrainCost: height must be > 0, got {self.height}")
+        if not (np.isfinite(self.margin) and self.margin >= 0):
+            raise ValueError(f"TerrainCost: margin must be >= 0, got {self.margin}")
+        narrow = [s for s in self.terrain.stones if s.width <= 2 * self.margin]
+        if narrow:
+            raise ValueError(f"TerrainCost: margin {self.margin} leaves no room on stones {narrow}")
+
+    @property
+    def bumps(self) -> tuple[tuple[float, float], ...]:
+        """(centre, half-width) of each gap's bump."""
+        return tuple(((a + b) / 2, (b - a) / 2 + self.margin) for a, b in self.terrain.gaps)
+
+    @property
+    def knots(self) -> np.ndarray:
+        """Spline knots: the shrunk stone edges and the gap centres."""
+        k = [v for c, r in self.bumps for v in (c - r, c, c + r)]
+        return np.array(sorted(k))
+
+    def __call__(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        out = np.zeros(x.shape)
+        for c, r in self.bumps:
+            t = np.minimum(np.abs(x - c) / r, 1.0)
+            out += (1 - t) ** 2 * (1 + 2 * t)
+        return self.height * out
+
+    def casadi(self, x):
+        """The same spline as a CasADi expression (SX or MX) of a scalar x."""
+        out = 0
+        for c, r in self.bumps:
+            t = ca.fmin(ca.fabs(x - c) / r, 1.0)
+            out = out + (1 - t) ** 2 * (1 + 2 * t)
+        return self.height * out
+
+
+def terrain_from_json(data: dict) -> Terrain:
+    return Terrain(tuple(Stone(float(a), float(b)) for a, b in data["stones"]), float(data["goal"]),
+                   data.get("name", "terrain"))
+
+
+def stones(intervals: Sequence[Sequence[float]], goal: float, name: str = "terrain") -> Terrain:
+    """A terrain from [start, end] pairs."""
+    return Terrain(tuple(Stone(float(a), float(b)) for a, b in intervals), float(goal), name)
+
+
+__all__ = ["Stone", "Terrain", "TerrainCost", "random_terrain", "thesis_terrain", "terrain_from_json", "stones"]

@@ -1,0 +1,178 @@
+"""``stepmap reproduce surrogate``: the 100,000-step dataset and the polynomial surrogates of
+thesis 7.4.2 (failure counts per rule of 7.4.1, rule variants, fit accuracy beside the thesis)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ...failures import Failure
+from ...optim import reference
+from ...optim.dataset import (RULES, FailureRules, StepDataset, literal_increment_grid, rule_variants, step_dataset,
+                              step_rows, thesis_grid)
+from ...optim.parallel import executor
+from ...optim.surrogate import AUX_OUTPUTS, MAP_OUTPUTS, THESIS_WITHIN_90, fit_planning_surrogate, fit_step_surrogate
+from ..bench import EXTRA
+from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
+
+#: readings of 7.4.1 examined for their failure counts
+VARIANTS = (FailureRules(), FailureRules(backwards="apex"), FailureRules(stance_limit=4.0),
+            FailureRules(backwards="apex", stance_limit=4.0), FailureRules(switch="ldot"),
+            FailureRules(switch="ldot", backwards="apex", stance_limit=4.0))
+
+
+def scipy_sample(points: np.ndarray, n: int, seed: int) -> dict:
+    """Step ``n`` random rows with the scipy DOP853 reference (rtol 1e-10, the exact map's accuracy):
+    its rate and its agreement with the exact map."""
+    rng = np.random.default_rng(seed)
+    rows = points[rng.choice(len(points), n, replace=False)]
+    t0 = time.perf_counter()
+    refs = [reference.hopper_nondim_step(*r, rtol=1e-10, atol=1e-12) for r in rows]
+    seconds = time.perf_counter() - t0
+    ours = step_rows(rows, FailureRules(backwards="apex"))   # the reference checks rule (1) nowhere in stance
+    ok = (ours["failure"] == 0) & np.array([r.failure == Failure.NONE for r in refs])
+    err = [np.max(np.abs(np.array([ours["next_xdot"][i], ours["next_y"][i]]) - refs[i].next_state))
+           for i in np.flatnonzero(ok)]
+    ref_codes = np.array([int(r.failure) for r in refs])
+    comparable = ours["failure"] != int(Failure.FELL_BACKWARDS)
+    return {"n": n, "seconds": seconds, "steps_per_s": n / seconds, "both_ok": int(ok.sum()),
+            "max_state_error": float(max(err)) if err else float("nan"),
+            "failure_agreement": float(np.mean(ref_codes[comparable] == ours["failure"][comparable]))}
+
+
+@target("surrogate", "ch. 7: 100,000-step dataset (7.4.2.1), failures per rule, polynomial surrogates (7.4.2.2)")
+def run(ctx: Context) -> Report:
+    grid = thesis_grid()
+    points = grid.points()
+    t0 = time.perf_counter()
+    with executor(workers=ctx.workers, scheduler=ctx.scheduler) as ex:
+        data = step_dataset(points, executor=ex, directory=ctx.out / "chunks", resume=ctx.resume,
+                            desc="surrogate dataset")
+    dataset_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    step_rows(points)                                        # the same steps in this process (threads)
+    inprocess_s = time.perf_counter() - t0
+    files = [data.save(ctx.out / "dataset")]
+    sp = scipy_sample(points, 40 if ctx.quick else 300, ctx.seed)
+    counts = data.failure_counts()
+    failures = int((~data.ok).sum())
+
+    variants = rule_variants({"thesis grid": points}, VARIANTS[1:3] + VARIANTS[4:5] if ctx.quick else VARIANTS[1:])
+    variants += rule_variants({"y in 0.05 steps": literal_increment_grid().points()}, VARIANTS[:1])
+
+    fit = fit_step_surrogate(data, seed=ctx.seed)
+    box = fit_planning_surrogate(data, seed=ctx.seed)
+    fit.surrogate.save(ctx.out / "surrogate_thesis")
+    box.surrogate.save(ctx.out / "surrogate_box")
+    constrained = None if ctx.quick else fit_step_surrogate(data, seed=ctx.seed,
+                                                            min_values={"energy": 0.0, "t_rise": 0.0})
+
+    # which reading of the rules moves the map's accuracy toward the thesis's?
+    acc_rows = []
+    for rules in ((FailureRules(switch="ldot"),) if ctx.quick else (FailureRules(switch="ldot"), FailureRules(backwards="apex"))):
+        alt = step_dataset(points, rules)
+        q = fit_step_surrogate(alt, seed=ctx.seed).quality
+        acc_rows.append([rules.label, int(alt.ok.sum())] + [q[n].within_90pct for n in MAP_OUTPUTS + AUX_OUTPUTS])
+
+    # figures
+    plt = pyplot()
+    names = MAP_OUTPUTS + AUX_OUTPUTS
+    fig, axes = plt.subplots(2, 4, figsize=(15, 7))
+    for ax, n in zip(axes.flat, names):
+        t, pr = fit.test_true[n], fit.test_predicted[n]
+        ax.plot(t, pr, ".", ms=1, alpha=0.3)
+        lim = [min(t.min(), pr.min()), max(t.max(), pr.max())]
+        ax.plot(lim, lim, "k-", lw=0.6)
+        ax.plot(lim, [v * 1.1 for v in lim], "r--", lw=0.5)
+        ax.plot(lim, [v * 0.9 for v in lim], "r--", lw=0.5)
+        ax.set(title=f"{n}: {100 * fit.quality[n].within_90pct:.1f}% within 10% (thesis {100 * THESIS_WITHIN_90[n]:.1f}%)",
+               xlabel="exact map", ylabel="polynomial")
+        ax.title.set_fontsize(8)
+    axes.flat[-1].axis("off")
+    fq = save_figure(fig, ctx.out / "fit_quality.png")
+    fig, ax = plt.subplots(figsize=(10, 4))
+    rule_names = [r for r in RULES if r != "NON_FINITE_INPUT"]
+    base_row = [counts[r] for r in rule_names]
+    all_rows = [base_row] + [[v.counts.get(r, 0) for r in rule_names] for v in variants]
+    all_labels = ["thesis grid: as generated"] + [f"{v.grid}: {v.label}" for v in variants]
+    width = 0.8 / len(all_rows)
+    for k, row in enumerate(all_rows):
+        ax.bar(np.arange(len(rule_names)) + k * width, row, width, label=all_labels[k])
+    ax.set_xticks(np.arange(len(rule_names)) + 0.4, rule_names, rotation=15, fontsize=7)
+    ax.set(ylabel="failed steps (of 100,000)", title="failures per rule of 7.4.1 under readings of the rules")
+    ax.legend(fontsize=6)
+    ff = save_figure(fig, ctx.out / "failures.png")
+
+    # report
+    q = fit.quality
+    md = [f"Dataset: {grid.size:,} inputs (ten values each of {', '.join(grid.names)}), `hopper_nondim` "
+          f"(beta = 40, eps = 0), rules of 7.4.1 as generated (switch ydot = 0, rule 1 checked at every stance state).",
+          "", table(["", "count"], [["failed", failures], ["successful", int(data.ok.sum())]]
+                    + [[f"{n} ({RULES[n]})", counts[n]] for n in RULES]), "",
+          "The thesis's counts are withheld; these are computed. Readings of the rules:", "",
+          table(["input set", "reading", "failed", "successful", *rule_names],
+                [["thesis grid", "as generated", failures, int(data.ok.sum()), *base_row]]
+                + [[v.grid, v.label, v.failures, v.successes, *[v.counts.get(r, 0) for r in rule_names]] for v in variants]),
+          "", figure(ff, "Failures per rule under each reading"), "",
+          f"Time: {dataset_s:.1f} s for the dataset through the executor ({type(ex).__name__}, chunked, checkpointed) "
+          f"and {inprocess_s:.1f} s in one process (threads); scipy DOP853 at the same accuracy: "
+          f"{sp['steps_per_s']:.0f} steps/s on one core (n = {sp['n']}), i.e. about "
+          f"{len(points) / sp['steps_per_s'] / 2:.0f} s for 100,000 steps on two cores. On the scipy sample the "
+          f"next apex states agree to {sp['max_state_error']:.1e} where both succeed and the failure codes agree on "
+          f"{100 * sp['failure_agreement']:.1f}% of the rows the reference can judge.", "",
+          "Fits (75/25 split, seed %d; share of test points within 90%% accuracy):" % ctx.seed, "",
+          table(["output", "degree", "terms", "thesis", "stepmap", "RMS", "worst |error|", "box-fit share"],
+                [[n, fit.surrogate.polynomials[n].degree, len(fit.surrogate.polynomials[n].exponents),
+                  THESIS_WITHIN_90[n], q[n].within_90pct, q[n].rms, q[n].max_abs, box.quality[n].within_90pct]
+                 for n in names], 4), "",
+          "The box fit uses only the successful steps whose next apex stays in the data box (0.5 <= xdot <= 2, "
+          "1.01 <= y <= 1.5), where the planner keeps every apex; the stepping-stone MPC uses it.", "",
+          figure(fq, "Polynomial vs exact map on the test points (dashed: 10% band)")]
+    if acc_rows:
+        md += ["", "Accuracy of the thesis-style fit under other readings of the rules:", "",
+               table(["reading", "successful", *names], [["as generated", int(data.ok.sum())]
+                                                         + [q[n].within_90pct for n in names]] + acc_rows, 3)]
+    if constrained is not None:
+        cq = constrained.quality
+        md += ["", "Least squares with cvxpy constraints energy >= 0, t_rise >= 0 at every training input: "
+               + ", ".join(f"{n} {100 * cq[n].within_90pct:.1f}% (unconstrained {100 * q[n].within_90pct:.1f}%)"
+                           for n in ("energy", "t_rise"))]
+    data_json = {"failures": {"total": failures, "per_rule": counts}, "successes": int(data.ok.sum()),
+                 "within_90pct": {n: q[n].within_90pct for n in names},
+                 "thesis_within_90pct": THESIS_WITHIN_90, "rms": {n: q[n].rms for n in names},
+                 "max_abs_error": {n: q[n].max_abs for n in names},
+                 "box_fit_within_90pct": {n: box.quality[n].within_90pct for n in names},
+                 "variants": [{"input_set": v.grid, "reading": v.label, "failures": v.failures, "successes": v.successes,
+                               "per_rule": v.counts} for v in variants],
+                 "timing": {"dataset_s": dataset_s, "dataset_inprocess_s": inprocess_s, "executor": type(ex).__name__,
+                            "scipy_steps_per_s": sp["steps_per_s"],
+                            "scipy_100k_two_cores_s_estimate": len(points) / sp["steps_per_s"] / 2},
+                 "scipy_check": sp}
+    return Report("surrogate", "Surrogate step map: dataset, failures and polynomial fits (thesis 7.4.2)",
+                  "\n".join(md), data_json, files + [fq, ff])
+
+
+def bench_dataset(quick: bool) -> dict:
+    """The 100,000-step dataset through two local processes vs scipy on a sample."""
+    import tempfile
+    from pathlib import Path
+
+    points = thesis_grid().points()
+    step_rows(points[:512])                                   # compile / warm up
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        with executor(workers=2) as ex:
+            step_dataset(points, executor=ex, directory=Path(tmp) / "chunks")
+        dataset_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    step_rows(points)
+    inprocess_s = time.perf_counter() - t0
+    sp = scipy_sample(points, 30 if quick else 200, 1)
+    est = len(points) / sp["steps_per_s"] / 2
+    return {"dataset_100k_two_processes_s": dataset_s, "dataset_100k_in_process_s": inprocess_s,
+            "scipy_dataset_steps_per_s": sp["steps_per_s"], "scipy_100k_two_cores_s_estimate": est,
+            "dataset_speedup_vs_scipy": est / dataset_s}
+
+
+EXTRA.append(bench_dataset)
