@@ -5,7 +5,8 @@ At an apex (state z_0 = (xdot, y), position x_0) the planner solves eq 7.3 over 
     min_{N, u_i}  sum_i E_i / (m g d) + sum_i C_terrain(x_ci)
     s.t.  z_i = F(z_{i-1}, u_i)  (exact map or surrogate),  u_min <= u_i <= u_max,
           sum_i L_i = d  (x_N = x_0 + d),  L_min <= L_i <= L_max,  z_min <= z_i <= z_max,
-          ydot at take-off >= v_min  (rule 3 of 7.4.1 with a margin)
+          ydot at take-off >= v_min  (rule 3 of 7.4.1 with a margin),
+          success log-odds >= threshold  (surrogate with a success classifier only)
 
 with the step count N in an outer loop (every N that the step-length bounds allow) and the
 controls, apex states (multiple shooting) and hence the footholds in the inner NLP.  The foothold
@@ -50,9 +51,8 @@ def _interval(name: str, v) -> tuple[float, float]:
 @dataclass(frozen=True)
 class PlannerConfig:
     """Bounds of eq 7.3 and solver settings.  Control and state bounds default to the range of
-    the 7.4.2.1 data (where the surrogate is valid), except the apex height, kept 0.05 above
-    rule (4) of 7.4.1 (y >= 1) so that model error does not end a step below it; the step-length
-    bounds are the planner's (the thesis states that there are such bounds, not their values).  ``outer``: the loop over N
+    the 7.4.2.1 data (where the surrogate is valid); the step-length bounds are the planner's
+    (the thesis states that there are such bounds, not their values).  ``outer``: the loop over N
     tries every N ("all"), or, once there is a previous plan, N near its N ("local", see
     :meth:`Planner._local_search`).  ``clearance``: an inner solution with a foothold closer than
     ``clearance`` times the terrain cost's margin to a stone's edge, or off the stones (a poor local
@@ -66,7 +66,7 @@ class PlannerConfig:
     Pb: tuple[float, float] = (0.0, 7.0)
     Pt: tuple[float, float] = (0.0, 7.0)
     xdot: tuple[float, float] = (0.5, 2.0)
-    y: tuple[float, float] = (1.05, 1.5)
+    y: tuple[float, float] = (1.01, 1.5)
     solver: str = "ipopt"
     outer: str = "local"
     clearance: float = 0.5
@@ -161,9 +161,10 @@ class _InnerNLP:
         p = S.sym("p", 4)
         z_prev, X_prev = p[:2], 0
         d = p[3]
-        energy, gaps, g_dyn, g_pos, steps, rises, feet = 0, 0, [], [], [], [], []
+        energy, gaps, g_dyn, g_pos, steps, rises, feet, margins = 0, 0, [], [], [], [], [], []
         for i in range(N):
-            zn, e, L, tr = model.step(z_prev, U[:, i])
+            zn, e, L, tr, mg = model.step(z_prev, U[:, i])
+            margins.append(mg)
             xc = foothold(p[2] + X_prev, z_prev, U[:, i])
             feet.append(xc)
             gaps = gaps + cost.casadi(xc)
@@ -175,12 +176,14 @@ class _InnerNLP:
             X_prev, z_prev = X[i], Z[:, i]
         w = ca.vertcat(ca.vec(U), ca.vec(Z), X)
         f = energy / d + gaps
-        g = ca.vertcat(*g_dyn, *g_pos, X[N - 1] - d, *steps, *rises)
+        extra = margins if model.has_margin else []
+        g = ca.vertcat(*g_dyn, *g_pos, X[N - 1] - d, *steps, *rises, *extra)
         self.w, self.p, self.f, self.g = w, p, f, g
         self.info = ca.Function("info", [w, p], [f, gaps, energy, ca.vertcat(*feet), p[2] + X])
         Lmin, Lmax = cfg.step_length
-        self.lbg = np.concatenate([np.zeros(3 * N + 1), np.full(N, Lmin), np.full(N, cfg.takeoff_speed_min)])
-        self.ubg = np.concatenate([np.zeros(3 * N + 1), np.full(N, Lmax), np.full(N, np.inf)])
+        k = len(extra)
+        self.lbg = np.concatenate([np.zeros(3 * N + 1), np.full(N, Lmin), np.full(N, cfg.takeoff_speed_min), np.zeros(k)])
+        self.ubg = np.concatenate([np.zeros(3 * N + 1), np.full(N, Lmax), np.full(N, np.inf), np.full(k, np.inf)])
         ul, uu = cfg.u_bounds
         zl, zu = cfg.z_bounds
         self.lbx = np.concatenate([np.tile(ul, N), np.tile(zl, N), np.full(N, -np.inf)])
@@ -276,7 +279,7 @@ class Planner:
         for th in np.linspace(ul[0], uu[0], 9):
             for P in (0.5, 2.0):
                 u = np.array([th, P, P])
-                zn, e, L, _ = self.model(z0, u)
+                zn, e, L, _, _ = self.model(z0, u)
                 if np.all(np.isfinite(zn)) and abs(L - target) < best_err:
                     best, best_err = u, abs(L - target)
         u = best if best is not None else (ul + uu) / 2
@@ -404,7 +407,7 @@ class Planner:
         energies = []
         z = z0
         for i in range(nlp.N):
-            _, e, _, _ = self.model(z, U[i])
+            _, e, _, _, _ = self.model(z, U[i])
             energies.append(e)
             z = Z[i]
         return Plan(nlp.N, U, np.vstack([z0, Z]), np.concatenate([[p[2]], xs]), feet, np.array(energies),

@@ -2,10 +2,13 @@
 approximation).
 
 A :class:`PlanningModel` is a CasADi function (z[2], u[3]) -> (z_next[2], energy, step_length,
-t_rise); t_rise, the time from take-off to the apex, is the vertical take-off speed in these units
-(g = 1), which the planner keeps positive (rule 3 of 7.4.1):
+t_rise, margin); t_rise, the time from take-off to the apex, is the vertical take-off speed in
+these units (g = 1), which the planner keeps positive (rule 3 of 7.4.1); margin >= 0 where the
+model trusts the step (a :class:`~stepmap.optim.feasibility.SuccessClassifier`'s log-odds above its
+threshold; the exact map needs none: margin is 1):
 
-* :func:`surrogate_model`: the polynomial surrogate (eq 7.2) as SX expressions (exact Hessians);
+* :func:`surrogate_model`: the polynomial surrogate (eq 7.2) as SX expressions (exact Hessians),
+  optionally with a success classifier;
 * :func:`exact_model`: the exact step map (eqs 7.4-7.5) as its CasADi graph (the event-located
   RK8 fold), with first and second derivatives by CasADi's automatic differentiation; the work
   integrals use the smoothed |a| = sqrt(a^2 + eps^2) (eps = 1e-3 by default) so that they are
@@ -20,35 +23,39 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .feasibility import SuccessClassifier
 from .stepmap import StepMap, step_map
 from .surrogate import StepSurrogate
 
 
 @dataclass(frozen=True)
 class PlanningModel:
-    """``step(z, u) -> (z_next, energy, step_length, t_rise)``; ``symbolic`` is the CasADi type to build
+    """``step(z, u) -> (z_next, energy, step_length, t_rise, margin)``; ``symbolic`` is the CasADi type to build
     NLPs in (SX inlines the surrogate); ``exact_hessian`` says whether second derivatives exist."""
 
     name: str
     step: ca.Function
     symbolic: type
     exact_hessian: bool
+    has_margin: bool = False
 
-    def __call__(self, z, u) -> tuple[np.ndarray, float, float, float]:
-        zn, e, L, tr = self.step(np.asarray(z, float), np.asarray(u, float))
-        return np.asarray(zn, dtype=float).ravel(), float(e), float(L), float(tr)
+    def __call__(self, z, u) -> tuple[np.ndarray, float, float, float, float]:
+        zn, e, L, tr, m = self.step(np.asarray(z, float), np.asarray(u, float))
+        return np.asarray(zn, dtype=float).ravel(), float(e), float(L), float(tr), float(m)
 
 
-def surrogate_model(surrogate: StepSurrogate, name: str = "surrogate") -> PlanningModel:
+def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | None = None,
+                    name: str = "surrogate") -> PlanningModel:
     aux = surrogate.aux_names
     for need in ("energy", "step_length", "t_rise"):
         if need not in aux:
             raise ValueError(f"surrogate_model: the surrogate has no {need!r} polynomial (has {aux})")
     z, u = ca.SX.sym("z", 2), ca.SX.sym("u", 3)
     zn, a = surrogate.function(z, u)
-    f = ca.Function("surrogate_step", [z, u], [zn] + [a[aux.index(n)] for n in ("energy", "step_length", "t_rise")],
-                    ["z", "u"], ["z_next", "energy", "step_length", "t_rise"])
-    return PlanningModel(name, f, ca.SX, True)
+    margin = ca.SX(1.0) if classifier is None else classifier.logit.casadi(ca.vertcat(z, u)) - classifier.threshold
+    f = ca.Function("surrogate_step", [z, u], [zn] + [a[aux.index(n)] for n in ("energy", "step_length", "t_rise")]
+                    + [margin], ["z", "u"], ["z_next", "energy", "step_length", "t_rise", "margin"])
+    return PlanningModel(name, f, ca.SX, True, classifier is not None)
 
 
 def exact_model(F: StepMap | None = None, eps: float = 1e-3, name: str = "exact") -> PlanningModel:
@@ -60,8 +67,8 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, name: str = "exact"
     z, u = ca.MX.sym("z", 2), ca.MX.sym("u", 3)
     xn, _, y, _, _ = F.function(z, u, ca.DM(F.model.parameter_vector(eps=eps)))
     rows = [F.model.output_names.index(n) for n in ("energy", "step_length", "t_rise")]
-    f = ca.Function("exact_step", [z, u], [xn] + [y[r] for r in rows], ["z", "u"],
-                    ["z_next", "energy", "step_length", "t_rise"])
+    f = ca.Function("exact_step", [z, u], [xn] + [y[r] for r in rows] + [ca.MX(1.0)], ["z", "u"],
+                    ["z_next", "energy", "step_length", "t_rise", "margin"])
     return PlanningModel(name, f, ca.MX, True)
 
 

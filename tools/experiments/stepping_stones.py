@@ -10,6 +10,7 @@ import time
 import numpy as np
 
 from ...optim.dataset import step_dataset, thesis_grid
+from ...optim.feasibility import fit_success_classifier
 from ...optim.mpc import Planner, PlannerConfig, Run, run_baseline, run_mpc
 from ...optim.planning_model import exact_model, surrogate_model
 from ...optim.surrogate import fit_planning_surrogate, fit_step_surrogate
@@ -21,7 +22,8 @@ from ..reproduce import Context, Report, figure, pyplot, save_figure, table, tar
 THESIS = {"baseline": 0.085, "mpc_exact": 0.092, "mpc_surrogate": 0.11, "speedup": "2 to 4"}
 LABELS = {"baseline": "baseline (whole terrain, exact map)", "mpc_exact": "MPC, exact map",
           "mpc_surrogate": "MPC, surrogate (IPOPT)", "mpc_surrogate_sqp": "MPC, surrogate (SQP, QPs by OSQP)",
-          "mpc_surrogate_thesis_fit": "MPC, surrogate fitted on all successes (IPOPT)"}
+          "mpc_surrogate_thesis_fit": "MPC, surrogate fitted on all successes (IPOPT)",
+          "mpc_surrogate_no_classifier": "MPC, surrogate without the success classifier (IPOPT)"}
 
 
 def quick_terrain(seed: int):
@@ -30,9 +32,10 @@ def quick_terrain(seed: int):
 
 
 def surrogates(seed: int):
-    """The planning fit (next apex in the data box) and the thesis-style fit (all successes)."""
+    """The planning fit (next apex in the data box), the thesis-style fit (all successes) and the
+    success classifier, all on the 7.4.2.1 dataset."""
     data = step_dataset(thesis_grid().points())
-    return fit_planning_surrogate(data, seed), fit_step_surrogate(data, seed=seed)
+    return fit_planning_surrogate(data, seed), fit_step_surrogate(data, seed=seed), fit_success_classifier(data, seed=seed)[0]
 
 
 def inner_stats(run: Run) -> dict:
@@ -88,8 +91,8 @@ def run(ctx: Context) -> Report:
     terrain = quick_terrain(ctx.seed) if ctx.quick else thesis_terrain(ctx.seed)
     cost = TerrainCost(terrain)
     cfg = PlannerConfig()
-    plan_fit, thesis_fit = surrogates(ctx.seed)
-    sur, exact = surrogate_model(plan_fit.surrogate), exact_model()
+    plan_fit, thesis_fit, classifier = surrogates(ctx.seed)
+    sur, exact = surrogate_model(plan_fit.surrogate, classifier), exact_model()
     runs: dict[str, Run] = {}
     wall = {}
 
@@ -107,8 +110,11 @@ def run(ctx: Context) -> Report:
     timed("mpc_surrogate_sqp", lambda: run_mpc(Planner(sur, cost, dataclasses.replace(cfg, solver="sqp")),
                                                name="mpc_surrogate_sqp"))
     if not ctx.quick:
-        timed("mpc_surrogate_thesis_fit", lambda: run_mpc(Planner(surrogate_model(thesis_fit.surrogate), cost, cfg),
-                                                          name="mpc_surrogate_thesis_fit"))
+        timed("mpc_surrogate_thesis_fit",
+              lambda: run_mpc(Planner(surrogate_model(thesis_fit.surrogate, classifier), cost, cfg),
+                              name="mpc_surrogate_thesis_fit"))
+        timed("mpc_surrogate_no_classifier", lambda: run_mpc(Planner(surrogate_model(plan_fit.surrogate), cost, cfg),
+                                                             name="mpc_surrogate_no_classifier"))
     main = {k: runs[k] for k in ("baseline", "mpc_exact", "mpc_surrogate")}
     f38 = _fig38(main, terrain, ctx.out / "fig38_footholds.png")
     f39 = _fig39(main, ctx.out / "fig39_controls.png")
@@ -127,7 +133,10 @@ def run(ctx: Context) -> Report:
           f"spline of height {cost.height:g}, zero on the stones shrunk by {cost.margin:g} l0 per side. Start apex "
           f"(1, 1.1) at x = 0, horizon d = {cfg.horizon:g}, step length {cfg.step_length}, controls theta "
           f"{cfg.theta}, Pb {cfg.Pb}, Pt {cfg.Pt}, apex states xdot {cfg.xdot}, y {cfg.y}, take-off speed >= "
-          f"{cfg.takeoff_speed_min:g}. Every executed step is the exact map (eps = 0).", "",
+          f"{cfg.takeoff_speed_min:g}. The surrogate MPC uses the polynomials fitted on the steps that stay in "
+          f"the data box and keeps the success classifier's probability >= {classifier.metadata['probability']:g} "
+          f"(the polynomials alone know nothing of where steps fail; see the run without it in the full report). "
+          f"Every executed step is the exact map (eps = 0).", "",
           table(["run", "thesis MCOT", "MCOT", "steps", "footholds on stones", "status", "plan median (ms)",
                  "plan max (ms)", "run (s)"], rows, 3), "",
           f"Surrogate MPC plans are {t_exact / t_sur:.0f}x faster than exact-map MPC plans (median; thesis: "
@@ -153,8 +162,8 @@ def bench_mpc(quick: bool) -> dict:
     """Surrogate-MPC plan times (median) and exact-map MPC plan times on the same terrain."""
     terrain = quick_terrain(0) if quick else thesis_terrain(0)
     cost = TerrainCost(terrain)
-    fit, _ = surrogates(0)
-    sur = run_mpc(Planner(surrogate_model(fit.surrogate), cost, PlannerConfig()))
+    fit, _, classifier = surrogates(0)
+    sur = run_mpc(Planner(surrogate_model(fit.surrogate, classifier), cost, PlannerConfig()))
     exact = run_mpc(Planner(exact_model(), cost, PlannerConfig()))
     ts, te = sur.summary()["solve_time_ms"], exact.summary()["solve_time_ms"]
     return {"surrogate_mpc_plan_ms_median": ts["median"], "surrogate_mpc_plan_ms_max": ts["max"],

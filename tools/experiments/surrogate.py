@@ -11,6 +11,7 @@ from ...failures import Failure
 from ...optim import reference
 from ...optim.dataset import (RULES, FailureRules, StepDataset, literal_increment_grid, rule_variants, step_dataset,
                               step_rows, thesis_grid)
+from ...optim.feasibility import fit_success_classifier
 from ...optim.parallel import executor
 from ...optim.surrogate import AUX_OUTPUTS, MAP_OUTPUTS, THESIS_WITHIN_90, fit_planning_surrogate, fit_step_surrogate
 from ..bench import EXTRA
@@ -65,6 +66,8 @@ def run(ctx: Context) -> Report:
     box = fit_planning_surrogate(data, seed=ctx.seed)
     fit.surrogate.save(ctx.out / "surrogate_thesis")
     box.surrogate.save(ctx.out / "surrogate_box")
+    classifier, cq_ = fit_success_classifier(data, seed=ctx.seed)
+    classifier.save(ctx.out / "success_classifier")
     constrained = None if ctx.quick else fit_step_surrogate(data, seed=ctx.seed,
                                                             min_values={"energy": 0.0, "t_rise": 0.0})
 
@@ -129,6 +132,9 @@ def run(ctx: Context) -> Report:
           "The box fit uses only the successful steps whose next apex stays in the data box (0.5 <= xdot <= 2, "
           "1.01 <= y <= 1.5), where the planner keeps every apex; the stepping-stone MPC uses it.", "",
           figure(fq, "Polynomial vs exact map on the test points (dashed: 10% band)")]
+    md += ["", f"Success classifier (cubic logistic regression on all 100,000 rows, for the planner): "
+           f"{100 * cq_.accuracy:.2f}% of the test rows classified correctly; of the {cq_.accepted} test rows it "
+           f"accepts at P >= {classifier.metadata['probability']:g}, {100 * cq_.accepted_failing:.2f}% fail."]
     if acc_rows:
         md += ["", "Accuracy of the thesis-style fit under other readings of the rules:", "",
                table(["reading", "successful", *names], [["as generated", int(data.ok.sum())]
@@ -143,6 +149,8 @@ def run(ctx: Context) -> Report:
                  "thesis_within_90pct": THESIS_WITHIN_90, "rms": {n: q[n].rms for n in names},
                  "max_abs_error": {n: q[n].max_abs for n in names},
                  "box_fit_within_90pct": {n: box.quality[n].within_90pct for n in names},
+                 "classifier": {"accuracy": cq_.accuracy, "accepted": cq_.accepted,
+                                "accepted_failing": cq_.accepted_failing},
                  "variants": [{"input_set": v.grid, "reading": v.label, "failures": v.failures, "successes": v.successes,
                                "per_rule": v.counts} for v in variants],
                  "timing": {"dataset_s": dataset_s, "dataset_inprocess_s": inprocess_s, "executor": type(ex).__name__,
