@@ -19,8 +19,7 @@ from scipy.optimize import minimize
 from scipy.special import expit
 
 from .dataset import StepDataset
-from .store import load_table, save_table
-from .surrogate import Polynomial, design_matrix, monomials, train_test_split
+from .surrogate import Polynomial, design_matrix, load_polynomials, monomials, save_polynomials, train_test_split
 
 
 @dataclass(frozen=True)
@@ -38,23 +37,13 @@ class SuccessClassifier:
         return self.logit(X) >= self.threshold
 
     def save(self, path: Path) -> Path:
-        p = self.logit
-        cols = {"coefficients": p.coefficients, "exponents": np.asarray(p.exponents, dtype=np.int64),
-                "center": p.center, "half_width": p.half_width}
-        meta = dict(self.metadata, kind="stepmap.SuccessClassifier", threshold=self.threshold,
-                    input_names=list(p.input_names))
-        return save_table(Path(path), cols, meta, csv_too=False)
+        return save_polynomials(path, "stepmap.SuccessClassifier", self.logit.columns(),
+                                dict(self.metadata, threshold=self.threshold), self.logit.input_names)
 
     @classmethod
     def load(cls, path: Path) -> "SuccessClassifier":
-        cols, meta = load_table(Path(path))
-        if meta.get("kind") != "stepmap.SuccessClassifier":
-            raise ValueError(f"{path}: not a saved SuccessClassifier")
-        p = Polynomial(tuple(meta["input_names"]), tuple(map(tuple, cols["exponents"].tolist())), cols["coefficients"],
-                       cols["center"], cols["half_width"])
-        keep = {k: v for k, v in meta.items() if k not in ("kind", "threshold", "input_names", "columns",
-                                                         "stepmap_version")}
-        return cls(p, float(meta["threshold"]), keep)
+        cols, meta, names = load_polynomials(path, "stepmap.SuccessClassifier")
+        return cls(Polynomial.from_columns(cols, names), float(meta.pop("threshold")), meta)
 
 
 @dataclass(frozen=True)

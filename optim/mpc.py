@@ -56,7 +56,9 @@ class PlannerConfig:
     tries every N ("all"), or, once there is a previous plan, N near its N ("local", see
     :meth:`Planner._local_search`).  ``clearance``: an inner solution with a foothold closer than
     ``clearance`` times the terrain cost's margin to a stone's edge, or off the stones (a poor local
-    minimum of the terrain cost), is rejected and the next start tried."""
+    minimum of the terrain cost), is rejected and the next start tried.  ``goal_tolerance``: an MPC
+    run ends at an apex this close to the goal; a last step shorter than step_length[0] is allowed
+    to get there."""
 
     horizon: float = 4.0
     step_length: tuple[float, float] = (0.5, 2.0)
@@ -70,12 +72,15 @@ class PlannerConfig:
     solver: str = "ipopt"
     outer: str = "local"
     clearance: float = 0.5
+    goal_tolerance: float = 0.25
     tol: float = 1e-8
     max_iter: int = 300
 
     def __post_init__(self):
         for nm in ("step_length", "theta", "Pb", "Pt", "xdot", "y"):
             _interval(nm, getattr(self, nm))
+        if not (np.isfinite(self.goal_tolerance) and self.goal_tolerance >= 0):
+            raise ValueError(f"PlannerConfig.goal_tolerance must be >= 0, got {self.goal_tolerance}")
         if not 0 <= self.clearance <= 1:
             raise ValueError(f"PlannerConfig.clearance must be in [0, 1], got {self.clearance}")
         if not (np.isfinite(self.horizon) and self.horizon > 0):
@@ -215,14 +220,20 @@ class _InnerNLP:
                                    SQPOptions(max_iter=cfg.max_iter, tol=max(cfg.tol, 1e-9)))
         return self._solver
 
-    def solve(self, w0: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, str, bool, int, float]:
+    def solve(self, w0: np.ndarray, p: np.ndarray, min_step: float | None = None
+              ) -> tuple[np.ndarray, str, bool, int, float]:
+        """One inner solve from ``w0``; ``min_step`` overrides the steps' lower length bound."""
         s = self.solver()
+        lbg = self.lbg
+        if min_step is not None:
+            lbg = lbg.copy()
+            lbg[3 * self.N + 1:4 * self.N + 1] = min_step
         t0 = time.perf_counter()
         if isinstance(s, SQP):
-            r = s.solve(w0, p, self.lbx, self.ubx, self.lbg, self.ubg)
+            r = s.solve(w0, p, self.lbx, self.ubx, lbg, self.ubg)
             return r.x, r.status, r.success, r.iterations, time.perf_counter() - t0
         try:
-            sol = s(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+            sol = s(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=lbg, ubg=self.ubg)
             st = s.stats()
             w = np.asarray(sol["x"], dtype=float).ravel()
             return w, st["return_status"], bool(st["success"]), int(st["iter_count"]), time.perf_counter() - t0
@@ -304,11 +315,12 @@ class Planner:
         return U, Z, X - x0
 
     def plan(self, z0, x0: float, distance: float | None = None, warm: Plan | None = None,
-             steps: Sequence[int] | None = None, guesses: Sequence[tuple[np.ndarray, ...]] = ()) -> Plan:
+             steps: Sequence[int] | None = None, guesses: Sequence[tuple[np.ndarray, ...]] = (),
+             min_step: float | None = None) -> Plan:
         """Solve eq 7.3 from apex state ``z0`` at position ``x0`` over ``distance`` (default the
         horizon).  ``warm``: the previous plan (its tail seeds the guesses); ``steps``: the N to try
         (default :meth:`step_counts`); ``guesses``: extra (controls, states, apex positions)
-        initial guesses."""
+        initial guesses; ``min_step``: a lower step-length bound other than the configured one."""
         z0 = np.asarray(z0, dtype=float).ravel()
         if z0.shape != (2,) or not np.all(np.isfinite(z0)):
             raise ValueError(f"z0 must be a finite apex state (xdot, y), got {z0}")
@@ -330,7 +342,7 @@ class Planner:
             starts = [nlp.pack(*self._resize(*sd, N, x0, distance)) for sd in seeds] + [self._default_guess(nlp, z0, distance)]
             starts = [w for w0 in starts for w in self._placed(nlp, w0, z0, x0)]
             for w0 in starts:
-                w, status, ok, iters, secs = nlp.solve(w0, p)
+                w, status, ok, iters, secs = nlp.solve(w0, p, min_step)
                 if ok and not self._on_stones(nlp, w, p):
                     ok, status = False, "off_stones"
                 f = float(nlp.info(w, p)[0]) if ok else math.inf
@@ -489,7 +501,7 @@ def execute_step(F: StepMap, cost: TerrainCost, z, x: float, u) -> ExecutedStep:
 def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None = None, name: str = "mpc",
             max_plans: int = 200) -> Run:
     """Receding horizon: plan over the horizon (or to the goal), execute the first step with the
-    exact map, repeat until the goal is less than one shortest step away."""
+    exact map, repeat until the apex is within ``goal_tolerance`` of the goal."""
     F = F or step_map("hopper_nondim")
     cfg, goal = planner.config, planner.cost.terrain.goal
     if cfg.horizon < cfg.step_length[0]:
@@ -498,10 +510,13 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
     steps, plans, warm, status, fallbacks = [], [], None, "reached", 0
     while True:
         remaining = goal - x
-        if remaining < cfg.step_length[0]:
+        if remaining < cfg.goal_tolerance:
             break
         d = min(cfg.horizon, remaining)
-        plan = planner.plan(z, x, d, warm=warm)
+        if d <= cfg.step_length[0]:                      # one last short step onto the goal
+            plan = planner.plan(z, x, d, warm=warm, steps=[1], min_step=0.0)
+        else:
+            plan = planner.plan(z, x, d, warm=warm)
         plans.append(plan)
         u = plan.controls[0]
         if not plan.solved and warm is not None and warm.steps > 1:

@@ -103,7 +103,7 @@ class _DenseQP:
                               max_iter=self.max_iter, warm_starting=True)
         else:
             self.solver.update(q=q, l=lo, u=hi, Px=Px, Ax=Ax)
-        res = self.solver.solve()
+        res = self.solver.solve(raise_error=False)      # a failed QP is a status here
         self.iterations += int(res.info.iter)
         ok = res.info.status_val in _SOLVED and res.x is not None and np.all(np.isfinite(res.x))
         return (np.asarray(res.x), np.asarray(res.y)) if ok else None, res.info.status_val

@@ -74,6 +74,16 @@ class Polynomial:
     def __call__(self, X: np.ndarray) -> np.ndarray:
         return self.design(X) @ self.coefficients
 
+    def columns(self, prefix: str = "") -> dict[str, np.ndarray]:
+        """The arrays that define it (for saving)."""
+        return {f"{prefix}coefficients": self.coefficients, f"{prefix}exponents": np.asarray(self.exponents, dtype=np.int64),
+                f"{prefix}center": self.center, f"{prefix}half_width": self.half_width}
+
+    @classmethod
+    def from_columns(cls, cols: Mapping[str, np.ndarray], input_names: Sequence[str], prefix: str = "") -> "Polynomial":
+        return cls(tuple(input_names), tuple(map(tuple, cols[f"{prefix}exponents"].tolist())),
+                   cols[f"{prefix}coefficients"], cols[f"{prefix}center"], cols[f"{prefix}half_width"])
+
     def casadi(self, x) -> ca.SX | ca.MX:
         """The polynomial as a CasADi expression of the input vector ``x`` (multivariate Horner
         form: few operations, so that NLP derivatives stay small)."""
@@ -210,26 +220,33 @@ class StepSurrogate:
     def save(self, path: Path) -> Path:
         cols = {}
         for n, p in self.polynomials.items():
-            cols[f"{n}__coefficients"] = p.coefficients
-            cols[f"{n}__exponents"] = np.asarray(p.exponents, dtype=np.int64)
-            cols[f"{n}__center"] = p.center
-            cols[f"{n}__half_width"] = p.half_width
+            cols.update(p.columns(f"{n}__"))
         cols["domain_lower"], cols["domain_upper"] = self.domain_lower, self.domain_upper
-        meta = dict(self.metadata, kind="stepmap.StepSurrogate", input_names=list(self.input_names),
-                    outputs=list(self.polynomials), degrees={n: p.degree for n, p in self.polynomials.items()})
-        return save_table(Path(path), cols, meta, csv_too=False)
+        meta = dict(self.metadata, outputs=list(self.polynomials), degrees={n: p.degree for n, p in self.polynomials.items()})
+        return save_polynomials(path, "stepmap.StepSurrogate", cols, meta, self.input_names)
 
     @classmethod
     def load(cls, path: Path) -> "StepSurrogate":
-        cols, meta = load_table(Path(path))
-        if meta.get("kind") != "stepmap.StepSurrogate":
-            raise ValueError(f"{path}: not a saved StepSurrogate")
-        names = tuple(meta["input_names"])
-        polys = {n: Polynomial(names, tuple(map(tuple, cols[f"{n}__exponents"].tolist())), cols[f"{n}__coefficients"],
-                               cols[f"{n}__center"], cols[f"{n}__half_width"]) for n in meta["outputs"]}
-        keep = {k: v for k, v in meta.items() if k not in ("kind", "input_names", "outputs", "degrees", "columns",
-                                                         "stepmap_version")}
-        return cls(polys, cols["domain_lower"], cols["domain_upper"], keep, names)
+        cols, meta, names = load_polynomials(path, "stepmap.StepSurrogate")
+        polys = {n: Polynomial.from_columns(cols, names, f"{n}__") for n in meta.pop("outputs")}
+        meta.pop("degrees", None)
+        return cls(polys, cols["domain_lower"], cols["domain_upper"], meta, names)
+
+
+def save_polynomials(path: Path, kind: str, columns: dict, metadata: Mapping, input_names: Sequence[str]) -> Path:
+    """npz (coefficients, exponents, scaling) + JSON (``kind``, input names, metadata)."""
+    meta = dict(metadata, kind=kind, input_names=list(input_names))
+    return save_table(Path(path), columns, meta, csv_too=False)
+
+
+def load_polynomials(path: Path, kind: str) -> tuple[dict, dict, tuple[str, ...]]:
+    """(columns, metadata without bookkeeping keys, input names) of a file written by :func:`save_polynomials`."""
+    cols, meta = load_table(Path(path))
+    if meta.get("kind") != kind:
+        raise ValueError(f"{path}: not a saved {kind} (kind {meta.get('kind')!r})")
+    names = tuple(meta["input_names"])
+    meta = {k: v for k, v in meta.items() if k not in ("kind", "input_names", "columns", "stepmap_version")}
+    return cols, meta, names
 
 
 @dataclass(frozen=True)
@@ -300,6 +317,6 @@ def fit_planning_surrogate(data: StepDataset, seed: int = 0) -> SurrogateFit:
                               label="successful steps whose next apex stays in the data box")
 
 
-__all__ = ["in_box", "fit_planning_surrogate", "DATA_BOX", "monomials", "Polynomial", "fit_polynomial", "FitQuality", "fit_quality", "StepSurrogate",
+__all__ = ["save_polynomials", "load_polynomials", "in_box", "fit_planning_surrogate", "DATA_BOX", "monomials", "Polynomial", "fit_polynomial", "FitQuality", "fit_quality", "StepSurrogate",
            "SurrogateFit", "fit_step_surrogate", "train_test_split", "MAP_OUTPUTS", "AUX_OUTPUTS",
            "THESIS_WITHIN_90"]

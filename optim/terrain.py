@@ -4,7 +4,7 @@ The stones are the allowed foothold intervals; instead of constraining each foot
 (a mixed-integer problem) the planner adds a terrain cost that is zero on the stones and high in
 the gaps.  The cost here is a C1 piecewise-cubic (Hermite) spline with knots at the stone edges
 and the gap centres: on a gap of centre c and half-width r it is
-``height * (1 - t)^2 (1 + 2 t)`` with ``t = min(|x - c| / r, 1)`` (``height`` at the centre, value
+``height * (1 - t)^2 (1 + 2 t)`` with ``t = |x - c| / r`` for t < 1 (``height`` at the centre, value
 and slope 0 at the edges), zero elsewhere.  ``margin`` shrinks each stone by a safety margin on
 both sides (the cost already rises there), so that an optimiser trading a little terrain cost
 against energy still lands on the stone.  It evaluates in numpy and as a CasADi expression.
@@ -88,15 +88,12 @@ def random_terrain(seed: int, length: float = 12.0, width: tuple[float, float] =
     x = start[1]
     while True:
         a = x + rng.uniform(*gap)
-        if a >= length - width[0]:
-            break
         b = a + rng.uniform(*width)
-        if b >= length - gap[0]:
+        if b + gap[1] > length - 0.3:                  # room for the last gap before the final platform
             break
         stones.append(Stone(a, b))
         x = b
-    a = x + rng.uniform(*gap)
-    stones.append(Stone(min(a, length - 0.5), length + end_platform))
+    stones.append(Stone(x + rng.uniform(*gap), length + end_platform))
     return Terrain(tuple(stones), float(length), name or f"random stones (seed {seed})")
 
 
@@ -125,30 +122,34 @@ class TerrainCost:
             raise ValueError(f"TerrainCost: margin {self.margin} leaves no room on stones {narrow}")
 
     @property
+    def edges(self) -> tuple[tuple[float, float], ...]:
+        """(lo, hi) of each gap's bump: the gap widened by the margin on both sides."""
+        return tuple((a - self.margin, b + self.margin) for a, b in self.terrain.gaps)
+
+    @property
     def bumps(self) -> tuple[tuple[float, float], ...]:
         """(centre, half-width) of each gap's bump."""
-        return tuple(((a + b) / 2, (b - a) / 2 + self.margin) for a, b in self.terrain.gaps)
+        return tuple(((lo + hi) / 2, (hi - lo) / 2) for lo, hi in self.edges)
 
     @property
     def knots(self) -> np.ndarray:
         """Spline knots: the shrunk stone edges and the gap centres."""
-        k = [v for c, r in self.bumps for v in (c - r, c, c + r)]
-        return np.array(sorted(k))
+        return np.array(sorted(v for lo, hi in self.edges for v in (lo, (lo + hi) / 2, hi)))
 
     def __call__(self, x) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         out = np.zeros(x.shape)
-        for c, r in self.bumps:
-            t = np.minimum(np.abs(x - c) / r, 1.0)
-            out += (1 - t) ** 2 * (1 + 2 * t)
+        for (lo, hi), (c, r) in zip(self.edges, self.bumps):
+            t = np.abs(x - c) / r
+            out += np.where((x > lo) & (x < hi), (1 - t) ** 2 * (1 + 2 * t), 0.0)
         return self.height * out
 
     def casadi(self, x):
         """The same spline as a CasADi expression (SX or MX) of a scalar x."""
         out = 0
-        for c, r in self.bumps:
-            t = ca.fmin(ca.fabs(x - c) / r, 1.0)
-            out = out + (1 - t) ** 2 * (1 + 2 * t)
+        for (lo, hi), (c, r) in zip(self.edges, self.bumps):
+            t = ca.fabs(x - c) / r
+            out = out + ca.if_else(ca.logic_and(x > lo, x < hi), (1 - t) ** 2 * (1 + 2 * t), 0.0)
         return self.height * out
 
 

@@ -19,3 +19,37 @@ def built():
     from stepmap.symbolic.models import MODELS, VARIANTS
 
     return {module: MODELS[name](**opts) for module, (name, opts) in VARIANTS.items()}
+
+
+@pytest.fixture(scope="session")
+def table_ii_library():
+    """The five limit cycles of thesis Table II (5.5.3) with their ROA estimates (5.4.3), without
+    actuator bounds, energy-switched forces (serial: ~10 s)."""
+    from stepmap.optim.library import TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary
+
+    lib = CycleLibrary(controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH)
+    lib.extend(TABLE_II)
+    lib.estimate_roas()
+    return lib
+
+
+@pytest.fixture(scope="session")
+def thesis_dataset():
+    """The 100,000 steps of thesis 7.4.2.1 (exact map, in this process: ~1 s)."""
+    from stepmap.optim.dataset import step_dataset, thesis_grid
+
+    return step_dataset(thesis_grid().points())
+
+
+@pytest.fixture(scope="session")
+def planning_fit(thesis_dataset):
+    from stepmap.optim.surrogate import fit_planning_surrogate
+
+    return fit_planning_surrogate(thesis_dataset, seed=0)
+
+
+@pytest.fixture(scope="session")
+def classifier(thesis_dataset):
+    from stepmap.optim.feasibility import fit_success_classifier
+
+    return fit_success_classifier(thesis_dataset, seed=0)

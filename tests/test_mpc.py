@@ -1,0 +1,109 @@
+"""Step-level NMPC on stepping stones (thesis 7.3.4, eq 7.3; 7.4.3): footholds, runs, bad input."""
+
+import math
+
+import numpy as np
+import pytest
+
+from stepmap.optim.mpc import Planner, PlannerConfig, execute_step, foothold, run_baseline, run_mpc
+from stepmap.optim.planning_model import exact_model, surrogate_model
+from stepmap.optim.stepmap import step_map
+from stepmap.optim.terrain import TerrainCost, random_terrain, stones
+
+
+def short_terrain(seed=3, length=2.8):
+    return random_terrain(seed, length=length, width=(0.35, 0.6), gap=(0.2, 0.45), start=(-1.0, 0.75))
+
+
+@pytest.fixture(scope="module")
+def surrogate_planning_model(planning_fit, classifier):
+    return surrogate_model(planning_fit.surrogate, classifier[0])
+
+
+def test_foothold_is_ahead_of_the_body_at_touchdown():
+    """The foot lands at x_touchdown + sin(theta): x_touchdown = x + xdot t_fall with the exact
+    map's own apex-to-touchdown time (ch. 7 flight, eq 7.4)."""
+    F = step_map("hopper_nondim")
+    for z, th in (((1.0, 1.1), 0.3), ((1.5, 1.3), 0.25), ((0.8, 1.2), 0.4)):
+        r = F(np.array(z), np.array([th, 1.0, 1.0]))
+        assert r.ok
+        xc = foothold(2.0, z, [th])
+        assert xc == pytest.approx(2.0 + z[0] * r.outputs["t_fall"] + math.sin(th), abs=1e-12)
+        assert xc > 2.0 + z[0] * r.outputs["t_fall"]
+
+
+def test_step_counts_and_bad_horizon(surrogate_planning_model):
+    P = Planner(surrogate_planning_model, TerrainCost(short_terrain()))
+    assert P.step_counts(4.0) == [3, 4, 5, 6, 7]                  # 4 / 2 and 4 / 0.5 exactly are left out
+    with pytest.raises(ValueError, match="shorter than one step"):
+        P.step_counts(0.4)
+    with pytest.raises(ValueError, match="shorter than one step"):
+        P.plan((1.0, 1.1), 0.0, distance=0.3)
+    with pytest.raises(ValueError, match="shorter than one step"):
+        run_mpc(Planner(surrogate_planning_model, TerrainCost(short_terrain()), PlannerConfig(horizon=0.3)))
+    with pytest.raises(ValueError, match="horizon"):
+        PlannerConfig(horizon=-1.0)
+    with pytest.raises(ValueError, match="solver"):
+        PlannerConfig(solver="snopt")
+
+
+def test_no_reachable_stone_is_an_error(surrogate_planning_model):
+    far = stones([[-1.0, 0.2], [3.0, 6.0]], 5.0, "a gap nobody can cross")
+    P = Planner(surrogate_planning_model, TerrainCost(far))
+    lo, hi = P.reach((1.0, 1.1), 0.0)
+    assert 0.2 < lo < hi < 3.0
+    with pytest.raises(ValueError, match="no stone within reach"):
+        P.plan((1.0, 1.1), 0.0)
+    with pytest.raises(ValueError, match="no stone within reach"):
+        run_mpc(P)
+
+
+def test_surrogate_mpc_lands_every_foothold_on_a_stone_and_is_reproducible(surrogate_planning_model):
+    terrain = short_terrain()
+    cost = TerrainCost(terrain)
+    a = run_mpc(Planner(surrogate_planning_model, cost), name="a")
+    b = run_mpc(Planner(surrogate_planning_model, cost), name="b")
+    assert a.status == "reached", a.status
+    assert a.footholds_on_stones
+    assert all(terrain.on_stone(s.foothold) for s in a.steps)
+    assert abs(a.extra["goal_error"]) < 0.5
+    np.testing.assert_array_equal([s.controls for s in a.steps], [s.controls for s in b.steps])
+    assert a.mcot == b.mcot
+    # the executed footholds are the planned first footholds (closed form, exact for either model)
+    for s, p in zip(a.steps, a.plans):
+        assert s.foothold == pytest.approx(p.footholds[0], abs=1e-9)
+
+
+def test_baseline_sees_everything_and_is_no_worse(surrogate_planning_model):
+    """7.4.3.1: the whole-terrain plan with the exact map, seeded by the MPC run, reaches an MCOT no
+    higher than the MPC run's, with every foothold on a stone."""
+    terrain = short_terrain()
+    cost = TerrainCost(terrain)
+    mpc = run_mpc(Planner(surrogate_planning_model, cost))
+    base = run_baseline(Planner(exact_model(), cost, PlannerConfig(outer="all")), steps=[len(mpc.steps)], seeds=[mpc])
+    assert base.status == "reached" and base.footholds_on_stones
+    assert abs(base.extra["goal_error"]) < 1e-6
+    assert base.mcot <= mpc.mcot + 1e-9
+
+
+def test_execute_step_reports_failures():
+    F = step_map("hopper_nondim")
+    cost = TerrainCost(short_terrain())
+    s = execute_step(F, cost, np.array([0.5, 1.01]), 0.0, np.array([0.7854, 7.0, 0.0]))
+    assert s.failure != "NONE" and math.isnan(s.energy)
+
+
+@pytest.mark.slow
+def test_three_runs_of_figs_38_39(surrogate_planning_model):
+    """Figs. 38-39 on a short terrain: MPC with the exact map and with the surrogate, and the
+    baseline seeded by both; every executed foothold on a stone, baseline MCOT <= both MPC runs."""
+    terrain = short_terrain(0, 5.5)
+    cost = TerrainCost(terrain)
+    sur = run_mpc(Planner(surrogate_planning_model, cost))
+    exact = run_mpc(Planner(exact_model(), cost))
+    base = run_baseline(Planner(exact_model(), cost, PlannerConfig(outer="all")), steps=[len(exact.steps)],
+                        seeds=[exact, sur])
+    for r in (sur, exact, base):
+        assert r.status == "reached", (r.name, r.status)
+        assert r.footholds_on_stones, r.name
+    assert base.mcot <= min(sur.mcot, exact.mcot) + 1e-9
