@@ -22,6 +22,7 @@ at once (x_N = the goal) with the exact map and executes the plan.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import statistics
 import time
@@ -74,7 +75,8 @@ class PlannerConfig:
     clearance: float = 0.5
     goal_tolerance: float = 0.25
     tol: float = 1e-8
-    max_iter: int = 300
+    max_iter: int = 200
+    ipopt: dict = field(default_factory=dict)      #: extra IPOPT options (name without "ipopt.")
 
     def __post_init__(self):
         for nm in ("step_length", "theta", "Pb", "Pt", "xdot", "y"):
@@ -155,14 +157,17 @@ class Plan:
 class _InnerNLP:
     """The NLP of eq 7.3 for a fixed N.  Decision vector [u_1..u_N, z_1..z_N, X_1..X_N] (controls,
     apex states and apex positions relative to x_0, all multiple-shooting variables so that the
-    Hessian is block-sparse); parameters [xdot_0, y_0, x_0, d]."""
+    Hessian is block-sparse), divided by ``scale``; parameters [xdot_0, y_0, x_0, d]."""
 
     def __init__(self, model: PlanningModel, cost: TerrainCost, cfg: PlannerConfig, N: int):
         S = model.symbolic
         self.N, self.cfg, self.model = N, cfg, model
-        U = S.sym("u", 3, N)
-        Z = S.sym("z", 2, N)
-        X = S.sym("X", N)
+        # decision variables scaled to O(1): the forces by their upper bounds
+        ul, uu = cfg.u_bounds
+        self.scale = np.concatenate([np.tile(np.maximum(np.abs(uu), 1.0), N), np.ones(3 * N)])
+        w = S.sym("w", 6 * N)
+        wp = w * ca.DM(self.scale)
+        U, Z, X = ca.reshape(wp[:3 * N], 3, N), ca.reshape(wp[3 * N:5 * N], 2, N), wp[5 * N:]
         p = S.sym("p", 4)
         z_prev, X_prev = p[:2], 0
         d = p[3]
@@ -179,27 +184,39 @@ class _InnerNLP:
             steps.append(X[i] - X_prev)
             rises.append(tr)
             X_prev, z_prev = X[i], Z[:, i]
-        w = ca.vertcat(ca.vec(U), ca.vec(Z), X)
         f = energy / d + gaps
         extra = margins if model.has_margin else []
         g = ca.vertcat(*g_dyn, *g_pos, X[N - 1] - d, *steps, *rises, *extra)
         self.w, self.p, self.f, self.g = w, p, f, g
         self.info = ca.Function("info", [w, p], [f, gaps, energy, ca.vertcat(*feet), p[2] + X])
+        self._g = ca.Function("g", [w, p], [g])
         Lmin, Lmax = cfg.step_length
         k = len(extra)
         self.lbg = np.concatenate([np.zeros(3 * N + 1), np.full(N, Lmin), np.full(N, cfg.takeoff_speed_min), np.zeros(k)])
         self.ubg = np.concatenate([np.zeros(3 * N + 1), np.full(N, Lmax), np.full(N, np.inf), np.full(k, np.inf)])
-        ul, uu = cfg.u_bounds
         zl, zu = cfg.z_bounds
-        self.lbx = np.concatenate([np.tile(ul, N), np.tile(zl, N), np.full(N, -np.inf)])
-        self.ubx = np.concatenate([np.tile(uu, N), np.tile(zu, N), np.full(N, np.inf)])
+        self.lbx = np.concatenate([np.tile(ul, N), np.tile(zl, N), np.full(N, -np.inf)]) / self.scale
+        self.ubx = np.concatenate([np.tile(uu, N), np.tile(zu, N), np.full(N, np.inf)]) / self.scale
         self._solver = None
 
+    def feasible(self, w: np.ndarray, p: np.ndarray, min_step: float | None = None, tol: float = 1e-7) -> bool:
+        """Whether ``w`` satisfies the bounds and constraints (to ``tol``)."""
+        if np.any(w < self.lbx - tol) or np.any(w > self.ubx + tol):
+            return False
+        g = np.asarray(self._g(w, p), dtype=float).ravel()
+        lbg = self.lbg.copy()
+        if min_step is not None:
+            lbg[3 * self.N + 1:4 * self.N + 1] = min_step
+        return bool(np.all(np.isfinite(g)) and np.all(g >= lbg - tol) and np.all(g <= self.ubg + tol))
+
     def pack(self, U: np.ndarray, Z: np.ndarray, X: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.asarray(U, float).ravel(), np.asarray(Z, float).ravel(), np.asarray(X, float).ravel()])
+        """Decision vector (scaled) from controls (N, 3), apex states (N, 2), positions (N,)."""
+        w = np.concatenate([np.asarray(U, float).ravel(), np.asarray(Z, float).ravel(), np.asarray(X, float).ravel()])
+        return w / self.scale
 
     def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         N = self.N
+        w = np.asarray(w, float) * self.scale
         return w[:3 * N].reshape(N, 3), w[3 * N:5 * N].reshape(N, 2), w[5 * N:]
 
     def solver(self):
@@ -208,7 +225,7 @@ class _InnerNLP:
             if cfg.solver == "ipopt":
                 opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": cfg.tol,
                         "ipopt.max_iter": cfg.max_iter, "ipopt.constr_viol_tol": cfg.tol, "show_eval_warnings": False,
-                        "calc_lam_p": False}
+                        "calc_lam_p": False, **{f"ipopt.{k}": v for k, v in cfg.ipopt.items()}}
                 if not self.model.exact_hessian:
                     opts["ipopt.hessian_approximation"] = "limited-memory"
                 self._solver = ca.nlpsol(f"plan{self.N}", "ipopt", {"x": self.w, "p": self.p, "f": self.f, "g": self.g},
@@ -339,15 +356,20 @@ class Planner:
 
         def solve_n(N: int) -> float:
             nlp = self.nlp(N)
-            starts = [nlp.pack(*self._resize(*sd, N, x0, distance)) for sd in seeds] + [self._default_guess(nlp, z0, distance)]
-            starts = [w for w0 in starts for w in self._placed(nlp, w0, z0, x0)]
+            guesses = [nlp.pack(*self._resize(*sd, N, x0, distance)) for sd in seeds] + [self._default_guess(nlp, z0, distance)]
+            starts = self._starts(nlp, guesses, z0, x0)
             for w0 in starts:
+                if nlp.feasible(w0, p, min_step) and self._on_stones(nlp, w0, p):
+                    f0 = float(nlp.info(w0, p)[0])         # a feasible start is a plan already
+                    cands.append(Candidate(N, "feasible start", True, f0, 0.0, 0))
+                    if N not in results or f0 < results[N][0]:
+                        results[N] = (f0, w0)
                 w, status, ok, iters, secs = nlp.solve(w0, p, min_step)
                 if ok and not self._on_stones(nlp, w, p):
                     ok, status = False, "off_stones"
                 f = float(nlp.info(w, p)[0]) if ok else math.inf
                 cands.append(Candidate(N, status, ok, f, secs, iters))
-                if ok or N not in results:
+                if N not in results or f < results[N][0]:
                     results[N] = (f, w)
                 if ok or status == "Infeasible_Problem_Detected":   # another start rarely helps
                     break
@@ -368,30 +390,49 @@ class Planner:
         feet = np.asarray(nlp.info(w, p)[3], dtype=float).ravel()
         return bool(np.all(self.cost.terrain.on_stone(feet, self.config.clearance * self.cost.margin)))
 
-    def _placed(self, nlp: _InnerNLP, w0: np.ndarray, z0, x0: float) -> list[np.ndarray]:
-        """``w0``, preceded by a copy whose thetas put every foothold of the guess that is off the
-        stones mid-stone instead (foothold i depends on theta_i, apex i - 1 and its position)."""
-        U, Z, X = nlp.unpack(w0.copy())
+    def _theta_onto_stone(self, x: float, z, theta: float) -> float:
+        """theta that puts the foot mid-stone on the stone nearest to where ``theta`` puts it
+        (unchanged when that is on a stone already or no stone is in reach)."""
         margin, th = self.cost.margin, self.config.theta
-        moved = False
+        here = float(foothold(x, z, [theta]))
+        if self.cost.terrain.on_stone(here, margin):
+            return theta
+        lo, hi = float(foothold(x, z, [th[0]])), float(foothold(x, z, [th[1]]))
+        stones = self.cost.terrain.stones_within(lo, hi, margin)
+        if not stones:
+            return theta
+        near = min(stones, key=lambda s: abs((s.start + s.end) / 2 - here))
+        target = min(max((near.start + near.end) / 2, lo), hi)
+        a, b = th
+        for _ in range(40):                              # x_c increases with theta: bisection
+            mid = (a + b) / 2
+            a, b = (mid, b) if foothold(x, z, [mid]) < target else (a, mid)
+        return (a + b) / 2
+
+    def _rollout(self, nlp: _InnerNLP, w0: np.ndarray, z0, x0: float) -> np.ndarray | None:
+        """A start consistent with the model: step the guess's controls from z0, each theta moved
+        so that the foot lands on a stone, the apex states and positions those of the rollout."""
+        U, _, _ = nlp.unpack(w0.copy())
+        zl, zu = self.config.z_bounds
+        Z, X, z, x = [], [], np.asarray(z0, float), float(x0)
         for i in range(nlp.N):
-            z = z0 if i == 0 else Z[i - 1]
-            x = x0 + (0.0 if i == 0 else X[i - 1])
-            here = float(foothold(x, z, U[i]))
-            if self.cost.terrain.on_stone(here, margin):
-                continue
-            lo, hi = float(foothold(x, z, [th[0]])), float(foothold(x, z, [th[1]]))
-            stones = self.cost.terrain.stones_within(lo, hi, margin)
-            if not stones:
-                continue
-            near = min(stones, key=lambda s: abs((s.start + s.end) / 2 - here))
-            target = min(max((near.start + near.end) / 2, lo), hi)
-            a, b = th
-            for _ in range(40):                          # x_c increases with theta: bisection
-                mid = (a + b) / 2
-                a, b = (mid, b) if foothold(x, z, [mid]) < target else (a, mid)
-            U[i, 0], moved = (a + b) / 2, True
-        return [nlp.pack(U, Z, X), w0] if moved else [w0]
+            U[i, 0] = self._theta_onto_stone(x, z, U[i, 0])
+            zn, _, L, _, _ = self.model(z, U[i])
+            if not (np.all(np.isfinite(zn)) and np.isfinite(L)):
+                return None
+            z, x = np.clip(zn, zl, zu), x + L
+            Z.append(z)
+            X.append(x - x0)
+        return nlp.pack(U, np.array(Z), np.array(X))
+
+    def _starts(self, nlp: _InnerNLP, guesses: list[np.ndarray], z0, x0: float) -> list[np.ndarray]:
+        """Each guess rolled out onto the stones, then the guesses as they are (duplicates dropped)."""
+        out = [w for w in (self._rollout(nlp, g, z0, x0) for g in guesses) if w is not None] + list(guesses)
+        unique = []
+        for w in out:
+            if not any(np.array_equal(w, v) for v in unique):
+                unique.append(w)
+        return unique
 
     @staticmethod
     def _local_search(solve_n, counts: list[int], guess: int) -> None:
@@ -540,7 +581,8 @@ def run_baseline(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | 
                  steps: Sequence[int] | None = None, seeds: Sequence[Run] = (), name: str = "baseline") -> Run:
     """Plan the whole terrain at once (x_N = the goal, eq 7.3 with d = goal - x0), then execute
     the plan with the exact map.  ``seeds``: runs whose executed steps seed extra initial guesses
-    (the NLP is non-convex; the best local optimum over all starts is kept)."""
+    (the NLP is non-convex; the best local optimum over all starts, or a feasible start that is
+    better, is kept)."""
     F = F or step_map("hopper_nondim")
     goal = planner.cost.terrain.goal
     guesses = [(np.array([s.controls for s in r.steps]), np.array([s.next_state for s in r.steps]),
@@ -549,7 +591,11 @@ def run_baseline(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | 
     cold = planner.plan(z0, x0, goal - x0, steps=counts)
     plan = cold
     if guesses:
-        seeded = planner.plan(z0, x0, goal - x0, steps=sorted({len(g[0]) for g in guesses}), guesses=guesses)
+        # from a good start IPOPT should stay near it: small initial barrier parameter and bound push
+        warm_cfg = dataclasses.replace(planner.config, ipopt={**planner.config.ipopt, "mu_init": 1e-5,
+                                                              "bound_push": 1e-8, "bound_frac": 1e-8})
+        seeded = Planner(planner.model, planner.cost, warm_cfg).plan(z0, x0, goal - x0, guesses=guesses,
+                                                                     steps=sorted({len(g[0]) for g in guesses}))
         if seeded.solved and (not cold.solved or seeded.cost < cold.cost):
             plan = seeded
     z, x, out, status = np.asarray(z0, float), float(x0), [], "reached"

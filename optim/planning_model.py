@@ -52,24 +52,31 @@ def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | No
             raise ValueError(f"surrogate_model: the surrogate has no {need!r} polynomial (has {aux})")
     z, u = ca.SX.sym("z", 2), ca.SX.sym("u", 3)
     zn, a = surrogate.function(z, u)
-    margin = ca.SX(1.0) if classifier is None else classifier.logit.casadi(ca.vertcat(z, u)) - classifier.threshold
     f = ca.Function("surrogate_step", [z, u], [zn] + [a[aux.index(n)] for n in ("energy", "step_length", "t_rise")]
-                    + [margin], ["z", "u"], ["z_next", "energy", "step_length", "t_rise", "margin"])
+                    + [_margin(classifier, z, u, ca.SX)], ["z", "u"], ["z_next", "energy", "step_length", "t_rise", "margin"])
     return PlanningModel(name, f, ca.SX, True, classifier is not None)
 
 
-def exact_model(F: StepMap | None = None, eps: float = 1e-3, name: str = "exact") -> PlanningModel:
+def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: SuccessClassifier | None = None,
+                name: str = "exact") -> PlanningModel:
     """The exact step map of ``hopper_nondim`` (beta = 40) with smoothing ``eps`` in the energy:
-    its CasADi graph, differentiated twice by CasADi (exact Hessians through the located events)."""
+    its CasADi graph, differentiated twice by CasADi (exact Hessians through the located events);
+    with ``classifier`` the same margin constraint as the surrogate's (the same feasible set)."""
     F = F or step_map("hopper_nondim")
     if not eps > 0:
         raise ValueError(f"exact_model: eps must be > 0 (|a| is not differentiable at a = 0), got {eps}")
     z, u = ca.MX.sym("z", 2), ca.MX.sym("u", 3)
     xn, _, y, _, _ = F.function(z, u, ca.DM(F.model.parameter_vector(eps=eps)))
     rows = [F.model.output_names.index(n) for n in ("energy", "step_length", "t_rise")]
-    f = ca.Function("exact_step", [z, u], [xn] + [y[r] for r in rows] + [ca.MX(1.0)], ["z", "u"],
-                    ["z_next", "energy", "step_length", "t_rise", "margin"])
-    return PlanningModel(name, f, ca.MX, True)
+    f = ca.Function("exact_step", [z, u], [xn] + [y[r] for r in rows] + [_margin(classifier, z, u, ca.MX)],
+                    ["z", "u"], ["z_next", "energy", "step_length", "t_rise", "margin"])
+    return PlanningModel(name, f, ca.MX, True, classifier is not None)
+
+
+def _margin(classifier: SuccessClassifier | None, z, u, kind):
+    if classifier is None:
+        return kind(1.0)
+    return classifier.logit.casadi(ca.vertcat(z, u)) - classifier.threshold
 
 
 __all__ = ["PlanningModel", "surrogate_model", "exact_model"]

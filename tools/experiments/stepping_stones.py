@@ -27,7 +27,8 @@ LABELS = {"baseline": "baseline (whole terrain, exact map)", "mpc_exact": "MPC, 
 
 
 def quick_terrain(seed: int):
-    return random_terrain(seed, length=5.5, width=(0.35, 0.6), gap=(0.2, 0.45), start=(-1.0, 0.75),
+    """One planning horizon of thesis-like stones (the exact-map runs are slow)."""
+    return random_terrain(seed, length=4.0, width=(0.35, 0.6), gap=(0.2, 0.45), start=(-1.0, 0.75),
                           name=f"short thesis-like stones (seed {seed})")
 
 
@@ -44,6 +45,21 @@ def inner_stats(run: Run) -> dict:
     return {"inner_solves": len(c), "inner_converged": len(ok),
             "inner_ms_median": float(np.median([1e3 * x.seconds for x in c])) if c else float("nan"),
             "inner_iterations_median": float(np.median([x.iterations for x in c])) if c else float("nan")}
+
+
+def compare_solvers(ipopt: Planner, sqp: Planner, run: Run, plans: int) -> list[dict]:
+    """The first ``plans`` planning problems of ``run`` (same apex, distance and warm start) solved
+    by both planners."""
+    rows, warm = [], None
+    for step, plan in list(zip(run.steps, run.plans))[:plans]:
+        row = {"x": step.x}
+        for name, planner in (("ipopt", ipopt), ("sqp", sqp)):
+            p = planner.plan(step.state, step.x, plan.distance, warm=warm)
+            row[name] = {"status": p.status, "cost": p.cost, "steps": p.steps, "ms": 1e3 * p.seconds,
+                         "inner_converged": sum(c.success for c in p.candidates), "inner": len(p.candidates)}
+        rows.append(row)
+        warm = plan
+    return rows
 
 
 def _fig38(runs: dict[str, Run], terrain, path):
@@ -92,7 +108,7 @@ def run(ctx: Context) -> Report:
     cost = TerrainCost(terrain)
     cfg = PlannerConfig()
     plan_fit, thesis_fit, classifier = surrogates(ctx.seed)
-    sur, exact = surrogate_model(plan_fit.surrogate, classifier), exact_model()
+    sur, exact = surrogate_model(plan_fit.surrogate, classifier), exact_model(classifier=classifier)
     runs: dict[str, Run] = {}
     wall = {}
 
@@ -104,12 +120,15 @@ def run(ctx: Context) -> Report:
     timed("mpc_surrogate", lambda: run_mpc(Planner(sur, cost, cfg), name="mpc_surrogate"))
     timed("mpc_exact", lambda: run_mpc(Planner(exact, cost, cfg), name="mpc_exact"))
     n = len(runs["mpc_exact"].steps)
-    baseline_planner = Planner(exact, cost, dataclasses.replace(cfg, outer="all"))
-    timed("baseline", lambda: run_baseline(baseline_planner, steps=[max(1, n - 1), n, n + 1],
-                                           seeds=[runs["mpc_exact"], runs["mpc_surrogate"]], name="baseline"))
-    timed("mpc_surrogate_sqp", lambda: run_mpc(Planner(sur, cost, dataclasses.replace(cfg, solver="sqp")),
-                                               name="mpc_surrogate_sqp"))
-    if not ctx.quick:
+    baseline_planner = Planner(exact, cost, dataclasses.replace(cfg, outer="all", max_iter=500))
+    timed("baseline", lambda: run_baseline(baseline_planner, steps=[n], seeds=[runs["mpc_exact"], runs["mpc_surrogate"]],
+                                           name="baseline"))
+    sqp_planner = Planner(sur, cost, dataclasses.replace(cfg, solver="sqp"))
+    if ctx.quick:
+        comparison = compare_solvers(Planner(sur, cost, cfg), sqp_planner, runs["mpc_surrogate"], 2)
+    else:
+        timed("mpc_surrogate_sqp", lambda: run_mpc(sqp_planner, name="mpc_surrogate_sqp"))
+        comparison = compare_solvers(Planner(sur, cost, cfg), sqp_planner, runs["mpc_surrogate"], 6)
         timed("mpc_surrogate_thesis_fit",
               lambda: run_mpc(Planner(surrogate_model(thesis_fit.surrogate, classifier), cost, cfg),
                               name="mpc_surrogate_thesis_fit"))
@@ -118,7 +137,8 @@ def run(ctx: Context) -> Report:
     main = {k: runs[k] for k in ("baseline", "mpc_exact", "mpc_surrogate")}
     f38 = _fig38(main, terrain, ctx.out / "fig38_footholds.png")
     f39 = _fig39(main, ctx.out / "fig39_controls.png")
-    f38b = _fig38({k: runs[k] for k in runs if k not in main}, terrain, ctx.out / "other_runs.png")
+    others = {k: runs[k] for k in runs if k not in main and runs[k].steps}
+    f38b = _fig38(others, terrain, ctx.out / "other_runs.png") if others else None
 
     t_exact = runs["mpc_exact"].summary()["solve_time_ms"]["median"]
     t_sur = runs["mpc_surrogate"].summary()["solve_time_ms"]["median"]
@@ -135,7 +155,8 @@ def run(ctx: Context) -> Report:
           f"{cfg.theta}, Pb {cfg.Pb}, Pt {cfg.Pt}, apex states xdot {cfg.xdot}, y {cfg.y}, take-off speed >= "
           f"{cfg.takeoff_speed_min:g}. The surrogate MPC uses the polynomials fitted on the steps that stay in "
           f"the data box and keeps the success classifier's probability >= {classifier.metadata['probability']:g} "
-          f"(the polynomials alone know nothing of where steps fail; see the run without it in the full report). "
+          f"(the polynomials alone know nothing of where steps fail; see the run without it in the full report); "
+          f"the exact-map MPC and the baseline keep the same constraint, so all runs share one feasible set. "
           f"Every executed step is the exact map (eps = 0).", "",
           table(["run", "thesis MCOT", "MCOT", "steps", "footholds on stones", "status", "plan median (ms)",
                  "plan max (ms)", "run (s)"], rows, 3), "",
@@ -146,16 +167,24 @@ def run(ctx: Context) -> Report:
           f"non-convex). Baseline MCOT {b.mcot:.4f} vs best MPC {best_mpc:.4f}.", "",
           figure(f38, "Fig. 38: footholds (brown: on a stone, red: not), legs at touchdown and apex states (xdot, y)"),
           "", figure(f39, "Fig. 39: braking force, thrust force, foot placement angle and MCOT per step"), "",
-          figure(f38b, "The other runs"), "",
-          "Inner solves (all outer-loop candidates): IPOPT vs SQP with OSQP QPs on the surrogate:", "",
+          figure(f38b, "The other runs") if f38b else "", "",
+          "Inner solves of each run (all outer-loop candidates and starts):", "",
           table(["run", "inner solves", "converged", "median ms per solve", "median iterations"],
-                [[LABELS[k], *inner_stats(runs[k]).values()] for k in ("mpc_surrogate", "mpc_surrogate_sqp")], 2)]
+                [[LABELS[k], *inner_stats(runs[k]).values()] for k in runs], 2), "",
+          "The same planning problems (apex, distance, warm start of the surrogate IPOPT run) solved by IPOPT "
+          "and by the SQP whose QPs go to OSQP:", "",
+          table(["x", "IPOPT status", "IPOPT cost", "IPOPT N", "IPOPT ms", "SQP status", "SQP cost", "SQP N", "SQP ms",
+                 "SQP inner converged"],
+                [[r["x"], r["ipopt"]["status"], r["ipopt"]["cost"], r["ipopt"]["steps"], r["ipopt"]["ms"],
+                  r["sqp"]["status"], r["sqp"]["cost"], r["sqp"]["steps"], r["sqp"]["ms"],
+                  f"{r['sqp']['inner_converged']}/{r['sqp']['inner']}"] for r in comparison], 4)]
     data = {k: {**r.summary(), "thesis_mcot": THESIS.get(k), "wall_s": wall[k], **inner_stats(r)} for k, r in runs.items()}
     data["speedup_surrogate_vs_exact"] = t_exact / t_sur
+    data["solver_comparison"] = comparison
     data["terrain"] = terrain.as_json()
     data["config"] = dataclasses.asdict(cfg)
     return Report("stepping-stones", "Stepping stones: terrain cost and NMPC (thesis 7.3-7.4.3)", "\n".join(md),
-                  data, [f38, f39, f38b])
+                  data, [f for f in (f38, f39, f38b) if f is not None])
 
 
 def bench_mpc(quick: bool) -> dict:
@@ -164,7 +193,7 @@ def bench_mpc(quick: bool) -> dict:
     cost = TerrainCost(terrain)
     fit, _, classifier = surrogates(0)
     sur = run_mpc(Planner(surrogate_model(fit.surrogate, classifier), cost, PlannerConfig()))
-    exact = run_mpc(Planner(exact_model(), cost, PlannerConfig()))
+    exact = run_mpc(Planner(exact_model(classifier=classifier), cost, PlannerConfig()))
     ts, te = sur.summary()["solve_time_ms"], exact.summary()["solve_time_ms"]
     return {"surrogate_mpc_plan_ms_median": ts["median"], "surrogate_mpc_plan_ms_max": ts["max"],
             "exact_mpc_plan_ms_median": te["median"], "surrogate_vs_exact_mpc_speedup": te["median"] / ts["median"]}
