@@ -55,9 +55,9 @@ class PlannerConfig:
     the 7.4.2.1 data (where the surrogate is valid); the step-length bounds are the planner's
     (the thesis states that there are such bounds, not their values).  ``outer``: the loop over N
     tries every N ("all"), or, once there is a previous plan, N near its N ("local", see
-    :meth:`Planner._local_search`).  ``clearance``: an inner solution with a foothold closer than
-    ``clearance`` times the terrain cost's margin to a stone's edge, or off the stones (a poor local
-    minimum of the terrain cost), is rejected and the next start tried.  ``goal_tolerance``: an MPC
+    :meth:`Planner._local_search`).  ``clearance``: an inner solution whose first foothold is closer than
+    ``clearance`` times the terrain cost's margin to a stone's edge, or with any foothold off the
+    stones (a poor local minimum of the terrain cost), is rejected and the next start tried.  ``goal_tolerance``: an MPC
     run ends at an apex this close to the goal; a last step shorter than step_length[0] is allowed
     to get there."""
 
@@ -387,8 +387,11 @@ class Planner:
                           seconds, cands)
 
     def _on_stones(self, nlp: _InnerNLP, w, p) -> bool:
+        """The first foothold (the one executed next) keeps the clearance from the stone's edges; the
+        later ones, replanned before they are reached, lie on stones."""
         feet = np.asarray(nlp.info(w, p)[3], dtype=float).ravel()
-        return bool(np.all(self.cost.terrain.on_stone(feet, self.config.clearance * self.cost.margin)))
+        terrain = self.cost.terrain
+        return bool(terrain.on_stone(feet[0], self.config.clearance * self.cost.margin) and np.all(terrain.on_stone(feet)))
 
     def _theta_onto_stone(self, x: float, z, theta: float) -> float:
         """theta that puts the foot mid-stone on the stone nearest to where ``theta`` puts it

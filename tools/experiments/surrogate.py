@@ -23,13 +23,13 @@ VARIANTS = (FailureRules(), FailureRules(backwards="apex"), FailureRules(stance_
             FailureRules(switch="ldot", backwards="apex", stance_limit=4.0))
 
 
-def scipy_sample(points: np.ndarray, n: int, seed: int) -> dict:
-    """Step ``n`` random rows with the scipy DOP853 reference (rtol 1e-10, the exact map's accuracy):
+def scipy_sample(points: np.ndarray, n: int, seed: int, rtol: float = 1e-10) -> dict:
+    """Step ``n`` random rows with the scipy DOP853 reference (rtol 1e-10: the exact map's accuracy):
     its rate and its agreement with the exact map."""
     rng = np.random.default_rng(seed)
     rows = points[rng.choice(len(points), n, replace=False)]
     t0 = time.perf_counter()
-    refs = [reference.hopper_nondim_step(*r, rtol=1e-10, atol=1e-12) for r in rows]
+    refs = [reference.hopper_nondim_step(*r, rtol=rtol, atol=rtol * 1e-2) for r in rows]
     seconds = time.perf_counter() - t0
     ours = step_rows(rows, FailureRules(backwards="apex"))   # the reference checks rule (1) nowhere in stance
     ok = (ours["failure"] == 0) & np.array([r.failure == Failure.NONE for r in refs])
@@ -56,6 +56,7 @@ def run(ctx: Context) -> Report:
     inprocess_s = time.perf_counter() - t0
     files = [data.save(ctx.out / "dataset")]
     sp = scipy_sample(points, 40 if ctx.quick else 300, ctx.seed)
+    sp_loose = scipy_sample(points, 40 if ctx.quick else 300, ctx.seed, rtol=1e-6)
     counts = data.failure_counts()
     failures = int((~data.ok).sum())
 
@@ -123,7 +124,9 @@ def run(ctx: Context) -> Report:
           f"{sp['steps_per_s']:.0f} steps/s on one core (n = {sp['n']}), i.e. about "
           f"{len(points) / sp['steps_per_s'] / 2:.0f} s for 100,000 steps on two cores. On the scipy sample the "
           f"next apex states agree to {sp['max_state_error']:.1e} where both succeed and the failure codes agree on "
-          f"{100 * sp['failure_agreement']:.1f}% of the rows the reference can judge.", "",
+          f"{100 * sp['failure_agreement']:.1f}% of the rows the reference can judge. At rtol 1e-6 scipy steps "
+          f"{sp_loose['steps_per_s']:.0f}/s (about {len(points) / sp_loose['steps_per_s'] / 2:.0f} s on two cores) "
+          f"with next-apex errors up to {sp_loose['max_state_error']:.1e}.", "",
           "Fits (75/25 split, seed %d; share of test points within 90%% accuracy):" % ctx.seed, "",
           table(["output", "degree", "terms", "thesis", "stepmap", "RMS", "worst |error|", "box-fit share"],
                 [[n, fit.surrogate.polynomials[n].degree, len(fit.surrogate.polynomials[n].exponents),
@@ -155,7 +158,8 @@ def run(ctx: Context) -> Report:
                                "per_rule": v.counts} for v in variants],
                  "timing": {"dataset_s": dataset_s, "dataset_inprocess_s": inprocess_s, "executor": type(ex).__name__,
                             "scipy_steps_per_s": sp["steps_per_s"],
-                            "scipy_100k_two_cores_s_estimate": len(points) / sp["steps_per_s"] / 2},
+                            "scipy_100k_two_cores_s_estimate": len(points) / sp["steps_per_s"] / 2,
+                            "scipy_rtol1e-6_100k_two_cores_s_estimate": len(points) / sp_loose["steps_per_s"] / 2},
                  "scipy_check": sp}
     return Report("surrogate", "Surrogate step map: dataset, failures and polynomial fits (thesis 7.4.2)",
                   "\n".join(md), data_json, files + [fq, ff])
@@ -177,9 +181,12 @@ def bench_dataset(quick: bool) -> dict:
     step_rows(points)
     inprocess_s = time.perf_counter() - t0
     sp = scipy_sample(points, 30 if quick else 200, 1)
+    loose = scipy_sample(points, 30 if quick else 200, 1, rtol=1e-6)
     est = len(points) / sp["steps_per_s"] / 2
     return {"dataset_100k_two_processes_s": dataset_s, "dataset_100k_in_process_s": inprocess_s,
             "scipy_dataset_steps_per_s": sp["steps_per_s"], "scipy_100k_two_cores_s_estimate": est,
+            "scipy_rtol1e-6_100k_two_cores_s_estimate": len(points) / loose["steps_per_s"] / 2,
+            "scipy_rtol1e-6_max_state_error": loose["max_state_error"],
             "dataset_speedup_vs_scipy": est / dataset_s}
 
 
