@@ -142,6 +142,8 @@ def run(ctx: Context) -> Report:
 
     t_exact = runs["mpc_exact"].summary()["solve_time_ms"]["median"]
     t_sur = runs["mpc_surrogate"].summary()["solve_time_ms"]["median"]
+    total_ratio = (runs["mpc_exact"].summary()["solve_time_ms"]["total"]
+                   / runs["mpc_surrogate"].summary()["solve_time_ms"]["total"])
     rows = []
     for key, r in runs.items():
         s = r.summary()
@@ -160,8 +162,8 @@ def run(ctx: Context) -> Report:
           f"Every executed step is the exact map (eps = 0).", "",
           table(["run", "thesis MCOT", "MCOT", "steps", "footholds on stones", "status", "plan median (ms)",
                  "plan max (ms)", "run (s)"], rows, 3), "",
-          f"Surrogate MPC plans are {t_exact / t_sur:.0f}x faster than exact-map MPC plans (median; thesis: "
-          f"{THESIS['speedup']}). The baseline's cold start (N in {b.extra.get('cold_start_steps')}, no seed) "
+          f"Surrogate MPC plans are {t_exact / t_sur:.0f}x faster than exact-map MPC plans (median; "
+          f"{total_ratio:.0f}x in total planning time; thesis: {THESIS['speedup']}). The baseline's cold start (N in {b.extra.get('cold_start_steps')}, no seed) "
           f"reached cost {b.extra.get('cold_start_cost'):.4f} ({b.extra.get('cold_start_status')}); the chosen "
           f"solution is the {b.extra.get('chosen')} one (seeded by the MPC runs' executed steps: the NLP is "
           f"non-convex). Baseline MCOT {b.mcot:.4f} vs best MPC {best_mpc:.4f}.", "",
@@ -180,6 +182,7 @@ def run(ctx: Context) -> Report:
                   f"{r['sqp']['inner_converged']}/{r['sqp']['inner']}"] for r in comparison], 4)]
     data = {k: {**r.summary(), "thesis_mcot": THESIS.get(k), "wall_s": wall[k], **inner_stats(r)} for k, r in runs.items()}
     data["speedup_surrogate_vs_exact"] = t_exact / t_sur
+    data["speedup_surrogate_vs_exact_total"] = total_ratio
     data["solver_comparison"] = comparison
     data["terrain"] = terrain.as_json()
     data["config"] = dataclasses.asdict(cfg)
@@ -196,7 +199,8 @@ def bench_mpc(quick: bool) -> dict:
     exact = run_mpc(Planner(exact_model(classifier=classifier), cost, PlannerConfig()))
     ts, te = sur.summary()["solve_time_ms"], exact.summary()["solve_time_ms"]
     return {"surrogate_mpc_plan_ms_median": ts["median"], "surrogate_mpc_plan_ms_max": ts["max"],
-            "exact_mpc_plan_ms_median": te["median"], "surrogate_vs_exact_mpc_speedup": te["median"] / ts["median"]}
+            "exact_mpc_plan_ms_median": te["median"], "surrogate_vs_exact_mpc_speedup": te["median"] / ts["median"],
+            "surrogate_vs_exact_mpc_total_speedup": te["total"] / ts["total"]}
 
 
 EXTRA.append(bench_mpc)
