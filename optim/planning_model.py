@@ -66,7 +66,7 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
     if not eps > 0:
         raise ValueError(f"exact_model: eps must be > 0 (|a| is not differentiable at a = 0), got {eps}")
     z, u = ca.MX.sym("z", 2), ca.MX.sym("u", 3)
-    xn, _, y, _, _ = F.function(z, u, ca.DM(F.model.parameter_vector(eps=eps)))
+    xn, _, y = F.function(z, u, ca.DM(F.model.parameter_vector(eps=eps)))[:3]
     rows = [F.model.output_names.index(n) for n in ("energy", "step_length", "t_rise")]
     f = ca.Function("exact_step", [z, u], [xn] + [y[r] for r in rows] + [_margin(classifier, z, u, ca.MX)],
                     ["z", "u"], ["z_next", "energy", "step_length", "t_rise", "margin"])
