@@ -393,7 +393,7 @@ class Planner:
         terrain = self.cost.terrain
         return bool(terrain.on_stone(feet[0], self.config.clearance * self.cost.margin) and np.all(terrain.on_stone(feet)))
 
-    def _theta_onto_stone(self, x: float, z, theta: float) -> float:
+    def theta_onto_stone(self, x: float, z, theta: float) -> float:
         """theta that puts the foot mid-stone on the stone nearest to where ``theta`` puts it
         (unchanged when that is on a stone already or no stone is in reach)."""
         margin, th = self.cost.margin, self.config.theta
@@ -419,7 +419,7 @@ class Planner:
         zl, zu = self.config.z_bounds
         Z, X, z, x = [], [], np.asarray(z0, float), float(x0)
         for i in range(nlp.N):
-            U[i, 0] = self._theta_onto_stone(x, z, U[i, 0])
+            U[i, 0] = self.theta_onto_stone(x, z, U[i, 0])
             zn, _, L, _, _ = self.model(z, U[i])
             if not (np.all(np.isfinite(zn)) and np.isfinite(L)):
                 return None
@@ -561,10 +561,16 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
             plan = planner.plan(z, x, d, warm=warm, steps=[1], min_step=0.0)
         else:
             plan = planner.plan(z, x, d, warm=warm)
+            if not plan.solved and warm is not None:     # every N from fresh starts before giving up
+                retry = planner.plan(z, x, d)
+                plan = dataclasses.replace(retry, seconds=plan.seconds + retry.seconds,
+                                           candidates=plan.candidates + retry.candidates)
         plans.append(plan)
-        u = plan.controls[0]
-        if not plan.solved and warm is not None and warm.steps > 1:
-            u = warm.controls[1]                         # the solver failed: follow the previous plan
+        u = plan.controls[0].copy()
+        if not plan.solved:                              # the solver failed: follow the previous plan,
+            if warm is not None and warm.steps > 1:      # its foot moved onto a stone
+                u = warm.controls[1].copy()
+            u[0] = planner.theta_onto_stone(x, z, u[0])
             fallbacks += 1
         step = execute_step(F, planner.cost, z, x, u)
         steps.append(step)
