@@ -19,3 +19,15 @@ def built():
     from stepmap.symbolic.models import MODELS, VARIANTS
 
     return {module: MODELS[name](**opts) for module, (name, opts) in VARIANTS.items()}
+
+
+@pytest.fixture(scope="session")
+def table_ii_library():
+    """The five limit cycles of thesis Table II (5.5.3) with their ROA estimates (5.4.3), without
+    actuator bounds, energy-switched forces (serial: ~10 s)."""
+    from stepmap.optim.library import TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary
+
+    lib = CycleLibrary(controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH)
+    lib.extend(TABLE_II)
+    lib.estimate_roas()
+    return lib
