@@ -19,7 +19,6 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .cycle_control import controller
 from .lyapunov import check_alpha
 from .library import Cycle, CycleLibrary
 from .oclf import OCLFSolution
@@ -130,7 +129,7 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
     if len(library) == 0:
         raise ValueError("library: no cycles")
-    missing = [c.spec.fixed_point for c in library.cycles if c.roa is None]
+    missing = [c.problem.fixed_point for c in library.cycles if c.roa is None]
     if missing:
         raise ValueError(f"library: estimate the ROAs first (none for {missing})")
     alphas = [library.alpha] + [check_alpha(a, "relax") for a in relax]
@@ -150,7 +149,7 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
         if sol is None:
             status = NO_CONTROL
             break
-        steps.append(FunnelStep(k, library.index(cyc), tuple(cyc.spec.fixed_point), tuple(x), sol.V, cyc.c,
+        steps.append(FunnelStep(k, library.index(cyc), tuple(cyc.problem.fixed_point), tuple(x), sol.V, cyc.c,
                                 tuple(library.index(c) for c in inside), dict(sol.controls),
                                 tuple(sol.next_state.values()), sol.V_next, alpha, dict(sol.outputs), cyc.E_k))
         x, warm = np.array(list(sol.next_state.values())), sol
@@ -162,11 +161,8 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
 
 def _control(cyc: Cycle, x, warm, path_max, alphas) -> tuple[OCLFSolution | None, float]:
     """The cycle's OCLF control at x under the transition's bounds, relaxing alpha if needed."""
-    spec = cyc.spec
-    if path_max:
-        spec = spec.replaced(path_max=tuple(sorted({**dict(spec.path_max), **dict(path_max)}.items())))
     for a in alphas:
-        sol = controller(spec.replaced(alpha=a)).solve(x, warm=warm)
+        sol = cyc.solver(path_max, a).solve(x, warm=warm)
         if sol.ok:
             return sol, a
     return None, float("nan")

@@ -11,18 +11,20 @@ kept (keyed by fixed point and controller); ROA estimates can also be kept on di
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
 
-from .cycle_control import ControllerSpec
 from .limit_cycle import LimitCycle, hopper_fixed_point
+from .lyapunov import QuadraticLyapunov
+from .oclf import OCLF
 from .parallel import Executor
-from .roa import LevelCheck, ROAEstimate, ROASettings, StateSolves, estimate_roas, ground_touching_axes
+from .roa import LevelCheck, ROAEstimate, ROAProblem, ROASettings, StateSolves, estimate_roas, ground_touching_axes
 from .store import job_key, load_table, save_table
 from .stepmap import step_map
+from .tabulation import OCLFSpec
 
 
 #: the limit cycles of thesis Table II (5.5.3, example 3)
@@ -59,22 +61,33 @@ class CycleSummary:
 
 @dataclass
 class Cycle:
-    """A limit cycle of the library: its controller spec, the solved fixed point and its ROA."""
+    """A limit cycle of the library: its OCLF problem (fixed point and spec), the solved fixed
+    point and its ROA estimate; ``solver`` builds (once) its OCLF, optionally with other bounds or
+    alpha."""
 
-    spec: ControllerSpec
+    problem: ROAProblem
     limit_cycle: LimitCycle = field(repr=False)
     roa: ROAEstimate | None = field(default=None, repr=False)
+    _solvers: dict = field(default_factory=dict, repr=False)
 
     @property
     def fixed_point(self) -> np.ndarray:
-        return np.array(self.spec.fixed_point)
+        return np.array(self.problem.fixed_point)
+
+    @property
+    def spec(self) -> OCLFSpec:
+        return self.problem.spec
+
+    @property
+    def lyapunov(self) -> QuadraticLyapunov:
+        return self.problem.lyapunov
 
     @property
     def c(self) -> float | None:
         return None if self.roa is None else self.roa.c
 
     def V(self, x) -> np.ndarray | float:
-        return self.spec.lyapunov(x)
+        return self.lyapunov(x)
 
     def contains(self, x) -> bool:
         """x inside the estimated ROA V_i(x) <= c_i (False before the ROA is estimated)."""
@@ -84,10 +97,22 @@ class Cycle:
     def E_k(self) -> float:
         return float(self.limit_cycle.outputs["E_k"])
 
+    def solver(self, path_max: Mapping[str, float] | None = None, alpha: float | None = None) -> OCLF:
+        """The cycle's OCLF (path bounds overridden by name, alpha replaced), built once."""
+        spec = self.spec
+        if path_max:
+            spec = replace(spec, path_max={**dict(spec.path_max), **dict(path_max)})
+        if alpha is not None:
+            spec = replace(spec, alpha=alpha)
+        if spec not in self._solvers:
+            self._solvers[spec] = spec.build(self.fixed_point)
+        return self._solvers[spec]
+
     def summary(self) -> CycleSummary:
         lc = self.limit_cycle
-        return CycleSummary(tuple(self.spec.fixed_point), float(lc.controls["theta"]),
-                            float(np.abs(lc.nontrivial_multipliers()).max()), tuple(self.spec.S), self.E_k,
+        S = np.diag(self.spec.S_matrix)
+        return CycleSummary(tuple(self.problem.fixed_point), float(lc.controls["theta"]),
+                            float(np.abs(lc.nontrivial_multipliers()).max()), (float(S[0]), float(S[1])), self.E_k,
                             float(lc.outputs["mcot"]), self.c)
 
 
@@ -95,61 +120,73 @@ class CycleLibrary:
     """Hopper limit cycles sharing one controller configuration (alpha, control box, path bounds,
     force structure, ROA settings); ``add`` solves a fixed point, ``estimate_roas`` fills in the
     ROAs.  ``S``: a fixed diagonal for every cycle, or None for the ground-touching ellipse with
-    semi-axis ``s1`` in speed (5.4.3)."""
+    semi-axis ``s1`` in speed (5.4.3).  ``energy_switch``: the force structure of thesis Fig. 19
+    (:mod:`~stepmap.optim.energy_switch`), which the thesis's funnels have; False frees both forces."""
 
     def __init__(self, model: str = "hopper", alpha: float = 0.9, controls: Mapping[str, tuple[float, float]] | None = None,
-                 path_max: Mapping[str, float] | None = None, structure: str = "energy", S: Sequence[float] | None = None,
-                 s1: float = 1.0, roa: ROASettings | None = None, cache: Path | None = None):
-        self.model, self.alpha, self.structure, self.s1 = model, alpha, structure, float(s1)
+                 path_max: Mapping[str, float] | None = None, energy_switch: bool = True,
+                 S: Sequence[float] | None = None, s1: float = 1.0, roa: ROASettings | None = None,
+                 cache: Path | None = None):
+        self.model, self.alpha, self.energy_switch, self.s1 = model, alpha, bool(energy_switch), float(s1)
         self.controls = dict(controls or {})
         self.path_max = dict(path_max or {})
         self.S = None if S is None else tuple(float(v) for v in S)
         self.settings = roa or ROASettings()
         self.cache = None if cache is None else Path(cache)
-        self._cycles: dict[ControllerSpec, Cycle] = {}
+        self._cycles: dict[ROAProblem, Cycle] = {}
         m = step_map(model).model
         self.l0 = float(m.named("parameter", m.parameter_vector())["l0"])
 
-    def spec(self, fixed_point, S: Sequence[float] | None = None) -> ControllerSpec:
+    def problem(self, fixed_point, S: Sequence[float] | None = None) -> ROAProblem:
         x = tuple(float(v) for v in fixed_point)
         if len(x) != 2:
             raise ValueError(f"fixed_point: (xdot, y) expected, got {fixed_point}")
         S = S if S is not None else self.S
         if S is None:
-            axes = ground_touching_axes(x, self.l0, self.s1)
-            S = tuple(1.0 / np.square(axes))
-        return ControllerSpec.with_bounds(x, tuple(S), self.controls, self.path_max, alpha=self.alpha,
-                                          structure=self.structure, model=self.model)
+            S = tuple(1.0 / np.square(ground_touching_axes(x, self.l0, self.s1)))
+        spec = OCLFSpec(S=tuple(float(v) for v in S), alpha=self.alpha, model=self.model, controls=self.controls,
+                        path_max=self.path_max, energy_switch=self.energy_switch)
+        spec.validate([x])
+        return ROAProblem(x, spec)
 
     def add(self, fixed_point, S: Sequence[float] | None = None) -> Cycle:
         """The cycle through apex ``fixed_point`` (solved once; ValueError if no cycle exists)."""
-        spec = self.spec(fixed_point, S)
-        if spec not in self._cycles:
-            lc = hopper_fixed_point(*spec.fixed_point, model=spec.model)
+        prob = self.problem(fixed_point, S)
+        if prob not in self._cycles:
+            lc = hopper_fixed_point(*prob.fixed_point, model=self.model)
             if not lc.converged:
-                raise ValueError(f"fixed_point: no limit cycle through {spec.fixed_point} ({lc.status})")
-            self._cycles[spec] = Cycle(spec, lc, self._load(spec))
-        return self._cycles[spec]
+                raise ValueError(f"fixed_point: no limit cycle through {prob.fixed_point} ({lc.status})")
+            self._cycles[prob] = Cycle(prob, lc, self._load(prob))
+        return self._cycles[prob]
 
     def extend(self, fixed_points, S: Sequence[float] | None = None) -> list[Cycle]:
         return [self.add(x, S) for x in fixed_points]
 
+    def with_structure(self, energy_switch: bool) -> "CycleLibrary":
+        """The same cycles and ROA estimates, their OCLF steps with another force structure (the
+        energy-switched ROA is a valid estimate for free forces: every switched control is one)."""
+        out = CycleLibrary(self.model, self.alpha, self.controls, self.path_max, energy_switch, self.S, self.s1,
+                           self.settings)
+        for cyc in self.cycles:
+            out.add(cyc.problem.fixed_point, np.diag(cyc.spec.S_matrix)).roa = cyc.roa
+        return out
+
     @property
     def cycles(self) -> list[Cycle]:
         """Sorted by the fixed point's speed (Algorithm 1 step 2), then height."""
-        return sorted(self._cycles.values(), key=lambda c: tuple(c.spec.fixed_point))
+        return sorted(self._cycles.values(), key=lambda c: c.problem.fixed_point)
 
     def __len__(self) -> int:
         return len(self._cycles)
 
     def index(self, cycle: Cycle) -> int:
         """1-based number of ``cycle`` in speed order (the thesis's limit cycle #i)."""
-        return [c.spec for c in self.cycles].index(cycle.spec) + 1
+        return [c.problem for c in self.cycles].index(cycle.problem) + 1
 
     def estimate_roas(self, executor: Executor | None = None) -> list[Cycle]:
         """Estimate the ROA of every cycle that has none (in parallel, in lockstep)."""
         todo = [c for c in self.cycles if c.roa is None]
-        for c, est in zip(todo, estimate_roas([c.spec for c in todo], executor, self.settings) if todo else []):
+        for c, est in zip(todo, estimate_roas([c.problem for c in todo], executor, self.settings) if todo else []):
             c.roa = est
             self._save(est)
         return self.cycles
@@ -161,9 +198,9 @@ class CycleLibrary:
         return [c.summary() for c in self.cycles]
 
     # -- the disk cache of ROA estimates ------------------------------------------------------
-    def _key(self, spec: ControllerSpec) -> str:
-        m = step_map(spec.model).model
-        return job_key({"spec": spec.as_json(), "settings": self.settings.__dict__, "model": m.formulation_hash,
+    def _key(self, prob: ROAProblem) -> str:
+        m = prob.spec.load()
+        return job_key({"problem": prob.as_json(), "settings": self.settings.__dict__, "model": m.formulation_hash,
                         "what": "roa"})
 
     def _save(self, est: ROAEstimate) -> None:
@@ -179,14 +216,14 @@ class CycleLibrary:
                 "mcot": np.concatenate([v.solves.mcot for v in lv])}
         for j in range(3):
             cols[f"u{j}"] = np.concatenate([v.solves.controls[:, j] for v in lv])
-        save_table(self.cache / f"roa_{self._key(est.spec)}", cols,
-                   {"what": "ROA estimate (thesis 5.4.3)", "spec": est.spec.as_json(), "c": est.c,
+        save_table(self.cache / f"roa_{self._key(est.problem)}", cols,
+                   {"what": "ROA estimate (thesis 5.4.3)", "problem": est.problem.as_json(), "c": est.c,
                     "bracket": list(est.bracket), "settings": self.settings.__dict__})
 
-    def _load(self, spec: ControllerSpec) -> ROAEstimate | None:
+    def _load(self, prob: ROAProblem) -> ROAEstimate | None:
         if self.cache is None:
             return None
-        path = self.cache / f"roa_{self._key(spec)}"
+        path = self.cache / f"roa_{self._key(prob)}"
         if not path.with_suffix(".npz").exists():
             return None
         cols, meta = load_table(path)
@@ -198,7 +235,7 @@ class CycleLibrary:
                                  cols["V_next"][i], cols["mcot"][i])
             levels.append(LevelCheck(float(c), solves, bool(cols["complete"][i].all())))
         hi = meta["bracket"][1]
-        return ROAEstimate(spec, float(meta["c"]), (float(meta["bracket"][0]), None if hi is None else float(hi)),
+        return ROAEstimate(prob, float(meta["c"]), (float(meta["bracket"][0]), None if hi is None else float(hi)),
                            tuple(levels), self.settings)
 
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from stepmap.optim import reference
-from stepmap.optim.cycle_control import ControllerSpec
 from stepmap.optim.library import TABLE_II, CycleLibrary
-from stepmap.optim.roa import ROASettings, certify_by_sampling, estimate_roa, ground_touching_axes
+from stepmap.optim.roa import ROAProblem, ROASettings, certify_by_sampling, estimate_roa, ground_touching_axes
+from stepmap.optim.tabulation import OCLFSpec
 
 #: Table II's printed S_i = {s_i1, s_i2} (thesis 5.5.3), 4-5 significant figures
 TABLE_II_S = ((1, 25), (1, 6.25), (1, 2.7778), (1, 1.5625), (1, 1))
@@ -22,7 +22,7 @@ def test_ground_touching_ellipse_gives_table_ii_S():
         axes = ground_touching_axes(x, l0=1.0)
         np.testing.assert_allclose(1 / np.square(axes), S, rtol=5e-5)
     lib = CycleLibrary()
-    np.testing.assert_allclose(lib.spec((5.0, 1.3)).S, (1, 1 / 0.09))     # 5.5.1: S* = diag(1, 11.1)
+    np.testing.assert_allclose(lib.problem((5.0, 1.3)).spec.S, (1, 1 / 0.09))     # 5.5.1: S* = diag(1, 11.1)
 
 
 def test_bad_inputs_name_the_argument():
@@ -33,9 +33,7 @@ def test_bad_inputs_name_the_argument():
     with pytest.raises(ValueError, match="c_max"):
         ROASettings(c_max=1.5)
     with pytest.raises(ValueError, match="S"):
-        ControllerSpec((2.0, 1.3), (1.0, -1.0))
-    with pytest.raises(ValueError, match="structure"):
-        ControllerSpec((2.0, 1.3), (1.0, 1.0), structure="both")
+        CycleLibrary(S=(1.0, -1.0)).add((2.0, 1.3))
     with pytest.raises(ValueError, match="fixed_point"):
         CycleLibrary().add((2.0, 0.5))
 
@@ -73,9 +71,9 @@ def test_bisection_bracket(table_ii_library):
 @pytest.mark.parametrize("which", [0, 4])
 def test_roa_estimate_certified_by_sampling(table_ii_library, which):
     cyc = table_ii_library.cycles[which]
-    cert = certify_by_sampling(cyc.spec, cyc.c, 12, np.random.default_rng(which))
+    cert = certify_by_sampling(cyc.problem, cyc.c, 12, np.random.default_rng(which))
     assert cert.certified, cert.solves.states[~cert.holds]
-    lyap = cyc.spec.lyapunov
+    lyap = cyc.lyapunov
     assert np.all(lyap(cert.solves.states) <= cyc.c + 1e-12)
     for x, u in zip(cert.solves.states[::4], cert.solves.controls[::4]):
         ref = reference.hopper_step(*x, *u)
@@ -84,9 +82,9 @@ def test_roa_estimate_certified_by_sampling(table_ii_library, which):
 
 def test_estimate_is_reproducible_and_uses_the_grid_then_bisection():
     """Small settings: same inputs, same estimate (no randomness)."""
-    spec = ControllerSpec((5.0, 1.3), (1.0, 1 / 0.09), structure="energy")
+    prob = ROAProblem((5.0, 1.3), OCLFSpec(S=(1.0, 1 / 0.09)))
     st = ROASettings(levels=2, points=6, tol=0.2)
-    a, b = estimate_roa(spec, settings=st), estimate_roa(spec, settings=st)
+    a, b = estimate_roa(prob, settings=st), estimate_roa(prob, settings=st)
     assert a.c == b.c and a.bracket == b.bracket
     assert {0.5, 1.0} <= {lv.c for lv in a.levels}
 

@@ -17,7 +17,8 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 #: modules whose import registers targets (one per experiment family)
-TARGET_MODULES = ("stepmap.tools.experiments.fixed_points", "stepmap.tools.experiments.peer_oclf")
+TARGET_MODULES = ("stepmap.tools.experiments.fixed_points", "stepmap.tools.experiments.peer_oclf",
+                  "stepmap.tools.experiments.funnels")
 
 
 @dataclass(frozen=True)
