@@ -18,7 +18,7 @@ from typing import Callable, Sequence
 
 #: modules whose import registers targets (one per experiment family)
 TARGET_MODULES = ("stepmap.tools.experiments.fixed_points", "stepmap.tools.experiments.peer_oclf",
-                  "stepmap.tools.experiments.funnels")
+                  "stepmap.tools.experiments.funnels", "stepmap.tools.experiments.rrt")
 
 
 @dataclass(frozen=True)
