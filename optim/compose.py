@@ -4,7 +4,9 @@ At every apex k, among the library's cycles whose estimated ROA contains x_k (V_
 take the one whose fixed point is closest to the goal (Euclidean in (xdot, y)), apply its OCLF
 control for one exact step, and repeat until |x_k - x_goal| < delta.  Because the OCLF condition
 holds at every step, each controller drives V_i down by (1 - alpha) until the state enters the ROA
-of a cycle closer to the goal (a funnel, Burridge et al. 1999).
+of a cycle closer to the goal (a funnel, Burridge et al. 1999).  The run stops ``status`` "reached",
+"outside every ROA", "no control" (no OCLF solution), "stalled at a fixed point" (converged to a
+cycle whose fixed point lies in no ROA closer to the goal) or "max steps".
 
 Optional actuator bounds (5.5.3: leg force <= 12 m g) replace the library's path bounds during the
 transition while the ROAs stay those estimated for the library; where the bounded OCLF has no
