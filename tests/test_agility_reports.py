@@ -1,0 +1,32 @@
+"""``stepmap reproduce hopper-funnels`` and ``hopper-rrt`` (--quick): the JSON keys of issue 5 item 6
+and the step counts of thesis 5.5.3 (Example 3: 7 steps without bounds, 9 with 12 m g)."""
+
+import json
+
+import pytest
+
+from stepmap.tools.cli import main
+
+
+@pytest.mark.slow
+def test_hopper_funnels_json(tmp_path, capsys):
+    assert main(["reproduce", "hopper-funnels", "--quick", "--out", str(tmp_path), "--json", "--workers", "1"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert len(d["table_ii"]) == 5
+    for r in d["table_ii"]:
+        assert {"fixed_point", "theta", "max_eigenvalue", "E_k", "mcot"} <= set(r) and r["certified"]
+    for key in ("table_i", "table_iii_a", "table_iii_b"):
+        assert d[key] and all({"x", "theta", "Pb", "Pt", "mcot"} <= set(r) for r in d[key])
+    assert abs(d["steps"]["unbounded"] - 7) <= 2 and abs(d["steps"]["bounded"] - 9) <= 2
+
+
+@pytest.mark.slow
+def test_hopper_rrt_json(tmp_path, capsys):
+    assert main(["reproduce", "hopper-rrt", "--quick", "--out", str(tmp_path), "--json", "--workers", "2"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert set(d["generalisation"]) == {"{3.5, 1.3}", "{2, 1.7}", "{7, 1.3}"}
+    assert all(0 <= g["share_V1_below_0.3"] <= 1 for g in d["generalisation"].values())
+    assert len(d["scenarios"]) == 4
+    for s in d["scenarios"]:
+        assert {"name", "reached", "steps", "energy", "rrt_star"} <= set(s)
+        assert {"reached", "steps", "energy"} <= set(s["rrt_star"])
