@@ -110,13 +110,13 @@ def _state(x, what: str) -> np.ndarray:
     return v
 
 
-def choose_cycle(library: CycleLibrary, x, goal) -> tuple[Cycle | None, list[Cycle]]:
-    """Algorithm 1 steps 5-6: the cycles whose ROA contains x, and the one closest to the goal."""
+def choose_cycle(library: CycleLibrary, x, goal) -> Cycle | None:
+    """Algorithm 1 steps 5-6: of the cycles whose ROA contains x, the one whose fixed point is
+    closest to the goal (None if no ROA contains x)."""
     inside = library.containing(x)
     if not inside:
-        return None, inside
-    d = [np.linalg.norm(c.fixed_point - goal) for c in inside]
-    return inside[int(np.argmin(d))], inside
+        return None
+    return inside[int(np.argmin([np.linalg.norm(c.fixed_point - np.asarray(goal, dtype=float)) for c in inside]))]
 
 
 def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, max_steps: int = 30,
@@ -140,7 +140,7 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
         if np.linalg.norm(x - g) < delta:
             status = REACHED
             break
-        cyc, inside = choose_cycle(library, x, g)
+        cyc = choose_cycle(library, x, g)
         if cyc is None:
             status = OUTSIDE
             break
@@ -152,7 +152,7 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
             status = NO_CONTROL
             break
         steps.append(FunnelStep(k, library.index(cyc), tuple(cyc.problem.fixed_point), tuple(x), sol.V, cyc.c,
-                                tuple(library.index(c) for c in inside), dict(sol.controls),
+                                tuple(library.index(c) for c in library.containing(x)), dict(sol.controls),
                                 tuple(sol.next_state.values()), sol.V_next, alpha, dict(sol.outputs), cyc.E_k))
         x, warm = np.array(list(sol.next_state.values())), sol
     else:

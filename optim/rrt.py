@@ -25,7 +25,9 @@ import numpy as np
 
 from .cycle_policy import CyclePolicy
 from .lyapunov import QuadraticLyapunov
+from .parallel import SerialExecutor
 from .stepmap import step_map
+from .store import job_key, run_chunked
 
 OBJECTIVES = ("steps", "energy")
 
@@ -221,10 +223,28 @@ def run_plan(task: PlanTask) -> RRTPlan:
 
 def run_plans(tasks, executor=None) -> list[RRTPlan]:
     """Many runs (e.g. seeds x planners) in parallel on ``executor`` (serial when None)."""
-    from .parallel import SerialExecutor
-
     return (executor or SerialExecutor()).map(run_plan, list(tasks), desc=f"{len(tasks)} plans")
 
 
+def plan_summaries(tasks) -> dict[str, np.ndarray]:
+    """Run ``tasks`` in order; one row each: reached, steps, energy, nodes, first solution."""
+    plans = [run_plan(t) for t in tasks]
+    return {"reached": np.array([p.reached for p in plans]), "steps": np.array([p.steps for p in plans]),
+            "energy": np.array([p.energy for p in plans]), "nodes": np.array([p.nodes for p in plans]),
+            "first_solution": np.array([-1 if p.first_solution is None else p.first_solution for p in plans])}
+
+
+def summarise_plans(tasks, directory, executor=None, resume: bool = False, chunk_size: int = 4) -> dict[str, np.ndarray]:
+    """:func:`plan_summaries` of many tasks in chunks written to ``directory`` as they finish
+    (``resume`` continues an interrupted run; :func:`~stepmap.optim.store.run_chunked`)."""
+    tasks = list(tasks)
+    weights = {id(t.policy): t.policy for t in tasks}
+    digest = job_key({"policies": [{n: w.nets[n].params for n in w.nets} for w in weights.values()]})
+    spec = {"what": "RRT plans", "policies": digest,
+            "tasks": [[list(t.start), list(t.goal), t.seed, t.objective, t.settings.__dict__] for t in tasks]}
+    return run_chunked(plan_summaries, tasks, directory, spec, executor=executor, chunk_size=chunk_size,
+                       resume=resume, desc=f"{len(tasks)} plans")
+
+
 __all__ = ["RRTSettings", "RRTPlan", "PathStep", "PlanTask", "plan_rrt", "plan_rrt_star", "run_plan", "run_plans",
-           "OBJECTIVES"]
+           "plan_summaries", "summarise_plans", "OBJECTIVES"]

@@ -11,7 +11,7 @@ import numpy as np
 from ...optim.cycle_policy import CyclePolicy, train_cycle_policy, verify_policy
 from ...optim.lyapunov import QuadraticLyapunov
 from ...optim.parallel import executor
-from ...optim.rrt import PlanTask, RRTPlan, RRTSettings, plan_rrt, run_plans
+from ...optim.rrt import PlanTask, RRTSettings, plan_rrt, run_plans, summarise_plans
 from ...optim.tabulation import OCLFSpec, level_set_samples, tabulate
 from ..bench import EXTRA
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
@@ -79,15 +79,16 @@ def _scenario_figure(plans: dict, settings: RRTSettings, path):
     return save_figure(fig, path)
 
 
-def _stats(plans: list[RRTPlan]) -> dict:
-    ok = [p for p in plans if p.reached]
-    steps = [p.steps for p in ok]
-    energy = [p.energy for p in ok]
-    return {"runs": len(plans), "reached": len(ok), "share_reached": len(ok) / len(plans),
-            "median_steps": float(np.median(steps)) if ok else None, "mean_steps": float(np.mean(steps)) if ok else None,
-            "min_steps": int(min(steps)) if ok else None, "max_steps": int(max(steps)) if ok else None,
-            "median_energy": float(np.median(energy)) if ok else None,
-            "mean_nodes": float(np.mean([p.nodes for p in plans]))}
+def _stats(rows: dict, sel: np.ndarray) -> dict:
+    """Success and cost statistics of the plan summaries ``rows`` selected by ``sel``."""
+    ok = sel & rows["reached"]
+    steps, energy = rows["steps"][ok], rows["energy"][ok]
+    any_ = bool(ok.any())
+    return {"runs": int(sel.sum()), "reached": int(ok.sum()), "share_reached": float(ok.sum() / sel.sum()),
+            "median_steps": float(np.median(steps)) if any_ else None, "mean_steps": float(np.mean(steps)) if any_ else None,
+            "min_steps": int(steps.min()) if any_ else None, "max_steps": int(steps.max()) if any_ else None,
+            "median_energy": float(np.median(energy)) if any_ else None,
+            "mean_nodes": float(np.mean(rows["nodes"][sel]))}
 
 
 @target("hopper-rrt", "policy over fixed points and RRT feedback motion planning (thesis ch. 6, Figs. 31-33)")
@@ -117,7 +118,7 @@ def run(ctx: Context) -> Report:
         tasks = [PlanTask(policy, s, g, seed, obj, settings if obj is None else star)
                  for name, (s, g) in SCENARIOS.items() for obj, _ in PLANNERS for seed in seeds]
         t1 = time.perf_counter()
-        runs = run_plans(tasks, ex)
+        runs = summarise_plans(tasks, ctx.out / "plans", ex, resume=ctx.resume)
         plan_s = time.perf_counter() - t1
 
     # -- tabulation and training ------------------------------------------------------------
@@ -170,23 +171,21 @@ def run(ctx: Context) -> Report:
                              "(blue), goal region V < 0.1 (green); controls per step below"), ""]
 
     # -- RRT against RRT* over seeds ----------------------------------------------------------
-    by = {}
-    for task, plan in zip(tasks, runs):
-        name = next(n for n, sg in SCENARIOS.items() if sg == (task.start, task.goal))
-        by.setdefault((name, task.objective), []).append(plan)
+    name_of = np.array([next(n for n, sg in SCENARIOS.items() if sg == (t.start, t.goal)) for t in tasks])
+    objective = np.array([str(t.objective) for t in tasks])
+    seed = np.array([t.seed for t in tasks])
     crow, scen = [], []
     for name in SCENARIOS:
         entry = {"name": name, "reached": shown[name].reached, "steps": shown[name].steps,
                  "energy": shown[name].energy, "thesis_steps": THESIS_STEPS[name]}
         for obj, label in PLANNERS:
-            st = _stats(by[(name, obj)])
+            st = _stats(runs, (name_of == name) & (objective == str(obj)))
             crow.append([name, label, f"{st['reached']}/{st['runs']}", st["median_steps"], st["mean_steps"],
                          f"{st['min_steps']}-{st['max_steps']}", st["median_energy"], st["mean_nodes"]])
             entry[{"steps": "rrt_star_steps", "energy": "rrt_star_energy", None: "rrt_over_seeds"}[obj]] = st
-        rs = next(p for t, p in zip(tasks, runs) if t.seed == ctx.seed and t.objective == "energy"
-                  and (t.start, t.goal) == SCENARIOS[name])
-        entry["rrt_star"] = {"objective": "energy", "reached": rs.reached, "steps": rs.steps, "energy": rs.energy,
-                             "nodes": rs.nodes}
+        i = int(np.flatnonzero((name_of == name) & (objective == "energy") & (seed == ctx.seed))[0])
+        entry["rrt_star"] = {"objective": "energy", "reached": bool(runs["reached"][i]), "steps": int(runs["steps"][i]),
+                             "energy": float(runs["energy"][i]), "nodes": int(runs["nodes"][i])}
         scen.append(entry)
     md += ["## RRT* against RRT (beyond the thesis, 8.2)", "",
            f"{n_seeds} seeds per scenario and planner ({plan_s:.1f} s on the executor).  RRT stops at the first path "
