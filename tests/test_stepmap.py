@@ -190,11 +190,29 @@ def test_batch_equals_single_calls(rng):
             np.testing.assert_array_equal(b.outputs[i], list(r.outputs.values()))
 
 
+def test_small_batches_equal_the_chunked_path(rng):
+    """Rows after the full chunks go in SMALL_CHUNK-row chunks: the same numbers, bit for bit, as
+    the full chunks (failures and NaN rows included)."""
+    from stepmap.optim.stepmap import BATCH_CHUNK, SMALL_CHUNK
+
+    F = step_map("hopper")
+    n = SMALL_CHUNK + 5
+    X, U = hopper_samples(rng, BATCH_CHUNK)
+    X[2, 1], U[4, 0] = 0.3, np.nan
+    big, small = F.batch(X, U), F.batch(X[:n], U[:n])
+    for k in ("next_state", "failure", "outputs", "durations"):
+        np.testing.assert_array_equal(getattr(small, k), getattr(big, k)[:n], err_msg=k)
+    assert small.failure[2] != 0 and small.failure[4] == int(Failure.NON_FINITE_INPUT)
+
+
 def test_failure_codes_not_exceptions():
     F = step_map("hopper")
     cases = [([5.0, 0.8], [0.3, 0, 0], Failure.NO_TOUCHDOWN),                # apex below touchdown height
              ([2.254, 1.66], [0.762, 1003.0, 1948.3], Failure.FELL_BACKWARDS),  # slow with a far foot
-             ([4.335, 0.988], [-0.164, 1006.9, 2797.3], Failure.BELOW_GROUND),
+             ([5.33, 2.119], [1.2, 696.5, 1176.7], Failure.BELOW_GROUND),       # leg near horizontal
+             # foot behind, leg lengthening at touchdown: takes off at once (the scipy reference
+             # agrees; before the take-off guard counted only when it started above zero)
+             ([4.335, 0.988], [-0.164, 1006.9, 2797.3], Failure.TOOK_OFF_DOWNWARDS),
              ([4.707, 1.685], [-0.161, 696.6, 905.0], Failure.TOOK_OFF_DOWNWARDS),   # foot behind the body
              ([5.242, 1.508], [0.066, 1880.4, 3237.2], Failure.APEX_BELOW_LEG_LENGTH)]
     for x, u, code in cases:
