@@ -23,10 +23,11 @@ def progress_enabled() -> bool:
 
 
 def progress_bar(total: int, desc: str):
+    """A tqdm bar on stderr when it is a terminal (a log file gets no carriage-return clutter)."""
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, file=sys.stderr, disable=not progress_enabled(), leave=False,
-                dynamic_ncols=True)
+    show = progress_enabled() and sys.stderr.isatty()
+    return tqdm(total=total, desc=desc, file=sys.stderr, disable=not show, leave=False, dynamic_ncols=True)
 
 
 class Executor:
