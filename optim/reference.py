@@ -28,19 +28,21 @@ class ReferenceStep:
     outputs: dict
 
 
-def _segment(f, t0, z0, events, rtol, atol, t_max):
-    """Integrate until the first of ``events`` (callables with .direction); returns (t, z, index)."""
+def _segment(f, t0, z0, events, rtol, atol, t_max, dense=False):
+    """Integrate until the first of ``events`` (callables with .direction); returns (t, z, index).
+    ``dense``: also return the dense solution (for path maxima) and ignore events at t0 (a segment
+    that starts on the previous guard)."""
     fns = []
     for ev, direction in events:
         g = (lambda ev: (lambda t, z: ev(t, z)))(ev)
         g.terminal, g.direction = True, direction
         fns.append(g)
-    sol = solve_ivp(f, (t0, t0 + t_max), z0, method="DOP853", rtol=rtol, atol=atol, events=fns)
-    hits = [(te[0], i) for i, te in enumerate(sol.t_events) if len(te)]
+    sol = solve_ivp(f, (t0, t0 + t_max), z0, method="DOP853", rtol=rtol, atol=atol, events=fns, dense_output=dense)
+    hits = [(te[0], i) for i, te in enumerate(sol.t_events) if len(te) and not (dense and te[0] <= t0)]
     if not hits:
         return None
     t, i = min(hits)
-    return t, sol.y_events[i][0], i
+    return (t, sol.y_events[i][0], i, sol.sol) if dense else (t, sol.y_events[i][0], i)
 
 
 def _stance(f, z, Pb, Pt, takeoff, pending, rtol, atol, t_max):
@@ -221,7 +223,7 @@ def controlled_walker_step(theta_dot, phi, phi_dot, phi_minus, phi_ref, phi_dot_
         while True:
             f = flow(desired, held)
             events = [end_event] + fails + ([] if held else [(lambda t, z: T_end - t, -1)])
-            seg = _segment_dense(f, t, z, events, rtol, atol, 12.0 - t)
+            seg = _segment(f, t, z, events, rtol, atol, 12.0 - t, dense=True)
             if seg is None:
                 return timeout
             t_new, z_new, i, sol = seg
@@ -258,16 +260,3 @@ def controlled_walker_step(theta_dot, phi, phi_dot, phi_minus, phi_ref, phi_dot_
     return ReferenceStep(np.array([z_end[2], z_end[1], z_end[3]]), Failure.NONE, out)
 
 
-def _segment_dense(f, t0, z0, events, rtol, atol, t_max):
-    """As :func:`_segment`, also returning the dense solution (for path maxima)."""
-    fns = []
-    for ev, direction in events:
-        g = (lambda ev: (lambda t, z: ev(t, z)))(ev)
-        g.terminal, g.direction = True, direction
-        fns.append(g)
-    sol = solve_ivp(f, (t0, t0 + t_max), z0, method="DOP853", rtol=rtol, atol=atol, events=fns, dense_output=True)
-    hits = [(te[0], i) for i, te in enumerate(sol.t_events) if len(te) and te[0] > t0]
-    if not hits:
-        return None
-    t, i = min(hits)
-    return t, sol.y_events[i][0], i, sol.sol
