@@ -41,7 +41,7 @@ import numpy as np
 from ..failures import Failure
 from .model import Model
 
-ENGINE_VERSION = "integrate/3"
+ENGINE_VERSION = "integrate/4"
 _BIG = 1e300
 #: a guard in (-EVENT_TOL, 0] at the start of a step has not fired yet; below -EVENT_TOL it has
 EVENT_TOL = 1e-12
@@ -73,6 +73,16 @@ def rk_step(f, w, h):
         if bi != 0.0:
             out = out + (h * float(bi)) * k[i]
     return out
+
+
+def branch(name: str, cond, when_true, when_false, args: list):
+    """``when_true(*args)`` if cond else ``when_false(*args)`` (MX), evaluating only the branch taken.
+    Unlike ``if_else(..., short_circuit=True)``, which rebuilds each branch from the symbolic
+    primitives (recomputing everything the branch depends on), the branches get ``args`` as inputs."""
+    syms = [ca.MX.sym(f"a{i}", a.sparsity()) for i, a in enumerate(args)]
+    f_true = ca.Function(f"{name}_true", syms, [when_true(*syms)])
+    f_false = ca.Function(f"{name}_false", syms, [when_false(*syms)])
+    return ca.Function.if_else(name, f_true, f_false)(cond, *args)
 
 
 def _hermite(s, g0, d0, g1, d1):
@@ -314,18 +324,26 @@ class PhaseIntegrator:
         self.check = ca.Function("check", [w_s, c_s, u_s, p_s, track_s],
                                  [code, ca.vertcat(*tr_new) if tr_new else ca.SX(0, 1)])
 
-        # the iteration (MX, with short-circuit conditionals; one conditional per decision so that
-        # each branch is evaluated once)
+        # the iteration (MX; each decision a conditional over explicit arguments, so that the probe
+        # runs once and the partial and Henon steps only where they are taken)
         w, done, fail, fired, cool, track = self._split(carry)
         c, u, p, h = self._par(par)
         w1m, selm, anym, peakm = probe(w, c, u, p, h, fired, cool)
-        w1m = ca.if_else(peakm < 1.5, partial(w, c, u, p, ca.fmax(peakm, 1e-3) * h), w1m, True)
-        we, endedm, firedm, validm, coolm, wprem = henon(w, w1m, c, u, p, h, selm, fired, cool)
         ne = L.n_events
-        # a rejected landing: stay, set the event aside for this step, probe again
-        located = ca.if_else(validm, ca.vertcat(we, endedm, firedm, coolm, wprem),
-                             ca.vertcat(w, 0, fired, ca.fmax(cool, selm), w), True)
-        moved = ca.if_else(anym, located, ca.vertcat(w1m, 0, fired, ca.DM.zeros(ne), w1m), True)
+        w1m = branch("to_peak", peakm < 1.5,
+                     lambda w, c, u, p, h, pk, w1: partial(w, c, u, p, ca.fmax(pk, 1e-3) * h),
+                     lambda w, c, u, p, h, pk, w1: w1, [w, c, u, p, h, peakm, w1m])
+
+        def located(w, w1, c, u, p, h, sel, fired, cool):
+            we, endedm, firedm, validm, coolm, wprem = henon(w, w1, c, u, p, h, sel, fired, cool)
+            # a rejected landing: stay, set the event aside for this step, probe again
+            return branch("landing", validm, lambda *a: ca.vertcat(*a[:5]),
+                          lambda *a: ca.vertcat(a[5], 0, a[6], ca.fmax(a[7], a[8]), a[5]),
+                          [we, endedm, firedm, coolm, wprem, w, fired, cool, sel])
+
+        moved = branch("event", anym, located,
+                       lambda w, w1, c, u, p, h, sel, fired, cool: ca.vertcat(w1, 0, fired, ca.DM.zeros(ne), w1),
+                       [w, w1m, c, u, p, h, selm, fired, cool])
         w_next, ended_next = moved[:L.nw], moved[L.nw]
         fired_next, cool_next = moved[L.nw + 1:L.nw + 1 + ne], moved[L.nw + 1 + ne:L.nw + 1 + 2 * ne]
         _, track_pre = self.check(moved[L.nw + 1 + 2 * ne:], c, u, p, track)
