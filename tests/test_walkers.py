@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from stepmap.failures import Failure
 from stepmap.optim import walker_control as wc
 from stepmap.optim.robustness import rollout
 
@@ -128,6 +129,33 @@ def test_belief_changes_the_controller_model_only(cycle):
     assert ctl.parameters()[ctl.model.parameter_names.index("gamma")] == 0.009
     x = _rows([-0.2], cycle)
     assert ctl(x)[0, 0] != wc.OCLFController(cycle, 1.0)(x)[0, 0]
+
+
+def test_model_error_shortfall_explains_fig6_ordering(cycle):
+    """Fig. 6 (our reading, see walker-model-error): with gamma believed 0.01 every step falls short
+    by about delta, so the error settles near delta / (1 - sqrt(1 - c)): dead-beat (c = 1) settles one
+    delta slower than the cycle, c = 0.25 loses its speed and falls backwards without step-downs."""
+    from stepmap.tools.experiments.walkers import belief_shortfall
+
+    delta = belief_shortfall(cycle, 0.01)
+    assert 0 < delta < abs(cycle.state["theta_dot"]) / 2            # slower (theta_dot < 0 walks forward)
+    x0 = np.array([[cycle.state["theta_dot"], cycle.state["phi"], cycle.state["phi_dot"]]])
+
+    def walk(c, n):
+        ctl = wc.OCLFController(cycle, c, belief={"gamma": 0.01})
+        x, rates = x0.copy(), []
+        for _ in range(n):
+            b = ctl.F.batch(x, ctl(x), ctl.parameters())
+            if b.failure[0] != 0:
+                return rates, int(b.failure[0])
+            x = b.next_state
+            rates.append(float(x[0, 0]))
+        return rates, 0
+
+    rates, fail = walk(1.0, 8)
+    assert fail == 0 and rates[-1] == pytest.approx(cycle.state["theta_dot"] + delta, abs=5e-4)
+    rates, fail = walk(0.25, 20)
+    assert Failure(fail) == Failure.FELL_BACKWARDS and rates == sorted(rates)   # slower every step, then falls
 
 
 def test_bad_input(cycle):

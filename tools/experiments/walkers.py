@@ -247,6 +247,15 @@ def run_robustness(ctx: Context) -> Report:
                   data, [fig_path, csv])
 
 
+def belief_shortfall(cycle, believed_gamma: float) -> float:
+    """theta_dot_1 - theta_dot_0 after one dead-beat step from the fixed point when the controller's
+    energy map uses ``believed_gamma`` (the plant keeps the cycle's slope)."""
+    ctl = OCLFController(cycle, 1.0, belief={"gamma": believed_gamma})
+    x0 = np.array([[cycle.state["theta_dot"], cycle.state["phi"], cycle.state["phi_dot"]]])
+    step = ctl.F.batch(x0, ctl(x0), ctl.parameters())
+    return float(step.next_state[0, 0] - x0[0, 0])
+
+
 @target("walker-model-error", "Fig. 6: the OCLF believes gamma = 0.01 while the slope is 0.009")
 def run_model_error(ctx: Context) -> Report:
     cycle = passive_cycle()
@@ -257,7 +266,19 @@ def run_model_error(ctx: Context) -> Report:
                        ctx.out / "model_error.png", (FIG5_TITLES[0], FIG5_TITLES[1], FIG5_TITLES[3]))
     csv = _save_study(ctx, study, "model_error", {"gamma": GAMMA, "believed_gamma": 0.01})
     th = THESIS["fig6"]
+    delta = belief_shortfall(cycle, 0.01)
+    # e_{k+1} = sqrt(1 - c) e_k + delta near the cycle: the error settles at delta / (1 - sqrt(1 - c))
+    settled = {c: delta / (1 - math.sqrt(1 - c)) for c in (0.25, 0.5, 1.0)}
     md = ["The controller's energy map uses gamma = 0.01 (10 % high); the walker and its inner loop use 0.009.", "",
+          f"Why the ordering differs from the thesis's: the believed slope promises more energy than the step gains, "
+          f"so every step falls short of the OCLF's target by about the same delta = {delta:.5f} in theta_dot "
+          f"(one dead-beat step from the fixed point, theta_dot0 = {cycle.state['theta_dot']:.5f}). The OCLF keeps a "
+          f"share sqrt(1 - c) of the error, so the error settles near delta / (1 - sqrt(1 - c)): "
+          + ", ".join(f"{v:.4f} for c = {c:g}" for c, v in settled.items())
+          + ". At c = 0.25 and 0.5 that is most of the walking speed (the shortfall grows as the walker slows, and without "
+          "step-downs, sigma = 0, it falls backwards), while dead-beat control (c = 1) settles one delta "
+          "slower. Step-downs add energy and cancel the error. The thesis reports the reverse (c = 1 fragile); its "
+          "explanation (a bigger step loses more energy at collision) applies to every c.", "",
           table(["quantity", "thesis", "stepmap"],
                 [("oclf-1 steps at sigma = 0.005", th["oclf1_0.005"], _at(study, "oclf-1", 0.005)),
                  ("oclf-1 steps at sigma = 0.025", th["oclf1_0.025"], _at(study, "oclf-1", 0.025)),
@@ -267,7 +288,8 @@ def run_model_error(ctx: Context) -> Report:
                 [(r.controller, r.sigma, r.steps_to_failure, r.energy_per_step, r.max_torque,
                   ", ".join(f"{k} {v}" for k, v in r.failures.items())) for r in study.rows], 4), "",
           figure(fig_path, "Fig. 6: sensitivity to the model error")]
-    data = {"rows": _rows_json(study), "believed_gamma": 0.01, "gamma": GAMMA, "thesis": th}
+    data = {"rows": _rows_json(study), "believed_gamma": 0.01, "gamma": GAMMA, "thesis": th,
+            "shortfall_per_step": delta, "settled_error": {f"{c:g}": v for c, v in settled.items()}}
     return Report("walker-model-error", "OCLF with a model error in the slope (Fig. 6)", "\n".join(md), data,
                   [fig_path, csv])
 
