@@ -444,6 +444,15 @@ def closed_loop_multipliers(controller: WalkerController, eps: float = 1e-6) -> 
     return mult[np.argsort(-np.abs(mult))]
 
 
-__all__ = ["NominalCycle", "passive_cycle", "kuo_nominal_cycle", "EnergyMap", "ControlSolution",
+def belief_shortfall(cycle, believed_gamma: float) -> float:
+    """theta_dot_1 - theta_dot_0 after one dead-beat step from the fixed point when the controller's
+    energy map uses ``believed_gamma`` (the plant keeps the cycle's slope)."""
+    ctl = OCLFController(cycle, 1.0, belief={"gamma": believed_gamma})
+    x0 = np.array([[cycle.state["theta_dot"], cycle.state["phi"], cycle.state["phi_dot"]]])
+    step = ctl.F.batch(x0, ctl(x0), ctl.parameters())
+    return float(step.next_state[0, 0] - x0[0, 0])
+
+
+__all__ = ["belief_shortfall", "NominalCycle", "passive_cycle", "kuo_nominal_cycle", "EnergyMap", "ControlSolution",
            "WalkerController", "PassiveController", "OCLFController", "EigenvalueController",
            "closed_loop_multipliers", "walker_model"]

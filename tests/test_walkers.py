@@ -135,9 +135,7 @@ def test_model_error_shortfall_explains_fig6_ordering(cycle):
     """Fig. 6 (our reading, see walker-model-error): with gamma believed 0.01 every step falls short
     by about delta, so the error settles near delta / (1 - sqrt(1 - c)): dead-beat (c = 1) settles one
     delta slower than the cycle, c = 0.25 loses its speed and falls backwards without step-downs."""
-    from stepmap.tools.experiments.walkers import belief_shortfall
-
-    delta = belief_shortfall(cycle, 0.01)
+    delta = wc.belief_shortfall(cycle, 0.01)
     assert 0 < delta < abs(cycle.state["theta_dot"]) / 2            # slower (theta_dot < 0 walks forward)
     x0 = np.array([[cycle.state["theta_dot"], cycle.state["phi"], cycle.state["phi_dot"]]])
 

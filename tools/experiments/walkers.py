@@ -18,7 +18,7 @@ from ...optim.parallel import executor
 from ...optim.robustness import rollout
 from ...optim.store import save_table
 from ...optim.walker_control import (FOOT, PUSH, EigenvalueController, OCLFController, PassiveController,
-                                     closed_loop_multipliers, kuo_nominal_cycle, passive_cycle)
+                                     belief_shortfall, closed_loop_multipliers, kuo_nominal_cycle, passive_cycle)
 from ...optim.walker_robustness import ControllerSpec, RobustnessStudy, robustness_study
 from .. import bench
 from ..reproduce import Context, Report, figure, fmt, pyplot, save_figure, table, target
@@ -245,15 +245,6 @@ def run_robustness(ctx: Context) -> Report:
     data = {"rows": _rows_json(study), "seconds": seconds, "thesis": th}
     return Report("walker-robustness", "Robustness of the OCLF-controlled simplest walker (Fig. 5)", "\n".join(md),
                   data, [fig_path, csv])
-
-
-def belief_shortfall(cycle, believed_gamma: float) -> float:
-    """theta_dot_1 - theta_dot_0 after one dead-beat step from the fixed point when the controller's
-    energy map uses ``believed_gamma`` (the plant keeps the cycle's slope)."""
-    ctl = OCLFController(cycle, 1.0, belief={"gamma": believed_gamma})
-    x0 = np.array([[cycle.state["theta_dot"], cycle.state["phi"], cycle.state["phi_dot"]]])
-    step = ctl.F.batch(x0, ctl(x0), ctl.parameters())
-    return float(step.next_state[0, 0] - x0[0, 0])
 
 
 @target("walker-model-error", "Fig. 6: the OCLF believes gamma = 0.01 while the slope is 0.009")
