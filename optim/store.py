@@ -29,7 +29,7 @@ def save_table(path: Path, columns: Mapping[str, np.ndarray], metadata: Mapping,
     arrays = {k: np.asarray(v) for k, v in columns.items()}
     np.savez(path.with_suffix(".npz"), **arrays)
     meta = {"stepmap_version": __version__, **dict(metadata), "columns": list(arrays)}
-    path.with_suffix(".json").write_text(json.dumps(meta, indent=2, default=_jsonable) + "\n")
+    path.with_suffix(".json").write_text(json.dumps(meta, indent=2, default=jsonable) + "\n")
     if csv_too:
         flat = {k: v for k, v in arrays.items() if v.ndim == 1}
         if flat:
@@ -58,7 +58,8 @@ def _cell(v):
     return str(v)
 
 
-def _jsonable(o):
+def jsonable(o):
+    """``json.dumps`` default for NumPy arrays and scalars (anything else as its string)."""
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, (np.floating, np.integer)):
@@ -68,7 +69,7 @@ def _jsonable(o):
 
 def job_key(spec: Mapping) -> str:
     """A hash identifying a job (model, settings, inputs) for safe resumption."""
-    return hashlib.sha256(json.dumps(spec, sort_keys=True, default=_jsonable).encode()).hexdigest()[:16]
+    return hashlib.sha256(json.dumps(spec, sort_keys=True, default=jsonable).encode()).hexdigest()[:16]
 
 
 def run_chunked(fn: Callable[[Sequence], Mapping[str, np.ndarray]], items: Sequence, directory: Path,
@@ -91,7 +92,7 @@ def run_chunked(fn: Callable[[Sequence], Mapping[str, np.ndarray]], items: Seque
     if not resume:
         for f in directory.glob("chunk_*.npz"):
             f.unlink()
-    marker.write_text(json.dumps({"key": key, "spec": spec}, indent=2, default=_jsonable) + "\n")
+    marker.write_text(json.dumps({"key": key, "spec": spec}, indent=2, default=jsonable) + "\n")
     parts = chunks(list(items), chunk_size)
     todo = [i for i in range(len(parts)) if not (directory / f"chunk_{i:05d}.npz").exists()]
     ex = executor or SerialExecutor()

@@ -17,6 +17,15 @@ def _close(a, b, rtol):
     assert np.all(np.abs(a - b) <= rtol * np.maximum(1.0, np.abs(b))), (a, b, np.abs(a - b))
 
 
+def both_succeeded(F, reference, X, U):
+    """(stepmap batch row, reference step) for the samples where both succeed."""
+    for x, u in zip(X, U):
+        ref = reference(x, u)
+        got = F.batch(x[None], u[None])
+        if ref.failure == Failure.NONE and got.ok[0]:
+            yield got, ref
+
+
 def hopper_samples(rng, n):
     X = np.c_[rng.uniform(1.5, 6.0, n), rng.uniform(1.05, 1.8, n)]
     U = np.c_[rng.uniform(0.05, 0.45, n), rng.uniform(0, 2500, n), rng.uniform(0, 2500, n)]
@@ -28,11 +37,7 @@ def test_hopper_matches_dop853(switch, rng):
     F = step_map("hopper", switch=switch)
     X, U = hopper_samples(rng, 25)
     compared = 0
-    for x, u in zip(X, U):
-        ref = R.hopper_step(*x, *u, switch=switch)
-        got = F.batch(x[None], u[None])
-        if ref.failure != Failure.NONE or not got.ok[0]:
-            continue
+    for got, ref in both_succeeded(F, lambda x, u: R.hopper_step(*x, *u, switch=switch), X, U):
         compared += 1
         _close(got.next_state[0], ref.next_state, STATE_RTOL)
         for k in ("step_length", "t_fall", "t_compression", "t_restitution", "t_rise"):
@@ -62,14 +67,10 @@ def test_hopper_work_integrals_are_exact_without_smoothing(rng):
 
 def test_hopper_nondim_matches_dop853(rng):
     F = step_map("hopper_nondim")
+    X = np.c_[rng.uniform(0.5, 2, 25), rng.uniform(1.01, 1.5, 25)]
+    U = np.c_[rng.uniform(0.035, 0.6, 25), rng.uniform(0, 4, 25), rng.uniform(0, 4, 25)]
     compared = 0
-    for _ in range(25):
-        x = np.array([rng.uniform(0.5, 2), rng.uniform(1.01, 1.5)])
-        u = np.array([rng.uniform(0.035, 0.6), rng.uniform(0, 4), rng.uniform(0, 4)])
-        ref = R.hopper_nondim_step(*x, *u)
-        got = F.batch(x[None], u[None])
-        if ref.failure != Failure.NONE or not got.ok[0]:
-            continue
+    for got, ref in both_succeeded(F, lambda x, u: R.hopper_nondim_step(*x, *u), X, U):
         compared += 1
         _close(got.next_state[0], ref.next_state, STATE_RTOL)
         for k in ("energy", "step_length", "t_fall", "t_stance", "t_rise"):

@@ -52,19 +52,11 @@ def _options(items: Sequence[str] | None) -> dict[str, str]:
 
 def _print(obj, as_json: bool, text: str) -> None:
     if as_json:
-        print(json.dumps(obj, indent=2, default=_default, allow_nan=True))
+        from ..optim.store import jsonable
+
+        print(json.dumps(obj, indent=2, default=jsonable, allow_nan=True))
     else:
         print(text)
-
-
-def _default(o):
-    import numpy as np
-
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    return str(o)
 
 
 # -- subcommands ---------------------------------------------------------------------------
