@@ -12,7 +12,7 @@ A step is a fixed schedule of phases between two crossings of the Poincare secti
   absolute value (the integrator steps exactly onto it so quadratures stay accurate). A guard
   event may be internal (``terminal=False``: applies a reset, e.g. a force switch) or end the phase.
 * Failure conditions are named inequalities ``expr >= 0``; a negative value is a failure with
-  the given code name (see ``stepmap.optim.failures.Failure``).
+  the given code name (see ``stepmap.failures.Failure``).
 
 Symbols: section states are ``<name>_k``; phase states, controls, parameters, step constants,
 quadratures and durations ``T_<phase>`` use their own names.  ``t`` is the time since the start

@@ -1,4 +1,4 @@
-"""Shared fixtures.  Compiled step maps are cached per process (stepmap.optim.stepmap.step_map)."""
+"""Shared fixtures.  Compiled step maps are cached per process (stepmap.optim.core.step_map.step_map)."""
 
 import os
 
@@ -25,7 +25,7 @@ def built():
 def table_ii_library():
     """The five limit cycles of thesis Table II (5.5.3) with their ROA estimates (5.4.3), without
     actuator bounds, energy-switched forces (serial: ~10 s)."""
-    from stepmap.optim.library import TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary
+    from stepmap.optim.agility.library import TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary
 
     lib = CycleLibrary(controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH)
     lib.extend(TABLE_II)
@@ -36,20 +36,20 @@ def table_ii_library():
 @pytest.fixture(scope="session")
 def thesis_dataset():
     """The 100,000 steps of thesis 7.4.2.1 (exact map, in this process: ~1 s)."""
-    from stepmap.optim.dataset import step_dataset, thesis_grid
+    from stepmap.optim.learning.dataset import step_dataset, thesis_grid
 
     return step_dataset(thesis_grid().points())
 
 
 @pytest.fixture(scope="session")
 def planning_fit(thesis_dataset):
-    from stepmap.optim.surrogate import fit_planning_surrogate
+    from stepmap.optim.learning.surrogate import fit_planning_surrogate
 
     return fit_planning_surrogate(thesis_dataset, seed=0)
 
 
 @pytest.fixture(scope="session")
 def classifier(thesis_dataset):
-    from stepmap.optim.feasibility import fit_success_classifier
+    from stepmap.optim.learning.feasibility import fit_success_classifier
 
     return fit_success_classifier(thesis_dataset, seed=0)

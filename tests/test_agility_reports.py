@@ -1,4 +1,4 @@
-"""``stepmap reproduce hopper-funnels`` and ``hopper-rrt`` (--quick): the JSON keys of issue 5 item 6
+"""``stepmap reproduce hopper-funnels`` and ``hopper-rrt`` (--quick): the JSON keys the reports promise
 and the step counts of thesis 5.5.3 (Example 3: 7 steps without bounds, 9 with 12 m g)."""
 
 import json

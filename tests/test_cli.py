@@ -1,4 +1,4 @@
-"""The command line: JSON keys, exit codes, CSV batch form (issue 2, item 5)."""
+"""The command line: JSON keys, exit codes, CSV batch form."""
 
 import csv
 import json
@@ -87,7 +87,7 @@ def test_step_csv_missing_column(tmp_path, capsys):
 
 
 def test_oclf_json(capsys):
-    """issue 4 item 1: JSON keys controls, next_state, V, V_next, mcot, status."""
+    """`stepmap oclf --json` keys: controls, next_state, V, V_next, mcot, status."""
     code, out, _ = run(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48",
                        "--alpha", "0.9", "--S", "1,11.1", "--max-force", "9000", "--json")
     data = json.loads(out)

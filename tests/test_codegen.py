@@ -1,4 +1,4 @@
-"""Code generation: staleness and generated-vs-symbolic equivalence (issue 2, item 3)."""
+"""Code generation: staleness and generated-vs-symbolic equivalence."""
 
 import importlib
 import json

@@ -1,4 +1,4 @@
-"""Funnel transitions between limit cycles (optim/compose.py; thesis 5.4.5, Algorithm 1, 5.5).
+"""Funnel transitions between limit cycles (optim/agility/compose.py; thesis 5.4.5, Algorithm 1, 5.5).
 
 Published anchors: 5.5.1 (V = 1, 0.1, 0.01 from {4.20, 1.48}); 5.5.2 (Table I's text: at step 0
 TE > TE*, energy is removed by P^b); 5.5.3 (Table III: 7 steps without actuator bounds, 9 with
@@ -7,12 +7,12 @@ TE > TE*, energy is removed by P^b); 5.5.3 (Table III: 7 steps without actuator 
 import numpy as np
 import pytest
 
-from stepmap.optim.compose import REACHED, funnel_transition
-from stepmap.optim.energy_switch import EnergySwitch
-from stepmap.optim.library import UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary, leg_force_bound
-from stepmap.optim.model import load_model
-from stepmap.optim.roa import ROASettings
-from stepmap.optim.stepmap import step_map
+from stepmap.optim.agility.compose import REACHED, funnel_transition
+from stepmap.optim.control.energy_switch import EnergySwitch
+from stepmap.optim.agility.library import UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary, leg_force_bound
+from stepmap.optim.core.model import load_model
+from stepmap.optim.agility.roa import ROASettings
+from stepmap.optim.core.step_map import step_map
 
 
 def _library(fixed_point):

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from stepmap.failures import Failure
-from stepmap.optim.dataset import (INPUT_NAMES, OUTPUT_NAMES, RULES, FailureRules, Grid, StepDataset,
+from stepmap.optim.learning.dataset import (INPUT_NAMES, OUTPUT_NAMES, RULES, FailureRules, Grid, StepDataset,
                                    literal_increment_grid, step_dataset, step_rows, thesis_grid)
-from stepmap.optim.parallel import Executor, SerialExecutor, executor
-from stepmap.optim.stepmap import step_map
+from stepmap.optim.infra.parallel import Executor, SerialExecutor, executor
+from stepmap.optim.core.step_map import step_map
 
 
 def test_thesis_grid_matches_7421():

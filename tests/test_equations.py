@@ -1,4 +1,4 @@
-"""Derived equations against the thesis's printed ones (issue 2 item 2; DESIGN 'Models')."""
+"""Derived equations against the thesis's printed ones (DESIGN 'Models': derive, do not transcribe)."""
 
 import numpy as np
 import pytest

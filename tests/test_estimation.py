@@ -1,4 +1,4 @@
-"""The apex UKF (optim/estimation.py; DESIGN estimation.py, issue 4 item 6): filterpy's unscented
+"""The apex UKF (optim/studies/estimation.py): filterpy's unscented
 filter with a batched process model equals the Kalman filter on a linear system (the unscented
 transform is exact for linear maps), runs warning-free on NumPy 2, and on the hopper its estimate
 is closer to the true apex state than the noisy measurement."""
@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
-from stepmap.optim.disturbances import SensorNoise
-from stepmap.optim.estimation import ApexEstimator, EstimatedSensor, SectionUKF, uniform_variance
-from stepmap.optim.limit_cycle import hopper_fixed_point
-from stepmap.optim.robustness import rollout
-from stepmap.optim.stepmap import step_map
+from stepmap.optim.studies.disturbances import SensorNoise
+from stepmap.optim.studies.estimation import ApexEstimator, EstimatedSensor, SectionUKF, uniform_variance
+from stepmap.optim.core.limit_cycle import hopper_fixed_point
+from stepmap.optim.studies.robustness import rollout
+from stepmap.optim.core.step_map import step_map
 
 
 @pytest.mark.filterwarnings("error")

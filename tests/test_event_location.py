@@ -1,4 +1,4 @@
-"""Event location when the guard's rate vanishes at the grid state (optim/integrate.py).
+"""Event location when the guard's rate vanishes at the grid state (optim/core/integrate.py).
 
 Found on the ch. 7 grid (thesis 7.4.2.1): theta = 0.035, y = 1.01, Pb = Pt = 7 gives a stance so
 short that the take-off guard 1 - l is crossed in the RK step that starts on the l' = 0 kink,
@@ -9,8 +9,8 @@ with a next apex of 1e27.  The independent scipy DOP853 reference (eqs 7.4-7.5) 
 import numpy as np
 import pytest
 
-from stepmap.optim import reference
-from stepmap.optim.stepmap import step_map
+from stepmap.optim.core import reference
+from stepmap.optim.core.step_map import step_map
 
 
 @pytest.mark.parametrize("row", [(0.5, 1.01, 0.035, 7.0, 7.0), (0.8333, 1.01, 0.035, 6.2222, 5.4444),

@@ -1,11 +1,11 @@
-"""`stepmap reproduce hopper-policy --quick` (issue 4 item 7): tabulation, the three policies,
+"""`stepmap reproduce hopper-policy --quick` (thesis ch. 4): tabulation, the three policies,
 verification, robustness and the UKF study end to end; the JSON keys the issue names."""
 
 import json
 
 import numpy as np
 
-from stepmap.optim.tabulation import Tabulation
+from stepmap.optim.control.tabulation import Tabulation
 from stepmap.tools.cli import main
 
 

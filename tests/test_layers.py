@@ -1,4 +1,4 @@
-"""DESIGN.md layer rules, enforced on the sources (issue 2, item 1)."""
+"""The layer rules of docs/architecture.md, enforced on the sources (absolute and relative imports)."""
 
 import ast
 from pathlib import Path
@@ -11,6 +11,7 @@ BARE = {"symbolic", "optim", "generated", "tools"}
 
 
 def _imports(path: Path):
+    """(top-level module name, line) of every import in a file; relative imports are not top-level."""
     tree = ast.parse(path.read_text(), filename=str(path))
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -18,6 +19,65 @@ def _imports(path: Path):
                 yield a.name.split(".")[0], node.lineno
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             yield node.module.split(".")[0], node.lineno
+
+
+def _package(path: Path) -> list[str]:
+    """The dotted package of a source file inside the stepmap namespace, as a list of names."""
+    rel = path.relative_to(ROOT).with_suffix("")
+    return ["stepmap", *rel.parts[:-1]]
+
+
+def _resolved_imports(path: Path):
+    """(absolute dotted name, line) of every stepmap import in a file, relative imports resolved."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith("stepmap"):
+                    yield a.name, node.lineno
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = _package(path)[: len(_package(path)) - node.level + 1]
+                name = ".".join(base + ([node.module] if node.module else []))
+            else:
+                name = node.module or ""
+            if name.startswith("stepmap"):
+                for a in node.names:
+                    yield (f"{name}.{a.name}" if not node.module else name), node.lineno
+
+
+# optim's layers, lowest first: a layer may import itself and the layers before it
+OPTIM_LAYERS = ("infra", "core", "learning", "control", "agility", "planning", "studies")
+RANK = {layer: i for i, layer in enumerate(OPTIM_LAYERS)} | {"agility": 4, "planning": 4}
+
+
+def _optim_layer(name: str):
+    parts = name.split(".")
+    return parts[2] if len(parts) > 2 and parts[:2] == ["stepmap", "optim"] and parts[2] in RANK else None
+
+
+def test_optim_is_in_layer_folders():
+    loose = [p.name for p in (ROOT / "optim").glob("*.py") if p.name != "__init__.py"]
+    assert not loose, f"modules outside optim's layer folders: {loose}"
+    assert {p.name for p in (ROOT / "optim").iterdir() if (p / "__init__.py").exists()} == set(OPTIM_LAYERS)
+
+
+@pytest.mark.parametrize("layer", OPTIM_LAYERS)
+def test_optim_layers_import_only_lower_layers(layer):
+    bad = []
+    for p in _files(f"optim/{layer}"):
+        for name, line in _resolved_imports(p):
+            other = _optim_layer(name)
+            if name.startswith(("stepmap.symbolic", "stepmap.tools")) or (
+                    other is not None and other != layer and RANK[other] >= RANK[layer]):
+                bad.append(f"{p.relative_to(ROOT)}:{line} imports {name}")
+    assert not bad, f"{layer} imports a layer at or above its own: {bad}"
+
+
+def test_relative_imports_are_resolved_by_the_layer_check():
+    """The checker must see relative imports (a regression guard on the checker itself)."""
+    names = {n for n, _ in _resolved_imports(ROOT / "optim" / "control" / "oclf.py")}
+    assert any(n.startswith("stepmap.optim.core.") for n in names), names
 
 
 def _files(folder):

@@ -1,10 +1,10 @@
-"""Fixed points and Floquet multipliers against the thesis's printed values (issue 2, Done means)."""
+"""Fixed points and Floquet multipliers against the thesis's printed values (thesis 2.5, 5.5)."""
 
 import numpy as np
 import pytest
 
-from stepmap.optim.limit_cycle import fixed_point, floquet_multipliers, hopper_fixed_point
-from stepmap.optim.stepmap import step_map
+from stepmap.optim.core.limit_cycle import fixed_point, floquet_multipliers, hopper_fixed_point
+from stepmap.optim.core.step_map import step_map
 
 
 def within_printed(value, printed, decimals):

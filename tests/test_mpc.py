@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from stepmap.optim.mpc import Planner, PlannerConfig, execute_step, foothold, run_baseline, run_mpc
-from stepmap.optim.planning_model import exact_model, surrogate_model
-from stepmap.optim.stepmap import step_map
-from stepmap.optim.terrain import TerrainCost, random_terrain, stones
+from stepmap.optim.planning.mpc import Planner, PlannerConfig, execute_step, foothold, run_baseline, run_mpc
+from stepmap.optim.planning.planning_model import exact_model, surrogate_model
+from stepmap.optim.core.step_map import step_map
+from stepmap.optim.planning.terrain import TerrainCost, random_terrain, stones
 
 
 def short_terrain(seed=3, length=2.8):

@@ -1,4 +1,4 @@
-"""Small MLPs as CasADi expressions trained by Levenberg-Marquardt (optim/neural.py; thesis 4.4.3.3,
+"""Small MLPs as CasADi expressions trained by Levenberg-Marquardt (optim/learning/neural.py; thesis 4.4.3.3,
 6.6.2: networks trained with Levenberg-Marquardt on the mean squared error)."""
 
 import ctypes
@@ -6,8 +6,8 @@ import ctypes
 import numpy as np
 import pytest
 
-from stepmap.optim.compile import compiler
-from stepmap.optim.neural import MLP, n_params, train_mlp
+from stepmap.optim.core.compile import compiler
+from stepmap.optim.learning.neural import MLP, n_params, train_mlp
 
 
 def smooth(X):
@@ -62,7 +62,7 @@ def test_save_and_load(fit, tmp_path):
 def test_generated_c_computes_the_same_network(fit, tmp_path):
     import subprocess
 
-    from stepmap.optim.compile import NativeFunction
+    from stepmap.optim.core.compile import NativeFunction
 
     X, res = fit
     src = res.mlp.generate_c(tmp_path / "net.c", name="net")

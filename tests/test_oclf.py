@@ -1,4 +1,4 @@
-"""OCLF trajectory optimisation (optim/oclf.py; thesis eqs 4.6-4.8, 5.3-5.4, 6.5-6.8; issue 4).
+"""OCLF trajectory optimisation (optim/control/oclf.py; thesis eqs 4.6-4.8, 5.3-5.4, 6.5-6.8).
 
 Every solution reported "solved" is re-simulated here with the exact step map and with the
 independent scipy DOP853 reference: the OCLF condition V(x_{k+1}) <= (1 - alpha) V(x_k) must hold
@@ -8,9 +8,9 @@ V(x1) = 0.1 and V(x2) = 0.01 (alpha = 0.9)."""
 import numpy as np
 import pytest
 
-from stepmap.optim import reference
-from stepmap.optim.oclf import FAILED, INFEASIBLE, OCLF, SOLVED, OCLFBounds, OCLFSolution
-from stepmap.optim.stepmap import step_map
+from stepmap.optim.core import reference
+from stepmap.optim.control.oclf import FAILED, INFEASIBLE, OCLF, SOLVED, OCLFBounds, OCLFSolution
+from stepmap.optim.core.step_map import step_map
 
 S0 = np.diag([1.0, 11.1])     # thesis 4.4.1
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from stepmap.optim.parallel import chunks, executor
-from stepmap.optim.store import load_table, run_chunked, save_table
+from stepmap.optim.infra.parallel import chunks, executor
+from stepmap.optim.infra.store import load_table, run_chunked, save_table
 
 
 def square_rows(items):

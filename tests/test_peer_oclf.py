@@ -1,4 +1,4 @@
-"""Peer check (issue 4 item 2): the same OCLF problems as the published SNOPT solutions
+"""Peer check (thesis ch. 4 and 6; data/peer): the same OCLF problems as the published SNOPT solutions
 (data/peer, pab47/HopperRRT; S = diag(1, 1/0.3^2), alpha = 0.9).  stepmap must be feasible
 wherever SNOPT was and its MCOT no higher than SNOPT's + 1e-3 on at least 95% of those rows;
 every row it reports solved is re-checked here on the exact step map."""
@@ -6,9 +6,9 @@ every row it reports solved is re-checked here on the exact step map."""
 import numpy as np
 import pytest
 
-from stepmap.optim.lyapunov import QuadraticLyapunov
-from stepmap.optim.peer import PEER_S, compare_with_peer, load_peer, quick_rows
-from stepmap.optim.stepmap import step_map
+from stepmap.optim.core.lyapunov import QuadraticLyapunov
+from stepmap.optim.control.peer import PEER_S, compare_with_peer, load_peer, quick_rows
+from stepmap.optim.core.step_map import step_map
 
 
 def _check(cmp):
@@ -64,7 +64,7 @@ def test_peer_all_rows():
 
 
 def test_reproduce_peer_oclf_quick(tmp_path):
-    """`stepmap reproduce peer-oclf --quick`: report, figures and the JSON keys of issue 4."""
+    """`stepmap reproduce peer-oclf --quick`: report, figures and its JSON keys."""
     import json
 
     from stepmap.tools.cli import main

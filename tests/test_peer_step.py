@@ -1,5 +1,5 @@
 """Every solved peer row (pab47/HopperRRT, ICRA 2019; data/peer/README.md), stepped once with its
-controls, reproduces its next apex state, step length and MCOT (issue 2, Done means).
+controls, reproduces its next apex state, step length and MCOT.
 
 The peer integrated with MATLAB's ode113 at tolerance 1e-13 (8 significant digits at least);
 measured agreement: next state ~1e-11, step length ~1e-11, MCOT ~7e-8 relative (the smoothed
@@ -11,7 +11,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from stepmap.optim.stepmap import step_map
+from stepmap.optim.core.step_map import step_map
 
 
 def peer_rows():

@@ -1,4 +1,4 @@
-"""Fitted policies with the energy-switched structure (optim/policy.py; thesis 4.4.3.1-4.4.3.4):
+"""Fitted policies with the energy-switched structure (optim/control/policy.py; thesis 4.4.3.1-4.4.3.4):
 fits recover known polynomials exactly, the switch (Pb only above TE0, Pt only below), the CasADi
 expression, the compiled call and generated C agree with NumPy, save/load, verification (Fig. 21)."""
 
@@ -7,12 +7,12 @@ import subprocess
 import numpy as np
 import pytest
 
-from stepmap.optim.compile import NativeFunction, compiler
-from stepmap.optim.lyapunov import QuadraticLyapunov
-from stepmap.optim.policy import (NetworkPolicy, PolynomialPolicy, fit_network, fit_policy, fit_polynomial,
+from stepmap.optim.core.compile import NativeFunction, compiler
+from stepmap.optim.core.lyapunov import QuadraticLyapunov
+from stepmap.optim.control.policy import (NetworkPolicy, PolynomialPolicy, fit_network, fit_policy, fit_polynomial,
                                   load_policy, verification_states, verify)
-from stepmap.optim.stepmap import step_map
-from stepmap.optim.tabulation import Tabulation
+from stepmap.optim.core.step_map import step_map
+from stepmap.optim.control.tabulation import Tabulation
 
 X_STAR = np.array([5.0, 1.3])
 S0 = np.diag([1.0, 11.1])

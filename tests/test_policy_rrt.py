@@ -1,7 +1,7 @@
-"""The policy over fixed points (optim/cycle_policy.py; thesis 6.5.2.2, 6.6.2-6.6.3) and RRT
-feedback motion planning (optim/rrt.py; Algorithm 2, 6.6.4) with the RRT* variant.
+"""The policy over fixed points (optim/control/cycle_policy.py; thesis 6.5.2.2, 6.6.2-6.6.3) and RRT
+feedback motion planning (optim/agility/rrt.py; Algorithm 2, 6.6.4) with the RRT* variant.
 
-Done means (issue 5): the RRT path is dynamically consistent (re-simulating its controls
+The RRT path is dynamically consistent (re-simulating its controls
 reproduces its states) and results are reproducible from the seed.  Published anchor (slow test):
 6.6.3, a policy trained on the 7 x 105 OCLF solutions takes every one of 451 random start states of
 the cycle {3.5, 1.3} to V < 0.3 in one step."""
@@ -9,12 +9,12 @@ the cycle {3.5, 1.3} to V < 0.3 in one step."""
 import numpy as np
 import pytest
 
-from stepmap.optim.cycle_policy import CyclePolicy, theta_star, train_cycle_policy, verify_policy
-from stepmap.optim.energy_switch import EnergySwitch
-from stepmap.optim.model import load_model
-from stepmap.optim.rrt import PlanTask, RRTSettings, plan_rrt, plan_rrt_star, run_plans
-from stepmap.optim.stepmap import step_map
-from stepmap.optim.tabulation import OCLFSpec, level_set_samples, tabulate
+from stepmap.optim.control.cycle_policy import CyclePolicy, theta_star, train_cycle_policy, verify_policy
+from stepmap.optim.control.energy_switch import EnergySwitch
+from stepmap.optim.core.model import load_model
+from stepmap.optim.agility.rrt import PlanTask, RRTSettings, plan_rrt, plan_rrt_star, run_plans
+from stepmap.optim.core.step_map import step_map
+from stepmap.optim.control.tabulation import OCLFSpec, level_set_samples, tabulate
 
 S = (1.0, 1 / 0.09)                      # s1 = 1, s2 = 0.3 (6.6)
 CYCLES_6_6_1 = ((2, 1.3), (2, 1.6), (3, 1.5), (4, 1.4), (4, 1.6), (5, 1.4), (5, 1.6))

@@ -1,16 +1,16 @@
-"""ROA estimation (optim/roa.py; thesis 5.4.3) and the Table II library (optim/library.py).
+"""ROA estimation (optim/agility/roa.py; thesis 5.4.3) and the Table II library (optim/agility/library.py).
 
 The estimate is certified by sampling: every random state inside V_i <= c_i gets a feasible OCLF
 control whose one-step decrease V(F(x, u)) <= (1 - alpha) V(x) holds when re-simulated, on the
-exact step map and on the independent scipy DOP853 reference (issue 5, "Done means")."""
+exact step map and on the independent scipy DOP853 reference."""
 
 import numpy as np
 import pytest
 
-from stepmap.optim import reference
-from stepmap.optim.library import TABLE_II, CycleLibrary
-from stepmap.optim.roa import ROAProblem, ROASettings, certify_by_sampling, estimate_roa, ground_touching_axes
-from stepmap.optim.tabulation import OCLFSpec
+from stepmap.optim.core import reference
+from stepmap.optim.agility.library import TABLE_II, CycleLibrary
+from stepmap.optim.agility.roa import ROAProblem, ROASettings, certify_by_sampling, estimate_roa, ground_touching_axes
+from stepmap.optim.control.tabulation import OCLFSpec
 
 #: Table II's printed S_i = {s_i1, s_i2} (thesis 5.5.3), 4-5 significant figures
 TABLE_II_S = ((1, 25), (1, 6.25), (1, 2.7778), (1, 1.5625), (1, 1))

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from stepmap.failures import Failure
-from stepmap.optim.limit_cycle import fixed_point, hopper_fixed_point
-from stepmap.optim.lyapunov import QuadraticLyapunov, check_alpha
-from stepmap.optim.robustness import Disturbance, rollout
-from stepmap.optim.stepmap import step_map
+from stepmap.optim.core.limit_cycle import fixed_point, hopper_fixed_point
+from stepmap.optim.core.lyapunov import QuadraticLyapunov, check_alpha
+from stepmap.optim.studies.robustness import Disturbance, rollout
+from stepmap.optim.core.step_map import step_map
 
 
 class RandomStepDown(Disturbance):

@@ -1,4 +1,4 @@
-"""The multiple-shooting transcription of one step (optim/shooting.py; issue 2 item 4, issue 4).
+"""The multiple-shooting transcription of one step (optim/core/shooting.py).
 
 Certificates: at the initial guess sampled from the exact step map, the transcription satisfies
 its own constraints and reproduces the exact map's next state and outputs; a hopper fixed point
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from stepmap.failures import Failure
-from stepmap.optim.limit_cycle import fixed_point, hopper_fixed_point
-from stepmap.optim.shooting import Mesh, PhaseSchedule, Schedule, trace_step, transcribe
-from stepmap.optim.stepmap import step_map
+from stepmap.optim.core.limit_cycle import fixed_point, hopper_fixed_point
+from stepmap.optim.core.shooting import Mesh, PhaseSchedule, Schedule, trace_step, transcribe
+from stepmap.optim.core.step_map import step_map
 
 
 def _evaluate(T, x, u, p, w):

@@ -1,10 +1,10 @@
-"""The SQP with OSQP subproblems (optim/sqp.py) on problems with known solutions."""
+"""The SQP with OSQP subproblems (optim/planning/sqp.py) on problems with known solutions."""
 
 import casadi as ca
 import numpy as np
 import pytest
 
-from stepmap.optim.sqp import SQP
+from stepmap.optim.planning.sqp import SQP
 
 
 def test_equality_constrained_quadratic():

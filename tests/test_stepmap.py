@@ -1,13 +1,13 @@
 """The exact step map: agreement with independent DOP853 integrations, event certificates,
-AD Jacobians, batch = single calls, failure codes (issue 2, item 4)."""
+AD Jacobians, batch = single calls, failure codes."""
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
 from stepmap.failures import Failure
-from stepmap.optim import reference as R
-from stepmap.optim.stepmap import step_map
+from stepmap.optim.core import reference as R
+from stepmap.optim.core.step_map import step_map
 
 STATE_RTOL = 1e-8        # the issue's bound; measured ~1e-11 (hoppers), ~1e-12 (walkers)
 
@@ -194,7 +194,7 @@ def test_batch_equals_single_calls(rng):
 def test_small_batches_equal_the_chunked_path(rng):
     """Rows after the full chunks go in SMALL_CHUNK-row chunks: the same numbers, bit for bit, as
     the full chunks (failures and NaN rows included)."""
-    from stepmap.optim.stepmap import BATCH_CHUNK, SMALL_CHUNK
+    from stepmap.optim.core.step_map import BATCH_CHUNK, SMALL_CHUNK
 
     F = step_map("hopper")
     n = SMALL_CHUNK + 5

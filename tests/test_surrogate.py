@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from stepmap.optim.dataset import INPUT_NAMES, OUTPUT_NAMES, StepDataset
-from stepmap.optim.feasibility import SuccessClassifier, fit_success_classifier
-from stepmap.optim.surrogate import (AUX_OUTPUTS, MAP_OUTPUTS, Polynomial, StepSurrogate, fit_polynomial, fit_quality,
+from stepmap.optim.learning.dataset import INPUT_NAMES, OUTPUT_NAMES, StepDataset
+from stepmap.optim.learning.feasibility import SuccessClassifier, fit_success_classifier
+from stepmap.optim.learning.surrogate import (AUX_OUTPUTS, MAP_OUTPUTS, Polynomial, StepSurrogate, fit_polynomial, fit_quality,
                                      fit_step_surrogate, in_box, monomials)
 
 

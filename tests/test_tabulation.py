@@ -1,16 +1,16 @@
-"""Control/state tabulation on level sets (optim/tabulation.py; thesis 4.3.3, 4.4.2, 6.6.1; issue 4
-item 3): sampling, parallel and resumable runs, every row's status, the OCLF condition re-checked on
+"""Control/state tabulation on level sets (optim/control/tabulation.py; thesis 4.3.3, 4.4.2, 6.6.1):
+sampling, parallel and resumable runs, every row's status, the OCLF condition re-checked on
 the exact step map at every row reported solved."""
 
 import numpy as np
 import pytest
 
-from stepmap.optim import tabulation
-from stepmap.optim.energy_switch import EnergySwitch
-from stepmap.optim.lyapunov import QuadraticLyapunov
-from stepmap.optim.peer import PEER_S, load_peer
-from stepmap.optim.stepmap import step_map
-from stepmap.optim.tabulation import (TIMING_COLUMNS, OCLFSpec, Samples, Tabulation, level_set_samples,
+from stepmap.optim.control import tabulation
+from stepmap.optim.control.energy_switch import EnergySwitch
+from stepmap.optim.core.lyapunov import QuadraticLyapunov
+from stepmap.optim.control.peer import PEER_S, load_peer
+from stepmap.optim.core.step_map import step_map
+from stepmap.optim.control.tabulation import (TIMING_COLUMNS, OCLFSpec, Samples, Tabulation, level_set_samples,
                                       tabulate)
 
 SPEC = OCLFSpec(S=(1.0, 11.1), alpha=0.9)                  # thesis 4.4.1
@@ -115,7 +115,7 @@ def test_resume_refuses_another_problem(tmp_path):
 
 def test_dask_local_cluster_and_local_processes_give_identical_tables(tmp_path):
     """The executor of DESIGN.md: a real dask.distributed LocalCluster (worker processes) and local
-    processes; two fixed points (as issue 5 tabulates several into one table)."""
+    processes; two fixed points (as the agility studies tabulate several into one table)."""
     distributed = pytest.importorskip("distributed")
     samples = _small(fixed=((5.0, 1.3), (4.0, 1.4)), levels=(0.25, 1.0), points=5, S=(1.0, 1 / 0.09))
     spec = OCLFSpec(S=(1.0, 1 / 0.09), alpha=0.9)

@@ -4,7 +4,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from stepmap.optim.terrain import Stone, Terrain, TerrainCost, random_terrain, stones, thesis_terrain
+from stepmap.optim.planning.terrain import Stone, Terrain, TerrainCost, random_terrain, stones, thesis_terrain
 
 
 def test_cost_is_zero_on_stones_and_positive_in_gaps():

@@ -1,6 +1,6 @@
 """The controlled walker step (inner loop of thesis 2.4.3 / 3.4.5) against an independent reference.
 
-The reference (``stepmap.optim.reference.controlled_walker_step``) integrates eqs 2.3-2.9 /
+The reference (``stepmap.optim.core.reference.controlled_walker_step``) integrates eqs 2.3-2.9 /
 3.1-3.6 with scipy's adaptive DOP853 at rtol 1e-12, with the swing trajectory written by hand
 from 2.4.3 and the durations of eqs 2.19-2.20 by adaptive quadrature.  Cases are drawn at random
 (step-downs and step-ups); failures must agree exactly and successful steps closely.
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from stepmap.failures import Failure
-from stepmap.optim import reference
-from stepmap.optim.stepmap import step_map
+from stepmap.optim.core import reference
+from stepmap.optim.core.step_map import step_map
 from stepmap.symbolic.models.swing_control import Cubic
 
 PASSIVE = {"theta_dot": -0.059377, "phi": -0.053210, "phi_dot": -0.339775}   # gamma = 0.009 (measured)
@@ -99,7 +99,7 @@ def test_hermite_root_and_peak():
     """The integrator's event estimates: a root of the Hermite cubic over a step, and its peak."""
     import casadi as ca
 
-    from stepmap.optim.integrate import hermite_peak, hermite_root
+    from stepmap.optim.core.integrate import hermite_peak, hermite_root
 
     rng = np.random.default_rng(3)
     s_grid = np.linspace(0, 1, 20001)

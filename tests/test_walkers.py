@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from stepmap.failures import Failure
-from stepmap.optim import walker_control as wc
-from stepmap.optim.robustness import rollout
+from stepmap.optim.control import walker_control as wc
+from stepmap.optim.studies.robustness import rollout
 
 
 @pytest.fixture(scope="module")

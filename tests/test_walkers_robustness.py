@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from stepmap.optim import basin, walker_control as wc
-from stepmap.optim.walker_robustness import ControllerSpec, Terrain, robustness_study
+from stepmap.optim.control import walker_control as wc
+from stepmap.optim.studies import basin
+from stepmap.optim.studies.walker_robustness import ControllerSpec, Terrain, robustness_study
 
 SPECS = [ControllerSpec("passive"), ControllerSpec("oclf", 0.5), ControllerSpec("oclf", 1.0)]
 

@@ -28,8 +28,8 @@ def hopper_inputs(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 
 def bench_hopper(quick: bool) -> dict:
-    from ..optim import reference
-    from ..optim.stepmap import step_map
+    from ..optim.core import reference
+    from ..optim.core.step_map import step_map
 
     F = step_map("hopper")
     n_batch = 20_000 if quick else 100_000
@@ -49,8 +49,8 @@ def bench_hopper(quick: bool) -> dict:
 
 
 def bench_walker(quick: bool) -> dict:
-    from ..optim import reference
-    from ..optim.stepmap import step_map
+    from ..optim.core import reference
+    from ..optim.core.step_map import step_map
 
     F = step_map("simplest_walker")
     x = np.array([-0.0594, -0.0532, -0.3398])
@@ -68,8 +68,8 @@ def bench_fixed_point(quick: bool) -> dict:
     finder (fsolve) on y_next(theta) - y* of the DOP853 reference step (2.5, 5.4.1)."""
     from scipy.optimize import fsolve
 
-    from ..optim import reference
-    from ..optim.limit_cycle import hopper_fixed_point
+    from ..optim.core import reference
+    from ..optim.core.limit_cycle import hopper_fixed_point
 
     hopper_fixed_point(5.0, 1.3)                    # compile / warm up
     times, ref_times = [], []

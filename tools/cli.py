@@ -52,7 +52,7 @@ def _options(items: Sequence[str] | None) -> dict[str, str]:
 
 def _print(obj, as_json: bool, text: str) -> None:
     if as_json:
-        from ..optim.store import jsonable
+        from ..optim.infra.store import jsonable
 
         print(json.dumps(obj, indent=2, default=jsonable, allow_nan=True))
     else:
@@ -84,8 +84,8 @@ def cmd_codegen(args) -> int:
 
 
 def cmd_limit_cycle(args) -> int:
-    from ..optim.limit_cycle import fixed_point, hopper_fixed_point
-    from ..optim.stepmap import step_map
+    from ..optim.core.limit_cycle import fixed_point, hopper_fixed_point
+    from ..optim.core.step_map import step_map
 
     F = step_map(args.model, **_options(args.option))
     m = F.model
@@ -109,7 +109,7 @@ def cmd_limit_cycle(args) -> int:
 
 
 def cmd_step(args) -> int:
-    from ..optim.stepmap import step_map
+    from ..optim.core.step_map import step_map
 
     F = step_map(args.model, **_options(args.option))
     m = F.model
@@ -184,8 +184,8 @@ def _floats(text: str, what: str) -> list[float]:
 
 
 def cmd_oclf(args) -> int:
-    from ..optim.oclf import OCLF, OCLFBounds
-    from ..optim.stepmap import step_map
+    from ..optim.control.oclf import OCLF, OCLFBounds
+    from ..optim.core.step_map import step_map
 
     F = step_map(args.model, **_options(args.option))
     m = F.model

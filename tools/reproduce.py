@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
+from ..optim.infra.store import jsonable
+
 #: modules whose import registers targets (one per experiment family)
 TARGET_MODULES = ("stepmap.tools.experiments.fixed_points", "stepmap.tools.experiments.peer_oclf",
                   "stepmap.tools.experiments.walkers", "stepmap.tools.experiments.hopper_policy",
@@ -81,7 +83,7 @@ def run_target(name: str, ctx: Context) -> Report:
     report = targets[name].run(sub)
     report.seconds = time.perf_counter() - t0
     (out / "report.md").write_text(f"# {report.title}\n\n{report.markdown}\n\n_{report.seconds:.1f} s_\n")
-    (out / "result.json").write_text(json.dumps(report.data, indent=2, default=_jsonable) + "\n")
+    (out / "result.json").write_text(json.dumps(report.data, indent=2, default=jsonable) + "\n")
     return report
 
 
@@ -101,21 +103,6 @@ def run_all(ctx: Context) -> dict[str, Report]:
 def _relink(markdown: str, sub: str) -> str:
     """Figure links of a target report, made relative to the combined report's folder."""
     return markdown.replace("](./", f"](./{sub}/")
-
-
-def _jsonable(o):
-    try:
-        import numpy as np
-
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-        if isinstance(o, (np.floating, np.integer)):
-            return o.item()
-    except ImportError:  # pragma: no cover
-        pass
-    if isinstance(o, Path):
-        return str(o)
-    return str(o)
 
 
 # -- Markdown helpers ----------------------------------------------------------------------

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...optim.limit_cycle import LimitCycle, fixed_point, hopper_fixed_point
+from ...optim.core.limit_cycle import LimitCycle, fixed_point, hopper_fixed_point
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
 
 #: values printed in the thesis (section cited); every one is compared, none is used as input

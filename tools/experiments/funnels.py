@@ -9,12 +9,12 @@ import time
 
 import numpy as np
 
-from ...optim.compose import FunnelPlan, funnel_transition
-from ...optim.energy_switch import EnergySwitch
-from ...optim.library import (TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary, leg_force_bound)
-from ...optim.model import load_model
-from ...optim.parallel import executor
-from ...optim.roa import ROASettings, certify_by_sampling
+from ...optim.agility.compose import FunnelPlan, funnel_transition
+from ...optim.control.energy_switch import EnergySwitch
+from ...optim.agility.library import (TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary, leg_force_bound)
+from ...optim.core.model import load_model
+from ...optim.infra.parallel import executor
+from ...optim.agility.roa import ROASettings, certify_by_sampling
 from ..bench import EXTRA
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
 

@@ -1,4 +1,4 @@
-"""``stepmap reproduce hopper-policy``: thesis chapter 4 (issue 4 items 3-7): the OCLF tabulation on
+"""``stepmap reproduce hopper-policy``: thesis chapter 4: the OCLF tabulation on
 level sets, the linear / quadratic / network policies with the energy-switched structure, their
 one-step verification (Fig. 21), robustness (Figs. 22-24) and the UKF noisy-sensor estimator; the
 energy-switched structure checked against the published SNOPT solutions; and the benchmarks of
@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ...optim.disturbances import damping_study, hopper_factors, noise_study
-from ...optim.estimation import DEFAULT_Q, filtered_sensor
-from ...optim.peer import compare_with_peer, load_peer, quick_rows
-from ...optim.policy import POLICY_KINDS, Policy, fit_policy, verification_states, verify
-from ...optim.stepmap import step_map
-from ...optim.tabulation import OCLFSpec, Tabulation, level_set_samples, tabulate
+from ...optim.studies.disturbances import damping_study, hopper_factors, noise_study
+from ...optim.studies.estimation import DEFAULT_Q, filtered_sensor
+from ...optim.control.peer import compare_with_peer, load_peer, quick_rows
+from ...optim.control.policy import POLICY_KINDS, Policy, fit_policy, verification_states, verify
+from ...optim.core.step_map import step_map
+from ...optim.control.tabulation import OCLFSpec, Tabulation, level_set_samples, tabulate
 from ..bench import EXTRA
 from ..reproduce import Context, Report, figure, fmt, pyplot, save_figure, table, target
 
@@ -217,7 +217,7 @@ def _fig_ukf(raw: dict, ukf: dict, path):
 
 
 # -- the target ----------------------------------------------------------------------------------
-@target("hopper-policy", "OCLF tabulation, fitted policies, verification and robustness (thesis ch. 4, issue 4)")
+@target("hopper-policy", "OCLF tabulation, fitted policies, verification and robustness (thesis ch. 4)")
 def run(ctx: Context) -> Report:
     sz = Sizes.of(ctx.quick)
     F = step_map("hopper")
@@ -445,7 +445,7 @@ int main(int argc, char** argv) {
 
 def _c_loop_ns(pol: Policy, n: int) -> float | None:
     """ns per call of the policy's generated C, in a C loop (None without a compiler)."""
-    from ...optim.compile import compiler
+    from ...optim.core.compile import compiler
 
     cc = compiler()
     if cc is None:

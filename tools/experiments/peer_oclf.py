@@ -1,5 +1,5 @@
 """``stepmap reproduce peer-oclf``: the published SNOPT OCLF solutions solved again by stepmap
-(issue 4 item 2), and the OCLF solve-time benchmark (``stepmap bench``)."""
+and the OCLF solve-time benchmark (``stepmap bench``)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import time
 
 import numpy as np
 
-from ...optim.oclf import OCLF, OCLFBounds
-from ...optim.peer import MCOT_MARGIN, PeerComparison, compare_with_peer, load_peer, local_improvement, quick_rows
+from ...optim.control.oclf import OCLF, OCLFBounds
+from ...optim.control.peer import MCOT_MARGIN, PeerComparison, compare_with_peer, load_peer, local_improvement, quick_rows
 from ..bench import EXTRA
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
 
@@ -72,7 +72,7 @@ def _mcot_figure(cmp: PeerComparison, path):
     return save_figure(fig, path)
 
 
-@target("peer-oclf", "OCLF trajectory optimisation against the published SNOPT solutions (issue 4 item 2)")
+@target("peer-oclf", "OCLF trajectory optimisation against the published SNOPT solutions")
 def run(ctx: Context) -> Report:
     peer = load_peer()
     rows = quick_rows(peer, stride=5) if ctx.quick else np.arange(len(peer))
@@ -100,7 +100,7 @@ def run(ctx: Context) -> Report:
           f"{', '.join(f'{k} in [{lo:g}, {hi:g}]' for k, (lo, hi) in b['controls'].items())}, "
           f"leg force <= {b['path_max'].get('F_max', float('inf')):g} N.  dMCOT = stepmap - SNOPT.", "",
           _rows_table(s), "",
-          f"**Criteria** (issue 4): feasible wherever SNOPT was: {s['feasible_where_peer_feasible']:.3f} (needs 1); "
+          f"**Criteria** (data/peer README): feasible wherever SNOPT was: {s['feasible_where_peer_feasible']:.3f} (needs 1); "
           f"MCOT <= SNOPT + {MCOT_MARGIN:g} on {s['share_mcot_within_1e-3']:.3f} of those rows (needs >= 0.95).  "
           f"stepmap also solves {s['stepmap_solved_where_peer_failed']} of the "
           f"{s['rows'] - s['peer_solved']} rows SNOPT did not.", "",
@@ -150,13 +150,13 @@ def _mean(cmp: PeerComparison, what: str) -> float:
 
 
 def _hopper():
-    from ...optim.model import load_model
+    from ...optim.core.model import load_model
 
     return load_model("hopper")
 
 
 def _save_rows(ctx: Context, cmp: PeerComparison) -> None:
-    from ...optim.store import save_table
+    from ...optim.infra.store import save_table
 
     p = cmp.peer
     cols = {"fixed_xdot": p.fixed[:, 0], "fixed_y": p.fixed[:, 1], "level": p.level, "index": p.index,

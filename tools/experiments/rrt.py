@@ -8,11 +8,11 @@ import time
 
 import numpy as np
 
-from ...optim.cycle_policy import CyclePolicy, train_cycle_policy, verify_policy
-from ...optim.lyapunov import QuadraticLyapunov
-from ...optim.parallel import executor
-from ...optim.rrt import PlanTask, RRTSettings, plan_rrt, run_plans, summarise_plans
-from ...optim.tabulation import OCLFSpec, level_set_samples, tabulate
+from ...optim.control.cycle_policy import CyclePolicy, train_cycle_policy, verify_policy
+from ...optim.core.lyapunov import QuadraticLyapunov
+from ...optim.infra.parallel import executor
+from ...optim.agility.rrt import PlanTask, RRTSettings, plan_rrt, run_plans, summarise_plans
+from ...optim.control.tabulation import OCLFSpec, level_set_samples, tabulate
 from ..bench import EXTRA
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
 

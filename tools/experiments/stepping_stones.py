@@ -9,12 +9,12 @@ import time
 
 import numpy as np
 
-from ...optim.dataset import step_dataset, thesis_grid
-from ...optim.feasibility import fit_success_classifier
-from ...optim.mpc import Planner, PlannerConfig, Run, run_baseline, run_mpc
-from ...optim.planning_model import exact_model, surrogate_model
-from ...optim.surrogate import fit_planning_surrogate, fit_step_surrogate
-from ...optim.terrain import TerrainCost, random_terrain, thesis_terrain
+from ...optim.learning.dataset import step_dataset, thesis_grid
+from ...optim.learning.feasibility import fit_success_classifier
+from ...optim.planning.mpc import Planner, PlannerConfig, Run, run_baseline, run_mpc
+from ...optim.planning.planning_model import exact_model, surrogate_model
+from ...optim.learning.surrogate import fit_planning_surrogate, fit_step_surrogate
+from ...optim.planning.terrain import TerrainCost, random_terrain, thesis_terrain
 from ..bench import EXTRA
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
 

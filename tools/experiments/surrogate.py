@@ -8,12 +8,12 @@ import time
 import numpy as np
 
 from ...failures import Failure
-from ...optim import reference
-from ...optim.dataset import (RULES, FailureRules, StepDataset, literal_increment_grid, rule_variants, step_dataset,
+from ...optim.core import reference
+from ...optim.learning.dataset import (RULES, FailureRules, StepDataset, literal_increment_grid, rule_variants, step_dataset,
                               step_rows, thesis_grid)
-from ...optim.feasibility import fit_success_classifier
-from ...optim.parallel import executor
-from ...optim.surrogate import AUX_OUTPUTS, MAP_OUTPUTS, THESIS_WITHIN_90, fit_planning_surrogate, fit_step_surrogate
+from ...optim.learning.feasibility import fit_success_classifier
+from ...optim.infra.parallel import executor
+from ...optim.learning.surrogate import AUX_OUTPUTS, MAP_OUTPUTS, THESIS_WITHIN_90, fit_planning_surrogate, fit_step_surrogate
 from ..bench import EXTRA
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
 

@@ -1,6 +1,6 @@
 """``stepmap reproduce walker-* / kuo-*``: the experiments of thesis ch. 2 (simplest walker) and
-ch. 3 (Kuo walker), as thin reports over ``stepmap.optim.walker_control``,
-``stepmap.optim.walker_robustness`` and ``stepmap.optim.basin``.
+ch. 3 (Kuo walker), as thin reports over ``stepmap.optim.control.walker_control``,
+``stepmap.optim.studies.walker_robustness`` and ``stepmap.optim.studies.basin``.
 
 Units: hip torque and hip work in m g l (the only finite scaling as m/M -> 0; the thesis writes
 M g l), push-off in M sqrt(g l) and its work in M g l, time in sqrt(l / g), lengths in l.
@@ -13,13 +13,13 @@ import time
 
 import numpy as np
 
-from ...optim.basin import Basin, basins, slope_cycles
-from ...optim.parallel import executor
-from ...optim.robustness import rollout
-from ...optim.store import save_table
-from ...optim.walker_control import (FOOT, PUSH, EigenvalueController, OCLFController, PassiveController,
+from ...optim.studies.basin import Basin, basins, slope_cycles
+from ...optim.infra.parallel import executor
+from ...optim.studies.robustness import rollout
+from ...optim.infra.store import save_table
+from ...optim.control.walker_control import (FOOT, PUSH, EigenvalueController, OCLFController, PassiveController,
                                      belief_shortfall, closed_loop_multipliers, kuo_nominal_cycle, passive_cycle)
-from ...optim.walker_robustness import ControllerSpec, RobustnessStudy, robustness_study
+from ...optim.studies.walker_robustness import ControllerSpec, RobustnessStudy, robustness_study
 from .. import bench
 from ..reproduce import Context, Report, figure, fmt, pyplot, save_figure, table, target
 
@@ -471,7 +471,7 @@ def bench_fig5_sweep(quick: bool) -> dict:
 
 def bench_controlled_step(quick: bool) -> dict:
     """One controlled simplest-walker step (inner loop on) beside the same step with solve_ivp."""
-    from ...optim import reference
+    from ...optim.core import reference
 
     cycle = passive_cycle()
     ctl = OCLFController(cycle, 0.5)

@@ -1,0 +1,174 @@
+"""Funnel transitions between limit cycles (thesis 5.4.5, Algorithm 1).
+
+At every apex k, among the library's cycles whose estimated ROA contains x_k (V_i(x_k) <= c_i),
+take the one whose fixed point is closest to the goal (Euclidean in (xdot, y)), apply its OCLF
+control for one exact step, and repeat until |x_k - x_goal| < delta.  Because the OCLF condition
+holds at every step, each controller drives V_i down by (1 - alpha) until the state enters the ROA
+of a cycle closer to the goal (a funnel, Burridge et al. 1999).  The run stops ``status`` "reached",
+"outside every ROA", "no control" (no OCLF solution), "stalled at a fixed point" (converged to a
+cycle whose fixed point lies in no ROA closer to the goal) or "max steps".
+
+Optional actuator bounds (5.5.3: leg force <= 12 m g) replace the library's path bounds during the
+transition while the ROAs stay those estimated for the library; where the bounded OCLF has no
+solution at the library's alpha, the decay is relaxed along ``relax`` (a slower convergence, as the
+thesis observes with actuator limits).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from ..core.lyapunov import check_alpha
+from .library import Cycle, CycleLibrary
+from ..control.oclf import OCLFSolution
+
+REACHED, OUTSIDE, NO_CONTROL, STALLED, MAX_STEPS = ("reached", "outside every ROA", "no control",
+                                                   "stalled at a fixed point", "max steps")
+
+
+@dataclass(frozen=True)
+class FunnelStep:
+    """Step k of a transition: the cycle chosen at x_k, its OCLF control and the exact step."""
+
+    k: int
+    cycle: int                           # 1-based number of the cycle in the library (speed order)
+    fixed_point: tuple[float, float]
+    state: tuple[float, float]
+    V: float                             # V_i(x_k) for the chosen cycle
+    c: float                             # its ROA level
+    candidates: tuple[int, ...]          # every cycle whose ROA contains x_k
+    controls: dict[str, float]
+    next_state: tuple[float, float]
+    V_next: float
+    alpha: float                         # the decay imposed (the library's unless relaxed)
+    outputs: dict[str, float] = field(repr=False)
+    E_k_cycle: float = 0.0               # E_i^k: spring work of one step of the chosen cycle
+
+    @property
+    def dE_k(self) -> float:
+        """E^k - E_i^k (Tables I and III)."""
+        return float(self.outputs["E_k"]) - self.E_k_cycle
+
+    def row(self) -> dict:
+        """The thesis's columns (Tables I and III) and the Lyapunov values."""
+        o = self.outputs
+        return {"k": self.k, "cycle": self.cycle, "x": list(self.state), "theta": self.controls["theta"],
+                "Pb": self.controls["Pb"], "Pt": self.controls["Pt"], "dE_k": self.dE_k, "E_b": o["E_b"],
+                "E_t": o["E_t"], "mcot": o["mcot"], "F_max": o["F_max"], "V": self.V, "V_next": self.V_next,
+                "alpha": self.alpha, "fixed_point": list(self.fixed_point), "candidates": list(self.candidates)}
+
+
+@dataclass(frozen=True)
+class FunnelPlan:
+    """A transition: its steps, why it stopped (``status``) and the final state."""
+
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    delta: float
+    steps: tuple[FunnelStep, ...]
+    status: str
+    final_state: tuple[float, float]
+
+    @property
+    def reached(self) -> bool:
+        return self.status == REACHED
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.steps)
+
+    @property
+    def states(self) -> np.ndarray:
+        """x_0, ..., x_n."""
+        return np.array([s.state for s in self.steps] + [self.final_state])
+
+    @property
+    def controls(self) -> np.ndarray:
+        return np.array([[s.controls[n] for n in ("theta", "Pb", "Pt")] for s in self.steps]).reshape(-1, 3)
+
+    @property
+    def energy(self) -> float:
+        """Actuator work summed over the steps (J)."""
+        return float(sum(s.outputs["energy"] for s in self.steps))
+
+    def rows(self) -> list[dict]:
+        return [s.row() for s in self.steps]
+
+    def as_json(self) -> dict:
+        return {"start": list(self.start), "goal": list(self.goal), "delta": self.delta, "status": self.status,
+                "steps": self.n_steps, "final_state": list(self.final_state), "energy": self.energy,
+                "rows": self.rows()}
+
+
+def _state(x, what: str) -> np.ndarray:
+    v = np.asarray(list(x.values()) if isinstance(x, Mapping) else x, dtype=float).ravel()
+    if v.shape != (2,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{what}: a finite apex state (xdot, y) expected, got {x}")
+    return v
+
+
+def choose_cycle(library: CycleLibrary, x, goal) -> Cycle | None:
+    """Algorithm 1 steps 5-6: of the cycles whose ROA contains x, the one whose fixed point is
+    closest to the goal (None if no ROA contains x)."""
+    inside = library.containing(x)
+    if not inside:
+        return None
+    return inside[int(np.argmin([np.linalg.norm(c.fixed_point - np.asarray(goal, dtype=float)) for c in inside]))]
+
+
+def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, max_steps: int = 30,
+                      path_max: Mapping[str, float] | None = None, relax: Sequence[float] = ()) -> FunnelPlan:
+    """Algorithm 1 from ``start`` to ``goal`` over the library's cycles (their ROAs must be
+    estimated).  ``path_max``: actuator bounds for the transition (e.g. ``{"F_max": 12 m g}``);
+    ``relax``: smaller decay rates tried, in order, where the OCLF has no solution at alpha."""
+    x, g = _state(start, "start"), _state(goal, "goal")
+    if not (np.isfinite(delta) and delta > 0):
+        raise ValueError(f"delta must be positive, got {delta}")
+    if max_steps < 1:
+        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+    if len(library) == 0:
+        raise ValueError("library: no cycles")
+    missing = [c.problem.fixed_point for c in library.cycles if c.roa is None]
+    if missing:
+        raise ValueError(f"library: estimate the ROAs first (none for {missing})")
+    alphas = [library.alpha] + [check_alpha(a, "relax") for a in relax]
+    steps, status, warm = [], MAX_STEPS, None
+    for k in range(max_steps):
+        if np.linalg.norm(x - g) < delta:
+            status = REACHED
+            break
+        cyc = choose_cycle(library, x, g)
+        if cyc is None:
+            status = OUTSIDE
+            break
+        if np.linalg.norm(x - cyc.fixed_point) < delta:
+            status = STALLED            # converged to a cycle whose fixed point no closer ROA contains
+            break
+        sol, alpha = _control(cyc, x, warm, path_max, alphas)
+        if sol is None:
+            status = NO_CONTROL
+            break
+        steps.append(FunnelStep(k, library.index(cyc), tuple(cyc.problem.fixed_point), tuple(x), sol.V, cyc.c,
+                                tuple(library.index(c) for c in library.containing(x)), dict(sol.controls),
+                                tuple(sol.next_state.values()), sol.V_next, alpha, dict(sol.outputs), cyc.E_k))
+        x, warm = np.array(list(sol.next_state.values())), sol
+    else:
+        if np.linalg.norm(x - g) < delta:
+            status = REACHED
+    return FunnelPlan(tuple(_state(start, "start")), tuple(g), float(delta), tuple(steps), status, tuple(x))
+
+
+def _control(cyc: Cycle, x, warm, path_max, alphas) -> tuple[OCLFSolution | None, float]:
+    """The cycle's OCLF control at x under the transition's bounds, relaxing alpha if needed."""
+    for a in alphas:
+        sol = cyc.solver(path_max, a).solve(x, warm=warm)
+        if sol.ok:
+            return sol, a
+    return None, float("nan")
+
+
+__all__ = ["FunnelStep", "FunnelPlan", "funnel_transition", "choose_cycle", "REACHED", "OUTSIDE", "NO_CONTROL",
+           "STALLED", "MAX_STEPS"]

@@ -1,0 +1,242 @@
+"""A library of hopper limit cycles with their OCLF controllers and ROA estimates (thesis 5.4.1,
+5.4.3, Table II; Algorithm 1 step 1).
+
+Each cycle is a fixed point x_i = F(x_i, u_i) with u_i = {theta_i, 0, 0} (eq 5.2), its largest
+non-unit Floquet multiplier (5.4.1: one multiplier of the conservative hopper is always 1), the
+spring work E_i^k and MCOT of one step of the cycle (eq 5.4), S_i (by default the ellipse that
+touches y = l0, 5.4.3) and, once estimated, its ROA level c_i.  Cycles are added on demand and
+kept (keyed by fixed point and controller); ROA estimates can also be kept on disk
+(``cache``), keyed by everything that determines them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from ..core.limit_cycle import LimitCycle, hopper_fixed_point
+from ..core.lyapunov import QuadraticLyapunov
+from ..control.oclf import OCLF
+from ..infra.parallel import Executor
+from .roa import LevelCheck, ROAEstimate, ROAProblem, ROASettings, StateSolves, estimate_roas, ground_touching_axes
+from ..infra.store import job_key, load_table, save_table
+from ..core.step_map import step_map
+from ..control.tabulation import OCLFSpec
+
+
+#: the limit cycles of thesis Table II (5.5.3, example 3)
+TABLE_II = ((2.0, 1.2), (2.7, 1.4), (3.4, 1.6), (4.2, 1.8), (5.0, 2.0))
+#: "no actuator bounds" (5.5.3 a): no leg-force bound, and the constant forces in a box wide enough
+#: not to be active on the funnels (10 kN, above 12 m g; the reports check that it is not reached)
+UNBOUNDED_CONTROLS = {"Pb": (0.0, 1e4), "Pt": (0.0, 1e4)}
+UNBOUNDED_PATH = {"F_max": float("inf")}
+
+
+def leg_force_bound(model: str = "hopper", weights: float = 12.0) -> dict[str, float]:
+    """The actuator bound of 5.5.3: leg force F_max <= ``weights`` m g."""
+    p = step_map(model).model
+    v = p.named("parameter", p.parameter_vector())
+    return {"F_max": float(weights * v["m"] * v["g"])}
+
+
+@dataclass(frozen=True)
+class CycleSummary:
+    """One row of Table II."""
+
+    fixed_point: tuple[float, float]
+    theta: float
+    max_eigenvalue: float
+    S: tuple[float, float]
+    E_k: float
+    mcot: float
+    c: float | None
+
+    def as_json(self) -> dict:
+        return {"fixed_point": list(self.fixed_point), "theta": self.theta, "max_eigenvalue": self.max_eigenvalue,
+                "S": list(self.S), "E_k": self.E_k, "mcot": self.mcot, "c": self.c}
+
+
+@dataclass
+class Cycle:
+    """A limit cycle of the library: its OCLF problem (fixed point and spec), the solved fixed
+    point and its ROA estimate; ``solver`` builds (once) its OCLF, optionally with other bounds or
+    alpha."""
+
+    problem: ROAProblem
+    limit_cycle: LimitCycle = field(repr=False)
+    roa: ROAEstimate | None = field(default=None, repr=False)
+    _solvers: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def fixed_point(self) -> np.ndarray:
+        return np.array(self.problem.fixed_point)
+
+    @property
+    def spec(self) -> OCLFSpec:
+        return self.problem.spec
+
+    @property
+    def lyapunov(self) -> QuadraticLyapunov:
+        return self.problem.lyapunov
+
+    @property
+    def c(self) -> float | None:
+        return None if self.roa is None else self.roa.c
+
+    def V(self, x) -> np.ndarray | float:
+        return self.lyapunov(x)
+
+    def contains(self, x) -> bool:
+        """x inside the estimated ROA V_i(x) <= c_i (False before the ROA is estimated)."""
+        return self.roa is not None and bool(self.V(x) <= self.roa.c)
+
+    @property
+    def E_k(self) -> float:
+        return float(self.limit_cycle.outputs["E_k"])
+
+    def solver(self, path_max: Mapping[str, float] | None = None, alpha: float | None = None) -> OCLF:
+        """The cycle's OCLF (path bounds overridden by name, alpha replaced), built once."""
+        spec = self.spec
+        if path_max:
+            spec = replace(spec, path_max={**dict(spec.path_max), **dict(path_max)})
+        if alpha is not None:
+            spec = replace(spec, alpha=alpha)
+        if spec not in self._solvers:
+            self._solvers[spec] = spec.build(self.fixed_point)
+        return self._solvers[spec]
+
+    def summary(self) -> CycleSummary:
+        lc = self.limit_cycle
+        S = np.diag(self.spec.S_matrix)
+        return CycleSummary(tuple(self.problem.fixed_point), float(lc.controls["theta"]),
+                            float(np.abs(lc.nontrivial_multipliers()).max()), (float(S[0]), float(S[1])), self.E_k,
+                            float(lc.outputs["mcot"]), self.c)
+
+
+class CycleLibrary:
+    """Hopper limit cycles sharing one controller configuration (alpha, control box, path bounds,
+    force structure, ROA settings); ``add`` solves a fixed point, ``estimate_roas`` fills in the
+    ROAs.  ``S``: a fixed diagonal for every cycle, or None for the ground-touching ellipse with
+    semi-axis ``s1`` in speed (5.4.3).  ``energy_switch``: the force structure of thesis Fig. 19
+    (:mod:`~stepmap.optim.control.energy_switch`), which the thesis's funnels have; False frees both forces."""
+
+    def __init__(self, model: str = "hopper", alpha: float = 0.9, controls: Mapping[str, tuple[float, float]] | None = None,
+                 path_max: Mapping[str, float] | None = None, energy_switch: bool = True,
+                 S: Sequence[float] | None = None, s1: float = 1.0, roa: ROASettings | None = None,
+                 cache: Path | None = None):
+        self.model, self.alpha, self.energy_switch, self.s1 = model, alpha, bool(energy_switch), float(s1)
+        self.controls = dict(controls or {})
+        self.path_max = dict(path_max or {})
+        self.S = None if S is None else tuple(float(v) for v in S)
+        self.settings = roa or ROASettings()
+        self.cache = None if cache is None else Path(cache)
+        self._cycles: dict[ROAProblem, Cycle] = {}
+        m = step_map(model).model
+        self.l0 = float(m.named("parameter", m.parameter_vector())["l0"])
+
+    def problem(self, fixed_point, S: Sequence[float] | None = None) -> ROAProblem:
+        x = tuple(float(v) for v in fixed_point)
+        if len(x) != 2:
+            raise ValueError(f"fixed_point: (xdot, y) expected, got {fixed_point}")
+        S = S if S is not None else self.S
+        if S is None:
+            S = tuple(1.0 / np.square(ground_touching_axes(x, self.l0, self.s1)))
+        spec = OCLFSpec(S=tuple(float(v) for v in S), alpha=self.alpha, model=self.model, controls=self.controls,
+                        path_max=self.path_max, energy_switch=self.energy_switch)
+        spec.validate([x])
+        return ROAProblem(x, spec)
+
+    def add(self, fixed_point, S: Sequence[float] | None = None) -> Cycle:
+        """The cycle through apex ``fixed_point`` (solved once; ValueError if no cycle exists)."""
+        prob = self.problem(fixed_point, S)
+        if prob not in self._cycles:
+            lc = hopper_fixed_point(*prob.fixed_point, model=self.model)
+            if not lc.converged:
+                raise ValueError(f"fixed_point: no limit cycle through {prob.fixed_point} ({lc.status})")
+            self._cycles[prob] = Cycle(prob, lc, self._load(prob))
+        return self._cycles[prob]
+
+    def extend(self, fixed_points, S: Sequence[float] | None = None) -> list[Cycle]:
+        return [self.add(x, S) for x in fixed_points]
+
+    def with_structure(self, energy_switch: bool) -> "CycleLibrary":
+        """The same cycles and ROA estimates, their OCLF steps with another force structure (the
+        energy-switched ROA is a valid estimate for free forces: every switched control is one)."""
+        out = CycleLibrary(self.model, self.alpha, self.controls, self.path_max, energy_switch, self.S, self.s1,
+                           self.settings)
+        for cyc in self.cycles:
+            out.add(cyc.problem.fixed_point, np.diag(cyc.spec.S_matrix)).roa = cyc.roa
+        return out
+
+    @property
+    def cycles(self) -> list[Cycle]:
+        """Sorted by the fixed point's speed (Algorithm 1 step 2), then height."""
+        return sorted(self._cycles.values(), key=lambda c: c.problem.fixed_point)
+
+    def __len__(self) -> int:
+        return len(self._cycles)
+
+    def index(self, cycle: Cycle) -> int:
+        """1-based number of ``cycle`` in speed order (the thesis's limit cycle #i)."""
+        return [c.problem for c in self.cycles].index(cycle.problem) + 1
+
+    def estimate_roas(self, executor: Executor | None = None) -> list[Cycle]:
+        """Estimate the ROA of every cycle that has none (in parallel, in lockstep)."""
+        todo = [c for c in self.cycles if c.roa is None]
+        for c, est in zip(todo, estimate_roas([c.problem for c in todo], executor, self.settings) if todo else []):
+            c.roa = est
+            self._save(est)
+        return self.cycles
+
+    def containing(self, x) -> list[Cycle]:
+        return [c for c in self.cycles if c.contains(x)]
+
+    def table(self) -> list[CycleSummary]:
+        return [c.summary() for c in self.cycles]
+
+    # -- the disk cache of ROA estimates ------------------------------------------------------
+    def _key(self, prob: ROAProblem) -> str:
+        m = prob.spec.load()
+        return job_key({"problem": prob.as_json(), "settings": self.settings.__dict__, "model": m.formulation_hash,
+                        "what": "roa"})
+
+    def _save(self, est: ROAEstimate) -> None:
+        if self.cache is None:
+            return
+        lv = est.levels
+        cols = {"c": np.concatenate([np.full(len(v.solves.status), v.c) for v in lv]),
+                "complete": np.concatenate([np.full(len(v.solves.status), v.complete) for v in lv]),
+                "xdot": np.concatenate([v.solves.states[:, 0] for v in lv]),
+                "y": np.concatenate([v.solves.states[:, 1] for v in lv]),
+                "status": np.array([s for v in lv for s in v.solves.status]),
+                "V_next": np.concatenate([v.solves.V_next for v in lv]),
+                "mcot": np.concatenate([v.solves.mcot for v in lv])}
+        for j in range(3):
+            cols[f"u{j}"] = np.concatenate([v.solves.controls[:, j] for v in lv])
+        save_table(self.cache / f"roa_{self._key(est.problem)}", cols,
+                   {"what": "ROA estimate (thesis 5.4.3)", "problem": est.problem.as_json(), "c": est.c,
+                    "bracket": list(est.bracket), "settings": self.settings.__dict__})
+
+    def _load(self, prob: ROAProblem) -> ROAEstimate | None:
+        if self.cache is None:
+            return None
+        path = self.cache / f"roa_{self._key(prob)}"
+        if not path.with_suffix(".npz").exists():
+            return None
+        cols, meta = load_table(path)
+        levels = []
+        for c in np.unique(cols["c"]):
+            i = np.flatnonzero(cols["c"] == c)
+            U = np.c_[cols["u0"][i], cols["u1"][i], cols["u2"][i]]
+            solves = StateSolves(np.c_[cols["xdot"][i], cols["y"][i]], tuple(str(s) for s in cols["status"][i]), U,
+                                 cols["V_next"][i], cols["mcot"][i])
+            levels.append(LevelCheck(float(c), solves, bool(cols["complete"][i].all())))
+        hi = meta["bracket"][1]
+        return ROAEstimate(prob, float(meta["c"]), (float(meta["bracket"][0]), None if hi is None else float(hi)),
+                           tuple(levels), self.settings)
+
+
+__all__ = ["CycleLibrary", "Cycle", "CycleSummary", "TABLE_II", "UNBOUNDED_CONTROLS", "UNBOUNDED_PATH", "leg_force_bound"]

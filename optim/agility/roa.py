@@ -1,0 +1,305 @@
+"""Region-of-attraction estimates of OCLF-controlled limit cycles at the apex (thesis 5.4.3).
+
+1. S_i = diag(1/s1^2, 1/s2^2) with s2 = y_i - l0: the level-1 ellipse touches the state
+   constraint y = l0 (the leg, vertical at its rest length, would stub the ground below it)
+   (:func:`ground_touching_axes`).
+2. c_i: the largest c <= 1 such that the OCLF control (eq 5.3) exists at every sampled point of
+   the level sets V = c' <= c.  Grid levels c' = 1/L, ..., 1 (n points each at equally spaced
+   angles, 4.3.3) are solved first; then c is bisected between the last grid level below which
+   every point is feasible and the first with an infeasible point.  "Exists" means the solve's
+   status is "solved": IPOPT converged and the controls, re-simulated on the exact step map,
+   satisfy the decrease condition and every bound.
+
+Samples are solved in parallel by :func:`~stepmap.optim.control.tabulation.tabulate` (chunks of
+neighbouring points, each warm-started from the nearest solved one) through the executor; several
+cycles are estimated in lockstep so that every bisection round fills the workers.  :func:`certify_by_sampling` checks an estimate on
+random states inside it, re-simulating each solution in this process.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from ..core.lyapunov import QuadraticLyapunov
+from ..infra.parallel import Executor, SerialExecutor
+from ..core.step_map import step_map
+from ..control.tabulation import OCLFSpec, Samples, tabulate
+
+
+def ground_touching_axes(fixed_point, l0: float = 1.0, s1: float = 1.0) -> tuple[float, float]:
+    """(s1, y_i - l0): the semi-axes whose level-1 ellipse touches y = l0 (5.4.3, Table II)."""
+    y = float(fixed_point[1])
+    if not np.isfinite(y) or y <= l0:
+        raise ValueError(f"fixed_point: apex height {y} must be above the leg length l0 = {l0}")
+    if not (np.isfinite(s1) and s1 > 0):
+        raise ValueError(f"s1 must be positive, got {s1}")
+    return float(s1), y - float(l0)
+
+
+@dataclass(frozen=True)
+class ROAProblem:
+    """One cycle's OCLF problem: its fixed point x_i and the OCLF settings (S_i, alpha, bounds,
+    force structure) as a picklable :class:`~stepmap.optim.control.tabulation.OCLFSpec`."""
+
+    fixed_point: tuple[float, ...]
+    spec: OCLFSpec
+
+    def __post_init__(self):
+        object.__setattr__(self, "fixed_point", tuple(float(v) for v in self.fixed_point))
+
+    @property
+    def lyapunov(self) -> QuadraticLyapunov:
+        return QuadraticLyapunov(np.array(self.fixed_point), self.spec.S_matrix)
+
+    @property
+    def alpha(self) -> float:
+        return self.spec.alpha
+
+    def as_json(self) -> dict:
+        return {"fixed_point": list(self.fixed_point), "spec": self.spec.as_json()}
+
+
+@dataclass(frozen=True)
+class ROASettings:
+    """``levels``: grid levels 1/L..c_max; ``points``: distinct points per level; ``tol``: final
+    bracket width of the bisection on c; ``chunk``: samples per parallel task."""
+
+    levels: int = 4
+    points: int = 20
+    tol: float = 0.02
+    c_max: float = 1.0
+    chunk: int = 5
+
+    def __post_init__(self):
+        if self.levels < 1 or self.points < 1 or self.chunk < 1:
+            raise ValueError(f"levels, points and chunk must be >= 1, got {self.levels}, {self.points}, {self.chunk}")
+        if not (0 < self.tol < self.c_max):
+            raise ValueError(f"tol must be in (0, c_max), got {self.tol}")
+        if not (0 < self.c_max <= 1.0):
+            raise ValueError(f"c_max must be in (0, 1] (the thesis restricts c <= 1), got {self.c_max}")
+
+
+@dataclass(frozen=True)
+class StateSolves:
+    """OCLF solves of a set of start states: status per state, controls, exact-map V_next, MCOT."""
+
+    states: np.ndarray
+    status: tuple[str, ...]
+    controls: np.ndarray
+    V_next: np.ndarray
+    mcot: np.ndarray
+
+    @property
+    def solved(self) -> np.ndarray:
+        return np.array([s == "solved" for s in self.status], dtype=bool)
+
+    @classmethod
+    def empty(cls, nx: int, nu: int) -> "StateSolves":
+        return cls(np.zeros((0, nx)), (), np.zeros((0, nu)), np.zeros(0), np.zeros(0))
+
+
+@dataclass(frozen=True)
+class LevelCheck:
+    """The samples of one level set V = c and their solves (``complete``: every sample was
+    solved; a level is left incomplete once one of its samples is known infeasible)."""
+
+    c: float
+    solves: StateSolves = field(repr=False)
+    complete: bool = True
+
+    @property
+    def feasible(self) -> bool:
+        return self.complete and bool(self.solves.solved.all())
+
+
+@dataclass(frozen=True)
+class ROAEstimate:
+    """c: the estimated ROA is V_i(x) <= c.  ``bracket``: (c, first level with an infeasible
+    sample), the second None when every level up to c_max was feasible."""
+
+    problem: ROAProblem
+    c: float
+    bracket: tuple[float, float | None]
+    levels: tuple[LevelCheck, ...] = field(repr=False)
+    settings: ROASettings = field(repr=False, default_factory=ROASettings)
+
+    def V(self, x) -> np.ndarray | float:
+        return self.problem.lyapunov(x)
+
+    def contains(self, x) -> np.ndarray | bool:
+        v = self.V(x)
+        return v <= self.c if np.ndim(v) else bool(v <= self.c)
+
+    @property
+    def n_solves(self) -> int:
+        return sum(len(lv.solves.status) for lv in self.levels)
+
+    @property
+    def infeasible_states(self) -> np.ndarray:
+        """The samples without an OCLF control (on the levels above c)."""
+        bad = [lv.solves.states[~lv.solves.solved] for lv in self.levels]
+        return np.vstack(bad) if bad else np.zeros((0, len(self.problem.fixed_point)))
+
+    def as_json(self) -> dict:
+        return {"problem": self.problem.as_json(), "c": self.c, "bracket": list(self.bracket), "n_solves": self.n_solves,
+                "levels": [{"c": lv.c, "points": len(lv.solves.status), "solved": int(lv.solves.solved.sum())}
+                           for lv in self.levels]}
+
+
+# -- parallel solves ---------------------------------------------------------------------------
+def _join(parts: Sequence[StateSolves]) -> StateSolves:
+    return StateSolves(np.vstack([p.states for p in parts]), tuple(s for p in parts for s in p.status),
+                       np.vstack([p.controls for p in parts]), np.concatenate([p.V_next for p in parts]),
+                       np.concatenate([p.mcot for p in parts]))
+
+
+def solve_states(jobs: Sequence[tuple[ROAProblem, np.ndarray]], executor: Executor | None = None,
+                 chunk: int = 5) -> list[StateSolves]:
+    """Solve the OCLF problem at every state of every (problem, states) job: one tabulation per
+    distinct OCLFSpec (its chunks in parallel on ``executor``), every job's rows in its order."""
+    ex = executor or SerialExecutor()
+    out: list = [None] * len(jobs)
+    by_spec: dict = {}
+    for j, (prob, X) in enumerate(jobs):
+        by_spec.setdefault(prob.spec, []).append(j)
+    for spec, idx in by_spec.items():
+        fixed, states, job, index = [], [], [], []
+        for j in idx:
+            X = np.atleast_2d(np.asarray(jobs[j][1], dtype=float))
+            for k, x in enumerate(X):
+                fixed.append(jobs[j][0].fixed_point)
+                states.append(x)
+                job.append(j)
+                index.append(k)
+        m = spec.load()
+        if not states:
+            for j in idx:
+                out[j] = StateSolves.empty(m.nx, m.nu)
+            continue
+        samples = Samples(np.array(fixed), np.array(states), np.array(job), np.array(index), np.zeros(len(job)),
+                          {"kind": "ROA samples"})
+        tab = tabulate(spec, samples, executor=ex, chunk_size=chunk)
+        for j in idx:
+            r = np.flatnonzero(tab["level"] == j)
+            out[j] = StateSolves(tab.states[r], tuple(str(s) for s in tab["status"][r]), tab.controls[r],
+                                 tab["V_next"][r], tab[spec.cost][r])
+    return out
+
+
+def level_points(problem: ROAProblem, c: float, n: int) -> np.ndarray:
+    """n distinct points on V = c at equally spaced angles."""
+    return problem.lyapunov.level_set(c, n + 1)[:-1]
+
+
+# -- the estimate ------------------------------------------------------------------------------
+@dataclass
+class _Search:
+    problem: ROAProblem
+    checks: dict = field(default_factory=dict)
+    suspects: set = field(default_factory=set)     # angle indices infeasible at some level
+    lo: float = 0.0
+    hi: float | None = None
+
+
+def estimate_roas(problems: Sequence[ROAProblem], executor: Executor | None = None,
+                  settings: ROASettings | None = None) -> list[ROAEstimate]:
+    """The ROA estimate of every problem (5.4.3), all bisections in lockstep."""
+    st = settings or ROASettings()
+    searches = [_Search(p) for p in problems]
+    grid = [st.c_max * (j + 1) / st.levels for j in range(st.levels)]
+    _check([(s, grid[-1]) for s in searches], st, executor)
+    _check([(s, c) for s in searches for c in grid[:-1]], st, executor)
+    for s in searches:
+        for c in grid:
+            if not s.checks[c].feasible:
+                s.hi = c
+                break
+            s.lo = c
+    while True:
+        todo = [(s, 0.5 * (s.lo + s.hi)) for s in searches if s.hi is not None and s.hi - s.lo > st.tol]
+        if not todo:
+            break
+        _check(todo, st, executor)
+        for s, c in todo:
+            if s.checks[c].feasible:
+                s.lo = c
+            else:
+                s.hi = c
+    return [ROAEstimate(s.problem, s.lo, (s.lo, s.hi), tuple(s.checks[c] for c in sorted(s.checks)), st)
+            for s in searches]
+
+
+def _check(todo, st: ROASettings, executor) -> None:
+    """Solve the levels ``todo`` [(search, c)]: first the angles already found infeasible at
+    another level (one failure decides a level), then the rest of the undecided levels."""
+    points = [level_points(s.problem, c, st.points) for s, c in todo]
+    first = [np.array(sorted(s.suspects), dtype=int) for s, _ in todo]
+    done = solve_states([(s.problem, P[i]) for (s, _), P, i in zip(todo, points, first)], executor, st.chunk) \
+        if any(i.size for i in first) else [None] * len(todo)
+    rest, jobs = [], []
+    for (s, c), P, i, d in zip(todo, points, first, done):
+        if d is not None and not d.solved.all():
+            continue
+        r = np.setdiff1d(np.arange(len(P)), i)
+        rest.append((s, c, r))
+        jobs.append((s.problem, P[r]))
+    more = dict(((id(s), c), res) for (s, c, _), res in zip(rest, solve_states(jobs, executor, st.chunk)))
+    for (s, c), P, i, d in zip(todo, points, first, done):
+        parts = [p for p in (d, more.get((id(s), c))) if p is not None and len(p.status)]
+        solves = _join(parts)
+        order = np.r_[i, np.setdiff1d(np.arange(len(P)), i)][:len(solves.status)]
+        s.suspects.update(int(k) for k in order[~solves.solved])
+        s.checks[c] = LevelCheck(c, solves, complete=len(solves.status) == len(P))
+
+
+def estimate_roa(problem: ROAProblem, executor: Executor | None = None,
+                 settings: ROASettings | None = None) -> ROAEstimate:
+    return estimate_roas([problem], executor, settings)[0]
+
+
+# -- certification by sampling -----------------------------------------------------------------
+@dataclass(frozen=True)
+class Certificate:
+    """Random states inside V <= c: ``solved`` (an OCLF control was found) and ``holds`` (its
+    one-step decrease V(F(x, u)) <= (1 - alpha) V(x) re-simulated here on the exact map)."""
+
+    c: float
+    solves: StateSolves = field(repr=False)
+    V: np.ndarray = field(repr=False)
+    V_next: np.ndarray = field(repr=False)
+    holds: np.ndarray = field(repr=False)
+
+    @property
+    def certified(self) -> bool:
+        return bool(self.holds.all())
+
+    @property
+    def share(self) -> float:
+        return float(self.holds.mean()) if self.holds.size else float("nan")
+
+
+def certify_by_sampling(problem: ROAProblem, c: float, n: int, rng: np.random.Generator,
+                        executor: Executor | None = None, tol: float = 1e-9) -> Certificate:
+    """Solve ``n`` uniform random states inside V <= c and re-simulate every solution."""
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    lyap = problem.lyapunov
+    X = lyap.sample_inside(n, rng, c=c)
+    order = np.argsort(np.arctan2(*(X - lyap.x_star).T[::-1]))      # neighbours in one arc
+    X = X[order]
+    sol = solve_states([(problem, X)], executor)[0]
+    F = step_map(problem.spec.model, **dict(problem.spec.options))
+    V = lyap(X)
+    Vn = np.full(n, np.nan)
+    for i in np.flatnonzero(sol.solved):
+        r = F(X[i], sol.controls[i])
+        Vn[i] = lyap(r.next_vector) if r.ok else np.nan
+    holds = sol.solved & (Vn <= (1 - problem.alpha) * V + tol)
+    return Certificate(float(c), sol, V, Vn, holds)
+
+
+__all__ = ["ground_touching_axes", "ROAProblem", "ROASettings", "ROAEstimate", "LevelCheck", "StateSolves", "solve_states",
+           "level_points", "estimate_roa", "estimate_roas", "Certificate", "certify_by_sampling"]

@@ -1,0 +1,375 @@
+"""Control/state tabulation on level sets of V (thesis 4.3.3, 4.4.2, 6.5.2.1, 6.6.1).
+
+Start states are sampled on level sets V = c of each fixed point's Lyapunov function (``points``
+equally spaced angles per level, the first and last coinciding, as in the peer data), and the OCLF
+problem of eqs 4.6-4.8 is solved for every one of them:
+
+    spec = OCLFSpec(S=(1.0, 11.1), alpha=0.9)                        # thesis 4.4.1
+    samples = level_set_samples([(5.0, 1.3)], spec.S, levels=11, points=41)   # 451 samples
+    table = tabulate(spec, samples, directory="out/tab", workers=2, resume=True)
+    table.save("out/oclf-table")                                   # .npz + .json + .csv
+
+Work is split into chunks of consecutive samples; each chunk is solved in one worker (local
+processes by default, a dask.distributed cluster when ``scheduler`` is given), every sample
+warm-started from the nearest sample already solved in its chunk (same fixed point, metric S).
+Chunks are written as they finish (:func:`~stepmap.optim.infra.store.run_chunked`), so ``resume=True``
+continues an interrupted run.  A chunk's result depends only on the chunk, never on the worker,
+so every executor gives the same table.  Every sample is a row: its ``status`` is "solved",
+"infeasible" or "failed" (never dropped).  :class:`OCLFSpec` is a picklable description of the
+problem from which each worker builds its own :class:`~stepmap.optim.control.oclf.OCLF` (not picklable).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from ... import __version__
+from ..core.lyapunov import QuadraticLyapunov, check_alpha
+from ..core.model import Model, load_model
+from .oclf import FAILED, INFEASIBLE, OCLF, SOLVED, OCLFBounds, OCLFSolution
+from ..infra.parallel import executor as make_executor
+from ..infra.store import job_key, load_table, run_chunked, save_table
+
+#: columns that depend on the machine, not on the problem (left out of table comparisons)
+TIMING_COLUMNS = ("solve_ms",)
+STATUSES = (SOLVED, INFEASIBLE, FAILED)
+
+
+def _pairs(d: Mapping | None) -> tuple:
+    return tuple(sorted((str(k), tuple(float(x) for x in v) if isinstance(v, (tuple, list)) else float(v))
+                        for k, v in (d or {}).items()))
+
+
+@dataclass(frozen=True)
+class OCLFSpec:
+    """Everything of an OCLF problem but its fixed point and start state (picklable, hashable).
+
+    ``S``: diagonal entries or a full matrix (rows); ``controls``/``path_max``: bound overrides
+    by name ((name, (lo, hi)) and (name, value) pairs, or mappings), on top of
+    :meth:`OCLFBounds.default`; ``energy_switch`` (default on for tabulation): the force structure
+    of thesis Fig. 19 (:mod:`~stepmap.optim.control.energy_switch`)."""
+
+    S: tuple
+    alpha: float = 0.9
+    model: str = "hopper"
+    options: tuple = ()
+    parameters: tuple = ()
+    controls: tuple = ()
+    path_max: tuple = ()
+    energy_switch: bool = True
+    formulation: str = "single"
+    cost: str = "mcot"
+
+    def __post_init__(self):
+        S = np.asarray(self.S, dtype=float)
+        object.__setattr__(self, "S", tuple(S.tolist()) if S.ndim == 1 else tuple(map(tuple, S.tolist())))
+        for name in ("options", "parameters", "controls", "path_max"):
+            v = getattr(self, name)
+            object.__setattr__(self, name, _pairs(v) if isinstance(v, Mapping) else tuple(v))
+        object.__setattr__(self, "options", tuple((str(k), str(v)) for k, v in self.options))
+        object.__setattr__(self, "alpha", check_alpha(self.alpha))
+
+    @property
+    def S_matrix(self) -> np.ndarray:
+        S = np.asarray(self.S, dtype=float)
+        return np.diag(S) if S.ndim == 1 else S
+
+    def load(self) -> Model:
+        return load_model(self.model, **dict(self.options))
+
+    def bounds(self, model: Model | None = None) -> OCLFBounds:
+        m = model or self.load()
+        return OCLFBounds.default(m, controls={k: tuple(v) for k, v in self.controls},
+                                  path_max=dict(self.path_max))
+
+    def validate(self, fixed_points=()) -> Model:
+        """Check S (positive definite), alpha, the bounds and the fixed points without building
+        a solver; ValueError naming the argument.  Returns the model."""
+        m = self.load()
+        self.bounds(m).vectors(m)
+        m.parameter_vector(dict(self.parameters))
+        for i, fp in enumerate(fixed_points):
+            x = m.section_point(fp, f"fixed_points[{i}]")
+            try:
+                QuadraticLyapunov(x, self.S_matrix)
+            except ValueError as exc:
+                raise ValueError(f"S: {exc}") from None
+        return m
+
+    def build(self, fixed_point) -> OCLF:
+        """The solver for ``fixed_point`` (NLP cached per process)."""
+        from ..core.step_map import step_map
+
+        F = step_map(self.model, **dict(self.options))
+        return OCLF(fixed_point, S=self.S_matrix, alpha=self.alpha, bounds=self.bounds(F.model), model=F,
+                    parameters=dict(self.parameters), cost=self.cost, formulation=self.formulation,
+                    energy_switch=self.energy_switch)
+
+    def as_json(self) -> dict:
+        d = asdict(self)
+        d["S"] = self.S_matrix.tolist()
+        return d
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Start states to tabulate, one row each, with the fixed point they belong to."""
+
+    fixed: np.ndarray          # (n, nx)
+    state: np.ndarray          # (n, nx)
+    level: np.ndarray          # (n,) level number
+    index: np.ndarray          # (n,) point on the level
+    c: np.ndarray              # (n,) the level value V = c
+    description: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.c)
+
+
+def level_set_samples(fixed_points, S, levels: int | Sequence[float] = 11, points: int = 41,
+                      c_max: float = 1.0) -> Samples:
+    """``points`` points at equally spaced angles on each level V = c (4.3.3) of each fixed point;
+    ``levels``: a count (c = linspace(0, c_max, levels), as the peer data's 0, 0.25, ..., 1) or
+    the c values.  Thesis 4.4.2: 11 levels x 41 points = 451 samples; the peer (ch. 6): 5 x 21."""
+    fps = np.atleast_2d(np.asarray(fixed_points, dtype=float))
+    if isinstance(levels, (int, np.integer)):
+        if levels < 1:
+            raise ValueError(f"levels must be >= 1, got {levels}")
+        cs = np.linspace(0.0, c_max, int(levels)) if levels > 1 else np.array([c_max])
+    else:
+        cs = np.asarray(levels, dtype=float)
+    if cs.size == 0 or np.any(~np.isfinite(cs)) or np.any(cs < 0):
+        raise ValueError(f"levels: level values must be finite and >= 0, got {cs}")
+    if points < 1:
+        raise ValueError(f"points must be >= 1, got {points}")
+    S = np.asarray(S, dtype=float)
+    rows = {k: [] for k in ("fixed", "state", "level", "index", "c")}
+    for fp in fps:
+        try:
+            ly = QuadraticLyapunov(fp, np.diag(S) if S.ndim == 1 else S)
+        except ValueError as exc:
+            raise ValueError(f"S: {exc}") from None
+        for j, c in enumerate(cs):
+            X = ly.level_set(float(c), points)
+            rows["fixed"].append(np.repeat(fp[None], points, 0))
+            rows["state"].append(X)
+            rows["level"].append(np.full(points, j))
+            rows["index"].append(np.arange(points))
+            rows["c"].append(np.full(points, c))
+    out = {k: np.concatenate(v) for k, v in rows.items()}
+    return Samples(**out, description={"kind": "level sets", "levels": cs.tolist(), "points": int(points),
+                                       "fixed_points": fps.tolist()})
+
+
+# -- one chunk, in a worker ---------------------------------------------------------------------
+_SOLVERS: dict = {}
+_LOCK = threading.Lock()        # one chunk at a time per process (threaded Dask workers share solvers)
+
+
+def _solver(spec: OCLFSpec, fixed: tuple) -> OCLF:
+    key = (spec, fixed)
+    if key not in _SOLVERS:
+        _SOLVERS[key] = spec.build(np.array(fixed))
+    return _SOLVERS[key]
+
+
+def _columns(model: Model) -> list[str]:
+    s, c = model.state_names, model.control_names
+    return ([f"fixed_{n}" for n in s] + ["level", "index", "c"] + list(s) + ["V", "status", "solver_status"]
+            + list(c) + [f"next_{n}" for n in s] + ["V_next", "excess"] + list(model.output_names)
+            + ["TE_side", "iterations", "attempts", "solve_ms", "message"])
+
+
+def _row(model: Model, item, sol: OCLFSolution, oc: OCLF) -> list:
+    fixed, level, index, c, x = item
+    side = int(oc.switch.side(np.asarray(x))) if oc.switch is not None else 0
+    excess = sol.V_next - (1 - oc.alpha) * sol.V
+    return (list(fixed) + [level, index, c] + list(x) + [sol.V, sol.status, sol.solver_status]
+            + list(sol.controls.values()) + list(sol.next_state.values()) + [sol.V_next, excess]
+            + [sol.outputs.get(n, np.nan) for n in model.output_names]
+            + [side, sol.iterations, sol.attempts, sol.solve_ms, sol.message])
+
+
+def solve_chunk(spec: OCLFSpec, items: Sequence) -> dict[str, np.ndarray]:
+    """Solve a chunk of samples ``(fixed, level, index, c, state)`` in order, each warm-started
+    from the nearest state already solved in this chunk for the same fixed point."""
+    with _LOCK:
+        return _solve_chunk(spec, items)
+
+
+def _solve_chunk(spec: OCLFSpec, items: Sequence) -> dict[str, np.ndarray]:
+    rows, solved = [], {}
+    model = None
+    for item in items:
+        fixed, x = tuple(item[0]), np.asarray(item[4], dtype=float)
+        oc = _solver(spec, fixed)
+        model = oc.model
+        done = solved.setdefault(fixed, [])
+        warm = None
+        if done:
+            d = [oc.lyapunov(x - s.state_vector + oc.x_star) for s in done]
+            warm = done[int(np.argmin(d))]
+        sol = oc.solve(x, warm=warm)
+        if sol.ok:
+            done.append(sol)
+        rows.append(_row(model, item, sol, oc))
+    names = _columns(model or spec.load())
+    out = {}
+    for j, n in enumerate(names):
+        col = [r[j] for r in rows]
+        out[n] = np.array(col, dtype=str) if n in ("status", "solver_status", "message") else np.array(col, float)
+    for n in ("level", "index", "iterations", "attempts", "TE_side"):
+        out[n] = out[n].astype(int)
+    return out
+
+
+# -- the table -----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Tabulation:
+    """The tabulated OCLF solutions: ``columns`` (name -> 1-D array, one row per sample) and
+    ``metadata`` (model, formulation hash, spec, samples, version, status counts)."""
+
+    columns: dict = field(repr=False)
+    metadata: dict
+
+    def __len__(self) -> int:
+        return len(self.columns["status"])
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return tuple(self.metadata["state_names"])
+
+    @property
+    def control_names(self) -> tuple[str, ...]:
+        return tuple(self.metadata["control_names"])
+
+    @property
+    def ok(self) -> np.ndarray:
+        return self.columns["status"] == SOLVED
+
+    @property
+    def states(self) -> np.ndarray:
+        return np.column_stack([self.columns[n] for n in self.state_names])
+
+    @property
+    def fixed(self) -> np.ndarray:
+        return np.column_stack([self.columns[f"fixed_{n}"] for n in self.state_names])
+
+    @property
+    def controls(self) -> np.ndarray:
+        return np.column_stack([self.columns[n] for n in self.control_names])
+
+    @property
+    def next_states(self) -> np.ndarray:
+        return np.column_stack([self.columns[f"next_{n}"] for n in self.state_names])
+
+    def status_counts(self) -> dict[str, int]:
+        return {s: int(np.sum(self.columns["status"] == s)) for s in STATUSES}
+
+    def fixed_points(self) -> list[tuple[float, ...]]:
+        return sorted({tuple(map(float, r)) for r in self.fixed})
+
+    def take(self, rows) -> "Tabulation":
+        rows = np.asarray(rows)
+        return Tabulation({k: v[rows] for k, v in self.columns.items()}, dict(self.metadata))
+
+    def at(self, fixed_point) -> "Tabulation":
+        """The rows of one fixed point."""
+        return self.take(np.flatnonzero(np.all(np.isclose(self.fixed, np.asarray(fixed_point, float)), axis=1)))
+
+    def bound_activity(self, rel: float = 1e-6, both_above: float = 10.0) -> dict:
+        """On the solved rows: the share with a stance force at its upper bound, with the leg-force
+        bound F_max active, and with braking and thrust both above ``both_above`` N."""
+        ok = self.ok
+        spec, out = self.metadata["spec"], {"solved": int(ok.sum())}
+        bounds = self.metadata["bounds"]
+        names = [n for n in ("Pb", "Pt") if n in self.columns]
+        for n in names:
+            hi = bounds["controls"][n][1]
+            out[f"share_{n}_at_upper_bound"] = float(np.mean(self.columns[n][ok] >= hi * (1 - rel))) if ok.any() else 0.0
+        if names:
+            at = np.zeros(int(ok.sum()), dtype=bool)
+            for n in names:
+                at |= self.columns[n][ok] >= bounds["controls"][n][1] * (1 - rel)
+            out["share_force_at_upper_bound"] = float(at.mean()) if ok.any() else 0.0
+        if "F_max" in self.columns and "F_max" in bounds["path_max"]:
+            out["share_F_max_at_bound"] = float(np.mean(self.columns["F_max"][ok] >= bounds["path_max"]["F_max"] * (1 - rel))) if ok.any() else 0.0
+        if len(names) == 2:
+            both = (self.columns["Pb"][ok] > both_above) & (self.columns["Pt"][ok] > both_above)
+            out["share_braking_and_thrust"] = float(both.mean()) if ok.any() else 0.0
+        out["energy_switch"] = bool(spec.get("energy_switch", False))
+        return out
+
+    def save(self, path) -> Path:
+        """``path``.npz + ``path``.json (metadata) + ``path``.csv."""
+        return save_table(Path(path), self.columns, self.metadata)
+
+    @classmethod
+    def load(cls, path) -> "Tabulation":
+        columns, meta = load_table(Path(path))
+        meta.pop("columns", None)
+        return cls(columns, meta)
+
+
+def tabulate(spec: OCLFSpec, samples: Samples, directory=None, workers: int | None = None, scheduler=None,
+             chunk_size: int = 32, resume: bool = False, executor=None) -> Tabulation:
+    """Solve the OCLF problem at every sample (see the module doc).  ``directory``: where chunks
+    are written (a temporary folder if None; ``resume`` needs it); ``executor``: an
+    :class:`~stepmap.optim.infra.parallel.Executor` (else one from ``workers``/``scheduler``)."""
+    import tempfile
+
+    if len(samples) == 0:
+        raise ValueError("samples: nothing to tabulate")
+    if chunk_size < 1:
+        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
+    fps = sorted({tuple(map(float, r)) for r in samples.fixed})
+    model = spec.validate(fps)
+    for i, x in enumerate(samples.state):
+        model.section_point(x, f"samples.state[{i}]")
+    if resume and directory is None:
+        raise ValueError("resume: needs a directory holding the interrupted run")
+    items = [(tuple(map(float, f)), int(lv), int(ix), float(c), tuple(map(float, x)))
+             for f, lv, ix, c, x in zip(samples.fixed, samples.level, samples.index, samples.c, samples.state)]
+    bounds = spec.bounds(model)
+    job = {"what": "oclf tabulation", "spec": spec.as_json(), "model_hash": model.formulation_hash,
+           "items": job_key({"items": items}), "chunk_size": int(chunk_size), "version": __version__}
+    t0 = time.perf_counter()
+    tmp = tempfile.TemporaryDirectory() if directory is None else None
+    try:
+        folder = Path(tmp.name if tmp else directory)
+        own = executor is None
+        ex = make_executor(workers, scheduler) if own else executor
+        try:
+            cols = run_chunked(partial(solve_chunk, spec), items, folder, job, executor=ex, chunk_size=chunk_size,
+                               resume=resume, desc=f"OCLF tabulation ({len(items)} samples)")
+        finally:
+            if own:
+                ex.close()
+    finally:
+        if tmp:
+            tmp.cleanup()
+    meta = {"what": "OCLF control/state tabulation (thesis 4.3.3, 4.4.2)", "model": model.name,
+            "module": model.module, "formulation_hash": model.formulation_hash, "spec": spec.as_json(),
+            "S": spec.S_matrix.tolist(), "alpha": spec.alpha,
+            "bounds": {"controls": {k: list(v) for k, v in bounds.controls.items()}, "path_max": dict(bounds.path_max)},
+            "fixed_points": [list(f) for f in fps], "samples": samples.description,
+            "state_names": list(model.state_names), "control_names": list(model.control_names),
+            "version": __version__, "job_key": job_key(job), "chunk_size": int(chunk_size),
+            "executor": getattr(ex, "name", "?"), "seconds": time.perf_counter() - t0}
+    tab = Tabulation(cols, meta)
+    tab.metadata["status_counts"] = tab.status_counts()
+    return tab
+
+
+__all__ = ["OCLFSpec", "Samples", "Tabulation", "level_set_samples", "tabulate", "solve_chunk", "TIMING_COLUMNS",
+           "STATUSES"]

@@ -1,0 +1,444 @@
+"""Event-located integration of one numeric phase, as a CasADi graph.
+
+Fixed-step 8th-order Runge-Kutta (the Dormand-Prince 8(5,3) tableau that scipy's DOP853 uses,
+without its error control) over a grid h = time_scale / steps_per_scale, inside a CasADi
+``fold`` of a fixed number of iterations.  Each iteration is a short-circuit conditional:
+after the phase has ended (or failed) it does nothing.  When a guard crosses zero within a step,
+the step is replaced by an ordinary RK step to the root of the cubic Hermite interpolant of the
+guard over the step, followed by one Henon step: the same RK stages integrate dz/dg = f(z) / gdot(z)
+from there to g = 0, which lands on the event exactly (Henon 1982).  The event state
+therefore depends smoothly on the start state, and automatic differentiation through the graph
+gives saltation-correct Jacobians.  Internal events apply their reset (e.g. the compression ->
+restitution force switch) and integration goes on from the event state.
+
+Where the argument of an absolute value in a quadrature changes sign (a kink), the step goes to
+the Hermite root and, where that is a small move, Henon-corrects onto the exact zero; otherwise it
+stops at the Hermite root (the quadrature is still split to ~h^4 in time) so that the state stays
+an ordinary RK solution where the kink argument's rate is near zero or involves stiff feedback
+gains (a long Henon step in such an argument loses accuracy).
+
+The earliest crossing is chosen by a linear estimate, which cannot order events that (nearly)
+coincide, e.g. a walker's foot-strike and the end of its swing trajectory (equal by design on
+level ground).  So a landing is accepted only if it lies in the step (no backward or runaway
+Henon step) and no other guard has gone below zero on the way; otherwise that event is set aside
+for this step and the crossings are probed again.  A guard within ``EVENT_TOL`` of zero has not
+fired yet, so an event that coincides with the one just located is still found.
+
+Path failure conditions are checked at every grid and event state (as the thesis checks "at each
+integration step"); path outputs (maxima/minima) are tracked there too, at an event both before
+and after its reset (e.g. a force or torque that switches there).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from ...failures import Failure
+from .model import Model
+
+ENGINE_VERSION = "integrate/4"
+_BIG = 1e300
+#: a guard in (-EVENT_TOL, 0] at the start of a step has not fired yet; below -EVENT_TOL it has
+EVENT_TOL = 1e-12
+#: a Henon landing may lie this share of a step before the grid state (a guard just below zero)
+BACKWARD_SHARE = 1e-6
+
+
+@lru_cache(maxsize=1)
+def tableau() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, b, c) of the 12-stage 8th-order Dormand-Prince method (scipy's DOP853 coefficients)."""
+    from scipy.integrate._ivp import dop853_coefficients as dc
+
+    n = dc.N_STAGES
+    return np.asarray(dc.A[:n, :n]), np.asarray(dc.B[:n]), np.asarray(dc.C[:n])
+
+
+def rk_step(f, w, h):
+    """One explicit RK8 step of dw/ds = f(w) with step h (SX or MX expressions)."""
+    A, b, _ = tableau()
+    k = []
+    for i in range(len(b)):
+        wi = w
+        for j in range(i):
+            if A[i, j] != 0.0:
+                wi = wi + (h * float(A[i, j])) * k[j]
+        k.append(f(wi))
+    out = w
+    for i, bi in enumerate(b):
+        if bi != 0.0:
+            out = out + (h * float(bi)) * k[i]
+    return out
+
+
+def branch(name: str, cond, when_true, when_false, args: list):
+    """``when_true(*args)`` if cond else ``when_false(*args)`` (MX), evaluating only the branch taken.
+    Unlike ``if_else(..., short_circuit=True)``, which rebuilds each branch from the symbolic
+    primitives (recomputing everything the branch depends on), the branches get ``args`` as inputs."""
+    syms = [ca.MX.sym(f"a{i}", a.sparsity()) for i, a in enumerate(args)]
+    f_true = ca.Function(f"{name}_true", syms, [when_true(*syms)])
+    f_false = ca.Function(f"{name}_false", syms, [when_false(*syms)])
+    return ca.Function.if_else(name, f_true, f_false)(cond, *args)
+
+
+def _hermite(s, g0, d0, g1, d1):
+    """Value and slope at s of the cubic with values g0, g1 and slopes d0, d1 at 0 and 1."""
+    value = (2 * s**3 - 3 * s**2 + 1) * g0 + (s**3 - 2 * s**2 + s) * d0 + (-2 * s**3 + 3 * s**2) * g1 \
+        + (s**3 - s**2) * d1
+    slope = (6 * s**2 - 6 * s) * (g0 - g1) + (3 * s**2 - 4 * s + 1) * d0 + (3 * s**2 - 2 * s) * d1
+    return value, slope
+
+
+def hermite_root(g0, d0, g1, d1, iterations: int = 12):
+    """A root in [0, 1] of the cubic with values g0, g1 and slopes d0, d1 (per unit step) at
+    0 and 1: safeguarded Newton (rtsafe, Numerical Recipes 9.4) from the secant root, bisecting
+    the sign-change bracket when Newton would leave it or is slow; 0 if g0, g1 have one sign."""
+    lo, hi = ca.SX(0), ca.SX(1)
+    s = g0 / (g0 - g1)
+    dx = dx_old = ca.SX(1)
+    scale = 1e-15 * (ca.fabs(g0) + ca.fabs(g1) + ca.fabs(d0) + ca.fabs(d1))
+    for _ in range(iterations):
+        p, dp = _hermite(s, g0, d0, g1, d1)
+        left = p * g0 > 0                       # still on g0's side: the root is to the right
+        lo, hi = ca.if_else(left, s, lo), ca.if_else(left, hi, s)
+        leaves = ((s - hi) * dp - p) * ((s - lo) * dp - p) > 0
+        slow = ca.fabs(2 * p) > ca.fabs(dx_old * dp)
+        bisect = ca.logic_or(ca.logic_or(leaves, slow), dp == 0)
+        dx_old = dx
+        dx = ca.if_else(bisect, (hi - lo) / 2, p / ca.if_else(dp == 0, 1, dp))
+        s = ca.if_else(ca.fabs(p) <= scale, s, ca.if_else(bisect, lo + dx, s - dx))    # converged: stay
+    # no sign change (a guard within EVENT_TOL below zero at the start): it is reached at once
+    return ca.if_else(g0 * g1 < 0, s, 0)
+
+
+def hermite_peak(g0, d0, g1, d1):
+    """(s, value) of the interior maximum in (0, 1) of the cubic with values g0, g1 and slopes
+    d0, d1 at 0 and 1 (s = 2 where it has none: d0 <= 0 or d1 >= 0)."""
+    a = 6 * (g0 - g1) + 3 * (d0 + d1)
+    b = -6 * (g0 - g1) - 4 * d0 - 2 * d1
+    disc = ca.fmax(b * b - 4 * a * d0, 0)
+    # p' = a s^2 + b s + d0 goes from + (s = 0) to - (s = 1): its one root in (0, 1), in the form
+    # that stays finite as a -> 0
+    den = -b + ca.sqrt(disc)
+    s = ca.fmin(ca.fmax(2 * d0 / ca.if_else(den > 0, den, 1), 0), 1)
+    value = _hermite(s, g0, d0, g1, d1)[0]
+    has = ca.logic_and(d0 > 0, d1 < 0)
+    return ca.if_else(has, s, 2.0), ca.if_else(has, value, -ca.inf)
+
+
+@dataclass(frozen=True)
+class PhaseLayout:
+    """Sizes and failure codes of one numeric phase's fold carry."""
+
+    nz: int
+    nq: int
+    n_events: int
+    n_track: int
+    iterations: int
+    steps_per_scale: int
+    path_codes: tuple[int, ...]
+    timeout_code: int
+    track_kinds: tuple[str, ...]
+
+    @property
+    def nw(self) -> int:
+        return self.nz + self.nq + 1
+
+    @property
+    def size(self) -> int:
+        return self.nw + 2 + 2 * self.n_events + self.n_track
+
+
+class PhaseIntegrator:
+    """Builds the fold that integrates one numeric phase of ``model``."""
+
+    def __init__(self, model: Model, index: int):
+        self.model = model
+        self.meta = model.meta["phases"][index]
+        if self.meta["kind"] != "numeric":
+            raise ValueError(f"phase {self.meta['name']} is not numeric")
+        name = self.meta["name"]
+        fns = model.functions
+        self.flow = fns[f"{name}_flow"]
+        self.events = fns[f"{name}_events"]
+        self.path = fns[f"{name}_path"]
+        self.timescale = fns[f"{name}_timescale"]
+        self.resets = {ev["name"]: fns[f"{name}_reset_{ev['name']}"] for ev in self.meta["events"] if ev["has_reset"]}
+        nz = len(self.meta["states"])
+        nq = len(model.meta["quadratures"])
+        ne = len(self.meta["events"])
+        # every event and every repeat of a kink costs one iteration; leave room for them
+        iters = int(math.ceil(self.meta["max_duration"] * self.meta["steps_per_scale"])) + 4 * ne + 8
+        self.layout = PhaseLayout(
+            nz=nz, nq=nq, n_events=ne, n_track=len(self.meta["path_outputs"]), iterations=iters,
+            steps_per_scale=self.meta["steps_per_scale"],
+            path_codes=tuple(model.failure_codes(self.meta["path_failures"])),
+            timeout_code=int(Failure[self.meta["timeout_failure"]]),
+            track_kinds=tuple(p["kind"] for p in self.meta["path_outputs"]))
+        self.nc = self.flow.size1_in(2)
+        self.fold = self._build_fold()
+
+    # -- pieces (SX) ---------------------------------------------------------------------
+    def _aug_flow(self, c, u, p):
+        """w = [z; q; t] -> dw/dt."""
+        L = self.layout
+
+        def f(w):
+            dz, dq = self.flow(w[:L.nz], w[L.nw - 1], c, u, p)
+            return ca.vertcat(dz, dq, 1)
+        return f
+
+    def _build_fold(self) -> ca.Function:
+        L = self.layout
+        ev = self.meta["events"]
+        carry = ca.MX.sym("carry", L.size)
+        par = ca.MX.sym("par", self.nc + self.model.nu + self.model.np + 1)
+        step = ca.Function(f"{self.meta['name']}_iteration", [carry, par], [self._iteration(carry, par, ev)])
+        self.iteration = step
+        return step.fold(L.iterations)
+
+    def _split(self, carry):
+        L = self.layout
+        w = carry[:L.nw]
+        done = carry[L.nw]
+        fail = carry[L.nw + 1]
+        fired = carry[L.nw + 2:L.nw + 2 + L.n_events]
+        cool = carry[L.nw + 2 + L.n_events:L.nw + 2 + 2 * L.n_events]
+        track = carry[L.nw + 2 + 2 * L.n_events:]
+        return w, done, fail, fired, cool, track
+
+    def _par(self, par):
+        nc, nu = self.nc, self.model.nu
+        return par[:nc], par[nc:nc + nu], par[nc + nu:nc + nu + self.model.np], par[-1]
+
+    def _iteration(self, carry, par, ev_meta) -> ca.MX:
+        """carry -> carry after one grid step or one event (nothing once done)."""
+        L = self.layout
+        # SX kernels for this phase
+        w_s = ca.SX.sym("w", L.nw)
+        c_s, u_s, p_s = ca.SX.sym("c", self.nc), ca.SX.sym("u", self.model.nu), ca.SX.sym("p", self.model.np)
+        h_s = ca.SX.sym("h")
+        f = self._aug_flow(c_s, u_s, p_s)
+        z_s, t_s = w_s[:L.nz], w_s[L.nw - 1]
+        w1 = rk_step(f, w_s, h_s)
+        g0, gd0_p, _ = self.events(z_s, t_s, c_s, u_s, p_s)
+        g1, gd1_p, en1 = self.events(w1[:L.nz], w1[L.nw - 1], c_s, u_s, p_s)
+        fired_s = ca.SX.sym("fired", L.n_events)
+        cool_s = ca.SX.sym("cool", L.n_events)   # 1 for the event just located: not again this step
+        crossed, frac = [], []
+        for i, e in enumerate(ev_meta):
+            if e["kind"] == "guard":
+                cr = ca.logic_and(ca.logic_and(g0[i] > -EVENT_TOL, g1[i] <= 0), ca.logic_and(g1[i] < g0[i], en1[i] > 0))
+                if e["once"]:
+                    cr = ca.logic_and(cr, fired_s[i] < 0.5)
+            else:
+                cr = ca.logic_or(ca.logic_and(g0[i] > 0, g1[i] < 0), ca.logic_and(g0[i] < 0, g1[i] > 0))
+            cr = ca.logic_and(cr, cool_s[i] < 0.5)
+            crossed.append(cr)
+            frac.append(ca.if_else(cr, g0[i] / (g0[i] - g1[i]), 2.0))
+        # the earliest crossing (linear estimate of where in the step each guard crosses)
+        first = ca.mmin(ca.vertcat(*frac)) if frac else ca.SX(2.0)
+        sel, taken = [], ca.SX(0)
+        for i in range(L.n_events):
+            s = ca.logic_and(ca.logic_and(crossed[i], frac[i] <= first), taken < 0.5)
+            sel.append(s)
+            taken = taken + s
+        sel_v = ca.vertcat(*sel) if sel else ca.SX(0, 1)
+        any_cross = taken > 0.5
+        # a guard below zero at both ends of the step may have risen above zero and come back
+        # inside it (a foot that just clears a step up): if its Hermite interpolant peaks above
+        # zero, the step stops at the peak so that the next probe finds the downward crossing
+        peak = ca.SX(2.0)
+        for i, e in enumerate(ev_meta):
+            if e["kind"] != "guard":
+                continue
+            s_pk, g_pk = hermite_peak(g0[i], gd0_p[i] * h_s, g1[i], gd1_p[i] * h_s)
+            up = ca.logic_and(ca.logic_and(g0[i] < -EVENT_TOL, g1[i] < 0), ca.logic_and(g_pk > 0, en1[i] > 0))
+            if e["once"]:
+                up = ca.logic_and(up, fired_s[i] < 0.5)
+            peak = ca.fmin(peak, ca.if_else(up, s_pk, 2.0))
+        probe = ca.Function("probe", [w_s, c_s, u_s, p_s, h_s, fired_s, cool_s], [w1, sel_v, any_cross, peak])
+        partial = ca.Function("partial_step", [w_s, c_s, u_s, p_s, h_s], [rk_step(f, w_s, h_s)])
+
+        # An ordinary RK step to the root of the cubic Hermite interpolant of the selected guard
+        # over the step, then a Henon step from there onto g = 0: it integrates dw/dg = f / gdot_sel
+        # over the small remaining |g|, so it stays accurate where gdot is small at the grid state
+        # (a guard crossed just after its extremum).  A kink only needs the quadrature split near
+        # it: it takes the Henon correction only where that moves less than 1e-3 of a step, and
+        # otherwise stops at the Hermite root (an ordinary RK solution even where the kink
+        # argument's rate involves stiff feedback gains).
+        sel_s = ca.SX.sym("sel", L.n_events)
+        w1_s = ca.SX.sym("w1", L.nw)
+
+        def fg(w):
+            _, gd, _ = self.events(w[:L.nz], w[L.nw - 1], c_s, u_s, p_s)
+            return f(w) / ca.dot(sel_s, gd)
+
+        if L.n_events:
+            _, gd0, _ = self.events(z_s, t_s, c_s, u_s, p_s)
+            ga1, gda1, _ = self.events(w1_s[:L.nz], w1_s[L.nw - 1], c_s, u_s, p_s)
+            s_root = hermite_root(ca.dot(sel_s, g0), ca.dot(sel_s, gd0) * h_s, ca.dot(sel_s, ga1),
+                                  ca.dot(sel_s, gda1) * h_s)
+            w_mid = rk_step(f, w_s, s_root * h_s)
+            g_mid, gd_mid, _ = self.events(w_mid[:L.nz], w_mid[L.nw - 1], c_s, u_s, p_s)
+            kink = ca.vertcat(*[float(e["kind"] == "kink") for e in ev_meta])
+            at_kink = ca.dot(sel_s, kink) > 0.5
+            # a kink gets the Henon correction only where it is a small move (well conditioned)
+            small = ca.fabs(ca.dot(sel_s, g_mid)) < 1e-3 * h_s * ca.fabs(ca.dot(sel_s, gd_mid))
+            w_e = ca.if_else(ca.logic_and(at_kink, ca.logic_not(small)), w_mid,
+                             rk_step(fg, w_mid, -ca.dot(sel_s, g_mid)))
+            # kinks located since the last grid step or guard stay set aside: two kinks at one
+            # instant (e.g. tau and phi_dot at a trajectory's end) must not take turns forever
+            cool_next = ca.if_else(at_kink, ca.fmax(cool_s, sel_s), sel_s)
+        else:
+            w_e, cool_next = w_s, sel_s
+        z_e = w_e[:L.nz]
+        valid = self._landing_ok(w_s, w_e, g0, c_s, u_s, p_s, h_s, sel_s, fired_s, cool_s, ev_meta)
+        w_pre = w_e                       # the event state before its reset (tracked too)
+        for i, e in enumerate(ev_meta):
+            if e["has_reset"]:
+                z_r = self.resets[e["name"]](z_e, w_e[L.nw - 1], c_s, u_s, p_s)
+                z_e = ca.if_else(sel_s[i] > 0.5, z_r, z_e)
+        w_e = ca.vertcat(z_e, w_e[L.nz:])
+        terminal = ca.vertcat(*[float(e["terminal"]) for e in ev_meta]) if ev_meta else ca.SX(0, 1)
+        once = ca.vertcat(*[float(e["once"]) for e in ev_meta]) if ev_meta else ca.SX(0, 1)
+        ended = ca.dot(sel_s, terminal) > 0.5 if L.n_events else ca.SX(0)
+        henon = ca.Function("henon", [w_s, w1_s, c_s, u_s, p_s, h_s, sel_s, fired_s, cool_s],
+                            [w_e, ended, ca.fmax(fired_s, sel_s * once), valid, cool_next, w_pre])
+
+        # path checks and tracked extrema at a new state
+        track_s = ca.SX.sym("track", L.n_track)
+        pf, tr = self.path(z_s, t_s, c_s, u_s, p_s)
+        code, hit = ca.SX(0), ca.SX(0)
+        for i, cd in enumerate(L.path_codes):
+            bad = ca.logic_and(pf[i] < 0, hit < 0.5)
+            code = code + bad * cd
+            hit = hit + bad
+        tr_new = []
+        for i, kind in enumerate(L.track_kinds):
+            tr_new.append(ca.fmax(track_s[i], tr[i]) if kind == "max" else ca.fmin(track_s[i], tr[i]))
+        self.check = ca.Function("check", [w_s, c_s, u_s, p_s, track_s],
+                                 [code, ca.vertcat(*tr_new) if tr_new else ca.SX(0, 1)])
+
+        # the iteration (MX; each decision a conditional over explicit arguments, so that the probe
+        # runs once and the partial and Henon steps only where they are taken)
+        w, done, fail, fired, cool, track = self._split(carry)
+        c, u, p, h = self._par(par)
+        w1m, selm, anym, peakm = probe(w, c, u, p, h, fired, cool)
+        ne = L.n_events
+        w1m = branch("to_peak", peakm < 1.5,
+                     lambda w, c, u, p, h, pk, w1: partial(w, c, u, p, ca.fmax(pk, 1e-3) * h),
+                     lambda w, c, u, p, h, pk, w1: w1, [w, c, u, p, h, peakm, w1m])
+
+        def located(w, w1, c, u, p, h, sel, fired, cool):
+            we, endedm, firedm, validm, coolm, wprem = henon(w, w1, c, u, p, h, sel, fired, cool)
+            # a rejected landing: stay, set the event aside for this step, probe again
+            return branch("landing", validm, lambda *a: ca.vertcat(*a[:5]),
+                          lambda *a: ca.vertcat(a[5], 0, a[6], ca.fmax(a[7], a[8]), a[5]),
+                          [we, endedm, firedm, coolm, wprem, w, fired, cool, sel])
+
+        moved = branch("event", anym, located,
+                       lambda w, w1, c, u, p, h, sel, fired, cool: ca.vertcat(w1, 0, fired, ca.DM.zeros(ne), w1),
+                       [w, w1m, c, u, p, h, selm, fired, cool])
+        w_next, ended_next = moved[:L.nw], moved[L.nw]
+        fired_next, cool_next = moved[L.nw + 1:L.nw + 1 + ne], moved[L.nw + 1 + ne:L.nw + 1 + 2 * ne]
+        _, track_pre = self.check(moved[L.nw + 1 + 2 * ne:], c, u, p, track)
+        code_m, track_next = self.check(w_next, c, u, p, track_pre)
+        done_next = ca.fmax(ended_next, code_m > 0)
+        body = ca.vertcat(w_next, done_next, code_m, fired_next, cool_next, track_next)
+        return ca.if_else(done > 0.5, carry, body, True)
+
+    def _landing_ok(self, w0, w_e, g0, c, u, p, h, sel, fired, cool, ev_meta):
+        """The Henon landing w_e (from w0) is in the step, finite, and no other enabled guard
+        that had not fired went below -EVENT_TOL on the way (it came first)."""
+        L = self.layout
+        dt = w_e[L.nw - 1] - w0[L.nw - 1]
+        ok = ca.logic_and(ca.logic_and(dt >= -BACKWARD_SHARE * h, dt <= h * (1 + BACKWARD_SHARE)),
+                          ca.mmin(w_e == w_e) > 0.5)
+        if not L.n_events:
+            return ok
+        g_e, _, en_e = self.events(w_e[:L.nz], w_e[L.nw - 1], c, u, p)
+        for j, e in enumerate(ev_meta):
+            if e["kind"] != "guard":
+                continue
+            came_first = ca.logic_and(ca.logic_and(g0[j] > -EVENT_TOL, g_e[j] < -EVENT_TOL), en_e[j] > 0)
+            came_first = ca.logic_and(came_first, ca.logic_and(sel[j] < 0.5, cool[j] < 0.5))
+            if e["once"]:
+                came_first = ca.logic_and(came_first, fired[j] < 0.5)
+            ok = ca.logic_and(ok, ca.logic_not(came_first))
+        return ok
+
+    # -- use -----------------------------------------------------------------------------
+    def _start(self, z0, q0, c, u, p, failed):
+        """The fold's first carry and its parameter vector."""
+        L = self.layout
+        tau = self.timescale(c, u, p)
+        h = tau / L.steps_per_scale
+        w0 = ca.vertcat(z0, q0, 0)
+        init = [(-_BIG if k == "max" else _BIG) for k in L.track_kinds]
+        track0 = ca.DM(init) if init else ca.DM(0, 1)
+        code0, track0 = self.check(w0, c, u, p, track0)
+        failed = ca.if_else(failed > 0, failed, code0)
+        carry0 = ca.vertcat(w0, failed > 0, failed, ca.DM.zeros(2 * L.n_events), track0)
+        return carry0, ca.vertcat(c, u, p, h)
+
+    def integrate(self, z0, q0, c, u, p, failed):
+        """Integrate from z0 (MX).  Returns (z_end, q_end, duration, fail_code, track)."""
+        L = self.layout
+        carry0, par = self._start(z0, q0, c, u, p, failed)
+        out = self.fold(carry0, par)
+        w, done, fail, _, _, track = self._split(out)
+        code = ca.if_else(failed > 0, failed,
+                          ca.if_else(fail > 0, fail, ca.if_else(done > 0.5, 0, L.timeout_code)))
+        return w[:L.nz], w[L.nz:L.nz + L.nq], w[L.nw - 1], code, track
+
+
+@dataclass(frozen=True)
+class PhaseTrace:
+    """Every grid and event state of one integrated phase (numeric values, in time order)."""
+
+    t: np.ndarray        # (n,) phase time of each recorded state
+    z: np.ndarray        # (n, nz) phase state (after the reset at an event)
+    event: np.ndarray    # (n,) index of the event located at that state, -1 for a grid step
+    fail: int            # failure code (0: reached the terminal event)
+
+
+class PhaseTracer:
+    """Records the event-located integration of a numeric phase (for event schedules and
+    initial guesses of transcriptions): the fold's iterations, kept with ``mapaccum``."""
+
+    def __init__(self, integrator: PhaseIntegrator):
+        self.integrator = integrator
+        L = integrator.layout
+        m = integrator.model
+        z0, q0 = ca.MX.sym("z0", L.nz), ca.MX.sym("q0", L.nq)
+        c, u, p = ca.MX.sym("c", integrator.nc), ca.MX.sym("u", m.nu), ca.MX.sym("p", m.np)
+        carry0, par = integrator._start(z0, q0, c, u, p, ca.MX(0))
+        carries = integrator.iteration.mapaccum(L.iterations)(carry0, ca.repmat(par, 1, L.iterations))
+        self.function = ca.Function(f"{integrator.meta['name']}_trace", [z0, q0, c, u, p],
+                                    [ca.horzcat(carry0, carries)], ["z0", "q0", "c", "u", "p"], ["carries"])
+
+    def __call__(self, z0, q0, c, u, p) -> PhaseTrace:
+        L = self.integrator.layout
+        C = np.asarray(self.function(z0, q0, c, u, p), dtype=float)
+        done = C[L.nw]
+        fail = C[L.nw + 1]
+        cool = C[L.nw + 2 + L.n_events:L.nw + 2 + 2 * L.n_events]
+        # keep the states up to (and including) the one where the phase ended
+        n = int(np.argmax(done > 0.5)) + 1 if (done > 0.5).any() else C.shape[1]
+        # an iteration that did not move was a rejected landing (the event waits): not a state;
+        # the event located at a state is the flag newly set there (located kinks accumulate)
+        moved = np.r_[True, np.any(C[:L.nw, 1:n] != C[:L.nw, :n - 1], axis=0)]
+        event = np.full(n, -1)
+        if L.n_events:
+            new = (cool[:, :n] > 0.5) & ~np.c_[np.zeros((L.n_events, 1), bool), cool[:, :n - 1] > 0.5]
+            hit = new.any(axis=0)
+            event[hit] = new.argmax(axis=0)[hit]
+        code = int(round(fail[n - 1])) if (done > 0.5).any() else L.timeout_code
+        keep = moved
+        keep[n - 1] = True
+        return PhaseTrace(t=C[L.nw - 1, :n][keep], z=C[:L.nz, :n].T[keep].copy(), event=event[keep], fail=code)

@@ -1,0 +1,262 @@
+"""Independent reference steps with scipy's adaptive DOP853 and event location.
+
+These are written by hand from the thesis's printed equations (not from the generated
+functions), for the tests of the exact step map and as the baseline of ``stepmap bench``:
+
+* :func:`hopper_step`: eqs 4.10-4.12 (Cartesian stance), the ydot = 0 or ldot = 0 switch;
+* :func:`hopper_nondim_step`: eqs 7.4-7.5 (polar stance);
+* :func:`walker_step`: eqs 2.3-2.9 (simplest walker) or 3.1-3.6 (Kuo walker), passive swing.
+
+The integration is split at every event and at the zeros of ldot, so that the absolute values
+in the work integrals are integrated piecewise smoothly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from ...failures import Failure
+
+
+@dataclass(frozen=True)
+class ReferenceStep:
+    next_state: np.ndarray
+    failure: Failure
+    outputs: dict
+
+
+def _segment(f, t0, z0, events, rtol, atol, t_max, dense=False):
+    """Integrate until the first of ``events`` (callables with .direction); returns (t, z, index).
+    ``dense``: also return the dense solution (for path maxima) and ignore events at t0 (a segment
+    that starts on the previous guard)."""
+    fns = []
+    for ev, direction in events:
+        g = (lambda ev: (lambda t, z: ev(t, z)))(ev)
+        g.terminal, g.direction = True, direction
+        fns.append(g)
+    sol = solve_ivp(f, (t0, t0 + t_max), z0, method="DOP853", rtol=rtol, atol=atol, events=fns, dense_output=dense)
+    hits = [(te[0], i) for i, te in enumerate(sol.t_events) if len(te) and not (dense and te[0] <= t0)]
+    if not hits:
+        return None
+    t, i = min(hits)
+    return (t, sol.y_events[i][0], i, sol.sol) if dense else (t, sol.y_events[i][0], i)
+
+
+def _stance(f, z, Pb, Pt, takeoff, pending, rtol, atol, t_max):
+    """Integrate f(t, z, P, sw) from touchdown to take-off, splitting at the switch (P: Pb -> Pt)
+    and at the kink; returns (t_takeoff, z_takeoff, t_switch) or None."""
+    pending = dict(pending)
+    t, sw, t_switch = 0.0, 0, None
+    while True:
+        P = Pt if sw else Pb
+        names = ["takeoff"] + list(pending)
+        events = [(takeoff, -1)] + [pending[n] for n in pending]
+        seg = _segment(lambda t, z: f(t, z, P, sw), t, z, events, rtol, atol, t_max)
+        if seg is None:
+            return None
+        t, z, i = seg
+        if names[i] == "takeoff":
+            return t, z, t_switch
+        del pending[names[i]]
+        if names[i] == "switch":
+            sw, t_switch = 1, t
+
+
+def hopper_step(xdot, y, theta, Pb, Pt, m=80.0, l0=1.0, k=32000.0, g=10.0, eps=0.01, c_v=0.0,
+                switch="ydot", rtol=1e-12, atol=1e-12) -> ReferenceStep:
+    """One apex-to-apex step of the ch. 4 hopper (eqs 4.10-4.12)."""
+    if y < l0 * np.cos(theta):
+        return ReferenceStep(np.full(2, np.nan), Failure.NO_TOUCHDOWN, {})
+    t_fall = np.sqrt(2 * (y - l0 * np.cos(theta)) / g)
+    xc = t_fall * xdot + l0 * np.sin(theta)
+
+    def f(t, z, P, sw):
+        x, xd, yy, yd = z[:4]
+        dx = x - xc
+        l = np.hypot(dx, yy)
+        ld = (dx * xd + yy * yd) / l
+        F = P + k * (l0 - l) - c_v * ld
+        sa = lambda a: np.sqrt(a * a + eps * eps)
+        return [xd, F * dx / (m * l), yd, F * yy / (m * l) - g,
+                sa(k * (l0 - l) * ld), (1 - sw) * sa(P * ld), sw * sa(P * ld)]
+
+    ldot = lambda t, z: (z[0] - xc) * z[1] + z[2] * z[3]
+    z = np.array([xdot * t_fall, xdot, l0 * np.cos(theta), -g * t_fall, 0.0, 0.0, 0.0])
+    switch_guard = (lambda t, z: z[3]) if switch == "ydot" else ldot
+    pending = {"switch": (switch_guard, 1)}
+    if switch == "ydot":
+        pending["kink"] = (ldot, 0)                      # zero of ldot: kink of |F ldot|
+    takeoff = lambda t, z: l0 - np.hypot(z[0] - xc, z[2])
+    seg = _stance(f, z, Pb, Pt, takeoff, pending, rtol, atol, 2.0)
+    if seg is None:
+        return ReferenceStep(np.full(2, np.nan), Failure.EVENT_NOT_FOUND, {})
+    t, z, t_switch = seg
+    if z[3] < 0:
+        return ReferenceStep(np.full(2, np.nan), Failure.TOOK_OFF_DOWNWARDS, {})
+    t_rise = z[3] / g
+    x_apex = z[0] + z[1] * t_rise
+    y_apex = z[2] + z[3] ** 2 / (2 * g)
+    E = z[4] + z[5] + z[6]
+    out = {"E_k": z[4], "E_b": z[5], "E_t": z[6], "step_length": x_apex, "mcot": E / (m * g * x_apex),
+           "t_fall": t_fall, "t_compression": t_switch, "t_restitution": t - t_switch, "t_rise": t_rise}
+    fail = Failure.APEX_BELOW_LEG_LENGTH if y_apex < l0 else Failure.NONE
+    return ReferenceStep(np.array([z[1], y_apex]), fail, out)
+
+
+def hopper_nondim_step(xdot, y, theta, Pb, Pt, beta=40.0, eps=0.0, rtol=1e-12, atol=1e-12) -> ReferenceStep:
+    """One apex-to-apex step of the ch. 7 hopper (eqs 7.4-7.5, polar stance, ydot = 0 switch)."""
+    if y < np.cos(theta):
+        return ReferenceStep(np.full(2, np.nan), Failure.NO_TOUCHDOWN, {})
+    t_fall = np.sqrt(2 * (y - np.cos(theta)))
+    xdt, ydt = xdot, -t_fall
+
+    def f(t, z, P, sw):
+        l, psi, ld, psid = z[:4]
+        F = beta * (1 - l) + P
+        sa = lambda a: np.sqrt(a * a + eps * eps)
+        return [ld, psid, l * psid**2 - np.cos(psi) + F, (-2 * ld * psid + np.sin(psi)) / l,
+                sa(beta * (1 - l) * ld), (1 - sw) * sa(P * ld), sw * sa(P * ld)]
+
+    vy = lambda z: z[2] * np.cos(z[1]) - z[0] * z[3] * np.sin(z[1])
+    X, Y = -np.sin(theta), np.cos(theta)
+    z = np.array([1.0, -theta, X * xdt + Y * ydt, Y * xdt - X * ydt, 0, 0, 0])
+    pending = {"switch": (lambda t, z: vy(z), 1), "kink": (lambda t, z: z[2], 0)}
+    seg = _stance(f, z, Pb, Pt, lambda t, z: 1 - z[0], pending, rtol, atol, 20.0)
+    if seg is None:
+        return ReferenceStep(np.full(2, np.nan), Failure.EVENT_NOT_FOUND, {})
+    t, z, t_switch = seg
+    l, psi, ld, psid = z[:4]
+    vx = ld * np.sin(psi) + l * psid * np.cos(psi)
+    vyv = vy(z)
+    x_to = xdot * t_fall + np.sin(theta) + l * np.sin(psi)
+    t_rise = vyv
+    x_apex = x_to + vx * t_rise
+    y_apex = l * np.cos(psi) + vyv**2 / 2
+    E = z[4] + z[5] + z[6]
+    out = {"energy": E, "step_length": x_apex, "t_fall": t_fall, "t_stance": t, "t_rise": t_rise}
+    fail = Failure.TOOK_OFF_DOWNWARDS if vyv < 0 else (Failure.APEX_BELOW_LEG_LENGTH if y_apex < 1 else Failure.NONE)
+    return ReferenceStep(np.array([vx, y_apex]), fail, out)
+
+
+def walker_step(theta_dot, phi, phi_dot, gamma=0.009, h=0.0, k=0.0, P=0.0, rtol=1e-12, atol=1e-12) -> ReferenceStep:
+    """Mid-stance to mid-stance with a passive swing: eqs 2.3-2.9 (k = P = 0) or 3.1-3.6 (gamma = 0)."""
+
+    def f(t, z):
+        th, ph, thd, phd = z
+        return [thd, phd, np.sin(th - gamma), np.sin(th - gamma) + (thd**2 - np.cos(th - gamma)) * np.sin(ph) - k * ph]
+
+    strike = lambda t, z: np.cos(z[0]) - np.cos(z[1] - z[0]) + h         # eq 2.5: foot height + h
+    seg = _segment(f, 0.0, np.array([0.0, phi, theta_dot, phi_dot]), [(strike, -1)], rtol, atol, 12.0)
+    if seg is None:
+        return ReferenceStep(np.full(3, np.nan), Failure.NO_FOOT_STRIKE, {})
+    t1, z, _ = seg
+    th, ph, thd, phd = z
+    thd_p = thd * np.cos(ph) + P * np.sin(ph)                             # eqs 2.8 / 3.5
+    z2 = np.array([th - ph, -ph, thd_p, thd_p * (1 - np.cos(ph))])        # eqs 2.6, 2.7, 2.9 / 3.6
+    seg = _segment(f, 0.0, z2, [(lambda t, z: z[0], -1)], rtol, atol, 12.0)
+    if seg is None:
+        return ReferenceStep(np.full(3, np.nan), Failure.EVENT_NOT_FOUND, {})
+    t2, z, _ = seg
+    out = {"step_time": t1 + t2, "t_to_strike": t1, "phi_at_strike": ph, "theta_dot_minus": thd,
+           "step_length": np.sin(th - ph) - np.sin(th)}
+    return ReferenceStep(np.array([z[2], z[1], z[3]]), Failure.NONE, out)
+
+
+def _pendulum_time(theta_a, theta_b, speed_a, gamma):
+    """Eqs 2.19-2.20 by adaptive quadrature: time for theta'' = sin(theta - gamma) from theta_a
+    (speed speed_a) to theta_b; 1e6 where the stance leg cannot get there (the generated model's
+    floored radicand gives a similarly long time: the trajectory then barely moves)."""
+    from scipy.integrate import quad
+
+    rad = lambda th: speed_a**2 + 2 * (np.cos(theta_a - gamma) - np.cos(th - gamma))
+    lo, hi = sorted((theta_a, theta_b))
+    if min(rad(th) for th in np.linspace(lo, hi, 201)) <= 0:
+        return 1e6
+    return quad(lambda th: 1 / np.sqrt(rad(th)), lo, hi, epsabs=1e-14, epsrel=1e-13, limit=200)[0]
+
+
+def _cubic(q0, v0, q1, v1, T):
+    """The swing trajectory of thesis 2.4.3: (pos, vel, acc) at t; once held, q1 + v1 (t - T)."""
+    c2 = (3 * (q1 - q0) - (2 * v0 + v1) * T) / T**2
+    c3 = (2 * (q0 - q1) + (v0 + v1) * T) / T**3
+
+    def desired(t, held):
+        if held:
+            return q1 + v1 * (t - T), v1, 0.0
+        return q0 + v0 * t + c2 * t * t + c3 * t**3, v0 + 2 * c2 * t + 3 * c3 * t * t, 2 * c2 + 6 * c3 * t
+    return desired
+
+
+def controlled_walker_step(theta_dot, phi, phi_dot, phi_minus, phi_ref, phi_dot_ref, gamma=0.009, h=0.0, k=0.0,
+                           P=0.0, Kp=25.0, Kd=10.0, rtol=1e-12, atol=1e-12) -> ReferenceStep:
+    """Mid-stance to mid-stance with the inner loop of 2.4.3 / 3.4.5: two cubic swing trajectories
+    (durations eqs 2.19-2.20 by adaptive quadrature), computed torque + PD, holding after the
+    predicted time; hip work = integral |tau phi_dot|.  Eqs 2.3-2.10 (k = P = 0) or 3.1-3.8."""
+
+    def passive(z):
+        th, ph, thd, _ = z[:4]
+        return np.sin(th - gamma) + (thd**2 - np.cos(th - gamma)) * np.sin(ph) - k * ph
+
+    def torque(t, z, desired, held):
+        pos, vel, acc = desired(t, held)
+        return acc - passive(z) + Kp * (pos - z[1]) + Kd * (vel - z[3])
+
+    def flow(desired, held):
+        def f(t, z):
+            tau = torque(t, z, desired, held)
+            return [z[2], z[3], np.sin(z[0] - gamma), passive(z) + tau, abs(tau * z[3])]
+        return f
+
+    fails = [(lambda t, z: z[2], 1), (lambda t, z: np.cos(z[0] - gamma) - z[2]**2, -1)]
+    codes = [Failure.FELL_BACKWARDS, Failure.FLIGHT_PHASE]
+    if theta_dot >= 0:
+        return ReferenceStep(np.full(3, np.nan), Failure.FELL_BACKWARDS, {})
+    if np.cos(gamma) - theta_dot**2 <= 0:
+        return ReferenceStep(np.full(3, np.nan), Failure.FLIGHT_PHASE, {})
+
+    def phase(z, desired, T_end, end_event, timeout):
+        """Integrate to end_event, switching to holding at T_end; (t, z, tau_max) or a Failure."""
+        t, held, tau_max = 0.0, False, 0.0
+        while True:
+            f = flow(desired, held)
+            events = [end_event] + fails + ([] if held else [(lambda t, z: T_end - t, -1)])
+            seg = _segment(f, t, z, events, rtol, atol, 12.0 - t, dense=True)
+            if seg is None:
+                return timeout
+            t_new, z_new, i, sol = seg
+            ts = np.linspace(t, t_new, 200)
+            tau_max = max(tau_max, max(abs(torque(s, zs, desired, held)) for s, zs in zip(ts, sol(ts).T)))
+            t, z = t_new, z_new
+            if i == 0:
+                return t, z, tau_max
+            if i <= len(fails):
+                return codes[i - 1]
+            held = True
+            if abs(end_event[0](t, z)) < 1e-10:        # the end coincides with the switch (h = 0)
+                return t, z, tau_max
+
+    T1 = _pendulum_time(0.0, phi_minus / 2, theta_dot, gamma)
+    strike = (lambda t, z: np.cos(z[0]) - np.cos(z[0] - z[1]) + h, -1)               # eq 2.5
+    first = phase(np.array([0.0, phi, theta_dot, phi_dot, 0.0]), _cubic(phi, phi_dot, phi_minus, 0.0, T1), T1,
+                  strike, Failure.NO_FOOT_STRIKE)
+    if isinstance(first, Failure):
+        return ReferenceStep(np.full(3, np.nan), first, {})
+    t1, z, tau1 = first
+    th, ph, thd, phd, work = z
+    thd_p = thd * np.cos(ph) + P * np.sin(ph)                                          # eqs 2.8 / 3.5
+    z2 = np.array([th - ph, -ph, thd_p, thd_p * (1 - np.cos(ph)), work])              # eqs 2.6, 2.7, 2.9 / 3.6
+    T2 = _pendulum_time(th - ph, 0.0, thd_p, gamma)
+    second = phase(z2, _cubic(-ph, z2[3], phi_ref, phi_dot_ref, T2), T2, (lambda t, z: z[0], -1),
+                   Failure.EVENT_NOT_FOUND)
+    if isinstance(second, Failure):
+        return ReferenceStep(np.full(3, np.nan), second, {})
+    t2, z_end, tau2 = second
+    out = {"step_time": t1 + t2, "t_to_strike": t1, "phi_at_strike": ph, "theta_dot_minus": thd,
+           "step_length": np.sin(th - ph) - np.sin(th), "hip_work": z_end[4], "tau_max": max(tau1, tau2),
+           "T_mid_fs": T1}
+    return ReferenceStep(np.array([z_end[2], z_end[1], z_end[3]]), Failure.NONE, out)
+
+

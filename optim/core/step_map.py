@@ -1,0 +1,341 @@
+"""The exact step map F(x, u, p) -> StepResult, its Jacobians and batch evaluation.
+
+The whole step (constants, entry, every phase, transitions, exit, outputs) is one CasADi
+function built from the generated model functions; numeric phases go through
+:class:`~stepmap.optim.core.integrate.PhaseIntegrator`.  It is compiled to C when a compiler is
+available (see :mod:`stepmap.optim.core.compile`).  Derivatives are CasADi's automatic
+differentiation through the event-located integration (saltation-correct).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from functools import cached_property, lru_cache
+from typing import Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+from ...failures import Failure
+from .compile import native
+from .integrate import ENGINE_VERSION, PhaseIntegrator
+from .model import Model, load_model
+
+BATCH_CHUNK = 256
+#: rows left over after the full chunks go in chunks of this size (a lockstep rollout's shrinking
+#: set of live episodes would otherwise pay for 256 padded steps whatever its size)
+SMALL_CHUNK = 16
+JACOBIAN_MAX_C_BYTES = 1_200_000
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One step: the next section state (NaN on failure), the failure code and the outputs."""
+
+    state: dict[str, float]
+    next_state: dict[str, float]
+    controls: dict[str, float]
+    failure: Failure
+    outputs: dict[str, float]
+    durations: dict[str, float]
+
+    @property
+    def ok(self) -> bool:
+        return self.failure == Failure.NONE
+
+    @property
+    def next_vector(self) -> np.ndarray:
+        return np.array(list(self.next_state.values()))
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Many steps: arrays with one row per step.  A row with non-finite input fails with
+    ``Failure.NON_FINITE_INPUT`` (one bad row does not stop a batch)."""
+
+    next_state: np.ndarray   # (n, nx)
+    failure: np.ndarray      # (n,) integer Failure codes
+    outputs: np.ndarray      # (n, ny)
+    durations: np.ndarray    # (n, n_phases)
+    state_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    phase_names: tuple[str, ...]
+
+    def output(self, name: str) -> np.ndarray:
+        if name not in self.output_names:
+            raise ValueError(f"unknown output {name!r}; outputs: {self.output_names}")
+        return self.outputs[:, self.output_names.index(name)]
+
+    @property
+    def ok(self) -> np.ndarray:
+        return self.failure == int(Failure.NONE)
+
+    def failure_counts(self) -> dict[str, int]:
+        codes, counts = np.unique(self.failure, return_counts=True)
+        return {Failure(int(c)).name: int(n) for c, n in zip(codes, counts)}
+
+
+@dataclass(frozen=True)
+class StepJacobian:
+    """Derivatives of the next state and outputs at (x, u, p) (NaN where the step fails)."""
+
+    dx_dx: np.ndarray   # (nx, nx)
+    dx_du: np.ndarray   # (nx, nu)
+    dy_dx: np.ndarray   # (ny, nx)
+    dy_du: np.ndarray   # (ny, nu)
+    result: StepResult
+
+
+def _first_failure(fail, conditions, codes: Sequence[int]):
+    """Keep an earlier failure; else the code of the first negative condition; else 0."""
+    new, hit = 0, 0
+    for i, code in enumerate(codes):
+        bad = ca.logic_and(conditions[i] < 0, hit < 0.5)
+        new = new + bad * code
+        hit = hit + bad
+    return ca.if_else(fail > 0, fail, new)
+
+
+def build_step_function(model: Model) -> ca.Function:
+    """step(x, u, p) -> (x_next, fail, y, T, q) as one CasADi function (MX)."""
+    meta, fns = model.meta, model.functions
+    x = ca.MX.sym("x", model.nx)
+    u = ca.MX.sym("u", model.nu)
+    p = ca.MX.sym("p", model.np)
+    allin = ca.vertcat(x, u, p)
+    finite = ca.mmin(ca.fabs(allin) < ca.inf) if allin.numel() else ca.MX(1)
+    fail = ca.if_else(finite, 0, int(Failure.NON_FINITE_INPUT))
+    c = fns["constants"](x, u, p)
+    z, entry_fail = fns["entry"](x, u, p, c)
+    fail = _first_failure(fail, entry_fail, model.failure_codes(meta["entry_failures"]))
+    q = ca.MX.zeros(len(meta["quadratures"]))
+    ends, durations, tracks, raw_ends = [], [], [], []
+    for i, ph in enumerate(meta["phases"]):
+        if ph["kind"] == "numeric":
+            z_end, q, dur, fail, track = PhaseIntegrator(model, i).integrate(z, q, c, u, p, fail)
+            tracks.append(track)
+        else:
+            dur, z_end = fns[f"{ph['name']}_solution"](z, c, u, p)
+        z, trans_fail = fns[f"{ph['name']}_transition"](z_end, dur, c, u, p)
+        fail = _first_failure(fail, trans_fail, model.failure_codes(ph["transition_failures"]))
+        ends.append(ca.vertcat(*[z_end[j] for j in ph["final_states"]]) if ph["final_states"] else ca.MX(0, 1))
+        raw_ends.append(z_end)
+        durations.append(dur)
+    x_next = z
+    fail = _first_failure(fail, fns["exit_failures"](x_next, u, p, c), model.failure_codes(meta["exit_failures"]))
+    T = ca.vertcat(*durations)
+    y = fns["outputs"](x, u, p, c, *ends, T, q, ca.vertcat(*tracks) if tracks else ca.MX(0, 1))
+    ok = fail < 0.5
+    nan = float("nan")
+    return ca.Function("step", [x, u, p],
+                       [ca.if_else(ok, x_next, nan * ca.DM.ones(model.nx)), fail,
+                        ca.if_else(ok, y, nan * ca.DM.ones(y.numel())), ca.if_else(ok, T, nan * ca.DM.ones(T.numel())),
+                        ca.if_else(ok, q, nan * ca.DM.ones(q.numel())), ca.vertcat(*raw_ends)],
+                       ["x", "u", "p"], ["x_next", "fail", "y", "T", "q", "phase_ends"])
+
+
+class StepMap:
+    """The exact step map of a generated model.
+
+    >>> F = StepMap("hopper")
+    >>> r = F({"xdot": 5, "y": 1.3}, {"theta": 0.3465, "Pb": 0, "Pt": 0})
+    >>> r.failure.name, round(r.next_state["y"], 4)
+    ('NONE', 1.2999)
+    """
+
+    def __init__(self, model: Model | str, compile: bool = True, **options: str):
+        self.model = load_model(model, **options) if isinstance(model, str) else model
+        self.function = build_step_function(self.model)
+        self._compile = compile
+
+    # -- compiled functions --------------------------------------------------------------
+    @cached_property
+    def _fast(self) -> dict:
+        """Callables returning flat (column-major) output arrays: compiled C through ctypes, or
+        the CasADi virtual machine when no compiler is available."""
+        fns = [self.function, self.function.map(BATCH_CHUNK, "serial"), self.function.map(SMALL_CHUNK, "serial")]
+        tag = f"{self.model.module}_{ENGINE_VERSION.replace('/', '')}"
+        out = native(fns, tag) if self._compile else None
+        if out is None:
+            def vm(f):
+                return lambda *a: [np.asarray(r).ravel(order="F") for r in f(*a)]
+            return {"single": vm(fns[0]), BATCH_CHUNK: vm(fns[1]), SMALL_CHUNK: vm(fns[2]), "native": False}
+        return {"single": out[fns[0].name()], BATCH_CHUNK: out[fns[1].name()], SMALL_CHUNK: out[fns[2].name()],
+                "native": True}
+
+    @cached_property
+    def jacobian_function(self) -> ca.Function:
+        """(x, u, p) -> (dx'/dx, dx'/du, dy/dx, dy/du, x', fail, y), by forward-mode AD."""
+        return self._jacobian_function(tuple(range(self.model.nx)), tuple(range(self.model.nu)))
+
+    @lru_cache(maxsize=None)
+    def _jacobian_function(self, states: tuple[int, ...], controls: tuple[int, ...]):
+        """Forward-mode derivatives along the chosen state and control directions only.
+
+        Compiled when its C source is small (the hoppers: ~10x faster); the walkers' derivative
+        code is several MB, which gcc needs minutes for, so the CasADi virtual machine runs it."""
+        m = self.model
+        x, u, p = (ca.MX.sym(n, k) for n, k in (("x", m.nx), ("u", m.nu), ("p", m.np)))
+        outs = self.function(x, u, p)
+        ns, nc = len(states), len(controls)
+        sx, su = ca.DM.zeros(m.nx, ns + nc), ca.DM.zeros(m.nu, ns + nc)
+        for j, i in enumerate(states):
+            sx[i, j] = 1
+        for j, i in enumerate(controls):
+            su[i, ns + j] = 1
+        d = self.function.forward(ns + nc)(x, u, p, *outs, sx, su, ca.DM.zeros(m.np, ns + nc))
+        dxn, dy = d[0], d[2]
+        f = ca.Function("step_jacobian", [x, u, p],
+                        [ca.densify(e) for e in (dxn[:, :ns], dxn[:, ns:], dy[:, :ns], dy[:, ns:])] + list(outs[:3]),
+                        ["x", "u", "p"], ["dxn_dx", "dxn_du", "dy_dx", "dy_du", "x_next", "fail", "y"])
+        if self._compile:
+            tag = f"{m.module}_{ENGINE_VERSION.replace('/', '')}_jac"
+            fast = native([f], tag, opt="-O1", max_c_bytes=JACOBIAN_MAX_C_BYTES)
+            if fast is not None:
+                nat = fast[f.name()]
+                shapes = [f.size_out(i) for i in range(f.n_out())]
+                return lambda *a: [r.reshape(sh, order="F") for r, sh in zip(nat(*a), shapes)]
+        return f
+
+    # -- inputs --------------------------------------------------------------------------
+    def _inputs(self, x, u, p) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        m = self.model
+        xv = m.state_vector(x) if isinstance(x, Mapping) else m.as_vector("state", x, m.nx)
+        if u is None:
+            uv = self._default_controls
+        else:
+            uv = m.control_vector(u) if isinstance(u, Mapping) else m.as_vector("controls", u, m.nu)
+        if p is None:
+            pv = self._default_parameters
+        elif isinstance(p, Mapping):
+            pv = m.parameter_vector(p)
+        else:
+            pv = m.as_vector("parameters", p, m.np)
+        return xv, uv, pv
+
+    @cached_property
+    def _default_parameters(self) -> np.ndarray:
+        return self.model.parameter_vector()
+
+    @cached_property
+    def _default_controls(self) -> np.ndarray:
+        return self.model.control_vector()
+
+    def parameters(self, **values: float) -> np.ndarray:
+        return self.model.parameter_vector(values)
+
+    # -- evaluation ----------------------------------------------------------------------
+    def __call__(self, x, u=None, p=None) -> StepResult:
+        """One step from section state x (mapping or vector) with controls u and parameters p."""
+        xv, uv, pv = self._inputs(x, u, p)
+        if not (np.isfinite(xv).all() and np.isfinite(uv).all() and np.isfinite(pv).all()):
+            m = self.model
+            for what, v, names in (("state", xv, m.state_names), ("control", uv, m.control_names),
+                                   ("parameter", pv, m.parameter_names)):
+                bad = [n for n, val in zip(names, v) if not np.isfinite(val)]
+                if bad:
+                    raise ValueError(f"{m.name}: {what} {', '.join(bad)} must be finite, got {v.tolist()}")
+        xn, fail, y, T, _, _ = self._fast["single"](xv, uv, pv)
+        return self._result(xv, uv, xn, float(fail[0]), y, T)
+
+    def _result(self, xv, uv, xn, fail, y, T) -> StepResult:
+        m = self.model
+        return StepResult(state=m.named("state", xv), next_state=m.named("state", xn), controls=m.named("control", uv),
+                          failure=Failure(int(round(fail))), outputs=m.named("output", y),
+                          durations=dict(zip(m.phase_names, map(float, T))))
+
+    def batch(self, X, U, P=None) -> BatchResult:
+        """Steps for the rows of X (n, nx) and U (n, nu); P is (np,), (n, np) or None (defaults)."""
+        m = self.model
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        U = np.atleast_2d(np.asarray(U, dtype=float))
+        n = X.shape[0]
+        if X.shape != (n, m.nx):
+            raise ValueError(f"{m.name}: X must have shape (n, {m.nx}) for states {m.state_names}, got {X.shape}")
+        if U.shape == (1, m.nu) and n > 1:
+            U = np.repeat(U, n, axis=0)
+        if U.shape != (n, m.nu):
+            raise ValueError(f"{m.name}: U must have shape ({n}, {m.nu}) for controls {m.control_names}, got {U.shape}")
+        if P is None:
+            P = np.repeat(m.parameter_vector()[None, :], n, axis=0)
+        else:
+            P = np.atleast_2d(np.asarray(P, dtype=float))
+            if P.shape == (1, m.np):
+                P = np.repeat(P, n, axis=0)
+            if P.shape != (n, m.np):
+                raise ValueError(f"{m.name}: P must have shape ({m.np},) or ({n}, {m.np}) for {m.parameter_names}")
+        widths = (m.nx, 1, len(m.output_names), len(m.phase_names))
+        out = [np.empty((n, k)) for k in widths]
+        def chunk(piece):
+            start, size = piece
+            stop = min(start + size, n)
+            k = stop - start
+            pad = lambda A: np.vstack([A[start:stop], np.repeat(A[stop - 1:stop], size - k, axis=0)])
+            res = self._fast[size](pad(X).T, pad(U).T, pad(P).T)
+            for o, r, wd in zip(out, res[:4], widths):
+                o[start:stop] = r.reshape(size, wd)[:k]
+
+        full = n - n % BATCH_CHUNK
+        pieces = [(s0, BATCH_CHUNK) for s0 in range(0, full, BATCH_CHUNK)]
+        pieces += [(s0, SMALL_CHUNK) for s0 in range(full, n, SMALL_CHUNK)]
+        if self._fast["native"] and len(pieces) > 1 and threads() > 1:
+            list(_pool().map(chunk, pieces))
+        else:
+            for piece in pieces:
+                chunk(piece)
+        return BatchResult(out[0], np.rint(out[1][:, 0]).astype(int), out[2], out[3],
+                           m.state_names, m.output_names, m.phase_names)
+
+    def jacobian(self, x, u=None, p=None, controls: Sequence[str] | None = None,
+                 states: bool = True) -> StepJacobian:
+        """Jacobians at (x, u, p); ``controls`` limits dx_du/dy_du to those columns (cheaper),
+        ``states=False`` skips dx_dx/dy_dx."""
+        xv, uv, pv = self._inputs(x, u, p)
+        m = self.model
+        si = tuple(range(m.nx)) if states else ()
+        ci = tuple(range(m.nu)) if controls is None else tuple(m.control_names.index(c) for c in controls)
+        A, B, C, D, xn, fail, y = self._jacobian_function(si, ci)(xv, uv, pv)
+        res = self._result(xv, uv, np.asarray(xn).ravel(), float(np.asarray(fail).ravel()[0]), np.asarray(y).ravel(),
+                           np.full(len(self.model.phase_names), np.nan))
+        arr = lambda M: np.asarray(M, dtype=float)
+        return StepJacobian(arr(A), arr(B), arr(C), arr(D), res)
+
+    def symbolic(self, x, u, p):
+        """The step as CasADi expressions (for building NLPs): (x_next, fail, y)."""
+        xn, fail, y = self.function(x, u, p)[:3]
+        return xn, fail, y
+
+    def phase_ends(self, x, u=None, p=None) -> dict[str, np.ndarray]:
+        """The full state at the end of each phase (before its transition), e.g. for checking
+        that the terminal guard is zero there."""
+        xv, uv, pv = self._inputs(x, u, p)
+        flat = np.asarray(self.function(xv, uv, pv)[5]).ravel()
+        out, i = {}, 0
+        for ph in self.model.meta["phases"]:
+            n = len(ph["states"])
+            out[ph["name"]] = flat[i:i + n]
+            i += n
+        return out
+
+
+def threads() -> int:
+    """Threads for batch evaluation: $STEPMAP_THREADS, else the machine's cores."""
+    return max(1, int(os.environ.get("STEPMAP_THREADS", os.cpu_count() or 1)))
+
+
+@lru_cache(maxsize=1)
+def _pool():
+    from concurrent.futures import ThreadPoolExecutor
+
+    return ThreadPoolExecutor(max_workers=threads(), thread_name_prefix="stepmap-batch")
+
+
+@lru_cache(maxsize=None)
+def step_map(name: str, **options: str) -> StepMap:
+    """A cached StepMap per generated model variant."""
+    compile_ = os.environ.get("STEPMAP_JIT", "1") != "0"
+    return StepMap(name, compile=compile_, **options)
+
+
+__all__ = ["StepMap", "StepResult", "BatchResult", "StepJacobian", "step_map", "build_step_function"]

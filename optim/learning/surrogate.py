@@ -1,0 +1,322 @@
+"""Polynomial surrogates of the step map and its outputs (thesis 7.3.2, eq 7.2, 7.4.2.2).
+
+Second-order polynomials (21 coefficients in the five inputs xdot, y, theta, Pb, Pt) for the next
+apex speed and height, third-order ones (56 coefficients) for the auxiliaries, fitted by least
+squares on the successful steps of a :class:`~stepmap.optim.learning.dataset.StepDataset` with a seeded
+75/25 train/test split.  The inputs are scaled to [-1, 1] over the data range first (the same
+polynomial space, better conditioned).  Accuracy is the thesis's measure, the share of test points
+within 90% accuracy (relative error <= 10%), plus RMS and worst-case errors.
+
+A :class:`StepSurrogate` evaluates in numpy and as a CasADi function (x, u) -> (x_next, aux) for
+NLPs; it is saved and loaded as ``.npz`` (coefficients) + ``.json`` (metadata).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .dataset import INPUT_NAMES, THESIS_RANGES, StepDataset
+from ..infra.store import load_table, save_table
+
+MAP_OUTPUTS = ("next_xdot", "next_y")
+AUX_OUTPUTS = ("energy", "t_fall", "t_stance", "t_rise", "step_length")
+#: shares of test points within 90% accuracy printed in 7.4.2.2
+THESIS_WITHIN_90 = {"next_xdot": 0.942, "next_y": 0.961, "energy": 0.931, "t_fall": 0.97, "t_stance": 0.932,
+                    "t_rise": 0.92, "step_length": 0.937}
+
+
+def monomials(n_inputs: int, degree: int) -> tuple[tuple[int, ...], ...]:
+    """Exponent tuples of every monomial of total degree <= ``degree``, by degree then lexicographic
+    (descending); C(n + d, d) of them (21 for n = 5, d = 2; 56 for d = 3)."""
+    if n_inputs < 1 or degree < 0:
+        raise ValueError(f"monomials: need n_inputs >= 1 and degree >= 0, got {n_inputs}, {degree}")
+    exps = [e for e in itertools.product(range(degree + 1), repeat=n_inputs) if sum(e) <= degree]
+    return tuple(sorted(exps, key=lambda e: (sum(e), tuple(-k for k in e))))
+
+
+@dataclass(frozen=True)
+class Polynomial:
+    """p(x) = sum_k c_k prod_j z_j^e_kj with z = (x - center) / half_width."""
+
+    input_names: tuple[str, ...]
+    exponents: tuple[tuple[int, ...], ...]
+    coefficients: np.ndarray
+    center: np.ndarray
+    half_width: np.ndarray
+
+    def __post_init__(self):
+        n = len(self.input_names)
+        if any(len(e) != n for e in self.exponents):
+            raise ValueError(f"Polynomial: every exponent tuple needs {n} entries")
+        if np.shape(self.coefficients) != (len(self.exponents),):
+            raise ValueError(f"Polynomial: {len(self.exponents)} coefficients expected, got {np.shape(self.coefficients)}")
+        if np.any(np.asarray(self.half_width) <= 0):
+            raise ValueError("Polynomial: half_width must be positive")
+
+    @property
+    def degree(self) -> int:
+        return max(sum(e) for e in self.exponents)
+
+    def design(self, X: np.ndarray) -> np.ndarray:
+        """(n, n_terms) matrix of the monomials at the rows of X."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        if X.shape[1] != len(self.input_names):
+            raise ValueError(f"Polynomial: X must have {len(self.input_names)} columns {self.input_names}, got {X.shape}")
+        return design_matrix((X - self.center) / self.half_width, self.exponents)
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        return self.design(X) @ self.coefficients
+
+    def columns(self, prefix: str = "") -> dict[str, np.ndarray]:
+        """The arrays that define it (for saving)."""
+        return {f"{prefix}coefficients": self.coefficients, f"{prefix}exponents": np.asarray(self.exponents, dtype=np.int64),
+                f"{prefix}center": self.center, f"{prefix}half_width": self.half_width}
+
+    @classmethod
+    def from_columns(cls, cols: Mapping[str, np.ndarray], input_names: Sequence[str], prefix: str = "") -> "Polynomial":
+        return cls(tuple(input_names), tuple(map(tuple, cols[f"{prefix}exponents"].tolist())),
+                   cols[f"{prefix}coefficients"], cols[f"{prefix}center"], cols[f"{prefix}half_width"])
+
+    def casadi(self, x) -> ca.SX | ca.MX:
+        """The polynomial as a CasADi expression of the input vector ``x`` (multivariate Horner
+        form: few operations, so that NLP derivatives stay small)."""
+        z = [(x[j] - float(self.center[j])) / float(self.half_width[j]) for j in range(len(self.input_names))]
+        return _horner([(tuple(e), float(c)) for e, c in zip(self.exponents, self.coefficients)], z, 0)
+
+
+def _horner(terms, z, v):
+    """sum_k c_k prod_j z_j^e_kj, nested in z_v, z_{v+1}, ... (terms: (exponents, coefficient))."""
+    if v == len(z):
+        return sum(c for _, c in terms)
+    groups: dict[int, list] = {}
+    for e, c in terms:
+        groups.setdefault(e[v], []).append((e, c))
+    out = 0
+    for k in range(max(groups), -1, -1):
+        q = _horner(groups[k], z, v + 1) if k in groups else 0
+        out = out * z[v] + q if k < max(groups) else q
+    return out
+
+
+def design_matrix(Z: np.ndarray, exponents: Sequence[Sequence[int]]) -> np.ndarray:
+    """Columns prod_j Z[:, j] ** e_j for each exponent tuple e."""
+    E = np.asarray(exponents, dtype=int)
+    powers = [np.ones_like(Z)]
+    for _ in range(int(E.max(initial=0))):
+        powers.append(powers[-1] * Z)
+    A = np.ones((Z.shape[0], len(E)))
+    for k, e in enumerate(E):
+        for j, d in enumerate(e):
+            if d:
+                A[:, k] *= powers[d][:, j]
+    return A
+
+
+def fit_polynomial(X: np.ndarray, y: np.ndarray, degree: int, input_names: Sequence[str] = INPUT_NAMES,
+                   lower: np.ndarray | None = None, upper: np.ndarray | None = None,
+                   min_value: float | None = None) -> Polynomial:
+    """Least-squares polynomial of total degree ``degree`` through (X, y).
+
+    ``lower``/``upper`` fix the input scaling (default: the range of X).  ``min_value`` adds the
+    constraint p(x_i) >= min_value at every training input and solves with cvxpy (e.g. energies
+    and times that must not come out negative).
+    """
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    y = np.asarray(y, dtype=float).ravel()
+    if X.shape[0] != y.shape[0]:
+        raise ValueError(f"fit_polynomial: X has {X.shape[0]} rows but y has {y.shape[0]}")
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(y))):
+        raise ValueError("fit_polynomial: X and y must be finite (drop the failed steps first)")
+    exps = monomials(X.shape[1], degree)
+    if X.shape[0] < len(exps):
+        raise ValueError(f"fit_polynomial: {len(exps)} coefficients need at least as many rows, got {X.shape[0]}")
+    lo = X.min(axis=0) if lower is None else np.asarray(lower, dtype=float)
+    hi = X.max(axis=0) if upper is None else np.asarray(upper, dtype=float)
+    center, half = (hi + lo) / 2, np.where(hi > lo, (hi - lo) / 2, 1.0)
+    A = design_matrix((X - center) / half, exps)
+    if min_value is None:
+        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    else:
+        coef = _constrained_lstsq(A, y, float(min_value))
+    return Polynomial(tuple(input_names), exps, coef, center, half)
+
+
+def _constrained_lstsq(A: np.ndarray, y: np.ndarray, min_value: float) -> np.ndarray:
+    import cvxpy as cp
+
+    Q, R = np.linalg.qr(A)                      # ||A c - y||^2 = ||R c - Q'y||^2 + const
+    c = cp.Variable(A.shape[1])
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(R @ c - Q.T @ y)), [A @ c >= min_value])
+    prob.solve(solver=cp.CLARABEL if "CLARABEL" in cp.installed_solvers() else None)
+    if prob.status not in ("optimal", "optimal_inaccurate") or c.value is None:
+        raise RuntimeError(f"fit_polynomial: constrained least squares failed ({prob.status})")
+    return np.asarray(c.value, dtype=float)
+
+
+@dataclass(frozen=True)
+class FitQuality:
+    """Errors on the test points: the share within 90% accuracy (|error| <= 10% of |true|), RMS,
+    worst absolute and worst relative error."""
+
+    within_90pct: float
+    rms: float
+    max_abs: float
+    max_rel: float
+    n: int
+
+
+def fit_quality(true: np.ndarray, predicted: np.ndarray, tolerance: float = 0.1) -> FitQuality:
+    t, p = np.asarray(true, dtype=float), np.asarray(predicted, dtype=float)
+    if t.shape != p.shape or t.size == 0:
+        raise ValueError(f"fit_quality: true and predicted need the same non-empty shape, got {t.shape}, {p.shape}")
+    err = np.abs(p - t)
+    rel = err / np.abs(t)
+    return FitQuality(float(np.mean(err <= tolerance * np.abs(t))), float(np.sqrt(np.mean(err**2))),
+                      float(err.max()), float(np.max(rel)), int(t.size))
+
+
+@dataclass(frozen=True)
+class StepSurrogate:
+    """The approximate step map (eq 7.2) and auxiliary outputs as polynomials of (x, u)."""
+
+    polynomials: dict[str, Polynomial]
+    domain_lower: np.ndarray
+    domain_upper: np.ndarray
+    metadata: dict = field(default_factory=dict)
+    input_names: tuple[str, ...] = INPUT_NAMES
+
+    def __post_init__(self):
+        missing = [n for n in MAP_OUTPUTS if n not in self.polynomials]
+        if missing:
+            raise ValueError(f"StepSurrogate: polynomials for {missing} are required")
+
+    @property
+    def aux_names(self) -> tuple[str, ...]:
+        return tuple(n for n in self.polynomials if n not in MAP_OUTPUTS)
+
+    def predict(self, X: np.ndarray, U: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Every output at the rows of [X U] (or of a 5-column X)."""
+        Z = np.atleast_2d(np.asarray(X, dtype=float))
+        if U is not None:
+            Z = np.column_stack([Z, np.atleast_2d(np.asarray(U, dtype=float))])
+        return {n: p(Z) for n, p in self.polynomials.items()}
+
+    @cached_property
+    def function(self) -> ca.Function:
+        """CasADi (x[2], u[3]) -> (x_next[2], aux[len(aux_names)])."""
+        x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 3)
+        z = ca.vertcat(x, u)
+        xn = ca.vertcat(*[self.polynomials[n].casadi(z) for n in MAP_OUTPUTS])
+        aux = ca.vertcat(*[self.polynomials[n].casadi(z) for n in self.aux_names])
+        return ca.Function("surrogate", [x, u], [xn, aux], ["x", "u"], ["x_next", "aux"])
+
+    def save(self, path: Path) -> Path:
+        cols = {}
+        for n, p in self.polynomials.items():
+            cols.update(p.columns(f"{n}__"))
+        cols["domain_lower"], cols["domain_upper"] = self.domain_lower, self.domain_upper
+        meta = dict(self.metadata, outputs=list(self.polynomials), degrees={n: p.degree for n, p in self.polynomials.items()})
+        return save_polynomials(path, "stepmap.StepSurrogate", cols, meta, self.input_names)
+
+    @classmethod
+    def load(cls, path: Path) -> "StepSurrogate":
+        cols, meta, names = load_polynomials(path, "stepmap.StepSurrogate")
+        polys = {n: Polynomial.from_columns(cols, names, f"{n}__") for n in meta.pop("outputs")}
+        meta.pop("degrees", None)
+        return cls(polys, cols["domain_lower"], cols["domain_upper"], meta, names)
+
+
+def save_polynomials(path: Path, kind: str, columns: dict, metadata: Mapping, input_names: Sequence[str]) -> Path:
+    """npz (coefficients, exponents, scaling) + JSON (``kind``, input names, metadata)."""
+    meta = dict(metadata, kind=kind, input_names=list(input_names))
+    return save_table(Path(path), columns, meta, csv_too=False)
+
+
+def load_polynomials(path: Path, kind: str) -> tuple[dict, dict, tuple[str, ...]]:
+    """(columns, metadata without bookkeeping keys, input names) of a file written by :func:`save_polynomials`."""
+    cols, meta = load_table(Path(path))
+    if meta.get("kind") != kind:
+        raise ValueError(f"{path}: not a saved {kind} (kind {meta.get('kind')!r})")
+    names = tuple(meta["input_names"])
+    meta = {k: v for k, v in meta.items() if k not in ("kind", "input_names", "columns", "stepmap_version")}
+    return cols, meta, names
+
+
+@dataclass(frozen=True)
+class SurrogateFit:
+    """A fitted surrogate with its test-set quality per output and the split used."""
+
+    surrogate: StepSurrogate
+    quality: dict[str, FitQuality]
+    train: np.ndarray          # row indices into the dataset
+    test: np.ndarray
+    test_true: dict[str, np.ndarray] = field(repr=False)
+    test_predicted: dict[str, np.ndarray] = field(repr=False)
+
+
+def train_test_split(n: int, train_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    if not 0 < train_fraction < 1:
+        raise ValueError(f"train_fraction must be in (0, 1), got {train_fraction}")
+    perm = np.random.default_rng(seed).permutation(n)
+    k = int(round(train_fraction * n))
+    return np.sort(perm[:k]), np.sort(perm[k:])
+
+
+def fit_step_surrogate(data: StepDataset, seed: int = 0, train_fraction: float = 0.75, map_degree: int = 2,
+                       aux_degree: int = 3, min_values: Mapping[str, float] | None = None,
+                       select: np.ndarray | None = None, label: str = "all successful steps") -> SurrogateFit:
+    """Fit the map (``map_degree``) and auxiliary (``aux_degree``) polynomials on the successful
+    steps of ``data`` (7.4.2.2), or on those of them where the boolean row mask ``select`` holds;
+    ``min_values`` (output -> bound) constrains outputs from below."""
+    use = data.ok if select is None else data.ok & np.asarray(select, dtype=bool)
+    if select is not None and np.shape(select) != data.ok.shape:
+        raise ValueError(f"fit_step_surrogate: select must have one entry per row ({len(data)}), got {np.shape(select)}")
+    ok = np.flatnonzero(use)
+    if len(ok) == 0:
+        raise ValueError("fit_step_surrogate: no successful steps to fit")
+    tr, te = train_test_split(len(ok), train_fraction, seed)
+    tr, te = ok[tr], ok[te]
+    X = data.inputs
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    polys, quality, truth, pred = {}, {}, {}, {}
+    for name in MAP_OUTPUTS + AUX_OUTPUTS:
+        deg = map_degree if name in MAP_OUTPUTS else aux_degree
+        mv = (min_values or {}).get(name)
+        p = fit_polynomial(X[tr], data.outputs[name][tr], deg, data.input_names, lo, hi, min_value=mv)
+        polys[name] = p
+        truth[name], pred[name] = data.outputs[name][te], p(X[te])
+        quality[name] = fit_quality(truth[name], pred[name])
+    meta = {k: data.metadata.get(k) for k in ("model", "formulation_hash", "parameters", "rules", "engine")}
+    meta.update(seed=seed, train_fraction=train_fraction, n_train=int(len(tr)), n_test=int(len(te)),
+                thesis="7.4.2.2", min_values=dict(min_values or {}), fitted_on=label)
+    return SurrogateFit(StepSurrogate(polys, lo, hi, meta, data.input_names), quality, tr, te, truth, pred)
+
+
+#: the apex states of the 7.4.2.1 data: lower (xdot, y), upper (xdot, y)
+DATA_BOX = ((THESIS_RANGES["xdot"][0], THESIS_RANGES["y"][0]), (THESIS_RANGES["xdot"][1], THESIS_RANGES["y"][1]))
+
+
+def in_box(data: StepDataset, lower: Sequence[float] = DATA_BOX[0], upper: Sequence[float] = DATA_BOX[1]) -> np.ndarray:
+    """Rows whose next apex state (xdot, y) lies in [lower, upper] (default: the data's box)."""
+    nx, ny = data.outputs["next_xdot"], data.outputs["next_y"]
+    with np.errstate(invalid="ignore"):
+        return (nx >= lower[0]) & (nx <= upper[0]) & (ny >= lower[1]) & (ny <= upper[1])
+
+
+def fit_planning_surrogate(data: StepDataset, seed: int = 0) -> SurrogateFit:
+    """The fit the stepping-stone planner uses: as 7.4.2.2, on the successful steps whose next apex
+    stays in the data box (the planner keeps every apex there, so steps leaving it are never planned)."""
+    return fit_step_surrogate(data, seed=seed, select=in_box(data),
+                              label="successful steps whose next apex stays in the data box")
+
+
+__all__ = ["save_polynomials", "load_polynomials", "in_box", "fit_planning_surrogate", "DATA_BOX", "monomials", "Polynomial", "fit_polynomial", "FitQuality", "fit_quality", "StepSurrogate",
+           "SurrogateFit", "fit_step_surrogate", "train_test_split", "MAP_OUTPUTS", "AUX_OUTPUTS",
+           "THESIS_WITHIN_90"]

@@ -1,0 +1,625 @@
+"""Step-level nonlinear MPC across stepping stones (thesis 7.3.4, eq 7.3; 7.4.3).
+
+At an apex (state z_0 = (xdot, y), position x_0) the planner solves eq 7.3 over a distance d:
+
+    min_{N, u_i}  sum_i E_i / (m g d) + sum_i C_terrain(x_ci)
+    s.t.  z_i = F(z_{i-1}, u_i)  (exact map or surrogate),  u_min <= u_i <= u_max,
+          sum_i L_i = d  (x_N = x_0 + d),  L_min <= L_i <= L_max,  z_min <= z_i <= z_max,
+          ydot at take-off >= v_min  (rule 3 of 7.4.1 with a margin),
+          success log-odds >= threshold  (surrogate with a success classifier only)
+
+with the step count N in an outer loop (every N that the step-length bounds allow) and the
+controls, apex states (multiple shooting) and hence the footholds in the inner NLP.  The foothold
+of step i is exact in closed form for either model: the body falls from the apex for
+sqrt(2 (y - cos theta)) and the foot lands sin(theta) ahead, x_ci = x_{i-1} + xdot_{i-1}
+sqrt(2 (y_{i-1} - cos theta_i)) + sin theta_i.  The inner NLP goes to IPOPT or to the SQP of
+:mod:`stepmap.optim.planning.sqp` (QPs by OSQP).
+
+:func:`run_mpc` plans at each apex over ``horizon`` (or to the goal when it is nearer), applies the
+first step with the exact map and repeats to the goal; :func:`run_baseline` plans the whole terrain
+at once (x_N = the goal) with the exact map and executes the plan.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import statistics
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from ...failures import Failure
+from .planning_model import PlanningModel
+from .sqp import SQP, SQPOptions
+from ..core.step_map import StepMap, step_map
+from .terrain import TerrainCost
+
+CONTROL_NAMES = ("theta", "Pb", "Pt")
+STATE_NAMES = ("xdot", "y")
+
+
+def _interval(name: str, v) -> tuple[float, float]:
+    lo, hi = (float(a) for a in v)
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
+        raise ValueError(f"PlannerConfig.{name} must be finite (lower, upper) with lower <= upper, got {v}")
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Bounds of eq 7.3 and solver settings.  Control and state bounds default to the range of
+    the 7.4.2.1 data (where the surrogate is valid); the step-length bounds are the planner's
+    (the thesis states that there are such bounds, not their values).  ``outer``: the loop over N
+    tries every N ("all"), or, once there is a previous plan, N near its N ("local", see
+    :meth:`Planner._local_search`).  ``clearance``: an inner solution whose first foothold is closer than
+    ``clearance`` times the terrain cost's margin to a stone's edge, or with any foothold off the
+    stones (a poor local minimum of the terrain cost), is rejected and the next start tried.  ``goal_tolerance``: an MPC
+    run ends at an apex this close to the goal; a last step shorter than step_length[0] is allowed
+    to get there."""
+
+    horizon: float = 4.0
+    step_length: tuple[float, float] = (0.5, 2.0)
+    takeoff_speed_min: float = 0.15
+    max_steps: int = 30
+    theta: tuple[float, float] = (0.035, 0.7854)
+    Pb: tuple[float, float] = (0.0, 7.0)
+    Pt: tuple[float, float] = (0.0, 7.0)
+    xdot: tuple[float, float] = (0.5, 2.0)
+    y: tuple[float, float] = (1.01, 1.5)
+    solver: str = "ipopt"
+    outer: str = "local"
+    clearance: float = 0.5
+    goal_tolerance: float = 0.25
+    tol: float = 1e-8
+    max_iter: int = 200
+    ipopt: dict = field(default_factory=dict)      #: extra IPOPT options (name without "ipopt.")
+
+    def __post_init__(self):
+        for nm in ("step_length", "theta", "Pb", "Pt", "xdot", "y"):
+            _interval(nm, getattr(self, nm))
+        if not (np.isfinite(self.goal_tolerance) and self.goal_tolerance >= 0):
+            raise ValueError(f"PlannerConfig.goal_tolerance must be >= 0, got {self.goal_tolerance}")
+        if not 0 <= self.clearance <= 1:
+            raise ValueError(f"PlannerConfig.clearance must be in [0, 1], got {self.clearance}")
+        if not (np.isfinite(self.horizon) and self.horizon > 0):
+            raise ValueError(f"PlannerConfig.horizon must be > 0, got {self.horizon}")
+        if self.step_length[0] <= 0:
+            raise ValueError(f"PlannerConfig.step_length lower bound must be > 0, got {self.step_length}")
+        if self.outer not in ("all", "local"):
+            raise ValueError(f"PlannerConfig.outer must be 'all' or 'local', got {self.outer!r}")
+        if self.solver not in ("ipopt", "sqp"):
+            raise ValueError(f"PlannerConfig.solver must be 'ipopt' or 'sqp', got {self.solver!r}")
+        if self.max_steps < 1:
+            raise ValueError(f"PlannerConfig.max_steps must be >= 1, got {self.max_steps}")
+        if self.y[0] <= 1.0:
+            raise ValueError(f"PlannerConfig.y lower bound must exceed 1 (rule 4 of 7.4.1), got {self.y}")
+
+    @property
+    def u_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([self.theta[0], self.Pb[0], self.Pt[0]]), np.array([self.theta[1], self.Pb[1], self.Pt[1]])
+
+    @property
+    def z_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([self.xdot[0], self.y[0]]), np.array([self.xdot[1], self.y[1]])
+
+
+def foothold(x, z, u):
+    """Where the foot lands: x + xdot sqrt(2 (y - cos theta)) + sin theta (numpy or CasADi)."""
+    symbolic = any(isinstance(v, (ca.SX, ca.MX)) for v in (x, z, u))
+    lib = ca if symbolic else np
+    return x + z[0] * lib.sqrt(2 * (z[1] - lib.cos(u[0]))) + lib.sin(u[0])
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One inner solve of the outer loop over N."""
+
+    steps: int
+    status: str
+    success: bool
+    cost: float
+    seconds: float
+    iterations: int
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The chosen solution of eq 7.3 from one apex (``status`` "solved", or why not)."""
+
+    steps: int
+    controls: np.ndarray        # (N, 3) theta, Pb, Pt
+    states: np.ndarray          # (N + 1, 2) apex states, z_0 first
+    positions: np.ndarray       # (N + 1,) apex positions
+    footholds: np.ndarray       # (N,)
+    energies: np.ndarray        # (N,)
+    cost: float
+    terrain_cost: float
+    distance: float
+    status: str
+    seconds: float              # the whole outer loop
+    candidates: tuple[Candidate, ...]
+    solver: str
+    model: str
+
+    @property
+    def solved(self) -> bool:
+        return self.status == "solved"
+
+    @property
+    def mcot(self) -> float:
+        return float(np.sum(self.energies) / self.distance)
+
+
+class _InnerNLP:
+    """The NLP of eq 7.3 for a fixed N.  Decision vector [u_1..u_N, z_1..z_N, X_1..X_N] (controls,
+    apex states and apex positions relative to x_0, all multiple-shooting variables so that the
+    Hessian is block-sparse), divided by ``scale``; parameters [xdot_0, y_0, x_0, d]."""
+
+    def __init__(self, model: PlanningModel, cost: TerrainCost, cfg: PlannerConfig, N: int):
+        S = model.symbolic
+        self.N, self.cfg, self.model = N, cfg, model
+        # decision variables scaled to O(1): the forces by their upper bounds
+        ul, uu = cfg.u_bounds
+        self.scale = np.concatenate([np.tile(np.maximum(np.abs(uu), 1.0), N), np.ones(3 * N)])
+        w = S.sym("w", 6 * N)
+        wp = w * ca.DM(self.scale)
+        U, Z, X = ca.reshape(wp[:3 * N], 3, N), ca.reshape(wp[3 * N:5 * N], 2, N), wp[5 * N:]
+        p = S.sym("p", 4)
+        z_prev, X_prev = p[:2], 0
+        d = p[3]
+        energy, gaps, g_dyn, g_pos, steps, rises, feet, margins = 0, 0, [], [], [], [], [], []
+        for i in range(N):
+            zn, e, L, tr, mg = model.step(z_prev, U[:, i])
+            margins.append(mg)
+            xc = foothold(p[2] + X_prev, z_prev, U[:, i])
+            feet.append(xc)
+            gaps = gaps + cost.casadi(xc)
+            energy = energy + e
+            g_dyn.append(Z[:, i] - zn)
+            g_pos.append(X[i] - X_prev - L)
+            steps.append(X[i] - X_prev)
+            rises.append(tr)
+            X_prev, z_prev = X[i], Z[:, i]
+        f = energy / d + gaps
+        extra = margins if model.has_margin else []
+        g = ca.vertcat(*g_dyn, *g_pos, X[N - 1] - d, *steps, *rises, *extra)
+        self.w, self.p, self.f, self.g = w, p, f, g
+        self.info = ca.Function("info", [w, p], [f, gaps, energy, ca.vertcat(*feet), p[2] + X])
+        self._g = ca.Function("g", [w, p], [g])
+        Lmin, Lmax = cfg.step_length
+        k = len(extra)
+        self.lbg = np.concatenate([np.zeros(3 * N + 1), np.full(N, Lmin), np.full(N, cfg.takeoff_speed_min), np.zeros(k)])
+        self.ubg = np.concatenate([np.zeros(3 * N + 1), np.full(N, Lmax), np.full(N, np.inf), np.full(k, np.inf)])
+        zl, zu = cfg.z_bounds
+        self.lbx = np.concatenate([np.tile(ul, N), np.tile(zl, N), np.full(N, -np.inf)]) / self.scale
+        self.ubx = np.concatenate([np.tile(uu, N), np.tile(zu, N), np.full(N, np.inf)]) / self.scale
+        self._solver = None
+
+    def feasible(self, w: np.ndarray, p: np.ndarray, min_step: float | None = None, tol: float = 1e-7) -> bool:
+        """Whether ``w`` satisfies the bounds and constraints (to ``tol``)."""
+        if np.any(w < self.lbx - tol) or np.any(w > self.ubx + tol):
+            return False
+        g = np.asarray(self._g(w, p), dtype=float).ravel()
+        lbg = self.lbg.copy()
+        if min_step is not None:
+            lbg[3 * self.N + 1:4 * self.N + 1] = min_step
+        return bool(np.all(np.isfinite(g)) and np.all(g >= lbg - tol) and np.all(g <= self.ubg + tol))
+
+    def pack(self, U: np.ndarray, Z: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """Decision vector (scaled) from controls (N, 3), apex states (N, 2), positions (N,)."""
+        w = np.concatenate([np.asarray(U, float).ravel(), np.asarray(Z, float).ravel(), np.asarray(X, float).ravel()])
+        return w / self.scale
+
+    def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        N = self.N
+        w = np.asarray(w, float) * self.scale
+        return w[:3 * N].reshape(N, 3), w[3 * N:5 * N].reshape(N, 2), w[5 * N:]
+
+    def solver(self):
+        if self._solver is None:
+            cfg = self.cfg
+            if cfg.solver == "ipopt":
+                opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": cfg.tol,
+                        "ipopt.max_iter": cfg.max_iter, "ipopt.constr_viol_tol": cfg.tol, "show_eval_warnings": False,
+                        "calc_lam_p": False, **{f"ipopt.{k}": v for k, v in cfg.ipopt.items()}}
+                if not self.model.exact_hessian:
+                    opts["ipopt.hessian_approximation"] = "limited-memory"
+                self._solver = ca.nlpsol(f"plan{self.N}", "ipopt", {"x": self.w, "p": self.p, "f": self.f, "g": self.g},
+                                         opts)
+            else:
+                if not self.model.exact_hessian:
+                    raise ValueError("PlannerConfig.solver 'sqp' needs a model with exact Hessians (the surrogate)")
+                self._solver = SQP(self.w, self.p, self.f, self.g,
+                                   SQPOptions(max_iter=cfg.max_iter, tol=max(cfg.tol, 1e-9)))
+        return self._solver
+
+    def solve(self, w0: np.ndarray, p: np.ndarray, min_step: float | None = None
+              ) -> tuple[np.ndarray, str, bool, int, float]:
+        """One inner solve from ``w0``; ``min_step`` overrides the steps' lower length bound."""
+        s = self.solver()
+        lbg = self.lbg
+        if min_step is not None:
+            lbg = lbg.copy()
+            lbg[3 * self.N + 1:4 * self.N + 1] = min_step
+        t0 = time.perf_counter()
+        if isinstance(s, SQP):
+            r = s.solve(w0, p, self.lbx, self.ubx, lbg, self.ubg)
+            return r.x, r.status, r.success, r.iterations, time.perf_counter() - t0
+        try:
+            sol = s(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=lbg, ubg=self.ubg)
+            st = s.stats()
+            w = np.asarray(sol["x"], dtype=float).ravel()
+            return w, st["return_status"], bool(st["success"]), int(st["iter_count"]), time.perf_counter() - t0
+        except RuntimeError as exc:                     # evaluation errors at the initial point
+            return w0, f"error: {exc}".splitlines()[0][:120], False, 0, time.perf_counter() - t0
+
+
+class Planner:
+    """Eq 7.3 with one model, one terrain cost and one configuration (inner NLPs built once per N)."""
+
+    def __init__(self, model: PlanningModel, cost: TerrainCost, config: PlannerConfig | None = None):
+        self.model, self.cost, self.config = model, cost, config or PlannerConfig()
+        self._nlps: dict[int, _InnerNLP] = {}
+
+    def nlp(self, N: int) -> _InnerNLP:
+        if N not in self._nlps:
+            self._nlps[N] = _InnerNLP(self.model, self.cost, self.config, N)
+        return self._nlps[N]
+
+    def step_counts(self, distance: float) -> list[int]:
+        """Every N with N L_min <= distance <= N L_max (the outer loop of eq 7.3)."""
+        Lmin, Lmax = self.config.step_length
+        if not (np.isfinite(distance) and distance > 0):
+            raise ValueError(f"distance must be a positive number, got {distance}")
+        if distance <= Lmin:
+            raise ValueError(f"horizon {distance:.4g} is shorter than one step (the shortest step is "
+                             f"step_length[0] = {Lmin:g}); plan over at least {Lmin:g}")
+        # N = distance / L exactly would pin every step at its bound: leave those out
+        lo = max(1, math.ceil(distance / Lmax + 1e-6))
+        hi = min(self.config.max_steps, math.floor(distance / Lmin - 1e-6))
+        if lo > hi:
+            raise ValueError(f"distance {distance:.4g} needs between {lo} and {math.floor(distance / Lmin)} steps, "
+                             f"more than max_steps = {self.config.max_steps}")
+        return list(range(lo, hi + 1))
+
+    def reach(self, z0, x0: float) -> tuple[float, float]:
+        """The interval the next foothold can land in (theta over its bounds; x_c increases with theta)."""
+        th = self.config.theta
+        return (float(foothold(x0, z0, [th[0]])), float(foothold(x0, z0, [th[1]])))
+
+    def check_reachable(self, z0, x0: float) -> None:
+        lo, hi = self.reach(z0, x0)
+        if not self.cost.terrain.stones_within(lo, hi, self.cost.margin):
+            raise ValueError(f"terrain: no stone within reach of the apex at x = {x0:.4g} (xdot = {z0[0]:.4g}, "
+                             f"y = {z0[1]:.4g}): the next foothold lands in [{lo:.4g}, {hi:.4g}] for theta in "
+                             f"{self.config.theta}")
+
+    def _default_guess(self, nlp: _InnerNLP, z0, distance: float) -> np.ndarray:
+        """Constant controls whose first step has length closest to distance / N; states z_0;
+        evenly spaced apex positions."""
+        target = distance / nlp.N
+        best, best_err = None, math.inf
+        ul, uu = self.config.u_bounds
+        for th in np.linspace(ul[0], uu[0], 9):
+            for P in (0.5, 2.0):
+                u = np.array([th, P, P])
+                zn, e, L, _, _ = self.model(z0, u)
+                if np.all(np.isfinite(zn)) and abs(L - target) < best_err:
+                    best, best_err = u, abs(L - target)
+        u = best if best is not None else (ul + uu) / 2
+        return nlp.pack(np.tile(u, (nlp.N, 1)), np.tile(np.clip(z0, *self.config.z_bounds), (nlp.N, 1)),
+                        target * np.arange(1, nlp.N + 1))
+
+    @staticmethod
+    def _resize(U: np.ndarray, Z: np.ndarray, X: np.ndarray, N: int, x0: float, distance: float):
+        """A guess of N steps from one of another length with absolute apex positions X: keep the
+        first steps where they were, move the last apex to x0 + distance, spread appended apexes
+        evenly up to it.  Returns positions relative to x0."""
+        U, Z, X = np.atleast_2d(U), np.atleast_2d(Z), np.asarray(X, float).ravel()
+        end = x0 + distance
+        if len(U) >= N:
+            U, Z, X = U[:N], Z[:N], X[:N].copy()
+            X[-1] = end
+        else:
+            k = N - len(U)
+            last = X[-1] if len(X) else x0
+            U, Z = np.vstack([U, np.repeat(U[-1:], k, 0)]), np.vstack([Z, np.repeat(Z[-1:], k, 0)])
+            X = np.concatenate([X, last + (end - last) * np.arange(1, k + 1) / k])
+        return U, Z, X - x0
+
+    def plan(self, z0, x0: float, distance: float | None = None, warm: Plan | None = None,
+             steps: Sequence[int] | None = None, guesses: Sequence[tuple[np.ndarray, ...]] = (),
+             min_step: float | None = None) -> Plan:
+        """Solve eq 7.3 from apex state ``z0`` at position ``x0`` over ``distance`` (default the
+        horizon).  ``warm``: the previous plan (its tail seeds the guesses); ``steps``: the N to try
+        (default :meth:`step_counts`); ``guesses``: extra (controls, states, apex positions)
+        initial guesses; ``min_step``: a lower step-length bound other than the configured one."""
+        z0 = np.asarray(z0, dtype=float).ravel()
+        if z0.shape != (2,) or not np.all(np.isfinite(z0)):
+            raise ValueError(f"z0 must be a finite apex state (xdot, y), got {z0}")
+        distance = self.config.horizon if distance is None else float(distance)
+        counts = self.step_counts(distance) if steps is None else [int(n) for n in steps]
+        if not counts:
+            raise ValueError("steps must name at least one step count")
+        self.check_reachable(z0, x0)
+        p = np.array([z0[0], z0[1], x0, distance])
+        t0 = time.perf_counter()
+        cands: list[Candidate] = []
+        results: dict[int, tuple[float, np.ndarray]] = {}
+        seeds = list(guesses)
+        if warm is not None and warm.steps > 1:
+            seeds.insert(0, (warm.controls[1:], warm.states[2:], warm.positions[2:]))
+
+        def solve_n(N: int) -> float:
+            nlp = self.nlp(N)
+            guesses = [nlp.pack(*self._resize(*sd, N, x0, distance)) for sd in seeds] + [self._default_guess(nlp, z0, distance)]
+            starts = self._starts(nlp, guesses, z0, x0)
+            for w0 in starts:
+                if nlp.feasible(w0, p, min_step) and self._on_stones(nlp, w0, p):
+                    f0 = float(nlp.info(w0, p)[0])         # a feasible start is a plan already
+                    cands.append(Candidate(N, "feasible start", True, f0, 0.0, 0))
+                    if N not in results or f0 < results[N][0]:
+                        results[N] = (f0, w0)
+                w, status, ok, iters, secs = nlp.solve(w0, p, min_step)
+                if ok and not self._on_stones(nlp, w, p):
+                    ok, status = False, "off_stones"
+                f = float(nlp.info(w, p)[0]) if ok else math.inf
+                cands.append(Candidate(N, status, ok, f, secs, iters))
+                if N not in results or f < results[N][0]:
+                    results[N] = (f, w)
+                if ok or status == "Infeasible_Problem_Detected":   # another start rarely helps
+                    break
+            return results[N][0]
+
+        if steps is None and warm is not None and self.config.outer == "local":
+            self._local_search(solve_n, counts, warm.steps)
+        else:
+            for N in counts:
+                solve_n(N)
+        seconds = time.perf_counter() - t0
+        N = min(results, key=lambda k: results[k][0])
+        f, w = results[N]
+        return self._plan(self.nlp(N), w, p, z0, distance, "solved" if np.isfinite(f) else "solver_failed",
+                          seconds, cands)
+
+    def _on_stones(self, nlp: _InnerNLP, w, p) -> bool:
+        """The first foothold (the one executed next) keeps the clearance from the stone's edges; the
+        later ones, replanned before they are reached, lie on stones."""
+        feet = np.asarray(nlp.info(w, p)[3], dtype=float).ravel()
+        terrain = self.cost.terrain
+        return bool(terrain.on_stone(feet[0], self.config.clearance * self.cost.margin) and np.all(terrain.on_stone(feet)))
+
+    def theta_onto_stone(self, x: float, z, theta: float) -> float:
+        """theta that puts the foot mid-stone on the stone nearest to where ``theta`` puts it
+        (unchanged when that is on a stone already or no stone is in reach)."""
+        margin, th = self.cost.margin, self.config.theta
+        here = float(foothold(x, z, [theta]))
+        if self.cost.terrain.on_stone(here, margin):
+            return theta
+        lo, hi = float(foothold(x, z, [th[0]])), float(foothold(x, z, [th[1]]))
+        stones = self.cost.terrain.stones_within(lo, hi, margin)
+        if not stones:
+            return theta
+        near = min(stones, key=lambda s: abs((s.start + s.end) / 2 - here))
+        target = min(max((near.start + near.end) / 2, lo), hi)
+        a, b = th
+        for _ in range(40):                              # x_c increases with theta: bisection
+            mid = (a + b) / 2
+            a, b = (mid, b) if foothold(x, z, [mid]) < target else (a, mid)
+        return (a + b) / 2
+
+    def _rollout(self, nlp: _InnerNLP, w0: np.ndarray, z0, x0: float) -> np.ndarray | None:
+        """A start consistent with the model: step the guess's controls from z0, each theta moved
+        so that the foot lands on a stone, the apex states and positions those of the rollout."""
+        U, _, _ = nlp.unpack(w0.copy())
+        zl, zu = self.config.z_bounds
+        Z, X, z, x = [], [], np.asarray(z0, float), float(x0)
+        for i in range(nlp.N):
+            U[i, 0] = self.theta_onto_stone(x, z, U[i, 0])
+            zn, _, L, _, _ = self.model(z, U[i])
+            if not (np.all(np.isfinite(zn)) and np.isfinite(L)):
+                return None
+            z, x = np.clip(zn, zl, zu), x + L
+            Z.append(z)
+            X.append(x - x0)
+        return nlp.pack(U, np.array(Z), np.array(X))
+
+    def _starts(self, nlp: _InnerNLP, guesses: list[np.ndarray], z0, x0: float) -> list[np.ndarray]:
+        """Each guess rolled out onto the stones, then the guesses as they are (duplicates dropped)."""
+        out = [w for w in (self._rollout(nlp, g, z0, x0) for g in guesses) if w is not None] + list(guesses)
+        unique = []
+        for w in out:
+            if not any(np.array_equal(w, v) for v in unique):
+                unique.append(w)
+        return unique
+
+    @staticmethod
+    def _local_search(solve_n, counts: list[int], guess: int) -> None:
+        """The outer loop over N near the previous plan's N: solve there and at N +- 1, go on in a
+        direction while the cost improves; if nothing converges, every N."""
+        allowed = set(counts)
+        start = min(max(guess, counts[0]), counts[-1])
+        best = solve_n(start)
+        for step in (1, -1):
+            n, prev = start + step, best
+            while n in allowed:
+                f = solve_n(n)
+                if not f < prev:
+                    break
+                prev, n = f, n + step
+            best = min(best, prev)
+        if not np.isfinite(best):
+            for n in counts:
+                if n != start and abs(n - start) > 1:
+                    solve_n(n)
+
+    def _plan(self, nlp: _InnerNLP, w, p, z0, distance, status, seconds, cands) -> Plan:
+        U, Z, _ = nlp.unpack(w)
+        f, gaps, energy, feet, xs = (np.asarray(v, dtype=float).ravel() for v in nlp.info(w, p))
+        energies = []
+        z = z0
+        for i in range(nlp.N):
+            _, e, _, _, _ = self.model(z, U[i])
+            energies.append(e)
+            z = Z[i]
+        return Plan(nlp.N, U, np.vstack([z0, Z]), np.concatenate([[p[2]], xs]), feet, np.array(energies),
+                    float(f[0]), float(gaps[0]), distance, status, seconds, tuple(cands), self.config.solver,
+                    self.model.name)
+
+
+# -- execution ------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ExecutedStep:
+    """One step applied with the exact map (eps = 0: the energy of eq 7.3 with exact |a|)."""
+
+    state: np.ndarray
+    controls: np.ndarray
+    next_state: np.ndarray
+    x: float                  # apex position before the step
+    foothold: float
+    energy: float
+    step_length: float
+    failure: str
+    on_stone: bool
+
+
+@dataclass(frozen=True)
+class Run:
+    """A run across the terrain: the executed steps and the plans behind them."""
+
+    name: str
+    steps: tuple[ExecutedStep, ...]
+    plans: tuple[Plan, ...]
+    status: str
+    goal: float
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def distance(self) -> float:
+        return float(sum(s.step_length for s in self.steps if s.failure == "NONE"))
+
+    @property
+    def mcot(self) -> float:
+        """Mechanical cost of transport of the run: sum of step energies / distance (m g = 1)."""
+        e = sum(s.energy for s in self.steps if s.failure == "NONE")
+        return float(e / self.distance) if self.distance > 0 else math.nan
+
+    @property
+    def step_mcot(self) -> np.ndarray:
+        return np.array([s.energy / s.step_length for s in self.steps])
+
+    @property
+    def footholds_on_stones(self) -> bool:
+        return bool(self.steps) and all(s.on_stone for s in self.steps)
+
+    @property
+    def solve_times_ms(self) -> np.ndarray:
+        return np.array([1e3 * p.seconds for p in self.plans])
+
+    def summary(self) -> dict:
+        t = self.solve_times_ms
+        return {"name": self.name, "status": self.status, "mcot": self.mcot, "steps": len(self.steps),
+                "distance": self.distance, "goal": self.goal, "footholds_on_stones": self.footholds_on_stones,
+                "plans": len(self.plans), "plans_solved": int(sum(p.solved for p in self.plans)),
+                "solve_time_ms": {"median": float(statistics.median(t)) if len(t) else math.nan,
+                                  "max": float(t.max()) if len(t) else math.nan,
+                                  "total": float(t.sum())},
+                **self.extra}
+
+
+def execute_step(F: StepMap, cost: TerrainCost, z, x: float, u) -> ExecutedStep:
+    """Apply one step with the exact map; the foothold is checked against the stones."""
+    z, u = np.asarray(z, float), np.asarray(u, float)
+    r = F(z, u)
+    xc = float(foothold(x, z, u)) if z[1] >= math.cos(u[0]) else math.nan
+    ok = r.failure == Failure.NONE
+    return ExecutedStep(z, u, r.next_vector, float(x), xc, r.outputs["energy"] if ok else math.nan,
+                        r.outputs["step_length"] if ok else math.nan, r.failure.name,
+                        bool(cost.terrain.on_stone(xc)) if np.isfinite(xc) else False)
+
+
+def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None = None, name: str = "mpc",
+            max_plans: int = 200) -> Run:
+    """Receding horizon: plan over the horizon (or to the goal), execute the first step with the
+    exact map, repeat until the apex is within ``goal_tolerance`` of the goal."""
+    F = F or step_map("hopper_nondim")
+    cfg, goal = planner.config, planner.cost.terrain.goal
+    if cfg.horizon < cfg.step_length[0]:
+        raise ValueError(f"horizon {cfg.horizon:g} is shorter than one step (step_length[0] = {cfg.step_length[0]:g})")
+    z, x = np.asarray(z0, float), float(x0)
+    steps, plans, warm, status, fallbacks = [], [], None, "reached", 0
+    while True:
+        remaining = goal - x
+        if remaining < cfg.goal_tolerance:
+            break
+        d = min(cfg.horizon, remaining)
+        if d <= cfg.step_length[0]:                      # one last short step onto the goal
+            plan = planner.plan(z, x, d, warm=warm, steps=[1], min_step=0.0)
+        else:
+            plan = planner.plan(z, x, d, warm=warm)
+            if not plan.solved and warm is not None:     # every N from fresh starts before giving up
+                retry = planner.plan(z, x, d)
+                plan = dataclasses.replace(retry, seconds=plan.seconds + retry.seconds,
+                                           candidates=plan.candidates + retry.candidates)
+        plans.append(plan)
+        u = plan.controls[0].copy()
+        if not plan.solved:                              # the solver failed: follow the previous plan,
+            if warm is not None and warm.steps > 1:      # its foot moved onto a stone
+                u = warm.controls[1].copy()
+            u[0] = planner.theta_onto_stone(x, z, u[0])
+            fallbacks += 1
+        step = execute_step(F, planner.cost, z, x, u)
+        steps.append(step)
+        if step.failure != "NONE":
+            status = f"step failed: {step.failure}"
+            break
+        z, x, warm = step.next_state, x + step.step_length, plan
+        if d == remaining and plan.steps == 1:
+            break
+        if len(plans) >= max_plans:
+            status = "max_plans"
+            break
+    return Run(name, tuple(steps), tuple(plans), status, goal, {"goal_error": float(goal - x), "fallbacks": fallbacks})
+
+
+def run_baseline(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None = None,
+                 steps: Sequence[int] | None = None, seeds: Sequence[Run] = (), name: str = "baseline") -> Run:
+    """Plan the whole terrain at once (x_N = the goal, eq 7.3 with d = goal - x0), then execute
+    the plan with the exact map.  ``seeds``: runs whose executed steps seed extra initial guesses
+    (the NLP is non-convex; the best local optimum over all starts, or a feasible start that is
+    better, is kept)."""
+    F = F or step_map("hopper_nondim")
+    goal = planner.cost.terrain.goal
+    guesses = [(np.array([s.controls for s in r.steps]), np.array([s.next_state for s in r.steps]),
+                x0 + np.cumsum([s.step_length for s in r.steps])) for r in seeds if r.steps]
+    counts = planner.step_counts(goal - x0) if steps is None else list(steps)
+    cold = planner.plan(z0, x0, goal - x0, steps=counts)
+    plan = cold
+    if guesses:
+        # from a good start IPOPT should stay near it: small initial barrier parameter and bound push
+        warm_cfg = dataclasses.replace(planner.config, ipopt={**planner.config.ipopt, "mu_init": 1e-5,
+                                                              "bound_push": 1e-8, "bound_frac": 1e-8})
+        seeded = Planner(planner.model, planner.cost, warm_cfg).plan(z0, x0, goal - x0, guesses=guesses,
+                                                                     steps=sorted({len(g[0]) for g in guesses}))
+        if seeded.solved and (not cold.solved or seeded.cost < cold.cost):
+            plan = seeded
+    z, x, out, status = np.asarray(z0, float), float(x0), [], "reached"
+    for u in plan.controls:
+        s = execute_step(F, planner.cost, z, x, u)
+        out.append(s)
+        if s.failure != "NONE":
+            status = f"step failed: {s.failure}"
+            break
+        z, x = s.next_state, x + s.step_length
+    extra = {"goal_error": float(goal - x), "cold_start_cost": cold.cost, "cold_start_status": cold.status,
+             "cold_start_steps": cold.steps, "chosen": "cold" if plan is cold else "seeded"}
+    plans = (cold,) if plan is cold else (cold, plan)
+    return Run(name, tuple(out), plans, status if plan.solved else f"plan {plan.status}", goal, extra)
+
+
+__all__ = ["PlannerConfig", "Planner", "Plan", "Candidate", "ExecutedStep", "Run", "run_mpc", "run_baseline",
+           "execute_step", "foothold"]
