@@ -6,35 +6,188 @@ resumable job runner so that nothing computed is lost when a long sweep is inter
 ``solve_chunk(list_of_items) -> dict[str, np.ndarray]`` (one row per item).  Each finished chunk
 is written as ``chunk_<i>.npz`` at once; with ``resume=True`` existing chunks are loaded instead of
 recomputed (a metadata file guards against resuming a different job).
+
+Nothing is lost and nothing is silent: every file is written atomically (:func:`atomic_file`: a
+temporary file in the same folder, flushed to disk, then renamed over the target), so a kill
+leaves either the old file or the new one; every ``.npz`` carries a SHA-256 of its arrays (and of
+its table's metadata), checked on load.  A damaged checkpoint is named in a warning and
+recomputed; a damaged table raises :class:`~stepmap.errors.DamagedFileError` naming the file.
+JSON is strict (NaN and infinities are written as ``null``).
 """
 
 from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import json
+import logging
+import math
+import os
+import tempfile
+import zipfile
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
 from ... import __version__
+from ...errors import DamagedFileError, InputError
 from .parallel import Executor, SerialExecutor, chunks
 
+log = logging.getLogger(__name__)
 
+#: the array inside every ``.npz`` written here that holds the checksum of the others
+CHECKSUM = "_sha256"
+#: the array inside a chunk naming the job it belongs to (its :func:`job_key`)
+JOB = "_job"
+
+
+# -- atomic writes and strict JSON ------------------------------------------------------------
+@contextmanager
+def atomic_file(path, mode: str = "wb", **open_kw):
+    """Open a temporary file beside ``path`` for writing; on a clean exit it is flushed, synced
+    and renamed over ``path`` (``os.replace``), on an exception it is removed.  Readers (and a
+    run killed half-way) see the old file or the new one, never a part.
+
+    Parameters
+    ----------
+    path : path-like
+        The file to (re)place; its folder must exist.
+    mode : str
+        ``"wb"`` (default) or ``"w"`` (text; ``open_kw`` such as ``newline=""`` pass through).
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, mode, **open_kw) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with _suppress_oserror():
+            os.unlink(tmp)
+        raise
+
+
+@contextmanager
+def _suppress_oserror():
+    try:
+        yield
+    except OSError:
+        pass
+
+
+def write_text(path, text: str) -> Path:
+    """``path.write_text(text)``, atomically (see :func:`atomic_file`)."""
+    with atomic_file(path, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    return Path(path)
+
+
+def finite_json(o):
+    """``o`` with NaN and infinities replaced by ``None`` (JSON ``null``), NumPy arrays and scalars
+    as lists and numbers: what strict JSON (RFC 8259) can hold."""
+    if isinstance(o, Mapping):
+        return {k: finite_json(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [finite_json(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return finite_json(o.tolist())
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        o = o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+def dumps(obj, **kw) -> str:
+    """Strict JSON text of ``obj`` (:func:`finite_json`; anything else unknown as its string)."""
+    return json.dumps(finite_json(obj), allow_nan=False, default=jsonable, **kw)
+
+
+def jsonable(o):
+    """``json.dumps`` default for NumPy arrays and scalars (anything else as its string)."""
+    if isinstance(o, np.ndarray):
+        return finite_json(o)
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return finite_json(o)
+    return str(o)
+
+
+def write_json(path, obj) -> Path:
+    """Strict JSON (:func:`dumps`, indented), written atomically."""
+    return write_text(path, dumps(obj, indent=2) + "\n")
+
+
+# -- checksummed arrays ---------------------------------------------------------------------
+def _digest(arrays: Mapping[str, np.ndarray], extra: bytes = b"") -> str:
+    h = hashlib.sha256(extra)
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def save_arrays(path, arrays: Mapping[str, np.ndarray], extra: bytes = b"") -> Path:
+    """``np.savez`` of ``arrays`` plus their checksum (covering ``extra`` bytes too), atomically."""
+    arrays = {k: np.asarray(v) for k, v in arrays.items()}
+    with atomic_file(path) as fh:
+        np.savez(fh, **arrays, **{CHECKSUM: np.array(_digest(arrays, extra))})
+    return Path(path)
+
+
+def load_arrays(path, extra: bytes = b"", required: bool = True) -> dict[str, np.ndarray]:
+    """The arrays of a ``.npz`` written by :func:`save_arrays`, checksum verified.
+
+    Raises
+    ------
+    DamagedFileError
+        The file is empty, truncated, not a ``.npz``, or its arrays (or ``extra``) do not match
+        the stored checksum (or it has none and ``required``).
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+        if not raw:
+            raise DamagedFileError(path, "empty file")
+        with np.load(io.BytesIO(raw), allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except DamagedFileError:
+        raise
+    except (zipfile.BadZipFile, ValueError, EOFError, KeyError, OSError) as exc:
+        if isinstance(exc, FileNotFoundError):
+            raise
+        raise DamagedFileError(path, f"not a readable .npz ({type(exc).__name__}: {exc})") from None
+    stored = arrays.pop(CHECKSUM, None)
+    if stored is None:
+        if required:
+            raise DamagedFileError(path, "no checksum (not written by stepmap, or damaged)")
+        return arrays
+    if str(stored) != _digest(arrays, extra):
+        raise DamagedFileError(path, "checksum mismatch (the file was changed or damaged)")
+    return arrays
+
+
+# -- tables ---------------------------------------------------------------------------------
 def save_table(path: Path, columns: Mapping[str, np.ndarray], metadata: Mapping, csv_too: bool = True) -> Path:
-    """Write ``path``.npz (arrays), ``path``.json (metadata) and ``path``.csv (1-D columns)."""
+    """Write ``path``.json (metadata), ``path``.npz (arrays; its checksum covers the metadata
+    too) and ``path``.csv (1-D columns), each atomically."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {k: np.asarray(v) for k, v in columns.items()}
-    np.savez(path.with_suffix(".npz"), **arrays)
     meta = {"stepmap_version": __version__, **dict(metadata), "columns": list(arrays)}
-    path.with_suffix(".json").write_text(json.dumps(meta, indent=2, default=jsonable) + "\n")
+    meta_text = dumps(meta, indent=2) + "\n"
+    write_text(path.with_suffix(".json"), meta_text)
+    save_arrays(path.with_suffix(".npz"), arrays, extra=meta_text.encode())
     if csv_too:
         flat = {k: v for k, v in arrays.items() if v.ndim == 1}
         if flat:
             n = len(next(iter(flat.values())))
-            with path.with_suffix(".csv").open("w", newline="") as fh:
+            with atomic_file(path.with_suffix(".csv"), "w", newline="") as fh:
                 w = csv.writer(fh)
                 w.writerow(flat)
                 for i in range(n):
@@ -43,10 +196,25 @@ def save_table(path: Path, columns: Mapping[str, np.ndarray], metadata: Mapping,
 
 
 def load_table(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    """The arrays and metadata written by :func:`save_table` (checksum verified; a table from
+    before checksums loads unverified).
+
+    Raises
+    ------
+    DamagedFileError
+        Naming the ``.npz`` or ``.json`` that is damaged or does not match the other.
+    """
     path = Path(path)
-    with np.load(path.with_suffix(".npz"), allow_pickle=False) as data:
-        arrays = {k: data[k] for k in data.files}
-    meta = json.loads(path.with_suffix(".json").read_text()) if path.with_suffix(".json").exists() else {}
+    npz, js = path.with_suffix(".npz"), path.with_suffix(".json")
+    try:
+        meta_text = js.read_text(encoding="utf-8") if js.exists() else ""
+    except UnicodeDecodeError:
+        raise DamagedFileError(js, "not UTF-8 text") from None
+    arrays = load_arrays(npz, extra=meta_text.encode(), required=False)
+    try:
+        meta = json.loads(meta_text) if meta_text else {}
+    except json.JSONDecodeError as exc:
+        raise DamagedFileError(js, f"not valid JSON ({exc})") from None
     return arrays, meta
 
 
@@ -58,18 +226,10 @@ def _cell(v):
     return str(v)
 
 
-def jsonable(o):
-    """``json.dumps`` default for NumPy arrays and scalars (anything else as its string)."""
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    return str(o)
-
-
+# -- resumable chunked jobs -------------------------------------------------------------------
 def job_key(spec: Mapping) -> str:
     """A hash identifying a job (model, settings, inputs) for safe resumption."""
-    return hashlib.sha256(json.dumps(spec, sort_keys=True, default=jsonable).encode()).hexdigest()[:16]
+    return hashlib.sha256(dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def run_chunked(fn: Callable[[Sequence], Mapping[str, np.ndarray]], items: Sequence, directory: Path,
@@ -77,40 +237,90 @@ def run_chunked(fn: Callable[[Sequence], Mapping[str, np.ndarray]], items: Seque
                 desc: str = "") -> dict[str, np.ndarray]:
     """Apply ``fn`` to chunks of ``items`` in parallel, saving each chunk as it finishes.
 
-    ``spec`` describes the job (its hash is stored); resuming a directory written by a different
-    job raises.  Without ``resume`` an existing directory's chunks are discarded.
+    ``spec`` describes the job (its hash is stored in ``job.json`` and in every chunk).  With
+    ``resume`` a damaged or empty ``job.json`` or chunk is named in a warning and rewritten or
+    recomputed; a folder holding a different job raises :class:`~stepmap.errors.InputError`
+    with both keys.  Without ``resume`` an existing folder's chunks are discarded.  ``directory``
+    is made absolute before any task leaves this process (Dask workers have their own working
+    directory; on several machines it must be on a shared file system).  What comes back from a
+    worker is checked: one verified chunk file per task, one row per item.
     """
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    directory = Path(directory).absolute()
     key = job_key(spec)
     marker = directory / "job.json"
-    if marker.exists():
-        old = json.loads(marker.read_text())
-        if resume and old.get("key") != key:
-            raise ValueError(f"--resume: {directory} holds a different job ({old.get('key')} != {key}); "
+    record = {"key": key, "spec": finite_json(spec)}
+    if resume:
+        old = _read_job(marker)
+        if old is not None and old != key:
+            raise InputError(f"--resume: {directory} holds a different job ({old} != {key}); "
                              "use another output folder or drop --resume")
+    directory.mkdir(parents=True, exist_ok=True)
     if not resume:
         for f in directory.glob("chunk_*.npz"):
             f.unlink()
-    marker.write_text(json.dumps({"key": key, "spec": spec}, indent=2, default=jsonable) + "\n")
+    write_json(marker, record)
     parts = chunks(list(items), chunk_size)
-    todo = [i for i in range(len(parts)) if not (directory / f"chunk_{i:05d}.npz").exists()]
+    paths = [directory / f"chunk_{i:05d}.npz" for i in range(len(parts))]
+    loaded = {i: _resumed_chunk(p, key) for i, p in enumerate(paths) if p.exists()}
+    todo = [i for i in range(len(parts)) if loaded.get(i) is None]
     ex = executor or SerialExecutor()
-    tasks = [(fn, parts[i], directory / f"chunk_{i:05d}.npz") for i in todo]
-    if tasks:
-        ex.map(_run_and_save, tasks, desc=desc or f"{len(items)} items")
+    if todo:
+        done = ex.map(_run_and_save, [(fn, parts[i], paths[i], key) for i in todo], desc=desc or f"{len(items)} items")
+        for i, returned in zip(todo, done):
+            if returned != str(paths[i]):
+                raise RuntimeError(f"worker returned {returned!r} for chunk {paths[i]}")
+            try:
+                loaded[i] = _chunk(paths[i], key)
+            except DamagedFileError as exc:
+                raise RuntimeError(f"a worker wrote a damaged chunk: {exc}") from None
     out: dict[str, list] = {}
-    for i in range(len(parts)):
-        with np.load(directory / f"chunk_{i:05d}.npz", allow_pickle=False) as data:
-            for k in data.files:
-                out.setdefault(k, []).append(data[k])
+    for i, part in enumerate(parts):
+        for k, v in loaded[i].items():
+            if len(v) != len(part):
+                raise RuntimeError(f"{paths[i]}: column {k!r} has {len(v)} rows for {len(part)} items")
+            out.setdefault(k, []).append(v)
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
+def _read_job(marker: Path) -> str | None:
+    """The key in ``job.json``, or None (with a warning naming it) when it is missing or damaged."""
+    if not marker.exists():
+        return None
+    try:
+        key = json.loads(marker.read_text(encoding="utf-8"))["key"]
+        if isinstance(key, str):
+            return key
+    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError):
+        pass
+    log.warning("%s is damaged or empty; rewriting it (the chunks are checked one by one)", marker)
+    return None
+
+
+def _chunk(path: Path, key: str) -> dict[str, np.ndarray]:
+    arrays = load_arrays(path)
+    job = str(arrays.pop(JOB, ""))
+    if job != key:
+        raise InputError(f"--resume: {path} belongs to a different job ({job} != {key}); "
+                         "use another output folder or drop --resume")
+    return arrays
+
+
+def _resumed_chunk(path: Path, key: str) -> dict[str, np.ndarray] | None:
+    """A finished chunk, or None (warned, removed) when it is damaged: it is then recomputed."""
+    try:
+        return _chunk(path, key)
+    except DamagedFileError as exc:
+        log.warning("damaged checkpoint %s (%s): recomputing it", path, exc.reason)
+        path.unlink()
+        return None
+
+
 def _run_and_save(task) -> str:
-    fn, part, path = task
+    fn, part, path, key = task
     result = {k: np.asarray(v) for k, v in fn(part).items()}
-    tmp = path.with_name(path.stem + ".partial.npz")
-    np.savez(tmp, **result)
-    tmp.replace(path)
+    save_arrays(path, {**result, JOB: np.array(key)})
     return str(path)
+
+
+__all__ = ["atomic_file", "write_text", "write_json", "dumps", "finite_json", "jsonable", "save_arrays",
+           "load_arrays", "save_table", "load_table", "job_key", "run_chunked"]
