@@ -3,7 +3,11 @@
 ``compiled(functions, tag)`` writes the functions as one C file, compiles it to a shared library
 in the cache folder (``$STEPMAP_CACHE``, default ``~/.cache/stepmap``) and loads them back with
 ``casadi.external``.  The library's name carries a hash of the functions' serialisation, so a
-changed model or engine never reuses a stale library.  Without a compiler (or with
+changed model or engine never reuses a stale library; a file ``<library>.sha256`` beside it holds
+the SHA-256 of the library's bytes, checked before every load (a truncated library would crash
+the process when loaded, a changed one would run other code).  A library that fails that check or
+fails to load is rebuilt once; if it still fails, :class:`CompiledLibraryError` names the file and
+the cache folder.  Without a compiler (or with
 ``STEPMAP_JIT=0``) the CasADi virtual machine runs the same functions, only slower.
 """
 
@@ -16,13 +20,20 @@ import shutil
 import subprocess
 import tempfile
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence, TypeVar
 
 import casadi as ca
 import numpy as np
 
+from ..infra.store import write_text
+
 log = logging.getLogger(__name__)
 _warned = False
+T = TypeVar("T")
+
+
+class CompiledLibraryError(RuntimeError):
+    """A compiled library in the cache is damaged or does not load, even after a rebuild."""
 
 
 def cache_dir() -> Path:
@@ -68,16 +79,88 @@ def library(functions: Sequence[ca.Function], tag: str, opt: str = "-O3",
             if not _build(functions, lib, opt, max_c_bytes):
                 skip.touch()
                 return None
+            record_hash(lib)
         except (OSError, subprocess.CalledProcessError) as exc:  # a broken toolchain must not stop the user
             log.warning("compiling %s failed (%s); using interpreted CasADi functions", tag, exc)
             return None
     return lib
 
 
+# -- verified loading ---------------------------------------------------------------------------
+def _hash_path(lib: Path) -> Path:
+    return lib.with_name(lib.name + ".sha256")
+
+
+def _file_hash(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def record_hash(lib: Path) -> None:
+    """Write ``<lib>.sha256`` (atomically) with the SHA-256 of the library just built."""
+    write_text(_hash_path(lib), _file_hash(lib) + "\n")
+
+
+def damage(lib: Path) -> str | None:
+    """Why ``lib`` must not be loaded (missing, empty, no recorded hash, hash mismatch), or None."""
+    if not lib.exists():
+        return "missing"
+    if lib.stat().st_size == 0:
+        return "empty file"
+    recorded = _hash_path(lib)
+    if not recorded.exists():
+        return f"no recorded hash {recorded.name}"
+    if recorded.read_text().strip() != _file_hash(lib):
+        return "content does not match its recorded SHA-256 (truncated or changed)"
+    return None
+
+
+def load_verified(lib: Path, load: Callable[[Path], T], rebuild: Callable[[], bool]) -> T:
+    """``load(lib)`` once ``lib``'s bytes match their recorded hash.
+
+    A mismatch or a load error removes the library and calls ``rebuild()`` (which must write it
+    and its hash again) once; a second failure raises :class:`CompiledLibraryError` naming the
+    file and the cache folder.
+    """
+    for attempt in range(2):
+        reason = damage(lib)
+        if reason is None:
+            try:
+                return load(lib)
+            except (OSError, RuntimeError) as exc:
+                reason = f"failed to load ({exc})".replace("\n", " ")[:500]
+        if attempt == 1:
+            break
+        log.warning("compiled library %s: %s; rebuilding it", lib, reason)
+        for f in (lib, _hash_path(lib)):
+            f.unlink(missing_ok=True)
+        try:
+            built = rebuild()
+        except (OSError, subprocess.CalledProcessError) as exc:
+            reason, built = f"rebuild failed ({exc})", False
+        if not built:
+            break
+    raise CompiledLibraryError(f"compiled library {lib}: {reason}, even after a rebuild; remove it from the cache "
+                               f"folder {cache_dir()} (set by STEPMAP_CACHE) or run with STEPMAP_JIT=0")
+
+
+def _loaded(functions: Sequence[ca.Function], tag: str, load: Callable[[Path], T], opt: str = "-O3",
+            max_c_bytes: int | None = None) -> T | None:
+    lib = library(functions, tag, opt=opt, max_c_bytes=max_c_bytes)
+    if lib is None:
+        return None
+
+    def rebuild() -> bool:
+        if not _build(functions, lib, opt, max_c_bytes):
+            return False
+        record_hash(lib)
+        return True
+
+    return load_verified(lib, load, rebuild)
+
+
 def compiled(functions: Sequence[ca.Function], tag: str, **kw) -> dict[str, ca.Function] | None:
     """Compiled copies of ``functions`` by name (casadi.external), or None (see :func:`library`)."""
-    lib = library(functions, tag, **kw)
-    return None if lib is None else {f.name(): ca.external(f.name(), str(lib)) for f in functions}
+    return _loaded(functions, tag, lambda lib: {f.name(): ca.external(f.name(), str(lib)) for f in functions}, **kw)
 
 
 def _build(functions: Sequence[ca.Function], lib: Path, opt: str, max_c_bytes: int | None) -> bool:
@@ -164,8 +247,7 @@ class NativeFunction:
 
 def native(functions: Sequence[ca.Function], tag: str, **kw) -> dict[str, "NativeFunction"] | None:
     """Like :func:`compiled` but callable through ctypes (see :class:`NativeFunction`)."""
-    lib = library(functions, tag, **kw)
-    return None if lib is None else {f.name(): NativeFunction(lib, f) for f in functions}
+    return _loaded(functions, tag, lambda lib: {f.name(): NativeFunction(lib, f) for f in functions}, **kw)
 
 
 def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, opt: str = "-O1") -> ca.Function:
@@ -183,7 +265,8 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, 
     h.update(json.dumps(options, sort_keys=True, default=str).encode())
     h.update(problem.serialize().encode())
     lib = cache_dir() / f"{tag}_{h.hexdigest()[:20]}.so"
-    if not lib.exists():
+
+    def build() -> bool:
         lib.parent.mkdir(parents=True, exist_ok=True)
         cwd = os.getcwd()
         try:
@@ -195,9 +278,15 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, 
                 partial = lib.with_suffix(f".{os.getpid()}.tmp")
                 shutil.copy("nlp.so", partial)
                 os.replace(partial, lib)
+        finally:
+            os.chdir(cwd)
+        record_hash(lib)
+        return True
+
+    if not lib.exists():
+        try:
+            build()
         except (OSError, subprocess.CalledProcessError) as exc:
             log.warning("compiling the NLP %s failed (%s); using interpreted CasADi functions", tag, exc)
             return solver
-        finally:
-            os.chdir(cwd)
-    return ca.nlpsol(name, plugin, str(lib), options)
+    return load_verified(lib, lambda path: ca.nlpsol(name, plugin, str(path), options), build)
