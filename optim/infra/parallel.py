@@ -7,6 +7,12 @@
 
 ``map`` keeps the order of ``items`` and shows a progress bar (tqdm, on stderr; set
 ``STEPMAP_PROGRESS=0`` to silence it).  ``fn`` must be a module-level function (it is pickled).
+
+A Dask scheduler that cannot be reached, or that has no workers for ``timeout`` seconds
+(``$STEPMAP_DASK_TIMEOUT``, default 60) while tasks wait, raises
+:class:`~stepmap.errors.InputError` (the command exits 2 with the reason) instead of waiting for
+ever.  Workers resolve relative paths against their own working directory, so callers pass
+absolute paths (``run_chunked`` does), on a file system every worker shares.
 """
 
 from __future__ import annotations
@@ -14,8 +20,14 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
+import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Callable, Sequence
+
+from ...errors import InputError
+
+#: seconds a Dask scheduler may be unreachable or without workers before a command gives up
+DASK_TIMEOUT = 60.0
 
 
 def progress_enabled() -> bool:
@@ -84,26 +96,73 @@ class LocalExecutor(Executor):
 
 
 class DaskExecutor(Executor):
-    """Tasks on a dask.distributed cluster given by its scheduler address (or a Client)."""
+    """Tasks on a dask.distributed cluster given by its scheduler address (or a Client).
+
+    Parameters
+    ----------
+    scheduler : str or distributed.Client
+        ``tcp://host:port`` of a running scheduler, or a connected client.
+    timeout : float, optional
+        Seconds to wait for the scheduler to answer and for it to have a worker (at the start
+        and whenever every worker has gone while tasks wait); default ``$STEPMAP_DASK_TIMEOUT``
+        or 60.  Past it :class:`~stepmap.errors.InputError` is raised.
+    """
 
     name = "dask"
 
-    def __init__(self, scheduler):
+    def __init__(self, scheduler, timeout: float | None = None):
         from dask.distributed import Client
 
+        self.timeout = dask_timeout() if timeout is None else _positive("timeout", timeout)
         self._own = not isinstance(scheduler, Client)
-        self.client = Client(scheduler) if self._own else scheduler
+        if self._own:
+            try:
+                self.client = Client(scheduler, timeout=self.timeout)
+            except (OSError, TimeoutError) as exc:
+                raise InputError(f"--scheduler {scheduler}: no Dask scheduler answered within {self.timeout:g} s "
+                                 f"({type(exc).__name__}: {str(exc)[:200]})") from None
+            except (MemoryError, ValueError, TypeError) as exc:   # another server's reply read as a Dask frame
+                raise InputError(f"--scheduler {scheduler}: what answers there is not a Dask scheduler "
+                                 f"({type(exc).__name__}: {str(exc)[:200]})") from None
+        else:
+            self.client = scheduler
+        self.address = getattr(self.client.scheduler, "address", scheduler)
+        self._wait_for_workers()
+
+    def _wait_for_workers(self) -> None:
+        try:
+            self.client.wait_for_workers(1, timeout=self.timeout)
+        except (TimeoutError, OSError) as exc:
+            self.close()
+            raise InputError(f"--scheduler {self.address}: no worker joined within {self.timeout:g} s "
+                             f"(start one with `dask worker {self.address}`)") from exc
 
     def map(self, fn, items, desc=""):
-        from dask.distributed import as_completed as dask_completed
+        from dask.distributed import wait
 
         futures = self.client.map(fn, list(items), pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         out = [None] * len(items)
+        pending = set(futures)
+        no_workers_since = None
         with progress_bar(len(items), desc) as bar:
-            for fut in dask_completed(futures):
-                out[index[fut.key]] = fut.result()
-                bar.update(1)
+            while pending:
+                try:
+                    done, pending = wait(pending, timeout=min(1.0, self.timeout), return_when="FIRST_COMPLETED")
+                except TimeoutError:
+                    done = set()
+                for fut in done:
+                    out[index[fut.key]] = fut.result()
+                    bar.update(1)
+                if done or self.client.scheduler_info().get("workers"):
+                    no_workers_since = None
+                elif no_workers_since is None:
+                    no_workers_since = time.monotonic()
+                elif time.monotonic() - no_workers_since > self.timeout:
+                    self.client.cancel(list(pending))
+                    raise InputError(f"--scheduler {self.address}: every worker left and none came back within "
+                                     f"{self.timeout:g} s; {len(pending)} of {len(items)} tasks unfinished "
+                                     "(finished chunks are kept: rerun with --resume)")
         return out
 
     def close(self):
@@ -115,26 +174,41 @@ def _quiet_worker():
     os.environ.setdefault("STEPMAP_THREADS", "1")   # one core per worker: no oversubscription
 
 
+def dask_timeout() -> float:
+    """``$STEPMAP_DASK_TIMEOUT`` seconds (default :data:`DASK_TIMEOUT`)."""
+    return _positive("STEPMAP_DASK_TIMEOUT", os.environ.get("STEPMAP_DASK_TIMEOUT", DASK_TIMEOUT))
+
+
+def _positive(what: str, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be a number of seconds, got {value!r}") from None
+    if not (v > 0 and v < float("inf")):
+        raise InputError(f"{what} must be a positive finite number of seconds, got {value!r}")
+    return v
+
+
 def default_workers() -> int:
     return max(1, int(os.environ.get("STEPMAP_WORKERS", os.cpu_count() or 1)))
 
 
-def executor(workers: int | None = None, scheduler=None) -> Executor:
-    """Dask when ``scheduler`` (an address or Client) is given, else local processes
-    (``workers`` = 1 runs in this process)."""
+def executor(workers: int | None = None, scheduler=None, timeout: float | None = None) -> Executor:
+    """Dask when ``scheduler`` (an address or Client) is given (``timeout``: see
+    :class:`DaskExecutor`), else local processes (``workers`` = 1 runs in this process)."""
     if scheduler is not None:
-        return DaskExecutor(scheduler)
+        return DaskExecutor(scheduler, timeout=timeout)
     n = default_workers() if workers is None else int(workers)
     if n < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
+        raise InputError(f"workers must be >= 1, got {workers}")
     return SerialExecutor() if n == 1 else LocalExecutor(n)
 
 
 def chunks(items: Sequence, size: int) -> list[Sequence]:
     """Consecutive slices of at most ``size`` items."""
     if size < 1:
-        raise ValueError(f"chunk size must be >= 1, got {size}")
+        raise InputError(f"chunk size must be >= 1, got {size}")
     return [items[i:i + size] for i in range(0, len(items), size)]
 
 
-__all__ = ["Executor", "SerialExecutor", "LocalExecutor", "DaskExecutor", "executor", "chunks", "progress_bar"]
+__all__ = ["Executor", "SerialExecutor", "LocalExecutor", "DaskExecutor", "executor", "chunks", "progress_bar", "dask_timeout"]
