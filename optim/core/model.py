@@ -12,8 +12,9 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from ...errors import InputError
 from ...failures import Failure
-
+from .inputs import check_parameters, real_array
 
 
 @dataclass(frozen=True)
@@ -118,7 +119,7 @@ class Model:
         names = [q.name for q in quantities]
         unknown = sorted(set(values) - set(names))
         if unknown:
-            raise ValueError(f"{self.name}: unknown {kind} name(s) {unknown}; allowed: {names}")
+            raise InputError(f"{self.name}: unknown {kind} name(s) {unknown}; allowed: {names}")
         out = np.empty(len(quantities))
         for i, q in enumerate(quantities):
             if q.name in values:
@@ -126,12 +127,9 @@ class Model:
             elif use_defaults:
                 v = q.default
             else:
-                raise ValueError(f"{self.name}: {kind} {q.name!r} is required (give all of {names})")
-            v = _finite_float(f"{kind} {q.name}", v)
-            if kind == "parameter" and not (q.lower <= v <= q.upper):
-                raise ValueError(f"{self.name}: parameter {q.name} = {v} outside its range [{q.lower}, {q.upper}]")
-            out[i] = v
-        return out
+                raise InputError(f"{self.name}: {kind} {q.name!r} is required (give all of {names})")
+            out[i] = _finite_float(f"{kind} {q.name}", v)
+        return check_parameters(self.name, quantities, out) if kind == "parameter" else out
 
     def section_point(self, values, what: str = "state") -> np.ndarray:
         """A section state (mapping or sequence) inside the model's domain; ValueError naming
@@ -139,20 +137,21 @@ class Model:
         try:
             v = self.state_vector(values) if isinstance(values, Mapping) else self.as_vector("state", values, self.nx)
         except ValueError as exc:
-            raise ValueError(f"{what}: {exc}") from None
+            raise InputError(f"{what}: {exc}") from None
         for q, xi in zip(self.section, v):
             if not (np.isfinite(xi) and q.lower <= xi <= q.upper):
-                raise ValueError(f"{what}: {q.name} = {xi} is outside the model's domain [{q.lower}, {q.upper}]")
+                raise InputError(f"{what}: {q.name} = {xi} is outside the model's domain [{q.lower}, {q.upper}]")
         return v
 
     def as_vector(self, what: str, values, n: int) -> np.ndarray:
-        """A float vector of length n; raises naming ``what`` on the wrong shape (NaN passes:
-        a step with non-finite input reports ``Failure.NON_FINITE_INPUT``)."""
+        """A real float vector of length n; raises naming ``what`` on the wrong shape or complex
+        or non-numeric entries (:func:`~stepmap.optim.core.inputs.real_array`; NaN passes: a
+        step with non-finite input reports ``Failure.NON_FINITE_INPUT``)."""
         if isinstance(values, np.ndarray) and values.dtype == float and values.shape == (n,):
             return values
-        arr = np.asarray(values, dtype=float)
+        arr = real_array(f"{self.name}: {what}", values, self._names_of(what))
         if arr.shape != (n,):
-            raise ValueError(f"{self.name}: {what} must have {n} entries "
+            raise InputError(f"{self.name}: {what} must have {n} entries "
                              f"({', '.join(self._names_of(what)) or 'none'}), got shape {arr.shape}")
         return arr
 
@@ -170,12 +169,14 @@ class Model:
 
 
 def _finite_float(what: str, v) -> float:
+    if isinstance(v, (complex, np.complexfloating)):
+        raise InputError(f"{what} must be a real number, got {v!r}")
     try:
         f = float(v)
     except (TypeError, ValueError):
-        raise ValueError(f"{what} must be a number, got {v!r}") from None
+        raise InputError(f"{what} must be a number, got {v!r}") from None
     if not math.isfinite(f):
-        raise ValueError(f"{what} must be finite, got {f}")
+        raise InputError(f"{what} must be finite, got {f}")
     return f
 
 
@@ -188,7 +189,7 @@ def module_name(name: str, **options: str) -> str:
     """The generated module of model ``name`` with ``options`` (MANIFEST.json lists them)."""
     entries = manifest()["models"]
     if name not in model_names():
-        raise ValueError(f"unknown model {name!r}; known models: {', '.join(model_names())}")
+        raise InputError(f"unknown model {name!r}; known models: {', '.join(model_names())}")
     wanted = {k: str(v) for k, v in options.items()}
     candidates = {m: e["options"] for m, e in entries.items() if e["model"] == name}
     for module, opts in sorted(candidates.items(), key=lambda kv: len(kv[1])):
@@ -199,7 +200,7 @@ def module_name(name: str, **options: str) -> str:
         if not opts and _defaults(module).items() >= wanted.items():
             return module
     allowed = [o for o in candidates.values() if o]
-    raise ValueError(f"{name}: unsupported options {options}; generated variants: {allowed or 'none'}")
+    raise InputError(f"{name}: unsupported options {options}; generated variants: {allowed or 'none'}")
 
 
 def _defaults(module: str) -> dict:

@@ -17,8 +17,10 @@ from typing import Mapping, Sequence
 import casadi as ca
 import numpy as np
 
+from ...errors import InputError
 from ...failures import Failure
 from .compile import native
+from .inputs import check_parameters, real_array
 from .integrate import ENGINE_VERSION, PhaseIntegrator
 from .model import Model, load_model
 
@@ -64,7 +66,7 @@ class BatchResult:
 
     def output(self, name: str) -> np.ndarray:
         if name not in self.output_names:
-            raise ValueError(f"unknown output {name!r}; outputs: {self.output_names}")
+            raise InputError(f"unknown output {name!r}; outputs: {self.output_names}")
         return self.outputs[:, self.output_names.index(name)]
 
     @property
@@ -211,7 +213,7 @@ class StepMap:
         elif isinstance(p, Mapping):
             pv = m.parameter_vector(p)
         else:
-            pv = m.as_vector("parameters", p, m.np)
+            pv = check_parameters(m.name, m.parameters, m.as_vector("parameters", p, m.np))
         return xv, uv, pv
 
     @cached_property
@@ -235,7 +237,7 @@ class StepMap:
                                    ("parameter", pv, m.parameter_names)):
                 bad = [n for n, val in zip(names, v) if not np.isfinite(val)]
                 if bad:
-                    raise ValueError(f"{m.name}: {what} {', '.join(bad)} must be finite, got {v.tolist()}")
+                    raise InputError(f"{m.name}: {what} {', '.join(bad)} must be finite, got {v.tolist()}")
         xn, fail, y, T, _, _ = self._fast["single"](xv, uv, pv)
         return self._result(xv, uv, xn, float(fail[0]), y, T)
 
@@ -246,25 +248,30 @@ class StepMap:
                           durations=dict(zip(m.phase_names, map(float, T))))
 
     def batch(self, X, U, P=None) -> BatchResult:
-        """Steps for the rows of X (n, nx) and U (n, nu); P is (np,), (n, np) or None (defaults)."""
+        """Steps for the rows of X (n, nx) and U (n, nu); P is (np,), (n, np) or None (defaults).
+
+        Inputs are validated as every route is (:mod:`~stepmap.optim.core.inputs`): real numbers,
+        finite parameters inside their declared ranges (a NaN row fails with
+        ``Failure.NON_FINITE_INPUT``); otherwise :class:`~stepmap.errors.InputError` names the row."""
         m = self.model
-        X = np.atleast_2d(np.asarray(X, dtype=float))
-        U = np.atleast_2d(np.asarray(U, dtype=float))
+        X = np.atleast_2d(real_array(f"{m.name}: X", X, m.state_names))
+        U = np.atleast_2d(real_array(f"{m.name}: U", U, m.control_names))
         n = X.shape[0]
         if X.shape != (n, m.nx):
-            raise ValueError(f"{m.name}: X must have shape (n, {m.nx}) for states {m.state_names}, got {X.shape}")
+            raise InputError(f"{m.name}: X must have shape (n, {m.nx}) for states {m.state_names}, got {X.shape}")
         if U.shape == (1, m.nu) and n > 1:
             U = np.repeat(U, n, axis=0)
         if U.shape != (n, m.nu):
-            raise ValueError(f"{m.name}: U must have shape ({n}, {m.nu}) for controls {m.control_names}, got {U.shape}")
+            raise InputError(f"{m.name}: U must have shape ({n}, {m.nu}) for controls {m.control_names}, got {U.shape}")
         if P is None:
             P = np.repeat(m.parameter_vector()[None, :], n, axis=0)
         else:
-            P = np.atleast_2d(np.asarray(P, dtype=float))
+            P = np.atleast_2d(real_array(f"{m.name}: P", P, m.parameter_names))
             if P.shape == (1, m.np):
                 P = np.repeat(P, n, axis=0)
             if P.shape != (n, m.np):
-                raise ValueError(f"{m.name}: P must have shape ({m.np},) or ({n}, {m.np}) for {m.parameter_names}")
+                raise InputError(f"{m.name}: P must have shape ({m.np},) or ({n}, {m.np}) for {m.parameter_names}")
+            check_parameters(m.name, m.parameters, P)
         widths = (m.nx, 1, len(m.output_names), len(m.phase_names))
         out = [np.empty((n, k)) for k in widths]
         def chunk(piece):
