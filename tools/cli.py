@@ -9,22 +9,33 @@
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap bench [--quick] [--json]
 
-Bad usage (unknown names, NaN, wrong counts) exits with code 2 and a message naming the argument.
+A user error (an unknown name, NaN, a wrong count, a value out of range, a missing or unreadable
+input file, an output folder that is missing or unwritable, a malformed CSV) exits with code 2 and
+one line naming the argument: it is a :class:`~stepmap.errors.InputError`.  Anything else is an
+internal error: exit 1 with the traceback and a request to report it.  ``--json`` prints strict
+JSON (``null`` for a missing or non-finite number); output files are written atomically.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import csv
+import math
+import os
 import sys
+import traceback
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
+from ..errors import InputError
+
 EXIT_USAGE = 2
+EXIT_INTERNAL = 1
 
 
-class UsageError(Exception):
-    pass
+class UsageError(InputError):
+    """A command-line argument that cannot be used (exit 2)."""
 
 
 def _pairs(items: Sequence[str] | None, what: str) -> dict[str, float]:
@@ -52,11 +63,123 @@ def _options(items: Sequence[str] | None) -> dict[str, str]:
 
 def _print(obj, as_json: bool, text: str) -> None:
     if as_json:
-        from ..optim.infra.store import jsonable
+        from ..optim.infra.store import dumps
 
-        print(json.dumps(obj, indent=2, default=jsonable, allow_nan=True))
+        print(dumps(obj, indent=2))
     else:
         print(text)
+
+
+def _positive_finite(text: str) -> float:
+    """argparse type: a positive finite number (exit 2 naming the option otherwise)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
+    return v
+
+
+# -- user files ----------------------------------------------------------------------------------
+def _output_file(path: Path, what: str) -> Path:
+    """``path`` if a file can be written there (its folder exists and is writable, it is not a
+    folder); checked before any work so that a failed command leaves nothing behind."""
+    folder = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise UsageError(f"{what} {path}: is a folder, not a file")
+    if not folder.is_dir():
+        raise UsageError(f"{what} {path}: the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(f"{what} {path}: the folder {folder} is not writable")
+    return path
+
+
+def _output_folder(path: Path, what: str) -> Path:
+    """``path`` if it is, or can be created as, a writable folder (nothing is created here)."""
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise UsageError(f"{what} {path}: {existing} is a file, not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UsageError(f"{what} {path}: {existing} is not writable")
+    return path
+
+
+@dataclass(frozen=True)
+class CsvTable:
+    """A CSV file's header (names stripped of whitespace and a UTF-8 BOM) and its rows (cells
+    stripped), each row with its line number in the file."""
+
+    path: Path
+    header: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    lines: tuple[int, ...]
+
+    def column(self, name: str, default: float | None = None) -> list[float]:
+        """The column's values as finite floats (an empty cell takes ``default`` when given);
+        UsageError naming the column and the line otherwise."""
+        j = self.header.index(name)
+        out = []
+        for row, line in zip(self.rows, self.lines):
+            cell = row[j]
+            if cell == "" and default is not None:
+                out.append(float(default))
+                continue
+            try:
+                v = float(cell)
+            except ValueError:
+                raise UsageError(f"--input {self.path}: column {name!r}, line {line}: {cell!r} is not a number") from None
+            if not math.isfinite(v):
+                raise UsageError(f"--input {self.path}: column {name!r}, line {line}: {cell!r} is not finite")
+            out.append(v)
+        return out
+
+
+def read_csv(path: Path, what: str = "--input") -> CsvTable:
+    """Read a CSV of numbers with a header; refuses (UsageError naming the file, the column and
+    the line) a missing or unreadable file, a folder, an empty or unnamed or duplicate column
+    name, and a row whose field count differs from the header's."""
+    if path.is_dir():
+        raise UsageError(f"{what} {path}: is a folder, not a CSV file")
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            records = [(r, line) for r, line in _csv_records(fh) if any(c.strip() for c in r)]
+    except FileNotFoundError:
+        raise UsageError(f"{what} {path}: no such file") from None
+    except UnicodeDecodeError:
+        raise UsageError(f"{what} {path}: not UTF-8 text") from None
+    except csv.Error as exc:
+        raise UsageError(f"{what} {path}: malformed CSV ({exc})") from None
+    except OSError as exc:
+        raise UsageError(f"{what} {path}: cannot read it ({exc.strerror or exc})") from None
+    if not records:
+        raise UsageError(f"{what} {path}: empty file (expected a header line)")
+    header = tuple(c.strip() for c in records[0][0])
+    for j, name in enumerate(header):
+        if not name:
+            raise UsageError(f"{what} {path}: column {j + 1} of the header has no name")
+        if header.index(name) != j:
+            raise UsageError(f"{what} {path}: column {name!r} appears twice (columns {header.index(name) + 1} "
+                             f"and {j + 1})")
+    rows, lines = [], []
+    for r, line in records[1:]:
+        if len(r) != len(header):
+            raise UsageError(f"{what} {path}: line {line} has {len(r)} fields, the header has {len(header)}")
+        rows.append(tuple(c.strip() for c in r))
+        lines.append(line)
+    if not rows:
+        raise UsageError(f"{what} {path}: no rows")
+    return CsvTable(path, header, tuple(rows), tuple(lines))
+
+
+def _csv_records(fh):
+    reader = csv.reader(fh)
+    start = 1
+    for record in reader:
+        yield record, start
+        start = reader.line_num + 1
 
 
 # -- subcommands ---------------------------------------------------------------------------
@@ -119,7 +242,7 @@ def cmd_step(args) -> int:
             raise UsageError("batch form needs both --input IN.csv and --output OUT.csv")
         if args.state or args.control:
             raise UsageError("give either --state/--control or --input/--output, not both")
-        return _step_csv(F, Path(args.input), Path(args.output), params)
+        return _step_csv(F, Path(args.input), _output_file(Path(args.output), "--output"), params)
     state = _pairs(args.state, "state")
     controls = _pairs(args.control, "control")
     r = F(m.state_vector(state), m.control_vector(controls), m.parameter_vector(params))
@@ -131,16 +254,15 @@ def cmd_step(args) -> int:
 
 
 def _step_csv(F, src: Path, dst: Path, params: dict) -> int:
-    import csv
-
     import numpy as np
 
+    from ..failures import Failure
+    from ..optim.core.inputs import check_parameters
+    from ..optim.infra.store import atomic_file
+
     m = F.model
-    with src.open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    if not rows:
-        raise UsageError(f"--input {src}: no rows")
-    cols = set(rows[0])
+    table = read_csv(src)
+    cols = set(table.header)
     need = set(m.state_names) | set(m.control_names)
     missing = sorted(need - cols)
     if missing:
@@ -149,30 +271,28 @@ def _step_csv(F, src: Path, dst: Path, params: dict) -> int:
     if unknown:
         raise UsageError(f"--input {src}: unknown columns {unknown}; allowed: states {m.state_names}, "
                          f"controls {m.control_names}, parameters {m.parameter_names}")
-
-    def num(row, k):
-        try:
-            return float(row[k])
-        except ValueError:
-            raise UsageError(f"--input {src}: column {k} value {row[k]!r} is not a number") from None
-
-    X = np.array([[num(r, k) for k in m.state_names] for r in rows])
-    U = np.array([[num(r, k) for k in m.control_names] for r in rows])
+    X = np.array([table.column(k) for k in m.state_names]).T
+    U = np.array([table.column(k) for k in m.control_names]).T
     base = m.parameter_vector(params)
-    P = np.array([[num(r, k) if k in r and r[k] != "" else base[i] for i, k in enumerate(m.parameter_names)]
-                  for r in rows])
+    P = np.array([table.column(k, default=base[i]) if k in cols else [base[i]] * len(table.rows)
+                  for i, k in enumerate(m.parameter_names)]).T
+    try:
+        check_parameters(m.name, m.parameters, P, rows=[f"line {n}" for n in table.lines])
+    except InputError as exc:
+        raise UsageError(f"--input {src}: {exc}") from None
     b = F.batch(X, U, P)
-    from ..failures import Failure
-
-    with dst.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        header = list(rows[0]) + [f"next_{n}" for n in m.state_names] + ["failure"] + list(m.output_names)
-        w.writerow(header)
-        for i, r in enumerate(rows):
-            fail = "" if b.failure[i] == 0 else Failure(int(b.failure[i])).name
-            w.writerow(list(r.values()) + [repr(float(v)) for v in b.next_state[i]] + [fail]
-                       + [repr(float(v)) for v in b.outputs[i]])
-    print(f"{len(rows)} steps -> {dst} ({int((~b.ok).sum())} failed)")
+    replaced = dst.exists()
+    try:
+        with atomic_file(dst, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(list(table.header) + [f"next_{n}" for n in m.state_names] + ["failure"] + list(m.output_names))
+            for i, r in enumerate(table.rows):
+                fail = "" if b.failure[i] == 0 else Failure(int(b.failure[i])).name
+                w.writerow(list(r) + [repr(float(v)) for v in b.next_state[i]] + [fail]
+                           + [repr(float(v)) for v in b.outputs[i]])
+    except OSError as exc:
+        raise UsageError(f"--output {dst}: cannot write it ({exc.strerror or exc})") from None
+    print(f"{len(table.rows)} steps -> {dst} ({int((~b.ok).sum())} failed)" + (" (replaced the previous file)" if replaced else ""))
     return 0
 
 
@@ -228,7 +348,7 @@ def cmd_reproduce(args) -> int:
         for name, t in sorted(load_targets().items()):
             print(f"{name:24s} {t.summary}")
         return 0
-    ctx = Context(out=Path(args.out), quick=args.quick, seed=args.seed, workers=args.workers,
+    ctx = Context(out=_output_folder(Path(args.out), "--out"), quick=args.quick, seed=args.seed, workers=args.workers,
                   scheduler=args.scheduler, resume=args.resume)
     if args.name == "all":
         reports = run_all(ctx)
@@ -287,7 +407,7 @@ def parser() -> argparse.ArgumentParser:
     o.add_argument("--state", nargs="+", required=True, metavar="NAME=VALUE", help="the start state x_k")
     o.add_argument("--alpha", type=float, default=0.9, help="decay rate, 0 < alpha <= 1 (default 0.9)")
     o.add_argument("--S", help="diagonal of S, comma-separated (default 1,11.1111 = diag(1, 1/0.3^2))")
-    o.add_argument("--max-force", type=float, help="upper bound on the leg force along the step (N)")
+    o.add_argument("--max-force", type=_positive_finite, help="upper bound on the leg force along the step (N)")
     o.add_argument("--range", nargs="*", metavar="NAME=LO,HI", help="control ranges, e.g. theta=0,0.6 Pb=0,3000")
     o.add_argument("--formulation", choices=("single", "multiple"), default="single",
                    help="single shooting on the exact map (default) or multiple shooting")
@@ -317,12 +437,19 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command: 0 on success, 2 and one line for a user error (:class:`InputError`), 1
+    with the traceback for anything else (a bug to report)."""
     args = parser().parse_args(argv)
     try:
         return args.func(args)
-    except (UsageError, ValueError) as exc:
-        print(f"stepmap {args.command}: error: {exc}", file=sys.stderr)
+    except InputError as exc:
+        print(f"stepmap {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_USAGE
+    except Exception:  # noqa: BLE001 -- the boundary: show the traceback, say it is our fault
+        traceback.print_exc()
+        print(f"stepmap {args.command}: internal error (not a problem with your input); please report it "
+              "with the traceback above", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

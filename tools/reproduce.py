@@ -9,14 +9,14 @@ and writes one combined report.
 from __future__ import annotations
 
 import importlib
-import json
 import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
-from ..optim.infra.store import jsonable
+from ..errors import InputError
+from ..optim.infra.store import atomic_file, write_json, write_text
 
 #: modules whose import registers targets (one per experiment family)
 TARGET_MODULES = ("stepmap.tools.experiments.fixed_points", "stepmap.tools.experiments.peer_oclf",
@@ -74,17 +74,31 @@ def load_targets() -> dict[str, Target]:
 def run_target(name: str, ctx: Context) -> Report:
     targets = load_targets()
     if name not in targets:
-        raise ValueError(f"unknown reproduce target {name!r}; known: {', '.join(sorted(targets))}, all")
+        raise InputError(f"unknown reproduce target {name!r}; known: {', '.join(sorted(targets))}, all")
     out = Path(ctx.out) / name
+    created = [d for d in (out, *out.parents) if not d.exists()]
     out.mkdir(parents=True, exist_ok=True)
     sub = Context(out=out, quick=ctx.quick, seed=ctx.seed, workers=ctx.workers, scheduler=ctx.scheduler,
                   resume=ctx.resume)
     t0 = time.perf_counter()
-    report = targets[name].run(sub)
+    try:
+        report = targets[name].run(sub)
+    except BaseException:
+        _remove_empty(created)     # a failed run leaves no empty folder behind (checkpoints stay)
+        raise
     report.seconds = time.perf_counter() - t0
-    (out / "report.md").write_text(f"# {report.title}\n\n{report.markdown}\n\n_{report.seconds:.1f} s_\n")
-    (out / "result.json").write_text(json.dumps(report.data, indent=2, default=jsonable) + "\n")
+    write_text(out / "report.md", f"# {report.title}\n\n{report.markdown}\n\n_{report.seconds:.1f} s_\n")
+    write_json(out / "result.json", report.data)
     return report
+
+
+def _remove_empty(folders: Sequence[Path]) -> None:
+    """Remove those of ``folders`` (deepest first) that are empty."""
+    for d in folders:
+        try:
+            d.rmdir()
+        except OSError:
+            return
 
 
 def run_all(ctx: Context) -> dict[str, Report]:
@@ -96,7 +110,7 @@ def run_all(ctx: Context) -> dict[str, Report]:
     for name, r in reports.items():
         lines += [f"## {r.title}", "", f"`stepmap reproduce {name}` ({r.seconds:.1f} s)", "",
                   _relink(r.markdown, name), ""]
-    (Path(ctx.out) / "README.md").write_text("\n".join(lines) + "\n")
+    write_text(Path(ctx.out) / "README.md", "\n".join(lines) + "\n")
     return reports
 
 
@@ -140,8 +154,10 @@ def figure(path: Path, caption: str) -> str:
 
 
 def save_figure(fig, path: Path) -> Path:
+    """Write ``fig`` to ``path`` (format from its suffix) atomically and close it."""
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with atomic_file(path) as fh:
+        fig.savefig(fh, dpi=120, format=Path(path).suffix.lstrip(".") or "png")
     import matplotlib.pyplot as plt
 
     plt.close(fig)

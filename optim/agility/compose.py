@@ -22,6 +22,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..core.lyapunov import check_alpha
+from ...errors import InputError
 from .library import Cycle, CycleLibrary
 from ..control.oclf import OCLFSolution
 
@@ -106,7 +107,7 @@ class FunnelPlan:
 def _state(x, what: str) -> np.ndarray:
     v = np.asarray(list(x.values()) if isinstance(x, Mapping) else x, dtype=float).ravel()
     if v.shape != (2,) or not np.all(np.isfinite(v)):
-        raise ValueError(f"{what}: a finite apex state (xdot, y) expected, got {x}")
+        raise InputError(f"{what}: a finite apex state (xdot, y) expected, got {x}")
     return v
 
 
@@ -126,14 +127,14 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
     ``relax``: smaller decay rates tried, in order, where the OCLF has no solution at alpha."""
     x, g = _state(start, "start"), _state(goal, "goal")
     if not (np.isfinite(delta) and delta > 0):
-        raise ValueError(f"delta must be positive, got {delta}")
+        raise InputError(f"delta must be positive, got {delta}")
     if max_steps < 1:
-        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        raise InputError(f"max_steps must be >= 1, got {max_steps}")
     if len(library) == 0:
-        raise ValueError("library: no cycles")
+        raise InputError("library: no cycles")
     missing = [c.problem.fixed_point for c in library.cycles if c.roa is None]
     if missing:
-        raise ValueError(f"library: estimate the ROAs first (none for {missing})")
+        raise InputError(f"library: estimate the ROAs first (none for {missing})")
     alphas = [library.alpha] + [check_alpha(a, "relax") for a in relax]
     steps, status, warm = [], MAX_STEPS, None
     for k in range(max_steps):

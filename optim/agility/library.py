@@ -11,6 +11,7 @@ kept (keyed by fixed point and controller); ROA estimates can also be kept on di
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -21,10 +22,13 @@ from ..core.limit_cycle import LimitCycle, hopper_fixed_point
 from ..core.lyapunov import QuadraticLyapunov
 from ..control.oclf import OCLF
 from ..infra.parallel import Executor
+from ...errors import DamagedFileError, InputError
 from .roa import LevelCheck, ROAEstimate, ROAProblem, ROASettings, StateSolves, estimate_roas, ground_touching_axes
 from ..infra.store import job_key, load_table, save_table
 from ..core.step_map import step_map
 from ..control.tabulation import OCLFSpec
+
+log = logging.getLogger(__name__)
 
 
 #: the limit cycles of thesis Table II (5.5.3, example 3)
@@ -140,7 +144,7 @@ class CycleLibrary:
     def problem(self, fixed_point, S: Sequence[float] | None = None) -> ROAProblem:
         x = tuple(float(v) for v in fixed_point)
         if len(x) != 2:
-            raise ValueError(f"fixed_point: (xdot, y) expected, got {fixed_point}")
+            raise InputError(f"fixed_point: (xdot, y) expected, got {fixed_point}")
         S = S if S is not None else self.S
         if S is None:
             S = tuple(1.0 / np.square(ground_touching_axes(x, self.l0, self.s1)))
@@ -155,7 +159,7 @@ class CycleLibrary:
         if prob not in self._cycles:
             lc = hopper_fixed_point(*prob.fixed_point, model=self.model)
             if not lc.converged:
-                raise ValueError(f"fixed_point: no limit cycle through {prob.fixed_point} ({lc.status})")
+                raise InputError(f"fixed_point: no limit cycle through {prob.fixed_point} ({lc.status})")
             self._cycles[prob] = Cycle(prob, lc, self._load(prob))
         return self._cycles[prob]
 
@@ -226,6 +230,13 @@ class CycleLibrary:
         path = self.cache / f"roa_{self._key(prob)}"
         if not path.with_suffix(".npz").exists():
             return None
+        try:
+            return self._read(prob, path)
+        except (DamagedFileError, KeyError, ValueError) as exc:
+            log.warning("damaged ROA cache entry %s (%s): recomputing it", path.with_suffix(".npz"), exc)
+            return None
+
+    def _read(self, prob: ROAProblem, path: Path) -> ROAEstimate:
         cols, meta = load_table(path)
         levels = []
         for c in np.unique(cols["c"]):

@@ -27,15 +27,16 @@ from ..core.lyapunov import QuadraticLyapunov
 from ..infra.parallel import Executor, SerialExecutor
 from ..core.step_map import step_map
 from ..control.tabulation import OCLFSpec, Samples, tabulate
+from ...errors import InputError
 
 
 def ground_touching_axes(fixed_point, l0: float = 1.0, s1: float = 1.0) -> tuple[float, float]:
     """(s1, y_i - l0): the semi-axes whose level-1 ellipse touches y = l0 (5.4.3, Table II)."""
     y = float(fixed_point[1])
     if not np.isfinite(y) or y <= l0:
-        raise ValueError(f"fixed_point: apex height {y} must be above the leg length l0 = {l0}")
+        raise InputError(f"fixed_point: apex height {y} must be above the leg length l0 = {l0}")
     if not (np.isfinite(s1) and s1 > 0):
-        raise ValueError(f"s1 must be positive, got {s1}")
+        raise InputError(f"s1 must be positive, got {s1}")
     return float(s1), y - float(l0)
 
 
@@ -75,11 +76,11 @@ class ROASettings:
 
     def __post_init__(self):
         if self.levels < 1 or self.points < 1 or self.chunk < 1:
-            raise ValueError(f"levels, points and chunk must be >= 1, got {self.levels}, {self.points}, {self.chunk}")
+            raise InputError(f"levels, points and chunk must be >= 1, got {self.levels}, {self.points}, {self.chunk}")
         if not (0 < self.tol < self.c_max):
-            raise ValueError(f"tol must be in (0, c_max), got {self.tol}")
+            raise InputError(f"tol must be in (0, c_max), got {self.tol}")
         if not (0 < self.c_max <= 1.0):
-            raise ValueError(f"c_max must be in (0, 1] (the thesis restricts c <= 1), got {self.c_max}")
+            raise InputError(f"c_max must be in (0, 1] (the thesis restricts c <= 1), got {self.c_max}")
 
 
 @dataclass(frozen=True)
@@ -285,7 +286,7 @@ def certify_by_sampling(problem: ROAProblem, c: float, n: int, rng: np.random.Ge
                         executor: Executor | None = None, tol: float = 1e-9) -> Certificate:
     """Solve ``n`` uniform random states inside V <= c and re-simulate every solution."""
     if n < 1:
-        raise ValueError(f"n must be >= 1, got {n}")
+        raise InputError(f"n must be >= 1, got {n}")
     lyap = problem.lyapunov
     X = lyap.sample_inside(n, rng, c=c)
     order = np.argsort(np.arctan2(*(X - lyap.x_star).T[::-1]))      # neighbours in one arc

@@ -28,6 +28,7 @@ from ..core.lyapunov import QuadraticLyapunov
 from ..infra.parallel import SerialExecutor
 from ..core.step_map import step_map
 from ..infra.store import job_key, run_chunked
+from ...errors import InputError
 
 OBJECTIVES = ("steps", "energy")
 
@@ -48,11 +49,11 @@ class RRTSettings:
     def __post_init__(self):
         (a, b), (c, d) = self.region
         if not (a < b and c < d):
-            raise ValueError(f"region: ((xdot_lo, xdot_hi), (y_lo, y_hi)) with lo < hi expected, got {self.region}")
+            raise InputError(f"region: ((xdot_lo, xdot_hi), (y_lo, y_hi)) with lo < hi expected, got {self.region}")
         if len(self.axes) != 2 or min(self.axes) <= 0:
-            raise ValueError(f"axes must be two positive semi-axes, got {self.axes}")
+            raise InputError(f"axes must be two positive semi-axes, got {self.axes}")
         if not self.goal_V > 0 or self.max_nodes < 2 or not self.radius > 0:
-            raise ValueError(f"goal_V, radius must be > 0 and max_nodes >= 2, got {self.goal_V}, {self.radius}, "
+            raise InputError(f"goal_V, radius must be > 0 and max_nodes >= 2, got {self.goal_V}, {self.radius}, "
                              f"{self.max_nodes}")
 
     @property
@@ -116,7 +117,7 @@ class RRTPlan:
 def _point(x, what: str) -> np.ndarray:
     v = np.asarray(x, dtype=float).ravel()
     if v.shape != (2,) or not np.all(np.isfinite(v)):
-        raise ValueError(f"{what}: a finite apex state (xdot, y) expected, got {x}")
+        raise InputError(f"{what}: a finite apex state (xdot, y) expected, got {x}")
     return v
 
 
@@ -135,7 +136,7 @@ def plan_rrt_star(policy: CyclePolicy, start, goal, rng: np.random.Generator, se
     """The RRT* variant (module doc): the cheapest path in ``objective`` ("steps" or "energy")
     among the goal-reaching nodes of a tree grown to ``max_nodes``."""
     if objective not in OBJECTIVES:
-        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+        raise InputError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     return _grow(policy, start, goal, rng, settings or RRTSettings(), objective=objective)
 
 
@@ -153,7 +154,7 @@ def _grow(policy, start, goal, rng, st: RRTSettings, objective) -> RRTPlan:
     lo, hi = np.array([a, c]), np.array([b, d])
     best, first, iters, rejected = None, None, 0, 0
     if V_goal(x0) < st.goal_V:
-        raise ValueError(f"start: already within V_goal < {st.goal_V} of the goal (nothing to plan)")
+        raise InputError(f"start: already within V_goal < {st.goal_V} of the goal (nothing to plan)")
     while n < n_max and iters < 20 * n_max:
         iters += 1
         x_rand = lo + (hi - lo) * rng.random(2)

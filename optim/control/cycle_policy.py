@@ -29,6 +29,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ...errors import InputError
 from .energy_switch import ABOVE, BELOW, EnergySwitch
 from ..core.limit_cycle import hopper_fixed_point
 from ..core.lyapunov import QuadraticLyapunov
@@ -46,7 +47,7 @@ INPUTS = ("relative", "absolute")
 def _theta_star(model: str, xdot: float, y: float) -> float:
     lc = hopper_fixed_point(xdot, y, model=model)
     if not lc.converged:
-        raise ValueError(f"fixed: no limit cycle through ({xdot}, {y}) ({lc.status})")
+        raise InputError(f"fixed: no limit cycle through ({xdot}, {y}) ({lc.status})")
     return float(lc.controls["theta"])
 
 
@@ -67,12 +68,12 @@ class CyclePolicy:
 
     def __post_init__(self):
         if set(self.nets) != set(CONTROLS):
-            raise ValueError(f"nets: one network per control {CONTROLS} expected, got {sorted(self.nets)}")
+            raise InputError(f"nets: one network per control {CONTROLS} expected, got {sorted(self.nets)}")
         for n, net in self.nets.items():
             if net.n_in != 4 or net.n_out != 1:
-                raise ValueError(f"nets[{n!r}]: 4 inputs and 1 output expected, got {net.sizes}")
+                raise InputError(f"nets[{n!r}]: 4 inputs and 1 output expected, got {net.sizes}")
         if self.inputs not in INPUTS:
-            raise ValueError(f"inputs must be one of {INPUTS}, got {self.inputs!r}")
+            raise InputError(f"inputs must be one of {INPUTS}, got {self.inputs!r}")
         object.__setattr__(self, "lower", np.asarray(self.lower, dtype=float))
         object.__setattr__(self, "upper", np.asarray(self.upper, dtype=float))
 
@@ -97,7 +98,7 @@ class CyclePolicy:
         X = np.atleast_2d(X)
         Fx = np.array(np.broadcast_to(np.asarray(fixed, dtype=float), X.shape))
         if X.shape[1] != 2 or not np.all(np.isfinite(X)) or not np.all(np.isfinite(Fx)):
-            raise ValueError(f"X and fixed: finite apex states (xdot, y) expected, got shapes {X.shape}, {Fx.shape}")
+            raise InputError(f"X and fixed: finite apex states (xdot, y) expected, got shapes {X.shape}, {Fx.shape}")
         U = self._raw(X, Fx)
         sw = self._switch
         d = sw.energy(X) - sw.energy(Fx)
@@ -140,12 +141,12 @@ def train_cycle_policy(table: Tabulation, hidden: Sequence[int] = (12,), seed: i
                        inputs: str = "relative", max_nfev: int = 1000) -> PolicyFit:
     """Fit the three networks to the solved rows of ``table`` (see the module doc)."""
     if tuple(table.control_names) != CONTROLS or tuple(table.state_names) != ("xdot", "y"):
-        raise ValueError(f"table: a hopper tabulation expected (controls {CONTROLS}), got {table.control_names}")
+        raise InputError(f"table: a hopper tabulation expected (controls {CONTROLS}), got {table.control_names}")
     if inputs not in INPUTS:
-        raise ValueError(f"inputs must be one of {INPUTS}, got {inputs!r}")
+        raise InputError(f"inputs must be one of {INPUTS}, got {inputs!r}")
     ok = table.ok
     if ok.sum() < 10:
-        raise ValueError(f"table: {int(ok.sum())} solved rows are too few to train on")
+        raise InputError(f"table: {int(ok.sum())} solved rows are too few to train on")
     b = table.metadata["bounds"]["controls"]
     lower, upper = [b[n][0] for n in CONTROLS], [b[n][1] for n in CONTROLS]
     X, Fx, U = table.states, table.fixed, table.controls.copy()
@@ -199,7 +200,7 @@ def verify_policy(policy: CyclePolicy, fixed_point, S, n: int, rng: np.random.Ge
                   c: float = 1.0) -> PolicyCheck:
     """Simulate ``steps`` steps of the policy from ``n`` uniform random states inside V_i <= c."""
     if n < 1 or steps < 1:
-        raise ValueError(f"n and steps must be >= 1, got {n}, {steps}")
+        raise InputError(f"n and steps must be >= 1, got {n}, {steps}")
     F = step_map(policy.model)
     ly = QuadraticLyapunov(np.asarray(fixed_point, dtype=float), np.asarray(S, dtype=float))
     X = ly.sample_inside(n, rng, c=c)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.model import Model
+from ...errors import InputError
 
 #: relative tolerance of the tie TE = TE0
 TIE_RTOL = 1e-12
@@ -40,7 +41,7 @@ class EnergySwitch:
         """The switch of ``model`` (a hopper: states xdot, y; controls Pb, Pt) around ``x_star``."""
         need_x, need_u = ("xdot", "y"), ("Pb", "Pt")
         if not (set(need_x) <= set(model.state_names) and set(need_u) <= set(model.control_names)):
-            raise ValueError(f"energy_switch: {model.name} has no apex states {need_x} and forces {need_u} "
+            raise InputError(f"energy_switch: {model.name} has no apex states {need_x} and forces {need_u} "
                              "(the structure is defined for the hopper models)")
         p = dict(zip(model.parameter_names, np.asarray(parameters, dtype=float)))
         m, g = float(p.get("m", 1.0)), float(p.get("g", 1.0))

@@ -38,6 +38,7 @@ from typing import Iterator, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
+from ...errors import InputError
 from ...failures import Failure
 from ..core.compile import compiled_nlpsol
 from .energy_switch import EnergySwitch
@@ -92,20 +93,24 @@ class OCLFBounds:
         return cls(ctl, pm)
 
     def vectors(self, model: Model) -> tuple[np.ndarray, np.ndarray]:
-        """(lower, upper) control vectors; ValueError on unknown names or empty ranges."""
+        """(lower, upper) control vectors; InputError on unknown names, empty ranges, or a path
+        bound that is not positive (``inf``: unbounded; NaN is refused)."""
         unknown = sorted(set(self.controls) - set(model.control_names))
         if unknown:
-            raise ValueError(f"bounds: unknown control(s) {unknown}; controls: {model.control_names}")
+            raise InputError(f"bounds: unknown control(s) {unknown}; controls: {model.control_names}")
         lo, hi = [], []
         for q in model.controls:
             a, b = (float(v) for v in self.controls.get(q.name, (q.lower, q.upper)))
             if not a <= b:
-                raise ValueError(f"bounds: {q.name} range [{a}, {b}] is empty or NaN")
+                raise InputError(f"bounds: {q.name} range [{a}, {b}] is empty or NaN")
             lo.append(a)
             hi.append(b)
         unknown = sorted(set(self.path_max) - set(model.output_names))
         if unknown:
-            raise ValueError(f"bounds: unknown path output(s) {unknown}; outputs: {model.output_names}")
+            raise InputError(f"bounds: unknown path output(s) {unknown}; outputs: {model.output_names}")
+        for name, ub in self.path_max.items():
+            if not float(ub) > 0:
+                raise InputError(f"bounds: path_max {name} = {ub} must be positive (inf for no bound)")
         return np.array(lo), np.array(hi)
 
 
@@ -299,18 +304,18 @@ class OCLF:
         try:
             self.lyapunov = QuadraticLyapunov(self.x_star, np.asarray(S, dtype=float))
         except ValueError as exc:
-            raise ValueError(f"S: {exc}") from None
+            raise InputError(f"S: {exc}") from None
         self.alpha = check_alpha(alpha)
         self.bounds = bounds or OCLFBounds.default(m)
         self.lower, self.upper = self.bounds.vectors(m)
         if cost not in m.output_names:
-            raise ValueError(f"cost: unknown output {cost!r}; outputs: {m.output_names}")
+            raise InputError(f"cost: unknown output {cost!r}; outputs: {m.output_names}")
         if formulation not in ("single", "multiple"):
-            raise ValueError(f"formulation must be 'single' or 'multiple', got {formulation!r}")
+            raise InputError(f"formulation must be 'single' or 'multiple', got {formulation!r}")
         if formulation == "single":
             missing = sorted(set(self.bounds.path_max) - set(DEFAULT_BOUNDS.get(m.name, {}).get("path_max", {})))
             if missing:
-                raise ValueError(f"bounds: path_max {missing} is only available with formulation='multiple'")
+                raise InputError(f"bounds: path_max {missing} is only available with formulation='multiple'")
         self.cost, self.formulation, self.mesh, self.split_kinks = cost, formulation, mesh or Mesh(), bool(split_kinks)
         mag = np.maximum(np.where(np.isfinite(self.lower), np.abs(self.lower), 0),
                          np.where(np.isfinite(self.upper), np.abs(self.upper), 0))
@@ -330,14 +335,14 @@ class OCLF:
         try:
             v = m.control_vector(u) if isinstance(u, Mapping) else m.as_vector("controls", u, m.nu)
         except ValueError as exc:
-            raise ValueError(f"{what}: {exc}") from None
+            raise InputError(f"{what}: {exc}") from None
         return v
 
     def _u_star(self, u_star) -> np.ndarray:
         if u_star is not None:
             u = self._controls(u_star, "u_star")
             if not np.all(np.isfinite(u)):
-                raise ValueError(f"u_star: controls must be finite, got {u}")
+                raise InputError(f"u_star: controls must be finite, got {u}")
             return u
         if self.model.name in ("hopper", "hopper_nondim"):
             from ..core.limit_cycle import hopper_fixed_point

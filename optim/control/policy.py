@@ -29,6 +29,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ...errors import InputError
 from .energy_switch import TIE_RTOL, EnergySwitch
 from ..core.lyapunov import QuadraticLyapunov
 from ..core.model import Model, load_model
@@ -59,7 +60,7 @@ class PolicyContext:
         """From a :class:`~stepmap.optim.control.tabulation.Tabulation` of one fixed point."""
         fps = table.fixed_points()
         if len(fps) != 1:
-            raise ValueError(f"table: a policy is fitted around one fixed point; the table has {len(fps)} "
+            raise InputError(f"table: a policy is fitted around one fixed point; the table has {len(fps)} "
                              "(select one with table.at(fixed_point))")
         meta = table.metadata
         spec = meta["spec"]
@@ -130,7 +131,7 @@ class Policy:
         """Controls for the rows of X (n, nx): the rollout controller."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
         if X.shape[1] != len(self.context.state_names):
-            raise ValueError(f"X must have columns {self.context.state_names}, got shape {X.shape}")
+            raise InputError(f"X must have columns {self.context.state_names}, got shape {X.shape}")
         U = self.switch.apply(X, self.raw_batch(X))
         return np.clip(U, self.context.lower, self.context.upper)
 
@@ -204,7 +205,7 @@ class PolynomialPolicy(Policy):
 
     def __init__(self, context: PolicyContext, degree: int, coef, fit_info: dict | None = None):
         if degree not in (1, 2):
-            raise ValueError(f"degree must be 1 (linear) or 2 (quadratic), got {degree}")
+            raise InputError(f"degree must be 1 (linear) or 2 (quadratic), got {degree}")
         super().__init__(context, fit_info)
         self.degree = degree
         self.kind = "linear" if degree == 1 else "quadratic"
@@ -247,7 +248,7 @@ class NetworkPolicy(Policy):
         super().__init__(context, fit_info)
         if len(nets) != len(context.control_names) or any(n.n_in != len(context.state_names) or n.n_out != 1
                                                           for n in nets):
-            raise ValueError("nets: one single-output MLP of the state per control")
+            raise InputError("nets: one single-output MLP of the state per control")
         self.nets = list(nets)
 
     @property
@@ -274,7 +275,7 @@ def load_policy(path) -> Policy:
     """A policy saved with :meth:`Policy.save`."""
     arrays, meta = load_table(Path(path))
     if meta.get("what") != "stepmap policy":
-        raise ValueError(f"path: {path} is not a saved stepmap policy")
+        raise InputError(f"path: {path} is not a saved stepmap policy")
     ctx = PolicyContext.from_json(meta["context"])
     if meta["kind"] in ("linear", "quadratic"):
         return PolynomialPolicy(ctx, int(meta["degree"]), arrays["coef"], meta.get("fit"))
@@ -296,7 +297,7 @@ class _Rows:
 def _training_rows(table, ctx: PolicyContext, sw: EnergySwitch) -> _Rows:
     ok = table.ok
     if not ok.any():
-        raise ValueError("table: no solved rows to fit")
+        raise InputError("table: no solved rows to fit")
     X, U = table.states[ok], table.controls[ok]
     allowed = sw.allowed(X)
     train = []
@@ -330,7 +331,7 @@ def _lstsq(A, y, lo: float, hi: float, force: bool) -> tuple[np.ndarray, str]:
 def fit_polynomial(table, degree: int) -> PolynomialPolicy:
     """Linear (1) or quadratic (2) policy by least squares on a one-fixed-point table."""
     if degree not in (1, 2):
-        raise ValueError(f"degree must be 1 (linear) or 2 (quadratic), got {degree}")
+        raise InputError(f"degree must be 1 (linear) or 2 (quadratic), got {degree}")
     ctx = PolicyContext.from_table(table)
     sw = ctx.switch()
     rows = _training_rows(table, ctx, sw)
@@ -342,7 +343,7 @@ def fit_polynomial(table, degree: int) -> PolynomialPolicy:
             info[name] = {"rows": 0, "method": "none (no training rows: 0)"}
             continue
         if sel.sum() < Phi.shape[1]:
-            raise ValueError(f"table: {int(sel.sum())} training rows for {name} are fewer than the "
+            raise InputError(f"table: {int(sel.sum())} training rows for {name} are fewer than the "
                              f"{Phi.shape[1]} coefficients")
         c, how = _lstsq(Phi[sel], rows.U[sel, j], ctx.lower[j], ctx.upper[j], j in sw.force_index)
         coef[j] = c
@@ -379,7 +380,7 @@ def fit_policy(table, kind: str, **kw) -> Policy:
         return fit_polynomial(table, 2)
     if kind == "network":
         return fit_network(table, **kw)
-    raise ValueError(f"kind must be one of {POLICY_KINDS}, got {kind!r}")
+    raise InputError(f"kind must be one of {POLICY_KINDS}, got {kind!r}")
 
 
 # -- verification (Fig. 21) ----------------------------------------------------------------------
@@ -419,7 +420,7 @@ class Verification:
 def verification_states(context: PolicyContext, n: int = 1500, seed: int = 0, c: float = 1.0) -> np.ndarray:
     """``n`` seeded start states uniformly inside V <= c (4.4.3.4: about 1500 inside V <= 1)."""
     if n < 1:
-        raise ValueError(f"n must be >= 1, got {n}")
+        raise InputError(f"n must be >= 1, got {n}")
     return context.lyapunov.sample_inside(n, np.random.default_rng(seed), c=c)
 
 

@@ -30,6 +30,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from ...errors import InputError
 from ... import __version__
 from ..core.lyapunov import QuadraticLyapunov, check_alpha
 from ..core.model import Model, load_model
@@ -100,7 +101,7 @@ class OCLFSpec:
             try:
                 QuadraticLyapunov(x, self.S_matrix)
             except ValueError as exc:
-                raise ValueError(f"S: {exc}") from None
+                raise InputError(f"S: {exc}") from None
         return m
 
     def build(self, fixed_point) -> OCLF:
@@ -141,21 +142,21 @@ def level_set_samples(fixed_points, S, levels: int | Sequence[float] = 11, point
     fps = np.atleast_2d(np.asarray(fixed_points, dtype=float))
     if isinstance(levels, (int, np.integer)):
         if levels < 1:
-            raise ValueError(f"levels must be >= 1, got {levels}")
+            raise InputError(f"levels must be >= 1, got {levels}")
         cs = np.linspace(0.0, c_max, int(levels)) if levels > 1 else np.array([c_max])
     else:
         cs = np.asarray(levels, dtype=float)
     if cs.size == 0 or np.any(~np.isfinite(cs)) or np.any(cs < 0):
-        raise ValueError(f"levels: level values must be finite and >= 0, got {cs}")
+        raise InputError(f"levels: level values must be finite and >= 0, got {cs}")
     if points < 1:
-        raise ValueError(f"points must be >= 1, got {points}")
+        raise InputError(f"points must be >= 1, got {points}")
     S = np.asarray(S, dtype=float)
     rows = {k: [] for k in ("fixed", "state", "level", "index", "c")}
     for fp in fps:
         try:
             ly = QuadraticLyapunov(fp, np.diag(S) if S.ndim == 1 else S)
         except ValueError as exc:
-            raise ValueError(f"S: {exc}") from None
+            raise InputError(f"S: {exc}") from None
         for j, c in enumerate(cs):
             X = ly.level_set(float(c), points)
             rows["fixed"].append(np.repeat(fp[None], points, 0))
@@ -329,15 +330,15 @@ def tabulate(spec: OCLFSpec, samples: Samples, directory=None, workers: int | No
     import tempfile
 
     if len(samples) == 0:
-        raise ValueError("samples: nothing to tabulate")
+        raise InputError("samples: nothing to tabulate")
     if chunk_size < 1:
-        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
+        raise InputError(f"chunk_size must be >= 1, got {chunk_size}")
     fps = sorted({tuple(map(float, r)) for r in samples.fixed})
     model = spec.validate(fps)
     for i, x in enumerate(samples.state):
         model.section_point(x, f"samples.state[{i}]")
     if resume and directory is None:
-        raise ValueError("resume: needs a directory holding the interrupted run")
+        raise InputError("resume: needs a directory holding the interrupted run")
     items = [(tuple(map(float, f)), int(lv), int(ix), float(c), tuple(map(float, x)))
              for f, lv, ix, c, x in zip(samples.fixed, samples.level, samples.index, samples.c, samples.state)]
     bounds = spec.bounds(model)

@@ -38,6 +38,7 @@ from ..core.limit_cycle import fixed_point
 from ..core.lyapunov import check_alpha
 from ..core.model import Model, manifest
 from ..core.step_map import StepMap, step_map
+from ...errors import InputError
 
 RATE = "theta_dot"
 FOOT = "phi_minus"
@@ -55,7 +56,7 @@ def walker_model(model: StepMap | str) -> StepMap:
     F = step_map(model) if isinstance(model, str) else model
     m = F.model
     if RATE not in m.state_names or FOOT not in m.control_names or ENERGY_CONSTANT not in m.meta["constants"]:
-        raise ValueError(f"model {m.name!r} is not a mid-stance walker (needs state {RATE!r}, control {FOOT!r} "
+        raise InputError(f"model {m.name!r} is not a mid-stance walker (needs state {RATE!r}, control {FOOT!r} "
                          f"and the energy-map constant {ENERGY_CONSTANT!r})")
     return F
 
@@ -128,7 +129,7 @@ def kuo_nominal_cycle(speed: float = 0.41, k: float = 2.11, push_guess: float = 
     Newton on (theta_dot, phi, phi_dot, P) for F(x, P) = x and speed(x, P) = ``speed``, from the
     passive fixed point at push-off ``push_guess`` (found from the state ``guess``)."""
     if not (np.isfinite(speed) and speed > 0):
-        raise ValueError(f"speed must be positive, got {speed}")
+        raise InputError(f"speed must be positive, got {speed}")
     F = walker_model("kuo_walker")
     m = F.model
     p = m.parameter_vector(k=k, actuated=0.0)
@@ -271,9 +272,9 @@ class WalkerController:
         m = self.F.model
         if control not in (FOOT, PUSH) or control not in m.control_names:
             allowed = [c for c in (FOOT, PUSH) if c in m.control_names]
-            raise ValueError(f"control must be one of {allowed} for {m.name}, got {control!r}")
+            raise InputError(f"control must be one of {allowed} for {m.name}, got {control!r}")
         if not cycle.converged:
-            raise ValueError(f"cycle: the nominal cycle did not converge ({cycle.status})")
+            raise InputError(f"cycle: the nominal cycle did not converge ({cycle.status})")
         self.cycle = cycle
         self.control = control
         self.index = m.control_names.index(control)
@@ -293,7 +294,7 @@ class WalkerController:
     def _rates(self, measured) -> np.ndarray:
         X = np.atleast_2d(np.asarray(measured, dtype=float))
         if X.ndim != 2 or X.shape[1] != self.model.nx:
-            raise ValueError(f"measured must have {self.model.nx} columns {self.model.state_names}, "
+            raise InputError(f"measured must have {self.model.nx} columns {self.model.state_names}, "
                              f"got shape {np.shape(measured)}")
         return X[:, self.model.state_names.index(RATE)]
 
@@ -335,7 +336,7 @@ class OCLFController(WalkerController):
         super().__init__(cycle, control, belief)
         self.c = check_alpha(c, "c")
         if infeasible not in ("saturate", "fail"):
-            raise ValueError(f"infeasible must be 'saturate' or 'fail', got {infeasible!r}")
+            raise InputError(f"infeasible must be 'saturate' or 'fail', got {infeasible!r}")
         self.infeasible = infeasible
         self.rate = float(np.sqrt(1.0 - self.c))
 
@@ -404,7 +405,7 @@ class EigenvalueController(WalkerController):
         super().__init__(cycle, control)
         self.c = check_alpha(c, "c")
         if A not in A_VARIANTS:
-            raise ValueError(f"A must be one of {A_VARIANTS}, got {A!r}")
+            raise InputError(f"A must be one of {A_VARIANTS}, got {A!r}")
         self.variant = A
         E, dU, dX, _ = self.energy.evaluate(np.array([self.theta_dot_0]), self.nominal[None, :])
         F0 = -np.sqrt(E[0])
@@ -434,7 +435,7 @@ def closed_loop_multipliers(controller: WalkerController, eps: float = 1e-6) -> 
     u0 = controller(x0[None, :])[0]
     J = F.jacobian(x0, u0, controller.parameters())
     if not J.result.ok:
-        raise ValueError(f"the controlled step at the nominal cycle fails ({J.result.failure.name})")
+        raise InputError(f"the controlled step at the nominal cycle fails ({J.result.failure.name})")
     dudx = np.empty((m.nu, m.nx))
     for i in range(m.nx):
         e = np.zeros(m.nx)

@@ -49,9 +49,11 @@ def real_array(what: str, values, names: Sequence[str] = ()) -> np.ndarray:
     return raw.astype(float, copy=False)
 
 
-def check_parameters(model_name: str, quantities, P: np.ndarray, finite: bool = False) -> np.ndarray:
+def check_parameters(model_name: str, quantities, P: np.ndarray, finite: bool = False,
+                     rows: Sequence[str] | None = None) -> np.ndarray:
     """Raise unless every finite entry of ``P`` (one vector or one row per step) is inside its
-    parameter's declared range; with ``finite`` a non-finite entry is refused too.
+    parameter's declared range; with ``finite`` a non-finite entry is refused too.  ``rows``
+    names the rows in the message (default ``row 0``, ``row 1``, ...).
 
     Returns
     -------
@@ -68,7 +70,7 @@ def check_parameters(model_name: str, quantities, P: np.ndarray, finite: bool = 
     if bad.any():
         row, col = map(int, np.argwhere(bad)[0])
         q, v = quantities[col], P2[row, col]
-        where = f" (row {row})" if P.ndim == 2 else ""
+        where = f" ({rows[row] if rows is not None else f'row {row}'})" if P.ndim == 2 else ""
         allowed = "a finite number" if not np.isfinite(v) else f"its range [{q.lower}, {q.upper}]"
         raise InputError(f"{model_name}: parameter {q.name} = {v}{where} outside {allowed}")
     return P

@@ -18,6 +18,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from ...errors import InputError
 from .step_map import StepMap, StepResult, step_map
 
 
@@ -87,7 +88,7 @@ def fixed_point(model: StepMap | str, state=None, controls=None, parameters=None
     else:
         unknown = [n for n in free if n not in m.control_names]
         if unknown:
-            raise ValueError(f"{m.name}: free must be 'state' or control names {m.control_names}, got {unknown}")
+            raise InputError(f"{m.name}: free must be 'state' or control names {m.control_names}, got {unknown}")
         solve_state, idx = False, [m.control_names.index(n) for n in free]
     if solve_state and settle > 0:
         settled = _settle(F, x, u, p, settle)
@@ -175,7 +176,7 @@ def floquet_multipliers(model: StepMap | str, state, controls=None, parameters=N
     F = _resolve(model)
     J = F.jacobian(state, controls, parameters)
     if not J.result.ok:
-        raise ValueError(f"{F.model.name}: the step from {state} fails ({J.result.failure.name})")
+        raise InputError(f"{F.model.name}: the step from {state} fails ({J.result.failure.name})")
     mult = np.linalg.eigvals(J.dx_dx)
     return mult[np.argsort(-np.abs(mult))]
 

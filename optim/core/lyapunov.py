@@ -11,11 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...errors import InputError
+
 
 def check_alpha(alpha: float, name: str = "alpha") -> float:
     a = float(alpha)
     if not (0.0 < a <= 1.0) or not np.isfinite(a):
-        raise ValueError(f"{name} must be in (0, 1], got {alpha}")
+        raise InputError(f"{name} must be in (0, 1], got {alpha}")
     return a
 
 
@@ -32,13 +34,13 @@ class QuadraticLyapunov:
         if S.ndim == 1:
             S = np.diag(S)
         if S.shape != (x.size, x.size):
-            raise ValueError(f"S must be {x.size}x{x.size} (or {x.size} diagonal entries), got shape {S.shape}")
+            raise InputError(f"S must be {x.size}x{x.size} (or {x.size} diagonal entries), got shape {S.shape}")
         if not np.all(np.isfinite(S)) or not np.all(np.isfinite(x)):
-            raise ValueError("x_star and S must be finite")
+            raise InputError("x_star and S must be finite")
         if not np.allclose(S, S.T):
-            raise ValueError("S must be symmetric")
+            raise InputError("S must be symmetric")
         if np.linalg.eigvalsh(S).min() <= 0:
-            raise ValueError(f"S must be positive definite; eigenvalues {np.linalg.eigvalsh(S)}")
+            raise InputError(f"S must be positive definite; eigenvalues {np.linalg.eigvalsh(S)}")
         object.__setattr__(self, "x_star", x)
         object.__setattr__(self, "S", S)
 
@@ -47,7 +49,7 @@ class QuadraticLyapunov:
         """S = diag(1/s_1^2, ...): the level-1 ellipse has semi-axes s_i (eq 6.3)."""
         axes = np.asarray(axes, dtype=float)
         if np.any(axes <= 0):
-            raise ValueError(f"ellipse semi-axes must be positive, got {axes}")
+            raise InputError(f"ellipse semi-axes must be positive, got {axes}")
         return cls(np.asarray(x_star, dtype=float), np.diag(1.0 / axes**2))
 
     def __call__(self, x) -> np.ndarray | float:
@@ -62,14 +64,14 @@ class QuadraticLyapunov:
     def level_set(self, c: float, n: int) -> np.ndarray:
         """n points on V = c at equally spaced angles (the first and last coincide, as in 4.3.3)."""
         if c < 0:
-            raise ValueError(f"level c must be >= 0, got {c}")
+            raise InputError(f"level c must be >= 0, got {c}")
         if n < 1:
-            raise ValueError(f"n must be >= 1, got {n}")
+            raise InputError(f"n must be >= 1, got {n}")
         ang = np.linspace(0.0, 2 * np.pi, n)
         L = np.linalg.cholesky(np.linalg.inv(self.S))
         circle = np.stack([np.cos(ang), np.sin(ang)], axis=1) if self.x_star.size == 2 else None
         if circle is None:
-            raise ValueError("level_set is defined for 2-D sections")
+            raise InputError("level_set is defined for 2-D sections")
         return self.x_star + np.sqrt(c) * circle @ L.T
 
     def sample_inside(self, n: int, rng: np.random.Generator, c: float = 1.0) -> np.ndarray:

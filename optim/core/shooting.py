@@ -32,6 +32,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from ...errors import InputError
 from ...failures import Failure
 from .integrate import PhaseIntegrator, PhaseTracer, rk_step
 from .model import Model, load_model
@@ -74,7 +75,7 @@ class Schedule:
                 new = PhaseSchedule(ph.phase, tuple(ev), ph.kink_signs)
                 return Schedule(self.phases[:i] + (new,) + self.phases[i + 1:])
             k += n
-        raise ValueError(f"segment must be in [0, {k}), got {segment}")
+        raise InputError(f"segment must be in [0, {k}), got {segment}")
 
     def without(self, events: set[str]) -> "Schedule":
         """The schedule with ``events`` (e.g. the kinks) no longer cutting segments."""
@@ -97,7 +98,7 @@ class Mesh:
         for name in ("intervals", "substeps"):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"Mesh.{name} must be an integer >= 1, got {v!r}")
+                raise InputError(f"Mesh.{name} must be an integer >= 1, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -256,7 +257,7 @@ class StepTranscription:
     def output(self, name: str) -> ca.SX:
         names = self.model.output_names
         if name not in names:
-            raise ValueError(f"{self.model.name}: unknown output {name!r}; outputs: {names}")
+            raise InputError(f"{self.model.name}: unknown output {name!r}; outputs: {names}")
         return self.y[names.index(name)]
 
     @property
@@ -349,7 +350,7 @@ class _Builder:
             if ph["kind"] == "numeric":
                 sched = next(numeric, None)
                 if sched is None or sched.phase != name:
-                    raise ValueError(f"schedule: expected a PhaseSchedule for phase {name!r}, got "
+                    raise InputError(f"schedule: expected a PhaseSchedule for phase {name!r}, got "
                                      f"{None if sched is None else sched.phase!r}")
                 z_end, q, dur, track, seg0 = self.numeric_phase(i, ph, sched, z, q, c, seg0)
                 tracks.append(track)
@@ -360,7 +361,7 @@ class _Builder:
             ends.append(ca.vertcat(*[z_end[j] for j in ph["final_states"]]) if ph["final_states"] else ca.SX(0, 1))
             durations.append(dur)
         if next(numeric, None) is not None:
-            raise ValueError("schedule: more PhaseSchedules than numeric phases")
+            raise InputError("schedule: more PhaseSchedules than numeric phases")
         x_next = z
         self.nonnegative("exit_failures", fns["exit_failures"](x_next, u, p, c))
         T = ca.vertcat(*durations)
@@ -375,17 +376,17 @@ class _Builder:
         ev_names = [e["name"] for e in ev_meta]
         for e in sched.events:
             if e not in ev_names:
-                raise ValueError(f"schedule: phase {name} has no event {e!r}; events: {ev_names}")
+                raise InputError(f"schedule: phase {name} has no event {e!r}; events: {ev_names}")
         terminal = [ev_meta[ev_names.index(e)]["terminal"] for e in sched.events]
         if not sched.events or not terminal[-1] or any(terminal[:-1]):
-            raise ValueError(f"schedule: phase {name} must end with its terminal event and only there, "
+            raise InputError(f"schedule: phase {name} must end with its terminal event and only there, "
                              f"got {sched.events}")
         flow, events = fns[f"{name}_flow"], fns[f"{name}_events"]
         tau = fns[f"{name}_timescale"](c, u, p)
         nz = len(ph["states"])
         gated = _gated_events(events, ev_names, nz, c.numel(), self.m)
         if gated:
-            raise ValueError(f"{self.m.name}: phase {name} has events gated by an 'enabled' condition "
+            raise InputError(f"{self.m.name}: phase {name} has events gated by an 'enabled' condition "
                              f"({', '.join(gated)}); the transcription needs event functions that stay "
                              "positive until their zero")
         dyn = _moving_states(flow, nz, c.numel(), self.m)
@@ -539,7 +540,7 @@ def transcribe(model: Model | str, schedule: Schedule, mesh: Mesh | None = None)
     """The multiple-shooting transcription of one step of ``model`` for ``schedule`` (cached)."""
     m = _resolve(model)
     if not isinstance(schedule, Schedule):
-        raise ValueError(f"schedule must be a Schedule (e.g. trace_step(...).schedule), got {type(schedule).__name__}")
+        raise InputError(f"schedule must be a Schedule (e.g. trace_step(...).schedule), got {type(schedule).__name__}")
     return _transcribe(m.module, schedule, mesh or Mesh())
 
 

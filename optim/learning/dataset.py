@@ -23,6 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ...errors import InputError
 from ... import __version__
 from ...failures import Failure
 from ..core.integrate import ENGINE_VERSION
@@ -56,20 +57,20 @@ class Grid:
 
     def __post_init__(self):
         if len(self.names) != len(self.axes):
-            raise ValueError(f"Grid: {len(self.names)} names but {len(self.axes)} axes")
+            raise InputError(f"Grid: {len(self.names)} names but {len(self.axes)} axes")
         for n, a in zip(self.names, self.axes):
             if len(a) < 1 or not np.all(np.isfinite(a)):
-                raise ValueError(f"Grid: axis {n!r} must hold at least one finite value, got {a}")
+                raise InputError(f"Grid: axis {n!r} must hold at least one finite value, got {a}")
 
     @classmethod
     def linspace(cls, names: Sequence[str], lower: Sequence[float], upper: Sequence[float],
                  counts: int | Sequence[int]) -> "Grid":
         counts = [counts] * len(names) if isinstance(counts, int) else list(counts)
         if not (len(names) == len(lower) == len(upper) == len(counts)):
-            raise ValueError("Grid.linspace: names, lower, upper and counts must have the same length")
+            raise InputError("Grid.linspace: names, lower, upper and counts must have the same length")
         for n, lo, hi, k in zip(names, lower, upper, counts):
             if k < 1 or not lo <= hi:
-                raise ValueError(f"Grid.linspace: axis {n!r} needs counts >= 1 and lower <= upper, got {k}, [{lo}, {hi}]")
+                raise InputError(f"Grid.linspace: axis {n!r} needs counts >= 1 and lower <= upper, got {k}, [{lo}, {hi}]")
         return cls(tuple(names), tuple(tuple(float(v) for v in np.linspace(lo, hi, k))
                                        for lo, hi, k in zip(lower, upper, counts)))
 
@@ -122,11 +123,11 @@ class FailureRules:
 
     def __post_init__(self):
         if self.switch not in ("ydot", "ldot"):
-            raise ValueError(f"FailureRules.switch must be 'ydot' or 'ldot', got {self.switch!r}")
+            raise InputError(f"FailureRules.switch must be 'ydot' or 'ldot', got {self.switch!r}")
         if self.backwards not in ("stance", "apex"):
-            raise ValueError(f"FailureRules.backwards must be 'stance' or 'apex', got {self.backwards!r}")
+            raise InputError(f"FailureRules.backwards must be 'stance' or 'apex', got {self.backwards!r}")
         if not (np.isfinite(self.stance_limit) and self.stance_limit >= 1.0):
-            raise ValueError(f"FailureRules.stance_limit must be >= 1, got {self.stance_limit}")
+            raise InputError(f"FailureRules.stance_limit must be >= 1, got {self.stance_limit}")
 
     @property
     def label(self) -> str:
@@ -161,7 +162,7 @@ def step_rows(rows: np.ndarray, rules: FailureRules = FailureRules(), params: Se
     """Step every row (xdot, y, theta, Pb, Pt) with the exact map: the dataset columns."""
     rows = np.atleast_2d(np.asarray(rows, dtype=float))
     if rows.shape[1] != len(INPUT_NAMES):
-        raise ValueError(f"rows must have shape (n, 5) for {INPUT_NAMES}, got {rows.shape}")
+        raise InputError(f"rows must have shape (n, 5) for {INPUT_NAMES}, got {rows.shape}")
     F = rules_step_map(rules)
     b = F.batch(rows[:, :2], rows[:, 2:], None if params is None else np.asarray(params, dtype=float))
     fail = b.failure.copy()
@@ -219,7 +220,7 @@ class StepDataset:
         cols, meta = load_table(Path(path))
         missing = [n for n in (*INPUT_NAMES, "failure", *OUTPUT_NAMES) if n not in cols]
         if missing:
-            raise ValueError(f"{path}: not a step dataset (missing columns {missing})")
+            raise InputError(f"{path}: not a step dataset (missing columns {missing})")
         X = np.column_stack([cols[n] for n in INPUT_NAMES])
         return cls(X, cols["failure"].astype(np.int64), {n: cols[n] for n in OUTPUT_NAMES}, meta)
 
@@ -246,7 +247,7 @@ def step_dataset(points: np.ndarray, rules: FailureRules = FailureRules(), param
     """
     points = np.atleast_2d(np.asarray(points, dtype=float))
     if points.ndim != 2 or points.shape[1] != len(INPUT_NAMES):
-        raise ValueError(f"points must have shape (n, 5) for {INPUT_NAMES}, got {points.shape}")
+        raise InputError(f"points must have shape (n, 5) for {INPUT_NAMES}, got {points.shape}")
     meta = dataset_metadata(rules, params)
     if directory is None:
         cols = step_rows(points, rules, params)

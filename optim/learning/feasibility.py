@@ -18,6 +18,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.special import expit
 
+from ...errors import InputError
 from .dataset import StepDataset
 from .surrogate import Polynomial, design_matrix, load_polynomials, monomials, save_polynomials, train_test_split
 
@@ -62,11 +63,11 @@ def fit_success_classifier(data: StepDataset, degree: int = 3, seed: int = 0, tr
     """Fit P(success | x, u) on every row of ``data``; the planner threshold is the log-odds of
     ``probability``."""
     if not 0.5 <= probability < 1:
-        raise ValueError(f"probability must be in [0.5, 1), got {probability}")
+        raise InputError(f"probability must be in [0.5, 1), got {probability}")
     X = data.inputs
     y = data.ok.astype(float)
     if y.min() == y.max():
-        raise ValueError("fit_success_classifier: the dataset needs both successes and failures")
+        raise InputError("fit_success_classifier: the dataset needs both successes and failures")
     tr, te = train_test_split(len(X), train_fraction, seed)
     lo, hi = X.min(axis=0), X.max(axis=0)
     center, half = (hi + lo) / 2, np.where(hi > lo, (hi - lo) / 2, 1.0)

@@ -16,6 +16,8 @@ Everything is seeded: the same data and seed give the same network.
 
 from __future__ import annotations
 
+import os
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -23,6 +25,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from ...errors import InputError
 from ... import __version__
 from ..infra.store import load_table, save_table
 
@@ -38,9 +41,9 @@ def _rows(X, what: str) -> np.ndarray:
 def _as_2d(X, n: int, what: str) -> np.ndarray:
     X = _rows(X, what)
     if X.ndim != 2 or X.shape[1] != n:
-        raise ValueError(f"{what} must have {n} column(s), got shape {np.shape(X)}")
+        raise InputError(f"{what} must have {n} column(s), got shape {np.shape(X)}")
     if not np.all(np.isfinite(X)):
-        raise ValueError(f"{what} must be finite")
+        raise InputError(f"{what} must be finite")
     return X
 
 
@@ -60,20 +63,20 @@ class MLP:
     def __post_init__(self):
         sizes = tuple(int(s) for s in self.sizes)
         if len(sizes) < 2 or min(sizes) < 1:
-            raise ValueError(f"sizes must be (n_in, hidden..., n_out) with positive entries, got {self.sizes}")
+            raise InputError(f"sizes must be (n_in, hidden..., n_out) with positive entries, got {self.sizes}")
         if self.activation not in ACTIVATIONS:
-            raise ValueError(f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
+            raise InputError(f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
         object.__setattr__(self, "sizes", sizes)
         p = np.asarray(self.params, dtype=float).ravel()
         if p.size != n_params(sizes):
-            raise ValueError(f"params must have {n_params(sizes)} entries for sizes {sizes}, got {p.size}")
+            raise InputError(f"params must have {n_params(sizes)} entries for sizes {sizes}, got {p.size}")
         object.__setattr__(self, "params", p)
         for name, n in (("x_offset", sizes[0]), ("x_scale", sizes[0]), ("y_offset", sizes[-1]), ("y_scale", sizes[-1])):
             v = np.asarray(getattr(self, name), dtype=float).ravel()
             if v.shape != (n,) or not np.all(np.isfinite(v)):
-                raise ValueError(f"{name} must be {n} finite numbers, got {v}")
+                raise InputError(f"{name} must be {n} finite numbers, got {v}")
             if name.endswith("scale") and np.any(v <= 0):
-                raise ValueError(f"{name} must be positive, got {v}")
+                raise InputError(f"{name} must be positive, got {v}")
             object.__setattr__(self, name, v)
 
     @property
@@ -198,12 +201,15 @@ def generate_c(functions: Sequence[ca.Function], path) -> Path:
     if path.suffix != ".c":
         path = path.with_suffix(".c")
     if not path.stem.isidentifier():
-        raise ValueError(f"path: the file name {path.stem!r} must be a C identifier (letters, digits, _)")
+        raise InputError(f"path: the file name {path.stem!r} must be a C identifier (letters, digits, _)")
     path.parent.mkdir(parents=True, exist_ok=True)
     cg = ca.CodeGenerator(path.name, {"with_header": True})
     for f in functions:
         cg.add(f)
-    cg.generate(str(path.parent) + "/")
+    with tempfile.TemporaryDirectory(dir=path.parent, prefix=".generate_c.") as tmp:
+        cg.generate(tmp + os.sep)       # then renamed into place: a kill leaves no half-written C
+        for written in (path, path.with_suffix(".h")):
+            os.replace(Path(tmp) / written.name, written)
     return path
 
 
@@ -234,15 +240,15 @@ def train_mlp(X, Y, hidden: Sequence[int] = (12,), seed: int = 0, restarts: int 
     X, Y = _rows(X, "X"), _rows(Y, "Y")
     X, Y = _as_2d(X, X.shape[-1], "X"), _as_2d(Y, Y.shape[-1], "Y")
     if X.shape[0] != Y.shape[0]:
-        raise ValueError(f"X and Y must have the same rows, got {X.shape[0]} and {Y.shape[0]}")
+        raise InputError(f"X and Y must have the same rows, got {X.shape[0]} and {Y.shape[0]}")
     if restarts < 1:
-        raise ValueError(f"restarts must be >= 1, got {restarts}")
+        raise InputError(f"restarts must be >= 1, got {restarts}")
     if not l2 >= 0:
-        raise ValueError(f"l2 must be >= 0, got {l2}")
+        raise InputError(f"l2 must be >= 0, got {l2}")
     sizes = (X.shape[1], *[int(h) for h in hidden], Y.shape[1])
     base = MLP.initial(sizes, seed, X, Y)
     if X.shape[0] * Y.shape[1] + (base.n_params if l2 > 0 else 0) < base.n_params:
-        raise ValueError(f"{X.shape[0]} rows are too few for {base.n_params} weights without l2 > 0")
+        raise InputError(f"{X.shape[0]} rows are too few for {base.n_params} weights without l2 > 0")
     res_fn, jac_fn = _residuals(base, X, Y, l2)
     best = None
     for r in range(restarts):

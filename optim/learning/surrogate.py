@@ -22,6 +22,7 @@ from typing import Mapping, Sequence
 import casadi as ca
 import numpy as np
 
+from ...errors import InputError
 from .dataset import INPUT_NAMES, THESIS_RANGES, StepDataset
 from ..infra.store import load_table, save_table
 
@@ -36,7 +37,7 @@ def monomials(n_inputs: int, degree: int) -> tuple[tuple[int, ...], ...]:
     """Exponent tuples of every monomial of total degree <= ``degree``, by degree then lexicographic
     (descending); C(n + d, d) of them (21 for n = 5, d = 2; 56 for d = 3)."""
     if n_inputs < 1 or degree < 0:
-        raise ValueError(f"monomials: need n_inputs >= 1 and degree >= 0, got {n_inputs}, {degree}")
+        raise InputError(f"monomials: need n_inputs >= 1 and degree >= 0, got {n_inputs}, {degree}")
     exps = [e for e in itertools.product(range(degree + 1), repeat=n_inputs) if sum(e) <= degree]
     return tuple(sorted(exps, key=lambda e: (sum(e), tuple(-k for k in e))))
 
@@ -54,11 +55,11 @@ class Polynomial:
     def __post_init__(self):
         n = len(self.input_names)
         if any(len(e) != n for e in self.exponents):
-            raise ValueError(f"Polynomial: every exponent tuple needs {n} entries")
+            raise InputError(f"Polynomial: every exponent tuple needs {n} entries")
         if np.shape(self.coefficients) != (len(self.exponents),):
-            raise ValueError(f"Polynomial: {len(self.exponents)} coefficients expected, got {np.shape(self.coefficients)}")
+            raise InputError(f"Polynomial: {len(self.exponents)} coefficients expected, got {np.shape(self.coefficients)}")
         if np.any(np.asarray(self.half_width) <= 0):
-            raise ValueError("Polynomial: half_width must be positive")
+            raise InputError("Polynomial: half_width must be positive")
 
     @property
     def degree(self) -> int:
@@ -68,7 +69,7 @@ class Polynomial:
         """(n, n_terms) matrix of the monomials at the rows of X."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
         if X.shape[1] != len(self.input_names):
-            raise ValueError(f"Polynomial: X must have {len(self.input_names)} columns {self.input_names}, got {X.shape}")
+            raise InputError(f"Polynomial: X must have {len(self.input_names)} columns {self.input_names}, got {X.shape}")
         return design_matrix((X - self.center) / self.half_width, self.exponents)
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
@@ -131,12 +132,12 @@ def fit_polynomial(X: np.ndarray, y: np.ndarray, degree: int, input_names: Seque
     X = np.atleast_2d(np.asarray(X, dtype=float))
     y = np.asarray(y, dtype=float).ravel()
     if X.shape[0] != y.shape[0]:
-        raise ValueError(f"fit_polynomial: X has {X.shape[0]} rows but y has {y.shape[0]}")
+        raise InputError(f"fit_polynomial: X has {X.shape[0]} rows but y has {y.shape[0]}")
     if not (np.all(np.isfinite(X)) and np.all(np.isfinite(y))):
-        raise ValueError("fit_polynomial: X and y must be finite (drop the failed steps first)")
+        raise InputError("fit_polynomial: X and y must be finite (drop the failed steps first)")
     exps = monomials(X.shape[1], degree)
     if X.shape[0] < len(exps):
-        raise ValueError(f"fit_polynomial: {len(exps)} coefficients need at least as many rows, got {X.shape[0]}")
+        raise InputError(f"fit_polynomial: {len(exps)} coefficients need at least as many rows, got {X.shape[0]}")
     lo = X.min(axis=0) if lower is None else np.asarray(lower, dtype=float)
     hi = X.max(axis=0) if upper is None else np.asarray(upper, dtype=float)
     center, half = (hi + lo) / 2, np.where(hi > lo, (hi - lo) / 2, 1.0)
@@ -175,7 +176,7 @@ class FitQuality:
 def fit_quality(true: np.ndarray, predicted: np.ndarray, tolerance: float = 0.1) -> FitQuality:
     t, p = np.asarray(true, dtype=float), np.asarray(predicted, dtype=float)
     if t.shape != p.shape or t.size == 0:
-        raise ValueError(f"fit_quality: true and predicted need the same non-empty shape, got {t.shape}, {p.shape}")
+        raise InputError(f"fit_quality: true and predicted need the same non-empty shape, got {t.shape}, {p.shape}")
     err = np.abs(p - t)
     rel = err / np.abs(t)
     return FitQuality(float(np.mean(err <= tolerance * np.abs(t))), float(np.sqrt(np.mean(err**2))),
@@ -195,7 +196,7 @@ class StepSurrogate:
     def __post_init__(self):
         missing = [n for n in MAP_OUTPUTS if n not in self.polynomials]
         if missing:
-            raise ValueError(f"StepSurrogate: polynomials for {missing} are required")
+            raise InputError(f"StepSurrogate: polynomials for {missing} are required")
 
     @property
     def aux_names(self) -> tuple[str, ...]:
@@ -243,7 +244,7 @@ def load_polynomials(path: Path, kind: str) -> tuple[dict, dict, tuple[str, ...]
     """(columns, metadata without bookkeeping keys, input names) of a file written by :func:`save_polynomials`."""
     cols, meta = load_table(Path(path))
     if meta.get("kind") != kind:
-        raise ValueError(f"{path}: not a saved {kind} (kind {meta.get('kind')!r})")
+        raise InputError(f"{path}: not a saved {kind} (kind {meta.get('kind')!r})")
     names = tuple(meta["input_names"])
     meta = {k: v for k, v in meta.items() if k not in ("kind", "input_names", "columns", "stepmap_version")}
     return cols, meta, names
@@ -263,7 +264,7 @@ class SurrogateFit:
 
 def train_test_split(n: int, train_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     if not 0 < train_fraction < 1:
-        raise ValueError(f"train_fraction must be in (0, 1), got {train_fraction}")
+        raise InputError(f"train_fraction must be in (0, 1), got {train_fraction}")
     perm = np.random.default_rng(seed).permutation(n)
     k = int(round(train_fraction * n))
     return np.sort(perm[:k]), np.sort(perm[k:])
@@ -277,10 +278,10 @@ def fit_step_surrogate(data: StepDataset, seed: int = 0, train_fraction: float =
     ``min_values`` (output -> bound) constrains outputs from below."""
     use = data.ok if select is None else data.ok & np.asarray(select, dtype=bool)
     if select is not None and np.shape(select) != data.ok.shape:
-        raise ValueError(f"fit_step_surrogate: select must have one entry per row ({len(data)}), got {np.shape(select)}")
+        raise InputError(f"fit_step_surrogate: select must have one entry per row ({len(data)}), got {np.shape(select)}")
     ok = np.flatnonzero(use)
     if len(ok) == 0:
-        raise ValueError("fit_step_surrogate: no successful steps to fit")
+        raise InputError("fit_step_surrogate: no successful steps to fit")
     tr, te = train_test_split(len(ok), train_fraction, seed)
     tr, te = ok[tr], ok[te]
     X = data.inputs

@@ -32,6 +32,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from ...errors import InputError
 from ...failures import Failure
 from .planning_model import PlanningModel
 from .sqp import SQP, SQPOptions
@@ -45,7 +46,7 @@ STATE_NAMES = ("xdot", "y")
 def _interval(name: str, v) -> tuple[float, float]:
     lo, hi = (float(a) for a in v)
     if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
-        raise ValueError(f"PlannerConfig.{name} must be finite (lower, upper) with lower <= upper, got {v}")
+        raise InputError(f"PlannerConfig.{name} must be finite (lower, upper) with lower <= upper, got {v}")
     return lo, hi
 
 
@@ -82,21 +83,21 @@ class PlannerConfig:
         for nm in ("step_length", "theta", "Pb", "Pt", "xdot", "y"):
             _interval(nm, getattr(self, nm))
         if not (np.isfinite(self.goal_tolerance) and self.goal_tolerance >= 0):
-            raise ValueError(f"PlannerConfig.goal_tolerance must be >= 0, got {self.goal_tolerance}")
+            raise InputError(f"PlannerConfig.goal_tolerance must be >= 0, got {self.goal_tolerance}")
         if not 0 <= self.clearance <= 1:
-            raise ValueError(f"PlannerConfig.clearance must be in [0, 1], got {self.clearance}")
+            raise InputError(f"PlannerConfig.clearance must be in [0, 1], got {self.clearance}")
         if not (np.isfinite(self.horizon) and self.horizon > 0):
-            raise ValueError(f"PlannerConfig.horizon must be > 0, got {self.horizon}")
+            raise InputError(f"PlannerConfig.horizon must be > 0, got {self.horizon}")
         if self.step_length[0] <= 0:
-            raise ValueError(f"PlannerConfig.step_length lower bound must be > 0, got {self.step_length}")
+            raise InputError(f"PlannerConfig.step_length lower bound must be > 0, got {self.step_length}")
         if self.outer not in ("all", "local"):
-            raise ValueError(f"PlannerConfig.outer must be 'all' or 'local', got {self.outer!r}")
+            raise InputError(f"PlannerConfig.outer must be 'all' or 'local', got {self.outer!r}")
         if self.solver not in ("ipopt", "sqp"):
-            raise ValueError(f"PlannerConfig.solver must be 'ipopt' or 'sqp', got {self.solver!r}")
+            raise InputError(f"PlannerConfig.solver must be 'ipopt' or 'sqp', got {self.solver!r}")
         if self.max_steps < 1:
-            raise ValueError(f"PlannerConfig.max_steps must be >= 1, got {self.max_steps}")
+            raise InputError(f"PlannerConfig.max_steps must be >= 1, got {self.max_steps}")
         if self.y[0] <= 1.0:
-            raise ValueError(f"PlannerConfig.y lower bound must exceed 1 (rule 4 of 7.4.1), got {self.y}")
+            raise InputError(f"PlannerConfig.y lower bound must exceed 1 (rule 4 of 7.4.1), got {self.y}")
 
     @property
     def u_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -232,7 +233,7 @@ class _InnerNLP:
                                          opts)
             else:
                 if not self.model.exact_hessian:
-                    raise ValueError("PlannerConfig.solver 'sqp' needs a model with exact Hessians (the surrogate)")
+                    raise InputError("PlannerConfig.solver 'sqp' needs a model with exact Hessians (the surrogate)")
                 self._solver = SQP(self.w, self.p, self.f, self.g,
                                    SQPOptions(max_iter=cfg.max_iter, tol=max(cfg.tol, 1e-9)))
         return self._solver
@@ -274,15 +275,15 @@ class Planner:
         """Every N with N L_min <= distance <= N L_max (the outer loop of eq 7.3)."""
         Lmin, Lmax = self.config.step_length
         if not (np.isfinite(distance) and distance > 0):
-            raise ValueError(f"distance must be a positive number, got {distance}")
+            raise InputError(f"distance must be a positive number, got {distance}")
         if distance <= Lmin:
-            raise ValueError(f"horizon {distance:.4g} is shorter than one step (the shortest step is "
+            raise InputError(f"horizon {distance:.4g} is shorter than one step (the shortest step is "
                              f"step_length[0] = {Lmin:g}); plan over at least {Lmin:g}")
         # N = distance / L exactly would pin every step at its bound: leave those out
         lo = max(1, math.ceil(distance / Lmax + 1e-6))
         hi = min(self.config.max_steps, math.floor(distance / Lmin - 1e-6))
         if lo > hi:
-            raise ValueError(f"distance {distance:.4g} needs between {lo} and {math.floor(distance / Lmin)} steps, "
+            raise InputError(f"distance {distance:.4g} needs between {lo} and {math.floor(distance / Lmin)} steps, "
                              f"more than max_steps = {self.config.max_steps}")
         return list(range(lo, hi + 1))
 
@@ -294,7 +295,7 @@ class Planner:
     def check_reachable(self, z0, x0: float) -> None:
         lo, hi = self.reach(z0, x0)
         if not self.cost.terrain.stones_within(lo, hi, self.cost.margin):
-            raise ValueError(f"terrain: no stone within reach of the apex at x = {x0:.4g} (xdot = {z0[0]:.4g}, "
+            raise InputError(f"terrain: no stone within reach of the apex at x = {x0:.4g} (xdot = {z0[0]:.4g}, "
                              f"y = {z0[1]:.4g}): the next foothold lands in [{lo:.4g}, {hi:.4g}] for theta in "
                              f"{self.config.theta}")
 
@@ -340,11 +341,11 @@ class Planner:
         initial guesses; ``min_step``: a lower step-length bound other than the configured one."""
         z0 = np.asarray(z0, dtype=float).ravel()
         if z0.shape != (2,) or not np.all(np.isfinite(z0)):
-            raise ValueError(f"z0 must be a finite apex state (xdot, y), got {z0}")
+            raise InputError(f"z0 must be a finite apex state (xdot, y), got {z0}")
         distance = self.config.horizon if distance is None else float(distance)
         counts = self.step_counts(distance) if steps is None else [int(n) for n in steps]
         if not counts:
-            raise ValueError("steps must name at least one step count")
+            raise InputError("steps must name at least one step count")
         self.check_reachable(z0, x0)
         p = np.array([z0[0], z0[1], x0, distance])
         t0 = time.perf_counter()
@@ -549,7 +550,7 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
     F = F or step_map("hopper_nondim")
     cfg, goal = planner.config, planner.cost.terrain.goal
     if cfg.horizon < cfg.step_length[0]:
-        raise ValueError(f"horizon {cfg.horizon:g} is shorter than one step (step_length[0] = {cfg.step_length[0]:g})")
+        raise InputError(f"horizon {cfg.horizon:g} is shorter than one step (step_length[0] = {cfg.step_length[0]:g})")
     z, x = np.asarray(z0, float), float(x0)
     steps, plans, warm, status, fallbacks = [], [], None, "reached", 0
     while True:

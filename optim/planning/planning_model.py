@@ -26,6 +26,7 @@ import numpy as np
 from ..learning.feasibility import SuccessClassifier
 from ..core.step_map import StepMap, step_map
 from ..learning.surrogate import StepSurrogate
+from ...errors import InputError
 
 
 @dataclass(frozen=True)
@@ -49,7 +50,7 @@ def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | No
     aux = surrogate.aux_names
     for need in ("energy", "step_length", "t_rise"):
         if need not in aux:
-            raise ValueError(f"surrogate_model: the surrogate has no {need!r} polynomial (has {aux})")
+            raise InputError(f"surrogate_model: the surrogate has no {need!r} polynomial (has {aux})")
     z, u = ca.SX.sym("z", 2), ca.SX.sym("u", 3)
     zn, a = surrogate.function(z, u)
     f = ca.Function("surrogate_step", [z, u], [zn] + [a[aux.index(n)] for n in ("energy", "step_length", "t_rise")]
@@ -64,7 +65,7 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
     with ``classifier`` the same margin constraint as the surrogate's (the same feasible set)."""
     F = F or step_map("hopper_nondim")
     if not eps > 0:
-        raise ValueError(f"exact_model: eps must be > 0 (|a| is not differentiable at a = 0), got {eps}")
+        raise InputError(f"exact_model: eps must be > 0 (|a| is not differentiable at a = 0), got {eps}")
     z, u = ca.MX.sym("z", 2), ca.MX.sym("u", 3)
     xn, _, y = F.function(z, u, ca.DM(F.model.parameter_vector(eps=eps)))[:3]
     rows = [F.model.output_names.index(n) for n in ("energy", "step_length", "t_rise")]

@@ -18,6 +18,8 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from ...errors import InputError
+
 
 @dataclass(frozen=True)
 class Stone:
@@ -28,7 +30,7 @@ class Stone:
 
     def __post_init__(self):
         if not (np.isfinite(self.start) and np.isfinite(self.end)) or self.end <= self.start:
-            raise ValueError(f"Stone: need finite start < end, got [{self.start}, {self.end}]")
+            raise InputError(f"Stone: need finite start < end, got [{self.start}, {self.end}]")
 
     @property
     def width(self) -> float:
@@ -45,13 +47,13 @@ class Terrain:
 
     def __post_init__(self):
         if not self.stones:
-            raise ValueError("Terrain: stones must not be empty")
+            raise InputError("Terrain: stones must not be empty")
         for a, b in zip(self.stones, self.stones[1:]):
             if b.start <= a.end:
-                raise ValueError(f"Terrain: stones must be ordered and separated by gaps; [{a.start}, {a.end}] "
+                raise InputError(f"Terrain: stones must be ordered and separated by gaps; [{a.start}, {a.end}] "
                                  f"and [{b.start}, {b.end}] touch or overlap")
         if not np.isfinite(self.goal):
-            raise ValueError(f"Terrain: goal must be finite, got {self.goal}")
+            raise InputError(f"Terrain: goal must be finite, got {self.goal}")
 
     @property
     def gaps(self) -> tuple[tuple[float, float], ...]:
@@ -80,9 +82,9 @@ def random_terrain(seed: int, length: float = 12.0, width: tuple[float, float] =
     that holds the goal ``length`` (reproducible from ``seed``)."""
     for nm, (lo, hi) in (("width", width), ("gap", gap)):
         if not 0 < lo <= hi:
-            raise ValueError(f"random_terrain: {nm} must be (lo, hi) with 0 < lo <= hi, got {(lo, hi)}")
+            raise InputError(f"random_terrain: {nm} must be (lo, hi) with 0 < lo <= hi, got {(lo, hi)}")
     if length <= start[1]:
-        raise ValueError(f"random_terrain: length must exceed the start platform's end {start[1]}, got {length}")
+        raise InputError(f"random_terrain: length must exceed the start platform's end {start[1]}, got {length}")
     rng = np.random.default_rng(seed)
     stones = [Stone(*start)]
     x = start[1]
@@ -114,12 +116,12 @@ class TerrainCost:
 
     def __post_init__(self):
         if not (np.isfinite(self.height) and self.height > 0):
-            raise ValueError(f"TerrainCost: height must be > 0, got {self.height}")
+            raise InputError(f"TerrainCost: height must be > 0, got {self.height}")
         if not (np.isfinite(self.margin) and self.margin >= 0):
-            raise ValueError(f"TerrainCost: margin must be >= 0, got {self.margin}")
+            raise InputError(f"TerrainCost: margin must be >= 0, got {self.margin}")
         narrow = [s for s in self.terrain.stones if s.width <= 2 * self.margin]
         if narrow:
-            raise ValueError(f"TerrainCost: margin {self.margin} leaves no room on stones {narrow}")
+            raise InputError(f"TerrainCost: margin {self.margin} leaves no room on stones {narrow}")
 
     @property
     def edges(self) -> tuple[tuple[float, float], ...]:

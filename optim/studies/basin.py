@@ -17,6 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ...errors import InputError
 from .robustness import rollout
 from ..control.walker_control import RATE, NominalCycle, passive_cycle
 from .walker_robustness import ControllerSpec
@@ -58,7 +59,7 @@ def slope_cycles(gammas: Sequence[float], start: float = 0.009) -> list[NominalC
     shallow slopes); ValueError naming the slope where none converges."""
     g = np.asarray(gammas, dtype=float)
     if g.ndim != 1 or g.size == 0 or not np.isfinite(g).all():
-        raise ValueError(f"gammas must be a non-empty list of finite slopes, got {gammas}")
+        raise InputError(f"gammas must be a non-empty list of finite slopes, got {gammas}")
     order = np.argsort(np.abs(g - start))
     cycles: dict[int, NominalCycle] = {}
     for i in order:
@@ -67,7 +68,7 @@ def slope_cycles(gammas: Sequence[float], start: float = 0.009) -> list[NominalC
         guess = cycles[near].state if near is not None else None
         c = passive_cycle(parameters={"gamma": float(g[i])}, guess=guess)
         if not c.converged:
-            raise ValueError(f"gammas: no passive cycle at gamma = {g[i]} ({c.status})")
+            raise InputError(f"gammas: no passive cycle at gamma = {g[i]} ({c.status})")
         cycles[i] = c
     return [cycles[i] for i in range(g.size)]
 
@@ -76,7 +77,7 @@ def basins(cycles: Sequence[NominalCycle], specs: Sequence[ControllerSpec], n_st
            tol: float = 1e-4, max_rounds: int = 12) -> list[Basin]:
     """The basin of every controller at every cycle's slope (see module doc)."""
     if n_steps < 1 or points < 1 or not tol > 0:
-        raise ValueError(f"n_steps and points must be >= 1 and tol > 0, got {n_steps}, {points}, {tol}")
+        raise InputError(f"n_steps and points must be >= 1 and tol > 0, got {n_steps}, {points}, {tol}")
     cycles, specs = list(cycles), list(specs)
     controllers = [s.build(c) for c in cycles for s in specs]
     F = controllers[0].F

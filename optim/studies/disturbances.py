@@ -25,6 +25,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..core.lyapunov import QuadraticLyapunov
+from ...errors import InputError
 from .robustness import Disturbance, Rollout, StepInputs, rollout
 from ..core.step_map import StepMap
 
@@ -32,14 +33,14 @@ from ..core.step_map import StepMap
 def _index(names: Sequence[str], wanted: Sequence[str], what: str) -> list[int]:
     bad = [n for n in wanted if n not in names]
     if bad:
-        raise ValueError(f"{what}: unknown name(s) {bad}; known: {list(names)}")
+        raise InputError(f"{what}: unknown name(s) {bad}; known: {list(names)}")
     return [list(names).index(n) for n in wanted]
 
 
 def _sigma(sigma: float) -> float:
     s = float(sigma)
     if not (np.isfinite(s) and s >= 0):
-        raise ValueError(f"sigma must be finite and >= 0, got {sigma}")
+        raise InputError(f"sigma must be finite and >= 0, got {sigma}")
     return s
 
 
@@ -157,10 +158,10 @@ def noise_study(F: StepMap, controller: Callable, x0, factor: str, sigmas: Seque
     """``runs`` episodes of ``n_steps`` steps from ``x0`` for each sigma (``disturbance(sigma)``
     builds the disturbance); sigma i uses seed ``seed + i`` (4.4.3.5, Figs. 23-24)."""
     if runs < 1 or n_steps < 1:
-        raise ValueError(f"runs and n_steps must be >= 1, got {runs}, {n_steps}")
+        raise InputError(f"runs and n_steps must be >= 1, got {runs}, {n_steps}")
     sig = np.asarray(sigmas, dtype=float)
     if sig.ndim != 1 or sig.size == 0 or np.any(~np.isfinite(sig)) or np.any(sig < 0):
-        raise ValueError(f"sigmas must be a non-empty list of finite values >= 0, got {sigmas}")
+        raise InputError(f"sigmas must be a non-empty list of finite values >= 0, got {sigmas}")
     X0 = np.repeat(np.asarray(x0, dtype=float)[None], runs, axis=0)
     steps, means, Vs, states = [], [], [], []
     for i, s in enumerate(sig):

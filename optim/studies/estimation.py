@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
+from ...errors import InputError
 from .disturbances import SensorNoise
 from .robustness import Disturbance, StepInputs
 from ..core.step_map import StepMap
@@ -25,9 +26,9 @@ def _cov(C, n: int, what: str) -> np.ndarray:
     C = np.asarray(C, dtype=float)
     C = np.diag(C) if C.ndim == 1 else C
     if C.shape != (n, n) or not np.all(np.isfinite(C)) or not np.allclose(C, C.T):
-        raise ValueError(f"{what} must be a symmetric {n}x{n} matrix or {n} variances, got {C.tolist()}")
+        raise InputError(f"{what} must be a symmetric {n}x{n} matrix or {n} variances, got {C.tolist()}")
     if np.linalg.eigvalsh(C).min() <= 0:
-        raise ValueError(f"{what} must be positive definite, got eigenvalues {np.linalg.eigvalsh(C).tolist()}")
+        raise InputError(f"{what} must be positive definite, got eigenvalues {np.linalg.eigvalsh(C).tolist()}")
     return C
 
 

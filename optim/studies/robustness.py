@@ -22,6 +22,7 @@ from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
+from ...errors import InputError
 from ...failures import Failure
 from ..core.step_map import StepMap
 
@@ -79,9 +80,9 @@ def rollout(F: StepMap, controller: Callable[[np.ndarray], np.ndarray] | Sequenc
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     n = x0.shape[0]
     if x0.shape[1] != m.nx:
-        raise ValueError(f"{m.name}: x0 must have {m.nx} columns {m.state_names}, got {x0.shape}")
+        raise InputError(f"{m.name}: x0 must have {m.nx} columns {m.state_names}, got {x0.shape}")
     if n_steps < 0:
-        raise ValueError(f"n_steps must be >= 0, got {n_steps}")
+        raise InputError(f"n_steps must be >= 0, got {n_steps}")
     base = m.parameter_vector() if params is None else np.asarray(params, dtype=float)
     P0 = np.broadcast_to(base, (n, m.np)).copy()
     rng = np.random.default_rng(seed) if rng is None else rng
@@ -119,12 +120,12 @@ def _grouped(controller, groups, n: int, nu: int) -> Callable[[np.ndarray, np.nd
     """(measured rows, their episode indices) -> (rows, nu) controls."""
     if groups is None:
         if not callable(controller):
-            raise ValueError("controller: a sequence of controllers needs groups (one index per episode)")
+            raise InputError("controller: a sequence of controllers needs groups (one index per episode)")
         return lambda X, rows: np.asarray(controller(X), dtype=float).reshape(len(rows), nu)
     groups = np.asarray(groups)
     controllers = list(controller) if not callable(controller) else [controller]
     if groups.shape != (n,) or groups.min(initial=0) < 0 or groups.max(initial=0) >= len(controllers):
-        raise ValueError(f"groups must be {n} indices into the {len(controllers)} controllers, got shape "
+        raise InputError(f"groups must be {n} indices into the {len(controllers)} controllers, got shape "
                          f"{groups.shape}")
 
     def control(X, rows):

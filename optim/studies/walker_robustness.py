@@ -23,6 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ...errors import InputError
 from ...failures import Failure
 from ..infra.parallel import Executor, SerialExecutor
 from .robustness import Disturbance, StepInputs, rollout
@@ -41,7 +42,7 @@ class Terrain:
     @classmethod
     def random(cls, n_terrains: int, n_steps: int, seed: int) -> "Terrain":
         if n_terrains < 1 or n_steps < 1:
-            raise ValueError(f"n_terrains and n_steps must be >= 1, got {n_terrains}, {n_steps}")
+            raise InputError(f"n_terrains and n_steps must be >= 1, got {n_terrains}, {n_steps}")
         return cls(np.random.default_rng(seed).random((n_terrains, n_steps)), int(seed))
 
     @property
@@ -84,9 +85,9 @@ class ControllerSpec:
 
     def __post_init__(self):
         if self.kind not in CONTROLLER_KINDS:
-            raise ValueError(f"kind must be one of {CONTROLLER_KINDS}, got {self.kind!r}")
+            raise InputError(f"kind must be one of {CONTROLLER_KINDS}, got {self.kind!r}")
         if self.belief and self.kind != "oclf":
-            raise ValueError(f"belief: only the OCLF takes a believed model, not {self.kind!r}")
+            raise InputError(f"belief: only the OCLF takes a believed model, not {self.kind!r}")
         if not self.label:
             object.__setattr__(self, "label", self.default_label())
 
@@ -141,7 +142,7 @@ class RobustnessStudy:
         for r in self.rows:
             if r.controller == controller and np.isclose(r.sigma, sigma):
                 return r
-        raise ValueError(f"no row for controller {controller!r} at sigma {sigma}; controllers: {self.labels}")
+        raise InputError(f"no row for controller {controller!r} at sigma {sigma}; controllers: {self.labels}")
 
     def series(self, controller: str, field_name: str) -> np.ndarray:
         return np.array([getattr(self.row(controller, s), field_name) for s in self.sigmas])
@@ -199,15 +200,15 @@ def robustness_study(cycle: NominalCycle, specs: Sequence[ControllerSpec], sigma
     ``step_ups=False`` (the simplest walker's Figs. 5-7) rejects sigma < 0."""
     sig = np.asarray(sigmas, dtype=float)
     if sig.ndim != 1 or sig.size == 0 or not np.isfinite(sig).all():
-        raise ValueError(f"sigmas must be a non-empty list of finite numbers, got {sigmas}")
+        raise InputError(f"sigmas must be a non-empty list of finite numbers, got {sigmas}")
     if not step_ups and (sig < 0).any():
-        raise ValueError(f"sigmas: only step-downs (sigma >= 0) are meant here, got {sig[sig < 0].tolist()}")
+        raise InputError(f"sigmas: only step-downs (sigma >= 0) are meant here, got {sig[sig < 0].tolist()}")
     specs = list(specs)
     if not specs:
-        raise ValueError("specs: give at least one controller")
+        raise InputError("specs: give at least one controller")
     labels = tuple(s.label for s in specs)
     if len(set(labels)) != len(labels):
-        raise ValueError(f"specs: controller labels must be unique, got {labels}")
+        raise InputError(f"specs: controller labels must be unique, got {labels}")
     for s in specs:
         s.build(cycle)                              # bad specs fail here, not in a worker
     terrain = Terrain.random(n_terrains, n_steps, seed)
