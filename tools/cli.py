@@ -90,9 +90,19 @@ def _output_file(path: Path, what: str) -> Path:
         raise UsageError(f"{what} {path}: is a folder, not a file")
     if not folder.is_dir():
         raise UsageError(f"{what} {path}: the folder {folder} does not exist")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise UsageError(f"{what} {path}: the folder {folder} is not writable")
+    _check_writable(folder, f"{what} {path}")
     return path
+
+
+def _check_writable(folder: Path, what: str) -> None:
+    """UsageError unless a file can be created in ``folder`` (tried: permissions say nothing to root)."""
+    import tempfile
+
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise UsageError(f"{what}: the folder {folder} is not writable ({exc.strerror or exc})") from None
 
 
 def _output_folder(path: Path, what: str) -> Path:
@@ -102,8 +112,7 @@ def _output_folder(path: Path, what: str) -> Path:
         existing = existing.parent
     if not existing.is_dir():
         raise UsageError(f"{what} {path}: {existing} is a file, not a folder")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise UsageError(f"{what} {path}: {existing} is not writable")
+    _check_writable(existing, f"{what} {path}")
     return path
 
 
@@ -445,6 +454,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except InputError as exc:
         print(f"stepmap {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:        # the reader went away (`stepmap reproduce list | head`)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except Exception:  # noqa: BLE001 -- the boundary: show the traceback, say it is our fault
         traceback.print_exc()
         print(f"stepmap {args.command}: internal error (not a problem with your input); please report it "

@@ -42,6 +42,8 @@ log = logging.getLogger(__name__)
 CHECKSUM = "_sha256"
 #: the array inside a chunk naming the job it belongs to (its :func:`job_key`)
 JOB = "_job"
+#: the array inside a table's ``.npz`` holding the SHA-256 of its ``.json`` metadata
+META_CHECKSUM = "_sha256_json"
 
 
 # -- atomic writes and strict JSON ------------------------------------------------------------
@@ -123,8 +125,8 @@ def write_json(path, obj) -> Path:
 
 
 # -- checksummed arrays ---------------------------------------------------------------------
-def _digest(arrays: Mapping[str, np.ndarray], extra: bytes = b"") -> str:
-    h = hashlib.sha256(extra)
+def _digest(arrays: Mapping[str, np.ndarray]) -> str:
+    h = hashlib.sha256()
     for k in sorted(arrays):
         a = np.ascontiguousarray(arrays[k])
         h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
@@ -132,22 +134,22 @@ def _digest(arrays: Mapping[str, np.ndarray], extra: bytes = b"") -> str:
     return h.hexdigest()
 
 
-def save_arrays(path, arrays: Mapping[str, np.ndarray], extra: bytes = b"") -> Path:
-    """``np.savez`` of ``arrays`` plus their checksum (covering ``extra`` bytes too), atomically."""
+def save_arrays(path, arrays: Mapping[str, np.ndarray]) -> Path:
+    """``np.savez`` of ``arrays`` plus their checksum, atomically."""
     arrays = {k: np.asarray(v) for k, v in arrays.items()}
     with atomic_file(path) as fh:
-        np.savez(fh, **arrays, **{CHECKSUM: np.array(_digest(arrays, extra))})
+        np.savez(fh, **arrays, **{CHECKSUM: np.array(_digest(arrays))})
     return Path(path)
 
 
-def load_arrays(path, extra: bytes = b"", required: bool = True) -> dict[str, np.ndarray]:
+def load_arrays(path, required: bool = True) -> dict[str, np.ndarray]:
     """The arrays of a ``.npz`` written by :func:`save_arrays`, checksum verified.
 
     Raises
     ------
     DamagedFileError
-        The file is empty, truncated, not a ``.npz``, or its arrays (or ``extra``) do not match
-        the stored checksum (or it has none and ``required``).
+        The file is empty, truncated, not a ``.npz``, or its arrays do not match the stored
+        checksum (or it has none and ``required``).
     """
     path = Path(path)
     try:
@@ -167,22 +169,22 @@ def load_arrays(path, extra: bytes = b"", required: bool = True) -> dict[str, np
         if required:
             raise DamagedFileError(path, "no checksum (not written by stepmap, or damaged)")
         return arrays
-    if str(stored) != _digest(arrays, extra):
+    if str(stored) != _digest(arrays):
         raise DamagedFileError(path, "checksum mismatch (the file was changed or damaged)")
     return arrays
 
 
 # -- tables ---------------------------------------------------------------------------------
 def save_table(path: Path, columns: Mapping[str, np.ndarray], metadata: Mapping, csv_too: bool = True) -> Path:
-    """Write ``path``.json (metadata), ``path``.npz (arrays; its checksum covers the metadata
-    too) and ``path``.csv (1-D columns), each atomically."""
+    """Write ``path``.json (metadata), ``path``.npz (arrays, with the SHA-256 of the metadata
+    text) and ``path``.csv (1-D columns), each atomically."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {k: np.asarray(v) for k, v in columns.items()}
     meta = {"stepmap_version": __version__, **dict(metadata), "columns": list(arrays)}
     meta_text = dumps(meta, indent=2) + "\n"
     write_text(path.with_suffix(".json"), meta_text)
-    save_arrays(path.with_suffix(".npz"), arrays, extra=meta_text.encode())
+    save_arrays(path.with_suffix(".npz"), {**arrays, META_CHECKSUM: np.array(_text_hash(meta_text))})
     if csv_too:
         flat = {k: v for k, v in arrays.items() if v.ndim == 1}
         if flat:
@@ -210,12 +212,19 @@ def load_table(path: Path) -> tuple[dict[str, np.ndarray], dict]:
         meta_text = js.read_text(encoding="utf-8") if js.exists() else ""
     except UnicodeDecodeError:
         raise DamagedFileError(js, "not UTF-8 text") from None
-    arrays = load_arrays(npz, extra=meta_text.encode(), required=False)
+    arrays = load_arrays(npz, required=False)
+    recorded = arrays.pop(META_CHECKSUM, None)
+    if recorded is not None and str(recorded) != _text_hash(meta_text):
+        raise DamagedFileError(js, f"missing or changed: does not match the checksum recorded in {npz.name}")
     try:
         meta = json.loads(meta_text) if meta_text else {}
     except json.JSONDecodeError as exc:
         raise DamagedFileError(js, f"not valid JSON ({exc})") from None
     return arrays, meta
+
+
+def _text_hash(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def _cell(v):

@@ -1,0 +1,419 @@
+"""Nothing lost, nothing silent: one test per way a kill, a damaged file, a cluster or bad input
+used to lose work or give a wrong answer without a word (each failed before the fix)."""
+
+import json
+import logging
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from stepmap.errors import DamagedFileError, InputError
+from stepmap.optim.infra import store
+from stepmap.optim.infra.parallel import SerialExecutor, executor
+from stepmap.optim.infra.store import load_table, run_chunked, save_table
+from stepmap.tools.cli import main
+
+SPEC = {"job": "squares"}
+
+
+def squares(items):
+    a = np.asarray(items, dtype=float)
+    return {"x": a, "y": np.sqrt(a) * np.pi}
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+# -- 1. a kill at the wrong moment, a damaged checkpoint --------------------------------------------------
+def test_an_empty_job_description_is_named_and_the_chunks_are_kept(tmp_path, caplog):
+    """A kill while job.json was rewritten in place left it empty: every later run failed with an
+    unnamed JSONDecodeError and every finished chunk was stranded."""
+    folder = tmp_path / "job"
+    fresh = run_chunked(squares, list(range(10)), folder, SPEC, chunk_size=3)
+    stamps = {p.name: p.stat().st_mtime_ns for p in folder.glob("chunk_*.npz")}
+    (folder / "job.json").write_text("")
+    with caplog.at_level(logging.WARNING):
+        resumed = run_chunked(squares, list(range(10)), folder, SPEC, chunk_size=3, resume=True)
+    assert "job.json" in caplog.text
+    assert stamps == {p.name: p.stat().st_mtime_ns for p in folder.glob("chunk_*.npz")}   # none redone
+    for k in fresh:
+        assert resumed[k].tobytes() == fresh[k].tobytes()
+    assert json.loads((folder / "job.json").read_text())["key"] == store.job_key(SPEC)
+
+
+@pytest.mark.parametrize("damage", ["empty", "truncated", "changed"])
+def test_a_damaged_chunk_is_named_and_recomputed(tmp_path, caplog, damage):
+    """A damaged chunk gave a BadZipFile traceback that did not name the file."""
+    folder = tmp_path / "job"
+    fresh = run_chunked(squares, list(range(10)), folder, SPEC, chunk_size=3)
+    chunk = folder / "chunk_00001.npz"
+    raw = chunk.read_bytes()
+    chunk.write_bytes({"empty": b"", "truncated": raw[: len(raw) // 2],
+                       "changed": raw.replace(np.float64(3.0).tobytes(), np.float64(3.5).tobytes())}[damage])
+    with caplog.at_level(logging.WARNING):
+        resumed = run_chunked(squares, list(range(10)), folder, SPEC, chunk_size=3, resume=True)
+    assert str(chunk) in caplog.text
+    for k in fresh:
+        assert resumed[k].tobytes() == fresh[k].tobytes()
+
+
+def test_a_chunk_of_another_job_is_refused_with_the_reason(tmp_path):
+    folder = tmp_path / "job"
+    run_chunked(squares, list(range(4)), folder, SPEC, chunk_size=2)
+    (folder / "job.json").write_text("")                       # damaged, so only the chunk can tell
+    with pytest.raises(InputError, match="different job"):
+        run_chunked(squares, list(range(4)), folder, {"job": "other"}, chunk_size=2, resume=True)
+
+
+@pytest.mark.parametrize("part", ["npz", "json"])
+def test_a_damaged_table_names_the_file(tmp_path, part):
+    path = save_table(tmp_path / "t", {"a": np.arange(5.0)}, {"what": "test"}).with_suffix("")
+    target = path.with_suffix(f".{part}")
+    target.write_bytes(target.read_bytes()[:-7])
+    with pytest.raises(DamagedFileError, match=str(target.name)):
+        load_table(path)
+
+
+def test_a_damaged_roa_cache_entry_is_recomputed(tmp_path, caplog):
+    """A damaged ROA cache entry gave KeyError: 'bracket'."""
+    from stepmap.optim.agility.library import CycleLibrary
+    from stepmap.optim.agility.roa import ROASettings
+
+    st = ROASettings(levels=1, points=4, tol=0.5)
+    lib = CycleLibrary(roa=st, cache=tmp_path)
+    first = lib.add((5.0, 1.3))
+    lib.estimate_roas()
+    entry = next(tmp_path.glob("roa_*.json"))
+    entry.write_text(json.dumps({k: v for k, v in json.loads(entry.read_text()).items() if k != "bracket"}))
+    with caplog.at_level(logging.WARNING):
+        again = CycleLibrary(roa=st, cache=tmp_path).add((5.0, 1.3))
+    assert "roa_" in caplog.text and again.roa is None                 # named, and left to be recomputed
+    lib2 = CycleLibrary(roa=st, cache=tmp_path)
+    lib2.add((5.0, 1.3))
+    assert lib2.estimate_roas()[0].c == first.c
+
+
+def test_writes_are_atomic(tmp_path):
+    """A failure half-way through a write leaves the old file, and no temporary file."""
+    target = tmp_path / "out.txt"
+    target.write_text("old\n")
+    with pytest.raises(RuntimeError):
+        with store.atomic_file(target, "w") as fh:
+            fh.write("new, half")
+            raise RuntimeError("killed")
+    assert target.read_text() == "old\n" and sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
+
+
+def test_json_is_strict():
+    text = store.dumps({"a": float("nan"), "b": np.array([1.0, np.inf]), "c": np.float64(-np.inf), "d": 2})
+    assert json.loads(text, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}")) == \
+        {"a": None, "b": [1.0, None], "c": None, "d": 2}
+
+
+# -- 2. a damaged compiled library -------------------------------------------------------------------------
+COMPILED = textwrap.dedent("""
+    import casadi as ca
+    from stepmap.optim.core.compile import native
+    x = ca.SX.sym("x")
+    print(float(native([ca.Function("cube", [x], [x ** 3])], "faulttest")["cube"](2.0)[0][0]))
+""")
+
+
+def _compiled_in_subprocess(cache):
+    env = {**os.environ, "STEPMAP_CACHE": str(cache), "STEPMAP_JIT": "1"}
+    return subprocess.run([sys.executable, "-c", COMPILED], env=env, capture_output=True, text=True)
+
+
+@pytest.mark.skipif(not __import__("shutil").which("gcc") and not __import__("shutil").which("cc"),
+                    reason="needs a C compiler")
+@pytest.mark.parametrize("damage", ["truncated", "empty", "changed"])
+def test_a_damaged_compiled_library_is_rebuilt(tmp_path, damage):
+    """A truncated library crashed the process with a bus error, an empty one gave a misleading
+    CasADi traceback, a changed one was loaded silently.  Each is loaded in a fresh process (a
+    library a process has loaded must not change under it)."""
+    first = _compiled_in_subprocess(tmp_path)
+    assert first.returncode == 0 and float(first.stdout) == 8.0, first.stderr
+    lib = next(tmp_path.glob("faulttest_*.so"))
+    raw = lib.read_bytes()
+    lib.unlink()
+    lib.write_bytes({"truncated": raw[: len(raw) // 3], "empty": b"",
+                     "changed": raw[:4000] + bytes([raw[4000] ^ 0xFF]) + raw[4001:]}[damage])
+    again = _compiled_in_subprocess(tmp_path)
+    assert again.returncode == 0 and float(again.stdout) == 8.0, again.stderr
+    assert str(lib) in again.stderr and "rebuilding" in again.stderr
+    assert lib.read_bytes() == raw
+
+
+def test_a_library_that_stays_damaged_fails_naming_the_file_and_the_cache(tmp_path, monkeypatch):
+    from stepmap.optim.core import compile as C
+
+    monkeypatch.setenv("STEPMAP_CACHE", str(tmp_path))
+    lib = tmp_path / "broken.so"
+    lib.write_bytes(b"not a library")
+
+    def rebuild():
+        lib.write_bytes(b"still not a library")
+        C.record_hash(lib)
+        return True
+
+    with pytest.raises(C.CompiledLibraryError, match="broken.so") as err:
+        C.load_verified(lib, lambda path: C.ca.external("f", str(path)), rebuild)
+    assert str(tmp_path) in str(err.value) and "STEPMAP_CACHE" in str(err.value)
+
+
+# -- 3. Dask: relative paths, no scheduler, no workers --------------------------------------------------------
+class Recording(SerialExecutor):
+    def map(self, fn, items, desc=""):
+        self.items = list(items)
+        return super().map(fn, items, desc)
+
+
+def test_chunk_paths_are_absolute_before_tasks_leave(tmp_path, monkeypatch):
+    """Workers resolved the default relative --out against their own working directory."""
+    monkeypatch.chdir(tmp_path)
+    ex = Recording()
+    run_chunked(squares, [1, 2, 3], "relative/out", SPEC, executor=ex, chunk_size=2)
+    assert all(task[2].is_absolute() for task in ex.items)
+
+
+def test_an_unreachable_scheduler_is_a_user_error():
+    with pytest.raises(InputError, match="127.0.0.1:1"):
+        executor(scheduler="tcp://127.0.0.1:1", timeout=1)
+
+
+def test_something_else_on_the_port_is_a_user_error():
+    """A proxy answering on the port led to 'Unable to allocate 3.07 EiB'."""
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(4)
+
+    def answer():
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:
+                return
+            conn.recv(64)
+            conn.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n" * 64)
+            conn.close()
+
+    threading.Thread(target=answer, daemon=True).start()
+    try:
+        with pytest.raises(InputError, match="not a Dask scheduler|no Dask scheduler"):
+            executor(scheduler=f"tcp://127.0.0.1:{srv.getsockname()[1]}", timeout=2)
+    finally:
+        srv.close()
+
+
+def test_a_scheduler_without_workers_is_a_user_error():
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster:
+        with pytest.raises(InputError, match="no worker"):
+            executor(scheduler=cluster.scheduler_address, timeout=1)
+
+
+def test_what_a_worker_returns_is_checked(tmp_path):
+    def wrong_rows(items):
+        return {"x": np.zeros(len(items) + 1)}
+
+    with pytest.raises(RuntimeError, match="rows"):
+        run_chunked(wrong_rows, [1, 2, 3], tmp_path / "j", SPEC, chunk_size=2)
+
+
+# -- 4. inputs that bypassed validation -----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def hopper():
+    from stepmap.optim.core.step_map import step_map
+
+    return step_map("hopper")
+
+
+def test_vector_and_batch_parameters_are_range_checked(hopper):
+    """c_v = -5 was refused by name but 'succeeded' as a vector or a batch column."""
+    m = hopper.model
+    p = m.parameter_vector()
+    p[m.parameter_names.index("c_v")] = -5.0
+    x, u = [5.0, 1.3], [0.3465, 0.0, 0.0]
+    with pytest.raises(InputError, match="c_v"):
+        hopper(x, u, p)
+    P = np.repeat(m.parameter_vector()[None], 3, axis=0)
+    P[2] = p
+    with pytest.raises(InputError, match=r"c_v = -5.0 \(row 2\)"):
+        hopper.batch(np.tile(x, (3, 1)), np.tile(u, (3, 1)), P)
+
+
+def test_complex_input_is_refused(hopper):
+    """Complex input dropped its imaginary part with only a warning."""
+    with pytest.raises(InputError, match="complex"):
+        hopper([5.0 + 1j, 1.3], [0.3465, 0.0, 0.0])
+    with pytest.raises(InputError, match="complex"):
+        hopper.batch(np.array([[5.0, 1.3]]), np.array([[0.3465, 0.0, 0.0j]]))
+    with pytest.raises(InputError, match="real"):
+        hopper({"xdot": 5.0 + 0j, "y": 1.3}, {"theta": 0.3465, "Pb": 0, "Pt": 0})
+
+
+def _csv(tmp_path, text, name="in.csv"):
+    path = tmp_path / name
+    path.write_bytes(text.encode("utf-8") if isinstance(text, str) else text)
+    return path
+
+
+def test_csv_parameters_are_range_checked(tmp_path, capsys):
+    src = _csv(tmp_path, "xdot,y,theta,Pb,Pt,c_v\n5,1.3,0.3465,0,0,0.5\n5,1.3,0.3465,0,0,-5\n")
+    code, _, err = run(capsys, "step", "hopper", "--input", str(src), "--output", str(tmp_path / "o.csv"))
+    assert code == 2 and "c_v" in err and "line 3" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o.csv").exists()
+
+
+def test_a_duplicate_csv_column_is_refused(tmp_path, capsys):
+    """A duplicate column silently took the last value."""
+    src = _csv(tmp_path, "xdot,y,theta,Pb,Pt,xdot\n5,1.3,0.3465,0,0,6\n")
+    code, _, err = run(capsys, "step", "hopper", "--input", str(src), "--output", str(tmp_path / "o.csv"))
+    assert code == 2 and "'xdot' appears twice" in err
+
+
+def test_a_bom_and_header_spaces_are_tolerated(tmp_path, capsys, hopper):
+    """A UTF-8 BOM or a space after a comma in the header said "missing columns ['xdot']"."""
+    src = _csv(tmp_path, b"\xef\xbb\xbfxdot, y ,theta, Pb,Pt\n5, 1.3,0.3465,0,0\n")
+    dst = tmp_path / "o.csv"
+    code, _, err = run(capsys, "step", "hopper", "--input", str(src), "--output", str(dst))
+    assert code == 0, err
+    row = dst.read_text().splitlines()
+    assert row[0].startswith("xdot,y,theta,Pb,Pt,next_xdot")
+    expected = hopper([5.0, 1.3], [0.3465, 0.0, 0.0]).next_state["y"]
+    assert float(row[1].split(",")[6]) == expected
+
+
+@pytest.mark.parametrize("value", ["-5", "0", "nan", "inf", "x"])
+def test_max_force_must_be_positive_and_finite(capsys, value):
+    """--max-force -5 was accepted; nan failed inside CasADi with a traceback."""
+    code, _, err = run_usage(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48",
+                             "--max-force", value)
+    assert code == 2 and "--max-force" in err
+
+
+def test_path_bounds_are_checked_in_the_library():
+    from stepmap.optim.control.oclf import OCLFBounds
+    from stepmap.optim.core.model import load_model
+
+    m = load_model("hopper")
+    for bad in (-5.0, 0.0, float("nan")):
+        with pytest.raises(InputError, match="F_max"):
+            OCLFBounds.default(m, path_max={"F_max": bad}).vectors(m)
+
+
+def run_usage(capsys, *argv):
+    """``main`` for argument errors that argparse reports (SystemExit 2)."""
+    try:
+        return run(capsys, *argv)
+    except SystemExit as exc:
+        out, err = capsys.readouterr()
+        return exc.code, out, err
+
+
+# -- 5. output written in place --------------------------------------------------------------------------------
+def test_output_is_written_atomically(tmp_path, capsys, monkeypatch):
+    """--output replaced an existing file in place: a kill left a plausible, truncated CSV."""
+    src = _csv(tmp_path, "xdot,y,theta,Pb,Pt\n5,1.3,0.3465,0,0\n5,1.3,0.3,0,0\n")
+    dst = tmp_path / "o.csv"
+    dst.write_text("the previous result\n")
+    import csv as csv_module
+
+    class Killed(csv_module.Error):
+        pass
+
+    real_writer = csv_module.writer
+
+    def dying_writer(fh, *a, **k):
+        w = real_writer(fh, *a, **k)
+        rows = []
+
+        class Writer:
+            def writerow(self, row):
+                rows.append(row)
+                if len(rows) == 2:
+                    raise KeyboardInterrupt("killed during the write")
+                return w.writerow(row)
+        return Writer()
+
+    monkeypatch.setattr(csv_module, "writer", dying_writer)
+    with pytest.raises(KeyboardInterrupt):
+        main(["step", "hopper", "--input", str(src), "--output", str(dst)])
+    assert dst.read_text() == "the previous result\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.csv", "o.csv"]
+    monkeypatch.setattr(csv_module, "writer", real_writer)
+    code, out, _ = run(capsys, "step", "hopper", "--input", str(src), "--output", str(dst))
+    assert code == 0 and "replaced the previous file" in out and len(dst.read_text().splitlines()) == 3
+
+
+# -- 6. user errors exit 2 with one line, internal errors exit 1 with a traceback -------------------------------
+USER_ERRORS = {
+    "missing input": lambda d: ["--input", str(d / "nope.csv"), "--output", str(d / "o.csv")],
+    "folder as input": lambda d: ["--input", str(d), "--output", str(d / "o.csv")],
+    "missing output folder": lambda d: ["--input", str(d / "ok.csv"), "--output", str(d / "no" / "o.csv")],
+    "unwritable output folder": lambda d: ["--input", str(d / "ok.csv"), "--output", "/proc/stepmap-o.csv"],
+    "folder as output": lambda d: ["--input", str(d / "ok.csv"), "--output", str(d)],
+    "short row": lambda d: ["--input", str(d / "short.csv"), "--output", str(d / "o.csv")],
+    "nan value": lambda d: ["--input", str(d / "nan.csv"), "--output", str(d / "o.csv")],
+    "empty file": lambda d: ["--input", str(d / "empty.csv"), "--output", str(d / "o.csv")],
+    "not a number": lambda d: ["--input", str(d / "word.csv"), "--output", str(d / "o.csv")],
+}
+
+
+@pytest.mark.parametrize("case", sorted(USER_ERRORS))
+def test_user_errors_exit_2_with_one_line(tmp_path, capsys, case):
+    _csv(tmp_path, "xdot,y,theta,Pb,Pt\n5,1.3,0.3465,0,0\n", "ok.csv")
+    _csv(tmp_path, "xdot,y,theta,Pb,Pt\n5,1.3,0.3465\n", "short.csv")
+    _csv(tmp_path, "xdot,y,theta,Pb,Pt\nnan,1.3,0.3465,0,0\n", "nan.csv")
+    _csv(tmp_path, "", "empty.csv")
+    _csv(tmp_path, "xdot,y,theta,Pb,Pt\nfast,1.3,0.3465,0,0\n", "word.csv")
+    code, _, err = run(capsys, "step", "hopper", *USER_ERRORS[case](tmp_path))
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "o.csv").exists() and not (tmp_path / "no").exists()
+
+
+def test_an_internal_error_exits_1_with_the_traceback(capsys, monkeypatch):
+    """cli.py mapped every ValueError to exit 2, so an internal bug looked like a usage error."""
+    def broken(*args, **kwargs):
+        raise ValueError("an internal bug")
+
+    monkeypatch.setattr("stepmap.optim.core.step_map.step_map", broken)
+    code, _, err = run(capsys, "step", "hopper", "--state", "xdot=5", "y=1.3")
+    assert code == 1 and "Traceback" in err and "an internal bug" in err and "report" in err
+
+
+def test_json_output_has_no_nan(capsys):
+    """--json printed NaN, which strict parsers refuse."""
+    code, out, _ = run(capsys, "step", "hopper", "--state", "xdot=5", "y=0.1", "--control", "theta=0.3", "Pb=0", "Pt=0",
+                       "--json")
+    data = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
+    assert code == 0 and data["failure"] == "NO_TOUCHDOWN" and data["next_state"]["y"] is None
+
+
+def test_a_failed_command_creates_no_output_folder(tmp_path, capsys, monkeypatch):
+    from stepmap.tools import reproduce
+
+    def fails(ctx):
+        raise InputError("--scheduler tcp://nowhere: no Dask scheduler answered")
+
+    reproduce.load_targets()
+    monkeypatch.setitem(reproduce.REGISTRY, "always-fails", reproduce.Target("always-fails", "test", fails))
+    code, _, err = run(capsys, "reproduce", "always-fails", "--out", str(tmp_path / "new" / "out"))
+    assert code == 2 and "no Dask scheduler" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_unwritable_out_folder_is_a_user_error(capsys):
+    code, _, err = run(capsys, "reproduce", "fixed-points", "--out", "/proc/stepmap-out")
+    assert code == 2 and "/proc" in err
