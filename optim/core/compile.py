@@ -130,7 +130,9 @@ def load_verified(lib: Path, load: Callable[[Path], T], rebuild: Callable[[], bo
                 reason = f"failed to load ({exc})".replace("\n", " ")[:500]
         if attempt == 1:
             break
-        log.warning("compiled library %s: %s; rebuilding it", lib, reason)
+        # a library from before hashes were recorded is expected after an upgrade: not a warning
+        level = logging.INFO if reason.startswith("no recorded hash") else logging.WARNING
+        log.log(level, "compiled library %s: %s; rebuilding it", lib, reason)
         for f in (lib, _hash_path(lib)):
             f.unlink(missing_ok=True)
         try:

@@ -258,12 +258,15 @@ def run_chunked(fn: Callable[[Sequence], Mapping[str, np.ndarray]], items: Seque
     key = job_key(spec)
     marker = directory / "job.json"
     record = {"key": key, "spec": finite_json(spec)}
+    record["sha256"] = _text_hash(dumps(record, sort_keys=True))
     if resume:
         old = _read_job(marker)
         if old is not None and old != key:
             raise InputError(f"--resume: {directory} holds a different job ({old} != {key}); "
                              "use another output folder or drop --resume")
     directory.mkdir(parents=True, exist_ok=True)
+    for f in directory.glob(".*.tmp"):      # the temporary files of writes a kill interrupted
+        f.unlink(missing_ok=True)
     if not resume:
         for f in directory.glob("chunk_*.npz"):
             f.unlink()
@@ -296,10 +299,11 @@ def _read_job(marker: Path) -> str | None:
     if not marker.exists():
         return None
     try:
-        key = json.loads(marker.read_text(encoding="utf-8"))["key"]
-        if isinstance(key, str):
-            return key
-    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError):
+        record = json.loads(marker.read_text(encoding="utf-8"))
+        stored = record.pop("sha256")
+        if stored == _text_hash(dumps(record, sort_keys=True)) and isinstance(record["key"], str):
+            return record["key"]
+    except (json.JSONDecodeError, KeyError, TypeError, AttributeError, UnicodeDecodeError):
         pass
     log.warning("%s is damaged or empty; rewriting it (the chunks are checked one by one)", marker)
     return None
