@@ -6,3 +6,15 @@ limit cycles, controllers and planners on them.  ``stepmap.tools`` is the comman
 """
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name):
+    """``stepmap.load_model`` on first use (it imports sympy and casadi; ``import stepmap`` does not)."""
+    if name == "load_model":
+        from .models import load_model
+
+        return load_model
+    raise AttributeError(f"module 'stepmap' has no attribute {name!r}")
+
+
+__all__ = ["load_model", "__version__"]

@@ -3,6 +3,8 @@
 A step either succeeds (``Failure.NONE``) or fails with exactly one of these codes; the code of
 the first condition violated along the step is reported.  Model declarations
 (``stepmap.symbolic``) name codes by their string names; ``stepmap.optim`` returns the enum.
+A model may declare codes of its own (``ModelBuilder.failure_code``, numbered from 100); results
+report those as ``stepmap.optim.core.model.ModelFailure`` (an int with a ``name``, like these).
 This module has no dependencies so that both layers can import it.
 """
 
@@ -21,6 +23,8 @@ class Failure(IntEnum):
     TOOK_OFF_DOWNWARDS = 8     #: hopper: vertical velocity negative at take-off
     APEX_BELOW_LEG_LENGTH = 9  #: hopper: next apex below l0 (no swing-leg clearance, 7.4.1)
     SOLVER_FAILED = 10         #: an optimisation or root-finding solve did not converge
+    OUTSIDE_SECTION = 11       #: the start state is outside the section bounds the model declares
+    GUARD_STARTS_NEGATIVE = 12  #: a phase's terminal guard is already negative (and enabled) at its start
 
 
 FAILURE_NAMES = tuple(f.name for f in Failure)

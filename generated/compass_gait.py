@@ -14,11 +14,13 @@ META = {'constants': [],
                'doc': 'constant hip torque on the swing leg during the step',
                'name': 'tau',
                'units': 'N m'}],
+ 'defaults': {},
  'doc': 'Compass gait walker with finite leg masses; Poincare section just after foot-strike, '
         "where both feet are on the slope (phi = 2 theta).  Defaults are Drake's CompassGait "
         'example.',
  'entry_failures': ['FELL_BACKWARDS'],
  'exit_failures': [],
+ 'failure_codes': [],
  'formulation_hash': 'da0370f8dbab13cedf43bcc5a7812f86879ccb5704fcb5ae15e66465ca76c5a4',
  'name': 'compass_gait',
  'options': {},

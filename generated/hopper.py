@@ -6,7 +6,7 @@ Spring-mass hopper with an axial leg actuator (thesis ch. 4-6, eqs 4.10-4.12, 5.
 
 import casadi as ca
 
-FORMULATION_HASH = '0acfe9c2b25ad31916cadaa6a6024ac1c1fbc6f6af694c16615506b3104adc55'
+FORMULATION_HASH = 'e676275500caf60dc7e86282012c3fe2b4bf3768ab5b39289741a6a9b0a90686'
 
 META = {'constants': [],
  'controls': [{'bounds': [-1.5, 1.5],
@@ -24,10 +24,16 @@ META = {'constants': [],
                'doc': 'constant extra leg force in restitution (thrust)',
                'name': 'Pt',
                'units': 'N'}],
+ 'defaults': {'S': {'xdot': 1.0, 'y': 11.11111111111111},
+              'control_ranges': {'Pb': [0.0, 3000.0], 'Pt': [0.0, 3000.0], 'theta': [0.0, 0.6]},
+              'cost': 'mcot',
+              'free_controls': ['theta'],
+              'path_bounds': {'F_max': 10000.0}},
  'doc': 'Spring-mass hopper with an axial leg actuator (thesis ch. 4-6, eqs 4.10-4.12, 5.4).',
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': '0acfe9c2b25ad31916cadaa6a6024ac1c1fbc6f6af694c16615506b3104adc55',
+ 'failure_codes': [],
+ 'formulation_hash': 'e676275500caf60dc7e86282012c3fe2b4bf3768ab5b39289741a6a9b0a90686',
  'name': 'hopper',
  'options': {'switch': 'ydot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (J)', 'name': 'E_k'},

@@ -6,7 +6,7 @@ Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.
 
 import casadi as ca
 
-FORMULATION_HASH = '9970237862e7e23d29c6759b7f941fc6f3f104d0bc7e7ecf06196951d2772df9'
+FORMULATION_HASH = '8edff3a4aee9b63c854440412ebb9fb8925ea6fca78e98e2b97fbcf6d5f19ed2'
 
 META = {'constants': [],
  'controls': [{'bounds': [-1.5, 1.5],
@@ -24,10 +24,12 @@ META = {'constants': [],
                'doc': 'constant extra leg force in restitution',
                'name': 'Pt',
                'units': 'm g'}],
+ 'defaults': {'cost': 'mcot', 'free_controls': ['theta']},
  'doc': 'Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.1).',
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': '9970237862e7e23d29c6759b7f941fc6f3f104d0bc7e7ecf06196951d2772df9',
+ 'failure_codes': [],
+ 'formulation_hash': '8edff3a4aee9b63c854440412ebb9fb8925ea6fca78e98e2b97fbcf6d5f19ed2',
  'name': 'hopper_nondim',
  'options': {'switch': 'ydot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (m g l0)', 'name': 'E_k'},

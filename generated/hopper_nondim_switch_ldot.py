@@ -6,7 +6,7 @@ Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.
 
 import casadi as ca
 
-FORMULATION_HASH = 'cbb38ad52b6a5f69948e7e5166ef91cb1e8842ba8e4ed7fc48cf61d607dbb1f7'
+FORMULATION_HASH = '5c865a14c14ffd4a6742638c3398d489179fa26fa7ecf0dc36824467c6fb42c9'
 
 META = {'constants': [],
  'controls': [{'bounds': [-1.5, 1.5],
@@ -24,10 +24,12 @@ META = {'constants': [],
                'doc': 'constant extra leg force in restitution',
                'name': 'Pt',
                'units': 'm g'}],
+ 'defaults': {'cost': 'mcot', 'free_controls': ['theta']},
  'doc': 'Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.1).',
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': 'cbb38ad52b6a5f69948e7e5166ef91cb1e8842ba8e4ed7fc48cf61d607dbb1f7',
+ 'failure_codes': [],
+ 'formulation_hash': '5c865a14c14ffd4a6742638c3398d489179fa26fa7ecf0dc36824467c6fb42c9',
  'name': 'hopper_nondim',
  'options': {'switch': 'ldot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (m g l0)', 'name': 'E_k'},

@@ -6,7 +6,7 @@ Spring-mass hopper with an axial leg actuator (thesis ch. 4-6, eqs 4.10-4.12, 5.
 
 import casadi as ca
 
-FORMULATION_HASH = '114865fec653393919fde97e15a43318a85a042805f65174b094790d39bf2e09'
+FORMULATION_HASH = '0aa30178c50b3c203ec027f0d57f8dd5d1e4880e8195ec3291b5cda819d9035f'
 
 META = {'constants': [],
  'controls': [{'bounds': [-1.5, 1.5],
@@ -24,10 +24,16 @@ META = {'constants': [],
                'doc': 'constant extra leg force in restitution (thrust)',
                'name': 'Pt',
                'units': 'N'}],
+ 'defaults': {'S': {'xdot': 1.0, 'y': 11.11111111111111},
+              'control_ranges': {'Pb': [0.0, 3000.0], 'Pt': [0.0, 3000.0], 'theta': [0.0, 0.6]},
+              'cost': 'mcot',
+              'free_controls': ['theta'],
+              'path_bounds': {'F_max': 10000.0}},
  'doc': 'Spring-mass hopper with an axial leg actuator (thesis ch. 4-6, eqs 4.10-4.12, 5.4).',
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': '114865fec653393919fde97e15a43318a85a042805f65174b094790d39bf2e09',
+ 'failure_codes': [],
+ 'formulation_hash': '0aa30178c50b3c203ec027f0d57f8dd5d1e4880e8195ec3291b5cda819d9035f',
  'name': 'hopper',
  'options': {'switch': 'ldot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (J)', 'name': 'E_k'},

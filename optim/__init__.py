@@ -25,7 +25,9 @@ from importlib import import_module
 #: entry point -> the module that defines it
 _ENTRY_POINTS = {
     # core
-    "load_model": "core.model",
+    "builtin_model": "core.model",
+    "generated_model": "core.model",
+    "GeneratedModel": "core.model",
     "model_names": "core.model",
     "step_map": "core.step_map",
     "StepMap": "core.step_map",

@@ -12,7 +12,11 @@ A step is a fixed schedule of phases between two crossings of the Poincare secti
   absolute value (the integrator steps exactly onto it so quadratures stay accurate). A guard
   event may be internal (``terminal=False``: applies a reset, e.g. a force switch) or end the phase.
 * Failure conditions are named inequalities ``expr >= 0``; a negative value is a failure with
-  the given code name (see ``stepmap.failures.Failure``).
+  the given code name: a built-in ``stepmap.failures.Failure`` or one the model declares with
+  :meth:`ModelBuilder.failure_code` (numbered from ``MODEL_CODES_START`` in declaration order).
+* Numerical defaults for the optimisation layer (control ranges, path bounds, the default OCLF
+  cost and S, the controls a fixed point frees) are declared with :meth:`ModelBuilder.defaults`;
+  generic code reads them from the generated META instead of knowing any model.
 
 Symbols: section states are ``<name>_k``; phase states, controls, parameters, step constants,
 quadratures and durations ``T_<phase>`` use their own names.  ``t`` is the time since the start
@@ -33,6 +37,9 @@ t = sp.Symbol("t", real=True)
 PHASE_KINDS = ("numeric", "closed_form")
 EVENT_KINDS = ("guard", "kink")
 PATH_OUTPUT_KINDS = ("max", "min")
+#: the first code of model-declared failures (the built-in ``Failure`` codes stay below it)
+MODEL_CODES_START = 100
+DEFAULT_KEYS = ("control_ranges", "path_bounds", "cost", "S", "free_controls")
 
 
 @dataclass(frozen=True)
@@ -82,9 +89,9 @@ class Phase:
     events: tuple[Event, ...] = ()
     path_failures: tuple[Failure, ...] = ()
     path_outputs: tuple[tuple[sp.Symbol, str, sp.Expr], ...] = ()
-    time_scale: sp.Expr = sp.Integer(1)
-    max_duration: float = 10.0
-    steps_per_scale: int = 8
+    time_scale: sp.Expr | None = None
+    max_duration: float | None = None
+    steps_per_scale: int | None = None
     timeout_failure: str = "EVENT_NOT_FOUND"
     # closed-form phases
     duration: sp.Expr | None = None
@@ -117,6 +124,10 @@ class Model:
     quadratures: tuple[sp.Symbol, ...]
     outputs: tuple[tuple[str, sp.Expr, str], ...]
     options: tuple[tuple[str, str], ...] = ()
+    #: model-declared failure codes, (name, doc) in declaration order
+    failure_codes: tuple[tuple[str, str], ...] = ()
+    #: declared numerical defaults, sorted (key, value) with tuple values (see ModelBuilder.defaults)
+    defaults: tuple[tuple[str, object], ...] = ()
 
     # -- names ---------------------------------------------------------------------------
     @property
@@ -161,6 +172,8 @@ class Model:
 def canonical_text(model: Model) -> str:
     """A deterministic text of the whole formulation (sympy ``srepr`` of every expression)."""
     parts: list[str] = [model.name, model.doc, model.thesis, repr(model.options)]
+    if model.failure_codes or model.defaults:       # absent from the text of models without them
+        parts += [repr(model.failure_codes), repr(model.defaults)]
 
     def q(qs: Iterable[Quantity]) -> None:
         for x in qs:
@@ -217,9 +230,9 @@ class PhaseBuilder:
     events: list[Event] = field(default_factory=list)
     path_failures: list[Failure] = field(default_factory=list)
     path_outputs: list[tuple[sp.Symbol, str, sp.Expr]] = field(default_factory=list)
-    time_scale: sp.Expr = sp.Integer(1)
-    max_duration: float = 10.0
-    steps_per_scale: int = 8
+    time_scale: sp.Expr | None = None
+    max_duration: float | None = None
+    steps_per_scale: int | None = None
     timeout_failure: str = "EVENT_NOT_FOUND"
     duration: sp.Expr | None = None
     end_state: dict[sp.Symbol, sp.Expr] = field(default_factory=dict)
@@ -267,7 +280,10 @@ class PhaseBuilder:
 
     def integration(self, time_scale: sp.Expr, max_duration: float, steps_per_scale: int,
                     timeout_failure: str = "EVENT_NOT_FOUND") -> "PhaseBuilder":
-        """Fixed step h = time_scale / steps_per_scale; give up after max_duration time scales."""
+        """Fixed step h = time_scale / steps_per_scale; give up after max_duration time scales.
+
+        Required for every numeric phase (freeze refuses a phase without it): the step count sets
+        the integration error, so it is never silently defaulted."""
         self.time_scale = sp.sympify(time_scale)
         self.max_duration = float(max_duration)
         self.steps_per_scale = int(steps_per_scale)
@@ -305,6 +321,8 @@ class ModelBuilder:
         self._quadratures: list[sp.Symbol] = []
         self._outputs: list[tuple[str, sp.Expr, str]] = []
         self._options: dict[str, str] = {}
+        self._failure_codes: dict[str, str] = {}
+        self._defaults: dict[str, object] = {}
 
     # -- quantities ----------------------------------------------------------------------
     def parameter(self, name: str, default: float, units: str = "", bounds=(None, None),
@@ -340,6 +358,58 @@ class ModelBuilder:
 
     def option(self, name: str, value: str) -> None:
         self._options[name] = str(value)
+
+    def failure_code(self, name: str, doc: str = "") -> str:
+        """Declare a failure code of this model (beside the built-in ``stepmap.failures.Failure``).
+
+        Parameters
+        ----------
+        name : str
+            An upper-case identifier, e.g. ``"ROLLED_BACK"``, not a built-in code's name.
+        doc : str
+            What the failure means.
+
+        Returns
+        -------
+        str
+            ``name``, to pass to ``fail_if_negative`` and the like.
+        """
+        from ..failures import FAILURE_NAMES
+
+        if not name.isidentifier() or name.upper() != name or name in FAILURE_NAMES:
+            raise ModelError(f"{self.name}: failure code {name!r} must be a new upper-case identifier "
+                             f"(built-in codes: {FAILURE_NAMES})")
+        self._failure_codes[name] = doc
+        return name
+
+    def defaults(self, *, control_ranges: Mapping[str, tuple[float, float]] | None = None,
+                 path_bounds: Mapping[str, float] | None = None, cost: str | None = None,
+                 S: Mapping[str, float] | None = None, free_controls: Iterable[str] | None = None) -> None:
+        """Numerical defaults of the optimisation layer, written into the generated META.
+
+        Parameters
+        ----------
+        control_ranges : mapping, optional
+            Control name -> (low, high) searched by optimisers (OCLF, policies), narrower than the
+            control's physical bounds.
+        path_bounds : mapping, optional
+            Output name -> upper bound along the step (e.g. the hopper's leg force ``F_max``; the
+            output must be a tracked path maximum).
+        cost : str, optional
+            The output an OCLF step minimises by default (thesis eqs 4.6, 5.4).
+        S : mapping, optional
+            Section state name -> diagonal entry of the default Lyapunov weight S (eq 4.7).
+        free_controls : iterable of str, optional
+            The controls a fixed point solves for by default (the state held), e.g. the hopper's
+            touchdown angle (5.4.1); empty or absent: the state is solved, controls held.
+        """
+        given = {"control_ranges": None if control_ranges is None else
+                 tuple(sorted((k, (float(v[0]), float(v[1]))) for k, v in control_ranges.items())),
+                 "path_bounds": None if path_bounds is None else
+                 tuple(sorted((k, float(v)) for k, v in path_bounds.items())),
+                 "cost": cost, "S": None if S is None else tuple((k, float(v)) for k, v in S.items()),
+                 "free_controls": None if free_controls is None else tuple(free_controls)}
+        self._defaults.update({k: v for k, v in given.items() if v is not None})
 
     # -- schedule ------------------------------------------------------------------------
     def enter(self, start: Mapping[sp.Symbol, sp.Expr], failures: Iterable[Failure] = ()) -> None:
@@ -389,7 +459,8 @@ class ModelBuilder:
             all(s in self._entry for s in self._phases[0].states) else (),
             entry_failures=tuple(self._entry_failures), phases=tuple(phases),
             exit_failures=tuple(self._exit_failures), quadratures=tuple(self._quadratures),
-            outputs=tuple(self._outputs), options=tuple(sorted(self._options.items())))
+            outputs=tuple(self._outputs), options=tuple(sorted(self._options.items())),
+            failure_codes=tuple(self._failure_codes.items()), defaults=tuple(sorted(self._defaults.items())))
         validate(model, self)
         return model
 
@@ -468,6 +539,9 @@ def validate(model: Model, builder: ModelBuilder | None = None) -> None:
                 if kind not in PATH_OUTPUT_KINDS:
                     raise ModelError(f"{model.name}: path output {s} kind {kind!r} not in {PATH_OUTPUT_KINDS}")
                 _scope(model, f"path output {s}", e, sc)
+            if ph.time_scale is None or ph.max_duration is None or ph.steps_per_scale is None:
+                raise ModelError(f"{model.name}: numeric phase {ph.name!r} needs .integration(time_scale, "
+                                 "max_duration, steps_per_scale): its step count sets the integration error")
             _scope(model, f"time scale of {ph.name}", ph.time_scale, base | consts)
             if ph.max_duration <= 0 or ph.steps_per_scale < 1:
                 raise ModelError(f"{model.name}: phase {ph.name} needs max_duration > 0, steps_per_scale >= 1")
@@ -486,14 +560,43 @@ def validate(model: Model, builder: ModelBuilder | None = None) -> None:
             _scope(model, f"transition failure {fl.code}", fl.expr, sc)
         failures += list(ph.transition_failures)
         durations.add(model.duration_symbol(ph.name))
-    unknown = {fl.code for fl in failures} - set(FAILURE_NAMES)
+    known = FAILURE_NAMES + tuple(name for name, _ in model.failure_codes)
+    unknown = {fl.code for fl in failures} - set(known)
     if unknown:
-        raise ModelError(f"{model.name}: unknown failure codes {sorted(unknown)}; known: {FAILURE_NAMES}")
+        raise ModelError(f"{model.name}: unknown failure codes {sorted(unknown)}; known: {known} "
+                         "(declare a model's own with ModelBuilder.failure_code)")
     ends = {s for ph in model.phases for s in ph.states}
     path = {s for ph in model.phases for s, _, _ in ph.path_outputs}
     out_scope = scope0 | ends | durations | set(model.quadratures) | path
     for name, e, _ in model.outputs:
         _scope(model, f"output {name}", e, out_scope)
+    _validate_defaults(model, {str(s) for s in path})
+
+
+def _validate_defaults(model: Model, path_outputs: set[str]) -> None:
+    """Declared defaults name existing controls, outputs and states, with sensible values."""
+    d = dict(model.defaults)
+
+    def names(what, given, allowed):
+        bad = sorted(set(given) - set(allowed))
+        if bad:
+            raise ModelError(f"{model.name}: defaults {what} names {bad}; allowed: {sorted(allowed)}")
+
+    for name, (lo, hi) in d.get("control_ranges", ()):
+        if not lo <= hi:
+            raise ModelError(f"{model.name}: defaults control_ranges {name} = ({lo}, {hi}) is empty")
+    names("control_ranges", [k for k, _ in d.get("control_ranges", ())], model.control_names)
+    bounded = [k for k, _ in d.get("path_bounds", ())]
+    names("path_bounds", bounded, [n for n, e, _ in model.outputs if set(map(str, _free(e))) <= path_outputs
+                                   and _free(e)])
+    if "cost" in d:
+        names("cost", [d["cost"]], model.output_names)
+    if "S" in d:
+        S = dict(d["S"])
+        if set(S) != set(model.section_names) or not all(v > 0 for v in S.values()):
+            raise ModelError(f"{model.name}: defaults S needs one positive entry per section state "
+                             f"{model.section_names}, got {S}")
+    names("free_controls", d.get("free_controls", ()), model.control_names)
 
 
 def _scope(model: Model, what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> None:

@@ -10,7 +10,7 @@ import pytest
 from stepmap.optim.agility.compose import REACHED, funnel_transition
 from stepmap.optim.control.energy_switch import EnergySwitch
 from stepmap.optim.agility.library import UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary, leg_force_bound
-from stepmap.optim.core.model import load_model
+from stepmap.optim.core.model import builtin_model
 from stepmap.optim.agility.roa import ROASettings
 from stepmap.optim.core.step_map import step_map
 
@@ -48,7 +48,7 @@ def test_example_2_brakes_on_the_first_step():
     """5.5.2: from {1.957, 1.5085} the TE exceeds TE*, so the first step brakes (P^b > 0, P^t = 0)."""
     plan = funnel_transition(_library((2.0, 1.3)), (1.957, 1.5085), (2.0, 1.3))
     assert plan.reached
-    sw = EnergySwitch.for_model(load_model("hopper"), (2.0, 1.3), load_model("hopper").parameter_vector())
+    sw = EnergySwitch.for_model(builtin_model("hopper"), (2.0, 1.3), builtin_model("hopper").parameter_vector())
     assert sw.energy((1.957, 1.5085)) > sw.TE0
     first = plan.steps[0].controls
     assert first["Pb"] > 0 and first["Pt"] == 0

@@ -11,7 +11,7 @@ import pytest
 
 from stepmap.optim.control.cycle_policy import CyclePolicy, theta_star, train_cycle_policy, verify_policy
 from stepmap.optim.control.energy_switch import EnergySwitch
-from stepmap.optim.core.model import load_model
+from stepmap.optim.core.model import builtin_model
 from stepmap.optim.agility.rrt import PlanTask, RRTSettings, plan_rrt, plan_rrt_star, run_plans
 from stepmap.optim.core.step_map import step_map
 from stepmap.optim.control.tabulation import OCLFSpec, level_set_samples, tabulate
@@ -30,7 +30,7 @@ def small_policy():
 
 
 def _switch(x_star):
-    m = load_model("hopper")
+    m = builtin_model("hopper")
     return EnergySwitch.for_model(m, x_star, m.parameter_vector())
 
 

@@ -32,7 +32,7 @@ import numpy as np
 from .energy_switch import ABOVE, BELOW, EnergySwitch
 from ..core.limit_cycle import hopper_fixed_point
 from ..core.lyapunov import QuadraticLyapunov
-from ..core.model import load_model
+from ..core.model import builtin_model
 from ..learning.neural import MLP, train_mlp
 from ..core.step_map import step_map
 from ..infra.store import load_table, save_table
@@ -78,7 +78,7 @@ class CyclePolicy:
 
     @cached_property
     def _switch(self) -> EnergySwitch:
-        m = load_model(self.model)
+        m = builtin_model(self.model)
         return EnergySwitch.for_model(m, m.state_guess, m.parameter_vector())
 
     def _raw(self, X, Fx) -> np.ndarray:

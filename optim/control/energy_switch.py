@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.model import Model
+from ..core.model import GeneratedModel
 
 #: relative tolerance of the tie TE = TE0
 TIE_RTOL = 1e-12
@@ -36,7 +36,7 @@ class EnergySwitch:
     force_index: tuple[int, int]           # indices of Pb and Pt in the controls
 
     @classmethod
-    def for_model(cls, model: Model, x_star, parameters) -> "EnergySwitch":
+    def for_model(cls, model: GeneratedModel, x_star, parameters) -> "EnergySwitch":
         """The switch of ``model`` (a hopper: states xdot, y; controls Pb, Pt) around ``x_star``."""
         need_x, need_u = ("xdot", "y"), ("Pb", "Pt")
         if not (set(need_x) <= set(model.state_names) and set(need_u) <= set(model.control_names)):

@@ -42,7 +42,7 @@ from ...failures import Failure
 from ..core.compile import compiled_nlpsol
 from .energy_switch import EnergySwitch
 from ..core.lyapunov import QuadraticLyapunov, check_alpha
-from ..core.model import Model
+from ..core.model import GeneratedModel
 from ..core.shooting import Mesh, Schedule, StepTrace, StepTranscription, trace_step, transcribe
 from ..core.step_map import StepMap, step_map
 
@@ -79,7 +79,7 @@ class OCLFBounds:
     path_max: Mapping[str, float] = field(default_factory=dict)
 
     @classmethod
-    def default(cls, model: Model, controls: Mapping[str, tuple[float, float]] | None = None,
+    def default(cls, model: GeneratedModel, controls: Mapping[str, tuple[float, float]] | None = None,
                 path_max: Mapping[str, float] | None = None) -> "OCLFBounds":
         """The model's defaults (:data:`DEFAULT_BOUNDS`, else its declared control bounds),
         overridden by name."""
@@ -91,7 +91,7 @@ class OCLFBounds:
         pm.update(path_max or {})
         return cls(ctl, pm)
 
-    def vectors(self, model: Model) -> tuple[np.ndarray, np.ndarray]:
+    def vectors(self, model: GeneratedModel) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) control vectors; ValueError on unknown names or empty ranges."""
         unknown = sorted(set(self.controls) - set(model.control_names))
         if unknown:
@@ -200,7 +200,7 @@ def _cached(key, build) -> _NLP:
     return _NLPS[key]
 
 
-def _oclf_rows(model: Model, x, x_next, P):
+def _oclf_rows(model: GeneratedModel, x, x_next, P):
     """[V(x_next) - (1 - alpha) V(x_k); x_next - x*], from P = [x_k; x*; vec(S); alpha; scale]."""
     nx = model.nx
     x_star = P[nx:2 * nx]
@@ -210,11 +210,11 @@ def _oclf_rows(model: Model, x, x_next, P):
     return ca.vertcat(ca.bilin(S, dn, dn) - (1 - alpha) * ca.bilin(S, dk, dk), x_next - x_star)
 
 
-def _n_params(model: Model) -> int:
+def _n_params(model: GeneratedModel) -> int:
     return 2 * model.nx + model.nx ** 2 + 1 + model.nu
 
 
-def _scale(model: Model, P):
+def _scale(model: GeneratedModel, P):
     """The controls' scales (the NLP's variables are u / scale), the last entries of P."""
     return P[P.numel() - model.nu:]
 
@@ -239,7 +239,7 @@ def _single_nlp(F: StepMap, cost: str) -> _NLP:
     return _cached(("single", F.model.module, cost), build)
 
 
-def _multiple_nlp(model: Model, schedule: Schedule, mesh: Mesh, cost: str) -> _NLP:
+def _multiple_nlp(model: GeneratedModel, schedule: Schedule, mesh: Mesh, cost: str) -> _NLP:
     def build():
         T = transcribe(model, schedule, mesh)
         P, p, v = ca.SX.sym("P", _n_params(model)), ca.SX.sym("p", model.np), ca.SX.sym("v", model.nu)

@@ -148,9 +148,9 @@ def local_improvement(table: PeerTable, rows, dtheta: float = 0.01, dP: float = 
     """For each row SNOPT solved: its MCOT minus the best MCOT stepmap finds within a box of
     +-dtheta, +-dP around SNOPT's controls (same OCLF condition; NaN if that solve fails).  A
     positive value means SNOPT's point was not a local minimum."""
-    from ..core.model import load_model
+    from ..core.model import builtin_model
 
-    m = load_model("hopper")
+    m = builtin_model("hopper")
     out = []
     for i in np.asarray(rows):
         if table.exitflag[i] != 1:

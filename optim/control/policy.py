@@ -31,7 +31,7 @@ import numpy as np
 
 from .energy_switch import TIE_RTOL, EnergySwitch
 from ..core.lyapunov import QuadraticLyapunov
-from ..core.model import Model, load_model
+from ..core.model import GeneratedModel, builtin_model
 from ..learning.neural import MLP, generate_c, n_params, train_mlp
 from ..infra.store import load_table, save_table
 
@@ -64,15 +64,15 @@ class PolicyContext:
         meta = table.metadata
         spec = meta["spec"]
         options = dict(spec.get("options", ()))
-        m = load_model(meta["model"], **options)
+        m = builtin_model(meta["model"], **options)
         b = meta["bounds"]["controls"]
         return cls(m.name, m.module, options, np.array(fps[0]), np.asarray(meta["S"], dtype=float),
                    m.parameter_vector(dict(spec.get("parameters", ()))),
                    np.array([b[n][0] for n in m.control_names], dtype=float),
                    np.array([b[n][1] for n in m.control_names], dtype=float), m.state_names, m.control_names)
 
-    def load_model(self) -> Model:
-        return load_model(self.model, **self.options)
+    def load_model(self) -> GeneratedModel:
+        return builtin_model(self.model, **self.options)
 
     def switch(self) -> EnergySwitch:
         return EnergySwitch.for_model(self.load_model(), self.x_star, self.parameters)
@@ -89,7 +89,7 @@ class PolicyContext:
 
     @classmethod
     def from_json(cls, d: dict) -> "PolicyContext":
-        m = load_model(d["model"], **d.get("options", {}))
+        m = builtin_model(d["model"], **d.get("options", {}))
         return cls(m.name, m.module, dict(d.get("options", {})), np.array(d["x_star"]), np.array(d["S"]),
                    m.parameter_vector(d["parameters"]), np.array(d["lower"]), np.array(d["upper"]),
                    tuple(d["state_names"]), tuple(d["control_names"]))

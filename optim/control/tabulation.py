@@ -32,7 +32,7 @@ import numpy as np
 
 from ... import __version__
 from ..core.lyapunov import QuadraticLyapunov, check_alpha
-from ..core.model import Model, load_model
+from ..core.model import GeneratedModel, builtin_model
 from .oclf import FAILED, INFEASIBLE, OCLF, SOLVED, OCLFBounds, OCLFSolution
 from ..infra.parallel import executor as make_executor
 from ..infra.store import job_key, load_table, run_chunked, save_table
@@ -81,15 +81,15 @@ class OCLFSpec:
         S = np.asarray(self.S, dtype=float)
         return np.diag(S) if S.ndim == 1 else S
 
-    def load(self) -> Model:
-        return load_model(self.model, **dict(self.options))
+    def load(self) -> GeneratedModel:
+        return builtin_model(self.model, **dict(self.options))
 
-    def bounds(self, model: Model | None = None) -> OCLFBounds:
+    def bounds(self, model: GeneratedModel | None = None) -> OCLFBounds:
         m = model or self.load()
         return OCLFBounds.default(m, controls={k: tuple(v) for k, v in self.controls},
                                   path_max=dict(self.path_max))
 
-    def validate(self, fixed_points=()) -> Model:
+    def validate(self, fixed_points=()) -> GeneratedModel:
         """Check S (positive definite), alpha, the bounds and the fixed points without building
         a solver; ValueError naming the argument.  Returns the model."""
         m = self.load()
@@ -180,14 +180,14 @@ def _solver(spec: OCLFSpec, fixed: tuple) -> OCLF:
     return _SOLVERS[key]
 
 
-def _columns(model: Model) -> list[str]:
+def _columns(model: GeneratedModel) -> list[str]:
     s, c = model.state_names, model.control_names
     return ([f"fixed_{n}" for n in s] + ["level", "index", "c"] + list(s) + ["V", "status", "solver_status"]
             + list(c) + [f"next_{n}" for n in s] + ["V_next", "excess"] + list(model.output_names)
             + ["TE_side", "iterations", "attempts", "solve_ms", "message"])
 
 
-def _row(model: Model, item, sol: OCLFSolution, oc: OCLF) -> list:
+def _row(model: GeneratedModel, item, sol: OCLFSolution, oc: OCLF) -> list:
     fixed, level, index, c, x = item
     side = int(oc.switch.side(np.asarray(x))) if oc.switch is not None else 0
     excess = sol.V_next - (1 - oc.alpha) * sol.V

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..core.limit_cycle import fixed_point
 from ..core.lyapunov import check_alpha
-from ..core.model import Model, manifest
+from ..core.model import GeneratedModel, manifest
 from ..core.step_map import StepMap, step_map
 
 RATE = "theta_dot"
@@ -178,7 +178,7 @@ class EnergyMap:
 
     CHUNK = 16
 
-    def __init__(self, model: Model, parameters: np.ndarray):
+    def __init__(self, model: GeneratedModel, parameters: np.ndarray):
         self.model = model
         self.parameters = np.asarray(parameters, dtype=float)
         self._rate = model.state_names.index(RATE)
@@ -213,9 +213,9 @@ def _energy_functions(module: str):
     """The energy map and its derivatives over CHUNK rows: compiled through ctypes when a
     compiler is available, else the CasADi virtual machine; returns flat column-major arrays."""
     from ..core.compile import native
-    from ..core.model import load_model
+    from ..core.model import builtin_model
 
-    model = next(load_model(e["model"], **e["options"]) for name, e in manifest()["models"].items()
+    model = next(builtin_model(e["model"], **e["options"]) for name, e in manifest()["models"].items()
                  if name == module)
     idx = model.meta["constants"].index(ENERGY_CONSTANT)
     x, u, p = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("p", model.np)
@@ -283,7 +283,7 @@ class WalkerController:
         self.energy = EnergyMap(m, m.parameter_vector(self.cycle.controlled_parameters(**self.belief)))
 
     @property
-    def model(self) -> Model:
+    def model(self) -> GeneratedModel:
         return self.F.model
 
     def parameters(self, **overrides: float) -> np.ndarray:

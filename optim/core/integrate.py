@@ -39,7 +39,7 @@ import casadi as ca
 import numpy as np
 
 from ...failures import Failure
-from .model import Model
+from .model import GeneratedModel
 
 ENGINE_VERSION = "integrate/4"
 _BIG = 1e300
@@ -156,7 +156,7 @@ class PhaseLayout:
 class PhaseIntegrator:
     """Builds the fold that integrates one numeric phase of ``model``."""
 
-    def __init__(self, model: Model, index: int):
+    def __init__(self, model: GeneratedModel, index: int):
         self.model = model
         self.meta = model.meta["phases"][index]
         if self.meta["kind"] != "numeric":
@@ -177,7 +177,7 @@ class PhaseIntegrator:
             nz=nz, nq=nq, n_events=ne, n_track=len(self.meta["path_outputs"]), iterations=iters,
             steps_per_scale=self.meta["steps_per_scale"],
             path_codes=tuple(model.failure_codes(self.meta["path_failures"])),
-            timeout_code=int(Failure[self.meta["timeout_failure"]]),
+            timeout_code=model.failure_codes([self.meta["timeout_failure"]])[0],
             track_kinds=tuple(p["kind"] for p in self.meta["path_outputs"]))
         self.nc = self.flow.size1_in(2)
         self.fold = self._build_fold()

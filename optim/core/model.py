@@ -1,4 +1,10 @@
-"""Load a generated model; parameter, control and state vectors by name; input validation."""
+"""A generated model: its META and CasADi functions, vectors by name, declared defaults, input checks.
+
+:class:`GeneratedModel` is what optim computes on (the symbolic layer's frozen declaration is
+``stepmap.symbolic.Model``; ``stepmap.load_model`` turns one into the other).  :func:`generated_model`
+is the one place that turns "a built-in name, a generated model, a generated module or anything
+holding a ``.model``" into a :class:`GeneratedModel`.
+"""
 
 from __future__ import annotations
 
@@ -14,6 +20,8 @@ import numpy as np
 
 from ...failures import Failure
 
+#: the first code of model-declared failures (as stepmap.symbolic.model.MODEL_CODES_START)
+MODEL_CODES_START = 100
 
 
 @dataclass(frozen=True)
@@ -36,7 +44,42 @@ def _quantities(items) -> tuple[Quantity, ...]:
 
 
 @dataclass(frozen=True)
-class Model:
+class ModelDefaults:
+    """Numerical defaults a model declares (``ModelBuilder.defaults``), read by generic code.
+
+    Attributes
+    ----------
+    control_ranges : dict
+        Control name -> (low, high) for optimisers; the declared control bounds where not given.
+    path_bounds : dict
+        Output name -> upper bound along the step (e.g. the hopper's leg force ``F_max``).
+    cost : str or None
+        The output an OCLF step minimises by default (eqs 4.6, 5.4).
+    S : tuple of float or None
+        Diagonal of the default Lyapunov weight, one entry per section state (eq 4.7).
+    free_controls : tuple of str
+        The controls a fixed point solves for by default (empty: the state is solved).
+    """
+
+    control_ranges: dict
+    path_bounds: dict
+    cost: str | None
+    S: tuple[float, ...] | None
+    free_controls: tuple[str, ...]
+
+    def require(self, what: str, value, model: str):
+        """``value`` if given, else this default; ValueError naming ``what`` when neither is."""
+        if value is not None:
+            return value
+        default = getattr(self, what)
+        if default is None:
+            raise ValueError(f"{what}: model {model!r} declares no default {what}; pass {what}=... "
+                             f"(or declare it with ModelBuilder.defaults({what}=...))")
+        return default
+
+
+@dataclass(frozen=True)
+class GeneratedModel:
     """A generated model: metadata plus its CasADi functions (``functions[name]``)."""
 
     name: str
@@ -44,9 +87,58 @@ class Model:
     meta: dict
     functions: dict = field(repr=False, compare=False)
 
+    @classmethod
+    def from_module(cls, module) -> "GeneratedModel":
+        """The model of a generated module (anything with ``META`` and ``build()``).
+
+        Parameters
+        ----------
+        module : module
+            A module printed by ``stepmap codegen``, imported.
+
+        Returns
+        -------
+        GeneratedModel
+            Named by the model; its ``module`` is the model's name and the first 12 digits of
+            its formulation hash (a key for compile and NLP caches).
+        """
+        meta = getattr(module, "META", None)
+        if not isinstance(meta, dict) or not callable(getattr(module, "build", None)):
+            raise ValueError(f"model: {getattr(module, '__name__', module)!r} is not a generated module "
+                             "(it needs META and build(); write one with `stepmap codegen MODEL --out DIR`)")
+        return cls(name=meta["name"], module=f"{meta['name']}_{meta['formulation_hash'][:12]}", meta=meta,
+                   functions=module.build())
+
     @cached_property
     def formulation_hash(self) -> str:
         return self.meta["formulation_hash"]
+
+    @cached_property
+    def defaults(self) -> ModelDefaults:
+        """The numerical defaults the model declares (see :class:`ModelDefaults`)."""
+        d = self.meta.get("defaults", {})
+        ranges = {q.name: (q.lower, q.upper) for q in self.controls}
+        ranges.update({k: tuple(map(float, v)) for k, v in d.get("control_ranges", {}).items()})
+        S = d.get("S")
+        return ModelDefaults(control_ranges=ranges, path_bounds=dict(d.get("path_bounds", {})), cost=d.get("cost"),
+                             S=None if S is None else tuple(float(S[n]) for n in self.state_names),
+                             free_controls=tuple(d.get("free_controls", ())))
+
+    @cached_property
+    def failure_names(self) -> dict[int, str]:
+        """Code -> name of every failure a step of this model can report (built-in and declared)."""
+        names = {int(f): f.name for f in Failure}
+        names.update({int(c["code"]): c["name"] for c in self.meta.get("failure_codes", ())})
+        return names
+
+    def failure(self, code: int) -> "Failure | ModelFailure":
+        """The failure with integer ``code``: a built-in :class:`Failure` or a :class:`ModelFailure`."""
+        code = int(code)
+        if code < MODEL_CODES_START:
+            return Failure(code)
+        if code not in self.failure_names:
+            raise ValueError(f"{self.name}: unknown failure code {code}; known: {self.failure_names}")
+        return ModelFailure(code, self.failure_names[code])
 
     @cached_property
     def parameters(self) -> tuple[Quantity, ...]:
@@ -109,7 +201,8 @@ class Model:
         return self._vector("control", self.controls, merged, use_defaults=True)
 
     def state_vector(self, values: Mapping[str, float] | Sequence[float] | np.ndarray) -> np.ndarray:
-        """A section state from a mapping (every name required) or a sequence in order."""
+        """A section state from a mapping (every name required) or a sequence in order (no domain
+        check: see :meth:`section_point`)."""
         if isinstance(values, Mapping):
             return self._vector("state", self.section, dict(values), use_defaults=False)
         return self.as_vector("state", values, self.nx)
@@ -166,7 +259,24 @@ class Model:
         return dict(zip(names, map(float, vector)))
 
     def failure_codes(self, names: Sequence[str]) -> list[int]:
-        return [int(Failure[n]) for n in names]
+        codes = {v: k for k, v in self.failure_names.items()}
+        return [codes[n] for n in names]
+
+
+class ModelFailure(int):
+    """A failure code a model declares itself (``ModelBuilder.failure_code``), beside the built-in
+    :class:`~stepmap.failures.Failure`: an ``int`` (``>= 100``) with a ``name``, so a result's
+    ``failure.name`` and ``failure == Failure.NONE`` read the same for both kinds."""
+
+    name: str
+
+    def __new__(cls, code: int, name: str):
+        obj = super().__new__(cls, code)
+        obj.name = name
+        return obj
+
+    def __repr__(self) -> str:
+        return f"<ModelFailure.{self.name}: {int(self)}>"
 
 
 def _finite_float(what: str, v) -> float:
@@ -218,9 +328,45 @@ def _load(module: str) -> tuple[dict, dict]:
     return mod.META, mod.build()
 
 
-def load_model(name: str, **options: str) -> Model:
-    """The generated model ``name`` (e.g. ``load_model("hopper", switch="ldot")``)."""
+def builtin_model(name: str, **options: str) -> GeneratedModel:
+    """The built-in generated model ``name`` (e.g. ``builtin_model("hopper", switch="ldot")``);
+    ``stepmap.load_model`` also reaches models in a user's files."""
     module = module_name(name, **options)
     meta, functions = _load(module)
-    return Model(name=name, module=module, meta=meta, functions=functions)
+    return GeneratedModel(name=name, module=module, meta=meta, functions=functions)
+
+
+def generated_model(model, **options: str) -> GeneratedModel:
+    """Turn ``model`` into a :class:`GeneratedModel`.
+
+    Parameters
+    ----------
+    model : str, GeneratedModel, generated module, or an object with a ``.model`` (a step map)
+        A built-in name (with ``options``), an already loaded model, a module printed by
+        ``stepmap codegen``, or anything holding a loaded model as ``.model``.
+
+    Returns
+    -------
+    GeneratedModel
+
+    Raises
+    ------
+    ValueError
+        For any other object, saying what to pass (a frozen ``stepmap.symbolic`` declaration goes
+        through ``stepmap.load_model`` first: optim never imports the symbolic layer).
+    """
+    if isinstance(model, str):
+        return builtin_model(model, **options)
+    if options:
+        raise ValueError(f"options {options} apply to a built-in model name only, not to {type(model).__name__}")
+    if isinstance(model, GeneratedModel):
+        return model
+    if isinstance(getattr(model, "model", None), GeneratedModel):
+        return model.model
+    if hasattr(model, "META") and hasattr(model, "build"):
+        return GeneratedModel.from_module(model)
+    hint = (" (a frozen stepmap.symbolic model: pass stepmap.load_model(model))"
+            if callable(getattr(model, "formulation_hash", None)) else "")
+    raise ValueError(f"model: expected a built-in model name {model_names()}, a model from stepmap.load_model(...), "
+                     f"a generated module or a step map; got {type(model).__name__}{hint}")
 

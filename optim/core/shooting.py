@@ -34,7 +34,7 @@ import numpy as np
 
 from ...failures import Failure
 from .integrate import PhaseIntegrator, PhaseTracer, rk_step
-from .model import Model, load_model
+from .model import GeneratedModel, generated_model
 
 
 # -- schedules: the order of events in each numeric phase ---------------------------------------
@@ -130,7 +130,7 @@ class _Tracer:
     """Exact simulation of one step (the same event-located RK8 as the step map) that records
     the order and times of the events of every numeric phase."""
 
-    def __init__(self, model: Model):
+    def __init__(self, model: GeneratedModel):
         self.model = model
         self.tracers = {ph["name"]: PhaseTracer(PhaseIntegrator(model, i))
                         for i, ph in enumerate(model.meta["phases"]) if ph["kind"] == "numeric"}
@@ -191,16 +191,16 @@ def _first_negative(values, codes) -> Failure:
 
 
 #: the models seen, by generated module (the caches below are keyed by module name)
-_MODELS: dict[str, Model] = {}
+_MODELS: dict[str, GeneratedModel] = {}
 
 
-def _resolve(model: Model | str) -> Model:
-    m = load_model(model) if isinstance(model, str) else model
+def _resolve(model) -> GeneratedModel:
+    m = generated_model(model)
     _MODELS.setdefault(m.module, m)
     return m
 
 
-def _model(module: str) -> Model:
+def _model(module: str) -> GeneratedModel:
     return _MODELS[module]
 
 
@@ -209,7 +209,7 @@ def _tracer(module: str) -> _Tracer:
     return _Tracer(_model(module))
 
 
-def trace_step(model: Model | str, x, u, p=None) -> StepTrace:
+def trace_step(model: GeneratedModel | str, x, u, p=None) -> StepTrace:
     """Simulate one step exactly and return its event schedule and segment durations."""
     m = _resolve(model)
     xv = m.as_vector("state", x, m.nx)
@@ -230,7 +230,7 @@ class StepTranscription:
     durations ``T``, the quadratures ``q``, and each path output at every node (``path``).
     """
 
-    model: Model = field(repr=False)
+    model: GeneratedModel = field(repr=False)
     schedule: Schedule
     mesh: Mesh
     x: ca.SX = field(repr=False)
@@ -295,7 +295,7 @@ class _Builder:
     """Writes the transcription; with ``forward=True`` every node variable is replaced by its
     prediction, which gives the initial guess as a function of the segment durations."""
 
-    def __init__(self, model: Model, schedule: Schedule, mesh: Mesh, forward: bool):
+    def __init__(self, model: GeneratedModel, schedule: Schedule, mesh: Mesh, forward: bool):
         self.m, self.fns, self.schedule, self.mesh, self.forward = model, model.functions, schedule, mesh, forward
         self.x = ca.SX.sym("x", model.nx)
         self.u = ca.SX.sym("u", model.nu)
@@ -461,20 +461,20 @@ class _Builder:
         return z, q, t, track, seg0 + len(sched.events)
 
 
-def _gated_events(events: ca.Function, names: list[str], nz: int, nc: int, m: Model) -> list[str]:
+def _gated_events(events: ca.Function, names: list[str], nz: int, nc: int, m: GeneratedModel) -> list[str]:
     """Events whose 'enabled' output is not identically 1."""
     _, _, en = events(ca.SX.sym("z", nz), ca.SX.sym("t"), ca.SX.sym("c", nc), ca.SX.sym("u", m.nu), ca.SX.sym("p", m.np))
     return [n for i, n in enumerate(names) if not ca.SX(en[i]).is_one()]
 
 
-def _moving_states(flow: ca.Function, nz: int, nc: int, m: Model) -> list[int]:
+def _moving_states(flow: ca.Function, nz: int, nc: int, m: GeneratedModel) -> list[int]:
     """Indices of the phase states whose flow is not identically zero (the rest stay constant
     within a segment and are carried as expressions, not decision variables)."""
     dz, _ = flow(ca.SX.sym("z", nz), ca.SX.sym("t"), ca.SX.sym("c", nc), ca.SX.sym("u", m.nu), ca.SX.sym("p", m.np))
     return [i for i in range(nz) if not ca.SX(dz[i]).is_zero()]
 
 
-def _interval_function(flow: ca.Function, nz: int, nc: int, m: Model, substeps: int) -> ca.Function:
+def _interval_function(flow: ca.Function, nz: int, nc: int, m: GeneratedModel, substeps: int) -> ca.Function:
     """(z, t, c, u, p, h) -> (z after ``substeps`` RK8 steps of h/substeps, quadrature increment)."""
     z, t, c = ca.SX.sym("z", nz), ca.SX.sym("t"), ca.SX.sym("c", nc)
     u, p, h = ca.SX.sym("u", m.nu), ca.SX.sym("p", m.np), ca.SX.sym("h")
@@ -490,7 +490,7 @@ def _interval_function(flow: ca.Function, nz: int, nc: int, m: Model, substeps: 
     return ca.Function("interval", [z, t, c, u, p, h], [w[:nz], w[nz:nz + nq]])
 
 
-def _henon_function(flow: ca.Function, events: ca.Function, index: int, nz: int, nc: int, m: Model,
+def _henon_function(flow: ca.Function, events: ca.Function, index: int, nz: int, nc: int, m: GeneratedModel,
                     substeps: int) -> ca.Function:
     """(z, t, c, u, p) -> (z, quadrature increment, time span) at the zero of event ``index``:
     ``substeps`` RK8 steps of dw/dg = f(w) / gdot(w) from g(z) to 0 (Henon 1982), as the
@@ -535,7 +535,7 @@ def _transcribe(module: str, schedule: Schedule, mesh: Mesh) -> StepTranscriptio
         duration_index=tuple(b.duration_index), segment_durations=ca.vertcat(*b.seconds), guess_function=guess)
 
 
-def transcribe(model: Model | str, schedule: Schedule, mesh: Mesh | None = None) -> StepTranscription:
+def transcribe(model: GeneratedModel | str, schedule: Schedule, mesh: Mesh | None = None) -> StepTranscription:
     """The multiple-shooting transcription of one step of ``model`` for ``schedule`` (cached)."""
     m = _resolve(model)
     if not isinstance(schedule, Schedule):

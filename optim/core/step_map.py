@@ -10,7 +10,7 @@ differentiation through the event-located integration (saltation-correct).
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from typing import Mapping, Sequence
 
@@ -19,8 +19,8 @@ import numpy as np
 
 from ...failures import Failure
 from .compile import native
-from .integrate import ENGINE_VERSION, PhaseIntegrator
-from .model import Model, load_model
+from .integrate import ENGINE_VERSION, EVENT_TOL, PhaseIntegrator
+from .model import GeneratedModel, generated_model
 
 BATCH_CHUNK = 256
 #: rows left over after the full chunks go in chunks of this size (a lockstep rollout's shrinking
@@ -31,12 +31,15 @@ JACOBIAN_MAX_C_BYTES = 1_200_000
 
 @dataclass(frozen=True)
 class StepResult:
-    """One step: the next section state (NaN on failure), the failure code and the outputs."""
+    """One step: the next section state (NaN on failure), the failure code and the outputs.
+
+    ``failure`` is a built-in :class:`~stepmap.failures.Failure` or a code the model declares
+    (:class:`~stepmap.optim.core.model.ModelFailure`); both have a ``name``."""
 
     state: dict[str, float]
     next_state: dict[str, float]
     controls: dict[str, float]
-    failure: Failure
+    failure: Failure | int
     outputs: dict[str, float]
     durations: dict[str, float]
 
@@ -61,6 +64,7 @@ class BatchResult:
     state_names: tuple[str, ...]
     output_names: tuple[str, ...]
     phase_names: tuple[str, ...]
+    failure_names: dict = field(default_factory=lambda: {int(f): f.name for f in Failure})  #: code -> name
 
     def output(self, name: str) -> np.ndarray:
         if name not in self.output_names:
@@ -73,7 +77,7 @@ class BatchResult:
 
     def failure_counts(self) -> dict[str, int]:
         codes, counts = np.unique(self.failure, return_counts=True)
-        return {Failure(int(c)).name: int(n) for c, n in zip(codes, counts)}
+        return {self.failure_names.get(int(c), str(int(c))): int(n) for c, n in zip(codes, counts)}
 
 
 @dataclass(frozen=True)
@@ -97,7 +101,16 @@ def _first_failure(fail, conditions, codes: Sequence[int]):
     return ca.if_else(fail > 0, fail, new)
 
 
-def build_step_function(model: Model) -> ca.Function:
+def _terminal_guard_at_start(model: GeneratedModel, phase: dict, z, c, u, p):
+    """Non-negative unless the phase's terminal guard starts below zero while enabled: the event
+    (which fires where its guard goes from positive to zero) could then never be found, and the
+    step says so (``Failure.GUARD_STARTS_NEGATIVE``) rather than timing out."""
+    k = next(j for j, e in enumerate(phase["events"]) if e["terminal"])
+    g, _, enabled = model.functions[f"{phase['name']}_events"](z, 0, c, u, p)
+    return ca.if_else(enabled[k] > 0, g[k] + EVENT_TOL, 1)
+
+
+def build_step_function(model: GeneratedModel) -> ca.Function:
     """step(x, u, p) -> (x_next, fail, y, T, q) as one CasADi function (MX)."""
     meta, fns = model.meta, model.functions
     x = ca.MX.sym("x", model.nx)
@@ -109,10 +122,15 @@ def build_step_function(model: Model) -> ca.Function:
     c = fns["constants"](x, u, p)
     z, entry_fail = fns["entry"](x, u, p, c)
     fail = _first_failure(fail, entry_fail, model.failure_codes(meta["entry_failures"]))
+    inside = [x[i] - q.lower for i, q in enumerate(model.section) if np.isfinite(q.lower)]
+    inside += [q.upper - x[i] for i, q in enumerate(model.section) if np.isfinite(q.upper)]
+    fail = _first_failure(fail, inside, [int(Failure.OUTSIDE_SECTION)] * len(inside))
     q = ca.MX.zeros(len(meta["quadratures"]))
     ends, durations, tracks, raw_ends = [], [], [], []
     for i, ph in enumerate(meta["phases"]):
         if ph["kind"] == "numeric":
+            fail = _first_failure(fail, [_terminal_guard_at_start(model, ph, z, c, u, p)],
+                                  [int(Failure.GUARD_STARTS_NEGATIVE)])
             z_end, q, dur, fail, track = PhaseIntegrator(model, i).integrate(z, q, c, u, p, fail)
             tracks.append(track)
         else:
@@ -144,8 +162,8 @@ class StepMap:
     ('NONE', 1.2999)
     """
 
-    def __init__(self, model: Model | str, compile: bool = True, **options: str):
-        self.model = load_model(model, **options) if isinstance(model, str) else model
+    def __init__(self, model: GeneratedModel | str, compile: bool = True, **options: str):
+        self.model = generated_model(model, **options)
         self.function = build_step_function(self.model)
         self._compile = compile
 
@@ -242,7 +260,7 @@ class StepMap:
     def _result(self, xv, uv, xn, fail, y, T) -> StepResult:
         m = self.model
         return StepResult(state=m.named("state", xv), next_state=m.named("state", xn), controls=m.named("control", uv),
-                          failure=Failure(int(round(fail))), outputs=m.named("output", y),
+                          failure=m.failure(int(round(fail))), outputs=m.named("output", y),
                           durations=dict(zip(m.phase_names, map(float, T))))
 
     def batch(self, X, U, P=None) -> BatchResult:
@@ -285,7 +303,7 @@ class StepMap:
             for piece in pieces:
                 chunk(piece)
         return BatchResult(out[0], np.rint(out[1][:, 0]).astype(int), out[2], out[3],
-                           m.state_names, m.output_names, m.phase_names)
+                           m.state_names, m.output_names, m.phase_names, m.failure_names)
 
     def jacobian(self, x, u=None, p=None, controls: Sequence[str] | None = None,
                  states: bool = True) -> StepJacobian:
@@ -331,11 +349,38 @@ def _pool():
     return ThreadPoolExecutor(max_workers=threads(), thread_name_prefix="stepmap-batch")
 
 
-@lru_cache(maxsize=None)
-def step_map(name: str, **options: str) -> StepMap:
-    """A cached StepMap per generated model variant."""
-    compile_ = os.environ.get("STEPMAP_JIT", "1") != "0"
-    return StepMap(name, compile=compile_, **options)
+_STEP_MAPS: dict[tuple[str, str], StepMap] = {}
+
+
+def step_map(model, **options: str) -> StepMap:
+    """The step map of ``model``, one per model formulation and process.
+
+    Parameters
+    ----------
+    model : str, GeneratedModel, StepMap or generated module
+        A built-in model name (with ``options``, e.g. ``switch="ldot"``), a model from
+        ``stepmap.load_model(...)`` (a user's file, module or frozen declaration), a step map
+        (returned as it is) or a module printed by ``stepmap codegen``.
+
+    Returns
+    -------
+    StepMap
+        Cached by the model's generated module and formulation hash.
+
+    Raises
+    ------
+    ValueError
+        For any other kind of object, saying what to pass.
+    """
+    if isinstance(model, StepMap):
+        if options:
+            raise ValueError(f"options {options} apply to a built-in model name only, not to a StepMap")
+        return model
+    m = generated_model(model, **options)
+    key = (m.module, m.formulation_hash)
+    if key not in _STEP_MAPS:
+        _STEP_MAPS[key] = StepMap(m, compile=os.environ.get("STEPMAP_JIT", "1") != "0")
+    return _STEP_MAPS[key]
 
 
 __all__ = ["StepMap", "StepResult", "BatchResult", "StepJacobian", "step_map", "build_step_function"]

@@ -26,7 +26,7 @@ import numpy as np
 from ... import __version__
 from ...failures import Failure
 from ..core.integrate import ENGINE_VERSION
-from ..core.model import load_model
+from ..core.model import builtin_model
 from ..infra.parallel import Executor
 from ..core.step_map import StepMap
 from ..infra.store import load_table, run_chunked, save_table
@@ -143,7 +143,7 @@ def rules_step_map(rules: FailureRules) -> StepMap:
     Variants reuse the generated functions: a rule that is not enforced along the stance keeps its
     indicator but maps to code 0 (``Failure.NONE``), and the stance time limit is the fold's length.
     """
-    model = load_model(MODEL, switch=rules.switch)
+    model = builtin_model(MODEL, switch=rules.switch)
     if rules.backwards != "stance" or rules.stance_limit != 1.0:
         meta = copy.deepcopy(model.meta)
         for ph in meta["phases"]:
@@ -229,7 +229,7 @@ def dataset_metadata(rules: FailureRules, params: Sequence[float] | None = None)
     F = rules_step_map(rules)
     m = F.model
     p = m.parameter_vector() if params is None else np.asarray(params, dtype=float)
-    return {"model": m.name, "module": load_model(MODEL, switch=rules.switch).module,
+    return {"model": m.name, "module": builtin_model(MODEL, switch=rules.switch).module,
             "formulation_hash": m.formulation_hash, "parameters": dict(zip(m.parameter_names, map(float, p))),
             "rules": asdict(rules), "rules_label": rules.label, "engine": ENGINE_VERSION,
             "stepmap_version": __version__, "thesis": "7.4.1, 7.4.2.1"}

@@ -82,4 +82,9 @@ def build(switch: str = "ydot") -> Model:
 
     flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, m * g,
                         {"energy": "J", "length": "m", "time": "s", "force": "N"})
+    # ch. 5-6: theta in [0, 0.6], forces up to 3000 N, the leg force capped at 10 kN; MCOT; S =
+    # diag(1, 1/0.3^2) (6.5.1); the fixed point through a chosen apex solves theta (5.4.1)
+    b.defaults(control_ranges={"theta": (0.0, 0.6), "Pb": (0.0, 3000.0), "Pt": (0.0, 3000.0)},
+               path_bounds={"F_max": 10000.0}, cost="mcot", S={"xdot": 1.0, "y": 1 / 0.09},
+               free_controls=("theta",))
     return b.freeze()

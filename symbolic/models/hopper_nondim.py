@@ -71,4 +71,6 @@ def build(switch: str = "ydot") -> Model:
 
     flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, 1,
                         {"energy": "m g l0", "length": "l0", "time": "sqrt(l0/g)", "force": "m g"})
+    # ch. 7: the fixed point through a chosen apex solves theta (as for the hopper, 5.4.1); MCOT
+    b.defaults(cost="mcot", free_controls=("theta",))
     return b.freeze()

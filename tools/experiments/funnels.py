@@ -12,7 +12,7 @@ import numpy as np
 from ...optim.agility.compose import FunnelPlan, funnel_transition
 from ...optim.control.energy_switch import EnergySwitch
 from ...optim.agility.library import (TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary, leg_force_bound)
-from ...optim.core.model import load_model
+from ...optim.core.model import builtin_model
 from ...optim.infra.parallel import executor
 from ...optim.agility.roa import ROASettings, certify_by_sampling
 from ..bench import EXTRA
@@ -50,7 +50,7 @@ def _rows_md(plan: FunnelPlan) -> str:
 
 
 def _phase_plane(ax, lib: CycleLibrary, plans, labels, goal, title):
-    m = load_model("hopper")
+    m = builtin_model("hopper")
     for cyc in lib.cycles:
         pts = cyc.lyapunov.level_set(cyc.c, 200)
         ax.fill(pts[:, 0], pts[:, 1], alpha=0.15, color="C0")

@@ -150,9 +150,9 @@ def _mean(cmp: PeerComparison, what: str) -> float:
 
 
 def _hopper():
-    from ...optim.core.model import load_model
+    from ...optim.core.model import builtin_model
 
-    return load_model("hopper")
+    return builtin_model("hopper")
 
 
 def _save_rows(ctx: Context, cmp: PeerComparison) -> None:
