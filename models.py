@@ -20,9 +20,7 @@ directly when its path or name is given.
 from __future__ import annotations
 
 import importlib
-import importlib.util
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -111,20 +109,10 @@ def load_model(source, **options: str):
 
 
 def _from_text(text: str, options: dict):
-    from .optim.core.model import GeneratedModel, model_names
+    from .optim.core.model import GeneratedModel
 
     src = parse_source(text)
-    if src.file is not None:
-        if not src.file.is_file():
-            raise ValueError(f"model: {text!r} is neither a built-in model {model_names()} nor an existing file "
-                             "(expected FILE.py[:FUNCTION] or MODULE[:FUNCTION])")
-        module = _import_file(src.file)
-    else:
-        try:
-            module = importlib.import_module(src.module)
-        except ImportError as exc:
-            raise ValueError(f"model: {text!r} is neither a built-in model {model_names()} nor an importable "
-                             f"module ({exc}); expected FILE.py[:FUNCTION] or MODULE[:FUNCTION]") from None
+    module = _import_source(src)
     if hasattr(module, "META") and hasattr(module, "FORMULATION_HASH"):
         return GeneratedModel.from_module(module)          # a committed generated module
     return _from_declaration(declaration(src, options, module), label=src.label)
@@ -148,12 +136,28 @@ def declaration(source: ModelSource | str, options: dict | None = None, module=N
     """
     src = parse_source(source) if isinstance(source, str) else source
     if module is None:
-        module = _import_file(src.file) if src.file is not None else importlib.import_module(src.module)
+        module = _import_source(src)
     fn = getattr(module, src.function, None)
     if not callable(fn):
         raise ValueError(f"model: {src.text!r} defines no function {src.function!r} "
                          f"(expected {src.file or src.module}:FUNCTION returning a frozen stepmap.symbolic.Model)")
     return _call(fn, src.label, options or {})
+
+
+def _import_source(src: ModelSource):
+    """The module of a file or module source; ValueError when there is none."""
+    from .optim.core.model import import_file, model_names
+
+    if src.file is not None:
+        if not src.file.is_file():
+            raise ValueError(f"model: {src.text!r} is neither a built-in model {model_names()} nor an existing file "
+                             "(expected FILE.py[:FUNCTION] or MODULE[:FUNCTION])")
+        return import_file(src.file)
+    try:
+        return importlib.import_module(src.module)
+    except ImportError as exc:
+        raise ValueError(f"model: {src.text!r} is neither a built-in model {model_names()} nor an importable "
+                         f"module ({exc}); expected FILE.py[:FUNCTION] or MODULE[:FUNCTION]") from None
 
 
 def _call(fn, label: str, options: dict):
@@ -169,27 +173,6 @@ def _call(fn, label: str, options: dict):
     return model
 
 
-def _import_file(path: Path, reuse: bool = False):
-    """Import a Python file as a module of its own (its folder is not put on sys.path); a user's
-    file is executed afresh on every call (it may have changed), a cached generated module
-    (``reuse``: its name carries its hash) only once."""
-    path = path.resolve()
-    name = f"stepmap_user_{path.stem}_{abs(hash(str(path))) % 10**8}"
-    if reuse and name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, path)
-    if spec is None or spec.loader is None:
-        raise ValueError(f"model: cannot import {path} as Python")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    try:
-        spec.loader.exec_module(module)
-    except BaseException:
-        del sys.modules[name]
-        raise
-    return module
-
-
 def generated_path(model) -> Path:
     """Where the cache keeps the generated module of a frozen declaration (by name and hash)."""
     from .optim.core.compile import cache_dir
@@ -200,7 +183,7 @@ def generated_path(model) -> Path:
 def _from_declaration(model, label: str):
     """Print ``model`` into the cache unless a module of the same formulation hash is there, then
     import that module."""
-    from .optim.core.model import GeneratedModel
+    from .optim.core.model import GeneratedModel, import_file
     from .symbolic.codegen import module_source
 
     path = generated_path(model)
@@ -210,7 +193,7 @@ def _from_declaration(model, label: str):
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         tmp.write_text(module_source(model, path.stem, source=label))
         tmp.replace(path)
-    module = _import_file(path, reuse=True)
+    module = import_file(path, reuse=True)
     if getattr(module, "FORMULATION_HASH", None) != digest:
         raise RuntimeError(f"{path}: formulation hash {getattr(module, 'FORMULATION_HASH', None)} != {digest}")
     return GeneratedModel.from_module(module)

@@ -17,7 +17,7 @@ S0 = np.diag([1.0, 11.1])     # thesis 4.4.1
 
 @pytest.fixture(scope="module")
 def oc():
-    return OCLF([5.0, 1.3], S=S0, alpha=0.9)
+    return OCLF([5.0, 1.3], S=S0, alpha=0.9, model="hopper")
 
 
 def _holds(oc: OCLF, sol: OCLFSolution, tol: float = 1e-9) -> None:
@@ -72,7 +72,7 @@ def test_warm_start_reaches_the_same_solution(oc):
 def test_impossible_bounds_are_a_status_not_a_solution():
     """From V = 1 with almost no force and a pinned angle the condition cannot be met."""
     tight = OCLFBounds({"theta": (0.34, 0.35), "Pb": (0.0, 1.0), "Pt": (0.0, 1.0)}, {"F_max": 10000.0})
-    oc = OCLF([5.0, 1.3], S=S0, alpha=0.9, bounds=tight)
+    oc = OCLF([5.0, 1.3], S=S0, alpha=0.9, bounds=tight, model="hopper")
     sol = oc.solve([4.2, 1.48])
     assert sol.status in (INFEASIBLE, FAILED)
     assert sol.message and sol.solver_status
@@ -85,7 +85,7 @@ def test_leg_force_bound_is_enforced_along_the_step(oc):
     free = oc.solve([5.6, 1.45])
     assert free.ok
     bound = 0.97 * free.outputs["F_max"]
-    capped = OCLF([5.0, 1.3], S=S0, alpha=0.9, bounds=OCLFBounds.default(oc.model, path_max={"F_max": bound}))
+    capped = OCLF([5.0, 1.3], S=S0, alpha=0.9, bounds=OCLFBounds.default(oc.model, path_max={"F_max": bound}), model="hopper")
     sol = capped.solve([5.6, 1.45], warm=free)
     assert sol.ok, sol.message
     assert sol.outputs["F_max"] <= bound * (1 + 1e-9)
@@ -94,7 +94,7 @@ def test_leg_force_bound_is_enforced_along_the_step(oc):
 
 
 def test_multiple_shooting_agrees_with_single_shooting(oc):
-    ms = OCLF([5.0, 1.3], S=S0, alpha=0.9, formulation="multiple")
+    ms = OCLF([5.0, 1.3], S=S0, alpha=0.9, formulation="multiple", model="hopper")
     for x in ([4.5, 1.4], [5.5, 1.2]):
         a, b = oc.solve(x), ms.solve(x)
         assert a.ok and b.ok, b.message
@@ -110,7 +110,7 @@ def test_multiple_shooting_agrees_with_single_shooting(oc):
     ({"cost": "speed"}, "cost"), ({"formulation": "collocation"}, "formulation"),
 ])
 def test_bad_problem_raises(kwargs, match):
-    args = {"fixed_point": [5.0, 1.3], "S": S0, "alpha": 0.9, **kwargs}
+    args = {"fixed_point": [5.0, 1.3], "S": S0, "alpha": 0.9, "model": "hopper", **kwargs}
     with pytest.raises(ValueError, match=match):
         OCLF(args.pop("fixed_point"), **args)
 
@@ -132,7 +132,7 @@ def test_a_state_that_cannot_step_is_a_failure_not_an_exception(oc):
 def test_energy_switch_uses_one_force_by_the_start_state_energy():
     """Thesis 4.4.2 / Fig. 19 (and every solved row of data/peer): Pb > 0 only where
     TE = 0.5 m xdot^2 + m g y exceeds the fixed point's TE0, Pt > 0 only below; both 0 at x*."""
-    sw = OCLF([5.0, 1.3], S=S0, alpha=0.9, energy_switch=True)
+    sw = OCLF([5.0, 1.3], S=S0, alpha=0.9, energy_switch=True, model="hopper")
     TE = lambda x: 0.5 * 80.0 * x[0] ** 2 + 80.0 * 10.0 * x[1]
     TE0 = TE([5.0, 1.3])
     for x in ([5.6, 1.35], [4.4, 1.25], [4.2, 1.48], [5.0, 1.3]):
@@ -148,7 +148,7 @@ def test_energy_switch_uses_one_force_by_the_start_state_energy():
             assert pb == pt == 0.0
     lo, hi = sw.control_bounds([5.6, 1.35])
     assert hi[2] == 0.0 and hi[1] == sw.upper[1]
-    assert np.array_equal(OCLF([5.0, 1.3], S=S0).control_bounds([5.6, 1.35])[1], sw.upper)
+    assert np.array_equal(OCLF([5.0, 1.3], S=S0, model="hopper").control_bounds([5.6, 1.35])[1], sw.upper)
 
 
 def test_energy_switch_is_refused_for_models_without_the_forces():

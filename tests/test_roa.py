@@ -82,7 +82,7 @@ def test_roa_estimate_certified_by_sampling(table_ii_library, which):
 
 def test_estimate_is_reproducible_and_uses_the_grid_then_bisection():
     """Small settings: same inputs, same estimate (no randomness)."""
-    prob = ROAProblem((5.0, 1.3), OCLFSpec(S=(1.0, 1 / 0.09)))
+    prob = ROAProblem((5.0, 1.3), OCLFSpec(model="hopper", S=(1.0, 1 / 0.09)))
     st = ROASettings(levels=2, points=6, tol=0.2)
     a, b = estimate_roa(prob, settings=st), estimate_roa(prob, settings=st)
     assert a.c == b.c and a.bracket == b.bracket

@@ -13,7 +13,7 @@ from stepmap.optim.core.step_map import step_map
 from stepmap.optim.control.tabulation import (TIMING_COLUMNS, OCLFSpec, Samples, Tabulation, level_set_samples,
                                       tabulate)
 
-SPEC = OCLFSpec(S=(1.0, 11.1), alpha=0.9)                  # thesis 4.4.1
+SPEC = OCLFSpec(model="hopper", S=(1.0, 11.1), alpha=0.9)                  # thesis 4.4.1
 
 
 def _small(fixed=((5.0, 1.3),), levels=(0.0, 0.5, 1.0), points=6, S=SPEC.S):
@@ -110,7 +110,7 @@ def test_resume_refuses_another_problem(tmp_path):
     samples = _small(levels=(0.5,), points=3)
     tabulate(SPEC, samples, directory=tmp_path / "run", workers=1)
     with pytest.raises(ValueError, match="different job"):
-        tabulate(OCLFSpec(S=(1.0, 11.1), alpha=0.8), samples, directory=tmp_path / "run", workers=1, resume=True)
+        tabulate(OCLFSpec(model="hopper", S=(1.0, 11.1), alpha=0.8), samples, directory=tmp_path / "run", workers=1, resume=True)
 
 
 def test_dask_local_cluster_and_local_processes_give_identical_tables(tmp_path):
@@ -118,7 +118,7 @@ def test_dask_local_cluster_and_local_processes_give_identical_tables(tmp_path):
     processes; two fixed points (as the agility studies tabulate several into one table)."""
     distributed = pytest.importorskip("distributed")
     samples = _small(fixed=((5.0, 1.3), (4.0, 1.4)), levels=(0.25, 1.0), points=5, S=(1.0, 1 / 0.09))
-    spec = OCLFSpec(S=(1.0, 1 / 0.09), alpha=0.9)
+    spec = OCLFSpec(model="hopper", S=(1.0, 1 / 0.09), alpha=0.9)
     local = tabulate(spec, samples, workers=2, chunk_size=4)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
         dask = tabulate(spec, samples, scheduler=cl.scheduler_address, chunk_size=4)
@@ -141,9 +141,9 @@ def test_a_sample_that_cannot_be_solved_is_a_row_with_its_status():
 @pytest.mark.parametrize("make, match", [
     (lambda: tabulate(SPEC, Samples(np.array([[5.0, 1.3]]), np.array([[-1.0, 1.3]]), np.zeros(1, int),
                                     np.zeros(1, int), np.ones(1)), workers=1), r"samples.state\[0\]: xdot"),
-    (lambda: OCLFSpec(S=(1.0, 11.1), alpha=1.5), "alpha"),
-    (lambda: OCLFSpec(S=(1.0, 11.1), alpha=0.0), "alpha"),
-    (lambda: tabulate(OCLFSpec(S=((1.0, 2.0), (2.0, 1.0))), _small(levels=(0.0,), points=1), workers=1),
+    (lambda: OCLFSpec(model="hopper", S=(1.0, 11.1), alpha=1.5), "alpha"),
+    (lambda: OCLFSpec(model="hopper", S=(1.0, 11.1), alpha=0.0), "alpha"),
+    (lambda: tabulate(OCLFSpec(model="hopper", S=((1.0, 2.0), (2.0, 1.0))), _small(levels=(0.0,), points=1), workers=1),
      "S:.*positive definite"),
     (lambda: level_set_samples([(5.0, 1.3)], (1.0, -1.0)), "S"),
     (lambda: tabulate(SPEC, level_set_samples([(-5.0, 1.3)], SPEC.S, 1, 1), workers=1), r"fixed_points\[0\]"),

@@ -1,14 +1,17 @@
 """The ``stepmap`` command.  Each subcommand is a thin wrapper over a library function.
 
-    stepmap codegen [--model NAME] [--check]
+    stepmap codegen [MODEL] [--model NAME] [--out DIR] [--check]
     stepmap limit-cycle MODEL [--param NAME=VALUE ...] [--state NAME=VALUE ...] [--control ...] [--json]
     stepmap step MODEL --state NAME=VALUE ... --control NAME=VALUE ... [--param ...] [--json]
     stepmap step MODEL --input IN.csv --output OUT.csv [--param ...]
-    stepmap oclf MODEL --fixed NAME=VALUE ... --state NAME=VALUE ... [--alpha A] [--S s1,s2] [--max-force F]
-                 [--range NAME=LO,HI ...] [--formulation single|multiple] [--energy-switch] [--json]
+    stepmap oclf MODEL --fixed NAME=VALUE ... --state NAME=VALUE ... [--alpha A] [--S s1,...] [--cost OUTPUT]
+                 [--max-force F] [--path-max NAME=VALUE ...] [--range NAME=LO,HI ...]
+                 [--formulation single|multiple] [--energy-switch] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap bench [--quick] [--json]
 
+MODEL is a built-in name, a user's file ``path/to/model.py[:build]`` or a module ``pkg.mod[:build]``
+(the function returns the frozen ``stepmap.symbolic`` model; see ``stepmap.load_model``).
 Bad usage (unknown names, NaN, wrong counts) exits with code 2 and a message naming the argument.
 """
 
@@ -59,12 +62,26 @@ def _print(obj, as_json: bool, text: str) -> None:
         print(text)
 
 
+def _step_map(args):
+    """The step map of ``args.model`` (built-in, file or module) with ``--option``s."""
+    from ..models import load_model
+    from ..optim.core.step_map import step_map
+
+    return step_map(load_model(args.model, **_options(args.option)))
+
+
 # -- subcommands ---------------------------------------------------------------------------
 def cmd_codegen(args) -> int:
     import time
 
+    from ..optim.core.model import model_names
     from ..symbolic import codegen
 
+    if args.source and args.model:
+        raise UsageError("give MODEL or --model, not both")
+    if args.source and args.source not in model_names():
+        return _codegen_user(args)
+    args.model = args.model or args.source
     out = Path(args.out) if args.out else Path(__file__).resolve().parent.parent / "generated"
     if args.check:
         stale = codegen.check(out)
@@ -83,22 +100,44 @@ def cmd_codegen(args) -> int:
     return 0
 
 
-def cmd_limit_cycle(args) -> int:
-    from ..optim.core.limit_cycle import fixed_point, hopper_fixed_point
-    from ..optim.core.step_map import step_map
+def _codegen_user(args) -> int:
+    """``stepmap codegen FILE.py[:build] --out DIR [--check]``: one user model."""
+    from ..models import declaration, parse_source
+    from ..symbolic import codegen
 
-    F = step_map(args.model, **_options(args.option))
+    if not args.out:
+        raise UsageError(f"codegen {args.source}: a user model needs --out DIR (the package's generated/ "
+                         "holds built-in models only)")
+    src = parse_source(args.source)
+    model = declaration(src)            # fails (exit 2) before any folder is created
+    out = Path(args.out)
+    if args.check:
+        stale = codegen.check_model(model, out, src.label)
+        if stale:
+            print(f"{out} is stale for {model.name}: {', '.join(stale)} differ; run `stepmap codegen "
+                  f"{args.source} --out {out}`", file=sys.stderr)
+            return 1
+        print(f"{out}/{model.name}.py is up to date")
+        return 0
+    w = codegen.generate_model(model, out, src.label)
+    print(f"{w.module:28s} {w.formulation_hash[:12]}  {w.seconds:5.2f} s -> {out / (w.module + '.py')}")
+    return 0
+
+
+def cmd_limit_cycle(args) -> int:
+    from ..optim.core.limit_cycle import fixed_point
+
+    F = _step_map(args)
     m = F.model
     params = m.parameter_vector(_pairs(args.param, "param"))
     state = _pairs(args.state, "state")
     controls = _pairs(args.control, "control")
-    if args.model in ("hopper", "hopper_nondim"):
-        if set(state) != set(m.state_names):
-            raise UsageError(f"{args.model}: give the apex state with --state {' '.join(n + '=V' for n in m.state_names)}")
-        lc = hopper_fixed_point(state["xdot"], state["y"], params, theta_guess=controls.get("theta"), model=F)
-    else:
-        x0 = m.state_vector(state) if state else None
-        lc = fixed_point(F, x0, m.control_vector(controls), params)
+    free = m.defaults.free_controls
+    if free and set(state) != set(m.state_names):
+        raise UsageError(f"{m.name} solves {', '.join(free)} through a given state: give "
+                         f"--state {' '.join(n + '=V' for n in m.state_names)}")
+    x0 = m.section_point(state, "--state") if state else None
+    lc = fixed_point(F, x0, m.control_vector(controls), params, free=free or None)
     data = lc.as_json()
     text = (f"{lc.model}: {lc.status} after {lc.iterations} iterations (residual {lc.residual:.2e})\n"
             f"  state     {lc.state}\n  controls  {lc.controls}\n"
@@ -109,9 +148,7 @@ def cmd_limit_cycle(args) -> int:
 
 
 def cmd_step(args) -> int:
-    from ..optim.core.step_map import step_map
-
-    F = step_map(args.model, **_options(args.option))
+    F = _step_map(args)
     m = F.model
     params = _pairs(args.param, "param")
     if args.input or args.output:
@@ -122,7 +159,7 @@ def cmd_step(args) -> int:
         return _step_csv(F, Path(args.input), Path(args.output), params)
     state = _pairs(args.state, "state")
     controls = _pairs(args.control, "control")
-    r = F(m.state_vector(state), m.control_vector(controls), m.parameter_vector(params))
+    r = F(m.section_point(state, "--state"), m.control_vector(controls), m.parameter_vector(params))
     data = {"next_state": r.next_state, "failure": None if r.ok else r.failure.name, "outputs": r.outputs,
             "durations": r.durations}
     text = (f"{m.name}: {r.failure.name}\n  next state {r.next_state}\n  outputs    {r.outputs}")
@@ -162,14 +199,12 @@ def _step_csv(F, src: Path, dst: Path, params: dict) -> int:
     P = np.array([[num(r, k) if k in r and r[k] != "" else base[i] for i, k in enumerate(m.parameter_names)]
                   for r in rows])
     b = F.batch(X, U, P)
-    from ..failures import Failure
-
     with dst.open("w", newline="") as fh:
         w = csv.writer(fh)
         header = list(rows[0]) + [f"next_{n}" for n in m.state_names] + ["failure"] + list(m.output_names)
         w.writerow(header)
         for i, r in enumerate(rows):
-            fail = "" if b.failure[i] == 0 else Failure(int(b.failure[i])).name
+            fail = "" if b.failure[i] == 0 else m.failure(b.failure[i]).name
             w.writerow(list(r.values()) + [repr(float(v)) for v in b.next_state[i]] + [fail]
                        + [repr(float(v)) for v in b.outputs[i]])
     print(f"{len(rows)} steps -> {dst} ({int((~b.ok).sum())} failed)")
@@ -185,9 +220,8 @@ def _floats(text: str, what: str) -> list[float]:
 
 def cmd_oclf(args) -> int:
     from ..optim.control.oclf import OCLF, OCLFBounds
-    from ..optim.core.step_map import step_map
 
-    F = step_map(args.model, **_options(args.option))
+    F = _step_map(args)
     m = F.model
     fixed, state = _pairs(args.fixed, "fixed"), _pairs(args.state, "state")
     for what, d in (("fixed", fixed), ("state", state)):
@@ -202,21 +236,25 @@ def cmd_oclf(args) -> int:
         if len(lo_hi) != 2:
             raise UsageError(f"--range {name}: expected LO,HI, got {text!r}")
         ranges[name] = tuple(lo_hi)
-    path_max = {}
+    path_max = _pairs(args.path_max, "path-max")
     if args.max_force is not None:
         if "F_max" not in m.output_names:
-            raise UsageError(f"--max-force: {m.name} has no leg-force output F_max")
+            raise UsageError(f"--max-force: {m.name} has no leg-force output F_max (use --path-max NAME=VALUE)")
         path_max["F_max"] = args.max_force
-    S = _floats(args.S, "S") if args.S else (1.0, 1 / 0.09)
+    S = None
+    if args.S:
+        S = _floats(args.S, "S")
+        if len(S) != m.nx:
+            raise UsageError(f"--S: give {m.nx} comma-separated entries, one per state {m.state_names}, got {args.S!r}")
     oc = OCLF(m.state_vector(fixed), S=S, alpha=args.alpha, model=F, parameters=_pairs(args.param, "param"),
               bounds=OCLFBounds.default(m, controls=ranges, path_max=path_max), formulation=args.formulation,
-              energy_switch=args.energy_switch)
+              energy_switch=args.energy_switch, cost=args.cost)
     sol = oc.solve(m.state_vector(state))
     data = sol.as_json()
     text = (f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {sol.solve_ms:.1f} ms)\n"
             f"  controls   {sol.controls}\n  next state {sol.next_state}\n"
             f"  V {sol.V:.6g} -> V_next {sol.V_next:.6g} (needs <= {(1 - oc.alpha) * sol.V:.6g})\n"
-            f"  mcot {sol.mcot:.6g}" + (f"\n  {sol.message}" if sol.message else ""))
+            f"  {oc.cost} {sol.mcot:.6g}" + (f"\n  {sol.message}" if sol.message else ""))
     _print(data, args.json, text)
     return 0 if sol.ok else 1
 
@@ -257,14 +295,17 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="stepmap", description="Step-to-step maps of legged-robot models")
     sub = p.add_subparsers(dest="command", required=True)
 
-    c = sub.add_parser("codegen", help="print the SymPy models as CasADi modules into generated/")
-    c.add_argument("--model", help="only this model (all its variants)")
-    c.add_argument("--check", action="store_true", help="exit 1 if generated/ differs from a fresh generation")
+    c = sub.add_parser("codegen", help="print the SymPy models as CasADi modules into generated/ (or --out)")
+    c.add_argument("source", nargs="?", help="a built-in model or a user's FILE.py[:build] / MODULE[:build] "
+                                             "(needs --out)")
+    c.add_argument("--model", help="only this built-in model (all its variants)")
+    c.add_argument("--check", action="store_true", help="exit 1 if the output differs from a fresh generation")
     c.add_argument("--out", help="output folder (default: the package's generated/)")
     c.set_defaults(func=cmd_codegen)
 
     def model_args(q):
-        q.add_argument("model", help="compass_gait, simplest_walker, kuo_walker, hopper, hopper_nondim")
+        q.add_argument("model", help="a built-in model (compass_gait, simplest_walker, kuo_walker, hopper, "
+                                     "hopper_nondim) or FILE.py[:build] / MODULE[:build]")
         q.add_argument("--param", nargs="*", metavar="NAME=VALUE", help="model parameters")
         q.add_argument("--state", nargs="*", metavar="NAME=VALUE", help="section state")
         q.add_argument("--control", nargs="*", metavar="NAME=VALUE", help="step controls")
@@ -282,12 +323,14 @@ def parser() -> argparse.ArgumentParser:
     st.set_defaults(func=cmd_step)
 
     o = sub.add_parser("oclf", help="OCLF trajectory optimisation of one step (thesis eqs 4.6-4.8)")
-    o.add_argument("model", help="hopper (any generated model with a section state)")
+    o.add_argument("model", help="a built-in model or FILE.py[:build] / MODULE[:build]")
     o.add_argument("--fixed", nargs="+", required=True, metavar="NAME=VALUE", help="the fixed point x*")
     o.add_argument("--state", nargs="+", required=True, metavar="NAME=VALUE", help="the start state x_k")
     o.add_argument("--alpha", type=float, default=0.9, help="decay rate, 0 < alpha <= 1 (default 0.9)")
-    o.add_argument("--S", help="diagonal of S, comma-separated (default 1,11.1111 = diag(1, 1/0.3^2))")
-    o.add_argument("--max-force", type=float, help="upper bound on the leg force along the step (N)")
+    o.add_argument("--S", help="diagonal of S, one comma-separated entry per state (default: the model's declared S)")
+    o.add_argument("--cost", help="the output minimised (default: the model's declared cost)")
+    o.add_argument("--max-force", type=float, help="upper bound on the leg force F_max along the step (N)")
+    o.add_argument("--path-max", nargs="*", metavar="NAME=VALUE", help="upper bounds on tracked path outputs")
     o.add_argument("--range", nargs="*", metavar="NAME=LO,HI", help="control ranges, e.g. theta=0,0.6 Pb=0,3000")
     o.add_argument("--formulation", choices=("single", "multiple"), default="single",
                    help="single shooting on the exact map (default) or multiple shooting")

@@ -44,4 +44,5 @@ def build():
     b.output("step_time", sp.Symbol("T_stance", real=True), "time between impacts (s)")
     b.output("push", P, "push impulse (N s)")
     b.output("push_energy", P**2 / (2 * m), "kinetic energy an impulse P gives the hub at rest (J)")
+    b.defaults(control_ranges={"P": (0.0, 2.0)}, cost="push_energy", S={"omega": 1.0})
     return b.freeze()

@@ -53,12 +53,6 @@ BACKOFF = 1e-9
 #: below this V(x_k) the start state is the fixed point and F(x_k, u) = x* is imposed
 V_ZERO = 1e-12
 
-#: default bounds per model: control ranges, and upper bounds on path outputs along the step
-DEFAULT_BOUNDS = {
-    "hopper": {"controls": {"theta": (0.0, 0.6), "Pb": (0.0, 3000.0), "Pt": (0.0, 3000.0)},
-               "path_max": {"F_max": 10000.0}},
-}
-
 SOLVED, INFEASIBLE, FAILED = "solved", "infeasible", "failed"
 _IPOPT_SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 _IPOPT_INFEASIBLE = ("Infeasible_Problem_Detected",)
@@ -81,13 +75,11 @@ class OCLFBounds:
     @classmethod
     def default(cls, model: GeneratedModel, controls: Mapping[str, tuple[float, float]] | None = None,
                 path_max: Mapping[str, float] | None = None) -> "OCLFBounds":
-        """The model's defaults (:data:`DEFAULT_BOUNDS`, else its declared control bounds),
+        """The model's declared defaults (``model.defaults.control_ranges`` and ``.path_bounds``),
         overridden by name."""
-        base = DEFAULT_BOUNDS.get(model.name, {})
-        ctl = {q.name: (q.lower, q.upper) for q in model.controls}
-        ctl.update(base.get("controls", {}))
+        ctl = dict(model.defaults.control_ranges)
         ctl.update(controls or {})
-        pm = dict(base.get("path_max", {}))
+        pm = dict(model.defaults.path_bounds)
         pm.update(path_max or {})
         return cls(ctl, pm)
 
@@ -227,7 +219,7 @@ def _single_nlp(F: StepMap, cost: str) -> _NLP:
         out = F.function(x, v * _scale(m, P), p)
         x_next, y = out[0], out[2]
         names = m.output_names
-        path = sorted(n for n in DEFAULT_BOUNDS.get(m.name, {}).get("path_max", {}))
+        path = sorted(m.defaults.path_bounds)
         ps = ca.MX.sym("path_scale", len(path))
         g = ca.vertcat(_oclf_rows(m, x, x_next, P), *[y[names.index(n)] / ps[i] for i, n in enumerate(path)])
         problem = {"x": v, "p": ca.vertcat(P, p, ps), "f": y[names.index(cost)], "g": g}
@@ -236,7 +228,7 @@ def _single_nlp(F: StepMap, cost: str) -> _NLP:
         solver = compiled_nlpsol(tag, "ipopt", problem, opts, tag)
         return _NLP(solver, m.nu, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), {n: 1 for n in path}, None,
                     problem)
-    return _cached(("single", F.model.module, cost), build)
+    return _cached(("single", F.model.module, F.model.formulation_hash, cost), build)
 
 
 def _multiple_nlp(model: GeneratedModel, schedule: Schedule, mesh: Mesh, cost: str) -> _NLP:
@@ -254,7 +246,7 @@ def _multiple_nlp(model: GeneratedModel, schedule: Schedule, mesh: Mesh, cost: s
         problem = {"x": ca.vertcat(v, T.w), "p": ca.vertcat(P, p, ps), "f": sub(T.output(cost)), "g": g}
         solver = ca.nlpsol(f"oclf_multiple_{model.module}", "ipopt", problem, IPOPT_OPTIONS)
         return _NLP(solver, model.nu, T.lbw, T.ubw, T.lbg, T.ubg, {n: T.path[n].numel() for n in path}, T, problem)
-    return _cached(("multiple", model.module, schedule, mesh, cost), build)
+    return _cached(("multiple", model.module, model.formulation_hash, schedule, mesh, cost), build)
 
 
 def _quiet_overconstrained(solver: ca.Function, args: dict) -> dict:
@@ -274,25 +266,32 @@ def _quiet_overconstrained(solver: ca.Function, args: dict) -> dict:
 class OCLF:
     """The OCLF trajectory optimisation of one step around the fixed point ``fixed_point``.
 
-    >>> oc = OCLF([5.0, 1.3], S=[1.0, 11.1], alpha=0.9)
+    >>> oc = OCLF([5.0, 1.3], S=[1.0, 11.1], alpha=0.9, model="hopper")
     >>> sol = oc.solve({"xdot": 4.2, "y": 1.48})
     >>> sol.status, sol.V_next <= 0.1 * sol.V
     ('solved', True)
 
-    ``S``: a positive-definite matrix or its diagonal; ``bounds``: :class:`OCLFBounds` (default
-    :meth:`OCLFBounds.default`); ``u_star``: the fixed point's controls (default: solved with
-    :func:`~stepmap.optim.core.limit_cycle.hopper_fixed_point` for the hoppers); ``cost``: the output
-    minimised; ``energy_switch``: impose the energy-switched structure of thesis Fig. 19 per start
+    ``model``: a built-in name, a model from ``stepmap.load_model`` or a step map (required);
+    ``S``: a positive-definite matrix or its diagonal (default: the model's declared S);
+    ``bounds``: :class:`OCLFBounds` (default :meth:`OCLFBounds.default`, the model's declared
+    ranges); ``u_star``: the fixed point's controls (default: the model's declared
+    ``free_controls`` solved by :func:`~stepmap.optim.core.limit_cycle.fixed_point` with the state
+    held at ``fixed_point``, else the control defaults); ``cost``: the output minimised (default:
+    the model's declared cost); ``energy_switch``: impose the energy-switched structure of thesis Fig. 19 per start
     state (:class:`~stepmap.optim.control.energy_switch.EnergySwitch`: Pt = 0 above the fixed point's total
     energy TE0, Pb = 0 below, both 0 at TE0; hoppers only).  Off by default: the bounds alone.
     """
 
-    def __init__(self, fixed_point, S=(1.0, 1 / 0.09), alpha: float = 0.9, bounds: OCLFBounds | None = None,
-                 model: StepMap | str = "hopper", parameters=None, u_star=None, cost: str = "mcot",
+    def __init__(self, fixed_point, S=None, alpha: float = 0.9, bounds: OCLFBounds | None = None,
+                 model=None, parameters=None, u_star=None, cost: str | None = None,
                  formulation: str = "single", mesh: Mesh | None = None, split_kinks: bool = True,
                  energy_switch: bool = False):
-        self.F = step_map(model) if isinstance(model, str) else model
+        if model is None:
+            raise ValueError("model: pass a built-in model name, a model from stepmap.load_model(...) or a step map")
+        self.F = step_map(model)
         m = self.model = self.F.model
+        S = m.defaults.require("S", S, m.name)
+        cost = m.defaults.require("cost", cost, m.name)
         self.p = m.parameter_vector(parameters) if (parameters is None or isinstance(parameters, Mapping)) \
             else m.as_vector("parameters", parameters, m.np)
         self.x_star = self._state(fixed_point, "fixed_point")
@@ -308,7 +307,7 @@ class OCLF:
         if formulation not in ("single", "multiple"):
             raise ValueError(f"formulation must be 'single' or 'multiple', got {formulation!r}")
         if formulation == "single":
-            missing = sorted(set(self.bounds.path_max) - set(DEFAULT_BOUNDS.get(m.name, {}).get("path_max", {})))
+            missing = sorted(set(self.bounds.path_max) - set(m.defaults.path_bounds))
             if missing:
                 raise ValueError(f"bounds: path_max {missing} is only available with formulation='multiple'")
         self.cost, self.formulation, self.mesh, self.split_kinks = cost, formulation, mesh or Mesh(), bool(split_kinks)
@@ -339,10 +338,11 @@ class OCLF:
             if not np.all(np.isfinite(u)):
                 raise ValueError(f"u_star: controls must be finite, got {u}")
             return u
-        if self.model.name in ("hopper", "hopper_nondim"):
-            from ..core.limit_cycle import hopper_fixed_point
+        free = self.model.defaults.free_controls
+        if free:
+            from ..core.limit_cycle import fixed_point
 
-            lc = hopper_fixed_point(*self.x_star, parameters=self.p, model=self.F)
+            lc = fixed_point(self.F, self.x_star, None, self.p, free=free)
             if lc.converged:
                 return np.array(list(lc.controls.values()))
         return self.model.control_vector()
@@ -545,11 +545,11 @@ class OCLF:
                             solve_ms=ms, iterations=iters, attempts=attempts, message=message)
 
 
-def oclf_solve(fixed_point, state, S: Sequence | np.ndarray = (1.0, 1 / 0.09), alpha: float = 0.9,
-               bounds: OCLFBounds | None = None, model: str = "hopper", warm=None, **kw) -> OCLFSolution:
+def oclf_solve(fixed_point, state, S: Sequence | np.ndarray | None = None, alpha: float = 0.9,
+               bounds: OCLFBounds | None = None, model=None, warm=None, **kw) -> OCLFSolution:
     """One OCLF solve (the NLP is cached; building :class:`OCLF` solves the fixed point)."""
     return OCLF(fixed_point, S=S, alpha=alpha, bounds=bounds, model=model, **kw).solve(state, warm=warm)
 
 
-__all__ = ["OCLF", "OCLFBounds", "OCLFSolution", "oclf_solve", "DEFAULT_BOUNDS", "FEASIBILITY_TOL", "BACKOFF",
+__all__ = ["OCLF", "OCLFBounds", "OCLFSolution", "oclf_solve", "FEASIBILITY_TOL", "BACKOFF",
            "SOLVED", "INFEASIBLE", "FAILED"]

@@ -135,7 +135,7 @@ def compare_with_peer(table: PeerTable | None = None, rows=None, bounds: OCLFBou
     used = None
     for fp in sub.fixed_points():
         sel = np.flatnonzero(np.all(sub.fixed == fp, axis=1))
-        oc = OCLF(fp, S=PEER_S, alpha=PEER_ALPHA, bounds=bounds, formulation=formulation,
+        oc = OCLF(fp, S=PEER_S, alpha=PEER_ALPHA, bounds=bounds, formulation=formulation, model="hopper",
                   energy_switch=energy_switch)
         used = oc.bounds
         for i, sol in zip(sel, oc.solve_many(sub.state[sel])):
@@ -158,7 +158,7 @@ def local_improvement(table: PeerTable, rows, dtheta: float = 0.01, dP: float = 
             continue
         th, pb, pt = table.controls[i]
         box = {"theta": (th - dtheta, th + dtheta), "Pb": (max(0.0, pb - dP), pb + dP), "Pt": (max(0.0, pt - dP), pt + dP)}
-        oc = OCLF(tuple(table.fixed[i]), S=PEER_S, alpha=PEER_ALPHA, bounds=OCLFBounds.default(m, controls=box, path_max={}))
+        oc = OCLF(tuple(table.fixed[i]), S=PEER_S, alpha=PEER_ALPHA, model="hopper", bounds=OCLFBounds.default(m, controls=box, path_max={}))
         sol = oc.solve(table.state[i], warm=table.controls[i])
         out.append(table.mcot[i] - sol.mcot if sol.ok else np.nan)
     return np.array(out)

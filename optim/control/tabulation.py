@@ -4,7 +4,7 @@ Start states are sampled on level sets V = c of each fixed point's Lyapunov func
 equally spaced angles per level, the first and last coinciding, as in the peer data), and the OCLF
 problem of eqs 4.6-4.8 is solved for every one of them:
 
-    spec = OCLFSpec(S=(1.0, 11.1), alpha=0.9)                        # thesis 4.4.1
+    spec = OCLFSpec(model="hopper", S=(1.0, 11.1), alpha=0.9)                        # thesis 4.4.1
     samples = level_set_samples([(5.0, 1.3)], spec.S, levels=11, points=41)   # 451 samples
     table = tabulate(spec, samples, directory="out/tab", workers=2, resume=True)
     table.save("out/oclf-table")                                   # .npz + .json + .csv
@@ -32,7 +32,7 @@ import numpy as np
 
 from ... import __version__
 from ..core.lyapunov import QuadraticLyapunov, check_alpha
-from ..core.model import GeneratedModel, builtin_model
+from ..core.model import GeneratedModel, generated_model
 from .oclf import FAILED, INFEASIBLE, OCLF, SOLVED, OCLFBounds, OCLFSolution
 from ..infra.parallel import executor as make_executor
 from ..infra.store import job_key, load_table, run_chunked, save_table
@@ -58,16 +58,20 @@ class OCLFSpec:
 
     S: tuple
     alpha: float = 0.9
-    model: str = "hopper"
+    model: str = ""
     options: tuple = ()
     parameters: tuple = ()
     controls: tuple = ()
     path_max: tuple = ()
     energy_switch: bool = True
     formulation: str = "single"
-    cost: str = "mcot"
+    cost: str | None = None
 
     def __post_init__(self):
+        if not isinstance(self.model, str):      # a loaded model: keep its picklable reference
+            object.__setattr__(self, "model", generated_model(self.model).reference)
+        if not self.model:
+            raise ValueError("model: pass a built-in model name or a model from stepmap.load_model(...)")
         S = np.asarray(self.S, dtype=float)
         object.__setattr__(self, "S", tuple(S.tolist()) if S.ndim == 1 else tuple(map(tuple, S.tolist())))
         for name in ("options", "parameters", "controls", "path_max"):
@@ -82,7 +86,7 @@ class OCLFSpec:
         return np.diag(S) if S.ndim == 1 else S
 
     def load(self) -> GeneratedModel:
-        return builtin_model(self.model, **dict(self.options))
+        return generated_model(self.model, **dict(self.options))
 
     def bounds(self, model: GeneratedModel | None = None) -> OCLFBounds:
         m = model or self.load()

@@ -86,6 +86,14 @@ class GeneratedModel:
     module: str
     meta: dict
     functions: dict = field(repr=False, compare=False)
+    #: the generated module's file for a model outside the package (None for a built-in)
+    path: str | None = None
+
+    @property
+    def reference(self) -> str:
+        """A string that :func:`generated_model` turns back into this model (picklable, for
+        specifications and worker processes): the built-in name, else the generated file."""
+        return self.path or self.name
 
     @classmethod
     def from_module(cls, module) -> "GeneratedModel":
@@ -107,7 +115,7 @@ class GeneratedModel:
             raise ValueError(f"model: {getattr(module, '__name__', module)!r} is not a generated module "
                              "(it needs META and build(); write one with `stepmap codegen MODEL --out DIR`)")
         return cls(name=meta["name"], module=f"{meta['name']}_{meta['formulation_hash'][:12]}", meta=meta,
-                   functions=module.build())
+                   functions=module.build(), path=getattr(module, "__file__", None))
 
     @cached_property
     def formulation_hash(self) -> str:
@@ -336,13 +344,51 @@ def builtin_model(name: str, **options: str) -> GeneratedModel:
     return GeneratedModel(name=name, module=module, meta=meta, functions=functions)
 
 
+def import_file(path, reuse: bool = False):
+    """Import a Python file as a module of its own (its folder is not put on sys.path).
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    reuse : bool
+        Return the module imported before from this path (for generated modules, whose file name
+        carries the formulation hash); otherwise the file is executed afresh (it may have changed).
+
+    Returns
+    -------
+    module
+    """
+    import importlib.util
+    import sys
+    import zlib
+    from pathlib import Path
+
+    path = Path(path).resolve()
+    name = f"stepmap_file_{path.stem}_{zlib.crc32(str(path).encode()):08x}"
+    if reuse and name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        raise ValueError(f"model: cannot import {path} as Python")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[name]
+        raise
+    return module
+
+
 def generated_model(model, **options: str) -> GeneratedModel:
     """Turn ``model`` into a :class:`GeneratedModel`.
 
     Parameters
     ----------
     model : str, GeneratedModel, generated module, or an object with a ``.model`` (a step map)
-        A built-in name (with ``options``), an already loaded model, a module printed by
+        A built-in name (with ``options``) or the path of a generated ``.py`` file (a
+        :attr:`GeneratedModel.reference`), an already loaded model, a module printed by
         ``stepmap codegen``, or anything holding a loaded model as ``.model``.
 
     Returns

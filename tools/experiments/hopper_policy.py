@@ -67,7 +67,7 @@ class Sizes:
 
 # -- numbers -------------------------------------------------------------------------------------
 def _tabulate(ctx: Context, sz: Sizes, energy_switch: bool) -> Tabulation:
-    spec = OCLFSpec(S=S0, alpha=ALPHA, energy_switch=energy_switch)
+    spec = OCLFSpec(model="hopper", S=S0, alpha=ALPHA, energy_switch=energy_switch)
     samples = level_set_samples([FIXED], S0, levels=sz.levels, points=sz.points)
     tag = "structured" if energy_switch else "unstructured"
     tab = tabulate(spec, samples, directory=ctx.out / f"chunks-{tag}", workers=ctx.workers,
@@ -393,7 +393,7 @@ def bench_policy(quick: bool) -> dict:
     """The tabulation on 2 worker processes (451 samples; --quick: 105) and policy evaluation:
     compiled call from Python, NumPy rows, and the generated C in a C loop."""
     levels, points = (5, 21) if quick else (11, 41)
-    spec = OCLFSpec(S=S0, alpha=ALPHA)
+    spec = OCLFSpec(model="hopper", S=S0, alpha=ALPHA)
     samples = level_set_samples([FIXED], S0, levels=levels, points=points)
     t0 = time.perf_counter()
     tab = tabulate(spec, samples, workers=2)

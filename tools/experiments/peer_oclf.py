@@ -171,7 +171,7 @@ def _save_rows(ctx: Context, cmp: PeerComparison) -> None:
 def bench_oclf(quick: bool) -> dict:
     """OCLF solves on the level sets of the {5, 1.3} cycle (S0 = diag(1, 11.1), alpha = 0.9, the
     tabulation of thesis 4.4.2), in sequence with nearest-neighbour warm starts."""
-    oc = OCLF([5.0, 1.3], S=[1.0, 11.1], alpha=0.9)
+    oc = OCLF([5.0, 1.3], S=[1.0, 11.1], alpha=0.9, model="hopper")
     n_levels, per = (4, 11) if quick else (10, 41)
     X = np.vstack([oc.lyapunov.level_set(c, per) for c in np.linspace(0.1, 1.0, n_levels)])
     oc.solve(X[0])                                     # compile / load the NLP
