@@ -288,7 +288,9 @@ def certify_by_sampling(problem: ROAProblem, c: float, n: int, rng: np.random.Ge
         raise ValueError(f"n must be >= 1, got {n}")
     lyap = problem.lyapunov
     X = lyap.sample_inside(n, rng, c=c)
-    order = np.argsort(np.arctan2(*(X - lyap.x_star).T[::-1]))      # neighbours in one arc
+    d = X - lyap.x_star
+    # neighbours next to each other (warm starts): by angle on a 2-D section, else lexicographically
+    order = np.argsort(np.arctan2(d[:, 1], d[:, 0])) if d.shape[1] == 2 else np.lexsort(d.T[::-1])
     X = X[order]
     sol = solve_states([(problem, X)], executor)[0]
     F = step_map(problem.spec.model, **dict(problem.spec.options))

@@ -7,7 +7,9 @@ state's total energy TE (thesis 4.4.3.1-4.4.3.3, Fig. 19; :mod:`~stepmap.optim.c
     Pb    = f_Pb(x)  if TE > TE0, else 0
     Pt    = f_Pt(x)  if TE < TE0, else 0
 
-and the result is clipped to the tabulation's control bounds (the actuator's range).  Three kinds:
+and the result is clipped to the tabulation's control bounds (the actuator's range).  A table
+tabulated without the energy switch (``OCLFSpec(energy_switch=False)``, any model) gives a policy
+without it: every control fitted on every solved row.  Three kinds:
 
 * ``"linear"`` (9 parameters, 4.4.3.1): f = c0 + c1 dxdot + c2 dy, dx = x - x*;
 * ``"quadratic"`` (18, 4.4.3.2): f = c0 + c1 dxdot + c2 dy + c3 dxdot^2 + c4 dxdot dy + c5 dy^2;
@@ -31,7 +33,7 @@ import numpy as np
 
 from .energy_switch import TIE_RTOL, EnergySwitch
 from ..core.lyapunov import QuadraticLyapunov
-from ..core.model import GeneratedModel, builtin_model
+from ..core.model import GeneratedModel, generated_model
 from ..learning.neural import MLP, generate_c, n_params, train_mlp
 from ..infra.store import load_table, save_table
 
@@ -53,6 +55,7 @@ class PolicyContext:
     upper: np.ndarray
     state_names: tuple[str, ...]
     control_names: tuple[str, ...]
+    energy_switch: bool = True
 
     @classmethod
     def from_table(cls, table) -> "PolicyContext":
@@ -64,17 +67,21 @@ class PolicyContext:
         meta = table.metadata
         spec = meta["spec"]
         options = dict(spec.get("options", ()))
-        m = builtin_model(meta["model"], **options)
+        m = generated_model(spec["model"], **options)
         b = meta["bounds"]["controls"]
-        return cls(m.name, m.module, options, np.array(fps[0]), np.asarray(meta["S"], dtype=float),
+        return cls(spec["model"], m.module, options, np.array(fps[0]), np.asarray(meta["S"], dtype=float),
                    m.parameter_vector(dict(spec.get("parameters", ()))),
                    np.array([b[n][0] for n in m.control_names], dtype=float),
-                   np.array([b[n][1] for n in m.control_names], dtype=float), m.state_names, m.control_names)
+                   np.array([b[n][1] for n in m.control_names], dtype=float), m.state_names, m.control_names,
+                   bool(spec.get("energy_switch", True)))
 
     def load_model(self) -> GeneratedModel:
-        return builtin_model(self.model, **self.options)
+        return generated_model(self.model, **self.options)
 
-    def switch(self) -> EnergySwitch:
+    def switch(self) -> EnergySwitch | None:
+        """The energy switch of the table's fixed point, or None when it was tabulated without."""
+        if not self.energy_switch:
+            return None
         return EnergySwitch.for_model(self.load_model(), self.x_star, self.parameters)
 
     @property
@@ -85,14 +92,14 @@ class PolicyContext:
         return {"model": self.model, "module": self.module, "options": self.options, "x_star": self.x_star.tolist(),
                 "S": self.S.tolist(), "parameters": dict(zip(self.load_model().parameter_names, self.parameters.tolist())),
                 "lower": self.lower.tolist(), "upper": self.upper.tolist(), "state_names": list(self.state_names),
-                "control_names": list(self.control_names)}
+                "control_names": list(self.control_names), "energy_switch": self.energy_switch}
 
     @classmethod
     def from_json(cls, d: dict) -> "PolicyContext":
-        m = builtin_model(d["model"], **d.get("options", {}))
-        return cls(m.name, m.module, dict(d.get("options", {})), np.array(d["x_star"]), np.array(d["S"]),
+        m = generated_model(d["model"], **d.get("options", {}))
+        return cls(d["model"], m.module, dict(d.get("options", {})), np.array(d["x_star"]), np.array(d["S"]),
                    m.parameter_vector(d["parameters"]), np.array(d["lower"]), np.array(d["upper"]),
-                   tuple(d["state_names"]), tuple(d["control_names"]))
+                   tuple(d["state_names"]), tuple(d["control_names"]), bool(d.get("energy_switch", True)))
 
 
 class Policy:
@@ -131,7 +138,7 @@ class Policy:
         X = np.atleast_2d(np.asarray(X, dtype=float))
         if X.shape[1] != len(self.context.state_names):
             raise ValueError(f"X must have columns {self.context.state_names}, got shape {X.shape}")
-        U = self.switch.apply(X, self.raw_batch(X))
+        U = self.raw_batch(X) if self.switch is None else self.switch.apply(X, self.raw_batch(X))
         return np.clip(U, self.context.lower, self.context.upper)
 
     def __call__(self, x) -> np.ndarray:
@@ -151,6 +158,8 @@ class Policy:
         included)."""
         raw = self.raw_expression(x)
         sw = self.switch
+        if sw is None:
+            return ca.fmin(ca.fmax(raw, ca.DM(self.context.lower)), ca.DM(self.context.upper))
         te = 0.5 * sw.m * x[sw.state_index[0]] ** 2 + sw.m * sw.g * x[sw.state_index[1]]
         d, tol = te - sw.TE0, TIE_RTOL * abs(sw.TE0)
         parts = [raw[j] for j in range(raw.numel())]
@@ -172,11 +181,11 @@ class Policy:
     def save(self, path) -> Path:
         """``path``.npz (coefficients or weights) + ``path``.json (context, structure, fit)."""
         meta = {"what": "stepmap policy", "kind": self.kind, "context": self.context.as_json(),
-                "TE0": self.switch.TE0, "n_params": self.n_params, "fit": self.fit_info, **self._describe()}
+                "TE0": None if self.switch is None else self.switch.TE0, "n_params": self.n_params, "fit": self.fit_info, **self._describe()}
         return save_table(Path(path), self._arrays(), meta, csv_too=False)
 
     def as_json(self) -> dict:
-        return {"kind": self.kind, "n_params": self.n_params, "TE0": self.switch.TE0, "fit": self.fit_info,
+        return {"kind": self.kind, "n_params": self.n_params, "TE0": None if self.switch is None else self.switch.TE0, "fit": self.fit_info,
                 **self._describe()}
 
 
@@ -298,6 +307,8 @@ def _training_rows(table, ctx: PolicyContext, sw: EnergySwitch) -> _Rows:
     if not ok.any():
         raise ValueError("table: no solved rows to fit")
     X, U = table.states[ok], table.controls[ok]
+    if sw is None:
+        return _Rows(X, U, [np.ones(len(X), dtype=bool)] * len(ctx.control_names), np.zeros(len(X), dtype=int))
     allowed = sw.allowed(X)
     train = []
     for j in range(len(ctx.control_names)):
@@ -344,7 +355,7 @@ def fit_polynomial(table, degree: int) -> PolynomialPolicy:
         if sel.sum() < Phi.shape[1]:
             raise ValueError(f"table: {int(sel.sum())} training rows for {name} are fewer than the "
                              f"{Phi.shape[1]} coefficients")
-        c, how = _lstsq(Phi[sel], rows.U[sel, j], ctx.lower[j], ctx.upper[j], j in sw.force_index)
+        c, how = _lstsq(Phi[sel], rows.U[sel, j], ctx.lower[j], ctx.upper[j], sw is not None and j in sw.force_index)
         coef[j] = c
         res = Phi[sel] @ c - rows.U[sel, j]
         info[name] = {"rows": int(sel.sum()), "method": how, "rmse": float(np.sqrt(np.mean(res ** 2)))}

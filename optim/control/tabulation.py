@@ -72,6 +72,9 @@ class OCLFSpec:
             object.__setattr__(self, "model", generated_model(self.model).reference)
         if not self.model:
             raise ValueError("model: pass a built-in model name or a model from stepmap.load_model(...)")
+        if self.cost is None:
+            m = self.load()
+            object.__setattr__(self, "cost", m.defaults.require("cost", None, m.name))
         S = np.asarray(self.S, dtype=float)
         object.__setattr__(self, "S", tuple(S.tolist()) if S.ndim == 1 else tuple(map(tuple, S.tolist())))
         for name in ("options", "parameters", "controls", "path_max"):

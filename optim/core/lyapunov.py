@@ -60,17 +60,37 @@ class QuadraticLyapunov:
         return self(x_next) <= (1 - check_alpha(alpha)) * self(x) + tol
 
     def level_set(self, c: float, n: int) -> np.ndarray:
-        """n points on V = c at equally spaced angles (the first and last coincide, as in 4.3.3)."""
+        """n points on V = c at equally spaced angles (the first and last coincide, as in 4.3.3).
+
+        Parameters
+        ----------
+        c : float
+            The level, >= 0.
+        n : int
+            Number of points, >= 1.
+
+        Returns
+        -------
+        ndarray, shape (n, d)
+            On a 2-D section the ellipse at angles 0, 2 pi / (n - 1), ...; on a 1-D section the
+            level set is the two points x* +- sqrt(c / S), and the angles pick the one on the side of
+            cos(angle) (so both appear for n >= 3).  Sections of 3 or more dimensions have no
+            equally spaced angles: ValueError (use :meth:`sample_inside` or pass states).
+        """
         if c < 0:
             raise ValueError(f"level c must be >= 0, got {c}")
         if n < 1:
             raise ValueError(f"n must be >= 1, got {n}")
         ang = np.linspace(0.0, 2 * np.pi, n)
         L = np.linalg.cholesky(np.linalg.inv(self.S))
-        circle = np.stack([np.cos(ang), np.sin(ang)], axis=1) if self.x_star.size == 2 else None
-        if circle is None:
-            raise ValueError("level_set is defined for 2-D sections")
-        return self.x_star + np.sqrt(c) * circle @ L.T
+        if self.x_star.size == 2:
+            directions = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        elif self.x_star.size == 1:
+            directions = np.where(np.cos(ang) >= 0, 1.0, -1.0)[:, None]
+        else:
+            raise ValueError(f"level_set: a {self.x_star.size}-D section has no equally spaced angles (1-D and "
+                             "2-D only); sample it with sample_inside or pass the start states")
+        return self.x_star + np.sqrt(c) * directions @ L.T
 
     def sample_inside(self, n: int, rng: np.random.Generator, c: float = 1.0) -> np.ndarray:
         """n points uniformly distributed inside V <= c."""

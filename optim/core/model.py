@@ -402,6 +402,14 @@ def generated_model(model, **options: str) -> GeneratedModel:
         through ``stepmap.load_model`` first: optim never imports the symbolic layer).
     """
     if isinstance(model, str):
+        if model.endswith(".py") and model not in model_names():
+            if options:
+                raise ValueError(f"options {options} apply to a built-in model name only, not to {model}")
+            from pathlib import Path
+
+            if not Path(model).is_file():
+                raise ValueError(f"model: {model!r} is not a file (expected a generated module's .py)")
+            return GeneratedModel.from_module(import_file(Path(model), reuse=True))
         return builtin_model(model, **options)
     if options:
         raise ValueError(f"options {options} apply to a built-in model name only, not to {type(model).__name__}")

@@ -1,0 +1,134 @@
+"""A model the package has never seen, declared here, through every capability (no package edit).
+
+The toy is a ball bouncing on a vibrating floor: thrown up at speed v from the floor, it flies
+ballistically (integrated numerically, so every piece of the pipeline runs), lands at speed v and
+leaves again at e v + P, where e is the restitution and P the kick the floor gives (the control).
+Closed forms: the flight time 2 v / g, the step map v' = e v + P, the fixed point v* = P / (1 - e)
+with multiplier e, and the smallest kick that meets the OCLF condition.
+"""
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import stepmap
+import stepmap.optim as so
+from stepmap.optim.agility.roa import ROAProblem, ROASettings, certify_by_sampling, estimate_roa
+from stepmap.optim.control.policy import fit_policy, verify
+from stepmap.optim.control.tabulation import OCLFSpec, level_set_samples, tabulate
+from stepmap.symbolic import ModelBuilder
+
+E, G = 0.6, 9.81
+
+
+def bouncing_ball(e: float = E):
+    b = ModelBuilder("bouncing_ball", doc="A ball bouncing on a floor that kicks it.", thesis="test model")
+    g = b.parameter("g", G, "m/s^2", (0, None), "gravity")
+    e_ = b.parameter("e", e, "", (0, 1), "restitution")
+    P = b.control("P", 1.0, "m/s", (0, None), "the floor's kick (velocity added at impact)")
+    v_k = b.section_state("v", "m/s", (0, 10), "upward speed just after impact", guess=2.0)
+    b.failure_code("NO_LIFT", "the ball leaves the floor too slowly to count as a bounce")
+    z, zdot = sp.symbols("z zdot", real=True)
+    scale = b.constant("t_scale", v_k / g + 0.01)
+    b.enter({z: 0, zdot: v_k}, failures=[stepmap.symbolic.model.Failure("NO_LIFT", v_k - 0.1)])
+    fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
+    fly.set_flow({z: zdot, zdot: -g})
+    fly.event("impact", z, terminal=True, enabled=-zdot, doc="the ball lands (falling)")
+    fly.integration(scale, max_duration=10.0, steps_per_scale=4)
+    fly.then({v_k: -e_ * zdot + P})
+    b.output("flight_time", sp.Symbol("T_flight", real=True), "time between impacts")
+    b.output("kick_energy", P**2 / 2, "kinetic energy of the kick per mass")
+    b.defaults(control_ranges={"P": (0.0, 3.0)}, cost="kick_energy", S={"v": 1.0})
+    return b.freeze()
+
+
+@pytest.fixture(scope="module")
+def model():
+    return stepmap.load_model(bouncing_ball())
+
+
+@pytest.fixture(scope="module")
+def F(model):
+    return so.step_map(model)
+
+
+def test_step_matches_the_closed_form(F):
+    r = F({"v": 2.0}, {"P": 0.5})
+    assert r.ok
+    np.testing.assert_allclose(r.next_state["v"], E * 2.0 + 0.5, rtol=1e-12)
+    np.testing.assert_allclose(r.outputs["flight_time"], 2 * 2.0 / G, rtol=1e-12)
+
+
+def test_model_declared_failure_code_and_section_bounds(F):
+    low = F({"v": 0.05}, {"P": 0.5})
+    assert not low.ok and low.failure.name == "NO_LIFT" and int(low.failure) >= 100
+    assert F.batch([[0.05], [2.0]], [[0.5], [0.5]]).failure_counts() == {"NO_LIFT": 1, "NONE": 1}
+    outside = F({"v": 11.0}, {"P": 0.5})
+    assert outside.failure.name == "OUTSIDE_SECTION"
+
+
+def test_fixed_point_and_multiplier(F):
+    lc = so.fixed_point(F, [2.0], {"P": 0.8})
+    assert lc.converged
+    np.testing.assert_allclose(lc.state["v"], 0.8 / (1 - E), rtol=1e-12)
+    np.testing.assert_allclose(lc.max_multiplier, E, rtol=1e-9)
+    held = so.fixed_point(F, [2.0], {"P": 0.3}, free=("P",))
+    np.testing.assert_allclose(held.controls["P"], 2.0 * (1 - E), rtol=1e-10)
+
+
+def test_oclf_takes_the_smallest_kick_that_meets_the_condition(F):
+    """From below the cycle, V' = (1 - alpha) V at the optimum: v' = v* - sqrt(1 - alpha)(v* - v)."""
+    v_star, v, alpha = 2.0, 1.0, 0.9
+    oc = so.OCLF([v_star], model=F, alpha=alpha)            # S and cost: the model's declared defaults
+    sol = oc.solve([v])
+    assert sol.ok, sol.message
+    target = v_star - np.sqrt(1 - alpha) * (v_star - v)
+    np.testing.assert_allclose(sol.controls["P"], target - E * v, rtol=1e-6)
+    assert sol.V_next <= (1 - alpha) * sol.V + 1e-9
+
+
+def test_oclf_nlp_cache_follows_the_formulation(F):
+    """A model rebuilt with another restitution in the same process gets its own NLP."""
+    other = so.step_map(stepmap.load_model(bouncing_ball(e=0.3)))
+    assert other is not F
+    sol = so.OCLF([2.0], model=other, alpha=0.9).solve([1.0])
+    target = 2.0 - np.sqrt(0.1) * 1.0
+    np.testing.assert_allclose(sol.controls["P"], target - 0.3 * 1.0, rtol=1e-6)
+
+
+def test_roa_tabulation_and_a_fitted_policy(model, F, tmp_path):
+    spec = OCLFSpec(model=model, S=(1.0,), alpha=0.5, energy_switch=False)
+    assert spec.cost == "kick_energy"
+    samples = level_set_samples([(2.0,)], spec.S, levels=3, points=3, c_max=0.5)
+    assert len(samples) == 9
+    np.testing.assert_allclose(np.abs(samples.state[samples.c > 0, 0] - 2.0) ** 2, samples.c[samples.c > 0])
+    table = tabulate(spec, samples, directory=tmp_path / "tab", workers=1)
+    assert table.ok.all()
+    policy = fit_policy(table, "linear")
+    ver = verify(policy, np.array([[1.6], [2.4]]))
+    assert ver.summary()
+    # the tabulated kicks are the closed-form minimum: v' on the level (1 - alpha) V below v*, or no
+    # kick where the bounce alone meets the condition (IPOPT stops within ~1e-5 of that bound, where
+    # the cost P^2 / 2 is flat)
+    v = table.states[:, 0]
+    s = np.sqrt(1 - 0.5)
+    np.testing.assert_allclose(table.controls[:, 0], np.maximum(2.0 - s * np.abs(v - 2.0) - E * v, 0), atol=5e-5)
+    # the linear policy is the least-squares line through them (no energy switch for this model)
+    slope, intercept = np.polyfit(v - 2.0, table.controls[:, 0], 1)
+    np.testing.assert_allclose(policy.coef[0], [intercept, slope], rtol=1e-9)
+    np.testing.assert_allclose(policy.batch([[2.0]])[0, 0], np.clip(intercept, 0, 3), rtol=1e-9)
+
+    problem = ROAProblem((2.0,), spec)
+    est = estimate_roa(problem, settings=ROASettings(levels=2, points=2, tol=0.2, c_max=1.0))
+    assert est.c > 0
+    cert = certify_by_sampling(problem, est.c, 4, np.random.default_rng(0))
+    assert cert.certified
+
+
+def test_wrong_objects_say_what_to_pass():
+    with pytest.raises(ValueError, match="stepmap.load_model"):
+        so.step_map(bouncing_ball())
+    with pytest.raises(ValueError, match="expected a built-in model name"):
+        so.step_map(3.0)
+    with pytest.raises(ValueError, match="FILE.py"):
+        stepmap.load_model("no_such_model_anywhere")
