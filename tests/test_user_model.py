@@ -132,3 +132,134 @@ def test_wrong_objects_say_what_to_pass():
         so.step_map(3.0)
     with pytest.raises(ValueError, match="FILE.py"):
         stepmap.load_model("no_such_model_anywhere")
+
+
+# -- regressions -------------------------------------------------------------------------------
+def test_oclf_nlp_cache_keys_on_the_formulation_hash(model):
+    """Two formulations under one module name (a model edited and rebuilt in one process) must not
+    share an NLP: before, the cache key was (formulation, module, cost)."""
+    import dataclasses
+
+    a = dataclasses.replace(model, module="bouncing_ball_edited")
+    b = dataclasses.replace(stepmap.load_model(bouncing_ball(e=0.3)), module="bouncing_ball_edited")
+    for m, e in ((a, E), (b, 0.3)):
+        sol = so.OCLF([2.0], model=m, alpha=0.9).solve([1.0])
+        np.testing.assert_allclose(sol.controls["P"], 2.0 - np.sqrt(0.1) - e, rtol=1e-6)
+
+
+def test_fixed_point_from_outside_the_section_reports_it(F):
+    lc = so.fixed_point(F, [11.0], {"P": 0.8}, settle=0)
+    assert not lc.converged and "OUTSIDE_SECTION" in lc.status
+
+
+def test_a_guard_that_starts_on_the_wrong_side_says_so():
+    b = ModelBuilder("sunk_ball", doc="starts below the floor", thesis="test model")
+    g = b.parameter("g", G, "m/s^2", (0, None))
+    v_k = b.section_state("v", "m/s", (0, None), guess=2.0)
+    z, zdot = sp.symbols("z zdot", real=True)
+    b.enter({z: -0.1, zdot: v_k})
+    fly = b.numeric_phase("flight", (z, zdot))
+    fly.set_flow({z: zdot, zdot: -g})
+    fly.event("impact", z, terminal=True)
+    fly.integration(1 / g, max_duration=10.0, steps_per_scale=4)
+    fly.then({v_k: -zdot})
+    b.output("flight_time", sp.Symbol("T_flight", real=True))
+    r = so.step_map(stepmap.load_model(b.freeze()))([2.0])
+    assert r.failure.name == "GUARD_STARTS_NEGATIVE"
+
+
+def test_declarations_are_checked():
+    from stepmap.symbolic import ModelError
+
+    def toy(**change):
+        b = ModelBuilder("toy", doc="", thesis="")
+        v_k = b.section_state("v", bounds=(0, None))
+        P = b.control("P", 0.0)
+        z, zdot = sp.symbols("z zdot", real=True)
+        b.enter({z: 0, zdot: v_k})
+        fly = b.numeric_phase("flight", (z, zdot))
+        fly.set_flow({z: zdot, zdot: -1})
+        fly.event("impact", z, terminal=True, enabled=-zdot)
+        fly.fail_if_negative(change.get("code", "FELL_BACKWARDS"), zdot + 100)
+        if change.get("integration", True):
+            fly.integration(1, max_duration=10.0, steps_per_scale=4)
+        fly.then({v_k: -zdot + P})
+        b.output("kick", P)
+        b.defaults(**change.get("defaults", {}))
+        return b.freeze()
+
+    toy()
+    with pytest.raises(ModelError, match="needs .integration"):
+        toy(integration=False)           # never a silent default step count
+    with pytest.raises(ModelError, match="ModelBuilder.failure_code"):
+        toy(code="ROLLED_BACK")          # undeclared code
+    with pytest.raises(ModelError, match="S needs one positive entry per section state"):
+        toy(defaults={"S": {"w": 1.0}})
+    with pytest.raises(ModelError, match="cost"):
+        toy(defaults={"cost": "nope"})
+    with pytest.raises(ModelError, match="free_controls"):
+        toy(defaults={"free_controls": ("Q",)})
+
+
+# -- the command line on a model in a file -----------------------------------------------------
+SOURCE = f"{__file__}:bouncing_ball"
+
+
+def not_a_model():
+    """A function that returns something other than a frozen model (for the CLI's message)."""
+    return {"name": "bouncing_ball"}
+
+
+def run(capsys, *argv):
+    from stepmap.tools.cli import main
+
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_cli_codegen_out_and_check(capsys, tmp_path):
+    out = tmp_path / "gen"
+    assert run(capsys, "codegen", SOURCE, "--out", str(out))[0] == 0
+    assert (out / "bouncing_ball.py").exists() and (out / "MANIFEST.json").exists()
+    assert run(capsys, "codegen", SOURCE, "--out", str(out), "--check")[0] == 0
+    (out / "bouncing_ball.py").write_text((out / "bouncing_ball.py").read_text() + "# edited\n")
+    code, _, err = run(capsys, "codegen", SOURCE, "--out", str(out), "--check")
+    assert code == 1 and "stale" in err
+    # the committed generated module is a model source too
+    code, text, _ = run(capsys, "step", str(out / "bouncing_ball.py"), "--state", "v=2", "--control", "P=0.5",
+                        "--json")
+    assert code == 0 and abs(__import__("json").loads(text)["next_state"]["v"] - (E * 2 + 0.5)) < 1e-12
+
+
+def test_cli_step_limit_cycle_oclf(capsys):
+    import json
+
+    code, out, _ = run(capsys, "step", SOURCE, "--state", "v=2", "--control", "P=0.5", "--json")
+    assert code == 0 and abs(json.loads(out)["next_state"]["v"] - (E * 2 + 0.5)) < 1e-12
+    code, out, _ = run(capsys, "limit-cycle", SOURCE, "--control", "P=0.8", "--json")
+    data = json.loads(out)
+    assert code == 0 and abs(data["state"]["v"] - 2.0) < 1e-12 and abs(data["multipliers"][0] - E) < 1e-9
+    code, out, _ = run(capsys, "oclf", SOURCE, "--fixed", "v=2", "--state", "v=1", "--S", "1", "--cost",
+                       "kick_energy", "--json")
+    data = json.loads(out)
+    assert code == 0 and abs(data["controls"]["P"] - (2 - np.sqrt(0.1) - E)) < 1e-6
+
+
+@pytest.mark.parametrize("argv, says", [
+    (("step", f"{__file__}:no_such_function", "--state", "v=1"), "defines no function 'no_such_function'"),
+    (("step", f"{__file__}:not_a_model", "--state", "v=1"), "expected a frozen stepmap.symbolic.Model"),
+    (("step", "no_such_pkg.walker", "--state", "v=1"), "neither a built-in model"),
+    (("step", "/no/such/file.py", "--state", "v=1"), "nor an existing file"),
+    (("oclf", SOURCE, "--fixed", "v=2", "--state", "v=1", "--S", "1,2"), "--S: give 1"),
+    (("step", SOURCE, "--state", "v=-1"), "outside the model's domain"),
+])
+def test_cli_bad_model_sources_exit_2_with_one_line(capsys, tmp_path, argv, says):
+    code, out, err = run(capsys, *argv)
+    assert code == 2 and says in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_cli_failed_codegen_creates_no_folder(capsys, tmp_path):
+    out = tmp_path / "never"
+    code, _, err = run(capsys, "codegen", f"{__file__}:no_such_function", "--out", str(out))
+    assert code == 2 and not out.exists()
