@@ -71,7 +71,7 @@ def load_model(source, **options: str):
 
     Parameters
     ----------
-    source : str, frozen stepmap.symbolic.Model, callable, module or GeneratedModel
+    source : str or path, frozen stepmap.symbolic.Model, callable, module or GeneratedModel
         What to load.
     **options : str
         Built-in variant options (``switch="ldot"``) or keyword arguments of the build function.
@@ -91,6 +91,8 @@ def load_model(source, **options: str):
     from .optim.core.model import GeneratedModel, builtin_model, model_names
     from .symbolic.model import Model
 
+    if isinstance(source, os.PathLike):
+        source = os.fspath(source)
     if isinstance(source, GeneratedModel):
         return source
     if isinstance(source, Model):

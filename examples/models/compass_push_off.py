@@ -57,5 +57,5 @@ def build():
     b.output("effort", (tau**2 * T + P**2 / (M + 2 * m)) / ((M + 2 * m) * g * l),
              "hip-torque squared times time plus push-off energy scale, per weight times leg length")
     b.defaults(control_ranges={"tau": (-5.0, 5.0), "P": (0.0, 5.0)}, cost="effort",
-               S={"theta": 10.0, "theta_dot": 1.0, "phi_dot": 1.0}, free_controls=("P",))
+               S={"theta": 10.0, "theta_dot": 1.0, "phi_dot": 1.0})
     return b.freeze()
