@@ -5,7 +5,8 @@ distance a from the foot, slope gamma) with two controls held over a step: a con
 ``tau`` on the swing leg, and an impulse ``P`` along the trailing leg applied at the instant of
 foot-strike (Kuo 2002), which lets the walker gain the energy that foot-strike loses -- on level
 ground too.  The equations come from the package's compass-gait derivation with its push-off
-term; everything else (section, events, outputs) is declared here, as a user would.
+term and the package's declaration of the compass gait's step (``declare_step``); the controls,
+parameters, the extra output and the defaults are declared here, as a user extending a model would.
 
 Section: just after foot-strike, state (theta, theta_dot, phi_dot) with phi = 2 theta.
 """
@@ -13,9 +14,7 @@ Section: just after foot-strike, state (theta, theta_dot, phi_dot) with phi = 2 
 import sympy as sp
 
 from stepmap.symbolic import ModelBuilder
-from stepmap.symbolic.mechanics import relabel
-from stepmap.symbolic.model import Failure
-from stepmap.symbolic.models.compass_gait import derive
+from stepmap.symbolic.models.compass_gait import declare_step, derive
 
 
 def build():
@@ -38,22 +37,9 @@ def build():
                             guess=-0.5)
     b.section_doc = "just after foot-strike; phi = 2 theta there"
 
-    theta, phi, theta_dot, phi_dot = sp.symbols("theta phi theta_dot phi_dot", real=True)
-    eq = derive(M, m, l, a, g, gamma, tau, 0, P)
-    b.enter({theta: th_k, phi: 2 * th_k, theta_dot: thd_k, phi_dot: phd_k},
-            failures=[Failure("FELL_BACKWARDS", -thd_k, "the walker must move forward")])
-    swing = b.numeric_phase("swing", (theta, phi, theta_dot, phi_dot), "single stance, foot-strike to foot-strike")
-    swing.set_flow({theta: theta_dot, phi: phi_dot, theta_dot: eq.theta_ddot, phi_dot: eq.phi_ddot})
-    swing.event("foot_strike", eq.foot_height, terminal=True, enabled=sp.sin(theta - phi) - sp.sin(theta),
-                doc="the swing foot reaches the ground ahead of the stance foot")
-    swing.fail_if_negative("FELL_BACKWARDS", -theta_dot, "the stance leg rotates backwards")
-    swing.integration(sp.sqrt(l / g), max_duration=12.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
-    th_r, _ = relabel(theta, phi)
-    swing.then({th_k: th_r, thd_k: eq.theta_dot_plus, phd_k: eq.phi_dot_plus})
-
+    eq = derive(M, m, l, a, g, gamma, tau, 0, P)      # the compass gait's equations with the push-off term
+    declare_step(b, eq, (th_k, thd_k, phd_k), l, g)    # its step: swing to foot-strike, relabelling, outputs
     T = sp.Symbol("T_swing", real=True)
-    b.output("step_time", T, "time between foot-strikes (s)")
-    b.output("step_length", 2 * l * sp.sin(-theta), "distance between the feet at foot-strike (m)")
     b.output("effort", (tau**2 * T + P**2 / (M + 2 * m)) / ((M + 2 * m) * g * l),
              "hip-torque squared times time plus push-off energy scale, per weight times leg length")
     b.defaults(control_ranges={"tau": (-5.0, 5.0), "P": (0.0, 5.0)}, cost="effort",

@@ -52,7 +52,7 @@ PUSH_LIMIT = 5.0
 
 def walker_model(model: StepMap | str) -> StepMap:
     """The step map of a mid-stance walker; ValueError if ``model`` is not one."""
-    F = step_map(model) if isinstance(model, str) else model
+    F = step_map(model)
     m = F.model
     if RATE not in m.state_names or FOOT not in m.control_names or ENERGY_CONSTANT not in m.meta["constants"]:
         raise ValueError(f"model {m.name!r} is not a mid-stance walker (needs state {RATE!r}, control {FOOT!r} "

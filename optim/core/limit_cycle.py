@@ -60,8 +60,8 @@ class LimitCycle:
                 "iterations": self.iterations, "status": self.status}
 
 
-def _resolve(model: StepMap | str) -> StepMap:
-    return step_map(model) if isinstance(model, str) else model
+def _resolve(model) -> StepMap:
+    return step_map(model)
 
 
 def fixed_point(model: StepMap | str, state=None, controls=None, parameters=None, *,

@@ -283,6 +283,9 @@ class ModelFailure(int):
         obj.name = name
         return obj
 
+    def __getnewargs__(self):
+        return int(self), self.name
+
     def __repr__(self) -> str:
         return f"<ModelFailure.{self.name}: {int(self)}>"
 

@@ -75,6 +75,39 @@ def derive(M, m, l, a, g, gamma, tau, spring, push_off) -> BipedEquations:
     return BipedEquations(thdd, phdd, vel_after[0], vel_after[1], sp.simplify(foot[1] / l))
 
 
+def declare_step(b: ModelBuilder, eq: BipedEquations, section, l, g) -> None:
+    """Declare the compass gait's step on builder ``b``: entry at foot-strike (phi = 2 theta),
+    the swing phase with equations ``eq`` up to the next foot-strike, the leg relabelling, and the
+    outputs ``step_time`` and ``step_length``.
+
+    Parameters
+    ----------
+    b : ModelBuilder
+        The builder, with the parameters, controls and ``section`` states declared.
+    eq : BipedEquations
+        From :func:`derive` (any torque, spring or push-off).
+    section : tuple of sympy.Symbol
+        The section symbols (theta_k, theta_dot_k, phi_dot_k).
+    l, g : sympy.Symbol
+        Leg length and gravity (the integration time scale is sqrt(l / g)).
+    """
+    th_k, thd_k, phd_k = section
+    states = (theta, phi, theta_dot, phi_dot)
+    b.enter({theta: th_k, phi: 2 * th_k, theta_dot: thd_k, phi_dot: phd_k},
+            failures=[Failure("FELL_BACKWARDS", -thd_k, "walker must move forward")])
+    swing = b.numeric_phase("swing", states, "single stance from foot-strike to foot-strike")
+    swing.set_flow({theta: theta_dot, phi: phi_dot, theta_dot: eq.theta_ddot, phi_dot: eq.phi_ddot})
+    swing.event("foot_strike", eq.foot_height, terminal=True, enabled=sp.sin(theta - phi) - sp.sin(theta),
+                doc="swing foot reaches the slope from above, ahead of the stance foot")
+    swing.fail_if_negative("FELL_BACKWARDS", -theta_dot, "stance leg rotates backwards")
+    swing.integration(sp.sqrt(l / g), max_duration=12.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
+    th_r, ph_r = relabel(theta, phi)
+    swing.then({th_k: th_r, thd_k: eq.theta_dot_plus, phd_k: eq.phi_dot_plus})
+    T = sp.Symbol("T_swing", real=True)
+    b.output("step_time", T, "time between foot-strikes (s)")
+    b.output("step_length", 2 * l * sp.sin(-theta), "distance between the feet at foot-strike (m)")
+
+
 def build() -> Model:
     b = ModelBuilder(
         "compass_gait",
@@ -94,19 +127,5 @@ def build() -> Model:
     phd_k = b.section_state("phi_dot", "rad/s", (None, None), "swing-leg rate relative to the stance leg", guess=-1.0)
     b.section_doc = "just after foot-strike; phi = 2 theta there (both feet on the slope)"
 
-    eq = derive(M, m, l, a, g, gamma, tau, 0, 0)
-    states = (theta, phi, theta_dot, phi_dot)
-    b.enter({theta: th_k, phi: 2 * th_k, theta_dot: thd_k, phi_dot: phd_k},
-            failures=[Failure("FELL_BACKWARDS", -thd_k, "walker must move forward")])
-    swing = b.numeric_phase("swing", states, "single stance from foot-strike to foot-strike")
-    swing.set_flow({theta: theta_dot, phi: phi_dot, theta_dot: eq.theta_ddot, phi_dot: eq.phi_ddot})
-    swing.event("foot_strike", eq.foot_height, terminal=True, enabled=sp.sin(theta - phi) - sp.sin(theta),
-                doc="swing foot reaches the slope from above, ahead of the stance foot")
-    swing.fail_if_negative("FELL_BACKWARDS", -theta_dot, "stance leg rotates backwards")
-    swing.integration(sp.sqrt(l / g), max_duration=12.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
-    th_r, ph_r = relabel(theta, phi)
-    swing.then({th_k: th_r, thd_k: eq.theta_dot_plus, phd_k: eq.phi_dot_plus})
-    T = sp.Symbol("T_swing", real=True)
-    b.output("step_time", T, "time between foot-strikes (s)")
-    b.output("step_length", 2 * l * sp.sin(-theta), "distance between the feet at foot-strike (m)")
+    declare_step(b, derive(M, m, l, a, g, gamma, tau, 0, 0), (th_k, thd_k, phd_k), l, g)
     return b.freeze()
