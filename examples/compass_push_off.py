@@ -5,10 +5,13 @@ A compass gait walking on level ground needs energy at every step: here an impul
 ``P`` along the trailing leg at foot-strike (Kuo 2002) and a constant hip torque ``tau``, declared
 in the user's file ``examples/models/compass_push_off.py``.  The example finds the period-one gait
 for a push of 2 N s (Newton on the exact step map), prints its Floquet multipliers, and then
-recovers from a push in the back (a disturbed stance-leg rate): passively the gait returns at the
-rate of its largest multiplier; with OCLF (both controls chosen once per step, the cheapest that
-make V = (x - x*)' S (x - x*) fall by the factor 1 - alpha) it returns at least as fast as
-(1 - alpha)^k.  The figure compares V per step.
+recovers from a push from the front (a slower stance-leg rate): passively the gait returns at the
+rate of its largest multiplier, after a first step on which V grows; with OCLF (both controls
+chosen once per step, the cheapest that make V = (x - x*)' S (x - x*) fall by the factor
+1 - alpha) it returns at least as fast as (1 - alpha)^k.  (A push from behind of the same size
+makes this gait scuff: the swing foot meets the ground at mid-swing and the step is cut short --
+the compass gait's well-known foot-scuffing, which the step map reports as an early foot-strike.)
+The figure compares V per step.
 """
 
 import os
@@ -47,7 +50,7 @@ print(f"  |multipliers| = {np.round(np.abs(cycle.multipliers), 6).tolist()}, ste
 
 alpha = 0.5
 oc = so.OCLF(x_star, model=F, alpha=alpha, u_star=u_star)             # S, cost, ranges: model defaults
-x0 = x_star + np.array([0.0, -0.08, 0.0])                              # a push in the back
+x0 = x_star + np.array([0.0, 0.02, 0.0])                               # slowed down by 0.02 rad/s
 steps = 2 if QUICK else 8
 t4 = time.perf_counter()
 V_passive, V_oclf, xp, xo, controls = [oc.V(x0)], [oc.V(x0)], x0, x0, []

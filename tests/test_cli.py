@@ -41,7 +41,7 @@ def test_step_json_and_failure_name(capsys):
 
 
 @pytest.mark.parametrize("argv,needle", [
-    (["step", "biped", "--state", "x=1"], "unknown model"),
+    (["step", "biped", "--state", "x=1"], "neither a built-in model"),
     (["step", "hopper", "--state", "xdot=5", "height=1"], "height"),
     (["step", "hopper", "--state", "xdot=5", "y=1.3", "--param", "mass=3"], "mass"),
     (["step", "hopper", "--state", "xdot=nan", "y=1.3"], "xdot"),
