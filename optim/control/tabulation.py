@@ -4,7 +4,7 @@ Start states are sampled on level sets V = c of each fixed point's Lyapunov func
 equally spaced angles per level, the first and last coinciding, as in the peer data), and the OCLF
 problem of eqs 4.6-4.8 is solved for every one of them:
 
-    spec = OCLFSpec(S=(1.0, 11.1), alpha=0.9)                        # thesis 4.4.1
+    spec = OCLFSpec(model="hopper", S=(1.0, 11.1), alpha=0.9)                        # thesis 4.4.1
     samples = level_set_samples([(5.0, 1.3)], spec.S, levels=11, points=41)   # 451 samples
     table = tabulate(spec, samples, directory="out/tab", workers=2, resume=True)
     table.save("out/oclf-table")                                   # .npz + .json + .csv
@@ -33,7 +33,7 @@ import numpy as np
 from ...errors import InputError
 from ... import __version__
 from ..core.lyapunov import QuadraticLyapunov, check_alpha
-from ..core.model import Model, load_model
+from ..core.model import GeneratedModel, generated_model
 from .oclf import FAILED, INFEASIBLE, OCLF, SOLVED, OCLFBounds, OCLFSolution
 from ..infra.parallel import executor as make_executor
 from ..infra.store import job_key, load_table, run_chunked, save_table
@@ -59,16 +59,23 @@ class OCLFSpec:
 
     S: tuple
     alpha: float = 0.9
-    model: str = "hopper"
+    model: str = ""
     options: tuple = ()
     parameters: tuple = ()
     controls: tuple = ()
     path_max: tuple = ()
     energy_switch: bool = True
     formulation: str = "single"
-    cost: str = "mcot"
+    cost: str | None = None
 
     def __post_init__(self):
+        if not isinstance(self.model, str):      # a loaded model: keep its picklable reference
+            object.__setattr__(self, "model", generated_model(self.model).reference)
+        if not self.model:
+            raise ValueError("model: pass a built-in model name or a model from stepmap.load_model(...)")
+        if self.cost is None:
+            m = self.load()
+            object.__setattr__(self, "cost", m.defaults.require("cost", None, m.name))
         S = np.asarray(self.S, dtype=float)
         object.__setattr__(self, "S", tuple(S.tolist()) if S.ndim == 1 else tuple(map(tuple, S.tolist())))
         for name in ("options", "parameters", "controls", "path_max"):
@@ -82,15 +89,15 @@ class OCLFSpec:
         S = np.asarray(self.S, dtype=float)
         return np.diag(S) if S.ndim == 1 else S
 
-    def load(self) -> Model:
-        return load_model(self.model, **dict(self.options))
+    def load(self) -> GeneratedModel:
+        return generated_model(self.model, **dict(self.options))
 
-    def bounds(self, model: Model | None = None) -> OCLFBounds:
+    def bounds(self, model: GeneratedModel | None = None) -> OCLFBounds:
         m = model or self.load()
         return OCLFBounds.default(m, controls={k: tuple(v) for k, v in self.controls},
                                   path_max=dict(self.path_max))
 
-    def validate(self, fixed_points=()) -> Model:
+    def validate(self, fixed_points=()) -> GeneratedModel:
         """Check S (positive definite), alpha, the bounds and the fixed points without building
         a solver; ValueError naming the argument.  Returns the model."""
         m = self.load()
@@ -181,14 +188,14 @@ def _solver(spec: OCLFSpec, fixed: tuple) -> OCLF:
     return _SOLVERS[key]
 
 
-def _columns(model: Model) -> list[str]:
+def _columns(model: GeneratedModel) -> list[str]:
     s, c = model.state_names, model.control_names
     return ([f"fixed_{n}" for n in s] + ["level", "index", "c"] + list(s) + ["V", "status", "solver_status"]
             + list(c) + [f"next_{n}" for n in s] + ["V_next", "excess"] + list(model.output_names)
             + ["TE_side", "iterations", "attempts", "solve_ms", "message"])
 
 
-def _row(model: Model, item, sol: OCLFSolution, oc: OCLF) -> list:
+def _row(model: GeneratedModel, item, sol: OCLFSolution, oc: OCLF) -> list:
     fixed, level, index, c, x = item
     side = int(oc.switch.side(np.asarray(x))) if oc.switch is not None else 0
     excess = sol.V_next - (1 - oc.alpha) * sol.V

@@ -1,0 +1,47 @@
+"""Compass gait with an impulsive push-off and a hip torque (Goswami et al. 1998; Kuo 2002).
+
+The compass gait of ``stepmap.symbolic.models.compass_gait`` (hip mass M, legs of mass m at
+distance a from the foot, slope gamma) with two controls held over a step: a constant hip torque
+``tau`` on the swing leg, and an impulse ``P`` along the trailing leg applied at the instant of
+foot-strike (Kuo 2002), which lets the walker gain the energy that foot-strike loses -- on level
+ground too.  The equations come from the package's compass-gait derivation with its push-off
+term and the package's declaration of the compass gait's step (``declare_step``); the controls,
+parameters, the extra output and the defaults are declared here, as a user extending a model would.
+
+Section: just after foot-strike, state (theta, theta_dot, phi_dot) with phi = 2 theta.
+"""
+
+import sympy as sp
+
+from stepmap.symbolic import ModelBuilder
+from stepmap.symbolic.models.compass_gait import declare_step, derive
+
+
+def build():
+    b = ModelBuilder("compass_push_off",
+                     doc="Compass gait with a hip torque and an impulsive push-off at foot-strike; section just "
+                         "after foot-strike.",
+                     thesis="Goswami et al. 1998; Kuo 2002")
+    M = b.parameter("M", 10.0, "kg", (0, None), "hip mass")
+    m = b.parameter("m", 5.0, "kg", (0, None), "mass of each leg")
+    l = b.parameter("l", 1.0, "m", (0, None), "leg length")
+    a = b.parameter("a", 0.5, "m", (0, None), "leg mass distance from the foot")
+    g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+    gamma = b.parameter("gamma", 0.0, "rad", (-0.5, 0.5), "slope (0: level ground)")
+    tau = b.control("tau", 0.0, "N m", (-20, 20), "constant hip torque on the swing leg")
+    P = b.control("P", 0.0, "N s", (0, None), "push-off impulse along the trailing leg at foot-strike")
+    th_k = b.section_state("theta", "rad", (0, 1.5), "stance-leg angle just after foot-strike", guess=0.2)
+    thd_k = b.section_state("theta_dot", "rad/s", (None, 0), "stance-leg rate (negative walks forward)",
+                            guess=-1.0)
+    phd_k = b.section_state("phi_dot", "rad/s", (None, None), "swing-leg rate relative to the stance leg",
+                            guess=-0.5)
+    b.section_doc = "just after foot-strike; phi = 2 theta there"
+
+    eq = derive(M, m, l, a, g, gamma, tau, 0, P)      # the compass gait's equations with the push-off term
+    declare_step(b, eq, (th_k, thd_k, phd_k), l, g)    # its step: swing to foot-strike, relabelling, outputs
+    T = sp.Symbol("T_swing", real=True)
+    b.output("effort", (tau**2 * T + P**2 / (M + 2 * m)) / ((M + 2 * m) * g * l),
+             "hip-torque squared times time plus push-off energy scale, per weight times leg length")
+    b.defaults(control_ranges={"tau": (-5.0, 5.0), "P": (0.0, 5.0)}, cost="effort",
+               S={"theta": 10.0, "theta_dot": 1.0, "phi_dot": 1.0})
+    return b.freeze()
