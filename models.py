@@ -24,6 +24,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+
+from .errors import InputError
 DEFAULT_FUNCTION = "build"
 
 
@@ -59,7 +61,7 @@ def parse_source(text: str) -> ModelSource:
         head, func = text, ""
     func = func or DEFAULT_FUNCTION
     if not func.isidentifier():
-        raise ValueError(f"model: {text!r}: {func!r} is not a function name (expected FILE.py[:FUNCTION] "
+        raise InputError(f"model: {text!r}: {func!r} is not a function name (expected FILE.py[:FUNCTION] "
                          "or MODULE[:FUNCTION])")
     if head.endswith(".py") or os.sep in head or "/" in head:
         return ModelSource(text, Path(head), None, func)
@@ -106,7 +108,7 @@ def load_model(source, **options: str):
     if callable(source):
         return _from_declaration(_call(source, getattr(source, "__qualname__", repr(source)), options),
                                  label=getattr(source, "__module__", "?") + ":" + getattr(source, "__name__", "?"))
-    raise ValueError(f"model: expected a built-in name {model_names()}, FILE.py[:FUNCTION], MODULE[:FUNCTION], a "
+    raise InputError(f"model: expected a built-in name {model_names()}, FILE.py[:FUNCTION], MODULE[:FUNCTION], a "
                      f"frozen stepmap.symbolic.Model or a generated module; got {type(source).__name__}")
 
 
@@ -141,7 +143,7 @@ def declaration(source: ModelSource | str, options: dict | None = None, module=N
         module = _import_source(src)
     fn = getattr(module, src.function, None)
     if not callable(fn):
-        raise ValueError(f"model: {src.text!r} defines no function {src.function!r} "
+        raise InputError(f"model: {src.text!r} defines no function {src.function!r} "
                          f"(expected {src.file or src.module}:FUNCTION returning a frozen stepmap.symbolic.Model)")
     return _call(fn, src.label, options or {})
 
@@ -152,13 +154,13 @@ def _import_source(src: ModelSource):
 
     if src.file is not None:
         if not src.file.is_file():
-            raise ValueError(f"model: {src.text!r} is neither a built-in model {model_names()} nor an existing file "
+            raise InputError(f"model: {src.text!r} is neither a built-in model {model_names()} nor an existing file "
                              "(expected FILE.py[:FUNCTION] or MODULE[:FUNCTION])")
         return import_file(src.file)
     try:
         return importlib.import_module(src.module)
     except ImportError as exc:
-        raise ValueError(f"model: {src.text!r} is neither a built-in model {model_names()} nor an importable "
+        raise InputError(f"model: {src.text!r} is neither a built-in model {model_names()} nor an importable "
                          f"module ({exc}); expected FILE.py[:FUNCTION] or MODULE[:FUNCTION]") from None
 
 
@@ -168,9 +170,9 @@ def _call(fn, label: str, options: dict):
     try:
         model = fn(**options)
     except TypeError as exc:
-        raise ValueError(f"model: {label}(**{options}) failed: {exc}") from None
+        raise InputError(f"model: {label}(**{options}) failed: {exc}") from None
     if not isinstance(model, Model):
-        raise ValueError(f"model: {label} returned {type(model).__name__}, expected a frozen stepmap.symbolic.Model "
+        raise InputError(f"model: {label} returned {type(model).__name__}, expected a frozen stepmap.symbolic.Model "
                          "(call ModelBuilder.freeze())")
     return model
 

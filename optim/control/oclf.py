@@ -292,7 +292,7 @@ class OCLF:
                  formulation: str = "single", mesh: Mesh | None = None, split_kinks: bool = True,
                  energy_switch: bool = False):
         if model is None:
-            raise ValueError("model: pass a built-in model name, a model from stepmap.load_model(...) or a step map")
+            raise InputError("model: pass a built-in model name, a model from stepmap.load_model(...) or a step map")
         self.F = step_map(model)
         m = self.model = self.F.model
         S = m.defaults.require("S", S, m.name)

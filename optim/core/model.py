@@ -75,7 +75,7 @@ class ModelDefaults:
             return value
         default = getattr(self, what)
         if default is None:
-            raise ValueError(f"{what}: model {model!r} declares no default {what}; pass {what}=... "
+            raise InputError(f"{what}: model {model!r} declares no default {what}; pass {what}=... "
                              f"(or declare it with ModelBuilder.defaults({what}=...))")
         return default
 
@@ -114,7 +114,7 @@ class GeneratedModel:
         """
         meta = getattr(module, "META", None)
         if not isinstance(meta, dict) or not callable(getattr(module, "build", None)):
-            raise ValueError(f"model: {getattr(module, '__name__', module)!r} is not a generated module "
+            raise InputError(f"model: {getattr(module, '__name__', module)!r} is not a generated module "
                              "(it needs META and build(); write one with `stepmap codegen MODEL --out DIR`)")
         return cls(name=meta["name"], module=f"{meta['name']}_{meta['formulation_hash'][:12]}", meta=meta,
                    functions=module.build(), path=getattr(module, "__file__", None))
@@ -147,7 +147,7 @@ class GeneratedModel:
         if code < MODEL_CODES_START:
             return Failure(code)
         if code not in self.failure_names:
-            raise ValueError(f"{self.name}: unknown failure code {code}; known: {self.failure_names}")
+            raise InputError(f"{self.name}: unknown failure code {code}; known: {self.failure_names}")
         return ModelFailure(code, self.failure_names[code])
 
     @cached_property
@@ -375,7 +375,7 @@ def import_file(path, reuse: bool = False):
         return sys.modules[name]
     spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:
-        raise ValueError(f"model: cannot import {path} as Python")
+        raise InputError(f"model: cannot import {path} as Python")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     try:
@@ -409,15 +409,15 @@ def generated_model(model, **options: str) -> GeneratedModel:
     if isinstance(model, str):
         if model.endswith(".py") and model not in model_names():
             if options:
-                raise ValueError(f"options {options} apply to a built-in model name only, not to {model}")
+                raise InputError(f"options {options} apply to a built-in model name only, not to {model}")
             from pathlib import Path
 
             if not Path(model).is_file():
-                raise ValueError(f"model: {model!r} is not a file (expected a generated module's .py)")
+                raise InputError(f"model: {model!r} is not a file (expected a generated module's .py)")
             return GeneratedModel.from_module(import_file(Path(model), reuse=True))
         return builtin_model(model, **options)
     if options:
-        raise ValueError(f"options {options} apply to a built-in model name only, not to {type(model).__name__}")
+        raise InputError(f"options {options} apply to a built-in model name only, not to {type(model).__name__}")
     if isinstance(model, GeneratedModel):
         return model
     if isinstance(getattr(model, "model", None), GeneratedModel):
@@ -426,6 +426,6 @@ def generated_model(model, **options: str) -> GeneratedModel:
         return GeneratedModel.from_module(model)
     hint = (" (a frozen stepmap.symbolic model: pass stepmap.load_model(model))"
             if callable(getattr(model, "formulation_hash", None)) else "")
-    raise ValueError(f"model: expected a built-in model name {model_names()}, a model from stepmap.load_model(...), "
+    raise InputError(f"model: expected a built-in model name {model_names()}, a model from stepmap.load_model(...), "
                      f"a generated module or a step map; got {type(model).__name__}{hint}")
 

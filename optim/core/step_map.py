@@ -381,7 +381,7 @@ def step_map(model, **options: str) -> StepMap:
     """
     if isinstance(model, StepMap):
         if options:
-            raise ValueError(f"options {options} apply to a built-in model name only, not to a StepMap")
+            raise InputError(f"options {options} apply to a built-in model name only, not to a StepMap")
         return model
     m = generated_model(model, **options)
     key = (m.module, m.formulation_hash)
