@@ -9,7 +9,7 @@ from filterpy.kalman import KalmanFilter
 
 from stepmap.optim.studies.disturbances import SensorNoise
 from stepmap.optim.studies.estimation import ApexEstimator, EstimatedSensor, SectionUKF, uniform_variance
-from stepmap.optim.core.limit_cycle import hopper_fixed_point
+from stepmap.optim.core.limit_cycle import fixed_point
 from stepmap.optim.studies.robustness import rollout
 from stepmap.optim.core.step_map import step_map
 
@@ -44,7 +44,7 @@ def test_estimate_beats_the_raw_measurement_on_the_hopper():
     """Passive hopper at its {5, 1.3} cycle, apex speed measured with U(-0.3, 0.3) noise: the
     filter (process model: the exact step under the applied control) estimates better."""
     F = step_map("hopper")
-    cyc = hopper_fixed_point(5.0, 1.3)
+    cyc = fixed_point("hopper", [5.0, 1.3], free=("theta",))
     u_star = np.array(list(cyc.controls.values()))
     names = F.model.state_names
     sigma = 0.3

@@ -45,7 +45,7 @@ def test_table_ii_cycles(table_ii_library):
     assert [r.fixed_point for r in rows] == list(TABLE_II)
     for cyc, r in zip(table_ii_library.cycles, rows):
         lc = cyc.limit_cycle
-        assert lc.converged and lc.controls["Pb"] == 0 and lc.controls["Pt"] == 0
+        assert lc.ok and lc.controls["Pb"] == 0 and lc.controls["Pt"] == 0
         assert np.min(np.abs(np.abs(lc.multipliers) - 1)) < 1e-6
         assert r.max_eigenvalue == pytest.approx(np.abs(lc.nontrivial_multipliers()).max())
         assert r.E_k > 0 and r.mcot == pytest.approx(lc.outputs["energy"] / (80 * 10 * lc.outputs["step_length"]), rel=1e-9)

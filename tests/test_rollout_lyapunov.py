@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from stepmap.failures import Failure
-from stepmap.optim.core.limit_cycle import fixed_point, hopper_fixed_point
+from stepmap.optim.core.limit_cycle import fixed_point
 from stepmap.optim.core.lyapunov import QuadraticLyapunov, check_alpha
 from stepmap.optim.studies.robustness import Disturbance, rollout
 from stepmap.optim.core.step_map import step_map
@@ -34,7 +34,7 @@ def test_passive_walker_stays_on_its_cycle_and_falls_on_rough_ground():
 
 def test_controller_without_a_control_is_a_solver_failure():
     F = step_map("hopper")
-    lc = hopper_fixed_point(5.0, 1.3)
+    lc = fixed_point("hopper", [5.0, 1.3], free=("theta",))
     ctrl = lambda X: np.where(X[:, :1] > 4.9, list(lc.controls.values()), np.nan)
     r = rollout(F, ctrl, np.array([[5.0, 1.3], [4.0, 1.3]]), 3)
     assert r.failure.tolist() == [0, int(Failure.SOLVER_FAILED)]

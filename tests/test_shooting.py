@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from stepmap.failures import Failure
-from stepmap.optim.core.limit_cycle import fixed_point, hopper_fixed_point
-from stepmap.optim.core.shooting import Mesh, PhaseSchedule, Schedule, trace_step, transcribe
+from stepmap.optim.core.limit_cycle import fixed_point
+from stepmap.optim.core.shooting import Mesh, PhaseSchedule, Schedule, matched_mesh, trace_step, transcribe
 from stepmap.optim.core.step_map import step_map
 
 
@@ -60,7 +60,7 @@ def test_any_model(name):
     """Generic: the transcription of other models' steps at their limit cycles."""
     F = step_map(name)
     m = F.model
-    lc = hopper_fixed_point(1.0, 1.1, model=name) if name == "hopper_nondim" else fixed_point(name)
+    lc = fixed_point(name, [1.0, 1.1], free=("theta",)) if name == "hopper_nondim" else fixed_point(name)
     x, u = (np.array(list(d.values())) for d in (lc.state, lc.controls))
     p = m.parameter_vector()
     tr = trace_step(m, x, u)
@@ -70,12 +70,45 @@ def test_any_model(name):
     np.testing.assert_allclose(xn, F(x, u).next_vector, atol=1e-7)
 
 
-def test_gated_events_are_refused():
-    """The compass gait's foot strike is enabled only with the swing leg ahead (scuffing)."""
-    lc = fixed_point("compass_gait")
-    tr = trace_step("compass_gait", list(lc.state.values()), list(lc.controls.values()))
-    with pytest.raises(ValueError, match="enabled"):
-        transcribe("compass_gait", tr.schedule)
+def test_gated_events_are_transcribed():
+    """The compass gait's foot strike is enabled only with the swing leg ahead (the foot scuffs
+    through the slope at mid-swing): no sign constraints on it between nodes, its enabling
+    condition at the segment end; the transcription reproduces the exact step."""
+    F = step_map("compass_gait")
+    m = F.model
+    lc = fixed_point(F)
+    x, u, p = np.array(list(lc.state.values())), np.zeros(1), m.parameter_vector()
+    tr = trace_step(m, x, u)
+    T = transcribe(m, tr.schedule, matched_mesh(m, tr, x, u, p))
+    violation, xn, _ = _evaluate(T, x, u, p, T.initial_guess(x, u, p))
+    assert violation.max() < 1e-8, T.g_names[int(violation.argmax())]
+    assert any(n.endswith(".enabled") for n in T.g_names)
+    np.testing.assert_allclose(xn, F(x, u).next_vector, atol=1e-9)
+
+
+UNSTABLE = {"M": 12.0, "m": 4.0, "l": 1.1, "a": 0.7, "gamma": 0.06}
+
+
+def test_multiple_shooting_fixed_point_agrees_with_single_shooting():
+    """The compass gait's unstable cycle (|lambda| about 4.8) by both formulations: the states
+    agree to 1e-9 and the multiple-shooting answer is periodic when re-simulated on the exact map."""
+    F = step_map("compass_gait")
+    single = fixed_point(F, parameters=UNSTABLE, settle=0)
+    multiple = fixed_point(F, parameters=UNSTABLE, settle=0, formulation="multiple")
+    assert single.ok and multiple.ok, multiple.message
+    assert multiple.formulation == "multiple" and not multiple.stable
+    xs, xm = (np.array(list(c.state.values())) for c in (single, multiple))
+    np.testing.assert_allclose(xm, xs, atol=1e-9)
+    r = F(xm, [0.0], F.parameters(**UNSTABLE))
+    assert r.ok and np.abs(r.next_vector - xm).max() < 1e-8
+    assert multiple.residual == pytest.approx(np.abs(r.next_vector - xm).max(), abs=1e-15)
+
+
+def test_multiple_shooting_refuses_non_square_problems():
+    with pytest.raises(ValueError, match="square"):
+        fixed_point("hopper", [5.0, 1.3], free=("theta",), formulation="multiple")
+    with pytest.raises(ValueError, match="formulation"):
+        fixed_point("hopper", [5.0, 1.3], free=("theta",), formulation="double")
 
 
 def _solve_theta(xs):
@@ -104,7 +137,7 @@ def _solve_theta(xs):
 @pytest.mark.parametrize("xs, thesis", [((5.0, 1.3), 0.3465), ((2.0, 1.3), 0.1603)])
 def test_fixed_point_through_the_transcription(xs, thesis):
     theta, xn = _solve_theta(np.array(xs))
-    lc = hopper_fixed_point(*xs)
+    lc = fixed_point("hopper", list(xs), free=("theta",))
     assert theta == pytest.approx(lc.controls["theta"], abs=1e-7)
     assert abs(theta - thesis) < 1e-4                     # thesis 5.5.1 / 5.5.2, 4 decimals
     np.testing.assert_allclose(xn, xs, atol=1e-8)         # the speed returns too

@@ -69,16 +69,16 @@ def bench_fixed_point(quick: bool) -> dict:
     from scipy.optimize import fsolve
 
     from ..optim.core import reference
-    from ..optim.core.limit_cycle import hopper_fixed_point
+    from ..optim.core.limit_cycle import fixed_point
 
-    hopper_fixed_point(5.0, 1.3)                    # compile / warm up
+    fixed_point("hopper", [5.0, 1.3], free=("theta",))     # compile / warm up
     times, ref_times = [], []
     speeds = np.linspace(2.0, 6.0, 5 if quick else 17)
     for xdot in speeds:
         t0 = time.perf_counter()
-        lc = hopper_fixed_point(float(xdot), 1.3)
+        lc = fixed_point("hopper", [float(xdot), 1.3], free=("theta",))
         times.append(1e3 * (time.perf_counter() - t0))
-        if not lc.converged:
+        if not lc.ok:
             raise RuntimeError(f"bench: hopper fixed point at {xdot} did not converge ({lc.status})")
     for xdot in speeds[:3]:
         guess = float(np.arcsin(min(0.95, xdot * np.pi * np.sqrt(80 / 32000) / 2)))

@@ -84,7 +84,7 @@ def cmd_codegen(args) -> int:
 
 
 def cmd_limit_cycle(args) -> int:
-    from ..optim.core.limit_cycle import fixed_point, hopper_fixed_point
+    from ..optim.core.limit_cycle import fixed_point
     from ..optim.core.step_map import step_map
 
     F = step_map(args.model, **_options(args.option))
@@ -95,17 +95,18 @@ def cmd_limit_cycle(args) -> int:
     if args.model in ("hopper", "hopper_nondim"):
         if set(state) != set(m.state_names):
             raise UsageError(f"{args.model}: give the apex state with --state {' '.join(n + '=V' for n in m.state_names)}")
-        lc = hopper_fixed_point(state["xdot"], state["y"], params, theta_guess=controls.get("theta"), model=F)
+        lc = fixed_point(F, state, m.control_vector(controls), params, free=("theta",))
     else:
         x0 = m.state_vector(state) if state else None
         lc = fixed_point(F, x0, m.control_vector(controls), params)
     data = lc.as_json()
     text = (f"{lc.model}: {lc.status} after {lc.iterations} iterations (residual {lc.residual:.2e})\n"
             f"  state     {lc.state}\n  controls  {lc.controls}\n"
-            f"  |multipliers| {[round(abs(v), 6) for v in lc.multipliers]}\n  period    {lc.period:.6g}\n"
+            f"  |multipliers| {[round(abs(v), 6) for v in lc.multipliers]} ({'stable' if lc.stable else 'NOT stable'})\n"
+            f"  period    {lc.period:.6g}\n"
             f"  outputs   {lc.outputs}")
     _print(data, args.json, text)
-    return 0 if lc.converged else 1
+    return 0 if lc.ok else 1
 
 
 def cmd_step(args) -> int:

@@ -17,7 +17,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ..core.limit_cycle import LimitCycle, hopper_fixed_point
+from ..core.limit_cycle import LimitCycle, fixed_point
 from ..core.lyapunov import QuadraticLyapunov
 from ..control.oclf import OCLF
 from ..infra.parallel import Executor
@@ -153,8 +153,8 @@ class CycleLibrary:
         """The cycle through apex ``fixed_point`` (solved once; ValueError if no cycle exists)."""
         prob = self.problem(fixed_point, S)
         if prob not in self._cycles:
-            lc = hopper_fixed_point(*prob.fixed_point, model=self.model)
-            if not lc.converged:
+            lc = fixed_point(self.model, prob.fixed_point, free=("theta",))
+            if not lc.ok:
                 raise ValueError(f"fixed_point: no limit cycle through {prob.fixed_point} ({lc.status})")
             self._cycles[prob] = Cycle(prob, lc, self._load(prob))
         return self._cycles[prob]

@@ -10,7 +10,7 @@ Two input forms (``inputs``):
 
 * ``"absolute"`` (the thesis's): the networks map (xdot_k, y_k, xdot_i, y_i) to u;
 * ``"relative"`` (default): they map (x_k - x_i, x_i) to theta - theta_i (theta_i of the limit
-  cycle through x_i, solved by :func:`~stepmap.optim.core.limit_cycle.hopper_fixed_point`) and to the
+  cycle through x_i, solved by :func:`~stepmap.optim.core.limit_cycle.fixed_point` with theta free) and to the
   forces, anchored at the cycle: u = u_i + n(x_k - x_i, x_i) - n(0, x_i), so that u(x_i, x_i) =
   u_i = {theta_i, 0, 0} exactly and x_i is a fixed point of the closed loop.  On cycles outside
   the training set this is what generalises (compared in ``stepmap reproduce hopper-rrt``).
@@ -30,7 +30,7 @@ from typing import Sequence
 import numpy as np
 
 from .energy_switch import ABOVE, BELOW, EnergySwitch
-from ..core.limit_cycle import hopper_fixed_point
+from ..core.limit_cycle import fixed_point
 from ..core.lyapunov import QuadraticLyapunov
 from ..core.model import load_model
 from ..learning.neural import MLP, train_mlp
@@ -44,8 +44,8 @@ INPUTS = ("relative", "absolute")
 
 @lru_cache(maxsize=None)
 def _theta_star(model: str, xdot: float, y: float) -> float:
-    lc = hopper_fixed_point(xdot, y, model=model)
-    if not lc.converged:
+    lc = fixed_point(model, [xdot, y], free=("theta",))
+    if not lc.ok:
         raise ValueError(f"fixed: no limit cycle through ({xdot}, {y}) ({lc.status})")
     return float(lc.controls["theta"])
 

@@ -281,7 +281,7 @@ class OCLF:
 
     ``S``: a positive-definite matrix or its diagonal; ``bounds``: :class:`OCLFBounds` (default
     :meth:`OCLFBounds.default`); ``u_star``: the fixed point's controls (default: solved with
-    :func:`~stepmap.optim.core.limit_cycle.hopper_fixed_point` for the hoppers); ``cost``: the output
+    :func:`~stepmap.optim.core.limit_cycle.fixed_point` with theta free for the hoppers); ``cost``: the output
     minimised; ``energy_switch``: impose the energy-switched structure of thesis Fig. 19 per start
     state (:class:`~stepmap.optim.control.energy_switch.EnergySwitch`: Pt = 0 above the fixed point's total
     energy TE0, Pb = 0 below, both 0 at TE0; hoppers only).  Off by default: the bounds alone.
@@ -340,10 +340,10 @@ class OCLF:
                 raise ValueError(f"u_star: controls must be finite, got {u}")
             return u
         if self.model.name in ("hopper", "hopper_nondim"):
-            from ..core.limit_cycle import hopper_fixed_point
+            from ..core.limit_cycle import fixed_point
 
-            lc = hopper_fixed_point(*self.x_star, parameters=self.p, model=self.F)
-            if lc.converged:
+            lc = fixed_point(self.F, self.x_star, None, self.p, free=("theta",))
+            if lc.ok:
                 return np.array(list(lc.controls.values()))
         return self.model.control_vector()
 

@@ -1,4 +1,4 @@
-"""Period-one limit cycles of the step map and their Floquet multipliers.
+"""Period-one limit cycles of the step map, their Floquet multipliers and families of them.
 
 A fixed point solves x* = F(x*, u*, p) (thesis eqs 2.14, 3.12, 4.2, 5.2, 6.2).  Two kinds:
 
@@ -7,23 +7,46 @@ A fixed point solves x* = F(x*, u*, p) (thesis eqs 2.14, 3.12, 4.2, 5.2, 6.2).  
   Pb = Pt = 0 (Gauss-Newton on F(x*, u) - x*; the hopper conserves energy, so the two residuals
   are consistent and one free control suffices).
 
+Two formulations (``docs/design-notes.md`` compares them):
+
+* ``"single"``: Newton on the whole step map, its Jacobian by automatic differentiation through
+  the event-located integration;
+* ``"multiple"``: the step's multiple-shooting transcription (:mod:`.shooting`: segments at the
+  events, free durations, interior nodes tied by defects) and the periodicity condition as one
+  square root-finding problem, solved by CasADi's Newton ``rootfinder``; its answer is then
+  re-simulated on the exact map (the residual reported is that one).
+
 Floquet multipliers are the eigenvalues of dF/dx at the fixed point (controls held), sorted by
-modulus, largest first.
+modulus, largest first; ``stable`` says whether all of them lie inside the unit circle.
+:func:`continuation` follows a family of cycles in a parameter or a control.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+import time
+from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
 import numpy as np
 
-from .step_map import StepMap, StepResult, step_map
+from ...failures import Failure
+from ...status import Status
+from .step_map import StepMap, step_map
+
+FORMULATIONS = ("single", "multiple")
 
 
 @dataclass(frozen=True)
 class LimitCycle:
-    """A solved (or failed) fixed point: ``status`` is "converged" or says why not."""
+    """A solved (or failed) fixed point.
+
+    ``status`` says how the solve ended (``ok`` only for ``Status.SOLVED``), ``failure`` the step's
+    failure code when the step map fails at the answer, ``message`` the details.  ``stable`` is
+    True when every Floquet multiplier has modulus below one (a unit multiplier, as in a
+    conservative map, is not asymptotically stable); ``max_multiplier`` is the largest modulus.
+    ``residual`` is max |F(x*, u*) - x*| re-evaluated on the exact step map.
+    """
 
     model: str
     state: dict[str, float]
@@ -33,17 +56,22 @@ class LimitCycle:
     jacobian: np.ndarray = field(repr=False)
     residual: float
     period: float
-    outputs: dict[str, float]
+    outputs: dict[str, float] = field(repr=False)
     iterations: int
-    status: str
+    status: Status
+    stable: bool
+    failure: Failure = Failure.NONE
+    formulation: str = "single"
+    message: str = ""
+    seconds: float = float("nan")
 
     @property
-    def converged(self) -> bool:
-        return self.status == "converged"
+    def ok(self) -> bool:
+        return self.status.ok
 
     @property
     def max_multiplier(self) -> float:
-        """Largest |multiplier|."""
+        """Largest |multiplier| (NaN when the step fails at the answer)."""
         return float(np.abs(self.multipliers).max())
 
     def nontrivial_multipliers(self, tol: float = 1e-6) -> np.ndarray:
@@ -56,71 +84,104 @@ class LimitCycle:
         return {"model": self.model, "state": self.state, "controls": self.controls, "parameters": self.parameters,
                 "multipliers": [float(abs(v)) for v in self.multipliers],
                 "multipliers_complex": [[float(v.real), float(v.imag)] for v in self.multipliers],
+                "max_multiplier": self.max_multiplier, "stable": self.stable,
                 "residual": self.residual, "period": self.period, "outputs": self.outputs,
-                "iterations": self.iterations, "status": self.status}
+                "iterations": self.iterations, "status": str(self.status), "failure": self.failure.name,
+                "formulation": self.formulation, "message": self.message, "seconds": self.seconds}
 
 
 def _resolve(model: StepMap | str) -> StepMap:
     return step_map(model) if isinstance(model, str) else model
 
 
-def fixed_point(model: StepMap | str, state=None, controls=None, parameters=None, *,
-                free: Sequence[str] | None = None, tol: float = 1e-11, max_iter: int = 40,
-                settle: int = 25) -> LimitCycle:
-    """Solve x* = F(x*, u*).
+@dataclass(frozen=True)
+class _Problem:
+    """What a fixed-point solve is about: the map, the start, and which unknowns are free."""
 
-    ``free`` names what is solved for: ``None`` or ``("state",)`` solves the section state with
-    the controls fixed (``state`` is then the starting guess, default the model's guess, first
-    iterated ``settle`` steps so that Newton starts near a stable cycle if there is one);
-    control names (e.g. ``("theta",)``) solve those controls with ``state`` held fixed.
+    F: StepMap
+    x: np.ndarray
+    u: np.ndarray
+    p: np.ndarray
+    free: tuple[str, ...]          #: free control names, in the caller's order (empty: the state is free)
+    idx: tuple[int, ...]           #: their indices in the model's control vector
+    tol: float
+    max_iter: int
+    mesh: object = None            #: the multiple-shooting mesh (None: chosen from the exact map's steps)
+
+    @property
+    def solve_state(self) -> bool:
+        return not self.free
+
+
+def default_free(model) -> tuple[str, ...]:
+    """The controls a fixed point of ``model`` frees by default: the model's declared
+    ``defaults.free_controls`` when it has them, else none (the section state is solved)."""
+    defaults = getattr(model, "defaults", None)
+    return tuple(getattr(defaults, "free_controls", None) or ())
+
+
+def fixed_point(model: StepMap | str, state=None, controls=None, parameters=None, *,
+                free: Sequence[str] | None = None, formulation: str = "single", tol: float = 1e-11,
+                max_iter: int = 40, settle: int = 25, mesh=None) -> LimitCycle:
+    """Solve x* = F(x*, u*) (eq 2.14 and its analogues 3.12, 4.2, 5.2, 6.2).
+
+    Parameters
+    ----------
+    model : StepMap or str
+        The step map (or a built-in model name).
+    state, controls, parameters : mapping or vector, optional
+        Starting guess of the state (default: the model's guess), the controls (default: the
+        model's defaults) and the parameters (default: the model's).
+    free : sequence of str, optional
+        What is solved for: ``("state",)`` or an empty tuple solves the section state with the
+        controls fixed (``state`` is then the starting guess, first iterated ``settle`` steps so
+        that Newton starts near a stable cycle if there is one); control names, in any order,
+        solve those controls with ``state`` held fixed.  ``None`` takes the model's declared
+        default (:func:`default_free`).
+    formulation : {"single", "multiple"}
+        Newton on the whole step map, or root finding on the multiple-shooting transcription
+        (square problems only: the state, or as many free controls as states).
+    tol : float
+        Periodicity tolerance, max |F(x, u) - x|.
+    max_iter : int
+        Newton iterations.
+    mesh : shooting.Mesh, optional
+        The multiple-shooting mesh (default: as many RK8 steps per segment as the exact map takes).
+
+    Returns
+    -------
+    LimitCycle
+        With ``status`` (``Status.SINGULAR`` for a singular Newton matrix, ``STEP_FAILED`` with a
+        ``failure`` code, ``MAX_ITERATIONS``, ``FAILED``), the multipliers and ``stable``.
     """
     F = _resolve(model)
     m = F.model
+    if formulation not in FORMULATIONS:
+        raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
     x = m.state_guess.copy() if state is None else (m.state_vector(state) if isinstance(state, Mapping)
                                                     else m.as_vector("state", state, m.nx))
     u = m.control_vector(controls) if (controls is None or isinstance(controls, Mapping)) \
         else m.as_vector("controls", controls, m.nu)
     p = m.parameter_vector(parameters) if (parameters is None or isinstance(parameters, Mapping)) \
         else m.as_vector("parameters", parameters, m.np)
-    if free is None or tuple(free) == ("state",):
-        solve_state, idx = True, []
-    else:
-        unknown = [n for n in free if n not in m.control_names]
-        if unknown:
-            raise ValueError(f"{m.name}: free must be 'state' or control names {m.control_names}, got {unknown}")
-        solve_state, idx = False, [m.control_names.index(n) for n in free]
-    if solve_state and settle > 0:
+    names = default_free(m) if free is None else tuple(free)
+    if names == ("state",):
+        names = ()
+    unknown = [n for n in names if n not in m.control_names]
+    if unknown or len(set(names)) != len(names):
+        raise ValueError(f"{m.name}: free must be 'state' or distinct control names {m.control_names}, got {list(names)}")
+    prob = _Problem(F, x, u.copy(), p, names, tuple(m.control_names.index(n) for n in names), tol, max_iter, mesh)
+    solve = _newton if formulation == "single" else _multiple_shooting
+    t0 = time.perf_counter()
+    if prob.solve_state and settle > 0:
         settled = _settle(F, x, u, p, settle)
-        first = _newton(F, settled, u, p, idx, solve_state, tol, max_iter, free)
-        if first.converged:
-            return first
-    return _newton(F, x, u, p, idx, solve_state, tol, max_iter, free)
-
-
-def _newton(F: StepMap, x, u, p, idx, solve_state, tol, max_iter, free) -> LimitCycle:
-    m = F.model
-    status, it, res, J = "max_iter", 0, np.inf, None
-    for it in range(1, max_iter + 1):
-        J = F.jacobian(x, u, p) if solve_state else F.jacobian(x, u, p, controls=tuple(free), states=False)
-        if not J.result.ok:
-            status = f"step failed: {J.result.failure.name}"
-            break
-        g = J.result.next_vector - x
-        res = float(np.abs(g).max())
-        if res < tol:
-            status = "converged"
-            break
-        if solve_state:
-            delta = np.linalg.solve(J.dx_dx - np.eye(m.nx), -g)
-        else:
-            delta = np.linalg.lstsq(J.dx_du[:, idx], -g, rcond=None)[0]
-        moved = _damped(F, x, u, p, delta, idx, solve_state, res)
-        if moved is None:
-            status = "no descent: every damped Newton step fails or increases the residual"
-            break
-        x, u = moved
-        J = None
-    return _cycle(F, x, u, p, res, it, status, J)
+        if not np.array_equal(settled, x):
+            first = solve(replace(prob, x=settled))
+            if first.ok:
+                return replace(first, seconds=time.perf_counter() - t0)
+    elif not prob.solve_state:
+        prob = replace(prob, u=_start_controls(prob))
+    return replace(solve(prob), seconds=time.perf_counter() - t0)
 
 
 def _settle(F: StepMap, x, u, p, n: int) -> np.ndarray:
@@ -133,41 +194,119 @@ def _settle(F: StepMap, x, u, p, n: int) -> np.ndarray:
     return x
 
 
-def _damped(F: StepMap, x, u, p, delta, idx, solve_state, res0):
+def _start_controls(prob: _Problem, points: int = 41) -> np.ndarray:
+    """The controls to start from: the given ones, unless their step fails and one control is
+    free; then the point of a scan of that control's declared range with the least residual."""
+    F, x, u, p = prob.F, prob.x, prob.u, prob.p
+    if F(x, u, p).ok or len(prob.idx) != 1:
+        return u
+    q = F.model.controls[prob.idx[0]]
+    lo, hi = (q.lower, q.upper) if math.isfinite(q.lower) and math.isfinite(q.upper) else (u[prob.idx[0]] - 1, u[prob.idx[0]] + 1)
+    U = np.repeat(u[None, :], points, axis=0)
+    U[:, prob.idx[0]] = np.linspace(lo, hi, points)
+    b = F.batch(np.repeat(x[None, :], points, axis=0), U, p)
+    res = np.where(b.ok, np.abs(b.next_state - x).max(axis=1), np.inf)
+    return U[int(np.argmin(res))] if np.isfinite(res).any() else u
+
+
+def _newton(prob: _Problem) -> LimitCycle:
+    """Damped Newton (state free) or Gauss-Newton (controls free) on F(x, u) - x."""
+    F, x, u, p = prob.F, prob.x.copy(), prob.u.copy(), prob.p
+    m = F.model
+    status, failure, message, it, J = Status.MAX_ITERATIONS, Failure.NONE, "", 0, None
+    for it in range(1, prob.max_iter + 1):
+        J = F.jacobian(x, u, p) if prob.solve_state else F.jacobian(x, u, p, controls=prob.free, states=False)
+        if not J.result.ok:
+            status, failure = Status.STEP_FAILED, J.result.failure
+            break
+        g = J.result.next_vector - x
+        if np.abs(g).max() < prob.tol:
+            status = Status.SOLVED
+            break
+        try:
+            if prob.solve_state:
+                delta = np.linalg.solve(J.dx_dx - np.eye(m.nx), -g)
+            else:   # dx_du has one column per free control, in prob.free's order
+                A = J.dx_du
+                if np.linalg.matrix_rank(A) < A.shape[1]:
+                    raise np.linalg.LinAlgError("dF/du of the free controls is rank deficient")
+                delta = np.linalg.lstsq(A, -g, rcond=None)[0]
+        except np.linalg.LinAlgError as exc:
+            status, message = Status.SINGULAR, f"Newton matrix singular at iteration {it}: {exc}"
+            break
+        if not np.all(np.isfinite(delta)):
+            status, message = Status.SINGULAR, f"Newton step not finite at iteration {it}"
+            break
+        moved = _damped(prob, x, u, delta, float(np.abs(g).max()))
+        if moved is None:
+            status, message = Status.FAILED, "no descent: every damped Newton step fails or increases the residual"
+            break
+        x, u = moved
+        J = None
+    return _cycle(F, x, u, p, it, status, failure, message, "single", J)
+
+
+def _damped(prob: _Problem, x, u, delta, res0):
     """Backtracking on the residual: the longest of 1, 1/2, ... that reduces it (None if none)."""
     step = 1.0
     for _ in range(16):
         xt, ut = x.copy(), u.copy()
-        if solve_state:
+        if prob.solve_state:
             xt = x + step * delta
         else:
-            ut[idx] = u[idx] + step * delta
-        r = F(xt, ut, p)
+            ut[list(prob.idx)] = u[list(prob.idx)] + step * delta
+        r = prob.F(xt, ut, prob.p)
         if r.ok and np.abs(r.next_vector - xt).max() < res0:
             return xt, ut
         step /= 2
     return None
 
 
-def _cycle(F: StepMap, x, u, p, res, it, status, J=None) -> LimitCycle:
+def _multiple_shooting(prob: _Problem) -> LimitCycle:
+    """The periodicity condition on the step's multiple-shooting transcription, solved by
+    CasADi's Newton rootfinder, then re-simulated on the exact map."""
+    from .shooting import periodic_orbit
+
+    F, m = prob.F, prob.F.model
+    if not prob.solve_state and len(prob.free) != m.nx:
+        raise ValueError(f"{m.name}: formulation='multiple' needs a square problem: free the state or "
+                         f"{m.nx} controls, got free={list(prob.free)}")
+    sol = periodic_orbit(m, prob.x, prob.u, prob.p, prob.idx, tol=prob.tol, max_iter=prob.max_iter, mesh=prob.mesh)
+    if sol.failure != Failure.NONE:
+        return _cycle(F, prob.x, prob.u, prob.p, 0, Status.STEP_FAILED, sol.failure,
+                      "the exact step from the guess fails, so it gives no event schedule", "multiple")
+    status = Status.SOLVED if sol.ok else (Status.MAX_ITERATIONS if sol.iterations >= prob.max_iter else Status.FAILED)
+    lc = _cycle(F, sol.x, sol.u, prob.p, sol.iterations, status, Failure.NONE, sol.message, "multiple")
+    if lc.ok and not lc.residual < max(1e3 * prob.tol, 1e-8):
+        return replace(lc, status=Status.FAILED, message=f"the transcription's cycle is not periodic on the exact "
+                                                         f"map (residual {lc.residual:.1e}): refine the mesh")
+    return lc
+
+
+def _cycle(F: StepMap, x, u, p, it, status: Status, failure: Failure, message: str, formulation: str,
+           J=None) -> LimitCycle:
     m = F.model
     J = F.jacobian(x, u, p, controls=()) if J is None or J.dx_dx.shape != (m.nx, m.nx) else J
-    r: StepResult = J.result
+    r = J.result
     if r.ok:
         res = float(np.abs(r.next_vector - x).max())
         mult = np.linalg.eigvals(J.dx_dx)
         mult = mult[np.argsort(-np.abs(mult))]
         jac = J.dx_dx
     else:
+        res = float("nan")
         mult = np.full(m.nx, np.nan + 0j)
         jac = np.full((m.nx, m.nx), np.nan)
-        if status == "converged":
-            status = f"step failed: {r.failure.name}"
+        if status is Status.SOLVED or failure == Failure.NONE:
+            status, failure = Status.STEP_FAILED, r.failure
     steps = F(x, u, p)
     period = float(sum(steps.durations.values())) if steps.ok else float("nan")
+    stable = bool(r.ok and np.abs(mult).max() < 1.0)
     return LimitCycle(model=m.name, state=m.named("state", x), controls=m.named("control", u),
                       parameters=m.named("parameter", p), multipliers=mult, jacobian=jac, residual=res,
-                      period=period, outputs=steps.outputs, iterations=it, status=status)
+                      period=period, outputs=steps.outputs, iterations=it, status=status, stable=stable,
+                      failure=failure, formulation=formulation,
+                      message=message or (f"step failed: {failure.name}" if failure != Failure.NONE else ""))
 
 
 def floquet_multipliers(model: StepMap | str, state, controls=None, parameters=None) -> np.ndarray:
@@ -180,25 +319,137 @@ def floquet_multipliers(model: StepMap | str, state, controls=None, parameters=N
     return mult[np.argsort(-np.abs(mult))]
 
 
-def hopper_fixed_point(xdot: float, y: float, parameters=None, theta_guess: float | None = None,
-                       model: StepMap | str = "hopper") -> LimitCycle:
-    """The hopper's limit cycle through apex (xdot, y): theta with Pb = Pt = 0 (5.4.1).
+# -- families of cycles ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Continuation:
+    """A family of cycles followed in one parameter or control.
 
-    The starting angle is Raibert's neutral point, asin(xdot T_s / (2 l0)) with the stance time
-    T_s of the linear spring, pi sqrt(m/k), unless given."""
+    ``values`` are the values reached, ``cycles`` the cycle at each; ``status`` is SOLVED when
+    every requested value was reached, else it says why the family stopped (``message``: a fold,
+    where a real multiplier crosses +1 and the family turns back, or a failed solve)."""
+
+    name: str
+    values: np.ndarray
+    cycles: tuple[LimitCycle, ...] = field(repr=False)
+    status: Status
+    message: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.status.ok
+
+    @property
+    def stable(self) -> np.ndarray:
+        return np.array([c.stable for c in self.cycles])
+
+    @property
+    def max_multipliers(self) -> np.ndarray:
+        return np.array([c.max_multiplier for c in self.cycles])
+
+    def as_json(self) -> dict:
+        return {"name": self.name, "values": self.values.tolist(), "status": str(self.status), "message": self.message,
+                "cycles": [c.as_json() for c in self.cycles]}
+
+
+def continuation(model: StepMap | str, name: str, values: Sequence[float], state=None, controls=None,
+                 parameters=None, *, free: Sequence[str] | None = None, halvings: int = 3,
+                 **options) -> Continuation:
+    """Follow a family of cycles as the parameter or control ``name`` runs through ``values``.
+
+    Natural-parameter continuation with a secant predictor: each cycle's start is the linear
+    extrapolation of the previous two (the previous one at the second value).  A failed solve is
+    retried at half the distance up to ``halvings`` times.  The family stops, with the status of
+    the failure, when a solve still fails, and at a fold: when det(I - dF/dx) changes sign
+    between two cycles (a real multiplier crossed +1, where the family of period-one cycles
+    turns back or branches).
+
+    Parameters
+    ----------
+    model : StepMap or str
+    name : str
+        A parameter or control of the model (a control must not be among ``free``).
+    values : sequence of float
+        The values to visit, in order (the first is solved from ``state``/``controls``).
+    state, controls, parameters, free, options
+        As for :func:`fixed_point` (``formulation``, ``tol``, ...).
+
+    Returns
+    -------
+    Continuation
+    """
     F = _resolve(model)
     m = F.model
-    p = m.parameter_vector(parameters) if (parameters is None or isinstance(parameters, Mapping)) else parameters
-    pn = m.named("parameter", p)
-    if theta_guess is None:
-        if m.name == "hopper":
-            ts = np.pi * np.sqrt(pn["m"] / pn["k"])
-            l0 = pn["l0"]
-        else:
-            ts, l0 = np.pi / np.sqrt(pn["beta"]), 1.0
-        theta_guess = float(np.arcsin(min(0.95, xdot * ts / (2 * l0))))
-    u = m.control_vector(theta=theta_guess, Pb=0.0, Pt=0.0)
-    return fixed_point(F, [xdot, y], u, p, free=("theta",))
+    vals = [float(v) for v in values]
+    if name in m.parameter_names:
+        kind = "parameter"
+    elif name in m.control_names:
+        kind = "control"
+        if name in (default_free(m) if free is None else tuple(free)):
+            raise ValueError(f"name: the control {name!r} is free in the fixed point; continue in another one")
+    else:
+        raise ValueError(f"name must be a parameter {m.parameter_names} or a control {m.control_names} of "
+                         f"{m.name}, got {name!r}")
+    if not vals:
+        raise ValueError("values must hold at least one value")
+    base_p = dict(m.named("parameter", m.parameter_vector(parameters) if parameters is None or
+                          isinstance(parameters, Mapping) else m.as_vector("parameters", parameters, m.np)))
+    base_u = dict(m.named("control", m.control_vector(controls) if controls is None or isinstance(controls, Mapping)
+                          else m.as_vector("controls", controls, m.nu)))
+
+    def solve(value, guess_x, guess_u):
+        p = dict(base_p, **({name: value} if kind == "parameter" else {}))
+        u = dict(guess_u, **({name: value} if kind == "control" else {}))
+        return fixed_point(F, guess_x, u, p, free=free, settle=0, **options)
+
+    def unknowns(c: LimitCycle):
+        return np.array(list(c.state.values())), dict(c.controls)
+
+    first = fixed_point(F, state, dict(base_u, **({name: vals[0]} if kind == "control" else {})),
+                        dict(base_p, **({name: vals[0]} if kind == "parameter" else {})), free=free, **options)
+    reached, cycles = [vals[0]], [first]
+    if not first.ok:
+        return Continuation(name, np.array([]), (), first.status, f"no cycle at {name} = {vals[0]}: {first.message}")
+    for target in vals[1:]:
+        cyc, value = None, target
+        for _ in range(halvings + 1):
+            xs, us = _predict(reached, [unknowns(c) for c in cycles], value)
+            cyc = solve(value, xs, us)
+            if cyc.ok:
+                break
+            value = reached[-1] + (value - reached[-1]) / 2
+        if not cyc.ok:
+            return Continuation(name, np.array(reached), tuple(cycles), cyc.status,
+                                f"solve failed near {name} = {value:g} after {halvings} halvings: {cyc.message}")
+        fold = _fold_between(cycles[-1], cyc)
+        reached.append(value)
+        cycles.append(cyc)
+        if fold:
+            return Continuation(name, np.array(reached), tuple(cycles), Status.FAILED,
+                                f"fold between {name} = {reached[-2]:g} and {reached[-1]:g}: a real multiplier "
+                                f"crossed +1 ({fold})")
+        if value != target:
+            return Continuation(name, np.array(reached), tuple(cycles), Status.FAILED,
+                                f"stopped at {name} = {value:g}: the step to {target:g} needed halving")
+    return Continuation(name, np.array(reached), tuple(cycles), Status.SOLVED)
 
 
-__all__ = ["LimitCycle", "fixed_point", "floquet_multipliers", "hopper_fixed_point"]
+def _predict(values, solutions, target):
+    """Secant predictor of the state and the free controls at ``target``."""
+    x1, u1 = solutions[-1]
+    if len(values) < 2 or values[-1] == values[-2]:
+        return x1, u1
+    x0, u0 = solutions[-2]
+    s = (target - values[-1]) / (values[-1] - values[-2])
+    return x1 + s * (x1 - x0), {k: u1[k] + s * (u1[k] - u0[k]) for k in u1}
+
+
+def _fold_between(a: LimitCycle, b: LimitCycle) -> str:
+    """A description if det(I - J) changes sign from cycle a to b (a real multiplier crossing +1)."""
+    da, db = (float(np.real(np.prod(1.0 - c.multipliers))) for c in (a, b))
+    if np.sign(da) != np.sign(db) and da != 0 and db != 0:
+        return f"det(I - dF/dx) went from {da:.3g} to {db:.3g}"
+    return ""
+
+
+__all__ = ["Continuation", "FORMULATIONS", "LimitCycle", "continuation", "default_free", "fixed_point",
+           "floquet_multipliers"]

@@ -13,7 +13,9 @@ module writes one step as a multiple-shooting NLP instead (DESIGN.md, ``shooting
   ``intervals`` shooting intervals of ``substeps`` fixed RK8 steps (the DOP853 tableau); the
   interior interval starts are decision variables tied by continuity (defect) constraints;
 * guards as end-of-segment constraints: the ending event's function is zero there; the other
-  event functions keep their sign at the nodes in between (no crossing before its turn);
+  event functions keep their sign at the nodes in between (no crossing before its turn), except
+  events gated by an ``enabled`` condition (they may cross while disabled, e.g. a swing foot
+  scuffing at mid-stance), whose condition must hold where they end a segment;
 * path failure conditions (e.g. body above the ground) are ``>= 0`` at every node, transition,
   entry and exit failure conditions ``>= 0``; path outputs (e.g. the leg force) are available at
   every node.
@@ -383,18 +385,17 @@ class _Builder:
         flow, events = fns[f"{name}_flow"], fns[f"{name}_events"]
         tau = fns[f"{name}_timescale"](c, u, p)
         nz = len(ph["states"])
-        gated = _gated_events(events, ev_names, nz, c.numel(), self.m)
-        if gated:
-            raise ValueError(f"{self.m.name}: phase {name} has events gated by an 'enabled' condition "
-                             f"({', '.join(gated)}); the transcription needs event functions that stay "
-                             "positive until their zero")
+        # an event gated by an 'enabled' condition (e.g. a foot strike that counts only ahead of
+        # the stance foot) may cross zero while disabled (scuffing): no sign constraints on it at
+        # the nodes, and where it ends a segment its condition must hold (enabled >= 0)
+        gated = set(_gated_events(events, ev_names, nz, c.numel(), self.m))
         dyn = _moving_states(flow, nz, c.numel(), self.m)
         interval = _interval_function(flow, nz, c.numel(), self.m, mesh.substeps)
         henon = [_henon_function(flow, events, i, nz, c.numel(), self.m, mesh.substeps) for i in range(len(ev_meta))]
         sign = {e["name"]: (1 if e["kind"] == "guard" else 0) for e in ev_meta}
         sign.update(dict(sched.kink_signs))
         for e in ev_meta:     # a kink that does not cut segments may lie anywhere in one
-            if e["kind"] == "kink" and e["name"] not in sched.events:
+            if (e["kind"] == "kink" and e["name"] not in sched.events) or e["name"] in gated:
                 sign[e["name"]] = 0
         track_kinds = [o["kind"] for o in ph["path_outputs"]]
         tracked = [[] for _ in track_kinds]
@@ -440,6 +441,8 @@ class _Builder:
             q = q + dq
             t = t + dt
             self.constrain(f"{label}.mesh", dt - h, 0.0, 0.0)
+            if ev in gated:
+                self.nonnegative(f"{label}.enabled", events(zj, t, c, u, p)[2][i_ev])
             at_node(f"{label}.end", zj, t, True, skip=local + sched.events[k + 1:k + 2])
             e_meta = ev_meta[i_ev]
             if e_meta["kind"] == "kink":
@@ -543,4 +546,115 @@ def transcribe(model: Model | str, schedule: Schedule, mesh: Mesh | None = None)
     return _transcribe(m.module, schedule, mesh or Mesh())
 
 
-__all__ = ["Mesh", "PhaseSchedule", "Schedule", "StepTrace", "StepTranscription", "trace_step", "transcribe"]
+# -- periodic steps on the transcription ----------------------------------------------------------
+@dataclass(frozen=True)
+class PeriodicOrbit:
+    """A periodic step of the transcription: x_next(x, u, w) = x with every equality constraint
+    (defects, mesh steps, guards at the segment ends) satisfied.  ``ok`` is the rootfinder's
+    verdict on the transcription only; re-simulate on the exact map to certify it."""
+
+    x: np.ndarray
+    u: np.ndarray
+    w: np.ndarray = field(repr=False)
+    iterations: int
+    ok: bool
+    message: str
+    failure: Failure = Failure.NONE
+    schedule: Schedule | None = None
+    mesh: Mesh | None = None
+
+
+def matched_mesh(model: Model | str, trace: StepTrace, x, u, p, substeps: int = 4) -> Mesh:
+    """A mesh as accurate as the exact step map: in every segment at least as many intervals as
+    the map takes RK8 steps there (step tau / steps_per_scale of its phase), each of ``substeps``
+    RK8 steps.  The substeps matter because the last interval of a segment is one Henon step in
+    the event function over a whole interval (the map's spans a fraction of a step only)."""
+    m = _resolve(model)
+    if not trace.ok:
+        raise ValueError(f"trace: the step fails ({trace.failure.name}); it has no segments")
+    fns = m.functions
+    c = fns["constants"](x, u, p)
+    phases = {ph["name"]: ph for ph in m.meta["phases"]}
+    steps = 1
+    for (phase, _), dur in zip(trace.schedule.segments, trace.durations):
+        h = float(fns[f"{phase}_timescale"](c, u, p)) / phases[phase]["steps_per_scale"]
+        steps = max(steps, int(np.ceil(dur / h)))
+    return Mesh(intervals=max(2, steps), substeps=substeps)
+
+
+def periodic_orbit(model: Model | str, x, u, p, free_controls: tuple[int, ...] = (), *, tol: float = 1e-11,
+                   max_iter: int = 40, mesh: Mesh | None = None) -> PeriodicOrbit:
+    """Solve the periodicity condition on the multiple-shooting transcription of the step.
+
+    The schedule and the initial guess come from the exact step at (x, u, p) (:func:`trace_step`);
+    the unknowns are the section state (``free_controls`` empty) or the free controls (as many as
+    states), the segment durations and the interior node states; the equations are the
+    transcription's equality constraints and x_next = x.  CasADi's Newton ``rootfinder`` solves
+    them (sparse LU of the exact Jacobian); the inequality constraints are not imposed (the exact
+    map re-checks them).
+
+    Parameters
+    ----------
+    model : Model or str
+    x, u, p : array_like
+        The start (state, controls, parameters).
+    free_controls : tuple of int
+        Indices of the free controls (empty: the state is free).
+    tol, max_iter : float, int
+        The rootfinder's absolute tolerance and iterations.
+    mesh : Mesh, optional
+        Default :func:`matched_mesh`.
+
+    Returns
+    -------
+    PeriodicOrbit
+    """
+    m = _resolve(model)
+    x, u, p = (np.asarray(v, dtype=float) for v in (x, u, p))
+    tr = trace_step(m, x, u, p)
+    if not tr.ok:
+        return PeriodicOrbit(x, u, np.zeros(0), 0, False, f"the step from the guess fails ({tr.failure.name})",
+                             tr.failure)
+    mesh = mesh or matched_mesh(m, tr, x, u, p)
+    T = transcribe(m, tr.schedule, mesh)
+    w0 = T.guess(x, u, p, tr.durations)
+    free = tuple(int(i) for i in free_controls)
+    if free and len(free) != m.nx:
+        raise ValueError(f"free_controls: a square problem needs {m.nx} free controls, got {len(free)}")
+    solver = _periodic_solver(m.module, tr.schedule, mesh, free, float(tol), int(max_iter))
+    v0 = np.r_[u[list(free)] if free else x, w0]
+    vs = np.asarray(solver(v0, np.r_[x, u, p]), dtype=float).ravel()
+    stats = solver.stats()
+    xo, uo = x.copy(), u.copy()
+    if free:
+        uo[list(free)] = vs[:m.nx]
+    else:
+        xo = vs[:m.nx]
+    ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(vs)))
+    return PeriodicOrbit(xo, uo, vs[m.nx:], int(stats.get("iter_count", 0)), ok, str(stats.get("return_status", "")),
+                         schedule=tr.schedule, mesh=mesh)
+
+
+@lru_cache(maxsize=32)
+def _periodic_solver(module: str, schedule: Schedule, mesh: Mesh, free: tuple[int, ...], tol: float,
+                     max_iter: int) -> ca.Function:
+    """The rootfinder (v, par) -> v* of :func:`periodic_orbit`: v = (state or free controls, w),
+    par = (x, u, p)."""
+    m = _model(module)
+    T = _transcribe(module, schedule, mesh)
+    eq = np.flatnonzero(T.lbg == T.ubg)
+    step = ca.Function("periodic_residual", [T.x, T.u, T.p, T.w],
+                       [ca.vertcat(T.g[eq.tolist()] - T.lbg[eq], T.x_next - T.x)])
+    v, par = ca.SX.sym("v", m.nx + T.w.numel()), ca.SX.sym("par", m.nx + m.nu + m.np)
+    xs, us, ps = par[:m.nx], ca.SX(par[m.nx:m.nx + m.nu]), par[m.nx + m.nu:]
+    if free:
+        for j, i in enumerate(free):
+            us[i] = v[j]
+    else:
+        xs = v[:m.nx]
+    residual = ca.Function("periodic_orbit", [v, par], [step(xs, us, ps, v[m.nx:])])
+    return ca.rootfinder("periodic_orbit_newton", "newton", residual,
+                         {"abstol": tol, "max_iter": max_iter, "error_on_fail": False})
+
+
+__all__ = ["Mesh", "PeriodicOrbit", "matched_mesh", "periodic_orbit", "PhaseSchedule", "Schedule", "StepTrace", "StepTranscription", "trace_step", "transcribe"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...optim.core.limit_cycle import LimitCycle, fixed_point, hopper_fixed_point
+from ...optim.core.limit_cycle import LimitCycle, fixed_point
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
 
 #: values printed in the thesis (section cited); every one is compared, none is used as input
@@ -28,9 +28,9 @@ def run(ctx: Context) -> Report:
     cycles = {
         "compass_gait": fixed_point("compass_gait"),
         "simplest_walker": fixed_point("simplest_walker"),
-        "hopper {5, 1.3}": hopper_fixed_point(5.0, 1.3),
-        "hopper {2, 1.3}": hopper_fixed_point(2.0, 1.3),
-        "hopper_nondim {1, 1.1}": hopper_fixed_point(1.0, 1.1, model="hopper_nondim"),
+        "hopper {5, 1.3}": fixed_point("hopper", [5.0, 1.3], free=("theta",)),
+        "hopper {2, 1.3}": fixed_point("hopper", [2.0, 1.3], free=("theta",)),
+        "hopper_nondim {1, 1.1}": fixed_point("hopper_nondim", [1.0, 1.1], free=("theta",)),
     }
     rows = [_row(n, lc) for n, lc in cycles.items()]
     md = [table(["model", "status", "section state", "controls", "multiplier moduli", "residual", "period"], rows, 4)]
@@ -56,10 +56,10 @@ def run(ctx: Context) -> Report:
 
     # the hopper's family of cycles at y = 1.3
     speeds = np.linspace(1.0, 6.0, 11 if ctx.quick else 26)
-    fam = [hopper_fixed_point(float(v), 1.3) for v in speeds]
+    fam = [fixed_point("hopper", [float(v), 1.3], free=("theta",)) for v in speeds]
     plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
-    ok = [lc.converged for lc in fam]
+    ok = [lc.ok for lc in fam]
     ax[0].plot(speeds[ok], [lc.controls["theta"] for lc, o in zip(fam, ok) if o], "o-")
     ax[0].set(xlabel="apex speed xdot* (m/s)", ylabel="theta* (rad)", title="hopper cycles at y* = 1.3 m")
     ax[1].plot(speeds[ok], [float(np.abs(lc.nontrivial_multipliers()).max()) for lc, o in zip(fam, ok) if o], "o-")
