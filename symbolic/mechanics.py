@@ -5,6 +5,7 @@
 * :func:`impact_velocities`: post-impact velocities from conservation of angular momentum about
   given points (Goswami et al. 1998: the whole system about the new contact point and the trailing
   leg about the hip), optionally with impulses applied at the same instant (Kuo 2002 push-off).
+* :func:`adjugate_solve`: a linear solve that expands nothing (for long entries).
 * :func:`relabel`: swap stance and swing legs.
 * :func:`symbolic_limit`: a limit such as m/M -> 0, taken on the derived expressions.
 """
@@ -76,6 +77,24 @@ def solve_linear(A: sp.Matrix, b: sp.Matrix) -> list[sp.Expr]:
     return out
 
 
+def _laplace_det(A: sp.Matrix) -> sp.Expr:
+    """Determinant by cofactor expansion along the first row, nothing expanded or simplified."""
+    if A.shape[0] == 1:
+        return A[0, 0]
+    return sp.Add(*[(-1) ** j * A[0, j] * _laplace_det(A.minor_submatrix(0, j)) for j in range(A.shape[1])
+                    if A[0, j] != 0])
+
+
+def adjugate_solve(A: sp.Matrix, b: sp.Matrix) -> list[sp.Expr]:
+    """x = adj(A) b / det(A) with the cofactors by Laplace expansion and nothing expanded: for
+    systems whose entries are long (a three-link walker), where :func:`solve_linear`'s
+    Berkowitz determinants take minutes; the cofactors are shared between the unknowns."""
+    n = A.shape[0]
+    C = sp.Matrix(n, n, lambda i, j: (-1) ** (i + j) * _laplace_det(A.minor_submatrix(i, j)) if n > 1 else 1)
+    det = sp.Add(*[A[0, j] * C[0, j] for j in range(n)])
+    return [sp.Add(*[C[j, i] * b[j] for j in range(n)]) / det for i in range(n)]
+
+
 def angular_momentum(masses: Sequence[PointMass], velocities: Sequence[sp.Matrix], about: sp.Matrix) -> sp.Expr:
     """z-component of sum m (r - about) x v."""
     return sum(pm.mass * cross2(pm.position - about, v) for pm, v in zip(masses, velocities))
@@ -94,12 +113,13 @@ class Conservation:
 
 def impact_velocities(before: Sequence[PointMass], vel_before: Sequence[sp.Matrix],
                       after: Sequence[PointMass], q_after, qdot_after: Sequence[sp.Symbol],
-                      conservations: Sequence[Conservation]) -> list[sp.Expr]:
+                      conservations: Sequence[Conservation], simplify: bool = True) -> list[sp.Expr]:
     """Post-impact generalized velocities from angular-momentum balances.
 
     ``before``/``after`` list the same physical masses (same order) described in the pre- and
     post-impact coordinates; post-impact velocities are (dr/dq+) qdot+.  One conservation law per
-    unknown velocity.
+    unknown velocity.  ``simplify=False`` skips the trigonometric simplification of the linear
+    system (minutes for a three-link walker's impact; the generated code is then a little longer).
     """
     vel_after = [velocity(pm.position, q_after, qdot_after) for pm in after]
     eqs = []
@@ -108,6 +128,9 @@ def impact_velocities(before: Sequence[PointMass], vel_before: Sequence[sp.Matri
         lb += sum(cross2(point - c.about_before, imp) for point, imp in c.impulses)
         la = angular_momentum([after[i] for i in c.members], [vel_after[i] for i in c.members], c.about_after)
         eqs.append(la - lb)
+    if not simplify:   # the balances are linear in qdot_after: read A and rhs off without expanding
+        E = sp.Matrix(eqs)
+        return adjugate_solve(E.jacobian(list(qdot_after)), -E.xreplace({v: 0 for v in qdot_after}))
     A, rhs = sp.linear_eq_to_matrix([sp.expand(e) for e in eqs], list(qdot_after))
     return solve_linear(_tidy(A), _tidy(rhs))
 
