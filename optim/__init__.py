@@ -33,6 +33,8 @@ _ENTRY_POINTS = {
     "fixed_point": "core.limit_cycle",
     "floquet_multipliers": "core.limit_cycle",
     "LimitCycle": "core.limit_cycle",
+    "continuation": "core.limit_cycle",
+    "Continuation": "core.limit_cycle",
     "QuadraticLyapunov": "core.lyapunov",
     "transcribe": "core.shooting",
     # infra

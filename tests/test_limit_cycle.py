@@ -147,8 +147,12 @@ def test_continuation_follows_the_compass_gait_in_the_slope():
 
 
 def test_continuation_stops_and_reports_a_failure():
-    fam = continuation("hopper", "theta", [0.35, 0.36], [5.0, 1.3], free=("Pt",))
-    assert fam.cycles and fam.cycles[0].ok or not fam.ok
+    """A jump to a slope far outside the family: halved three times, then the family stops with
+    a status and a message, every cycle it kept still periodic."""
+    fam = continuation("compass_gait", "gamma", [0.0525, 0.45])
+    assert not fam.ok and fam.status is not Status.SOLVED and fam.message
+    assert fam.values[0] == 0.0525 and all(v < 0.45 for v in fam.values)
+    assert all(c.ok and c.residual < 1e-10 for c in fam.cycles)
     with pytest.raises(ValueError, match="name"):
         continuation("compass_gait", "slope", [0.05])
     with pytest.raises(ValueError, match="free"):

@@ -100,7 +100,74 @@ def bench_codegen() -> dict:
         return {"codegen_s": time.perf_counter() - t0}
 
 
-BENCHMARKS = (bench_hopper, bench_walker, bench_fixed_point)
+def _pipeline_times(build, load, guess) -> dict:
+    """Seconds to freeze (SymPy), generate (CasADi functions), compile the step and its Jacobian
+    (into an empty cache), and milliseconds for a warm fixed point from ``guess``."""
+    import os
+
+    from ..optim.core.limit_cycle import fixed_point
+    from ..optim.core.step_map import StepMap
+
+    t0 = time.perf_counter()
+    frozen = build()
+    t1 = time.perf_counter()
+    model = load(frozen)
+    t2 = time.perf_counter()
+    old = os.environ.get("STEPMAP_CACHE")
+    with tempfile.TemporaryDirectory() as cache:
+        os.environ["STEPMAP_CACHE"] = cache
+        try:
+            F = StepMap(model)
+            F(guess)
+            t3 = time.perf_counter()
+            F.jacobian(guess)
+            t4 = time.perf_counter()
+            lc = fixed_point(F, guess)
+            if not lc.ok:
+                raise RuntimeError(f"bench: no {model.name} cycle from {guess} ({lc.status}: {lc.message})")
+            warm = []
+            for _ in range(5):
+                t = time.perf_counter()
+                fixed_point(F, guess)
+                warm.append(1e3 * (time.perf_counter() - t))
+        finally:
+            if old is None:
+                os.environ.pop("STEPMAP_CACHE", None)
+            else:
+                os.environ["STEPMAP_CACHE"] = old
+    return {"freeze_s": t1 - t0, "codegen_s": t2 - t1, "step_compile_s": t3 - t2, "jacobian_compile_s": t4 - t3,
+            "fixed_point_ms": statistics.median(warm), "step_native": bool(F._fast["native"])}
+
+
+def bench_user_model(quick: bool) -> dict:
+    """A user's model from a file (McGeer's kneed walker, examples/models/kneed_walker.py) through
+    the whole pipeline, beside the built-in compass gait measured the same way in this run."""
+    import importlib.util
+
+    import stepmap
+
+    from ..optim.core.model import load_model as load_builtin
+    from ..symbolic.models import MODELS
+
+    load = getattr(stepmap, "load_model", None)
+    path = Path(__file__).resolve().parents[1] / "examples" / "models" / "kneed_walker.py"
+    if load is None or not path.exists():
+        return {"user_model": "not measured: needs stepmap.load_model and examples/models/kneed_walker.py"}
+
+    def build():
+        spec = importlib.util.spec_from_file_location("kneed_walker_model", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module.build()
+
+    user = _pipeline_times(build, load, [0.24, -1.1, -0.06])
+    base = _pipeline_times(MODELS["compass_gait"], lambda frozen: load_builtin("compass_gait"), [0.27, -1.09, -0.38])
+    out = {f"kneed_walker_{k}": v for k, v in user.items()}
+    out.update({f"compass_gait_{k}": v for k, v in base.items() if k != "codegen_s"})
+    return out
+
+
+BENCHMARKS = (bench_hopper, bench_walker, bench_fixed_point, bench_user_model)
 
 
 def run_benchmarks(quick: bool = False) -> dict:
