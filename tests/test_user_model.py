@@ -69,7 +69,7 @@ def test_model_declared_failure_code_and_section_bounds(F):
 
 def test_fixed_point_and_multiplier(F):
     lc = so.fixed_point(F, [2.0], {"P": 0.8})
-    assert lc.converged
+    assert lc.ok
     np.testing.assert_allclose(lc.state["v"], 0.8 / (1 - E), rtol=1e-12)
     np.testing.assert_allclose(lc.max_multiplier, E, rtol=1e-9)
     held = so.fixed_point(F, [2.0], {"P": 0.3}, free=("P",))
@@ -149,7 +149,7 @@ def test_oclf_nlp_cache_keys_on_the_formulation_hash(model):
 
 def test_fixed_point_from_outside_the_section_reports_it(F):
     lc = so.fixed_point(F, [11.0], {"P": 0.8}, settle=0)
-    assert not lc.converged and "OUTSIDE_SECTION" in lc.status
+    assert not lc.ok and lc.failure.name == "OUTSIDE_SECTION"
 
 
 def test_a_guard_that_starts_on_the_wrong_side_says_so():

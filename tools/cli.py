@@ -272,10 +272,11 @@ def cmd_limit_cycle(args) -> int:
     data = lc.as_json()
     text = (f"{lc.model}: {lc.status} after {lc.iterations} iterations (residual {lc.residual:.2e})\n"
             f"  state     {lc.state}\n  controls  {lc.controls}\n"
-            f"  |multipliers| {[round(abs(v), 6) for v in lc.multipliers]}\n  period    {lc.period:.6g}\n"
+            f"  |multipliers| {[round(abs(v), 6) for v in lc.multipliers]} ({'stable' if lc.stable else 'NOT stable'})\n"
+            f"  period    {lc.period:.6g}\n"
             f"  outputs   {lc.outputs}")
     _print(data, args.json, text)
-    return 0 if lc.converged else 1
+    return 0 if lc.ok else 1
 
 
 def cmd_step(args) -> int:

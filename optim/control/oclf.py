@@ -348,7 +348,7 @@ class OCLF:
             from ..core.limit_cycle import fixed_point
 
             lc = fixed_point(self.F, self.x_star, None, self.p, free=free)
-            if lc.converged:
+            if lc.ok:
                 return np.array(list(lc.controls.values()))
         return self.model.control_vector()
 
