@@ -6,7 +6,6 @@ energy conserved within each passive phase, the impact losses equal to the slope
 cycle, the exact step against an independent event-dense scipy integration of the same
 generated flows, and both fixed-point formulations agreeing."""
 
-import importlib.util
 import os
 import runpy
 from pathlib import Path
@@ -16,18 +15,16 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from stepmap.optim.core.limit_cycle import fixed_point
-from stepmap.optim.core.step_map import StepMap
-from user_model_loader import load_user_model
+from stepmap.optim.core.step_map import step_map
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
 @pytest.fixture(scope="module")
 def walker():
-    spec = importlib.util.spec_from_file_location("kneed_walker_model", EXAMPLES / "models" / "kneed_walker.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return StepMap(load_user_model(module.build()))
+    import stepmap
+
+    return step_map(stepmap.load_model(str(EXAMPLES / "models" / "kneed_walker.py")))
 
 
 @pytest.fixture(scope="module")
@@ -108,12 +105,7 @@ def test_multiple_shooting_agrees(walker, gait):
 
 @pytest.mark.slow
 def test_example_script_runs(monkeypatch, capsys):
-    """examples/kneed_walker.py as a user runs it (quick mode), through the test loader."""
-    import stepmap
-    import stepmap.optim
-
-    monkeypatch.setattr(stepmap, "load_model", load_user_model, raising=False)
-    monkeypatch.setattr(stepmap.optim, "step_map", StepMap)
+    """examples/kneed_walker.py as a user runs it (quick mode)."""
     monkeypatch.setenv("STEPMAP_EXAMPLES_QUICK", "1")
     runpy.run_path(str(EXAMPLES / "kneed_walker.py"), run_name="__main__")
     out = capsys.readouterr().out

@@ -101,7 +101,7 @@ def _toy_with_a_carried_state():
 
     from stepmap.optim.core.step_map import StepMap
     from stepmap.symbolic.model import ModelBuilder
-    from user_model_loader import load_user_model
+    import stepmap
 
     b = ModelBuilder("carried", doc="a contraction in a and a carried b", thesis="test")
     k = b.parameter("k", 0.5, "", (0, 1), "contraction")
@@ -112,7 +112,7 @@ def _toy_with_a_carried_state():
     ph = b.closed_form_phase("jump", (a, c))
     ph.solution(sp.Integer(1), {a: k * a + 1})
     ph.then({a_k: a, b_k: c})
-    return StepMap(load_user_model(b.freeze()))
+    return StepMap(stepmap.load_model(b.freeze()))
 
 
 def test_singular_newton_matrix_returns_a_status():
