@@ -4,6 +4,7 @@ used to lose work or give a wrong answer without a word (each failed before the 
 import json
 import logging
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -131,8 +132,7 @@ def _compiled_in_subprocess(cache):
     return subprocess.run([sys.executable, "-c", COMPILED], env=env, capture_output=True, text=True)
 
 
-@pytest.mark.skipif(not __import__("shutil").which("gcc") and not __import__("shutil").which("cc"),
-                    reason="needs a C compiler")
+@pytest.mark.skipif(not (shutil.which("gcc") or shutil.which("cc")), reason="needs a C compiler")
 @pytest.mark.parametrize("damage", ["truncated", "empty", "changed"])
 def test_a_damaged_compiled_library_is_rebuilt(tmp_path, damage):
     """A truncated library crashed the process with a bus error, an empty one gave a misleading

@@ -144,26 +144,42 @@ class DaskExecutor(Executor):
         index = {f.key: i for i, f in enumerate(futures)}
         out = [None] * len(items)
         pending = set(futures)
-        no_workers_since = None
+        self._no_workers_since = None
+        poll = min(1.0, self.timeout)
         with progress_bar(len(items), desc) as bar:
             while pending:
                 try:
-                    done, pending = wait(pending, timeout=min(1.0, self.timeout), return_when="FIRST_COMPLETED")
+                    done, pending = wait(pending, timeout=poll, return_when="FIRST_COMPLETED")
                 except TimeoutError:
                     done = set()
                 for fut in done:
-                    out[index[fut.key]] = fut.result()
+                    out[index[fut.key]] = self._result(fut, pending, len(items))
                     bar.update(1)
-                if done or self.client.scheduler_info().get("workers"):
-                    no_workers_since = None
-                elif no_workers_since is None:
-                    no_workers_since = time.monotonic()
-                elif time.monotonic() - no_workers_since > self.timeout:
-                    self.client.cancel(list(pending))
-                    raise InputError(f"--scheduler {self.address}: every worker left and none came back within "
-                                     f"{self.timeout:g} s; {len(pending)} of {len(items)} tasks unfinished "
-                                     "(finished chunks are kept: rerun with --resume)")
+                if not done:
+                    self._check_workers(pending, len(items))
         return out
+
+    def _result(self, fut, pending, n: int):
+        """A finished task's result; it lives on a worker, so fetching it waits (for a recompute)
+        while workers remain, and gives up like :meth:`_check_workers` when none do."""
+        while True:
+            try:
+                result = fut.result(timeout=min(1.0, self.timeout))
+                self._no_workers_since = None
+                return result
+            except TimeoutError:
+                self._check_workers(pending | {fut}, n)
+
+    def _check_workers(self, pending, n: int) -> None:
+        if self.client.nthreads():                   # asks the scheduler (scheduler_info() is a cache)
+            self._no_workers_since = None
+        elif self._no_workers_since is None:
+            self._no_workers_since = time.monotonic()
+        elif time.monotonic() - self._no_workers_since > self.timeout:
+            self.client.cancel(list(pending))
+            raise InputError(f"--scheduler {self.address}: every worker left and none came back within "
+                             f"{self.timeout:g} s; {len(pending)} of {n} tasks unfinished "
+                             "(finished chunks are kept: rerun with --resume)")
 
     def close(self):
         if self._own:
