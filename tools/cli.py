@@ -5,7 +5,7 @@
     stepmap step MODEL --state NAME=VALUE ... --control NAME=VALUE ... [--param ...] [--json]
     stepmap step MODEL --input IN.csv --output OUT.csv [--param ...]
     stepmap oclf MODEL --fixed NAME=VALUE ... --state NAME=VALUE ... [--alpha A] [--S s1,...] [--cost OUTPUT]
-                 [--max-force F] [--path-max NAME=VALUE ...] [--range NAME=LO,HI ...]
+                 [--path-max NAME=VALUE ...] [--range NAME=LO,HI ...]
                  [--formulation single|multiple] [--energy-switch] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap bench [--quick] [--json]
@@ -237,10 +237,6 @@ def cmd_oclf(args) -> int:
             raise UsageError(f"--range {name}: expected LO,HI, got {text!r}")
         ranges[name] = tuple(lo_hi)
     path_max = _pairs(args.path_max, "path-max")
-    if args.max_force is not None:
-        if "F_max" not in m.output_names:
-            raise UsageError(f"--max-force: {m.name} has no leg-force output F_max (use --path-max NAME=VALUE)")
-        path_max["F_max"] = args.max_force
     S = None
     if args.S:
         S = _floats(args.S, "S")
@@ -329,8 +325,8 @@ def parser() -> argparse.ArgumentParser:
     o.add_argument("--alpha", type=float, default=0.9, help="decay rate, 0 < alpha <= 1 (default 0.9)")
     o.add_argument("--S", help="diagonal of S, one comma-separated entry per state (default: the model's declared S)")
     o.add_argument("--cost", help="the output minimised (default: the model's declared cost)")
-    o.add_argument("--max-force", type=float, help="upper bound on the leg force F_max along the step (N)")
-    o.add_argument("--path-max", nargs="*", metavar="NAME=VALUE", help="upper bounds on tracked path outputs")
+    o.add_argument("--path-max", nargs="*", metavar="NAME=VALUE",
+                   help="upper bounds on tracked path outputs, e.g. F_max=9000 (default: the model's declared ones)")
     o.add_argument("--range", nargs="*", metavar="NAME=LO,HI", help="control ranges, e.g. theta=0,0.6 Pb=0,3000")
     o.add_argument("--formulation", choices=("single", "multiple"), default="single",
                    help="single shooting on the exact map (default) or multiple shooting")
