@@ -67,9 +67,10 @@ class PolicyContext:
         meta = table.metadata
         spec = meta["spec"]
         options = dict(spec.get("options", ()))
-        m = generated_model(spec["model"], **options)
+        reference = spec.get("model", meta["model"])
+        m = generated_model(reference, **options)
         b = meta["bounds"]["controls"]
-        return cls(spec["model"], m.module, options, np.array(fps[0]), np.asarray(meta["S"], dtype=float),
+        return cls(reference, m.module, options, np.array(fps[0]), np.asarray(meta["S"], dtype=float),
                    m.parameter_vector(dict(spec.get("parameters", ()))),
                    np.array([b[n][0] for n in m.control_names], dtype=float),
                    np.array([b[n][1] for n in m.control_names], dtype=float), m.state_names, m.control_names,
