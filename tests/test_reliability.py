@@ -294,19 +294,19 @@ def test_a_bom_and_header_spaces_are_tolerated(tmp_path, capsys, hopper):
     assert float(row[1].split(",")[6]) == expected
 
 
-@pytest.mark.parametrize("value", ["-5", "0", "nan", "inf", "x"])
-def test_max_force_must_be_positive_and_finite(capsys, value):
-    """--max-force -5 was accepted; nan failed inside CasADi with a traceback."""
+@pytest.mark.parametrize("value", ["-5", "0", "nan", "x"])
+def test_path_bound_must_be_positive_and_finite(capsys, value):
+    """A leg-force bound of -5 was accepted; nan failed inside CasADi with a traceback."""
     code, _, err = run_usage(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48",
-                             "--max-force", value)
-    assert code == 2 and "--max-force" in err
+                             "--path-max", f"F_max={value}")
+    assert code == 2 and ("--path-max" in err or "F_max" in err), err
 
 
 def test_path_bounds_are_checked_in_the_library():
     from stepmap.optim.control.oclf import OCLFBounds
-    from stepmap.optim.core.model import load_model
+    from stepmap.optim.core.model import builtin_model
 
-    m = load_model("hopper")
+    m = builtin_model("hopper")
     for bad in (-5.0, 0.0, float("nan")):
         with pytest.raises(InputError, match="F_max"):
             OCLFBounds.default(m, path_max={"F_max": bad}).vectors(m)

@@ -142,26 +142,15 @@ def _pipeline_times(build, load, guess) -> dict:
 def bench_user_model(quick: bool) -> dict:
     """A user's model from a file (McGeer's kneed walker, examples/models/kneed_walker.py) through
     the whole pipeline, beside the built-in compass gait measured the same way in this run."""
-    import importlib.util
-
-    import stepmap
-
-    from ..optim.core.model import load_model as load_builtin
+    from ..models import declaration, load_model, parse_source
+    from ..optim.core.model import builtin_model
     from ..symbolic.models import MODELS
 
-    load = getattr(stepmap, "load_model", None)
     path = Path(__file__).resolve().parents[1] / "examples" / "models" / "kneed_walker.py"
-    if load is None or not path.exists():
-        return {"user_model": "not measured: needs stepmap.load_model and examples/models/kneed_walker.py"}
-
-    def build():
-        spec = importlib.util.spec_from_file_location("kneed_walker_model", path)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        return module.build()
-
-    user = _pipeline_times(build, load, [0.24, -1.1, -0.06])
-    base = _pipeline_times(MODELS["compass_gait"], lambda frozen: load_builtin("compass_gait"), [0.27, -1.09, -0.38])
+    if not path.exists():       # an installed (not editable) package has no examples/
+        return {"user_model": f"not measured: {path} is not there"}
+    user = _pipeline_times(lambda: declaration(parse_source(str(path))), load_model, [0.24, -1.1, -0.06])
+    base = _pipeline_times(MODELS["compass_gait"], lambda frozen: builtin_model("compass_gait"), [0.27, -1.09, -0.38])
     out = {f"kneed_walker_{k}": v for k, v in user.items()}
     out.update({f"compass_gait_{k}": v for k, v in base.items() if k != "codegen_s"})
     return out
