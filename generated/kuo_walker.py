@@ -6,7 +6,7 @@ Point-mass hip, massless point feet, level ground, hip spring k; section at mid-
 
 import casadi as ca
 
-FORMULATION_HASH = '5fe368e37de187bad1ff1f903603f9a42db04a74dee11f478d7ce7fb7ff1927f'
+FORMULATION_HASH = '84546b19d719b5c8cf8bdfc734afcc700287b111fd86632a1afd74f7a2a78910'
 
 META = {'constants': ['T_mid_fs',
                'phi_start',
@@ -27,9 +27,9 @@ META = {'constants': ['T_mid_fs',
         'controls: foot placement phi_minus and push-off P (3.4).',
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
- 'formulation_hash': '5fe368e37de187bad1ff1f903603f9a42db04a74dee11f478d7ce7fb7ff1927f',
+ 'formulation_hash': '84546b19d719b5c8cf8bdfc734afcc700287b111fd86632a1afd74f7a2a78910',
  'name': 'kuo_walker',
- 'options': {},
+ 'options': {'scuffing': 'False'},
  'outputs': [{'doc': 'mid-stance to mid-stance time (units of sqrt(l/g))', 'name': 'step_time'},
              {'doc': 'distance along the ground from the stance foot to the new contact (units of '
                      'l)',
@@ -100,7 +100,8 @@ META = {'constants': ['T_mid_fs',
                          'name': 'swing_rate_zero',
                          'once': False,
                          'terminal': False},
-                        {'doc': 'swing foot reaches the ground h below the stance foot (eq 2.5)',
+                        {'doc': 'swing foot reaches the ground h below the stance foot (eq 2.5), '
+                                'ahead of the hip',
                          'has_reset': False,
                          'kind': 'guard',
                          'name': 'foot_strike',
@@ -328,7 +329,7 @@ def _to_strike_events():
     w33 = v15*v2
     w34 = ca.cos(v1)
     w35 = ca.sin(w31)
-    return ca.Function('to_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v5, v15*(-w20 + w21*w22 - w21*w23 + w29 + v13*v1), w30*(w26*v5 + 3*w27*v5**2 + v8), w22 + v14 - ca.cos(w31))), ca.SX(ca.vertcat(-1, v15*v3*(w34*w22 - w34*w23 + v13) + w30*w28 - 2*w32*w33 + w33*(-w32 - w22), v15*w29, w35*v3 + v2*(-w20 - w35))), ca.SX(ca.vertcat(1, 1, 1, 1))],
+    return ca.Function('to_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v5, v15*(-w20 + w21*w22 - w21*w23 + w29 + v13*v1), w30*(w26*v5 + 3*w27*v5**2 + v8), w22 + v14 - ca.cos(w31))), ca.SX(ca.vertcat(-1, v15*v3*(w34*w22 - w34*w23 + v13) + w30*w28 - 2*w32*w33 + w33*(-w32 - w22), v15*w29, w35*v3 + v2*(-w20 - w35))), ca.SX(ca.vertcat(1, 1, 1, -w35))],
                        ['z', 't', 'c', 'u', 'p'], ['g', 'gdot', 'enabled'])
 
 

@@ -6,7 +6,7 @@ Point-mass hip, massless point feet, slope gamma; section at mid-stance; foot pl
 
 import casadi as ca
 
-FORMULATION_HASH = '63c12a64b31ca9ff6aef026f4cbab95a7bdb51bf4eb2862924671b0e8042c0f7'
+FORMULATION_HASH = 'e5d9328af42c93dc1ebab5af209f47392777f2c792fee1fbed62e03dadd177af'
 
 META = {'constants': ['T_mid_fs',
                'phi_start',
@@ -22,9 +22,9 @@ META = {'constants': ['T_mid_fs',
         'phi_minus through a time-based swing trajectory (2.4.3).',
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
- 'formulation_hash': '63c12a64b31ca9ff6aef026f4cbab95a7bdb51bf4eb2862924671b0e8042c0f7',
+ 'formulation_hash': 'e5d9328af42c93dc1ebab5af209f47392777f2c792fee1fbed62e03dadd177af',
  'name': 'simplest_walker',
- 'options': {},
+ 'options': {'scuffing': 'False'},
  'outputs': [{'doc': 'mid-stance to mid-stance time (units of sqrt(l/g))', 'name': 'step_time'},
              {'doc': 'distance along the ground from the stance foot to the new contact (units of '
                      'l)',
@@ -94,7 +94,8 @@ META = {'constants': ['T_mid_fs',
                          'name': 'swing_rate_zero',
                          'once': False,
                          'terminal': False},
-                        {'doc': 'swing foot reaches the ground h below the stance foot (eq 2.5)',
+                        {'doc': 'swing foot reaches the ground h below the stance foot (eq 2.5), '
+                                'ahead of the hip',
                          'has_reset': False,
                          'kind': 'guard',
                          'name': 'foot_strike',
@@ -322,7 +323,7 @@ def _to_strike_events():
     w34 = v14*v2
     w35 = ca.cos(v1)
     w36 = ca.sin(w32)
-    return ca.Function('to_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v5, v14*(w30 + w21 - w22*w23 + w22*w24), w31*(w27*v5 + 3*w28*v5**2 + v8), v13 - ca.cos(w32) + ca.cos(v0))), ca.SX(ca.vertcat(-1, v14*v3*(-w35*w23 + w35*w24) + w29*w31 + 2*w33*w34 + w34*(w33 - w24), v14*w30, w36*v3 + v2*(-w36 - ca.sin(v0)))), ca.SX(ca.vertcat(1, 1, 1, 1))],
+    return ca.Function('to_strike_events', [z, t, c, u, p], [ca.SX(ca.vertcat(v6 - v5, v14*(w30 + w21 - w22*w23 + w22*w24), w31*(w27*v5 + 3*w28*v5**2 + v8), v13 - ca.cos(w32) + ca.cos(v0))), ca.SX(ca.vertcat(-1, v14*v3*(-w35*w23 + w35*w24) + w29*w31 + 2*w33*w34 + w34*(w33 - w24), v14*w30, w36*v3 + v2*(-w36 - ca.sin(v0)))), ca.SX(ca.vertcat(1, 1, 1, -w36))],
                        ['z', 't', 'c', 'u', 'p'], ['g', 'gdot', 'enabled'])
 
 

@@ -41,12 +41,16 @@ import numpy as np
 from ...failures import Failure
 from .model import Model
 
-ENGINE_VERSION = "integrate/4"
+ENGINE_VERSION = "integrate/5"
 _BIG = 1e300
 #: a guard in (-EVENT_TOL, 0] at the start of a step has not fired yet; below -EVENT_TOL it has
 EVENT_TOL = 1e-12
 #: a Henon landing may lie this share of a step before the grid state (a guard just below zero)
 BACKWARD_SHARE = 1e-6
+#: a guard's zero where its enabling condition is below ENABLE_TOL is no event: it coincides
+#: with the switch-on (the compass gait's legs passing, where foot height and "foot ahead" both
+#: vanish), so the guard was never above zero while enabled
+ENABLE_TOL = 1e-9
 
 
 @lru_cache(maxsize=1)
@@ -130,6 +134,13 @@ def hermite_peak(g0, d0, g1, d1):
     return ca.if_else(has, s, 2.0), ca.if_else(has, value, -ca.inf)
 
 
+def hermite_dip(g0, d0, g1, d1):
+    """(s, value) of the interior minimum in (0, 1) of the cubic with values g0, g1 and slopes
+    d0, d1 at 0 and 1 (s = 2 where it has none: d0 >= 0 or d1 <= 0)."""
+    s, value = hermite_peak(-g0, -d0, -g1, -d1)
+    return s, -value
+
+
 @dataclass(frozen=True)
 class PhaseLayout:
     """Sizes and failure codes of one numeric phase's fold carry."""
@@ -150,7 +161,7 @@ class PhaseLayout:
 
     @property
     def size(self) -> int:
-        return self.nw + 2 + 2 * self.n_events + self.n_track
+        return self.nw + 2 + 2 * self.n_events + self.n_track + 1
 
 
 class PhaseIntegrator:
@@ -208,8 +219,8 @@ class PhaseIntegrator:
         fail = carry[L.nw + 1]
         fired = carry[L.nw + 2:L.nw + 2 + L.n_events]
         cool = carry[L.nw + 2 + L.n_events:L.nw + 2 + 2 * L.n_events]
-        track = carry[L.nw + 2 + 2 * L.n_events:]
-        return w, done, fail, fired, cool, track
+        track = carry[L.nw + 2 + 2 * L.n_events:L.size - 1]
+        return w, done, fail, fired, cool, track, carry[L.size - 1]
 
     def _par(self, par):
         nc, nu = self.nc, self.model.nu
@@ -225,18 +236,52 @@ class PhaseIntegrator:
         f = self._aug_flow(c_s, u_s, p_s)
         z_s, t_s = w_s[:L.nz], w_s[L.nw - 1]
         w1 = rk_step(f, w_s, h_s)
-        g0, gd0_p, _ = self.events(z_s, t_s, c_s, u_s, p_s)
+        g0, gd0_p, en0 = self.events(z_s, t_s, c_s, u_s, p_s)
         g1, gd1_p, en1 = self.events(w1[:L.nz], w1[L.nw - 1], c_s, u_s, p_s)
         fired_s = ca.SX.sym("fired", L.n_events)
         cool_s = ca.SX.sym("cool", L.n_events)   # 1 for the event just located: not again this step
-        crossed, frac = [], []
+        # No sign change of a guard between two grid states goes unseen, as far as the cubic
+        # Hermite interpolant of the guard over the step resolves it (to h^4 max|g^(4)| / 384):
+        # * below zero at both ends, its interpolant peaking above zero (a foot that just clears
+        #   a step up): the step stops at the peak, and the next probe finds the downward crossing;
+        # * above zero at both ends, its interpolant dipping below zero (a swing foot under the
+        #   ground for less than a step: a graze): the step is cut at the bottom of the dip, so
+        #   that the shortened step holds the downward crossing.
+        extremum, dips = ca.SX(2.0), []
+        for i, e in enumerate(ev_meta):
+            if e["kind"] != "guard":
+                dips.append(ca.SX(2.0))
+                continue
+            s_pk, g_pk = hermite_peak(g0[i], gd0_p[i] * h_s, g1[i], gd1_p[i] * h_s)
+            up = ca.logic_and(ca.logic_and(g0[i] < -EVENT_TOL, g1[i] < 0), ca.logic_and(g_pk > 0, en1[i] > 0))
+            s_dp, g_dp = hermite_dip(g0[i], gd0_p[i] * h_s, g1[i], gd1_p[i] * h_s)
+            down = ca.logic_and(ca.logic_and(g0[i] > -EVENT_TOL, g1[i] > 0),
+                                ca.logic_and(g_dp < 0, ca.logic_or(en0[i] > 0, en1[i] > 0)))
+            down = ca.logic_and(down, cool_s[i] < 0.5)
+            if e["once"]:
+                up = ca.logic_and(up, fired_s[i] < 0.5)
+                down = ca.logic_and(down, fired_s[i] < 0.5)
+            dips.append(ca.if_else(down, s_dp, 2.0))
+            extremum = ca.fmin(extremum, ca.fmin(ca.if_else(up, s_pk, 2.0), dips[-1]))
+        # the guards cut at their dip (a located crossing of one of them is a graze)
+        dipped = ca.vertcat(*[ca.logic_and(d <= extremum, extremum < 1.5) for d in dips]) if dips else ca.SX(0, 1)
+        probe = ca.Function("probe", [w_s, c_s, u_s, p_s, h_s, fired_s, cool_s], [w1, extremum, dipped])
+
+        # the crossings of a step from w to w1 (the full step or one cut at an extremum)
+        w1_s = ca.SX.sym("w1", L.nw)
+        dipped_s = ca.SX.sym("dipped", L.n_events)
+        g1, gd1_p, en1 = self.events(w1_s[:L.nz], w1_s[L.nw - 1], c_s, u_s, p_s)
+        crossed, frac, graze = [], [], []
         for i, e in enumerate(ev_meta):
             if e["kind"] == "guard":
                 cr = ca.logic_and(ca.logic_and(g0[i] > -EVENT_TOL, g1[i] <= 0), ca.logic_and(g1[i] < g0[i], en1[i] > 0))
                 if e["once"]:
                     cr = ca.logic_and(cr, fired_s[i] < 0.5)
+                # a graze: the guard comes back up inside the step that crosses it
+                graze.append(ca.logic_or(dipped_s[i] > 0.5, gd1_p[i] > 0))
             else:
                 cr = ca.logic_or(ca.logic_and(g0[i] > 0, g1[i] < 0), ca.logic_and(g0[i] < 0, g1[i] > 0))
+                graze.append(ca.SX(0))
             cr = ca.logic_and(cr, cool_s[i] < 0.5)
             crossed.append(cr)
             frac.append(ca.if_else(cr, g0[i] / (g0[i] - g1[i]), 2.0))
@@ -248,20 +293,9 @@ class PhaseIntegrator:
             sel.append(s)
             taken = taken + s
         sel_v = ca.vertcat(*sel) if sel else ca.SX(0, 1)
-        any_cross = taken > 0.5
-        # a guard below zero at both ends of the step may have risen above zero and come back
-        # inside it (a foot that just clears a step up): if its Hermite interpolant peaks above
-        # zero, the step stops at the peak so that the next probe finds the downward crossing
-        peak = ca.SX(2.0)
-        for i, e in enumerate(ev_meta):
-            if e["kind"] != "guard":
-                continue
-            s_pk, g_pk = hermite_peak(g0[i], gd0_p[i] * h_s, g1[i], gd1_p[i] * h_s)
-            up = ca.logic_and(ca.logic_and(g0[i] < -EVENT_TOL, g1[i] < 0), ca.logic_and(g_pk > 0, en1[i] > 0))
-            if e["once"]:
-                up = ca.logic_and(up, fired_s[i] < 0.5)
-            peak = ca.fmin(peak, ca.if_else(up, s_pk, 2.0))
-        probe = ca.Function("probe", [w_s, c_s, u_s, p_s, h_s, fired_s, cool_s], [w1, sel_v, any_cross, peak])
+        grazed = ca.dot(sel_v, ca.vertcat(*graze)) if graze else ca.SX(0)
+        select = ca.Function("select", [w_s, w1_s, c_s, u_s, p_s, fired_s, cool_s, dipped_s],
+                             [sel_v, taken > 0.5, grazed])
         partial = ca.Function("partial_step", [w_s, c_s, u_s, p_s, h_s], [rk_step(f, w_s, h_s)])
 
         # An ordinary RK step to the root of the cubic Hermite interpolant of the selected guard
@@ -272,7 +306,6 @@ class PhaseIntegrator:
         # otherwise stops at the Hermite root (an ordinary RK solution even where the kink
         # argument's rate involves stiff feedback gains).
         sel_s = ca.SX.sym("sel", L.n_events)
-        w1_s = ca.SX.sym("w1", L.nw)
 
         def fg(w):
             _, gd, _ = self.events(w[:L.nz], w[L.nw - 1], c_s, u_s, p_s)
@@ -326,35 +359,39 @@ class PhaseIntegrator:
 
         # the iteration (MX; each decision a conditional over explicit arguments, so that the probe
         # runs once and the partial and Henon steps only where they are taken)
-        w, done, fail, fired, cool, track = self._split(carry)
+        w, done, fail, fired, cool, track, grazes = self._split(carry)
         c, u, p, h = self._par(par)
-        w1m, selm, anym, peakm = probe(w, c, u, p, h, fired, cool)
+        w1m, extm, dippedm = probe(w, c, u, p, h, fired, cool)
         ne = L.n_events
-        w1m = branch("to_peak", peakm < 1.5,
-                     lambda w, c, u, p, h, pk, w1: partial(w, c, u, p, ca.fmax(pk, 1e-3) * h),
-                     lambda w, c, u, p, h, pk, w1: w1, [w, c, u, p, h, peakm, w1m])
+        cut = extm < 1.5
+        h = ca.if_else(cut, ca.fmax(extm, 1e-3) * h, h)      # the step, cut at an extremum
+        w1m = branch("to_extremum", cut, lambda w, c, u, p, h, w1: partial(w, c, u, p, h),
+                     lambda w, c, u, p, h, w1: w1, [w, c, u, p, h, w1m])
+        selm, anym, grazedm = select(w, w1m, c, u, p, fired, cool, dippedm)
 
-        def located(w, w1, c, u, p, h, sel, fired, cool):
+        def located(w, w1, c, u, p, h, sel, fired, cool, grazed):
             we, endedm, firedm, validm, coolm, wprem = henon(w, w1, c, u, p, h, sel, fired, cool)
             # a rejected landing: stay, set the event aside for this step, probe again
-            return branch("landing", validm, lambda *a: ca.vertcat(*a[:5]),
-                          lambda *a: ca.vertcat(a[5], 0, a[6], ca.fmax(a[7], a[8]), a[5]),
-                          [we, endedm, firedm, coolm, wprem, w, fired, cool, sel])
+            return branch("landing", validm, lambda *a: ca.vertcat(*a[:5], a[9]),
+                          lambda *a: ca.vertcat(a[5], 0, a[6], ca.fmax(a[7], a[8]), a[5], 0),
+                          [we, endedm, firedm, coolm, wprem, w, fired, cool, sel, grazed])
 
         moved = branch("event", anym, located,
-                       lambda w, w1, c, u, p, h, sel, fired, cool: ca.vertcat(w1, 0, fired, ca.DM.zeros(ne), w1),
-                       [w, w1m, c, u, p, h, selm, fired, cool])
+                       lambda w, w1, c, u, p, h, sel, fired, cool, grazed:
+                       ca.vertcat(w1, 0, fired, ca.DM.zeros(ne), w1, 0),
+                       [w, w1m, c, u, p, h, selm, fired, cool, grazedm])
         w_next, ended_next = moved[:L.nw], moved[L.nw]
         fired_next, cool_next = moved[L.nw + 1:L.nw + 1 + ne], moved[L.nw + 1 + ne:L.nw + 1 + 2 * ne]
-        _, track_pre = self.check(moved[L.nw + 1 + 2 * ne:], c, u, p, track)
+        _, track_pre = self.check(moved[L.nw + 1 + 2 * ne:2 * L.nw + 1 + 2 * ne], c, u, p, track)
         code_m, track_next = self.check(w_next, c, u, p, track_pre)
         done_next = ca.fmax(ended_next, code_m > 0)
-        body = ca.vertcat(w_next, done_next, code_m, fired_next, cool_next, track_next)
+        body = ca.vertcat(w_next, done_next, code_m, fired_next, cool_next, track_next, grazes + moved[-1])
         return ca.if_else(done > 0.5, carry, body, True)
 
     def _landing_ok(self, w0, w_e, g0, c, u, p, h, sel, fired, cool, ev_meta):
-        """The Henon landing w_e (from w0) is in the step, finite, and no other enabled guard
-        that had not fired went below -EVENT_TOL on the way (it came first)."""
+        """The Henon landing w_e (from w0) is in the step, finite, a guard is enabled there (a
+        guard crossed while disabled, e.g. a swing foot still behind, is no event), and no other
+        enabled guard that had not fired went below -EVENT_TOL on the way (it came first)."""
         L = self.layout
         dt = w_e[L.nw - 1] - w0[L.nw - 1]
         ok = ca.logic_and(ca.logic_and(dt >= -BACKWARD_SHARE * h, dt <= h * (1 + BACKWARD_SHARE)),
@@ -362,6 +399,8 @@ class PhaseIntegrator:
         if not L.n_events:
             return ok
         g_e, _, en_e = self.events(w_e[:L.nz], w_e[L.nw - 1], c, u, p)
+        guard = ca.vertcat(*[float(e["kind"] == "guard") for e in ev_meta])
+        ok = ca.logic_and(ok, ca.dot(sel * guard, en_e <= ENABLE_TOL) < 0.5)
         for j, e in enumerate(ev_meta):
             if e["kind"] != "guard":
                 continue
@@ -383,18 +422,20 @@ class PhaseIntegrator:
         track0 = ca.DM(init) if init else ca.DM(0, 1)
         code0, track0 = self.check(w0, c, u, p, track0)
         failed = ca.if_else(failed > 0, failed, code0)
-        carry0 = ca.vertcat(w0, failed > 0, failed, ca.DM.zeros(2 * L.n_events), track0)
+        carry0 = ca.vertcat(w0, failed > 0, failed, ca.DM.zeros(2 * L.n_events), track0, 0)
         return carry0, ca.vertcat(c, u, p, h)
 
     def integrate(self, z0, q0, c, u, p, failed):
-        """Integrate from z0 (MX).  Returns (z_end, q_end, duration, fail_code, track)."""
+        """Integrate from z0 (MX).  Returns (z_end, q_end, duration, fail_code, track, grazes):
+        ``grazes`` counts the located guard crossings that were grazes (the guard came back up
+        within the step that crossed it)."""
         L = self.layout
         carry0, par = self._start(z0, q0, c, u, p, failed)
         out = self.fold(carry0, par)
-        w, done, fail, _, _, track = self._split(out)
+        w, done, fail, _, _, track, grazes = self._split(out)
         code = ca.if_else(failed > 0, failed,
                           ca.if_else(fail > 0, fail, ca.if_else(done > 0.5, 0, L.timeout_code)))
-        return w[:L.nz], w[L.nz:L.nz + L.nq], w[L.nw - 1], code, track
+        return w[:L.nz], w[L.nz:L.nz + L.nq], w[L.nw - 1], code, track, grazes
 
 
 @dataclass(frozen=True)

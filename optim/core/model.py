@@ -193,7 +193,7 @@ def module_name(name: str, **options: str) -> str:
     candidates = {m: e["options"] for m, e in entries.items() if e["model"] == name}
     for module, opts in sorted(candidates.items(), key=lambda kv: len(kv[1])):
         # options left out take the model's defaults, which is the variant without them
-        if all(opts.get(k) == v for k, v in wanted.items()) and all(k in wanted for k in opts):
+        if all(k in opts and str(opts[k]) == v for k, v in wanted.items()) and all(k in wanted for k in opts):
             return module
     for module, opts in candidates.items():
         if not opts and _defaults(module).items() >= wanted.items():

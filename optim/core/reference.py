@@ -5,7 +5,11 @@ functions), for the tests of the exact step map and as the baseline of ``stepmap
 
 * :func:`hopper_step`: eqs 4.10-4.12 (Cartesian stance), the ydot = 0 or ldot = 0 switch;
 * :func:`hopper_nondim_step`: eqs 7.4-7.5 (polar stance);
-* :func:`walker_step`: eqs 2.3-2.9 (simplest walker) or 3.1-3.6 (Kuo walker), passive swing.
+* :func:`walker_step`: eqs 2.3-2.9 (simplest walker) or 3.1-3.6 (Kuo walker), passive swing;
+* :func:`compass_gait_step`: the compass gait of Goswami et al. (1998), equations of motion and
+  foot-strike map written out in absolute leg angles, every guard crossing recorded on a dense
+  grid (``max_step``), so that a dip of the swing foot below the slope shorter than a step of the
+  step map is still seen.
 
 The integration is split at every event and at the zeros of ldot, so that the absolute values
 in the work integrals are integrated piecewise smoothly.
@@ -43,6 +47,61 @@ def _segment(f, t0, z0, events, rtol, atol, t_max, dense=False):
         return None
     t, i = min(hits)
     return (t, sol.y_events[i][0], i, sol.sol) if dense else (t, sol.y_events[i][0], i)
+
+
+#: the hybrid systems' convention (the step map's integrator uses the same): see first_enabled_crossing
+ENABLE_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Crossing:
+    """The first enabled downward zero of a guard on a dense integration, and what the guard did
+    around it."""
+
+    t: float
+    z: np.ndarray
+    #: earlier downward zeros that were not enabled (e.g. the scuff where the feet pass)
+    disabled_before: int
+    #: time the guard stays below zero after ``t`` if the motion went on (the dip of a graze;
+    #: inf when it does not come back within the horizon)
+    time_below: float
+
+
+def first_enabled_crossing(f, z0, guard, enabled, t_max, max_step, rtol=1e-12, atol=1e-12,
+                           chunk=0.5) -> Crossing | None:
+    """Integrate dz/dt = f(t, z) from t = 0 with steps of at most ``max_step`` until the first
+    downward zero of ``guard(z)`` at which ``enabled(z) > 0``.
+
+    Every sign change of the guard between two of the (dense) steps is located, so a dip below
+    zero longer than about ``max_step`` is never missed.  A zero where ``enabled`` is at most
+    ENABLE_TOL coincides with the enabling switch (the guard was never above zero while enabled):
+    it is not the crossing.  Returns None if there is none before ``t_max``."""
+
+    def event(direction):
+        g = lambda t, z: guard(z)
+        g.terminal, g.direction = False, direction
+        return g
+
+    t0, z, skipped, found = 0.0, np.asarray(z0, dtype=float), 0, None
+    while t0 < t_max and found is None:
+        t1 = min(t0 + chunk, t_max)
+        sol = solve_ivp(f, (t0, t1), z, method="DOP853", rtol=rtol, atol=atol, max_step=max_step,
+                        events=[event(-1), event(1)])
+        for te, ze in zip(sol.t_events[0], sol.y_events[0]):
+            if te <= t0:
+                continue                    # found at the end of the previous chunk already
+            if enabled(ze) > ENABLE_TOL:
+                found = (te, ze)
+                break
+            skipped += 1
+        t0, z = t1, sol.y[:, -1]
+    if found is None:
+        return None
+    te, ze = found
+    sol = solve_ivp(f, (te, te + chunk), ze, method="DOP853", rtol=rtol, atol=atol, max_step=max_step,
+                    events=[event(1)])
+    ups = [t for t in sol.t_events[0] if t > te + 1e-12]
+    return Crossing(float(te), np.asarray(ze), skipped, float(ups[0] - te) if ups else float("inf"))
 
 
 def _stance(f, z, Pb, Pt, takeoff, pending, rtol, atol, t_max):
@@ -141,18 +200,26 @@ def hopper_nondim_step(xdot, y, theta, Pb, Pt, beta=40.0, eps=0.0, rtol=1e-12, a
     return ReferenceStep(np.array([vx, y_apex]), fail, out)
 
 
-def walker_step(theta_dot, phi, phi_dot, gamma=0.009, h=0.0, k=0.0, P=0.0, rtol=1e-12, atol=1e-12) -> ReferenceStep:
-    """Mid-stance to mid-stance with a passive swing: eqs 2.3-2.9 (k = P = 0) or 3.1-3.6 (gamma = 0)."""
+def walker_step(theta_dot, phi, phi_dot, gamma=0.009, h=0.0, k=0.0, P=0.0, scuffing=False, max_step=np.inf,
+                rtol=1e-12, atol=1e-12) -> ReferenceStep:
+    """Mid-stance to mid-stance with a passive swing: eqs 2.3-2.9 (k = P = 0) or 3.1-3.6 (gamma = 0).
+
+    Foot-strike is the first zero of eq 2.5 (foot height + h) with the swing foot ahead of the hip,
+    sin(theta - phi) > 0: the swing foot passing under the ground in mid-swing (the scuff, which
+    Garcia et al. 1998 ignore) is no strike; ``scuffing=True`` takes the first zero whatever the
+    foot's position.  ``max_step`` bounds the steps (every zero between two is found)."""
 
     def f(t, z):
         th, ph, thd, phd = z
         return [thd, phd, np.sin(th - gamma), np.sin(th - gamma) + (thd**2 - np.cos(th - gamma)) * np.sin(ph) - k * ph]
 
-    strike = lambda t, z: np.cos(z[0]) - np.cos(z[1] - z[0]) + h         # eq 2.5: foot height + h
-    seg = _segment(f, 0.0, np.array([0.0, phi, theta_dot, phi_dot]), [(strike, -1)], rtol, atol, 12.0)
-    if seg is None:
+    strike = lambda z: np.cos(z[0]) - np.cos(z[1] - z[0]) + h            # eq 2.5: foot height + h
+    ahead = (lambda z: 1.0) if scuffing else (lambda z: np.sin(z[0] - z[1]))
+    hit = first_enabled_crossing(f, np.array([0.0, phi, theta_dot, phi_dot]), strike, ahead, 12.0, max_step,
+                                 rtol, atol, chunk=3.0)
+    if hit is None:
         return ReferenceStep(np.full(3, np.nan), Failure.NO_FOOT_STRIKE, {})
-    t1, z, _ = seg
+    t1, z = hit.t, hit.z
     th, ph, thd, phd = z
     thd_p = thd * np.cos(ph) + P * np.sin(ph)                             # eqs 2.8 / 3.5
     z2 = np.array([th - ph, -ph, thd_p, thd_p * (1 - np.cos(ph))])        # eqs 2.6, 2.7, 2.9 / 3.6
@@ -161,7 +228,8 @@ def walker_step(theta_dot, phi, phi_dot, gamma=0.009, h=0.0, k=0.0, P=0.0, rtol=
         return ReferenceStep(np.full(3, np.nan), Failure.EVENT_NOT_FOUND, {})
     t2, z, _ = seg
     out = {"step_time": t1 + t2, "t_to_strike": t1, "phi_at_strike": ph, "theta_dot_minus": thd,
-           "step_length": np.sin(th - ph) - np.sin(th)}
+           "step_length": np.sin(th - ph) - np.sin(th), "time_below": hit.time_below,
+           "disabled_zeros": hit.disabled_before}
     return ReferenceStep(np.array([z[2], z[1], z[3]]), Failure.NONE, out)
 
 
@@ -260,3 +328,60 @@ def controlled_walker_step(theta_dot, phi, phi_dot, phi_minus, phi_ref, phi_dot_
     return ReferenceStep(np.array([z_end[2], z_end[1], z_end[3]]), Failure.NONE, out)
 
 
+
+
+def compass_gait_step(theta, theta_dot, phi_dot, M=10.0, m=5.0, l=1.0, a=0.5, g=9.81, gamma=0.0525,
+                      max_step=1e-3, rtol=1e-12, atol=1e-12) -> ReferenceStep:
+    """Foot-strike to foot-strike of the passive compass gait (Goswami, Thuilot and Espiau 1998).
+
+    Absolute leg angles: theta (stance leg from the slope normal) and alpha = theta - phi (swing
+    leg, pointing from the hip down to its foot); b = l - a.  Kinetic energy
+    (M l^2 + m a^2 + m l^2) theta_dot^2 / 2 + m b^2 alpha_dot^2 / 2 - m l b cos(theta - alpha)
+    theta_dot alpha_dot, potential g [(M l + m a + m l) cos(theta - gamma) - m b cos(alpha - gamma)].
+    Foot-strike: the first zero of the swing foot's height cos(theta) - cos(alpha) (over l) with
+    the foot ahead of the stance foot (sin(alpha) > sin(theta)), on a grid of at most ``max_step``;
+    the impact conserves the walker's angular momentum about the new contact and the trailing
+    leg's about the hip, and the legs swap.  The section state is just after foot-strike
+    (phi = 2 theta); outputs: step time, the swing foot's time below the slope had it gone on
+    (``time_below``: a graze when short) and the count of disabled zeros passed on the way."""
+    b = l - a
+    I11 = M * l**2 + m * (a**2 + l**2)
+    G1, G2 = g * (M * l + m * a + m * l), g * m * b
+
+    def f(t, z):
+        th, al, thd, ald = z
+        c, sn = m * l * b * np.cos(th - al), m * l * b * np.sin(th - al)
+        H = np.array([[I11, -c], [-c, m * b**2]])
+        rhs = np.array([sn * ald**2 + G1 * np.sin(th - gamma), -sn * thd**2 - G2 * np.sin(al - gamma)])
+        return np.r_[thd, ald, np.linalg.solve(H, rhs)]
+
+    z0 = np.array([theta, theta - 2 * theta, theta_dot, theta_dot - phi_dot])
+    hit = first_enabled_crossing(f, z0, lambda z: np.cos(z[0]) - np.cos(z[1]),
+                                 lambda z: np.sin(z[1]) - np.sin(z[0]), 12.0 * np.sqrt(l / g), max_step, rtol, atol)
+    if hit is None:
+        return ReferenceStep(np.full(3, np.nan), Failure.NO_FOOT_STRIKE, {})
+    th, al, thd, ald = hit.z
+    e = lambda q: np.array([-np.sin(q), np.cos(q)])        # from a foot up its leg
+    de = lambda q: np.array([-np.cos(q), -np.sin(q)])      # d e / dq
+    cross = lambda r, v: r[0] * v[1] - r[1] * v[0]
+    foot = l * e(th) - l * e(al)                           # the swing foot (stance foot at the origin)
+    hip = l * e(th)
+
+    def momenta(points, vels):
+        """(walker about the new contact, trailing leg's mass about the hip)."""
+        whole = sum(mass * cross(r - foot, v) for mass, r, v in zip((M, m, m), points, vels))
+        return np.array([whole, m * cross(points[1] - hip, vels[1])])
+
+    before_pts = (hip, a * e(th), hip - b * e(al))
+    before_vel = (l * thd * de(th), a * thd * de(th), l * thd * de(th) - b * ald * de(al))
+    # after: stance foot at the old swing foot, stance angle al, swing angle th; the masses in the
+    # same order (hip, old stance leg = new swing leg, old swing leg = new stance leg)
+    def after(w):
+        thd2, ald2 = w
+        v_hip = l * thd2 * de(al)
+        return (v_hip, v_hip - b * ald2 * de(th), a * thd2 * de(al))
+    A = np.column_stack([momenta(before_pts, after(w)) for w in ((1.0, 0.0), (0.0, 1.0))])
+    thd2, ald2 = np.linalg.solve(A, momenta(before_pts, before_vel))
+    out = {"step_time": hit.t, "time_below": hit.time_below, "disabled_zeros": hit.disabled_before,
+           "step_length": 2 * l * np.sin(-th)}
+    return ReferenceStep(np.array([al, thd2, thd2 - ald2]), Failure.NONE, out)

@@ -10,7 +10,7 @@ differentiation through the event-located integration (saltation-correct).
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from typing import Mapping, Sequence
 
@@ -31,7 +31,10 @@ JACOBIAN_MAX_C_BYTES = 1_200_000
 
 @dataclass(frozen=True)
 class StepResult:
-    """One step: the next section state (NaN on failure), the failure code and the outputs."""
+    """One step: the next section state (NaN on failure), the failure code and the outputs.
+    ``grazes`` counts, per phase, the located guard crossings that were grazes: the guard came
+    back above zero within the integration step that crossed it (e.g. a swing foot that dips
+    under the ground for less than a step; see docs/design-notes.md, event location)."""
 
     state: dict[str, float]
     next_state: dict[str, float]
@@ -39,6 +42,7 @@ class StepResult:
     failure: Failure
     outputs: dict[str, float]
     durations: dict[str, float]
+    grazes: dict[str, int] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -61,6 +65,7 @@ class BatchResult:
     state_names: tuple[str, ...]
     output_names: tuple[str, ...]
     phase_names: tuple[str, ...]
+    grazes: np.ndarray | None = None    # (n, n_phases) located crossings that were grazes
 
     def output(self, name: str) -> np.ndarray:
         if name not in self.output_names:
@@ -98,7 +103,7 @@ def _first_failure(fail, conditions, codes: Sequence[int]):
 
 
 def build_step_function(model: Model) -> ca.Function:
-    """step(x, u, p) -> (x_next, fail, y, T, q) as one CasADi function (MX)."""
+    """step(x, u, p) -> (x_next, fail, y, T, q, phase_ends, grazes) as one CasADi function (MX)."""
     meta, fns = model.meta, model.functions
     x = ca.MX.sym("x", model.nx)
     u = ca.MX.sym("u", model.nu)
@@ -110,13 +115,15 @@ def build_step_function(model: Model) -> ca.Function:
     z, entry_fail = fns["entry"](x, u, p, c)
     fail = _first_failure(fail, entry_fail, model.failure_codes(meta["entry_failures"]))
     q = ca.MX.zeros(len(meta["quadratures"]))
-    ends, durations, tracks, raw_ends = [], [], [], []
+    ends, durations, tracks, raw_ends, grazes = [], [], [], [], []
     for i, ph in enumerate(meta["phases"]):
         if ph["kind"] == "numeric":
-            z_end, q, dur, fail, track = PhaseIntegrator(model, i).integrate(z, q, c, u, p, fail)
+            z_end, q, dur, fail, track, grazed = PhaseIntegrator(model, i).integrate(z, q, c, u, p, fail)
             tracks.append(track)
         else:
             dur, z_end = fns[f"{ph['name']}_solution"](z, c, u, p)
+            grazed = ca.MX(0)
+        grazes.append(grazed)
         z, trans_fail = fns[f"{ph['name']}_transition"](z_end, dur, c, u, p)
         fail = _first_failure(fail, trans_fail, model.failure_codes(ph["transition_failures"]))
         ends.append(ca.vertcat(*[z_end[j] for j in ph["final_states"]]) if ph["final_states"] else ca.MX(0, 1))
@@ -131,8 +138,8 @@ def build_step_function(model: Model) -> ca.Function:
     return ca.Function("step", [x, u, p],
                        [ca.if_else(ok, x_next, nan * ca.DM.ones(model.nx)), fail,
                         ca.if_else(ok, y, nan * ca.DM.ones(y.numel())), ca.if_else(ok, T, nan * ca.DM.ones(T.numel())),
-                        ca.if_else(ok, q, nan * ca.DM.ones(q.numel())), ca.vertcat(*raw_ends)],
-                       ["x", "u", "p"], ["x_next", "fail", "y", "T", "q", "phase_ends"])
+                        ca.if_else(ok, q, nan * ca.DM.ones(q.numel())), ca.vertcat(*raw_ends), ca.vertcat(*grazes)],
+                       ["x", "u", "p"], ["x_next", "fail", "y", "T", "q", "phase_ends", "grazes"])
 
 
 class StepMap:
@@ -236,14 +243,15 @@ class StepMap:
                 bad = [n for n, val in zip(names, v) if not np.isfinite(val)]
                 if bad:
                     raise ValueError(f"{m.name}: {what} {', '.join(bad)} must be finite, got {v.tolist()}")
-        xn, fail, y, T, _, _ = self._fast["single"](xv, uv, pv)
-        return self._result(xv, uv, xn, float(fail[0]), y, T)
+        xn, fail, y, T, _, _, grazes = self._fast["single"](xv, uv, pv)
+        return self._result(xv, uv, xn, float(fail[0]), y, T, grazes)
 
-    def _result(self, xv, uv, xn, fail, y, T) -> StepResult:
+    def _result(self, xv, uv, xn, fail, y, T, grazes=None) -> StepResult:
         m = self.model
         return StepResult(state=m.named("state", xv), next_state=m.named("state", xn), controls=m.named("control", uv),
                           failure=Failure(int(round(fail))), outputs=m.named("output", y),
-                          durations=dict(zip(m.phase_names, map(float, T))))
+                          durations=dict(zip(m.phase_names, map(float, T))),
+                          grazes={} if grazes is None else dict(zip(m.phase_names, (int(round(g)) for g in grazes))))
 
     def batch(self, X, U, P=None) -> BatchResult:
         """Steps for the rows of X (n, nx) and U (n, nu); P is (np,), (n, np) or None (defaults)."""
@@ -265,7 +273,7 @@ class StepMap:
                 P = np.repeat(P, n, axis=0)
             if P.shape != (n, m.np):
                 raise ValueError(f"{m.name}: P must have shape ({m.np},) or ({n}, {m.np}) for {m.parameter_names}")
-        widths = (m.nx, 1, len(m.output_names), len(m.phase_names))
+        widths = (m.nx, 1, len(m.output_names), len(m.phase_names), len(m.phase_names))
         out = [np.empty((n, k)) for k in widths]
         def chunk(piece):
             start, size = piece
@@ -273,7 +281,7 @@ class StepMap:
             k = stop - start
             pad = lambda A: np.vstack([A[start:stop], np.repeat(A[stop - 1:stop], size - k, axis=0)])
             res = self._fast[size](pad(X).T, pad(U).T, pad(P).T)
-            for o, r, wd in zip(out, res[:4], widths):
+            for o, r, wd in zip(out, res[:4] + res[6:7], widths):
                 o[start:stop] = r.reshape(size, wd)[:k]
 
         full = n - n % BATCH_CHUNK
@@ -285,7 +293,7 @@ class StepMap:
             for piece in pieces:
                 chunk(piece)
         return BatchResult(out[0], np.rint(out[1][:, 0]).astype(int), out[2], out[3],
-                           m.state_names, m.output_names, m.phase_names)
+                           m.state_names, m.output_names, m.phase_names, np.rint(out[4]).astype(int))
 
     def jacobian(self, x, u=None, p=None, controls: Sequence[str] | None = None,
                  states: bool = True) -> StepJacobian:

@@ -17,6 +17,7 @@ MODELS = {
 VARIANTS = {
     "compass_gait": ("compass_gait", {}),
     "simplest_walker": ("simplest_walker", {}),
+    "simplest_walker_scuffing": ("simplest_walker", {"scuffing": True}),
     "kuo_walker": ("kuo_walker", {}),
     "hopper": ("hopper", {}),
     "hopper_switch_ldot": ("hopper", {"switch": "ldot"}),

@@ -9,10 +9,10 @@ from ..model import Model
 from . import midstance_walker
 
 
-def build() -> Model:
+def build(scuffing: bool = False) -> Model:
     return midstance_walker.build(
         "kuo_walker",
         doc="Point-mass hip, massless point feet, level ground, hip spring k; section at mid-stance; "
             "controls: foot placement phi_minus and push-off P (3.4).",
         thesis="ch. 3, eqs 3.1-3.8; Kuo 2002",
-        level_ground=True)
+        level_ground=True, scuffing=scuffing)

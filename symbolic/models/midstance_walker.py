@@ -83,8 +83,11 @@ def push_off_work(push: sp.Expr) -> sp.Expr:
     return sp.simplify(((after.T * after)[0] - (v.T * v)[0]) / 2)
 
 
-def build(name: str, doc: str, thesis: str, level_ground: bool) -> Model:
+def build(name: str, doc: str, thesis: str, level_ground: bool, scuffing: bool = False) -> Model:
+    """The walker; ``scuffing=True`` takes any zero of the foot height for foot-strike, also the
+    swing foot passing under the ground in mid-swing (by default only once it is ahead of the hip)."""
     b = ModelBuilder(name, doc, thesis)
+    b.option("scuffing", scuffing)
     if level_ground:
         gamma = sp.Integer(0)
         k = b.parameter("k", 2.11, "m g l / rad", (0, None), "hip spring constant (3.5.1: human swing frequency)")
@@ -146,8 +149,14 @@ def build(name: str, doc: str, thesis: str, level_ground: bool) -> Model:
                       Failure("FLIGHT_PHASE", sp.cos(gamma) - thd_k**2, "eq 2.10 at mid-stance")])
     first = swing_phase(b.numeric_phase("to_strike", stance + (held_1,), "mid-stance to foot-strike"),
                         Cubic(phi_start, phi_dot_start, phi_minus, 0, T1), T1, held_1, tau_max_1)
-    first.event("foot_strike", eq.foot_height + h, terminal=True,
-                doc="swing foot reaches the ground h below the stance foot (eq 2.5)")
+    # the point foot passes under the ground in mid-swing (between the feet passing and the foot
+    # passing the hip), which Garcia et al. (1998) and the thesis ignore: strike only once the
+    # swing foot is ahead of the hip; ahead of the stance foot (the compass gait's condition) is not
+    # enough here, since with h = 0 the foot height and that condition vanish together
+    ahead = None if scuffing else sp.sin(theta - phi)
+    first.event("foot_strike", eq.foot_height + h, terminal=True, enabled=ahead,
+                doc="swing foot reaches the ground h below the stance foot (eq 2.5)"
+                    + ("" if scuffing else ", ahead of the hip"))
     first.integration(1, max_duration=12.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
     th_p, ph_p = relabel(theta, phi)
     thd_p = eq.theta_dot_plus.xreplace(subs)

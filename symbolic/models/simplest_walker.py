@@ -9,10 +9,10 @@ from ..model import Model
 from . import midstance_walker
 
 
-def build() -> Model:
+def build(scuffing: bool = False) -> Model:
     return midstance_walker.build(
         "simplest_walker",
         doc="Point-mass hip, massless point feet, slope gamma; section at mid-stance; "
             "foot placement phi_minus through a time-based swing trajectory (2.4.3).",
         thesis="ch. 2, eqs 2.2-2.10, 2.19-2.20; Garcia et al. 1998",
-        level_ground=False)
+        level_ground=False, scuffing=scuffing)
