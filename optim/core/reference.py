@@ -62,6 +62,8 @@ class Crossing:
     z: np.ndarray
     #: earlier downward zeros that were not enabled (e.g. the scuff where the feet pass)
     disabled_before: int
+    #: how long the guard stayed below zero after each of them
+    disabled_dips: tuple[float, ...]
     #: time the guard stays below zero after ``t`` if the motion went on (the dip of a graze;
     #: inf when it does not come back within the horizon)
     time_below: float
@@ -82,26 +84,28 @@ def first_enabled_crossing(f, z0, guard, enabled, t_max, max_step, rtol=1e-12, a
         g.terminal, g.direction = False, direction
         return g
 
-    t0, z, skipped, found = 0.0, np.asarray(z0, dtype=float), 0, None
+    t0, z, skipped, ups, found = 0.0, np.asarray(z0, dtype=float), [], [], None
     while t0 < t_max and found is None:
         t1 = min(t0 + chunk, t_max)
         sol = solve_ivp(f, (t0, t1), z, method="DOP853", rtol=rtol, atol=atol, max_step=max_step,
                         events=[event(-1), event(1)])
+        ups += [t for t in sol.t_events[1] if t > t0]
         for te, ze in zip(sol.t_events[0], sol.y_events[0]):
             if te <= t0:
                 continue                    # found at the end of the previous chunk already
             if enabled(ze) > ENABLE_TOL:
                 found = (te, ze)
                 break
-            skipped += 1
+            skipped.append(te)
         t0, z = t1, sol.y[:, -1]
     if found is None:
         return None
+    dips = tuple(min((u for u in ups if u > t), default=np.inf) - t for t in skipped)
     te, ze = found
     sol = solve_ivp(f, (te, te + chunk), ze, method="DOP853", rtol=rtol, atol=atol, max_step=max_step,
                     events=[event(1)])
     ups = [t for t in sol.t_events[0] if t > te + 1e-12]
-    return Crossing(float(te), np.asarray(ze), skipped, float(ups[0] - te) if ups else float("inf"))
+    return Crossing(float(te), np.asarray(ze), len(skipped), dips, float(ups[0] - te) if ups else float("inf"))
 
 
 def _stance(f, z, Pb, Pt, takeoff, pending, rtol, atol, t_max):
@@ -383,5 +387,5 @@ def compass_gait_step(theta, theta_dot, phi_dot, M=10.0, m=5.0, l=1.0, a=0.5, g=
     A = np.column_stack([momenta(before_pts, after(w)) for w in ((1.0, 0.0), (0.0, 1.0))])
     thd2, ald2 = np.linalg.solve(A, momenta(before_pts, before_vel))
     out = {"step_time": hit.t, "time_below": hit.time_below, "disabled_zeros": hit.disabled_before,
-           "step_length": 2 * l * np.sin(-th)}
+           "disabled_dips": hit.disabled_dips, "step_length": 2 * l * np.sin(-th)}
     return ReferenceStep(np.array([al, thd2, thd2 - ald2]), Failure.NONE, out)
