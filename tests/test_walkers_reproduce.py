@@ -19,12 +19,19 @@ def test_walker_robustness_json(tmp_path):
     assert {r["controller"] for r in data["rows"]} == {"passive", "oclf-0.25", "oclf-0.5", "oclf-1"}
     for r in data["rows"]:
         assert {"controller", "sigma", "steps_to_failure", "energy_per_step", "step_length", "max_torque"} <= set(r)
+    assert set(data["readings"]) == {"uniform", "difference", "half_normal"}
+    assert data["readings"]["uniform"] == data["rows"]
+    assert set(data["reproducing_readings"]) <= set(data["readings"])
 
 
 def test_kuo_nominal_json(tmp_path):
     _, data = _run("kuo-nominal", tmp_path)
     assert set(data["state"]) == {"theta_dot", "phi", "phi_dot"} and set(data["controls"]) == {"phi_minus", "P"}
     assert data["speed"] == pytest.approx(0.41) and data["step_length"] > 0 and data["step_time"] > 0
+    speeds = [r["speed"] for r in data["family"]]
+    assert len(speeds) >= 3 and min(speeds) < 0.41 < max(speeds) and speeds == sorted(speeds)
+    nominal = min(data["family"], key=lambda r: abs(r["speed"] - 0.41))
+    assert nominal["theta_dot0"] == pytest.approx(data["state"]["theta_dot"], abs=1e-10)
 
 
 def test_walker_basin_json(tmp_path):

@@ -76,3 +76,17 @@ def test_basin_oclf_contains_passive(cycle):
     p, o = passive.slices[0], oclf.slices[0]
     assert p.lower < cycle.state["theta_dot"] < p.upper
     assert o.lower <= p.lower and o.upper >= p.upper and o.width > 5 * p.width
+
+
+def test_terrain_readings():
+    """The readings of 'random step heights of maximum height sigma' (walker_robustness)."""
+    uniform = Terrain.random(4, 50, 2)
+    assert uniform.reading == "uniform" and (uniform.unit >= 0).all() and (uniform.unit < 1).all()
+    diff = Terrain.random(4, 50, 2, "difference")
+    heights = np.random.default_rng(2).random((4, 51))             # the ground under each foot
+    np.testing.assert_allclose(diff.unit, heights[:, :-1] - heights[:, 1:])
+    assert (diff.unit < 0).any() and (diff.unit > 0).any()         # step-ups and step-downs
+    half = Terrain.random(4, 50, 2, "half_normal")
+    assert (half.unit >= 0).all() and half.unit.max() > 1          # unbounded, unlike uniform
+    with pytest.raises(ValueError, match="reading"):
+        Terrain.random(4, 50, 2, "gaussian")

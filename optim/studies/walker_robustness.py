@@ -1,10 +1,14 @@
 """Walker robustness on random step terrain (thesis 2.5.2, Figs. 5-7; 3.5.3, Figs. 10-13).
 
 A terrain is a sequence of step heights, one per step: h (eq 2.5) is the drop at that step's
-foot-strike, h = sigma u with u uniform on [0, 1), so sigma > 0 gives step-downs of at most sigma
-and sigma < 0 step-ups (the Kuo study).  The unit draws u come from the seed alone, so every
-controller and every sigma walks the same terrains (common random numbers), as in the thesis
-("10 terrains with 400 steps each ... for each terrain, forward simulations for a given c").
+foot-strike, h = sigma u, so sigma > 0 gives step-downs and sigma < 0 step-ups (the Kuo study).
+The thesis's "random step heights of maximum height sigma" allows several readings of u
+(``TERRAIN_READINGS``): "uniform", u uniform on [0, 1) (step-downs of at most sigma);
+"difference", terrain heights uniform on [0, sigma) with h the difference of consecutive heights
+(step-ups and step-downs); "half_normal", u = |N(0, 1)| (Gaussian terrain, Byl and Tedrake 2009).
+The unit draws u come from the seed alone, so every controller and every sigma walks the same
+terrains (common random numbers), as in the thesis ("10 terrains with 400 steps each ... for each
+terrain, forward simulations for a given c").
 
 Episodes of all (controller, sigma, terrain) combinations advance in lockstep through the batched
 step map (:func:`stepmap.optim.studies.robustness.rollout`), one task per group of controllers through
@@ -31,18 +35,33 @@ from ..control.walker_control import (FOOT, PUSH, EigenvalueController, NominalC
                              WalkerController)
 
 
+TERRAIN_READINGS = ("uniform", "difference", "half_normal")
+
+
 @dataclass(frozen=True)
 class Terrain:
-    """Unit step heights u (n_terrains, n_steps) in [0, 1); step k of terrain i drops sigma u[i, k]."""
+    """Unit step heights u (n_terrains, n_steps); step k of terrain i drops sigma u[i, k]."""
 
     unit: np.ndarray
     seed: int
+    reading: str = "uniform"
 
     @classmethod
-    def random(cls, n_terrains: int, n_steps: int, seed: int) -> "Terrain":
+    def random(cls, n_terrains: int, n_steps: int, seed: int, reading: str = "uniform") -> "Terrain":
+        """``reading``: one of ``TERRAIN_READINGS`` (module docstring)."""
         if n_terrains < 1 or n_steps < 1:
             raise ValueError(f"n_terrains and n_steps must be >= 1, got {n_terrains}, {n_steps}")
-        return cls(np.random.default_rng(seed).random((n_terrains, n_steps)), int(seed))
+        rng = np.random.default_rng(seed)
+        if reading == "uniform":
+            unit = rng.random((n_terrains, n_steps))
+        elif reading == "difference":
+            heights = rng.random((n_terrains, n_steps + 1))
+            unit = heights[:, :-1] - heights[:, 1:]          # the ground at the new foot is lower by h
+        elif reading == "half_normal":
+            unit = np.abs(rng.standard_normal((n_terrains, n_steps)))
+        else:
+            raise ValueError(f"reading must be one of {TERRAIN_READINGS}, got {reading!r}")
+        return cls(unit, int(seed), reading)
 
     @property
     def n_terrains(self) -> int:
@@ -193,10 +212,11 @@ def _rollout_task(task: _Task) -> dict[str, np.ndarray]:
 def robustness_study(cycle: NominalCycle, specs: Sequence[ControllerSpec], sigmas: Sequence[float],
                      n_terrains: int = 10, n_steps: int = 400, seed: int = 0, step_ups: bool = False,
                      executor: Executor | None = None, directory: Path | None = None, resume: bool = False,
-                     controllers_per_task: int = 1) -> RobustnessStudy:
+                     controllers_per_task: int = 1, reading: str = "uniform") -> RobustnessStudy:
     """Steps to failure, energy, step length, torque and costs of transport per (controller, sigma).
 
-    ``step_ups=False`` (the simplest walker's Figs. 5-7) rejects sigma < 0."""
+    ``step_ups=False`` (the simplest walker's Figs. 5-7) rejects sigma < 0; ``reading`` is how
+    sigma makes step heights (``TERRAIN_READINGS``)."""
     sig = np.asarray(sigmas, dtype=float)
     if sig.ndim != 1 or sig.size == 0 or not np.isfinite(sig).all():
         raise ValueError(f"sigmas must be a non-empty list of finite numbers, got {sigmas}")
@@ -210,12 +230,12 @@ def robustness_study(cycle: NominalCycle, specs: Sequence[ControllerSpec], sigma
         raise ValueError(f"specs: controller labels must be unique, got {labels}")
     for s in specs:
         s.build(cycle)                              # bad specs fail here, not in a worker
-    terrain = Terrain.random(n_terrains, n_steps, seed)
+    terrain = Terrain.random(n_terrains, n_steps, seed, reading)
     groups = [tuple(range(i, min(i + controllers_per_task, len(specs)))) for i in range(0, len(specs),
                                                                                         controllers_per_task)]
     tasks = [_Task(cycle, tuple(specs[i] for i in g), g, tuple(sig.tolist()), terrain) for g in groups]
     job = {"study": "walker-robustness", "cycle": cycle.as_json(), "specs": [s.__dict__ for s in specs],
-           "sigmas": sig.tolist(), "n_terrains": n_terrains, "n_steps": n_steps, "seed": seed}
+           "sigmas": sig.tolist(), "n_terrains": n_terrains, "n_steps": n_steps, "seed": seed, "reading": reading}
     if directory is None:
         parts = (executor or SerialExecutor()).map(_rollout_task, tasks, desc="terrain rollouts")
         episodes = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
@@ -245,5 +265,5 @@ def _aggregate(ep: dict[str, np.ndarray], labels, sigmas, n_steps) -> list[Robus
     return rows
 
 
-__all__ = ["Terrain", "TerrainDisturbance", "ControllerSpec", "RobustnessRow", "RobustnessStudy",
+__all__ = ["TERRAIN_READINGS", "Terrain", "TerrainDisturbance", "ControllerSpec", "RobustnessRow", "RobustnessStudy",
            "robustness_study"]

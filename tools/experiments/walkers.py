@@ -19,7 +19,7 @@ from ...optim.studies.robustness import rollout
 from ...optim.infra.store import save_table
 from ...optim.control.walker_control import (FOOT, PUSH, EigenvalueController, OCLFController, PassiveController,
                                      belief_shortfall, closed_loop_multipliers, kuo_nominal_cycle, passive_cycle)
-from ...optim.studies.walker_robustness import ControllerSpec, RobustnessStudy, robustness_study
+from ...optim.studies.walker_robustness import TERRAIN_READINGS, ControllerSpec, RobustnessStudy, robustness_study
 from .. import bench
 from ..reproduce import Context, Report, figure, fmt, pyplot, save_figure, table, target
 
@@ -51,12 +51,42 @@ def _sizes(ctx: Context) -> tuple[int, int]:
     return (3, 100) if ctx.quick else (10, 400)
 
 
-def _study(ctx: Context, cycle, specs, step_ups: bool = False, tag: str = "rollouts") -> RobustnessStudy:
+def _study(ctx: Context, cycle, specs, step_ups: bool = False, tag: str = "rollouts",
+           reading: str = "uniform") -> RobustnessStudy:
     n_terrains, n_steps = _sizes(ctx)
+    if reading != "uniform":
+        tag = f"{tag}-{reading}"
     with executor(ctx.workers, ctx.scheduler) as ex:
         return robustness_study(cycle, specs, _sigmas(ctx, step_ups), n_terrains=n_terrains, n_steps=n_steps,
                                 seed=ctx.seed, step_ups=step_ups, executor=ex, directory=ctx.out / tag,
-                                resume=ctx.resume)
+                                resume=ctx.resume, reading=reading)
+
+
+#: a count read off a thesis figure is matched within this share of it, or FIG_STEPS steps
+FIG_SHARE, FIG_STEPS = 0.25, 5
+
+
+def _matches(thesis: float, got: float | None) -> bool:
+    return got is not None and abs(got - thesis) <= max(FIG_SHARE * thesis, FIG_STEPS)
+
+
+def _readings_verdict(per_reading: dict[str, list[tuple]]) -> tuple[list[str], str]:
+    """(readings whose every compared count matches the thesis, sentence saying so from the data);
+    rows are (label, sigma, thesis, stepmap)."""
+    worst = {r: max(abs(g - t) if g is not None else math.inf for _, _, t, g in rows)
+             for r, rows in per_reading.items()}
+    ok = [r for r, rows in per_reading.items() if all(_matches(t, g) for _, _, t, g in rows)]
+    closest = min(worst, key=worst.get)
+    if ok:
+        text = f"Readings that reproduce every compared count (within {FIG_SHARE:.0%} or {FIG_STEPS} steps): " \
+               f"{', '.join(ok)}."
+    else:
+        misses = [f"{lab} at sigma = {s:g}: {fmt(g)} against {t}" for lab, s, t, g in per_reading[closest]
+                  if not _matches(t, g)]
+        text = (f"No reading reproduces every compared count (within {FIG_SHARE:.0%} or {FIG_STEPS} steps). The "
+                f"closest is {closest} (largest difference {worst[closest]:.0f} steps); it misses "
+                + "; ".join(misses) + ".")
+    return ok, text
 
 
 def _save_study(ctx: Context, study: RobustnessStudy, name: str, meta: dict):
@@ -219,68 +249,110 @@ def _at(study, label, sigma, field="steps_to_failure"):
 def run_robustness(ctx: Context) -> Report:
     cycle = passive_cycle()
     specs = [ControllerSpec("passive")] + _oclf_specs()
-    t0 = time.perf_counter()
-    study = _study(ctx, cycle, specs)
-    seconds = time.perf_counter() - t0
     labels = [s.label for s in specs]
+    th = THESIS["fig5"]
+    t0 = time.perf_counter()
+    studies = {r: _study(ctx, cycle, specs, reading=r) for r in TERRAIN_READINGS}
+    seconds = time.perf_counter() - t0
+    study = studies["uniform"]
     fig_path = _panels(study, labels, FIG5_FIELDS, ctx.out / "robustness.png", FIG5_TITLES)
     csv = _save_study(ctx, study, "robustness", {"gamma": GAMMA})
-    th = THESIS["fig5"]
-    cmp_rows = []
-    for lab in labels:
-        key = "passive" if lab == "passive" else "oclf"
-        for s in (0.005, 0.05):
-            cmp_rows.append((lab, s, th[f"{key}_{s:g}"], _at(study, lab, s)))
+    compared = {}
+    for reading, st in studies.items():
+        compared[reading] = [(lab, s, th[f"{'passive' if lab == 'passive' else 'oclf'}_{s:g}"], _at(st, lab, s))
+                             for lab in labels for s in (0.005, 0.05)]
+    reproducing, verdict = _readings_verdict(compared)
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(studies), figsize=(3.6 * len(studies), 3.2), sharey=True)
+    for ax, (reading, st) in zip(np.atleast_1d(axes), studies.items()):
+        for lab in labels:
+            ax.plot(st.sigmas, st.series(lab, "steps_to_failure"), "o-", ms=4, label=lab)
+        ax.plot([0.005, 0.05], [th["oclf_0.005"], th["oclf_0.05"]], "k*", ms=9, label="thesis OCLF")
+        ax.plot([0.005, 0.05], [th["passive_0.005"], th["passive_0.05"]], "kx", ms=8, label="thesis passive")
+        ax.set(xlabel="sigma", title=f"steps to failure: {reading}")
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[0].legend(fontsize=7)
+    readings_path = save_figure(fig, ctx.out / "robustness_readings.png")
     n_terrains, n_steps = _sizes(ctx)
+    fails = lambda r: ", ".join(f"{k} {v}" for k, v in r.failures.items())
     md = [f"{n_terrains} terrains x {n_steps} steps per sigma (seed {ctx.seed}), every controller on the same "
-          "terrains; h at each foot-strike uniform on [0, sigma] (eq 2.5; 'maximum height sigma').  "
+          "terrains.  Readings of 'random step heights of maximum height sigma' (walker_robustness): "
+          "uniform (h uniform on [0, sigma]), difference (terrain heights uniform on [0, sigma], h the "
+          "difference of consecutive heights, so also step-ups), half_normal (h = |N(0, sigma)|).  Failure "
+          "conditions (falling backwards, eq 2.10) are checked at every integration state of the step, "
+          "the inner loop's included, in every reading.  A hip-torque bound is not tried: neither the "
+          "thesis nor the model declares one (the largest torques are in the table).  "
           f"Sweep time {seconds:.1f} s.", "",
-          table(["controller", "sigma", "thesis steps to failure", "stepmap"], cmp_rows, 3), "",
-          table(["controller", "sigma", "steps", "hip work / step", "step length", "max torque", "failures"],
-                [(r.controller, r.sigma, r.steps_to_failure, r.energy_per_step, r.step_length, r.max_torque,
-                  ", ".join(f"{k} {v}" for k, v in r.failures.items())) for r in study.rows], 4), "",
-          "The nominal controlled step does hip work even at sigma = 0: the cubic swing trajectories of 2.4.3 are "
-          "not the passive swing (the thesis calls the nominal cycle passive).", "",
-          figure(fig_path, "Fig. 5: robustness to step-downs")]
-    data = {"rows": _rows_json(study), "seconds": seconds, "thesis": th}
+          table(["reading", "controller", "sigma", "thesis steps to failure", "stepmap"],
+                [(reading, *row) for reading, rows in compared.items() for row in rows], 3), "", verdict, "",
+          table(["reading", "controller", "sigma", "steps", "hip work / step", "step length", "max torque",
+                 "failures"],
+                [(reading, r.controller, r.sigma, r.steps_to_failure, r.energy_per_step, r.step_length,
+                  r.max_torque, fails(r)) for reading, st in studies.items() for r in st.rows], 4), ""]
+    nominal = [r.energy_per_step for r in study.rows if r.controller != "passive" and r.sigma == 0]
+    if nominal and min(nominal) > 0:
+        md += ["The nominal controlled step does hip work even at sigma = 0 "
+               f"({min(nominal):.3g} to {max(nominal):.3g} m g l per step): the cubic swing trajectories of 2.4.3 "
+               "are not the passive swing (the thesis calls the nominal cycle passive).", ""]
+    md += [figure(fig_path, "Fig. 5: robustness to step-downs (uniform reading)"), "",
+           figure(readings_path, "Steps to failure under each reading, the thesis's counts as stars and crosses")]
+    data = {"rows": _rows_json(study), "seconds": seconds, "thesis": th,
+            "readings": {r: _rows_json(st) for r, st in studies.items()},
+            "compared": {r: [list(row) for row in rows] for r, rows in compared.items()},
+            "reproducing_readings": reproducing}
     return Report("walker-robustness", "Robustness of the OCLF-controlled simplest walker (Fig. 5)", "\n".join(md),
-                  data, [fig_path, csv])
+                  data, [fig_path, readings_path, csv])
 
 
 @target("walker-model-error", "Fig. 6: the OCLF believes gamma = 0.01 while the slope is 0.009")
 def run_model_error(ctx: Context) -> Report:
     cycle = passive_cycle()
     specs = _oclf_specs(belief=(("gamma", 0.01),))
-    study = _study(ctx, cycle, specs, tag="rollouts-model-error")
     labels = [s.label for s in specs]
+    studies = {r: _study(ctx, cycle, specs, tag="rollouts-model-error", reading=r) for r in TERRAIN_READINGS}
+    study = studies["uniform"]
     fig_path = _panels(study, labels, ("steps_to_failure", "energy_per_step", "max_torque"),
                        ctx.out / "model_error.png", (FIG5_TITLES[0], FIG5_TITLES[1], FIG5_TITLES[3]))
     csv = _save_study(ctx, study, "model_error", {"gamma": GAMMA, "believed_gamma": 0.01})
     th = THESIS["fig6"]
     delta = belief_shortfall(cycle, 0.01)
     # e_{k+1} = sqrt(1 - c) e_k + delta near the cycle: the error settles at delta / (1 - sqrt(1 - c))
-    settled = {c: delta / (1 - math.sqrt(1 - c)) for c in (0.25, 0.5, 1.0)}
-    md = ["The controller's energy map uses gamma = 0.01 (10 % high); the walker and its inner loop use 0.009.", "",
-          f"Why the ordering differs from the thesis's: the believed slope promises more energy than the step gains, "
-          f"so every step falls short of the OCLF's target by about the same delta = {delta:.5f} in theta_dot "
-          f"(one dead-beat step from the fixed point, theta_dot0 = {cycle.state['theta_dot']:.5f}). The OCLF keeps a "
-          f"share sqrt(1 - c) of the error, so the error settles near delta / (1 - sqrt(1 - c)): "
-          + ", ".join(f"{v:.4f} for c = {c:g}" for c, v in settled.items())
-          + ". At c = 0.25 and 0.5 that is most of the walking speed (the shortfall grows as the walker slows, and without "
-          "step-downs, sigma = 0, it falls backwards), while dead-beat control (c = 1) settles one delta "
-          "slower. Step-downs add energy and cancel the error. The thesis reports the reverse (c = 1 fragile); its "
-          "explanation (a bigger step loses more energy at collision) applies to every c.", "",
-          table(["quantity", "thesis", "stepmap"],
-                [("oclf-1 steps at sigma = 0.005", th["oclf1_0.005"], _at(study, "oclf-1", 0.005)),
-                 ("oclf-1 steps at sigma = 0.025", th["oclf1_0.025"], _at(study, "oclf-1", 0.025)),
-                 ("oclf-0.25, oclf-0.5", "virtually unchanged from Fig. 5",
-                  ", ".join(fmt(_at(study, f"oclf-{c:g}", s)) for c in (0.25, 0.5) for s in (0.005, 0.05)))], 3), "",
-          table(["controller", "sigma", "steps", "hip work / step", "max torque", "failures"],
-                [(r.controller, r.sigma, r.steps_to_failure, r.energy_per_step, r.max_torque,
-                  ", ".join(f"{k} {v}" for k, v in r.failures.items())) for r in study.rows], 4), "",
-          figure(fig_path, "Fig. 6: sensitivity to the model error")]
+    settled = {c: delta / (1 - math.sqrt(1 - c)) for c in CS}
+    # the thesis's ordering: dead-beat (c = 1) falls far sooner than c = 0.25, 0.5 (Fig. 6a)
+    rough = [s for s in study.sigmas if s > 0]
+    ordering = {}
+    for reading, st in studies.items():
+        mean = {lab: float(np.mean([st.row(lab, s).steps_to_failure for s in rough])) for lab in labels}
+        ordering[reading] = {"mean_steps": mean, "fewest": min(mean, key=mean.get),
+                             "thesis_order": bool(mean["oclf-1"] < min(mean["oclf-0.25"], mean["oclf-0.5"]))}
+    same = [r for r, o in ordering.items() if o["thesis_order"]]
+    order_text = ("Readings with the thesis's ordering (oclf-1 fewest steps over sigma > 0): "
+                  + (", ".join(same) if same else "none") + ".  Fewest steps per reading: "
+                  + "; ".join(f"{r}: {o['fewest']}" for r, o in ordering.items()) + ".")
+    fastest = min(settled, key=settled.get)
+    md = ["The controller's energy map uses gamma = 0.01 (10 % high); the walker and its inner loop use 0.009.  "
+          "Terrain readings as in walker-robustness.", "",
+          f"The believed slope promises more energy than the step gains, so each step falls short of the OCLF's "
+          f"target by about delta = {delta:.5f} in theta_dot (one dead-beat step from the fixed point, theta_dot0 = "
+          f"{cycle.state['theta_dot']:.5f}).  The OCLF keeps a share sqrt(1 - c) of the error, so the error settles "
+          "near delta / (1 - sqrt(1 - c)): " + ", ".join(f"{v:.4f} for c = {c:g}" for c, v in settled.items())
+          + f"; the smallest settled error is at c = {fastest:g}.", "",
+          order_text, "",
+          table(["reading", "quantity", "thesis", "stepmap"],
+                [(r, "oclf-1 steps at sigma = 0.005", th["oclf1_0.005"], _at(st, "oclf-1", 0.005))
+                 for r, st in studies.items()]
+                + [(r, "oclf-1 steps at sigma = 0.025", th["oclf1_0.025"], _at(st, "oclf-1", 0.025))
+                   for r, st in studies.items()]
+                + [(r, "mean steps over sigma > 0 (oclf-0.25, oclf-0.5, oclf-1)", "c = 1 fewest",
+                    ", ".join(f"{ordering[r]['mean_steps'][lab]:.1f}" for lab in labels)) for r in studies], 3), "",
+          table(["reading", "controller", "sigma", "steps", "hip work / step", "max torque", "failures"],
+                [(rd, r.controller, r.sigma, r.steps_to_failure, r.energy_per_step, r.max_torque,
+                  ", ".join(f"{k} {v}" for k, v in r.failures.items())) for rd, st in studies.items() for r in st.rows],
+                4), "",
+          figure(fig_path, "Fig. 6: sensitivity to the model error (uniform reading)")]
     data = {"rows": _rows_json(study), "believed_gamma": 0.01, "gamma": GAMMA, "thesis": th,
-            "shortfall_per_step": delta, "settled_error": {f"{c:g}": v for c, v in settled.items()}}
+            "shortfall_per_step": delta, "settled_error": {f"{c:g}": v for c, v in settled.items()},
+            "readings": {r: _rows_json(st) for r, st in studies.items()}, "ordering": ordering}
     return Report("walker-model-error", "OCLF with a model error in the slope (Fig. 6)", "\n".join(md), data,
                   [fig_path, csv])
 
@@ -373,8 +445,13 @@ def run_kuo_nominal(ctx: Context) -> Report:
                                                                   cyc.state["phi_dot"], cyc.controls["phi_minus"],
                                                                   cyc.controls["P"], o["step_length"], o["step_time"],
                                                                   o["speed"]])}, {"k": th["k"]})
+    family_rows, family_path = _kuo_family(ctx, cyc)
     md = ["Passive leg swing (hip torque off), hip spring k = 2.11, solved for (theta_dot, phi, phi_dot, P) with "
           "F(x, P) = x and speed = step length / step time = 0.41 (mid-stance to mid-stance).", "",
+          _family_text(family_rows, cyc), "",
+          table(["speed", "theta_dot0", "phi0", "phi_dot0", "P0", "phi^-", "step length", "step time",
+                 "largest |multiplier|"], [tuple(r.values()) for r in family_rows], 6), "",
+          figure(family_path, "The family of passive-swing cycles near the nominal (star)"), "",
           table(["quantity", "thesis", "stepmap"],
                 [("mid-stance theta_dot_0", "withheld", cyc.state["theta_dot"]),
                  ("mid-stance phi_0", "withheld", cyc.state["phi"]),
@@ -389,11 +466,61 @@ def run_kuo_nominal(ctx: Context) -> Report:
           "The thesis quotes the human step length 0.73 and time 1.78 (= 0.73 / 0.41); the model's cycle at that "
           "speed has the step length and time above.", "",
           figure(fig_path, "Fig. 9: foot-placement OCLF from theta_dot = -0.7")]
-    data = {"state": cyc.state, "controls": {"phi_minus": cyc.controls["phi_minus"], "P": cyc.controls["P"]},
+    data = {"family": family_rows,
+            "state": cyc.state, "controls": {"phi_minus": cyc.controls["phi_minus"], "P": cyc.controls["P"]},
             "step_length": o["step_length"], "step_time": o["step_time"], "speed": o["speed"],
             "hip_work": o["hip_work"], "multipliers": [abs(v) for v in cyc.multipliers], "thesis": th,
             "convergence": {k: v[0].tolist() for k, v in res.items()}}
-    return Report("kuo-nominal", "Nominal cycle of the Kuo walker (3.5.1)", "\n".join(md), data, [fig_path, csv])
+    return Report("kuo-nominal", "Nominal cycle of the Kuo walker (3.5.1)", "\n".join(md), data,
+                  [fig_path, family_path, csv])
+
+
+KUO_FAMILY_FIELDS = ("theta_dot0", "phi0", "phi_dot0", "P0", "phi_minus", "step_length", "step_time")
+
+
+def _kuo_family(ctx: Context, nominal) -> tuple[list[dict], object]:
+    """The passive-swing cycles at speeds within 10 % of the nominal's (F(x, P) = x has one free
+    parameter: three equations in theta_dot, phi, phi_dot, P), as rows and a figure."""
+    speed0 = THESIS["kuo"]["speed"]
+    rows = []
+    for v in speed0 * (1 + np.linspace(-0.1, 0.1, 5 if ctx.quick else 9)):
+        c = nominal if np.isclose(v, speed0) else kuo_nominal_cycle(float(v), THESIS["kuo"]["k"])
+        if not c.converged:
+            continue
+        rows.append({"speed": c.outputs["speed"], "theta_dot0": c.state["theta_dot"], "phi0": c.state["phi"],
+                     "phi_dot0": c.state["phi_dot"], "P0": c.controls["P"], "phi_minus": c.controls["phi_minus"],
+                     "step_length": c.outputs["step_length"], "step_time": c.outputs["step_time"],
+                     "max_multiplier": float(abs(c.multipliers[0]))})
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(KUO_FAMILY_FIELDS), figsize=(2.6 * len(KUO_FAMILY_FIELDS), 2.8))
+    v = [r["speed"] for r in rows]
+    nom = min(rows, key=lambda r: abs(r["speed"] - speed0))
+    for ax, f in zip(axes, KUO_FAMILY_FIELDS):
+        ax.plot(v, [r[f] for r in rows], "o-", ms=3)
+        ax.plot([nom["speed"]], [nom[f]], "r*", ms=9)
+        ax.set(xlabel="speed", title=f)
+        ax.grid(alpha=0.3)
+    return rows, save_figure(fig, ctx.out / "kuo_family.png")
+
+
+def _family_text(rows: list[dict], nominal) -> str:
+    """What selects the nominal member, from the family's numbers."""
+    phi = np.array([r["phi0"] for r in rows])
+    text = (f"F(x, P) = x alone has a one-parameter family of solutions ({len(rows)} members shown, speeds "
+            f"{min(r['speed'] for r in rows):.3f} to {max(r['speed'] for r in rows):.3f}); the condition speed = "
+            f"{THESIS['kuo']['speed']} selects the nominal member.")
+    if np.abs(phi).max() < 1e-8:
+        text += (f"  phi0 vanishes along the whole family (largest |phi0| {np.abs(phi).max():.1e}): the swing leg "
+                 "passes the stance leg at mid-stance in every member, so phi0 = 0 selects nothing.")
+    else:
+        text += (f"  phi0 varies along the family ({phi.min():.2e} to {phi.max():.2e}); the nominal's is "
+                 f"{nominal.state['phi']:.2e}.")
+    lengths = [r["step_length"] for r in rows]
+    text += (f"  Step length runs from {min(lengths):.4f} to {max(lengths):.4f} over these members (the thesis's human "
+             f"value {THESIS['kuo']['step_length']} is "
+             + ("inside" if min(lengths) <= THESIS["kuo"]["step_length"] <= max(lengths) else "outside")
+             + " that range).")
+    return text
 
 
 @target("kuo-robustness", "Figs. 10-13: foot placement vs push-off OCLF on step-ups and step-downs")
