@@ -55,12 +55,13 @@ def test_initial_guess_reproduces_the_exact_step(rng):
     assert orders == {("max_compression", "switch", "takeoff"), ("switch", "max_compression", "takeoff")}
 
 
-@pytest.mark.parametrize("name", ["hopper_nondim", "simplest_walker"])
-def test_any_model(name):
-    """Generic: the transcription of other models' steps at their limit cycles."""
-    F = step_map(name)
+@pytest.mark.parametrize("name, options", [("hopper_nondim", {}), ("simplest_walker", {"scuffing": True})])
+def test_any_model(name, options):
+    """Generic: the transcription of other models' steps at their limit cycles (the walker's
+    variant whose foot strike is not gated by the foot being ahead: gated events are refused)."""
+    F = step_map(name, **options)
     m = F.model
-    lc = hopper_fixed_point(1.0, 1.1, model=name) if name == "hopper_nondim" else fixed_point(name)
+    lc = hopper_fixed_point(1.0, 1.1, model=name) if name == "hopper_nondim" else fixed_point(F)
     x, u = (np.array(list(d.values())) for d in (lc.state, lc.controls))
     p = m.parameter_vector()
     tr = trace_step(m, x, u)

@@ -70,20 +70,21 @@ def _matches(thesis: float, got: float | None) -> bool:
     return got is not None and abs(got - thesis) <= max(FIG_SHARE * thesis, FIG_STEPS)
 
 
-def _readings_verdict(per_reading: dict[str, list[tuple]]) -> tuple[list[str], str]:
+def _readings_verdict(per_reading: dict[str, list[tuple]], n_steps: int) -> tuple[list[str], str]:
     """(readings whose every compared count matches the thesis, sentence saying so from the data);
-    rows are (label, sigma, thesis, stepmap)."""
-    worst = {r: max(abs(g - t) if g is not None else math.inf for _, _, t, g in rows)
+    rows are (label, sigma, thesis, stepmap, thesis capped at the run's ``n_steps``)."""
+    worst = {r: max(abs(g - t) if g is not None else math.inf for *_, g, t in rows)
              for r, rows in per_reading.items()}
-    ok = [r for r, rows in per_reading.items() if all(_matches(t, g) for _, _, t, g in rows)]
+    ok = [r for r, rows in per_reading.items() if all(_matches(t, g) for *_, g, t in rows)]
     closest = min(worst, key=worst.get)
     if ok:
-        text = f"Readings that reproduce every compared count (within {FIG_SHARE:.0%} or {FIG_STEPS} steps): " \
-               f"{', '.join(ok)}."
+        text = f"Readings that reproduce every compared count (within {FIG_SHARE:.0%} or {FIG_STEPS} steps; the " \
+               f"thesis's counts capped at {n_steps} steps): {', '.join(ok)}."
     else:
-        misses = [f"{lab} at sigma = {s:g}: {fmt(g)} against {t}" for lab, s, t, g in per_reading[closest]
+        misses = [f"{lab} at sigma = {s:g}: {fmt(g)} against {t:g}" for lab, s, _, g, t in per_reading[closest]
                   if not _matches(t, g)]
-        text = (f"No reading reproduces every compared count (within {FIG_SHARE:.0%} or {FIG_STEPS} steps). The "
+        text = (f"No reading reproduces every compared count (within {FIG_SHARE:.0%} or {FIG_STEPS} steps; the thesis's "
+                f"counts capped at {n_steps} steps). The "
                 f"closest is {closest} (largest difference {worst[closest]:.0f} steps); it misses "
                 + "; ".join(misses) + ".")
     return ok, text
@@ -257,11 +258,12 @@ def run_robustness(ctx: Context) -> Report:
     study = studies["uniform"]
     fig_path = _panels(study, labels, FIG5_FIELDS, ctx.out / "robustness.png", FIG5_TITLES)
     csv = _save_study(ctx, study, "robustness", {"gamma": GAMMA})
+    n_terrains, n_steps = _sizes(ctx)
     compared = {}
     for reading, st in studies.items():
-        compared[reading] = [(lab, s, th[f"{'passive' if lab == 'passive' else 'oclf'}_{s:g}"], _at(st, lab, s))
-                             for lab in labels for s in (0.005, 0.05)]
-    reproducing, verdict = _readings_verdict(compared)
+        thesis = {(lab, s): th[f"{'passive' if lab == 'passive' else 'oclf'}_{s:g}"] for lab in labels for s in (0.005, 0.05)}
+        compared[reading] = [(lab, s, t, _at(st, lab, s), min(t, n_steps)) for (lab, s), t in thesis.items()]
+    reproducing, verdict = _readings_verdict(compared, n_steps)
     plt = pyplot()
     fig, axes = plt.subplots(1, len(studies), figsize=(3.6 * len(studies), 3.2), sharey=True)
     for ax, (reading, st) in zip(np.atleast_1d(axes), studies.items()):
@@ -273,7 +275,6 @@ def run_robustness(ctx: Context) -> Report:
         ax.grid(alpha=0.3)
     np.atleast_1d(axes)[0].legend(fontsize=7)
     readings_path = save_figure(fig, ctx.out / "robustness_readings.png")
-    n_terrains, n_steps = _sizes(ctx)
     fails = lambda r: ", ".join(f"{k} {v}" for k, v in r.failures.items())
     md = [f"{n_terrains} terrains x {n_steps} steps per sigma (seed {ctx.seed}), every controller on the same "
           "terrains.  Readings of 'random step heights of maximum height sigma' (walker_robustness): "
@@ -283,7 +284,7 @@ def run_robustness(ctx: Context) -> Report:
           "the inner loop's included, in every reading.  A hip-torque bound is not tried: neither the "
           "thesis nor the model declares one (the largest torques are in the table).  "
           f"Sweep time {seconds:.1f} s.", "",
-          table(["reading", "controller", "sigma", "thesis steps to failure", "stepmap"],
+          table(["reading", "controller", "sigma", "thesis steps to failure", "stepmap", f"thesis capped at {n_steps}"],
                 [(reading, *row) for reading, rows in compared.items() for row in rows], 3), "", verdict, "",
           table(["reading", "controller", "sigma", "steps", "hip work / step", "step length", "max torque",
                  "failures"],
@@ -323,12 +324,12 @@ def run_model_error(ctx: Context) -> Report:
     ordering = {}
     for reading, st in studies.items():
         mean = {lab: float(np.mean([st.row(lab, s).steps_to_failure for s in rough])) for lab in labels}
-        ordering[reading] = {"mean_steps": mean, "fewest": min(mean, key=mean.get),
+        ordering[reading] = {"mean_steps": mean, "fewest": [lab for lab in labels if mean[lab] == min(mean.values())],
                              "thesis_order": bool(mean["oclf-1"] < min(mean["oclf-0.25"], mean["oclf-0.5"]))}
     same = [r for r, o in ordering.items() if o["thesis_order"]]
     order_text = ("Readings with the thesis's ordering (oclf-1 fewest steps over sigma > 0): "
                   + (", ".join(same) if same else "none") + ".  Fewest steps per reading: "
-                  + "; ".join(f"{r}: {o['fewest']}" for r, o in ordering.items()) + ".")
+                  + "; ".join(f"{r}: {' = '.join(o['fewest'])}" for r, o in ordering.items()) + ".")
     fastest = min(settled, key=settled.get)
     md = ["The controller's energy map uses gamma = 0.01 (10 % high); the walker and its inner loop use 0.009.  "
           "Terrain readings as in walker-robustness.", "",
