@@ -36,7 +36,10 @@ class StepResult:
     """One step: the next section state (NaN on failure), the failure code and the outputs.
 
     ``failure`` is a built-in :class:`~stepmap.failures.Failure` or a code the model declares
-    (:class:`~stepmap.optim.core.model.ModelFailure`); both have a ``name``."""
+    (:class:`~stepmap.optim.core.model.ModelFailure`); both have a ``name``.
+    ``grazes`` counts, per phase, the located guard crossings that were grazes: the guard came
+    back above zero within the integration step that crossed it (e.g. a swing foot that dips
+    under the ground for less than a step; see docs/design-notes.md, event location)."""
 
     state: dict[str, float]
     next_state: dict[str, float]
@@ -44,6 +47,7 @@ class StepResult:
     failure: Failure | int
     outputs: dict[str, float]
     durations: dict[str, float]
+    grazes: dict[str, int] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -67,6 +71,7 @@ class BatchResult:
     output_names: tuple[str, ...]
     phase_names: tuple[str, ...]
     failure_names: dict = field(default_factory=lambda: {int(f): f.name for f in Failure})  #: code -> name
+    grazes: np.ndarray | None = None    # (n, n_phases) located crossings that were grazes
 
     def output(self, name: str) -> np.ndarray:
         if name not in self.output_names:
@@ -113,7 +118,7 @@ def _terminal_guard_at_start(model: GeneratedModel, phase: dict, z, c, u, p):
 
 
 def build_step_function(model: GeneratedModel) -> ca.Function:
-    """step(x, u, p) -> (x_next, fail, y, T, q) as one CasADi function (MX)."""
+    """step(x, u, p) -> (x_next, fail, y, T, q, phase_ends, grazes) as one CasADi function (MX)."""
     meta, fns = model.meta, model.functions
     x = ca.MX.sym("x", model.nx)
     u = ca.MX.sym("u", model.nu)
@@ -128,15 +133,17 @@ def build_step_function(model: GeneratedModel) -> ca.Function:
     inside += [q.upper - x[i] for i, q in enumerate(model.section) if np.isfinite(q.upper)]
     fail = _first_failure(fail, inside, [int(Failure.OUTSIDE_SECTION)] * len(inside))
     q = ca.MX.zeros(len(meta["quadratures"]))
-    ends, durations, tracks, raw_ends = [], [], [], []
+    ends, durations, tracks, raw_ends, grazes = [], [], [], [], []
     for i, ph in enumerate(meta["phases"]):
         if ph["kind"] == "numeric":
             fail = _first_failure(fail, [_terminal_guard_at_start(model, ph, z, c, u, p)],
                                   [int(Failure.GUARD_STARTS_NEGATIVE)])
-            z_end, q, dur, fail, track = PhaseIntegrator(model, i).integrate(z, q, c, u, p, fail)
+            z_end, q, dur, fail, track, grazed = PhaseIntegrator(model, i).integrate(z, q, c, u, p, fail)
             tracks.append(track)
         else:
             dur, z_end = fns[f"{ph['name']}_solution"](z, c, u, p)
+            grazed = ca.MX(0)
+        grazes.append(grazed)
         z, trans_fail = fns[f"{ph['name']}_transition"](z_end, dur, c, u, p)
         fail = _first_failure(fail, trans_fail, model.failure_codes(ph["transition_failures"]))
         ends.append(ca.vertcat(*[z_end[j] for j in ph["final_states"]]) if ph["final_states"] else ca.MX(0, 1))
@@ -151,8 +158,8 @@ def build_step_function(model: GeneratedModel) -> ca.Function:
     return ca.Function("step", [x, u, p],
                        [ca.if_else(ok, x_next, nan * ca.DM.ones(model.nx)), fail,
                         ca.if_else(ok, y, nan * ca.DM.ones(y.numel())), ca.if_else(ok, T, nan * ca.DM.ones(T.numel())),
-                        ca.if_else(ok, q, nan * ca.DM.ones(q.numel())), ca.vertcat(*raw_ends)],
-                       ["x", "u", "p"], ["x_next", "fail", "y", "T", "q", "phase_ends"])
+                        ca.if_else(ok, q, nan * ca.DM.ones(q.numel())), ca.vertcat(*raw_ends), ca.vertcat(*grazes)],
+                       ["x", "u", "p"], ["x_next", "fail", "y", "T", "q", "phase_ends", "grazes"])
 
 
 class StepMap:
@@ -256,14 +263,15 @@ class StepMap:
                 bad = [n for n, val in zip(names, v) if not np.isfinite(val)]
                 if bad:
                     raise InputError(f"{m.name}: {what} {', '.join(bad)} must be finite, got {v.tolist()}")
-        xn, fail, y, T, _, _ = self._fast["single"](xv, uv, pv)
-        return self._result(xv, uv, xn, float(fail[0]), y, T)
+        xn, fail, y, T, _, _, grazes = self._fast["single"](xv, uv, pv)
+        return self._result(xv, uv, xn, float(fail[0]), y, T, grazes)
 
-    def _result(self, xv, uv, xn, fail, y, T) -> StepResult:
+    def _result(self, xv, uv, xn, fail, y, T, grazes=None) -> StepResult:
         m = self.model
         return StepResult(state=m.named("state", xv), next_state=m.named("state", xn), controls=m.named("control", uv),
                           failure=m.failure(int(round(fail))), outputs=m.named("output", y),
-                          durations=dict(zip(m.phase_names, map(float, T))))
+                          durations=dict(zip(m.phase_names, map(float, T))),
+                          grazes={} if grazes is None else dict(zip(m.phase_names, (int(round(g)) for g in grazes))))
 
     def batch(self, X, U, P=None) -> BatchResult:
         """Steps for the rows of X (n, nx) and U (n, nu); P is (np,), (n, np) or None (defaults).
@@ -290,7 +298,7 @@ class StepMap:
             if P.shape != (n, m.np):
                 raise InputError(f"{m.name}: P must have shape ({m.np},) or ({n}, {m.np}) for {m.parameter_names}")
             check_parameters(m.name, m.parameters, P)
-        widths = (m.nx, 1, len(m.output_names), len(m.phase_names))
+        widths = (m.nx, 1, len(m.output_names), len(m.phase_names), len(m.phase_names))
         out = [np.empty((n, k)) for k in widths]
         def chunk(piece):
             start, size = piece
@@ -298,7 +306,7 @@ class StepMap:
             k = stop - start
             pad = lambda A: np.vstack([A[start:stop], np.repeat(A[stop - 1:stop], size - k, axis=0)])
             res = self._fast[size](pad(X).T, pad(U).T, pad(P).T)
-            for o, r, wd in zip(out, res[:4], widths):
+            for o, r, wd in zip(out, res[:4] + res[6:7], widths):
                 o[start:stop] = r.reshape(size, wd)[:k]
 
         full = n - n % BATCH_CHUNK
@@ -310,7 +318,7 @@ class StepMap:
             for piece in pieces:
                 chunk(piece)
         return BatchResult(out[0], np.rint(out[1][:, 0]).astype(int), out[2], out[3],
-                           m.state_names, m.output_names, m.phase_names, m.failure_names)
+                           m.state_names, m.output_names, m.phase_names, m.failure_names, np.rint(out[4]).astype(int))
 
     def jacobian(self, x, u=None, p=None, controls: Sequence[str] | None = None,
                  states: bool = True) -> StepJacobian:
