@@ -107,3 +107,28 @@ def test_three_runs_of_figs_38_39(surrogate_planning_model):
         assert r.status == "reached", (r.name, r.status)
         assert r.footholds_on_stones, r.name
     assert base.mcot <= min(sur.mcot, exact.mcot) + 1e-9
+
+
+def test_observe_hook_and_the_noisy_closed_loop(surrogate_planning_model):
+    """The closed loop with a noisy apex seen through the UKF: the planner plans from the estimate,
+    the exact map steps from the true state; the estimate is closer to the truth than the noise's
+    bound, and the executed footholds (from the true states) are the planned ones up to the estimate's
+    error (a foothold can miss a stone by that much: the study reports how often)."""
+    from stepmap.optim.planning.realtime import RealTimePlanner
+    from stepmap.optim.studies.noisy_planning import noisy_run
+
+    terrain = short_terrain()
+    sigma = 0.01
+    r = noisy_run(lambda t: RealTimePlanner(Planner(surrogate_planning_model, TerrainCost(t))), terrain, sigma, 0)
+    assert r.error == ""
+    assert r.reached
+    assert r.estimate_errors.shape == (len(r.run.plans), 2)
+    assert np.all(np.abs(r.estimate_errors[0]) <= sigma)          # the first estimate is the measurement
+    assert np.sqrt(np.mean(r.estimate_errors ** 2)) < sigma
+    # the plans were made from the estimates, not the true states
+    seen = np.array([p.states[0] for p in r.run.plans])
+    true = np.array([s.state for s in r.run.steps])
+    np.testing.assert_allclose(seen - true, r.estimate_errors, atol=1e-12)
+    planned = np.array([p.footholds[0] for p in r.run.plans])
+    executed = np.array([s.foothold for s in r.run.steps])
+    assert np.all(np.abs(executed - planned) <= 10 * np.abs(r.estimate_errors).max(axis=1))

@@ -12,8 +12,8 @@ with the step count N in an outer loop (every N that the step-length bounds allo
 controls, apex states (multiple shooting) and hence the footholds in the inner NLP.  The foothold
 of step i is exact in closed form for either model: the body falls from the apex for
 sqrt(2 (y - cos theta)) and the foot lands sin(theta) ahead, x_ci = x_{i-1} + xdot_{i-1}
-sqrt(2 (y_{i-1} - cos theta_i)) + sin theta_i.  The inner NLP goes to IPOPT or to the SQP of
-:mod:`stepmap.optim.planning.sqp` (QPs by OSQP).
+sqrt(2 (y_{i-1} - cos theta_i)) + sin theta_i.  The inner NLP (:class:`PlanNLP`) goes to IPOPT;
+:class:`~stepmap.optim.planning.realtime.RealTimePlanner` solves the same NLPs online.
 
 :func:`run_mpc` plans at each apex over ``horizon`` (or to the goal when it is nearer), applies the
 first step with the exact map and repeats to the goal; :func:`run_baseline` plans the whole terrain
@@ -33,8 +33,8 @@ import casadi as ca
 import numpy as np
 
 from ...failures import Failure
+from ...status import Status
 from .planning_model import PlanningModel
-from .sqp import SQP, SQPOptions
 from ..core.step_map import StepMap, step_map
 from .terrain import TerrainCost
 
@@ -91,8 +91,9 @@ class PlannerConfig:
             raise ValueError(f"PlannerConfig.step_length lower bound must be > 0, got {self.step_length}")
         if self.outer not in ("all", "local"):
             raise ValueError(f"PlannerConfig.outer must be 'all' or 'local', got {self.outer!r}")
-        if self.solver not in ("ipopt", "sqp"):
-            raise ValueError(f"PlannerConfig.solver must be 'ipopt' or 'sqp', got {self.solver!r}")
+        if self.solver != "ipopt":
+            raise ValueError(f"PlannerConfig.solver must be 'ipopt' (the real-time SQP is RealTimePlanner), "
+                             f"got {self.solver!r}")
         if self.max_steps < 1:
             raise ValueError(f"PlannerConfig.max_steps must be >= 1, got {self.max_steps}")
         if self.y[0] <= 1.0:
@@ -128,7 +129,8 @@ class Candidate:
 
 @dataclass(frozen=True)
 class Plan:
-    """The chosen solution of eq 7.3 from one apex (``status`` "solved", or why not)."""
+    """The chosen solution of eq 7.3 from one apex (``status`` SOLVED, or why not); ``multipliers``:
+    the solver's bound and constraint multipliers [lam_x, lam_g] (for warm starts), if any."""
 
     steps: int
     controls: np.ndarray        # (N, 3) theta, Pb, Pt
@@ -139,22 +141,36 @@ class Plan:
     cost: float
     terrain_cost: float
     distance: float
-    status: str
+    status: Status
     seconds: float              # the whole outer loop
     candidates: tuple[Candidate, ...]
     solver: str
     model: str
+    multipliers: np.ndarray | None = None
 
     @property
-    def solved(self) -> bool:
-        return self.status == "solved"
+    def ok(self) -> bool:
+        return self.status is Status.SOLVED
 
     @property
     def mcot(self) -> float:
         return float(np.sum(self.energies) / self.distance)
 
 
-class _InnerNLP:
+@dataclass(frozen=True)
+class InnerSolve:
+    """One solve of a :class:`PlanNLP`: the (scaled) decision vector, the solver's return status,
+    whether it converged, iterations, seconds and the multipliers [lam_x, lam_g]."""
+
+    w: np.ndarray
+    status: str
+    success: bool
+    iterations: int
+    seconds: float
+    multipliers: np.ndarray | None
+
+
+class PlanNLP:
     """The NLP of eq 7.3 for a fixed N.  Decision vector [u_1..u_N, z_1..z_N, X_1..X_N] (controls,
     apex states and apex positions relative to x_0, all multiple-shooting variables so that the
     Hessian is block-sparse), divided by ``scale``; parameters [xdot_0, y_0, x_0, d]."""
@@ -199,15 +215,45 @@ class _InnerNLP:
         self.ubx = np.concatenate([np.tile(uu, N), np.tile(zu, N), np.full(N, np.inf)]) / self.scale
         self._solver = None
 
+    def lower_g(self, min_step: float | None = None) -> np.ndarray:
+        """Lower constraint bounds, the steps' lower length bound replaced by ``min_step`` if given."""
+        if min_step is None:
+            return self.lbg
+        lbg = self.lbg.copy()
+        lbg[3 * self.N + 1:4 * self.N + 1] = min_step
+        return lbg
+
     def feasible(self, w: np.ndarray, p: np.ndarray, min_step: float | None = None, tol: float = 1e-7) -> bool:
         """Whether ``w`` satisfies the bounds and constraints (to ``tol``)."""
         if np.any(w < self.lbx - tol) or np.any(w > self.ubx + tol):
             return False
         g = np.asarray(self._g(w, p), dtype=float).ravel()
-        lbg = self.lbg.copy()
-        if min_step is not None:
-            lbg[3 * self.N + 1:4 * self.N + 1] = min_step
+        lbg = self.lower_g(min_step)
         return bool(np.all(np.isfinite(g)) and np.all(g >= lbg - tol) and np.all(g <= self.ubg + tol))
+
+    def _layout(self, N: int) -> tuple[tuple[int, int], ...]:
+        """(rows per step, steps) of each block of [w; g] for N steps: controls, states, positions;
+        dynamics, positions, the terminal row, step lengths, take-off speeds, margins."""
+        k = 1 if self.model.has_margin else 0
+        return ((3, N), (2, N), (1, N), (2, N), (1, N), (1, 1), (1, N), (1, N), (k, N))
+
+    def shift_multipliers(self, multipliers: np.ndarray, steps: int) -> dict:
+        """Warm-start multipliers (``lam_x0``, ``lam_g0``) for this NLP from those of a plan of
+        ``steps`` steps one step earlier: each per-step block drops its first step and repeats its
+        last to N steps."""
+        out, i = [], 0
+        for (rows, n), (_, n_new) in zip(self._layout(steps), self._layout(self.N)):
+            block = np.asarray(multipliers[i:i + rows * n], float).reshape(n, rows)
+            i += rows * n
+            if n_new == 1 and n == 1:
+                out.append(block.ravel())
+                continue
+            block = block[1:] if n > 1 else block
+            block = block[:n_new] if len(block) >= n_new else np.vstack([block, np.repeat(block[-1:], n_new - len(block), 0)])
+            out.append(block.ravel())
+        lam = np.concatenate(out)
+        nx = 6 * self.N
+        return {"lam_x0": lam[:nx], "lam_g0": lam[nx:]}
 
     def pack(self, U: np.ndarray, Z: np.ndarray, X: np.ndarray) -> np.ndarray:
         """Decision vector (scaled) from controls (N, 3), apex states (N, 2), positions (N,)."""
@@ -231,31 +277,23 @@ class _InnerNLP:
                 self._solver = ca.nlpsol(f"plan{self.N}", "ipopt", {"x": self.w, "p": self.p, "f": self.f, "g": self.g},
                                          opts)
             else:
-                if not self.model.exact_hessian:
-                    raise ValueError("PlannerConfig.solver 'sqp' needs a model with exact Hessians (the surrogate)")
-                self._solver = SQP(self.w, self.p, self.f, self.g,
-                                   SQPOptions(max_iter=cfg.max_iter, tol=max(cfg.tol, 1e-9)))
+                raise ValueError(f"PlannerConfig.solver must be 'ipopt', got {cfg.solver!r}")
         return self._solver
 
-    def solve(self, w0: np.ndarray, p: np.ndarray, min_step: float | None = None
-              ) -> tuple[np.ndarray, str, bool, int, float]:
+    def solve(self, w0: np.ndarray, p: np.ndarray, min_step: float | None = None) -> InnerSolve:
         """One inner solve from ``w0``; ``min_step`` overrides the steps' lower length bound."""
         s = self.solver()
-        lbg = self.lbg
-        if min_step is not None:
-            lbg = lbg.copy()
-            lbg[3 * self.N + 1:4 * self.N + 1] = min_step
+        lbg = self.lower_g(min_step)
         t0 = time.perf_counter()
-        if isinstance(s, SQP):
-            r = s.solve(w0, p, self.lbx, self.ubx, lbg, self.ubg)
-            return r.x, r.status, r.success, r.iterations, time.perf_counter() - t0
         try:
             sol = s(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=lbg, ubg=self.ubg)
             st = s.stats()
             w = np.asarray(sol["x"], dtype=float).ravel()
-            return w, st["return_status"], bool(st["success"]), int(st["iter_count"]), time.perf_counter() - t0
+            lam = np.concatenate([np.asarray(sol["lam_x"], float).ravel(), np.asarray(sol["lam_g"], float).ravel()])
+            return InnerSolve(w, st["return_status"], bool(st["success"]), int(st["iter_count"]),
+                              time.perf_counter() - t0, lam)
         except RuntimeError as exc:                     # evaluation errors at the initial point
-            return w0, f"error: {exc}".splitlines()[0][:120], False, 0, time.perf_counter() - t0
+            return InnerSolve(w0, f"error: {exc}".splitlines()[0][:120], False, 0, time.perf_counter() - t0, None)
 
 
 class Planner:
@@ -263,11 +301,11 @@ class Planner:
 
     def __init__(self, model: PlanningModel, cost: TerrainCost, config: PlannerConfig | None = None):
         self.model, self.cost, self.config = model, cost, config or PlannerConfig()
-        self._nlps: dict[int, _InnerNLP] = {}
+        self._nlps: dict[int, PlanNLP] = {}
 
-    def nlp(self, N: int) -> _InnerNLP:
+    def nlp(self, N: int) -> PlanNLP:
         if N not in self._nlps:
-            self._nlps[N] = _InnerNLP(self.model, self.cost, self.config, N)
+            self._nlps[N] = PlanNLP(self.model, self.cost, self.config, N)
         return self._nlps[N]
 
     def step_counts(self, distance: float) -> list[int]:
@@ -298,7 +336,7 @@ class Planner:
                              f"y = {z0[1]:.4g}): the next foothold lands in [{lo:.4g}, {hi:.4g}] for theta in "
                              f"{self.config.theta}")
 
-    def _default_guess(self, nlp: _InnerNLP, z0, distance: float) -> np.ndarray:
+    def _default_guess(self, nlp: PlanNLP, z0, distance: float) -> np.ndarray:
         """Constant controls whose first step has length closest to distance / N; states z_0;
         evenly spaced apex positions."""
         target = distance / nlp.N
@@ -315,7 +353,7 @@ class Planner:
                         target * np.arange(1, nlp.N + 1))
 
     @staticmethod
-    def _resize(U: np.ndarray, Z: np.ndarray, X: np.ndarray, N: int, x0: float, distance: float):
+    def resize(U: np.ndarray, Z: np.ndarray, X: np.ndarray, N: int, x0: float, distance: float):
         """A guess of N steps from one of another length with absolute apex positions X: keep the
         first steps where they were, move the last apex to x0 + distance, spread appended apexes
         evenly up to it.  Returns positions relative to x0."""
@@ -349,28 +387,29 @@ class Planner:
         p = np.array([z0[0], z0[1], x0, distance])
         t0 = time.perf_counter()
         cands: list[Candidate] = []
-        results: dict[int, tuple[float, np.ndarray]] = {}
+        results: dict[int, tuple[float, np.ndarray, np.ndarray | None]] = {}
         seeds = list(guesses)
         if warm is not None and warm.steps > 1:
             seeds.insert(0, (warm.controls[1:], warm.states[2:], warm.positions[2:]))
 
         def solve_n(N: int) -> float:
             nlp = self.nlp(N)
-            guesses = [nlp.pack(*self._resize(*sd, N, x0, distance)) for sd in seeds] + [self._default_guess(nlp, z0, distance)]
+            guesses = [nlp.pack(*self.resize(*sd, N, x0, distance)) for sd in seeds] + [self._default_guess(nlp, z0, distance)]
             starts = self._starts(nlp, guesses, z0, x0)
             for w0 in starts:
-                if nlp.feasible(w0, p, min_step) and self._on_stones(nlp, w0, p):
+                if nlp.feasible(w0, p, min_step) and self.on_stones(nlp, w0, p):
                     f0 = float(nlp.info(w0, p)[0])         # a feasible start is a plan already
                     cands.append(Candidate(N, "feasible start", True, f0, 0.0, 0))
                     if N not in results or f0 < results[N][0]:
-                        results[N] = (f0, w0)
-                w, status, ok, iters, secs = nlp.solve(w0, p, min_step)
-                if ok and not self._on_stones(nlp, w, p):
+                        results[N] = (f0, w0, None)
+                r = nlp.solve(w0, p, min_step)
+                ok, status = r.success, r.status
+                if ok and not self.on_stones(nlp, r.w, p):
                     ok, status = False, "off_stones"
-                f = float(nlp.info(w, p)[0]) if ok else math.inf
-                cands.append(Candidate(N, status, ok, f, secs, iters))
+                f = float(nlp.info(r.w, p)[0]) if ok else math.inf
+                cands.append(Candidate(N, status, ok, f, r.seconds, r.iterations))
                 if N not in results or f < results[N][0]:
-                    results[N] = (f, w)
+                    results[N] = (f, r.w, r.multipliers)
                 if ok or status == "Infeasible_Problem_Detected":   # another start rarely helps
                     break
             return results[N][0]
@@ -382,11 +421,11 @@ class Planner:
                 solve_n(N)
         seconds = time.perf_counter() - t0
         N = min(results, key=lambda k: results[k][0])
-        f, w = results[N]
-        return self._plan(self.nlp(N), w, p, z0, distance, "solved" if np.isfinite(f) else "solver_failed",
-                          seconds, cands)
+        f, w, lam = results[N]
+        return self.make_plan(self.nlp(N), w, p, z0, distance, Status.SOLVED if np.isfinite(f) else Status.FAILED,
+                          seconds, cands, lam)
 
-    def _on_stones(self, nlp: _InnerNLP, w, p) -> bool:
+    def on_stones(self, nlp: PlanNLP, w, p) -> bool:
         """The first foothold (the one executed next) keeps the clearance from the stone's edges; the
         later ones, replanned before they are reached, lie on stones."""
         feet = np.asarray(nlp.info(w, p)[3], dtype=float).ravel()
@@ -412,7 +451,7 @@ class Planner:
             a, b = (mid, b) if foothold(x, z, [mid]) < target else (a, mid)
         return (a + b) / 2
 
-    def _rollout(self, nlp: _InnerNLP, w0: np.ndarray, z0, x0: float) -> np.ndarray | None:
+    def _rollout(self, nlp: PlanNLP, w0: np.ndarray, z0, x0: float) -> np.ndarray | None:
         """A start consistent with the model: step the guess's controls from z0, each theta moved
         so that the foot lands on a stone, the apex states and positions those of the rollout."""
         U, _, _ = nlp.unpack(w0.copy())
@@ -428,7 +467,7 @@ class Planner:
             X.append(x - x0)
         return nlp.pack(U, np.array(Z), np.array(X))
 
-    def _starts(self, nlp: _InnerNLP, guesses: list[np.ndarray], z0, x0: float) -> list[np.ndarray]:
+    def _starts(self, nlp: PlanNLP, guesses: list[np.ndarray], z0, x0: float) -> list[np.ndarray]:
         """Each guess rolled out onto the stones, then the guesses as they are (duplicates dropped)."""
         out = [w for w in (self._rollout(nlp, g, z0, x0) for g in guesses) if w is not None] + list(guesses)
         unique = []
@@ -457,7 +496,7 @@ class Planner:
                 if n != start and abs(n - start) > 1:
                     solve_n(n)
 
-    def _plan(self, nlp: _InnerNLP, w, p, z0, distance, status, seconds, cands) -> Plan:
+    def make_plan(self, nlp: PlanNLP, w, p, z0, distance, status, seconds, cands, multipliers=None) -> Plan:
         U, Z, _ = nlp.unpack(w)
         f, gaps, energy, feet, xs = (np.asarray(v, dtype=float).ravel() for v in nlp.info(w, p))
         energies = []
@@ -468,7 +507,7 @@ class Planner:
             z = Z[i]
         return Plan(nlp.N, U, np.vstack([z0, Z]), np.concatenate([[p[2]], xs]), feet, np.array(energies),
                     float(f[0]), float(gaps[0]), distance, status, seconds, tuple(cands), self.config.solver,
-                    self.model.name)
+                    self.model.name, multipliers)
 
 
 # -- execution ------------------------------------------------------------------------------------
@@ -524,7 +563,7 @@ class Run:
         t = self.solve_times_ms
         return {"name": self.name, "status": self.status, "mcot": self.mcot, "steps": len(self.steps),
                 "distance": self.distance, "goal": self.goal, "footholds_on_stones": self.footholds_on_stones,
-                "plans": len(self.plans), "plans_solved": int(sum(p.solved for p in self.plans)),
+                "plans": len(self.plans), "plans_solved": int(sum(p.ok for p in self.plans)),
                 "solve_time_ms": {"median": float(statistics.median(t)) if len(t) else math.nan,
                                   "max": float(t.max()) if len(t) else math.nan,
                                   "total": float(t.sum())},
@@ -543,9 +582,14 @@ def execute_step(F: StepMap, cost: TerrainCost, z, x: float, u) -> ExecutedStep:
 
 
 def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None = None, name: str = "mpc",
-            max_plans: int = 200) -> Run:
+            max_plans: int = 200, observe=None) -> Run:
     """Receding horizon: plan over the horizon (or to the goal), execute the first step with the
-    exact map, repeat until the apex is within ``goal_tolerance`` of the goal."""
+    exact map, repeat until the apex is within ``goal_tolerance`` of the goal.
+
+    ``planner``: a :class:`Planner` or a :class:`~stepmap.optim.planning.realtime.RealTimePlanner`.
+    ``observe``: ``observe(k, z, u_prev) -> z_seen``, the apex state the planner sees at apex k
+    (the true state z; u_prev the controls applied before it, None at k = 0), e.g. a noisy
+    measurement filtered by an estimator; default the true state."""
     F = F or step_map("hopper_nondim")
     cfg, goal = planner.config, planner.cost.terrain.goal
     if cfg.horizon < cfg.step_length[0]:
@@ -557,20 +601,21 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
         if remaining < cfg.goal_tolerance:
             break
         d = min(cfg.horizon, remaining)
+        seen = z if observe is None else np.asarray(observe(len(steps), z, steps[-1].controls if steps else None), float)
         if d <= cfg.step_length[0]:                      # one last short step onto the goal
-            plan = planner.plan(z, x, d, warm=warm, steps=[1], min_step=0.0)
+            plan = planner.plan(seen, x, d, warm=warm, steps=[1], min_step=0.0)
         else:
-            plan = planner.plan(z, x, d, warm=warm)
-            if not plan.solved and warm is not None:     # every N from fresh starts before giving up
-                retry = planner.plan(z, x, d)
+            plan = planner.plan(seen, x, d, warm=warm)
+            if not plan.ok and warm is not None:     # every N from fresh starts before giving up
+                retry = planner.plan(seen, x, d)
                 plan = dataclasses.replace(retry, seconds=plan.seconds + retry.seconds,
                                            candidates=plan.candidates + retry.candidates)
         plans.append(plan)
         u = plan.controls[0].copy()
-        if not plan.solved:                              # the solver failed: follow the previous plan,
+        if not plan.ok:                              # the solver failed: follow the previous plan,
             if warm is not None and warm.steps > 1:      # its foot moved onto a stone
                 u = warm.controls[1].copy()
-            u[0] = planner.theta_onto_stone(x, z, u[0])
+            u[0] = planner.theta_onto_stone(x, seen, u[0])
             fallbacks += 1
         step = execute_step(F, planner.cost, z, x, u)
         steps.append(step)
@@ -605,7 +650,7 @@ def run_baseline(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | 
                                                               "bound_push": 1e-8, "bound_frac": 1e-8})
         seeded = Planner(planner.model, planner.cost, warm_cfg).plan(z0, x0, goal - x0, guesses=guesses,
                                                                      steps=sorted({len(g[0]) for g in guesses}))
-        if seeded.solved and (not cold.solved or seeded.cost < cold.cost):
+        if seeded.ok and (not cold.ok or seeded.cost < cold.cost):
             plan = seeded
     z, x, out, status = np.asarray(z0, float), float(x0), [], "reached"
     for u in plan.controls:
@@ -618,7 +663,7 @@ def run_baseline(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | 
     extra = {"goal_error": float(goal - x), "cold_start_cost": cold.cost, "cold_start_status": cold.status,
              "cold_start_steps": cold.steps, "chosen": "cold" if plan is cold else "seeded"}
     plans = (cold,) if plan is cold else (cold, plan)
-    return Run(name, tuple(out), plans, status if plan.solved else f"plan {plan.status}", goal, extra)
+    return Run(name, tuple(out), plans, status if plan.ok else f"plan {plan.status}", goal, extra)
 
 
 __all__ = ["PlannerConfig", "Planner", "Plan", "Candidate", "ExecutedStep", "Run", "run_mpc", "run_baseline",

@@ -1,10 +1,12 @@
 """``stepmap reproduce stepping-stones``: stepping-stone terrain as a spline cost and the step-level
-NMPC of thesis 7.3.3-7.4.3 (Figs. 37-39): whole-terrain baseline, MPC with the exact map, MPC with
-the surrogate (IPOPT and SQP-OSQP)."""
+NMPC of thesis 7.3.3-7.4.3 (Figs. 37-39): whole-terrain baseline, MPC with the surrogate and with the
+exact map by the real-time planner and by the converged planner, the QP plugins of the real-time SQP,
+and the closed loop with a noisy apex and the UKF over 20 seeded terrains."""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 import numpy as np
@@ -14,14 +16,21 @@ from ...optim.learning.feasibility import fit_success_classifier
 from ...optim.planning.mpc import Planner, PlannerConfig, Run, run_baseline, run_mpc
 from ...optim.planning.planning_model import exact_model, surrogate_model
 from ...optim.learning.surrogate import fit_planning_surrogate, fit_step_surrogate
+from ...optim.planning.realtime import RealTimePlanner, RealTimeSettings
 from ...optim.planning.terrain import TerrainCost, random_terrain, thesis_terrain
+from ...optim.studies.noisy_planning import noisy_planning_study
 from ..bench import EXTRA
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
 
 #: MCOT of the three runs of 7.4.3.3 (Figs. 38-39) and the reported speed-up of surrogate MPC
 THESIS = {"baseline": 0.085, "mpc_exact": 0.092, "mpc_surrogate": 0.11, "speedup": "2 to 4"}
-LABELS = {"baseline": "baseline (whole terrain, exact map)", "mpc_exact": "MPC, exact map",
-          "mpc_surrogate": "MPC, surrogate (IPOPT)", "mpc_surrogate_sqp": "MPC, surrogate (SQP, QPs by OSQP)",
+#: the QP plugins of CasADi's wheel the real-time SQP is measured with
+QP_SOLVERS = ("qpoases", "osqp", "daqp", "proxqp", "qrqp", "hpipm", "fatrop")
+#: the closed-loop study: apex measurement noise sigma U(-1, 1) per state (l0, sqrt(g l0)) and seeds
+NOISE_SIGMA, NOISE_SEEDS = 0.01, tuple(range(20))
+LABELS = {"baseline": "baseline (whole terrain, exact map)", "mpc_exact": "MPC, exact map (real-time SQP)",
+          "mpc_surrogate": "MPC, surrogate (real-time SQP)", "mpc_exact_converged": "MPC, exact map (converged, IPOPT)",
+          "mpc_surrogate_converged": "MPC, surrogate (converged, IPOPT)",
           "mpc_surrogate_thesis_fit": "MPC, surrogate fitted on all successes (IPOPT)",
           "mpc_surrogate_no_classifier": "MPC, surrogate without the success classifier (IPOPT)"}
 
@@ -44,21 +53,42 @@ def inner_stats(run: Run) -> dict:
     ok = [x for x in c if x.success]
     return {"inner_solves": len(c), "inner_converged": len(ok),
             "inner_ms_median": float(np.median([1e3 * x.seconds for x in c])) if c else float("nan"),
-            "inner_iterations_median": float(np.median([x.iterations for x in c])) if c else float("nan")}
+            "inner_iterations_median": float(np.median([x.iterations for x in c])) if c else float("nan"),
+            "realtime_plans": sum(p.solver.startswith("realtime") for p in run.plans)}
 
 
-def compare_solvers(ipopt: Planner, sqp: Planner, run: Run, plans: int) -> list[dict]:
-    """The first ``plans`` planning problems of ``run`` (same apex, distance and warm start) solved
-    by both planners."""
-    rows, warm = [], None
-    for step, plan in list(zip(run.steps, run.plans))[:plans]:
-        row = {"x": step.x}
-        for name, planner in (("ipopt", ipopt), ("sqp", sqp)):
-            p = planner.plan(step.state, step.x, plan.distance, warm=warm)
-            row[name] = {"status": p.status, "cost": p.cost, "steps": p.steps, "ms": 1e3 * p.seconds,
-                         "inner_converged": sum(c.success for c in p.candidates), "inner": len(p.candidates)}
-        rows.append(row)
-        warm = plan
+def planning_problems(run: Run) -> list[tuple]:
+    """(apex state, position, distance, previous plan) of every plan of ``run`` after its first."""
+    return [(s.state, s.x, p.distance, prev) for s, p, prev in zip(run.steps[1:], run.plans[1:], run.plans[:-1])]
+
+
+def compare_qp_solvers(planner: Planner, run: Run, qpsols=QP_SOLVERS) -> list[dict]:
+    """The real-time planner with each QP plugin on the planning problems of the converged run
+    ``run`` (same apex, distance and previous plan): how many real-time plans converged (the rest
+    fall back), SQP iterations and milliseconds of the real-time attempt, and the cost against the
+    converged plan of the same problem."""
+    rows = []
+    for qp in qpsols:
+        rt = RealTimePlanner(planner, RealTimeSettings(qpsol=qp))
+        attempts, diffs, error = [], [], ""
+        for (z, x, d, prev), ref in zip(planning_problems(run), run.plans[1:]):
+            try:
+                plan = rt.plan(z, x, d, warm=prev, steps=[1] if ref.steps == 1 and d <= planner.config.step_length[0]
+                               else None, min_step=0.0 if d <= planner.config.step_length[0] else None)
+            except RuntimeError as exc:                 # the plugin cannot take this QP (e.g. needs OCP structure)
+                error = str(exc).splitlines()[-1][:160]
+                break
+            c = plan.candidates[0]
+            attempts.append(c)
+            if plan.solver.startswith("realtime"):
+                diffs.append(plan.cost - ref.cost)
+        acc = [c for c in attempts if c.success]
+        rows.append({"qpsol": qp, "problems": len(attempts), "converged": len(acc), "error": error,
+                     "iterations_median": float(np.median([c.iterations for c in attempts])) if attempts else math.nan,
+                     "ms_median": float(np.median([1e3 * c.seconds for c in attempts])) if attempts else math.nan,
+                     "ms_max": float(max(1e3 * c.seconds for c in attempts)) if attempts else math.nan,
+                     "cost_minus_converged_max": float(max(diffs)) if diffs else math.nan,
+                     "cost_minus_converged_min": float(min(diffs)) if diffs else math.nan})
     return rows
 
 
@@ -117,23 +147,26 @@ def run(ctx: Context) -> Report:
         runs[key] = fn()
         wall[key] = time.perf_counter() - t0
 
-    timed("mpc_surrogate", lambda: run_mpc(Planner(sur, cost, cfg), name="mpc_surrogate"))
-    timed("mpc_exact", lambda: run_mpc(Planner(exact, cost, cfg), name="mpc_exact"))
+    timed("mpc_surrogate", lambda: run_mpc(RealTimePlanner(Planner(sur, cost, cfg)), name="mpc_surrogate"))
+    timed("mpc_surrogate_converged", lambda: run_mpc(Planner(sur, cost, cfg), name="mpc_surrogate_converged"))
+    timed("mpc_exact", lambda: run_mpc(RealTimePlanner(Planner(exact, cost, cfg)), name="mpc_exact"))
+    timed("mpc_exact_converged", lambda: run_mpc(Planner(exact, cost, cfg), name="mpc_exact_converged"))
     n = len(runs["mpc_exact"].steps)
     baseline_planner = Planner(exact, cost, dataclasses.replace(cfg, outer="all", max_iter=500))
     timed("baseline", lambda: run_baseline(baseline_planner, steps=[n], seeds=[runs["mpc_exact"], runs["mpc_surrogate"]],
                                            name="baseline"))
-    sqp_planner = Planner(sur, cost, dataclasses.replace(cfg, solver="sqp"))
-    if ctx.quick:
-        comparison = compare_solvers(Planner(sur, cost, cfg), sqp_planner, runs["mpc_surrogate"], 2)
-    else:
-        timed("mpc_surrogate_sqp", lambda: run_mpc(sqp_planner, name="mpc_surrogate_sqp"))
-        comparison = compare_solvers(Planner(sur, cost, cfg), sqp_planner, runs["mpc_surrogate"], 6)
+    qp_rows = compare_qp_solvers(Planner(sur, cost, cfg), runs["mpc_surrogate_converged"])
+    t0 = time.perf_counter()
+    noisy = noisy_planning_study(lambda t: RealTimePlanner(Planner(sur, TerrainCost(t), cfg)),
+                                 quick_terrain if ctx.quick else thesis_terrain, NOISE_SEEDS, NOISE_SIGMA)
+    wall["noisy_study"] = time.perf_counter() - t0
+    if not ctx.quick:
         timed("mpc_surrogate_thesis_fit",
-              lambda: run_mpc(Planner(surrogate_model(thesis_fit.surrogate, classifier), cost, cfg),
+              lambda: run_mpc(RealTimePlanner(Planner(surrogate_model(thesis_fit.surrogate, classifier), cost, cfg)),
                               name="mpc_surrogate_thesis_fit"))
-        timed("mpc_surrogate_no_classifier", lambda: run_mpc(Planner(surrogate_model(plan_fit.surrogate), cost, cfg),
-                                                             name="mpc_surrogate_no_classifier"))
+        timed("mpc_surrogate_no_classifier",
+              lambda: run_mpc(RealTimePlanner(Planner(surrogate_model(plan_fit.surrogate), cost, cfg)),
+                              name="mpc_surrogate_no_classifier"))
     main = {k: runs[k] for k in ("baseline", "mpc_exact", "mpc_surrogate")}
     f38 = _fig38(main, terrain, ctx.out / "fig38_footholds.png")
     f39 = _fig39(main, ctx.out / "fig39_controls.png")
@@ -170,20 +203,38 @@ def run(ctx: Context) -> Report:
           figure(f38, "Fig. 38: footholds (brown: on a stone, red: not), legs at touchdown and apex states (xdot, y)"),
           "", figure(f39, "Fig. 39: braking force, thrust force, foot placement angle and MCOT per step"), "",
           figure(f38b, "The other runs") if f38b else "", "",
-          "Inner solves of each run (all outer-loop candidates and starts):", "",
-          table(["run", "inner solves", "converged", "median ms per solve", "median iterations"],
+          "The real-time runs plan by a bounded, warm-started SQP (CasADi sqpmethod, exact Hessian, QPs by "
+          f"{RealTimeSettings().qpsol}) and fall back to the converged IPOPT planner when it does not converge to a "
+          "feasible plan on the stones; every accepted plan comes from a converged solve. Plan times exclude "
+          "building the solvers (once per N). Inner solves of each run (all candidates, real-time attempts "
+          "first):", "",
+          table(["run", "inner solves", "converged", "median ms per solve", "median iterations", "real-time plans"],
                 [[LABELS[k], *inner_stats(runs[k]).values()] for k in runs], 2), "",
-          "The same planning problems (apex, distance, warm start of the surrogate IPOPT run) solved by IPOPT "
-          "and by the SQP whose QPs go to OSQP:", "",
-          table(["x", "IPOPT status", "IPOPT cost", "IPOPT N", "IPOPT ms", "SQP status", "SQP cost", "SQP N", "SQP ms",
-                 "SQP inner converged"],
-                [[r["x"], r["ipopt"]["status"], r["ipopt"]["cost"], r["ipopt"]["steps"], r["ipopt"]["ms"],
-                  r["sqp"]["status"], r["sqp"]["cost"], r["sqp"]["steps"], r["sqp"]["ms"],
-                  f"{r['sqp']['inner_converged']}/{r['sqp']['inner']}"] for r in comparison], 4)]
+          "QP plugins of CasADi's wheel in the real-time SQP, on the planning problems of the converged surrogate "
+          "run (same apex, distance and previous plan); cost difference against the converged plan of the same "
+          "problem (negative: the real-time plan is better):", "",
+          table(["QP", "problems", "SQP converged", "median iterations", "median ms", "max ms",
+                 "cost - converged (max)", "(min)", "error"],
+                [[r["qpsol"], r["problems"], r["converged"], r["iterations_median"], r["ms_median"], r["ms_max"],
+                  r["cost_minus_converged_max"], r["cost_minus_converged_min"], r["error"]] for r in qp_rows], 4), "",
+          f"Closed loop beyond the thesis: the apex measured with noise {NOISE_SIGMA:g} U(-1, 1) per state, "
+          f"estimated by the section UKF (exact map as process model), the real-time surrogate planner on "
+          f"{noisy['runs']} seeded terrains ({'short' if ctx.quick else 'thesis-like'}): {noisy['reached']} reached "
+          f"the goal, {noisy['footholds_on_stones']} with every foothold on a stone; MCOT median "
+          f"{noisy['mcot_median']:.4f}; plan time median {noisy['plan_ms_median']:.1f} ms, max "
+          f"{noisy['plan_ms_max']:.0f} ms.", "",
+          table(["seed", "reached", "status / error", "steps", "on stones", "MCOT", "plan median (ms)",
+                 "plan max (ms)", "real-time plans", "estimate error (rms)"],
+                [[r["seed"], r["reached"], r.get("status") or r["error"], r.get("steps"), r.get("footholds_on_stones"),
+                  r.get("mcot"), r.get("plan_ms_median"), r.get("plan_ms_max"),
+                  f"{r.get('realtime_plans')}/{r.get('plans')}", r["estimate_error_rms"]] for r in noisy["rows"]], 4)]
     data = {k: {**r.summary(), "thesis_mcot": THESIS.get(k), "wall_s": wall[k], **inner_stats(r)} for k, r in runs.items()}
+    data["noisy_study_wall_s"] = wall["noisy_study"]
     data["speedup_surrogate_vs_exact"] = t_exact / t_sur
     data["speedup_surrogate_vs_exact_total"] = total_ratio
-    data["solver_comparison"] = comparison
+    data["qp_solvers"] = qp_rows
+    data["noisy_study"] = noisy
+    data["mcot_ratio_surrogate_vs_baseline"] = runs["mpc_surrogate"].mcot / b.mcot
     data["terrain"] = terrain.as_json()
     data["config"] = dataclasses.asdict(cfg)
     return Report("stepping-stones", "Stepping stones: terrain cost and NMPC (thesis 7.3-7.4.3)", "\n".join(md),
@@ -191,16 +242,24 @@ def run(ctx: Context) -> Report:
 
 
 def bench_mpc(quick: bool) -> dict:
-    """Surrogate-MPC plan times (median) and exact-map MPC plan times on the same terrain."""
+    """Plan times (median, max) and MCOT of the real-time planner against the converged IPOPT
+    planner on the same terrain, in the same run: surrogate, and (full bench only) the exact map."""
     terrain = quick_terrain(0) if quick else thesis_terrain(0)
     cost = TerrainCost(terrain)
     fit, _, classifier = surrogates(0)
-    sur = run_mpc(Planner(surrogate_model(fit.surrogate, classifier), cost, PlannerConfig()))
-    exact = run_mpc(Planner(exact_model(classifier=classifier), cost, PlannerConfig()))
-    ts, te = sur.summary()["solve_time_ms"], exact.summary()["solve_time_ms"]
-    return {"surrogate_mpc_plan_ms_median": ts["median"], "surrogate_mpc_plan_ms_max": ts["max"],
-            "exact_mpc_plan_ms_median": te["median"], "surrogate_vs_exact_mpc_speedup": te["median"] / ts["median"],
-            "surrogate_vs_exact_mpc_total_speedup": te["total"] / ts["total"]}
+    models = {"surrogate": surrogate_model(fit.surrogate, classifier)}
+    if not quick:
+        models["exact"] = exact_model(classifier=classifier)
+    out = {}
+    for name, model in models.items():
+        for kind, planner in (("realtime", RealTimePlanner(Planner(model, cost))), ("converged", Planner(model, cost))):
+            r = run_mpc(planner)
+            t = r.summary()["solve_time_ms"]
+            out.update({f"{name}_{kind}_plan_ms_median": t["median"], f"{name}_{kind}_plan_ms_max": t["max"],
+                        f"{name}_{kind}_mcot": r.mcot, f"{name}_{kind}_status": r.status})
+        out[f"{name}_realtime_speedup_median"] = (out[f"{name}_converged_plan_ms_median"]
+                                                 / out[f"{name}_realtime_plan_ms_median"])
+    return out
 
 
 EXTRA.append(bench_mpc)

@@ -1,0 +1,216 @@
+"""Real-time stepping-stone planning: eq 7.3 by a bounded number of SQP iterations per plan,
+warm-started from the previous plan shifted by one step (thesis 7.3.4 run online, in the spirit of
+real-time iteration NMPC).
+
+At each apex the converged planner (:class:`~stepmap.optim.planning.mpc.Planner`) searches the step
+count N and solves the NLP of eq 7.3 to convergence from several starts.  :class:`RealTimePlanner`
+instead
+
+* keeps N from the previous plan, and changes it only when the terrain forces it: one step fewer
+  when the horizon no longer extends a whole shortest step beyond the previous plan's end (the
+  goal is near), and N +- 1 when every step of the previous plan is within ``length_slack`` of the
+  upper (lower) step-length bound, i.e. from the plan's slack instead of re-solving three NLPs;
+* warm-starts from the previous plan shifted by one step (its steps 2..N, the last step repeated
+  to reach the new horizon end) with its multipliers shifted the same way;
+* runs CasADi's ``sqpmethod`` on the same NLP (:class:`~stepmap.optim.planning.mpc.PlanNLP`: exact
+  gradients, Jacobians and Hessian of the Lagrangian by AD; the Hessian convexified by reflecting
+  negative eigenvalues; an l1-merit backtracking line search) for at most
+  ``RealTimeSettings.max_iterations`` iterations, each QP solved by ``RealTimeSettings.qpsol``;
+* accepts the plan only when the SQP converged (primal and dual tolerances), the plan is feasible
+  and its footholds are on the stones with the planner's clearance; otherwise it falls back to the
+  converged planner, so every accepted plan comes from a converged solve.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ...status import Status
+from .mpc import Candidate, Plan, Planner, PlanNLP
+
+
+#: quiet options of the CasADi QP plugins the real-time SQP can use
+QP_OPTIONS = {
+    "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
+    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000, "polish": True}},
+    "qpoases": {"printLevel": "none", "sparse": True},
+    "daqp": {},
+    "proxqp": {"proxqp": {"eps_abs": 1e-9}},
+    "hpipm": {},
+    "fatrop": {},
+}
+
+
+@dataclass(frozen=True)
+class RealTimeSettings:
+    """Settings of the real-time planner.
+
+    ``max_iterations``: SQP iterations per plan (the bound on the work of one plan);
+    ``qpsol``: the CasADi QP plugin (a key of :data:`QP_OPTIONS`); ``tol``: the SQP's primal and
+    dual tolerance for convergence; ``line_search``: backtracking steps of the merit line search;
+    ``length_slack``: a step within this distance of a step-length bound is at that bound (the N
+    rule, module docstring); ``shift_multipliers``: warm-start the multipliers too;
+    ``convexify``: sqpmethod's ``convexify_strategy`` for the Hessian of the Lagrangian;
+    ``rollout``: the warm start's apex states re-predicted from the new apex (:meth:`RealTimePlanner.shifted`);
+    ``qp_options``: extra options of the QP plugin.  The defaults are the measured choice
+    (``stepmap reproduce stepping-stones`` compares the QP plugins)."""
+
+    max_iterations: int = 50
+    qpsol: str = "qpoases"
+    tol: float = 1e-6
+    line_search: int = 8
+    length_slack: float = 0.02
+    shift_multipliers: bool = True
+    convexify: str = "eigen-clip"
+    rollout: bool = True
+    qp_options: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.max_iterations < 1:
+            raise ValueError(f"RealTimeSettings.max_iterations must be >= 1, got {self.max_iterations}")
+        if self.qpsol not in QP_OPTIONS:
+            raise ValueError(f"RealTimeSettings.qpsol must be one of {sorted(QP_OPTIONS)}, got {self.qpsol!r}")
+        if not (np.isfinite(self.tol) and self.tol > 0):
+            raise ValueError(f"RealTimeSettings.tol must be > 0, got {self.tol}")
+        if not self.length_slack >= 0:
+            raise ValueError(f"RealTimeSettings.length_slack must be >= 0, got {self.length_slack}")
+        if self.convexify not in ("none", "eigen-clip", "eigen-reflect", "regularize"):
+            raise ValueError(f"RealTimeSettings.convexify must be 'none', 'eigen-clip', 'eigen-reflect' or "
+                             f"'regularize', got {self.convexify!r}")
+        if self.line_search < 0:
+            raise ValueError(f"RealTimeSettings.line_search must be >= 0, got {self.line_search}")
+
+
+class RealTimePlanner:
+    """Eq 7.3 by warm-started, bounded SQP on the NLPs of ``planner`` (module docstring), with
+    ``planner`` itself as the fallback.  Has the :class:`Planner` interface that
+    :func:`~stepmap.optim.planning.mpc.run_mpc` uses."""
+
+    def __init__(self, planner: Planner, settings: RealTimeSettings | None = None):
+        self.planner = planner
+        self.settings = settings or RealTimeSettings()
+        self._solvers: dict[int, ca.Function] = {}
+        self.build_seconds = 0.0          #: time spent building solvers (once per N, not part of a plan)
+
+    # the Planner interface run_mpc needs
+    @property
+    def config(self):
+        return self.planner.config
+
+    @property
+    def cost(self):
+        return self.planner.cost
+
+    @property
+    def model(self):
+        return self.planner.model
+
+    def theta_onto_stone(self, x: float, z, theta: float) -> float:
+        return self.planner.theta_onto_stone(x, z, theta)
+
+    @property
+    def name(self) -> str:
+        return f"realtime-sqp/{self.settings.qpsol}"
+
+    def solver(self, N: int) -> ca.Function:
+        """CasADi's sqpmethod on the NLP of N steps (built once per N)."""
+        if N not in self._solvers:
+            t0 = time.perf_counter()
+            nlp, s = self.planner.nlp(N), self.settings
+            qp_opts = {**QP_OPTIONS[s.qpsol], **s.qp_options, "error_on_fail": False}
+            opts = {"qpsol": s.qpsol, "qpsol_options": qp_opts, "max_iter": s.max_iterations, "tol_pr": s.tol,
+                    "tol_du": s.tol, "max_iter_ls": s.line_search, "convexify_strategy": s.convexify,
+                    "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
+                    "error_on_fail": False, "calc_lam_p": False}
+            self._solvers[N] = ca.nlpsol(f"realtime{N}", "sqpmethod",
+                                         {"x": nlp.w, "p": nlp.p, "f": nlp.f, "g": nlp.g}, opts)
+            self.build_seconds += time.perf_counter() - t0
+        return self._solvers[N]
+
+    def step_count(self, warm: Plan, x0: float, distance: float) -> int:
+        """N for the next plan from the previous plan ``warm`` (module docstring)."""
+        counts = self.planner.step_counts(distance)
+        Lmin, Lmax = self.config.step_length
+        appended = x0 + distance - warm.positions[-1]
+        N = warm.steps if appended >= Lmin else warm.steps - 1
+        lengths = np.diff(warm.positions)
+        if np.all(lengths >= Lmax - self.settings.length_slack):
+            N += 1
+        elif np.all(lengths <= Lmin + self.settings.length_slack):
+            N -= 1
+        return min(max(N, counts[0]), counts[-1])
+
+    def shifted(self, nlp: PlanNLP, warm: Plan, z0, x0: float, distance: float) -> np.ndarray:
+        """The previous plan shifted by one step, resized to ``nlp.N`` steps ending at x0 + distance;
+        with ``RealTimeSettings.rollout`` its controls stepped through the model from ``z0`` for the
+        apex states and positions (only the end-of-horizon constraint is then violated)."""
+        U, Z, X = self.planner.resize(warm.controls[1:], warm.states[2:], warm.positions[2:], nlp.N, x0, distance) \
+            if warm.steps > 1 else self.planner.resize(warm.controls, warm.states[1:], warm.positions[1:], nlp.N,
+                                                        x0, distance)
+        if self.settings.rollout:                        # the apex states and positions the model predicts
+            Z, X, z, x = Z.copy(), X.copy(), np.asarray(z0, float), 0.0
+            zl, zu = self.config.z_bounds
+            for i in range(nlp.N):
+                zn, _, L, _, _ = self.model(z, U[i])
+                if not (np.all(np.isfinite(zn)) and np.isfinite(L)):
+                    break
+                z, x = np.clip(zn, zl, zu), x + L
+                Z[i], X[i] = z, x
+        return nlp.pack(U, Z, X)
+
+    def plan(self, z0, x0: float, distance: float | None = None, warm: Plan | None = None,
+             steps=None, min_step: float | None = None) -> Plan:
+        """A plan of eq 7.3 from apex ``z0`` at ``x0`` over ``distance`` (default the horizon):
+        real-time SQP from ``warm`` shifted, else (no previous plan, or the SQP did not converge
+        to a feasible plan on the stones) the converged planner.  ``steps``: one step count to
+        use (otherwise the N rule); ``min_step``: as for :meth:`Planner.plan`."""
+        z0 = np.asarray(z0, dtype=float).ravel()
+        distance = self.config.horizon if distance is None else float(distance)
+        t0 = time.perf_counter()
+        if warm is None or not warm.ok:
+            return self._fallback(z0, x0, distance, warm, steps, min_step, (), t0)
+        N = int(steps[0]) if steps is not None and len(steps) == 1 else self.step_count(warm, x0, distance)
+        built = time.perf_counter()
+        solver = self.solver(N)                          # built once per N: not part of the plan's time
+        t0 += time.perf_counter() - built
+        nlp = self.planner.nlp(N)
+        p = np.array([z0[0], z0[1], x0, distance])
+        w0 = self.shifted(nlp, warm, z0, x0, distance)
+        lbg = nlp.lower_g(min_step)
+        args = dict(x0=w0, p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=lbg, ubg=nlp.ubg)
+        if self.settings.shift_multipliers and warm.multipliers is not None:
+            args.update(nlp.shift_multipliers(warm.multipliers, warm.steps))
+        t1 = time.perf_counter()
+        try:
+            sol = solver(**args)
+        except RuntimeError as exc:                     # a QP plugin's own failure (e.g. OSQP's update)
+            cand = Candidate(N, f"error: {exc}".splitlines()[0][:120], False, math.inf, time.perf_counter() - t1, 0)
+            return self._fallback(z0, x0, distance, warm, steps, min_step, (cand,), t0)
+        st = solver.stats()
+        secs = time.perf_counter() - t1
+        w = np.asarray(sol["x"], dtype=float).ravel()
+        ok = bool(st["success"]) and nlp.feasible(w, p, min_step) and self.planner.on_stones(nlp, w, p)
+        status = st["return_status"] if not (st["success"] and not ok) else "off_stones_or_infeasible"
+        f = float(nlp.info(w, p)[0])
+        cand = Candidate(N, status, ok, f if ok else math.inf, secs, int(st["iter_count"]))
+        if not ok:
+            return self._fallback(z0, x0, distance, warm, steps, min_step, (cand,), t0)
+        multipliers = np.concatenate([np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel()])
+        plan = self.planner.make_plan(nlp, w, p, z0, distance, Status.SOLVED, time.perf_counter() - t0, [cand],
+                                  multipliers)
+        return dataclasses.replace(plan, solver=self.name)
+
+    def _fallback(self, z0, x0, distance, warm, steps, min_step, cands, t0) -> Plan:
+        plan = self.planner.plan(z0, x0, distance, warm=warm, steps=steps, min_step=min_step)
+        return dataclasses.replace(plan, seconds=time.perf_counter() - t0, candidates=tuple(cands) + plan.candidates,
+                                   solver=f"{self.planner.config.solver} (fallback)" if cands or warm is not None
+                                   else plan.solver)
+
+
+__all__ = ["RealTimePlanner", "RealTimeSettings", "QP_OPTIONS"]

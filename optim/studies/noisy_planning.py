@@ -1,0 +1,107 @@
+"""Stepping-stone MPC in closed loop with a noisy apex measurement and the UKF (beyond thesis 7.4.3).
+
+The planner (converged or real-time, :mod:`stepmap.optim.planning`) sees the apex state through a
+sensor, z_seen = z + sigma U(-1, 1) per state, filtered by the section UKF of
+:mod:`~stepmap.optim.studies.estimation` (process model: the exact map under the applied
+controls); the apex position is known.  Every executed step is the exact map from the true state.
+:func:`noisy_planning_study` repeats this over seeded terrains and noise draws and reports what
+reached the goal, the footholds, MCOT, plan times and how the failures happened.
+"""
+
+from __future__ import annotations
+
+import statistics
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..core.step_map import StepMap, step_map
+from ..planning.mpc import Run, run_mpc
+from ..planning.terrain import Terrain
+from .estimation import ApexEstimator, R_FLOOR, DEFAULT_Q, uniform_variance
+
+
+@dataclass(frozen=True)
+class NoisyRun:
+    """One closed-loop run: the seed, the run (true states) and the estimate errors per apex."""
+
+    seed: int
+    run: Run | None
+    estimate_errors: np.ndarray       # (apexes, 2) estimate - true state
+    error: str = ""                   # why the run stopped early (a planner exception), if it did
+
+    @property
+    def reached(self) -> bool:
+        return self.run is not None and self.run.status == "reached"
+
+
+class FilteredApex:
+    """``observe`` for :func:`~stepmap.optim.planning.mpc.run_mpc`: the true apex plus sigma U(-1, 1)
+    noise, filtered by an :class:`ApexEstimator` on ``F`` (R: the noise's variance)."""
+
+    def __init__(self, F: StepMap, sigma: float, rng: np.random.Generator, Q: float = DEFAULT_Q):
+        if not (np.isfinite(sigma) and sigma >= 0):
+            raise ValueError(f"sigma must be >= 0, got {sigma}")
+        n = F.model.nx
+        self.sigma, self.rng = float(sigma), rng
+        self.estimator = ApexEstimator(F, [max(uniform_variance(sigma), R_FLOOR)] * n, [Q] * n)
+        self.errors: list[np.ndarray] = []
+
+    def __call__(self, k: int, z, u_prev) -> np.ndarray:
+        z = np.asarray(z, float)
+        measured = z + self.sigma * self.rng.uniform(-1, 1, z.shape)
+        if u_prev is None:
+            est = self.estimator.start(0, measured)
+        else:
+            self.estimator.predict(0, u_prev)
+            est = self.estimator.update(0, measured)
+        self.errors.append(est - z)
+        return est
+
+
+def noisy_run(make_planner: Callable[[Terrain], object], terrain: Terrain, sigma: float, seed: int,
+              F: StepMap | None = None, z0=(1.0, 1.1)) -> NoisyRun:
+    """One closed-loop run on ``terrain`` with noise draws from ``seed``."""
+    F = F or step_map("hopper_nondim")
+    observe = FilteredApex(F, sigma, np.random.default_rng(seed))
+    try:
+        run = run_mpc(make_planner(terrain), z0=z0, F=F, name=f"noisy seed {seed}", observe=observe)
+        error = ""
+    except ValueError as exc:                          # e.g. no stone within reach of the estimate
+        run, error = None, str(exc).splitlines()[0][:160]
+    return NoisyRun(seed, run, np.array(observe.errors).reshape(-1, 2), error)
+
+
+def noisy_planning_study(make_planner: Callable[[Terrain], object], terrains: Callable[[int], Terrain],
+                         seeds, sigma: float) -> dict:
+    """:func:`noisy_run` for each seed (terrain ``terrains(seed)``, noise from the seed); returns
+    the per-seed rows and the totals: runs that reached the goal, runs with every foothold on a
+    stone, MCOT median, plan time median and max over all plans, and the failures."""
+    rows, times, mcots = [], [], []
+    for seed in seeds:
+        r = noisy_run(make_planner, terrains(seed), sigma, int(seed))
+        row = {"seed": int(seed), "reached": r.reached, "error": r.error,
+               "estimate_error_rms": float(np.sqrt(np.mean(r.estimate_errors ** 2))) if r.estimate_errors.size else
+               float("nan")}
+        if r.run is not None:
+            s = r.run.summary()
+            row.update(status=s["status"], steps=s["steps"], footholds_on_stones=s["footholds_on_stones"],
+                       mcot=s["mcot"], plan_ms_median=s["solve_time_ms"]["median"],
+                       plan_ms_max=s["solve_time_ms"]["max"], fallbacks=s["fallbacks"],
+                       realtime_plans=sum(p.solver.startswith("realtime") for p in r.run.plans),
+                       plans=len(r.run.plans))
+            times.extend(r.run.solve_times_ms.tolist())
+            if r.reached:
+                mcots.append(s["mcot"])
+        rows.append(row)
+    return {"sigma": sigma, "runs": len(rows), "reached": sum(r["reached"] for r in rows),
+            "footholds_on_stones": sum(bool(r.get("footholds_on_stones")) for r in rows),
+            "mcot_median": float(statistics.median(mcots)) if mcots else float("nan"),
+            "plan_ms_median": float(statistics.median(times)) if times else float("nan"),
+            "plan_ms_max": float(max(times)) if times else float("nan"),
+            "failures": [{k: r.get(k) for k in ("seed", "status", "error")} for r in rows if not r["reached"]],
+            "rows": rows}
+
+
+__all__ = ["NoisyRun", "FilteredApex", "noisy_run", "noisy_planning_study"]
