@@ -132,3 +132,12 @@ def test_observe_hook_and_the_noisy_closed_loop(surrogate_planning_model):
     planned = np.array([p.footholds[0] for p in r.run.plans])
     executed = np.array([s.foothold for s in r.run.steps])
     assert np.all(np.abs(executed - planned) <= 10 * np.abs(r.estimate_errors).max(axis=1))
+
+
+def test_planner_config_from_the_model_declared_bounds():
+    F = step_map("hopper_nondim")
+    cfg = PlannerConfig.from_model(F.model)
+    assert cfg.theta == PlannerConfig().theta and cfg.Pb == PlannerConfig().Pb     # inside [-1.5, 1.5], [0, inf)
+    assert PlannerConfig.from_model(F.model, theta=(0.1, 2.0)).theta == (0.1, 1.5)
+    with pytest.raises(ValueError, match="outside the bounds"):
+        PlannerConfig.from_model(F.model, Pb=(-3.0, -1.0))

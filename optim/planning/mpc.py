@@ -99,6 +99,29 @@ class PlannerConfig:
         if self.y[0] <= 1.0:
             raise ValueError(f"PlannerConfig.y lower bound must exceed 1 (rule 4 of 7.4.1), got {self.y}")
 
+    @classmethod
+    def from_model(cls, model, **overrides) -> "PlannerConfig":
+        """The configuration for a generated model (``stepmap.optim.core.model.Model``): the control
+        ranges (defaults: the 7.4.2.1 data box, or ``overrides``) clipped into the bounds the model
+        declares for theta, Pb, Pt.  The one place where the planner's model-specific numbers meet
+        the model's declaration.  Raises ValueError when a range lies outside the declared bounds."""
+        cfg = cls(**overrides)
+        declared = {q.name: (q.lower, q.upper) for q in model.controls}
+        missing = [n for n in CONTROL_NAMES if n not in declared]
+        if missing:
+            raise ValueError(f"PlannerConfig.from_model: model {model.name!r} has no controls {missing} "
+                             f"(has {list(declared)})")
+        ranges = {}
+        for n in CONTROL_NAMES:
+            lo, hi = getattr(cfg, n)
+            dlo, dhi = declared[n]
+            clipped = (max(lo, dlo), min(hi, dhi))
+            if clipped[0] > clipped[1]:
+                raise ValueError(f"PlannerConfig.{n} {(lo, hi)} lies outside the bounds {declared[n]} that "
+                                 f"model {model.name!r} declares")
+            ranges[n] = clipped
+        return dataclasses.replace(cfg, **ranges)
+
     @property
     def u_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return np.array([self.theta[0], self.Pb[0], self.Pt[0]]), np.array([self.theta[1], self.Pb[1], self.Pt[1]])

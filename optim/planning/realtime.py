@@ -11,10 +11,11 @@ instead
   goal is near), and N +- 1 when every step of the previous plan is within ``length_slack`` of the
   upper (lower) step-length bound, i.e. from the plan's slack instead of re-solving three NLPs;
 * warm-starts from the previous plan shifted by one step (its steps 2..N, the last step repeated
-  to reach the new horizon end) with its multipliers shifted the same way;
+  to reach the new horizon end), its controls rolled out through the model from the new apex, its
+  multipliers shifted the same way;
 * runs CasADi's ``sqpmethod`` on the same NLP (:class:`~stepmap.optim.planning.mpc.PlanNLP`: exact
-  gradients, Jacobians and Hessian of the Lagrangian by AD; the Hessian convexified by reflecting
-  negative eigenvalues; an l1-merit backtracking line search) for at most
+  gradients, Jacobians and Hessian of the Lagrangian by AD; the Hessian convexified by clipping
+  its negative eigenvalues; an l1-merit backtracking line search) for at most
   ``RealTimeSettings.max_iterations`` iterations, each QP solved by ``RealTimeSettings.qpsol``;
 * accepts the plan only when the SQP converged (primal and dual tolerances), the plan is feasible
   and its footholds are on the stones with the planner's clearance; otherwise it falls back to the

@@ -13,6 +13,7 @@ import numpy as np
 
 from ...optim.learning.dataset import step_dataset, thesis_grid
 from ...optim.learning.feasibility import fit_success_classifier
+from ...optim.core.step_map import step_map
 from ...optim.planning.mpc import Planner, PlannerConfig, Run, run_baseline, run_mpc
 from ...optim.planning.planning_model import exact_model, surrogate_model
 from ...optim.learning.surrogate import fit_planning_surrogate, fit_step_surrogate
@@ -136,7 +137,7 @@ def _fig39(runs: dict[str, Run], path):
 def run(ctx: Context) -> Report:
     terrain = quick_terrain(ctx.seed) if ctx.quick else thesis_terrain(ctx.seed)
     cost = TerrainCost(terrain)
-    cfg = PlannerConfig()
+    cfg = PlannerConfig.from_model(step_map("hopper_nondim").model)
     plan_fit, thesis_fit, classifier = surrogates(ctx.seed)
     sur, exact = surrogate_model(plan_fit.surrogate, classifier), exact_model(classifier=classifier)
     runs: dict[str, Run] = {}
