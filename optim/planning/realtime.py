@@ -24,8 +24,12 @@ instead
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import dataclasses
 import math
+import os
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -46,6 +50,27 @@ QP_OPTIONS = {
     "hpipm": {},
     "fatrop": {},
 }
+
+
+@contextlib.contextmanager
+def _c_output_to_stderr():
+    """Send what C code prints to stdout (qpOASES prints its licence banner there whatever its
+    printLevel) to stderr, so that stdout stays clean for ``--json``."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):      # no real stdout (e.g. captured): nothing to guard
+        yield
+        return
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        os.dup2(sys.stderr.fileno(), fd)
+        yield
+    finally:
+        libc.fflush(None)
+        os.dup2(saved, fd)
+        os.close(saved)
 
 
 @dataclass(frozen=True)
@@ -129,8 +154,9 @@ class RealTimePlanner:
                     "tol_du": s.tol, "max_iter_ls": s.line_search, "convexify_strategy": s.convexify,
                     "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
                     "error_on_fail": False, "calc_lam_p": False}
-            self._solvers[N] = ca.nlpsol(f"realtime{N}", "sqpmethod",
-                                         {"x": nlp.w, "p": nlp.p, "f": nlp.f, "g": nlp.g}, opts)
+            with _c_output_to_stderr():
+                self._solvers[N] = ca.nlpsol(f"realtime{N}", "sqpmethod",
+                                             {"x": nlp.w, "p": nlp.p, "f": nlp.f, "g": nlp.g}, opts)
             self.build_seconds += time.perf_counter() - t0
         return self._solvers[N]
 
@@ -189,7 +215,8 @@ class RealTimePlanner:
             args.update(nlp.shift_multipliers(warm.multipliers, warm.steps))
         t1 = time.perf_counter()
         try:
-            sol = solver(**args)
+            with _c_output_to_stderr():
+                sol = solver(**args)
         except RuntimeError as exc:                     # a QP plugin's own failure (e.g. OSQP's update)
             cand = Candidate(N, f"error: {exc}".splitlines()[0][:120], False, math.inf, time.perf_counter() - t1, 0)
             return self._fallback(z0, x0, distance, warm, steps, min_step, (cand,), t0)
