@@ -76,6 +76,7 @@ _ENTRY_POINTS = {
     "exact_model": "planning.planning_model",
     "Planner": "planning.mpc",
     "run_mpc": "planning.mpc",
+    "RealTimePlanner": "planning.realtime",
     # studies
     "rollout": "studies.robustness",
     "ApexEstimator": "studies.estimation",
