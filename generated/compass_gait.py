@@ -17,6 +17,17 @@ META = {'constants': [],
  'doc': 'Compass gait walker with finite leg masses; Poincare section just after foot-strike, '
         "where both feet are on the slope (phi = 2 theta).  Defaults are Drake's CompassGait "
         'example.',
+ 'drawing': {'anchor': 'hip',
+             'ground': ['stance_foot', 'ground_ahead'],
+             'links': [['stance_foot', 'hip'], ['hip', 'swing_foot']],
+             'masses': ['hip', 'stance_mass', 'swing_mass'],
+             'points': ['stance_foot',
+                        'hip',
+                        'swing_foot',
+                        'ground_ahead',
+                        'stance_mass',
+                        'swing_mass'],
+             'springs': []},
  'entry_failures': ['FELL_BACKWARDS'],
  'exit_failures': [],
  'formulation_hash': 'da0370f8dbab13cedf43bcc5a7812f86879ccb5704fcb5ae15e66465ca76c5a4',
@@ -386,6 +397,45 @@ def _outputs():
                        ['x', 'u', 'p', 'c', 'z_swing', 'T', 'q', 'track'], ['y'])
 
 
+def _swing_points():
+    'drawing points of swing: x_1, y_1, x_2, ...'
+    z = ca.SX.sym('z', 4)
+    v0 = z[0]  # theta
+    v1 = z[1]  # phi
+    v2 = z[2]  # theta_dot
+    v3 = z[3]  # phi_dot
+    t = ca.SX.sym('t', 1)
+    v4 = t[0]  # t
+    c = ca.SX.sym('c', 0)
+    u = ca.SX.sym('u', 1)
+    v5 = u[0]  # tau
+    p = ca.SX.sym('p', 6)
+    v6 = p[0]  # M
+    v7 = p[1]  # m
+    v8 = p[2]  # l
+    v9 = p[3]  # a
+    v10 = p[4]  # g
+    v11 = p[5]  # gamma
+    w12 = ca.sin(v11)
+    w13 = ca.cos(v0)
+    w14 = w13*v8
+    w15 = ca.cos(v11)
+    w16 = ca.sin(v0)
+    w17 = w16*v8
+    w18 = v1 - v0
+    w19 = ca.cos(w18)
+    w20 = w14 - w19*v8
+    w21 = ca.sin(w18)
+    w22 = w17 + w21*v8
+    w23 = v9*w13
+    w24 = v9*w16
+    w25 = -v9 + v8
+    w26 = -w25*w19 + w14
+    w27 = w25*w21 + w17
+    return ca.Function('swing_points', [z, t, c, u, p], [ca.SX(ca.vertcat(0, 0, w12*w14 - w15*w17, w12*w17 + w14*w15, w12*w20 - w22*w15, w12*w22 + w15*w20, w15*v8, -w12*v8, w12*w23 - w24*w15, w12*w24 + w23*w15, w12*w26 - w27*w15, w12*w27 + w26*w15))],
+                       ['z', 't', 'c', 'u', 'p'], ['xy'])
+
+
 def build():
     """All functions of the model by name."""
     return {
@@ -398,4 +448,5 @@ def build():
         'swing_transition': _swing_transition(),
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
+        'swing_points': _swing_points(),
     }

@@ -25,6 +25,12 @@ META = {'constants': [],
                'name': 'Pt',
                'units': 'm g'}],
  'doc': 'Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.1).',
+ 'drawing': {'anchor': 'body',
+             'ground': ['ground_a', 'ground_b'],
+             'links': [],
+             'masses': ['body'],
+             'points': ['body', 'foot', 'ground_a', 'ground_b'],
+             'springs': [['foot', 'body']]},
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
  'formulation_hash': '9970237862e7e23d29c6759b7f941fc6f3f104d0bc7e7ecf06196951d2772df9',
@@ -433,6 +439,114 @@ def _outputs():
                        ['x', 'u', 'p', 'c', 'z_fall', 'z_stance', 'z_rise', 'T', 'q', 'track'], ['y'])
 
 
+def _fall_state_at():
+    'state of fall at time t'
+    z = ca.SX.sym('z', 4)
+    v0 = z[0]  # x
+    v1 = z[1]  # xdot
+    v2 = z[2]  # y
+    v3 = z[3]  # ydot
+    t = ca.SX.sym('t', 1)
+    v4 = t[0]  # t
+    c = ca.SX.sym('c', 0)
+    u = ca.SX.sym('u', 3)
+    v5 = u[0]  # theta
+    v6 = u[1]  # Pb
+    v7 = u[2]  # Pt
+    p = ca.SX.sym('p', 2)
+    v8 = p[0]  # beta
+    v9 = p[1]  # eps
+    return ca.Function('fall_state_at', [z, t, c, u, p], [ca.SX(ca.vertcat(v4*v1 + v0, v1, -v4**2/2 + v4*v3 + v2, -v4 + v3))],
+                       ['z', 't', 'c', 'u', 'p'], ['z_t'])
+
+
+def _rise_state_at():
+    'state of rise at time t'
+    z = ca.SX.sym('z', 4)
+    v0 = z[0]  # x
+    v1 = z[1]  # xdot
+    v2 = z[2]  # y
+    v3 = z[3]  # ydot
+    t = ca.SX.sym('t', 1)
+    v4 = t[0]  # t
+    c = ca.SX.sym('c', 0)
+    u = ca.SX.sym('u', 3)
+    v5 = u[0]  # theta
+    v6 = u[1]  # Pb
+    v7 = u[2]  # Pt
+    p = ca.SX.sym('p', 2)
+    v8 = p[0]  # beta
+    v9 = p[1]  # eps
+    return ca.Function('rise_state_at', [z, t, c, u, p], [ca.SX(ca.vertcat(v4*v1 + v0, v1, -v4**2/2 + v4*v3 + v2, -v4 + v3))],
+                       ['z', 't', 'c', 'u', 'p'], ['z_t'])
+
+
+def _fall_points():
+    'drawing points of fall: x_1, y_1, x_2, ...'
+    z = ca.SX.sym('z', 4)
+    v0 = z[0]  # x
+    v1 = z[1]  # xdot
+    v2 = z[2]  # y
+    v3 = z[3]  # ydot
+    t = ca.SX.sym('t', 1)
+    v4 = t[0]  # t
+    c = ca.SX.sym('c', 0)
+    u = ca.SX.sym('u', 3)
+    v5 = u[0]  # theta
+    v6 = u[1]  # Pb
+    v7 = u[2]  # Pt
+    p = ca.SX.sym('p', 2)
+    v8 = p[0]  # beta
+    v9 = p[1]  # eps
+    return ca.Function('fall_points', [z, t, c, u, p], [ca.SX(ca.vertcat(v0, v2, v0 + ca.sin(v5), v2 - ca.cos(v5), v0, 0, v0 + 1, 0))],
+                       ['z', 't', 'c', 'u', 'p'], ['xy'])
+
+
+def _stance_points():
+    'drawing points of stance: x_1, y_1, x_2, ...'
+    z = ca.SX.sym('z', 7)
+    v0 = z[0]  # l
+    v1 = z[1]  # psi
+    v2 = z[2]  # l_dot
+    v3 = z[3]  # psi_dot
+    v4 = z[4]  # x_c
+    v5 = z[5]  # sw
+    v6 = z[6]  # t_switch
+    t = ca.SX.sym('t', 1)
+    v7 = t[0]  # t
+    c = ca.SX.sym('c', 0)
+    u = ca.SX.sym('u', 3)
+    v8 = u[0]  # theta
+    v9 = u[1]  # Pb
+    v10 = u[2]  # Pt
+    p = ca.SX.sym('p', 2)
+    v11 = p[0]  # beta
+    v12 = p[1]  # eps
+    return ca.Function('stance_points', [z, t, c, u, p], [ca.SX(ca.vertcat(v0*ca.sin(v1) + v4, v0*ca.cos(v1), v4, 0, v4, 0, v4 + 1, 0))],
+                       ['z', 't', 'c', 'u', 'p'], ['xy'])
+
+
+def _rise_points():
+    'drawing points of rise: x_1, y_1, x_2, ...'
+    z = ca.SX.sym('z', 4)
+    v0 = z[0]  # x
+    v1 = z[1]  # xdot
+    v2 = z[2]  # y
+    v3 = z[3]  # ydot
+    t = ca.SX.sym('t', 1)
+    v4 = t[0]  # t
+    c = ca.SX.sym('c', 0)
+    u = ca.SX.sym('u', 3)
+    v5 = u[0]  # theta
+    v6 = u[1]  # Pb
+    v7 = u[2]  # Pt
+    p = ca.SX.sym('p', 2)
+    v8 = p[0]  # beta
+    v9 = p[1]  # eps
+    return ca.Function('rise_points', [z, t, c, u, p], [ca.SX(ca.vertcat(v0, v2, v0 + ca.sin(v5), v2 - ca.cos(v5), v0, 0, v0 + 1, 0))],
+                       ['z', 't', 'c', 'u', 'p'], ['xy'])
+
+
 def build():
     """All functions of the model by name."""
     return {
@@ -450,4 +564,9 @@ def build():
         'rise_transition': _rise_transition(),
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
+        'fall_state_at': _fall_state_at(),
+        'rise_state_at': _rise_state_at(),
+        'fall_points': _fall_points(),
+        'stance_points': _stance_points(),
+        'rise_points': _rise_points(),
     }

@@ -25,6 +25,12 @@ META = {'constants': ['T_mid_fs',
                'units': 'M sqrt(g l)'}],
  'doc': 'Point-mass hip, massless point feet, level ground, hip spring k; section at mid-stance; '
         'controls: foot placement phi_minus and push-off P (3.4).',
+ 'drawing': {'anchor': 'hip',
+             'ground': ['stance_foot', 'ground_ahead'],
+             'links': [['stance_foot', 'hip'], ['hip', 'swing_foot']],
+             'masses': ['hip'],
+             'points': ['stance_foot', 'hip', 'swing_foot', 'ground_ahead'],
+             'springs': []},
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
  'formulation_hash': '5fe368e37de187bad1ff1f903603f9a42db04a74dee11f478d7ce7fb7ff1927f',
@@ -794,6 +800,80 @@ def _outputs():
                        ['x', 'u', 'p', 'c', 'z_to_strike', 'z_from_strike', 'T', 'q', 'track'], ['y'])
 
 
+def _to_strike_points():
+    'drawing points of to_strike: x_1, y_1, x_2, ...'
+    z = ca.SX.sym('z', 5)
+    v0 = z[0]  # theta
+    v1 = z[1]  # phi
+    v2 = z[2]  # theta_dot
+    v3 = z[3]  # phi_dot
+    v4 = z[4]  # held_1
+    t = ca.SX.sym('t', 1)
+    v5 = t[0]  # t
+    c = ca.SX.sym('c', 5)
+    v6 = c[0]  # T_mid_fs
+    v7 = c[1]  # phi_start
+    v8 = c[2]  # phi_dot_start
+    v9 = c[3]  # theta_dot_minus_sq_energy
+    v10 = c[4]  # theta_dot_next_sq_energy
+    u = ca.SX.sym('u', 2)
+    v11 = u[0]  # phi_minus
+    v12 = u[1]  # P
+    p = ca.SX.sym('p', 7)
+    v13 = p[0]  # k
+    v14 = p[1]  # h
+    v15 = p[2]  # actuated
+    v16 = p[3]  # Kp
+    v17 = p[4]  # Kd
+    v18 = p[5]  # phi_ref
+    v19 = p[6]  # phi_dot_ref
+    w20 = ca.sin(v0)
+    w21 = ca.cos(v0)
+    w22 = v1 - v0
+    return ca.Function('to_strike_points', [z, t, c, u, p], [ca.SX(ca.vertcat(0, 0, -w20, w21, -w20 - ca.sin(w22), w21 - ca.cos(w22), 1, 0))],
+                       ['z', 't', 'c', 'u', 'p'], ['xy'])
+
+
+def _from_strike_points():
+    'drawing points of from_strike: x_1, y_1, x_2, ...'
+    z = ca.SX.sym('z', 11)
+    v0 = z[0]  # theta
+    v1 = z[1]  # phi
+    v2 = z[2]  # theta_dot
+    v3 = z[3]  # phi_dot
+    v4 = z[4]  # phi_s
+    v5 = z[5]  # phi_dot_s
+    v6 = z[6]  # T_fs_mid
+    v7 = z[7]  # step_length_s
+    v8 = z[8]  # theta_dot_minus_s
+    v9 = z[9]  # phi_minus_s
+    v10 = z[10]  # held_2
+    t = ca.SX.sym('t', 1)
+    v11 = t[0]  # t
+    c = ca.SX.sym('c', 5)
+    v12 = c[0]  # T_mid_fs
+    v13 = c[1]  # phi_start
+    v14 = c[2]  # phi_dot_start
+    v15 = c[3]  # theta_dot_minus_sq_energy
+    v16 = c[4]  # theta_dot_next_sq_energy
+    u = ca.SX.sym('u', 2)
+    v17 = u[0]  # phi_minus
+    v18 = u[1]  # P
+    p = ca.SX.sym('p', 7)
+    v19 = p[0]  # k
+    v20 = p[1]  # h
+    v21 = p[2]  # actuated
+    v22 = p[3]  # Kp
+    v23 = p[4]  # Kd
+    v24 = p[5]  # phi_ref
+    v25 = p[6]  # phi_dot_ref
+    w26 = ca.sin(v0)
+    w27 = ca.cos(v0)
+    w28 = v1 - v0
+    return ca.Function('from_strike_points', [z, t, c, u, p], [ca.SX(ca.vertcat(0, 0, -w26, w27, -w26 - ca.sin(w28), w27 - ca.cos(w28), 1, 0))],
+                       ['z', 't', 'c', 'u', 'p'], ['xy'])
+
+
 def build():
     """All functions of the model by name."""
     return {
@@ -813,4 +893,6 @@ def build():
         'from_strike_transition': _from_strike_transition(),
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
+        'to_strike_points': _to_strike_points(),
+        'from_strike_points': _from_strike_points(),
     }

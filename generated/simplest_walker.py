@@ -20,6 +20,12 @@ META = {'constants': ['T_mid_fs',
                'units': 'rad'}],
  'doc': 'Point-mass hip, massless point feet, slope gamma; section at mid-stance; foot placement '
         'phi_minus through a time-based swing trajectory (2.4.3).',
+ 'drawing': {'anchor': 'hip',
+             'ground': ['stance_foot', 'ground_ahead'],
+             'links': [['stance_foot', 'hip'], ['hip', 'swing_foot']],
+             'masses': ['hip'],
+             'points': ['stance_foot', 'hip', 'swing_foot', 'ground_ahead'],
+             'springs': []},
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
  'formulation_hash': '63c12a64b31ca9ff6aef026f4cbab95a7bdb51bf4eb2862924671b0e8042c0f7',
@@ -780,6 +786,86 @@ def _outputs():
                        ['x', 'u', 'p', 'c', 'z_to_strike', 'z_from_strike', 'T', 'q', 'track'], ['y'])
 
 
+def _to_strike_points():
+    'drawing points of to_strike: x_1, y_1, x_2, ...'
+    z = ca.SX.sym('z', 5)
+    v0 = z[0]  # theta
+    v1 = z[1]  # phi
+    v2 = z[2]  # theta_dot
+    v3 = z[3]  # phi_dot
+    v4 = z[4]  # held_1
+    t = ca.SX.sym('t', 1)
+    v5 = t[0]  # t
+    c = ca.SX.sym('c', 5)
+    v6 = c[0]  # T_mid_fs
+    v7 = c[1]  # phi_start
+    v8 = c[2]  # phi_dot_start
+    v9 = c[3]  # theta_dot_minus_sq_energy
+    v10 = c[4]  # theta_dot_next_sq_energy
+    u = ca.SX.sym('u', 1)
+    v11 = u[0]  # phi_minus
+    p = ca.SX.sym('p', 7)
+    v12 = p[0]  # gamma
+    v13 = p[1]  # h
+    v14 = p[2]  # actuated
+    v15 = p[3]  # Kp
+    v16 = p[4]  # Kd
+    v17 = p[5]  # phi_ref
+    v18 = p[6]  # phi_dot_ref
+    w19 = ca.sin(v12)
+    w20 = ca.cos(v0)
+    w21 = ca.sin(v0)
+    w22 = ca.cos(v12)
+    w23 = v1 - v0
+    w24 = w20 - ca.cos(w23)
+    w25 = w21 + ca.sin(w23)
+    return ca.Function('to_strike_points', [z, t, c, u, p], [ca.SX(ca.vertcat(0, 0, w19*w20 - w21*w22, w19*w21 + w20*w22, w19*w24 - w22*w25, w19*w25 + w22*w24, w22, -w19))],
+                       ['z', 't', 'c', 'u', 'p'], ['xy'])
+
+
+def _from_strike_points():
+    'drawing points of from_strike: x_1, y_1, x_2, ...'
+    z = ca.SX.sym('z', 11)
+    v0 = z[0]  # theta
+    v1 = z[1]  # phi
+    v2 = z[2]  # theta_dot
+    v3 = z[3]  # phi_dot
+    v4 = z[4]  # phi_s
+    v5 = z[5]  # phi_dot_s
+    v6 = z[6]  # T_fs_mid
+    v7 = z[7]  # step_length_s
+    v8 = z[8]  # theta_dot_minus_s
+    v9 = z[9]  # phi_minus_s
+    v10 = z[10]  # held_2
+    t = ca.SX.sym('t', 1)
+    v11 = t[0]  # t
+    c = ca.SX.sym('c', 5)
+    v12 = c[0]  # T_mid_fs
+    v13 = c[1]  # phi_start
+    v14 = c[2]  # phi_dot_start
+    v15 = c[3]  # theta_dot_minus_sq_energy
+    v16 = c[4]  # theta_dot_next_sq_energy
+    u = ca.SX.sym('u', 1)
+    v17 = u[0]  # phi_minus
+    p = ca.SX.sym('p', 7)
+    v18 = p[0]  # gamma
+    v19 = p[1]  # h
+    v20 = p[2]  # actuated
+    v21 = p[3]  # Kp
+    v22 = p[4]  # Kd
+    v23 = p[5]  # phi_ref
+    v24 = p[6]  # phi_dot_ref
+    w25 = ca.sin(v18)
+    w26 = ca.cos(v0)
+    w27 = ca.sin(v0)
+    w28 = ca.cos(v18)
+    w29 = v1 - v0
+    w30 = w26 - ca.cos(w29)
+    w31 = w27 + ca.sin(w29)
+    return ca.Function('from_strike_points', [z, t, c, u, p], [ca.SX(ca.vertcat(0, 0, w25*w26 - w27*w28, w25*w27 + w26*w28, w25*w30 - w28*w31, w25*w31 + w28*w30, w28, -w25))],
+                       ['z', 't', 'c', 'u', 'p'], ['xy'])
+
+
 def build():
     """All functions of the model by name."""
     return {
@@ -799,4 +885,6 @@ def build():
         'from_strike_transition': _from_strike_transition(),
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
+        'to_strike_points': _to_strike_points(),
+        'from_strike_points': _from_strike_points(),
     }

@@ -19,6 +19,9 @@ function                    inputs                                          outp
 ``outputs``                 x, u, p, c, z_<phase>..., T, q, track           y
 ==========================  ==============================================  ====================
 
+and the functions that show the motion within a step (``<phase>_state_at``, ``<phase>_points``,
+:mod:`stepmap.symbolic.drawing`).
+
 ``fail`` entries are failure conditions (a negative value fails with the code listed in META);
 ``q`` are the step quadratures, ``T`` the phase durations, ``track`` the path maxima/minima.
 """
@@ -36,6 +39,7 @@ from pathlib import Path
 
 import sympy as sp
 
+from .drawing import drawing_meta, motion_specs
 from .model import Model, Phase, t
 from .printer import FunctionSpec, print_function
 
@@ -109,7 +113,7 @@ def function_specs(model: Model) -> list[FunctionSpec]:
     ends = tuple((f"z_{ph.name}", syms) for ph, syms in model.final_states())
     specs.append(FunctionSpec("outputs", (X, U, P, C) + ends + (("T", durations), ("q", quads), ("track", track)),
                               (("y", tuple(e for _, e, _ in model.outputs)),), "step outputs"))
-    return specs
+    return specs + motion_specs(model)
 
 
 def _time_derivative(expr: sp.Expr, ph: Phase) -> sp.Expr:
@@ -147,6 +151,7 @@ def metadata(model: Model) -> dict:
         "entry_failures": [f.code for f in model.entry_failures],
         "exit_failures": [f.code for f in model.exit_failures],
         "phases": phases,
+        "drawing": drawing_meta(model),
     }
 
 

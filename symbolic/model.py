@@ -23,9 +23,12 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
-from typing import Iterable, Mapping
+from typing import TYPE_CHECKING, Iterable, Mapping
 
 import sympy as sp
+
+if TYPE_CHECKING:
+    from .drawing import Drawing
 
 #: time since the start of the current phase
 t = sp.Symbol("t", real=True)
@@ -117,6 +120,8 @@ class Model:
     quadratures: tuple[sp.Symbol, ...]
     outputs: tuple[tuple[str, sp.Expr, str], ...]
     options: tuple[tuple[str, str], ...] = ()
+    #: how the model draws itself (:mod:`stepmap.symbolic.drawing`); not in the formulation hash
+    drawing: "Drawing | None" = None
 
     # -- names ---------------------------------------------------------------------------
     @property
@@ -305,6 +310,7 @@ class ModelBuilder:
         self._quadratures: list[sp.Symbol] = []
         self._outputs: list[tuple[str, sp.Expr, str]] = []
         self._options: dict[str, str] = {}
+        self._drawing: dict | None = None
 
     # -- quantities ----------------------------------------------------------------------
     def parameter(self, name: str, default: float, units: str = "", bounds=(None, None),
@@ -365,6 +371,15 @@ class ModelBuilder:
         self._outputs.append((name, sp.sympify(expr), doc))
         return sp.Symbol(name, real=True)
 
+    def draw(self, points: Mapping[str, tuple], *, phases: Mapping[str, Mapping[str, tuple]] | None = None,
+             links: Iterable = (), springs: Iterable = (), ground: tuple[str, str] | None = None,
+             masses: Iterable[str] = (), anchor: str | None = None) -> None:
+        """Declare how the model draws itself: named points as (x, y) expressions of the phase
+        states, the ``phases`` whose points differ, and the ``links``, ``springs``, ``ground``,
+        ``masses`` and ``anchor`` that name them (:func:`stepmap.symbolic.drawing.declare`)."""
+        self._drawing = {"points": dict(points), "phases": phases, "links": tuple(links),
+                         "springs": tuple(springs), "ground": ground, "masses": tuple(masses), "anchor": anchor}
+
     # -- freeze --------------------------------------------------------------------------
     def freeze(self) -> Model:
         """Validate the declaration and return the immutable model."""
@@ -391,7 +406,19 @@ class ModelBuilder:
             exit_failures=tuple(self._exit_failures), quadratures=tuple(self._quadratures),
             outputs=tuple(self._outputs), options=tuple(sorted(self._options.items())))
         validate(model, self)
-        return model
+        return self._with_drawing(model)
+
+    def _with_drawing(self, model: Model) -> Model:
+        if self._drawing is None:
+            return model
+        from dataclasses import replace
+
+        from .drawing import declare, validate_drawing
+
+        d = dict(self._drawing)
+        drawn = replace(model, drawing=declare(self.name, [ph.name for ph in model.phases], d.pop("points"), **d))
+        validate_drawing(drawn)
+        return drawn
 
     def _ordered_transition(self, ph: PhaseBuilder, phases_so_far: int) -> tuple[sp.Expr, ...]:
         if ph.transition is None:

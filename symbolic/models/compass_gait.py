@@ -44,6 +44,25 @@ def _positions(th, ph, origin, l, a):
     return hip, origin + a * e_st, hip + (l - a) * e_sw, hip + l * e_sw
 
 
+def draw(b: ModelBuilder, l, a, gamma, leg_masses: bool) -> None:
+    """The bipeds' drawing: two legs from the hip on the slope, the stance foot at the origin of
+    the slope frame, rotated by ``gamma`` so that the world's x is horizontal."""
+    hip, p_st, p_sw, foot = _positions(theta, phi, sp.zeros(2, 1), l, a)
+    c, s = sp.cos(gamma), sp.sin(gamma)
+
+    def world(v):
+        return (v[0] * c + v[1] * s, -v[0] * s + v[1] * c)
+
+    points = {"stance_foot": (0, 0), "hip": world(hip), "swing_foot": world(foot),
+              "ground_ahead": world(sp.Matrix([l, 0]))}
+    masses = ["hip"]
+    if leg_masses:
+        points.update(stance_mass=world(p_st), swing_mass=world(p_sw))
+        masses += ["stance_mass", "swing_mass"]
+    b.draw(points, links=[("stance_foot", "hip"), ("hip", "swing_foot")], masses=masses,
+           ground=("stance_foot", "ground_ahead"), anchor="hip")
+
+
 def derive(M, m, l, a, g, gamma, tau, spring, push_off) -> BipedEquations:
     """Equations of motion and foot-strike map of the compass gait family.
 
@@ -106,6 +125,7 @@ def build() -> Model:
     swing.integration(sp.sqrt(l / g), max_duration=12.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
     th_r, ph_r = relabel(theta, phi)
     swing.then({th_k: th_r, thd_k: eq.theta_dot_plus, phd_k: eq.phi_dot_plus})
+    draw(b, l, a, gamma, leg_masses=True)
     T = sp.Symbol("T_swing", real=True)
     b.output("step_time", T, "time between foot-strikes (s)")
     b.output("step_length", 2 * l * sp.sin(-theta), "distance between the feet at foot-strike (m)")

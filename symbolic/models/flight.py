@@ -55,3 +55,14 @@ def step_outputs(b: ModelBuilder, quadratures, x, t_switch, F_max, weight, units
     b.output("t_restitution", T_stance - t_switch, f"switch to take-off{u['time']}")
     b.output("t_rise", T_rise, f"take-off to apex{u['time']}")
     b.output("F_max", F_max, f"largest leg force in stance{u['force']}")
+
+
+def draw(b: ModelBuilder, states, theta, l0, stance: dict) -> None:
+    """The hoppers' drawing: the body on a spring leg over the ground y = 0; in flight the leg
+    hangs at its touchdown angle ``theta``, in stance ``stance`` gives "body" and "foot"."""
+    x, _, y, _ = states
+    foot = stance["foot"]
+    b.draw({"body": (x, y), "foot": (x + l0 * sp.sin(theta), y - l0 * sp.cos(theta)),
+            "ground_a": (x, 0), "ground_b": (x + l0, 0)},
+           phases={"stance": {**stance, "ground_a": (foot[0], 0), "ground_b": (foot[0] + l0, 0)}},
+           springs=[("foot", "body")], masses=["body"], ground=("ground_a", "ground_b"), anchor="body")

@@ -80,6 +80,7 @@ def build(switch: str = "ydot") -> Model:
     flight.rise(b, fly, (xdot_k, y_k), g)
     b.exit_failure("APEX_BELOW_LEG_LENGTH", y_k - l0, "next apex below l0 (no swing-leg clearance)")
 
+    flight.draw(b, fly, theta, l0, {"body": (x, y), "foot": (xc, 0)})
     flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, m * g,
                         {"energy": "J", "length": "m", "time": "s", "force": "N"})
     return b.freeze()

@@ -24,7 +24,7 @@ import sympy as sp
 
 from ..mechanics import relabel, symbolic_limit, velocity
 from ..model import Failure, Model, ModelBuilder, ModelError, t
-from .compass_gait import BipedEquations, derive, phi, phi_dot, theta, theta_dot
+from .compass_gait import BipedEquations, derive, draw, phi, phi_dot, theta, theta_dot
 from .swing_control import Cubic, hip_torque, pendulum_time
 
 tau_hat, k_hat, P_hat, gamma_s = sp.symbols("tau_hat k_hat P_hat gamma_s", real=True)
@@ -162,6 +162,7 @@ def build(name: str, doc: str, thesis: str, level_ground: bool) -> Model:
     second.integration(1, max_duration=12.0, steps_per_scale=10, timeout_failure="EVENT_NOT_FOUND")
     second.then({thd_k: theta_dot, ph_k: phi, phd_k: phi_dot})
 
+    draw(b, 1, 0, gamma, leg_masses=False)
     Ta, Tb = sp.Symbol("T_to_strike", real=True), sp.Symbol("T_from_strike", real=True)
     b.output("step_time", Ta + Tb, "mid-stance to mid-stance time (units of sqrt(l/g))")
     b.output("step_length", d_step, "distance along the ground from the stance foot to the new contact (units of l)")

@@ -1,0 +1,168 @@
+"""How a model draws itself, and the functions that show its motion within a step.
+
+A drawing is a few named 2-D points given as expressions of each phase's states (and ``t``, the
+step constants, controls and parameters), joined by *links* (rigid bars), *springs* (zig-zags)
+and at most one *ground* segment (drawn as a whole line through its two points), with some points
+drawn as *masses*.  The points are in the model's own frame (e.g. the stance foot at the origin);
+the *anchor* point is a point that moves continuously in the world (the hip, the hopper's body):
+an animation shifts every later phase and step so that the anchor does not jump where the frame
+changes (a walker's foot-strike, the hopper's apex where x restarts at 0).  Declared with
+:meth:`stepmap.symbolic.ModelBuilder.draw`, for example the hopper::
+
+    b.draw({"body": (x, y), "foot": (x + l0 * sin(theta), y - l0 * cos(theta)),
+            "ground_a": (x, 0), "ground_b": (x + 1, 0)},
+           phases={"stance": {"foot": (x_c, 0)}},
+           springs=[("foot", "body")], masses=["body"], ground=("ground_a", "ground_b"), anchor="body")
+
+``stepmap codegen`` prints, beside the step's functions:
+
+==========================  ==============================================  ====================
+function                    inputs                                          outputs
+==========================  ==============================================  ====================
+``<phase>_state_at``        z, t, c, u, p  (closed-form phases)             z_t, the state at t
+``<phase>_points``          z, t, c, u, p  (models with a drawing)          xy: x_1, y_1, x_2, ...
+==========================  ==============================================  ====================
+
+and ``META["drawing"]`` (the point names, links, springs, ground, masses, anchor), or None.  The
+drawing is not part of the formulation hash: it changes no number of the step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable, Mapping, Sequence
+
+import sympy as sp
+
+from .model import Model, ModelError, _scope, t
+from .printer import FunctionSpec
+
+#: an (x, y) pair of expressions
+PointExpr = tuple[sp.Expr, sp.Expr]
+
+
+@dataclass(frozen=True)
+class Drawing:
+    """A frozen drawing: the points of every phase, in the order of ``points``."""
+
+    points: tuple[str, ...]
+    phase_points: tuple[tuple[str, tuple[PointExpr, ...]], ...]
+    links: tuple[tuple[str, str], ...] = ()
+    springs: tuple[tuple[str, str], ...] = ()
+    ground: tuple[str, str] | None = None
+    masses: tuple[str, ...] = ()
+    anchor: str | None = None
+
+    def of_phase(self, phase: str) -> tuple[PointExpr, ...]:
+        return dict(self.phase_points)[phase]
+
+
+def declare(model_name: str, phase_names: Sequence[str], points: Mapping[str, Sequence], *,
+            phases: Mapping[str, Mapping[str, Sequence]] | None = None, links: Iterable = (),
+            springs: Iterable = (), ground: Sequence[str] | None = None, masses: Iterable[str] = (),
+            anchor: str | None = None) -> Drawing:
+    """Check the names of a drawing declaration and resolve its points per phase.
+
+    Parameters
+    ----------
+    model_name, phase_names
+        The model and its phases, in order (for messages and the per-phase points).
+    points
+        Point name -> (x, y) expressions used in every phase.
+    phases
+        Phase name -> {point name: (x, y)}: the points that differ in that phase.
+    links, springs
+        Pairs of point names drawn as bars or zig-zag springs.
+    ground
+        Two point names on the ground line, or None.
+    masses
+        Point names drawn as discs.
+    anchor
+        A point that moves continuously in the world; None: the first point.
+
+    Returns
+    -------
+    Drawing
+    """
+    def err(msg: str) -> ModelError:
+        return ModelError(f"{model_name}: draw: {msg}")
+
+    def pair(value, what: str) -> PointExpr:
+        if len(value) != 2:
+            raise err(f"{what} must be an (x, y) pair, got {value!r}")
+        return sp.sympify(value[0]), sp.sympify(value[1])
+
+    names = tuple(points)
+    if not names:
+        raise err("points must name at least one point")
+    phases = dict(phases or {})
+    unknown = sorted(set(phases) - set(phase_names))
+    if unknown:
+        raise err(f"phases {unknown} are not phases of the model {list(phase_names)}")
+    per_phase = []
+    for ph in phase_names:
+        over = dict(phases.get(ph, {}))
+        extra = sorted(set(over) - set(names))
+        if extra:
+            raise err(f"phase {ph!r} gives points {extra} not in points {list(names)}")
+        per_phase.append((ph, tuple(pair(over.get(n, points[n]), f"point {n!r}") for n in names)))
+
+    def known(n: str, what: str) -> str:
+        if n not in names:
+            raise err(f"{what} names {n!r}, not a point; points are {list(names)}")
+        return n
+
+    def pairs(items, what: str) -> tuple[tuple[str, str], ...]:
+        out = []
+        for item in items:
+            if len(item) != 2:
+                raise err(f"{what} must be pairs of point names, got {item!r}")
+            out.append((known(item[0], what), known(item[1], what)))
+        return tuple(out)
+
+    return Drawing(points=names, phase_points=tuple(per_phase), links=pairs(links, "links"),
+                   springs=pairs(springs, "springs"),
+                   ground=None if ground is None else pairs([ground], "ground")[0],
+                   masses=tuple(known(n, "masses") for n in masses),
+                   anchor=known(anchor, "anchor") if anchor is not None else names[0])
+
+
+def validate_drawing(model: Model) -> None:
+    """Every point of a phase uses only that phase's states, t, constants, controls and parameters."""
+    if model.drawing is None:
+        return
+    base = {q.symbol for q in model.parameters + model.controls} | {s for s, _ in model.constants}
+    for ph in model.phases:
+        for name, xy in zip(model.drawing.points, model.drawing.of_phase(ph.name)):
+            for e in xy:
+                _scope(model, f"drawing point {name!r} in {ph.name}", e, base | set(ph.states) | {t})
+
+
+def motion_specs(model: Model) -> list[FunctionSpec]:
+    """``<phase>_state_at`` of every closed-form phase and ``<phase>_points`` of every phase when
+    the model has a drawing (see the module docstring)."""
+    ctx_of = {}
+    c = ("c", tuple(s for s, _ in model.constants))
+    u, p = ("u", tuple(q.symbol for q in model.controls)), ("p", tuple(q.symbol for q in model.parameters))
+    specs = []
+    for ph in model.phases:
+        ctx_of[ph.name] = (("z", ph.states), ("t", (t,)), c, u, p)
+        if ph.kind == "closed_form":
+            at = tuple(e.xreplace({model.duration_symbol(ph.name): t}) for e in ph.end_state)
+            specs.append(FunctionSpec(f"{ph.name}_state_at", ctx_of[ph.name], (("z_t", at),),
+                                      f"state of {ph.name} at time t"))
+    if model.drawing is not None:
+        for ph in model.phases:
+            xy = tuple(e for pt in model.drawing.of_phase(ph.name) for e in pt)
+            specs.append(FunctionSpec(f"{ph.name}_points", ctx_of[ph.name], (("xy", xy),),
+                                      f"drawing points of {ph.name}: x_1, y_1, x_2, ..."))
+    return specs
+
+
+def drawing_meta(model: Model) -> dict | None:
+    """META["drawing"]: the names of the drawing (the expressions are in ``<phase>_points``)."""
+    d = model.drawing
+    if d is None:
+        return None
+    return {"points": list(d.points), "links": [list(x) for x in d.links], "springs": [list(x) for x in d.springs],
+            "ground": None if d.ground is None else list(d.ground), "masses": list(d.masses), "anchor": d.anchor}
