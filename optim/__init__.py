@@ -35,6 +35,8 @@ _ENTRY_POINTS = {
     "LimitCycle": "core.limit_cycle",
     "QuadraticLyapunov": "core.lyapunov",
     "transcribe": "core.shooting",
+    "trajectory": "core.trajectory",
+    "step_motion": "core.trajectory",
     # infra
     "executor": "infra.parallel",
     "run_chunked": "infra.store",

@@ -8,6 +8,7 @@
                  [--range NAME=LO,HI ...] [--formulation single|multiple] [--energy-switch] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap bench [--quick] [--json]
+    stepmap animate MODEL [--show cycle|funnel|stepping-stones] ... --out FILE.gif|FILE.mp4
 
 Bad usage (unknown names, NaN, wrong counts) exits with code 2 and a message naming the argument.
 """
@@ -313,6 +314,9 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_bench)
+
+    from .animate import add_parser as add_animate   # stepmap animate (tools/animate.py)
+    add_animate(sub)
     return p
 
 

@@ -1,0 +1,515 @@
+"""``stepmap animate``: pictures that move, drawn from trajectories that :mod:`stepmap.optim` computes.
+
+* :func:`animate_trajectory`: steps of any model, drawn from its declaration
+  (:meth:`stepmap.symbolic.ModelBuilder.draw`: legs for the walkers, the spring leg and body for
+  the hoppers) or, when it declares no drawing, as a phase-plot trace of its continuous states;
+* :func:`animate_funnel`: a funnel transition (thesis 5.4.5, Algorithm 1) over the estimated ROAs
+  of its cycle library, beside the hopper's motion;
+* :func:`animate_stepping_stones`: a stepping-stone run (7.4.3) over its terrain.
+
+Each writes a GIF (matplotlib's ``PillowWriter``) or an MP4 (``FFMpegWriter``, needs ffmpeg),
+chosen by the file's suffix, atomically (a temporary file beside it, then renamed).  No numerics
+here: the motions come from :func:`stepmap.optim.core.trajectory.trajectory`.
+
+    stepmap animate MODEL [--state NAME=V ...] [--control ...] [--param ...] [--free NAME ...] [--steps N]
+                    [--no-cycle] [--view auto|drawing|phase] [--fps F] --out FILE.gif|FILE.mp4
+    stepmap animate hopper --show funnel [--start XDOT,Y] [--goal XDOT,Y] --out FILE
+    stepmap animate hopper_nondim --show stepping-stones [--seed S] --out FILE      (surrogate MPC, 7.4.3)
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+SUFFIXES = (".gif", ".mp4")
+VIEWS = ("auto", "drawing", "phase")
+SHOWS = ("cycle", "funnel", "stepping-stones")
+#: most frames an animation holds (longer trajectories are subsampled)
+MAX_FRAMES = 150
+
+
+def output_path(out) -> Path:
+    """Check that ``out`` can be written as an animation (suffix, folder) before any work."""
+    path = Path(out)
+    if path.suffix.lower() not in SUFFIXES:
+        raise ValueError(f"out: {str(out)!r} must end in one of {', '.join(SUFFIXES)}")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise ValueError(f"out: folder {str(folder)!r} does not exist")
+    if path.is_dir() or not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise ValueError(f"out: {str(out)!r} cannot be written")
+    if path.suffix.lower() == ".mp4":
+        from matplotlib import animation
+
+        if not animation.FFMpegWriter.isAvailable():
+            raise ValueError("out: writing .mp4 needs ffmpeg on the PATH; write a .gif instead")
+    return path
+
+
+def _write(fig, draw, frames, out: Path, fps: float) -> Path:
+    """Call ``draw(k)`` (which returns the artists it changed) for every frame k and write the
+    frames to a temporary file beside ``out`` that then replaces it.
+
+    GIF: the figure is rendered once without the changing artists, and each frame only redraws
+    those on a copy of it (blitting); the frames are quantised to the first frame's palette
+    (Pillow's own conversion costs about 0.3 s a frame).  MP4: every frame is a full render
+    piped to ffmpeg."""
+    from matplotlib import animation, pyplot as plt
+    from PIL import Image
+
+    fd, tmp = tempfile.mkstemp(suffix=out.suffix, dir=out.parent if str(out.parent) else ".")
+    os.close(fd)
+    try:
+        if out.suffix.lower() == ".gif":
+            canvas = fig.canvas
+            for artist in draw(frames[0]):
+                artist.set_animated(True)
+            canvas.draw()
+            background = canvas.copy_from_bbox(fig.bbox)
+            # the palette of the last frame, where every trace is complete
+            canvas.restore_region(background)
+            for artist in draw(frames[-1]):
+                fig.draw_artist(artist)
+            palette = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw", "RGBA", 0, 1) \
+                .convert("RGB").quantize(colors=128, method=Image.Quantize.MEDIANCUT)
+            images = []
+            for k in frames:
+                canvas.restore_region(background)
+                for artist in draw(k):
+                    fig.draw_artist(artist)
+                im = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
+                im = im.convert("RGB")
+                images.append(im.quantize(palette=palette, dither=Image.Dither.NONE))
+            images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                           duration=int(round(1000 / fps)), loop=0)
+        else:
+            writer = animation.FFMpegWriter(fps=fps)
+            with writer.saving(fig, tmp, dpi=fig.dpi):
+                for k in frames:
+                    draw(k)
+                    writer.grab_frame()
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)          # mkstemp makes it private; give it a normal file's mode
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        plt.close(fig)
+    return out
+
+
+def _count(max_frames) -> int:
+    if not isinstance(max_frames, (int, np.integer)) or max_frames < 2:
+        raise ValueError(f"max_frames must be an integer >= 2, got {max_frames!r}")
+    return int(max_frames)
+
+
+def _frames(n: int, max_frames: int = MAX_FRAMES) -> np.ndarray:
+    return np.unique(np.linspace(0, n - 1, min(n, max_frames)).round().astype(int))
+
+
+# -- drawing a model from its declaration ----------------------------------------------------
+def _spring(a, b, coils: int = 6, width: float = 0.06) -> np.ndarray:
+    """A zig-zag from a to b (width relative to the rest of the figure's scale)."""
+    a, b = np.asarray(a), np.asarray(b)
+    d = b - a
+    n = np.hypot(*d)
+    if n == 0:
+        return np.array([a, b])
+    e, nrm = d / n, np.array([-d[1], d[0]]) / n
+    s = np.r_[0, 0.15, np.linspace(0.15, 0.85, 2 * coils + 1)[1:-1], 0.85, 1]
+    off = np.r_[0, 0, [(-1) ** i for i in range(2 * coils - 1)], 0, 0] * width
+    return a + np.outer(s * n, e) + np.outer(off, nrm)
+
+
+class _Figure:
+    """Artists for a model's drawing (links, springs, ground, masses, the anchor's trace)."""
+
+    def __init__(self, ax, drawing: dict, points: np.ndarray, follow: bool):
+        names = drawing["points"]
+        self.ix = {n: i for i, n in enumerate(names)}
+        self.drawing, self.points, self.ax = drawing, points, ax
+        body = [i for n, i in self.ix.items() if not (drawing["ground"] and n in drawing["ground"])] or list(self.ix.values())
+        P = points[:, body]
+        # the figure's own size (largest extent within one frame), not the distance travelled
+        self.scale = float(max(np.nanmax(np.ptp(P, axis=1)), 1e-3))
+        lo, hi = np.nanmin(P[..., 1]), np.nanmax(P[..., 1])
+        ax.set_ylim(lo - 0.25 * self.scale, hi + 0.25 * self.scale)
+        self.anchor = self.ix[drawing["anchor"]]
+        # following: the view stays, the drawing is shifted to keep the anchor at its first x
+        self.shift = points[:, self.anchor, 0] - points[0, self.anchor, 0] if follow else np.zeros(len(points))
+        if follow:
+            x0 = points[0, self.anchor, 0]
+            ax.set_xlim(x0 - 1.6 * self.scale, x0 + 1.6 * self.scale)
+            ax.set_xticks([])
+        else:
+            ax.set_xlim(np.nanmin(P[..., 0]) - 0.3 * self.scale, np.nanmax(P[..., 0]) + 0.3 * self.scale)
+        ax.set_aspect("equal", adjustable="box")
+        (self.ground,) = ax.plot([], [], color="0.35", lw=1.5)
+        self.links = [ax.plot([], [], color="C0", lw=3, solid_capstyle="round")[0] for _ in drawing["links"]]
+        self.springs = [ax.plot([], [], color="C1", lw=1.8)[0] for _ in drawing["springs"]]
+        (self.masses,) = ax.plot([], [], "o", color="C3", ms=11, zorder=5)
+        (self.trace,) = ax.plot([], [], color="C3", lw=0.8, alpha=0.5)
+
+    def update(self, k: int) -> list:
+        d, ix = self.drawing, self.ix
+        P = self.points[k] - np.array([self.shift[k], 0.0])
+        if d["ground"]:
+            g0, g1 = P[ix[d["ground"][0]]], P[ix[d["ground"][1]]]
+            e = (g1 - g0) / max(np.hypot(*(g1 - g0)), 1e-12)
+            far = 1e3 * self.scale
+            self.ground.set_data([g0[0] - far * e[0], g0[0] + far * e[0]], [g0[1] - far * e[1], g0[1] + far * e[1]])
+        for line, (a, b) in zip(self.links, d["links"]):
+            line.set_data(*np.array([P[ix[a]], P[ix[b]]]).T)
+        for line, (a, b) in zip(self.springs, d["springs"]):
+            line.set_data(*_spring(P[ix[a]], P[ix[b]], width=0.05 * self.scale).T)
+        m = np.array([P[ix[n]] for n in d["masses"]]).reshape(-1, 2)
+        self.masses.set_data(m[:, 0], m[:, 1])
+        self.trace.set_data(self.points[:k + 1, self.anchor, 0] - self.shift[k], self.points[:k + 1, self.anchor, 1])
+        return [self.ground, *self.links, *self.springs, self.masses, self.trace]
+
+
+def _phase_plot(ax, traj, names: Sequence[str]):
+    """A trace of the continuous states: (a, b) for two or more, (t, a) for one."""
+    if len(names) >= 2:
+        X, Y = traj.states(names[0]), traj.states(names[1])
+        ax.set_xlabel(names[0])
+        ax.set_ylabel(names[1])
+    else:
+        X, Y = traj.t, traj.states(names[0])
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel(names[0])
+    # no line across a reset (a foot-strike's relabelling): NaN between phases
+    cuts = np.flatnonzero((traj.phase[1:] != traj.phase[:-1]) | (traj.step[1:] != traj.step[:-1])) + 1
+    Xc, Yc = np.insert(X, cuts, np.nan), np.insert(Y, cuts, np.nan)
+    ax.plot(Xc, Yc, color="0.8", lw=1)
+    ax.margins(0.08)
+    (trace,) = ax.plot([], [], color="C0", lw=1.5)
+    (dot,) = ax.plot([], [], "o", color="C3", ms=8)
+
+    def update(k):
+        end = k + int(np.searchsorted(cuts, k, side="right")) + 1
+        trace.set_data(Xc[:end], Yc[:end])
+        dot.set_data([X[k]], [Y[k]])
+        return [trace, dot]
+    return update
+
+
+def animate_trajectory(traj, out, *, view: str = "auto", fps: float = 25, title: str | None = None,
+                       max_frames: int = MAX_FRAMES) -> Path:
+    """Write an animation of a :class:`~stepmap.optim.core.trajectory.Trajectory`.
+
+    Parameters
+    ----------
+    traj
+        Steps computed by :func:`stepmap.optim.core.trajectory.trajectory`.
+    out
+        A ``.gif`` or ``.mp4`` path.
+    view
+        "drawing" (the model's declared drawing), "phase" (a phase-plot trace of the continuous
+        states) or "auto" (the drawing if the model declares one, else the phase plot).
+    fps
+        Frames per second.
+    title
+        Figure title (default: the model's name).
+    max_frames
+        Most frames written (the samples are thinned evenly).
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    from matplotlib import pyplot as plt
+
+    out = output_path(out)
+    if view not in VIEWS:
+        raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
+    if view == "drawing" and traj.drawing is None:
+        raise ValueError(f"view: model {traj.model!r} declares no drawing (ModelBuilder.draw); use view 'phase'")
+    if len(traj.t) < 2:
+        raise ValueError(f"model {traj.model!r}: the first step failed ({traj.failure.name}); nothing to animate")
+    names = traj.common_states
+    if view != "drawing" and traj.drawing is None and not names:
+        raise ValueError(f"model {traj.model!r}: no drawing and no state common to every phase to plot")
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=80)
+    ax.set_title(title or traj.model)
+    if traj.drawing is not None and view != "phase":
+        span = np.ptp(traj.points[..., 0])
+        update = _Figure(ax, traj.drawing, traj.points, follow=span > 6 * max(np.ptp(traj.points[..., 1]), 1e-3)).update
+    else:
+        update = _phase_plot(ax, traj, names)
+    label = ax.text(0.02, 0.95, "", transform=ax.transAxes, va="top", fontsize=9)
+    frames = _frames(len(traj.t), _count(max_frames))
+
+    def draw(k):
+        label.set_text(f"t = {traj.t[k]:.2f} s   step {traj.step[k] + 1}   {traj.phase[k]}")
+        return [*update(k), label]
+    fig.tight_layout()
+    return _write(fig, draw, frames, out, fps)
+
+
+# -- funnels over ROAs ---------------------------------------------------------------------------
+def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
+    """A funnel transition over its library's ROAs: the ellipses V_i = c_i in (xdot, y), the fixed
+    points, the apex path growing step by step (the chosen cycle highlighted), and, with
+    ``motion`` (a Trajectory of the plan's steps), the hopper moving beside it.
+
+    Parameters
+    ----------
+    library
+        A :class:`~stepmap.optim.agility.library.CycleLibrary` with estimated ROAs.
+    plan
+        Its :class:`~stepmap.optim.agility.compose.FunnelPlan`.
+    out
+        A ``.gif`` or ``.mp4`` path.
+    motion
+        Optional Trajectory of the plan's steps (one frame per apex is shown).
+    fps
+        Frames (apexes) per second.
+
+    Returns
+    -------
+    Path
+    """
+    from matplotlib import pyplot as plt
+
+    out = output_path(out)
+    X = plan.states
+    if len(X) < 2:
+        raise ValueError(f"plan: no step taken ({plan.status}); nothing to animate")
+    cols = 2 if motion is not None else 1
+    fig, axes = plt.subplots(1, cols, figsize=(5.2 * cols, 4.2), dpi=80, squeeze=False)
+    ax = axes[0, 0]
+    ellipses = []
+    for i, cyc in enumerate(library.cycles):
+        E = cyc.lyapunov.level_set(cyc.c, 120)
+        (e,) = ax.plot(E[:, 0], E[:, 1], color=f"C{i % 10}", lw=1.2, label=f"cycle {i + 1}, c = {cyc.c:.2g}")
+        ax.plot(*cyc.fixed_point, "+", color=f"C{i % 10}", ms=9)
+        ellipses.append(e)
+    ax.plot(*plan.goal, "*", color="k", ms=12, label="goal")
+    (path,) = ax.plot([], [], "o-", color="k", lw=1.2, ms=4)
+    ax.set_xlabel("apex speed xdot")
+    ax.set_ylabel("apex height y")
+    ax.set_title(f"funnel transition: {plan.n_steps} steps, {plan.status}", fontsize=10)
+    ax.legend(fontsize=7, loc="best")
+    update_motion, apex_frames = None, None
+    if motion is not None and motion.drawing is not None:
+        ax2 = axes[0, 1]
+        ax2.set_title("the hopper", fontsize=10)
+        fig_m = _Figure(ax2, motion.drawing, motion.points, follow=True)
+        update_motion = fig_m.update
+        # the sample where each step starts, and the last one
+        apex_frames = np.r_[[int(np.argmax(motion.step == k)) for k in range(len(motion.steps))], len(motion.t) - 1]
+    sub = 6 if update_motion else 1
+
+    def draw(f):
+        k = min(f // sub, len(X) - 1)
+        path.set_data(X[:k + 1, 0], X[:k + 1, 1])
+        for i, e in enumerate(ellipses):
+            chosen = k < len(plan.steps) and plan.steps[k].cycle == i + 1
+            e.set_linewidth(2.8 if chosen else 1.0)
+        artists = [path, *ellipses]
+        if update_motion:
+            a, b = apex_frames[min(k, len(apex_frames) - 1)], apex_frames[min(k + 1, len(apex_frames) - 1)]
+            j = int(round(a + (b - a) * (f % sub) / sub)) if k < len(X) - 1 else b
+            artists += update_motion(j)
+        return artists
+    fig.tight_layout()
+    return _write(fig, draw, range(sub * (len(X) - 1) + 1), out, fps * sub)
+
+
+# -- stepping stones -----------------------------------------------------------------------------
+def animate_stepping_stones(run, terrain, motion, out, *, fps: float = 25, max_frames: int = 2 * MAX_FRAMES) -> Path:
+    """A stepping-stone run: the stones, the goal, the hopper's motion and its footholds.
+
+    Parameters
+    ----------
+    run
+        A :class:`~stepmap.optim.planning.mpc.Run`.
+    terrain
+        Its :class:`~stepmap.optim.planning.terrain.Terrain`.
+    motion
+        Trajectory of the run's executed steps (``trajectory(F, run.steps[0].state,
+        [s.controls for s in run.steps], steps=len(run.steps))``); drawn from x = the run's start.
+    out
+        A ``.gif`` or ``.mp4`` path.
+    fps
+        Frames per second.
+    max_frames
+        Most frames written.
+
+    Returns
+    -------
+    Path
+    """
+    from matplotlib import pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    out = output_path(out)
+    if not run.steps or motion.points is None:
+        raise ValueError("run: no executed step with a drawing to animate")
+    x0 = run.steps[0].x
+    points = motion.points + np.array([x0, 0.0])
+    fig, ax = plt.subplots(figsize=(9, 3.4), dpi=80)
+    lo, hi = min(s.start for s in terrain.stones), max(max(s.end for s in terrain.stones), terrain.goal)
+    for s in terrain.stones:
+        ax.add_patch(Rectangle((s.start, -0.12), s.end - s.start, 0.12, color="0.55"))
+    ax.axvline(terrain.goal, color="C2", ls="--", lw=1)
+    ax.text(terrain.goal, 1.6, " goal", color="C2", fontsize=9)
+    drawing = dict(motion.drawing, ground=None)
+    fig_m = _Figure(ax, drawing, points, follow=False)
+    ax.set_xlim(lo - 0.2, hi + 0.4)
+    ax.set_ylim(-0.3, max(1.8, float(np.nanmax(points[..., 1])) + 0.2))
+    ax.set_aspect("equal")
+    feet = np.array([s.foothold for s in run.steps])
+    (marks,) = ax.plot([], [], "v", color="C3", ms=7)
+    ax.set_title(f"{run.name}: {len(run.steps)} steps, {run.status}, MCOT {run.mcot:.3f}, "
+                 f"footholds on stones: {run.footholds_on_stones}", fontsize=10)
+    frames = _frames(len(motion.t), _count(max_frames))
+
+    def draw(k):
+        n = int(motion.step[k]) + (motion.phase[k] != motion.steps[0].phases[0].phase)
+        marks.set_data(feet[:n], np.zeros(n))
+        return [*fig_m.update(k), marks]
+    fig.tight_layout()
+    return _write(fig, draw, frames, out, fps)
+
+
+# -- the command ---------------------------------------------------------------------------------
+def _vector(text: str | None, what: str, n: int = 2):
+    if text is None:
+        return None
+    try:
+        v = [float(s) for s in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--{what}: {text!r} is not {n} comma-separated numbers") from None
+    if len(v) != n or not np.all(np.isfinite(v)):
+        raise ValueError(f"--{what}: {text!r} is not {n} comma-separated finite numbers")
+    return tuple(v)
+
+
+def cmd_animate(args) -> int:
+    from .cli import _options, _pairs
+
+    out = output_path(args.out)
+    if args.steps < 1:
+        raise ValueError(f"--steps must be >= 1, got {args.steps}")
+    _count(args.frames)
+    if args.show == "funnel":
+        return _funnel(args, out)
+    if args.show == "stepping-stones":
+        return _stones(args, out)
+    from ..optim.core.limit_cycle import fixed_point
+    from ..optim.core.step_map import step_map
+    from ..optim.core.trajectory import trajectory
+
+    F = step_map(args.model, **_options(args.option))
+    m = F.model
+    if args.view == "drawing" and m.meta.get("drawing") is None:
+        raise ValueError(f"--view drawing: model {m.name!r} declares no drawing (ModelBuilder.draw); use --view phase")
+    p = m.parameter_vector(_pairs(args.param, "param"))
+    state, controls = _pairs(args.state, "state"), _pairs(args.control, "control")
+    x = m.state_vector(state) if state else m.state_guess
+    u = m.control_vector(controls)
+    title = m.name
+    if not args.no_cycle:
+        lc = fixed_point(F, x if state else None, u, p, free=args.free)
+        if not lc.converged:
+            print(f"stepmap animate: no limit cycle of {m.name} from this guess ({lc.status}); "
+                  f"give --state/--control/--free or --no-cycle")
+            return 1
+        x, u = m.state_vector(lc.state), m.control_vector(lc.controls)
+        title = f"{m.name}: limit cycle, |multiplier| max {lc.max_multiplier:.3g}"
+    traj = trajectory(F, x, u, p, steps=args.steps)
+    animate_trajectory(traj, out, view=args.view, fps=args.fps, title=title, max_frames=args.frames)
+    print(f"wrote {out} ({len(_frames(len(traj.t), args.frames))} frames, {len(traj.steps)} steps"
+          f"{'' if traj.ok else ', stopped: ' + traj.failure.name})")
+    return 0
+
+
+def _funnel(args, out: Path) -> int:
+    from ..optim.agility.compose import funnel_transition
+    from ..optim.agility.library import TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary
+    from ..optim.agility.roa import ROASettings
+    from ..optim.core.trajectory import trajectory
+
+    start = _vector(args.start, "start") or (2.0, 1.2)
+    goal = _vector(args.goal, "goal") or (5.0, 2.0)
+    lib = CycleLibrary(args.model, controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH,
+                       roa=ROASettings(levels=3, points=12))
+    lib.extend(TABLE_II)
+    lib.estimate_roas()
+    plan = funnel_transition(lib, start, goal)
+    motion = trajectory(args.model, plan.start, [s.controls for s in plan.steps], steps=len(plan.steps)) \
+        if plan.steps else None
+    animate_funnel(lib, plan, out, motion=motion)
+    print(f"wrote {out}: {plan.n_steps} steps, {plan.status}")
+    return 0 if plan.reached else 1
+
+
+def stepping_stone_run(seed: int = 0):
+    """Surrogate MPC (eq 7.3, IPOPT) across the thesis-like terrain ``seed``, as in 7.4.3: the
+    7.4.2.1 dataset, the planning surrogate and the success classifier fitted on it.  Returns
+    (run, terrain, motion) with the run's steps re-simulated for drawing."""
+    from ..optim.core.trajectory import trajectory
+    from ..optim.learning.dataset import step_dataset, thesis_grid
+    from ..optim.learning.feasibility import fit_success_classifier
+    from ..optim.learning.surrogate import fit_planning_surrogate
+    from ..optim.planning.mpc import Planner, run_mpc
+    from ..optim.planning.planning_model import surrogate_model
+    from ..optim.planning.terrain import TerrainCost, thesis_terrain
+
+    data = step_dataset(thesis_grid().points())
+    fit = fit_planning_surrogate(data, seed)
+    classifier, _ = fit_success_classifier(data, seed=seed)
+    terrain = thesis_terrain(seed)
+    run = run_mpc(Planner(surrogate_model(fit.surrogate, classifier), TerrainCost(terrain)), name="MPC, surrogate")
+    motion = trajectory("hopper_nondim", run.steps[0].state, [s.controls for s in run.steps], steps=len(run.steps),
+                        samples_per_step=30) if run.steps else None
+    return run, terrain, motion
+
+
+def _stones(args, out: Path) -> int:
+    if args.model != "hopper_nondim":
+        raise ValueError(f"--show stepping-stones plans with hopper_nondim (chapter 7), not {args.model!r}")
+    run, terrain, motion = stepping_stone_run(args.seed)
+    if motion is None:
+        print(f"stepmap animate: the run took no step ({run.status})")
+        return 1
+    animate_stepping_stones(run, terrain, motion, out, max_frames=args.frames)
+    print(f"wrote {out}: {len(run.steps)} steps, {run.status}")
+    return 0 if run.status == "reached" else 1
+
+
+def add_parser(sub) -> None:
+    """Register ``stepmap animate`` on the CLI's subparsers."""
+    a = sub.add_parser("animate", help="write a GIF/MP4 of a limit cycle, a funnel path or a stepping-stone run")
+    a.add_argument("model", help="a generated model (e.g. hopper, simplest_walker)")
+    a.add_argument("--out", required=True, help="output file, .gif or .mp4")
+    a.add_argument("--show", choices=SHOWS, default="cycle",
+                   help="cycle (default), funnel (hopper: Algorithm 1 over Table II's ROAs), "
+                        "stepping-stones (hopper_nondim: surrogate MPC on the thesis-like terrain)")
+    a.add_argument("--param", nargs="*", metavar="NAME=VALUE", help="model parameters")
+    a.add_argument("--state", nargs="*", metavar="NAME=VALUE", help="section state (the fixed point's guess)")
+    a.add_argument("--control", nargs="*", metavar="NAME=VALUE", help="step controls")
+    a.add_argument("--option", nargs="*", metavar="NAME=VALUE", help="model options, e.g. switch=ldot")
+    a.add_argument("--free", nargs="*", metavar="NAME", help="controls the fixed point solves for (default: the state)")
+    a.add_argument("--no-cycle", action="store_true", help="animate the steps from --state as given")
+    a.add_argument("--steps", type=int, default=3, help="steps to show (default 3)")
+    a.add_argument("--view", choices=VIEWS, default="auto", help="the model's drawing, a phase plot, or auto")
+    a.add_argument("--fps", type=float, default=25)
+    a.add_argument("--start", help="funnel start apex XDOT,Y (default 2,1.2)")
+    a.add_argument("--goal", help="funnel goal apex XDOT,Y (default 5,2)")
+    a.add_argument("--seed", type=int, default=0, help="stepping-stone terrain and fit seed (default 0)")
+    a.add_argument("--frames", type=int, default=MAX_FRAMES, help=f"most frames (default {MAX_FRAMES})")
+    a.set_defaults(func=cmd_animate)
+
+
+__all__ = ["animate_funnel", "animate_stepping_stones", "animate_trajectory", "output_path", "add_parser"]
