@@ -12,7 +12,7 @@ layer          what                                                             
                fixed points, walker controllers, the peer comparison                6.5-6.6
 ``agility``    ROA estimates, the cycle library, funnels, RRT and RRT*               5.4, 6.5.2
 ``planning``   terrain costs, planning models, stepping-stone MPC                    7.3-7.4
-``studies``    Monte-Carlo rollouts, disturbances, the UKF, walker terrains, basins  2.5, 3.5, 4.4.3.5
+``studies``    Monte-Carlo rollouts, disturbances, UKF, walker terrains, basins      2.5, 3.5, 4.4.3.5
 =============  ===================================================================  ==============
 
 A layer imports only the layers above it in this table (``tests/test_layers.py`` checks it).

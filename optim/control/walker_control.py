@@ -396,7 +396,7 @@ class EigenvalueController(WalkerController):
       places the linearised closed-loop eigenvalue of the actual controlled walker at sqrt(1 - c).
     * ``A="passive"``: the (0, 0) entry of the full passive step map's Jacobian (the swing angle
       free, thesis A = 0.3711), which mixes in the passive swing leg's response.  Used with the
-      energy map's B as printed in the thesis it gives a much smaller |K|, and the controlled
+      energy map's B as printed in the thesis it gives a much smaller ``|K|``, and the controlled
       walker's eigenvalue is then A_energy - B K (0.79 for c = 0.9), not sqrt(1 - c).
     """
 

@@ -43,7 +43,7 @@ class LimitCycle:
 
     @property
     def max_multiplier(self) -> float:
-        """Largest |multiplier|."""
+        """Largest ``|multiplier|``."""
         return float(np.abs(self.multipliers).max())
 
     def nontrivial_multipliers(self, tol: float = 1e-6) -> np.ndarray:
