@@ -62,11 +62,13 @@ fig.tight_layout()
 # %%
 # The cycle is unstable
 # ---------------------
-# Starting 1 cm above the fixed point with the cycle's controls held, the apex drifts away,
-# each step multiplying the deviation by about the nontrivial multiplier.  The phase plot of
-# the apex states stays on one curve: every apex has the same total energy.
+# Start 1 cm above the fixed point at the same total energy (the speed lowered to match), so
+# that the start differs from the cycle only along its unstable direction, and hold the
+# cycle's controls: the distance to the fixed point grows by about the nontrivial multiplier
+# each step.  The apexes stay on the curve of that energy.
+g = F.model.named("parameter", F.model.parameter_vector())["g"]
 steps = 4 if QUICK else 8
-x = np.array([5.0, 1.31])
+x = np.array([np.sqrt(5.0**2 - 2 * g * 0.01), 1.31])
 apexes = [x]
 for _ in range(steps):
     r = F(apexes[-1], cycle.controls)
@@ -75,8 +77,8 @@ for _ in range(steps):
         break
     apexes.append(r.next_vector)
 apexes = np.array(apexes)
-dev = np.abs(apexes[:, 1] - 1.3)
-print("apex height deviation ratios:", np.round(dev[1:] / dev[:-1], 3))
+dev = np.linalg.norm(apexes - [5.0, 1.3], axis=1)
+print("distance ratios:", np.round(dev[1:] / dev[:-1], 3))
 
 fig, ax = plt.subplots(figsize=(5, 3.5))
 ax.plot(apexes[:, 0], apexes[:, 1], "o-", ms=4)

@@ -357,7 +357,7 @@ def animate_stepping_stones(run, terrain, motion, out, *, fps: float = 25, max_f
         raise ValueError("run: no executed step with a drawing to animate")
     x0 = run.steps[0].x
     points = motion.points + np.array([x0, 0.0])
-    fig, ax = plt.subplots(figsize=(9, 3.4), dpi=80)
+    fig, ax = plt.subplots(figsize=(9, 2.6), dpi=80)
     lo, hi = min(s.start for s in terrain.stones), max(max(s.end for s in terrain.stones), terrain.goal)
     for s in terrain.stones:
         ax.add_patch(Rectangle((s.start, -0.12), s.end - s.start, 0.12, color="0.55"))
