@@ -9,6 +9,7 @@
                  [--formulation single|multiple] [--energy-switch] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap bench [--quick] [--json]
+    stepmap animate MODEL [--show cycle|funnel|stepping-stones] ... --out FILE.gif|FILE.mp4
 
 MODEL is a built-in name, a user's file ``path/to/model.py[:build]`` or a module ``pkg.mod[:build]``
 (the function returns the frozen ``stepmap.symbolic`` model; see ``stepmap.load_model``).
@@ -471,6 +472,9 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_bench)
+
+    from .animate import add_parser as add_animate   # stepmap animate (tools/animate.py)
+    add_animate(sub)
     return p
 
 
