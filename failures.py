@@ -24,7 +24,7 @@ class Failure(IntEnum):
     APEX_BELOW_LEG_LENGTH = 9  #: hopper: next apex below l0 (no swing-leg clearance, 7.4.1)
     SOLVER_FAILED = 10         #: an optimisation or root-finding solve did not converge
     OUTSIDE_SECTION = 11       #: the start state is outside the section bounds the model declares
-    GUARD_STARTS_NEGATIVE = 12  #: a phase's terminal guard is already negative (and enabled) at its start
+    GUARD_STARTS_NEGATIVE = 12  #: a phase timed out whose terminal guard started negative (and enabled)
 
 
 FAILURE_NAMES = tuple(f.name for f in Failure)

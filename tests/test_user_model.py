@@ -153,11 +153,13 @@ def test_fixed_point_from_outside_the_section_reports_it(F):
 
 
 def test_a_guard_that_starts_on_the_wrong_side_says_so():
+    """A ball that starts below the floor, falling: its impact guard z never goes from positive to
+    zero, so the phase times out; the step says why (before: EVENT_NOT_FOUND)."""
     b = ModelBuilder("sunk_ball", doc="starts below the floor", thesis="test model")
     g = b.parameter("g", G, "m/s^2", (0, None))
     v_k = b.section_state("v", "m/s", (0, None), guess=2.0)
     z, zdot = sp.symbols("z zdot", real=True)
-    b.enter({z: -0.1, zdot: v_k})
+    b.enter({z: -0.1, zdot: -v_k})
     fly = b.numeric_phase("flight", (z, zdot))
     fly.set_flow({z: zdot, zdot: -g})
     fly.event("impact", z, terminal=True)

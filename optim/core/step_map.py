@@ -102,9 +102,11 @@ def _first_failure(fail, conditions, codes: Sequence[int]):
 
 
 def _terminal_guard_at_start(model: GeneratedModel, phase: dict, z, c, u, p):
-    """Non-negative unless the phase's terminal guard starts below zero while enabled: the event
-    (which fires where its guard goes from positive to zero) could then never be found, and the
-    step says so (``Failure.GUARD_STARTS_NEGATIVE``) rather than timing out."""
+    """Non-negative unless the phase's terminal guard starts below zero while enabled.  The event
+    fires where its guard goes from positive to zero, so a phase that then times out never saw
+    its guard on the right side: the step says so (``Failure.GUARD_STARTS_NEGATIVE``) instead of
+    the timeout code.  (A guard that starts negative and later crosses from above is fine, e.g. a
+    swing foot below a step's height at first.)"""
     k = next(j for j, e in enumerate(phase["events"]) if e["terminal"])
     g, _, enabled = model.functions[f"{phase['name']}_events"](z, 0, c, u, p)
     return ca.if_else(enabled[k] > 0, g[k] + EVENT_TOL, 1)
@@ -129,9 +131,12 @@ def build_step_function(model: GeneratedModel) -> ca.Function:
     ends, durations, tracks, raw_ends = [], [], [], []
     for i, ph in enumerate(meta["phases"]):
         if ph["kind"] == "numeric":
-            fail = _first_failure(fail, [_terminal_guard_at_start(model, ph, z, c, u, p)],
-                                  [int(Failure.GUARD_STARTS_NEGATIVE)])
+            start = _terminal_guard_at_start(model, ph, z, c, u, p)
+            before = fail
             z_end, q, dur, fail, track = PhaseIntegrator(model, i).integrate(z, q, c, u, p, fail)
+            timeout = model.failure_codes([ph["timeout_failure"]])[0]
+            wrong_side = ca.logic_and(ca.logic_and(before < 0.5, fail == timeout), start < 0)
+            fail = ca.if_else(wrong_side, int(Failure.GUARD_STARTS_NEGATIVE), fail)
             tracks.append(track)
         else:
             dur, z_end = fns[f"{ph['name']}_solution"](z, c, u, p)
