@@ -147,15 +147,15 @@ def _points(m: Model, phase: str, ts, Z, c, u, p) -> np.ndarray | None:
     return xy.T.reshape(len(ts), -1, 2)
 
 
-def step_motion(model, x, u=None, p=None, *, dt: float) -> StepMotion:
+def step_motion(model, x, controls=None, parameters=None, *, dt: float) -> StepMotion:
     """Simulate one step and sample its phases every ``dt`` seconds (and at each phase's end).
 
     Parameters
     ----------
     model
         A model name, a loaded :class:`~stepmap.optim.core.model.Model` or a ``StepMap``.
-    x, u, p
-        Section state, controls and parameters (by name or as vectors; defaults for u and p).
+    x, controls, parameters
+        Section state, controls and parameters (by name or as vectors; None: the defaults).
     dt
         Sample spacing in seconds (> 0).
 
@@ -167,6 +167,7 @@ def step_motion(model, x, u=None, p=None, *, dt: float) -> StepMotion:
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
     xv = m.state_vector(x)
+    u, p = controls, parameters
     uv = m.control_vector() if u is None else (m.control_vector(u) if isinstance(u, Mapping)
                                                else m.as_vector("controls", u, m.nu))
     pv = m.parameter_vector() if p is None else (m.parameter_vector(p) if isinstance(p, Mapping)
