@@ -15,11 +15,11 @@ import sympy as sp
 from PIL import Image
 from scipy.integrate import solve_ivp
 
-from stepmap.optim.core.model import Model, load_model
+import stepmap
+from stepmap.optim.core.model import builtin_model
 from stepmap.optim.core.step_map import step_map
 from stepmap.optim.core.trajectory import step_motion, trajectory
 from stepmap.symbolic import ModelBuilder, ModelError
-from stepmap.symbolic.codegen import module_source
 from stepmap.tools.animate import animate_funnel, animate_stepping_stones, animate_trajectory
 from stepmap.tools.cli import main
 
@@ -35,7 +35,7 @@ def frames_of(path) -> int:
 # -- the motion within a step -----------------------------------------------------------------
 def test_hopper_motion_equals_an_independent_integration():
     """Fall: the ballistic closed form; stance: scipy's DOP853 at 1e-12 on eq 4.11 (P = 0)."""
-    m = load_model("hopper")
+    m = builtin_model("hopper")
     p = m.named("parameter", m.parameter_vector())
     x, u = np.array([5.0, 1.3]), np.array([0.34, 0.0, 0.0])
     mo = step_motion(m, x, u, dt=0.004)
@@ -109,19 +109,8 @@ def rimless_wheel(drawn: bool = True, name: str = "rimless_wheel_drawn"):
     return b.freeze()
 
 
-def load_user_model(model, tmp_path) -> Model:
-    """Print a frozen model's module into tmp_path and load it as optim loads a generated one."""
-    path = tmp_path / f"{model.name}.py"
-    path.write_text(module_source(model, model.name))
-    spec = importlib.util.spec_from_file_location(f"user_{model.name}", path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return Model(name=model.name, module=spec.name, meta=mod.META, functions=mod.build())
-
-
 def test_user_model_draws_itself_and_animates(tmp_path):
-    m = load_user_model(rimless_wheel(), tmp_path)
+    m = stepmap.load_model(rimless_wheel())
     assert m.meta["drawing"]["anchor"] == "hip"
     traj = trajectory(m, [1.0], steps=3)
     assert traj.ok and len(traj.steps) == 3
@@ -140,7 +129,7 @@ def test_user_model_draws_itself_and_animates(tmp_path):
 
 
 def test_user_model_without_a_drawing_is_a_phase_plot(tmp_path):
-    m = load_user_model(rimless_wheel(drawn=False), tmp_path)
+    m = stepmap.load_model(rimless_wheel(drawn=False))
     assert m.meta["drawing"] is None
     traj = trajectory(m, [1.0], steps=2)
     assert traj.points is None and traj.common_states == ("theta", "w")
@@ -157,6 +146,7 @@ def test_bad_drawing_declarations_are_refused():
     ph = b.numeric_phase("p", (z,))
     ph.set_flow({z: -1})
     ph.event("end", z, terminal=True)
+    ph.integration(1, max_duration=10.0, steps_per_scale=10)
     ph.then({x_k: z + 1})
     b.draw({"a": (z, 0)}, links=[("a", "nowhere")])
     with pytest.raises(ModelError, match="links names 'nowhere'"):
@@ -191,7 +181,7 @@ def test_phase_view_of_a_built_in_model(tmp_path):
 
 
 @pytest.mark.parametrize("argv,message", [
-    (["animate", "no_such_model", "--out", "{tmp}/a.gif"], "unknown model"),
+    (["animate", "no_such_model", "--out", "{tmp}/a.gif"], "neither a built-in model"),
     (["animate", "hopper", "--out", "{tmp}/missing/a.gif"], "does not exist"),
     (["animate", "hopper", "--out", "{tmp}/a.txt"], "must end in"),
     (["animate", "hopper", "--show", "stepping-stones", "--out", "{tmp}/a.gif"], "hopper_nondim"),

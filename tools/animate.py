@@ -26,6 +26,8 @@ from typing import Sequence
 
 import numpy as np
 
+from ..errors import InputError
+
 SUFFIXES = (".gif", ".mp4")
 VIEWS = ("auto", "drawing", "phase")
 SHOWS = ("cycle", "funnel", "stepping-stones")
@@ -37,17 +39,17 @@ def output_path(out) -> Path:
     """Check that ``out`` can be written as an animation (suffix, folder) before any work."""
     path = Path(out)
     if path.suffix.lower() not in SUFFIXES:
-        raise ValueError(f"out: {str(out)!r} must end in one of {', '.join(SUFFIXES)}")
+        raise InputError(f"out: {str(out)!r} must end in one of {', '.join(SUFFIXES)}")
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
-        raise ValueError(f"out: folder {str(folder)!r} does not exist")
+        raise InputError(f"out: folder {str(folder)!r} does not exist")
     if path.is_dir() or not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise ValueError(f"out: {str(out)!r} cannot be written")
+        raise InputError(f"out: {str(out)!r} cannot be written")
     if path.suffix.lower() == ".mp4":
         from matplotlib import animation
 
         if not animation.FFMpegWriter.isAvailable():
-            raise ValueError("out: writing .mp4 needs ffmpeg on the PATH; write a .gif instead")
+            raise InputError("out: writing .mp4 needs ffmpeg on the PATH; write a .gif instead")
     return path
 
 
@@ -106,7 +108,7 @@ def _write(fig, draw, frames, out: Path, fps: float) -> Path:
 
 def _count(max_frames) -> int:
     if not isinstance(max_frames, (int, np.integer)) or max_frames < 2:
-        raise ValueError(f"max_frames must be an integer >= 2, got {max_frames!r}")
+        raise InputError(f"max_frames must be an integer >= 2, got {max_frames!r}")
     return int(max_frames)
 
 
@@ -230,14 +232,14 @@ def animate_trajectory(traj, out, *, view: str = "auto", fps: float = 25, title:
 
     out = output_path(out)
     if view not in VIEWS:
-        raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
+        raise InputError(f"view must be one of {VIEWS}, got {view!r}")
     if view == "drawing" and traj.drawing is None:
-        raise ValueError(f"view: model {traj.model!r} declares no drawing (ModelBuilder.draw); use view 'phase'")
+        raise InputError(f"view: model {traj.model!r} declares no drawing (ModelBuilder.draw); use view 'phase'")
     if len(traj.t) < 2:
-        raise ValueError(f"model {traj.model!r}: the first step failed ({traj.failure.name}); nothing to animate")
+        raise InputError(f"model {traj.model!r}: the first step failed ({traj.failure.name}); nothing to animate")
     names = traj.common_states
     if view != "drawing" and traj.drawing is None and not names:
-        raise ValueError(f"model {traj.model!r}: no drawing and no state common to every phase to plot")
+        raise InputError(f"model {traj.model!r}: no drawing and no state common to every phase to plot")
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=80)
     ax.set_title(title or traj.model)
     if traj.drawing is not None and view != "phase":
@@ -283,7 +285,7 @@ def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
     out = output_path(out)
     X = plan.states
     if len(X) < 2:
-        raise ValueError(f"plan: no step taken ({plan.status}); nothing to animate")
+        raise InputError(f"plan: no step taken ({plan.status}); nothing to animate")
     cols = 2 if motion is not None else 1
     fig, axes = plt.subplots(1, cols, figsize=(5.2 * cols, 4.2), dpi=80, squeeze=False)
     ax = axes[0, 0]
@@ -354,7 +356,7 @@ def animate_stepping_stones(run, terrain, motion, out, *, fps: float = 25, max_f
 
     out = output_path(out)
     if not run.steps or motion.points is None:
-        raise ValueError("run: no executed step with a drawing to animate")
+        raise InputError("run: no executed step with a drawing to animate")
     x0 = run.steps[0].x
     points = motion.points + np.array([x0, 0.0])
     fig, ax = plt.subplots(figsize=(9, 2.6), dpi=80)
@@ -389,9 +391,9 @@ def _vector(text: str | None, what: str, n: int = 2):
     try:
         v = [float(s) for s in text.split(",")]
     except ValueError:
-        raise ValueError(f"--{what}: {text!r} is not {n} comma-separated numbers") from None
+        raise InputError(f"--{what}: {text!r} is not {n} comma-separated numbers") from None
     if len(v) != n or not np.all(np.isfinite(v)):
-        raise ValueError(f"--{what}: {text!r} is not {n} comma-separated finite numbers")
+        raise InputError(f"--{what}: {text!r} is not {n} comma-separated finite numbers")
     return tuple(v)
 
 
@@ -400,20 +402,21 @@ def cmd_animate(args) -> int:
 
     out = output_path(args.out)
     if args.steps < 1:
-        raise ValueError(f"--steps must be >= 1, got {args.steps}")
+        raise InputError(f"--steps must be >= 1, got {args.steps}")
     _count(args.frames)
     if args.show == "funnel":
         return _funnel(args, out)
     if args.show == "stepping-stones":
         return _stones(args, out)
+    from ..models import load_model
     from ..optim.core.limit_cycle import fixed_point
     from ..optim.core.step_map import step_map
     from ..optim.core.trajectory import trajectory
 
-    F = step_map(args.model, **_options(args.option))
+    F = step_map(load_model(args.model, **_options(args.option)))
     m = F.model
     if args.view == "drawing" and m.meta.get("drawing") is None:
-        raise ValueError(f"--view drawing: model {m.name!r} declares no drawing (ModelBuilder.draw); use --view phase")
+        raise InputError(f"--view drawing: model {m.name!r} declares no drawing (ModelBuilder.draw); use --view phase")
     p = m.parameter_vector(_pairs(args.param, "param"))
     state, controls = _pairs(args.state, "state"), _pairs(args.control, "control")
     x = m.state_vector(state) if state else m.state_guess
@@ -421,7 +424,7 @@ def cmd_animate(args) -> int:
     title = m.name
     if not args.no_cycle:
         lc = fixed_point(F, x if state else None, u, p, free=args.free)
-        if not lc.converged:
+        if not lc.ok:
             print(f"stepmap animate: no limit cycle of {m.name} from this guess ({lc.status}); "
                   f"give --state/--control/--free or --no-cycle")
             return 1
@@ -478,7 +481,7 @@ def stepping_stone_run(seed: int = 0):
 
 def _stones(args, out: Path) -> int:
     if args.model != "hopper_nondim":
-        raise ValueError(f"--show stepping-stones plans with hopper_nondim (chapter 7), not {args.model!r}")
+        raise InputError(f"--show stepping-stones plans with hopper_nondim (chapter 7), not {args.model!r}")
     run, terrain, motion = stepping_stone_run(args.seed)
     if motion is None:
         print(f"stepmap animate: the run took no step ({run.status})")

@@ -26,7 +26,7 @@ def _cycle(model: str, state=None, controls=None, free=None, steps: int = 3):
 
         F = step_map(model)
         lc = fixed_point(F, state, controls, free=free)
-        if not lc.converged:
+        if not lc.ok:
             raise RuntimeError(f"{model}: no limit cycle ({lc.status})")
         traj = trajectory(F, lc.state, lc.controls, steps=steps, samples_per_step=36)
         animate_trajectory(traj, out, title=f"{model}: limit cycle, |multiplier| max {lc.max_multiplier:.3g}")

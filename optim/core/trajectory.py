@@ -22,7 +22,8 @@ import numpy as np
 
 from ...failures import Failure
 from .integrate import PhaseIntegrator, PhaseTracer, rk_step
-from .model import Model, load_model
+from ...errors import InputError
+from .model import GeneratedModel, generated_model
 
 
 @dataclass(frozen=True)
@@ -93,7 +94,7 @@ class Trajectory:
 class _PhaseSampler:
     """A numeric phase's tracer and the RK8 step from a record to a sample time."""
 
-    def __init__(self, model: Model, index: int):
+    def __init__(self, model: GeneratedModel, index: int):
         integrator = PhaseIntegrator(model, index)
         self.tracer = PhaseTracer(integrator)
         nz, nc = integrator.layout.nz, integrator.nc
@@ -108,22 +109,25 @@ class _PhaseSampler:
 
 
 @lru_cache(maxsize=None)
-def _samplers(module: str) -> dict[str, _PhaseSampler]:
-    m = _MODELS[module]
+def _samplers(key: str) -> dict[str, _PhaseSampler]:
+    m = _MODELS[key]
     return {ph["name"]: _PhaseSampler(m, i) for i, ph in enumerate(m.meta["phases"]) if ph["kind"] == "numeric"}
 
 
-#: models seen, by generated module (the sampler cache is keyed by module name)
-_MODELS: dict[str, Model] = {}
+#: models seen, by generated module and formulation hash (the sampler cache's key)
+_MODELS: dict[str, GeneratedModel] = {}
 
 
-def _resolve(model) -> Model:
-    m = getattr(model, "model", model)          # a StepMap carries its Model
-    m = load_model(m) if isinstance(m, str) else m
-    if not isinstance(m, Model):
-        raise ValueError(f"model must be a model name, a loaded Model or a StepMap, not {type(model).__name__}")
-    _MODELS.setdefault(m.module, m)
+def _resolve(model) -> GeneratedModel:
+    m = getattr(model, "model", model)          # a StepMap carries its GeneratedModel
+    m = generated_model(m)
+    _MODELS.setdefault(_key(m), m)
     return m
+
+
+def _key(m: GeneratedModel) -> str:
+    """The sampler cache's key: a model rebuilt under the same module name is another model."""
+    return f"{m.module}:{m.formulation_hash}"
 
 
 def _first_negative(values, codes) -> Failure:
@@ -138,7 +142,7 @@ def _times(T: float, dt: float) -> np.ndarray:
     return np.r_[s[s < T], T] if T > 0 else np.zeros(1)
 
 
-def _points(m: Model, phase: str, ts, Z, c, u, p) -> np.ndarray | None:
+def _points(m: GeneratedModel, phase: str, ts, Z, c, u, p) -> np.ndarray | None:
     """The drawing's points at phase times ``ts`` and states ``Z`` (rows), or None."""
     if m.meta.get("drawing") is None:
         return None
@@ -153,7 +157,7 @@ def step_motion(model, x, controls=None, parameters=None, *, dt: float) -> StepM
     Parameters
     ----------
     model
-        A model name, a loaded :class:`~stepmap.optim.core.model.Model` or a ``StepMap``.
+        A model name, a loaded :class:`~stepmap.optim.core.model.GeneratedModel` or a ``StepMap``.
     x, controls, parameters
         Section state, controls and parameters (by name or as vectors; None: the defaults).
     dt
@@ -165,7 +169,7 @@ def step_motion(model, x, controls=None, parameters=None, *, dt: float) -> StepM
     """
     m = _resolve(model)
     if not (np.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        raise InputError(f"dt must be a positive number of seconds, got {dt!r}")
     xv = m.state_vector(x)
     u, p = controls, parameters
     uv = m.control_vector() if u is None else (m.control_vector(u) if isinstance(u, Mapping)
@@ -178,7 +182,7 @@ def step_motion(model, x, controls=None, parameters=None, *, dt: float) -> StepM
     z = np.asarray(z, dtype=float).ravel()
     failure = _first_negative(fail, meta["entry_failures"])
     phases, t0 = [], 0.0
-    samplers = _samplers(m.module)
+    samplers = _samplers(_key(m))
     q0 = np.zeros(len(meta["quadratures"]))
     for ph in meta["phases"] if not failure else ():
         name = ph["name"]
@@ -219,7 +223,7 @@ def trajectory(model, x, controls=None, parameters=None, *, steps: int = 1, dt: 
     Parameters
     ----------
     model
-        A model name, a loaded Model or a StepMap.
+        A model name, a loaded GeneratedModel or a StepMap.
     x
         The first section state.
     controls
@@ -241,11 +245,11 @@ def trajectory(model, x, controls=None, parameters=None, *, steps: int = 1, dt: 
     """
     m = _resolve(model)
     if not isinstance(steps, (int, np.integer)) or steps < 1:
-        raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+        raise InputError(f"steps must be an integer >= 1, got {steps!r}")
     per_step = isinstance(controls, (list, tuple)) and len(controls) > 0 \
         and isinstance(controls[0], (Mapping, list, tuple, np.ndarray))
     if per_step and len(controls) < steps:
-        raise ValueError(f"controls: {len(controls)} sets given for {steps} steps")
+        raise InputError(f"controls: {len(controls)} sets given for {steps} steps")
     xs = [m.state_vector(x)]
     motions: list[StepMotion] = []
     failure = Failure.NONE
