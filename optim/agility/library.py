@@ -17,7 +17,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ..core.limit_cycle import LimitCycle, fixed_point
+from ..core import limit_cycle
+from ..core.limit_cycle import LimitCycle
 from ..core.lyapunov import QuadraticLyapunov
 from ..control.oclf import OCLF
 from ..infra.parallel import Executor
@@ -153,7 +154,7 @@ class CycleLibrary:
         """The cycle through apex ``fixed_point`` (solved once; ValueError if no cycle exists)."""
         prob = self.problem(fixed_point, S)
         if prob not in self._cycles:
-            lc = fixed_point(self.model, prob.fixed_point, free=("theta",))
+            lc = limit_cycle.fixed_point(self.model, prob.fixed_point, free=("theta",))
             if not lc.ok:
                 raise ValueError(f"fixed_point: no limit cycle through {prob.fixed_point} ({lc.status})")
             self._cycles[prob] = Cycle(prob, lc, self._load(prob))
