@@ -101,7 +101,8 @@ def passive_cycle(model: StepMap | str = "simplest_walker", parameters: Mapping[
     params = dict(parameters or {}, actuated=0.0)
     u = m.control_vector({PUSH: push} if PUSH in m.control_names else {})
     lc = fixed_point(F, guess, u, m.parameter_vector(params))
-    return _cycle(F, lc.state, u, m.parameter_vector(params), lc.multipliers, lc.residual, lc.status)
+    status = "converged" if lc.ok else (lc.message or str(lc.status))
+    return _cycle(F, lc.state, u, m.parameter_vector(params), lc.multipliers, lc.residual, status)
 
 
 def _cycle(F: StepMap, state: Mapping[str, float], u: np.ndarray, p: np.ndarray, multipliers, residual,
