@@ -524,6 +524,17 @@ def _family_text(rows: list[dict], nominal) -> str:
     return text
 
 
+def _nominal_hip_cot(study: RobustnessStudy) -> str:
+    """What the hip COT is at sigma = 0, from the study."""
+    at0 = [r.hip_cot for r in study.rows if r.sigma == 0]
+    if not at0:
+        return ""
+    if max(at0) > 0:
+        return (f"Here the hip COT at sigma = 0 is {min(at0):.3g} to {max(at0):.3g}: the cubic swing trajectories do hip "
+                "work even on the nominal cycle.")
+    return "Here the hip COT at sigma = 0 is zero as well."
+
+
 @target("kuo-robustness", "Figs. 10-13: foot placement vs push-off OCLF on step-ups and step-downs")
 def run_kuo_robustness(ctx: Context) -> Report:
     cyc = kuo_nominal_cycle(THESIS["kuo"]["speed"], THESIS["kuo"]["k"])
@@ -566,8 +577,8 @@ def run_kuo_robustness(ctx: Context) -> Report:
                 [(r.controller, r.sigma, r.steps_to_failure, r.mean_abs_phi_minus, r.mean_push, r.hip_cot, r.push_cot,
                   ", ".join(f"{k} {v}" for k, v in r.failures.items())) for r in study.rows], 4), "",
           "Thesis (3.5.3): similar steps to failure for both strategies and all c (no actuator limits); a steeper "
-          "drop for step-ups than step-downs; hip COT zero at sigma = 0 (the nominal swing is passive; here the "
-          "cubic trajectories do hip work even on the nominal cycle).", ""] + \
+          "drop for step-ups than step-downs; hip COT zero at sigma = 0 (the nominal swing is passive).  "
+          + _nominal_hip_cot(study), ""] + \
         [figure(p, cap) for p, cap in zip(paths, ("Fig. 10: steps to failure", "Fig. 11: control actions",
                                                  "Fig. 12: hip cost of transport", "Fig. 13: push-off cost of transport"))]
     extra = ("mean_abs_phi_minus", "mean_push", "hip_cot", "push_cot")
