@@ -166,8 +166,9 @@ def run_basin(ctx: Context) -> Report:
                      {"n_steps": 50, "points": points, "tol": tol, "gammas": gammas.tolist()})
     md = [f"Basin = the mid-stance rates from which {50} steps complete (swing state at mid-stance kept at the "
           f"passive cycle's), ends bracketed to {tol:g} with {points} rates per side and round.  Slope range "
-          f"{gammas.min():g} to {gammas.max():g} rad ({gammas.size} slopes; the thesis does not state its range; "
-          "the passive period-one cycle is stable up to about 0.0151).", "",
+          f"{gammas.min():g} to {gammas.max():g} rad ({gammas.size} slopes; the thesis does not state its range); "
+          f"the passive period-one cycle's largest |multiplier| there is {max(abs(c.multipliers[0]) for c in cycles):.3f}.",
+          "",
           table(["controller", "area (integral of width d gamma)", "ratio to passive", "thesis"],
                 [(b.controller, b.area, b.area / passive.area, "withheld; 'an order of magnitude'" if i else "—")
                  for i, b in enumerate(merged)], 4),
