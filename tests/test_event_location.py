@@ -95,9 +95,8 @@ def _graze_step_map():
 
     import sympy as sp
 
-    from stepmap.optim.core.model import Model
+    import stepmap
     from stepmap.optim.core.step_map import StepMap
-    from stepmap.symbolic.codegen import module_source
     from stepmap.symbolic.model import ModelBuilder, t
 
     b = ModelBuilder("graze", "a guard that dips under zero briefly", "test of the event-location contract")
@@ -112,9 +111,7 @@ def _graze_step_map():
     ph.integration(1, max_duration=1.5, steps_per_scale=10, timeout_failure="EVENT_NOT_FOUND")
     ph.then({y_k: y})
     b.output("time", sp.Symbol("T_rise", real=True), "phase time")
-    module = types.ModuleType("graze")
-    exec(module_source(b.freeze(), "graze"), module.__dict__)
-    return StepMap(Model(name="graze", module="graze", meta=module.META, functions=module.build()), compile=False)
+    return StepMap(stepmap.load_model(b.freeze()), compile=False)
 
 
 @pytest.mark.parametrize("depth", [1e-4, 1e-6, 1e-8])

@@ -274,7 +274,10 @@ class PhaseIntegrator:
         crossed, frac, graze = [], [], []
         for i, e in enumerate(ev_meta):
             if e["kind"] == "guard":
-                cr = ca.logic_and(ca.logic_and(g0[i] > -EVENT_TOL, g1[i] <= 0), ca.logic_and(g1[i] < g0[i], en1[i] > 0))
+                # enabled at either end: the located state is checked again (_landing_ok), since a guard
+                # may be enabled where it crosses and no longer at the step's end
+                cr = ca.logic_and(ca.logic_and(g0[i] > -EVENT_TOL, g1[i] <= 0),
+                                  ca.logic_and(g1[i] < g0[i], ca.logic_or(en0[i] > 0, en1[i] > 0)))
                 if e["once"]:
                     cr = ca.logic_and(cr, fired_s[i] < 0.5)
                 # a graze: the guard comes back up inside the step that crosses it
