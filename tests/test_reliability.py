@@ -223,11 +223,11 @@ def test_a_scheduler_without_workers_is_a_user_error():
 
 
 def test_what_a_worker_returns_is_checked(tmp_path):
-    def wrong_rows(items):
-        return {"x": np.zeros(len(items) + 1)}
+    def other_columns(items):
+        return {"x" if items[0] == 1 else "z": np.zeros(len(items))}
 
-    with pytest.raises(RuntimeError, match="rows"):
-        run_chunked(wrong_rows, [1, 2, 3], tmp_path / "j", SPEC, chunk_size=2)
+    with pytest.raises(RuntimeError, match="columns"):
+        run_chunked(other_columns, [1, 2, 3], tmp_path / "j", SPEC, chunk_size=2)
 
 
 # -- 4. inputs that bypassed validation -----------------------------------------------------------------------

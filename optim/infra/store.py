@@ -252,7 +252,7 @@ def run_chunked(fn: Callable[[Sequence], Mapping[str, np.ndarray]], items: Seque
     with both keys.  Without ``resume`` an existing folder's chunks are discarded.  ``directory``
     is made absolute before any task leaves this process (Dask workers have their own working
     directory; on several machines it must be on a shared file system).  What comes back from a
-    worker is checked: one verified chunk file per task, one row per item.
+    worker is checked: one verified chunk file per task, the same columns in every chunk.
     """
     directory = Path(directory).absolute()
     key = job_key(spec)
@@ -286,10 +286,11 @@ def run_chunked(fn: Callable[[Sequence], Mapping[str, np.ndarray]], items: Seque
             except DamagedFileError as exc:
                 raise RuntimeError(f"a worker wrote a damaged chunk: {exc}") from None
     out: dict[str, list] = {}
-    for i, part in enumerate(parts):
+    columns = set(loaded[0]) if parts else set()
+    for i in range(len(parts)):
+        if set(loaded[i]) != columns:
+            raise RuntimeError(f"{paths[i]}: columns {sorted(loaded[i])} differ from the first chunk's {sorted(columns)}")
         for k, v in loaded[i].items():
-            if len(v) != len(part):
-                raise RuntimeError(f"{paths[i]}: column {k!r} has {len(v)} rows for {len(part)} items")
             out.setdefault(k, []).append(v)
     return {k: np.concatenate(v) for k, v in out.items()}
 
