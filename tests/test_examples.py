@@ -28,7 +28,7 @@ def errors(text: str, label: str) -> list[float]:
 
 @pytest.mark.parametrize("path", SCRIPTS, ids=[p.stem for p in SCRIPTS])
 def test_example_runs_and_starts_with_a_gallery_title(path, tmp_path):
-    doc = path.read_text().split('"""')[1].splitlines()
+    doc = path.read_text().split('"""')[1].strip().splitlines()
     assert doc[0].strip() and set(doc[1].strip()) == {"="}, "a sphinx-gallery title: text, then ===="
     if path.stem == "rimless_wheel":
         return                                      # run (with its checks) below
