@@ -117,3 +117,20 @@ def test_oclf_bad_usage_exits_2(capsys, argv, match):
 def test_oclf_state_outside_the_domain_exits_2(capsys):
     code, _, err = run(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=-1", "y=1.48")
     assert code == 2 and "state: xdot" in err
+
+
+def test_json_stdout_carries_only_the_document(capsys, monkeypatch):
+    """Solver banners (qpOASES prints its licence through CasADi's stdout on first use) must not
+    break ``--json``: everything else printed during the command goes to stderr."""
+    from stepmap.optim.core import limit_cycle
+
+    real = limit_cycle.fixed_point
+
+    def chatty(*args, **kwargs):
+        print("qpOASES -- a banner printed by a solver")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(limit_cycle, "fixed_point", chatty)
+    code, out, err = run(capsys, "limit-cycle", "hopper", "--state", "xdot=5", "y=1.3", "--json")
+    assert code == 0 and "banner" in err and "banner" not in out
+    assert json.loads(out)["controls"]["theta"] == pytest.approx(0.3465, abs=1e-4)   # thesis 5.5.1

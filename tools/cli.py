@@ -29,6 +29,7 @@ import math
 import os
 import sys
 import traceback
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -66,11 +67,31 @@ def _options(items: Sequence[str] | None) -> dict[str, str]:
     return out
 
 
+#: where ``--json`` writes its document while every other print goes to standard error
+_JSON_STREAM = None
+
+
+@contextmanager
+def _json_only_on_stdout(enabled: bool):
+    """With ``--json``, standard output carries the JSON document alone: whatever else is printed
+    on the way (solver banners such as qpOASES's, CasADi's messages, progress) goes to standard
+    error, so that ``stepmap ... --json | jq`` always parses."""
+    global _JSON_STREAM
+    if not enabled:
+        yield
+        return
+    _JSON_STREAM, sys.stdout = sys.stdout, sys.stderr
+    try:
+        yield
+    finally:
+        sys.stdout, _JSON_STREAM = _JSON_STREAM, None
+
+
 def _print(obj, as_json: bool, text: str) -> None:
     if as_json:
         from ..optim.infra.store import dumps
 
-        print(dumps(obj, indent=2))
+        print(dumps(obj, indent=2), file=_JSON_STREAM or sys.stdout)
     else:
         print(text)
 
@@ -483,7 +504,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     with the traceback for anything else (a bug to report)."""
     args = parser().parse_args(argv)
     try:
-        return args.func(args)
+        with _json_only_on_stdout(bool(getattr(args, "json", False))):
+            return args.func(args)
     except InputError as exc:
         print(f"stepmap {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_USAGE
