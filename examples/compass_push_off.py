@@ -29,7 +29,8 @@ import stepmap.optim as so  # noqa: E402
 from stepmap.models import declaration  # noqa: E402
 
 QUICK = os.environ.get("STEPMAP_EXAMPLES_QUICK") == "1"
-HERE = Path(__file__).resolve().parent
+# the folder of this script (sphinx-gallery runs it from there without __file__)
+HERE = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()
 
 t0 = time.perf_counter()
 frozen = declaration(str(HERE / "models" / "compass_push_off.py"))     # runs build(): SymPy derivation

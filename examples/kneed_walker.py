@@ -21,7 +21,9 @@ import numpy as np
 import stepmap
 from stepmap.optim import fixed_point, step_map
 
-MODEL_FILE = Path(__file__).resolve().parent / "models" / "kneed_walker.py"
+# the folder of this script (sphinx-gallery runs it from there without __file__)
+HERE = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()
+MODEL_FILE = HERE / "models" / "kneed_walker.py"
 QUICK = os.environ.get("STEPMAP_EXAMPLES_QUICK") == "1"
 
 

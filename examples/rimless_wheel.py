@@ -27,7 +27,8 @@ import stepmap  # noqa: E402
 import stepmap.optim as so  # noqa: E402
 
 QUICK = os.environ.get("STEPMAP_EXAMPLES_QUICK") == "1"
-HERE = Path(__file__).resolve().parent
+# the folder of this script (sphinx-gallery runs it from there without __file__)
+HERE = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()
 
 model = stepmap.load_model(HERE / "models" / "rimless_wheel.py")
 F = so.step_map(model)
