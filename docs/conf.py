@@ -48,6 +48,9 @@ numpydoc_show_class_members = False
 numpydoc_validation_checks = set()
 
 # -- the gallery ----------------------------------------------------------------------------
+# examples/models/ holds the users' model files that the examples load; they share the examples'
+# names but are neither executed (ignore_pattern) nor rendered, so no gallery link can break
+suppress_warnings = ["sphinx_gallery.duplicate_filename"]
 sphinx_gallery_conf = {
     "examples_dirs": [str(DOCS.parent / "examples")],
     "gallery_dirs": [str(DOCS / "auto_examples")],

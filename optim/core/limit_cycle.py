@@ -46,7 +46,7 @@ class LimitCycle:
     failure code when the step map fails at the answer, ``message`` the details.  ``stable`` is
     True when every Floquet multiplier has modulus below one (a unit multiplier, as in a
     conservative map, is not asymptotically stable); ``max_multiplier`` is the largest modulus.
-    ``residual`` is max |F(x*, u*) - x*| re-evaluated on the exact step map.
+    ``residual`` is ``max |F(x*, u*) - x*|`` re-evaluated on the exact step map.
     """
 
     model: str
@@ -72,7 +72,7 @@ class LimitCycle:
 
     @property
     def max_multiplier(self) -> float:
-        """Largest |multiplier| (NaN when the step fails at the answer)."""
+        """Largest ``|multiplier|`` (NaN when the step fails at the answer)."""
         return float(np.abs(self.multipliers).max())
 
     def nontrivial_multipliers(self, tol: float = 1e-6) -> np.ndarray:
@@ -142,7 +142,7 @@ def fixed_point(model: StepMap | str, state=None, controls=None, parameters=None
         Newton on the whole step map, or root finding on the multiple-shooting transcription
         (square problems only: the state, or as many free controls as states).
     tol : float
-        Periodicity tolerance, max |F(x, u) - x|.
+        Periodicity tolerance, ``max |F(x, u) - x|``.
     max_iter : int
         Newton iterations.
     mesh : shooting.Mesh, optional
