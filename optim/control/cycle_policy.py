@@ -45,7 +45,7 @@ INPUTS = ("relative", "absolute")
 
 @lru_cache(maxsize=None)
 def _theta_star(model: str, xdot: float, y: float) -> float:
-    lc = fixed_point(model, [xdot, y], free=("theta",))
+    lc = fixed_point(model, [xdot, y])            # the controls the model declares free (the hopper: theta)
     if not lc.ok:
         raise InputError(f"fixed: no limit cycle through ({xdot}, {y}) ({lc.status})")
     return float(lc.controls["theta"])
