@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from stepmap.optim.agility.compose import REACHED, funnel_transition
+from stepmap.status import Status
 from stepmap.optim.control.energy_switch import EnergySwitch
 from stepmap.optim.agility.library import UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary, leg_force_bound
 from stepmap.optim.core.model import builtin_model
@@ -35,7 +36,7 @@ def _consistent(plan):
 def test_example_1_decays_by_one_minus_alpha_per_step():
     """5.5.1: {4.20, 1.48} -> {5, 1.3}, S* = diag(1, 11.1): V = 1, 0.1, 0.01 (printed to 1-2 digits)."""
     plan = funnel_transition(_library((5.0, 1.3)), (4.20, 1.48), (5.0, 1.3))
-    assert plan.reached and plan.n_steps >= 2
+    assert plan.ok and plan.n_steps >= 2
     V = [s.V for s in plan.steps] + [plan.steps[-1].V_next]
     assert V[0] == pytest.approx(1.0, abs=5e-3)
     assert V[1] == pytest.approx(0.1, abs=5e-3) and V[2] == pytest.approx(0.01, abs=5e-4)
@@ -47,7 +48,7 @@ def test_example_1_decays_by_one_minus_alpha_per_step():
 def test_example_2_brakes_on_the_first_step():
     """5.5.2: from {1.957, 1.5085} the TE exceeds TE*, so the first step brakes (P^b > 0, P^t = 0)."""
     plan = funnel_transition(_library((2.0, 1.3)), (1.957, 1.5085), (2.0, 1.3))
-    assert plan.reached
+    assert plan.ok
     sw = EnergySwitch.for_model(builtin_model("hopper"), (2.0, 1.3), builtin_model("hopper").parameter_vector())
     assert sw.energy((1.957, 1.5085)) > sw.TE0
     first = plan.steps[0].controls
@@ -66,7 +67,8 @@ def example_3(table_ii_library):
 def test_example_3_reaches_the_goal_in_a_comparable_number_of_steps(example_3):
     """5.5.3: 7 steps without actuator bounds, 9 with the 12 m g bound (thesis); within 2 steps."""
     free, bounded = example_3
-    assert free.status == REACHED and bounded.status == REACHED
+    assert free.reason == REACHED and bounded.reason == REACHED
+    assert free.ok and bounded.status is Status.SOLVED
     assert abs(free.n_steps - 7) <= 2 and abs(bounded.n_steps - 9) <= 2
     assert all(s.outputs["F_max"] <= 12 * 80 * 10 * (1 + 1e-9) for s in bounded.steps)
     for plan in example_3:

@@ -46,8 +46,8 @@ def test_peer_subset_with_the_energy_switch():
     U = cmp.controls
     assert np.all(U[d <= 0, 1] == 0.0) and np.all(U[d >= 0, 2] == 0.0)
     # SNOPT's rows (all structured): the same pattern, as the finding says
-    peer = table.controls[table.solved]
-    dp = (TE(table.state) - TE(table.fixed))[table.solved]
+    peer = table.controls[table.ok]
+    dp = (TE(table.state) - TE(table.fixed))[table.ok]
     assert np.all(peer[dp < 0, 1] == 0.0) and np.all(peer[dp > 0, 2] == 0.0)
 
 

@@ -285,7 +285,7 @@ def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
     out = output_path(out)
     X = plan.states
     if len(X) < 2:
-        raise InputError(f"plan: no step taken ({plan.status}); nothing to animate")
+        raise InputError(f"plan: no step taken ({plan.reason}); nothing to animate")
     cols = 2 if motion is not None else 1
     fig, axes = plt.subplots(1, cols, figsize=(5.2 * cols, 4.2), dpi=80, squeeze=False)
     ax = axes[0, 0]
@@ -299,7 +299,7 @@ def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
     (path,) = ax.plot([], [], "o-", color="k", lw=1.2, ms=4)
     ax.set_xlabel("apex speed xdot")
     ax.set_ylabel("apex height y")
-    ax.set_title(f"funnel transition: {plan.n_steps} steps, {plan.status}", fontsize=10)
+    ax.set_title(f"funnel transition: {plan.n_steps} steps, {plan.reason}", fontsize=10)
     ax.legend(fontsize=7, loc="best")
     update_motion, apex_frames = None, None
     if motion is not None and motion.drawing is not None:
@@ -453,8 +453,8 @@ def _funnel(args, out: Path) -> int:
     motion = trajectory(args.model, plan.start, [s.controls for s in plan.steps], steps=len(plan.steps)) \
         if plan.steps else None
     animate_funnel(lib, plan, out, motion=motion)
-    print(f"wrote {out}: {plan.n_steps} steps, {plan.status}")
-    return 0 if plan.reached else 1
+    print(f"wrote {out}: {plan.n_steps} steps, {plan.reason}")
+    return 0 if plan.ok else 1
 
 
 def stepping_stone_run(seed: int = 0):

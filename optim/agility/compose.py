@@ -4,9 +4,10 @@ At every apex k, among the library's cycles whose estimated ROA contains x_k (V_
 take the one whose fixed point is closest to the goal (Euclidean in (xdot, y)), apply its OCLF
 control for one exact step, and repeat until |x_k - x_goal| < delta.  Because the OCLF condition
 holds at every step, each controller drives V_i down by (1 - alpha) until the state enters the ROA
-of a cycle closer to the goal (a funnel, Burridge et al. 1999).  The run stops ``status`` "reached",
-"outside every ROA", "no control" (no OCLF solution), "stalled at a fixed point" (converged to a
-cycle whose fixed point lies in no ROA closer to the goal) or "max steps".
+of a cycle closer to the goal (a funnel, Burridge et al. 1999).  A run ends with a
+:class:`~stepmap.status.Status` and a ``reason``: ``SOLVED`` "reached"; ``INFEASIBLE`` "outside
+every ROA" or "no control" (no OCLF solution); ``FAILED`` "stalled at a fixed point" (converged to
+a cycle whose fixed point lies in no ROA closer to the goal); ``MAX_ITERATIONS`` "max steps".
 
 Optional actuator bounds (5.5.3: leg force <= 12 m g) replace the library's path bounds during the
 transition while the ROAs stay those estimated for the library; where the bounded OCLF has no
@@ -16,18 +17,24 @@ thesis observes with actuator limits).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 import numpy as np
 
 from ..core.lyapunov import check_alpha
+from ..core.step_map import step_map
 from ...errors import InputError
+from ...status import Status
 from .library import Cycle, CycleLibrary
 from ..control.oclf import OCLFSolution
 
 REACHED, OUTSIDE, NO_CONTROL, STALLED, MAX_STEPS = ("reached", "outside every ROA", "no control",
                                                    "stalled at a fixed point", "max steps")
+#: the status each ending reports
+STATUS = {REACHED: Status.SOLVED, OUTSIDE: Status.INFEASIBLE, NO_CONTROL: Status.INFEASIBLE,
+          STALLED: Status.FAILED, MAX_STEPS: Status.MAX_ITERATIONS}
 
 
 @dataclass(frozen=True)
@@ -36,13 +43,13 @@ class FunnelStep:
 
     k: int
     cycle: int                           # 1-based number of the cycle in the library (speed order)
-    fixed_point: tuple[float, float]
-    state: tuple[float, float]
+    fixed_point: tuple[float, ...]
+    state: tuple[float, ...]
     V: float                             # V_i(x_k) for the chosen cycle
     c: float                             # its ROA level
     candidates: tuple[int, ...]          # every cycle whose ROA contains x_k
     controls: dict[str, float]
-    next_state: tuple[float, float]
+    next_state: tuple[float, ...]
     V_next: float
     alpha: float                         # the decay imposed (the library's unless relaxed)
     outputs: dict[str, float] = field(repr=False)
@@ -50,32 +57,37 @@ class FunnelStep:
 
     @property
     def dE_k(self) -> float:
-        """E^k - E_i^k (Tables I and III)."""
-        return float(self.outputs["E_k"]) - self.E_k_cycle
+        """E^k - E_i^k (Tables I and III); NaN for a model without an ``E_k`` output."""
+        return float(self.outputs["E_k"]) - self.E_k_cycle if "E_k" in self.outputs else math.nan
 
     def row(self) -> dict:
-        """The thesis's columns (Tables I and III) and the Lyapunov values."""
-        o = self.outputs
-        return {"k": self.k, "cycle": self.cycle, "x": list(self.state), "theta": self.controls["theta"],
-                "Pb": self.controls["Pb"], "Pt": self.controls["Pt"], "dE_k": self.dE_k, "E_b": o["E_b"],
-                "E_t": o["E_t"], "mcot": o["mcot"], "F_max": o["F_max"], "V": self.V, "V_next": self.V_next,
-                "alpha": self.alpha, "fixed_point": list(self.fixed_point), "candidates": list(self.candidates)}
+        """The thesis's columns (Tables I and III: the controls, dE_k and the step's outputs) and
+        the Lyapunov values."""
+        return {"k": self.k, "cycle": self.cycle, "x": list(self.state), **self.controls, "dE_k": self.dE_k,
+                **self.outputs, "V": self.V, "V_next": self.V_next, "alpha": self.alpha,
+                "fixed_point": list(self.fixed_point), "candidates": list(self.candidates)}
 
 
 @dataclass(frozen=True)
 class FunnelPlan:
-    """A transition: its steps, why it stopped (``status``) and the final state."""
+    """A transition: its steps, how it ended (``status`` and ``reason``) and the final state."""
 
-    start: tuple[float, float]
-    goal: tuple[float, float]
+    start: tuple[float, ...]
+    goal: tuple[float, ...]
     delta: float
     steps: tuple[FunnelStep, ...]
-    status: str
-    final_state: tuple[float, float]
+    reason: str
+    final_state: tuple[float, ...]
 
     @property
-    def reached(self) -> bool:
-        return self.status == REACHED
+    def status(self) -> Status:
+        """``SOLVED`` when the goal was reached (see the module docstring for the others)."""
+        return STATUS[self.reason]
+
+    @property
+    def ok(self) -> bool:
+        """True when the goal was reached."""
+        return self.status.ok
 
     @property
     def n_steps(self) -> int:
@@ -88,26 +100,28 @@ class FunnelPlan:
 
     @property
     def controls(self) -> np.ndarray:
-        return np.array([[s.controls[n] for n in ("theta", "Pb", "Pt")] for s in self.steps]).reshape(-1, 3)
+        """u_0, ..., u_{n-1}, one column per control in declaration order."""
+        names = list(self.steps[0].controls) if self.steps else []
+        return np.array([[s.controls[n] for n in names] for s in self.steps]).reshape(-1, len(names))
 
     @property
     def energy(self) -> float:
-        """Actuator work summed over the steps (J)."""
-        return float(sum(s.outputs["energy"] for s in self.steps))
+        """Actuator work summed over the steps (J); NaN for a model without an ``energy`` output."""
+        return float(sum(s.outputs.get("energy", math.nan) for s in self.steps))
 
     def rows(self) -> list[dict]:
         return [s.row() for s in self.steps]
 
     def as_json(self) -> dict:
-        return {"start": list(self.start), "goal": list(self.goal), "delta": self.delta, "status": self.status,
-                "steps": self.n_steps, "final_state": list(self.final_state), "energy": self.energy,
+        return {"start": list(self.start), "goal": list(self.goal), "delta": self.delta, "status": str(self.status),
+                "reason": self.reason, "steps": self.n_steps, "final_state": list(self.final_state), "energy": self.energy,
                 "rows": self.rows()}
 
 
-def _state(x, what: str) -> np.ndarray:
+def _state(x, what: str, names: Sequence[str]) -> np.ndarray:
     v = np.asarray(list(x.values()) if isinstance(x, Mapping) else x, dtype=float).ravel()
-    if v.shape != (2,) or not np.all(np.isfinite(v)):
-        raise InputError(f"{what}: a finite apex state (xdot, y) expected, got {x}")
+    if v.shape != (len(names),) or not np.all(np.isfinite(v)):
+        raise InputError(f"{what}: a finite section state ({', '.join(names)}) expected, got {x}")
     return v
 
 
@@ -125,7 +139,8 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
     """Algorithm 1 from ``start`` to ``goal`` over the library's cycles (their ROAs must be
     estimated).  ``path_max``: actuator bounds for the transition (e.g. ``{"F_max": 12 m g}``);
     ``relax``: smaller decay rates tried, in order, where the OCLF has no solution at alpha."""
-    x, g = _state(start, "start"), _state(goal, "goal")
+    names = tuple(q.name for q in step_map(library.model).model.section)
+    x, g = _state(start, "start", names), _state(goal, "goal", names)
     if not (np.isfinite(delta) and delta > 0):
         raise InputError(f"delta must be positive, got {delta}")
     if max_steps < 1:
@@ -136,21 +151,21 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
     if missing:
         raise InputError(f"library: estimate the ROAs first (none for {missing})")
     alphas = [library.alpha] + [check_alpha(a, "relax") for a in relax]
-    steps, status, warm = [], MAX_STEPS, None
+    steps, reason, warm = [], MAX_STEPS, None
     for k in range(max_steps):
         if np.linalg.norm(x - g) < delta:
-            status = REACHED
+            reason = REACHED
             break
         cyc = choose_cycle(library, x, g)
         if cyc is None:
-            status = OUTSIDE
+            reason = OUTSIDE
             break
         if np.linalg.norm(x - cyc.fixed_point) < delta:
-            status = STALLED            # converged to a cycle whose fixed point no closer ROA contains
+            reason = STALLED            # converged to a cycle whose fixed point no closer ROA contains
             break
         sol, alpha = _control(cyc, x, warm, path_max, alphas)
         if sol is None:
-            status = NO_CONTROL
+            reason = NO_CONTROL
             break
         steps.append(FunnelStep(k, library.index(cyc), tuple(cyc.problem.fixed_point), tuple(x), sol.V, cyc.c,
                                 tuple(library.index(c) for c in library.containing(x)), dict(sol.controls),
@@ -158,8 +173,8 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
         x, warm = np.array(list(sol.next_state.values())), sol
     else:
         if np.linalg.norm(x - g) < delta:
-            status = REACHED
-    return FunnelPlan(tuple(_state(start, "start")), tuple(g), float(delta), tuple(steps), status, tuple(x))
+            reason = REACHED
+    return FunnelPlan(tuple(_state(start, "start", names)), tuple(g), float(delta), tuple(steps), reason, tuple(x))
 
 
 def _control(cyc: Cycle, x, warm, path_max, alphas) -> tuple[OCLFSolution | None, float]:
@@ -172,4 +187,4 @@ def _control(cyc: Cycle, x, warm, path_max, alphas) -> tuple[OCLFSolution | None
 
 
 __all__ = ["FunnelStep", "FunnelPlan", "funnel_transition", "choose_cycle", "REACHED", "OUTSIDE", "NO_CONTROL",
-           "STALLED", "MAX_STEPS"]
+           "STALLED", "MAX_STEPS", "STATUS"]

@@ -7,7 +7,7 @@
    the level sets V = c' <= c.  Grid levels c' = 1/L, ..., 1 (n points each at equally spaced
    angles, 4.3.3) are solved first; then c is bisected between the last grid level below which
    every point is feasible and the first with an infeasible point.  "Exists" means the solve's
-   status is "solved": IPOPT converged and the controls, re-simulated on the exact step map,
+   status is ``Status.SOLVED``: IPOPT converged and the controls, re-simulated on the exact step map,
    satisfy the decrease condition and every bound.
 
 Samples are solved in parallel by :func:`~stepmap.optim.control.tabulation.tabulate` (chunks of
@@ -28,6 +28,7 @@ from ..infra.parallel import Executor, SerialExecutor
 from ..core.step_map import step_map
 from ..control.tabulation import OCLFSpec, Samples, tabulate
 from ...errors import InputError
+from ...status import Status
 
 
 def ground_touching_axes(fixed_point, l0: float = 1.0, s1: float = 1.0) -> tuple[float, float]:
@@ -88,14 +89,18 @@ class StateSolves:
     """OCLF solves of a set of start states: status per state, controls, exact-map V_next, MCOT."""
 
     states: np.ndarray
-    status: tuple[str, ...]
+    status: tuple[Status, ...]
     controls: np.ndarray
     V_next: np.ndarray
     mcot: np.ndarray
 
+    def __post_init__(self):
+        object.__setattr__(self, "status", tuple(Status(s) for s in self.status))
+
     @property
-    def solved(self) -> np.ndarray:
-        return np.array([s == "solved" for s in self.status], dtype=bool)
+    def ok(self) -> np.ndarray:
+        """Per state: its OCLF solve ended ``SOLVED`` (re-checked on the exact map)."""
+        return np.array([s.ok for s in self.status], dtype=bool)
 
     @classmethod
     def empty(cls, nx: int, nu: int) -> "StateSolves":
@@ -113,7 +118,7 @@ class LevelCheck:
 
     @property
     def feasible(self) -> bool:
-        return self.complete and bool(self.solves.solved.all())
+        return self.complete and bool(self.solves.ok.all())
 
 
 @dataclass(frozen=True)
@@ -141,12 +146,12 @@ class ROAEstimate:
     @property
     def infeasible_states(self) -> np.ndarray:
         """The samples without an OCLF control (on the levels above c)."""
-        bad = [lv.solves.states[~lv.solves.solved] for lv in self.levels]
+        bad = [lv.solves.states[~lv.solves.ok] for lv in self.levels]
         return np.vstack(bad) if bad else np.zeros((0, len(self.problem.fixed_point)))
 
     def as_json(self) -> dict:
         return {"problem": self.problem.as_json(), "c": self.c, "bracket": list(self.bracket), "n_solves": self.n_solves,
-                "levels": [{"c": lv.c, "points": len(lv.solves.status), "solved": int(lv.solves.solved.sum())}
+                "levels": [{"c": lv.c, "points": len(lv.solves.status), "solved": int(lv.solves.ok.sum())}
                            for lv in self.levels]}
 
 
@@ -242,7 +247,7 @@ def _check(todo, st: ROASettings, executor) -> None:
         if any(i.size for i in first) else [None] * len(todo)
     rest, jobs = [], []
     for (s, c), P, i, d in zip(todo, points, first, done):
-        if d is not None and not d.solved.all():
+        if d is not None and not d.ok.all():
             continue
         r = np.setdiff1d(np.arange(len(P)), i)
         rest.append((s, c, r))
@@ -252,7 +257,7 @@ def _check(todo, st: ROASettings, executor) -> None:
         parts = [p for p in (d, more.get((id(s), c))) if p is not None and len(p.status)]
         solves = _join(parts)
         order = np.r_[i, np.setdiff1d(np.arange(len(P)), i)][:len(solves.status)]
-        s.suspects.update(int(k) for k in order[~solves.solved])
+        s.suspects.update(int(k) for k in order[~solves.ok])
         s.checks[c] = LevelCheck(c, solves, complete=len(solves.status) == len(P))
 
 
@@ -264,7 +269,7 @@ def estimate_roa(problem: ROAProblem, executor: Executor | None = None,
 # -- certification by sampling -----------------------------------------------------------------
 @dataclass(frozen=True)
 class Certificate:
-    """Random states inside V <= c: ``solved`` (an OCLF control was found) and ``holds`` (its
+    """Random states inside V <= c: ``solves.ok`` (an OCLF control was found) and ``holds`` (its
     one-step decrease V(F(x, u)) <= (1 - alpha) V(x) re-simulated here on the exact map)."""
 
     c: float
@@ -297,10 +302,10 @@ def certify_by_sampling(problem: ROAProblem, c: float, n: int, rng: np.random.Ge
     F = step_map(problem.spec.model, **dict(problem.spec.options))
     V = lyap(X)
     Vn = np.full(n, np.nan)
-    for i in np.flatnonzero(sol.solved):
+    for i in np.flatnonzero(sol.ok):
         r = F(X[i], sol.controls[i])
         Vn[i] = lyap(r.next_vector) if r.ok else np.nan
-    holds = sol.solved & (Vn <= (1 - problem.alpha) * V + tol)
+    holds = sol.ok & (Vn <= (1 - problem.alpha) * V + tol)
     return Certificate(float(c), sol, V, Vn, holds)
 
 

@@ -42,7 +42,8 @@ class PeerTable:
         return len(self.V)
 
     @property
-    def solved(self) -> np.ndarray:
+    def ok(self) -> np.ndarray:
+        """Per sample: SNOPT reported it solved (exit flag 1)."""
         return self.exitflag == 1
 
     def take(self, rows) -> "PeerTable":
@@ -96,7 +97,7 @@ class PeerComparison:
         return np.array([s.solve_ms for s in self.solutions])
 
     def _stats(self, sel: np.ndarray) -> dict:
-        peer_ok = self.peer.solved & sel
+        peer_ok = self.peer.ok & sel
         both = peer_ok & self.ok
         diff = self.mcot[both] - self.peer.mcot[both]
         within = (self.ok & (self.mcot <= self.peer.mcot + MCOT_MARGIN))[peer_ok]
@@ -104,7 +105,7 @@ class PeerComparison:
         return {
             "rows": int(sel.sum()), "peer_solved": int(peer_ok.sum()), "stepmap_solved": int((self.ok & sel).sum()),
             "stepmap_solved_where_peer_solved": int(both.sum()),
-            "stepmap_solved_where_peer_failed": int((self.ok & sel & ~self.peer.solved).sum()),
+            "stepmap_solved_where_peer_failed": int((self.ok & sel & ~self.peer.ok).sum()),
             "feasible_where_peer_feasible": float(both.sum() / peer_ok.sum()) if peer_ok.any() else float("nan"),
             "share_mcot_within_1e-3": float(within.mean()) if within.size else float("nan"),
             "mcot_difference_min": float(diff.min()) if diff.size else float("nan"),

@@ -40,7 +40,7 @@ def _rows_table(s: dict) -> str:
 def _control_maps(cmp: PeerComparison, path):
     plt = pyplot()
     fig, ax = plt.subplots(2, 3, figsize=(13, 7), sharex=True, sharey=True)
-    peer_ok, ok = cmp.peer.solved, cmp.ok
+    peer_ok, ok = cmp.peer.ok, cmp.ok
     X = cmp.peer.state
     for j, (name, unit) in enumerate((("theta", "rad"), ("Pb", "N"), ("Pt", "N"))):
         both = np.r_[cmp.peer.controls[peer_ok, j], cmp.controls[ok, j]]
@@ -62,7 +62,7 @@ def _control_maps(cmp: PeerComparison, path):
 
 def _mcot_figure(cmp: PeerComparison, path):
     plt = pyplot()
-    both = cmp.peer.solved & cmp.ok
+    both = cmp.peer.ok & cmp.ok
     fig, ax = plt.subplots(figsize=(5.5, 4))
     ax.plot(cmp.peer.mcot[both], cmp.mcot[both], ".", ms=4)
     lim = [min(cmp.peer.mcot[both].min(), cmp.mcot[both].min()), cmp.peer.mcot[both].max()]
