@@ -9,7 +9,7 @@ import pytest
 
 from stepmap.optim.core.compile import NativeFunction, compiler
 from stepmap.optim.core.lyapunov import QuadraticLyapunov
-from stepmap.optim.control.policy import (NetworkPolicy, PolynomialPolicy, fit_network, fit_policy, fit_polynomial,
+from stepmap.optim.control.policy import (NetworkPolicy, PolynomialPolicy, fit_network_policy, fit_policy, fit_polynomial_policy,
                                   load_policy, verification_states, verify)
 from stepmap.optim.core.step_map import step_map
 from stepmap.optim.control.tabulation import Tabulation
@@ -60,7 +60,7 @@ def test_fit_recovers_a_known_polynomial_exactly(states, degree):
     if degree == 1:
         coef[:, 3:] = 0.0
     X = np.vstack([states, X_STAR])                     # the tie row: both forces 0
-    pol = fit_polynomial(table_of(X, switched(X, coef)), degree)
+    pol = fit_polynomial_policy(table_of(X, switched(X, coef)), degree)
     np.testing.assert_allclose(pol.coef, coef[:, :3 * degree], rtol=1e-9, atol=1e-9 * np.abs(coef).max())
     assert pol.n_params == 9 * degree and pol.kind == ("linear", "quadratic")[degree - 1]
     assert all(v["method"] == "lstsq" for v in pol.fit_info.values())
@@ -71,12 +71,12 @@ def test_fit_recovers_a_known_polynomial_exactly(states, degree):
 def test_quadratic_fit_of_linear_data_has_no_quadratic_terms(states):
     coef = QUAD.copy()
     coef[:, 3:] = 0.0
-    pol = fit_polynomial(table_of(states, switched(states, coef)), 2)
+    pol = fit_polynomial_policy(table_of(states, switched(states, coef)), 2)
     np.testing.assert_allclose(pol.coef[:, 3:], 0.0, atol=1e-8)
 
 
 def test_energy_switch_and_bounds_at_evaluation(states):
-    pol = fit_polynomial(table_of(states, switched(states, QUAD)), 2)
+    pol = fit_polynomial_policy(table_of(states, switched(states, QUAD)), 2)
     U = pol.batch(states)
     above, below = TE(states) > TE0, TE(states) < TE0
     assert np.all(U[~above, 1] == 0.0) and np.all(U[~below, 2] == 0.0) and (U[above, 1] > 0).all()
@@ -90,13 +90,13 @@ def test_negative_forces_are_constrained_with_cvxpy(states):
     U = switched(states, QUAD)
     above = TE(states) > TE0
     U[above, 1] = np.maximum(0.0, 4000.0 * (states[above, 1] - 1.3))     # zero on part of the region
-    pol = fit_polynomial(table_of(states, U), 1)
+    pol = fit_polynomial_policy(table_of(states, U), 1)
     assert pol.fit_info["Pb"]["method"].startswith("cvxpy")
     assert (pol.raw_batch(states[above])[:, 1] >= -1e-3).all()
 
 
 def test_casadi_expression_native_call_and_numpy_agree(states):
-    pol = fit_polynomial(table_of(states, switched(states, QUAD)), 2)
+    pol = fit_polynomial_policy(table_of(states, switched(states, QUAD)), 2)
     f = pol.function()
     for x in np.vstack([states[:25], X_STAR, [[5.0, 2.5]]]):
         u = pol.batch(x[None])[0]
@@ -106,7 +106,7 @@ def test_casadi_expression_native_call_and_numpy_agree(states):
 
 @pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
 def test_generated_c_computes_the_policy(states, tmp_path):
-    pol = fit_polynomial(table_of(states, switched(states, QUAD)), 2)
+    pol = fit_polynomial_policy(table_of(states, switched(states, QUAD)), 2)
     src = pol.generate_c(tmp_path / "policy.c")
     lib = tmp_path / "libpolicy.so"
     subprocess.run([compiler(), "-O2", "-shared", "-fPIC", str(src), "-o", str(lib), "-lm"], check=True)
@@ -117,8 +117,8 @@ def test_generated_c_computes_the_policy(states, tmp_path):
 
 def test_save_and_load_every_kind(states, tmp_path):
     table = table_of(states, switched(states, QUAD))
-    for pol in (fit_polynomial(table, 1), fit_polynomial(table, 2),
-                fit_network(table, hidden=(4,), restarts=1)):
+    for pol in (fit_polynomial_policy(table, 1), fit_polynomial_policy(table, 2),
+                fit_network_policy(table, hidden=(4,), restarts=1)):
         pol.save(tmp_path / pol.kind)
         back = load_policy(tmp_path / pol.kind)
         assert type(back) is type(pol) and back.kind == pol.kind and back.n_params == pol.n_params
@@ -128,14 +128,14 @@ def test_save_and_load_every_kind(states, tmp_path):
 def test_network_policy_fits_a_smooth_map(states):
     """Three networks (thesis 4.4.3.3): each control recovered to a small fraction of its range."""
     U = switched(states, QUAD)
-    pol = fit_network(table_of(states, U), hidden=(6,), restarts=1)
+    pol = fit_network_policy(table_of(states, U), hidden=(6,), restarts=1)
     assert isinstance(pol, NetworkPolicy) and pol.n_params == 3 * (2 * 6 + 6 + 6 + 1)
     err = np.abs(pol.batch(states) - U).max(axis=0)
     assert np.all(err < 5e-3 * np.ptp(U, axis=0)), err
 
 
 def test_verification_is_one_exact_step_of_the_policy(states):
-    pol = fit_polynomial(table_of(states, switched(states, QUAD)), 1)
+    pol = fit_polynomial_policy(table_of(states, switched(states, QUAD)), 1)
     X = verification_states(pol.context, 50, seed=1)
     assert np.all(QuadraticLyapunov(X_STAR, S0)(X) <= 1.0)
     v = verify(pol, X)
@@ -150,11 +150,11 @@ def test_verification_is_one_exact_step_of_the_policy(states):
 
 @pytest.mark.parametrize("make, match", [
     (lambda t: fit_policy(t, "cubic"), "kind"),
-    (lambda t: fit_polynomial(t, 3), "degree"),
-    (lambda t: fit_polynomial(Tabulation({**t.columns, "fixed_xdot": np.r_[4.0, t["fixed_xdot"][1:]]}, t.metadata), 1),
+    (lambda t: fit_polynomial_policy(t, 3), "degree"),
+    (lambda t: fit_polynomial_policy(Tabulation({**t.columns, "fixed_xdot": np.r_[4.0, t["fixed_xdot"][1:]]}, t.metadata), 1),
      "table"),
-    (lambda t: fit_polynomial(Tabulation({**t.columns, "status": np.full(len(t), "failed")}, t.metadata), 1), "table"),
-    (lambda t: fit_polynomial(t, 2).batch(np.zeros((3, 3))), "X must have columns"),
+    (lambda t: fit_polynomial_policy(Tabulation({**t.columns, "status": np.full(len(t), "failed")}, t.metadata), 1), "table"),
+    (lambda t: fit_polynomial_policy(t, 2).batch(np.zeros((3, 3))), "X must have columns"),
 ])
 def test_bad_input_raises(states, make, match):
     with pytest.raises(ValueError, match=match):
@@ -166,6 +166,6 @@ def test_rows_not_solved_are_left_out_of_the_fit(states):
     bad = U.copy()
     bad[:20] = 1e4                                       # garbage controls on rows that did not solve
     status = ["failed"] * 20 + ["solved"] * (len(states) - 20)
-    pol = fit_polynomial(table_of(states, bad, status), 2)
+    pol = fit_polynomial_policy(table_of(states, bad, status), 2)
     assert isinstance(pol, PolynomialPolicy)
     np.testing.assert_allclose(pol.coef, QUAD, rtol=1e-9, atol=1e-9 * np.abs(QUAD).max())

@@ -340,7 +340,7 @@ def _lstsq(A, y, lo: float, hi: float, force: bool) -> tuple[np.ndarray, str]:
     return np.asarray(v.value, dtype=float), f"cvxpy ({prob.status})"
 
 
-def fit_polynomial(table, degree: int) -> PolynomialPolicy:
+def fit_polynomial_policy(table, degree: int) -> PolynomialPolicy:
     """Linear (1) or quadratic (2) policy by least squares on a one-fixed-point table."""
     if degree not in (1, 2):
         raise InputError(f"degree must be 1 (linear) or 2 (quadratic), got {degree}")
@@ -364,7 +364,7 @@ def fit_polynomial(table, degree: int) -> PolynomialPolicy:
     return PolynomialPolicy(ctx, degree, coef, info)
 
 
-def fit_network(table, hidden=(12,), seed: int = 0, restarts: int = 3, l2: float = 1e-6) -> NetworkPolicy:
+def fit_network_policy(table, hidden=(12,), seed: int = 0, restarts: int = 3, l2: float = 1e-6) -> NetworkPolicy:
     """One MLP per control, trained by Levenberg-Marquardt (thesis 4.4.3.3) on the same rows."""
     ctx = PolicyContext.from_table(table)
     sw = ctx.switch()
@@ -385,13 +385,13 @@ def fit_network(table, hidden=(12,), seed: int = 0, restarts: int = 3, l2: float
 
 
 def fit_policy(table, kind: str, **kw) -> Policy:
-    """``kind``: "linear", "quadratic" or "network" (keyword arguments go to :func:`fit_network`)."""
+    """``kind``: "linear", "quadratic" or "network" (keyword arguments go to :func:`fit_network_policy`)."""
     if kind == "linear":
-        return fit_polynomial(table, 1)
+        return fit_polynomial_policy(table, 1)
     if kind == "quadratic":
-        return fit_polynomial(table, 2)
+        return fit_polynomial_policy(table, 2)
     if kind == "network":
-        return fit_network(table, **kw)
+        return fit_network_policy(table, **kw)
     raise InputError(f"kind must be one of {POLICY_KINDS}, got {kind!r}")
 
 
@@ -450,6 +450,6 @@ def verify(policy: Policy, states) -> Verification:
     return Verification(policy.kind, X, U, np.asarray(ly(X)), Vn, r.failure)
 
 
-__all__ = ["Policy", "PolicyContext", "PolynomialPolicy", "NetworkPolicy", "POLICY_KINDS", "fit_polynomial",
-           "fit_network", "fit_policy", "load_policy", "features", "feature_names", "Verification", "verify",
+__all__ = ["Policy", "PolicyContext", "PolynomialPolicy", "NetworkPolicy", "POLICY_KINDS", "fit_polynomial_policy",
+           "fit_network_policy", "fit_policy", "load_policy", "features", "feature_names", "Verification", "verify",
            "verification_states", "VERIFY_BINS"]
