@@ -127,14 +127,65 @@ def _inside(x, region) -> bool:
 
 
 def plan_rrt(policy: CyclePolicy, start, goal, rng: np.random.Generator, settings: RRTSettings | None = None) -> RRTPlan:
-    """Algorithm 2: grow from ``start`` until a node's V_goal < goal_V (the first such path)."""
+    """Feedback motion planning over regions of attraction by RRT (6.5.2.2, Algorithm 2).
+
+    The tree grows from ``start`` (module doc) until a node's V_goal < ``settings.goal_V``; the
+    path to that first node is returned.
+
+    Parameters
+    ----------
+    policy : CyclePolicy
+        The policy over fixed points, u = f(x_fixed, x) (:func:`train_cycle_policy`); its model
+        is stepped exactly.
+    start : array_like, shape (2,)
+        The start apex state (xdot in m/s, y in m).
+    goal : array_like, shape (2,)
+        The goal's fixed point (xdot, y); reached when V_goal(x) < ``goal_V``, V_goal the ROA
+        ellipse of ``settings.axes`` around it.
+    rng : numpy.random.Generator
+        Draws the random states (seed it for a repeatable plan).
+    settings : RRTSettings, optional
+        Region, ROA axes, goal level, node budget and minimum apex height (default
+        ``RRTSettings()``).
+
+    Returns
+    -------
+    RRTPlan
+        ``reached`` says whether a goal-reaching node was found within ``max_nodes`` nodes (and
+        20 ``max_nodes`` iterations); ``path`` holds its exact steps.
+
+    Raises
+    ------
+    ValueError
+        ``start`` or ``goal`` not a finite pair; ``start`` already within V_goal < ``goal_V``.
+    """
     return _grow(policy, start, goal, rng, settings or RRTSettings(), objective=None)
 
 
 def plan_rrt_star(policy: CyclePolicy, start, goal, rng: np.random.Generator, settings: RRTSettings | None = None,
                   objective: str = "steps") -> RRTPlan:
-    """The RRT* variant (module doc): the cheapest path in ``objective`` ("steps" or "energy")
-    among the goal-reaching nodes of a tree grown to ``max_nodes``."""
+    """The RRT* variant (module doc; beyond the thesis, whose 8.2 asks for better planners).
+
+    The parent of a new node is the cheapest node within ``settings.radius`` of the random state,
+    and the tree grows to ``settings.max_nodes``; the cheapest goal-reaching path is returned.
+
+    Parameters
+    ----------
+    policy, start, goal, rng, settings
+        As for :func:`plan_rrt`.
+    objective : {"steps", "energy"}
+        The cost-to-come: the number of steps, or the actuator work of the path (J).
+
+    Returns
+    -------
+    RRTPlan
+        ``first_solution`` is the tree size when the first goal-reaching node was found.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``objective``, and as :func:`plan_rrt`.
+    """
     if objective not in OBJECTIVES:
         raise InputError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     return _grow(policy, start, goal, rng, settings or RRTSettings(), objective=objective)

@@ -385,7 +385,33 @@ def fit_network(table, hidden=(12,), seed: int = 0, restarts: int = 3, l2: float
 
 
 def fit_policy(table, kind: str, **kw) -> Policy:
-    """``kind``: "linear", "quadratic" or "network" (keyword arguments go to :func:`fit_network`)."""
+    """Fit a control policy to an OCLF tabulation of one fixed point (4.4.3.1-4.4.3.3).
+
+    With the table's energy switch (the module doc) each force is fitted on the rows of its side
+    of TE0; the result is clipped to the tabulation's control bounds.
+
+    Parameters
+    ----------
+    table : Tabulation
+        A tabulation of one fixed point (:func:`tabulate`; select one with ``table.at(...)``).
+    kind : {"linear", "quadratic", "network"}
+        Linear (4.4.3.1) or quadratic (4.4.3.2) in x - x* by least squares, or one MLP per
+        control trained by Levenberg-Marquardt (4.4.3.3).
+    **kw
+        For ``"network"`` only, passed to :func:`fit_network`: ``hidden``, ``seed``,
+        ``restarts``, ``l2`` (see :func:`train_mlp`); ignored by the polynomial kinds.
+
+    Returns
+    -------
+    Policy
+        A :class:`PolynomialPolicy` or :class:`NetworkPolicy`.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``kind``; a table of several fixed points or without solved rows; fewer
+        training rows than coefficients.
+    """
     if kind == "linear":
         return fit_polynomial(table, 1)
     if kind == "quadratic":
@@ -437,7 +463,27 @@ def verification_states(context: PolicyContext, n: int = 1500, seed: int = 0, c:
 
 
 def verify(policy: Policy, states) -> Verification:
-    """One exact step from each start state with the policy (Fig. 21)."""
+    """One exact step from each start state with the policy's controls: the check of Fig. 21.
+
+    Parameters
+    ----------
+    policy : Policy
+        A fitted policy (:func:`fit_policy`); its context gives the model, parameters and V.
+    states : array_like, shape (n, nx)
+        Start states at the section, e.g. :func:`verification_states` (uniform inside V <= 1,
+        4.4.3.4).
+
+    Returns
+    -------
+    Verification
+        V at the start states, V after the step (inf where the step failed), the controls and
+        the failure codes.
+
+    Raises
+    ------
+    ValueError
+        ``states`` without one column per section state.
+    """
     from ..core.step_map import step_map
 
     ctx = policy.context

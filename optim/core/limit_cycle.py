@@ -40,13 +40,45 @@ FORMULATIONS = ("single", "multiple")
 
 @dataclass(frozen=True)
 class LimitCycle:
-    """A solved (or failed) fixed point.
+    """A solved (or failed) fixed point x* = F(x*, u*, p) of the step map (eqs 2.14, 4.2).
 
-    ``status`` says how the solve ended (``ok`` only for ``Status.SOLVED``), ``failure`` the step's
-    failure code when the step map fails at the answer, ``message`` the details.  ``stable`` is
-    True when every Floquet multiplier has modulus below one (a unit multiplier, as in a
-    conservative map, is not asymptotically stable); ``max_multiplier`` is the largest modulus.
-    ``residual`` is ``max |F(x*, u*) - x*|`` re-evaluated on the exact step map.
+    ``ok`` is True only for ``Status.SOLVED``; ``max_multiplier`` is the largest Floquet modulus.
+
+    Attributes
+    ----------
+    model : str
+        The model's name.
+    state, controls, parameters : dict of str to float
+        The section state x*, the controls u* and the parameters p at the answer (the last
+        iterate when the solve failed), by name.
+    multipliers : ndarray, shape (nx,)
+        Floquet multipliers, the eigenvalues of dF/dx at the answer (controls held), complex,
+        largest modulus first; NaN when the step fails there.
+    jacobian : ndarray, shape (nx, nx)
+        dF/dx at the answer (NaN when the step fails there).
+    residual : float
+        ``max |F(x*, u*) - x*|`` re-evaluated on the exact step map (NaN when the step fails).
+    period : float
+        Duration of the step, the sum of its phase durations, in the model's time unit (NaN
+        when the step fails).
+    outputs : dict of str to float
+        The step's outputs (the model's declared quadratures, e.g. work) at the answer.
+    iterations : int
+        Newton (or rootfinder) iterations taken.
+    status : Status
+        How the solve ended: ``SOLVED``, ``SINGULAR`` (singular Newton matrix), ``STEP_FAILED``
+        (with ``failure``), ``MAX_ITERATIONS`` or ``FAILED``.
+    stable : bool
+        Every multiplier has modulus below one (a unit multiplier, as in a conservative map, is
+        not asymptotically stable).
+    failure : Failure
+        The step's failure code when the step map fails at the answer, else ``Failure.NONE``.
+    formulation : {"single", "multiple"}
+        The formulation that solved it (see :func:`fixed_point`).
+    message : str
+        Details of a failure (empty on success).
+    seconds : float
+        Wall-clock time of the solve (NaN when not measured).
     """
 
     model: str
@@ -145,6 +177,11 @@ def fixed_point(model: StepMap | str, state=None, controls=None, parameters=None
         Periodicity tolerance, ``max |F(x, u) - x|``.
     max_iter : int
         Newton iterations.
+    settle : int
+        When the state is solved: steps of the map iterated from ``state`` before Newton (a
+        failing step stops the iteration); if Newton from the settled state fails, it is
+        retried from ``state`` itself.  0 starts Newton at ``state``.  Unused when controls are
+        free.
     mesh : shooting.Mesh, optional
         The multiple-shooting mesh (default: as many RK8 steps per segment as the exact map takes).
 
@@ -153,6 +190,13 @@ def fixed_point(model: StepMap | str, state=None, controls=None, parameters=None
     LimitCycle
         With ``status`` (``Status.SINGULAR`` for a singular Newton matrix, ``STEP_FAILED`` with a
         ``failure`` code, ``MAX_ITERATIONS``, ``FAILED``), the multipliers and ``stable``.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``formulation``; ``free`` not ``"state"`` or distinct control names;
+        ``formulation="multiple"`` with a non-square problem; vectors of the wrong length or
+        unknown names.
     """
     F = _resolve(model)
     m = F.model
@@ -310,7 +354,27 @@ def _cycle(F: StepMap, x, u, p, it, status: Status, failure: Failure, message: s
 
 
 def floquet_multipliers(model: StepMap | str, state, controls=None, parameters=None) -> np.ndarray:
-    """Eigenvalues of dF/dx at (state, controls), largest modulus first."""
+    """Floquet multipliers: the eigenvalues of dF/dx at (state, controls), largest modulus first.
+
+    Parameters
+    ----------
+    model : StepMap or str
+        The step map (or a built-in model name).
+    state : mapping or vector
+        The section state, by name or in the model's order (usually a fixed point).
+    controls, parameters : mapping or vector, optional
+        The controls (held fixed) and the parameters; default the model's.
+
+    Returns
+    -------
+    ndarray, shape (nx,)
+        Complex multipliers sorted by modulus, largest first.
+
+    Raises
+    ------
+    ValueError
+        When the step from ``state`` fails (the message names the failure).
+    """
     F = _resolve(model)
     J = F.jacobian(state, controls, parameters)
     if not J.result.ok:
@@ -322,11 +386,26 @@ def floquet_multipliers(model: StepMap | str, state, controls=None, parameters=N
 # -- families of cycles ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Continuation:
-    """A family of cycles followed in one parameter or control.
+    """A family of cycles followed in one parameter or control (see :func:`continuation`).
 
-    ``values`` are the values reached, ``cycles`` the cycle at each; ``status`` is SOLVED when
-    every requested value was reached, else it says why the family stopped (``message``: a fold,
-    where a real multiplier crosses +1 and the family turns back, or a failed solve)."""
+    ``stable`` and ``max_multipliers`` give, per cycle, :attr:`LimitCycle.stable` and
+    :attr:`LimitCycle.max_multiplier`.
+
+    Attributes
+    ----------
+    name : str
+        The parameter or control that was varied.
+    values : ndarray, shape (n,)
+        The values reached, in order (empty when the first solve failed).
+    cycles : tuple of LimitCycle
+        The cycle at each value.
+    status : Status
+        ``SOLVED`` when every requested value was reached, else why the family stopped: the
+        failed solve's status, or ``FAILED`` at a fold or after a halved step.
+    message : str
+        Why the family stopped (a fold, where a real multiplier crosses +1 and the family turns
+        back, or a failed solve); empty on success.
+    """
 
     name: str
     values: np.ndarray
@@ -366,16 +445,28 @@ def continuation(model: StepMap | str, name: str, values: Sequence[float], state
     Parameters
     ----------
     model : StepMap or str
+        The step map (or a built-in model name).
     name : str
         A parameter or control of the model (a control must not be among ``free``).
     values : sequence of float
         The values to visit, in order (the first is solved from ``state``/``controls``).
-    state, controls, parameters, free, options
-        As for :func:`fixed_point` (``formulation``, ``tol``, ...).
+    state, controls, parameters, free
+        As for :func:`fixed_point`; ``state`` is the guess at the first value.
+    halvings : int
+        How many times a failed solve is retried at half the distance from the last value
+        reached.
+    **options
+        Passed to :func:`fixed_point` (``formulation``, ``tol``, ``max_iter``, ``mesh``).
 
     Returns
     -------
     Continuation
+
+    Raises
+    ------
+    ValueError
+        ``name`` is neither a parameter nor a control of the model, or is a free control;
+        ``values`` is empty.
     """
     F = _resolve(model)
     m = F.model

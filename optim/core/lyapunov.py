@@ -23,7 +23,22 @@ def check_alpha(alpha: float, name: str = "alpha") -> float:
 
 @dataclass(frozen=True)
 class QuadraticLyapunov:
-    """V(x) = (x - x_star)' S (x - x_star) with S symmetric positive definite."""
+    """The quadratic Lyapunov function V(x) = (x - x_star)' S (x - x_star) (eqs 2.15, 4.3, 6.3).
+
+    Calling it evaluates V on one state or a stack of states (last axis: the section state).
+
+    Parameters
+    ----------
+    x_star : array_like, shape (d,)
+        The fixed point x_0 at the Poincare section, in the model's state order.
+    S : array_like, shape (d, d) or (d,)
+        The weight S_0: symmetric positive definite, or its diagonal entries.
+
+    Raises
+    ------
+    ValueError
+        ``S`` of the wrong shape, not symmetric or not positive definite; non-finite entries.
+    """
 
     x_star: np.ndarray
     S: np.ndarray

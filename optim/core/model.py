@@ -82,13 +82,33 @@ class ModelDefaults:
 
 @dataclass(frozen=True)
 class GeneratedModel:
-    """A generated model: metadata plus its CasADi functions (``functions[name]``)."""
+    """A generated model: metadata plus its CasADi functions (``functions[name]``).
+
+    Built by :func:`builtin_model`, :func:`generated_model` or :meth:`from_module`, not by hand.
+    Vectors by name (:meth:`state_vector`, :meth:`control_vector`, :meth:`parameter_vector`,
+    :meth:`named`) and the declared numerical defaults (:attr:`defaults`) are read from ``meta``.
+
+    Parameters
+    ----------
+    name : str
+        The model's name (e.g. ``"hopper"``).
+    module : str
+        The generated module's name (a built-in's module in ``stepmap.generated``, e.g.
+        ``"hopper_switch_ldot"``; for a user's file the name and a formulation-hash prefix): the
+        key of compile and NLP caches.
+    meta : dict
+        The generated module's ``META``: quantities, phases, events, outputs, options, defaults
+        and the formulation hash.
+    functions : dict of str to casadi.Function
+        The generated module's ``build()``: its CasADi functions by name.
+    path : str, optional
+        The generated module's file for a model outside the package (None for a built-in).
+    """
 
     name: str
     module: str
     meta: dict
     functions: dict = field(repr=False, compare=False)
-    #: the generated module's file for a model outside the package (None for a built-in)
     path: str | None = None
 
     @property
@@ -303,7 +323,12 @@ def _finite_float(what: str, v) -> float:
 
 
 def model_names() -> tuple[str, ...]:
-    """Every generated model (from MANIFEST.json)."""
+    """The names of every built-in generated model (from ``generated/MANIFEST.json``), sorted.
+
+    Returns
+    -------
+    tuple of str
+    """
     return tuple(sorted({e["model"] for e in manifest()["models"].values()}))
 
 
@@ -342,8 +367,28 @@ def _load(module: str) -> tuple[dict, dict]:
 
 
 def builtin_model(name: str, **options: str) -> GeneratedModel:
-    """The built-in generated model ``name`` (e.g. ``builtin_model("hopper", switch="ldot")``);
-    ``stepmap.load_model`` also reaches models in a user's files."""
+    """The built-in generated model ``name`` (e.g. ``builtin_model("hopper", switch="ldot")``).
+
+    ``stepmap.load_model`` also reaches models in a user's files.
+
+    Parameters
+    ----------
+    name : str
+        One of :func:`model_names`.
+    **options : str
+        Formulation options of a generated variant (``MANIFEST.json`` lists them, e.g.
+        ``switch="ldot"``); options left out take the model's defaults.
+
+    Returns
+    -------
+    GeneratedModel
+        Its ``module`` names the variant; the generated module is imported once per process.
+
+    Raises
+    ------
+    ValueError
+        An unknown model name, or options no generated variant has.
+    """
     module = module_name(name, **options)
     meta, functions = _load(module)
     return GeneratedModel(name=name, module=module, meta=meta, functions=functions)
@@ -395,6 +440,9 @@ def generated_model(model, **options: str) -> GeneratedModel:
         A built-in name (with ``options``) or the path of a generated ``.py`` file (a
         :attr:`GeneratedModel.reference`), an already loaded model, a module printed by
         ``stepmap codegen``, or anything holding a loaded model as ``.model``.
+    **options : str
+        Formulation options of a built-in variant (see :func:`builtin_model`); only with a
+        built-in name.
 
     Returns
     -------
@@ -404,7 +452,8 @@ def generated_model(model, **options: str) -> GeneratedModel:
     ------
     ValueError
         For any other object, saying what to pass (a frozen ``stepmap.symbolic`` declaration goes
-        through ``stepmap.load_model`` first: optim never imports the symbolic layer).
+        through ``stepmap.load_model`` first: optim never imports the symbolic layer); for
+        ``options`` with anything but a built-in name; for a ``.py`` path that is not a file.
     """
     if isinstance(model, str):
         if model.endswith(".py") and model not in model_names():

@@ -210,8 +210,34 @@ def default_workers() -> int:
 
 
 def executor(workers: int | None = None, scheduler=None, timeout: float | None = None) -> Executor:
-    """Dask when ``scheduler`` (an address or Client) is given (``timeout``: see
-    :class:`DaskExecutor`), else local processes (``workers`` = 1 runs in this process)."""
+    """The executor of a parallel sweep: a Dask cluster when ``scheduler`` is given, else local
+    processes.
+
+    Use it as a context manager (``with executor(2) as ex: ex.map(fn, items, desc)``): closing
+    it shuts the pool down (or the Dask client this call opened).
+
+    Parameters
+    ----------
+    workers : int, optional
+        Local worker processes, >= 1 (1 runs in this process, with no pool); default
+        ``$STEPMAP_WORKERS`` or the number of CPUs.  Ignored when ``scheduler`` is given.
+    scheduler : str or distributed.Client, optional
+        ``tcp://host:port`` of a running Dask scheduler, or a connected client.
+    timeout : float, optional
+        Seconds a Dask scheduler may be unreachable or without workers (see
+        :class:`DaskExecutor`); default ``$STEPMAP_DASK_TIMEOUT`` or 60.
+
+    Returns
+    -------
+    Executor
+        A :class:`SerialExecutor`, :class:`LocalExecutor` or :class:`DaskExecutor`.
+
+    Raises
+    ------
+    ValueError
+        ``workers`` < 1; a non-positive ``timeout``; a Dask scheduler that does not answer or has
+        no worker within ``timeout``.
+    """
     if scheduler is not None:
         return DaskExecutor(scheduler, timeout=timeout)
     n = default_workers() if workers is None else int(workers)

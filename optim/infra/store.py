@@ -176,8 +176,27 @@ def load_arrays(path, required: bool = True) -> dict[str, np.ndarray]:
 
 # -- tables ---------------------------------------------------------------------------------
 def save_table(path: Path, columns: Mapping[str, np.ndarray], metadata: Mapping, csv_too: bool = True) -> Path:
-    """Write ``path``.json (metadata), ``path``.npz (arrays, with the SHA-256 of the metadata
-    text) and ``path``.csv (1-D columns), each atomically."""
+    """Write a table: ``path``.json (metadata), ``path``.npz (arrays, with the SHA-256 of the
+    metadata text) and ``path``.csv (the 1-D columns), each atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        The table's name; any suffix is replaced by ``.json``, ``.npz`` and ``.csv``.  Missing
+        folders are made.
+    columns : mapping of str to array_like
+        The arrays by name (one row per item; columns of any shape go to the ``.npz``).
+    metadata : mapping
+        What the table is (model, settings, ...): written as strict JSON with the stepmap
+        version and the column names added.
+    csv_too : bool
+        Also write the 1-D columns as CSV, for people and spreadsheets.
+
+    Returns
+    -------
+    Path
+        The ``.npz`` written.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {k: np.asarray(v) for k, v in columns.items()}
@@ -200,6 +219,18 @@ def save_table(path: Path, columns: Mapping[str, np.ndarray], metadata: Mapping,
 def load_table(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     """The arrays and metadata written by :func:`save_table` (checksum verified; a table from
     before checksums loads unverified).
+
+    Parameters
+    ----------
+    path : path-like
+        The table's name, with or without a suffix (``.npz`` and ``.json`` are read).
+
+    Returns
+    -------
+    columns : dict of str to ndarray
+        The arrays by name.
+    metadata : dict
+        The metadata (empty when the ``.json`` is absent).
 
     Raises
     ------
@@ -246,13 +277,47 @@ def run_chunked(fn: Callable[[Sequence], Mapping[str, np.ndarray]], items: Seque
                 desc: str = "") -> dict[str, np.ndarray]:
     """Apply ``fn`` to chunks of ``items`` in parallel, saving each chunk as it finishes.
 
-    ``spec`` describes the job (its hash is stored in ``job.json`` and in every chunk).  With
-    ``resume`` a damaged or empty ``job.json`` or chunk is named in a warning and rewritten or
-    recomputed; a folder holding a different job raises :class:`~stepmap.errors.InputError`
-    with both keys.  Without ``resume`` an existing folder's chunks are discarded.  ``directory``
-    is made absolute before any task leaves this process (Dask workers have their own working
-    directory; on several machines it must be on a shared file system).  What comes back from a
-    worker is checked: one verified chunk file per task, the same columns in every chunk.
+    What comes back from a worker is checked: one verified chunk file per task, the same
+    columns in every chunk.
+
+    Parameters
+    ----------
+    fn : callable
+        ``fn(list_of_items) -> dict[str, array]``, one row per item; a module-level function
+        (it is pickled to the workers).
+    items : sequence
+        The work, split into consecutive chunks.
+    directory : path-like
+        Folder of the checkpoints (``job.json``, ``chunk_<i>.npz``).  Made absolute before any
+        task leaves this process (Dask workers have their own working directory; on several
+        machines it must be on a shared file system).
+    spec : mapping
+        Describes the job (model, settings, inputs); its hash (:func:`job_key`) is stored in
+        ``job.json`` and in every chunk, so that a resume never mixes two jobs.
+    executor : Executor, optional
+        Runs the chunks (default: in this process).
+    chunk_size : int
+        Items per chunk (and per checkpoint file), >= 1.
+    resume : bool
+        Load the chunks already in ``directory`` instead of recomputing them; a damaged or
+        empty ``job.json`` or chunk is named in a warning and rewritten or recomputed.  Without
+        it an existing folder's chunks are discarded.
+    desc : str
+        Label of the progress bar (default: the number of items).
+
+    Returns
+    -------
+    dict of str to ndarray
+        The chunks' columns concatenated, in the order of ``items``.
+
+    Raises
+    ------
+    ValueError
+        With ``resume``, when ``directory`` holds a different job (both keys named);
+        ``chunk_size`` < 1.
+    RuntimeError
+        A worker returned something other than its chunk, wrote a damaged chunk, or chunks
+        disagree on their columns.
     """
     directory = Path(directory).absolute()
     key = job_key(spec)

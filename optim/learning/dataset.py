@@ -239,11 +239,41 @@ def dataset_metadata(rules: FailureRules, params: Sequence[float] | None = None)
 def step_dataset(points: np.ndarray, rules: FailureRules = FailureRules(), params: Sequence[float] | None = None,
                  executor: Executor | None = None, directory: Path | None = None, resume: bool = False,
                  chunk_size: int = 5000, desc: str = "dataset") -> StepDataset:
-    """Step every input row with the exact map.
+    """Step every input row with the exact map of ``hopper_nondim``: the dataset of 7.4.2.1.
 
     With ``directory`` the rows go through :func:`run_chunked` in chunks of ``chunk_size`` on
-    ``executor`` (each finished chunk saved; ``resume=True`` keeps the chunks already there, after
-    checking they belong to the same job); without it they are stepped in this process.
+    ``executor`` (each finished chunk saved); without it they are stepped in this process.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 5)
+        Input rows (xdot, y, theta, Pb, Pt): nondimensional apex speed and height, the leg angle
+        in rad and the stance forces in m g (e.g. ``thesis_grid().points()``).
+    rules : FailureRules
+        The reading of the failure rules of 7.4.1 (default: as generated).
+    params : sequence of float, optional
+        The model's parameter vector, in its order (default: the model's).
+    executor : Executor, optional
+        Runs the chunks when ``directory`` is given (default: in this process).
+    directory : path-like, optional
+        Folder of the chunk checkpoints; None steps every row in this process, unsaved.
+    resume : bool
+        Keep the chunks already in ``directory``, after checking they belong to the same job.
+    chunk_size : int
+        Rows per chunk.
+    desc : str
+        Label of the progress bar.
+
+    Returns
+    -------
+    StepDataset
+        The inputs, the failure code of every row, the outputs of :data:`OUTPUT_NAMES` (NaN where
+        the step failed) and the metadata (model, formulation hash, parameters, rules, versions).
+
+    Raises
+    ------
+    ValueError
+        ``points`` not of shape (n, 5); with ``resume``, a folder holding a different job.
     """
     points = np.atleast_2d(np.asarray(points, dtype=float))
     if points.ndim != 2 or points.shape[1] != len(INPUT_NAMES):

@@ -234,7 +234,42 @@ class TrainResult:
 
 def train_mlp(X, Y, hidden: Sequence[int] = (12,), seed: int = 0, restarts: int = 3, l2: float = 1e-6,
               max_nfev: int = 3000) -> TrainResult:
-    """Fit an MLP to rows X (n, n_in) -> Y (n, n_out) by Levenberg-Marquardt (see module doc)."""
+    """Fit an MLP to rows X -> Y by Levenberg-Marquardt, as MATLAB's trainlm (4.4.3.3, 6.5.2.2).
+
+    The mean squared error of the normalised outputs (plus the ridge term) is minimised by
+    ``scipy.optimize.least_squares(method="lm")`` with the Jacobian by CasADi's automatic
+    differentiation, from ``restarts`` seeded initialisations; the lowest cost is kept.
+
+    Parameters
+    ----------
+    X : array_like, shape (n, n_in) or (n,)
+        Input rows (a 1-D array is one column); finite.
+    Y : array_like, shape (n, n_out) or (n,)
+        Target rows, as many as ``X``; finite.
+    hidden : sequence of int
+        Sizes of the tanh hidden layers (the output layer is linear).
+    seed : int
+        Seed of the first Glorot-uniform initialisation; restart ``r`` uses ``seed + r``.
+    restarts : int
+        Initialisations tried, >= 1.
+    l2 : float
+        Ridge weight on the network's weights, >= 0 (residuals ``sqrt(l2) * w``); keeps the fit
+        well posed.
+    max_nfev : int
+        Cap on residual evaluations per restart.
+
+    Returns
+    -------
+    TrainResult
+        The network, the RMS error per output (in the units of ``Y``), the final cost and
+        scipy's status and message.
+
+    Raises
+    ------
+    ValueError
+        ``X`` and ``Y`` with different rows or non-finite entries; ``restarts`` < 1; ``l2`` < 0;
+        fewer residuals than weights with ``l2 = 0``.
+    """
     from scipy.optimize import least_squares
 
     X, Y = _rows(X, "X"), _rows(Y, "Y")

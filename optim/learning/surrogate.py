@@ -273,9 +273,44 @@ def train_test_split(n: int, train_fraction: float, seed: int) -> tuple[np.ndarr
 def fit_step_surrogate(data: StepDataset, seed: int = 0, train_fraction: float = 0.75, map_degree: int = 2,
                        aux_degree: int = 3, min_values: Mapping[str, float] | None = None,
                        select: np.ndarray | None = None, label: str = "all successful steps") -> SurrogateFit:
-    """Fit the map (``map_degree``) and auxiliary (``aux_degree``) polynomials on the successful
-    steps of ``data`` (7.4.2.2), or on those of them where the boolean row mask ``select`` holds;
-    ``min_values`` (output -> bound) constrains outputs from below."""
+    """Fit the polynomial surrogate of the step map (eq 7.2) and its auxiliary outputs (7.4.2.2).
+
+    Least squares on a seeded train split of the successful steps of ``data``; the quality is
+    measured on the rest.
+
+    Parameters
+    ----------
+    data : StepDataset
+        Exact steps with failure labels (:func:`step_dataset`); failed rows are never fitted.
+    seed : int
+        Seed of the random train/test split.
+    train_fraction : float
+        Share of the fitted rows used for training, in (0, 1) (0.75: the thesis's 75/25 split).
+    map_degree : int
+        Total degree of the next-apex polynomials (2: 21 coefficients in five inputs).
+    aux_degree : int
+        Total degree of the auxiliary-output polynomials (3: 56 coefficients).
+    min_values : mapping of str to float, optional
+        Output name -> lower bound the polynomial must respect at every training input (e.g.
+        energies and times that must not come out negative; solved with cvxpy).
+    select : ndarray of bool, shape (n,), optional
+        Row mask: fit only the successful steps where it holds (default: all successful steps).
+    label : str
+        What was fitted, recorded in the metadata as ``fitted_on``.
+
+    Returns
+    -------
+    SurrogateFit
+        The :class:`StepSurrogate`, the test-set :class:`FitQuality` per output and the split.
+
+    Raises
+    ------
+    ValueError
+        No successful step to fit; ``select`` with the wrong length; ``train_fraction`` outside
+        (0, 1); fewer training rows than coefficients.
+    RuntimeError
+        The constrained least squares of ``min_values`` fails.
+    """
     use = data.ok if select is None else data.ok & np.asarray(select, dtype=bool)
     if select is not None and np.shape(select) != data.ok.shape:
         raise InputError(f"fit_step_surrogate: select must have one entry per row ({len(data)}), got {np.shape(select)}")
@@ -312,8 +347,28 @@ def in_box(data: StepDataset, lower: Sequence[float] = DATA_BOX[0], upper: Seque
 
 
 def fit_planning_surrogate(data: StepDataset, seed: int = 0) -> SurrogateFit:
-    """The fit the stepping-stone planner uses: as 7.4.2.2, on the successful steps whose next apex
-    stays in the data box (the planner keeps every apex there, so steps leaving it are never planned)."""
+    """The surrogate the stepping-stone planner uses (7.4.2.2, for the MPC of 7.4.3).
+
+    As :func:`fit_step_surrogate` with its defaults, on the successful steps whose next apex stays
+    in the data box :data:`DATA_BOX` (the planner keeps every apex there, so steps leaving it are
+    never planned).
+
+    Parameters
+    ----------
+    data : StepDataset
+        Exact steps with failure labels (:func:`step_dataset`).
+    seed : int
+        Seed of the random train/test split.
+
+    Returns
+    -------
+    SurrogateFit
+
+    Raises
+    ------
+    ValueError
+        No successful step whose next apex stays in the box.
+    """
     return fit_step_surrogate(data, seed=seed, select=in_box(data),
                               label="successful steps whose next apex stays in the data box")
 

@@ -58,8 +58,32 @@ class SectionUKF(UnscentedKalmanFilter):
 
 
 class ApexEstimator:
-    """One :class:`SectionUKF` per episode on the step map ``F``: :meth:`predict` with the
-    applied controls, :meth:`update` with a measurement (R, Q: variances or matrices)."""
+    """Unscented Kalman filters of the section state, one per episode (sensor-noise studies, 4.4.3.5).
+
+    The process model is the exact step map under the applied controls (eq 4.1), the
+    measurement the noisy section state.  :meth:`start` opens an episode's filter at its first
+    measurement, :meth:`predict` steps it with the applied controls, :meth:`update` corrects it
+    with a measurement and returns the estimate.
+
+    Parameters
+    ----------
+    F : StepMap
+        The exact step map (the process model).
+    R : array_like, shape (nx,) or (nx, nx)
+        Measurement-noise covariance, as variances or a symmetric positive definite matrix.
+    Q : array_like, shape (nx,) or (nx, nx)
+        Process-noise covariance, likewise (small: the map is exact, Q keeps the filter listening
+        to the measurements).
+    params : array_like, shape (np,), optional
+        The model's parameters of the process model (default: the model's).
+    P0 : array_like, shape (nx,) or (nx, nx), optional
+        Covariance of a filter at its first measurement (default ``R``).
+
+    Raises
+    ------
+    ValueError
+        A covariance of the wrong shape, not symmetric or not positive definite.
+    """
 
     def __init__(self, F: StepMap, R, Q, params=None, P0=None):
         self.F = F

@@ -74,8 +74,45 @@ class Rollout:
 def rollout(F: StepMap, controller: Callable[[np.ndarray], np.ndarray] | Sequence[Callable], x0: np.ndarray,
             n_steps: int, params: np.ndarray | None = None, disturbance: Disturbance | None = None, seed: int = 0,
             rng: np.random.Generator | None = None, groups: np.ndarray | None = None) -> Rollout:
-    """Run episodes from the rows of ``x0`` (n, nx) for ``n_steps`` steps (see module doc);
-    ``params`` is (np,) or (n, np); with ``groups``, episode i uses ``controller[groups[i]]``."""
+    """Run seeded episodes of a controlled step map in lockstep: the Monte-Carlo studies of 2.5,
+    3.5 and 4.4.3.5 (see the module doc).
+
+    Parameters
+    ----------
+    F : StepMap
+        The exact step map the episodes advance on.
+    controller : callable or sequence of callable
+        ``controller(measured (k, nx)) -> (k, nu)`` controls for the live rows; NaN controls fail
+        that episode with ``Failure.SOLVER_FAILED``.  A sequence needs ``groups``.
+    x0 : array_like, shape (n, nx) or (nx,)
+        Start section state of each episode.
+    n_steps : int
+        Steps per episode, >= 0 (an episode stops at its first failure).
+    params : array_like, shape (np,) or (n, np), optional
+        The model's parameters, shared or per episode (default: the model's); a disturbance may
+        change them per step.
+    disturbance : Disturbance, optional
+        Sensor noise, per-step parameters and actuator noise (default: none).
+    seed : int
+        Seed of the generator, when ``rng`` is not given.
+    rng : numpy.random.Generator, optional
+        The only source of randomness (default ``numpy.random.default_rng(seed)``).
+    groups : array_like of int, shape (n,), optional
+        Episode i uses ``controller[groups[i]]`` (e.g. every controller of a comparison in one
+        batch).
+
+    Returns
+    -------
+    Rollout
+        States (n, n_steps + 1, nx; NaN after a failure), applied controls, outputs, the failure
+        code of each episode and its steps completed before failing (``n_steps`` if none).
+
+    Raises
+    ------
+    ValueError
+        ``x0`` without ``nx`` columns; ``n_steps`` < 0; a sequence of controllers without
+        ``groups``, or ``groups`` that are not one valid index per episode.
+    """
     m = F.model
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     n = x0.shape[0]
