@@ -1,0 +1,218 @@
+"""Every entry point of the front door, ``stepmap.optim.__all__``, documents its signature.
+
+Modelled on python-control's ``docstrings_test.py`` and ``kwargs_test.py``: every parameter of a
+function's signature (of a class: its constructor's) is named in a numpydoc ``Parameters``,
+``Other Parameters`` or ``Attributes`` section (``*args`` and ``**kwargs`` with their stars), and
+no name documented there is absent from the signature (stale documentation), except the
+attributes of a class that exist on it (fields, properties).
+"""
+
+import inspect
+import re
+
+import pytest
+
+import stepmap.optim as so
+
+#: entry points whose docstrings do not document their signature yet, all defined in modules
+#: other than those of the documented set; an entry that is documented makes the test fail
+#: until it is removed here, so the set only shrinks.  Empty it module by module.
+KNOWN_UNDOCUMENTED = frozenset({
+    # core.step_map
+    "StepMap", "StepResult", "step_map",
+    # core.shooting
+    "transcribe",
+    # learning.feasibility
+    "fit_success_classifier",
+    # control.oclf, control.energy_switch, control.tabulation
+    "OCLF", "EnergySwitch", "OCLFSpec", "level_set_samples", "tabulate",
+    # control.cycle_policy, control.walker_control
+    "train_cycle_policy", "passive_cycle", "kuo_nominal_cycle", "OCLFController", "EigenvalueController",
+    # agility.roa, agility.library, agility.compose
+    "estimate_roas", "CycleLibrary", "funnel_transition",
+    # planning.terrain, planning.planning_model, planning.mpc, planning.realtime
+    "thesis_terrain", "TerrainCost", "surrogate_model", "exact_model", "Planner", "run_mpc", "RealTimePlanner",
+    # studies.basin
+    "basins",
+})
+
+#: the sections whose entries name parameters (numpydoc's names)
+PARAMETER_SECTIONS = ("Parameters", "Other Parameters")
+ATTRIBUTE_SECTIONS = ("Attributes",)
+
+
+def sections(doc: str | None) -> dict[str, list[str]]:
+    """numpydoc section title -> the lines of its body (of ``inspect.cleandoc(doc)``).
+
+    A section starts at a line holding only its title followed by a line of at least as many
+    dashes, and ends at the next such title."""
+    lines = inspect.cleandoc(doc or "").splitlines()
+    heads = [i for i in range(len(lines) - 1)
+             if lines[i].strip() and re.fullmatch(r"-{3,}", lines[i + 1].strip())
+             and len(lines[i + 1].strip()) >= len(lines[i].strip()) and not lines[i][0].isspace()]
+    out = {}
+    for k, i in enumerate(heads):
+        end = heads[k + 1] if k + 1 < len(heads) else len(lines)
+        out[lines[i].strip()] = lines[i + 2:end]
+    return out
+
+
+def entry_names(body: list[str]) -> list[str]:
+    """The names of a section's entries: its unindented lines, ``name : type`` or
+    ``name1, name2 : type`` or a bare ``name`` (stars of ``*args``/``**kwargs`` kept)."""
+    names = []
+    for line in body:
+        if not line.strip() or line[0].isspace():
+            continue
+        head = line.split(" : ", 1)[0].rstrip()
+        head = head[:-1].rstrip() if head.endswith(" :") or head.endswith(":") else head
+        names += [n.strip() for n in head.split(",") if n.strip()]
+    return names
+
+
+def documented(doc: str | None) -> tuple[set[str], set[str]]:
+    """(names in Parameters/Other Parameters, names in Attributes) of a docstring."""
+    secs = sections(doc)
+    params = {n for s in PARAMETER_SECTIONS for n in entry_names(secs.get(s, []))}
+    attrs = {n for s in ATTRIBUTE_SECTIONS for n in entry_names(secs.get(s, []))}
+    return params, attrs
+
+
+def spelled(p: inspect.Parameter) -> str:
+    """How a parameter is named in its documentation: ``*args``, ``**kwargs`` or ``name``."""
+    return {inspect.Parameter.VAR_POSITIONAL: "*", inspect.Parameter.VAR_KEYWORD: "**"}.get(p.kind, "") + p.name
+
+
+def problems(obj) -> list[str]:
+    """What is wrong with the documentation of ``obj``'s signature (empty: nothing)."""
+    sig = inspect.signature(obj)
+    wanted = {spelled(p) for p in sig.parameters.values() if p.name != "self"}
+    params, attrs = documented(obj.__doc__)
+    have = params | attrs
+    out = [f"parameter {n!r} is not documented" for n in sorted(wanted - have)]
+    for n in sorted(have - wanted):
+        bare = n.lstrip("*")
+        if bare in sig.parameters:
+            out.append(f"{n!r} is documented with the wrong stars (the signature has {spelled(sig.parameters[bare])!r})")
+        elif n in attrs and n not in params and inspect.isclass(obj) and (hasattr(obj, n) or n in _fields(obj)):
+            continue                              # an attribute of the class that is no parameter
+        else:
+            out.append(f"{n!r} is documented but not in the signature {sig}")
+    return out
+
+
+def _fields(cls) -> set[str]:
+    return set(getattr(cls, "__dataclass_fields__", ()))
+
+
+def entry_points():
+    return [(name, getattr(so, name)) for name in so.__all__]
+
+
+# -- the front door ----------------------------------------------------------------------------
+@pytest.mark.parametrize("name", sorted(set(so.__all__) - KNOWN_UNDOCUMENTED))
+def test_entry_point_documents_its_signature(name):
+    obj = getattr(so, name)
+    assert callable(obj), f"{name} is in stepmap.optim.__all__ but not callable"
+    assert obj.__doc__ and inspect.cleandoc(obj.__doc__).splitlines()[0].strip(), f"{name}: no summary line"
+    assert not problems(obj), f"stepmap.optim.{name}: " + "; ".join(problems(obj))
+
+
+@pytest.mark.parametrize("name", sorted(KNOWN_UNDOCUMENTED))
+def test_known_undocumented_is_not_stale(name):
+    assert name in so.__all__, f"{name} is in KNOWN_UNDOCUMENTED but no longer an entry point: remove it"
+    assert problems(getattr(so, name)), (f"stepmap.optim.{name} is documented now: remove it from "
+                                         "KNOWN_UNDOCUMENTED in tests/test_docstrings.py")
+
+
+# -- the checker itself ------------------------------------------------------------------------
+def _sample(a, b=1, *rest, c=None, **options):
+    """Summary.
+
+    Parameters
+    ----------
+    a, b : int
+        Two.
+    *rest
+        More.
+    c : float, optional
+        Three.
+    **options
+        Passed on.
+
+    Returns
+    -------
+    int
+    """
+
+
+def test_checker_accepts_a_complete_docstring():
+    assert documented(_sample.__doc__)[0] == {"a", "b", "*rest", "c", "**options"}
+    assert problems(_sample) == []
+
+
+def test_checker_finds_undocumented_stale_and_unstarred_names():
+    def f(x, y, **kw):
+        """Summary.
+
+        Parameters
+        ----------
+        x : int
+            The first.
+        z : int
+            Stale: not in the signature.
+        kw
+            Documented without its stars.
+
+        Returns
+        -------
+        int
+            Not a parameter (``Returns`` entries are never read as names).
+        """
+
+    found = problems(f)
+    assert "parameter 'y' is not documented" in found
+    assert "parameter '**kw' is not documented" in found
+    assert any(p.startswith("'z' is documented but not in the signature") for p in found)
+    assert "'kw' is documented with the wrong stars (the signature has '**kw')" in found
+    assert len(found) == 4
+
+
+def test_checker_reads_class_attributes_and_constructor():
+    class C:
+        """Summary.
+
+        Attributes
+        ----------
+        a : int
+            A constructor parameter documented as an attribute.
+        ok : bool
+            A property: no parameter, but it exists.
+        gone : int
+            Neither: stale.
+        """
+
+        def __init__(self, a, b):
+            pass
+
+        @property
+        def ok(self):
+            return True
+
+    found = problems(C)
+    assert found == ["parameter 'b' is not documented",
+                     f"'gone' is documented but not in the signature {inspect.signature(C)}"]
+
+
+def test_checker_agrees_with_numpydoc():
+    """Our section reader sees the names numpydoc's parser sees (when numpydoc, the docs build's
+    parser, is installed), so a section numpydoc would misread is not passed here."""
+    docscrape = pytest.importorskip("numpydoc.docscrape")
+    for name, obj in entry_points():
+        if name in KNOWN_UNDOCUMENTED:
+            continue
+        doc = docscrape.NumpyDocString(inspect.cleandoc(obj.__doc__ or ""))
+        theirs = {n.strip() for s in (*PARAMETER_SECTIONS, *ATTRIBUTE_SECTIONS) for p in doc[s]
+                  for n in p.name.split(",") if n.strip()}
+        params, attrs = documented(obj.__doc__)
+        assert theirs == params | attrs, f"{name}: numpydoc reads {sorted(theirs)}, we read {sorted(params | attrs)}"
