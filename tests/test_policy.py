@@ -150,6 +150,7 @@ def test_verification_is_one_exact_step_of_the_policy(states):
 
 @pytest.mark.parametrize("make, match", [
     (lambda t: fit_policy(t, "cubic"), "kind"),
+    (lambda t: fit_policy(t, "quadratic", hidden=(4,)), "apply to kind='network' only"),
     (lambda t: fit_polynomial_policy(t, 3), "degree"),
     (lambda t: fit_polynomial_policy(Tabulation({**t.columns, "fixed_xdot": np.r_[4.0, t["fixed_xdot"][1:]]}, t.metadata), 1),
      "table"),

@@ -85,6 +85,8 @@ def test_step_surrogate_fits_polynomial_data_exactly_and_round_trips(tmp_path):
         assert q.within_90pct == 1.0 and q.max_abs < 1e-8, name
     # reproducible from the seed, different with another seed
     assert np.array_equal(fit_step_surrogate(data, seed=4).test, fit.test)
+    with pytest.raises(ValueError, match="select must have one entry per row"):
+        fit_step_surrogate(data, select=np.ones(len(data) - 1, dtype=bool))
     assert not np.array_equal(fit_step_surrogate(data, seed=5).test, fit.test)
     fit.surrogate.save(tmp_path / "s")
     back = StepSurrogate.load(tmp_path / "s")
