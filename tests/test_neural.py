@@ -45,9 +45,9 @@ def test_casadi_function_and_numpy_agree(fit):
 def test_training_is_seeded_and_reproducible(fit):
     X, res = fit
     again = train_mlp(X, smooth(X), hidden=(10,), seed=3, restarts=2)
-    np.testing.assert_array_equal(again.mlp.params, res.mlp.params)
+    np.testing.assert_array_equal(again.mlp.weights, res.mlp.weights)
     other = train_mlp(X, smooth(X), hidden=(10,), seed=4, restarts=1)
-    assert not np.array_equal(other.mlp.params, res.mlp.params)
+    assert not np.array_equal(other.mlp.weights, res.mlp.weights)
 
 
 def test_save_and_load(fit, tmp_path):
@@ -90,7 +90,7 @@ def test_four_inputs_as_issue_5_needs():
     (lambda: train_mlp(np.full((5, 2), np.nan), np.zeros((5, 1))), "X must be finite"),
     (lambda: train_mlp(np.zeros((3, 2)), np.zeros((3, 1)), hidden=(8,), l2=0.0), "too few"),
     (lambda: MLP((2,), np.zeros(0), [0, 0], [1, 1], [0], [1]), "sizes"),
-    (lambda: MLP((2, 3, 1), np.zeros(5), [0, 0], [1, 1], [0], [1]), "params"),
+    (lambda: MLP((2, 3, 1), np.zeros(5), [0, 0], [1, 1], [0], [1]), "weights"),
     (lambda: MLP((2, 3, 1), np.zeros(13), [0, 0], [1, 0], [0], [1]), "x_scale"),
     (lambda: MLP((2, 3, 1), np.zeros(13), [0, 0], [1, 1], [0], [1], activation="relu"), "activation"),
     (lambda: MLP.initial((2, 3, 1))(np.zeros((4, 3))), "X must have 2"),

@@ -15,7 +15,7 @@ class RandomStepDown(Disturbance):
         self.sigma = sigma
 
     def before_control(self, inputs, rng):
-        inputs.params[:, 1] = rng.uniform(0, self.sigma, len(inputs.rows))     # h, eq 2.5
+        inputs.parameters[:, 1] = rng.uniform(0, self.sigma, len(inputs.rows))     # h, eq 2.5
 
 
 def test_passive_walker_stays_on_its_cycle_and_falls_on_rough_ground():

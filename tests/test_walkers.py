@@ -78,7 +78,7 @@ def test_oclf_rate_on_energy_map_and_full_step(cycle, c):
     d0 = X[:, 0] - ctl.theta_dot_0
     assert sol.exact.all()
     np.testing.assert_allclose(sol.predicted - ctl.theta_dot_0, math.sqrt(1 - c) * d0, atol=1e-12)
-    roll = rollout(ctl.F, ctl, X, 4, params=ctl.parameters())
+    roll = rollout(ctl.F, ctl, X, 4, parameters=ctl.parameters())
     assert roll.survived.all()
     d = roll.states[:, :, 0] - ctl.theta_dot_0
     np.testing.assert_allclose(d[:, 1:], math.sqrt(1 - c) * d[:, :-1], atol=1e-7)

@@ -291,7 +291,7 @@ def summarise_plans(tasks, directory, executor=None, resume: bool = False, chunk
     (``resume`` continues an interrupted run; :func:`~stepmap.optim.infra.store.run_chunked`)."""
     tasks = list(tasks)
     weights = {id(t.policy): t.policy for t in tasks}
-    digest = job_key({"policies": [{n: w.nets[n].params for n in w.nets} for w in weights.values()]})
+    digest = job_key({"policies": [{n: w.nets[n].weights for n in w.nets} for w in weights.values()]})
     spec = {"what": "RRT plans", "policies": digest,
             "tasks": [[list(t.start), list(t.goal), t.seed, t.objective, t.settings.__dict__] for t in tasks]}
     return run_chunked(plan_summaries, tasks, directory, spec, executor=executor, chunk_size=chunk_size,

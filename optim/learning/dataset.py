@@ -158,13 +158,13 @@ def rules_step_map(rules: FailureRules) -> StepMap:
     return StepMap(model, compile=os.environ.get("STEPMAP_JIT", "1") != "0")
 
 
-def step_rows(rows: np.ndarray, rules: FailureRules = FailureRules(), params: Sequence[float] | None = None) -> dict:
+def step_rows(rows: np.ndarray, rules: FailureRules = FailureRules(), parameters: Sequence[float] | None = None) -> dict:
     """Step every row (xdot, y, theta, Pb, Pt) with the exact map: the dataset columns."""
     rows = np.atleast_2d(np.asarray(rows, dtype=float))
     if rows.shape[1] != len(INPUT_NAMES):
         raise InputError(f"rows must have shape (n, 5) for {INPUT_NAMES}, got {rows.shape}")
     F = rules_step_map(rules)
-    b = F.batch(rows[:, :2], rows[:, 2:], None if params is None else np.asarray(params, dtype=float))
+    b = F.batch(rows[:, :2], rows[:, 2:], None if parameters is None else np.asarray(parameters, dtype=float))
     fail = b.failure.copy()
     if rules.backwards == "apex":
         fail[(fail == 0) & (b.next_state[:, 0] < 0)] = int(Failure.FELL_BACKWARDS)
@@ -177,8 +177,8 @@ def step_rows(rows: np.ndarray, rules: FailureRules = FailureRules(), params: Se
     return cols
 
 
-def _step_chunk(part, rules: FailureRules, params) -> dict:
-    return step_rows(np.asarray(part), rules, params)
+def _step_chunk(part, rules: FailureRules, parameters) -> dict:
+    return step_rows(np.asarray(part), rules, parameters)
 
 
 @dataclass(frozen=True)
@@ -225,18 +225,18 @@ class StepDataset:
         return cls(X, cols["failure"].astype(np.int64), {n: cols[n] for n in OUTPUT_NAMES}, meta)
 
 
-def dataset_metadata(rules: FailureRules, params: Sequence[float] | None = None) -> dict:
+def dataset_metadata(rules: FailureRules, parameters: Sequence[float] | None = None) -> dict:
     """Model, formulation hash, parameters, rules and versions of a dataset."""
     F = rules_step_map(rules)
     m = F.model
-    p = m.parameter_vector() if params is None else np.asarray(params, dtype=float)
+    p = m.parameter_vector() if parameters is None else np.asarray(parameters, dtype=float)
     return {"model": m.name, "module": builtin_model(MODEL, switch=rules.switch).module,
             "formulation_hash": m.formulation_hash, "parameters": dict(zip(m.parameter_names, map(float, p))),
             "rules": asdict(rules), "rules_label": rules.label, "engine": ENGINE_VERSION,
             "stepmap_version": __version__, "thesis": "7.4.1, 7.4.2.1"}
 
 
-def step_dataset(points: np.ndarray, rules: FailureRules = FailureRules(), params: Sequence[float] | None = None,
+def step_dataset(points: np.ndarray, rules: FailureRules = FailureRules(), parameters: Sequence[float] | None = None,
                  executor: Executor | None = None, directory: Path | None = None, resume: bool = False,
                  chunk_size: int = 5000, desc: str = "dataset") -> StepDataset:
     """Step every input row with the exact map of ``hopper_nondim``: the dataset of 7.4.2.1.
@@ -251,7 +251,7 @@ def step_dataset(points: np.ndarray, rules: FailureRules = FailureRules(), param
         in rad and the stance forces in m g (e.g. ``thesis_grid().points()``).
     rules : FailureRules
         The reading of the failure rules of 7.4.1 (default: as generated).
-    params : sequence of float, optional
+    parameters : sequence of float, optional
         The model's parameter vector, in its order (default: the model's).
     executor : Executor, optional
         Runs the chunks when ``directory`` is given (default: in this process).
@@ -278,13 +278,13 @@ def step_dataset(points: np.ndarray, rules: FailureRules = FailureRules(), param
     points = np.atleast_2d(np.asarray(points, dtype=float))
     if points.ndim != 2 or points.shape[1] != len(INPUT_NAMES):
         raise InputError(f"points must have shape (n, 5) for {INPUT_NAMES}, got {points.shape}")
-    meta = dataset_metadata(rules, params)
+    meta = dataset_metadata(rules, parameters)
     if directory is None:
-        cols = step_rows(points, rules, params)
+        cols = step_rows(points, rules, parameters)
     else:
         spec = {**meta, "points_sha256": hashlib.sha256(np.ascontiguousarray(points).tobytes()).hexdigest(),
                 "n": len(points), "chunk_size": chunk_size}
-        fn = functools.partial(_step_chunk, rules=rules, params=None if params is None else tuple(map(float, params)))
+        fn = functools.partial(_step_chunk, rules=rules, parameters=None if parameters is None else tuple(map(float, parameters)))
         cols = run_chunked(fn, list(points), Path(directory), spec, executor=executor, chunk_size=chunk_size,
                            resume=resume, desc=desc)
     return StepDataset(points, cols["failure"].astype(np.int64), {n: cols[n] for n in OUTPUT_NAMES}, meta)

@@ -50,10 +50,10 @@ def _as_2d(X, n: int, what: str) -> np.ndarray:
 @dataclass(frozen=True)
 class MLP:
     """A fully connected network ``sizes = (n_in, h_1, ..., n_out)``: tanh hidden layers, a linear
-    output layer.  ``params`` is flat: per layer, W (row-major, n_out x n_in) then b."""
+    output layer.  ``weights`` is flat: per layer, W (row-major, n_out x n_in) then b."""
 
     sizes: tuple[int, ...]
-    params: np.ndarray = field(repr=False)
+    weights: np.ndarray = field(repr=False)
     x_offset: np.ndarray = field(repr=False)
     x_scale: np.ndarray = field(repr=False)
     y_offset: np.ndarray = field(repr=False)
@@ -67,10 +67,10 @@ class MLP:
         if self.activation not in ACTIVATIONS:
             raise InputError(f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
         object.__setattr__(self, "sizes", sizes)
-        p = np.asarray(self.params, dtype=float).ravel()
+        p = np.asarray(self.weights, dtype=float).ravel()
         if p.size != n_params(sizes):
-            raise InputError(f"params must have {n_params(sizes)} entries for sizes {sizes}, got {p.size}")
-        object.__setattr__(self, "params", p)
+            raise InputError(f"weights must have {n_params(sizes)} entries for sizes {sizes}, got {p.size}")
+        object.__setattr__(self, "weights", p)
         for name, n in (("x_offset", sizes[0]), ("x_scale", sizes[0]), ("y_offset", sizes[-1]), ("y_scale", sizes[-1])):
             v = np.asarray(getattr(self, name), dtype=float).ravel()
             if v.shape != (n,) or not np.all(np.isfinite(v)):
@@ -89,7 +89,7 @@ class MLP:
 
     @property
     def n_params(self) -> int:
-        return self.params.size
+        return self.weights.size
 
     # -- construction --------------------------------------------------------------------------
     @classmethod
@@ -106,12 +106,12 @@ class MLP:
         yo, ys = _normaliser(Y, sizes[-1], "Y")
         return cls(sizes, np.concatenate(parts), xo, xs, yo, ys)
 
-    def with_params(self, params) -> "MLP":
-        return MLP(self.sizes, params, self.x_offset, self.x_scale, self.y_offset, self.y_scale, self.activation)
+    def with_weights(self, weights) -> "MLP":
+        return MLP(self.sizes, weights, self.x_offset, self.x_scale, self.y_offset, self.y_scale, self.activation)
 
-    def layers(self, params=None) -> list[tuple]:
-        """[(W, b), ...] views of ``params`` (NumPy array or CasADi vector)."""
-        p = self.params if params is None else params
+    def layers(self, weights=None) -> list[tuple]:
+        """[(W, b), ...] views of ``weights`` (NumPy array or CasADi vector)."""
+        p = self.weights if weights is None else weights
         out, i = [], 0
         for a, b in zip(self.sizes[:-1], self.sizes[1:]):
             if isinstance(p, np.ndarray):
@@ -135,11 +135,11 @@ class MLP:
         Y = self.y_offset + self.y_scale * (H @ W.T + b)
         return Y[0] if single else Y
 
-    def normalised_expression(self, xn, params):
+    def normalised_expression(self, xn, weights):
         """The network on normalised input ``xn`` (CasADi column), normalised output, with
-        weights ``params`` (numeric or symbolic)."""
+        ``weights`` (numeric or symbolic)."""
         h = xn
-        L = self.layers(params)
+        L = self.layers(weights)
         for W, b in L[:-1]:
             h = ca.tanh(ca.mtimes(W, h) + b)
         W, b = L[-1]
@@ -148,7 +148,7 @@ class MLP:
     def expression(self, x):
         """The network as a CasADi expression of the column ``x`` (n_in), weights embedded."""
         xn = (x - ca.DM(self.x_offset)) / ca.DM(self.x_scale)
-        return ca.DM(self.y_offset) + ca.DM(self.y_scale) * self.normalised_expression(xn, ca.DM(self.params))
+        return ca.DM(self.y_offset) + ca.DM(self.y_scale) * self.normalised_expression(xn, ca.DM(self.weights))
 
     def function(self, name: str = "mlp") -> ca.Function:
         x = ca.SX.sym("x", self.n_in)
@@ -160,7 +160,7 @@ class MLP:
 
     # -- storage -------------------------------------------------------------------------------
     def arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
-        return {f"{prefix}params": self.params, f"{prefix}x_offset": self.x_offset, f"{prefix}x_scale": self.x_scale,
+        return {f"{prefix}params": self.weights, f"{prefix}x_offset": self.x_offset, f"{prefix}x_scale": self.x_scale,
                 f"{prefix}y_offset": self.y_offset, f"{prefix}y_scale": self.y_scale}
 
     def describe(self) -> dict:
@@ -287,12 +287,12 @@ def train_mlp(X, Y, hidden: Sequence[int] = (12,), seed: int = 0, restarts: int 
     res_fn, jac_fn = _residuals(base, X, Y, l2)
     best = None
     for r in range(restarts):
-        w0 = MLP.initial(sizes, seed + r).params
+        w0 = MLP.initial(sizes, seed + r).weights
         sol = least_squares(res_fn, w0, jac=jac_fn,
                             method="lm", max_nfev=max_nfev, xtol=1e-12, ftol=1e-12, gtol=1e-12)
         if best is None or sol.cost < best.cost:
             best = sol
-    mlp = base.with_params(best.x)
+    mlp = base.with_weights(best.x)
     rmse = np.sqrt(np.mean((mlp(X) - Y) ** 2, axis=0))
     return TrainResult(mlp, rmse, float(best.cost), int(best.nfev), int(best.status), str(best.message), seed, restarts)
 

@@ -99,7 +99,7 @@ def basins(cycles: Sequence[NominalCycle], specs: Sequence[ControllerSpec], n_st
         X = np.repeat(x_nominal[:, None, None, :], 2, axis=1).repeat(points, axis=2).copy()
         X[..., ri] = cand
         group = np.broadcast_to(np.arange(n_pairs)[:, None, None], cand.shape).ravel()
-        roll = rollout(F, controllers, X.reshape(-1, m.nx), n_steps, params=params[group], groups=group)
+        roll = rollout(F, controllers, X.reshape(-1, m.nx), n_steps, parameters=params[group], groups=group)
         ok = roll.survived.reshape(cand.shape)
         # the last candidate of the unbroken surviving run from the inner end, and the next one
         run = np.cumprod(ok, axis=2).sum(axis=2)                                   # (pairs, 2)

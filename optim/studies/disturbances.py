@@ -86,7 +86,7 @@ class ParameterChange(Disturbance):
         self.values = np.array([float(v) for v in values.values()])
 
     def before_control(self, inputs: StepInputs, rng):
-        inputs.params[:, self.idx] = self.values
+        inputs.parameters[:, self.idx] = self.values
 
 
 @dataclass(frozen=True)
@@ -154,7 +154,7 @@ class NoiseStudy:
 
 def noise_study(F: StepMap, controller: Callable, x0, factor: str, sigmas: Sequence[float],
                 disturbance: Callable[[float], Disturbance], lyapunov: QuadraticLyapunov, runs: int = 10,
-                n_steps: int = 100, seed: int = 0, params=None) -> NoiseStudy:
+                n_steps: int = 100, seed: int = 0, parameters=None) -> NoiseStudy:
     """``runs`` episodes of ``n_steps`` steps from ``x0`` for each sigma (``disturbance(sigma)``
     builds the disturbance); sigma i uses seed ``seed + i`` (4.4.3.5, Figs. 23-24)."""
     if runs < 1 or n_steps < 1:
@@ -165,7 +165,7 @@ def noise_study(F: StepMap, controller: Callable, x0, factor: str, sigmas: Seque
     X0 = np.repeat(np.asarray(x0, dtype=float)[None], runs, axis=0)
     steps, means, Vs, states = [], [], [], []
     for i, s in enumerate(sig):
-        roll = rollout(F, controller, X0, n_steps, params=params, disturbance=disturbance(float(s)), seed=seed + i)
+        roll = rollout(F, controller, X0, n_steps, parameters=parameters, disturbance=disturbance(float(s)), seed=seed + i)
         steps.append(roll.steps_to_failure)
         U = roll.controls.reshape(-1, roll.controls.shape[-1])
         taken = np.isfinite(U).all(axis=1)
@@ -206,17 +206,17 @@ class DampingStudy:
 
 
 def damping_study(F: StepMap, controller: Callable, states, parameter: str, values: Sequence[float],
-                  lyapunov: QuadraticLyapunov, u_star, energy: Callable, n_steps: int = 5, params=None,
+                  lyapunov: QuadraticLyapunov, u_star, energy: Callable, n_steps: int = 5, parameters=None,
                   seed: int = 0) -> DampingStudy:
     """Episodes from every row of ``states`` for ``n_steps`` steps with ``parameter`` set to each
     of ``values`` (Fig. 22); ``energy(X)`` is the section energy (the drop is reported for the
     fixed point's own step under ``u_star``)."""
     m = F.model
-    base = m.parameter_vector() if params is None else np.asarray(params, dtype=float)
+    base = m.parameter_vector() if parameters is None else np.asarray(parameters, dtype=float)
     j = _index(m.parameter_names, [parameter], "parameter")[0]
     Vs, fails, drops = [], [], []
     for v in values:
-        roll = rollout(F, controller, states, n_steps, params=base, seed=seed,
+        roll = rollout(F, controller, states, n_steps, parameters=base, seed=seed,
                        disturbance=ParameterChange(m.parameter_names, {parameter: v}))
         p = base.copy()
         p[j] = float(v)

@@ -74,7 +74,7 @@ class ApexEstimator:
     Q : array_like, shape (nx,) or (nx, nx)
         Process-noise covariance, likewise (small: the map is exact, Q keeps the filter listening
         to the measurements).
-    params : array_like, shape (np,), optional
+    parameters : array_like, shape (np,), optional
         The model's parameters of the process model (default: the model's).
     P0 : array_like, shape (nx,) or (nx, nx), optional
         Covariance of a filter at its first measurement (default ``R``).
@@ -85,12 +85,12 @@ class ApexEstimator:
         A covariance of the wrong shape, not symmetric or not positive definite.
     """
 
-    def __init__(self, F: StepMap, R, Q, params=None, P0=None):
+    def __init__(self, F: StepMap, R, Q, parameters=None, P0=None):
         self.F = F
         m = F.model
         self.R, self.Q = _cov(R, m.nx, "R"), _cov(Q, m.nx, "Q")
         self.P0 = self.R if P0 is None else _cov(P0, m.nx, "P0")
-        self.p = m.parameter_vector() if params is None else np.asarray(params, dtype=float)
+        self.p = m.parameter_vector() if parameters is None else np.asarray(parameters, dtype=float)
         self.filters: dict[int, SectionUKF] = {}
 
     def _fx(self, sigmas, u):
@@ -153,12 +153,12 @@ DEFAULT_Q = 1e-4
 R_FLOOR = 1e-8
 
 
-def filtered_sensor(F: StepMap, names, sigma: float, Q: float = DEFAULT_Q, params=None) -> EstimatedSensor:
+def filtered_sensor(F: StepMap, names, sigma: float, Q: float = DEFAULT_Q, parameters=None) -> EstimatedSensor:
     """Sensor noise sigma U(-1, 1) on the states ``names``, seen through the UKF (R: the uniform
     noise's variance, floored at R_FLOOR)."""
     S = F.model.state_names
     var = [max(uniform_variance(sigma) if n in names else 0.0, R_FLOOR) for n in S]
-    return EstimatedSensor(SensorNoise(S, names, sigma), ApexEstimator(F, var, [Q] * len(S), params))
+    return EstimatedSensor(SensorNoise(S, names, sigma), ApexEstimator(F, var, [Q] * len(S), parameters))
 
 
 __all__ = ["SectionUKF", "ApexEstimator", "EstimatedSensor", "uniform_variance", "filtered_sensor", "DEFAULT_Q",

@@ -39,7 +39,7 @@ class StepInputs:
     step: int
     true_state: np.ndarray     # (n, nx) actual section states
     measured: np.ndarray       # (n, nx) what the controller sees
-    params: np.ndarray         # (n, np) parameters of this step
+    parameters: np.ndarray         # (n, np) parameters of this step
     rows: np.ndarray           # (n,) episode indices of the live rows
 
 
@@ -47,7 +47,7 @@ class Disturbance:
     """Override any of the hooks; the defaults change nothing."""
 
     def before_control(self, inputs: StepInputs, rng: np.random.Generator) -> None:
-        """Sensor noise (edit ``inputs.measured``), per-step parameters (``inputs.params``)."""
+        """Sensor noise (edit ``inputs.measured``), per-step parameters (``inputs.parameters``)."""
 
     def applied_controls(self, controls: np.ndarray, inputs: StepInputs, rng: np.random.Generator) -> np.ndarray:
         """Actuator noise: the controls actually applied."""
@@ -72,7 +72,7 @@ class Rollout:
 
 
 def rollout(F: StepMap, controller: Callable[[np.ndarray], np.ndarray] | Sequence[Callable], x0: np.ndarray,
-            n_steps: int, params: np.ndarray | None = None, disturbance: Disturbance | None = None, seed: int = 0,
+            n_steps: int, parameters: np.ndarray | None = None, disturbance: Disturbance | None = None, seed: int = 0,
             rng: np.random.Generator | None = None, groups: np.ndarray | None = None) -> Rollout:
     """Run seeded episodes of a controlled step map in lockstep: the Monte-Carlo studies of 2.5,
     3.5 and 4.4.3.5 (see the module doc).
@@ -88,7 +88,7 @@ def rollout(F: StepMap, controller: Callable[[np.ndarray], np.ndarray] | Sequenc
         Start section state of each episode.
     n_steps : int
         Steps per episode, >= 0 (an episode stops at its first failure).
-    params : array_like, shape (np,) or (n, np), optional
+    parameters : array_like, shape (np,) or (n, np), optional
         The model's parameters, shared or per episode (default: the model's); a disturbance may
         change them per step.
     disturbance : Disturbance, optional
@@ -120,7 +120,7 @@ def rollout(F: StepMap, controller: Callable[[np.ndarray], np.ndarray] | Sequenc
         raise InputError(f"{m.name}: x0 must have {m.nx} columns {m.state_names}, got {x0.shape}")
     if n_steps < 0:
         raise InputError(f"n_steps must be >= 0, got {n_steps}")
-    base = m.parameter_vector() if params is None else np.asarray(params, dtype=float)
+    base = m.parameter_vector() if parameters is None else np.asarray(parameters, dtype=float)
     P0 = np.broadcast_to(base, (n, m.np)).copy()
     rng = np.random.default_rng(seed) if rng is None else rng
     dist = disturbance or Disturbance()
@@ -141,7 +141,7 @@ def rollout(F: StepMap, controller: Callable[[np.ndarray], np.ndarray] | Sequenc
         u = control(inp.measured, live)
         no_control = ~np.isfinite(u).all(axis=1)      # the controller found no control: its failure
         u = dist.applied_controls(u, inp, rng)
-        res = F.batch(inp.true_state, np.where(no_control[:, None], 0.0, u), inp.params)
+        res = F.batch(inp.true_state, np.where(no_control[:, None], 0.0, u), inp.parameters)
         controls[live, k] = u
         outputs[live, k] = res.outputs
         states[live, k + 1] = np.where(no_control[:, None], np.nan, res.next_state)

@@ -85,7 +85,7 @@ class TerrainDisturbance(Disturbance):
 
     def before_control(self, inputs: StepInputs, rng: np.random.Generator) -> None:
         rows = inputs.rows
-        inputs.params[:, self.h_index] = self.sigma_of[rows] * self.terrain.unit[self.terrain_of[rows], inputs.step]
+        inputs.parameters[:, self.h_index] = self.sigma_of[rows] * self.terrain.unit[self.terrain_of[rows], inputs.step]
 
 
 CONTROLLER_KINDS = ("passive", "oclf", "eigen")
@@ -193,7 +193,7 @@ def _rollout_task(task: _Task) -> dict[str, np.ndarray]:
     params = np.vstack([c.parameters() for c in controllers])[group]
     x0 = np.repeat(m.state_vector(task.cycle.state)[None, :], group.size, axis=0)
     dist = TerrainDisturbance(m.parameter_names.index("h"), task.terrain, terrain, sigma)
-    roll = rollout(F, controllers, x0, task.terrain.n_steps, params=params, disturbance=dist,
+    roll = rollout(F, controllers, x0, task.terrain.n_steps, parameters=params, disturbance=dist,
                    seed=task.terrain.seed, groups=group)
     y = {name: roll.output(name) for name in ("hip_work", "step_length", "tau_max")}
     push = roll.output("push_off_work") if "push_off_work" in m.output_names else np.zeros_like(y["hip_work"])

@@ -99,14 +99,14 @@ def _robustness(F, pol: Policy, sz: Sizes) -> dict:
     u_star = pol.batch(x0[None])[0]
     starts = ly.sample_inside(sz.damping_n, np.random.default_rng(11))
     damp = damping_study(F, pol.batch, starts, "c_v", [100.0, 200.0], ly, u_star, pol.switch.energy,
-                         params=ctx.parameters)
-    studies = {k: noise_study(F, pol.batch, x0, k, SIGMAS[k][sz.grid], f.make, ly, params=ctx.parameters, seed=100)
+                         parameters=ctx.parameters)
+    studies = {k: noise_study(F, pol.batch, x0, k, SIGMAS[k][sz.grid], f.make, ly, parameters=ctx.parameters, seed=100)
                for k, f in factors.items()}
     fig24 = {k: noise_study(F, pol.batch, x0, k, THESIS["fig24_sigmas"][k], f.make, ly, runs=1, n_steps=30,
-                            params=ctx.parameters, seed=200) for k, f in factors.items()}
+                            parameters=ctx.parameters, seed=200) for k, f in factors.items()}
     ukf = {k: noise_study(F, pol.batch, x0, k, SIGMAS[k][sz.grid],
-                          lambda s, k=k: filtered_sensor(F, [k], s, params=ctx.parameters), ly,
-                          params=ctx.parameters, seed=100) for k in SENSOR}
+                          lambda s, k=k: filtered_sensor(F, [k], s, parameters=ctx.parameters), ly,
+                          parameters=ctx.parameters, seed=100) for k in SENSOR}
     return {"damping": damp, "noise": studies, "fig24": fig24, "ukf": ukf}
 
 

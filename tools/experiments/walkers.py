@@ -187,7 +187,7 @@ def _converge(cycle, controllers, start: float, n_steps: int):
     out = {}
     for label, ctl in controllers.items():
         x0 = np.array([[start, cycle.state["phi"], cycle.state["phi_dot"]]])
-        roll = rollout(ctl.F, ctl, x0, n_steps, params=ctl.parameters())
+        roll = rollout(ctl.F, ctl, x0, n_steps, parameters=ctl.parameters())
         out[label] = (roll.states[0, :, 0], roll.failure[0], roll.steps_to_failure[0])
     return out
 
