@@ -27,7 +27,20 @@ MODEL_CODES_START = 100
 
 
 @dataclass(frozen=True)
-class Quantity:
+class DeclaredQuantity:
+    """A parameter, control or section state as the model declares it (read from its META):
+    the numeric twin of :class:`stepmap.symbolic.model.Quantity`, without the SymPy symbol.
+
+    Attributes
+    ----------
+    name, units, doc : str
+        As declared.
+    default : float or None
+        The default (a section state's guess; None when it declares none).
+    lower, upper : float
+        Its bounds (``-inf``/``inf`` when open).
+    """
+
     name: str
     default: float | None
     units: str
@@ -36,11 +49,11 @@ class Quantity:
     doc: str
 
 
-def _quantities(items) -> tuple[Quantity, ...]:
+def _quantities(items) -> tuple[DeclaredQuantity, ...]:
     out = []
     for q in items:
         lo, hi = q["bounds"]
-        out.append(Quantity(q["name"], q.get("default", q.get("guess")), q["units"], -math.inf if lo is None else float(lo),
+        out.append(DeclaredQuantity(q["name"], q.get("default", q.get("guess")), q["units"], -math.inf if lo is None else float(lo),
                             math.inf if hi is None else float(hi), q["doc"]))
     return tuple(out)
 
@@ -171,15 +184,15 @@ class GeneratedModel:
         return ModelFailure(code, self.failure_names[code])
 
     @cached_property
-    def parameters(self) -> tuple[Quantity, ...]:
+    def parameters(self) -> tuple[DeclaredQuantity, ...]:
         return _quantities(self.meta["parameters"])
 
     @cached_property
-    def controls(self) -> tuple[Quantity, ...]:
+    def controls(self) -> tuple[DeclaredQuantity, ...]:
         return _quantities(self.meta["controls"])
 
     @cached_property
-    def section(self) -> tuple[Quantity, ...]:
+    def section(self) -> tuple[DeclaredQuantity, ...]:
         return _quantities(self.meta["section"])
 
     @cached_property
