@@ -123,10 +123,6 @@ class LimitCycle:
                 "formulation": self.formulation, "message": self.message, "seconds": self.seconds}
 
 
-def _resolve(model) -> StepMap:
-    return step_map(model)
-
-
 @dataclass(frozen=True)
 class _Problem:
     """What a fixed-point solve is about: the map, the start, and which unknowns are free."""
@@ -198,7 +194,7 @@ def fixed_point(model: StepMap | str, state=None, controls=None, parameters=None
         ``formulation="multiple"`` with a non-square problem; vectors of the wrong length or
         unknown names.
     """
-    F = _resolve(model)
+    F = step_map(model)
     m = F.model
     if formulation not in FORMULATIONS:
         raise InputError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
@@ -375,7 +371,7 @@ def floquet_multipliers(model: StepMap | str, state, controls=None, parameters=N
     ValueError
         When the step from ``state`` fails (the message names the failure).
     """
-    F = _resolve(model)
+    F = step_map(model)
     J = F.jacobian(state, controls, parameters)
     if not J.result.ok:
         raise InputError(f"{F.model.name}: the step from {state} fails ({J.result.failure.name})")
@@ -468,7 +464,7 @@ def continuation(model: StepMap | str, name: str, values: Sequence[float], state
         ``name`` is neither a parameter nor a control of the model, or is a free control;
         ``values`` is empty.
     """
-    F = _resolve(model)
+    F = step_map(model)
     m = F.model
     vals = [float(v) for v in values]
     if name in m.parameter_names:
