@@ -55,7 +55,7 @@ _ENTRY_POINTS = {
     # control
     "OCLF": "control.oclf",
     "EnergySwitch": "control.energy_switch",
-    "OCLFSpec": "control.tabulation",
+    "OCLFProblem": "control.oclf",
     "level_set_samples": "control.tabulation",
     "tabulate": "control.tabulation",
     "fit_policy": "control.policy",

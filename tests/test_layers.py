@@ -76,7 +76,7 @@ def test_optim_layers_import_only_lower_layers(layer):
 
 def test_relative_imports_are_resolved_by_the_layer_check():
     """The checker must see relative imports (a regression guard on the checker itself)."""
-    names = {n for n, _ in _resolved_imports(ROOT / "optim" / "control" / "oclf.py")}
+    names = {n for n, _ in _resolved_imports(ROOT / "optim" / "control" / "oclf" / "solve.py")}
     assert any(n.startswith("stepmap.optim.core.") for n in names), names
 
 

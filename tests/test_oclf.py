@@ -1,4 +1,4 @@
-"""OCLF trajectory optimisation (optim/control/oclf.py; thesis eqs 4.6-4.8, 5.3-5.4, 6.5-6.8).
+"""OCLF trajectory optimisation (optim/control/oclf/; thesis eqs 4.6-4.8, 5.3-5.4, 6.5-6.8).
 
 Every solution reported "solved" is re-simulated here with the exact step map and with the
 independent scipy DOP853 reference: the OCLF condition V(x_{k+1}) <= (1 - alpha) V(x_k) must hold
@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from stepmap.optim.core import reference
-from stepmap.optim.control.oclf import FAILED, INFEASIBLE, OCLF, SOLVED, OCLFBounds, OCLFSolution
+from stepmap.optim.control.oclf import OCLF, MultipleShooting, OCLFBounds, OCLFProblem, OCLFSolution
+from stepmap.status import Status
 from stepmap.optim.core.step_map import step_map
 
 S0 = np.diag([1.0, 11.1])     # thesis 4.4.1
@@ -37,7 +38,7 @@ def _holds(oc: OCLF, sol: OCLFSolution, tol: float = 1e-9) -> None:
 def test_samples_inside_the_roa_are_solved_and_hold_on_the_exact_map(oc, rng):
     X = oc.lyapunov.sample_inside(8, rng, c=1.0)
     for sol in oc.solve_many(X):
-        assert sol.status == SOLVED, (sol.state, sol.message)
+        assert sol.status is Status.SOLVED, (sol.state, sol.message)
         assert sol.solver_status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
         _holds(oc, sol)
 
@@ -71,10 +72,10 @@ def test_warm_start_reaches_the_same_solution(oc):
 
 def test_impossible_bounds_are_a_status_not_a_solution():
     """From V = 1 with almost no force and a pinned angle the condition cannot be met."""
-    tight = OCLFBounds({"theta": (0.34, 0.35), "Pb": (0.0, 1.0), "Pt": (0.0, 1.0)}, {"F_max": 10000.0})
-    oc = OCLF([5.0, 1.3], S=S0, alpha=0.9, bounds=tight, model="hopper")
+    oc = OCLF([5.0, 1.3], S=S0, alpha=0.9, controls={"theta": (0.34, 0.35), "Pb": (0.0, 1.0), "Pt": (0.0, 1.0)},
+              path_max={"F_max": 10000.0}, model="hopper")
     sol = oc.solve([4.2, 1.48])
-    assert sol.status in (INFEASIBLE, FAILED)
+    assert sol.status in (Status.INFEASIBLE, Status.FAILED)
     assert sol.message and sol.solver_status
     if np.all(np.isfinite(sol.control_vector)):
         assert not sol.V_next <= 0.1 * sol.V      # what it found really violates the condition
@@ -85,7 +86,7 @@ def test_leg_force_bound_is_enforced_along_the_step(oc):
     free = oc.solve([5.6, 1.45])
     assert free.ok
     bound = 0.97 * free.outputs["F_max"]
-    capped = OCLF([5.0, 1.3], S=S0, alpha=0.9, bounds=OCLFBounds.default(oc.model, path_max={"F_max": bound}), model="hopper")
+    capped = OCLF([5.0, 1.3], S=S0, alpha=0.9, path_max={"F_max": bound}, model="hopper")
     sol = capped.solve([5.6, 1.45], warm=free)
     assert sol.ok, sol.message
     assert sol.outputs["F_max"] <= bound * (1 + 1e-9)
@@ -94,7 +95,7 @@ def test_leg_force_bound_is_enforced_along_the_step(oc):
 
 
 def test_multiple_shooting_agrees_with_single_shooting(oc):
-    ms = OCLF([5.0, 1.3], S=S0, alpha=0.9, formulation="multiple", model="hopper")
+    ms = OCLF([5.0, 1.3], S=S0, alpha=0.9, transcription=MultipleShooting(), model="hopper")
     for x in ([4.5, 1.4], [5.5, 1.2]):
         a, b = oc.solve(x), ms.solve(x)
         assert a.ok and b.ok, b.message
@@ -106,8 +107,9 @@ def test_multiple_shooting_agrees_with_single_shooting(oc):
     ({"alpha": 0.0}, "alpha"), ({"alpha": 1.5}, "alpha"), ({"alpha": float("nan")}, "alpha"),
     ({"S": [[1.0, 2.0], [2.0, 1.0]]}, "S:.*positive definite"), ({"S": [1.0, -1.0]}, "S"),
     ({"S": [1.0, 2.0, 3.0]}, "S"), ({"fixed_point": [-1.0, 1.3]}, "fixed_point"),
-    ({"bounds": OCLFBounds({"phi": (0, 1)})}, "phi"), ({"bounds": OCLFBounds({"Pb": (10, 0)})}, "Pb"),
-    ({"cost": "speed"}, "cost"), ({"formulation": "collocation"}, "formulation"),
+    ({"controls": {"phi": (0, 1)}}, "phi"), ({"controls": {"Pb": (10, 0)}}, "Pb"),
+    ({"cost": "speed"}, "cost"), ({"transcription": "collocation"}, "transcription"),
+    ({"path_max": {"mcot": 1.0}}, "path_max"), ({"problem": OCLFProblem("hopper")}, "problem"),
 ])
 def test_bad_problem_raises(kwargs, match):
     args = {"fixed_point": [5.0, 1.3], "S": S0, "alpha": 0.9, "model": "hopper", **kwargs}
@@ -125,7 +127,7 @@ def test_bad_state_raises(oc, state, match):
 
 def test_a_state_that_cannot_step_is_a_failure_not_an_exception(oc):
     sol = oc.solve([5.0, 0.3])         # apex below any touchdown height
-    assert sol.status in (INFEASIBLE, FAILED) and not sol.ok
+    assert sol.status in (Status.INFEASIBLE, Status.FAILED) and not sol.ok
     assert np.isnan(sol.V_next) or not sol.V_next <= 0.1 * sol.V
 
 

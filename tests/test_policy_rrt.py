@@ -14,7 +14,8 @@ from stepmap.optim.control.energy_switch import EnergySwitch
 from stepmap.optim.core.model import builtin_model
 from stepmap.optim.agility.rrt import PlanTask, RRTSettings, plan_rrt, plan_rrt_star, run_plans
 from stepmap.optim.core.step_map import step_map
-from stepmap.optim.control.tabulation import OCLFSpec, level_set_samples, tabulate
+from stepmap.optim.control.oclf import OCLFProblem
+from stepmap.optim.control.tabulation import level_set_samples, tabulate
 
 S = (1.0, 1 / 0.09)                      # s1 = 1, s2 = 0.3 (6.6)
 CYCLES_6_6_1 = ((2, 1.3), (2, 1.6), (3, 1.5), (4, 1.4), (4, 1.6), (5, 1.4), (5, 1.6))
@@ -23,7 +24,7 @@ CYCLES_6_6_1 = ((2, 1.3), (2, 1.6), (3, 1.5), (4, 1.4), (4, 1.6), (5, 1.4), (5, 
 @pytest.fixture(scope="module")
 def small_policy():
     """Trained on 3 cycles x 3 levels x 9 points (a few seconds)."""
-    spec = OCLFSpec(model="hopper", S=S, alpha=0.9)
+    spec = OCLFProblem(model="hopper", S=S, alpha=0.9, energy_switch=True)
     tab = tabulate(spec, level_set_samples([(2, 1.3), (3, 1.5), (4, 1.4)], S, levels=3, points=9), workers=1)
     assert tab.ok.all()
     return train_cycle_policy(tab, restarts=1, max_nfev=300).policy
@@ -120,7 +121,7 @@ def test_rrt_star_keeps_the_cheapest_goal_node(small_policy):
 def test_generalisation_of_the_policy_trained_on_the_seven_cycles():
     """6.6.1-6.6.3: 7 cycles x 105 samples (s1 = 1, s2 = 0.3, alpha = 0.9); 451 random states of
     {3.5, 1.3} all reach V < 0.3 after one step (thesis, Fig. 31 a)."""
-    spec = OCLFSpec(model="hopper", S=S, alpha=0.9)
+    spec = OCLFProblem(model="hopper", S=S, alpha=0.9, energy_switch=True)
     tab = tabulate(spec, level_set_samples(CYCLES_6_6_1, S, levels=5, points=21), workers=2)
     policy = train_cycle_policy(tab).policy
     chk = verify_policy(policy, (3.5, 1.3), S, 451, np.random.default_rng(0))

@@ -10,7 +10,7 @@ import pytest
 from stepmap.optim.core import reference
 from stepmap.optim.agility.library import TABLE_II, CycleLibrary
 from stepmap.optim.agility.roa import ROAProblem, ROASettings, certify_by_sampling, estimate_roa, ground_touching_axes
-from stepmap.optim.control.tabulation import OCLFSpec
+from stepmap.optim.control.oclf import OCLFProblem
 
 #: Table II's printed S_i = {s_i1, s_i2} (thesis 5.5.3), 4-5 significant figures
 TABLE_II_S = ((1, 25), (1, 6.25), (1, 2.7778), (1, 1.5625), (1, 1))
@@ -82,7 +82,7 @@ def test_roa_estimate_certified_by_sampling(table_ii_library, which):
 
 def test_estimate_is_reproducible_and_uses_the_grid_then_bisection():
     """Small settings: same inputs, same estimate (no randomness)."""
-    prob = ROAProblem((5.0, 1.3), OCLFSpec(model="hopper", S=(1.0, 1 / 0.09)))
+    prob = ROAProblem((5.0, 1.3), OCLFProblem(model="hopper", S=(1.0, 1 / 0.09), energy_switch=True))
     st = ROASettings(levels=2, points=6, tol=0.2)
     a, b = estimate_roa(prob, settings=st), estimate_roa(prob, settings=st)
     assert a.c == b.c and a.bracket == b.bracket

@@ -10,10 +10,11 @@ from stepmap.optim.control.energy_switch import EnergySwitch
 from stepmap.optim.core.lyapunov import QuadraticLyapunov
 from stepmap.optim.control.peer import PEER_S, load_peer
 from stepmap.optim.core.step_map import step_map
-from stepmap.optim.control.tabulation import (TIMING_COLUMNS, OCLFSpec, Samples, Tabulation, level_set_samples,
+from stepmap.optim.control.oclf import OCLFProblem
+from stepmap.optim.control.tabulation import (TIMING_COLUMNS, Samples, Tabulation, level_set_samples,
                                       tabulate)
 
-SPEC = OCLFSpec(model="hopper", S=(1.0, 11.1), alpha=0.9)                  # thesis 4.4.1
+SPEC = OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.9, energy_switch=True)                  # thesis 4.4.1
 
 
 def _small(fixed=((5.0, 1.3),), levels=(0.0, 0.5, 1.0), points=6, S=SPEC.S):
@@ -110,7 +111,7 @@ def test_resume_refuses_another_problem(tmp_path):
     samples = _small(levels=(0.5,), points=3)
     tabulate(SPEC, samples, directory=tmp_path / "run", workers=1)
     with pytest.raises(ValueError, match="different job"):
-        tabulate(OCLFSpec(model="hopper", S=(1.0, 11.1), alpha=0.8), samples, directory=tmp_path / "run", workers=1, resume=True)
+        tabulate(OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.8, energy_switch=True), samples, directory=tmp_path / "run", workers=1, resume=True)
 
 
 def test_dask_local_cluster_and_local_processes_give_identical_tables(tmp_path):
@@ -118,7 +119,7 @@ def test_dask_local_cluster_and_local_processes_give_identical_tables(tmp_path):
     processes; two fixed points (as the agility studies tabulate several into one table)."""
     distributed = pytest.importorskip("distributed")
     samples = _small(fixed=((5.0, 1.3), (4.0, 1.4)), levels=(0.25, 1.0), points=5, S=(1.0, 1 / 0.09))
-    spec = OCLFSpec(model="hopper", S=(1.0, 1 / 0.09), alpha=0.9)
+    spec = OCLFProblem(model="hopper", S=(1.0, 1 / 0.09), alpha=0.9, energy_switch=True)
     local = tabulate(spec, samples, workers=2, chunk_size=4)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
         dask = tabulate(spec, samples, scheduler=cl.scheduler_address, chunk_size=4)
@@ -141,9 +142,9 @@ def test_a_sample_that_cannot_be_solved_is_a_row_with_its_status():
 @pytest.mark.parametrize("make, match", [
     (lambda: tabulate(SPEC, Samples(np.array([[5.0, 1.3]]), np.array([[-1.0, 1.3]]), np.zeros(1, int),
                                     np.zeros(1, int), np.ones(1)), workers=1), r"samples.state\[0\]: xdot"),
-    (lambda: OCLFSpec(model="hopper", S=(1.0, 11.1), alpha=1.5), "alpha"),
-    (lambda: OCLFSpec(model="hopper", S=(1.0, 11.1), alpha=0.0), "alpha"),
-    (lambda: tabulate(OCLFSpec(model="hopper", S=((1.0, 2.0), (2.0, 1.0))), _small(levels=(0.0,), points=1), workers=1),
+    (lambda: OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=1.5, energy_switch=True), "alpha"),
+    (lambda: OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.0, energy_switch=True), "alpha"),
+    (lambda: tabulate(OCLFProblem(model="hopper", S=((1.0, 2.0), (2.0, 1.0)), energy_switch=True), _small(levels=(0.0,), points=1), workers=1),
      "S:.*positive definite"),
     (lambda: level_set_samples([(5.0, 1.3)], (1.0, -1.0)), "S"),
     (lambda: tabulate(SPEC, level_set_samples([(-5.0, 1.3)], SPEC.S, 1, 1), workers=1), r"fixed_points\[0\]"),

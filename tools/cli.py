@@ -360,7 +360,7 @@ def _floats(text: str, what: str) -> list[float]:
 
 
 def cmd_oclf(args) -> int:
-    from ..optim.control.oclf import OCLF, OCLFBounds
+    from ..optim.control.oclf import OCLF
 
     F = _step_map(args)
     m = F.model
@@ -384,7 +384,7 @@ def cmd_oclf(args) -> int:
         if len(S) != m.nx:
             raise UsageError(f"--S: give {m.nx} comma-separated entries, one per state {m.state_names}, got {args.S!r}")
     oc = OCLF(m.state_vector(fixed), S=S, alpha=args.alpha, model=F, parameters=_pairs(args.param, "param"),
-              bounds=OCLFBounds.default(m, controls=ranges, path_max=path_max), formulation=args.formulation,
+              controls=ranges, path_max=path_max, transcription=args.formulation,
               energy_switch=args.energy_switch, cost=args.cost)
     sol = oc.solve(m.state_vector(state))
     data = sol.as_json()

@@ -21,13 +21,12 @@ import numpy as np
 from ..core import limit_cycle
 from ..core.limit_cycle import LimitCycle
 from ..core.lyapunov import QuadraticLyapunov
-from ..control.oclf import OCLF
+from ..control.oclf import OCLF, OCLFProblem
 from ..infra.parallel import Executor
 from ...errors import DamagedFileError, InputError
 from .roa import LevelCheck, ROAEstimate, ROAProblem, ROASettings, StateSolves, estimate_roas, ground_touching_axes
 from ..infra.store import job_key, load_table, save_table
 from ..core.step_map import step_map
-from ..control.tabulation import OCLFSpec
 
 log = logging.getLogger(__name__)
 
@@ -80,7 +79,7 @@ class Cycle:
         return np.array(self.problem.fixed_point)
 
     @property
-    def spec(self) -> OCLFSpec:
+    def spec(self) -> OCLFProblem:
         return self.problem.spec
 
     @property
@@ -110,7 +109,7 @@ class Cycle:
         if alpha is not None:
             spec = replace(spec, alpha=alpha)
         if spec not in self._solvers:
-            self._solvers[spec] = spec.build(self.fixed_point)
+            self._solvers[spec] = spec.solver(self.fixed_point)
         return self._solvers[spec]
 
     def summary(self) -> CycleSummary:
@@ -149,7 +148,7 @@ class CycleLibrary:
         S = S if S is not None else self.S
         if S is None:
             S = tuple(1.0 / np.square(ground_touching_axes(x, self.l0, self.s1)))
-        spec = OCLFSpec(S=tuple(float(v) for v in S), alpha=self.alpha, model=self.model, controls=self.controls,
+        spec = OCLFProblem(S=tuple(float(v) for v in S), alpha=self.alpha, model=self.model, controls=self.controls,
                         path_max=self.path_max, energy_switch=self.energy_switch)
         spec.validate([x])
         return ROAProblem(x, spec)

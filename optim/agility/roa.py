@@ -26,7 +26,8 @@ import numpy as np
 from ..core.lyapunov import QuadraticLyapunov
 from ..infra.parallel import Executor, SerialExecutor
 from ..core.step_map import step_map
-from ..control.tabulation import OCLFSpec, Samples, tabulate
+from ..control.oclf import OCLFProblem
+from ..control.tabulation import Samples, tabulate
 from ...errors import InputError
 
 
@@ -43,10 +44,10 @@ def ground_touching_axes(fixed_point, l0: float = 1.0, s1: float = 1.0) -> tuple
 @dataclass(frozen=True)
 class ROAProblem:
     """One cycle's OCLF problem: its fixed point x_i and the OCLF settings (S_i, alpha, bounds,
-    force structure) as a picklable :class:`~stepmap.optim.control.tabulation.OCLFSpec`."""
+    force structure) as a picklable :class:`~stepmap.optim.control.oclf.problem.OCLFProblem`."""
 
     fixed_point: tuple[float, ...]
-    spec: OCLFSpec
+    spec: OCLFProblem
 
     def __post_init__(self):
         object.__setattr__(self, "fixed_point", tuple(float(v) for v in self.fixed_point))
@@ -160,7 +161,7 @@ def _join(parts: Sequence[StateSolves]) -> StateSolves:
 def solve_states(jobs: Sequence[tuple[ROAProblem, np.ndarray]], executor: Executor | None = None,
                  chunk: int = 5) -> list[StateSolves]:
     """Solve the OCLF problem at every state of every (problem, states) job: one tabulation per
-    distinct OCLFSpec (its chunks in parallel on ``executor``), every job's rows in its order."""
+    distinct OCLFProblem (its chunks in parallel on ``executor``), every job's rows in its order."""
     ex = executor or SerialExecutor()
     out: list = [None] * len(jobs)
     by_spec: dict = {}

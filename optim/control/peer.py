@@ -14,7 +14,8 @@ from importlib import resources
 
 import numpy as np
 
-from .oclf import OCLF, SOLVED, OCLFBounds, OCLFSolution
+from ...status import Status
+from .oclf import OCLF, OCLFBounds, OCLFSolution
 
 PEER_FILE = "data/peer/hopperrrt-oclf-samples.csv"
 PEER_S = (1.0, 1.0 / 0.3 ** 2)
@@ -81,7 +82,7 @@ class PeerComparison:
 
     @property
     def ok(self) -> np.ndarray:
-        return np.array([s.status == SOLVED for s in self.solutions])
+        return np.array([s.status is Status.SOLVED for s in self.solutions])
 
     @property
     def mcot(self) -> np.ndarray:
@@ -135,7 +136,8 @@ def compare_with_peer(table: PeerTable | None = None, rows=None, bounds: OCLFBou
     used = None
     for fp in sub.fixed_points():
         sel = np.flatnonzero(np.all(sub.fixed == fp, axis=1))
-        oc = OCLF(fp, S=PEER_S, alpha=PEER_ALPHA, bounds=bounds, formulation=formulation, model="hopper",
+        oc = OCLF(fp, S=PEER_S, alpha=PEER_ALPHA, controls=bounds.controls if bounds else None,
+                  path_max=bounds.path_max if bounds else None, transcription=formulation, model="hopper",
                   energy_switch=energy_switch)
         used = oc.bounds
         for i, sol in zip(sel, oc.solve_many(sub.state[sel])):
@@ -148,9 +150,6 @@ def local_improvement(table: PeerTable, rows, dtheta: float = 0.01, dP: float = 
     """For each row SNOPT solved: its MCOT minus the best MCOT stepmap finds within a box of
     +-dtheta, +-dP around SNOPT's controls (same OCLF condition; NaN if that solve fails).  A
     positive value means SNOPT's point was not a local minimum."""
-    from ..core.model import builtin_model
-
-    m = builtin_model("hopper")
     out = []
     for i in np.asarray(rows):
         if table.exitflag[i] != 1:
@@ -158,7 +157,7 @@ def local_improvement(table: PeerTable, rows, dtheta: float = 0.01, dP: float = 
             continue
         th, pb, pt = table.controls[i]
         box = {"theta": (th - dtheta, th + dtheta), "Pb": (max(0.0, pb - dP), pb + dP), "Pt": (max(0.0, pt - dP), pt + dP)}
-        oc = OCLF(tuple(table.fixed[i]), S=PEER_S, alpha=PEER_ALPHA, model="hopper", bounds=OCLFBounds.default(m, controls=box, path_max={}))
+        oc = OCLF(tuple(table.fixed[i]), S=PEER_S, alpha=PEER_ALPHA, model="hopper", controls=box)
         sol = oc.solve(table.state[i], warm=table.controls[i])
         out.append(table.mcot[i] - sol.mcot if sol.ok else np.nan)
     return np.array(out)

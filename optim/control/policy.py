@@ -8,7 +8,7 @@ state's total energy TE (thesis 4.4.3.1-4.4.3.3, Fig. 19; :mod:`~stepmap.optim.c
     Pt    = f_Pt(x)  if TE < TE0, else 0
 
 and the result is clipped to the tabulation's control bounds (the actuator's range).  A table
-tabulated without the energy switch (``OCLFSpec(energy_switch=False)``, any model) gives a policy
+tabulated without the energy switch (``OCLFProblem(energy_switch=False)``, any model) gives a policy
 without it: every control fitted on every solved row.  Three kinds:
 
 * ``"linear"`` (9 parameters, 4.4.3.1): f = c0 + c1 dxdot + c2 dy, dx = x - x*;

@@ -4,9 +4,9 @@ Start states are sampled on level sets V = c of each fixed point's Lyapunov func
 equally spaced angles per level, the first and last coinciding, as in the peer data), and the OCLF
 problem of eqs 4.6-4.8 is solved for every one of them:
 
-    spec = OCLFSpec(model="hopper", S=(1.0, 11.1), alpha=0.9)                        # thesis 4.4.1
-    samples = level_set_samples([(5.0, 1.3)], spec.S, levels=11, points=41)   # 451 samples
-    table = tabulate(spec, samples, directory="out/tab", workers=2, resume=True)
+    problem = OCLFProblem("hopper", S=(1.0, 11.1), alpha=0.9, energy_switch=True)      # thesis 4.4.1
+    samples = level_set_samples([(5.0, 1.3)], problem.S, levels=11, points=41)   # 451 samples
+    table = tabulate(problem, samples, directory="out/tab", workers=2, resume=True)
     table.save("out/oclf-table")                                   # .npz + .json + .csv
 
 Work is split into chunks of consecutive samples; each chunk is solved in one worker (local
@@ -15,115 +15,35 @@ warm-started from the nearest sample already solved in its chunk (same fixed poi
 Chunks are written as they finish (:func:`~stepmap.optim.infra.store.run_chunked`), so ``resume=True``
 continues an interrupted run.  A chunk's result depends only on the chunk, never on the worker,
 so every executor gives the same table.  Every sample is a row: its ``status`` is "solved",
-"infeasible" or "failed" (never dropped).  :class:`OCLFSpec` is a picklable description of the
-problem from which each worker builds its own :class:`~stepmap.optim.control.oclf.OCLF` (not picklable).
+"infeasible" or "failed" (never dropped).  The problem, an
+:class:`~stepmap.optim.control.oclf.problem.OCLFProblem`, is picklable; each worker builds its own
+solver from it (:meth:`~stepmap.optim.control.oclf.problem.OCLFProblem.solver`, not picklable).
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from ...errors import InputError
 from ... import __version__
-from ..core.lyapunov import QuadraticLyapunov, check_alpha
-from ..core.model import GeneratedModel, generated_model
-from .oclf import FAILED, INFEASIBLE, OCLF, SOLVED, OCLFBounds, OCLFSolution
+from ...status import Status
+from ..core.lyapunov import QuadraticLyapunov
+from ..core.model import GeneratedModel
+from .oclf import OCLF, OCLFProblem, OCLFSolution
 from ..infra.parallel import executor as make_executor
 from ..infra.store import job_key, load_table, run_chunked, save_table
 
 #: columns that depend on the machine, not on the problem (left out of table comparisons)
 TIMING_COLUMNS = ("solve_ms",)
-STATUSES = (SOLVED, INFEASIBLE, FAILED)
-
-
-def _pairs(d: Mapping | None) -> tuple:
-    return tuple(sorted((str(k), tuple(float(x) for x in v) if isinstance(v, (tuple, list)) else float(v))
-                        for k, v in (d or {}).items()))
-
-
-@dataclass(frozen=True)
-class OCLFSpec:
-    """Everything of an OCLF problem but its fixed point and start state (picklable, hashable).
-
-    ``S``: diagonal entries or a full matrix (rows); ``controls``/``path_max``: bound overrides
-    by name ((name, (lo, hi)) and (name, value) pairs, or mappings), on top of
-    :meth:`OCLFBounds.default`; ``energy_switch`` (default on for tabulation): the force structure
-    of thesis Fig. 19 (:mod:`~stepmap.optim.control.energy_switch`)."""
-
-    S: tuple
-    alpha: float = 0.9
-    model: str = ""
-    options: tuple = ()
-    parameters: tuple = ()
-    controls: tuple = ()
-    path_max: tuple = ()
-    energy_switch: bool = True
-    formulation: str = "single"
-    cost: str | None = None
-
-    def __post_init__(self):
-        if not isinstance(self.model, str):      # a loaded model: keep its picklable reference
-            object.__setattr__(self, "model", generated_model(self.model).reference)
-        if not self.model:
-            raise ValueError("model: pass a built-in model name or a model from stepmap.load_model(...)")
-        if self.cost is None:
-            m = self.load()
-            object.__setattr__(self, "cost", m.defaults.require("cost", None, m.name))
-        S = np.asarray(self.S, dtype=float)
-        object.__setattr__(self, "S", tuple(S.tolist()) if S.ndim == 1 else tuple(map(tuple, S.tolist())))
-        for name in ("options", "parameters", "controls", "path_max"):
-            v = getattr(self, name)
-            object.__setattr__(self, name, _pairs(v) if isinstance(v, Mapping) else tuple(v))
-        object.__setattr__(self, "options", tuple((str(k), str(v)) for k, v in self.options))
-        object.__setattr__(self, "alpha", check_alpha(self.alpha))
-
-    @property
-    def S_matrix(self) -> np.ndarray:
-        S = np.asarray(self.S, dtype=float)
-        return np.diag(S) if S.ndim == 1 else S
-
-    def load(self) -> GeneratedModel:
-        return generated_model(self.model, **dict(self.options))
-
-    def bounds(self, model: GeneratedModel | None = None) -> OCLFBounds:
-        m = model or self.load()
-        return OCLFBounds.default(m, controls={k: tuple(v) for k, v in self.controls},
-                                  path_max=dict(self.path_max))
-
-    def validate(self, fixed_points=()) -> GeneratedModel:
-        """Check S (positive definite), alpha, the bounds and the fixed points without building
-        a solver; ValueError naming the argument.  Returns the model."""
-        m = self.load()
-        self.bounds(m).vectors(m)
-        m.parameter_vector(dict(self.parameters))
-        for i, fp in enumerate(fixed_points):
-            x = m.section_point(fp, f"fixed_points[{i}]")
-            try:
-                QuadraticLyapunov(x, self.S_matrix)
-            except ValueError as exc:
-                raise InputError(f"S: {exc}") from None
-        return m
-
-    def build(self, fixed_point) -> OCLF:
-        """The solver for ``fixed_point`` (NLP cached per process)."""
-        from ..core.step_map import step_map
-
-        F = step_map(self.model, **dict(self.options))
-        return OCLF(fixed_point, S=self.S_matrix, alpha=self.alpha, bounds=self.bounds(F.model), model=F,
-                    parameters=dict(self.parameters), cost=self.cost, formulation=self.formulation,
-                    energy_switch=self.energy_switch)
-
-    def as_json(self) -> dict:
-        d = asdict(self)
-        d["S"] = self.S_matrix.tolist()
-        return d
+#: the statuses an OCLF solve ends with (every row has one)
+STATUSES = (Status.SOLVED, Status.INFEASIBLE, Status.FAILED)
 
 
 @dataclass(frozen=True)
@@ -181,10 +101,10 @@ _SOLVERS: dict = {}
 _LOCK = threading.Lock()        # one chunk at a time per process (threaded Dask workers share solvers)
 
 
-def _solver(spec: OCLFSpec, fixed: tuple) -> OCLF:
-    key = (spec, fixed)
+def _solver(problem: OCLFProblem, fixed: tuple) -> OCLF:
+    key = (problem, fixed)
     if key not in _SOLVERS:
-        _SOLVERS[key] = spec.build(np.array(fixed))
+        _SOLVERS[key] = problem.solver(np.array(fixed))
     return _SOLVERS[key]
 
 
@@ -199,25 +119,25 @@ def _row(model: GeneratedModel, item, sol: OCLFSolution, oc: OCLF) -> list:
     fixed, level, index, c, x = item
     side = int(oc.switch.side(np.asarray(x))) if oc.switch is not None else 0
     excess = sol.V_next - (1 - oc.alpha) * sol.V
-    return (list(fixed) + [level, index, c] + list(x) + [sol.V, sol.status, sol.solver_status]
+    return (list(fixed) + [level, index, c] + list(x) + [sol.V, sol.status.value, sol.solver_status]
             + list(sol.controls.values()) + list(sol.next_state.values()) + [sol.V_next, excess]
             + [sol.outputs.get(n, np.nan) for n in model.output_names]
             + [side, sol.iterations, sol.attempts, sol.solve_ms, sol.message])
 
 
-def solve_chunk(spec: OCLFSpec, items: Sequence) -> dict[str, np.ndarray]:
+def solve_chunk(problem: OCLFProblem, items: Sequence) -> dict[str, np.ndarray]:
     """Solve a chunk of samples ``(fixed, level, index, c, state)`` in order, each warm-started
     from the nearest state already solved in this chunk for the same fixed point."""
     with _LOCK:
-        return _solve_chunk(spec, items)
+        return _solve_chunk(problem, items)
 
 
-def _solve_chunk(spec: OCLFSpec, items: Sequence) -> dict[str, np.ndarray]:
+def _solve_chunk(problem: OCLFProblem, items: Sequence) -> dict[str, np.ndarray]:
     rows, solved = [], {}
     model = None
     for item in items:
         fixed, x = tuple(item[0]), np.asarray(item[4], dtype=float)
-        oc = _solver(spec, fixed)
+        oc = _solver(problem, fixed)
         model = oc.model
         done = solved.setdefault(fixed, [])
         warm = None
@@ -228,7 +148,7 @@ def _solve_chunk(spec: OCLFSpec, items: Sequence) -> dict[str, np.ndarray]:
         if sol.ok:
             done.append(sol)
         rows.append(_row(model, item, sol, oc))
-    names = _columns(model or spec.load())
+    names = _columns(model or problem.load())
     out = {}
     for j, n in enumerate(names):
         col = [r[j] for r in rows]
@@ -263,7 +183,7 @@ class Tabulation:
 
     @property
     def ok(self) -> np.ndarray:
-        return self.columns["status"] == SOLVED
+        return self.columns["status"] == Status.SOLVED.value
 
     @property
     def states(self) -> np.ndarray:
@@ -282,7 +202,7 @@ class Tabulation:
         return np.column_stack([self.columns[f"next_{n}"] for n in self.state_names])
 
     def status_counts(self) -> dict[str, int]:
-        return {s: int(np.sum(self.columns["status"] == s)) for s in STATUSES}
+        return {s.value: int(np.sum(self.columns["status"] == s.value)) for s in STATUSES}
 
     def fixed_points(self) -> list[tuple[float, ...]]:
         return sorted({tuple(map(float, r)) for r in self.fixed})
@@ -329,9 +249,9 @@ class Tabulation:
         return cls(columns, meta)
 
 
-def tabulate(spec: OCLFSpec, samples: Samples, directory=None, workers: int | None = None, scheduler=None,
+def tabulate(problem: OCLFProblem, samples: Samples, directory=None, workers: int | None = None, scheduler=None,
              chunk_size: int = 32, resume: bool = False, executor=None) -> Tabulation:
-    """Solve the OCLF problem at every sample (see the module doc).  ``directory``: where chunks
+    """Solve ``problem`` around each sample's fixed point from the sample (see the module doc).  ``directory``: where chunks
     are written (a temporary folder if None; ``resume`` needs it); ``executor``: an
     :class:`~stepmap.optim.infra.parallel.Executor` (else one from ``workers``/``scheduler``)."""
     import tempfile
@@ -341,15 +261,15 @@ def tabulate(spec: OCLFSpec, samples: Samples, directory=None, workers: int | No
     if chunk_size < 1:
         raise InputError(f"chunk_size must be >= 1, got {chunk_size}")
     fps = sorted({tuple(map(float, r)) for r in samples.fixed})
-    model = spec.validate(fps)
+    model = problem.validate(fps)
     for i, x in enumerate(samples.state):
         model.section_point(x, f"samples.state[{i}]")
     if resume and directory is None:
         raise InputError("resume: needs a directory holding the interrupted run")
     items = [(tuple(map(float, f)), int(lv), int(ix), float(c), tuple(map(float, x)))
              for f, lv, ix, c, x in zip(samples.fixed, samples.level, samples.index, samples.c, samples.state)]
-    bounds = spec.bounds(model)
-    job = {"what": "oclf tabulation", "spec": spec.as_json(), "model_hash": model.formulation_hash,
+    bounds = problem.bounds(model)
+    job = {"what": "oclf tabulation", "spec": problem.as_json(), "model_hash": model.formulation_hash,
            "items": job_key({"items": items}), "chunk_size": int(chunk_size), "version": __version__}
     t0 = time.perf_counter()
     tmp = tempfile.TemporaryDirectory() if directory is None else None
@@ -358,7 +278,7 @@ def tabulate(spec: OCLFSpec, samples: Samples, directory=None, workers: int | No
         own = executor is None
         ex = make_executor(workers, scheduler) if own else executor
         try:
-            cols = run_chunked(partial(solve_chunk, spec), items, folder, job, executor=ex, chunk_size=chunk_size,
+            cols = run_chunked(partial(solve_chunk, problem), items, folder, job, executor=ex, chunk_size=chunk_size,
                                resume=resume, desc=f"OCLF tabulation ({len(items)} samples)")
         finally:
             if own:
@@ -367,8 +287,8 @@ def tabulate(spec: OCLFSpec, samples: Samples, directory=None, workers: int | No
         if tmp:
             tmp.cleanup()
     meta = {"what": "OCLF control/state tabulation (thesis 4.3.3, 4.4.2)", "model": model.name,
-            "module": model.module, "formulation_hash": model.formulation_hash, "spec": spec.as_json(),
-            "S": spec.S_matrix.tolist(), "alpha": spec.alpha,
+            "module": model.module, "formulation_hash": model.formulation_hash, "spec": problem.as_json(),
+            "S": problem.S_matrix.tolist(), "alpha": problem.alpha,
             "bounds": {"controls": {k: list(v) for k, v in bounds.controls.items()}, "path_max": dict(bounds.path_max)},
             "fixed_points": [list(f) for f in fps], "samples": samples.description,
             "state_names": list(model.state_names), "control_names": list(model.control_names),
@@ -379,5 +299,5 @@ def tabulate(spec: OCLFSpec, samples: Samples, directory=None, workers: int | No
     return tab
 
 
-__all__ = ["OCLFSpec", "Samples", "Tabulation", "level_set_samples", "tabulate", "solve_chunk", "TIMING_COLUMNS",
+__all__ = ["Samples", "Tabulation", "level_set_samples", "tabulate", "solve_chunk", "TIMING_COLUMNS",
            "STATUSES"]

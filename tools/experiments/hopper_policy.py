@@ -20,7 +20,8 @@ from ...optim.studies.estimation import DEFAULT_Q, filtered_sensor
 from ...optim.control.peer import compare_with_peer, load_peer, quick_rows
 from ...optim.control.policy import POLICY_KINDS, Policy, fit_policy, verification_states, verify
 from ...optim.core.step_map import step_map
-from ...optim.control.tabulation import OCLFSpec, Tabulation, level_set_samples, tabulate
+from ...optim.control.oclf import OCLFProblem
+from ...optim.control.tabulation import Tabulation, level_set_samples, tabulate
 from ..bench import EXTRA
 from ..reproduce import Context, Report, figure, fmt, pyplot, save_figure, table, target
 
@@ -67,7 +68,7 @@ class Sizes:
 
 # -- numbers -------------------------------------------------------------------------------------
 def _tabulate(ctx: Context, sz: Sizes, energy_switch: bool) -> Tabulation:
-    spec = OCLFSpec(model="hopper", S=S0, alpha=ALPHA, energy_switch=energy_switch)
+    spec = OCLFProblem(model="hopper", S=S0, alpha=ALPHA, energy_switch=energy_switch)
     samples = level_set_samples([FIXED], S0, levels=sz.levels, points=sz.points)
     tag = "structured" if energy_switch else "unstructured"
     tab = tabulate(spec, samples, directory=ctx.out / f"chunks-{tag}", workers=ctx.workers,
@@ -393,7 +394,7 @@ def bench_policy(quick: bool) -> dict:
     """The tabulation on 2 worker processes (451 samples; --quick: 105) and policy evaluation:
     compiled call from Python, NumPy rows, and the generated C in a C loop."""
     levels, points = (5, 21) if quick else (11, 41)
-    spec = OCLFSpec(model="hopper", S=S0, alpha=ALPHA)
+    spec = OCLFProblem(model="hopper", S=S0, alpha=ALPHA, energy_switch=True)
     samples = level_set_samples([FIXED], S0, levels=levels, points=points)
     t0 = time.perf_counter()
     tab = tabulate(spec, samples, workers=2)

@@ -12,7 +12,8 @@ from ...optim.control.cycle_policy import CyclePolicy, train_cycle_policy, verif
 from ...optim.core.lyapunov import QuadraticLyapunov
 from ...optim.infra.parallel import executor
 from ...optim.agility.rrt import PlanTask, RRTSettings, plan_rrt, run_plans, summarise_plans
-from ...optim.control.tabulation import OCLFSpec, level_set_samples, tabulate
+from ...optim.control.oclf import OCLFProblem
+from ...optim.control.tabulation import level_set_samples, tabulate
 from ..bench import EXTRA
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
 
@@ -95,7 +96,7 @@ def _stats(rows: dict, sel: np.ndarray) -> dict:
 def run(ctx: Context) -> Report:
     points, restarts, nfev = (11, 1, 500) if ctx.quick else (21, 3, 2000)
     n_seeds, star_nodes = (4, 200) if ctx.quick else (20, 600)
-    spec = OCLFSpec(model="hopper", S=S, alpha=0.9)
+    spec = OCLFProblem(model="hopper", S=S, alpha=0.9, energy_switch=True)
     samples = level_set_samples(TRAINING, S, levels=5, points=points)
     md, data, files = [], {}, []
     t0 = time.perf_counter()
@@ -201,7 +202,7 @@ def run(ctx: Context) -> Report:
 def bench_rrt(quick: bool) -> dict:
     """One RRT plan (speed up, Fig. 32) and one RRT* plan, with a policy trained on a small table
     (the plan's cost does not depend on the training set's size)."""
-    spec = OCLFSpec(model="hopper", S=S, alpha=0.9)
+    spec = OCLFProblem(model="hopper", S=S, alpha=0.9, energy_switch=True)
     tab = tabulate(spec, level_set_samples([(2, 1.3), (3, 1.5), (4, 1.4), (5, 1.4)], S, levels=3, points=9),
                    workers=1)
     policy: CyclePolicy = train_cycle_policy(tab, restarts=1, max_nfev=300).policy

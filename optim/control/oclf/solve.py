@@ -1,0 +1,327 @@
+"""The OCLF solve around one fixed point: multistart, the transcription's attempts, the exact re-check.
+
+For a start state x_k at the section, find the step's controls u that
+
+    minimise  MCOT(x_k, u)                                  (eqs 4.6, 4.12, 5.4, 6.8)
+    s.t.      V(F(x_k, u)) <= (1 - alpha) V(x_k)           (eqs 4.8, 5.3, 6.7)
+              control ranges; path outputs <= bounds        (the hopper's leg force F_max)
+
+with V(x) = (x - x*)' S (x - x*).  At x_k = x* the condition reads F(x*, u) = x*, which is imposed
+as equalities (the inequality is degenerate there: its gradient vanishes on its feasible set).
+
+The problem is an :class:`~stepmap.optim.control.oclf.problem.OCLFProblem`, its NLP comes from
+its transcription (:mod:`~stepmap.optim.control.oclf.transcription`).  A solve tries start
+controls in turn (warm, the fixed point's, the best of a coarse grid) and, whatever the
+transcription, re-simulates the controls with the exact step map: a solve is
+:attr:`~stepmap.status.Status.SOLVED` only if the step succeeds there and the OCLF condition and
+all bounds hold there.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import sys
+import time
+from dataclasses import dataclass
+from typing import Iterator, Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+from ....errors import InputError
+from ....failures import Failure
+from ....status import Status
+from ...core.lyapunov import QuadraticLyapunov
+from ...core.step_map import step_map
+from ..energy_switch import EnergySwitch
+from .problem import OCLFProblem, OCLFSolution
+from .transcription import IPOPT_INFEASIBLE, IPOPT_SOLVED, NLP, parameter_layout
+
+#: the OCLF condition as checked on the exact map: V_next <= (1 - alpha) V + FEASIBILITY_TOL
+FEASIBILITY_TOL = 1e-9
+#: below this V(x_k) the start state is the fixed point and F(x_k, u) = x* is imposed
+V_ZERO = 1e-12
+#: the order in which verdicts are preferred (then by cost)
+_RANK = {Status.SOLVED: 0, Status.INFEASIBLE: 1, Status.FAILED: 2}
+
+
+@dataclass(frozen=True)
+class Attempt:
+    """A raw NLP solve, before the exact re-simulation."""
+
+    u: np.ndarray
+    w: np.ndarray
+    solver_status: str
+    iterations: int
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """An attempt judged on the exact step map."""
+
+    status: Status
+    cost: float
+    u: np.ndarray
+    solver_status: str
+    message: str
+    violation: float = 0.0     # V_next - (1 - alpha) V on the exact map (when it steps)
+
+    def better_than(self, other: "Verdict | None") -> bool:
+        return other is None or (_RANK[self.status], self.cost) < (_RANK[other.status], other.cost)
+
+
+def _quiet_overconstrained(solver: ca.Function, args: dict) -> dict:
+    """Call ``solver`` without CasADi's "NLP is overconstrained" warning, which is expected at
+    x_k = x* when controls are fixed (the energy switch's tie): F(x*, u) = x* has more rows than
+    free controls but is consistent (the passive hopper conserves energy).  Other output passes."""
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+        res = solver(**args)
+    rest = "".join(line for line in buf.getvalue().splitlines(keepends=True) if "overconstrained" not in line)
+    if rest:
+        sys.stderr.write(rest)
+    return res
+
+
+# -- the solver --------------------------------------------------------------------------------
+class OCLF:
+    """The OCLF trajectory optimisation of one step around the fixed point ``fixed_point``.
+
+    >>> oc = OCLF([5.0, 1.3], S=[1.0, 11.1], alpha=0.9, model="hopper")
+    >>> sol = oc.solve({"xdot": 4.2, "y": 1.48})
+    >>> sol.status, sol.V_next <= 0.1 * sol.V
+    (<Status.SOLVED: 'solved'>, True)
+
+    Parameters
+    ----------
+    fixed_point : mapping or sequence
+        The section state x* the step is steered to.
+    problem : OCLFProblem, optional
+        The problem; or give its fields as keywords (below), not both.
+    u_star : mapping or sequence, optional
+        The fixed point's controls; default: the model's declared ``free_controls`` solved by
+        :func:`~stepmap.optim.core.limit_cycle.fixed_point` with the state held at
+        ``fixed_point``, else the control defaults.
+    **fields
+        The fields of :class:`~stepmap.optim.control.oclf.problem.OCLFProblem` (``model``
+        required; ``S``, ``alpha``, ``cost``, ``parameters``, ``controls``, ``path_max``,
+        ``energy_switch``, ``transcription``, ``options``).  A step map given as ``model`` is
+        used as it is.
+    """
+
+    def __init__(self, fixed_point, problem: OCLFProblem | None = None, u_star=None, **fields):
+        if problem is not None and fields:
+            raise InputError(f"problem: pass an OCLFProblem or its fields, not both (got also {sorted(fields)})")
+        if problem is None:
+            if fields.get("model") is None:
+                raise InputError("model: pass a built-in model name, a model from stepmap.load_model(...) "
+                                 "or a step map")
+            problem = OCLFProblem(**fields)
+            self.F = step_map(fields["model"], **dict(problem.options))
+        else:
+            self.F = step_map(problem.model, **dict(problem.options))
+        self.problem = problem
+        m = self.model = self.F.model
+        self.p = problem.parameter_vector(m)
+        self.x_star = self._state(fixed_point, "fixed_point")
+        self.lyapunov = QuadraticLyapunov(self.x_star, problem.S_matrix)
+        self.alpha, self.cost, self.transcription = problem.alpha, problem.cost, problem.transcription
+        self.bounds = problem.bounds(m)
+        self.lower, self.upper = self.bounds.vectors(m)
+        mag = np.maximum(np.where(np.isfinite(self.lower), np.abs(self.lower), 0),
+                         np.where(np.isfinite(self.upper), np.abs(self.upper), 0))
+        self.u_scale = tuple(float(s) for s in np.maximum(1.0, mag))     # NLP variables u / u_scale
+        self.switch = EnergySwitch.for_model(m, self.x_star, self.p) if problem.energy_switch else None
+        self.u_star = self._u_star(u_star)
+        self._layout = parameter_layout(m)
+
+    # -- inputs ----------------------------------------------------------------------------------
+    def _state(self, x, what: str) -> np.ndarray:
+        return self.model.section_point(x, what)
+
+    def _controls(self, u, what: str) -> np.ndarray:
+        m = self.model
+        if isinstance(u, OCLFSolution):
+            u = u.control_vector
+        try:
+            v = m.control_vector(u) if isinstance(u, Mapping) else m.as_vector("controls", u, m.nu)
+        except ValueError as exc:
+            raise InputError(f"{what}: {exc}") from None
+        return v
+
+    def _u_star(self, u_star) -> np.ndarray:
+        if u_star is not None:
+            u = self._controls(u_star, "u_star")
+            if not np.all(np.isfinite(u)):
+                raise InputError(f"u_star: controls must be finite, got {u}")
+            return u
+        free = self.model.defaults.free_controls
+        if free:
+            from ...core.limit_cycle import fixed_point
+
+            lc = fixed_point(self.F, self.x_star, None, self.p, free=free)
+            if lc.ok:
+                return np.array(list(lc.controls.values()))
+        return self.model.control_vector()
+
+    def V(self, x) -> float:
+        return float(self.lyapunov(x))
+
+    def control_bounds(self, state) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) controls at start state ``state``: the bounds, with the force the energy
+        switch disallows there fixed at 0 (when ``energy_switch``)."""
+        if self.switch is None:
+            return self.lower, self.upper
+        return self.switch.bounds_at(self._state(state, "state"), self.lower, self.upper)
+
+    # -- solving ---------------------------------------------------------------------------------
+    def solve(self, state, warm=None) -> OCLFSolution:
+        """Solve from section state ``state`` (mapping or vector).  ``warm``: controls to start
+        from (mapping, vector, or an :class:`OCLFSolution` such as the nearest solved neighbour);
+        then the fixed point's controls, then the best of a coarse grid over the bounds are tried
+        until one start gives a solution."""
+        x = self._state(state, "state")
+        warm_u = None
+        if warm is not None:
+            warm_u = self._controls(warm, "warm")
+            if not np.all(np.isfinite(warm_u)):
+                warm_u = None                       # e.g. a failed neighbour: no controls
+        t0 = time.perf_counter()
+        Vk = self.V(x)
+        box = self.control_bounds(x)
+        best, attempts, iters = None, 0, 0
+        for u0 in self._starts(x, warm_u, box):
+            for att in self.transcription.attempts(self, x, Vk, u0, box):
+                attempts += 1
+                iters += att[0].iterations
+                if att[1].better_than(best):
+                    best = att[1]
+            if best is not None and best.status is Status.SOLVED:
+                break
+        ms = 1e3 * (time.perf_counter() - t0)
+        if best is None:
+            return self._result(x, Vk, np.full(self.model.nu, np.nan), Status.FAILED, "not_run", ms, iters, attempts,
+                                "no start controls within the bounds give a step the exact map can simulate")
+        return self._result(x, Vk, best.u, best.status, best.solver_status, ms, iters, attempts, best.message)
+
+    def solve_many(self, states, warm=None) -> list[OCLFSolution]:
+        """Solve for every row of ``states`` in order, each warm-started from the nearest state
+        already solved (in the metric S), the first from ``warm``."""
+        X = np.atleast_2d(np.asarray(states, dtype=float))
+        out, solved = [], []
+        for x in X:
+            w = warm
+            if solved:
+                d = [self.lyapunov(x - s.state_vector + self.x_star) for s in solved]
+                w = solved[int(np.argmin(d))]
+            sol = self.solve(x, warm=w)
+            out.append(sol)
+            if sol.ok:
+                solved.append(sol)
+        return out
+
+    def _starts(self, x, warm_u, box) -> Iterator[np.ndarray]:
+        """Start controls, clipped to the bounds ``box``: warm, the fixed point's, then a grid point."""
+        seen = []
+        for u in (warm_u, self.u_star):
+            if u is None:
+                continue
+            u = np.clip(u, *box)
+            if not any(np.array_equal(u, s) for s in seen):
+                seen.append(u)
+                yield u
+        g = self._grid_start(x, box)
+        if g is not None:
+            yield g
+
+    def _grid_start(self, x, box) -> np.ndarray | None:
+        """The controls of a coarse grid over the bounds whose exact step comes closest to the
+        OCLF condition (the grid spans u* +- 50% where a bound is infinite)."""
+        axes = []
+        for lo, hi, us in zip(*box, self.u_star):
+            span = max(abs(us), 1.0) * 0.5
+            a, b = (lo if np.isfinite(lo) else us - span), (hi if np.isfinite(hi) else us + span)
+            axes.append(np.linspace(a, b, 5))
+        U = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, self.model.nu)
+        r = self.F.batch(np.repeat(x[None], len(U), axis=0), U, self.p)
+        if not r.ok.any():
+            return None
+        V = np.where(r.ok, self.lyapunov(np.where(r.ok[:, None], r.next_state, self.x_star)), np.inf)
+        return U[int(np.argmin(V))]
+
+    def run(self, nlp: NLP, x, u0, w0, backoff: float, box) -> Attempt:
+        """One NLP solve from controls ``u0`` (and transcription variables ``w0``) at start state
+        ``x``, the OCLF row backed off by ``backoff``, the controls within ``box``."""
+        nx = self.model.nx
+        zero = self.V(x) < V_ZERO
+        lbg = [nlp.lbg, [-np.inf], np.full(nx, 0.0 if zero else -np.inf)]
+        ubg = [nlp.ubg, [np.inf if zero else -backoff], np.full(nx, 0.0 if zero else np.inf)]
+        scales = []          # each path row is divided by its bound (1 when unbounded)
+        for name, n in nlp.path_rows.items():
+            bound = float(self.bounds.path_max.get(name, np.inf))
+            scale = abs(bound) if np.isfinite(bound) and bound != 0 else 1.0
+            scales.append(scale)
+            lbg.append(np.full(n, -np.inf))
+            ubg.append(np.full(n, bound / scale))
+        sc = np.asarray(self.u_scale)
+        P = self._layout.pack(x_k=x, x_star=self.x_star, S=self.lyapunov.S, alpha=self.alpha, u_scale=sc)
+        args = dict(x0=np.r_[u0 / sc, w0], p=np.r_[P, self.p, scales],
+                    lbx=np.r_[box[0] / sc, nlp.lbw], ubx=np.r_[box[1] / sc, nlp.ubw],
+                    lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+        if zero and np.count_nonzero(box[0] == box[1]) + nx > self.model.nu:
+            res = _quiet_overconstrained(nlp.solver, args)
+        else:
+            res = nlp.solver(**args)
+        st = nlp.solver.stats()
+        z = np.asarray(res["x"], dtype=float).ravel()
+        return Attempt(z[:nlp.n_u] * sc, z[nlp.n_u:], st["return_status"], int(st.get("iter_count", 0)))
+
+    # -- the exact re-simulation ------------------------------------------------------------------
+    def judge(self, x, Vk, att: Attempt, box) -> Verdict:
+        """``att`` re-simulated on the exact step map: SOLVED only if the step succeeds there and
+        the OCLF condition (to FEASIBILITY_TOL) and every bound hold there."""
+        u = att.u
+        if att.solver_status in IPOPT_INFEASIBLE:
+            return Verdict(Status.INFEASIBLE, np.inf, u, att.solver_status, "IPOPT: locally infeasible")
+        if att.solver_status not in IPOPT_SOLVED:
+            return Verdict(Status.FAILED, np.inf, u, att.solver_status, f"IPOPT: {att.solver_status}")
+        r = self.F(x, u, self.p)
+        if not r.ok:
+            return Verdict(Status.FAILED, np.inf, u, att.solver_status,
+                            f"the exact step fails at the solution ({r.failure.name})")
+        excess = self.V(r.next_vector) - (1 - self.alpha) * Vk
+        msgs = []
+        if not excess <= FEASIBILITY_TOL:
+            msgs.append(f"OCLF condition violated on the exact map by {excess:.3g}")
+        tol = 1e-9 * np.maximum(1.0, np.maximum(np.abs(self.lower), np.abs(self.upper)))
+        if np.any(u < box[0] - tol) or np.any(u > box[1] + tol):
+            msgs.append("controls outside their bounds")
+        for name, ub in self.bounds.path_max.items():
+            if not r.outputs[name] <= ub * (1 + 1e-9):
+                msgs.append(f"{name} = {r.outputs[name]:.6g} above its bound {ub:g}")
+        if msgs:
+            return Verdict(Status.FAILED, np.inf, u, att.solver_status, "; ".join(msgs), max(excess, 0.0))
+        return Verdict(Status.SOLVED, r.outputs[self.cost], u, att.solver_status, "")
+
+    def _result(self, x, Vk, u, status, solver_status, ms, iters, attempts, message) -> OCLFSolution:
+        m = self.model
+        if np.all(np.isfinite(u)):
+            r = self.F(x, u, self.p)
+            xn, outputs, failure = r.next_vector, r.outputs, r.failure
+        else:
+            xn, outputs, failure = np.full(m.nx, np.nan), {n: float("nan") for n in m.output_names}, Failure.SOLVER_FAILED
+        V_next = self.V(xn) if np.all(np.isfinite(xn)) else float("nan")
+        return OCLFSolution(status=status, solver_status=solver_status, state=m.named("state", x),
+                            controls=m.named("control", u), next_state=m.named("state", xn), V=Vk, V_next=V_next,
+                            mcot=float(outputs.get(self.cost, np.nan)), outputs=dict(outputs), failure=failure,
+                            solve_ms=ms, iterations=iters, attempts=attempts, message=message)
+
+
+def oclf_solve(fixed_point, state, warm=None, u_star=None, **fields) -> OCLFSolution:
+    """One OCLF solve from ``state`` (the NLP is cached; building :class:`OCLF` solves the fixed
+    point); ``fields``: those of :class:`~stepmap.optim.control.oclf.problem.OCLFProblem`."""
+    return OCLF(fixed_point, u_star=u_star, **fields).solve(state, warm=warm)
+
+
+__all__ = ["OCLF", "oclf_solve", "FEASIBILITY_TOL", "V_ZERO"]
