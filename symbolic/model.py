@@ -11,9 +11,18 @@ A step is a fixed schedule of phases between two crossings of the Poincare secti
   positive to zero (kind "guard"); a "kink" marks a sign change either way of the argument of an
   absolute value (the integrator steps exactly onto it so quadratures stay accurate). A guard
   event may be internal (``terminal=False``: applies a reset, e.g. a force switch) or end the phase.
-* Failure conditions are named inequalities ``expr >= 0``; a negative value is a failure with
-  the given code name: a built-in ``stepmap.failures.Failure`` or one the model declares with
-  :meth:`ModelBuilder.failure_code` (numbered from ``MODEL_CODES_START`` in declaration order).
+* Failure conditions are named inequalities ``expr >= 0``, all declared with one verb,
+  ``fails_if_negative(code, expr, doc, at=...)``: on the builder ``at="entry"`` (the section
+  state x_k, before the step) or ``at="exit"`` (the next section state), on a phase
+  ``at="path"`` (every integration step and event) or ``at="end"`` (the phase's end state, before
+  its transition).  A negative value is a failure with the given code name: a built-in
+  ``stepmap.failures.Failure`` or one the model declares with :meth:`ModelBuilder.failure_code`
+  (numbered from ``MODEL_CODES_START`` in declaration order).
+* A phase names what it integrates by noun: ``set_flow`` (dz/dt), ``integrands`` (of the
+  model's quadratures), ``grid`` (the fixed integration step), ``event``/``kink``, ``track``;
+  a closed-form phase gives its ``solution``; every phase ends with ``then`` (its transition).
+* :meth:`ModelBuilder.freeze` validates the whole declaration and raises one
+  :class:`ModelError` listing every problem found.
 * Numerical defaults for the optimisation layer (control ranges, path bounds, the default OCLF
   cost and S, the controls a fixed point frees) are declared with :meth:`ModelBuilder.defaults`;
   generic code reads them from the generated META instead of knowing any model.
@@ -254,8 +263,9 @@ class PhaseBuilder:
         self.flow.update({s: sp.sympify(e) for s, e in derivatives.items()})
         return self
 
-    def integrate(self, quadratures: Mapping[sp.Symbol, sp.Expr]) -> "PhaseBuilder":
-        """Integrands of step quadratures (summed over phases by name)."""
+    def integrands(self, quadratures: Mapping[sp.Symbol, sp.Expr]) -> "PhaseBuilder":
+        """Integrands of the model's quadratures (:meth:`ModelBuilder.quadrature`) in this phase;
+        each quadrature is summed over the phases that give it an integrand."""
         self.quadratures.update({s: sp.sympify(e) for s, e in quadratures.items()})
         return self
 
@@ -273,9 +283,30 @@ class PhaseBuilder:
         self.events.append(Event(name, sp.sympify(argument), "kink", False, False, (), None, doc))
         return self
 
-    def fail_if_negative(self, code: str, expr: sp.Expr, doc: str = "") -> "PhaseBuilder":
-        """Path failure, checked at every integration step and event."""
-        self.path_failures.append(Failure(code, sp.sympify(expr), doc))
+    def fails_if_negative(self, code: str, expr: sp.Expr, doc: str = "", *, at: str) -> "PhaseBuilder":
+        """The step fails with ``code`` where ``expr`` < 0.
+
+        Parameters
+        ----------
+        code : str
+            A failure code: a built-in ``stepmap.failures.Failure`` name or one declared with
+            :meth:`ModelBuilder.failure_code`.
+        expr : sympy expression
+            The condition, in the phase's states, controls, parameters and step constants.
+        doc : str
+            What the failure means.
+        at : {"path", "end"}
+            ``"path"``: at every integration step and event of the phase; ``"end"``: on the
+            phase's end state, before its transition.
+        """
+        failure = Failure(code, sp.sympify(expr), doc)
+        if at == "path":
+            self.path_failures.append(failure)
+        elif at == "end":
+            self.transition_failures.append(failure)
+        else:
+            self.owner._problems.append(f"phase {self.name!r}: failure {code} at={at!r}; a phase checks "
+                                        "failures at 'path' or 'end'")
         return self
 
     def track(self, symbol: sp.Symbol, kind: str, expr: sp.Expr) -> "PhaseBuilder":
@@ -283,9 +314,10 @@ class PhaseBuilder:
         self.path_outputs.append((symbol, kind, sp.sympify(expr)))
         return self
 
-    def integration(self, time_scale: sp.Expr, max_duration: float, steps_per_scale: int,
-                    timeout_failure: str = "EVENT_NOT_FOUND") -> "PhaseBuilder":
-        """Fixed step h = time_scale / steps_per_scale; give up after max_duration time scales.
+    def grid(self, time_scale: sp.Expr, max_duration: float, steps_per_scale: int,
+             timeout_failure: str = "EVENT_NOT_FOUND") -> "PhaseBuilder":
+        """The integration grid: fixed step h = time_scale / steps_per_scale; the phase fails with
+        ``timeout_failure`` after max_duration time scales without its terminal event.
 
         Required for every numeric phase (freeze refuses a phase without it): the step count sets
         the integration error, so it is never silently defaulted."""
@@ -301,11 +333,9 @@ class PhaseBuilder:
         self.end_state.update({s: sp.sympify(e) for s, e in end_state.items()})
         return self
 
-    def then(self, transition: Mapping[sp.Symbol, sp.Expr],
-             failures: Iterable[Failure] = ()) -> "PhaseBuilder":
+    def then(self, transition: Mapping[sp.Symbol, sp.Expr]) -> "PhaseBuilder":
         """Reset to the next phase's states (or to the section states after the last phase)."""
         self.transition = {s: sp.sympify(e) for s, e in transition.items()}
-        self.transition_failures.extend(failures)
         return self
 
 
@@ -317,7 +347,7 @@ class ModelBuilder:
         self._parameters: list[Quantity] = []
         self._controls: list[Quantity] = []
         self._section: list[Quantity] = []
-        self.section_doc = ""
+        self._section_doc = ""
         self._constants: list[tuple[sp.Symbol, sp.Expr]] = []
         self._entry: dict[sp.Symbol, sp.Expr] = {}
         self._entry_failures: list[Failure] = []
@@ -329,6 +359,7 @@ class ModelBuilder:
         self._failure_codes: dict[str, str] = {}
         self._defaults: dict[str, object] = {}
         self._drawing: dict | None = None
+        self._problems: list[str] = []        # declaration mistakes found before freeze
 
     # -- quantities ----------------------------------------------------------------------
     def parameter(self, name: str, default: float, units: str = "", bounds=(None, None),
@@ -351,7 +382,13 @@ class ModelBuilder:
         self._section.append(Quantity(name, s, None if guess is None else float(guess), units, tuple(bounds), doc))
         return s
 
+    def section(self, doc: str) -> None:
+        """Say where the Poincare section lies (e.g. "apex of flight, ydot = 0")."""
+        self._section_doc = str(doc)
+
     def quadrature(self, name: str) -> sp.Symbol:
+        """A step quadrature (e.g. an energy), integrated over the phases that give it
+        :meth:`PhaseBuilder.integrands`; usable in the outputs."""
         s = sp.Symbol(name, real=True)
         self._quadratures.append(s)
         return s
@@ -378,14 +415,15 @@ class ModelBuilder:
         Returns
         -------
         str
-            ``name``, to pass to ``fail_if_negative`` and the like.
+            ``name``, to pass to ``fails_if_negative``.
         """
         from ..failures import FAILURE_NAMES
 
         if not name.isidentifier() or name.upper() != name or name in FAILURE_NAMES:
-            raise ModelError(f"{self.name}: failure code {name!r} must be a new upper-case identifier "
-                             f"(built-in codes: {FAILURE_NAMES})")
-        self._failure_codes[name] = doc
+            self._problems.append(f"failure code {name!r} must be a new upper-case identifier "
+                                  f"(built-in codes: {FAILURE_NAMES})")
+        else:
+            self._failure_codes[name] = doc
         return name
 
     def defaults(self, *, control_ranges: Mapping[str, tuple[float, float]] | None = None,
@@ -418,10 +456,35 @@ class ModelBuilder:
         self._defaults.update({k: v for k, v in given.items() if v is not None})
 
     # -- schedule ------------------------------------------------------------------------
-    def enter(self, start: Mapping[sp.Symbol, sp.Expr], failures: Iterable[Failure] = ()) -> None:
+    def enter(self, start: Mapping[sp.Symbol, sp.Expr]) -> None:
         """Map the section state to the first phase's start state."""
         self._entry = {s: sp.sympify(e) for s, e in start.items()}
-        self._entry_failures.extend(failures)
+
+    def fails_if_negative(self, code: str, expr: sp.Expr, doc: str = "", *, at: str) -> None:
+        """The step fails with ``code`` where ``expr`` < 0, checked on a section state.
+
+        Parameters
+        ----------
+        code : str
+            A failure code: a built-in ``stepmap.failures.Failure`` name or one declared with
+            :meth:`failure_code`.
+        expr : sympy expression
+            The condition, in the section states ``<name>_k``, controls, parameters and step
+            constants.
+        doc : str
+            What the failure means.
+        at : {"entry", "exit"}
+            ``"entry"``: on x_k, before the step; ``"exit"``: on the next section state (the
+            symbols ``<name>_k`` mean x_{k+1} there).
+        """
+        failure = Failure(code, sp.sympify(expr), doc)
+        if at == "entry":
+            self._entry_failures.append(failure)
+        elif at == "exit":
+            self._exit_failures.append(failure)
+        else:
+            self._problems.append(f"failure {code} at={at!r}; the model checks failures at 'entry' or 'exit' "
+                                  "(a phase's at 'path' or 'end')")
 
     def numeric_phase(self, name: str, states: Iterable[sp.Symbol], doc: str = "") -> PhaseBuilder:
         ph = PhaseBuilder(self, name, "numeric", tuple(states), doc)
@@ -432,10 +495,6 @@ class ModelBuilder:
         ph = PhaseBuilder(self, name, "closed_form", tuple(states), doc)
         self._phases.append(ph)
         return ph
-
-    def exit_failure(self, code: str, expr: sp.Expr, doc: str = "") -> None:
-        """Failure checked on the next section state (symbols ``<name>_k`` mean x_{k+1} here)."""
-        self._exit_failures.append(Failure(code, sp.sympify(expr), doc))
 
     def output(self, name: str, expr: sp.Expr, doc: str = "") -> sp.Symbol:
         self._outputs.append((name, sp.sympify(expr), doc))
@@ -452,7 +511,15 @@ class ModelBuilder:
 
     # -- freeze --------------------------------------------------------------------------
     def freeze(self) -> Model:
-        """Validate the declaration and return the immutable model."""
+        """Validate the declaration and return the immutable model.
+
+        Raises
+        ------
+        ModelError
+            One error listing every problem of the declaration (names, shapes, scopes, codes,
+            defaults), not just the first.
+        """
+        problems = list(self._problems)
         phases = []
         for ph in self._phases:
             flow = tuple(ph.flow.get(s, sp.Integer(0)) for s in ph.states) if ph.kind == "numeric" else ()
@@ -464,11 +531,11 @@ class ModelBuilder:
                 path_outputs=tuple(ph.path_outputs), time_scale=ph.time_scale,
                 max_duration=ph.max_duration, steps_per_scale=ph.steps_per_scale,
                 timeout_failure=ph.timeout_failure, duration=ph.duration, end_state=end,
-                transition=self._ordered_transition(ph, phases_so_far=len(phases)),
+                transition=self._ordered_transition(ph, len(phases), problems),
                 transition_failures=tuple(ph.transition_failures)))
         model = Model(
             name=self.name, doc=self.doc, thesis=self.thesis, parameters=tuple(self._parameters),
-            controls=tuple(self._controls), section=tuple(self._section), section_doc=self.section_doc,
+            controls=tuple(self._controls), section=tuple(self._section), section_doc=self._section_doc,
             constants=tuple(self._constants),
             entry=tuple(self._entry[s] for s in self._phases[0].states) if self._phases and
             all(s in self._entry for s in self._phases[0].states) else (),
@@ -476,7 +543,7 @@ class ModelBuilder:
             exit_failures=tuple(self._exit_failures), quadratures=tuple(self._quadratures),
             outputs=tuple(self._outputs), options=tuple(sorted(self._options.items())),
             failure_codes=tuple(self._failure_codes.items()), defaults=tuple(sorted(self._defaults.items())))
-        validate(model, self)
+        validate(model, self, problems)
         return self._with_drawing(model)
 
     def _with_drawing(self, model: Model) -> Model:
@@ -491,15 +558,17 @@ class ModelBuilder:
         validate_drawing(drawn)
         return drawn
 
-    def _ordered_transition(self, ph: PhaseBuilder, phases_so_far: int) -> tuple[sp.Expr, ...]:
+    def _ordered_transition(self, ph: PhaseBuilder, phases_so_far: int, problems: list[str]) -> tuple[sp.Expr, ...]:
         if ph.transition is None:
-            raise ModelError(f"{self.name}: phase {ph.name!r} has no transition (call .then(...))")
+            problems.append(f"phase {ph.name!r} has no transition (call .then(...))")
+            return ()
         last = phases_so_far == len(self._phases) - 1
         targets = [q.symbol for q in self._section] if last else list(self._phases[phases_so_far + 1].states)
         missing = [str(s) for s in targets if s not in ph.transition]
         if missing:
             where = "the section" if last else f"phase {self._phases[phases_so_far + 1].name!r}"
-            raise ModelError(f"{self.name}: transition after {ph.name!r} misses {missing} of {where}")
+            problems.append(f"transition after {ph.name!r} misses {missing} of {where}")
+            return ()
         return tuple(ph.transition[s] for s in targets)
 
 
@@ -507,111 +576,129 @@ def _free(expr: sp.Expr) -> set[sp.Symbol]:
     return set(sp.sympify(expr).free_symbols)
 
 
-def validate(model: Model, builder: ModelBuilder | None = None) -> None:
-    """Check names, shapes and that every expression uses only symbols in scope."""
+def validate(model: Model, builder: ModelBuilder | None = None, problems: list[str] | None = None) -> None:
+    """Check names, shapes and that every expression uses only symbols in scope.
+
+    Every check runs; the problems found (with those of ``problems``, found while freezing) are
+    raised together as one :class:`ModelError`, one line each."""
     from ..failures import FAILURE_NAMES
+
+    found: list[str] = list(problems or ())
+    add = found.append
+
+    def scope(what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> None:
+        extra = _free(expr) - allowed
+        if extra:
+            add(f"{what} uses {sorted(map(str, extra))}, not in scope")
 
     names = [q.name for q in model.parameters + model.controls + model.section]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
-        raise ModelError(f"{model.name}: duplicate names {sorted(dup)}")
+        add(f"duplicate names {sorted(dup)}")
     if not model.phases:
-        raise ModelError(f"{model.name}: no phases")
-    if builder is not None and len(model.entry) != len(model.phases[0].states):
-        raise ModelError(f"{model.name}: entry map must give every state of phase {model.phases[0].name!r}")
+        add("no phases")
+    elif builder is not None and len(model.entry) != len(model.phases[0].states):
+        add(f"entry map must give every state of phase {model.phases[0].name!r}")
     for q in model.parameters:
         lo, hi = q.bounds
         if (lo is not None and q.default < lo) or (hi is not None and q.default > hi):
-            raise ModelError(f"{model.name}: default of parameter {q.name} = {q.default} outside {q.bounds}")
+            add(f"default of parameter {q.name} = {q.default} outside {q.bounds}")
 
     base = {q.symbol for q in model.parameters + model.controls}
     section = {q.symbol for q in model.section}
     consts: set[sp.Symbol] = set()
     for s, e in model.constants:
-        _scope(model, f"constant {s}", e, base | section | consts)
+        scope(f"constant {s}", e, base | section | consts)
         consts.add(s)
     scope0 = base | section | consts
     for e in model.entry:
-        _scope(model, "entry map", e, scope0)
+        scope("entry map", e, scope0)
     for fl in model.entry_failures + model.exit_failures:
-        _scope(model, f"failure {fl.code}", fl.expr, scope0)
+        scope(f"failure {fl.code}", fl.expr, scope0)
     failures = list(model.entry_failures + model.exit_failures)
     durations = set()
     for ph in model.phases:
         if ph.kind not in PHASE_KINDS:
-            raise ModelError(f"{model.name}: phase {ph.name} has unknown kind {ph.kind}")
+            add(f"phase {ph.name} has unknown kind {ph.kind}")
         sc = base | consts | set(ph.states) | {t}
         if ph.kind == "numeric":
-            if ph.terminal_event is None:
-                raise ModelError(f"{model.name}: numeric phase {ph.name!r} needs a terminal event")
             if sum(e.terminal for e in ph.events) != 1:
-                raise ModelError(f"{model.name}: phase {ph.name!r} must have exactly one terminal event")
+                add(f"numeric phase {ph.name!r} needs exactly one terminal event, has "
+                    f"{sum(e.terminal for e in ph.events)}")
             for e in ph.flow:
-                _scope(model, f"flow of {ph.name}", e, sc)
+                scope(f"flow of {ph.name}", e, sc)
             for q, e in ph.quadratures:
-                _scope(model, f"quadrature {q} in {ph.name}", e, sc)
+                scope(f"quadrature {q} in {ph.name}", e, sc)
             for ev in ph.events:
                 if ev.kind not in EVENT_KINDS:
-                    raise ModelError(f"{model.name}: event {ev.name} has unknown kind {ev.kind}")
-                _scope(model, f"event {ev.name}", ev.guard, sc)
+                    add(f"event {ev.name} has unknown kind {ev.kind}")
+                scope(f"event {ev.name}", ev.guard, sc)
                 for s, e in ev.reset:
                     if s not in ph.states:
-                        raise ModelError(f"{model.name}: event {ev.name} resets {s}, not a state of {ph.name}")
-                    _scope(model, f"reset of {ev.name}", e, sc)
+                        add(f"event {ev.name} resets {s}, not a state of {ph.name}")
+                    scope(f"reset of {ev.name}", e, sc)
                 if ev.enabled is not None:
-                    _scope(model, f"enabled of {ev.name}", ev.enabled, sc)
+                    scope(f"enabled of {ev.name}", ev.enabled, sc)
             for fl in ph.path_failures:
-                _scope(model, f"path failure {fl.code}", fl.expr, sc)
+                scope(f"path failure {fl.code}", fl.expr, sc)
             for s, kind, e in ph.path_outputs:
                 if kind not in PATH_OUTPUT_KINDS:
-                    raise ModelError(f"{model.name}: path output {s} kind {kind!r} not in {PATH_OUTPUT_KINDS}")
-                _scope(model, f"path output {s}", e, sc)
+                    add(f"path output {s} kind {kind!r} not in {PATH_OUTPUT_KINDS}")
+                scope(f"path output {s}", e, sc)
             if ph.time_scale is None or ph.max_duration is None or ph.steps_per_scale is None:
-                raise ModelError(f"{model.name}: numeric phase {ph.name!r} needs .integration(time_scale, "
-                                 "max_duration, steps_per_scale): its step count sets the integration error")
-            _scope(model, f"time scale of {ph.name}", ph.time_scale, base | consts)
-            if ph.max_duration <= 0 or ph.steps_per_scale < 1:
-                raise ModelError(f"{model.name}: phase {ph.name} needs max_duration > 0, steps_per_scale >= 1")
+                add(f"numeric phase {ph.name!r} needs .grid(time_scale, max_duration, steps_per_scale): "
+                    "its step count sets the integration error")
+            else:
+                scope(f"time scale of {ph.name}", ph.time_scale, base | consts)
+                if ph.max_duration <= 0 or ph.steps_per_scale < 1:
+                    add(f"phase {ph.name} needs max_duration > 0, steps_per_scale >= 1")
             failures += list(ph.path_failures)
             failures.append(Failure(ph.timeout_failure, sp.Integer(0)))
-        else:
+        elif ph.kind == "closed_form":
             if ph.duration is None:
-                raise ModelError(f"{model.name}: closed-form phase {ph.name!r} needs .solution(...)")
+                add(f"closed-form phase {ph.name!r} needs .solution(...)")
+            else:
+                scope(f"duration of {ph.name}", ph.duration, sc - {t})
             tsym = model.duration_symbol(ph.name)
-            _scope(model, f"duration of {ph.name}", ph.duration, sc - {t})
             for e in ph.end_state:
-                _scope(model, f"end state of {ph.name}", e, (sc - {t}) | {tsym})
+                scope(f"end state of {ph.name}", e, (sc - {t}) | {tsym})
         for e in ph.transition:
-            _scope(model, f"transition after {ph.name}", e, sc | {model.duration_symbol(ph.name)})
+            scope(f"transition after {ph.name}", e, sc | {model.duration_symbol(ph.name)})
         for fl in ph.transition_failures:
-            _scope(model, f"transition failure {fl.code}", fl.expr, sc)
+            scope(f"failure {fl.code} at the end of {ph.name}", fl.expr, sc)
         failures += list(ph.transition_failures)
         durations.add(model.duration_symbol(ph.name))
     known = FAILURE_NAMES + tuple(name for name, _ in model.failure_codes)
     unknown = {fl.code for fl in failures} - set(known)
     if unknown:
-        raise ModelError(f"{model.name}: unknown failure codes {sorted(unknown)}; known: {known} "
-                         "(declare a model's own with ModelBuilder.failure_code)")
+        add(f"unknown failure codes {sorted(unknown)}; known: {known} "
+            "(declare a model's own with ModelBuilder.failure_code)")
     ends = {s for ph in model.phases for s in ph.states}
     path = {s for ph in model.phases for s, _, _ in ph.path_outputs}
     out_scope = scope0 | ends | durations | set(model.quadratures) | path
     for name, e, _ in model.outputs:
-        _scope(model, f"output {name}", e, out_scope)
-    _validate_defaults(model, {str(s) for s in path})
+        scope(f"output {name}", e, out_scope)
+    _validate_defaults(model, {str(s) for s in path}, add)
+    if len(found) == 1:
+        raise ModelError(f"{model.name}: {found[0]}")
+    if found:
+        raise ModelError(f"{model.name}: {len(found)} problems in the declaration:\n" +
+                         "\n".join(f"  - {p}" for p in found))
 
 
-def _validate_defaults(model: Model, path_outputs: set[str]) -> None:
-    """Declared defaults name existing controls, outputs and states, with sensible values."""
+def _validate_defaults(model: Model, path_outputs: set[str], add) -> None:
+    """Declared defaults name existing controls, outputs and states, with sensible values
+    (each problem passed to ``add``)."""
     d = dict(model.defaults)
 
     def names(what, given, allowed):
         bad = sorted(set(given) - set(allowed))
         if bad:
-            raise ModelError(f"{model.name}: defaults {what} names {bad}; allowed: {sorted(allowed)}")
+            add(f"defaults {what} names {bad}; allowed: {sorted(allowed)}")
 
     for name, (lo, hi) in d.get("control_ranges", ()):
         if not lo <= hi:
-            raise ModelError(f"{model.name}: defaults control_ranges {name} = ({lo}, {hi}) is empty")
+            add(f"defaults control_ranges {name} = ({lo}, {hi}) is empty")
     names("control_ranges", [k for k, _ in d.get("control_ranges", ())], model.control_names)
     bounded = [k for k, _ in d.get("path_bounds", ())]
     names("path_bounds", bounded, [n for n, e, _ in model.outputs if set(map(str, _free(e))) <= path_outputs
@@ -621,12 +708,13 @@ def _validate_defaults(model: Model, path_outputs: set[str]) -> None:
     if "S" in d:
         S = dict(d["S"])
         if set(S) != set(model.section_names) or not all(v > 0 for v in S.values()):
-            raise ModelError(f"{model.name}: defaults S needs one positive entry per section state "
-                             f"{model.section_names}, got {S}")
+            add(f"defaults S needs one positive entry per section state {model.section_names}, got {S}")
     names("free_controls", d.get("free_controls", ()), model.control_names)
 
 
 def _scope(model: Model, what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> None:
+    """Raise a ModelError when ``expr`` uses symbols outside ``allowed`` (for single checks, e.g.
+    a drawing's points)."""
     extra = _free(expr) - allowed
     if extra:
         raise ModelError(f"{model.name}: {what} uses {sorted(map(str, extra))}, not in scope")

@@ -99,7 +99,7 @@ def rimless_wheel(drawn: bool = True, name: str = "rimless_wheel_drawn"):
     st = b.numeric_phase("stance", (th, w), "one spoke on the ground")
     st.set_flow({th: w, w: sp.sin(th)})
     st.event("impact", gamma + a - th, terminal=True, doc="the next spoke touches the slope")
-    st.integration(1, max_duration=10.0, steps_per_scale=10)
+    st.grid(1, max_duration=10.0, steps_per_scale=10)
     st.then({w_k: sp.cos(2 * a) * w})
     if drawn:
         hip = (sp.sin(th), sp.cos(th))                            # theta from the vertical
@@ -146,7 +146,7 @@ def test_bad_drawing_declarations_are_refused():
     ph = b.numeric_phase("p", (z,))
     ph.set_flow({z: -1})
     ph.event("end", z, terminal=True)
-    ph.integration(1, max_duration=10.0, steps_per_scale=10)
+    ph.grid(1, max_duration=10.0, steps_per_scale=10)
     ph.then({x_k: z + 1})
     b.draw({"a": (z, 0)}, links=[("a", "nowhere")])
     with pytest.raises(ModelError, match="links names 'nowhere'"):

@@ -108,7 +108,7 @@ def _graze_step_map():
     ph = b.numeric_phase("rise", (y,), "the only phase")
     ph.set_flow({y: 1})
     ph.event("dip", (t - center) ** 2 - depth, terminal=True, doc="the dip")
-    ph.integration(1, max_duration=1.5, steps_per_scale=10, timeout_failure="EVENT_NOT_FOUND")
+    ph.grid(1, max_duration=1.5, steps_per_scale=10, timeout_failure="EVENT_NOT_FOUND")
     ph.then({y_k: y})
     b.output("time", sp.Symbol("T_rise", real=True), "phase time")
     return StepMap(stepmap.load_model(b.freeze()), compile=False)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from stepmap.optim.core import reference
-from stepmap.optim.control.oclf import OCLF, MultipleShooting, OCLFBounds, OCLFProblem, OCLFSolution
+from stepmap.optim.control.oclf import OCLF, MultipleShooting, OCLFProblem, OCLFSolution
 from stepmap.status import Status
 from stepmap.optim.core.step_map import step_map
 

@@ -15,7 +15,8 @@ import stepmap
 import stepmap.optim as so
 from stepmap.optim.agility.roa import ROAProblem, ROASettings, certify_by_sampling, estimate_roa
 from stepmap.optim.control.policy import fit_policy, verify
-from stepmap.optim.control.tabulation import OCLFSpec, level_set_samples, tabulate
+from stepmap.optim.control.oclf import OCLFProblem
+from stepmap.optim.control.tabulation import level_set_samples, tabulate
 from stepmap.symbolic import ModelBuilder
 
 E, G = 0.6, 9.81
@@ -30,11 +31,12 @@ def bouncing_ball(e: float = E):
     b.failure_code("NO_LIFT", "the ball leaves the floor too slowly to count as a bounce")
     z, zdot = sp.symbols("z zdot", real=True)
     scale = b.constant("t_scale", v_k / g + 0.01)
-    b.enter({z: 0, zdot: v_k}, failures=[stepmap.symbolic.model.Failure("NO_LIFT", v_k - 0.1)])
+    b.enter({z: 0, zdot: v_k})
+    b.fails_if_negative("NO_LIFT", v_k - 0.1, at="entry")
     fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
     fly.set_flow({z: zdot, zdot: -g})
     fly.event("impact", z, terminal=True, enabled=-zdot, doc="the ball lands (falling)")
-    fly.integration(scale, max_duration=10.0, steps_per_scale=4)
+    fly.grid(scale, max_duration=10.0, steps_per_scale=4)
     fly.then({v_k: -e_ * zdot + P})
     b.output("flight_time", sp.Symbol("T_flight", real=True), "time between impacts")
     b.output("kick_energy", P**2 / 2, "kinetic energy of the kick per mass")
@@ -97,7 +99,7 @@ def test_oclf_nlp_cache_follows_the_formulation(F):
 
 
 def test_roa_tabulation_and_a_fitted_policy(model, F, tmp_path):
-    spec = OCLFSpec(model=model, S=(1.0,), alpha=0.5, energy_switch=False)
+    spec = OCLFProblem(model=model, S=(1.0,), alpha=0.5, energy_switch=False)
     assert spec.cost == "kick_energy"
     samples = level_set_samples([(2.0,)], spec.S, levels=3, points=3, c_max=0.5)
     assert len(samples) == 9
@@ -163,7 +165,7 @@ def test_a_guard_that_starts_on_the_wrong_side_says_so():
     fly = b.numeric_phase("flight", (z, zdot))
     fly.set_flow({z: zdot, zdot: -g})
     fly.event("impact", z, terminal=True)
-    fly.integration(1 / g, max_duration=10.0, steps_per_scale=4)
+    fly.grid(1 / g, max_duration=10.0, steps_per_scale=4)
     fly.then({v_k: -zdot})
     b.output("flight_time", sp.Symbol("T_flight", real=True))
     r = so.step_map(stepmap.load_model(b.freeze()))([2.0])
@@ -182,16 +184,16 @@ def test_declarations_are_checked():
         fly = b.numeric_phase("flight", (z, zdot))
         fly.set_flow({z: zdot, zdot: -1})
         fly.event("impact", z, terminal=True, enabled=-zdot)
-        fly.fail_if_negative(change.get("code", "FELL_BACKWARDS"), zdot + 100)
+        fly.fails_if_negative(change.get("code", "FELL_BACKWARDS"), zdot + 100, at="path")
         if change.get("integration", True):
-            fly.integration(1, max_duration=10.0, steps_per_scale=4)
+            fly.grid(1, max_duration=10.0, steps_per_scale=4)
         fly.then({v_k: -zdot + P})
         b.output("kick", P)
         b.defaults(**change.get("defaults", {}))
         return b.freeze()
 
     toy()
-    with pytest.raises(ModelError, match="needs .integration"):
+    with pytest.raises(ModelError, match="needs .grid"):
         toy(integration=False)           # never a silent default step count
     with pytest.raises(ModelError, match="ModelBuilder.failure_code"):
         toy(code="ROLLED_BACK")          # undeclared code
@@ -201,6 +203,50 @@ def test_declarations_are_checked():
         toy(defaults={"cost": "nope"})
     with pytest.raises(ModelError, match="free_controls"):
         toy(defaults={"free_controls": ("Q",)})
+
+
+def test_a_declaration_with_three_mistakes_gets_one_error_naming_all_three():
+    """freeze() runs every check and raises once (as sympy's validate_system collects its messages)."""
+    from stepmap.symbolic import ModelError
+
+    b = ModelBuilder("toy", doc="", thesis="")
+    v_k = b.section_state("v", bounds=(0, None))
+    z, zdot, stray = sp.symbols("z zdot stray", real=True)
+    b.enter({z: 0, zdot: v_k})
+    fly = b.numeric_phase("flight", (z, zdot))
+    fly.set_flow({z: zdot, zdot: -1 + stray})                       # 1: a symbol out of scope
+    fly.event("impact", z, terminal=True, enabled=-zdot)
+    fly.fails_if_negative("ROLLED_BACK", zdot + 100, at="path")     # 2: an undeclared failure code
+    fly.fails_if_negative("FELL_BACKWARDS", zdot + 100, at="exit")  # 3: a place a phase cannot check
+    fly.grid(1, max_duration=10.0, steps_per_scale=4)
+    fly.then({v_k: -zdot})
+    with pytest.raises(ModelError) as err:
+        b.freeze()
+    text = str(err.value)
+    assert "3 problems" in text, text
+    assert "flow of flight uses ['stray']" in text and "ROLLED_BACK" in text and "at='exit'" in text, text
+    assert len([line for line in text.splitlines() if line.startswith("  - ")]) == 3, text
+
+
+def test_failures_are_declared_with_one_verb_at_four_places():
+    """entry, path, end and exit failures land where the frozen model checks them."""
+    b = ModelBuilder("toy", doc="", thesis="")
+    v_k = b.section_state("v", bounds=(0, None))
+    z, zdot = sp.symbols("z zdot", real=True)
+    b.enter({z: 0, zdot: v_k})
+    b.fails_if_negative("NO_TOUCHDOWN", v_k, "entry", at="entry")
+    fly = b.numeric_phase("flight", (z, zdot))
+    fly.set_flow({z: zdot, zdot: -1})
+    fly.event("impact", z, terminal=True, enabled=-zdot)
+    fly.fails_if_negative("BELOW_GROUND", z + 1, "path", at="path")
+    fly.fails_if_negative("FELL_BACKWARDS", -zdot, "end", at="end")
+    fly.grid(1, max_duration=10.0, steps_per_scale=4)
+    fly.then({v_k: -zdot})
+    b.fails_if_negative("APEX_BELOW_LEG_LENGTH", v_k - 0.1, "exit", at="exit")
+    m = b.freeze()
+    assert [f.doc for f in m.entry_failures] == ["entry"] and [f.doc for f in m.exit_failures] == ["exit"]
+    assert [f.doc for f in m.phases[0].path_failures] == ["path"]
+    assert [f.doc for f in m.phases[0].transition_failures] == ["end"]
 
 
 # -- the command line on a model in a file -----------------------------------------------------

@@ -35,7 +35,7 @@ def build():
                             guess=-1.0)
     phd_k = b.section_state("phi_dot", "rad/s", (None, None), "swing-leg rate relative to the stance leg",
                             guess=-0.5)
-    b.section_doc = "just after foot-strike; phi = 2 theta there"
+    b.section("just after foot-strike; phi = 2 theta there")
 
     eq = derive(M, m, l, a, g, gamma, tau, 0, P)      # the compass gait's equations with the push-off term
     declare_step(b, eq, (th_k, thd_k, phd_k), l, g)    # its step: swing to foot-strike, relabelling, outputs

@@ -37,7 +37,7 @@ import sympy as sp
 from typing import NamedTuple
 
 from stepmap.symbolic.mechanics import Conservation, PointMass, adjugate_solve, impact_velocities, velocity
-from stepmap.symbolic.model import Failure, ModelBuilder, Model
+from stepmap.symbolic.model import ModelBuilder, Model
 
 theta, thigh, shank = sp.symbols("theta thigh shank", real=True)
 theta_dot, thigh_dot, shank_dot = sp.symbols("theta_dot thigh_dot shank_dot", real=True)
@@ -113,7 +113,7 @@ def build() -> Model:
     thd_k = b.section_state("theta_dot", "rad/s", (None, 0), "stance-leg rate (negative walks forward)", guess=-1.1)
     swd_k = b.section_state("swing_dot", "rad/s", (None, None), "swing-leg rate (thigh and shank together)",
                             guess=-0.06)
-    b.section_doc = "just after heel strike; swing leg straight at -theta (both feet on the slope)"
+    b.section("just after heel strike; swing leg straight at -theta (both feet on the slope)")
     L = P["a1"] + P["b1"] + P["a2"] + P["b2"]
     gravity = g * sp.Matrix([sp.sin(gamma), -sp.cos(gamma)])
     origin = sp.zeros(2, 1)
@@ -150,24 +150,24 @@ def build() -> Model:
     heel_plus = impact_velocities(m2, v2, after, [th2, al2], [thd2, ald2], heel_laws, simplify=False)
     heel_plus = [e.xreplace({th2: thigh_l, al2: theta_l}) for e in heel_plus]
 
-    b.enter({theta: th_k, thigh: -th_k, shank: -th_k, theta_dot: thd_k, thigh_dot: swd_k, shank_dot: swd_k},
-            failures=[Failure("FELL_BACKWARDS", -thd_k, "walker must move forward")])
+    b.enter({theta: th_k, thigh: -th_k, shank: -th_k, theta_dot: thd_k, thigh_dot: swd_k, shank_dot: swd_k})
+    b.fails_if_negative("FELL_BACKWARDS", -thd_k, "walker must move forward", at="entry")
     scale = sp.sqrt(L / g)
     unlocked = b.numeric_phase("unlocked", q3 + qd3, "knee free, from heel strike to knee strike")
     unlocked.set_flow({theta: theta_dot, thigh: thigh_dot, shank: shank_dot,
                        theta_dot: acc3[0], thigh_dot: acc3[1], shank_dot: acc3[2]})
     unlocked.event("knee_strike", thigh - shank, terminal=True, enabled=shank_dot - thigh_dot,
                    doc="the shank catches up with the thigh while the knee extends")
-    unlocked.fail_if_negative("FELL_BACKWARDS", -theta_dot, "stance leg rotates backwards")
-    unlocked.integration(scale, max_duration=8.0, steps_per_scale=10)
+    unlocked.fails_if_negative("FELL_BACKWARDS", -theta_dot, "stance leg rotates backwards", at="path")
+    unlocked.grid(scale, max_duration=8.0, steps_per_scale=10)
     unlocked.then({theta_l: theta, thigh_l: thigh, theta_dot_l: knee_plus[0], thigh_dot_l: knee_plus[1]})
 
     locked = b.numeric_phase("locked", q2 + qd2, "knee locked, from knee strike to heel strike")
     locked.set_flow({theta_l: theta_dot_l, thigh_l: thigh_dot_l, theta_dot_l: acc2[0], thigh_dot_l: acc2[1]})
     locked.event("heel_strike", sp.cos(theta_l) - sp.cos(thigh_l), terminal=True,
                  enabled=sp.sin(thigh_l) - sp.sin(theta_l), doc="swing foot reaches the slope ahead of the stance foot")
-    locked.fail_if_negative("FELL_BACKWARDS", -theta_dot_l, "stance leg rotates backwards")
-    locked.integration(scale, max_duration=8.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
+    locked.fails_if_negative("FELL_BACKWARDS", -theta_dot_l, "stance leg rotates backwards", at="path")
+    locked.grid(scale, max_duration=8.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
     locked.then({th_k: thigh_l, thd_k: heel_plus[0], swd_k: heel_plus[1]})
 
     at_section = {theta: th_k, thigh: -th_k, shank: -th_k, theta_dot: thd_k, thigh_dot: swd_k, shank_dot: swd_k}

@@ -30,15 +30,15 @@ def build():
     gamma = b.parameter("gamma", 0.1, "rad", (-0.5, 0.5), "slope (positive downhill)")
     P = b.control("P", 0.0, "N s", (0, None), "push impulse along the trailing spoke at impact")
     omega_k = b.section_state("omega", "rad/s", (0, None), "stance spoke rate just after impact", guess=1.5)
-    b.section_doc = "just after impact: theta = gamma - alpha"
+    b.section("just after impact: theta = gamma - alpha")
 
     theta, theta_dot = sp.symbols("theta theta_dot", real=True)
     b.enter({theta: gamma - alpha, theta_dot: omega_k})
     stance = b.numeric_phase("stance", (theta, theta_dot), "the hub vaults over the stance spoke")
     stance.set_flow({theta: theta_dot, theta_dot: g / l * sp.sin(theta)})
     stance.event("impact", gamma + alpha - theta, terminal=True, doc="the next spoke touches the slope")
-    stance.fail_if_negative("FELL_BACKWARDS", theta_dot, "the hub rolls back before vaulting over the spoke")
-    stance.integration(sp.sqrt(l / g), max_duration=20.0, steps_per_scale=16)
+    stance.fails_if_negative("FELL_BACKWARDS", theta_dot, "the hub rolls back before vaulting over the spoke", at="path")
+    stance.grid(sp.sqrt(l / g), max_duration=20.0, steps_per_scale=16)
     stance.then({omega_k: sp.cos(2 * alpha) * theta_dot + sp.sin(2 * alpha) * P / (m * l)})
 
     b.output("step_time", sp.Symbol("T_stance", real=True), "time between impacts (s)")

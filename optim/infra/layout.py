@@ -18,7 +18,6 @@ from NumPy and unpacked from a CasADi symbol is the same matrix.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
 

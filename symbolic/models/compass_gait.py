@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..mechanics import Conservation, PointMass, lagrange_accelerations, lagrangian, relabel, velocity, impact_velocities
-from ..model import Failure, ModelBuilder, Model
+from ..model import ModelBuilder, Model
 
 theta, phi, theta_dot, phi_dot = sp.symbols("theta phi theta_dot phi_dot", real=True)
 
@@ -112,14 +112,14 @@ def declare_step(b: ModelBuilder, eq: BipedEquations, section, l, g) -> None:
     """
     th_k, thd_k, phd_k = section
     states = (theta, phi, theta_dot, phi_dot)
-    b.enter({theta: th_k, phi: 2 * th_k, theta_dot: thd_k, phi_dot: phd_k},
-            failures=[Failure("FELL_BACKWARDS", -thd_k, "walker must move forward")])
+    b.enter({theta: th_k, phi: 2 * th_k, theta_dot: thd_k, phi_dot: phd_k})
+    b.fails_if_negative("FELL_BACKWARDS", -thd_k, "walker must move forward", at="entry")
     swing = b.numeric_phase("swing", states, "single stance from foot-strike to foot-strike")
     swing.set_flow({theta: theta_dot, phi: phi_dot, theta_dot: eq.theta_ddot, phi_dot: eq.phi_ddot})
     swing.event("foot_strike", eq.foot_height, terminal=True, enabled=sp.sin(theta - phi) - sp.sin(theta),
                 doc="swing foot reaches the slope from above, ahead of the stance foot")
-    swing.fail_if_negative("FELL_BACKWARDS", -theta_dot, "stance leg rotates backwards")
-    swing.integration(sp.sqrt(l / g), max_duration=12.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
+    swing.fails_if_negative("FELL_BACKWARDS", -theta_dot, "stance leg rotates backwards", at="path")
+    swing.grid(sp.sqrt(l / g), max_duration=12.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
     th_r, ph_r = relabel(theta, phi)
     swing.then({th_k: th_r, thd_k: eq.theta_dot_plus, phd_k: eq.phi_dot_plus})
     T = sp.Symbol("T_swing", real=True)
@@ -144,7 +144,7 @@ def build() -> Model:
                            guess=0.25)
     thd_k = b.section_state("theta_dot", "rad/s", (None, 0), "stance-leg rate (negative walks forward)", guess=-1.2)
     phd_k = b.section_state("phi_dot", "rad/s", (None, None), "swing-leg rate relative to the stance leg", guess=-1.0)
-    b.section_doc = "just after foot-strike; phi = 2 theta there (both feet on the slope)"
+    b.section("just after foot-strike; phi = 2 theta there (both feet on the slope)")
 
     declare_step(b, derive(M, m, l, a, g, gamma, tau, 0, 0), (th_k, thd_k, phd_k), l, g)
     draw(b, l, a, gamma, leg_masses=True)

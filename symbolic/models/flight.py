@@ -8,16 +8,15 @@ from __future__ import annotations
 
 import sympy as sp
 
-from ..model import Failure, ModelBuilder, PhaseBuilder
+from ..model import ModelBuilder, PhaseBuilder
 
 
 def fall(b: ModelBuilder, states, section, y_touchdown, g) -> PhaseBuilder:
     """Enter at the apex (x = 0) and fall to the touchdown height."""
     x, xdot, y, ydot = states
     xdot_k, y_k = section
-    b.enter({x: 0, xdot: xdot_k, y: y_k, ydot: 0},
-            failures=[Failure("NO_TOUCHDOWN", y_k - y_touchdown,
-                              "apex below the touchdown height")])
+    b.enter({x: 0, xdot: xdot_k, y: y_k, ydot: 0})
+    b.fails_if_negative("NO_TOUCHDOWN", y_k - y_touchdown, "apex below the touchdown height", at="entry")
     ph = b.closed_form_phase("fall", states, "apex to touchdown (ballistic)")
     T = ph.T
     duration = (ydot + sp.sqrt(ydot**2 + 2 * g * (y - y_touchdown))) / g

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from ..model import Failure, Model, ModelBuilder, ModelError, t
+from ..model import Model, ModelBuilder, ModelError, t
 from . import flight
 
 SWITCH_RULES = ("ydot", "ldot")
@@ -39,7 +39,7 @@ def build(switch: str = "ydot") -> Model:
     eps = b.parameter("eps", 0.01, "W", (0, None), "smoothing of |a| as sqrt(a^2 + eps^2) in the work integrals")
     xdot_k = b.section_state("xdot", "m/s", (0, None), "forward speed at the apex", guess=5.0)
     y_k = b.section_state("y", "m", (0, None), "apex height", guess=1.3)
-    b.section_doc = "apex of flight, ydot = 0"
+    b.section("apex of flight, ydot = 0")
     theta = b.control("theta", 0.3, "rad", (-1.5, 1.5), "leg angle from the vertical at touchdown (foot ahead for > 0)")
     Pb = b.control("Pb", 0.0, "N", (0, None), "constant extra leg force in compression (braking)")
     Pt = b.control("Pt", 0.0, "N", (0, None), "constant extra leg force in restitution (thrust)")
@@ -61,7 +61,7 @@ def build(switch: str = "ydot") -> Model:
     def smooth_abs(a):
         return sp.sqrt(a**2 + eps**2)
 
-    st.integrate({E_k: smooth_abs(k * (l0 - l) * ldot), E_b: (1 - sw) * smooth_abs(Pb * ldot),
+    st.integrands({E_k: smooth_abs(k * (l0 - l) * ldot), E_b: (1 - sw) * smooth_abs(Pb * ldot),
                   E_t: sw * smooth_abs(Pt * ldot)})
     if switch == "ydot":
         st.event("switch", -ydot, reset={sw: 1, t_sw: t},
@@ -71,14 +71,14 @@ def build(switch: str = "ydot") -> Model:
         st.event("switch", -ldot, reset={sw: 1, t_sw: t},
                  doc="compression -> restitution where ldot = 0 (4.3.5 text)")
     st.event("takeoff", l0 - l, terminal=True, doc="leg back at its rest length")
-    st.fail_if_negative("BELOW_GROUND", y, "body below the ground")
-    st.fail_if_negative("FELL_BACKWARDS", xdot, "forward speed reversed")
+    st.fails_if_negative("BELOW_GROUND", y, "body below the ground", at="path")
+    st.fails_if_negative("FELL_BACKWARDS", xdot, "forward speed reversed", at="path")
     st.track(F_max, "max", F)
-    st.integration(sp.sqrt(m / k), max_duration=12.0, steps_per_scale=5)
-    st.then({x: x, xdot: xdot, y: y, ydot: ydot},
-            failures=[Failure("TOOK_OFF_DOWNWARDS", ydot, "vertical velocity negative at take-off")])
+    st.grid(sp.sqrt(m / k), max_duration=12.0, steps_per_scale=5)
+    st.fails_if_negative("TOOK_OFF_DOWNWARDS", ydot, "vertical velocity negative at take-off", at="end")
+    st.then({x: x, xdot: xdot, y: y, ydot: ydot})
     flight.rise(b, fly, (xdot_k, y_k), g)
-    b.exit_failure("APEX_BELOW_LEG_LENGTH", y_k - l0, "next apex below l0 (no swing-leg clearance)")
+    b.fails_if_negative("APEX_BELOW_LEG_LENGTH", y_k - l0, "next apex below l0 (no swing-leg clearance)", at="exit")
 
     flight.draw(b, fly, theta, l0, {"body": (x, y), "foot": (xc, 0)})
     flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, m * g,

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from ..model import Failure, Model, ModelBuilder, ModelError, t
+from ..model import Model, ModelBuilder, ModelError, t
 from . import flight
 from .hopper import SWITCH_RULES
 
@@ -28,7 +28,7 @@ def build(switch: str = "ydot") -> Model:
                       "smoothing of |a| as sqrt(a^2 + eps^2) in the work integrals; 0 (ch. 7): exact |a|")
     xdot_k = b.section_state("xdot", "sqrt(g l0)", (0, None), "forward speed at the apex", guess=1.0)
     y_k = b.section_state("y", "l0", (0, None), "apex height", guess=1.1)
-    b.section_doc = "apex of flight, ydot = 0"
+    b.section("apex of flight, ydot = 0")
     theta = b.control("theta", 0.3, "rad", (-1.5, 1.5), "leg angle from the vertical at touchdown")
     Pb = b.control("Pb", 0.0, "m g", (0, None), "constant extra leg force in compression")
     Pt = b.control("Pt", 0.0, "m g", (0, None), "constant extra leg force in restitution")
@@ -49,7 +49,7 @@ def build(switch: str = "ydot") -> Model:
     F = beta * (1 - l) + P
     st.set_flow({l: l_dot, psi: psi_dot, l_dot: l * psi_dot**2 - sp.cos(psi) + F,
                  psi_dot: (-2 * l_dot * psi_dot + sp.sin(psi)) / l})
-    st.integrate({E_k: sp.sqrt((beta * (1 - l) * l_dot)**2 + eps**2),
+    st.integrands({E_k: sp.sqrt((beta * (1 - l) * l_dot)**2 + eps**2),
                   E_b: (1 - sw) * sp.sqrt((Pb * l_dot)**2 + eps**2),
                   E_t: sw * sp.sqrt((Pt * l_dot)**2 + eps**2)})
     vx = l_dot * sp.sin(psi) + l * psi_dot * sp.cos(psi)
@@ -60,14 +60,14 @@ def build(switch: str = "ydot") -> Model:
     else:
         st.event("switch", -l_dot, reset={sw: 1, t_sw: t}, doc="compression -> restitution where l' = 0")
     st.event("takeoff", 1 - l, terminal=True, doc="leg back at its rest length")
-    st.fail_if_negative("BELOW_GROUND", l * sp.cos(psi), "rule (2): body below the ground")
-    st.fail_if_negative("FELL_BACKWARDS", vx, "rule (1): xdot < 0")
+    st.fails_if_negative("BELOW_GROUND", l * sp.cos(psi), "rule (2): body below the ground", at="path")
+    st.fails_if_negative("FELL_BACKWARDS", vx, "rule (1): xdot < 0", at="path")
     st.track(F_max, "max", F)
-    st.integration(1 / sp.sqrt(beta), max_duration=12.0, steps_per_scale=5)
-    st.then({x: xc + l * sp.sin(psi), xdot: vx, y: l * sp.cos(psi), ydot: vy},
-            failures=[Failure("TOOK_OFF_DOWNWARDS", vy, "rule (3): ydot < 0 at take-off")])
+    st.grid(1 / sp.sqrt(beta), max_duration=12.0, steps_per_scale=5)
+    st.fails_if_negative("TOOK_OFF_DOWNWARDS", vy, "rule (3): ydot < 0 at take-off", at="end")
+    st.then({x: xc + l * sp.sin(psi), xdot: vx, y: l * sp.cos(psi), ydot: vy})
     flight.rise(b, fly, (xdot_k, y_k), one)
-    b.exit_failure("APEX_BELOW_LEG_LENGTH", y_k - 1, "rule (4): next apex below l0")
+    b.fails_if_negative("APEX_BELOW_LEG_LENGTH", y_k - 1, "rule (4): next apex below l0", at="exit")
 
     flight.draw(b, fly, theta, one, {"body": (xc + l * sp.sin(psi), l * sp.cos(psi)), "foot": (xc, 0)})
     flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, 1,

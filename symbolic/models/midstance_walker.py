@@ -23,7 +23,7 @@ from __future__ import annotations
 import sympy as sp
 
 from ..mechanics import relabel, symbolic_limit, velocity
-from ..model import Failure, Model, ModelBuilder, ModelError, t
+from ..model import Model, ModelBuilder, ModelError, t
 from .compass_gait import BipedEquations, derive, draw, phi, phi_dot, theta, theta_dot
 from .swing_control import Cubic, hip_torque, pendulum_time
 
@@ -109,7 +109,7 @@ def build(name: str, doc: str, thesis: str, level_ground: bool, scuffing: bool =
                             guess=-0.1)
     ph_k = b.section_state("phi", "rad", (-1.5, 1.5), "swing angle relative to the stance leg at mid-stance", guess=-0.1)
     phd_k = b.section_state("phi_dot", "rad/time", (None, None), "swing rate at mid-stance", guess=-0.4)
-    b.section_doc = "mid-stance, theta = 0 (stance leg normal to the ground, eqs 2.2, 3.7)"
+    b.section("mid-stance, theta = 0 (stance leg normal to the ground, eqs 2.2, 3.7)")
 
     eq = point_foot_limit(level_ground)
     subs = {gamma_s: gamma, k_hat: k, P_hat: push}
@@ -134,19 +134,19 @@ def build(name: str, doc: str, thesis: str, level_ground: bool, scuffing: bool =
         tau = torque.tau
         flow = {theta: theta_dot, phi: phi_dot, theta_dot: th_dd, phi_dot: passive + tau}
         ph.set_flow(flow)
-        ph.integrate({hip_work: sp.Abs(tau * phi_dot)})
+        ph.integrands({hip_work: sp.Abs(tau * phi_dot)})
         ph.event("trajectory_end", T_end - t, reset={held: 1},
                  doc="predicted time reached: the trajectory switches to holding its end (angle, rate)")
         ph.kink("torque_zero", torque.feedforward, "|tau phi_dot| kink (tau = its feed-forward part when tracking)")
         ph.kink("swing_rate_zero", torque.rate, "|tau phi_dot| kink (phi_dot = the desired rate when tracking)")
-        ph.fail_if_negative("FELL_BACKWARDS", -theta_dot, "falling backwards: theta_dot >= 0 (2.3.2)")
-        ph.fail_if_negative("FLIGHT_PHASE", sp.cos(theta - gamma) - theta_dot**2, "R_y <= 0 (eq 2.10)")
+        ph.fails_if_negative("FELL_BACKWARDS", -theta_dot, "falling backwards: theta_dot >= 0 (2.3.2)", at="path")
+        ph.fails_if_negative("FLIGHT_PHASE", sp.cos(theta - gamma) - theta_dot**2, "R_y <= 0 (eq 2.10)", at="path")
         ph.track(tau_max, "max", sp.Abs(tau))
         return ph
 
-    b.enter({theta: 0, phi: ph_k, theta_dot: thd_k, phi_dot: phd_k, held_1: 0},
-            failures=[Failure("FELL_BACKWARDS", -thd_k, "theta_dot must be negative"),
-                      Failure("FLIGHT_PHASE", sp.cos(gamma) - thd_k**2, "eq 2.10 at mid-stance")])
+    b.enter({theta: 0, phi: ph_k, theta_dot: thd_k, phi_dot: phd_k, held_1: 0})
+    b.fails_if_negative("FELL_BACKWARDS", -thd_k, "theta_dot must be negative", at="entry")
+    b.fails_if_negative("FLIGHT_PHASE", sp.cos(gamma) - thd_k**2, "eq 2.10 at mid-stance", at="entry")
     first = swing_phase(b.numeric_phase("to_strike", stance + (held_1,), "mid-stance to foot-strike"),
                         Cubic(phi_start, phi_dot_start, phi_minus, 0, T1), T1, held_1, tau_max_1)
     # the point foot passes under the ground in mid-swing (between the feet passing and the foot
@@ -157,7 +157,7 @@ def build(name: str, doc: str, thesis: str, level_ground: bool, scuffing: bool =
     first.event("foot_strike", eq.foot_height + h, terminal=True, enabled=ahead,
                 doc="swing foot reaches the ground h below the stance foot (eq 2.5)"
                     + ("" if scuffing else ", ahead of the hip"))
-    first.integration(1, max_duration=12.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
+    first.grid(1, max_duration=12.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
     th_p, ph_p = relabel(theta, phi)
     thd_p = eq.theta_dot_plus.xreplace(subs)
     phd_p = eq.phi_dot_plus.xreplace(subs)
@@ -168,7 +168,7 @@ def build(name: str, doc: str, thesis: str, level_ground: bool, scuffing: bool =
     second = swing_phase(b.numeric_phase("from_strike", second_states, "foot-strike to mid-stance"),
                          Cubic(phi_s, phi_dot_s, phi_ref, phi_dot_ref, T2), T2, held_2, tau_max_2)
     second.event("mid_stance", theta, terminal=True, doc="theta = 0 (eq 2.2)")
-    second.integration(1, max_duration=12.0, steps_per_scale=10, timeout_failure="EVENT_NOT_FOUND")
+    second.grid(1, max_duration=12.0, steps_per_scale=10, timeout_failure="EVENT_NOT_FOUND")
     second.then({thd_k: theta_dot, ph_k: phi, phd_k: phi_dot})
 
     draw(b, 1, 0, gamma, leg_masses=False)

@@ -24,7 +24,7 @@ import io
 import sys
 import time
 from dataclasses import dataclass
-from typing import Iterator, Mapping, Sequence
+from typing import Iterator, Mapping
 
 import casadi as ca
 import numpy as np
