@@ -46,6 +46,7 @@ _ENTRY_POINTS = {
     "run_chunked": "infra.store",
     "save_table": "infra.store",
     "load_table": "infra.store",
+    "Layout": "infra.layout",
     # learning
     "step_dataset": "learning.dataset",
     "fit_step_surrogate": "learning.surrogate",
@@ -56,6 +57,8 @@ _ENTRY_POINTS = {
     "OCLF": "control.oclf",
     "EnergySwitch": "control.energy_switch",
     "OCLFProblem": "control.oclf",
+    "SingleShooting": "control.oclf",
+    "MultipleShooting": "control.oclf",
     "level_set_samples": "control.tabulation",
     "tabulate": "control.tabulation",
     "fit_policy": "control.policy",
