@@ -157,3 +157,28 @@ def test_energy_switch_is_refused_for_models_without_the_forces():
     with pytest.raises(ValueError, match="energy_switch"):
         OCLF([-0.06, -0.05, -0.34], S=[1.0, 1.0, 1.0], model="simplest_walker", energy_switch=True, u_star=[-0.4],
              cost="step_length")
+
+
+def test_the_problem_is_one_frozen_picklable_description(oc):
+    """OCLFProblem is what tabulation ships to workers: picklable, hashable, equal when equal
+    (S as a matrix or its diagonal), and its solver gives the same solve as the keyword form."""
+    import pickle
+
+    prob = OCLFProblem("hopper", S=np.diag(S0), alpha=0.9)
+    assert pickle.loads(pickle.dumps(prob)) == prob
+    assert hash(prob) == hash(OCLFProblem("hopper", S=(1.0, 11.1), alpha=0.9)) and prob.S == (1.0, 11.1)
+    assert prob.cost == "mcot" and prob.energy_switch is False          # the model's declared cost
+    a, b = prob.solver([5.0, 1.3]).solve([4.6, 1.45]), oc.solve([4.6, 1.45])
+    assert a.status is Status.SOLVED and a.controls == b.controls and a.mcot == b.mcot
+    assert a.as_json()["status"] == "solved"
+
+
+def test_the_nlp_parameters_are_laid_out_by_name(oc):
+    """The NLP reads x_k, x*, S and alpha by name from one flat vector (infra.layout)."""
+    from stepmap.optim.control.oclf.transcription import parameter_layout
+
+    lay = parameter_layout(oc.model)
+    assert lay.names == ("x_k", "x_star", "S", "alpha", "u_scale") and lay.size == 2 + 2 + 4 + 1 + 3
+    P = lay.pack(x_k=[4.6, 1.45], x_star=oc.x_star, S=oc.lyapunov.S, alpha=0.9, u_scale=oc.u_scale)
+    blocks = lay.unpack(P)
+    assert np.array_equal(blocks["S"], oc.lyapunov.S) and blocks["alpha"][0] == 0.9
