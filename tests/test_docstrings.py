@@ -25,7 +25,7 @@ KNOWN_UNDOCUMENTED = frozenset({
     # learning.feasibility
     "fit_success_classifier",
     # control.oclf, control.energy_switch, control.tabulation
-    "OCLF", "EnergySwitch", "OCLFSpec", "level_set_samples", "tabulate",
+    "EnergySwitch", "level_set_samples", "tabulate",
     # control.cycle_policy, control.walker_control
     "train_cycle_policy", "passive_cycle", "kuo_nominal_cycle", "OCLFController", "EigenvalueController",
     # agility.roa, agility.library, agility.compose

@@ -126,9 +126,17 @@ class SingleShooting:
 
 @dataclass(frozen=True)
 class MultipleShooting:
-    """The multiple-shooting transcription of :mod:`~stepmap.optim.core.shooting` (``mesh``:
-    intervals per segment and RK8 steps per interval; ``split_kinks``: shoot across the kinks of
-    absolute values as segment ends)."""
+    """The multiple-shooting transcription of :mod:`~stepmap.optim.core.shooting`: the step's
+    phases cut into shooting intervals, the events as segment ends with free durations.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        Intervals per segment and RK8 steps per interval.
+    split_kinks : bool
+        Shoot across the kinks of absolute values (e.g. |P| in an energy cost) as segment ends,
+        so that each segment's NLP functions are smooth.
+    """
 
     mesh: Mesh = Mesh()
     split_kinks: bool = True
