@@ -22,14 +22,12 @@ KNOWN_UNDOCUMENTED = frozenset({
     "StepMap", "StepResult", "step_map",
     # core.shooting
     "transcribe",
-    # learning.feasibility
-    "fit_success_classifier",
     # control.oclf, control.energy_switch, control.tabulation
-    "EnergySwitch", "level_set_samples", "tabulate",
+    "EnergySwitch",
     # control.cycle_policy, control.walker_control
-    "train_cycle_policy", "passive_cycle", "kuo_nominal_cycle", "OCLFController", "EigenvalueController",
+    "passive_cycle", "kuo_nominal_cycle", "OCLFController", "EigenvalueController",
     # agility.roa, agility.library, agility.compose
-    "estimate_roas", "CycleLibrary", "funnel_transition",
+    "CycleLibrary",
     # planning.terrain, planning.planning_model, planning.mpc, planning.realtime
     "thesis_terrain", "TerrainCost", "surrogate_model", "exact_model", "Planner", "run_mpc", "RealTimePlanner",
     # studies.basin

@@ -136,9 +136,37 @@ def choose_cycle(library: CycleLibrary, x, goal) -> Cycle | None:
 
 def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, max_steps: int = 30,
                       path_max: Mapping[str, float] | None = None, relax: Sequence[float] = ()) -> FunnelPlan:
-    """Algorithm 1 from ``start`` to ``goal`` over the library's cycles (their ROAs must be
-    estimated).  ``path_max``: actuator bounds for the transition (e.g. ``{"F_max": 12 m g}``);
-    ``relax``: smaller decay rates tried, in order, where the OCLF has no solution at alpha."""
+    """Algorithm 1 (5.4.5): funnel from ``start`` to ``goal`` through the library's cycles.
+
+    At each step the cycle whose ROA contains the state and whose fixed point is closest to the
+    goal applies its OCLF control for one exact step.
+
+    Parameters
+    ----------
+    library : CycleLibrary
+        The cycles, with their ROAs estimated (:meth:`CycleLibrary.estimate_roas`).
+    start, goal : sequence of float or mapping
+        Section states (e.g. the hopper's apex (xdot, y)).
+    delta : float
+        The goal is reached within this Euclidean distance, > 0.
+    max_steps : int
+        Steps before the run ends with ``Status.MAX_ITERATIONS``.
+    path_max : mapping of str to float, optional
+        Actuator bounds for the transition instead of the library's (e.g. ``{"F_max": 12 m g}``).
+    relax : sequence of float
+        Smaller decay rates tried, in order, where the OCLF has no solution at the library's alpha.
+
+    Returns
+    -------
+    FunnelPlan
+        The steps, the final state, ``status`` and ``reason`` (the module doc lists them).
+
+    Raises
+    ------
+    ValueError
+        A non-finite or wrongly sized state, ``delta`` <= 0, ``max_steps`` < 1, an empty library
+        or one whose ROAs are not estimated.
+    """
     names = tuple(q.name for q in step_map(library.model).model.section)
     x, g = _state(start, "start", names), _state(goal, "goal", names)
     if not (np.isfinite(delta) and delta > 0):

@@ -213,7 +213,24 @@ class _Search:
 
 def estimate_roas(problems: Sequence[ROAProblem], executor: Executor | None = None,
                   settings: ROASettings | None = None) -> list[ROAEstimate]:
-    """The ROA estimate of every problem (5.4.3), all bisections in lockstep."""
+    """The ROA estimate of every problem (5.4.3): the largest c <= c_max such that every sampled
+    state on the level sets V <= c has an OCLF control; all bisections run in lockstep, so each
+    round's solves go to the executor together.
+
+    Parameters
+    ----------
+    problems : sequence of ROAProblem
+        One OCLF problem per fixed point.
+    executor : Executor, optional
+        Where the solves run (:func:`executor`); in-process if None.
+    settings : ROASettings, optional
+        Grid levels, points per level, bisection tolerance, c_max and chunk size.
+
+    Returns
+    -------
+    list of ROAEstimate
+        One per problem, in order: c, the levels checked and their solves.
+    """
     st = settings or ROASettings()
     searches = [_Search(p) for p in problems]
     grid = [st.c_max * (j + 1) / st.levels for j in range(st.levels)]

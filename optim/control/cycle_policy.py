@@ -139,7 +139,34 @@ class PolicyFit:
 
 def train_cycle_policy(table: Tabulation, hidden: Sequence[int] = (12,), seed: int = 0, restarts: int = 2,
                        inputs: str = "relative", max_nfev: int = 1000) -> PolicyFit:
-    """Fit the three networks to the solved rows of ``table`` (see the module doc)."""
+    """Fit the three networks (theta, P^b, P^t) of the policy over fixed points to the solved
+    rows of ``table`` (6.5.2.2; see the module doc).
+
+    Parameters
+    ----------
+    table : Tabulation
+        OCLF solutions of the hopper around several fixed points (:func:`tabulate`).
+    hidden : sequence of int
+        Hidden layer sizes of each network (the thesis's ``fitnet(12)``: ``(12,)``).
+    seed : int
+        Seed of the initial weights (restart r uses ``seed + r``).
+    restarts : int
+        Levenberg-Marquardt runs per network; the best is kept.
+    inputs : {"relative", "absolute"}
+        The networks' inputs: (x_k - x_i, x_i) anchored at the cycle, or (x_k, x_i) as the thesis.
+    max_nfev : int
+        Function evaluations per Levenberg-Marquardt run.
+
+    Returns
+    -------
+    PolicyFit
+        The policy and its training errors.
+
+    Raises
+    ------
+    ValueError
+        A table of another model, an unknown ``inputs``, fewer than 10 solved rows.
+    """
     if tuple(table.control_names) != CONTROLS or tuple(table.state_names) != ("xdot", "y"):
         raise InputError(f"table: a hopper tabulation expected (controls {CONTROLS}), got {table.control_names}")
     if inputs not in INPUTS:

@@ -63,9 +63,28 @@ class Samples:
 
 def level_set_samples(fixed_points, S, levels: int | Sequence[float] = 11, points: int = 41,
                       c_max: float = 1.0) -> Samples:
-    """``points`` points at equally spaced angles on each level V = c (4.3.3) of each fixed point;
-    ``levels``: a count (c = linspace(0, c_max, levels), as the peer data's 0, 0.25, ..., 1) or
-    the c values.  Thesis 4.4.2: 11 levels x 41 points = 451 samples; the peer (ch. 6): 5 x 21."""
+    """Start states on the level sets V = c of each fixed point (4.3.3), at equally spaced angles.
+
+    Thesis 4.4.2 tabulates 11 levels x 41 points = 451 samples; the peer data (ch. 6) 5 x 21.
+
+    Parameters
+    ----------
+    fixed_points : sequence of sequence of float
+        The fixed points x*, one section state each.
+    S : sequence of float or ndarray
+        The Lyapunov matrix of V = (x - x*)^T S (x - x*) (its diagonal, or the matrix).
+    levels : int or sequence of float
+        A count (c = linspace(0, c_max, levels), as the peer data's 0, 0.25, ..., 1) or the c values.
+    points : int
+        Points per level (on a 1-D section: the two ends of the level).
+    c_max : float
+        The largest level when ``levels`` is a count.
+
+    Returns
+    -------
+    Samples
+        Each sample's fixed point, level number, point number, c and state.
+    """
     fps = np.atleast_2d(np.asarray(fixed_points, dtype=float))
     if isinstance(levels, (int, np.integer)):
         if levels < 1:
@@ -251,9 +270,39 @@ class Tabulation:
 
 def tabulate(problem: OCLFProblem, samples: Samples, directory=None, workers: int | None = None, scheduler=None,
              chunk_size: int = 32, resume: bool = False, executor=None) -> Tabulation:
-    """Solve ``problem`` around each sample's fixed point from the sample (see the module doc).  ``directory``: where chunks
-    are written (a temporary folder if None; ``resume`` needs it); ``executor``: an
-    :class:`~stepmap.optim.infra.parallel.Executor` (else one from ``workers``/``scheduler``)."""
+    """Solve the OCLF ``problem`` from every sample, around the sample's fixed point (4.4.2; see
+    the module doc): chunks of neighbouring samples, each warm-started from the nearest solved one.
+
+    Parameters
+    ----------
+    problem : OCLFProblem
+        The OCLF problem (model, S, alpha, cost, bounds); its fixed point is each sample's.
+    samples : Samples
+        Start states (:func:`level_set_samples`).
+    directory : path, optional
+        Where the chunks are written (checksummed, atomically); a temporary folder if None.
+    workers : int, optional
+        Local worker processes (ignored with ``executor``).
+    scheduler : str, optional
+        A Dask scheduler address (``tcp://...``) instead of local workers.
+    chunk_size : int
+        Samples per task.
+    resume : bool
+        Reuse the verified chunks already in ``directory`` (which must be given).
+    executor : Executor, optional
+        An :class:`~stepmap.optim.infra.parallel.Executor` to run the chunks on.
+
+    Returns
+    -------
+    Tabulation
+        One row per sample (never dropped): state, controls, V, V_next, outputs, ``status``.
+
+    Raises
+    ------
+    ValueError
+        No samples; ``chunk_size`` < 1; ``resume`` without ``directory``; a directory that
+        holds another job.
+    """
     import tempfile
 
     if len(samples) == 0:

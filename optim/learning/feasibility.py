@@ -60,8 +60,35 @@ class ClassifierQuality:
 
 def fit_success_classifier(data: StepDataset, degree: int = 3, seed: int = 0, train_fraction: float = 0.75,
                            probability: float = 0.95, l2: float = 1e-4) -> tuple[SuccessClassifier, ClassifierQuality]:
-    """Fit P(success | x, u) on every row of ``data``; the planner threshold is the log-odds of
-    ``probability``."""
+    """Fit P(success | x, u) on every row of ``data`` by L2-regularised logistic regression on
+    the monomials of the inputs (the failure rules of 7.4.1 as labels).
+
+    Parameters
+    ----------
+    data : StepDataset
+        Exact steps with their failure codes (:func:`step_dataset`); successes and failures.
+    degree : int
+        Total degree of the log-odds polynomial s(x, u).
+    seed : int
+        Seed of the train/test split.
+    train_fraction : float
+        Share of the rows fitted, in (0, 1); the rest measure the accuracy.
+    probability : float
+        The planner's threshold as a probability of success, in [0.5, 1): the classifier's
+        ``threshold`` is its log-odds, log(p / (1 - p)).
+    l2 : float
+        Ridge weight on the coefficients, >= 0.
+
+    Returns
+    -------
+    (SuccessClassifier, ClassifierQuality)
+        The classifier and its accuracy, false-positive and false-negative rates on the test rows.
+
+    Raises
+    ------
+    ValueError
+        ``probability`` outside [0.5, 1); a dataset without both successes and failures.
+    """
     if not 0.5 <= probability < 1:
         raise InputError(f"probability must be in [0.5, 1), got {probability}")
     X = data.inputs
