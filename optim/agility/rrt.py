@@ -29,6 +29,7 @@ from ..infra.parallel import SerialExecutor
 from ..core.step_map import step_map
 from ..infra.store import job_key, run_chunked
 from ...errors import InputError
+from ...status import Status
 
 OBJECTIVES = ("steps", "energy")
 
@@ -91,6 +92,16 @@ class RRTPlan:
     parents: np.ndarray = field(repr=False)     # (nodes,) parent index (-1 at the root)
 
     @property
+    def status(self) -> Status:
+        """``SOLVED`` when a goal-reaching node was found, else ``MAX_ITERATIONS`` (the node budget ran out)."""
+        return Status.SOLVED if self.reached else Status.MAX_ITERATIONS
+
+    @property
+    def ok(self) -> bool:
+        """True when the plan reaches the goal."""
+        return self.reached
+
+    @property
     def steps(self) -> int:
         return len(self.path)
 
@@ -108,6 +119,7 @@ class RRTPlan:
 
     def as_json(self) -> dict:
         return {"start": list(self.start), "goal": list(self.goal), "planner": self.planner, "reached": self.reached,
+                "status": str(self.status),
                 "steps": self.steps, "energy": self.energy, "nodes": self.nodes, "iterations": self.iterations,
                 "rejected": self.rejected, "first_solution": self.first_solution,
                 "path": [{"state": list(s.state), "fixed_point": list(s.fixed_point), "controls": list(s.controls),
