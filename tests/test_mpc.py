@@ -5,10 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from stepmap.optim.planning.mpc import Planner, PlannerConfig, execute_step, foothold, run_baseline, run_mpc
+from stepmap.optim.planning.mpc import Planner, PlannerSettings, execute_step, foothold, run_baseline, run_mpc
 from stepmap.optim.planning.planning_model import exact_model, surrogate_model
 from stepmap.optim.core.step_map import step_map
 from stepmap.optim.planning.terrain import TerrainCost, random_terrain, stones
+from stepmap.failures import Failure
+from stepmap.status import Status
 
 
 def short_terrain(seed=3, length=2.8):
@@ -40,11 +42,11 @@ def test_step_counts_and_bad_horizon(surrogate_planning_model):
     with pytest.raises(ValueError, match="shorter than one step"):
         P.plan((1.0, 1.1), 0.0, distance=0.3)
     with pytest.raises(ValueError, match="shorter than one step"):
-        run_mpc(Planner(surrogate_planning_model, TerrainCost(short_terrain()), PlannerConfig(horizon=0.3)))
+        run_mpc(Planner(surrogate_planning_model, TerrainCost(short_terrain()), PlannerSettings(horizon=0.3)))
     with pytest.raises(ValueError, match="horizon"):
-        PlannerConfig(horizon=-1.0)
+        PlannerSettings(horizon=-1.0)
     with pytest.raises(ValueError, match="solver"):
-        PlannerConfig(solver="snopt")
+        PlannerSettings(solver="snopt")
 
 
 def test_no_reachable_stone_is_an_error(surrogate_planning_model):
@@ -63,7 +65,7 @@ def test_surrogate_mpc_lands_every_foothold_on_a_stone_and_is_reproducible(surro
     cost = TerrainCost(terrain)
     a = run_mpc(Planner(surrogate_planning_model, cost), name="a")
     b = run_mpc(Planner(surrogate_planning_model, cost), name="b")
-    assert a.status == "reached", a.status
+    assert a.ok and a.status is Status.SOLVED, a.message
     assert a.footholds_on_stones
     assert all(terrain.on_stone(s.foothold) for s in a.steps)
     assert abs(a.extra["goal_error"]) < 0.5
@@ -80,8 +82,8 @@ def test_baseline_sees_everything_and_is_no_worse(surrogate_planning_model):
     terrain = short_terrain()
     cost = TerrainCost(terrain)
     mpc = run_mpc(Planner(surrogate_planning_model, cost))
-    base = run_baseline(Planner(exact_model(), cost, PlannerConfig(outer="all")), steps=[len(mpc.steps)], seeds=[mpc])
-    assert base.status == "reached" and base.footholds_on_stones
+    base = run_baseline(Planner(exact_model(), cost, PlannerSettings(outer="all")), steps=[len(mpc.steps)], seeds=[mpc])
+    assert base.ok and base.footholds_on_stones, base.message
     assert abs(base.extra["goal_error"]) < 1e-6
     assert base.mcot <= mpc.mcot + 1e-9
 
@@ -90,7 +92,7 @@ def test_execute_step_reports_failures():
     F = step_map("hopper_nondim")
     cost = TerrainCost(short_terrain())
     s = execute_step(F, cost, np.array([0.5, 1.01]), 0.0, np.array([0.7854, 7.0, 0.0]))
-    assert s.failure != "NONE" and math.isnan(s.energy)
+    assert isinstance(s.failure, Failure) and s.failure != Failure.NONE and not s.ok and math.isnan(s.energy)
 
 
 @pytest.mark.slow
@@ -101,10 +103,10 @@ def test_three_runs_of_figs_38_39(surrogate_planning_model):
     cost = TerrainCost(terrain)
     sur = run_mpc(Planner(surrogate_planning_model, cost))
     exact = run_mpc(Planner(exact_model(), cost))
-    base = run_baseline(Planner(exact_model(), cost, PlannerConfig(outer="all")), steps=[len(exact.steps)],
+    base = run_baseline(Planner(exact_model(), cost, PlannerSettings(outer="all")), steps=[len(exact.steps)],
                         seeds=[exact, sur])
     for r in (sur, exact, base):
-        assert r.status == "reached", (r.name, r.status)
+        assert r.ok, (r.name, r.message)
         assert r.footholds_on_stones, r.name
     assert base.mcot <= min(sur.mcot, exact.mcot) + 1e-9
 
@@ -136,8 +138,37 @@ def test_observe_hook_and_the_noisy_closed_loop(surrogate_planning_model):
 
 def test_planner_config_from_the_model_declared_bounds():
     F = step_map("hopper_nondim")
-    cfg = PlannerConfig.from_model(F.model)
-    assert cfg.theta == PlannerConfig().theta and cfg.Pb == PlannerConfig().Pb     # inside [-1.5, 1.5], [0, inf)
-    assert PlannerConfig.from_model(F.model, theta=(0.1, 2.0)).theta == (0.1, 1.5)
+    cfg = PlannerSettings.from_model(F.model)
+    assert cfg.theta == PlannerSettings().theta and cfg.Pb == PlannerSettings().Pb     # inside [-1.5, 1.5], [0, inf)
+    assert PlannerSettings.from_model(F.model, theta=(0.1, 2.0)).theta == (0.1, 1.5)
     with pytest.raises(ValueError, match="outside the bounds"):
-        PlannerConfig.from_model(F.model, Pb=(-3.0, -1.0))
+        PlannerSettings.from_model(F.model, Pb=(-3.0, -1.0))
+
+
+def test_named_constraint_rows_partition_g_and_carry_the_bounds(surrogate_planning_model):
+    cfg = PlannerSettings()
+    nlp = Planner(surrogate_planning_model, TerrainCost(short_terrain()), cfg).nlp(3)
+    rows = nlp.rows
+    n = int(nlp.g.numel())
+    covered = np.concatenate([np.arange(n)[r] for r in rows.values()])
+    np.testing.assert_array_equal(covered, np.arange(n))                  # blocks in order, no gap, no overlap
+    assert [rows[k].stop - rows[k].start for k in ("dynamics", "positions", "terminal", "step_length",
+                                                    "takeoff_speed", "margin")] == [6, 3, 1, 3, 3, 3]
+    np.testing.assert_array_equal(nlp.lbg[rows["step_length"]], cfg.step_length[0])
+    np.testing.assert_array_equal(nlp.ubg[rows["step_length"]], cfg.step_length[1])
+    np.testing.assert_array_equal(nlp.lower_g(0.1)[rows["step_length"]], 0.1)
+    np.testing.assert_array_equal(nlp.lbg[rows["takeoff_speed"]], cfg.takeoff_speed_min)
+    assert np.all(np.isinf(nlp.ubg[rows["takeoff_speed"]])) and np.all(np.isinf(nlp.ubg[rows["margin"]]))
+    for name in ("dynamics", "positions", "terminal"):                     # equalities
+        np.testing.assert_array_equal(nlp.lbg[rows[name]], 0.0)
+        np.testing.assert_array_equal(nlp.ubg[rows[name]], 0.0)
+
+
+def test_the_first_plan_is_reported_apart_from_the_in_flight_plans(surrogate_planning_model):
+    r = run_mpc(Planner(surrogate_planning_model, TerrainCost(short_terrain())))
+    assert r.ok and r.initial_plans == 1
+    s = r.summary()
+    assert s["initial_plan_ms"] == [1e3 * r.plans[0].seconds]
+    assert len(r.solve_times_ms) == len(r.plans) - 1
+    np.testing.assert_allclose(s["solve_time_ms"]["total"], sum(1e3 * p.seconds for p in r.plans[1:]))
+    assert all(isinstance(c.status, Status) for p in r.plans for c in p.candidates)

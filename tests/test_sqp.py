@@ -28,7 +28,7 @@ def realtime_run(planner):
 
 def test_every_plan_has_a_status_and_accepted_real_time_plans_converged(realtime_run, planner):
     run = realtime_run
-    assert run.status == "reached", run.status
+    assert run.ok, run.message
     assert run.footholds_on_stones
     clearance = planner.config.clearance * planner.cost.margin
     realtime = 0
@@ -38,7 +38,7 @@ def test_every_plan_has_a_status_and_accepted_real_time_plans_converged(realtime
         if plan.solver.startswith("realtime"):
             realtime += 1
             first = plan.candidates[0]
-            assert first.success and first.status == "Solve_Succeeded"
+            assert first.ok and first.status is Status.SOLVED and first.message == "Solve_Succeeded"
             # the executed foothold is the planned one, on a stone with the planner's clearance
             assert step.foothold == pytest.approx(plan.footholds[0], abs=1e-9)
             assert planner.cost.terrain.on_stone(step.foothold, clearance)
@@ -62,7 +62,7 @@ def test_real_time_plans_are_kkt_points_of_the_converged_nlp(realtime_run, plann
         warm = dataclasses.replace(planner.config, ipopt={"mu_init": 1e-9, "bound_push": 1e-10, "bound_frac": 1e-10,
                                                            "warm_start_init_point": "yes"})
         ref = Planner(planner.model, planner.cost, warm).nlp(plan.steps).solve(w, p)
-        assert ref.success, ref.status
+        assert ref.ok, ref.message
         assert float(nlp.info(ref.w, p)[0]) == pytest.approx(plan.cost, abs=1e-7)
         checked += 1
     assert checked >= 1

@@ -488,7 +488,7 @@ def _stones(args, out: Path) -> int:
         return 1
     animate_stepping_stones(run, terrain, motion, out, max_frames=args.frames)
     print(f"wrote {out}: {len(run.steps)} steps, {run.status}")
-    return 0 if run.status == "reached" else 1
+    return 0 if run.ok else 1
 
 
 def add_parser(sub) -> None:

@@ -46,12 +46,12 @@ STATE_NAMES = ("xdot", "y")
 def _interval(name: str, v) -> tuple[float, float]:
     lo, hi = (float(a) for a in v)
     if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
-        raise InputError(f"PlannerConfig.{name} must be finite (lower, upper) with lower <= upper, got {v}")
+        raise InputError(f"PlannerSettings.{name} must be finite (lower, upper) with lower <= upper, got {v}")
     return lo, hi
 
 
 @dataclass(frozen=True)
-class PlannerConfig:
+class PlannerSettings:
     """Bounds of eq 7.3 and solver settings.  Control and state bounds default to the range of
     the 7.4.2.1 data (where the surrogate is valid); the step-length bounds are the planner's
     (the thesis states that there are such bounds, not their values).  ``outer``: the loop over N
@@ -83,25 +83,25 @@ class PlannerConfig:
         for nm in ("step_length", "theta", "Pb", "Pt", "xdot", "y"):
             _interval(nm, getattr(self, nm))
         if not (np.isfinite(self.goal_tolerance) and self.goal_tolerance >= 0):
-            raise InputError(f"PlannerConfig.goal_tolerance must be >= 0, got {self.goal_tolerance}")
+            raise InputError(f"PlannerSettings.goal_tolerance must be >= 0, got {self.goal_tolerance}")
         if not 0 <= self.clearance <= 1:
-            raise InputError(f"PlannerConfig.clearance must be in [0, 1], got {self.clearance}")
+            raise InputError(f"PlannerSettings.clearance must be in [0, 1], got {self.clearance}")
         if not (np.isfinite(self.horizon) and self.horizon > 0):
-            raise InputError(f"PlannerConfig.horizon must be > 0, got {self.horizon}")
+            raise InputError(f"PlannerSettings.horizon must be > 0, got {self.horizon}")
         if self.step_length[0] <= 0:
-            raise InputError(f"PlannerConfig.step_length lower bound must be > 0, got {self.step_length}")
+            raise InputError(f"PlannerSettings.step_length lower bound must be > 0, got {self.step_length}")
         if self.outer not in ("all", "local"):
-            raise InputError(f"PlannerConfig.outer must be 'all' or 'local', got {self.outer!r}")
+            raise InputError(f"PlannerSettings.outer must be 'all' or 'local', got {self.outer!r}")
         if self.solver != "ipopt":
-            raise InputError(f"PlannerConfig.solver must be 'ipopt' (the real-time SQP is RealTimePlanner), "
+            raise InputError(f"PlannerSettings.solver must be 'ipopt' (the real-time SQP is RealTimePlanner), "
                              f"got {self.solver!r}")
         if self.max_steps < 1:
-            raise InputError(f"PlannerConfig.max_steps must be >= 1, got {self.max_steps}")
+            raise InputError(f"PlannerSettings.max_steps must be >= 1, got {self.max_steps}")
         if self.y[0] <= 1.0:
-            raise InputError(f"PlannerConfig.y lower bound must exceed 1 (rule 4 of 7.4.1), got {self.y}")
+            raise InputError(f"PlannerSettings.y lower bound must exceed 1 (rule 4 of 7.4.1), got {self.y}")
 
     @classmethod
-    def from_model(cls, model, **overrides) -> "PlannerConfig":
+    def from_model(cls, model, **overrides) -> "PlannerSettings":
         """The configuration for a generated model (``stepmap.optim.core.model.Model``): the control
         ranges (defaults: the 7.4.2.1 data box, or ``overrides``) clipped into the bounds the model
         declares for theta, Pb, Pt.  The one place where the planner's model-specific numbers meet
@@ -110,7 +110,7 @@ class PlannerConfig:
         declared = {q.name: (q.lower, q.upper) for q in model.controls}
         missing = [n for n in CONTROL_NAMES if n not in declared]
         if missing:
-            raise InputError(f"PlannerConfig.from_model: model {model.name!r} has no controls {missing} "
+            raise InputError(f"PlannerSettings.from_model: model {model.name!r} has no controls {missing} "
                              f"(has {list(declared)})")
         ranges = {}
         for n in CONTROL_NAMES:
@@ -118,7 +118,7 @@ class PlannerConfig:
             dlo, dhi = declared[n]
             clipped = (max(lo, dlo), min(hi, dhi))
             if clipped[0] > clipped[1]:
-                raise InputError(f"PlannerConfig.{n} {(lo, hi)} lies outside the bounds {declared[n]} that "
+                raise InputError(f"PlannerSettings.{n} {(lo, hi)} lies outside the bounds {declared[n]} that "
                                  f"model {model.name!r} declares")
             ranges[n] = clipped
         return dataclasses.replace(cfg, **ranges)
@@ -139,16 +139,33 @@ def foothold(x, z, u):
     return x + z[0] * lib.sqrt(2 * (z[1] - lib.cos(u[0]))) + lib.sin(u[0])
 
 
+def solver_status(stats: dict) -> Status:
+    """The :class:`Status` of a CasADi nlpsol solve from its ``stats()`` (IPOPT or sqpmethod)."""
+    if stats.get("success"):
+        return Status.SOLVED
+    message = str(stats.get("return_status", ""))
+    if "Maximum_Iterations" in message or "Max_Iter" in message:
+        return Status.MAX_ITERATIONS
+    if "Infeasible" in message:
+        return Status.INFEASIBLE
+    return Status.FAILED
+
+
 @dataclass(frozen=True)
 class Candidate:
-    """One inner solve of the outer loop over N."""
+    """One inner solve of the outer loop over N (or one real-time attempt): its status, the
+    solver's own message, the cost (inf unless ok), seconds and iterations."""
 
     steps: int
-    status: str
-    success: bool
+    status: Status
+    message: str
     cost: float
     seconds: float
     iterations: int
+
+    @property
+    def ok(self) -> bool:
+        return self.status is Status.SOLVED
 
 
 @dataclass(frozen=True)
@@ -183,15 +200,19 @@ class Plan:
 
 @dataclass(frozen=True)
 class InnerSolve:
-    """One solve of a :class:`PlanNLP`: the (scaled) decision vector, the solver's return status,
-    whether it converged, iterations, seconds and the multipliers [lam_x, lam_g]."""
+    """One solve of a :class:`PlanNLP`: the (scaled) decision vector, its status, the solver's
+    own message, iterations, seconds and the multipliers [lam_x, lam_g]."""
 
     w: np.ndarray
-    status: str
-    success: bool
+    status: Status
+    message: str
     iterations: int
     seconds: float
     multipliers: np.ndarray | None
+
+    @property
+    def ok(self) -> bool:
+        return self.status is Status.SOLVED
 
 
 class PlanNLP:
@@ -199,7 +220,7 @@ class PlanNLP:
     apex states and apex positions relative to x_0, all multiple-shooting variables so that the
     Hessian is block-sparse), divided by ``scale``; parameters [xdot_0, y_0, x_0, d]."""
 
-    def __init__(self, model: PlanningModel, cost: TerrainCost, cfg: PlannerConfig, N: int):
+    def __init__(self, model: PlanningModel, cost: TerrainCost, cfg: PlannerSettings, N: int):
         S = model.symbolic
         self.N, self.cfg, self.model = N, cfg, model
         # decision variables scaled to O(1): the forces by their upper bounds
@@ -226,14 +247,22 @@ class PlanNLP:
             X_prev, z_prev = X[i], Z[:, i]
         f = energy / d + gaps
         extra = margins if model.has_margin else []
-        g = ca.vertcat(*g_dyn, *g_pos, X[N - 1] - d, *steps, *rises, *extra)
+        blocks = {"dynamics": g_dyn, "positions": g_pos, "terminal": [X[N - 1] - d], "step_length": steps,
+                  "takeoff_speed": rises, "margin": extra}
+        g = ca.vertcat(*(e for block in blocks.values() for e in block))
+        #: the rows of g per named block of constraints (a local layout of the constraint vector)
+        self.rows, i = {}, 0
+        for name, block in blocks.items():
+            n = sum(int(e.numel()) for e in block)
+            self.rows[name], i = slice(i, i + n), i + n
         self.w, self.p, self.f, self.g = w, p, f, g
         self.info = ca.Function("info", [w, p], [f, gaps, energy, ca.vertcat(*feet), p[2] + X])
         self._g = ca.Function("g", [w, p], [g])
-        Lmin, Lmax = cfg.step_length
-        k = len(extra)
-        self.lbg = np.concatenate([np.zeros(3 * N + 1), np.full(N, Lmin), np.full(N, cfg.takeoff_speed_min), np.zeros(k)])
-        self.ubg = np.concatenate([np.zeros(3 * N + 1), np.full(N, Lmax), np.full(N, np.inf), np.full(k, np.inf)])
+        self.lbg, self.ubg = np.zeros(i), np.zeros(i)           # dynamics, positions, terminal: equalities
+        rows = self.rows
+        self.lbg[rows["step_length"]], self.ubg[rows["step_length"]] = cfg.step_length
+        self.lbg[rows["takeoff_speed"]], self.ubg[rows["takeoff_speed"]] = cfg.takeoff_speed_min, np.inf
+        self.ubg[rows["margin"]] = np.inf
         zl, zu = cfg.z_bounds
         self.lbx = np.concatenate([np.tile(ul, N), np.tile(zl, N), np.full(N, -np.inf)]) / self.scale
         self.ubx = np.concatenate([np.tile(uu, N), np.tile(zu, N), np.full(N, np.inf)]) / self.scale
@@ -244,7 +273,7 @@ class PlanNLP:
         if min_step is None:
             return self.lbg
         lbg = self.lbg.copy()
-        lbg[3 * self.N + 1:4 * self.N + 1] = min_step
+        lbg[self.rows["step_length"]] = min_step
         return lbg
 
     def feasible(self, w: np.ndarray, p: np.ndarray, min_step: float | None = None, tol: float = 1e-7) -> bool:
@@ -301,7 +330,7 @@ class PlanNLP:
                 self._solver = ca.nlpsol(f"plan{self.N}", "ipopt", {"x": self.w, "p": self.p, "f": self.f, "g": self.g},
                                          opts)
             else:
-                raise InputError(f"PlannerConfig.solver must be 'ipopt', got {cfg.solver!r}")
+                raise InputError(f"PlannerSettings.solver must be 'ipopt', got {cfg.solver!r}")
         return self._solver
 
     def solve(self, w0: np.ndarray, p: np.ndarray, min_step: float | None = None) -> InnerSolve:
@@ -314,17 +343,18 @@ class PlanNLP:
             st = s.stats()
             w = np.asarray(sol["x"], dtype=float).ravel()
             lam = np.concatenate([np.asarray(sol["lam_x"], float).ravel(), np.asarray(sol["lam_g"], float).ravel()])
-            return InnerSolve(w, st["return_status"], bool(st["success"]), int(st["iter_count"]),
+            return InnerSolve(w, solver_status(st), str(st["return_status"]), int(st["iter_count"]),
                               time.perf_counter() - t0, lam)
         except RuntimeError as exc:                     # evaluation errors at the initial point
-            return InnerSolve(w0, f"error: {exc}".splitlines()[0][:120], False, 0, time.perf_counter() - t0, None)
+            return InnerSolve(w0, Status.FAILED, f"error: {exc}".splitlines()[0][:120], 0, time.perf_counter() - t0,
+                              None)
 
 
 class Planner:
     """Eq 7.3 with one model, one terrain cost and one configuration (inner NLPs built once per N)."""
 
-    def __init__(self, model: PlanningModel, cost: TerrainCost, config: PlannerConfig | None = None):
-        self.model, self.cost, self.config = model, cost, config or PlannerConfig()
+    def __init__(self, model: PlanningModel, cost: TerrainCost, config: PlannerSettings | None = None):
+        self.model, self.cost, self.config = model, cost, config or PlannerSettings()
         self._nlps: dict[int, PlanNLP] = {}
 
     def nlp(self, N: int) -> PlanNLP:
@@ -423,18 +453,19 @@ class Planner:
             for w0 in starts:
                 if nlp.feasible(w0, p, min_step) and self.on_stones(nlp, w0, p):
                     f0 = float(nlp.info(w0, p)[0])         # a feasible start is a plan already
-                    cands.append(Candidate(N, "feasible start", True, f0, 0.0, 0))
+                    cands.append(Candidate(N, Status.SOLVED, "feasible start", f0, 0.0, 0))
                     if N not in results or f0 < results[N][0]:
                         results[N] = (f0, w0, None)
                 r = nlp.solve(w0, p, min_step)
-                ok, status = r.success, r.status
-                if ok and not self.on_stones(nlp, r.w, p):
-                    ok, status = False, "off_stones"
+                status, message = r.status, r.message
+                if r.ok and not self.on_stones(nlp, r.w, p):
+                    status, message = Status.FAILED, "off_stones"
+                ok = status is Status.SOLVED
                 f = float(nlp.info(r.w, p)[0]) if ok else math.inf
-                cands.append(Candidate(N, status, ok, f, r.seconds, r.iterations))
+                cands.append(Candidate(N, status, message, f, r.seconds, r.iterations))
                 if N not in results or f < results[N][0]:
                     results[N] = (f, r.w, r.multipliers)
-                if ok or status == "Infeasible_Problem_Detected":   # another start rarely helps
+                if ok or status is Status.INFEASIBLE:   # another start rarely helps
                     break
             return results[N][0]
 
@@ -546,29 +577,44 @@ class ExecutedStep:
     foothold: float
     energy: float
     step_length: float
-    failure: str
+    failure: Failure          # Failure.NONE when the step succeeded (or a model's own failure code)
     on_stone: bool
+
+    @property
+    def ok(self) -> bool:
+        return self.failure == Failure.NONE
 
 
 @dataclass(frozen=True)
 class Run:
-    """A run across the terrain: the executed steps and the plans behind them."""
+    """A run across the terrain: the executed steps and the plans behind them.  ``status``:
+    SOLVED when the run reached the goal, STEP_FAILED when an executed step failed,
+    MAX_ITERATIONS at the plan limit, FAILED when the plan to execute failed; ``message`` says
+    more.  ``initial_plans``: how many leading plans were made before the run started, with the
+    hopper at its initial apex (:func:`run_mpc`: the first plan); their time is reported apart
+    from the in-flight plans' (``solve_time_ms``)."""
 
     name: str
     steps: tuple[ExecutedStep, ...]
     plans: tuple[Plan, ...]
-    status: str
+    status: Status
     goal: float
     extra: dict = field(default_factory=dict)
+    message: str = ""
+    initial_plans: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return self.status is Status.SOLVED
 
     @property
     def distance(self) -> float:
-        return float(sum(s.step_length for s in self.steps if s.failure == "NONE"))
+        return float(sum(s.step_length for s in self.steps if s.ok))
 
     @property
     def mcot(self) -> float:
         """Mechanical cost of transport of the run: sum of step energies / distance (m g = 1)."""
-        e = sum(s.energy for s in self.steps if s.failure == "NONE")
+        e = sum(s.energy for s in self.steps if s.ok)
         return float(e / self.distance) if self.distance > 0 else math.nan
 
     @property
@@ -581,16 +627,19 @@ class Run:
 
     @property
     def solve_times_ms(self) -> np.ndarray:
-        return np.array([1e3 * p.seconds for p in self.plans])
+        """Milliseconds of each in-flight plan (the plans after the ``initial_plans``)."""
+        return np.array([1e3 * p.seconds for p in self.plans[self.initial_plans:]])
 
     def summary(self) -> dict:
         t = self.solve_times_ms
-        return {"name": self.name, "status": self.status, "mcot": self.mcot, "steps": len(self.steps),
+        return {"name": self.name, "status": self.status, "message": self.message, "mcot": self.mcot,
+                "steps": len(self.steps),
                 "distance": self.distance, "goal": self.goal, "footholds_on_stones": self.footholds_on_stones,
                 "plans": len(self.plans), "plans_solved": int(sum(p.ok for p in self.plans)),
                 "solve_time_ms": {"median": float(statistics.median(t)) if len(t) else math.nan,
                                   "max": float(t.max()) if len(t) else math.nan,
                                   "total": float(t.sum())},
+                "initial_plan_ms": [1e3 * p.seconds for p in self.plans[:self.initial_plans]],
                 **self.extra}
 
 
@@ -601,7 +650,7 @@ def execute_step(F: StepMap, cost: TerrainCost, z, x: float, u) -> ExecutedStep:
     xc = float(foothold(x, z, u)) if z[1] >= math.cos(u[0]) else math.nan
     ok = r.failure == Failure.NONE
     return ExecutedStep(z, u, r.next_vector, float(x), xc, r.outputs["energy"] if ok else math.nan,
-                        r.outputs["step_length"] if ok else math.nan, r.failure.name,
+                        r.outputs["step_length"] if ok else math.nan, r.failure,
                         bool(cost.terrain.on_stone(xc)) if np.isfinite(xc) else False)
 
 
@@ -613,13 +662,17 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
     ``planner``: a :class:`Planner` or a :class:`~stepmap.optim.planning.realtime.RealTimePlanner`.
     ``observe``: ``observe(k, z, u_prev) -> z_seen``, the apex state the planner sees at apex k
     (the true state z; u_prev the controls applied before it, None at k = 0), e.g. a noisy
-    measurement filtered by an estimator; default the true state."""
+    measurement filtered by an estimator; default the true state.
+
+    The first plan is made before the run starts, with the hopper at rest at its initial apex
+    (nothing flies yet, so it is not on the clock of a flight phase): the run reports it as
+    ``initial_plans = 1`` apart from the in-flight plans, which each have one flight phase."""
     F = F or step_map("hopper_nondim")
     cfg, goal = planner.config, planner.cost.terrain.goal
     if cfg.horizon < cfg.step_length[0]:
         raise InputError(f"horizon {cfg.horizon:g} is shorter than one step (step_length[0] = {cfg.step_length[0]:g})")
     z, x = np.asarray(z0, float), float(x0)
-    steps, plans, warm, status, fallbacks = [], [], None, "reached", 0
+    steps, plans, warm, status, message, fallbacks = [], [], None, Status.SOLVED, "reached", 0
     while True:
         remaining = goal - x
         if remaining < cfg.goal_tolerance:
@@ -643,16 +696,17 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
             fallbacks += 1
         step = execute_step(F, planner.cost, z, x, u)
         steps.append(step)
-        if step.failure != "NONE":
-            status = f"step failed: {step.failure}"
+        if not step.ok:
+            status, message = Status.STEP_FAILED, f"step failed: {_name(step.failure)}"
             break
         z, x, warm = step.next_state, x + step.step_length, plan
         if d == remaining and plan.steps == 1:
             break
         if len(plans) >= max_plans:
-            status = "max_plans"
+            status, message = Status.MAX_ITERATIONS, "max_plans"
             break
-    return Run(name, tuple(steps), tuple(plans), status, goal, {"goal_error": float(goal - x), "fallbacks": fallbacks})
+    return Run(name, tuple(steps), tuple(plans), status, goal, {"goal_error": float(goal - x), "fallbacks": fallbacks},
+               message, initial_plans=min(1, len(plans)))
 
 
 def run_baseline(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None = None,
@@ -676,19 +730,24 @@ def run_baseline(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | 
                                                                      steps=sorted({len(g[0]) for g in guesses}))
         if seeded.ok and (not cold.ok or seeded.cost < cold.cost):
             plan = seeded
-    z, x, out, status = np.asarray(z0, float), float(x0), [], "reached"
+    z, x, out = np.asarray(z0, float), float(x0), []
+    status, message = (Status.SOLVED, "reached") if plan.ok else (Status.FAILED, f"plan {plan.status}")
     for u in plan.controls:
         s = execute_step(F, planner.cost, z, x, u)
         out.append(s)
-        if s.failure != "NONE":
-            status = f"step failed: {s.failure}"
+        if not s.ok:
+            status, message = Status.STEP_FAILED, f"step failed: {_name(s.failure)}"
             break
         z, x = s.next_state, x + s.step_length
     extra = {"goal_error": float(goal - x), "cold_start_cost": cold.cost, "cold_start_status": cold.status,
              "cold_start_steps": cold.steps, "chosen": "cold" if plan is cold else "seeded"}
     plans = (cold,) if plan is cold else (cold, plan)
-    return Run(name, tuple(out), plans, status if plan.ok else f"plan {plan.status}", goal, extra)
+    return Run(name, tuple(out), plans, status, goal, extra, message)
 
 
-__all__ = ["PlannerConfig", "Planner", "Plan", "Candidate", "ExecutedStep", "Run", "run_mpc", "run_baseline",
-           "execute_step", "foothold"]
+def _name(failure) -> str:
+    return getattr(failure, "name", str(failure))
+
+
+__all__ = ["PlannerSettings", "Planner", "Plan", "Candidate", "InnerSolve", "ExecutedStep", "Run", "run_mpc", "run_baseline",
+           "execute_step", "foothold", "solver_status"]

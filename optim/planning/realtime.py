@@ -38,14 +38,14 @@ import numpy as np
 
 from ...errors import InputError
 from ...status import Status
-from .mpc import Candidate, Plan, Planner, PlanNLP
+from .mpc import Candidate, Plan, Planner, PlanNLP, solver_status
 
 
 #: quiet options of the CasADi QP plugins the real-time SQP can use
 QP_OPTIONS = {
     "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
     "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000, "polish": True}},
-    "qpoases": {"printLevel": "none", "sparse": True},
+    "qpoases": {"printLevel": "none", "sparse": False},     # dense: 3x faster than sparse on these QPs
     "daqp": {},
     "proxqp": {"proxqp": {"eps_abs": 1e-9}},
     "hpipm": {},
@@ -79,8 +79,12 @@ class RealTimeSettings:
     """Settings of the real-time planner.
 
     ``max_iterations``: SQP iterations per plan (the bound on the work of one plan);
-    ``qpsol``: the CasADi QP plugin (a key of :data:`QP_OPTIONS`); ``tol``: the SQP's primal and
-    dual tolerance for convergence; ``line_search``: backtracking steps of the merit line search;
+    ``qpsol``: the CasADi QP plugin (a key of :data:`QP_OPTIONS`); ``tol``: the SQP's primal
+    tolerance (constraint violation) for convergence, ``tol_dual`` its dual tolerance (the
+    stationarity of the Lagrangian; None: ``tol``); a plan is SOLVED only when both hold;
+    ``hessian``: the exact Hessian of the Lagrangian (convexified by ``convexify``) or sqpmethod's
+    limited-memory BFGS; ``elastic``: sqpmethod's
+    elastic mode (l1-relaxed QPs when a linearisation is infeasible); ``line_search``: backtracking steps of the merit line search;
     ``length_slack``: a step within this distance of a step-length bound is at that bound (the N
     rule, module docstring); ``shift_multipliers``: warm-start the multipliers too;
     ``convexify``: sqpmethod's ``convexify_strategy`` for the Hessian of the Lagrangian;
@@ -91,11 +95,14 @@ class RealTimeSettings:
     max_iterations: int = 50
     qpsol: str = "qpoases"
     tol: float = 1e-6
+    tol_dual: float | None = None
     line_search: int = 8
     length_slack: float = 0.02
     shift_multipliers: bool = True
     convexify: str = "eigen-clip"
+    hessian: str = "exact"
     rollout: bool = True
+    elastic: bool = False
     qp_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -110,6 +117,10 @@ class RealTimeSettings:
         if self.convexify not in ("none", "eigen-clip", "eigen-reflect", "regularize"):
             raise InputError(f"RealTimeSettings.convexify must be 'none', 'eigen-clip', 'eigen-reflect' or "
                              f"'regularize', got {self.convexify!r}")
+        if self.hessian not in ("exact", "limited-memory"):
+            raise InputError(f"RealTimeSettings.hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
+        if self.tol_dual is not None and not (np.isfinite(self.tol_dual) and self.tol_dual > 0):
+            raise InputError(f"RealTimeSettings.tol_dual must be > 0 (or None: tol), got {self.tol_dual}")
         if self.line_search < 0:
             raise InputError(f"RealTimeSettings.line_search must be >= 0, got {self.line_search}")
 
@@ -152,7 +163,9 @@ class RealTimePlanner:
             nlp, s = self.planner.nlp(N), self.settings
             qp_opts = {**QP_OPTIONS[s.qpsol], **s.qp_options, "error_on_fail": False}
             opts = {"qpsol": s.qpsol, "qpsol_options": qp_opts, "max_iter": s.max_iterations, "tol_pr": s.tol,
-                    "tol_du": s.tol, "max_iter_ls": s.line_search, "convexify_strategy": s.convexify,
+                    "tol_du": s.tol if s.tol_dual is None else s.tol_dual, "max_iter_ls": s.line_search,
+                    "hessian_approximation": s.hessian, "elastic_mode": s.elastic,
+                    **({"convexify_strategy": s.convexify} if s.hessian == "exact" else {}),
                     "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
                     "error_on_fail": False, "calc_lam_p": False}
             with _c_output_to_stderr():
@@ -195,51 +208,59 @@ class RealTimePlanner:
     def plan(self, z0, x0: float, distance: float | None = None, warm: Plan | None = None,
              steps=None, min_step: float | None = None) -> Plan:
         """A plan of eq 7.3 from apex ``z0`` at ``x0`` over ``distance`` (default the horizon):
-        real-time SQP from ``warm`` shifted, else (no previous plan, or the SQP did not converge
-        to a feasible plan on the stones) the converged planner.  ``steps``: one step count to
-        use (otherwise the N rule); ``min_step``: as for :meth:`Planner.plan`."""
+        the real-time SQP's (:meth:`attempt`) when it is SOLVED, else (no previous plan, or the SQP
+        did not converge to a feasible plan on the stones) the converged planner's.  ``steps``:
+        one step count to use (otherwise the N rule); ``min_step``: as for :meth:`Planner.plan`."""
         z0 = np.asarray(z0, dtype=float).ravel()
         distance = self.config.horizon if distance is None else float(distance)
-        t0 = time.perf_counter()
         if warm is None or not warm.ok:
-            return self._fallback(z0, x0, distance, warm, steps, min_step, (), t0)
+            return self._fallback(z0, x0, distance, warm, steps, min_step, None)
+        first = self.attempt(z0, x0, distance, warm, steps, min_step)
+        return first if first.ok else self._fallback(z0, x0, distance, warm, steps, min_step, first)
+
+    def attempt(self, z0, x0: float, distance: float, warm: Plan, steps=None, min_step: float | None = None) -> Plan:
+        """The real-time SQP alone, from ``warm`` shifted: a Plan with one candidate whose status
+        is SOLVED only when sqpmethod converged (``tol``, ``tol_dual``) within ``max_iterations``
+        and the plan, re-checked, is feasible with its footholds on the stones; otherwise the
+        plan holds the last iterate with the failed status.  ``seconds`` excludes building the
+        solver (once per N)."""
+        z0 = np.asarray(z0, dtype=float).ravel()
         N = int(steps[0]) if steps is not None and len(steps) == 1 else self.step_count(warm, x0, distance)
-        built = time.perf_counter()
         solver = self.solver(N)                          # built once per N: not part of the plan's time
-        t0 += time.perf_counter() - built
         nlp = self.planner.nlp(N)
+        t0 = time.perf_counter()
         p = np.array([z0[0], z0[1], x0, distance])
         w0 = self.shifted(nlp, warm, z0, x0, distance)
-        lbg = nlp.lower_g(min_step)
-        args = dict(x0=w0, p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=lbg, ubg=nlp.ubg)
+        args = dict(x0=w0, p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lower_g(min_step), ubg=nlp.ubg)
         if self.settings.shift_multipliers and warm.multipliers is not None:
             args.update(nlp.shift_multipliers(warm.multipliers, warm.steps))
         t1 = time.perf_counter()
+        w, multipliers, iterations = w0, None, 0
         try:
             with _c_output_to_stderr():
                 sol = solver(**args)
+            st = solver.stats()
+            w = np.asarray(sol["x"], dtype=float).ravel()
+            multipliers = np.concatenate([np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel()])
+            status, message, iterations = solver_status(st), str(st["return_status"]), int(st["iter_count"])
         except RuntimeError as exc:                     # a QP plugin's own failure (e.g. OSQP's update)
-            cand = Candidate(N, f"error: {exc}".splitlines()[0][:120], False, math.inf, time.perf_counter() - t1, 0)
-            return self._fallback(z0, x0, distance, warm, steps, min_step, (cand,), t0)
-        st = solver.stats()
+            status, message = Status.FAILED, f"error: {exc}".splitlines()[0][:120]
         secs = time.perf_counter() - t1
-        w = np.asarray(sol["x"], dtype=float).ravel()
-        ok = bool(st["success"]) and nlp.feasible(w, p, min_step) and self.planner.on_stones(nlp, w, p)
-        status = st["return_status"] if not (st["success"] and not ok) else "off_stones_or_infeasible"
-        f = float(nlp.info(w, p)[0])
-        cand = Candidate(N, status, ok, f if ok else math.inf, secs, int(st["iter_count"]))
-        if not ok:
-            return self._fallback(z0, x0, distance, warm, steps, min_step, (cand,), t0)
-        multipliers = np.concatenate([np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel()])
-        plan = self.planner.make_plan(nlp, w, p, z0, distance, Status.SOLVED, time.perf_counter() - t0, [cand],
-                                  multipliers)
+        if status is Status.SOLVED and not (nlp.feasible(w, p, min_step) and self.planner.on_stones(nlp, w, p)):
+            status, message = Status.FAILED, "off_stones_or_infeasible"      # re-checked: not a plan
+        f = float(nlp.info(w, p)[0]) if status is Status.SOLVED else math.inf
+        cand = Candidate(N, status, message, f, secs, iterations)
+        plan = self.planner.make_plan(nlp, w, p, z0, distance, status, time.perf_counter() - t0, [cand], multipliers)
         return dataclasses.replace(plan, solver=self.name)
 
-    def _fallback(self, z0, x0, distance, warm, steps, min_step, cands, t0) -> Plan:
+    def _fallback(self, z0, x0, distance, warm, steps, min_step, first: Plan | None) -> Plan:
+        """The converged planner's plan; its time and candidates include the failed ``first``."""
+        t0 = time.perf_counter()
         plan = self.planner.plan(z0, x0, distance, warm=warm, steps=steps, min_step=min_step)
-        return dataclasses.replace(plan, seconds=time.perf_counter() - t0, candidates=tuple(cands) + plan.candidates,
-                                   solver=f"{self.planner.config.solver} (fallback)" if cands or warm is not None
-                                   else plan.solver)
+        before = (first.seconds, first.candidates) if first is not None else (0.0, ())
+        return dataclasses.replace(plan, seconds=before[0] + time.perf_counter() - t0,
+                                   candidates=before[1] + plan.candidates,
+                                   solver=f"{self.planner.config.solver} (fallback)" if warm is not None else plan.solver)
 
 
 __all__ = ["RealTimePlanner", "RealTimeSettings", "QP_OPTIONS"]

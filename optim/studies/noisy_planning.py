@@ -33,7 +33,7 @@ class NoisyRun:
 
     @property
     def reached(self) -> bool:
-        return self.run is not None and self.run.status == "reached"
+        return self.run is not None and self.run.ok
 
 
 class FilteredApex:
@@ -86,7 +86,7 @@ def noisy_planning_study(make_planner: Callable[[Terrain], object], terrains: Ca
                float("nan")}
         if r.run is not None:
             s = r.run.summary()
-            row.update(status=s["status"], steps=s["steps"], footholds_on_stones=s["footholds_on_stones"],
+            row.update(status=s["status"], message=s["message"], steps=s["steps"], footholds_on_stones=s["footholds_on_stones"],
                        mcot=s["mcot"], plan_ms_median=s["solve_time_ms"]["median"],
                        plan_ms_max=s["solve_time_ms"]["max"], fallbacks=s["fallbacks"],
                        realtime_plans=sum(p.solver.startswith("realtime") for p in r.run.plans),
@@ -100,7 +100,7 @@ def noisy_planning_study(make_planner: Callable[[Terrain], object], terrains: Ca
             "mcot_median": float(statistics.median(mcots)) if mcots else float("nan"),
             "plan_ms_median": float(statistics.median(times)) if times else float("nan"),
             "plan_ms_max": float(max(times)) if times else float("nan"),
-            "failures": [{k: r.get(k) for k in ("seed", "status", "error")} for r in rows if not r["reached"]],
+            "failures": [{k: r.get(k) for k in ("seed", "status", "message", "error")} for r in rows if not r["reached"]],
             "rows": rows}
 
 

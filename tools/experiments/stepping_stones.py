@@ -14,7 +14,7 @@ import numpy as np
 from ...optim.learning.dataset import step_dataset, thesis_grid
 from ...optim.learning.feasibility import fit_success_classifier
 from ...optim.core.step_map import step_map
-from ...optim.planning.mpc import Planner, PlannerConfig, Run, run_baseline, run_mpc
+from ...optim.planning.mpc import Planner, PlannerSettings, Run, run_baseline, run_mpc
 from ...optim.planning.planning_model import exact_model, surrogate_model
 from ...optim.learning.surrogate import fit_planning_surrogate, fit_step_surrogate
 from ...optim.planning.realtime import RealTimePlanner, RealTimeSettings
@@ -51,7 +51,7 @@ def surrogates(seed: int):
 
 def inner_stats(run: Run) -> dict:
     c = [c for p in run.plans for c in p.candidates]
-    ok = [x for x in c if x.success]
+    ok = [x for x in c if x.ok]
     return {"inner_solves": len(c), "inner_converged": len(ok),
             "inner_ms_median": float(np.median([1e3 * x.seconds for x in c])) if c else float("nan"),
             "inner_iterations_median": float(np.median([x.iterations for x in c])) if c else float("nan"),
@@ -63,69 +63,82 @@ def planning_problems(run: Run) -> list[tuple]:
     return [(s.state, s.x, p.distance, prev) for s, p, prev in zip(run.steps[1:], run.plans[1:], run.plans[:-1])]
 
 
-def compare_qp_solvers(planner: Planner, run: Run, qpsols=QP_SOLVERS) -> list[dict]:
-    """The real-time planner with each QP plugin on the planning problems of the converged run
-    ``run`` (same apex, distance and previous plan): how many real-time plans converged (the rest
-    fall back), SQP iterations and milliseconds of the real-time attempt, and the cost against the
-    converged plan of the same problem."""
+def compare_qp_solvers(planner: Planner, run: Run, qpsols=QP_SOLVERS, **settings) -> list[dict]:
+    """The real-time SQP alone (:meth:`RealTimePlanner.attempt`, no fallback) with each QP plugin
+    on the planning problems of the converged run ``run`` (same apex, distance and previous plan):
+    how many converged, SQP iterations and milliseconds per attempt, and the cost against the
+    converged plan of the same problem.  ``settings``: further :class:`RealTimeSettings`."""
     rows = []
+    short = planner.config.step_length[0]
     for qp in qpsols:
-        rt = RealTimePlanner(planner, RealTimeSettings(qpsol=qp))
+        rt = RealTimePlanner(planner, RealTimeSettings(qpsol=qp, **settings))
         attempts, diffs, error = [], [], ""
         for (z, x, d, prev), ref in zip(planning_problems(run), run.plans[1:]):
             try:
-                plan = rt.plan(z, x, d, warm=prev, steps=[1] if ref.steps == 1 and d <= planner.config.step_length[0]
-                               else None, min_step=0.0 if d <= planner.config.step_length[0] else None)
+                plan = rt.attempt(z, x, d, prev, steps=[1] if ref.steps == 1 and d <= short else None,
+                                  min_step=0.0 if d <= short else None)
             except RuntimeError as exc:                 # the plugin cannot take this QP (e.g. needs OCP structure)
                 error = str(exc).splitlines()[-1][:160]
                 break
             c = plan.candidates[0]
             attempts.append(c)
-            if plan.solver.startswith("realtime"):
+            if plan.ok:
                 diffs.append(plan.cost - ref.cost)
-        acc = [c for c in attempts if c.success]
+        acc = [c for c in attempts if c.ok]
         rows.append({"qpsol": qp, "problems": len(attempts), "converged": len(acc), "error": error,
+                     "failed": sorted({c.message for c in attempts if not c.ok}),
                      "iterations_median": float(np.median([c.iterations for c in attempts])) if attempts else math.nan,
                      "ms_median": float(np.median([1e3 * c.seconds for c in attempts])) if attempts else math.nan,
                      "ms_max": float(max(1e3 * c.seconds for c in attempts)) if attempts else math.nan,
+                     "converged_ms_median": float(np.median([1e3 * c.seconds for c in acc])) if acc else math.nan,
                      "cost_minus_converged_max": float(max(diffs)) if diffs else math.nan,
                      "cost_minus_converged_min": float(min(diffs)) if diffs else math.nan})
     return rows
 
 
-def _fig38(runs: dict[str, Run], terrain, path):
+def executed(run: Run) -> dict:
+    """The executed steps of ``run`` as JSON-able columns (what the figures draw)."""
+    st = run.steps
+    return {"x": [s.x for s in st], "state": [s.state.tolist() for s in st],
+            "next_state": [s.next_state.tolist() for s in st], "controls": [s.controls.tolist() for s in st],
+            "foothold": [s.foothold for s in st], "on_stone": [bool(s.on_stone) for s in st],
+            "step_length": [s.step_length for s in st], "step_mcot": run.step_mcot.tolist()}
+
+
+def _fig38(runs: dict[str, dict], terrain: dict, path):
     plt = pyplot()
     fig, axes = plt.subplots(len(runs), 1, figsize=(12, 2.6 * len(runs)), sharex=True)
-    for ax, (key, run) in zip(np.atleast_1d(axes), runs.items()):
-        for s in terrain.stones:
-            ax.add_patch(plt.Rectangle((s.start, -0.12), s.end - s.start, 0.12, color="0.7"))
-        xs = [s.x for s in run.steps] + [run.steps[-1].x + run.steps[-1].step_length]
-        ys = [s.state[1] for s in run.steps] + [run.steps[-1].next_state[1]]
+    for ax, (key, r) in zip(np.atleast_1d(axes), runs.items()):
+        e = r["executed"]
+        for a, b in terrain["stones"]:
+            ax.add_patch(plt.Rectangle((a, -0.12), b - a, 0.12, color="0.7"))
+        xs = e["x"] + [e["x"][-1] + e["step_length"][-1]]
+        ys = [z[1] for z in e["state"]] + [e["next_state"][-1][1]]
         ax.plot(xs, ys, "o--", color="C0", ms=3, lw=0.7)
-        for s in run.steps:
-            th = s.controls[0]
-            ax.plot([s.foothold - np.sin(th), s.foothold], [np.cos(th), 0.0], "-", color="C1", lw=0.8)
-            ax.plot(s.foothold, 0.0, "o", color="saddlebrown" if s.on_stone else "red", ms=4)
-            ax.annotate(f"({s.state[0]:.2f}, {s.state[1]:.2f})", (s.x, s.state[1]), fontsize=5,
-                        xytext=(0, 4), textcoords="offset points", ha="center")
-        ax.set(ylim=(-0.2, 1.7), ylabel="y (l0)",
-               title=f"{LABELS[key]}: MCOT {run.mcot:.3f}, {len(run.steps)} steps")
+        for x, z, u, xc, on in zip(e["x"], e["state"], e["controls"], e["foothold"], e["on_stone"]):
+            th = u[0]
+            ax.plot([xc - np.sin(th), xc], [np.cos(th), 0.0], "-", color="C1", lw=0.8)
+            ax.plot(xc, 0.0, "o", color="saddlebrown" if on else "red", ms=4)
+            ax.annotate(f"({z[0]:.2f}, {z[1]:.2f})", (x, z[1]), fontsize=5, xytext=(0, 4),
+                        textcoords="offset points", ha="center")
+        ax.set(ylim=(-0.2, 1.7), ylabel="y (l0)", title=f"{LABELS[key]}: MCOT {r['mcot']:.3f}, {r['steps']} steps")
         ax.title.set_fontsize(9)
     np.atleast_1d(axes)[-1].set_xlabel("x (l0)")
     return save_figure(fig, path)
 
 
-def _fig39(runs: dict[str, Run], path):
+def _fig39(runs: dict[str, dict], path):
     plt = pyplot()
     fig, axes = plt.subplots(1, 4, figsize=(15, 3.2))
-    for key, run in runs.items():
-        k = np.arange(1, len(run.steps) + 1)
-        U = np.array([s.controls for s in run.steps])
+    for key, r in runs.items():
+        e = r["executed"]
+        k = np.arange(1, len(e["x"]) + 1)
+        U = np.array(e["controls"])
         for ax, col, name in zip(axes[:3], (1, 2, 0), ("braking force Pb (m g)", "thrust force Pt (m g)",
                                                         "foot placement angle theta (rad)")):
             ax.plot(k, U[:, col], "o-", ms=3, label=LABELS[key])
             ax.set(xlabel="step", title=name)
-        axes[3].plot(k, run.step_mcot, "o-", ms=3, label=LABELS[key])
+        axes[3].plot(k, e["step_mcot"], "o-", ms=3, label=LABELS[key])
     axes[3].set(xlabel="step", title="MCOT per step")
     axes[0].legend(fontsize=6)
     for ax in axes:
@@ -133,11 +146,12 @@ def _fig39(runs: dict[str, Run], path):
     return save_figure(fig, path)
 
 
-@target("stepping-stones", "ch. 7: terrain as a spline cost, NMPC with exact map and surrogate, baseline (Figs. 38-39)")
-def run(ctx: Context) -> Report:
+def compute(ctx: Context) -> dict:
+    """Every number of the stepping-stones report (JSON-able): the runs (summaries, inner solves,
+    executed steps), the QP plugins, the noisy closed-loop study, the terrain and the settings."""
     terrain = quick_terrain(ctx.seed) if ctx.quick else thesis_terrain(ctx.seed)
     cost = TerrainCost(terrain)
-    cfg = PlannerConfig.from_model(step_map("hopper_nondim").model)
+    cfg = PlannerSettings.from_model(step_map("hopper_nondim").model)
     plan_fit, thesis_fit, classifier = surrogates(ctx.seed)
     sur, exact = surrogate_model(plan_fit.surrogate, classifier), exact_model(classifier=classifier)
     runs: dict[str, Run] = {}
@@ -168,78 +182,98 @@ def run(ctx: Context) -> Report:
         timed("mpc_surrogate_no_classifier",
               lambda: run_mpc(RealTimePlanner(Planner(surrogate_model(plan_fit.surrogate), cost, cfg)),
                               name="mpc_surrogate_no_classifier"))
+    data = {k: {**r.summary(), "thesis_mcot": THESIS.get(k), "wall_s": wall[k], **inner_stats(r),
+                "executed": executed(r)} for k, r in runs.items()}
+    t = {k: data[k]["solve_time_ms"] for k in ("mpc_exact", "mpc_surrogate")}
+    data.update({
+        "noisy_study_wall_s": wall["noisy_study"],
+        "speedup_surrogate_vs_exact": t["mpc_exact"]["median"] / t["mpc_surrogate"]["median"],
+        "speedup_surrogate_vs_exact_total": t["mpc_exact"]["total"] / t["mpc_surrogate"]["total"],
+        "qp_solvers": qp_rows, "noisy_study": noisy,
+        "mcot_ratio_surrogate_vs_baseline": runs["mpc_surrogate"].mcot / runs["baseline"].mcot,
+        "terrain": terrain.as_json(), "config": dataclasses.asdict(cfg),
+        "realtime_settings": dataclasses.asdict(RealTimeSettings()),
+        "terrain_cost": {"height": cost.height, "margin": cost.margin},
+        "classifier_probability": float(classifier.metadata["probability"]), "quick": bool(ctx.quick)})
+    return data
+
+
+def render(data: dict, ctx: Context) -> Report:
+    """The report (figures and Markdown) from :func:`compute`'s ``data`` alone."""
+    terrain, cfg, rt = data["terrain"], data["config"], data["realtime_settings"]
+    runs = {k: v for k, v in data.items() if k in LABELS}
     main = {k: runs[k] for k in ("baseline", "mpc_exact", "mpc_surrogate")}
     f38 = _fig38(main, terrain, ctx.out / "fig38_footholds.png")
     f39 = _fig39(main, ctx.out / "fig39_controls.png")
-    others = {k: runs[k] for k in runs if k not in main and runs[k].steps}
+    others = {k: r for k, r in runs.items() if k not in main and r["steps"]}
     f38b = _fig38(others, terrain, ctx.out / "other_runs.png") if others else None
-
-    t_exact = runs["mpc_exact"].summary()["solve_time_ms"]["median"]
-    t_sur = runs["mpc_surrogate"].summary()["solve_time_ms"]["median"]
-    total_ratio = (runs["mpc_exact"].summary()["solve_time_ms"]["total"]
-                   / runs["mpc_surrogate"].summary()["solve_time_ms"]["total"])
-    rows = []
-    for key, r in runs.items():
-        s = r.summary()
-        rows.append([LABELS[key], THESIS.get(key), r.mcot, len(r.steps), r.footholds_on_stones, r.status,
-                     s["solve_time_ms"]["median"], s["solve_time_ms"]["max"], wall[key]])
-    b = runs["baseline"]
-    best_mpc = min(runs[k].mcot for k in ("mpc_exact", "mpc_surrogate"))
-    md = [f"Terrain: {terrain.name}, {len(terrain.stones)} stones, goal x = {terrain.goal:g}; terrain cost: cubic "
-          f"spline of height {cost.height:g}, zero on the stones shrunk by {cost.margin:g} l0 per side. Start apex "
-          f"(1, 1.1) at x = 0, horizon d = {cfg.horizon:g}, step length {cfg.step_length}, controls theta "
-          f"{cfg.theta}, Pb {cfg.Pb}, Pt {cfg.Pt}, apex states xdot {cfg.xdot}, y {cfg.y}, take-off speed >= "
-          f"{cfg.takeoff_speed_min:g}. The surrogate MPC uses the polynomials fitted on the steps that stay in "
-          f"the data box and keeps the success classifier's probability >= {classifier.metadata['probability']:g} "
-          f"(the polynomials alone know nothing of where steps fail; see the run without it in the full report); "
-          f"the exact-map MPC and the baseline keep the same constraint, so all runs share one feasible set. "
-          f"Every executed step is the exact map (eps = 0).", "",
+    rows = [[LABELS[k], r["thesis_mcot"], r["mcot"], r["steps"], r["footholds_on_stones"], r["message"] or r["status"],
+             r["solve_time_ms"]["median"], r["solve_time_ms"]["max"],
+             max(r["initial_plan_ms"]) if r["initial_plan_ms"] else None, r["wall_s"]] for k, r in runs.items()]
+    b, noisy = runs["baseline"], data["noisy_study"]
+    best_mpc = min(runs[k]["mcot"] for k in ("mpc_exact", "mpc_surrogate"))
+    cost = data["terrain_cost"]
+    md = [f"Terrain: {terrain['name']}, {len(terrain['stones'])} stones, goal x = {terrain['goal']:g}; terrain cost: "
+          f"cubic spline of height {cost['height']:g}, zero on the stones shrunk by {cost['margin']:g} l0 per side. "
+          f"Start apex (1, 1.1) at x = 0, horizon d = {cfg['horizon']:g}, step length {tuple(cfg['step_length'])}, "
+          f"controls theta {tuple(cfg['theta'])}, Pb {tuple(cfg['Pb'])}, Pt {tuple(cfg['Pt'])}, apex states xdot "
+          f"{tuple(cfg['xdot'])}, y {tuple(cfg['y'])}, take-off speed >= {cfg['takeoff_speed_min']:g}. The surrogate "
+          f"MPC uses the polynomials fitted on the steps that stay in the data box and keeps the success "
+          f"classifier's probability >= {data['classifier_probability']:g} (the polynomials alone know nothing of "
+          f"where steps fail; see the run without it in the full report); the exact-map MPC and the baseline keep the "
+          f"same constraint, so all runs share one feasible set. Every executed step is the exact map (eps = 0).", "",
+          "Plan times: median and max over the in-flight plans (one per apex after the first; each has a flight "
+          "phase to plan the next step); the first plan of an MPC run is made before the run starts, with the "
+          "hopper at rest at its initial apex, and is its own column.", "",
           table(["run", "thesis MCOT", "MCOT", "steps", "footholds on stones", "status", "plan median (ms)",
-                 "plan max (ms)", "run (s)"], rows, 3), "",
-          f"Surrogate MPC plans are {t_exact / t_sur:.0f}x faster than exact-map MPC plans (median; "
-          f"{total_ratio:.0f}x in total planning time; thesis: {THESIS['speedup']}). The baseline's cold start (N in {b.extra.get('cold_start_steps')}, no seed) "
-          f"reached cost {b.extra.get('cold_start_cost'):.4f} ({b.extra.get('cold_start_status')}); the chosen "
-          f"solution is the {b.extra.get('chosen')} one (seeded by the MPC runs' executed steps: the NLP is "
-          f"non-convex). Baseline MCOT {b.mcot:.4f} vs best MPC {best_mpc:.4f}.", "",
+                 "plan max (ms)", "first plan (ms)", "run (s)"], rows, 3), "",
+          f"Surrogate MPC plans are {data['speedup_surrogate_vs_exact']:.0f}x faster than exact-map MPC plans "
+          f"(median; {data['speedup_surrogate_vs_exact_total']:.0f}x in total in-flight planning time; thesis: "
+          f"{THESIS['speedup']}). The surrogate run's MCOT is {data['mcot_ratio_surrogate_vs_baseline']:.2f}x the "
+          f"baseline's (thesis: {THESIS['mpc_surrogate'] / THESIS['baseline']:.2f}x). The baseline's cold start (N in "
+          f"{b.get('cold_start_steps')}, no seed) reached cost {b.get('cold_start_cost'):.4f} "
+          f"({b.get('cold_start_status')}); the chosen solution is the {b.get('chosen')} one (seeded by the MPC runs' "
+          f"executed steps: the NLP is non-convex). Baseline MCOT {b['mcot']:.4f} vs best MPC {best_mpc:.4f}.", "",
           figure(f38, "Fig. 38: footholds (brown: on a stone, red: not), legs at touchdown and apex states (xdot, y)"),
           "", figure(f39, "Fig. 39: braking force, thrust force, foot placement angle and MCOT per step"), "",
           figure(f38b, "The other runs") if f38b else "", "",
-          "The real-time runs plan by a bounded, warm-started SQP (CasADi sqpmethod, exact Hessian, QPs by "
-          f"{RealTimeSettings().qpsol}) and fall back to the converged IPOPT planner when it does not converge to a "
-          "feasible plan on the stones; every accepted plan comes from a converged solve. Plan times exclude "
-          "building the solvers (once per N). Inner solves of each run (all candidates, real-time attempts "
-          "first):", "",
+          f"The real-time runs plan by a warm-started SQP of at most {rt['max_iterations']} iterations (CasADi "
+          f"sqpmethod, {rt['hessian']} Hessian, QPs by {rt['qpsol']}, primal tolerance {rt['tol']:g}, dual tolerance "
+          f"{rt['tol_dual'] if rt['tol_dual'] is not None else rt['tol']:g}"
+          f"{', each foothold kept on the stone of the warm start' if rt['assign_stones'] else ''}) and fall back to "
+          f"the converged IPOPT planner when it does not converge to a feasible plan on the stones; every accepted "
+          f"plan comes from a converged solve. Plan times exclude building the solvers (once per N). Inner solves "
+          f"of each run (all candidates, real-time attempts first):", "",
           table(["run", "inner solves", "converged", "median ms per solve", "median iterations", "real-time plans"],
-                [[LABELS[k], *inner_stats(runs[k]).values()] for k in runs], 2), "",
+                [[LABELS[k], *(r[c] for c in ("inner_solves", "inner_converged", "inner_ms_median",
+                                              "inner_iterations_median", "realtime_plans"))] for k, r in runs.items()],
+                2), "",
           "QP plugins of CasADi's wheel in the real-time SQP, on the planning problems of the converged surrogate "
           "run (same apex, distance and previous plan); cost difference against the converged plan of the same "
           "problem (negative: the real-time plan is better):", "",
           table(["QP", "problems", "SQP converged", "median iterations", "median ms", "max ms",
                  "cost - converged (max)", "(min)", "error"],
                 [[r["qpsol"], r["problems"], r["converged"], r["iterations_median"], r["ms_median"], r["ms_max"],
-                  r["cost_minus_converged_max"], r["cost_minus_converged_min"], r["error"]] for r in qp_rows], 4), "",
-          f"Closed loop beyond the thesis: the apex measured with noise {NOISE_SIGMA:g} U(-1, 1) per state, "
+                  r["cost_minus_converged_max"], r["cost_minus_converged_min"], r["error"]]
+                 for r in data["qp_solvers"]], 4), "",
+          f"Closed loop beyond the thesis: the apex measured with noise {noisy['sigma']:g} U(-1, 1) per state, "
           f"estimated by the section UKF (exact map as process model), the real-time surrogate planner on "
-          f"{noisy['runs']} seeded terrains ({'short' if ctx.quick else 'thesis-like'}): {noisy['reached']} reached "
-          f"the goal, {noisy['footholds_on_stones']} with every foothold on a stone; MCOT median "
-          f"{noisy['mcot_median']:.4f}; plan time median {noisy['plan_ms_median']:.1f} ms, max "
+          f"{noisy['runs']} seeded terrains ({'short' if data['quick'] else 'thesis-like'}): {noisy['reached']} "
+          f"reached the goal, {noisy['footholds_on_stones']} with every foothold on a stone; MCOT median "
+          f"{noisy['mcot_median']:.4f}; in-flight plan time median {noisy['plan_ms_median']:.1f} ms, max "
           f"{noisy['plan_ms_max']:.0f} ms.", "",
           table(["seed", "reached", "status / error", "steps", "on stones", "MCOT", "plan median (ms)",
                  "plan max (ms)", "real-time plans", "estimate error (rms)"],
-                [[r["seed"], r["reached"], r.get("status") or r["error"], r.get("steps"), r.get("footholds_on_stones"),
+                [[r["seed"], r["reached"], r.get("message") or r["error"], r.get("steps"), r.get("footholds_on_stones"),
                   r.get("mcot"), r.get("plan_ms_median"), r.get("plan_ms_max"),
                   f"{r.get('realtime_plans')}/{r.get('plans')}", r["estimate_error_rms"]] for r in noisy["rows"]], 4)]
-    data = {k: {**r.summary(), "thesis_mcot": THESIS.get(k), "wall_s": wall[k], **inner_stats(r)} for k, r in runs.items()}
-    data["noisy_study_wall_s"] = wall["noisy_study"]
-    data["speedup_surrogate_vs_exact"] = t_exact / t_sur
-    data["speedup_surrogate_vs_exact_total"] = total_ratio
-    data["qp_solvers"] = qp_rows
-    data["noisy_study"] = noisy
-    data["mcot_ratio_surrogate_vs_baseline"] = runs["mpc_surrogate"].mcot / b.mcot
-    data["terrain"] = terrain.as_json()
-    data["config"] = dataclasses.asdict(cfg)
     return Report("stepping-stones", "Stepping stones: terrain cost and NMPC (thesis 7.3-7.4.3)", "\n".join(md),
                   data, [f for f in (f38, f39, f38b) if f is not None])
+
+
+@target("stepping-stones", "ch. 7: terrain as a spline cost, NMPC with exact map and surrogate, baseline (Figs. 38-39)")
+def run(ctx: Context) -> Report:
+    return render(compute(ctx), ctx)
 
 
 def bench_mpc(quick: bool) -> dict:
@@ -257,7 +291,8 @@ def bench_mpc(quick: bool) -> dict:
             r = run_mpc(planner)
             t = r.summary()["solve_time_ms"]
             out.update({f"{name}_{kind}_plan_ms_median": t["median"], f"{name}_{kind}_plan_ms_max": t["max"],
-                        f"{name}_{kind}_mcot": r.mcot, f"{name}_{kind}_status": r.status})
+                        f"{name}_{kind}_first_plan_ms": 1e3 * r.plans[0].seconds,
+                        f"{name}_{kind}_mcot": r.mcot, f"{name}_{kind}_status": str(r.status)})
         out[f"{name}_realtime_speedup_median"] = (out[f"{name}_converged_plan_ms_median"]
                                                  / out[f"{name}_realtime_plan_ms_median"])
     return out
