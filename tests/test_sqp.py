@@ -101,3 +101,30 @@ def test_bad_settings_are_value_errors():
         RealTimeSettings(max_iterations=0)
     with pytest.raises(ValueError, match="convexify"):
         RealTimeSettings(convexify="flip")
+    with pytest.raises(ValueError, match="hessian"):
+        RealTimeSettings(hessian="gauss")
+    with pytest.raises(ValueError, match="tol_dual"):
+        RealTimeSettings(tol_dual=-1.0)
+
+
+def test_a_bounded_attempt_that_does_not_converge_is_not_a_plan(realtime_run, planner):
+    """One SQP iteration from the shifted previous plan: the attempt says MAX_ITERATIONS (or
+    another failure), never SOLVED unless it is a feasible plan on the stones; plan() then returns
+    the converged planner's plan, its candidates starting with the failed attempt."""
+    rt = RealTimePlanner(planner, RealTimeSettings(max_iterations=1))
+    warm, step = realtime_run.plans[0], realtime_run.steps[0]
+    x1, z1 = step.x + step.step_length, step.next_state
+    d = min(planner.config.horizon, planner.cost.terrain.goal - x1)
+    attempt = rt.attempt(z1, x1, d, warm)
+    c = attempt.candidates[0]
+    assert isinstance(c.status, Status) and c.iterations <= 1
+    nlp = planner.nlp(attempt.steps)
+    w = nlp.pack(attempt.controls, attempt.states[1:], attempt.positions[1:] - x1)
+    p = np.array([z1[0], z1[1], x1, d])
+    if attempt.ok:
+        assert nlp.feasible(w, p, tol=1e-6) and planner.on_stones(nlp, w, p)
+    else:
+        assert c.cost == np.inf and not c.ok
+        plan = rt.plan(z1, x1, d, warm=warm)
+        assert plan.ok and plan.solver == "ipopt (fallback)"
+        assert plan.candidates[0].status is c.status and plan.seconds >= attempt.seconds

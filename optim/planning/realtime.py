@@ -11,15 +11,22 @@ instead
   goal is near), and N +- 1 when every step of the previous plan is within ``length_slack`` of the
   upper (lower) step-length bound, i.e. from the plan's slack instead of re-solving three NLPs;
 * warm-starts from the previous plan shifted by one step (its steps 2..N, the last step repeated
-  to reach the new horizon end), its controls rolled out through the model from the new apex, its
-  multipliers shifted the same way;
+  to reach the new horizon end), its multipliers shifted the same way (optionally its controls
+  rolled out through the model from the new apex: measured worse, see ``RealTimeSettings``);
 * runs CasADi's ``sqpmethod`` on the same NLP (:class:`~stepmap.optim.planning.mpc.PlanNLP`: exact
   gradients, Jacobians and Hessian of the Lagrangian by AD; the Hessian convexified by clipping
-  its negative eigenvalues; an l1-merit backtracking line search) for at most
-  ``RealTimeSettings.max_iterations`` iterations, each QP solved by ``RealTimeSettings.qpsol``;
-* accepts the plan only when the SQP converged (primal and dual tolerances), the plan is feasible
-  and its footholds are on the stones with the planner's clearance; otherwise it falls back to the
-  converged planner, so every accepted plan comes from a converged solve.
+  its negative eigenvalues, or limited-memory BFGS; an l1-merit backtracking line search) for at
+  most ``RealTimeSettings.max_iterations`` iterations, each QP solved by ``RealTimeSettings.qpsol``
+  (dense qpOASES by default);
+* accepts the plan (:meth:`RealTimePlanner.attempt`) only when the SQP converged (its primal and
+  dual tolerances: the status is SOLVED) and the plan, re-checked, is feasible with its footholds
+  on the stones with the planner's clearance; otherwise (MAX_ITERATIONS at the iteration bound,
+  or FAILED) it falls back to the converged planner, so every accepted plan comes from a
+  converged solve.
+
+The first plan of a run has no previous plan: it is the converged planner's, made with the hopper
+at rest at its initial apex before the first flight (:func:`~stepmap.optim.planning.mpc.run_mpc`
+reports it apart from the in-flight plans).
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...status import Status
+from ..core.compile import compiled_nlpsol
 from .mpc import Candidate, Plan, Planner, PlanNLP, solver_status
 
 
@@ -84,11 +92,16 @@ class RealTimeSettings:
     stationarity of the Lagrangian; None: ``tol``); a plan is SOLVED only when both hold;
     ``hessian``: the exact Hessian of the Lagrangian (convexified by ``convexify``) or sqpmethod's
     limited-memory BFGS; ``elastic``: sqpmethod's
-    elastic mode (l1-relaxed QPs when a linearisation is infeasible); ``line_search``: backtracking steps of the merit line search;
+    elastic mode (l1-relaxed QPs when a linearisation is infeasible); ``compiled``: the NLP's
+    functions (objective, constraints, their derivatives) as compiled C
+    (:func:`~stepmap.optim.core.compile.compiled_nlpsol`, cached); ``line_search``: backtracking steps of the merit line search;
     ``length_slack``: a step within this distance of a step-length bound is at that bound (the N
     rule, module docstring); ``shift_multipliers``: warm-start the multipliers too;
     ``convexify``: sqpmethod's ``convexify_strategy`` for the Hessian of the Lagrangian;
-    ``rollout``: the warm start's apex states re-predicted from the new apex (:meth:`RealTimePlanner.shifted`);
+    ``rollout``: the warm start's apex states re-predicted from the new apex (:meth:`RealTimePlanner.shifted`;
+    off by default: on the thesis-like terrain the rolled-out start, whose later steps drift from
+    the previous plan's footholds, converged less often and to worse plans, MCOT 0.210 against
+    0.152 without);
     ``qp_options``: extra options of the QP plugin.  The defaults are the measured choice
     (``stepmap reproduce stepping-stones`` compares the QP plugins)."""
 
@@ -101,8 +114,9 @@ class RealTimeSettings:
     shift_multipliers: bool = True
     convexify: str = "eigen-clip"
     hessian: str = "exact"
-    rollout: bool = True
+    rollout: bool = False
     elastic: bool = False
+    compiled: bool = False
     qp_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -168,9 +182,11 @@ class RealTimePlanner:
                     **({"convexify_strategy": s.convexify} if s.hessian == "exact" else {}),
                     "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
                     "error_on_fail": False, "calc_lam_p": False}
+            problem = {"x": nlp.w, "p": nlp.p, "f": nlp.f, "g": nlp.g}
             with _c_output_to_stderr():
-                self._solvers[N] = ca.nlpsol(f"realtime{N}", "sqpmethod",
-                                             {"x": nlp.w, "p": nlp.p, "f": nlp.f, "g": nlp.g}, opts)
+                self._solvers[N] = (compiled_nlpsol(f"realtime{N}", "sqpmethod", problem, opts,
+                                                    tag=f"realtime_{self.model.name}_{N}") if s.compiled
+                                    else ca.nlpsol(f"realtime{N}", "sqpmethod", problem, opts))
             self.build_seconds += time.perf_counter() - t0
         return self._solvers[N]
 
