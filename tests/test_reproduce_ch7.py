@@ -41,3 +41,15 @@ def test_stepping_stones_quick_json(tmp_path, capsys):
         assert {"median", "max"} <= set(r["solve_time_ms"])
         assert r["steps"] > 0 and r["mcot"] > 0
     assert data["baseline"]["mcot"] <= min(data["mpc_exact"]["mcot"], data["mpc_surrogate"]["mcot"]) + 1e-9
+    for run in ("mpc_exact", "mpc_surrogate", "mpc_exact_converged", "mpc_surrogate_converged"):
+        r = data[run]
+        assert r["status"] == "solved" and len(r["initial_plan_ms"]) == 1          # the first plan, apart
+        assert r["plans"] == len(r["executed"]["x"])
+    assert data["noisy_study"]["runs"] == 20
+    # the report is rendered from the data alone: the JSON read back renders the same Markdown
+    from stepmap.tools.experiments.stepping_stones import render
+    from stepmap.tools.reproduce import Context
+
+    (tmp_path / "again").mkdir()
+    again = render(data, Context(out=tmp_path / "again", quick=True))
+    assert again.markdown in (tmp_path / "stepping-stones" / "report.md").read_text()

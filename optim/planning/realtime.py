@@ -62,7 +62,7 @@ QP_OPTIONS = {
 
 
 @contextlib.contextmanager
-def _c_output_to_stderr():
+def c_output_to_stderr():
     """Send what C code prints to stdout (qpOASES prints its licence banner there whatever its
     printLevel) to stderr, so that stdout stays clean for ``--json``."""
     try:
@@ -183,7 +183,7 @@ class RealTimePlanner:
                     "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
                     "error_on_fail": False, "calc_lam_p": False}
             problem = {"x": nlp.w, "p": nlp.p, "f": nlp.f, "g": nlp.g}
-            with _c_output_to_stderr():
+            with c_output_to_stderr():
                 self._solvers[N] = (compiled_nlpsol(f"realtime{N}", "sqpmethod", problem, opts,
                                                     tag=f"realtime_{self.model.name}_{N}") if s.compiled
                                     else ca.nlpsol(f"realtime{N}", "sqpmethod", problem, opts))
@@ -253,7 +253,7 @@ class RealTimePlanner:
         t1 = time.perf_counter()
         w, multipliers, iterations = w0, None, 0
         try:
-            with _c_output_to_stderr():
+            with c_output_to_stderr():
                 sol = solver(**args)
             st = solver.stats()
             w = np.asarray(sol["x"], dtype=float).ravel()
@@ -279,4 +279,4 @@ class RealTimePlanner:
                                    solver=f"{self.planner.config.solver} (fallback)" if warm is not None else plan.solver)
 
 
-__all__ = ["RealTimePlanner", "RealTimeSettings", "QP_OPTIONS"]
+__all__ = ["RealTimePlanner", "RealTimeSettings", "QP_OPTIONS", "c_output_to_stderr"]

@@ -17,7 +17,7 @@ from ...optim.core.step_map import step_map
 from ...optim.planning.mpc import Planner, PlannerSettings, Run, run_baseline, run_mpc
 from ...optim.planning.planning_model import exact_model, surrogate_model
 from ...optim.learning.surrogate import fit_planning_surrogate, fit_step_surrogate
-from ...optim.planning.realtime import RealTimePlanner, RealTimeSettings
+from ...optim.planning.realtime import RealTimePlanner, RealTimeSettings, c_output_to_stderr
 from ...optim.planning.terrain import TerrainCost, random_terrain, thesis_terrain
 from ...optim.studies.noisy_planning import noisy_planning_study
 from ..bench import EXTRA
@@ -170,7 +170,8 @@ def compute(ctx: Context) -> dict:
     baseline_planner = Planner(exact, cost, dataclasses.replace(cfg, outer="all", max_iter=500))
     timed("baseline", lambda: run_baseline(baseline_planner, steps=[n], seeds=[runs["mpc_exact"], runs["mpc_surrogate"]],
                                            name="baseline"))
-    qp_rows = compare_qp_solvers(Planner(sur, cost, cfg), runs["mpc_surrogate_converged"])
+    with c_output_to_stderr():                          # FATROP prints its banner and iterations to stdout
+        qp_rows = compare_qp_solvers(Planner(sur, cost, cfg), runs["mpc_surrogate_converged"])
     t0 = time.perf_counter()
     noisy = noisy_planning_study(lambda t: RealTimePlanner(Planner(sur, TerrainCost(t), cfg)),
                                  quick_terrain if ctx.quick else thesis_terrain, NOISE_SEEDS, NOISE_SIGMA)
@@ -240,7 +241,7 @@ def render(data: dict, ctx: Context) -> Report:
           f"The real-time runs plan by a warm-started SQP of at most {rt['max_iterations']} iterations (CasADi "
           f"sqpmethod, {rt['hessian']} Hessian, QPs by {rt['qpsol']}, primal tolerance {rt['tol']:g}, dual tolerance "
           f"{rt['tol_dual'] if rt['tol_dual'] is not None else rt['tol']:g}"
-          f"{', each foothold kept on the stone of the warm start' if rt['assign_stones'] else ''}) and fall back to "
+          f") and fall back to "
           f"the converged IPOPT planner when it does not converge to a feasible plan on the stones; every accepted "
           f"plan comes from a converged solve. Plan times exclude building the solvers (once per N). Inner solves "
           f"of each run (all candidates, real-time attempts first):", "",
