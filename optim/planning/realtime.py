@@ -63,18 +63,17 @@ QP_OPTIONS = {
 
 @contextlib.contextmanager
 def c_output_to_stderr():
-    """Send what C code prints to stdout (qpOASES prints its licence banner there whatever its
-    printLevel) to stderr, so that stdout stays clean for ``--json``."""
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):      # no real stdout (e.g. captured): nothing to guard
-        yield
-        return
+    """Send what C code prints to the process's stdout (file descriptor 1: qpOASES prints its
+    licence banner there whatever its printLevel, FATROP its iterations) to its stderr (2), so
+    that stdout stays clean for ``--json``, also while Python's ``sys.stdout`` is redirected."""
+    fd = 1
     libc = ctypes.CDLL(None)
-    sys.stdout.flush()
+    with contextlib.suppress(AttributeError, OSError, ValueError):
+        sys.stdout.flush()
+    libc.fflush(None)
     saved = os.dup(fd)
     try:
-        os.dup2(sys.stderr.fileno(), fd)
+        os.dup2(2, fd)
         yield
     finally:
         libc.fflush(None)
