@@ -28,7 +28,7 @@ def realtime_run(planner):
 
 def test_every_plan_has_a_status_and_accepted_real_time_plans_converged(realtime_run, planner):
     run = realtime_run
-    assert run.status == "reached", run.status
+    assert run.ok, run.message
     assert run.footholds_on_stones
     clearance = planner.config.clearance * planner.cost.margin
     realtime = 0
@@ -38,7 +38,7 @@ def test_every_plan_has_a_status_and_accepted_real_time_plans_converged(realtime
         if plan.solver.startswith("realtime"):
             realtime += 1
             first = plan.candidates[0]
-            assert first.success and first.status == "Solve_Succeeded"
+            assert first.ok and first.status is Status.SOLVED and first.message == "Solve_Succeeded"
             # the executed foothold is the planned one, on a stone with the planner's clearance
             assert step.foothold == pytest.approx(plan.footholds[0], abs=1e-9)
             assert planner.cost.terrain.on_stone(step.foothold, clearance)
@@ -62,7 +62,7 @@ def test_real_time_plans_are_kkt_points_of_the_converged_nlp(realtime_run, plann
         warm = dataclasses.replace(planner.config, ipopt={"mu_init": 1e-9, "bound_push": 1e-10, "bound_frac": 1e-10,
                                                            "warm_start_init_point": "yes"})
         ref = Planner(planner.model, planner.cost, warm).nlp(plan.steps).solve(w, p)
-        assert ref.success, ref.status
+        assert ref.ok, ref.message
         assert float(nlp.info(ref.w, p)[0]) == pytest.approx(plan.cost, abs=1e-7)
         checked += 1
     assert checked >= 1
@@ -101,3 +101,30 @@ def test_bad_settings_are_value_errors():
         RealTimeSettings(max_iterations=0)
     with pytest.raises(ValueError, match="convexify"):
         RealTimeSettings(convexify="flip")
+    with pytest.raises(ValueError, match="hessian"):
+        RealTimeSettings(hessian="gauss")
+    with pytest.raises(ValueError, match="tol_dual"):
+        RealTimeSettings(tol_dual=-1.0)
+
+
+def test_a_bounded_attempt_that_does_not_converge_is_not_a_plan(realtime_run, planner):
+    """One SQP iteration from the shifted previous plan: the attempt says MAX_ITERATIONS (or
+    another failure), never SOLVED unless it is a feasible plan on the stones; plan() then returns
+    the converged planner's plan, its candidates starting with the failed attempt."""
+    rt = RealTimePlanner(planner, RealTimeSettings(max_iterations=1))
+    warm, step = realtime_run.plans[0], realtime_run.steps[0]
+    x1, z1 = step.x + step.step_length, step.next_state
+    d = min(planner.config.horizon, planner.cost.terrain.goal - x1)
+    attempt = rt.attempt(z1, x1, d, warm)
+    c = attempt.candidates[0]
+    assert isinstance(c.status, Status) and c.iterations <= 1
+    nlp = planner.nlp(attempt.steps)
+    w = nlp.pack(attempt.controls, attempt.states[1:], attempt.positions[1:] - x1)
+    p = np.array([z1[0], z1[1], x1, d])
+    if attempt.ok:
+        assert nlp.feasible(w, p, tol=1e-6) and planner.on_stones(nlp, w, p)
+    else:
+        assert c.cost == np.inf and not c.ok
+        plan = rt.plan(z1, x1, d, warm=warm)
+        assert plan.ok and plan.solver == "ipopt (fallback)"
+        assert plan.candidates[0].status is c.status and plan.seconds >= attempt.seconds
