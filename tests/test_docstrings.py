@@ -28,8 +28,6 @@ KNOWN_UNDOCUMENTED = frozenset({
     "passive_cycle", "kuo_nominal_cycle", "OCLFController", "EigenvalueController",
     # agility.roa, agility.library, agility.compose
     "CycleLibrary",
-    # planning.terrain, planning.planning_model, planning.mpc, planning.realtime
-    "thesis_terrain", "TerrainCost", "surrogate_model", "exact_model", "Planner", "run_mpc", "RealTimePlanner",
     # studies.basin
     "basins",
 })

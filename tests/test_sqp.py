@@ -30,7 +30,7 @@ def test_every_plan_has_a_status_and_accepted_real_time_plans_converged(realtime
     run = realtime_run
     assert run.ok, run.message
     assert run.footholds_on_stones
-    clearance = planner.config.clearance * planner.cost.margin
+    clearance = planner.settings.clearance * planner.cost.margin
     realtime = 0
     for plan, step in zip(run.plans, run.steps):
         assert isinstance(plan.status, Status)
@@ -59,7 +59,7 @@ def test_real_time_plans_are_kkt_points_of_the_converged_nlp(realtime_run, plann
         w = nlp.pack(plan.controls, plan.states[1:], plan.positions[1:] - plan.positions[0])
         p = np.array([plan.states[0, 0], plan.states[0, 1], plan.positions[0], plan.distance])
         assert nlp.feasible(w, p, tol=1e-6)
-        warm = dataclasses.replace(planner.config, ipopt={"mu_init": 1e-9, "bound_push": 1e-10, "bound_frac": 1e-10,
+        warm = dataclasses.replace(planner.settings, ipopt={"mu_init": 1e-9, "bound_push": 1e-10, "bound_frac": 1e-10,
                                                            "warm_start_init_point": "yes"})
         ref = Planner(planner.model, planner.cost, warm).nlp(plan.steps).solve(w, p)
         assert ref.ok, ref.message
@@ -70,10 +70,10 @@ def test_real_time_plans_are_kkt_points_of_the_converged_nlp(realtime_run, plann
 
 def test_step_count_keeps_n_and_drops_a_step_near_the_goal(realtime_run, planner):
     rt = RealTimePlanner(planner)
-    horizon = planner.config.horizon
+    horizon = planner.settings.horizon
     for warm in realtime_run.plans:
         lengths = np.diff(warm.positions)
-        if warm.steps < 3 or warm.distance < horizon or np.all(lengths >= planner.config.step_length[1] - 0.02):
+        if warm.steps < 3 or warm.distance < horizon or np.all(lengths >= planner.settings.step_length[1] - 0.02):
             continue
         x1 = warm.positions[1]
         assert rt.step_count(warm, x1, horizon) == warm.steps                  # the horizon moved on: keep N
@@ -114,7 +114,7 @@ def test_a_bounded_attempt_that_does_not_converge_is_not_a_plan(realtime_run, pl
     rt = RealTimePlanner(planner, RealTimeSettings(max_iterations=1))
     warm, step = realtime_run.plans[0], realtime_run.steps[0]
     x1, z1 = step.x + step.step_length, step.next_state
-    d = min(planner.config.horizon, planner.cost.terrain.goal - x1)
+    d = min(planner.settings.horizon, planner.cost.terrain.goal - x1)
     attempt = rt.attempt(z1, x1, d, warm)
     c = attempt.candidates[0]
     assert isinstance(c.status, Status) and c.iterations <= 1

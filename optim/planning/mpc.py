@@ -351,20 +351,31 @@ class PlanNLP:
 
 
 class Planner:
-    """Eq 7.3 with one model, one terrain cost and one configuration (inner NLPs built once per N)."""
+    """The converged stepping-stone planner of eq 7.3: IPOPT on the N-step NLP (built once per N),
+    with N chosen from the distance and the step-length bounds (7.3.2).
 
-    def __init__(self, model: PlanningModel, cost: TerrainCost, config: PlannerSettings | None = None):
-        self.model, self.cost, self.config = model, cost, config or PlannerSettings()
+    Parameters
+    ----------
+    model : PlanningModel
+        The step the plan predicts with (:func:`surrogate_model` or :func:`exact_model`).
+    cost : TerrainCost
+        The terrain cost of the footholds.
+    settings : PlannerSettings, optional
+        Horizon, bounds, weights, clearance and IPOPT options (defaults: the thesis's).
+    """
+
+    def __init__(self, model: PlanningModel, cost: TerrainCost, settings: PlannerSettings | None = None):
+        self.model, self.cost, self.settings = model, cost, settings or PlannerSettings()
         self._nlps: dict[int, PlanNLP] = {}
 
     def nlp(self, N: int) -> PlanNLP:
         if N not in self._nlps:
-            self._nlps[N] = PlanNLP(self.model, self.cost, self.config, N)
+            self._nlps[N] = PlanNLP(self.model, self.cost, self.settings, N)
         return self._nlps[N]
 
     def step_counts(self, distance: float) -> list[int]:
         """Every N with N L_min <= distance <= N L_max (the outer loop of eq 7.3)."""
-        Lmin, Lmax = self.config.step_length
+        Lmin, Lmax = self.settings.step_length
         if not (np.isfinite(distance) and distance > 0):
             raise InputError(f"distance must be a positive number, got {distance}")
         if distance <= Lmin:
@@ -372,15 +383,15 @@ class Planner:
                              f"step_length[0] = {Lmin:g}); plan over at least {Lmin:g}")
         # N = distance / L exactly would pin every step at its bound: leave those out
         lo = max(1, math.ceil(distance / Lmax + 1e-6))
-        hi = min(self.config.max_steps, math.floor(distance / Lmin - 1e-6))
+        hi = min(self.settings.max_steps, math.floor(distance / Lmin - 1e-6))
         if lo > hi:
             raise InputError(f"distance {distance:.4g} needs between {lo} and {math.floor(distance / Lmin)} steps, "
-                             f"more than max_steps = {self.config.max_steps}")
+                             f"more than max_steps = {self.settings.max_steps}")
         return list(range(lo, hi + 1))
 
     def reach(self, z0, x0: float) -> tuple[float, float]:
         """The interval the next foothold can land in (theta over its bounds; x_c increases with theta)."""
-        th = self.config.theta
+        th = self.settings.theta
         return (float(foothold(x0, z0, [th[0]])), float(foothold(x0, z0, [th[1]])))
 
     def check_reachable(self, z0, x0: float) -> None:
@@ -388,14 +399,14 @@ class Planner:
         if not self.cost.terrain.stones_within(lo, hi, self.cost.margin):
             raise InputError(f"terrain: no stone within reach of the apex at x = {x0:.4g} (xdot = {z0[0]:.4g}, "
                              f"y = {z0[1]:.4g}): the next foothold lands in [{lo:.4g}, {hi:.4g}] for theta in "
-                             f"{self.config.theta}")
+                             f"{self.settings.theta}")
 
     def _default_guess(self, nlp: PlanNLP, z0, distance: float) -> np.ndarray:
         """Constant controls whose first step has length closest to distance / N; states z_0;
         evenly spaced apex positions."""
         target = distance / nlp.N
         best, best_err = None, math.inf
-        ul, uu = self.config.u_bounds
+        ul, uu = self.settings.u_bounds
         for th in np.linspace(ul[0], uu[0], 9):
             for P in (0.5, 2.0):
                 u = np.array([th, P, P])
@@ -403,7 +414,7 @@ class Planner:
                 if np.all(np.isfinite(zn)) and abs(L - target) < best_err:
                     best, best_err = u, abs(L - target)
         u = best if best is not None else (ul + uu) / 2
-        return nlp.pack(np.tile(u, (nlp.N, 1)), np.tile(np.clip(z0, *self.config.z_bounds), (nlp.N, 1)),
+        return nlp.pack(np.tile(u, (nlp.N, 1)), np.tile(np.clip(z0, *self.settings.z_bounds), (nlp.N, 1)),
                         target * np.arange(1, nlp.N + 1))
 
     @staticmethod
@@ -433,7 +444,7 @@ class Planner:
         z0 = np.asarray(z0, dtype=float).ravel()
         if z0.shape != (2,) or not np.all(np.isfinite(z0)):
             raise InputError(f"z0 must be a finite apex state (xdot, y), got {z0}")
-        distance = self.config.horizon if distance is None else float(distance)
+        distance = self.settings.horizon if distance is None else float(distance)
         counts = self.step_counts(distance) if steps is None else [int(n) for n in steps]
         if not counts:
             raise InputError("steps must name at least one step count")
@@ -469,7 +480,7 @@ class Planner:
                     break
             return results[N][0]
 
-        if steps is None and warm is not None and self.config.outer == "local":
+        if steps is None and warm is not None and self.settings.outer == "local":
             self._local_search(solve_n, counts, warm.steps)
         else:
             for N in counts:
@@ -485,12 +496,12 @@ class Planner:
         later ones, replanned before they are reached, lie on stones."""
         feet = np.asarray(nlp.info(w, p)[3], dtype=float).ravel()
         terrain = self.cost.terrain
-        return bool(terrain.on_stone(feet[0], self.config.clearance * self.cost.margin) and np.all(terrain.on_stone(feet)))
+        return bool(terrain.on_stone(feet[0], self.settings.clearance * self.cost.margin) and np.all(terrain.on_stone(feet)))
 
     def theta_onto_stone(self, x: float, z, theta: float) -> float:
         """theta that puts the foot mid-stone on the stone nearest to where ``theta`` puts it
         (unchanged when that is on a stone already or no stone is in reach)."""
-        margin, th = self.cost.margin, self.config.theta
+        margin, th = self.cost.margin, self.settings.theta
         here = float(foothold(x, z, [theta]))
         if self.cost.terrain.on_stone(here, margin):
             return theta
@@ -510,7 +521,7 @@ class Planner:
         """A start consistent with the model: step the guess's controls from z0, each theta moved
         so that the foot lands on a stone, the apex states and positions those of the rollout."""
         U, _, _ = nlp.unpack(w0.copy())
-        zl, zu = self.config.z_bounds
+        zl, zu = self.settings.z_bounds
         Z, X, z, x = [], [], np.asarray(z0, float), float(x0)
         for i in range(nlp.N):
             U[i, 0] = self.theta_onto_stone(x, z, U[i, 0])
@@ -561,7 +572,7 @@ class Planner:
             energies.append(e)
             z = Z[i]
         return Plan(nlp.N, U, np.vstack([z0, Z]), np.concatenate([[p[2]], xs]), feet, np.array(energies),
-                    float(f[0]), float(gaps[0]), distance, status, seconds, tuple(cands), self.config.solver,
+                    float(f[0]), float(gaps[0]), distance, status, seconds, tuple(cands), self.settings.solver,
                     self.model.name, multipliers)
 
 
@@ -659,16 +670,36 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
     """Receding horizon: plan over the horizon (or to the goal), execute the first step with the
     exact map, repeat until the apex is within ``goal_tolerance`` of the goal.
 
-    ``planner``: a :class:`Planner` or a :class:`~stepmap.optim.planning.realtime.RealTimePlanner`.
-    ``observe``: ``observe(k, z, u_prev) -> z_seen``, the apex state the planner sees at apex k
-    (the true state z; u_prev the controls applied before it, None at k = 0), e.g. a noisy
-    measurement filtered by an estimator; default the true state.
+    Parameters
+    ----------
+    planner : Planner or RealTimePlanner
+        What plans each horizon (a real-time planner follows the settings of the planner it wraps).
+    z0 : sequence of float
+        The initial apex state (xdot, y) of ``hopper_nondim``.
+    x0 : float
+        The initial horizontal position.
+    F : StepMap, optional
+        The exact map the steps are executed with (default ``step_map("hopper_nondim")``).
+    name : str
+        The run's name in reports.
+    max_plans : int
+        Plans before the run ends with ``Status.MAX_ITERATIONS``.
+    observe : callable, optional
+        ``observe(k, z, u_prev) -> z_seen``, the apex state the planner sees at apex k
+        (the true state z; u_prev the controls applied before it, None at k = 0), e.g. a noisy
+        measurement filtered by an estimator; default the true state.
+
+    Returns
+    -------
+    Run
+        Executed steps, plans, ``status`` and ``message``, MCOT, footholds on stones and plan times.
 
     The first plan is made before the run starts, with the hopper at rest at its initial apex
     (nothing flies yet, so it is not on the clock of a flight phase): the run reports it as
     ``initial_plans = 1`` apart from the in-flight plans, which each have one flight phase."""
     F = F or step_map("hopper_nondim")
-    cfg, goal = planner.config, planner.cost.terrain.goal
+    # a RealTimePlanner wraps a converged Planner, whose settings (horizon, bounds) the run follows
+    cfg, goal = getattr(planner, "planner", planner).settings, planner.cost.terrain.goal
     if cfg.horizon < cfg.step_length[0]:
         raise InputError(f"horizon {cfg.horizon:g} is shorter than one step (step_length[0] = {cfg.step_length[0]:g})")
     z, x = np.asarray(z0, float), float(x0)
@@ -724,7 +755,7 @@ def run_baseline(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | 
     plan = cold
     if guesses:
         # from a good start IPOPT should stay near it: small initial barrier parameter and bound push
-        warm_cfg = dataclasses.replace(planner.config, ipopt={**planner.config.ipopt, "mu_init": 1e-5,
+        warm_cfg = dataclasses.replace(planner.settings, ipopt={**planner.settings.ipopt, "mu_init": 1e-5,
                                                               "bound_push": 1e-8, "bound_frac": 1e-8})
         seeded = Planner(planner.model, planner.cost, warm_cfg).plan(z0, x0, goal - x0, guesses=guesses,
                                                                      steps=sorted({len(g[0]) for g in guesses}))

@@ -47,6 +47,28 @@ class PlanningModel:
 
 def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | None = None,
                     name: str = "surrogate") -> PlanningModel:
+    """The planning model of 7.4.2: the hopper's step by its polynomial surrogates.
+
+    Parameters
+    ----------
+    surrogate : StepSurrogate
+        Fitted step polynomials (:func:`fit_planning_surrogate`) with ``energy``,
+        ``step_length`` and ``t_rise`` among its auxiliary outputs.
+    classifier : SuccessClassifier, optional
+        Adds the margin constraint s(x, u) >= threshold (the step is predicted to succeed).
+    name : str
+        The model's name in plans and reports.
+
+    Returns
+    -------
+    PlanningModel
+        The step as one CasADi function z, u -> z_next, energy, step_length, t_rise, margin.
+
+    Raises
+    ------
+    ValueError
+        A surrogate without one of the three auxiliary outputs.
+    """
     aux = surrogate.aux_names
     for need in ("energy", "step_length", "t_rise"):
         if need not in aux:
@@ -60,9 +82,25 @@ def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | No
 
 def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: SuccessClassifier | None = None,
                 name: str = "exact") -> PlanningModel:
-    """The exact step map of ``hopper_nondim`` (beta = 40) with smoothing ``eps`` in the energy:
-    its CasADi graph, differentiated twice by CasADi (exact Hessians through the located events);
-    with ``classifier`` the same margin constraint as the surrogate's (the same feasible set)."""
+    """The exact step map of ``hopper_nondim`` (beta = 40) as a planning model: its CasADi
+    graph, differentiated twice by CasADi (exact Hessians through the located events).
+
+    Parameters
+    ----------
+    F : StepMap, optional
+        The hopper's step map (default ``step_map("hopper_nondim")``).
+    eps : float
+        Smoothing of |a| in the actuator energy, sqrt(a^2 + eps^2), > 0.
+    classifier : SuccessClassifier, optional
+        The same margin constraint as the surrogate's (the same feasible set).
+    name : str
+        The model's name in plans and reports.
+
+    Returns
+    -------
+    PlanningModel
+        The step as one CasADi function z, u -> z_next, energy, step_length, t_rise, margin.
+    """
     F = F or step_map("hopper_nondim")
     if not eps > 0:
         raise InputError(f"exact_model: eps must be > 0 (|a| is not differentiable at a = 0), got {eps}")

@@ -141,7 +141,15 @@ class RealTimeSettings:
 class RealTimePlanner:
     """Eq 7.3 by warm-started, bounded SQP on the NLPs of ``planner`` (module docstring), with
     ``planner`` itself as the fallback.  Has the :class:`Planner` interface that
-    :func:`~stepmap.optim.planning.mpc.run_mpc` uses."""
+    :func:`~stepmap.optim.planning.mpc.run_mpc` uses.
+
+    Parameters
+    ----------
+    planner : Planner
+        The converged planner: its NLPs, settings and the fallback.
+    settings : RealTimeSettings, optional
+        SQP iterations, tolerances, Hessian, QP plugin and warm-start options.
+    """
 
     def __init__(self, planner: Planner, settings: RealTimeSettings | None = None):
         self.planner = planner
@@ -150,10 +158,6 @@ class RealTimePlanner:
         self.build_seconds = 0.0          #: time spent building solvers (once per N, not part of a plan)
 
     # the Planner interface run_mpc needs
-    @property
-    def config(self):
-        return self.planner.config
-
     @property
     def cost(self):
         return self.planner.cost
@@ -192,7 +196,7 @@ class RealTimePlanner:
     def step_count(self, warm: Plan, x0: float, distance: float) -> int:
         """N for the next plan from the previous plan ``warm`` (module docstring)."""
         counts = self.planner.step_counts(distance)
-        Lmin, Lmax = self.config.step_length
+        Lmin, Lmax = self.planner.settings.step_length
         appended = x0 + distance - warm.positions[-1]
         N = warm.steps if appended >= Lmin else warm.steps - 1
         lengths = np.diff(warm.positions)
@@ -211,7 +215,7 @@ class RealTimePlanner:
                                                         x0, distance)
         if self.settings.rollout:                        # the apex states and positions the model predicts
             Z, X, z, x = Z.copy(), X.copy(), np.asarray(z0, float), 0.0
-            zl, zu = self.config.z_bounds
+            zl, zu = self.planner.settings.z_bounds
             for i in range(nlp.N):
                 zn, _, L, _, _ = self.model(z, U[i])
                 if not (np.all(np.isfinite(zn)) and np.isfinite(L)):
@@ -227,7 +231,7 @@ class RealTimePlanner:
         did not converge to a feasible plan on the stones) the converged planner's.  ``steps``:
         one step count to use (otherwise the N rule); ``min_step``: as for :meth:`Planner.plan`."""
         z0 = np.asarray(z0, dtype=float).ravel()
-        distance = self.config.horizon if distance is None else float(distance)
+        distance = self.planner.settings.horizon if distance is None else float(distance)
         if warm is None or not warm.ok:
             return self._fallback(z0, x0, distance, warm, steps, min_step, None)
         first = self.attempt(z0, x0, distance, warm, steps, min_step)
@@ -275,7 +279,7 @@ class RealTimePlanner:
         before = (first.seconds, first.candidates) if first is not None else (0.0, ())
         return dataclasses.replace(plan, seconds=before[0] + time.perf_counter() - t0,
                                    candidates=before[1] + plan.candidates,
-                                   solver=f"{self.planner.config.solver} (fallback)" if warm is not None else plan.solver)
+                                   solver=f"{self.planner.settings.solver} (fallback)" if warm is not None else plan.solver)
 
 
 __all__ = ["RealTimePlanner", "RealTimeSettings", "QP_OPTIONS", "c_output_to_stderr"]

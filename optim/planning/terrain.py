@@ -101,14 +101,37 @@ def random_terrain(seed: int, length: float = 12.0, width: tuple[float, float] =
 
 def thesis_terrain(seed: int = 0) -> Terrain:
     """The kind of layout of Figs. 37-38: randomly assigned stones of similar size over about
-    three planning horizons, the hopper starting at x = 0 above a start platform."""
+    three planning horizons, the hopper starting at x = 0 above a start platform.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the stone widths and gaps (one terrain per seed, reproducible).
+
+    Returns
+    -------
+    Terrain
+        Stones over 12 hopper leg lengths, widths in [0.35, 0.6], gaps in [0.2, 0.45].
+    """
     return random_terrain(seed, length=12.0, width=(0.35, 0.6), gap=(0.2, 0.45), start=(-1.0, 0.75),
                           name=f"thesis-like stones (seed {seed})")
 
 
 @dataclass(frozen=True)
 class TerrainCost:
-    """C_terrain(x): zero on the stones (shrunk by ``margin``), a cubic bump of ``height`` in each gap."""
+    """C_terrain(x) of 7.3.3: zero on the stones (shrunk by ``margin``), a cubic bump of
+    ``height`` in each gap, so that a planner's footholds are pushed onto the stones.
+
+    Parameters
+    ----------
+    terrain : Terrain
+        The stones (e.g. :func:`thesis_terrain`).
+    height : float
+        The bump's height in the middle of a gap, > 0.
+    margin : float
+        How far from a stone's edges a foothold costs nothing, >= 0 (smaller than half of
+        every stone's width).
+    """
 
     terrain: Terrain
     height: float = 1.0

@@ -69,7 +69,7 @@ def compare_qp_solvers(planner: Planner, run: Run, qpsols=QP_SOLVERS, **settings
     how many converged, SQP iterations and milliseconds per attempt, and the cost against the
     converged plan of the same problem.  ``settings``: further :class:`RealTimeSettings`."""
     rows = []
-    short = planner.config.step_length[0]
+    short = planner.settings.step_length[0]
     for qp in qpsols:
         rt = RealTimePlanner(planner, RealTimeSettings(qpsol=qp, **settings))
         attempts, diffs, error = [], [], ""
