@@ -37,6 +37,9 @@ class CompiledLibraryError(RuntimeError):
 #: C sources above this size are compiled at -O1 even when -O2/-O3 is asked for (gcc's time
 #: grows faster than the speed it buys on the generated straight-line code)
 LARGE_C_BYTES = 500_000
+#: CasADi's C generation: no header, and no comment per operation (``verbose``), which were 40%
+#: of a walker's derivative C
+CODEGEN_OPTIONS = {"with_header": False, "verbose": False}
 
 
 def cache_dir() -> Path:
@@ -172,7 +175,7 @@ def _build(functions: Sequence[ca.Function], lib: Path, opt: str, max_c_bytes: i
     lib.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         name = lib.stem
-        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        cg = ca.CodeGenerator(f"{name}.c", CODEGEN_OPTIONS)
         for f in functions:
             cg.add(f)
         cg.generate(tmp + os.sep)
@@ -279,7 +282,7 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, 
         try:
             with tempfile.TemporaryDirectory() as tmp:
                 os.chdir(tmp)
-                source = solver.generate_dependencies(f"{lib.stem}.c", {"with_header": False})
+                source = solver.generate_dependencies(f"{lib.stem}.c", CODEGEN_OPTIONS)
                 subprocess.run([compiler(), opt, "-shared", "-fPIC", source, "-o", "nlp.so", "-lm"],
                                check=True, capture_output=True)
                 partial = lib.with_suffix(f".{os.getpid()}.tmp")

@@ -51,6 +51,10 @@ BACKWARD_SHARE = 1e-6
 #: with the switch-on (the compass gait's legs passing, where foot height and "foot ahead" both
 #: vanish), so the guard was never above zero while enabled
 ENABLE_TOL = 1e-9
+#: options of the phase's MX kernels: their forward derivatives take one direction at a time (a
+#: step Jacobian's three to six directions call them once each), so that each kernel's derivative
+#: C holds one copy of the kernel's tangent code, not one per direction
+KERNEL_OPTIONS = {"max_num_dir": 1}
 
 
 @lru_cache(maxsize=1)
@@ -101,9 +105,10 @@ def hermite_root(g0, d0, g1, d1, iterations: int = 12):
     """A root in [0, 1] of the cubic with values g0, g1 and slopes d0, d1 (per unit step) at
     0 and 1: safeguarded Newton (rtsafe, Numerical Recipes 9.4) from the secant root, bisecting
     the sign-change bracket when Newton would leave it or is slow; 0 if g0, g1 have one sign."""
-    lo, hi = ca.SX(0), ca.SX(1)
+    S = type(g0)
+    lo, hi = S(0), S(1)
     s = g0 / (g0 - g1)
-    dx = dx_old = ca.SX(1)
+    dx = dx_old = S(1)
     scale = 1e-15 * (ca.fabs(g0) + ca.fabs(g1) + ca.fabs(d0) + ca.fabs(d1))
     for _ in range(iterations):
         p, dp = _hermite(s, g0, d0, g1, d1)
@@ -139,6 +144,18 @@ def hermite_dip(g0, d0, g1, d1):
     d0, d1 at 0 and 1 (s = 2 where it has none: d0 >= 0 or d1 <= 0)."""
     s, value = hermite_peak(-g0, -d0, -g1, -d1)
     return s, -value
+
+
+@lru_cache(maxsize=None)
+def hermite_kernel(name: str) -> ca.Function:
+    """:func:`hermite_root`, :func:`hermite_peak` or :func:`hermite_dip` as one SX function:
+    called from the phase's MX kernels, its code and its derivatives' code are one compact copy
+    of scalar statements (as MX, the root's twelve safeguarded Newton iterations were hundreds
+    of graph nodes, each with its own loop in C, for every derivative direction)."""
+    fn = {"hermite_root": hermite_root, "hermite_peak": hermite_peak, "hermite_dip": hermite_dip}[name]
+    args = [ca.SX.sym(a) for a in ("g0", "d0", "g1", "d1")]
+    out = fn(*args)
+    return ca.Function(name, args, list(out) if isinstance(out, tuple) else [out])
 
 
 @dataclass(frozen=True)
@@ -229,17 +246,24 @@ class PhaseIntegrator:
     def _iteration(self, carry, par, ev_meta) -> ca.MX:
         """carry -> carry after one grid step or one event (nothing once done)."""
         L = self.layout
-        # SX kernels for this phase
-        w_s = ca.SX.sym("w", L.nw)
-        c_s, u_s, p_s = ca.SX.sym("c", self.nc), ca.SX.sym("u", self.model.nu), ca.SX.sym("p", self.model.np)
-        h_s = ca.SX.sym("h")
+        # The kernels of this phase are MX functions whose RK steps call one RK-step function, and
+        # whose stages call the model's flow and event functions: the step's C and its derivatives'
+        # C hold one copy of each, however many RK steps the iteration takes (inlined as SX, the
+        # flow's mass-matrix solve was copied into every stage of every RK step, and the
+        # derivative's C grew to megabytes for a three-link walker)
+        S = ca.MX
+        w_s = S.sym("w", L.nw)
+        c_s, u_s, p_s = S.sym("c", self.nc), S.sym("u", self.model.nu), S.sym("p", self.model.np)
+        h_s = S.sym("h")
         f = self._aug_flow(c_s, u_s, p_s)
         z_s, t_s = w_s[:L.nz], w_s[L.nw - 1]
-        w1 = rk_step(f, w_s, h_s)
+        rk = ca.Function(f"{self.meta['name']}_rk_step", [w_s, c_s, u_s, p_s, h_s], [rk_step(f, w_s, h_s)],
+                         KERNEL_OPTIONS)
+        w1 = rk(w_s, c_s, u_s, p_s, h_s)
         g0, gd0_p, en0 = self.events(z_s, t_s, c_s, u_s, p_s)
         g1, gd1_p, en1 = self.events(w1[:L.nz], w1[L.nw - 1], c_s, u_s, p_s)
-        fired_s = ca.SX.sym("fired", L.n_events)
-        cool_s = ca.SX.sym("cool", L.n_events)   # 1 for the event just located: not again this step
+        fired_s = S.sym("fired", L.n_events)
+        cool_s = S.sym("cool", L.n_events)   # 1 for the event just located: not again this step
         # No sign change of a guard between two grid states goes unseen, as far as the cubic
         # Hermite interpolant of the guard over the step resolves it (to h^4 max|g^(4)| / 384):
         # * below zero at both ends, its interpolant peaking above zero (a foot that just clears
@@ -247,14 +271,14 @@ class PhaseIntegrator:
         # * above zero at both ends, its interpolant dipping below zero (a swing foot under the
         #   ground for less than a step: a graze): the step is cut at the bottom of the dip, so
         #   that the shortened step holds the downward crossing.
-        extremum, dips = ca.SX(2.0), []
+        extremum, dips = S(2.0), []
         for i, e in enumerate(ev_meta):
             if e["kind"] != "guard":
-                dips.append(ca.SX(2.0))
+                dips.append(S(2.0))
                 continue
-            s_pk, g_pk = hermite_peak(g0[i], gd0_p[i] * h_s, g1[i], gd1_p[i] * h_s)
+            s_pk, g_pk = hermite_kernel("hermite_peak")(g0[i], gd0_p[i] * h_s, g1[i], gd1_p[i] * h_s)
             up = ca.logic_and(ca.logic_and(g0[i] < -EVENT_TOL, g1[i] < 0), ca.logic_and(g_pk > 0, en1[i] > 0))
-            s_dp, g_dp = hermite_dip(g0[i], gd0_p[i] * h_s, g1[i], gd1_p[i] * h_s)
+            s_dp, g_dp = hermite_kernel("hermite_dip")(g0[i], gd0_p[i] * h_s, g1[i], gd1_p[i] * h_s)
             down = ca.logic_and(ca.logic_and(g0[i] > -EVENT_TOL, g1[i] > 0),
                                 ca.logic_and(g_dp < 0, ca.logic_or(en0[i] > 0, en1[i] > 0)))
             down = ca.logic_and(down, cool_s[i] < 0.5)
@@ -264,12 +288,12 @@ class PhaseIntegrator:
             dips.append(ca.if_else(down, s_dp, 2.0))
             extremum = ca.fmin(extremum, ca.fmin(ca.if_else(up, s_pk, 2.0), dips[-1]))
         # the guards cut at their dip (a located crossing of one of them is a graze)
-        dipped = ca.vertcat(*[ca.logic_and(d <= extremum, extremum < 1.5) for d in dips]) if dips else ca.SX(0, 1)
-        probe = ca.Function("probe", [w_s, c_s, u_s, p_s, h_s, fired_s, cool_s], [w1, extremum, dipped])
+        dipped = ca.vertcat(*[ca.logic_and(d <= extremum, extremum < 1.5) for d in dips]) if dips else S(0, 1)
+        probe = ca.Function("probe", [w_s, c_s, u_s, p_s, h_s, fired_s, cool_s], [w1, extremum, dipped], KERNEL_OPTIONS)
 
         # the crossings of a step from w to w1 (the full step or one cut at an extremum)
-        w1_s = ca.SX.sym("w1", L.nw)
-        dipped_s = ca.SX.sym("dipped", L.n_events)
+        w1_s = S.sym("w1", L.nw)
+        dipped_s = S.sym("dipped", L.n_events)
         g1, gd1_p, en1 = self.events(w1_s[:L.nz], w1_s[L.nw - 1], c_s, u_s, p_s)
         crossed, frac, graze = [], [], []
         for i, e in enumerate(ev_meta):
@@ -284,22 +308,22 @@ class PhaseIntegrator:
                 graze.append(ca.logic_or(dipped_s[i] > 0.5, gd1_p[i] > 0))
             else:
                 cr = ca.logic_or(ca.logic_and(g0[i] > 0, g1[i] < 0), ca.logic_and(g0[i] < 0, g1[i] > 0))
-                graze.append(ca.SX(0))
+                graze.append(S(0))
             cr = ca.logic_and(cr, cool_s[i] < 0.5)
             crossed.append(cr)
             frac.append(ca.if_else(cr, g0[i] / (g0[i] - g1[i]), 2.0))
         # the earliest crossing (linear estimate of where in the step each guard crosses)
-        first = ca.mmin(ca.vertcat(*frac)) if frac else ca.SX(2.0)
-        sel, taken = [], ca.SX(0)
+        first = ca.mmin(ca.vertcat(*frac)) if frac else S(2.0)
+        sel, taken = [], S(0)
         for i in range(L.n_events):
             s = ca.logic_and(ca.logic_and(crossed[i], frac[i] <= first), taken < 0.5)
             sel.append(s)
             taken = taken + s
-        sel_v = ca.vertcat(*sel) if sel else ca.SX(0, 1)
-        grazed = ca.dot(sel_v, ca.vertcat(*graze)) if graze else ca.SX(0)
+        sel_v = ca.vertcat(*sel) if sel else S(0, 1)
+        grazed = ca.dot(sel_v, ca.vertcat(*graze)) if graze else S(0)
         select = ca.Function("select", [w_s, w1_s, c_s, u_s, p_s, fired_s, cool_s, dipped_s],
-                             [sel_v, taken > 0.5, grazed])
-        partial = ca.Function("partial_step", [w_s, c_s, u_s, p_s, h_s], [rk_step(f, w_s, h_s)])
+                             [sel_v, taken > 0.5, grazed], KERNEL_OPTIONS)
+        partial = rk
 
         # An ordinary RK step to the root of the cubic Hermite interpolant of the selected guard
         # over the step, then a Henon step from there onto g = 0: it integrates dw/dg = f / gdot_sel
@@ -308,25 +332,27 @@ class PhaseIntegrator:
         # it: it takes the Henon correction only where that moves less than 1e-3 of a step, and
         # otherwise stops at the Hermite root (an ordinary RK solution even where the kink
         # argument's rate involves stiff feedback gains).
-        sel_s = ca.SX.sym("sel", L.n_events)
+        sel_s = S.sym("sel", L.n_events)
 
         def fg(w):
             _, gd, _ = self.events(w[:L.nz], w[L.nw - 1], c_s, u_s, p_s)
             return f(w) / ca.dot(sel_s, gd)
 
         if L.n_events:
+            henon_step = ca.Function(f"{self.meta['name']}_henon_step", [w_s, c_s, u_s, p_s, sel_s, h_s],
+                                     [rk_step(fg, w_s, h_s)], KERNEL_OPTIONS)
             _, gd0, _ = self.events(z_s, t_s, c_s, u_s, p_s)
             ga1, gda1, _ = self.events(w1_s[:L.nz], w1_s[L.nw - 1], c_s, u_s, p_s)
-            s_root = hermite_root(ca.dot(sel_s, g0), ca.dot(sel_s, gd0) * h_s, ca.dot(sel_s, ga1),
+            s_root = hermite_kernel("hermite_root")(ca.dot(sel_s, g0), ca.dot(sel_s, gd0) * h_s, ca.dot(sel_s, ga1),
                                   ca.dot(sel_s, gda1) * h_s)
-            w_mid = rk_step(f, w_s, s_root * h_s)
+            w_mid = rk(w_s, c_s, u_s, p_s, s_root * h_s)
             g_mid, gd_mid, _ = self.events(w_mid[:L.nz], w_mid[L.nw - 1], c_s, u_s, p_s)
             kink = ca.vertcat(*[float(e["kind"] == "kink") for e in ev_meta])
             at_kink = ca.dot(sel_s, kink) > 0.5
             # a kink gets the Henon correction only where it is a small move (well conditioned)
             small = ca.fabs(ca.dot(sel_s, g_mid)) < 1e-3 * h_s * ca.fabs(ca.dot(sel_s, gd_mid))
             w_e = ca.if_else(ca.logic_and(at_kink, ca.logic_not(small)), w_mid,
-                             rk_step(fg, w_mid, -ca.dot(sel_s, g_mid)))
+                             henon_step(w_mid, c_s, u_s, p_s, sel_s, -ca.dot(sel_s, g_mid)))
             # kinks located since the last grid step or guard stay set aside: two kinks at one
             # instant (e.g. tau and phi_dot at a trajectory's end) must not take turns forever
             cool_next = ca.if_else(at_kink, ca.fmax(cool_s, sel_s), sel_s)
@@ -340,16 +366,16 @@ class PhaseIntegrator:
                 z_r = self.resets[e["name"]](z_e, w_e[L.nw - 1], c_s, u_s, p_s)
                 z_e = ca.if_else(sel_s[i] > 0.5, z_r, z_e)
         w_e = ca.vertcat(z_e, w_e[L.nz:])
-        terminal = ca.vertcat(*[float(e["terminal"]) for e in ev_meta]) if ev_meta else ca.SX(0, 1)
-        once = ca.vertcat(*[float(e["once"]) for e in ev_meta]) if ev_meta else ca.SX(0, 1)
-        ended = ca.dot(sel_s, terminal) > 0.5 if L.n_events else ca.SX(0)
+        terminal = ca.vertcat(*[float(e["terminal"]) for e in ev_meta]) if ev_meta else S(0, 1)
+        once = ca.vertcat(*[float(e["once"]) for e in ev_meta]) if ev_meta else S(0, 1)
+        ended = ca.dot(sel_s, terminal) > 0.5 if L.n_events else S(0)
         henon = ca.Function("henon", [w_s, w1_s, c_s, u_s, p_s, h_s, sel_s, fired_s, cool_s],
-                            [w_e, ended, ca.fmax(fired_s, sel_s * once), valid, cool_next, w_pre])
+                            [w_e, ended, ca.fmax(fired_s, sel_s * once), valid, cool_next, w_pre], KERNEL_OPTIONS)
 
         # path checks and tracked extrema at a new state
-        track_s = ca.SX.sym("track", L.n_track)
+        track_s = S.sym("track", L.n_track)
         pf, tr = self.path(z_s, t_s, c_s, u_s, p_s)
-        code, hit = ca.SX(0), ca.SX(0)
+        code, hit = S(0), S(0)
         for i, cd in enumerate(L.path_codes):
             bad = ca.logic_and(pf[i] < 0, hit < 0.5)
             code = code + bad * cd
@@ -358,7 +384,7 @@ class PhaseIntegrator:
         for i, kind in enumerate(L.track_kinds):
             tr_new.append(ca.fmax(track_s[i], tr[i]) if kind == "max" else ca.fmin(track_s[i], tr[i]))
         self.check = ca.Function("check", [w_s, c_s, u_s, p_s, track_s],
-                                 [code, ca.vertcat(*tr_new) if tr_new else ca.SX(0, 1)])
+                                 [code, ca.vertcat(*tr_new) if tr_new else S(0, 1)])
 
         # the iteration (MX; each decision a conditional over explicit arguments, so that the probe
         # runs once and the partial and Henon steps only where they are taken)
