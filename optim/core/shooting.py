@@ -37,7 +37,7 @@ import numpy as np
 from ...errors import InputError
 from ...failures import Failure
 from .integrate import PhaseIntegrator, PhaseTracer, rk_step
-from .model import GeneratedModel, generated_model
+from .model import GeneratedModel, ModelFailure, generated_model
 
 
 # -- schedules: the order of events in each numeric phase ---------------------------------------
@@ -107,7 +107,7 @@ class Mesh:
 class StepTrace:
     """An exact simulation's event schedule and segment durations (s), or its failure."""
 
-    failure: Failure
+    failure: Failure | ModelFailure
     schedule: Schedule | None
     durations: np.ndarray
 
@@ -145,7 +145,7 @@ class _Tracer:
             return StepTrace(Failure.NON_FINITE_INPUT, None, none)
         c = fns["constants"](x, u, p)
         z, fail = fns["entry"](x, u, p, c)
-        code = _first_negative(fail, m.meta["entry_failures"])
+        code = _first_negative(m, fail, m.meta["entry_failures"])
         if code:
             return StepTrace(code, None, none)
         q = np.zeros(len(m.meta["quadratures"]))
@@ -155,17 +155,17 @@ class _Tracer:
             if ph["kind"] == "numeric":
                 tr = self.tracers[name](z, q, c, u, p)
                 if tr.fail:
-                    return StepTrace(Failure(tr.fail), None, none)
+                    return StepTrace(m.failure(tr.fail), None, none)
                 phases.append(self._phase_schedule(ph, tr, c, u, p))
                 durations += list(np.diff(np.r_[0.0, tr.t[tr.event >= 0]]))
                 z_end, dur = tr.z[-1], tr.t[-1]
             else:
                 dur, z_end = fns[f"{name}_solution"](z, c, u, p)
             z, fail = fns[f"{name}_transition"](z_end, dur, c, u, p)
-            code = _first_negative(fail, ph["transition_failures"])
+            code = _first_negative(m, fail, ph["transition_failures"])
             if code:
                 return StepTrace(code, None, none)
-        code = _first_negative(fns["exit_failures"](z, u, p, c), m.meta["exit_failures"])
+        code = _first_negative(m, fns["exit_failures"](z, u, p, c), m.meta["exit_failures"])
         if code:
             return StepTrace(code, None, none)
         return StepTrace(Failure.NONE, Schedule(tuple(phases)), np.array(durations))
@@ -185,11 +185,13 @@ class _Tracer:
         return PhaseSchedule(ph["name"], order, tuple(signs))
 
 
-def _first_negative(values, codes) -> Failure:
+def _first_negative(model: GeneratedModel, values, names) -> Failure | ModelFailure:
+    """The failure named first in ``names`` whose condition in ``values`` is negative (built-in
+    or model-declared, decoded by the model), else ``Failure.NONE``."""
     v = np.asarray(values, dtype=float).ravel()
-    for i, code in enumerate(codes):
+    for i, code in enumerate(model.failure_codes(names)):
         if not v[i] >= 0:
-            return Failure[code]
+            return model.failure(code)
     return Failure.NONE
 
 
