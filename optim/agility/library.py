@@ -1,12 +1,14 @@
-"""A library of hopper limit cycles with their OCLF controllers and ROA estimates (thesis 5.4.1,
+"""A library of limit cycles with their OCLF controllers and ROA estimates (thesis 5.4.1,
 5.4.3, Table II; Algorithm 1 step 1).
 
-Each cycle is a fixed point x_i = F(x_i, u_i) with u_i = {theta_i, 0, 0} (eq 5.2), its largest
-non-unit Floquet multiplier (5.4.1: one multiplier of the conservative hopper is always 1), the
-spring work E_i^k and MCOT of one step of the cycle (eq 5.4), S_i (by default the ellipse that
-touches y = l0, 5.4.3) and, once estimated, its ROA level c_i.  Cycles are added on demand and
-kept (keyed by fixed point and controller); ROA estimates can also be kept on disk
-(``cache``), keyed by everything that determines them.
+Each cycle is a fixed point x_i = F(x_i, u_i), solved for the controls the model declares free
+(the hopper: u_i = {theta_i, 0, 0}, eq 5.2), its largest non-unit Floquet multiplier (5.4.1: one
+multiplier of the conservative hopper is always 1), the OCLF cost of one step of the cycle (the
+hopper: MCOT, eq 5.4), S_i and, once estimated, its ROA level c_i.  S_i defaults to the ellipse
+that touches y = l0 (5.4.3) for a model with an apex section (xdot, y) and a leg length l0, and
+to the model's declared S otherwise.  Cycles are added on demand and kept (keyed by fixed point
+and controller); ROA estimates can also be kept on disk (``cache``), keyed by everything that
+determines them.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from ...errors import DamagedFileError, InputError
 from .roa import LevelCheck, ROAEstimate, ROAProblem, ROASettings, StateSolves, estimate_roas, ground_touching_axes
 from ..infra.store import job_key, load_table, save_table
 from ..core.step_map import step_map
+from ..control.energy_switch import EnergySwitch
 from ..control.tabulation import OCLFSpec
 
 log = logging.getLogger(__name__)
@@ -40,23 +43,41 @@ UNBOUNDED_CONTROLS = {"Pb": (0.0, 1e4), "Pt": (0.0, 1e4)}
 UNBOUNDED_PATH = {"F_max": float("inf")}
 
 
-def leg_force_bound(model: str = "hopper", weights: float = 12.0) -> dict[str, float]:
-    """The actuator bound of 5.5.3: leg force F_max <= ``weights`` m g."""
-    p = step_map(model).model
-    v = p.named("parameter", p.parameter_vector())
-    return {"F_max": float(weights * v["m"] * v["g"])}
+def leg_force_bound(model="hopper", weights: float = 12.0) -> dict[str, float]:
+    """The actuator bound of 5.5.3: the model's declared path bound (the hopper's leg force
+    F_max) at ``weights`` times its weight m g.
+
+    Parameters
+    ----------
+    model : str or loaded model
+        A model declaring one path bound and parameters ``m`` and ``g``.
+    weights : float
+        The bound in body weights (5.5.3: 12).
+
+    Returns
+    -------
+    dict
+        {path bound name: weights m g}, for ``OCLFSpec(path_max=...)``.
+    """
+    m = step_map(model).model
+    names = sorted(m.defaults.path_bounds)
+    v = m.named("parameter", m.parameter_vector())
+    if len(names) != 1 or not {"m", "g"} <= set(v):
+        raise InputError(f"leg_force_bound: model {m.name} must declare one path bound (it declares {names}) "
+                         f"and parameters m and g (it has {list(v)})")
+    return {names[0]: float(weights * v["m"] * v["g"])}
 
 
 @dataclass(frozen=True)
 class CycleSummary:
     """One row of Table II."""
 
-    fixed_point: tuple[float, float]
-    theta: float
+    fixed_point: tuple[float, ...]
+    theta: float                    # the first free control (the hopper's foot placement); NaN if none
     max_eigenvalue: float
-    S: tuple[float, float]
-    E_k: float
-    mcot: float
+    S: tuple[float, ...]
+    E_k: float                      # the output E_k (the hopper's spring work, eq 5.4); NaN if none
+    mcot: float                     # the OCLF cost of one step of the cycle (the hopper: MCOT)
     c: float | None
 
     def as_json(self) -> dict:
@@ -100,7 +121,7 @@ class Cycle:
 
     @property
     def E_k(self) -> float:
-        return float(self.limit_cycle.outputs["E_k"])
+        return float(self.limit_cycle.outputs.get("E_k", np.nan))
 
     def solver(self, path_max: Mapping[str, float] | None = None, alpha: float | None = None) -> OCLF:
         """The cycle's OCLF (path bounds overridden by name, alpha replaced), built once."""
@@ -116,39 +137,66 @@ class Cycle:
     def summary(self) -> CycleSummary:
         lc = self.limit_cycle
         S = np.diag(self.spec.S_matrix)
-        return CycleSummary(tuple(self.problem.fixed_point), float(lc.controls["theta"]),
-                            float(np.abs(lc.nontrivial_multipliers()).max()), (float(S[0]), float(S[1])), self.E_k,
-                            float(lc.outputs["mcot"]), self.c)
+        free = self.spec.load().defaults.free_controls
+        theta = float(lc.controls[free[0]]) if free else float("nan")
+        return CycleSummary(tuple(self.problem.fixed_point), theta, float(np.abs(lc.nontrivial_multipliers()).max()),
+                            tuple(float(v) for v in S), self.E_k, float(lc.outputs[self.spec.cost]), self.c)
 
 
 class CycleLibrary:
-    """Hopper limit cycles sharing one controller configuration (alpha, control box, path bounds,
-    force structure, ROA settings); ``add`` solves a fixed point, ``estimate_roas`` fills in the
-    ROAs.  ``S``: a fixed diagonal for every cycle, or None for the ground-touching ellipse with
-    semi-axis ``s1`` in speed (5.4.3).  ``energy_switch``: the force structure of thesis Fig. 19
-    (:mod:`~stepmap.optim.control.energy_switch`), which the thesis's funnels have; False frees both forces."""
+    """Limit cycles of one model sharing one controller configuration (alpha, control box, path
+    bounds, force structure, ROA settings); ``add`` solves a fixed point, ``estimate_roas`` fills
+    in the ROAs.
 
-    def __init__(self, model: str = "hopper", alpha: float = 0.9, controls: Mapping[str, tuple[float, float]] | None = None,
-                 path_max: Mapping[str, float] | None = None, energy_switch: bool = True,
+    Parameters
+    ----------
+    model : str or loaded model
+        A built-in name or a model from ``stepmap.load_model`` (a user's file).
+    S : sequence of float, optional
+        A fixed diagonal for every cycle; None: the ellipse that touches y = l0 with semi-axis
+        ``s1`` in speed (5.4.3) for a model with an apex section (xdot, y) and a parameter l0,
+        else the model's declared S.
+    energy_switch : bool, optional
+        The force structure of thesis Fig. 19 (:mod:`~stepmap.optim.control.energy_switch`),
+        which the thesis's funnels have; False frees every control; None (default): on for a
+        model that has the structure (apex states xdot, y and forces Pb, Pt), off otherwise.
+    controls, path_max, alpha, roa, cache
+        Control-range and path-bound overrides (default: the model's declared ones), the OCLF
+        decay rate, the ROA settings and the folder of the ROA estimates kept on disk.
+    """
+
+    def __init__(self, model="hopper", alpha: float = 0.9, controls: Mapping[str, tuple[float, float]] | None = None,
+                 path_max: Mapping[str, float] | None = None, energy_switch: bool | None = None,
                  S: Sequence[float] | None = None, s1: float = 1.0, roa: ROASettings | None = None,
                  cache: Path | None = None):
-        self.model, self.alpha, self.energy_switch, self.s1 = model, alpha, bool(energy_switch), float(s1)
+        m = step_map(model).model
+        self.model, self.alpha, self.s1 = model, alpha, float(s1)
+        self.energy_switch = EnergySwitch.supports(m) if energy_switch is None else bool(energy_switch)
         self.controls = dict(controls or {})
         self.path_max = dict(path_max or {})
         self.S = None if S is None else tuple(float(v) for v in S)
         self.settings = roa or ROASettings()
         self.cache = None if cache is None else Path(cache)
         self._cycles: dict[ROAProblem, Cycle] = {}
-        m = step_map(model).model
-        self.l0 = float(m.named("parameter", m.parameter_vector())["l0"])
+        self._generated = m
+
+    def default_S(self, fixed_point: tuple[float, ...]) -> tuple[float, ...]:
+        """S_i when none is given: the ground-touching ellipse (5.4.3) for an apex section (xdot,
+        y) with a leg length l0, else the model's declared S."""
+        m = self._generated
+        if m.state_names == ("xdot", "y") and "l0" in m.parameter_names:
+            l0 = float(m.named("parameter", m.parameter_vector())["l0"])
+            return tuple(1.0 / np.square(ground_touching_axes(fixed_point, l0, self.s1)))
+        return tuple(m.defaults.require("S", None, m.name))
 
     def problem(self, fixed_point, S: Sequence[float] | None = None) -> ROAProblem:
-        x = tuple(float(v) for v in fixed_point)
-        if len(x) != 2:
-            raise InputError(f"fixed_point: (xdot, y) expected, got {fixed_point}")
+        m = self._generated
+        x = tuple(float(v) for v in np.ravel(fixed_point))
+        if len(x) != m.nx:
+            raise InputError(f"fixed_point: {m.nx} entries {m.state_names} expected, got {fixed_point}")
         S = S if S is not None else self.S
         if S is None:
-            S = tuple(1.0 / np.square(ground_touching_axes(x, self.l0, self.s1)))
+            S = self.default_S(x)
         spec = OCLFSpec(S=tuple(float(v) for v in S), alpha=self.alpha, model=self.model, controls=self.controls,
                         path_max=self.path_max, energy_switch=self.energy_switch)
         spec.validate([x])
@@ -212,14 +260,16 @@ class CycleLibrary:
         if self.cache is None:
             return
         lv = est.levels
+        m = self._generated
         cols = {"c": np.concatenate([np.full(len(v.solves.status), v.c) for v in lv]),
                 "complete": np.concatenate([np.full(len(v.solves.status), v.complete) for v in lv]),
-                "xdot": np.concatenate([v.solves.states[:, 0] for v in lv]),
-                "y": np.concatenate([v.solves.states[:, 1] for v in lv]),
                 "status": np.array([s for v in lv for s in v.solves.status]),
                 "V_next": np.concatenate([v.solves.V_next for v in lv]),
                 "mcot": np.concatenate([v.solves.mcot for v in lv])}
-        for j in range(3):
+        # one column per state (by name) and per control (u0, u1, ...)
+        for i, name in enumerate(m.state_names):
+            cols[name] = np.concatenate([v.solves.states[:, i] for v in lv])
+        for j in range(m.nu):
             cols[f"u{j}"] = np.concatenate([v.solves.controls[:, j] for v in lv])
         save_table(self.cache / f"roa_{self._key(est.problem)}", cols,
                    {"what": "ROA estimate (thesis 5.4.3)", "problem": est.problem.as_json(), "c": est.c,
@@ -239,12 +289,13 @@ class CycleLibrary:
 
     def _read(self, prob: ROAProblem, path: Path) -> ROAEstimate:
         cols, meta = load_table(path)
+        m = self._generated
         levels = []
         for c in np.unique(cols["c"]):
             i = np.flatnonzero(cols["c"] == c)
-            U = np.c_[cols["u0"][i], cols["u1"][i], cols["u2"][i]]
-            solves = StateSolves(np.c_[cols["xdot"][i], cols["y"][i]], tuple(str(s) for s in cols["status"][i]), U,
-                                 cols["V_next"][i], cols["mcot"][i])
+            U = np.column_stack([cols[f"u{j}"][i] for j in range(m.nu)]) if m.nu else np.zeros((len(i), 0))
+            X = np.column_stack([cols[name][i] for name in m.state_names])
+            solves = StateSolves(X, tuple(str(s) for s in cols["status"][i]), U, cols["V_next"][i], cols["mcot"][i])
             levels.append(LevelCheck(float(c), solves, bool(cols["complete"][i].all())))
         hi = meta["bracket"][1]
         return ROAEstimate(prob, float(meta["c"]), (float(meta["bracket"][0]), None if hi is None else float(hi)),

@@ -23,6 +23,8 @@ from ...errors import InputError
 #: relative tolerance of the tie TE = TE0
 TIE_RTOL = 1e-12
 ABOVE, TIE, BELOW = 1, 0, -1
+#: the names the structure needs: the apex section's speed and height, the braking and thrust forces
+APEX_STATES, FORCES = ("xdot", "y"), ("Pb", "Pt")
 
 
 @dataclass(frozen=True)
@@ -36,11 +38,16 @@ class EnergySwitch:
     state_index: tuple[int, int]           # indices of xdot and y in the section state
     force_index: tuple[int, int]           # indices of Pb and Pt in the controls
 
+    @staticmethod
+    def supports(model: GeneratedModel) -> bool:
+        """Whether ``model`` has the structure: apex states xdot, y and the forces Pb, Pt."""
+        return set(APEX_STATES) <= set(model.state_names) and set(FORCES) <= set(model.control_names)
+
     @classmethod
     def for_model(cls, model: GeneratedModel, x_star, parameters) -> "EnergySwitch":
         """The switch of ``model`` (a hopper: states xdot, y; controls Pb, Pt) around ``x_star``."""
-        need_x, need_u = ("xdot", "y"), ("Pb", "Pt")
-        if not (set(need_x) <= set(model.state_names) and set(need_u) <= set(model.control_names)):
+        need_x, need_u = APEX_STATES, FORCES
+        if not cls.supports(model):
             raise InputError(f"energy_switch: {model.name} has no apex states {need_x} and forces {need_u} "
                              "(the structure is defined for the hopper models)")
         p = dict(zip(model.parameter_names, np.asarray(parameters, dtype=float)))
