@@ -205,8 +205,10 @@ class StepMap:
     def _jacobian_function(self, states: tuple[int, ...], controls: tuple[int, ...]):
         """Forward-mode derivatives along the chosen state and control directions only.
 
-        Compiled when its C source is small (the hoppers: ~10x faster); the walkers' derivative
-        code is several MB, which gcc needs minutes for, so the CasADi virtual machine runs it."""
+        Compiled when its C source is below ``JACOBIAN_MAX_C_BYTES`` (every model so far: the
+        phase integrator's kernels call one RK-step function and take one derivative direction
+        at a time, so the kneed walker's derivative C is 0.86 MB, not 5.9 MB); above it the
+        CasADi virtual machine runs it."""
         m = self.model
         x, u, p = (ca.MX.sym(n, k) for n, k in (("x", m.nx), ("u", m.nu), ("p", m.np)))
         outs = self.function(x, u, p)
