@@ -24,6 +24,13 @@ Henon step) and no other guard has gone below zero on the way; otherwise that ev
 for this step and the crossings are probed again.  A guard within ``EVENT_TOL`` of zero has not
 fired yet, so an event that coincides with the one just located is still found.
 
+The graph is built for small derivative code: each iteration's kernels (probe, crossing
+selection, Henon landing) are MX functions whose RK steps call one RK-step function per phase
+(its stages call the model's flow function), the Hermite root, peak and dip are one SX function
+each (:func:`hermite_kernel`), and each kernel's derivative takes one direction per call
+(``KERNEL_OPTIONS``).  Forward-mode AD of the whole step therefore differentiates the flow once,
+not once per stage of every RK step copy.
+
 Path failure conditions are checked at every grid and event state (as the thesis checks "at each
 integration step"); path outputs (maxima/minima) are tracked there too, at an event both before
 and after its reset (e.g. a force or torque that switches there).
