@@ -8,8 +8,11 @@ from __future__ import annotations
 import statistics
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable, Mapping, Sequence
 
+import casadi as ca
 import numpy as np
 
 
@@ -100,59 +103,110 @@ def bench_codegen() -> dict:
         return {"codegen_s": time.perf_counter() - t0}
 
 
-def _pipeline_times(build, load, guess) -> dict:
-    """Seconds to freeze (SymPy), generate (CasADi functions), compile the step and its Jacobian
-    (into an empty cache), and milliseconds for a warm fixed point from ``guess``."""
+@dataclass(frozen=True)
+class PipelineCase:
+    """A model timed from its declaration to its first OCLF solve (see :func:`_pipeline_times`).
+
+    ``build`` returns the frozen declaration; ``guess`` and ``controls`` start the fixed point
+    (None: the model's declared guess and control defaults); ``oclf`` holds the OCLF keyword
+    arguments (``S``, ``cost``; empty: the model's declared defaults), None for a model without
+    controls."""
+
+    label: str
+    build: Callable
+    guess: Sequence[float] | None = None
+    controls: Mapping[str, float] | None = None
+    oclf: Mapping | None = None
+
+
+def _pipeline_times(case: PipelineCase) -> dict:
+    """Seconds to freeze (SymPy), generate (the CasADi module, printed and imported), compile the
+    step and its Jacobian, and to solve the first OCLF step (its NLP compiled), all into an empty
+    cache (nothing generated or compiled earlier is reused); milliseconds for a warm step and a
+    warm fixed point from the guess."""
     import os
 
+    from ..models import load_model
+    from ..optim.control.oclf import OCLF
     from ..optim.core.limit_cycle import fixed_point
     from ..optim.core.step_map import StepMap
 
-    t0 = time.perf_counter()
-    frozen = build()
-    t1 = time.perf_counter()
-    model = load(frozen)
-    t2 = time.perf_counter()
     old = os.environ.get("STEPMAP_CACHE")
     with tempfile.TemporaryDirectory() as cache:
         os.environ["STEPMAP_CACHE"] = cache
         try:
+            t0 = time.perf_counter()
+            frozen = case.build()
+            t1 = time.perf_counter()
+            model = load_model(frozen)
+            t2 = time.perf_counter()
+            guess = model.state_guess if case.guess is None else np.asarray(case.guess, dtype=float)
+            u = model.control_vector(dict(case.controls or {}))
             F = StepMap(model)
-            F(guess)
+            F(guess, u)
             t3 = time.perf_counter()
-            F.jacobian(guess)
+            F.jacobian(guess, u)
             t4 = time.perf_counter()
-            lc = fixed_point(F, guess)
+            lc = fixed_point(F, guess, u)
             if not lc.ok:
                 raise RuntimeError(f"bench: no {model.name} cycle from {guess} ({lc.status}: {lc.message})")
+            x_star = np.array(list(lc.state.values()))
+            step = []
+            for _ in range(5):
+                t = time.perf_counter()
+                for _ in range(20):
+                    F(x_star, u)
+                step.append(1e3 * (time.perf_counter() - t) / 20)
             warm = []
             for _ in range(5):
                 t = time.perf_counter()
-                fixed_point(F, guess)
+                fixed_point(F, guess, u)
                 warm.append(1e3 * (time.perf_counter() - t))
+            out = {"freeze_s": t1 - t0, "codegen_s": t2 - t1, "step_compile_s": t3 - t2,
+                   "jacobian_compile_s": t4 - t3, "step_ms": statistics.median(step),
+                   "fixed_point_ms": statistics.median(warm), "step_native": bool(F._fast["native"]),
+                   "jacobian_native": not isinstance(F.jacobian_function, ca.Function)}
+            if case.oclf is not None:
+                oc = OCLF(x_star, model=F, alpha=0.5, u_star=u, **dict(case.oclf))
+                x0 = x_star.copy()
+                x0[min(1, model.nx - 1)] += 0.02          # a walker slowed down by 0.02 rad/s
+                t = time.perf_counter()
+                sol = oc.solve(x0, warm=u)
+                out["first_oclf_s"] = time.perf_counter() - t
+                out["first_oclf_status"] = str(sol.status.value if hasattr(sol.status, "value") else sol.status)
         finally:
             if old is None:
                 os.environ.pop("STEPMAP_CACHE", None)
             else:
                 os.environ["STEPMAP_CACHE"] = old
-    return {"freeze_s": t1 - t0, "codegen_s": t2 - t1, "step_compile_s": t3 - t2, "jacobian_compile_s": t4 - t3,
-            "fixed_point_ms": statistics.median(warm), "step_native": bool(F._fast["native"])}
+    return out
 
 
 def bench_user_model(quick: bool) -> dict:
-    """A user's model from a file (McGeer's kneed walker, examples/models/kneed_walker.py) through
-    the whole pipeline, beside the built-in compass gait measured the same way in this run."""
-    from ..models import declaration, load_model, parse_source
-    from ..optim.core.model import builtin_model
+    """Users' models from files (the compass gait with push-off, examples/models/compass_push_off.py,
+    and McGeer's kneed walker, examples/models/kneed_walker.py) through the whole pipeline, beside
+    the built-in compass gait measured the same way in this run; ratios are model / compass gait."""
+    from ..models import declaration, parse_source
     from ..symbolic.models import MODELS
 
-    path = Path(__file__).resolve().parents[1] / "examples" / "models" / "kneed_walker.py"
-    if not path.exists():       # an installed (not editable) package has no examples/
-        return {"user_model": f"not measured: {path} is not there"}
-    user = _pipeline_times(lambda: declaration(parse_source(str(path))), load_model, [0.24, -1.1, -0.06])
-    base = _pipeline_times(MODELS["compass_gait"], lambda frozen: builtin_model("compass_gait"), [0.27, -1.09, -0.38])
-    out = {f"kneed_walker_{k}": v for k, v in user.items()}
-    out.update({f"compass_gait_{k}": v for k, v in base.items() if k != "codegen_s"})
+    folder = Path(__file__).resolve().parents[1] / "examples" / "models"
+    if not folder.exists():       # an installed (not editable) package has no examples/
+        return {"user_model": f"not measured: {folder} is not there"}
+
+    def user(name):
+        return lambda: declaration(parse_source(str(folder / f"{name}.py")))
+
+    base = PipelineCase("compass_gait", MODELS["compass_gait"], [0.27, -1.09, -0.38],
+                        oclf={"S": (10.0, 1.0, 1.0), "cost": "step_time"})
+    cases = [PipelineCase("compass_push_off", user("compass_push_off"), controls={"tau": 0.0, "P": 2.0}, oclf={}),
+             PipelineCase("kneed_walker", user("kneed_walker"), [0.24, -1.1, -0.06])]
+    ref = _pipeline_times(base)
+    out = {f"compass_gait_{k}": v for k, v in ref.items()}
+    for case in cases:
+        times = _pipeline_times(case)
+        out.update({f"{case.label}_{k}": v for k, v in times.items()})
+        out.update({f"{case.label}_{k}_ratio": v / ref[k] for k, v in times.items()
+                    if k in ref and not isinstance(v, (bool, str)) and ref[k] > 0})
     return out
 
 
