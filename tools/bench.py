@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
-import casadi as ca
 import numpy as np
 
 
@@ -165,7 +164,7 @@ def _pipeline_times(case: PipelineCase) -> dict:
             out = {"freeze_s": t1 - t0, "codegen_s": t2 - t1, "step_compile_s": t3 - t2,
                    "jacobian_compile_s": t4 - t3, "step_ms": statistics.median(step),
                    "fixed_point_ms": statistics.median(warm), "step_native": bool(F._fast["native"]),
-                   "jacobian_native": not isinstance(F.jacobian_function, ca.Function)}
+                   "jacobian_native": F.jacobian_compiled}
             if case.oclf is not None:
                 oc = OCLF(x_star, model=F, alpha=0.5, u_star=u, **dict(case.oclf))
                 x0 = x_star.copy()

@@ -201,6 +201,11 @@ class StepMap:
         """(x, u, p) -> (dx'/dx, dx'/du, dy/dx, dy/du, x', fail, y), by forward-mode AD."""
         return self._jacobian_function(tuple(range(self.model.nx)), tuple(range(self.model.nu)))
 
+    @property
+    def jacobian_compiled(self) -> bool:
+        """Whether the full step Jacobian runs as compiled C (else in the CasADi virtual machine)."""
+        return not isinstance(self.jacobian_function, ca.Function)
+
     @lru_cache(maxsize=None)
     def _jacobian_function(self, states: tuple[int, ...], controls: tuple[int, ...]):
         """Forward-mode derivatives along the chosen state and control directions only.
