@@ -17,7 +17,6 @@ from stepmap.optim.agility.library import CycleLibrary, leg_force_bound
 from stepmap.optim.agility.roa import ROASettings
 from stepmap.optim.core.shooting import trace_step
 from stepmap.symbolic import ModelBuilder
-from stepmap.symbolic.model import Failure as DeclaredFailure
 
 E, G, CEILING = 0.6, 9.81, 2.0
 
@@ -33,14 +32,15 @@ def kicked_ball():
     b.failure_code("HIT_CEILING", "the ball reached the ceiling")
     z, zdot = sp.symbols("z zdot", real=True)
     scale = b.constant("t_scale", v_k / g + 0.01)
-    b.enter({z: 0, zdot: v_k}, failures=[DeclaredFailure("NO_LIFT", v_k - 0.1)])
+    b.enter({z: 0, zdot: v_k})
+    b.fails_if_negative("NO_LIFT", v_k - 0.1, at="entry")
     fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
     fly.set_flow({z: zdot, zdot: -g})
     fly.event("impact", z, terminal=True, enabled=-zdot, doc="the ball lands (falling)")
-    fly.fail_if_negative("HIT_CEILING", CEILING - z, "below the ceiling")
+    fly.fails_if_negative("HIT_CEILING", CEILING - z, "below the ceiling", at="path")
     F_floor = sp.Symbol("F_floor_max", real=True)
     fly.track(F_floor, "max", m * g * (1 + z / CEILING))
-    fly.integration(scale, max_duration=10.0, steps_per_scale=4)
+    fly.grid(scale, max_duration=10.0, steps_per_scale=4)
     fly.then({v_k: -e * zdot + P})
     b.output("flight_time", sp.Symbol("T_flight", real=True), "time between impacts")
     b.output("kick_energy", P**2 / 2, "kinetic energy of the kick per mass")
