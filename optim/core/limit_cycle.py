@@ -224,13 +224,22 @@ def fixed_point(model: StepMap | str, state=None, controls=None, parameters=None
     return replace(solve(prob), seconds=time.perf_counter() - t0)
 
 
+#: settling stops once the step's residual |F(x) - x| is this small (a residual, not a tolerance of
+#: the answer: Newton converges from there)
+SETTLED = 1e-6
+
+
 def _settle(F: StepMap, x, u, p, n: int) -> np.ndarray:
-    """Iterate the map n steps (stops before a failing step)."""
+    """Iterate the map up to n steps towards a stable cycle: stops before a failing step, or
+    once the residual |F(x) - x| is below :data:`SETTLED` (Newton converges from there)."""
     for _ in range(n):
         r = F(x, u, p)
         if not r.ok:
             break
+        settled = float(np.max(np.abs(r.next_vector - x))) < SETTLED
         x = r.next_vector
+        if settled:
+            break
     return x
 
 
