@@ -5,9 +5,9 @@ import pytest
 
 from stepmap.optim.control import walker_control as wc
 from stepmap.optim.studies import basin
-from stepmap.optim.studies.walker_robustness import ControllerSpec, Terrain, robustness_study
+from stepmap.optim.studies.walker_robustness import ControllerSettings, RandomStepTerrain, robustness_study
 
-SPECS = [ControllerSpec("passive"), ControllerSpec("oclf", 0.5), ControllerSpec("oclf", 1.0)]
+SPECS = [ControllerSettings("passive"), ControllerSettings("oclf", 0.5), ControllerSettings("oclf", 1.0)]
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +26,7 @@ def test_counts_reproducible_from_seed(cycle, study):
     for k in ("steps", "failure", "hip_work", "distance", "tau_max"):
         np.testing.assert_array_equal(study.episodes[k], again.episodes[k])
     other = robustness_study(cycle, SPECS[:1], [0.01], n_terrains=3, n_steps=30, seed=6)
-    assert not np.array_equal(Terrain.random(3, 30, 5).unit, Terrain.random(3, 30, 6).unit)
+    assert not np.array_equal(RandomStepTerrain.random(3, 30, 5).unit, RandomStepTerrain.random(3, 30, 6).unit)
     assert other.rows[0].steps_to_failure >= 0
 
 
@@ -49,7 +49,7 @@ def test_rows_follow_the_thesis_definitions(study):
 
 def test_terrain_is_common_to_controllers(cycle):
     """Every controller and every sigma walks the same unit draws (common random numbers)."""
-    t = Terrain.random(2, 5, 1)
+    t = RandomStepTerrain.random(2, 5, 1)
     np.testing.assert_allclose(t.heights(0.02), 2 * t.heights(0.01))
     assert (t.unit >= 0).all() and (t.unit < 1).all()
 
@@ -58,20 +58,20 @@ def test_bad_input(cycle):
     with pytest.raises(ValueError, match="only step-downs"):
         robustness_study(cycle, SPECS, [-0.01, 0.01], n_terrains=1, n_steps=2)
     with pytest.raises(ValueError, match="kind"):
-        ControllerSpec("lqr")
+        ControllerSettings("lqr")
     with pytest.raises(ValueError, match="belief"):
-        ControllerSpec("eigen", 0.9, belief=(("gamma", 0.01),))
+        ControllerSettings("eigen", 0.9, belief=(("gamma", 0.01),))
     with pytest.raises(ValueError, match="c must be"):
-        robustness_study(cycle, [ControllerSpec("oclf", 2.0)], [0.01], n_terrains=1, n_steps=2)
+        robustness_study(cycle, [ControllerSettings("oclf", 2.0)], [0.01], n_terrains=1, n_steps=2)
     with pytest.raises(ValueError, match="unique"):
         robustness_study(cycle, [SPECS[1], SPECS[1]], [0.01], n_terrains=1, n_steps=2)
     with pytest.raises(ValueError, match="n_terrains"):
-        Terrain.random(0, 5, 1)
+        RandomStepTerrain.random(0, 5, 1)
 
 
 def test_basin_oclf_contains_passive(cycle):
     """Fig. 3 at one slope: the passive basin lies around theta_dot_0, the OCLF's is wider."""
-    passive, oclf = basin.basins([cycle], [ControllerSpec("passive"), ControllerSpec("oclf", 0.5)],
+    passive, oclf = basin.basins([cycle], [ControllerSettings("passive"), ControllerSettings("oclf", 0.5)],
                                  n_steps=20, points=6, tol=2e-3)
     p, o = passive.slices[0], oclf.slices[0]
     assert p.lower < cycle.state["theta_dot"] < p.upper
@@ -80,13 +80,13 @@ def test_basin_oclf_contains_passive(cycle):
 
 def test_terrain_readings():
     """The readings of 'random step heights of maximum height sigma' (walker_robustness)."""
-    uniform = Terrain.random(4, 50, 2)
+    uniform = RandomStepTerrain.random(4, 50, 2)
     assert uniform.reading == "uniform" and (uniform.unit >= 0).all() and (uniform.unit < 1).all()
-    diff = Terrain.random(4, 50, 2, "difference")
+    diff = RandomStepTerrain.random(4, 50, 2, "difference")
     heights = np.random.default_rng(2).random((4, 51))             # the ground under each foot
     np.testing.assert_allclose(diff.unit, heights[:, :-1] - heights[:, 1:])
     assert (diff.unit < 0).any() and (diff.unit > 0).any()         # step-ups and step-downs
-    half = Terrain.random(4, 50, 2, "half_normal")
+    half = RandomStepTerrain.random(4, 50, 2, "half_normal")
     assert (half.unit >= 0).all() and half.unit.max() > 1          # unbounded, unlike uniform
     with pytest.raises(ValueError, match="reading"):
-        Terrain.random(4, 50, 2, "gaussian")
+        RandomStepTerrain.random(4, 50, 2, "gaussian")

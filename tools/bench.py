@@ -9,8 +9,28 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
+
+#: name -> benchmark function (quick: bool) -> dict of figures, in registration order
+REGISTRY: dict[str, Callable[[bool], dict]] = {}
+
+
+def benchmark(name: str):
+    """Decorator: register ``fn(quick: bool) -> dict`` as a part of ``stepmap bench``.
+
+    Parameters
+    ----------
+    name : str
+        A unique name for the benchmark (its figures keep their own keys).
+    """
+    def deco(fn):
+        if name in REGISTRY and REGISTRY[name] is not fn:
+            raise ValueError(f"benchmark: the name {name!r} is taken by {REGISTRY[name].__qualname__}")
+        REGISTRY[name] = fn
+        return fn
+    return deco
 
 
 def _rate(fn, n: int) -> float:
@@ -27,6 +47,7 @@ def hopper_inputs(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return X, U
 
 
+@benchmark("hopper")
 def bench_hopper(quick: bool) -> dict:
     from ..optim.core import reference
     from ..optim.core.step_map import step_map
@@ -48,6 +69,7 @@ def bench_hopper(quick: bool) -> dict:
             "hopper_single_over_scipy": single / ref}
 
 
+@benchmark("walker")
 def bench_walker(quick: bool) -> dict:
     from ..optim.core import reference
     from ..optim.core.step_map import step_map
@@ -63,6 +85,7 @@ def bench_walker(quick: bool) -> dict:
     return {"walker_steps_per_s_single": single, "scipy_walker_steps_per_s": ref, "walker_single_over_scipy": single / ref}
 
 
+@benchmark("fixed-point")
 def bench_fixed_point(quick: bool) -> dict:
     """Our Newton on the exact map (AD Jacobian) beside the thesis's recipe with scipy: a root
     finder (fsolve) on y_next(theta) - y* of the DOP853 reference step (2.5, 5.4.1)."""
@@ -139,6 +162,7 @@ def _pipeline_times(build, load, guess) -> dict:
             "fixed_point_ms": statistics.median(warm), "step_native": bool(F._fast["native"])}
 
 
+@benchmark("user-model")
 def bench_user_model(quick: bool) -> dict:
     """A user's model from a file (McGeer's kneed walker, examples/models/kneed_walker.py) through
     the whole pipeline, beside the built-in compass gait measured the same way in this run."""
@@ -156,20 +180,18 @@ def bench_user_model(quick: bool) -> dict:
     return out
 
 
-BENCHMARKS = (bench_hopper, bench_walker, bench_fixed_point, bench_user_model)
-
-
 def run_benchmarks(quick: bool = False) -> dict:
-    """All benchmarks; extended by later issues through ``EXTRA``."""
+    """Every registered benchmark (the experiment modules register theirs when imported), then
+    the code generation time."""
     from .reproduce import load_targets
 
-    load_targets()                                  # experiment modules append to EXTRA
+    load_targets()
     out: dict = {}
-    for b in BENCHMARKS + tuple(EXTRA):
+    for b in (*REGISTRY.values(), *EXTRA):
         out.update(b(quick))
     out.update(bench_codegen())
     return out
 
 
-#: benchmark functions (quick: bool) -> dict added by the experiment modules
+#: older benchmarks appended here by a module that does not register with :func:`benchmark` yet
 EXTRA: list = []

@@ -8,6 +8,7 @@
                  [--path-max NAME=VALUE ...] [--range NAME=LO,HI ...]
                  [--formulation single|multiple] [--energy-switch] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
+    stepmap reproduce NAME|all --render-only [--out DIR] [--json]
     stepmap bench [--quick] [--json]
     stepmap animate MODEL [--show cycle|funnel|stepping-stones] ... --out FILE.gif|FILE.mp4
 
@@ -397,7 +398,7 @@ def cmd_oclf(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from .reproduce import Context, load_targets, run_all, run_target
+    from .reproduce import Context, load_targets, render_target, run_all, run_target
 
     if args.name == "list":
         for name, t in sorted(load_targets().items()):
@@ -406,12 +407,13 @@ def cmd_reproduce(args) -> int:
     ctx = Context(out=_output_folder(Path(args.out), "--out"), quick=args.quick, seed=args.seed, workers=args.workers,
                   scheduler=args.scheduler, resume=args.resume)
     if args.name == "all":
-        reports = run_all(ctx)
+        reports = run_all(ctx, render_only=args.render_only)
         data = {n: r.data for n, r in reports.items()}
         text = "\n".join(f"{n}: {r.seconds:.1f} s -> {Path(args.out) / n / 'report.md'}" for n, r in reports.items())
         text += f"\ncombined report: {Path(args.out) / 'README.md'}"
     else:
-        r = run_target(args.name, ctx)
+        r = (render_target(args.name, Context(out=ctx.out / args.name)) if args.render_only
+             else run_target(args.name, ctx))
         data = r.data
         text = f"{r.title}: {r.seconds:.1f} s -> {Path(args.out) / args.name / 'report.md'}"
     _print(data, args.json, text)
@@ -487,6 +489,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--scheduler", help="dask.distributed scheduler address (default: local processes)")
     r.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     r.add_argument("--json", action="store_true", help="print the results as JSON")
+    r.add_argument("--render-only", action="store_true",
+                   help="render the report again from the data.json a run saved in --out (no computing)")
     r.set_defaults(func=cmd_reproduce)
 
     b = sub.add_parser("bench", help="time the step map, fixed points and codegen against scipy")

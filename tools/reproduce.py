@@ -1,17 +1,22 @@
 """``stepmap reproduce``: the registry of thesis experiments and their Markdown reports.
 
-A target is a function ``run(ctx: Context) -> Report`` registered with :func:`target`; it calls
-library functions for the numbers and writes PNG figures, CSV data and a Markdown report (with
-the thesis's values beside ours) into ``ctx.out``.  ``stepmap reproduce all`` runs every target
-and writes one combined report.
+A target computes, then renders.  ``@target(name, summary)`` registers ``compute(ctx) -> dict``,
+which calls library functions for the numbers and returns them as JSON-able data (arrays as
+lists); ``@renders(name)`` registers ``render(data, ctx) -> Report``, which writes the PNG figures,
+CSV tables and the Markdown report (the thesis's values beside ours) into ``ctx.out`` from
+``data`` alone, every sentence derived from it.  :func:`run_target` saves the data to
+``data.json`` atomically before rendering, and ``stepmap reproduce NAME --render-only`` renders
+again from that file without computing.  ``stepmap reproduce all`` runs every target and writes
+one combined report.
 """
 
 from __future__ import annotations
 
 import importlib
+import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -23,10 +28,15 @@ TARGET_MODULES = ("stepmap.tools.experiments.fixed_points", "stepmap.tools.exper
                   "stepmap.tools.experiments.walkers", "stepmap.tools.experiments.hopper_policy",
                   "stepmap.tools.experiments.funnels", "stepmap.tools.experiments.rrt",
                   "stepmap.tools.experiments.surrogate", "stepmap.tools.experiments.stepping_stones")
+#: the file beside each report that holds what ``compute`` returned
+DATA_FILE = "data.json"
 
 
 @dataclass(frozen=True)
 class Context:
+    """Where and how a target runs: ``out`` its folder; the rest are read by ``compute`` only
+    (a render reads ``out`` alone, so it must find sizes and seeds in the data)."""
+
     out: Path
     quick: bool = False
     seed: int = 0
@@ -37,7 +47,7 @@ class Context:
 
 @dataclass
 class Report:
-    """What a target produced: Markdown text, files written, and JSON-able data."""
+    """What a target produced: Markdown text, files written, and the JSON-able data it came from."""
 
     name: str
     title: str
@@ -49,46 +59,143 @@ class Report:
 
 @dataclass(frozen=True)
 class Target:
+    """A registered experiment: ``compute(ctx) -> dict`` and ``render(data, ctx) -> Report``.
+
+    A target registered without a render is an older whole-run function ``run(ctx) -> Report``;
+    it runs as before and cannot be rendered alone."""
+
     name: str
     summary: str
-    run: Callable[[Context], Report]
+    compute: Callable[[Context], dict]
+    render: Callable[[dict, Context], Report] | None = None
 
 
 REGISTRY: dict[str, Target] = {}
 
 
-def target(name: str, summary: str):
-    """Decorator: register ``fn(ctx) -> Report`` as ``stepmap reproduce <name>``."""
+def target(name: str, summary: str, render: Callable[[dict, Context], Report] | None = None):
+    """Decorator: register ``compute(ctx) -> dict`` as ``stepmap reproduce <name>``.
+
+    Parameters
+    ----------
+    name : str
+        The command-line name.
+    summary : str
+        One line for ``stepmap reproduce list``.
+    render : callable, optional
+        ``render(data, ctx) -> Report``; or register it with :func:`renders`.
+    """
     def deco(fn):
-        REGISTRY[name] = Target(name, summary, fn)
+        REGISTRY[name] = Target(name, summary, fn, render)
+        return fn
+    return deco
+
+
+def renders(name: str):
+    """Decorator: register ``render(data, ctx) -> Report`` for the target ``name`` (registered
+    before with :func:`target`).
+
+    Parameters
+    ----------
+    name : str
+        The target's name.
+    """
+    def deco(fn):
+        if name not in REGISTRY:
+            raise ValueError(f"renders: no target {name!r} registered before its render")
+        REGISTRY[name] = replace(REGISTRY[name], render=fn)
         return fn
     return deco
 
 
 def load_targets() -> dict[str, Target]:
+    """Every registered target (importing the experiment modules registers them)."""
     for mod in TARGET_MODULES:
         importlib.import_module(mod)
     return REGISTRY
 
 
-def run_target(name: str, ctx: Context) -> Report:
+def _lookup(name: str) -> Target:
     targets = load_targets()
     if name not in targets:
         raise InputError(f"unknown reproduce target {name!r}; known: {', '.join(sorted(targets))}, all")
+    return targets[name]
+
+
+def _sub_context(ctx: Context, out: Path) -> Context:
+    return replace(ctx, out=out)
+
+
+def run_target(name: str, ctx: Context) -> Report:
+    """Compute target ``name``, save its data to ``DIR/name/data.json``, then render its report.
+
+    Parameters
+    ----------
+    name : str
+        A registered target.
+    ctx : Context
+        ``ctx.out`` is the parent folder of the target's folder.
+
+    Returns
+    -------
+    Report
+        The rendered report; ``report.md`` is written beside ``data.json``.
+    """
+    t = _lookup(name)
     out = Path(ctx.out) / name
     created = [d for d in (out, *out.parents) if not d.exists()]
     out.mkdir(parents=True, exist_ok=True)
-    sub = Context(out=out, quick=ctx.quick, seed=ctx.seed, workers=ctx.workers, scheduler=ctx.scheduler,
-                  resume=ctx.resume)
+    sub = _sub_context(ctx, out)
     t0 = time.perf_counter()
     try:
-        report = targets[name].run(sub)
+        result = t.compute(sub)
     except BaseException:
         _remove_empty(created)     # a failed run leaves no empty folder behind (checkpoints stay)
         raise
-    report.seconds = time.perf_counter() - t0
+    seconds = time.perf_counter() - t0
+    if t.render is None:           # an older whole-run target: it has rendered already
+        report = result
+        report.seconds = seconds
+        write_json(out / DATA_FILE, {"target": name, "seconds": seconds, "data": report.data})
+        return _write_report(out, report)
+    write_json(out / DATA_FILE, {"target": name, "seconds": seconds, "data": result})
+    return render_target(name, sub)
+
+
+def render_target(name: str, ctx: Context) -> Report:
+    """Render target ``name`` again from the ``data.json`` in ``ctx.out`` (no computing).
+
+    Parameters
+    ----------
+    name : str
+        A registered target with a render.
+    ctx : Context
+        ``ctx.out`` is the target's own folder (holding ``data.json``).
+
+    Returns
+    -------
+    Report
+        The report, with ``report.md`` and the figures written again.
+    """
+    t = _lookup(name)
+    path = Path(ctx.out) / DATA_FILE
+    if t.render is None:
+        raise InputError(f"--render-only: target {name!r} has no separate render step")
+    if not path.is_file():
+        raise InputError(f"--render-only: no {DATA_FILE} in {ctx.out}; run `stepmap reproduce {name}` first")
+    try:
+        saved = json.loads(path.read_text())
+        data, seconds = saved["data"], float(saved["seconds"])
+    except (ValueError, KeyError, TypeError) as e:
+        raise InputError(f"--render-only: {path} is not a saved reproduce result ({e})") from None
+    report = t.render(data, ctx)
+    report.seconds = seconds
+    report.data = data
+    return _write_report(Path(ctx.out), report)
+
+
+def _write_report(out: Path, report: Report) -> Report:
     write_text(out / "report.md", f"# {report.title}\n\n{report.markdown}\n\n_{report.seconds:.1f} s_\n")
-    write_json(out / "result.json", report.data)
     return report
 
 
@@ -101,11 +208,13 @@ def _remove_empty(folders: Sequence[Path]) -> None:
             return
 
 
-def run_all(ctx: Context) -> dict[str, Report]:
-    """Every target, then DIR/README.md linking their reports (figures shown inline)."""
+def run_all(ctx: Context, render_only: bool = False) -> dict[str, Report]:
+    """Every target (computed, or with ``render_only`` rendered from its saved data), then
+    DIR/README.md linking their reports (figures shown inline)."""
     reports = {}
     for name in sorted(load_targets()):
-        reports[name] = run_target(name, ctx)
+        reports[name] = (render_target(name, _sub_context(ctx, Path(ctx.out) / name)) if render_only
+                         else run_target(name, ctx))
     lines = ["# stepmap reproduce all" + (" (--quick)" if ctx.quick else ""), ""]
     for name, r in reports.items():
         lines += [f"## {r.title}", "", f"`stepmap reproduce {name}` ({r.seconds:.1f} s)", "",

@@ -20,7 +20,7 @@ import numpy as np
 from ...errors import InputError
 from .robustness import rollout
 from ..control.walker_control import RATE, NominalCycle, passive_cycle
-from .walker_robustness import ControllerSpec
+from .walker_robustness import ControllerSettings
 
 
 @dataclass(frozen=True)
@@ -73,7 +73,7 @@ def slope_cycles(gammas: Sequence[float], start: float = 0.009) -> list[NominalC
     return [cycles[i] for i in range(g.size)]
 
 
-def basins(cycles: Sequence[NominalCycle], specs: Sequence[ControllerSpec], n_steps: int = 50, points: int = 8,
+def basins(cycles: Sequence[NominalCycle], specs: Sequence[ControllerSettings], n_steps: int = 50, points: int = 8,
            tol: float = 1e-4, max_rounds: int = 12) -> list[Basin]:
     """The basin of every controller at every cycle's slope (see module doc)."""
     if n_steps < 1 or points < 1 or not tol > 0:

@@ -40,7 +40,7 @@ TERRAIN_READINGS = ("uniform", "difference", "half_normal")
 
 
 @dataclass(frozen=True)
-class Terrain:
+class RandomStepTerrain:
     """Unit step heights u (n_terrains, n_steps); step k of terrain i drops sigma u[i, k]."""
 
     unit: np.ndarray
@@ -48,7 +48,7 @@ class Terrain:
     reading: str = "uniform"
 
     @classmethod
-    def random(cls, n_terrains: int, n_steps: int, seed: int, reading: str = "uniform") -> "Terrain":
+    def random(cls, n_terrains: int, n_steps: int, seed: int, reading: str = "uniform") -> "RandomStepTerrain":
         """``reading``: one of ``TERRAIN_READINGS`` (module docstring)."""
         if n_terrains < 1 or n_steps < 1:
             raise InputError(f"n_terrains and n_steps must be >= 1, got {n_terrains}, {n_steps}")
@@ -79,7 +79,7 @@ class Terrain:
 class TerrainDisturbance(Disturbance):
     """Sets each live episode's step height h from its terrain row and sigma (eq 2.5)."""
 
-    def __init__(self, h_index: int, terrain: Terrain, terrain_of: np.ndarray, sigma_of: np.ndarray):
+    def __init__(self, h_index: int, terrain: RandomStepTerrain, terrain_of: np.ndarray, sigma_of: np.ndarray):
         self.h_index, self.terrain = h_index, terrain
         self.terrain_of, self.sigma_of = np.asarray(terrain_of, dtype=int), np.asarray(sigma_of, dtype=float)
 
@@ -92,7 +92,7 @@ CONTROLLER_KINDS = ("passive", "oclf", "eigen")
 
 
 @dataclass(frozen=True)
-class ControllerSpec:
+class ControllerSettings:
     """A picklable description of a controller (built in each worker from the nominal cycle)."""
 
     kind: str
@@ -170,10 +170,10 @@ class RobustnessStudy:
 @dataclass(frozen=True)
 class _Task:
     cycle: NominalCycle
-    specs: tuple[ControllerSpec, ...]
+    specs: tuple[ControllerSettings, ...]
     spec_ids: tuple[int, ...]
     sigmas: tuple[float, ...]
-    terrain: Terrain
+    terrain: RandomStepTerrain
 
 
 def _run_task(tasks: Sequence[_Task]) -> dict[str, np.ndarray]:
@@ -210,7 +210,7 @@ def _rollout_task(task: _Task) -> dict[str, np.ndarray]:
             "push_work": nan0(push).sum(axis=1), "abs_phi_minus": foot.sum(axis=1), "push": pushes.sum(axis=1)}
 
 
-def robustness_study(cycle: NominalCycle, specs: Sequence[ControllerSpec], sigmas: Sequence[float],
+def robustness_study(cycle: NominalCycle, specs: Sequence[ControllerSettings], sigmas: Sequence[float],
                      n_terrains: int = 10, n_steps: int = 400, seed: int = 0, step_ups: bool = False,
                      executor: Executor | None = None, directory: Path | None = None, resume: bool = False,
                      controllers_per_task: int = 1, reading: str = "uniform") -> RobustnessStudy:
@@ -231,7 +231,7 @@ def robustness_study(cycle: NominalCycle, specs: Sequence[ControllerSpec], sigma
         raise InputError(f"specs: controller labels must be unique, got {labels}")
     for s in specs:
         s.build(cycle)                              # bad specs fail here, not in a worker
-    terrain = Terrain.random(n_terrains, n_steps, seed, reading)
+    terrain = RandomStepTerrain.random(n_terrains, n_steps, seed, reading)
     groups = [tuple(range(i, min(i + controllers_per_task, len(specs)))) for i in range(0, len(specs),
                                                                                         controllers_per_task)]
     tasks = [_Task(cycle, tuple(specs[i] for i in g), g, tuple(sig.tolist()), terrain) for g in groups]
@@ -266,5 +266,5 @@ def _aggregate(ep: dict[str, np.ndarray], labels, sigmas, n_steps) -> list[Robus
     return rows
 
 
-__all__ = ["TERRAIN_READINGS", "Terrain", "TerrainDisturbance", "ControllerSpec", "RobustnessRow", "RobustnessStudy",
+__all__ = ["TERRAIN_READINGS", "RandomStepTerrain", "TerrainDisturbance", "ControllerSettings", "RobustnessRow", "RobustnessStudy",
            "robustness_study"]

@@ -15,7 +15,7 @@ from ...optim.agility.library import (TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PA
 from ...optim.core.model import builtin_model
 from ...optim.infra.parallel import executor
 from ...optim.agility.roa import ROASettings, certify_by_sampling
-from ..bench import EXTRA
+from ..bench import benchmark
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
 
 #: numbers printed in the thesis (section cited); compared, never used as inputs
@@ -242,6 +242,7 @@ def run(ctx: Context) -> Report:
     return Report("hopper-funnels", "Funnels between hopper limit cycles (thesis ch. 5)", "\n".join(md), data, files)
 
 
+@benchmark("funnels")
 def bench_funnels(quick: bool) -> dict:
     """Table II's cycles with their ROA estimates on 2 workers, and one funnel transition plan
     (example 3, no bounds; controllers already built)."""
@@ -255,6 +256,3 @@ def bench_funnels(quick: bool) -> dict:
     plan = funnel_transition(lib, (2.0, 1.2), (5.0, 2.0))
     return {"table_ii_roa_s": table_s, "table_ii_roa_solves": sum(c.roa.n_solves for c in lib.cycles),
             "funnel_plan_s": time.perf_counter() - t0, "funnel_plan_steps": plan.n_steps}
-
-
-EXTRA.append(bench_funnels)

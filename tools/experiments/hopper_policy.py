@@ -21,7 +21,7 @@ from ...optim.control.peer import compare_with_peer, load_peer, quick_rows
 from ...optim.control.policy import POLICY_KINDS, Policy, fit_policy, verification_states, verify
 from ...optim.core.step_map import step_map
 from ...optim.control.tabulation import OCLFSpec, Tabulation, level_set_samples, tabulate
-from ..bench import EXTRA
+from ..bench import benchmark
 from ..reproduce import Context, Report, figure, fmt, pyplot, save_figure, table, target
 
 FIXED = (5.0, 1.3)                 # thesis 4.4.1
@@ -389,6 +389,7 @@ def _rmse(info: dict):
 
 
 # -- benchmarks ------------------------------------------------------------------------------------
+@benchmark("policy")
 def bench_policy(quick: bool) -> dict:
     """The tabulation on 2 worker processes (451 samples; --quick: 105) and policy evaluation:
     compiled call from Python, NumPy rows, and the generated C in a C loop."""
@@ -461,6 +462,3 @@ def _c_loop_ns(pol: Policy, n: int) -> float | None:
         subprocess.run([cc, "-O2", str(main), str(src), "-o", str(exe), "-lm"], check=True, capture_output=True)
         r = subprocess.run([str(exe), str(n)], check=True, capture_output=True, text=True)
         return float(r.stdout.split()[0])
-
-
-EXTRA.append(bench_policy)

@@ -10,7 +10,7 @@ import numpy as np
 
 from ...optim.control.oclf import OCLF, OCLFBounds
 from ...optim.control.peer import MCOT_MARGIN, PeerComparison, compare_with_peer, load_peer, local_improvement, quick_rows
-from ..bench import EXTRA
+from ..bench import benchmark
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
 
 #: published solve times (thesis 4.4.2: 131 min for 451 solves; data/peer/README.md: 596-1700 s
@@ -168,6 +168,7 @@ def _save_rows(ctx: Context, cmp: PeerComparison) -> None:
     save_table(ctx.out / "rows", cols, {"what": "peer OCLF rows solved by stepmap", "bounds": cmp.bounds})
 
 
+@benchmark("oclf")
 def bench_oclf(quick: bool) -> dict:
     """OCLF solves on the level sets of the {5, 1.3} cycle (S0 = diag(1, 11.1), alpha = 0.9, the
     tabulation of thesis 4.4.2), in sequence with nearest-neighbour warm starts."""
@@ -184,6 +185,3 @@ def bench_oclf(quick: bool) -> dict:
             "oclf_solves": len(sols), "oclf_solved_share": float(np.mean([s.ok for s in sols])),
             "oclf_sequence_s": wall, "oclf_thesis_solve_s": THESIS_SOLVE_S,
             "oclf_peer_solve_s_range": list(PEER_SOLVE_S), "oclf_speedup_over_thesis": THESIS_SOLVE_S * 1e3 / med}
-
-
-EXTRA.append(bench_oclf)

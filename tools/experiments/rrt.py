@@ -13,7 +13,7 @@ from ...optim.core.lyapunov import QuadraticLyapunov
 from ...optim.infra.parallel import executor
 from ...optim.agility.rrt import PlanTask, RRTSettings, plan_rrt, run_plans, summarise_plans
 from ...optim.control.tabulation import OCLFSpec, level_set_samples, tabulate
-from ..bench import EXTRA
+from ..bench import benchmark
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
 
 #: 6.6: s1 = 1, s2 = 0.3, alpha = 0.9; the seven training cycles of 6.6.1 (the peer data's)
@@ -198,6 +198,7 @@ def run(ctx: Context) -> Report:
                   files)
 
 
+@benchmark("rrt")
 def bench_rrt(quick: bool) -> dict:
     """One RRT plan (speed up, Fig. 32) and one RRT* plan, with a policy trained on a small table
     (the plan's cost does not depend on the training set's size)."""
@@ -217,6 +218,3 @@ def bench_rrt(quick: bool) -> dict:
         star_times.append(time.perf_counter() - t0)
     return {"rrt_plan_s_median": float(np.median(times)), "rrt_plan_s_max": float(max(times)),
             "rrt_star_600_nodes_s": float(np.median(star_times))}
-
-
-EXTRA.append(bench_rrt)

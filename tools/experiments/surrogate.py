@@ -14,7 +14,7 @@ from ...optim.learning.dataset import (RULES, FailureRules, StepDataset, literal
 from ...optim.learning.feasibility import fit_success_classifier
 from ...optim.infra.parallel import executor
 from ...optim.learning.surrogate import AUX_OUTPUTS, MAP_OUTPUTS, THESIS_WITHIN_90, fit_planning_surrogate, fit_step_surrogate
-from ..bench import EXTRA
+from ..bench import benchmark
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
 
 #: readings of 7.4.1 examined for their failure counts
@@ -165,6 +165,7 @@ def run(ctx: Context) -> Report:
                   "\n".join(md), data_json, files + [fq, ff])
 
 
+@benchmark("dataset")
 def bench_dataset(quick: bool) -> dict:
     """The 100,000-step dataset through two local processes vs scipy on a sample."""
     import tempfile
@@ -188,6 +189,3 @@ def bench_dataset(quick: bool) -> dict:
             "scipy_rtol1e-6_100k_two_cores_s_estimate": len(points) / loose["steps_per_s"] / 2,
             "scipy_rtol1e-6_max_state_error": loose["max_state_error"],
             "dataset_speedup_vs_scipy": est / dataset_s}
-
-
-EXTRA.append(bench_dataset)
