@@ -15,9 +15,9 @@ def test_hopper_funnels_json(tmp_path, capsys):
     assert len(d["table_ii"]) == 5
     for r in d["table_ii"]:
         assert {"fixed_point", "theta", "max_eigenvalue", "E_k", "mcot"} <= set(r) and r["certified"]
-    for key in ("table_i", "table_iii_a", "table_iii_b"):
-        assert d[key] and all({"x", "theta", "Pb", "Pt", "mcot"} <= set(r) for r in d[key])
-    assert abs(d["steps"]["unbounded"] - 7) <= 2 and abs(d["steps"]["bounded"] - 9) <= 2
+    for plan in (d["example_2"]["plan"], d["example_3"]["a"], d["example_3"]["b"]):      # Tables I and III
+        assert plan["rows"] and all({"x", "theta", "Pb", "Pt", "mcot"} <= set(r) for r in plan["rows"])
+    assert abs(d["example_3"]["a"]["steps"] - 7) <= 2 and abs(d["example_3"]["b"]["steps"] - 9) <= 2
 
 
 @pytest.mark.slow

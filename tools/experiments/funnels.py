@@ -16,7 +16,7 @@ from ...optim.core.model import builtin_model
 from ...optim.infra.parallel import executor
 from ...optim.agility.roa import ROASettings, certify_by_sampling
 from ..bench import benchmark
-from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
+from ..reproduce import Context, Report, figure, pyplot, renders, save_figure, table, target
 
 #: numbers printed in the thesis (section cited); compared, never used as inputs
 THESIS = {
@@ -41,30 +41,48 @@ def _library(fixed_points, settings=None, cache=None, path_max=None) -> CycleLib
     return lib
 
 
-def _rows_md(plan: FunnelPlan) -> str:
+def _plan_json(plan: FunnelPlan, box: float) -> dict:
+    """A plan as data: its rows (Tables I and III), states, controls and force-structure counts."""
+    U = plan.controls
+    return {**plan.as_json(), "states": plan.states.tolist(), "controls": U.tolist(),
+            "mean_mcot": float(np.mean([s.outputs["mcot"] for s in plan.steps])),
+            "max_F_max": float(max(s.outputs["F_max"] for s in plan.steps)),
+            "steps_both_forces": int(np.sum(np.all(U[:, 1:] > 10.0, axis=1))),
+            "steps_force_at_box": int(np.sum(np.any(U[:, 1:] >= box * (1 - 1e-6), axis=1)))}
+
+
+def _library_json(lib: CycleLibrary, goal) -> dict:
+    """What the phase-plane figure draws: each cycle's fixed point and ROA ellipse V_i = c_i, and
+    the goal cycle's total-energy line TE(v) = (TE0 - m v^2 / 2) / (m g)."""
+    m = builtin_model("hopper")
+    sw = EnergySwitch.for_model(m, goal, m.parameter_vector())
+    return {"cycles": [{"fixed_point": list(c.fixed_point), "c": c.c, "ellipse": c.lyapunov.level_set(c.c, 200).tolist()}
+                       for c in lib.cycles], "TE0": sw.TE0, "m": sw.m, "g": sw.g, "goal": list(goal)}
+
+
+def _rows_md(plan: dict) -> str:
     rows = [[str(r["k"]), str(r["cycle"]), "{" + ", ".join(f"{v:.4f}" for v in r["x"]) + "}", r["theta"], r["Pb"], r["Pt"],
-             r["dE_k"], r["E_b"], r["E_t"], r["mcot"], r["V"], r["F_max"], r["alpha"]] for r in plan.rows()]
-    end = "{" + ", ".join(f"{v:.4f}" for v in plan.final_state) + "}"
-    rows.append([str(plan.n_steps), "", end] + [""] * (len(ROW_HEADERS) - 3))
+             r["dE_k"], r["E_b"], r["E_t"], r["mcot"], r["V"], r["F_max"], r["alpha"]] for r in plan["rows"]]
+    end = "{" + ", ".join(f"{v:.4f}" for v in plan["final_state"]) + "}"
+    rows.append([str(plan["steps"]), "", end] + [""] * (len(ROW_HEADERS) - 3))
     return table(ROW_HEADERS, rows, 4)
 
 
-def _phase_plane(ax, lib: CycleLibrary, plans, labels, goal, title):
-    m = builtin_model("hopper")
-    for cyc in lib.cycles:
-        pts = cyc.lyapunov.level_set(cyc.c, 200)
+def _phase_plane(ax, lib: dict, plans, labels, title):
+    for cyc in lib["cycles"]:
+        pts = np.array(cyc["ellipse"])
         ax.fill(pts[:, 0], pts[:, 1], alpha=0.15, color="C0")
         ax.plot(pts[:, 0], pts[:, 1], color="C0", lw=0.6)
-        ax.plot(*cyc.fixed_point, "k+", ms=9)
+        ax.plot(*cyc["fixed_point"], "k+", ms=9)
     xlim, ylim = ax.get_xlim(), ax.get_ylim()
-    sw = EnergySwitch.for_model(m, goal, m.parameter_vector())
     v = np.linspace(*xlim, 100)
-    ax.plot(v, (sw.TE0 - 0.5 * sw.m * v ** 2) / (sw.m * sw.g), "k--", lw=0.8, label="TE of the goal cycle")
+    ax.plot(v, (lib["TE0"] - 0.5 * lib["m"] * v ** 2) / (lib["m"] * lib["g"]), "k--", lw=0.8,
+            label="TE of the goal cycle")
     ax.set_xlim(*xlim)
     ax.set_ylim(min(ylim[0], 0.95), ylim[1])
     for plan, lab, col in zip(plans, labels, ("C3", "C2", "C1")):
-        X = plan.states
-        ax.plot(X[:, 0], X[:, 1], "o-", color=col, ms=4, lw=0.8, label=f"{lab}: {plan.n_steps} steps ({plan.status})")
+        X = np.array(plan["states"])
+        ax.plot(X[:, 0], X[:, 1], "o-", color=col, ms=4, lw=0.8, label=f"{lab}: {plan['steps']} steps ({plan['status']})")
         for k, x in enumerate(X):
             ax.annotate(str(k), x, textcoords="offset points", xytext=(3, 3), fontsize=7, color=col)
     ax.axhline(1.0, color="0.5", lw=0.6)
@@ -76,7 +94,7 @@ def _controls_figure(plans, labels, path):
     plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
     for plan, lab, mk in zip(plans, labels, ("o-", "s--", "^:")):
-        U = plan.controls
+        U = np.array(plan["controls"]).reshape(-1, 3)
         k = np.arange(len(U))
         ax[0].plot(k, U[:, 0], mk, label=lab)
         ax[1].plot(k, U[:, 1], mk, label=f"Pb, {lab}")
@@ -88,17 +106,14 @@ def _controls_figure(plans, labels, path):
     return save_figure(fig, path)
 
 
-def _structure_summary(plan: FunnelPlan, box: float) -> dict:
-    U = plan.controls
-    return {"steps": plan.n_steps, "status": plan.status, "energy": plan.energy,
-            "mean_mcot": float(np.mean([s.outputs["mcot"] for s in plan.steps])),
-            "max_F_max": float(max(s.outputs["F_max"] for s in plan.steps)),
-            "steps_both_forces": int(np.sum(np.all(U[:, 1:] > 10.0, axis=1))),
-            "steps_force_at_box": int(np.sum(np.any(U[:, 1:] >= box * (1 - 1e-6), axis=1)))}
+def _same_path(a: dict, b: dict, tol: float = 1e-9) -> bool:
+    """Whether two plans take the same steps (states and controls within ``tol``)."""
+    return (a["steps"] == b["steps"] and np.allclose(a["states"], b["states"], atol=tol)
+            and np.allclose(np.reshape(a["controls"], (-1, 3)), np.reshape(b["controls"], (-1, 3)), atol=tol))
 
 
 @target("hopper-funnels", "ROA estimates, Table II cycles and funnel transitions (thesis ch. 5, Tables I-III)")
-def run(ctx: Context) -> Report:
+def compute(ctx: Context) -> dict:
     settings = ROASettings(points=12, tol=0.04) if ctx.quick else ROASettings()
     cache = ctx.out / "roa-cache"
     if not ctx.resume and cache.exists():
@@ -107,15 +122,15 @@ def run(ctx: Context) -> Report:
     n_cert = 8 if ctx.quick else 40
     bound = leg_force_bound()
     box = UNBOUNDED_CONTROLS["Pt"][1]
-    md, data, files = [], {}, []
+    e1, e2, e3 = THESIS["example_1"], THESIS["example_2"], THESIS["example_3"]
 
     t0 = time.perf_counter()
     with executor(ctx.workers, ctx.scheduler) as ex:
         lib = _library(TABLE_II, settings=settings, cache=cache)
         lib.estimate_roas(ex)
-        lib1 = _library([THESIS["example_1"]["goal"]], settings=settings, cache=cache)
+        lib1 = _library([e1["goal"]], settings=settings, cache=cache)
         lib1.estimate_roas(ex)
-        lib2 = _library([THESIS["example_2"]["goal"]], settings=settings, cache=cache)
+        lib2 = _library([e2["goal"]], settings=settings, cache=cache)
         lib2.estimate_roas(ex)
         roa_s = time.perf_counter() - t0
         certs = [certify_by_sampling(c.problem, c.c, n_cert, rng, ex) for c in lib.cycles]
@@ -123,119 +138,134 @@ def run(ctx: Context) -> Report:
         if not ctx.quick:
             under_bound = _library(TABLE_II, settings=settings, cache=cache, path_max=bound)
             under_bound.estimate_roas(ex)
+    plan = lambda library, e, **kw: _plan_json(funnel_transition(library, e["start"], e["goal"], delta=DELTA, **kw), box)
+    free = lib.with_structure(False)
+    data = {
+        "thesis": THESIS, "delta": DELTA, "seed": ctx.seed, "box": box, "bound": bound, "roa_s": roa_s,
+        "roa_settings": {"levels": settings.levels, "tol": settings.tol, "points": settings.points},
+        "table_ii": [dict(c.summary().as_json(), index=lib.index(c), bracket=list(c.roa.bracket), n_solves=c.roa.n_solves,
+                          certified=cert.certified, certified_samples=int(cert.holds.sum()),
+                          certificate_samples=len(cert.holds),
+                          infeasible_states=c.roa.infeasible_states.round(3).tolist() if c.roa.bracket[1] is not None
+                          else None)
+                     for c, cert in zip(lib.cycles, certs)],
+        "example_1": {"cycle": lib1.cycles[0].summary().as_json(), "c": lib1.cycles[0].c, "plan": plan(lib1, e1),
+                      "free": plan(lib1.with_structure(False), e1)},
+        "example_2": {"cycle": lib2.cycles[0].summary().as_json(), "c": lib2.cycles[0].c, "plan": plan(lib2, e2),
+                      "free": plan(lib2.with_structure(False), e2)},
+        "example_3": {"a": plan(lib, e3), "b": plan(lib, e3, path_max=bound, relax=RELAX), "free_a": plan(free, e3),
+                      "free_b": plan(free, e3, path_max=bound, relax=RELAX)},
+        "libraries": {"example_1": _library_json(lib1, e1["goal"]), "example_2": _library_json(lib2, e2["goal"]),
+                      "example_3": _library_json(lib, e3["goal"])}}
+    if under_bound is not None:
+        pu = funnel_transition(under_bound, e3["start"], e3["goal"], delta=DELTA)
+        data["roa_under_bound"] = {"c": [c.c for c in under_bound.cycles], "status": pu.status, "steps": pu.n_steps,
+                                   "final_state": list(pu.final_state)}
+    return data
 
+
+@renders("hopper-funnels")
+def render(data: dict, ctx: Context) -> Report:
+    th, box, bound, st = data["thesis"], data["box"], data["bound"], data["roa_settings"]
+    md, files = [], []
     # -- Table II ----------------------------------------------------------------------------
     rows = []
-    for cyc, S_thesis, cert in zip(lib.cycles, THESIS["example_3"]["S"], certs):
-        r = cyc.summary()
-        rows.append([str(lib.index(cyc)), "{%g, %g}" % r.fixed_point, r.max_eigenvalue, r.theta,
-                     "{%g, %.4f}" % r.S, "{%g, %g}" % S_thesis, r.E_k, r.mcot, r.c,
-                     "—" if cyc.roa.bracket[1] is None else f"{cyc.roa.bracket[1]:.4f}", str(cyc.roa.n_solves),
-                     f"{int(cert.holds.sum())}/{len(cert.holds)}"])
+    for r, S_thesis in zip(data["table_ii"], th["example_3"]["S"]):
+        rows.append([str(r["index"]), "{%g, %g}" % tuple(r["fixed_point"]), r["max_eigenvalue"], r["theta"],
+                     "{%g, %.4f}" % tuple(r["S"]), "{%g, %g}" % tuple(S_thesis), r["E_k"], r["mcot"], r["c"],
+                     "—" if r["bracket"][1] is None else f"{r['bracket'][1]:.4f}", str(r["n_solves"]),
+                     f"{r['certified_samples']}/{r['certificate_samples']}"])
     md += ["## Table II: the limit cycles of example 3 and their ROA estimates", "",
            f"Limit cycles u_i = {{theta_i, 0, 0}} (eq 5.2); S_i from the ellipse touching y = l0 (5.4.3); ROA level c_i: "
            f"the largest c <= 1 with an OCLF control (alpha = 0.9, energy-switched forces, no leg-force bound, forces "
-           f"in [0, {box:g}] N, theta in [0, 0.6]) at every sample of the level sets up to c: {settings.levels} grid "
-           f"levels and bisection to {settings.tol:g}, {settings.points} points a level; {roa_s:.1f} s for all ROAs "
+           f"in [0, {box:g}] N, theta in [0, 0.6]) at every sample of the level sets up to c: {st['levels']} grid "
+           f"levels and bisection to {st['tol']:g}, {st['points']} points a level; {data['roa_s']:.1f} s for all ROAs "
            f"here.  The thesis prints only S_i; theta, the eigenvalue, E_i^k, MCOT and c_i are withheld there and "
-           f"computed here.  Certified: random states inside V_i <= c_i (seed {ctx.seed}) solved and re-simulated.", "",
+           f"computed here.  Certified: random states inside V_i <= c_i (seed {data['seed']}) solved and re-simulated.", "",
            table(["i", "x_i", "max eigenvalue", "theta_i", "S_i", "S_i (thesis)", "E_i^k (J)", "MCOT_i", "c_i",
                   "first infeasible level", "solves", "certified"], rows, 4), ""]
-    infeas = {"{%g, %g}" % c.problem.fixed_point: c.roa.infeasible_states.round(3).tolist()
-              for c in lib.cycles if c.roa.bracket[1] is not None}
+    infeas = {"{%g, %g}" % tuple(r["fixed_point"]): r["infeasible_states"] for r in data["table_ii"]
+              if r["infeasible_states"] is not None}
     if infeas:
         md += ["Samples without an OCLF control (they bound c_i): " +
                "; ".join(f"{k}: {v}" for k, v in infeas.items()) + ".", ""]
-    data["table_ii"] = [dict(c.summary().as_json(), bracket=list(c.roa.bracket), n_solves=c.roa.n_solves,
-                             certified=cert.certified, certificate_samples=len(cert.holds))
-                        for c, cert in zip(lib.cycles, certs)]
 
     # -- example 1 ---------------------------------------------------------------------------
-    e1 = THESIS["example_1"]
-    p1 = funnel_transition(lib1, e1["start"], e1["goal"], delta=DELTA)
-    c1 = lib1.cycles[0]
-    V1 = [s.V for s in p1.steps] + [p1.steps[-1].V_next]
+    e1, d1 = th["example_1"], data["example_1"]
+    p1, c1 = d1["plan"], d1["cycle"]
+    V1 = [r["V"] for r in p1["rows"]] + [p1["rows"][-1]["V_next"]]
     md += ["## Example 1 (5.5.1): exponential stabilisation", "",
            table(["quantity", "thesis", "stepmap"],
-                 [["theta* at {5, 1.3}", e1["theta"], c1.summary().theta],
-                  ["maximum eigenvalue", e1["max_eigenvalue"], c1.summary().max_eigenvalue],
-                  ["S* (5.4.3)", "diag(1, 11.1)", "diag(%g, %.4f)" % c1.summary().S],
-                  ["ROA level c", "—", c1.c]] +
+                 [["theta* at {5, 1.3}", e1["theta"], c1["theta"]],
+                  ["maximum eigenvalue", e1["max_eigenvalue"], c1["max_eigenvalue"]],
+                  ["S* (5.4.3)", "diag(%g, %g)" % tuple(e1["S"]), "diag(%g, %.4f)" % tuple(c1["S"])],
+                  ["ROA level c", "—", d1["c"]]] +
                  [[f"V(x_{k})", e1["V"][k] if k < len(e1["V"]) else "—", v] for k, v in enumerate(V1)], 4), "",
            _rows_md(p1), ""]
-    data["example_1"] = {"V": V1, "thesis_V": list(e1["V"]), "plan": p1.as_json()}
 
     # -- example 2 (Table I) -----------------------------------------------------------------
-    e2 = THESIS["example_2"]
-    p2 = funnel_transition(lib2, e2["start"], e2["goal"], delta=DELTA)
-    p2f = funnel_transition(lib2.with_structure(False), e2["start"], e2["goal"], delta=DELTA)
-    c2 = lib2.cycles[0].summary()
+    e2, d2 = th["example_2"], data["example_2"]
+    c2 = d2["cycle"]
     md += ["## Example 2 (5.5.2, Table I): a 0.2 m ditch", "",
-           f"Target cycle {{2, 1.3}}: theta* = {c2.theta:.4f} (thesis {e2['theta']}), E_i^k = {c2.E_k:.2f} J, "
-           f"MCOT_i = {c2.mcot:.4f} (withheld in the thesis), S = diag(1, {c2.S[1]:.4f}), c = {lib2.cycles[0].c:.4f}.  "
-           "Thesis: at step 0 TE > TE*, energy is removed by P^b; then the state is on the TE* line and mostly foot "
-           "placement acts.", "", _rows_md(p2), ""]
-    data["table_i"] = p2.rows()
+           f"Target cycle {{{e2['goal'][0]:g}, {e2['goal'][1]:g}}}: theta* = {c2['theta']:.4f} (thesis {e2['theta']}), "
+           f"E_i^k = {c2['E_k']:.2f} J, MCOT_i = {c2['mcot']:.4f} (withheld in the thesis), S = diag(1, {c2['S'][1]:.4f}), "
+           f"c = {d2['c']:.4f}.  Thesis: at step 0 TE > TE*, energy is removed by P^b; then the state is on the TE* line "
+           "and mostly foot placement acts.", "", _rows_md(d2["plan"]), ""]
 
     # -- example 3 (Table III) ---------------------------------------------------------------
-    e3 = THESIS["example_3"]
-    pa = funnel_transition(lib, e3["start"], e3["goal"], delta=DELTA)
-    pb = funnel_transition(lib, e3["start"], e3["goal"], delta=DELTA, path_max=bound, relax=RELAX)
+    e3, d3 = th["example_3"], data["example_3"]
+    pa, pb = d3["a"], d3["b"]
     md += ["## Example 3 (5.5.3, Table III): {2, 1.2} to {5, 2}", "",
-           f"Stop within delta = {DELTA} of the goal (Euclidean, (m/s, m)).  Steps: without actuator bounds "
-           f"**{pa.n_steps}** (thesis {e3['steps_unbounded']}), with the leg force <= 12 m g = {bound['F_max']:g} N "
-           f"**{pb.n_steps}** (thesis {e3['steps_bounded']}).", "", "(a) no actuator bounds", "", _rows_md(pa), "",
+           f"Stop within delta = {data['delta']} of the goal (Euclidean, (m/s, m)).  Steps: without actuator bounds "
+           f"**{pa['steps']}** (thesis {e3['steps_unbounded']}), with the leg force <= 12 m g = {bound['F_max']:g} N "
+           f"**{pb['steps']}** (thesis {e3['steps_bounded']}).", "", "(a) no actuator bounds", "", _rows_md(pa), "",
            "(b) leg force <= 12 m g", "", _rows_md(pb), ""]
-    active = [s.k for s in pb.steps if s.outputs["F_max"] >= bound["F_max"] * (1 - 1e-6)]
+    active = [r["k"] for r in pb["rows"] if r["F_max"] >= bound["F_max"] * (1 - 1e-6)]
+    exceeds = pa["max_F_max"] > bound["F_max"] * (1 + 1e-6)
+    same = _same_path(pa, pb)
     md += [f"Steps where the bound is active in (b): {active or 'none'}; largest leg force in (a): "
-           f"{max(s.outputs['F_max'] for s in pa.steps):.0f} N.  With the energy-switched forces the unbounded funnel "
-           "never exceeds 12 m g, so (b) repeats (a); the thesis's (b) departs from (a) after step 2, so its unbounded "
-           "solutions must have exceeded the bound.", ""]
-    if under_bound is not None:
-        pu = funnel_transition(under_bound, e3["start"], e3["goal"], delta=DELTA)
-        md += [f"Variant: ROAs estimated under the bound too: c_i = "
-               f"{', '.join(f'{c.c:.3f}' for c in under_bound.cycles)}; the funnel then ends **{pu.status}** after "
-               f"{pu.n_steps} steps at {{{pu.final_state[0]:.3f}, {pu.final_state[1]:.3f}}} (the fixed points no longer "
-               "lie in the next cycle's ROA: above the goal cycle's energy the braking force adds to a spring force "
-               "already near 12 m g).", ""]
-        data["roa_under_bound"] = {"c": [c.c for c in under_bound.cycles], "status": pu.status, "steps": pu.n_steps}
-    data["table_iii_a"], data["table_iii_b"] = pa.rows(), pb.rows()
-    data["steps"] = {"unbounded": pa.n_steps, "bounded": pb.n_steps, "thesis_unbounded": e3["steps_unbounded"],
-                     "thesis_bounded": e3["steps_bounded"], "status_unbounded": pa.status, "status_bounded": pb.status}
+           f"{pa['max_F_max']:.0f} N, which " + ("exceeds" if exceeds else "stays within") + " 12 m g.  "
+           + ("So (b) takes the same steps as (a)" if same else "(b) departs from (a)") + "; the thesis's (b) departs "
+           "from (a) after step 2" + (", so its unbounded solutions must have exceeded the bound." if same and not exceeds
+                                      else "."), ""]
+    if "roa_under_bound" in data:
+        ub = data["roa_under_bound"]
+        md += [f"Variant: ROAs estimated under the bound too: c_i = {', '.join(f'{c:.3f}' for c in ub['c'])}; the "
+               f"funnel then ends **{ub['status']}** after {ub['steps']} steps at {{{ub['final_state'][0]:.3f}, "
+               f"{ub['final_state'][1]:.3f}}}.", ""]
 
     # -- the force structure -----------------------------------------------------------------
-    lib_free = lib.with_structure(False)
-    fa = funnel_transition(lib_free, e3["start"], e3["goal"], delta=DELTA)
-    fb = funnel_transition(lib_free, e3["start"], e3["goal"], delta=DELTA, path_max=bound, relax=RELAX)
-    p1f = funnel_transition(lib1.with_structure(False), e1["start"], e1["goal"], delta=DELTA)
-    comp = {"example 1": (p1, p1f), "example 2": (p2, p2f), "example 3 (a)": (pa, fa), "example 3 (b)": (pb, fb)}
-    srows, sdata = [], {}
+    comp = {"example 1": (p1, d1["free"]), "example 2": (d2["plan"], d2["free"]), "example 3 (a)": (pa, d3["free_a"]),
+            "example 3 (b)": (pb, d3["free_b"])}
+    srows = []
     for name, (pe, pf) in comp.items():
-        se, sf = _structure_summary(pe, box), _structure_summary(pf, box)
-        sdata[name] = {"energy_switched": se, "free": sf}
-        for lab, s in (("energy-switched", se), ("free", sf)):
+        for lab, s in (("energy-switched", pe), ("free", pf)):
             srows.append([name, lab, str(s["steps"]), s["energy"], s["mean_mcot"], s["max_F_max"],
                           str(s["steps_both_forces"]), str(s["steps_force_at_box"])])
     md += ["## The force structure", "",
            "Chosen: the energy-switched forces (Pb only above the cycle's TE, Pt only below; thesis Fig. 19), which "
            "the thesis's results clearly have (Table I's text: braking at step 0 because TE > TE*; 5.5.3: only thrust "
-           "in the first 4 steps).  With both forces free the OCLF optimum brakes and thrusts together, often at the "
-           f"{box:g} N box, and exceeds 12 m g.  The free runs switch on the same ROA estimates (valid for them: every "
+           "in the first 4 steps).  With both forces free, "
+           + "; ".join(f"{name}: {pf['steps_both_forces']} of {pf['steps']} steps brake and thrust together, "
+                       f"{pf['steps_force_at_box']} with a force at the {box:g} N box, largest leg force "
+                       f"{pf['max_F_max']:.0f} N" for name, (_, pf) in comp.items())
+           + ".  The free runs switch on the same ROA estimates (valid for them: every "
            "energy-switched control is feasible for the free problem).", "",
            table(["run", "forces", "steps", "actuator work (J)", "mean MCOT", "max leg force (N)",
                   "steps braking and thrusting", "steps with a force at the box"], srows, 4), "",
-           "(b) with free forces:", "", _rows_md(fb), ""]
-    data["structure"] = sdata
+           "(b) with free forces:", "", _rows_md(d3["free_b"]), ""]
 
     # -- figures -----------------------------------------------------------------------------
+    libs = data["libraries"]
     plt = pyplot()
     fig, ax = plt.subplots(1, 3, figsize=(16, 4.8))
-    _phase_plane(ax[0], lib1, [p1, p1f], ["energy-switched", "free forces"], e1["goal"], "Example 1 (5.5.1)")
-    _phase_plane(ax[1], lib2, [p2, p2f], ["energy-switched", "free forces"], e2["goal"], "Example 2 (Fig. 26)")
-    _phase_plane(ax[2], lib, [pa, pb, fb], ["(a) no bound", "(b) 12 m g", "(b), free forces"], e3["goal"],
+    _phase_plane(ax[0], libs["example_1"], [p1, d1["free"]], ["energy-switched", "free forces"], "Example 1 (5.5.1)")
+    _phase_plane(ax[1], libs["example_2"], [d2["plan"], d2["free"]], ["energy-switched", "free forces"],
+                 "Example 2 (Fig. 26)")
+    _phase_plane(ax[2], libs["example_3"], [pa, pb, d3["free_b"]], ["(a) no bound", "(b) 12 m g", "(b), free forces"],
                  "Example 3 (Fig. 27)")
     files.append(save_figure(fig, ctx.out / "phase_planes.png"))
-    files.append(_controls_figure([pa, pb, fb], ["(a)", "(b)", "(b) free"], ctx.out / "example3_controls.png"))
+    files.append(_controls_figure([pa, pb, d3["free_b"]], ["(a)", "(b)", "(b) free"], ctx.out / "example3_controls.png"))
     md += [figure(files[0], "Apex states step by step over the ROA ellipses V_i = c_i (shaded), fixed points (+) and "
                             "the goal cycle's total-energy line (dashed); y = l0 in grey"), "",
            figure(files[1], "Example 3: controls per step")]
