@@ -124,3 +124,78 @@ def test_a_dip_between_two_grid_states_is_located_and_called_a_graze(depth, cent
     assert r.ok
     assert r.outputs["time"] == pytest.approx(center - np.sqrt(depth), abs=1e-12)
     assert r.grazes == {"rise": 1}
+
+
+# -- a real strike that is a short dip: the swing foot clips a bump ahead of the stance foot ----------
+def _bump_walker(height: float, x_bump: float, width: float):
+    """The simplest walker's swing (eqs 2.3-2.4, gamma = 0.009) up to the first foot contact with a
+    Gaussian bump of ``height`` at ``x_bump`` (horizontal distance from the stance foot, in l): the
+    guard is the foot height over the bump, enabled once the swing foot is ahead of the hip.  The
+    section state is (theta, phi, theta_dot, phi_dot) at the start; the next state is the state at
+    contact, the output ``time`` the contact time.  Built through the declaration API."""
+    import sympy as sp
+
+    import stepmap
+    from stepmap.optim.core.step_map import StepMap
+    from stepmap.symbolic.model import ModelBuilder
+
+    b = ModelBuilder("bump_walker", "simplest walker swing to a bump", "test of the event-location contract")
+    names = ("theta", "phi", "theta_dot", "phi_dot")
+    ks = [b.section_state(n, "", (None, None), n, guess=0.0) for n in names]
+    th, ph, thd, phd = zs = sp.symbols("th ph thd phd", real=True)
+    b.enter(dict(zip(zs, ks)))
+    swing = b.numeric_phase("swing", zs, "the swing over the bump")
+    g = 0.009
+    swing.set_flow({th: thd, ph: phd, thd: sp.sin(th - g),
+                    phd: sp.sin(th - g) + (thd ** 2 - sp.cos(th - g)) * sp.sin(ph)})
+    foot_x = sp.sin(th - ph) - sp.sin(th)
+    swing.event("contact", sp.cos(th) - sp.cos(ph - th) - height * sp.exp(-((foot_x - x_bump) / width) ** 2),
+                terminal=True, enabled=sp.sin(th - ph), doc="the foot touches the bump")
+    swing.integration(1, max_duration=4.0, steps_per_scale=10)
+    swing.then(dict(zip(ks, zs)))
+    b.output("time", sp.Symbol("T_swing", real=True), "contact time")
+    return StepMap(stepmap.load_model(b.freeze()), compile=False)
+
+
+@pytest.mark.parametrize("depth", [1e-5, 3e-6])
+def test_a_strike_that_dips_briefly_ahead_of_the_stance_foot_is_caught(depth):
+    """Away from the legs' crossing (the scuff), a dip of the enabled guard is a real strike: the
+    swing foot clips a narrow bump whose top is ``depth`` above the foot's path, below the guard
+    for less than one RK step.  The step map stops there, agrees with an event-dense integration
+    to 1e-8 in contact time and state, and reports the contact as a graze."""
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import minimize_scalar
+
+    from stepmap.optim.control.walker_control import passive_cycle
+
+    c = passive_cycle()
+    start = np.array([0.0, c.state["phi"], c.state["theta_dot"], c.state["phi_dot"]])
+    g = 0.009
+    f = lambda t, z: [z[2], z[3], np.sin(z[0] - g), np.sin(z[0] - g) + (z[2] ** 2 - np.cos(z[0] - g)) * np.sin(z[1])]
+    height_of = lambda z: np.cos(z[0]) - np.cos(z[1] - z[0])
+    x_of = lambda z: np.sin(z[0] - z[1]) - np.sin(z[0])
+    # the top of the foot's arc without the bump (ahead of the hip, before the strike); start the
+    # swing so that it comes halfway between the grid states at t = 1.1 and 1.2 (h = 0.1)
+    free = solve_ivp(f, (0, 2.0), start, rtol=1e-12, atol=1e-12, method="DOP853", dense_output=True)
+    top = minimize_scalar(lambda t: -height_of(free.sol(t)), bounds=(0.5, 1.8), method="bounded",
+                          options={"xatol": 1e-10}).x
+    z0 = free.sol(top - 1.15)
+    x_bump, clearance = x_of(free.sol(top)), height_of(free.sol(top))
+    # a bump wider than the foot's travel in one RK step: the Hermite interpolant of the guard resolves it
+    # (error h^4 max|g^(4)| / 384 below the depth), as the event-location contract asks
+    width = 0.1
+    height = clearance + depth            # the bump's top just above the path
+    F = _bump_walker(height, x_bump, width)
+    guard = lambda z: height_of(z) - height * np.exp(-((x_of(z) - x_bump) / width) ** 2)
+    hit = reference.first_enabled_crossing(f, z0, guard, lambda z: np.sin(z[0] - z[1]), 4.0, 1e-4)
+    assert hit is not None                                          # at the bump, well before the strike
+    # the guard is positive at the grid states 1.1 and 1.2 and dips below zero between them
+    path = solve_ivp(f, (0, 1.2), z0, rtol=1e-12, atol=1e-12, method="DOP853", dense_output=True, max_step=1e-3)
+    gs = guard(path.sol(np.linspace(1.1, 1.2, 20001)))
+    assert hit.disabled_before == 0 and 1.1 < hit.t < 1.2
+    assert gs[0] > 0 and gs[-1] > 0 and -10 * depth < gs.min() < 0
+    r = F(z0, [], F.parameters())
+    assert r.ok
+    assert r.outputs["time"] == pytest.approx(hit.t, abs=1e-8)
+    np.testing.assert_allclose(r.next_vector, hit.z, rtol=0, atol=1e-8)
+    assert r.grazes == {"swing": 1}
