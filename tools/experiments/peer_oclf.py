@@ -11,7 +11,7 @@ import numpy as np
 from ...optim.control.oclf import OCLF, OCLFBounds
 from ...optim.control.peer import MCOT_MARGIN, PeerComparison, compare_with_peer, load_peer, local_improvement, quick_rows
 from ..bench import benchmark
-from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
+from ..reproduce import Context, Report, figure, pyplot, renders, save_figure, table, target
 
 #: published solve times (thesis 4.4.2: 131 min for 451 solves; data/peer/README.md: 596-1700 s
 #: per 105 solves)
@@ -37,19 +37,33 @@ def _rows_table(s: dict) -> str:
                  rows, 4)
 
 
-def _control_maps(cmp: PeerComparison, path):
+def _points_json(cmp: PeerComparison) -> dict:
+    """What the figures draw, per row: the start state, SNOPT's and stepmap's controls, MCOT and
+    whether each solved; and the fixed points."""
+    return {"state": cmp.peer.state.tolist(), "peer_controls": cmp.peer.controls.tolist(),
+            "peer_solved": cmp.peer.solved.tolist(), "controls": cmp.controls.tolist(), "solved": cmp.ok.tolist(),
+            "peer_mcot": cmp.peer.mcot.tolist(), "mcot": cmp.mcot.tolist(),
+            "fixed_points": [list(fp) for fp in cmp.peer.fixed_points()]}
+
+
+def _arr(v) -> np.ndarray:
+    return np.array([[np.nan if x is None else x for x in r] if isinstance(r, list) else (np.nan if r is None else r)
+                     for r in v], dtype=float)
+
+
+def _control_maps(pts: dict, path):
     plt = pyplot()
     fig, ax = plt.subplots(2, 3, figsize=(13, 7), sharex=True, sharey=True)
-    peer_ok, ok = cmp.peer.solved, cmp.ok
-    X = cmp.peer.state
+    peer_ok, ok = np.array(pts["peer_solved"], dtype=bool), np.array(pts["solved"], dtype=bool)
+    X, PU, U = _arr(pts["state"]), _arr(pts["peer_controls"]), _arr(pts["controls"])
     for j, (name, unit) in enumerate((("theta", "rad"), ("Pb", "N"), ("Pt", "N"))):
-        both = np.r_[cmp.peer.controls[peer_ok, j], cmp.controls[ok, j]]
+        both = np.r_[PU[peer_ok, j], U[ok, j]]
         vmin, vmax = float(np.nanmin(both)), float(np.nanmax(both))
-        for i, (label, U, sel) in enumerate((("SNOPT (peer)", cmp.peer.controls, peer_ok), ("stepmap", cmp.controls, ok))):
+        for i, (label, C, sel) in enumerate((("SNOPT (peer)", PU, peer_ok), ("stepmap", U, ok))):
             a = ax[i, j]
-            sc = a.scatter(X[sel, 0], X[sel, 1], c=U[sel, j], s=14, cmap="viridis", vmin=vmin, vmax=vmax)
+            sc = a.scatter(X[sel, 0], X[sel, 1], c=C[sel, j], s=14, cmap="viridis", vmin=vmin, vmax=vmax)
             a.scatter(X[~sel, 0], X[~sel, 1], marker="x", c="r", s=18, label="not solved")
-            a.plot(*np.array(cmp.peer.fixed_points()).T, "k+", ms=10)
+            a.plot(*np.array(pts["fixed_points"]).T, "k+", ms=10)
             a.set_title(f"{label}: {name} ({unit})")
             if i == 1:
                 a.set_xlabel("apex speed xdot (m/s)")
@@ -60,12 +74,13 @@ def _control_maps(cmp: PeerComparison, path):
     return save_figure(fig, path)
 
 
-def _mcot_figure(cmp: PeerComparison, path):
+def _mcot_figure(pts: dict, path):
     plt = pyplot()
-    both = cmp.peer.solved & cmp.ok
+    both = np.array(pts["peer_solved"], dtype=bool) & np.array(pts["solved"], dtype=bool)
+    peer, ours = _arr(pts["peer_mcot"])[both], _arr(pts["mcot"])[both]
     fig, ax = plt.subplots(figsize=(5.5, 4))
-    ax.plot(cmp.peer.mcot[both], cmp.mcot[both], ".", ms=4)
-    lim = [min(cmp.peer.mcot[both].min(), cmp.mcot[both].min()), cmp.peer.mcot[both].max()]
+    ax.plot(peer, ours, ".", ms=4)
+    lim = [min(peer.min(), ours.min()), peer.max()]
     ax.plot(lim, lim, "k-", lw=0.7, label="equal")
     ax.set(xlabel="SNOPT MCOT (peer)", ylabel="stepmap MCOT", title="same start states, same problem")
     ax.legend()
@@ -73,53 +88,70 @@ def _mcot_figure(cmp: PeerComparison, path):
 
 
 @target("peer-oclf", "OCLF trajectory optimisation against the published SNOPT solutions")
-def run(ctx: Context) -> Report:
+def compute(ctx: Context) -> dict:
     peer = load_peer()
     rows = quick_rows(peer, stride=5) if ctx.quick else np.arange(len(peer))
     cmp = compare_with_peer(peer, rows)
     s = cmp.summary()
     narrow = compare_with_peer(peer, rows, bounds=OCLFBounds.default(_hopper(), controls=PEER_LIKE, path_max={}))
-    sn = narrow.summary()
     ms_rows = rows[::35] if ctx.quick else rows[::15]
     ms = compare_with_peer(peer, ms_rows, formulation="multiple")
     ss = compare_with_peer(peer, ms_rows)
     sm, s1 = ms.summary(), ss.summary()
+    for summary, c in ((s1, ss), (sm, ms)):
+        summary.update(mean_iterations=_mean(c, "iterations"), mean_attempts=_mean(c, "attempts"))
     gain = local_improvement(peer, rows)
     gain = gain[np.isfinite(gain)]
     U = cmp.controls[cmp.ok]
     hi = np.array([b for _, b in (cmp.bounds["controls"][n] for n in ("Pb", "Pt"))])
-    at_bound = float(np.mean(np.any(U[:, 1:] >= hi * (1 - 1e-6), axis=1)))
-    both_forces = float(np.mean(np.all(U[:, 1:] > 10.0, axis=1)))
+    _save_rows(ctx, cmp)
+    return {**s, "quick": ctx.quick, "peer_like_bounds": narrow.summary(), "peer_like": PEER_LIKE,
+            "snopt_local_improvement": {"rows": int(gain.size), "share_improved": float(np.mean(gain > 1e-4)),
+                                        "median": float(np.median(gain)), "max": float(gain.max())},
+            "share_force_at_upper_bound": float(np.mean(np.any(U[:, 1:] >= hi * (1 - 1e-6), axis=1))),
+            "share_braking_and_thrust": float(np.mean(np.all(U[:, 1:] > 10.0, axis=1))),
+            "formulations": {"single": s1, "multiple": sm}, "mcot_margin": MCOT_MARGIN,
+            "thesis_solve_s": THESIS_SOLVE_S, "peer_solve_s": list(PEER_SOLVE_S), "points": _points_json(cmp)}
 
-    f1 = _control_maps(cmp, ctx.out / "control_maps.png")
-    f2 = _mcot_figure(cmp, ctx.out / "mcot.png")
+
+@renders("peer-oclf")
+def render(data: dict, ctx: Context) -> Report:
+    s, sn = data, data["peer_like_bounds"]
+    s1, sm = data["formulations"]["single"], data["formulations"]["multiple"]
+    gain = data["snopt_local_improvement"]
+    f1 = _control_maps(data["points"], ctx.out / "control_maps.png")
+    f2 = _mcot_figure(data["points"], ctx.out / "mcot.png")
     b = s["bounds"]
-    md = [f"{s['rows_compared']} peer rows ({'every 5th point of each level, --quick' if ctx.quick else 'all'}), "
-          f"7 fixed points, S = diag(1, 1/0.3^2), alpha = 0.9, single shooting on the exact step map (IPOPT, "
-          f"compiled NLP), each solve warm-started from the nearest solved state.  Bounds: "
+    leg = b["path_max"].get("F_max")
+    md = [f"{s['rows_compared']} peer rows ({'every 5th point of each level, --quick' if s['quick'] else 'all'}), "
+          f"{len(data['points']['fixed_points'])} fixed points, S = diag(1, 1/0.3^2), alpha = 0.9, single shooting on "
+          "the exact step map (IPOPT, compiled NLP), each solve warm-started from the nearest solved state.  Bounds: "
           f"{', '.join(f'{k} in [{lo:g}, {hi:g}]' for k, (lo, hi) in b['controls'].items())}, "
-          f"leg force <= {b['path_max'].get('F_max', float('inf')):g} N.  dMCOT = stepmap - SNOPT.", "",
+          f"leg force <= {leg if leg is not None else float('inf'):g} N.  dMCOT = stepmap - SNOPT.", "",
           _rows_table(s), "",
           f"**Criteria** (data/peer README): feasible wherever SNOPT was: {s['feasible_where_peer_feasible']:.3f} (needs 1); "
-          f"MCOT <= SNOPT + {MCOT_MARGIN:g} on {s['share_mcot_within_1e-3']:.3f} of those rows (needs >= 0.95).  "
+          f"MCOT <= SNOPT + {data['mcot_margin']:g} on {s['share_mcot_within_1e-3']:.3f} of those rows (needs >= 0.95).  "
           f"stepmap also solves {s['stepmap_solved_where_peer_failed']} of the "
           f"{s['rows'] - s['peer_solved']} rows SNOPT did not.", "",
           f"**Solve time**: median {s['median_solve_ms']:.1f} ms, p90 {s['p90_solve_ms']:.1f} ms, max "
-          f"{s['max_solve_ms']:.0f} ms a solve (one core); thesis {THESIS_SOLVE_S:g} s (4.4.2), peer "
-          f"{PEER_SOLVE_S[0]:g}-{PEER_SOLVE_S[1]:g} s (data/peer/README.md).", "",
-          "The lower costs are better local optima of the same problem, not wider bounds alone: with bounds "
-          f"inside the peer's apparent ones ({', '.join(f'{k} in [{lo:g}, {hi:g}]' for k, (lo, hi) in PEER_LIKE.items())}, "
+          f"{s['max_solve_ms']:.0f} ms a solve (one core); thesis {data['thesis_solve_s']:g} s (4.4.2), peer "
+          f"{data['peer_solve_s'][0]:g}-{data['peer_solve_s'][1]:g} s (data/peer/README.md).", "",
+          "With bounds inside the peer's apparent ones "
+          f"({', '.join(f'{k} in [{lo:g}, {hi:g}]' for k, (lo, hi) in data['peer_like'].items())}, "
           f"no leg-force bound) stepmap is feasible on {sn['feasible_where_peer_feasible']:.3f} of the SNOPT-solved rows "
-          f"with MCOT <= SNOPT + 1e-3 on {sn['share_mcot_within_1e-3']:.3f} (dMCOT median "
-          f"{sn['mcot_difference_median']:.4f}, max {sn['mcot_difference_max']:.2e}).  At V = 0 SNOPT stops at the "
+          f"with MCOT <= SNOPT + {data['mcot_margin']:g} on {sn['share_mcot_within_1e-3']:.3f} (dMCOT median "
+          f"{sn['mcot_difference_median']:.4f}, max {sn['mcot_difference_max']:.2e})"
+          + (": the lower costs are better local optima of the same problem, not wider bounds alone."
+             if sn["mcot_difference_median"] <= 0 else ".") + "  At V = 0 SNOPT stops at the "
           "passive cycle (theta*, 0, 0): there the inequality V_next <= 0 has a zero gradient, while stepmap imposes "
           "F(x*, u) = x* and moves along that curve to larger braking and thrust forces, which cost less.", "",
-          f"SNOPT's solutions are not local minima: from each of the {gain.size} SNOPT-solved rows, within +-0.01 rad "
-          f"and +-50 N of its controls, stepmap finds a lower MCOT on {np.mean(gain > 1e-4):.3f} of them (by "
-          f"{np.median(gain):.4f} median, {gain.max():.4f} at most).  stepmap's optima run into the force bounds: "
-          f"{at_bound:.3f} of its solutions have Pb or Pt at its upper bound, and {both_forces:.3f} use braking and "
-          "thrust together (above 10 N each), unlike the energy-switched pattern (Pb only above the cycle's "
-          "energy, Pt only below) of thesis Fig. 19 and the peer data.", "",
+          f"From each of the {gain['rows']} SNOPT-solved rows, within +-0.01 rad and +-50 N of its controls, stepmap "
+          f"finds a lower MCOT on {gain['share_improved']:.3f} of them (by {gain['median']:.4f} median, "
+          f"{gain['max']:.4f} at most)" + (": SNOPT's solutions are not local minima." if gain["share_improved"] > 0
+                                            else ".") + "  "
+          f"{data['share_force_at_upper_bound']:.3f} of stepmap's solutions have Pb or Pt at its upper bound, and "
+          f"{data['share_braking_and_thrust']:.3f} use braking and thrust together (above 10 N each), where the "
+          "energy-switched pattern of thesis Fig. 19 and the peer data uses one at a time.", "",
           figure(f1, "Control maps: SNOPT (top) and stepmap (bottom) over the start states of all fixed points (+); "
                      "x: not solved"), "",
           figure(f2, "MCOT per row, stepmap against SNOPT (rows both solved)"), "",
@@ -127,20 +159,13 @@ def run(ctx: Context) -> Report:
           f"({sm['rows']} rows): single shooting solved {s1['stepmap_solved']}, median {s1['median_solve_ms']:.1f} ms; "
           f"multiple shooting (optim.shooting, exact Hessian, interpreted) solved {sm['stepmap_solved']}, median "
           f"{sm['median_solve_ms']:.0f} ms, p90 {sm['p90_solve_ms']:.0f} ms; IPOPT iterations per solve "
-          f"{_mean(ss, 'iterations'):.0f} against {_mean(ms, 'iterations'):.0f}, NLP solves per row "
-          f"{_mean(ss, 'attempts'):.2f} against {_mean(ms, 'attempts'):.2f}.  Multiple shooting stalls where the "
+          f"{s1['mean_iterations']:.0f} against {sm['mean_iterations']:.0f}, NLP solves per row "
+          f"{s1['mean_attempts']:.2f} against {sm['mean_attempts']:.2f}.  Multiple shooting stalls where the "
           "stance's event order (the kink ldot = 0 before or after the ydot = 0 switch) changes between start and "
           "optimum, as it does around every nominal gait, and must re-solve in the other order; single shooting "
           f"lets the exact map's event location handle the order, and is "
-          f"{sm['median_solve_ms'] / s1['median_solve_ms']:.0f} times faster here (medians)."]
-    for summary, c in ((s1, ss), (sm, ms)):
-        summary.update(mean_iterations=_mean(c, "iterations"), mean_attempts=_mean(c, "attempts"))
-    data = {**{k: v for k, v in s.items()}, "peer_like_bounds": sn,
-            "snopt_local_improvement": {"rows": int(gain.size), "share_improved": float(np.mean(gain > 1e-4)),
-                                        "median": float(np.median(gain)), "max": float(gain.max())},
-            "share_force_at_upper_bound": at_bound, "share_braking_and_thrust": both_forces, "formulations": {"single": s1, "multiple": sm},
-            "thesis_solve_s": THESIS_SOLVE_S, "peer_solve_s": list(PEER_SOLVE_S)}
-    _save_rows(ctx, cmp)
+          f"{sm['median_solve_ms'] / s1['median_solve_ms']:.0f} times "
+          + ("faster" if sm["median_solve_ms"] > s1["median_solve_ms"] else "slower (inverse)") + " here (medians)."]
     return Report("peer-oclf", "OCLF trajectory optimisation against the published SNOPT solutions", "\n".join(md),
                   data, [f1, f2, ctx.out / "rows.csv"])
 
