@@ -76,10 +76,20 @@ def test_render_only_from_the_command_line(tmp_path, capsys, toy_targets):
     assert (tmp_path / "toy" / "report.md").read_text() == first
 
 
-def test_every_target_but_the_older_one_renders_separately():
+#: targets still registered as one whole-run function (run through the compatibility path)
+WHOLE_RUN = {"hopper-policy", "hopper-rrt", "stepping-stones", "surrogate"}
+
+
+def test_targets_not_yet_split_are_the_known_ones():
     targets = reproduce.load_targets()
-    whole = sorted(n for n, t in targets.items() if t.render is None)
-    assert whole == ["stepping-stones"] or whole == []
+    assert {n for n, t in targets.items() if t.render is None} <= WHOLE_RUN
+    assert {"fixed-points", "hopper-funnels", "peer-oclf", "walker-basin", "kuo-nominal"} <= {
+        n for n, t in targets.items() if t.render is not None}
+
+
+def test_a_whole_run_target_cannot_render_alone(tmp_path, capsys):
+    code = main(["reproduce", "stepping-stones", "--render-only", "--out", str(tmp_path)])
+    assert code == 2 and "no separate render step" in capsys.readouterr().err
 
 
 def test_fixed_points_renders_from_its_data(tmp_path):

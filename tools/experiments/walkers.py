@@ -597,7 +597,7 @@ def _family_text(rows: list[dict], fresh: list[dict], nominal_phi: float, thesis
             f"; the condition speed = {thesis['speed']} selects the nominal member.")
     if np.abs(phi).max() < 1e-8:
         text += (f"  phi0 vanishes along the whole branch (largest |phi0| {np.abs(phi).max():.1e}): the swing leg "
-                 "passes the stance leg at mid-stance in every member, so phi0 = 0 selects nothing.")
+                 "passes the stance leg at mid-stance in every member, so within the branch phi0 = 0 selects nothing.")
     else:
         text += (f"  phi0 varies along the branch ({phi.min():.2e} to {phi.max():.2e}); the nominal's is "
                  f"{nominal_phi:.2e}.")
@@ -623,6 +623,10 @@ def _family_text(rows: list[dict], fresh: list[dict], nominal_phi: float, thesis
                  + ", against " + ", ".join(f"{c['max_multiplier']:.4f}" for _, c in off)
                  + " on the nominal's branch): two branches of period-one cycles cross near there, and a sweep that "
                    "solves each speed from scratch switches between them.")
+        if all(f["max_multiplier"] < 1 < c["max_multiplier"] for f, c in off):
+            text += ("  Past the crossing the second branch is the stable one: the branches exchange stability (a "
+                     "transcritical branch point, not a fold; both branches go on through it), so phi0 = 0 is what "
+                     "tells the nominal's branch from the other.")
     else:
         text += "  Solved fresh from the default guess, every speed lands on the same branch."
     lengths = [r["step_length"] for r in rows]
