@@ -9,8 +9,8 @@ import numpy as np
 
 from ...failures import Failure
 from ...optim.core import reference
-from ...optim.learning.dataset import (RULES, FailureRules, StepDataset, literal_increment_grid, rule_variants, step_dataset,
-                              step_rows, thesis_grid)
+from ...optim.learning.dataset import (RULES, FailureRules, literal_increment_grid, rule_variants, step_dataset, step_rows,
+                                      thesis_grid)
 from ...optim.learning.feasibility import fit_success_classifier
 from ...optim.infra.parallel import executor
 from ...optim.learning.surrogate import AUX_OUTPUTS, MAP_OUTPUTS, THESIS_WITHIN_90, fit_planning_surrogate, fit_step_surrogate
