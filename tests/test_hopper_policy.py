@@ -12,7 +12,7 @@ from stepmap.tools.cli import main
 def test_reproduce_hopper_policy_quick(tmp_path):
     assert main(["reproduce", "hopper-policy", "--quick", "--out", str(tmp_path), "--workers", "1"]) == 0
     out = tmp_path / "hopper-policy"
-    data = json.loads((out / "result.json").read_text())
+    data = json.loads((out / "data.json").read_text())["data"]
     ver = data["verification"]
     assert set(ver) == {"linear", "quadratic", "network"} and all(0.0 <= v <= 1.0 for v in ver.values())
     assert data["tabulation"]["status_counts"]["solved"] + data["tabulation"]["status_counts"]["failed"] \
