@@ -34,7 +34,7 @@ def _rows(thd, cycle):
 def test_passive_cycle_matches_thesis(cycle):
     """Thesis 2.5: theta_dot_0 = -0.0593, phi_0 = -0.0532, phi_dot_0 = -0.3397, phi^- = -0.4006,
     largest multiplier 0.5891, A = 0.3711 (4 decimals, truncated)."""
-    assert cycle.converged
+    assert cycle.ok
     for ours, printed in [(cycle.state["theta_dot"], -0.0593), (cycle.state["phi"], -0.0532),
                           (cycle.state["phi_dot"], -0.3397), (cycle.controls["phi_minus"], -0.4006),
                           (abs(cycle.multipliers[0]), 0.5891),
@@ -112,7 +112,7 @@ def test_eigenvalue_controller_places_the_eigenvalue(cycle, c):
 
 def test_kuo_nominal_cycle(kuo):
     """3.5.1: a passive-swing cycle (zero hip work) at speed 0.41 with k = 2.11, periodic."""
-    assert kuo.converged and kuo.parameters["k"] == 2.11 and kuo.parameters["actuated"] == 0
+    assert kuo.ok and kuo.parameters["k"] == 2.11 and kuo.parameters["actuated"] == 0
     F = wc.walker_model("kuo_walker")
     m = F.model
     r = F(m.state_vector(kuo.state), m.control_vector(kuo.controls), m.parameter_vector(kuo.parameters))

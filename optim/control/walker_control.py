@@ -39,6 +39,7 @@ from ..core.lyapunov import check_alpha
 from ..core.model import GeneratedModel, manifest
 from ..core.step_map import StepMap, step_map
 from ...errors import InputError
+from ...status import Status
 
 RATE = "theta_dot"
 FOOT = "phi_minus"
@@ -76,11 +77,13 @@ class NominalCycle:
     outputs: dict[str, float]
     multipliers: np.ndarray = field(repr=False)
     residual: float
-    status: str
+    status: Status
+    message: str = ""
 
     @property
-    def converged(self) -> bool:
-        return self.status == "converged"
+    def ok(self) -> bool:
+        """True when the cycle was solved and its step succeeds."""
+        return self.status.ok
 
     def controlled_parameters(self, **overrides: float) -> dict[str, float]:
         """Plant parameters with the inner loop on: actuated = 1 and the second swing trajectory
@@ -91,7 +94,7 @@ class NominalCycle:
     def as_json(self) -> dict:
         return {"model": self.model, "state": self.state, "controls": self.controls, "parameters": self.parameters,
                 "outputs": self.outputs, "multipliers": [float(abs(v)) for v in self.multipliers],
-                "residual": self.residual, "status": self.status}
+                "residual": self.residual, "status": str(self.status), "message": self.message}
 
 
 def passive_cycle(model: StepMap | str = "simplest_walker", parameters: Mapping[str, float] | None = None,
@@ -102,21 +105,20 @@ def passive_cycle(model: StepMap | str = "simplest_walker", parameters: Mapping[
     params = dict(parameters or {}, actuated=0.0)
     u = m.control_vector({PUSH: push} if PUSH in m.control_names else {})
     lc = fixed_point(F, guess, u, m.parameter_vector(params))
-    status = "converged" if lc.ok else (lc.message or str(lc.status))
-    return _cycle(F, lc.state, u, m.parameter_vector(params), lc.multipliers, lc.residual, status)
+    return _cycle(F, lc.state, u, m.parameter_vector(params), lc.multipliers, lc.residual, lc.status, lc.message)
 
 
 def _cycle(F: StepMap, state: Mapping[str, float], u: np.ndarray, p: np.ndarray, multipliers, residual,
-           status) -> NominalCycle:
+           status: Status, message: str = "") -> NominalCycle:
     m = F.model
     x = m.state_vector(dict(state))
     r = F(x, u, p)
-    if not r.ok and status == "converged":
-        status = f"step failed: {r.failure.name}"
+    if not r.ok and status.ok:
+        status, message = Status.STEP_FAILED, f"step failed: {r.failure.name}"
     controls = m.named("control", u)
     controls[FOOT] = r.outputs["phi_at_strike"]
     return NominalCycle(m.name, m.named("state", x), controls, m.named("parameter", p), r.outputs,
-                        np.asarray(multipliers), float(residual), status)
+                        np.asarray(multipliers), float(residual), status, message)
 
 
 #: where the Kuo cycle search starts (a walking state; from the model's generic guess the
@@ -135,7 +137,7 @@ def kuo_nominal_cycle(speed: float = 0.41, k: float = 2.11, push_guess: float = 
     m = F.model
     p = m.parameter_vector(k=k, actuated=0.0)
     start = passive_cycle(F, {"k": k}, push=push_guess, guess=dict(guess or KUO_GUESS))
-    if not start.converged:
+    if not start.ok:
         return start
     x = m.state_vector(start.state)
     u = m.control_vector({PUSH: push_guess})
@@ -145,19 +147,23 @@ def kuo_nominal_cycle(speed: float = 0.41, k: float = 2.11, push_guess: float = 
         r = F(x, u, p)
         return (np.r_[r.next_vector - x, r.outputs["speed"] - speed] if r.ok else None), r
 
-    status, res = "max_iter", np.inf
+    status, message, res = Status.MAX_ITERATIONS, f"no convergence in {max_iter} Newton steps", np.inf
     for _ in range(max_iter):
         J = F.jacobian(x, u, p, controls=(PUSH,))
         if not J.result.ok:
-            status = f"step failed: {J.result.failure.name}"
+            status, message = Status.STEP_FAILED, f"step failed: {J.result.failure.name}"
             break
         g = np.r_[J.result.next_vector - x, J.result.outputs["speed"] - speed]
         res = float(np.abs(g).max())
         if res < tol:
-            status = "converged"
+            status, message = Status.SOLVED, ""
             break
         Jm = np.block([[J.dx_dx - np.eye(m.nx), J.dx_du[:, :1]], [J.dy_dx[iv][None, :], J.dy_du[iv, :1][None, :]]])
-        delta = np.linalg.solve(Jm, -g)
+        try:
+            delta = np.linalg.solve(Jm, -g)
+        except np.linalg.LinAlgError:
+            status, message = Status.SINGULAR, "singular Newton matrix (a fold of the family in speed?)"
+            break
         for step in 0.5 ** np.arange(16):
             xt, ut = x + step * delta[:m.nx], u.copy()
             ut[iP] += step * delta[m.nx]
@@ -166,10 +172,10 @@ def kuo_nominal_cycle(speed: float = 0.41, k: float = 2.11, push_guess: float = 
                 x, u = xt, ut
                 break
         else:
-            status = "no descent: every damped Newton step fails or increases the residual"
+            status, message = Status.FAILED, "no descent: every damped Newton step fails or increases the residual"
             break
     mult = np.linalg.eigvals(F.jacobian(x, u, p, controls=()).dx_dx)
-    return _cycle(F, m.named("state", x), u, p, mult[np.argsort(-np.abs(mult))], res, status)
+    return _cycle(F, m.named("state", x), u, p, mult[np.argsort(-np.abs(mult))], res, status, message)
 
 
 # -- the controller's model of the step ----------------------------------------------------
@@ -274,7 +280,7 @@ class WalkerController:
         if control not in (FOOT, PUSH) or control not in m.control_names:
             allowed = [c for c in (FOOT, PUSH) if c in m.control_names]
             raise InputError(f"control must be one of {allowed} for {m.name}, got {control!r}")
-        if not cycle.converged:
+        if not cycle.ok:
             raise InputError(f"cycle: the nominal cycle did not converge ({cycle.status})")
         self.cycle = cycle
         self.control = control

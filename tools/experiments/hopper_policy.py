@@ -22,7 +22,7 @@ from ...optim.control.policy import POLICY_KINDS, Policy, fit_policy, verificati
 from ...optim.core.step_map import step_map
 from ...optim.control.oclf import OCLFProblem
 from ...optim.control.tabulation import Tabulation, level_set_samples, tabulate
-from ..bench import EXTRA
+from ..bench import benchmark
 from ..reproduce import Context, Report, figure, fmt, pyplot, save_figure, table, target
 
 FIXED = (5.0, 1.3)                 # thesis 4.4.1
@@ -390,6 +390,7 @@ def _rmse(info: dict):
 
 
 # -- benchmarks ------------------------------------------------------------------------------------
+@benchmark("policy")
 def bench_policy(quick: bool) -> dict:
     """The tabulation on 2 worker processes (451 samples; --quick: 105) and policy evaluation:
     compiled call from Python, NumPy rows, and the generated C in a C loop."""
@@ -462,6 +463,3 @@ def _c_loop_ns(pol: Policy, n: int) -> float | None:
         subprocess.run([cc, "-O2", str(main), str(src), "-o", str(exe), "-lm"], check=True, capture_output=True)
         r = subprocess.run([str(exe), str(n)], check=True, capture_output=True, text=True)
         return float(r.stdout.split()[0])
-
-
-EXTRA.append(bench_policy)

@@ -20,8 +20,8 @@ from ...optim.learning.surrogate import fit_planning_surrogate, fit_step_surroga
 from ...optim.planning.realtime import RealTimePlanner, RealTimeSettings, c_output_to_stderr
 from ...optim.planning.terrain import TerrainCost, random_terrain, thesis_terrain
 from ...optim.studies.noisy_planning import noisy_planning_study
-from ..bench import EXTRA
-from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
+from ..bench import benchmark
+from ..reproduce import Context, Report, figure, pyplot, save_figure, table, renders, target
 
 #: MCOT of the three runs of 7.4.3.3 (Figs. 38-39) and the reported speed-up of surrogate MPC
 THESIS = {"baseline": 0.085, "mpc_exact": 0.092, "mpc_surrogate": 0.11, "speedup": "2 to 4"}
@@ -146,6 +146,7 @@ def _fig39(runs: dict[str, dict], path):
     return save_figure(fig, path)
 
 
+@target("stepping-stones", "ch. 7: terrain as a spline cost, NMPC with exact map and surrogate, baseline (Figs. 38-39)")
 def compute(ctx: Context) -> dict:
     """Every number of the stepping-stones report (JSON-able): the runs (summaries, inner solves,
     executed steps), the QP plugins, the noisy closed-loop study, the terrain and the settings."""
@@ -199,6 +200,7 @@ def compute(ctx: Context) -> dict:
     return data
 
 
+@renders("stepping-stones")
 def render(data: dict, ctx: Context) -> Report:
     """The report (figures and Markdown) from :func:`compute`'s ``data`` alone."""
     terrain, cfg, rt = data["terrain"], data["config"], data["realtime_settings"]
@@ -272,11 +274,7 @@ def render(data: dict, ctx: Context) -> Report:
                   data, [f for f in (f38, f39, f38b) if f is not None])
 
 
-@target("stepping-stones", "ch. 7: terrain as a spline cost, NMPC with exact map and surrogate, baseline (Figs. 38-39)")
-def run(ctx: Context) -> Report:
-    return render(compute(ctx), ctx)
-
-
+@benchmark("stepping-stones")
 def bench_mpc(quick: bool) -> dict:
     """Plan times (median, max) and MCOT of the real-time planner against the converged IPOPT
     planner on the same terrain, in the same run: surrogate, and (full bench only) the exact map."""
@@ -298,5 +296,3 @@ def bench_mpc(quick: bool) -> dict:
                                                  / out[f"{name}_realtime_plan_ms_median"])
     return out
 
-
-EXTRA.append(bench_mpc)
