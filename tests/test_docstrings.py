@@ -18,18 +18,6 @@ import stepmap.optim as so
 #: other than those of the documented set; an entry that is documented makes the test fail
 #: until it is removed here, so the set only shrinks.  Empty it module by module.
 KNOWN_UNDOCUMENTED = frozenset({
-    # core.step_map
-    "StepMap", "StepResult", "step_map",
-    # core.shooting
-    "transcribe",
-    # control.oclf, control.energy_switch, control.tabulation
-    "EnergySwitch",
-    # control.cycle_policy, control.walker_control
-    "passive_cycle", "kuo_nominal_cycle", "OCLFController", "EigenvalueController",
-    # agility.roa, agility.library, agility.compose
-    "CycleLibrary",
-    # studies.basin
-    "basins",
 })
 
 #: the sections whose entries name parameters (numpydoc's names)

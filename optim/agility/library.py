@@ -155,6 +155,8 @@ class CycleLibrary:
         A fixed diagonal for every cycle; None: the ellipse that touches y = l0 with semi-axis
         ``s1`` in speed (5.4.3) for a model with an apex section (xdot, y) and a parameter l0,
         else the model's declared S.
+    s1 : float
+        The speed semi-axis of that ground-touching ellipse (5.4.3: 1).
     energy_switch : bool, optional
         The force structure of thesis Fig. 19 (:mod:`~stepmap.optim.control.energy_switch`),
         which the thesis's funnels have; False frees every control; None (default): on for a

@@ -29,8 +29,20 @@ APEX_STATES, FORCES = ("xdot", "y"), ("Pb", "Pt")
 
 @dataclass(frozen=True)
 class EnergySwitch:
-    """TE0 and the force switch for one fixed point of a hopper model (``m``, ``g``: 1 for the
-    nondimensional hopper, whose energy is per m g l0)."""
+    """TE0 and the force switch for one fixed point of a hopper model (4.4.3.3, Fig. 19): above
+    the cycle's total energy only the braking force P^b acts, below it only the thrust P^t.
+
+    Parameters
+    ----------
+    TE0 : float
+        The fixed point's total energy (m g y + m xdot^2 / 2).
+    m, g : float
+        Mass and gravity (1 for the nondimensional hopper, whose energy is per m g l0).
+    state_index : (int, int)
+        Indices of xdot and y in the section state.
+    force_index : (int, int)
+        Indices of Pb and Pt in the controls.
+    """
 
     TE0: float
     m: float

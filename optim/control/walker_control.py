@@ -99,7 +99,24 @@ class NominalCycle:
 
 def passive_cycle(model: StepMap | str = "simplest_walker", parameters: Mapping[str, float] | None = None,
                   push: float = 0.0, guess=None) -> NominalCycle:
-    """The passive-swing fixed point (eq 2.14 with tau = 0; thesis 2.5: gamma = 0.009)."""
+    """The passive-swing fixed point (eq 2.14 with tau = 0; thesis 2.5: gamma = 0.009).
+
+    Parameters
+    ----------
+    model : StepMap or str
+        A mid-stance walker (``simplest_walker``, ``kuo_walker``).
+    parameters : mapping, optional
+        Parameter overrides (e.g. ``{"gamma": 0.01}``); the inner loop is switched off.
+    push : float
+        The push-off P for a model that has one (Kuo walker).
+    guess : mapping or sequence, optional
+        The starting mid-stance state (default: the model's declared guess).
+
+    Returns
+    -------
+    NominalCycle
+        State, phi_0^- (``controls["phi_minus"]``), multipliers, ``status`` and ``ok``.
+    """
     F = walker_model(model)
     m = F.model
     params = dict(parameters or {}, actuated=0.0)
@@ -130,7 +147,29 @@ def kuo_nominal_cycle(speed: float = 0.41, k: float = 2.11, push_guess: float = 
                       max_iter: int = 40, guess: Mapping[str, float] | None = None) -> NominalCycle:
     """The Kuo walker's passive-swing cycle with the given mid-stance-to-mid-stance speed (3.5.1):
     Newton on (theta_dot, phi, phi_dot, P) for F(x, P) = x and speed(x, P) = ``speed``, from the
-    passive fixed point at push-off ``push_guess`` (found from the state ``guess``)."""
+    passive fixed point at push-off ``push_guess`` (found from the state ``guess``).
+
+    Parameters
+    ----------
+    speed : float
+        Step length / step time of the cycle, > 0 (3.5.1: 0.41).
+    k : float
+        The hip spring constant (3.5.1: 2.11).
+    push_guess : float
+        The push-off of the starting passive cycle.
+    tol : float
+        Newton's tolerance on the residual (periodicity and speed).
+    max_iter : int
+        Newton iterations before ``Status.MAX_ITERATIONS``.
+    guess : mapping, optional
+        The starting state of the passive cycle (default :data:`KUO_GUESS`).
+
+    Returns
+    -------
+    NominalCycle
+        The cycle with its push-off ``controls["P"]``; ``status`` SINGULAR, STEP_FAILED,
+        FAILED or MAX_ITERATIONS when Newton stops without it.
+    """
     if not (np.isfinite(speed) and speed > 0):
         raise InputError(f"speed must be positive, got {speed}")
     F = walker_model("kuo_walker")
@@ -336,7 +375,21 @@ class OCLFController(WalkerController):
     ``belief`` overrides the parameters of the controller's model (e.g. gamma = 0.01 for the
     model-error study, Fig. 6).  Where the condition cannot be met (too slow to be sped up that
     much, or a push-off that would have to pull), ``infeasible="saturate"`` takes the achievable
-    control nearest to it and ``"fail"`` returns NaN (the rollout then fails with SOLVER_FAILED)."""
+    control nearest to it and ``"fail"`` returns NaN (the rollout then fails with SOLVER_FAILED).
+
+    Parameters
+    ----------
+    cycle : NominalCycle
+        The reference cycle (:func:`passive_cycle`, :func:`kuo_nominal_cycle`).
+    c : float
+        The decay: V shrinks by (1 - c) per step, in (0, 1].
+    control : {"phi_minus", "P"}
+        Foot placement or push-off.
+    belief : mapping, optional
+        Parameters the controller believes (its model), overriding the cycle's.
+    infeasible : {"saturate", "fail"}
+        What to do where the condition cannot be met.
+    """
 
     def __init__(self, cycle: NominalCycle, c: float, control: str = FOOT,
                  belief: Mapping[str, float] | None = None, infeasible: str = "saturate"):
@@ -406,6 +459,17 @@ class EigenvalueController(WalkerController):
       free, thesis A = 0.3711), which mixes in the passive swing leg's response.  Used with the
       energy map's B as printed in the thesis it gives a much smaller ``|K|``, and the controlled
       walker's eigenvalue is then A_energy - B K (0.79 for c = 0.9), not sqrt(1 - c).
+
+    Parameters
+    ----------
+    cycle : NominalCycle
+        The reference cycle.
+    c : float
+        The target decay: the closed-loop eigenvalue is sqrt(1 - c), c in (0, 1].
+    control : {"phi_minus", "P"}
+        Foot placement or push-off.
+    A : {"energy", "passive"}
+        Which A the gain uses (above).
     """
 
     def __init__(self, cycle: NominalCycle, c: float, control: str = FOOT, A: str = "energy"):

@@ -542,7 +542,28 @@ def _transcribe(module: str, schedule: Schedule, mesh: Mesh) -> StepTranscriptio
 
 
 def transcribe(model: GeneratedModel | str, schedule: Schedule, mesh: Mesh | None = None) -> StepTranscription:
-    """The multiple-shooting transcription of one step of ``model`` for ``schedule`` (cached)."""
+    """The multiple-shooting transcription of one step of ``model`` for ``schedule`` (cached):
+    each phase cut into intervals, the events as segment ends with free durations.
+
+    Parameters
+    ----------
+    model : GeneratedModel or str
+        A loaded model or a built-in name.
+    schedule : Schedule
+        The step's event order (e.g. ``trace_step(...).schedule``).
+    mesh : Mesh, optional
+        Intervals per segment and RK8 steps per interval.
+
+    Returns
+    -------
+    StepTranscription
+        Decision variables, defect and guard constraints, and the step's outputs as CasADi expressions.
+
+    Raises
+    ------
+    ValueError
+        ``schedule`` is not a :class:`Schedule`.
+    """
     m = _resolve(model)
     if not isinstance(schedule, Schedule):
         raise InputError(f"schedule must be a Schedule (e.g. trace_step(...).schedule), got {type(schedule).__name__}")

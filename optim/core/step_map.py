@@ -39,7 +39,23 @@ class StepResult:
     (:class:`~stepmap.optim.core.model.ModelFailure`); both have a ``name``.
     ``grazes`` counts, per phase, the located guard crossings that were grazes: the guard came
     back above zero within the integration step that crossed it (e.g. a swing foot that dips
-    under the ground for less than a step; see docs/design-notes.md, event location)."""
+    under the ground for less than a step; see docs/design-notes.md, event location).
+
+    Attributes
+    ----------
+    state, controls : dict of str to float
+        The step's section state and controls.
+    next_state : dict of str to float
+        x_{k+1} (NaN on failure).
+    failure : Failure or ModelFailure
+        ``Failure.NONE`` when the step succeeded.
+    outputs : dict of str to float
+        The model's declared outputs (costs, quadratures, tracked extrema).
+    durations : dict of str to float
+        Time spent in each phase.
+    grazes : dict of str to int
+        Per phase, the located guard crossings that were grazes.
+    """
 
     state: dict[str, float]
     next_state: dict[str, float]
@@ -168,7 +184,17 @@ def build_step_function(model: GeneratedModel) -> ca.Function:
 
 
 class StepMap:
-    """The exact step map of a generated model.
+    """The exact step map of a generated model (the section-to-section map x_{k+1} = F(x_k, u_k)
+    of 2.3, 4.2 and 5.2): event-located RK8 integration of every phase, compiled to C.
+
+    Parameters
+    ----------
+    model : GeneratedModel or str
+        A loaded model or a built-in name (prefer :func:`step_map`, which caches one per model).
+    compile : bool
+        Compile the CasADi functions to C (else run them interpreted, slower).
+    **options : str
+        A built-in model's options (e.g. ``switch="ldot"``).
 
     >>> F = StepMap("hopper")
     >>> r = F({"xdot": 5, "y": 1.3}, {"theta": 0.3465, "Pb": 0, "Pt": 0})
@@ -388,6 +414,8 @@ def step_map(model, **options: str) -> StepMap:
         A built-in model name (with ``options``, e.g. ``switch="ldot"``), a model from
         ``stepmap.load_model(...)`` (a user's file, module or frozen declaration), a step map
         (returned as it is) or a module printed by ``stepmap codegen``.
+    **options : str
+        A built-in model's options (e.g. ``switch="ldot"`` for the hopper).
 
     Returns
     -------

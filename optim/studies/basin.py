@@ -75,7 +75,33 @@ def slope_cycles(gammas: Sequence[float], start: float = 0.009) -> list[NominalC
 
 def basins(cycles: Sequence[NominalCycle], specs: Sequence[ControllerSettings], n_steps: int = 50, points: int = 8,
            tol: float = 1e-4, max_rounds: int = 12) -> list[Basin]:
-    """The basin of every controller at every cycle's slope (see module doc)."""
+    """The basin of every controller at every cycle's slope (2.5.1, Fig. 3; see the module doc).
+
+    Parameters
+    ----------
+    cycles : sequence of NominalCycle
+        Passive cycles, one per slope (:func:`passive_cycle`).
+    specs : sequence of ControllerSettings
+        The controllers (passive, OCLF with its c, ...), each built at every cycle.
+    n_steps : int
+        Steps a start must complete to be inside the basin.
+    points : int
+        Rates tested per side and round of the bracketing.
+    tol : float
+        Final bracket width in theta_dot, > 0.
+    max_rounds : int
+        Bracketing rounds at most.
+
+    Returns
+    -------
+    list of Basin
+        One per controller: its slices (lower, upper per slope) and area.
+
+    Raises
+    ------
+    ValueError
+        ``n_steps`` or ``points`` < 1, ``tol`` <= 0.
+    """
     if n_steps < 1 or points < 1 or not tol > 0:
         raise InputError(f"n_steps and points must be >= 1 and tol > 0, got {n_steps}, {points}, {tol}")
     cycles, specs = list(cycles), list(specs)
