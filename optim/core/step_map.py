@@ -196,6 +196,8 @@ class StepMap:
     **options : str
         A built-in model's options (e.g. ``switch="ldot"``).
 
+    Examples
+    --------
     >>> F = StepMap("hopper")
     >>> r = F({"xdot": 5, "y": 1.3}, {"theta": 0.3465, "Pb": 0, "Pt": 0})
     >>> r.failure.name, round(r.next_state["y"], 4)
