@@ -77,18 +77,18 @@ def test_render_only_from_the_command_line(tmp_path, capsys, toy_targets):
 
 
 #: targets still registered as one whole-run function (run through the compatibility path)
-WHOLE_RUN = {"hopper-policy", "hopper-rrt", "surrogate"}
+WHOLE_RUN = {"hopper-policy", "hopper-rrt"}
 
 
 def test_targets_not_yet_split_are_the_known_ones():
     targets = reproduce.load_targets()
     assert {n for n, t in targets.items() if t.render is None} == WHOLE_RUN
-    assert {"fixed-points", "hopper-funnels", "peer-oclf", "walker-basin", "kuo-nominal", "stepping-stones"} <= {
+    assert {"fixed-points", "hopper-funnels", "peer-oclf", "walker-basin", "kuo-nominal", "stepping-stones", "surrogate"} <= {
         n for n, t in targets.items() if t.render is not None}
 
 
 def test_a_whole_run_target_cannot_render_alone(tmp_path, capsys):
-    code = main(["reproduce", "surrogate", "--render-only", "--out", str(tmp_path)])
+    code = main(["reproduce", "hopper-policy", "--render-only", "--out", str(tmp_path)])
     assert code == 2 and "no separate render step" in capsys.readouterr().err
 
 

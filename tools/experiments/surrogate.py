@@ -15,7 +15,7 @@ from ...optim.learning.feasibility import fit_success_classifier
 from ...optim.infra.parallel import executor
 from ...optim.learning.surrogate import AUX_OUTPUTS, MAP_OUTPUTS, THESIS_WITHIN_90, fit_planning_surrogate, fit_step_surrogate
 from ..bench import benchmark
-from ..reproduce import Context, Report, figure, pyplot, save_figure, table, target
+from ..reproduce import Context, Report, figure, pyplot, save_figure, table, renders, target
 
 #: readings of 7.4.1 examined for their failure counts
 VARIANTS = (FailureRules(), FailureRules(backwards="apex"), FailureRules(stance_limit=4.0),
@@ -43,7 +43,9 @@ def scipy_sample(points: np.ndarray, n: int, seed: int, rtol: float = 1e-10) -> 
 
 
 @target("surrogate", "ch. 7: 100,000-step dataset (7.4.2.1), failures per rule, polynomial surrogates (7.4.2.2)")
-def run(ctx: Context) -> Report:
+def compute(ctx: Context) -> dict:
+    """The dataset, its failures per rule and under other readings of the rules, the fits, the
+    success classifier and the scipy check: numbers only (the datasets and fits are saved beside)."""
     grid = thesis_grid()
     points = grid.points()
     t0 = time.perf_counter()
@@ -54,11 +56,9 @@ def run(ctx: Context) -> Report:
     t0 = time.perf_counter()
     step_rows(points)                                        # the same steps in this process (threads)
     inprocess_s = time.perf_counter() - t0
-    files = [data.save(ctx.out / "dataset")]
+    data.save(ctx.out / "dataset")
     sp = scipy_sample(points, 40 if ctx.quick else 300, ctx.seed)
     sp_loose = scipy_sample(points, 40 if ctx.quick else 300, ctx.seed, rtol=1e-6)
-    counts = data.failure_counts()
-    failures = int((~data.ok).sum())
 
     variants = rule_variants({"thesis grid": points}, VARIANTS[1:3] + VARIANTS[4:5] if ctx.quick else VARIANTS[1:])
     variants += rule_variants({"y in 0.05 steps": literal_increment_grid().points()}, VARIANTS[:1])
@@ -71,98 +71,117 @@ def run(ctx: Context) -> Report:
     classifier.save(ctx.out / "success_classifier")
     constrained = None if ctx.quick else fit_step_surrogate(data, seed=ctx.seed,
                                                             min_values={"energy": 0.0, "t_rise": 0.0})
-
     # which reading of the rules moves the map's accuracy toward the thesis's?
-    acc_rows = []
+    readings = []
     for rules in ((FailureRules(switch="ldot"),) if ctx.quick else (FailureRules(switch="ldot"), FailureRules(backwards="apex"))):
         alt = step_dataset(points, rules)
-        q = fit_step_surrogate(alt, seed=ctx.seed).quality
-        acc_rows.append([rules.label, int(alt.ok.sum())] + [q[n].within_90pct for n in MAP_OUTPUTS + AUX_OUTPUTS])
+        qa = fit_step_surrogate(alt, seed=ctx.seed).quality
+        readings.append({"reading": rules.label, "successes": int(alt.ok.sum()),
+                         "within_90pct": {n: qa[n].within_90pct for n in NAMES}})
+    q = fit.quality
+    return {"grid": {"size": int(grid.size), "names": list(grid.names)}, "seed": ctx.seed,
+            "failures": {"total": int((~data.ok).sum()), "per_rule": data.failure_counts()},
+            "successes": int(data.ok.sum()),
+            "within_90pct": {n: q[n].within_90pct for n in NAMES}, "thesis_within_90pct": THESIS_WITHIN_90,
+            "rms": {n: q[n].rms for n in NAMES}, "max_abs_error": {n: q[n].max_abs for n in NAMES},
+            "degree": {n: fit.surrogate.polynomials[n].degree for n in NAMES},
+            "terms": {n: len(fit.surrogate.polynomials[n].exponents) for n in NAMES},
+            "box_fit_within_90pct": {n: box.quality[n].within_90pct for n in NAMES},
+            "test_points": {n: {"exact": fit.test_true[n].tolist(), "polynomial": fit.test_predicted[n].tolist()}
+                            for n in NAMES},
+            "classifier": {"accuracy": cq_.accuracy, "accepted": cq_.accepted, "accepted_failing": cq_.accepted_failing,
+                           "probability": classifier.metadata["probability"]},
+            "readings": readings,
+            "constrained_within_90pct": None if constrained is None else
+            {n: constrained.quality[n].within_90pct for n in ("energy", "t_rise")},
+            "variants": [{"input_set": v.grid, "reading": v.label, "failures": v.failures, "successes": v.successes,
+                          "per_rule": v.counts} for v in variants],
+            "timing": {"dataset_s": dataset_s, "dataset_inprocess_s": inprocess_s, "executor": type(ex).__name__,
+                       "steps": len(points), "scipy_steps_per_s": sp["steps_per_s"],
+                       "scipy_100k_two_cores_s_estimate": len(points) / sp["steps_per_s"] / 2,
+                       "scipy_rtol1e-6_steps_per_s": sp_loose["steps_per_s"],
+                       "scipy_rtol1e-6_100k_two_cores_s_estimate": len(points) / sp_loose["steps_per_s"] / 2,
+                       "scipy_rtol1e-6_max_state_error": sp_loose["max_state_error"]},
+            "scipy_check": sp}
 
-    # figures
+
+#: the fitted outputs, in the report's order
+NAMES = MAP_OUTPUTS + AUX_OUTPUTS
+
+
+@renders("surrogate")
+def render(data: dict, ctx: Context) -> Report:
+    """Figures and Markdown from ``compute``'s data alone."""
     plt = pyplot()
-    names = MAP_OUTPUTS + AUX_OUTPUTS
     fig, axes = plt.subplots(2, 4, figsize=(15, 7))
-    for ax, n in zip(axes.flat, names):
-        t, pr = fit.test_true[n], fit.test_predicted[n]
+    within, thesis = data["within_90pct"], data["thesis_within_90pct"]
+    for ax, n in zip(axes.flat, NAMES):
+        t, pr = np.asarray(data["test_points"][n]["exact"]), np.asarray(data["test_points"][n]["polynomial"])
         ax.plot(t, pr, ".", ms=1, alpha=0.3)
         lim = [min(t.min(), pr.min()), max(t.max(), pr.max())]
         ax.plot(lim, lim, "k-", lw=0.6)
         ax.plot(lim, [v * 1.1 for v in lim], "r--", lw=0.5)
         ax.plot(lim, [v * 0.9 for v in lim], "r--", lw=0.5)
-        ax.set(title=f"{n}: {100 * fit.quality[n].within_90pct:.1f}% within 10% (thesis {100 * THESIS_WITHIN_90[n]:.1f}%)",
+        ax.set(title=f"{n}: {100 * within[n]:.1f}% within 10% (thesis {100 * thesis[n]:.1f}%)",
                xlabel="exact map", ylabel="polynomial")
         ax.title.set_fontsize(8)
     axes.flat[-1].axis("off")
     fq = save_figure(fig, ctx.out / "fit_quality.png")
+    counts, variants = data["failures"]["per_rule"], data["variants"]
+    failures, successes = data["failures"]["total"], data["successes"]
     fig, ax = plt.subplots(figsize=(10, 4))
     rule_names = [r for r in RULES if r != "NON_FINITE_INPUT"]
     base_row = [counts[r] for r in rule_names]
-    all_rows = [base_row] + [[v.counts.get(r, 0) for r in rule_names] for v in variants]
-    all_labels = ["thesis grid: as generated"] + [f"{v.grid}: {v.label}" for v in variants]
+    all_rows = [base_row] + [[v["per_rule"].get(r, 0) for r in rule_names] for v in variants]
+    all_labels = ["thesis grid: as generated"] + [f"{v['input_set']}: {v['reading']}" for v in variants]
     width = 0.8 / len(all_rows)
     for k, row in enumerate(all_rows):
         ax.bar(np.arange(len(rule_names)) + k * width, row, width, label=all_labels[k])
     ax.set_xticks(np.arange(len(rule_names)) + 0.4, rule_names, rotation=15, fontsize=7)
-    ax.set(ylabel="failed steps (of 100,000)", title="failures per rule of 7.4.1 under readings of the rules")
+    ax.set(ylabel=f"failed steps (of {data['grid']['size']:,})", title="failures per rule of 7.4.1 under readings of the rules")
     ax.legend(fontsize=6)
     ff = save_figure(fig, ctx.out / "failures.png")
 
-    # report
-    q = fit.quality
-    md = [f"Dataset: {grid.size:,} inputs (ten values each of {', '.join(grid.names)}), `hopper_nondim` "
+    grid, tm, sp, cl = data["grid"], data["timing"], data["scipy_check"], data["classifier"]
+    md = [f"Dataset: {grid['size']:,} inputs (ten values each of {', '.join(grid['names'])}), `hopper_nondim` "
           f"(beta = 40, eps = 0), rules of 7.4.1 as generated (switch ydot = 0, rule 1 checked at every stance state).",
-          "", table(["", "count"], [["failed", failures], ["successful", int(data.ok.sum())]]
+          "", table(["", "count"], [["failed", failures], ["successful", successes]]
                     + [[f"{n} ({RULES[n]})", counts[n]] for n in RULES]), "",
           "The thesis's counts are withheld; these are computed. Readings of the rules:", "",
           table(["input set", "reading", "failed", "successful", *rule_names],
-                [["thesis grid", "as generated", failures, int(data.ok.sum()), *base_row]]
-                + [[v.grid, v.label, v.failures, v.successes, *[v.counts.get(r, 0) for r in rule_names]] for v in variants]),
+                [["thesis grid", "as generated", failures, successes, *base_row]]
+                + [[v["input_set"], v["reading"], v["failures"], v["successes"],
+                    *[v["per_rule"].get(r, 0) for r in rule_names]] for v in variants]),
           "", figure(ff, "Failures per rule under each reading"), "",
-          f"Time: {dataset_s:.1f} s for the dataset through the executor ({type(ex).__name__}, chunked, checkpointed) "
-          f"and {inprocess_s:.1f} s in one process (threads); scipy DOP853 at the same accuracy: "
-          f"{sp['steps_per_s']:.0f} steps/s on one core (n = {sp['n']}), i.e. about "
-          f"{len(points) / sp['steps_per_s'] / 2:.0f} s for 100,000 steps on two cores. On the scipy sample the "
+          f"Time: {tm['dataset_s']:.1f} s for the dataset through the executor ({tm['executor']}, chunked, checkpointed) "
+          f"and {tm['dataset_inprocess_s']:.1f} s in one process (threads); scipy DOP853 at the same accuracy: "
+          f"{tm['scipy_steps_per_s']:.0f} steps/s on one core (n = {sp['n']}), i.e. about "
+          f"{tm['scipy_100k_two_cores_s_estimate']:.0f} s for {tm['steps']:,} steps on two cores. On the scipy sample the "
           f"next apex states agree to {sp['max_state_error']:.1e} where both succeed and the failure codes agree on "
           f"{100 * sp['failure_agreement']:.1f}% of the rows the reference can judge. At rtol 1e-6 scipy steps "
-          f"{sp_loose['steps_per_s']:.0f}/s (about {len(points) / sp_loose['steps_per_s'] / 2:.0f} s on two cores) "
-          f"with next-apex errors up to {sp_loose['max_state_error']:.1e}.", "",
-          "Fits (75/25 split, seed %d; share of test points within 90%% accuracy):" % ctx.seed, "",
+          f"{tm['scipy_rtol1e-6_steps_per_s']:.0f}/s (about {tm['scipy_rtol1e-6_100k_two_cores_s_estimate']:.0f} s on two "
+          f"cores) with next-apex errors up to {tm['scipy_rtol1e-6_max_state_error']:.1e}.", "",
+          "Fits (75/25 split, seed %d; share of test points within 90%% accuracy):" % data["seed"], "",
           table(["output", "degree", "terms", "thesis", "stepmap", "RMS", "worst |error|", "box-fit share"],
-                [[n, fit.surrogate.polynomials[n].degree, len(fit.surrogate.polynomials[n].exponents),
-                  THESIS_WITHIN_90[n], q[n].within_90pct, q[n].rms, q[n].max_abs, box.quality[n].within_90pct]
-                 for n in names], 4), "",
+                [[n, data["degree"][n], data["terms"][n], thesis[n], within[n], data["rms"][n],
+                  data["max_abs_error"][n], data["box_fit_within_90pct"][n]] for n in NAMES], 4), "",
           "The box fit uses only the successful steps whose next apex stays in the data box (0.5 <= xdot <= 2, "
           "1.01 <= y <= 1.5), where the planner keeps every apex; the stepping-stone MPC uses it.", "",
           figure(fq, "Polynomial vs exact map on the test points (dashed: 10% band)")]
-    md += ["", f"Success classifier (cubic logistic regression on all 100,000 rows, for the planner): "
-           f"{100 * cq_.accuracy:.2f}% of the test rows classified correctly; of the {cq_.accepted} test rows it "
-           f"accepts at P >= {classifier.metadata['probability']:g}, {100 * cq_.accepted_failing:.2f}% fail."]
-    if acc_rows:
+    md += ["", f"Success classifier (cubic logistic regression on all {grid['size']:,} rows, for the planner): "
+           f"{100 * cl['accuracy']:.2f}% of the test rows classified correctly; of the {cl['accepted']} test rows it "
+           f"accepts at P >= {cl['probability']:g}, {100 * cl['accepted_failing']:.2f}% fail."]
+    if data["readings"]:
         md += ["", "Accuracy of the thesis-style fit under other readings of the rules:", "",
-               table(["reading", "successful", *names], [["as generated", int(data.ok.sum())]
-                                                         + [q[n].within_90pct for n in names]] + acc_rows, 3)]
-    if constrained is not None:
-        cq = constrained.quality
+               table(["reading", "successful", *NAMES], [["as generated", successes] + [within[n] for n in NAMES]]
+                     + [[r["reading"], r["successes"]] + [r["within_90pct"][n] for n in NAMES] for r in data["readings"]], 3)]
+    if data["constrained_within_90pct"] is not None:
+        cq = data["constrained_within_90pct"]
         md += ["", "Least squares with cvxpy constraints energy >= 0, t_rise >= 0 at every training input: "
-               + ", ".join(f"{n} {100 * cq[n].within_90pct:.1f}% (unconstrained {100 * q[n].within_90pct:.1f}%)"
-                           for n in ("energy", "t_rise"))]
-    data_json = {"failures": {"total": failures, "per_rule": counts}, "successes": int(data.ok.sum()),
-                 "within_90pct": {n: q[n].within_90pct for n in names},
-                 "thesis_within_90pct": THESIS_WITHIN_90, "rms": {n: q[n].rms for n in names},
-                 "max_abs_error": {n: q[n].max_abs for n in names},
-                 "box_fit_within_90pct": {n: box.quality[n].within_90pct for n in names},
-                 "classifier": {"accuracy": cq_.accuracy, "accepted": cq_.accepted,
-                                "accepted_failing": cq_.accepted_failing},
-                 "variants": [{"input_set": v.grid, "reading": v.label, "failures": v.failures, "successes": v.successes,
-                               "per_rule": v.counts} for v in variants],
-                 "timing": {"dataset_s": dataset_s, "dataset_inprocess_s": inprocess_s, "executor": type(ex).__name__,
-                            "scipy_steps_per_s": sp["steps_per_s"],
-                            "scipy_100k_two_cores_s_estimate": len(points) / sp["steps_per_s"] / 2,
-                            "scipy_rtol1e-6_100k_two_cores_s_estimate": len(points) / sp_loose["steps_per_s"] / 2},
-                 "scipy_check": sp}
+               + ", ".join(f"{n} {100 * cq[n]:.1f}% (unconstrained {100 * within[n]:.1f}%)" for n in ("energy", "t_rise"))]
+    files = [ctx.out / f for f in ("dataset.npz", "surrogate_thesis.npz", "surrogate_box.npz", "success_classifier.npz")]
     return Report("surrogate", "Surrogate step map: dataset, failures and polynomial fits (thesis 7.4.2)",
-                  "\n".join(md), data_json, files + [fq, ff])
+                  "\n".join(md), data, [f for f in files if f.exists()] + [fq, ff])
 
 
 @benchmark("dataset")
