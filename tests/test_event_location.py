@@ -151,7 +151,7 @@ def _bump_walker(height: float, x_bump: float, width: float):
     foot_x = sp.sin(th - ph) - sp.sin(th)
     swing.event("contact", sp.cos(th) - sp.cos(ph - th) - height * sp.exp(-((foot_x - x_bump) / width) ** 2),
                 terminal=True, enabled=sp.sin(th - ph), doc="the foot touches the bump")
-    swing.integration(1, max_duration=4.0, steps_per_scale=10)
+    swing.grid(1, max_duration=4.0, steps_per_scale=10)
     swing.then(dict(zip(ks, zs)))
     b.output("time", sp.Symbol("T_swing", real=True), "contact time")
     return StepMap(stepmap.load_model(b.freeze()), compile=False)
