@@ -214,7 +214,7 @@ def test_funnel_path_over_its_roas(tmp_path):
     lib.add((5.0, 1.3))
     lib.estimate_roas()
     plan = funnel_transition(lib, (4.20, 1.48), (5.0, 1.3))
-    assert plan.reached
+    assert plan.ok
     motion = trajectory("hopper", plan.start, [s.controls for s in plan.steps], steps=len(plan.steps))
     np.testing.assert_allclose(motion.sections, plan.states, atol=1e-9)   # the same exact steps
     out = animate_funnel(lib, plan, tmp_path / "funnel.gif", motion=motion)
