@@ -23,7 +23,7 @@ from ...optim.core.step_map import step_map
 from ...optim.control.oclf import OCLFProblem
 from ...optim.control.tabulation import Tabulation, level_set_samples, tabulate
 from ..bench import benchmark
-from ..reproduce import Context, Report, figure, fmt, pyplot, save_figure, table, target
+from ..reproduce import Context, Report, figure, fmt, pyplot, renders, save_figure, table, target
 
 FIXED = (5.0, 1.3)                 # thesis 4.4.1
 S0 = (1.0, 11.1)
@@ -111,28 +111,47 @@ def _robustness(F, pol: Policy, sz: Sizes) -> dict:
     return {"damping": damp, "noise": studies, "fig24": fig24, "ukf": ukf}
 
 
+# -- figure data ---------------------------------------------------------------------------------
+def rounded(a) -> list:
+    """``a`` as nested lists of floats rounded to 6 significant digits (NaN stays NaN)."""
+    return np.vectorize(lambda v: float(f"{v:.6g}"), otypes=[float])(np.asarray(a, dtype=float)).tolist()
+
+
+def _figure_data(tab: Tabulation, pol: Policy, fig24: dict) -> dict:
+    """What the figures draw beyond the study summaries: the tabulated controls over the start
+    states (Figs. 19-20), the ellipses V = 1 and V = 0.1 and the line TE = TE0 of the quadratic
+    policy's cycle, and the apex states of the Fig. 24 runs."""
+    ly, sw = pol.context.lyapunov, pol.switch
+    return {"tabulation": {"states": rounded(tab.states[:, :2]), "ok": tab.ok.tolist(),
+                           **{n: rounded(tab[n]) for n in ("theta", "Pb", "Pt", "mcot")}},
+            "ellipses": {"1": rounded(ly.level_set(1.0, 200)), "0.1": rounded(ly.level_set(0.1, 200))},
+            "TE0": sw.TE0, "m": sw.m, "g": sw.g,
+            "fig24": {k: {"sigmas": st.sigmas.tolist(), "states": rounded(st.states[:, 0, :, :2]),
+                          "steps": st.steps[:, 0].astype(int).tolist(), "n_steps": st.n_steps}
+                      for k, st in fig24.items()}}
+
+
 # -- figures -------------------------------------------------------------------------------------
-def _ellipse(ax, ly, c, **kw):
-    X = ly.level_set(c, 200)
+def _ellipse(ax, points, **kw):
+    X = np.array(points, dtype=float)
     ax.plot(X[:, 0], X[:, 1], **kw)
 
 
-def _te_line(ax, pol: Policy, lo=3.5, hi=6.5):
-    sw = pol.switch
+def _te_line(ax, g: dict, lo=3.5, hi=6.5):
     xd = np.linspace(lo, hi, 100)
-    ax.plot(xd, (sw.TE0 - 0.5 * sw.m * xd ** 2) / (sw.m * sw.g), "k--", lw=0.8, label="TE = TE0")
+    ax.plot(xd, (g["TE0"] - 0.5 * g["m"] * xd ** 2) / (g["m"] * g["g"]), "k--", lw=0.8, label="TE = TE0")
 
 
-def _fig19(tab: Tabulation, pol: Policy, path):
+def _fig19(g: dict, path):
     plt = pyplot()
     fig, axes = plt.subplots(1, 4, figsize=(17, 4), sharey=True)
-    ok, X = tab.ok, tab.states
-    ly = pol.context.lyapunov
+    t = g["tabulation"]
+    ok, X = np.array(t["ok"], dtype=bool), np.array(t["states"], dtype=float)
     for a, (name, unit) in zip(axes, (("theta", "rad"), ("Pb", "N"), ("Pt", "N"), ("mcot", ""))):
-        sc = a.scatter(X[ok, 0], X[ok, 1], c=tab[name][ok], s=12, cmap="viridis")
+        sc = a.scatter(X[ok, 0], X[ok, 1], c=np.array(t[name], dtype=float)[ok], s=12, cmap="viridis")
         a.scatter(X[~ok, 0], X[~ok, 1], marker="x", c="r", s=18)
-        _ellipse(a, ly, 1.0, color="0.6", lw=0.8)
-        _te_line(a, pol)
+        _ellipse(a, g["ellipses"]["1"], color="0.6", lw=0.8)
+        _te_line(a, g)
         a.set(xlim=(3.8, 6.2), ylim=(0.95, 1.65), xlabel="apex speed xdot (m/s)",
               title=f"{name} ({unit})" if unit else "MCOT")
         fig.colorbar(sc, ax=a)
@@ -145,27 +164,27 @@ def _fig21(ver: dict, path):
     plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.8), sharey=True)
     for a, kind in zip(axes, POLICY_KINDS):
-        h = ver[kind].histogram()
+        h = ver[kind]["histogram"]
         edges, shares = np.array(h["edges"]), np.array(h["shares"]) * 100
         a.bar(edges[:-1], shares, width=np.diff(edges), align="edge", edgecolor="k")
         for e, s in zip(edges[:-1], shares):
             if s >= 0.5:
                 a.text(e + 0.05, s + 1, f"{s:.0f}%", ha="center", fontsize=7)
-        a.set(xlabel="V(x_{k+1})", title=f"{kind}: {100 * ver[kind].share_below(0.1):.0f}% below 0.1 "
+        a.set(xlabel="V(x_{k+1})", title=f"{kind}: {100 * ver[kind]['share_below_0.1']:.0f}% below 0.1 "
                                         f"(thesis {100 * THESIS['share_below_0.1'][kind]:.0f}%)")
     axes[0].set_ylabel("% of start states")
     return save_figure(fig, path)
 
 
-def _fig22(damp, path):
+def _fig22(damp: dict, path):
     plt = pyplot()
-    fig, axes = plt.subplots(1, len(damp.values), figsize=(10, 3.6), sharey=True)
-    steps = np.arange(damp.V.shape[2])
-    for a, v, V in zip(axes, damp.values, damp.V):
-        a.plot(steps, np.nanmean(V, axis=0), "o-", label="mean")
-        a.plot(steps, np.nanmax(V, axis=0), "s--", label="max")
+    fig, axes = plt.subplots(1, len(damp["values"]), figsize=(10, 3.6), sharey=True)
+    for a, v, mean, peak in zip(axes, damp["values"], damp["mean_V"], damp["max_V"]):
+        steps = np.arange(len(mean))
+        a.plot(steps, np.array(mean, dtype=float), "o-", label="mean")
+        a.plot(steps, np.array(peak, dtype=float), "s--", label="max")
         a.axhline(THESIS["damping"][v], color="0.5", lw=0.8, label=f"thesis: all <= {THESIS['damping'][v]} at step 2")
-        a.set(yscale="log", xlabel="step n", title=f"c_v = {v:g} N s/m ({damp.V.shape[1]} starts)")
+        a.set(yscale="log", xlabel="step n", title=f"c_v = {v:g} N s/m ({damp['starts']} starts)")
         a.legend(fontsize=7)
     axes[0].set_ylabel("V(x_{i+n})")
     return save_figure(fig, path)
@@ -175,28 +194,31 @@ def _fig23(noise: dict, path):
     plt = pyplot()
     fig, axes = plt.subplots(len(noise), 3, figsize=(13, 2.6 * len(noise)))
     for row, (k, st) in zip(axes, noise.items()):
-        row[0].plot(st.sigmas, st.mean_steps, "o-")
+        sig, mc = st["sigmas"], st["mean_controls"]
+        row[0].plot(sig, st["mean_steps"], "o-")
         row[0].axvline(THESIS["threshold"][k], color="r", lw=0.8, label="thesis threshold")
         row[0].set(ylabel="steps (mean of 10)", xlabel=f"sigma_{k}", ylim=(0, 105))
         row[0].legend(fontsize=7)
-        row[1].plot(st.sigmas, st.mean_controls[:, 0], "o-")
+        row[1].plot(sig, np.array(mc["theta"], dtype=float), "o-")
         row[1].set(ylabel="mean theta (rad)", xlabel=f"sigma_{k}")
-        row[2].plot(st.sigmas, st.mean_controls[:, 1], "o-", label="Pb")
-        row[2].plot(st.sigmas, st.mean_controls[:, 2], "s-", label="Pt")
+        row[2].plot(sig, np.array(mc["Pb"], dtype=float), "o-", label="Pb")
+        row[2].plot(sig, np.array(mc["Pt"], dtype=float), "s-", label="Pt")
         row[2].set(ylabel="mean force (N)", xlabel=f"sigma_{k}")
         row[2].legend(fontsize=7)
     return save_figure(fig, path)
 
 
-def _fig24(fig24: dict, ly, path):
+def _fig24(g: dict, path):
     plt = pyplot()
+    fig24 = g["fig24"]
     fig, axes = plt.subplots(len(fig24), 3, figsize=(11, 3.2 * len(fig24)))
     for row, (k, st) in zip(axes, fig24.items()):
-        for a, s, X, n in zip(row, st.sigmas, st.states[:, 0], st.steps[:, 0]):
-            _ellipse(a, ly, 1.0, color="0.75", lw=3)
-            _ellipse(a, ly, 0.1, color="0.45", lw=2)
+        for a, s, X, n in zip(row, st["sigmas"], st["states"], st["steps"]):
+            X = np.array(X, dtype=float)
+            _ellipse(a, g["ellipses"]["1"], color="0.75", lw=3)
+            _ellipse(a, g["ellipses"]["0.1"], color="0.45", lw=2)
             a.plot(X[:, 0], X[:, 1], ".-", ms=4, lw=0.4)
-            a.set_title(f"sigma_{k} = {s:.3g} ({int(n)} of {st.n_steps} steps)", fontsize=9)
+            a.set_title(f"sigma_{k} = {s:.3g} ({n} of {st['n_steps']} steps)", fontsize=9)
     for a in axes[-1]:
         a.set_xlabel("xdot (m/s)")
     for a in axes[:, 0]:
@@ -208,8 +230,8 @@ def _fig_ukf(raw: dict, ukf: dict, path):
     plt = pyplot()
     fig, axes = plt.subplots(1, len(SENSOR), figsize=(10, 3.6))
     for a, k in zip(axes, SENSOR):
-        a.plot(raw[k].sigmas, raw[k].mean_steps, "o-", label="raw measurement")
-        a.plot(ukf[k].sigmas, ukf[k].mean_steps, "s-", label="UKF estimate")
+        a.plot(raw[k]["sigmas"], raw[k]["mean_steps"], "o-", label="raw measurement")
+        a.plot(ukf[k]["sigmas"], ukf[k]["mean_steps"], "s-", label="UKF estimate")
         a.axvline(THESIS["threshold"][k], color="r", lw=0.8, label="thesis threshold (raw)")
         a.set(xlabel=f"sigma_{k} ({'m/s' if k == 'xdot' else 'm'})", ylabel="steps (mean of 10)", ylim=(0, 105),
               title=f"{k} sensor noise, quadratic policy")
@@ -219,7 +241,7 @@ def _fig_ukf(raw: dict, ukf: dict, path):
 
 # -- the target ----------------------------------------------------------------------------------
 @target("hopper-policy", "OCLF tabulation, fitted policies, verification and robustness (thesis ch. 4)")
-def run(ctx: Context) -> Report:
+def compute(ctx: Context) -> dict:
     sz = Sizes.of(ctx.quick)
     F = step_map("hopper")
     t0 = time.perf_counter()
@@ -234,18 +256,21 @@ def run(ctx: Context) -> Report:
     X = verification_states(policies["linear"].context, sz.verify_n, seed=ctx.seed)
     ver = {k: verify(p, X) for k, p in policies.items()}
     rob = _robustness(F, policies["quadratic"], sz)
+    return {**_data(tab, free, t_tab, peer, policies, ver, rob), "quick": ctx.quick, "seed": ctx.seed,
+            "sizes": {"levels": sz.levels, "points": sz.points, "verify_n": sz.verify_n},
+            "figures": _figure_data(tab, policies["quadratic"], rob["fig24"])}
 
-    ly = policies["quadratic"].context.lyapunov
-    files = [_fig19(tab, policies["quadratic"], ctx.out / "fig19_controls.png"),
-             _fig21(ver, ctx.out / "fig21_verification.png"),
-             _fig22(rob["damping"], ctx.out / "fig22_damping.png"),
-             _fig23(rob["noise"], ctx.out / "fig23_noise.png"),
-             _fig24(rob["fig24"], ly, ctx.out / "fig24_lyapunov.png"),
-             _fig_ukf(rob["noise"], rob["ukf"], ctx.out / "ukf_sensor.png")]
-    data = _data(tab, free, t_tab, peer, policies, ver, rob)
-    md = _markdown(ctx, sz, data, files)
+
+@renders("hopper-policy")
+def render(data: dict, ctx: Context) -> Report:
+    files = [_fig19(data["figures"], ctx.out / "fig19_controls.png"),
+             _fig21(data["verification_details"], ctx.out / "fig21_verification.png"),
+             _fig22(data["damping"], ctx.out / "fig22_damping.png"),
+             _fig23(data["noise"], ctx.out / "fig23_noise.png"),
+             _fig24(data["figures"], ctx.out / "fig24_lyapunov.png"),
+             _fig_ukf(data["noise"], data["ukf"], ctx.out / "ukf_sensor.png")]
     return Report("hopper-policy", "Hopper: tabulated OCLF control, fitted policies, verification and robustness "
-                  "(thesis ch. 4)", md, data,
+                  "(thesis ch. 4)", _markdown(data, files), data,
                   files + [ctx.out / "table-structured.csv", ctx.out / "table-unstructured.csv"])
 
 
@@ -281,14 +306,15 @@ def _data(tab, free, t_tab, peer, policies, ver, rob) -> dict:
     }
 
 
-def _markdown(ctx: Context, sz: Sizes, d: dict, files) -> str:
+def _markdown(d: dict, files) -> str:
     T = d["tabulation"]
     pu, ps = d["peer"]["unstructured"], d["peer"]["structured"]
     ba, bu = T["bound_activity"], d["tabulation_unstructured"]["bound_activity"]
     V = d["verification_details"]
+    sz = d["sizes"]
     lines = [
         f"Fixed point {{{FIXED[0]:g}, {FIXED[1]:g}}}, S0 = diag({S0[0]:g}, {S0[1]:g}), alpha = {ALPHA}; "
-        f"{'--quick: ' if ctx.quick else ''}{sz.levels} level sets V = c (c = 0 ... 1) x {sz.points} points = "
+        f"{'--quick: ' if d['quick'] else ''}{sz['levels']} level sets V = c (c = 0 ... 1) x {sz['points']} points = "
         f"{T['samples']} start states (thesis 4.4.2: 451 = 11 x 41).  OCLF solves: single shooting on the exact "
         "step map (IPOPT), energy-switched structure (Pt = 0 above TE0, Pb = 0 below, both 0 at TE0), bounds "
         "theta in [0, 0.6] rad, Pb, Pt in [0, 3000] N, leg force <= 10 kN.", "",
@@ -313,7 +339,7 @@ def _markdown(ctx: Context, sz: Sizes, d: dict, files) -> str:
               for k in d["thresholds_ukf"]],
         ], 3), "",
         "A threshold equal to the grid's last sigma means no run failed anywhere on the grid "
-        f"({', '.join(f'{k} up to {SIGMAS[k][sz.grid][-1]:g}' for k in SIGMAS)}).", "",
+        f"({', '.join(k + ' up to ' + format(st['sigmas'][-1], 'g') for k, st in d['noise'].items())}).", "",
         "## Energy-switched structure", "",
         "Without the structure the OCLF optimum uses braking and thrust together and runs into the force bounds; "
         "the published SNOPT solutions (data/peer) never do.  The same peer problems (S = diag(1, 1/0.3^2)) solved "
@@ -343,7 +369,7 @@ def _markdown(ctx: Context, sz: Sizes, d: dict, files) -> str:
         "layers' read as 12 hidden neurons; its 484 parameters are not reproduced by any layout we found).  "
         "Policies are saved as `policy_<kind>.npz/.json` and printed as C (`policy_<kind>.c`).", "",
         "## Verification (Fig. 21)", "",
-        f"{sz.verify_n} start states uniformly inside V <= 1 (seed {ctx.seed}), one exact step with each policy.", "",
+        f"{sz['verify_n']} start states uniformly inside V <= 1 (seed {d['seed']}), one exact step with each policy.", "",
         table(["policy", "V < 0.1", "thesis", "V < 0.2", "V < 0.3", "V decreased", "failed", "V_next max"],
               [[k, V[k]["share_below_0.1"], THESIS["share_below_0.1"][k], V[k]["share_below_0.2"],
                 V[k]["share_below_0.3"], V[k]["share_decreased"], str(V[k]["failed"]), V[k]["V_next_max"]]
