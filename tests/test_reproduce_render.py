@@ -77,7 +77,7 @@ def test_render_only_from_the_command_line(tmp_path, capsys, toy_targets):
 
 
 #: targets still registered as one whole-run function (run through the compatibility path)
-WHOLE_RUN = {"hopper-policy", "hopper-rrt", "surrogate"}
+WHOLE_RUN = {"surrogate"}
 
 
 def test_targets_not_yet_split_are_the_known_ones():
