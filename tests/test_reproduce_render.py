@@ -76,20 +76,15 @@ def test_render_only_from_the_command_line(tmp_path, capsys, toy_targets):
     assert (tmp_path / "toy" / "report.md").read_text() == first
 
 
-#: targets still registered as one whole-run function (run through the compatibility path)
-WHOLE_RUN = {"hopper-policy", "hopper-rrt"}
-
-
-def test_targets_not_yet_split_are_the_known_ones():
+def test_every_target_computes_then_renders():
     targets = reproduce.load_targets()
-    assert {n for n, t in targets.items() if t.render is None} == WHOLE_RUN
-    assert {"fixed-points", "hopper-funnels", "peer-oclf", "walker-basin", "kuo-nominal", "stepping-stones", "surrogate"} <= {
-        n for n, t in targets.items() if t.render is not None}
+    assert len(targets) >= 14 and all(t.render is not None for t in targets.values())
 
 
-def test_a_whole_run_target_cannot_render_alone(tmp_path, capsys):
-    code = main(["reproduce", "hopper-policy", "--render-only", "--out", str(tmp_path)])
-    assert code == 2 and "no separate render step" in capsys.readouterr().err
+def test_a_target_without_a_render_is_refused(monkeypatch):
+    monkeypatch.setitem(reproduce.REGISTRY, "no-render", reproduce.Target("no-render", "", lambda ctx: {}))
+    with pytest.raises(RuntimeError, match="without a render.*no-render"):
+        reproduce.load_targets()
 
 
 def test_fixed_points_renders_from_its_data(tmp_path):

@@ -59,10 +59,8 @@ class Report:
 
 @dataclass(frozen=True)
 class Target:
-    """A registered experiment: ``compute(ctx) -> dict`` and ``render(data, ctx) -> Report``.
-
-    A target registered without a render is an older whole-run function ``run(ctx) -> Report``;
-    it runs as before and cannot be rendered alone."""
+    """A registered experiment: ``compute(ctx) -> dict`` and ``render(data, ctx) -> Report``
+    (every target has both; :func:`load_targets` refuses one without a render)."""
 
     name: str
     summary: str
@@ -109,9 +107,18 @@ def renders(name: str):
 
 
 def load_targets() -> dict[str, Target]:
-    """Every registered target (importing the experiment modules registers them)."""
+    """Every registered target (importing the experiment modules registers them).
+
+    Raises
+    ------
+    RuntimeError
+        A target registered without a render (a programming error in an experiment module).
+    """
     for mod in TARGET_MODULES:
         importlib.import_module(mod)
+    missing = sorted(n for n, t in REGISTRY.items() if t.render is None)
+    if missing:
+        raise RuntimeError(f"reproduce targets without a render (register one with @renders): {', '.join(missing)}")
     return REGISTRY
 
 
@@ -153,11 +160,6 @@ def run_target(name: str, ctx: Context) -> Report:
         _remove_empty(created)     # a failed run leaves no empty folder behind (checkpoints stay)
         raise
     seconds = time.perf_counter() - t0
-    if t.render is None:           # an older whole-run target: it has rendered already
-        report = result
-        report.seconds = seconds
-        write_json(out / DATA_FILE, {"target": name, "seconds": seconds, "data": report.data})
-        return _write_report(out, report)
     write_json(out / DATA_FILE, {"target": name, "seconds": seconds, "data": result})
     return render_target(name, sub)
 
@@ -179,8 +181,6 @@ def render_target(name: str, ctx: Context) -> Report:
     """
     t = _lookup(name)
     path = Path(ctx.out) / DATA_FILE
-    if t.render is None:
-        raise InputError(f"--render-only: target {name!r} has no separate render step")
     if not path.is_file():
         raise InputError(f"--render-only: no {DATA_FILE} in {ctx.out}; run `stepmap reproduce {name}` first")
     try:
@@ -229,6 +229,14 @@ def _relink(markdown: str, sub: str) -> str:
 
 
 # -- Markdown helpers ----------------------------------------------------------------------
+def rounded(a) -> list:
+    """``a`` as nested lists of floats rounded to 6 significant digits (NaN stays NaN): figure
+    arrays kept in a target's data without bloating ``data.json``."""
+    import numpy as np
+
+    return np.vectorize(lambda v: float(f"{v:.6g}"), otypes=[float])(np.asarray(a, dtype=float)).tolist()
+
+
 def fmt(v, digits: int = 4) -> str:
     if v is None:
         return "—"

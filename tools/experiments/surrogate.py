@@ -15,7 +15,7 @@ from ...optim.learning.feasibility import fit_success_classifier
 from ...optim.infra.parallel import executor
 from ...optim.learning.surrogate import AUX_OUTPUTS, MAP_OUTPUTS, THESIS_WITHIN_90, fit_planning_surrogate, fit_step_surrogate
 from ..bench import benchmark
-from ..reproduce import Context, Report, figure, pyplot, save_figure, table, renders, target
+from ..reproduce import Context, Report, figure, pyplot, save_figure, table, renders, rounded, target
 
 #: readings of 7.4.1 examined for their failure counts
 VARIANTS = (FailureRules(), FailureRules(backwards="apex"), FailureRules(stance_limit=4.0),
@@ -87,7 +87,7 @@ def compute(ctx: Context) -> dict:
             "degree": {n: fit.surrogate.polynomials[n].degree for n in NAMES},
             "terms": {n: len(fit.surrogate.polynomials[n].exponents) for n in NAMES},
             "box_fit_within_90pct": {n: box.quality[n].within_90pct for n in NAMES},
-            "test_points": {n: {"exact": fit.test_true[n].tolist(), "polynomial": fit.test_predicted[n].tolist()}
+            "test_points": {n: {"exact": rounded(fit.test_true[n]), "polynomial": rounded(fit.test_predicted[n])}
                             for n in NAMES},
             "classifier": {"accuracy": cq_.accuracy, "accepted": cq_.accepted, "accepted_failing": cq_.accepted_failing,
                            "probability": classifier.metadata["probability"]},
