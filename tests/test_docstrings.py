@@ -14,12 +14,6 @@ import pytest
 
 import stepmap.optim as so
 
-#: entry points whose docstrings do not document their signature yet, all defined in modules
-#: other than those of the documented set; an entry that is documented makes the test fail
-#: until it is removed here, so the set only shrinks.  Empty it module by module.
-KNOWN_UNDOCUMENTED = frozenset({
-})
-
 #: the sections whose entries name parameters (numpydoc's names)
 PARAMETER_SECTIONS = ("Parameters", "Other Parameters")
 ATTRIBUTE_SECTIONS = ("Attributes",)
@@ -94,19 +88,12 @@ def entry_points():
 
 
 # -- the front door ----------------------------------------------------------------------------
-@pytest.mark.parametrize("name", sorted(set(so.__all__) - KNOWN_UNDOCUMENTED))
+@pytest.mark.parametrize("name", sorted(so.__all__))
 def test_entry_point_documents_its_signature(name):
     obj = getattr(so, name)
     assert callable(obj), f"{name} is in stepmap.optim.__all__ but not callable"
     assert obj.__doc__ and inspect.cleandoc(obj.__doc__).splitlines()[0].strip(), f"{name}: no summary line"
     assert not problems(obj), f"stepmap.optim.{name}: " + "; ".join(problems(obj))
-
-
-@pytest.mark.parametrize("name", sorted(KNOWN_UNDOCUMENTED))
-def test_known_undocumented_is_not_stale(name):
-    assert name in so.__all__, f"{name} is in KNOWN_UNDOCUMENTED but no longer an entry point: remove it"
-    assert problems(getattr(so, name)), (f"stepmap.optim.{name} is documented now: remove it from "
-                                         "KNOWN_UNDOCUMENTED in tests/test_docstrings.py")
 
 
 # -- the checker itself ------------------------------------------------------------------------
@@ -193,8 +180,6 @@ def test_checker_agrees_with_numpydoc():
     parser, is installed), so a section numpydoc would misread is not passed here."""
     docscrape = pytest.importorskip("numpydoc.docscrape")
     for name, obj in entry_points():
-        if name in KNOWN_UNDOCUMENTED:
-            continue
         doc = docscrape.NumpyDocString(inspect.cleandoc(obj.__doc__ or ""))
         theirs = {n.strip() for s in (*PARAMETER_SECTIONS, *ATTRIBUTE_SECTIONS) for p in doc[s]
                   for n in p.name.split(",") if n.strip()}

@@ -408,7 +408,8 @@ def test_a_failed_command_creates_no_output_folder(tmp_path, capsys, monkeypatch
         raise InputError("--scheduler tcp://nowhere: no Dask scheduler answered")
 
     reproduce.load_targets()
-    monkeypatch.setitem(reproduce.REGISTRY, "always-fails", reproduce.Target("always-fails", "test", fails))
+    monkeypatch.setitem(reproduce.REGISTRY, "always-fails", reproduce.Target("always-fails", "test", fails,
+                                                                               lambda data, ctx: None))
     code, _, err = run(capsys, "reproduce", "always-fails", "--out", str(tmp_path / "new" / "out"))
     assert code == 2 and "no Dask scheduler" in err
     assert list(tmp_path.iterdir()) == []
