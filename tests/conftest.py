@@ -53,3 +53,23 @@ def classifier(thesis_dataset):
     from stepmap.optim.learning.feasibility import fit_success_classifier
 
     return fit_success_classifier(thesis_dataset, seed=0)
+
+
+@pytest.fixture
+def renders_from_data(tmp_path):
+    """``check(name, out)``: the report of target ``name`` computed into folder ``out`` is rendered
+    again from a copy of its ``data.json`` alone, in a fresh folder and another context, and must
+    give the same Markdown."""
+    import shutil
+
+    from stepmap.tools.reproduce import Context, render_target
+
+    def check(name, out):
+        fresh = tmp_path / "rendered-again" / name
+        fresh.mkdir(parents=True)
+        shutil.copy(out / "data.json", fresh / "data.json")
+        again = render_target(name, Context(out=fresh, quick=False, seed=99))
+        assert (fresh / "report.md").read_text() == (out / "report.md").read_text()
+        return again
+
+    return check

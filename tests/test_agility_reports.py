@@ -9,8 +9,9 @@ from stepmap.tools.cli import main
 
 
 @pytest.mark.slow
-def test_hopper_funnels_json(tmp_path, capsys):
+def test_hopper_funnels_json(tmp_path, capsys, renders_from_data):
     assert main(["reproduce", "hopper-funnels", "--quick", "--out", str(tmp_path), "--json", "--workers", "1"]) == 0
+    renders_from_data("hopper-funnels", tmp_path / "hopper-funnels")
     d = json.loads(capsys.readouterr().out)
     assert len(d["table_ii"]) == 5
     for r in d["table_ii"]:
@@ -21,8 +22,9 @@ def test_hopper_funnels_json(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_hopper_rrt_json(tmp_path, capsys):
+def test_hopper_rrt_json(tmp_path, capsys, renders_from_data):
     assert main(["reproduce", "hopper-rrt", "--quick", "--out", str(tmp_path), "--json", "--workers", "2"]) == 0
+    renders_from_data("hopper-rrt", tmp_path / "hopper-rrt")
     d = json.loads(capsys.readouterr().out)
     assert set(d["generalisation"]) == {"{3.5, 1.3}", "{2, 1.7}", "{7, 1.3}"}
     assert all(0 <= g["share_V1_below_0.3"] <= 1 for g in d["generalisation"].values())

@@ -9,9 +9,10 @@ from stepmap.optim.control.tabulation import Tabulation
 from stepmap.tools.cli import main
 
 
-def test_reproduce_hopper_policy_quick(tmp_path):
+def test_reproduce_hopper_policy_quick(tmp_path, renders_from_data):
     assert main(["reproduce", "hopper-policy", "--quick", "--out", str(tmp_path), "--workers", "1"]) == 0
     out = tmp_path / "hopper-policy"
+    renders_from_data("hopper-policy", out)
     data = json.loads((out / "data.json").read_text())["data"]
     ver = data["verification"]
     assert set(ver) == {"linear", "quadratic", "network"} and all(0.0 <= v <= 1.0 for v in ver.values())

@@ -13,9 +13,10 @@ def test_targets_are_registered():
     assert {"surrogate", "stepping-stones"} <= set(targets)
 
 
-def test_surrogate_quick_json(tmp_path, capsys):
+def test_surrogate_quick_json(tmp_path, capsys, renders_from_data):
     assert main(["reproduce", "surrogate", "--quick", "--out", str(tmp_path), "--workers", "2", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
+    renders_from_data("surrogate", tmp_path / "surrogate")
     per_rule = data["failures"]["per_rule"]
     for rule in ("FELL_BACKWARDS", "BELOW_GROUND", "TOOK_OFF_DOWNWARDS", "APEX_BELOW_LEG_LENGTH"):
         assert rule in per_rule
@@ -32,7 +33,7 @@ def test_surrogate_quick_json(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_stepping_stones_quick_json(tmp_path, capsys):
+def test_stepping_stones_quick_json(tmp_path, capsys, renders_from_data):
     assert main(["reproduce", "stepping-stones", "--quick", "--out", str(tmp_path), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     for run in ("baseline", "mpc_exact", "mpc_surrogate"):
@@ -46,10 +47,4 @@ def test_stepping_stones_quick_json(tmp_path, capsys):
         assert r["status"] == "solved" and len(r["initial_plan_ms"]) == 1          # the first plan, apart
         assert r["plans"] == len(r["executed"]["x"])
     assert data["noisy_study"]["runs"] == 20
-    # the report is rendered from the data alone: the JSON read back renders the same Markdown
-    from stepmap.tools.experiments.stepping_stones import render
-    from stepmap.tools.reproduce import Context
-
-    (tmp_path / "again").mkdir()
-    again = render(data, Context(out=tmp_path / "again", quick=True))
-    assert again.markdown in (tmp_path / "stepping-stones" / "report.md").read_text()
+    renders_from_data("stepping-stones", tmp_path / "stepping-stones")    # the report from its data alone

@@ -90,11 +90,3 @@ def test_a_target_without_a_render_is_refused(monkeypatch):
 def test_fixed_points_renders_from_its_data(tmp_path):
     first, again = rendered_again("fixed-points", tmp_path, Context(out=tmp_path / "run", quick=True, seed=0))
     assert first == again and "simplest_walker theta_dot0" in first
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(n for n, t in reproduce.load_targets().items()
-                                        if t.render is not None and n != "fixed-points"))
-def test_target_renders_from_its_data(name, tmp_path):
-    first, again = rendered_again(name, tmp_path, Context(out=tmp_path / "run", quick=True, seed=1, workers=1))
-    assert first == again
