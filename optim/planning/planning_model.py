@@ -90,7 +90,7 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
     F : StepMap, optional
         The hopper's step map (default ``step_map("hopper_nondim")``).
     eps : float
-        Smoothing of |a| in the actuator energy, sqrt(a^2 + eps^2), > 0.
+        Smoothing of ``|a|`` in the actuator energy, ``sqrt(a^2 + eps^2)``, > 0.
     classifier : SuccessClassifier, optional
         The same margin constraint as the surrogate's (the same feasible set).
     name : str

@@ -134,7 +134,7 @@ class MultipleShooting:
     mesh : Mesh
         Intervals per segment and RK8 steps per interval.
     split_kinks : bool
-        Shoot across the kinks of absolute values (e.g. |P| in an energy cost) as segment ends,
+        Shoot across the kinks of absolute values (e.g. ``|P|`` in an energy cost) as segment ends,
         so that each segment's NLP functions are smooth.
     """
 
