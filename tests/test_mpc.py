@@ -150,9 +150,9 @@ def test_named_constraint_rows_partition_g_and_carry_the_bounds(surrogate_planni
     nlp = Planner(surrogate_planning_model, TerrainCost(short_terrain()), cfg).nlp(3)
     rows = nlp.rows
     n = int(nlp.g.numel())
-    covered = np.concatenate([np.arange(n)[r] for r in rows.values()])
-    np.testing.assert_array_equal(covered, np.arange(n))                  # blocks in order, no gap, no overlap
-    assert [rows[k].stop - rows[k].start for k in ("dynamics", "positions", "terminal", "step_length",
+    covered = np.sort(np.concatenate([np.arange(n)[r] for r in rows.values()]))
+    np.testing.assert_array_equal(covered, np.arange(n))                  # every row once, no gap, no overlap
+    assert [len(rows[k]) for k in ("dynamics", "positions", "terminal", "step_length",
                                                     "takeoff_speed", "margin")] == [6, 3, 1, 3, 3, 3]
     np.testing.assert_array_equal(nlp.lbg[rows["step_length"]], cfg.step_length[0])
     np.testing.assert_array_equal(nlp.ubg[rows["step_length"]], cfg.step_length[1])

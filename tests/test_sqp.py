@@ -37,8 +37,9 @@ def test_every_plan_has_a_status_and_accepted_real_time_plans_converged(realtime
         assert plan.ok
         if plan.solver.startswith("realtime"):
             realtime += 1
-            first = plan.candidates[0]
-            assert first.ok and first.status is Status.SOLVED and first.message == "Solve_Succeeded"
+            *failed, accepted = plan.candidates                # one candidate per start tried
+            assert accepted.ok and accepted.status is Status.SOLVED and accepted.message == "Solve_Succeeded"
+            assert all(not c.ok for c in failed) and len(failed) <= 1
             # the executed foothold is the planned one, on a stone with the planner's clearance
             assert step.foothold == pytest.approx(plan.footholds[0], abs=1e-9)
             assert planner.cost.terrain.on_stone(step.foothold, clearance)
@@ -84,14 +85,35 @@ def test_step_count_keeps_n_and_drops_a_step_near_the_goal(realtime_run, planner
 
 def test_shift_multipliers_drops_the_first_step_and_repeats_the_last(planner):
     nlp3 = planner.nlp(3)
-    n = 6 * 3 + int(ca.DM(nlp3.lbg).numel())
+    n = 6 * 3 + len(nlp3.lbg)
     lam = np.arange(n, dtype=float)
     out = nlp3.shift_multipliers(lam, 3)
     assert out["lam_x0"].shape == (18,) and out["lam_g0"].shape == (len(nlp3.lbg),)
-    np.testing.assert_array_equal(out["lam_x0"][:9], [3, 4, 5, 6, 7, 8, 6, 7, 8])      # controls of steps 2, 3, 3
-    np.testing.assert_array_equal(out["lam_x0"][9:15], [11, 12, 13, 14, 13, 14])      # apex states
-    terminal = 18 + 6 + 3                                                              # after dynamics, positions
-    assert out["lam_g0"][9] == lam[terminal]
+    np.testing.assert_array_equal(out["lam_x0"], np.r_[6:12, 12:18, 12:18])          # stages 2, 3, 3
+    rows = nlp3.stage_rows
+    np.testing.assert_array_equal(out["lam_g0"][:-1], 18 + np.r_[rows:2 * rows, 2 * rows:3 * rows, 2 * rows:3 * rows])
+    assert out["lam_g0"][-1] == lam[-1]                                                # the terminal row's
+    longer = planner.nlp(4).shift_multipliers(lam, 3)                                  # one step more
+    np.testing.assert_array_equal(longer["lam_x0"], np.r_[6:12, 12:18, 12:18, 12:18])
+
+
+def test_the_nlp_is_in_stage_order_for_structure_exploiting_qp_solvers(planner):
+    """HPIPM's stage k is (x_k, u_k): the apex state and position before step k + 1 (none before
+    the first) and that step's controls, so in the decision vector [u_1 z_1 X_1 u_2 ...] it is
+    the entries [6k - 3, 6k + 3).  The constraint rows of stage k depend on stage k and, in the
+    gap, on the next state only; the Hessian of the Lagrangian is block-diagonal by stage
+    (PlanNLP's docstring)."""
+    nlp = planner.nlp(3)
+    stage_of = lambda c: (c + 3) // 6                                                  # noqa: E731
+    rows = nlp.stage_rows
+    J = ca.jacobian(nlp.g, nlp.w).sparsity()
+    for r, c in zip(*J.get_triplet()):
+        stage = min(r // rows, 3)                                                      # the terminal row: stage 3
+        assert stage_of(c) == stage or (stage_of(c) == stage + 1 and r % rows < 3), (r, c)
+    lam = (ca.SX if isinstance(nlp.w, ca.SX) else ca.MX).sym("lam", nlp.g.numel())
+    H = ca.hessian(nlp.f + ca.dot(lam, nlp.g), nlp.w)[0].sparsity()
+    assert all(stage_of(r) == stage_of(c) for r, c in zip(*H.get_triplet()))
+    assert nlp.stages == {"N": 3, "nx": [0, 3, 3, 3], "nu": [3, 3, 3, 0], "ng": [rows - 3] * 3 + [1]}
 
 
 def test_bad_settings_are_value_errors():

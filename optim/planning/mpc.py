@@ -216,57 +216,72 @@ class InnerSolve:
 
 
 class PlanNLP:
-    """The NLP of eq 7.3 for a fixed N.  Decision vector [u_1..u_N, z_1..z_N, X_1..X_N] (controls,
-    apex states and apex positions relative to x_0, all multiple-shooting variables so that the
-    Hessian is block-sparse), divided by ``scale``; parameters [xdot_0, y_0, x_0, d]."""
+    """The NLP of eq 7.3 for a fixed N, in stage order (the layout of an optimal control problem,
+    which structure-exploiting QP solvers such as HPIPM read: variables [x_0 u_0 x_1 u_1 ... x_N],
+    constraints [gap_0 lincon_0 gap_1 lincon_1 ... lincon_N]).
+
+    Stage i (0 <= i < N) holds the controls u_{i+1} of step i + 1 and, after them, the state
+    reached by that step: the apex state z_{i+1} and the apex position X_{i+1} relative to x_0
+    (multiple-shooting variables, so that the Hessian is block-diagonal by stage); the state before
+    the first step, (z_0, 0), is the parameter.  Decision vector [u_1 z_1 X_1 u_2 z_2 X_2 ...],
+    divided by ``scale``; parameters [xdot_0, y_0, x_0, d].  The constraints of stage i: the gap
+    (F(z_i, u_{i+1}) - z_{i+1}, X_i + L_{i+1} - X_{i+1}), then the step length L_{i+1}, the
+    take-off speed and the model's margin, all functions of stage i alone; the terminal row
+    X_N - d last.  ``rows`` names the constraint rows of each kind."""
+
+    STAGE = 6                                     #: variables per stage: controls (3), z (2), X (1)
 
     def __init__(self, model: PlanningModel, cost: TerrainCost, cfg: PlannerSettings, N: int):
         S = model.symbolic
         self.N, self.cfg, self.model = N, cfg, model
         # decision variables scaled to O(1): the forces by their upper bounds
         ul, uu = cfg.u_bounds
-        self.scale = np.concatenate([np.tile(np.maximum(np.abs(uu), 1.0), N), np.ones(3 * N)])
-        w = S.sym("w", 6 * N)
-        wp = w * ca.DM(self.scale)
-        U, Z, X = ca.reshape(wp[:3 * N], 3, N), ca.reshape(wp[3 * N:5 * N], 2, N), wp[5 * N:]
+        self.scale = np.tile(np.concatenate([np.maximum(np.abs(uu), 1.0), np.ones(3)]), N)
+        w = S.sym("w", self.STAGE * N)
+        wp = ca.reshape(w * ca.DM(self.scale), self.STAGE, N)
+        U, Z, X = wp[:3, :], wp[3:5, :], wp[5, :].T
         p = S.sym("p", 4)
         z_prev, X_prev = p[:2], 0
         d = p[3]
-        energy, gaps, g_dyn, g_pos, steps, rises, feet, margins = 0, 0, [], [], [], [], [], []
+        k = 1 if model.has_margin else 0
+        energy, gaps, g, feet, kinds = 0, 0, [], [], []
         for i in range(N):
             zn, e, L, tr, mg = model.step(z_prev, U[:, i])
-            margins.append(mg)
             xc = foothold(p[2] + X_prev, z_prev, U[:, i])
             feet.append(xc)
             gaps = gaps + cost.casadi(xc)
             energy = energy + e
-            g_dyn.append(Z[:, i] - zn)
-            g_pos.append(X[i] - X_prev - L)
-            steps.append(X[i] - X_prev)
-            rises.append(tr)
+            g += [zn - Z[:, i], X_prev + L - X[i], L, tr] + ([mg] if k else [])
+            kinds += ["dynamics", "dynamics", "positions", "step_length", "takeoff_speed"] + ["margin"] * k
             X_prev, z_prev = X[i], Z[:, i]
+        g.append(X[N - 1] - d)
+        kinds.append("terminal")
         f = energy / d + gaps
-        extra = margins if model.has_margin else []
-        blocks = {"dynamics": g_dyn, "positions": g_pos, "terminal": [X[N - 1] - d], "step_length": steps,
-                  "takeoff_speed": rises, "margin": extra}
-        g = ca.vertcat(*(e for block in blocks.values() for e in block))
-        #: the rows of g per named block of constraints (a local layout of the constraint vector)
-        self.rows, i = {}, 0
-        for name, block in blocks.items():
-            n = sum(int(e.numel()) for e in block)
-            self.rows[name], i = slice(i, i + n), i + n
+        g = ca.vertcat(*g)
+        kinds = np.array(kinds)
+        #: the rows of g of each kind of constraint (index arrays: the kinds interleave by stage)
+        self.rows = {name: np.flatnonzero(kinds == name) for name in
+                     ("dynamics", "positions", "terminal", "step_length", "takeoff_speed", "margin")}
         self.w, self.p, self.f, self.g = w, p, f, g
         self.info = ca.Function("info", [w, p], [f, gaps, energy, ca.vertcat(*feet), p[2] + X])
         self._g = ca.Function("g", [w, p], [g])
-        self.lbg, self.ubg = np.zeros(i), np.zeros(i)           # dynamics, positions, terminal: equalities
+        n, self.stage_rows = len(kinds), 5 + k             #: constraint rows per stage (the terminal row apart)
+        self.lbg, self.ubg = np.zeros(n), np.zeros(n)           # dynamics, positions, terminal: equalities
         rows = self.rows
         self.lbg[rows["step_length"]], self.ubg[rows["step_length"]] = cfg.step_length
         self.lbg[rows["takeoff_speed"]], self.ubg[rows["takeoff_speed"]] = cfg.takeoff_speed_min, np.inf
         self.ubg[rows["margin"]] = np.inf
         zl, zu = cfg.z_bounds
-        self.lbx = np.concatenate([np.tile(ul, N), np.tile(zl, N), np.full(N, -np.inf)]) / self.scale
-        self.ubx = np.concatenate([np.tile(uu, N), np.tile(zu, N), np.full(N, np.inf)]) / self.scale
+        self.lbx = np.tile(np.concatenate([ul, zl, [-np.inf]]), N) / self.scale
+        self.ubx = np.tile(np.concatenate([uu, zu, [np.inf]]), N) / self.scale
         self._solver = None
+
+    @property
+    def stages(self) -> dict:
+        """The stage structure of the NLP as HPIPM's options: horizon N, states (none before the
+        first step), controls and the other constraints per stage."""
+        k = 1 if self.model.has_margin else 0
+        return {"N": self.N, "nx": [0] + [3] * self.N, "nu": [3] * self.N + [0], "ng": [2 + k] * self.N + [1]}
 
     def lower_g(self, min_step: float | None = None) -> np.ndarray:
         """Lower constraint bounds, the steps' lower length bound replaced by ``min_step`` if given."""
@@ -284,39 +299,33 @@ class PlanNLP:
         lbg = self.lower_g(min_step)
         return bool(np.all(np.isfinite(g)) and np.all(g >= lbg - tol) and np.all(g <= self.ubg + tol))
 
-    def _layout(self, N: int) -> tuple[tuple[int, int], ...]:
-        """(rows per step, steps) of each block of [w; g] for N steps: controls, states, positions;
-        dynamics, positions, the terminal row, step lengths, take-off speeds, margins."""
-        k = 1 if self.model.has_margin else 0
-        return ((3, N), (2, N), (1, N), (2, N), (1, N), (1, 1), (1, N), (1, N), (k, N))
-
     def shift_multipliers(self, multipliers: np.ndarray, steps: int) -> dict:
         """Warm-start multipliers (``lam_x0``, ``lam_g0``) for this NLP from those of a plan of
-        ``steps`` steps one step earlier: each per-step block drops its first step and repeats its
-        last to N steps."""
-        out, i = [], 0
-        for (rows, n), (_, n_new) in zip(self._layout(steps), self._layout(self.N)):
-            block = np.asarray(multipliers[i:i + rows * n], float).reshape(n, rows)
-            i += rows * n
-            if n_new == 1 and n == 1:
-                out.append(block.ravel())
-                continue
-            block = block[1:] if n > 1 else block
-            block = block[:n_new] if len(block) >= n_new else np.vstack([block, np.repeat(block[-1:], n_new - len(block), 0)])
-            out.append(block.ravel())
-        lam = np.concatenate(out)
-        nx = 6 * self.N
-        return {"lam_x0": lam[:nx], "lam_g0": lam[nx:]}
+        ``steps`` steps one step earlier: its stages drop the first and repeat the last to N
+        stages; the terminal row's multiplier is kept."""
+        multipliers = np.asarray(multipliers, float)
+        rows = self.stage_rows
+        nx, ng = self.STAGE * steps, rows * steps + 1
+
+        def shifted(block: np.ndarray, width: int) -> np.ndarray:
+            stages = block.reshape(-1, width)
+            stages = stages[1:] if len(stages) > 1 else stages
+            if len(stages) < self.N:
+                stages = np.vstack([stages, np.repeat(stages[-1:], self.N - len(stages), 0)])
+            return stages[:self.N].ravel()
+
+        lam_x, lam_g = multipliers[:nx], multipliers[nx:nx + ng]
+        return {"lam_x0": shifted(lam_x, self.STAGE), "lam_g0": np.append(shifted(lam_g[:-1], rows), lam_g[-1])}
 
     def pack(self, U: np.ndarray, Z: np.ndarray, X: np.ndarray) -> np.ndarray:
         """Decision vector (scaled) from controls (N, 3), apex states (N, 2), positions (N,)."""
-        w = np.concatenate([np.asarray(U, float).ravel(), np.asarray(Z, float).ravel(), np.asarray(X, float).ravel()])
+        w = np.column_stack([np.asarray(U, float).reshape(-1, 3), np.asarray(Z, float).reshape(-1, 2),
+                             np.asarray(X, float).ravel()]).ravel()
         return w / self.scale
 
     def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        N = self.N
-        w = np.asarray(w, float) * self.scale
-        return w[:3 * N].reshape(N, 3), w[3 * N:5 * N].reshape(N, 2), w[5 * N:]
+        stages = (np.asarray(w, float) * self.scale).reshape(self.N, self.STAGE)
+        return stages[:, :3], stages[:, 3:5], stages[:, 5]
 
     def solver(self):
         if self._solver is None:
@@ -517,7 +526,7 @@ class Planner:
             a, b = (mid, b) if foothold(x, z, [mid]) < target else (a, mid)
         return (a + b) / 2
 
-    def _rollout(self, nlp: PlanNLP, w0: np.ndarray, z0, x0: float) -> np.ndarray | None:
+    def stone_rollout(self, nlp: PlanNLP, w0: np.ndarray, z0, x0: float) -> np.ndarray | None:
         """A start consistent with the model: step the guess's controls from z0, each theta moved
         so that the foot lands on a stone, the apex states and positions those of the rollout."""
         U, _, _ = nlp.unpack(w0.copy())
@@ -535,7 +544,7 @@ class Planner:
 
     def _starts(self, nlp: PlanNLP, guesses: list[np.ndarray], z0, x0: float) -> list[np.ndarray]:
         """Each guess rolled out onto the stones, then the guesses as they are (duplicates dropped)."""
-        out = [w for w in (self._rollout(nlp, g, z0, x0) for g in guesses) if w is not None] + list(guesses)
+        out = [w for w in (self.stone_rollout(nlp, g, z0, x0) for g in guesses) if w is not None] + list(guesses)
         unique = []
         for w in out:
             if not any(np.array_equal(w, v) for v in unique):

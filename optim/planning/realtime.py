@@ -10,14 +10,18 @@ instead
   when the horizon no longer extends a whole shortest step beyond the previous plan's end (the
   goal is near), and N +- 1 when every step of the previous plan is within ``length_slack`` of the
   upper (lower) step-length bound, i.e. from the plan's slack instead of re-solving three NLPs;
-* warm-starts from the previous plan shifted by one step (its steps 2..N, the last step repeated
-  to reach the new horizon end), its multipliers shifted the same way (optionally its controls
-  rolled out through the model from the new apex: measured worse, see ``RealTimeSettings``);
+* warm-starts from the previous plan shifted by one step (its steps 2..N; a step appended to reach
+  the new horizon end is predicted by the model with its foot moved onto a stone,
+  :meth:`RealTimePlanner.shifted`), its multipliers shifted the same way (re-predicting every
+  step from the new apex instead was measured worse: its later steps drift from the previous
+  plan's footholds, MCOT 0.210 against 0.152);
 * runs CasADi's ``sqpmethod`` on the same NLP (:class:`~stepmap.optim.planning.mpc.PlanNLP`: exact
   gradients, Jacobians and Hessian of the Lagrangian by AD; the Hessian convexified by clipping
   its negative eigenvalues, or limited-memory BFGS; an l1-merit backtracking line search) for at
   most ``RealTimeSettings.max_iterations`` iterations, each QP solved by ``RealTimeSettings.qpsol``
-  (dense qpOASES by default);
+  (DAQP by default: the dense active-set QP took 0.13 ms per SQP iteration where dense qpOASES
+  took 0.36 ms and HPIPM, on the NLP's stage order, 0.52 ms, with the same convergence), the
+  NLP's functions compiled when it is SX (``RealTimeSettings.compiled``);
 * accepts the plan (:meth:`RealTimePlanner.attempt`) only when the SQP converged (its primal and
   dual tolerances: the status is SOLVED) and the plan, re-checked, is feasible with its footholds
   on the stones with the planner's clearance; otherwise (MAX_ITERATIONS at the iteration bound,
@@ -83,39 +87,64 @@ def c_output_to_stderr():
 
 @dataclass(frozen=True)
 class RealTimeSettings:
-    """Settings of the real-time planner.
+    """Settings of the real-time planner.  The defaults are the measured choice: ``stepmap
+    reproduce stepping-stones`` compares the QP plugins, and the figures below are the 12
+    in-flight planning problems of the converged surrogate run on the thesis-like terrain.
 
-    ``max_iterations``: SQP iterations per plan (the bound on the work of one plan);
-    ``qpsol``: the CasADi QP plugin (a key of :data:`QP_OPTIONS`); ``tol``: the SQP's primal
-    tolerance (constraint violation) for convergence, ``tol_dual`` its dual tolerance (the
-    stationarity of the Lagrangian; None: ``tol``); a plan is SOLVED only when both hold;
-    ``hessian``: the exact Hessian of the Lagrangian (convexified by ``convexify``) or sqpmethod's
-    limited-memory BFGS; ``elastic``: sqpmethod's
-    elastic mode (l1-relaxed QPs when a linearisation is infeasible); ``compiled``: the NLP's
-    functions (objective, constraints, their derivatives) as compiled C
-    (:func:`~stepmap.optim.core.compile.compiled_nlpsol`, cached); ``line_search``: backtracking steps of the merit line search;
-    ``length_slack``: a step within this distance of a step-length bound is at that bound (the N
-    rule, module docstring); ``shift_multipliers``: warm-start the multipliers too;
-    ``convexify``: sqpmethod's ``convexify_strategy`` for the Hessian of the Lagrangian;
-    ``rollout``: the warm start's apex states re-predicted from the new apex (:meth:`RealTimePlanner.shifted`;
-    off by default: on the thesis-like terrain the rolled-out start, whose later steps drift from
-    the previous plan's footholds, converged less often and to worse plans, MCOT 0.210 against
-    0.152 without);
-    ``qp_options``: extra options of the QP plugin.  The defaults are the measured choice
-    (``stepmap reproduce stepping-stones`` compares the QP plugins)."""
+    Parameters
+    ----------
+    max_iterations : int
+        SQP iterations per plan (the bound on the work of one plan), >= 1.
+    qpsol : str
+        The CasADi QP plugin, a key of :data:`QP_OPTIONS`.  DAQP: 0.13 ms per SQP iteration
+        where dense qpOASES took 0.36 ms and HPIPM (on the NLP's stage order) 0.52 ms.
+    tol, tol_dual : float
+        The SQP's primal tolerance (constraint violation) and dual tolerance (stationarity of the
+        Lagrangian; None: ``tol``).  A plan is SOLVED only when both hold.
+    line_search : int
+        Backtracking steps of the l1-merit line search.
+    line_search_factor : float
+        What each backtracking step shortens the step by (sqpmethod's ``beta``), in (0, 1).  0.5:
+        the SQP converged on 11 problems where CasADi's 0.8 converged on 9 (its line search
+        failed and the iterates cycled between two points).
+    length_slack : float
+        A step within this distance of a step-length bound is at that bound (the N rule of the
+        module docstring).
+    shift_multipliers : bool
+        Warm-start the multipliers too.
+    convexify : str
+        sqpmethod's ``convexify_strategy`` for the exact Hessian of the Lagrangian.
+    convexify_margin : float
+        The smallest eigenvalue the convexified Hessian keeps, > 0.  1e-3: with CasADi's 1e-7
+        the QPs are nearly singular and DAQP converged on 8 problems in 17 iterations (median)
+        instead of 9 in 12.
+    hessian : str
+        "exact" (convexified) or sqpmethod's "limited-memory" BFGS.
+    elastic : bool
+        sqpmethod's elastic mode (l1-relaxed QPs when a linearisation is infeasible).
+    compiled : bool or None
+        The NLP's functions (objective, constraints, their derivatives) as compiled C
+        (:func:`~stepmap.optim.core.compile.compiled_nlpsol`, cached), or interpreted.  None
+        compiles an NLP of SX expressions (a surrogate's: small C, a third of the time per SQP
+        iteration outside the QP) and interprets an MX graph (the exact map's: its second
+        derivatives through the event-located integration are too much C to compile).
+    qp_options : dict
+        Extra options of the QP plugin.
+    """
 
     max_iterations: int = 50
-    qpsol: str = "qpoases"
+    qpsol: str = "daqp"
     tol: float = 1e-6
     tol_dual: float | None = None
     line_search: int = 8
+    line_search_factor: float = 0.5
     length_slack: float = 0.02
     shift_multipliers: bool = True
     convexify: str = "eigen-clip"
+    convexify_margin: float = 1e-3
     hessian: str = "exact"
-    rollout: bool = False
     elastic: bool = False
-    compiled: bool = False
+    compiled: bool | None = None
     qp_options: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -134,6 +163,10 @@ class RealTimeSettings:
             raise InputError(f"RealTimeSettings.hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
         if self.tol_dual is not None and not (np.isfinite(self.tol_dual) and self.tol_dual > 0):
             raise InputError(f"RealTimeSettings.tol_dual must be > 0 (or None: tol), got {self.tol_dual}")
+        if not (np.isfinite(self.convexify_margin) and self.convexify_margin > 0):
+            raise InputError(f"RealTimeSettings.convexify_margin must be > 0, got {self.convexify_margin}")
+        if not 0 < self.line_search_factor < 1:
+            raise InputError(f"RealTimeSettings.line_search_factor must be in (0, 1), got {self.line_search_factor}")
         if self.line_search < 0:
             raise InputError(f"RealTimeSettings.line_search must be >= 0, got {self.line_search}")
 
@@ -173,22 +206,31 @@ class RealTimePlanner:
     def name(self) -> str:
         return f"realtime-sqp/{self.settings.qpsol}"
 
+    @property
+    def compiled(self) -> bool:
+        """Whether the SQP's NLP functions are compiled C (``RealTimeSettings.compiled``)."""
+        c = self.settings.compiled
+        return self.model.symbolic is ca.SX if c is None else bool(c)
+
     def solver(self, N: int) -> ca.Function:
         """CasADi's sqpmethod on the NLP of N steps (built once per N)."""
         if N not in self._solvers:
             t0 = time.perf_counter()
             nlp, s = self.planner.nlp(N), self.settings
-            qp_opts = {**QP_OPTIONS[s.qpsol], **s.qp_options, "error_on_fail": False}
+            qp_opts = {**QP_OPTIONS[s.qpsol], **(nlp.stages if s.qpsol == "hpipm" else {}), **s.qp_options,
+                       "error_on_fail": False}
             opts = {"qpsol": s.qpsol, "qpsol_options": qp_opts, "max_iter": s.max_iterations, "tol_pr": s.tol,
                     "tol_du": s.tol if s.tol_dual is None else s.tol_dual, "max_iter_ls": s.line_search,
+                    "beta": s.line_search_factor,
                     "hessian_approximation": s.hessian, "elastic_mode": s.elastic,
-                    **({"convexify_strategy": s.convexify} if s.hessian == "exact" else {}),
+                    **({"convexify_strategy": s.convexify, "convexify_margin": s.convexify_margin}
+                       if s.hessian == "exact" else {}),
                     "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
                     "error_on_fail": False, "calc_lam_p": False}
             problem = {"x": nlp.w, "p": nlp.p, "f": nlp.f, "g": nlp.g}
             with c_output_to_stderr():
                 self._solvers[N] = (compiled_nlpsol(f"realtime{N}", "sqpmethod", problem, opts,
-                                                    tag=f"realtime_{self.model.name}_{N}") if s.compiled
+                                                    tag=f"realtime_{self.model.name}_{N}") if self.compiled
                                     else ca.nlpsol(f"realtime{N}", "sqpmethod", problem, opts))
             self.build_seconds += time.perf_counter() - t0
         return self._solvers[N]
@@ -207,21 +249,30 @@ class RealTimePlanner:
         return min(max(N, counts[0]), counts[-1])
 
     def shifted(self, nlp: PlanNLP, warm: Plan, z0, x0: float, distance: float) -> np.ndarray:
-        """The previous plan shifted by one step, resized to ``nlp.N`` steps ending at x0 + distance;
-        with ``RealTimeSettings.rollout`` its controls stepped through the model from ``z0`` for the
-        apex states and positions (only the end-of-horizon constraint is then violated)."""
-        U, Z, X = self.planner.resize(warm.controls[1:], warm.states[2:], warm.positions[2:], nlp.N, x0, distance) \
-            if warm.steps > 1 else self.planner.resize(warm.controls, warm.states[1:], warm.positions[1:], nlp.N,
-                                                        x0, distance)
-        if self.settings.rollout:                        # the apex states and positions the model predicts
-            Z, X, z, x = Z.copy(), X.copy(), np.asarray(z0, float), 0.0
-            zl, zu = self.planner.settings.z_bounds
-            for i in range(nlp.N):
-                zn, _, L, _, _ = self.model(z, U[i])
-                if not (np.all(np.isfinite(zn)) and np.isfinite(L)):
-                    break
-                z, x = np.clip(zn, zl, zu), x + L
-                Z[i], X[i] = z, x
+        """The previous plan shifted by one step, resized to ``nlp.N`` steps ending at x0 + distance.
+
+        The steps kept from ``warm`` keep its controls, apex states and positions.  Each step
+        appended beyond them (the horizon moved on by one step) starts from the last kept apex:
+        its theta puts the foot mid-stone on the nearest stone
+        (:meth:`~stepmap.optim.planning.mpc.Planner.theta_onto_stone`) and its apex state and
+        position are the model's prediction, so that the start's only violated constraints are
+        the first step's (the apex the plan starts from moved) and the end of the horizon.
+        Repeating the last step instead put the appended foothold in a gap in 8 of the 12
+        in-flight problems of the thesis-like terrain, and the SQP then converged on 9 of them
+        instead of 11 (``stepmap reproduce stepping-stones``)."""
+        kept = (warm.controls[1:], warm.states[2:], warm.positions[2:]) if warm.steps > 1 else \
+            (warm.controls, warm.states[1:], warm.positions[1:])
+        U, Z, X = (np.array(a, dtype=float) for a in self.planner.resize(*kept, nlp.N, x0, distance))
+        zl, zu = self.planner.settings.z_bounds
+        for i in range(min(len(kept[0]), nlp.N), nlp.N):
+            z, x = (np.asarray(z0, float), 0.0) if i == 0 else (Z[i - 1], X[i - 1])
+            U[i, 0] = self.planner.theta_onto_stone(x0 + x, z, U[i, 0])
+            zn, _, L, _, _ = self.model(z, U[i])
+            if not (np.all(np.isfinite(zn)) and np.isfinite(L)):
+                break
+            Z[i] = np.clip(zn, zl, zu)
+            if i < nlp.N - 1:                            # the last apex stays at the horizon's end
+                X[i] = x + L
         return nlp.pack(U, Z, X)
 
     def plan(self, z0, x0: float, distance: float | None = None, warm: Plan | None = None,
@@ -237,39 +288,54 @@ class RealTimePlanner:
         first = self.attempt(z0, x0, distance, warm, steps, min_step)
         return first if first.ok else self._fallback(z0, x0, distance, warm, steps, min_step, first)
 
+    def starts(self, nlp: PlanNLP, warm: Plan, z0, x0: float, distance: float) -> list[np.ndarray]:
+        """The warm starts the SQP tries in turn: the previous plan shifted (:meth:`shifted`),
+        then the same controls stepped through the model from the new apex with every foot moved
+        onto a stone (:meth:`~stepmap.optim.planning.mpc.Planner.stone_rollout`).  The second
+        start reaches other stones than the first when the apex the plan starts from moved a
+        foothold into a gap; as the only start it was measured worse (module docstring)."""
+        first = self.shifted(nlp, warm, z0, x0, distance)
+        second = self.planner.stone_rollout(nlp, first, z0, x0)
+        return [first] if second is None or np.array_equal(second, first) else [first, second]
+
     def attempt(self, z0, x0: float, distance: float, warm: Plan, steps=None, min_step: float | None = None) -> Plan:
-        """The real-time SQP alone, from ``warm`` shifted: a Plan with one candidate whose status
-        is SOLVED only when sqpmethod converged (``tol``, ``tol_dual``) within ``max_iterations``
-        and the plan, re-checked, is feasible with its footholds on the stones; otherwise the
-        plan holds the last iterate with the failed status.  ``seconds`` excludes building the
-        solver (once per N)."""
+        """The real-time SQP alone: from each of :meth:`starts` in turn until one converges.
+
+        A Plan with one candidate per start; its status is SOLVED only when sqpmethod converged
+        (``tol``, ``tol_dual``) within ``max_iterations`` and the plan, re-checked, is feasible
+        with its footholds on the stones; otherwise the plan holds the last iterate with the
+        failed status.  ``seconds`` covers every start and excludes building the solver (once
+        per N)."""
         z0 = np.asarray(z0, dtype=float).ravel()
         N = int(steps[0]) if steps is not None and len(steps) == 1 else self.step_count(warm, x0, distance)
         solver = self.solver(N)                          # built once per N: not part of the plan's time
         nlp = self.planner.nlp(N)
         t0 = time.perf_counter()
         p = np.array([z0[0], z0[1], x0, distance])
-        w0 = self.shifted(nlp, warm, z0, x0, distance)
-        args = dict(x0=w0, p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lower_g(min_step), ubg=nlp.ubg)
+        bounds = dict(p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lower_g(min_step), ubg=nlp.ubg)
         if self.settings.shift_multipliers and warm.multipliers is not None:
-            args.update(nlp.shift_multipliers(warm.multipliers, warm.steps))
-        t1 = time.perf_counter()
-        w, multipliers, iterations = w0, None, 0
-        try:
-            with c_output_to_stderr():
-                sol = solver(**args)
-            st = solver.stats()
-            w = np.asarray(sol["x"], dtype=float).ravel()
-            multipliers = np.concatenate([np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel()])
-            status, message, iterations = solver_status(st), str(st["return_status"]), int(st["iter_count"])
-        except RuntimeError as exc:                     # a QP plugin's own failure (e.g. OSQP's update)
-            status, message = Status.FAILED, f"error: {exc}".splitlines()[0][:120]
-        secs = time.perf_counter() - t1
-        if status is Status.SOLVED and not (nlp.feasible(w, p, min_step) and self.planner.on_stones(nlp, w, p)):
-            status, message = Status.FAILED, "off_stones_or_infeasible"      # re-checked: not a plan
-        f = float(nlp.info(w, p)[0]) if status is Status.SOLVED else math.inf
-        cand = Candidate(N, status, message, f, secs, iterations)
-        plan = self.planner.make_plan(nlp, w, p, z0, distance, status, time.perf_counter() - t0, [cand], multipliers)
+            bounds.update(nlp.shift_multipliers(warm.multipliers, warm.steps))
+        cands = []
+        for w0 in self.starts(nlp, warm, z0, x0, distance):
+            t1 = time.perf_counter()
+            w, multipliers, iterations = w0, None, 0
+            try:
+                with c_output_to_stderr():
+                    sol = solver(x0=w0, **bounds)
+                st = solver.stats()
+                w = np.asarray(sol["x"], dtype=float).ravel()
+                multipliers = np.concatenate([np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel()])
+                status, message, iterations = solver_status(st), str(st["return_status"]), int(st["iter_count"])
+            except RuntimeError as exc:                 # a QP plugin's own failure (e.g. OSQP's update)
+                status, message = Status.FAILED, f"error: {exc}".splitlines()[0][:120]
+            secs = time.perf_counter() - t1
+            if status is Status.SOLVED and not (nlp.feasible(w, p, min_step) and self.planner.on_stones(nlp, w, p)):
+                status, message = Status.FAILED, "off_stones_or_infeasible"      # re-checked: not a plan
+            f = float(nlp.info(w, p)[0]) if status is Status.SOLVED else math.inf
+            cands.append(Candidate(N, status, message, f, secs, iterations))
+            if status is Status.SOLVED:
+                break
+        plan = self.planner.make_plan(nlp, w, p, z0, distance, status, time.perf_counter() - t0, cands, multipliers)
         return dataclasses.replace(plan, solver=self.name)
 
     def _fallback(self, z0, x0, distance, warm, steps, min_step, first: Plan | None) -> Plan:

@@ -80,17 +80,18 @@ def compare_qp_solvers(planner: Planner, run: Run, qpsols=QP_SOLVERS, **settings
             except RuntimeError as exc:                 # the plugin cannot take this QP (e.g. needs OCP structure)
                 error = str(exc).splitlines()[-1][:160]
                 break
-            c = plan.candidates[0]
-            attempts.append(c)
+            attempts.append(plan)
             if plan.ok:
                 diffs.append(plan.cost - ref.cost)
-        acc = [c for c in attempts if c.ok]
+        acc = [a for a in attempts if a.ok]
+        iterations = [sum(c.iterations for c in a.candidates) for a in attempts]
         rows.append({"qpsol": qp, "problems": len(attempts), "converged": len(acc), "error": error,
-                     "failed": sorted({c.message for c in attempts if not c.ok}),
-                     "iterations_median": float(np.median([c.iterations for c in attempts])) if attempts else math.nan,
-                     "ms_median": float(np.median([1e3 * c.seconds for c in attempts])) if attempts else math.nan,
-                     "ms_max": float(max(1e3 * c.seconds for c in attempts)) if attempts else math.nan,
-                     "converged_ms_median": float(np.median([1e3 * c.seconds for c in acc])) if acc else math.nan,
+                     "failed": sorted({a.candidates[-1].message for a in attempts if not a.ok}),
+                     "second_start": sum(len(a.candidates) > 1 and a.ok for a in attempts),
+                     "iterations_median": float(np.median(iterations)) if attempts else math.nan,
+                     "ms_median": float(np.median([1e3 * a.seconds for a in attempts])) if attempts else math.nan,
+                     "ms_max": float(max(1e3 * a.seconds for a in attempts)) if attempts else math.nan,
+                     "converged_ms_median": float(np.median([1e3 * a.seconds for a in acc])) if acc else math.nan,
                      "cost_minus_converged_max": float(max(diffs)) if diffs else math.nan,
                      "cost_minus_converged_min": float(min(diffs)) if diffs else math.nan})
     return rows
@@ -252,11 +253,14 @@ def render(data: dict, ctx: Context) -> Report:
                                               "inner_iterations_median", "realtime_plans"))] for k, r in runs.items()],
                 2), "",
           "QP plugins of CasADi's wheel in the real-time SQP, on the planning problems of the converged surrogate "
-          "run (same apex, distance and previous plan); cost difference against the converged plan of the same "
-          "problem (negative: the real-time plan is better):", "",
-          table(["QP", "problems", "SQP converged", "median iterations", "median ms", "max ms",
-                 "cost - converged (max)", "(min)", "error"],
-                [[r["qpsol"], r["problems"], r["converged"], r["iterations_median"], r["ms_median"], r["ms_max"],
+          "run (same apex, distance and previous plan), each attempt from the shifted previous plan and, when that "
+          "does not converge, from the same controls rolled out onto the stones (iterations and times of both); "
+          "cost difference against the converged plan of the same problem (negative: the real-time plan is "
+          "better):", "",
+          table(["QP", "problems", "SQP converged", "of them from the second start", "median iterations",
+                 "median ms", "max ms", "cost - converged (max)", "(min)", "error"],
+                [[r["qpsol"], r["problems"], r["converged"], r.get("second_start"), r["iterations_median"],
+                  r["ms_median"], r["ms_max"],
                   r["cost_minus_converged_max"], r["cost_minus_converged_min"], r["error"]]
                  for r in data["qp_solvers"]], 4), "",
           f"Closed loop beyond the thesis: the apex measured with noise {noisy['sigma']:g} U(-1, 1) per state, "
