@@ -215,6 +215,40 @@ class InnerSolve:
         return self.status is Status.SOLVED
 
 
+class AssembledHessian(ca.Callback):
+    """The Hessian of a :class:`PlanNLP`'s Lagrangian as a CasADi function (x, p, lam_f, lam_g)
+    -> H for the solvers' ``hess_lag`` option: each step's second derivatives from the model's
+    ``second_derivatives`` at the step's inputs, then ``assemble`` (:meth:`PlanNLP.hessian`)."""
+
+    def __init__(self, name: str, assemble: ca.Function, inputs: ca.Function, second_derivatives):
+        ca.Callback.__init__(self)
+        self.assemble, self.inputs, self.second_derivatives = assemble, inputs, second_derivatives
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return 4
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ("x", "p", "lam_f", "lam_g")[i]
+
+    def get_name_out(self, i):
+        return "hess_gamma_x_x"
+
+    def get_sparsity_in(self, i):
+        return self.assemble.sparsity_in(i)
+
+    def get_sparsity_out(self, i):
+        return self.assemble.sparsity_out(0)
+
+    def eval(self, arg):
+        V = np.asarray(self.inputs(arg[0], arg[1]), dtype=float)
+        T = np.concatenate([self.second_derivatives(V[:, i]).reshape(-1) for i in range(V.shape[1])])
+        return [self.assemble(arg[0], arg[1], arg[2], arg[3], T)]
+
+
 class PlanNLP:
     """The NLP of eq 7.3 for a fixed N, in stage order (the layout of an optimal control problem,
     which structure-exploiting QP solvers such as HPIPM read: variables [x_0 u_0 x_1 u_1 ... x_N],
@@ -233,32 +267,13 @@ class PlanNLP:
 
     def __init__(self, model: PlanningModel, cost: TerrainCost, cfg: PlannerSettings, N: int):
         S = model.symbolic
-        self.N, self.cfg, self.model = N, cfg, model
+        self.N, self.cfg, self.model, self.cost = N, cfg, model, cost
         # decision variables scaled to O(1): the forces by their upper bounds
         ul, uu = cfg.u_bounds
         self.scale = np.tile(np.concatenate([np.maximum(np.abs(uu), 1.0), np.ones(3)]), N)
-        w = S.sym("w", self.STAGE * N)
-        wp = ca.reshape(w * ca.DM(self.scale), self.STAGE, N)
-        U, Z, X = wp[:3, :], wp[3:5, :], wp[5, :].T
-        p = S.sym("p", 4)
-        z_prev, X_prev = p[:2], 0
-        d = p[3]
+        w, p = S.sym("w", self.STAGE * N), S.sym("p", 4)
         k = 1 if model.has_margin else 0
-        energy, gaps, g, feet, kinds = 0, 0, [], [], []
-        for i in range(N):
-            zn, e, L, tr, mg = model.step(z_prev, U[:, i])
-            xc = foothold(p[2] + X_prev, z_prev, U[:, i])
-            feet.append(xc)
-            gaps = gaps + cost.casadi(xc)
-            energy = energy + e
-            g += [zn - Z[:, i], X_prev + L - X[i], L, tr] + ([mg] if k else [])
-            kinds += ["dynamics", "dynamics", "positions", "step_length", "takeoff_speed"] + ["margin"] * k
-            X_prev, z_prev = X[i], Z[:, i]
-        g.append(X[N - 1] - d)
-        kinds.append("terminal")
-        f = energy / d + gaps
-        g = ca.vertcat(*g)
-        kinds = np.array(kinds)
+        f, g, gaps, energy, feet, X, _, kinds = self._transcribe(w, p, lambda i, z, u: model.step(z, u))
         #: the rows of g of each kind of constraint (index arrays: the kinds interleave by stage)
         self.rows = {name: np.flatnonzero(kinds == name) for name in
                      ("dynamics", "positions", "terminal", "step_length", "takeoff_speed", "margin")}
@@ -275,6 +290,67 @@ class PlanNLP:
         self.lbx = np.tile(np.concatenate([ul, zl, [-np.inf]]), N) / self.scale
         self.ubx = np.tile(np.concatenate([uu, zu, [np.inf]]), N) / self.scale
         self._solver = None
+        self._hessians: dict[str, ca.Function] = {}
+
+    def _transcribe(self, w, p, step):
+        """f, g and their parts for decision vector ``w`` and parameters ``p`` (SX or MX), with
+        ``step(i, z, u) -> (z_next, energy, step_length, t_rise, margin)`` the i-th step's model.
+        Returns (f, g, gaps, energy, feet, X, v, kinds): v the steps' inputs (z_{i-1}, u_i)."""
+        N, k = self.N, 1 if self.model.has_margin else 0
+        wp = ca.reshape(w * ca.DM(self.scale), self.STAGE, N)
+        U, Z, X = wp[:3, :], wp[3:5, :], wp[5, :].T
+        z_prev, X_prev, d = p[:2], 0, p[3]
+        energy, gaps, g, feet, v, kinds = 0, 0, [], [], [], []
+        for i in range(N):
+            zn, e, L, tr, mg = step(i, z_prev, U[:, i])
+            v.append(ca.vertcat(z_prev, U[:, i]))
+            xc = foothold(p[2] + X_prev, z_prev, U[:, i])
+            feet.append(xc)
+            gaps = gaps + self.cost.casadi(xc)
+            energy = energy + e
+            g += [zn - Z[:, i], X_prev + L - X[i], L, tr] + ([mg] if k else [])
+            kinds += ["dynamics", "dynamics", "positions", "step_length", "takeoff_speed"] + ["margin"] * k
+            X_prev, z_prev = X[i], Z[:, i]
+        g.append(X[N - 1] - d)
+        kinds.append("terminal")
+        return energy / d + gaps, ca.vertcat(*g), gaps, energy, feet, X, v, np.array(kinds)
+
+    def hessian(self, triangular: bool = False) -> ca.Function | None:
+        """The Hessian of the Lagrangian, (x, p, lam_f, lam_g) -> H (its upper triangle if
+        ``triangular``, as IPOPT takes it), from the model's compiled second derivatives
+        (:attr:`~stepmap.optim.planning.planning_model.PlanningModel.second_derivatives`); None
+        when the model has none (the solvers then differentiate the NLP twice by AD).
+
+        The Lagrangian lam_f f + lam_g' g is linear in each step's outputs y_i = (z_next,
+        energy, step_length, t_rise) with coefficients c_i = dL/dy_i that depend on the
+        multipliers and d alone, so its Hessian is the Hessian of everything else (terrain cost,
+        footholds, margin: by AD of SX) plus sum_i A_i' (sum_k c_ik d2y_ik/dv2) A_i, v_i = A_i w + b
+        the inputs of step i."""
+        derivatives = self.model.second_derivatives
+        if derivatives is None:
+            return None
+        key = "triu" if triangular else "full"
+        if key not in self._hessians:
+            N = self.N
+            w, p = ca.SX.sym("w", self.STAGE * N), ca.SX.sym("p", 4)
+            Y = ca.SX.sym("Y", 5, N)
+            margin = self.model.margin
+            f, g, *_, v, _ = self._transcribe(w, p, lambda i, z, u: (Y[:2, i], Y[2, i], Y[3, i], Y[4, i],
+                                                                      margin(z, u) if margin is not None else 1))
+            lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
+            lagrangian = lam_f * f + ca.dot(lam_g, g)
+            H = ca.hessian(lagrangian, w)[0]
+            T = [[ca.SX.sym(f"T{i}_{k}", 5, 5) for k in range(5)] for i in range(N)]
+            for i in range(N):
+                c = ca.jacobian(lagrangian, Y[:, i])
+                A = ca.jacobian(v[i], w)
+                H = H + A.T @ sum(c[kk] * T[i][kk] for kk in range(5)) @ A
+            H = ca.triu(H) if triangular else H
+            flat = ca.vertcat(*[ca.vec(t) for row in T for t in row])
+            assemble = ca.Function("assemble", [w, p, lam_f, lam_g, flat], [H])
+            inputs = ca.Function("step_inputs", [w, p], [ca.horzcat(*v)])
+            self._hessians[key] = AssembledHessian(f"hess_lag_{key}", assemble, inputs, derivatives)
+        return self._hessians[key]
 
     @property
     def stages(self) -> dict:
@@ -336,6 +412,8 @@ class PlanNLP:
                         "calc_lam_p": False, **{f"ipopt.{k}": v for k, v in cfg.ipopt.items()}}
                 if not self.model.exact_hessian:
                     opts["ipopt.hessian_approximation"] = "limited-memory"
+                elif self.hessian(triangular=True) is not None:
+                    opts["hess_lag"] = self.hessian(triangular=True)
                 self._solver = ca.nlpsol(f"plan{self.N}", "ipopt", {"x": self.w, "p": self.p, "f": self.f, "g": self.g},
                                          opts)
             else:

@@ -19,6 +19,7 @@ threshold; the exact map needs none: margin is 1):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -32,13 +33,20 @@ from ...errors import InputError
 @dataclass(frozen=True)
 class PlanningModel:
     """``step(z, u) -> (z_next, energy, step_length, t_rise, margin)``; ``symbolic`` is the CasADi type to build
-    NLPs in (SX inlines the surrogate); ``exact_hessian`` says whether second derivatives exist."""
+    NLPs in (SX inlines the surrogate); ``exact_hessian`` says whether second derivatives exist;
+    ``second_derivatives``: v = (z, u) -> (5, 5, 5), the second derivatives d2y_k/dv_a dv_b of the
+    step outputs y = (z_next, energy, step_length, t_rise), from which the NLP assembles the
+    Hessian of its Lagrangian (:meth:`~stepmap.optim.planning.mpc.PlanNLP.hessian`) instead of
+    differentiating ``step`` twice (None: by AD); ``margin``: the margin as an SX function of
+    (z, u) for that assembly."""
 
     name: str
     step: ca.Function
     symbolic: type
     exact_hessian: bool
     has_margin: bool = False
+    second_derivatives: Callable[[np.ndarray], np.ndarray] | None = None
+    margin: ca.Function | None = None
 
     def __call__(self, z, u) -> tuple[np.ndarray, float, float, float, float]:
         zn, e, L, tr, m = self.step(np.asarray(z, float), np.asarray(u, float))
@@ -81,7 +89,7 @@ def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | No
 
 
 def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: SuccessClassifier | None = None,
-                name: str = "exact") -> PlanningModel:
+                name: str = "exact", compiled: bool = True) -> PlanningModel:
     """The exact step map of ``hopper_nondim`` (beta = 40) as a planning model: its CasADi
     graph, differentiated twice by CasADi (exact Hessians through the located events).
 
@@ -95,6 +103,11 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
         The same margin constraint as the surrogate's (the same feasible set).
     name : str
         The model's name in plans and reports.
+    compiled : bool
+        Evaluate the step and its Jacobian as the step map's compiled C (:class:`CompiledStep`)
+        and give the NLPs the Hessian of their Lagrangian assembled from forward differences of
+        that Jacobian (``second_derivatives``), when the step map is compiled; otherwise (or
+        False) the step is its MX graph, differentiated twice by CasADi in its virtual machine.
 
     Returns
     -------
@@ -105,11 +118,119 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
     if not eps > 0:
         raise InputError(f"exact_model: eps must be > 0 (|a| is not differentiable at a = 0), got {eps}")
     z, u = ca.MX.sym("z", 2), ca.MX.sym("u", 3)
-    xn, _, y = F.function(z, u, ca.DM(F.model.parameter_vector(eps=eps)))[:3]
-    rows = [F.model.output_names.index(n) for n in ("energy", "step_length", "t_rise")]
-    f = ca.Function("exact_step", [z, u], [xn] + [y[r] for r in rows] + [_margin(classifier, z, u, ca.MX)],
+    compiled = CompiledStep(F, eps) if compiled and CompiledStep.available(F) else None
+    if compiled is not None:
+        y = compiled(ca.vertcat(z, u))
+        xn, outputs = y[:2], [y[2], y[3], y[4]]
+    else:
+        xn, _, y = F.function(z, u, ca.DM(F.model.parameter_vector(eps=eps)))[:3]
+        outputs = [y[F.model.output_names.index(n)] for n in ("energy", "step_length", "t_rise")]
+    f = ca.Function("exact_step", [z, u], [xn] + outputs + [_margin(classifier, z, u, ca.MX)],
                     ["z", "u"], ["z_next", "energy", "step_length", "t_rise", "margin"])
-    return PlanningModel(name, f, ca.MX, True, classifier is not None)
+    zs, us = ca.SX.sym("z", 2), ca.SX.sym("u", 3)
+    margin = ca.Function("margin", [zs, us], [_margin(classifier, zs, us, ca.SX)])
+    return PlanningModel(name, f, ca.MX, True, classifier is not None,
+                         compiled.second_derivatives if compiled is not None else None, margin)
+
+
+class CompiledStep(ca.Callback):
+    """The exact step y(v) = (z_next, energy, step_length, t_rise), v = (z, u), as a CasADi
+    function whose values are the step map's compiled C and whose Jacobian is its compiled
+    forward-mode AD through the located events (:attr:`~stepmap.optim.core.step_map.StepMap.jacobian_function`);
+    :meth:`second_derivatives` differentiates that Jacobian by forward differences.  A failed
+    step is NaN (solvers treat it as an evaluation error)."""
+
+    OUTPUTS = ("energy", "step_length", "t_rise")
+
+    def __init__(self, F: StepMap, eps: float):
+        ca.Callback.__init__(self)
+        self.F, self.p = F, F.model.parameter_vector(eps=eps)
+        self.rows = [F.model.output_names.index(n) for n in self.OUTPUTS]
+        self._jacobian = None
+        self._recent: dict[bytes, np.ndarray] = {}       # the last Jacobians, by the bytes of v
+        self.construct("compiled_exact_step", {})
+
+    @staticmethod
+    def available(F: StepMap) -> bool:
+        """Whether the step and its Jacobian run as compiled C (else the MX graph is faster)."""
+        return bool(F._fast["native"]) and F.jacobian_compiled
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(5, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(5, 1)
+
+    def values(self, v: np.ndarray) -> np.ndarray:
+        xn, fail, y = self.F._fast["single"](v[:2], v[2:], self.p)[:3]
+        return np.concatenate([xn, y[self.rows]])
+
+    def jacobian(self, v: np.ndarray) -> np.ndarray:
+        """dy/dv (5, 5); NaN where the step fails.  The last few are kept: a solver asks for the
+        Jacobian of the same step for the constraints and again for the Hessian."""
+        key = np.asarray(v, dtype=float).tobytes()
+        J = self._recent.get(key)
+        if J is None:
+            dxx, dxu, dyx, dyu, _, fail, _ = self.F.jacobian_function(v[:2], v[2:], self.p)
+            J = (np.full((5, 5), np.nan) if float(np.ravel(fail)[0]) != 0
+                 else np.vstack([np.hstack([dxx, dxu]), np.hstack([dyx, dyu])[self.rows]]))
+            if len(self._recent) >= 64:
+                self._recent.pop(next(iter(self._recent)))
+            self._recent[key] = J
+        return J
+
+    def second_derivatives(self, v: np.ndarray, step: float = 1e-6) -> np.ndarray:
+        """d2y_k/dv_a dv_b (5, 5, 5) by forward differences of :meth:`jacobian` (relative step
+        ``step``), symmetrised."""
+        v = np.asarray(v, dtype=float)
+        J0 = self.jacobian(v)
+        T = np.empty((5, 5, 5))
+        for b in range(5):
+            h = step * max(1.0, abs(v[b]))
+            vb = v.copy()
+            vb[b] += h
+            T[:, :, b] = (self.jacobian(vb) - J0) / h
+        return (T + T.transpose(0, 2, 1)) / 2
+
+    def eval(self, arg):
+        return [self.values(np.asarray(arg[0], dtype=float).ravel())]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jacobian = _StepJacobian(name, self, opts)
+        return self._jacobian
+
+
+class _StepJacobian(ca.Callback):
+    """(v, y) -> dy/dv of a :class:`CompiledStep` (CasADi's Jacobian signature)."""
+
+    def __init__(self, name: str, step: CompiledStep, opts: dict):
+        ca.Callback.__init__(self)
+        self.step = step
+        self.construct(name, opts)
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(5, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(5, 5)
+
+    def eval(self, arg):
+        return [self.step.jacobian(np.asarray(arg[0], dtype=float).ravel())]
 
 
 def _margin(classifier: SuccessClassifier | None, z, u, kind):

@@ -112,6 +112,10 @@ class RealTimeSettings:
         module docstring).
     shift_multipliers : bool
         Warm-start the multipliers too.
+    neighbours : bool
+        When no start converges at the N of the N rule, try N - 1 and N + 1 (from the shifted
+        start) before the converged planner: near the goal the kept N can crowd the steps
+        against their lower length bound, where one step fewer plans.
     convexify : str
         sqpmethod's ``convexify_strategy`` for the exact Hessian of the Lagrangian.
     convexify_margin : float
@@ -140,6 +144,7 @@ class RealTimeSettings:
     line_search_factor: float = 0.5
     length_slack: float = 0.02
     shift_multipliers: bool = True
+    neighbours: bool = True
     convexify: str = "eigen-clip"
     convexify_margin: float = 1e-3
     hessian: str = "exact"
@@ -227,6 +232,8 @@ class RealTimePlanner:
                        if s.hessian == "exact" else {}),
                     "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
                     "error_on_fail": False, "calc_lam_p": False}
+            if s.hessian == "exact" and nlp.hessian() is not None:
+                opts["hess_lag"] = nlp.hessian()
             problem = {"x": nlp.w, "p": nlp.p, "f": nlp.f, "g": nlp.g}
             with c_output_to_stderr():
                 self._solvers[N] = (compiled_nlpsol(f"realtime{N}", "sqpmethod", problem, opts,
@@ -299,44 +306,63 @@ class RealTimePlanner:
         return [first] if second is None or np.array_equal(second, first) else [first, second]
 
     def attempt(self, z0, x0: float, distance: float, warm: Plan, steps=None, min_step: float | None = None) -> Plan:
-        """The real-time SQP alone: from each of :meth:`starts` in turn until one converges.
+        """The real-time SQP alone: from each of :meth:`starts` in turn at the N of
+        :meth:`step_count`, then (``RealTimeSettings.neighbours``) from the shifted start at N - 1
+        and N + 1, until one converges.
 
-        A Plan with one candidate per start; its status is SOLVED only when sqpmethod converged
+        A Plan with one candidate per SQP run; its status is SOLVED only when sqpmethod converged
         (``tol``, ``tol_dual``) within ``max_iterations`` and the plan, re-checked, is feasible
         with its footholds on the stones; otherwise the plan holds the last iterate with the
-        failed status.  ``seconds`` covers every start and excludes building the solver (once
-        per N)."""
+        failed status.  ``steps``: the one step count to use (no neighbours).  ``seconds`` covers
+        every run and excludes building the solvers (once per N)."""
         z0 = np.asarray(z0, dtype=float).ravel()
-        N = int(steps[0]) if steps is not None and len(steps) == 1 else self.step_count(warm, x0, distance)
-        solver = self.solver(N)                          # built once per N: not part of the plan's time
-        nlp = self.planner.nlp(N)
+        if steps is not None and len(steps) == 1:
+            counts = [int(steps[0])]
+        else:
+            N = self.step_count(warm, x0, distance)
+            allowed = self.planner.step_counts(distance)
+            counts = [N] + ([n for n in (N - 1, N + 1) if n in allowed] if self.settings.neighbours else [])
+        for n in counts:
+            self.solver(n)                               # built once per N: not part of the plan's time
         t0 = time.perf_counter()
         p = np.array([z0[0], z0[1], x0, distance])
-        bounds = dict(p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lower_g(min_step), ubg=nlp.ubg)
-        if self.settings.shift_multipliers and warm.multipliers is not None:
-            bounds.update(nlp.shift_multipliers(warm.multipliers, warm.steps))
         cands = []
-        for w0 in self.starts(nlp, warm, z0, x0, distance):
-            t1 = time.perf_counter()
-            w, multipliers, iterations = w0, None, 0
-            try:
-                with c_output_to_stderr():
-                    sol = solver(x0=w0, **bounds)
-                st = solver.stats()
-                w = np.asarray(sol["x"], dtype=float).ravel()
-                multipliers = np.concatenate([np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel()])
-                status, message, iterations = solver_status(st), str(st["return_status"]), int(st["iter_count"])
-            except RuntimeError as exc:                 # a QP plugin's own failure (e.g. OSQP's update)
-                status, message = Status.FAILED, f"error: {exc}".splitlines()[0][:120]
-            secs = time.perf_counter() - t1
-            if status is Status.SOLVED and not (nlp.feasible(w, p, min_step) and self.planner.on_stones(nlp, w, p)):
-                status, message = Status.FAILED, "off_stones_or_infeasible"      # re-checked: not a plan
-            f = float(nlp.info(w, p)[0]) if status is Status.SOLVED else math.inf
-            cands.append(Candidate(N, status, message, f, secs, iterations))
+        for k, n in enumerate(counts):
+            nlp = self.planner.nlp(n)
+            bounds = dict(p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lower_g(min_step), ubg=nlp.ubg)
+            if self.settings.shift_multipliers and warm.multipliers is not None:
+                bounds.update(nlp.shift_multipliers(warm.multipliers, warm.steps))
+            starts = self.starts(nlp, warm, z0, x0, distance)
+            for w0 in starts if k == 0 else starts[:1]:
+                w, multipliers, status, message = self._solve(n, w0, bounds, nlp, p, min_step, cands)
+                if status is Status.SOLVED:
+                    break
             if status is Status.SOLVED:
                 break
         plan = self.planner.make_plan(nlp, w, p, z0, distance, status, time.perf_counter() - t0, cands, multipliers)
         return dataclasses.replace(plan, solver=self.name)
+
+    def _solve(self, N: int, w0: np.ndarray, bounds: dict, nlp: PlanNLP, p: np.ndarray, min_step, cands: list):
+        """One SQP run from ``w0``; appends its :class:`Candidate` to ``cands``.  Returns
+        (w, multipliers, status, message)."""
+        solver = self.solver(N)
+        t1 = time.perf_counter()
+        w, multipliers, iterations = w0, None, 0
+        try:
+            with c_output_to_stderr():
+                sol = solver(x0=w0, **bounds)
+            st = solver.stats()
+            w = np.asarray(sol["x"], dtype=float).ravel()
+            multipliers = np.concatenate([np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel()])
+            status, message, iterations = solver_status(st), str(st["return_status"]), int(st["iter_count"])
+        except RuntimeError as exc:                     # a QP plugin's own failure (e.g. OSQP's update)
+            status, message = Status.FAILED, f"error: {exc}".splitlines()[0][:120]
+        secs = time.perf_counter() - t1
+        if status is Status.SOLVED and not (nlp.feasible(w, p, min_step) and self.planner.on_stones(nlp, w, p)):
+            status, message = Status.FAILED, "off_stones_or_infeasible"      # re-checked: not a plan
+        f = float(nlp.info(w, p)[0]) if status is Status.SOLVED else math.inf
+        cands.append(Candidate(N, status, message, f, secs, iterations))
+        return w, multipliers, status, message
 
     def _fallback(self, z0, x0, distance, warm, steps, min_step, first: Plan | None) -> Plan:
         """The converged planner's plan; its time and candidates include the failed ``first``."""

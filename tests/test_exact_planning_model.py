@@ -1,0 +1,104 @@
+"""The exact step as a planning model with compiled derivatives (optim/planning/planning_model.py,
+``CompiledStep``) and the Hessian of the plan NLP's Lagrangian assembled from them
+(``PlanNLP.hessian``), against CasADi's AD of the step map's MX graph (``compiled=False``)."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from stepmap.optim.core.step_map import step_map
+from stepmap.optim.planning.mpc import Planner, PlannerSettings, execute_step
+from stepmap.optim.planning.planning_model import CompiledStep, exact_model
+from stepmap.optim.planning.realtime import RealTimePlanner
+from stepmap.optim.planning.terrain import TerrainCost, random_terrain
+
+F = step_map("hopper_nondim")
+pytestmark = pytest.mark.skipif(not CompiledStep.available(F), reason="the step map is not compiled (no C compiler)")
+
+#: apex states and controls inside the planner's box (7.4.2.1), all successful steps
+POINTS = [np.array(v) for v in ([1.0, 1.1, 0.3, 1.0, 1.0], [1.6, 1.3, 0.5, 3.0, 0.5], [0.7, 1.05, 0.2, 0.2, 2.0])]
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """y(v), dy/dv and d2y_k/dv2 of (z_next, energy, step_length, t_rise) by AD of the MX graph."""
+    v = ca.MX.sym("v", 5)
+    xn, _, y = F.function(v[:2], v[2:], ca.DM(F.model.parameter_vector(eps=1e-3)))[:3]
+    out = ca.vertcat(xn, *[y[F.model.output_names.index(n)] for n in CompiledStep.OUTPUTS])
+    return ca.Function("ref", [v], [out, ca.jacobian(out, v)] + [ca.hessian(out[k], v)[0] for k in range(5)])
+
+
+@pytest.fixture(scope="module")
+def compiled():
+    return CompiledStep(F, 1e-3)
+
+
+@pytest.mark.parametrize("v", POINTS, ids=range(len(POINTS)))
+def test_compiled_values_and_jacobian_are_the_step_maps_ad(compiled, reference, v):
+    ref = [np.asarray(a, dtype=float) for a in reference(v)]
+    np.testing.assert_allclose(compiled.values(v), ref[0].ravel(), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(compiled.jacobian(v), ref[1], rtol=0, atol=1e-10)
+    T = compiled.second_derivatives(v)
+    for k in range(5):          # forward differences of the AD Jacobian: error ~ step * third derivative
+        np.testing.assert_allclose(T[k], ref[2 + k], rtol=0, atol=1e-4 * max(1.0, np.abs(ref[2 + k]).max()))
+        np.testing.assert_array_equal(T[k], T[k].T)
+
+
+def test_a_failed_step_has_nan_values_and_derivatives(compiled):
+    v = np.array([1.0, 1.1, 1.4, 1.0, 1.0])             # a flat leg: the body reaches the ground
+    r = F(v[:2], v[2:], F.model.parameter_vector(eps=1e-3))
+    assert r.failure.name == "BELOW_GROUND"
+    assert np.all(np.isnan(compiled.values(v))) and np.all(np.isnan(compiled.jacobian(v)))
+
+
+@pytest.fixture(scope="module")
+def nlps(classifier):
+    cost = TerrainCost(random_terrain(3, length=6.0, width=(0.35, 0.6), gap=(0.2, 0.45), start=(-1.0, 0.75)))
+    fast = Planner(exact_model(classifier=classifier[0]), cost).nlp(2)
+    slow = Planner(exact_model(classifier=classifier[0], compiled=False), cost).nlp(2)
+    return fast, slow
+
+
+def test_the_assembled_hessian_of_the_lagrangian_is_the_ad_hessian(nlps):
+    """Same f, g and Jacobian as the MX graph's, and the Hessian of lam_f f + lam_g' g assembled
+    from the steps' second derivatives equal to CasADi's AD Hessian to the forward-difference
+    error (random multipliers: every block of the assembly counts)."""
+    fast, slow = nlps
+    assert slow.hessian() is None and fast.hessian() is not None
+    p = np.array([1.0, 1.1, 0.0, 2.0])
+    w = fast.pack(np.array([[0.3, 1.0, 1.0], [0.35, 1.5, 1.2]]), np.array([[1.0, 1.15], [1.05, 1.2]]), [1.0, 2.0])
+    lam_f, lam_g = 0.7, np.random.default_rng(0).normal(size=len(fast.lbg))
+    terms = lambda nlp: ca.Function("t", [nlp.w, nlp.p], [nlp.f, nlp.g, ca.jacobian(nlp.g, nlp.w),   # noqa: E731
+                                                          ca.gradient(nlp.f, nlp.w)])
+    for a, b in zip(terms(fast)(w, p), terms(slow)(w, p)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-10)
+    lf, lg = ca.MX.sym("lf"), ca.MX.sym("lg", slow.g.numel())
+    ad = ca.Function("h", [slow.w, slow.p, lf, lg], [ca.hessian(lf * slow.f + ca.dot(lg, slow.g), slow.w)[0]])
+    H_ad = np.asarray(ad(w, p, lam_f, lam_g), dtype=float)
+    H = np.asarray(fast.hessian()(w, p, lam_f, lam_g), dtype=float)
+    np.testing.assert_allclose(H, H_ad, rtol=0, atol=1e-4 * np.abs(H_ad).max())
+    np.testing.assert_array_equal(np.asarray(fast.hessian(triangular=True)(w, p, lam_f, lam_g)), np.triu(H))
+
+
+def test_a_real_time_exact_map_plan_is_a_kkt_point_of_the_ad_nlp(nlps, classifier):
+    """Plan two steps, execute the first with the exact map, plan the remaining step in real
+    time (the assembled Hessian); IPOPT on the MX graph's NLP (AD Hessian) started at that plan
+    stays there: the same KKT point, reached by two routes to the derivatives."""
+    fast, slow = nlps
+    planner = Planner(exact_model(classifier=classifier[0]), fast.cost)
+    z0, x0, d = np.array([1.0, 1.1]), 0.0, 2.0
+    first = planner.plan(z0, x0, d, steps=[2])
+    assert first.ok, first.status
+    step = execute_step(F, fast.cost, z0, x0, first.controls[0])
+    z1, x1 = step.next_state, x0 + step.step_length
+    rest = first.positions[-1] - x1
+    plan = RealTimePlanner(planner).attempt(z1, x1, rest, first, steps=[1])
+    assert plan.ok, plan.candidates
+    warm = PlannerSettings(ipopt={"mu_init": 1e-9, "bound_push": 1e-10, "bound_frac": 1e-10,
+                                  "warm_start_init_point": "yes"})
+    nlp = Planner(exact_model(classifier=classifier[0], compiled=False), fast.cost, warm).nlp(1)
+    w, p = nlp.pack(plan.controls, plan.states[1:], plan.positions[1:] - x1), np.array([*z1, x1, rest])
+    assert nlp.feasible(w, p, tol=1e-6)
+    ref = nlp.solve(w, p)
+    assert ref.ok, ref.message
+    assert float(nlp.info(ref.w, p)[0]) == pytest.approx(plan.cost, abs=1e-7)
