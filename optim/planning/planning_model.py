@@ -18,6 +18,7 @@ threshold; the exact map needs none: margin is 1):
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Callable
 
@@ -142,12 +143,14 @@ class CompiledStep(ca.Callback):
 
     OUTPUTS = ("energy", "step_length", "t_rise")
 
-    def __init__(self, F: StepMap, eps: float):
+    def __init__(self, F: StepMap, eps: float, reuse: float = 1e-3):
         ca.Callback.__init__(self)
-        self.F, self.p = F, F.model.parameter_vector(eps=eps)
+        self.F, self.p, self.reuse = F, F.model.parameter_vector(eps=eps), reuse
+        self._second: list[tuple[np.ndarray, np.ndarray]] = []   # (v, second derivatives), newest last
         self.rows = [F.model.output_names.index(n) for n in self.OUTPUTS]
         self._jacobian = None
         self._recent: dict[bytes, np.ndarray] = {}       # the last Jacobians, by the bytes of v
+        self._lock = threading.Lock()
         self.construct("compiled_exact_step", {})
 
     @staticmethod
@@ -175,20 +178,32 @@ class CompiledStep(ca.Callback):
         """dy/dv (5, 5); NaN where the step fails.  The last few are kept: a solver asks for the
         Jacobian of the same step for the constraints and again for the Hessian."""
         key = np.asarray(v, dtype=float).tobytes()
-        J = self._recent.get(key)
+        with self._lock:
+            J = self._recent.get(key)
         if J is None:
             dxx, dxu, dyx, dyu, _, fail, _ = self.F.jacobian_function(v[:2], v[2:], self.p)
             J = (np.full((5, 5), np.nan) if float(np.ravel(fail)[0]) != 0
                  else np.vstack([np.hstack([dxx, dxu]), np.hstack([dyx, dyu])[self.rows]]))
-            if len(self._recent) >= 64:
-                self._recent.pop(next(iter(self._recent)))
-            self._recent[key] = J
+            with self._lock:                             # threads differentiate several steps at once
+                if len(self._recent) >= 64:
+                    self._recent.pop(next(iter(self._recent)))
+                self._recent[key] = J
         return J
 
     def second_derivatives(self, v: np.ndarray, step: float = 1e-6) -> np.ndarray:
         """d2y_k/dv_a dv_b (5, 5, 5) by forward differences of :meth:`jacobian` (relative step
-        ``step``), symmetrised."""
+        ``step``), symmetrised.
+
+        Those of a step whose inputs are within ``reuse`` (max-norm) of a step differentiated
+        lately are reused (a lagged Hessian, error ~ ``reuse`` times the third derivative): an
+        SQP converges to the same KKT point, since its gradients and Jacobians stay exact, and
+        near convergence, or on the steps a shifted plan keeps, it then differentiates only the
+        steps that moved."""
         v = np.asarray(v, dtype=float)
+        with self._lock:
+            for u, T in reversed(self._second):
+                if np.max(np.abs(u - v)) <= self.reuse:
+                    return T
         J0 = self.jacobian(v)
         T = np.empty((5, 5, 5))
         for b in range(5):
@@ -196,7 +211,10 @@ class CompiledStep(ca.Callback):
             vb = v.copy()
             vb[b] += h
             T[:, :, b] = (self.jacobian(vb) - J0) / h
-        return (T + T.transpose(0, 2, 1)) / 2
+        T = (T + T.transpose(0, 2, 1)) / 2
+        with self._lock:
+            self._second = self._second[-63:] + [(v.copy(), T)]
+        return T
 
     def eval(self, arg):
         return [self.values(np.asarray(arg[0], dtype=float).ravel())]
