@@ -1,10 +1,9 @@
 """A model the package has never seen, declared here, through every capability (no package edit).
 
-The toy is a ball bouncing on a vibrating floor: thrown up at speed v from the floor, it flies
-ballistically (integrated numerically, so every piece of the pipeline runs), lands at speed v and
-leaves again at e v + P, where e is the restitution and P the kick the floor gives (the control).
-Closed forms: the flight time 2 v / g, the step map v' = e v + P, the fixed point v* = P / (1 - e)
-with multiplier e, and the smallest kick that meets the OCLF condition.
+The toy is the ball on a kicking floor of toy_models: thrown up at speed v from the floor, it flies
+ballistically, lands at speed v and leaves again at e v + P.  Closed forms: the flight time 2 v / g,
+the step map v' = e v + P, the fixed point v* = P / (1 - e) with multiplier e, and the smallest kick
+that meets the OCLF condition.
 """
 
 import numpy as np
@@ -18,30 +17,11 @@ from stepmap.optim.control.policy import fit_policy, verify
 from stepmap.optim.control.oclf import OCLFProblem
 from stepmap.optim.control.tabulation import level_set_samples, tabulate
 from stepmap.symbolic import ModelBuilder
-
-E, G = 0.6, 9.81
+from toy_models import E, G, kicked_ball_declaration
 
 
 def bouncing_ball(e: float = E):
-    b = ModelBuilder("bouncing_ball", doc="A ball bouncing on a floor that kicks it.", thesis="test model")
-    g = b.parameter("g", G, "m/s^2", (0, None), "gravity")
-    e_ = b.parameter("e", e, "", (0, 1), "restitution")
-    P = b.control("P", 1.0, "m/s", (0, None), "the floor's kick (velocity added at impact)")
-    v_k = b.section_state("v", "m/s", (0, 10), "upward speed just after impact", guess=2.0)
-    b.failure_code("NO_LIFT", "the ball leaves the floor too slowly to count as a bounce")
-    z, zdot = sp.symbols("z zdot", real=True)
-    scale = b.constant("t_scale", v_k / g + 0.01)
-    b.enter({z: 0, zdot: v_k})
-    b.fails_if_negative("NO_LIFT", v_k - 0.1, at="entry")
-    fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
-    fly.set_flow({z: zdot, zdot: -g})
-    fly.event("impact", z, terminal=True, enabled=-zdot, doc="the ball lands (falling)")
-    fly.grid(scale, max_duration=10.0, steps_per_scale=4)
-    fly.then({v_k: -e_ * zdot + P})
-    b.output("flight_time", sp.Symbol("T_flight", real=True), "time between impacts")
-    b.output("kick_energy", P**2 / 2, "kinetic energy of the kick per mass")
-    b.defaults(control_ranges={"P": (0.0, 3.0)}, cost="kick_energy", S={"v": 1.0})
-    return b.freeze()
+    return kicked_ball_declaration("bouncing_ball", e=e, kick=1.0).builder.freeze()
 
 
 @pytest.fixture(scope="module")

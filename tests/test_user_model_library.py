@@ -1,7 +1,7 @@
 """A model declared here (not in the package) through the cycle library and the transcription's
 event trace: generic code reads what is model-specific from the model's declared defaults.
 
-The toy is a ball bouncing on a floor that kicks it (as in test_user_model): thrown up at speed v,
+The toy is the ball on a kicking floor of toy_models (as in test_user_model): thrown up at speed v,
 it flies ballistically, lands at speed v and leaves at e v + P.  Closed forms: the cycle through
 v* needs the kick P* = (1 - e) v*; its multiplier is e.  It declares two failure codes of its own
 (numbered from 100): one on entry, one on its flight path.
@@ -16,37 +16,21 @@ import stepmap.optim as so
 from stepmap.optim.agility.library import CycleLibrary, leg_force_bound
 from stepmap.optim.agility.roa import ROASettings
 from stepmap.optim.core.shooting import trace_step
-from stepmap.symbolic import ModelBuilder
+from toy_models import E, G, kicked_ball_declaration
 
-E, G, CEILING = 0.6, 9.81, 2.0
+CEILING = 2.0
 
 
 def kicked_ball():
-    b = ModelBuilder("kicked_ball", doc="A ball bouncing on a floor that kicks it.", thesis="test model")
-    g = b.parameter("g", G, "m/s^2", (0, None), "gravity")
-    m = b.parameter("m", 0.5, "kg", (0, None), "mass")
-    e = b.parameter("e", E, "", (0, 1), "restitution")
-    P = b.control("P", 0.8, "m/s", (0, None), "the floor's kick (velocity added at impact)")
-    v_k = b.section_state("v", "m/s", (0, 10), "upward speed just after impact", guess=2.0)
-    b.failure_code("NO_LIFT", "the ball leaves the floor too slowly to count as a bounce")
+    """The toy of toy_models with a ceiling on its flight path and a path force bounded by default."""
+    ball = kicked_ball_declaration("kicked_ball", kick=0.8, mass=0.5)
+    b, fly = ball.builder, ball.flight
     b.failure_code("HIT_CEILING", "the ball reached the ceiling")
-    z, zdot = sp.symbols("z zdot", real=True)
-    scale = b.constant("t_scale", v_k / g + 0.01)
-    b.enter({z: 0, zdot: v_k})
-    b.fails_if_negative("NO_LIFT", v_k - 0.1, at="entry")
-    fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
-    fly.set_flow({z: zdot, zdot: -g})
-    fly.event("impact", z, terminal=True, enabled=-zdot, doc="the ball lands (falling)")
-    fly.fails_if_negative("HIT_CEILING", CEILING - z, "below the ceiling", at="path")
+    fly.fails_if_negative("HIT_CEILING", CEILING - ball.z, "below the ceiling", at="path")
     F_floor = sp.Symbol("F_floor_max", real=True)
-    fly.track(F_floor, "max", m * g * (1 + z / CEILING))
-    fly.grid(scale, max_duration=10.0, steps_per_scale=4)
-    fly.then({v_k: -e * zdot + P})
-    b.output("flight_time", sp.Symbol("T_flight", real=True), "time between impacts")
-    b.output("kick_energy", P**2 / 2, "kinetic energy of the kick per mass")
+    fly.track(F_floor, "max", ball.mass * ball.g * (1 + ball.z / CEILING))
     b.output("F_floor", F_floor, "largest of a made-up path force (for a declared path bound)")
-    b.defaults(control_ranges={"P": (0.0, 3.0)}, path_bounds={"F_floor": 100.0}, cost="kick_energy",
-               S={"v": 1.0}, free_controls=("P",))
+    b.defaults(path_bounds={"F_floor": 100.0}, free_controls=("P",))
     return b.freeze()
 
 
