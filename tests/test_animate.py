@@ -221,8 +221,22 @@ def test_funnel_path_over_its_roas(tmp_path):
     assert frames_of(out) == 6 * plan.n_steps + 1
 
 
-def test_stepping_stone_run_over_its_terrain(planning_fit, classifier, tmp_path):
+def test_stepping_stone_run_over_its_terrain(planning_fit, classifier, tmp_path, monkeypatch):
+    """The title says whether the run reached the goal (not the plans' solver status)."""
+    import dataclasses
+
     from stepmap.optim.planning.mpc import Planner, run_mpc
+    from stepmap.status import Status
+    from stepmap.tools import animate
+
+    titles = []
+    write = animate._write
+
+    def write_and_keep_title(fig, *args):
+        titles.append(fig.axes[0].get_title())
+        return write(fig, *args)
+
+    monkeypatch.setattr(animate, "_write", write_and_keep_title)
     from stepmap.optim.planning.planning_model import surrogate_model
     from stepmap.optim.planning.terrain import TerrainCost, random_terrain
 
@@ -233,3 +247,8 @@ def test_stepping_stone_run_over_its_terrain(planning_fit, classifier, tmp_path)
     np.testing.assert_allclose(motion.sections[1:], [s.next_state for s in run.steps], atol=1e-9)
     out = animate_stepping_stones(run, terrain, motion, tmp_path / "stones.gif", max_frames=10)
     assert frames_of(out) == 10
+    assert run.ok and run.message == "reached"
+    assert f"{len(run.steps)} steps, reached the goal, MCOT" in titles[-1]
+    fell = dataclasses.replace(run, status=Status.STEP_FAILED, message="step failed: FELL")
+    animate_stepping_stones(fell, terrain, motion, tmp_path / "fell.gif", max_frames=2)
+    assert "goal not reached (step failed: FELL)" in titles[-1] and "reached the goal" not in titles[-1]

@@ -328,6 +328,22 @@ def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
 
 
 # -- stepping stones -----------------------------------------------------------------------------
+def _run_outcome(run) -> str:
+    """Whether a stepping-stone run reached its goal, in words: "reached the goal", or why not
+    (the run's message: "step failed: ...", "max_plans", "plan ...").
+
+    Parameters
+    ----------
+    run
+        A :class:`~stepmap.optim.planning.mpc.Run`.
+
+    Returns
+    -------
+    str
+    """
+    return "reached the goal" if run.ok else f"goal not reached ({run.message or run.status})"
+
+
 def animate_stepping_stones(run, terrain, motion, out, *, fps: float = 25, max_frames: int = 2 * MAX_FRAMES) -> Path:
     """A stepping-stone run: the stones, the goal, the hopper's motion and its footholds.
 
@@ -372,7 +388,7 @@ def animate_stepping_stones(run, terrain, motion, out, *, fps: float = 25, max_f
     ax.set_aspect("equal")
     feet = np.array([s.foothold for s in run.steps])
     (marks,) = ax.plot([], [], "v", color="C3", ms=7)
-    ax.set_title(f"{run.name}: {len(run.steps)} steps, {run.status}, MCOT {run.mcot:.3f}, "
+    ax.set_title(f"{run.name}: {len(run.steps)} steps, {_run_outcome(run)}, MCOT {run.mcot:.3f}, "
                  f"footholds on stones: {run.footholds_on_stones}", fontsize=10)
     frames = _frames(len(motion.t), _count(max_frames))
 
@@ -487,7 +503,7 @@ def _stones(args, out: Path) -> int:
         print(f"stepmap animate: the run took no step ({run.status})")
         return 1
     animate_stepping_stones(run, terrain, motion, out, max_frames=args.frames)
-    print(f"wrote {out}: {len(run.steps)} steps, {run.status}")
+    print(f"wrote {out}: {len(run.steps)} steps, {_run_outcome(run)}")
     return 0 if run.ok else 1
 
 
