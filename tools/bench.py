@@ -14,6 +14,8 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from ..status import Status
+
 #: name -> benchmark function (quick: bool) -> dict of figures, in registration order
 REGISTRY: dict[str, Callable[[bool], dict]] = {}
 
@@ -131,13 +133,74 @@ class PipelineCase:
     ``build`` returns the frozen declaration; ``guess`` and ``controls`` start the fixed point
     (None: the model's declared guess and control defaults); ``oclf`` holds the OCLF keyword
     arguments (``S``, ``cost``; empty: the model's declared defaults), None for a model without
-    controls."""
+    controls; ``S_from_cycle``: the OCLF's S is :func:`cycle_lyapunov_weight` of the fixed point
+    (for a model that declares no S)."""
 
     label: str
     build: Callable
     guess: Sequence[float] | None = None
     controls: Mapping[str, float] | None = None
     oclf: Mapping | None = None
+    S_from_cycle: bool = False
+
+
+#: the decrease rate of every first OCLF solve (eq 4.8)
+PIPELINE_ALPHA = 0.5
+
+
+def cycle_lyapunov_weight(F, x_star, u) -> np.ndarray:
+    """The S of a Lyapunov function of the cycle's linearised step map A = dF/dx at the fixed
+    point: the solution of the discrete Lyapunov equation A' S A - S = -I (so that V(x) =
+    (x - x*)' S (x - x*) decreases along the uncontrolled linearised steps, eq 4.7).
+
+    Parameters
+    ----------
+    F : StepMap
+        The step map.
+    x_star, u : array
+        The fixed point and its controls.
+
+    Returns
+    -------
+    numpy.ndarray
+        S, symmetric positive definite when the cycle is stable (every multiplier inside the unit
+        circle).
+    """
+    from scipy.linalg import solve_discrete_lyapunov
+
+    A = np.asarray(F.jacobian(x_star, u).dx_dx, dtype=float)
+    S = solve_discrete_lyapunov(A.T, np.eye(len(A)))
+    return (S + S.T) / 2
+
+
+def first_oclf(case: PipelineCase, F, x_star, u):
+    """The first OCLF problem of a pipeline case: its solver at the fixed point ``x_star`` (with
+    controls ``u``), alpha :data:`PIPELINE_ALPHA`, and its start, the fixed point with the second
+    section coordinate raised by 0.02 (a walker's stance-leg rate slowed down by 0.02 rad/s).
+
+    Parameters
+    ----------
+    case : PipelineCase
+        With ``oclf`` not None.
+    F : StepMap
+        The case's step map.
+    x_star, u : array
+        Its fixed point and controls.
+
+    Returns
+    -------
+    OCLF, numpy.ndarray
+        The solver and the start state.
+    """
+    from ..optim.control.oclf import OCLF
+
+    fields = dict(case.oclf)
+    if case.S_from_cycle:
+        fields["S"] = cycle_lyapunov_weight(F, x_star, u)
+    oc = OCLF(x_star, model=F, alpha=PIPELINE_ALPHA, u_star=u, **fields)
+    x0 = np.array(x_star, dtype=float)
+    x0[min(1, F.model.nx - 1)] += 0.02
+    return oc, x0
 
 
 def _pipeline_times(case: PipelineCase) -> dict:
@@ -148,7 +211,6 @@ def _pipeline_times(case: PipelineCase) -> dict:
     import os
 
     from ..models import load_model
-    from ..optim.control.oclf import OCLF
     from ..optim.core.limit_cycle import fixed_point
     from ..optim.core.step_map import StepMap
 
@@ -188,13 +250,11 @@ def _pipeline_times(case: PipelineCase) -> dict:
                    "fixed_point_ms": statistics.median(warm), "step_native": bool(F._fast["native"]),
                    "jacobian_native": F.jacobian_compiled}
             if case.oclf is not None:
-                oc = OCLF(x_star, model=F, alpha=0.5, u_star=u, **dict(case.oclf))
-                x0 = x_star.copy()
-                x0[min(1, model.nx - 1)] += 0.02          # a walker slowed down by 0.02 rad/s
+                oc, x0 = first_oclf(case, F, x_star, u)
                 t = time.perf_counter()
                 sol = oc.solve(x0, warm=u)
                 out["first_oclf_s"] = time.perf_counter() - t
-                out["first_oclf_status"] = str(sol.status.value if hasattr(sol.status, "value") else sol.status)
+                out["first_oclf_status"] = Status(sol.status).value
         finally:
             if old is None:
                 os.environ.pop("STEPMAP_CACHE", None)
@@ -207,9 +267,10 @@ def _pipeline_times(case: PipelineCase) -> dict:
 def bench_user_model(quick: bool) -> dict:
     """Users' models from files (the compass gait with push-off, examples/models/compass_push_off.py,
     and McGeer's kneed walker, examples/models/kneed_walker.py) through the whole pipeline, beside
-    the built-in compass gait measured the same way in this run; ratios are model / compass gait."""
+    the built-in compass gait (:func:`compass_gait_baseline`) measured the same way in this run;
+    ratios are model / compass gait (the first OCLF solve's only where both are solved; each
+    ``first_oclf_status`` is recorded beside its ``first_oclf_s``)."""
     from ..models import declaration, parse_source
-    from ..symbolic.models import MODELS
 
     folder = Path(__file__).resolve().parents[1] / "examples" / "models"
     if not folder.exists():       # an installed (not editable) package has no examples/
@@ -218,18 +279,28 @@ def bench_user_model(quick: bool) -> dict:
     def user(name):
         return lambda: declaration(parse_source(str(folder / f"{name}.py")))
 
-    base = PipelineCase("compass_gait", MODELS["compass_gait"], [0.27, -1.09, -0.38],
-                        oclf={"S": (10.0, 1.0, 1.0), "cost": "step_time"})
     cases = [PipelineCase("compass_push_off", user("compass_push_off"), controls={"tau": 0.0, "P": 2.0}, oclf={}),
              PipelineCase("kneed_walker", user("kneed_walker"), [0.24, -1.1, -0.06])]
-    ref = _pipeline_times(base)
+    ref = _pipeline_times(compass_gait_baseline())
     out = {f"compass_gait_{k}": v for k, v in ref.items()}
     for case in cases:
         times = _pipeline_times(case)
         out.update({f"{case.label}_{k}": v for k, v in times.items()})
         out.update({f"{case.label}_{k}_ratio": v / ref[k] for k, v in times.items()
-                    if k in ref and not isinstance(v, (bool, str)) and ref[k] > 0})
+                    if k in ref and not isinstance(v, (bool, str)) and ref[k] > 0
+                    and (k != "first_oclf_s" or times["first_oclf_status"] == ref["first_oclf_status"] == Status.SOLVED.value)})
     return out
+
+
+def compass_gait_baseline() -> PipelineCase:
+    """The built-in compass gait as the user-model benchmark's baseline: its passive cycle on the
+    declared slope, and an OCLF that minimises the step time with the hip torque, S of the passive
+    cycle's linearisation (:func:`cycle_lyapunov_weight`; the model declares no S).  From the
+    slowed-down start the passive step does not halve V, so the torque must act."""
+    from ..symbolic.models import MODELS
+
+    return PipelineCase("compass_gait", MODELS["compass_gait"], [0.27, -1.09, -0.38],
+                        oclf={"cost": "step_time"}, S_from_cycle=True)
 
 
 def run_benchmarks(quick: bool = False) -> dict:
