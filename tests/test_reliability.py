@@ -1,6 +1,7 @@
 """Nothing lost, nothing silent: one test per way a kill, a damaged file, a cluster or bad input
 used to lose work or give a wrong answer without a word (each failed before the fix)."""
 
+import contextlib
 import json
 import logging
 import os
@@ -8,6 +9,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import threading
 
 import numpy as np
 import pytest
@@ -184,8 +186,10 @@ def test_chunk_paths_are_absolute_before_tasks_leave(tmp_path, monkeypatch):
 
 
 def test_an_unreachable_scheduler_is_a_user_error():
+    before = set(threading.enumerate())
     with pytest.raises(InputError, match="127.0.0.1:1"):
         executor(scheduler="tcp://127.0.0.1:1", timeout=1)
+    assert set(threading.enumerate()) <= before          # no Dask event-loop thread left behind
 
 
 def test_something_else_on_the_port_is_a_user_error():
@@ -215,11 +219,51 @@ def test_something_else_on_the_port_is_a_user_error():
         srv.close()
 
 
-def test_a_scheduler_without_workers_is_a_user_error():
+@contextlib.contextmanager
+def scheduler_without_workers():
+    """The address of a Dask scheduler with no worker, served on an event loop in a thread of its
+    own that is waited for as long as it takes (LocalCluster gives its loop 10 s to start, which a
+    loaded machine once missed)."""
+    import asyncio
+    import queue
+    import threading
+
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster:
-        with pytest.raises(InputError, match="no worker"):
-            executor(scheduler=cluster.scheduler_address, timeout=1)
+    started: queue.Queue = queue.Queue()
+
+    async def serve():
+        try:
+            stop = asyncio.Event()
+            async with distributed.Scheduler(host="127.0.0.1", port=0, dashboard=False) as scheduler:
+                started.put((scheduler.address, asyncio.get_running_loop(), stop))
+                await stop.wait()
+        except BaseException as exc:
+            started.put(exc)
+            raise
+
+    thread = threading.Thread(target=asyncio.run, args=(serve(),), name="test scheduler", daemon=True)
+    thread.start()
+    answer = started.get()
+    if isinstance(answer, BaseException):
+        raise answer
+    address, loop, stop = answer
+    try:
+        yield address
+    finally:
+        loop.call_soon_threadsafe(stop.set)
+        thread.join()
+
+
+def test_a_scheduler_without_workers_is_a_user_error():
+    """No worker joins within the timeout (1 s); the scheduler may take as long as it needs to
+    answer (connect_timeout), so a slow machine cannot turn this into "no scheduler answered"."""
+    before = {t.ident for t in threading.enumerate()}
+    with scheduler_without_workers() as address:
+        with pytest.raises(InputError, match="no worker joined within 1 s") as err:
+            executor(scheduler=address, timeout=1, connect_timeout=600)
+        assert "\n" not in str(err.value) and address in str(err.value)
+        # the check ran on its own loop: no Dask event-loop thread is left behind
+        assert {t.name for t in threading.enumerate() if t.ident not in before} == {"test scheduler"}
 
 
 def test_what_a_worker_returns_is_checked(tmp_path):

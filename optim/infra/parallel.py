@@ -8,8 +8,8 @@
 ``map`` keeps the order of ``items`` and shows a progress bar (tqdm, on stderr; set
 ``STEPMAP_PROGRESS=0`` to silence it).  ``fn`` must be a module-level function (it is pickled).
 
-A Dask scheduler that cannot be reached, or that has no workers for ``timeout`` seconds
-(``$STEPMAP_DASK_TIMEOUT``, default 60) while tasks wait, raises
+A Dask scheduler that cannot be reached within ``connect_timeout``, or that has no workers for
+``timeout`` seconds (``$STEPMAP_DASK_TIMEOUT``, default 60) at the start or while tasks wait, raises
 :class:`~stepmap.errors.InputError` (the command exits 2 with the reason) instead of waiting for
 ever.  Workers resolve relative paths against their own working directory, so callers pass
 absolute paths (``run_chunked`` does), on a file system every worker shares.
@@ -22,6 +22,7 @@ import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from typing import Callable, Sequence
 
 from ...errors import InputError
@@ -103,39 +104,83 @@ class DaskExecutor(Executor):
     scheduler : str or distributed.Client
         ``tcp://host:port`` of a running scheduler, or a connected client.
     timeout : float, optional
-        Seconds to wait for the scheduler to answer and for it to have a worker (at the start
-        and whenever every worker has gone while tasks wait); default ``$STEPMAP_DASK_TIMEOUT``
-        or 60.  Past it :class:`~stepmap.errors.InputError` is raised.
+        Seconds to wait for the scheduler to have a worker (at the start and whenever every
+        worker has gone while tasks wait); default ``$STEPMAP_DASK_TIMEOUT`` or 60.  Past it
+        :class:`~stepmap.errors.InputError` is raised.
+    connect_timeout : float, optional
+        Seconds to wait for the scheduler at ``scheduler`` (an address) to answer; default
+        ``timeout``.  Past it :class:`~stepmap.errors.InputError` is raised.
+
+    Notes
+    -----
+    An address is checked (it answers as a Dask scheduler that has a worker) by an asynchronous
+    client on an event loop of its own, run to its end in a thread this call waits for; only
+    then is the client of the sweep opened (its Dask event-loop thread started).  A wrong address
+    or a cluster without workers thus leaves no Dask thread behind.
     """
 
     name = "dask"
 
-    def __init__(self, scheduler, timeout: float | None = None):
+    def __init__(self, scheduler, timeout: float | None = None, connect_timeout: float | None = None):
         from dask.distributed import Client
 
         self.timeout = dask_timeout() if timeout is None else _positive("timeout", timeout)
+        self.connect_timeout = self.timeout if connect_timeout is None else _positive("connect_timeout",
+                                                                                      connect_timeout)
         self._own = not isinstance(scheduler, Client)
         if self._own:
-            try:
-                self.client = Client(scheduler, timeout=self.timeout)
-            except (OSError, TimeoutError) as exc:
-                raise InputError(f"--scheduler {scheduler}: no Dask scheduler answered within {self.timeout:g} s "
-                                 f"({type(exc).__name__}: {str(exc)[:200]})") from None
-            except (MemoryError, ValueError, TypeError) as exc:   # another server's reply read as a Dask frame
-                raise InputError(f"--scheduler {scheduler}: what answers there is not a Dask scheduler "
-                                 f"({type(exc).__name__}: {str(exc)[:200]})") from None
+            self.address = str(scheduler)
+            _in_own_thread(self._check_address)
+            with self._connection_errors():
+                self.client = Client(scheduler, timeout=self.connect_timeout)
         else:
             self.client = scheduler
-        self.address = getattr(self.client.scheduler, "address", scheduler)
+            self.address = getattr(self.client.scheduler, "address", scheduler)
         self._wait_for_workers()
+
+    @contextmanager
+    def _connection_errors(self):
+        """Connection failures as :class:`~stepmap.errors.InputError` naming the address."""
+        try:
+            yield
+        except (OSError, TimeoutError) as exc:
+            raise InputError(f"--scheduler {self.address}: no Dask scheduler answered within "
+                             f"{self.connect_timeout:g} s ({type(exc).__name__}: {str(exc)[:200]})") from None
+        except (MemoryError, ValueError, TypeError) as exc:   # another server's reply read as a Dask frame
+            raise InputError(f"--scheduler {self.address}: what answers there is not a Dask scheduler "
+                             f"({type(exc).__name__}: {str(exc)[:200]})") from None
+
+    def _check_address(self) -> None:
+        """The address answers as a Dask scheduler with a worker, within the timeouts (asynchronous
+        client on this thread's own event loop)."""
+        import asyncio
+
+        from dask.distributed import Client
+
+        async def check():
+            client = Client(self.address, asynchronous=True, timeout=self.connect_timeout)
+            try:
+                with self._connection_errors():
+                    await client
+                try:
+                    await client.wait_for_workers(1, timeout=self.timeout)
+                except (TimeoutError, OSError) as exc:
+                    raise self._no_worker() from exc
+            finally:
+                await client.close()
+
+        asyncio.run(check())
+
+    def _no_worker(self) -> InputError:
+        return InputError(f"--scheduler {self.address}: no worker joined within {self.timeout:g} s "
+                          f"(start one with `dask worker {self.address}`)")
 
     def _wait_for_workers(self) -> None:
         try:
             self.client.wait_for_workers(1, timeout=self.timeout)
         except (TimeoutError, OSError) as exc:
             self.close()
-            raise InputError(f"--scheduler {self.address}: no worker joined within {self.timeout:g} s "
-                             f"(start one with `dask worker {self.address}`)") from exc
+            raise self._no_worker() from exc
 
     def map(self, fn, items, desc=""):
         from dask.distributed import wait
@@ -186,6 +231,26 @@ class DaskExecutor(Executor):
             self.client.close()
 
 
+def _in_own_thread(fn: Callable[[], None]) -> None:
+    """Call ``fn`` in a new thread and wait for it to end (for as long as it takes), raising what
+    it raised: an event loop of its own there, whatever loop runs in the caller's thread."""
+    import threading
+
+    raised: list[BaseException] = []
+
+    def call():
+        try:
+            fn()
+        except BaseException as exc:          # handed to the caller
+            raised.append(exc)
+
+    thread = threading.Thread(target=call, name="stepmap scheduler check", daemon=True)
+    thread.start()
+    thread.join()
+    if raised:
+        raise raised[0]
+
+
 def _quiet_worker():
     os.environ.setdefault("STEPMAP_THREADS", "1")   # one core per worker: no oversubscription
 
@@ -209,7 +274,8 @@ def default_workers() -> int:
     return max(1, int(os.environ.get("STEPMAP_WORKERS", os.cpu_count() or 1)))
 
 
-def executor(workers: int | None = None, scheduler=None, timeout: float | None = None) -> Executor:
+def executor(workers: int | None = None, scheduler=None, timeout: float | None = None,
+             connect_timeout: float | None = None) -> Executor:
     """The executor of a parallel sweep: a Dask cluster when ``scheduler`` is given, else local
     processes.
 
@@ -224,8 +290,10 @@ def executor(workers: int | None = None, scheduler=None, timeout: float | None =
     scheduler : str or distributed.Client, optional
         ``tcp://host:port`` of a running Dask scheduler, or a connected client.
     timeout : float, optional
-        Seconds a Dask scheduler may be unreachable or without workers (see
-        :class:`DaskExecutor`); default ``$STEPMAP_DASK_TIMEOUT`` or 60.
+        Seconds a Dask scheduler may be without workers (see :class:`DaskExecutor`); default
+        ``$STEPMAP_DASK_TIMEOUT`` or 60.
+    connect_timeout : float, optional
+        Seconds a Dask scheduler may take to answer; default ``timeout``.
 
     Returns
     -------
@@ -239,7 +307,7 @@ def executor(workers: int | None = None, scheduler=None, timeout: float | None =
         no worker within ``timeout``.
     """
     if scheduler is not None:
-        return DaskExecutor(scheduler, timeout=timeout)
+        return DaskExecutor(scheduler, timeout=timeout, connect_timeout=connect_timeout)
     n = default_workers() if workers is None else int(workers)
     if n < 1:
         raise InputError(f"workers must be >= 1, got {workers}")
