@@ -102,3 +102,14 @@ def test_a_real_time_exact_map_plan_is_a_kkt_point_of_the_ad_nlp(nlps, classifie
     ref = nlp.solve(w, p)
     assert ref.ok, ref.message
     assert float(nlp.info(ref.w, p)[0]) == pytest.approx(plan.cost, abs=1e-7)
+
+
+def test_second_derivatives_are_reused_only_near_where_they_were_computed():
+    step = CompiledStep(F, 1e-3, reuse=1e-3)
+    v = POINTS[0]
+    T = step.second_derivatives(v)
+    assert step.second_derivatives(v + 5e-4) is T                      # within the reuse radius: lagged
+    moved = step.second_derivatives(v + np.array([0, 0, 5e-3, 0, 0]))  # outside it: differentiated again
+    assert moved is not T and not np.array_equal(moved, T)
+    fresh = CompiledStep(F, 1e-3, reuse=1e-3).second_derivatives(v + 5e-4)
+    np.testing.assert_allclose(T, fresh, atol=1e-2 * np.abs(T).max())  # the lag's error: small, not zero

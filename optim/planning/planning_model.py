@@ -9,8 +9,11 @@ threshold; the exact map needs none: margin is 1):
 
 * :func:`surrogate_model`: the polynomial surrogate (eq 7.2) as SX expressions (exact Hessians),
   optionally with a success classifier;
-* :func:`exact_model`: the exact step map (eqs 7.4-7.5) as its CasADi graph (the event-located
-  RK8 fold), with first and second derivatives by CasADi's automatic differentiation; the work
+* :func:`exact_model`: the exact step map (eqs 7.4-7.5): its values and forward-mode AD Jacobian
+  through the located events as the step map's compiled C (:class:`CompiledStep`), second
+  derivatives by forward differences of that Jacobian, from which the planner's NLP assembles
+  the Hessian of its Lagrangian (or, ``compiled=False``, the MX graph of the event-located RK8
+  fold, differentiated twice by CasADi in its virtual machine: 5-10x slower); the work
   integrals use the smoothed |a| = sqrt(a^2 + eps^2) (eps = 1e-3 by default) so that they are
   differentiable at touchdown and take-off, where the spring force is zero.  A failed step
   returns NaN, which IPOPT treats as an evaluation error (it shortens the step).
@@ -91,8 +94,9 @@ def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | No
 
 def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: SuccessClassifier | None = None,
                 name: str = "exact", compiled: bool = True) -> PlanningModel:
-    """The exact step map of ``hopper_nondim`` (beta = 40) as a planning model: its CasADi
-    graph, differentiated twice by CasADi (exact Hessians through the located events).
+    """The exact step map of ``hopper_nondim`` (beta = 40) as a planning model (module
+    docstring): compiled values and AD Jacobians through the located events, second derivatives
+    from them.
 
     Parameters
     ----------

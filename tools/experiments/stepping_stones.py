@@ -243,7 +243,9 @@ def render(data: dict, ctx: Context) -> Report:
           figure(f38b, "The other runs") if f38b else "", "",
           f"The real-time runs plan by a warm-started SQP of at most {rt['max_iterations']} iterations (CasADi "
           f"sqpmethod, {rt['hessian']} Hessian, QPs by {rt['qpsol']}, primal tolerance {rt['tol']:g}, dual tolerance "
-          f"{rt['tol_dual'] if rt['tol_dual'] is not None else rt['tol']:g}"
+          f"{rt['tol_dual'] if rt['tol_dual'] is not None else rt['tol']:g}; the exact map's values and Jacobians "
+          f"are its compiled C with AD through the located events, the Hessian of the Lagrangian assembled from "
+          f"forward differences of those Jacobians"
           f") and fall back to "
           f"the converged IPOPT planner when it does not converge to a feasible plan on the stones; every accepted "
           f"plan comes from a converged solve. Plan times exclude building the solvers (once per N). Inner solves "
@@ -281,13 +283,11 @@ def render(data: dict, ctx: Context) -> Report:
 @benchmark("stepping-stones")
 def bench_mpc(quick: bool) -> dict:
     """Plan times (median, max) and MCOT of the real-time planner against the converged IPOPT
-    planner on the same terrain, in the same run: surrogate, and (full bench only) the exact map."""
+    planner on the same terrain, in the same run, with the surrogate and with the exact map."""
     terrain = quick_terrain(0) if quick else thesis_terrain(0)
     cost = TerrainCost(terrain)
     fit, _, classifier = surrogates(0)
-    models = {"surrogate": surrogate_model(fit.surrogate, classifier)}
-    if not quick:
-        models["exact"] = exact_model(classifier=classifier)
+    models = {"surrogate": surrogate_model(fit.surrogate, classifier), "exact": exact_model(classifier=classifier)}
     out = {}
     for name, model in models.items():
         for kind, planner in (("realtime", RealTimePlanner(Planner(model, cost))), ("converged", Planner(model, cost))):
