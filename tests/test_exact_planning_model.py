@@ -65,7 +65,7 @@ def test_the_assembled_hessian_of_the_lagrangian_is_the_ad_hessian(nlps):
     error (random multipliers: every block of the assembly counts)."""
     fast, slow = nlps
     assert slow.hessian() is None and fast.hessian() is not None
-    p = np.array([1.0, 1.1, 0.0, 2.0])
+    p = fast.parameters([1.0, 1.1], 0.0, 2.0)
     w = fast.pack(np.array([[0.3, 1.0, 1.0], [0.35, 1.5, 1.2]]), np.array([[1.0, 1.15], [1.05, 1.2]]), [1.0, 2.0])
     lam_f, lam_g = 0.7, np.random.default_rng(0).normal(size=len(fast.lbg))
     terms = lambda nlp: ca.Function("t", [nlp.w, nlp.p], [nlp.f, nlp.g, ca.jacobian(nlp.g, nlp.w),   # noqa: E731
@@ -97,7 +97,7 @@ def test_a_real_time_exact_map_plan_is_a_kkt_point_of_the_ad_nlp(nlps, classifie
     warm = PlannerSettings(ipopt={"mu_init": 1e-9, "bound_push": 1e-10, "bound_frac": 1e-10,
                                   "warm_start_init_point": "yes"})
     nlp = Planner(exact_model(classifier=classifier[0], compiled=False), fast.cost, warm).nlp(1)
-    w, p = nlp.pack(plan.controls, plan.states[1:], plan.positions[1:] - x1), np.array([*z1, x1, rest])
+    w, p = nlp.pack(plan.controls, plan.states[1:], plan.positions[1:] - x1), nlp.parameters(z1, x1, rest)
     assert nlp.feasible(w, p, tol=1e-6)
     ref = nlp.solve(w, p)
     assert ref.ok, ref.message

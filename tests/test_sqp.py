@@ -58,7 +58,7 @@ def test_real_time_plans_are_kkt_points_of_the_converged_nlp(realtime_run, plann
             continue
         nlp = planner.nlp(plan.steps)
         w = nlp.pack(plan.controls, plan.states[1:], plan.positions[1:] - plan.positions[0])
-        p = np.array([plan.states[0, 0], plan.states[0, 1], plan.positions[0], plan.distance])
+        p = nlp.parameters(plan.states[0], plan.positions[0], plan.distance)
         assert nlp.feasible(w, p, tol=1e-6)
         warm = dataclasses.replace(planner.settings, ipopt={"mu_init": 1e-9, "bound_push": 1e-10, "bound_frac": 1e-10,
                                                            "warm_start_init_point": "yes"})
@@ -142,7 +142,7 @@ def test_a_bounded_attempt_that_does_not_converge_is_not_a_plan(realtime_run, pl
     assert isinstance(c.status, Status) and c.iterations <= 1
     nlp = planner.nlp(attempt.steps)
     w = nlp.pack(attempt.controls, attempt.states[1:], attempt.positions[1:] - x1)
-    p = np.array([z1[0], z1[1], x1, d])
+    p = nlp.parameters(z1, x1, d)
     if attempt.ok:
         assert nlp.feasible(w, p, tol=1e-6) and planner.on_stones(nlp, w, p)
     else:

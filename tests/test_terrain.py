@@ -54,3 +54,26 @@ def test_bad_input():
         TerrainCost(stones([[0, 0.05], [0.5, 2]], 1.0), margin=0.05)
     with pytest.raises(ValueError, match="width"):
         random_terrain(0, width=(0.5, 0.1))
+
+
+def test_the_terrain_cost_with_its_edges_as_parameters_is_the_same_spline():
+    """An NLP takes the bumps' edges as parameters (one compiled NLP per number of gap slots):
+    the symbolic-edge spline equals the constant one and the NumPy one everywhere, the padded
+    slots lie far behind the start."""
+    import casadi as ca
+
+    from stepmap.optim.planning.terrain import TerrainCost, thesis_terrain
+
+    cost = TerrainCost(thesis_terrain(0))
+    edges = cost.parameters()
+    assert len(edges) == 2 * cost.gap_slots and cost.gap_slots % cost.GAP_BLOCK == 0
+    assert cost.gap_slots >= len(cost.edges) > cost.gap_slots - cost.GAP_BLOCK
+    assert np.all(edges[2 * len(cost.edges):] < -1e5)
+    x, e = ca.SX.sym("x"), ca.SX.sym("e", len(edges))
+    symbolic = ca.Function("c", [x, e], [cost.casadi(x, e)])
+    constant = ca.Function("c", [x], [cost.casadi(x)])
+    xs = np.linspace(-1.0, cost.terrain.goal + 1.0, 2001)
+    got = np.array([float(symbolic(v, edges)) for v in xs])
+    np.testing.assert_allclose(got, [float(constant(v)) for v in xs], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(got, cost(xs), rtol=0, atol=1e-14)
+    assert got.max() > 0.9 * cost.height                                   # the bumps are there

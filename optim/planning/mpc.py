@@ -268,7 +268,9 @@ class PlanNLP:
     reached by that step: the apex state z_{i+1} and the apex position X_{i+1} relative to x_0
     (multiple-shooting variables, so that the Hessian is block-diagonal by stage); the state before
     the first step, (z_0, 0), is the parameter.  Decision vector [u_1 z_1 X_1 u_2 z_2 X_2 ...],
-    divided by ``scale``; parameters [xdot_0, y_0, x_0, d].  The constraints of stage i: the gap
+    divided by ``scale``; parameters [xdot_0, y_0, x_0, d] and the terrain's bump edges
+    (:meth:`parameters`, :meth:`~stepmap.optim.planning.terrain.TerrainCost.parameters`: the NLP,
+    and its compiled C, serve every terrain with as many gap slots).  The constraints of stage i: the gap
     (F(z_i, u_{i+1}) - z_{i+1}, X_i + L_{i+1} - X_{i+1}), then the step length L_{i+1}, the
     take-off speed and the model's margin, all functions of stage i alone; the terminal row
     X_N - d last.  ``rows`` names the constraint rows of each kind."""
@@ -281,7 +283,7 @@ class PlanNLP:
         # decision variables scaled to O(1): the forces by their upper bounds
         ul, uu = cfg.u_bounds
         self.scale = np.tile(np.concatenate([np.maximum(np.abs(uu), 1.0), np.ones(3)]), N)
-        w, p = S.sym("w", self.STAGE * N), S.sym("p", 4)
+        w, p = S.sym("w", self.STAGE * N), S.sym("p", 4 + 2 * cost.gap_slots)
         k = 1 if model.has_margin else 0
         f, g, gaps, energy, feet, X, _, kinds = self._transcribe(w, p, lambda i, z, u: model.step(z, u))
         #: the rows of g of each kind of constraint (index arrays: the kinds interleave by stage)
@@ -302,6 +304,10 @@ class PlanNLP:
         self._solver = None
         self._hessians: dict[str, ca.Function] = {}
 
+    def parameters(self, z0, x0: float, distance: float) -> np.ndarray:
+        """The NLP's parameter vector for apex ``z0`` at ``x0`` over ``distance`` on its terrain."""
+        return np.concatenate([[float(z0[0]), float(z0[1]), float(x0), float(distance)], self.cost.parameters()])
+
     def _transcribe(self, w, p, step):
         """f, g and their parts for decision vector ``w`` and parameters ``p`` (SX or MX), with
         ``step(i, z, u) -> (z_next, energy, step_length, t_rise, margin)`` the i-th step's model.
@@ -316,7 +322,7 @@ class PlanNLP:
             v.append(ca.vertcat(z_prev, U[:, i]))
             xc = foothold(p[2] + X_prev, z_prev, U[:, i])
             feet.append(xc)
-            gaps = gaps + self.cost.casadi(xc)
+            gaps = gaps + self.cost.casadi(xc, p[4:])
             energy = energy + e
             g += [zn - Z[:, i], X_prev + L - X[i], L, tr] + ([mg] if k else [])
             kinds += ["dynamics", "dynamics", "positions", "step_length", "takeoff_speed"] + ["margin"] * k
@@ -342,7 +348,7 @@ class PlanNLP:
         key = "triu" if triangular else "full"
         if key not in self._hessians:
             N = self.N
-            w, p = ca.SX.sym("w", self.STAGE * N), ca.SX.sym("p", 4)
+            w, p = ca.SX.sym("w", self.STAGE * N), ca.SX.sym("p", self.p.numel())
             Y = ca.SX.sym("Y", 5, N)
             margin = self.model.margin
             f, g, *_, v, _ = self._transcribe(w, p, lambda i, z, u: (Y[:2, i], Y[2, i], Y[3, i], Y[4, i],
@@ -546,7 +552,7 @@ class Planner:
         if not counts:
             raise InputError("steps must name at least one step count")
         self.check_reachable(z0, x0)
-        p = np.array([z0[0], z0[1], x0, distance])
+        p = self.nlp(counts[0]).parameters(z0, x0, distance)
         t0 = time.perf_counter()
         cands: list[Candidate] = []
         results: dict[int, tuple[float, np.ndarray, np.ndarray | None]] = {}

@@ -325,7 +325,7 @@ class RealTimePlanner:
         for n in counts:
             self.solver(n)                               # built once per N: not part of the plan's time
         t0 = time.perf_counter()
-        p = np.array([z0[0], z0[1], x0, distance])
+        p = self.planner.nlp(counts[0]).parameters(z0, x0, distance)
         cands = []
         for k, n in enumerate(counts):
             nlp = self.planner.nlp(n)

@@ -12,6 +12,7 @@ against energy still lands on the stone.  It evaluates in numpy and as a CasADi 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -169,10 +170,32 @@ class TerrainCost:
             out += np.where((x > lo) & (x < hi), (1 - t) ** 2 * (1 + 2 * t), 0.0)
         return self.height * out
 
-    def casadi(self, x):
-        """The same spline as a CasADi expression (SX or MX) of a scalar x."""
+    #: gap slots come in blocks of this many (the parameter vector's length changes rarely)
+    GAP_BLOCK = 8
+
+    @property
+    def gap_slots(self) -> int:
+        """How many gaps :meth:`parameters` holds: the terrain's, rounded up to a block."""
+        return max(1, math.ceil(len(self.edges) / self.GAP_BLOCK)) * self.GAP_BLOCK
+
+    def parameters(self) -> np.ndarray:
+        """The bumps' edges [lo_1, hi_1, lo_2, hi_2, ...] (:attr:`edges`) over :attr:`gap_slots`
+        slots, the unused ones unit bumps far behind the start (no foothold lands there), for
+        :meth:`casadi` with symbolic edges: an NLP whose terrain is a parameter is built (and
+        compiled) once for every terrain with as many slots."""
+        out = [v for e in self.edges for v in e]
+        for k in range(self.gap_slots - len(self.edges)):
+            out += [-1e6 - 2.0 * k, -1e6 - 2.0 * k + 1.0]
+        return np.array(out, dtype=float)
+
+    def casadi(self, x, edges=None):
+        """The same spline as a CasADi expression (SX or MX) of a scalar x; ``edges``: the
+        bumps' edges as a (symbolic) vector laid out as :meth:`parameters` (default: this
+        terrain's, as constants)."""
+        pairs = self.edges if edges is None else [(edges[2 * k], edges[2 * k + 1]) for k in range(edges.numel() // 2)]
         out = 0
-        for (lo, hi), (c, r) in zip(self.edges, self.bumps):
+        for lo, hi in pairs:
+            c, r = (lo + hi) / 2, (hi - lo) / 2
             t = ca.fabs(x - c) / r
             out = out + ca.if_else(ca.logic_and(x > lo, x < hi), (1 - t) ** 2 * (1 + 2 * t), 0.0)
         return self.height * out
