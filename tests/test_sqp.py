@@ -37,9 +37,10 @@ def test_every_plan_has_a_status_and_accepted_real_time_plans_converged(realtime
         assert plan.ok
         if plan.solver.startswith("realtime"):
             realtime += 1
-            *failed, accepted = plan.candidates                # one candidate per start tried
+            *failed, accepted = plan.candidates      # one per SQP run: two starts at N, then N - 1, N + 1
             assert accepted.ok and accepted.status is Status.SOLVED and accepted.message == "Solve_Succeeded"
-            assert all(not c.ok for c in failed) and len(failed) <= 1
+            assert all(not c.ok for c in failed) and len(failed) <= 3
+            assert abs(accepted.steps - plan.candidates[0].steps) <= 1
             # the executed foothold is the planned one, on a stone with the planner's clearance
             assert step.foothold == pytest.approx(plan.footholds[0], abs=1e-9)
             assert planner.cost.terrain.on_stone(step.foothold, clearance)

@@ -602,8 +602,11 @@ class Planner:
         return bool(terrain.on_stone(feet[0], self.settings.clearance * self.cost.margin) and np.all(terrain.on_stone(feet)))
 
     def theta_onto_stone(self, x: float, z, theta: float) -> float:
-        """theta that puts the foot mid-stone on the stone nearest to where ``theta`` puts it
-        (unchanged when that is on a stone already or no stone is in reach)."""
+        """theta that puts the foot on the stone nearest to where ``theta`` puts it, at the point
+        of that stone nearest to it but at least twice the terrain cost's margin inside its edges
+        (mid-stone on a stone narrower than four margins); unchanged when the foot is on a stone
+        already or no stone is in reach.  The nearest point, not the middle: on a long stone the
+        middle can be a whole step away (the foot placement angle at its bound)."""
         margin, th = self.cost.margin, self.settings.theta
         here = float(foothold(x, z, [theta]))
         if self.cost.terrain.on_stone(here, margin):
@@ -612,8 +615,10 @@ class Planner:
         stones = self.cost.terrain.stones_within(lo, hi, margin)
         if not stones:
             return theta
-        near = min(stones, key=lambda s: abs((s.start + s.end) / 2 - here))
-        target = min(max((near.start + near.end) / 2, lo), hi)
+        inside = [(s.start + 2 * margin, s.end - 2 * margin) if s.width > 4 * margin else
+                  ((s.start + s.end) / 2,) * 2 for s in stones]
+        a, b = min(inside, key=lambda ab: max(ab[0] - here, here - ab[1], 0.0))
+        target = min(max(min(max(here, a), b), lo), hi)
         a, b = th
         for _ in range(40):                              # x_c increases with theta: bisection
             mid = (a + b) / 2

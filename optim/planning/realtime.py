@@ -16,12 +16,16 @@ instead
   step from the new apex instead was measured worse: its later steps drift from the previous
   plan's footholds, MCOT 0.210 against 0.152);
 * runs CasADi's ``sqpmethod`` on the same NLP (:class:`~stepmap.optim.planning.mpc.PlanNLP`: exact
-  gradients, Jacobians and Hessian of the Lagrangian by AD; the Hessian convexified by clipping
-  its negative eigenvalues, or limited-memory BFGS; an l1-merit backtracking line search) for at
+  gradients, Jacobians and Hessian of the Lagrangian by AD, or for the exact map assembled from
+  its compiled derivatives, :meth:`~stepmap.optim.planning.mpc.PlanNLP.hessian`; the Hessian
+  convexified by clipping its negative eigenvalues, or limited-memory BFGS; an l1-merit
+  backtracking line search) for at
   most ``RealTimeSettings.max_iterations`` iterations, each QP solved by ``RealTimeSettings.qpsol``
   (DAQP by default: the dense active-set QP took 0.13 ms per SQP iteration where dense qpOASES
   took 0.36 ms and HPIPM, on the NLP's stage order, 0.52 ms, with the same convergence), the
   NLP's functions compiled when it is SX (``RealTimeSettings.compiled``);
+* when that does not converge, tries a second start (the controls rolled out onto the stones,
+  :meth:`RealTimePlanner.starts`), then N - 1 and N + 1 (``RealTimeSettings.neighbours``);
 * accepts the plan (:meth:`RealTimePlanner.attempt`) only when the SQP converged (its primal and
   dual tolerances: the status is SOLVED) and the plan, re-checked, is feasible with its footholds
   on the stones with the planner's clearance; otherwise (MAX_ITERATIONS at the iteration bound,

@@ -113,8 +113,10 @@ def _fig38(runs: dict[str, dict], terrain: dict, path):
         e = r["executed"]
         for a, b in terrain["stones"]:
             ax.add_patch(plt.Rectangle((a, -0.12), b - a, 0.12, color="0.7"))
-        xs = e["x"] + [e["x"][-1] + e["step_length"][-1]]
-        ys = [z[1] for z in e["state"]] + [e["next_state"][-1][1]]
+        xs, ys = list(e["x"]), [z[1] for z in e["state"]]
+        last, after = e["step_length"][-1], e["next_state"][-1]
+        if last is not None and after is not None and np.isfinite(last):   # the apex the last step reached
+            xs, ys = xs + [xs[-1] + last], ys + [after[1]]
         ax.plot(xs, ys, "o--", color="C0", ms=3, lw=0.7)
         for x, z, u, xc, on in zip(e["x"], e["state"], e["controls"], e["foothold"], e["on_stone"]):
             th = u[0]
@@ -122,7 +124,9 @@ def _fig38(runs: dict[str, dict], terrain: dict, path):
             ax.plot(xc, 0.0, "o", color="saddlebrown" if on else "red", ms=4)
             ax.annotate(f"({z[0]:.2f}, {z[1]:.2f})", (x, z[1]), fontsize=5, xytext=(0, 4),
                         textcoords="offset points", ha="center")
-        ax.set(ylim=(-0.2, 1.7), ylabel="y (l0)", title=f"{LABELS[key]}: MCOT {r['mcot']:.3f}, {r['steps']} steps")
+        outcome = "" if r["message"] == "reached" else f" ({r['message'] or r['status']})"
+        ax.set(ylim=(-0.2, 1.7), ylabel="y (l0)",
+               title=f"{LABELS[key]}: MCOT {r['mcot']:.3f}, {r['steps']} steps{outcome}")
         ax.title.set_fontsize(9)
     np.atleast_1d(axes)[-1].set_xlabel("x (l0)")
     return save_figure(fig, path)
