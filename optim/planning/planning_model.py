@@ -138,7 +138,27 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
                          compiled.second_derivatives if compiled is not None else None, margin)
 
 
-class CompiledStep(ca.Callback):
+class _DenseCallback(ca.Callback):
+    """A CasADi callback of dense inputs of shapes ``shapes_in`` and one dense output of shape
+    ``shape_out`` (set before ``construct``)."""
+
+    shapes_in: tuple[tuple[int, int], ...] = ()
+    shape_out: tuple[int, int] = (0, 0)
+
+    def get_n_in(self):
+        return len(self.shapes_in)
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(*self.shapes_in[i])
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(*self.shape_out)
+
+
+class CompiledStep(_DenseCallback):
     """The exact step y(v) = (z_next, energy, step_length, t_rise), v = (z, u), as a CasADi
     function whose values are the step map's compiled C and whose Jacobian is its compiled
     forward-mode AD through the located events (:attr:`~stepmap.optim.core.step_map.StepMap.jacobian_function`);
@@ -146,6 +166,7 @@ class CompiledStep(ca.Callback):
     step is NaN (solvers treat it as an evaluation error)."""
 
     OUTPUTS = ("energy", "step_length", "t_rise")
+    shapes_in, shape_out = ((5, 1),), (5, 1)
 
     def __init__(self, F: StepMap, eps: float, reuse: float = 1e-3):
         ca.Callback.__init__(self)
@@ -161,18 +182,6 @@ class CompiledStep(ca.Callback):
     def available(F: StepMap) -> bool:
         """Whether the step and its Jacobian run as compiled C (else the MX graph is faster)."""
         return bool(F._fast["native"]) and F.jacobian_compiled
-
-    def get_n_in(self):
-        return 1
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(5, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(5, 1)
 
     def values(self, v: np.ndarray) -> np.ndarray:
         xn, fail, y = self.F._fast["single"](v[:2], v[2:], self.p)[:3]
@@ -231,25 +240,15 @@ class CompiledStep(ca.Callback):
         return self._jacobian
 
 
-class _StepJacobian(ca.Callback):
+class _StepJacobian(_DenseCallback):
     """(v, y) -> dy/dv of a :class:`CompiledStep` (CasADi's Jacobian signature)."""
+
+    shapes_in, shape_out = ((5, 1), (5, 1)), (5, 5)
 
     def __init__(self, name: str, step: CompiledStep, opts: dict):
         ca.Callback.__init__(self)
         self.step = step
         self.construct(name, opts)
-
-    def get_n_in(self):
-        return 2
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(5, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(5, 5)
 
     def eval(self, arg):
         return [self.step.jacobian(np.asarray(arg[0], dtype=float).ravel())]
