@@ -9,7 +9,7 @@ import pytest
 from stepmap.optim.core.step_map import step_map
 from stepmap.optim.planning.mpc import Planner, PlannerSettings, execute_step
 from stepmap.optim.planning.planning_model import CompiledStep, exact_model
-from stepmap.optim.planning.realtime import RealTimePlanner
+from stepmap.optim.planning.realtime import RealTimePlanner, RealTimeSettings
 from stepmap.optim.planning.terrain import TerrainCost, random_terrain
 
 F = step_map("hopper_nondim")
@@ -113,3 +113,18 @@ def test_second_derivatives_are_reused_only_near_where_they_were_computed():
     assert moved is not T and not np.array_equal(moved, T)
     fresh = CompiledStep(F, 1e-3, reuse=1e-3).second_derivatives(v + 5e-4)
     np.testing.assert_allclose(T, fresh, atol=1e-2 * np.abs(T).max())  # the lag's error: small, not zero
+
+
+def test_asking_to_compile_an_nlp_with_the_compiled_step_falls_back_to_the_interpreted_solver(nlps, classifier):
+    """The exact model's NLP calls Python callbacks, which CasADi cannot serialise or generate C
+    for: ``compiled=True`` gives the interpreted solver (with a warning), which still plans."""
+    fast, _ = nlps
+    planner = Planner(exact_model(classifier=classifier[0]), fast.cost)
+    forced = RealTimePlanner(planner, RealTimeSettings(compiled=True))
+    assert forced.compiled and not RealTimePlanner(planner).compiled
+    solver = forced.solver(1)
+    nlp = planner.nlp(1)
+    z0 = np.array([1.0, 1.1])
+    w0 = planner._default_guess(nlp, z0, 1.0)
+    sol = solver(x0=w0, p=nlp.parameters(z0, 0.0, 1.0), lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+    assert np.all(np.isfinite(np.asarray(sol["x"])))

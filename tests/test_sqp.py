@@ -128,6 +128,10 @@ def test_bad_settings_are_value_errors():
         RealTimeSettings(hessian="gauss")
     with pytest.raises(ValueError, match="tol_dual"):
         RealTimeSettings(tol_dual=-1.0)
+    with pytest.raises(ValueError, match="convexify_margin"):
+        RealTimeSettings(convexify_margin=0.0)
+    with pytest.raises(ValueError, match="line_search_factor"):
+        RealTimeSettings(line_search_factor=1.0)
 
 
 def test_a_bounded_attempt_that_does_not_converge_is_not_a_plan(realtime_run, planner):

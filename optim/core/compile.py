@@ -273,7 +273,12 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, 
     h = hashlib.sha256(ca.__version__.encode())
     h.update(plugin.encode())
     h.update(json.dumps(options, sort_keys=True, default=str).encode())
-    h.update(problem.serialize().encode())
+    try:
+        h.update(problem.serialize().encode())
+    except RuntimeError as exc:                     # a Python callback in the NLP: neither a key nor C
+        log.warning("the NLP %s cannot be compiled (%s); using interpreted CasADi functions", tag,
+                    str(exc).splitlines()[0][:120])
+        return solver
     lib = cache_dir() / f"{tag}_{h.hexdigest()[:20]}.so"
 
     def build() -> bool:

@@ -353,7 +353,7 @@ class StepMap:
         pieces = [(s0, BATCH_CHUNK) for s0 in range(0, full, BATCH_CHUNK)]
         pieces += [(s0, SMALL_CHUNK) for s0 in range(full, n, SMALL_CHUNK)]
         if self._fast["native"] and len(pieces) > 1 and threads() > 1:
-            list(_pool().map(chunk, pieces))
+            list(thread_pool().map(chunk, pieces))
         else:
             for piece in pieces:
                 chunk(piece)
@@ -398,7 +398,9 @@ def threads() -> int:
 
 
 @lru_cache(maxsize=1)
-def _pool():
+def thread_pool():
+    """The threads that evaluate compiled functions in parallel (:func:`threads` of them; the
+    compiled C releases the GIL): batches of steps, the planner's per-step derivatives."""
     from concurrent.futures import ThreadPoolExecutor
 
     return ThreadPoolExecutor(max_workers=threads(), thread_name_prefix="stepmap-batch")

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from functools import lru_cache
 import statistics
 import time
 from dataclasses import dataclass, field
@@ -37,7 +36,7 @@ from ...errors import InputError
 from ...failures import Failure
 from ...status import Status
 from .planning_model import PlanningModel
-from ..core.step_map import StepMap, step_map, threads
+from ..core.step_map import StepMap, step_map, thread_pool
 from .terrain import TerrainCost
 
 CONTROL_NAMES = ("theta", "Pb", "Pt")
@@ -247,16 +246,9 @@ class AssembledHessian(ca.Callback):
     def eval(self, arg):
         V = np.asarray(self.inputs(arg[0], arg[1]), dtype=float)
         steps = [V[:, i] for i in range(V.shape[1])]     # the steps in parallel (compiled C releases the GIL)
-        blocks = _pool().map(self.second_derivatives, steps) if len(steps) > 1 else map(self.second_derivatives, steps)
+        blocks = thread_pool().map(self.second_derivatives, steps)
         T = np.concatenate([b.reshape(-1) for b in blocks])
         return [self.assemble(arg[0], arg[1], arg[2], arg[3], T)]
-
-
-@lru_cache(maxsize=1)
-def _pool():
-    from concurrent.futures import ThreadPoolExecutor
-
-    return ThreadPoolExecutor(max_workers=threads(), thread_name_prefix="stepmap-hessian")
 
 
 class PlanNLP:
