@@ -47,6 +47,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field
+from typing import Iterator
 
 import casadi as ca
 import numpy as np
@@ -299,15 +300,19 @@ class RealTimePlanner:
         first = self.attempt(z0, x0, distance, warm, steps, min_step)
         return first if first.ok else self._fallback(z0, x0, distance, warm, steps, min_step, first)
 
-    def starts(self, nlp: PlanNLP, warm: Plan, z0, x0: float, distance: float) -> list[np.ndarray]:
-        """The warm starts the SQP tries in turn: the previous plan shifted (:meth:`shifted`),
-        then the same controls stepped through the model from the new apex with every foot moved
-        onto a stone (:meth:`~stepmap.optim.planning.mpc.Planner.stone_rollout`).  The second
-        start reaches other stones than the first when the apex the plan starts from moved a
-        foothold into a gap; as the only start it was measured worse (module docstring)."""
+    def starts(self, nlp: PlanNLP, warm: Plan, z0, x0: float, distance: float) -> Iterator[np.ndarray]:
+        """The warm starts the SQP tries in turn, each made only when asked for: the previous
+        plan shifted (:meth:`shifted`), then the same controls stepped through the model from the
+        new apex with every foot moved onto a stone
+        (:meth:`~stepmap.optim.planning.mpc.Planner.stone_rollout`; skipped when it is the
+        same).  The second start reaches other stones than the first when the apex the plan
+        starts from moved a foothold into a gap; as the only start it was measured worse
+        (module docstring)."""
         first = self.shifted(nlp, warm, z0, x0, distance)
+        yield first
         second = self.planner.stone_rollout(nlp, first, z0, x0)
-        return [first] if second is None or np.array_equal(second, first) else [first, second]
+        if second is not None and not np.array_equal(second, first):
+            yield second
 
     def attempt(self, z0, x0: float, distance: float, warm: Plan, steps=None, min_step: float | None = None) -> Plan:
         """The real-time SQP alone: from each of :meth:`starts` in turn at the N of
@@ -337,8 +342,8 @@ class RealTimePlanner:
             if self.settings.shift_multipliers and warm.multipliers is not None:
                 bounds.update(nlp.shift_multipliers(warm.multipliers, warm.steps))
             starts = self.starts(nlp, warm, z0, x0, distance)
-            for w0 in starts if k == 0 else starts[:1]:
-                w, multipliers, status, message = self._solve(n, w0, bounds, nlp, p, min_step, cands)
+            for w0 in starts if k == 0 else [next(starts)]:     # at N +- 1 the shifted start only
+                w, multipliers, status = self._solve(n, w0, bounds, nlp, p, min_step, cands)
                 if status is Status.SOLVED:
                     break
             if status is Status.SOLVED:
@@ -348,7 +353,7 @@ class RealTimePlanner:
 
     def _solve(self, N: int, w0: np.ndarray, bounds: dict, nlp: PlanNLP, p: np.ndarray, min_step, cands: list):
         """One SQP run from ``w0``; appends its :class:`Candidate` to ``cands``.  Returns
-        (w, multipliers, status, message)."""
+        (w, multipliers, status)."""
         solver = self.solver(N)
         t1 = time.perf_counter()
         w, multipliers, iterations = w0, None, 0
@@ -366,7 +371,7 @@ class RealTimePlanner:
             status, message = Status.FAILED, "off_stones_or_infeasible"      # re-checked: not a plan
         f = float(nlp.info(w, p)[0]) if status is Status.SOLVED else math.inf
         cands.append(Candidate(N, status, message, f, secs, iterations))
-        return w, multipliers, status, message
+        return w, multipliers, status
 
     def _fallback(self, z0, x0, distance, warm, steps, min_step, first: Plan | None) -> Plan:
         """The converged planner's plan; its time and candidates include the failed ``first``."""
