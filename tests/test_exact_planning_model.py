@@ -108,9 +108,11 @@ def test_second_derivatives_are_reused_only_near_where_they_were_computed():
     step = CompiledStep(F, 1e-3, reuse=1e-3)
     v = POINTS[0]
     T = step.second_derivatives(v)
-    assert step.second_derivatives(v + 5e-4) is T                      # within the reuse radius: lagged
+    assert np.array_equal(step.second_derivatives(v + 5e-4), T)        # within the reuse radius: lagged
     moved = step.second_derivatives(v + np.array([0, 0, 5e-3, 0, 0]))  # outside it: differentiated again
-    assert moved is not T and not np.array_equal(moved, T)
+    assert not np.array_equal(moved, T)
+    assert np.array_equal(step.second_derivatives(v + np.array([0, 0, 5e-3, 0, 0]), reuse=1e-2), moved)
+    assert np.array_equal(step.second_derivatives(v + np.array([0, 0, 4e-3, 0, 0]), reuse=1e-2), moved)  # the nearest
     fresh = CompiledStep(F, 1e-3, reuse=1e-3).second_derivatives(v + 5e-4)
     np.testing.assert_allclose(T, fresh, atol=1e-2 * np.abs(T).max())  # the lag's error: small, not zero
 

@@ -39,7 +39,8 @@ class PlanningModel:
     """``step(z, u) -> (z_next, energy, step_length, t_rise, margin)``; ``symbolic`` is the CasADi type to build
     NLPs in (SX inlines the surrogate); ``exact_hessian`` says whether second derivatives exist;
     ``second_derivatives``: v = (z, u) -> (5, 5, 5), the second derivatives d2y_k/dv_a dv_b of the
-    step outputs y = (z_next, energy, step_length, t_rise), from which the NLP assembles the
+    step outputs y = (z_next, energy, step_length, t_rise) (a keyword ``reuse``: the radius within
+    which lagged ones may be reused, :meth:`CompiledStep.second_derivatives`), from which the NLP assembles the
     Hessian of its Lagrangian (:meth:`~stepmap.optim.planning.mpc.PlanNLP.hessian`) instead of
     differentiating ``step`` twice (None: by AD); ``margin``: the margin as an SX function of
     (z, u) for that assembly."""
@@ -166,12 +167,16 @@ class CompiledStep(_DenseCallback):
     step is NaN (solvers treat it as an evaluation error)."""
 
     OUTPUTS = ("energy", "step_length", "t_rise")
+    MEMO = 1024        #: second derivatives kept for reuse: a converged plan's IPOPT run over five
+    #: step counts differentiates several hundred steps, and the next plan reuses those it kept
     shapes_in, shape_out = ((5, 1),), (5, 1)
 
     def __init__(self, F: StepMap, eps: float, reuse: float = 1e-3):
         ca.Callback.__init__(self)
         self.F, self.p, self.reuse = F, F.model.parameter_vector(eps=eps), reuse
-        self._second: list[tuple[np.ndarray, np.ndarray]] = []   # (v, second derivatives), newest last
+        self._points = np.full((self.MEMO, 5), np.nan)  # the steps differentiated lately (a ring)
+        self._second = np.empty((self.MEMO, 5, 5, 5))    # and their second derivatives
+        self._next = 0
         self.rows = [F.model.output_names.index(n) for n in self.OUTPUTS]
         self._jacobian = None
         self._recent: dict[bytes, np.ndarray] = {}       # the last Jacobians, by the bytes of v
@@ -203,20 +208,22 @@ class CompiledStep(_DenseCallback):
                 self._recent[key] = J
         return J
 
-    def second_derivatives(self, v: np.ndarray, step: float = 1e-6) -> np.ndarray:
+    def second_derivatives(self, v: np.ndarray, step: float = 1e-6, reuse: float | None = None) -> np.ndarray:
         """d2y_k/dv_a dv_b (5, 5, 5) by forward differences of :meth:`jacobian` (relative step
         ``step``), symmetrised.
 
-        Those of a step whose inputs are within ``reuse`` (max-norm) of a step differentiated
-        lately are reused (a lagged Hessian, error ~ ``reuse`` times the third derivative): an
-        SQP converges to the same KKT point, since its gradients and Jacobians stay exact, and
-        near convergence, or on the steps a shifted plan keeps, it then differentiates only the
-        steps that moved."""
+        Those of a step whose inputs are within ``reuse`` (max-norm; None: the radius the step
+        was made with) of one of the last :attr:`MEMO` steps differentiated are reused (a lagged
+        Hessian, error ~ ``reuse`` times the third derivative): an SQP converges to the same KKT
+        point, since its gradients and Jacobians stay exact, and near convergence, or on the
+        steps a shifted plan keeps, it then differentiates only the steps that moved."""
         v = np.asarray(v, dtype=float)
+        radius = self.reuse if reuse is None else reuse
         with self._lock:
-            for u, T in reversed(self._second):
-                if np.max(np.abs(u - v)) <= self.reuse:
-                    return T
+            distance = np.max(np.abs(self._points - v), axis=1)        # NaN (never matches) where empty
+            near = np.flatnonzero(distance <= radius)
+            if near.size:
+                return self._second[near[np.argmin(distance[near])]].copy()
         J0 = self.jacobian(v)
         T = np.empty((5, 5, 5))
         for b in range(5):
@@ -226,7 +233,8 @@ class CompiledStep(_DenseCallback):
             T[:, :, b] = (self.jacobian(vb) - J0) / h
         T = (T + T.transpose(0, 2, 1)) / 2
         with self._lock:
-            self._second = self._second[-63:] + [(v.copy(), T)]
+            self._points[self._next], self._second[self._next] = v, T
+            self._next = (self._next + 1) % self.MEMO
         return T
 
     def eval(self, arg):
