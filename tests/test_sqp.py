@@ -37,9 +37,9 @@ def test_every_plan_has_a_status_and_accepted_real_time_plans_converged(realtime
         assert plan.ok
         if plan.solver.startswith("realtime"):
             realtime += 1
-            *failed, accepted = plan.candidates      # one per SQP run: two starts at N, then N - 1, N + 1
+            *failed, accepted = plan.candidates      # one per SQP run: two starts at N, then N - 1, N + 1,
             assert accepted.ok and accepted.status is Status.SOLVED and accepted.message == "Solve_Succeeded"
-            assert all(not c.ok for c in failed) and len(failed) <= 3
+            assert all(not c.ok for c in failed) and len(failed) <= 7    # each perhaps with its retry
             assert abs(accepted.steps - plan.candidates[0].steps) <= 1
             # the executed foothold is the planned one, on a stone with the planner's clearance
             assert step.foothold == pytest.approx(plan.footholds[0], abs=1e-9)
@@ -117,6 +117,27 @@ def test_the_nlp_is_in_stage_order_for_structure_exploiting_qp_solvers(planner):
     assert nlp.stages == {"N": 3, "nx": [0, 3, 3, 3], "nu": [3, 3, 3, 0], "ng": [rows - 3] * 3 + [1]}
 
 
+def test_the_first_foothold_retry_holds_the_foot_on_the_nearest_stone_in_reach(planner):
+    """From an apex where the shortest reach (theta at its lower bound) puts the foot at a
+    stone's edge, the bounds on theta hold the foot on the next stone's flat part (the stone
+    shrunk by the cost's margin), both bounds within reach and mapping onto that part; a theta
+    whose foot is on a flat part already needs none."""
+    from stepmap.optim.planning.mpc import foothold
+    terrain, m = planner.cost.terrain, planner.cost.margin
+    th, z = planner.settings.theta, np.array([0.9, 1.05])
+    stone, after = terrain.stones[1], terrain.stones[2]
+    x0 = stone.end - 0.01 - float(foothold(0.0, z, [th[0]]))              # shortest reach: 0.01 before the edge
+    lo, hi = planner.first_foothold_bounds(x0, z, th[0])
+    assert th[0] <= lo < hi <= th[1]
+    feet = [float(foothold(x0, z, [t])) for t in (lo, hi)]
+    reach = float(foothold(x0, z, [th[1]]))
+    assert feet[0] == pytest.approx(after.start + m, abs=1e-9)
+    assert feet[1] == pytest.approx(min(after.end - m, reach), abs=1e-9)
+    assert np.all(terrain.on_stone(np.linspace(*feet, 7), m - 1e-9))
+    inside = planner.theta_for_foothold(x0, z, (after.start + after.end) / 2)
+    assert planner.first_foothold_bounds(x0, z, inside) is None
+
+
 def test_bad_settings_are_value_errors():
     with pytest.raises(ValueError, match="qpsol"):
         RealTimeSettings(qpsol="snopt")
@@ -132,6 +153,8 @@ def test_bad_settings_are_value_errors():
         RealTimeSettings(convexify_margin=0.0)
     with pytest.raises(ValueError, match="line_search_factor"):
         RealTimeSettings(line_search_factor=1.0)
+    with pytest.raises(ValueError, match="hessian_reuse"):
+        RealTimeSettings(hessian_reuse=-1e-3)
 
 
 def test_a_bounded_attempt_that_does_not_converge_is_not_a_plan(realtime_run, planner):

@@ -23,6 +23,7 @@ at once (x_N = the goal) with the exact map and executes the plan.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import statistics
 import time
@@ -294,7 +295,7 @@ class PlanNLP:
         self.lbx = np.tile(np.concatenate([ul, zl, [-np.inf]]), N) / self.scale
         self.ubx = np.tile(np.concatenate([uu, zu, [np.inf]]), N) / self.scale
         self._solver = None
-        self._hessians: dict[str, ca.Function] = {}
+        self._hessians: dict[tuple, ca.Function] = {}
 
     def parameters(self, z0, x0: float, distance: float) -> np.ndarray:
         """The NLP's parameter vector for apex ``z0`` at ``x0`` over ``distance`` on its terrain."""
@@ -323,11 +324,12 @@ class PlanNLP:
         kinds.append("terminal")
         return energy / d + gaps, ca.vertcat(*g), gaps, energy, feet, X, v, np.array(kinds)
 
-    def hessian(self, triangular: bool = False) -> ca.Function | None:
+    def hessian(self, triangular: bool = False, reuse: float | None = None) -> ca.Function | None:
         """The Hessian of the Lagrangian, (x, p, lam_f, lam_g) -> H (its upper triangle if
         ``triangular``, as IPOPT takes it), from the model's compiled second derivatives
-        (:attr:`~stepmap.optim.planning.planning_model.PlanningModel.second_derivatives`); None
-        when the model has none (the solvers then differentiate the NLP twice by AD).
+        (:attr:`~stepmap.optim.planning.planning_model.PlanningModel.second_derivatives`, lagged
+        ones reused within ``reuse``, None: the model's radius); None when the model has none
+        (the solvers then differentiate the NLP twice by AD).
 
         The Lagrangian lam_f f + lam_g' g is linear in each step's outputs y_i = (z_next,
         energy, step_length, t_rise) with coefficients c_i = dL/dy_i that depend on the
@@ -337,7 +339,7 @@ class PlanNLP:
         derivatives = self.model.second_derivatives
         if derivatives is None:
             return None
-        key = "triu" if triangular else "full"
+        key = ("triu" if triangular else "full", reuse)
         if key not in self._hessians:
             N = self.N
             w, p = ca.SX.sym("w", self.STAGE * N), ca.SX.sym("p", self.p.numel())
@@ -357,7 +359,9 @@ class PlanNLP:
             flat = ca.vertcat(*[ca.vec(t) for row in T for t in row])
             assemble = ca.Function("assemble", [w, p, lam_f, lam_g, flat], [H])
             inputs = ca.Function("step_inputs", [w, p], [ca.horzcat(*v)])
-            self._hessians[key] = AssembledHessian(f"hess_lag_{key}", assemble, inputs, derivatives)
+            if reuse is not None:
+                derivatives = functools.partial(derivatives, reuse=reuse)
+            self._hessians[key] = AssembledHessian(f"hess_lag_{key[0]}", assemble, inputs, derivatives)
         return self._hessians[key]
 
     @property
@@ -593,6 +597,33 @@ class Planner:
         terrain = self.cost.terrain
         return bool(terrain.on_stone(feet[0], self.settings.clearance * self.cost.margin) and np.all(terrain.on_stone(feet)))
 
+    def first_foothold_bounds(self, x0: float, z0, theta: float) -> tuple[float, float] | None:
+        """Bounds on the first step's theta that hold its foot, from apex ``z0`` at ``x0``, on
+        the stone in reach nearest to where ``theta`` puts it, on the part where the terrain
+        cost is zero (the stone shrunk by the cost's margin); None when ``theta`` puts it there
+        already or no stone is in reach.  The first foothold is a function of theta alone (the
+        apex is given), increasing: a relaxed plan whose theta is at a bound can end with that
+        foot at a stone's edge, on the near side of a stone it could cross to."""
+        m, th = self.cost.margin, self.settings.theta
+        here = float(foothold(x0, z0, [theta]))
+        if self.cost.terrain.on_stone(here, m):
+            return None
+        lo, hi = float(foothold(x0, z0, [th[0]])), float(foothold(x0, z0, [th[1]]))
+        parts = [(max(s.start + m, lo), min(s.end - m, hi)) for s in self.cost.terrain.stones_within(lo, hi, m)]
+        parts = [(a, b) for a, b in parts if a < b]
+        if not parts:
+            return None
+        a, b = min(parts, key=lambda ab: max(ab[0] - here, here - ab[1], 0.0))
+        return self.theta_for_foothold(x0, z0, a), self.theta_for_foothold(x0, z0, b)
+
+    def theta_for_foothold(self, x: float, z, target: float) -> float:
+        """The theta (within its bounds) that puts the foot at ``target`` from apex z at x."""
+        a, b = self.settings.theta
+        for _ in range(40):                              # x_c increases with theta: bisection
+            mid = (a + b) / 2
+            a, b = (mid, b) if foothold(x, z, [mid]) < target else (a, mid)
+        return (a + b) / 2
+
     def theta_onto_stone(self, x: float, z, theta: float) -> float:
         """theta that puts the foot on the stone nearest to where ``theta`` puts it, at the point
         of that stone nearest to it but at least twice the terrain cost's margin inside its edges
@@ -610,12 +641,7 @@ class Planner:
         inside = [(s.start + 2 * margin, s.end - 2 * margin) if s.width > 4 * margin else
                   ((s.start + s.end) / 2,) * 2 for s in stones]
         a, b = min(inside, key=lambda ab: max(ab[0] - here, here - ab[1], 0.0))
-        target = min(max(min(max(here, a), b), lo), hi)
-        a, b = th
-        for _ in range(40):                              # x_c increases with theta: bisection
-            mid = (a + b) / 2
-            a, b = (mid, b) if foothold(x, z, [mid]) < target else (a, mid)
-        return (a + b) / 2
+        return self.theta_for_foothold(x, z, min(max(min(max(here, a), b), lo), hi))
 
     def stone_rollout(self, nlp: PlanNLP, w0: np.ndarray, z0, x0: float) -> np.ndarray | None:
         """A start consistent with the model: step the guess's controls from z0, each theta moved

@@ -25,7 +25,11 @@ instead
   took 0.36 ms and HPIPM, on the NLP's stage order, 0.52 ms, with the same convergence), the
   NLP's functions compiled when it is SX (``RealTimeSettings.compiled``);
 * when that does not converge, tries a second start (the controls rolled out onto the stones,
-  :meth:`RealTimePlanner.starts`), then N - 1 and N + 1 (``RealTimeSettings.neighbours``);
+  :meth:`RealTimePlanner.starts`), then N - 1 and N + 1 (``RealTimeSettings.neighbours``), each
+  run perhaps followed by a retry with its first foothold held on the stone in reach nearest to
+  it (``RealTimeSettings.first_foothold_retry``, off by default);
+* on the exact map, reuses lagged second derivatives of the steps within a wider radius than the
+  converged planner does (``RealTimeSettings.hessian_reuse``): its Jacobians stay exact;
 * accepts the plan (:meth:`RealTimePlanner.attempt`) only when the SQP converged (its primal and
   dual tolerances: the status is SOLVED) and the plan, re-checked, is feasible with its footholds
   on the stones with the planner's clearance; otherwise (MAX_ITERATIONS at the iteration bound,
@@ -121,6 +125,14 @@ class RealTimeSettings:
         When no start converges at the N of the N rule, try N - 1 and N + 1 (from the shifted
         start) before the converged planner: near the goal the kept N can crowd the steps
         against their lower length bound, where one step fewer plans.
+    first_foothold_retry : bool
+        When an SQP run does not give a plan and its first foothold (the one executed next) is
+        off the stones, run it again from where it ended with that foot held on the stone in
+        reach nearest to it (:meth:`~stepmap.optim.planning.mpc.Planner.first_foothold_bounds`).
+        Off by default: over 25 seeded terrains (5 thesis-like, 20 short) it cut the fallbacks
+        to the converged planner from 16 to 9 of 146 in-flight plans, at the same mean MCOT, but
+        the plan it rescues is the first that converges, and on the report's terrain that led
+        to a worse run (MCOT 0.226 instead of 0.179).
     convexify : str
         sqpmethod's ``convexify_strategy`` for the exact Hessian of the Lagrangian.
     convexify_margin : float
@@ -129,6 +141,14 @@ class RealTimeSettings:
         instead of 9 in 12.
     hessian : str
         "exact" (convexified) or sqpmethod's "limited-memory" BFGS.
+    hessian_reuse : float
+        For a model with compiled second derivatives (the exact map): a step within this
+        distance (max-norm of its inputs) of one differentiated lately reuses its second
+        derivatives (:meth:`~stepmap.optim.planning.planning_model.CompiledStep.second_derivatives`),
+        >= 0.  The SQP's gradients and Jacobians stay exact, so its KKT points do not change.
+        3e-2 instead of the converged planner's 1e-3: on the short terrain of ``stepmap
+        reproduce stepping-stones --quick`` the exact-map plans took 31-33 ms (median) instead
+        of 55-59 ms, in the same SQP iterations; on the thesis-like terrain 234 ms instead of 251.
     elastic : bool
         sqpmethod's elastic mode (l1-relaxed QPs when a linearisation is infeasible).
     compiled : bool or None
@@ -152,7 +172,9 @@ class RealTimeSettings:
     neighbours: bool = True
     convexify: str = "eigen-clip"
     convexify_margin: float = 1e-3
+    first_foothold_retry: bool = False
     hessian: str = "exact"
+    hessian_reuse: float = 3e-2
     elastic: bool = False
     compiled: bool | None = None
     qp_options: dict = field(default_factory=dict)
@@ -177,6 +199,8 @@ class RealTimeSettings:
             raise InputError(f"RealTimeSettings.convexify_margin must be > 0, got {self.convexify_margin}")
         if not 0 < self.line_search_factor < 1:
             raise InputError(f"RealTimeSettings.line_search_factor must be in (0, 1), got {self.line_search_factor}")
+        if not (np.isfinite(self.hessian_reuse) and self.hessian_reuse >= 0):
+            raise InputError(f"RealTimeSettings.hessian_reuse must be >= 0, got {self.hessian_reuse}")
         if self.line_search < 0:
             raise InputError(f"RealTimeSettings.line_search must be >= 0, got {self.line_search}")
 
@@ -236,9 +260,9 @@ class RealTimePlanner:
                     **({"convexify_strategy": s.convexify, "convexify_margin": s.convexify_margin}
                        if s.hessian == "exact" else {}),
                     "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
-                    "error_on_fail": False, "calc_lam_p": False}
+                    "error_on_fail": False, "calc_lam_p": False, "show_eval_warnings": False}
             if s.hessian == "exact" and nlp.hessian() is not None:
-                opts["hess_lag"] = nlp.hessian()
+                opts["hess_lag"] = nlp.hessian(reuse=s.hessian_reuse)
             problem = {"x": nlp.w, "p": nlp.p, "f": nlp.f, "g": nlp.g}
             with c_output_to_stderr():
                 self._solvers[N] = (compiled_nlpsol(f"realtime{N}", "sqpmethod", problem, opts,
@@ -344,6 +368,10 @@ class RealTimePlanner:
             starts = self.starts(nlp, warm, z0, x0, distance)
             for w0 in starts if k == 0 else [next(starts)]:     # at N +- 1 the shifted start only
                 w, multipliers, status = self._solve(n, w0, bounds, nlp, p, min_step, cands)
+                retry = self._first_foothold_retry(nlp, w, z0, x0, bounds, multipliers) if (
+                    status is not Status.SOLVED and self.settings.first_foothold_retry) else None
+                if retry is not None:
+                    w, multipliers, status = self._solve(n, *retry, nlp, p, min_step, cands)
                 if status is Status.SOLVED:
                     break
             if status is Status.SOLVED:
@@ -372,6 +400,27 @@ class RealTimePlanner:
         f = float(nlp.info(w, p)[0]) if status is Status.SOLVED else math.inf
         cands.append(Candidate(N, status, message, f, secs, iterations))
         return w, multipliers, status
+
+    def _first_foothold_retry(self, nlp: PlanNLP, w: np.ndarray, z0, x0: float, bounds: dict, multipliers):
+        """(start, bounds) of a retry from where a failed SQP run ended, ``w``, with the first
+        step's theta bounded so that its foot lands on the stone in reach nearest to where it
+        landed (:meth:`~stepmap.optim.planning.mpc.Planner.first_foothold_bounds`), theta moved
+        into those bounds and the multipliers of the failed run; None when that foot is on a
+        stone already (or none is in reach, or the run ended in NaN)."""
+        if not np.all(np.isfinite(w)):
+            return None
+        scale = nlp.scale[0]
+        held = self.planner.first_foothold_bounds(x0, z0, w[0] * scale)
+        if held is None:
+            return None
+        lbx, ubx, start = bounds["lbx"].copy(), bounds["ubx"].copy(), w.copy()
+        lbx[0], ubx[0] = held[0] / scale, held[1] / scale
+        start[0] = self.planner.theta_onto_stone(x0, z0, w[0] * scale) / scale
+        start[0] = min(max(start[0], lbx[0]), ubx[0])
+        out = {**bounds, "lbx": lbx, "ubx": ubx}
+        if multipliers is not None and np.all(np.isfinite(multipliers)):
+            out.update(lam_x0=multipliers[:len(w)], lam_g0=multipliers[len(w):])
+        return start, out
 
     def _fallback(self, z0, x0, distance, warm, steps, min_step, first: Plan | None) -> Plan:
         """The converged planner's plan; its time and candidates include the failed ``first``."""
