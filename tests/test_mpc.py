@@ -136,6 +136,31 @@ def test_observe_hook_and_the_noisy_closed_loop(surrogate_planning_model):
     assert np.all(np.abs(executed - planned) <= 10 * np.abs(r.estimate_errors).max(axis=1))
 
 
+def test_the_study_says_where_a_foot_missed_its_stone():
+    """off_stone_footholds lists each executed foothold off the stones with its distance to the
+    nearest stone and the plan's foothold; the report's sentence is made from those rows."""
+    from types import SimpleNamespace
+
+    from stepmap.optim.studies.noisy_planning import off_stone_footholds
+    from stepmap.tools.experiments.stepping_stones import missed_footholds
+
+    terrain = short_terrain()
+    a, b = terrain.stones[1], terrain.stones[2]
+    landed = [(a.start + a.end) / 2, a.end + 0.01, b.start - 0.02]
+    meant = [landed[0], a.end - 0.03, b.start - 0.005]
+    run = SimpleNamespace(plans=[SimpleNamespace(footholds=np.array([x, x + 1])) for x in meant],
+                          steps=[SimpleNamespace(foothold=x, on_stone=bool(terrain.on_stone(x))) for x in landed])
+    missed = off_stone_footholds(run, terrain)
+    assert [m["step"] for m in missed] == [2, 3]
+    assert missed[0]["off_by"] == pytest.approx(0.01) and missed[0]["planned_off_by"] == 0.0
+    assert missed[0]["planned"] == pytest.approx(a.end - 0.03)
+    assert missed[1]["off_by"] == pytest.approx(0.02) and missed[1]["planned_off_by"] == pytest.approx(0.005)
+    text = missed_footholds([{"seed": 7, "off_stones": missed}, {"seed": 8, "off_stones": []}])
+    assert "seed 7, step 2: 0.010 l0 off its stone, planned on the stone, 0.040 from where it landed" in text
+    assert "seed 7, step 3: 0.020 l0 off its stone, planned 0.005 off too" in text and "seed 8" not in text
+    assert missed_footholds([{"seed": 8, "off_stones": []}]).startswith("Every executed foothold")
+
+
 def test_planner_config_from_the_model_declared_bounds():
     F = step_map("hopper_nondim")
     cfg = PlannerSettings.from_model(F.model)

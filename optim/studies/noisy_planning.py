@@ -73,14 +73,28 @@ def noisy_run(make_planner: Callable[[Terrain], object], terrain: Terrain, sigma
     return NoisyRun(seed, run, np.array(observe.errors).reshape(-1, 2), error)
 
 
+def off_stone_footholds(run: Run, terrain: Terrain) -> list[dict]:
+    """Where a run's feet missed: each executed step whose foothold is off the stones, with the
+    foothold its plan meant (the plan was made from the estimated apex, the step from the true
+    one) and how far each is from the nearest stone (0 on a stone)."""
+    def off(x: float) -> float:
+        return float(min(max(s.start - x, x - s.end, 0.0) for s in terrain.stones))
+
+    return [{"step": k + 1, "foothold": float(step.foothold), "off_by": off(step.foothold),
+             "planned": float(plan.footholds[0]), "planned_off_by": off(float(plan.footholds[0]))}
+            for k, (plan, step) in enumerate(zip(run.plans, run.steps)) if not step.on_stone]
+
+
 def noisy_planning_study(make_planner: Callable[[Terrain], object], terrains: Callable[[int], Terrain],
                          seeds, sigma: float) -> dict:
     """:func:`noisy_run` for each seed (terrain ``terrains(seed)``, noise from the seed); returns
     the per-seed rows and the totals: runs that reached the goal, runs with every foothold on a
-    stone, MCOT median, plan time median and max over all plans, and the failures."""
+    stone, MCOT median, plan time median and max over all plans, the failures, and each
+    foothold off the stones (:func:`off_stone_footholds`, in the rows)."""
     rows, times, mcots = [], [], []
     for seed in seeds:
-        r = noisy_run(make_planner, terrains(seed), sigma, int(seed))
+        terrain = terrains(seed)
+        r = noisy_run(make_planner, terrain, sigma, int(seed))
         row = {"seed": int(seed), "reached": r.reached, "error": r.error,
                "estimate_error_rms": float(np.sqrt(np.mean(r.estimate_errors ** 2))) if r.estimate_errors.size else
                float("nan")}
@@ -90,7 +104,7 @@ def noisy_planning_study(make_planner: Callable[[Terrain], object], terrains: Ca
                        mcot=s["mcot"], plan_ms_median=s["solve_time_ms"]["median"],
                        plan_ms_max=s["solve_time_ms"]["max"], fallbacks=s["fallbacks"],
                        realtime_plans=sum(p.solver.startswith("realtime") for p in r.run.plans),
-                       plans=len(r.run.plans))
+                       plans=len(r.run.plans), off_stones=off_stone_footholds(r.run, terrain))
             times.extend(r.run.solve_times_ms.tolist())
             if r.reached:
                 mcots.append(s["mcot"])
@@ -104,4 +118,4 @@ def noisy_planning_study(make_planner: Callable[[Terrain], object], terrains: Ca
             "rows": rows}
 
 
-__all__ = ["NoisyRun", "FilteredApex", "noisy_run", "noisy_planning_study"]
+__all__ = ["NoisyRun", "FilteredApex", "noisy_run", "noisy_planning_study", "off_stone_footholds"]

@@ -279,9 +279,25 @@ def render(data: dict, ctx: Context) -> Report:
                  "plan max (ms)", "real-time plans", "estimate error (rms)"],
                 [[r["seed"], r["reached"], r.get("message") or r["error"], r.get("steps"), r.get("footholds_on_stones"),
                   r.get("mcot"), r.get("plan_ms_median"), r.get("plan_ms_max"),
-                  f"{r.get('realtime_plans')}/{r.get('plans')}", r["estimate_error_rms"]] for r in noisy["rows"]], 4)]
+                  f"{r.get('realtime_plans')}/{r.get('plans')}", r["estimate_error_rms"]] for r in noisy["rows"]], 4),
+          "", missed_footholds(noisy["rows"])]
     return Report("stepping-stones", "Stepping stones: terrain cost and NMPC (thesis 7.3-7.4.3)", "\n".join(md),
                   data, [f for f in (f38, f39, f38b) if f is not None])
+
+
+def missed_footholds(rows: list[dict]) -> str:
+    """Where the noisy runs' feet missed the stones, one clause per foothold, from the study's rows."""
+    missed = [(r["seed"], m) for r in rows for m in r.get("off_stones") or []]
+    unknown = [r["seed"] for r in rows if r.get("footholds_on_stones") is False and "off_stones" not in r]
+    if not missed:
+        return (f"Seeds {', '.join(map(str, unknown))}: a foothold off the stones (the data do not say where)."
+                if unknown else "Every executed foothold of every run is on a stone.")
+    clauses = [f"seed {seed}, step {m['step']}: {m['off_by']:.3f} l0 off its stone, planned "
+               + (f"{m['planned_off_by']:.3f} off too" if m["planned_off_by"] > 0 else
+                  f"on the stone, {abs(m['foothold'] - m['planned']):.3f} from where it landed")
+               for seed, m in missed]
+    return ("Where the feet missed (a plan is made from the estimated apex, its step from the true one): "
+            + "; ".join(clauses) + ".")
 
 
 @benchmark("stepping-stones")
