@@ -28,8 +28,8 @@ instead
   :meth:`RealTimePlanner.starts`), then N - 1 and N + 1 (``RealTimeSettings.neighbours``), each
   run perhaps followed by a retry with its first foothold held on the stone in reach nearest to
   it (``RealTimeSettings.first_foothold_retry``, off by default);
-* on the exact map, reuses lagged second derivatives of the steps within a wider radius than the
-  converged planner does (``RealTimeSettings.hessian_reuse``): its Jacobians stay exact;
+* on the exact map, reuses the lagged second derivatives of steps that moved less than
+  ``RealTimeSettings.hessian_reuse`` (its Jacobians stay exact);
 * accepts the plan (:meth:`RealTimePlanner.attempt`) only when the SQP converged (its primal and
   dual tolerances: the status is SOLVED) and the plan, re-checked, is feasible with its footholds
   on the stones with the planner's clearance; otherwise (MAX_ITERATIONS at the iteration bound,
@@ -141,14 +141,17 @@ class RealTimeSettings:
         instead of 9 in 12.
     hessian : str
         "exact" (convexified) or sqpmethod's "limited-memory" BFGS.
-    hessian_reuse : float
+    hessian_reuse : float or None
         For a model with compiled second derivatives (the exact map): a step within this
         distance (max-norm of its inputs) of one differentiated lately reuses its second
         derivatives (:meth:`~stepmap.optim.planning.planning_model.CompiledStep.second_derivatives`),
-        >= 0.  The SQP's gradients and Jacobians stay exact, so its KKT points do not change.
-        3e-2 instead of the converged planner's 1e-3: on the short terrain of ``stepmap
-        reproduce stepping-stones --quick`` the exact-map plans took 31-33 ms (median) instead
-        of 55-59 ms, in the same SQP iterations; on the thesis-like terrain 234 ms instead of 251.
+        >= 0; None: the model's own radius (1e-3, as the converged planner).  The gradients and
+        Jacobians stay exact, so the KKT points do not change, but a lagged Hessian slows the
+        SQP's convergence.  3e-2 took the exact-map plans of the short terrain of ``stepmap
+        reproduce stepping-stones --quick`` from 55-59 ms to 31-33 ms (median, the same
+        iterations: 1-4 per plan), but on the 14 in-flight problems of the thesis-like terrain it
+        took 388 SQP iterations instead of 250 (one plan 135 instead of 26) at about the same
+        median time, and one plan converged to another local optimum.
     elastic : bool
         sqpmethod's elastic mode (l1-relaxed QPs when a linearisation is infeasible).
     compiled : bool or None
@@ -174,7 +177,7 @@ class RealTimeSettings:
     convexify_margin: float = 1e-3
     first_foothold_retry: bool = False
     hessian: str = "exact"
-    hessian_reuse: float = 3e-2
+    hessian_reuse: float | None = None
     elastic: bool = False
     compiled: bool | None = None
     qp_options: dict = field(default_factory=dict)
@@ -199,7 +202,7 @@ class RealTimeSettings:
             raise InputError(f"RealTimeSettings.convexify_margin must be > 0, got {self.convexify_margin}")
         if not 0 < self.line_search_factor < 1:
             raise InputError(f"RealTimeSettings.line_search_factor must be in (0, 1), got {self.line_search_factor}")
-        if not (np.isfinite(self.hessian_reuse) and self.hessian_reuse >= 0):
+        if self.hessian_reuse is not None and not (np.isfinite(self.hessian_reuse) and self.hessian_reuse >= 0):
             raise InputError(f"RealTimeSettings.hessian_reuse must be >= 0, got {self.hessian_reuse}")
         if self.line_search < 0:
             raise InputError(f"RealTimeSettings.line_search must be >= 0, got {self.line_search}")
