@@ -130,3 +130,17 @@ def test_asking_to_compile_an_nlp_with_the_compiled_step_falls_back_to_the_inter
     w0 = planner._default_guess(nlp, z0, 1.0)
     sol = solver(x0=w0, p=nlp.parameters(z0, 0.0, 1.0), lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
     assert np.all(np.isfinite(np.asarray(sol["x"])))
+
+
+def test_the_model_keeps_its_callback_alive():
+    """The step calls back into a Python object that CasADi does not own: a model made from it
+    with another ``second_derivatives`` (the callback's only other reference) still steps."""
+    import dataclasses
+    import gc
+
+    model = dataclasses.replace(exact_model(), second_derivatives=None)
+    gc.collect()
+    zn, e, L, tr, m = model(POINTS[0][:2], POINTS[0][2:])
+    r = F(POINTS[0][:2], POINTS[0][2:], F.model.parameter_vector(eps=1e-3))
+    np.testing.assert_allclose(zn, list(r.next_state.values()), rtol=1e-12)
+    assert L == pytest.approx(r.outputs["step_length"], rel=1e-12)

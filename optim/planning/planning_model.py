@@ -22,7 +22,7 @@ threshold; the exact map needs none: margin is 1):
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import casadi as ca
@@ -52,6 +52,9 @@ class PlanningModel:
     has_margin: bool = False
     second_derivatives: Callable[[np.ndarray], np.ndarray] | None = None
     margin: ca.Function | None = None
+    #: the Python objects ``step`` calls back into (a CasADi callback dies with its last Python
+    #: reference, and ``step`` does not hold one), kept alive as long as the model
+    callbacks: tuple = field(default=(), repr=False, compare=False)
 
     def __call__(self, z, u) -> tuple[np.ndarray, float, float, float, float]:
         zn, e, L, tr, m = self.step(np.asarray(z, float), np.asarray(u, float))
@@ -136,7 +139,8 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
     zs, us = ca.SX.sym("z", 2), ca.SX.sym("u", 3)
     margin = ca.Function("margin", [zs, us], [_margin(classifier, zs, us, ca.SX)])
     return PlanningModel(name, f, ca.MX, True, classifier is not None,
-                         compiled.second_derivatives if compiled is not None else None, margin)
+                         compiled.second_derivatives if compiled is not None else None, margin,
+                         (compiled,) if compiled is not None else ())
 
 
 class _DenseCallback(ca.Callback):
