@@ -818,7 +818,9 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
     Returns
     -------
     Run
-        Executed steps, plans, ``status`` and ``message``, MCOT, footholds on stones and plan times.
+        Executed steps, plans, ``status`` and ``message``, MCOT, footholds on stones and plan
+        times; ``extra["failed_plans"]``: the plans that failed, after which the run followed
+        the previous plan (its next step, the foot moved onto a stone).
 
     The first plan is made before the run starts, with the hopper at rest at its initial apex
     (nothing flies yet, so it is not on the clock of a flight phase): the run reports it as
@@ -829,7 +831,7 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
     if cfg.horizon < cfg.step_length[0]:
         raise InputError(f"horizon {cfg.horizon:g} is shorter than one step (step_length[0] = {cfg.step_length[0]:g})")
     z, x = np.asarray(z0, float), float(x0)
-    steps, plans, warm, status, message, fallbacks = [], [], None, Status.SOLVED, "reached", 0
+    steps, plans, warm, status, message, failed_plans = [], [], None, Status.SOLVED, "reached", 0
     while True:
         remaining = goal - x
         if remaining < cfg.goal_tolerance:
@@ -850,7 +852,7 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
             if warm is not None and warm.steps > 1:      # its foot moved onto a stone
                 u = warm.controls[1].copy()
             u[0] = planner.theta_onto_stone(x, seen, u[0])
-            fallbacks += 1
+            failed_plans += 1
         step = execute_step(F, planner.cost, z, x, u)
         steps.append(step)
         if not step.ok:
@@ -862,7 +864,7 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
         if len(plans) >= max_plans:
             status, message = Status.MAX_ITERATIONS, "max_plans"
             break
-    return Run(name, tuple(steps), tuple(plans), status, goal, {"goal_error": float(goal - x), "fallbacks": fallbacks},
+    return Run(name, tuple(steps), tuple(plans), status, goal, {"goal_error": float(goal - x), "failed_plans": failed_plans},
                message, initial_plans=min(1, len(plans)))
 
 

@@ -102,7 +102,7 @@ def noisy_planning_study(make_planner: Callable[[Terrain], object], terrains: Ca
             s = r.run.summary()
             row.update(status=s["status"], message=s["message"], steps=s["steps"], footholds_on_stones=s["footholds_on_stones"],
                        mcot=s["mcot"], plan_ms_median=s["solve_time_ms"]["median"],
-                       plan_ms_max=s["solve_time_ms"]["max"], fallbacks=s["fallbacks"],
+                       plan_ms_max=s["solve_time_ms"]["max"], failed_plans=s["failed_plans"],
                        realtime_plans=sum(p.solver.startswith("realtime") for p in r.run.plans),
                        plans=len(r.run.plans), off_stones=off_stone_footholds(r.run, terrain))
             times.extend(r.run.solve_times_ms.tolist())
