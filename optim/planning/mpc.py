@@ -38,7 +38,7 @@ from ...failures import Failure
 from ...status import Status
 from .planning_model import PlanningModel
 from ..core.step_map import StepMap, step_map, thread_pool
-from .terrain import TerrainCost
+from .terrain import TerrainCost, distance_to
 
 CONTROL_NAMES = ("theta", "Pb", "Pt")
 STATE_NAMES = ("xdot", "y")
@@ -613,7 +613,7 @@ class Planner:
         parts = [(a, b) for a, b in parts if a < b]
         if not parts:
             return None
-        a, b = min(parts, key=lambda ab: max(ab[0] - here, here - ab[1], 0.0))
+        a, b = min(parts, key=lambda ab: distance_to(here, *ab))
         return self.theta_for_foothold(x0, z0, a), self.theta_for_foothold(x0, z0, b)
 
     def theta_for_foothold(self, x: float, z, target: float) -> float:
@@ -640,7 +640,7 @@ class Planner:
             return theta
         inside = [(s.start + 2 * margin, s.end - 2 * margin) if s.width > 4 * margin else
                   ((s.start + s.end) / 2,) * 2 for s in stones]
-        a, b = min(inside, key=lambda ab: max(ab[0] - here, here - ab[1], 0.0))
+        a, b = min(inside, key=lambda ab: distance_to(here, *ab))
         return self.theta_for_foothold(x, z, min(max(min(max(here, a), b), lo), hi))
 
     def stone_rollout(self, nlp: PlanNLP, w0: np.ndarray, z0, x0: float) -> np.ndarray | None:

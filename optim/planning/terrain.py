@@ -22,6 +22,11 @@ import numpy as np
 from ...errors import InputError
 
 
+def distance_to(x: float, a: float, b: float) -> float:
+    """How far x is from the interval [a, b] (0 inside it)."""
+    return float(max(a - x, x - b, 0.0))
+
+
 @dataclass(frozen=True)
 class Stone:
     """An allowed foothold interval [start, end] (in l0)."""
@@ -67,6 +72,10 @@ class Terrain:
         for s in self.stones:
             hit |= (x >= s.start + margin) & (x <= s.end - margin)
         return hit
+
+    def distance_to_stone(self, x: float) -> float:
+        """How far x is from the nearest stone (0 on a stone)."""
+        return min(distance_to(x, s.start, s.end) for s in self.stones)
 
     def stones_within(self, lo: float, hi: float, margin: float = 0.0) -> list[Stone]:
         """Stones whose (shrunk) part meets [lo, hi]."""
@@ -211,4 +220,4 @@ def stones(intervals: Sequence[Sequence[float]], goal: float, name: str = "terra
     return Terrain(tuple(Stone(float(a), float(b)) for a, b in intervals), float(goal), name)
 
 
-__all__ = ["Stone", "Terrain", "TerrainCost", "random_terrain", "thesis_terrain", "terrain_from_json", "stones"]
+__all__ = ["Stone", "Terrain", "TerrainCost", "random_terrain", "thesis_terrain", "terrain_from_json", "stones", "distance_to"]

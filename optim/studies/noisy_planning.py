@@ -77,9 +77,7 @@ def off_stone_footholds(run: Run, terrain: Terrain) -> list[dict]:
     """Where a run's feet missed: each executed step whose foothold is off the stones, with the
     foothold its plan meant (the plan was made from the estimated apex, the step from the true
     one) and how far each is from the nearest stone (0 on a stone)."""
-    def off(x: float) -> float:
-        return float(min(max(s.start - x, x - s.end, 0.0) for s in terrain.stones))
-
+    off = terrain.distance_to_stone
     return [{"step": k + 1, "foothold": float(step.foothold), "off_by": off(step.foothold),
              "planned": float(plan.footholds[0]), "planned_off_by": off(float(plan.footholds[0]))}
             for k, (plan, step) in enumerate(zip(run.plans, run.steps)) if not step.on_stone]
