@@ -138,6 +138,32 @@ def test_the_first_foothold_retry_holds_the_foot_on_the_nearest_stone_in_reach(p
     assert planner.first_foothold_bounds(x0, z, inside) is None
 
 
+def test_the_retry_bounds_theta_and_starts_inside_the_bounds(planner):
+    """The retry from a failed run that left the first foot at a stone's edge: theta's bounds
+    (scaled like the decision vector) are the first-foothold bounds, the start's theta lies
+    within them, the failed run's multipliers warm-start it; no retry when that foot is on a
+    stone's flat part already, or when the run ended in NaN."""
+    from stepmap.optim.planning.mpc import foothold
+    terrain, th, z = planner.cost.terrain, planner.settings.theta, np.array([0.9, 1.05])
+    x0 = terrain.stones[1].end - 0.01 - float(foothold(0.0, z, [th[0]]))
+    nlp, rt = planner.nlp(2), RealTimePlanner(planner, RealTimeSettings(first_foothold_retry=True))
+    w = nlp.pack(np.array([[th[0], 1.0, 1.0], [0.3, 1.0, 1.0]]), np.array([[0.9, 1.05], [0.9, 1.05]]), [0.8, 1.6])
+    bounds = dict(lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+    multipliers = np.arange(len(w) + len(nlp.lbg), dtype=float)
+    start, out = rt._first_foothold_retry(nlp, w, z, x0, bounds, multipliers)
+    lo, hi = planner.first_foothold_bounds(x0, z, th[0])
+    scale = nlp.scale[0]
+    assert (out["lbx"][0], out["ubx"][0]) == pytest.approx((lo / scale, hi / scale))
+    np.testing.assert_array_equal(out["lbx"][1:], nlp.lbx[1:])
+    assert out["lbx"][0] <= start[0] <= out["ubx"][0]
+    np.testing.assert_array_equal(start[1:], w[1:])
+    np.testing.assert_array_equal(np.r_[out["lam_x0"], out["lam_g0"]], multipliers)
+    inside = w.copy()
+    inside[0] = planner.theta_for_foothold(x0, z, (terrain.stones[2].start + terrain.stones[2].end) / 2) / scale
+    assert rt._first_foothold_retry(nlp, inside, z, x0, bounds, multipliers) is None
+    assert rt._first_foothold_retry(nlp, np.full_like(w, np.nan), z, x0, bounds, None) is None
+
+
 def test_bad_settings_are_value_errors():
     with pytest.raises(ValueError, match="qpsol"):
         RealTimeSettings(qpsol="snopt")
