@@ -153,6 +153,23 @@ def test_a_damaged_compiled_library_is_rebuilt(tmp_path, damage):
     assert lib.read_bytes() == raw
 
 
+@pytest.mark.skipif(not (shutil.which("gcc") or shutil.which("cc")), reason="needs a C compiler")
+def test_the_optimisation_level_is_part_of_a_librarys_cache_key(tmp_path, monkeypatch):
+    """A library built at -O1 is not loaded when -O3 is asked for (the step Jacobians moved from
+    -O1 to -O3, and a cache from before kept serving the slower build)."""
+    import casadi as ca
+    from stepmap.optim.core import compile as C
+
+    monkeypatch.setenv("STEPMAP_CACHE", str(tmp_path))
+    monkeypatch.setenv("STEPMAP_JIT", "1")
+    x = ca.SX.sym("x")
+    f = [ca.Function("square", [x], [x ** 2])]
+    slow, fast = C.library(f, "optlevel", opt="-O1"), C.library(f, "optlevel", opt="-O3")
+    assert slow is not None and fast is not None and slow != fast
+    assert C.library(f, "optlevel", opt="-O1") == slow
+    assert sorted(p.name for p in tmp_path.glob("optlevel_*.so")) == sorted([slow.name, fast.name])
+
+
 def test_a_library_that_stays_damaged_fails_naming_the_file_and_the_cache(tmp_path, monkeypatch):
     from stepmap.optim.core import compile as C
 

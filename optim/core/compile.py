@@ -57,8 +57,9 @@ def compiler() -> str | None:
     return None
 
 
-def _key(functions: Sequence[ca.Function]) -> str:
+def _key(functions: Sequence[ca.Function], opt: str) -> str:
     h = hashlib.sha256(ca.__version__.encode())
+    h.update(opt.encode())
     for f in functions:
         h.update(f.name().encode())
         h.update(f.serialize().encode())
@@ -66,23 +67,24 @@ def _key(functions: Sequence[ca.Function]) -> str:
 
 
 def library(functions: Sequence[ca.Function], tag: str, opt: str = "-O3",
-            max_c_bytes: int | None = None) -> Path | None:
+            max_c_bytes: int | None = None, large_c_bytes: int = LARGE_C_BYTES) -> Path | None:
     """The shared library holding ``functions`` (built on first use), or None when there is no
     compiler, compilation fails, or the C source exceeds ``max_c_bytes`` (too slow to compile to
-    be worth it; remembered with a marker file)."""
+    be worth it; remembered with a marker file).  Sources above ``large_c_bytes`` compile at -O1
+    whatever ``opt`` asks for (:data:`LARGE_C_BYTES`)."""
     global _warned
     if not jit_enabled():
         if not _warned:
             log.warning("no C compiler (or STEPMAP_JIT=0): CasADi functions run interpreted, slower")
             _warned = True
         return None
-    lib = cache_dir() / f"{tag}_{_key(functions)}.so"
+    lib = cache_dir() / f"{tag}_{_key(functions, opt)}.so"
     skip = lib.with_suffix(".skip")
     if skip.exists():
         return None
     if not lib.exists():
         try:
-            if not _build(functions, lib, opt, max_c_bytes):
+            if not _build(functions, lib, opt, max_c_bytes, large_c_bytes):
                 skip.touch()
                 return None
             record_hash(lib)
@@ -152,13 +154,13 @@ def load_verified(lib: Path, load: Callable[[Path], T], rebuild: Callable[[], bo
 
 
 def _loaded(functions: Sequence[ca.Function], tag: str, load: Callable[[Path], T], opt: str = "-O3",
-            max_c_bytes: int | None = None) -> T | None:
-    lib = library(functions, tag, opt=opt, max_c_bytes=max_c_bytes)
+            max_c_bytes: int | None = None, large_c_bytes: int = LARGE_C_BYTES) -> T | None:
+    lib = library(functions, tag, opt=opt, max_c_bytes=max_c_bytes, large_c_bytes=large_c_bytes)
     if lib is None:
         return None
 
     def rebuild() -> bool:
-        if not _build(functions, lib, opt, max_c_bytes):
+        if not _build(functions, lib, opt, max_c_bytes, large_c_bytes):
             return False
         record_hash(lib)
         return True
@@ -171,7 +173,8 @@ def compiled(functions: Sequence[ca.Function], tag: str, **kw) -> dict[str, ca.F
     return _loaded(functions, tag, lambda lib: {f.name(): ca.external(f.name(), str(lib)) for f in functions}, **kw)
 
 
-def _build(functions: Sequence[ca.Function], lib: Path, opt: str, max_c_bytes: int | None) -> bool:
+def _build(functions: Sequence[ca.Function], lib: Path, opt: str, max_c_bytes: int | None,
+           large_c_bytes: int = LARGE_C_BYTES) -> bool:
     lib.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         name = lib.stem
@@ -183,7 +186,7 @@ def _build(functions: Sequence[ca.Function], lib: Path, opt: str, max_c_bytes: i
         if max_c_bytes is not None and source.stat().st_size > max_c_bytes:
             return False
         out = Path(tmp) / f"{name}.so"
-        if source.stat().st_size > LARGE_C_BYTES and opt in ("-O2", "-O3"):
+        if source.stat().st_size > large_c_bytes and opt in ("-O2", "-O3"):
             opt = "-O1"     # measured: half of -O3's gcc time on a 0.4 MB step; IEEE results unchanged
         subprocess.run([compiler(), opt, "-shared", "-fPIC", str(source), "-o", str(out), "-lm"],
                        check=True, capture_output=True)

@@ -29,6 +29,10 @@ BATCH_CHUNK = 256
 #: set of live episodes would otherwise pay for 256 padded steps whatever its size)
 SMALL_CHUNK = 16
 JACOBIAN_MAX_C_BYTES = 1_200_000
+#: step Jacobians up to this size compile at -O3 (above it at -O1, :data:`~stepmap.optim.core.compile.LARGE_C_BYTES`):
+#: the hopper's 0.69 MB Jacobian C took 0.85 ms per call at -O3 against 1.35 ms at -O1 (11 s of
+#: gcc against 5 s), and it is the inner loop of the exact-map planners
+JACOBIAN_O3_MAX_C_BYTES = 750_000
 
 
 @dataclass(frozen=True)
@@ -258,7 +262,7 @@ class StepMap:
                         ["x", "u", "p"], ["dxn_dx", "dxn_du", "dy_dx", "dy_du", "x_next", "fail", "y"])
         if self._compile:
             tag = f"{m.module}_{ENGINE_VERSION.replace('/', '')}_jac"
-            fast = native([f], tag, opt="-O1", max_c_bytes=JACOBIAN_MAX_C_BYTES)
+            fast = native([f], tag, opt="-O3", max_c_bytes=JACOBIAN_MAX_C_BYTES, large_c_bytes=JACOBIAN_O3_MAX_C_BYTES)
             if fast is not None:
                 nat = fast[f.name()]
                 shapes = [f.size_out(i) for i in range(f.n_out())]
