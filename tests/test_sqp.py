@@ -37,9 +37,9 @@ def test_every_plan_has_a_status_and_accepted_real_time_plans_converged(realtime
         assert plan.ok
         if plan.solver.startswith("realtime"):
             realtime += 1
-            *failed, accepted = plan.candidates      # one per SQP run: two starts at N, then N - 1, N + 1,
+            *failed, accepted = plan.candidates      # one per SQP run: three starts at N, two at N - 1, one at N + 1,
             assert accepted.ok and accepted.status is Status.SOLVED and accepted.message == "Solve_Succeeded"
-            assert all(not c.ok for c in failed) and len(failed) <= 7    # each perhaps with its retry
+            assert all(not c.ok for c in failed) and len(failed) <= 11   # each perhaps with its retry
             assert abs(accepted.steps - plan.candidates[0].steps) <= 1
             # the executed foothold is the planned one, on a stone with the planner's clearance
             assert step.foothold == pytest.approx(plan.footholds[0], abs=1e-9)
@@ -115,6 +115,31 @@ def test_the_nlp_is_in_stage_order_for_structure_exploiting_qp_solvers(planner):
     H = ca.hessian(nlp.f + ca.dot(lam, nlp.g), nlp.w)[0].sparsity()
     assert all(stage_of(r) == stage_of(c) for r, c in zip(*H.get_triplet()))
     assert nlp.stages == {"N": 3, "nx": [0, 3, 3, 3], "nu": [3, 3, 3, 0], "ng": [rows - 3] * 3 + [1]}
+
+
+def test_the_skipping_start_lands_on_the_foothold_after_the_next_and_keeps_the_rest(realtime_run, planner):
+    """The start that skips the previous plan's next foothold: its first foot lands where the
+    previous plan's step after the next did (when in reach), its later steps are the previous
+    plan's from there (controls, apex states, positions), its last apex is the horizon's end."""
+    from stepmap.optim.planning.mpc import foothold
+    rt, horizon = RealTimePlanner(planner), planner.settings.horizon
+    warm = next((p for p in realtime_run.plans if p.steps >= 4), None)
+    if warm is None:
+        pytest.skip("no plan of four or more steps in the run")
+    z1, x1 = warm.states[1], warm.positions[1]
+    nlp = planner.nlp(warm.steps - 1)
+    w = rt.shifted(nlp, warm, z1, x1, horizon, skip=2)
+    U, Z, X = nlp.unpack(w)
+    lo, hi = planner.reach(z1, x1)
+    target = warm.footholds[2]
+    assert float(foothold(x1, z1, U[0])) == pytest.approx(min(max(target, lo), hi), abs=1e-9)
+    kept = warm.steps - 2                                 # the previous plan's steps 3..N
+    np.testing.assert_array_equal(U[0, 1:], warm.controls[2, 1:])          # the forces of the step it replaces
+    np.testing.assert_array_equal(U[1:kept], warm.controls[3:])
+    np.testing.assert_array_equal(Z[:kept], warm.states[3:])
+    np.testing.assert_allclose(X[:kept - 1], warm.positions[3:-1] - x1, atol=1e-12)
+    assert X[-1] == pytest.approx(horizon)
+    assert np.array_equal(rt.shifted(nlp, warm, z1, x1, horizon, skip=1), rt.shifted(nlp, warm, z1, x1, horizon))
 
 
 def test_the_first_foothold_retry_holds_the_foot_on_the_nearest_stone_in_reach(planner):

@@ -25,7 +25,9 @@ instead
   took 0.36 ms and HPIPM, on the NLP's stage order, 0.52 ms, with the same convergence), the
   NLP's functions compiled when it is SX (``RealTimeSettings.compiled``);
 * when that does not converge, tries a second start (the controls rolled out onto the stones,
-  :meth:`RealTimePlanner.starts`), then N - 1 and N + 1 (``RealTimeSettings.neighbours``), each
+  :meth:`RealTimePlanner.starts`) and a third that skips the previous plan's next foothold (the
+  apex moved so that it is out of reach), then N - 1 (from the shifted and the skipping start)
+  and N + 1 (``RealTimeSettings.neighbours``), each
   run perhaps followed by a retry with its first foothold held on the stone in reach nearest to
   it (``RealTimeSettings.first_foothold_retry``, off by default);
 * on the exact map, reuses the lagged second derivatives of steps that moved less than
@@ -108,8 +110,15 @@ class RealTimeSettings:
         The CasADi QP plugin, a key of :data:`QP_OPTIONS`.  DAQP: 0.13 ms per SQP iteration
         where dense qpOASES took 0.36 ms and HPIPM (on the NLP's stage order) 0.52 ms.
     tol, tol_dual : float
-        The SQP's primal tolerance (constraint violation) and dual tolerance (stationarity of the
-        Lagrangian; None: ``tol``).  A plan is SOLVED only when both hold.
+        The SQP's primal tolerance (constraint violation; the plan is re-checked against it) and
+        dual tolerance (stationarity of the Lagrangian; None: ``tol``).  A plan is SOLVED only
+        when both hold.  1e-5: the dual tolerance changes a plan's cost by about its square,
+        and against 1e-6 it took 225 SQP iterations instead of 243 on the 14 in-flight problems
+        of the exact-map run on the thesis-like terrain (median plan 131 ms instead of 138) and
+        355 instead of 394 on the surrogate's; over 16 seeded terrains (8 thesis-like, 8 short)
+        its closed loops had the same fallbacks and a mean MCOT on the thesis-like ones of 0.212
+        against 0.217 (1e-4: fewer iterations still, but 0.219, and 0.212 instead of 0.179 on the
+        report's terrain).
     line_search : int
         Backtracking steps of the l1-merit line search.
     line_search_factor : float
@@ -133,6 +142,12 @@ class RealTimeSettings:
         to the converged planner from 16 to 9 of 146 in-flight plans, at the same mean MCOT, but
         the plan it rescues is the first that converges, and on the report's terrain that led
         to a worse run (MCOT 0.226 instead of 0.179).
+    skip_start : bool
+        Try the start that skips the previous plan's next foothold (:meth:`RealTimePlanner.starts`)
+        at N and N - 1.  Over 16 seeded terrains (8 thesis-like, 8 short) the fallbacks to the
+        converged planner went from 15 to 4 of 104 in-flight plans on the thesis-like terrains
+        and from 3 to 1 of 31 on the short ones, at a mean MCOT of 0.219 against 0.237 (both
+        with a dual tolerance of 1e-4).
     convexify : str
         sqpmethod's ``convexify_strategy`` for the exact Hessian of the Lagrangian.
     convexify_margin : float
@@ -167,7 +182,7 @@ class RealTimeSettings:
     max_iterations: int = 50
     qpsol: str = "daqp"
     tol: float = 1e-6
-    tol_dual: float | None = None
+    tol_dual: float | None = 1e-5
     line_search: int = 8
     line_search_factor: float = 0.5
     length_slack: float = 0.02
@@ -176,6 +191,7 @@ class RealTimeSettings:
     convexify: str = "eigen-clip"
     convexify_margin: float = 1e-3
     first_foothold_retry: bool = False
+    skip_start: bool = True
     hessian: str = "exact"
     hessian_reuse: float | None = None
     elastic: bool = False
@@ -287,7 +303,7 @@ class RealTimePlanner:
             N -= 1
         return min(max(N, counts[0]), counts[-1])
 
-    def shifted(self, nlp: PlanNLP, warm: Plan, z0, x0: float, distance: float) -> np.ndarray:
+    def shifted(self, nlp: PlanNLP, warm: Plan, z0, x0: float, distance: float, skip: int = 1) -> np.ndarray:
         """The previous plan shifted by one step, resized to ``nlp.N`` steps ending at x0 + distance.
 
         The steps kept from ``warm`` keep its controls, apex states and positions.  Each step
@@ -298,10 +314,19 @@ class RealTimePlanner:
         the first step's (the apex the plan starts from moved) and the end of the horizon.
         Repeating the last step instead put the appended foothold in a gap in 8 of the 12
         in-flight problems of the thesis-like terrain, and the SQP then converged on 9 of them
-        instead of 11 (``stepmap reproduce stepping-stones``)."""
-        kept = (warm.controls[1:], warm.states[2:], warm.positions[2:]) if warm.steps > 1 else \
-            (warm.controls, warm.states[1:], warm.positions[1:])
+        instead of 11 (``stepmap reproduce stepping-stones``).
+
+        ``skip`` = 2 drops the previous plan's next foothold as well: the first step goes from the
+        new apex to the foothold after it (theta by :meth:`~stepmap.optim.planning.mpc.Planner.theta_for_foothold`),
+        and the plan goes on with the previous plan's steps from there.  This is the start for
+        the case where the apex the plan starts from has moved so that the next foothold is no
+        longer reachable with the clearance (theta at its bound puts the foot at the stone's
+        edge)."""
+        s = min(skip, warm.steps - 1)
+        kept = (warm.controls[s:], warm.states[s + 1:], warm.positions[s + 1:])
         U, Z, X = (np.array(a, dtype=float) for a in self.planner.resize(*kept, nlp.N, x0, distance))
+        if s > 1:                                        # the first step reaches the foothold it skips to
+            U[0, 0] = self.planner.theta_for_foothold(x0, z0, warm.footholds[s])
         zl, zu = self.planner.settings.z_bounds
         for i in range(min(len(kept[0]), nlp.N), nlp.N):
             z, x = (np.asarray(z0, float), 0.0) if i == 0 else (Z[i - 1], X[i - 1])
@@ -332,19 +357,23 @@ class RealTimePlanner:
         plan shifted (:meth:`shifted`), then the same controls stepped through the model from the
         new apex with every foot moved onto a stone
         (:meth:`~stepmap.optim.planning.mpc.Planner.stone_rollout`; skipped when it is the
-        same).  The second start reaches other stones than the first when the apex the plan
-        starts from moved a foothold into a gap; as the only start it was measured worse
-        (module docstring)."""
+        same), then (``RealTimeSettings.skip_start``) the previous plan shifted by two steps, its
+        next foothold skipped (:meth:`shifted` with ``skip=2``).  The second start reaches other
+        stones than the first when the apex the plan starts from moved a foothold into a gap; as
+        the only start it was measured worse (module docstring)."""
         first = self.shifted(nlp, warm, z0, x0, distance)
         yield first
         second = self.planner.stone_rollout(nlp, first, z0, x0)
         if second is not None and not np.array_equal(second, first):
             yield second
+        if self.settings.skip_start and warm.steps > 2:
+            yield self.shifted(nlp, warm, z0, x0, distance, skip=2)
 
     def attempt(self, z0, x0: float, distance: float, warm: Plan, steps=None, min_step: float | None = None) -> Plan:
         """The real-time SQP alone: from each of :meth:`starts` in turn at the N of
-        :meth:`step_count`, then (``RealTimeSettings.neighbours``) from the shifted start at N - 1
-        and N + 1, until one converges.
+        :meth:`step_count`, then (``RealTimeSettings.neighbours``) from the shifted start (and the
+        one skipping the next foothold) at N - 1 and from the shifted start at N + 1, until one
+        converges.
 
         A Plan with one candidate per SQP run; its status is SOLVED only when sqpmethod converged
         (``tol``, ``tol_dual``) within ``max_iterations`` and the plan, re-checked, is feasible
@@ -368,8 +397,12 @@ class RealTimePlanner:
             bounds = dict(p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lower_g(min_step), ubg=nlp.ubg)
             if self.settings.shift_multipliers and warm.multipliers is not None:
                 bounds.update(nlp.shift_multipliers(warm.multipliers, warm.steps))
-            starts = self.starts(nlp, warm, z0, x0, distance)
-            for w0 in starts if k == 0 else [next(starts)]:     # at N +- 1 the shifted start only
+            if k == 0:
+                starts = self.starts(nlp, warm, z0, x0, distance)
+            else:                                       # at N +- 1 the shifted start, at N - 1 also the skipping one
+                skips = (1, 2) if n < counts[0] and self.settings.skip_start and warm.steps > 2 else (1,)
+                starts = (self.shifted(nlp, warm, z0, x0, distance, skip) for skip in skips)
+            for w0 in starts:
                 w, multipliers, status = self._solve(n, w0, bounds, nlp, p, min_step, cands)
                 retry = self._first_foothold_retry(nlp, w, z0, x0, bounds, multipliers) if (
                     status is not Status.SOLVED and self.settings.first_foothold_retry) else None
@@ -398,7 +431,8 @@ class RealTimePlanner:
         except RuntimeError as exc:                     # a QP plugin's own failure (e.g. OSQP's update)
             status, message = Status.FAILED, f"error: {exc}".splitlines()[0][:120]
         secs = time.perf_counter() - t1
-        if status is Status.SOLVED and not (nlp.feasible(w, p, min_step) and self.planner.on_stones(nlp, w, p)):
+        if status is Status.SOLVED and not (nlp.feasible(w, p, min_step, tol=self.settings.tol)
+                                            and self.planner.on_stones(nlp, w, p)):
             status, message = Status.FAILED, "off_stones_or_infeasible"      # re-checked: not a plan
         f = float(nlp.info(w, p)[0]) if status is Status.SOLVED else math.inf
         cands.append(Candidate(N, status, message, f, secs, iterations))
