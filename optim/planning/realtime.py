@@ -158,8 +158,9 @@ class RealTimeSettings:
         "exact" (convexified) or sqpmethod's "limited-memory" BFGS.
     hessian_reuse : float or None
         For a model with compiled second derivatives (the exact map): a step within this
-        distance (max-norm of its inputs) of one differentiated lately reuses its second
-        derivatives (:meth:`~stepmap.optim.planning.planning_model.CompiledStep.second_derivatives`),
+        distance (max-norm of its inputs, and of its weights relative to their size) of one
+        differentiated lately reuses its weighted second
+        derivatives (:meth:`~stepmap.optim.planning.planning_model.CompiledStep.output_hessian`),
         >= 0; None: the model's own radius (1e-3, as the converged planner).  The gradients and
         Jacobians stay exact, so the KKT points do not change, but a lagged Hessian slows the
         SQP's convergence.  3e-2 took the exact-map plans of the short terrain of ``stepmap
@@ -357,8 +358,9 @@ class RealTimePlanner:
         plan shifted (:meth:`shifted`), then the same controls stepped through the model from the
         new apex with every foot moved onto a stone
         (:meth:`~stepmap.optim.planning.mpc.Planner.stone_rollout`; skipped when it is the
-        same), then (``RealTimeSettings.skip_start``) the previous plan shifted by two steps, its
-        next foothold skipped (:meth:`shifted` with ``skip=2``).  The second start reaches other
+        same), then (``RealTimeSettings.skip_start``), when the stone of the previous plan's next
+        foothold is out of reach (:meth:`next_foothold_out_of_reach`), the previous plan shifted by
+        two steps, that foothold skipped (:meth:`shifted` with ``skip=2``).  The second start reaches other
         stones than the first when the apex the plan starts from moved a foothold into a gap; as
         the only start it was measured worse (module docstring)."""
         first = self.shifted(nlp, warm, z0, x0, distance)
@@ -366,8 +368,19 @@ class RealTimePlanner:
         second = self.planner.stone_rollout(nlp, first, z0, x0)
         if second is not None and not np.array_equal(second, first):
             yield second
-        if self.settings.skip_start and warm.steps > 2:
+        if self.settings.skip_start and self.next_foothold_out_of_reach(warm, z0, x0):
             yield self.shifted(nlp, warm, z0, x0, distance, skip=2)
+
+    def next_foothold_out_of_reach(self, warm: Plan, z0, x0: float) -> bool:
+        """Whether the stone of the previous plan's next foothold (its second) is out of reach
+        of the foot from apex ``z0`` at ``x0`` with the planner's clearance (theta over its
+        bounds), so that the plan must skip it; False for a plan of fewer than three steps."""
+        if warm.steps < 3:
+            return False
+        terrain = self.planner.cost.terrain
+        stone = next((s for s in terrain.stones if s.start <= warm.footholds[1] <= s.end), None)
+        clearance = self.planner.settings.clearance * self.planner.cost.margin
+        return stone is not None and stone not in terrain.stones_within(*self.planner.reach(z0, x0), clearance)
 
     def attempt(self, z0, x0: float, distance: float, warm: Plan, steps=None, min_step: float | None = None) -> Plan:
         """The real-time SQP alone: from each of :meth:`starts` in turn at the N of
@@ -400,7 +413,8 @@ class RealTimePlanner:
             if k == 0:
                 starts = self.starts(nlp, warm, z0, x0, distance)
             else:                                       # at N +- 1 the shifted start, at N - 1 also the skipping one
-                skips = (1, 2) if n < counts[0] and self.settings.skip_start and warm.steps > 2 else (1,)
+                skips = (1, 2) if n < counts[0] and self.settings.skip_start and \
+                    self.next_foothold_out_of_reach(warm, z0, x0) else (1,)
                 starts = (self.shifted(nlp, warm, z0, x0, distance, skip) for skip in skips)
             for w0 in starts:
                 w, multipliers, status = self._solve(n, w0, bounds, nlp, p, min_step, cands)
