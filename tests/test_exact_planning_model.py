@@ -38,10 +38,12 @@ def test_compiled_values_and_jacobian_are_the_step_maps_ad(compiled, reference, 
     ref = [np.asarray(a, dtype=float) for a in reference(v)]
     np.testing.assert_allclose(compiled.values(v), ref[0].ravel(), rtol=0, atol=1e-12)
     np.testing.assert_allclose(compiled.jacobian(v), ref[1], rtol=0, atol=1e-10)
-    T = compiled.second_derivatives(v)
-    for k in range(5):          # forward differences of the AD Jacobian: error ~ step * third derivative
-        np.testing.assert_allclose(T[k], ref[2 + k], rtol=0, atol=1e-4 * max(1.0, np.abs(ref[2 + k]).max()))
-        np.testing.assert_array_equal(T[k], T[k].T)
+    for c in [*np.eye(5), np.array([0.7, -1.3, 0.4, 2.0, -0.5])]:     # each output alone, then a weighted sum
+        W = compiled.output_hessian(v, c, reuse=0)
+        expected = sum(ck * ref[2 + k] for k, ck in enumerate(c))
+        # forward differences of the AD adjoint: error ~ step * third derivative
+        np.testing.assert_allclose(W, expected, rtol=0, atol=1e-4 * max(1.0, np.abs(expected).max()))
+        np.testing.assert_array_equal(W, W.T)
 
 
 def test_a_failed_step_has_nan_values_and_derivatives(compiled):
@@ -104,17 +106,21 @@ def test_a_real_time_exact_map_plan_is_a_kkt_point_of_the_ad_nlp(nlps, classifie
     assert float(nlp.info(ref.w, p)[0]) == pytest.approx(plan.cost, abs=1e-7)
 
 
-def test_second_derivatives_are_reused_only_near_where_they_were_computed():
+def test_output_hessians_are_reused_only_near_where_they_were_computed():
+    """Within the radius in the step's inputs and in its weights (relative to max(1, |c|)) the
+    lagged one, the nearest; outside it computed again."""
     step = CompiledStep(F, 1e-3, reuse=1e-3)
-    v = POINTS[0]
-    T = step.second_derivatives(v)
-    assert np.array_equal(step.second_derivatives(v + 5e-4), T)        # within the reuse radius: lagged
-    moved = step.second_derivatives(v + np.array([0, 0, 5e-3, 0, 0]))  # outside it: differentiated again
-    assert not np.array_equal(moved, T)
-    assert np.array_equal(step.second_derivatives(v + np.array([0, 0, 5e-3, 0, 0]), reuse=1e-2), moved)
-    assert np.array_equal(step.second_derivatives(v + np.array([0, 0, 4e-3, 0, 0]), reuse=1e-2), moved)  # the nearest
-    fresh = CompiledStep(F, 1e-3, reuse=1e-3).second_derivatives(v + 5e-4)
-    np.testing.assert_allclose(T, fresh, atol=1e-2 * np.abs(T).max())  # the lag's error: small, not zero
+    v, c = POINTS[0], np.array([0.5, -1.0, 2.0, 0.3, 0.1])
+    W = step.output_hessian(v, c)
+    assert np.array_equal(step.output_hessian(v + 5e-4, c), W)              # within the reuse radius: lagged
+    assert np.array_equal(step.output_hessian(v, c * 1.0004), W)            # weights within 1e-3 of max |c| = 2
+    assert not np.array_equal(step.output_hessian(v, c + np.array([0, 0, 0, 3e-3, 0])), W)   # weights moved
+    moved = step.output_hessian(v + np.array([0, 0, 5e-3, 0, 0]), c)        # inputs moved: differentiated again
+    assert not np.array_equal(moved, W)
+    assert np.array_equal(step.output_hessian(v + np.array([0, 0, 5e-3, 0, 0]), c, reuse=1e-2), moved)
+    assert np.array_equal(step.output_hessian(v + np.array([0, 0, 4e-3, 0, 0]), c, reuse=1e-2), moved)  # the nearest
+    fresh = CompiledStep(F, 1e-3, reuse=1e-3).output_hessian(v + 5e-4, c)
+    np.testing.assert_allclose(W, fresh, atol=1e-2 * np.abs(W).max())      # the lag's error: small, not zero
 
 
 def test_asking_to_compile_an_nlp_with_the_compiled_step_falls_back_to_the_interpreted_solver(nlps, classifier):
@@ -134,11 +140,11 @@ def test_asking_to_compile_an_nlp_with_the_compiled_step_falls_back_to_the_inter
 
 def test_the_model_keeps_its_callback_alive():
     """The step calls back into a Python object that CasADi does not own: a model made from it
-    with another ``second_derivatives`` (the callback's only other reference) still steps."""
+    with another ``output_hessian`` (the callback's only other reference) still steps."""
     import dataclasses
     import gc
 
-    model = dataclasses.replace(exact_model(), second_derivatives=None)
+    model = dataclasses.replace(exact_model(), output_hessian=None)
     gc.collect()
     zn, e, L, tr, m = model(POINTS[0][:2], POINTS[0][2:])
     r = F(POINTS[0][:2], POINTS[0][2:], F.model.parameter_vector(eps=1e-3))

@@ -260,8 +260,28 @@ class StepMap:
         f = ca.Function("step_jacobian", [x, u, p],
                         [ca.densify(e) for e in (dxn[:, :ns], dxn[:, ns:], dy[:, :ns], dy[:, ns:])] + list(outs[:3]),
                         ["x", "u", "p"], ["dxn_dx", "dxn_du", "dy_dx", "dy_du", "x_next", "fail", "y"])
+        return self._derivative(f, "jac")
+
+    @cached_property
+    def adjoint_function(self):
+        """(x, u, p, c_x, c_y) -> (d/dx, d/du) of c_x' x' + c_y' y, by reverse-mode AD through the
+        located events (one adjoint sweep: the gradient of one weighted sum of the outputs, where
+        the Jacobian takes one forward sweep per input), then fail.  Compiled like
+        :attr:`jacobian_function`."""
+        m = self.model
+        x, u, p, cx, cy = (ca.MX.sym(n, k) for n, k in (("x", m.nx), ("u", m.nu), ("p", m.np), ("c_x", m.nx),
+                                                         ("c_y", len(m.output_names))))
+        xn, fail, y = self.function(x, u, p)[:3]
+        d = ca.densify(ca.gradient(ca.dot(cx, xn) + ca.dot(cy, y), ca.vertcat(x, u)))     # one reverse sweep
+        f = ca.Function("step_adjoint", [x, u, p, cx, cy], [d[:m.nx], d[m.nx:], fail],
+                        ["x", "u", "p", "c_x", "c_y"], ["d_dx", "d_du", "fail"])
+        return self._derivative(f, "adj")
+
+    def _derivative(self, f: ca.Function, suffix: str):
+        """``f`` as compiled C through ctypes returning arrays of its output shapes (-O3 up to
+        ``JACOBIAN_O3_MAX_C_BYTES``; not compiled above ``JACOBIAN_MAX_C_BYTES``), or ``f``."""
         if self._compile:
-            tag = f"{m.module}_{ENGINE_VERSION.replace('/', '')}_jac"
+            tag = f"{self.model.module}_{ENGINE_VERSION.replace('/', '')}_{suffix}"
             fast = native([f], tag, opt="-O3", max_c_bytes=JACOBIAN_MAX_C_BYTES, large_c_bytes=JACOBIAN_O3_MAX_C_BYTES)
             if fast is not None:
                 nat = fast[f.name()]

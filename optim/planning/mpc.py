@@ -218,12 +218,13 @@ class InnerSolve:
 
 class AssembledHessian(ca.Callback):
     """The Hessian of a :class:`PlanNLP`'s Lagrangian as a CasADi function (x, p, lam_f, lam_g)
-    -> H for the solvers' ``hess_lag`` option: each step's second derivatives from the model's
-    ``second_derivatives`` at the step's inputs, then ``assemble`` (:meth:`PlanNLP.hessian`)."""
+    -> H for the solvers' ``hess_lag`` option: each step's weighted second derivatives from the
+    model's ``output_hessian`` at the step's inputs, weighted by the Lagrangian's coefficients of
+    its outputs (``inputs``), then ``assemble`` (:meth:`PlanNLP.hessian`)."""
 
-    def __init__(self, name: str, assemble: ca.Function, inputs: ca.Function, second_derivatives):
+    def __init__(self, name: str, assemble: ca.Function, inputs: ca.Function, output_hessian):
         ca.Callback.__init__(self)
-        self.assemble, self.inputs, self.second_derivatives = assemble, inputs, second_derivatives
+        self.assemble, self.inputs, self.output_hessian = assemble, inputs, output_hessian
         self.construct(name, {})
 
     def get_n_in(self):
@@ -245,11 +246,11 @@ class AssembledHessian(ca.Callback):
         return self.assemble.sparsity_out(0)
 
     def eval(self, arg):
-        V = np.asarray(self.inputs(arg[0], arg[1]), dtype=float)
-        steps = [V[:, i] for i in range(V.shape[1])]     # the steps in parallel (compiled C releases the GIL)
-        blocks = thread_pool().map(self.second_derivatives, steps)
-        T = np.concatenate([b.reshape(-1) for b in blocks])
-        return [self.assemble(arg[0], arg[1], arg[2], arg[3], T)]
+        V, C = (np.asarray(a, dtype=float) for a in self.inputs(*arg))
+        # the steps in parallel (compiled C releases the GIL)
+        blocks = thread_pool().map(self.output_hessian, V.T, C.T)
+        W = np.concatenate([b.reshape(-1, order="F") for b in blocks])
+        return [self.assemble(arg[0], arg[1], arg[2], arg[3], W)]
 
 
 class PlanNLP:
@@ -327,17 +328,17 @@ class PlanNLP:
     def hessian(self, triangular: bool = False, reuse: float | None = None) -> ca.Function | None:
         """The Hessian of the Lagrangian, (x, p, lam_f, lam_g) -> H (its upper triangle if
         ``triangular``, as IPOPT takes it), from the model's compiled second derivatives
-        (:attr:`~stepmap.optim.planning.planning_model.PlanningModel.second_derivatives`, lagged
+        (:attr:`~stepmap.optim.planning.planning_model.PlanningModel.output_hessian`, lagged
         ones reused within ``reuse``, None: the model's radius); None when the model has none
         (the solvers then differentiate the NLP twice by AD).
 
         The Lagrangian lam_f f + lam_g' g is linear in each step's outputs y_i = (z_next,
         energy, step_length, t_rise) with coefficients c_i = dL/dy_i that depend on the
         multipliers and d alone, so its Hessian is the Hessian of everything else (terrain cost,
-        footholds, margin: by AD of SX) plus sum_i A_i' (sum_k c_ik d2y_ik/dv2) A_i, v_i = A_i w + b
-        the inputs of step i."""
-        derivatives = self.model.second_derivatives
-        if derivatives is None:
+        footholds, margin: by AD of SX) plus sum_i A_i' W_i A_i, with W_i = d2(c_i'y_i)/dv_i2
+        the model's ``output_hessian`` and v_i = A_i w + b the inputs of step i."""
+        output_hessian = self.model.output_hessian
+        if output_hessian is None:
             return None
         key = ("triu" if triangular else "full", reuse)
         if key not in self._hessians:
@@ -350,18 +351,17 @@ class PlanNLP:
             lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
             lagrangian = lam_f * f + ca.dot(lam_g, g)
             H = ca.hessian(lagrangian, w)[0]
-            T = [[ca.SX.sym(f"T{i}_{k}", 5, 5) for k in range(5)] for i in range(N)]
+            W = [ca.SX.sym(f"W{i}", 5, 5) for i in range(N)]
+            c = [ca.jacobian(lagrangian, Y[:, i]).T for i in range(N)]      # free of Y: L is linear in it
             for i in range(N):
-                c = ca.jacobian(lagrangian, Y[:, i])
                 A = ca.jacobian(v[i], w)
-                H = H + A.T @ sum(c[kk] * T[i][kk] for kk in range(5)) @ A
+                H = H + A.T @ W[i] @ A
             H = ca.triu(H) if triangular else H
-            flat = ca.vertcat(*[ca.vec(t) for row in T for t in row])
-            assemble = ca.Function("assemble", [w, p, lam_f, lam_g, flat], [H])
-            inputs = ca.Function("step_inputs", [w, p], [ca.horzcat(*v)])
+            assemble = ca.Function("assemble", [w, p, lam_f, lam_g, ca.vertcat(*[ca.vec(x) for x in W])], [H])
+            inputs = ca.Function("step_inputs", [w, p, lam_f, lam_g], [ca.horzcat(*v), ca.horzcat(*c)])
             if reuse is not None:
-                derivatives = functools.partial(derivatives, reuse=reuse)
-            self._hessians[key] = AssembledHessian(f"hess_lag_{key[0]}", assemble, inputs, derivatives)
+                output_hessian = functools.partial(output_hessian, reuse=reuse)
+            self._hessians[key] = AssembledHessian(f"hess_lag_{key[0]}", assemble, inputs, output_hessian)
         return self._hessians[key]
 
     @property

@@ -10,9 +10,9 @@ threshold; the exact map needs none: margin is 1):
 * :func:`surrogate_model`: the polynomial surrogate (eq 7.2) as SX expressions (exact Hessians),
   optionally with a success classifier;
 * :func:`exact_model`: the exact step map (eqs 7.4-7.5): its values and forward-mode AD Jacobian
-  through the located events as the step map's compiled C (:class:`CompiledStep`), second
-  derivatives by forward differences of that Jacobian, from which the planner's NLP assembles
-  the Hessian of its Lagrangian (or, ``compiled=False``, the MX graph of the event-located RK8
+  through the located events as the step map's compiled C (:class:`CompiledStep`), the second
+  derivatives of a weighted sum of its outputs by forward differences of its compiled adjoint,
+  from which the planner's NLP assembles the Hessian of its Lagrangian (or, ``compiled=False``, the MX graph of the event-located RK8
   fold, differentiated twice by CasADi in its virtual machine: 5-10x slower); the work
   integrals use the smoothed |a| = sqrt(a^2 + eps^2) (eps = 1e-3 by default) so that they are
   differentiable at touchdown and take-off, where the spring force is zero.  A failed step
@@ -38,19 +38,19 @@ from ...errors import InputError
 class PlanningModel:
     """``step(z, u) -> (z_next, energy, step_length, t_rise, margin)``; ``symbolic`` is the CasADi type to build
     NLPs in (SX inlines the surrogate); ``exact_hessian`` says whether second derivatives exist;
-    ``second_derivatives``: v = (z, u) -> (5, 5, 5), the second derivatives d2y_k/dv_a dv_b of the
-    step outputs y = (z_next, energy, step_length, t_rise) (a keyword ``reuse``: the radius within
-    which lagged ones may be reused, :meth:`CompiledStep.second_derivatives`), from which the NLP assembles the
-    Hessian of its Lagrangian (:meth:`~stepmap.optim.planning.mpc.PlanNLP.hessian`) instead of
-    differentiating ``step`` twice (None: by AD); ``margin``: the margin as an SX function of
-    (z, u) for that assembly."""
+    ``output_hessian``: (v, c) -> (5, 5), v = (z, u), the second derivatives d2(c'y)/dv2 of the
+    step outputs y = (z_next, energy, step_length, t_rise) weighted by c (a keyword ``reuse``:
+    the radius within which lagged ones may be reused, :meth:`CompiledStep.output_hessian`), from
+    which the NLP assembles the Hessian of its Lagrangian
+    (:meth:`~stepmap.optim.planning.mpc.PlanNLP.hessian`) instead of differentiating ``step``
+    twice (None: by AD); ``margin``: the margin as an SX function of (z, u) for that assembly."""
 
     name: str
     step: ca.Function
     symbolic: type
     exact_hessian: bool
     has_margin: bool = False
-    second_derivatives: Callable[[np.ndarray], np.ndarray] | None = None
+    output_hessian: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
     margin: ca.Function | None = None
     #: the Python objects ``step`` calls back into (a CasADi callback dies with its last Python
     #: reference, and ``step`` does not hold one), kept alive as long as the model
@@ -99,8 +99,8 @@ def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | No
 def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: SuccessClassifier | None = None,
                 name: str = "exact", compiled: bool = True) -> PlanningModel:
     """The exact step map of ``hopper_nondim`` (beta = 40) as a planning model (module
-    docstring): compiled values and AD Jacobians through the located events, second derivatives
-    from them.
+    docstring): compiled values, AD Jacobians and adjoints through the located events, second
+    derivatives from the adjoints.
 
     Parameters
     ----------
@@ -115,7 +115,7 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
     compiled : bool
         Evaluate the step and its Jacobian as the step map's compiled C (:class:`CompiledStep`)
         and give the NLPs the Hessian of their Lagrangian assembled from forward differences of
-        that Jacobian (``second_derivatives``), when the step map is compiled; otherwise (or
+        its compiled adjoint (``output_hessian``), when the step map is compiled; otherwise (or
         False) the step is its MX graph, differentiated twice by CasADi in its virtual machine.
 
     Returns
@@ -139,7 +139,7 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
     zs, us = ca.SX.sym("z", 2), ca.SX.sym("u", 3)
     margin = ca.Function("margin", [zs, us], [_margin(classifier, zs, us, ca.SX)])
     return PlanningModel(name, f, ca.MX, True, classifier is not None,
-                         compiled.second_derivatives if compiled is not None else None, margin,
+                         compiled.output_hessian if compiled is not None else None, margin,
                          (compiled,) if compiled is not None else ())
 
 
@@ -167,19 +167,20 @@ class CompiledStep(_DenseCallback):
     """The exact step y(v) = (z_next, energy, step_length, t_rise), v = (z, u), as a CasADi
     function whose values are the step map's compiled C and whose Jacobian is its compiled
     forward-mode AD through the located events (:attr:`~stepmap.optim.core.step_map.StepMap.jacobian_function`);
-    :meth:`second_derivatives` differentiates that Jacobian by forward differences.  A failed
-    step is NaN (solvers treat it as an evaluation error)."""
+    :meth:`output_hessian` gives the second derivatives of a weighted sum of the outputs by
+    forward differences of the compiled adjoint.  A failed step is NaN (solvers treat it as an
+    evaluation error)."""
 
     OUTPUTS = ("energy", "step_length", "t_rise")
-    MEMO = 1024        #: second derivatives kept for reuse: a converged plan's IPOPT run over five
-    #: step counts differentiates several hundred steps, and the next plan reuses those it kept
+    MEMO = 1024        #: weighted second derivatives kept for reuse: a converged plan's IPOPT run over
+    #: five step counts differentiates several hundred steps, and the next plan reuses those it kept
     shapes_in, shape_out = ((5, 1),), (5, 1)
 
     def __init__(self, F: StepMap, eps: float, reuse: float = 1e-3):
         ca.Callback.__init__(self)
         self.F, self.p, self.reuse = F, F.model.parameter_vector(eps=eps), reuse
-        self._points = np.full((self.MEMO, 5), np.nan)  # the steps differentiated lately (a ring)
-        self._second = np.empty((self.MEMO, 5, 5, 5))    # and their second derivatives
+        self._points = np.full((self.MEMO, 10), np.nan)  # the steps and weights differentiated lately (a ring)
+        self._hessians = np.empty((self.MEMO, 5, 5))      # and their weighted second derivatives
         self._next = 0
         self.rows = [F.model.output_names.index(n) for n in self.OUTPUTS]
         self._jacobian = None
@@ -189,8 +190,9 @@ class CompiledStep(_DenseCallback):
 
     @staticmethod
     def available(F: StepMap) -> bool:
-        """Whether the step and its Jacobian run as compiled C (else the MX graph is faster)."""
-        return bool(F._fast["native"]) and F.jacobian_compiled
+        """Whether the step, its Jacobian and its adjoint run as compiled C (else the MX graph is
+        faster)."""
+        return bool(F._fast["native"]) and F.jacobian_compiled and not isinstance(F.adjoint_function, ca.Function)
 
     def values(self, v: np.ndarray) -> np.ndarray:
         xn, fail, y = self.F._fast["single"](v[:2], v[2:], self.p)[:3]
@@ -212,34 +214,45 @@ class CompiledStep(_DenseCallback):
                 self._recent[key] = J
         return J
 
-    def second_derivatives(self, v: np.ndarray, step: float = 1e-6, reuse: float | None = None) -> np.ndarray:
-        """d2y_k/dv_a dv_b (5, 5, 5) by forward differences of :meth:`jacobian` (relative step
-        ``step``), symmetrised.
+    def output_hessian(self, v: np.ndarray, c: np.ndarray, step: float = 1e-6, reuse: float | None = None) -> np.ndarray:
+        """d2(c'y)/dv2 (5, 5), the second derivatives of the outputs y weighted by ``c`` (5,), by
+        forward differences (relative step ``step``) of the compiled adjoint c' dy/dv
+        (:attr:`~stepmap.optim.core.step_map.StepMap.adjoint_function`), symmetrised: six adjoint
+        sweeps, where differencing the Jacobian took five Jacobians of five forward sweeps each
+        (1.8 ms against 4.2 ms for the hopper).  NaN where the step fails.
 
-        Those of a step whose inputs are within ``reuse`` (max-norm; None: the radius the step
-        was made with) of one of the last :attr:`MEMO` steps differentiated are reused (a lagged
-        Hessian, error ~ ``reuse`` times the third derivative): an SQP converges to the same KKT
-        point, since its gradients and Jacobians stay exact, and near convergence, or on the
-        steps a shifted plan keeps, it then differentiates only the steps that moved."""
-        v = np.asarray(v, dtype=float)
+        The one of a step whose inputs and weights are within ``reuse`` (max-norm of the inputs
+        and of the weights relative to max(1, |c|); None: the radius the step was made with) of
+        one of the last :attr:`MEMO` computed is reused (a lagged Hessian): an SQP converges to
+        the same KKT point, since its gradients and Jacobians stay exact, and near convergence, or
+        on the steps a shifted plan keeps (same inputs, multipliers shifted with them), it then
+        differentiates only the steps that moved."""
+        v, c = np.asarray(v, dtype=float).ravel(), np.asarray(c, dtype=float).ravel()
         radius = self.reuse if reuse is None else reuse
-        with self._lock:
-            distance = np.max(np.abs(self._points - v), axis=1)        # NaN (never matches) where empty
+        with self._lock:                                 # NaN rows (empty) never match
+            distance = np.maximum(np.max(np.abs(self._points[:, :5] - v), axis=1),
+                                  np.max(np.abs(self._points[:, 5:] - c), axis=1) / max(1.0, np.max(np.abs(c))))
             near = np.flatnonzero(distance <= radius)
             if near.size:
-                return self._second[near[np.argmin(distance[near])]].copy()
-        J0 = self.jacobian(v)
-        T = np.empty((5, 5, 5))
+                return self._hessians[near[np.argmin(distance[near])]].copy()
+        cx, cy = c[:2], np.zeros(len(self.F.model.output_names))
+        cy[self.rows] = c[2:]
+
+        def gradient(u: np.ndarray) -> np.ndarray:
+            dx, du, fail = (np.asarray(a, dtype=float).ravel() for a in self.F.adjoint_function(u[:2], u[2:], self.p, cx, cy))
+            return np.full(5, np.nan) if fail[0] != 0 else np.concatenate([dx, du])
+
+        g0, W = gradient(v), np.empty((5, 5))
         for b in range(5):
             h = step * max(1.0, abs(v[b]))
             vb = v.copy()
             vb[b] += h
-            T[:, :, b] = (self.jacobian(vb) - J0) / h
-        T = (T + T.transpose(0, 2, 1)) / 2
+            W[:, b] = (gradient(vb) - g0) / h
+        W = (W + W.T) / 2
         with self._lock:
-            self._points[self._next], self._second[self._next] = v, T
+            self._points[self._next], self._hessians[self._next] = np.concatenate([v, c]), W
             self._next = (self._next + 1) % self.MEMO
-        return T
+        return W
 
     def eval(self, arg):
         return [self.values(np.asarray(arg[0], dtype=float).ravel())]
