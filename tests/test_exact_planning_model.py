@@ -46,11 +46,25 @@ def test_compiled_values_and_jacobian_are_the_step_maps_ad(compiled, reference, 
         np.testing.assert_array_equal(W, W.T)
 
 
+@pytest.mark.parametrize("v", POINTS, ids=range(len(POINTS)))
+def test_the_compiled_adjoint_is_the_transposed_jacobian_times_the_weights(v):
+    """StepMap.adjoint_function (one reverse sweep) against the forward-mode Jacobian."""
+    p = F.model.parameter_vector(eps=1e-3)
+    rng = np.random.default_rng(1)
+    cx, cy = rng.normal(size=F.model.nx), rng.normal(size=len(F.model.output_names))
+    dx, du, fail = (np.asarray(a, dtype=float).ravel() for a in F.adjoint_function(v[:2], v[2:], p, cx, cy))
+    dxx, dxu, dyx, dyu, *_ = (np.asarray(a, dtype=float) for a in F.jacobian_function(v[:2], v[2:], p))
+    assert fail[0] == 0
+    np.testing.assert_allclose(dx, dxx.T @ cx + dyx.T @ cy, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(du, dxu.T @ cx + dyu.T @ cy, rtol=0, atol=1e-10)
+
+
 def test_a_failed_step_has_nan_values_and_derivatives(compiled):
     v = np.array([1.0, 1.1, 1.4, 1.0, 1.0])             # a flat leg: the body reaches the ground
     r = F(v[:2], v[2:], F.model.parameter_vector(eps=1e-3))
     assert r.failure.name == "BELOW_GROUND"
     assert np.all(np.isnan(compiled.values(v))) and np.all(np.isnan(compiled.jacobian(v)))
+    assert np.all(np.isnan(compiled.output_hessian(v, np.ones(5))))
 
 
 @pytest.fixture(scope="module")
