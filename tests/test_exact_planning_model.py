@@ -59,6 +59,20 @@ def test_the_compiled_adjoint_is_the_transposed_jacobian_times_the_weights(v):
     np.testing.assert_allclose(du, dxu.T @ cx + dyu.T @ cy, rtol=0, atol=1e-10)
 
 
+def test_the_steps_taken_at_once_are_the_steps_one_by_one(compiled):
+    """CompiledStep.batch(N): the values column by column, and a block-diagonal Jacobian whose
+    blocks (computed in parallel threads) are the single steps' Jacobians."""
+    V = ca.MX.sym("V", 5, len(POINTS))
+    Y = compiled.batch(len(POINTS))(V)
+    f = ca.Function("f", [V], [Y, ca.jacobian(ca.vec(Y), ca.vec(V))])
+    y, J = (np.asarray(a, dtype=float) for a in f(np.column_stack(POINTS)))
+    for i, v in enumerate(POINTS):
+        np.testing.assert_array_equal(y[:, i], compiled.values(v))
+        np.testing.assert_array_equal(J[5 * i:5 * i + 5, 5 * i:5 * i + 5], compiled.jacobian(v))
+        J[5 * i:5 * i + 5, 5 * i:5 * i + 5] = 0
+    assert not np.any(J)                                  # nothing off the diagonal blocks
+
+
 def test_a_failed_step_has_nan_values_and_derivatives(compiled):
     v = np.array([1.0, 1.1, 1.4, 1.0, 1.0])             # a flat leg: the body reaches the ground
     r = F(v[:2], v[2:], F.model.parameter_vector(eps=1e-3))

@@ -279,7 +279,7 @@ class PlanNLP:
         self.scale = np.tile(np.concatenate([np.maximum(np.abs(uu), 1.0), np.ones(3)]), N)
         w, p = S.sym("w", self.STAGE * N), S.sym("p", 4 + 2 * cost.gap_slots)
         k = 1 if model.has_margin else 0
-        f, g, gaps, energy, feet, X, _, kinds = self._transcribe(w, p, lambda i, z, u: model.step(z, u))
+        f, g, gaps, energy, feet, X, _, kinds = self._transcribe(w, p, model.steps)
         #: the rows of g of each kind of constraint (index arrays: the kinds interleave by stage)
         self.rows = {name: np.flatnonzero(kinds == name) for name in
                      ("dynamics", "positions", "terminal", "step_length", "takeoff_speed", "margin")}
@@ -302,17 +302,21 @@ class PlanNLP:
         """The NLP's parameter vector for apex ``z0`` at ``x0`` over ``distance`` on its terrain."""
         return np.concatenate([[float(z0[0]), float(z0[1]), float(x0), float(distance)], self.cost.parameters()])
 
-    def _transcribe(self, w, p, step):
+    def _transcribe(self, w, p, steps):
         """f, g and their parts for decision vector ``w`` and parameters ``p`` (SX or MX), with
-        ``step(i, z, u) -> (z_next, energy, step_length, t_rise, margin)`` the i-th step's model.
-        Returns (f, g, gaps, energy, feet, X, v, kinds): v the steps' inputs (z_{i-1}, u_i)."""
+        ``steps(zs, us) -> [(z_next, energy, step_length, t_rise, margin), ...]`` the model's
+        outputs for the steps from the apex states ``zs`` with controls ``us`` (multiple
+        shooting: every step's inputs are known before any is taken).  Returns (f, g, gaps,
+        energy, feet, X, v, kinds): v the steps' inputs (z_{i-1}, u_i)."""
         N, k = self.N, 1 if self.model.has_margin else 0
         wp = ca.reshape(w * ca.DM(self.scale), self.STAGE, N)
         U, Z, X = wp[:3, :], wp[3:5, :], wp[5, :].T
+        zs, us = [p[:2]] + [Z[:, i] for i in range(N - 1)], [U[:, i] for i in range(N)]
+        outputs = steps(zs, us)
         z_prev, X_prev, d = p[:2], 0, p[3]
         energy, gaps, g, feet, v, kinds = 0, 0, [], [], [], []
         for i in range(N):
-            zn, e, L, tr, mg = step(i, z_prev, U[:, i])
+            zn, e, L, tr, mg = outputs[i]
             v.append(ca.vertcat(z_prev, U[:, i]))
             xc = foothold(p[2] + X_prev, z_prev, U[:, i])
             feet.append(xc)
@@ -346,8 +350,9 @@ class PlanNLP:
             w, p = ca.SX.sym("w", self.STAGE * N), ca.SX.sym("p", self.p.numel())
             Y = ca.SX.sym("Y", 5, N)
             margin = self.model.margin
-            f, g, *_, v, _ = self._transcribe(w, p, lambda i, z, u: (Y[:2, i], Y[2, i], Y[3, i], Y[4, i],
-                                                                      margin(z, u) if margin is not None else 1))
+            f, g, *_, v, _ = self._transcribe(w, p, lambda zs, us: [
+                (Y[:2, i], Y[2, i], Y[3, i], Y[4, i], margin(z, u) if margin is not None else 1)
+                for i, (z, u) in enumerate(zip(zs, us))])
             lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
             lagrangian = lam_f * f + ca.dot(lam_g, g)
             H = ca.hessian(lagrangian, w)[0]

@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 
 from ..learning.feasibility import SuccessClassifier
-from ..core.step_map import StepMap, step_map
+from ..core.step_map import StepMap, step_map, thread_pool
 from ..learning.surrogate import StepSurrogate
 from ...errors import InputError
 
@@ -55,6 +55,21 @@ class PlanningModel:
     #: the Python objects ``step`` calls back into (a CasADi callback dies with its last Python
     #: reference, and ``step`` does not hold one), kept alive as long as the model
     callbacks: tuple = field(default=(), repr=False, compare=False)
+
+    #: N -> a CasADi function of the N steps' inputs (5, N) -> outputs (5, N) = (z_next, energy,
+    #: step_length, t_rise) per column, for an NLP to take every step in one call (the exact
+    #: map's: their Jacobians in parallel threads); None: ``step`` per step
+    batch: Callable[[int], ca.Function] | None = field(default=None, repr=False, compare=False)
+
+    def steps(self, zs, us) -> list[tuple]:
+        """The outputs (z_next, energy, step_length, t_rise, margin) of the steps from apex
+        states ``zs[i]`` with controls ``us[i]`` (CasADi expressions): ``step`` per step, or
+        one call of ``batch`` (the margin from ``margin`` per step)."""
+        if self.batch is None:
+            return [self.step(z, u) for z, u in zip(zs, us)]
+        Y = self.batch(len(zs))(ca.horzcat(*[ca.vertcat(z, u) for z, u in zip(zs, us)]))
+        return [(Y[:2, i], Y[2, i], Y[3, i], Y[4, i], self.margin(z, u) if self.has_margin else 1)
+                for i, (z, u) in enumerate(zip(zs, us))]
 
     def __call__(self, z, u) -> tuple[np.ndarray, float, float, float, float]:
         zn, e, L, tr, m = self.step(np.asarray(z, float), np.asarray(u, float))
@@ -140,7 +155,7 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
     margin = ca.Function("margin", [zs, us], [_margin(classifier, zs, us, ca.SX)])
     return PlanningModel(name, f, ca.MX, True, classifier is not None,
                          compiled.output_hessian if compiled is not None else None, margin,
-                         (compiled,) if compiled is not None else ())
+                         (compiled,) if compiled is not None else (), compiled.batch if compiled is not None else None)
 
 
 class _DenseCallback(ca.Callback):
@@ -184,6 +199,7 @@ class CompiledStep(_DenseCallback):
         self._next = 0
         self.rows = [F.model.output_names.index(n) for n in self.OUTPUTS]
         self._jacobian = None
+        self._batches: dict[int, CompiledSteps] = {}
         self._recent: dict[bytes, np.ndarray] = {}       # the last Jacobians, by the bytes of v
         self._lock = threading.Lock()
         self.construct("compiled_exact_step", {})
@@ -217,9 +233,10 @@ class CompiledStep(_DenseCallback):
     def output_hessian(self, v: np.ndarray, c: np.ndarray, step: float = 1e-6, reuse: float | None = None) -> np.ndarray:
         """d2(c'y)/dv2 (5, 5), the second derivatives of the outputs y weighted by ``c`` (5,), by
         forward differences (relative step ``step``) of the compiled adjoint c' dy/dv
-        (:attr:`~stepmap.optim.core.step_map.StepMap.adjoint_function`), symmetrised: six adjoint
-        sweeps, where differencing the Jacobian took five Jacobians of five forward sweeps each
-        (1.8 ms against 4.2 ms for the hopper).  NaN where the step fails.
+        (:attr:`~stepmap.optim.core.step_map.StepMap.adjoint_function`), symmetrised: five or six
+        adjoint sweeps (at v itself c' dy/dv is J' c when :meth:`jacobian` took J there lately),
+        where differencing the Jacobian took five Jacobians of five forward sweeps each (2 ms
+        against 4.2 ms for the hopper).  NaN where the step fails.
 
         The one of a step whose inputs and weights are within ``reuse`` (max-norm of the inputs
         and of the weights relative to max(1, |c|); None: the radius the step was made with) of
@@ -242,7 +259,9 @@ class CompiledStep(_DenseCallback):
             dx, du, fail = (np.asarray(a, dtype=float).ravel() for a in self.F.adjoint_function(u[:2], u[2:], self.p, cx, cy))
             return np.full(5, np.nan) if fail[0] != 0 else np.concatenate([dx, du])
 
-        g0, W = gradient(v), np.empty((5, 5))
+        with self._lock:                                 # the Jacobian at v, if the constraints' took it lately
+            J = self._recent.get(v.tobytes())
+        g0, W = (gradient(v) if J is None else J.T @ c), np.empty((5, 5))
         for b in range(5):
             h = step * max(1.0, abs(v[b]))
             vb = v.copy()
@@ -254,6 +273,12 @@ class CompiledStep(_DenseCallback):
             self._next = (self._next + 1) % self.MEMO
         return W
 
+    def batch(self, N: int) -> "CompiledSteps":
+        """N of these steps as one CasADi function (kept: CasADi does not own callbacks)."""
+        if N not in self._batches:
+            self._batches[N] = CompiledSteps(self, N)
+        return self._batches[N]
+
     def eval(self, arg):
         return [self.values(np.asarray(arg[0], dtype=float).ravel())]
 
@@ -263,6 +288,50 @@ class CompiledStep(_DenseCallback):
     def get_jacobian(self, name, inames, onames, opts):
         self._jacobian = _StepJacobian(name, self, opts)
         return self._jacobian
+
+
+class CompiledSteps(_DenseCallback):
+    """N exact steps at once, (5, N) inputs -> (5, N) outputs, each column a
+    :class:`CompiledStep`'s: an NLP then asks for all the steps' Jacobians in one call, and they
+    are computed in parallel threads (the compiled C releases the GIL); the Jacobian is
+    block-diagonal."""
+
+    def __init__(self, step: CompiledStep, N: int):
+        ca.Callback.__init__(self)
+        self.step, self.N = step, N
+        self.shapes_in, self.shape_out = ((5, N),), (5, N)
+        self._jacobian = None
+        self.construct(f"compiled_exact_steps_{N}", {})
+
+    def eval(self, arg):
+        V = np.asarray(arg[0], dtype=float).reshape(5, self.N)
+        return [np.column_stack([self.step.values(v) for v in V.T])]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jacobian = _StepsJacobian(name, self, opts)
+        return self._jacobian
+
+
+class _StepsJacobian(_DenseCallback):
+    """(V, Y) -> dY/dV of a :class:`CompiledSteps`: block-diagonal, the blocks in parallel."""
+
+    def __init__(self, name: str, steps: CompiledSteps, opts: dict):
+        ca.Callback.__init__(self)
+        self.steps = steps
+        self.shapes_in = ((5, steps.N), (5, steps.N))
+        self.sparsity = ca.diagcat(*[ca.DM.ones(5, 5)] * steps.N).sparsity()
+        self.construct(name, opts)
+
+    def get_sparsity_out(self, i):
+        return self.sparsity
+
+    def eval(self, arg):
+        V = np.asarray(arg[0], dtype=float).reshape(5, self.steps.N)
+        blocks = thread_pool().map(self.steps.step.jacobian, V.T)
+        return [ca.DM(self.sparsity, np.concatenate([J.ravel(order="F") for J in blocks]))]
 
 
 class _StepJacobian(_DenseCallback):

@@ -144,10 +144,12 @@ class RealTimeSettings:
         to a worse run (MCOT 0.226 instead of 0.179).
     skip_start : bool
         Try the start that skips the previous plan's next foothold (:meth:`RealTimePlanner.starts`)
-        at N and N - 1.  Over 16 seeded terrains (8 thesis-like, 8 short) the fallbacks to the
-        converged planner went from 15 to 4 of 104 in-flight plans on the thesis-like terrains
-        and from 3 to 1 of 31 on the short ones, at a mean MCOT of 0.219 against 0.237 (both
-        with a dual tolerance of 1e-4).
+        at N and N - 1 when the stone of the previous plan's next foothold is out of reach.  Over
+        16 seeded terrains (8 thesis-like, 8 short) the fallbacks to the converged planner went
+        from 11 to 6 of 108 in-flight plans on the thesis-like terrains (3 of 31 on the short
+        ones either way), at a mean MCOT of 0.202 against 0.199.  Tried whenever the first
+        starts failed, it rescued more (15 to 4 fallbacks) but skipped stones it need not: the
+        report's exact-map run then took MCOT 0.202 instead of 0.151.
     convexify : str
         sqpmethod's ``convexify_strategy`` for the exact Hessian of the Lagrangian.
     convexify_margin : float
