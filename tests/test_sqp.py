@@ -142,6 +142,23 @@ def test_the_skipping_start_lands_on_the_foothold_after_the_next_and_keeps_the_r
     assert np.array_equal(rt.shifted(nlp, warm, z1, x1, horizon, skip=1), rt.shifted(nlp, warm, z1, x1, horizon))
 
 
+def test_the_search_is_the_converged_planners_with_the_sqp_as_its_inner_solver(realtime_run, planner):
+    """RealTimePlanner.search on an in-flight problem of the run: a plan from SQP runs (not
+    IPOPT) that is feasible with its footholds on the stones, the best of its converged runs."""
+    rt, cfg = RealTimePlanner(planner, RealTimeSettings(search=True)), planner.settings
+    step, warm = realtime_run.steps[2], realtime_run.plans[1]
+    d = min(cfg.horizon, planner.cost.terrain.goal - step.x)
+    assert d > cfg.step_length[0]
+    plan = rt.search(step.state, step.x, d, warm)
+    assert plan.ok and plan.solver == f"{rt.name} (search)"
+    nlp = planner.nlp(plan.steps)
+    w, p = nlp.pack(plan.controls, plan.states[1:], plan.positions[1:] - step.x), nlp.parameters(step.state, step.x, d)
+    assert nlp.feasible(w, p, tol=rt.settings.tol) and planner.on_stones(nlp, w, p)
+    converged = [c for c in plan.candidates if c.ok]
+    assert plan.cost == pytest.approx(min(c.cost for c in converged), abs=1e-12)
+    assert any(c.iterations > 0 for c in converged)
+
+
 def test_the_first_foothold_retry_holds_the_foot_on_the_nearest_stone_in_reach(planner):
     """From an apex where the shortest reach (theta at its lower bound) puts the foot at a
     stone's edge, the bounds on theta hold the foot on the next stone's flat part (the stone

@@ -540,11 +540,13 @@ class Planner:
 
     def plan(self, z0, x0: float, distance: float | None = None, warm: Plan | None = None,
              steps: Sequence[int] | None = None, guesses: Sequence[tuple[np.ndarray, ...]] = (),
-             min_step: float | None = None) -> Plan:
+             min_step: float | None = None, solve=None) -> Plan:
         """Solve eq 7.3 from apex state ``z0`` at position ``x0`` over ``distance`` (default the
         horizon).  ``warm``: the previous plan (its tail seeds the guesses); ``steps``: the N to try
         (default :meth:`step_counts`); ``guesses``: extra (controls, states, apex positions)
-        initial guesses; ``min_step``: a lower step-length bound other than the configured one."""
+        initial guesses; ``min_step``: a lower step-length bound other than the configured one;
+        ``solve(nlp, w0, p, min_step) -> InnerSolve``: the inner solver (default IPOPT,
+        :meth:`PlanNLP.solve`)."""
         z0 = np.asarray(z0, dtype=float).ravel()
         if z0.shape != (2,) or not np.all(np.isfinite(z0)):
             raise InputError(f"z0 must be a finite apex state (xdot, y), got {z0}")
@@ -571,7 +573,7 @@ class Planner:
                     cands.append(Candidate(N, Status.SOLVED, "feasible start", f0, 0.0, 0))
                     if N not in results or f0 < results[N][0]:
                         results[N] = (f0, w0, None)
-                r = nlp.solve(w0, p, min_step)
+                r = nlp.solve(w0, p, min_step) if solve is None else solve(nlp, w0, p, min_step)
                 status, message = r.status, r.message
                 if r.ok and not self.on_stones(nlp, r.w, p):
                     status, message = Status.FAILED, "off_stones"

@@ -32,6 +32,8 @@ instead
   it (``RealTimeSettings.first_foothold_retry``, off by default);
 * on the exact map, reuses the lagged second derivatives of steps that moved less than
   ``RealTimeSettings.hessian_reuse`` (its Jacobians stay exact);
+* optionally (``RealTimeSettings.search``, off by default) runs the converged planner's search
+  with this SQP as its inner solver before falling back to the converged planner;
 * accepts the plan (:meth:`RealTimePlanner.attempt`) only when the SQP converged (its primal and
   dual tolerances: the status is SOLVED) and the plan, re-checked, is feasible with its footholds
   on the stones with the planner's clearance; otherwise (MAX_ITERATIONS at the iteration bound,
@@ -61,7 +63,7 @@ import numpy as np
 from ...errors import InputError
 from ...status import Status
 from ..core.compile import compiled_nlpsol
-from .mpc import Candidate, Plan, Planner, PlanNLP, solver_status
+from .mpc import Candidate, InnerSolve, Plan, Planner, PlanNLP, solver_status
 
 
 #: quiet options of the CasADi QP plugins the real-time SQP can use
@@ -150,6 +152,15 @@ class RealTimeSettings:
         ones either way), at a mean MCOT of 0.202 against 0.199.  Tried whenever the first
         starts failed, it rescued more (15 to 4 fallbacks) but skipped stones it need not: the
         report's exact-map run then took MCOT 0.202 instead of 0.151.
+    search : bool
+        When no start converges, run the converged planner's search (several N, its starts, the
+        best plan over N) with this SQP from cold multipliers as its inner solver, before the
+        converged planner itself (:meth:`RealTimePlanner.search`).  Off by default: over 8
+        thesis-like terrains it cut the fallbacks to IPOPT from 6 to 1 of about 105 in-flight
+        plans and the longest plan from 230-400 ms to 14-86 ms, but its plans (often of fewer
+        steps, at a lower cost than IPOPT's over the horizon) led to worse runs: mean MCOT 0.219
+        against 0.202, worse on 3 terrains and better on none (0.228 instead of 0.179 on the
+        report's).
     convexify : str
         sqpmethod's ``convexify_strategy`` for the exact Hessian of the Lagrangian.
     convexify_margin : float
@@ -195,6 +206,7 @@ class RealTimeSettings:
     convexify_margin: float = 1e-3
     first_foothold_retry: bool = False
     skip_start: bool = True
+    search: bool = False
     hessian: str = "exact"
     hessian_reuse: float | None = None
     elastic: bool = False
@@ -353,7 +365,35 @@ class RealTimePlanner:
         if warm is None or not warm.ok:
             return self._fallback(z0, x0, distance, warm, steps, min_step, None)
         first = self.attempt(z0, x0, distance, warm, steps, min_step)
-        return first if first.ok else self._fallback(z0, x0, distance, warm, steps, min_step, first)
+        if first.ok:
+            return first
+        if self.settings.search:
+            first = self.search(z0, x0, distance, warm, steps, min_step, first)
+            if first.ok:
+                return first
+        return self._fallback(z0, x0, distance, warm, steps, min_step, first)
+
+    def search(self, z0, x0: float, distance: float, warm: Plan, steps=None, min_step: float | None = None,
+               first: Plan | None = None) -> Plan:
+        """The converged planner's search (:meth:`~stepmap.optim.planning.mpc.Planner.plan`: N
+        near the previous plan's, its starts, the best plan over N) with the real-time SQP from
+        cold multipliers as its inner solver (:meth:`inner_solve`), for when :meth:`attempt`
+        failed; its time and candidates include ``first``'s."""
+        for n in (self.planner.step_counts(distance) if steps is None else steps):
+            self.solver(int(n))                          # built once per N: not part of the plan's time
+        plan = self.planner.plan(z0, x0, distance, warm=warm, steps=steps, min_step=min_step, solve=self.inner_solve)
+        before = (first.seconds, first.candidates) if first is not None else (0.0, ())
+        return dataclasses.replace(plan, seconds=before[0] + plan.seconds, candidates=before[1] + plan.candidates,
+                                   solver=f"{self.name} (search)")
+
+    def inner_solve(self, nlp: PlanNLP, w0: np.ndarray, p: np.ndarray, min_step: float | None = None) -> InnerSolve:
+        """One real-time SQP run on ``nlp`` from ``w0`` with cold multipliers, as the converged
+        planner's inner solve (:meth:`~stepmap.optim.planning.mpc.PlanNLP.solve`'s result)."""
+        cands: list[Candidate] = []
+        bounds = dict(p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lower_g(min_step), ubg=nlp.ubg)
+        w, multipliers, status = self._solve(nlp.N, w0, bounds, nlp, p, min_step, cands)
+        c = cands[-1]
+        return InnerSolve(w, status, c.message, c.iterations, c.seconds, multipliers)
 
     def starts(self, nlp: PlanNLP, warm: Plan, z0, x0: float, distance: float) -> Iterator[np.ndarray]:
         """The warm starts the SQP tries in turn, each made only when asked for: the previous
