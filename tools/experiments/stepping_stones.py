@@ -32,8 +32,9 @@ NOISE_SIGMA, NOISE_SEEDS = 0.01, tuple(range(20))
 LABELS = {"baseline": "baseline (whole terrain, exact map)", "mpc_exact": "MPC, exact map (real-time SQP)",
           "mpc_surrogate": "MPC, surrogate (real-time SQP)", "mpc_exact_converged": "MPC, exact map (converged, IPOPT)",
           "mpc_surrogate_converged": "MPC, surrogate (converged, IPOPT)",
-          "mpc_surrogate_thesis_fit": "MPC, surrogate fitted on all successes (IPOPT)",
-          "mpc_surrogate_no_classifier": "MPC, surrogate without the success classifier (IPOPT)"}
+          "mpc_surrogate_thesis_fit": "MPC, surrogate fitted on all successes (real-time SQP)",
+          "mpc_surrogate_no_classifier": "MPC, surrogate without the success classifier (real-time SQP)",
+          "mpc_surrogate_search": "MPC, surrogate (real-time SQP, its search before IPOPT)"}
 
 
 def quick_terrain(seed: int):
@@ -186,6 +187,8 @@ def compute(ctx: Context) -> dict:
         timed("mpc_surrogate_thesis_fit",
               lambda: run_mpc(RealTimePlanner(Planner(surrogate_model(thesis_fit.surrogate, classifier), cost, cfg)),
                               name="mpc_surrogate_thesis_fit"))
+        timed("mpc_surrogate_search", lambda: run_mpc(RealTimePlanner(Planner(sur, cost, cfg), RealTimeSettings(search=True)),
+                                                      name="mpc_surrogate_search"))
         timed("mpc_surrogate_no_classifier",
               lambda: run_mpc(RealTimePlanner(Planner(surrogate_model(plan_fit.surrogate), cost, cfg)),
                               name="mpc_surrogate_no_classifier"))
@@ -249,7 +252,7 @@ def render(data: dict, ctx: Context) -> Report:
           f"sqpmethod, {rt['hessian']} Hessian, QPs by {rt['qpsol']}, primal tolerance {rt['tol']:g}, dual tolerance "
           f"{rt['tol_dual'] if rt['tol_dual'] is not None else rt['tol']:g}; the exact map's values and Jacobians "
           f"are its compiled C with AD through the located events, the Hessian of the Lagrangian assembled from "
-          f"forward differences of those Jacobians"
+          f"forward differences of its compiled adjoint"
           f") and fall back to "
           f"the converged IPOPT planner when it does not converge to a feasible plan on the stones; every accepted "
           f"plan comes from a converged solve. Plan times exclude building the solvers (once per N). Inner solves "
