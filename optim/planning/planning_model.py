@@ -177,6 +177,17 @@ class _DenseCallback(ca.Callback):
     def get_sparsity_out(self, i):
         return ca.Sparsity.dense(*self.shape_out)
 
+    def jacobian_callback(self, name: str, opts: dict) -> ca.Callback | None:
+        """The callback that evaluates this one's Jacobian (None: CasADi's own)."""
+        return None
+
+    def has_jacobian(self):
+        return type(self).jacobian_callback is not _DenseCallback.jacobian_callback
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jacobian = self.jacobian_callback(name, opts)     # kept: CasADi does not own callbacks
+        return self._jacobian
+
 
 class CompiledStep(_DenseCallback):
     """The exact step y(v) = (z_next, energy, step_length, t_rise), v = (z, u), as a CasADi
@@ -282,12 +293,8 @@ class CompiledStep(_DenseCallback):
     def eval(self, arg):
         return [self.values(np.asarray(arg[0], dtype=float).ravel())]
 
-    def has_jacobian(self):
-        return True
-
-    def get_jacobian(self, name, inames, onames, opts):
-        self._jacobian = _StepJacobian(name, self, opts)
-        return self._jacobian
+    def jacobian_callback(self, name, opts):
+        return _StepJacobian(name, self, opts)
 
 
 class CompiledSteps(_DenseCallback):
@@ -307,12 +314,8 @@ class CompiledSteps(_DenseCallback):
         V = np.asarray(arg[0], dtype=float).reshape(5, self.N)
         return [np.column_stack([self.step.values(v) for v in V.T])]
 
-    def has_jacobian(self):
-        return True
-
-    def get_jacobian(self, name, inames, onames, opts):
-        self._jacobian = _StepsJacobian(name, self, opts)
-        return self._jacobian
+    def jacobian_callback(self, name, opts):
+        return _StepsJacobian(name, self, opts)
 
 
 class _StepsJacobian(_DenseCallback):
