@@ -10,9 +10,10 @@ threshold; the exact map needs none: margin is 1):
 * :func:`surrogate_model`: the polynomial surrogate (eq 7.2) as SX expressions (exact Hessians),
   optionally with a success classifier;
 * :func:`exact_model`: the exact step map (eqs 7.4-7.5): its values and forward-mode AD Jacobian
-  through the located events as the step map's compiled C (:class:`CompiledStep`), the second
-  derivatives of a weighted sum of its outputs by forward differences of its compiled adjoint,
-  from which the planner's NLP assembles the Hessian of its Lagrangian (or, ``compiled=False``, the MX graph of the event-located RK8
+  through the located events as the step map's compiled C (:class:`CompiledStep`, all the steps
+  of a plan in one call: :class:`CompiledSteps`), the second derivatives of a weighted sum of its
+  outputs by forward differences of its compiled adjoint, from which the planner's NLP assembles
+  the Hessian of its Lagrangian (or, ``compiled=False``, the MX graph of the event-located RK8
   fold, differentiated twice by CasADi in its virtual machine: 5-10x slower); the work
   integrals use the smoothed |a| = sqrt(a^2 + eps^2) (eps = 1e-3 by default) so that they are
   differentiable at touchdown and take-off, where the spring force is zero.  A failed step
