@@ -199,3 +199,35 @@ def test_a_strike_that_dips_briefly_ahead_of_the_stance_foot_is_caught(depth):
     assert r.outputs["time"] == pytest.approx(hit.t, abs=1e-8)
     np.testing.assert_allclose(r.next_vector, hit.z, rtol=0, atol=1e-8)
     assert r.grazes == {"swing": 1}
+
+
+# -- kernels inlined as SX or called as MX functions ----------------------------------------------
+def test_inlined_kernels_give_the_same_step_and_derivatives(monkeypatch):
+    """The hopper's stance kernels are inlined (PhaseIntegrator.inline, its straight-line C is the
+    exact-map planner's inner loop); the same step with them called as MX functions (the walkers'
+    form) agrees to round-off in values and in its AD Jacobian, at grid points of 7.4.2.1 that
+    land, take off with the l' = 0 kink in the last RK step, and fail."""
+    import casadi as ca
+
+    from stepmap.optim.core import integrate
+    from stepmap.optim.core.step_map import build_step_function
+
+    F = step_map("hopper_nondim")
+    assert all(integrate.PhaseIntegrator(F.model, i).inlined
+               for i, ph in enumerate(F.model.meta["phases"]) if ph["kind"] == "numeric")
+    monkeypatch.setattr(integrate, "INLINE_MAX_INSTRUCTIONS", 0)
+    called = build_step_function(F.model)
+    p = F.model.parameter_vector()
+    x, u = ca.MX.sym("x", F.model.nx), ca.MX.sym("u", F.model.nu)
+
+    def values_and_jacobian(f):
+        xn, fail, y = f(x, u, p)[:3]
+        out = ca.vertcat(xn, y)
+        return ca.Function("f", [x, u], [out, fail, ca.jacobian(out, ca.vertcat(x, u))])
+
+    inl, ref = values_and_jacobian(F.function), values_and_jacobian(called)
+    for row in [(1.0, 1.1, 0.3, 1.0, 1.0), (0.5, 1.01, 0.035, 7.0, 7.0), (1.0, 1.1, 1.4, 1.0, 1.0)]:
+        a, b = ([np.asarray(v, dtype=float) for v in f(row[:2], row[2:])] for f in (inl, ref))
+        assert a[1] == b[1]                              # the same failure code
+        np.testing.assert_allclose(a[0], b[0], rtol=1e-12, atol=1e-13, equal_nan=True)
+        np.testing.assert_allclose(a[2], b[2], rtol=1e-10, atol=1e-11, equal_nan=True)

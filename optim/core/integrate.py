@@ -29,7 +29,10 @@ selection, Henon landing) are MX functions whose RK steps call one RK-step funct
 (its stages call the model's flow function), the Hermite root, peak and dip are one SX function
 each (:func:`hermite_kernel`), and each kernel's derivative takes one direction per call
 (``KERNEL_OPTIONS``).  Forward-mode AD of the whole step therefore differentiates the flow once,
-not once per stage of every RK step copy.
+not once per stage of every RK step copy.  A phase whose kernels are small even with their RK steps,
+flow and event functions inlined (the hopper's stance, :data:`INLINE_MAX_INSTRUCTIONS`) has them as
+SX functions instead: straight-line C without a call per stage, its Jacobian and adjoint about
+twice as fast (:meth:`PhaseIntegrator.inline`).
 
 Path failure conditions are checked at every grid and event state (as the thesis checks "at each
 integration step"); path outputs (maxima/minima) are tracked there too, at an event both before
@@ -48,7 +51,7 @@ import numpy as np
 from ...failures import Failure
 from .model import GeneratedModel
 
-ENGINE_VERSION = "integrate/5"
+ENGINE_VERSION = "integrate/6"
 _BIG = 1e300
 #: a guard in (-EVENT_TOL, 0] at the start of a step has not fired yet; below -EVENT_TOL it has
 EVENT_TOL = 1e-12
@@ -62,6 +65,14 @@ ENABLE_TOL = 1e-9
 #: step Jacobian's three to six directions call them once each), so that each kernel's derivative
 #: C holds one copy of the kernel's tangent code, not one per direction
 KERNEL_OPTIONS = {"max_num_dir": 1}
+#: a phase's kernels are inlined as SX (:meth:`PhaseIntegrator.inline`) when, so expanded, they
+#: hold at most this many SX instructions together.  The hopper's stance (6.8k nondimensional,
+#: 7.4k dimensional) is inlined: its step Jacobian then took 0.24 ms instead of 0.56 ms and its
+#: adjoint 0.13 ms instead of 0.25 ms, for 0.66 MB of Jacobian C instead of 0.49 MB.  The walkers'
+#: phases are not (Kuo's and the simplest walker's 9.7k-10.5k, the compass gait's 18k): inlined,
+#: their Jacobian C grew to 2.0 and 1.6 MB (from 1.05 and 0.46), past what is worth compiling
+#: (:data:`~stepmap.optim.core.step_map.JACOBIAN_MAX_C_BYTES`)
+INLINE_MAX_INSTRUCTIONS = 8000
 
 
 @lru_cache(maxsize=1)
@@ -257,7 +268,8 @@ class PhaseIntegrator:
         # whose stages call the model's flow and event functions: the step's C and its derivatives'
         # C hold one copy of each, however many RK steps the iteration takes (inlined as SX, the
         # flow's mass-matrix solve was copied into every stage of every RK step, and the
-        # derivative's C grew to megabytes for a three-link walker)
+        # derivative's C grew to megabytes for a three-link walker).  Small kernels are inlined
+        # all the same (self.inline, below): one copy per kernel, not per RK step of the fold.
         S = ca.MX
         w_s = S.sym("w", L.nw)
         c_s, u_s, p_s = S.sym("c", self.nc), S.sym("u", self.model.nu), S.sym("p", self.model.np)
@@ -393,6 +405,8 @@ class PhaseIntegrator:
         self.check = ca.Function("check", [w_s, c_s, u_s, p_s, track_s],
                                  [code, ca.vertcat(*tr_new) if tr_new else S(0, 1)])
 
+        probe, select, henon, partial = self.inline(probe, select, henon, partial)
+
         # the iteration (MX; each decision a conditional over explicit arguments, so that the probe
         # runs once and the partial and Henon steps only where they are taken)
         w, done, fail, fired, cool, track, grazes = self._split(carry)
@@ -423,6 +437,17 @@ class PhaseIntegrator:
         done_next = ca.fmax(ended_next, code_m > 0)
         body = ca.vertcat(w_next, done_next, code_m, fired_next, cool_next, track_next, grazes + moved[-1])
         return ca.if_else(done > 0.5, carry, body, True)
+
+    def inline(self, *kernels: ca.Function) -> tuple[ca.Function, ...]:
+        """``kernels`` expanded to SX functions (the RK steps, flow and event functions they call
+        inlined: straight-line C, and derivatives without a call per stage) when together they
+        then hold at most :data:`INLINE_MAX_INSTRUCTIONS` SX instructions, else as they are
+        (each flow evaluation one call, so that a large flow's C is not copied into every stage);
+        ``self.inlined`` says which."""
+        expanded = tuple(k.expand(k.name(), KERNEL_OPTIONS) for k in kernels)
+        self.inline_instructions = sum(k.n_instructions() for k in expanded)
+        self.inlined = self.inline_instructions <= INLINE_MAX_INSTRUCTIONS
+        return expanded if self.inlined else kernels
 
     def _landing_ok(self, w0, w_e, g0, c, u, p, h, sel, fired, cool, ev_meta):
         """The Henon landing w_e (from w0) is in the step, finite, a guard is enabled there (a
