@@ -57,6 +57,12 @@ def test_the_compiled_adjoint_is_the_transposed_jacobian_times_the_weights(v):
     assert fail[0] == 0
     np.testing.assert_allclose(dx, dxx.T @ cx + dyx.T @ cy, rtol=0, atol=1e-10)
     np.testing.assert_allclose(du, dxu.T @ cx + dyu.T @ cy, rtol=0, atol=1e-10)
+    # StepMap.adjoint_batch: the same adjoint at nx + nu points (columns) in one call
+    V = v[:, None] + rng.normal(scale=1e-2, size=(5, 5))
+    bx, bu, bfail = F.adjoint_batch(V[:2], V[2:], p, cx, cy)
+    for k in range(5):
+        one = [np.asarray(a, dtype=float).ravel() for a in F.adjoint_function(V[:2, k], V[2:, k], p, cx, cy)]
+        np.testing.assert_array_equal(np.concatenate([bx[:, k], bu[:, k], np.ravel(bfail)[k:k + 1]]), np.concatenate(one))
 
 
 def test_the_steps_taken_at_once_are_the_steps_one_by_one(compiled):

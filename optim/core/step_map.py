@@ -260,7 +260,7 @@ class StepMap:
         f = ca.Function("step_jacobian", [x, u, p],
                         [ca.densify(e) for e in (dxn[:, :ns], dxn[:, ns:], dy[:, :ns], dy[:, ns:])] + list(outs[:3]),
                         ["x", "u", "p"], ["dxn_dx", "dxn_du", "dy_dx", "dy_du", "x_next", "fail", "y"])
-        return self._derivative(f, "jac")
+        return self._derivative("jac", f)[0]
 
     @cached_property
     def adjoint_function(self):
@@ -268,6 +268,19 @@ class StepMap:
         located events (one adjoint sweep: the gradient of one weighted sum of the outputs, where
         the Jacobian takes one forward sweep per input), then fail.  Compiled like
         :attr:`jacobian_function`."""
+        return self._adjoints[0]
+
+    @cached_property
+    def adjoint_batch(self):
+        """:attr:`adjoint_function` at nx + nu points in one call: (X, U, p, c_x, c_y) with the points
+        as the columns of X (nx, nx + nu) and U (nu, nx + nu) -> (d/dx, d/du) per column, fail
+        (1, nx + nu).  A forward-difference stencil of the second derivatives of c_x' x' + c_y' y
+        has that many perturbed points; one call of compiled C instead of one per point (each a
+        ctypes call and its arrays: 40 % of the time of the hopper's stencil)."""
+        return self._adjoints[1]
+
+    @cached_property
+    def _adjoints(self):
         m = self.model
         x, u, p, cx, cy = (ca.MX.sym(n, k) for n, k in (("x", m.nx), ("u", m.nu), ("p", m.np), ("c_x", m.nx),
                                                          ("c_y", len(m.output_names))))
@@ -275,19 +288,23 @@ class StepMap:
         d = ca.densify(ca.gradient(ca.dot(cx, xn) + ca.dot(cy, y), ca.vertcat(x, u)))     # one reverse sweep
         f = ca.Function("step_adjoint", [x, u, p, cx, cy], [d[:m.nx], d[m.nx:], fail],
                         ["x", "u", "p", "c_x", "c_y"], ["d_dx", "d_du", "fail"])
-        return self._derivative(f, "adj")
+        batch = f.map("step_adjoints", "serial", m.nx + m.nu, [2, 3, 4], [])     # p and the weights shared
+        return self._derivative("adj", f, batch)
 
-    def _derivative(self, f: ca.Function, suffix: str):
-        """``f`` as compiled C through ctypes returning arrays of its output shapes (-O3 up to
-        ``JACOBIAN_O3_MAX_C_BYTES``; not compiled above ``JACOBIAN_MAX_C_BYTES``), or ``f``."""
+    def _derivative(self, suffix: str, *functions: ca.Function) -> list:
+        """``functions`` compiled into one library of C called through ctypes, each returning
+        arrays of its output shapes (-O3 up to ``JACOBIAN_O3_MAX_C_BYTES``; not compiled above
+        ``JACOBIAN_MAX_C_BYTES``), or the functions themselves."""
         if self._compile:
             tag = f"{self.model.module}_{ENGINE_VERSION.replace('/', '')}_{suffix}"
-            fast = native([f], tag, opt="-O3", max_c_bytes=JACOBIAN_MAX_C_BYTES, large_c_bytes=JACOBIAN_O3_MAX_C_BYTES)
+            fast = native(list(functions), tag, opt="-O3", max_c_bytes=JACOBIAN_MAX_C_BYTES,
+                          large_c_bytes=JACOBIAN_O3_MAX_C_BYTES)
             if fast is not None:
-                nat = fast[f.name()]
-                shapes = [f.size_out(i) for i in range(f.n_out())]
-                return lambda *a: [r.reshape(sh, order="F") for r, sh in zip(nat(*a), shapes)]
-        return f
+                def wrap(f: ca.Function):
+                    nat, shapes = fast[f.name()], [f.size_out(i) for i in range(f.n_out())]
+                    return lambda *a: [r.reshape(sh, order="F") for r, sh in zip(nat(*a), shapes)]
+                return [wrap(f) for f in functions]
+        return list(functions)
 
     # -- inputs --------------------------------------------------------------------------
     def _inputs(self, x, u, p) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -206,7 +206,7 @@ class CompiledStep(_DenseCallback):
     def __init__(self, F: StepMap, eps: float, reuse: float = 1e-3):
         ca.Callback.__init__(self)
         self.F, self.p, self.reuse = F, F.model.parameter_vector(eps=eps), reuse
-        self._points = np.full((self.MEMO, 10), np.nan)  # the steps and weights differentiated lately (a ring)
+        self._points = np.full((self.MEMO, 10), np.inf)  # the steps and weights differentiated lately (a ring)
         self._hessians = np.empty((self.MEMO, 5, 5))      # and their weighted second derivatives
         self._next = 0
         self.rows = [F.model.output_names.index(n) for n in self.OUTPUTS]
@@ -244,11 +244,11 @@ class CompiledStep(_DenseCallback):
 
     def output_hessian(self, v: np.ndarray, c: np.ndarray, step: float = 1e-6, reuse: float | None = None) -> np.ndarray:
         """d2(c'y)/dv2 (5, 5), the second derivatives of the outputs y weighted by ``c`` (5,), by
-        forward differences (relative step ``step``) of the compiled adjoint c' dy/dv
-        (:attr:`~stepmap.optim.core.step_map.StepMap.adjoint_function`), symmetrised: five or six
-        adjoint sweeps (at v itself c' dy/dv is J' c when :meth:`jacobian` took J there lately),
-        where differencing the Jacobian took five Jacobians of five forward sweeps each (2 ms
-        against 4.2 ms for the hopper).  NaN where the step fails.
+        forward differences (relative step ``step``) of the compiled adjoint c' dy/dv, symmetrised:
+        its five perturbed points in one call of compiled C
+        (:attr:`~stepmap.optim.core.step_map.StepMap.adjoint_batch`), and at v itself J' c when
+        :meth:`jacobian` took J there lately (else one more adjoint), where differencing the
+        Jacobian took five Jacobians of five forward sweeps each.  NaN where the step fails.
 
         The one of a step whose inputs and weights are within ``reuse`` (max-norm of the inputs
         and of the weights relative to max(1, |c|); None: the radius the step was made with) of
@@ -258,27 +258,27 @@ class CompiledStep(_DenseCallback):
         differentiates only the steps that moved."""
         v, c = np.asarray(v, dtype=float).ravel(), np.asarray(c, dtype=float).ravel()
         radius = self.reuse if reuse is None else reuse
-        with self._lock:                                 # NaN rows (empty) never match
-            distance = np.maximum(np.max(np.abs(self._points[:, :5] - v), axis=1),
-                                  np.max(np.abs(self._points[:, 5:] - c), axis=1) / max(1.0, np.max(np.abs(c))))
-            near = np.flatnonzero(distance <= radius)
-            if near.size:
-                return self._hessians[near[np.argmin(distance[near])]].copy()
+        scale = np.concatenate([np.ones(5), np.full(5, 1 / max(1.0, np.max(np.abs(c))))])
+        with self._lock:                                 # unused rows (inf) never match
+            distance = np.max(np.abs(self._points - np.concatenate([v, c])) * scale, axis=1)
+            best = int(np.argmin(distance))
+            if distance[best] <= radius:
+                return self._hessians[best].copy()
         cx, cy = c[:2], np.zeros(len(self.F.model.output_names))
         cy[self.rows] = c[2:]
-
-        def gradient(u: np.ndarray) -> np.ndarray:
-            dx, du, fail = (np.asarray(a, dtype=float).ravel() for a in self.F.adjoint_function(u[:2], u[2:], self.p, cx, cy))
-            return np.full(5, np.nan) if fail[0] != 0 else np.concatenate([dx, du])
-
+        h = step * np.maximum(1.0, np.abs(v))
+        V = v[:, None] + np.diag(h)                      # the stencil's points, one per column
+        dx, du, fail = self.F.adjoint_batch(V[:2], V[2:], self.p, cx, cy)
         with self._lock:                                 # the Jacobian at v, if the constraints' took it lately
             J = self._recent.get(v.tobytes())
-        g0, W = (gradient(v) if J is None else J.T @ c), np.empty((5, 5))
-        for b in range(5):
-            h = step * max(1.0, abs(v[b]))
-            vb = v.copy()
-            vb[b] += h
-            W[:, b] = (gradient(vb) - g0) / h
+        if J is None:
+            d0x, d0u, fail0 = self.F.adjoint_function(v[:2], v[2:], self.p, cx, cy)
+            g0 = np.concatenate([np.ravel(d0x), np.ravel(d0u)]) if float(np.ravel(fail0)[0]) == 0 else np.full(5, np.nan)
+        else:
+            g0 = J.T @ c
+        W = (np.vstack([dx, du]) - g0[:, None]) / h
+        if np.any(np.ravel(fail) != 0):
+            W[:] = np.nan
         W = (W + W.T) / 2
         with self._lock:
             self._points[self._next], self._hessians[self._next] = np.concatenate([v, c]), W
