@@ -142,6 +142,28 @@ def test_the_skipping_start_lands_on_the_foothold_after_the_next_and_keeps_the_r
     assert np.array_equal(rt.shifted(nlp, warm, z1, x1, horizon, skip=1), rt.shifted(nlp, warm, z1, x1, horizon))
 
 
+def test_neighbours_first_tries_n_plus_or_minus_one_after_a_run_off_the_stones(realtime_run, planner):
+    """RealTimeSettings.neighbours_first (on by default only for an MX model, the exact map): on
+    the run's in-flight problems, a first run at N that converges off the stones is followed by
+    a run at N - 1 or N + 1, not by N's next start, and the attempt's plan is still SOLVED only
+    from a converged run on the stones."""
+    from stepmap.optim.planning.realtime import OFF_STONES
+    from stepmap.tools.experiments.stepping_stones import planning_problems
+    assert not RealTimePlanner(planner).neighbours_first                # the surrogate's NLP is SX
+    rt = RealTimePlanner(planner, RealTimeSettings(neighbours_first=True))
+    moved = 0
+    for z, x, d, prev in planning_problems(realtime_run):
+        if d <= planner.settings.step_length[0]:
+            continue
+        plan = rt.attempt(z, x, d, prev)
+        first, *rest = plan.candidates
+        if first.message == OFF_STONES and rest and {first.steps - 1, first.steps + 1} & set(planner.step_counts(d)):
+            moved += 1
+            assert abs(rest[0].steps - first.steps) == 1, [(c.steps, c.message) for c in plan.candidates]
+        assert plan.ok == plan.candidates[-1].ok
+    assert moved >= 1
+
+
 def test_the_search_is_the_converged_planners_with_the_sqp_as_its_inner_solver(realtime_run, planner):
     """RealTimePlanner.search on an in-flight problem of the run: a plan from SQP runs (not
     IPOPT) that is feasible with its footholds on the stones, the best of its converged runs."""

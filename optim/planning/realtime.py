@@ -27,7 +27,8 @@ instead
 * when that does not converge, tries a second start (the controls rolled out onto the stones,
   :meth:`RealTimePlanner.starts`) and a third that skips the previous plan's next foothold (the
   apex moved so that it is out of reach), then N - 1 (from the shifted and the skipping start)
-  and N + 1 (``RealTimeSettings.neighbours``), each
+  and N + 1 (``RealTimeSettings.neighbours``; on the exact map N +- 1 come first once a run at N
+  converged with a foothold off the stones, ``RealTimeSettings.neighbours_first``), each
   run perhaps followed by a retry with its first foothold held on the stone in reach nearest to
   it (``RealTimeSettings.first_foothold_retry``, off by default);
 * on the exact map, reuses the lagged second derivatives of steps that moved less than
@@ -66,6 +67,8 @@ from ..core.compile import compiled_nlpsol
 from .mpc import Candidate, InnerSolve, Plan, Planner, PlanNLP, solver_status
 
 
+#: the message of an SQP run that converged to a plan off the stones (or, re-checked, infeasible)
+OFF_STONES = "off_stones_or_infeasible"
 #: quiet options of the CasADi QP plugins the real-time SQP can use
 QP_OPTIONS = {
     "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
@@ -144,6 +147,14 @@ class RealTimeSettings:
         to the converged planner from 16 to 9 of 146 in-flight plans, at the same mean MCOT, but
         the plan it rescues is the first that converges, and on the report's terrain that led
         to a worse run (MCOT 0.226 instead of 0.179).
+    neighbours_first : bool or None
+        When an SQP run at the N of the N rule converges with a foothold off the stones, try N - 1
+        and N + 1 before that N's other starts (which are tried after them).  None: for a model
+        whose NLP is an MX graph (the exact map, whose SQP runs cost 100-300 ms each), not for an
+        SX one (a surrogate's, 2-3 ms).  On the exact map over 7 thesis-like terrains it chose
+        the same plans (the same MCOT on every terrain) in fewer runs: the longest plan on the
+        report's terrain took 461 ms instead of 764, on another 198 ms instead of 481.  On the
+        surrogate it changed the closed loops (worse MCOT on 2 of 8 thesis-like terrains).
     skip_start : bool
         Try the start that skips the previous plan's next foothold (:meth:`RealTimePlanner.starts`)
         at N and N - 1 when the stone of the previous plan's next foothold is out of reach.  Over
@@ -202,6 +213,7 @@ class RealTimeSettings:
     length_slack: float = 0.02
     shift_multipliers: bool = True
     neighbours: bool = True
+    neighbours_first: bool | None = None
     convexify: str = "eigen-clip"
     convexify_margin: float = 1e-3
     first_foothold_retry: bool = False
@@ -279,6 +291,13 @@ class RealTimePlanner:
         """Whether the SQP's NLP functions are compiled C (``RealTimeSettings.compiled``)."""
         c = self.settings.compiled
         return self.model.symbolic is ca.SX if c is None else bool(c)
+
+    @property
+    def neighbours_first(self) -> bool:
+        """Whether N +- 1 come before the other starts at N after a run off the stones
+        (``RealTimeSettings.neighbours_first``)."""
+        n = self.settings.neighbours_first
+        return self.model.symbolic is ca.MX if n is None else bool(n)
 
     def solver(self, N: int) -> ca.Function:
         """CasADi's sqpmethod on the NLP of N steps (built once per N)."""
@@ -428,7 +447,8 @@ class RealTimePlanner:
         """The real-time SQP alone: from each of :meth:`starts` in turn at the N of
         :meth:`step_count`, then (``RealTimeSettings.neighbours``) from the shifted start (and the
         one skipping the next foothold) at N - 1 and from the shifted start at N + 1, until one
-        converges.
+        converges; with :attr:`neighbours_first`, a run at N that converges off the stones sends
+        the search to N - 1 and N + 1 before N's other starts.
 
         A Plan with one candidate per SQP run; its status is SOLVED only when sqpmethod converged
         (``tol``, ``tol_dual``) within ``max_iterations`` and the plan, re-checked, is feasible
@@ -446,13 +466,16 @@ class RealTimePlanner:
             self.solver(n)                               # built once per N: not part of the plan's time
         t0 = time.perf_counter()
         p = self.planner.nlp(counts[0]).parameters(z0, x0, distance)
-        cands = []
-        for k, n in enumerate(counts):
+        cands, order, deferred, status = [], list(counts), {}, None
+        while order:
+            n = order.pop(0)
             nlp = self.planner.nlp(n)
             bounds = dict(p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lower_g(min_step), ubg=nlp.ubg)
             if self.settings.shift_multipliers and warm.multipliers is not None:
                 bounds.update(nlp.shift_multipliers(warm.multipliers, warm.steps))
-            if k == 0:
+            if n in deferred:                           # the rest of N's starts, after N +- 1
+                starts = deferred[n]
+            elif n == counts[0]:
                 starts = self.starts(nlp, warm, z0, x0, distance)
             else:                                       # at N +- 1 the shifted start, at N - 1 also the skipping one
                 skips = (1, 2) if n < counts[0] and self.settings.skip_start and \
@@ -464,10 +487,17 @@ class RealTimePlanner:
                     status is not Status.SOLVED and self.settings.first_foothold_retry) else None
                 if retry is not None:
                     w, multipliers, status = self._solve(n, *retry, nlp, p, min_step, cands)
+                last = (nlp, w, multipliers, status)
                 if status is Status.SOLVED:
+                    break
+                if (n == counts[0] and n not in deferred and order and self.neighbours_first
+                        and cands[-1].message == OFF_STONES):
+                    deferred[n] = starts
+                    order.append(n)
                     break
             if status is Status.SOLVED:
                 break
+        nlp, w, multipliers, status = last
         plan = self.planner.make_plan(nlp, w, p, z0, distance, status, time.perf_counter() - t0, cands, multipliers)
         return dataclasses.replace(plan, solver=self.name)
 
@@ -489,7 +519,7 @@ class RealTimePlanner:
         secs = time.perf_counter() - t1
         if status is Status.SOLVED and not (nlp.feasible(w, p, min_step, tol=self.settings.tol)
                                             and self.planner.on_stones(nlp, w, p)):
-            status, message = Status.FAILED, "off_stones_or_infeasible"      # re-checked: not a plan
+            status, message = Status.FAILED, OFF_STONES      # re-checked: not a plan
         f = float(nlp.info(w, p)[0]) if status is Status.SOLVED else math.inf
         cands.append(Candidate(N, status, message, f, secs, iterations))
         return w, multipliers, status
