@@ -309,11 +309,12 @@ class CompiledSteps(_DenseCallback):
         self.step, self.N = step, N
         self.shapes_in, self.shape_out = ((5, N),), (5, N)
         self._jacobian = None
+        self.last = _Last()
         self.construct(f"compiled_exact_steps_{N}", {})
 
     def eval(self, arg):
         V = np.asarray(arg[0], dtype=float).reshape(5, self.N)
-        return [np.column_stack([self.step.values(v) for v in V.T])]
+        return [self.last(V, lambda: np.column_stack([self.step.values(v) for v in V.T]))]
 
     def jacobian_callback(self, name, opts):
         return _StepsJacobian(name, self, opts)
@@ -327,6 +328,7 @@ class _StepsJacobian(_DenseCallback):
         self.steps = steps
         self.shapes_in = ((5, steps.N), (5, steps.N))
         self.sparsity = ca.diagcat(*[ca.DM.ones(5, 5)] * steps.N).sparsity()
+        self.last = _Last()
         self.construct(name, opts)
 
     def get_sparsity_out(self, i):
@@ -334,8 +336,23 @@ class _StepsJacobian(_DenseCallback):
 
     def eval(self, arg):
         V = np.asarray(arg[0], dtype=float).reshape(5, self.steps.N)
-        blocks = thread_pool().map(self.steps.step.jacobian, V.T)
-        return [ca.DM(self.sparsity, np.concatenate([J.ravel(order="F") for J in blocks]))]
+        return [self.last(V, lambda: ca.DM(self.sparsity, np.concatenate(
+            [J.ravel(order="F") for J in thread_pool().map(self.steps.step.jacobian, V.T)])))]
+
+
+class _Last:
+    """The result of the last call, by the bytes of its input: an SQP asks for the steps'
+    values at the point its line search accepted, and then for their Jacobian twice there (for
+    the gradient of f and for the Jacobian of g)."""
+
+    def __init__(self):
+        self.key, self.value = None, None
+
+    def __call__(self, V: np.ndarray, compute):
+        key = V.tobytes()
+        if key != self.key:
+            self.key, self.value = key, compute()
+        return self.value
 
 
 class _StepJacobian(_DenseCallback):
