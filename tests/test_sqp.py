@@ -39,7 +39,8 @@ def test_every_plan_has_a_status_and_accepted_real_time_plans_converged(realtime
             realtime += 1
             *failed, accepted = plan.candidates      # one per SQP run: three starts at N, two at N - 1, one at N + 1,
             assert accepted.ok and accepted.status is Status.SOLVED and accepted.message == "Solve_Succeeded"
-            assert all(not c.ok for c in failed) and len(failed) <= 11   # each perhaps with its retry
+            # each perhaps with its retry; then the search: up to four starts at each of N - 1, N + 1, N
+            assert all(not c.ok for c in failed) and len(failed) <= (11 + 12 if plan.solver.endswith("(search)") else 11)
             assert abs(accepted.steps - plan.candidates[0].steps) <= 1
             # the executed foothold is the planned one, on a stone with the planner's clearance
             assert step.foothold == pytest.approx(plan.footholds[0], abs=1e-9)
@@ -164,15 +165,22 @@ def test_neighbours_first_tries_n_plus_or_minus_one_after_a_run_off_the_stones(r
     assert moved >= 1
 
 
-def test_the_search_is_the_converged_planners_with_the_sqp_as_its_inner_solver(realtime_run, planner):
-    """RealTimePlanner.search on an in-flight problem of the run: a plan from SQP runs (not
-    IPOPT) that is feasible with its footholds on the stones, the best of its converged runs."""
-    rt, cfg = RealTimePlanner(planner, RealTimeSettings(search=True)), planner.settings
+def test_the_search_tries_n_minus_one_n_plus_one_then_n_with_the_sqp_as_the_inner_solver(realtime_run, planner):
+    """RealTimePlanner.search on an in-flight problem of the run: the converged planner's starts
+    with the SQP (not IPOPT) at N - 1, N + 1, N in turn, stopping at the first N that converges;
+    the plan is feasible with its footholds on the stones, and the best converged run at its N."""
+    rt, cfg = RealTimePlanner(planner), planner.settings
+    assert rt.settings.search                                   # on by default
     step, warm = realtime_run.steps[2], realtime_run.plans[1]
     d = min(cfg.horizon, planner.cost.terrain.goal - step.x)
     assert d > cfg.step_length[0]
     plan = rt.search(step.state, step.x, d, warm)
     assert plan.ok and plan.solver == f"{rt.name} (search)"
+    N, allowed = rt.step_count(warm, step.x, d), planner.step_counts(d)
+    order = [n for n in (N - 1, N + 1, N) if n in allowed]
+    tried = list(dict.fromkeys(c.steps for c in plan.candidates))
+    assert tried == order[:order.index(plan.steps) + 1]
+    assert all(not c.ok for c in plan.candidates if c.steps != plan.steps)
     nlp = planner.nlp(plan.steps)
     w, p = nlp.pack(plan.controls, plan.states[1:], plan.positions[1:] - step.x), nlp.parameters(step.state, step.x, d)
     assert nlp.feasible(w, p, tol=rt.settings.tol) and planner.on_stones(nlp, w, p)

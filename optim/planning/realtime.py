@@ -33,8 +33,8 @@ instead
   it (``RealTimeSettings.first_foothold_retry``, off by default);
 * on the exact map, reuses the lagged second derivatives of steps that moved less than
   ``RealTimeSettings.hessian_reuse`` (its Jacobians stay exact);
-* optionally (``RealTimeSettings.search``, off by default) runs the converged planner's search
-  with this SQP as its inner solver before falling back to the converged planner;
+* when none of these converges, tries the converged planner's starts with this SQP at N - 1,
+  N + 1 and N (``RealTimeSettings.search``) before falling back to the converged planner;
 * accepts the plan (:meth:`RealTimePlanner.attempt`) only when the SQP converged (its primal and
   dual tolerances: the status is SOLVED) and the plan, re-checked, is feasible with its footholds
   on the stones with the planner's clearance; otherwise (MAX_ITERATIONS at the iteration bound,
@@ -164,14 +164,20 @@ class RealTimeSettings:
         starts failed, it rescued more (15 to 4 fallbacks) but skipped stones it need not: the
         report's exact-map run then took MCOT 0.202 instead of 0.151.
     search : bool
-        When no start converges, run the converged planner's search (several N, its starts, the
-        best plan over N) with this SQP from cold multipliers as its inner solver, before the
-        converged planner itself (:meth:`RealTimePlanner.search`).  Off by default: over 8
-        thesis-like terrains it cut the fallbacks to IPOPT from 6 to 1 of about 105 in-flight
-        plans and the longest plan from 230-400 ms to 14-86 ms, but its plans (often of fewer
-        steps, at a lower cost than IPOPT's over the horizon) led to worse runs: mean MCOT 0.219
-        against 0.202, worse on 3 terrains and better on none (0.228 instead of 0.179 on the
-        report's).
+        When no start converges, search before the converged planner (:meth:`RealTimePlanner.search`):
+        the converged planner's starts with this SQP from cold multipliers, at N - 1, N + 1, then N,
+        the first plan that converges.  The plans that fall back to IPOPT took 230-500 ms on
+        the surrogate, more than the hopper's flight phase (about 0.3 s), and seconds on the
+        exact map.  Over 8 thesis-like terrains with the surrogate it cut the fallbacks to IPOPT
+        from 6 to 1 of about 105 in-flight plans and the longest plan from 230-440 ms to 9-46 ms,
+        at a mean MCOT of 0.213 against 0.202: the same on the report's terrain and on 5 others,
+        worse on 2 (0.196 instead of 0.161, 0.230 instead of 0.178), where IPOPT's plan, the best
+        over N, led to a better run; on 8 short terrains 1 fallback instead of 3, at the same mean
+        MCOT.  On the exact map over 7 thesis-like terrains: no fallback instead of 2, the same
+        MCOT on 6, worse on 1 (0.156 instead of 0.145).  Tried first at N (where :meth:`attempt`
+        failed already) it rescued as many but took up to 57 ms; the converged planner's whole
+        search over N with this SQP, the best plan over N, took up to 89 ms and led to a mean
+        MCOT of 0.219.
     convexify : str
         sqpmethod's ``convexify_strategy`` for the exact Hessian of the Lagrangian.
     convexify_margin : float
@@ -218,7 +224,7 @@ class RealTimeSettings:
     convexify_margin: float = 1e-3
     first_foothold_retry: bool = False
     skip_start: bool = True
-    search: bool = False
+    search: bool = True
     hessian: str = "exact"
     hessian_reuse: float | None = None
     elastic: bool = False
@@ -394,16 +400,26 @@ class RealTimePlanner:
 
     def search(self, z0, x0: float, distance: float, warm: Plan, steps=None, min_step: float | None = None,
                first: Plan | None = None) -> Plan:
-        """The converged planner's search (:meth:`~stepmap.optim.planning.mpc.Planner.plan`: N
-        near the previous plan's, its starts, the best plan over N) with the real-time SQP from
-        cold multipliers as its inner solver (:meth:`inner_solve`), for when :meth:`attempt`
-        failed; its time and candidates include ``first``'s."""
-        for n in (self.planner.step_counts(distance) if steps is None else steps):
-            self.solver(int(n))                          # built once per N: not part of the plan's time
-        plan = self.planner.plan(z0, x0, distance, warm=warm, steps=steps, min_step=min_step, solve=self.inner_solve)
-        before = (first.seconds, first.candidates) if first is not None else (0.0, ())
-        return dataclasses.replace(plan, seconds=before[0] + plan.seconds, candidates=before[1] + plan.candidates,
-                                   solver=f"{self.name} (search)")
+        """For when :meth:`attempt` failed: the converged planner's starts (the previous plan's
+        tail and its default guess, each rolled out onto the stones and as it is:
+        :meth:`~stepmap.optim.planning.mpc.Planner.plan` at one N) with the real-time SQP from
+        cold multipliers as the inner solver (:meth:`inner_solve`), at N - 1, N + 1 and then N of
+        :meth:`step_count` (``steps``: those given), the first N whose plan converges on the
+        stones; its time and candidates include ``first``'s."""
+        if steps is None:
+            N, allowed = self.step_count(warm, x0, distance), self.planner.step_counts(distance)
+            counts = [n for n in (N - 1, N + 1, N) if n in allowed]
+        else:
+            counts = [int(n) for n in steps]
+        for n in counts:
+            self.solver(n)                               # built once per N: not part of the plan's time
+        seconds, cands = (first.seconds, first.candidates) if first is not None else (0.0, ())
+        for n in counts:
+            plan = self.planner.plan(z0, x0, distance, warm=warm, steps=[n], min_step=min_step, solve=self.inner_solve)
+            seconds, cands = seconds + plan.seconds, cands + plan.candidates
+            if plan.ok:
+                break
+        return dataclasses.replace(plan, seconds=seconds, candidates=cands, solver=f"{self.name} (search)")
 
     def inner_solve(self, nlp: PlanNLP, w0: np.ndarray, p: np.ndarray, min_step: float | None = None) -> InnerSolve:
         """One real-time SQP run on ``nlp`` from ``w0`` with cold multipliers, as the converged

@@ -34,7 +34,7 @@ LABELS = {"baseline": "baseline (whole terrain, exact map)", "mpc_exact": "MPC, 
           "mpc_surrogate_converged": "MPC, surrogate (converged, IPOPT)",
           "mpc_surrogate_thesis_fit": "MPC, surrogate fitted on all successes (real-time SQP)",
           "mpc_surrogate_no_classifier": "MPC, surrogate without the success classifier (real-time SQP)",
-          "mpc_surrogate_search": "MPC, surrogate (real-time SQP, its search before IPOPT)"}
+          "mpc_surrogate_no_search": "MPC, surrogate (real-time SQP, falling back to IPOPT without its search)"}
 
 
 def quick_terrain(seed: int):
@@ -187,8 +187,8 @@ def compute(ctx: Context) -> dict:
         timed("mpc_surrogate_thesis_fit",
               lambda: run_mpc(RealTimePlanner(Planner(surrogate_model(thesis_fit.surrogate, classifier), cost, cfg)),
                               name="mpc_surrogate_thesis_fit"))
-        timed("mpc_surrogate_search", lambda: run_mpc(RealTimePlanner(Planner(sur, cost, cfg), RealTimeSettings(search=True)),
-                                                      name="mpc_surrogate_search"))
+        timed("mpc_surrogate_no_search", lambda: run_mpc(RealTimePlanner(Planner(sur, cost, cfg), RealTimeSettings(search=False)),
+                                                         name="mpc_surrogate_no_search"))
         timed("mpc_surrogate_no_classifier",
               lambda: run_mpc(RealTimePlanner(Planner(surrogate_model(plan_fit.surrogate), cost, cfg)),
                               name="mpc_surrogate_no_classifier"))
@@ -253,8 +253,8 @@ def render(data: dict, ctx: Context) -> Report:
           f"{rt['tol_dual'] if rt['tol_dual'] is not None else rt['tol']:g}; the exact map's values and Jacobians "
           f"are its compiled C with AD through the located events, the Hessian of the Lagrangian assembled from "
           f"forward differences of its compiled adjoint"
-          f") and fall back to "
-          f"the converged IPOPT planner when it does not converge to a feasible plan on the stones; every accepted "
+          f"); when no start converges to a feasible plan on the stones, they try the converged planner's starts "
+          f"with the same SQP at N - 1, N + 1 and N, and only then fall back to the converged IPOPT planner; every accepted "
           f"plan comes from a converged solve. Plan times exclude building the solvers (once per N). Inner solves "
           f"of each run (all candidates, real-time attempts first):", "",
           table(["run", "inner solves", "converged", "median ms per solve", "median iterations", "real-time plans"],
