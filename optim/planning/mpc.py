@@ -32,7 +32,6 @@ from typing import Iterable, Iterator, Sequence
 
 import casadi as ca
 import numpy as np
-import scipy.optimize
 
 from ...errors import InputError
 from ...failures import Failure
@@ -629,19 +628,12 @@ class Planner:
         return self.theta_for_foothold(x0, z0, a), self.theta_for_foothold(x0, z0, b)
 
     def theta_for_foothold(self, x: float, z, target: float) -> float:
-        """The theta (within its bounds) that puts the foot at ``target`` from apex z at x (x_c
-        increases with theta: Brent's method, about 10 evaluations where bisection to the same
-        1e-12 took 40)."""
+        """The theta (within its bounds) that puts the foot at ``target`` from apex z at x."""
         a, b = self.settings.theta
-
-        def gap(t: float) -> float:
-            return float(foothold(x, z, [t])) - target
-
-        if gap(a) >= 0:
-            return a
-        if gap(b) <= 0:
-            return b
-        return scipy.optimize.brentq(gap, a, b, xtol=1e-12)
+        for _ in range(40):                              # x_c increases with theta: bisection
+            mid = (a + b) / 2
+            a, b = (mid, b) if foothold(x, z, [mid]) < target else (a, mid)
+        return (a + b) / 2
 
     def theta_onto_stone(self, x: float, z, theta: float) -> float:
         """theta that puts the foot on the stone nearest to where ``theta`` puts it, at the point
