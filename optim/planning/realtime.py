@@ -343,6 +343,11 @@ class RealTimePlanner:
             N -= 1
         return min(max(N, counts[0]), counts[-1])
 
+    def step_count_and_neighbours(self, warm: Plan, x0: float, distance: float) -> tuple[int, list[int]]:
+        """N of :meth:`step_count` and those of N - 1, N + 1 that the distance allows."""
+        N, allowed = self.step_count(warm, x0, distance), self.planner.step_counts(distance)
+        return N, [n for n in (N - 1, N + 1) if n in allowed]
+
     def shifted(self, nlp: PlanNLP, warm: Plan, z0, x0: float, distance: float, skip: int = 1) -> np.ndarray:
         """The previous plan shifted by one step, resized to ``nlp.N`` steps ending at x0 + distance.
 
@@ -407,8 +412,8 @@ class RealTimePlanner:
         :meth:`step_count` (``steps``: those given), the first N whose plan converges on the
         stones; its time and candidates include ``first``'s."""
         if steps is None:
-            N, allowed = self.step_count(warm, x0, distance), self.planner.step_counts(distance)
-            counts = [n for n in (N - 1, N + 1, N) if n in allowed]
+            N, neighbours = self.step_count_and_neighbours(warm, x0, distance)
+            counts = neighbours + [N]
         else:
             counts = [int(n) for n in steps]
         for n in counts:
@@ -475,9 +480,8 @@ class RealTimePlanner:
         if steps is not None and len(steps) == 1:
             counts = [int(steps[0])]
         else:
-            N = self.step_count(warm, x0, distance)
-            allowed = self.planner.step_counts(distance)
-            counts = [N] + ([n for n in (N - 1, N + 1) if n in allowed] if self.settings.neighbours else [])
+            N, neighbours = self.step_count_and_neighbours(warm, x0, distance)
+            counts = [N] + (neighbours if self.settings.neighbours else [])
         for n in counts:
             self.solver(n)                               # built once per N: not part of the plan's time
         t0 = time.perf_counter()
