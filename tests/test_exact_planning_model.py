@@ -157,6 +157,27 @@ def test_output_hessians_are_reused_only_near_where_they_were_computed():
     np.testing.assert_allclose(W, fresh, atol=1e-2 * np.abs(W).max())      # the lag's error: small, not zero
 
 
+def test_the_steps_second_derivatives_at_once_are_those_one_by_one():
+    """``output_hessians`` of several steps (computed in threads, the memo searched for all at
+    once) equals ``output_hessian`` of each, and a step found in the memo is the one stored
+    there, whatever its column."""
+    V = np.column_stack(POINTS)
+    C = np.column_stack([[0.5, -1.0, 2.0, 0.3, 0.1], [1.0, 0.2, -0.5, 0.0, 1.5], [-0.3, 0.7, 1.0, 2.0, 0.0]])
+    alone = [CompiledStep(F, 1e-3, reuse=0).output_hessian(v, c) for v, c in zip(V.T, C.T)]
+    step = CompiledStep(F, 1e-3, reuse=1e-3)
+    together = step.output_hessians(V, C)
+    for W, ref in zip(together, alone):
+        np.testing.assert_array_equal(W, ref)
+    again = step.output_hessians(V[:, ::-1] + 1e-4, C[:, ::-1])          # all within the radius, reversed
+    np.testing.assert_array_equal(again, together[::-1])
+    moved = V.copy()
+    moved[2, 1] += 1e-2                                                   # the second step moved: computed again
+    mixed = step.output_hessians(moved, C)
+    np.testing.assert_array_equal(mixed[[0, 2]], together[[0, 2]])
+    assert not np.array_equal(mixed[1], together[1])
+    np.testing.assert_array_equal(mixed[1], CompiledStep(F, 1e-3, reuse=0).output_hessian(moved[:, 1], C[:, 1]))
+
+
 def test_asking_to_compile_an_nlp_with_the_compiled_step_falls_back_to_the_interpreted_solver(nlps, classifier):
     """The exact model's NLP calls Python callbacks, which CasADi cannot serialise or generate C
     for: ``compiled=True`` gives the interpreted solver (with a warning), which still plans."""
@@ -174,11 +195,11 @@ def test_asking_to_compile_an_nlp_with_the_compiled_step_falls_back_to_the_inter
 
 def test_the_model_keeps_its_callback_alive():
     """The step calls back into a Python object that CasADi does not own: a model made from it
-    with another ``output_hessian`` (the callback's only other reference) still steps."""
+    with another ``output_hessians`` (the callback's only other reference) still steps."""
     import dataclasses
     import gc
 
-    model = dataclasses.replace(exact_model(), output_hessian=None)
+    model = dataclasses.replace(exact_model(), output_hessians=None)
     gc.collect()
     zn, e, L, tr, m = model(POINTS[0][:2], POINTS[0][2:])
     r = F(POINTS[0][:2], POINTS[0][2:], F.model.parameter_vector(eps=1e-3))

@@ -37,7 +37,7 @@ from ...errors import InputError
 from ...failures import Failure
 from ...status import Status
 from .planning_model import PlanningModel
-from ..core.step_map import StepMap, step_map, thread_pool
+from ..core.step_map import StepMap, step_map
 from .terrain import TerrainCost, distance_to
 
 CONTROL_NAMES = ("theta", "Pb", "Pt")
@@ -218,13 +218,13 @@ class InnerSolve:
 
 class AssembledHessian(ca.Callback):
     """The Hessian of a :class:`PlanNLP`'s Lagrangian as a CasADi function (x, p, lam_f, lam_g)
-    -> H for the solvers' ``hess_lag`` option: each step's weighted second derivatives from the
-    model's ``output_hessian`` at the step's inputs, weighted by the Lagrangian's coefficients of
-    its outputs (``inputs``), then ``assemble`` (:meth:`PlanNLP.hessian`)."""
+    -> H for the solvers' ``hess_lag`` option: the steps' weighted second derivatives from the
+    model's ``output_hessians`` at the steps' inputs, weighted by the Lagrangian's coefficients
+    of their outputs (``inputs``), then ``assemble`` (:meth:`PlanNLP.hessian`)."""
 
-    def __init__(self, name: str, assemble: ca.Function, inputs: ca.Function, output_hessian):
+    def __init__(self, name: str, assemble: ca.Function, inputs: ca.Function, output_hessians):
         ca.Callback.__init__(self)
-        self.assemble, self.inputs, self.output_hessian = assemble, inputs, output_hessian
+        self.assemble, self.inputs, self.output_hessians = assemble, inputs, output_hessians
         self.construct(name, {})
 
     def get_n_in(self):
@@ -247,9 +247,7 @@ class AssembledHessian(ca.Callback):
 
     def eval(self, arg):
         V, C = (np.asarray(a, dtype=float) for a in self.inputs(*arg))
-        # the steps in parallel (compiled C releases the GIL)
-        blocks = thread_pool().map(self.output_hessian, V.T, C.T)
-        W = np.concatenate([b.reshape(-1, order="F") for b in blocks])
+        W = np.transpose(self.output_hessians(V, C), (0, 2, 1)).ravel()     # each block column-major
         return [self.assemble(arg[0], arg[1], arg[2], arg[3], W)]
 
 
@@ -279,7 +277,12 @@ class PlanNLP:
         self.scale = np.tile(np.concatenate([np.maximum(np.abs(uu), 1.0), np.ones(3)]), N)
         w, p = S.sym("w", self.STAGE * N), S.sym("p", 4 + 2 * cost.gap_slots)
         k = 1 if model.has_margin else 0
-        f, g, gaps, energy, feet, X, _, kinds = self._transcribe(w, p, model.steps)
+        if model.batch is None:
+            f, g, gaps, energy, feet, X, _, kinds = self._transcribe(w, p, model.steps)
+        else:                                     # three calls: inputs, the batch of steps, the rest
+            inputs, rest, kinds = self._staged()
+            f, g, gaps, energy, feet, X = rest(w, p, model.batch(N)(inputs(w, p)))
+            feet = [feet]                         # the footholds as one column, as info stacks them
         #: the rows of g of each kind of constraint (index arrays: the kinds interleave by stage)
         self.rows = {name: np.flatnonzero(kinds == name) for name in
                      ("dynamics", "positions", "terminal", "step_length", "takeoff_speed", "margin")}
@@ -329,10 +332,34 @@ class PlanNLP:
         kinds.append("terminal")
         return energy / d + gaps, ca.vertcat(*g), gaps, energy, feet, X, v, np.array(kinds)
 
+    def _stepless(self):
+        """The transcription in SX with the steps' outputs as symbols: (w, p, Y, its
+        :meth:`_transcribe` outputs), Y (5, N) the outputs (z_next, energy, step_length, t_rise)
+        of step i in column i."""
+        w, p = ca.SX.sym("w", self.STAGE * self.N), ca.SX.sym("p", 4 + 2 * self.cost.gap_slots)
+        Y = ca.SX.sym("Y", 5, self.N)
+        margin = self.model.margin
+        out = self._transcribe(w, p, lambda zs, us: [
+            (Y[:2, i], Y[2, i], Y[3, i], Y[4, i], margin(z, u) if self.model.has_margin else 1)
+            for i, (z, u) in enumerate(zip(zs, us))])
+        return w, p, Y, out
+
+    def _staged(self) -> tuple[ca.Function, ca.Function, np.ndarray]:
+        """For a model whose steps come in one batch (the exact map's compiled callback): the NLP
+        as (w, p) -> V, the steps' inputs (5, N), and (w, p, Y) -> (f, g, gaps, energy, feet, X),
+        both SX functions, so that the NLP's MX graph is three calls (inputs, the batch, the
+        rest) instead of the terrain cost's and constraints' MX operations, which CasADi's
+        virtual machine interpreted one by one: the NLP's values at N = 6 took 0.33 ms instead of
+        0.39-0.68."""
+        w, p, Y, (f, g, gaps, energy, feet, X, v, kinds) = self._stepless()
+        inputs = ca.Function("step_inputs", [w, p], [ca.horzcat(*v)])
+        rest = ca.Function("stepless", [w, p, Y], [f, g, gaps, energy, ca.vertcat(*feet), X])
+        return inputs, rest, kinds
+
     def hessian(self, triangular: bool = False, reuse: float | None = None) -> ca.Function | None:
         """The Hessian of the Lagrangian, (x, p, lam_f, lam_g) -> H (its upper triangle if
         ``triangular``, as IPOPT takes it), from the model's compiled second derivatives
-        (:attr:`~stepmap.optim.planning.planning_model.PlanningModel.output_hessian`, lagged
+        (:attr:`~stepmap.optim.planning.planning_model.PlanningModel.output_hessians`, lagged
         ones reused within ``reuse``, None: the model's radius); None when the model has none
         (the solvers then differentiate the NLP twice by AD).
 
@@ -340,19 +367,14 @@ class PlanNLP:
         energy, step_length, t_rise) with coefficients c_i = dL/dy_i that depend on the
         multipliers and d alone, so its Hessian is the Hessian of everything else (terrain cost,
         footholds, margin: by AD of SX) plus sum_i A_i' W_i A_i, with W_i = d2(c_i'y_i)/dv_i2
-        the model's ``output_hessian`` and v_i = A_i w + b the inputs of step i."""
-        output_hessian = self.model.output_hessian
-        if output_hessian is None:
+        the model's ``output_hessians`` and v_i = A_i w + b the inputs of step i."""
+        output_hessians = self.model.output_hessians
+        if output_hessians is None:
             return None
         key = ("triu" if triangular else "full", reuse)
         if key not in self._hessians:
             N = self.N
-            w, p = ca.SX.sym("w", self.STAGE * N), ca.SX.sym("p", self.p.numel())
-            Y = ca.SX.sym("Y", 5, N)
-            margin = self.model.margin
-            f, g, *_, v, _ = self._transcribe(w, p, lambda zs, us: [
-                (Y[:2, i], Y[2, i], Y[3, i], Y[4, i], margin(z, u) if margin is not None else 1)
-                for i, (z, u) in enumerate(zip(zs, us))])
+            w, p, Y, (f, g, *_, v, _) = self._stepless()
             lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
             lagrangian = lam_f * f + ca.dot(lam_g, g)
             H = ca.hessian(lagrangian, w)[0]
@@ -365,8 +387,8 @@ class PlanNLP:
             assemble = ca.Function("assemble", [w, p, lam_f, lam_g, ca.vertcat(*[ca.vec(x) for x in W])], [H])
             inputs = ca.Function("step_inputs", [w, p, lam_f, lam_g], [ca.horzcat(*v), ca.horzcat(*c)])
             if reuse is not None:
-                output_hessian = functools.partial(output_hessian, reuse=reuse)
-            self._hessians[key] = AssembledHessian(f"hess_lag_{key[0]}", assemble, inputs, output_hessian)
+                output_hessians = functools.partial(output_hessians, reuse=reuse)
+            self._hessians[key] = AssembledHessian(f"hess_lag_{key[0]}", assemble, inputs, output_hessians)
         return self._hessians[key]
 
     @property
@@ -630,9 +652,10 @@ class Planner:
     def theta_for_foothold(self, x: float, z, target: float) -> float:
         """The theta (within its bounds) that puts the foot at ``target`` from apex z at x."""
         a, b = self.settings.theta
+        xdot, y = z[0], z[1]
         for _ in range(40):                              # x_c increases with theta: bisection
-            mid = (a + b) / 2
-            a, b = (mid, b) if foothold(x, z, [mid]) < target else (a, mid)
+            mid = (a + b) / 2                            # foothold(x, z, [mid]), its arithmetic inlined
+            a, b = (mid, b) if x + xdot * np.sqrt(2 * (y - np.cos(mid))) + np.sin(mid) < target else (a, mid)
         return (a + b) / 2
 
     def theta_onto_stone(self, x: float, z, theta: float) -> float:

@@ -39,9 +39,10 @@ from ...errors import InputError
 class PlanningModel:
     """``step(z, u) -> (z_next, energy, step_length, t_rise, margin)``; ``symbolic`` is the CasADi type to build
     NLPs in (SX inlines the surrogate); ``exact_hessian`` says whether second derivatives exist;
-    ``output_hessian``: (v, c) -> (5, 5), v = (z, u), the second derivatives d2(c'y)/dv2 of the
-    step outputs y = (z_next, energy, step_length, t_rise) weighted by c (a keyword ``reuse``:
-    the radius within which lagged ones may be reused, :meth:`CompiledStep.output_hessian`), from
+    ``output_hessians``: (V, C) -> (n, 5, 5), the second derivatives d2(c'y)/dv2 of the step
+    outputs y = (z_next, energy, step_length, t_rise) weighted by c at n steps, v = (z, u) =
+    V[:, i] and c = C[:, i] (a keyword ``reuse``: the radius within which lagged ones may be
+    reused, :meth:`CompiledStep.output_hessians`), from
     which the NLP assembles the Hessian of its Lagrangian
     (:meth:`~stepmap.optim.planning.mpc.PlanNLP.hessian`) instead of differentiating ``step``
     twice (None: by AD); ``margin``: the margin as an SX function of (z, u) for that assembly."""
@@ -51,7 +52,7 @@ class PlanningModel:
     symbolic: type
     exact_hessian: bool
     has_margin: bool = False
-    output_hessian: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+    output_hessians: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
     margin: ca.Function | None = None
     #: the Python objects ``step`` calls back into (a CasADi callback dies with its last Python
     #: reference, and ``step`` does not hold one), kept alive as long as the model
@@ -131,7 +132,7 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
     compiled : bool
         Evaluate the step and its Jacobian as the step map's compiled C (:class:`CompiledStep`)
         and give the NLPs the Hessian of their Lagrangian assembled from forward differences of
-        its compiled adjoint (``output_hessian``), when the step map is compiled; otherwise (or
+        its compiled adjoint (``output_hessians``), when the step map is compiled; otherwise (or
         False) the step is its MX graph, differentiated twice by CasADi in its virtual machine.
 
     Returns
@@ -155,7 +156,7 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
     zs, us = ca.SX.sym("z", 2), ca.SX.sym("u", 3)
     margin = ca.Function("margin", [zs, us], [_margin(classifier, zs, us, ca.SX)])
     return PlanningModel(name, f, ca.MX, True, classifier is not None,
-                         compiled.output_hessian if compiled is not None else None, margin,
+                         compiled.output_hessians if compiled is not None else None, margin,
                          (compiled,) if compiled is not None else (), compiled.batch if compiled is not None else None)
 
 
@@ -194,7 +195,7 @@ class CompiledStep(_DenseCallback):
     """The exact step y(v) = (z_next, energy, step_length, t_rise), v = (z, u), as a CasADi
     function whose values are the step map's compiled C and whose Jacobian is its compiled
     forward-mode AD through the located events (:attr:`~stepmap.optim.core.step_map.StepMap.jacobian_function`);
-    :meth:`output_hessian` gives the second derivatives of a weighted sum of the outputs by
+    :meth:`output_hessians` gives the second derivatives of a weighted sum of the outputs by
     forward differences of the compiled adjoint.  A failed step is NaN (solvers treat it as an
     evaluation error)."""
 
@@ -243,27 +244,58 @@ class CompiledStep(_DenseCallback):
         return J
 
     def output_hessian(self, v: np.ndarray, c: np.ndarray, step: float = 1e-6, reuse: float | None = None) -> np.ndarray:
-        """d2(c'y)/dv2 (5, 5), the second derivatives of the outputs y weighted by ``c`` (5,), by
-        forward differences (relative step ``step``) of the compiled adjoint c' dy/dv, symmetrised:
-        its five perturbed points in one call of compiled C
-        (:attr:`~stepmap.optim.core.step_map.StepMap.adjoint_batch`), and at v itself J' c when
-        :meth:`jacobian` took J there lately (else one more adjoint), where differencing the
-        Jacobian took five Jacobians of five forward sweeps each.  NaN where the step fails.
+        """d2(c'y)/dv2 (5, 5) of one step: :meth:`output_hessians` of one column."""
+        return self.output_hessians(np.reshape(v, (5, 1)), np.reshape(c, (5, 1)), step, reuse)[0]
+
+    def output_hessians(self, V: np.ndarray, C: np.ndarray, step: float = 1e-6, reuse: float | None = None) -> np.ndarray:
+        """d2(c'y)/dv2 (n, 5, 5) at the n steps v = V[:, i] with weights c = C[:, i], the
+        second derivatives of the outputs y weighted by c (5,), by forward differences (relative
+        step ``step``) of the compiled adjoint c' dy/dv, symmetrised (:meth:`_stencil`).  NaN
+        where the step fails.
 
         The one of a step whose inputs and weights are within ``reuse`` (max-norm of the inputs
         and of the weights relative to max(1, |c|); None: the radius the step was made with) of
         one of the last :attr:`MEMO` computed is reused (a lagged Hessian): an SQP converges to
         the same KKT point, since its gradients and Jacobians stay exact, and near convergence, or
         on the steps a shifted plan keeps (same inputs, multipliers shifted with them), it then
-        differentiates only the steps that moved."""
-        v, c = np.asarray(v, dtype=float).ravel(), np.asarray(c, dtype=float).ravel()
+        differentiates only the steps that moved.  The memo is searched for all n steps at once,
+        first in the first input alone, and the steps not found are differentiated in parallel
+        threads: searched step by step over all its columns, it held the GIL for 0.17 ms a step,
+        a third of the stencil's compiled C, and the threads ran 1.2x as fast as one."""
+        V, C = np.asarray(V, dtype=float).reshape(5, -1), np.asarray(C, dtype=float).reshape(5, -1)
+        n = V.shape[1]
         radius = self.reuse if reuse is None else reuse
-        scale = np.concatenate([np.ones(5), np.full(5, 1 / max(1.0, np.max(np.abs(c))))])
-        with self._lock:                                 # unused rows (inf) never match
-            distance = np.max(np.abs(self._points - np.concatenate([v, c])) * scale, axis=1)
-            best = int(np.argmin(distance))
-            if distance[best] <= radius:
-                return self._hessians[best].copy()
+        points = np.vstack([V, C]).T                                     # (n, 10): v and c of each step
+        scale = np.ones_like(points)
+        scale[:, 5:] = 1 / np.maximum(1.0, np.max(np.abs(C), axis=0))[:, None]
+        out, hit = np.empty((n, 5, 5)), np.zeros(n, dtype=bool)
+        with self._lock:                                                 # unused rows (inf) never match
+            # the rows near in the first input, then the max-norm over those alone
+            steps, rows = np.nonzero(np.abs(self._points[:, 0] - points[:, :1]) <= radius)
+            if len(rows):
+                distance = np.max(np.abs(self._points[rows] - points[steps]) * scale[steps], axis=1)
+                for i in np.unique(steps):
+                    mine = steps == i
+                    best = int(np.argmin(np.where(mine, distance, np.inf)))
+                    if distance[best] <= radius:
+                        out[i], hit[i] = self._hessians[rows[best]], True
+        miss = np.flatnonzero(~hit)
+        computed = (list(thread_pool().map(self._stencil, points[miss], [step] * len(miss))) if len(miss) > 1
+                    else [self._stencil(points[i], step) for i in miss])
+        with self._lock:
+            for i, W in zip(miss, computed):
+                out[i] = W
+                self._points[self._next], self._hessians[self._next] = points[i], W
+                self._next = (self._next + 1) % self.MEMO
+        return out
+
+    def _stencil(self, point: np.ndarray, step: float) -> np.ndarray:
+        """d2(c'y)/dv2 at point = (v, c) by forward differences of the compiled adjoint: its five
+        perturbed points in one call of compiled C
+        (:attr:`~stepmap.optim.core.step_map.StepMap.adjoint_batch`), and at v itself J' c when
+        :meth:`jacobian` took J there lately (else one more adjoint), where differencing the
+        Jacobian took five Jacobians of five forward sweeps each."""
+        v, c = point[:5], point[5:]
         cx, cy = c[:2], np.zeros(len(self.F.model.output_names))
         cy[self.rows] = c[2:]
         h = step * np.maximum(1.0, np.abs(v))
@@ -279,11 +311,7 @@ class CompiledStep(_DenseCallback):
         W = (np.vstack([dx, du]) - g0[:, None]) / h
         if np.any(np.ravel(fail) != 0):
             W[:] = np.nan
-        W = (W + W.T) / 2
-        with self._lock:
-            self._points[self._next], self._hessians[self._next] = np.concatenate([v, c]), W
-            self._next = (self._next + 1) % self.MEMO
-        return W
+        return (W + W.T) / 2
 
     def batch(self, N: int) -> "CompiledSteps":
         """N of these steps as one CasADi function (kept: CasADi does not own callbacks)."""

@@ -190,7 +190,7 @@ class RealTimeSettings:
         For a model with compiled second derivatives (the exact map): a step within this
         distance (max-norm of its inputs, and of its weights relative to their size) of one
         differentiated lately reuses its weighted second
-        derivatives (:meth:`~stepmap.optim.planning.planning_model.CompiledStep.output_hessian`),
+        derivatives (:meth:`~stepmap.optim.planning.planning_model.CompiledStep.output_hessians`),
         >= 0; None: the model's own radius (1e-3, as the converged planner).  The gradients and
         Jacobians stay exact, so the KKT points do not change, but a lagged Hessian slows the
         SQP's convergence.  3e-2 took the exact-map plans of the short terrain of ``stepmap

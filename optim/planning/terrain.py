@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Sequence
 
 import casadi as ca
@@ -67,11 +68,14 @@ class Terrain:
 
     def on_stone(self, x, margin: float = 0.0) -> np.ndarray:
         """True where x lies on a stone (shrunk by ``margin`` on each side)."""
-        x = np.asarray(x, dtype=float)
-        hit = np.zeros(x.shape, dtype=bool)
-        for s in self.stones:
-            hit |= (x >= s.start + margin) & (x <= s.end - margin)
-        return hit
+        x = np.asarray(x, dtype=float)[..., None]
+        starts, ends = self._edges
+        return np.any((x >= starts + margin) & (x <= ends - margin), axis=-1)
+
+    @cached_property
+    def _edges(self) -> tuple[np.ndarray, np.ndarray]:
+        """The stones' starts and ends as arrays."""
+        return np.array([s.start for s in self.stones]), np.array([s.end for s in self.stones])
 
     def distance_to_stone(self, x: float) -> float:
         """How far x is from the nearest stone (0 on a stone)."""
