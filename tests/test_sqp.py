@@ -276,3 +276,49 @@ def test_a_bounded_attempt_that_does_not_converge_is_not_a_plan(realtime_run, pl
         plan = rt.plan(z1, x1, d, warm=warm)
         assert plan.ok and plan.solver == "ipopt (fallback)"
         assert plan.candidates[0].status is c.status and plan.seconds >= attempt.seconds
+
+
+def test_a_prepared_plan_is_corrected_at_the_apex_the_step_reached(planner):
+    """RealTimePlanner.prepare plans for the apex the accepted plan predicts (its second apex);
+    correct starts the SQP from that plan as it is: at the predicted apex itself the prepared plan
+    is already a KKT point (no iteration, the same plan), and at the apex the exact map reached
+    (the surrogate's prediction is off by its error) it converges to a plan from that apex."""
+    from stepmap.optim.planning.mpc import execute_step
+    from stepmap.optim.core.step_map import step_map
+
+    rt = RealTimePlanner(planner, RealTimeSettings(prepare=True))
+    assert rt.prepares and not RealTimePlanner(planner).prepares          # a surrogate: off by default
+    first = rt.plan([1.0, 1.1], 0.0)
+    assert first.ok and first.steps > 1
+    d = min(planner.settings.horizon, planner.cost.terrain.goal - first.positions[1])
+    prepared = rt.prepare(first, d)
+    assert prepared.ok and np.allclose(prepared.states[0], first.states[1]) and prepared.positions[0] == first.positions[1]
+    same = rt.correct(first.states[1], float(first.positions[1]), d, prepared)
+    assert same.ok and same.candidates[0].iterations == 0 and same.solver.endswith("(prepared)")
+    np.testing.assert_allclose(same.footholds, prepared.footholds, atol=1e-9)
+    assert same.cost == pytest.approx(prepared.cost, abs=1e-12)
+    step = execute_step(step_map("hopper_nondim"), planner.cost, first.states[0], 0.0, first.controls[0])
+    assert step.ok and np.max(np.abs(step.next_state - first.states[1])) > 1e-6     # the surrogate's error
+    x1 = step.x + step.step_length
+    reached = rt.plan(step.next_state, x1, min(planner.settings.horizon, planner.cost.terrain.goal - x1),
+                      warm=first, prepared=prepared)
+    assert reached.ok and reached.preparation == prepared.seconds
+    np.testing.assert_array_equal(reached.states[0], step.next_state)
+    assert planner.on_stones(planner.nlp(reached.steps), planner.nlp(reached.steps).pack(
+        reached.controls, reached.states[1:], reached.positions[1:] - x1),
+        planner.nlp(reached.steps).parameters(step.next_state, x1, reached.distance))
+    assert rt.prepare(dataclasses.replace(first, status=Status.FAILED), d) is None
+
+
+def test_a_prepared_run_reports_the_preparation_apart_from_the_plan_time(planner):
+    """run_mpc with a planner that prepares: every in-flight plan was prepared during the step
+    before its apex (its ``preparation``), and the run's summary reports those times apart."""
+    run = run_mpc(RealTimePlanner(planner, RealTimeSettings(prepare=True)), name="prepared")
+    assert run.ok
+    inflight = run.plans[run.initial_plans:]
+    assert all(p.preparation > 0 for p in inflight) and run.plans[0].preparation == 0
+    summary = run.summary()
+    assert summary["preparation_ms"]["prepared"] == len(inflight)
+    assert summary["preparation_ms"]["max"] == pytest.approx(1e3 * max(p.preparation for p in inflight))
+    assert 0 < summary["step_duration_ms"]["min"] <= summary["step_duration_ms"]["max"]
+    assert run_mpc(RealTimePlanner(planner), name="unprepared").summary()["preparation_ms"] == {"prepared": 0}

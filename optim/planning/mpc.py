@@ -61,7 +61,8 @@ class PlannerSettings:
     ``clearance`` times the terrain cost's margin to a stone's edge, or with any foothold off the
     stones (a poor local minimum of the terrain cost), is rejected and the next start tried.  ``goal_tolerance``: an MPC
     run ends at an apex this close to the goal; a last step shorter than step_length[0] is allowed
-    to get there."""
+    to get there.  ``time_unit``: seconds per unit of the model's time, sqrt(l0 / g) with
+    l0 = 1 m and g = 9.81 m/s^2 (thesis 4.3.5), for a step's duration in seconds."""
 
     horizon: float = 4.0
     step_length: tuple[float, float] = (0.5, 2.0)
@@ -79,6 +80,7 @@ class PlannerSettings:
     tol: float = 1e-8
     max_iter: int = 200
     ipopt: dict = field(default_factory=dict)      #: extra IPOPT options (name without "ipopt.")
+    time_unit: float = 1 / math.sqrt(9.81)
 
     def __post_init__(self):
         for nm in ("step_length", "theta", "Pb", "Pt", "xdot", "y"):
@@ -189,6 +191,7 @@ class Plan:
     solver: str
     model: str
     multipliers: np.ndarray | None = None
+    preparation: float = 0.0    # seconds spent on it before its apex (a real-time planner's prepare)
 
     @property
     def ok(self) -> bool:
@@ -763,6 +766,7 @@ class ExecutedStep:
     step_length: float
     failure: Failure          # Failure.NONE when the step succeeded (or a model's own failure code)
     on_stone: bool
+    duration: float = math.nan  # apex to apex (fall, stance, rise), in the model's time units
 
     @property
     def ok(self) -> bool:
@@ -811,8 +815,24 @@ class Run:
 
     @property
     def solve_times_ms(self) -> np.ndarray:
-        """Milliseconds of each in-flight plan (the plans after the ``initial_plans``)."""
+        """Milliseconds of each in-flight plan (the plans after the ``initial_plans``), from its
+        apex to the plan."""
         return np.array([1e3 * p.seconds for p in self.plans[self.initial_plans:]])
+
+    @property
+    def preparation_times_ms(self) -> np.ndarray:
+        """Milliseconds each in-flight plan was prepared before its apex, during the step to it
+        (0: not prepared)."""
+        return np.array([1e3 * p.preparation for p in self.plans[self.initial_plans:]])
+
+    @property
+    def preparation_budgets_ms(self) -> np.ndarray:
+        """Milliseconds each in-flight plan could be prepared in: the step to its apex (its
+        duration in seconds, ``extra["time_unit"]`` per unit of the model's time) less the
+        time the plan before it took after its own apex."""
+        unit = self.extra.get("time_unit", math.nan)
+        return np.array([1e3 * (self.steps[i - 1].duration * unit - self.plans[i - 1].seconds) if i > 0 else math.nan
+                         for i in range(self.initial_plans, len(self.plans))])
 
     def summary(self) -> dict:
         t = self.solve_times_ms
@@ -824,7 +844,24 @@ class Run:
                                   "max": float(t.max()) if len(t) else math.nan,
                                   "total": float(t.sum())},
                 "initial_plan_ms": [1e3 * p.seconds for p in self.plans[:self.initial_plans]],
+                "preparation_ms": self._preparation(),
+                "step_duration_ms": self._durations(),
                 **self.extra}
+
+    def _durations(self) -> dict:
+        """The executed steps' durations (ms, ``extra["time_unit"]`` seconds per unit of the model's time)."""
+        d = 1e3 * np.array([s.duration for s in self.steps if s.ok]) * self.extra.get("time_unit", math.nan)
+        return {"median": float(np.median(d)), "min": float(d.min()), "max": float(d.max())} if len(d) else {}
+
+    def _preparation(self) -> dict:
+        """Preparation times (ms) of the prepared in-flight plans, and how many fit their budget."""
+        ahead, budget = self.preparation_times_ms, self.preparation_budgets_ms
+        prepared = ahead > 0
+        if not np.any(prepared):
+            return {"prepared": 0}
+        a, b = ahead[prepared], budget[prepared]
+        return {"prepared": int(prepared.sum()), "median": float(statistics.median(a)), "max": float(a.max()),
+                "within_step": int(np.sum(a <= b)), "max_fraction_of_step": float(np.max(a / b))}
 
 
 def execute_step(F: StepMap, cost: TerrainCost, z, x: float, u) -> ExecutedStep:
@@ -835,7 +872,8 @@ def execute_step(F: StepMap, cost: TerrainCost, z, x: float, u) -> ExecutedStep:
     ok = r.failure == Failure.NONE
     return ExecutedStep(z, u, r.next_vector, float(x), xc, r.outputs["energy"] if ok else math.nan,
                         r.outputs["step_length"] if ok else math.nan, r.failure,
-                        bool(cost.terrain.on_stone(xc)) if np.isfinite(xc) else False)
+                        bool(cost.terrain.on_stone(xc)) if np.isfinite(xc) else False,
+                        sum(r.outputs[k] for k in ("t_fall", "t_stance", "t_rise")) if ok else math.nan)
 
 
 def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None = None, name: str = "mpc",
@@ -871,7 +909,12 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
 
     The first plan is made before the run starts, with the hopper at rest at its initial apex
     (nothing flies yet, so it is not on the clock of a flight phase): the run reports it as
-    ``initial_plans = 1`` apart from the in-flight plans, which each have one flight phase."""
+    ``initial_plans = 1`` apart from the in-flight plans, which each have one flight phase.
+
+    A real-time planner that prepares (``RealTimeSettings.prepare``) plans for the apex the
+    accepted plan predicts while its first step is executed (:meth:`~stepmap.optim.planning.realtime.RealTimePlanner.prepare`),
+    and the plan at that apex starts from it; that plan's ``preparation`` is the time spent
+    before the apex, its ``seconds`` the time after it."""
     F = F or step_map("hopper_nondim")
     # a RealTimePlanner wraps a converged Planner, whose settings (horizon, bounds) the run follows
     cfg, goal = getattr(planner, "planner", planner).settings, planner.cost.terrain.goal
@@ -879,20 +922,24 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
         raise InputError(f"horizon {cfg.horizon:g} is shorter than one step (step_length[0] = {cfg.step_length[0]:g})")
     z, x = np.asarray(z0, float), float(x0)
     steps, plans, warm, status, message, failed_plans = [], [], None, Status.SOLVED, "reached", 0
+    prepares, prepared = bool(getattr(planner, "prepares", False)), None
+
+    def horizon(x: float) -> tuple[float, dict]:
+        """The distance planned from x and the plan's options: one last short step onto the goal."""
+        d = min(cfg.horizon, goal - x)
+        return d, ({"steps": [1], "min_step": 0.0} if d <= cfg.step_length[0] else {})
+
     while True:
         remaining = goal - x
         if remaining < cfg.goal_tolerance:
             break
-        d = min(cfg.horizon, remaining)
+        d, last = horizon(x)
         seen = z if observe is None else np.asarray(observe(len(steps), z, steps[-1].controls if steps else None), float)
-        if d <= cfg.step_length[0]:                      # one last short step onto the goal
-            plan = planner.plan(seen, x, d, warm=warm, steps=[1], min_step=0.0)
-        else:
-            plan = planner.plan(seen, x, d, warm=warm)
-            if not plan.ok and warm is not None:     # every N from fresh starts before giving up
-                retry = planner.plan(seen, x, d)
-                plan = dataclasses.replace(retry, seconds=plan.seconds + retry.seconds,
-                                           candidates=plan.candidates + retry.candidates)
+        plan = planner.plan(seen, x, d, warm=warm, **last, **({"prepared": prepared} if prepared is not None else {}))
+        if not plan.ok and warm is not None and not last:   # every N from fresh starts before giving up
+            retry = planner.plan(seen, x, d)
+            plan = dataclasses.replace(retry, seconds=plan.seconds + retry.seconds,
+                                       candidates=plan.candidates + retry.candidates, preparation=plan.preparation)
         plans.append(plan)
         u = plan.controls[0].copy()
         if not plan.ok:                              # the solver failed: follow the previous plan,
@@ -900,6 +947,10 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
                 u = warm.controls[1].copy()
             u[0] = planner.theta_onto_stone(x, seen, u[0])
             failed_plans += 1
+        prepared = None
+        if prepares and plan.ok and plan.steps > 1 and goal - plan.positions[1] >= cfg.goal_tolerance:
+            d_next, last_next = horizon(float(plan.positions[1]))        # while the step is executed
+            prepared = planner.prepare(plan, d_next, **last_next)
         step = execute_step(F, planner.cost, z, x, u)
         steps.append(step)
         if not step.ok:
@@ -911,7 +962,8 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
         if len(plans) >= max_plans:
             status, message = Status.MAX_ITERATIONS, "max_plans"
             break
-    return Run(name, tuple(steps), tuple(plans), status, goal, {"goal_error": float(goal - x), "failed_plans": failed_plans},
+    return Run(name, tuple(steps), tuple(plans), status, goal, {"goal_error": float(goal - x), "failed_plans": failed_plans,
+                                                                "time_unit": cfg.time_unit},
                message, initial_plans=min(1, len(plans)))
 
 
@@ -945,7 +997,8 @@ def run_baseline(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | 
             status, message = Status.STEP_FAILED, f"step failed: {_name(s.failure)}"
             break
         z, x = s.next_state, x + s.step_length
-    extra = {"goal_error": float(goal - x), "cold_start_cost": cold.cost, "cold_start_status": cold.status,
+    extra = {"goal_error": float(goal - x), "time_unit": planner.settings.time_unit,
+             "cold_start_cost": cold.cost, "cold_start_status": cold.status,
              "cold_start_steps": cold.steps, "chosen": "cold" if plan is cold else "seeded"}
     plans = (cold,) if plan is cold else (cold, plan)
     return Run(name, tuple(out), plans, status, goal, extra, message)

@@ -24,12 +24,14 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Callable
 
 import casadi as ca
 import numpy as np
 
 from ..learning.feasibility import SuccessClassifier
+from ..core.compile import native
 from ..core.step_map import StepMap, step_map, thread_pool
 from ..learning.surrogate import StepSurrogate
 from ...errors import InputError
@@ -62,6 +64,9 @@ class PlanningModel:
     #: step_length, t_rise) per column, for an NLP to take every step in one call (the exact
     #: map's: their Jacobians in parallel threads); None: ``step`` per step
     batch: Callable[[int], ca.Function] | None = field(default=None, repr=False, compare=False)
+    #: whether the model is the exact step map the steps are executed with (its prediction of the
+    #: next apex is where the step goes, up to the solver's tolerance), not an approximation of it
+    exact: bool = False
 
     def steps(self, zs, us) -> list[tuple]:
         """The outputs (z_next, energy, step_length, t_rise, margin) of the steps from apex
@@ -74,8 +79,26 @@ class PlanningModel:
                 for i, (z, u) in enumerate(zip(zs, us))]
 
     def __call__(self, z, u) -> tuple[np.ndarray, float, float, float, float]:
+        """One step from numbers (the planners' starts and plans): through :attr:`native` when
+        the step compiles, else through CasADi."""
+        native = self.native
+        if native is not None:
+            zn, e, L, tr, m = native(np.asarray(z, float), np.asarray(u, float))
+            return zn, float(e[0]), float(L[0]), float(tr[0]), float(m[0])
         zn, e, L, tr, m = self.step(np.asarray(z, float), np.asarray(u, float))
         return np.asarray(zn, dtype=float).ravel(), float(e), float(L), float(tr), float(m)
+
+    @cached_property
+    def native(self):
+        """``step`` as compiled C called through ctypes (:func:`~stepmap.optim.core.compile.native`),
+        for a step of SX expressions (a surrogate's); None otherwise or without a compiler.
+        A CasADi call from Python converts its arguments and results (about 0.1 ms for the
+        surrogate's step, 29 of them in a real-time plan that tries seven starts: 3 of its 30 ms);
+        through ctypes it takes a few microseconds."""
+        if self.symbolic is not ca.SX:
+            return None
+        fns = native([self.step], tag=f"planning_{self.name}")
+        return None if fns is None else fns[self.step.name()]
 
 
 def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | None = None,
@@ -157,7 +180,8 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
     margin = ca.Function("margin", [zs, us], [_margin(classifier, zs, us, ca.SX)])
     return PlanningModel(name, f, ca.MX, True, classifier is not None,
                          compiled.output_hessians if compiled is not None else None, margin,
-                         (compiled,) if compiled is not None else (), compiled.batch if compiled is not None else None)
+                         (compiled,) if compiled is not None else (), compiled.batch if compiled is not None else None,
+                         exact=True)
 
 
 class _DenseCallback(ca.Callback):

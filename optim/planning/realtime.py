@@ -41,6 +41,14 @@ instead
   or FAILED) it falls back to the converged planner, so every accepted plan comes from a
   converged solve.
 
+With ``RealTimeSettings.prepare`` (on by default for the exact map), the plan for the next apex is
+made while the step to it is executed, from the apex the accepted plan predicts
+(:meth:`RealTimePlanner.prepare`: advanced-step NMPC, Zavala and Biegler 2009, the preparation
+phase of real-time iteration), and at that apex the SQP starts from it as it is
+(:meth:`RealTimePlanner.correct`) before the starts above; the exact map predicts where its step
+goes, so the correction converges at once (no iteration) and the time from the apex to the plan
+is a few milliseconds, the preparation's time counted apart (``Plan.preparation``).
+
 The first plan of a run has no previous plan: it is the converged planner's, made with the hopper
 at rest at its initial apex before the first flight (:func:`~stepmap.optim.planning.mpc.run_mpc`
 reports it apart from the in-flight plans).
@@ -186,6 +194,18 @@ class RealTimeSettings:
         instead of 9 in 12.
     hessian : str
         "exact" (convexified) or sqpmethod's "limited-memory" BFGS.
+    prepare : bool or None
+        Advanced-step planning (:meth:`RealTimePlanner.prepare`, :func:`~stepmap.optim.planning.mpc.run_mpc`):
+        while a step is executed, plan for the apex the accepted plan predicts next; at that
+        apex, correct the prepared plan (:meth:`RealTimePlanner.correct`: the SQP from it, at
+        the apex reached) before the other starts.  A plan's ``seconds`` are then the time from
+        the apex to the plan (the correction, and the rest when it fails) and its
+        ``preparation`` the time spent before the apex, during the step.  None: for a model
+        that is the exact step map (``PlanningModel.exact``), whose predicted apex is the apex
+        reached, so that the correction only checks the prepared plan; not for a surrogate,
+        whose predicted apex is off by its error: on the report's terrain the corrections took
+        7-11 SQP iterations, three of 13 failed, and the run's MCOT was 0.219 instead of 0.179
+        (the corrections converged to other local optima than the shifted plans).
     hessian_reuse : float or None
         For a model with compiled second derivatives (the exact map): a step within this
         distance (max-norm of its inputs, and of its weights relative to their size) of one
@@ -226,6 +246,7 @@ class RealTimeSettings:
     skip_start: bool = True
     search: bool = True
     hessian: str = "exact"
+    prepare: bool | None = None
     hessian_reuse: float | None = None
     elastic: bool = False
     compiled: bool | None = None
@@ -297,6 +318,13 @@ class RealTimePlanner:
         """Whether the SQP's NLP functions are compiled C (``RealTimeSettings.compiled``)."""
         c = self.settings.compiled
         return self.model.symbolic is ca.SX if c is None else bool(c)
+
+    @property
+    def prepares(self) -> bool:
+        """Whether :func:`~stepmap.optim.planning.mpc.run_mpc` prepares each plan during the step
+        before its apex (``RealTimeSettings.prepare``)."""
+        prepare = self.settings.prepare
+        return bool(self.model.exact) if prepare is None else bool(prepare)
 
     @property
     def neighbours_first(self) -> bool:
@@ -385,23 +413,63 @@ class RealTimePlanner:
         return nlp.pack(U, Z, X)
 
     def plan(self, z0, x0: float, distance: float | None = None, warm: Plan | None = None,
-             steps=None, min_step: float | None = None) -> Plan:
+             steps=None, min_step: float | None = None, prepared: Plan | None = None) -> Plan:
         """A plan of eq 7.3 from apex ``z0`` at ``x0`` over ``distance`` (default the horizon):
-        the real-time SQP's (:meth:`attempt`) when it is SOLVED, else (no previous plan, or the SQP
-        did not converge to a feasible plan on the stones) the converged planner's.  ``steps``:
-        one step count to use (otherwise the N rule); ``min_step``: as for :meth:`Planner.plan`."""
+        the prepared plan corrected at this apex (:meth:`correct`), else the real-time SQP's
+        (:meth:`attempt`), else its search's, each when it is SOLVED, else (no previous plan, or
+        no SQP run converged to a feasible plan on the stones) the converged planner's.
+        ``steps``: one step count to use (otherwise the N rule); ``min_step``: as for
+        :meth:`Planner.plan`; ``prepared``: the plan :meth:`prepare` made for this apex from
+        ``warm`` (its time becomes the plan's ``preparation``)."""
         z0 = np.asarray(z0, dtype=float).ravel()
         distance = self.planner.settings.horizon if distance is None else float(distance)
+        ahead = prepared.seconds if prepared is not None else 0.0
         if warm is None or not warm.ok:
-            return self._fallback(z0, x0, distance, warm, steps, min_step, None)
-        first = self.attempt(z0, x0, distance, warm, steps, min_step)
-        if first.ok:
-            return first
-        if self.settings.search:
+            return dataclasses.replace(self._fallback(z0, x0, distance, warm, steps, min_step, None), preparation=ahead)
+        first = self.correct(z0, x0, distance, prepared, steps, min_step) if prepared is not None else None
+        if first is None or not first.ok:
+            first = _after(first, self.attempt(z0, x0, distance, warm, steps, min_step))
+        if not first.ok and self.settings.search:
             first = self.search(z0, x0, distance, warm, steps, min_step, first)
-            if first.ok:
-                return first
-        return self._fallback(z0, x0, distance, warm, steps, min_step, first)
+        if not first.ok:
+            first = self._fallback(z0, x0, distance, warm, steps, min_step, first)
+        return dataclasses.replace(first, preparation=ahead)
+
+    def prepare(self, plan: Plan, distance: float, steps=None, min_step: float | None = None) -> Plan | None:
+        """The plan for the apex that ``plan`` predicts next (its second apex state and position),
+        over ``distance`` from there, made while the step to that apex is executed (advanced-step
+        NMPC: Zavala and Biegler 2009; the preparation phase of real-time iteration): :meth:`plan`
+        from it with ``plan`` as the previous plan.  At the apex, :meth:`correct` starts from it.
+        None when ``plan`` failed or has one step (the run's last)."""
+        if not plan.ok or plan.steps < 2:
+            return None
+        return self.plan(plan.states[1], float(plan.positions[1]), distance, warm=plan, steps=steps, min_step=min_step)
+
+    def correct(self, z0, x0: float, distance: float, prepared: Plan, steps=None,
+                min_step: float | None = None) -> Plan | None:
+        """The prepared plan (:meth:`prepare`) at the apex the step reached, ``z0`` at ``x0``:
+        the real-time SQP from it as it is (the same N, its apex states, its footholds, its last
+        apex moved to the end of this horizon, and its multipliers).  Where the step went as
+        predicted it is already a KKT point: the SQP only checks it.  None when the prepared
+        plan failed or its N is not allowed here (``steps``)."""
+        N = prepared.steps
+        if not prepared.ok or (steps is not None and N not in [int(n) for n in steps]):
+            return None
+        self.solver(N)                                   # built once per N: not part of the plan's time
+        t0 = time.perf_counter()
+        z0 = np.asarray(z0, dtype=float).ravel()
+        nlp = self.planner.nlp(N)
+        p = nlp.parameters(z0, x0, distance)
+        X = np.asarray(prepared.positions[1:], float) - x0
+        X[-1] = distance
+        w0 = nlp.pack(prepared.controls, prepared.states[1:], X)
+        bounds = dict(p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lower_g(min_step), ubg=nlp.ubg)
+        if self.settings.shift_multipliers and prepared.multipliers is not None:
+            bounds.update(lam_x0=prepared.multipliers[:len(w0)], lam_g0=prepared.multipliers[len(w0):])
+        cands: list[Candidate] = []
+        w, multipliers, status = self._solve(N, w0, bounds, nlp, p, min_step, cands)
+        plan = self.planner.make_plan(nlp, w, p, z0, distance, status, time.perf_counter() - t0, cands, multipliers)
+        return dataclasses.replace(plan, solver=f"{self.name} (prepared)")
 
     def search(self, z0, x0: float, distance: float, warm: Plan, steps=None, min_step: float | None = None,
                first: Plan | None = None) -> Plan:
@@ -573,6 +641,13 @@ class RealTimePlanner:
         return dataclasses.replace(plan, seconds=before[0] + time.perf_counter() - t0,
                                    candidates=before[1] + plan.candidates,
                                    solver=f"{self.planner.settings.solver} (fallback)" if warm is not None else plan.solver)
+
+
+def _after(first: Plan | None, plan: Plan) -> Plan:
+    """``plan`` with the time and candidates of the failed ``first`` before its own."""
+    if first is None:
+        return plan
+    return dataclasses.replace(plan, seconds=first.seconds + plan.seconds, candidates=first.candidates + plan.candidates)
 
 
 __all__ = ["RealTimePlanner", "RealTimeSettings", "QP_OPTIONS", "c_output_to_stderr"]

@@ -29,7 +29,9 @@ THESIS = {"baseline": 0.085, "mpc_exact": 0.092, "mpc_surrogate": 0.11, "speedup
 QP_SOLVERS = ("qpoases", "osqp", "daqp", "proxqp", "qrqp", "hpipm", "fatrop")
 #: the closed-loop study: apex measurement noise sigma U(-1, 1) per state (l0, sqrt(g l0)) and seeds
 NOISE_SIGMA, NOISE_SEEDS = 0.01, tuple(range(20))
-LABELS = {"baseline": "baseline (whole terrain, exact map)", "mpc_exact": "MPC, exact map (real-time SQP)",
+LABELS = {"baseline": "baseline (whole terrain, exact map)",
+          "mpc_exact": "MPC, exact map (real-time SQP, prepared during the step before its apex)",
+          "mpc_exact_unprepared": "MPC, exact map (real-time SQP, planned after its apex)",
           "mpc_surrogate": "MPC, surrogate (real-time SQP)", "mpc_exact_converged": "MPC, exact map (converged, IPOPT)",
           "mpc_surrogate_converged": "MPC, surrogate (converged, IPOPT)",
           "mpc_surrogate_thesis_fit": "MPC, surrogate fitted on all successes (real-time SQP)",
@@ -172,6 +174,8 @@ def compute(ctx: Context) -> dict:
     timed("mpc_surrogate", lambda: run_mpc(RealTimePlanner(Planner(sur, cost, cfg)), name="mpc_surrogate"))
     timed("mpc_surrogate_converged", lambda: run_mpc(Planner(sur, cost, cfg), name="mpc_surrogate_converged"))
     timed("mpc_exact", lambda: run_mpc(RealTimePlanner(Planner(exact, cost, cfg)), name="mpc_exact"))
+    timed("mpc_exact_unprepared", lambda: run_mpc(RealTimePlanner(Planner(exact, cost, cfg), RealTimeSettings(prepare=False)),
+                                                  name="mpc_exact_unprepared"))
     timed("mpc_exact_converged", lambda: run_mpc(Planner(exact, cost, cfg), name="mpc_exact_converged"))
     n = len(runs["mpc_exact"].steps)
     baseline_planner = Planner(exact, cost, dataclasses.replace(cfg, outer="all", max_iter=500))
@@ -194,11 +198,11 @@ def compute(ctx: Context) -> dict:
                               name="mpc_surrogate_no_classifier"))
     data = {k: {**r.summary(), "thesis_mcot": THESIS.get(k), "wall_s": wall[k], **inner_stats(r),
                 "executed": executed(r)} for k, r in runs.items()}
-    t = {k: data[k]["solve_time_ms"] for k in ("mpc_exact", "mpc_surrogate")}
+    t = {k: data[k]["solve_time_ms"] for k in ("mpc_exact_unprepared", "mpc_surrogate")}    # both after the apex
     data.update({
         "noisy_study_wall_s": wall["noisy_study"],
-        "speedup_surrogate_vs_exact": t["mpc_exact"]["median"] / t["mpc_surrogate"]["median"],
-        "speedup_surrogate_vs_exact_total": t["mpc_exact"]["total"] / t["mpc_surrogate"]["total"],
+        "speedup_surrogate_vs_exact": t["mpc_exact_unprepared"]["median"] / t["mpc_surrogate"]["median"],
+        "speedup_surrogate_vs_exact_total": t["mpc_exact_unprepared"]["total"] / t["mpc_surrogate"]["total"],
         "qp_solvers": qp_rows, "noisy_study": noisy,
         "mcot_ratio_surrogate_vs_baseline": runs["mpc_surrogate"].mcot / runs["baseline"].mcot,
         "terrain": terrain.as_json(), "config": dataclasses.asdict(cfg),
@@ -220,7 +224,11 @@ def render(data: dict, ctx: Context) -> Report:
     f38b = _fig38(others, terrain, ctx.out / "other_runs.png") if others else None
     rows = [[LABELS[k], r["thesis_mcot"], r["mcot"], r["steps"], r["footholds_on_stones"], r["message"] or r["status"],
              r["solve_time_ms"]["median"], r["solve_time_ms"]["max"],
+             *((r["preparation_ms"]["median"], r["preparation_ms"]["max"],
+                f"{r['preparation_ms']['within_step']}/{r['preparation_ms']['prepared']}")
+               if r["preparation_ms"]["prepared"] else (None, None, None)),
              max(r["initial_plan_ms"]) if r["initial_plan_ms"] else None, r["wall_s"]] for k, r in runs.items()]
+    ex = runs["mpc_exact"]
     b, noisy = runs["baseline"], data["noisy_study"]
     best_mpc = min(runs[k]["mcot"] for k in ("mpc_exact", "mpc_surrogate"))
     cost = data["terrain_cost"]
@@ -233,12 +241,19 @@ def render(data: dict, ctx: Context) -> Report:
           f"classifier's probability >= {data['classifier_probability']:g} (the polynomials alone know nothing of "
           f"where steps fail; see the run without it in the full report); the exact-map MPC and the baseline keep the "
           f"same constraint, so all runs share one feasible set. Every executed step is the exact map (eps = 0).", "",
-          "Plan times: median and max over the in-flight plans (one per apex after the first; each has a flight "
-          "phase to plan the next step); the first plan of an MPC run is made before the run starts, with the "
-          "hopper at rest at its initial apex, and is its own column.", "",
+          "Plan times: median and max over the in-flight plans (one per apex after the first), from the apex to "
+          "the plan; the first plan of an MPC run is made before the run starts, with the hopper at rest at its "
+          "initial apex, and is its own column. The prepared exact-map run plans each apex ahead, while the step "
+          "to it is executed, from the apex the plan before predicts (advanced-step NMPC), and at the apex corrects "
+          "that plan with the same SQP (the exact map predicts where the step goes, so the SQP only checks it); "
+          "its preparation times are their own columns, with how many preparations finished within the step "
+          "they were made in (its duration, less the time the plan before took after its apex; the steps of "
+          f"this run last {ex['step_duration_ms']['min']:.0f}-{ex['step_duration_ms']['max']:.0f} ms apex to "
+          f"apex, l0 = 1 m and g = 9.81 m/s^2). The unprepared run plans after each apex, as the surrogate's.", "",
           table(["run", "thesis MCOT", "MCOT", "steps", "footholds on stones", "status", "plan median (ms)",
-                 "plan max (ms)", "first plan (ms)", "run (s)"], rows, 3), "",
-          f"Surrogate MPC plans are {data['speedup_surrogate_vs_exact']:.0f}x faster than exact-map MPC plans "
+                 "plan max (ms)", "prepared median (ms)", "prepared max (ms)", "prepared within the step",
+                 "first plan (ms)", "run (s)"], rows, 3), "",
+          f"Surrogate MPC plans are {data['speedup_surrogate_vs_exact']:.0f}x faster than unprepared exact-map MPC plans "
           f"(median; {data['speedup_surrogate_vs_exact_total']:.0f}x in total in-flight planning time; thesis: "
           f"{THESIS['speedup']}). The surrogate run's MCOT is {data['mcot_ratio_surrogate_vs_baseline']:.2f}x the "
           f"baseline's (thesis: {THESIS['mpc_surrogate'] / THESIS['baseline']:.2f}x). The baseline's cold start (N in "
@@ -313,12 +328,19 @@ def bench_mpc(quick: bool) -> dict:
     models = {"surrogate": surrogate_model(fit.surrogate, classifier), "exact": exact_model(classifier=classifier)}
     out = {}
     for name, model in models.items():
-        for kind, planner in (("realtime", RealTimePlanner(Planner(model, cost))), ("converged", Planner(model, cost))):
+        kinds = [("realtime", RealTimePlanner(Planner(model, cost))), ("converged", Planner(model, cost))]
+        if kinds[0][1].prepares:                         # the apex-to-plan time without the preparation too
+            kinds.insert(1, ("realtime_unprepared", RealTimePlanner(Planner(model, cost), RealTimeSettings(prepare=False))))
+        for kind, planner in kinds:
             r = run_mpc(planner)
-            t = r.summary()["solve_time_ms"]
+            summary = r.summary()
+            t, ahead = summary["solve_time_ms"], summary["preparation_ms"]
             out.update({f"{name}_{kind}_plan_ms_median": t["median"], f"{name}_{kind}_plan_ms_max": t["max"],
                         f"{name}_{kind}_first_plan_ms": 1e3 * r.plans[0].seconds,
                         f"{name}_{kind}_mcot": r.mcot, f"{name}_{kind}_status": str(r.status)})
+            if ahead["prepared"]:
+                out.update({f"{name}_{kind}_preparation_ms_median": ahead["median"],
+                            f"{name}_{kind}_preparation_ms_max": ahead["max"]})
         out[f"{name}_realtime_speedup_median"] = (out[f"{name}_converged_plan_ms_median"]
                                                  / out[f"{name}_realtime_plan_ms_median"])
     return out
