@@ -208,9 +208,9 @@ def test_the_model_keeps_its_callback_alive():
 
 
 def test_on_the_exact_map_a_prepared_plan_is_the_plan_at_the_apex_reached(classifier):
-    """The exact map predicts where its step goes, so the real-time planner prepares by default
-    (``PlanningModel.exact``), and at each apex the correction of the prepared plan converges
-    at once: at most one SQP iteration, and no other start is tried."""
+    """The real-time planner prepares each plan during the step before its apex, from the apex
+    the exact map predicts; with the apex measured exactly, the correction of the prepared plan
+    converges at once: no SQP iteration, and no other start is tried."""
     from stepmap.optim.planning.mpc import run_mpc
 
     cost = TerrainCost(random_terrain(3, length=6.0, width=(0.35, 0.6), gap=(0.2, 0.45), start=(-1.0, 0.75)))
@@ -220,4 +220,4 @@ def test_on_the_exact_map_a_prepared_plan_is_the_plan_at_the_apex_reached(classi
     assert run.ok and run.footholds_on_stones
     for plan in run.plans[run.initial_plans:]:
         assert plan.ok and plan.solver.endswith("(prepared)") and plan.preparation > 0, plan.candidates
-        assert len(plan.candidates) == 1 and plan.candidates[0].iterations <= 1, plan.candidates
+        assert len(plan.candidates) == 1 and plan.candidates[0].iterations == 0, plan.candidates

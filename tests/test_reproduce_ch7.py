@@ -48,5 +48,9 @@ def test_stepping_stones_quick_json(tmp_path, capsys, renders_from_data):
         r = data[run]
         assert r["status"] == "solved" and len(r["initial_plan_ms"]) == 1          # the first plan, apart
         assert r["plans"] == len(r["executed"]["x"])
+    for run in ("mpc_exact", "mpc_surrogate"):          # prepared during the step before each apex
+        r, after = data[run], data[f"{run}_unprepared"]
+        assert r["preparation_ms"]["prepared"] == r["plans"] - 1 and after["preparation_ms"] == {"prepared": 0}
+        assert r["mcot"] == pytest.approx(after["mcot"], abs=1e-9)        # the apex measured exactly: the same plans
     assert data["noisy_study"]["runs"] == 20
     renders_from_data("stepping-stones", tmp_path / "stepping-stones")    # the report from its data alone

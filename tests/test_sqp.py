@@ -286,8 +286,8 @@ def test_a_prepared_plan_is_corrected_at_the_apex_the_step_reached(planner):
     from stepmap.optim.planning.mpc import execute_step
     from stepmap.optim.core.step_map import step_map
 
-    rt = RealTimePlanner(planner, RealTimeSettings(prepare=True))
-    assert rt.prepares and not RealTimePlanner(planner).prepares          # a surrogate: off by default
+    rt = RealTimePlanner(planner)
+    assert rt.prepares and not RealTimePlanner(planner, RealTimeSettings(prepare=False)).prepares
     first = rt.plan([1.0, 1.1], 0.0)
     assert first.ok and first.steps > 1
     d = min(planner.settings.horizon, planner.cost.terrain.goal - first.positions[1])
@@ -304,6 +304,10 @@ def test_a_prepared_plan_is_corrected_at_the_apex_the_step_reached(planner):
                       warm=first, prepared=prepared)
     assert reached.ok and reached.preparation == prepared.seconds
     np.testing.assert_array_equal(reached.states[0], step.next_state)
+    exact = rt.prepare(first, d, apex=(step.next_state, x1))        # the apex the exact map predicts: it is the plan
+    assert exact.ok and np.array_equal(exact.states[0], step.next_state)
+    at_once = rt.correct(step.next_state, x1, exact.distance, exact)
+    assert at_once.ok and at_once.candidates[0].iterations == 0
     assert planner.on_stones(planner.nlp(reached.steps), planner.nlp(reached.steps).pack(
         reached.controls, reached.states[1:], reached.positions[1:] - x1),
         planner.nlp(reached.steps).parameters(step.next_state, x1, reached.distance))
@@ -312,13 +316,18 @@ def test_a_prepared_plan_is_corrected_at_the_apex_the_step_reached(planner):
 
 def test_a_prepared_run_reports_the_preparation_apart_from_the_plan_time(planner):
     """run_mpc with a planner that prepares: every in-flight plan was prepared during the step
-    before its apex (its ``preparation``), and the run's summary reports those times apart."""
-    run = run_mpc(RealTimePlanner(planner, RealTimeSettings(prepare=True)), name="prepared")
+    before its apex (its ``preparation``), from the apex the exact map predicts, so that with the
+    apex measured exactly each is the prepared plan checked (no SQP iteration) and the run is
+    the one planned after each apex; the run's summary reports the preparation apart."""
+    run = run_mpc(RealTimePlanner(planner), name="prepared")
     assert run.ok
     inflight = run.plans[run.initial_plans:]
     assert all(p.preparation > 0 for p in inflight) and run.plans[0].preparation == 0
+    assert all(p.solver.endswith("(prepared)") and p.candidates[0].iterations == 0 for p in inflight)
     summary = run.summary()
     assert summary["preparation_ms"]["prepared"] == len(inflight)
     assert summary["preparation_ms"]["max"] == pytest.approx(1e3 * max(p.preparation for p in inflight))
     assert 0 < summary["step_duration_ms"]["min"] <= summary["step_duration_ms"]["max"]
-    assert run_mpc(RealTimePlanner(planner), name="unprepared").summary()["preparation_ms"] == {"prepared": 0}
+    after = run_mpc(RealTimePlanner(planner, RealTimeSettings(prepare=False)), name="unprepared")
+    assert after.summary()["preparation_ms"] == {"prepared": 0}
+    np.testing.assert_allclose([s.foothold for s in run.steps], [s.foothold for s in after.steps], atol=1e-6)

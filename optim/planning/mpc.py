@@ -829,9 +829,11 @@ class Run:
     def preparation_budgets_ms(self) -> np.ndarray:
         """Milliseconds each in-flight plan could be prepared in: the step to its apex (its
         duration in seconds, ``extra["time_unit"]`` per unit of the model's time) less the
-        time the plan before it took after its own apex."""
+        time the plan before it took after its own apex (none for the first in-flight plan:
+        the plan before it was made at rest)."""
         unit = self.extra.get("time_unit", math.nan)
-        return np.array([1e3 * (self.steps[i - 1].duration * unit - self.plans[i - 1].seconds) if i > 0 else math.nan
+        return np.array([1e3 * (self.steps[i - 1].duration * unit
+                                - (self.plans[i - 1].seconds if i > self.initial_plans else 0.0)) if i > 0 else math.nan
                          for i in range(self.initial_plans, len(self.plans))])
 
     def summary(self) -> dict:
@@ -911,10 +913,11 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
     (nothing flies yet, so it is not on the clock of a flight phase): the run reports it as
     ``initial_plans = 1`` apart from the in-flight plans, which each have one flight phase.
 
-    A real-time planner that prepares (``RealTimeSettings.prepare``) plans for the apex the
-    accepted plan predicts while its first step is executed (:meth:`~stepmap.optim.planning.realtime.RealTimePlanner.prepare`),
-    and the plan at that apex starts from it; that plan's ``preparation`` is the time spent
-    before the apex, its ``seconds`` the time after it."""
+    A real-time planner that prepares (``RealTimeSettings.prepare``) plans, while a step is
+    executed, for the apex ``F`` predicts from the apex the planner saw and the step's controls
+    (:meth:`~stepmap.optim.planning.realtime.RealTimePlanner.prepare`), and the plan at the apex
+    reached starts from it; that plan's ``preparation`` is the time spent before the apex, its
+    ``seconds`` the time after it."""
     F = F or step_map("hopper_nondim")
     # a RealTimePlanner wraps a converged Planner, whose settings (horizon, bounds) the run follows
     cfg, goal = getattr(planner, "planner", planner).settings, planner.cost.terrain.goal
@@ -948,9 +951,12 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
             u[0] = planner.theta_onto_stone(x, seen, u[0])
             failed_plans += 1
         prepared = None
-        if prepares and plan.ok and plan.steps > 1 and goal - plan.positions[1] >= cfg.goal_tolerance:
-            d_next, last_next = horizon(float(plan.positions[1]))        # while the step is executed
-            prepared = planner.prepare(plan, d_next, **last_next)
+        if prepares and plan.ok and plan.steps > 1:      # while the step is executed: the next apex's plan
+            ahead = F(seen, u)                           # where the step goes from the apex the planner saw
+            x_next = x + float(ahead.outputs["step_length"])
+            if ahead.failure == Failure.NONE and goal - x_next >= cfg.goal_tolerance:
+                d_next, last_next = horizon(x_next)
+                prepared = planner.prepare(plan, d_next, apex=(ahead.next_vector, x_next), **last_next)
         step = execute_step(F, planner.cost, z, x, u)
         steps.append(step)
         if not step.ok:

@@ -64,9 +64,6 @@ class PlanningModel:
     #: step_length, t_rise) per column, for an NLP to take every step in one call (the exact
     #: map's: their Jacobians in parallel threads); None: ``step`` per step
     batch: Callable[[int], ca.Function] | None = field(default=None, repr=False, compare=False)
-    #: whether the model is the exact step map the steps are executed with (its prediction of the
-    #: next apex is where the step goes, up to the solver's tolerance), not an approximation of it
-    exact: bool = False
 
     def steps(self, zs, us) -> list[tuple]:
         """The outputs (z_next, energy, step_length, t_rise, margin) of the steps from apex
@@ -180,8 +177,7 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
     margin = ca.Function("margin", [zs, us], [_margin(classifier, zs, us, ca.SX)])
     return PlanningModel(name, f, ca.MX, True, classifier is not None,
                          compiled.output_hessians if compiled is not None else None, margin,
-                         (compiled,) if compiled is not None else (), compiled.batch if compiled is not None else None,
-                         exact=True)
+                         (compiled,) if compiled is not None else (), compiled.batch if compiled is not None else None)
 
 
 class _DenseCallback(ca.Callback):

@@ -41,13 +41,13 @@ instead
   or FAILED) it falls back to the converged planner, so every accepted plan comes from a
   converged solve.
 
-With ``RealTimeSettings.prepare`` (on by default for the exact map), the plan for the next apex is
-made while the step to it is executed, from the apex the accepted plan predicts
+With ``RealTimeSettings.prepare`` (on by default), the plan for the next apex is made while the
+step to it is executed, from the apex the run's exact map predicts for that step
 (:meth:`RealTimePlanner.prepare`: advanced-step NMPC, Zavala and Biegler 2009, the preparation
-phase of real-time iteration), and at that apex the SQP starts from it as it is
-(:meth:`RealTimePlanner.correct`) before the starts above; the exact map predicts where its step
-goes, so the correction converges at once (no iteration) and the time from the apex to the plan
-is a few milliseconds, the preparation's time counted apart (``Plan.preparation``).
+phase of real-time iteration), and at the apex reached the SQP starts from it as it is
+(:meth:`RealTimePlanner.correct`) before the starts above; where the apex is measured exactly the
+correction converges at once (no iteration), and the time from the apex to the plan is a
+millisecond or a few, the preparation's time counted apart (``Plan.preparation``).
 
 The first plan of a run has no previous plan: it is the converged planner's, made with the hopper
 at rest at its initial apex before the first flight (:func:`~stepmap.optim.planning.mpc.run_mpc`
@@ -194,18 +194,23 @@ class RealTimeSettings:
         instead of 9 in 12.
     hessian : str
         "exact" (convexified) or sqpmethod's "limited-memory" BFGS.
-    prepare : bool or None
+    prepare : bool
         Advanced-step planning (:meth:`RealTimePlanner.prepare`, :func:`~stepmap.optim.planning.mpc.run_mpc`):
-        while a step is executed, plan for the apex the accepted plan predicts next; at that
-        apex, correct the prepared plan (:meth:`RealTimePlanner.correct`: the SQP from it, at
-        the apex reached) before the other starts.  A plan's ``seconds`` are then the time from
-        the apex to the plan (the correction, and the rest when it fails) and its
-        ``preparation`` the time spent before the apex, during the step.  None: for a model
-        that is the exact step map (``PlanningModel.exact``), whose predicted apex is the apex
-        reached, so that the correction only checks the prepared plan; not for a surrogate,
-        whose predicted apex is off by its error: on the report's terrain the corrections took
-        7-11 SQP iterations, three of 13 failed, and the run's MCOT was 0.219 instead of 0.179
-        (the corrections converged to other local optima than the shifted plans).
+        while a step is executed, plan for the apex the step goes to, as the run's exact map
+        predicts it from the apex the planner saw and the step's controls; at the apex reached,
+        correct the prepared plan (:meth:`RealTimePlanner.correct`: the SQP from it) before the
+        other starts.  A plan's ``seconds`` are then the time from the apex to the plan (the
+        correction, and the rest when it fails) and its ``preparation`` the time spent before
+        the apex, during the step.  Where the apex is measured exactly the correction only
+        checks the prepared plan (no iteration) and the plans are those made after the apex.
+        On the report's terrain: surrogate 0.9 / 1.5 ms (median / max) from the apex to the
+        plan instead of 3 / 30-50, exact map 2-4 / 3-12 ms instead of 57 / 337, the same MCOTs.
+        With the noisy apex and the UKF (20 thesis-like terrains): 20 runs of 20 with every
+        foothold on a stone instead of 16, plan max 45 ms instead of 71, MCOT median 0.213
+        instead of 0.199.  Predicting the apex by the plan's own model instead was measured
+        worse for the surrogate: off by the surrogate's error, its corrections took 7-11 SQP
+        iterations, 3 of 13 failed, and the run found other local optima (MCOT 0.219 instead
+        of 0.179).
     hessian_reuse : float or None
         For a model with compiled second derivatives (the exact map): a step within this
         distance (max-norm of its inputs, and of its weights relative to their size) of one
@@ -246,7 +251,7 @@ class RealTimeSettings:
     skip_start: bool = True
     search: bool = True
     hessian: str = "exact"
-    prepare: bool | None = None
+    prepare: bool = True
     hessian_reuse: float | None = None
     elastic: bool = False
     compiled: bool | None = None
@@ -323,8 +328,7 @@ class RealTimePlanner:
     def prepares(self) -> bool:
         """Whether :func:`~stepmap.optim.planning.mpc.run_mpc` prepares each plan during the step
         before its apex (``RealTimeSettings.prepare``)."""
-        prepare = self.settings.prepare
-        return bool(self.model.exact) if prepare is None else bool(prepare)
+        return bool(self.settings.prepare)
 
     @property
     def neighbours_first(self) -> bool:
@@ -435,15 +439,18 @@ class RealTimePlanner:
             first = self._fallback(z0, x0, distance, warm, steps, min_step, first)
         return dataclasses.replace(first, preparation=ahead)
 
-    def prepare(self, plan: Plan, distance: float, steps=None, min_step: float | None = None) -> Plan | None:
-        """The plan for the apex that ``plan`` predicts next (its second apex state and position),
-        over ``distance`` from there, made while the step to that apex is executed (advanced-step
-        NMPC: Zavala and Biegler 2009; the preparation phase of real-time iteration): :meth:`plan`
-        from it with ``plan`` as the previous plan.  At the apex, :meth:`correct` starts from it.
-        None when ``plan`` failed or has one step (the run's last)."""
+    def prepare(self, plan: Plan, distance: float, steps=None, min_step: float | None = None,
+                apex: tuple | None = None) -> Plan | None:
+        """The plan for the next apex, made while the step to it is executed (advanced-step NMPC:
+        Zavala and Biegler 2009; the preparation phase of real-time iteration): :meth:`plan` from
+        ``apex`` = (state, position), the apex predicted for the step ``plan`` starts with (default
+        the plan's own prediction, its second apex state and position), over ``distance``, with
+        ``plan`` as the previous plan.  At the apex reached, :meth:`correct` starts from it.  None
+        when ``plan`` failed or has one step (the run's last)."""
         if not plan.ok or plan.steps < 2:
             return None
-        return self.plan(plan.states[1], float(plan.positions[1]), distance, warm=plan, steps=steps, min_step=min_step)
+        z1, x1 = (plan.states[1], float(plan.positions[1])) if apex is None else apex
+        return self.plan(z1, float(x1), distance, warm=plan, steps=steps, min_step=min_step)
 
     def correct(self, z0, x0: float, distance: float, prepared: Plan, steps=None,
                 min_step: float | None = None) -> Plan | None:

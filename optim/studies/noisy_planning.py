@@ -87,9 +87,10 @@ def noisy_planning_study(make_planner: Callable[[Terrain], object], terrains: Ca
                          seeds, sigma: float) -> dict:
     """:func:`noisy_run` for each seed (terrain ``terrains(seed)``, noise from the seed); returns
     the per-seed rows and the totals: runs that reached the goal, runs with every foothold on a
-    stone, MCOT median, plan time median and max over all plans, the failures, and each
+    stone, MCOT median, plan time median and max over all plans (and of their preparation during
+    the step before, 0 where not prepared), the failures, and each
     foothold off the stones (:func:`off_stone_footholds`, in the rows)."""
-    rows, times, mcots = [], [], []
+    rows, times, mcots, ahead = [], [], [], []
     for seed in seeds:
         terrain = terrains(seed)
         r = noisy_run(make_planner, terrain, sigma, int(seed))
@@ -104,6 +105,7 @@ def noisy_planning_study(make_planner: Callable[[Terrain], object], terrains: Ca
                        realtime_plans=sum(p.solver.startswith("realtime") for p in r.run.plans),
                        plans=len(r.run.plans), off_stones=off_stone_footholds(r.run, terrain))
             times.extend(r.run.solve_times_ms.tolist())
+            ahead.extend(r.run.preparation_times_ms.tolist())
             if r.reached:
                 mcots.append(s["mcot"])
         rows.append(row)
@@ -112,6 +114,8 @@ def noisy_planning_study(make_planner: Callable[[Terrain], object], terrains: Ca
             "mcot_median": float(statistics.median(mcots)) if mcots else float("nan"),
             "plan_ms_median": float(statistics.median(times)) if times else float("nan"),
             "plan_ms_max": float(max(times)) if times else float("nan"),
+            "preparation_ms_median": float(statistics.median(ahead)) if ahead else float("nan"),
+            "preparation_ms_max": float(max(ahead)) if ahead else float("nan"),
             "failures": [{k: r.get(k) for k in ("seed", "status", "message", "error")} for r in rows if not r["reached"]],
             "rows": rows}
 

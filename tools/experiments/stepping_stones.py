@@ -32,7 +32,9 @@ NOISE_SIGMA, NOISE_SEEDS = 0.01, tuple(range(20))
 LABELS = {"baseline": "baseline (whole terrain, exact map)",
           "mpc_exact": "MPC, exact map (real-time SQP, prepared during the step before its apex)",
           "mpc_exact_unprepared": "MPC, exact map (real-time SQP, planned after its apex)",
-          "mpc_surrogate": "MPC, surrogate (real-time SQP)", "mpc_exact_converged": "MPC, exact map (converged, IPOPT)",
+          "mpc_surrogate": "MPC, surrogate (real-time SQP, prepared during the step before its apex)",
+          "mpc_surrogate_unprepared": "MPC, surrogate (real-time SQP, planned after its apex)",
+          "mpc_exact_converged": "MPC, exact map (converged, IPOPT)",
           "mpc_surrogate_converged": "MPC, surrogate (converged, IPOPT)",
           "mpc_surrogate_thesis_fit": "MPC, surrogate fitted on all successes (real-time SQP)",
           "mpc_surrogate_no_classifier": "MPC, surrogate without the success classifier (real-time SQP)",
@@ -172,6 +174,8 @@ def compute(ctx: Context) -> dict:
         wall[key] = time.perf_counter() - t0
 
     timed("mpc_surrogate", lambda: run_mpc(RealTimePlanner(Planner(sur, cost, cfg)), name="mpc_surrogate"))
+    timed("mpc_surrogate_unprepared", lambda: run_mpc(RealTimePlanner(Planner(sur, cost, cfg), RealTimeSettings(prepare=False)),
+                                                      name="mpc_surrogate_unprepared"))
     timed("mpc_surrogate_converged", lambda: run_mpc(Planner(sur, cost, cfg), name="mpc_surrogate_converged"))
     timed("mpc_exact", lambda: run_mpc(RealTimePlanner(Planner(exact, cost, cfg)), name="mpc_exact"))
     timed("mpc_exact_unprepared", lambda: run_mpc(RealTimePlanner(Planner(exact, cost, cfg), RealTimeSettings(prepare=False)),
@@ -198,11 +202,11 @@ def compute(ctx: Context) -> dict:
                               name="mpc_surrogate_no_classifier"))
     data = {k: {**r.summary(), "thesis_mcot": THESIS.get(k), "wall_s": wall[k], **inner_stats(r),
                 "executed": executed(r)} for k, r in runs.items()}
-    t = {k: data[k]["solve_time_ms"] for k in ("mpc_exact_unprepared", "mpc_surrogate")}    # both after the apex
+    t = {k: data[k]["solve_time_ms"] for k in ("mpc_exact_unprepared", "mpc_surrogate_unprepared")}  # after the apex
     data.update({
         "noisy_study_wall_s": wall["noisy_study"],
-        "speedup_surrogate_vs_exact": t["mpc_exact_unprepared"]["median"] / t["mpc_surrogate"]["median"],
-        "speedup_surrogate_vs_exact_total": t["mpc_exact_unprepared"]["total"] / t["mpc_surrogate"]["total"],
+        "speedup_surrogate_vs_exact": t["mpc_exact_unprepared"]["median"] / t["mpc_surrogate_unprepared"]["median"],
+        "speedup_surrogate_vs_exact_total": t["mpc_exact_unprepared"]["total"] / t["mpc_surrogate_unprepared"]["total"],
         "qp_solvers": qp_rows, "noisy_study": noisy,
         "mcot_ratio_surrogate_vs_baseline": runs["mpc_surrogate"].mcot / runs["baseline"].mcot,
         "terrain": terrain.as_json(), "config": dataclasses.asdict(cfg),
@@ -243,17 +247,17 @@ def render(data: dict, ctx: Context) -> Report:
           f"same constraint, so all runs share one feasible set. Every executed step is the exact map (eps = 0).", "",
           "Plan times: median and max over the in-flight plans (one per apex after the first), from the apex to "
           "the plan; the first plan of an MPC run is made before the run starts, with the hopper at rest at its "
-          "initial apex, and is its own column. The prepared exact-map run plans each apex ahead, while the step "
-          "to it is executed, from the apex the plan before predicts (advanced-step NMPC), and at the apex corrects "
-          "that plan with the same SQP (the exact map predicts where the step goes, so the SQP only checks it); "
-          "its preparation times are their own columns, with how many preparations finished within the step "
-          "they were made in (its duration, less the time the plan before took after its apex; the steps of "
-          f"this run last {ex['step_duration_ms']['min']:.0f}-{ex['step_duration_ms']['max']:.0f} ms apex to "
-          f"apex, l0 = 1 m and g = 9.81 m/s^2). The unprepared run plans after each apex, as the surrogate's.", "",
+          "initial apex, and is its own column. The prepared real-time runs plan each apex ahead, while the step "
+          "to it is executed, from the apex the exact map predicts for that step (advanced-step NMPC), and at the "
+          "apex reached correct that plan with the same SQP (with the apex measured exactly, the SQP only checks "
+          "it); their preparation times are their own columns, with how many preparations finished within the "
+          "step they were made in (its duration, less the time the plan before took after its apex; the steps of "
+          f"the exact-map run last {ex['step_duration_ms']['min']:.0f}-{ex['step_duration_ms']['max']:.0f} ms "
+          "apex to apex, l0 = 1 m and g = 9.81 m/s^2). The unprepared runs plan after each apex.", "",
           table(["run", "thesis MCOT", "MCOT", "steps", "footholds on stones", "status", "plan median (ms)",
                  "plan max (ms)", "prepared median (ms)", "prepared max (ms)", "prepared within the step",
                  "first plan (ms)", "run (s)"], rows, 3), "",
-          f"Surrogate MPC plans are {data['speedup_surrogate_vs_exact']:.0f}x faster than unprepared exact-map MPC plans "
+          f"Unprepared, surrogate MPC plans are {data['speedup_surrogate_vs_exact']:.0f}x faster than exact-map MPC plans "
           f"(median; {data['speedup_surrogate_vs_exact_total']:.0f}x in total in-flight planning time; thesis: "
           f"{THESIS['speedup']}). The surrogate run's MCOT is {data['mcot_ratio_surrogate_vs_baseline']:.2f}x the "
           f"baseline's (thesis: {THESIS['mpc_surrogate'] / THESIS['baseline']:.2f}x). The baseline's cold start (N in "
@@ -292,7 +296,8 @@ def render(data: dict, ctx: Context) -> Report:
           f"{noisy['runs']} seeded terrains ({'short' if data['quick'] else 'thesis-like'}): {noisy['reached']} "
           f"reached the goal, {noisy['footholds_on_stones']} with every foothold on a stone; MCOT median "
           f"{noisy['mcot_median']:.4f}; in-flight plan time median {noisy['plan_ms_median']:.1f} ms, max "
-          f"{noisy['plan_ms_max']:.0f} ms.", "",
+          f"{noisy['plan_ms_max']:.0f} ms after the apex, prepared during the step before it in "
+          f"{noisy['preparation_ms_median']:.1f} ms (median), {noisy['preparation_ms_max']:.0f} ms (max).", "",
           table(["seed", "reached", "status / error", "steps", "on stones", "MCOT", "plan median (ms)",
                  "plan max (ms)", "real-time plans", "estimate error (rms)"],
                 [[r["seed"], r["reached"], r.get("message") or r["error"], r.get("steps"), r.get("footholds_on_stones"),
