@@ -331,3 +331,22 @@ def test_a_prepared_run_reports_the_preparation_apart_from_the_plan_time(planner
     after = run_mpc(RealTimePlanner(planner, RealTimeSettings(prepare=False)), name="unprepared")
     assert after.summary()["preparation_ms"] == {"prepared": 0}
     np.testing.assert_allclose([s.foothold for s in run.steps], [s.foothold for s in after.steps], atol=1e-6)
+
+
+def test_a_preparation_that_runs_past_the_apex_delays_the_plan(planner):
+    """One planner: a preparation that does not finish within the step (its duration less the
+    time the plan before took after its apex) delays the plan at that apex by the overrun, so
+    that a plan's ``seconds`` stay the time from the apex to the plan."""
+    class Slow(RealTimePlanner):
+        def prepare(self, plan, distance, steps=None, min_step=None, apex=None):
+            prepared = super().prepare(plan, distance, steps, min_step, apex)
+            return None if prepared is None else dataclasses.replace(prepared, seconds=prepared.seconds + 5.0)
+
+    run = run_mpc(Slow(planner), name="slow preparation")
+    unit = planner.settings.time_unit
+    for i in range(run.initial_plans, len(run.plans)):
+        plan, before = run.plans[i], run.plans[i - 1]
+        budget = run.steps[i - 1].duration * unit - (before.seconds if i > run.initial_plans else 0.0)
+        assert plan.preparation > 5.0 and budget < 1.0
+        assert plan.seconds >= plan.preparation - budget - 1e-9
+    assert run.summary()["preparation_ms"]["within_step"] == 0

@@ -916,8 +916,11 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
     A real-time planner that prepares (``RealTimeSettings.prepare``) plans, while a step is
     executed, for the apex ``F`` predicts from the apex the planner saw and the step's controls
     (:meth:`~stepmap.optim.planning.realtime.RealTimePlanner.prepare`), and the plan at the apex
-    reached starts from it; that plan's ``preparation`` is the time spent before the apex, its
-    ``seconds`` the time after it."""
+    reached starts from it; that plan's ``preparation`` is the time spent on it before, its
+    ``seconds`` the time from the apex to the plan: the correction, and first the time the
+    preparation ran past the apex when it did not finish within the step (one planner: the
+    step's duration in seconds, ``PlannerSettings.time_unit`` per unit of the model's time,
+    less the time the plan before took after its own apex)."""
     F = F or step_map("hopper_nondim")
     # a RealTimePlanner wraps a converged Planner, whose settings (horizon, bounds) the run follows
     cfg, goal = getattr(planner, "planner", planner).settings, planner.cost.terrain.goal
@@ -925,7 +928,7 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
         raise InputError(f"horizon {cfg.horizon:g} is shorter than one step (step_length[0] = {cfg.step_length[0]:g})")
     z, x = np.asarray(z0, float), float(x0)
     steps, plans, warm, status, message, failed_plans = [], [], None, Status.SOLVED, "reached", 0
-    prepares, prepared = bool(getattr(planner, "prepares", False)), None
+    prepares, prepared, late = bool(getattr(planner, "prepares", False)), None, 0.0
 
     def horizon(x: float) -> tuple[float, dict]:
         """The distance planned from x and the plan's options: one last short step onto the goal."""
@@ -939,6 +942,8 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
         d, last = horizon(x)
         seen = z if observe is None else np.asarray(observe(len(steps), z, steps[-1].controls if steps else None), float)
         plan = planner.plan(seen, x, d, warm=warm, **last, **({"prepared": prepared} if prepared is not None else {}))
+        if late > 0:                                 # the preparation ran past the apex: the plan waited for it
+            plan = dataclasses.replace(plan, seconds=plan.seconds + late)
         if not plan.ok and warm is not None and not last:   # every N from fresh starts before giving up
             retry = planner.plan(seen, x, d)
             plan = dataclasses.replace(retry, seconds=plan.seconds + retry.seconds,
@@ -959,6 +964,9 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
                 prepared = planner.prepare(plan, d_next, apex=(ahead.next_vector, x_next), **last_next)
         step = execute_step(F, planner.cost, z, x, u)
         steps.append(step)
+        late = 0.0
+        if prepared is not None:                     # the step's time, less this plan's after its apex (none at rest)
+            late = max(0.0, prepared.seconds - (step.duration * cfg.time_unit - (plan.seconds if len(plans) > 1 else 0.0)))
         if not step.ok:
             status, message = Status.STEP_FAILED, f"step failed: {_name(step.failure)}"
             break
