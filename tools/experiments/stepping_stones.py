@@ -253,7 +253,9 @@ def render(data: dict, ctx: Context) -> Report:
           "it); their preparation times are their own columns, with how many preparations finished within the "
           "step they were made in (its duration, less the time the plan before took after its apex; the steps of "
           f"the exact-map run last {ex['step_duration_ms']['min']:.0f}-{ex['step_duration_ms']['max']:.0f} ms "
-          "apex to apex, l0 = 1 m and g = 9.81 m/s^2). The unprepared runs plan after each apex.", "",
+          "apex to apex, l0 = 1 m and g = 9.81 m/s^2); a preparation that did not finish within its step delays "
+          "the plan at that apex by its overrun, which is in the plan's time. The unprepared runs plan after each "
+          "apex.", "",
           table(["run", "thesis MCOT", "MCOT", "steps", "footholds on stones", "status", "plan median (ms)",
                  "plan max (ms)", "prepared median (ms)", "prepared max (ms)", "prepared within the step",
                  "first plan (ms)", "run (s)"], rows, 3), "",
