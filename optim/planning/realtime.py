@@ -203,10 +203,11 @@ class RealTimeSettings:
         correction, and the rest when it fails) and its ``preparation`` the time spent before
         the apex, during the step.  Where the apex is measured exactly the correction only
         checks the prepared plan (no iteration) and the plans are those made after the apex.
-        On the report's terrain: surrogate 0.9 / 1.5 ms (median / max) from the apex to the
-        plan instead of 3 / 30-50, exact map 2-4 / 3-12 ms instead of 57 / 337, the same MCOTs.
+        On the report's terrain (three runs): surrogate 0.8-0.9 / 0.9-1.9 ms (median / max)
+        from the apex to the plan instead of 2.4-2.9 / 31-37, exact map 1.4-1.8 / 3-36 ms (the
+        max a preparation's overrun past its apex) instead of 32-42 / 265-278, the same MCOTs.
         With the noisy apex and the UKF (20 thesis-like terrains): 20 runs of 20 with every
-        foothold on a stone instead of 16, plan max 45 ms instead of 71, MCOT median 0.213
+        foothold on a stone instead of 16, plan max 40-45 ms instead of 71, MCOT median 0.213
         instead of 0.199.  Predicting the apex by the plan's own model instead was measured
         worse for the surrogate: off by the surrogate's error, its corrections took 7-11 SQP
         iterations, 3 of 13 failed, and the run found other local optima (MCOT 0.219 instead
