@@ -832,9 +832,8 @@ class Run:
         time the plan before it took after its own apex (none for the first in-flight plan:
         the plan before it was made at rest)."""
         unit = self.extra.get("time_unit", math.nan)
-        return np.array([1e3 * (self.steps[i - 1].duration * unit
-                                - (self.plans[i - 1].seconds if i > self.initial_plans else 0.0)) if i > 0 else math.nan
-                         for i in range(self.initial_plans, len(self.plans))])
+        return np.array([1e3 * preparation_budget(self.steps[i - 1], self.plans[i - 1], i == self.initial_plans, unit)
+                         if i > 0 else math.nan for i in range(self.initial_plans, len(self.plans))])
 
     def summary(self) -> dict:
         t = self.solve_times_ms
@@ -864,6 +863,14 @@ class Run:
         a, b = ahead[prepared], budget[prepared]
         return {"prepared": int(prepared.sum()), "median": float(statistics.median(a)), "max": float(a.max()),
                 "within_step": int(np.sum(a <= b)), "max_fraction_of_step": float(np.max(a / b))}
+
+
+def preparation_budget(step: ExecutedStep, plan: Plan, at_rest: bool, time_unit: float) -> float:
+    """Seconds in which one planner can prepare the plan for the apex ``step`` reaches: the step's
+    duration (``time_unit`` seconds per unit of the model's time), less the time ``plan``, the
+    plan the step executes, took after its own apex (none when it was made ``at_rest``, before
+    the run)."""
+    return step.duration * time_unit - (0.0 if at_rest else plan.seconds)
 
 
 def execute_step(F: StepMap, cost: TerrainCost, z, x: float, u) -> ExecutedStep:
@@ -964,9 +971,8 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
                 prepared = planner.prepare(plan, d_next, apex=(ahead.next_vector, x_next), **last_next)
         step = execute_step(F, planner.cost, z, x, u)
         steps.append(step)
-        late = 0.0
-        if prepared is not None:                     # the step's time, less this plan's after its apex (none at rest)
-            late = max(0.0, prepared.seconds - (step.duration * cfg.time_unit - (plan.seconds if len(plans) > 1 else 0.0)))
+        late = 0.0 if prepared is None else max(0.0, prepared.seconds - preparation_budget(step, plan, len(plans) == 1,
+                                                                                           cfg.time_unit))
         if not step.ok:
             status, message = Status.STEP_FAILED, f"step failed: {_name(step.failure)}"
             break
