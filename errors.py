@@ -3,7 +3,11 @@
 :class:`InputError` is a :class:`ValueError`, so ``except ValueError`` keeps working, but it is
 the only one the ``stepmap`` command turns into exit 2 and one line: any other exception is an
 internal error (exit 1, with its traceback).  Validation raises it; numerics never do.
+:func:`environment_error` is the one place that tells the user's environment (a full disk, a
+read-only file system, a folder without permission) from a bug among ``OSError`` exceptions.
 """
+
+import errno
 
 
 class InputError(ValueError):
@@ -20,4 +24,35 @@ class DamagedFileError(InputError):
         super().__init__(f"{path}: {reason}")
 
 
-__all__ = ["InputError", "DamagedFileError"]
+#: the errnos that are the user's environment, not a bug: what each means and what to do
+ENVIRONMENT_ERRNOS = {
+    errno.ENOSPC: ("no space left on the device", "free some space or write elsewhere"),
+    errno.EDQUOT: ("the disk quota is exceeded", "free some space or write elsewhere"),
+    errno.EROFS: ("the file system is read-only", "write to another folder"),
+    errno.EACCES: ("permission denied", "use a folder you may write to, or change its permissions"),
+    errno.EPERM: ("operation not permitted", "use a folder you may write to, or change its permissions"),
+}
+
+
+def environment_error(exc: BaseException) -> "InputError | None":
+    """The user's environment behind ``exc``, as an :class:`InputError` naming the path, what is
+    wrong and what to do (``out/data.json: no space left on the device; ...``), or None when
+    ``exc`` is not such an ``OSError`` (then it is a bug: exit 1 with the traceback).
+
+    Parameters
+    ----------
+    exc : BaseException
+        What a command raised.
+
+    Returns
+    -------
+    InputError or None
+    """
+    if not isinstance(exc, OSError) or exc.errno not in ENVIRONMENT_ERRNOS:
+        return None
+    paths = [str(p) for p in (exc.filename, exc.filename2) if p is not None]
+    what, fix = ENVIRONMENT_ERRNOS[exc.errno]
+    return InputError(f"{' -> '.join(paths) or '(no file named)'}: {what}; {fix}")
+
+
+__all__ = ["InputError", "DamagedFileError", "environment_error", "ENVIRONMENT_ERRNOS"]

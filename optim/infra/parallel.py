@@ -7,6 +7,8 @@
 
 ``map`` keeps the order of ``items`` and shows a progress bar (tqdm, on stderr; set
 ``STEPMAP_PROGRESS=0`` to silence it).  ``fn`` must be a module-level function (it is pickled).
+An interrupt while local workers run (Ctrl-C, SIGTERM turned into an exception by the command)
+ends the worker processes before it propagates: none outlives the command.
 
 A Dask scheduler that cannot be reached within ``connect_timeout``, or that has no workers for
 ``timeout`` seconds (``$STEPMAP_DASK_TIMEOUT``, default 60) at the start or while tasks wait, raises
@@ -86,11 +88,31 @@ class LocalExecutor(Executor):
     def map(self, fn, items, desc=""):
         futures = {self._pool.submit(fn, it): i for i, it in enumerate(items)}
         out = [None] * len(items)
-        with progress_bar(len(items), desc) as bar:
-            for fut in as_completed(futures):
-                out[futures[fut]] = fut.result()
-                bar.update(1)
+        try:
+            with progress_bar(len(items), desc) as bar:
+                for fut in as_completed(futures):
+                    out[futures[fut]] = fut.result()
+                    bar.update(1)
+        except Exception:
+            raise                   # a task failed: close() lets the running ones finish their chunks
+        except BaseException:       # Ctrl-C, SIGTERM, exit: no worker may outlive this process
+            self.terminate()
+            raise
         return out
+
+    def terminate(self) -> None:
+        """End the worker processes now (queued tasks cancelled, running ones killed: their chunks
+        are not written, finished chunks stay), and wait for them, so none outlives this process
+        and keeps the multiprocessing resource tracker alive."""
+        processes = list((getattr(self._pool, "_processes", None) or {}).values())
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for p in processes:
+            p.terminate()
+        for p in processes:
+            p.join(10)
+            if p.is_alive():
+                p.kill()
+                p.join()
 
     def close(self):
         self._pool.shutdown(wait=True, cancel_futures=True)

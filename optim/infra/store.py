@@ -4,8 +4,10 @@ resumable job runner so that nothing computed is lost when a long sweep is inter
     table = run_chunked(solve_chunk, items, Path("out/oclf"), executor=ex, chunk_size=32, resume=True)
 
 ``solve_chunk(list_of_items) -> dict[str, np.ndarray]`` (one row per item).  Each finished chunk
-is written as ``chunk_<i>.npz`` at once; with ``resume=True`` existing chunks are loaded instead of
-recomputed (a metadata file guards against resuming a different job).
+is written as ``chunk_<i>.npz`` at once, recording its job, its index and the chunk size; with
+``resume=True`` existing chunks are loaded instead of recomputed (a metadata file guards against
+resuming a different job).  A run owns its folder (a lock file inside it): a second run on the
+same folder is refused, naming the first one's PID, before it touches anything.
 
 Nothing is lost and nothing is silent: every file is written atomically (:func:`atomic_file`: a
 temporary file in the same folder, flushed to disk, then renamed over the target), so a kill
@@ -23,10 +25,8 @@ import io
 import json
 import logging
 import math
-import os
-import tempfile
 import zipfile
-from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
@@ -34,6 +34,7 @@ import numpy as np
 
 from ... import __version__
 from ...errors import DamagedFileError, InputError
+from ...files import atomic_file, folder_lock, write_text
 from .parallel import Executor, SerialExecutor, chunks
 
 log = logging.getLogger(__name__)
@@ -42,51 +43,14 @@ log = logging.getLogger(__name__)
 CHECKSUM = "_sha256"
 #: the array inside a chunk naming the job it belongs to (its :func:`job_key`)
 JOB = "_job"
+#: the arrays inside a chunk holding its index in the job and the job's chunk size
+INDEX, CHUNK_SIZE = "_index", "_chunk_size"
 #: the array inside a table's ``.npz`` holding the SHA-256 of its ``.json`` metadata
 META_CHECKSUM = "_sha256_json"
 
 
 # -- atomic writes and strict JSON ------------------------------------------------------------
-@contextmanager
-def atomic_file(path, mode: str = "wb", **open_kw):
-    """Open a temporary file beside ``path`` for writing; on a clean exit it is flushed, synced
-    and renamed over ``path`` (``os.replace``), on an exception it is removed.  Readers (and a
-    run killed half-way) see the old file or the new one, never a part.
-
-    Parameters
-    ----------
-    path : path-like
-        The file to (re)place; its folder must exist.
-    mode : str
-        ``"wb"`` (default) or ``"w"`` (text; ``open_kw`` such as ``newline=""`` pass through).
-    """
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, mode, **open_kw) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with _suppress_oserror():
-            os.unlink(tmp)
-        raise
-
-
-@contextmanager
-def _suppress_oserror():
-    try:
-        yield
-    except OSError:
-        pass
-
-
-def write_text(path, text: str) -> Path:
-    """``path.write_text(text)``, atomically (see :func:`atomic_file`)."""
-    with atomic_file(path, "w", encoding="utf-8") as fh:
-        fh.write(text)
-    return Path(path)
+# (atomic_file and write_text live in stepmap.files, below every layer; re-exported here)
 
 
 def finite_json(o):
@@ -122,6 +86,39 @@ def jsonable(o):
 def write_json(path, obj) -> Path:
     """Strict JSON (:func:`dumps`, indented), written atomically."""
     return write_text(path, dumps(obj, indent=2) + "\n")
+
+
+SEAL = "sha256"
+
+
+def write_sealed_json(path, record: Mapping) -> Path:
+    """:func:`write_json` of the mapping ``record`` plus the SHA-256 of its content under
+    ``"sha256"``; :func:`read_sealed_json` verifies it."""
+    plain = json.loads(dumps(record))           # as it reads back: tuples as lists, NaN as null
+    if SEAL in plain:
+        raise ValueError(f"write_sealed_json: {SEAL!r} is reserved for the seal")
+    return write_json(path, {**plain, SEAL: _text_hash(dumps(plain, sort_keys=True))})
+
+
+def read_sealed_json(path) -> dict:
+    """The mapping :func:`write_sealed_json` wrote (without its seal), verified.
+
+    Raises
+    ------
+    DamagedFileError
+        The file is not JSON, has no seal, or its content does not match it.
+    """
+    path = Path(path)
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise DamagedFileError(path, f"not valid JSON ({str(exc)[:120]})") from None
+    if not isinstance(record, dict) or SEAL not in record:
+        raise DamagedFileError(path, f"no {SEAL!r} checksum (not written by this stepmap, or damaged)")
+    stored = record.pop(SEAL)
+    if stored != _text_hash(dumps(record, sort_keys=True)):
+        raise DamagedFileError(path, "checksum mismatch (the file was changed or damaged)")
+    return record
 
 
 # -- checksummed arrays ---------------------------------------------------------------------
@@ -288,9 +285,10 @@ def run_chunked(fn: Callable[[Sequence], Mapping[str, np.ndarray]], items: Seque
     items : sequence
         The work, split into consecutive chunks.
     directory : path-like
-        Folder of the checkpoints (``job.json``, ``chunk_<i>.npz``).  Made absolute before any
-        task leaves this process (Dask workers have their own working directory; on several
-        machines it must be on a shared file system).
+        Folder of the checkpoints (``job.json``, ``chunk_<i>.npz``), owned by this run while it
+        lasts (:func:`stepmap.files.folder_lock`).  Made absolute before any task leaves this
+        process (Dask workers have their own working directory; on several machines it must be
+        on a shared file system).
     spec : mapping
         Describes the job (model, settings, inputs); its hash (:func:`job_key`) is stored in
         ``job.json`` and in every chunk, so that a resume never mixes two jobs.
@@ -300,8 +298,9 @@ def run_chunked(fn: Callable[[Sequence], Mapping[str, np.ndarray]], items: Seque
         Items per chunk (and per checkpoint file), >= 1.
     resume : bool
         Load the chunks already in ``directory`` instead of recomputing them; a damaged or
-        empty ``job.json`` or chunk is named in a warning and rewritten or recomputed.  Without
-        it an existing folder's chunks are discarded.
+        empty ``job.json`` or chunk, or a chunk recording another index or chunk size, is named
+        in a warning and rewritten or recomputed.  Without it an existing folder's chunks are
+        discarded.
     desc : str
         Label of the progress bar (default: the number of items).
 
@@ -312,6 +311,8 @@ def run_chunked(fn: Callable[[Sequence], Mapping[str, np.ndarray]], items: Seque
 
     Raises
     ------
+    FolderInUseError
+        Another run (its PID named) holds ``directory``; nothing of it is touched.
     ValueError
         With ``resume``, when ``directory`` holds a different job (both keys named);
         ``chunk_size`` < 1.
@@ -322,34 +323,33 @@ def run_chunked(fn: Callable[[Sequence], Mapping[str, np.ndarray]], items: Seque
     directory = Path(directory).absolute()
     key = job_key(spec)
     marker = directory / "job.json"
-    record = {"key": key, "spec": finite_json(spec)}
-    record["sha256"] = _text_hash(dumps(record, sort_keys=True))
-    if resume:
-        old = _read_job(marker)
-        if old is not None and old != key:
-            raise InputError(f"--resume: {directory} holds a different job ({old} != {key}); "
-                             "use another output folder or drop --resume")
-    directory.mkdir(parents=True, exist_ok=True)
-    for f in directory.glob(".*.tmp"):      # the temporary files of writes a kill interrupted
-        f.unlink(missing_ok=True)
-    if not resume:
-        for f in directory.glob("chunk_*.npz"):
-            f.unlink()
-    write_json(marker, record)
     parts = chunks(list(items), chunk_size)
-    paths = [directory / f"chunk_{i:05d}.npz" for i in range(len(parts))]
-    loaded = {i: _resumed_chunk(p, key) for i, p in enumerate(paths) if p.exists()}
-    todo = [i for i in range(len(parts)) if loaded.get(i) is None]
-    ex = executor or SerialExecutor()
-    if todo:
-        done = ex.map(_run_and_save, [(fn, parts[i], paths[i], key) for i in todo], desc=desc or f"{len(items)} items")
-        for i, returned in zip(todo, done):
-            if returned != str(paths[i]):
-                raise RuntimeError(f"worker returned {returned!r} for chunk {paths[i]}")
-            try:
-                loaded[i] = _chunk(paths[i], key)
-            except DamagedFileError as exc:
-                raise RuntimeError(f"a worker wrote a damaged chunk: {exc}") from None
+    with folder_lock(directory):          # one run per folder: its start-up deletes what it does not resume
+        if resume:
+            old = _read_job(marker)
+            if old is not None and old != key:
+                raise InputError(f"--resume: {directory} holds a different job ({old} != {key}); "
+                                 "use another output folder or drop --resume")
+        for f in directory.glob(".*.tmp"):      # the temporary files of writes a kill interrupted
+            f.unlink(missing_ok=True)
+        if not resume:
+            for f in directory.glob("chunk_*.npz"):
+                f.unlink()
+        write_sealed_json(marker, {"key": key, "spec": spec})
+        paths = [directory / f"chunk_{i:05d}.npz" for i in range(len(parts))]
+        tasks = [ChunkTask(fn, parts[i], str(paths[i]), key, i, chunk_size) for i in range(len(parts))]
+        loaded = {t.index: _resumed_chunk(t) for t in tasks if paths[t.index].exists()}
+        todo = [t for t in tasks if loaded.get(t.index) is None]
+        ex = executor or SerialExecutor()
+        if todo:
+            done = ex.map(_run_and_save, todo, desc=desc or f"{len(items)} items")
+            for t, returned in zip(todo, done):
+                if returned != t.path:
+                    raise RuntimeError(f"worker returned {returned!r} for chunk {t.path}")
+                try:
+                    loaded[t.index] = _chunk(t)
+                except DamagedFileError as exc:
+                    raise RuntimeError(f"a worker wrote a damaged chunk: {exc}") from None
     out: dict[str, list] = {}
     columns = set(loaded[0]) if parts else set()
     for i in range(len(parts)):
@@ -360,46 +360,76 @@ def run_chunked(fn: Callable[[Sequence], Mapping[str, np.ndarray]], items: Seque
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
+@dataclass(frozen=True)
+class ChunkTask:
+    """One chunk of a :func:`run_chunked` job, as sent to a worker: the function, its items, the
+    file it writes and what that file must record (the job's key, the chunk's index and the
+    job's chunk size), so that a chunk of another job, another index or another chunking is
+    never taken for this one."""
+
+    fn: Callable
+    items: Sequence
+    path: str
+    key: str
+    index: int
+    chunk_size: int
+
+
 def _read_job(marker: Path) -> str | None:
     """The key in ``job.json``, or None (with a warning naming it) when it is missing or damaged."""
     if not marker.exists():
         return None
     try:
-        record = json.loads(marker.read_text(encoding="utf-8"))
-        stored = record.pop("sha256")
-        if stored == _text_hash(dumps(record, sort_keys=True)) and isinstance(record["key"], str):
-            return record["key"]
-    except (json.JSONDecodeError, KeyError, TypeError, AttributeError, UnicodeDecodeError):
-        pass
+        key = read_sealed_json(marker).get("key")
+    except DamagedFileError:
+        key = None
+    if isinstance(key, str):
+        return key
     log.warning("%s is damaged or empty; rewriting it (the chunks are checked one by one)", marker)
     return None
 
 
-def _chunk(path: Path, key: str) -> dict[str, np.ndarray]:
+def _chunk(task: ChunkTask) -> dict[str, np.ndarray]:
+    """A finished chunk's columns, verified: its checksum, its job (InputError: another job's
+    folder), its index, its chunk size and its rows (DamagedFileError: a foreign chunk)."""
+    path = Path(task.path)
     arrays = load_arrays(path)
     job = str(arrays.pop(JOB, ""))
-    if job != key:
-        raise InputError(f"--resume: {path} belongs to a different job ({job} != {key}); "
+    if job != task.key:
+        raise InputError(f"--resume: {path} belongs to a different job ({job} != {task.key}); "
                          "use another output folder or drop --resume")
+    recorded = (_integer(arrays.pop(INDEX, None)), _integer(arrays.pop(CHUNK_SIZE, None)))
+    if recorded != (task.index, task.chunk_size):
+        raise DamagedFileError(path, f"it records chunk {recorded[0]} of size {recorded[1]}, this is chunk "
+                                     f"{task.index} of size {task.chunk_size} (moved, or another chunking)")
+    rows = {k: len(v) for k, v in arrays.items() if v.ndim}
+    if any(n != len(task.items) for n in rows.values()) or len(rows) != len(arrays):
+        raise DamagedFileError(path, f"its columns have {sorted(set(rows.values()))} rows, the chunk has "
+                                     f"{len(task.items)} items")
     return arrays
 
 
-def _resumed_chunk(path: Path, key: str) -> dict[str, np.ndarray] | None:
-    """A finished chunk, or None (warned, removed) when it is damaged: it is then recomputed."""
+def _integer(a) -> int | None:
+    return int(a) if a is not None and a.shape == () and a.dtype.kind in "iu" else None
+
+
+def _resumed_chunk(task: ChunkTask) -> dict[str, np.ndarray] | None:
+    """A finished chunk, or None (warned, removed) when it is damaged or foreign: it is then
+    recomputed."""
     try:
-        return _chunk(path, key)
+        return _chunk(task)
     except DamagedFileError as exc:
-        log.warning("damaged checkpoint %s (%s): recomputing it", path, exc.reason)
-        path.unlink()
+        log.warning("damaged checkpoint %s (%s): recomputing it", task.path, exc.reason)
+        Path(task.path).unlink()
         return None
 
 
-def _run_and_save(task) -> str:
-    fn, part, path, key = task
-    result = {k: np.asarray(v) for k, v in fn(part).items()}
-    save_arrays(path, {**result, JOB: np.array(key)})
-    return str(path)
+def _run_and_save(task: ChunkTask) -> str:
+    result = {k: np.asarray(v) for k, v in task.fn(task.items).items()}
+    save_arrays(task.path, {**result, JOB: np.array(task.key), INDEX: np.array(task.index),
+                            CHUNK_SIZE: np.array(task.chunk_size)})
+    return task.path
 
 
-__all__ = ["atomic_file", "write_text", "write_json", "dumps", "finite_json", "jsonable", "save_arrays",
+__all__ = ["atomic_file", "write_text", "write_json", "write_sealed_json", "read_sealed_json", "dumps", "finite_json", "jsonable", "save_arrays",
            "load_arrays", "save_table", "load_table", "job_key", "run_chunked"]
