@@ -39,6 +39,8 @@ from pathlib import Path
 
 import sympy as sp
 
+from ..errors import DamagedFileError
+from ..files import lock, write_text
 from .drawing import drawing_meta, motion_specs
 from .model import MODEL_CODES_START, Model, Phase, t
 from .printer import FunctionSpec, print_function
@@ -213,12 +215,12 @@ def generate(out_dir: Path, only: str | None = None) -> list[GeneratedModule]:
         t0 = time.perf_counter()
         model = models.MODELS[model_name](**options)
         text = module_source(model, module_name)
-        (out_dir / f"{module_name}.py").write_text(text)
+        write_text(out_dir / f"{module_name}.py", text)
         written.append(GeneratedModule(module_name, model_name, dict(options), model.formulation_hash(),
                                        time.perf_counter() - t0))
     _write_manifest(out_dir, written)
-    (out_dir / "__init__.py").write_text('"""Generated CasADi modules (see MANIFEST.json). '
-                                         'Regenerate with `stepmap codegen`."""\n')
+    write_text(out_dir / "__init__.py", '"""Generated CasADi modules (see MANIFEST.json). '
+                                        'Regenerate with `stepmap codegen`."""\n')
     return written
 
 
@@ -245,7 +247,7 @@ def generate_model(model: Model, out_dir: Path, source: str, module_name: str | 
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     module = module_name or model.name
-    _write_atomic(out_dir / f"{module}.py", module_source(model, module, source))
+    write_text(out_dir / f"{module}.py", module_source(model, module, source))
     written = GeneratedModule(module, model.name, dict(model.options), model.formulation_hash(),
                               time.perf_counter() - t0)
     _write_manifest(out_dir, [written])
@@ -261,29 +263,44 @@ def check_model(model: Model, out_dir: Path, source: str, module_name: str | Non
     path = out_dir / f"{module}.py"
     if not path.exists() or path.read_text() != module_source(model, module, source):
         stale.append(path.name)
-    try:
-        entry = json.loads((out_dir / "MANIFEST.json").read_text())["models"][module]
-    except (OSError, ValueError, KeyError):
-        entry = None
+    entry = read_manifest(out_dir)["models"].get(module)
     if entry is None or entry.get("formulation_hash") != model.formulation_hash():
         stale.append("MANIFEST.json")
     return stale
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-
-
 def _write_manifest(out_dir: Path, written: list[GeneratedModule]) -> None:
-    _write_atomic(out_dir / "MANIFEST.json", json.dumps(manifest(out_dir, written), indent=2, sort_keys=True) + "\n")
+    """Add ``written`` to ``out_dir/MANIFEST.json``: read, changed and written back (atomically)
+    under a lock, so that codegen runs into the same folder at once keep every model."""
+    with lock(out_dir / ".MANIFEST.json.lock", wait=True):
+        write_text(out_dir / "MANIFEST.json", json.dumps(manifest(out_dir, written), indent=2, sort_keys=True) + "\n")
+
+
+def read_manifest(out_dir: Path) -> dict:
+    """``out_dir/MANIFEST.json`` (``{"models": {}}`` when there is none).
+
+    Raises
+    ------
+    DamagedFileError
+        It is not the JSON object codegen writes (the message names it and how to rebuild it).
+    """
+    path = Path(out_dir) / "MANIFEST.json"
+    if not path.exists():
+        return {"models": {}}
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        if not (isinstance(data, dict) and isinstance(data.get("models"), dict)):
+            raise ValueError("no 'models' object")
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise DamagedFileError(path, f"not a stepmap manifest ({str(exc)[:120]}); remove it and run "
+                                     f"`stepmap codegen MODEL --out {out_dir}` again for each model in "
+                                     "the folder") from None
+    return data
 
 
 def manifest(out_dir: Path, written: list[GeneratedModule]) -> dict:
-    path = out_dir / "MANIFEST.json"
-    old = json.loads(path.read_text()) if path.exists() else {"models": {}}
-    entries = dict(old.get("models", {}))
+    """The manifest of ``out_dir`` with the entries of ``written`` added or replaced."""
+    entries = dict(read_manifest(out_dir)["models"])
     for w in written:
         entries[w.module] = {"model": w.model, "options": w.options, "formulation_hash": w.formulation_hash}
     return {"generator": GENERATOR, "sympy": sp.__version__, "casadi": _casadi_version(), "models": entries}

@@ -591,6 +591,9 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
         if extra:
             add(f"{what} uses {sorted(map(str, extra))}, not in scope")
 
+    if not (isinstance(model.name, str) and model.name.isascii() and model.name.isidentifier()):
+        add(f"model name {model.name!r} must be an ASCII identifier (letters, digits and _, not starting "
+            "with a digit): it names the generated module and its CasADi functions")
     names = [q.name for q in model.parameters + model.controls + model.section]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
