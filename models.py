@@ -20,12 +20,14 @@ directly when its path or name is given.
 from __future__ import annotations
 
 import importlib
+import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
-
 from .errors import InputError
+
+log = logging.getLogger(__name__)
 DEFAULT_FUNCTION = "build"
 
 
@@ -152,13 +154,19 @@ def _import_source(src: ModelSource):
     """The module of a file or module source; ValueError when there is none."""
     from .optim.core.model import import_file, model_names
 
-    if src.file is not None:
-        if not src.file.is_file():
-            raise InputError(f"model: {src.text!r} is neither a built-in model {model_names()} nor an existing file "
-                             "(expected FILE.py[:FUNCTION] or MODULE[:FUNCTION])")
-        return import_file(src.file)
+    if not src.text.strip():
+        raise InputError(f"model: an empty name; expected a built-in model {model_names()}, FILE.py[:FUNCTION] "
+                         "or MODULE[:FUNCTION]")
     try:
+        if src.file is not None:
+            if not src.file.is_file():
+                raise InputError(f"model: {src.text!r} is neither a built-in model {model_names()} nor an existing "
+                                 "file (expected FILE.py[:FUNCTION] or MODULE[:FUNCTION])")
+            return import_file(src.file)
         return importlib.import_module(src.module)
+    except SystemExit as exc:
+        raise InputError(f"model: importing {src.file or src.module} called sys.exit({exc.code!r}); a model "
+                         "file must define the function that builds the model") from None
     except ImportError as exc:
         raise InputError(f"model: {src.text!r} is neither a built-in model {model_names()} nor an importable "
                          f"module ({exc}); expected FILE.py[:FUNCTION] or MODULE[:FUNCTION]") from None
@@ -171,6 +179,9 @@ def _call(fn, label: str, options: dict):
         model = fn(**options)
     except TypeError as exc:
         raise InputError(f"model: {label}(**{options}) failed: {exc}") from None
+    except SystemExit as exc:
+        raise InputError(f"model: {label}(**{options}) called sys.exit({exc.code!r}) instead of returning the "
+                         "frozen model") from None
     if not isinstance(model, Model):
         raise InputError(f"model: {label} returned {type(model).__name__}, expected a frozen stepmap.symbolic.Model "
                          "(call ModelBuilder.freeze())")
@@ -178,37 +189,37 @@ def _call(fn, label: str, options: dict):
 
 
 def generated_path(model) -> Path:
-    """Where the cache keeps the generated module of a frozen declaration (by name and hash)."""
-    from .optim.core.compile import cache_dir
+    """Where the cache keeps the generated module of a frozen declaration (by name and hash),
+    in its private folder ``models/`` (made ``0700``; refused when not the user's own)."""
+    from .optim.core.compile import cache_folder
 
-    return cache_dir() / "models" / f"{model.name}_{model.formulation_hash()[:16]}.py"
+    return cache_folder("models") / f"{model.name}_{model.formulation_hash()[:16]}.py"
 
 
 def _from_declaration(model, label: str):
-    """Print ``model`` into the cache unless a module of the same formulation hash is there, then
-    import that module."""
+    """Print ``model`` into the cache unless its module is there whole (the file's SHA-256 as
+    recorded when it was written, and its formulation hash), then import that module."""
+    from .files import recorded_hash_problem, record_hash, write_text
+    from .optim.core.compile import PRIVATE, check_cached
     from .optim.core.model import GeneratedModel, import_file
     from .symbolic.codegen import module_source
 
     path = generated_path(model)
     digest = model.formulation_hash()
-    if not (path.exists() and _hash_of(path) == digest):
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_text(module_source(model, path.stem, source=label))
-        tmp.replace(path)
+    for f in (path, path.with_name(path.name + ".sha256")):
+        if f.exists():
+            check_cached(f)                        # another user's file is refused, never rewritten
+    problem = recorded_hash_problem(path)
+    if problem is not None:
+        if problem != "missing":    # a module from before hashes were recorded is expected: not a warning
+            log.log(logging.INFO if problem.startswith("no recorded hash") else logging.WARNING,
+                    "cached module %s: %s; writing it again", path, problem)
+        write_text(path, module_source(model, path.stem, source=label), PRIVATE)
+        record_hash(path, PRIVATE)
     module = import_file(path, reuse=True)
     if getattr(module, "FORMULATION_HASH", None) != digest:
         raise RuntimeError(f"{path}: formulation hash {getattr(module, 'FORMULATION_HASH', None)} != {digest}")
     return GeneratedModel.from_module(module)
-
-
-def _hash_of(path: Path) -> str | None:
-    """The FORMULATION_HASH line of a generated module, without importing it."""
-    for line in path.read_text().splitlines()[:40]:
-        if line.startswith("FORMULATION_HASH = "):
-            return line.split("=", 1)[1].strip().strip("'\"")
-    return None
 
 
 __all__ = ["load_model", "declaration", "parse_source", "ModelSource", "generated_path"]

@@ -25,7 +25,9 @@ from typing import Callable, Sequence, TypeVar
 import casadi as ca
 import numpy as np
 
-from ..infra.store import write_text
+from ... import files
+from ...errors import InputError
+from ...files import check_private, private_folder, write_text
 
 log = logging.getLogger(__name__)
 _warned = False
@@ -42,8 +44,47 @@ LARGE_C_BYTES = 500_000
 CODEGEN_OPTIONS = {"with_header": False, "verbose": False}
 
 
+#: what to do about a cache that cannot be used, for messages
+CACHE_FIX = "set STEPMAP_CACHE to a folder of your own"
+
+
 def cache_dir() -> Path:
-    return Path(os.environ.get("STEPMAP_CACHE", Path.home() / ".cache" / "stepmap"))
+    """The compile cache's folder: ``$STEPMAP_CACHE``, else ``~/.cache/stepmap`` (not made here).
+
+    Raises
+    ------
+    InputError
+        ``STEPMAP_CACHE`` is unset and there is no home folder (a service account without
+        ``HOME`` or a password entry).
+    """
+    given = os.environ.get("STEPMAP_CACHE")
+    if given:
+        return Path(given)
+    try:
+        return Path.home() / ".cache" / "stepmap"
+    except (RuntimeError, KeyError):
+        raise InputError("no home folder for the compile cache (HOME is unset and the user has no "
+                         "password entry): set STEPMAP_CACHE to a folder of your own") from None
+
+
+def cache_folder(sub: str = "") -> Path:
+    """The compile cache's folder (or its subfolder ``sub``), made ``0700`` when missing and
+    refused when another user owns it or group or others may write to it: the cache holds code
+    stepmap loads (:func:`stepmap.files.private_folder`).
+
+    Raises
+    ------
+    UnsafeFileError
+        Naming the folder and what to do.
+    """
+    root = private_folder(cache_dir(), "the compile cache", CACHE_FIX)
+    return private_folder(root / sub, "the compile cache folder", CACHE_FIX) if sub else root
+
+
+def check_cached(path: Path) -> None:
+    """Refuse a file of the cache that is not this user's own regular file, or that group or
+    others may write to (:class:`~stepmap.files.UnsafeFileError`), before it is loaded."""
+    check_private(path, "the cached file", CACHE_FIX, regular=True)
 
 
 def jit_enabled() -> bool:
@@ -78,14 +119,14 @@ def library(functions: Sequence[ca.Function], tag: str, opt: str = "-O3",
             log.warning("no C compiler (or STEPMAP_JIT=0): CasADi functions run interpreted, slower")
             _warned = True
         return None
-    lib = cache_dir() / f"{tag}_{_key(functions, opt)}.so"
+    lib = cache_folder() / f"{tag}_{_key(functions, opt)}.so"
     skip = lib.with_suffix(".skip")
     if skip.exists():
         return None
     if not lib.exists():
         try:
             if not _build(functions, lib, opt, max_c_bytes, large_c_bytes):
-                skip.touch()
+                write_text(skip, "", PRIVATE)
                 return None
             record_hash(lib)
         except (OSError, subprocess.CalledProcessError) as exc:  # a broken toolchain must not stop the user
@@ -95,31 +136,29 @@ def library(functions: Sequence[ca.Function], tag: str, opt: str = "-O3",
 
 
 # -- verified loading ---------------------------------------------------------------------------
-def _hash_path(lib: Path) -> Path:
-    return lib.with_name(lib.name + ".sha256")
-
-
-def _file_hash(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+#: modes of the cache's files: data, and the libraries (loaded as code)
+PRIVATE, PRIVATE_LIBRARY = 0o600, 0o700
 
 
 def record_hash(lib: Path) -> None:
-    """Write ``<lib>.sha256`` (atomically) with the SHA-256 of the library just built."""
-    write_text(_hash_path(lib), _file_hash(lib) + "\n")
+    """Write ``<lib>.sha256`` (atomically, ``0600``) with the SHA-256 of the library just built."""
+    files.record_hash(lib, PRIVATE)
 
 
 def damage(lib: Path) -> str | None:
-    """Why ``lib`` must not be loaded (missing, empty, no recorded hash, hash mismatch), or None."""
-    if not lib.exists():
-        return "missing"
-    if lib.stat().st_size == 0:
-        return "empty file"
-    recorded = _hash_path(lib)
-    if not recorded.exists():
-        return f"no recorded hash {recorded.name}"
-    if recorded.read_text().strip() != _file_hash(lib):
-        return "content does not match its recorded SHA-256 (truncated or changed)"
-    return None
+    """Why ``lib`` must not be loaded (missing, empty, no recorded hash, hash mismatch), or None.
+
+    Raises
+    ------
+    UnsafeFileError
+        The library or its recorded hash is not this user's own file (:func:`check_cached`):
+        never loaded, never rebuilt over.
+    """
+    if lib.exists():
+        check_cached(lib)
+    if files.hash_path(lib).exists():
+        check_cached(files.hash_path(lib))
+    return files.recorded_hash_problem(lib)
 
 
 def load_verified(lib: Path, load: Callable[[Path], T], rebuild: Callable[[], bool]) -> T:
@@ -134,14 +173,14 @@ def load_verified(lib: Path, load: Callable[[Path], T], rebuild: Callable[[], bo
         if reason is None:
             try:
                 return load(lib)
-            except (OSError, RuntimeError) as exc:
+            except (OSError, RuntimeError, AttributeError) as exc:    # AttributeError: a symbol is missing
                 reason = f"failed to load ({exc})".replace("\n", " ")[:500]
         if attempt == 1:
             break
         # a library from before hashes were recorded is expected after an upgrade: not a warning
         level = logging.INFO if reason.startswith("no recorded hash") else logging.WARNING
         log.log(level, "compiled library %s: %s; rebuilding it", lib, reason)
-        for f in (lib, _hash_path(lib)):
+        for f in (lib, files.hash_path(lib)):
             f.unlink(missing_ok=True)
         try:
             built = rebuild()
@@ -150,7 +189,7 @@ def load_verified(lib: Path, load: Callable[[Path], T], rebuild: Callable[[], bo
         if not built:
             break
     raise CompiledLibraryError(f"compiled library {lib}: {reason}, even after a rebuild; remove it from the cache "
-                               f"folder {cache_dir()} (set by STEPMAP_CACHE) or run with STEPMAP_JIT=0")
+                               f"folder {lib.parent} (set by STEPMAP_CACHE) or run with STEPMAP_JIT=0")
 
 
 def _loaded(functions: Sequence[ca.Function], tag: str, load: Callable[[Path], T], opt: str = "-O3",
@@ -168,14 +207,38 @@ def _loaded(functions: Sequence[ca.Function], tag: str, load: Callable[[Path], T
     return load_verified(lib, load, rebuild)
 
 
+def require_symbols(lib: Path, names: Sequence[str]) -> None:
+    """AttributeError unless the shared library ``lib`` exports every one of ``names``.
+
+    The library is opened to look and closed again (``dlclose``), so that a library rebuilt at
+    the same path is mapped afresh: the dynamic loader would hand back the mapping of the one it
+    still holds open under that name.
+    """
+    import ctypes
+
+    handle = ctypes.CDLL(str(lib))
+    try:
+        missing = [n for n in names if not hasattr(handle, n)]
+    finally:
+        import _ctypes
+
+        if hasattr(_ctypes, "dlclose"):
+            _ctypes.dlclose(handle._handle)
+    if missing:
+        raise AttributeError(f"the library exports no {', '.join(missing)}")
+
+
 def compiled(functions: Sequence[ca.Function], tag: str, **kw) -> dict[str, ca.Function] | None:
     """Compiled copies of ``functions`` by name (casadi.external), or None (see :func:`library`)."""
-    return _loaded(functions, tag, lambda lib: {f.name(): ca.external(f.name(), str(lib)) for f in functions}, **kw)
+    def load(lib):
+        require_symbols(lib, [f.name() for f in functions])
+        return {f.name(): ca.external(f.name(), str(lib)) for f in functions}
+
+    return _loaded(functions, tag, load, **kw)
 
 
 def _build(functions: Sequence[ca.Function], lib: Path, opt: str, max_c_bytes: int | None,
            large_c_bytes: int = LARGE_C_BYTES) -> bool:
-    lib.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         name = lib.stem
         cg = ca.CodeGenerator(f"{name}.c", CODEGEN_OPTIONS)
@@ -191,9 +254,7 @@ def _build(functions: Sequence[ca.Function], lib: Path, opt: str, max_c_bytes: i
         subprocess.run([compiler(), opt, "-shared", "-fPIC", str(source), "-o", str(out), "-lm"],
                        check=True, capture_output=True)
         # atomic: parallel workers may compile the same library at once
-        partial = lib.with_suffix(f".{os.getpid()}.tmp")
-        shutil.copy(out, partial)
-        os.replace(partial, lib)
+        files.write_bytes(lib, out.read_bytes(), PRIVATE_LIBRARY)
     return True
 
 
@@ -260,7 +321,11 @@ class NativeFunction:
 
 def native(functions: Sequence[ca.Function], tag: str, **kw) -> dict[str, "NativeFunction"] | None:
     """Like :func:`compiled` but callable through ctypes (see :class:`NativeFunction`)."""
-    return _loaded(functions, tag, lambda lib: {f.name(): NativeFunction(lib, f) for f in functions}, **kw)
+    def load(lib):
+        require_symbols(lib, [n for f in functions for n in (f.name(), f"{f.name()}_work")])
+        return {f.name(): NativeFunction(lib, f) for f in functions}
+
+    return _loaded(functions, tag, load, **kw)
 
 
 def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, opt: str = "-O1") -> ca.Function:
@@ -282,10 +347,9 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, 
         log.warning("the NLP %s cannot be compiled (%s); using interpreted CasADi functions", tag,
                     str(exc).splitlines()[0][:120])
         return solver
-    lib = cache_dir() / f"{tag}_{h.hexdigest()[:20]}.so"
+    lib = cache_folder() / f"{tag}_{h.hexdigest()[:20]}.so"
 
     def build() -> bool:
-        lib.parent.mkdir(parents=True, exist_ok=True)
         cwd = os.getcwd()
         try:
             with tempfile.TemporaryDirectory() as tmp:
@@ -293,9 +357,7 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, 
                 source = solver.generate_dependencies(f"{lib.stem}.c", CODEGEN_OPTIONS)
                 subprocess.run([compiler(), opt, "-shared", "-fPIC", source, "-o", "nlp.so", "-lm"],
                                check=True, capture_output=True)
-                partial = lib.with_suffix(f".{os.getpid()}.tmp")
-                shutil.copy("nlp.so", partial)
-                os.replace(partial, lib)
+                files.write_bytes(lib, Path("nlp.so").read_bytes(), PRIVATE_LIBRARY)
         finally:
             os.chdir(cwd)
         record_hash(lib)

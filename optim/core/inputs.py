@@ -21,7 +21,8 @@ from ...errors import InputError
 
 
 def real_array(what: str, values, names: Sequence[str] = ()) -> np.ndarray:
-    """``values`` as a float array, refusing complex values, text and objects.
+    """``values`` as a float array, refusing complex values, text (numeric strings such as
+    ``"1.5"`` included: never silently converted) and objects.
 
     Parameters
     ----------
@@ -41,11 +42,14 @@ def real_array(what: str, values, names: Sequence[str] = ()) -> np.ndarray:
     if np.iscomplexobj(raw):
         raise InputError(f"{what}: complex values are not allowed (give real numbers for {', '.join(names) or 'it'})")
     if raw.dtype.kind not in "biuf":
+        shown = np.asarray(values).ravel()[:4].tolist()
+        if raw.dtype.kind in "USV" or (raw.dtype.kind == "O" and any(isinstance(v, (str, bytes)) for v in raw.ravel())):
+            raise InputError(f"{what}: expected real numbers for {', '.join(names) or 'it'}, got text {shown} "
+                             "(text is never converted to numbers)")
         try:
             raw = raw.astype(float)
         except (TypeError, ValueError):
-            raise InputError(f"{what}: expected real numbers for {', '.join(names) or 'it'}, "
-                             f"got {np.asarray(values).ravel()[:4].tolist()}") from None
+            raise InputError(f"{what}: expected real numbers for {', '.join(names) or 'it'}, got {shown}") from None
     return raw.astype(float, copy=False)
 
 

@@ -18,7 +18,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ...errors import InputError
+from ...errors import DamagedFileError, InputError
 from ...failures import Failure
 from .inputs import check_parameters, real_array
 
@@ -326,6 +326,8 @@ class ModelFailure(int):
 def _finite_float(what: str, v) -> float:
     if isinstance(v, (complex, np.complexfloating)):
         raise InputError(f"{what} must be a real number, got {v!r}")
+    if isinstance(v, (str, bytes)):
+        raise InputError(f"{what} must be a number, got the text {v!r} (text is not converted)")
     try:
         f = float(v)
     except (TypeError, ValueError):
@@ -444,6 +446,22 @@ def import_file(path, reuse: bool = False):
     return module
 
 
+def _check_recorded(path) -> None:
+    """A generated module the compile cache wrote (a ``.sha256`` beside it) is imported only when
+    it is the user's own file and whole; DamagedFileError (or UnsafeFileError) naming it
+    otherwise.  A module the user generated elsewhere (``stepmap codegen --out``) has no record."""
+    from ...files import hash_path, recorded_hash_problem
+    from .compile import check_cached
+
+    if not hash_path(path).exists():
+        return
+    for f in (path, hash_path(path)):
+        check_cached(f)
+    problem = recorded_hash_problem(path)
+    if problem is not None:
+        raise DamagedFileError(path, f"{problem}; delete it (loading its model again rewrites it)")
+
+
 def generated_model(model, **options: str) -> GeneratedModel:
     """Turn ``model`` into a :class:`GeneratedModel`.
 
@@ -476,6 +494,7 @@ def generated_model(model, **options: str) -> GeneratedModel:
 
             if not Path(model).is_file():
                 raise InputError(f"model: {model!r} is not a file (expected a generated module's .py)")
+            _check_recorded(Path(model))
             return GeneratedModel.from_module(import_file(Path(model), reuse=True))
         return builtin_model(model, **options)
     if options:
