@@ -34,17 +34,60 @@ import numpy as np
 from ...errors import InputError
 from .energy_switch import TIE_RTOL, EnergySwitch
 from ..core.lyapunov import QuadraticLyapunov
-from ..core.model import GeneratedModel, generated_model
+from ..core.model import GeneratedModel, builtin_model, generated_model, model_names
 from ..learning.neural import MLP, generate_c, n_params, train_mlp
 from ..infra.store import load_table, save_table
 
 POLICY_KINDS = ("linear", "quadratic", "network")
 
 
+def policy_model(reference: str, options: dict, formulation_hash: str | None, model=None,
+                 what: str = "policy") -> GeneratedModel:
+    """The model a table or a saved policy was made with, resolved without importing code a data
+    file names: ``model`` if the caller passes one, else the built-in model ``reference``.
+
+    Parameters
+    ----------
+    reference : str
+        The model as the file records it (a built-in name, or the path of a generated module).
+    options : dict
+        The built-in variant's options.
+    formulation_hash : str or None
+        The formulation hash the file records (None: a file from before it was recorded).
+    model : optional
+        The model passed by the caller (from ``stepmap.load_model``, a step map, a built-in name).
+    what : str
+        The file or table, for messages.
+
+    Returns
+    -------
+    GeneratedModel
+
+    Raises
+    ------
+    InputError
+        The file names a model that is not built-in and none is passed, or the model's
+        formulation hash is not the recorded one.
+    """
+    if model is not None:
+        m = generated_model(model)
+    elif isinstance(reference, str) and reference in model_names():
+        m = builtin_model(reference, **options)
+    else:
+        raise InputError(f"{what}: its model {reference!r} is not a built-in model, and a data file never names "
+                         "code to import: pass model=stepmap.load_model(...), the model it was made with")
+    if formulation_hash is not None and m.formulation_hash != formulation_hash:
+        raise InputError(f"{what}: made with a model {m.name!r} of formulation hash {formulation_hash[:12]}, "
+                         f"the {'model given' if model is not None else 'built-in model'} has "
+                         f"{m.formulation_hash[:12]}: pass the model it was made with")
+    return m
+
+
 @dataclass(frozen=True)
 class PolicyContext:
-    """What every policy of one fixed point shares: the model, x*, S (for V), the parameters,
-    the control bounds (clipping) and the energy switch."""
+    """What every policy of one fixed point shares: the model (its reference, options and
+    formulation hash, and the loaded model), x*, S (for V), the parameters, the control bounds
+    (clipping) and the energy switch."""
 
     model: str
     module: str
@@ -57,10 +100,14 @@ class PolicyContext:
     state_names: tuple[str, ...]
     control_names: tuple[str, ...]
     energy_switch: bool = True
+    formulation_hash: str | None = None
+    generated: GeneratedModel | None = field(default=None, repr=False, compare=False)
 
     @classmethod
-    def from_table(cls, table) -> "PolicyContext":
-        """From a :class:`~stepmap.optim.control.tabulation.Tabulation` of one fixed point."""
+    def from_table(cls, table, model=None) -> "PolicyContext":
+        """From a :class:`~stepmap.optim.control.tabulation.Tabulation` of one fixed point; its
+        model is ``model``, else the table's own (:attr:`Tabulation.model`), else the built-in
+        model the table names (:func:`policy_model`)."""
         fps = table.fixed_points()
         if len(fps) != 1:
             raise InputError(f"table: a policy is fitted around one fixed point; the table has {len(fps)} "
@@ -69,16 +116,19 @@ class PolicyContext:
         spec = meta["spec"]
         options = dict(spec.get("options", ()))
         reference = spec.get("model", meta["model"])
-        m = generated_model(reference, **options)
+        m = policy_model(reference, options, meta.get("formulation_hash"),
+                         model if model is not None else getattr(table, "model", None), "table")
         b = meta["bounds"]["controls"]
         return cls(reference, m.module, options, np.array(fps[0]), np.asarray(meta["S"], dtype=float),
                    m.parameter_vector(dict(spec.get("parameters", ()))),
                    np.array([b[n][0] for n in m.control_names], dtype=float),
                    np.array([b[n][1] for n in m.control_names], dtype=float), m.state_names, m.control_names,
-                   bool(spec.get("energy_switch", True)))
+                   bool(spec.get("energy_switch", True)), m.formulation_hash, m)
 
     def load_model(self) -> GeneratedModel:
-        return generated_model(self.model, **self.options)
+        if self.generated is not None:
+            return self.generated
+        return policy_model(self.model, self.options, self.formulation_hash)
 
     def switch(self) -> EnergySwitch | None:
         """The energy switch of the table's fixed point, or None when it was tabulated without."""
@@ -94,14 +144,18 @@ class PolicyContext:
         return {"model": self.model, "module": self.module, "options": self.options, "x_star": self.x_star.tolist(),
                 "S": self.S.tolist(), "parameters": dict(zip(self.load_model().parameter_names, self.parameters.tolist())),
                 "lower": self.lower.tolist(), "upper": self.upper.tolist(), "state_names": list(self.state_names),
-                "control_names": list(self.control_names), "energy_switch": self.energy_switch}
+                "control_names": list(self.control_names), "energy_switch": self.energy_switch,
+                "formulation_hash": self.formulation_hash}
 
     @classmethod
-    def from_json(cls, d: dict) -> "PolicyContext":
-        m = generated_model(d["model"], **d.get("options", {}))
+    def from_json(cls, d: dict, model=None, what: str = "policy") -> "PolicyContext":
+        """From :meth:`as_json`; the model is ``model`` or the built-in one ``d`` names
+        (:func:`policy_model`: a data file never names code to import)."""
+        m = policy_model(d["model"], d.get("options", {}), d.get("formulation_hash"), model, what)
         return cls(d["model"], m.module, dict(d.get("options", {})), np.array(d["x_star"]), np.array(d["S"]),
                    m.parameter_vector(d["parameters"]), np.array(d["lower"]), np.array(d["upper"]),
-                   tuple(d["state_names"]), tuple(d["control_names"]), bool(d.get("energy_switch", True)))
+                   tuple(d["state_names"]), tuple(d["control_names"]), bool(d.get("energy_switch", True)),
+                   m.formulation_hash, m)
 
 
 class Policy:
@@ -281,12 +335,36 @@ class NetworkPolicy(Policy):
         return {"nets": {name: net.describe() for name, net in zip(self.context.control_names, self.nets)}}
 
 
-def load_policy(path) -> Policy:
-    """A policy saved with :meth:`Policy.save`."""
+def load_policy(path, model=None) -> Policy:
+    """A policy saved with :meth:`Policy.save`; loading it never imports code.
+
+    Parameters
+    ----------
+    path : path-like
+        The policy's name (``.npz`` + ``.json``).
+    model : optional
+        The model it was fitted for (from ``stepmap.load_model``); needed unless the policy's
+        model is built-in.  Its formulation hash must be the one the policy records.
+
+    Returns
+    -------
+    Policy
+
+    Raises
+    ------
+    InputError
+        Not a saved policy; a model that is not built-in and not passed; a model whose
+        formulation hash differs from the recorded one.
+
+    Examples
+    --------
+    >>> policy = load_policy("out/policy_linear")                  # doctest: +SKIP
+    >>> policy = load_policy("out/walker_policy", model=stepmap.load_model("walker.py"))  # doctest: +SKIP
+    """
     arrays, meta = load_table(Path(path))
     if meta.get("what") != "stepmap policy":
         raise InputError(f"path: {path} is not a saved stepmap policy")
-    ctx = PolicyContext.from_json(meta["context"])
+    ctx = PolicyContext.from_json(meta["context"], model, what=str(path))
     if meta["kind"] in ("linear", "quadratic"):
         return PolynomialPolicy(ctx, int(meta["degree"]), arrays["coef"], meta.get("fit"))
     nets = [MLP.from_arrays(arrays, meta["nets"][n], f"{n}_") for n in ctx.control_names]
@@ -340,11 +418,12 @@ def _lstsq(A, y, lo: float, hi: float, force: bool) -> tuple[np.ndarray, str]:
     return np.asarray(v.value, dtype=float), f"cvxpy ({prob.status})"
 
 
-def fit_polynomial_policy(table, degree: int) -> PolynomialPolicy:
-    """Linear (1) or quadratic (2) policy by least squares on a one-fixed-point table."""
+def fit_polynomial_policy(table, degree: int, model=None) -> PolynomialPolicy:
+    """Linear (1) or quadratic (2) policy by least squares on a one-fixed-point table (``model``:
+    see :func:`fit_policy`)."""
     if degree not in (1, 2):
         raise InputError(f"degree must be 1 (linear) or 2 (quadratic), got {degree}")
-    ctx = PolicyContext.from_table(table)
+    ctx = PolicyContext.from_table(table, model)
     sw = ctx.switch()
     rows = _training_rows(table, ctx, sw)
     Phi = features(rows.X - ctx.x_star, degree)
@@ -364,9 +443,11 @@ def fit_polynomial_policy(table, degree: int) -> PolynomialPolicy:
     return PolynomialPolicy(ctx, degree, coef, info)
 
 
-def fit_network_policy(table, hidden=(12,), seed: int = 0, restarts: int = 3, l2: float = 1e-6) -> NetworkPolicy:
-    """One MLP per control, trained by Levenberg-Marquardt (thesis 4.4.3.3) on the same rows."""
-    ctx = PolicyContext.from_table(table)
+def fit_network_policy(table, hidden=(12,), seed: int = 0, restarts: int = 3, l2: float = 1e-6,
+                       model=None) -> NetworkPolicy:
+    """One MLP per control, trained by Levenberg-Marquardt (thesis 4.4.3.3) on the same rows
+    (``model``: see :func:`fit_policy`)."""
+    ctx = PolicyContext.from_table(table, model)
     sw = ctx.switch()
     rows = _training_rows(table, ctx, sw)
     nets, info = [], {}
@@ -384,7 +465,7 @@ def fit_network_policy(table, hidden=(12,), seed: int = 0, restarts: int = 3, l2
     return NetworkPolicy(ctx, nets, info)
 
 
-def fit_policy(table, kind: str, **kw) -> Policy:
+def fit_policy(table, kind: str, model=None, **kw) -> Policy:
     """Fit a control policy to an OCLF tabulation of one fixed point (4.4.3.1-4.4.3.3).
 
     With the table's energy switch (the module doc) each force is fitted on the rows of its side
@@ -397,6 +478,11 @@ def fit_policy(table, kind: str, **kw) -> Policy:
     kind : {"linear", "quadratic", "network"}
         Linear (4.4.3.1) or quadratic (4.4.3.2) in x - x* by least squares, or one MLP per
         control trained by Levenberg-Marquardt (4.4.3.3).
+    model : optional
+        The model the table was tabulated with; default the table's own (a table from
+        :func:`tabulate` keeps it), else the built-in model its metadata names.  A table's
+        metadata never names code to import, and the model's formulation hash must be the
+        table's.
     **kw
         For ``"network"`` only, passed to :func:`fit_network_policy`: ``hidden``, ``seed``,
         ``restarts``, ``l2`` (see :func:`train_mlp`); refused for the polynomial kinds.
@@ -410,16 +496,17 @@ def fit_policy(table, kind: str, **kw) -> Policy:
     ------
     ValueError
         An unknown ``kind``; keyword arguments with a polynomial kind; a table of several fixed points or without solved rows; fewer
-        training rows than coefficients.
+        training rows than coefficients; a table whose model is neither passed, kept nor built-in, or whose
+        formulation hash differs from the model's.
     """
     if kw and kind in ("linear", "quadratic"):
         raise InputError(f"fit_policy: {', '.join(sorted(kw))} apply to kind='network' only, not {kind!r}")
     if kind == "linear":
-        return fit_polynomial_policy(table, 1)
+        return fit_polynomial_policy(table, 1, model)
     if kind == "quadratic":
-        return fit_polynomial_policy(table, 2)
+        return fit_polynomial_policy(table, 2, model)
     if kind == "network":
-        return fit_network_policy(table, **kw)
+        return fit_network_policy(table, model=model, **kw)
     raise InputError(f"kind must be one of {POLICY_KINDS}, got {kind!r}")
 
 
@@ -498,6 +585,6 @@ def verify(policy: Policy, states) -> Verification:
     return Verification(policy.kind, X, U, np.asarray(ly(X)), Vn, r.failure)
 
 
-__all__ = ["Policy", "PolicyContext", "PolynomialPolicy", "NetworkPolicy", "POLICY_KINDS", "fit_polynomial_policy",
+__all__ = ["policy_model", "Policy", "PolicyContext", "PolynomialPolicy", "NetworkPolicy", "POLICY_KINDS", "fit_polynomial_policy",
            "fit_network_policy", "fit_policy", "load_policy", "features", "feature_names", "Verification", "verify",
            "verification_states", "VERIFY_BINS"]

@@ -35,7 +35,7 @@ from ...errors import InputError
 from ... import __version__
 from ...status import Status
 from ..core.lyapunov import QuadraticLyapunov
-from ..core.model import GeneratedModel
+from ..core.model import GeneratedModel, generated_model
 from .oclf import OCLF, OCLFProblem, OCLFSolution
 from ..infra.parallel import executor as make_executor
 from ..infra.store import job_key, load_table, run_chunked, save_table
@@ -181,10 +181,13 @@ def _solve_chunk(problem: OCLFProblem, items: Sequence) -> dict[str, np.ndarray]
 @dataclass(frozen=True)
 class Tabulation:
     """The tabulated OCLF solutions: ``columns`` (name -> 1-D array, one row per sample) and
-    ``metadata`` (model, formulation hash, spec, samples, version, status counts)."""
+    ``metadata`` (model, formulation hash, spec, samples, version, status counts); ``model`` is
+    the model it was tabulated with, in memory only (None for a table loaded from a file: the
+    file names its model, and a data file never names code to import)."""
 
     columns: dict = field(repr=False)
     metadata: dict
+    model: GeneratedModel | None = field(default=None, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.columns["status"])
@@ -228,7 +231,7 @@ class Tabulation:
 
     def take(self, rows) -> "Tabulation":
         rows = np.asarray(rows)
-        return Tabulation({k: v[rows] for k, v in self.columns.items()}, dict(self.metadata))
+        return Tabulation({k: v[rows] for k, v in self.columns.items()}, dict(self.metadata), self.model)
 
     def at(self, fixed_point) -> "Tabulation":
         """The rows of one fixed point."""
@@ -262,10 +265,30 @@ class Tabulation:
         return save_table(Path(path), self.columns, self.metadata)
 
     @classmethod
-    def load(cls, path) -> "Tabulation":
+    def load(cls, path, model=None) -> "Tabulation":
+        """A table written by :meth:`save` (checksums verified).
+
+        Parameters
+        ----------
+        path : path-like
+            The table's name.
+        model : optional
+            The model it was tabulated with (from ``stepmap.load_model``), kept as :attr:`model`;
+            its formulation hash must be the table's.
+
+        Returns
+        -------
+        Tabulation
+        """
         columns, meta = load_table(Path(path))
         meta.pop("columns", None)
-        return cls(columns, meta)
+        if model is not None:
+            model = generated_model(model)
+            if model.formulation_hash != meta.get("formulation_hash"):
+                raise InputError(f"model: {path} was tabulated with a model of formulation hash "
+                                 f"{str(meta.get('formulation_hash'))[:12]}, the model given has "
+                                 f"{model.formulation_hash[:12]}")
+        return cls(columns, meta, model)
 
 
 def tabulate(problem: OCLFProblem, samples: Samples, directory=None, workers: int | None = None, scheduler=None,
@@ -343,7 +366,7 @@ def tabulate(problem: OCLFProblem, samples: Samples, directory=None, workers: in
             "state_names": list(model.state_names), "control_names": list(model.control_names),
             "version": __version__, "job_key": job_key(job), "chunk_size": int(chunk_size),
             "executor": getattr(ex, "name", "?"), "seconds": time.perf_counter() - t0}
-    tab = Tabulation(cols, meta)
+    tab = Tabulation(cols, meta, model)
     tab.metadata["status_counts"] = tab.status_counts()
     return tab
 
