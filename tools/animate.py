@@ -19,6 +19,7 @@ here: the motions come from :func:`stepmap.optim.core.trajectory.trajectory`.
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -414,22 +415,23 @@ def _vector(text: str | None, what: str, n: int = 2):
 
 
 def cmd_animate(args) -> int:
-    from .cli import _options, _pairs
+    from .cli import _non_negative, _pairs, _step_map
 
     out = output_path(args.out)
     if args.steps < 1:
         raise InputError(f"--steps must be >= 1, got {args.steps}")
+    if not (math.isfinite(args.fps) and args.fps > 0):
+        raise InputError(f"--fps must be a positive number of frames per second, got {args.fps}")
+    _non_negative("--seed", args.seed)
     _count(args.frames)
     if args.show == "funnel":
         return _funnel(args, out)
     if args.show == "stepping-stones":
         return _stones(args, out)
-    from ..models import load_model
     from ..optim.core.limit_cycle import fixed_point
-    from ..optim.core.step_map import step_map
     from ..optim.core.trajectory import trajectory
 
-    F = step_map(load_model(args.model, **_options(args.option)))
+    F = _step_map(args)
     m = F.model
     if args.view == "drawing" and m.meta.get("drawing") is None:
         raise InputError(f"--view drawing: model {m.name!r} declares no drawing (ModelBuilder.draw); use --view phase")

@@ -15,9 +15,12 @@
 MODEL is a built-in name, a user's file ``path/to/model.py[:build]`` or a module ``pkg.mod[:build]``
 (the function returns the frozen ``stepmap.symbolic`` model; see ``stepmap.load_model``).
 
-A user error (an unknown name, NaN, a wrong count, a value out of range, a missing or unreadable
-input file, an output folder that is missing or unwritable, a malformed CSV) exits with code 2 and
-one line naming the argument: it is a :class:`~stepmap.errors.InputError`.  Anything else is an
+A user error (an unknown name, NaN, a wrong count, a value out of range, a name given twice, a
+missing or unreadable input file, an output folder that is missing or unwritable, a malformed CSV)
+exits with code 2 and one line naming the argument: it is a :class:`~stepmap.errors.InputError`.
+So does the environment's fault (a full disk, a read-only or forbidden folder, a compile cache
+another user could write to: :func:`~stepmap.errors.environment_error`, naming the path).  Ctrl-C
+exits 130 and SIGTERM 143, with one line and the worker processes ended.  Anything else is an
 internal error: exit 1 with the traceback and a request to report it.  ``--json`` prints strict
 JSON (``null`` for a missing or non-finite number); output files are written atomically.
 """
@@ -28,44 +31,61 @@ import argparse
 import csv
 import math
 import os
+import signal
 import sys
+import threading
 import traceback
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Iterator, Sequence
 
 from ..errors import InputError
 
 EXIT_USAGE = 2
 EXIT_INTERNAL = 1
+EXIT_INTERRUPTED = 130       # 128 + SIGINT, as a shell reports Ctrl-C
+EXIT_TERMINATED = 143        # 128 + SIGTERM
 
 
 class UsageError(InputError):
     """A command-line argument that cannot be used (exit 2)."""
 
 
-def _pairs(items: Sequence[str] | None, what: str) -> dict[str, float]:
-    out: dict[str, float] = {}
+def _assignments(items: Sequence[str] | None, what: str, form: str = "NAME=VALUE") -> dict[str, str]:
+    """``NAME=VALUE`` items by name (names stripped); a name given twice is refused, as a
+    duplicate CSV column is (the last value silently won)."""
+    out: dict[str, str] = {}
     for item in items or ():
         if "=" not in item:
-            raise UsageError(f"--{what} expects NAME=VALUE, got {item!r}")
+            raise UsageError(f"--{what} expects {form}, got {item!r}")
         name, value = item.split("=", 1)
+        name = name.strip()
+        if name in out:
+            raise UsageError(f"--{what}: {name} is given twice ({name}={out[name]} and {name}={value}); give it once")
+        out[name] = value
+    return out
+
+
+def _pairs(items: Sequence[str] | None, what: str) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for name, value in _assignments(items, what).items():
         try:
-            out[name.strip()] = float(value)
+            out[name] = float(value)
         except ValueError:
             raise UsageError(f"--{what} {name}: {value!r} is not a number") from None
     return out
 
 
 def _options(items: Sequence[str] | None) -> dict[str, str]:
-    out = {}
-    for item in items or ():
-        if "=" not in item:
-            raise UsageError(f"--option expects NAME=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        out[k] = v
-    return out
+    return _assignments(items, "option")
+
+
+def _non_negative(what: str, value: int) -> int:
+    """``value`` if it is >= 0 (a seed), else UsageError naming ``what``."""
+    if value < 0:
+        raise UsageError(f"{what} must be >= 0, got {value}")
+    return value
 
 
 #: where ``--json`` writes its document while every other print goes to standard error
@@ -132,10 +152,13 @@ def _output_folder(path: Path, what: str) -> Path:
     return path
 
 
+#: rows of an input CSV read, stepped and written at a time (memory does not grow with the file)
+CSV_BATCH_ROWS = 16384
+
+
 @dataclass(frozen=True)
-class CsvTable:
-    """A CSV file's header (names stripped of whitespace and a UTF-8 BOM) and its rows (cells
-    stripped), each row with its line number in the file."""
+class CsvBatch:
+    """Consecutive rows of a CSV file (cells stripped), each with its line number in the file."""
 
     path: Path
     header: tuple[str, ...]
@@ -162,41 +185,68 @@ class CsvTable:
         return out
 
 
-def read_csv(path: Path, what: str = "--input") -> CsvTable:
-    """Read a CSV of numbers with a header; refuses (UsageError naming the file, the column and
-    the line) a missing or unreadable file, a folder, an empty or unnamed or duplicate column
-    name, and a row whose field count differs from the header's."""
+@dataclass(frozen=True)
+class CsvInput:
+    """A CSV file of numbers with a header (names stripped of whitespace and a UTF-8 BOM), read
+    in :class:`CsvBatch` es (:meth:`batches`) while it is open (:func:`open_csv`)."""
+
+    path: Path
+    header: tuple[str, ...]
+    records: Iterator[tuple[list[str], int]] = field(repr=False)
+    what: str = "--input"
+
+    def batches(self, size: int = CSV_BATCH_ROWS) -> Iterator[CsvBatch]:
+        """The rows, ``size`` at a time (blank lines skipped); UsageError naming the line whose
+        field count differs from the header's, and for a file without rows."""
+        rows, lines, n = [], [], 0
+        for r, line in self.records:
+            if len(r) != len(self.header):
+                raise UsageError(f"{self.what} {self.path}: line {line} has {len(r)} fields, the header has "
+                                 f"{len(self.header)}")
+            rows.append(tuple(c.strip() for c in r))
+            lines.append(line)
+            if len(rows) == size:
+                yield CsvBatch(self.path, self.header, tuple(rows), tuple(lines))
+                n += len(rows)
+                rows, lines = [], []
+        if rows:
+            yield CsvBatch(self.path, self.header, tuple(rows), tuple(lines))
+        elif n == 0:
+            raise UsageError(f"{self.what} {self.path}: no rows")
+
+
+@contextmanager
+def open_csv(path: Path, what: str = "--input") -> Iterator[CsvInput]:
+    """Open a CSV of numbers with a header for reading row by row; refuses (UsageError naming the
+    file, the column and the line) a missing or unreadable file, a folder, an empty or unnamed or
+    duplicate column name, a malformed or non-UTF-8 line wherever it is, and a row whose field
+    count differs from the header's."""
     if path.is_dir():
         raise UsageError(f"{what} {path}: is a folder, not a CSV file")
     try:
         with path.open(newline="", encoding="utf-8-sig") as fh:
-            records = [(r, line) for r, line in _csv_records(fh) if any(c.strip() for c in r)]
-    except FileNotFoundError:
-        raise UsageError(f"{what} {path}: no such file") from None
+            records = (rec for rec in _csv_records(fh) if any(c.strip() for c in rec[0]))
+            first = next(records, None)
+            if first is None:
+                raise UsageError(f"{what} {path}: empty file (expected a header line)")
+            header = tuple(c.strip() for c in first[0])
+            for j, name in enumerate(header):
+                if not name:
+                    raise UsageError(f"{what} {path}: column {j + 1} of the header has no name")
+                if header.index(name) != j:
+                    raise UsageError(f"{what} {path}: column {name!r} appears twice (columns "
+                                     f"{header.index(name) + 1} and {j + 1})")
+            yield CsvInput(path, header, records, what)
     except UnicodeDecodeError:
         raise UsageError(f"{what} {path}: not UTF-8 text") from None
     except csv.Error as exc:
         raise UsageError(f"{what} {path}: malformed CSV ({exc})") from None
     except OSError as exc:
+        if exc.filename not in (None, str(path)):     # another file (the output): not a reading error
+            raise
+        if isinstance(exc, FileNotFoundError):
+            raise UsageError(f"{what} {path}: no such file") from None
         raise UsageError(f"{what} {path}: cannot read it ({exc.strerror or exc})") from None
-    if not records:
-        raise UsageError(f"{what} {path}: empty file (expected a header line)")
-    header = tuple(c.strip() for c in records[0][0])
-    for j, name in enumerate(header):
-        if not name:
-            raise UsageError(f"{what} {path}: column {j + 1} of the header has no name")
-        if header.index(name) != j:
-            raise UsageError(f"{what} {path}: column {name!r} appears twice (columns {header.index(name) + 1} "
-                             f"and {j + 1})")
-    rows, lines = [], []
-    for r, line in records[1:]:
-        if len(r) != len(header):
-            raise UsageError(f"{what} {path}: line {line} has {len(r)} fields, the header has {len(header)}")
-        rows.append(tuple(c.strip() for c in r))
-        lines.append(line)
-    if not rows:
-        raise UsageError(f"{what} {path}: no rows")
-    return CsvTable(path, header, tuple(rows), tuple(lines))
 
 
 def _csv_records(fh):
@@ -205,12 +255,22 @@ def _csv_records(fh):
     for record in reader:
         yield record, start
         start = reader.line_num + 1
+
+
 def _step_map(args):
-    """The step map of ``args.model`` (built-in, file or module) with ``--option``s."""
+    """The step map of ``args.model`` (built-in, file or module) with ``--option``s; a model that
+    takes long to build is named on stderr while it builds."""
     from ..models import load_model
     from ..optim.core.step_map import step_map
 
-    return step_map(load_model(args.model, **_options(args.option)))
+    from ..optim.core.model import model_names
+
+    options = _options(args.option)
+    if args.model in model_names():
+        return step_map(load_model(args.model, **options))
+    with _notice_if_slow(f"stepmap {args.command}: building the model {args.model}"):
+        model = load_model(args.model, **options)           # a user's build() may take long, or hang
+    return step_map(model)
 
 
 # -- subcommands ---------------------------------------------------------------------------
@@ -252,7 +312,8 @@ def _codegen_user(args) -> int:
         raise UsageError(f"codegen {args.source}: a user model needs --out DIR (the package's generated/ "
                          "holds built-in models only)")
     src = parse_source(args.source)
-    model = declaration(src)            # fails (exit 2) before any folder is created
+    with _notice_if_slow(f"stepmap codegen: building the model {args.source}"):
+        model = declaration(src)        # fails (exit 2) before any folder is created
     out = Path(args.out)
     if args.check:
         stale = codegen.check_model(model, out, src.label)
@@ -312,45 +373,57 @@ def cmd_step(args) -> int:
 
 
 def _step_csv(F, src: Path, dst: Path, params: dict) -> int:
-    import numpy as np
-
-    from ..optim.core.inputs import check_parameters
-    from ..optim.infra.store import atomic_file
+    """Step every row of the CSV ``src`` into ``dst``, :data:`CSV_BATCH_ROWS` rows at a time
+    (memory constant in the number of rows); ``dst`` appears whole (atomically) or not at all."""
+    from ..files import atomic_file
 
     m = F.model
-    table = read_csv(src)
-    cols = set(table.header)
-    need = set(m.state_names) | set(m.control_names)
-    missing = sorted(need - cols)
-    if missing:
-        raise UsageError(f"--input {src}: missing columns {missing} (states {m.state_names}, controls {m.control_names})")
-    unknown = sorted(cols - need - set(m.parameter_names))
-    if unknown:
-        raise UsageError(f"--input {src}: unknown columns {unknown}; allowed: states {m.state_names}, "
-                         f"controls {m.control_names}, parameters {m.parameter_names}")
-    X = np.array([table.column(k) for k in m.state_names]).T
-    U = np.array([table.column(k) for k in m.control_names]).T
     base = m.parameter_vector(params)
-    P = np.array([table.column(k, default=base[i]) if k in cols else [base[i]] * len(table.rows)
-                  for i, k in enumerate(m.parameter_names)]).T
-    try:
-        check_parameters(m.name, m.parameters, P, rows=[f"line {n}" for n in table.lines])
-    except InputError as exc:
-        raise UsageError(f"--input {src}: {exc}") from None
-    b = F.batch(X, U, P)
     replaced = dst.exists()
-    try:
-        with atomic_file(dst, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(list(table.header) + [f"next_{n}" for n in m.state_names] + ["failure"] + list(m.output_names))
-            for i, r in enumerate(table.rows):
+    n = failed = 0
+    with open_csv(src) as table, atomic_file(dst, "w", newline="") as fh:
+        cols = set(table.header)
+        need = set(m.state_names) | set(m.control_names)
+        missing = sorted(need - cols)
+        if missing:
+            raise UsageError(f"--input {src}: missing columns {missing} (states {m.state_names}, controls "
+                             f"{m.control_names})")
+        unknown = sorted(cols - need - set(m.parameter_names))
+        if unknown:
+            raise UsageError(f"--input {src}: unknown columns {unknown}; allowed: states {m.state_names}, "
+                             f"controls {m.control_names}, parameters {m.parameter_names}")
+        w = csv.writer(fh)
+        w.writerow(list(table.header) + [f"next_{name}" for name in m.state_names] + ["failure"]
+                   + list(m.output_names))
+        for batch in table.batches():
+            b = F.batch(*_batch_inputs(m, batch, base))
+            for i, r in enumerate(batch.rows):
                 fail = "" if b.failure[i] == 0 else m.failure(b.failure[i]).name
                 w.writerow(list(r) + [repr(float(v)) for v in b.next_state[i]] + [fail]
                            + [repr(float(v)) for v in b.outputs[i]])
-    except OSError as exc:
-        raise UsageError(f"--output {dst}: cannot write it ({exc.strerror or exc})") from None
-    print(f"{len(table.rows)} steps -> {dst} ({int((~b.ok).sum())} failed)" + (" (replaced the previous file)" if replaced else ""))
+            n += len(batch.rows)
+            failed += int((~b.ok).sum())
+    print(f"{n} steps -> {dst} ({failed} failed)" + (" (replaced the previous file)" if replaced else ""))
     return 0
+
+
+def _batch_inputs(m, batch: CsvBatch, base):
+    """The (X, U, P) arrays of a CSV batch: parameters from their columns where given (an empty
+    cell takes ``base``, the defaults overridden by ``--param``), range-checked per line."""
+    import numpy as np
+
+    from ..optim.core.inputs import check_parameters
+
+    cols = set(batch.header)
+    X = np.array([batch.column(k) for k in m.state_names]).T
+    U = np.array([batch.column(k) for k in m.control_names]).T
+    P = np.array([batch.column(k, default=base[i]) if k in cols else [base[i]] * len(batch.rows)
+                  for i, k in enumerate(m.parameter_names)]).T
+    try:
+        check_parameters(m.name, m.parameters, P, rows=[f"line {n}" for n in batch.lines])
+    except InputError as exc:
+        raise UsageError(f"--input {batch.path}: {exc}") from None
+    return X, U, P
 
 
 def _floats(text: str, what: str) -> list[float]:
@@ -370,10 +443,7 @@ def cmd_oclf(args) -> int:
         if set(d) != set(m.state_names):
             raise UsageError(f"--{what}: give {' '.join(n + '=V' for n in m.state_names)}")
     ranges = {}
-    for item in args.range or ():
-        if "=" not in item:
-            raise UsageError(f"--range expects NAME=LO,HI, got {item!r}")
-        name, text = item.split("=", 1)
+    for name, text in _assignments(args.range, "range", "NAME=LO,HI").items():
         lo_hi = _floats(text, "range")
         if len(lo_hi) != 2:
             raise UsageError(f"--range {name}: expected LO,HI, got {text!r}")
@@ -404,7 +474,8 @@ def cmd_reproduce(args) -> int:
         for name, t in sorted(load_targets().items()):
             print(f"{name:24s} {t.summary}")
         return 0
-    ctx = Context(out=_output_folder(Path(args.out), "--out"), quick=args.quick, seed=args.seed, workers=args.workers,
+    ctx = Context(out=_output_folder(Path(args.out), "--out"), quick=args.quick, seed=_non_negative("--seed", args.seed),
+                  workers=args.workers,
                   scheduler=args.scheduler, resume=args.resume)
     if args.name == "all":
         reports = run_all(ctx, render_only=args.render_only)
@@ -503,20 +574,95 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command: 0 on success, 2 and one line for a user error (:class:`InputError`), 1
-    with the traceback for anything else (a bug to report)."""
-    args = parser().parse_args(argv)
+class Terminated(BaseException):
+    """SIGTERM arrived: raised in the main thread so that the command unwinds as on Ctrl-C (its
+    worker processes ended, finished chunks kept)."""
+
+
+#: set when SIGTERM arrived during the command (its exception may surface as another one)
+_terminated = threading.Event()
+
+
+@contextmanager
+def _sigterm_unwinds():
+    """While a command runs, SIGTERM ends the local worker processes at once and raises
+    :class:`Terminated` in the main thread (where Python delivers signals), so that the command
+    unwinds as on Ctrl-C; the previous handler is restored after.  The workers are ended in the
+    handler itself because Python ignores an exception raised where it cannot propagate (a
+    weak-reference callback): the command then ends on the broken pool instead, and
+    :func:`main` still reports SIGTERM."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    import multiprocessing
+
+    def terminated(signum, frame):
+        _terminated.set()
+        for child in multiprocessing.active_children():
+            child.terminate()
+        raise Terminated()
+
+    _terminated.clear()
+    previous = signal.signal(signal.SIGTERM, terminated)
     try:
-        with _json_only_on_stdout(bool(getattr(args, "json", False))):
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+#: seconds a model may take to build before the command says what it is waiting for
+BUILD_NOTICE_SECONDS = 2.0
+
+
+@contextmanager
+def _notice_if_slow(text: str, seconds: float = BUILD_NOTICE_SECONDS):
+    """Print ``text`` on stderr once, if the block is still running after ``seconds`` (a user's
+    ``build()`` that hangs says what is being built; Ctrl-C stops it).  Silenced, as progress
+    is, by ``STEPMAP_PROGRESS=0``."""
+    from ..optim.infra.parallel import progress_enabled
+
+    if not progress_enabled():
+        yield
+        return
+    timer = threading.Timer(seconds, lambda: print(f"{text} (still running after {seconds:g} s; Ctrl-C stops it)",
+                                                   file=sys.stderr, flush=True))
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command: 0 on success; 2 and one line for a user error (:class:`InputError`) or
+    the environment's (:func:`~stepmap.errors.environment_error`: a full disk, a read-only or
+    forbidden folder); 130 on Ctrl-C and 143 on SIGTERM, one line each (finished chunks kept);
+    1 with the traceback for anything else (a bug to report)."""
+    from ..errors import environment_error
+
+    args = parser().parse_args(argv)
+    resume = " (finished chunks are kept: rerun with --resume)" if args.command == "reproduce" else ""
+    try:
+        with _sigterm_unwinds(), _json_only_on_stdout(bool(getattr(args, "json", False))):
             return args.func(args)
     except InputError as exc:
         print(f"stepmap {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"stepmap {args.command}: interrupted{resume}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except BrokenPipeError:        # the reader went away (`stepmap reproduce list | head`)
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except Exception:  # noqa: BLE001 -- the boundary: show the traceback, say it is our fault
+    except (Terminated, Exception) as exc:  # noqa: BLE001 -- the boundary: show the traceback, say it is our fault
+        if isinstance(exc, Terminated) or _terminated.is_set():
+            print(f"stepmap {args.command}: terminated (SIGTERM){resume}", file=sys.stderr)
+            return EXIT_TERMINATED
+        env = environment_error(exc)
+        if env is not None:
+            print(f"stepmap {args.command}: error: {' '.join(str(env).split())}", file=sys.stderr)
+            return EXIT_USAGE
         traceback.print_exc()
         print(f"stepmap {args.command}: internal error (not a problem with your input); please report it "
               "with the traceback above", file=sys.stderr)

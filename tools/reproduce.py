@@ -5,8 +5,10 @@ which calls library functions for the numbers and returns them as JSON-able data
 lists); ``@renders(name)`` registers ``render(data, ctx) -> Report``, which writes the PNG figures,
 CSV tables and the Markdown report (the thesis's values beside ours) into ``ctx.out`` from
 ``data`` alone, every sentence derived from it.  :func:`run_target` saves the data to
-``data.json`` atomically before rendering, and ``stepmap reproduce NAME --render-only`` renders
-again from that file without computing.  ``stepmap reproduce all`` runs every target and writes
+``data.json`` atomically, with a SHA-256 of its content checked on every read, before rendering,
+and ``stepmap reproduce NAME --render-only`` renders again from that file without computing.  A
+run owns its folder (:func:`stepmap.files.folder_lock`): a second run on it exits 2 naming the
+first one's PID.  ``stepmap reproduce all`` runs every target and writes
 one combined report.
 """
 
@@ -21,7 +23,8 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from ..errors import InputError
-from ..optim.infra.store import atomic_file, write_json, write_text
+from ..files import folder_lock
+from ..optim.infra.store import atomic_file, read_sealed_json, write_sealed_json, write_text
 
 #: modules whose import registers targets (one per experiment family)
 TARGET_MODULES = ("stepmap.tools.experiments.fixed_points", "stepmap.tools.experiments.peer_oclf",
@@ -151,17 +154,17 @@ def run_target(name: str, ctx: Context) -> Report:
     t = _lookup(name)
     out = Path(ctx.out) / name
     created = [d for d in (out, *out.parents) if not d.exists()]
-    out.mkdir(parents=True, exist_ok=True)
     sub = _sub_context(ctx, out)
-    t0 = time.perf_counter()
     try:
-        result = t.compute(sub)
+        with folder_lock(out):          # one run per folder: a second one is refused, nothing of this one lost
+            t0 = time.perf_counter()
+            result = t.compute(sub)
+            seconds = time.perf_counter() - t0
+            write_sealed_json(out / DATA_FILE, {"target": name, "seconds": seconds, "data": result})
+            return render_target(name, sub)
     except BaseException:
         _remove_empty(created)     # a failed run leaves no empty folder behind (checkpoints stay)
         raise
-    seconds = time.perf_counter() - t0
-    write_json(out / DATA_FILE, {"target": name, "seconds": seconds, "data": result})
-    return render_target(name, sub)
 
 
 def render_target(name: str, ctx: Context) -> Report:
@@ -178,20 +181,28 @@ def render_target(name: str, ctx: Context) -> Report:
     -------
     Report
         The report, with ``report.md`` and the figures written again.
+
+    Raises
+    ------
+    InputError
+        No ``data.json``; one that is not a saved result, or whose checksum does not match (a
+        changed or damaged file: :class:`~stepmap.errors.DamagedFileError`); the folder in use
+        by another run.
     """
     t = _lookup(name)
     path = Path(ctx.out) / DATA_FILE
     if not path.is_file():
         raise InputError(f"--render-only: no {DATA_FILE} in {ctx.out}; run `stepmap reproduce {name}` first")
-    try:
-        saved = json.loads(path.read_text())
-        data, seconds = saved["data"], float(saved["seconds"])
-    except (ValueError, KeyError, TypeError) as e:
-        raise InputError(f"--render-only: {path} is not a saved reproduce result ({e})") from None
-    report = t.render(data, ctx)
-    report.seconds = seconds
-    report.data = data
-    return _write_report(Path(ctx.out), report)
+    with folder_lock(ctx.out):
+        saved = read_sealed_json(path)
+        try:
+            data, seconds = saved["data"], float(saved["seconds"])
+        except (ValueError, KeyError, TypeError) as e:
+            raise InputError(f"--render-only: {path} is not a saved reproduce result ({e})") from None
+        report = t.render(data, ctx)
+        report.seconds = seconds
+        report.data = data
+        return _write_report(Path(ctx.out), report)
 
 
 def _write_report(out: Path, report: Report) -> Report:
@@ -212,14 +223,15 @@ def run_all(ctx: Context, render_only: bool = False) -> dict[str, Report]:
     """Every target (computed, or with ``render_only`` rendered from its saved data), then
     DIR/README.md linking their reports (figures shown inline)."""
     reports = {}
-    for name in sorted(load_targets()):
-        reports[name] = (render_target(name, _sub_context(ctx, Path(ctx.out) / name)) if render_only
-                         else run_target(name, ctx))
-    lines = ["# stepmap reproduce all" + (" (--quick)" if ctx.quick else ""), ""]
-    for name, r in reports.items():
-        lines += [f"## {r.title}", "", f"`stepmap reproduce {name}` ({r.seconds:.1f} s)", "",
-                  _relink(r.markdown, name), ""]
-    write_text(Path(ctx.out) / "README.md", "\n".join(lines) + "\n")
+    with folder_lock(ctx.out):
+        for name in sorted(load_targets()):
+            reports[name] = (render_target(name, _sub_context(ctx, Path(ctx.out) / name)) if render_only
+                             else run_target(name, ctx))
+        lines = ["# stepmap reproduce all" + (" (--quick)" if ctx.quick else ""), ""]
+        for name, r in reports.items():
+            lines += [f"## {r.title}", "", f"`stepmap reproduce {name}` ({r.seconds:.1f} s)", "",
+                      _relink(r.markdown, name), ""]
+        write_text(Path(ctx.out) / "README.md", "\n".join(lines) + "\n")
     return reports
 
 
