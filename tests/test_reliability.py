@@ -6,10 +6,12 @@ import json
 import logging
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import textwrap
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -199,7 +201,7 @@ def test_chunk_paths_are_absolute_before_tasks_leave(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     ex = Recording()
     run_chunked(squares, [1, 2, 3], "relative/out", SPEC, executor=ex, chunk_size=2)
-    assert all(task[2].is_absolute() for task in ex.items)
+    assert all(Path(task.path).is_absolute() for task in ex.items)
 
 
 def test_an_unreachable_scheduler_is_a_user_error():
@@ -408,8 +410,8 @@ def test_output_is_written_atomically(tmp_path, capsys, monkeypatch):
         return Writer()
 
     monkeypatch.setattr(csv_module, "writer", dying_writer)
-    with pytest.raises(KeyboardInterrupt):
-        main(["step", "hopper", "--input", str(src), "--output", str(dst)])
+    code, _, err = run(capsys, "step", "hopper", "--input", str(src), "--output", str(dst))
+    assert code == 130 and err.strip() == "stepmap step: interrupted"      # Ctrl-C: one line, no traceback
     assert dst.read_text() == "the previous result\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.csv", "o.csv"]
     monkeypatch.setattr(csv_module, "writer", real_writer)
@@ -479,3 +481,268 @@ def test_a_failed_command_creates_no_output_folder(tmp_path, capsys, monkeypatch
 def test_an_unwritable_out_folder_is_a_user_error(capsys):
     code, _, err = run(capsys, "reproduce", "fixed-points", "--out", "/proc/stepmap-out")
     assert code == 2 and "/proc" in err
+
+
+# -- 7. two runs at once, a chunk out of place, a damaged data.json or manifest (issue 30) -----------------------
+HOLDER = textwrap.dedent("""
+    import sys, time
+    import numpy as np
+    from stepmap.optim.infra.store import run_chunked
+
+    def slow(items):
+        time.sleep(0.2)
+        a = np.asarray(items, dtype=float)
+        return {"x": a, "y": np.sqrt(a) * np.pi}
+
+    if __name__ == "__main__":
+        out = run_chunked(slow, list(range(40)), sys.argv[1], {"job": "squares"}, chunk_size=2)
+        np.save(sys.argv[2], out["y"])
+""")
+
+
+def test_a_second_run_on_a_folder_is_refused_and_the_first_loses_nothing(tmp_path):
+    """The second run's start-up deleted the first one's chunks and temporary files, and the
+    first then failed with FileNotFoundError."""
+    folder, script = tmp_path / "job", tmp_path / "holder.py"
+    script.write_text(HOLDER)
+    first = subprocess.Popen([sys.executable, str(script), str(folder), str(tmp_path / "first.npy")],
+                             stderr=subprocess.PIPE, text=True, env={**os.environ, "STEPMAP_PROGRESS": "0"})
+    try:
+        for _ in range(600):
+            if len(list(folder.glob("chunk_*.npz"))) >= 2 or first.poll() is not None:
+                break
+            threading.Event().wait(0.1)
+        before = {p.name: p.stat().st_mtime_ns for p in folder.glob("chunk_*.npz")}
+        assert before and first.poll() is None, first.stderr.read() if first.poll() is not None else "no chunks"
+        with pytest.raises(InputError, match=rf"{folder}.* in use .*PID {first.pid}"):
+            run_chunked(squares, list(range(40)), folder, SPEC, chunk_size=2)
+        after = {p.name: p.stat().st_mtime_ns for p in folder.glob("chunk_*.npz")}
+        assert before.items() <= after.items()                   # nothing of the first run deleted or rewritten
+    finally:
+        assert first.wait(300) == 0, first.stderr.read()
+    np.testing.assert_array_equal(np.load(tmp_path / "first.npy"), np.sqrt(np.arange(40.0)) * np.pi)
+    # the folder is free again: the lock file went with the run that held it
+    assert not (folder / ".stepmap.lock").exists()
+    run_chunked(squares, list(range(40)), folder, SPEC, chunk_size=2, resume=True)
+
+
+MANIFEST_WRITER = textwrap.dedent("""
+    import sys
+    from pathlib import Path
+    from stepmap.symbolic import codegen
+
+    out, who = Path(sys.argv[1]), sys.argv[2]
+    for i in range(15):
+        codegen._write_manifest(out, [codegen.GeneratedModule(f"{who}_{i}", who, {}, f"hash{i}", 0.0)])
+""")
+
+
+def test_codegen_runs_into_one_folder_at_once_keep_every_model(tmp_path):
+    """Two `stepmap codegen --out G` at once left MANIFEST.json with one model (a read-modify-write
+    through a fixed temporary name)."""
+    script = tmp_path / "writer.py"
+    script.write_text(MANIFEST_WRITER)
+    out = tmp_path / "G"
+    out.mkdir()
+    procs = [subprocess.Popen([sys.executable, str(script), str(out), f"m{k}"], stderr=subprocess.PIPE, text=True)
+             for k in range(4)]
+    errors = [p.communicate()[1] for p in procs]
+    assert all(p.returncode == 0 for p in procs), errors
+    models = json.loads((out / "MANIFEST.json").read_text())["models"]
+    assert sorted(models) == sorted(f"m{k}_{i}" for k in range(4) for i in range(15))
+    assert sorted(p.name for p in out.iterdir()) == ["MANIFEST.json"]        # no temporary or lock file left
+
+
+def test_a_chunk_at_another_index_is_recomputed(tmp_path, caplog):
+    """A valid chunk of the same job at another index was accepted (its rows in the wrong place)."""
+    folder = tmp_path / "job"
+    fresh = run_chunked(squares, list(range(10)), folder, SPEC, chunk_size=3)
+    (folder / "chunk_00002.npz").write_bytes((folder / "chunk_00001.npz").read_bytes())
+    with caplog.at_level(logging.WARNING):
+        resumed = run_chunked(squares, list(range(10)), folder, SPEC, chunk_size=3, resume=True)
+    assert "chunk_00002.npz" in caplog.text and "chunk 1 of size 3" in caplog.text
+    for k in fresh:
+        assert resumed[k].tobytes() == fresh[k].tobytes()
+
+
+def test_a_resume_with_another_chunk_size_gives_every_row(tmp_path, caplog):
+    """A resume with another chunk size returned 70 rows for 100 items."""
+    folder = tmp_path / "job"
+    run_chunked(squares, list(range(100)), folder, SPEC, chunk_size=10)
+    with caplog.at_level(logging.WARNING):
+        resumed = run_chunked(squares, list(range(100)), folder, SPEC, chunk_size=7, resume=True)
+    assert "another chunking" in caplog.text
+    np.testing.assert_array_equal(resumed["x"], np.arange(100.0))
+
+
+def _probe_target(monkeypatch, compute=None):
+    from stepmap.tools import reproduce
+
+    def render(data, ctx):
+        return reproduce.Report("probe", "probe", f"mean {sum(data['values']) / len(data['values'])}", data)
+
+    reproduce.load_targets()
+    monkeypatch.setitem(reproduce.REGISTRY, "probe", reproduce.Target(
+        "probe", "test", compute or (lambda ctx: {"values": [1.25, 2.5, 3.75]}), render))
+
+
+def test_a_changed_data_json_is_named_not_rendered(tmp_path, capsys, monkeypatch):
+    """One digit changed in data.json and --render-only rendered it."""
+    _probe_target(monkeypatch)
+    assert run(capsys, "reproduce", "probe", "--out", str(tmp_path))[0] == 0
+    data = tmp_path / "probe" / "data.json"
+    assert run(capsys, "reproduce", "probe", "--render-only", "--out", str(tmp_path))[0] == 0
+    data.write_text(data.read_text().replace("2.5", "2.6"))
+    code, _, err = run(capsys, "reproduce", "probe", "--render-only", "--out", str(tmp_path))
+    assert code == 2 and str(data) in err and "checksum" in err and len(err.strip().splitlines()) == 1
+    assert "mean 2.5" in (tmp_path / "probe" / "report.md").read_text()
+
+
+def test_a_second_reproduce_on_its_folder_exits_2_naming_the_first(tmp_path, capsys, monkeypatch):
+    """The same through the command: while another run holds the target's folder, a second
+    `stepmap reproduce` exits 2 naming it and the first's PID, and touches nothing of it."""
+    _probe_target(monkeypatch)
+    folder, script = tmp_path / "probe", tmp_path / "holder.py"
+    script.write_text(HOLDER)
+    first = subprocess.Popen([sys.executable, str(script), str(folder), str(tmp_path / "first.npy")],
+                             stderr=subprocess.PIPE, text=True, env={**os.environ, "STEPMAP_PROGRESS": "0"})
+    try:
+        for _ in range(600):
+            if list(folder.glob("chunk_*.npz")) or first.poll() is not None:
+                break
+            threading.Event().wait(0.1)
+        before = {p.name: p.stat().st_mtime_ns for p in folder.glob("chunk_*.npz")}
+        assert before and first.poll() is None, "the holder ended before the test"
+        code, _, err = run(capsys, "reproduce", "probe", "--out", str(tmp_path))
+        assert code == 2 and f"{folder} is in use" in err and f"PID {first.pid}" in err, err
+        assert not (folder / "data.json").exists()
+        assert before.items() <= {p.name: p.stat().st_mtime_ns for p in folder.glob("chunk_*.npz")}.items()
+    finally:
+        assert first.wait(300) == 0, first.stderr.read()
+
+
+def test_an_invalid_manifest_is_named(tmp_path, capsys):
+    """--check suggested a command that then crashed without naming MANIFEST.json."""
+    model = Path(__file__).resolve().parent.parent / "examples" / "models" / "rimless_wheel.py"
+    out = tmp_path / "G"
+    out.mkdir()
+    (out / "MANIFEST.json").write_text('{"models": {"rimless_wheel": ')
+    for extra in (["--check"], []):
+        code, _, err = run(capsys, "codegen", str(model), "--out", str(out), *extra)
+        assert code == 2 and str(out / "MANIFEST.json") in err and "remove it" in err, (extra, err)
+        assert len(err.strip().splitlines()) == 1
+
+
+# -- 8. input the command and the API took without a word (issue 30) ----------------------------------------------
+DUPLICATED = [
+    ["step", "hopper", "--state", "xdot=5", "y=1.3", "xdot=4"],
+    ["step", "hopper", "--state", "xdot=5", "y=1.3", "--param", "k=20000", "k=21000"],
+    ["step", "hopper", "--state", "xdot=5", "y=1.3", "--control", "theta=0.3", " theta=0.35"],
+    ["step", "hopper", "--state", "xdot=5", "y=1.3", "--option", "switch=ldot", "switch=length"],
+    ["oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "y=1.4", "--state", "xdot=4.2", "y=1.48"],
+    ["oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48", "--range", "Pb=0,1",
+     "Pb=0,2"],
+]
+
+
+@pytest.mark.parametrize("argv", DUPLICATED, ids=lambda a: " ".join(a[2:]))
+def test_a_name_given_twice_is_refused(capsys, argv):
+    """Duplicate keys in --state, --fixed, --option silently took the last value."""
+    code, _, err = run(capsys, *argv)
+    assert code == 2 and "given twice" in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("argv, said", [
+    (["step", "", "--state", "xdot=5"], "empty name"),
+    (["reproduce", "fixed-points", "--seed", "-1"], "--seed must be >= 0"),
+    (["animate", "hopper", "--fps", "0", "--out", "never.gif"], "--fps must be a positive number"),
+    (["animate", "hopper", "--seed", "-3", "--out", "never.gif"], "--seed must be >= 0"),
+])
+def test_arguments_that_ended_in_a_traceback_are_refused(tmp_path, capsys, monkeypatch, argv, said):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run(capsys, *argv, *(["--out", str(tmp_path / "never")] if argv[0] == "reproduce" else []))
+    assert code == 2 and said in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("name", ["my walker", "wälker", "2walker", "walker-1"])
+def test_a_model_name_that_is_not_an_ascii_identifier_is_refused_at_freeze(name):
+    """It passed freeze and failed inside CasADi."""
+    from stepmap.symbolic.model import ModelError
+    from toy_models import kicked_ball_declaration
+
+    with pytest.raises(ModelError, match="ASCII identifier"):
+        kicked_ball_declaration(name).builder.freeze()
+
+
+BUILDS = {
+    "exit": "import sys\n\ndef build():\n    sys.exit(0)\n",
+    "exit at import": "import sys\nsys.exit(3)\n",
+}
+
+
+@pytest.mark.parametrize("case", sorted(BUILDS))
+def test_a_build_that_calls_sys_exit_is_an_error_saying_so(tmp_path, capsys, case):
+    """The command exited 0 with no output."""
+    src = tmp_path / "model.py"
+    src.write_text(BUILDS[case])
+    code, out, err = run(capsys, "step", str(src), "--state", "v=1")
+    assert code == 2 and "sys.exit" in err and len(err.strip().splitlines()) == 1 and not out, err
+
+
+HANGS = "import time\n\ndef build():\n    time.sleep(3600)\n"
+
+
+def test_a_build_that_hangs_says_what_is_built_and_ctrl_c_exits_130(tmp_path):
+    """It hung with no way to learn why; Ctrl-C gave a traceback."""
+    src = tmp_path / "model.py"
+    src.write_text(HANGS)
+    proc = subprocess.Popen([sys.executable, "-m", "stepmap.tools.cli", "step", str(src), "--state", "v=1"],
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "STEPMAP_PROGRESS": "1"})
+    import select
+
+    ready, _, _ = select.select([proc.stderr], [], [], 120)  # the notice, printed after BUILD_NOTICE_SECONDS
+    first = proc.stderr.readline() if ready else ""
+    proc.send_signal(signal.SIGINT)
+    try:
+        rest = proc.communicate(timeout=120)[1]
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, rest
+    assert f"building the model {src}" in first and "Ctrl-C" in first
+    assert rest.strip() == "stepmap step: interrupted" and "Traceback" not in rest
+
+
+def test_numeric_strings_are_refused_by_the_api(hopper):
+    """core/inputs.py promised to refuse them; "5" became 5.0."""
+    u = [0.3465, 0.0, 0.0]
+    for call in (lambda: hopper(["5", "1.3"], u), lambda: hopper({"xdot": "5", "y": 1.3}, u),
+                 lambda: hopper.batch(np.array([["5", "1.3"]]), [u]),
+                 lambda: hopper.batch(np.array([[5.0, "1.3"]], dtype=object), [u]),
+                 lambda: hopper([5.0, 1.3], u, {"k": "20000"}),
+                 lambda: hopper.model.control_vector({"theta": "0.3"})):
+        with pytest.raises(InputError, match="text"):
+            call()
+
+
+def test_a_csv_is_stepped_in_batches_with_the_same_output(tmp_path, capsys, monkeypatch):
+    """The whole CSV was held in memory (5.35 GB for 200 MB); batches give the same bytes."""
+    from stepmap.tools import cli
+
+    rng = np.random.default_rng(3)
+    rows = [f"{rng.uniform(3, 6)!r}, {rng.uniform(1.1, 1.6)!r},{rng.uniform(0.2, 0.45)},{rng.uniform(0, 500)},"
+            f"{rng.uniform(0, 500)},{'' if i % 5 == 0 else rng.uniform(0, 5)}" for i in range(300)]
+    src = _csv(tmp_path, "\ufeffxdot , y,theta,Pb,Pt,c_v\n" + "\n\n".join(rows) + "\n")
+    outputs = {}
+    for size in (getattr(cli, "CSV_BATCH_ROWS", 16384), 7, 1):
+        monkeypatch.setattr(cli, "CSV_BATCH_ROWS", size, raising=False)
+        dst = tmp_path / f"out{size}.csv"
+        code, out, err = run(capsys, "step", "hopper", "--input", str(src), "--output", str(dst))
+        assert code == 0 and out.startswith("300 steps"), err
+        outputs[size] = dst.read_bytes()
+    assert outputs[7] == outputs[1] == outputs[16384]
+    # a bad line after the first batches: refused with its line number, and no output at all
+    bad = _csv(tmp_path, "xdot,y,theta,Pb,Pt\n" + "5,1.3,0.3465,0,0\n" * 20 + "5,fast,0.3465,0,0\n", "bad.csv")
+    code, _, err = run(capsys, "step", "hopper", "--input", str(bad), "--output", str(tmp_path / "bad_out.csv"))
+    assert code == 2 and "line 22" in err and not (tmp_path / "bad_out.csv").exists()
+    assert not list(tmp_path.glob(".*.tmp"))
