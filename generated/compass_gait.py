@@ -101,6 +101,7 @@ META = {'constants': [],
               'name': 'phi_dot',
               'units': 'rad/s'}],
  'section_doc': 'just after foot-strike; phi = 2 theta there (both feet on the slope)',
+ 'section_outputs': [],
  'thesis': 'ch. 2 (2.1), Goswami et al. 1998'}
 
 

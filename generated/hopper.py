@@ -6,7 +6,7 @@ Spring-mass hopper with an axial leg actuator (thesis ch. 4-6, eqs 4.10-4.12, 5.
 
 import casadi as ca
 
-FORMULATION_HASH = 'e676275500caf60dc7e86282012c3fe2b4bf3768ab5b39289741a6a9b0a90686'
+FORMULATION_HASH = '03872007caea957c90f981563aa81ccc2bd423079b3a3b4b272a6ea462b65dbc'
 
 META = {'constants': [],
  'controls': [{'bounds': [-1.5, 1.5],
@@ -39,7 +39,7 @@ META = {'constants': [],
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
  'failure_codes': [],
- 'formulation_hash': 'e676275500caf60dc7e86282012c3fe2b4bf3768ab5b39289741a6a9b0a90686',
+ 'formulation_hash': '03872007caea957c90f981563aa81ccc2bd423079b3a3b4b272a6ea462b65dbc',
  'name': 'hopper',
  'options': {'switch': 'ydot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (J)', 'name': 'E_k'},
@@ -53,7 +53,10 @@ META = {'constants': [],
              {'doc': 'touchdown to the switch (s)', 'name': 't_compression'},
              {'doc': 'switch to take-off (s)', 'name': 't_restitution'},
              {'doc': 'take-off to apex (s)', 'name': 't_rise'},
-             {'doc': 'largest leg force in stance (N)', 'name': 'F_max'}],
+             {'doc': 'largest leg force in stance (N)', 'name': 'F_max'},
+             {'doc': "where the foot lands, ahead of the body's position at the apex (m)",
+              'name': 'foothold'},
+             {'doc': 'apex to apex (s)', 'name': 'step_time'}],
  'parameters': [{'bounds': [0, None],
                  'default': 80.0,
                  'doc': 'body mass',
@@ -125,6 +128,21 @@ META = {'constants': [],
              'name': 'rise',
              'states': ['x', 'xdot', 'y', 'ydot'],
              'transition_failures': []}],
+ 'planning': {'constraints': {'t_rise': [0.05, None]},
+              'controls': {'Pb': [0.0, 3000.0], 'Pt': [0.0, 3000.0], 'theta': [0.0, 0.6]},
+              'cost': 'energy',
+              'cost_scale': 800.0,
+              'duration': 'step_time',
+              'foothold': 'foothold',
+              'guesses': [{'Pb': 200.0, 'Pt': 200.0}, {'Pb': 800.0, 'Pt': 800.0}],
+              'parameters': {},
+              'placement': 'theta',
+              'progress': 'step_length',
+              'progress_range': [1.0, 5.0],
+              'smoothing': {},
+              'start': {},
+              'states': {'xdot': [2.0, 8.0], 'y': [1.05, 1.6]},
+              'time_unit': 1.0},
  'quadratures': ['E_k', 'E_b', 'E_t'],
  'section': [{'bounds': [0, None],
               'doc': 'forward speed at the apex',
@@ -133,6 +151,7 @@ META = {'constants': [],
               'units': 'm/s'},
              {'bounds': [0, None], 'doc': 'apex height', 'guess': 1.3, 'name': 'y', 'units': 'm'}],
  'section_doc': 'apex of flight, ydot = 0',
+ 'section_outputs': ['t_fall', 'foothold'],
  'thesis': 'ch. 4-6, eqs 4.10-4.12, 5.4'}
 
 
@@ -523,8 +542,29 @@ def _outputs():
     track = ca.SX.sym('track', 1)
     v24 = track[0]  # F_max
     w25 = v22 + v21 + v23
-    return ca.Function('outputs', [x, u, p, c, z_fall, z_stance, z_rise, T, q, track], [ca.SX(ca.vertcat(v21, v22, v23, w25, v14, w25/(v8*v5*v14), v18, v19, v13, v19 - v13, v20, v24))],
+    return ca.Function('outputs', [x, u, p, c, z_fall, z_stance, z_rise, T, q, track], [ca.SX(ca.vertcat(v21, v22, v23, w25, v14, w25/(v8*v5*v14), v18, v19, v13, v19 - v13, v20, v24, v11, v18 + v20 + v19))],
                        ['x', 'u', 'p', 'c', 'z_fall', 'z_stance', 'z_rise', 'T', 'q', 'track'], ['y'])
+
+
+def _section_outputs():
+    'the outputs known at the section (closed forms of x, u, p)'
+    x = ca.SX.sym('x', 2)
+    v0 = x[0]  # xdot_k
+    v1 = x[1]  # y_k
+    u = ca.SX.sym('u', 3)
+    v2 = u[0]  # theta
+    v3 = u[1]  # Pb
+    v4 = u[2]  # Pt
+    p = ca.SX.sym('p', 6)
+    v5 = p[0]  # m
+    v6 = p[1]  # l0
+    v7 = p[2]  # k
+    v8 = p[3]  # g
+    v9 = p[4]  # c_v
+    v10 = p[5]  # eps
+    w11 = ca.sqrt(2)*ca.sqrt(v8*(-v6*ca.cos(v2) + v1))/v8
+    return ca.Function('section_outputs', [x, u, p], [ca.SX(ca.vertcat(w11, w11*v0 + v6*ca.sin(v2)))],
+                       ['x', 'u', 'p'], ['y_section'])
 
 
 def _fall_state_at():
@@ -672,6 +712,7 @@ def build():
         'rise_transition': _rise_transition(),
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
+        'section_outputs': _section_outputs(),
         'fall_state_at': _fall_state_at(),
         'rise_state_at': _rise_state_at(),
         'fall_points': _fall_points(),

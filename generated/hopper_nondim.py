@@ -6,7 +6,7 @@ Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.
 
 import casadi as ca
 
-FORMULATION_HASH = '8edff3a4aee9b63c854440412ebb9fb8925ea6fca78e98e2b97fbcf6d5f19ed2'
+FORMULATION_HASH = '6ab1cce5bf65207c07be81ee0657ace443caa666f7479a3b7b54b578a1140a5e'
 
 META = {'constants': [],
  'controls': [{'bounds': [-1.5, 1.5],
@@ -35,7 +35,7 @@ META = {'constants': [],
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
  'failure_codes': [],
- 'formulation_hash': '8edff3a4aee9b63c854440412ebb9fb8925ea6fca78e98e2b97fbcf6d5f19ed2',
+ 'formulation_hash': '6ab1cce5bf65207c07be81ee0657ace443caa666f7479a3b7b54b578a1140a5e',
  'name': 'hopper_nondim',
  'options': {'switch': 'ydot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (m g l0)', 'name': 'E_k'},
@@ -51,7 +51,10 @@ META = {'constants': [],
              {'doc': 'touchdown to the switch (sqrt(l0/g))', 'name': 't_compression'},
              {'doc': 'switch to take-off (sqrt(l0/g))', 'name': 't_restitution'},
              {'doc': 'take-off to apex (sqrt(l0/g))', 'name': 't_rise'},
-             {'doc': 'largest leg force in stance (m g)', 'name': 'F_max'}],
+             {'doc': 'largest leg force in stance (m g)', 'name': 'F_max'},
+             {'doc': "where the foot lands, ahead of the body's position at the apex (l0)",
+              'name': 'foothold'},
+             {'doc': 'apex to apex (sqrt(l0/g))', 'name': 'step_time'}],
  'parameters': [{'bounds': [0, None],
                  'default': 40.0,
                  'doc': 'k l0 / (m g)',
@@ -104,6 +107,21 @@ META = {'constants': [],
              'name': 'rise',
              'states': ['x', 'xdot', 'y', 'ydot'],
              'transition_failures': []}],
+ 'planning': {'constraints': {'t_rise': [0.15, None]},
+              'controls': {'Pb': [0.0, 7.0], 'Pt': [0.0, 7.0], 'theta': [0.035, 0.7854]},
+              'cost': 'energy',
+              'cost_scale': 1.0,
+              'duration': 'step_time',
+              'foothold': 'foothold',
+              'guesses': [{'Pb': 0.5, 'Pt': 0.5}, {'Pb': 2.0, 'Pt': 2.0}],
+              'parameters': {},
+              'placement': 'theta',
+              'progress': 'step_length',
+              'progress_range': [0.5, 2.0],
+              'smoothing': {'eps': 0.001},
+              'start': {'xdot': 1.0, 'y': 1.1},
+              'states': {'xdot': [0.5, 2.0], 'y': [1.01, 1.5]},
+              'time_unit': 0.3192754284070505},
  'quadratures': ['E_k', 'E_b', 'E_t'],
  'section': [{'bounds': [0, None],
               'doc': 'forward speed at the apex',
@@ -112,6 +130,7 @@ META = {'constants': [],
               'units': 'sqrt(g l0)'},
              {'bounds': [0, None], 'doc': 'apex height', 'guess': 1.1, 'name': 'y', 'units': 'l0'}],
  'section_doc': 'apex of flight, ydot = 0',
+ 'section_outputs': ['t_fall', 'foothold'],
  'thesis': 'ch. 7, eqs 7.3-7.5, 7.4.1'}
 
 
@@ -437,8 +456,25 @@ def _outputs():
     track = ca.SX.sym('track', 1)
     v24 = track[0]  # F_max
     w25 = v22 + v21 + v23
-    return ca.Function('outputs', [x, u, p, c, z_fall, z_stance, z_rise, T, q, track], [ca.SX(ca.vertcat(v21, v22, v23, w25, v14, w25/v14, v18, v19, v13, v19 - v13, v20, v24))],
+    return ca.Function('outputs', [x, u, p, c, z_fall, z_stance, z_rise, T, q, track], [ca.SX(ca.vertcat(v21, v22, v23, w25, v14, w25/v14, v18, v19, v13, v19 - v13, v20, v24, v11, v18 + v20 + v19))],
                        ['x', 'u', 'p', 'c', 'z_fall', 'z_stance', 'z_rise', 'T', 'q', 'track'], ['y'])
+
+
+def _section_outputs():
+    'the outputs known at the section (closed forms of x, u, p)'
+    x = ca.SX.sym('x', 2)
+    v0 = x[0]  # xdot_k
+    v1 = x[1]  # y_k
+    u = ca.SX.sym('u', 3)
+    v2 = u[0]  # theta
+    v3 = u[1]  # Pb
+    v4 = u[2]  # Pt
+    p = ca.SX.sym('p', 2)
+    v5 = p[0]  # beta
+    v6 = p[1]  # eps
+    w7 = ca.sqrt(2*v1 - 2*ca.cos(v2))
+    return ca.Function('section_outputs', [x, u, p], [ca.SX(ca.vertcat(w7, w7*v0 + ca.sin(v2)))],
+                       ['x', 'u', 'p'], ['y_section'])
 
 
 def _fall_state_at():
@@ -566,6 +602,7 @@ def build():
         'rise_transition': _rise_transition(),
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
+        'section_outputs': _section_outputs(),
         'fall_state_at': _fall_state_at(),
         'rise_state_at': _rise_state_at(),
         'fall_points': _fall_points(),

@@ -6,7 +6,7 @@ Point-mass hip, massless point feet, level ground, hip spring k; section at mid-
 
 import casadi as ca
 
-FORMULATION_HASH = '84546b19d719b5c8cf8bdfc734afcc700287b111fd86632a1afd74f7a2a78910'
+FORMULATION_HASH = 'c6812c35d42275b18151b22d60b6390ecae7903c4859c46f7b393bfa0439e038'
 
 META = {'constants': ['T_mid_fs',
                'phi_start',
@@ -35,7 +35,7 @@ META = {'constants': ['T_mid_fs',
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
  'failure_codes': [],
- 'formulation_hash': '84546b19d719b5c8cf8bdfc734afcc700287b111fd86632a1afd74f7a2a78910',
+ 'formulation_hash': 'c6812c35d42275b18151b22d60b6390ecae7903c4859c46f7b393bfa0439e038',
  'name': 'kuo_walker',
  'options': {'scuffing': 'False'},
  'outputs': [{'doc': 'mid-stance to mid-stance time (units of sqrt(l/g))', 'name': 'step_time'},
@@ -52,7 +52,8 @@ META = {'constants': ['T_mid_fs',
              {'doc': 'next mid-stance rate predicted by the energy map (eqs 2.12-2.13 / 3.10-3.11, '
                      'h = 0)',
               'name': 'theta_dot_energy_map'},
-             {'doc': 'work of the push-off impulse (units of M g l)', 'name': 'push_off_work'}],
+             {'doc': 'work of the push-off impulse (units of M g l)', 'name': 'push_off_work'},
+             {'doc': 'hip work plus push-off work (units of M g l)', 'name': 'actuator_work'}],
  'parameters': [{'bounds': [0, None],
                  'default': 2.11,
                  'doc': 'hip spring constant (3.5.1: human swing frequency)',
@@ -171,6 +172,21 @@ META = {'constants': ['T_mid_fs',
              'steps_per_scale': 10,
              'timeout_failure': 'EVENT_NOT_FOUND',
              'transition_failures': []}],
+ 'planning': {'constraints': {},
+              'controls': {'P': [0.0, 0.5], 'phi_minus': [-0.87, -0.69]},
+              'cost': 'actuator_work',
+              'cost_scale': 1.0,
+              'duration': 'step_time',
+              'foothold': 'step_length',
+              'guesses': [{'P': 0.22}],
+              'parameters': {'actuated': 1.0, 'phi_dot_ref': -1.25},
+              'placement': 'phi_minus',
+              'progress': 'step_length',
+              'progress_range': [0.68, 0.84],
+              'smoothing': {},
+              'start': {'phi': 0.0, 'phi_dot': -1.24952, 'theta_dot': -0.36608},
+              'states': {'phi': [-0.05, 0.05], 'phi_dot': [-1.5, -1.0], 'theta_dot': [-0.6, -0.2]},
+              'time_unit': 0.3192754284070505},
  'quadratures': ['hip_work'],
  'section': [{'bounds': [None, 0],
               'doc': 'stance-leg rate at mid-stance (negative walks forward)',
@@ -188,6 +204,7 @@ META = {'constants': ['T_mid_fs',
               'name': 'phi_dot',
               'units': 'rad/time'}],
  'section_doc': 'mid-stance, theta = 0 (stance leg normal to the ground, eqs 2.2, 3.7)',
+ 'section_outputs': ['T_mid_fs', 'theta_dot_energy_map', 'push_off_work'],
  'thesis': 'ch. 3, eqs 3.1-3.8; Kuo 2002'}
 
 
@@ -799,8 +816,32 @@ def _outputs():
     v32 = track[0]  # tau_max_1
     v33 = track[1]  # tau_max_2
     w34 = v30 + v29
-    return ca.Function('outputs', [x, u, p, c, z_to_strike, z_from_strike, T, q, track], [ca.SX(ca.vertcat(w34, v25, v25/w34, v31, ca.fmax(v32, v33), v29, v27, v26, v12, -ca.sqrt(ca.fmax(0, v16)), v4**2/2))],
+    w35 = v4**2/2
+    return ca.Function('outputs', [x, u, p, c, z_to_strike, z_from_strike, T, q, track], [ca.SX(ca.vertcat(w34, v25, v25/w34, v31, ca.fmax(v32, v33), v29, v27, v26, v12, -ca.sqrt(ca.fmax(0, v16)), w35, w35 + v31))],
                        ['x', 'u', 'p', 'c', 'z_to_strike', 'z_from_strike', 'T', 'q', 'track'], ['y'])
+
+
+def _section_outputs():
+    'the outputs known at the section (closed forms of x, u, p)'
+    x = ca.SX.sym('x', 3)
+    v0 = x[0]  # theta_dot_k
+    v1 = x[1]  # phi_k
+    v2 = x[2]  # phi_dot_k
+    u = ca.SX.sym('u', 2)
+    v3 = u[0]  # phi_minus
+    v4 = u[1]  # P
+    p = ca.SX.sym('p', 7)
+    v5 = p[0]  # k
+    v6 = p[1]  # h
+    v7 = p[2]  # actuated
+    v8 = p[3]  # Kp
+    v9 = p[4]  # Kd
+    v10 = p[5]  # phi_ref
+    v11 = p[6]  # phi_dot_ref
+    w12 = v0**2 + 2
+    w13 = 2*ca.cos(v3/2)
+    return ca.Function('section_outputs', [x, u, p], [ca.SX(ca.vertcat((0.003509305004735048/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4993159654623704*v3))) + 0.008137197365452835/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4964028778863171*v3))) + 0.01269603265463103/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4911905638968766*v3))) + 0.017136931456510716/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4837265189844349*v3))) + 0.02141794901111334/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.47408028894151305*v3))) + 0.025499029631188087/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.46234190343314246*v3))) + 0.029342046739267772/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4486209489919856*v3))) + 0.032911111388180925/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.43304552968507243*v3))) + 0.03617289705442425/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.4157610667325538*v3))) + 0.039096947893535156/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.3969289393101906*v3))) + 0.041655962113473374/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.37672497723305737*v3))) + 0.043826046502201906/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.3553378190326588*v3))) + 0.045586939347881945/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.3329671505705319*v3))) + 0.04692219954040228/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.30982184056303425*v3))) + 0.04781936003963743/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.28611799039569913*v3))) + 0.0482700442573639/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.2620769164219346*v3))) + 0.0482700442573639/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.2379230835780654*v3))) + 0.04781936003963743/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.21388200960430087*v3))) + 0.04692219954040228/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.19017815943696573*v3))) + 0.045586939347881945/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.16703284942946808*v3))) + 0.043826046502201906/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.14466218096734115*v3))) + 0.041655962113473374/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.12327502276694265*v3))) + 0.039096947893535156/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.10307106068980942*v3))) + 0.03617289705442425/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.0842389332674462*v3))) + 0.032911111388180925/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.06695447031492759*v3))) + 0.029342046739267772/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.0513790510080144*v3))) + 0.025499029631188087/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.03765809656685751*v3))) + 0.02141794901111334/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.02591971105848697*v3))) + 0.017136931456510716/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.016273481015565076*v3))) + 0.01269603265463103/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.008809436103123392*v3))) + 0.008137197365452835/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.0035971221136829163*v3))) + 0.003509305004735048/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(0.0006840345376296092*v3))))*ca.fabs(v3)/2, -ca.sqrt(ca.fmax(0, w13 + (v4*ca.sin(v3) - ca.cos(v3)*ca.sqrt(ca.fmax(0, w12 - w13)))**2 - 2)), v4**2/2))],
+                       ['x', 'u', 'p'], ['y_section'])
 
 
 def _to_strike_points():
@@ -896,6 +937,7 @@ def build():
         'from_strike_transition': _from_strike_transition(),
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
+        'section_outputs': _section_outputs(),
         'to_strike_points': _to_strike_points(),
         'from_strike_points': _from_strike_points(),
     }

@@ -181,6 +181,7 @@ META = {'constants': ['T_mid_fs',
               'name': 'phi_dot',
               'units': 'rad/time'}],
  'section_doc': 'mid-stance, theta = 0 (stance leg normal to the ground, eqs 2.2, 3.7)',
+ 'section_outputs': ['T_mid_fs', 'theta_dot_energy_map'],
  'thesis': 'ch. 2, eqs 2.2-2.10, 2.19-2.20; Garcia et al. 1998'}
 
 
@@ -788,6 +789,29 @@ def _outputs():
                        ['x', 'u', 'p', 'c', 'z_to_strike', 'z_from_strike', 'T', 'q', 'track'], ['y'])
 
 
+def _section_outputs():
+    'the outputs known at the section (closed forms of x, u, p)'
+    x = ca.SX.sym('x', 3)
+    v0 = x[0]  # theta_dot_k
+    v1 = x[1]  # phi_k
+    v2 = x[2]  # phi_dot_k
+    u = ca.SX.sym('u', 1)
+    v3 = u[0]  # phi_minus
+    p = ca.SX.sym('p', 7)
+    v4 = p[0]  # gamma
+    v5 = p[1]  # h
+    v6 = p[2]  # actuated
+    v7 = p[3]  # Kp
+    v8 = p[4]  # Kd
+    v9 = p[5]  # phi_ref
+    v10 = p[6]  # phi_dot_ref
+    w11 = 2*ca.cos(v4)
+    w12 = w11 + v0**2
+    w13 = v3/2
+    return ca.Function('section_outputs', [x, u, p], [ca.SX(ca.vertcat((0.003509305004735048/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.0006840345376296092*v3))) + 0.008137197365452835/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.0035971221136829163*v3))) + 0.01269603265463103/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.008809436103123392*v3))) + 0.017136931456510716/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.016273481015565076*v3))) + 0.02141794901111334/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.02591971105848697*v3))) + 0.025499029631188087/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.03765809656685751*v3))) + 0.029342046739267772/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.0513790510080144*v3))) + 0.032911111388180925/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.06695447031492759*v3))) + 0.03617289705442425/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.0842389332674462*v3))) + 0.039096947893535156/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.10307106068980942*v3))) + 0.041655962113473374/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.12327502276694265*v3))) + 0.043826046502201906/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.14466218096734115*v3))) + 0.045586939347881945/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.16703284942946808*v3))) + 0.04692219954040228/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.19017815943696573*v3))) + 0.04781936003963743/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.21388200960430087*v3))) + 0.0482700442573639/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.2379230835780654*v3))) + 0.0482700442573639/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.2620769164219346*v3))) + 0.04781936003963743/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.28611799039569913*v3))) + 0.04692219954040228/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.30982184056303425*v3))) + 0.045586939347881945/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.3329671505705319*v3))) + 0.043826046502201906/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.3553378190326588*v3))) + 0.041655962113473374/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.37672497723305737*v3))) + 0.039096947893535156/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.3969289393101906*v3))) + 0.03617289705442425/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.4157610667325538*v3))) + 0.032911111388180925/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.43304552968507243*v3))) + 0.029342046739267772/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.4486209489919856*v3))) + 0.025499029631188087/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.46234190343314246*v3))) + 0.02141794901111334/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.47408028894151305*v3))) + 0.017136931456510716/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.4837265189844349*v3))) + 0.01269603265463103/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.4911905638968766*v3))) + 0.008137197365452835/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.4964028778863171*v3))) + 0.003509305004735048/ca.sqrt(ca.fmax(1e-12, w12 - 2*ca.cos(v4 - 0.4993159654623704*v3))))*ca.fabs(v3)/2, -ca.sqrt(ca.fmax(0, -w11 + ca.cos(v3)**2*ca.fmax(0, w12 - 2*ca.cos(w13 - v4)) + 2*ca.cos(w13 + v4)))))],
+                       ['x', 'u', 'p'], ['y_section'])
+
+
 def _to_strike_points():
     'drawing points of to_strike: x_1, y_1, x_2, ...'
     z = ca.SX.sym('z', 5)
@@ -887,6 +911,7 @@ def build():
         'from_strike_transition': _from_strike_transition(),
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
+        'section_outputs': _section_outputs(),
         'to_strike_points': _to_strike_points(),
         'from_strike_points': _from_strike_points(),
     }

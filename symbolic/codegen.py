@@ -17,6 +17,7 @@ function                    inputs                                          outp
 ``<phase>_transition``      z, t, c, u, p                                   z_next, fail
 ``exit_failures``           x, u, p, c                                      fail
 ``outputs``                 x, u, p, c, z_<phase>..., T, q, track           y
+``section_outputs``         x, u, p                                         y_section
 ==========================  ==============================================  ====================
 
 and the functions that show the motion within a step (``<phase>_state_at``, ``<phase>_points``,
@@ -24,6 +25,9 @@ and the functions that show the motion within a step (``<phase>_state_at``, ``<p
 
 ``fail`` entries are failure conditions (a negative value fails with the code listed in META);
 ``q`` are the step quadratures, ``T`` the phase durations, ``track`` the path maxima/minima.
+``section_outputs`` (printed when there are any, named in ``META["section_outputs"]``) are the
+outputs known at the section, before the step is integrated (:func:`section_outputs`: e.g. a
+hopper's foothold, where a closed-form flight lands its foot), as closed forms of x, u, p.
 """
 
 from __future__ import annotations
@@ -113,7 +117,49 @@ def function_specs(model: Model) -> list[FunctionSpec]:
     ends = tuple((f"z_{ph.name}", syms) for ph, syms in model.final_states())
     specs.append(FunctionSpec("outputs", (X, U, P, C) + ends + (("T", durations), ("q", quads), ("track", track)),
                               (("y", tuple(e for _, e, _ in model.outputs)),), "step outputs"))
+    early = section_outputs(model)
+    if early:
+        specs.append(FunctionSpec("section_outputs", (X, U, P), (("y_section", tuple(early.values())),),
+                                  "the outputs known at the section (closed forms of x, u, p)"))
     return specs + motion_specs(model)
+
+
+def section_outputs(model: Model) -> dict[str, sp.Expr]:
+    """The outputs known at the section, before any numeric phase is integrated: name -> a
+    closed form in the section state, controls and parameters.
+
+    The values are followed through the schedule: the entry map, each closed-form phase's
+    solution (its duration too), and through a numeric phase only the states that its flow
+    leaves constant and no event resets (e.g. a stance phase's foot position); every other state
+    after a numeric phase, its duration, the quadratures and the path outputs are unknown.  An
+    output whose expression then uses only x_k, u and p is a section output."""
+    known = set(_syms(model.section)) | set(_syms(model.controls)) | set(_syms(model.parameters))
+    values: dict[sp.Symbol, sp.Expr] = dict(zip((s for s, _ in model.constants), _constant_values(model)))
+    start = dict(zip(model.phases[0].states, (e.xreplace(values) for e in model.entry))) if model.phases else {}
+    ends, durations = [], {}
+    for i, ph in enumerate(model.phases):
+        T_sym = model.duration_symbol(ph.name)
+        if ph.kind == "closed_form":
+            T = ph.duration.xreplace({**values, **start})
+            end = {s: e.xreplace({**values, **start, T_sym: T}) for s, e in zip(ph.states, ph.end_state)}
+        else:
+            T = sp.Dummy(f"T_{ph.name}")
+            reset = {s for ev in ph.events for s, _ in ev.reset}
+            end = {s: start[s] if f == 0 and s not in reset else sp.Dummy(str(s))
+                   for s, f in zip(ph.states, ph.flow)}
+        durations[T_sym] = T
+        ends.append(end)
+        targets = (list(_syms(model.section)) if i == len(model.phases) - 1 else list(model.phases[i + 1].states))
+        start = dict(zip(targets, (e.xreplace({**values, **end, t: T, T_sym: T}) for e in ph.transition)))
+    final = {s: ends[i][s] for i, (ph, syms) in enumerate(model.final_states()) for s in syms}
+    unknown = {s: sp.Dummy(str(s)) for s in model.quadratures}
+    unknown.update({s: sp.Dummy(str(s)) for ph in model.phases for s, _, _ in ph.path_outputs})
+    out = {}
+    for name, e, _ in model.outputs:
+        v = e.xreplace({**values, **final, **durations, **unknown})
+        if v.free_symbols <= known:
+            out[name] = v
+    return out
 
 
 def _time_derivative(expr: sp.Expr, ph: Phase) -> sp.Expr:
@@ -155,6 +201,8 @@ def metadata(model: Model) -> dict:
         "exit_failures": [f.code for f in model.exit_failures],
         "phases": phases,
         "drawing": drawing_meta(model),
+        "section_outputs": list(section_outputs(model)),
+        **({"planning": model.planning.as_meta()} if model.planning is not None else {}),
     }
 
 

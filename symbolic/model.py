@@ -26,6 +26,9 @@ A step is a fixed schedule of phases between two crossings of the Poincare secti
 * Numerical defaults for the optimisation layer (control ranges, path bounds, the default OCLF
   cost and S, the controls a fixed point frees) are declared with :meth:`ModelBuilder.defaults`;
   generic code reads them from the generated META instead of knowing any model.
+* What a stepping-stone planner needs of a step (its progress, foothold, cost, the controls and
+  state box of plans, per-step constraints) is declared with :meth:`ModelBuilder.planning`
+  (:mod:`stepmap.symbolic.planning`).
 
 Symbols: section states are ``<name>_k``; phase states, controls, parameters, step constants,
 quadratures and durations ``T_<phase>`` use their own names.  ``t`` is the time since the start
@@ -39,6 +42,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Iterable, Mapping
 
 import sympy as sp
+
+from .planning import Planning, planning_declaration, planning_problems
 
 if TYPE_CHECKING:
     from .drawing import Drawing
@@ -142,6 +147,8 @@ class Model:
     defaults: tuple[tuple[str, object], ...] = ()
     #: how the model draws itself (:mod:`stepmap.symbolic.drawing`); not in the formulation hash
     drawing: "Drawing | None" = None
+    #: the planning interface (:meth:`ModelBuilder.planning`), None when the model declares none
+    planning: Planning | None = None
 
     # -- names ---------------------------------------------------------------------------
     @property
@@ -188,6 +195,8 @@ def canonical_text(model: Model) -> str:
     parts: list[str] = [model.name, model.doc, model.thesis, repr(model.options)]
     if model.failure_codes or model.defaults:       # absent from the text of models without them
         parts += [repr(model.failure_codes), repr(model.defaults)]
+    if model.planning is not None:                  # absent from the text of models without one
+        parts.append(repr(model.planning))
 
     def q(qs: Iterable[Quantity]) -> None:
         for x in qs:
@@ -359,6 +368,7 @@ class ModelBuilder:
         self._failure_codes: dict[str, str] = {}
         self._defaults: dict[str, object] = {}
         self._drawing: dict | None = None
+        self._planning: Planning | None = None
         self._problems: list[str] = []        # declaration mistakes found before freeze
 
     # -- quantities ----------------------------------------------------------------------
@@ -455,6 +465,61 @@ class ModelBuilder:
                  "free_controls": None if free_controls is None else tuple(free_controls)}
         self._defaults.update({k: v for k, v in given.items() if v is not None})
 
+    def planning(self, *, progress: str, progress_range: tuple[float, float], foothold: str, placement: str,
+                 cost: str, controls: Mapping[str, tuple[float, float]], states: Mapping[str, tuple[float, float]],
+                 duration: str, time_unit: float, cost_scale: float = 1.0,
+                 constraints: Mapping[str, tuple[float | None, float | None]] | None = None,
+                 parameters: Mapping[str, float] | None = None, smoothing: Mapping[str, float] | None = None,
+                 start: Mapping[str, float] | None = None, guesses: Iterable[Mapping[str, float]] = ()) -> None:
+        """Declare what a stepping-stone planner needs of a step (thesis 7.3, eq 7.3), written
+        into the generated META and read by ``stepmap.optim.planning``
+        (:mod:`stepmap.symbolic.planning`).
+
+        Parameters
+        ----------
+        progress : str
+            The output that is the body's horizontal progress over a step.
+        progress_range : (float, float)
+            The step lengths (``progress``) a plan may use, 0 < lo < hi.
+        foothold : str
+            The output that is where the new foot lands, relative to the body's horizontal
+            position at the section the step starts from.
+        placement : str
+            The planned control that moves the foothold monotonically at a given section state.
+        cost : str
+            The per-step cost output the plan's objective sums (E_i of eq 7.3).
+        controls : mapping
+            Control name -> (lo, hi): the controls a plan chooses (the others stay at their
+            declared defaults), within their bounds.
+        states : mapping
+            Section state name -> (lo, hi), every section state: the box where plans stay.
+        duration : str
+            The output that is the step's duration, in the model's time unit.
+        time_unit : float
+            Seconds per unit of the model's time (for real-time budgets), > 0.
+        cost_scale : float
+            The objective is sum_i cost_i / (cost_scale d) over the distance d planned (eq 7.3:
+            m g), > 0.
+        constraints : mapping, optional
+            Output name -> (lo, hi) that every planned step keeps, None for an open side.
+        parameters : mapping, optional
+            Parameter values of the model as it is planned for and as its steps are executed
+            (e.g. a walker's actuated swing); the others keep their defaults.
+        smoothing : mapping, optional
+            Parameter values that only the planner's model of the step uses (e.g. a smoothed
+            ``|a|``); executed steps keep ``parameters``.
+        start : mapping, optional
+            The section state a run starts from by default (inside ``states``); default the
+            section states' guesses.
+        guesses : iterable of mapping, optional
+            Values of planned controls other than ``placement`` that the default start of a plan
+            tries, each with every placement it tries.
+        """
+        self._planning = planning_declaration(
+            progress=progress, progress_range=progress_range, foothold=foothold, placement=placement, cost=cost,
+            controls=controls, states=states, duration=duration, time_unit=time_unit, cost_scale=cost_scale,
+            constraints=constraints, parameters=parameters, smoothing=smoothing, start=start, guesses=list(guesses))
+
     # -- schedule ------------------------------------------------------------------------
     def enter(self, start: Mapping[sp.Symbol, sp.Expr]) -> None:
         """Map the section state to the first phase's start state."""
@@ -542,7 +607,8 @@ class ModelBuilder:
             entry_failures=tuple(self._entry_failures), phases=tuple(phases),
             exit_failures=tuple(self._exit_failures), quadratures=tuple(self._quadratures),
             outputs=tuple(self._outputs), options=tuple(sorted(self._options.items())),
-            failure_codes=tuple(self._failure_codes.items()), defaults=tuple(sorted(self._defaults.items())))
+            failure_codes=tuple(self._failure_codes.items()), defaults=tuple(sorted(self._defaults.items())),
+            planning=self._planning)
         validate(model, self, problems)
         return self._with_drawing(model)
 
@@ -679,6 +745,9 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
     for name, e, _ in model.outputs:
         scope(f"output {name}", e, out_scope)
     _validate_defaults(model, {str(s) for s in path}, add)
+    if model.planning is not None:
+        for problem in planning_problems(model.planning, model):
+            add(problem)
     if len(found) == 1:
         raise ModelError(f"{model.name}: {found[0]}")
     if found:

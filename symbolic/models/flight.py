@@ -34,11 +34,13 @@ def rise(b: ModelBuilder, states, section, g) -> PhaseBuilder:
     return ph
 
 
-def step_outputs(b: ModelBuilder, quadratures, x, t_switch, F_max, weight, units: dict) -> None:
-    """The hoppers' step outputs (eq 4.12 / 7.3): work terms, step length, MCOT, phase times.
+def step_outputs(b: ModelBuilder, quadratures, x, t_switch, F_max, weight, units: dict, foot) -> None:
+    """The hoppers' step outputs (eq 4.12 / 7.3): work terms, step length, MCOT, phase times,
+    where the foot landed and the step's duration.
 
     ``weight`` is m g (1 when nondimensional); ``units`` maps "energy", "length", "time",
-    "force" to unit strings for the docs."""
+    "force" to unit strings for the docs; ``foot`` is the stance foot's position relative to
+    the apex the step starts from (the stance state x_c, set at touchdown)."""
     E_k, E_b, E_t = quadratures
     T_fall, T_stance, T_rise = (sp.Symbol(f"T_{n}", real=True) for n in ("fall", "stance", "rise"))
     u = {k: f" ({v})" if v else "" for k, v in units.items()}
@@ -54,6 +56,8 @@ def step_outputs(b: ModelBuilder, quadratures, x, t_switch, F_max, weight, units
     b.output("t_restitution", T_stance - t_switch, f"switch to take-off{u['time']}")
     b.output("t_rise", T_rise, f"take-off to apex{u['time']}")
     b.output("F_max", F_max, f"largest leg force in stance{u['force']}")
+    b.output("foothold", foot, f"where the foot lands, ahead of the body's position at the apex{u['length']}")
+    b.output("step_time", T_fall + T_stance + T_rise, f"apex to apex{u['time']}")
 
 
 def draw(b: ModelBuilder, states, theta, l0, stance: dict) -> None:

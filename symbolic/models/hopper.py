@@ -82,10 +82,19 @@ def build(switch: str = "ydot") -> Model:
 
     flight.draw(b, fly, theta, l0, {"body": (x, y), "foot": (xc, 0)})
     flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, m * g,
-                        {"energy": "J", "length": "m", "time": "s", "force": "N"})
+                        {"energy": "J", "length": "m", "time": "s", "force": "N"}, xc)
     # ch. 5-6: theta in [0, 0.6], forces up to 3000 N, the leg force capped at 10 kN; MCOT; S =
     # diag(1, 1/0.3^2) (6.5.1); the fixed point through a chosen apex solves theta (5.4.1)
     b.defaults(control_ranges={"theta": (0.0, 0.6), "Pb": (0.0, 3000.0), "Pt": (0.0, 3000.0)},
                path_bounds={"F_max": 10000.0}, cost="mcot", S={"xdot": 1.0, "y": 1 / 0.09},
                free_controls=("theta",))
+    # stepping stones at running speed: the box around the ch. 5-6 cycles, the OCLF control
+    # ranges, take-off at >= 0.05 s before the apex (the nondimensional hopper's margin 0.15
+    # sqrt(l0 / g)), eq 7.3's energy per m g d (m g = 800 N at the defaults)
+    b.planning(progress="step_length", progress_range=(1.0, 5.0), foothold="foothold", placement="theta",
+               cost="energy", cost_scale=800.0,
+               controls={"theta": (0.0, 0.6), "Pb": (0.0, 3000.0), "Pt": (0.0, 3000.0)},
+               states={"xdot": (2.0, 8.0), "y": (1.05, 1.6)}, constraints={"t_rise": (0.05, None)},
+               duration="step_time", time_unit=1.0,
+               guesses=({"Pb": 200.0, "Pt": 200.0}, {"Pb": 800.0, "Pt": 800.0}))
     return b.freeze()

@@ -11,6 +11,8 @@ the same option as for ``hopper`` (ydot = 0 by default).
 
 from __future__ import annotations
 
+import math
+
 import sympy as sp
 
 from ..model import Model, ModelBuilder, ModelError, t
@@ -71,7 +73,15 @@ def build(switch: str = "ydot") -> Model:
 
     flight.draw(b, fly, theta, one, {"body": (xc + l * sp.sin(psi), l * sp.cos(psi)), "foot": (xc, 0)})
     flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, 1,
-                        {"energy": "m g l0", "length": "l0", "time": "sqrt(l0/g)", "force": "m g"})
+                        {"energy": "m g l0", "length": "l0", "time": "sqrt(l0/g)", "force": "m g"}, xc)
     # ch. 7: the fixed point through a chosen apex solves theta (as for the hopper, 5.4.1); MCOT
     b.defaults(cost="mcot", free_controls=("theta",))
+    # eq 7.3 over the 7.4.2.1 data box (where the surrogate is valid), rule 3 of 7.4.1 with a
+    # margin (take-off speed t_rise >= 0.15, g = 1), the work integrals' |a| smoothed for the
+    # planner's derivatives; time in sqrt(l0 / g) with l0 = 1 m, g = 9.81 m/s^2 (4.3.5)
+    b.planning(progress="step_length", progress_range=(0.5, 2.0), foothold="foothold", placement="theta",
+               cost="energy", controls={"theta": (0.035, 0.7854), "Pb": (0.0, 7.0), "Pt": (0.0, 7.0)},
+               states={"xdot": (0.5, 2.0), "y": (1.01, 1.5)}, constraints={"t_rise": (0.15, None)},
+               duration="step_time", time_unit=1 / math.sqrt(9.81), smoothing={"eps": 1e-3},
+               start={"xdot": 1.0, "y": 1.1}, guesses=({"Pb": 0.5, "Pt": 0.5}, {"Pb": 2.0, "Pt": 2.0}))
     return b.freeze()

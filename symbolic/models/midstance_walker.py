@@ -20,6 +20,8 @@ depend on the swing leg, so with h = 0 and exact tracking the step map's theta_d
 
 from __future__ import annotations
 
+import math
+
 import sympy as sp
 
 from ..mechanics import relabel, symbolic_limit, velocity
@@ -186,4 +188,22 @@ def build(name: str, doc: str, thesis: str, level_ground: bool, scuffing: bool =
              "next mid-stance rate predicted by the energy map (eqs 2.12-2.13 / 3.10-3.11, h = 0)")
     if level_ground:
         b.output("push_off_work", push_off_work(push), "work of the push-off impulse (units of M g l)")
+        b.output("actuator_work", hip_work + push_off_work(push), "hip work plus push-off work (units of M g l)")
+        declare_planning(b)
     return b.freeze()
+
+
+def declare_planning(b: ModelBuilder) -> None:
+    """The level-ground walker's stepping stones: with the swing actuated (``actuated`` = 1) the
+    hip torque lands the swing foot at phi_minus, so that the step length is 2 sin(-phi_minus / 2)
+    from any mid-stance state (0.68 to 0.84 for phi_minus -0.69 to -0.87), and the push-off P
+    sets the next mid-stance rate; the swing is brought to mid-stance at the passive cycle's rate
+    (``phi_dot_ref`` = -1.25, speed 0.41 of 3.5.1), where it costs least hip work.  The new foot
+    lands a step length ahead of the stance foot, which is under the hip at mid-stance: foothold
+    and progress are the step length.  The run starts on the passive cycle of 3.5.1 (P = 0.22,
+    phi_minus = -0.78).  Time in sqrt(l / g), l = 1 m, g = 9.81 m/s^2."""
+    b.planning(progress="step_length", progress_range=(0.68, 0.84), foothold="step_length", placement="phi_minus",
+               cost="actuator_work", controls={"phi_minus": (-0.87, -0.69), "P": (0.0, 0.5)},
+               states={"theta_dot": (-0.6, -0.2), "phi": (-0.05, 0.05), "phi_dot": (-1.5, -1.0)},
+               duration="step_time", time_unit=1 / math.sqrt(9.81), parameters={"actuated": 1.0, "phi_dot_ref": -1.25},
+               start={"theta_dot": -0.36608, "phi": 0.0, "phi_dot": -1.24952}, guesses=({"P": 0.22},))
