@@ -94,7 +94,7 @@ def atomic_file(path, mode: str = "wb", permissions: int | None = None, **open_k
                 os.unlink(tmp)
             except OSError:
                 pass
-        if isinstance(exc, OSError) and exc.errno is not None and exc.filename in (None, tmp):
+        if isinstance(exc, OSError) and exc.errno is not None and (tmp is None or exc.filename in (None, tmp)):
             raise type(exc)(exc.errno, exc.strerror or os.strerror(exc.errno), str(path)) from exc
         raise
 
@@ -186,8 +186,11 @@ def _acquire(path: str, wait: bool, owner: str) -> int:
             now = None
         mine = os.fstat(fd)
         if now is not None and (now.st_dev, now.st_ino) == (mine.st_dev, mine.st_ino):
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            try:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            except OSError:          # a full disk: the lock holds, only its PID goes unsaid
+                pass
             return fd
         os.close(fd)                 # the holder removed this file as it released it: lock the new one
 
