@@ -33,12 +33,12 @@ HERE = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd(
 model = stepmap.load_model(HERE / "models" / "rimless_wheel.py")
 F = so.step_map(model)
 p = model.named("parameter", model.parameter_vector())
-alpha, gamma, g, l = p["alpha"], p["gamma"], p["g"], p["l"]
+alpha, gamma, g, leg = p["alpha"], p["gamma"], p["g"], p["l"]
 c = np.cos(2 * alpha)
 
 # -- the passive cycle against the closed form --------------------------------------------------
 cycle = so.fixed_point(F, [1.5], {"P": 0.0})
-omega_closed = c * np.sqrt(4 * (g / l) * np.sin(alpha) * np.sin(gamma) / (1 - c**2))
+omega_closed = c * np.sqrt(4 * (g / leg) * np.sin(alpha) * np.sin(gamma) / (1 - c**2))
 omega = cycle.state["omega"]
 mult = cycle.max_multiplier
 print(f"passive cycle: {cycle.status} in {cycle.iterations} iterations")
@@ -54,7 +54,7 @@ sol = oc.solve([start])
 # level ground: no energy change in stance, so omega' = cos(2 alpha) omega + sin(2 alpha) P / (m l)
 # and the cheapest push puts omega' on the lower edge sqrt(1 - alpha) |omega - omega*| of the level
 omega_next = target - np.sqrt(1 - a) * (target - start)
-push_closed = (omega_next - c * start) * p["m"] * l / np.sin(2 * alpha)
+push_closed = (omega_next - c * start) * p["m"] * leg / np.sin(2 * alpha)
 print(f"OCLF on level ground from omega = {start:.3f} (cycle {target}): {sol.status}")
 print(f"  push P = {sol.controls['P']:.10f}  closed form {push_closed:.10f}  error "
       f"{abs(sol.controls['P'] - push_closed):.2e}")

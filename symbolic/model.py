@@ -51,7 +51,6 @@ EVENT_KINDS = ("guard", "kink")
 PATH_OUTPUT_KINDS = ("max", "min")
 #: the first code of model-declared failures (the built-in ``Failure`` codes stay below it)
 MODEL_CODES_START = 100
-DEFAULT_KEYS = ("control_ranges", "path_bounds", "cost", "S", "free_controls")
 
 
 @dataclass(frozen=True)
@@ -111,10 +110,6 @@ class Phase:
     # map from this phase's end state to the next phase's start (or to the section)
     transition: tuple[sp.Expr, ...] = ()
     transition_failures: tuple[Failure, ...] = ()
-
-    @property
-    def terminal_event(self) -> Event | None:
-        return next((e for e in self.events if e.terminal), None)
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,6 @@ shared through :func:`sympy.cse`, so each generated function is a straight-line 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
 
 import sympy as sp
 from sympy.printing.precedence import precedence

@@ -6,8 +6,6 @@ equations (eq 4.11) and the fall its closed form (eq 4.10); a walker's new stanc
 its swing foot struck (the relabelling of eqs 2.6-2.9 and the anchor's continuity); a user
 model's drawing follows its own states.  Every animation is read back with PIL."""
 
-import importlib.util
-import sys
 
 import numpy as np
 import pytest
@@ -51,9 +49,9 @@ def test_hopper_motion_equals_an_independent_integration():
 
     def f(_, z):
         dx, y = z[0] - xc, z[2]
-        l = np.hypot(dx, y)
-        F = k * (l0 - l)
-        return [z[1], F * dx / (mass * l), z[3], F * y / (mass * l) - g]
+        leg = np.hypot(dx, y)
+        F = k * (l0 - leg)
+        return [z[1], F * dx / (mass * leg), z[3], F * y / (mass * leg) - g]
 
     t0 = stance.t[0]
     ref = solve_ivp(f, (t0, stance.t[-1]), stance.z[0, :4], method="DOP853", rtol=1e-12, atol=1e-12, dense_output=True)

@@ -2,7 +2,6 @@
 local vs Dask executors, readings of the 7.4.1 rules."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -5,7 +5,6 @@ import importlib.util
 import os
 import re
 import runpy
-import sys
 from pathlib import Path
 
 import pytest

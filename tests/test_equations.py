@@ -60,11 +60,11 @@ def test_hopper_equations_4_10_4_11():
     x, xdot, y, ydot, xc, sw = stance.states[:6]
     m, l0, k, g, c_v = (sp.Symbol(n, real=True) for n in ("m", "l0", "k", "g", "c_v"))
     Pb, Pt = sp.Symbol("Pb", real=True), sp.Symbol("Pt", real=True)
-    l = sp.sqrt((x - xc)**2 + y**2)
-    F = Pb * (1 - sw) + Pt * sw + k * (l0 - l) - c_v * ((x - xc) * xdot + y * ydot) / l
+    leg = sp.sqrt((x - xc)**2 + y**2)
+    F = Pb * (1 - sw) + Pt * sw + k * (l0 - leg) - c_v * ((x - xc) * xdot + y * ydot) / leg
     flow = dict(zip(stance.states, stance.flow))
-    assert sp.simplify(flow[xdot] - F * (x - xc) / (m * l)) == 0                            # eq 4.11
-    assert sp.simplify(flow[ydot] - (F * y / (m * l) - g)) == 0
+    assert sp.simplify(flow[xdot] - F * (x - xc) / (m * leg)) == 0                            # eq 4.11
+    assert sp.simplify(flow[ydot] - (F * y / (m * leg) - g)) == 0
     # ballistic flight, eq 4.10, and touchdown at y = l0 cos(theta)
     T = model.duration_symbol("fall")
     end = dict(zip(fall.states, fall.end_state))
@@ -75,27 +75,27 @@ def test_hopper_equations_4_10_4_11():
 def test_hopper_nondim_equations_7_5():
     model = MODELS["hopper_nondim"]()
     stance = model.phases[1]
-    l, psi, ld, psid = stance.states[:4]
+    leg, psi, ld, psid = stance.states[:4]
     flow = dict(zip(stance.states, stance.flow))
     beta = sp.Symbol("beta", real=True)
     sw = stance.states[5]
     P = sp.Symbol("Pb", real=True) * (1 - sw) + sp.Symbol("Pt", real=True) * sw
-    assert sp.simplify(flow[ld] - (l * psid**2 - sp.cos(psi) + beta * (1 - l) + P)) == 0
-    assert sp.simplify(l * flow[psid] - (-2 * ld * psid + sp.sin(psi))) == 0
+    assert sp.simplify(flow[ld] - (leg * psid**2 - sp.cos(psi) + beta * (1 - leg) + P)) == 0
+    assert sp.simplify(leg * flow[psid] - (-2 * ld * psid + sp.sin(psi))) == 0
 
 
 def test_compass_gait_conserves_energy_in_swing():
     """Certificate: with no torque the swing phase conserves T + V (Lagrangian mechanics)."""
-    M, m, l, a, g, gam = 10.0, 5.0, 1.0, 0.5, 9.81, 0.0525
-    eq = derive(M, m, l, a, g, gam, 0, 0, 0)
+    M, m, leg, a, g, gam = 10.0, 5.0, 1.0, 0.5, 9.81, 0.0525
+    eq = derive(M, m, leg, a, g, gam, 0, 0, 0)
     f = sp.lambdify((theta, phi, theta_dot, phi_dot), [eq.theta_ddot, eq.phi_ddot], "numpy")
     from scipy.integrate import solve_ivp
 
     def energy(th, ph, thd, phd):
-        b = l - a
-        hip = np.array([-l * np.sin(th), l * np.cos(th)])
-        vh = l * thd * np.array([-np.cos(th), -np.sin(th)])
-        p1, v1 = a / l * hip, a / l * vh
+        b = leg - a
+        hip = np.array([-leg * np.sin(th), leg * np.cos(th)])
+        vh = leg * thd * np.array([-np.cos(th), -np.sin(th)])
+        p1, v1 = a / leg * hip, a / leg * vh
         al, ald = th - ph, thd - phd
         p2 = hip + b * np.array([np.sin(al), -np.cos(al)])
         v2 = vh + b * ald * np.array([np.cos(al), np.sin(al)])

@@ -91,7 +91,6 @@ def test_scuff_is_skipped_from_mid_stance_with_the_swing_leg_behind():
 def _graze_step_map():
     """A model whose guard (t - center)^2 - depth dips under zero for 2 sqrt(depth), between two
     grid states of the integrator (h = 0.1): built through the declaration API and the printer."""
-    import types
 
     import sympy as sp
 
@@ -171,9 +170,12 @@ def test_a_strike_that_dips_briefly_ahead_of_the_stance_foot_is_caught(depth):
     c = passive_cycle()
     start = np.array([0.0, c.state["phi"], c.state["theta_dot"], c.state["phi_dot"]])
     g = 0.009
-    f = lambda t, z: [z[2], z[3], np.sin(z[0] - g), np.sin(z[0] - g) + (z[2] ** 2 - np.cos(z[0] - g)) * np.sin(z[1])]
-    height_of = lambda z: np.cos(z[0]) - np.cos(z[1] - z[0])
-    x_of = lambda z: np.sin(z[0] - z[1]) - np.sin(z[0])
+    def f(t, z):
+        return [z[2], z[3], np.sin(z[0] - g), np.sin(z[0] - g) + (z[2] ** 2 - np.cos(z[0] - g)) * np.sin(z[1])]
+    def height_of(z):
+        return np.cos(z[0]) - np.cos(z[1] - z[0])
+    def x_of(z):
+        return np.sin(z[0] - z[1]) - np.sin(z[0])
     # the top of the foot's arc without the bump (ahead of the hip, before the strike); start the
     # swing so that it comes halfway between the grid states at t = 1.1 and 1.2 (h = 0.1)
     free = solve_ivp(f, (0, 2.0), start, rtol=1e-12, atol=1e-12, method="DOP853", dense_output=True)
@@ -186,7 +188,8 @@ def test_a_strike_that_dips_briefly_ahead_of_the_stance_foot_is_caught(depth):
     width = 0.1
     height = clearance + depth            # the bump's top just above the path
     F = _bump_walker(height, x_bump, width)
-    guard = lambda z: height_of(z) - height * np.exp(-((x_of(z) - x_bump) / width) ** 2)
+    def guard(z):
+        return height_of(z) - height * np.exp(-((x_of(z) - x_bump) / width) ** 2)
     hit = reference.first_enabled_crossing(f, z0, guard, lambda z: np.sin(z[0] - z[1]), 4.0, 1e-4)
     assert hit is not None                                          # at the bump, well before the strike
     # the guard is positive at the grid states 1.1 and 1.2 and dips below zero between them

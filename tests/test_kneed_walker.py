@@ -6,7 +6,6 @@ energy conserved within each passive phase, the impact losses equal to the slope
 cycle, the exact step against an independent event-dense scipy integration of the same
 generated flows, and both fixed-point formulations agreeing."""
 
-import os
 import runpy
 from pathlib import Path
 

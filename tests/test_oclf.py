@@ -135,7 +135,8 @@ def test_energy_switch_uses_one_force_by_the_start_state_energy():
     """Thesis 4.4.2 / Fig. 19 (and every solved row of data/peer): Pb > 0 only where
     TE = 0.5 m xdot^2 + m g y exceeds the fixed point's TE0, Pt > 0 only below; both 0 at x*."""
     sw = OCLF([5.0, 1.3], S=S0, alpha=0.9, energy_switch=True, model="hopper")
-    TE = lambda x: 0.5 * 80.0 * x[0] ** 2 + 80.0 * 10.0 * x[1]
+    def TE(x):
+        return 0.5 * 80.0 * x[0] ** 2 + 80.0 * 10.0 * x[1]
     TE0 = TE([5.0, 1.3])
     for x in ([5.6, 1.35], [4.4, 1.25], [4.2, 1.48], [5.0, 1.3]):
         sol = sw.solve(x)

@@ -31,16 +31,16 @@ def wheel():
 
 def closed_form_push(p: dict, omega: float, omega_star: float, alpha: float) -> float | None:
     """The smallest push meeting the OCLF condition, or None when none in [0, P_max] does."""
-    a, g, l, m, gamma = p["alpha"], p["g"], p["l"], p["m"], p["gamma"]
-    if omega**2 < 2 * (g / l) * (1 - np.cos(min(gamma - a, 0.0))):
+    a, g, leg, m, gamma = p["alpha"], p["g"], p["l"], p["m"], p["gamma"]
+    if omega**2 < 2 * (g / leg) * (1 - np.cos(min(gamma - a, 0.0))):
         return None                                           # does not vault over the stance spoke
-    rate = np.sqrt(omega**2 + 2 * (g / l) * (np.cos(gamma - a) - np.cos(gamma + a)))
+    rate = np.sqrt(omega**2 + 2 * (g / leg) * (np.cos(gamma - a) - np.cos(gamma + a)))
     free = np.cos(2 * a) * rate                               # omega' without a push
     lo = omega_star - np.sqrt(1 - alpha) * abs(omega - omega_star)
     hi = omega_star + np.sqrt(1 - alpha) * abs(omega - omega_star)
     if free > hi:
         return None                                           # too fast even unpushed
-    push = max(0.0, (lo - free) * m * l / np.sin(2 * a))
+    push = max(0.0, (lo - free) * m * leg / np.sin(2 * a))
     return push if push <= 2.0 else None                     # the model's declared range P <= 2
 
 

@@ -41,7 +41,8 @@ def test_peer_subset_with_the_energy_switch():
     table = load_peer()
     cmp = compare_with_peer(table, quick_rows(table, stride=5), energy_switch=True)
     _check(cmp)
-    TE = lambda X: 0.5 * 80.0 * X[:, 0] ** 2 + 800.0 * X[:, 1]
+    def TE(X):
+        return 0.5 * 80.0 * X[:, 0] ** 2 + 800.0 * X[:, 1]
     d = TE(cmp.peer.state) - TE(cmp.peer.fixed)
     U = cmp.controls
     assert np.all(U[d <= 0, 1] == 0.0) and np.all(U[d >= 0, 2] == 0.0)

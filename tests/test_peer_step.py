@@ -23,7 +23,8 @@ def peer_rows():
 @pytest.fixture(scope="module")
 def solved():
     rows = [r for r in peer_rows() if r["exitflag"] == "1"]
-    col = lambda *names: np.array([[float(r[n]) for n in names] for r in rows])
+    def col(*names):
+        return np.array([[float(r[n]) for n in names] for r in rows])
     return {"X": col("xdot", "y"), "U": col("theta", "Pb", "Pt"), "next": col("next_xdot", "next_y"),
             "D": col("step_length")[:, 0], "mcot": col("mcot")[:, 0],
             "E_k": col("E_spring_c", "E_spring_t").sum(axis=1), "n": len(rows)}

@@ -16,7 +16,13 @@ from stepmap.optim.control.tabulation import Tabulation
 
 X_STAR = np.array([5.0, 1.3])
 S0 = np.diag([1.0, 11.1])
-TE = lambda X: 0.5 * 80.0 * X[:, 0] ** 2 + 80.0 * 10.0 * X[:, 1]      # g = 10 (the model's default)
+
+
+def TE(X):
+    """Total energy of the hopper's apex states (g = 10, the model's default)."""
+    return 0.5 * 80.0 * X[:, 0] ** 2 + 80.0 * 10.0 * X[:, 1]
+
+
 TE0 = TE(X_STAR[None])[0]
 # known coefficients on [1, dxdot, dy, dxdot^2, dxdot*dy, dy^2] (rows theta, Pb, Pt)
 QUAD = np.array([[0.3465, 0.04, -0.15, 0.01, 0.03, -0.1],

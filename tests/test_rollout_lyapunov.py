@@ -22,7 +22,8 @@ def test_passive_walker_stays_on_its_cycle_and_falls_on_rough_ground():
     F = step_map("simplest_walker")
     lc = fixed_point(F)
     x0 = np.tile(list(lc.state.values()), (3, 1))
-    passive = lambda X: np.full((len(X), 1), -0.4)
+    def passive(X):
+        return np.full((len(X), 1), -0.4)
     flat = rollout(F, passive, x0, 30)
     assert flat.survived.all()
     np.testing.assert_allclose(flat.states[:, -1], x0, atol=1e-9)
@@ -35,7 +36,8 @@ def test_passive_walker_stays_on_its_cycle_and_falls_on_rough_ground():
 def test_controller_without_a_control_is_a_solver_failure():
     F = step_map("hopper")
     lc = fixed_point("hopper", [5.0, 1.3], free=("theta",))
-    ctrl = lambda X: np.where(X[:, :1] > 4.9, list(lc.controls.values()), np.nan)
+    def ctrl(X):
+        return np.where(X[:, :1] > 4.9, list(lc.controls.values()), np.nan)
     r = rollout(F, ctrl, np.array([[5.0, 1.3], [4.0, 1.3]]), 3)
     assert r.failure.tolist() == [0, int(Failure.SOLVER_FAILED)]
     assert r.steps_to_failure.tolist() == [3, 0]

@@ -123,7 +123,8 @@ def _solve_theta(xs):
     tr = trace_step(m, xs, u0)
     T = transcribe(m, tr.schedule)
     th = ca.SX.sym("theta")
-    sub = lambda e: ca.substitute([e], [T.u, T.x, T.p], [ca.vertcat(th, 0, 0), ca.DM(xs), ca.DM(p)])[0]
+    def sub(e):
+        return ca.substitute([e], [T.u, T.x, T.p], [ca.vertcat(th, 0, 0), ca.DM(xs), ca.DM(p)])[0]
     nlp = {"x": ca.vertcat(th, T.w), "f": 0, "g": ca.vertcat(sub(T.g), sub(T.x_next)[1] - xs[1])}
     solver = ca.nlpsol("fp", "ipopt", nlp, {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                                             "ipopt.tol": 1e-12})

@@ -110,7 +110,8 @@ def test_compass_gait_matches_dop853_of_its_flow():
     u = np.array([0.0])
     c = fns["constants"](x, u, p)
     z0 = np.asarray(fns["entry"](x, u, p, c)[0]).ravel()
-    f = lambda t, z: np.asarray(fns["swing_flow"](z, t, c, u, p)[0]).ravel()
+    def f(t, z):
+        return np.asarray(fns["swing_flow"](z, t, c, u, p)[0]).ravel()
 
     def guard(t, z):
         g, _, en = fns["swing_events"](z, t, c, u, p)

@@ -105,8 +105,10 @@ def test_hermite_root_and_peak():
     s_grid = np.linspace(0, 1, 20001)
     for _ in range(200):
         g0, g1, d0, d1 = rng.random(), -rng.random(), 3 * rng.normal(), 3 * rng.normal()
-        cubic = lambda s: ((2 * s**3 - 3 * s**2 + 1) * g0 + (s**3 - 2 * s**2 + s) * d0
-                           + (-2 * s**3 + 3 * s**2) * g1 + (s**3 - s**2) * d1)
+        def cubic(s):
+            return ((2 * s**3 - 3 * s**2 + 1) * g0 + (s**3 - 2 * s**2 + s) * d0
+                    + (-2 * s**3 + 3 * s**2) * g1 + (s**3 - s**2) * d1)
+
         s = float(hermite_root(ca.DM(g0), ca.DM(d0), ca.DM(g1), ca.DM(d1)))
         assert 0 <= s <= 1 and abs(cubic(s)) < 1e-12
         lo = -rng.random()

@@ -24,7 +24,7 @@ def build():
                      thesis="Goswami et al. 1998; Kuo 2002")
     M = b.parameter("M", 10.0, "kg", (0, None), "hip mass")
     m = b.parameter("m", 5.0, "kg", (0, None), "mass of each leg")
-    l = b.parameter("l", 1.0, "m", (0, None), "leg length")
+    leg = b.parameter("l", 1.0, "m", (0, None), "leg length")
     a = b.parameter("a", 0.5, "m", (0, None), "leg mass distance from the foot")
     g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
     gamma = b.parameter("gamma", 0.0, "rad", (-0.5, 0.5), "slope (0: level ground)")
@@ -37,10 +37,10 @@ def build():
                             guess=-0.5)
     b.section("just after foot-strike; phi = 2 theta there")
 
-    eq = derive(M, m, l, a, g, gamma, tau, 0, P)      # the compass gait's equations with the push-off term
-    declare_step(b, eq, (th_k, thd_k, phd_k), l, g)    # its step: swing to foot-strike, relabelling, outputs
+    eq = derive(M, m, leg, a, g, gamma, tau, 0, P)      # the compass gait's equations with the push-off term
+    declare_step(b, eq, (th_k, thd_k, phd_k), leg, g)    # its step: swing to foot-strike, relabelling, outputs
     T = sp.Symbol("T_swing", real=True)
-    b.output("effort", (tau**2 * T + P**2 / (M + 2 * m)) / ((M + 2 * m) * g * l),
+    b.output("effort", (tau**2 * T + P**2 / (M + 2 * m)) / ((M + 2 * m) * g * leg),
              "hip-torque squared times time plus push-off energy scale, per weight times leg length")
     b.defaults(control_ranges={"tau": (-5.0, 5.0), "P": (0.0, 5.0)}, cost="effort",
                S={"theta": 10.0, "theta_dot": 1.0, "phi_dot": 1.0})

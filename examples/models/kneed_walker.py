@@ -171,7 +171,8 @@ def build() -> Model:
     locked.then({th_k: thigh_l, thd_k: heel_plus[0], swd_k: heel_plus[1]})
 
     at_section = {theta: th_k, thigh: -th_k, shank: -th_k, theta_dot: thd_k, thigh_dot: swd_k, shank_dot: swd_k}
-    E2_at = lambda th_, al_, thd_, ald_: E2.xreplace({theta_l: th_, thigh_l: al_, theta_dot_l: thd_, thigh_dot_l: ald_})
+    def E2_at(th_, al_, thd_, ald_):
+        return E2.xreplace({theta_l: th_, thigh_l: al_, theta_dot_l: thd_, thigh_dot_l: ald_})
     M = P["mh"] + 2 * P["mt"] + 2 * P["ms"]
     slope_work = M * (gravity.T * foot2)[0]              # gravity's work as the stance foot moves to foot2
     b.output("energy", E3.xreplace(at_section), "energy just after heel strike, stance foot frame (J)")

@@ -24,7 +24,7 @@ def build():
     b = ModelBuilder("rimless_wheel", doc="Rimless wheel with an impulsive push at impact; section just after impact.",
                      thesis="McGeer 1990; Coleman, Chatterjee and Ruina 1997")
     m = b.parameter("m", 1.0, "kg", (0, None), "hub mass")
-    l = b.parameter("l", 1.0, "m", (0, None), "spoke length")
+    leg = b.parameter("l", 1.0, "m", (0, None), "spoke length")
     g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
     alpha = b.parameter("alpha", float(sp.pi / 8), "rad", (0, 1.5), "half the angle between spokes")
     gamma = b.parameter("gamma", 0.1, "rad", (-0.5, 0.5), "slope (positive downhill)")
@@ -35,11 +35,11 @@ def build():
     theta, theta_dot = sp.symbols("theta theta_dot", real=True)
     b.enter({theta: gamma - alpha, theta_dot: omega_k})
     stance = b.numeric_phase("stance", (theta, theta_dot), "the hub vaults over the stance spoke")
-    stance.set_flow({theta: theta_dot, theta_dot: g / l * sp.sin(theta)})
+    stance.set_flow({theta: theta_dot, theta_dot: g / leg * sp.sin(theta)})
     stance.event("impact", gamma + alpha - theta, terminal=True, doc="the next spoke touches the slope")
     stance.fails_if_negative("FELL_BACKWARDS", theta_dot, "the hub rolls back before vaulting over the spoke", at="path")
-    stance.grid(sp.sqrt(l / g), max_duration=20.0, steps_per_scale=16)
-    stance.then({omega_k: sp.cos(2 * alpha) * theta_dot + sp.sin(2 * alpha) * P / (m * l)})
+    stance.grid(sp.sqrt(leg / g), max_duration=20.0, steps_per_scale=16)
+    stance.then({omega_k: sp.cos(2 * alpha) * theta_dot + sp.sin(2 * alpha) * P / (m * leg)})
 
     b.output("step_time", sp.Symbol("T_stance", real=True), "time between impacts (s)")
     b.output("push", P, "push impulse (N s)")

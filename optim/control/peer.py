@@ -59,7 +59,8 @@ def load_peer() -> PeerTable:
     """data/peer/hopperrrt-oclf-samples.csv (shipped with the package; README beside it)."""
     with resources.files("stepmap").joinpath(PEER_FILE).open() as fh:
         rows = list(csv.DictReader(fh))
-    col = lambda *names: np.array([[float(r[n]) for n in names] for r in rows])
+    def col(*names):
+        return np.array([[float(r[n]) for n in names] for r in rows])
     return PeerTable(fixed=col("fixed_xdot", "fixed_y"), level=col("level")[:, 0].astype(int),
                      index=col("index")[:, 0].astype(int), state=col("xdot", "y"), V=col("V")[:, 0],
                      exitflag=col("exitflag")[:, 0].astype(int), controls=col("theta", "Pb", "Pt"),

@@ -301,7 +301,6 @@ class _Rows:
     X: np.ndarray
     U: np.ndarray
     train: list              # per control: boolean rows
-    sides: np.ndarray
 
 
 def _training_rows(table, ctx: PolicyContext, sw: EnergySwitch) -> _Rows:
@@ -310,7 +309,7 @@ def _training_rows(table, ctx: PolicyContext, sw: EnergySwitch) -> _Rows:
         raise InputError("table: no solved rows to fit")
     X, U = table.states[ok], table.controls[ok]
     if sw is None:
-        return _Rows(X, U, [np.ones(len(X), dtype=bool)] * len(ctx.control_names), np.zeros(len(X), dtype=int))
+        return _Rows(X, U, [np.ones(len(X), dtype=bool)] * len(ctx.control_names))
     allowed = sw.allowed(X)
     train = []
     for j in range(len(ctx.control_names)):
@@ -318,7 +317,7 @@ def _training_rows(table, ctx: PolicyContext, sw: EnergySwitch) -> _Rows:
             train.append(allowed[:, sw.force_index.index(j)])
         else:
             train.append(np.ones(len(X), dtype=bool))
-    return _Rows(X, U, train, np.asarray(sw.side(X)))
+    return _Rows(X, U, train)
 
 
 def _lstsq(A, y, lo: float, hi: float, force: bool) -> tuple[np.ndarray, str]:

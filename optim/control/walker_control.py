@@ -477,7 +477,6 @@ class EigenvalueController(WalkerController):
         self.c = check_alpha(c, "c")
         if A not in A_VARIANTS:
             raise InputError(f"A must be one of {A_VARIANTS}, got {A!r}")
-        self.variant = A
         E, dU, dX, _ = self.energy.evaluate(np.array([self.theta_dot_0]), self.nominal[None, :])
         F0 = -np.sqrt(E[0])
         self.B = float(dU[0, self.index] / (2 * F0))

@@ -48,7 +48,6 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ...failures import Failure
 from .model import GeneratedModel
 
 ENGINE_VERSION = "integrate/6"

@@ -33,7 +33,7 @@ import numpy as np
 from ...errors import InputError
 from ...failures import Failure
 from ...status import Status
-from .step_map import StepMap, StepResult, step_map
+from .step_map import StepMap, step_map
 
 FORMULATIONS = ("single", "multiple")
 

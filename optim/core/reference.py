@@ -80,7 +80,8 @@ def first_enabled_crossing(f, z0, guard, enabled, t_max, max_step, rtol=1e-12, a
     it is not the crossing.  Returns None if there is none before ``t_max``."""
 
     def event(direction):
-        g = lambda t, z: guard(z)
+        def g(t, z):
+            return guard(z)
         g.terminal, g.direction = False, direction
         return g
 
@@ -139,20 +140,23 @@ def hopper_step(xdot, y, theta, Pb, Pt, m=80.0, l0=1.0, k=32000.0, g=10.0, eps=0
     def f(t, z, P, sw):
         x, xd, yy, yd = z[:4]
         dx = x - xc
-        l = np.hypot(dx, yy)
-        ld = (dx * xd + yy * yd) / l
-        F = P + k * (l0 - l) - c_v * ld
-        sa = lambda a: np.sqrt(a * a + eps * eps)
-        return [xd, F * dx / (m * l), yd, F * yy / (m * l) - g,
-                sa(k * (l0 - l) * ld), (1 - sw) * sa(P * ld), sw * sa(P * ld)]
+        leg = np.hypot(dx, yy)
+        ld = (dx * xd + yy * yd) / leg
+        F = P + k * (l0 - leg) - c_v * ld
+        def sa(a):
+            return np.sqrt(a * a + eps * eps)
+        return [xd, F * dx / (m * leg), yd, F * yy / (m * leg) - g,
+                sa(k * (l0 - leg) * ld), (1 - sw) * sa(P * ld), sw * sa(P * ld)]
 
-    ldot = lambda t, z: (z[0] - xc) * z[1] + z[2] * z[3]
+    def ldot(t, z):
+        return (z[0] - xc) * z[1] + z[2] * z[3]
     z = np.array([xdot * t_fall, xdot, l0 * np.cos(theta), -g * t_fall, 0.0, 0.0, 0.0])
     switch_guard = (lambda t, z: z[3]) if switch == "ydot" else ldot
     pending = {"switch": (switch_guard, 1)}
     if switch == "ydot":
         pending["kink"] = (ldot, 0)                      # zero of ldot: kink of |F ldot|
-    takeoff = lambda t, z: l0 - np.hypot(z[0] - xc, z[2])
+    def takeoff(t, z):
+        return l0 - np.hypot(z[0] - xc, z[2])
     seg = _stance(f, z, Pb, Pt, takeoff, pending, rtol, atol, 2.0)
     if seg is None:
         return ReferenceStep(np.full(2, np.nan), Failure.EVENT_NOT_FOUND, {})
@@ -177,13 +181,15 @@ def hopper_nondim_step(xdot, y, theta, Pb, Pt, beta=40.0, eps=0.0, rtol=1e-12, a
     xdt, ydt = xdot, -t_fall
 
     def f(t, z, P, sw):
-        l, psi, ld, psid = z[:4]
-        F = beta * (1 - l) + P
-        sa = lambda a: np.sqrt(a * a + eps * eps)
-        return [ld, psid, l * psid**2 - np.cos(psi) + F, (-2 * ld * psid + np.sin(psi)) / l,
-                sa(beta * (1 - l) * ld), (1 - sw) * sa(P * ld), sw * sa(P * ld)]
+        leg, psi, ld, psid = z[:4]
+        F = beta * (1 - leg) + P
+        def sa(a):
+            return np.sqrt(a * a + eps * eps)
+        return [ld, psid, leg * psid**2 - np.cos(psi) + F, (-2 * ld * psid + np.sin(psi)) / leg,
+                sa(beta * (1 - leg) * ld), (1 - sw) * sa(P * ld), sw * sa(P * ld)]
 
-    vy = lambda z: z[2] * np.cos(z[1]) - z[0] * z[3] * np.sin(z[1])
+    def vy(z):
+        return z[2] * np.cos(z[1]) - z[0] * z[3] * np.sin(z[1])
     X, Y = -np.sin(theta), np.cos(theta)
     z = np.array([1.0, -theta, X * xdt + Y * ydt, Y * xdt - X * ydt, 0, 0, 0])
     pending = {"switch": (lambda t, z: vy(z), 1), "kink": (lambda t, z: z[2], 0)}
@@ -191,13 +197,13 @@ def hopper_nondim_step(xdot, y, theta, Pb, Pt, beta=40.0, eps=0.0, rtol=1e-12, a
     if seg is None:
         return ReferenceStep(np.full(2, np.nan), Failure.EVENT_NOT_FOUND, {})
     t, z, t_switch = seg
-    l, psi, ld, psid = z[:4]
-    vx = ld * np.sin(psi) + l * psid * np.cos(psi)
+    leg, psi, ld, psid = z[:4]
+    vx = ld * np.sin(psi) + leg * psid * np.cos(psi)
     vyv = vy(z)
-    x_to = xdot * t_fall + np.sin(theta) + l * np.sin(psi)
+    x_to = xdot * t_fall + np.sin(theta) + leg * np.sin(psi)
     t_rise = vyv
     x_apex = x_to + vx * t_rise
-    y_apex = l * np.cos(psi) + vyv**2 / 2
+    y_apex = leg * np.cos(psi) + vyv**2 / 2
     E = z[4] + z[5] + z[6]
     out = {"energy": E, "step_length": x_apex, "t_fall": t_fall, "t_stance": t, "t_rise": t_rise}
     fail = Failure.TOOK_OFF_DOWNWARDS if vyv < 0 else (Failure.APEX_BELOW_LEG_LENGTH if y_apex < 1 else Failure.NONE)
@@ -217,7 +223,8 @@ def walker_step(theta_dot, phi, phi_dot, gamma=0.009, h=0.0, k=0.0, P=0.0, scuff
         th, ph, thd, phd = z
         return [thd, phd, np.sin(th - gamma), np.sin(th - gamma) + (thd**2 - np.cos(th - gamma)) * np.sin(ph) - k * ph]
 
-    strike = lambda z: np.cos(z[0]) - np.cos(z[1] - z[0]) + h            # eq 2.5: foot height + h
+    def strike(z):  # eq 2.5: foot height + h
+        return np.cos(z[0]) - np.cos(z[1] - z[0]) + h
     ahead = (lambda z: 1.0) if scuffing else (lambda z: np.sin(z[0] - z[1]))
     hit = first_enabled_crossing(f, np.array([0.0, phi, theta_dot, phi_dot]), strike, ahead, 12.0, max_step,
                                  rtol, atol, chunk=3.0)
@@ -243,7 +250,8 @@ def _pendulum_time(theta_a, theta_b, speed_a, gamma):
     floored radicand gives a similarly long time: the trajectory then barely moves)."""
     from scipy.integrate import quad
 
-    rad = lambda th: speed_a**2 + 2 * (np.cos(theta_a - gamma) - np.cos(th - gamma))
+    def rad(th):
+        return speed_a**2 + 2 * (np.cos(theta_a - gamma) - np.cos(th - gamma))
     lo, hi = sorted((theta_a, theta_b))
     if min(rad(th) for th in np.linspace(lo, hi, 201)) <= 0:
         return 1e6
@@ -334,7 +342,7 @@ def controlled_walker_step(theta_dot, phi, phi_dot, phi_minus, phi_ref, phi_dot_
 
 
 
-def compass_gait_step(theta, theta_dot, phi_dot, M=10.0, m=5.0, l=1.0, a=0.5, g=9.81, gamma=0.0525,
+def compass_gait_step(theta, theta_dot, phi_dot, M=10.0, m=5.0, l=1.0, a=0.5, g=9.81, gamma=0.0525,  # noqa: E741 (the model parameter l)
                       max_step=1e-3, rtol=1e-12, atol=1e-12) -> ReferenceStep:
     """Foot-strike to foot-strike of the passive compass gait (Goswami, Thuilot and Espiau 1998).
 
@@ -365,9 +373,12 @@ def compass_gait_step(theta, theta_dot, phi_dot, M=10.0, m=5.0, l=1.0, a=0.5, g=
     if hit is None:
         return ReferenceStep(np.full(3, np.nan), Failure.NO_FOOT_STRIKE, {})
     th, al, thd, ald = hit.z
-    e = lambda q: np.array([-np.sin(q), np.cos(q)])        # from a foot up its leg
-    de = lambda q: np.array([-np.cos(q), -np.sin(q)])      # d e / dq
-    cross = lambda r, v: r[0] * v[1] - r[1] * v[0]
+    def e(q):  # from a foot up its leg
+        return np.array([-np.sin(q), np.cos(q)])
+    def de(q):  # d e / dq
+        return np.array([-np.cos(q), -np.sin(q)])
+    def cross(r, v):
+        return r[0] * v[1] - r[1] * v[0]
     foot = l * e(th) - l * e(al)                           # the swing foot (stance foot at the origin)
     hip = l * e(th)
 

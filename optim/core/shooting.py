@@ -588,7 +588,7 @@ class PeriodicOrbit:
     mesh: Mesh | None = None
 
 
-def matched_mesh(model: Model | str, trace: StepTrace, x, u, p, substeps: int = 4) -> Mesh:
+def matched_mesh(model: GeneratedModel | str, trace: StepTrace, x, u, p, substeps: int = 4) -> Mesh:
     """A mesh as accurate as the exact step map: in every segment at least as many intervals as
     the map takes RK8 steps there (step tau / steps_per_scale of its phase), each of ``substeps``
     RK8 steps.  The substeps matter because the last interval of a segment is one Henon step in
@@ -606,7 +606,7 @@ def matched_mesh(model: Model | str, trace: StepTrace, x, u, p, substeps: int = 
     return Mesh(intervals=max(2, steps), substeps=substeps)
 
 
-def periodic_orbit(model: Model | str, x, u, p, free_controls: tuple[int, ...] = (), *, tol: float = 1e-11,
+def periodic_orbit(model: GeneratedModel | str, x, u, p, free_controls: tuple[int, ...] = (), *, tol: float = 1e-11,
                    max_iter: int = 40, mesh: Mesh | None = None) -> PeriodicOrbit:
     """Solve the periodicity condition on the multiple-shooting transcription of the step.
 
@@ -619,7 +619,7 @@ def periodic_orbit(model: Model | str, x, u, p, free_controls: tuple[int, ...] =
 
     Parameters
     ----------
-    model : Model or str
+    model : GeneratedModel or str
     x, u, p : array_like
         The start (state, controls, parameters).
     free_controls : tuple of int

@@ -385,7 +385,8 @@ class StepMap:
             start, size = piece
             stop = min(start + size, n)
             k = stop - start
-            pad = lambda A: np.vstack([A[start:stop], np.repeat(A[stop - 1:stop], size - k, axis=0)])
+            def pad(A):
+                return np.vstack([A[start:stop], np.repeat(A[stop - 1:stop], size - k, axis=0)])
             res = self._fast[size](pad(X).T, pad(U).T, pad(P).T)
             for o, r, wd in zip(out, res[:4] + res[6:7], widths):
                 o[start:stop] = r.reshape(size, wd)[:k]
@@ -412,7 +413,8 @@ class StepMap:
         A, B, C, D, xn, fail, y = self._jacobian_function(si, ci)(xv, uv, pv)
         res = self._result(xv, uv, np.asarray(xn).ravel(), float(np.asarray(fail).ravel()[0]), np.asarray(y).ravel(),
                            np.full(len(self.model.phase_names), np.nan))
-        arr = lambda M: np.asarray(M, dtype=float)
+        def arr(M):
+            return np.asarray(M, dtype=float)
         return StepJacobian(arr(A), arr(B), arr(C), arr(D), res)
 
     def symbolic(self, x, u, p):

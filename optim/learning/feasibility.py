@@ -34,9 +34,6 @@ class SuccessClassifier:
     def probability(self, X: np.ndarray) -> np.ndarray:
         return expit(self.logit(X))
 
-    def predict_ok(self, X: np.ndarray) -> np.ndarray:
-        return self.logit(X) >= self.threshold
-
     def save(self, path: Path) -> Path:
         return save_polynomials(path, "stepmap.SuccessClassifier", self.logit.columns(),
                                 dict(self.metadata, threshold=self.threshold), self.logit.input_names)

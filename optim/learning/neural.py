@@ -26,7 +26,6 @@ import casadi as ca
 import numpy as np
 
 from ...errors import InputError
-from ... import __version__
 from ..infra.store import load_table, save_table
 
 ACTIVATIONS = ("tanh",)

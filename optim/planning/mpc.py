@@ -41,7 +41,6 @@ from ..core.step_map import StepMap, step_map
 from .terrain import TerrainCost, distance_to
 
 CONTROL_NAMES = ("theta", "Pb", "Pt")
-STATE_NAMES = ("xdot", "y")
 
 
 def _interval(name: str, v) -> tuple[float, float]:

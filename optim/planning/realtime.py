@@ -301,7 +301,6 @@ class RealTimePlanner:
         self.planner = planner
         self.settings = settings or RealTimeSettings()
         self._solvers: dict[int, ca.Function] = {}
-        self.build_seconds = 0.0          #: time spent building solvers (once per N, not part of a plan)
 
     # the Planner interface run_mpc needs
     @property
@@ -341,7 +340,6 @@ class RealTimePlanner:
     def solver(self, N: int) -> ca.Function:
         """CasADi's sqpmethod on the NLP of N steps (built once per N)."""
         if N not in self._solvers:
-            t0 = time.perf_counter()
             nlp, s = self.planner.nlp(N), self.settings
             qp_opts = {**QP_OPTIONS[s.qpsol], **(nlp.stages if s.qpsol == "hpipm" else {}), **s.qp_options,
                        "error_on_fail": False}
@@ -360,7 +358,6 @@ class RealTimePlanner:
                 self._solvers[N] = (compiled_nlpsol(f"realtime{N}", "sqpmethod", problem, opts,
                                                     tag=f"realtime_{self.model.name}_{N}") if self.compiled
                                     else ca.nlpsol(f"realtime{N}", "sqpmethod", problem, opts))
-            self.build_seconds += time.perf_counter() - t0
         return self._solvers[N]
 
     def step_count(self, warm: Plan, x0: float, distance: float) -> int:

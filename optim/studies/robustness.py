@@ -18,18 +18,13 @@ A controller returns NaN controls for a row it has no control for: that episode 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Protocol, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
 from ...errors import InputError
 from ...failures import Failure
 from ..core.step_map import StepMap
-
-
-class Controller(Protocol):
-    def __call__(self, measured: np.ndarray) -> np.ndarray:
-        """(n, nx) measured section states -> (n, nu) controls."""
 
 
 @dataclass

@@ -202,7 +202,8 @@ def _rollout_task(task: _Task) -> dict[str, np.ndarray]:
     foot = np.where(done, np.abs(u[:, :, m.control_names.index(FOOT)]), 0.0)
     pushes = np.where(done, u[:, :, m.control_names.index(PUSH)], 0.0) if PUSH in m.control_names \
         else np.zeros_like(foot)
-    nan0 = lambda a: np.where(done, a, 0.0)
+    def nan0(a):
+        return np.where(done, a, 0.0)
     return {"spec": np.asarray(task.spec_ids)[group], "sigma": sigma, "terrain": terrain,
             "steps": roll.steps_to_failure.astype(float), "failure": roll.failure,
             "hip_work": nan0(y["hip_work"]).sum(axis=1), "distance": nan0(y["step_length"]).sum(axis=1),
@@ -254,7 +255,8 @@ def _aggregate(ep: dict[str, np.ndarray], labels, sigmas, n_steps) -> list[Robus
             steps = ep["steps"][sel]
             total, dist = steps.sum(), ep["distance"][sel].sum()
             codes, counts = np.unique(ep["failure"][sel], return_counts=True)
-            div = lambda a, b: float(a / b) if b > 0 else float("nan")
+            def div(a, b):
+                return float(a / b) if b > 0 else float("nan")
             tau = ep["tau_max"][sel].max(initial=-np.inf)
             rows.append(RobustnessRow(
                 controller=label, sigma=float(s), steps_to_failure=float(steps.mean()),

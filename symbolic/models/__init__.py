@@ -24,11 +24,3 @@ VARIANTS = {
     "hopper_nondim": ("hopper_nondim", {}),
     "hopper_nondim_switch_ldot": ("hopper_nondim", {"switch": "ldot"}),
 }
-
-
-def variant_name(model: str, **options) -> str:
-    """The generated module that holds ``model`` built with ``options``."""
-    for module, (name, opts) in VARIANTS.items():
-        if name == model and opts == options:
-            return module
-    raise ValueError(f"no generated variant of {model!r} with options {options}; known: {sorted(VARIANTS)}")

@@ -35,26 +35,26 @@ class BipedEquations:
     foot_height: sp.Expr      #: swing-foot height above the stance foot's level, over l
 
 
-def _positions(th, ph, origin, l, a):
+def _positions(th, ph, origin, leg, a):
     """Hip, stance-leg mass, swing-leg mass and swing foot, stance foot at ``origin``."""
     e_st = sp.Matrix([-sp.sin(th), sp.cos(th)])          # from stance foot to hip
-    hip = origin + l * e_st
+    hip = origin + leg * e_st
     alpha = th - ph                                       # swing leg from the downward normal
     e_sw = sp.Matrix([sp.sin(alpha), -sp.cos(alpha)])     # from hip to swing foot
-    return hip, origin + a * e_st, hip + (l - a) * e_sw, hip + l * e_sw
+    return hip, origin + a * e_st, hip + (leg - a) * e_sw, hip + leg * e_sw
 
 
-def draw(b: ModelBuilder, l, a, gamma, leg_masses: bool) -> None:
+def draw(b: ModelBuilder, leg, a, gamma, leg_masses: bool) -> None:
     """The bipeds' drawing: two legs from the hip on the slope, the stance foot at the origin of
     the slope frame, rotated by ``gamma`` so that the world's x is horizontal."""
-    hip, p_st, p_sw, foot = _positions(theta, phi, sp.zeros(2, 1), l, a)
+    hip, p_st, p_sw, foot = _positions(theta, phi, sp.zeros(2, 1), leg, a)
     c, s = sp.cos(gamma), sp.sin(gamma)
 
     def world(v):
         return (v[0] * c + v[1] * s, -v[0] * s + v[1] * c)
 
     points = {"stance_foot": (0, 0), "hip": world(hip), "swing_foot": world(foot),
-              "ground_ahead": world(sp.Matrix([l, 0]))}
+              "ground_ahead": world(sp.Matrix([leg, 0]))}
     masses = ["hip"]
     if leg_masses:
         points.update(stance_mass=world(p_st), swing_mass=world(p_sw))
@@ -63,7 +63,7 @@ def draw(b: ModelBuilder, l, a, gamma, leg_masses: bool) -> None:
            ground=("stance_foot", "ground_ahead"), anchor="hip")
 
 
-def derive(M, m, l, a, g, gamma, tau, spring, push_off) -> BipedEquations:
+def derive(M, m, leg, a, g, gamma, tau, spring, push_off) -> BipedEquations:
     """Equations of motion and foot-strike map of the compass gait family.
 
     ``tau`` is the hip torque on the swing leg (reaction on the stance leg), ``spring`` a hip
@@ -71,7 +71,7 @@ def derive(M, m, l, a, g, gamma, tau, spring, push_off) -> BipedEquations:
     at the instant of foot-strike (Kuo 2002); all dimensional.
     """
     origin = sp.zeros(2, 1)
-    hip, p_st, p_sw, foot = _positions(theta, phi, origin, l, a)
+    hip, p_st, p_sw, foot = _positions(theta, phi, origin, leg, a)
     masses = [PointMass(M, hip), PointMass(m, p_st), PointMass(m, p_sw)]
     gravity = g * sp.Matrix([sp.sin(gamma), -sp.cos(gamma)])   # x down the slope, y normal
     L = lagrangian(masses, gravity, [theta, phi], [theta_dot, phi_dot])
@@ -81,20 +81,20 @@ def derive(M, m, l, a, g, gamma, tau, spring, push_off) -> BipedEquations:
     # foot-strike: the new stance foot is the old swing foot
     th_new, ph_new = sp.symbols("theta_new phi_new", real=True)
     thd_new, phd_new = sp.symbols("theta_dot_new phi_dot_new", real=True)
-    hip2, p_st2, p_sw2, _ = _positions(th_new, ph_new, foot, l, a)
+    hip2, p_st2, p_sw2, _ = _positions(th_new, ph_new, foot, leg, a)
     vel_before = [velocity(pm.position, [theta, phi], [theta_dot, phi_dot]) for pm in masses]
     # the same physical masses after relabelling: the old swing leg is the new stance leg
     after = [PointMass(M, hip2), PointMass(m, p_sw2), PointMass(m, p_st2)]
-    impulse = push_off * (hip - origin) / l
+    impulse = push_off * (hip - origin) / leg
     laws = [Conservation(foot, foot, (0, 1, 2), ((origin, impulse),)),   # whole walker about new contact
             Conservation(hip, hip2, (1,), ())]                           # trailing leg about the hip
     vel_after = impact_velocities(masses, vel_before, after, [th_new, ph_new], [thd_new, phd_new], laws)
     th_r, ph_r = relabel(theta, phi)
     vel_after = [v.xreplace({th_new: th_r, ph_new: ph_r}) for v in vel_after]
-    return BipedEquations(thdd, phdd, vel_after[0], vel_after[1], sp.simplify(foot[1] / l))
+    return BipedEquations(thdd, phdd, vel_after[0], vel_after[1], sp.simplify(foot[1] / leg))
 
 
-def declare_step(b: ModelBuilder, eq: BipedEquations, section, l, g) -> None:
+def declare_step(b: ModelBuilder, eq: BipedEquations, section, leg, g) -> None:
     """Declare the compass gait's step on builder ``b``: entry at foot-strike (phi = 2 theta),
     the swing phase with equations ``eq`` up to the next foot-strike, the leg relabelling, and the
     outputs ``step_time`` and ``step_length``.
@@ -107,8 +107,8 @@ def declare_step(b: ModelBuilder, eq: BipedEquations, section, l, g) -> None:
         From :func:`derive` (any torque, spring or push-off).
     section : tuple of sympy.Symbol
         The section symbols (theta_k, theta_dot_k, phi_dot_k).
-    l, g : sympy.Symbol
-        Leg length and gravity (the integration time scale is sqrt(l / g)).
+    leg, g : sympy.Symbol
+        Leg length l and gravity (the integration time scale is sqrt(l / g)).
     """
     th_k, thd_k, phd_k = section
     states = (theta, phi, theta_dot, phi_dot)
@@ -119,12 +119,12 @@ def declare_step(b: ModelBuilder, eq: BipedEquations, section, l, g) -> None:
     swing.event("foot_strike", eq.foot_height, terminal=True, enabled=sp.sin(theta - phi) - sp.sin(theta),
                 doc="swing foot reaches the slope from above, ahead of the stance foot")
     swing.fails_if_negative("FELL_BACKWARDS", -theta_dot, "stance leg rotates backwards", at="path")
-    swing.grid(sp.sqrt(l / g), max_duration=12.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
+    swing.grid(sp.sqrt(leg / g), max_duration=12.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
     th_r, ph_r = relabel(theta, phi)
     swing.then({th_k: th_r, thd_k: eq.theta_dot_plus, phd_k: eq.phi_dot_plus})
     T = sp.Symbol("T_swing", real=True)
     b.output("step_time", T, "time between foot-strikes (s)")
-    b.output("step_length", 2 * l * sp.sin(-theta), "distance between the feet at foot-strike (m)")
+    b.output("step_length", 2 * leg * sp.sin(-theta), "distance between the feet at foot-strike (m)")
 
 
 def build() -> Model:
@@ -135,7 +135,7 @@ def build() -> Model:
         thesis="ch. 2 (2.1), Goswami et al. 1998")
     M = b.parameter("M", 10.0, "kg", (0, None), "hip mass")
     m = b.parameter("m", 5.0, "kg", (0, None), "mass of each leg")
-    l = b.parameter("l", 1.0, "m", (0, None), "leg length")
+    leg = b.parameter("l", 1.0, "m", (0, None), "leg length")
     a = b.parameter("a", 0.5, "m", (0, None), "leg mass distance from the foot (b = l - a from the hip)")
     g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
     gamma = b.parameter("gamma", 0.0525, "rad", (-0.5, 0.5), "slope")
@@ -146,6 +146,6 @@ def build() -> Model:
     phd_k = b.section_state("phi_dot", "rad/s", (None, None), "swing-leg rate relative to the stance leg", guess=-1.0)
     b.section("just after foot-strike; phi = 2 theta there (both feet on the slope)")
 
-    declare_step(b, derive(M, m, l, a, g, gamma, tau, 0, 0), (th_k, thd_k, phd_k), l, g)
-    draw(b, l, a, gamma, leg_masses=True)
+    declare_step(b, derive(M, m, leg, a, g, gamma, tau, 0, 0), (th_k, thd_k, phd_k), leg, g)
+    draw(b, leg, a, gamma, leg_masses=True)
     return b.freeze()

@@ -52,16 +52,16 @@ def build(switch: str = "ydot") -> Model:
     fall.then({x: x, xdot: xdot, y: y, ydot: ydot, xc: x + l0 * sp.sin(theta), sw: 0, t_sw: 0})
 
     st = b.numeric_phase("stance", fly + (xc, sw, t_sw), "touchdown to take-off; sw = 0 compression, 1 restitution")
-    l = sp.sqrt((x - xc)**2 + y**2)
-    ldot = ((x - xc) * xdot + y * ydot) / l
+    leg = sp.sqrt((x - xc)**2 + y**2)
+    ldot = ((x - xc) * xdot + y * ydot) / leg
     P = Pb * (1 - sw) + Pt * sw
-    F = P + k * (l0 - l) - c_v * ldot
-    st.set_flow({x: xdot, xdot: F * (x - xc) / (m * l), y: ydot, ydot: F * y / (m * l) - g})
+    F = P + k * (l0 - leg) - c_v * ldot
+    st.set_flow({x: xdot, xdot: F * (x - xc) / (m * leg), y: ydot, ydot: F * y / (m * leg) - g})
 
     def smooth_abs(a):
         return sp.sqrt(a**2 + eps**2)
 
-    st.integrands({E_k: smooth_abs(k * (l0 - l) * ldot), E_b: (1 - sw) * smooth_abs(Pb * ldot),
+    st.integrands({E_k: smooth_abs(k * (l0 - leg) * ldot), E_b: (1 - sw) * smooth_abs(Pb * ldot),
                   E_t: sw * smooth_abs(Pt * ldot)})
     if switch == "ydot":
         st.event("switch", -ydot, reset={sw: 1, t_sw: t},
@@ -70,7 +70,7 @@ def build(switch: str = "ydot") -> Model:
     else:
         st.event("switch", -ldot, reset={sw: 1, t_sw: t},
                  doc="compression -> restitution where ldot = 0 (4.3.5 text)")
-    st.event("takeoff", l0 - l, terminal=True, doc="leg back at its rest length")
+    st.event("takeoff", l0 - leg, terminal=True, doc="leg back at its rest length")
     st.fails_if_negative("BELOW_GROUND", y, "body below the ground", at="path")
     st.fails_if_negative("FELL_BACKWARDS", xdot, "forward speed reversed", at="path")
     st.track(F_max, "max", F)

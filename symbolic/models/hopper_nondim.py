@@ -34,42 +34,42 @@ def build(switch: str = "ydot") -> Model:
     Pt = b.control("Pt", 0.0, "m g", (0, None), "constant extra leg force in restitution")
     E_k, E_b, E_t = (b.quadrature(n) for n in ("E_k", "E_b", "E_t"))
     x, xdot, y, ydot = sp.symbols("x xdot y ydot", real=True)
-    l, psi, l_dot, psi_dot, xc, sw, t_sw = sp.symbols("l psi l_dot psi_dot x_c sw t_switch", real=True)
+    leg, psi, l_dot, psi_dot, xc, sw, t_sw = sp.symbols("l psi l_dot psi_dot x_c sw t_switch", real=True)
     F_max = sp.Symbol("F_max", real=True)
 
     fly = (x, xdot, y, ydot)
     one = sp.Integer(1)
     fall = flight.fall(b, fly, (xdot_k, y_k), sp.cos(theta), one)
     X, Y = -sp.sin(theta), sp.cos(theta)          # body relative to the foot at touchdown (l = 1)
-    fall.then({l: 1, psi: -theta, l_dot: X * xdot + Y * ydot, psi_dot: Y * xdot - X * ydot,
+    fall.then({leg: 1, psi: -theta, l_dot: X * xdot + Y * ydot, psi_dot: Y * xdot - X * ydot,
                xc: x + sp.sin(theta), sw: 0, t_sw: 0})
 
-    st = b.numeric_phase("stance", (l, psi, l_dot, psi_dot, xc, sw, t_sw), "touchdown to take-off, polar")
+    st = b.numeric_phase("stance", (leg, psi, l_dot, psi_dot, xc, sw, t_sw), "touchdown to take-off, polar")
     P = Pb * (1 - sw) + Pt * sw
-    F = beta * (1 - l) + P
-    st.set_flow({l: l_dot, psi: psi_dot, l_dot: l * psi_dot**2 - sp.cos(psi) + F,
-                 psi_dot: (-2 * l_dot * psi_dot + sp.sin(psi)) / l})
-    st.integrands({E_k: sp.sqrt((beta * (1 - l) * l_dot)**2 + eps**2),
+    F = beta * (1 - leg) + P
+    st.set_flow({leg: l_dot, psi: psi_dot, l_dot: leg * psi_dot**2 - sp.cos(psi) + F,
+                 psi_dot: (-2 * l_dot * psi_dot + sp.sin(psi)) / leg})
+    st.integrands({E_k: sp.sqrt((beta * (1 - leg) * l_dot)**2 + eps**2),
                   E_b: (1 - sw) * sp.sqrt((Pb * l_dot)**2 + eps**2),
                   E_t: sw * sp.sqrt((Pt * l_dot)**2 + eps**2)})
-    vx = l_dot * sp.sin(psi) + l * psi_dot * sp.cos(psi)
-    vy = l_dot * sp.cos(psi) - l * psi_dot * sp.sin(psi)
+    vx = l_dot * sp.sin(psi) + leg * psi_dot * sp.cos(psi)
+    vy = l_dot * sp.cos(psi) - leg * psi_dot * sp.sin(psi)
     if switch == "ydot":
         st.event("switch", -vy, reset={sw: 1, t_sw: t}, doc="compression -> restitution where ydot = 0")
         st.kink("max_compression", l_dot, "l' = 0: kink of |F l'|")
     else:
         st.event("switch", -l_dot, reset={sw: 1, t_sw: t}, doc="compression -> restitution where l' = 0")
-    st.event("takeoff", 1 - l, terminal=True, doc="leg back at its rest length")
-    st.fails_if_negative("BELOW_GROUND", l * sp.cos(psi), "rule (2): body below the ground", at="path")
+    st.event("takeoff", 1 - leg, terminal=True, doc="leg back at its rest length")
+    st.fails_if_negative("BELOW_GROUND", leg * sp.cos(psi), "rule (2): body below the ground", at="path")
     st.fails_if_negative("FELL_BACKWARDS", vx, "rule (1): xdot < 0", at="path")
     st.track(F_max, "max", F)
     st.grid(1 / sp.sqrt(beta), max_duration=12.0, steps_per_scale=5)
     st.fails_if_negative("TOOK_OFF_DOWNWARDS", vy, "rule (3): ydot < 0 at take-off", at="end")
-    st.then({x: xc + l * sp.sin(psi), xdot: vx, y: l * sp.cos(psi), ydot: vy})
+    st.then({x: xc + leg * sp.sin(psi), xdot: vx, y: leg * sp.cos(psi), ydot: vy})
     flight.rise(b, fly, (xdot_k, y_k), one)
     b.fails_if_negative("APEX_BELOW_LEG_LENGTH", y_k - 1, "rule (4): next apex below l0", at="exit")
 
-    flight.draw(b, fly, theta, one, {"body": (xc + l * sp.sin(psi), l * sp.cos(psi)), "foot": (xc, 0)})
+    flight.draw(b, fly, theta, one, {"body": (xc + leg * sp.sin(psi), leg * sp.cos(psi)), "foot": (xc, 0)})
     flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, 1,
                         {"energy": "m g l0", "length": "l0", "time": "sqrt(l0/g)", "force": "m g"})
     # ch. 7: the fixed point through a chosen apex solves theta (as for the hopper, 5.4.1); MCOT

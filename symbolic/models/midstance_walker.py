@@ -37,9 +37,9 @@ def point_foot_limit(level_ground: bool) -> BipedEquations:
     (torque / m g l), ``k_hat`` (spring / m g l), ``P_hat`` (push-off / M sqrt(g l)) and ``gamma_s``.
     """
     M, mu = sp.symbols("M mu", positive=True)
-    l = g = sp.Integer(1)
+    leg = g = sp.Integer(1)
     gamma = sp.Integer(0) if level_ground else gamma_s
-    eq = derive(M, mu * M, l, 0, g, gamma, mu * M * g * l * tau_hat, mu * M * g * l * k_hat, M * sp.sqrt(g * l) * P_hat)
+    eq = derive(M, mu * M, leg, 0, g, gamma, mu * M * g * leg * tau_hat, mu * M * g * leg * k_hat, M * sp.sqrt(g * leg) * P_hat)
     return BipedEquations(
         theta_ddot=symbolic_limit(eq.theta_ddot, mu),
         phi_ddot=symbolic_limit(eq.phi_ddot, mu),

@@ -138,7 +138,8 @@ def compute(ctx: Context) -> dict:
         if not ctx.quick:
             under_bound = _library(TABLE_II, settings=settings, cache=cache, path_max=bound)
             under_bound.estimate_roas(ex)
-    plan = lambda library, e, **kw: _plan_json(funnel_transition(library, e["start"], e["goal"], delta=DELTA, **kw), box)
+    def plan(library, e, **kw):
+        return _plan_json(funnel_transition(library, e["start"], e["goal"], delta=DELTA, **kw), box)
     free = lib.with_structure(False)
     data = {
         "thesis": THESIS, "delta": DELTA, "seed": ctx.seed, "box": box, "bound": bound, "roa_s": roa_s,

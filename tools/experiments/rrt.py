@@ -39,7 +39,8 @@ def _plan_figure_data(plan: RRTPlan, settings: RRTSettings) -> dict:
     """What the scenario figure draws of one plan: the tree (nodes and parents), the path's
     apex states and controls, the ROA ellipse V = 1 of each fixed point on the path and the goal
     region V_goal < goal_V."""
-    ellipse = lambda fp, c: rounded(QuadraticLyapunov(np.array(fp, dtype=float), settings.S).level_set(c, 100))
+    def ellipse(fp, c):
+        return rounded(QuadraticLyapunov(np.array(fp, dtype=float), settings.S).level_set(c, 100))
     return {"tree": rounded(plan.tree), "parents": plan.parents.astype(int).tolist(),
             "states": rounded(plan.states), "controls": rounded(plan.controls),
             "start": list(plan.start), "goal": list(plan.goal),
