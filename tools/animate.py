@@ -27,6 +27,7 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import InputError
+from .arguments import model_options, name_values
 
 SUFFIXES = (".gif", ".mp4")
 VIEWS = ("auto", "drawing", "phase")
@@ -414,8 +415,6 @@ def _vector(text: str | None, what: str, n: int = 2):
 
 
 def cmd_animate(args) -> int:
-    from .cli import _options, _pairs
-
     out = output_path(args.out)
     if args.steps < 1:
         raise InputError(f"--steps must be >= 1, got {args.steps}")
@@ -429,12 +428,12 @@ def cmd_animate(args) -> int:
     from ..optim.core.step_map import step_map
     from ..optim.core.trajectory import trajectory
 
-    F = step_map(load_model(args.model, **_options(args.option)))
+    F = step_map(load_model(args.model, **model_options(args.option)))
     m = F.model
     if args.view == "drawing" and m.meta.get("drawing") is None:
         raise InputError(f"--view drawing: model {m.name!r} declares no drawing (ModelBuilder.draw); use --view phase")
-    p = m.parameter_vector(_pairs(args.param, "param"))
-    state, controls = _pairs(args.state, "state"), _pairs(args.control, "control")
+    p = m.parameter_vector(name_values(args.param, "param"))
+    state, controls = name_values(args.state, "state"), name_values(args.control, "control")
     x = m.state_vector(state) if state else m.state_guess
     u = m.control_vector(controls)
     title = m.name

@@ -36,36 +36,10 @@ from pathlib import Path
 from typing import Sequence
 
 from ..errors import InputError
+from .arguments import UsageError, model_options, name_values
 
 EXIT_USAGE = 2
 EXIT_INTERNAL = 1
-
-
-class UsageError(InputError):
-    """A command-line argument that cannot be used (exit 2)."""
-
-
-def _pairs(items: Sequence[str] | None, what: str) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for item in items or ():
-        if "=" not in item:
-            raise UsageError(f"--{what} expects NAME=VALUE, got {item!r}")
-        name, value = item.split("=", 1)
-        try:
-            out[name.strip()] = float(value)
-        except ValueError:
-            raise UsageError(f"--{what} {name}: {value!r} is not a number") from None
-    return out
-
-
-def _options(items: Sequence[str] | None) -> dict[str, str]:
-    out = {}
-    for item in items or ():
-        if "=" not in item:
-            raise UsageError(f"--option expects NAME=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        out[k] = v
-    return out
 
 
 #: where ``--json`` writes its document while every other print goes to standard error
@@ -210,7 +184,7 @@ def _step_map(args):
     from ..models import load_model
     from ..optim.core.step_map import step_map
 
-    return step_map(load_model(args.model, **_options(args.option)))
+    return step_map(load_model(args.model, **model_options(args.option)))
 
 
 # -- subcommands ---------------------------------------------------------------------------
@@ -272,9 +246,9 @@ def cmd_limit_cycle(args) -> int:
 
     F = _step_map(args)
     m = F.model
-    params = m.parameter_vector(_pairs(args.param, "param"))
-    state = _pairs(args.state, "state")
-    controls = _pairs(args.control, "control")
+    params = m.parameter_vector(name_values(args.param, "param"))
+    state = name_values(args.state, "state")
+    controls = name_values(args.control, "control")
     free = m.defaults.free_controls
     if free and set(state) != set(m.state_names):
         raise UsageError(f"{m.name} solves {', '.join(free)} through a given state: give "
@@ -294,15 +268,15 @@ def cmd_limit_cycle(args) -> int:
 def cmd_step(args) -> int:
     F = _step_map(args)
     m = F.model
-    params = _pairs(args.param, "param")
+    params = name_values(args.param, "param")
     if args.input or args.output:
         if not (args.input and args.output):
             raise UsageError("batch form needs both --input IN.csv and --output OUT.csv")
         if args.state or args.control:
             raise UsageError("give either --state/--control or --input/--output, not both")
         return _step_csv(F, Path(args.input), _output_file(Path(args.output), "--output"), params)
-    state = _pairs(args.state, "state")
-    controls = _pairs(args.control, "control")
+    state = name_values(args.state, "state")
+    controls = name_values(args.control, "control")
     r = F(m.section_point(state, "--state"), m.control_vector(controls), m.parameter_vector(params))
     data = {"next_state": r.next_state, "failure": None if r.ok else r.failure.name, "outputs": r.outputs,
             "durations": r.durations}
@@ -365,7 +339,7 @@ def cmd_oclf(args) -> int:
 
     F = _step_map(args)
     m = F.model
-    fixed, state = _pairs(args.fixed, "fixed"), _pairs(args.state, "state")
+    fixed, state = name_values(args.fixed, "fixed"), name_values(args.state, "state")
     for what, d in (("fixed", fixed), ("state", state)):
         if set(d) != set(m.state_names):
             raise UsageError(f"--{what}: give {' '.join(n + '=V' for n in m.state_names)}")
@@ -378,13 +352,13 @@ def cmd_oclf(args) -> int:
         if len(lo_hi) != 2:
             raise UsageError(f"--range {name}: expected LO,HI, got {text!r}")
         ranges[name] = tuple(lo_hi)
-    path_max = _pairs(args.path_max, "path-max")
+    path_max = name_values(args.path_max, "path-max")
     S = None
     if args.S:
         S = _floats(args.S, "S")
         if len(S) != m.nx:
             raise UsageError(f"--S: give {m.nx} comma-separated entries, one per state {m.state_names}, got {args.S!r}")
-    oc = OCLF(m.state_vector(fixed), S=S, alpha=args.alpha, model=F, parameters=_pairs(args.param, "param"),
+    oc = OCLF(m.state_vector(fixed), S=S, alpha=args.alpha, model=F, parameters=name_values(args.param, "param"),
               controls=ranges, path_max=path_max, transcription=args.formulation,
               energy_switch=args.energy_switch, cost=args.cost)
     sol = oc.solve(m.state_vector(state))
