@@ -5,7 +5,7 @@ functions into ``stepmap.generated``, and ``stepmap.optim`` builds exact step ma
 limit cycles, controllers and planners on them.  ``stepmap.tools`` is the command line.
 """
 
-__version__ = "0.1.0"
+from .version import __version__
 
 
 def __getattr__(name):

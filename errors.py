@@ -10,6 +10,11 @@ class InputError(ValueError):
     """Bad input from the user: an argument, a value or a file, named in the message."""
 
 
+class ModelError(ValueError):
+    """A model declaration that does not validate (raised by ``stepmap.symbolic``: the builder,
+    ``freeze()`` and a drawing's declaration)."""
+
+
 class DamagedFileError(InputError):
     """A file on disk (a table, a checkpoint, a cache entry) is truncated, empty or changed:
     its checksum or its format does not hold.  The message names the file."""
@@ -20,4 +25,4 @@ class DamagedFileError(InputError):
         super().__init__(f"{path}: {reason}")
 
 
-__all__ = ["InputError", "DamagedFileError"]
+__all__ = ["InputError", "ModelError", "DamagedFileError"]

@@ -19,8 +19,15 @@ function                    inputs                                          outp
 ``outputs``                 x, u, p, c, z_<phase>..., T, q, track           y
 ==========================  ==============================================  ====================
 
-and the functions that show the motion within a step (``<phase>_state_at``, ``<phase>_points``,
-:mod:`stepmap.symbolic.drawing`).
+and the functions that show the motion within a step (:func:`motion_specs`):
+
+==========================  ==============================================  ====================
+function                    inputs                                          outputs
+==========================  ==============================================  ====================
+``<phase>_state_at``        z, t, c, u, p  (closed-form phases)             z_t, the state at t
+``<phase>_points``          z, t, c, u, p  (models with a drawing,          xy: x_1, y_1, x_2, ...
+                                           :mod:`stepmap.symbolic.drawing`)
+==========================  ==============================================  ====================
 
 ``fail`` entries are failure conditions (a negative value fails with the code listed in META);
 ``q`` are the step quadratures, ``T`` the phase durations, ``track`` the path maxima/minima.
@@ -39,7 +46,6 @@ from pathlib import Path
 
 import sympy as sp
 
-from .drawing import drawing_meta, motion_specs
 from .model import MODEL_CODES_START, Model, Phase, t
 from .printer import FunctionSpec, print_function
 
@@ -116,6 +122,27 @@ def function_specs(model: Model) -> list[FunctionSpec]:
     return specs + motion_specs(model)
 
 
+def motion_specs(model: Model) -> list[FunctionSpec]:
+    """``<phase>_state_at`` of every closed-form phase and ``<phase>_points`` of every phase when
+    the model has a drawing (see the module docstring)."""
+    ctx_of = {}
+    c = ("c", tuple(s for s, _ in model.constants))
+    u, p = ("u", tuple(q.symbol for q in model.controls)), ("p", tuple(q.symbol for q in model.parameters))
+    specs = []
+    for ph in model.phases:
+        ctx_of[ph.name] = (("z", ph.states), ("t", (t,)), c, u, p)
+        if ph.kind == "closed_form":
+            at = tuple(e.xreplace({model.duration_symbol(ph.name): t}) for e in ph.end_state)
+            specs.append(FunctionSpec(f"{ph.name}_state_at", ctx_of[ph.name], (("z_t", at),),
+                                      f"state of {ph.name} at time t"))
+    if model.drawing is not None:
+        for ph in model.phases:
+            xy = tuple(e for pt in model.drawing.of_phase(ph.name) for e in pt)
+            specs.append(FunctionSpec(f"{ph.name}_points", ctx_of[ph.name], (("xy", xy),),
+                                      f"drawing points of {ph.name}: x_1, y_1, x_2, ..."))
+    return specs
+
+
 def _time_derivative(expr: sp.Expr, ph: Phase) -> sp.Expr:
     """d/dt of a guard along the phase flow: grad(g) . f + dg/dt."""
     return sum((sp.diff(expr, s) * f for s, f in zip(ph.states, ph.flow)), sp.diff(expr, t))
@@ -156,6 +183,15 @@ def metadata(model: Model) -> dict:
         "phases": phases,
         "drawing": drawing_meta(model),
     }
+
+
+def drawing_meta(model: Model) -> dict | None:
+    """META["drawing"]: the names of the drawing (the expressions are in ``<phase>_points``)."""
+    d = model.drawing
+    if d is None:
+        return None
+    return {"points": list(d.points), "links": [list(x) for x in d.links], "springs": [list(x) for x in d.springs],
+            "ground": None if d.ground is None else list(d.ground), "masses": list(d.masses), "anchor": d.anchor}
 
 
 def _plain(value):

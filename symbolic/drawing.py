@@ -1,4 +1,4 @@
-"""How a model draws itself, and the functions that show its motion within a step.
+"""How a model draws itself: named points per phase, joined by links and springs, on a ground.
 
 A drawing is a few named 2-D points given as expressions of each phase's states (and ``t``, the
 step constants, controls and parameters), joined by *links* (rigid bars), *springs* (zig-zags)
@@ -14,17 +14,10 @@ changes (a walker's foot-strike, the hopper's apex where x restarts at 0).  Decl
            phases={"stance": {"foot": (x_c, 0)}},
            springs=[("foot", "body")], masses=["body"], ground=("ground_a", "ground_b"), anchor="body")
 
-``stepmap codegen`` prints, beside the step's functions:
-
-==========================  ==============================================  ====================
-function                    inputs                                          outputs
-==========================  ==============================================  ====================
-``<phase>_state_at``        z, t, c, u, p  (closed-form phases)             z_t, the state at t
-``<phase>_points``          z, t, c, u, p  (models with a drawing)          xy: x_1, y_1, x_2, ...
-==========================  ==============================================  ====================
-
-and ``META["drawing"]`` (the point names, links, springs, ground, masses, anchor), or None.  The
-drawing is not part of the formulation hash: it changes no number of the step.
+``stepmap codegen`` prints the points of every phase as ``<phase>_points`` and their names in
+META (:mod:`stepmap.symbolic.codegen`).  The drawing is not part of the formulation hash: it
+changes no number of the step.  This module only declares a drawing (it knows no model:
+:meth:`~stepmap.symbolic.ModelBuilder.freeze` checks the points' symbols).
 """
 
 from __future__ import annotations
@@ -34,8 +27,7 @@ from typing import Iterable, Mapping, Sequence
 
 import sympy as sp
 
-from .model import Model, ModelError, _scope, t
-from .printer import FunctionSpec
+from ..errors import ModelError
 
 #: an (x, y) pair of expressions
 PointExpr = tuple[sp.Expr, sp.Expr]
@@ -125,44 +117,3 @@ def declare(model_name: str, phase_names: Sequence[str], points: Mapping[str, Se
                    ground=None if ground is None else pairs([ground], "ground")[0],
                    masses=tuple(known(n, "masses") for n in masses),
                    anchor=known(anchor, "anchor") if anchor is not None else names[0])
-
-
-def validate_drawing(model: Model) -> None:
-    """Every point of a phase uses only that phase's states, t, constants, controls and parameters."""
-    if model.drawing is None:
-        return
-    base = {q.symbol for q in model.parameters + model.controls} | {s for s, _ in model.constants}
-    for ph in model.phases:
-        for name, xy in zip(model.drawing.points, model.drawing.of_phase(ph.name)):
-            for e in xy:
-                _scope(model, f"drawing point {name!r} in {ph.name}", e, base | set(ph.states) | {t})
-
-
-def motion_specs(model: Model) -> list[FunctionSpec]:
-    """``<phase>_state_at`` of every closed-form phase and ``<phase>_points`` of every phase when
-    the model has a drawing (see the module docstring)."""
-    ctx_of = {}
-    c = ("c", tuple(s for s, _ in model.constants))
-    u, p = ("u", tuple(q.symbol for q in model.controls)), ("p", tuple(q.symbol for q in model.parameters))
-    specs = []
-    for ph in model.phases:
-        ctx_of[ph.name] = (("z", ph.states), ("t", (t,)), c, u, p)
-        if ph.kind == "closed_form":
-            at = tuple(e.xreplace({model.duration_symbol(ph.name): t}) for e in ph.end_state)
-            specs.append(FunctionSpec(f"{ph.name}_state_at", ctx_of[ph.name], (("z_t", at),),
-                                      f"state of {ph.name} at time t"))
-    if model.drawing is not None:
-        for ph in model.phases:
-            xy = tuple(e for pt in model.drawing.of_phase(ph.name) for e in pt)
-            specs.append(FunctionSpec(f"{ph.name}_points", ctx_of[ph.name], (("xy", xy),),
-                                      f"drawing points of {ph.name}: x_1, y_1, x_2, ..."))
-    return specs
-
-
-def drawing_meta(model: Model) -> dict | None:
-    """META["drawing"]: the names of the drawing (the expressions are in ``<phase>_points``)."""
-    d = model.drawing
-    if d is None:
-        return None
-    return {"points": list(d.points), "links": [list(x) for x in d.links], "springs": [list(x) for x in d.springs],
-            "ground": None if d.ground is None else list(d.ground), "masses": list(d.masses), "anchor": d.anchor}

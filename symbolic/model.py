@@ -35,13 +35,13 @@ of the current phase.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from typing import Iterable, Mapping
 
 import sympy as sp
 
-if TYPE_CHECKING:
-    from .drawing import Drawing
+from ..errors import ModelError
+from .drawing import Drawing, declare
 
 #: time since the start of the current phase
 t = sp.Symbol("t", real=True)
@@ -136,7 +136,7 @@ class Model:
     #: declared numerical defaults, sorted (key, value) with tuple values (see ModelBuilder.defaults)
     defaults: tuple[tuple[str, object], ...] = ()
     #: how the model draws itself (:mod:`stepmap.symbolic.drawing`); not in the formulation hash
-    drawing: "Drawing | None" = None
+    drawing: Drawing | None = None
 
     # -- names ---------------------------------------------------------------------------
     @property
@@ -219,10 +219,6 @@ def canonical_text(model: Model) -> str:
     parts += [sp.srepr(s) for s in model.quadratures]
     parts += [repr((n, sp.srepr(e), d)) for n, e, d in model.outputs]
     return "\n".join(parts)
-
-
-class ModelError(ValueError):
-    """A model declaration that does not validate."""
 
 
 @dataclass
@@ -544,13 +540,9 @@ class ModelBuilder:
     def _with_drawing(self, model: Model) -> Model:
         if self._drawing is None:
             return model
-        from dataclasses import replace
-
-        from .drawing import declare, validate_drawing
-
         d = dict(self._drawing)
         drawn = replace(model, drawing=declare(self.name, [ph.name for ph in model.phases], d.pop("points"), **d))
-        validate_drawing(drawn)
+        _validate_drawing(drawn)
         return drawn
 
     def _ordered_transition(self, ph: PhaseBuilder, phases_so_far: int, problems: list[str]) -> tuple[sp.Expr, ...]:
@@ -713,3 +705,12 @@ def _scope(model: Model, what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> N
     extra = _free(expr) - allowed
     if extra:
         raise ModelError(f"{model.name}: {what} uses {sorted(map(str, extra))}, not in scope")
+
+
+def _validate_drawing(model: Model) -> None:
+    """Every point of a phase uses only that phase's states, t, constants, controls and parameters."""
+    base = {q.symbol for q in model.parameters + model.controls} | {s for s, _ in model.constants}
+    for ph in model.phases:
+        for name, xy in zip(model.drawing.points, model.drawing.of_phase(ph.name)):
+            for e in xy:
+                _scope(model, f"drawing point {name!r} in {ph.name}", e, base | set(ph.states) | {t})

@@ -123,3 +123,98 @@ def test_tools_hold_no_numerics():
     bad = [f"{p.relative_to(ROOT)}:{line} imports {mod}" for p in _files("tools") for mod, line in _imports(p)
            if mod in ("casadi", "cvxpy", "osqp", "filterpy")]
     assert not bad, bad
+
+
+# -- no import cycles ------------------------------------------------------------------------------
+PACKAGE_FOLDERS = ("", "symbolic", "generated", "optim", "tools")
+
+
+def _package_modules() -> dict[str, Path]:
+    """Dotted name -> file of every module of the package (a folder's ``__init__`` is the package)."""
+    out = {}
+    for folder in PACKAGE_FOLDERS:
+        files = (ROOT / folder).rglob("*.py") if folder else ROOT.glob("*.py")
+        for p in files:
+            parts = list(p.relative_to(ROOT).with_suffix("").parts)
+            out[".".join(["stepmap", *(parts[:-1] if parts[-1] == "__init__" else parts)])] = p
+    return out
+
+
+def import_graph(modules: dict[str, Path]) -> dict[str, dict[str, int]]:
+    """Module -> {module it imports: line}, relative imports resolved, every import counted (at the
+    top, in a function or under ``TYPE_CHECKING``); ``from pkg import name`` is an import of the
+    submodule ``pkg.name`` where there is one, else of ``pkg``."""
+    def owner(name: str) -> str | None:
+        while name and name not in modules:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph = {}
+    for mod, path in modules.items():
+        package = mod.split(".") if path.name == "__init__.py" else mod.split(".")[:-1]
+        edges: dict[str, int] = {}
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.Import):
+                targets = [owner(a.name) for a in node.names if a.name.startswith("stepmap")]
+            elif isinstance(node, ast.ImportFrom):
+                base = ".".join(package[:len(package) - node.level + 1] + ([node.module] if node.module else [])) \
+                    if node.level else (node.module or "")
+                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in modules else owner(base)
+                           for a in node.names] if base.startswith("stepmap") else []
+            else:
+                continue
+            for t in targets:
+                if t is not None and t != mod:
+                    edges.setdefault(t, node.lineno)
+        graph[mod] = edges
+    return graph
+
+
+def import_cycles(graph: dict[str, dict[str, int]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    cycles = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                cycles.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return cycles
+
+
+def test_no_import_cycles():
+    """No two modules import each other, directly or through others (docs/architecture.md)."""
+    graph = import_graph(_package_modules())
+    cycles = import_cycles(graph)
+    detail = ["; ".join(f"{a} -> {b} (line {graph[a][b]})" for a in c for b in graph[a] if b in c) for c in cycles]
+    assert not cycles, f"import cycles: {detail}"
+
+
+def test_the_cycle_check_sees_cycles():
+    """The checker finds a cycle through a lazy import, and the package's modules are all in it."""
+    graph = {"a": {"b": 1}, "b": {"c": 2}, "c": {"a": 3}, "d": {"a": 4}}
+    assert import_cycles(graph) == [["a", "b", "c"]]
+    modules = _package_modules()
+    assert {"stepmap", "stepmap.optim.control.oclf.solve", "stepmap.tools.cli", "stepmap.symbolic.drawing"} <= set(modules)
+    edges = import_graph(modules)
+    assert "stepmap.tools.animate" in edges["stepmap.tools.cli"]        # cli imports animate inside a function

@@ -169,7 +169,7 @@ def test_the_problem_is_one_frozen_picklable_description(oc):
     assert pickle.loads(pickle.dumps(prob)) == prob
     assert hash(prob) == hash(OCLFProblem("hopper", S=(1.0, 11.1), alpha=0.9)) and prob.S == (1.0, 11.1)
     assert prob.cost == "mcot" and prob.energy_switch is False          # the model's declared cost
-    a, b = prob.solver([5.0, 1.3]).solve([4.6, 1.45]), oc.solve([4.6, 1.45])
+    a, b = OCLF([5.0, 1.3], problem=prob).solve([4.6, 1.45]), oc.solve([4.6, 1.45])
     assert a.status is Status.SOLVED and a.controls == b.controls and a.mcot == b.mcot
     assert a.as_json()["status"] == "solved"
 

@@ -130,7 +130,7 @@ class Cycle:
         if alpha is not None:
             spec = replace(spec, alpha=alpha)
         if spec not in self._solvers:
-            self._solvers[spec] = spec.solver(self.fixed_point)
+            self._solvers[spec] = OCLF(self.fixed_point, problem=spec)
         return self._solvers[spec]
 
     def summary(self) -> CycleSummary:

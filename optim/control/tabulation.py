@@ -32,7 +32,7 @@ from typing import Sequence
 import numpy as np
 
 from ...errors import InputError
-from ... import __version__
+from ...version import __version__
 from ...status import Status
 from ..core.lyapunov import QuadraticLyapunov
 from ..core.model import GeneratedModel
@@ -123,7 +123,7 @@ _LOCK = threading.Lock()        # one chunk at a time per process (threaded Dask
 def _solver(problem: OCLFProblem, fixed: tuple) -> OCLF:
     key = (problem, fixed)
     if key not in _SOLVERS:
-        _SOLVERS[key] = problem.solver(np.array(fixed))
+        _SOLVERS[key] = OCLF(np.array(fixed), problem=problem)
     return _SOLVERS[key]
 
 

@@ -32,7 +32,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from ... import __version__
+from ...version import __version__
 from ...errors import DamagedFileError, InputError
 from .parallel import Executor, SerialExecutor, chunks
 

@@ -24,7 +24,7 @@ from typing import Sequence
 import numpy as np
 
 from ...errors import InputError
-from ... import __version__
+from ...version import __version__
 from ...failures import Failure
 from ..core.integrate import ENGINE_VERSION
 from ..core.model import builtin_model

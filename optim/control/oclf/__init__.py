@@ -11,7 +11,7 @@ Three parts, as a problem description is kept apart from its transcription and i
   transcription's attempts, and the re-check on the exact step map.
 
     problem = OCLFProblem("hopper", S=(1.0, 11.1), alpha=0.9)          # thesis 4.4.1
-    sol = problem.solver([5.0, 1.3]).solve({"xdot": 4.2, "y": 1.48})
+    sol = OCLF([5.0, 1.3], problem=problem).solve({"xdot": 4.2, "y": 1.48})
     sol = OCLF([5.0, 1.3], model="hopper", S=(1.0, 11.1)).solve([4.2, 1.48])   # the same, in one call
 """
 

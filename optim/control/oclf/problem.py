@@ -4,8 +4,8 @@
 S and the decrease rate alpha, the cost, the control ranges and path bounds, the energy-switched
 force structure, and the transcription that turns it into an NLP
 (:mod:`~stepmap.optim.control.oclf.transcription`).  It is frozen, hashable and picklable, so one
-problem serves a whole tabulation in worker processes; :meth:`OCLFProblem.solver` binds it to a
-fixed point (:class:`~stepmap.optim.control.oclf.solve.OCLF`).  :class:`OCLFSolution` is what one
+problem serves a whole tabulation in worker processes; ``OCLF(fixed_point, problem=problem)``
+binds it to a fixed point (:class:`~stepmap.optim.control.oclf.solve.OCLF`).  :class:`OCLFSolution` is what one
 solve returns, with a :class:`~stepmap.status.Status` and the step's
 :class:`~stepmap.failures.Failure`.
 """
@@ -183,13 +183,6 @@ class OCLFProblem:
         for i, fp in enumerate(fixed_points):
             m.section_point(fp, f"fixed_points[{i}]")
         return m
-
-    def solver(self, fixed_point, u_star=None):
-        """The solver of this problem around ``fixed_point`` (NLP cached per process); ``u_star``:
-        the fixed point's controls (see :class:`~stepmap.optim.control.oclf.solve.OCLF`)."""
-        from .solve import OCLF
-
-        return OCLF(fixed_point, problem=self, u_star=u_star)
 
     def as_json(self) -> dict:
         d = asdict(self)

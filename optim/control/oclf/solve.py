@@ -23,7 +23,6 @@ import contextlib
 import io
 import sys
 import time
-from dataclasses import dataclass
 from typing import Iterator, Mapping
 
 import casadi as ca
@@ -35,6 +34,7 @@ from ....status import Status
 from ...core.lyapunov import QuadraticLyapunov
 from ...core.step_map import step_map
 from ..energy_switch import EnergySwitch
+from .attempt import Attempt, Verdict
 from .problem import OCLFProblem, OCLFSolution
 from .transcription import IPOPT_INFEASIBLE, IPOPT_SOLVED, NLP, parameter_layout
 
@@ -42,35 +42,6 @@ from .transcription import IPOPT_INFEASIBLE, IPOPT_SOLVED, NLP, parameter_layout
 FEASIBILITY_TOL = 1e-9
 #: below this V(x_k) the start state is the fixed point and F(x_k, u) = x* is imposed
 V_ZERO = 1e-12
-#: the order in which verdicts are preferred (then by cost)
-_RANK = {Status.SOLVED: 0, Status.INFEASIBLE: 1, Status.FAILED: 2}
-
-
-@dataclass(frozen=True)
-class Attempt:
-    """A raw NLP solve, before the exact re-simulation."""
-
-    u: np.ndarray
-    w: np.ndarray
-    solver_status: str
-    iterations: int
-
-
-@dataclass(frozen=True)
-class Verdict:
-    """An attempt judged on the exact step map."""
-
-    status: Status
-    cost: float
-    u: np.ndarray
-    solver_status: str
-    message: str
-    violation: float = 0.0     # V_next - (1 - alpha) V on the exact map (when it steps)
-
-    def better_than(self, other: "Verdict | None") -> bool:
-        return other is None or (_RANK[self.status], self.cost) < (_RANK[other.status], other.cost)
-
-
 def _quiet_overconstrained(solver: ca.Function, args: dict) -> dict:
     """Call ``solver`` without CasADi's "NLP is overconstrained" warning, which is expected at
     x_k = x* when controls are fixed (the energy switch's tie): F(x*, u) = x* has more rows than

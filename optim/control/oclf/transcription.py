@@ -23,7 +23,7 @@ then (multiple shooting) the transcription's own.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import TYPE_CHECKING, Iterator
+from typing import Iterator
 
 import casadi as ca
 import numpy as np
@@ -35,9 +35,7 @@ from ...core.model import GeneratedModel
 from ...core.shooting import Mesh, StepTrace, StepTranscription, Schedule, trace_step, transcribe
 from ...core.step_map import StepMap
 from ...infra.layout import Layout
-
-if TYPE_CHECKING:
-    from .solve import OCLF, Attempt, Verdict
+from .attempt import Attempt, AttemptRunner, Verdict
 
 #: the NLP asks for V_next <= (1 - alpha) V - BACKOFF (margin for the re-simulation)
 BACKOFF = 1e-9
@@ -114,7 +112,7 @@ class SingleShooting:
                        None, problem)
         return _cached(("single", F.model.module, F.model.formulation_hash, cost), build)
 
-    def attempts(self, oc: "OCLF", x, Vk, u0, box) -> Iterator[tuple["Attempt", "Verdict"]]:
+    def attempts(self, oc: AttemptRunner, x, Vk, u0, box) -> Iterator[tuple[Attempt, Verdict]]:
         """One NLP solve from ``u0`` (none when the exact step fails there: IPOPT cannot start)."""
         if oc.F(x, u0, oc.p).ok:
             att = oc.run(self.nlp(oc.F, oc.cost), x, u0, np.zeros(0), BACKOFF, box)
@@ -164,7 +162,7 @@ class MultipleShooting:
                        problem)
         return _cached(("multiple", model.module, model.formulation_hash, schedule, mesh, cost), build)
 
-    def trace(self, oc: "OCLF", x, u) -> StepTrace:
+    def trace(self, oc: AttemptRunner, x, u) -> StepTrace:
         """The exact step's event order at (x, u) (kinks left out unless ``split_kinks``)."""
         tr = trace_step(oc.model, x, u, oc.p)
         if self.split_kinks:
@@ -172,7 +170,7 @@ class MultipleShooting:
         return tr.without({e["name"] for ph in oc.model.meta["phases"] if ph["kind"] == "numeric"
                            for e in ph["events"] if e["kind"] == "kink"})
 
-    def attempts(self, oc: "OCLF", x, Vk, u0, box) -> Iterator[tuple["Attempt", "Verdict"]]:
+    def attempts(self, oc: AttemptRunner, x, Vk, u0, box) -> Iterator[tuple[Attempt, Verdict]]:
         """Follow the event order of the exact map at the solution, try the swapped order across
         a segment that shrank to zero, and tighten the margin of the OCLF row by the
         transcription error seen on the exact map."""
