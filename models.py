@@ -178,10 +178,12 @@ def _call(fn, label: str, options: dict):
 
 
 def generated_path(model) -> Path:
-    """Where the cache keeps the generated module of a frozen declaration (by name and hash)."""
+    """Where the cache keeps the generated module of a frozen declaration (by name, hash and
+    META schema version: a cache shared by two versions of stepmap keeps one module for each)."""
+    from .meta import SCHEMA_VERSION
     from .optim.core.compile import cache_dir
 
-    return cache_dir() / "models" / f"{model.name}_{model.formulation_hash()[:16]}.py"
+    return cache_dir() / "models" / f"{model.name}_{model.formulation_hash()[:16]}_meta{SCHEMA_VERSION}.py"
 
 
 def _from_declaration(model, label: str):

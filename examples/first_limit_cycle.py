@@ -47,7 +47,7 @@ print("|multipliers|:", np.round(np.abs(cycle.multipliers), 4), "(thesis: larges
 # rise) with the step map's own integrator; here the body's path over two steps of the cycle.
 traj = so.trajectory(F, cycle.state, cycle.controls, steps=2)
 fig, ax = plt.subplots(figsize=(7, 3))
-body = traj.points[:, traj.drawing["points"].index("body")]
+body = traj.points[:, traj.drawing.points.index("body")]
 for name, colour in (("fall", "C0"), ("stance", "C1"), ("rise", "C2")):
     on = traj.phase == name
     ax.plot(np.where(on, body[:, 0], np.nan), np.where(on, body[:, 1], np.nan), color=colour, label=name)

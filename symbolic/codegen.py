@@ -1,7 +1,8 @@
 """``stepmap codegen``: print every model as a Python module of CasADi functions.
 
 Each generated module holds ``META`` (names, defaults, the phase schedule, failure codes, the
-formulation hash) and ``build()``, which returns the model's ``casadi.Function``s by name:
+formulation hash: :class:`stepmap.meta.ModelMeta` written as a dict literal, with its schema
+version) and ``build()``, which returns the model's ``casadi.Function``s by name:
 
 ==========================  ==============================================  ====================
 function                    inputs                                          outputs
@@ -46,7 +47,9 @@ from pathlib import Path
 
 import sympy as sp
 
-from .model import MODEL_CODES_START, Model, Phase, t
+from ..meta import (MODEL_CODES_START, DeclaredDefaults, DeclaredDrawing, DeclaredEvent,
+                    DeclaredFailureCode, DeclaredOutput, DeclaredPathOutput, DeclaredPhase, DeclaredQuantity, ModelMeta)
+from .model import Model, Phase, t
 from .printer import FunctionSpec, print_function
 
 GENERATOR = "stepmap.symbolic.codegen/1"
@@ -148,58 +151,54 @@ def _time_derivative(expr: sp.Expr, ph: Phase) -> sp.Expr:
     return sum((sp.diff(expr, s) * f for s, f in zip(ph.states, ph.flow)), sp.diff(expr, t))
 
 
-def metadata(model: Model) -> dict:
-    def q(qs, key="default"):
-        return [{"name": x.name, key: x.default, "units": x.units, "bounds": list(x.bounds), "doc": x.doc}
-                for x in qs]
+def metadata(model: Model) -> ModelMeta:
+    """The generated module's META (:mod:`stepmap.meta`) of a frozen declaration.
 
+    Parameters
+    ----------
+    model : Model
+
+    Returns
+    -------
+    stepmap.meta.ModelMeta
+    """
+    def quantities(qs) -> tuple[DeclaredQuantity, ...]:
+        return tuple(DeclaredQuantity(q.name, None if q.default is None else float(q.default), q.units,
+                                      tuple(None if b is None else float(b) for b in q.bounds), q.doc) for q in qs)
+
+    final = {ph.name: syms for ph, syms in model.final_states()}
     phases = []
     for ph in model.phases:
-        final = dict((p.name, syms) for p, syms in model.final_states())[ph.name]
-        d = {"name": ph.name, "kind": ph.kind, "doc": ph.doc, "states": [str(s) for s in ph.states],
-             "final_states": [ph.states.index(s) for s in final],
-             "transition_failures": [f.code for f in ph.transition_failures]}
+        common = dict(name=ph.name, kind=ph.kind, doc=ph.doc, states=tuple(str(s) for s in ph.states),
+                      final_states=tuple(ph.states.index(s) for s in final[ph.name]),
+                      transition_failures=tuple(f.code for f in ph.transition_failures))
         if ph.kind == "numeric":
-            d.update({
-                "events": [{"name": e.name, "kind": e.kind, "terminal": e.terminal, "once": e.once,
-                            "has_reset": bool(e.reset), "doc": e.doc} for e in ph.events],
-                "path_failures": [f.code for f in ph.path_failures],
-                "path_outputs": [{"name": str(s), "kind": k} for s, k, _ in ph.path_outputs],
-                "max_duration": ph.max_duration, "steps_per_scale": ph.steps_per_scale,
-                "timeout_failure": ph.timeout_failure})
-        phases.append(d)
-    return {
-        "name": model.name, "doc": model.doc, "thesis": model.thesis, "options": dict(model.options),
-        "formulation_hash": model.formulation_hash(),
-        "parameters": q(model.parameters), "controls": q(model.controls),
-        "section": q(model.section, key="guess"), "section_doc": model.section_doc,
-        "constants": [str(s) for s, _ in model.constants], "quadratures": [str(s) for s in model.quadratures],
-        "outputs": [{"name": n, "doc": d} for n, _, d in model.outputs],
-        "failure_codes": [{"name": n, "code": MODEL_CODES_START + i, "doc": d}
-                          for i, (n, d) in enumerate(model.failure_codes)],
-        "defaults": {k: _plain(v) for k, v in model.defaults},
-        "entry_failures": [f.code for f in model.entry_failures],
-        "exit_failures": [f.code for f in model.exit_failures],
-        "phases": phases,
-        "drawing": drawing_meta(model),
-    }
-
-
-def drawing_meta(model: Model) -> dict | None:
-    """META["drawing"]: the names of the drawing (the expressions are in ``<phase>_points``)."""
-    d = model.drawing
-    if d is None:
-        return None
-    return {"points": list(d.points), "links": [list(x) for x in d.links], "springs": [list(x) for x in d.springs],
-            "ground": None if d.ground is None else list(d.ground), "masses": list(d.masses), "anchor": d.anchor}
-
-
-def _plain(value):
-    """A declared default as JSON-like data: pairs of (name, value) become dicts."""
-    if isinstance(value, tuple) and value and all(isinstance(v, tuple) and len(v) == 2 and isinstance(v[0], str)
-                                                  for v in value):
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in value}
-    return list(value) if isinstance(value, tuple) else value
+            common.update(
+                events=tuple(DeclaredEvent(e.name, e.kind, e.terminal, e.once, bool(e.reset), e.doc) for e in ph.events),
+                path_failures=tuple(f.code for f in ph.path_failures),
+                path_outputs=tuple(DeclaredPathOutput(str(s), k) for s, k, _ in ph.path_outputs),
+                max_duration=float(ph.max_duration), steps_per_scale=int(ph.steps_per_scale),
+                timeout_failure=ph.timeout_failure)
+        phases.append(DeclaredPhase(**common))
+    d = dict(model.defaults)
+    defaults = DeclaredDefaults(control_ranges={k: tuple(v) for k, v in d.get("control_ranges", ())},
+                                path_bounds=dict(d.get("path_bounds", ())), cost=d.get("cost"),
+                                S=dict(d["S"]) if "S" in d else None, free_controls=tuple(d.get("free_controls", ())))
+    drawing = model.drawing and DeclaredDrawing(
+        points=model.drawing.points, anchor=model.drawing.anchor, links=model.drawing.links,
+        springs=model.drawing.springs, ground=model.drawing.ground, masses=model.drawing.masses)
+    return ModelMeta(
+        name=model.name, doc=model.doc, thesis=model.thesis, formulation_hash=model.formulation_hash(),
+        parameters=quantities(model.parameters), controls=quantities(model.controls),
+        section=quantities(model.section), section_doc=model.section_doc,
+        constants=tuple(str(s) for s, _ in model.constants), quadratures=tuple(str(s) for s in model.quadratures),
+        outputs=tuple(DeclaredOutput(n, doc) for n, _, doc in model.outputs),
+        entry_failures=tuple(f.code for f in model.entry_failures),
+        exit_failures=tuple(f.code for f in model.exit_failures), phases=tuple(phases),
+        options=dict(model.options),
+        failure_codes=tuple(DeclaredFailureCode(n, MODEL_CODES_START + i, doc)
+                            for i, (n, doc) in enumerate(model.failure_codes)),
+        defaults=defaults, drawing=drawing)
 
 
 def module_source(model: Model, module_name: str, source: str | None = None) -> str:
@@ -211,8 +210,8 @@ def module_source(model: Model, module_name: str, source: str | None = None) -> 
              f'"""CasADi functions of the `{model.name}` model ({model.thesis}).\n\n'
              f'{model.doc}\n"""\n\n',
              "import casadi as ca\n\n",
-             f"FORMULATION_HASH = {meta['formulation_hash']!r}\n\n",
-             f"META = {pprint.pformat(meta, width=100, sort_dicts=True)}\n\n\n"]
+             f"FORMULATION_HASH = {meta.formulation_hash!r}\n\n",
+             f"META = {pprint.pformat(meta.to_dict(), width=100, sort_dicts=True)}\n\n\n"]
     for spec in specs:
         parts.append(print_function(spec))
         parts.append("\n\n")

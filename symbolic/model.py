@@ -17,7 +17,7 @@ A step is a fixed schedule of phases between two crossings of the Poincare secti
   ``at="path"`` (every integration step and event) or ``at="end"`` (the phase's end state, before
   its transition).  A negative value is a failure with the given code name: a built-in
   ``stepmap.failures.Failure`` or one the model declares with :meth:`ModelBuilder.failure_code`
-  (numbered from ``MODEL_CODES_START`` in declaration order).
+  (numbered from ``stepmap.meta.MODEL_CODES_START`` in declaration order).
 * A phase names what it integrates by noun: ``set_flow`` (dz/dt), ``integrands`` (of the
   model's quadratures), ``grid`` (the fixed integration step), ``event``/``kink``, ``track``;
   a closed-form phase gives its ``solution``; every phase ends with ``then`` (its transition).
@@ -41,16 +41,12 @@ from typing import Iterable, Mapping
 import sympy as sp
 
 from ..errors import ModelError
+from ..meta import EVENT_KINDS, PATH_OUTPUT_KINDS, PHASE_KINDS
 from .drawing import Drawing, declare
 
 #: time since the start of the current phase
 t = sp.Symbol("t", real=True)
 
-PHASE_KINDS = ("numeric", "closed_form")
-EVENT_KINDS = ("guard", "kink")
-PATH_OUTPUT_KINDS = ("max", "min")
-#: the first code of model-declared failures (the built-in ``Failure`` codes stay below it)
-MODEL_CODES_START = 100
 
 
 @dataclass(frozen=True)

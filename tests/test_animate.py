@@ -58,7 +58,7 @@ def test_hopper_motion_equals_an_independent_integration():
     np.testing.assert_allclose(stance.z[:, :4], ref.sol(stance.t).T, atol=2e-7)
     assert len(stance.t) > 10
     # the drawing: the foot stays on the ground at x_c in stance, the body is the state
-    body, foot = (m.meta["drawing"]["points"].index(n) for n in ("body", "foot"))
+    body, foot = (m.meta.drawing.points.index(n) for n in ("body", "foot"))
     np.testing.assert_allclose(stance.points[:, foot], np.c_[np.full(len(stance.t), xc), np.zeros(len(stance.t))])
     np.testing.assert_allclose(stance.points[:, body], stance.z[:, [0, 2]])
 
@@ -71,7 +71,7 @@ def test_walker_lands_where_its_swing_foot_struck():
     cycle = passive_cycle()
     traj = trajectory("simplest_walker", cycle.state, cycle.controls, cycle.parameters, steps=2)
     assert traj.ok and len(traj.steps) == 2
-    names = traj.drawing["points"]
+    names = traj.drawing.points
     st, sw, ga = (names.index(n) for n in ("stance_foot", "swing_foot", "ground_ahead"))
     strike = int(np.flatnonzero(traj.phase == "to_strike")[-1])
     P, Q = traj.points[strike], traj.points[strike + 1]
@@ -109,10 +109,10 @@ def rimless_wheel(drawn: bool = True, name: str = "rimless_wheel_drawn"):
 
 def test_user_model_draws_itself_and_animates(tmp_path):
     m = stepmap.load_model(rimless_wheel())
-    assert m.meta["drawing"]["anchor"] == "hip"
+    assert m.meta.drawing.anchor == "hip"
     traj = trajectory(m, [1.0], steps=3)
     assert traj.ok and len(traj.steps) == 3
-    hip, nxt = traj.drawing["points"].index("hip"), traj.drawing["points"].index("next_foot")
+    hip, nxt = traj.drawing.points.index("hip"), traj.drawing.points.index("next_foot")
     th = traj.states("theta")
     # points are the declared expressions of the states (before the world shift of the first step)
     first = traj.step == 0
@@ -120,7 +120,7 @@ def test_user_model_draws_itself_and_animates(tmp_path):
     # at impact the next spoke's foot is on the slope: next_foot . normal = 0
     end = int(np.flatnonzero(first)[-1])
     g = 0.08
-    d = traj.points[end, nxt] - traj.points[end, traj.drawing["points"].index("foot")]
+    d = traj.points[end, nxt] - traj.points[end, traj.drawing.points.index("foot")]
     assert abs(d[0] * -np.sin(g) - d[1] * np.cos(g)) < 1e-9
     out = animate_trajectory(traj, tmp_path / "wheel.gif", max_frames=8)
     assert frames_of(out) > 1
@@ -128,7 +128,7 @@ def test_user_model_draws_itself_and_animates(tmp_path):
 
 def test_user_model_without_a_drawing_is_a_phase_plot(tmp_path):
     m = stepmap.load_model(rimless_wheel(drawn=False))
-    assert m.meta["drawing"] is None
+    assert m.meta.drawing is None
     traj = trajectory(m, [1.0], steps=2)
     assert traj.points is None and traj.common_states == ("theta", "w")
     assert frames_of(animate_trajectory(traj, tmp_path / "phase.gif", max_frames=6)) > 1

@@ -217,7 +217,7 @@ def test_inlined_kernels_give_the_same_step_and_derivatives(monkeypatch):
 
     F = step_map("hopper_nondim")
     assert all(integrate.PhaseIntegrator(F.model, i).inlined
-               for i, ph in enumerate(F.model.meta["phases"]) if ph["kind"] == "numeric")
+               for i, ph in enumerate(F.model.meta.phases) if ph.is_numeric)
     monkeypatch.setattr(integrate, "INLINE_MAX_INSTRUCTIONS", 0)
     called = build_step_function(F.model)
     p = F.model.parameter_vector()

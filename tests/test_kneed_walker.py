@@ -66,8 +66,8 @@ def _scipy_step(m, x, u, p):
     fns = m.functions
     c = np.asarray(fns["constants"](x, u, p)).ravel()
     z = np.asarray(fns["entry"](x, u, p, c)[0]).ravel()
-    for ph in m.meta["phases"]:
-        name = ph["name"]
+    for ph in m.meta.phases:
+        name = ph.name
         flow, events = fns[f"{name}_flow"], fns[f"{name}_events"]
 
         def rhs(t, zz):

@@ -139,12 +139,12 @@ def test_terminal_guards_vanish_at_phase_ends(model):
     ends = F.phase_ends(x, u)
     p = m.parameter_vector()
     c = m.functions["constants"](x, u, p)
-    for ph in m.meta["phases"]:
-        if ph["kind"] != "numeric":
+    for ph in m.meta.phases:
+        if not ph.is_numeric:
             continue
-        k = next(i for i, e in enumerate(ph["events"]) if e["terminal"])
-        g = np.asarray(m.functions[f"{ph['name']}_events"](ends[ph["name"]], 0, c, u, p)[0]).ravel()
-        assert abs(g[k]) < 1e-10, (ph["name"], g[k])
+        k = ph.terminal_event
+        g = np.asarray(m.functions[f"{ph.name}_events"](ends[ph.name], 0, c, u, p)[0]).ravel()
+        assert abs(g[k]) < 1e-10, (ph.name, g[k])
 
 
 def test_passive_hopper_conserves_energy():

@@ -21,12 +21,14 @@ from __future__ import annotations
 
 import os
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 from ..errors import InputError
+from ..meta import DeclaredDrawing
 from .arguments import model_options, name_values
 
 SUFFIXES = (".gif", ".mp4")
@@ -134,17 +136,17 @@ def _spring(a, b, coils: int = 6, width: float = 0.06) -> np.ndarray:
 class _Figure:
     """Artists for a model's drawing (links, springs, ground, masses, the anchor's trace)."""
 
-    def __init__(self, ax, drawing: dict, points: np.ndarray, follow: bool):
-        names = drawing["points"]
+    def __init__(self, ax, drawing: DeclaredDrawing, points: np.ndarray, follow: bool):
+        names = drawing.points
         self.ix = {n: i for i, n in enumerate(names)}
         self.drawing, self.points, self.ax = drawing, points, ax
-        body = [i for n, i in self.ix.items() if not (drawing["ground"] and n in drawing["ground"])] or list(self.ix.values())
+        body = [i for n, i in self.ix.items() if not (drawing.ground and n in drawing.ground)] or list(self.ix.values())
         P = points[:, body]
         # the figure's own size (largest extent within one frame), not the distance travelled
         self.scale = float(max(np.nanmax(np.ptp(P, axis=1)), 1e-3))
         lo, hi = np.nanmin(P[..., 1]), np.nanmax(P[..., 1])
         ax.set_ylim(lo - 0.25 * self.scale, hi + 0.25 * self.scale)
-        self.anchor = self.ix[drawing["anchor"]]
+        self.anchor = self.ix[drawing.anchor]
         # following: the view stays, the drawing is shifted to keep the anchor at its first x
         self.shift = points[:, self.anchor, 0] - points[0, self.anchor, 0] if follow else np.zeros(len(points))
         if follow:
@@ -155,24 +157,24 @@ class _Figure:
             ax.set_xlim(np.nanmin(P[..., 0]) - 0.3 * self.scale, np.nanmax(P[..., 0]) + 0.3 * self.scale)
         ax.set_aspect("equal", adjustable="box")
         (self.ground,) = ax.plot([], [], color="0.35", lw=1.5)
-        self.links = [ax.plot([], [], color="C0", lw=3, solid_capstyle="round")[0] for _ in drawing["links"]]
-        self.springs = [ax.plot([], [], color="C1", lw=1.8)[0] for _ in drawing["springs"]]
+        self.links = [ax.plot([], [], color="C0", lw=3, solid_capstyle="round")[0] for _ in drawing.links]
+        self.springs = [ax.plot([], [], color="C1", lw=1.8)[0] for _ in drawing.springs]
         (self.masses,) = ax.plot([], [], "o", color="C3", ms=11, zorder=5)
         (self.trace,) = ax.plot([], [], color="C3", lw=0.8, alpha=0.5)
 
     def update(self, k: int) -> list:
         d, ix = self.drawing, self.ix
         P = self.points[k] - np.array([self.shift[k], 0.0])
-        if d["ground"]:
-            g0, g1 = P[ix[d["ground"][0]]], P[ix[d["ground"][1]]]
+        if d.ground:
+            g0, g1 = P[ix[d.ground[0]]], P[ix[d.ground[1]]]
             e = (g1 - g0) / max(np.hypot(*(g1 - g0)), 1e-12)
             far = 1e3 * self.scale
             self.ground.set_data([g0[0] - far * e[0], g0[0] + far * e[0]], [g0[1] - far * e[1], g0[1] + far * e[1]])
-        for line, (a, b) in zip(self.links, d["links"]):
+        for line, (a, b) in zip(self.links, d.links):
             line.set_data(*np.array([P[ix[a]], P[ix[b]]]).T)
-        for line, (a, b) in zip(self.springs, d["springs"]):
+        for line, (a, b) in zip(self.springs, d.springs):
             line.set_data(*_spring(P[ix[a]], P[ix[b]], width=0.05 * self.scale).T)
-        m = np.array([P[ix[n]] for n in d["masses"]]).reshape(-1, 2)
+        m = np.array([P[ix[n]] for n in d.masses]).reshape(-1, 2)
         self.masses.set_data(m[:, 0], m[:, 1])
         self.trace.set_data(self.points[:k + 1, self.anchor, 0] - self.shift[k], self.points[:k + 1, self.anchor, 1])
         return [self.ground, *self.links, *self.springs, self.masses, self.trace]
@@ -382,7 +384,7 @@ def animate_stepping_stones(run, terrain, motion, out, *, fps: float = 25, max_f
         ax.add_patch(Rectangle((s.start, -0.12), s.end - s.start, 0.12, color="0.55"))
     ax.axvline(terrain.goal, color="C2", ls="--", lw=1)
     ax.text(terrain.goal, 1.6, " goal", color="C2", fontsize=9)
-    drawing = dict(motion.drawing, ground=None)
+    drawing = replace(motion.drawing, ground=None)
     fig_m = _Figure(ax, drawing, points, follow=False)
     ax.set_xlim(lo - 0.2, hi + 0.4)
     ax.set_ylim(-0.3, max(1.8, float(np.nanmax(points[..., 1])) + 0.2))
@@ -430,7 +432,7 @@ def cmd_animate(args) -> int:
 
     F = step_map(load_model(args.model, **model_options(args.option)))
     m = F.model
-    if args.view == "drawing" and m.meta.get("drawing") is None:
+    if args.view == "drawing" and m.meta.drawing is None:
         raise InputError(f"--view drawing: model {m.name!r} declares no drawing (ModelBuilder.draw); use --view phase")
     p = m.parameter_vector(name_values(args.param, "param"))
     state, controls = name_values(args.state, "state"), name_values(args.control, "control")

@@ -23,7 +23,7 @@ states inside V_i <= 1, the histogram of V after it, and whether V rises afterwa
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property, lru_cache
+from functools import cached_property
 from pathlib import Path
 from typing import Sequence
 
@@ -33,9 +33,10 @@ from ...errors import InputError
 from .energy_switch import ABOVE, BELOW, EnergySwitch
 from ..core.limit_cycle import fixed_point
 from ..core.lyapunov import QuadraticLyapunov
-from ..core.model import builtin_model
+from ..core.model import GeneratedModel, builtin_model, generated_model
 from ..learning.neural import MLP, train_mlp
 from ..core.step_map import step_map
+from ..infra import registry
 from ..infra.store import load_table, save_table
 from .tabulation import Tabulation
 
@@ -43,8 +44,7 @@ CONTROLS = ("theta", "Pb", "Pt")
 INPUTS = ("relative", "absolute")
 
 
-@lru_cache(maxsize=None)
-def _theta_star(model: str, xdot: float, y: float) -> float:
+def _theta_star(model: GeneratedModel, xdot: float, y: float) -> float:
     lc = fixed_point(model, [xdot, y])            # the controls the model declares free (the hopper: theta)
     if not lc.ok:
         raise InputError(f"fixed: no limit cycle through ({xdot}, {y}) ({lc.status})")
@@ -52,8 +52,10 @@ def _theta_star(model: str, xdot: float, y: float) -> float:
 
 
 def theta_star(fixed, model: str = "hopper") -> float:
-    """theta_i of the limit cycle through apex ``fixed`` (Pb = Pt = 0, eq 6.2; solved once)."""
-    return _theta_star(model, float(fixed[0]), float(fixed[1]))
+    """theta_i of the limit cycle through apex ``fixed`` (Pb = Pt = 0, eq 6.2; solved once per
+    process)."""
+    m, xdot, y = generated_model(model), float(fixed[0]), float(fixed[1])
+    return registry.get("theta_star", m, (xdot, y), lambda: _theta_star(m, xdot, y))
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,7 @@ from ...status import Status
 from ..core.lyapunov import QuadraticLyapunov
 from ..core.model import GeneratedModel
 from .oclf import OCLF, OCLFProblem, OCLFSolution
+from ..infra import registry
 from ..infra.parallel import executor as make_executor
 from ..infra.store import job_key, load_table, run_chunked, save_table
 
@@ -116,15 +117,12 @@ def level_set_samples(fixed_points, S, levels: int | Sequence[float] = 11, point
 
 
 # -- one chunk, in a worker ---------------------------------------------------------------------
-_SOLVERS: dict = {}
 _LOCK = threading.Lock()        # one chunk at a time per process (threaded Dask workers share solvers)
 
 
 def _solver(problem: OCLFProblem, fixed: tuple) -> OCLF:
-    key = (problem, fixed)
-    if key not in _SOLVERS:
-        _SOLVERS[key] = OCLF(np.array(fixed), problem=problem)
-    return _SOLVERS[key]
+    """The problem's solver around ``fixed``, once per worker process."""
+    return registry.get("oclf_solver", problem.load(), (problem, fixed), lambda: OCLF(np.array(fixed), problem=problem))
 
 
 def _columns(model: GeneratedModel) -> list[str]:

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Mapping
 
 import casadi as ca
@@ -36,8 +35,9 @@ import numpy as np
 
 from ..core.limit_cycle import fixed_point
 from ..core.lyapunov import check_alpha
-from ..core.model import GeneratedModel, manifest
+from ..core.model import GeneratedModel
 from ..core.step_map import StepMap, step_map
+from ..infra import registry
 from ...errors import InputError
 from ...status import Status
 
@@ -56,7 +56,7 @@ def walker_model(model: StepMap | str) -> StepMap:
     """The step map of a mid-stance walker; ValueError if ``model`` is not one."""
     F = step_map(model)
     m = F.model
-    if RATE not in m.state_names or FOOT not in m.control_names or ENERGY_CONSTANT not in m.meta["constants"]:
+    if RATE not in m.state_names or FOOT not in m.control_names or ENERGY_CONSTANT not in m.meta.constants:
         raise InputError(f"model {m.name!r} is not a mid-stance walker (needs state {RATE!r}, control {FOOT!r} "
                          f"and the energy-map constant {ENERGY_CONSTANT!r})")
     return F
@@ -229,7 +229,7 @@ class EnergyMap:
         self.model = model
         self.parameters = np.asarray(parameters, dtype=float)
         self._rate = model.state_names.index(RATE)
-        self._f = _energy_functions(model.module)
+        self._f = _energy_functions(model)
 
     def evaluate(self, theta_dot: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, ...]:
         """(E, dE/du (n, nu), dE/dtheta_dot (n,), d2E/du2 (n, nu, nu)) for n rows."""
@@ -255,23 +255,24 @@ class EnergyMap:
         return np.where(E > 0, -np.sqrt(np.abs(E)), np.nan)
 
 
-@lru_cache(maxsize=None)
-def _energy_functions(module: str):
-    """The energy map and its derivatives over CHUNK rows: compiled through ctypes when a
-    compiler is available, else the CasADi virtual machine; returns flat column-major arrays."""
-    from ..core.compile import native
-    from ..core.model import builtin_model
+def _energy_functions(model: GeneratedModel):
+    """The energy map and its derivatives over CHUNK rows (built once per model and process):
+    compiled through ctypes when a compiler is available, else the CasADi virtual machine;
+    returns flat column-major arrays."""
+    return registry.get("energy_map", model, (), lambda: _build_energy_functions(model))
 
-    model = next(builtin_model(e["model"], **e["options"]) for name, e in manifest()["models"].items()
-                 if name == module)
-    idx = model.meta["constants"].index(ENERGY_CONSTANT)
+
+def _build_energy_functions(model: GeneratedModel):
+    from ..core.compile import native
+
+    idx = model.meta.constants.index(ENERGY_CONSTANT)
     x, u, p = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("p", model.np)
     e = model.functions["constants"](x, u, p)[idx]
     du = ca.jacobian(e, u)
     outs = [ca.densify(v) for v in (e, du, ca.jacobian(e, x), ca.jacobian(du, u))]
     f = ca.Function("energy_map", [x, u, p], outs)
     fm = f.map(EnergyMap.CHUNK, "serial")
-    fast = native([fm], f"{module}_energy_map") if os.environ.get("STEPMAP_JIT", "1") != "0" else None
+    fast = native([fm], f"{model.module}_energy_map") if os.environ.get("STEPMAP_JIT", "1") != "0" else None
     if fast is not None:
         return fast[fm.name()]
     return lambda *a: [np.asarray(r).ravel(order="F") for r in fm(*a)]

@@ -3,7 +3,7 @@ batch of rows, a CSV file's columns, the command line's ``--param``).
 
 Every route ends here: values must be real numbers (complex values, strings and objects are
 refused, never silently cast), in the declared shape, and a parameter inside its declared range
-(:attr:`~stepmap.optim.core.model.DeclaredQuantity.lower`, ``upper``; thesis Tables 1-2).  States and
+(:attr:`~stepmap.meta.DeclaredQuantity.lower`, ``upper``; thesis Tables 1-2).  States and
 controls outside their declared domain are legitimate step-map inputs (the step reports a
 :class:`~stepmap.failures.Failure`), and a non-finite entry of a batch row fails that row with
 ``Failure.NON_FINITE_INPUT``; a single step or a parameter given by name must be finite.

@@ -203,27 +203,27 @@ class PhaseIntegrator:
 
     def __init__(self, model: GeneratedModel, index: int):
         self.model = model
-        self.meta = model.meta["phases"][index]
-        if self.meta["kind"] != "numeric":
-            raise ValueError(f"phase {self.meta['name']} is not numeric")
-        name = self.meta["name"]
+        self.phase = model.meta.phases[index]
+        if not self.phase.is_numeric:
+            raise ValueError(f"phase {self.phase.name} is not numeric")
+        name = self.phase.name
         fns = model.functions
         self.flow = fns[f"{name}_flow"]
         self.events = fns[f"{name}_events"]
         self.path = fns[f"{name}_path"]
         self.timescale = fns[f"{name}_timescale"]
-        self.resets = {ev["name"]: fns[f"{name}_reset_{ev['name']}"] for ev in self.meta["events"] if ev["has_reset"]}
-        nz = len(self.meta["states"])
-        nq = len(model.meta["quadratures"])
-        ne = len(self.meta["events"])
+        self.resets = {ev.name: fns[f"{name}_reset_{ev.name}"] for ev in self.phase.events if ev.has_reset}
+        nz = len(self.phase.states)
+        nq = len(model.meta.quadratures)
+        ne = len(self.phase.events)
         # every event and every repeat of a kink costs one iteration; leave room for them
-        iters = int(math.ceil(self.meta["max_duration"] * self.meta["steps_per_scale"])) + 4 * ne + 8
+        iters = int(math.ceil(self.phase.max_duration * self.phase.steps_per_scale)) + 4 * ne + 8
         self.layout = PhaseLayout(
-            nz=nz, nq=nq, n_events=ne, n_track=len(self.meta["path_outputs"]), iterations=iters,
-            steps_per_scale=self.meta["steps_per_scale"],
-            path_codes=tuple(model.failure_codes(self.meta["path_failures"])),
-            timeout_code=model.failure_codes([self.meta["timeout_failure"]])[0],
-            track_kinds=tuple(p["kind"] for p in self.meta["path_outputs"]))
+            nz=nz, nq=nq, n_events=ne, n_track=len(self.phase.path_outputs), iterations=iters,
+            steps_per_scale=self.phase.steps_per_scale,
+            path_codes=tuple(model.failure_codes(self.phase.path_failures)),
+            timeout_code=model.failure_codes([self.phase.timeout_failure])[0],
+            track_kinds=tuple(p.kind for p in self.phase.path_outputs))
         self.nc = self.flow.size1_in(2)
         self.fold = self._build_fold()
 
@@ -239,10 +239,10 @@ class PhaseIntegrator:
 
     def _build_fold(self) -> ca.Function:
         L = self.layout
-        ev = self.meta["events"]
+        ev = self.phase.events
         carry = ca.MX.sym("carry", L.size)
         par = ca.MX.sym("par", self.nc + self.model.nu + self.model.np + 1)
-        step = ca.Function(f"{self.meta['name']}_iteration", [carry, par], [self._iteration(carry, par, ev)])
+        step = ca.Function(f"{self.phase.name}_iteration", [carry, par], [self._iteration(carry, par, ev)])
         self.iteration = step
         return step.fold(L.iterations)
 
@@ -275,7 +275,7 @@ class PhaseIntegrator:
         h_s = S.sym("h")
         f = self._aug_flow(c_s, u_s, p_s)
         z_s, t_s = w_s[:L.nz], w_s[L.nw - 1]
-        rk = ca.Function(f"{self.meta['name']}_rk_step", [w_s, c_s, u_s, p_s, h_s], [rk_step(f, w_s, h_s)],
+        rk = ca.Function(f"{self.phase.name}_rk_step", [w_s, c_s, u_s, p_s, h_s], [rk_step(f, w_s, h_s)],
                          KERNEL_OPTIONS)
         w1 = rk(w_s, c_s, u_s, p_s, h_s)
         g0, gd0_p, en0 = self.events(z_s, t_s, c_s, u_s, p_s)
@@ -291,7 +291,7 @@ class PhaseIntegrator:
         #   that the shortened step holds the downward crossing.
         extremum, dips = S(2.0), []
         for i, e in enumerate(ev_meta):
-            if e["kind"] != "guard":
+            if not e.is_guard:
                 dips.append(S(2.0))
                 continue
             s_pk, g_pk = hermite_kernel("hermite_peak")(g0[i], gd0_p[i] * h_s, g1[i], gd1_p[i] * h_s)
@@ -300,7 +300,7 @@ class PhaseIntegrator:
             down = ca.logic_and(ca.logic_and(g0[i] > -EVENT_TOL, g1[i] > 0),
                                 ca.logic_and(g_dp < 0, ca.logic_or(en0[i] > 0, en1[i] > 0)))
             down = ca.logic_and(down, cool_s[i] < 0.5)
-            if e["once"]:
+            if e.once:
                 up = ca.logic_and(up, fired_s[i] < 0.5)
                 down = ca.logic_and(down, fired_s[i] < 0.5)
             dips.append(ca.if_else(down, s_dp, 2.0))
@@ -315,12 +315,12 @@ class PhaseIntegrator:
         g1, gd1_p, en1 = self.events(w1_s[:L.nz], w1_s[L.nw - 1], c_s, u_s, p_s)
         crossed, frac, graze = [], [], []
         for i, e in enumerate(ev_meta):
-            if e["kind"] == "guard":
+            if e.is_guard:
                 # enabled at either end: the located state is checked again (_landing_ok), since a guard
                 # may be enabled where it crosses and no longer at the step's end
                 cr = ca.logic_and(ca.logic_and(g0[i] > -EVENT_TOL, g1[i] <= 0),
                                   ca.logic_and(g1[i] < g0[i], ca.logic_or(en0[i] > 0, en1[i] > 0)))
-                if e["once"]:
+                if e.once:
                     cr = ca.logic_and(cr, fired_s[i] < 0.5)
                 # a graze: the guard comes back up inside the step that crosses it
                 graze.append(ca.logic_or(dipped_s[i] > 0.5, gd1_p[i] > 0))
@@ -357,7 +357,7 @@ class PhaseIntegrator:
             return f(w) / ca.dot(sel_s, gd)
 
         if L.n_events:
-            henon_step = ca.Function(f"{self.meta['name']}_henon_step", [w_s, c_s, u_s, p_s, sel_s, h_s],
+            henon_step = ca.Function(f"{self.phase.name}_henon_step", [w_s, c_s, u_s, p_s, sel_s, h_s],
                                      [rk_step(fg, w_s, h_s)], KERNEL_OPTIONS)
             _, gd0, _ = self.events(z_s, t_s, c_s, u_s, p_s)
             ga1, gda1, _ = self.events(w1_s[:L.nz], w1_s[L.nw - 1], c_s, u_s, p_s)
@@ -365,7 +365,7 @@ class PhaseIntegrator:
                                   ca.dot(sel_s, gda1) * h_s)
             w_mid = rk(w_s, c_s, u_s, p_s, s_root * h_s)
             g_mid, gd_mid, _ = self.events(w_mid[:L.nz], w_mid[L.nw - 1], c_s, u_s, p_s)
-            kink = ca.vertcat(*[float(e["kind"] == "kink") for e in ev_meta])
+            kink = ca.vertcat(*[float(e.is_kink) for e in ev_meta])
             at_kink = ca.dot(sel_s, kink) > 0.5
             # a kink gets the Henon correction only where it is a small move (well conditioned)
             small = ca.fabs(ca.dot(sel_s, g_mid)) < 1e-3 * h_s * ca.fabs(ca.dot(sel_s, gd_mid))
@@ -380,12 +380,12 @@ class PhaseIntegrator:
         valid = self._landing_ok(w_s, w_e, g0, c_s, u_s, p_s, h_s, sel_s, fired_s, cool_s, ev_meta)
         w_pre = w_e                       # the event state before its reset (tracked too)
         for i, e in enumerate(ev_meta):
-            if e["has_reset"]:
-                z_r = self.resets[e["name"]](z_e, w_e[L.nw - 1], c_s, u_s, p_s)
+            if e.has_reset:
+                z_r = self.resets[e.name](z_e, w_e[L.nw - 1], c_s, u_s, p_s)
                 z_e = ca.if_else(sel_s[i] > 0.5, z_r, z_e)
         w_e = ca.vertcat(z_e, w_e[L.nz:])
-        terminal = ca.vertcat(*[float(e["terminal"]) for e in ev_meta]) if ev_meta else S(0, 1)
-        once = ca.vertcat(*[float(e["once"]) for e in ev_meta]) if ev_meta else S(0, 1)
+        terminal = ca.vertcat(*[float(e.terminal) for e in ev_meta]) if ev_meta else S(0, 1)
+        once = ca.vertcat(*[float(e.once) for e in ev_meta]) if ev_meta else S(0, 1)
         ended = ca.dot(sel_s, terminal) > 0.5 if L.n_events else S(0)
         henon = ca.Function("henon", [w_s, w1_s, c_s, u_s, p_s, h_s, sel_s, fired_s, cool_s],
                             [w_e, ended, ca.fmax(fired_s, sel_s * once), valid, cool_next, w_pre], KERNEL_OPTIONS)
@@ -459,14 +459,14 @@ class PhaseIntegrator:
         if not L.n_events:
             return ok
         g_e, _, en_e = self.events(w_e[:L.nz], w_e[L.nw - 1], c, u, p)
-        guard = ca.vertcat(*[float(e["kind"] == "guard") for e in ev_meta])
+        guard = ca.vertcat(*[float(e.is_guard) for e in ev_meta])
         ok = ca.logic_and(ok, ca.dot(sel * guard, en_e <= ENABLE_TOL) < 0.5)
         for j, e in enumerate(ev_meta):
-            if e["kind"] != "guard":
+            if not e.is_guard:
                 continue
             came_first = ca.logic_and(ca.logic_and(g0[j] > -EVENT_TOL, g_e[j] < -EVENT_TOL), en_e[j] > 0)
             came_first = ca.logic_and(came_first, ca.logic_and(sel[j] < 0.5, cool[j] < 0.5))
-            if e["once"]:
+            if e.once:
                 came_first = ca.logic_and(came_first, fired[j] < 0.5)
             ok = ca.logic_and(ok, ca.logic_not(came_first))
         return ok
@@ -520,7 +520,7 @@ class PhaseTracer:
         c, u, p = ca.MX.sym("c", integrator.nc), ca.MX.sym("u", m.nu), ca.MX.sym("p", m.np)
         carry0, par = integrator._start(z0, q0, c, u, p, ca.MX(0))
         carries = integrator.iteration.mapaccum(L.iterations)(carry0, ca.repmat(par, 1, L.iterations))
-        self.function = ca.Function(f"{integrator.meta['name']}_trace", [z0, q0, c, u, p],
+        self.function = ca.Function(f"{integrator.phase.name}_trace", [z0, q0, c, u, p],
                                     [ca.horzcat(carry0, carries)], ["z0", "q0", "c", "u", "p"], ["carries"])
 
     def __call__(self, z0, q0, c, u, p) -> PhaseTrace:

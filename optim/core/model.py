@@ -20,47 +20,16 @@ import numpy as np
 
 from ...errors import InputError
 from ...failures import Failure
+from ...meta import MODEL_CODES_START, DeclaredQuantity, ModelMeta
+from ..infra import registry
+from ..infra.registry import ModelKey
 from .inputs import check_parameters, real_array
-
-#: the first code of model-declared failures (as stepmap.symbolic.model.MODEL_CODES_START)
-MODEL_CODES_START = 100
-
-
-@dataclass(frozen=True)
-class DeclaredQuantity:
-    """A parameter, control or section state as the model declares it (read from its META):
-    the numeric twin of :class:`stepmap.symbolic.model.Quantity`, without the SymPy symbol.
-
-    Attributes
-    ----------
-    name, units, doc : str
-        As declared.
-    default : float or None
-        The default (a section state's guess; None when it declares none).
-    lower, upper : float
-        Its bounds (``-inf``/``inf`` when open).
-    """
-
-    name: str
-    default: float | None
-    units: str
-    lower: float
-    upper: float
-    doc: str
-
-
-def _quantities(items) -> tuple[DeclaredQuantity, ...]:
-    out = []
-    for q in items:
-        lo, hi = q["bounds"]
-        out.append(DeclaredQuantity(q["name"], q.get("default", q.get("guess")), q["units"], -math.inf if lo is None else float(lo),
-                            math.inf if hi is None else float(hi), q["doc"]))
-    return tuple(out)
-
 
 @dataclass(frozen=True)
 class ModelDefaults:
-    """Numerical defaults a model declares (``ModelBuilder.defaults``), read by generic code.
+    """Numerical defaults a model declares (``ModelBuilder.defaults``, META's
+    :class:`~stepmap.meta.DeclaredDefaults`) resolved for generic code: control ranges completed
+    by the controls' bounds, S in the order of the section states.
 
     Attributes
     ----------
@@ -99,7 +68,8 @@ class GeneratedModel:
 
     Built by :func:`builtin_model`, :func:`generated_model` or :meth:`from_module`, not by hand.
     Vectors by name (:meth:`state_vector`, :meth:`control_vector`, :meth:`parameter_vector`,
-    :meth:`named`) and the declared numerical defaults (:attr:`defaults`) are read from ``meta``.
+    :meth:`named`) and the declared numerical defaults (:attr:`defaults`) are read from ``meta``,
+    the module's META parsed and checked once (:class:`stepmap.meta.ModelMeta`).
 
     Parameters
     ----------
@@ -109,7 +79,7 @@ class GeneratedModel:
         The generated module's name (a built-in's module in ``stepmap.generated``, e.g.
         ``"hopper_switch_ldot"``; for a user's file the name and a formulation-hash prefix): the
         key of compile and NLP caches.
-    meta : dict
+    meta : stepmap.meta.ModelMeta
         The generated module's ``META``: quantities, phases, events, outputs, options, defaults
         and the formulation hash.
     functions : dict of str to casadi.Function
@@ -120,7 +90,7 @@ class GeneratedModel:
 
     name: str
     module: str
-    meta: dict
+    meta: ModelMeta
     functions: dict = field(repr=False, compare=False)
     path: str | None = None
 
@@ -145,33 +115,34 @@ class GeneratedModel:
             Named by the model; its ``module`` is the model's name and the first 12 digits of
             its formulation hash (a key for compile and NLP caches).
         """
-        meta = getattr(module, "META", None)
-        if not isinstance(meta, dict) or not callable(getattr(module, "build", None)):
-            raise InputError(f"model: {getattr(module, '__name__', module)!r} is not a generated module "
+        raw = getattr(module, "META", None)
+        name = getattr(module, "__file__", None) or getattr(module, "__name__", repr(module))
+        if not isinstance(raw, dict) or not callable(getattr(module, "build", None)):
+            raise InputError(f"model: {name!r} is not a generated module "
                              "(it needs META and build(); write one with `stepmap codegen MODEL --out DIR`)")
-        return cls(name=meta["name"], module=f"{meta['name']}_{meta['formulation_hash'][:12]}", meta=meta,
+        meta = ModelMeta.from_dict(raw, source=str(name))
+        return cls(name=meta.name, module=f"{meta.name}_{meta.formulation_hash[:12]}", meta=meta,
                    functions=module.build(), path=getattr(module, "__file__", None))
 
-    @cached_property
+    @property
     def formulation_hash(self) -> str:
-        return self.meta["formulation_hash"]
+        return self.meta.formulation_hash
 
     @cached_property
     def defaults(self) -> ModelDefaults:
         """The numerical defaults the model declares (see :class:`ModelDefaults`)."""
-        d = self.meta.get("defaults", {})
+        d = self.meta.defaults
         ranges = {q.name: (q.lower, q.upper) for q in self.controls}
-        ranges.update({k: tuple(map(float, v)) for k, v in d.get("control_ranges", {}).items()})
-        S = d.get("S")
-        return ModelDefaults(control_ranges=ranges, path_bounds=dict(d.get("path_bounds", {})), cost=d.get("cost"),
-                             S=None if S is None else tuple(float(S[n]) for n in self.state_names),
-                             free_controls=tuple(d.get("free_controls", ())))
+        ranges.update(d.control_ranges)
+        return ModelDefaults(control_ranges=ranges, path_bounds=dict(d.path_bounds), cost=d.cost,
+                             S=None if d.S is None else tuple(d.S[n] for n in self.state_names),
+                             free_controls=d.free_controls)
 
     @cached_property
     def failure_names(self) -> dict[int, str]:
         """Code -> name of every failure a step of this model can report (built-in and declared)."""
         names = {int(f): f.name for f in Failure}
-        names.update({int(c["code"]): c["name"] for c in self.meta.get("failure_codes", ())})
+        names.update({c.code: c.name for c in self.meta.failure_codes})
         return names
 
     def failure(self, code: int) -> "Failure | ModelFailure":
@@ -183,55 +154,55 @@ class GeneratedModel:
             raise InputError(f"{self.name}: unknown failure code {code}; known: {self.failure_names}")
         return ModelFailure(code, self.failure_names[code])
 
-    @cached_property
+    @property
     def parameters(self) -> tuple[DeclaredQuantity, ...]:
-        return _quantities(self.meta["parameters"])
+        return self.meta.parameters
 
-    @cached_property
+    @property
     def controls(self) -> tuple[DeclaredQuantity, ...]:
-        return _quantities(self.meta["controls"])
+        return self.meta.controls
 
-    @cached_property
+    @property
     def section(self) -> tuple[DeclaredQuantity, ...]:
-        return _quantities(self.meta["section"])
+        return self.meta.section
 
     @cached_property
     def parameter_names(self) -> tuple[str, ...]:
-        return tuple(q["name"] for q in self.meta["parameters"])
+        return self.meta.parameter_names
 
     @cached_property
     def control_names(self) -> tuple[str, ...]:
-        return tuple(q["name"] for q in self.meta["controls"])
+        return self.meta.control_names
 
     @cached_property
     def state_names(self) -> tuple[str, ...]:
         """Names of the section coordinates (the step map's state)."""
-        return tuple(q["name"] for q in self.meta["section"])
+        return self.meta.state_names
 
     @cached_property
     def output_names(self) -> tuple[str, ...]:
-        return tuple(o["name"] for o in self.meta["outputs"])
+        return self.meta.output_names
 
     @cached_property
     def state_guess(self) -> np.ndarray:
         """The model's starting guess for fixed-point searches (not a result)."""
-        return np.array([q["guess"] for q in self.meta["section"]], dtype=float)
+        return np.array([np.nan if q.default is None else q.default for q in self.section], dtype=float)
 
     @cached_property
     def phase_names(self) -> tuple[str, ...]:
-        return tuple(ph["name"] for ph in self.meta["phases"])
+        return self.meta.phase_names
 
-    @cached_property
+    @property
     def nx(self) -> int:
-        return len(self.meta["section"])
+        return len(self.meta.section)
 
-    @cached_property
+    @property
     def nu(self) -> int:
-        return len(self.meta["controls"])
+        return len(self.meta.controls)
 
-    @cached_property
+    @property
     def np(self) -> int:
-        return len(self.meta["parameters"])
+        return len(self.meta.parameters)
 
     # -- vectors by name -----------------------------------------------------------------
     def parameter_vector(self, values: Mapping[str, float] | None = None, **overrides: float) -> np.ndarray:
@@ -364,7 +335,7 @@ def module_name(name: str, **options: str) -> str:
 
 
 def _defaults(module: str) -> dict:
-    return dict(_load(module)[0]["options"])
+    return dict(_load(module)[0].options)
 
 
 @lru_cache(maxsize=1)
@@ -373,10 +344,15 @@ def manifest() -> dict:
     return json.loads(resources.files("stepmap.generated").joinpath("MANIFEST.json").read_text())
 
 
-@lru_cache(maxsize=None)
-def _load(module: str) -> tuple[dict, dict]:
-    mod = importlib.import_module(f"stepmap.generated.{module}")
-    return mod.META, mod.build()
+def _load(module: str) -> tuple[ModelMeta, dict]:
+    """META (parsed and checked) and the functions of the built-in generated module ``module``
+    (imported and built once per process)."""
+    key = ModelKey(module, manifest()["models"][module]["formulation_hash"])
+
+    def build():
+        mod = importlib.import_module(f"stepmap.generated.{module}")
+        return ModelMeta.from_dict(mod.META, source=f"stepmap.generated.{module}"), mod.build()
+    return registry.get("generated_module", key, (), build)
 
 
 def builtin_model(name: str, **options: str) -> GeneratedModel:

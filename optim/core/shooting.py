@@ -29,13 +29,14 @@ parameters ``p``, so one transcription serves every start state of an NLP.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
 from ...errors import InputError
 from ...failures import Failure
+from ...meta import DeclaredPhase
+from ..infra import registry
 from .integrate import PhaseIntegrator, PhaseTracer, rk_step
 from .model import GeneratedModel, ModelFailure, generated_model
 
@@ -135,8 +136,8 @@ class _Tracer:
 
     def __init__(self, model: GeneratedModel):
         self.model = model
-        self.tracers = {ph["name"]: PhaseTracer(PhaseIntegrator(model, i))
-                        for i, ph in enumerate(model.meta["phases"]) if ph["kind"] == "numeric"}
+        self.tracers = {ph.name: PhaseTracer(PhaseIntegrator(model, i))
+                        for i, ph in enumerate(model.meta.phases) if ph.is_numeric}
 
     def __call__(self, x, u, p) -> StepTrace:
         m, fns = self.model, self.model.functions
@@ -145,14 +146,14 @@ class _Tracer:
             return StepTrace(Failure.NON_FINITE_INPUT, None, none)
         c = fns["constants"](x, u, p)
         z, fail = fns["entry"](x, u, p, c)
-        code = _first_negative(m, fail, m.meta["entry_failures"])
+        code = _first_negative(m, fail, m.meta.entry_failures)
         if code:
             return StepTrace(code, None, none)
-        q = np.zeros(len(m.meta["quadratures"]))
+        q = np.zeros(len(m.meta.quadratures))
         phases, durations = [], []
-        for ph in m.meta["phases"]:
-            name = ph["name"]
-            if ph["kind"] == "numeric":
+        for ph in m.meta.phases:
+            name = ph.name
+            if ph.is_numeric:
                 tr = self.tracers[name](z, q, c, u, p)
                 if tr.fail:
                     return StepTrace(m.failure(tr.fail), None, none)
@@ -162,27 +163,27 @@ class _Tracer:
             else:
                 dur, z_end = fns[f"{name}_solution"](z, c, u, p)
             z, fail = fns[f"{name}_transition"](z_end, dur, c, u, p)
-            code = _first_negative(m, fail, ph["transition_failures"])
+            code = _first_negative(m, fail, ph.transition_failures)
             if code:
                 return StepTrace(code, None, none)
-        code = _first_negative(m, fns["exit_failures"](z, u, p, c), m.meta["exit_failures"])
+        code = _first_negative(m, fns["exit_failures"](z, u, p, c), m.meta.exit_failures)
         if code:
             return StepTrace(code, None, none)
         return StepTrace(Failure.NONE, Schedule(tuple(phases)), np.array(durations))
 
-    def _phase_schedule(self, ph: dict, tr, c, u, p) -> PhaseSchedule:
-        names = [e["name"] for e in ph["events"]]
+    def _phase_schedule(self, ph: DeclaredPhase, tr, c, u, p) -> PhaseSchedule:
+        names = [e.name for e in ph.events]
         order = tuple(names[i] for i in tr.event[tr.event >= 0])
-        events = self.model.functions[f"{ph['name']}_events"]
+        events = self.model.functions[f"{ph.name}_events"]
         signs = []
-        for i, e in enumerate(ph["events"]):
-            if e["kind"] == "kink":
+        for i, e in enumerate(ph.events):
+            if e.is_kink:
                 hits = np.flatnonzero(tr.event == i)
                 # the last recorded state before the kink's first zero (the phase end if none)
                 j = hits[0] - 1 if hits.size else len(tr.t) - 1
                 g = float(np.asarray(events(tr.z[j], tr.t[j], c, u, p)[0]).ravel()[i])
-                signs.append((e["name"], int(np.sign(g))))
-        return PhaseSchedule(ph["name"], order, tuple(signs))
+                signs.append((e.name, int(np.sign(g))))
+        return PhaseSchedule(ph.name, order, tuple(signs))
 
 
 def _first_negative(model: GeneratedModel, values, names) -> Failure | ModelFailure:
@@ -195,32 +196,17 @@ def _first_negative(model: GeneratedModel, values, names) -> Failure | ModelFail
     return Failure.NONE
 
 
-#: the models seen, by generated module (the caches below are keyed by module name)
-_MODELS: dict[str, GeneratedModel] = {}
-
-
-def _resolve(model) -> GeneratedModel:
-    m = generated_model(model)
-    _MODELS.setdefault(m.module, m)
-    return m
-
-
-def _model(module: str) -> GeneratedModel:
-    return _MODELS[module]
-
-
-@lru_cache(maxsize=None)
-def _tracer(module: str) -> _Tracer:
-    return _Tracer(_model(module))
+def _tracer(model: GeneratedModel) -> _Tracer:
+    return registry.get("step_tracer", model, (), lambda: _Tracer(model))
 
 
 def trace_step(model: GeneratedModel | str, x, u, p=None) -> StepTrace:
     """Simulate one step exactly and return its event schedule and segment durations."""
-    m = _resolve(model)
+    m = generated_model(model)
     xv = m.as_vector("state", x, m.nx)
     uv = m.as_vector("controls", u, m.nu)
     pv = m.parameter_vector() if p is None else m.as_vector("parameters", p, m.np)
-    return _tracer(m.module)(xv, uv, pv)
+    return _tracer(m)(xv, uv, pv)
 
 
 # -- the transcription ---------------------------------------------------------------------------
@@ -269,8 +255,8 @@ class StepTranscription:
         """Events of the model that do not cut segments here (kinks, when not split); a kink
         that does not occur in the step keeps its sign and is not one of them."""
         present = {e for _, e in self.schedule.segments} | {k for ph in self.schedule.phases for k, _ in ph.kink_signs}
-        return {e["name"] for ph in self.model.meta["phases"] if ph["kind"] == "numeric"
-                for e in ph["events"] if e["name"] not in present}
+        return {e.name for ph in self.model.meta.phases if ph.is_numeric
+                for e in ph.events if e.name not in present}
 
     def seconds(self, u, p, w) -> np.ndarray:
         """Segment durations (s) of decision variables ``w``."""
@@ -345,13 +331,13 @@ class _Builder:
         c = fns["constants"](x, u, p)
         z, fail = fns["entry"](x, u, p, c)
         self.nonnegative("entry_failures", fail)
-        q = ca.SX.zeros(len(m.meta["quadratures"]))
+        q = ca.SX.zeros(len(m.meta.quadratures))
         numeric = iter(self.schedule.phases)
         seg0 = 0
         ends, durations, tracks = [], [], []
-        for i, ph in enumerate(m.meta["phases"]):
-            name = ph["name"]
-            if ph["kind"] == "numeric":
+        for i, ph in enumerate(m.meta.phases):
+            name = ph.name
+            if ph.is_numeric:
                 sched = next(numeric, None)
                 if sched is None or sched.phase != name:
                     raise InputError(f"schedule: expected a PhaseSchedule for phase {name!r}, got "
@@ -362,7 +348,7 @@ class _Builder:
                 dur, z_end = fns[f"{name}_solution"](z, c, u, p)
             z, fail = fns[f"{name}_transition"](z_end, dur, c, u, p)
             self.nonnegative(f"{name}.transition_failures", fail)
-            ends.append(ca.vertcat(*[z_end[j] for j in ph["final_states"]]) if ph["final_states"] else ca.SX(0, 1))
+            ends.append(ca.vertcat(*[z_end[j] for j in ph.final_states]) if ph.final_states else ca.SX(0, 1))
             durations.append(dur)
         if next(numeric, None) is not None:
             raise InputError("schedule: more PhaseSchedules than numeric phases")
@@ -375,19 +361,19 @@ class _Builder:
 
     def numeric_phase(self, index, ph, sched: PhaseSchedule, z, q, c, seg0):
         fns, u, p, mesh = self.fns, self.u, self.p, self.mesh
-        name = ph["name"]
-        ev_meta = ph["events"]
-        ev_names = [e["name"] for e in ev_meta]
+        name = ph.name
+        ev_meta = ph.events
+        ev_names = [e.name for e in ev_meta]
         for e in sched.events:
             if e not in ev_names:
                 raise InputError(f"schedule: phase {name} has no event {e!r}; events: {ev_names}")
-        terminal = [ev_meta[ev_names.index(e)]["terminal"] for e in sched.events]
+        terminal = [ev_meta[ev_names.index(e)].terminal for e in sched.events]
         if not sched.events or not terminal[-1] or any(terminal[:-1]):
             raise InputError(f"schedule: phase {name} must end with its terminal event and only there, "
                              f"got {sched.events}")
         flow, events = fns[f"{name}_flow"], fns[f"{name}_events"]
         tau = fns[f"{name}_timescale"](c, u, p)
-        nz = len(ph["states"])
+        nz = len(ph.states)
         # an event gated by an 'enabled' condition (e.g. a foot strike that counts only ahead of
         # the stance foot) may cross zero while disabled (scuffing): no sign constraints on it at
         # the nodes, and where it ends a segment its condition must hold (enabled >= 0)
@@ -395,12 +381,12 @@ class _Builder:
         dyn = _moving_states(flow, nz, c.numel(), self.m)
         interval = _interval_function(flow, nz, c.numel(), self.m, mesh.substeps)
         henon = [_henon_function(flow, events, i, nz, c.numel(), self.m, mesh.substeps) for i in range(len(ev_meta))]
-        sign = {e["name"]: (1 if e["kind"] == "guard" else 0) for e in ev_meta}
+        sign = {e.name: (1 if e.is_guard else 0) for e in ev_meta}
         sign.update(dict(sched.kink_signs))
         for e in ev_meta:     # a kink that does not cut segments may lie anywhere in one
-            if (e["kind"] == "kink" and e["name"] not in sched.events) or e["name"] in gated:
-                sign[e["name"]] = 0
-        track_kinds = [o["kind"] for o in ph["path_outputs"]]
+            if (e.is_kink and e.name not in sched.events) or e.name in gated:
+                sign[e.name] = 0
+        track_kinds = [o.kind for o in ph.path_outputs]
         tracked = [[] for _ in track_kinds]
 
         def at_node(label, zn, tn, check_events, skip=()):
@@ -419,7 +405,7 @@ class _Builder:
         for k, ev in enumerate(sched.events):
             s = seg0 + k
             label = f"{name}.{k}:{ev}"
-            d = self.var(f"{label}.duration", self.d[s] / tau, 0.0, float(ph["max_duration"]))
+            d = self.var(f"{label}.duration", self.d[s] / tau, 0.0, float(ph.max_duration))
             self.duration_index.append(sum(v.numel() for v in self.w) - 1)
             self.seconds.append(tau * d)
             h = tau * d / mesh.intervals
@@ -448,20 +434,20 @@ class _Builder:
                 self.nonnegative(f"{label}.enabled", events(zj, t, c, u, p)[2][i_ev])
             at_node(f"{label}.end", zj, t, True, skip=local + sched.events[k + 1:k + 2])
             e_meta = ev_meta[i_ev]
-            if e_meta["kind"] == "kink":
+            if e_meta.is_kink:
                 sign[ev] = -sign[ev]
-            elif e_meta["once"]:
+            elif e_meta.once:
                 sign[ev] = 0
             else:
                 sign[ev] = 0     # a repeating guard is negative right after its zero: no sign known
-            if e_meta["has_reset"]:
+            if e_meta.has_reset:
                 zj = fns[f"{name}_reset_{ev}"](zj, t, c, u, p)
                 _, tr = fns[f"{name}_path"](zj, t, c, u, p)
                 for kk in range(len(track_kinds)):
                     tracked[kk].append(tr[kk])
             z = zj
-        for (o, kind), vals in zip(zip(ph["path_outputs"], track_kinds), tracked):
-            self.path_values.setdefault(o["name"], []).extend(vals)
+        for (o, kind), vals in zip(zip(ph.path_outputs, track_kinds), tracked):
+            self.path_values.setdefault(o.name, []).extend(vals)
         track = ca.vertcat(*[(ca.mmax if kind == "max" else ca.mmin)(ca.vertcat(*vals))
                              for kind, vals in zip(track_kinds, tracked)]) if tracked else ca.SX(0, 1)
         return z, q, t, track, seg0 + len(sched.events)
@@ -524,9 +510,13 @@ def _replace(z: ca.SX, idx: list[int], v: ca.SX) -> ca.SX:
     return ca.vertcat(*parts)
 
 
-@lru_cache(maxsize=64)
-def _transcribe(module: str, schedule: Schedule, mesh: Mesh) -> StepTranscription:
-    model = _model(module)
+def _transcribe(model: GeneratedModel, schedule: Schedule, mesh: Mesh) -> StepTranscription:
+    """The transcription of ``schedule`` on ``mesh`` (built once per process; the 64 last used kept)."""
+    return registry.get("step_transcription", model, (schedule, mesh),
+                        lambda: _build_transcription(model, schedule, mesh), keep=64)
+
+
+def _build_transcription(model: GeneratedModel, schedule: Schedule, mesh: Mesh) -> StepTranscription:
     b = _Builder(model, schedule, mesh, forward=False)
     x_next, y, T, q = b.build()
     f = _Builder(model, schedule, mesh, forward=True)
@@ -564,10 +554,10 @@ def transcribe(model: GeneratedModel | str, schedule: Schedule, mesh: Mesh | Non
     ValueError
         ``schedule`` is not a :class:`Schedule`.
     """
-    m = _resolve(model)
+    m = generated_model(model)
     if not isinstance(schedule, Schedule):
         raise InputError(f"schedule must be a Schedule (e.g. trace_step(...).schedule), got {type(schedule).__name__}")
-    return _transcribe(m.module, schedule, mesh or Mesh())
+    return _transcribe(m, schedule, mesh or Mesh())
 
 
 # -- periodic steps on the transcription ----------------------------------------------------------
@@ -593,15 +583,15 @@ def matched_mesh(model: GeneratedModel | str, trace: StepTrace, x, u, p, substep
     the map takes RK8 steps there (step tau / steps_per_scale of its phase), each of ``substeps``
     RK8 steps.  The substeps matter because the last interval of a segment is one Henon step in
     the event function over a whole interval (the map's spans a fraction of a step only)."""
-    m = _resolve(model)
+    m = generated_model(model)
     if not trace.ok:
         raise InputError(f"trace: the step fails ({trace.failure.name}); it has no segments")
     fns = m.functions
     c = fns["constants"](x, u, p)
-    phases = {ph["name"]: ph for ph in m.meta["phases"]}
+    phases = {ph.name: ph for ph in m.meta.phases}
     steps = 1
     for (phase, _), dur in zip(trace.schedule.segments, trace.durations):
-        h = float(fns[f"{phase}_timescale"](c, u, p)) / phases[phase]["steps_per_scale"]
+        h = float(fns[f"{phase}_timescale"](c, u, p)) / phases[phase].steps_per_scale
         steps = max(steps, int(np.ceil(dur / h)))
     return Mesh(intervals=max(2, steps), substeps=substeps)
 
@@ -633,7 +623,7 @@ def periodic_orbit(model: GeneratedModel | str, x, u, p, free_controls: tuple[in
     -------
     PeriodicOrbit
     """
-    m = _resolve(model)
+    m = generated_model(model)
     x, u, p = (np.asarray(v, dtype=float) for v in (x, u, p))
     tr = trace_step(m, x, u, p)
     if not tr.ok:
@@ -645,7 +635,7 @@ def periodic_orbit(model: GeneratedModel | str, x, u, p, free_controls: tuple[in
     free = tuple(int(i) for i in free_controls)
     if free and len(free) != m.nx:
         raise InputError(f"free_controls: a square problem needs {m.nx} free controls, got {len(free)}")
-    solver = _periodic_solver(m.module, tr.schedule, mesh, free, float(tol), int(max_iter))
+    solver = _periodic_solver(m, tr.schedule, mesh, free, float(tol), int(max_iter))
     v0 = np.r_[u[list(free)] if free else x, w0]
     vs = np.asarray(solver(v0, np.r_[x, u, p]), dtype=float).ravel()
     stats = solver.stats()
@@ -659,13 +649,17 @@ def periodic_orbit(model: GeneratedModel | str, x, u, p, free_controls: tuple[in
                          schedule=tr.schedule, mesh=mesh)
 
 
-@lru_cache(maxsize=32)
-def _periodic_solver(module: str, schedule: Schedule, mesh: Mesh, free: tuple[int, ...], tol: float,
+def _periodic_solver(m: GeneratedModel, schedule: Schedule, mesh: Mesh, free: tuple[int, ...], tol: float,
                      max_iter: int) -> ca.Function:
     """The rootfinder (v, par) -> v* of :func:`periodic_orbit`: v = (state or free controls, w),
-    par = (x, u, p)."""
-    m = _model(module)
-    T = _transcribe(module, schedule, mesh)
+    par = (x, u, p); built once per process (the 32 last used kept)."""
+    return registry.get("periodic_solver", m, (schedule, mesh, free, tol, max_iter),
+                        lambda: _build_periodic_solver(m, schedule, mesh, free, tol, max_iter), keep=32)
+
+
+def _build_periodic_solver(m: GeneratedModel, schedule: Schedule, mesh: Mesh, free: tuple[int, ...], tol: float,
+                           max_iter: int) -> ca.Function:
+    T = _transcribe(m, schedule, mesh)
     eq = np.flatnonzero(T.lbg == T.ubg)
     step = ca.Function("periodic_residual", [T.x, T.u, T.p, T.w],
                        [ca.vertcat(T.g[eq.tolist()] - T.lbg[eq], T.x_next - T.x)])

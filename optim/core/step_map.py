@@ -19,6 +19,8 @@ import numpy as np
 
 from ...errors import InputError
 from ...failures import Failure
+from ...meta import DeclaredPhase
+from ..infra import registry
 from .compile import native
 from .inputs import check_parameters, real_array
 from .integrate import ENGINE_VERSION, EVENT_TOL, PhaseIntegrator
@@ -128,14 +130,14 @@ def _first_failure(fail, conditions, codes: Sequence[int]):
     return ca.if_else(fail > 0, fail, new)
 
 
-def _terminal_guard_at_start(model: GeneratedModel, phase: dict, z, c, u, p):
+def _terminal_guard_at_start(model: GeneratedModel, phase: DeclaredPhase, z, c, u, p):
     """Non-negative unless the phase's terminal guard starts below zero while enabled.  The event
     fires where its guard goes from positive to zero, so a phase that then times out never saw
     its guard on the right side: the step says so (``Failure.GUARD_STARTS_NEGATIVE``) instead of
     the timeout code.  (A guard that starts negative and later crosses from above is fine, e.g. a
     swing foot below a step's height at first.)"""
-    k = next(j for j, e in enumerate(phase["events"]) if e["terminal"])
-    g, _, enabled = model.functions[f"{phase['name']}_events"](z, 0, c, u, p)
+    k = phase.terminal_event
+    g, _, enabled = model.functions[f"{phase.name}_events"](z, 0, c, u, p)
     return ca.if_else(enabled[k] > 0, g[k] + EVENT_TOL, 1)
 
 
@@ -150,32 +152,32 @@ def build_step_function(model: GeneratedModel) -> ca.Function:
     fail = ca.if_else(finite, 0, int(Failure.NON_FINITE_INPUT))
     c = fns["constants"](x, u, p)
     z, entry_fail = fns["entry"](x, u, p, c)
-    fail = _first_failure(fail, entry_fail, model.failure_codes(meta["entry_failures"]))
+    fail = _first_failure(fail, entry_fail, model.failure_codes(meta.entry_failures))
     inside = [x[i] - q.lower for i, q in enumerate(model.section) if np.isfinite(q.lower)]
     inside += [q.upper - x[i] for i, q in enumerate(model.section) if np.isfinite(q.upper)]
     fail = _first_failure(fail, inside, [int(Failure.OUTSIDE_SECTION)] * len(inside))
-    q = ca.MX.zeros(len(meta["quadratures"]))
+    q = ca.MX.zeros(len(meta.quadratures))
     ends, durations, tracks, raw_ends, grazes = [], [], [], [], []
-    for i, ph in enumerate(meta["phases"]):
-        if ph["kind"] == "numeric":
+    for i, ph in enumerate(meta.phases):
+        if ph.is_numeric:
             start = _terminal_guard_at_start(model, ph, z, c, u, p)
             before = fail
             z_end, q, dur, fail, track, grazed = PhaseIntegrator(model, i).integrate(z, q, c, u, p, fail)
-            timeout = model.failure_codes([ph["timeout_failure"]])[0]
+            timeout = model.failure_codes([ph.timeout_failure])[0]
             wrong_side = ca.logic_and(ca.logic_and(before < 0.5, fail == timeout), start < 0)
             fail = ca.if_else(wrong_side, int(Failure.GUARD_STARTS_NEGATIVE), fail)
             tracks.append(track)
         else:
-            dur, z_end = fns[f"{ph['name']}_solution"](z, c, u, p)
+            dur, z_end = fns[f"{ph.name}_solution"](z, c, u, p)
             grazed = ca.MX(0)
         grazes.append(grazed)
-        z, trans_fail = fns[f"{ph['name']}_transition"](z_end, dur, c, u, p)
-        fail = _first_failure(fail, trans_fail, model.failure_codes(ph["transition_failures"]))
-        ends.append(ca.vertcat(*[z_end[j] for j in ph["final_states"]]) if ph["final_states"] else ca.MX(0, 1))
+        z, trans_fail = fns[f"{ph.name}_transition"](z_end, dur, c, u, p)
+        fail = _first_failure(fail, trans_fail, model.failure_codes(ph.transition_failures))
+        ends.append(ca.vertcat(*[z_end[j] for j in ph.final_states]) if ph.final_states else ca.MX(0, 1))
         raw_ends.append(z_end)
         durations.append(dur)
     x_next = z
-    fail = _first_failure(fail, fns["exit_failures"](x_next, u, p, c), model.failure_codes(meta["exit_failures"]))
+    fail = _first_failure(fail, fns["exit_failures"](x_next, u, p, c), model.failure_codes(meta.exit_failures))
     T = ca.vertcat(*durations)
     y = fns["outputs"](x, u, p, c, *ends, T, q, ca.vertcat(*tracks) if tracks else ca.MX(0, 1))
     ok = fail < 0.5
@@ -212,6 +214,7 @@ class StepMap:
         self.model = generated_model(model, **options)
         self.function = build_step_function(self.model)
         self._compile = compile
+        self._jacobians: dict[tuple, object] = {}
 
     # -- compiled functions --------------------------------------------------------------
     @cached_property
@@ -238,14 +241,19 @@ class StepMap:
         """Whether the full step Jacobian runs as compiled C (else in the CasADi virtual machine)."""
         return not isinstance(self.jacobian_function, ca.Function)
 
-    @lru_cache(maxsize=None)
     def _jacobian_function(self, states: tuple[int, ...], controls: tuple[int, ...]):
-        """Forward-mode derivatives along the chosen state and control directions only.
+        """Forward-mode derivatives along the chosen state and control directions only (built
+        once per step map and choice of directions).
 
         Compiled when its C source is below ``JACOBIAN_MAX_C_BYTES`` (every model so far: the
         phase integrator's kernels call one RK-step function and take one derivative direction
         at a time, so the kneed walker's derivative C is 0.86 MB, not 5.9 MB); above it the
         CasADi virtual machine runs it."""
+        if (states, controls) not in self._jacobians:
+            self._jacobians[(states, controls)] = self._build_jacobian(states, controls)
+        return self._jacobians[(states, controls)]
+
+    def _build_jacobian(self, states: tuple[int, ...], controls: tuple[int, ...]):
         m = self.model
         x, u, p = (ca.MX.sym(n, k) for n, k in (("x", m.nx), ("u", m.nu), ("p", m.np)))
         outs = self.function(x, u, p)
@@ -428,9 +436,9 @@ class StepMap:
         xv, uv, pv = self._inputs(x, u, p)
         flat = np.asarray(self.function(xv, uv, pv)[5]).ravel()
         out, i = {}, 0
-        for ph in self.model.meta["phases"]:
-            n = len(ph["states"])
-            out[ph["name"]] = flat[i:i + n]
+        for ph in self.model.meta.phases:
+            n = len(ph.states)
+            out[ph.name] = flat[i:i + n]
             i += n
         return out
 
@@ -449,9 +457,6 @@ def thread_pool():
     return ThreadPoolExecutor(max_workers=threads(), thread_name_prefix="stepmap-batch")
 
 
-_STEP_MAPS: dict[tuple[str, str], StepMap] = {}
-
-
 def step_map(model, **options: str) -> StepMap:
     """The step map of ``model``, one per model formulation and process.
 
@@ -467,7 +472,8 @@ def step_map(model, **options: str) -> StepMap:
     Returns
     -------
     StepMap
-        Cached by the model's generated module and formulation hash.
+        Built once per process for the model's generated module and formulation hash
+        (:mod:`~stepmap.optim.infra.registry`).
 
     Raises
     ------
@@ -479,10 +485,7 @@ def step_map(model, **options: str) -> StepMap:
             raise InputError(f"options {options} apply to a built-in model name only, not to a StepMap")
         return model
     m = generated_model(model, **options)
-    key = (m.module, m.formulation_hash)
-    if key not in _STEP_MAPS:
-        _STEP_MAPS[key] = StepMap(m, compile=os.environ.get("STEPMAP_JIT", "1") != "0")
-    return _STEP_MAPS[key]
+    return registry.get("step_map", m, (), lambda: StepMap(m, compile=os.environ.get("STEPMAP_JIT", "1") != "0"))
 
 
 __all__ = ["StepMap", "StepResult", "BatchResult", "StepJacobian", "step_map", "build_step_function"]

@@ -14,16 +14,17 @@ keeping the drawing's anchor point continuous.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Mapping
 
 import casadi as ca
 import numpy as np
 
 from ...failures import Failure
+from ...meta import DeclaredDrawing
+from ..infra import registry
 from .integrate import PhaseIntegrator, PhaseTracer, rk_step
 from ...errors import InputError
-from .model import GeneratedModel, generated_model
+from .model import GeneratedModel, ModelFailure, generated_model
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,7 @@ class Trajectory:
     the steps that succeeded), ``failure`` (of the step that failed, or NONE)."""
 
     model: str
-    drawing: dict | None
+    drawing: DeclaredDrawing | None
     steps: tuple[StepMotion, ...]
     t: np.ndarray
     phase: np.ndarray
@@ -108,31 +109,17 @@ class _PhaseSampler:
         self.advance = ca.Function("advance", [z, t, h, c, u, p], [w[:nz]])
 
 
-@lru_cache(maxsize=None)
-def _samplers(key: str) -> dict[str, _PhaseSampler]:
-    m = _MODELS[key]
-    return {ph["name"]: _PhaseSampler(m, i) for i, ph in enumerate(m.meta["phases"]) if ph["kind"] == "numeric"}
+def _samplers(m: GeneratedModel) -> dict[str, _PhaseSampler]:
+    """The samplers of the model's numeric phases by name (built once per model and process)."""
+    return registry.get("phase_samplers", m, (), lambda: {
+        ph.name: _PhaseSampler(m, i) for i, ph in enumerate(m.meta.phases) if ph.is_numeric})
 
 
-#: models seen, by generated module and formulation hash (the sampler cache's key)
-_MODELS: dict[str, GeneratedModel] = {}
-
-
-def _resolve(model) -> GeneratedModel:
-    m = getattr(model, "model", model)          # a StepMap carries its GeneratedModel
-    m = generated_model(m)
-    _MODELS.setdefault(_key(m), m)
-    return m
-
-
-def _key(m: GeneratedModel) -> str:
-    """The sampler cache's key: a model rebuilt under the same module name is another model."""
-    return f"{m.module}:{m.formulation_hash}"
-
-
-def _first_negative(values, codes) -> Failure:
+def _first_negative(m: GeneratedModel, values, names) -> Failure | ModelFailure:
+    """The failure named first in ``names`` whose condition in ``values`` is negative (a
+    built-in or a model-declared code), else ``Failure.NONE``."""
     v = np.asarray(values, dtype=float).ravel()
-    return next((Failure[code] for i, code in enumerate(codes) if not v[i] >= 0), Failure.NONE)
+    return next((m.failure(code) for i, code in enumerate(m.failure_codes(names)) if not v[i] >= 0), Failure.NONE)
 
 
 def _times(T: float, dt: float) -> np.ndarray:
@@ -144,7 +131,7 @@ def _times(T: float, dt: float) -> np.ndarray:
 
 def _points(m: GeneratedModel, phase: str, ts, Z, c, u, p) -> np.ndarray | None:
     """The drawing's points at phase times ``ts`` and states ``Z`` (rows), or None."""
-    if m.meta.get("drawing") is None:
+    if m.meta.drawing is None:
         return None
     f = m.functions[f"{phase}_points"]
     xy = np.asarray(f.map(len(ts))(Z.T, ts[None, :], c, u, p), dtype=float)
@@ -167,7 +154,7 @@ def step_motion(model, x, controls=None, parameters=None, *, dt: float) -> StepM
     -------
     StepMotion
     """
-    m = _resolve(model)
+    m = generated_model(model)          # a StepMap carries its GeneratedModel
     if not (np.isfinite(dt) and dt > 0):
         raise InputError(f"dt must be a positive number of seconds, got {dt!r}")
     xv = m.state_vector(x)
@@ -180,13 +167,13 @@ def step_motion(model, x, controls=None, parameters=None, *, dt: float) -> StepM
     c = np.asarray(fns["constants"](xv, uv, pv), dtype=float).ravel()
     z, fail = fns["entry"](xv, uv, pv, c)
     z = np.asarray(z, dtype=float).ravel()
-    failure = _first_negative(fail, meta["entry_failures"])
+    failure = _first_negative(m, fail, meta.entry_failures)
     phases, t0 = [], 0.0
-    samplers = _samplers(_key(m))
-    q0 = np.zeros(len(meta["quadratures"]))
-    for ph in meta["phases"] if not failure else ():
-        name = ph["name"]
-        if ph["kind"] == "numeric":
+    samplers = _samplers(m)
+    q0 = np.zeros(len(meta.quadratures))
+    for ph in meta.phases if not failure else ():
+        name = ph.name
+        if ph.is_numeric:
             s = samplers[name]
             tr = s.tracer(z, q0, c, uv, pv)
             T = float(tr.t[-1])
@@ -196,23 +183,23 @@ def step_motion(model, x, controls=None, parameters=None, *, dt: float) -> StepM
                                                   c, uv, pv), dtype=float).T
             Z[-1] = tr.z[-1]
             z_end = tr.z[-1]
-            failure = Failure(tr.fail) if tr.fail else Failure.NONE
+            failure = m.failure(tr.fail) if tr.fail else Failure.NONE
         else:
             T = float(np.asarray(fns[f"{name}_solution"](z, c, uv, pv)[0]).ravel()[0])
             ts = _times(T, dt) if np.isfinite(T) else np.zeros(1)
             Z = np.asarray(fns[f"{name}_state_at"].map(len(ts))(z, ts[None, :], c, uv, pv), dtype=float).T
             z_end = Z[-1]
-        phases.append(PhaseMotion(name, tuple(ph["states"]), t0 + ts, Z, _points(m, name, ts, Z, c, uv, pv)))
+        phases.append(PhaseMotion(name, ph.states, t0 + ts, Z, _points(m, name, ts, Z, c, uv, pv)))
         t0 += T
         if failure:
             break
         z, fail = fns[f"{name}_transition"](z_end, T, c, uv, pv)
         z = np.asarray(z, dtype=float).ravel()
-        failure = _first_negative(fail, ph["transition_failures"])
+        failure = _first_negative(m, fail, ph.transition_failures)
         if failure:
             break
     if not failure:
-        failure = _first_negative(fns["exit_failures"](z, uv, pv, c), meta["exit_failures"])
+        failure = _first_negative(m, fns["exit_failures"](z, uv, pv, c), meta.exit_failures)
     return StepMotion(failure, tuple(phases), None if failure else z, t0)
 
 
@@ -243,7 +230,7 @@ def trajectory(model, x, controls=None, parameters=None, *, steps: int = 1, dt: 
     Trajectory
         With the drawing's points shifted so that its anchor point moves continuously.
     """
-    m = _resolve(model)
+    m = generated_model(model)          # a StepMap carries its GeneratedModel
     if not isinstance(steps, (int, np.integer)) or steps < 1:
         raise InputError(f"steps must be an integer >= 1, got {steps!r}")
     per_step = isinstance(controls, (list, tuple)) and len(controls) > 0 \
@@ -267,7 +254,7 @@ def trajectory(model, x, controls=None, parameters=None, *, steps: int = 1, dt: 
     phases = [(k, ph) for k, mo in enumerate(motions) for ph in mo.phases]
     starts = np.cumsum([0.0] + [mo.duration for mo in motions])
     t = np.concatenate([starts[k] + ph.t for k, ph in phases]) if phases else np.zeros(0)
-    drawing = m.meta.get("drawing")
+    drawing = m.meta.drawing
     points = _world(drawing, [ph.points for _, ph in phases]) if drawing is not None and phases else None
     return Trajectory(model=m.name, drawing=drawing, steps=tuple(motions), t=t,
                       phase=np.concatenate([[ph.phase] * len(ph.t) for _, ph in phases]) if phases else np.zeros(0, str),
@@ -275,9 +262,9 @@ def trajectory(model, x, controls=None, parameters=None, *, steps: int = 1, dt: 
                       points=points, sections=np.array(xs), failure=failure)
 
 
-def _world(drawing: dict, pieces: list[np.ndarray]) -> np.ndarray:
+def _world(drawing: DeclaredDrawing, pieces: list[np.ndarray]) -> np.ndarray:
     """Shift each phase's points so that the anchor continues where the previous phase ended."""
-    a = drawing["points"].index(drawing["anchor"])
+    a = drawing.points.index(drawing.anchor)
     out, offset, last = [], np.zeros(2), None
     for P in pieces:
         if last is not None:

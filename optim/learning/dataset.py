@@ -13,11 +13,10 @@ in chunks through :func:`stepmap.optim.infra.store.run_chunked` (checkpointed, r
 
 from __future__ import annotations
 
-import copy
 import functools
 import hashlib
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -26,8 +25,10 @@ import numpy as np
 from ...errors import InputError
 from ...version import __version__
 from ...failures import Failure
+from ...meta import DeclaredPhase
 from ..core.integrate import ENGINE_VERSION
-from ..core.model import builtin_model
+from ..core.model import GeneratedModel, builtin_model
+from ..infra import registry
 from ..infra.parallel import Executor
 from ..core.step_map import StepMap
 from ..infra.store import load_table, run_chunked, save_table
@@ -137,22 +138,25 @@ class FailureRules:
         return ", ".join(parts)
 
 
-@functools.lru_cache(maxsize=None)
 def rules_step_map(rules: FailureRules) -> StepMap:
-    """The exact step map of ``hopper_nondim`` under ``rules``.
+    """The exact step map of ``hopper_nondim`` under ``rules`` (built once per process).
 
     Variants reuse the generated functions: a rule that is not enforced along the stance keeps its
     indicator but maps to code 0 (``Failure.NONE``), and the stance time limit is the fold's length.
     """
     model = builtin_model(MODEL, switch=rules.switch)
+    return registry.get("rules_step_map", model, rules, lambda: _rules_step_map(model, rules))
+
+
+def _rules_step_map(model: GeneratedModel, rules: FailureRules) -> StepMap:
     if rules.backwards != "stance" or rules.stance_limit != 1.0:
-        meta = copy.deepcopy(model.meta)
-        for ph in meta["phases"]:
-            if ph["kind"] != "numeric":
-                continue
-            if rules.backwards == "apex":
-                ph["path_failures"] = ["NONE" if n == "FELL_BACKWARDS" else n for n in ph["path_failures"]]
-            ph["max_duration"] = ph["max_duration"] * rules.stance_limit
+        def relaxed(ph: DeclaredPhase) -> DeclaredPhase:
+            if not ph.is_numeric:
+                return ph
+            path = tuple("NONE" if n == "FELL_BACKWARDS" and rules.backwards == "apex" else n for n in ph.path_failures)
+            return replace(ph, path_failures=path, max_duration=ph.max_duration * rules.stance_limit)
+
+        meta = replace(model.meta, phases=tuple(relaxed(ph) for ph in model.meta.phases))
         tag = f"{model.module}_b{rules.backwards}_s{rules.stance_limit:g}".replace(".", "p")
         model = type(model)(name=model.name, module=tag, meta=meta, functions=model.functions)
     return StepMap(model, compile=os.environ.get("STEPMAP_JIT", "1") != "0")

@@ -34,6 +34,7 @@ from ...core.compile import compiled_nlpsol
 from ...core.model import GeneratedModel
 from ...core.shooting import Mesh, StepTrace, StepTranscription, Schedule, trace_step, transcribe
 from ...core.step_map import StepMap
+from ...infra import registry
 from ...infra.layout import Layout
 from .attempt import Attempt, AttemptRunner, Verdict
 
@@ -71,15 +72,6 @@ class NLP:
     problem: dict = field(repr=False)   # x, p, f, g expressions (for inspection and tests)
 
 
-_NLPS: dict = {}
-
-
-def _cached(key, build) -> NLP:
-    if key not in _NLPS:
-        _NLPS[key] = build()
-    return _NLPS[key]
-
-
 def _oclf_rows(P: dict, x, x_next):
     """[V(x_next) - (1 - alpha) V(x_k); x_next - x*] (eqs 4.7-4.8), from the blocks of ``P``."""
     dn, dk = x_next - P["x_star"], x - P["x_star"]
@@ -110,7 +102,7 @@ class SingleShooting:
             solver = compiled_nlpsol(tag, "ipopt", problem, opts, tag)
             return NLP(solver, m.nu, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), {n: 1 for n in path},
                        None, problem)
-        return _cached(("single", F.model.module, F.model.formulation_hash, cost), build)
+        return registry.get("oclf_nlp", F.model, ("single", cost), build)
 
     def attempts(self, oc: AttemptRunner, x, Vk, u0, box) -> Iterator[tuple[Attempt, Verdict]]:
         """One NLP solve from ``u0`` (none when the exact step fails there: IPOPT cannot start)."""
@@ -160,15 +152,14 @@ class MultipleShooting:
             solver = ca.nlpsol(f"oclf_multiple_{model.module}", "ipopt", problem, IPOPT_OPTIONS)
             return NLP(solver, model.nu, T.lbw, T.ubw, T.lbg, T.ubg, {n: T.path[n].numel() for n in path}, T,
                        problem)
-        return _cached(("multiple", model.module, model.formulation_hash, schedule, mesh, cost), build)
+        return registry.get("oclf_nlp", model, ("multiple", schedule, mesh, cost), build)
 
     def trace(self, oc: AttemptRunner, x, u) -> StepTrace:
         """The exact step's event order at (x, u) (kinks left out unless ``split_kinks``)."""
         tr = trace_step(oc.model, x, u, oc.p)
         if self.split_kinks:
             return tr
-        return tr.without({e["name"] for ph in oc.model.meta["phases"] if ph["kind"] == "numeric"
-                           for e in ph["events"] if e["kind"] == "kink"})
+        return tr.without(oc.model.meta.kink_names)
 
     def attempts(self, oc: AttemptRunner, x, Vk, u0, box) -> Iterator[tuple[Attempt, Verdict]]:
         """Follow the event order of the exact map at the solution, try the swapped order across
