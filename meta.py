@@ -14,8 +14,9 @@ quantities (:class:`DeclaredQuantity`: parameters, controls, section states), st
 quadratures and outputs, the failures checked at entry and exit, the phase schedule
 (:class:`DeclaredPhase`: states, events and kinks, path failures and tracked path outputs, the
 integration grid, transition failures), the failure codes a model declares
-(:class:`DeclaredFailureCode`), its numerical defaults (:class:`DeclaredDefaults`) and its drawing
-(:class:`DeclaredDrawing`).
+(:class:`DeclaredFailureCode`), its numerical defaults (:class:`DeclaredDefaults`), its drawing
+(:class:`DeclaredDrawing`), the outputs known at the section and its planning interface
+(:class:`DeclaredPlanning`).
 
 **Extending the schema.**  Every part is a frozen dataclass deriving from :class:`MetaSection`;
 the field annotations are the schema (``str``, ``int``, ``float``, ``bool``, ``X | None``,
@@ -408,6 +409,60 @@ class DeclaredDrawing(MetaSection):
 
 
 @dataclass(frozen=True)
+class DeclaredPlanning(MetaSection):
+    """What a stepping-stone planner needs of a step (``ModelBuilder.planning``; what each entry
+    means: :mod:`stepmap.symbolic.planning`), by the model's own names.
+
+    Attributes
+    ----------
+    progress, foothold, cost, duration : str
+        The outputs that are a step's progress, its foothold, its cost and its duration.
+    progress_range : (float, float)
+        The step lengths a plan may use.
+    placement : str
+        The planned control that moves the foothold.
+    cost_scale : float
+        The objective's normaliser (eq 7.3: m g).
+    controls, states : dict of str to (float, float)
+        The planned controls' ranges and the section-state box of plans.
+    time_unit : float
+        Seconds per unit of the model's time.
+    constraints : dict of str to (float or None, float or None)
+        Output name -> bounds every planned step keeps (None: open).
+    parameters, smoothing : dict of str to float
+        Parameter values for plans and executed steps, and those only the planner's model uses.
+    start : dict of str to float
+        The section state a run starts from by default (empty: the section states' defaults).
+    guesses : tuple of dict of str to float
+        Values of the other planned controls a default start tries.
+    """
+
+    progress: str
+    progress_range: tuple[float, float]
+    foothold: str
+    placement: str
+    cost: str
+    cost_scale: float
+    controls: dict[str, tuple[float, float]]
+    states: dict[str, tuple[float, float]]
+    duration: str
+    time_unit: float
+    constraints: dict[str, tuple[float | None, float | None]] = field(default_factory=dict)
+    parameters: dict[str, float] = field(default_factory=dict)
+    smoothing: dict[str, float] = field(default_factory=dict)
+    start: dict[str, float] = field(default_factory=dict)
+    guesses: tuple[dict[str, float], ...] = ()
+
+    def problems(self, meta: "ModelMeta") -> list[str]:
+        outputs = [self.progress, self.foothold, self.cost, self.duration, *self.constraints]
+        bad = _unknown("planning outputs", outputs, meta.output_names)
+        bad += _unknown("planning controls", [*self.controls, self.placement, *(k for g in self.guesses for k in g)],
+                        meta.control_names)
+        bad += _unknown("planning states", [*self.states, *self.start], meta.state_names)
+        return bad + _unknown("planning parameters", [*self.parameters, *self.smoothing], meta.parameter_names)
+
+
+@dataclass(frozen=True)
 class ModelMeta(MetaSection):
     """The whole META of a generated module (see the module docstring).
 
@@ -437,6 +492,11 @@ class ModelMeta(MetaSection):
         Its numerical defaults.
     drawing : DeclaredDrawing or None
         Its drawing, if it declares one.
+    section_outputs : tuple of str
+        The outputs known at the section, before the step is integrated (the generated
+        ``section_outputs`` function's ``y_section``, in this order).
+    planning : DeclaredPlanning or None
+        Its planning interface, if it declares one.
     """
 
     name: str
@@ -457,6 +517,8 @@ class ModelMeta(MetaSection):
     failure_codes: tuple[DeclaredFailureCode, ...] = ()
     defaults: DeclaredDefaults = field(default_factory=DeclaredDefaults)
     drawing: DeclaredDrawing | None = None
+    section_outputs: tuple[str, ...] = ()
+    planning: DeclaredPlanning | None = None
 
     # -- names ---------------------------------------------------------------------------------
     @property
@@ -542,6 +604,7 @@ class ModelMeta(MetaSection):
         bad = _duplicates("quantity names", self.parameter_names + self.control_names + self.state_names)
         bad += _duplicates("output names", self.output_names) + _duplicates("phase names", self.phase_names)
         bad += _duplicates("failure code names", [c.name for c in self.failure_codes])
+        bad += _unknown("section_outputs", self.section_outputs, self.output_names)
         if not self.phases:
             bad.append("no phases")
         used = list(self.entry_failures + self.exit_failures)
@@ -554,4 +617,4 @@ class ModelMeta(MetaSection):
 
 __all__ = ["SCHEMA_VERSION", "MODEL_CODES_START", "PHASE_KINDS", "EVENT_KINDS", "PATH_OUTPUT_KINDS", "MetaSection",
            "ModelMeta", "DeclaredQuantity", "DeclaredOutput", "DeclaredFailureCode", "DeclaredEvent",
-           "DeclaredPathOutput", "DeclaredPhase", "DeclaredDefaults", "DeclaredDrawing"]
+           "DeclaredPathOutput", "DeclaredPhase", "DeclaredDefaults", "DeclaredDrawing", "DeclaredPlanning"]

@@ -91,7 +91,10 @@ def test_cross_references_that_do_not_hold_are_refused():
     raw["drawing"]["anchor"] = "head"
     raw["phases"][1]["events"][2]["terminal"] = False
     raw["phases"][2]["final_states"] = [0, 9]
-    msg = _refused(raw, "NO_SUCH_CODE", "defaults S", "tilt", "head", "exactly one terminal event", "[9]")
+    raw["planning"]["placement"] = "tilt_angle"
+    raw["section_outputs"] = ["apex_time"]
+    msg = _refused(raw, "NO_SUCH_CODE", "defaults S", "tilt", "head", "exactly one terminal event", "[9]",
+                   "planning controls names ['tilt_angle']", "section_outputs names ['apex_time']")
     assert "does not hold together" in msg
 
 
