@@ -406,14 +406,17 @@ def cmd_reproduce(args) -> int:
         return 0
     ctx = Context(out=_output_folder(Path(args.out), "--out"), quick=args.quick, seed=args.seed, workers=args.workers,
                   scheduler=args.scheduler, resume=args.resume)
+    def progress(line: str) -> None:       # standard output (standard error under --json)
+        print(line, flush=True)
+
     if args.name == "all":
-        reports = run_all(ctx, render_only=args.render_only)
+        reports = run_all(ctx, render_only=args.render_only, progress=progress)
         data = {n: r.data for n, r in reports.items()}
         text = "\n".join(f"{n}: {r.seconds:.1f} s -> {Path(args.out) / n / 'report.md'}" for n, r in reports.items())
         text += f"\ncombined report: {Path(args.out) / 'README.md'}"
     else:
         r = (render_target(args.name, Context(out=ctx.out / args.name)) if args.render_only
-             else run_target(args.name, ctx))
+             else run_target(args.name, ctx, progress))
         data = r.data
         text = f"{r.title}: {r.seconds:.1f} s -> {Path(args.out) / args.name / 'report.md'}"
     _print(data, args.json, text)

@@ -7,7 +7,8 @@ CSV tables and the Markdown report (the thesis's values beside ours) into ``ctx.
 ``data`` alone, every sentence derived from it.  :func:`run_target` saves the data to
 ``data.json`` atomically before rendering, and ``stepmap reproduce NAME --render-only`` renders
 again from that file without computing.  ``stepmap reproduce all`` runs every target and writes
-one combined report.
+one combined report that opens with every printed thesis number beside ours (the targets'
+``comparisons`` rows, :mod:`stepmap.tools.comparison`) and the sizes each target ran at.
 """
 
 from __future__ import annotations
@@ -16,12 +17,13 @@ import importlib
 import json
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Sequence
 
 from ..errors import InputError
 from ..optim.infra.store import atomic_file, write_json, write_text
+from .comparison import SECTIONS, check_rows, counts, markdown_rows, thesis_numbers
 
 #: modules whose import registers targets (one per experiment family)
 TARGET_MODULES = ("stepmap.tools.experiments.fixed_points", "stepmap.tools.experiments.peer_oclf",
@@ -69,6 +71,11 @@ class Target:
 
 
 REGISTRY: dict[str, Target] = {}
+#: what a target's ``compute`` returns under these keys: its rows beside the thesis's printed
+#: numbers (:mod:`stepmap.tools.comparison`) and its run sizes (label -> value, for the summary)
+COMPARISONS, SIZES = "comparisons", "run_sizes"
+#: ``progress(line)``: where a run reports that a target started and ended
+Progress = Callable[[str], None]
 
 
 def target(name: str, summary: str, render: Callable[[dict, Context], Report] | None = None):
@@ -133,7 +140,7 @@ def _sub_context(ctx: Context, out: Path) -> Context:
     return replace(ctx, out=out)
 
 
-def run_target(name: str, ctx: Context) -> Report:
+def run_target(name: str, ctx: Context, progress: Progress | None = None) -> Report:
     """Compute target ``name``, save its data to ``DIR/name/data.json``, then render its report.
 
     Parameters
@@ -142,26 +149,41 @@ def run_target(name: str, ctx: Context) -> Report:
         A registered target.
     ctx : Context
         ``ctx.out`` is the parent folder of the target's folder.
+    progress : callable, optional
+        Called with one line when the target starts and one when it ends (elapsed time and the
+        report written).
 
     Returns
     -------
     Report
         The rendered report; ``report.md`` is written beside ``data.json``.
+
+    Raises
+    ------
+    RuntimeError
+        The target's data lack its ``comparisons`` rows, or they are not exactly its keys in
+        ``data/thesis_numbers.json`` (a programming error of the target).
     """
     t = _lookup(name)
     out = Path(ctx.out) / name
     created = [d for d in (out, *out.parents) if not d.exists()]
     out.mkdir(parents=True, exist_ok=True)
     sub = _sub_context(ctx, out)
+    if progress:
+        progress(f"{name}: started")
     t0 = time.perf_counter()
     try:
         result = t.compute(sub)
+        check_rows(name, result.get(COMPARISONS, []))
     except BaseException:
         _remove_empty(created)     # a failed run leaves no empty folder behind (checkpoints stay)
         raise
     seconds = time.perf_counter() - t0
     write_json(out / DATA_FILE, {"target": name, "seconds": seconds, "data": result})
-    return render_target(name, sub)
+    report = render_target(name, sub)
+    if progress:
+        progress(f"{name}: done in {seconds:.1f} s -> {out / 'report.md'}")
+    return report
 
 
 def render_target(name: str, ctx: Context) -> Report:
@@ -195,7 +217,9 @@ def render_target(name: str, ctx: Context) -> Report:
 
 
 def _write_report(out: Path, report: Report) -> Report:
-    write_text(out / "report.md", f"# {report.title}\n\n{report.markdown}\n\n_{report.seconds:.1f} s_\n")
+    rows = report.data.get(COMPARISONS)
+    beside = (f"## The thesis's printed numbers beside ours\n\n{markdown_rows(rows)}\n\n" if rows else "")
+    write_text(out / "report.md", f"# {report.title}\n\n{beside}{report.markdown}\n\n_{report.seconds:.1f} s_\n")
     return report
 
 
@@ -208,19 +232,90 @@ def _remove_empty(folders: Sequence[Path]) -> None:
             return
 
 
-def run_all(ctx: Context, render_only: bool = False) -> dict[str, Report]:
+def run_all(ctx: Context, render_only: bool = False, progress: Progress | None = None) -> dict[str, Report]:
     """Every target (computed, or with ``render_only`` rendered from its saved data), then
-    DIR/README.md linking their reports (figures shown inline)."""
+    DIR/README.md: the sizes each target ran at, every printed thesis number beside ours in
+    chapter order (:func:`summary`), then the reports (figures shown inline).
+
+    Parameters
+    ----------
+    ctx : Context
+        ``ctx.out`` is the folder of the combined report and of one folder per target.
+    render_only : bool
+        Render each target from the data.json of an earlier run instead of computing.
+    progress : callable, optional
+        Called with a line when each target starts and ends (``[i/n] name: ...``).
+
+    Returns
+    -------
+    dict of str to Report
+    """
+    names = sorted(load_targets())
     reports = {}
-    for name in sorted(load_targets()):
-        reports[name] = (render_target(name, _sub_context(ctx, Path(ctx.out) / name)) if render_only
-                         else run_target(name, ctx))
-    lines = ["# stepmap reproduce all" + (" (--quick)" if ctx.quick else ""), ""]
+    t0 = time.perf_counter()
+    for i, name in enumerate(names, 1):
+        say = (lambda line, i=i: progress(f"[{i}/{len(names)}] {line}")) if progress else None
+        if render_only:
+            reports[name] = render_target(name, _sub_context(ctx, Path(ctx.out) / name))
+            if say:
+                say(f"{name}: rendered -> {Path(ctx.out) / name / 'report.md'}")
+        else:
+            reports[name] = run_target(name, ctx, say)
+    total = time.perf_counter() - t0
+    lines = ["# stepmap reproduce all" + (" (--quick)" if ctx.quick else ""), "",
+             summary(reports, None if render_only else total), ""]
     for name, r in reports.items():
         lines += [f"## {r.title}", "", f"`stepmap reproduce {name}` ({r.seconds:.1f} s)", "",
                   _relink(r.markdown, name), ""]
     write_text(Path(ctx.out) / "README.md", "\n".join(lines) + "\n")
     return reports
+
+
+#: the chapters' titles in the summary
+CHAPTERS = {2: "Simplest walker: OCLF, dead-beat and eigenvalue control", 3: "Kuo walker: foot placement and push-off",
+            4: "Hopper: tabulated OCLF control and fitted policies", 5: "Funnels between limit cycles",
+            6: "Policy over fixed points and RRT", 7: "Surrogate step map and stepping stones"}
+
+
+def summary(reports: dict[str, Report], seconds: float | None = None) -> str:
+    """The top of the combined report: the run's sizes (each target's ``run_sizes``, once), the
+    verdict counts and one table per chapter of every printed number beside ours (rows in the
+    order of ``data/thesis_numbers.json``, each linked to the report that computed it).
+
+    Parameters
+    ----------
+    reports : dict of str to Report
+        The targets' reports (their data hold the rows and sizes).
+    seconds : float, optional
+        The run's wall time, stated when given.
+
+    Returns
+    -------
+    str
+        Markdown.
+    """
+    rows = {r["key"]: (name, r) for name, rep in reports.items() for r in rep.data.get(COMPARISONS, [])}
+    n = counts(r for _, r in rows.values())
+    md = ["## Summary: the thesis's printed numbers beside ours", ""]
+    if seconds is not None:
+        md += [f"This run: {seconds / 60:.1f} min wall time for {len(reports)} targets.", ""]
+    sizes = [(name, rep.data.get(SIZES)) for name, rep in reports.items() if rep.data.get(SIZES)]
+    if sizes:
+        md += ["Sizes of this run:", ""] + [f"* `{name}`: " + "; ".join(f"{k} {v}" for k, v in sz.items())
+                                            for name, sz in sizes] + [""]
+    md += [(f"{len(rows)} rows: **{n['match']}** match (equal to the printed precision), **{n['close']}** close "
+            f"(within the stated tolerance), **{n['differs_explained']}** differ with the reason found by experiment, "
+            f"**{n['differs_unexplained']}** differ unexplained."), ""]
+    order = [k for k in thesis_numbers() if k in rows] + sorted(set(rows) - set(thesis_numbers()))
+    for chapter in sorted({rows[k][1]["chapter"] for k in order}):
+        keys = [k for k in order if rows[k][1]["chapter"] == chapter]
+        md += [f"### Chapter {chapter}: {CHAPTERS.get(chapter, SECTIONS.get(chapter, ''))}", ""]
+        by_target: dict[str, list] = {}
+        for k in keys:
+            by_target.setdefault(rows[k][0], []).append(rows[k][1])
+        for name, trs in by_target.items():
+            md += [f"`{name}` ([report](./{name}/report.md))", "", markdown_rows(trs), ""]
+    return "\n".join(md)
 
 
 def _relink(markdown: str, sub: str) -> str:

@@ -5,22 +5,41 @@ from __future__ import annotations
 import numpy as np
 
 from ...optim.core.limit_cycle import fixed_point
+from ..comparison import compare, rows_json
 from ..reproduce import Context, Report, figure, pyplot, renders, save_figure, table, target
-
-#: values printed in the thesis (section cited); every one is compared, none is used as input
-THESIS = {
-    "simplest_walker": {"source": "thesis 2.5 (gamma = 0.009, passive)", "theta_dot": -0.0593, "phi": -0.0532,
-                        "phi_dot": -0.3397, "phi_at_strike": -0.4006, "max_multiplier": 0.5891, "A": 0.3711},
-    "hopper {5, 1.3}": {"source": "thesis 4.4.1, 5.5.1 (g = 10)", "theta": 0.3465, "max_multiplier": 1.33,
-                        "mcot": 0.39},
-    "hopper {2, 1.3}": {"source": "thesis 5.5.2", "theta": 0.1603},
-}
 
 
 def _row(name: str, lc: dict) -> list:
     return [name, lc["status"], ", ".join(f"{k}={v:.4f}" for k, v in lc["state"].items()),
             ", ".join(f"{k}={v:.4f}" for k, v in lc["controls"].items()),
             ", ".join(f"{m:.4f}" for m in lc["multipliers"]), lc["residual"], lc["period"]]
+
+
+def _mcot_variants(h5, h2) -> dict:
+    """Readings of Fig. 20's MCOT at {5, 1.3} (0.39 printed): the cycle with ch. 4's g = 9.81,
+    the weight m g D with 9.81 on the g = 10 cycle, and Table I's MCOT_i at {2, 1.3} (same
+    definition, printed 0.7533) as the check that ours is the thesis's eq 4.12."""
+    g981 = fixed_point("hopper", [5.0, 1.3], free=("theta",), parameters={"g": 9.81})
+    o = h5.outputs
+    return {"g_9.81": g981.outputs["mcot"], "weight_9.81": o["mcot"] * 10.0 / 9.81,
+            "table_i_cycle": h2.outputs["mcot"]}
+
+
+def _comparisons(sw, h5, h2, variants: dict) -> list:
+    mcot_why = (f"no reading of eq 4.12 gives 0.39 at this cycle: with ch. 4's g = 9.81 the cycle's MCOT is "
+                f"{variants['g_9.81']:.4f}, the g = 10 cycle over a weight m 9.81 D {variants['weight_9.81']:.4f}; the "
+                f"same definition at Table I's cycle {{2, 1.3}} gives {variants['table_i_cycle']:.4f} (printed 0.7533), "
+                "and the authors' published code (data/peer) steps as ours to 1e-8: 0.39 is not eq 4.12's MCOT at "
+                "{5, 1.3}")
+    return rows_json([
+        compare("ch2.s2.5.theta_dot0", sw.state["theta_dot"]),
+        compare("ch2.s2.5.phi0", sw.state["phi"]),
+        compare("ch2.s2.5.phi_dot0", sw.state["phi_dot"]),
+        compare("ch2.s2.5.phi_minus", sw.outputs["phi_at_strike"]),
+        compare("ch2.s2.5.A", float(sw.jacobian[0, 0])),
+        compare("ch2.s2.5.max_eigenvalue", sw.max_multiplier),
+        compare("ch4.s4.4.1.theta0", h5.controls["theta"]),
+        compare("ch4.fig20.mcot_fixed_point", h5.outputs["mcot"], why=mcot_why)])
 
 
 @target("fixed-points", "fixed point, Floquet multipliers and step outputs of every model")
@@ -34,39 +53,25 @@ def compute(ctx: Context) -> dict:
     }
     sw = cycles["simplest_walker"]
     h5, h2 = cycles["hopper {5, 1.3}"], cycles["hopper {2, 1.3}"]
-    comparisons = [
-        ("simplest_walker theta_dot0", THESIS["simplest_walker"]["theta_dot"], sw.state["theta_dot"]),
-        ("simplest_walker phi0", THESIS["simplest_walker"]["phi"], sw.state["phi"]),
-        ("simplest_walker phi_dot0", THESIS["simplest_walker"]["phi_dot"], sw.state["phi_dot"]),
-        ("simplest_walker phi^-", THESIS["simplest_walker"]["phi_at_strike"], sw.outputs["phi_at_strike"]),
-        ("simplest_walker largest multiplier modulus", THESIS["simplest_walker"]["max_multiplier"], sw.max_multiplier),
-        ("simplest_walker A = d theta_dot'/d theta_dot", THESIS["simplest_walker"]["A"], float(sw.jacobian[0, 0])),
-        ("hopper {5,1.3} theta*", THESIS["hopper {5, 1.3}"]["theta"], h5.controls["theta"]),
-        ("hopper {5,1.3} non-unit multiplier", THESIS["hopper {5, 1.3}"]["max_multiplier"],
-         float(np.abs(h5.nontrivial_multipliers()).max())),
-        ("hopper {5,1.3} MCOT (Fig. 20 '+')", THESIS["hopper {5, 1.3}"]["mcot"], h5.outputs["mcot"]),
-        ("hopper {2,1.3} theta*", THESIS["hopper {2, 1.3}"]["theta"], h2.controls["theta"]),
-    ]
+    variants = _mcot_variants(h5, h2)
     # the hopper's family of cycles at y = 1.3
     speeds = np.linspace(1.0, 6.0, 11 if ctx.quick else 26)
     fam = [fixed_point("hopper", [float(v), 1.3], free=("theta",)) for v in speeds]
     family = [{"speed": float(v), "theta": lc.controls["theta"],
                "multiplier": float(np.abs(lc.nontrivial_multipliers()).max())} for v, lc in zip(speeds, fam) if lc.ok]
     return {**{name: lc.as_json() for name, lc in cycles.items()}, "cycles": list(cycles),
-            "comparisons": [{"quantity": q, "thesis": a, "stepmap": b} for q, a, b in comparisons],
-            "hopper_family": family}
+            "comparisons": _comparisons(sw, h5, h2, variants), "mcot_variants": variants,
+            "run_sizes": {"hopper cycles at y = 1.3": len(speeds)}, "hopper_family": family}
 
 
 @renders("fixed-points")
 def render(data: dict, ctx: Context) -> Report:
     rows = [_row(n, data[n]) for n in data["cycles"]]
     md = [table(["model", "status", "section state", "controls", "multiplier moduli", "residual", "period"], rows, 4)]
-    md += ["", "Thesis values beside ours (the thesis prints 4 decimals, truncated):", "",
-           table(["quantity", "thesis", "stepmap", "difference"],
-                 [(c["quantity"], c["thesis"], c["stepmap"], c["stepmap"] - c["thesis"]) for c in data["comparisons"]],
-                 4),
-           "", "The thesis's hopper MCOT of 0.39 at {5, 1.3} is read off a contour plot (Fig. 20); the exact step "
-           "map gives the value above for the same cycle."]
+    v = data["mcot_variants"]
+    md += ["", (f"Fig. 20's MCOT at {{5, 1.3}} (0.39 printed) under other readings: the cycle with g = 9.81 "
+                f"{v['g_9.81']:.4f}; the g = 10 cycle over a weight m 9.81 D {v['weight_9.81']:.4f}; the same "
+                f"definition at Table I's cycle {{2, 1.3}} {v['table_i_cycle']:.4f} (printed 0.7533).")]
     fam = data["hopper_family"]
     plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
