@@ -52,5 +52,8 @@ def test_stepping_stones_quick_json(tmp_path, capsys, renders_from_data):
         r, after = data[run], data[f"{run}_unprepared"]
         assert r["preparation_ms"]["prepared"] == r["plans"] - 1 and after["preparation_ms"] == {"prepared": 0}
         assert r["mcot"] == pytest.approx(after["mcot"], abs=1e-9)        # the apex measured exactly: the same plans
-    assert data["noisy_study"]["runs"] == 20
+    assert data["noisy_study"]["runs"] == 5                              # --quick: 5 seeded terrains
+    assert data["terrain"]["goal"] > data["config"]["horizon"]            # the first plan does not see the goal
+    fatrop = next(r for r in data["qp_solvers"] if r["qpsol"] == "fatrop")
+    assert fatrop["converged"] == fatrop["problems"] or "fatrop failed" in fatrop["error"]
     renders_from_data("stepping-stones", tmp_path / "stepping-stones")    # the report from its data alone

@@ -89,4 +89,4 @@ def test_a_target_without_a_render_is_refused(monkeypatch):
 
 def test_fixed_points_renders_from_its_data(tmp_path):
     first, again = rendered_again("fixed-points", tmp_path, Context(out=tmp_path / "run", quick=True, seed=0))
-    assert first == again and "simplest_walker theta_dot0" in first
+    assert first == again and "passive cycle at gamma = 0.009: mid-stance rate theta_dot_0" in first

@@ -102,7 +102,8 @@ def test_step_surrogate_fits_polynomial_data_exactly_and_round_trips(tmp_path):
 
 def test_thesis_fit_accuracy_is_reported_per_output(thesis_dataset):
     """The within-90% shares on the real dataset are computed (compared with the thesis in the
-    report, not asserted: they depend on the withheld success set); here only their sanity."""
+    report, not asserted: they depend on which steps succeed, which the thesis's own reading of its
+    failure rules decides); here only their sanity."""
     fit = fit_step_surrogate(thesis_dataset, seed=0)
     for name, q in fit.quality.items():
         assert 0.5 < q.within_90pct <= 1.0 and q.rms > 0 and q.n == len(fit.test)

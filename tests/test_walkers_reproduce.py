@@ -6,6 +6,7 @@ import shutil
 
 import pytest
 
+from stepmap.tools.comparison import keys_of
 from stepmap.tools.reproduce import Context, render_target, run_target
 
 
@@ -26,10 +27,12 @@ def test_walker_robustness_json(tmp_path):
     assert set(data["readings"]) == {"uniform", "difference", "half_normal"}
     for study in data["readings"].values():
         assert set(study["labels"]) == {"passive", "oclf-0.25", "oclf-0.5", "oclf-1"}
-        assert (study["n_terrains"], study["n_steps"], study["seed"]) == (3, 100, 3)
+        assert (study["n_terrains"], study["n_steps"], study["seed"]) == (3, 400, 3)     # the thesis's 400 steps
+        assert {0.005, 0.025, 0.05} <= set(study["sigmas"])                           # where it prints counts
         for r in study["rows"]:
             assert {"controller", "sigma", "steps_to_failure", "energy_per_step", "step_length", "max_torque"} <= set(r)
-    assert "reproduces every compared count" in report.markdown
+    assert "every compared count" in report.markdown
+    assert {r["key"] for r in data["comparisons"]} == set(keys_of("walker-robustness"))
 
 
 def test_kuo_nominal_json(tmp_path):

@@ -13,9 +13,14 @@ one combined report that opens with every printed thesis number beside ours (the
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import importlib
 import json
 import math
+import os
+import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -321,6 +326,36 @@ def summary(reports: dict[str, Report], seconds: float | None = None) -> str:
 def _relink(markdown: str, sub: str) -> str:
     """Figure links of a target report, made relative to the combined report's folder."""
     return markdown.replace("](./", f"](./{sub}/")
+
+
+@contextlib.contextmanager
+def captured_output():
+    """Capture what is written to file descriptors 1 and 2 (C libraries' banners, iteration logs
+    and messages as well as Python's) while the block runs; yields a list that receives the
+    captured lines when the block ends.  A report keeps solvers quiet with it and states what
+    they said where it matters (e.g. FATROP's failed assertion)."""
+    lines: list[str] = []
+    libc = ctypes.CDLL(None)
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(AttributeError, OSError, ValueError):
+            stream.flush()
+    libc.fflush(None)
+    with tempfile.TemporaryFile() as tmp:
+        saved = [os.dup(1), os.dup(2)]
+        os.dup2(tmp.fileno(), 1)
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            for stream in (sys.stdout, sys.stderr):
+                with contextlib.suppress(AttributeError, OSError, ValueError):
+                    stream.flush()
+            libc.fflush(None)
+            for fd, keep in zip((1, 2), saved):
+                os.dup2(keep, fd)
+                os.close(keep)
+            tmp.seek(0)
+            lines.extend(tmp.read().decode(errors="replace").splitlines())
 
 
 # -- Markdown helpers ----------------------------------------------------------------------

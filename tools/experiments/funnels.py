@@ -15,7 +15,9 @@ from ...optim.agility.library import (TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PA
 from ...optim.core.model import builtin_model
 from ...optim.infra.parallel import executor
 from ...optim.agility.roa import ROASettings, certify_by_sampling
+from ...optim.core.step_map import step_map
 from ..bench import benchmark
+from ..comparison import claim, compare, rows_json, thesis_numbers
 from ..reproduce import Context, Report, figure, pyplot, renders, save_figure, table, target
 
 #: numbers printed in the thesis (section cited); compared, never used as inputs
@@ -161,7 +163,175 @@ def compute(ctx: Context) -> dict:
         pu = funnel_transition(under_bound, e3["start"], e3["goal"], delta=DELTA)
         data["roa_under_bound"] = {"c": [c.c for c in under_bound.cycles], "reason": pu.reason, "steps": pu.n_steps,
                                    "final_state": list(pu.final_state)}
+    data["replay"] = {"table1": _replay(lib2, "ch5.table1", e2["start"], {}),
+                      "table3a": _replay(lib, "ch5.table3a", e3["start"], {}),
+                      "table3b": _replay(lib, "ch5.table3b", e3["start"], bound)}
+    data["ditch"] = _ditch(lib2)
+    data["within_1pct"] = _two_steps(lib1, n_cert)
+    data["run_sizes"] = {"ROA levels": settings.levels, "ROA bisection": settings.tol, "points a level": settings.points,
+                         "certificate samples": n_cert, "states on V = 1 stepped twice": n_cert}
+    data["comparisons"] = _rows(data)
     return data
+
+
+#: the columns of the thesis's Tables I and III replayed and solved again, and the step outputs they come from
+TABLE_COLUMNS = ("theta", "Pb", "Pt", "dE_k", "E_b", "E_t", "mcot")
+
+
+def _printed(key: str) -> float:
+    return thesis_numbers()[key].value
+
+
+def _printed_rows(prefix: str, start) -> list[dict]:
+    """A printed table (I or III) as rows: x_k (the start for k = 0), cycle i (1 for Table I) and
+    the columns of :data:`TABLE_COLUMNS`, from data/thesis_numbers.json."""
+    nums, rows, k = thesis_numbers(), [], 0
+    while f"{prefix}.k{k}.theta" in nums:
+        x = tuple(start) if k == 0 else (_printed(f"{prefix}.k{k}.xdot"), _printed(f"{prefix}.k{k}.y"))
+        i = int(_printed(f"{prefix}.k{k}.cycle")) if f"{prefix}.k{k}.cycle" in nums else 1
+        rows.append({"k": k, "x": x, "cycle": i, **{c: _printed(f"{prefix}.k{k}.{c}") for c in TABLE_COLUMNS}})
+        k += 1
+    return rows
+
+
+def _step_outputs(F, x, u, E_i: float) -> dict:
+    r = F(list(x), list(u))
+    o = r.outputs
+    return {"next": list(r.next_state.values()), "failure": r.failure.name, "theta": u[0], "Pb": u[1], "Pt": u[2],
+            "dE_k": o["E_k"] - E_i, "E_b": o["E_b"], "E_t": o["E_t"], "mcot": o["mcot"], "E_k": o["E_k"],
+            "F_max": o["F_max"]}
+
+
+def _replay(lib: CycleLibrary, prefix: str, start, path_max: dict) -> list[dict]:
+    """Each printed row of Table I or III two ways: its printed controls through our exact step
+    (``replay``; E_i^k: Table II's printed one), and our OCLF solution at its printed state toward
+    its printed cycle (``ours``; our E_i^k), with ``path_max`` (the 12 m g bound for III(b))."""
+    F = step_map("hopper")
+    out = []
+    for row in _printed_rows(prefix, start):
+        cyc = lib.cycles[row["cycle"] - 1]
+        E_printed = (_printed(f"ch5.table2.c{row['cycle']}.E_k") if prefix != "ch5.table1"
+                     else _printed("ch5.table1.E_k_cycle"))
+        sol = cyc.solver(path_max=path_max or None).solve(list(row["x"]))
+        u = [sol.controls[n] for n in ("theta", "Pb", "Pt")]
+        out.append({"k": row["k"], "x": list(row["x"]), "cycle": row["cycle"], "printed": row,
+                    "replay": _step_outputs(F, row["x"], [row["theta"], row["Pb"], row["Pt"]], E_printed),
+                    "ours": {**_step_outputs(F, row["x"], u, cyc.E_k), "status": str(sol.status)}})
+    return out
+
+
+def _ditch(lib2: CycleLibrary) -> list[float]:
+    """Example 2's start: the cycle {2, 1.3}'s own step into a 0.2 m ditch (the apex 0.2 m higher
+    above the new ground)."""
+    c = lib2.cycles[0]
+    x = c.fixed_point + np.array([0.0, 0.2])
+    u = [float(c.limit_cycle.controls[n]) for n in ("theta", "Pb", "Pt")]
+    return list(step_map("hopper")(list(x), u).next_state.values())
+
+
+def _two_steps(lib1: CycleLibrary, n: int) -> dict:
+    """5.6's 'within 1 % of the fixed point in at most 2 steps': ``n`` states on V = 1 of the
+    cycle {5, 1.3} stepped twice by its OCLF; the relative distance |x_2 - x*| / |x*| of each."""
+    c = lib1.cycles[0]
+    F = step_map("hopper")
+    dist = []
+    for x in c.lyapunov.level_set(1.0, n):
+        for _ in range(2):
+            sol = c.solver().solve(list(x))
+            x = np.array(list(F(list(x), [sol.controls[k] for k in ("theta", "Pb", "Pt")]).next_state.values()))
+        dist.append(float(np.linalg.norm(x - c.fixed_point) / np.linalg.norm(c.fixed_point)))
+    return {"states": n, "relative_distance": dist}
+
+
+def _row_reason(r: dict, col: str) -> str:
+    rp, pr, ours = r["replay"], r["printed"], r["ours"]
+    replayed = "" if col in ("theta", "Pb", "Pt", "mcot") else f"{col} = {rp[col]:.5g} (printed {pr[col]:.5g}) and "
+    return (f"the printed controls through our step give {replayed}MCOT {rp['mcot']:.5f} (printed {pr['mcot']:.5f}); "
+            f"our OCLF solution at the printed x_k toward cycle {r['cycle']} costs MCOT {ours['mcot']:.5f}: SNOPT's "
+            "is not the minimum of the same problem")
+
+
+def _table_rows(prefix: str, replay: list[dict], plan: dict | None) -> list:
+    """Rows of Table I or III: our OCLF at each printed state (reasons: the printed controls
+    replayed), the next states of our solutions, the cycles our plan chose."""
+    rows = []
+    for r in replay:
+        k = r["k"]
+        if k > 0:
+            prev = replay[k - 1]
+            for j, n in enumerate(("xdot", "y")):
+                rows.append(compare(f"{prefix}.k{k}.{n}", prev["ours"]["next"][j],
+                                    why=f"the next state of our cheaper solution at step {k - 1}; the printed controls "
+                                        f"there give {prev['replay']['next'][j]:.5g} through our step (printed "
+                                        f"{r['x'][j]:.5g})"))
+        if plan is not None:
+            ours_i = plan["rows"][k]["cycle"] if k < len(plan["rows"]) else None
+            rows.append(compare(f"{prefix}.k{k}.cycle", ours_i,
+                                why=f"our plan ends after {len(plan['rows'])} steps (within {DELTA} of the goal)"))
+        for c in TABLE_COLUMNS:
+            why = _row_reason(r, c)
+            if c == "dE_k" and prefix != "ch5.table1":
+                why += f"; our E_i^k is {r['ours']['E_k'] - r['ours']['dE_k']:.4f} J (Table II)"
+            rows.append(compare(f"{prefix}.k{k}.{c}", r["ours"][c], why=why))
+    last = replay[-1]
+    k = last["k"] + 1
+    if f"{prefix}.k{k}.xdot" in thesis_numbers():
+        for j, n in enumerate(("xdot", "y")):
+            rows.append(compare(f"{prefix}.k{k}.{n}", last["ours"]["next"][j],
+                                why=f"the next state of our cheaper solution at step {k - 1}; the printed controls there "
+                                    f"give {last['replay']['next'][j]:.5g} through our step"))
+    return rows
+
+
+def _rows(data: dict) -> list:
+    """Chapter 5's printed numbers beside ours."""
+    d1, d2, d3, rp = data["example_1"], data["example_2"], data["example_3"], data["replay"]
+    c1, c2 = d1["cycle"], d2["cycle"]
+    V1 = [r["V"] for r in d1["plan"]["rows"]] + [d1["plan"]["rows"][-1]["V_next"]]
+    rows = [compare("ch5.s5.5.1.theta_star", c1["theta"]), compare("ch5.s5.5.1.max_eigenvalue", c1["max_eigenvalue"]),
+            compare("ch5.s5.5.1.S22", c1["S"][1]), *(compare(f"ch5.s5.5.1.V{k}", V1[k]) for k in range(3)),
+            compare("ch5.s5.5.2.theta_star", c2["theta"]),
+            compare("ch5.s5.5.2.x0.xdot", data["ditch"][0]), compare("ch5.s5.5.2.x0.y", data["ditch"][1]),
+            compare("ch5.table1.E_k_cycle", c2["E_k"]), compare("ch5.table1.mcot_cycle", c2["mcot"])]
+    rows += _table_rows("ch5.table1", rp["table1"], None)
+    # Table II: its E_i^k against the E^k the thesis's own Table III rows imply
+    implied = [abs(r["replay"]["E_k"] / (r["printed"]["dE_k"] + _printed(f"ch5.table2.c{r['cycle']}.E_k")) - 1)
+               for r in rp["table3a"]]
+    drift = ", ".join(f"{100 * (t['E_k'] / _printed(f'ch5.table2.c{i}.E_k') - 1):+.1f} %"
+                      for i, t in enumerate(data["table_ii"], 1))
+    table2_why = (f"the thesis's own Table III rows, computed with these E_i^k, have E^k (= printed E^k - E_i^k + E_i^k) "
+                  f"equal to our step's E^k within {100 * max(implied):.3f} %, and Table I's E_i^k of {{2, 1.3}} is ours to "
+                  f"all printed digits; only this column differs, by {drift} from cycle 1 to 5 (growing with speed), so it "
+                  "was computed otherwise than eq 5.4; theta_i and the step length (MCOT_i / E_i^k) agree")
+    for i, t in enumerate(data["table_ii"], 1):
+        rows += [compare(f"ch5.table2.c{i}.max_eigenvalue", t["max_eigenvalue"]),
+                 compare(f"ch5.table2.c{i}.theta", t["theta"]), compare(f"ch5.table2.c{i}.s2", t["S"][1]),
+                 compare(f"ch5.table2.c{i}.E_k", t["E_k"], why=table2_why),
+                 compare(f"ch5.table2.c{i}.mcot", t["mcot"], why=table2_why)]
+    pa, pb = d3["a"], d3["b"]
+    rows += _table_rows("ch5.table3a", rp["table3a"], pa)
+    rows += _table_rows("ch5.table3b", rp["table3b"], pb)
+    over = [r["k"] for r in rp["table3a"] if r["replay"]["F_max"] > data["bound"]["F_max"]]
+    rows.append(compare("ch5.s5.5.3.steps.a", pa["steps"]))
+    rows.append(compare("ch5.s5.5.3.steps.b", pb["steps"],
+                        why=f"no step of our plan (a) needs more than 12 m g (largest leg force {pa['max_F_max']:.0f} N "
+                            f"against {data['bound']['F_max']:.0f} N), so (b) takes the same steps; the thesis's (a) "
+                            f"controls replayed through our step exceed 12 m g at steps {over}: its bound bites because "
+                            "SNOPT's solutions use larger forces"))
+    same = _same_path({**pa, "steps": 3, "states": pa["states"][:3], "controls": pa["controls"][:3]},
+                      {**pb, "steps": 3, "states": pb["states"][:3], "controls": pb["controls"][:3]})
+    rows.append(claim("ch5.s5.5.3.same_first_steps", same))
+    thrust = [all(r["Pt"] > 0 and r["Pb"] == 0 for r in p["rows"][:4]) for p in (pa, pb)]
+    rows.append(claim("ch5.s5.5.3.thrust_first4", all(thrust)))
+    w = data["within_1pct"]
+    share = 100 * float(np.mean(np.array(w["relative_distance"]) < 0.01))
+    rows.append(claim("ch5.s5.6.within_1pct", share == 100, share,
+                      why=f"after 2 steps V <= 0.01 V_0 but the distance to x* is up to "
+                          f"{100 * max(w['relative_distance']):.2f} % of |x*| ({share:.0f} % within 1 %)"))
+    xs = [x[0] for x in pb["states"]]
+    first = next((k for k, v in enumerate(xs) if abs(v - 5.0) <= 0.1), None)
+    rows.append(compare("ch5.s5.6.speed_steps", first))
+    return rows_json(rows)
 
 
 @renders("hopper-funnels")
@@ -180,8 +350,7 @@ def render(data: dict, ctx: Context) -> Report:
            f"the largest c <= 1 with an OCLF control (alpha = 0.9, energy-switched forces, no leg-force bound, forces "
            f"in [0, {box:g}] N, theta in [0, 0.6]) at every sample of the level sets up to c: {st['levels']} grid "
            f"levels and bisection to {st['tol']:g}, {st['points']} points a level; {data['roa_s']:.1f} s for all ROAs "
-           f"here.  The thesis prints only S_i; theta, the eigenvalue, E_i^k, MCOT and c_i are withheld there and "
-           f"computed here.  Certified: random states inside V_i <= c_i (seed {data['seed']}) solved and re-simulated.", "",
+           f"here.  Certified: random states inside V_i <= c_i (seed {data['seed']}) solved and re-simulated.", "",
            table(["i", "x_i", "max eigenvalue", "theta_i", "S_i", "S_i (thesis)", "E_i^k (J)", "MCOT_i", "c_i",
                   "first infeasible level", "solves", "certified"], rows, 4), ""]
     infeas = {"{%g, %g}" % tuple(r["fixed_point"]): r["infeasible_states"] for r in data["table_ii"]
@@ -208,7 +377,7 @@ def render(data: dict, ctx: Context) -> Report:
     c2 = d2["cycle"]
     md += ["## Example 2 (5.5.2, Table I): a 0.2 m ditch", "",
            f"Target cycle {{{e2['goal'][0]:g}, {e2['goal'][1]:g}}}: theta* = {c2['theta']:.4f} (thesis {e2['theta']}), "
-           f"E_i^k = {c2['E_k']:.2f} J, MCOT_i = {c2['mcot']:.4f} (withheld in the thesis), S = diag(1, {c2['S'][1]:.4f}), "
+           f"E_i^k = {c2['E_k']:.2f} J, MCOT_i = {c2['mcot']:.4f}, S = diag(1, {c2['S'][1]:.4f}), "
            f"c = {d2['c']:.4f}.  Thesis: at step 0 TE > TE*, energy is removed by P^b; then the state is on the TE* line "
            "and mostly foot placement acts.", "", _rows_md(d2["plan"]), ""]
 

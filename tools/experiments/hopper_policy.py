@@ -23,6 +23,7 @@ from ...optim.core.step_map import step_map
 from ...optim.control.oclf import OCLFProblem
 from ...optim.control.tabulation import Tabulation, level_set_samples, tabulate
 from ..bench import benchmark
+from ..comparison import claim, compare, rows_json
 from ..reproduce import Context, Report, figure, fmt, pyplot, renders, rounded, save_figure, table, target
 
 FIXED = (5.0, 1.3)                 # thesis 4.4.1
@@ -40,13 +41,14 @@ THESIS = {
     "fig24_sigmas": {"theta": np.deg2rad([1.0, 2.0, 3.0]).tolist(), "P": [500.0, 1000.0, 1500.0],
                      "xdot": [0.1, 0.25, 0.5], "y": [0.05, 0.10, 0.20], "h": [0.02, 0.05, 0.08]},
 }
-#: sigma grids of the noise studies (quick, full)
+#: sigma grids of the noise studies (quick, full); the quick grids hold the thesis's thresholds
+#: (0.04 rad, 800 N, 0.4 m/s, 0.12 m, 0.01 m) and the values either side of them
 SIGMAS = {
-    "theta": (np.arange(0.0, 0.101, 0.02), np.arange(0.0, 0.1001, 0.005)),
-    "P": (np.arange(0.0, 6001.0, 1500.0), np.arange(0.0, 6001.0, 250.0)),
-    "xdot": (np.arange(0.0, 1.01, 0.2), np.arange(0.0, 1.501, 0.05)),
-    "y": (np.arange(0.0, 0.41, 0.08), np.arange(0.0, 0.601, 0.02)),
-    "h": (np.arange(0.0, 0.161, 0.04), np.arange(0.0, 0.2001, 0.01)),
+    "theta": (np.array([0.0, 0.02, 0.04, 0.06, 0.08, 0.1]), np.arange(0.0, 0.1001, 0.005)),
+    "P": (np.array([0.0, 400.0, 800.0, 1600.0, 3200.0, 6000.0]), np.arange(0.0, 6001.0, 250.0)),
+    "xdot": (np.array([0.0, 0.2, 0.4, 0.6, 0.8, 1.0]), np.arange(0.0, 1.501, 0.05)),
+    "y": (np.array([0.0, 0.06, 0.12, 0.24, 0.36, 0.48]), np.arange(0.0, 0.601, 0.02)),
+    "h": (np.array([0.0, 0.005, 0.01, 0.02, 0.04, 0.08, 0.16]), np.arange(0.0, 0.2001, 0.01)),
 }
 SENSOR = ("xdot", "y")
 
@@ -251,9 +253,62 @@ def compute(ctx: Context) -> dict:
     X = verification_states(policies["linear"].context, sz.verify_n, seed=ctx.seed)
     ver = {k: verify(p, X) for k, p in policies.items()}
     rob = _robustness(F, policies["quadratic"], sz)
-    return {**_data(tab, free, t_tab, peer, policies, ver, rob), "quick": ctx.quick, "seed": ctx.seed,
+    data = {**_data(tab, free, t_tab, peer, policies, ver, rob), "quick": ctx.quick, "seed": ctx.seed,
             "sizes": {"levels": sz.levels, "points": sz.points, "verify_n": sz.verify_n},
-            "figures": _figure_data(tab, policies["quadratic"], rob["fig24"])}
+            "figures": _figure_data(tab, policies["quadratic"], rob["fig24"]),
+            "fig24_within_roa": _within_roa(rob["fig24"]),
+            "run_sizes": {"start states": f"{sz.levels} levels x {sz.points} points", "verification states": sz.verify_n,
+                          "damping starts": sz.damping_n, "network restarts": sz.restarts,
+                          "noise runs": "10 x 100 steps per sigma"}}
+    return {**data, "comparisons": _rows(data, tab)}
+
+
+def _within_roa(fig24: dict) -> dict:
+    """Per factor and sigma of Fig. 24: whether the run took all its steps and its largest V."""
+    return {k: [{"sigma": float(s), "survived": bool(st.steps[i, 0] == st.n_steps),
+                 "max_V": float(np.nanmax(st.V[i, 0]))} for i, s in enumerate(st.sigmas)] for k, st in fig24.items()}
+
+
+def _rows(d: dict, tab: Tabulation) -> list:
+    """Chapter 4's printed numbers beside ours."""
+    T, V, damp = d["tabulation"], d["verification_details"], d["damping"]
+    timing = ("a timing, not a result of the method: the thesis's SNOPT with ode113 on a laptop of 2012, ours IPOPT on "
+              f"the compiled exact step map ({T['executor']})")
+    ok = tab.ok
+    X, mcot = tab.states[ok], tab["mcot"][ok]
+    corr = {n: float(np.corrcoef(X[:, j], mcot)[0, 1]) for j, n in enumerate(("xdot", "y"))}
+    rows = [compare("ch4.s4.4.2.total_time", T["seconds"] / T["samples"] * THESIS["samples"] / 60, why=timing),
+            compare("ch4.s4.4.2.solve_time", T["median_solve_ms"] / 1000, why=timing),
+            claim("ch4.fig20.mcot_along_y", corr["y"] > 0.8 and abs(corr["xdot"]) < 0.5, corr["y"],
+                  why=f"correlation of the tabulated MCOT with y {corr['y']:.2f}, with xdot {corr['xdot']:.2f}")]
+    rows += [compare(f"ch4.s4.4.3.params.{k}", d["policies"][k]["n_params"],
+                     why="one 2-12-1 tanh network per control (147 weights): the thesis's '12 hidden layers' with 484 "
+                         "parameters matches no layout of three networks on two inputs we found" if k == "network" else None)
+             for k in POLICY_KINDS]
+    rows += [compare(f"ch4.fig21.below_0.1.{k}", 100 * V[k]["share_below_0.1"]) for k in POLICY_KINDS]
+    rows += [compare("ch4.fig21.below_0.3.quadratic", 100 * V["quadratic"]["share_below_0.3"]),
+             compare("ch4.fig21.below_0.2.network", 100 * V["network"]["share_below_0.2"])]
+    for key, v, bound in (("ch4.fig22.c_v100", 100.0, 0.1), ("ch4.fig22.c_v200", 200.0, 0.3)):
+        i = damp["values"].index(v)
+        peak = max(damp["max_V"][i][2:])
+        rows.append(claim(key, peak <= bound and not damp["failures"][i], peak,
+                          why=f"the largest V from step 2 on is {peak:.3f} ({damp['failures'][i]} failed runs)"))
+    rows += [compare(f"ch4.s4.4.3.5.energy_drop.c_v{v:g}", 100 * damp["energy_drop"][i])
+             for i, v in enumerate(damp["values"])]
+    for k in ("theta", "P", "xdot", "y"):
+        rows.append(compare(f"ch4.fig23.threshold.{k}", d["thresholds"][k]))
+    h24 = [r for r in d["fig24_within_roa"]["h"] if r["survived"]]
+    rows.append(compare("ch4.fig23.threshold.h", d["thresholds"]["h"],
+                        why="the thesis's own Fig. 24 runs step heights of sigma_h = 2, 5 and 8 cm inside the region of "
+                            "attraction (here " + ", ".join(f"{100 * r['sigma']:g} cm" for r in h24) + " survive 30 steps "
+                            "too), against its text's threshold below 1 cm"))
+    runs = [r for rs in d["fig24_within_roa"].values() for r in rs]
+    inside = sum(r["survived"] and r["max_V"] <= 1.0 for r in runs)
+    rows.append(claim("ch4.fig24.within_roa", inside == len(runs), inside,
+                      why=f"{inside} of {len(runs)} runs stay inside V <= 1; the others leave it: " + ", ".join(
+                          f"{k} {r['sigma']:g} (max V {r['max_V']:.2f})" for k, rs in d["fig24_within_roa"].items()
+                          for r in rs if not (r["survived"] and r["max_V"] <= 1.0))))
+    return rows_json(rows)
 
 
 @renders("hopper-policy")

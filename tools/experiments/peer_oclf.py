@@ -11,6 +11,7 @@ import numpy as np
 from ...optim.control.oclf import OCLF, OCLFBounds
 from ...optim.control.peer import MCOT_MARGIN, PeerComparison, compare_with_peer, load_peer, local_improvement, quick_rows
 from ..bench import benchmark
+from ..comparison import compare, rows_json
 from ..reproduce import Context, Report, figure, pyplot, renders, save_figure, table, target
 
 #: published solve times (thesis 4.4.2: 131 min for 451 solves; data/peer/README.md: 596-1700 s
@@ -111,7 +112,12 @@ def compute(ctx: Context) -> dict:
             "share_force_at_upper_bound": float(np.mean(np.any(U[:, 1:] >= hi * (1 - 1e-6), axis=1))),
             "share_braking_and_thrust": float(np.mean(np.all(U[:, 1:] > 10.0, axis=1))),
             "formulations": {"single": s1, "multiple": sm}, "mcot_margin": MCOT_MARGIN,
-            "thesis_solve_s": THESIS_SOLVE_S, "peer_solve_s": list(PEER_SOLVE_S), "points": _points_json(cmp)}
+            "thesis_solve_s": THESIS_SOLVE_S, "peer_solve_s": list(PEER_SOLVE_S), "points": _points_json(cmp),
+            "run_sizes": {"peer rows": int(len(rows)), "rows solved by multiple shooting too": int(len(ms_rows))},
+            "comparisons": rows_json([compare(
+                "ch6.s6.6.1.solve_time", s["median_solve_ms"] / 1000,
+                why="a timing, not a result of the method: the thesis's SNOPT with ode113 on a laptop of 2012 (the "
+                    "peer data's runs took 6-16 s a solve), ours IPOPT on the compiled exact step map, one core")])}
 
 
 @renders("peer-oclf")

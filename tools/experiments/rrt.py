@@ -15,6 +15,7 @@ from ...optim.agility.rrt import PlanTask, RRTPlan, RRTSettings, plan_rrt, run_p
 from ...optim.control.oclf import OCLFProblem
 from ...optim.control.tabulation import level_set_samples, tabulate
 from ..bench import benchmark
+from ..comparison import claim, compare, rows_json
 from ..reproduce import Context, Report, figure, pyplot, renders, rounded, save_figure, table, target
 
 #: 6.6: s1 = 1, s2 = 0.3, alpha = 0.9; the seven training cycles of 6.6.1 (the peer data's)
@@ -160,7 +161,7 @@ def compute(ctx: Context) -> dict:
         entry["rrt_star"] = {"objective": "energy", "reached": bool(runs["reached"][i]), "steps": int(runs["steps"][i]),
                              "energy": float(runs["energy"][i]), "nodes": int(runs["nodes"][i])}
         scen.append(entry)
-    return {"seed": ctx.seed, "points": points, "levels": 5, "training_cycles": len(TRAINING),
+    data = {"seed": ctx.seed, "points": points, "levels": 5, "training_cycles": len(TRAINING),
             "verify_n": n_verify, "inputs": list(fits), "policy_files": saved,
             "training": {"samples": len(tab), "status_counts": tab.status_counts(), "seconds": tab_s,
                          "fits": {k: f.as_json() for k, f in fits.items()}},
@@ -168,7 +169,53 @@ def compute(ctx: Context) -> dict:
             "rrt": {"region": [list(r) for r in settings.region], "axes": list(settings.axes),
                     "goal_V": settings.goal_V, "max_nodes": settings.max_nodes, "star_nodes": star_nodes,
                     "star_radius": star.radius, "seeds": n_seeds, "seconds": plan_s},
-            "scenarios": scen}
+            "scenarios": scen,
+            "run_sizes": {"training": f"{len(TRAINING)} cycles x 5 levels x {points} points", "network restarts": restarts,
+                          "LM evaluations": nfev, "seeds per scenario": n_seeds, "RRT* nodes": star_nodes}}
+    return {**data, "comparisons": _rows(data)}
+
+
+#: the thesis's keys of the four scenarios of Figs. 32-33
+SCENARIO_KEYS = {"speed up": "ch6.fig32.steps.speed_up", "slow down": "ch6.fig32.steps.slow_down",
+                 "speed and height up": "ch6.fig33.steps.speed_height_up",
+                 "slow down, height up": "ch6.fig33.steps.slow_down_height_up"}
+
+
+def _rows(data: dict) -> list:
+    """Chapter 6's printed numbers beside ours (the policy with relative inputs, seed ``seed``)."""
+    gen = data["generalisation"]
+    rows = []
+    for key, fp in (("3.5_1.3", "{3.5, 1.3}"), ("2_1.7", "{2, 1.7}"), ("7_1.3", "{7, 1.3}")):
+        g = gen[fp]
+        rows.append(compare(f"ch6.fig31.below_0.3.{key}", 100 * g["relative"]["share_V1_below_0.3"],
+                            why=f"the largest V after one step is {g['relative']['max_V1']:.3f} (outside the training "
+                                "cycles' range); with the thesis's absolute inputs "
+                                f"{100 * g['absolute']['share_V1_below_0.3']:.0f} %"))
+    rises = {fp: g["relative"]["runs_with_increase"] for fp, g in gen.items()}
+    rows.append(claim("ch6.s6.6.3.no_increase", not any(rises.values()), sum(rises.values())))
+    scen = {s["name"]: s for s in data["scenarios"]}
+    for name, key in SCENARIO_KEYS.items():
+        s = scen[name]
+        st = s["rrt_over_seeds"]
+        rows.append(compare(key, s["steps"] + 1 if s["reached"] else None,
+                            why=f"a random tree: over {st['runs']} seeds {st['min_steps']}-{st['max_steps']} steps "
+                                f"(+ 1: {st['min_steps'] + 1}-{st['max_steps'] + 1}), median {st['median_steps'] + 1:g}"
+                            if st["reached"] else "no seed reached the goal"))
+    U = {n: np.array(s["figure"]["controls"], dtype=float).reshape(-1, 3) for n, s in scen.items()}
+    X = {n: np.array(s["figure"]["states"], dtype=float) for n, s in scen.items()}
+    up, down = U["speed up"], U["slow down"]
+    rows.append(claim("ch6.fig32.forces", bool(np.all(up[:, 1] < 10) and np.any(up[:, 2] > 10) and np.all(down[:, 2] < 10)
+                                               and np.any(down[:, 1] > 10))))
+    rows.append(claim("ch6.fig32.theta", bool(np.all(np.diff(up[:, 0]) > -0.005)),
+                      why="foot placement along the speed-up path: " + ", ".join(f"{v:.3f}" for v in up[:, 0])))
+    y = X["speed up"][:, 1]
+    rows.append(claim("ch6.fig32.height", bool(len(y) > 2 and np.all(y[1:-1] < y[0])),
+                      why="apex heights along the speed-up path: " + ", ".join(f"{v:.3f}" for v in y)))
+    a, b = U["speed and height up"][:, 0], U["slow down, height up"][:, 0]
+    rows.append(claim("ch6.fig33.theta", bool(a[-1] > a[0] and b[-1] < b[0]),
+                      why="foot placement, first and last step: speed and height up "
+                          f"{a[0]:.3f} -> {a[-1]:.3f}, slow down and height up {b[0]:.3f} -> {b[-1]:.3f}"))
+    return rows_json(rows)
 
 
 @renders("hopper-rrt")

@@ -17,11 +17,12 @@ from ...optim.core.step_map import step_map
 from ...optim.planning.mpc import Planner, PlannerSettings, Run, run_baseline, run_mpc
 from ...optim.planning.planning_model import exact_model, surrogate_model
 from ...optim.learning.surrogate import fit_planning_surrogate, fit_step_surrogate
-from ...optim.planning.realtime import RealTimePlanner, RealTimeSettings, c_output_to_stderr
+from ...optim.planning.realtime import RealTimePlanner, RealTimeSettings
 from ...optim.planning.terrain import TerrainCost, random_terrain, thesis_terrain
 from ...optim.studies.noisy_planning import noisy_planning_study
 from ..bench import benchmark
-from ..reproduce import Context, Report, figure, pyplot, save_figure, table, renders, target
+from ..comparison import claim, compare, rows_json
+from ..reproduce import Context, Report, captured_output, figure, pyplot, renders, save_figure, table, target
 
 #: MCOT of the three runs of 7.4.3.3 (Figs. 38-39) and the reported speed-up of surrogate MPC
 THESIS = {"baseline": 0.085, "mpc_exact": 0.092, "mpc_surrogate": 0.11, "speedup": "2 to 4"}
@@ -41,9 +42,16 @@ LABELS = {"baseline": "baseline (whole terrain, exact map)",
           "mpc_surrogate_no_search": "MPC, surrogate (real-time SQP, falling back to IPOPT without its search)"}
 
 
+#: the quick terrain's length: two planning horizons (d = 4), so that the first plan does not see
+#: the goal and MPC differs from the whole-terrain baseline; about the thesis's 6 steps of Fig. 38
+QUICK_LENGTH = 8.0
+#: seeds of the noisy closed-loop study with --quick
+QUICK_NOISE_SEEDS = 5
+
+
 def quick_terrain(seed: int):
-    """One planning horizon of thesis-like stones (the exact-map runs are slow)."""
-    return random_terrain(seed, length=4.0, width=(0.35, 0.6), gap=(0.2, 0.45), start=(-1.0, 0.75),
+    """Two planning horizons of thesis-like stones (the thesis's terrain is three)."""
+    return random_terrain(seed, length=QUICK_LENGTH, width=(0.35, 0.6), gap=(0.2, 0.45), start=(-1.0, 0.75),
                           name=f"short thesis-like stones (seed {seed})")
 
 
@@ -78,19 +86,24 @@ def compare_qp_solvers(planner: Planner, run: Run, qpsols=QP_SOLVERS, **settings
     for qp in qpsols:
         rt = RealTimePlanner(planner, RealTimeSettings(qpsol=qp, **settings))
         attempts, diffs, error = [], [], ""
-        for (z, x, d, prev), ref in zip(planning_problems(run), run.plans[1:]):
-            try:
-                plan = rt.attempt(z, x, d, prev, steps=[1] if ref.steps == 1 and d <= short else None,
-                                  min_step=0.0 if d <= short else None)
-            except RuntimeError as exc:                 # the plugin cannot take this QP (e.g. needs OCP structure)
-                error = str(exc).splitlines()[-1][:160]
-                break
-            attempts.append(plan)
-            if plan.ok:
-                diffs.append(plan.cost - ref.cost)
+        with captured_output() as said:               # banners (qpOASES), iteration logs (FATROP) and messages
+            for (z, x, d, prev), ref in zip(planning_problems(run), run.plans[1:]):
+                try:
+                    plan = rt.attempt(z, x, d, prev, steps=[1] if ref.steps == 1 and d <= short else None,
+                                      min_step=0.0 if d <= short else None)
+                except RuntimeError as exc:             # the plugin cannot take this QP (e.g. needs OCP structure)
+                    error = str(exc).splitlines()[-1][:160]
+                    break
+                attempts.append(plan)
+                if plan.ok:
+                    diffs.append(plan.cost - ref.cost)
+        failures = sorted({line.strip()[:200] for line in said if "assert" in line.lower() or "exception" in line.lower()})
+        if failures and not error:
+            error = f"{qp} failed: " + "; ".join(failures)
         acc = [a for a in attempts if a.ok]
         iterations = [sum(c.iterations for c in a.candidates) for a in attempts]
         rows.append({"qpsol": qp, "problems": len(attempts), "converged": len(acc), "error": error,
+                     "output_lines": len(said),
                      "failed": sorted({a.candidates[-1].message for a in attempts if not a.ok}),
                      "second_start": sum(len(a.candidates) > 1 and a.ok for a in attempts),
                      "iterations_median": float(np.median(iterations)) if attempts else math.nan,
@@ -185,11 +198,11 @@ def compute(ctx: Context) -> dict:
     baseline_planner = Planner(exact, cost, dataclasses.replace(cfg, outer="all", max_iter=500))
     timed("baseline", lambda: run_baseline(baseline_planner, steps=[n], seeds=[runs["mpc_exact"], runs["mpc_surrogate"]],
                                            name="baseline"))
-    with c_output_to_stderr():                          # FATROP prints its banner and iterations to stdout
-        qp_rows = compare_qp_solvers(Planner(sur, cost, cfg), runs["mpc_surrogate_converged"])
+    qp_rows = compare_qp_solvers(Planner(sur, cost, cfg), runs["mpc_surrogate_converged"])
     t0 = time.perf_counter()
+    seeds = NOISE_SEEDS[:QUICK_NOISE_SEEDS] if ctx.quick else NOISE_SEEDS
     noisy = noisy_planning_study(lambda t: RealTimePlanner(Planner(sur, TerrainCost(t), cfg)),
-                                 quick_terrain if ctx.quick else thesis_terrain, NOISE_SEEDS, NOISE_SIGMA)
+                                 quick_terrain if ctx.quick else thesis_terrain, seeds, NOISE_SIGMA)
     wall["noisy_study"] = time.perf_counter() - t0
     if not ctx.quick:
         timed("mpc_surrogate_thesis_fit",
@@ -212,8 +225,56 @@ def compute(ctx: Context) -> dict:
         "terrain": terrain.as_json(), "config": dataclasses.asdict(cfg),
         "realtime_settings": dataclasses.asdict(RealTimeSettings()),
         "terrain_cost": {"height": cost.height, "margin": cost.margin},
-        "classifier_probability": float(classifier.metadata["probability"]), "quick": bool(ctx.quick)})
+        "classifier_probability": float(classifier.metadata["probability"]), "quick": bool(ctx.quick),
+        "plan_ms": {k: runs[k].solve_times_ms.tolist() for k in ("mpc_exact_unprepared", "mpc_surrogate_unprepared")},
+        "run_sizes": {"terrain": f"{terrain.goal:g} l0 ({terrain.name}), horizon {cfg.horizon:g}",
+                      "noisy closed loop": f"{len(seeds)} seeded terrains",
+                      "QP plugins": f"{len(qp_rows)} on {qp_rows[0]['problems'] if qp_rows else 0} planning problems"}})
+    data["comparisons"] = _rows(data)
     return data
+
+
+def _rows(d: dict) -> list:
+    """Section 7.4.3's printed numbers beside ours (the prepared real-time runs; plan times of
+    the unprepared ones, planned after each apex)."""
+    b, ex, su = d["baseline"], d["mpc_exact"], d["mpc_surrogate"]
+    noisy = [r["mcot"] for r in d["noisy_study"]["rows"] if r.get("reached") and r.get("mcot") is not None]
+    terrain_why = ("the thesis's stones (Fig. 38) are not printed: ours are random thesis-like stones "
+                   f"({d['terrain']['name']}, goal x = {d['terrain']['goal']:g}); MCOT depends on the terrain: over the "
+                   f"noisy study's {len(noisy)} terrains the surrogate MPC's MCOT spans "
+                   + (f"{min(noisy):.3f}-{max(noisy):.3f}" if noisy else "nothing (none reached)"))
+    rows = [compare("ch7.s7.4.3.3.mcot.baseline", b["mcot"], why=terrain_why),
+            compare("ch7.s7.4.3.3.mcot.mpc_exact", ex["mcot"], why=terrain_why),
+            compare("ch7.s7.4.3.3.mcot.mpc_surrogate", su["mcot"], why=terrain_why),
+            compare("ch7.s7.4.3.3.mpc_vs_baseline", 100 * (ex["mcot"] / b["mcot"] - 1), why=terrain_why),
+            compare("ch7.s7.4.3.3.surrogate_vs_exact", 100 * (su["mcot"] / ex["mcot"] - 1), why=terrain_why),
+            compare("ch7.fig39.surrogate_vs_baseline", 100 * (su["mcot"] / b["mcot"] - 1), why=terrain_why)]
+    t_ex, t_su = d["plan_ms"]["mpc_exact_unprepared"], d["plan_ms"]["mpc_surrogate_unprepared"]
+    rows.append(compare("ch7.s7.4.3.3.speedup", d["speedup_surrogate_vs_exact"],
+                        why="the ratio compares two implementations, not the method: our surrogate is a compiled "
+                            "polynomial and our exact map compiled C with derivatives by automatic differentiation "
+                            "through the located events, both planned by IPOPT / SQP in C; the thesis's MATLAB with "
+                            "SNOPT and the dop853 MEX adds the same per-call overheads to both, which shrinks the ratio"))
+    rows.append(claim("ch7.s7.4.3.3.always_faster", bool(t_ex and t_su and max(t_su) < min(t_ex)),
+                      why=f"in-flight plans after the apex: surrogate {min(t_su):.1f}-{max(t_su):.1f} ms, exact map "
+                          f"{min(t_ex):.1f}-{max(t_ex):.1f} ms" if t_ex and t_su else "a run made no in-flight plan"))
+    main = {"baseline": b, "mpc_exact": ex, "mpc_surrogate": su}
+    steps = {k: r["steps"] for k, r in main.items()}
+    rows.append(claim("ch7.fig38.same_steps", len(set(steps.values())) == 1,
+                      why="steps: " + ", ".join(f"{k} {v}" for k, v in steps.items())))
+    mean = {k: np.mean(np.array(r["executed"]["state"], dtype=float), axis=0) for k, r in main.items()}
+    U = {k: np.mean(np.array(r["executed"]["controls"], dtype=float), axis=0) for k, r in main.items()}
+    kin = (min(mean["baseline"][0], mean["mpc_exact"][0]) > mean["mpc_surrogate"][0]
+           and max(mean["baseline"][1], mean["mpc_exact"][1]) < mean["mpc_surrogate"][1])
+    rows.append(claim("ch7.fig38.kinematics", bool(kin), why="mean apex (xdot, y): " + ", ".join(
+        f"{k} ({v[0]:.3f}, {v[1]:.3f})" for k, v in mean.items())))
+    rows.append(claim("ch7.fig39.braking", bool(U["mpc_surrogate"][1] > U["baseline"][1] > U["mpc_exact"][1]),
+                      why="mean Pb (m g): " + ", ".join(f"{k} {v[1]:.3f}" for k, v in U.items())))
+    rows.append(claim("ch7.fig39.thrust", bool(U["baseline"][2] > U["mpc_surrogate"][2] > U["mpc_exact"][2]),
+                      why="mean Pt (m g): " + ", ".join(f"{k} {v[2]:.3f}" for k, v in U.items())))
+    rows.append(claim("ch7.fig39.mcot_order", bool(b["mcot"] < ex["mcot"] < su["mcot"]),
+                      why="MCOT: " + ", ".join(f"{k} {r['mcot']:.4f}" for k, r in main.items())))
+    return rows_json(rows)
 
 
 @renders("stepping-stones")

@@ -15,6 +15,7 @@ from ...optim.learning.feasibility import fit_success_classifier
 from ...optim.infra.parallel import executor
 from ...optim.learning.surrogate import AUX_OUTPUTS, MAP_OUTPUTS, THESIS_WITHIN_90, fit_planning_surrogate, fit_step_surrogate
 from ..bench import benchmark
+from ..comparison import compare, rows_json
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, renders, rounded, target
 
 #: readings of 7.4.1 examined for their failure counts
@@ -79,7 +80,8 @@ def compute(ctx: Context) -> dict:
         readings.append({"reading": rules.label, "successes": int(alt.ok.sum()),
                          "within_90pct": {n: qa[n].within_90pct for n in NAMES}})
     q = fit.quality
-    return {"grid": {"size": int(grid.size), "names": list(grid.names)}, "seed": ctx.seed,
+    subsets = _subset_fits(data, ctx.seed)
+    result = {"grid": {"size": int(grid.size), "names": list(grid.names)}, "seed": ctx.seed,
             "failures": {"total": int((~data.ok).sum()), "per_rule": data.failure_counts()},
             "successes": int(data.ok.sum()),
             "within_90pct": {n: q[n].within_90pct for n in NAMES}, "thesis_within_90pct": THESIS_WITHIN_90,
@@ -102,7 +104,53 @@ def compute(ctx: Context) -> dict:
                        "scipy_rtol1e-6_steps_per_s": sp_loose["steps_per_s"],
                        "scipy_rtol1e-6_100k_two_cores_s_estimate": len(points) / sp_loose["steps_per_s"] / 2,
                        "scipy_rtol1e-6_max_state_error": sp_loose["max_state_error"]},
-            "scipy_check": sp}
+            "scipy_check": sp, "subset_fits": subsets,
+            "train_test": {"train": len(fit.train), "test": len(fit.test)},
+            "run_sizes": {"dataset": f"{grid.size:,} steps (the thesis's grid)",
+                          "scipy check": f"{sp['n']} rows", "rule readings": len(variants)}}
+    result["comparisons"] = _rows(result)
+    return result
+
+
+def _subset_fits(data, seed: int) -> dict:
+    """The thesis-style fit on subsets of the successful steps (which steps are fitted moves the
+    accuracy shares): all, those whose three phases each last at most one time unit sqrt(l0/g)
+    (an integrator span of one time unit per phase), the next apex at most 1.5 l0 high, the next
+    apex inside the data box."""
+    o, ok = data.outputs, data.ok
+    sel = {"all successes": ok,
+           "each phase <= 1 time unit": ok & (o["t_fall"] <= 1) & (o["t_stance"] <= 1) & (o["t_rise"] <= 1),
+           "next apex y <= 1.5": ok & (o["next_y"] <= 1.5),
+           "next apex in the data box": ok & (o["next_xdot"] >= 0.5) & (o["next_xdot"] <= 2.0) & (o["next_y"] >= 1.01)
+           & (o["next_y"] <= 1.5)}
+    out = {}
+    for name, mask in sel.items():
+        q = fit_step_surrogate(data, seed=seed, select=mask).quality
+        out[name] = {"successes": int(mask.sum()), "within_90pct": {n: q[n].within_90pct for n in NAMES}}
+    return out
+
+
+def _rows(d: dict) -> list:
+    """Section 7.4.2's printed numbers beside ours."""
+    readings = ", ".join(f"{v['input_set']}, {v['reading']}: {v['failures']:,}" for v in d["variants"])
+    sp = d["scipy_check"]
+    count_why = (f"the count depends on how the rules of 7.4.1 are read, not on the integration: our steps agree with an "
+                 f"independent scipy DOP853 integration (next apex to {sp['max_state_error']:.0e}, failure codes on "
+                 f"{100 * sp['failure_agreement']:.1f} % of the rows it judges), and the readings tried give {readings} "
+                 "failures; the thesis's code is not published, so its reading cannot be recovered")
+    split = d["train_test"]
+    rows = [compare("ch7.s7.4.2.1.failed", d["failures"]["total"], why=count_why),
+            compare("ch7.s7.4.2.1.successful", d["successes"], why=count_why),
+            compare("ch7.s7.4.2.1.training", split["train"], why="75 % of our successful steps (their count differs)"),
+            compare("ch7.s7.4.2.1.testing", split["test"], why="25 % of our successful steps (their count differs)"),
+            compare("ch7.s7.4.2.2.terms", d["terms"]["next_xdot"])]
+    sub = d["subset_fits"]
+    for k in NAMES:
+        why = ("the share depends on which successful steps are fitted: " + "; ".join(
+            f"{name} ({v['successes']:,}): {100 * v['within_90pct'][k]:.1f} %" for name, v in sub.items())
+            + f"; the thesis fitted its {31740:,} successes, another set (its failure count differs)")
+        rows.append(compare(f"ch7.s7.4.2.2.within_90.{k}", 100 * d["within_90pct"][k], why=why))
+    return rows_json(rows)
 
 
 #: the fitted outputs, in the report's order
@@ -147,7 +195,7 @@ def render(data: dict, ctx: Context) -> Report:
           f"(beta = 40, eps = 0), rules of 7.4.1 as generated (switch ydot = 0, rule 1 checked at every stance state).",
           "", table(["", "count"], [["failed", failures], ["successful", successes]]
                     + [[f"{n} ({RULES[n]})", counts[n]] for n in RULES]), "",
-          "The thesis's counts are withheld; these are computed. Readings of the rules:", "",
+          "Readings of the rules (failed and successful steps of the same 100,000 inputs):", "",
           table(["input set", "reading", "failed", "successful", *rule_names],
                 [["thesis grid", "as generated", failures, successes, *base_row]]
                 + [[v["input_set"], v["reading"], v["failures"], v["successes"],

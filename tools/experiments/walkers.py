@@ -24,6 +24,7 @@ from ...optim.control.walker_control import (FOOT, PUSH, EigenvalueController, N
                                      belief_shortfall, closed_loop_multipliers, kuo_nominal_cycle, passive_cycle)
 from ...optim.studies.walker_robustness import TERRAIN_READINGS, ControllerSettings, RobustnessStudy, robustness_study
 from ..bench import benchmark
+from ..comparison import claim, compare, rows_json
 from ..reproduce import Context, Report, figure, fmt, pyplot, renders, save_figure, table, target
 
 GAMMA = 0.009
@@ -44,20 +45,30 @@ def _c_key(c: float) -> str:
 
 
 def _sigmas(ctx: Context, step_ups: bool = False) -> np.ndarray:
+    """The sigma grid: with --quick the sigmas the thesis prints counts at (0.005, 0.025, 0.05)
+    and 0; step-ups and step-downs of the Kuo walker on 5 values."""
     if ctx.quick:
-        return np.array([-0.03, -0.01, 0.0, 0.01, 0.03]) if step_ups else np.array([0.0, 0.005, 0.02, 0.05])
+        return np.array([-0.03, -0.01, 0.0, 0.01, 0.03]) if step_ups else np.array([0.0, 0.005, 0.025, 0.05])
     return np.linspace(-0.05, 0.05, 11) if step_ups else np.linspace(0.0, 0.05, 11)
 
 
-def _sizes(ctx: Context) -> tuple[int, int]:
-    """(terrains, steps per terrain): the thesis's 10 x 400, or 3 x 100 with --quick."""
-    return (3, 100) if ctx.quick else (10, 400)
+def _sizes(ctx: Context, short: bool = False) -> tuple[int, int]:
+    """(terrains, steps per terrain): the thesis's 10 x 400, or 3 x 400 with --quick (the
+    thesis's counts reach 393 steps); ``short``: 3 x 100 with --quick, for a study whose thesis
+    statements are not counts of steps (Fig. 7)."""
+    return (3, 100 if short else 400) if ctx.quick else (10, 400)
+
+
+def _run_sizes(ctx: Context, step_ups: bool = False, short: bool = False) -> dict:
+    n_terrains, n_steps = _sizes(ctx, short)
+    return {"terrains": n_terrains, "steps per terrain": n_steps,
+            "sigmas": ", ".join(f"{v:g}" for v in _sigmas(ctx, step_ups))}
 
 
 def _study(ctx: Context, cycle, specs, step_ups: bool = False, tag: str = "rollouts",
-           reading: str = "uniform") -> dict:
+           reading: str = "uniform", short: bool = False) -> dict:
     """The robustness study of ``specs`` at the target's sizes, as JSON-able data (:func:`_study_json`)."""
-    n_terrains, n_steps = _sizes(ctx)
+    n_terrains, n_steps = _sizes(ctx, short)
     if reading != "uniform":
         tag = f"{tag}-{reading}"
     with executor(ctx.workers, ctx.scheduler) as ex:
@@ -150,6 +161,23 @@ def _oclf_settings(control: str = FOOT, **kw) -> list[ControllerSettings]:
     return [ControllerSettings("oclf", c, control=control, **kw) for c in CS]
 
 
+def _mean(study: SavedStudy, label: str, field_name: str, sigmas) -> float:
+    """Mean of a study field over ``sigmas`` (NaN where a row has none)."""
+    vals = [study.value(label, s, field_name) for s in sigmas]
+    vals = [v for v in vals if v is not None]
+    return float(np.mean(vals)) if vals else math.nan
+
+
+def _ordered(values: dict[str, float], order) -> bool:
+    """Whether ``values`` rise along the labels ``order`` (strictly; NaN: no)."""
+    v = [values[k] for k in order]
+    return all(np.isfinite(v)) and all(a < b for a, b in zip(v, v[1:]))
+
+
+def _fmt_by(values: dict[str, float], digits: int = 3) -> str:
+    return ", ".join(f"{k} {v:.{digits}g}" for k, v in values.items())
+
+
 # -- Fig. 3 ----------------------------------------------------------------------------------
 BASIN_STEPS = 50
 
@@ -179,7 +207,27 @@ def compute_basin(ctx: Context) -> dict:
             "ratios": {_c_key(c): b.area / passive.area for c, b in zip(CS, merged[1:])},
             "slope_range": [float(gammas.min()), float(gammas.max())],
             "slices": [{"controller": b.controller, "gamma": sl.gamma, "theta_dot_0": sl.theta_dot_0,
-                        "lower": sl.lower, "upper": sl.upper, "width": sl.width} for b in merged for sl in b.slices]}
+                        "lower": sl.lower, "upper": sl.upper, "width": sl.width} for b in merged for sl in b.slices],
+            "run_sizes": {"slopes": len(gammas), "rates per side and round": points, "bracket": tol},
+            "comparisons": _basin_rows(merged, gammas)}
+
+
+def _basin_rows(merged: list[Basin], gammas) -> list:
+    """Fig. 3's area ratios and their order, with what bounds the basins (from the slices)."""
+    passive = merged[0]
+    ratio = {c: b.area / passive.area for c, b in zip(CS, merged[1:])}
+    at_flight = {b.controller: [sl.gamma for sl in b.slices if sl.lower <= -0.995 * math.sqrt(math.cos(sl.gamma))]
+                 for b in merged[1:]}
+    fastest = {b.controller: min(sl.lower for sl in b.slices if sl.gamma == max(gammas)) for b in merged[1:]}
+    why = ("the OCLF basins reach the flight limit theta_dot = -sqrt(cos gamma) at mid-stance (the end of the search) "
+           "at slopes " + "; ".join(f"{lab}: {', '.join(f'{g:.4f}' for g in gs) or 'none'}" for lab, gs in at_flight.items())
+           + f", so the areas are set by the slope range, which the thesis does not state (ours {min(gammas):g} to "
+           f"{max(gammas):g} rad); at the steepest slope the fastest rate that completes the steps is "
+           + _fmt_by(fastest, 3) + " (c = 1 shrinks first, the thesis's direction)")
+    rows = [compare(f"ch2.fig3.area_ratio.c{c:g}", r, why=why) for c, r in ratio.items()]
+    rows.append(claim("ch2.fig3.order", _ordered({c: -r for c, r in ratio.items()}, CS),
+                      why="ratios " + ", ".join(f"c = {c:g}: {r:.2f}" for c, r in ratio.items()) + "; " + why))
+    return rows_json(rows)
 
 
 @renders("walker-basin")
@@ -209,9 +257,8 @@ def render_basin(data: dict, ctx: Context) -> Report:
           f"Slope range {data['slope_range'][0]:g} to {data['slope_range'][1]:g} rad ({len(data['gammas'])} slopes; the "
           f"thesis does not state its range); the passive period-one cycle's largest |multiplier| there is "
           f"{data['max_multiplier']:.3f}.", "",
-          table(["controller", "area (integral of width d gamma)", "ratio to passive", "thesis"],
-                [(lab, areas[lab], ratio[lab], "withheld; 'an order of magnitude'" if lab != passive else "—")
-                 for lab in data["controllers"]], 4),
+          table(["controller", "area (integral of width d gamma)", "ratio to passive"],
+                [(lab, areas[lab], ratio[lab]) for lab in data["controllers"]], 4),
           "", "Thesis: the OCLF basin is about an order of magnitude larger, largest for c = 0.25 and smallest "
           f"for c = 1.  Here the ratios run from {ratio[smallest]:.1f} ({smallest}) to {ratio[largest]:.1f} "
           f"({largest}): " + ("the thesis's order." if (largest, smallest) == (oclf[0], oclf[-1]) else
@@ -247,8 +294,31 @@ CONVERGENCE_START, CONVERGENCE_STEPS = -0.5, 12
 def compute_convergence(ctx: Context) -> dict:
     cycle = passive_cycle()
     ctls = {"passive": PassiveController(cycle), **{f"oclf-{c:g}": OCLFController(cycle, c) for c in CS}}
+    runs = _converge(cycle, ctls, CONVERGENCE_START, CONVERGENCE_STEPS)
     return {"gamma": GAMMA, "start": CONVERGENCE_START, "theta_dot_0": cycle.state["theta_dot"],
-            "c": list(CS), "runs": _converge(cycle, ctls, CONVERGENCE_START, CONVERGENCE_STEPS)}
+            "c": list(CS), "runs": runs, "run_sizes": {"steps": CONVERGENCE_STEPS},
+            "comparisons": rows_json(_convergence_rows(runs, cycle.state["theta_dot"], "ch2.fig4"))}
+
+
+def _steps_to(traj, theta_dot_0: float, tol: float = 1e-6) -> int | None:
+    """The first step whose rate is within ``tol`` of the cycle's (None: never)."""
+    return next((k for k, v in enumerate(traj) if v is not None and abs(v - theta_dot_0) < tol), None)
+
+
+def _convergence_rows(runs: dict, theta_dot_0: float, prefix: str) -> list:
+    """Dead-beat in one step for c = 1 (``prefix.deadbeat``) and, for ch. 2, the exponential
+    decay at rate sqrt(1 - c) for c < 1, faster for larger c (``prefix.exponential``)."""
+    one = _steps_to(runs["oclf-1"]["theta_dot"], theta_dot_0)
+    rows = [claim(f"{prefix}.deadbeat", one == 1, one,
+                  why=f"c = 1 reaches the cycle (within 1e-6) after {one} steps")]
+    if prefix == "ch2.fig4":
+        rates = {c: _rates(runs[f"oclf-{c:g}"]["theta_dot"], theta_dot_0) for c in CS if c < 1}
+        mean = {c: float(r.mean()) if r.size else math.nan for c, r in rates.items()}
+        holds = all(abs(mean[c] - math.sqrt(1 - c)) < 0.02 * math.sqrt(1 - c) for c in mean) and \
+            _ordered({c: -mean[c] for c in mean}, sorted(mean))
+        rows.append(claim(f"{prefix}.exponential", holds, why="measured ratios " + ", ".join(
+            f"c = {c:g}: {m:.4f} (sqrt(1 - c) = {math.sqrt(1 - c):.4f})" for c, m in mean.items())))
+    return rows
 
 
 @renders("walker-convergence")
@@ -298,7 +368,42 @@ def compute_robustness(ctx: Context) -> dict:
     specs = [ControllerSettings("passive")] + _oclf_settings()
     t0 = time.perf_counter()
     readings = {r: _study(ctx, cycle, specs, reading=r) for r in TERRAIN_READINGS}
-    return {"gamma": GAMMA, "thesis": THESIS["fig5"], "seconds": time.perf_counter() - t0, "readings": readings}
+    return {"gamma": GAMMA, "thesis": THESIS["fig5"], "seconds": time.perf_counter() - t0, "readings": readings,
+            "run_sizes": _run_sizes(ctx), "comparisons": _fig5_rows({r: SavedStudy(d) for r, d in readings.items()})}
+
+
+def _fig5_rows(studies: dict[str, SavedStudy]) -> list:
+    """Fig. 5's counts (the OCLF's mean over c) and statements, on the uniform reading; where a
+    count differs, what the other readings give."""
+    st = studies["uniform"]
+    oclf = [lab for lab in st.labels if lab != "passive"]
+    rough = [s for s in st.sigmas if s > 0]
+
+    def steps(reading, labels, s):
+        vals = [studies[reading].value(lab, s) for lab in labels]
+        return float(np.mean(vals)) if all(v is not None for v in vals) else None
+
+    # no reading explains the counts (the report's readings table has them all): no reason
+    rows = [compare(f"ch2.fig5a.steps.oclf.s{s:g}", steps("uniform", oclf, s)) for s in (0.005, 0.05)]
+    rows += [compare(f"ch2.fig5a.steps.passive.s{s:g}", steps("uniform", ["passive"], s)) for s in (0.005, 0.05)]
+    spread = max((max(st.value(lab, s) for lab in oclf) - min(st.value(lab, s) for lab in oclf))
+                 / max(1.0, max(st.value(lab, s) for lab in oclf)) for s in rough)
+    rows.append(claim("ch2.fig5a.same_for_c", spread <= 0.25, 100 * spread,
+                      why=f"steps to failure differ across c by up to {100 * spread:.0f} % at a sigma"))
+    energy = {lab: _mean(st, lab, "energy_per_step", rough) for lab in oclf}
+    rows.append(claim("ch2.fig5b.energy_order", _ordered(energy, oclf[::-1]),
+                      why="mean hip work per step over sigma > 0: " + _fmt_by(energy)))
+    rises = {lab: float(np.corrcoef(st.sigmas, st.series(lab, "energy_per_step"))[0, 1]) for lab in oclf}
+    rows.append(claim("ch2.fig5b.energy_rises", all(v > 0.9 for v in rises.values()),
+                      why="correlation of hip work per step with sigma: " + _fmt_by(rises)))
+    length = {lab: _mean(st, lab, "step_length", rough) for lab in oclf}
+    rows.append(claim("ch2.fig5c.step_length_order", _ordered(length, oclf),
+                      why="mean step length over sigma > 0: " + _fmt_by(length, 4)))
+    torque = {lab: _mean(st, lab, "max_torque", rough) for lab in oclf}
+    same = abs(torque["oclf-0.5"] - torque["oclf-1"]) <= 0.1 * torque["oclf-1"]
+    rows.append(claim("ch2.fig5d.torque", same and torque["oclf-0.25"] > max(torque["oclf-0.5"], torque["oclf-1"]),
+                      why="mean maximum torque over sigma > 0: " + _fmt_by(torque)))
+    return rows_json(rows)
 
 
 def _fig5_compared(studies: dict[str, SavedStudy], thesis: dict) -> dict[str, list[tuple]]:
@@ -368,9 +473,59 @@ def compute_model_error(ctx: Context) -> dict:
     cycle = passive_cycle()
     specs = _oclf_settings(belief=(("gamma", BELIEVED_GAMMA),))
     readings = {r: _study(ctx, cycle, specs, tag="rollouts-model-error", reading=r) for r in TERRAIN_READINGS}
+    delta = belief_shortfall(cycle, BELIEVED_GAMMA)
+    flat = _flat_ground_variants(cycle)
     return {"gamma": GAMMA, "believed_gamma": BELIEVED_GAMMA, "thesis": THESIS["fig6"], "c": list(CS),
-            "theta_dot_0": cycle.state["theta_dot"], "shortfall_per_step": belief_shortfall(cycle, BELIEVED_GAMMA),
-            "readings": readings}
+            "theta_dot_0": cycle.state["theta_dot"], "shortfall_per_step": delta, "readings": readings,
+            "flat_ground": flat, "run_sizes": _run_sizes(ctx),
+            "comparisons": _fig6_rows({r: SavedStudy(d) for r, d in readings.items()}, delta, flat)}
+
+
+FLAT_STEPS = 200
+
+
+def _flat_ground_variants(cycle) -> dict:
+    """Steps walked on flat ground (sigma = 0) from the true cycle by the OCLF with two readings of
+    the model error: the energy map believing gamma = 0.01 (aiming at the true cycle's rate, as in
+    the study), and the whole controller designed on the gamma = 0.01 walker (its own passive
+    cycle's rate, foot placement and swing reference); the plant keeps gamma = 0.009."""
+    believed = passive_cycle(parameters={"gamma": BELIEVED_GAMMA})
+    x0 = np.array([[cycle.state["theta_dot"], cycle.state["phi"], cycle.state["phi_dot"]]])
+    out = {}
+    for c in CS:
+        for name, ctl, p in (("energy map", OCLFController(cycle, c, belief={"gamma": BELIEVED_GAMMA}), {}),
+                             ("believed cycle", OCLFController(believed, c), {"gamma": GAMMA})):
+            roll = rollout(ctl.F, ctl, x0, FLAT_STEPS, parameters=ctl.parameters(**p))
+            out.setdefault(name, {})[f"oclf-{c:g}"] = int(roll.steps_to_failure[0])
+    return out
+
+
+def _fig6_rows(studies: dict[str, SavedStudy], delta: float, flat: dict) -> list:
+    """Fig. 6's counts for c = 1 and its statements, on the uniform reading, with the mechanism
+    that orders the controllers: e_{k+1} = sqrt(1 - c) e_k + delta settles at delta / (1 - sqrt(1 - c))."""
+    st = studies["uniform"]
+    rough = [s for s in st.sigmas if s > 0]
+    settled = ", ".join(f"c = {c:g}: {delta / (1 - math.sqrt(1 - c)):.4f}" for c in CS)
+    mechanism = (f"each step falls short of the OCLF's target by delta = {delta:.4f} in theta_dot (the believed slope "
+                 f"promises more energy than the step gains) and the OCLF keeps a share sqrt(1 - c) of the error, so it "
+                 f"settles at delta / (1 - sqrt(1 - c)) ({settled}): the walker slows most for small c. On flat ground "
+                 "(200 steps) c = 0.25 / 0.5 / 1 walk " + "; ".join(
+                     f"{name}: {' / '.join(str(v) for v in by.values())}" for name, by in flat.items())
+                 + " steps (the energy map believing 0.01, or the whole controller designed at 0.01)")
+    rows = [compare(f"ch2.fig6a.steps.c1.s{s:g}", st.value("oclf-1", s),
+                    why=f"{st.n_terrains} terrains x {st.n_steps} steps: c = 1 keeps only delta; " + mechanism)
+            for s in (0.005, 0.025)]
+    mean = {lab: _mean(st, lab, "steps_to_failure", rough) for lab in st.labels}
+    rows.append(claim("ch2.fig6a.small_c_unchanged", mean["oclf-1"] < min(mean["oclf-0.25"], mean["oclf-0.5"]),
+                      why="mean steps over sigma > 0: " + _fmt_by(mean) + "; " + mechanism))
+    energy = {lab: _mean(st, lab, "energy_per_step", rough) for lab in st.labels}
+    rows.append(claim("ch2.fig6b.energy_order", _ordered(energy, st.labels[::-1]),
+                      why="mean hip work per step over sigma > 0: " + _fmt_by(energy)))
+    torque = {lab: _mean(st, lab, "max_torque", rough) for lab in st.labels}
+    same = abs(torque["oclf-0.5"] - torque["oclf-1"]) <= 0.1 * torque["oclf-1"]
+    rows.append(claim("ch2.fig6c.torque", same and torque["oclf-0.25"] > max(torque["oclf-0.5"], torque["oclf-1"]),
+                      why="mean maximum torque over sigma > 0: " + _fmt_by(torque)))
+    return rows_json(rows)
 
 
 def _fig6_ordering(studies: dict[str, SavedStudy]) -> dict:
@@ -436,7 +591,7 @@ def compute_eigen(ctx: Context) -> dict:
     c = THESIS["fig7"]["c"]
     specs = [ControllerSettings("oclf", c), ControllerSettings("eigen", c, A="energy"),
              ControllerSettings("eigen", c, A="passive")]
-    study = _study(ctx, cycle, specs, tag="rollouts-eigen")
+    study = _study(ctx, cycle, specs, tag="rollouts-eigen", short=True)
     gains, laws = [], {"oclf-0.9": OCLFController(cycle, c)}
     for A in ("energy", "passive"):
         e = EigenvalueController(cycle, c, A=A)
@@ -446,9 +601,58 @@ def compute_eigen(ctx: Context) -> dict:
     # the control laws themselves: phi^- against the measured rate (the mechanism of Fig. 7c)
     grid = np.linspace(*EIGEN_LAW_GRID)
     X = np.c_[grid, np.full(grid.size, cycle.state["phi"]), np.full(grid.size, cycle.state["phi_dot"])]
-    return {"gamma": GAMMA, "c": c, "thesis": THESIS["fig7"], "theta_dot_0": cycle.state["theta_dot"],
+    data = {"gamma": GAMMA, "c": c, "thesis": THESIS["fig7"], "theta_dot_0": cycle.state["theta_dot"],
             "study": study, "gains": gains, "oclf_eigenvalue": float(abs(closed_loop_multipliers(laws["oclf-0.9"])[0])),
-            "laws": {"theta_dot": grid.tolist(), **{lab: ctl(X)[:, 0].tolist() for lab, ctl in laws.items()}}}
+            "laws": {"theta_dot": grid.tolist(), **{lab: ctl(X)[:, 0].tolist() for lab, ctl in laws.items()}},
+            "run_sizes": _run_sizes(ctx, short=True)}
+    return {**data, "comparisons": _fig7_rows(data)}
+
+
+def _fig7_verdicts(data: dict) -> dict:
+    """Per eigenvalue controller: whether it takes longer steps than the OCLF when fast, and the
+    mean differences from the OCLF over sigma > 0 (steps, hip work, step length, torque)."""
+    study = SavedStudy(data["study"])
+    labels = study.labels
+    grid = np.array(data["laws"]["theta_dot"])
+    law = {lab: np.array(v) for lab, v in data["laws"].items() if lab != "theta_dot"}
+    fast = grid < data["theta_dot_0"] - 0.1
+    rough = [s for s in study.sigmas if s > 0]
+    out = {}
+    for lab in labels[1:]:
+        diff = {f: float(np.nanmean([study.series(lab, f)[i] - study.series(labels[0], f)[i]
+                                     for i, s in enumerate(study.sigmas) if s in rough])) for f in FIG5_FIELDS}
+        out[lab] = {"longer_steps_when_fast": bool(np.mean(law[lab][fast] < law[labels[0]][fast]) > 0.5),
+                    "longer_mean_step_on_terrain": diff["step_length"] > 0, "more_hip_work": diff["energy_per_step"] > 0,
+                    "more_torque": diff["max_torque"] > 0, "steps_to_failure_difference": diff["steps_to_failure"],
+                    "differences": diff}
+    return out
+
+
+def _fig7_rows(data: dict) -> list:
+    """B and the eigenvalue (0.32), and Fig. 7's statements for the thesis's eigenvalue controller
+    (A from the passive map, 0.3711); the energy-map A's controller in each reason."""
+    v = _fig7_verdicts(data)
+    th, other = "eigen-0.9-Apassive", "eigen-0.9-Aenergy"
+    gain = next(g for g in data["gains"] if g["A_variant"] == "A = passive")
+    n = SavedStudy(data["study"]).n_steps
+
+    def why(key, text):
+        d = {k: {f: round(x, 4) for f, x in w["differences"].items()} for k, w in v.items()}
+        return f"{text}; eigenvalue minus OCLF, mean over sigma > 0: {th} {d[th]}, {other} {d[other]}"
+    rows = [compare("ch2.s2.5.B", gain["B"]), compare("ch2.fig7.eigenvalue", data["oclf_eigenvalue"])]
+    rows.append(claim("ch2.fig7a.similar_robustness", abs(v[th]["steps_to_failure_difference"]) <= 0.1 * n,
+                      v[th]["steps_to_failure_difference"], why=why("a", "steps to failure differ")))
+    rows.append(claim("ch2.fig7b.oclf_less_energy", v[th]["more_hip_work"], v[th]["differences"]["energy_per_step"],
+                      why=why("b", "the eigenvalue controller does less hip work")))
+    rows.append(claim("ch2.fig7c.longer_steps", v[th]["longer_steps_when_fast"] or v[th]["longer_mean_step_on_terrain"],
+                      v[th]["differences"]["step_length"],
+                      why=why("c", f"with A = {gain['A']:.4f} and K = {gain['K']:.3f} the eigenvalue law takes shorter "
+                                   "steps than the OCLF's when fast (its closed-loop eigenvalue "
+                                   f"{gain['closed_loop_eigenvalue']:.2f}, not 0.32); the energy-map A's law takes longer "
+                                   f"ones: {v[other]['longer_steps_when_fast']}")))
+    rows.append(claim("ch2.fig7d.oclf_lower_torque", v[th]["more_torque"], v[th]["differences"]["max_torque"],
+                      why=why("d", "the eigenvalue controller needs less torque")))
+    return rows_json(rows)
 
 
 @renders("walker-eigen")
@@ -459,17 +663,10 @@ def render_eigen(data: dict, ctx: Context) -> Report:
     csv = _save_study(ctx, study, "eigen", {"gamma": data["gamma"], "c": c})
     grid = np.array(data["laws"]["theta_dot"])
     law = {lab: np.array(v) for lab, v in data["laws"].items() if lab != "theta_dot"}
-    fast = grid < data["theta_dot_0"] - 0.1
-    longer = {lab: bool(np.mean(law[lab][fast] < law[labels[0]][fast]) > 0.5) for lab in labels[1:]}
-    rough = [s for s in study.sigmas if s > 0]
-    verdict = {}
-    for lab in labels[1:]:
-        diff = {f: np.nanmean([study.series(lab, f)[i] - study.series(labels[0], f)[i]
-                               for i, s in enumerate(study.sigmas) if s in rough]) for f in FIG5_FIELDS}
-        verdict[lab] = {"longer_steps_when_fast": longer[lab], "longer_mean_step_on_terrain": bool(diff["step_length"] > 0),
-                        "more_hip_work": bool(diff["energy_per_step"] > 0), "more_torque": bool(diff["max_torque"] > 0),
-                        "steps_to_failure_difference": float(diff["steps_to_failure"])}
-    matches = [lab for lab in labels[1:] if longer[lab]]
+    verdict = {lab: {k: w[k] for k in ("longer_steps_when_fast", "longer_mean_step_on_terrain", "more_hip_work",
+                                       "more_torque", "steps_to_failure_difference")}
+               for lab, w in _fig7_verdicts(data).items()}
+    matches = [lab for lab in labels[1:] if verdict[lab]["longer_steps_when_fast"]]
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     for lab, v in law.items():
@@ -563,12 +760,43 @@ def compute_kuo_nominal(ctx: Context) -> dict:
     o = cyc.outputs
     ctls = {f"oclf-{c:g}": OCLFController(cyc, c) for c in CS}
     family = _kuo_family(ctx.quick, cyc)
-    return {"thesis": THESIS["kuo"], "family": family["continued"], "family_fresh": family["fresh"],
+    runs = _converge(cyc, ctls, KUO_START, KUO_STEPS)
+    data = {"thesis": THESIS["kuo"], "family": family["continued"], "family_fresh": family["fresh"],
             "state": cyc.state, "controls": {"phi_minus": cyc.controls["phi_minus"], "P": cyc.controls["P"]},
             "step_length": o["step_length"], "step_time": o["step_time"], "speed": o["speed"],
             "hip_work": o["hip_work"], "push_off_work": o["push_off_work"],
             "multipliers": [abs(v) for v in cyc.multipliers], "start": KUO_START,
-            "convergence": {k: v["theta_dot"] for k, v in _converge(cyc, ctls, KUO_START, KUO_STEPS).items()}}
+            "convergence": {k: v["theta_dot"] for k, v in runs.items()},
+            "run_sizes": {"family members": len(family["continued"]), "convergence steps": KUO_STEPS}}
+    rows = _kuo_rows(data) + _convergence_rows(runs, cyc.state["theta_dot"], "ch3.fig9")
+    return {**data, "comparisons": rows_json(rows)}
+
+
+def _kuo_rows(data: dict) -> list:
+    """3.5.1's nominal cycle beside ours, with the family's ranges where a value differs."""
+    fam = data["family"] + data["family_fresh"]
+    phi = [r["phi0"] for r in fam]
+    times = [r["step_time"] for r in fam]
+    speeds = [r["speed"] for r in fam]
+    span = f"speeds {min(speeds):.3f} to {max(speeds):.3f}"
+    # 3.5.1 prints phi_0^- = -0.7802, whose step length is 2 sin(0.7802 / 2)
+    printed_length = 2 * math.sin(0.7802 / 2)
+    st, ctl = data["state"], data["controls"]
+    return [
+        compare("ch3.s3.5.1.theta_dot0", st["theta_dot"],
+                why="on our branch of passive-swing cycles the rate at speed 0.41 is this one"),
+        compare("ch3.s3.5.1.phi0", st["phi"],
+                why=f"phi_0 lies in {min(phi):.1e} to {max(phi):.1e} over the passive-swing cycles at {span} (kuo-nominal's "
+                    "family: the swing leg passes the stance leg at mid-stance); none has the thesis's +0.0063"),
+        compare("ch3.s3.5.1.phi_dot0", st["phi_dot"]),
+        compare("ch3.s3.5.1.P0", ctl["P"]),
+        compare("ch3.s3.5.1.phi_minus0", ctl["phi_minus"]),
+        compare("ch3.s3.5.1.step_length", data["step_length"],
+                why=f"0.73 is the human step length the thesis starts from: its own phi_0^- = -0.7802 gives a step "
+                    f"2 sin(0.7802 / 2) = {printed_length:.4f}"),
+        compare("ch3.s3.5.1.step_time", data["step_time"],
+                why=f"1.78 = 0.73 / 0.41 is the human step time: with k = 2.11 the passive swing sets the model's, "
+                    f"{min(times):.3f} to {max(times):.3f} over the cycles at {span}")]
 
 
 KUO_FAMILY_FIELDS = ("theta_dot0", "phi0", "phi_dot0", "P0", "phi_minus", "step_length", "step_time",
@@ -665,17 +893,10 @@ def render_kuo_nominal(data: dict, ctx: Context) -> Report:
                  "largest |multiplier|"], [tuple(r.values()) for r in data["family_fresh"]], 6), "",
           figure(family_path, "The family of passive-swing cycles near the nominal (star): continued (line) and "
                               "solved fresh (crosses)"), "",
-          table(["quantity", "thesis", "stepmap"],
-                [("mid-stance theta_dot_0", "withheld", data["state"]["theta_dot"]),
-                 ("mid-stance phi_0", "withheld", data["state"]["phi"]),
-                 ("mid-stance phi_dot_0", "withheld", data["state"]["phi_dot"]),
-                 ("push-off P_0 (M sqrt(g l))", "withheld", data["controls"]["P"]),
-                 ("foot placement phi_0^- (rad)", "withheld", data["controls"]["phi_minus"]),
-                 ("speed", th["speed"], data["speed"]), ("step length (l)", th["step_length"], data["step_length"]),
-                 ("step time (sqrt(l/g))", th["step_time"], data["step_time"]),
-                 ("hip work per step", "0 (passive swing)", data["hip_work"]),
-                 ("push-off work per step P^2/2 (M g l)", "—", data["push_off_work"]),
-                 ("largest |multiplier|", "—", data["multipliers"][0])], 4), "",
+          table(["quantity", "stepmap"],
+                [("speed (condition)", data["speed"]), ("hip work per step (passive swing)", data["hip_work"]),
+                 ("push-off work per step P^2/2 (M g l)", data["push_off_work"]),
+                 ("largest |multiplier|", data["multipliers"][0])], 4), "",
           f"The thesis quotes the human step length {th['step_length']} and time {th['step_time']} "
           f"(= {th['step_length']} / {th['speed']}); the model's cycle at that speed has the step length and time above.",
           "", figure(fig_path, f"Fig. 9: foot-placement OCLF from theta_dot = {data['start']:g}")]
@@ -700,9 +921,75 @@ def compute_kuo_robustness(ctx: Context) -> dict:
     if not cyc.ok:
         raise RuntimeError(f"kuo-robustness: the nominal cycle did not converge ({cyc.status})")
     specs = _oclf_settings(FOOT) + _oclf_settings(PUSH)
-    return {"k": THESIS["kuo"]["k"], "speed": THESIS["kuo"]["speed"], "nominal": cyc.as_json(),
+    data = {"k": THESIS["kuo"]["k"], "speed": THESIS["kuo"]["speed"], "nominal": cyc.as_json(),
             "foot": [s.label for s in specs[:len(CS)]], "push": [s.label for s in specs[len(CS):]],
-            "study": _study(ctx, cyc, specs, step_ups=True, tag="rollouts-kuo")}
+            "study": _study(ctx, cyc, specs, step_ups=True, tag="rollouts-kuo"),
+            "run_sizes": _run_sizes(ctx, step_ups=True)}
+    return {**data, "comparisons": _kuo_robustness_rows(data)}
+
+
+def _kuo_robustness_rows(data: dict) -> list:
+    """Figs. 10-13 and the findings of 3.6 on the study's rows."""
+    st = SavedStudy(data["study"])
+    foot, push = data["foot"], data["push"]
+    down, up = [s for s in st.sigmas if s > 0], [s for s in st.sigmas if s < 0]
+    steps = {lab: {"down": _mean(st, lab, "steps_to_failure", down), "up": _mean(st, lab, "steps_to_failure", up)}
+             for lab in foot + push}
+    spread_down = max(max(steps[lab]["down"] for lab in labs) - min(steps[lab]["down"] for lab in labs)
+                      for labs in (foot, push))
+    fmt_steps = "; ".join(f"{lab} {v['down']:.0f} down, {v['up']:.0f} up" for lab, v in steps.items())
+    rows = [claim("ch3.fig10.c_step_down", spread_down <= 0.1 * st.n_steps, spread_down,
+                  why="mean steps to failure: " + fmt_steps),
+            claim("ch3.fig10.asymmetry", all(v["down"] >= v["up"] for v in steps.values())
+                  and any(v["down"] > v["up"] for v in steps.values()), why="mean steps to failure: " + fmt_steps)]
+    same = max(abs(steps[f]["down"] - steps[p]["down"]) + abs(steps[f]["up"] - steps[p]["up"]) for f, p in zip(foot, push))
+    rows.append(claim("ch3.s3.6.finding1", same <= 0.1 * st.n_steps, same, why="mean steps to failure: " + fmt_steps))
+    phi = st.series("oclf-1", "mean_abs_phi_minus")
+    rows.append(claim("ch3.s3.6.finding3.foot", bool(np.all(np.diff(phi) > 0)),
+                      why="mean |phi^-| of c = 1 over sigma " + ", ".join(f"{v:.4f}" for v in phi)))
+    pushes = st.series("push-oclf-1", "mean_push")
+    i0 = int(np.argmin(np.abs(st.sigmas)))
+    flat_up = np.ptp(pushes[:i0 + 1]) <= 0.05 * pushes[i0]
+    falls_down = bool(np.all(np.diff(pushes[i0:]) < 0))
+    lengths = st.series("push-oclf-1", "step_length")
+    rows.append(claim("ch3.s3.6.finding3.push", flat_up and falls_down,
+                      why=f"with the foot placement held, the step-up's early foot-strike shortens the step only a "
+                          f"little (step length {lengths[0]:.4f} at sigma = {st.sigmas[0]:g} against {lengths[i0]:.4f} at "
+                          "0), so the smaller collision loss does not make up the height climbed and the dead-beat "
+                          "push-off rises for step-ups: " + ", ".join(f"{v:.4f}" for v in pushes) + " over sigma"))
+    at0 = [r["hip_cot"] for r in st.rows if r["sigma"] == 0 and r["hip_cot"] is not None]
+    rows.append(compare("ch3.fig12.hip_cot_nominal", max(at0) if at0 else None,
+                        why="the nominal cycle's swing is passive (kuo-nominal: hip work 0 with the inner loop off), but "
+                            "the inner loop of 3.4.5 tracks the two cubic swing trajectories of 2.4.3, which are not the "
+                            "passive swing and do hip work on the nominal cycle too"))
+    hip = {lab: st.series(lab, "hip_cot") for lab in foot + push}
+    rises = all(np.all(np.delete(v, i0) > v[i0]) for v in hip.values())
+    rows.append(claim("ch3.fig12.hip_cot_rises", rises))
+    pcot = {lab: {"down": _mean(st, lab, "push_cot", down), "up": _mean(st, lab, "push_cot", up),
+                  "zero": float(st.value(lab, 0.0, "push_cot"))} for lab in foot + push}
+    pc_text = "; ".join(f"{lab} {v['up']:.4f} up, {v['zero']:.4f} at 0, {v['down']:.4f} down" for lab, v in pcot.items())
+    general = sum(v["down"] < v["zero"] < v["up"] for v in pcot.values())
+    exceptions = (f"it holds for {general} of the {len(pcot)} controllers (mean push-off COT: {pc_text}): the dead-beat "
+                  "ones; at c < 1 the OCLF dissipates a step-down's energy slowly with shorter steps (the thesis's own "
+                  "exception at c = 0.25, 3.5.3.3), so a push-off per shorter step costs more per distance")
+    rows.append(claim("ch3.fig13.push_cot", general > len(pcot) / 2, why=exceptions))
+    half = _mean(st, "push-oclf-0.25", "hip_cot", down) / _mean(st, "oclf-0.25", "hip_cot", down)
+    rows.append(compare("ch3.s3.6.finding4.hip_half", half))
+    ankle = sum(v["down"] < v["up"] for v in pcot.values())
+    rows.append(claim("ch3.s3.6.finding4.ankle", ankle > len(pcot) / 2, why=exceptions))
+    hcot = {lab: {"down": _mean(st, lab, "hip_cot", down), "up": _mean(st, lab, "hip_cot", up)} for lab in foot + push}
+    hc_text = "; ".join(f"{lab} {v['up']:.3f} up, {v['down']:.3f} down" for lab, v in hcot.items())
+    rows.append(claim("ch3.s3.6.finding4.hip", all(v["up"] < v["down"] for v in hcot.values()),
+                      why="mean hip COT: " + hc_text))
+    allsig = [s for s in st.sigmas if s != 0]
+    cheaper = all(_mean(st, labs[-1], f, allsig) < min(_mean(st, lab, f, allsig) for lab in labs[:-1])
+                  for labs in (foot, push) for f in ("hip_cot", "push_cot"))
+    rows.append(claim("ch3.s3.6.finding5", cheaper, why="c = 1 has the lowest hip COT with both strategies ("
+                      + _fmt_by({lab: _mean(st, lab, "hip_cot", allsig) for lab in foot + push})
+                      + " over sigma != 0) but not the lowest push-off COT (" + _fmt_by(
+                          {lab: _mean(st, lab, "push_cot", allsig) for lab in foot + push})
+                      + "): restoring the speed within one step takes the larger push-offs on step-ups above"))
+    return rows_json(rows)
 
 
 @renders("kuo-robustness")
