@@ -206,3 +206,30 @@ def test_reproduce_all_quick_has_a_row_for_every_printed_number(tmp_path, capsys
     assert set(rows) == set(thesis_numbers())
     readme = (tmp_path / "README.md").read_text()
     assert readme.index("## Summary") < readme.index("## ", readme.index("## Summary") + 3)
+
+
+def _toy_compute(ctx):
+    return {"n": len(ctx.out.name), "comparisons": []}
+
+
+def _toy_render(data, ctx):
+    return Report(ctx.out.name, ctx.out.name, f"{data['n']} letters")
+
+
+def _print_line(line):
+    print(line, flush=True)
+
+
+def test_reproduce_all_runs_targets_at_once_and_keeps_their_order(tmp_path, monkeypatch, capfd):
+    toys = {n: reproduce.Target(n, n, _toy_compute, _toy_render) for n in ("toy-b", "toy-a", "toy-cc")}
+    monkeypatch.setattr(reproduce, "load_targets", lambda: toys)
+    monkeypatch.setattr(reproduce, "REGISTRY", toys)
+    reports = reproduce.run_all(Context(out=tmp_path, quick=True), progress=_print_line, jobs=2)
+    assert list(reports) == ["toy-a", "toy-b", "toy-cc"] and reports["toy-cc"].markdown == "6 letters"
+    out = capfd.readouterr().out
+    for i, n in enumerate(["toy-a", "toy-b", "toy-cc"], 1):
+        assert f"[{i}/3] {n}: started" in out and f"[{i}/3] {n}: done in" in out
+    readme = (tmp_path / "README.md").read_text()
+    assert readme.index("## toy-a") < readme.index("## toy-b") < readme.index("## toy-cc")
+    with pytest.raises(ValueError, match="jobs"):
+        reproduce.run_all(Context(out=tmp_path), jobs=0)

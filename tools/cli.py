@@ -397,6 +397,11 @@ def cmd_oclf(args) -> int:
     return 0 if sol.ok else 1
 
 
+def _progress(line: str) -> None:
+    """A reproduce run's progress line: standard output (standard error under --json), flushed."""
+    print(line, flush=True)
+
+
 def cmd_reproduce(args) -> int:
     from .reproduce import Context, load_targets, render_target, run_all, run_target
 
@@ -406,17 +411,15 @@ def cmd_reproduce(args) -> int:
         return 0
     ctx = Context(out=_output_folder(Path(args.out), "--out"), quick=args.quick, seed=args.seed, workers=args.workers,
                   scheduler=args.scheduler, resume=args.resume)
-    def progress(line: str) -> None:       # standard output (standard error under --json)
-        print(line, flush=True)
-
     if args.name == "all":
-        reports = run_all(ctx, render_only=args.render_only, progress=progress)
+        jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
+        reports = run_all(ctx, render_only=args.render_only, progress=_progress, jobs=jobs)
         data = {n: r.data for n, r in reports.items()}
         text = "\n".join(f"{n}: {r.seconds:.1f} s -> {Path(args.out) / n / 'report.md'}" for n, r in reports.items())
         text += f"\ncombined report: {Path(args.out) / 'README.md'}"
     else:
         r = (render_target(args.name, Context(out=ctx.out / args.name)) if args.render_only
-             else run_target(args.name, ctx, progress))
+             else run_target(args.name, ctx, _progress))
         data = r.data
         text = f"{r.title}: {r.seconds:.1f} s -> {Path(args.out) / args.name / 'report.md'}"
     _print(data, args.json, text)
@@ -491,6 +494,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
     r.add_argument("--scheduler", help="dask.distributed scheduler address (default: local processes)")
     r.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    r.add_argument("--jobs", type=int, help="with 'all': targets computed at once (default: 2, or 1 on one core)")
     r.add_argument("--json", action="store_true", help="print the results as JSON")
     r.add_argument("--render-only", action="store_true",
                    help="render the report again from the data.json a run saved in --out (no computing)")

@@ -19,9 +19,11 @@ import importlib
 import json
 import math
 import os
+import resource
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -176,19 +178,26 @@ def run_target(name: str, ctx: Context, progress: Progress | None = None) -> Rep
     sub = _sub_context(ctx, out)
     if progress:
         progress(f"{name}: started")
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), cpu_seconds()
     try:
         result = t.compute(sub)
         check_rows(name, result.get(COMPARISONS, []))
     except BaseException:
         _remove_empty(created)     # a failed run leaves no empty folder behind (checkpoints stay)
         raise
-    seconds = time.perf_counter() - t0
-    write_json(out / DATA_FILE, {"target": name, "seconds": seconds, "data": result})
+    seconds, cpu = time.perf_counter() - t0, cpu_seconds() - cpu0
+    write_json(out / DATA_FILE, {"target": name, "seconds": seconds, "cpu_seconds": cpu, "data": result})
     report = render_target(name, sub)
     if progress:
-        progress(f"{name}: done in {seconds:.1f} s -> {out / 'report.md'}")
+        progress(f"{name}: done in {seconds:.1f} s (CPU {cpu:.1f} s) -> {out / 'report.md'}")
     return report
+
+
+def cpu_seconds() -> float:
+    """User + system CPU seconds of this process and of its finished child processes (a
+    target's worker processes are finished when its executor closes)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def render_target(name: str, ctx: Context) -> Report:
@@ -237,7 +246,8 @@ def _remove_empty(folders: Sequence[Path]) -> None:
             return
 
 
-def run_all(ctx: Context, render_only: bool = False, progress: Progress | None = None) -> dict[str, Report]:
+def run_all(ctx: Context, render_only: bool = False, progress: Progress | None = None,
+            jobs: int = 1) -> dict[str, Report]:
     """Every target (computed, or with ``render_only`` rendered from its saved data), then
     DIR/README.md: the sizes each target ran at, every printed thesis number beside ours in
     chapter order (:func:`summary`), then the reports (figures shown inline).
@@ -250,22 +260,35 @@ def run_all(ctx: Context, render_only: bool = False, progress: Progress | None =
         Render each target from the data.json of an earlier run instead of computing.
     progress : callable, optional
         Called with a line when each target starts and ends (``[i/n] name: ...``).
+    jobs : int
+        Targets computed at once, each in a worker process of its own (they are independent; a
+        target's own parallel parts add their workers), longest first by the times an earlier
+        run in ``ctx.out`` saved.
 
     Returns
     -------
     dict of str to Report
+        By target name, in name order.
     """
+    if jobs < 1:
+        raise InputError(f"jobs must be >= 1, got {jobs}")
     names = sorted(load_targets())
-    reports = {}
     t0 = time.perf_counter()
-    for i, name in enumerate(names, 1):
-        say = (lambda line, i=i: progress(f"[{i}/{len(names)}] {line}")) if progress else None
-        if render_only:
+    if render_only:
+        reports = {}
+        for i, name in enumerate(names, 1):
             reports[name] = render_target(name, _sub_context(ctx, Path(ctx.out) / name))
-            if say:
-                say(f"{name}: rendered -> {Path(ctx.out) / name / 'report.md'}")
-        else:
-            reports[name] = run_target(name, ctx, say)
+            if progress:
+                progress(f"[{i}/{len(names)}] {name}: rendered -> {Path(ctx.out) / name / 'report.md'}")
+    elif jobs == 1:
+        reports = {name: run_target(name, ctx, _numbered(progress, i, len(names))) for i, name in enumerate(names, 1)}
+    else:
+        order = sorted(names, key=lambda n: -_saved_seconds(Path(ctx.out) / n))
+        with ProcessPoolExecutor(jobs) as pool:
+            futures = {pool.submit(run_target, name, ctx, _numbered(progress, names.index(name) + 1, len(names))): name
+                       for name in order}
+            done = {futures[f]: f.result() for f in as_completed(futures)}
+        reports = {name: done[name] for name in names}
     total = time.perf_counter() - t0
     lines = ["# stepmap reproduce all" + (" (--quick)" if ctx.quick else ""), "",
              summary(reports, None if render_only else total), ""]
@@ -274,6 +297,29 @@ def run_all(ctx: Context, render_only: bool = False, progress: Progress | None =
                   _relink(r.markdown, name), ""]
     write_text(Path(ctx.out) / "README.md", "\n".join(lines) + "\n")
     return reports
+
+
+@dataclass(frozen=True)
+class _Numbered:
+    """``progress`` with each line prefixed ``[i/n]`` (picklable, for worker processes)."""
+
+    progress: Progress
+    prefix: str
+
+    def __call__(self, line: str) -> None:
+        self.progress(f"{self.prefix} {line}")
+
+
+def _numbered(progress: Progress | None, i: int, n: int) -> Progress | None:
+    return None if progress is None else _Numbered(progress, f"[{i}/{n}]")
+
+
+def _saved_seconds(folder: Path) -> float:
+    """How long the target took in the run whose data.json is in ``folder`` (0 without one)."""
+    try:
+        return float(json.loads((folder / DATA_FILE).read_text())["seconds"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0.0
 
 
 #: the chapters' titles in the summary

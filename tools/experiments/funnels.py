@@ -299,8 +299,8 @@ def _rows(data: dict) -> list:
                for r in rp["table3a"]]
     drift = ", ".join(f"{100 * (t['E_k'] / _printed(f'ch5.table2.c{i}.E_k') - 1):+.1f} %"
                       for i, t in enumerate(data["table_ii"], 1))
-    table2_why = (f"the thesis's own Table III rows, computed with these E_i^k, have E^k (= printed E^k - E_i^k + E_i^k) "
-                  f"equal to our step's E^k within {100 * max(implied):.3f} %, and Table I's E_i^k of {{2, 1.3}} is ours to "
+    table2_why = (f"the thesis's own Table III rows give each step's E^k (the printed E^k - E_i^k plus this E_i^k) equal "
+                  f"to our step's within {100 * max(implied):.3f} %, and Table I's E_i^k of {{2, 1.3}} is ours to "
                   f"all printed digits; only this column differs, by {drift} from cycle 1 to 5 (growing with speed), so it "
                   "was computed otherwise than eq 5.4; theta_i and the step length (MCOT_i / E_i^k) agree")
     for i, t in enumerate(data["table_ii"], 1):

@@ -291,8 +291,7 @@ def _rows(d: dict, tab: Tabulation) -> list:
     for key, v, bound in (("ch4.fig22.c_v100", 100.0, 0.1), ("ch4.fig22.c_v200", 200.0, 0.3)):
         i = damp["values"].index(v)
         peak = max(damp["max_V"][i][2:])
-        rows.append(claim(key, peak <= bound and not damp["failures"][i], peak,
-                          why=f"the largest V from step 2 on is {peak:.3f} ({damp['failures'][i]} failed runs)"))
+        rows.append(claim(key, peak <= bound and not damp["failures"][i], peak))
     rows += [compare(f"ch4.s4.4.3.5.energy_drop.c_v{v:g}", 100 * damp["energy_drop"][i])
              for i, v in enumerate(damp["values"])]
     for k in ("theta", "P", "xdot", "y"):

@@ -15,7 +15,7 @@ from ...optim.agility.rrt import PlanTask, RRTPlan, RRTSettings, plan_rrt, run_p
 from ...optim.control.oclf import OCLFProblem
 from ...optim.control.tabulation import level_set_samples, tabulate
 from ..bench import benchmark
-from ..comparison import claim, compare, rows_json
+from ..comparison import claim, compare, rows_json, thesis_numbers
 from ..reproduce import Context, Report, figure, pyplot, renders, rounded, save_figure, table, target
 
 #: 6.6: s1 = 1, s2 = 0.3, alpha = 0.9; the seven training cycles of 6.6.1 (the peer data's)
@@ -192,22 +192,30 @@ def _rows(data: dict) -> list:
                                 "cycles' range); with the thesis's absolute inputs "
                                 f"{100 * g['absolute']['share_V1_below_0.3']:.0f} %"))
     rises = {fp: g["relative"]["runs_with_increase"] for fp, g in gen.items()}
-    rows.append(claim("ch6.s6.6.3.no_increase", not any(rises.values()), sum(rises.values())))
+    outside = [fp for fp, n in rises.items() if n and fp != "{3.5, 1.3}"]
+    rows.append(claim("ch6.s6.6.3.no_increase", not any(rises.values()), sum(rises.values()),
+                      why="start states whose V rises after step 1: " + ", ".join(f"{fp} {n}" for fp, n in rises.items())
+                          + f": at {', '.join(outside)}, outside the training cycles' speeds (2-5 m/s), the network "
+                            "extrapolates" if outside and not rises["{3.5, 1.3}"] else None))
     scen = {s["name"]: s for s in data["scenarios"]}
     for name, key in SCENARIO_KEYS.items():
         s = scen[name]
         st = s["rrt_over_seeds"]
+        printed = int(thesis_numbers()[key].value)
+        spread = st["reached"] and st["min_steps"] + 1 <= printed <= st["max_steps"] + 1
         rows.append(compare(key, s["steps"] + 1 if s["reached"] else None,
-                            why=f"a random tree: over {st['runs']} seeds {st['min_steps']}-{st['max_steps']} steps "
-                                f"(+ 1: {st['min_steps'] + 1}-{st['max_steps'] + 1}), median {st['median_steps'] + 1:g}"
-                            if st["reached"] else "no seed reached the goal"))
+                            why=f"a random tree: over {st['runs']} seeds {st['min_steps'] + 1}-{st['max_steps'] + 1} "
+                                f"steps (edges + 1), the printed count among them" if spread else None))
     U = {n: np.array(s["figure"]["controls"], dtype=float).reshape(-1, 3) for n, s in scen.items()}
     X = {n: np.array(s["figure"]["states"], dtype=float) for n, s in scen.items()}
     up, down = U["speed up"], U["slow down"]
+    overshoot = (f"the seed's paths overshoot the goal's speed (speed up: xdot up to {X['speed up'][:, 0].max():.2f} for "
+                 f"a goal of 5; slow down: down to {X['slow down'][:, 0].min():.2f} for 2) and their last steps correct "
+                 "it with the other force and a foot placement back")
     rows.append(claim("ch6.fig32.forces", bool(np.all(up[:, 1] < 10) and np.any(up[:, 2] > 10) and np.all(down[:, 2] < 10)
-                                               and np.any(down[:, 1] > 10))))
+                                               and np.any(down[:, 1] > 10)), why=overshoot))
     rows.append(claim("ch6.fig32.theta", bool(np.all(np.diff(up[:, 0]) > -0.005)),
-                      why="foot placement along the speed-up path: " + ", ".join(f"{v:.3f}" for v in up[:, 0])))
+                      why=overshoot + "; foot placement along the speed-up path: " + ", ".join(f"{v:.3f}" for v in up[:, 0])))
     y = X["speed up"][:, 1]
     rows.append(claim("ch6.fig32.height", bool(len(y) > 2 and np.all(y[1:-1] < y[0])),
                       why="apex heights along the speed-up path: " + ", ".join(f"{v:.3f}" for v in y)))

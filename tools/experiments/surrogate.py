@@ -54,9 +54,11 @@ def compute(ctx: Context) -> dict:
         data = step_dataset(points, executor=ex, directory=ctx.out / "chunks", resume=ctx.resume,
                             desc="surrogate dataset")
     dataset_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    step_rows(points)                                        # the same steps in this process (threads)
-    inprocess_s = time.perf_counter() - t0
+    inprocess_s = None
+    if not ctx.quick:                                        # the same steps in this process (threads)
+        t0 = time.perf_counter()
+        step_rows(points)
+        inprocess_s = time.perf_counter() - t0
     data.save(ctx.out / "dataset")
     sp = scipy_sample(points, 40 if ctx.quick else 300, ctx.seed)
     sp_loose = scipy_sample(points, 40 if ctx.quick else 300, ctx.seed, rtol=1e-6)
@@ -74,7 +76,7 @@ def compute(ctx: Context) -> dict:
                                                             min_values={"energy": 0.0, "t_rise": 0.0})
     # which reading of the rules moves the map's accuracy toward the thesis's?
     readings = []
-    for rules in ((FailureRules(switch="ldot"),) if ctx.quick else (FailureRules(switch="ldot"), FailureRules(backwards="apex"))):
+    for rules in (() if ctx.quick else (FailureRules(switch="ldot"), FailureRules(backwards="apex"))):
         alt = step_dataset(points, rules)
         qa = fit_step_surrogate(alt, seed=ctx.seed).quality
         readings.append({"reading": rules.label, "successes": int(alt.ok.sum()),
@@ -201,9 +203,10 @@ def render(data: dict, ctx: Context) -> Report:
                 + [[v["input_set"], v["reading"], v["failures"], v["successes"],
                     *[v["per_rule"].get(r, 0) for r in rule_names]] for v in variants]),
           "", figure(ff, "Failures per rule under each reading"), "",
-          f"Time: {tm['dataset_s']:.1f} s for the dataset through the executor ({tm['executor']}, chunked, checkpointed) "
-          f"and {tm['dataset_inprocess_s']:.1f} s in one process (threads); scipy DOP853 at the same accuracy: "
-          f"{tm['scipy_steps_per_s']:.0f} steps/s on one core (n = {sp['n']}), i.e. about "
+          f"Time: {tm['dataset_s']:.1f} s for the dataset through the executor ({tm['executor']}, chunked, checkpointed)"
+          + (f" and {tm['dataset_inprocess_s']:.1f} s in one process (threads)" if tm["dataset_inprocess_s"] else "")
+          + "; scipy DOP853 at the same accuracy: "
+          + f"{tm['scipy_steps_per_s']:.0f} steps/s on one core (n = {sp['n']}), i.e. about "
           f"{tm['scipy_100k_two_cores_s_estimate']:.0f} s for {tm['steps']:,} steps on two cores. On the scipy sample the "
           f"next apex states agree to {sp['max_state_error']:.1e} where both succeed and the failure codes agree on "
           f"{100 * sp['failure_agreement']:.1f}% of the rows the reference can judge. At rtol 1e-6 scipy steps "
