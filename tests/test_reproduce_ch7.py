@@ -44,7 +44,8 @@ def test_stepping_stones_quick_json(tmp_path, capsys, renders_from_data):
     # the baseline sees the whole terrain and is seeded by the MPC runs, so it is no worse; up to the
     # smoothing: plans minimise the energy with |a| smoothed (eps = 1e-3), MCOT is measured with eps = 0
     assert data["baseline"]["mcot"] <= min(data["mpc_exact"]["mcot"], data["mpc_surrogate"]["mcot"]) + 1e-4
-    for run in ("mpc_exact", "mpc_surrogate", "mpc_exact_converged", "mpc_surrogate_converged"):
+    assert "mpc_exact_converged" not in data                               # a full-size run only
+    for run in ("mpc_exact", "mpc_surrogate", "mpc_surrogate_converged"):
         r = data[run]
         assert r["status"] == "solved" and len(r["initial_plan_ms"]) == 1          # the first plan, apart
         assert r["plans"] == len(r["executed"]["x"])

@@ -193,7 +193,8 @@ def compute(ctx: Context) -> dict:
     timed("mpc_exact", lambda: run_mpc(RealTimePlanner(Planner(exact, cost, cfg)), name="mpc_exact"))
     timed("mpc_exact_unprepared", lambda: run_mpc(RealTimePlanner(Planner(exact, cost, cfg), RealTimeSettings(prepare=False)),
                                                   name="mpc_exact_unprepared"))
-    timed("mpc_exact_converged", lambda: run_mpc(Planner(exact, cost, cfg), name="mpc_exact_converged"))
+    if not ctx.quick:                                   # no thesis number needs it; the slowest run
+        timed("mpc_exact_converged", lambda: run_mpc(Planner(exact, cost, cfg), name="mpc_exact_converged"))
     n = len(runs["mpc_exact"].steps)
     baseline_planner = Planner(exact, cost, dataclasses.replace(cfg, outer="all", max_iter=500))
     timed("baseline", lambda: run_baseline(baseline_planner, steps=[n], seeds=[runs["mpc_exact"], runs["mpc_surrogate"]],
