@@ -14,6 +14,11 @@ class InputError(ValueError):
     """Bad input from the user: an argument, a value or a file, named in the message."""
 
 
+class ModelError(ValueError):
+    """A model declaration that does not validate (raised by ``stepmap.symbolic``: the builder,
+    ``freeze()`` and a drawing's declaration)."""
+
+
 class DamagedFileError(InputError):
     """A file on disk (a table, a checkpoint, a cache entry) is truncated, empty or changed:
     its checksum or its format does not hold.  The message names the file."""
@@ -55,4 +60,4 @@ def environment_error(exc: BaseException) -> "InputError | None":
     return InputError(f"{' -> '.join(paths) or '(no file named)'}: {what}; {fix}")
 
 
-__all__ = ["InputError", "DamagedFileError", "environment_error", "ENVIRONMENT_ERRNOS"]
+__all__ = ["InputError", "ModelError", "DamagedFileError", "environment_error", "ENVIRONMENT_ERRNOS"]

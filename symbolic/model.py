@@ -17,7 +17,7 @@ A step is a fixed schedule of phases between two crossings of the Poincare secti
   ``at="path"`` (every integration step and event) or ``at="end"`` (the phase's end state, before
   its transition).  A negative value is a failure with the given code name: a built-in
   ``stepmap.failures.Failure`` or one the model declares with :meth:`ModelBuilder.failure_code`
-  (numbered from ``MODEL_CODES_START`` in declaration order).
+  (numbered from ``stepmap.meta.MODEL_CODES_START`` in declaration order).
 * A phase names what it integrates by noun: ``set_flow`` (dz/dt), ``integrands`` (of the
   model's quadratures), ``grid`` (the fixed integration step), ``event``/``kink``, ``track``;
   a closed-form phase gives its ``solution``; every phase ends with ``then`` (its transition).
@@ -38,25 +38,19 @@ of the current phase.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from typing import Iterable, Mapping
 
 import sympy as sp
 
+from ..errors import ModelError
+from ..meta import EVENT_KINDS, PATH_OUTPUT_KINDS, PHASE_KINDS
+from .drawing import Drawing, declare
 from .planning import Planning, planning_declaration, planning_problems
-
-if TYPE_CHECKING:
-    from .drawing import Drawing
 
 #: time since the start of the current phase
 t = sp.Symbol("t", real=True)
 
-PHASE_KINDS = ("numeric", "closed_form")
-EVENT_KINDS = ("guard", "kink")
-PATH_OUTPUT_KINDS = ("max", "min")
-#: the first code of model-declared failures (the built-in ``Failure`` codes stay below it)
-MODEL_CODES_START = 100
-DEFAULT_KEYS = ("control_ranges", "path_bounds", "cost", "S", "free_controls")
 
 
 @dataclass(frozen=True)
@@ -117,10 +111,6 @@ class Phase:
     transition: tuple[sp.Expr, ...] = ()
     transition_failures: tuple[Failure, ...] = ()
 
-    @property
-    def terminal_event(self) -> Event | None:
-        return next((e for e in self.events if e.terminal), None)
-
 
 @dataclass(frozen=True)
 class Model:
@@ -146,7 +136,7 @@ class Model:
     #: declared numerical defaults, sorted (key, value) with tuple values (see ModelBuilder.defaults)
     defaults: tuple[tuple[str, object], ...] = ()
     #: how the model draws itself (:mod:`stepmap.symbolic.drawing`); not in the formulation hash
-    drawing: "Drawing | None" = None
+    drawing: Drawing | None = None
     #: the planning interface (:meth:`ModelBuilder.planning`), None when the model declares none
     planning: Planning | None = None
 
@@ -233,10 +223,6 @@ def canonical_text(model: Model) -> str:
     parts += [sp.srepr(s) for s in model.quadratures]
     parts += [repr((n, sp.srepr(e), d)) for n, e, d in model.outputs]
     return "\n".join(parts)
-
-
-class ModelError(ValueError):
-    """A model declaration that does not validate."""
 
 
 @dataclass
@@ -615,13 +601,9 @@ class ModelBuilder:
     def _with_drawing(self, model: Model) -> Model:
         if self._drawing is None:
             return model
-        from dataclasses import replace
-
-        from .drawing import declare, validate_drawing
-
         d = dict(self._drawing)
         drawn = replace(model, drawing=declare(self.name, [ph.name for ph in model.phases], d.pop("points"), **d))
-        validate_drawing(drawn)
+        _validate_drawing(drawn)
         return drawn
 
     def _ordered_transition(self, ph: PhaseBuilder, phases_so_far: int, problems: list[str]) -> tuple[sp.Expr, ...]:
@@ -790,3 +772,12 @@ def _scope(model: Model, what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> N
     extra = _free(expr) - allowed
     if extra:
         raise ModelError(f"{model.name}: {what} uses {sorted(map(str, extra))}, not in scope")
+
+
+def _validate_drawing(model: Model) -> None:
+    """Every point of a phase uses only that phase's states, t, constants, controls and parameters."""
+    base = {q.symbol for q in model.parameters + model.controls} | {s for s, _ in model.constants}
+    for ph in model.phases:
+        for name, xy in zip(model.drawing.points, model.drawing.of_phase(ph.name)):
+            for e in xy:
+                _scope(model, f"drawing point {name!r} in {ph.name}", e, base | set(ph.states) | {t})

@@ -4,6 +4,7 @@ import os
 
 import numpy as np
 import pytest
+from other_user import shared_tmp  # noqa: F401 -- the permission tests' fixture (a folder another user can enter)
 
 os.environ.setdefault("STEPMAP_PROGRESS", "0")
 

@@ -18,7 +18,6 @@ import pytest
 
 from stepmap.errors import InputError
 from stepmap.tools.cli import main
-from other_user import shared_tmp  # noqa: F401 -- a fixture
 
 TESTS = Path(__file__).resolve().parent
 HAS_CC = bool(shutil.which("gcc") or shutil.which("cc"))

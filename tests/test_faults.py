@@ -28,7 +28,6 @@ import pytest
 from stepmap.errors import DamagedFileError, InputError
 from stepmap.optim.infra.store import load_table, run_chunked, save_table
 from stepmap.tools.cli import main
-from other_user import shared_tmp  # noqa: F401 -- a fixture
 
 pytestmark = pytest.mark.slow
 
@@ -467,12 +466,12 @@ def test_two_runs_in_one_folder_the_second_exits_2_and_nothing_is_lost(tmp_path,
 def _descendants(pid: int) -> set[int]:
     """Every live process below ``pid`` (from /proc)."""
     parents = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
+    for status in Path("/proc").glob("[0-9]*/stat"):
         try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
+            fields = status.read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        parents[int(stat.parent.name)] = int(fields[1])
+        parents[int(status.parent.name)] = int(fields[1])
     found, todo = set(), [pid]
     while todo:
         p = todo.pop()

@@ -21,7 +21,7 @@ def test_the_hoppers_foothold_is_known_at_the_apex_and_is_where_the_step_puts_th
     the stance foot of its drawing, relative to the body at the apex, to round-off."""
     F = step_map("hopper_nondim")
     m = F.model
-    assert set(m.meta["section_outputs"]) == {"foothold", "t_fall"}
+    assert set(m.meta.section_outputs) == {"foothold", "t_fall"}
     early = m.functions["section_outputs"]
     rng = np.random.default_rng(1)
     for _ in range(20):
@@ -30,7 +30,7 @@ def test_the_hoppers_foothold_is_known_at_the_apex_and_is_where_the_step_puts_th
         y = np.asarray(early(z, u, m.parameter_vector()), float).ravel()
         closed = z[0] * math.sqrt(2 * (z[1] - math.cos(u[0]))) + math.sin(u[0])
         r = F(z, u)
-        assert y[m.meta["section_outputs"].index("foothold")] == pytest.approx(closed, abs=1e-14)
+        assert y[m.meta.section_outputs.index("foothold")] == pytest.approx(closed, abs=1e-14)
         if r.ok:
             assert r.outputs["foothold"] == pytest.approx(closed, abs=1e-12)
             assert r.outputs["step_time"] == pytest.approx(r.outputs["t_fall"] + r.outputs["t_stance"]
@@ -38,8 +38,8 @@ def test_the_hoppers_foothold_is_known_at_the_apex_and_is_where_the_step_puts_th
     motion = step_motion("hopper_nondim", [1.2, 1.2], [0.3, 1.0, 1.0], dt=0.05)
     stance = next(ph for ph in motion.phases if ph.phase == "stance")
     fall = motion.phases[0]
-    foot = m.meta["drawing"]["points"].index("foot")
-    body = m.meta["drawing"]["points"].index("body")
+    foot = m.meta.drawing.points.index("foot")
+    body = m.meta.drawing.points.index("body")
     r = F([1.2, 1.2], [0.3, 1.0, 1.0])
     assert stance.points[0, foot, 0] - fall.points[0, body, 0] == pytest.approx(r.outputs["foothold"], abs=1e-12)
 
@@ -54,7 +54,7 @@ def test_the_walkers_foothold_is_its_step_length_ahead_of_the_hip_at_mid_stance(
     assert interface.foothold == interface.progress == "step_length"
     p = m.parameter_vector(interface.parameters)
     x = m.state_vector(interface.start)
-    points = m.meta["drawing"]["points"]
+    points = m.meta.drawing.points
     for phi_minus in (-0.69, -0.78, -0.87):
         u = m.control_vector({"phi_minus": phi_minus, "P": 0.22})
         r = F(x, u, p)
@@ -118,10 +118,10 @@ def test_a_good_declaration_freezes_into_meta_and_changes_the_formulation_hash()
 
     plain = _builder().freeze()
     model = _builder(**GOOD).freeze()
-    assert plain.planning is None and "planning" not in metadata(plain)
+    assert plain.planning is None and metadata(plain).planning is None and "planning" not in metadata(plain).to_dict()
     assert model.formulation_hash() != plain.formulation_hash()
-    meta = metadata(model)["planning"]
-    assert meta["controls"] == {"a": [0.1, 0.9]} and meta["time_unit"] == 0.5 and meta["constraints"] == {}
+    meta = metadata(model).planning
+    assert meta.controls == {"a": (0.1, 0.9)} and meta.time_unit == 0.5 and meta.constraints == {}
     assert _builder(**{**GOOD, "time_unit": 0.25}).freeze().formulation_hash() != model.formulation_hash()
     # every output of this closed-form model is known at the section
     assert set(section_outputs(model)) == {"length", "time", "work"}

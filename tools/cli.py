@@ -41,51 +41,12 @@ from pathlib import Path
 from typing import Iterator, Sequence
 
 from ..errors import InputError
+from .arguments import UsageError, assignments, model_step_map, name_values, non_negative, notice_if_slow
 
 EXIT_USAGE = 2
 EXIT_INTERNAL = 1
 EXIT_INTERRUPTED = 130       # 128 + SIGINT, as a shell reports Ctrl-C
 EXIT_TERMINATED = 143        # 128 + SIGTERM
-
-
-class UsageError(InputError):
-    """A command-line argument that cannot be used (exit 2)."""
-
-
-def _assignments(items: Sequence[str] | None, what: str, form: str = "NAME=VALUE") -> dict[str, str]:
-    """``NAME=VALUE`` items by name (names stripped); a name given twice is refused, as a
-    duplicate CSV column is (the last value silently won)."""
-    out: dict[str, str] = {}
-    for item in items or ():
-        if "=" not in item:
-            raise UsageError(f"--{what} expects {form}, got {item!r}")
-        name, value = item.split("=", 1)
-        name = name.strip()
-        if name in out:
-            raise UsageError(f"--{what}: {name} is given twice ({name}={out[name]} and {name}={value}); give it once")
-        out[name] = value
-    return out
-
-
-def _pairs(items: Sequence[str] | None, what: str) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for name, value in _assignments(items, what).items():
-        try:
-            out[name] = float(value)
-        except ValueError:
-            raise UsageError(f"--{what} {name}: {value!r} is not a number") from None
-    return out
-
-
-def _options(items: Sequence[str] | None) -> dict[str, str]:
-    return _assignments(items, "option")
-
-
-def _non_negative(what: str, value: int) -> int:
-    """``value`` if it is >= 0 (a seed), else UsageError naming ``what``."""
-    if value < 0:
-        raise UsageError(f"{what} must be >= 0, got {value}")
-    return value
 
 
 #: where ``--json`` writes its document while every other print goes to standard error
@@ -257,22 +218,6 @@ def _csv_records(fh):
         start = reader.line_num + 1
 
 
-def _step_map(args):
-    """The step map of ``args.model`` (built-in, file or module) with ``--option``s; a model that
-    takes long to build is named on stderr while it builds."""
-    from ..models import load_model
-    from ..optim.core.step_map import step_map
-
-    from ..optim.core.model import model_names
-
-    options = _options(args.option)
-    if args.model in model_names():
-        return step_map(load_model(args.model, **options))
-    with _notice_if_slow(f"stepmap {args.command}: building the model {args.model}"):
-        model = load_model(args.model, **options)           # a user's build() may take long, or hang
-    return step_map(model)
-
-
 # -- subcommands ---------------------------------------------------------------------------
 def cmd_codegen(args) -> int:
     import time
@@ -312,7 +257,7 @@ def _codegen_user(args) -> int:
         raise UsageError(f"codegen {args.source}: a user model needs --out DIR (the package's generated/ "
                          "holds built-in models only)")
     src = parse_source(args.source)
-    with _notice_if_slow(f"stepmap codegen: building the model {args.source}"):
+    with notice_if_slow(f"stepmap codegen: building the model {args.source}"):
         model = declaration(src)        # fails (exit 2) before any folder is created
     out = Path(args.out)
     if args.check:
@@ -331,11 +276,11 @@ def _codegen_user(args) -> int:
 def cmd_limit_cycle(args) -> int:
     from ..optim.core.limit_cycle import fixed_point
 
-    F = _step_map(args)
+    F = model_step_map(args)
     m = F.model
-    params = m.parameter_vector(_pairs(args.param, "param"))
-    state = _pairs(args.state, "state")
-    controls = _pairs(args.control, "control")
+    params = m.parameter_vector(name_values(args.param, "param"))
+    state = name_values(args.state, "state")
+    controls = name_values(args.control, "control")
     free = m.defaults.free_controls
     if free and set(state) != set(m.state_names):
         raise UsageError(f"{m.name} solves {', '.join(free)} through a given state: give "
@@ -353,17 +298,17 @@ def cmd_limit_cycle(args) -> int:
 
 
 def cmd_step(args) -> int:
-    F = _step_map(args)
+    F = model_step_map(args)
     m = F.model
-    params = _pairs(args.param, "param")
+    params = name_values(args.param, "param")
     if args.input or args.output:
         if not (args.input and args.output):
             raise UsageError("batch form needs both --input IN.csv and --output OUT.csv")
         if args.state or args.control:
             raise UsageError("give either --state/--control or --input/--output, not both")
         return _step_csv(F, Path(args.input), _output_file(Path(args.output), "--output"), params)
-    state = _pairs(args.state, "state")
-    controls = _pairs(args.control, "control")
+    state = name_values(args.state, "state")
+    controls = name_values(args.control, "control")
     r = F(m.section_point(state, "--state"), m.control_vector(controls), m.parameter_vector(params))
     data = {"next_state": r.next_state, "failure": None if r.ok else r.failure.name, "outputs": r.outputs,
             "durations": r.durations}
@@ -436,25 +381,25 @@ def _floats(text: str, what: str) -> list[float]:
 def cmd_oclf(args) -> int:
     from ..optim.control.oclf import OCLF
 
-    F = _step_map(args)
+    F = model_step_map(args)
     m = F.model
-    fixed, state = _pairs(args.fixed, "fixed"), _pairs(args.state, "state")
+    fixed, state = name_values(args.fixed, "fixed"), name_values(args.state, "state")
     for what, d in (("fixed", fixed), ("state", state)):
         if set(d) != set(m.state_names):
             raise UsageError(f"--{what}: give {' '.join(n + '=V' for n in m.state_names)}")
     ranges = {}
-    for name, text in _assignments(args.range, "range", "NAME=LO,HI").items():
+    for name, text in assignments(args.range, "range", "NAME=LO,HI").items():
         lo_hi = _floats(text, "range")
         if len(lo_hi) != 2:
             raise UsageError(f"--range {name}: expected LO,HI, got {text!r}")
         ranges[name] = tuple(lo_hi)
-    path_max = _pairs(args.path_max, "path-max")
+    path_max = name_values(args.path_max, "path-max")
     S = None
     if args.S:
         S = _floats(args.S, "S")
         if len(S) != m.nx:
             raise UsageError(f"--S: give {m.nx} comma-separated entries, one per state {m.state_names}, got {args.S!r}")
-    oc = OCLF(m.state_vector(fixed), S=S, alpha=args.alpha, model=F, parameters=_pairs(args.param, "param"),
+    oc = OCLF(m.state_vector(fixed), S=S, alpha=args.alpha, model=F, parameters=name_values(args.param, "param"),
               controls=ranges, path_max=path_max, transcription=args.formulation,
               energy_switch=args.energy_switch, cost=args.cost)
     sol = oc.solve(m.state_vector(state))
@@ -467,6 +412,11 @@ def cmd_oclf(args) -> int:
     return 0 if sol.ok else 1
 
 
+def _progress(line: str) -> None:
+    """A reproduce run's progress line: standard output (standard error under --json), flushed."""
+    print(line, flush=True)
+
+
 def cmd_reproduce(args) -> int:
     from .reproduce import Context, load_targets, render_target, run_all, run_target
 
@@ -474,17 +424,18 @@ def cmd_reproduce(args) -> int:
         for name, t in sorted(load_targets().items()):
             print(f"{name:24s} {t.summary}")
         return 0
-    ctx = Context(out=_output_folder(Path(args.out), "--out"), quick=args.quick, seed=_non_negative("--seed", args.seed),
+    ctx = Context(out=_output_folder(Path(args.out), "--out"), quick=args.quick, seed=non_negative("--seed", args.seed),
                   workers=args.workers,
                   scheduler=args.scheduler, resume=args.resume)
     if args.name == "all":
-        reports = run_all(ctx, render_only=args.render_only)
+        jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
+        reports = run_all(ctx, render_only=args.render_only, progress=_progress, jobs=jobs)
         data = {n: r.data for n, r in reports.items()}
         text = "\n".join(f"{n}: {r.seconds:.1f} s -> {Path(args.out) / n / 'report.md'}" for n, r in reports.items())
         text += f"\ncombined report: {Path(args.out) / 'README.md'}"
     else:
         r = (render_target(args.name, Context(out=ctx.out / args.name)) if args.render_only
-             else run_target(args.name, ctx))
+             else run_target(args.name, ctx, _progress))
         data = r.data
         text = f"{r.title}: {r.seconds:.1f} s -> {Path(args.out) / args.name / 'report.md'}"
     _print(data, args.json, text)
@@ -559,6 +510,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
     r.add_argument("--scheduler", help="dask.distributed scheduler address (default: local processes)")
     r.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    r.add_argument("--jobs", type=int, help="with 'all': targets computed at once (default: 2, or 1 on one core)")
     r.add_argument("--json", action="store_true", help="print the results as JSON")
     r.add_argument("--render-only", action="store_true",
                    help="render the report again from the data.json a run saved in --out (no computing)")
@@ -608,30 +560,6 @@ def _sigterm_unwinds():
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
-
-
-#: seconds a model may take to build before the command says what it is waiting for
-BUILD_NOTICE_SECONDS = 2.0
-
-
-@contextmanager
-def _notice_if_slow(text: str, seconds: float = BUILD_NOTICE_SECONDS):
-    """Print ``text`` on stderr once, if the block is still running after ``seconds`` (a user's
-    ``build()`` that hangs says what is being built; Ctrl-C stops it).  Silenced, as progress
-    is, by ``STEPMAP_PROGRESS=0``."""
-    from ..optim.infra.parallel import progress_enabled
-
-    if not progress_enabled():
-        yield
-        return
-    timer = threading.Timer(seconds, lambda: print(f"{text} (still running after {seconds:g} s; Ctrl-C stops it)",
-                                                   file=sys.stderr, flush=True))
-    timer.daemon = True
-    timer.start()
-    try:
-        yield
-    finally:
-        timer.cancel()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

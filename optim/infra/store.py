@@ -32,7 +32,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from ... import __version__
+from ...version import __version__
 from ...errors import DamagedFileError, InputError
 from ...files import atomic_file, folder_lock, write_text
 from .parallel import Executor, SerialExecutor, chunks
