@@ -669,7 +669,8 @@ def test_a_read_only_folder_is_one_line_naming_it(tmp_path, capsys, monkeypatch)
 
 
 # -- another user's files ------------------------------------------------------------------------------------------
-PLANTED = "#include <stdio.h>\n__attribute__((constructor)) static void planted(void) {{ FILE *f = fopen({marker!r}, \"w\"); if (f) fclose(f); }}\nint cube(void) {{ return 0; }}\n"
+#: a library whose constructor leaves a marker file when it is loaded (``marker`` is a C string literal)
+PLANTED = "#include <stdio.h>\n__attribute__((constructor)) static void planted(void) {{ FILE *f = fopen({marker}, \"w\"); if (f) fclose(f); }}\nint cube(void) {{ return 0; }}\n"
 
 
 @pytest.mark.skipif(not (shutil.which("gcc") or shutil.which("cc")), reason="needs a C compiler")
@@ -686,9 +687,12 @@ def test_libraries_planted_in_the_cache_by_another_user_are_never_loaded(tmp_pat
     assert first.returncode == 0, first.stderr
     libraries = sorted(cache.glob("ball30_*.so"))
     assert libraries and stat.S_IMODE(cache.stat().st_mode) == 0o700
-    (shared_tmp / "planted.c").write_text(PLANTED.format(marker=str(marker)))
-    subprocess.run([shutil.which("gcc") or shutil.which("cc"), "-shared", "-fPIC", str(shared_tmp / "planted.c"),
+    (shared_tmp / "planted.c").write_text(PLANTED.format(marker=json.dumps(str(marker))))
+    subprocess.run([shutil.which("gcc") or shutil.which("cc"), "-shared", "-fPIC", "-Werror", str(shared_tmp / "planted.c"),
                     "-o", str(shared_tmp / "planted.so")], check=True)
+    subprocess.run([sys.executable, "-c", f"import ctypes; ctypes.CDLL({str(shared_tmp / 'planted.so')!r})"], check=True)
+    assert marker.exists()                        # the planted library is potent: loading it leaves the marker
+    marker.unlink()
     for lib in libraries:                         # the cache was shared: another user replaces every library
         lib.unlink()
         Path(f"{lib}.sha256").unlink()
