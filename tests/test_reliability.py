@@ -407,6 +407,10 @@ def test_output_is_written_atomically(tmp_path, capsys, monkeypatch):
                 if len(rows) == 2:
                     raise KeyboardInterrupt("killed during the write")
                 return w.writerow(row)
+
+            def writerows(self, many):
+                for row in many:
+                    self.writerow(row)
         return Writer()
 
     monkeypatch.setattr(csv_module, "writer", dying_writer)

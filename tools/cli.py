@@ -130,7 +130,13 @@ class CsvBatch:
         """The column's values as finite floats (an empty cell takes ``default`` when given);
         UsageError naming the column and the line otherwise."""
         j = self.header.index(name)
-        out = []
+        try:                                         # the common case at C speed: every cell a finite number
+            out = list(map(float, [row[j] for row in self.rows]))
+            if all(map(math.isfinite, out)):
+                return out
+        except ValueError:
+            pass
+        out = []                                     # an empty cell with a default, or the line to name
         for row, line in zip(self.rows, self.lines):
             cell = row[j]
             if cell == "" and default is not None:
@@ -159,12 +165,12 @@ class CsvInput:
     def batches(self, size: int = CSV_BATCH_ROWS) -> Iterator[CsvBatch]:
         """The rows, ``size`` at a time (blank lines skipped); UsageError naming the line whose
         field count differs from the header's, and for a file without rows."""
-        rows, lines, n = [], [], 0
+        rows, lines, n, width = [], [], 0, len(self.header)
         for r, line in self.records:
-            if len(r) != len(self.header):
+            if len(r) != width:
                 raise UsageError(f"{self.what} {self.path}: line {line} has {len(r)} fields, the header has "
-                                 f"{len(self.header)}")
-            rows.append(tuple(c.strip() for c in r))
+                                 f"{width}")
+            rows.append(tuple(map(str.strip, r)))
             lines.append(line)
             if len(rows) == size:
                 yield CsvBatch(self.path, self.header, tuple(rows), tuple(lines))
@@ -186,7 +192,7 @@ def open_csv(path: Path, what: str = "--input") -> Iterator[CsvInput]:
         raise UsageError(f"{what} {path}: is a folder, not a CSV file")
     try:
         with path.open(newline="", encoding="utf-8-sig") as fh:
-            records = (rec for rec in _csv_records(fh) if any(c.strip() for c in rec[0]))
+            records = (rec for rec in _csv_records(fh) if "".join(rec[0]).strip())   # blank lines skipped
             first = next(records, None)
             if first is None:
                 raise UsageError(f"{what} {path}: empty file (expected a header line)")
@@ -340,12 +346,14 @@ def _step_csv(F, src: Path, dst: Path, params: dict) -> int:
         w = csv.writer(fh)
         w.writerow(list(table.header) + [f"next_{name}" for name in m.state_names] + ["failure"]
                    + list(m.output_names))
+        names = {0: ""}                                  # failure code -> its name in the file
         for batch in table.batches():
             b = F.batch(*_batch_inputs(m, batch, base))
-            for i, r in enumerate(batch.rows):
-                fail = "" if b.failure[i] == 0 else m.failure(b.failure[i]).name
-                w.writerow(list(r) + [repr(float(v)) for v in b.next_state[i]] + [fail]
-                           + [repr(float(v)) for v in b.outputs[i]])
+            for code in set(b.failure.tolist()) - names.keys():
+                names[code] = m.failure(code).name
+            w.writerows([*r, *map(repr, x), names[code], *map(repr, y)]   # repr: the shortest exact text
+                        for r, x, code, y in zip(batch.rows, b.next_state.tolist(), b.failure.tolist(),
+                                                 b.outputs.tolist()))
             n += len(batch.rows)
             failed += int((~b.ok).sum())
     print(f"{n} steps -> {dst} ({failed} failed)" + (" (replaced the previous file)" if replaced else ""))
