@@ -1,6 +1,6 @@
 """The typed, versioned META (meta.py): every generated module's META parses into the schema and
-back, a wrong, missing or unknown field or another schema version is refused naming it, and no
-numerics read META by string key."""
+back, a wrong, missing or unknown field or another schema version is refused naming it, and
+nothing under optim/ or tools/ reads META by string key."""
 
 import ast
 import copy
@@ -117,7 +117,7 @@ def test_a_generated_module_of_another_schema_version_is_refused_on_load():
 
 # -- no numerics read META by string key ------------------------------------------------------------
 #: keys that only META has (the phase schedule, events, failures): a string subscript with one of
-#: them under optim/ is a META look-up by string ("exit_failures" is also a generated function's name)
+#: them under optim/ or tools/ is a META look-up by string ("exit_failures" is also a generated function's name)
 META_ONLY_KEYS = {"phases", "events", "final_states", "transition_failures", "path_failures", "path_outputs",
                   "max_duration", "steps_per_scale", "timeout_failure", "terminal", "once", "has_reset",
                   "entry_failures", "quadratures", "section_doc", "failure_codes"}
@@ -141,8 +141,9 @@ def meta_string_reads(tree: ast.AST) -> list[tuple[int, str]]:
     return found
 
 
-def test_no_module_under_optim_reads_meta_by_string_key():
-    bad = [f"{p.relative_to(ROOT)}:{line}: {text}" for p in sorted((ROOT / "optim").rglob("*.py"))
+@pytest.mark.parametrize("package", ["optim", "tools"])
+def test_no_module_under_optim_or_tools_reads_meta_by_string_key(package):
+    bad = [f"{p.relative_to(ROOT)}:{line}: {text}" for p in sorted((ROOT / package).rglob("*.py"))
            for line, text in meta_string_reads(ast.parse(p.read_text()))]
     assert not bad, "read META by attribute (stepmap.meta): " + "; ".join(bad)
 
