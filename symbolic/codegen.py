@@ -369,10 +369,12 @@ def _write_atomic(path: Path, text: str) -> None:
 
 
 def _write_manifest(out_dir: Path, written: list[GeneratedModule]) -> None:
-    _write_atomic(out_dir / "MANIFEST.json", json.dumps(manifest(out_dir, written), indent=2, sort_keys=True) + "\n")
+    _write_atomic(out_dir / "MANIFEST.json", json.dumps(updated_manifest(out_dir, written), indent=2, sort_keys=True) + "\n")
 
 
-def manifest(out_dir: Path, written: list[GeneratedModule]) -> dict:
+def updated_manifest(out_dir: Path, written: list[GeneratedModule]) -> dict:
+    """The MANIFEST.json of ``out_dir`` with the ``written`` modules' entries replaced (read back
+    by :func:`stepmap.optim.core.model.manifest`)."""
     path = out_dir / "MANIFEST.json"
     old = json.loads(path.read_text()) if path.exists() else {"models": {}}
     entries = dict(old.get("models", {}))

@@ -66,7 +66,7 @@ class Quantity:
 
 
 @dataclass(frozen=True)
-class Failure:
+class FailureCondition:
     """A failure condition: the step fails with ``code`` where ``expr < 0``."""
 
     code: str
@@ -98,7 +98,7 @@ class Phase:
     flow: tuple[sp.Expr, ...] = ()
     quadratures: tuple[tuple[sp.Symbol, sp.Expr], ...] = ()
     events: tuple[Event, ...] = ()
-    path_failures: tuple[Failure, ...] = ()
+    path_failures: tuple[FailureCondition, ...] = ()
     path_outputs: tuple[tuple[sp.Symbol, str, sp.Expr], ...] = ()
     time_scale: sp.Expr | None = None
     max_duration: float | None = None
@@ -109,7 +109,7 @@ class Phase:
     end_state: tuple[sp.Expr, ...] = ()
     # map from this phase's end state to the next phase's start (or to the section)
     transition: tuple[sp.Expr, ...] = ()
-    transition_failures: tuple[Failure, ...] = ()
+    transition_failures: tuple[FailureCondition, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -125,9 +125,9 @@ class Model:
     section_doc: str
     constants: tuple[tuple[sp.Symbol, sp.Expr], ...]
     entry: tuple[sp.Expr, ...]
-    entry_failures: tuple[Failure, ...]
+    entry_failures: tuple[FailureCondition, ...]
     phases: tuple[Phase, ...]
-    exit_failures: tuple[Failure, ...]
+    exit_failures: tuple[FailureCondition, ...]
     quadratures: tuple[sp.Symbol, ...]
     outputs: tuple[tuple[str, sp.Expr, str], ...]
     options: tuple[tuple[str, str], ...] = ()
@@ -192,7 +192,7 @@ def canonical_text(model: Model) -> str:
         for x in qs:
             parts.append(repr((x.name, sp.srepr(x.symbol), x.default, x.units, x.bounds, x.doc)))
 
-    def f(fs: Iterable[Failure]) -> None:
+    def f(fs: Iterable[FailureCondition]) -> None:
         for x in fs:
             parts.append(repr((x.code, sp.srepr(x.expr), x.doc)))
 
@@ -237,7 +237,7 @@ class PhaseBuilder:
     flow: dict[sp.Symbol, sp.Expr] = field(default_factory=dict)
     quadratures: dict[sp.Symbol, sp.Expr] = field(default_factory=dict)
     events: list[Event] = field(default_factory=list)
-    path_failures: list[Failure] = field(default_factory=list)
+    path_failures: list[FailureCondition] = field(default_factory=list)
     path_outputs: list[tuple[sp.Symbol, str, sp.Expr]] = field(default_factory=list)
     time_scale: sp.Expr | None = None
     max_duration: float | None = None
@@ -246,7 +246,7 @@ class PhaseBuilder:
     duration: sp.Expr | None = None
     end_state: dict[sp.Symbol, sp.Expr] = field(default_factory=dict)
     transition: dict[sp.Symbol, sp.Expr] | None = None
-    transition_failures: list[Failure] = field(default_factory=list)
+    transition_failures: list[FailureCondition] = field(default_factory=list)
 
     @property
     def T(self) -> sp.Symbol:
@@ -294,7 +294,7 @@ class PhaseBuilder:
             ``"path"``: at every integration step and event of the phase; ``"end"``: on the
             phase's end state, before its transition.
         """
-        failure = Failure(code, sp.sympify(expr), doc)
+        failure = FailureCondition(code, sp.sympify(expr), doc)
         if at == "path":
             self.path_failures.append(failure)
         elif at == "end":
@@ -345,9 +345,9 @@ class ModelBuilder:
         self._section_doc = ""
         self._constants: list[tuple[sp.Symbol, sp.Expr]] = []
         self._entry: dict[sp.Symbol, sp.Expr] = {}
-        self._entry_failures: list[Failure] = []
+        self._entry_failures: list[FailureCondition] = []
         self._phases: list[PhaseBuilder] = []
-        self._exit_failures: list[Failure] = []
+        self._exit_failures: list[FailureCondition] = []
         self._quadratures: list[sp.Symbol] = []
         self._outputs: list[tuple[str, sp.Expr, str]] = []
         self._options: dict[str, str] = {}
@@ -528,7 +528,7 @@ class ModelBuilder:
             ``"entry"``: on x_k, before the step; ``"exit"``: on the next section state (the
             symbols ``<name>_k`` mean x_{k+1} there).
         """
-        failure = Failure(code, sp.sympify(expr), doc)
+        failure = FailureCondition(code, sp.sympify(expr), doc)
         if at == "entry":
             self._entry_failures.append(failure)
         elif at == "exit":
@@ -701,7 +701,7 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
                 if ph.max_duration <= 0 or ph.steps_per_scale < 1:
                     add(f"phase {ph.name} needs max_duration > 0, steps_per_scale >= 1")
             failures += list(ph.path_failures)
-            failures.append(Failure(ph.timeout_failure, sp.Integer(0)))
+            failures.append(FailureCondition(ph.timeout_failure, sp.Integer(0)))
         elif ph.kind == "closed_form":
             if ph.duration is None:
                 add(f"closed-form phase {ph.name!r} needs .solution(...)")
