@@ -6,9 +6,14 @@ Spring-mass hopper with an axial leg actuator (thesis ch. 4-6, eqs 4.10-4.12, 5.
 
 import casadi as ca
 
-FORMULATION_HASH = 'e676275500caf60dc7e86282012c3fe2b4bf3768ab5b39289741a6a9b0a90686'
+FORMULATION_HASH = '81f94320f5902b2369d3906205338a8bfe3cf35250031c8396d1e84b58de97ae'
 
 META = {'constants': [],
+ 'control_switch': {'doc': 'apex total energy TE (4.4.1): foot placement only trades kinetic for '
+                           'potential energy, P^b only removes energy and P^t only adds it, so '
+                           "above the cycle's TE only P^b acts, below only P^t (4.4.3.3, Fig. 19)",
+                    'off_above': ['Pt'],
+                    'off_below': ['Pb']},
  'controls': [{'bounds': [-1.5, 1.5],
                'default': 0.3,
                'doc': 'leg angle from the vertical at touchdown (foot ahead for > 0)',
@@ -39,7 +44,7 @@ META = {'constants': [],
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
  'failure_codes': [],
- 'formulation_hash': 'e676275500caf60dc7e86282012c3fe2b4bf3768ab5b39289741a6a9b0a90686',
+ 'formulation_hash': '81f94320f5902b2369d3906205338a8bfe3cf35250031c8396d1e84b58de97ae',
  'name': 'hopper',
  'options': {'switch': 'ydot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (J)', 'name': 'E_k'},
@@ -527,6 +532,22 @@ def _outputs():
                        ['x', 'u', 'p', 'c', 'z_fall', 'z_stance', 'z_rise', 'T', 'q', 'track'], ['y'])
 
 
+def _switch_measure():
+    "the control switch's measure of the section state"
+    x = ca.SX.sym('x', 2)
+    v0 = x[0]  # xdot_k
+    v1 = x[1]  # y_k
+    p = ca.SX.sym('p', 6)
+    v2 = p[0]  # m
+    v3 = p[1]  # l0
+    v4 = p[2]  # k
+    v5 = p[3]  # g
+    v6 = p[4]  # c_v
+    v7 = p[5]  # eps
+    return ca.Function('switch_measure', [x, p], [ca.SX(ca.vertcat(v5*v2*v1 + v2*v0**2/2))],
+                       ['x', 'p'], ['measure'])
+
+
 def _fall_state_at():
     'state of fall at time t'
     z = ca.SX.sym('z', 4)
@@ -672,6 +693,7 @@ def build():
         'rise_transition': _rise_transition(),
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
+        'switch_measure': _switch_measure(),
         'fall_state_at': _fall_state_at(),
         'rise_state_at': _rise_state_at(),
         'fall_points': _fall_points(),

@@ -6,9 +6,13 @@ Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.
 
 import casadi as ca
 
-FORMULATION_HASH = '8edff3a4aee9b63c854440412ebb9fb8925ea6fca78e98e2b97fbcf6d5f19ed2'
+FORMULATION_HASH = '282972e4c1db587dd927bda57aabaaf753050c395b6f2afc412d77d0c94982fb'
 
 META = {'constants': [],
+ 'control_switch': {'doc': "apex total energy TE per m g l0 (as the hopper's, 4.4.1): above the "
+                           "cycle's TE only P^b acts, below only P^t (Fig. 19)",
+                    'off_above': ['Pt'],
+                    'off_below': ['Pb']},
  'controls': [{'bounds': [-1.5, 1.5],
                'default': 0.3,
                'doc': 'leg angle from the vertical at touchdown',
@@ -35,7 +39,7 @@ META = {'constants': [],
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
  'failure_codes': [],
- 'formulation_hash': '8edff3a4aee9b63c854440412ebb9fb8925ea6fca78e98e2b97fbcf6d5f19ed2',
+ 'formulation_hash': '282972e4c1db587dd927bda57aabaaf753050c395b6f2afc412d77d0c94982fb',
  'name': 'hopper_nondim',
  'options': {'switch': 'ydot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (m g l0)', 'name': 'E_k'},
@@ -441,6 +445,18 @@ def _outputs():
                        ['x', 'u', 'p', 'c', 'z_fall', 'z_stance', 'z_rise', 'T', 'q', 'track'], ['y'])
 
 
+def _switch_measure():
+    "the control switch's measure of the section state"
+    x = ca.SX.sym('x', 2)
+    v0 = x[0]  # xdot_k
+    v1 = x[1]  # y_k
+    p = ca.SX.sym('p', 2)
+    v2 = p[0]  # beta
+    v3 = p[1]  # eps
+    return ca.Function('switch_measure', [x, p], [ca.SX(ca.vertcat(v0**2/2 + v1))],
+                       ['x', 'p'], ['measure'])
+
+
 def _fall_state_at():
     'state of fall at time t'
     z = ca.SX.sym('z', 4)
@@ -566,6 +582,7 @@ def build():
         'rise_transition': _rise_transition(),
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
+        'switch_measure': _switch_measure(),
         'fall_state_at': _fall_state_at(),
         'rise_state_at': _rise_state_at(),
         'fall_points': _fall_points(),

@@ -8,7 +8,7 @@ layer          what                                                             
                step map, multiple shooting of a step, limit cycles, Lyapunov        5.2, 6.2
                functions, independent scipy references
 ``learning``   step datasets, polynomial surrogates, success classifier, MLPs       4.4.3.3, 7.3-7.4
-``control``    OCLF, energy switching, tabulation, fitted policies, policies over   2.4, 3.3, 4.3-4.4,
+``control``    OCLF, control switches, tabulation, fitted policies, policies over   2.4, 3.3, 4.3-4.4,
                fixed points, walker controllers, the peer comparison                6.5-6.6
 ``agility``    ROA estimates, the cycle library, funnels, RRT and RRT*               5.4, 6.5.2
 ``planning``   terrain costs, planning models, stepping-stone MPC                    7.3-7.4
@@ -37,6 +37,7 @@ _ENTRY_POINTS = {
     "LimitCycle": "core.limit_cycle",
     "continuation": "core.limit_cycle",
     "Continuation": "core.limit_cycle",
+    "CycleFamily": "core.limit_cycle",
     "QuadraticLyapunov": "core.lyapunov",
     "transcribe": "core.shooting",
     "trajectory": "core.trajectory",
@@ -49,13 +50,16 @@ _ENTRY_POINTS = {
     "Layout": "infra.layout",
     # learning
     "step_dataset": "learning.dataset",
+    "dataset_grid": "learning.dataset",
+    "save_surrogate": "learning.surrogate_file",
+    "load_surrogate": "learning.surrogate_file",
     "fit_step_surrogate": "learning.surrogate",
     "fit_planning_surrogate": "learning.surrogate",
     "fit_success_classifier": "learning.feasibility",
     "train_mlp": "learning.neural",
     # control
     "OCLF": "control.oclf",
-    "EnergySwitch": "control.energy_switch",
+    "ControlSwitch": "control.switch",
     "OCLFProblem": "control.oclf",
     "SingleShooting": "control.oclf",
     "MultipleShooting": "control.oclf",

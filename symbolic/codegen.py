@@ -17,9 +17,11 @@ function                    inputs                                          outp
 ``<phase>_transition``      z, t, c, u, p                                   z_next, fail
 ``exit_failures``           x, u, p, c                                      fail
 ``outputs``                 x, u, p, c, z_<phase>..., T, q, track           y
+``switch_measure``          x, p                                            measure
 ==========================  ==============================================  ====================
 
-and the functions that show the motion within a step (``<phase>_state_at``, ``<phase>_points``,
+(``switch_measure`` only for a model that declares a switch, ``ModelBuilder.control_switch``) and the
+functions that show the motion within a step (``<phase>_state_at``, ``<phase>_points``,
 :mod:`stepmap.symbolic.drawing`).
 
 ``fail`` entries are failure conditions (a negative value fails with the code listed in META);
@@ -113,6 +115,9 @@ def function_specs(model: Model) -> list[FunctionSpec]:
     ends = tuple((f"z_{ph.name}", syms) for ph, syms in model.final_states())
     specs.append(FunctionSpec("outputs", (X, U, P, C) + ends + (("T", durations), ("q", quads), ("track", track)),
                               (("y", tuple(e for _, e, _ in model.outputs)),), "step outputs"))
+    if model.control_switch is not None:
+        specs.append(FunctionSpec("switch_measure", (X, P), (("measure", (model.control_switch.measure,)),),
+                                  "the control switch's measure of the section state"))
     return specs + motion_specs(model)
 
 
@@ -155,7 +160,13 @@ def metadata(model: Model) -> dict:
         "exit_failures": [f.code for f in model.exit_failures],
         "phases": phases,
         "drawing": drawing_meta(model),
+        **({} if model.control_switch is None else {"control_switch": _switch_meta(model)}),
     }
+
+
+def _switch_meta(model: Model) -> dict:
+    sw = model.control_switch
+    return {"off_above": list(sw.off_above), "off_below": list(sw.off_below), "doc": sw.doc}
 
 
 def _plain(value):

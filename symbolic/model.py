@@ -26,6 +26,9 @@ A step is a fixed schedule of phases between two crossings of the Poincare secti
 * Numerical defaults for the optimisation layer (control ranges, path bounds, the default OCLF
   cost and S, the controls a fixed point frees) are declared with :meth:`ModelBuilder.defaults`;
   generic code reads them from the generated META instead of knowing any model.
+* A control switch (:meth:`ModelBuilder.control_switch`): a measure of the section state and the controls
+  held at 0 above and below the measure of the fixed point steered to (the hopper's total energy:
+  only braking above the cycle's, only thrust below, thesis Fig. 19).
 
 Symbols: section states are ``<name>_k``; phase states, controls, parameters, step constants,
 quadratures and durations ``T_<phase>`` use their own names.  ``t`` is the time since the start
@@ -72,6 +75,18 @@ class Failure:
 
     code: str
     expr: sp.Expr
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Switch:
+    """A control switch around a fixed point x* (:meth:`ModelBuilder.control_switch`): where
+    ``measure(x) > measure(x*)`` the controls ``off_above`` are 0, where it is below the controls
+    ``off_below``, and at the tie both."""
+
+    measure: sp.Expr
+    off_above: tuple[str, ...]
+    off_below: tuple[str, ...]
     doc: str = ""
 
 
@@ -142,6 +157,8 @@ class Model:
     defaults: tuple[tuple[str, object], ...] = ()
     #: how the model draws itself (:mod:`stepmap.symbolic.drawing`); not in the formulation hash
     drawing: "Drawing | None" = None
+    #: the control switch (:meth:`ModelBuilder.control_switch`), None without one
+    control_switch: Switch | None = None
 
     # -- names ---------------------------------------------------------------------------
     @property
@@ -188,6 +205,9 @@ def canonical_text(model: Model) -> str:
     parts: list[str] = [model.name, model.doc, model.thesis, repr(model.options)]
     if model.failure_codes or model.defaults:       # absent from the text of models without them
         parts += [repr(model.failure_codes), repr(model.defaults)]
+    if model.control_switch is not None:            # likewise
+        sw = model.control_switch
+        parts.append(repr((sp.srepr(sw.measure), sw.off_above, sw.off_below, sw.doc)))
 
     def q(qs: Iterable[Quantity]) -> None:
         for x in qs:
@@ -359,6 +379,7 @@ class ModelBuilder:
         self._failure_codes: dict[str, str] = {}
         self._defaults: dict[str, object] = {}
         self._drawing: dict | None = None
+        self._switch: Switch | None = None
         self._problems: list[str] = []        # declaration mistakes found before freeze
 
     # -- quantities ----------------------------------------------------------------------
@@ -455,6 +476,35 @@ class ModelBuilder:
                  "free_controls": None if free_controls is None else tuple(free_controls)}
         self._defaults.update({k: v for k, v in given.items() if v is not None})
 
+    def control_switch(self, measure: sp.Expr, *, off_above: Iterable[str] = (), off_below: Iterable[str] = (),
+               doc: str = "") -> None:
+        """A control switch around the fixed point an optimiser steers to (thesis 4.4.3, Fig. 19).
+
+        Where the start state's ``measure`` is above the fixed point's the controls ``off_above``
+        are held at 0, where it is below the controls ``off_below``, and at the tie both.  Generic
+        code reads it from META (an OCLF problem with ``control_switch=True``, the policies fitted to its
+        tabulation, the cycle library's funnels).
+
+        Parameters
+        ----------
+        measure : sympy expression
+            A function of the section states ``<name>_k`` and the parameters (the hopper: the apex
+            total energy m xdot^2 / 2 + m g y).
+        off_above, off_below : iterable of str
+            Controls held at 0 above and below the fixed point's measure (the hopper: the thrust
+            ``Pt`` above, the braking force ``Pb`` below); disjoint, 0 within their bounds.
+        doc : str
+            What the measure is and why the switch holds.
+
+        Examples
+        --------
+        >>> b.control_switch(m * xdot_k**2 / 2 + m * g * y_k, off_above=("Pt",), off_below=("Pb",),
+        ...          doc="apex total energy: brake above the cycle's, push below")   # doctest: +SKIP
+        """
+        if self._switch is not None:
+            self._problems.append("control switch declared twice (one per model)")
+        self._switch = Switch(sp.sympify(measure), tuple(off_above), tuple(off_below), doc)
+
     # -- schedule ------------------------------------------------------------------------
     def enter(self, start: Mapping[sp.Symbol, sp.Expr]) -> None:
         """Map the section state to the first phase's start state."""
@@ -542,7 +592,8 @@ class ModelBuilder:
             entry_failures=tuple(self._entry_failures), phases=tuple(phases),
             exit_failures=tuple(self._exit_failures), quadratures=tuple(self._quadratures),
             outputs=tuple(self._outputs), options=tuple(sorted(self._options.items())),
-            failure_codes=tuple(self._failure_codes.items()), defaults=tuple(sorted(self._defaults.items())))
+            failure_codes=tuple(self._failure_codes.items()), defaults=tuple(sorted(self._defaults.items())),
+            control_switch=self._switch)
         validate(model, self, problems)
         return self._with_drawing(model)
 
@@ -679,6 +730,7 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
     for name, e, _ in model.outputs:
         scope(f"output {name}", e, out_scope)
     _validate_defaults(model, {str(s) for s in path}, add)
+    _validate_switch(model, add)
     if len(found) == 1:
         raise ModelError(f"{model.name}: {found[0]}")
     if found:
@@ -710,6 +762,34 @@ def _validate_defaults(model: Model, path_outputs: set[str], add) -> None:
         if set(S) != set(model.section_names) or not all(v > 0 for v in S.values()):
             add(f"defaults S needs one positive entry per section state {model.section_names}, got {S}")
     names("free_controls", d.get("free_controls", ()), model.control_names)
+
+
+def _validate_switch(model: Model, add) -> None:
+    """The switch's measure depends on the section state (and parameters only); its controls
+    exist, are disjoint and may be 0 (each problem passed to ``add``)."""
+    sw = model.control_switch
+    if sw is None:
+        return
+    section = {q.symbol for q in model.section}
+    extra = _free(sw.measure) - section - {q.symbol for q in model.parameters}
+    if extra:
+        add(f"control switch measure uses {sorted(map(str, extra))}; it may use the section states "
+            f"{[str(q.symbol) for q in model.section]} and parameters only")
+    if not _free(sw.measure) & section:
+        add("control switch measure must depend on the section state")
+    named = sw.off_above + sw.off_below
+    bad = sorted(set(named) - set(model.control_names))
+    if bad:
+        add(f"control switch names {bad}; controls: {list(model.control_names)}")
+    if not named:
+        add("control switch holds no control at 0 (give off_above and/or off_below)")
+    both = sorted(set(sw.off_above) & set(sw.off_below))
+    if both:
+        add(f"control switch holds {both} at 0 both above and below (use the control's bounds instead)")
+    for q in model.controls:
+        lo, hi = q.bounds
+        if q.name in named and ((lo is not None and lo > 0) or (hi is not None and hi < 0)):
+            add(f"control switch holds {q.name} at 0, outside its bounds {q.bounds}")
 
 
 def _scope(model: Model, what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> None:

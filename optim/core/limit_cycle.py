@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -389,6 +390,98 @@ def floquet_multipliers(model: StepMap | str, state, controls=None, parameters=N
 
 
 # -- families of cycles ---------------------------------------------------------------------------
+def _pairs(values) -> tuple[tuple[str, float], ...]:
+    return tuple(sorted((str(k), float(v)) for k, v in dict(values or {}).items()))
+
+
+@dataclass(frozen=True)
+class CycleFamily:
+    """The limit cycles through chosen section states: the state held, the controls ``free``
+    solved, the other controls held at ``controls`` (the hopper's: through every apex state,
+    theta free, Pb = Pt = 0, eq 5.2).  Frozen, hashable and picklable: a cycle library and a policy
+    over fixed points keep one, and :meth:`through` solves each state once per process.
+
+    Parameters
+    ----------
+    model : str
+        The model's :attr:`~stepmap.optim.core.model.GeneratedModel.reference` (a built-in name
+        or a generated file); :meth:`of` takes any model.
+    free : tuple of str
+        The controls solved, at least one.
+    controls : tuple of (str, float)
+        The held controls by name (the others at the model's defaults).
+    parameters : tuple of (str, float)
+        Parameters by name (the others at the model's defaults).
+
+    Examples
+    --------
+    >>> fam = CycleFamily.of("hopper")                        # theta free, the model's declaration
+    >>> round(fam.through([5.0, 1.3]).controls["theta"], 4)
+    0.3465
+    """
+
+    model: str
+    free: tuple[str, ...]
+    controls: tuple[tuple[str, float], ...] = ()
+    parameters: tuple[tuple[str, float], ...] = ()
+
+    @classmethod
+    def of(cls, model, free: Sequence[str] | None = None, controls: Mapping[str, float] | None = None,
+           parameters: Mapping[str, float] | None = None) -> "CycleFamily":
+        """The family of ``model`` (any model :func:`step_map` takes); ``free`` defaults to the
+        model's declared free controls; names are checked.
+
+        Parameters
+        ----------
+        model : str, GeneratedModel or StepMap
+            The model.
+        free : sequence of str, optional
+            The controls solved (default: the model's ``defaults.free_controls``).
+        controls, parameters : mapping, optional
+            Held controls and parameters by name.
+
+        Returns
+        -------
+        CycleFamily
+
+        Raises
+        ------
+        InputError
+            No free control (declared or given), unknown names.
+        """
+        m = step_map(model).model
+        names = tuple(default_free(m) if free is None else free)
+        if not names or names == ("state",):
+            raise InputError(f"free: the cycles through chosen states of {m.name} need free controls "
+                             f"(one of {m.control_names}); the model declares none (defaults free_controls)")
+        unknown = sorted(set(names) - set(m.control_names))
+        if unknown:
+            raise InputError(f"free: unknown control(s) {unknown}; controls: {m.control_names}")
+        m.control_vector(dict(controls or {}))
+        m.parameter_vector(dict(parameters or {}))
+        return cls(m.reference, names, _pairs(controls), _pairs(parameters))
+
+    def through(self, state) -> LimitCycle:
+        """The cycle through section state ``state`` (solved once per process; ``ok`` False when
+        there is none).
+
+        Parameters
+        ----------
+        state : sequence of float
+            The section state held.
+
+        Returns
+        -------
+        LimitCycle
+        """
+        return _through(self, tuple(float(v) for v in np.ravel(state)))
+
+
+@lru_cache(maxsize=None)
+def _through(family: CycleFamily, state: tuple[float, ...]) -> LimitCycle:
+    return fixed_point(family.model, list(state), dict(family.controls), dict(family.parameters), free=family.free)
+
+
 @dataclass(frozen=True)
 class Continuation:
     """A family of cycles followed in one parameter or control (see :func:`continuation`).
@@ -547,5 +640,5 @@ def _fold_between(a: LimitCycle, b: LimitCycle) -> str:
     return ""
 
 
-__all__ = ["Continuation", "FORMULATIONS", "LimitCycle", "continuation", "default_free", "fixed_point",
+__all__ = ["Continuation", "CycleFamily", "FORMULATIONS", "LimitCycle", "continuation", "default_free", "fixed_point",
            "floquet_multipliers"]

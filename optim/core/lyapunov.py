@@ -21,6 +21,16 @@ def check_alpha(alpha: float, name: str = "alpha") -> float:
     return a
 
 
+def sphere_directions(d: int, n: int) -> np.ndarray:
+    """n quasi-uniform unit vectors in d >= 3 dimensions (deterministic): the points 1..n of the
+    unscrambled Halton sequence through the normal quantile function, normalised."""
+    from scipy.special import ndtri
+    from scipy.stats import qmc
+
+    g = ndtri(qmc.Halton(d, scramble=False).random(n + 1)[1:])
+    return g / np.linalg.norm(g, axis=1, keepdims=True)
+
+
 @dataclass(frozen=True)
 class QuadraticLyapunov:
     """The quadratic Lyapunov function V(x) = (x - x_star)' S (x - x_star) (eqs 2.15, 4.3, 6.3).
@@ -91,8 +101,10 @@ class QuadraticLyapunov:
         ndarray, shape (n, d)
             On a 2-D section the ellipse at angles 0, 2 pi / (n - 1), ...; on a 1-D section the
             level set is the two points x* +- sqrt(c / S), and the angles pick the one on the side of
-            cos(angle) (so both appear for n >= 3).  Sections of 3 or more dimensions have no
-            equally spaced angles: ValueError (use :meth:`sample_inside` or pass states).
+            cos(angle) (so both appear for n >= 3).  A section of 3 or more dimensions has no
+            equally spaced angles: there the n directions are quasi-uniform on the sphere (the
+            points 1..n of the unscrambled Halton sequence, mapped through the normal quantile
+            function and normalised), the same n directions on every level.
         """
         if c < 0:
             raise InputError(f"level c must be >= 0, got {c}")
@@ -105,8 +117,7 @@ class QuadraticLyapunov:
         elif self.x_star.size == 1:
             directions = np.where(np.cos(ang) >= 0, 1.0, -1.0)[:, None]
         else:
-            raise InputError(f"level_set: a {self.x_star.size}-D section has no equally spaced angles (1-D and "
-                             "2-D only); sample it with sample_inside or pass the start states")
+            directions = sphere_directions(self.x_star.size, n)
         return self.x_star + np.sqrt(c) * directions @ L.T
 
     def sample_inside(self, n: int, rng: np.random.Generator, c: float = 1.0) -> np.ndarray:

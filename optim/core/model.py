@@ -94,6 +94,26 @@ class ModelDefaults:
 
 
 @dataclass(frozen=True)
+class DeclaredSwitch:
+    """A model's control switch as it declares it (``ModelBuilder.control_switch``, read from META):
+    around a fixed point x*, where the generated ``switch_measure(x, p)`` is above its value at
+    x* the controls ``off_above`` are 0, below it the controls ``off_below``, at the tie both
+    (:class:`~stepmap.optim.control.switch.ControlSwitch` evaluates it).
+
+    Attributes
+    ----------
+    off_above, off_below : tuple of str
+        Controls held at 0 above and below the fixed point's measure.
+    doc : str
+        What the measure is.
+    """
+
+    off_above: tuple[str, ...]
+    off_below: tuple[str, ...]
+    doc: str
+
+
+@dataclass(frozen=True)
 class GeneratedModel:
     """A generated model: metadata plus its CasADi functions (``functions[name]``).
 
@@ -168,11 +188,33 @@ class GeneratedModel:
                              free_controls=tuple(d.get("free_controls", ())))
 
     @cached_property
+    def control_switch(self) -> DeclaredSwitch | None:
+        """The control switch the model declares (its measure is the generated function
+        ``switch_measure``), or None."""
+        d = self.meta.get("control_switch")
+        if d is None:
+            return None
+        return DeclaredSwitch(tuple(d["off_above"]), tuple(d["off_below"]), d.get("doc", ""))
+
+    @cached_property
     def failure_names(self) -> dict[int, str]:
         """Code -> name of every failure a step of this model can report (built-in and declared)."""
         names = {int(f): f.name for f in Failure}
         names.update({int(c["code"]): c["name"] for c in self.meta.get("failure_codes", ())})
         return names
+
+    @cached_property
+    def declared_failures(self) -> tuple[str, ...]:
+        """The names of every failure a step of this model can end with, in the order of the step
+        (entry, each phase's path, time limit and end, exit), then ``NON_FINITE_INPUT``."""
+        names = list(self.meta.get("entry_failures", ()))
+        for ph in self.meta["phases"]:
+            names += ph.get("path_failures", [])
+            if ph["kind"] == "numeric":
+                names.append(ph["timeout_failure"])
+            names += ph.get("transition_failures", [])
+        names += list(self.meta.get("exit_failures", ())) + [Failure.NON_FINITE_INPUT.name]
+        return tuple(dict.fromkeys(n for n in names if n != Failure.NONE.name))
 
     def failure(self, code: int) -> "Failure | ModelFailure":
         """The failure with integer ``code``: a built-in :class:`Failure` or a :class:`ModelFailure`."""

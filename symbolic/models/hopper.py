@@ -85,6 +85,10 @@ def build(switch: str = "ydot") -> Model:
                         {"energy": "J", "length": "m", "time": "s", "force": "N"})
     # ch. 5-6: theta in [0, 0.6], forces up to 3000 N, the leg force capped at 10 kN; MCOT; S =
     # diag(1, 1/0.3^2) (6.5.1); the fixed point through a chosen apex solves theta (5.4.1)
+    b.control_switch(m * xdot_k**2 / 2 + m * g * y_k, off_above=("Pt",), off_below=("Pb",),
+             doc="apex total energy TE (4.4.1): foot placement only trades kinetic for potential energy, P^b "
+                 "only removes energy and P^t only adds it, so above the cycle's TE only P^b acts, below only "
+                 "P^t (4.4.3.3, Fig. 19)")
     b.defaults(control_ranges={"theta": (0.0, 0.6), "Pb": (0.0, 3000.0), "Pt": (0.0, 3000.0)},
                path_bounds={"F_max": 10000.0}, cost="mcot", S={"xdot": 1.0, "y": 1 / 0.09},
                free_controls=("theta",))

@@ -73,5 +73,8 @@ def build(switch: str = "ydot") -> Model:
     flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, 1,
                         {"energy": "m g l0", "length": "l0", "time": "sqrt(l0/g)", "force": "m g"})
     # ch. 7: the fixed point through a chosen apex solves theta (as for the hopper, 5.4.1); MCOT
+    b.control_switch(xdot_k**2 / 2 + y_k, off_above=("Pt",), off_below=("Pb",),
+             doc="apex total energy TE per m g l0 (as the hopper's, 4.4.1): above the cycle's TE only P^b "
+                 "acts, below only P^t (Fig. 19)")
     b.defaults(cost="mcot", free_controls=("theta",))
     return b.freeze()
