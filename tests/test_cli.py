@@ -87,20 +87,20 @@ def test_step_csv_missing_column(tmp_path, capsys):
 
 
 def test_oclf_json(capsys):
-    """`stepmap oclf --json` keys: controls, next_state, V, V_next, mcot, status."""
+    """`stepmap oclf --json` keys: controls, next_state, V, V_next, cost, status."""
     code, out, _ = run(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48",
                        "--alpha", "0.9", "--S", "1,11.1", "--path-max", "F_max=9000", "--json")
     data = json.loads(out)
     assert code == 0 and data["status"] == "solved"
-    assert {"controls", "next_state", "V", "V_next", "mcot", "status"} <= set(data)
+    assert {"controls", "next_state", "V", "V_next", "cost", "status"} <= set(data)
     assert set(data["controls"]) == {"theta", "Pb", "Pt"} and set(data["next_state"]) == {"xdot", "y"}
     assert data["V_next"] <= 0.1 * data["V"] + 1e-9
 
 
-def test_oclf_energy_switch(capsys):
-    """--energy-switch: a start state below the cycle's energy (thesis Fig. 19) is pushed, never braked."""
+def test_oclf_control_switch(capsys):
+    """--control-switch: the hopper's declared switch; a start state below the cycle's energy (thesis Fig. 19) is pushed, never braked."""
     code, out, _ = run(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48",
-                       "--S", "1,11.1", "--energy-switch", "--json")
+                       "--S", "1,11.1", "--control-switch", "--json")
     data = json.loads(out)
     assert code == 0 and data["status"] == "solved"
     assert data["controls"]["Pb"] == 0.0 and data["controls"]["Pt"] > 0.0

@@ -28,4 +28,4 @@ def test_reproduce_hopper_policy_quick(tmp_path, renders_from_data):
               "fig24_lyapunov.png", "ukf_sensor.png", "policy_quadratic.c", "table-structured.csv"):
         assert (out / f).stat().st_size > 500, f
     tab = Tabulation.load(out / "table-structured")
-    assert len(tab) == 105 and np.all(tab["Pt"][tab["TE_side"] > 0] == 0) and np.all(tab["Pb"][tab["TE_side"] < 0] == 0)
+    assert len(tab) == 105 and np.all(tab["Pt"][tab["switch_side"] > 0] == 0) and np.all(tab["Pb"][tab["switch_side"] < 0] == 0)

@@ -28,7 +28,7 @@ def _holds(oc: OCLF, sol: OCLFSolution, tol: float = 1e-9) -> None:
     assert r.ok
     V, Vn = oc.V(x), oc.V(r.next_vector)
     assert Vn <= 0.1 * V + tol
-    assert sol.V_next == pytest.approx(Vn, abs=1e-15) and sol.mcot == pytest.approx(r.outputs["mcot"])
+    assert sol.V_next == pytest.approx(Vn, abs=1e-15) and sol.cost == pytest.approx(r.outputs["mcot"])
     assert np.all(u >= oc.lower - 1e-9) and np.all(u <= oc.upper + 1e-9)
     assert r.outputs["F_max"] <= oc.bounds.path_max["F_max"] * (1 + 1e-9)
     ref = reference.hopper_step(*x, *u)
@@ -66,7 +66,7 @@ def test_warm_start_reaches_the_same_solution(oc):
     b = oc.solve([4.6, 1.45], warm=a)
     c = oc.solve([4.6, 1.45], warm={"theta": 0.3, "Pb": 100.0, "Pt": 100.0})
     assert a.ok and b.ok and c.ok
-    assert b.mcot == pytest.approx(a.mcot, abs=1e-7) and c.mcot == pytest.approx(a.mcot, abs=1e-6)
+    assert b.cost == pytest.approx(a.cost, abs=1e-7) and c.cost == pytest.approx(a.cost, abs=1e-6)
     assert b.iterations <= a.iterations
 
 
@@ -90,7 +90,7 @@ def test_leg_force_bound_is_enforced_along_the_step(oc):
     sol = capped.solve([5.6, 1.45], warm=free)
     assert sol.ok, sol.message
     assert sol.outputs["F_max"] <= bound * (1 + 1e-9)
-    assert sol.mcot >= free.mcot - 1e-9
+    assert sol.cost >= free.cost - 1e-9
     _holds(capped, sol)
 
 
@@ -99,7 +99,7 @@ def test_multiple_shooting_agrees_with_single_shooting(oc):
     for x in ([4.5, 1.4], [5.5, 1.2]):
         a, b = oc.solve(x), ms.solve(x)
         assert a.ok and b.ok, b.message
-        assert b.mcot == pytest.approx(a.mcot, abs=1e-5)
+        assert b.cost == pytest.approx(a.cost, abs=1e-5)
         _holds(ms, b)
 
 
@@ -131,10 +131,10 @@ def test_a_state_that_cannot_step_is_a_failure_not_an_exception(oc):
     assert np.isnan(sol.V_next) or not sol.V_next <= 0.1 * sol.V
 
 
-def test_energy_switch_uses_one_force_by_the_start_state_energy():
+def test_control_switch_uses_one_force_by_the_start_state_energy():
     """Thesis 4.4.2 / Fig. 19 (and every solved row of data/peer): Pb > 0 only where
     TE = 0.5 m xdot^2 + m g y exceeds the fixed point's TE0, Pt > 0 only below; both 0 at x*."""
-    sw = OCLF([5.0, 1.3], S=S0, alpha=0.9, energy_switch=True, model="hopper")
+    sw = OCLF([5.0, 1.3], S=S0, alpha=0.9, control_switch=True, model="hopper")
     TE = lambda x: 0.5 * 80.0 * x[0] ** 2 + 80.0 * 10.0 * x[1]
     TE0 = TE([5.0, 1.3])
     for x in ([5.6, 1.35], [4.4, 1.25], [4.2, 1.48], [5.0, 1.3]):
@@ -153,9 +153,9 @@ def test_energy_switch_uses_one_force_by_the_start_state_energy():
     assert np.array_equal(OCLF([5.0, 1.3], S=S0, model="hopper").control_bounds([5.6, 1.35])[1], sw.upper)
 
 
-def test_energy_switch_is_refused_for_models_without_the_forces():
-    with pytest.raises(ValueError, match="energy_switch"):
-        OCLF([-0.06, -0.05, -0.34], S=[1.0, 1.0, 1.0], model="simplest_walker", energy_switch=True, u_star=[-0.4],
+def test_control_switch_is_refused_for_models_that_declare_none():
+    with pytest.raises(ValueError, match="control_switch"):
+        OCLF([-0.06, -0.05, -0.34], S=[1.0, 1.0, 1.0], model="simplest_walker", control_switch=True, u_star=[-0.4],
              cost="step_length")
 
 
@@ -167,9 +167,9 @@ def test_the_problem_is_one_frozen_picklable_description(oc):
     prob = OCLFProblem("hopper", S=np.diag(S0), alpha=0.9)
     assert pickle.loads(pickle.dumps(prob)) == prob
     assert hash(prob) == hash(OCLFProblem("hopper", S=(1.0, 11.1), alpha=0.9)) and prob.S == (1.0, 11.1)
-    assert prob.cost == "mcot" and prob.energy_switch is False          # the model's declared cost
+    assert prob.cost == "mcot" and prob.control_switch is False          # the model's declared cost
     a, b = prob.solver([5.0, 1.3]).solve([4.6, 1.45]), oc.solve([4.6, 1.45])
-    assert a.status is Status.SOLVED and a.controls == b.controls and a.mcot == b.mcot
+    assert a.status is Status.SOLVED and a.controls == b.controls and a.cost == b.cost
     assert a.as_json()["status"] == "solved"
 
 

@@ -35,11 +35,11 @@ def test_peer_subset():
     assert s["rows_compared"] == 7 * 5 * 5
 
 
-def test_peer_subset_with_the_energy_switch():
+def test_peer_subset_with_the_control_switch():
     """The same criteria with the energy-switched structure of thesis Fig. 19 (which every solved
     peer row follows): Pb only above the cycle's total energy, Pt only below."""
     table = load_peer()
-    cmp = compare_with_peer(table, quick_rows(table, stride=5), energy_switch=True)
+    cmp = compare_with_peer(table, quick_rows(table, stride=5), control_switch=True)
     _check(cmp)
     TE = lambda X: 0.5 * 80.0 * X[:, 0] ** 2 + 800.0 * X[:, 1]
     d = TE(cmp.peer.state) - TE(cmp.peer.fixed)
@@ -52,8 +52,8 @@ def test_peer_subset_with_the_energy_switch():
 
 
 @pytest.mark.slow
-def test_peer_all_rows_with_the_energy_switch():
-    s = _check(compare_with_peer(energy_switch=True))
+def test_peer_all_rows_with_the_control_switch():
+    s = _check(compare_with_peer(control_switch=True))
     assert s["rows_compared"] == 735
 
 

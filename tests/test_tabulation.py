@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from stepmap.optim.control import tabulation
-from stepmap.optim.control.energy_switch import EnergySwitch
+from stepmap.optim.control.switch import ControlSwitch
 from stepmap.optim.core.lyapunov import QuadraticLyapunov
 from stepmap.optim.control.peer import PEER_S, load_peer
 from stepmap.optim.core.step_map import step_map
@@ -14,7 +14,7 @@ from stepmap.optim.control.oclf import OCLFProblem
 from stepmap.optim.control.tabulation import (TIMING_COLUMNS, Samples, Tabulation, level_set_samples,
                                       tabulate)
 
-SPEC = OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.9, energy_switch=True)                  # thesis 4.4.1
+SPEC = OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.9, control_switch=True)                  # thesis 4.4.1
 
 
 def _small(fixed=((5.0, 1.3),), levels=(0.0, 0.5, 1.0), points=6, S=SPEC.S):
@@ -59,10 +59,12 @@ def test_every_solved_row_meets_the_oclf_condition_on_the_exact_map(small_table)
     assert np.all(ly(b.next_state) <= 0.1 * ly(t.states[ok]) + 1e-9)
     np.testing.assert_allclose(b.next_state, t.next_states[ok], rtol=0, atol=1e-12)
     # the energy-switched structure (default for tabulation) and the bounds
-    sw = EnergySwitch.for_model(step_map("hopper").model, [5.0, 1.3], step_map("hopper").model.parameter_vector())
+    sw = ControlSwitch.for_model(step_map("hopper").model, [5.0, 1.3], step_map("hopper").model.parameter_vector())
     U = t.controls[ok]
     allowed = sw.allowed(t.states[ok])
-    assert np.all(U[~allowed[:, 0], 1] == 0) and np.all(U[~allowed[:, 1], 2] == 0)
+    assert np.all(U[~allowed] == 0) and allowed[:, 0].all()          # theta is never switched
+    np.testing.assert_array_equal(t["switch_side"][ok], sw.side(t.states[ok]))
+    np.testing.assert_allclose(t.fixed_controls[:, 0], 0.34651, atol=1e-5)          # theta* (4.4.1: 0.3465)
     lo = [t.metadata["bounds"]["controls"][n][0] for n in t.control_names]
     hi = [t.metadata["bounds"]["controls"][n][1] for n in t.control_names]
     assert np.all(U >= np.array(lo) - 1e-9) and np.all(U <= np.array(hi) + 1e-9)
@@ -76,7 +78,7 @@ def test_saved_table_has_metadata_and_loads_back(small_table, tmp_path):
     m = back.metadata
     assert m["model"] == "hopper" and len(m["formulation_hash"]) >= 12 and m["alpha"] == 0.9
     assert m["S"] == [[1.0, 0.0], [0.0, 11.1]] and m["fixed_points"] == [[5.0, 1.3]]
-    assert m["spec"]["energy_switch"] is True and "F_max" in m["bounds"]["path_max"] and m["version"]
+    assert m["spec"]["control_switch"] is True and "F_max" in m["bounds"]["path_max"] and m["version"]
     assert m["status_counts"] == {"solved": 18, "infeasible": 0, "failed": 0}
     header = (tmp_path / "tab.csv").read_text().splitlines()[0].split(",")
     assert {"xdot", "y", "status", "theta", "Pb", "Pt", "V_next", "mcot"} <= set(header)
@@ -111,7 +113,7 @@ def test_resume_refuses_another_problem(tmp_path):
     samples = _small(levels=(0.5,), points=3)
     tabulate(SPEC, samples, directory=tmp_path / "run", workers=1)
     with pytest.raises(ValueError, match="different job"):
-        tabulate(OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.8, energy_switch=True), samples, directory=tmp_path / "run", workers=1, resume=True)
+        tabulate(OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.8, control_switch=True), samples, directory=tmp_path / "run", workers=1, resume=True)
 
 
 def test_dask_local_cluster_and_local_processes_give_identical_tables(tmp_path):
@@ -119,7 +121,7 @@ def test_dask_local_cluster_and_local_processes_give_identical_tables(tmp_path):
     processes; two fixed points (as the agility studies tabulate several into one table)."""
     distributed = pytest.importorskip("distributed")
     samples = _small(fixed=((5.0, 1.3), (4.0, 1.4)), levels=(0.25, 1.0), points=5, S=(1.0, 1 / 0.09))
-    spec = OCLFProblem(model="hopper", S=(1.0, 1 / 0.09), alpha=0.9, energy_switch=True)
+    spec = OCLFProblem(model="hopper", S=(1.0, 1 / 0.09), alpha=0.9, control_switch=True)
     local = tabulate(spec, samples, workers=2, chunk_size=4)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
         dask = tabulate(spec, samples, scheduler=cl.scheduler_address, chunk_size=4)
@@ -142,9 +144,9 @@ def test_a_sample_that_cannot_be_solved_is_a_row_with_its_status():
 @pytest.mark.parametrize("make, match", [
     (lambda: tabulate(SPEC, Samples(np.array([[5.0, 1.3]]), np.array([[-1.0, 1.3]]), np.zeros(1, int),
                                     np.zeros(1, int), np.ones(1)), workers=1), r"samples.state\[0\]: xdot"),
-    (lambda: OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=1.5, energy_switch=True), "alpha"),
-    (lambda: OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.0, energy_switch=True), "alpha"),
-    (lambda: tabulate(OCLFProblem(model="hopper", S=((1.0, 2.0), (2.0, 1.0)), energy_switch=True), _small(levels=(0.0,), points=1), workers=1),
+    (lambda: OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=1.5, control_switch=True), "alpha"),
+    (lambda: OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.0, control_switch=True), "alpha"),
+    (lambda: tabulate(OCLFProblem(model="hopper", S=((1.0, 2.0), (2.0, 1.0)), control_switch=True), _small(levels=(0.0,), points=1), workers=1),
      "S:.*positive definite"),
     (lambda: level_set_samples([(5.0, 1.3)], (1.0, -1.0)), "S"),
     (lambda: tabulate(SPEC, level_set_samples([(-5.0, 1.3)], SPEC.S, 1, 1), workers=1), r"fixed_points\[0\]"),

@@ -6,7 +6,7 @@
     stepmap step MODEL --input IN.csv --output OUT.csv [--param ...]
     stepmap oclf MODEL --fixed NAME=VALUE ... --state NAME=VALUE ... [--alpha A] [--S s1,...] [--cost OUTPUT]
                  [--path-max NAME=VALUE ...] [--range NAME=LO,HI ...]
-                 [--formulation single|multiple] [--energy-switch] [--json]
+                 [--formulation single|multiple] [--control-switch] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap reproduce NAME|all --render-only [--out DIR] [--json]
     stepmap bench [--quick] [--json]
@@ -386,13 +386,13 @@ def cmd_oclf(args) -> int:
             raise UsageError(f"--S: give {m.nx} comma-separated entries, one per state {m.state_names}, got {args.S!r}")
     oc = OCLF(m.state_vector(fixed), S=S, alpha=args.alpha, model=F, parameters=_pairs(args.param, "param"),
               controls=ranges, path_max=path_max, transcription=args.formulation,
-              energy_switch=args.energy_switch, cost=args.cost)
+              control_switch=args.control_switch, cost=args.cost)
     sol = oc.solve(m.state_vector(state))
     data = sol.as_json()
     text = (f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {sol.solve_ms:.1f} ms)\n"
             f"  controls   {sol.controls}\n  next state {sol.next_state}\n"
             f"  V {sol.V:.6g} -> V_next {sol.V_next:.6g} (needs <= {(1 - oc.alpha) * sol.V:.6g})\n"
-            f"  {oc.cost} {sol.mcot:.6g}" + (f"\n  {sol.message}" if sol.message else ""))
+            f"  {oc.cost} {sol.cost:.6g}" + (f"\n  {sol.message}" if sol.message else ""))
     _print(data, args.json, text)
     return 0 if sol.ok else 1
 
@@ -473,8 +473,9 @@ def parser() -> argparse.ArgumentParser:
     o.add_argument("--range", nargs="*", metavar="NAME=LO,HI", help="control ranges, e.g. theta=0,0.6 Pb=0,3000")
     o.add_argument("--formulation", choices=("single", "multiple"), default="single",
                    help="single shooting on the exact map (default) or multiple shooting")
-    o.add_argument("--energy-switch", action="store_true",
-                   help="Pb only above the fixed point's total energy, Pt only below (thesis Fig. 19)")
+    o.add_argument("--control-switch", action="store_true",
+                   help="the model's declared control switch (the hopper: Pb only above the fixed point's "
+                        "total energy, Pt only below, thesis Fig. 19)")
     o.add_argument("--param", nargs="*", metavar="NAME=VALUE", help="model parameters")
     o.add_argument("--option", nargs="*", metavar="NAME=VALUE", help="model options, e.g. switch=ldot")
     o.add_argument("--json", action="store_true", help="print JSON")

@@ -1,5 +1,5 @@
 """Once-per-step control (thesis ch. 2-4, 6): OCLF trajectory optimisation (:mod:`.oclf`), the
-hopper's energy-switched force structure (:mod:`.energy_switch`), tabulation on level sets
+model's declared control switch (:mod:`.switch`; the hopper's energy-switched forces), tabulation on level sets
 (:mod:`.tabulation`), fitted policies (:mod:`.policy`) and policies over fixed points
 (:mod:`.cycle_policy`), the walkers' controllers (:mod:`.walker_control`) and the comparison with the
 published SNOPT solutions (:mod:`.peer`).

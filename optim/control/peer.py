@@ -79,7 +79,7 @@ class PeerComparison:
     solutions: tuple[OCLFSolution, ...] = field(repr=False)
     bounds: dict
     formulation: str
-    energy_switch: bool = False
+    control_switch: bool = False
 
     @property
     def ok(self) -> np.ndarray:
@@ -87,7 +87,7 @@ class PeerComparison:
 
     @property
     def mcot(self) -> np.ndarray:
-        return np.array([s.mcot for s in self.solutions])
+        return np.array([s.cost for s in self.solutions])
 
     @property
     def controls(self) -> np.ndarray:
@@ -123,14 +123,14 @@ class PeerComparison:
         per = {f"{a:g},{b:g}": self._stats(np.all(self.peer.fixed == (a, b), axis=1))
                for a, b in self.peer.fixed_points()}
         return {"rows_compared": total["rows"], **total, "per_fixed_point": per, "bounds": self.bounds,
-                "formulation": self.formulation, "energy_switch": self.energy_switch}
+                "formulation": self.formulation, "control_switch": self.control_switch}
 
 
 def compare_with_peer(table: PeerTable | None = None, rows=None, bounds: OCLFBounds | None = None,
-                      formulation: str = "single", energy_switch: bool = False) -> PeerComparison:
+                      formulation: str = "single", control_switch: bool = False) -> PeerComparison:
     """Solve the peer's problem at each chosen row: per fixed point, in the file's order (level
-    by level), each solve warm-started from the nearest state already solved.  ``energy_switch``:
-    with the energy-switched force structure (:class:`~stepmap.optim.control.energy_switch.EnergySwitch`)."""
+    by level), each solve warm-started from the nearest state already solved.  ``control_switch``:
+    with the hopper's declared switch, the energy-switched forces (:class:`~stepmap.optim.control.switch.ControlSwitch`)."""
     table = load_peer() if table is None else table
     sub = table if rows is None else table.take(rows)
     solutions: list[OCLFSolution | None] = [None] * len(sub)
@@ -139,12 +139,12 @@ def compare_with_peer(table: PeerTable | None = None, rows=None, bounds: OCLFBou
         sel = np.flatnonzero(np.all(sub.fixed == fp, axis=1))
         oc = OCLF(fp, S=PEER_S, alpha=PEER_ALPHA, controls=bounds.controls if bounds else None,
                   path_max=bounds.path_max if bounds else None, transcription=formulation, model="hopper",
-                  energy_switch=energy_switch)
+                  control_switch=control_switch)
         used = oc.bounds
         for i, sol in zip(sel, oc.solve_many(sub.state[sel])):
             solutions[i] = sol
     desc = {"controls": {k: list(v) for k, v in used.controls.items()}, "path_max": dict(used.path_max)} if used else {}
-    return PeerComparison(sub, tuple(solutions), desc, formulation, energy_switch)
+    return PeerComparison(sub, tuple(solutions), desc, formulation, control_switch)
 
 
 def local_improvement(table: PeerTable, rows, dtheta: float = 0.01, dP: float = 50.0) -> np.ndarray:
@@ -160,7 +160,7 @@ def local_improvement(table: PeerTable, rows, dtheta: float = 0.01, dP: float = 
         box = {"theta": (th - dtheta, th + dtheta), "Pb": (max(0.0, pb - dP), pb + dP), "Pt": (max(0.0, pt - dP), pt + dP)}
         oc = OCLF(tuple(table.fixed[i]), S=PEER_S, alpha=PEER_ALPHA, model="hopper", controls=box)
         sol = oc.solve(table.state[i], warm=table.controls[i])
-        out.append(table.mcot[i] - sol.mcot if sol.ok else np.nan)
+        out.append(table.mcot[i] - sol.cost if sol.ok else np.nan)
     return np.array(out)
 
 

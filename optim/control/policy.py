@@ -1,23 +1,24 @@
-"""Control policies fitted to an OCLF tabulation, with the energy-switched structure (thesis 4.4.3).
+"""Control policies fitted to an OCLF tabulation, with the model's control switch (thesis 4.4.3).
 
-Each control is one fitted function of the apex state; the forces are switched by the start
-state's total energy TE (thesis 4.4.3.1-4.4.3.3, Fig. 19; :mod:`~stepmap.optim.control.energy_switch`):
+Each control is one fitted function of the section state x, u_j = f_j(x), clipped to the
+tabulation's control bounds (the actuator's range).  A table tabulated with the model's declared
+control switch (``OCLFProblem(control_switch=True)``; :mod:`~stepmap.optim.control.switch`) gives a
+policy with it: a switched control is 0 on its side of the fixed point's measure.  The hopper's
+switch is its total energy TE (4.4.3.1-4.4.3.3, Fig. 19):
 
     theta = f_theta(x)
     Pb    = f_Pb(x)  if TE > TE0, else 0
     Pt    = f_Pt(x)  if TE < TE0, else 0
 
-and the result is clipped to the tabulation's control bounds (the actuator's range).  A table
-tabulated without the energy switch (``OCLFProblem(energy_switch=False)``, any model) gives a policy
-without it: every control fitted on every solved row.  Three kinds:
+Without the switch every control is fitted on every solved row.  Three kinds, in dx = x - x*:
 
-* ``"linear"`` (9 parameters, 4.4.3.1): f = c0 + c1 dxdot + c2 dy, dx = x - x*;
-* ``"quadratic"`` (18, 4.4.3.2): f = c0 + c1 dxdot + c2 dy + c3 dxdot^2 + c4 dxdot dy + c5 dy^2;
+* ``"linear"`` (4.4.3.1): f = c0 + sum_i c_i dx_i (the hopper: 3 per control, 9 in all);
+* ``"quadratic"`` (4.4.3.2): f = c0 + sum_i c_i dx_i + sum_{i <= j} c_ij dx_i dx_j (the hopper: 18);
 * ``"network"`` (4.4.3.3): one MLP per control (:mod:`~stepmap.optim.learning.neural`, Levenberg-Marquardt).
 
-f_theta is fitted on every solved row, f_Pb on the solved rows above TE0, f_Pt on those below
-(least squares; where the unconstrained fit would give a negative force at a training state, cvxpy
-solves it again with the forces constrained to the bounds there).  A policy is a CasADi expression
+An unswitched control is fitted on every solved row, a switched one on the solved rows of the side
+where it acts (least squares; where the unconstrained fit would leave a switched control's bounds at
+a training state, cvxpy solves it again with the control constrained to its bounds there).  A policy is a CasADi expression
 (:meth:`Policy.function`, :meth:`Policy.generate_c`), evaluates rows with NumPy
 (:meth:`Policy.batch`, the rollout controller) and single states through its compiled C
 (:meth:`Policy.__call__`).  :func:`verify` is the one-step check of Fig. 21.
@@ -32,7 +33,7 @@ import casadi as ca
 import numpy as np
 
 from ...errors import InputError
-from .energy_switch import TIE_RTOL, EnergySwitch
+from .switch import ControlSwitch
 from ..core.lyapunov import QuadraticLyapunov
 from ..core.model import GeneratedModel, generated_model
 from ..learning.neural import MLP, generate_c, n_params, train_mlp
@@ -44,7 +45,7 @@ POLICY_KINDS = ("linear", "quadratic", "network")
 @dataclass(frozen=True)
 class PolicyContext:
     """What every policy of one fixed point shares: the model, x*, S (for V), the parameters,
-    the control bounds (clipping) and the energy switch."""
+    the control bounds (clipping) and whether the model's control switch applies."""
 
     model: str
     module: str
@@ -56,7 +57,7 @@ class PolicyContext:
     upper: np.ndarray
     state_names: tuple[str, ...]
     control_names: tuple[str, ...]
-    energy_switch: bool = True
+    control_switch: bool = True
 
     @classmethod
     def from_table(cls, table) -> "PolicyContext":
@@ -75,16 +76,16 @@ class PolicyContext:
                    m.parameter_vector(dict(spec.get("parameters", ()))),
                    np.array([b[n][0] for n in m.control_names], dtype=float),
                    np.array([b[n][1] for n in m.control_names], dtype=float), m.state_names, m.control_names,
-                   bool(spec.get("energy_switch", True)))
+                   bool(spec.get("control_switch", True)))
 
     def load_model(self) -> GeneratedModel:
         return generated_model(self.model, **self.options)
 
-    def switch(self) -> EnergySwitch | None:
-        """The energy switch of the table's fixed point, or None when it was tabulated without."""
-        if not self.energy_switch:
+    def switch(self) -> ControlSwitch | None:
+        """The control switch around the table's fixed point, or None when it was tabulated without."""
+        if not self.control_switch:
             return None
-        return EnergySwitch.for_model(self.load_model(), self.x_star, self.parameters)
+        return ControlSwitch.for_model(self.load_model(), self.x_star, self.parameters)
 
     @property
     def lyapunov(self) -> QuadraticLyapunov:
@@ -94,14 +95,14 @@ class PolicyContext:
         return {"model": self.model, "module": self.module, "options": self.options, "x_star": self.x_star.tolist(),
                 "S": self.S.tolist(), "parameters": dict(zip(self.load_model().parameter_names, self.parameters.tolist())),
                 "lower": self.lower.tolist(), "upper": self.upper.tolist(), "state_names": list(self.state_names),
-                "control_names": list(self.control_names), "energy_switch": self.energy_switch}
+                "control_names": list(self.control_names), "control_switch": self.control_switch}
 
     @classmethod
     def from_json(cls, d: dict) -> "PolicyContext":
         m = generated_model(d["model"], **d.get("options", {}))
         return cls(d["model"], m.module, dict(d.get("options", {})), np.array(d["x_star"]), np.array(d["S"]),
                    m.parameter_vector(d["parameters"]), np.array(d["lower"]), np.array(d["upper"]),
-                   tuple(d["state_names"]), tuple(d["control_names"]), bool(d.get("energy_switch", True)))
+                   tuple(d["state_names"]), tuple(d["control_names"]), bool(d.get("control_switch", True)))
 
 
 class Policy:
@@ -159,16 +160,9 @@ class Policy:
         """The policy as a CasADi expression of the state column ``x`` (switch and clipping
         included)."""
         raw = self.raw_expression(x)
-        sw = self.switch
-        if sw is None:
-            return ca.fmin(ca.fmax(raw, ca.DM(self.context.lower)), ca.DM(self.context.upper))
-        te = 0.5 * sw.m * x[sw.state_index[0]] ** 2 + sw.m * sw.g * x[sw.state_index[1]]
-        d, tol = te - sw.TE0, TIE_RTOL * abs(sw.TE0)
-        parts = [raw[j] for j in range(raw.numel())]
-        jb, jt = sw.force_index
-        parts[jb] = ca.if_else(d > tol, parts[jb], 0)
-        parts[jt] = ca.if_else(d < -tol, parts[jt], 0)
-        return ca.fmin(ca.fmax(ca.vertcat(*parts), ca.DM(self.context.lower)), ca.DM(self.context.upper))
+        if self.switch is not None:
+            raw = ca.vertcat(*self.switch.expression(x, [raw[j] for j in range(raw.numel())]))
+        return ca.fmin(ca.fmax(raw, ca.DM(self.context.lower)), ca.DM(self.context.upper))
 
     def function(self, name: str | None = None) -> ca.Function:
         x = ca.SX.sym("x", len(self.context.state_names))
@@ -183,11 +177,13 @@ class Policy:
     def save(self, path) -> Path:
         """``path``.npz (coefficients or weights) + ``path``.json (context, structure, fit)."""
         meta = {"what": "stepmap policy", "kind": self.kind, "context": self.context.as_json(),
-                "TE0": None if self.switch is None else self.switch.TE0, "n_params": self.n_params, "fit": self.fit_info, **self._describe()}
+                "switch_level": None if self.switch is None else self.switch.level, "n_params": self.n_params,
+                "fit": self.fit_info, **self._describe()}
         return save_table(Path(path), self._arrays(), meta, csv_too=False)
 
     def as_json(self) -> dict:
-        return {"kind": self.kind, "n_params": self.n_params, "TE0": None if self.switch is None else self.switch.TE0, "fit": self.fit_info,
+        return {"kind": self.kind, "n_params": self.n_params,
+                "switch_level": None if self.switch is None else self.switch.level, "fit": self.fit_info,
                 **self._describe()}
 
 
@@ -304,7 +300,7 @@ class _Rows:
     sides: np.ndarray
 
 
-def _training_rows(table, ctx: PolicyContext, sw: EnergySwitch) -> _Rows:
+def _training_rows(table, ctx: PolicyContext, sw: ControlSwitch | None) -> _Rows:
     ok = table.ok
     if not ok.any():
         raise InputError("table: no solved rows to fit")
@@ -312,22 +308,16 @@ def _training_rows(table, ctx: PolicyContext, sw: EnergySwitch) -> _Rows:
     if sw is None:
         return _Rows(X, U, [np.ones(len(X), dtype=bool)] * len(ctx.control_names), np.zeros(len(X), dtype=int))
     allowed = sw.allowed(X)
-    train = []
-    for j in range(len(ctx.control_names)):
-        if j in sw.force_index:
-            train.append(allowed[:, sw.force_index.index(j)])
-        else:
-            train.append(np.ones(len(X), dtype=bool))
-    return _Rows(X, U, train, np.asarray(sw.side(X)))
+    return _Rows(X, U, [allowed[:, j] for j in range(len(ctx.control_names))], np.asarray(sw.side(X)))
 
 
-def _lstsq(A, y, lo: float, hi: float, force: bool) -> tuple[np.ndarray, str]:
-    """Least squares; for a force, constrained to [lo, hi] at the training rows (cvxpy) when the
-    unconstrained fit leaves them."""
+def _lstsq(A, y, lo: float, hi: float, switched: bool) -> tuple[np.ndarray, str]:
+    """Least squares; for a switched control, constrained to [lo, hi] at the training rows (cvxpy)
+    when the unconstrained fit leaves them."""
     c, *_ = np.linalg.lstsq(A, y, rcond=None)
     pred = A @ c
     span = max(1.0, float(np.max(np.abs(y))))
-    if not force or (pred.min() >= lo - 1e-9 * span and pred.max() <= hi + 1e-9 * span):
+    if not switched or (pred.min() >= lo - 1e-9 * span and pred.max() <= hi + 1e-9 * span):
         return c, "lstsq"
     import cvxpy as cp
 
@@ -357,7 +347,7 @@ def fit_polynomial_policy(table, degree: int) -> PolynomialPolicy:
         if sel.sum() < Phi.shape[1]:
             raise InputError(f"table: {int(sel.sum())} training rows for {name} are fewer than the "
                              f"{Phi.shape[1]} coefficients")
-        c, how = _lstsq(Phi[sel], rows.U[sel, j], ctx.lower[j], ctx.upper[j], sw is not None and j in sw.force_index)
+        c, how = _lstsq(Phi[sel], rows.U[sel, j], ctx.lower[j], ctx.upper[j], sw is not None and j in sw.switched)
         coef[j] = c
         res = Phi[sel] @ c - rows.U[sel, j]
         info[name] = {"rows": int(sel.sum()), "method": how, "rmse": float(np.sqrt(np.mean(res ** 2)))}
@@ -387,8 +377,8 @@ def fit_network_policy(table, hidden=(12,), seed: int = 0, restarts: int = 3, l2
 def fit_policy(table, kind: str, **kw) -> Policy:
     """Fit a control policy to an OCLF tabulation of one fixed point (4.4.3.1-4.4.3.3).
 
-    With the table's energy switch (the module doc) each force is fitted on the rows of its side
-    of TE0; the result is clipped to the tabulation's control bounds.
+    With the table's control switch (the module doc) each switched control is fitted on the rows of
+    the side where it acts; the result is clipped to the tabulation's control bounds.
 
     Parameters
     ----------

@@ -4,7 +4,7 @@ Start states are sampled on level sets V = c of each fixed point's Lyapunov func
 equally spaced angles per level, the first and last coinciding, as in the peer data), and the OCLF
 problem of eqs 4.6-4.8 is solved for every one of them:
 
-    problem = OCLFProblem("hopper", S=(1.0, 11.1), alpha=0.9, energy_switch=True)      # thesis 4.4.1
+    problem = OCLFProblem("hopper", S=(1.0, 11.1), alpha=0.9, control_switch=True)     # thesis 4.4.1
     samples = level_set_samples([(5.0, 1.3)], problem.S, levels=11, points=41)   # 451 samples
     table = tabulate(problem, samples, directory="out/tab", workers=2, resume=True)
     table.save("out/oclf-table")                                   # .npz + .json + .csv
@@ -48,7 +48,9 @@ STATUSES = (Status.SOLVED, Status.INFEASIBLE, Status.FAILED)
 
 @dataclass(frozen=True)
 class Samples:
-    """Start states to tabulate, one row each, with the fixed point they belong to."""
+    """Start states to tabulate, one row each, with the fixed point they belong to and, when
+    known, that fixed point's controls (``controls``; None: the OCLF's default, the model's
+    declared free controls solved at the fixed point)."""
 
     fixed: np.ndarray          # (n, nx)
     state: np.ndarray          # (n, nx)
@@ -56,6 +58,7 @@ class Samples:
     index: np.ndarray          # (n,) point on the level
     c: np.ndarray              # (n,) the level value V = c
     description: dict = field(default_factory=dict)
+    controls: np.ndarray | None = None     # (n, nu) the fixed point's controls u*
 
     def __len__(self) -> int:
         return len(self.c)
@@ -69,8 +72,9 @@ def level_set_samples(fixed_points, S, levels: int | Sequence[float] = 11, point
 
     Parameters
     ----------
-    fixed_points : sequence of sequence of float
-        The fixed points x*, one section state each.
+    fixed_points : sequence of sequence of float, or of LimitCycle
+        The fixed points x*, one section state each, or limit cycles (their states and controls:
+        e.g. a cycle library's, whose controls the OCLF then starts from).
     S : sequence of float or ndarray
         The Lyapunov matrix of V = (x - x*)^T S (x - x*) (its diagonal, or the matrix).
     levels : int or sequence of float
@@ -83,8 +87,14 @@ def level_set_samples(fixed_points, S, levels: int | Sequence[float] = 11, point
     Returns
     -------
     Samples
-        Each sample's fixed point, level number, point number, c and state.
+        Each sample's fixed point, level number, point number, c and state (and with cycles
+        given, their controls).
     """
+    cycles = [f for f in fixed_points if hasattr(f, "controls") and hasattr(f, "state")]
+    if cycles and len(cycles) != len(fixed_points):
+        raise InputError("fixed_points: give section states or limit cycles, not both")
+    if cycles:
+        fixed_points = [list(c.state.values()) for c in cycles]
     fps = np.atleast_2d(np.asarray(fixed_points, dtype=float))
     if isinstance(levels, (int, np.integer)):
         if levels < 1:
@@ -97,8 +107,8 @@ def level_set_samples(fixed_points, S, levels: int | Sequence[float] = 11, point
     if points < 1:
         raise InputError(f"points must be >= 1, got {points}")
     S = np.asarray(S, dtype=float)
-    rows = {k: [] for k in ("fixed", "state", "level", "index", "c")}
-    for fp in fps:
+    rows = {k: [] for k in ("fixed", "state", "level", "index", "c", "controls")}
+    for i, fp in enumerate(fps):
         try:
             ly = QuadraticLyapunov(fp, np.diag(S) if S.ndim == 1 else S)
         except ValueError as exc:
@@ -110,7 +120,9 @@ def level_set_samples(fixed_points, S, levels: int | Sequence[float] = 11, point
             rows["level"].append(np.full(points, j))
             rows["index"].append(np.arange(points))
             rows["c"].append(np.full(points, c))
-    out = {k: np.concatenate(v) for k, v in rows.items()}
+            if cycles:
+                rows["controls"].append(np.repeat([list(cycles[i].controls.values())], points, 0))
+    out = {k: np.concatenate(v) if v else None for k, v in rows.items()}
     return Samples(**out, description={"kind": "level sets", "levels": cs.tolist(), "points": int(points),
                                        "fixed_points": fps.tolist()})
 
@@ -120,33 +132,35 @@ _SOLVERS: dict = {}
 _LOCK = threading.Lock()        # one chunk at a time per process (threaded Dask workers share solvers)
 
 
-def _solver(problem: OCLFProblem, fixed: tuple) -> OCLF:
-    key = (problem, fixed)
+def _solver(problem: OCLFProblem, fixed: tuple, u_star: tuple | None) -> OCLF:
+    key = (problem, fixed, u_star)
     if key not in _SOLVERS:
-        _SOLVERS[key] = problem.solver(np.array(fixed))
+        _SOLVERS[key] = problem.solver(np.array(fixed), None if u_star is None else np.array(u_star))
     return _SOLVERS[key]
 
 
 def _columns(model: GeneratedModel) -> list[str]:
     s, c = model.state_names, model.control_names
-    return ([f"fixed_{n}" for n in s] + ["level", "index", "c"] + list(s) + ["V", "status", "solver_status"]
+    return ([f"fixed_{n}" for n in s] + [f"fixed_{n}" for n in c] + ["level", "index", "c"] + list(s)
+            + ["V", "status", "solver_status"]
             + list(c) + [f"next_{n}" for n in s] + ["V_next", "excess"] + list(model.output_names)
-            + ["TE_side", "iterations", "attempts", "solve_ms", "message"])
+            + ["switch_side", "iterations", "attempts", "solve_ms", "message"])
 
 
 def _row(model: GeneratedModel, item, sol: OCLFSolution, oc: OCLF) -> list:
-    fixed, level, index, c, x = item
+    fixed, level, index, c, x, _ = item
     side = int(oc.switch.side(np.asarray(x))) if oc.switch is not None else 0
     excess = sol.V_next - (1 - oc.alpha) * sol.V
-    return (list(fixed) + [level, index, c] + list(x) + [sol.V, sol.status.value, sol.solver_status]
+    return (list(fixed) + list(oc.u_star) + [level, index, c] + list(x) + [sol.V, sol.status.value, sol.solver_status]
             + list(sol.controls.values()) + list(sol.next_state.values()) + [sol.V_next, excess]
             + [sol.outputs.get(n, np.nan) for n in model.output_names]
             + [side, sol.iterations, sol.attempts, sol.solve_ms, sol.message])
 
 
 def solve_chunk(problem: OCLFProblem, items: Sequence) -> dict[str, np.ndarray]:
-    """Solve a chunk of samples ``(fixed, level, index, c, state)`` in order, each warm-started
-    from the nearest state already solved in this chunk for the same fixed point."""
+    """Solve a chunk of samples ``(fixed, level, index, c, state, fixed controls or None)`` in
+    order, each warm-started from the nearest state already solved in this chunk for the same
+    fixed point."""
     with _LOCK:
         return _solve_chunk(problem, items)
 
@@ -156,7 +170,7 @@ def _solve_chunk(problem: OCLFProblem, items: Sequence) -> dict[str, np.ndarray]
     model = None
     for item in items:
         fixed, x = tuple(item[0]), np.asarray(item[4], dtype=float)
-        oc = _solver(problem, fixed)
+        oc = _solver(problem, fixed, item[5])
         model = oc.model
         done = solved.setdefault(fixed, [])
         warm = None
@@ -172,7 +186,7 @@ def _solve_chunk(problem: OCLFProblem, items: Sequence) -> dict[str, np.ndarray]
     for j, n in enumerate(names):
         col = [r[j] for r in rows]
         out[n] = np.array(col, dtype=str) if n in ("status", "solver_status", "message") else np.array(col, float)
-    for n in ("level", "index", "iterations", "attempts", "TE_side"):
+    for n in ("level", "index", "iterations", "attempts", "switch_side"):
         out[n] = out[n].astype(int)
     return out
 
@@ -213,6 +227,12 @@ class Tabulation:
         return np.column_stack([self.columns[f"fixed_{n}"] for n in self.state_names])
 
     @property
+    def fixed_controls(self) -> np.ndarray:
+        """(n, nu) the controls u* of each row's fixed point (the OCLF's, from the samples)."""
+        return np.column_stack([self.columns[f"fixed_{n}"] for n in self.control_names]) \
+            if self.control_names else np.zeros((len(self), 0))
+
+    @property
     def controls(self) -> np.ndarray:
         return np.column_stack([self.columns[n] for n in self.control_names])
 
@@ -234,27 +254,53 @@ class Tabulation:
         """The rows of one fixed point."""
         return self.take(np.flatnonzero(np.all(np.isclose(self.fixed, np.asarray(fixed_point, float)), axis=1)))
 
-    def bound_activity(self, rel: float = 1e-6, both_above: float = 10.0) -> dict:
-        """On the solved rows: the share with a stance force at its upper bound, with the leg-force
-        bound F_max active, and with braking and thrust both above ``both_above`` N."""
+    def bound_activity(self, controls: Sequence[str] | None = None, rel: float = 1e-6,
+                       all_above: float = 0.0) -> dict:
+        """Which bounds the solved rows reach.
+
+        Parameters
+        ----------
+        controls : sequence of str, optional
+            The controls looked at (default: every control with a finite upper bound), e.g. the
+            hopper's stance forces.
+        rel : float
+            A value within ``rel`` (relative) of its bound is at it.
+        all_above : float
+            The threshold of ``share_all_above``.
+
+        Returns
+        -------
+        dict
+            ``solved`` rows; ``share_<control>_at_upper_bound`` for each control and
+            ``share_any_at_upper_bound``; ``share_<output>_at_bound`` for each bounded path
+            output; ``share_all_above``: every one of ``controls`` above ``all_above`` at once;
+            ``control_switch``: whether the table was solved with the model's switch.
+        """
         ok = self.ok
-        spec, out = self.metadata["spec"], {"solved": int(ok.sum())}
+        n_ok = int(ok.sum())
         bounds = self.metadata["bounds"]
-        names = [n for n in ("Pb", "Pt") if n in self.columns]
-        for n in names:
-            hi = bounds["controls"][n][1]
-            out[f"share_{n}_at_upper_bound"] = float(np.mean(self.columns[n][ok] >= hi * (1 - rel))) if ok.any() else 0.0
-        if names:
-            at = np.zeros(int(ok.sum()), dtype=bool)
-            for n in names:
-                at |= self.columns[n][ok] >= bounds["controls"][n][1] * (1 - rel)
-            out["share_force_at_upper_bound"] = float(at.mean()) if ok.any() else 0.0
-        if "F_max" in self.columns and "F_max" in bounds["path_max"]:
-            out["share_F_max_at_bound"] = float(np.mean(self.columns["F_max"][ok] >= bounds["path_max"]["F_max"] * (1 - rel))) if ok.any() else 0.0
-        if len(names) == 2:
-            both = (self.columns["Pb"][ok] > both_above) & (self.columns["Pt"][ok] > both_above)
-            out["share_braking_and_thrust"] = float(both.mean()) if ok.any() else 0.0
-        out["energy_switch"] = bool(spec.get("energy_switch", False))
+        if controls is None:
+            controls = [n for n in self.control_names if np.isfinite(bounds["controls"][n][1])]
+        unknown = sorted(set(controls) - set(self.control_names))
+        if unknown:
+            raise InputError(f"controls: {unknown} are not controls of the table {self.control_names}")
+
+        def share(mask):
+            return float(mask.mean()) if n_ok else 0.0
+
+        out, at = {"solved": n_ok}, np.zeros(n_ok, dtype=bool)
+        for n in controls:
+            hit = self.columns[n][ok] >= bounds["controls"][n][1] * (1 - rel)
+            out[f"share_{n}_at_upper_bound"] = share(hit)
+            at |= hit
+        if controls:
+            out["share_any_at_upper_bound"] = share(at)
+        for name, ub in bounds["path_max"].items():
+            if name in self.columns and np.isfinite(ub):
+                out[f"share_{name}_at_bound"] = share(self.columns[name][ok] >= ub * (1 - rel))
+        if controls:
+            out["share_all_above"] = share(np.all([self.columns[n][ok] > all_above for n in controls], axis=0))
+        out["control_switch"] = bool(self.metadata["spec"].get("control_switch", False))
         return out
 
     def save(self, path) -> Path:
@@ -315,8 +361,13 @@ def tabulate(problem: OCLFProblem, samples: Samples, directory=None, workers: in
         model.section_point(x, f"samples.state[{i}]")
     if resume and directory is None:
         raise InputError("resume: needs a directory holding the interrupted run")
-    items = [(tuple(map(float, f)), int(lv), int(ix), float(c), tuple(map(float, x)))
-             for f, lv, ix, c, x in zip(samples.fixed, samples.level, samples.index, samples.c, samples.state)]
+    if samples.controls is not None and np.shape(samples.controls) != (len(samples), model.nu):
+        raise InputError(f"samples.controls: shape ({len(samples)}, {model.nu}) expected, got "
+                         f"{np.shape(samples.controls)}")
+    fixed_u = [None] * len(samples) if samples.controls is None else [tuple(map(float, u)) for u in samples.controls]
+    items = [(tuple(map(float, f)), int(lv), int(ix), float(c), tuple(map(float, x)), uf)
+             for f, lv, ix, c, x, uf in zip(samples.fixed, samples.level, samples.index, samples.c, samples.state,
+                                            fixed_u)]
     bounds = problem.bounds(model)
     job = {"what": "oclf tabulation", "spec": problem.as_json(), "model_hash": model.formulation_hash,
            "items": job_key({"items": items}), "chunk_size": int(chunk_size), "version": __version__}

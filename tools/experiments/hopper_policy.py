@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ...optim.studies.disturbances import damping_study, hopper_factors, noise_study
+from ...optim.studies.disturbances import (ControlNoise, Factor, SensorNoise, StepHeight, damping_study,
+                                           noise_study)
 from ...optim.studies.estimation import DEFAULT_Q, filtered_sensor
 from ...optim.control.peer import compare_with_peer, load_peer, quick_rows
 from ...optim.control.policy import POLICY_KINDS, Policy, fit_policy, verification_states, verify
@@ -49,6 +50,8 @@ SIGMAS = {
     "h": (np.arange(0.0, 0.161, 0.04), np.arange(0.0, 0.2001, 0.01)),
 }
 SENSOR = ("xdot", "y")
+#: the hopper's stance forces (braking, thrust), whose bounds the tabulation reports
+FORCES = ("Pb", "Pt")
 
 
 @dataclass(frozen=True)
@@ -66,11 +69,25 @@ class Sizes:
         return cls(5, 21, 10, 1500, 1414, 1, 0) if quick else cls(11, 41, None, 1500, 1414, 3, 1)
 
 
+def hopper_factors(state_names, control_names) -> dict[str, Factor]:
+    """The five factors of thesis 4.4.3.5, each varied alone: foot placement angle (theta + sigma
+    U(-1, 1)), stance forces (Pb and Pt each + sigma U(0, 1)), apex speed and apex height sensors
+    (+ sigma U(-1, 1)), step height at touchdown (sigma U(-1, 1))."""
+    S, C = tuple(state_names), tuple(control_names)
+    return {
+        "theta": Factor("theta", "foot placement angle", "rad", lambda s: ControlNoise(C, ["theta"], s)),
+        "P": Factor("P", "stance forces", "N", lambda s: ControlNoise(C, ["Pb", "Pt"], s, 0.0, 1.0)),
+        "xdot": Factor("xdot", "apex speed sensor", "m/s", lambda s: SensorNoise(S, ["xdot"], s)),
+        "y": Factor("y", "apex height sensor", "m", lambda s: SensorNoise(S, ["y"], s)),
+        "h": Factor("h", "step height at touchdown", "m", lambda s: StepHeight(S, s, "y")),
+    }
+
+
 # -- numbers -------------------------------------------------------------------------------------
-def _tabulate(ctx: Context, sz: Sizes, energy_switch: bool) -> Tabulation:
-    spec = OCLFProblem(model="hopper", S=S0, alpha=ALPHA, energy_switch=energy_switch)
+def _tabulate(ctx: Context, sz: Sizes, control_switch: bool) -> Tabulation:
+    spec = OCLFProblem(model="hopper", S=S0, alpha=ALPHA, control_switch=control_switch)
     samples = level_set_samples([FIXED], S0, levels=sz.levels, points=sz.points)
-    tag = "structured" if energy_switch else "unstructured"
+    tag = "structured" if control_switch else "unstructured"
     tab = tabulate(spec, samples, directory=ctx.out / f"chunks-{tag}", workers=ctx.workers,
                    scheduler=ctx.scheduler, resume=ctx.resume)
     tab.save(ctx.out / f"table-{tag}")
@@ -82,7 +99,7 @@ def _peer(sz: Sizes) -> dict:
     rows = quick_rows(peer, sz.peer_stride) if sz.peer_stride else np.arange(len(peer))
     out = {}
     for sw in (True, False):
-        cmp = compare_with_peer(peer, rows, energy_switch=sw)
+        cmp = compare_with_peer(peer, rows, control_switch=sw)
         s = cmp.summary()
         U = cmp.controls[cmp.ok]
         hi = np.array([cmp.bounds["controls"][n][1] for n in ("Pb", "Pt")])
@@ -99,7 +116,7 @@ def _robustness(F, pol: Policy, sz: Sizes) -> dict:
     factors = hopper_factors(F.model.state_names, F.model.control_names)
     u_star = pol.batch(x0[None])[0]
     starts = ly.sample_inside(sz.damping_n, np.random.default_rng(11))
-    damp = damping_study(F, pol.batch, starts, "c_v", [100.0, 200.0], ly, u_star, pol.switch.energy,
+    damp = damping_study(F, pol.batch, starts, "c_v", [100.0, 200.0], ly, u_star, pol.switch.measure,
                          parameters=ctx.parameters)
     studies = {k: noise_study(F, pol.batch, x0, k, SIGMAS[k][sz.grid], f.make, ly, parameters=ctx.parameters, seed=100)
                for k, f in factors.items()}
@@ -117,10 +134,11 @@ def _figure_data(tab: Tabulation, pol: Policy, fig24: dict) -> dict:
     states (Figs. 19-20), the ellipses V = 1 and V = 0.1 and the line TE = TE0 of the quadratic
     policy's cycle, and the apex states of the Fig. 24 runs."""
     ly, sw = pol.context.lyapunov, pol.switch
+    p = dict(zip(pol.context.load_model().parameter_names, pol.context.parameters))
     return {"tabulation": {"states": rounded(tab.states[:, :2]), "ok": tab.ok.tolist(),
                            **{n: rounded(tab[n]) for n in ("theta", "Pb", "Pt", "mcot")}},
             "ellipses": {"1": rounded(ly.level_set(1.0, 200)), "0.1": rounded(ly.level_set(0.1, 200))},
-            "TE0": sw.TE0, "m": sw.m, "g": sw.g,
+            "TE0": sw.level, "m": p["m"], "g": p["g"],
             "fig24": {k: {"sigmas": st.sigmas.tolist(), "states": rounded(st.states[:, 0, :, :2]),
                           "steps": st.steps[:, 0].astype(int).tolist(), "n_steps": st.n_steps}
                       for k, st in fig24.items()}}
@@ -240,9 +258,9 @@ def compute(ctx: Context) -> dict:
     sz = Sizes.of(ctx.quick)
     F = step_map("hopper")
     t0 = time.perf_counter()
-    tab = _tabulate(ctx, sz, energy_switch=True)
+    tab = _tabulate(ctx, sz, control_switch=True)
     t_tab = time.perf_counter() - t0
-    free = _tabulate(ctx, sz, energy_switch=False)
+    free = _tabulate(ctx, sz, control_switch=False)
     peer = _peer(sz)
     policies = {k: fit_policy(tab, k, **({"restarts": sz.restarts} if k == "network" else {})) for k in POLICY_KINDS}
     for k, p in policies.items():
@@ -280,11 +298,11 @@ def _data(tab, free, t_tab, peer, policies, ver, rob) -> dict:
     return {
         "tabulation": {"samples": len(tab), "status_counts": tab.status_counts(), "seconds": t_tab,
                        "median_solve_ms": float(np.median(tab["solve_ms"])), "theta_at_fixed_point": theta0,
-                       "mcot_at_fixed_point": _at_fixed_point(tab), "bound_activity": tab.bound_activity(),
+                       "mcot_at_fixed_point": _at_fixed_point(tab), "bound_activity": tab.bound_activity(FORCES, all_above=10.0),
                        "executor": tab.metadata["executor"]},
         "tabulation_unstructured": {"status_counts": free.status_counts(), "mcot_at_fixed_point": _at_fixed_point(free),
                                     "median_mcot": float(np.median(free["mcot"][free.ok])),
-                                    "bound_activity": free.bound_activity()},
+                                    "bound_activity": free.bound_activity(FORCES, all_above=10.0)},
         "median_mcot": float(np.median(tab["mcot"][tab.ok])),
         "peer": peer,
         "policies": {k: p.as_json() for k, p in policies.items()},
@@ -344,11 +362,11 @@ def _markdown(d: dict, files) -> str:
               [[name, s["feasible_where_peer_feasible"], s["share_mcot_within_1e-3"], s["mcot_difference_median"],
                 s["mcot_difference_max"], s["share_force_at_upper_bound"], s["share_braking_and_thrust"],
                 s["median_solve_ms"]] for name, s in (("structured", ps), ("unstructured", pu))], 4), "",
-        f"On this tabulation: structured, a force at its upper bound on {ba['share_force_at_upper_bound']:.3f} of the "
+        f"On this tabulation: structured, a force at its upper bound on {ba['share_any_at_upper_bound']:.3f} of the "
         f"solved rows (Pb {ba['share_Pb_at_upper_bound']:.3f}, Pt {ba['share_Pt_at_upper_bound']:.3f}), the leg-force "
-        f"bound active on {ba.get('share_F_max_at_bound', 0):.3f}, both forces on {ba['share_braking_and_thrust']:.3f}; "
-        f"unstructured: {bu['share_force_at_upper_bound']:.3f}, {bu.get('share_F_max_at_bound', 0):.3f} and "
-        f"{bu['share_braking_and_thrust']:.3f}; median MCOT {d['median_mcot']:.4f} structured, "
+        f"bound active on {ba.get('share_F_max_at_bound', 0):.3f}, both forces on {ba['share_all_above']:.3f}; "
+        f"unstructured: {bu['share_any_at_upper_bound']:.3f}, {bu.get('share_F_max_at_bound', 0):.3f} and "
+        f"{bu['share_all_above']:.3f}; median MCOT {d['median_mcot']:.4f} structured, "
         f"{d['tabulation_unstructured']['median_mcot']:.4f} unstructured (MCOT at the fixed point "
         f"{T['mcot_at_fixed_point']:.4f} against {d['tabulation_unstructured']['mcot_at_fixed_point']:.4f}: there the "
         "unstructured optimum brakes and pushes at the bounds along F(x*, u) = x*).  Tables: "
@@ -416,7 +434,7 @@ def bench_policy(quick: bool) -> dict:
     """The tabulation on 2 worker processes (451 samples; --quick: 105) and policy evaluation:
     compiled call from Python, NumPy rows, and the generated C in a C loop."""
     levels, points = (5, 21) if quick else (11, 41)
-    spec = OCLFProblem(model="hopper", S=S0, alpha=ALPHA, energy_switch=True)
+    spec = OCLFProblem(model="hopper", S=S0, alpha=ALPHA, control_switch=True)
     samples = level_set_samples([FIXED], S0, levels=levels, points=points)
     t0 = time.perf_counter()
     tab = tabulate(spec, samples, workers=2)

@@ -3,7 +3,7 @@
 Three parts, as a problem description is kept apart from its transcription and its solver:
 
 * :mod:`.problem` -- :class:`OCLFProblem`, the frozen description (model, S, alpha, cost, bounds,
-  energy switch, transcription), and :class:`OCLFSolution`, one solve's result;
+  control switch, transcription), and :class:`OCLFSolution`, one solve's result;
 * :mod:`.transcription` -- :class:`SingleShooting` (the exact step map, compiled; the default) and
   :class:`MultipleShooting` (the step's segments, with the event-order search), each building
   its NLP once per process;

@@ -1,7 +1,7 @@
 """The OCLF problem (thesis eqs 4.6-4.8, 5.3-5.4, 6.5-6.8) as data, and one solve's result.
 
 :class:`OCLFProblem` says *what* is solved around any fixed point: the model, the Lyapunov weight
-S and the decrease rate alpha, the cost, the control ranges and path bounds, the energy-switched
+S and the decrease rate alpha, the cost, the control ranges and path bounds, the model's control
 force structure, and the transcription that turns it into an NLP
 (:mod:`~stepmap.optim.control.oclf.transcription`).  It is frozen, hashable and picklable, so one
 problem serves a whole tabulation in worker processes; :meth:`OCLFProblem.solver` binds it to a
@@ -94,9 +94,10 @@ class OCLFProblem:
     controls, path_max : mapping, optional
         Control ranges (name -> (low, high)) and path-output bounds (name -> upper bound) by
         name, on top of the model's declared defaults (:meth:`OCLFBounds.default`).
-    energy_switch : bool
-        Impose the energy-switched force structure of thesis Fig. 19 per start state
-        (:class:`~stepmap.optim.control.energy_switch.EnergySwitch`; hoppers only).
+    control_switch : bool
+        Impose the model's declared control switch per start state
+        (:class:`~stepmap.optim.control.switch.ControlSwitch`; the hopper's: the energy-switched
+        forces of thesis Fig. 19).
     transcription : SingleShooting, MultipleShooting or {"single", "multiple"}
         How the step becomes an NLP (:mod:`~stepmap.optim.control.oclf.transcription`).
     options : mapping, optional
@@ -110,7 +111,7 @@ class OCLFProblem:
     parameters: tuple = ()
     controls: tuple = ()
     path_max: tuple = ()
-    energy_switch: bool = False
+    control_switch: bool = False
     transcription: SingleShooting | MultipleShooting = SingleShooting()
     options: tuple = ()
 
@@ -136,6 +137,9 @@ class OCLFProblem:
             QuadraticLyapunov(np.zeros(m.nx), self.S_matrix)
         except ValueError as exc:
             raise InputError(f"S: {exc}") from None
+        if self.control_switch and m.control_switch is None:
+            raise InputError(f"control_switch: model {m.name!r} declares no control switch "
+                             "(declare one with ModelBuilder.control_switch, or pass control_switch=False)")
         bounds = self.bounds(m)
         bounds.vectors(m)
         if isinstance(self.transcription, SingleShooting):
@@ -204,8 +208,9 @@ class OCLFSolution:
     confirms the condition and every bound), ``INFEASIBLE`` (IPOPT's local infeasibility) or
     ``FAILED`` (``message`` says why); ``solver_status``: IPOPT's return status (of the best
     attempt); ``failure``: the exact step's :class:`~stepmap.failures.Failure` at ``controls``.
-    ``next_state``, ``V_next``, ``mcot`` and ``outputs`` are the exact step map's at ``controls``
-    (NaN when that step fails or there are none)."""
+    ``next_state``, ``V_next``, ``cost`` (the problem's cost output, the hopper's MCOT) and
+    ``outputs`` are the exact step map's at ``controls`` (NaN when that step fails or there are
+    none)."""
 
     status: Status
     solver_status: str
@@ -214,7 +219,7 @@ class OCLFSolution:
     next_state: dict[str, float]
     V: float
     V_next: float
-    mcot: float
+    cost: float
     outputs: dict[str, float]
     failure: Failure
     solve_ms: float
@@ -237,7 +242,7 @@ class OCLFSolution:
     def as_json(self) -> dict:
         return {"status": self.status.value, "solver_status": self.solver_status, "state": self.state,
                 "controls": self.controls, "next_state": self.next_state, "V": self.V, "V_next": self.V_next,
-                "mcot": self.mcot, "failure": None if self.failure == Failure.NONE else self.failure.name,
+                "cost": self.cost, "failure": None if self.failure == Failure.NONE else self.failure.name,
                 "solve_ms": self.solve_ms, "iterations": self.iterations, "attempts": self.attempts,
                 "message": self.message}
 

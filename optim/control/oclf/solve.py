@@ -7,7 +7,10 @@ For a start state x_k at the section, find the step's controls u that
               control ranges; path outputs <= bounds        (the hopper's leg force F_max)
 
 with V(x) = (x - x*)' S (x - x*).  At x_k = x* the condition reads F(x*, u) = x*, which is imposed
-as equalities (the inequality is degenerate there: its gradient vanishes on its feasible set).
+as equalities (the inequality is degenerate there: its gradient vanishes on its feasible set), one
+per coordinate of the next state that the controls move at the fixed point: a coordinate they do
+not move (dF_i/du = 0 at (x*, u*), e.g. a walker's swing angle reset by its inner loop) holds at
+the cycle whatever u is, and imposing it too would leave IPOPT more equalities than controls.
 
 The problem is an :class:`~stepmap.optim.control.oclf.problem.OCLFProblem`, its NLP comes from
 its transcription (:mod:`~stepmap.optim.control.oclf.transcription`).  A solve tries start
@@ -23,6 +26,7 @@ import contextlib
 import io
 import sys
 import time
+from functools import cached_property
 from dataclasses import dataclass
 from typing import Iterator, Mapping
 
@@ -34,7 +38,7 @@ from ....failures import Failure
 from ....status import Status
 from ...core.lyapunov import QuadraticLyapunov
 from ...core.step_map import step_map
-from ..energy_switch import EnergySwitch
+from ..switch import ControlSwitch
 from .problem import OCLFProblem, OCLFSolution
 from .transcription import IPOPT_INFEASIBLE, IPOPT_SOLVED, NLP, parameter_layout
 
@@ -42,6 +46,10 @@ from .transcription import IPOPT_INFEASIBLE, IPOPT_SOLVED, NLP, parameter_layout
 FEASIBILITY_TOL = 1e-9
 #: below this V(x_k) the start state is the fixed point and F(x_k, u) = x* is imposed
 V_ZERO = 1e-12
+#: a coordinate of the next state whose sensitivity to the controls at the fixed point is below this
+#: (relative to the largest) is not moved by them (a walker's inner loop resets its swing angle to
+#: about 1e-10, the integration's accuracy)
+MOVED_RTOL = 1e-6
 #: the order in which verdicts are preferred (then by cost)
 _RANK = {Status.SOLVED: 0, Status.INFEASIBLE: 1, Status.FAILED: 2}
 
@@ -73,7 +81,7 @@ class Verdict:
 
 def _quiet_overconstrained(solver: ca.Function, args: dict) -> dict:
     """Call ``solver`` without CasADi's "NLP is overconstrained" warning, which is expected at
-    x_k = x* when controls are fixed (the energy switch's tie): F(x*, u) = x* has more rows than
+    x_k = x* when controls are fixed (a control switch's tie): F(x*, u) = x* has more rows than
     free controls but is consistent (the passive hopper conserves energy).  Other output passes."""
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
@@ -106,7 +114,7 @@ class OCLF:
     **fields
         The fields of :class:`~stepmap.optim.control.oclf.problem.OCLFProblem` (``model``
         required; ``S``, ``alpha``, ``cost``, ``parameters``, ``controls``, ``path_max``,
-        ``energy_switch``, ``transcription``, ``options``).  A step map given as ``model`` is
+        ``control_switch``, ``transcription``, ``options``).  A step map given as ``model`` is
         used as it is.
     """
 
@@ -132,7 +140,7 @@ class OCLF:
         mag = np.maximum(np.where(np.isfinite(self.lower), np.abs(self.lower), 0),
                          np.where(np.isfinite(self.upper), np.abs(self.upper), 0))
         self.u_scale = tuple(float(s) for s in np.maximum(1.0, mag))     # NLP variables u / u_scale
-        self.switch = EnergySwitch.for_model(m, self.x_star, self.p) if problem.energy_switch else None
+        self.switch = ControlSwitch.for_model(m, self.x_star, self.p) if problem.control_switch else None
         self.u_star = self._u_star(u_star)
         self._layout = parameter_layout(m)
 
@@ -168,9 +176,19 @@ class OCLF:
     def V(self, x) -> float:
         return float(self.lyapunov(x))
 
+    @cached_property
+    def moved(self) -> np.ndarray:
+        """(nx,) booleans: the coordinates of the next state the controls move at (x*, u*) (every
+        one when the step fails there); the fixed-point equalities at x_k = x* are imposed on them."""
+        J = self.F.jacobian(self.x_star, self.u_star, self.p)
+        if not J.result.ok:
+            return np.ones(self.model.nx, dtype=bool)
+        size = np.abs(J.dx_du).max(axis=1) if self.model.nu else np.zeros(self.model.nx)
+        return size > MOVED_RTOL * max(1.0, float(size.max(initial=0.0)))
+
     def control_bounds(self, state) -> tuple[np.ndarray, np.ndarray]:
-        """(lower, upper) controls at start state ``state``: the bounds, with the force the energy
-        switch disallows there fixed at 0 (when ``energy_switch``)."""
+        """(lower, upper) controls at start state ``state``: the bounds, with the controls the
+        model's switch holds at 0 there fixed at 0 (with ``control_switch``)."""
         if self.switch is None:
             return self.lower, self.upper
         return self.switch.bounds_at(self._state(state, "state"), self.lower, self.upper)
@@ -255,8 +273,9 @@ class OCLF:
         ``x``, the OCLF row backed off by ``backoff``, the controls within ``box``."""
         nx = self.model.nx
         zero = self.V(x) < V_ZERO
-        lbg = [nlp.lbg, [-np.inf], np.full(nx, 0.0 if zero else -np.inf)]
-        ubg = [nlp.ubg, [np.inf if zero else -backoff], np.full(nx, 0.0 if zero else np.inf)]
+        fixed = self.moved if zero else np.zeros(nx, dtype=bool)
+        lbg = [nlp.lbg, [-np.inf], np.where(fixed, 0.0, -np.inf)]
+        ubg = [nlp.ubg, [np.inf if zero else -backoff], np.where(fixed, 0.0, np.inf)]
         scales = []          # each path row is divided by its bound (1 when unbounded)
         for name, n in nlp.path_rows.items():
             bound = float(self.bounds.path_max.get(name, np.inf))
@@ -269,7 +288,7 @@ class OCLF:
         args = dict(x0=np.r_[u0 / sc, w0], p=np.r_[P, self.p, scales],
                     lbx=np.r_[box[0] / sc, nlp.lbw], ubx=np.r_[box[1] / sc, nlp.ubw],
                     lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
-        if zero and np.count_nonzero(box[0] == box[1]) + nx > self.model.nu:
+        if zero and np.count_nonzero(box[0] == box[1]) + np.count_nonzero(fixed) > self.model.nu:
             res = _quiet_overconstrained(nlp.solver, args)
         else:
             res = nlp.solver(**args)
@@ -314,7 +333,7 @@ class OCLF:
         V_next = self.V(xn) if np.all(np.isfinite(xn)) else float("nan")
         return OCLFSolution(status=status, solver_status=solver_status, state=m.named("state", x),
                             controls=m.named("control", u), next_state=m.named("state", xn), V=Vk, V_next=V_next,
-                            mcot=float(outputs.get(self.cost, np.nan)), outputs=dict(outputs), failure=failure,
+                            cost=float(outputs.get(self.cost, np.nan)), outputs=dict(outputs), failure=failure,
                             solve_ms=ms, iterations=iters, attempts=attempts, message=message)
 
 
@@ -324,4 +343,4 @@ def oclf_solve(fixed_point, state, warm=None, u_star=None, **fields) -> OCLFSolu
     return OCLF(fixed_point, u_star=u_star, **fields).solve(state, warm=warm)
 
 
-__all__ = ["OCLF", "oclf_solve", "FEASIBILITY_TOL", "V_ZERO"]
+__all__ = ["OCLF", "oclf_solve", "FEASIBILITY_TOL", "V_ZERO", "MOVED_RTOL"]
