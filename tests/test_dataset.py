@@ -1,5 +1,6 @@
-"""The 7.4.2.1 dataset: grid, rows vs single calls of the exact map, chunked/resumable runs,
-local vs Dask executors, readings of the 7.4.1 rules."""
+"""Step datasets of any model: the 7.4.2.1 dataset (grid, rows vs single calls of the exact map,
+chunked/resumable runs, local vs Dask executors, readings of the 7.4.1 rules) and a walker's (its
+own failure codes, its declared grid)."""
 
 import json
 from pathlib import Path
@@ -8,10 +9,14 @@ import numpy as np
 import pytest
 
 from stepmap.failures import Failure
-from stepmap.optim.learning.dataset import (INPUT_NAMES, OUTPUT_NAMES, RULES, FailureRules, Grid, StepDataset,
-                                   literal_increment_grid, step_dataset, step_rows, thesis_grid)
+from stepmap.optim.learning.dataset import FailureRules, Grid, StepDataset, dataset_grid, step_dataset, step_rows
 from stepmap.optim.infra.parallel import Executor, SerialExecutor, executor
 from stepmap.optim.core.step_map import step_map
+from stepmap.tools.experiments.surrogate import (MODEL, RULES, literal_increment_grid, reading, thesis_dataset,
+                                                 thesis_grid)
+
+INPUT_NAMES = ("xdot", "y", "theta", "Pb", "Pt")
+OUTPUT_NAMES = ("next_xdot", "next_y", "energy", "t_fall", "t_stance", "t_rise", "step_length")
 
 
 def test_thesis_grid_matches_7421():
@@ -58,7 +63,7 @@ def test_rule_one_at_apex_keeps_every_stance_success(thesis_dataset):
     """Checking rule (1) only at the apex can only let more steps through rule (1): every step that
     succeeds with rule (1) checked throughout the stance succeeds identically at the apex reading."""
     sub = np.random.default_rng(0).choice(len(thesis_dataset), 5000, replace=False)
-    apex = step_rows(thesis_dataset.inputs[sub], FailureRules(backwards="apex"))
+    apex = step_rows(MODEL, thesis_dataset.inputs[sub], reading(backwards="apex"), outputs=OUTPUT_NAMES[2:])
     ok = thesis_dataset.ok[sub]
     assert np.all(apex["failure"][ok] == 0)
     for n in OUTPUT_NAMES:
@@ -67,8 +72,7 @@ def test_rule_one_at_apex_keeps_every_stance_success(thesis_dataset):
 
 
 def test_save_load_roundtrip(tmp_path, thesis_dataset):
-    small = StepDataset(thesis_dataset.inputs[:300], thesis_dataset.failure[:300],
-                        {k: v[:300] for k, v in thesis_dataset.outputs.items()}, thesis_dataset.metadata)
+    small = thesis_dataset.take(np.arange(300))
     small.save(tmp_path / "d")
     back = StepDataset.load(tmp_path / "d")
     np.testing.assert_array_equal(back.inputs, small.inputs)
@@ -77,6 +81,30 @@ def test_save_load_roundtrip(tmp_path, thesis_dataset):
     for key in ("model", "formulation_hash", "parameters", "stepmap_version", "engine", "rules"):
         assert key in meta
     assert meta["parameters"] == {"beta": 40.0, "eps": 0.0}
+    assert back.state_names == ("xdot", "y") and back.output_names == OUTPUT_NAMES[2:]
+    assert back.failure_counts() == small.failure_counts()
+
+
+def test_a_walker_dataset_counts_its_own_failures():
+    """The Kuo walker's dataset: inputs (theta_dot, phi, phi_dot, phi_minus, P), its own failure
+    names (FLIGHT_PHASE, NO_FOOT_STRIKE, ...), every row equal to a single exact step; its grid
+    needs ranges for the inputs it declares unbounded, and says which."""
+    with pytest.raises(ValueError, match=r"\['theta_dot', 'phi_dot', 'P'\]"):
+        dataset_grid("kuo_walker")
+    grid = dataset_grid("kuo_walker", {"theta_dot": (-0.6, -0.2), "phi_dot": (-1.4, -1.1), "phi": (-0.05, 0.05),
+                                       "phi_minus": (-0.9, -0.6), "P": (0.0, 0.4)}, counts=[3, 1, 2, 2, 2])
+    assert grid.names == ("theta_dot", "phi", "phi_dot", "phi_minus", "P") and grid.size == 24
+    data = step_dataset("kuo_walker", grid.points(), outputs=("step_length", "speed"))
+    counts = data.failure_counts()
+    assert {"FELL_BACKWARDS", "FLIGHT_PHASE", "NO_FOOT_STRIKE", "EVENT_NOT_FOUND"} <= set(counts)
+    assert sum(counts.values()) + int(data.ok.sum()) == len(data) and 0 < data.ok.sum() < len(data)
+    F = step_map("kuo_walker")
+    for i in range(len(data)):
+        r = F(data.inputs[i, :3], data.inputs[i, 3:])
+        assert int(r.failure) == data.failure[i]
+        if r.ok:
+            got = [data.outputs[n][i] for n in ("next_theta_dot", "next_phi", "next_phi_dot", "step_length", "speed")]
+            np.testing.assert_allclose(got, [*r.next_vector, r.outputs["step_length"], r.outputs["speed"]], rtol=1e-12)
 
 
 class _Interrupting(Executor):
@@ -93,32 +121,32 @@ class _Interrupting(Executor):
 
 def test_resume_after_interruption_gives_the_same_dataset(tmp_path):
     P = thesis_grid().points()[::97]
-    whole = step_dataset(P, executor=SerialExecutor(), directory=tmp_path / "a", chunk_size=128)
+    whole = thesis_dataset(P, executor=SerialExecutor(), directory=tmp_path / "a", chunk_size=128)
     with pytest.raises(KeyboardInterrupt):
-        step_dataset(P, executor=_Interrupting(3), directory=tmp_path / "b", chunk_size=128)
+        thesis_dataset(P, executor=_Interrupting(3), directory=tmp_path / "b", chunk_size=128)
     assert len(list((tmp_path / "b").glob("chunk_*.npz"))) == 3
     stamps = {f.name: f.stat().st_mtime_ns for f in (tmp_path / "b").glob("chunk_*.npz")}
-    resumed = step_dataset(P, executor=SerialExecutor(), directory=tmp_path / "b", chunk_size=128, resume=True)
+    resumed = thesis_dataset(P, executor=SerialExecutor(), directory=tmp_path / "b", chunk_size=128, resume=True)
     for f, t in stamps.items():
         assert (tmp_path / "b" / f).stat().st_mtime_ns == t       # kept, not recomputed
     np.testing.assert_array_equal(resumed.failure, whole.failure)
     for n in OUTPUT_NAMES:
         np.testing.assert_array_equal(resumed.outputs[n], whole.outputs[n])
     with pytest.raises(ValueError, match="different job"):
-        step_dataset(P[:50], executor=SerialExecutor(), directory=tmp_path / "b", chunk_size=128, resume=True)
+        thesis_dataset(P[:50], executor=SerialExecutor(), directory=tmp_path / "b", chunk_size=128, resume=True)
 
 
 def test_local_and_dask_executors_give_identical_results(tmp_path):
     from dask.distributed import Client, LocalCluster
 
     P = thesis_grid().points()[::251]
-    serial = step_dataset(P, executor=SerialExecutor(), directory=tmp_path / "s", chunk_size=100)
+    serial = thesis_dataset(P, executor=SerialExecutor(), directory=tmp_path / "s", chunk_size=100)
     with executor(workers=2) as ex:
-        local = step_dataset(P, executor=ex, directory=tmp_path / "l", chunk_size=100)
+        local = thesis_dataset(P, executor=ex, directory=tmp_path / "l", chunk_size=100)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             Client(cluster) as client:
         with executor(scheduler=client) as ex:
-            dask = step_dataset(P, executor=ex, directory=tmp_path / "d", chunk_size=100)
+            dask = thesis_dataset(P, executor=ex, directory=tmp_path / "d", chunk_size=100)
     for other in (local, dask):
         np.testing.assert_array_equal(other.failure, serial.failure)
         for n in OUTPUT_NAMES:
@@ -127,13 +155,19 @@ def test_local_and_dask_executors_give_identical_results(tmp_path):
 
 def test_bad_input():
     with pytest.raises(ValueError, match="points"):
-        step_dataset(np.zeros((3, 4)))
+        step_dataset(MODEL, np.zeros((3, 4)))
     with pytest.raises(ValueError, match="backwards"):
-        FailureRules(backwards="sometimes")
+        reading(backwards="sometimes")
     with pytest.raises(ValueError, match="switch"):
-        FailureRules(switch="x")
-    with pytest.raises(ValueError, match="stance_limit"):
-        FailureRules(stance_limit=0.5)
+        step_rows(MODEL, np.zeros((1, 5)), reading(switch="x"))
+    with pytest.raises(ValueError, match="time_limit"):
+        FailureRules(time_limit=0.5)
+    with pytest.raises(ValueError, match="section state"):
+        step_rows(MODEL, np.zeros((1, 5)), FailureRules(at_exit={"FELL_BACKWARDS": "x"}))
+    with pytest.raises(ValueError, match="not a failure"):
+        step_rows(MODEL, np.zeros((1, 5)), FailureRules(at_exit={"FLIGHT_PHASE": "xdot"}))
+    with pytest.raises(ValueError, match="outputs"):
+        step_dataset(MODEL, np.zeros((1, 5)), outputs=("speed",))
     with pytest.raises(ValueError, match="axis"):
         Grid(("a",), ((),))
     with pytest.raises(ValueError, match="lower <= upper"):
@@ -141,5 +175,5 @@ def test_bad_input():
 
 
 def test_non_finite_row_is_a_failure_code():
-    cols = step_rows(np.array([[1.0, np.nan, 0.2, 0.0, 0.0]]))
+    cols = step_rows(MODEL, np.array([[1.0, np.nan, 0.2, 0.0, 0.0]]))
     assert cols["failure"][0] == int(Failure.NON_FINITE_INPUT)

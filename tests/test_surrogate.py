@@ -3,10 +3,15 @@
 import numpy as np
 import pytest
 
-from stepmap.optim.learning.dataset import INPUT_NAMES, OUTPUT_NAMES, StepDataset
+from stepmap.optim.learning.dataset import StepDataset
 from stepmap.optim.learning.feasibility import SuccessClassifier, fit_success_classifier
-from stepmap.optim.learning.surrogate import (AUX_OUTPUTS, MAP_OUTPUTS, Polynomial, StepSurrogate, fit_polynomial, fit_quality,
+from stepmap.optim.learning.surrogate import (Polynomial, StepSurrogate, fit_polynomial, fit_quality,
                                      fit_step_surrogate, in_box, monomials)
+
+#: a synthetic model's names: two states, three controls, the next state and five outputs
+STATES, CONTROLS = ("a", "b"), ("u", "v", "w")
+INPUT_NAMES = STATES + CONTROLS
+MAP_OUTPUTS, AUX_OUTPUTS = ("next_a", "next_b"), ("o1", "o2", "o3", "o4", "o5")
 
 
 def test_monomial_counts_of_7422():
@@ -64,7 +69,7 @@ def _synthetic_dataset(seed=0, n=3000):
     rng = np.random.default_rng(seed)
     X = rng.uniform([0.5, 1.01, 0.035, 0, 0], [2, 1.5, 0.7854, 7, 7], (n, 5))
     outs = {}
-    for k, name in enumerate(OUTPUT_NAMES):
+    for k, name in enumerate(MAP_OUTPUTS + AUX_OUTPUTS):
         deg = 2 if name in MAP_OUTPUTS else 3
         exps = monomials(5, deg)
         p = Polynomial(INPUT_NAMES, exps, rng.normal(size=len(exps)) * 0.1, X.mean(0), X.std(0))
@@ -72,7 +77,7 @@ def _synthetic_dataset(seed=0, n=3000):
     fail = np.where(rng.uniform(size=n) < 0.2, 3, 0)
     for name in outs:
         outs[name] = np.where(fail > 0, np.nan, outs[name])
-    return StepDataset(X, fail, outs, {"model": "synthetic"})
+    return StepDataset(X, fail, outs, {"model": "synthetic", "formulation_hash": "0" * 64}, STATES, CONTROLS)
 
 
 def test_step_surrogate_fits_polynomial_data_exactly_and_round_trips(tmp_path):
@@ -125,6 +130,29 @@ def test_success_classifier(thesis_dataset, classifier, tmp_path):
     assert back.threshold == clf.threshold == pytest.approx(np.log(19))
     with pytest.raises(ValueError, match="probability"):
         fit_success_classifier(thesis_dataset, probability=1.0)
+
+
+def test_saved_surrogate_loads_for_its_model_only(planning_fit, classifier, tmp_path):
+    """One data file (npz + json, checksummed) holds the surrogate and its classifier; it loads
+    for the model whose formulation hash it names and for no other; a changed file is refused."""
+    from stepmap.errors import DamagedFileError
+    from stepmap.optim.learning.surrogate_file import load_surrogate, save_surrogate
+
+    clf, _ = classifier
+    path = save_surrogate(tmp_path / "plan", planning_fit.surrogate, clf)
+    back = load_surrogate(path, "hopper_nondim")
+    X = np.array([[1.0, 1.2, 0.3, 0.5, 1.0], [1.5, 1.1, 0.2, 0.0, 2.0]])
+    for name, p in planning_fit.surrogate.polynomials.items():
+        np.testing.assert_array_equal(back.surrogate.polynomials[name](X), p(X))
+    np.testing.assert_array_equal(back.classifier.logit(X), clf.logit(X))
+    assert back.classifier.threshold == clf.threshold and back.surrogate.aux_names == planning_fit.surrogate.aux_names
+    assert load_surrogate(save_surrogate(tmp_path / "alone", planning_fit.surrogate), "hopper_nondim").classifier is None
+    with pytest.raises(ValueError, match="not of hopper"):
+        load_surrogate(path, "hopper")                       # same names, another formulation
+    text = (tmp_path / "plan.json").read_text()
+    (tmp_path / "plan.json").write_text(text.replace('"threshold"', '"threshold" ', 1))
+    with pytest.raises(DamagedFileError):
+        load_surrogate(path, "hopper_nondim")
 
 
 def test_bad_input():

@@ -1,14 +1,14 @@
-"""Polynomial surrogates of the step map and its outputs (thesis 7.3.2, eq 7.2, 7.4.2.2).
+"""Polynomial surrogates of any model's step map and its outputs (thesis 7.3.2, eq 7.2, 7.4.2.2).
 
-Second-order polynomials (21 coefficients in the five inputs xdot, y, theta, Pb, Pt) for the next
-apex speed and height, third-order ones (56 coefficients) for the auxiliaries, fitted by least
-squares on the successful steps of a :class:`~stepmap.optim.learning.dataset.StepDataset` with a seeded
-75/25 train/test split.  The inputs are scaled to [-1, 1] over the data range first (the same
+Second-order polynomials in the inputs (the section state, then the controls; 21 coefficients in
+the hopper's five) for each coordinate of the next section state, third-order ones (56 for the
+hopper) for the recorded outputs, fitted by least squares on the successful steps of a
+:class:`~stepmap.optim.learning.dataset.StepDataset` with a seeded 75/25 train/test split.  The inputs are scaled to [-1, 1] over the data range first (the same
 polynomial space, better conditioned).  Accuracy is the thesis's measure, the share of test points
 within 90% accuracy (relative error <= 10%), plus RMS and worst-case errors.
 
 A :class:`StepSurrogate` evaluates in numpy and as a CasADi function (x, u) -> (x_next, aux) for
-NLPs; it is saved and loaded as ``.npz`` (coefficients) + ``.json`` (metadata).
+NLPs; it is saved and loaded as ``.npz`` (coefficients) + ``.json`` (metadata), never as code.
 """
 
 from __future__ import annotations
@@ -23,14 +23,8 @@ import casadi as ca
 import numpy as np
 
 from ...errors import InputError
-from .dataset import INPUT_NAMES, THESIS_RANGES, StepDataset
+from .dataset import StepDataset, StepVariables
 from ..infra.store import load_table, save_table
-
-MAP_OUTPUTS = ("next_xdot", "next_y")
-AUX_OUTPUTS = ("energy", "t_fall", "t_stance", "t_rise", "step_length")
-#: shares of test points within 90% accuracy printed in 7.4.2.2
-THESIS_WITHIN_90 = {"next_xdot": 0.942, "next_y": 0.961, "energy": 0.931, "t_fall": 0.97, "t_stance": 0.932,
-                    "t_rise": 0.92, "step_length": 0.937}
 
 
 def monomials(n_inputs: int, degree: int) -> tuple[tuple[int, ...], ...]:
@@ -120,14 +114,15 @@ def design_matrix(Z: np.ndarray, exponents: Sequence[Sequence[int]]) -> np.ndarr
     return A
 
 
-def fit_polynomial(X: np.ndarray, y: np.ndarray, degree: int, input_names: Sequence[str] = INPUT_NAMES,
+def fit_polynomial(X: np.ndarray, y: np.ndarray, degree: int, input_names: Sequence[str] | None = None,
                    lower: np.ndarray | None = None, upper: np.ndarray | None = None,
                    min_value: float | None = None) -> Polynomial:
     """Least-squares polynomial of total degree ``degree`` through (X, y).
 
-    ``lower``/``upper`` fix the input scaling (default: the range of X).  ``min_value`` adds the
-    constraint p(x_i) >= min_value at every training input and solves with cvxpy (e.g. energies
-    and times that must not come out negative).
+    ``input_names`` name the columns of X (default ``x0``, ``x1``, ...); ``lower``/``upper`` fix
+    the input scaling (default: the range of X).  ``min_value`` adds the constraint
+    p(x_i) >= min_value at every training input and solves with cvxpy (e.g. energies and times
+    that must not come out negative).
     """
     X = np.atleast_2d(np.asarray(X, dtype=float))
     y = np.asarray(y, dtype=float).ravel()
@@ -146,7 +141,8 @@ def fit_polynomial(X: np.ndarray, y: np.ndarray, degree: int, input_names: Seque
         coef, *_ = np.linalg.lstsq(A, y, rcond=None)
     else:
         coef = _constrained_lstsq(A, y, float(min_value))
-    return Polynomial(tuple(input_names), exps, coef, center, half)
+    names = tuple(f"x{j}" for j in range(X.shape[1])) if input_names is None else tuple(input_names)
+    return Polynomial(names, exps, coef, center, half)
 
 
 def _constrained_lstsq(A: np.ndarray, y: np.ndarray, min_value: float) -> np.ndarray:
@@ -184,26 +180,42 @@ def fit_quality(true: np.ndarray, predicted: np.ndarray, tolerance: float = 0.1)
 
 
 @dataclass(frozen=True)
-class StepSurrogate:
-    """The approximate step map (eq 7.2) and auxiliary outputs as polynomials of (x, u)."""
+class StepSurrogate(StepVariables):
+    """The approximate step map (eq 7.2) and auxiliary outputs as polynomials of (x, u).
+
+    Parameters
+    ----------
+    polynomials : dict of str to Polynomial
+        ``next_<state>`` for every section state, then the auxiliary outputs.
+    domain_lower, domain_upper : ndarray
+        The range of the inputs fitted (section state, then controls).
+    metadata : dict
+        Model, formulation hash, parameters, rules, split and what was fitted.
+    state_names, control_names : tuple of str
+        The model's section state and controls (the inputs, in this order).
+    """
 
     polynomials: dict[str, Polynomial]
     domain_lower: np.ndarray
     domain_upper: np.ndarray
-    metadata: dict = field(default_factory=dict)
-    input_names: tuple[str, ...] = INPUT_NAMES
+    metadata: dict
+    state_names: tuple[str, ...]
+    control_names: tuple[str, ...]
 
     def __post_init__(self):
-        missing = [n for n in MAP_OUTPUTS if n not in self.polynomials]
+        missing = [n for n in self.map_names if n not in self.polynomials]
         if missing:
             raise InputError(f"StepSurrogate: polynomials for {missing} are required")
+        wrong = sorted(n for n, p in self.polynomials.items() if p.input_names != self.input_names)
+        if wrong:
+            raise InputError(f"StepSurrogate: polynomials {wrong} are not of the inputs {self.input_names}")
 
     @property
     def aux_names(self) -> tuple[str, ...]:
-        return tuple(n for n in self.polynomials if n not in MAP_OUTPUTS)
+        return tuple(n for n in self.polynomials if n not in self.map_names)
 
     def predict(self, X: np.ndarray, U: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """Every output at the rows of [X U] (or of a 5-column X)."""
+        """Every output at the rows of [X U] (or of an X holding the controls too)."""
         Z = np.atleast_2d(np.asarray(X, dtype=float))
         if U is not None:
             Z = np.column_stack([Z, np.atleast_2d(np.asarray(U, dtype=float))])
@@ -211,10 +223,10 @@ class StepSurrogate:
 
     @cached_property
     def function(self) -> ca.Function:
-        """CasADi (x[2], u[3]) -> (x_next[2], aux[len(aux_names)])."""
-        x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 3)
+        """CasADi (x[nx], u[nu]) -> (x_next[nx], aux[len(aux_names)])."""
+        x, u = ca.SX.sym("x", len(self.state_names)), ca.SX.sym("u", len(self.control_names))
         z = ca.vertcat(x, u)
-        xn = ca.vertcat(*[self.polynomials[n].casadi(z) for n in MAP_OUTPUTS])
+        xn = ca.vertcat(*[self.polynomials[n].casadi(z) for n in self.map_names])
         aux = ca.vertcat(*[self.polynomials[n].casadi(z) for n in self.aux_names])
         return ca.Function("surrogate", [x, u], [xn, aux], ["x", "u"], ["x_next", "aux"])
 
@@ -223,15 +235,28 @@ class StepSurrogate:
         for n, p in self.polynomials.items():
             cols.update(p.columns(f"{n}__"))
         cols["domain_lower"], cols["domain_upper"] = self.domain_lower, self.domain_upper
-        meta = dict(self.metadata, outputs=list(self.polynomials), degrees={n: p.degree for n, p in self.polynomials.items()})
-        return save_polynomials(path, "stepmap.StepSurrogate", cols, meta, self.input_names)
+        return save_polynomials(path, "stepmap.StepSurrogate", cols, self._meta(), self.input_names)
+
+    def _meta(self) -> dict:
+        return dict(self.metadata, outputs=list(self.polynomials), state_names=list(self.state_names),
+                    control_names=list(self.control_names),
+                    degrees={n: p.degree for n, p in self.polynomials.items()})
 
     @classmethod
     def load(cls, path: Path) -> "StepSurrogate":
         cols, meta, names = load_polynomials(path, "stepmap.StepSurrogate")
-        polys = {n: Polynomial.from_columns(cols, names, f"{n}__") for n in meta.pop("outputs")}
+        return cls.from_columns(cols, meta, names)
+
+    @classmethod
+    def from_columns(cls, cols: Mapping, meta: dict, names: Sequence[str], prefix: str = "") -> "StepSurrogate":
+        """The surrogate of the arrays and metadata :meth:`save` writes (columns under ``prefix``)."""
+        meta = dict(meta)
+        states, controls = tuple(meta.pop("state_names")), tuple(meta.pop("control_names"))
+        if states + controls != tuple(names):
+            raise InputError(f"surrogate: inputs {tuple(names)} are not the states {states} and controls {controls}")
+        polys = {n: Polynomial.from_columns(cols, names, f"{prefix}{n}__") for n in meta.pop("outputs")}
         meta.pop("degrees", None)
-        return cls(polys, cols["domain_lower"], cols["domain_upper"], meta, names)
+        return cls(polys, cols[f"{prefix}domain_lower"], cols[f"{prefix}domain_upper"], meta, states, controls)
 
 
 def save_polynomials(path: Path, kind: str, columns: dict, metadata: Mapping, input_names: Sequence[str]) -> Path:
@@ -272,7 +297,8 @@ def train_test_split(n: int, train_fraction: float, seed: int) -> tuple[np.ndarr
 
 def fit_step_surrogate(data: StepDataset, seed: int = 0, train_fraction: float = 0.75, map_degree: int = 2,
                        aux_degree: int = 3, min_values: Mapping[str, float] | None = None,
-                       select: np.ndarray | None = None, label: str = "all successful steps") -> SurrogateFit:
+                       select: np.ndarray | None = None, label: str = "all successful steps",
+                       outputs: Sequence[str] | None = None) -> SurrogateFit:
     """Fit the polynomial surrogate of the step map (eq 7.2) and its auxiliary outputs (7.4.2.2).
 
     Least squares on a seeded train split of the successful steps of ``data``; the quality is
@@ -287,9 +313,9 @@ def fit_step_surrogate(data: StepDataset, seed: int = 0, train_fraction: float =
     train_fraction : float
         Share of the fitted rows used for training, in (0, 1) (0.75: the thesis's 75/25 split).
     map_degree : int
-        Total degree of the next-apex polynomials (2: 21 coefficients in five inputs).
+        Total degree of the next-state polynomials (2: 21 coefficients in five inputs).
     aux_degree : int
-        Total degree of the auxiliary-output polynomials (3: 56 coefficients).
+        Total degree of the auxiliary-output polynomials (3: 56 coefficients in five inputs).
     min_values : mapping of str to float, optional
         Output name -> lower bound the polynomial must respect at every training input (e.g.
         energies and times that must not come out negative; solved with cvxpy).
@@ -297,6 +323,8 @@ def fit_step_surrogate(data: StepDataset, seed: int = 0, train_fraction: float =
         Row mask: fit only the successful steps where it holds (default: all successful steps).
     label : str
         What was fitted, recorded in the metadata as ``fitted_on``.
+    outputs : sequence of str, optional
+        The auxiliary outputs fitted (default: every output the dataset records).
 
     Returns
     -------
@@ -307,12 +335,21 @@ def fit_step_surrogate(data: StepDataset, seed: int = 0, train_fraction: float =
     ------
     ValueError
         No successful step to fit; ``select`` with the wrong length; ``train_fraction`` outside
-        (0, 1); fewer training rows than coefficients.
+        (0, 1); fewer training rows than coefficients; outputs the dataset does not hold.
     RuntimeError
         The constrained least squares of ``min_values`` fails.
+
+    Examples
+    --------
+    >>> fit = fit_step_surrogate(data, seed=0)                        # doctest: +SKIP
+    >>> fit.quality["next_y"].within_90pct                            # doctest: +SKIP
     """
     if select is not None and np.shape(select) != data.ok.shape:
         raise InputError(f"fit_step_surrogate: select must have one entry per row ({len(data)}), got {np.shape(select)}")
+    aux = data.output_names if outputs is None else tuple(outputs)
+    unknown = sorted(set(aux) - set(data.output_names))
+    if unknown:
+        raise InputError(f"outputs: {unknown} are not in the dataset (it holds {data.output_names})")
     use = data.ok if select is None else data.ok & np.asarray(select, dtype=bool)
     ok = np.flatnonzero(use)
     if len(ok) == 0:
@@ -322,8 +359,8 @@ def fit_step_surrogate(data: StepDataset, seed: int = 0, train_fraction: float =
     X = data.inputs
     lo, hi = X.min(axis=0), X.max(axis=0)
     polys, quality, truth, pred = {}, {}, {}, {}
-    for name in MAP_OUTPUTS + AUX_OUTPUTS:
-        deg = map_degree if name in MAP_OUTPUTS else aux_degree
+    for name in data.map_names + aux:
+        deg = map_degree if name in data.map_names else aux_degree
         mv = (min_values or {}).get(name)
         p = fit_polynomial(X[tr], data.outputs[name][tr], deg, data.input_names, lo, hi, min_value=mv)
         polys[name] = p
@@ -332,26 +369,30 @@ def fit_step_surrogate(data: StepDataset, seed: int = 0, train_fraction: float =
     meta = {k: data.metadata.get(k) for k in ("model", "formulation_hash", "parameters", "rules", "engine")}
     meta.update(seed=seed, train_fraction=train_fraction, n_train=int(len(tr)), n_test=int(len(te)),
                 thesis="7.4.2.2", min_values=dict(min_values or {}), fitted_on=label)
-    return SurrogateFit(StepSurrogate(polys, lo, hi, meta, data.input_names), quality, tr, te, truth, pred)
+    return SurrogateFit(StepSurrogate(polys, lo, hi, meta, data.state_names, data.control_names), quality, tr, te,
+                        truth, pred)
 
 
-#: the apex states of the 7.4.2.1 data: lower (xdot, y), upper (xdot, y)
-DATA_BOX = ((THESIS_RANGES["xdot"][0], THESIS_RANGES["y"][0]), (THESIS_RANGES["xdot"][1], THESIS_RANGES["y"][1]))
-
-
-def in_box(data: StepDataset, lower: Sequence[float] = DATA_BOX[0], upper: Sequence[float] = DATA_BOX[1]) -> np.ndarray:
-    """Rows whose next apex state (xdot, y) lies in [lower, upper] (default: the data's box)."""
-    nx, ny = data.outputs["next_xdot"], data.outputs["next_y"]
+def in_box(data: StepDataset, lower: Sequence[float] | None = None, upper: Sequence[float] | None = None) -> np.ndarray:
+    """Rows whose next section state lies in [lower, upper] (default: the box of the dataset's
+    section-state inputs, e.g. 7.4.2.1's apex speeds and heights)."""
+    nx = len(data.state_names)
+    X = data.inputs[:, :nx]
+    lo = X.min(axis=0) if lower is None else np.asarray(lower, dtype=float)
+    hi = X.max(axis=0) if upper is None else np.asarray(upper, dtype=float)
+    if lo.shape != (nx,) or hi.shape != (nx,):
+        raise InputError(f"lower, upper: {nx} entries {data.state_names} expected")
+    N = np.column_stack([data.outputs[n] for n in data.map_names])
     with np.errstate(invalid="ignore"):
-        return (nx >= lower[0]) & (nx <= upper[0]) & (ny >= lower[1]) & (ny <= upper[1])
+        return np.all((N >= lo) & (N <= hi), axis=1)
 
 
-def fit_planning_surrogate(data: StepDataset, seed: int = 0) -> SurrogateFit:
-    """The surrogate the stepping-stone planner uses (7.4.2.2, for the MPC of 7.4.3).
+def fit_planning_surrogate(data: StepDataset, seed: int = 0, outputs: Sequence[str] | None = None) -> SurrogateFit:
+    """The surrogate a stepping-stone planner uses (7.4.2.2, for the MPC of 7.4.3).
 
-    As :func:`fit_step_surrogate` with its defaults, on the successful steps whose next apex stays
-    in the data box :data:`DATA_BOX` (the planner keeps every apex there, so steps leaving it are
-    never planned).
+    As :func:`fit_step_surrogate` with its defaults, on the successful steps whose next section
+    state stays in the box of the dataset's states (:func:`in_box`: the planner keeps every state
+    there, so steps leaving it are never planned).
 
     Parameters
     ----------
@@ -359,6 +400,8 @@ def fit_planning_surrogate(data: StepDataset, seed: int = 0) -> SurrogateFit:
         Exact steps with failure labels (:func:`step_dataset`).
     seed : int
         Seed of the random train/test split.
+    outputs : sequence of str, optional
+        The auxiliary outputs fitted (default: every output the dataset records).
 
     Returns
     -------
@@ -367,12 +410,12 @@ def fit_planning_surrogate(data: StepDataset, seed: int = 0) -> SurrogateFit:
     Raises
     ------
     ValueError
-        No successful step whose next apex stays in the box.
+        No successful step whose next state stays in the box.
     """
-    return fit_step_surrogate(data, seed=seed, select=in_box(data),
-                              label="successful steps whose next apex stays in the data box")
+    return fit_step_surrogate(data, seed=seed, select=in_box(data), outputs=outputs,
+                              label="successful steps whose next state stays in the data box")
 
 
-__all__ = ["save_polynomials", "load_polynomials", "in_box", "fit_planning_surrogate", "DATA_BOX", "monomials", "Polynomial", "fit_polynomial", "FitQuality", "fit_quality", "StepSurrogate",
-           "SurrogateFit", "fit_step_surrogate", "train_test_split", "MAP_OUTPUTS", "AUX_OUTPUTS",
-           "THESIS_WITHIN_90"]
+__all__ = ["save_polynomials", "load_polynomials", "in_box", "fit_planning_surrogate", "monomials", "Polynomial",
+           "fit_polynomial", "FitQuality", "fit_quality", "StepSurrogate", "SurrogateFit", "fit_step_surrogate",
+           "train_test_split"]

@@ -11,12 +11,12 @@ import time
 
 import numpy as np
 
-from ...optim.learning.dataset import step_dataset, thesis_grid
 from ...optim.learning.feasibility import fit_success_classifier
 from ...optim.core.step_map import step_map
 from ...optim.planning.mpc import Planner, PlannerSettings, Run, run_baseline, run_mpc
 from ...optim.planning.planning_model import exact_model, surrogate_model
 from ...optim.learning.surrogate import fit_planning_surrogate, fit_step_surrogate
+from .surrogate import thesis_dataset
 from ...optim.planning.realtime import RealTimePlanner, RealTimeSettings, c_output_to_stderr
 from ...optim.planning.terrain import TerrainCost, random_terrain, thesis_terrain
 from ...optim.studies.noisy_planning import noisy_planning_study
@@ -50,7 +50,7 @@ def quick_terrain(seed: int):
 def surrogates(seed: int):
     """The planning fit (next apex in the data box), the thesis-style fit (all successes) and the
     success classifier, all on the 7.4.2.1 dataset."""
-    data = step_dataset(thesis_grid().points())
+    data = thesis_dataset()
     return fit_planning_surrogate(data, seed), fit_step_surrogate(data, seed=seed), fit_success_classifier(data, seed=seed)[0]
 
 

@@ -7,20 +7,80 @@ import time
 
 import numpy as np
 
+from ...errors import InputError
 from ...failures import Failure
 from ...optim.core import reference
-from ...optim.learning.dataset import (RULES, FailureRules, literal_increment_grid, rule_variants, step_dataset, step_rows,
-                                      thesis_grid)
+from ...optim.learning.dataset import FailureRules, Grid, StepDataset, dataset_grid, rule_variants, step_dataset, step_rows
 from ...optim.learning.feasibility import fit_success_classifier
 from ...optim.infra.parallel import executor
-from ...optim.learning.surrogate import AUX_OUTPUTS, MAP_OUTPUTS, THESIS_WITHIN_90, fit_planning_surrogate, fit_step_surrogate
+from ...optim.learning.surrogate import fit_planning_surrogate, fit_step_surrogate
 from ..bench import benchmark
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, renders, rounded, target
 
+# -- the hopper's dataset of 7.4.2.1 and its readings of the rules of 7.4.1 ---------------------
+MODEL = "hopper_nondim"
+#: the input ranges of 7.4.2.1 (apex speed, apex height, theta in rad, Pb and Pt in m g)
+THESIS_RANGES = {"xdot": (0.5, 2.0), "y": (1.01, 1.5), "theta": (0.035, 0.7854), "Pb": (0.0, 7.0), "Pt": (0.0, 7.0)}
+#: the outputs recorded beside the next apex (7.4.2.1): energy, apex to touchdown, stance, take-off
+#: to apex, step length
+OUTPUTS = ("energy", "t_fall", "t_stance", "t_rise", "step_length")
+#: the failure codes a hopper step can end with: the four rules of 7.4.1 and two more
+RULES = {
+    "FELL_BACKWARDS": "rule (1): xdot < 0",
+    "BELOW_GROUND": "rule (2): body below the ground",
+    "TOOK_OFF_DOWNWARDS": "rule (3): ydot < 0 at take-off",
+    "APEX_BELOW_LEG_LENGTH": "rule (4): next apex below l0",
+    "NO_TOUCHDOWN": "apex below the touchdown height cos(theta)",
+    "EVENT_NOT_FOUND": "no take-off within the stance time limit",
+    "NON_FINITE_INPUT": "NaN or inf input",
+}
+#: shares of test points within 90% accuracy printed in 7.4.2.2
+THESIS_WITHIN_90 = {"next_xdot": 0.942, "next_y": 0.961, "energy": 0.931, "t_fall": 0.97, "t_stance": 0.932,
+                    "t_rise": 0.92, "step_length": 0.937}
+
+
+def thesis_grid(counts: int = 10) -> Grid:
+    """The 7.4.2.1 grid: ten values of each input (100,000 points)."""
+    return dataset_grid(MODEL, THESIS_RANGES, counts)
+
+
+def literal_increment_grid() -> Grid:
+    """7.4.2.1 read literally for the height: 1.01 in 0.05 increments (ten values end at 1.46, not
+    1.5; the other printed increments equal (upper - lower) / 9)."""
+    g = thesis_grid()
+    axes = list(g.axes)
+    axes[1] = tuple(float(v) for v in 1.01 + 0.05 * np.arange(10))
+    return Grid(g.names, tuple(axes))
+
+
+def thesis_dataset(points=None, rules: FailureRules | None = None, **kw) -> StepDataset:
+    """The dataset of 7.4.2.1 (``hopper_nondim``, the recorded outputs :data:`OUTPUTS`) on
+    ``points`` (default: :func:`thesis_grid`) under ``rules`` (default: as generated); ``kw`` as
+    :func:`step_dataset`."""
+    return step_dataset(MODEL, thesis_grid().points() if points is None else points, rules or FailureRules(),
+                        outputs=OUTPUTS, **kw)
+
+
+def reading(switch: str = "ydot", backwards: str = "stance", stance_limit: float = 1.0) -> FailureRules:
+    """A reading of 7.4.1: the compression/restitution switch at ydot = 0 or l' = 0; rule (1)
+    checked at every stance state or on the next apex speed only; the stance time limit's multiple."""
+    if backwards not in ("stance", "apex"):
+        raise InputError(f"backwards must be 'stance' or 'apex', got {backwards!r}")
+    return FailureRules(options={} if switch == "ydot" else {"switch": switch},
+                        at_exit={"FELL_BACKWARDS": "xdot"} if backwards == "apex" else {}, time_limit=stance_limit)
+
+
+def reading_label(rules: FailureRules) -> str:
+    parts = [f"switch {dict(rules.options).get('switch', 'ydot')}",
+             f"rule (1) {'at apex' if rules.at_exit else 'in stance'}"]
+    if rules.time_limit != 1.0:
+        parts.append(f"stance limit x{rules.time_limit:g}")
+    return ", ".join(parts)
+
+
 #: readings of 7.4.1 examined for their failure counts
-VARIANTS = (FailureRules(), FailureRules(backwards="apex"), FailureRules(stance_limit=4.0),
-            FailureRules(backwards="apex", stance_limit=4.0), FailureRules(switch="ldot"),
-            FailureRules(switch="ldot", backwards="apex", stance_limit=4.0))
+VARIANTS = (reading(), reading(backwards="apex"), reading(stance_limit=4.0), reading(backwards="apex", stance_limit=4.0),
+            reading(switch="ldot"), reading(switch="ldot", backwards="apex", stance_limit=4.0))
 
 
 def scipy_sample(points: np.ndarray, n: int, seed: int, rtol: float = 1e-10) -> dict:
@@ -31,7 +91,7 @@ def scipy_sample(points: np.ndarray, n: int, seed: int, rtol: float = 1e-10) -> 
     t0 = time.perf_counter()
     refs = [reference.hopper_nondim_step(*r, rtol=rtol, atol=rtol * 1e-2) for r in rows]
     seconds = time.perf_counter() - t0
-    ours = step_rows(rows, FailureRules(backwards="apex"))   # the reference checks rule (1) nowhere in stance
+    ours = step_rows(MODEL, rows, reading(backwards="apex"), outputs=())   # the reference checks rule (1) nowhere in stance
     ok = (ours["failure"] == 0) & np.array([r.failure == Failure.NONE for r in refs])
     err = [np.max(np.abs(np.array([ours["next_xdot"][i], ours["next_y"][i]]) - refs[i].next_state))
            for i in np.flatnonzero(ok)]
@@ -50,18 +110,18 @@ def compute(ctx: Context) -> dict:
     points = grid.points()
     t0 = time.perf_counter()
     with executor(workers=ctx.workers, scheduler=ctx.scheduler) as ex:
-        data = step_dataset(points, executor=ex, directory=ctx.out / "chunks", resume=ctx.resume,
-                            desc="surrogate dataset")
+        data = thesis_dataset(points, executor=ex, directory=ctx.out / "chunks", resume=ctx.resume,
+                              desc="surrogate dataset")
     dataset_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    step_rows(points)                                        # the same steps in this process (threads)
+    step_rows(MODEL, points, outputs=OUTPUTS)                # the same steps in this process (threads)
     inprocess_s = time.perf_counter() - t0
     data.save(ctx.out / "dataset")
     sp = scipy_sample(points, 40 if ctx.quick else 300, ctx.seed)
     sp_loose = scipy_sample(points, 40 if ctx.quick else 300, ctx.seed, rtol=1e-6)
 
-    variants = rule_variants({"thesis grid": points}, VARIANTS[1:3] + VARIANTS[4:5] if ctx.quick else VARIANTS[1:])
-    variants += rule_variants({"y in 0.05 steps": literal_increment_grid().points()}, VARIANTS[:1])
+    variants = rule_variants(MODEL, {"thesis grid": points}, VARIANTS[1:3] + VARIANTS[4:5] if ctx.quick else VARIANTS[1:])
+    variants += rule_variants(MODEL, {"y in 0.05 steps": literal_increment_grid().points()}, VARIANTS[:1])
 
     fit = fit_step_surrogate(data, seed=ctx.seed)
     box = fit_planning_surrogate(data, seed=ctx.seed)
@@ -73,10 +133,10 @@ def compute(ctx: Context) -> dict:
                                                             min_values={"energy": 0.0, "t_rise": 0.0})
     # which reading of the rules moves the map's accuracy toward the thesis's?
     readings = []
-    for rules in ((FailureRules(switch="ldot"),) if ctx.quick else (FailureRules(switch="ldot"), FailureRules(backwards="apex"))):
-        alt = step_dataset(points, rules)
+    for rules in ((reading(switch="ldot"),) if ctx.quick else (reading(switch="ldot"), reading(backwards="apex"))):
+        alt = thesis_dataset(points, rules)
         qa = fit_step_surrogate(alt, seed=ctx.seed).quality
-        readings.append({"reading": rules.label, "successes": int(alt.ok.sum()),
+        readings.append({"reading": reading_label(rules), "successes": int(alt.ok.sum()),
                          "within_90pct": {n: qa[n].within_90pct for n in NAMES}})
     q = fit.quality
     return {"grid": {"size": int(grid.size), "names": list(grid.names)}, "seed": ctx.seed,
@@ -94,7 +154,8 @@ def compute(ctx: Context) -> dict:
             "readings": readings,
             "constrained_within_90pct": None if constrained is None else
             {n: constrained.quality[n].within_90pct for n in ("energy", "t_rise")},
-            "variants": [{"input_set": v.grid, "reading": v.label, "failures": v.failures, "successes": v.successes,
+            "variants": [{"input_set": v.grid, "reading": reading_label(v.rules), "failures": v.failures,
+                          "successes": v.successes,
                           "per_rule": v.counts} for v in variants],
             "timing": {"dataset_s": dataset_s, "dataset_inprocess_s": inprocess_s, "executor": type(ex).__name__,
                        "steps": len(points), "scipy_steps_per_s": sp["steps_per_s"],
@@ -106,7 +167,7 @@ def compute(ctx: Context) -> dict:
 
 
 #: the fitted outputs, in the report's order
-NAMES = MAP_OUTPUTS + AUX_OUTPUTS
+NAMES = ("next_xdot", "next_y") + OUTPUTS
 
 
 @renders("surrogate")
@@ -191,14 +252,14 @@ def bench_dataset(quick: bool) -> dict:
     from pathlib import Path
 
     points = thesis_grid().points()
-    step_rows(points[:512])                                   # compile / warm up
+    step_rows(MODEL, points[:512], outputs=OUTPUTS)           # compile / warm up
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         with executor(workers=2) as ex:
-            step_dataset(points, executor=ex, directory=Path(tmp) / "chunks")
+            thesis_dataset(points, executor=ex, directory=Path(tmp) / "chunks")
         dataset_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    step_rows(points)
+    step_rows(MODEL, points, outputs=OUTPUTS)
     inprocess_s = time.perf_counter() - t0
     sp = scipy_sample(points, 30 if quick else 200, 1)
     loose = scipy_sample(points, 30 if quick else 200, 1, rtol=1e-6)
