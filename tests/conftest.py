@@ -25,10 +25,9 @@ def built():
 def table_ii_library():
     """The five limit cycles of thesis Table II (5.5.3) with their ROA estimates (5.4.3), without
     actuator bounds, energy-switched forces (serial: ~10 s)."""
-    from stepmap.optim.agility.library import TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary
+    from stepmap.tools.experiments.funnels import TABLE_II, hopper_library
 
-    lib = CycleLibrary(controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH)
-    lib.extend(TABLE_II)
+    lib = hopper_library(TABLE_II)
     lib.estimate_roas()
     return lib
 
@@ -36,9 +35,9 @@ def table_ii_library():
 @pytest.fixture(scope="session")
 def thesis_dataset():
     """The 100,000 steps of thesis 7.4.2.1 (exact map, in this process: ~1 s)."""
-    from stepmap.optim.learning.dataset import step_dataset, thesis_grid
+    from stepmap.tools.experiments.surrogate import thesis_dataset
 
-    return step_dataset(thesis_grid().points())
+    return thesis_dataset()
 
 
 @pytest.fixture(scope="session")

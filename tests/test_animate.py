@@ -207,10 +207,10 @@ def test_an_output_path_that_cannot_be_written_exits_2(tmp_path, capsys):
 def test_funnel_path_over_its_roas(tmp_path):
     """Thesis 5.5.1: {4.20, 1.48} -> {5, 1.3} in a few steps; one frame per sub-step of the path."""
     from stepmap.optim.agility.compose import funnel_transition
-    from stepmap.optim.agility.library import UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary
+    from stepmap.tools.experiments.funnels import hopper_library
     from stepmap.optim.agility.roa import ROASettings
 
-    lib = CycleLibrary(controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH, roa=ROASettings(levels=2, points=8))
+    lib = hopper_library(settings=ROASettings(levels=2, points=8))
     lib.add((5.0, 1.3))
     lib.estimate_roas()
     plan = funnel_transition(lib, (4.20, 1.48), (5.0, 1.3))

@@ -9,16 +9,16 @@ import pytest
 
 from stepmap.optim.agility.compose import REACHED, funnel_transition
 from stepmap.status import Status
-from stepmap.optim.control.energy_switch import EnergySwitch
-from stepmap.optim.agility.library import UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary, leg_force_bound
+from stepmap.optim.control.switch import ControlSwitch
+from stepmap.optim.agility.library import CycleLibrary
+from stepmap.tools.experiments.funnels import hopper_library, leg_force_bound
 from stepmap.optim.core.model import builtin_model
 from stepmap.optim.agility.roa import ROASettings
 from stepmap.optim.core.step_map import step_map
 
 
 def _library(fixed_point):
-    lib = CycleLibrary(controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH, roa=ROASettings(levels=2, points=8))
-    lib.add(fixed_point)
+    lib = hopper_library([fixed_point], settings=ROASettings(levels=2, points=8))
     lib.estimate_roas()
     return lib
 
@@ -49,8 +49,8 @@ def test_example_2_brakes_on_the_first_step():
     """5.5.2: from {1.957, 1.5085} the TE exceeds TE*, so the first step brakes (P^b > 0, P^t = 0)."""
     plan = funnel_transition(_library((2.0, 1.3)), (1.957, 1.5085), (2.0, 1.3))
     assert plan.ok
-    sw = EnergySwitch.for_model(builtin_model("hopper"), (2.0, 1.3), builtin_model("hopper").parameter_vector())
-    assert sw.energy((1.957, 1.5085)) > sw.TE0
+    sw = ControlSwitch.for_model(builtin_model("hopper"), (2.0, 1.3), builtin_model("hopper").parameter_vector())
+    assert sw.measure((1.957, 1.5085)) > sw.level
     first = plan.steps[0].controls
     assert first["Pb"] > 0 and first["Pt"] == 0
     _consistent(plan)
@@ -106,7 +106,7 @@ def test_bad_inputs_name_the_argument(table_ii_library):
         funnel_transition(table_ii_library, (np.nan, 1.2), (5.0, 2.0))
     with pytest.raises(ValueError, match="delta"):
         funnel_transition(table_ii_library, (2.0, 1.2), (5.0, 2.0), delta=0)
-    lib = CycleLibrary()
+    lib = CycleLibrary("hopper")
     lib.add((5.0, 1.3))
     with pytest.raises(ValueError, match="estimate the ROAs"):
         funnel_transition(lib, (4.2, 1.48), (5.0, 1.3))

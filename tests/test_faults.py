@@ -171,19 +171,19 @@ def test_a_damaged_roa_cache_entry_is_recomputed(tmp_path, caplog, part, how):
     from stepmap.optim.agility.roa import ROASettings
 
     st = ROASettings(levels=1, points=4, tol=0.5)
-    lib = CycleLibrary(roa=st, cache=tmp_path)
+    lib = CycleLibrary("hopper", roa=st, cache=tmp_path)
     first = lib.add((5.0, 1.3))
     lib.estimate_roas()
     path = next(tmp_path.glob(f"roa_*.{part}"))
     path.write_bytes(damaged(path.read_bytes(), how))
     COUNTS["corruptions"] += 1
     with caplog.at_level(logging.WARNING):
-        again = CycleLibrary(roa=st, cache=tmp_path)
+        again = CycleLibrary("hopper", roa=st, cache=tmp_path)
         assert again.add((5.0, 1.3)).roa is None
     assert path.name in caplog.text
     again.estimate_roas()
     assert again.cycles[0].c == first.c and again.cycles[0].roa.bracket == first.roa.bracket
-    assert CycleLibrary(roa=st, cache=tmp_path).add((5.0, 1.3)).roa is not None     # the cache is whole again
+    assert CycleLibrary("hopper", roa=st, cache=tmp_path).add((5.0, 1.3)).roa is not None     # the cache is whole again
     COUNTS["identical"] += 1
 
 

@@ -90,15 +90,15 @@ def test_a_damaged_roa_cache_entry_is_recomputed(tmp_path, caplog):
     from stepmap.optim.agility.roa import ROASettings
 
     st = ROASettings(levels=1, points=4, tol=0.5)
-    lib = CycleLibrary(roa=st, cache=tmp_path)
+    lib = CycleLibrary("hopper", roa=st, cache=tmp_path)
     first = lib.add((5.0, 1.3))
     lib.estimate_roas()
     entry = next(tmp_path.glob("roa_*.json"))
     entry.write_text(json.dumps({k: v for k, v in json.loads(entry.read_text()).items() if k != "bracket"}))
     with caplog.at_level(logging.WARNING):
-        again = CycleLibrary(roa=st, cache=tmp_path).add((5.0, 1.3))
+        again = CycleLibrary("hopper", roa=st, cache=tmp_path).add((5.0, 1.3))
     assert "roa_" in caplog.text and again.roa is None                 # named, and left to be recomputed
-    lib2 = CycleLibrary(roa=st, cache=tmp_path)
+    lib2 = CycleLibrary("hopper", roa=st, cache=tmp_path)
     lib2.add((5.0, 1.3))
     assert lib2.estimate_roas()[0].c == first.c
 

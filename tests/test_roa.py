@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from stepmap.optim.core import reference
-from stepmap.optim.agility.library import TABLE_II, CycleLibrary
-from stepmap.optim.agility.roa import ROAProblem, ROASettings, certify_by_sampling, estimate_roa, ground_touching_axes
+from stepmap.optim.agility.library import CycleLibrary
+from stepmap.optim.agility.roa import ROAProblem, ROASettings, certify_by_sampling, estimate_roa
 from stepmap.optim.control.oclf import OCLFProblem
+from stepmap.tools.experiments.funnels import TABLE_II, ground_touching_axes, hopper_library
 
 #: Table II's printed S_i = {s_i1, s_i2} (thesis 5.5.3), 4-5 significant figures
 TABLE_II_S = ((1, 25), (1, 6.25), (1, 2.7778), (1, 1.5625), (1, 1))
@@ -21,7 +22,7 @@ def test_ground_touching_ellipse_gives_table_ii_S():
     for x, S in zip(TABLE_II, TABLE_II_S):
         axes = ground_touching_axes(x, l0=1.0)
         np.testing.assert_allclose(1 / np.square(axes), S, rtol=5e-5)
-    lib = CycleLibrary()
+    lib = hopper_library()
     np.testing.assert_allclose(lib.problem((5.0, 1.3)).spec.S, (1, 1 / 0.09))     # 5.5.1: S* = diag(1, 11.1)
 
 
@@ -33,9 +34,9 @@ def test_bad_inputs_name_the_argument():
     with pytest.raises(ValueError, match="c_max"):
         ROASettings(c_max=1.5)
     with pytest.raises(ValueError, match="S"):
-        CycleLibrary(S=(1.0, -1.0)).add((2.0, 1.3))
+        CycleLibrary("hopper", S=(1.0, -1.0)).add((2.0, 1.3))
     with pytest.raises(ValueError, match="fixed_point"):
-        CycleLibrary().add((2.0, 0.5))
+        CycleLibrary("hopper").add((2.0, 0.5))
 
 
 def test_table_ii_cycles(table_ii_library):
@@ -45,10 +46,11 @@ def test_table_ii_cycles(table_ii_library):
     assert [r.fixed_point for r in rows] == list(TABLE_II)
     for cyc, r in zip(table_ii_library.cycles, rows):
         lc = cyc.limit_cycle
-        assert lc.ok and lc.controls["Pb"] == 0 and lc.controls["Pt"] == 0
+        assert lc.ok and lc.controls["Pb"] == 0 and lc.controls["Pt"] == 0 and r.controls == lc.controls
         assert np.min(np.abs(np.abs(lc.multipliers) - 1)) < 1e-6
         assert r.max_eigenvalue == pytest.approx(np.abs(lc.nontrivial_multipliers()).max())
-        assert r.E_k > 0 and r.mcot == pytest.approx(lc.outputs["energy"] / (80 * 10 * lc.outputs["step_length"]), rel=1e-9)
+        assert r.outputs["E_k"] > 0
+        assert r.cost == pytest.approx(lc.outputs["energy"] / (80 * 10 * lc.outputs["step_length"]), rel=1e-9)
         assert 0 < r.c <= 1
 
 
@@ -82,7 +84,7 @@ def test_roa_estimate_certified_by_sampling(table_ii_library, which):
 
 def test_estimate_is_reproducible_and_uses_the_grid_then_bisection():
     """Small settings: same inputs, same estimate (no randomness)."""
-    prob = ROAProblem((5.0, 1.3), OCLFProblem(model="hopper", S=(1.0, 1 / 0.09), energy_switch=True))
+    prob = ROAProblem((5.0, 1.3), OCLFProblem(model="hopper", S=(1.0, 1 / 0.09), control_switch=True))
     st = ROASettings(levels=2, points=6, tol=0.2)
     a, b = estimate_roa(prob, settings=st), estimate_roa(prob, settings=st)
     assert a.c == b.c and a.bracket == b.bracket
@@ -91,9 +93,9 @@ def test_estimate_is_reproducible_and_uses_the_grid_then_bisection():
 
 def test_library_caches_cycles_and_roa_on_disk(tmp_path):
     st = ROASettings(levels=1, points=4, tol=0.5)
-    lib = CycleLibrary(roa=st, cache=tmp_path)
+    lib = CycleLibrary("hopper", roa=st, cache=tmp_path)
     c1 = lib.add((5.0, 1.3))
-    assert lib.add((5.0, 1.3)) is c1 and len(lib) == 1
+    assert lib.add((5.0, 1.3)) is c1 and lib.add(c1.limit_cycle) is c1 and len(lib) == 1
     lib.estimate_roas()
-    again = CycleLibrary(roa=st, cache=tmp_path).add((5.0, 1.3))
+    again = CycleLibrary("hopper", roa=st, cache=tmp_path).add((5.0, 1.3))
     assert again.roa is not None and again.c == c1.c and again.roa.n_solves == c1.roa.n_solves

@@ -455,13 +455,14 @@ def cmd_animate(args) -> int:
 
 def _funnel(args, out: Path) -> int:
     from ..optim.agility.compose import funnel_transition
-    from ..optim.agility.library import TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary
+    from ..optim.agility.library import CycleLibrary
     from ..optim.agility.roa import ROASettings
     from ..optim.core.trajectory import trajectory
+    from .experiments.funnels import TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, ground_touching_S
 
     start = _vector(args.start, "start") or (2.0, 1.2)
     goal = _vector(args.goal, "goal") or (5.0, 2.0)
-    lib = CycleLibrary(args.model, controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH,
+    lib = CycleLibrary(args.model, controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH, S=ground_touching_S,
                        roa=ROASettings(levels=3, points=12))
     lib.extend(TABLE_II)
     lib.estimate_roas()
@@ -478,14 +479,14 @@ def stepping_stone_run(seed: int = 0):
     7.4.2.1 dataset, the planning surrogate and the success classifier fitted on it.  Returns
     (run, terrain, motion) with the run's steps re-simulated for drawing."""
     from ..optim.core.trajectory import trajectory
-    from ..optim.learning.dataset import step_dataset, thesis_grid
     from ..optim.learning.feasibility import fit_success_classifier
     from ..optim.learning.surrogate import fit_planning_surrogate
+    from .experiments.surrogate import thesis_dataset
     from ..optim.planning.mpc import Planner, run_mpc
     from ..optim.planning.planning_model import surrogate_model
     from ..optim.planning.terrain import TerrainCost, thesis_terrain
 
-    data = step_dataset(thesis_grid().points())
+    data = thesis_dataset()
     fit = fit_planning_surrogate(data, seed)
     classifier, _ = fit_success_classifier(data, seed=seed)
     terrain = thesis_terrain(seed)

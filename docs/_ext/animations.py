@@ -34,13 +34,12 @@ def _cycle(model: str, state=None, controls=None, free=None, steps: int = 3):
 
 
 def _funnel(out: Path) -> None:
-    from stepmap.optim import CycleLibrary, funnel_transition, trajectory
-    from stepmap.optim.agility.library import TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH
+    from stepmap.optim import funnel_transition, trajectory
     from stepmap.optim.agility.roa import ROASettings
     from stepmap.tools.animate import animate_funnel
+    from stepmap.tools.experiments.funnels import TABLE_II, hopper_library
 
-    lib = CycleLibrary(controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH, roa=ROASettings(levels=2, points=8))
-    lib.extend(TABLE_II)
+    lib = hopper_library(TABLE_II, settings=ROASettings(levels=2, points=8))
     lib.estimate_roas()
     plan = funnel_transition(lib, (2.0, 1.2), (5.0, 2.0))
     motion = trajectory("hopper", plan.start, [s.controls for s in plan.steps], steps=len(plan.steps),

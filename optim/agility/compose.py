@@ -1,15 +1,16 @@
 """Funnel transitions between limit cycles (thesis 5.4.5, Algorithm 1).
 
-At every apex k, among the library's cycles whose estimated ROA contains x_k (V_i(x_k) <= c_i),
-take the one whose fixed point is closest to the goal (Euclidean in (xdot, y)), apply its OCLF
-control for one exact step, and repeat until |x_k - x_goal| < delta.  Because the OCLF condition
+At every section crossing k, among the library's cycles whose estimated ROA contains x_k
+(V_i(x_k) <= c_i), take the one whose fixed point is closest to the goal (Euclidean in the section
+state; the hopper's (xdot, y)), apply its OCLF control for one exact step, and repeat until
+|x_k - x_goal| < delta.  Because the OCLF condition
 holds at every step, each controller drives V_i down by (1 - alpha) until the state enters the ROA
 of a cycle closer to the goal (a funnel, Burridge et al. 1999).  A run ends with a
 :class:`~stepmap.status.Status` and a ``reason``: ``SOLVED`` "reached"; ``INFEASIBLE`` "outside
 every ROA" or "no control" (no OCLF solution); ``FAILED`` "stalled at a fixed point" (converged to
 a cycle whose fixed point lies in no ROA closer to the goal); ``MAX_ITERATIONS`` "max steps".
 
-Optional actuator bounds (5.5.3: leg force <= 12 m g) replace the library's path bounds during the
+Optional actuator bounds (the hopper's 5.5.3: leg force <= 12 m g) replace the library's path bounds during the
 transition while the ROAs stay those estimated for the library; where the bounded OCLF has no
 solution at the library's alpha, the decay is relaxed along ``relax`` (a slower convergence, as the
 thesis observes with actuator limits).
@@ -17,7 +18,6 @@ thesis observes with actuator limits).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
@@ -53,17 +53,12 @@ class FunnelStep:
     V_next: float
     alpha: float                         # the decay imposed (the library's unless relaxed)
     outputs: dict[str, float] = field(repr=False)
-    E_k_cycle: float = 0.0               # E_i^k: spring work of one step of the chosen cycle
-
-    @property
-    def dE_k(self) -> float:
-        """E^k - E_i^k (Tables I and III); NaN for a model without an ``E_k`` output."""
-        return float(self.outputs["E_k"]) - self.E_k_cycle if "E_k" in self.outputs else math.nan
+    cycle_outputs: dict[str, float] = field(repr=False, default_factory=dict)   # one step of the chosen cycle
 
     def row(self) -> dict:
-        """The thesis's columns (Tables I and III: the controls, dE_k and the step's outputs) and
-        the Lyapunov values."""
-        return {"k": self.k, "cycle": self.cycle, "x": list(self.state), **self.controls, "dE_k": self.dE_k,
+        """The thesis's columns (Tables I and III: the controls and the step's outputs) and the
+        Lyapunov values."""
+        return {"k": self.k, "cycle": self.cycle, "x": list(self.state), **self.controls,
                 **self.outputs, "V": self.V, "V_next": self.V_next, "alpha": self.alpha,
                 "fixed_point": list(self.fixed_point), "candidates": list(self.candidates)}
 
@@ -104,17 +99,16 @@ class FunnelPlan:
         names = list(self.steps[0].controls) if self.steps else []
         return np.array([[s.controls[n] for n in names] for s in self.steps]).reshape(-1, len(names))
 
-    @property
-    def energy(self) -> float:
-        """Actuator work summed over the steps (J); NaN for a model without an ``energy`` output."""
-        return float(sum(s.outputs.get("energy", math.nan) for s in self.steps))
+    def total(self, output: str) -> float:
+        """The output ``output`` summed over the steps (the hopper's ``"energy"``: actuator work)."""
+        return float(sum(s.outputs[output] for s in self.steps))
 
     def rows(self) -> list[dict]:
         return [s.row() for s in self.steps]
 
     def as_json(self) -> dict:
         return {"start": list(self.start), "goal": list(self.goal), "delta": self.delta, "status": str(self.status),
-                "reason": self.reason, "steps": self.n_steps, "final_state": list(self.final_state), "energy": self.energy,
+                "reason": self.reason, "steps": self.n_steps, "final_state": list(self.final_state),
                 "rows": self.rows()}
 
 
@@ -146,13 +140,14 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
     library : CycleLibrary
         The cycles, with their ROAs estimated (:meth:`CycleLibrary.estimate_roas`).
     start, goal : sequence of float or mapping
-        Section states (e.g. the hopper's apex (xdot, y)).
+        Section states (e.g. the hopper's apex speed and height).
     delta : float
         The goal is reached within this Euclidean distance, > 0.
     max_steps : int
         Steps before the run ends with ``Status.MAX_ITERATIONS``.
     path_max : mapping of str to float, optional
-        Actuator bounds for the transition instead of the library's (e.g. ``{"F_max": 12 m g}``).
+        Actuator bounds for the transition instead of the library's (by output name, e.g. the
+        hopper's leg force at 12 m g).
     relax : sequence of float
         Smaller decay rates tried, in order, where the OCLF has no solution at the library's alpha.
 
@@ -197,7 +192,8 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
             break
         steps.append(FunnelStep(k, library.index(cyc), tuple(cyc.problem.fixed_point), tuple(x), sol.V, cyc.c,
                                 tuple(library.index(c) for c in library.containing(x)), dict(sol.controls),
-                                tuple(sol.next_state.values()), sol.V_next, alpha, dict(sol.outputs), cyc.E_k))
+                                tuple(sol.next_state.values()), sol.V_next, alpha, dict(sol.outputs),
+                                dict(cyc.limit_cycle.outputs)))
         x, warm = np.array(list(sol.next_state.values())), sol
     else:
         if np.linalg.norm(x - g) < delta:

@@ -1,14 +1,16 @@
 """A library of limit cycles with their OCLF controllers and ROA estimates (thesis 5.4.1,
 5.4.3, Table II; Algorithm 1 step 1).
 
-Each cycle is a fixed point x_i = F(x_i, u_i), solved for the controls the model declares free
-(the hopper: u_i = {theta_i, 0, 0}, eq 5.2), its largest non-unit Floquet multiplier (5.4.1: one
-multiplier of the conservative hopper is always 1), the OCLF cost of one step of the cycle (the
-hopper: MCOT, eq 5.4), S_i and, once estimated, its ROA level c_i.  S_i defaults to the ellipse
-that touches y = l0 (5.4.3) for a model with an apex section (xdot, y) and a leg length l0, and
-to the model's declared S otherwise.  Cycles are added on demand and kept (keyed by fixed point
-and controller); ROA estimates can also be kept on disk (``cache``), keyed by everything that
-determines them.
+Each cycle is a fixed point x_i = F(x_i, u_i): a limit cycle the user found (e.g. a
+:func:`~stepmap.optim.core.limit_cycle.continuation` over a parameter or control, walking speeds of
+a walker) or the cycle through a chosen section state of the library's
+:class:`~stepmap.optim.core.limit_cycle.CycleFamily` (the hopper: u_i = {theta_i, 0, 0} through any
+apex state, eq 5.2).  Kept per cycle: its largest non-unit Floquet multiplier (5.4.1: one multiplier
+of the conservative hopper is always 1), the OCLF cost of one step of the cycle (the hopper: MCOT,
+eq 5.4), its step outputs, S_i and, once estimated, its ROA level c_i.  S_i is a fixed diagonal,
+a function of the fixed point (the hopper's ellipse touching y = l0 of 5.4.3, given by its report)
+or the model's declared S.  Cycles are kept keyed by fixed point and controller; ROA estimates can
+also be kept on disk (``cache``), keyed by everything that determines them.
 """
 
 from __future__ import annotations
@@ -16,79 +18,46 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from ..core import limit_cycle
-from ..core.limit_cycle import LimitCycle
+from ..core.limit_cycle import CycleFamily, LimitCycle
 from ..core.lyapunov import QuadraticLyapunov
 from ..control.oclf import OCLF, OCLFProblem
 from ..infra.parallel import Executor
 from ...errors import DamagedFileError, InputError
-from .roa import LevelCheck, ROAEstimate, ROAProblem, ROASettings, StateSolves, estimate_roas, ground_touching_axes
+from .roa import LevelCheck, ROAEstimate, ROAProblem, ROASettings, StateSolves, estimate_roas
 from ..infra.store import job_key, load_table, save_table
 from ..core.step_map import step_map
-from ..control.energy_switch import EnergySwitch
+from ..control.switch import ControlSwitch
 
 log = logging.getLogger(__name__)
 
 
-#: the limit cycles of thesis Table II (5.5.3, example 3)
-TABLE_II = ((2.0, 1.2), (2.7, 1.4), (3.4, 1.6), (4.2, 1.8), (5.0, 2.0))
-#: "no actuator bounds" (5.5.3 a): no leg-force bound, and the constant forces in a box wide enough
-#: not to be active on the funnels (10 kN, above 12 m g; the reports check that it is not reached)
-UNBOUNDED_CONTROLS = {"Pb": (0.0, 1e4), "Pt": (0.0, 1e4)}
-UNBOUNDED_PATH = {"F_max": float("inf")}
-
-
-def leg_force_bound(model="hopper", weights: float = 12.0) -> dict[str, float]:
-    """The actuator bound of 5.5.3: the model's declared path bound (the hopper's leg force
-    F_max) at ``weights`` times its weight m g.
-
-    Parameters
-    ----------
-    model : str or loaded model
-        A model declaring one path bound and parameters ``m`` and ``g``.
-    weights : float
-        The bound in body weights (5.5.3: 12).
-
-    Returns
-    -------
-    dict
-        {path bound name: weights m g}, for ``OCLFProblem(path_max=...)``.
-    """
-    m = step_map(model).model
-    names = sorted(m.defaults.path_bounds)
-    v = m.named("parameter", m.parameter_vector())
-    if len(names) != 1 or not {"m", "g"} <= set(v):
-        raise InputError(f"leg_force_bound: model {m.name} must declare one path bound (it declares {names}) "
-                         f"and parameters m and g (it has {list(v)})")
-    return {names[0]: float(weights * v["m"] * v["g"])}
-
-
 @dataclass(frozen=True)
 class CycleSummary:
-    """One row of Table II."""
+    """One row of a cycle table (the hopper's: Table II)."""
 
     fixed_point: tuple[float, ...]
-    theta: float                    # the first free control (the hopper's foot placement); NaN if none
-    max_eigenvalue: float
+    controls: dict[str, float]      # u_i
+    max_eigenvalue: float           # the largest non-unit Floquet multiplier's modulus
     S: tuple[float, ...]
-    E_k: float                      # the output E_k (the hopper's spring work, eq 5.4); NaN if none
-    mcot: float                     # the OCLF cost of one step of the cycle (the hopper: MCOT)
+    cost: float                     # the OCLF cost of one step of the cycle (the hopper: MCOT)
     c: float | None
+    outputs: dict[str, float] = field(repr=False, default_factory=dict)    # the cycle's step outputs
 
     def as_json(self) -> dict:
-        return {"fixed_point": list(self.fixed_point), "theta": self.theta, "max_eigenvalue": self.max_eigenvalue,
-                "S": list(self.S), "E_k": self.E_k, "mcot": self.mcot, "c": self.c}
+        return {"fixed_point": list(self.fixed_point), "controls": dict(self.controls),
+                "max_eigenvalue": self.max_eigenvalue, "S": list(self.S), "cost": self.cost, "c": self.c,
+                "outputs": dict(self.outputs)}
 
 
 @dataclass
 class Cycle:
-    """A limit cycle of the library: its OCLF problem (fixed point and spec), the solved fixed
-    point and its ROA estimate; ``solver`` builds (once) its OCLF, optionally with other bounds or
-    alpha."""
+    """A limit cycle of the library: its OCLF problem (fixed point, controls and spec), the solved
+    fixed point and its ROA estimate; ``solver`` builds (once) its OCLF, optionally with other bounds
+    or alpha."""
 
     problem: ROAProblem
     limit_cycle: LimitCycle = field(repr=False)
@@ -98,6 +67,11 @@ class Cycle:
     @property
     def fixed_point(self) -> np.ndarray:
         return np.array(self.problem.fixed_point)
+
+    @property
+    def controls(self) -> np.ndarray:
+        """u_i, the cycle's controls."""
+        return np.array(list(self.limit_cycle.controls.values()))
 
     @property
     def spec(self) -> OCLFProblem:
@@ -118,10 +92,6 @@ class Cycle:
         """x inside the estimated ROA V_i(x) <= c_i (False before the ROA is estimated)."""
         return self.roa is not None and bool(self.V(x) <= self.roa.c)
 
-    @property
-    def E_k(self) -> float:
-        return float(self.limit_cycle.outputs.get("E_k", np.nan))
-
     def solver(self, path_max: Mapping[str, float] | None = None, alpha: float | None = None) -> OCLF:
         """The cycle's OCLF (path bounds overridden by name, alpha replaced), built once."""
         spec = self.spec
@@ -130,111 +100,142 @@ class Cycle:
         if alpha is not None:
             spec = replace(spec, alpha=alpha)
         if spec not in self._solvers:
-            self._solvers[spec] = spec.solver(self.fixed_point)
+            self._solvers[spec] = spec.solver(self.fixed_point, self.controls)
         return self._solvers[spec]
 
     def summary(self) -> CycleSummary:
         lc = self.limit_cycle
         S = np.diag(self.spec.S_matrix)
-        free = self.spec.load().defaults.free_controls
-        theta = float(lc.controls[free[0]]) if free else float("nan")
-        return CycleSummary(tuple(self.problem.fixed_point), theta, float(np.abs(lc.nontrivial_multipliers()).max()),
-                            tuple(float(v) for v in S), self.E_k, float(lc.outputs[self.spec.cost]), self.c)
+        return CycleSummary(tuple(self.problem.fixed_point), dict(lc.controls),
+                            float(np.abs(lc.nontrivial_multipliers()).max()), tuple(float(v) for v in S),
+                            float(lc.outputs[self.spec.cost]), self.c, dict(lc.outputs))
 
 
 class CycleLibrary:
     """Limit cycles of one model sharing one controller configuration (alpha, control box, path
-    bounds, force structure, ROA settings); ``add`` solves a fixed point, ``estimate_roas`` fills
-    in the ROAs.
+    bounds, control switch, parameters, ROA settings); ``add`` takes a limit cycle or solves one
+    through a section state, ``estimate_roas`` fills in the ROAs.
 
     Parameters
     ----------
     model : str or loaded model
         A built-in name or a model from ``stepmap.load_model`` (a user's file).
-    S : sequence of float, optional
-        A fixed diagonal for every cycle; None: the ellipse that touches y = l0 with semi-axis
-        ``s1`` in speed (5.4.3) for a model with an apex section (xdot, y) and a parameter l0,
-        else the model's declared S.
-    s1 : float
-        The speed semi-axis of that ground-touching ellipse (5.4.3: 1).
-    energy_switch : bool, optional
-        The force structure of thesis Fig. 19 (:mod:`~stepmap.optim.control.energy_switch`),
-        which the thesis's funnels have; False frees every control; None (default): on for a
-        model that has the structure (apex states xdot, y and forces Pb, Pt), off otherwise.
-    controls, path_max, alpha, roa, cache
-        Control-range and path-bound overrides (default: the model's declared ones), the OCLF
-        decay rate, the ROA settings and the folder of the ROA estimates kept on disk.
+    alpha : float
+        The OCLF decay rate of every cycle's controller.
+    cost : str, optional
+        The output every controller minimises (default: the model's declared cost).
+    controls, path_max : mapping, optional
+        Control-range and path-bound overrides (default: the model's declared ones).
+    control_switch : bool, optional
+        The model's declared control switch (:mod:`~stepmap.optim.control.switch`; the hopper's
+        energy-switched forces of thesis Fig. 19, which the thesis's funnels have); False frees
+        every control; None (default): on for a model that declares one.
+    S : sequence of float or callable, optional
+        The diagonal of S_i: one for every cycle, or a function of the fixed point (e.g. the
+        hopper's ellipse touching y = l0, 5.4.3); None: the model's declared S.
+    parameters : mapping, optional
+        The model's parameters for every step (the others at their defaults).
+    family : CycleFamily, optional
+        The cycles :meth:`add` solves through a section state (default: the model's declared free
+        controls, with ``parameters``; None when the model declares none: then add limit cycles).
+    roa : ROASettings, optional
+        The ROA estimates' settings.
+    cache : path, optional
+        The folder of the ROA estimates kept on disk.
     """
 
-    def __init__(self, model="hopper", alpha: float = 0.9, controls: Mapping[str, tuple[float, float]] | None = None,
-                 path_max: Mapping[str, float] | None = None, energy_switch: bool | None = None,
-                 S: Sequence[float] | None = None, s1: float = 1.0, roa: ROASettings | None = None,
-                 cache: Path | None = None):
+    def __init__(self, model, alpha: float = 0.9, cost: str | None = None,
+                 controls: Mapping[str, tuple[float, float]] | None = None,
+                 path_max: Mapping[str, float] | None = None, control_switch: bool | None = None,
+                 S: Sequence[float] | Callable | None = None, parameters: Mapping[str, float] | None = None,
+                 family: CycleFamily | None = None, roa: ROASettings | None = None, cache: Path | None = None):
         m = step_map(model).model
-        self.model, self.alpha, self.s1 = model, alpha, float(s1)
-        self.energy_switch = EnergySwitch.supports(m) if energy_switch is None else bool(energy_switch)
+        self.model, self.alpha, self.cost = model, alpha, cost
+        self.control_switch = ControlSwitch.supports(m) if control_switch is None else bool(control_switch)
         self.controls = dict(controls or {})
         self.path_max = dict(path_max or {})
-        self.S = None if S is None else tuple(float(v) for v in S)
+        self.S = S if S is None or callable(S) else tuple(float(v) for v in S)
+        self.parameters = dict(parameters or {})
+        m.parameter_vector(self.parameters)
+        if family is None and m.defaults.free_controls:
+            family = CycleFamily.of(m, parameters=self.parameters)
+        self.family = family
         self.settings = roa or ROASettings()
         self.cache = None if cache is None else Path(cache)
         self._cycles: dict[ROAProblem, Cycle] = {}
         self._generated = m
 
-    def default_S(self, fixed_point: tuple[float, ...]) -> tuple[float, ...]:
-        """S_i when none is given: the ground-touching ellipse (5.4.3) for an apex section (xdot,
-        y) with a leg length l0, else the model's declared S."""
-        m = self._generated
-        if m.state_names == ("xdot", "y") and "l0" in m.parameter_names:
-            l0 = float(m.named("parameter", m.parameter_vector())["l0"])
-            return tuple(1.0 / np.square(ground_touching_axes(fixed_point, l0, self.s1)))
-        return tuple(m.defaults.require("S", None, m.name))
-
-    def problem(self, fixed_point, S: Sequence[float] | None = None) -> ROAProblem:
+    def problem(self, fixed_point, S: Sequence[float] | None = None, controls=None) -> ROAProblem:
+        """The ROA problem of the cycle at ``fixed_point`` (with its ``controls``, when known)."""
         m = self._generated
         x = tuple(float(v) for v in np.ravel(fixed_point))
         if len(x) != m.nx:
             raise InputError(f"fixed_point: {m.nx} entries {m.state_names} expected, got {fixed_point}")
         S = S if S is not None else self.S
+        if callable(S):
+            S = S(x)
         if S is None:
-            S = self.default_S(x)
-        spec = OCLFProblem(S=tuple(float(v) for v in S), alpha=self.alpha, model=self.model, controls=self.controls,
-                        path_max=self.path_max, energy_switch=self.energy_switch)
+            S = m.defaults.require("S", None, m.name)
+        spec = OCLFProblem(S=tuple(float(v) for v in S), alpha=self.alpha, cost=self.cost, model=self.model,
+                           controls=self.controls, path_max=self.path_max, control_switch=self.control_switch,
+                           parameters=self.parameters)
         spec.validate([x])
-        return ROAProblem(x, spec)
+        return ROAProblem(x, spec, controls)
 
-    def add(self, fixed_point, S: Sequence[float] | None = None) -> Cycle:
-        """The cycle through apex ``fixed_point`` (solved once; ValueError if no cycle exists)."""
-        prob = self.problem(fixed_point, S)
-        if prob not in self._cycles:
-            lc = limit_cycle.fixed_point(self.model, prob.fixed_point)   # the model's declared free controls
+    def add(self, cycle, S: Sequence[float] | None = None) -> Cycle:
+        """Add a cycle: a :class:`~stepmap.optim.core.limit_cycle.LimitCycle` (solved with the
+        library's parameters), or a section state whose cycle the library's family solves
+        (once).  InputError when the cycle did not converge or there is none."""
+        m = self._generated
+        if isinstance(cycle, LimitCycle):
+            lc = cycle
             if not lc.ok:
-                raise InputError(f"fixed_point: no limit cycle through {prob.fixed_point} ({lc.status})")
-            self._cycles[prob] = Cycle(prob, lc, self._load(prob))
+                raise InputError(f"cycle: the limit cycle did not converge ({lc.status})")
+            p = m.parameter_vector(lc.parameters)
+            if not np.array_equal(p, m.parameter_vector(self.parameters)):
+                raise InputError(f"cycle: its parameters {lc.parameters} are not the library's {self.parameters}")
+            x = list(lc.state.values())
+        else:
+            if self.family is None:
+                raise InputError(f"cycle: {m.name} declares no free controls to solve a cycle through a state; "
+                                 "add limit cycles (e.g. a continuation's) or give the library a family")
+            x, lc = cycle, None
+        key = self.problem(x, S)
+        known = next((c for p, c in self._cycles.items() if replace(p, controls=None) == key), None)
+        if known is not None:
+            return known
+        if lc is None:
+            lc = self.family.through(key.fixed_point)
+            if not lc.ok:
+                raise InputError(f"fixed_point: no limit cycle through {key.fixed_point} ({lc.status})")
+        prob = replace(key, controls=tuple(lc.controls.values()))
+        self._cycles[prob] = Cycle(prob, lc, self._load(prob))
         return self._cycles[prob]
 
-    def extend(self, fixed_points, S: Sequence[float] | None = None) -> list[Cycle]:
-        return [self.add(x, S) for x in fixed_points]
+    def extend(self, cycles, S: Sequence[float] | None = None) -> list[Cycle]:
+        """:meth:`add` each of ``cycles`` (limit cycles or section states)."""
+        return [self.add(c, S) for c in cycles]
 
-    def with_structure(self, energy_switch: bool) -> "CycleLibrary":
-        """The same cycles and ROA estimates, their OCLF steps with another force structure (the
-        energy-switched ROA is a valid estimate for free forces: every switched control is one)."""
-        out = CycleLibrary(self.model, self.alpha, self.controls, self.path_max, energy_switch, self.S, self.s1,
-                           self.settings)
+    def with_switch(self, control_switch: bool) -> "CycleLibrary":
+        """The same cycles and ROA estimates, their OCLF steps with or without the control switch
+        (the switched ROA is a valid estimate for free controls: every switched control is one)."""
+        out = CycleLibrary(self.model, self.alpha, self.cost, self.controls, self.path_max, control_switch, self.S,
+                           self.parameters, self.family, self.settings)
         for cyc in self.cycles:
-            out.add(cyc.problem.fixed_point, np.diag(cyc.spec.S_matrix)).roa = cyc.roa
+            out.add(cyc.limit_cycle, np.diag(cyc.spec.S_matrix)).roa = cyc.roa
         return out
 
     @property
     def cycles(self) -> list[Cycle]:
-        """Sorted by the fixed point's speed (Algorithm 1 step 2), then height."""
+        """Sorted by fixed point, lexicographically in the state order (the hopper's: by speed,
+        Algorithm 1 step 2, then height)."""
         return sorted(self._cycles.values(), key=lambda c: c.problem.fixed_point)
 
     def __len__(self) -> int:
         return len(self._cycles)
 
     def index(self, cycle: Cycle) -> int:
-        """1-based number of ``cycle`` in speed order (the thesis's limit cycle #i)."""
+        """1-based number of ``cycle`` in the order of :attr:`cycles` (the thesis's limit cycle #i)."""
         return [c.problem for c in self.cycles].index(cycle.problem) + 1
 
     def estimate_roas(self, executor: Executor | None = None) -> list[Cycle]:
@@ -266,7 +267,7 @@ class CycleLibrary:
                 "complete": np.concatenate([np.full(len(v.solves.status), v.complete) for v in lv]),
                 "status": np.array([s for v in lv for s in v.solves.status]),
                 "V_next": np.concatenate([v.solves.V_next for v in lv]),
-                "mcot": np.concatenate([v.solves.mcot for v in lv])}
+                "cost": np.concatenate([v.solves.cost for v in lv])}
         # one column per state (by name) and per control (u0, u1, ...)
         for i, name in enumerate(m.state_names):
             cols[name] = np.concatenate([v.solves.states[:, i] for v in lv])
@@ -296,11 +297,11 @@ class CycleLibrary:
             i = np.flatnonzero(cols["c"] == c)
             U = np.column_stack([cols[f"u{j}"][i] for j in range(m.nu)]) if m.nu else np.zeros((len(i), 0))
             X = np.column_stack([cols[name][i] for name in m.state_names])
-            solves = StateSolves(X, tuple(str(s) for s in cols["status"][i]), U, cols["V_next"][i], cols["mcot"][i])
+            solves = StateSolves(X, tuple(str(s) for s in cols["status"][i]), U, cols["V_next"][i], cols["cost"][i])
             levels.append(LevelCheck(float(c), solves, bool(cols["complete"][i].all())))
         hi = meta["bracket"][1]
         return ROAEstimate(prob, float(meta["c"]), (float(meta["bracket"][0]), None if hi is None else float(hi)),
                            tuple(levels), self.settings)
 
 
-__all__ = ["CycleLibrary", "Cycle", "CycleSummary", "TABLE_II", "UNBOUNDED_CONTROLS", "UNBOUNDED_PATH", "leg_force_bound"]
+__all__ = ["CycleLibrary", "Cycle", "CycleSummary"]

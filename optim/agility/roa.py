@@ -1,14 +1,13 @@
-"""Region-of-attraction estimates of OCLF-controlled limit cycles at the apex (thesis 5.4.3).
+"""Region-of-attraction estimates of OCLF-controlled limit cycles at the section (thesis 5.4.3).
 
-1. S_i = diag(1/s1^2, 1/s2^2) with s2 = y_i - l0: the level-1 ellipse touches the state
-   constraint y = l0 (the leg, vertical at its rest length, would stub the ground below it)
-   (:func:`ground_touching_axes`).
-2. c_i: the largest c <= 1 such that the OCLF control (eq 5.3) exists at every sampled point of
-   the level sets V = c' <= c.  Grid levels c' = 1/L, ..., 1 (n points each at equally spaced
-   angles, 4.3.3) are solved first; then c is bisected between the last grid level below which
-   every point is feasible and the first with an infeasible point.  "Exists" means the solve's
-   status is ``Status.SOLVED``: IPOPT converged and the controls, re-simulated on the exact step map,
-   satisfy the decrease condition and every bound.
+The Lyapunov weight S_i of each cycle is the problem's (the hopper's of 5.4.3 is the ellipse that
+touches the state constraint y = l0, chosen by its report).  c_i: the largest c <= 1 such that the
+OCLF control (eq 5.3) exists at every sampled point of the level sets V = c' <= c.  Grid levels
+c' = 1/L, ..., 1 (n points each, at equally spaced angles on a 2-D section, 4.3.3; see
+:meth:`~stepmap.optim.core.lyapunov.QuadraticLyapunov.level_set`) are solved first; then c is
+bisected between the last grid level below which every point is feasible and the first with an
+infeasible point.  "Exists" means the solve's status is ``Status.SOLVED``: IPOPT converged and the
+controls, re-simulated on the exact step map, satisfy the decrease condition and every bound.
 
 Samples are solved in parallel by :func:`~stepmap.optim.control.tabulation.tabulate` (chunks of
 neighbouring points, each warm-started from the nearest solved one) through the executor; several
@@ -32,26 +31,21 @@ from ...errors import InputError
 from ...status import Status
 
 
-def ground_touching_axes(fixed_point, l0: float = 1.0, s1: float = 1.0) -> tuple[float, float]:
-    """(s1, y_i - l0): the semi-axes whose level-1 ellipse touches y = l0 (5.4.3, Table II)."""
-    y = float(fixed_point[1])
-    if not np.isfinite(y) or y <= l0:
-        raise InputError(f"fixed_point: apex height {y} must be above the leg length l0 = {l0}")
-    if not (np.isfinite(s1) and s1 > 0):
-        raise InputError(f"s1 must be positive, got {s1}")
-    return float(s1), y - float(l0)
-
-
 @dataclass(frozen=True)
 class ROAProblem:
-    """One cycle's OCLF problem: its fixed point x_i and the OCLF settings (S_i, alpha, bounds,
-    force structure) as a picklable :class:`~stepmap.optim.control.oclf.problem.OCLFProblem`."""
+    """One cycle's OCLF problem: its fixed point x_i, the OCLF settings (S_i, alpha, bounds,
+    control switch) as a picklable :class:`~stepmap.optim.control.oclf.problem.OCLFProblem`, and
+    the cycle's controls u_i when known (None: the OCLF's default, the model's declared free
+    controls solved at x_i)."""
 
     fixed_point: tuple[float, ...]
     spec: OCLFProblem
+    controls: tuple[float, ...] | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "fixed_point", tuple(float(v) for v in self.fixed_point))
+        if self.controls is not None:
+            object.__setattr__(self, "controls", tuple(float(v) for v in self.controls))
 
     @property
     def lyapunov(self) -> QuadraticLyapunov:
@@ -62,7 +56,8 @@ class ROAProblem:
         return self.spec.alpha
 
     def as_json(self) -> dict:
-        return {"fixed_point": list(self.fixed_point), "spec": self.spec.as_json()}
+        return {"fixed_point": list(self.fixed_point), "spec": self.spec.as_json(),
+                "controls": None if self.controls is None else list(self.controls)}
 
 
 @dataclass(frozen=True)
@@ -87,13 +82,14 @@ class ROASettings:
 
 @dataclass(frozen=True)
 class StateSolves:
-    """OCLF solves of a set of start states: status per state, controls, exact-map V_next, MCOT."""
+    """OCLF solves of a set of start states: status per state, controls, exact-map V_next and the
+    cost output (the hopper's MCOT)."""
 
     states: np.ndarray
     status: tuple[Status, ...]
     controls: np.ndarray
     V_next: np.ndarray
-    mcot: np.ndarray
+    cost: np.ndarray
 
     def __post_init__(self):
         object.__setattr__(self, "status", tuple(Status(s) for s in self.status))
@@ -160,7 +156,7 @@ class ROAEstimate:
 def _join(parts: Sequence[StateSolves]) -> StateSolves:
     return StateSolves(np.vstack([p.states for p in parts]), tuple(s for p in parts for s in p.status),
                        np.vstack([p.controls for p in parts]), np.concatenate([p.V_next for p in parts]),
-                       np.concatenate([p.mcot for p in parts]))
+                       np.concatenate([p.cost for p in parts]))
 
 
 def solve_states(jobs: Sequence[tuple[ROAProblem, np.ndarray]], executor: Executor | None = None,
@@ -173,21 +169,26 @@ def solve_states(jobs: Sequence[tuple[ROAProblem, np.ndarray]], executor: Execut
     for j, (prob, X) in enumerate(jobs):
         by_spec.setdefault(prob.spec, []).append(j)
     for spec, idx in by_spec.items():
-        fixed, states, job, index = [], [], [], []
+        fixed, controls, states, job, index = [], [], [], [], []
+        m = spec.load()
         for j in idx:
             X = np.atleast_2d(np.asarray(jobs[j][1], dtype=float))
+            u = jobs[j][0].controls
             for k, x in enumerate(X):
                 fixed.append(jobs[j][0].fixed_point)
+                controls.append(np.full(m.nu, np.nan) if u is None else u)
                 states.append(x)
                 job.append(j)
                 index.append(k)
-        m = spec.load()
         if not states:
             for j in idx:
                 out[j] = StateSolves.empty(m.nx, m.nu)
             continue
+        given = [jobs[j][0].controls is not None for j in idx]
+        if any(given) and not all(given):
+            raise InputError("solve_states: give every job's cycle controls or none (same OCLFProblem)")
         samples = Samples(np.array(fixed), np.array(states), np.array(job), np.array(index), np.zeros(len(job)),
-                          {"kind": "ROA samples"})
+                          {"kind": "ROA samples"}, np.array(controls) if all(given) else None)
         tab = tabulate(spec, samples, executor=ex, chunk_size=chunk)
         for j in idx:
             r = np.flatnonzero(tab["level"] == j)
@@ -318,14 +319,15 @@ def certify_by_sampling(problem: ROAProblem, c: float, n: int, rng: np.random.Ge
     X = X[order]
     sol = solve_states([(problem, X)], executor)[0]
     F = step_map(problem.spec.model, **dict(problem.spec.options))
+    p = problem.spec.parameter_vector()
     V = lyap(X)
     Vn = np.full(n, np.nan)
     for i in np.flatnonzero(sol.ok):
-        r = F(X[i], sol.controls[i])
+        r = F(X[i], sol.controls[i], p)
         Vn[i] = lyap(r.next_vector) if r.ok else np.nan
     holds = sol.ok & (Vn <= (1 - problem.alpha) * V + tol)
     return Certificate(float(c), sol, V, Vn, holds)
 
 
-__all__ = ["ground_touching_axes", "ROAProblem", "ROASettings", "ROAEstimate", "LevelCheck", "StateSolves", "solve_states",
+__all__ = ["ROAProblem", "ROASettings", "ROAEstimate", "LevelCheck", "StateSolves", "solve_states",
            "level_points", "estimate_roa", "estimate_roas", "Certificate", "certify_by_sampling"]

@@ -1,25 +1,31 @@
 """Feedback motion planning over regions of attraction with rapidly-exploring random trees (thesis
 6.5.2.2, Algorithm 2), and an RRT* variant (beyond the thesis: its 8.2 asks for better planners).
 
-Algorithm 2: the tree starts at x_init.  Each iteration draws x_rand uniformly in ``region``, takes
-the nearest node x_near (Euclidean), and places a new fixed point one ellipse axis away toward
-x_rand, x_fixed = x_near + (dxdot cos(phi), dy sin(phi)) with phi the direction to x_rand and
-(dxdot, dy) = (s1, s2) sqrt(c) (so x_near lies on the level V_fixed = c of the new cycle's ROA).
+Algorithm 2: the tree starts at x_init.  Each iteration draws x_rand uniformly in ``region`` (a
+box of the section state), takes the nearest node x_near (Euclidean), and places a new fixed point
+one ellipse axis away toward x_rand, x_fixed = x_near + axes * d with d the unit direction to
+x_rand (on the hopper's apex section (xdot, y): x_near + (dxdot cos(phi), dy sin(phi)), phi the
+direction's angle, (dxdot, dy) = (s1, s2) sqrt(c), so x_near lies on the level V_fixed = c of the
+new cycle's ROA).  With ``fixed_points`` (a library of cycles, e.g. a continuation's walking
+speeds) x_fixed is instead the library's fixed point nearest to that point in the axes' metric.
 The policy over fixed points gives u = f(x_fixed, x_near) (:mod:`.cycle_policy`) and one exact step
-gives the new node x_new = F(x_near, u).  A fixed point outside ``region``, a failed step or an apex
-below ``min_height`` is rejected.  The search stops when V_goal(x_new) < ``goal_V`` for the goal's
-fixed point (6.6.4) and the path is read back from that node to the root.
+gives the new node x_new = F(x_near, u).  A fixed point outside ``region`` or without a cycle, a
+failed step (the model's failure rules: the hopper's next apex below l0) and a node already in the
+tree are rejected.  The search stops when V_goal(x_new) < ``goal_V`` for the goal's fixed point
+(6.6.4) and the path is read back from that node to the root.
 
 RRT* here: the step from a node is fixed by the fixed point chosen, so no edge can be re-steered
 onto an existing state and RRT*'s rewiring does not apply.  The variant keeps what carries over to
 such systems (as in SST, Li, Littlefield and Bekris 2016): the parent is the node of lowest
-cost-to-come (steps, or actuator work) within ``radius`` of x_rand, not the nearest, and the
-search continues after the first solution until ``max_nodes``, keeping the cheapest path found.
+cost-to-come (steps, or the sum of a step output such as the hopper's actuator work) within
+``radius`` of x_rand, not the nearest, and the search continues after the first solution until
+``max_nodes``, keeping the cheapest path found.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -31,31 +37,36 @@ from ..infra.store import job_key, run_chunked
 from ...errors import InputError
 from ...status import Status
 
-OBJECTIVES = ("steps", "energy")
+#: new nodes closer than this (in the axes' metric) to a node of the tree are duplicates
+SAME_NODE = 1e-12
 
 
 @dataclass(frozen=True)
 class RRTSettings:
-    """``region``: ((xdot_lo, xdot_hi), (y_lo, y_hi)) of random states and fixed points (the
-    published planner's 0-6 m/s, 1-2 m); ``axes``: (dxdot, dy) = (s1, s2) sqrt(c) with the ROA's
-    s1 = 1, s2 = 0.3, c = 1 (6.6); ``max_nodes``: N_P; ``radius``: RRT*'s neighbourhood (m/s, m)."""
+    """``region``: one (low, high) per section state, the box of random states and fixed points
+    (the hopper's published planner: 0-6 m/s, 1-2 m); ``axes``: the ROA's semi-axes, one per state
+    (the hopper's (s1, s2) sqrt(c) = (1, 0.3), 6.6); ``goal_V``: the goal region V_goal < goal_V;
+    ``max_nodes``: N_P; ``radius``: RRT*'s neighbourhood (in the section's units)."""
 
-    region: tuple = ((0.0, 6.0), (1.0, 2.0))
-    axes: tuple = (1.0, 0.3)
+    region: tuple
+    axes: tuple
     goal_V: float = 0.1
     max_nodes: int = 1000
-    min_height: float = 1.0
     radius: float = 0.5
 
     def __post_init__(self):
-        (a, b), (c, d) = self.region
-        if not (a < b and c < d):
-            raise InputError(f"region: ((xdot_lo, xdot_hi), (y_lo, y_hi)) with lo < hi expected, got {self.region}")
-        if len(self.axes) != 2 or min(self.axes) <= 0:
-            raise InputError(f"axes must be two positive semi-axes, got {self.axes}")
+        region = tuple(tuple(float(v) for v in r) for r in self.region)
+        if not region or any(len(r) != 2 or not r[0] < r[1] for r in region):
+            raise InputError(f"region: one (low, high) with low < high per section state expected, got {self.region}")
+        axes = tuple(float(a) for a in self.axes)
+        if len(axes) != len(region) or min(axes) <= 0:
+            raise InputError(f"axes must be {len(region)} positive semi-axes (one per state of the region), "
+                             f"got {self.axes}")
         if not self.goal_V > 0 or self.max_nodes < 2 or not self.radius > 0:
             raise InputError(f"goal_V, radius must be > 0 and max_nodes >= 2, got {self.goal_V}, {self.radius}, "
                              f"{self.max_nodes}")
+        object.__setattr__(self, "region", region)
+        object.__setattr__(self, "axes", axes)
 
     @property
     def S(self) -> np.ndarray:
@@ -66,12 +77,11 @@ class RRTSettings:
 class PathStep:
     """One exact step of a plan: from ``state`` with the policy's controls for ``fixed_point``."""
 
-    state: tuple[float, float]
-    fixed_point: tuple[float, float]
-    controls: tuple[float, float, float]
-    next_state: tuple[float, float]
-    energy: float                 # actuator work of the step, E^k + E^b + E^t (J)
-    mcot: float
+    state: tuple[float, ...]
+    fixed_point: tuple[float, ...]
+    controls: tuple[float, ...]
+    next_state: tuple[float, ...]
+    outputs: dict[str, float] = field(repr=False)    # the step's outputs (the hopper's energy, MCOT, ...)
 
 
 @dataclass(frozen=True)
@@ -79,8 +89,8 @@ class RRTPlan:
     """A plan: ``path`` from the start to the first (RRT) or cheapest (RRT*) node with
     V_goal < goal_V; ``nodes``: tree size; ``first_solution``: nodes when the first was found."""
 
-    start: tuple[float, float]
-    goal: tuple[float, float]
+    start: tuple[float, ...]
+    goal: tuple[float, ...]
     planner: str
     reached: bool
     path: tuple[PathStep, ...]
@@ -88,7 +98,7 @@ class RRTPlan:
     iterations: int
     rejected: int
     first_solution: int | None
-    tree: np.ndarray = field(repr=False)        # (nodes, 2) states
+    tree: np.ndarray = field(repr=False)        # (nodes, nx) states
     parents: np.ndarray = field(repr=False)     # (nodes,) parent index (-1 at the root)
 
     @property
@@ -105,9 +115,9 @@ class RRTPlan:
     def steps(self) -> int:
         return len(self.path)
 
-    @property
-    def energy(self) -> float:
-        return float(sum(s.energy for s in self.path))
+    def total(self, output: str) -> float:
+        """The output ``output`` summed over the path's steps (the hopper's ``"energy"``: actuator work)."""
+        return float(sum(s.outputs[output] for s in self.path))
 
     @property
     def states(self) -> np.ndarray:
@@ -115,30 +125,31 @@ class RRTPlan:
 
     @property
     def controls(self) -> np.ndarray:
-        return np.array([s.controls for s in self.path]).reshape(-1, 3)
+        """(steps, nu); (0, 0) for an empty path."""
+        return np.array([s.controls for s in self.path]) if self.path else np.zeros((0, 0))
 
     def as_json(self) -> dict:
         return {"start": list(self.start), "goal": list(self.goal), "planner": self.planner, "reached": self.reached,
                 "status": str(self.status),
-                "steps": self.steps, "energy": self.energy, "nodes": self.nodes, "iterations": self.iterations,
+                "steps": self.steps, "nodes": self.nodes, "iterations": self.iterations,
                 "rejected": self.rejected, "first_solution": self.first_solution,
                 "path": [{"state": list(s.state), "fixed_point": list(s.fixed_point), "controls": list(s.controls),
-                          "next_state": list(s.next_state), "energy": s.energy, "mcot": s.mcot} for s in self.path]}
+                          "next_state": list(s.next_state), "outputs": dict(s.outputs)} for s in self.path]}
 
 
-def _point(x, what: str) -> np.ndarray:
+def _point(x, what: str, names) -> np.ndarray:
     v = np.asarray(x, dtype=float).ravel()
-    if v.shape != (2,) or not np.all(np.isfinite(v)):
-        raise InputError(f"{what}: a finite apex state (xdot, y) expected, got {x}")
+    if v.shape != (len(names),) or not np.all(np.isfinite(v)):
+        raise InputError(f"{what}: a finite section state ({', '.join(names)}) expected, got {x}")
     return v
 
 
-def _inside(x, region) -> bool:
-    (a, b), (c, d) = region
-    return bool(a <= x[0] <= b and c <= x[1] <= d)
+def _inside(x, lo, hi) -> bool:
+    return bool(np.all(lo <= x) and np.all(x <= hi))
 
 
-def plan_rrt(policy: CyclePolicy, start, goal, rng: np.random.Generator, settings: RRTSettings | None = None) -> RRTPlan:
+def plan_rrt(policy: CyclePolicy, start, goal, rng: np.random.Generator, settings: RRTSettings,
+             fixed_points=None) -> RRTPlan:
     """Feedback motion planning over regions of attraction by RRT (6.5.2.2, Algorithm 2).
 
     The tree grows from ``start`` (module doc) until a node's V_goal < ``settings.goal_V``; the
@@ -148,17 +159,20 @@ def plan_rrt(policy: CyclePolicy, start, goal, rng: np.random.Generator, setting
     ----------
     policy : CyclePolicy
         The policy over fixed points, u = f(x_fixed, x) (:func:`train_cycle_policy`); its model
-        is stepped exactly.
-    start : array_like, shape (2,)
-        The start apex state (xdot in m/s, y in m).
-    goal : array_like, shape (2,)
-        The goal's fixed point (xdot, y); reached when V_goal(x) < ``goal_V``, V_goal the ROA
-        ellipse of ``settings.axes`` around it.
+        is stepped exactly, with its family's parameters.
+    start : array_like, shape (nx,)
+        The start section state (the hopper's apex speed in m/s and height in m).
+    goal : array_like, shape (nx,)
+        The goal's fixed point; reached when V_goal(x) < ``goal_V``, V_goal the ROA ellipse of
+        ``settings.axes`` around it.
     rng : numpy.random.Generator
         Draws the random states (seed it for a repeatable plan).
-    settings : RRTSettings, optional
-        Region, ROA axes, goal level, node budget and minimum apex height (default
-        ``RRTSettings()``).
+    settings : RRTSettings
+        Region, ROA axes, goal level and node budget.
+    fixed_points : array_like, shape (m, nx), optional
+        A library of fixed points (e.g. :attr:`CycleLibrary.cycles`' or a continuation's) to
+        choose each new fixed point from; None: any point of the region (through the policy's
+        family of cycles, as for the hopper).
 
     Returns
     -------
@@ -169,13 +183,19 @@ def plan_rrt(policy: CyclePolicy, start, goal, rng: np.random.Generator, setting
     Raises
     ------
     ValueError
-        ``start`` or ``goal`` not a finite pair; ``start`` already within V_goal < ``goal_V``.
+        ``start``, ``goal`` or ``fixed_points`` not finite section states, a region of another
+        dimension; ``start`` already within V_goal < ``goal_V``.
+
+    Examples
+    --------
+    >>> plan = plan_rrt(policy, (2.0, 1.3), (5.0, 1.3), np.random.default_rng(0),
+    ...                 RRTSettings(((0, 6), (1, 2)), (1.0, 0.3)))     # doctest: +SKIP
     """
-    return _grow(policy, start, goal, rng, settings or RRTSettings(), objective=None)
+    return _grow(policy, start, goal, rng, settings, None, fixed_points)
 
 
-def plan_rrt_star(policy: CyclePolicy, start, goal, rng: np.random.Generator, settings: RRTSettings | None = None,
-                  objective: str = "steps") -> RRTPlan:
+def plan_rrt_star(policy: CyclePolicy, start, goal, rng: np.random.Generator, settings: RRTSettings,
+                  objective: str = "steps", fixed_points=None) -> RRTPlan:
     """The RRT* variant (module doc; beyond the thesis, whose 8.2 asks for better planners).
 
     The parent of a new node is the cheapest node within ``settings.radius`` of the random state,
@@ -183,10 +203,11 @@ def plan_rrt_star(policy: CyclePolicy, start, goal, rng: np.random.Generator, se
 
     Parameters
     ----------
-    policy, start, goal, rng, settings
+    policy, start, goal, rng, settings, fixed_points
         As for :func:`plan_rrt`.
-    objective : {"steps", "energy"}
-        The cost-to-come: the number of steps, or the actuator work of the path (J).
+    objective : str
+        The cost-to-come: ``"steps"``, or the name of a step output summed over the path (the
+        hopper's ``"energy"``: actuator work in J).
 
     Returns
     -------
@@ -196,31 +217,43 @@ def plan_rrt_star(policy: CyclePolicy, start, goal, rng: np.random.Generator, se
     Raises
     ------
     ValueError
-        An unknown ``objective``, and as :func:`plan_rrt`.
+        An ``objective`` that is neither ``"steps"`` nor an output of the model, and as
+        :func:`plan_rrt`.
     """
-    if objective not in OBJECTIVES:
-        raise InputError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
-    return _grow(policy, start, goal, rng, settings or RRTSettings(), objective=objective)
+    names = ("steps",) + policy.model.output_names
+    if objective not in names:
+        raise InputError(f"objective must be one of {names}, got {objective!r}")
+    return _grow(policy, start, goal, rng, settings, objective, fixed_points)
 
 
-def _grow(policy, start, goal, rng, st: RRTSettings, objective) -> RRTPlan:
-    x0, xg = _point(start, "start"), _point(goal, "goal")
-    F = step_map(policy.model)
+def _grow(policy, start, goal, rng, st: RRTSettings, objective, fixed_points) -> RRTPlan:
+    m = policy.model
+    x0, xg = _point(start, "start", m.state_names), _point(goal, "goal", m.state_names)
+    if len(st.region) != m.nx:
+        raise InputError(f"settings: a region of {len(st.region)} states for {m.name}'s {m.nx} {m.state_names}")
+    library = None
+    if fixed_points is not None:
+        library = np.atleast_2d(np.asarray(fixed_points, dtype=float))
+        if library.shape[1] != m.nx or not np.all(np.isfinite(library)) or len(library) == 0:
+            raise InputError(f"fixed_points: finite section states {m.state_names} expected, got shape "
+                             f"{library.shape}")
+    F = step_map(policy.family.model)
+    p = policy.parameters
+    axes = np.asarray(st.axes)
     V_goal = QuadraticLyapunov(xg, st.S)
     n_max = st.max_nodes
-    X = np.zeros((n_max, 2))
+    X = np.zeros((n_max, m.nx))
     parent = np.full(n_max, -1)
     cost = np.zeros(n_max)
     edges: list = [None]
     X[0], n = x0, 1
-    (a, b), (c, d) = st.region
-    lo, hi = np.array([a, c]), np.array([b, d])
+    lo, hi = np.array([r[0] for r in st.region]), np.array([r[1] for r in st.region])
     best, first, iters, rejected = None, None, 0, 0
     if V_goal(x0) < st.goal_V:
         raise InputError(f"start: already within V_goal < {st.goal_V} of the goal (nothing to plan)")
     while n < n_max and iters < 20 * n_max:
         iters += 1
-        x_rand = lo + (hi - lo) * rng.random(2)
+        x_rand = lo + (hi - lo) * rng.random(m.nx)
         d2 = np.sum((X[:n] - x_rand) ** 2, axis=1)
         i = int(np.argmin(d2))
         if objective is not None:
@@ -228,9 +261,11 @@ def _grow(policy, start, goal, rng, st: RRTSettings, objective) -> RRTPlan:
             if near.size:
                 i = int(near[np.argmin(cost[near])])
         x_near = X[i]
-        phi = np.arctan2(x_rand[1] - x_near[1], x_rand[0] - x_near[0])
-        x_fixed = x_near + np.array([st.axes[0] * np.cos(phi), st.axes[1] * np.sin(phi)])
-        if not _inside(x_fixed, st.region):
+        d = x_rand - x_near
+        x_fixed = x_near + axes * d / np.linalg.norm(d)
+        if library is not None:
+            x_fixed = library[int(np.argmin(np.sum(((library - x_fixed) / axes) ** 2, axis=1)))]
+        if not _inside(x_fixed, lo, hi):
             rejected += 1
             continue
         try:
@@ -238,16 +273,15 @@ def _grow(policy, start, goal, rng, st: RRTSettings, objective) -> RRTPlan:
         except ValueError:                      # no limit cycle through x_fixed
             rejected += 1
             continue
-        r = F(x_near, u)
-        if not r.ok or r.next_state["y"] <= st.min_height:
+        r = F(x_near, u, p)
+        if not r.ok or np.min(np.sum(((X[:n] - r.next_vector) / axes) ** 2, axis=1)) < SAME_NODE ** 2:
             rejected += 1
             continue
         x_new = r.next_vector
         X[n], parent[n] = x_new, i
-        step = PathStep(tuple(x_near), tuple(x_fixed), tuple(float(v) for v in u), tuple(x_new),
-                        float(r.outputs["energy"]), float(r.outputs["mcot"]))
+        step = PathStep(tuple(x_near), tuple(x_fixed), tuple(float(v) for v in u), tuple(x_new), dict(r.outputs))
         edges.append(step)
-        cost[n] = cost[i] + (step.energy if objective == "energy" else 1.0)
+        cost[n] = cost[i] + (1.0 if objective in (None, "steps") else step.outputs[objective])
         if V_goal(x_new) < st.goal_V:
             first = n + 1 if first is None else first
             if best is None or cost[n] < cost[best]:
@@ -268,21 +302,23 @@ def _grow(policy, start, goal, rng, st: RRTSettings, objective) -> RRTPlan:
 
 @dataclass(frozen=True)
 class PlanTask:
-    """One planning run (picklable): ``objective`` None for RRT, else RRT* with that cost."""
+    """One planning run (picklable): ``objective`` None for RRT, else RRT* with that cost;
+    ``fixed_points`` a library of fixed points (None: any point of the region)."""
 
     policy: CyclePolicy
-    start: tuple[float, float]
-    goal: tuple[float, float]
+    start: tuple[float, ...]
+    goal: tuple[float, ...]
     seed: int
-    objective: str | None = None
-    settings: RRTSettings = field(default_factory=RRTSettings)
+    objective: str | None
+    settings: RRTSettings
+    fixed_points: tuple | None = None
 
 
 def run_plan(task: PlanTask) -> RRTPlan:
     rng = np.random.default_rng(task.seed)
     if task.objective is None:
-        return plan_rrt(task.policy, task.start, task.goal, rng, task.settings)
-    return plan_rrt_star(task.policy, task.start, task.goal, rng, task.settings, task.objective)
+        return plan_rrt(task.policy, task.start, task.goal, rng, task.settings, task.fixed_points)
+    return plan_rrt_star(task.policy, task.start, task.goal, rng, task.settings, task.objective, task.fixed_points)
 
 
 def run_plans(tasks, executor=None) -> list[RRTPlan]:
@@ -290,25 +326,30 @@ def run_plans(tasks, executor=None) -> list[RRTPlan]:
     return (executor or SerialExecutor()).map(run_plan, list(tasks), desc=f"{len(tasks)} plans")
 
 
-def plan_summaries(tasks) -> dict[str, np.ndarray]:
-    """Run ``tasks`` in order; one row each: reached, steps, energy, nodes, first solution."""
+def plan_summaries(tasks, totals=()) -> dict[str, np.ndarray]:
+    """Run ``tasks`` in order; one row each: reached, steps, nodes, first solution (-1 if none) and,
+    for each output name of ``totals``, its sum over the path (``total_<name>``)."""
     plans = [run_plan(t) for t in tasks]
-    return {"reached": np.array([p.reached for p in plans]), "steps": np.array([p.steps for p in plans]),
-            "energy": np.array([p.energy for p in plans]), "nodes": np.array([p.nodes for p in plans]),
-            "first_solution": np.array([-1 if p.first_solution is None else p.first_solution for p in plans])}
+    out = {"reached": np.array([p.reached for p in plans]), "steps": np.array([p.steps for p in plans]),
+           "nodes": np.array([p.nodes for p in plans]),
+           "first_solution": np.array([-1 if p.first_solution is None else p.first_solution for p in plans])}
+    out.update({f"total_{n}": np.array([p.total(n) for p in plans]) for n in totals})
+    return out
 
 
-def summarise_plans(tasks, directory, executor=None, resume: bool = False, chunk_size: int = 4) -> dict[str, np.ndarray]:
+def summarise_plans(tasks, directory, executor=None, resume: bool = False, chunk_size: int = 4,
+                    totals=()) -> dict[str, np.ndarray]:
     """:func:`plan_summaries` of many tasks in chunks written to ``directory`` as they finish
     (``resume`` continues an interrupted run; :func:`~stepmap.optim.infra.store.run_chunked`)."""
     tasks = list(tasks)
     weights = {id(t.policy): t.policy for t in tasks}
     digest = job_key({"policies": [{n: w.nets[n].weights for n in w.nets} for w in weights.values()]})
-    spec = {"what": "RRT plans", "policies": digest,
-            "tasks": [[list(t.start), list(t.goal), t.seed, t.objective, t.settings.__dict__] for t in tasks]}
-    return run_chunked(plan_summaries, tasks, directory, spec, executor=executor, chunk_size=chunk_size,
-                       resume=resume, desc=f"{len(tasks)} plans")
+    spec = {"what": "RRT plans", "policies": digest, "totals": list(totals),
+            "tasks": [[list(t.start), list(t.goal), t.seed, t.objective, t.settings.__dict__,
+                       None if t.fixed_points is None else np.asarray(t.fixed_points).tolist()] for t in tasks]}
+    return run_chunked(partial(plan_summaries, totals=tuple(totals)), tasks, directory, spec, executor=executor,
+                       chunk_size=chunk_size, resume=resume, desc=f"{len(tasks)} plans")
 
 
 __all__ = ["RRTSettings", "RRTPlan", "PathStep", "PlanTask", "plan_rrt", "plan_rrt_star", "run_plan", "run_plans",
-           "plan_summaries", "summarise_plans", "OBJECTIVES"]
+           "plan_summaries", "summarise_plans", "SAME_NODE"]

@@ -68,10 +68,10 @@ class SensorNoise(Disturbance):
 
 
 class StepHeight(Disturbance):
-    """Ground height change h = sigma U(-1, 1) at each touchdown (``height``: the apex height
-    state measured from the ground)."""
+    """Ground height change h = sigma U(-1, 1) at each touchdown (``height``: the section state
+    measured from the ground, e.g. the hopper's apex height)."""
 
-    def __init__(self, state_names: Sequence[str], sigma: float, height: str = "y"):
+    def __init__(self, state_names: Sequence[str], sigma: float, height: str):
         self.idx, self.sigma = _index(state_names, [height], "height")[0], _sigma(sigma)
 
     def before_control(self, inputs: StepInputs, rng):
@@ -97,20 +97,6 @@ class Factor:
     label: str
     units: str
     make: Callable[[float], Disturbance] = field(repr=False)
-
-
-def hopper_factors(state_names: Sequence[str], control_names: Sequence[str]) -> dict[str, Factor]:
-    """The five factors of thesis 4.4.3.5, each varied alone: foot placement angle (theta + sigma
-    U(-1, 1)), stance forces (Pb and Pt each + sigma U(0, 1)), apex speed and apex height sensors
-    (+ sigma U(-1, 1)), step height at touchdown (sigma U(-1, 1))."""
-    S, C = tuple(state_names), tuple(control_names)
-    return {
-        "theta": Factor("theta", "foot placement angle", "rad", lambda s: ControlNoise(C, ["theta"], s)),
-        "P": Factor("P", "stance forces", "N", lambda s: ControlNoise(C, ["Pb", "Pt"], s, 0.0, 1.0)),
-        "xdot": Factor("xdot", "apex speed sensor", "m/s", lambda s: SensorNoise(S, ["xdot"], s)),
-        "y": Factor("y", "apex height sensor", "m", lambda s: SensorNoise(S, ["y"], s)),
-        "h": Factor("h", "step height at touchdown", "m", lambda s: StepHeight(S, s)),
-    }
 
 
 # -- studies -----------------------------------------------------------------------------------
@@ -227,6 +213,6 @@ def damping_study(F: StepMap, controller: Callable, states, parameter: str, valu
     return DampingStudy(parameter, np.asarray(values, dtype=float), np.array(Vs), np.array(fails), np.array(drops))
 
 
-__all__ = ["ControlNoise", "SensorNoise", "StepHeight", "ParameterChange", "Factor", "hopper_factors",
+__all__ = ["ControlNoise", "SensorNoise", "StepHeight", "ParameterChange", "Factor",
            "NoiseStudy", "noise_study",
            "DampingStudy", "damping_study"]

@@ -9,14 +9,66 @@ import time
 
 import numpy as np
 
+from ...errors import InputError
 from ...optim.agility.compose import FunnelPlan, funnel_transition
-from ...optim.control.energy_switch import EnergySwitch
-from ...optim.agility.library import (TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary, leg_force_bound)
-from ...optim.core.model import builtin_model
+from ...optim.control.switch import ControlSwitch
+from ...optim.agility.library import Cycle, CycleLibrary
+from ...optim.core.step_map import step_map
 from ...optim.infra.parallel import executor
 from ...optim.agility.roa import ROASettings, certify_by_sampling
 from ..bench import benchmark
 from ..reproduce import Context, Report, figure, pyplot, renders, save_figure, table, target
+
+# -- the hopper's library of ch. 5 ---------------------------------------------------------------
+#: the limit cycles of thesis Table II (5.5.3, example 3)
+TABLE_II = ((2.0, 1.2), (2.7, 1.4), (3.4, 1.6), (4.2, 1.8), (5.0, 2.0))
+#: "no actuator bounds" (5.5.3 a): no leg-force bound, and the constant forces in a box wide enough
+#: not to be active on the funnels (10 kN, above 12 m g; the report checks that it is not reached)
+UNBOUNDED_CONTROLS = {"Pb": (0.0, 1e4), "Pt": (0.0, 1e4)}
+UNBOUNDED_PATH = {"F_max": float("inf")}
+
+
+def ground_touching_axes(fixed_point, l0: float = 1.0, s1: float = 1.0) -> tuple[float, float]:
+    """(s1, y_i - l0): the semi-axes whose level-1 ellipse touches y = l0 (5.4.3, Table II)."""
+    y = float(fixed_point[1])
+    if not np.isfinite(y) or y <= l0:
+        raise InputError(f"fixed_point: apex height {y} must be above the leg length l0 = {l0}")
+    if not (np.isfinite(s1) and s1 > 0):
+        raise InputError(f"s1 must be positive, got {s1}")
+    return float(s1), y - float(l0)
+
+
+def ground_touching_S(fixed_point, l0: float = 1.0, s1: float = 1.0) -> tuple[float, float]:
+    """S_i = diag(1/s1^2, 1/(y_i - l0)^2): the hopper's ellipse touching y = l0 (5.4.3), the
+    library's S rule for the Table II cycles."""
+    return tuple(1.0 / np.square(ground_touching_axes(fixed_point, l0, s1)))
+
+
+def leg_force_bound(model="hopper", weights: float = 12.0) -> dict[str, float]:
+    """The actuator bound of 5.5.3: the model's declared path bound (the hopper's leg force
+    F_max) at ``weights`` times its weight m g (parameters ``m`` and ``g``)."""
+    m = step_map(model).model
+    names = sorted(m.defaults.path_bounds)
+    v = m.named("parameter", m.parameter_vector())
+    if len(names) != 1 or not {"m", "g"} <= set(v):
+        raise InputError(f"leg_force_bound: model {m.name} must declare one path bound (it declares {names}) "
+                         f"and parameters m and g (it has {list(v)})")
+    return {names[0]: float(weights * v["m"] * v["g"])}
+
+
+def hopper_library(fixed_points=(), settings=None, cache=None, path_max=None, **kw) -> CycleLibrary:
+    """The hopper's library of ch. 5: S_i touching y = l0, forces in the unbounded box, no
+    leg-force bound unless ``path_max``; ``kw`` as :class:`CycleLibrary`."""
+    lib = CycleLibrary("hopper", controls=UNBOUNDED_CONTROLS, path_max=path_max or UNBOUNDED_PATH,
+                       S=ground_touching_S, roa=settings, cache=cache, **kw)
+    lib.extend(fixed_points)
+    return lib
+
+
+def cycle_json(cyc: Cycle) -> dict:
+    """A cycle's row of Table II, with the hopper's columns theta, E_k and MCOT."""
+    r = cyc.summary().as_json()
+    return dict(r, theta=r["controls"]["theta"], E_k=r["outputs"]["E_k"], mcot=r["cost"])
 
 #: numbers printed in the thesis (section cited); compared, never used as inputs
 THESIS = {
@@ -35,16 +87,16 @@ ROW_HEADERS = ["k", "i", "x_k", "theta", "Pb", "Pt", "E^k - E_i^k", "E^b", "E^t"
                "alpha"]
 
 
-def _library(fixed_points, settings=None, cache=None, path_max=None) -> CycleLibrary:
-    lib = CycleLibrary(controls=UNBOUNDED_CONTROLS, path_max=path_max or UNBOUNDED_PATH, roa=settings, cache=cache)
-    lib.extend(fixed_points)
-    return lib
+_library = hopper_library
 
 
 def _plan_json(plan: FunnelPlan, box: float) -> dict:
-    """A plan as data: its rows (Tables I and III), states, controls and force-structure counts."""
+    """A plan as data: its rows (Tables I and III, with E^k - E_i^k), states, controls, actuator
+    work and force-structure counts."""
     U = plan.controls
-    return {**plan.as_json(), "states": plan.states.tolist(), "controls": U.tolist(),
+    rows = [dict(r, dE_k=s.outputs["E_k"] - s.cycle_outputs["E_k"]) for r, s in zip(plan.rows(), plan.steps)]
+    return {**plan.as_json(), "rows": rows, "energy": plan.total("energy"), "states": plan.states.tolist(),
+            "controls": U.tolist(),
             "mean_mcot": float(np.mean([s.outputs["mcot"] for s in plan.steps])),
             "max_F_max": float(max(s.outputs["F_max"] for s in plan.steps)),
             "steps_both_forces": int(np.sum(np.all(U[:, 1:] > 10.0, axis=1))),
@@ -54,10 +106,12 @@ def _plan_json(plan: FunnelPlan, box: float) -> dict:
 def _library_json(lib: CycleLibrary, goal) -> dict:
     """What the phase-plane figure draws: each cycle's fixed point and ROA ellipse V_i = c_i, and
     the goal cycle's total-energy line TE(v) = (TE0 - m v^2 / 2) / (m g)."""
-    m = builtin_model("hopper")
-    sw = EnergySwitch.for_model(m, goal, m.parameter_vector())
+    m = step_map("hopper").model
+    p = m.parameter_vector()
+    sw = ControlSwitch.for_model(m, goal, p)
+    v = m.named("parameter", p)
     return {"cycles": [{"fixed_point": list(c.fixed_point), "c": c.c, "ellipse": c.lyapunov.level_set(c.c, 200).tolist()}
-                       for c in lib.cycles], "TE0": sw.TE0, "m": sw.m, "g": sw.g, "goal": list(goal)}
+                       for c in lib.cycles], "TE0": sw.level, "m": v["m"], "g": v["g"], "goal": list(goal)}
 
 
 def _rows_md(plan: dict) -> str:
@@ -139,20 +193,20 @@ def compute(ctx: Context) -> dict:
             under_bound = _library(TABLE_II, settings=settings, cache=cache, path_max=bound)
             under_bound.estimate_roas(ex)
     plan = lambda library, e, **kw: _plan_json(funnel_transition(library, e["start"], e["goal"], delta=DELTA, **kw), box)
-    free = lib.with_structure(False)
+    free = lib.with_switch(False)
     data = {
         "thesis": THESIS, "delta": DELTA, "seed": ctx.seed, "box": box, "bound": bound, "roa_s": roa_s,
         "roa_settings": {"levels": settings.levels, "tol": settings.tol, "points": settings.points},
-        "table_ii": [dict(c.summary().as_json(), index=lib.index(c), bracket=list(c.roa.bracket), n_solves=c.roa.n_solves,
+        "table_ii": [dict(cycle_json(c), index=lib.index(c), bracket=list(c.roa.bracket), n_solves=c.roa.n_solves,
                           certified=cert.certified, certified_samples=int(cert.holds.sum()),
                           certificate_samples=len(cert.holds),
                           infeasible_states=c.roa.infeasible_states.round(3).tolist() if c.roa.bracket[1] is not None
                           else None)
                      for c, cert in zip(lib.cycles, certs)],
-        "example_1": {"cycle": lib1.cycles[0].summary().as_json(), "c": lib1.cycles[0].c, "plan": plan(lib1, e1),
-                      "free": plan(lib1.with_structure(False), e1)},
-        "example_2": {"cycle": lib2.cycles[0].summary().as_json(), "c": lib2.cycles[0].c, "plan": plan(lib2, e2),
-                      "free": plan(lib2.with_structure(False), e2)},
+        "example_1": {"cycle": cycle_json(lib1.cycles[0]), "c": lib1.cycles[0].c, "plan": plan(lib1, e1),
+                      "free": plan(lib1.with_switch(False), e1)},
+        "example_2": {"cycle": cycle_json(lib2.cycles[0]), "c": lib2.cycles[0].c, "plan": plan(lib2, e2),
+                      "free": plan(lib2.with_switch(False), e2)},
         "example_3": {"a": plan(lib, e3), "b": plan(lib, e3, path_max=bound, relax=RELAX), "free_a": plan(free, e3),
                       "free_b": plan(free, e3, path_max=bound, relax=RELAX)},
         "libraries": {"example_1": _library_json(lib1, e1["goal"]), "example_2": _library_json(lib2, e2["goal"]),

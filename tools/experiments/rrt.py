@@ -23,6 +23,12 @@ TRAINING = ((2, 1.3), (2, 1.6), (3, 1.5), (4, 1.4), (4, 1.6), (5, 1.4), (5, 1.6)
 #: 6.6.3 / Fig. 31: test cycles (only the first inside the training range) and the thesis's claim
 TESTS = ((3.5, 1.3), (2.0, 1.7), (7.0, 1.3))
 THESIS_V1 = 0.3
+#: the published planner's box of random states and fixed points (xdot in m/s, y in m) and the ROA's
+#: semi-axes (s1, s2) sqrt(c) = (1, 0.3) of 6.6
+REGION = ((0.0, 6.0), (1.0, 2.0))
+AXES = (1.0, 0.3)
+#: the step output whose sum is a plan's actuator work (J)
+WORK = "energy"
 #: Figs. 32-33 (start, goal); the published planner (pab47/HopperRRT) uses these four, and the
 #: thesis reports 5, 5, 5 and 6 steps, counted there as the path's edges plus one
 SCENARIOS = {"speed up": ((2.0, 1.3), (5.0, 1.3)), "slow down": ((5.0, 1.3), (2.0, 1.3)),
@@ -97,7 +103,7 @@ def _scenario_figure(scenarios: list, path):
 def _stats(rows: dict, sel: np.ndarray) -> dict:
     """Success and cost statistics of the plan summaries ``rows`` selected by ``sel``."""
     ok = sel & rows["reached"]
-    steps, energy = rows["steps"][ok], rows["energy"][ok]
+    steps, energy = rows["steps"][ok], rows[f"total_{WORK}"][ok]
     any_ = bool(ok.any())
     return {"runs": int(sel.sum()), "reached": int(ok.sum()), "share_reached": float(ok.sum() / sel.sum()),
             "median_steps": float(np.median(steps)) if any_ else None, "mean_steps": float(np.mean(steps)) if any_ else None,
@@ -115,7 +121,7 @@ def compute(ctx: Context) -> dict:
     points, restarts, nfev = (11, 1, 500) if ctx.quick else (21, 3, 2000)
     n_seeds, star_nodes = (4, 200) if ctx.quick else (20, 600)
     n_verify = 451
-    spec = OCLFProblem(model="hopper", S=S, alpha=0.9, energy_switch=True)
+    spec = OCLFProblem(model="hopper", S=S, alpha=0.9, control_switch=True)
     samples = level_set_samples(TRAINING, S, levels=5, points=points)
     t0 = time.perf_counter()
     with executor(ctx.workers, ctx.scheduler) as ex:
@@ -129,15 +135,15 @@ def compute(ctx: Context) -> dict:
         rng = np.random.default_rng(ctx.seed)
         checks = {fp: {inputs: verify_policy(fit.policy, fp, S, n_verify, rng) for inputs, fit in fits.items()}
                   for fp in TESTS}
-        settings = RRTSettings()
-        star = RRTSettings(max_nodes=star_nodes)
+        settings = RRTSettings(REGION, AXES)
+        star = RRTSettings(REGION, AXES, max_nodes=star_nodes)
         shown = {name: plan_rrt(policy, s, g, np.random.default_rng(ctx.seed), settings)
                  for name, (s, g) in SCENARIOS.items()}
         seeds = range(ctx.seed, ctx.seed + n_seeds)
         tasks = [PlanTask(policy, s, g, seed, obj, settings if obj is None else star)
                  for name, (s, g) in SCENARIOS.items() for obj, _ in PLANNERS for seed in seeds]
         t1 = time.perf_counter()
-        runs = summarise_plans(tasks, ctx.out / "plans", ex, resume=ctx.resume)
+        runs = summarise_plans(tasks, ctx.out / "plans", ex, resume=ctx.resume, totals=(WORK,))
         plan_s = time.perf_counter() - t1
 
     gen = {}
@@ -152,13 +158,13 @@ def compute(ctx: Context) -> dict:
     scen = []
     for name, plan in shown.items():
         entry = {"name": name, "start": list(SCENARIOS[name][0]), "goal": list(SCENARIOS[name][1]),
-                 "reached": plan.reached, "steps": plan.steps, "energy": plan.energy, "nodes": plan.nodes,
+                 "reached": plan.reached, "steps": plan.steps, "energy": plan.total(WORK), "nodes": plan.nodes,
                  "thesis_steps": THESIS_STEPS[name], "figure": _plan_figure_data(plan, settings)}
         for obj, _ in PLANNERS:
             entry[PLANNER_KEYS[obj]] = _stats(runs, (name_of == name) & (objective == str(obj)))
         i = int(np.flatnonzero((name_of == name) & (objective == "energy") & (seed == ctx.seed))[0])
         entry["rrt_star"] = {"objective": "energy", "reached": bool(runs["reached"][i]), "steps": int(runs["steps"][i]),
-                             "energy": float(runs["energy"][i]), "nodes": int(runs["nodes"][i])}
+                             "energy": float(runs[f"total_{WORK}"][i]), "nodes": int(runs["nodes"][i])}
         scen.append(entry)
     return {"seed": ctx.seed, "points": points, "levels": 5, "training_cycles": len(TRAINING),
             "verify_n": n_verify, "inputs": list(fits), "policy_files": saved,
@@ -234,7 +240,7 @@ def render(data: dict, ctx: Context) -> Report:
 def bench_rrt(quick: bool) -> dict:
     """One RRT plan (speed up, Fig. 32) and one RRT* plan, with a policy trained on a small table
     (the plan's cost does not depend on the training set's size)."""
-    spec = OCLFProblem(model="hopper", S=S, alpha=0.9, energy_switch=True)
+    spec = OCLFProblem(model="hopper", S=S, alpha=0.9, control_switch=True)
     tab = tabulate(spec, level_set_samples([(2, 1.3), (3, 1.5), (4, 1.4), (5, 1.4)], S, levels=3, points=9),
                    workers=1)
     policy: CyclePolicy = train_cycle_policy(tab, restarts=1, max_nfev=300).policy
@@ -242,11 +248,11 @@ def bench_rrt(quick: bool) -> dict:
     times, star_times = [], []
     for seed in range(3 if quick else 10):
         t0 = time.perf_counter()
-        plan_rrt(policy, start, goal, np.random.default_rng(seed))
+        plan_rrt(policy, start, goal, np.random.default_rng(seed), RRTSettings(REGION, AXES))
         times.append(time.perf_counter() - t0)
     for seed in range(1 if quick else 3):
         t0 = time.perf_counter()
-        run_plans([PlanTask(policy, start, goal, seed, "steps", RRTSettings(max_nodes=600))])
+        run_plans([PlanTask(policy, start, goal, seed, "steps", RRTSettings(REGION, AXES, max_nodes=600))])
         star_times.append(time.perf_counter() - t0)
     return {"rrt_plan_s_median": float(np.median(times)), "rrt_plan_s_max": float(max(times)),
             "rrt_star_600_nodes_s": float(np.median(star_times))}
