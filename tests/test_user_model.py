@@ -79,7 +79,7 @@ def test_oclf_nlp_cache_follows_the_formulation(F):
 
 
 def test_roa_tabulation_and_a_fitted_policy(model, F, tmp_path):
-    spec = OCLFProblem(model=model, S=(1.0,), alpha=0.5, energy_switch=False)
+    spec = OCLFProblem(model=model, S=(1.0,), alpha=0.5, control_switch=False)
     assert spec.cost == "kick_energy"
     samples = level_set_samples([(2.0,)], spec.S, levels=3, points=3, c_max=0.5)
     assert len(samples) == 9

@@ -13,7 +13,8 @@ import sympy as sp
 
 import stepmap
 import stepmap.optim as so
-from stepmap.optim.agility.library import CycleLibrary, leg_force_bound
+from stepmap.optim.agility.library import CycleLibrary
+from stepmap.tools.experiments.funnels import leg_force_bound
 from stepmap.optim.agility.roa import ROASettings
 from stepmap.optim.core.shooting import trace_step
 from toy_models import E, G, kicked_ball_declaration
@@ -51,15 +52,15 @@ def test_the_trace_reports_failure_codes_the_model_declares(model):
 
 def test_cycle_library_on_a_user_model(model):
     lib = CycleLibrary(model, alpha=0.5, roa=ROASettings(levels=2, points=8))
-    assert not lib.energy_switch                            # the toy has no hopper force structure
+    assert not lib.control_switch                           # the toy declares no control switch
     cyc = lib.add((2.0,))                                   # the declared free control P is solved
     np.testing.assert_allclose(cyc.limit_cycle.controls["P"], (1 - E) * 2.0, rtol=1e-10)
     np.testing.assert_allclose(cyc.limit_cycle.max_multiplier, E, rtol=1e-9)
     row = cyc.summary()
     assert row.S == (1.0,)                                  # the declared S
-    np.testing.assert_allclose(row.theta, (1 - E) * 2.0, rtol=1e-10)        # the first free control
-    np.testing.assert_allclose(row.mcot, ((1 - E) * 2.0) ** 2 / 2, rtol=1e-9)  # the declared cost
-    assert np.isnan(row.E_k)
+    np.testing.assert_allclose(row.controls["P"], (1 - E) * 2.0, rtol=1e-10)  # the free control
+    np.testing.assert_allclose(row.cost, ((1 - E) * 2.0) ** 2 / 2, rtol=1e-9)  # the declared cost
+    assert set(row.outputs) == set(model.output_names)
     # from below the cycle the cheapest kick puts v' on the edge v* - sqrt(1 - alpha)(v* - v)
     sol = cyc.solver().solve([1.5])
     assert sol.ok, sol.message
