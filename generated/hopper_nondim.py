@@ -6,7 +6,7 @@ Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.
 
 import casadi as ca
 
-FORMULATION_HASH = '282972e4c1db587dd927bda57aabaaf753050c395b6f2afc412d77d0c94982fb'
+FORMULATION_HASH = '9324a3ce66ff4dafff4ea6ce9061e61998b6ace4f4e0c052b473077105dd268f'
 
 META = {'constants': [],
  'control_switch': {'doc': "apex total energy TE per m g l0 (as the hopper's, 4.4.1): above the "
@@ -18,12 +18,12 @@ META = {'constants': [],
                'doc': 'leg angle from the vertical at touchdown',
                'name': 'theta',
                'units': 'rad'},
-              {'bounds': [0, None],
+              {'bounds': [0.0, None],
                'default': 0.0,
                'doc': 'constant extra leg force in compression',
                'name': 'Pb',
                'units': 'm g'},
-              {'bounds': [0, None],
+              {'bounds': [0.0, None],
                'default': 0.0,
                'doc': 'constant extra leg force in restitution',
                'name': 'Pt',
@@ -32,14 +32,12 @@ META = {'constants': [],
  'doc': 'Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.1).',
  'drawing': {'anchor': 'body',
              'ground': ['ground_a', 'ground_b'],
-             'links': [],
              'masses': ['body'],
              'points': ['body', 'foot', 'ground_a', 'ground_b'],
              'springs': [['foot', 'body']]},
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'failure_codes': [],
- 'formulation_hash': '282972e4c1db587dd927bda57aabaaf753050c395b6f2afc412d77d0c94982fb',
+ 'formulation_hash': '9324a3ce66ff4dafff4ea6ce9061e61998b6ace4f4e0c052b473077105dd268f',
  'name': 'hopper_nondim',
  'options': {'switch': 'ydot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (m g l0)', 'name': 'E_k'},
@@ -55,13 +53,16 @@ META = {'constants': [],
              {'doc': 'touchdown to the switch (sqrt(l0/g))', 'name': 't_compression'},
              {'doc': 'switch to take-off (sqrt(l0/g))', 'name': 't_restitution'},
              {'doc': 'take-off to apex (sqrt(l0/g))', 'name': 't_rise'},
-             {'doc': 'largest leg force in stance (m g)', 'name': 'F_max'}],
- 'parameters': [{'bounds': [0, None],
+             {'doc': 'largest leg force in stance (m g)', 'name': 'F_max'},
+             {'doc': "where the foot lands, ahead of the body's position at the apex (l0)",
+              'name': 'foothold'},
+             {'doc': 'apex to apex (sqrt(l0/g))', 'name': 'step_time'}],
+ 'parameters': [{'bounds': [0.0, None],
                  'default': 40.0,
                  'doc': 'k l0 / (m g)',
                  'name': 'beta',
                  'units': ''},
-                {'bounds': [0, None],
+                {'bounds': [0.0, None],
                  'default': 0.0,
                  'doc': 'smoothing of |a| as sqrt(a^2 + eps^2) in the work integrals; 0 (ch. 7): '
                         'exact |a|',
@@ -108,14 +109,34 @@ META = {'constants': [],
              'name': 'rise',
              'states': ['x', 'xdot', 'y', 'ydot'],
              'transition_failures': []}],
+ 'planning': {'constraints': {'t_rise': [0.15, None]},
+              'controls': {'Pb': [0.0, 7.0], 'Pt': [0.0, 7.0], 'theta': [0.035, 0.7854]},
+              'cost': 'energy',
+              'cost_scale': 1.0,
+              'duration': 'step_time',
+              'foothold': 'foothold',
+              'guesses': [{'Pb': 0.5, 'Pt': 0.5}, {'Pb': 2.0, 'Pt': 2.0}],
+              'placement': 'theta',
+              'progress': 'step_length',
+              'progress_range': [0.5, 2.0],
+              'smoothing': {'eps': 0.001},
+              'start': {'xdot': 1.0, 'y': 1.1},
+              'states': {'xdot': [0.5, 2.0], 'y': [1.01, 1.5]},
+              'time_unit': 0.3192754284070505},
  'quadratures': ['E_k', 'E_b', 'E_t'],
- 'section': [{'bounds': [0, None],
+ 'schema_version': 1,
+ 'section': [{'bounds': [0.0, None],
+              'default': 1.0,
               'doc': 'forward speed at the apex',
-              'guess': 1.0,
               'name': 'xdot',
               'units': 'sqrt(g l0)'},
-             {'bounds': [0, None], 'doc': 'apex height', 'guess': 1.1, 'name': 'y', 'units': 'l0'}],
+             {'bounds': [0.0, None],
+              'default': 1.1,
+              'doc': 'apex height',
+              'name': 'y',
+              'units': 'l0'}],
  'section_doc': 'apex of flight, ydot = 0',
+ 'section_outputs': ['t_fall', 'foothold'],
  'thesis': 'ch. 7, eqs 7.3-7.5, 7.4.1'}
 
 
@@ -441,8 +462,25 @@ def _outputs():
     track = ca.SX.sym('track', 1)
     v24 = track[0]  # F_max
     w25 = v22 + v21 + v23
-    return ca.Function('outputs', [x, u, p, c, z_fall, z_stance, z_rise, T, q, track], [ca.SX(ca.vertcat(v21, v22, v23, w25, v14, w25/v14, v18, v19, v13, v19 - v13, v20, v24))],
+    return ca.Function('outputs', [x, u, p, c, z_fall, z_stance, z_rise, T, q, track], [ca.SX(ca.vertcat(v21, v22, v23, w25, v14, w25/v14, v18, v19, v13, v19 - v13, v20, v24, v11, v18 + v20 + v19))],
                        ['x', 'u', 'p', 'c', 'z_fall', 'z_stance', 'z_rise', 'T', 'q', 'track'], ['y'])
+
+
+def _section_outputs():
+    'the outputs known at the section (closed forms of x, u, p)'
+    x = ca.SX.sym('x', 2)
+    v0 = x[0]  # xdot_k
+    v1 = x[1]  # y_k
+    u = ca.SX.sym('u', 3)
+    v2 = u[0]  # theta
+    v3 = u[1]  # Pb
+    v4 = u[2]  # Pt
+    p = ca.SX.sym('p', 2)
+    v5 = p[0]  # beta
+    v6 = p[1]  # eps
+    w7 = ca.sqrt(2*v1 - 2*ca.cos(v2))
+    return ca.Function('section_outputs', [x, u, p], [ca.SX(ca.vertcat(w7, w7*v0 + ca.sin(v2)))],
+                       ['x', 'u', 'p'], ['y_section'])
 
 
 def _switch_measure():
@@ -582,6 +620,7 @@ def build():
         'rise_transition': _rise_transition(),
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
+        'section_outputs': _section_outputs(),
         'switch_measure': _switch_measure(),
         'fall_state_at': _fall_state_at(),
         'rise_state_at': _rise_state_at(),

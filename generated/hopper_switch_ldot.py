@@ -6,7 +6,7 @@ Spring-mass hopper with an axial leg actuator (thesis ch. 4-6, eqs 4.10-4.12, 5.
 
 import casadi as ca
 
-FORMULATION_HASH = 'a8ff44f65bc812c932846b3b82526e7dfa7d7ca60ceecffcea7e4a20a2f3a95c'
+FORMULATION_HASH = '1022a6986706958be82b885c47b0dafa74e6c6833cd3a8c349344c02215eb67f'
 
 META = {'constants': [],
  'control_switch': {'doc': 'apex total energy TE (4.4.1): foot placement only trades kinetic for '
@@ -19,12 +19,12 @@ META = {'constants': [],
                'doc': 'leg angle from the vertical at touchdown (foot ahead for > 0)',
                'name': 'theta',
                'units': 'rad'},
-              {'bounds': [0, None],
+              {'bounds': [0.0, None],
                'default': 0.0,
                'doc': 'constant extra leg force in compression (braking)',
                'name': 'Pb',
                'units': 'N'},
-              {'bounds': [0, None],
+              {'bounds': [0.0, None],
                'default': 0.0,
                'doc': 'constant extra leg force in restitution (thrust)',
                'name': 'Pt',
@@ -37,14 +37,12 @@ META = {'constants': [],
  'doc': 'Spring-mass hopper with an axial leg actuator (thesis ch. 4-6, eqs 4.10-4.12, 5.4).',
  'drawing': {'anchor': 'body',
              'ground': ['ground_a', 'ground_b'],
-             'links': [],
              'masses': ['body'],
              'points': ['body', 'foot', 'ground_a', 'ground_b'],
              'springs': [['foot', 'body']]},
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'failure_codes': [],
- 'formulation_hash': 'a8ff44f65bc812c932846b3b82526e7dfa7d7ca60ceecffcea7e4a20a2f3a95c',
+ 'formulation_hash': '1022a6986706958be82b885c47b0dafa74e6c6833cd3a8c349344c02215eb67f',
  'name': 'hopper',
  'options': {'switch': 'ldot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (J)', 'name': 'E_k'},
@@ -58,33 +56,36 @@ META = {'constants': [],
              {'doc': 'touchdown to the switch (s)', 'name': 't_compression'},
              {'doc': 'switch to take-off (s)', 'name': 't_restitution'},
              {'doc': 'take-off to apex (s)', 'name': 't_rise'},
-             {'doc': 'largest leg force in stance (N)', 'name': 'F_max'}],
- 'parameters': [{'bounds': [0, None],
+             {'doc': 'largest leg force in stance (N)', 'name': 'F_max'},
+             {'doc': "where the foot lands, ahead of the body's position at the apex (m)",
+              'name': 'foothold'},
+             {'doc': 'apex to apex (s)', 'name': 'step_time'}],
+ 'parameters': [{'bounds': [0.0, None],
                  'default': 80.0,
                  'doc': 'body mass',
                  'name': 'm',
                  'units': 'kg'},
-                {'bounds': [0, None],
+                {'bounds': [0.0, None],
                  'default': 1.0,
                  'doc': 'leg rest length',
                  'name': 'l0',
                  'units': 'm'},
-                {'bounds': [0, None],
+                {'bounds': [0.0, None],
                  'default': 32000.0,
                  'doc': 'leg stiffness (gain of the simulated spring)',
                  'name': 'k',
                  'units': 'N/m'},
-                {'bounds': [0, None],
+                {'bounds': [0.0, None],
                  'default': 10.0,
                  'doc': 'gravity (10 reproduces the thesis and the peer data)',
                  'name': 'g',
                  'units': 'm/s^2'},
-                {'bounds': [0, None],
+                {'bounds': [0.0, None],
                  'default': 0.0,
                  'doc': 'leg damping, unmodelled dynamics of 4.4.3.5',
                  'name': 'c_v',
                  'units': 'N s/m'},
-                {'bounds': [0, None],
+                {'bounds': [0.0, None],
                  'default': 0.01,
                  'doc': 'smoothing of |a| as sqrt(a^2 + eps^2) in the work integrals',
                  'name': 'eps',
@@ -124,14 +125,32 @@ META = {'constants': [],
              'name': 'rise',
              'states': ['x', 'xdot', 'y', 'ydot'],
              'transition_failures': []}],
+ 'planning': {'constraints': {'t_rise': [0.05, None]},
+              'controls': {'Pb': [0.0, 3000.0], 'Pt': [0.0, 3000.0], 'theta': [0.0, 0.6]},
+              'cost': 'energy',
+              'cost_scale': 800.0,
+              'duration': 'step_time',
+              'foothold': 'foothold',
+              'guesses': [{'Pb': 200.0, 'Pt': 200.0}, {'Pb': 800.0, 'Pt': 800.0}],
+              'placement': 'theta',
+              'progress': 'step_length',
+              'progress_range': [1.0, 5.0],
+              'states': {'xdot': [2.0, 8.0], 'y': [1.05, 1.6]},
+              'time_unit': 1.0},
  'quadratures': ['E_k', 'E_b', 'E_t'],
- 'section': [{'bounds': [0, None],
+ 'schema_version': 1,
+ 'section': [{'bounds': [0.0, None],
+              'default': 5.0,
               'doc': 'forward speed at the apex',
-              'guess': 5.0,
               'name': 'xdot',
               'units': 'm/s'},
-             {'bounds': [0, None], 'doc': 'apex height', 'guess': 1.3, 'name': 'y', 'units': 'm'}],
+             {'bounds': [0.0, None],
+              'default': 1.3,
+              'doc': 'apex height',
+              'name': 'y',
+              'units': 'm'}],
  'section_doc': 'apex of flight, ydot = 0',
+ 'section_outputs': ['t_fall', 'foothold'],
  'thesis': 'ch. 4-6, eqs 4.10-4.12, 5.4'}
 
 
@@ -521,8 +540,29 @@ def _outputs():
     track = ca.SX.sym('track', 1)
     v24 = track[0]  # F_max
     w25 = v22 + v21 + v23
-    return ca.Function('outputs', [x, u, p, c, z_fall, z_stance, z_rise, T, q, track], [ca.SX(ca.vertcat(v21, v22, v23, w25, v14, w25/(v8*v5*v14), v18, v19, v13, v19 - v13, v20, v24))],
+    return ca.Function('outputs', [x, u, p, c, z_fall, z_stance, z_rise, T, q, track], [ca.SX(ca.vertcat(v21, v22, v23, w25, v14, w25/(v8*v5*v14), v18, v19, v13, v19 - v13, v20, v24, v11, v18 + v20 + v19))],
                        ['x', 'u', 'p', 'c', 'z_fall', 'z_stance', 'z_rise', 'T', 'q', 'track'], ['y'])
+
+
+def _section_outputs():
+    'the outputs known at the section (closed forms of x, u, p)'
+    x = ca.SX.sym('x', 2)
+    v0 = x[0]  # xdot_k
+    v1 = x[1]  # y_k
+    u = ca.SX.sym('u', 3)
+    v2 = u[0]  # theta
+    v3 = u[1]  # Pb
+    v4 = u[2]  # Pt
+    p = ca.SX.sym('p', 6)
+    v5 = p[0]  # m
+    v6 = p[1]  # l0
+    v7 = p[2]  # k
+    v8 = p[3]  # g
+    v9 = p[4]  # c_v
+    v10 = p[5]  # eps
+    w11 = ca.sqrt(2)*ca.sqrt(v8*(-v6*ca.cos(v2) + v1))/v8
+    return ca.Function('section_outputs', [x, u, p], [ca.SX(ca.vertcat(w11, w11*v0 + v6*ca.sin(v2)))],
+                       ['x', 'u', 'p'], ['y_section'])
 
 
 def _switch_measure():
@@ -686,6 +726,7 @@ def build():
         'rise_transition': _rise_transition(),
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
+        'section_outputs': _section_outputs(),
         'switch_measure': _switch_measure(),
         'fall_state_at': _fall_state_at(),
         'rise_state_at': _rise_state_at(),

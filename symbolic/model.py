@@ -17,7 +17,7 @@ A step is a fixed schedule of phases between two crossings of the Poincare secti
   ``at="path"`` (every integration step and event) or ``at="end"`` (the phase's end state, before
   its transition).  A negative value is a failure with the given code name: a built-in
   ``stepmap.failures.Failure`` or one the model declares with :meth:`ModelBuilder.failure_code`
-  (numbered from ``MODEL_CODES_START`` in declaration order).
+  (numbered from ``stepmap.meta.MODEL_CODES_START`` in declaration order).
 * A phase names what it integrates by noun: ``set_flow`` (dz/dt), ``integrands`` (of the
   model's quadratures), ``grid`` (the fixed integration step), ``event``/``kink``, ``track``;
   a closed-form phase gives its ``solution``; every phase ends with ``then`` (its transition).
@@ -29,6 +29,9 @@ A step is a fixed schedule of phases between two crossings of the Poincare secti
 * A control switch (:meth:`ModelBuilder.control_switch`): a measure of the section state and the controls
   held at 0 above and below the measure of the fixed point steered to (the hopper's total energy:
   only braking above the cycle's, only thrust below, thesis Fig. 19).
+* What a stepping-stone planner needs of a step (its progress, foothold, cost, the controls and
+  state box of plans, per-step constraints) is declared with :meth:`ModelBuilder.planning`
+  (:mod:`stepmap.symbolic.planning`).
 
 Symbols: section states are ``<name>_k``; phase states, controls, parameters, step constants,
 quadratures and durations ``T_<phase>`` use their own names.  ``t`` is the time since the start
@@ -38,23 +41,19 @@ of the current phase.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from typing import Iterable, Mapping
 
 import sympy as sp
 
-if TYPE_CHECKING:
-    from .drawing import Drawing
+from ..errors import ModelError
+from ..meta import EVENT_KINDS, PATH_OUTPUT_KINDS, PHASE_KINDS
+from .drawing import Drawing, declare
+from .planning import Planning, planning_declaration, planning_problems
 
 #: time since the start of the current phase
 t = sp.Symbol("t", real=True)
 
-PHASE_KINDS = ("numeric", "closed_form")
-EVENT_KINDS = ("guard", "kink")
-PATH_OUTPUT_KINDS = ("max", "min")
-#: the first code of model-declared failures (the built-in ``Failure`` codes stay below it)
-MODEL_CODES_START = 100
-DEFAULT_KEYS = ("control_ranges", "path_bounds", "cost", "S", "free_controls")
 
 
 @dataclass(frozen=True)
@@ -127,10 +126,6 @@ class Phase:
     transition: tuple[sp.Expr, ...] = ()
     transition_failures: tuple[Failure, ...] = ()
 
-    @property
-    def terminal_event(self) -> Event | None:
-        return next((e for e in self.events if e.terminal), None)
-
 
 @dataclass(frozen=True)
 class Model:
@@ -156,9 +151,11 @@ class Model:
     #: declared numerical defaults, sorted (key, value) with tuple values (see ModelBuilder.defaults)
     defaults: tuple[tuple[str, object], ...] = ()
     #: how the model draws itself (:mod:`stepmap.symbolic.drawing`); not in the formulation hash
-    drawing: "Drawing | None" = None
+    drawing: Drawing | None = None
     #: the control switch (:meth:`ModelBuilder.control_switch`), None without one
     control_switch: Switch | None = None
+    #: the planning interface (:meth:`ModelBuilder.planning`), None when the model declares none
+    planning: Planning | None = None
 
     # -- names ---------------------------------------------------------------------------
     @property
@@ -208,6 +205,8 @@ def canonical_text(model: Model) -> str:
     if model.control_switch is not None:            # likewise
         sw = model.control_switch
         parts.append(repr((sp.srepr(sw.measure), sw.off_above, sw.off_below, sw.doc)))
+    if model.planning is not None:                  # absent from the text of models without one
+        parts.append(repr(model.planning))
 
     def q(qs: Iterable[Quantity]) -> None:
         for x in qs:
@@ -244,10 +243,6 @@ def canonical_text(model: Model) -> str:
     parts += [sp.srepr(s) for s in model.quadratures]
     parts += [repr((n, sp.srepr(e), d)) for n, e, d in model.outputs]
     return "\n".join(parts)
-
-
-class ModelError(ValueError):
-    """A model declaration that does not validate."""
 
 
 @dataclass
@@ -380,6 +375,7 @@ class ModelBuilder:
         self._defaults: dict[str, object] = {}
         self._drawing: dict | None = None
         self._switch: Switch | None = None
+        self._planning: Planning | None = None
         self._problems: list[str] = []        # declaration mistakes found before freeze
 
     # -- quantities ----------------------------------------------------------------------
@@ -504,6 +500,60 @@ class ModelBuilder:
         if self._switch is not None:
             self._problems.append("control switch declared twice (one per model)")
         self._switch = Switch(sp.sympify(measure), tuple(off_above), tuple(off_below), doc)
+    def planning(self, *, progress: str, progress_range: tuple[float, float], foothold: str, placement: str,
+                 cost: str, controls: Mapping[str, tuple[float, float]], states: Mapping[str, tuple[float, float]],
+                 duration: str, time_unit: float, cost_scale: float = 1.0,
+                 constraints: Mapping[str, tuple[float | None, float | None]] | None = None,
+                 parameters: Mapping[str, float] | None = None, smoothing: Mapping[str, float] | None = None,
+                 start: Mapping[str, float] | None = None, guesses: Iterable[Mapping[str, float]] = ()) -> None:
+        """Declare what a stepping-stone planner needs of a step (thesis 7.3, eq 7.3), written
+        into the generated META and read by ``stepmap.optim.planning``
+        (:mod:`stepmap.symbolic.planning`).
+
+        Parameters
+        ----------
+        progress : str
+            The output that is the body's horizontal progress over a step.
+        progress_range : (float, float)
+            The step lengths (``progress``) a plan may use, 0 < lo < hi.
+        foothold : str
+            The output that is where the new foot lands, relative to the body's horizontal
+            position at the section the step starts from.
+        placement : str
+            The planned control that moves the foothold monotonically at a given section state.
+        cost : str
+            The per-step cost output the plan's objective sums (E_i of eq 7.3).
+        controls : mapping
+            Control name -> (lo, hi): the controls a plan chooses (the others stay at their
+            declared defaults), within their bounds.
+        states : mapping
+            Section state name -> (lo, hi), every section state: the box where plans stay.
+        duration : str
+            The output that is the step's duration, in the model's time unit.
+        time_unit : float
+            Seconds per unit of the model's time (for real-time budgets), > 0.
+        cost_scale : float
+            The objective is sum_i cost_i / (cost_scale d) over the distance d planned (eq 7.3:
+            m g), > 0.
+        constraints : mapping, optional
+            Output name -> (lo, hi) that every planned step keeps, None for an open side.
+        parameters : mapping, optional
+            Parameter values of the model as it is planned for and as its steps are executed
+            (e.g. a walker's actuated swing); the others keep their defaults.
+        smoothing : mapping, optional
+            Parameter values that only the planner's model of the step uses (e.g. a smoothed
+            ``|a|``); executed steps keep ``parameters``.
+        start : mapping, optional
+            The section state a run starts from by default (inside ``states``); default the
+            section states' guesses.
+        guesses : iterable of mapping, optional
+            Values of planned controls other than ``placement`` that the default start of a plan
+            tries, each with every placement it tries.
+        """
+        self._planning = planning_declaration(
+            progress=progress, progress_range=progress_range, foothold=foothold, placement=placement, cost=cost,
+            controls=controls, states=states, duration=duration, time_unit=time_unit, cost_scale=cost_scale,
+            constraints=constraints, parameters=parameters, smoothing=smoothing, start=start, guesses=list(guesses))
 
     # -- schedule ------------------------------------------------------------------------
     def enter(self, start: Mapping[sp.Symbol, sp.Expr]) -> None:
@@ -593,20 +643,16 @@ class ModelBuilder:
             exit_failures=tuple(self._exit_failures), quadratures=tuple(self._quadratures),
             outputs=tuple(self._outputs), options=tuple(sorted(self._options.items())),
             failure_codes=tuple(self._failure_codes.items()), defaults=tuple(sorted(self._defaults.items())),
-            control_switch=self._switch)
+            control_switch=self._switch, planning=self._planning)
         validate(model, self, problems)
         return self._with_drawing(model)
 
     def _with_drawing(self, model: Model) -> Model:
         if self._drawing is None:
             return model
-        from dataclasses import replace
-
-        from .drawing import declare, validate_drawing
-
         d = dict(self._drawing)
         drawn = replace(model, drawing=declare(self.name, [ph.name for ph in model.phases], d.pop("points"), **d))
-        validate_drawing(drawn)
+        _validate_drawing(drawn)
         return drawn
 
     def _ordered_transition(self, ph: PhaseBuilder, phases_so_far: int, problems: list[str]) -> tuple[sp.Expr, ...]:
@@ -731,6 +777,9 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
         scope(f"output {name}", e, out_scope)
     _validate_defaults(model, {str(s) for s in path}, add)
     _validate_switch(model, add)
+    if model.planning is not None:
+        for problem in planning_problems(model.planning, model):
+            add(problem)
     if len(found) == 1:
         raise ModelError(f"{model.name}: {found[0]}")
     if found:
@@ -798,3 +847,12 @@ def _scope(model: Model, what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> N
     extra = _free(expr) - allowed
     if extra:
         raise ModelError(f"{model.name}: {what} uses {sorted(map(str, extra))}, not in scope")
+
+
+def _validate_drawing(model: Model) -> None:
+    """Every point of a phase uses only that phase's states, t, constants, controls and parameters."""
+    base = {q.symbol for q in model.parameters + model.controls} | {s for s, _ in model.constants}
+    for ph in model.phases:
+        for name, xy in zip(model.drawing.points, model.drawing.of_phase(ph.name)):
+            for e in xy:
+                _scope(model, f"drawing point {name!r} in {ph.name}", e, base | set(ph.states) | {t})

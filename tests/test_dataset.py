@@ -3,7 +3,6 @@ chunked/resumable runs, local vs Dask executors, readings of the 7.4.1 rules) an
 own failure codes, its declared grid)."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -48,7 +48,7 @@ def test_the_oclf_at_a_walker_fixed_point_imposes_only_the_coordinates_its_contr
     x_star, u_star = F.model.state_vector(nominal.state), F.model.control_vector(nominal.controls)
     r = F(x_star, u_star, F.model.parameter_vector(parameters))
     np.testing.assert_allclose(r.next_vector, x_star, atol=1e-9)           # still a cycle with the inner loop on
-    oc = _problem(parameters).solver(x_star, u_star=u_star)
+    oc = so.OCLF(x_star, problem=_problem(parameters), u_star=u_star)
     np.testing.assert_array_equal(oc.moved, [True, False, False])
     sol = oc.solve(x_star)
     assert sol.ok, sol.message

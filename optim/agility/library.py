@@ -100,7 +100,7 @@ class Cycle:
         if alpha is not None:
             spec = replace(spec, alpha=alpha)
         if spec not in self._solvers:
-            self._solvers[spec] = spec.solver(self.fixed_point, self.controls)
+            self._solvers[spec] = OCLF(self.fixed_point, problem=spec, u_star=self.controls)
         return self._solvers[spec]
 
     def summary(self) -> CycleSummary:

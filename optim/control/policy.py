@@ -297,7 +297,6 @@ class _Rows:
     X: np.ndarray
     U: np.ndarray
     train: list              # per control: boolean rows
-    sides: np.ndarray
 
 
 def _training_rows(table, ctx: PolicyContext, sw: ControlSwitch | None) -> _Rows:
@@ -306,9 +305,9 @@ def _training_rows(table, ctx: PolicyContext, sw: ControlSwitch | None) -> _Rows
         raise InputError("table: no solved rows to fit")
     X, U = table.states[ok], table.controls[ok]
     if sw is None:
-        return _Rows(X, U, [np.ones(len(X), dtype=bool)] * len(ctx.control_names), np.zeros(len(X), dtype=int))
+        return _Rows(X, U, [np.ones(len(X), dtype=bool)] * len(ctx.control_names))
     allowed = sw.allowed(X)
-    return _Rows(X, U, [allowed[:, j] for j in range(len(ctx.control_names))], np.asarray(sw.side(X)))
+    return _Rows(X, U, [allowed[:, j] for j in range(len(ctx.control_names))])
 
 
 def _lstsq(A, y, lo: float, hi: float, switched: bool) -> tuple[np.ndarray, str]:

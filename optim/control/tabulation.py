@@ -17,7 +17,7 @@ continues an interrupted run.  A chunk's result depends only on the chunk, never
 so every executor gives the same table.  Every sample is a row: its ``status`` is "solved",
 "infeasible" or "failed" (never dropped).  The problem, an
 :class:`~stepmap.optim.control.oclf.problem.OCLFProblem`, is picklable; each worker builds its own
-solver from it (:meth:`~stepmap.optim.control.oclf.problem.OCLFProblem.solver`, not picklable).
+solver from it (``OCLF(fixed_point, problem=problem)``, not picklable).
 """
 
 from __future__ import annotations
@@ -32,11 +32,12 @@ from typing import Sequence
 import numpy as np
 
 from ...errors import InputError
-from ... import __version__
+from ...version import __version__
 from ...status import Status
 from ..core.lyapunov import QuadraticLyapunov
 from ..core.model import GeneratedModel
 from .oclf import OCLF, OCLFProblem, OCLFSolution
+from ..infra import registry
 from ..infra.parallel import executor as make_executor
 from ..infra.store import job_key, load_table, run_chunked, save_table
 
@@ -128,15 +129,14 @@ def level_set_samples(fixed_points, S, levels: int | Sequence[float] = 11, point
 
 
 # -- one chunk, in a worker ---------------------------------------------------------------------
-_SOLVERS: dict = {}
 _LOCK = threading.Lock()        # one chunk at a time per process (threaded Dask workers share solvers)
 
 
 def _solver(problem: OCLFProblem, fixed: tuple, u_star: tuple | None) -> OCLF:
-    key = (problem, fixed, u_star)
-    if key not in _SOLVERS:
-        _SOLVERS[key] = problem.solver(np.array(fixed), None if u_star is None else np.array(u_star))
-    return _SOLVERS[key]
+    """The problem's solver around ``fixed`` (and the fixed point's controls ``u_star``), once per
+    worker process."""
+    return registry.get("oclf_solver", problem.load(), (problem, fixed, u_star),
+                        lambda: OCLF(np.array(fixed), problem=problem, u_star=None if u_star is None else np.array(u_star)))
 
 
 def _columns(model: GeneratedModel) -> list[str]:

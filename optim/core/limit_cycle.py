@@ -26,7 +26,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -34,7 +33,9 @@ import numpy as np
 from ...errors import InputError
 from ...failures import Failure
 from ...status import Status
-from .step_map import StepMap, StepResult, step_map
+from ..infra import registry
+from .model import generated_model
+from .step_map import StepMap, step_map
 
 FORMULATIONS = ("single", "multiple")
 
@@ -474,12 +475,10 @@ class CycleFamily:
         -------
         LimitCycle
         """
-        return _through(self, tuple(float(v) for v in np.ravel(state)))
-
-
-@lru_cache(maxsize=None)
-def _through(family: CycleFamily, state: tuple[float, ...]) -> LimitCycle:
-    return fixed_point(family.model, list(state), dict(family.controls), dict(family.parameters), free=family.free)
+        key = (self, tuple(float(v) for v in np.ravel(state)))
+        return registry.get("cycle_through", generated_model(self.model), key,
+                            lambda: fixed_point(self.model, list(key[1]), dict(self.controls), dict(self.parameters),
+                                                free=self.free))
 
 
 @dataclass(frozen=True)

@@ -16,23 +16,24 @@ declares (zeros included).  The steps are run in chunks through
 
 from __future__ import annotations
 
-import copy
 import functools
 import hashlib
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
 
-from ... import __version__
 from ...errors import InputError
+from ...version import __version__
 from ...failures import Failure
+from ...meta import DeclaredPhase
 from ..core.integrate import ENGINE_VERSION
 from ..core.model import GeneratedModel, builtin_model, generated_model, model_names
 from ..core.step_map import StepMap
+from ..infra import registry
 from ..infra.parallel import Executor
 from ..infra.store import load_table, run_chunked, save_table
 
@@ -192,13 +193,16 @@ def rules_step_map(model, rules: FailureRules = FailureRules()) -> StepMap:
     return _rules_step_map(generated_model(getattr(model, "model", model)).reference, rules)
 
 
-@functools.lru_cache(maxsize=None)
 def _rules_step_map(reference: str, rules: FailureRules) -> StepMap:
     base = generated_model(reference)
     if rules.options:
         if reference not in model_names():
             raise InputError(f"rules.options: {dict(rules.options)} apply to a built-in model, not {reference}")
         base = builtin_model(reference, **dict(rules.options))
+    return registry.get("rules_step_map", base, rules, lambda: _relaxed_step_map(base, rules))
+
+
+def _relaxed_step_map(base: GeneratedModel, rules: FailureRules) -> StepMap:
     codes = set(base.declared_failures)
     for code, state in rules.at_exit:
         if state not in base.state_names:
@@ -207,13 +211,15 @@ def _rules_step_map(reference: str, rules: FailureRules) -> StepMap:
             raise InputError(f"rules.at_exit: {code!r} is not a failure {base.name} declares {sorted(codes)}")
     model = base
     if rules.at_exit or rules.time_limit != 1.0:
-        meta = copy.deepcopy(base.meta)
         moved = dict(rules.at_exit)
-        for ph in meta["phases"]:
-            if ph["kind"] != "numeric":
-                continue
-            ph["path_failures"] = ["NONE" if n in moved else n for n in ph["path_failures"]]
-            ph["max_duration"] = ph["max_duration"] * rules.time_limit
+
+        def relaxed(ph: DeclaredPhase) -> DeclaredPhase:
+            if not ph.is_numeric:
+                return ph
+            path = tuple("NONE" if n in moved else n for n in ph.path_failures)
+            return replace(ph, path_failures=path, max_duration=ph.max_duration * rules.time_limit)
+
+        meta = replace(base.meta, phases=tuple(relaxed(ph) for ph in base.meta.phases))
         tag = hashlib.sha256(repr((rules.at_exit, rules.time_limit)).encode()).hexdigest()[:8]
         model = GeneratedModel(name=base.name, module=f"{base.module}_rules{tag}", meta=meta,
                                functions=base.functions, path=base.path)

@@ -52,16 +52,16 @@ def build(switch: str = "ydot") -> Model:
     fall.then({x: x, xdot: xdot, y: y, ydot: ydot, xc: x + l0 * sp.sin(theta), sw: 0, t_sw: 0})
 
     st = b.numeric_phase("stance", fly + (xc, sw, t_sw), "touchdown to take-off; sw = 0 compression, 1 restitution")
-    l = sp.sqrt((x - xc)**2 + y**2)
-    ldot = ((x - xc) * xdot + y * ydot) / l
+    leg = sp.sqrt((x - xc)**2 + y**2)
+    ldot = ((x - xc) * xdot + y * ydot) / leg
     P = Pb * (1 - sw) + Pt * sw
-    F = P + k * (l0 - l) - c_v * ldot
-    st.set_flow({x: xdot, xdot: F * (x - xc) / (m * l), y: ydot, ydot: F * y / (m * l) - g})
+    F = P + k * (l0 - leg) - c_v * ldot
+    st.set_flow({x: xdot, xdot: F * (x - xc) / (m * leg), y: ydot, ydot: F * y / (m * leg) - g})
 
     def smooth_abs(a):
         return sp.sqrt(a**2 + eps**2)
 
-    st.integrands({E_k: smooth_abs(k * (l0 - l) * ldot), E_b: (1 - sw) * smooth_abs(Pb * ldot),
+    st.integrands({E_k: smooth_abs(k * (l0 - leg) * ldot), E_b: (1 - sw) * smooth_abs(Pb * ldot),
                   E_t: sw * smooth_abs(Pt * ldot)})
     if switch == "ydot":
         st.event("switch", -ydot, reset={sw: 1, t_sw: t},
@@ -70,7 +70,7 @@ def build(switch: str = "ydot") -> Model:
     else:
         st.event("switch", -ldot, reset={sw: 1, t_sw: t},
                  doc="compression -> restitution where ldot = 0 (4.3.5 text)")
-    st.event("takeoff", l0 - l, terminal=True, doc="leg back at its rest length")
+    st.event("takeoff", l0 - leg, terminal=True, doc="leg back at its rest length")
     st.fails_if_negative("BELOW_GROUND", y, "body below the ground", at="path")
     st.fails_if_negative("FELL_BACKWARDS", xdot, "forward speed reversed", at="path")
     st.track(F_max, "max", F)
@@ -82,7 +82,7 @@ def build(switch: str = "ydot") -> Model:
 
     flight.draw(b, fly, theta, l0, {"body": (x, y), "foot": (xc, 0)})
     flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, m * g,
-                        {"energy": "J", "length": "m", "time": "s", "force": "N"})
+                        {"energy": "J", "length": "m", "time": "s", "force": "N"}, xc)
     # ch. 5-6: theta in [0, 0.6], forces up to 3000 N, the leg force capped at 10 kN; MCOT; S =
     # diag(1, 1/0.3^2) (6.5.1); the fixed point through a chosen apex solves theta (5.4.1)
     b.control_switch(m * xdot_k**2 / 2 + m * g * y_k, off_above=("Pt",), off_below=("Pb",),
@@ -92,4 +92,13 @@ def build(switch: str = "ydot") -> Model:
     b.defaults(control_ranges={"theta": (0.0, 0.6), "Pb": (0.0, 3000.0), "Pt": (0.0, 3000.0)},
                path_bounds={"F_max": 10000.0}, cost="mcot", S={"xdot": 1.0, "y": 1 / 0.09},
                free_controls=("theta",))
+    # stepping stones at running speed: the box around the ch. 5-6 cycles, the OCLF control
+    # ranges, take-off at >= 0.05 s before the apex (the nondimensional hopper's margin 0.15
+    # sqrt(l0 / g)), eq 7.3's energy per m g d (m g = 800 N at the defaults)
+    b.planning(progress="step_length", progress_range=(1.0, 5.0), foothold="foothold", placement="theta",
+               cost="energy", cost_scale=800.0,
+               controls={"theta": (0.0, 0.6), "Pb": (0.0, 3000.0), "Pt": (0.0, 3000.0)},
+               states={"xdot": (2.0, 8.0), "y": (1.05, 1.6)}, constraints={"t_rise": (0.05, None)},
+               duration="step_time", time_unit=1.0,
+               guesses=({"Pb": 200.0, "Pt": 200.0}, {"Pb": 800.0, "Pt": 800.0}))
     return b.freeze()

@@ -27,7 +27,6 @@ import io
 import sys
 import time
 from functools import cached_property
-from dataclasses import dataclass
 from typing import Iterator, Mapping
 
 import casadi as ca
@@ -39,6 +38,7 @@ from ....status import Status
 from ...core.lyapunov import QuadraticLyapunov
 from ...core.step_map import step_map
 from ..switch import ControlSwitch
+from .attempt import Attempt, Verdict
 from .problem import OCLFProblem, OCLFSolution
 from .transcription import IPOPT_INFEASIBLE, IPOPT_SOLVED, NLP, parameter_layout
 
@@ -50,33 +50,6 @@ V_ZERO = 1e-12
 #: (relative to the largest) is not moved by them (a walker's inner loop resets its swing angle to
 #: about 1e-10, the integration's accuracy)
 MOVED_RTOL = 1e-6
-#: the order in which verdicts are preferred (then by cost)
-_RANK = {Status.SOLVED: 0, Status.INFEASIBLE: 1, Status.FAILED: 2}
-
-
-@dataclass(frozen=True)
-class Attempt:
-    """A raw NLP solve, before the exact re-simulation."""
-
-    u: np.ndarray
-    w: np.ndarray
-    solver_status: str
-    iterations: int
-
-
-@dataclass(frozen=True)
-class Verdict:
-    """An attempt judged on the exact step map."""
-
-    status: Status
-    cost: float
-    u: np.ndarray
-    solver_status: str
-    message: str
-    violation: float = 0.0     # V_next - (1 - alpha) V on the exact map (when it steps)
-
-    def better_than(self, other: "Verdict | None") -> bool:
-        return other is None or (_RANK[self.status], self.cost) < (_RANK[other.status], other.cost)
 
 
 def _quiet_overconstrained(solver: ca.Function, args: dict) -> dict:
