@@ -86,10 +86,15 @@ for plan in (rrt, star):
     print(f"{plan.planner}: {plan.status}, {plan.steps} steps, {plan.nodes} nodes, push-off work "
           f"{plan.total('push_off_work'):.4f} M g l, final theta_dot {plan.states[-1][0]:.4f}")
 
+
+def speeds(steps):
+    return [s.outputs["speed"] for s in steps]
+
+
 fig, ax = plt.subplots(figsize=(6, 3.8))
 for c in library.cycles:
     ax.axhline(c.limit_cycle.outputs["speed"], color="0.85", lw=0.8)
-speeds = lambda steps: [s.outputs["speed"] for s in steps]
+
 ax.plot(speeds(funnel.steps), "o-", label=f"funnels ({funnel.n_steps} steps)")
 ax.plot(speeds(rrt.path), "s-", label=f"RRT ({rrt.steps} steps)")
 ax.plot(speeds(star.path), "^-", label=f"RRT*, push-off work ({star.steps} steps)")

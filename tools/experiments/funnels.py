@@ -16,7 +16,6 @@ from ...optim.agility.library import Cycle, CycleLibrary
 from ...optim.core.step_map import step_map
 from ...optim.infra.parallel import executor
 from ...optim.agility.roa import ROASettings, certify_by_sampling
-from ...optim.core.step_map import step_map
 from ..bench import benchmark
 from ..comparison import claim, compare, rows_json, thesis_numbers
 from ..reproduce import Context, Report, figure, pyplot, renders, save_figure, table, target
