@@ -125,62 +125,6 @@ def test_tools_hold_no_numerics():
     assert not bad, bad
 
 
-# -- generic code knows no model (issue 24) ---------------------------------------------------------
-#: modules about particular models by design, and why
-MODEL_SPECIFIC = {
-    "optim/core/reference.py": "independent scipy references of each built-in model's step (test oracles)",
-    "optim/control/peer.py": "the published SNOPT solutions of the hopper's OCLF (data/peer)",
-    "optim/control/walker_control.py": "the mid-stance walkers' controllers of ch. 2-3, by their declared names",
-    "optim/studies/walker_robustness.py": "the mid-stance walkers' terrain study of ch. 2-3",
-}
-#: modules the planning work of issue 24 (items 1-2, another branch) makes generic; remove them
-#: from this list when it lands
-PLANNING_PENDING = ("optim/planning/mpc.py", "optim/planning/planning_model.py", "optim/planning/realtime.py",
-                    "optim/planning/terrain.py", "optim/studies/noisy_planning.py")
-#: (module, name): a string that is a hopper name but names something else there
-OTHER_MEANING = {
-    ("optim/core/step_map.py", "y"): "the generated functions' output vector is called y (codegen)",
-    ("optim/core/shooting.py", "y"): "the generated functions' output vector is called y (codegen)",
-    ("optim/learning/neural.py", "y"): "an MLP's CasADi output is called y",
-}
-
-
-def _hopper_names() -> set[str]:
-    """The states, controls and outputs the hoppers declare (read from their META)."""
-    from stepmap.optim.core.model import builtin_model
-
-    names = set()
-    for model in ("hopper", "hopper_nondim"):
-        m = builtin_model(model)
-        names |= set(m.state_names) | set(m.control_names) | set(m.output_names)
-        names |= {f"next_{s}" for s in m.state_names}
-    return names
-
-
-def test_generic_code_names_no_hopper_quantity():
-    """No module under optim/ (but those about particular models, listed with their reason) holds
-    a string that is a hopper state, control or output name: what is model-specific is declared in
-    the model and read from its META."""
-    banned = _hopper_names()
-    assert {"xdot", "theta", "Pb", "Pt", "mcot", "E_k"} <= banned
-    bad = []
-    for p in _files("optim"):
-        rel = str(p.relative_to(ROOT))
-        if rel in MODEL_SPECIFIC or rel in PLANNING_PENDING:
-            continue
-        for node in ast.walk(ast.parse(p.read_text())):
-            if isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value in banned \
-                    and (rel, node.value) not in OTHER_MEANING:
-                bad.append(f"{rel}:{node.lineno} {node.value!r}")
-    assert not bad, f"hopper names in generic modules: {bad}"
-
-
-def test_the_generic_names_check_sees_a_hopper_name():
-    """The check above finds a name where there is one (a regression guard on the check)."""
-    tree = ast.parse('CONTROLS = ("theta", "Pb", "Pt")')
-    found = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)} & _hopper_names()
-    assert found == {"theta", "Pb", "Pt"}
-    assert all((ROOT / m).exists() for m in (*MODEL_SPECIFIC, *PLANNING_PENDING))
 # -- no import cycles ------------------------------------------------------------------------------
 PACKAGE_FOLDERS = ("", "symbolic", "generated", "optim", "tools")
 

@@ -262,9 +262,10 @@ def animate_trajectory(traj, out, *, view: str = "auto", fps: float = 25, title:
 
 # -- funnels over ROAs ---------------------------------------------------------------------------
 def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
-    """A funnel transition over its library's ROAs: the ellipses V_i = c_i in (xdot, y), the fixed
-    points, the apex path growing step by step (the chosen cycle highlighted), and, with
-    ``motion`` (a Trajectory of the plan's steps), the hopper moving beside it.
+    """A funnel transition over its library's ROAs: the ellipses V_i = c_i in the first two section
+    states (the hopper's apex speed and height), the fixed points, the path growing step by step
+    (the chosen cycle highlighted), and, with ``motion`` (a Trajectory of the plan's steps), the
+    model moving beside it.
 
     Parameters
     ----------
@@ -285,6 +286,8 @@ def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
     """
     from matplotlib import pyplot as plt
 
+    from ..optim.core.step_map import step_map
+
     out = output_path(out)
     X = plan.states
     if len(X) < 2:
@@ -300,8 +303,9 @@ def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
         ellipses.append(e)
     ax.plot(*plan.goal, "*", color="k", ms=12, label="goal")
     (path,) = ax.plot([], [], "o-", color="k", lw=1.2, ms=4)
-    ax.set_xlabel("apex speed xdot")
-    ax.set_ylabel("apex height y")
+    section = step_map(library.model).model.section          # the first two section states
+    ax.set_xlabel(f"{section[0].doc} {section[0].name} ({section[0].units})")
+    ax.set_ylabel(f"{section[1].doc} {section[1].name} ({section[1].units})")
     ax.set_title(f"funnel transition: {plan.n_steps} steps, {plan.reason}", fontsize=10)
     ax.legend(fontsize=7, loc="best")
     update_motion, apex_frames = None, None

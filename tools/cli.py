@@ -449,13 +449,13 @@ def parser() -> argparse.ArgumentParser:
     o.add_argument("--S", help="diagonal of S, one comma-separated entry per state (default: the model's declared S)")
     o.add_argument("--cost", help="the output minimised (default: the model's declared cost)")
     o.add_argument("--path-max", nargs="*", metavar="NAME=VALUE",
-                   help="upper bounds on tracked path outputs, e.g. F_max=9000 (default: the model's declared ones)")
-    o.add_argument("--range", nargs="*", metavar="NAME=LO,HI", help="control ranges, e.g. theta=0,0.6 Pb=0,3000")
+                   help="upper bounds on tracked path outputs (default: the model's declared ones)")
+    o.add_argument("--range", nargs="*", metavar="NAME=LO,HI", help="control ranges (default: the model's declared ones)")
     o.add_argument("--formulation", choices=("single", "multiple"), default="single",
                    help="single shooting on the exact map (default) or multiple shooting")
     o.add_argument("--control-switch", action="store_true",
-                   help="the model's declared control switch (the hopper: Pb only above the fixed point's "
-                        "total energy, Pt only below, thesis Fig. 19)")
+                   help="the model's declared control switch (ModelBuilder.control_switch: controls held at 0 "
+                        "above or below the fixed point's measure, thesis Fig. 19)")
     o.add_argument("--param", nargs="*", metavar="NAME=VALUE", help="model parameters")
     o.add_argument("--option", nargs="*", metavar="NAME=VALUE", help="model options, e.g. switch=ldot")
     o.add_argument("--json", action="store_true", help="print JSON")
