@@ -373,6 +373,9 @@ class DeclaredDefaults(MetaSection):
         Section state name -> diagonal entry of the default Lyapunov weight (eq 4.7).
     free_controls : tuple of str
         The controls a fixed point solves for by default (empty: the state is solved).
+    state_ranges : dict of str to (float, float)
+        Section state name -> (low, high): the region generic code samples by default (dataset
+        grids, thesis 7.4.2.1).
     """
 
     control_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
@@ -380,6 +383,7 @@ class DeclaredDefaults(MetaSection):
     cost: str | None = None
     S: dict[str, float] | None = None
     free_controls: tuple[str, ...] = ()
+    state_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def problems(self, meta: "ModelMeta") -> list[str]:
         bad = _unknown("defaults control_ranges", self.control_ranges, meta.control_names)
@@ -388,6 +392,8 @@ class DeclaredDefaults(MetaSection):
         bad += _unknown("defaults cost", [self.cost] if self.cost is not None else [], meta.output_names)
         if self.S is not None and (set(self.S) != set(meta.state_names) or not all(v > 0 for v in self.S.values())):
             bad.append(f"defaults S needs one positive entry per section state {meta.state_names}, got {self.S}")
+        bad += _unknown("defaults state_ranges", self.state_ranges, meta.state_names)
+        bad += [f"defaults state_ranges {k} = {v} is empty" for k, v in self.state_ranges.items() if not v[0] <= v[1]]
         return bad + _unknown("defaults free_controls", self.free_controls, meta.control_names)
 
 

@@ -6,7 +6,7 @@ Point-mass hip, massless point feet, level ground, hip spring k; section at mid-
 
 import casadi as ca
 
-FORMULATION_HASH = 'c6812c35d42275b18151b22d60b6390ecae7903c4859c46f7b393bfa0439e038'
+FORMULATION_HASH = '1f1a72bb30b2ab84dd44ede19e68629d66cd48f45e7cc366e1ff67faec93fec1'
 
 META = {'constants': ['T_mid_fs',
                'phi_start',
@@ -23,6 +23,10 @@ META = {'constants': ['T_mid_fs',
                'doc': 'impulsive push-off just before foot-strike (3.3.1)',
                'name': 'P',
                'units': 'M sqrt(g l)'}],
+ 'defaults': {'control_ranges': {'P': [0.0, 0.5], 'phi_minus': [-0.87, -0.69]},
+              'state_ranges': {'phi': [-0.05, 0.05],
+                               'phi_dot': [-1.5, -1.0],
+                               'theta_dot': [-0.6, -0.2]}},
  'doc': 'Point-mass hip, massless point feet, level ground, hip spring k; section at mid-stance; '
         'controls: foot placement phi_minus and push-off P (3.4).',
  'drawing': {'anchor': 'hip',
@@ -32,7 +36,7 @@ META = {'constants': ['T_mid_fs',
              'points': ['stance_foot', 'hip', 'swing_foot', 'ground_ahead']},
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
- 'formulation_hash': 'c6812c35d42275b18151b22d60b6390ecae7903c4859c46f7b393bfa0439e038',
+ 'formulation_hash': '1f1a72bb30b2ab84dd44ede19e68629d66cd48f45e7cc366e1ff67faec93fec1',
  'name': 'kuo_walker',
  'options': {'scuffing': 'False'},
  'outputs': [{'doc': 'mid-stance to mid-stance time (units of sqrt(l/g))', 'name': 'step_time'},

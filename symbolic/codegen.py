@@ -237,7 +237,8 @@ def metadata(model: Model) -> ModelMeta:
     d = dict(model.defaults)
     defaults = DeclaredDefaults(control_ranges={k: tuple(v) for k, v in d.get("control_ranges", ())},
                                 path_bounds=dict(d.get("path_bounds", ())), cost=d.get("cost"),
-                                S=dict(d["S"]) if "S" in d else None, free_controls=tuple(d.get("free_controls", ())))
+                                S=dict(d["S"]) if "S" in d else None, free_controls=tuple(d.get("free_controls", ())),
+                                state_ranges={k: tuple(v) for k, v in d.get("state_ranges", ())})
     drawing = model.drawing and DeclaredDrawing(
         points=model.drawing.points, anchor=model.drawing.anchor, links=model.drawing.links,
         springs=model.drawing.springs, ground=model.drawing.ground, masses=model.drawing.masses)

@@ -445,7 +445,8 @@ class ModelBuilder:
 
     def defaults(self, *, control_ranges: Mapping[str, tuple[float, float]] | None = None,
                  path_bounds: Mapping[str, float] | None = None, cost: str | None = None,
-                 S: Mapping[str, float] | None = None, free_controls: Iterable[str] | None = None) -> None:
+                 S: Mapping[str, float] | None = None, free_controls: Iterable[str] | None = None,
+                 state_ranges: Mapping[str, tuple[float, float]] | None = None) -> None:
         """Numerical defaults of the optimisation layer, written into the generated META.
 
         Parameters
@@ -463,9 +464,15 @@ class ModelBuilder:
         free_controls : iterable of str, optional
             The controls a fixed point solves for by default (the state held), e.g. the hopper's
             touchdown angle (5.4.1); empty or absent: the state is solved, controls held.
+        state_ranges : mapping, optional
+            Section state name -> (low, high): the region generic code samples by default (the
+            dataset grid of thesis 7.4.2.1, ``stepmap.optim.learning.dataset.dataset_grid``),
+            within the states' bounds; the bounds where not given.
         """
-        given = {"control_ranges": None if control_ranges is None else
-                 tuple(sorted((k, (float(v[0]), float(v[1]))) for k, v in control_ranges.items())),
+        def pairs(ranges):
+            return None if ranges is None else tuple(sorted((k, (float(v[0]), float(v[1]))) for k, v in ranges.items()))
+
+        given = {"control_ranges": pairs(control_ranges), "state_ranges": pairs(state_ranges),
                  "path_bounds": None if path_bounds is None else
                  tuple(sorted((k, float(v)) for k, v in path_bounds.items())),
                  "cost": cost, "S": None if S is None else tuple((k, float(v)) for k, v in S.items()),
@@ -797,10 +804,12 @@ def _validate_defaults(model: Model, path_outputs: set[str], add) -> None:
         if bad:
             add(f"defaults {what} names {bad}; allowed: {sorted(allowed)}")
 
-    for name, (lo, hi) in d.get("control_ranges", ()):
-        if not lo <= hi:
-            add(f"defaults control_ranges {name} = ({lo}, {hi}) is empty")
+    for what in ("control_ranges", "state_ranges"):
+        for name, (lo, hi) in d.get(what, ()):
+            if not lo <= hi:
+                add(f"defaults {what} {name} = ({lo}, {hi}) is empty")
     names("control_ranges", [k for k, _ in d.get("control_ranges", ())], model.control_names)
+    names("state_ranges", [k for k, _ in d.get("state_ranges", ())], model.section_names)
     bounded = [k for k, _ in d.get("path_bounds", ())]
     names("path_bounds", bounded, [n for n, e, _ in model.outputs if set(map(str, _free(e))) <= path_outputs
                                    and _free(e)])

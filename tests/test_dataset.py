@@ -85,14 +85,18 @@ def test_save_load_roundtrip(tmp_path, thesis_dataset):
 
 
 def test_a_walker_dataset_counts_its_own_failures():
-    """The Kuo walker's dataset: inputs (theta_dot, phi, phi_dot, phi_minus, P), its own failure
-    names (FLIGHT_PHASE, NO_FOOT_STRIKE, ...), every row equal to a single exact step; its grid
-    needs ranges for the inputs it declares unbounded, and says which."""
-    with pytest.raises(ValueError, match=r"\['theta_dot', 'phi_dot', 'P'\]"):
-        dataset_grid("kuo_walker")
-    grid = dataset_grid("kuo_walker", {"theta_dot": (-0.6, -0.2), "phi_dot": (-1.4, -1.1), "phi": (-0.05, 0.05),
-                                       "phi_minus": (-0.9, -0.6), "P": (0.0, 0.4)}, counts=[3, 1, 2, 2, 2])
-    assert grid.names == ("theta_dot", "phi", "phi_dot", "phi_minus", "P") and grid.size == 24
+    """The Kuo walker's dataset on its declared grid (``defaults(state_ranges=..., control_ranges=...)``,
+    its region of stepping): inputs (theta_dot, phi, phi_dot, phi_minus, P), its own failure names
+    (FLIGHT_PHASE, NO_FOOT_STRIKE, ...), every row equal to a single exact step.  A model that
+    declares no finite range for some inputs gets a grid only with ranges for them, and is told which."""
+    with pytest.raises(ValueError, match=r"\['theta_dot', 'phi_dot'\]"):
+        dataset_grid("simplest_walker")
+    grid = dataset_grid("kuo_walker", counts=[3, 2, 2, 2, 2])
+    m = step_map("kuo_walker").model
+    declared = m.meta.defaults.state_ranges | m.meta.defaults.control_ranges
+    assert grid.names == ("theta_dot", "phi", "phi_dot", "phi_minus", "P") and grid.size == 48
+    np.testing.assert_array_equal(np.transpose(grid.bounds()), [declared[n] for n in grid.names])
+    assert dataset_grid("kuo_walker", {"P": (0.1, 0.2)}, counts=2).bounds()[1][-1] == 0.2     # given ranges first
     data = step_dataset("kuo_walker", grid.points(), outputs=("step_length", "speed"))
     counts = data.failure_counts()
     assert {"FELL_BACKWARDS", "FLIGHT_PHASE", "NO_FOOT_STRIKE", "EVENT_NOT_FOUND"} <= set(counts)

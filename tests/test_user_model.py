@@ -183,6 +183,10 @@ def test_declarations_are_checked():
         toy(defaults={"cost": "nope"})
     with pytest.raises(ModelError, match="free_controls"):
         toy(defaults={"free_controls": ("Q",)})
+    with pytest.raises(ModelError, match=r"state_ranges names \['w'\]"):
+        toy(defaults={"state_ranges": {"w": (0.0, 1.0)}})
+    with pytest.raises(ModelError, match=r"state_ranges v = \(2.0, 1.0\) is empty"):
+        toy(defaults={"state_ranges": {"v": (2.0, 1.0)}})
 
 
 def test_a_declaration_with_three_mistakes_gets_one_error_naming_all_three():

@@ -28,8 +28,8 @@ from .inputs import check_parameters, real_array
 @dataclass(frozen=True)
 class ModelDefaults:
     """Numerical defaults a model declares (``ModelBuilder.defaults``, META's
-    :class:`~stepmap.meta.DeclaredDefaults`) resolved for generic code: control ranges completed
-    by the controls' bounds, S in the order of the section states.
+    :class:`~stepmap.meta.DeclaredDefaults`) resolved for generic code: control and state ranges
+    completed by the controls' and states' bounds, S in the order of the section states.
 
     Attributes
     ----------
@@ -43,6 +43,9 @@ class ModelDefaults:
         Diagonal of the default Lyapunov weight, one entry per section state (eq 4.7).
     free_controls : tuple of str
         The controls a fixed point solves for by default (empty: the state is solved).
+    state_ranges : dict
+        Section state name -> (low, high) sampled by default (dataset grids); the declared state
+        bounds (possibly infinite) where not given.
     """
 
     control_ranges: dict
@@ -50,6 +53,7 @@ class ModelDefaults:
     cost: str | None
     S: tuple[float, ...] | None
     free_controls: tuple[str, ...]
+    state_ranges: dict
 
     def require(self, what: str, value, model: str):
         """``value`` if given, else this default; ValueError naming ``what`` when neither is."""
@@ -134,9 +138,10 @@ class GeneratedModel:
         d = self.meta.defaults
         ranges = {q.name: (q.lower, q.upper) for q in self.controls}
         ranges.update(d.control_ranges)
+        states = {q.name: (q.lower, q.upper) for q in self.section} | dict(d.state_ranges)
         return ModelDefaults(control_ranges=ranges, path_bounds=dict(d.path_bounds), cost=d.cost,
                              S=None if d.S is None else tuple(d.S[n] for n in self.state_names),
-                             free_controls=d.free_controls)
+                             free_controls=d.free_controls, state_ranges=states)
 
     @cached_property
     def control_switch(self) -> DeclaredSwitch | None:

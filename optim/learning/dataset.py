@@ -81,9 +81,9 @@ def dataset_grid(model, ranges: Mapping[str, tuple[float, float]] | None = None,
                  counts: int | Sequence[int] = 10) -> Grid:
     """The full-factorial grid over a model's section state and controls.
 
-    Each input's range is the one given in ``ranges``, else the model's declared finite range: a
-    control's ``defaults.control_ranges`` (its bounds where none is declared), a section state's
-    bounds.
+    Each input's range is the one given in ``ranges``, else the one the model declares
+    (``ModelBuilder.defaults``): a control's ``control_ranges``, a section state's
+    ``state_ranges``, the bounds of either where none is declared.  Every range must be finite.
 
     Parameters
     ----------
@@ -116,12 +116,13 @@ def dataset_grid(model, ranges: Mapping[str, tuple[float, float]] | None = None,
     unknown = sorted(set(given) - set(names))
     if unknown:
         raise InputError(f"ranges: unknown input(s) {unknown}; {m.name}'s inputs: {names}")
-    declared = {q.name: (q.lower, q.upper) for q in m.section} | dict(m.defaults.control_ranges)
+    declared = dict(m.defaults.state_ranges) | dict(m.defaults.control_ranges)
     lo_hi = [tuple(map(float, given.get(n, declared[n]))) for n in names]
     missing = [n for n, (lo, hi) in zip(names, lo_hi) if not (math.isfinite(lo) and math.isfinite(hi))]
     if missing:
         raise InputError(f"dataset_grid: no finite range for {missing} of {m.name} (declared: "
-                         f"{ {n: declared[n] for n in missing} }); pass ranges={{name: (low, high)}}")
+                         f"{ {n: declared[n] for n in missing} }); pass ranges={{name: (low, high)}} or declare "
+                         f"them with ModelBuilder.defaults(state_ranges=..., control_ranges=...)")
     return Grid.linspace(names, [a for a, _ in lo_hi], [b for _, b in lo_hi], counts)
 
 

@@ -190,7 +190,14 @@ def build(name: str, doc: str, thesis: str, level_ground: bool, scuffing: bool =
         b.output("push_off_work", push_off_work(push), "work of the push-off impulse (units of M g l)")
         b.output("actuator_work", hip_work + push_off_work(push), "hip work plus push-off work (units of M g l)")
         declare_planning(b)
+        b.defaults(state_ranges=STEPPING_STATES, control_ranges=STEPPING_CONTROLS)
     return b.freeze()
+
+
+#: the level-ground walker's region of stepping (actuated swing): section states and controls of
+#: its plans, and the region its datasets sample by default (``defaults``)
+STEPPING_STATES = {"theta_dot": (-0.6, -0.2), "phi": (-0.05, 0.05), "phi_dot": (-1.5, -1.0)}
+STEPPING_CONTROLS = {"phi_minus": (-0.87, -0.69), "P": (0.0, 0.5)}
 
 
 def declare_planning(b: ModelBuilder) -> None:
@@ -203,7 +210,6 @@ def declare_planning(b: ModelBuilder) -> None:
     and progress are the step length.  The run starts on the passive cycle of 3.5.1 (P = 0.22,
     phi_minus = -0.78).  Time in sqrt(l / g), l = 1 m, g = 9.81 m/s^2."""
     b.planning(progress="step_length", progress_range=(0.68, 0.84), foothold="step_length", placement="phi_minus",
-               cost="actuator_work", controls={"phi_minus": (-0.87, -0.69), "P": (0.0, 0.5)},
-               states={"theta_dot": (-0.6, -0.2), "phi": (-0.05, 0.05), "phi_dot": (-1.5, -1.0)},
+               cost="actuator_work", controls=STEPPING_CONTROLS, states=STEPPING_STATES,
                duration="step_time", time_unit=1 / math.sqrt(9.81), parameters={"actuated": 1.0, "phi_dot_ref": -1.25},
                start={"theta_dot": -0.36608, "phi": 0.0, "phi_dot": -1.24952}, guesses=({"P": 0.22},))
