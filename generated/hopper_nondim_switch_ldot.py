@@ -6,9 +6,13 @@ Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.
 
 import casadi as ca
 
-FORMULATION_HASH = 'ccf9210ab21474e880b408992dbc35b0e3de9a962ace1e84dcb26f95c9e165a5'
+FORMULATION_HASH = '1fdf9084d734567601322b127995964811eb20a36edcfe97c2edd4f134466e1d'
 
 META = {'constants': [],
+ 'control_switch': {'doc': "apex total energy TE per m g l0 (as the hopper's, 4.4.1): above the "
+                           "cycle's TE only P^b acts, below only P^t (Fig. 19)",
+                    'off_above': ['Pt'],
+                    'off_below': ['Pb']},
  'controls': [{'bounds': [-1.5, 1.5],
                'default': 0.3,
                'doc': 'leg angle from the vertical at touchdown',
@@ -33,7 +37,7 @@ META = {'constants': [],
              'springs': [['foot', 'body']]},
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': 'ccf9210ab21474e880b408992dbc35b0e3de9a962ace1e84dcb26f95c9e165a5',
+ 'formulation_hash': '1fdf9084d734567601322b127995964811eb20a36edcfe97c2edd4f134466e1d',
  'name': 'hopper_nondim',
  'options': {'switch': 'ldot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (m g l0)', 'name': 'E_k'},
@@ -469,6 +473,18 @@ def _section_outputs():
                        ['x', 'u', 'p'], ['y_section'])
 
 
+def _switch_measure():
+    "the control switch's measure of the section state"
+    x = ca.SX.sym('x', 2)
+    v0 = x[0]  # xdot_k
+    v1 = x[1]  # y_k
+    p = ca.SX.sym('p', 2)
+    v2 = p[0]  # beta
+    v3 = p[1]  # eps
+    return ca.Function('switch_measure', [x, p], [ca.SX(ca.vertcat(v0**2/2 + v1))],
+                       ['x', 'p'], ['measure'])
+
+
 def _fall_state_at():
     'state of fall at time t'
     z = ca.SX.sym('z', 4)
@@ -595,6 +611,7 @@ def build():
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
         'section_outputs': _section_outputs(),
+        'switch_measure': _switch_measure(),
         'fall_state_at': _fall_state_at(),
         'rise_state_at': _rise_state_at(),
         'fall_points': _fall_points(),
