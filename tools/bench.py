@@ -14,6 +14,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from ..errors import InputError
 from ..status import Status
 
 #: name -> benchmark function (quick: bool) -> dict of figures, in registration order
@@ -303,15 +304,51 @@ def compass_gait_baseline() -> PipelineCase:
                         oclf={"cost": "step_time"}, S_from_cycle=True)
 
 
-def run_benchmarks(quick: bool = False) -> dict:
+def run_benchmarks(quick: bool = False, only: Sequence[str] | None = None, ab: str | None = None,
+                   callgrind: bool = False) -> dict:
     """Every registered benchmark (the experiment modules register theirs when imported), then
-    the code generation time."""
+    the code generation time and the A/B comparison.
+
+    Parameters
+    ----------
+    quick : bool
+        Smaller sizes.
+    only : sequence of str, optional
+        Run only these benchmarks (registered names, ``"codegen"``, ``"ab"``).
+    ab : str, optional
+        A git revision to time this checkout's step map against in the same run, or a saved
+        ``stepmap bench --json`` file (:mod:`stepmap.tools.ab`); default
+        :data:`~stepmap.tools.ab.AB_BASELINE` where this package is a git checkout, ``"none"``: no A/B.
+    callgrind : bool
+        Count the A/B's instructions per step under callgrind too.
+
+    Returns
+    -------
+    dict
+        The figures by name.
+    """
+    from . import ab as abtest
     from .reproduce import load_targets
 
     load_targets()
+    names = [*REGISTRY, "codegen", "ab"]
+    wanted = names if not only else list(only)
+    unknown = [n for n in wanted if n not in names]
+    if unknown:
+        raise InputError(f"bench --only: unknown benchmark {', '.join(unknown)}; known: {', '.join(names)}")
     out: dict = {}
-    for b in REGISTRY.values():
-        out.update(b(quick))
-    out.update(bench_codegen())
+    for name, b in REGISTRY.items():
+        if name in wanted:
+            out.update(b(quick))
+    if "codegen" in wanted:
+        out.update(bench_codegen())
+    if "ab" in wanted and ab != "none":
+        if ab is not None and Path(ab).is_file():
+            out.update(abtest.compare_baseline(out, Path(ab)))
+        elif ab is None and not abtest.is_checkout():
+            out["ab"] = f"not measured: {abtest.package_root()} is not a git checkout"
+        else:
+            c = abtest.compare_revision(ab or abtest.AB_BASELINE, single=2_000 if quick else 5_000,
+                                        rounds=3, callgrind=callgrind)
+            out.update(c.figures())
     return out
-

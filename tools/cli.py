@@ -9,7 +9,7 @@
                  [--formulation single|multiple] [--energy-switch] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap reproduce NAME|all --render-only [--out DIR] [--json]
-    stepmap bench [--quick] [--json]
+    stepmap bench [--quick] [--json] [--only NAME,...] [--ab REV|FILE.json|none] [--callgrind]
     stepmap animate MODEL [--show cycle|funnel|stepping-stones] ... --out FILE.gif|FILE.mp4
 
 MODEL is a built-in name, a user's file ``path/to/model.py[:build]`` or a module ``pkg.mod[:build]``
@@ -423,7 +423,8 @@ def cmd_reproduce(args) -> int:
 def cmd_bench(args) -> int:
     from .bench import run_benchmarks
 
-    results = run_benchmarks(quick=args.quick)
+    only = [n.strip() for n in args.only.split(",") if n.strip()] if args.only else None
+    results = run_benchmarks(quick=args.quick, only=only, ab=args.ab, callgrind=args.callgrind)
     text = "\n".join(f"{k:40s} {v:.6g}" if isinstance(v, (int, float)) else f"{k:40s} {v}" for k, v in results.items())
     _print(results, args.json, text)
     return 0
@@ -496,6 +497,12 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="time the step map, fixed points and codegen against scipy")
     b.add_argument("--quick", action="store_true")
     b.add_argument("--json", action="store_true")
+    b.add_argument("--only", metavar="NAME,...", help="only these benchmarks (e.g. hopper,startup,ab)")
+    b.add_argument("--ab", metavar="REV|FILE.json",
+                   help="time the step map against this git revision in the same run (default 46ce775 in a git "
+                        "checkout), or compare with a saved `stepmap bench --json` file; 'none' for no A/B")
+    b.add_argument("--callgrind", action="store_true",
+                   help="also count the A/B's instructions per step with valgrind (repeatable under load)")
     b.set_defaults(func=cmd_bench)
 
     from .animate import add_parser as add_animate   # stepmap animate (tools/animate.py)

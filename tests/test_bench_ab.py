@@ -1,0 +1,66 @@
+"""`stepmap bench --ab` (tools/ab.py): this checkout's step map against a git revision's in one run.
+
+The comparison is itself a check of "numbers unchanged": the revision's step map is the previous
+formulation, run from its own files, and both sides step the same 20,000-row inputs."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from stepmap.errors import InputError
+from stepmap.tools import ab
+from stepmap.tools.cli import main
+
+needs_git = pytest.mark.skipif(not ab.is_checkout(), reason="the package is not a git checkout")
+
+
+@needs_git
+def test_an_unknown_revision_is_a_user_error(capsys):
+    assert main(["bench", "--only", "ab", "--ab", "no-such-revision-here"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no-such-revision-here" in err[0] and "not a commit" in err[0]
+
+
+def test_an_unknown_benchmark_is_a_user_error(capsys):
+    assert main(["bench", "--only", "hopper,nonsense"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "nonsense" in err and "hopper" in err
+
+
+def test_a_saved_baseline_gives_ratios_of_the_same_figures(tmp_path):
+    saved = tmp_path / "before.json"
+    saved.write_text(json.dumps({"hopper_steps_per_s_batched": 50_000.0, "hopper_steps_per_s_single": 10_000.0}))
+    out = ab.compare_baseline({"hopper_steps_per_s_batched": 60_000.0, "walker_steps_per_s_single": 5.0}, saved)
+    assert out["hopper_steps_per_s_batched_over_baseline"] == pytest.approx(1.2)
+    assert "hopper_steps_per_s_single_over_baseline" not in out          # not measured in this run
+    (tmp_path / "bad.json").write_text("[1, 2]")
+    with pytest.raises(InputError, match="bench figures"):
+        ab.compare_baseline({}, tmp_path / "bad.json")
+    with pytest.raises(InputError, match="step rates"):
+        ab.compare_baseline({"other": 1.0}, saved)
+
+
+@needs_git
+def test_a_revision_tree_holds_that_revisions_package(tmp_path):
+    folder = ab.revision_tree("HEAD", tmp_path / "rev")
+    assert (folder / "stepmap" / "optim" / "core" / "step_map.py").is_file()
+    assert (folder / "stepmap" / "generated" / "hopper.py").is_file()
+
+
+@pytest.mark.slow
+@needs_git
+def test_the_step_map_agrees_with_46ce775_on_the_bench_inputs():
+    """The regression's baseline revision, imported from its own files, steps the same perturbed
+    hopper inputs: every failure code agrees and every next state to 1e-12 (both sides compile
+    their own step, ~30 s each into an empty cache).  With valgrind the instruction counts are
+    measured too."""
+    c = ab.compare_revision(ab.AB_BASELINE, steps=2_000, single=100, rounds=1,
+                            callgrind=shutil.which("valgrind") is not None)
+    assert c.failure_disagreements == 0
+    assert c.max_next_state_difference <= 1e-12
+    figures = c.figures()
+    assert figures["ab_hopper_batched_ratio"] > 0 and np.isfinite(figures["ab_hopper_single_ratio"])
+    if c.instructions is not None:
+        assert min(c.instructions) > 1000             # a step is thousands of instructions, not none
