@@ -231,3 +231,25 @@ def test_inlined_kernels_give_the_same_step_and_derivatives(monkeypatch):
         assert a[1] == b[1]                              # the same failure code
         np.testing.assert_allclose(a[0], b[0], rtol=1e-12, atol=1e-13, equal_nan=True)
         np.testing.assert_allclose(a[2], b[2], rtol=1e-10, atol=1e-11, equal_nan=True)
+
+
+# -- the fold that skips the iterations after a phase's end ---------------------------------------
+@pytest.mark.parametrize("n,block", [(23, 10), (20, 10), (7, 10), (23, 4)])
+def test_skipping_fold_equals_the_plain_fold(n, block):
+    """Blocks of iterations that start done are skipped whole; the result is the plain fold's for a
+    step that leaves a done carry unchanged (a counter that stops at its target), the remainder
+    block included, whether the target is reached in a full block, the remainder or never."""
+    import casadi as ca
+
+    from stepmap.optim.core.integrate import skipping_fold
+
+    carry, par = ca.MX.sym("carry", 3), ca.MX.sym("par", 1)
+    x, done, count = carry[0], carry[1], carry[2]
+    grown = x + par[0]
+    body = ca.vertcat(grown, grown >= 5.0, count + 1)
+    step = ca.Function("count", [carry, par], [ca.if_else(done > 0.5, carry, body, True)])
+    skipping, plain = skipping_fold(step, n, 1, block), step.fold(n)
+    for rate in (0.3, 0.9, 2.5, 0.01):
+        a = np.asarray(skipping([0, 0, 0], rate)).ravel()
+        b = np.asarray(plain([0, 0, 0], rate)).ravel()
+        np.testing.assert_array_equal(a, b)

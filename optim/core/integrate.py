@@ -111,11 +111,38 @@ def branch(name: str, cond, when_true, when_false, args: list):
     return ca.Function.if_else(name, f_true, f_false)(cond, *args)
 
 
+#: a phase's fold runs its iterations in blocks of this many, each skipped as a whole once the
+#: phase is done: an iteration after the phase's end still cost a conditional and two copies of
+#: the carry, and with room for max_duration (12 time scales) most iterations of a step come after
+#: its phase ended.  Hopper 140k -> 111k instructions per step (callgrind, with the Hermite
+#: kernels' products), hopper_nondim 61k -> 27k, simplest walker 834k -> 715k, compass gait
+#: 343k -> 304k, results bit-identical; blocks of 5 or 16 measured within 2 % of 10
+BLOCK_ITERATIONS = 10
+
+
+def skipping_fold(step: ca.Function, n: int, done_at: int, block: int = 0) -> ca.Function:
+    """``step`` (carry, par) -> carry folded ``n`` times, in blocks of ``block`` iterations
+    (:data:`BLOCK_ITERATIONS`) of which those that start with ``carry[done_at] > 0.5`` are skipped
+    whole: the same result as ``step.fold(n)`` when ``step`` leaves a done carry unchanged."""
+    block = block or BLOCK_ITERATIONS
+    carry, par = (ca.MX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(2))
+    out = carry
+    for count, size in ((n // block, block), (1, n % block)):
+        if not count or not size:
+            continue
+        inner = step.fold(size)
+        skip = branch(f"{step.name()}_block{size}", carry[done_at] > 0.5, lambda c, p: c,
+                      lambda c, p: inner(c, p), [carry, par])
+        out = ca.Function(f"{step.name()}_blocks{size}", [carry, par], [skip]).fold(count)(out, par)
+    return ca.Function(f"fold_{step.name()}", [carry, par], [out])
+
+
 def _hermite(s, g0, d0, g1, d1):
     """Value and slope at s of the cubic with values g0, g1 and slopes d0, d1 at 0 and 1."""
-    value = (2 * s**3 - 3 * s**2 + 1) * g0 + (s**3 - 2 * s**2 + s) * d0 + (-2 * s**3 + 3 * s**2) * g1 \
-        + (s**3 - s**2) * d1
-    slope = (6 * s**2 - 6 * s) * (g0 - g1) + (3 * s**2 - 4 * s + 1) * d0 + (3 * s**2 - 2 * s) * d1
+    s2 = s * s
+    s3 = s2 * s          # products, not powers: pow() is a libm call in the generated C
+    value = (2 * s3 - 3 * s2 + 1) * g0 + (s3 - 2 * s2 + s) * d0 + (-2 * s3 + 3 * s2) * g1 + (s3 - s2) * d1
+    slope = (6 * s2 - 6 * s) * (g0 - g1) + (3 * s2 - 4 * s + 1) * d0 + (3 * s2 - 2 * s) * d1
     return value, slope
 
 
@@ -245,7 +272,7 @@ class PhaseIntegrator:
         par = ca.MX.sym("par", self.nc + self.model.nu + self.model.np + 1)
         step = ca.Function(f"{self.meta['name']}_iteration", [carry, par], [self._iteration(carry, par, ev)])
         self.iteration = step
-        return step.fold(L.iterations)
+        return skipping_fold(step, L.iterations, L.nw)
 
     def _split(self, carry):
         L = self.layout
