@@ -239,23 +239,29 @@ class NativeFunction:
             n_arg, n_res, n_iw, n_w = self._sizes
             dp = ct.POINTER(ct.c_double)
             ins = [np.zeros(r * c) for r, c in self.in_shapes]
-            outs = [np.zeros(r * c) for r, c in self.out_shapes]
+            # the outputs are views of one buffer, so that a call copies them out at once
+            sizes = [r * c for r, c in self.out_shapes]
+            whole = np.zeros(max(sum(sizes), 1))
+            bounds = np.cumsum([0, *sizes])
+            outs = [whole[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
             arg = (dp * max(n_arg, 1))(*[x.ctypes.data_as(dp) for x in ins])
             res = (dp * max(n_res, 1))(*[x.ctypes.data_as(dp) for x in outs])
             iw = np.zeros(max(n_iw, 1), dtype=np.int64)
             w = np.zeros(max(n_w, 1))
-            b = (ins, outs, arg, res, iw.ctypes.data_as(ct.POINTER(ct.c_longlong)), w.ctypes.data_as(dp), iw, w)
+            b = (ins, whole, bounds.tolist(), arg, res, iw.ctypes.data_as(ct.POINTER(ct.c_longlong)),
+                 w.ctypes.data_as(dp), iw, w, outs)
             self._local.b = b
         return b
 
     def __call__(self, *inputs) -> list[np.ndarray]:
         """Evaluate; returns copies of the outputs as flat column-major arrays."""
-        ins, outs, arg, res, iw_p, w_p, _, _ = self._buffers()
+        ins, whole, bounds, arg, res, iw_p, w_p = self._buffers()[:7]
         for buf, x in zip(ins, inputs):
-            buf[:] = np.ravel(x, order="F")
+            buf[:] = x if np.ndim(x) < 2 else np.ravel(x, order="F")
         if self._fn(arg, res, iw_p, w_p, 0) != 0:
             raise RuntimeError(f"{self.name}: evaluation failed")
-        return [o.copy() for o in outs]
+        out = whole.copy()
+        return [out[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
 
 def native(functions: Sequence[ca.Function], tag: str, **kw) -> dict[str, "NativeFunction"] | None:

@@ -9,6 +9,7 @@ differentiation through the event-located integration (saltation-correct).
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
@@ -337,7 +338,7 @@ class StepMap:
     def __call__(self, x, u=None, p=None) -> StepResult:
         """One step from section state x (mapping or vector) with controls u and parameters p."""
         xv, uv, pv = self._inputs(x, u, p)
-        if not (np.isfinite(xv).all() and np.isfinite(uv).all() and np.isfinite(pv).all()):
+        if not math.isfinite(xv.sum() + uv.sum() + pv.sum()):     # one test for the common case
             m = self.model
             for what, v, names in (("state", xv, m.state_names), ("control", uv, m.control_names),
                                    ("parameter", pv, m.parameter_names)):
@@ -349,10 +350,13 @@ class StepMap:
 
     def _result(self, xv, uv, xn, fail, y, T, grazes=None) -> StepResult:
         m = self.model
-        return StepResult(state=m.named("state", xv), next_state=m.named("state", xn), controls=m.named("control", uv),
-                          failure=m.failure(int(round(fail))), outputs=m.named("output", y),
-                          durations=dict(zip(m.phase_names, map(float, T))),
-                          grazes={} if grazes is None else dict(zip(m.phase_names, (int(round(g)) for g in grazes))))
+        # (failure codes and graze counts are whole numbers in the compiled step's doubles)
+        return StepResult(state=dict(zip(m.state_names, np.asarray(xv, dtype=float).tolist())),
+                          next_state=dict(zip(m.state_names, np.asarray(xn, dtype=float).tolist())),
+                          controls=dict(zip(m.control_names, np.asarray(uv, dtype=float).tolist())),
+                          failure=m.failure(int(fail)), outputs=dict(zip(m.output_names, np.asarray(y).tolist())),
+                          durations=dict(zip(m.phase_names, np.asarray(T, dtype=float).tolist())),
+                          grazes={} if grazes is None else dict(zip(m.phase_names, map(int, np.asarray(grazes).tolist()))))
 
     def batch(self, X, U, P=None) -> BatchResult:
         """Steps for the rows of X (n, nx) and U (n, nu); P is (np,), (n, np) or None (defaults).
