@@ -91,18 +91,19 @@ def load_model(source, **options: str):
         given and what is expected.
     """
     from .optim.core.model import GeneratedModel, builtin_model, model_names
-    from .symbolic.model import Model
 
     if isinstance(source, os.PathLike):
         source = os.fspath(source)
     if isinstance(source, GeneratedModel):
         return source
-    if isinstance(source, Model):
-        return _from_declaration(source, label=f"<{source.name} declared in Python>")
     if isinstance(source, str):
         if source in model_names():
-            return builtin_model(source, **options)
+            return builtin_model(source, **options)       # without importing SymPy (a second)
         return _from_text(source, options)
+    from .symbolic.model import Model
+
+    if isinstance(source, Model):
+        return _from_declaration(source, label=f"<{source.name} declared in Python>")
     if hasattr(source, "META") and hasattr(source, "build"):
         return GeneratedModel.from_module(source)
     if callable(source):

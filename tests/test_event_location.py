@@ -253,3 +253,17 @@ def test_skipping_fold_equals_the_plain_fold(n, block):
         a = np.asarray(skipping([0, 0, 0], rate)).ravel()
         b = np.asarray(plain([0, 0, 0], rate)).ravel()
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_rk_tableau_is_scipys_dop853():
+    """The tableau kept in optim/core/dop853.py (so that building a step map does not import
+    scipy.integrate) is scipy's, bit for bit."""
+    from scipy.integrate._ivp import dop853_coefficients as dc
+
+    from stepmap.optim.core.integrate import tableau
+
+    A, b, c = tableau()
+    n = dc.N_STAGES
+    np.testing.assert_array_equal(A, dc.A[:n, :n])
+    np.testing.assert_array_equal(b, dc.B[:n])
+    np.testing.assert_array_equal(c, dc.C[:n])

@@ -9,6 +9,11 @@ the process when loaded, a changed one would run other code).  A library that fa
 fails to load is rebuilt once; if it still fails, :class:`CompiledLibraryError` names the file and
 the cache folder.  Without a compiler (or with
 ``STEPMAP_JIT=0``) the CasADi virtual machine runs the same functions, only slower.
+
+A warm process need not even build the functions: :func:`native_by_recipe` records each library
+under a hash of what its functions are made from (the source of the modules that build them) in
+an index file beside it, and loads the library that index names, shapes read from the library's
+own exports (:class:`NativeFunction` by name).
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -206,20 +212,27 @@ class NativeFunction:
     outputs must be dense; matrices are column-major (CasADi's order).
     """
 
-    def __init__(self, lib: Path, f: ca.Function):
+    def __init__(self, lib: Path, f: ca.Function | str):
+        """``f``: the function (its shapes are checked against it), or the name of one the library
+        exports (its shapes read from the library's own sparsity functions: no graph needed)."""
         import ctypes
 
         self._ct = ctypes
-        self.name = f.name()
-        for i in range(f.n_in()):
-            if not f.sparsity_in(i).is_dense():
-                raise ValueError(f"{self.name}: input {i} is not dense")
-        for i in range(f.n_out()):
-            if not f.sparsity_out(i).is_dense():
-                raise ValueError(f"{self.name}: output {i} is not dense")
-        self.in_shapes = [f.size_in(i) for i in range(f.n_in())]
-        self.out_shapes = [f.size_out(i) for i in range(f.n_out())]
+        self.library = Path(lib)
         self._lib = ctypes.CDLL(str(lib))
+        if isinstance(f, str):
+            self.name = f
+            self.in_shapes, self.out_shapes = _exported_shapes(self._lib, f)
+        else:
+            self.name = f.name()
+            for i in range(f.n_in()):
+                if not f.sparsity_in(i).is_dense():
+                    raise ValueError(f"{self.name}: input {i} is not dense")
+            for i in range(f.n_out()):
+                if not f.sparsity_out(i).is_dense():
+                    raise ValueError(f"{self.name}: output {i} is not dense")
+            self.in_shapes = [f.size_in(i) for i in range(f.n_in())]
+            self.out_shapes = [f.size_out(i) for i in range(f.n_out())]
         fn = getattr(self._lib, self.name)
         dp = ctypes.POINTER(ctypes.c_double)
         fn.argtypes = [ctypes.POINTER(dp), ctypes.POINTER(dp), ctypes.POINTER(ctypes.c_longlong), dp, ctypes.c_int]
@@ -264,9 +277,74 @@ class NativeFunction:
         return [out[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
 
+def _exported_shapes(handle, name: str) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+    """(input shapes, output shapes) of the function ``name`` of a loaded CasADi-generated library,
+    from its ``<name>_n_in``/``_sparsity_in`` exports; ValueError unless every one is dense."""
+    import ctypes
+
+    shapes = []
+    for side in ("in", "out"):
+        count = getattr(handle, f"{name}_n_{side}")
+        count.restype = ctypes.c_longlong
+        sparsity = getattr(handle, f"{name}_sparsity_{side}")
+        sparsity.restype, sparsity.argtypes = ctypes.POINTER(ctypes.c_longlong), [ctypes.c_longlong]
+        found = []
+        for i in range(count()):
+            sp = sparsity(i)
+            rows, cols = sp[0], sp[1]
+            # CasADi writes a dense pattern compactly as {rows, cols, 1}; else colind[cols] is its nonzeros
+            if not (sp[2] == 1 or sp[2 + cols] == rows * cols):
+                raise ValueError(f"{name}: {side}put {i} is not dense")
+            found.append((int(rows), int(cols)))
+        shapes.append(found)
+    return shapes[0], shapes[1]
+
+
 def native(functions: Sequence[ca.Function], tag: str, **kw) -> dict[str, "NativeFunction"] | None:
     """Like :func:`compiled` but callable through ctypes (see :class:`NativeFunction`)."""
     return _loaded(functions, tag, lambda lib: {f.name(): NativeFunction(lib, f) for f in functions}, **kw)
+
+
+def recipe_key(recipe: str, **options) -> str:
+    """The 20-digit key of a library by what its functions are made from (``recipe``, e.g. hashes
+    of the source that builds them) and how they are compiled (``options``, CasADi's version)."""
+    h = hashlib.sha256(ca.__version__.encode())
+    h.update(repr(sorted(options.items())).encode())
+    h.update(recipe.encode())
+    return h.hexdigest()[:20]
+
+
+def native_by_recipe(build: Callable[[], Sequence[ca.Function]], names: Sequence[str], tag: str, recipe: str,
+                     **kw) -> dict[str, "NativeFunction"] | None:
+    """:func:`native` of the functions ``build()`` makes, found again by their ``recipe`` without
+    building them: the library a first call compiles (keyed as always by the functions' own
+    serialisation) is recorded under :func:`recipe_key` in an index file ``<tag>_<key>.index``
+    beside it, and later calls load the named functions (``names``) from the library that names,
+    once its bytes match their recorded hash.  Building a step's graph and serialising it for its
+    key took most of a warm command's second; a library found by recipe needs neither.
+
+    ``recipe`` must change whenever the functions would: hash the source of everything that builds
+    them (:func:`stepmap.optim.core.step_map.StepMap.recipe` does).  The index only names a file
+    of the cache, which is verified as every library is; a damaged or stale entry is rebuilt.
+    """
+    if not jit_enabled():
+        return native(build(), tag, **kw)
+    index = cache_dir() / f"{tag}_{recipe_key(recipe, **kw)}.index"
+    if index.is_file():
+        name = index.read_text().strip()
+        lib = index.parent / name
+        if re.fullmatch(re.escape(tag) + r"_[0-9a-f]{20}\.so", name) and damage(lib) is None:
+            try:
+                return {n: NativeFunction(lib, n) for n in names}
+            except (OSError, AttributeError, ValueError) as exc:      # AttributeError: a missing export
+                log.info("compiled library %s (index %s): %s; building it again", lib, index.name, exc)
+    functions = build()
+    if [f.name() for f in functions] != list(names):
+        raise ValueError(f"native_by_recipe: built {[f.name() for f in functions]}, named {list(names)}")
+    out = native(functions, tag, **kw)
+    if out is not None:
+        write_text(index, next(iter(out.values())).library.name + "\n")
+    return out
 
 
 def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, opt: str = "-O1") -> ca.Function:

@@ -48,7 +48,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ...failures import Failure
+from . import dop853
 from .model import GeneratedModel
 
 ENGINE_VERSION = "integrate/6"
@@ -77,11 +77,13 @@ INLINE_MAX_INSTRUCTIONS = 8000
 
 @lru_cache(maxsize=1)
 def tableau() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A, b, c) of the 12-stage 8th-order Dormand-Prince method (scipy's DOP853 coefficients)."""
-    from scipy.integrate._ivp import dop853_coefficients as dc
-
-    n = dc.N_STAGES
-    return np.asarray(dc.A[:n, :n]), np.asarray(dc.B[:n]), np.asarray(dc.C[:n])
+    """(A, b, c) of the 12-stage 8th-order Dormand-Prince method (scipy's DOP853 coefficients,
+    :mod:`~stepmap.optim.core.dop853`: kept here, not imported from scipy.integrate)."""
+    n = len(dop853.B)
+    A = np.zeros((n, n))
+    for i, row in enumerate(dop853.A):
+        A[i, :i] = row
+    return A, np.array(dop853.B), np.array(dop853.C)
 
 
 def rk_step(f, w, h):

@@ -112,8 +112,9 @@ class GeneratedModel:
     meta : dict
         The generated module's ``META``: quantities, phases, events, outputs, options, defaults
         and the formulation hash.
-    functions : dict of str to casadi.Function
-        The generated module's ``build()``: its CasADi functions by name.
+    functions : mapping of str to casadi.Function
+        The generated module's ``build()``: its CasADi functions by name (a
+        :class:`GeneratedFunctions`, built on first use).
     path : str, optional
         The generated module's file for a model outside the package (None for a built-in).
     """
@@ -149,8 +150,9 @@ class GeneratedModel:
         if not isinstance(meta, dict) or not callable(getattr(module, "build", None)):
             raise InputError(f"model: {getattr(module, '__name__', module)!r} is not a generated module "
                              "(it needs META and build(); write one with `stepmap codegen MODEL --out DIR`)")
+        path = getattr(module, "__file__", None)
         return cls(name=meta["name"], module=f"{meta['name']}_{meta['formulation_hash'][:12]}", meta=meta,
-                   functions=module.build(), path=getattr(module, "__file__", None))
+                   functions=GeneratedFunctions(module.build, path), path=path)
 
     @cached_property
     def formulation_hash(self) -> str:
@@ -374,9 +376,38 @@ def manifest() -> dict:
 
 
 @lru_cache(maxsize=None)
-def _load(module: str) -> tuple[dict, dict]:
+class GeneratedFunctions(Mapping):
+    """A generated module's CasADi functions by name, built by its ``build()`` on first use (about
+    0.1 s for a hopper): a step whose compiled library the cache holds needs only the module's META.
+
+    Attributes
+    ----------
+    source : str or None
+        The file of the module the functions come from (part of a compiled step's recipe,
+        :meth:`stepmap.optim.core.step_map.StepMap.recipe`).
+    """
+
+    def __init__(self, build, source: str | None):
+        self._build, self.source, self._functions = build, source, None
+
+    def _all(self) -> dict:
+        if self._functions is None:
+            self._functions = self._build()
+        return self._functions
+
+    def __getitem__(self, name: str):
+        return self._all()[name]
+
+    def __iter__(self):
+        return iter(self._all())
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+
+def _load(module: str) -> tuple[dict, GeneratedFunctions]:
     mod = importlib.import_module(f"stepmap.generated.{module}")
-    return mod.META, mod.build()
+    return mod.META, GeneratedFunctions(mod.build, getattr(mod, "__file__", None))
 
 
 def builtin_model(name: str, **options: str) -> GeneratedModel:

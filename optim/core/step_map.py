@@ -9,10 +9,13 @@ differentiation through the event-located integration (saltation-correct).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
+import sys
 from dataclasses import dataclass, field
-from functools import cached_property, lru_cache
+from functools import cache, cached_property, lru_cache
 from typing import Mapping, Sequence
 
 import casadi as ca
@@ -20,7 +23,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...failures import Failure
-from .compile import native
+from .compile import native, native_by_recipe
 from .inputs import check_parameters, real_array
 from .integrate import ENGINE_VERSION, EVENT_TOL, PhaseIntegrator
 from .model import GeneratedModel, generated_model
@@ -211,23 +214,50 @@ class StepMap:
 
     def __init__(self, model: GeneratedModel | str, compile: bool = True, **options: str):
         self.model = generated_model(model, **options)
-        self.function = build_step_function(self.model)
         self._compile = compile
 
+    @cached_property
+    def function(self) -> ca.Function:
+        """The whole step as one CasADi function (:func:`build_step_function`), built on first use:
+        a step whose compiled library the cache holds already is evaluated without it."""
+        return build_step_function(self.model)
+
     # -- compiled functions --------------------------------------------------------------
+    def recipe(self, *what) -> str | None:
+        """What this step map's compiled functions ``what`` are made from, to find their library
+        without building them (:func:`~stepmap.optim.core.compile.native_by_recipe`): the SHA-256 of
+        the generated module the model's functions come from, of its META (a variant may change
+        it, e.g. the dataset's failure rules) and :func:`engine_fingerprint`; None when the
+        functions' module has no file (their libraries are then found by their serialisation)."""
+        path = getattr(self.model.functions, "source", None)
+        if path is None or not os.path.isfile(path):
+            return None
+        meta = json.dumps(self.model.meta, sort_keys=True, default=repr)
+        return "|".join([_file_hash(path), hashlib.sha256(meta.encode()).hexdigest(), engine_fingerprint(), repr(what)])
+
+    def _native(self, suffix: str, build, names: Sequence[str], what: tuple = (), **kw) -> dict | None:
+        """The compiled functions ``names`` that ``build()`` makes, by recipe where there is one."""
+        tag = f"{self.model.module}_{ENGINE_VERSION.replace('/', '')}" + (f"_{suffix}" if suffix else "")
+        recipe = self.recipe(suffix, *what)
+        if recipe is None:
+            return native(build(), tag, **kw)
+        return native_by_recipe(build, names, tag, recipe, **kw)
+
     @cached_property
     def _fast(self) -> dict:
         """Callables returning flat (column-major) output arrays: compiled C through ctypes, or
         the CasADi virtual machine when no compiler is available."""
-        fns = [self.function, self.function.map(BATCH_CHUNK, "serial"), self.function.map(SMALL_CHUNK, "serial")]
-        tag = f"{self.model.module}_{ENGINE_VERSION.replace('/', '')}"
-        out = native(fns, tag) if self._compile else None
+        def build():
+            return [self.function, self.function.map(BATCH_CHUNK, "serial"), self.function.map(SMALL_CHUNK, "serial")]
+
+        names = ("step", f"map{BATCH_CHUNK}_step", f"map{SMALL_CHUNK}_step")
+        out = self._native("", build, names) if self._compile else None
         if out is None:
             def vm(f):
                 return lambda *a: [np.asarray(r).ravel(order="F") for r in f(*a)]
+            fns = build()
             return {"single": vm(fns[0]), BATCH_CHUNK: vm(fns[1]), SMALL_CHUNK: vm(fns[2]), "native": False}
-        return {"single": out[fns[0].name()], BATCH_CHUNK: out[fns[1].name()], SMALL_CHUNK: out[fns[2].name()],
-                "native": True}
+        return {"single": out[names[0]], BATCH_CHUNK: out[names[1]], SMALL_CHUNK: out[names[2]], "native": True}
 
     @cached_property
     def jacobian_function(self) -> ca.Function:
@@ -247,21 +277,24 @@ class StepMap:
         phase integrator's kernels call one RK-step function and take one derivative direction
         at a time, so the kneed walker's derivative C is 0.86 MB, not 5.9 MB); above it the
         CasADi virtual machine runs it."""
-        m = self.model
-        x, u, p = (ca.MX.sym(n, k) for n, k in (("x", m.nx), ("u", m.nu), ("p", m.np)))
-        outs = self.function(x, u, p)
-        ns, nc = len(states), len(controls)
-        sx, su = ca.DM.zeros(m.nx, ns + nc), ca.DM.zeros(m.nu, ns + nc)
-        for j, i in enumerate(states):
-            sx[i, j] = 1
-        for j, i in enumerate(controls):
-            su[i, ns + j] = 1
-        d = self.function.forward(ns + nc)(x, u, p, *outs, sx, su, ca.DM.zeros(m.np, ns + nc))
-        dxn, dy = d[0], d[2]
-        f = ca.Function("step_jacobian", [x, u, p],
-                        [ca.densify(e) for e in (dxn[:, :ns], dxn[:, ns:], dy[:, :ns], dy[:, ns:])] + list(outs[:3]),
-                        ["x", "u", "p"], ["dxn_dx", "dxn_du", "dy_dx", "dy_du", "x_next", "fail", "y"])
-        return self._derivative("jac", f)[0]
+        def build():
+            m = self.model
+            x, u, p = (ca.MX.sym(n, k) for n, k in (("x", m.nx), ("u", m.nu), ("p", m.np)))
+            outs = self.function(x, u, p)
+            ns, nc = len(states), len(controls)
+            sx, su = ca.DM.zeros(m.nx, ns + nc), ca.DM.zeros(m.nu, ns + nc)
+            for j, i in enumerate(states):
+                sx[i, j] = 1
+            for j, i in enumerate(controls):
+                su[i, ns + j] = 1
+            d = self.function.forward(ns + nc)(x, u, p, *outs, sx, su, ca.DM.zeros(m.np, ns + nc))
+            dxn, dy = d[0], d[2]
+            return [ca.Function("step_jacobian", [x, u, p],
+                                [ca.densify(e) for e in (dxn[:, :ns], dxn[:, ns:], dy[:, :ns], dy[:, ns:])]
+                                + list(outs[:3]),
+                                ["x", "u", "p"], ["dxn_dx", "dxn_du", "dy_dx", "dy_du", "x_next", "fail", "y"])]
+
+        return self._derivative("jac", build, ("step_jacobian",), states, controls)[0]
 
     @cached_property
     def adjoint_function(self):
@@ -282,30 +315,32 @@ class StepMap:
 
     @cached_property
     def _adjoints(self):
-        m = self.model
-        x, u, p, cx, cy = (ca.MX.sym(n, k) for n, k in (("x", m.nx), ("u", m.nu), ("p", m.np), ("c_x", m.nx),
-                                                         ("c_y", len(m.output_names))))
-        xn, fail, y = self.function(x, u, p)[:3]
-        d = ca.densify(ca.gradient(ca.dot(cx, xn) + ca.dot(cy, y), ca.vertcat(x, u)))     # one reverse sweep
-        f = ca.Function("step_adjoint", [x, u, p, cx, cy], [d[:m.nx], d[m.nx:], fail],
-                        ["x", "u", "p", "c_x", "c_y"], ["d_dx", "d_du", "fail"])
-        batch = f.map("step_adjoints", "serial", m.nx + m.nu, [2, 3, 4], [])     # p and the weights shared
-        return self._derivative("adj", f, batch)
+        def build():
+            m = self.model
+            x, u, p, cx, cy = (ca.MX.sym(n, k) for n, k in (("x", m.nx), ("u", m.nu), ("p", m.np), ("c_x", m.nx),
+                                                             ("c_y", len(m.output_names))))
+            xn, fail, y = self.function(x, u, p)[:3]
+            d = ca.densify(ca.gradient(ca.dot(cx, xn) + ca.dot(cy, y), ca.vertcat(x, u)))     # one reverse sweep
+            f = ca.Function("step_adjoint", [x, u, p, cx, cy], [d[:m.nx], d[m.nx:], fail],
+                            ["x", "u", "p", "c_x", "c_y"], ["d_dx", "d_du", "fail"])
+            return [f, f.map("step_adjoints", "serial", m.nx + m.nu, [2, 3, 4], [])]  # p and the weights shared
 
-    def _derivative(self, suffix: str, *functions: ca.Function) -> list:
-        """``functions`` compiled into one library of C called through ctypes, each returning
-        arrays of its output shapes (-O3 up to ``JACOBIAN_O3_MAX_C_BYTES``; not compiled above
-        ``JACOBIAN_MAX_C_BYTES``), or the functions themselves."""
+        return self._derivative("adj", build, ("step_adjoint", "step_adjoints"))
+
+    def _derivative(self, suffix: str, build, names: Sequence[str], *what) -> list:
+        """The functions ``build()`` makes (named ``names``) compiled into one library of C called
+        through ctypes, each returning arrays of its output shapes (-O3 up to
+        ``JACOBIAN_O3_MAX_C_BYTES``; not compiled above ``JACOBIAN_MAX_C_BYTES``), or the functions
+        themselves."""
+        build = cache(build)
         if self._compile:
-            tag = f"{self.model.module}_{ENGINE_VERSION.replace('/', '')}_{suffix}"
-            fast = native(list(functions), tag, opt="-O3", max_c_bytes=JACOBIAN_MAX_C_BYTES,
-                          large_c_bytes=JACOBIAN_O3_MAX_C_BYTES)
+            fast = self._native(suffix, build, names, what, opt="-O3", max_c_bytes=JACOBIAN_MAX_C_BYTES,
+                                large_c_bytes=JACOBIAN_O3_MAX_C_BYTES)
             if fast is not None:
-                def wrap(f: ca.Function):
-                    nat, shapes = fast[f.name()], [f.size_out(i) for i in range(f.n_out())]
-                    return lambda *a: [r.reshape(sh, order="F") for r, sh in zip(nat(*a), shapes)]
-                return [wrap(f) for f in functions]
-        return list(functions)
+                def wrap(nat):
+                    return lambda *a: [r.reshape(sh, order="F") for r, sh in zip(nat(*a), nat.out_shapes)]
+                return [wrap(fast[n]) for n in names]
+        return build()
 
     # -- inputs --------------------------------------------------------------------------
     def _inputs(self, x, u, p) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -435,6 +470,32 @@ class StepMap:
             out[ph["name"]] = flat[i:i + n]
             i += n
         return out
+
+
+#: the modules whose code builds a step's CasADi graph: a library found by
+#: :meth:`StepMap.recipe` is stale once any of their source (or constants) changes
+_ENGINE_MODULES = ("stepmap.optim.core.integrate", "stepmap.optim.core.step_map", "stepmap.optim.core.model",
+                   "stepmap.optim.core.dop853", "stepmap.failures")
+
+
+@lru_cache(maxsize=None)
+def _file_hash(path: str) -> str:
+    with open(path, "rb") as fh:
+        return hashlib.sha256(fh.read()).hexdigest()
+
+
+def engine_fingerprint() -> str:
+    """A hash of the source of the modules that build a step's graph (:data:`_ENGINE_MODULES`) and
+    of their public upper-case constants as they are now (a constant set at run time, e.g. in a
+    test, makes another graph).  Part of :meth:`StepMap.recipe`."""
+    h = hashlib.sha256()
+    for name in _ENGINE_MODULES:
+        mod = sys.modules.get(name) or __import__(name, fromlist=["_"])
+        h.update(_file_hash(mod.__file__).encode())
+        constants = [(k, repr(v)) for k, v in vars(mod).items()
+                     if k.isupper() and not k.startswith("_") and isinstance(v, (bool, int, float, str, tuple, dict))]
+        h.update(repr(sorted(constants)).encode())
+    return h.hexdigest()
 
 
 def threads() -> int:

@@ -1,0 +1,87 @@
+"""A command that answers at once (issue 27.3): a warm step needs no graph and no heavy import.
+
+No wall-clock limit here (the machine's load decides those; `stepmap bench` reports the start-up
+figures): what is tested is what makes a warm start short.  A compiled step is found again by its
+recipe (the hashes of its sources) without building its CasADi graph; a process that steps the
+hopper imports neither SymPy nor scipy.integrate, cvxpy, dask or matplotlib; the library a recipe
+names is checked like any other, and a stale or damaged index entry only costs a rebuild."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import stepmap
+from stepmap.optim.core import compile as compile_mod
+from stepmap.optim.core import integrate
+from stepmap.optim.core.step_map import StepMap
+from toy_models import kicked_ball_declaration
+
+HEAVY = ("sympy", "scipy.integrate", "cvxpy", "dask", "matplotlib")
+
+
+def _fresh_process(code: str) -> dict:
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_a_warm_hopper_step_imports_nothing_heavy_and_builds_no_graph():
+    code = ("import json, sys\n"
+            "import stepmap.optim as so\n"
+            "F = so.step_map('hopper')\n"
+            "r = F({'xdot': 5.0, 'y': 1.3}, {'theta': 0.3465, 'Pb': 0.0, 'Pt': 0.0})\n"
+            "J = F.jacobian([5.0, 1.3], [0.3465, 0.0, 0.0])\n"
+            f"heavy = [m for m in {HEAVY!r} if m in sys.modules]\n"
+            "print(json.dumps({'ok': r.ok, 'heavy': heavy, 'graph': 'function' in F.__dict__,\n"
+            "                  'model_functions': F.model.functions._functions is not None}))\n")
+    _fresh_process(code)                      # the first process may compile and build
+    warm = _fresh_process(code)
+    assert warm == {"ok": True, "heavy": [], "graph": False, "model_functions": False}
+
+
+@pytest.fixture
+def ball(tmp_path, monkeypatch):
+    """A small user model compiled into an empty cache (a few seconds)."""
+    monkeypatch.setenv("STEPMAP_CACHE", str(tmp_path / "cache"))
+    return stepmap.load_model(kicked_ball_declaration("startup_ball").builder.freeze())
+
+
+def test_a_library_is_found_by_its_recipe_without_the_graph(ball):
+    first = StepMap(ball)
+    a = first([2.0], [1.0])
+    assert "function" in first.__dict__                    # built and compiled once
+    again = StepMap(ball)
+    b = again([2.0], [1.0])
+    assert "function" not in again.__dict__ and again._fast["native"]
+    assert a.next_vector.tolist() == b.next_vector.tolist() and a.outputs == b.outputs
+    assert again._fast["single"].library == first._fast["single"].library
+    # its Jacobian too, and by the same numbers
+    J1, J2 = first.jacobian([2.0], [1.0]), StepMap(ball).jacobian([2.0], [1.0])
+    np.testing.assert_array_equal(J1.dx_dx, J2.dx_dx)
+
+
+def test_the_recipe_follows_the_engine_and_the_model(ball, monkeypatch):
+    F = StepMap(ball)
+    base = F.recipe("")
+    monkeypatch.setattr(integrate, "EVENT_TOL", 2e-12)          # another graph
+    assert F.recipe("") != base
+    monkeypatch.undo()
+    assert F.recipe("") == base
+    other = type(ball)(name=ball.name, module=ball.module, meta={**ball.meta, "doc": "changed"},
+                       functions=ball.functions, path=ball.path)
+    assert StepMap(other).recipe("") != base                    # a variant's META is part of it
+
+
+def test_a_bad_index_entry_costs_a_rebuild_not_a_wrong_library(ball):
+    F = StepMap(ball)
+    good = F([2.0], [1.0]).next_vector
+    indexes = list(compile_mod.cache_dir().glob("*.index"))
+    assert indexes
+    for index in indexes:
+        index.write_text("../../elsewhere.so\n")              # not a library name of this cache
+    G = StepMap(ball)
+    assert G([2.0], [1.0]).next_vector.tolist() == good.tolist()
+    assert "function" in G.__dict__                             # it built the graph again
+    assert all(i.read_text().strip().endswith(".so") and "/" not in i.read_text() for i in indexes)
