@@ -118,6 +118,46 @@ def bench_fixed_point(quick: bool) -> dict:
             "scipy_hopper_fixed_point_ms": ref, "hopper_fixed_point_speedup": ref / ms}
 
 
+#: the start-up commands (each a fresh process, warm: run once before it is timed), by figure name
+STARTUP_COMMANDS = {
+    "startup_python_s": ["-c", "pass"],
+    "startup_import_s": ["-c", "import stepmap.optim"],
+    "startup_step_map_s": ["-c", "import stepmap.optim as so; F = so.step_map('hopper'); "
+                                 "F({'xdot': 5.0, 'y': 1.3}, {'theta': 0.3465, 'Pb': 0.0, 'Pt': 0.0})"],
+    "startup_cli_step_s": ["-m", "stepmap.tools.cli", "step", "hopper", "--state", "xdot=5", "y=1.3",
+                           "--control", "theta=0.3465"],
+    "startup_cli_limit_cycle_s": ["-m", "stepmap.tools.cli", "limit-cycle", "hopper", "--state", "xdot=5", "y=1.3"],
+}
+
+
+@benchmark("startup")
+def bench_startup(quick: bool) -> dict:
+    """Seconds from a fresh Python process to its answer, warm (the compile cache filled by a run
+    before): the interpreter alone, ``import stepmap.optim``, that plus ``step_map("hopper")`` and
+    one step (goal 0.15 s), and the ``stepmap step`` / ``stepmap limit-cycle`` commands on the
+    hopper (goal 0.3 s); best of 3 (5 without ``quick``).  The processes keep their bytecode (in
+    a temporary ``PYTHONPYCACHEPREFIX``, whatever ``PYTHONDONTWRITEBYTECODE`` says), as an
+    installed package has it."""
+    import os
+    import subprocess
+    import sys
+
+    out = {}
+    with tempfile.TemporaryDirectory() as pycache:
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        env["PYTHONPYCACHEPREFIX"] = pycache
+        for name, args in STARTUP_COMMANDS.items():
+            command = [sys.executable, *args]
+            subprocess.run(command, check=True, capture_output=True, env=env)      # warm: compile, bytecode
+            times = []
+            for _ in range(3 if quick else 5):
+                t0 = time.perf_counter()
+                subprocess.run(command, check=True, capture_output=True, env=env)
+                times.append(time.perf_counter() - t0)
+            out[name] = min(times)
+    return out
+
+
 def bench_codegen() -> dict:
     from ..symbolic import codegen
 
