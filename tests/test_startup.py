@@ -22,8 +22,11 @@ from toy_models import kicked_ball_declaration
 HEAVY = ("sympy", "scipy.integrate", "cvxpy", "dask", "matplotlib")
 
 
-def _fresh_process(code: str) -> dict:
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+def _fresh_process(code: str, **env: str) -> dict:
+    import os
+
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**os.environ, **env})
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -36,15 +39,17 @@ def test_a_warm_hopper_step_imports_nothing_heavy_and_builds_no_graph():
             f"heavy = [m for m in {HEAVY!r} if m in sys.modules]\n"
             "print(json.dumps({'ok': r.ok, 'heavy': heavy, 'graph': 'function' in F.__dict__,\n"
             "                  'model_functions': F.model.functions._functions is not None}))\n")
-    _fresh_process(code)                      # the first process may compile and build
+    _fresh_process(code, STEPMAP_COMPILE="foreground")     # the first process may compile and build
     warm = _fresh_process(code)
     assert warm == {"ok": True, "heavy": [], "graph": False, "model_functions": False}
 
 
 @pytest.fixture
 def ball(tmp_path, monkeypatch):
-    """A small user model compiled into an empty cache (a few seconds)."""
+    """A small user model compiled into an empty cache (a few seconds), before the first call
+    returns unless a test asks for the background."""
     monkeypatch.setenv("STEPMAP_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("STEPMAP_COMPILE", "foreground")
     return stepmap.load_model(kicked_ball_declaration("startup_ball").builder.freeze())
 
 
@@ -85,3 +90,89 @@ def test_a_bad_index_entry_costs_a_rebuild_not_a_wrong_library(ball):
     assert G([2.0], [1.0]).next_vector.tolist() == good.tolist()
     assert "function" in G.__dict__                             # it built the graph again
     assert all(i.read_text().strip().endswith(".so") and "/" not in i.read_text() for i in indexes)
+
+
+# -- first use: compiled in the background (issue 27.4) ---------------------------------------------
+def test_a_first_step_runs_interpreted_while_its_library_compiles(ball, monkeypatch):
+    """Into an empty cache a first step does not wait for gcc: it runs in CasADi's virtual machine
+    while a process of its own compiles the library, and the step map switches to the compiled
+    step once it is there, with the same numbers; a batch waits for it."""
+    monkeypatch.setenv("STEPMAP_COMPILE", "background")
+    F = StepMap(ball)
+    first = F([2.0], [1.0])
+    assert not F._fast["native"]                     # gcc has not finished within the first call
+    J = F.jacobian([2.0], [1.0])
+    assert not F.jacobian_compiled
+    assert F.wait_for_compilation()
+    assert F._fast["native"] and F.jacobian_compiled
+    again = F([2.0], [1.0])
+    np.testing.assert_allclose(again.next_vector, first.next_vector, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(F.jacobian([2.0], [1.0]).dx_dx, J.dx_dx, rtol=1e-14, atol=0)
+    # a second step map of the model finds the library the background process wrote (by recipe)
+    G = StepMap(ball)
+    G([2.0], [1.0])
+    assert G._fast["native"] and "function" not in G.__dict__
+
+
+def test_a_batch_waits_for_the_compiled_step(ball, monkeypatch):
+    monkeypatch.setenv("STEPMAP_COMPILE", "background")
+    F = StepMap(ball)
+    X = np.linspace(1.0, 3.0, 40)[:, None]
+    b = F.batch(X, np.ones((40, 1)))
+    assert F._fast["native"] and b.ok.all()
+    np.testing.assert_allclose(b.next_state[:, 0], 0.6 * X[:, 0] + 1.0, rtol=1e-12)   # v' = e v + P
+
+
+def test_a_command_that_ends_first_still_leaves_the_library(ball, tmp_path, monkeypatch):
+    """The background process writes the library, its hash and its recipe's index itself: a
+    process that steps once and exits leaves the next one a compiled step."""
+    monkeypatch.setenv("STEPMAP_COMPILE", "background")
+    source = ball.path
+    code = ("import json, sys, stepmap\n"
+            "from stepmap.optim.core.step_map import StepMap\n"
+            f"F = StepMap(stepmap.load_model({source!r}))\n"
+            "F([2.0], [1.0])\n"
+            "print(json.dumps({'native': bool(F._fast['native']), 'pid': F._fast['single']._build.process.pid}))\n")
+    out = _fresh_process(code)
+    assert not out["native"]
+    import os
+    import time
+
+    while True:                                     # the build process outlives the command
+        try:
+            os.kill(out["pid"], 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.2)
+    F = StepMap(stepmap.load_model(source))
+    F([2.0], [1.0])
+    assert F._fast["native"] and "function" not in F.__dict__
+
+
+def test_the_compile_mode_is_checked(ball, monkeypatch):
+    from stepmap.errors import InputError
+
+    monkeypatch.setenv("STEPMAP_COMPILE", "foreground")
+    F = StepMap(ball)
+    F([2.0], [1.0])
+    assert F._fast["native"]                         # compiled before the first call returned
+    monkeypatch.setenv("STEPMAP_COMPILE", "later")
+    with pytest.raises(InputError, match="STEPMAP_COMPILE"):
+        StepMap(ball).jacobian([2.0], [1.0])
+
+
+def test_a_first_oclf_solve_runs_interpreted_then_compiled(ball, monkeypatch):
+    """The OCLF's NLP compiles in the background too: the first solve is interpreted, the solves
+    after the compile run compiled C, with the same answer."""
+    from stepmap.optim.control.oclf import OCLF
+
+    monkeypatch.setenv("STEPMAP_COMPILE", "background")
+    F = StepMap(ball)
+    oc = OCLF([2.5], model=F, alpha=0.5)
+    first = oc.solve([2.0], warm=[1.0])
+    nlp = oc.transcription.built(F, oc.cost)[0]
+    assert first.ok and not nlp.solver.compiled
+    oc.wait_for_compilation()
+    assert nlp.solver.compiled
+    second = oc.solve([2.0], warm=[1.0])
+    assert second.ok and second.controls["P"] == pytest.approx(first.controls["P"], abs=1e-9)

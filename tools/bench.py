@@ -245,10 +245,13 @@ def first_oclf(case: PipelineCase, F, x_star, u):
 
 
 def _pipeline_times(case: PipelineCase) -> dict:
-    """Seconds to freeze (SymPy), generate (the CasADi module, printed and imported), compile the
-    step and its Jacobian, and to solve the first OCLF step (its NLP compiled), all into an empty
-    cache (nothing generated or compiled earlier is reused); milliseconds for a warm step and a
-    warm fixed point from the guess."""
+    """First use of a model, into an empty cache (nothing generated or compiled earlier is
+    reused): seconds to freeze (SymPy), generate (the CasADi module, printed and imported), make
+    the first step and the first Jacobian (their libraries compiling in the background,
+    ``STEPMAP_COMPILE``), the first fixed point from the declaration on (``first_fixed_point_s``:
+    all of the above and the Newton iteration), the first OCLF solve (its NLP built and compiling
+    in the background) and until every library is compiled (``compiled_s``, from the start);
+    then, compiled, milliseconds for a warm step and a warm fixed point from the guess."""
     import os
 
     from ..models import load_model
@@ -272,9 +275,23 @@ def _pipeline_times(case: PipelineCase) -> dict:
             F.jacobian(guess, u)
             t4 = time.perf_counter()
             lc = fixed_point(F, guess, u)
+            t5 = time.perf_counter()
             if not lc.ok:
                 raise RuntimeError(f"bench: no {model.name} cycle from {guess} ({lc.status}: {lc.message})")
             x_star = np.array(list(lc.state.values()))
+            out = {"freeze_s": t1 - t0, "codegen_s": t2 - t1, "first_step_s": t3 - t2, "first_jacobian_s": t4 - t3,
+                   "first_fixed_point_s": t5 - t0}
+            oc = None
+            if case.oclf is not None:
+                oc, x0 = first_oclf(case, F, x_star, u)
+                t = time.perf_counter()
+                sol = oc.solve(x0, warm=u)
+                out["first_oclf_s"] = time.perf_counter() - t
+                out["first_oclf_status"] = Status(sol.status).value
+            F.wait_for_compilation()
+            if oc is not None:
+                oc.wait_for_compilation()
+            out["compiled_s"] = time.perf_counter() - t0
             step = []
             for _ in range(5):
                 t = time.perf_counter()
@@ -286,16 +303,8 @@ def _pipeline_times(case: PipelineCase) -> dict:
                 t = time.perf_counter()
                 fixed_point(F, guess, u)
                 warm.append(1e3 * (time.perf_counter() - t))
-            out = {"freeze_s": t1 - t0, "codegen_s": t2 - t1, "step_compile_s": t3 - t2,
-                   "jacobian_compile_s": t4 - t3, "step_ms": statistics.median(step),
-                   "fixed_point_ms": statistics.median(warm), "step_native": bool(F._fast["native"]),
-                   "jacobian_native": F.jacobian_compiled}
-            if case.oclf is not None:
-                oc, x0 = first_oclf(case, F, x_star, u)
-                t = time.perf_counter()
-                sol = oc.solve(x0, warm=u)
-                out["first_oclf_s"] = time.perf_counter() - t
-                out["first_oclf_status"] = Status(sol.status).value
+            out.update({"step_ms": statistics.median(step), "fixed_point_ms": statistics.median(warm),
+                        "step_native": bool(F._fast["native"]), "jacobian_native": F.jacobian_compiled})
         finally:
             if old is None:
                 os.environ.pop("STEPMAP_CACHE", None)
@@ -306,8 +315,10 @@ def _pipeline_times(case: PipelineCase) -> dict:
 
 @benchmark("user-model")
 def bench_user_model(quick: bool) -> dict:
-    """Users' models from files (the compass gait with push-off, examples/models/compass_push_off.py,
-    and McGeer's kneed walker, examples/models/kneed_walker.py) through the whole pipeline, beside
+    """Users' models from files (the rimless wheel, examples/models/rimless_wheel.py, the compass
+    gait with push-off, examples/models/compass_push_off.py, and McGeer's kneed walker,
+    examples/models/kneed_walker.py) through the whole pipeline, first use (goal: a first fixed
+    point and a first OCLF solve within 3 s each, compilation included), beside
     the built-in compass gait (:func:`compass_gait_baseline`) measured the same way in this run;
     ratios are model / compass gait (the first OCLF solve's only where both are solved; each
     ``first_oclf_status`` is recorded beside its ``first_oclf_s``)."""
@@ -320,7 +331,8 @@ def bench_user_model(quick: bool) -> dict:
     def user(name):
         return lambda: declaration(parse_source(str(folder / f"{name}.py")))
 
-    cases = [PipelineCase("compass_push_off", user("compass_push_off"), controls={"tau": 0.0, "P": 2.0}, oclf={}),
+    cases = [PipelineCase("rimless_wheel", user("rimless_wheel"), oclf={}),
+             PipelineCase("compass_push_off", user("compass_push_off"), controls={"tau": 0.0, "P": 2.0}, oclf={}),
              PipelineCase("kneed_walker", user("kneed_walker"), [0.24, -1.1, -0.06])]
     ref = _pipeline_times(compass_gait_baseline())
     out = {f"compass_gait_{k}": v for k, v in ref.items()}

@@ -24,13 +24,16 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Callable, Sequence, TypeVar
 
 import casadi as ca
 import numpy as np
 
+from ...errors import InputError
 from ..infra.store import write_text
 
 log = logging.getLogger(__name__)
@@ -179,28 +182,147 @@ def compiled(functions: Sequence[ca.Function], tag: str, **kw) -> dict[str, ca.F
     return _loaded(functions, tag, lambda lib: {f.name(): ca.external(f.name(), str(lib)) for f in functions}, **kw)
 
 
+def _generate(functions: Sequence[ca.Function], name: str, folder: Path) -> Path:
+    """The C source ``folder``/``name``.c of ``functions`` (CasADi's code generation)."""
+    cg = ca.CodeGenerator(f"{name}.c", CODEGEN_OPTIONS)
+    for f in functions:
+        cg.add(f)
+    cg.generate(str(folder) + os.sep)
+    return folder / f"{name}.c"
+
+
+def _compile(source: Path, lib: Path, opt: str, large_c_bytes: int = LARGE_C_BYTES) -> None:
+    """``source`` compiled into the shared library ``lib`` (written atomically: parallel workers may
+    compile the same library at once); sources above ``large_c_bytes`` at -O1."""
+    if source.stat().st_size > large_c_bytes and opt in ("-O2", "-O3"):
+        opt = "-O1"     # measured: half of -O3's gcc time on a 0.4 MB step; IEEE results unchanged
+    out = source.with_suffix(".so")
+    subprocess.run([compiler(), opt, "-shared", "-fPIC", str(source), "-o", str(out), "-lm"],
+                   check=True, capture_output=True)
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    partial = lib.with_suffix(f".{os.getpid()}.tmp")
+    shutil.copy(out, partial)
+    os.replace(partial, lib)
+
+
 def _build(functions: Sequence[ca.Function], lib: Path, opt: str, max_c_bytes: int | None,
            large_c_bytes: int = LARGE_C_BYTES) -> bool:
-    lib.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
-        name = lib.stem
-        cg = ca.CodeGenerator(f"{name}.c", CODEGEN_OPTIONS)
-        for f in functions:
-            cg.add(f)
-        cg.generate(tmp + os.sep)
-        source = Path(tmp) / f"{name}.c"
+        source = _generate(functions, lib.stem, Path(tmp))
         if max_c_bytes is not None and source.stat().st_size > max_c_bytes:
             return False
-        out = Path(tmp) / f"{name}.so"
-        if source.stat().st_size > large_c_bytes and opt in ("-O2", "-O3"):
-            opt = "-O1"     # measured: half of -O3's gcc time on a 0.4 MB step; IEEE results unchanged
-        subprocess.run([compiler(), opt, "-shared", "-fPIC", str(source), "-o", str(out), "-lm"],
-                       check=True, capture_output=True)
-        # atomic: parallel workers may compile the same library at once
-        partial = lib.with_suffix(f".{os.getpid()}.tmp")
-        shutil.copy(out, partial)
-        os.replace(partial, lib)
+        _compile(source, lib, opt, large_c_bytes)
     return True
+
+
+# -- compiling in the background ----------------------------------------------------------------
+def compile_in_background() -> bool:
+    """Whether a library missing from the cache is compiled by a process of its own while the
+    caller goes on with interpreted functions (``STEPMAP_COMPILE=background``, the default), or
+    before the first call returns (``STEPMAP_COMPILE=foreground``)."""
+    mode = os.environ.get("STEPMAP_COMPILE", "background")
+    if mode not in ("background", "foreground"):
+        raise InputError(f"STEPMAP_COMPILE must be 'background' or 'foreground', not {mode!r}")
+    return mode == "background"
+
+
+class BackgroundBuild:
+    """A library compiled by a process of its own (``python -m stepmap.optim.core.compile``): the
+    C is generated here (CasADi is not thread-safe), gcc runs there, and the process records the
+    library's hash (and its recipe's index) itself, so that a command that ends first still
+    leaves the library in the cache for the next one.
+
+    Parameters
+    ----------
+    source : Path
+        The C source, in a folder of its own that the process removes when done.
+    lib : Path
+        The library to write.
+    load : callable
+        ``load(lib)`` -> the loaded functions, once the library is there (verified first).
+    opt : str
+        The optimisation level.
+    index : Path, optional
+        A recipe's index file to write with the library's name (:func:`native_by_recipe`).
+    """
+
+    def __init__(self, source: Path, lib: Path, load: Callable[[Path], T], opt: str,
+                 large_c_bytes: int = LARGE_C_BYTES, index: Path | None = None):
+        self.lib, self._load, self._loaded, self.failed = lib, load, None, False
+        self.started = time.perf_counter()
+        self.seconds: float | None = None
+        command = [sys.executable, "-m", "stepmap.optim.core.compile", str(source), str(lib), opt,
+                   str(large_c_bytes), str(index or "")]
+        self.process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                        stderr=subprocess.PIPE)
+
+    def result(self, wait: bool = False):
+        """The loaded functions once compiled (None while compiling, or when compiling failed)."""
+        if self._loaded is not None or self.failed:
+            return self._loaded
+        if not wait and self.process.poll() is None:
+            return None
+        _, err = self.process.communicate()
+        self.seconds = time.perf_counter() - self.started
+        if self.process.returncode != 0:
+            self.failed = True
+            log.warning("compiling %s in the background failed (%s); its functions stay interpreted", self.lib.name,
+                        (err or b"").decode(errors="replace").strip().splitlines()[-1:] or "no message")
+            return None
+        try:
+            self._loaded = load_verified(self.lib, self._load, lambda: False)
+        except CompiledLibraryError as exc:
+            self.failed = True
+            log.warning("%s; its functions stay interpreted", exc)
+        return self._loaded
+
+
+def _build_process(argv: Sequence[str]) -> int:
+    """The background build's process: compile, record the hash, write the index, clean up."""
+    source, lib, opt, large, index = argv
+    try:
+        _compile(Path(source), Path(lib), opt, int(large))
+        record_hash(Path(lib))
+        if index:
+            write_text(Path(index), Path(lib).name + "\n")
+    finally:
+        shutil.rmtree(Path(source).parent, ignore_errors=True)
+    return 0
+
+
+def start_native(build: Callable[[], Sequence[ca.Function]], names: Sequence[str], tag: str, recipe: str | None,
+                 **kw) -> "dict[str, NativeFunction] | BackgroundBuild | None":
+    """The compiled functions ``names`` that ``build()`` makes, at once when the cache holds their
+    library (by ``recipe``, :func:`native_by_recipe`, or by the functions' serialisation), else a
+    :class:`BackgroundBuild` compiling it (with :func:`compile_in_background`; otherwise compiled
+    here, before this returns); None without a compiler or above ``max_c_bytes``."""
+    if not compile_in_background() or not jit_enabled():
+        return native(build(), tag, **kw) if recipe is None else native_by_recipe(build, names, tag, recipe, **kw)
+    index = None
+    if recipe is not None:
+        index = cache_dir() / f"{tag}_{recipe_key(recipe, **kw)}.index"
+        found = _by_index(index, tag, names)
+        if found is not None:
+            return found
+    functions = build()
+    opt, max_c, large = kw.get("opt", "-O3"), kw.get("max_c_bytes"), kw.get("large_c_bytes", LARGE_C_BYTES)
+    lib = cache_dir() / f"{tag}_{_key(functions, opt)}.so"
+    if lib.with_suffix(".skip").exists():
+        return None
+    if lib.exists():
+        out = native(functions, tag, **kw)
+        if out is not None and index is not None:
+            write_text(index, lib.name + "\n")
+        return out
+    folder = Path(tempfile.mkdtemp(prefix="stepmap-build-"))
+    source = _generate(functions, lib.stem, folder)
+    if max_c is not None and source.stat().st_size > max_c:
+        shutil.rmtree(folder, ignore_errors=True)
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        lib.with_suffix(".skip").touch()
+        return None
+    return BackgroundBuild(source, lib, lambda path: {f.name(): NativeFunction(path, f) for f in functions}, opt,
+                           large, index)
 
 
 class NativeFunction:
@@ -314,6 +436,22 @@ def recipe_key(recipe: str, **options) -> str:
     return h.hexdigest()[:20]
 
 
+def _by_index(index: Path, tag: str, names: Sequence[str]) -> "dict[str, NativeFunction] | None":
+    """The functions ``names`` of the library a recipe's ``index`` names, when it names one of this
+    cache that is intact; else None (then it is built again)."""
+    if not index.is_file():
+        return None
+    name = index.read_text().strip()
+    lib = index.parent / name
+    if not re.fullmatch(re.escape(tag) + r"_[0-9a-f]{20}\.so", name) or damage(lib) is not None:
+        return None
+    try:
+        return {n: NativeFunction(lib, n) for n in names}
+    except (OSError, AttributeError, ValueError) as exc:      # AttributeError: a missing export
+        log.info("compiled library %s (index %s): %s; building it again", lib, index.name, exc)
+        return None
+
+
 def native_by_recipe(build: Callable[[], Sequence[ca.Function]], names: Sequence[str], tag: str, recipe: str,
                      **kw) -> dict[str, "NativeFunction"] | None:
     """:func:`native` of the functions ``build()`` makes, found again by their ``recipe`` without
@@ -330,14 +468,9 @@ def native_by_recipe(build: Callable[[], Sequence[ca.Function]], names: Sequence
     if not jit_enabled():
         return native(build(), tag, **kw)
     index = cache_dir() / f"{tag}_{recipe_key(recipe, **kw)}.index"
-    if index.is_file():
-        name = index.read_text().strip()
-        lib = index.parent / name
-        if re.fullmatch(re.escape(tag) + r"_[0-9a-f]{20}\.so", name) and damage(lib) is None:
-            try:
-                return {n: NativeFunction(lib, n) for n in names}
-            except (OSError, AttributeError, ValueError) as exc:      # AttributeError: a missing export
-                log.info("compiled library %s (index %s): %s; building it again", lib, index.name, exc)
+    found = _by_index(index, tag, names)
+    if found is not None:
+        return found
     functions = build()
     if [f.name() for f in functions] != list(names):
         raise ValueError(f"native_by_recipe: built {[f.name() for f in functions]}, named {list(names)}")
@@ -347,10 +480,15 @@ def native_by_recipe(build: Callable[[], Sequence[ca.Function]], names: Sequence
     return out
 
 
-def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, opt: str = "-O1") -> ca.Function:
+def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, opt: str = "-O1",
+                    background: bool = False):
     """``casadi.nlpsol`` whose NLP functions (objective, constraints and the derivatives the
     solver needs) are compiled C from the cache (built on first use, keyed by a hash of the
-    problem and the options); the interpreted solver without a compiler or if compiling fails."""
+    problem and the options); the interpreted solver without a compiler or if compiling fails.
+
+    With ``background`` (and :func:`compile_in_background`) an NLP missing from the cache does not
+    wait for gcc: an :class:`UpgradingSolver` solves interpreted while a :class:`BackgroundBuild`
+    compiles it, and switches to the compiled solver for the solves after."""
     import json
 
     solver = ca.nlpsol(name, plugin, nlp, options)
@@ -368,27 +506,69 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, 
         return solver
     lib = cache_dir() / f"{tag}_{h.hexdigest()[:20]}.so"
 
-    def build() -> bool:
-        lib.parent.mkdir(parents=True, exist_ok=True)
+    def load(path: Path):
+        return ca.nlpsol(name, plugin, str(path), options)
+
+    def generate(folder: Path) -> Path:
         cwd = os.getcwd()
         try:
-            with tempfile.TemporaryDirectory() as tmp:
-                os.chdir(tmp)
-                source = solver.generate_dependencies(f"{lib.stem}.c", CODEGEN_OPTIONS)
-                subprocess.run([compiler(), opt, "-shared", "-fPIC", source, "-o", "nlp.so", "-lm"],
-                               check=True, capture_output=True)
-                partial = lib.with_suffix(f".{os.getpid()}.tmp")
-                shutil.copy("nlp.so", partial)
-                os.replace(partial, lib)
+            os.chdir(folder)
+            return folder / solver.generate_dependencies(f"{lib.stem}.c", CODEGEN_OPTIONS)
         finally:
             os.chdir(cwd)
+
+    def build() -> bool:
+        with tempfile.TemporaryDirectory() as tmp:
+            _compile(generate(Path(tmp)), lib, opt, large_c_bytes=2**62)
         record_hash(lib)
         return True
 
     if not lib.exists():
+        if background and compile_in_background():
+            return UpgradingSolver(solver, BackgroundBuild(generate(Path(tempfile.mkdtemp(prefix="stepmap-build-"))),
+                                                           lib, load, opt, 2**62))
         try:
             build()
         except (OSError, subprocess.CalledProcessError) as exc:
             log.warning("compiling the NLP %s failed (%s); using interpreted CasADi functions", tag, exc)
             return solver
-    return load_verified(lib, lambda path: ca.nlpsol(name, plugin, str(path), options), build)
+    return load_verified(lib, load, build)
+
+
+class UpgradingSolver:
+    """An NLP solver that solves interpreted until its compiled twin (a :class:`BackgroundBuild`)
+    is there, then compiled; called and asked for ``stats()`` like a CasADi solver."""
+
+    def __init__(self, interpreted: ca.Function, build: BackgroundBuild):
+        self._interpreted = self._solver = self._last = interpreted
+        self._build = build
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the solves run compiled now."""
+        self._upgrade(False)
+        return self._solver is not self._interpreted
+
+    def _upgrade(self, wait: bool) -> None:
+        if self._build is not None:
+            out = self._build.result(wait)
+            if out is not None:
+                self._solver = out
+            if out is not None or self._build.failed:
+                self._build = None
+
+    def wait(self) -> None:
+        """Wait for the compiled solver (if it is being compiled)."""
+        self._upgrade(True)
+
+    def __call__(self, **kwargs):
+        self._upgrade(False)
+        self._last = self._solver
+        return self._solver(**kwargs)
+
+    def stats(self) -> dict:
+        return self._last.stats()
+
+
+if __name__ == "__main__":        # the process of a BackgroundBuild
+    sys.exit(_build_process(sys.argv[1:]))

@@ -23,7 +23,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...failures import Failure
-from .compile import native, native_by_recipe
+from .compile import start_native
 from .inputs import check_parameters, real_array
 from .integrate import ENGINE_VERSION, EVENT_TOL, PhaseIntegrator
 from .model import GeneratedModel, generated_model
@@ -215,6 +215,7 @@ class StepMap:
     def __init__(self, model: GeneratedModel | str, compile: bool = True, **options: str):
         self.model = generated_model(model, **options)
         self._compile = compile
+        self._made: list[Evaluator] = []          # every Evaluator made so far (wait_for_compilation)
 
     @cached_property
     def function(self) -> ca.Function:
@@ -235,39 +236,51 @@ class StepMap:
         meta = json.dumps(self.model.meta, sort_keys=True, default=repr)
         return "|".join([_file_hash(path), hashlib.sha256(meta.encode()).hexdigest(), engine_fingerprint(), repr(what)])
 
-    def _native(self, suffix: str, build, names: Sequence[str], what: tuple = (), **kw) -> dict | None:
-        """The compiled functions ``names`` that ``build()`` makes, by recipe where there is one."""
+    def _evaluators(self, suffix: str, build, names: Sequence[str], what: tuple = (),
+                    interpret=None, **kw) -> list["Evaluator"]:
+        """:class:`Evaluator` s of the functions ``names`` that ``build()`` makes: compiled (their
+        library found by recipe where there is one, :func:`~stepmap.optim.core.compile.start_native`),
+        or interpreted while a background process compiles them (or without a compiler).
+        ``interpret(f)`` turns a CasADi function into a callable returning what the compiled one
+        returns (flat arrays by default)."""
+        build = cache(build)
+        shaped = interpret is _shaped
         tag = f"{self.model.module}_{ENGINE_VERSION.replace('/', '')}" + (f"_{suffix}" if suffix else "")
-        recipe = self.recipe(suffix, *what)
-        if recipe is None:
-            return native(build(), tag, **kw)
-        return native_by_recipe(build, names, tag, recipe, **kw)
+        out = start_native(build, names, tag, self.recipe(suffix, *what), **kw) if self._compile else None
+        if isinstance(out, dict):
+            made = [Evaluator(n, compiled=out[n], shaped=shaped) for n in names]
+        else:
+            made = [Evaluator(n, interpreted=(interpret or _flat)(f), build=out, shaped=shaped)
+                    for n, f in zip(names, build())]
+        self._made.extend(made)
+        return made
 
     @cached_property
-    def _fast(self) -> dict:
-        """Callables returning flat (column-major) output arrays: compiled C through ctypes, or
-        the CasADi virtual machine when no compiler is available."""
+    def _fast(self) -> "StepFunctions":
+        """The step's callables returning flat (column-major) output arrays: compiled C through
+        ctypes, or the CasADi virtual machine until it is compiled or without a compiler."""
         def build():
             return [self.function, self.function.map(BATCH_CHUNK, "serial"), self.function.map(SMALL_CHUNK, "serial")]
 
-        names = ("step", f"map{BATCH_CHUNK}_step", f"map{SMALL_CHUNK}_step")
-        out = self._native("", build, names) if self._compile else None
-        if out is None:
-            def vm(f):
-                return lambda *a: [np.asarray(r).ravel(order="F") for r in f(*a)]
-            fns = build()
-            return {"single": vm(fns[0]), BATCH_CHUNK: vm(fns[1]), SMALL_CHUNK: vm(fns[2]), "native": False}
-        return {"single": out[names[0]], BATCH_CHUNK: out[names[1]], SMALL_CHUNK: out[names[2]], "native": True}
+        single, big, small = self._evaluators("", build, ("step", f"map{BATCH_CHUNK}_step", f"map{SMALL_CHUNK}_step"))
+        return StepFunctions({"single": single, BATCH_CHUNK: big, SMALL_CHUNK: small})
+
+    def wait_for_compilation(self) -> bool:
+        """Wait for the step's libraries being compiled in the background (the step's and those of
+        the derivatives asked for so far); whether they all run compiled now.  For callers that
+        evaluate so often that they should not start interpreted (planners)."""
+        self._fast
+        return all([e.wait() for e in self._made])
 
     @cached_property
-    def jacobian_function(self) -> ca.Function:
+    def jacobian_function(self) -> "Evaluator":
         """(x, u, p) -> (dx'/dx, dx'/du, dy/dx, dy/du, x', fail, y), by forward-mode AD."""
         return self._jacobian_function(tuple(range(self.model.nx)), tuple(range(self.model.nu)))
 
     @property
     def jacobian_compiled(self) -> bool:
-        """Whether the full step Jacobian runs as compiled C (else in the CasADi virtual machine)."""
-        return not isinstance(self.jacobian_function, ca.Function)
+        """Whether the full step Jacobian runs as compiled C now (else in the CasADi virtual machine)."""
+        return self.jacobian_function.native
 
     @lru_cache(maxsize=None)
     def _jacobian_function(self, states: tuple[int, ...], controls: tuple[int, ...]):
@@ -327,20 +340,12 @@ class StepMap:
 
         return self._derivative("adj", build, ("step_adjoint", "step_adjoints"))
 
-    def _derivative(self, suffix: str, build, names: Sequence[str], *what) -> list:
-        """The functions ``build()`` makes (named ``names``) compiled into one library of C called
-        through ctypes, each returning arrays of its output shapes (-O3 up to
-        ``JACOBIAN_O3_MAX_C_BYTES``; not compiled above ``JACOBIAN_MAX_C_BYTES``), or the functions
-        themselves."""
-        build = cache(build)
-        if self._compile:
-            fast = self._native(suffix, build, names, what, opt="-O3", max_c_bytes=JACOBIAN_MAX_C_BYTES,
-                                large_c_bytes=JACOBIAN_O3_MAX_C_BYTES)
-            if fast is not None:
-                def wrap(nat):
-                    return lambda *a: [r.reshape(sh, order="F") for r, sh in zip(nat(*a), nat.out_shapes)]
-                return [wrap(fast[n]) for n in names]
-        return build()
+    def _derivative(self, suffix: str, build, names: Sequence[str], *what) -> list["Evaluator"]:
+        """:class:`Evaluator` s of the functions ``build()`` makes (named ``names``), compiled into
+        one library of C called through ctypes, each returning arrays of its output shapes (-O3 up
+        to ``JACOBIAN_O3_MAX_C_BYTES``; never compiled above ``JACOBIAN_MAX_C_BYTES``)."""
+        return self._evaluators(suffix, build, names, what, interpret=_shaped, opt="-O3",
+                                max_c_bytes=JACOBIAN_MAX_C_BYTES, large_c_bytes=JACOBIAN_O3_MAX_C_BYTES)
 
     # -- inputs --------------------------------------------------------------------------
     def _inputs(self, x, u, p) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -429,6 +434,8 @@ class StepMap:
             for o, r, wd in zip(out, res[:4] + res[6:7], widths):
                 o[start:stop] = r.reshape(size, wd)[:k]
 
+        if n > SMALL_CHUNK and not self._fast["native"]:
+            self._fast.wait()                 # a batch is worth waiting for the compiled step
         full = n - n % BATCH_CHUNK
         pieces = [(s0, BATCH_CHUNK) for s0 in range(0, full, BATCH_CHUNK)]
         pieces += [(s0, SMALL_CHUNK) for s0 in range(full, n, SMALL_CHUNK)]
@@ -496,6 +503,97 @@ def engine_fingerprint() -> str:
                      if k.isupper() and not k.startswith("_") and isinstance(v, (bool, int, float, str, tuple, dict))]
         h.update(repr(sorted(constants)).encode())
     return h.hexdigest()
+
+
+def _flat(f: ca.Function):
+    return lambda *a: [np.asarray(r).ravel(order="F") for r in f(*a)]
+
+
+def _shaped(f: ca.Function):
+    return lambda *a: [np.asarray(r) for r in f(*a)]
+
+
+class Evaluator:
+    """One of a step map's functions: compiled C once its library is loaded, else the CasADi
+    virtual machine (while a :class:`~stepmap.optim.core.compile.BackgroundBuild` compiles the
+    library, or without a compiler).  Called like the compiled function; switches to it on the
+    first call after its library is there.
+
+    Parameters
+    ----------
+    name : str
+        The function's name in its library.
+    compiled : NativeFunction, optional
+        The compiled function, when loaded already.
+    interpreted : callable, optional
+        The interpreted function, returning what the compiled one returns.
+    build : BackgroundBuild, optional
+        The library being compiled.
+    shaped : bool
+        Return the outputs in their shapes (else flat, column-major).
+    """
+
+    def __init__(self, name: str, compiled=None, interpreted=None, build=None, shaped: bool = False):
+        self.name, self._interpreted, self._build, self._shaped = name, interpreted, build, shaped
+        self._compiled = self.library = None
+        if compiled is not None:
+            self._adopt(compiled)
+
+    def _adopt(self, native) -> None:
+        self.library = native.library
+        if self._shaped:
+            shapes = native.out_shapes
+            self._compiled = lambda *a: [r.reshape(sh, order="F") for r, sh in zip(native(*a), shapes)]
+        else:
+            self._compiled = native
+
+    def _take(self, wait: bool) -> None:
+        out = self._build.result(wait)
+        if out is not None:
+            self._build = None
+            self._adopt(out[self.name])
+        elif self._build.failed:
+            self._build = None
+
+    @property
+    def native(self) -> bool:
+        """Whether it runs compiled now."""
+        if self._build is not None:
+            self._take(False)
+        return self._compiled is not None
+
+    def wait(self) -> bool:
+        """Wait until its library is compiled (if it is being compiled); whether it runs compiled."""
+        if self._build is not None:
+            self._take(True)
+        return self._compiled is not None
+
+    def __call__(self, *args):
+        if self._build is not None:
+            self._take(False)
+        return (self._compiled or self._interpreted)(*args)
+
+
+class StepFunctions(Mapping):
+    """The step's :class:`Evaluator` s by key (``"single"``, :data:`BATCH_CHUNK`,
+    :data:`SMALL_CHUNK`); ``["native"]`` says whether they all run compiled now."""
+
+    def __init__(self, evaluators: dict):
+        self.evaluators = evaluators
+
+    def __getitem__(self, key):
+        if key == "native":
+            return all(e.native for e in self.evaluators.values())
+        return self.evaluators[key]
+
+    def __iter__(self):
+        return iter([*self.evaluators, "native"])
+
+    def __len__(self) -> int:
+        return len(self.evaluators) + 1
+
+    def wait(self) -> bool:
+        return all([e.wait() for e in self.evaluators.values()])
 
 
 def threads() -> int:

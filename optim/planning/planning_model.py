@@ -240,8 +240,9 @@ class CompiledStep(_DenseCallback):
     @staticmethod
     def available(F: StepMap) -> bool:
         """Whether the step, its Jacobian and its adjoint run as compiled C (else the MX graph is
-        faster)."""
-        return bool(F._fast["native"]) and F.jacobian_compiled and not isinstance(F.adjoint_function, ca.Function)
+        faster); waits for them when they are being compiled in the background."""
+        F.jacobian_function, F.adjoint_function, F.adjoint_batch
+        return F.wait_for_compilation()
 
     def values(self, v: np.ndarray) -> np.ndarray:
         xn, fail, y = self.F._fast["single"](v[:2], v[2:], self.p)[:3]

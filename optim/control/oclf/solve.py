@@ -175,6 +175,14 @@ class OCLF:
             return self.lower, self.upper
         return self.switch.bounds_at(self._state(state, "state"), self.lower, self.upper)
 
+    def wait_for_compilation(self) -> None:
+        """Wait for the step map's and the NLP's libraries being compiled in the background (a
+        first solve runs interpreted while they compile; later solves switch to them)."""
+        self.F.wait_for_compilation()
+        for nlp in self.transcription.built(self.F, self.cost):
+            if hasattr(nlp.solver, "wait"):
+                nlp.solver.wait()
+
     # -- solving ---------------------------------------------------------------------------------
     def solve(self, state, warm=None) -> OCLFSolution:
         """Solve from section state ``state`` (mapping or vector).  ``warm``: controls to start

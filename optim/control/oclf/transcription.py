@@ -109,10 +109,15 @@ class SingleShooting:
             problem = {"x": v, "p": ca.vertcat(P, p, ps), "f": y[names.index(cost)], "g": g}
             opts = dict(IPOPT_OPTIONS, **{"ipopt.hessian_approximation": "limited-memory"})
             tag = f"oclf_single_{m.module}"
-            solver = compiled_nlpsol(tag, "ipopt", problem, opts, tag)
+            solver = compiled_nlpsol(tag, "ipopt", problem, opts, tag, background=True)
             return NLP(solver, m.nu, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), {n: 1 for n in path},
                        None, problem)
         return _cached(("single", F.model.module, F.model.formulation_hash, cost), build)
+
+    def built(self, F: StepMap, cost: str) -> list[NLP]:
+        """The NLPs this transcription has built for ``F`` and ``cost`` in this process."""
+        key = ("single", F.model.module, F.model.formulation_hash, cost)
+        return [_NLPS[key]] if key in _NLPS else []
 
     def attempts(self, oc: "OCLF", x, Vk, u0, box) -> Iterator[tuple["Attempt", "Verdict"]]:
         """One NLP solve from ``u0`` (none when the exact step fails there: IPOPT cannot start)."""
@@ -163,6 +168,10 @@ class MultipleShooting:
             return NLP(solver, model.nu, T.lbw, T.ubw, T.lbg, T.ubg, {n: T.path[n].numel() for n in path}, T,
                        problem)
         return _cached(("multiple", model.module, model.formulation_hash, schedule, mesh, cost), build)
+
+    def built(self, F: StepMap, cost: str) -> list[NLP]:
+        """None to wait for: the multiple-shooting NLPs run interpreted."""
+        return []
 
     def trace(self, oc: "OCLF", x, u) -> StepTrace:
         """The exact step's event order at (x, u) (kinks left out unless ``split_kinks``)."""
