@@ -6,6 +6,7 @@ recipe (the hashes of its sources) without building its CasADi graph; a process 
 hopper imports neither SymPy nor scipy.integrate, cvxpy, dask or matplotlib; the library a recipe
 names is checked like any other, and a stale or damaged index entry only costs a rebuild."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -74,7 +75,7 @@ def test_the_recipe_follows_the_engine_and_the_model(ball, monkeypatch):
     assert F.recipe("") != base
     monkeypatch.undo()
     assert F.recipe("") == base
-    other = type(ball)(name=ball.name, module=ball.module, meta={**ball.meta, "doc": "changed"},
+    other = type(ball)(name=ball.name, module=ball.module, meta=dataclasses.replace(ball.meta, doc="changed"),
                        functions=ball.functions, path=ball.path)
     assert StepMap(other).recipe("") != base                    # a variant's META is part of it
 

@@ -110,7 +110,8 @@ def test_compass_gait_matches_dop853_of_its_flow():
     u = np.array([0.0])
     c = fns["constants"](x, u, p)
     z0 = np.asarray(fns["entry"](x, u, p, c)[0]).ravel()
-    f = lambda t, z: np.asarray(fns["swing_flow"](z, t, c, u, p)[0]).ravel()
+    def f(t, z):
+        return np.asarray(fns["swing_flow"](z, t, c, u, p)[0]).ravel()
 
     def guard(t, z):
         g, _, en = fns["swing_events"](z, t, c, u, p)
@@ -138,12 +139,12 @@ def test_terminal_guards_vanish_at_phase_ends(model):
     ends = F.phase_ends(x, u)
     p = m.parameter_vector()
     c = m.functions["constants"](x, u, p)
-    for ph in m.meta["phases"]:
-        if ph["kind"] != "numeric":
+    for ph in m.meta.phases:
+        if not ph.is_numeric:
             continue
-        k = next(i for i, e in enumerate(ph["events"]) if e["terminal"])
-        g = np.asarray(m.functions[f"{ph['name']}_events"](ends[ph["name"]], 0, c, u, p)[0]).ravel()
-        assert abs(g[k]) < 1e-10, (ph["name"], g[k])
+        k = ph.terminal_event
+        g = np.asarray(m.functions[f"{ph.name}_events"](ends[ph.name], 0, c, u, p)[0]).ravel()
+        assert abs(g[k]) < 1e-10, (ph.name, g[k])
 
 
 def test_passive_hopper_conserves_energy():

@@ -36,6 +36,14 @@ AB_BASELINE = "46ce775"
 CALLGRIND_STEPS = 2000
 
 
+def hopper_inputs(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Apex states and controls around the {5, 1.3} cycle (the ROA of thesis 4.4.2)."""
+    rng = np.random.default_rng(seed)
+    X = np.c_[rng.uniform(4.0, 6.0, n), rng.uniform(1.0, 1.6, n)]
+    U = np.c_[rng.uniform(0.25, 0.42, n), rng.uniform(0, 1500, n), rng.uniform(0, 1500, n)]
+    return X, U
+
+
 def package_root() -> Path:
     """The folder of the ``stepmap`` package this process runs (the repository's root)."""
     import stepmap
@@ -211,8 +219,6 @@ def compare_revision(revision: str = AB_BASELINE, steps: int = 20_000, single: i
     >>> c = compare_revision("46ce775", steps=2000, single=200, rounds=1)   # doctest: +SKIP
     >>> c.figures()["ab_hopper_batched_ratio"]                              # doctest: +SKIP
     """
-    from .bench import hopper_inputs
-
     checkout = describe_checkout()
     with tempfile.TemporaryDirectory(prefix="stepmap-ab-") as tmp:
         tmp = Path(tmp)

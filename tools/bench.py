@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..status import Status
+from .ab import hopper_inputs
 
 #: name -> benchmark function (quick: bool) -> dict of figures, in registration order
 REGISTRY: dict[str, Callable[[bool], dict]] = {}
@@ -41,14 +42,6 @@ def _rate(fn, n: int) -> float:
     t0 = time.perf_counter()
     fn()
     return n / (time.perf_counter() - t0)
-
-
-def hopper_inputs(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Apex states and controls around the {5, 1.3} cycle (the ROA of thesis 4.4.2)."""
-    rng = np.random.default_rng(seed)
-    X = np.c_[rng.uniform(4.0, 6.0, n), rng.uniform(1.0, 1.6, n)]
-    U = np.c_[rng.uniform(0.25, 0.42, n), rng.uniform(0, 1500, n), rng.uniform(0, 1500, n)]
-    return X, U
 
 
 @benchmark("hopper")
