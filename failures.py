@@ -25,6 +25,7 @@ class Failure(IntEnum):
     SOLVER_FAILED = 10         #: an optimisation or root-finding solve did not converge
     OUTSIDE_SECTION = 11       #: the start state is outside the section bounds the model declares
     GUARD_STARTS_NEGATIVE = 12  #: a phase timed out whose terminal guard started negative (and enabled)
+    ZERO_DURATION = 13         #: a numeric phase would end where it starts (its terminal guard at zero, not rising)
 
 
 FAILURE_NAMES = tuple(f.name for f in Failure)

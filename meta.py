@@ -311,7 +311,8 @@ class DeclaredPhase(MetaSection):
     no later phase overwrites), the failures checked at its end and, for a numeric phase, its
     events, path failures and tracked outputs and its integration grid (``max_duration`` in units
     of its time scale, ``steps_per_scale`` steps per unit; ``timeout_failure`` when no terminal
-    event is reached)."""
+    event is reached; ``instant``: the phase may end where it starts, else that is the failure
+    ``ZERO_DURATION``)."""
 
     name: str
     kind: str
@@ -326,6 +327,7 @@ class DeclaredPhase(MetaSection):
     max_duration: float | None = None
     steps_per_scale: int | None = None
     timeout_failure: str | None = None
+    instant: bool = False
 
     @property
     def is_numeric(self) -> bool:
@@ -348,7 +350,7 @@ class DeclaredPhase(MetaSection):
                 bad.append(f"numeric phase {self.name} needs max_duration, steps_per_scale and timeout_failure")
             if sum(e.terminal for e in self.events) != 1:
                 bad.append(f"numeric phase {self.name} needs exactly one terminal event")
-        elif self.events or self.path_failures or self.path_outputs or grid != (None, None, None):
+        elif self.events or self.path_failures or self.path_outputs or grid != (None, None, None) or self.instant:
             bad.append(f"closed-form phase {self.name} has events, path checks or a grid")
         bad += _duplicates(f"events of phase {self.name}", self.event_names)
         outside = [i for i in self.final_states if not 0 <= i < len(self.states)]

@@ -6,7 +6,7 @@ Spring-mass hopper with an axial leg actuator (thesis ch. 4-6, eqs 4.10-4.12, 5.
 
 import casadi as ca
 
-FORMULATION_HASH = '03872007caea957c90f981563aa81ccc2bd423079b3a3b4b272a6ea462b65dbc'
+FORMULATION_HASH = '010c369bd07402fd01364d1a87c31e04baed855a86c4876e3bbc4332bed55815'
 
 META = {'constants': [],
  'controls': [{'bounds': [-1.5, 1.5],
@@ -37,7 +37,7 @@ META = {'constants': [],
              'springs': [['foot', 'body']]},
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': '03872007caea957c90f981563aa81ccc2bd423079b3a3b4b272a6ea462b65dbc',
+ 'formulation_hash': '010c369bd07402fd01364d1a87c31e04baed855a86c4876e3bbc4332bed55815',
  'name': 'hopper',
  'options': {'switch': 'ydot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (J)', 'name': 'E_k'},
@@ -111,6 +111,7 @@ META = {'constants': [],
                          'once': True,
                          'terminal': True}],
              'final_states': [4, 5, 6],
+             'instant': True,
              'kind': 'numeric',
              'max_duration': 12.0,
              'name': 'stance',

@@ -6,7 +6,7 @@ Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.
 
 import casadi as ca
 
-FORMULATION_HASH = '6ab1cce5bf65207c07be81ee0657ace443caa666f7479a3b7b54b578a1140a5e'
+FORMULATION_HASH = 'eba617116c65bcbf7dc527697ee70a213f34eebb2c996bd5c0ec72b98e041e65'
 
 META = {'constants': [],
  'controls': [{'bounds': [-1.5, 1.5],
@@ -33,7 +33,7 @@ META = {'constants': [],
              'springs': [['foot', 'body']]},
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': '6ab1cce5bf65207c07be81ee0657ace443caa666f7479a3b7b54b578a1140a5e',
+ 'formulation_hash': 'eba617116c65bcbf7dc527697ee70a213f34eebb2c996bd5c0ec72b98e041e65',
  'name': 'hopper_nondim',
  'options': {'switch': 'ydot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (m g l0)', 'name': 'E_k'},
@@ -90,6 +90,7 @@ META = {'constants': [],
                          'once': True,
                          'terminal': True}],
              'final_states': [0, 1, 2, 3, 4, 5, 6],
+             'instant': True,
              'kind': 'numeric',
              'max_duration': 12.0,
              'name': 'stance',

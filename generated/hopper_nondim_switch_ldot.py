@@ -6,7 +6,7 @@ Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.
 
 import casadi as ca
 
-FORMULATION_HASH = 'ccf9210ab21474e880b408992dbc35b0e3de9a962ace1e84dcb26f95c9e165a5'
+FORMULATION_HASH = '78168b7b878d6ee945b32e39cc3e61c0146808b1e52a345400a4a9c5ad77e277'
 
 META = {'constants': [],
  'controls': [{'bounds': [-1.5, 1.5],
@@ -33,7 +33,7 @@ META = {'constants': [],
              'springs': [['foot', 'body']]},
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': 'ccf9210ab21474e880b408992dbc35b0e3de9a962ace1e84dcb26f95c9e165a5',
+ 'formulation_hash': '78168b7b878d6ee945b32e39cc3e61c0146808b1e52a345400a4a9c5ad77e277',
  'name': 'hopper_nondim',
  'options': {'switch': 'ldot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (m g l0)', 'name': 'E_k'},
@@ -84,6 +84,7 @@ META = {'constants': [],
                          'once': True,
                          'terminal': True}],
              'final_states': [0, 1, 2, 3, 4, 5, 6],
+             'instant': True,
              'kind': 'numeric',
              'max_duration': 12.0,
              'name': 'stance',

@@ -6,7 +6,7 @@ Spring-mass hopper with an axial leg actuator (thesis ch. 4-6, eqs 4.10-4.12, 5.
 
 import casadi as ca
 
-FORMULATION_HASH = 'a66ffc70360eb35719373adfaf7a5cd0a467a6fd017234f8daa68783a632b602'
+FORMULATION_HASH = '492efc91efb40e8ff76faad9542468e35c59ab102c6c63f36859c65cbe2fd59b'
 
 META = {'constants': [],
  'controls': [{'bounds': [-1.5, 1.5],
@@ -37,7 +37,7 @@ META = {'constants': [],
              'springs': [['foot', 'body']]},
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': 'a66ffc70360eb35719373adfaf7a5cd0a467a6fd017234f8daa68783a632b602',
+ 'formulation_hash': '492efc91efb40e8ff76faad9542468e35c59ab102c6c63f36859c65cbe2fd59b',
  'name': 'hopper',
  'options': {'switch': 'ldot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (J)', 'name': 'E_k'},
@@ -105,6 +105,7 @@ META = {'constants': [],
                          'once': True,
                          'terminal': True}],
              'final_states': [4, 5, 6],
+             'instant': True,
              'kind': 'numeric',
              'max_duration': 12.0,
              'name': 'stance',

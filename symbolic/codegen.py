@@ -225,7 +225,7 @@ def metadata(model: Model) -> ModelMeta:
                 path_failures=tuple(f.code for f in ph.path_failures),
                 path_outputs=tuple(DeclaredPathOutput(str(s), k) for s, k, _ in ph.path_outputs),
                 max_duration=float(ph.max_duration), steps_per_scale=int(ph.steps_per_scale),
-                timeout_failure=ph.timeout_failure)
+                timeout_failure=ph.timeout_failure, instant=ph.instant)
         phases.append(DeclaredPhase(**common))
     d = dict(model.defaults)
     defaults = DeclaredDefaults(control_ranges={k: tuple(v) for k, v in d.get("control_ranges", ())},

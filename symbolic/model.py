@@ -104,6 +104,7 @@ class Phase:
     max_duration: float | None = None
     steps_per_scale: int | None = None
     timeout_failure: str = "EVENT_NOT_FOUND"
+    instant: bool = False
     # closed-form phases
     duration: sp.Expr | None = None
     end_state: tuple[sp.Expr, ...] = ()
@@ -205,6 +206,8 @@ def canonical_text(model: Model) -> str:
     f(model.entry_failures)
     for ph in model.phases:
         parts.append(repr((ph.name, ph.kind, ph.doc, ph.max_duration, ph.steps_per_scale, ph.timeout_failure)))
+        if ph.instant:              # only then: the formulations of every other model stay as they were
+            parts.append("instant")
         parts += [sp.srepr(s) for s in ph.states]
         parts += [sp.srepr(e) for e in ph.flow]
         parts += [sp.srepr(s) + "=" + sp.srepr(e) for s, e in ph.quadratures]
@@ -247,6 +250,7 @@ class PhaseBuilder:
     end_state: dict[sp.Symbol, sp.Expr] = field(default_factory=dict)
     transition: dict[sp.Symbol, sp.Expr] | None = None
     transition_failures: list[Failure] = field(default_factory=list)
+    instant: bool = False
 
     @property
     def T(self) -> sp.Symbol:
@@ -537,8 +541,25 @@ class ModelBuilder:
             self._problems.append(f"failure {code} at={at!r}; the model checks failures at 'entry' or 'exit' "
                                   "(a phase's at 'path' or 'end')")
 
-    def numeric_phase(self, name: str, states: Iterable[sp.Symbol], doc: str = "") -> PhaseBuilder:
-        ph = PhaseBuilder(self, name, "numeric", tuple(states), doc)
+    def numeric_phase(self, name: str, states: Iterable[sp.Symbol], doc: str = "", *,
+                      instant: bool = False) -> PhaseBuilder:
+        """A phase integrated numerically (its flow, events and ``grid`` follow).
+
+        Parameters
+        ----------
+        name : str
+            The phase's name.
+        states : iterable of sympy.Symbol
+            Its states.
+        doc : str
+            What the phase is.
+        instant : bool
+            The phase may end where it starts: a terminal guard at zero and not rising at the
+            phase's start fires at once (e.g. a knee that may stay locked through a step).  By
+            default such a start fails the step with ``ZERO_DURATION``: a guard fires where it goes
+            from positive to zero, and a phase that ends at once usually means a sign is wrong.
+        """
+        ph = PhaseBuilder(self, name, "numeric", tuple(states), doc, instant=instant)
         self._phases.append(ph)
         return ph
 
@@ -581,7 +602,7 @@ class ModelBuilder:
                 events=tuple(ph.events), path_failures=tuple(ph.path_failures),
                 path_outputs=tuple(ph.path_outputs), time_scale=ph.time_scale,
                 max_duration=ph.max_duration, steps_per_scale=ph.steps_per_scale,
-                timeout_failure=ph.timeout_failure, duration=ph.duration, end_state=end,
+                timeout_failure=ph.timeout_failure, instant=ph.instant, duration=ph.duration, end_state=end,
                 transition=self._ordered_transition(ph, len(phases), problems),
                 transition_failures=tuple(ph.transition_failures)))
         model = Model(

@@ -64,3 +64,24 @@ def test_the_step_map_agrees_with_46ce775_on_the_bench_inputs():
     assert figures["ab_hopper_batched_ratio"] > 0 and np.isfinite(figures["ab_hopper_single_ratio"])
     if c.instructions is not None:
         assert min(c.instructions) > 1000             # a step is thousands of instructions, not none
+
+
+#: the control ranges the nondimensional hoppers are also compared in (the ch. 7 grid's, where
+#: most steps succeed; their declared theta range (-1.5, 1.5) mostly fails)
+CH7_RANGES = {"theta": (0.0, 0.5), "Pb": (0.0, 10.0), "Pt": (0.0, 10.0)}
+
+
+@pytest.mark.slow
+@needs_git
+@pytest.mark.parametrize("name,ranges", [(n, None) for n in ab.built_in_models()]
+                         + [("hopper_nondim", CH7_RANGES), ("hopper_nondim_switch_ldot", CH7_RANGES)])
+def test_every_built_in_model_steps_as_before_armed_guards(name, ranges):
+    """The step map with armed guards, zero-duration phases and rises from zero located inside a
+    step (integrate/7) against the one before it (ab.ENGINE_BASELINE), both from their own files
+    in CasADi's virtual machine, on the same 150 steps around each built-in model's declared guess
+    with controls in its declared ranges: every failure code the same, and every next state,
+    output and duration to 1e-12 (relative to max(1, |value|))."""
+    a = ab.compare_results(ab.ENGINE_BASELINE, name, steps=150, ranges=ranges)
+    assert a.failure_disagreements == 0
+    assert a.successes > 0
+    assert a.max_difference <= 1e-12

@@ -32,6 +32,9 @@ from ..errors import InputError
 
 #: the revision the issue measured the regression against (62-67k hopper steps/s batched)
 AB_BASELINE = "46ce775"
+#: the step map before guards were armed (integrate/7, issue 25 items 1 and 5): the numbers every
+#: built-in model keeps (:func:`compare_results`)
+ENGINE_BASELINE = "6f6313c"
 #: single steps each side makes under callgrind (only the compiled function's instructions count)
 CALLGRIND_STEPS = 2000
 
@@ -102,13 +105,14 @@ def checkout_tree(folder: Path) -> Path:
 
 
 class Worker:
-    """A running :mod:`~stepmap.tools.ab_worker` for the package in ``folder``/stepmap."""
+    """A running :mod:`~stepmap.tools.ab_worker` for the package in ``folder``/stepmap (with
+    ``environment`` added to this process's)."""
 
-    def __init__(self, label: str, folder: Path):
+    def __init__(self, label: str, folder: Path, environment: dict | None = None):
         self.label, self.folder = label, folder
         self.script = folder / "ab_worker.py"
         shutil.copy(Path(__file__).with_name("ab_worker.py"), self.script)
-        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"} | dict(environment or {})
         self.process = subprocess.Popen([sys.executable, str(self.script)], cwd=folder, env=env, text=True,
                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE)
 
@@ -279,3 +283,93 @@ def compare_baseline(figures: dict, path: Path) -> dict:
         out[f"baseline_{k}"] = saved[k]
         out[f"{k}_over_baseline"] = figures[k] / saved[k]
     return out
+
+
+def built_in_models() -> dict[str, tuple[str, dict]]:
+    """Every built-in model variant: generated module name -> (model name, options), from
+    ``generated/MANIFEST.json``."""
+    manifest = json.loads((package_root() / "generated" / "MANIFEST.json").read_text())
+    return {name: (entry["model"], dict(entry["options"])) for name, entry in manifest["models"].items()}
+
+
+def model_inputs(model, n: int, seed: int = 0, spread: float = 0.05,
+                 ranges: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` section states around the model's declared guess (each coordinate moved by up to
+    ``spread`` of its size, at least ``spread``) and controls uniform in its declared control
+    ranges, or in ``ranges`` (control name -> (low, high)) where given (the default value where
+    a range is unbounded)."""
+    rng = np.random.default_rng(seed)
+    guess = model.state_guess
+    X = guess + spread * np.maximum(np.abs(guess), 1.0) * rng.uniform(-1, 1, (n, model.nx))
+    U = np.repeat(model.control_vector()[None, :], n, axis=0)
+    for j, name in enumerate(model.control_names):
+        lo, hi = dict(model.defaults.control_ranges, **(ranges or {})).get(name, (-np.inf, np.inf))
+        if np.isfinite(lo) and np.isfinite(hi):
+            U[:, j] = rng.uniform(lo, hi, n)
+    return X, U
+
+
+@dataclass(frozen=True)
+class Agreement:
+    """This checkout's step map beside a revision's on the same steps of one model."""
+
+    revision: str
+    model: str
+    steps: int
+    successes: int                        # steps both succeed in
+    failure_disagreements: int            # steps whose failure codes differ
+    max_difference: float                 # next states, outputs and durations, relative to max(1, |value|)
+
+
+def compare_results(revision: str, name: str, steps: int = 60, seed: int = 0, ranges: dict | None = None) -> Agreement:
+    """Step the built-in model variant ``name`` (a generated module, :func:`built_in_models`)
+    with this checkout's package and with ``revision``'s, on the same :func:`model_inputs`, both
+    in CasADi's virtual machine (``STEPMAP_JIT=0``: nothing compiles), and compare the results.
+
+    Parameters
+    ----------
+    revision : str
+        A git revision of this checkout.
+    name : str
+        The generated module's name, e.g. ``hopper_switch_ldot``.
+    steps : int
+        Steps compared.
+    seed : int
+        Of the inputs.
+    ranges : dict, optional
+        Control ranges instead of the declared ones (:func:`model_inputs`).
+
+    Returns
+    -------
+    Agreement
+
+    Examples
+    --------
+    >>> a = compare_results(ENGINE_BASELINE, "simplest_walker", steps=20)   # doctest: +SKIP
+    >>> a.failure_disagreements, a.max_difference <= 1e-12                 # doctest: +SKIP
+    (0, True)
+    """
+    from ..models import load_model
+
+    model_name, options = built_in_models()[name]
+    model = load_model(model_name, **options)
+    X, U = model_inputs(model, steps, seed, ranges=ranges)
+    with tempfile.TemporaryDirectory(prefix="stepmap-ab-") as tmp:
+        tmp = Path(tmp)
+        np.savez(tmp / "inputs.npz", X=X, U=U)
+        workers = [Worker("this checkout", checkout_tree(tmp / "here"), {"STEPMAP_JIT": "0"}),
+                   Worker(revision, revision_tree(revision, tmp / "revision"), {"STEPMAP_JIT": "0"})]
+        try:
+            for i, w in enumerate(workers):
+                w.ask(op="setup", model=model_name, options=options, inputs=str(tmp / "inputs.npz"), warm=0)
+                w.ask(op="results", out=str(tmp / f"results{i}.npz"))
+        finally:
+            for w in workers:
+                w.close()
+        a, b = (dict(np.load(tmp / f"results{i}.npz")) for i in range(2))
+    both = (a["failure"] == 0) & (b["failure"] == 0)
+    diffs = [np.where(a[k][both] == b[k][both], 0.0,
+                      np.abs(a[k][both] - b[k][both]) / np.maximum(1.0, np.abs(b[k][both])))
+             for k in ("next_state", "outputs", "durations")]
+    largest = max((float(d.max()) for d in diffs if d.size), default=0.0)
+    return Agreement(revision, name, steps, int(both.sum()), int(np.sum(a["failure"] != b["failure"])), largest)

@@ -9,10 +9,12 @@ revision's tree because that revision need not have this file.
 Protocol: one JSON object per line on stdin, one JSON reply per line on stdout (everything the
 package prints goes to stderr).  Commands (``op``):
 
-* ``setup`` (``model``, ``inputs``: an .npz with X and U): load and compile the step map, warm it up;
+* ``setup`` (``model``, ``inputs``: an .npz with X and U; optional ``options``: the built-in model's
+  options, ``warm``: rows of the warm-up batch, default 300): load and compile the step map, warm it up;
 * ``batch``: seconds for one ``F.batch(X, U)``;
 * ``single`` (``n``): seconds for ``F(X[i], U[i])``, i < n;
-* ``results`` (``out``): save the batch's next states and failure codes to the .npz ``out``;
+* ``results`` (``out``): save the batch's next states, failure codes, outputs and phase durations
+  to the .npz ``out``;
 * ``library`` (``out``): the compiled library of the single step and its function's name; writes
   the rows (x, u, p) of the inputs as doubles to ``out`` for :file:`ab_driver.c` (the run that
   callgrind counts, :func:`stepmap.tools.ab.instructions_per_step`).
@@ -46,9 +48,11 @@ def serve(replies) -> None:
             data = np.load(cmd["inputs"])
             X, U = data["X"], data["U"]
             t0 = time.perf_counter()
-            F = step_map(cmd["model"])
-            F.batch(X[:300], U[:300])
-            F(X[0], U[0])
+            F = step_map(cmd["model"], **cmd.get("options", {}))
+            warm = int(cmd.get("warm", 300))
+            if warm:
+                F.batch(X[:warm], U[:warm])
+                F(X[0], U[0])
             reply = {"package": stepmap.__file__, "seconds": time.perf_counter() - t0}
         elif op == "batch":
             t0 = time.perf_counter()
@@ -67,7 +71,8 @@ def serve(replies) -> None:
             reply = {"path": F._fast["single"]._lib._name, "function": F.function.name()}
         elif op == "results":
             b = F.batch(X, U)
-            np.savez(cmd["out"], next_state=b.next_state, failure=b.failure)
+            np.savez(cmd["out"], next_state=b.next_state, failure=b.failure, outputs=b.outputs,
+                     durations=b.durations)
             reply = {}
         else:
             reply = {"error": f"unknown op {op!r}"}

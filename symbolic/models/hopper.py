@@ -51,7 +51,10 @@ def build(switch: str = "ydot") -> Model:
     fall = flight.fall(b, fly, (xdot_k, y_k), l0 * sp.cos(theta), g)
     fall.then({x: x, xdot: xdot, y: y, ydot: ydot, xc: x + l0 * sp.sin(theta), sw: 0, t_sw: 0})
 
-    st = b.numeric_phase("stance", fly + (xc, sw, t_sw), "touchdown to take-off; sw = 0 compression, 1 restitution")
+    # instant: a leg that lengthens from touchdown on (foot behind the body) takes off at once, and
+    # the step fails by rule (3), ydot < 0 at take-off, as 7.4.1 counts it (the scipy reference agrees)
+    st = b.numeric_phase("stance", fly + (xc, sw, t_sw), "touchdown to take-off; sw = 0 compression, 1 restitution",
+                         instant=True)
     leg = sp.sqrt((x - xc)**2 + y**2)
     ldot = ((x - xc) * xdot + y * ydot) / leg
     P = Pb * (1 - sw) + Pt * sw

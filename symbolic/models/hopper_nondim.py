@@ -46,7 +46,10 @@ def build(switch: str = "ydot") -> Model:
     fall.then({leg: 1, psi: -theta, l_dot: X * xdot + Y * ydot, psi_dot: Y * xdot - X * ydot,
                xc: x + sp.sin(theta), sw: 0, t_sw: 0})
 
-    st = b.numeric_phase("stance", (leg, psi, l_dot, psi_dot, xc, sw, t_sw), "touchdown to take-off, polar")
+    # instant: a leg that lengthens from touchdown on (foot behind the body) takes off at once, and
+    # the step fails by rule (3), ydot < 0 at take-off, as 7.4.1 counts it (the scipy reference agrees)
+    st = b.numeric_phase("stance", (leg, psi, l_dot, psi_dot, xc, sw, t_sw), "touchdown to take-off, polar",
+                         instant=True)
     P = Pb * (1 - sw) + Pt * sw
     F = beta * (1 - leg) + P
     st.set_flow({leg: l_dot, psi: psi_dot, l_dot: leg * psi_dot**2 - sp.cos(psi) + F,
