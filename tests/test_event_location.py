@@ -206,7 +206,7 @@ def test_a_strike_that_dips_briefly_ahead_of_the_stance_foot_is_caught(depth):
 
 # -- kernels inlined as SX or called as MX functions ----------------------------------------------
 def test_inlined_kernels_give_the_same_step_and_derivatives(monkeypatch):
-    """The hopper's stance kernels are inlined (PhaseIntegrator.inline, its straight-line C is the
+    """The hopper's stance kernels are inlined (integrate.inline, its straight-line C is the
     exact-map planner's inner loop); the same step with them called as MX functions (the walkers'
     form) agrees to round-off in values and in its AD Jacobian, at grid points of 7.4.2.1 that
     land, take off with the l' = 0 kink in the last RK step, and fail."""

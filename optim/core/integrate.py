@@ -24,6 +24,14 @@ Henon step) and no other guard has gone below zero on the way; otherwise that ev
 for this step and the crossings are probed again.  A guard within ``EVENT_TOL`` of zero has not
 fired yet, so an event that coincides with the one just located is still found.
 
+A guard fires where it goes from positive to zero: it is *armed* once it has been above
+``EVENT_TOL`` in its phase (at a state, or at the peak of its interpolant where a step was cut),
+and only an armed guard's crossing counts.  A guard at zero where its phase starts that rises and
+falls back within one step (a stance shorter than a step) has that step cut at its peak; a
+terminal guard at zero and not rising where its phase starts would end the phase at once: that is
+``Failure.ZERO_DURATION`` unless the phase is declared ``instant`` (docs/design-notes.md, "Guards
+at zero").
+
 The graph is built for small derivative code: each iteration's kernels (probe, crossing
 selection, Henon landing) are MX functions whose RK steps call one RK-step function per phase
 (its stages call the model's flow function), the Hermite root, peak and dip are one SX function
@@ -32,7 +40,7 @@ each (:func:`hermite_kernel`), and each kernel's derivative takes one direction 
 not once per stage of every RK step copy.  A phase whose kernels are small even with their RK steps,
 flow and event functions inlined (the hopper's stance, :data:`INLINE_MAX_INSTRUCTIONS`) has them as
 SX functions instead: straight-line C without a call per stage, its Jacobian and adjoint about
-twice as fast (:meth:`PhaseIntegrator.inline`).
+twice as fast (:func:`inline`).
 
 Path failure conditions are checked at every grid and event state (as the thesis checks "at each
 integration step"); path outputs (maxima/minima) are tracked there too, at an event both before
@@ -66,7 +74,7 @@ ENABLE_TOL = 1e-9
 #: step Jacobian's three to six directions call them once each), so that each kernel's derivative
 #: C holds one copy of the kernel's tangent code, not one per direction
 KERNEL_OPTIONS = {"max_num_dir": 1}
-#: a phase's kernels are inlined as SX (:meth:`PhaseIntegrator.inline`) when, so expanded, they
+#: a phase's kernels are inlined as SX (:func:`inline`) when, so expanded, they
 #: hold at most this many SX instructions together.  The hopper's stance (6.8k nondimensional,
 #: 7.4k dimensional) is inlined: its step Jacobian then took 0.24 ms instead of 0.56 ms and its
 #: adjoint 0.13 ms instead of 0.25 ms, for 0.66 MB of Jacobian C instead of 0.49 MB.  The walkers'
