@@ -668,7 +668,7 @@ class PhaseIntegrator:
         at_once = ca.logic_and(ca.logic_and(ca.fabs(g[k]) <= EVENT_TOL, gd[k] <= 0), en[k] > ENABLE_TOL)
         armed0 = ca.DM.zeros(L.n_events)
         if self.phase.instant:
-            armed0 = ca.vertcat(armed0[:k], at_once, armed0[k + 1:])
+            armed0 = ca.vertcat(*[at_once if i == k else ca.MX(0) for i in range(L.n_events)])
         else:
             failed = ca.if_else(failed > 0, failed, ca.if_else(at_once, int(Failure.ZERO_DURATION), 0))
         carry0 = Carry(w0, failed > 0, failed, ca.DM.zeros(L.n_events), ca.DM.zeros(L.n_events), armed0,
