@@ -116,15 +116,15 @@ def table_ball():
     return stepmap.load_model(b.freeze())
 
 
-@pytest.mark.parametrize("v", [1.0, 0.1, 0.03, 1e-3])
+@pytest.mark.parametrize("v", [1.0, 0.1, 0.03, 1e-3, 1e-5])
 def test_a_flight_shorter_than_one_step_is_located(v):
-    """Flight time 2 v / g and the bounce e v, from 8 steps (v = 1) to 8e-3 of a step (v = 1e-3);
+    """Flight time 2 v / g and the bounce e v, from 8 steps (v = 1) to 8e-5 of a step (v = 1e-5);
     the guard that starts at zero and falls never fires (before: at t = 0)."""
     B = so.step_map(table_ball())
     r = B([v], [])
     assert r.ok, r.failure
-    assert r.outputs["flight_time"] == pytest.approx(2 * v / 9.81, rel=1e-9, abs=1e-14)
-    assert r.next_state["v"] == pytest.approx(E_BALL * v, rel=1e-9)
+    assert r.outputs["flight_time"] == pytest.approx(2 * v / 9.81, rel=1e-12)
+    assert r.next_state["v"] == pytest.approx(E_BALL * v, rel=1e-12)
     assert r.grazes == {"flight": 0}
     assert r.outputs["below_count"] == 0
 

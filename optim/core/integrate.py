@@ -157,10 +157,14 @@ def _hermite(s, g0, d0, g1, d1):
     return value, slope
 
 
-def hermite_root(g0, d0, g1, d1, iterations: int = 12):
+def hermite_root(g0, d0, g1, d1, iterations: int = 20):
     """A root in [0, 1] of the cubic with values g0, g1 and slopes d0, d1 (per unit step) at
     0 and 1: safeguarded Newton (rtsafe, Numerical Recipes 9.4) from the secant root, bisecting
-    the sign-change bracket when Newton would leave it or is slow; 0 if g0, g1 have one sign."""
+    the sign-change bracket when Newton would leave it or is slow; 0 if g0, g1 have one sign.
+    Twenty iterations: a root near an end where the guard is flat (a ball landing 1e-5 of a step
+    after its apex, where the step was cut) is approached by halving until Newton takes over;
+    twelve left it 0.4 % off.  A converged root stays put, so the extra iterations change nothing
+    where twelve sufficed."""
     S = type(g0)
     lo, hi = S(0), S(1)
     s = g0 / (g0 - g1)
