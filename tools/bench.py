@@ -14,7 +14,9 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from ..errors import InputError
 from ..status import Status
+from .ab import hopper_inputs
 
 #: name -> benchmark function (quick: bool) -> dict of figures, in registration order
 REGISTRY: dict[str, Callable[[bool], dict]] = {}
@@ -40,14 +42,6 @@ def _rate(fn, n: int) -> float:
     t0 = time.perf_counter()
     fn()
     return n / (time.perf_counter() - t0)
-
-
-def hopper_inputs(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Apex states and controls around the {5, 1.3} cycle (the ROA of thesis 4.4.2)."""
-    rng = np.random.default_rng(seed)
-    X = np.c_[rng.uniform(4.0, 6.0, n), rng.uniform(1.0, 1.6, n)]
-    U = np.c_[rng.uniform(0.25, 0.42, n), rng.uniform(0, 1500, n), rng.uniform(0, 1500, n)]
-    return X, U
 
 
 @benchmark("hopper")
@@ -115,6 +109,46 @@ def bench_fixed_point(quick: bool) -> dict:
     ms, ref = statistics.median(times), statistics.median(ref_times)
     return {"hopper_fixed_point_ms": ms, "hopper_fixed_point_ms_max": max(times),
             "scipy_hopper_fixed_point_ms": ref, "hopper_fixed_point_speedup": ref / ms}
+
+
+#: the start-up commands (each a fresh process, warm: run once before it is timed), by figure name
+STARTUP_COMMANDS = {
+    "startup_python_s": ["-c", "pass"],
+    "startup_import_s": ["-c", "import stepmap.optim"],
+    "startup_step_map_s": ["-c", "import stepmap.optim as so; F = so.step_map('hopper'); "
+                                 "F({'xdot': 5.0, 'y': 1.3}, {'theta': 0.3465, 'Pb': 0.0, 'Pt': 0.0})"],
+    "startup_cli_step_s": ["-m", "stepmap.tools.cli", "step", "hopper", "--state", "xdot=5", "y=1.3",
+                           "--control", "theta=0.3465"],
+    "startup_cli_limit_cycle_s": ["-m", "stepmap.tools.cli", "limit-cycle", "hopper", "--state", "xdot=5", "y=1.3"],
+}
+
+
+@benchmark("startup")
+def bench_startup(quick: bool) -> dict:
+    """Seconds from a fresh Python process to its answer, warm (the compile cache filled by a run
+    before): the interpreter alone, ``import stepmap.optim``, that plus ``step_map("hopper")`` and
+    one step (goal 0.15 s), and the ``stepmap step`` / ``stepmap limit-cycle`` commands on the
+    hopper (goal 0.3 s); best of 3 (5 without ``quick``).  The processes keep their bytecode (in
+    a temporary ``PYTHONPYCACHEPREFIX``, whatever ``PYTHONDONTWRITEBYTECODE`` says), as an
+    installed package has it."""
+    import os
+    import subprocess
+    import sys
+
+    out = {}
+    with tempfile.TemporaryDirectory() as pycache:
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        env["PYTHONPYCACHEPREFIX"] = pycache
+        for name, args in STARTUP_COMMANDS.items():
+            command = [sys.executable, *args]
+            subprocess.run(command, check=True, capture_output=True, env=env)      # warm: compile, bytecode
+            times = []
+            for _ in range(3 if quick else 5):
+                t0 = time.perf_counter()
+                subprocess.run(command, check=True, capture_output=True, env=env)
+                times.append(time.perf_counter() - t0)
+            out[name] = min(times)
+    return out
 
 
 def bench_codegen() -> dict:
@@ -204,10 +238,13 @@ def first_oclf(case: PipelineCase, F, x_star, u):
 
 
 def _pipeline_times(case: PipelineCase) -> dict:
-    """Seconds to freeze (SymPy), generate (the CasADi module, printed and imported), compile the
-    step and its Jacobian, and to solve the first OCLF step (its NLP compiled), all into an empty
-    cache (nothing generated or compiled earlier is reused); milliseconds for a warm step and a
-    warm fixed point from the guess."""
+    """First use of a model, into an empty cache (nothing generated or compiled earlier is
+    reused): seconds to freeze (SymPy), generate (the CasADi module, printed and imported), make
+    the first step and the first Jacobian (their libraries compiling in the background,
+    ``STEPMAP_COMPILE``), the first fixed point from the declaration on (``first_fixed_point_s``:
+    all of the above and the Newton iteration), the first OCLF solve (its NLP built and compiling
+    in the background) and until every library is compiled (``compiled_s``, from the start);
+    then, compiled, milliseconds for a warm step and a warm fixed point from the guess."""
     import os
 
     from ..models import load_model
@@ -231,9 +268,23 @@ def _pipeline_times(case: PipelineCase) -> dict:
             F.jacobian(guess, u)
             t4 = time.perf_counter()
             lc = fixed_point(F, guess, u)
+            t5 = time.perf_counter()
             if not lc.ok:
                 raise RuntimeError(f"bench: no {model.name} cycle from {guess} ({lc.status}: {lc.message})")
             x_star = np.array(list(lc.state.values()))
+            out = {"freeze_s": t1 - t0, "codegen_s": t2 - t1, "first_step_s": t3 - t2, "first_jacobian_s": t4 - t3,
+                   "first_fixed_point_s": t5 - t0}
+            oc = None
+            if case.oclf is not None:
+                oc, x0 = first_oclf(case, F, x_star, u)
+                t = time.perf_counter()
+                sol = oc.solve(x0, warm=u)
+                out["first_oclf_s"] = time.perf_counter() - t
+                out["first_oclf_status"] = Status(sol.status).value
+            F.wait_for_compilation()
+            if oc is not None:
+                oc.wait_for_compilation()
+            out["compiled_s"] = time.perf_counter() - t0
             step = []
             for _ in range(5):
                 t = time.perf_counter()
@@ -245,16 +296,8 @@ def _pipeline_times(case: PipelineCase) -> dict:
                 t = time.perf_counter()
                 fixed_point(F, guess, u)
                 warm.append(1e3 * (time.perf_counter() - t))
-            out = {"freeze_s": t1 - t0, "codegen_s": t2 - t1, "step_compile_s": t3 - t2,
-                   "jacobian_compile_s": t4 - t3, "step_ms": statistics.median(step),
-                   "fixed_point_ms": statistics.median(warm), "step_native": bool(F._fast["native"]),
-                   "jacobian_native": F.jacobian_compiled}
-            if case.oclf is not None:
-                oc, x0 = first_oclf(case, F, x_star, u)
-                t = time.perf_counter()
-                sol = oc.solve(x0, warm=u)
-                out["first_oclf_s"] = time.perf_counter() - t
-                out["first_oclf_status"] = Status(sol.status).value
+            out.update({"step_ms": statistics.median(step), "fixed_point_ms": statistics.median(warm),
+                        "step_native": bool(F._fast["native"]), "jacobian_native": F.jacobian_compiled})
         finally:
             if old is None:
                 os.environ.pop("STEPMAP_CACHE", None)
@@ -265,8 +308,10 @@ def _pipeline_times(case: PipelineCase) -> dict:
 
 @benchmark("user-model")
 def bench_user_model(quick: bool) -> dict:
-    """Users' models from files (the compass gait with push-off, examples/models/compass_push_off.py,
-    and McGeer's kneed walker, examples/models/kneed_walker.py) through the whole pipeline, beside
+    """Users' models from files (the rimless wheel, examples/models/rimless_wheel.py, the compass
+    gait with push-off, examples/models/compass_push_off.py, and McGeer's kneed walker,
+    examples/models/kneed_walker.py) through the whole pipeline, first use (goal: a first fixed
+    point and a first OCLF solve within 3 s each, compilation included), beside
     the built-in compass gait (:func:`compass_gait_baseline`) measured the same way in this run;
     ratios are model / compass gait (the first OCLF solve's only where both are solved; each
     ``first_oclf_status`` is recorded beside its ``first_oclf_s``)."""
@@ -279,7 +324,8 @@ def bench_user_model(quick: bool) -> dict:
     def user(name):
         return lambda: declaration(parse_source(str(folder / f"{name}.py")))
 
-    cases = [PipelineCase("compass_push_off", user("compass_push_off"), controls={"tau": 0.0, "P": 2.0}, oclf={}),
+    cases = [PipelineCase("rimless_wheel", user("rimless_wheel"), oclf={}),
+             PipelineCase("compass_push_off", user("compass_push_off"), controls={"tau": 0.0, "P": 2.0}, oclf={}),
              PipelineCase("kneed_walker", user("kneed_walker"), [0.24, -1.1, -0.06])]
     ref = _pipeline_times(compass_gait_baseline())
     out = {f"compass_gait_{k}": v for k, v in ref.items()}
@@ -303,15 +349,51 @@ def compass_gait_baseline() -> PipelineCase:
                         oclf={"cost": "step_time"}, S_from_cycle=True)
 
 
-def run_benchmarks(quick: bool = False) -> dict:
+def run_benchmarks(quick: bool = False, only: Sequence[str] | None = None, ab: str | None = None,
+                   callgrind: bool = False) -> dict:
     """Every registered benchmark (the experiment modules register theirs when imported), then
-    the code generation time."""
+    the code generation time and the A/B comparison.
+
+    Parameters
+    ----------
+    quick : bool
+        Smaller sizes.
+    only : sequence of str, optional
+        Run only these benchmarks (registered names, ``"codegen"``, ``"ab"``).
+    ab : str, optional
+        A git revision to time this checkout's step map against in the same run, or a saved
+        ``stepmap bench --json`` file (:mod:`stepmap.tools.ab`); default
+        :data:`~stepmap.tools.ab.AB_BASELINE` where this package is a git checkout, ``"none"``: no A/B.
+    callgrind : bool
+        Count the A/B's instructions per step under callgrind too.
+
+    Returns
+    -------
+    dict
+        The figures by name.
+    """
+    from . import ab as abtest
     from .reproduce import load_targets
 
     load_targets()
+    names = [*REGISTRY, "codegen", "ab"]
+    wanted = names if not only else list(only)
+    unknown = [n for n in wanted if n not in names]
+    if unknown:
+        raise InputError(f"bench --only: unknown benchmark {', '.join(unknown)}; known: {', '.join(names)}")
     out: dict = {}
-    for b in REGISTRY.values():
-        out.update(b(quick))
-    out.update(bench_codegen())
+    for name, b in REGISTRY.items():
+        if name in wanted:
+            out.update(b(quick))
+    if "codegen" in wanted:
+        out.update(bench_codegen())
+    if "ab" in wanted and ab != "none":
+        if ab is not None and Path(ab).is_file():
+            out.update(abtest.compare_baseline(out, Path(ab)))
+        elif ab is None and not abtest.is_checkout():
+            out["ab"] = f"not measured: {abtest.package_root()} is not a git checkout"
+        else:
+            c = abtest.compare_revision(ab or abtest.AB_BASELINE, single=2_000 if quick else 5_000,
+                                        rounds=3, callgrind=callgrind)
+            out.update(c.figures())
     return out
-
