@@ -283,6 +283,32 @@ def test_a_library_without_the_expected_symbols_is_rebuilt(tmp_path):
     assert lib.read_bytes() == raw
 
 
+@pytest.mark.skipif(not HAS_CC, reason="needs a C compiler")
+def test_a_recipe_index_others_may_write_to_is_refused(tmp_path, monkeypatch):
+    """An index file names the library a warm process loads without building its functions: it
+    is written 0600, and one that group and others may write to (or another user's) is refused
+    before the library it names is looked at."""
+    import casadi as ca
+
+    from stepmap.files import UnsafeFileError
+    from stepmap.optim.core import compile as cc
+
+    monkeypatch.setenv("STEPMAP_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("STEPMAP_JIT", "1")
+    x = ca.SX.sym("x")
+
+    def build():
+        return [ca.Function("cube30", [x], [x ** 3])]
+
+    first = cc.native_by_recipe(build, ["cube30"], "recipe30", "the source of cube30")
+    assert float(first["cube30"](2.0)[0][0]) == 8.0
+    index = next((tmp_path / "cache").glob("recipe30_*.index"))
+    assert stat.S_IMODE(index.stat().st_mode) == 0o600
+    os.chmod(index, 0o666)
+    with pytest.raises(UnsafeFileError, match=f"{index}.*writable by group and others"):
+        cc.native_by_recipe(build, ["cube30"], "recipe30", "the source of cube30")
+
+
 # -- a data file never names code to import ------------------------------------------------------------
 @pytest.fixture
 def ball_policy(tmp_path, cache, ball):
@@ -293,7 +319,7 @@ def ball_policy(tmp_path, cache, ball):
     from stepmap.optim.control.tabulation import level_set_samples, tabulate
 
     model = stepmap.load_model(str(ball))
-    spec = OCLFProblem(model=model, S=(1.0,), alpha=0.5, energy_switch=False)
+    spec = OCLFProblem(model=model, S=(1.0,), alpha=0.5, control_switch=False)
     table = tabulate(spec, level_set_samples([(2.0,)], spec.S, levels=2, points=2, c_max=0.5), workers=1)
     policy = fit_policy(table, "linear")
     policy.save(tmp_path / "policy")

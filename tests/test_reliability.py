@@ -92,15 +92,15 @@ def test_a_damaged_roa_cache_entry_is_recomputed(tmp_path, caplog):
     from stepmap.optim.agility.roa import ROASettings
 
     st = ROASettings(levels=1, points=4, tol=0.5)
-    lib = CycleLibrary(roa=st, cache=tmp_path)
+    lib = CycleLibrary("hopper", roa=st, cache=tmp_path)
     first = lib.add((5.0, 1.3))
     lib.estimate_roas()
     entry = next(tmp_path.glob("roa_*.json"))
     entry.write_text(json.dumps({k: v for k, v in json.loads(entry.read_text()).items() if k != "bracket"}))
     with caplog.at_level(logging.WARNING):
-        again = CycleLibrary(roa=st, cache=tmp_path).add((5.0, 1.3))
+        again = CycleLibrary("hopper", roa=st, cache=tmp_path).add((5.0, 1.3))
     assert "roa_" in caplog.text and again.roa is None                 # named, and left to be recomputed
-    lib2 = CycleLibrary(roa=st, cache=tmp_path)
+    lib2 = CycleLibrary("hopper", roa=st, cache=tmp_path)
     lib2.add((5.0, 1.3))
     assert lib2.estimate_roas()[0].c == first.c
 
@@ -642,7 +642,7 @@ DUPLICATED = [
     ["step", "hopper", "--state", "xdot=5", "y=1.3", "xdot=4"],
     ["step", "hopper", "--state", "xdot=5", "y=1.3", "--param", "k=20000", "k=21000"],
     ["step", "hopper", "--state", "xdot=5", "y=1.3", "--control", "theta=0.3", " theta=0.35"],
-    ["step", "hopper", "--state", "xdot=5", "y=1.3", "--option", "switch=ldot", "switch=length"],
+    ["step", "hopper", "--state", "xdot=5", "y=1.3", "--option", "switch=length", "switch=ldot"],   # the last one valid
     ["oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "y=1.4", "--state", "xdot=4.2", "y=1.48"],
     ["oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48", "--range", "Pb=0,1",
      "Pb=0,2"],

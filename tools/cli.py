@@ -6,10 +6,10 @@
     stepmap step MODEL --input IN.csv --output OUT.csv [--param ...]
     stepmap oclf MODEL --fixed NAME=VALUE ... --state NAME=VALUE ... [--alpha A] [--S s1,...] [--cost OUTPUT]
                  [--path-max NAME=VALUE ...] [--range NAME=LO,HI ...]
-                 [--formulation single|multiple] [--energy-switch] [--json]
+                 [--formulation single|multiple] [--control-switch] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap reproduce NAME|all --render-only [--out DIR] [--json]
-    stepmap bench [--quick] [--json]
+    stepmap bench [--quick] [--json] [--only NAME,...] [--ab REV|FILE.json|none] [--callgrind]
     stepmap animate MODEL [--show cycle|funnel|stepping-stones] ... --out FILE.gif|FILE.mp4
 
 MODEL is a built-in name, a user's file ``path/to/model.py[:build]`` or a module ``pkg.mod[:build]``
@@ -409,13 +409,13 @@ def cmd_oclf(args) -> int:
             raise UsageError(f"--S: give {m.nx} comma-separated entries, one per state {m.state_names}, got {args.S!r}")
     oc = OCLF(m.state_vector(fixed), S=S, alpha=args.alpha, model=F, parameters=name_values(args.param, "param"),
               controls=ranges, path_max=path_max, transcription=args.formulation,
-              energy_switch=args.energy_switch, cost=args.cost)
+              control_switch=args.control_switch, cost=args.cost)
     sol = oc.solve(m.state_vector(state))
     data = sol.as_json()
     text = (f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {sol.solve_ms:.1f} ms)\n"
             f"  controls   {sol.controls}\n  next state {sol.next_state}\n"
             f"  V {sol.V:.6g} -> V_next {sol.V_next:.6g} (needs <= {(1 - oc.alpha) * sol.V:.6g})\n"
-            f"  {oc.cost} {sol.mcot:.6g}" + (f"\n  {sol.message}" if sol.message else ""))
+            f"  {oc.cost} {sol.cost:.6g}" + (f"\n  {sol.message}" if sol.message else ""))
     _print(data, args.json, text)
     return 0 if sol.ok else 1
 
@@ -453,7 +453,8 @@ def cmd_reproduce(args) -> int:
 def cmd_bench(args) -> int:
     from .bench import run_benchmarks
 
-    results = run_benchmarks(quick=args.quick)
+    only = [n.strip() for n in args.only.split(",") if n.strip()] if args.only else None
+    results = run_benchmarks(quick=args.quick, only=only, ab=args.ab, callgrind=args.callgrind)
     text = "\n".join(f"{k:40s} {v:.6g}" if isinstance(v, (int, float)) else f"{k:40s} {v}" for k, v in results.items())
     _print(results, args.json, text)
     return 0
@@ -499,12 +500,13 @@ def parser() -> argparse.ArgumentParser:
     o.add_argument("--S", help="diagonal of S, one comma-separated entry per state (default: the model's declared S)")
     o.add_argument("--cost", help="the output minimised (default: the model's declared cost)")
     o.add_argument("--path-max", nargs="*", metavar="NAME=VALUE",
-                   help="upper bounds on tracked path outputs, e.g. F_max=9000 (default: the model's declared ones)")
-    o.add_argument("--range", nargs="*", metavar="NAME=LO,HI", help="control ranges, e.g. theta=0,0.6 Pb=0,3000")
+                   help="upper bounds on tracked path outputs (default: the model's declared ones)")
+    o.add_argument("--range", nargs="*", metavar="NAME=LO,HI", help="control ranges (default: the model's declared ones)")
     o.add_argument("--formulation", choices=("single", "multiple"), default="single",
                    help="single shooting on the exact map (default) or multiple shooting")
-    o.add_argument("--energy-switch", action="store_true",
-                   help="Pb only above the fixed point's total energy, Pt only below (thesis Fig. 19)")
+    o.add_argument("--control-switch", action="store_true",
+                   help="the model's declared control switch (ModelBuilder.control_switch: controls held at 0 "
+                        "above or below the fixed point's measure, thesis Fig. 19)")
     o.add_argument("--param", nargs="*", metavar="NAME=VALUE", help="model parameters")
     o.add_argument("--option", nargs="*", metavar="NAME=VALUE", help="model options, e.g. switch=ldot")
     o.add_argument("--json", action="store_true", help="print JSON")
@@ -527,6 +529,12 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="time the step map, fixed points and codegen against scipy")
     b.add_argument("--quick", action="store_true")
     b.add_argument("--json", action="store_true")
+    b.add_argument("--only", metavar="NAME,...", help="only these benchmarks (e.g. hopper,startup,ab)")
+    b.add_argument("--ab", metavar="REV|FILE.json",
+                   help="time the step map against this git revision in the same run (default 46ce775 in a git "
+                        "checkout), or compare with a saved `stepmap bench --json` file; 'none' for no A/B")
+    b.add_argument("--callgrind", action="store_true",
+                   help="also count the A/B's instructions per step with valgrind (repeatable under load)")
     b.set_defaults(func=cmd_bench)
 
     from .animate import add_parser as add_animate   # stepmap animate (tools/animate.py)

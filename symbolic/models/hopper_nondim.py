@@ -46,7 +46,10 @@ def build(switch: str = "ydot") -> Model:
     fall.then({leg: 1, psi: -theta, l_dot: X * xdot + Y * ydot, psi_dot: Y * xdot - X * ydot,
                xc: x + sp.sin(theta), sw: 0, t_sw: 0})
 
-    st = b.numeric_phase("stance", (leg, psi, l_dot, psi_dot, xc, sw, t_sw), "touchdown to take-off, polar")
+    # instant: a leg that lengthens from touchdown on (foot behind the body) takes off at once, and
+    # the step fails by rule (3), ydot < 0 at take-off, as 7.4.1 counts it (the scipy reference agrees)
+    st = b.numeric_phase("stance", (leg, psi, l_dot, psi_dot, xc, sw, t_sw), "touchdown to take-off, polar",
+                         instant=True)
     P = Pb * (1 - sw) + Pt * sw
     F = beta * (1 - leg) + P
     st.set_flow({leg: l_dot, psi: psi_dot, l_dot: leg * psi_dot**2 - sp.cos(psi) + F,
@@ -75,6 +78,9 @@ def build(switch: str = "ydot") -> Model:
     flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, 1,
                         {"energy": "m g l0", "length": "l0", "time": "sqrt(l0/g)", "force": "m g"}, xc)
     # ch. 7: the fixed point through a chosen apex solves theta (as for the hopper, 5.4.1); MCOT
+    b.control_switch(xdot_k**2 / 2 + y_k, off_above=("Pt",), off_below=("Pb",),
+             doc="apex total energy TE per m g l0 (as the hopper's, 4.4.1): above the cycle's TE only P^b "
+                 "acts, below only P^t (Fig. 19)")
     b.defaults(cost="mcot", free_controls=("theta",))
     # eq 7.3 over the 7.4.2.1 data box (where the surrogate is valid), rule 3 of 7.4.1 with a
     # margin (take-off speed t_rise >= 0.15, g = 1), the work integrals' |a| smoothed for the
