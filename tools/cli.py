@@ -363,10 +363,10 @@ def cmd_oclf(args) -> int:
               energy_switch=args.energy_switch, cost=args.cost)
     sol = oc.solve(m.state_vector(state))
     data = sol.as_json()
-    text = (f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {sol.solve_ms:.1f} ms)\n"
+    text = (f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {1e3 * sol.seconds:.1f} ms)\n"
             f"  controls   {sol.controls}\n  next state {sol.next_state}\n"
             f"  V {sol.V:.6g} -> V_next {sol.V_next:.6g} (needs <= {(1 - oc.alpha) * sol.V:.6g})\n"
-            f"  {oc.cost} {sol.mcot:.6g}" + (f"\n  {sol.message}" if sol.message else ""))
+            f"  {sol.cost_name} {sol.cost:.6g}" + (f"\n  {sol.message}" if sol.message else ""))
     _print(data, args.json, text)
     return 0 if sol.ok else 1
 

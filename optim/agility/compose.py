@@ -26,6 +26,7 @@ import numpy as np
 from ..core.lyapunov import check_alpha
 from ..core.step_map import step_map
 from ...errors import InputError
+from ...result import Result
 from ...status import Status
 from .library import Cycle, CycleLibrary
 from ..control.oclf import OCLFSolution
@@ -69,8 +70,9 @@ class FunnelStep:
 
 
 @dataclass(frozen=True)
-class FunnelPlan:
-    """A transition: its steps, how it ended (``status`` and ``reason``) and the final state."""
+class FunnelPlan(Result):
+    """A transition: its steps, how it ended (``status``, ``SOLVED`` when the goal was reached,
+    and ``reason``: see the module docstring) and the final state."""
 
     start: tuple[float, ...]
     goal: tuple[float, ...]
@@ -79,15 +81,7 @@ class FunnelPlan:
     reason: str
     final_state: tuple[float, ...]
 
-    @property
-    def status(self) -> Status:
-        """``SOLVED`` when the goal was reached (see the module docstring for the others)."""
-        return STATUS[self.reason]
-
-    @property
-    def ok(self) -> bool:
-        """True when the goal was reached."""
-        return self.status.ok
+    json_omit = ("steps",)
 
     @property
     def n_steps(self) -> int:
@@ -113,9 +107,9 @@ class FunnelPlan:
         return [s.row() for s in self.steps]
 
     def as_json(self) -> dict:
-        return {"start": list(self.start), "goal": list(self.goal), "delta": self.delta, "status": str(self.status),
-                "reason": self.reason, "steps": self.n_steps, "final_state": list(self.final_state), "energy": self.energy,
-                "rows": self.rows()}
+        """The fields (:meth:`~stepmap.result.Result.as_json`), the number of steps, the energy
+        and the steps' rows."""
+        return super().as_json() | {"steps": self.n_steps, "energy": self.energy, "rows": self.rows()}
 
 
 def _state(x, what: str, names: Sequence[str]) -> np.ndarray:
@@ -202,7 +196,8 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
     else:
         if np.linalg.norm(x - g) < delta:
             reason = REACHED
-    return FunnelPlan(tuple(_state(start, "start", names)), tuple(g), float(delta), tuple(steps), reason, tuple(x))
+    return FunnelPlan(tuple(_state(start, "start", names)), tuple(g), float(delta), tuple(steps), reason, tuple(x),
+                      status=STATUS[reason])
 
 
 def _control(cyc: Cycle, x, warm, path_max, alphas) -> tuple[OCLFSolution | None, float]:

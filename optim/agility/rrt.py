@@ -29,6 +29,7 @@ from ..infra.parallel import SerialExecutor
 from ..core.step_map import step_map
 from ..infra.store import job_key, run_chunked
 from ...errors import InputError
+from ...result import Result
 from ...status import Status
 
 OBJECTIVES = ("steps", "energy")
@@ -75,14 +76,13 @@ class PathStep:
 
 
 @dataclass(frozen=True)
-class RRTPlan:
+class RRTPlan(Result):
     """A plan: ``path`` from the start to the first (RRT) or cheapest (RRT*) node with
     V_goal < goal_V; ``nodes``: tree size; ``first_solution``: nodes when the first was found."""
 
     start: tuple[float, float]
     goal: tuple[float, float]
     planner: str
-    reached: bool
     path: tuple[PathStep, ...]
     nodes: int
     iterations: int
@@ -91,15 +91,14 @@ class RRTPlan:
     tree: np.ndarray = field(repr=False)        # (nodes, 2) states
     parents: np.ndarray = field(repr=False)     # (nodes,) parent index (-1 at the root)
 
-    @property
-    def status(self) -> Status:
-        """``SOLVED`` when a goal-reaching node was found, else ``MAX_ITERATIONS`` (the node budget ran out)."""
-        return Status.SOLVED if self.reached else Status.MAX_ITERATIONS
+    json_omit = ("tree", "parents")
+    json_extra = ("reached", "steps", "energy")
 
     @property
-    def ok(self) -> bool:
-        """True when the plan reaches the goal."""
-        return self.reached
+    def reached(self) -> bool:
+        """True when the plan reaches the goal (``status`` is ``SOLVED``; ``MAX_ITERATIONS``: the
+        node budget ran out)."""
+        return self.ok
 
     @property
     def steps(self) -> int:
@@ -116,14 +115,6 @@ class RRTPlan:
     @property
     def controls(self) -> np.ndarray:
         return np.array([s.controls for s in self.path]).reshape(-1, 3)
-
-    def as_json(self) -> dict:
-        return {"start": list(self.start), "goal": list(self.goal), "planner": self.planner, "reached": self.reached,
-                "status": str(self.status),
-                "steps": self.steps, "energy": self.energy, "nodes": self.nodes, "iterations": self.iterations,
-                "rejected": self.rejected, "first_solution": self.first_solution,
-                "path": [{"state": list(s.state), "fixed_point": list(s.fixed_point), "controls": list(s.controls),
-                          "next_state": list(s.next_state), "energy": s.energy, "mcot": s.mcot} for s in self.path]}
 
 
 def _point(x, what: str) -> np.ndarray:
@@ -262,8 +253,8 @@ def _grow(policy, start, goal, rng, st: RRTSettings, objective) -> RRTPlan:
         path.append(edges[j])
         j = int(parent[j]) if parent[j] > 0 else None
     name = "RRT" if objective is None else f"RRT* ({objective})"
-    return RRTPlan(tuple(x0), tuple(xg), name, best is not None, tuple(reversed(path)), n, iters, rejected, first,
-                   X[:n].copy(), parent[:n].copy())
+    return RRTPlan(tuple(x0), tuple(xg), name, tuple(reversed(path)), n, iters, rejected, first, X[:n].copy(),
+                   parent[:n].copy(), status=Status.SOLVED if best is not None else Status.MAX_ITERATIONS)
 
 
 @dataclass(frozen=True)

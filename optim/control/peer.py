@@ -88,22 +88,22 @@ class PeerComparison:
 
     @property
     def mcot(self) -> np.ndarray:
-        return np.array([s.mcot for s in self.solutions])
+        return np.array([s.cost for s in self.solutions])
 
     @property
     def controls(self) -> np.ndarray:
         return np.array([s.control_vector for s in self.solutions])
 
     @property
-    def solve_ms(self) -> np.ndarray:
-        return np.array([s.solve_ms for s in self.solutions])
+    def seconds(self) -> np.ndarray:
+        return np.array([s.seconds for s in self.solutions])
 
     def _stats(self, sel: np.ndarray) -> dict:
         peer_ok = self.peer.ok & sel
         both = peer_ok & self.ok
         diff = self.mcot[both] - self.peer.mcot[both]
         within = (self.ok & (self.mcot <= self.peer.mcot + MCOT_MARGIN))[peer_ok]
-        ms = self.solve_ms[sel]
+        ms = 1e3 * self.seconds[sel]
         return {
             "rows": int(sel.sum()), "peer_solved": int(peer_ok.sum()), "stepmap_solved": int((self.ok & sel).sum()),
             "stepmap_solved_where_peer_solved": int(both.sum()),
@@ -161,7 +161,7 @@ def local_improvement(table: PeerTable, rows, dtheta: float = 0.01, dP: float = 
         box = {"theta": (th - dtheta, th + dtheta), "Pb": (max(0.0, pb - dP), pb + dP), "Pt": (max(0.0, pt - dP), pt + dP)}
         oc = OCLF(tuple(table.fixed[i]), S=PEER_S, alpha=PEER_ALPHA, model="hopper", controls=box)
         sol = oc.solve(table.state[i], warm=table.controls[i])
-        out.append(table.mcot[i] - sol.mcot if sol.ok else np.nan)
+        out.append(table.mcot[i] - sol.cost if sol.ok else np.nan)
     return np.array(out)
 
 

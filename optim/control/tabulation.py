@@ -42,7 +42,7 @@ from ..infra.parallel import executor as make_executor
 from ..infra.store import job_key, load_table, run_chunked, save_table
 
 #: columns that depend on the machine, not on the problem (left out of table comparisons)
-TIMING_COLUMNS = ("solve_ms",)
+TIMING_COLUMNS = ("seconds",)
 #: the statuses an OCLF solve ends with (every row has one)
 STATUSES = (Status.SOLVED, Status.INFEASIBLE, Status.FAILED)
 
@@ -129,7 +129,7 @@ def _columns(model: GeneratedModel) -> list[str]:
     s, c = model.state_names, model.control_names
     return ([f"fixed_{n}" for n in s] + ["level", "index", "c"] + list(s) + ["V", "status", "solver_status"]
             + list(c) + [f"next_{n}" for n in s] + ["V_next", "excess"] + list(model.output_names)
-            + ["TE_side", "iterations", "attempts", "solve_ms", "message"])
+            + ["TE_side", "iterations", "attempts", "seconds", "message"])
 
 
 def _row(model: GeneratedModel, item, sol: OCLFSolution, oc: OCLF) -> list:
@@ -139,7 +139,7 @@ def _row(model: GeneratedModel, item, sol: OCLFSolution, oc: OCLF) -> list:
     return (list(fixed) + [level, index, c] + list(x) + [sol.V, sol.status.value, sol.solver_status]
             + list(sol.controls.values()) + list(sol.next_state.values()) + [sol.V_next, excess]
             + [sol.outputs.get(n, np.nan) for n in model.output_names]
-            + [side, sol.iterations, sol.attempts, sol.solve_ms, sol.message])
+            + [side, sol.iterations, sol.attempts, sol.seconds, sol.message])
 
 
 def solve_chunk(problem: OCLFProblem, items: Sequence) -> dict[str, np.ndarray]:

@@ -39,6 +39,7 @@ from ..core.model import GeneratedModel
 from ..core.step_map import StepMap, step_map
 from ..infra import registry
 from ...errors import InputError
+from ...result import Result
 from ...status import Status
 
 RATE = "theta_dot"
@@ -64,7 +65,7 @@ def walker_model(model: StepMap | str) -> StepMap:
 
 # -- nominal cycles ------------------------------------------------------------------------
 @dataclass(frozen=True)
-class NominalCycle:
+class NominalCycle(Result):
     """A period-one passive-swing cycle (hip torque off): the controllers' reference.
 
     ``controls`` holds the cycle's swing angle at foot-strike as ``phi_minus`` (phi_0^-, computed
@@ -77,13 +78,6 @@ class NominalCycle:
     outputs: dict[str, float]
     multipliers: np.ndarray = field(repr=False)
     residual: float
-    status: Status
-    message: str = ""
-
-    @property
-    def ok(self) -> bool:
-        """True when the cycle was solved and its step succeeds."""
-        return self.status.ok
 
     def controlled_parameters(self, **overrides: float) -> dict[str, float]:
         """Plant parameters with the inner loop on: actuated = 1 and the second swing trajectory
@@ -92,9 +86,8 @@ class NominalCycle:
                 "phi_dot_ref": self.state["phi_dot"], **overrides}
 
     def as_json(self) -> dict:
-        return {"model": self.model, "state": self.state, "controls": self.controls, "parameters": self.parameters,
-                "outputs": self.outputs, "multipliers": [float(abs(v)) for v in self.multipliers],
-                "residual": self.residual, "status": str(self.status), "message": self.message}
+        """The fields (:meth:`~stepmap.result.Result.as_json`), the multipliers as moduli."""
+        return super().as_json() | {"multipliers": [float(abs(v)) for v in self.multipliers]}
 
 
 def passive_cycle(model: StepMap | str = "simplest_walker", parameters: Mapping[str, float] | None = None,
@@ -135,7 +128,7 @@ def _cycle(F: StepMap, state: Mapping[str, float], u: np.ndarray, p: np.ndarray,
     controls = m.named("control", u)
     controls[FOOT] = r.outputs["phi_at_strike"]
     return NominalCycle(m.name, m.named("state", x), controls, m.named("parameter", p), r.outputs,
-                        np.asarray(multipliers), float(residual), status, message)
+                        np.asarray(multipliers), float(residual), status=status, message=message)
 
 
 #: where the Kuo cycle search starts (a walking state; from the model's generic guess the

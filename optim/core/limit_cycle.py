@@ -32,6 +32,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...failures import Failure
+from ...result import Result
 from ...status import Status
 from .step_map import StepMap, step_map
 
@@ -39,7 +40,7 @@ FORMULATIONS = ("single", "multiple")
 
 
 @dataclass(frozen=True)
-class LimitCycle:
+class LimitCycle(Result):
     """A solved (or failed) fixed point x* = F(x*, u*, p) of the step map (eqs 2.14, 4.2).
 
     ``ok`` is True only for ``Status.SOLVED``; ``max_multiplier`` is the largest Floquet modulus.
@@ -72,7 +73,8 @@ class LimitCycle:
         Every multiplier has modulus below one (a unit multiplier, as in a conservative map, is
         not asymptotically stable).
     failure : Failure
-        The step's failure code when the step map fails at the answer, else ``Failure.NONE``.
+        The step's failure code when the step map fails at the answer, else ``Failure.NONE``
+        (``null`` in JSON).
     formulation : {"single", "multiple"}
         The formulation that solved it (see :func:`fixed_point`).
     message : str
@@ -91,16 +93,12 @@ class LimitCycle:
     period: float
     outputs: dict[str, float] = field(repr=False)
     iterations: int
-    status: Status
     stable: bool
     failure: Failure = Failure.NONE
     formulation: str = "single"
-    message: str = ""
-    seconds: float = float("nan")
 
-    @property
-    def ok(self) -> bool:
-        return self.status.ok
+    json_omit = ("jacobian",)
+    json_extra = ("max_multiplier",)
 
     @property
     def max_multiplier(self) -> float:
@@ -114,13 +112,9 @@ class LimitCycle:
         return m[keep] if keep.any() else m
 
     def as_json(self) -> dict:
-        return {"model": self.model, "state": self.state, "controls": self.controls, "parameters": self.parameters,
-                "multipliers": [float(abs(v)) for v in self.multipliers],
-                "multipliers_complex": [[float(v.real), float(v.imag)] for v in self.multipliers],
-                "max_multiplier": self.max_multiplier, "stable": self.stable,
-                "residual": self.residual, "period": self.period, "outputs": self.outputs,
-                "iterations": self.iterations, "status": str(self.status), "failure": self.failure.name,
-                "formulation": self.formulation, "message": self.message, "seconds": self.seconds}
+        """The fields (:meth:`Result.as_json`), the multipliers as moduli beside their complex values."""
+        return super().as_json() | {"multipliers": [float(abs(v)) for v in self.multipliers],
+                                    "multipliers_complex": [[float(v.real), float(v.imag)] for v in self.multipliers]}
 
 
 @dataclass(frozen=True)
@@ -390,7 +384,7 @@ def floquet_multipliers(model: StepMap | str, state, controls=None, parameters=N
 
 # -- families of cycles ---------------------------------------------------------------------------
 @dataclass(frozen=True)
-class Continuation:
+class Continuation(Result):
     """A family of cycles followed in one parameter or control (see :func:`continuation`).
 
     ``stable`` and ``max_multipliers`` give, per cycle, :attr:`LimitCycle.stable` and
@@ -415,12 +409,6 @@ class Continuation:
     name: str
     values: np.ndarray
     cycles: tuple[LimitCycle, ...] = field(repr=False)
-    status: Status
-    message: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return self.status.ok
 
     @property
     def stable(self) -> np.ndarray:
@@ -429,10 +417,6 @@ class Continuation:
     @property
     def max_multipliers(self) -> np.ndarray:
         return np.array([c.max_multiplier for c in self.cycles])
-
-    def as_json(self) -> dict:
-        return {"name": self.name, "values": self.values.tolist(), "status": str(self.status), "message": self.message,
-                "cycles": [c.as_json() for c in self.cycles]}
 
 
 def continuation(model: StepMap | str, name: str, values: Sequence[float], state=None, controls=None,
@@ -504,7 +488,8 @@ def continuation(model: StepMap | str, name: str, values: Sequence[float], state
                         dict(base_p, **({name: vals[0]} if kind == "parameter" else {})), free=free, **options)
     reached, cycles = [vals[0]], [first]
     if not first.ok:
-        return Continuation(name, np.array([]), (), first.status, f"no cycle at {name} = {vals[0]}: {first.message}")
+        return Continuation(name, np.array([]), (), status=first.status,
+                            message=f"no cycle at {name} = {vals[0]}: {first.message}")
     for target in vals[1:]:
         cyc, value = None, target
         for _ in range(halvings + 1):
@@ -514,19 +499,19 @@ def continuation(model: StepMap | str, name: str, values: Sequence[float], state
                 break
             value = reached[-1] + (value - reached[-1]) / 2
         if not cyc.ok:
-            return Continuation(name, np.array(reached), tuple(cycles), cyc.status,
-                                f"solve failed near {name} = {value:g} after {halvings} halvings: {cyc.message}")
+            return Continuation(name, np.array(reached), tuple(cycles), status=cyc.status,
+                                message=f"solve failed near {name} = {value:g} after {halvings} halvings: {cyc.message}")
         fold = _fold_between(cycles[-1], cyc)
         reached.append(value)
         cycles.append(cyc)
         if fold:
-            return Continuation(name, np.array(reached), tuple(cycles), Status.FAILED,
-                                f"fold between {name} = {reached[-2]:g} and {reached[-1]:g}: a real multiplier "
+            return Continuation(name, np.array(reached), tuple(cycles), status=Status.FAILED,
+                                message=f"fold between {name} = {reached[-2]:g} and {reached[-1]:g}: a real multiplier "
                                 f"crossed +1 ({fold})")
         if value != target:
-            return Continuation(name, np.array(reached), tuple(cycles), Status.FAILED,
-                                f"stopped at {name} = {value:g}: the step to {target:g} needed halving")
-    return Continuation(name, np.array(reached), tuple(cycles), Status.SOLVED)
+            return Continuation(name, np.array(reached), tuple(cycles), status=Status.FAILED,
+                                message=f"stopped at {name} = {value:g}: the step to {target:g} needed halving")
+    return Continuation(name, np.array(reached), tuple(cycles), status=Status.SOLVED)
 
 
 def _predict(values, solutions, target):

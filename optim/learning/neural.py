@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -26,6 +27,8 @@ import casadi as ca
 import numpy as np
 
 from ...errors import InputError
+from ...result import Result
+from ...status import Status
 from ..infra.store import load_table, save_table
 
 ACTIVATIONS = ("tanh",)
@@ -214,21 +217,26 @@ def generate_c(functions: Sequence[ca.Function], path) -> Path:
 
 # -- training ------------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class TrainResult:
-    """A trained network and how the fit went (``rmse`` per output, in the data's units)."""
+class TrainResult(Result):
+    """A trained network and how the fit went (``rmse`` per output, in the data's units).
+
+    ``status``: ``SOLVED`` when ``least_squares`` met a tolerance (its ``solver_status`` > 0),
+    ``MAX_ITERATIONS`` at ``max_nfev`` (0), else ``FAILED``; ``message`` is its message and
+    ``seconds`` the time of all restarts."""
 
     mlp: MLP
     rmse: np.ndarray
     cost: float
     nfev: int
-    status: int
-    message: str
+    solver_status: int
     seed: int
     restarts: int
 
+    json_omit = ("mlp",)
+
     def as_json(self) -> dict:
-        return {"rmse": self.rmse.tolist(), "cost": self.cost, "nfev": self.nfev, "status": self.status,
-                "message": self.message, "seed": self.seed, "restarts": self.restarts, **self.mlp.describe()}
+        """The fields (:meth:`~stepmap.result.Result.as_json`) and the network's description."""
+        return super().as_json() | self.mlp.describe()
 
 
 def train_mlp(X, Y, hidden: Sequence[int] = (12,), seed: int = 0, restarts: int = 3, l2: float = 1e-6,
@@ -284,7 +292,7 @@ def train_mlp(X, Y, hidden: Sequence[int] = (12,), seed: int = 0, restarts: int 
     if X.shape[0] * Y.shape[1] + (base.n_params if l2 > 0 else 0) < base.n_params:
         raise InputError(f"{X.shape[0]} rows are too few for {base.n_params} weights without l2 > 0")
     res_fn, jac_fn = _residuals(base, X, Y, l2)
-    best = None
+    best, t0 = None, time.perf_counter()
     for r in range(restarts):
         w0 = MLP.initial(sizes, seed + r).weights
         sol = least_squares(res_fn, w0, jac=jac_fn,
@@ -293,7 +301,9 @@ def train_mlp(X, Y, hidden: Sequence[int] = (12,), seed: int = 0, restarts: int 
             best = sol
     mlp = base.with_weights(best.x)
     rmse = np.sqrt(np.mean((mlp(X) - Y) ** 2, axis=0))
-    return TrainResult(mlp, rmse, float(best.cost), int(best.nfev), int(best.status), str(best.message), seed, restarts)
+    status = Status.SOLVED if best.status > 0 else Status.MAX_ITERATIONS if best.status == 0 else Status.FAILED
+    return TrainResult(mlp, rmse, float(best.cost), int(best.nfev), int(best.status), seed, restarts, status=status,
+                       message=str(best.message), seconds=time.perf_counter() - t0)
 
 
 #: rows per call of the compiled residual/Jacobian function (the last block is padded)

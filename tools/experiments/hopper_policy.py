@@ -333,7 +333,7 @@ def _data(tab, free, t_tab, peer, policies, ver, rob) -> dict:
     theta0 = float(tab["theta"][tab.ok & (tab["V"] == 0.0)][0]) if np.any(tab.ok & (tab["V"] == 0.0)) else float("nan")
     return {
         "tabulation": {"samples": len(tab), "status_counts": tab.status_counts(), "seconds": t_tab,
-                       "median_solve_ms": float(np.median(tab["solve_ms"])), "theta_at_fixed_point": theta0,
+                       "median_solve_ms": 1e3 * float(np.median(tab["seconds"])), "theta_at_fixed_point": theta0,
                        "mcot_at_fixed_point": _at_fixed_point(tab), "bound_activity": tab.bound_activity(),
                        "executor": tab.metadata["executor"]},
         "tabulation_unstructured": {"status_counts": free.status_counts(), "mcot_at_fixed_point": _at_fixed_point(free),

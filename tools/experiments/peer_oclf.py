@@ -195,7 +195,7 @@ def _save_rows(ctx: Context, cmp: PeerComparison) -> None:
             "peer_theta": p.controls[:, 0], "peer_Pb": p.controls[:, 1], "peer_Pt": p.controls[:, 2],
             "peer_mcot": p.mcot, "status": np.array([s.status for s in cmp.solutions]),
             "theta": cmp.controls[:, 0], "Pb": cmp.controls[:, 1], "Pt": cmp.controls[:, 2],
-            "V_next": np.array([s.V_next for s in cmp.solutions]), "mcot": cmp.mcot, "solve_ms": cmp.solve_ms}
+            "V_next": np.array([s.V_next for s in cmp.solutions]), "mcot": cmp.mcot, "seconds": cmp.seconds}
     save_table(ctx.out / "rows", cols, {"what": "peer OCLF rows solved by stepmap", "bounds": cmp.bounds})
 
 
@@ -210,7 +210,7 @@ def bench_oclf(quick: bool) -> dict:
     t0 = time.perf_counter()
     sols = oc.solve_many(X)
     wall = time.perf_counter() - t0
-    ms = [s.solve_ms for s in sols]
+    ms = [1e3 * s.seconds for s in sols]
     med = statistics.median(ms)
     return {"oclf_solve_ms_median": med, "oclf_solve_ms_p90": float(np.percentile(ms, 90)),
             "oclf_solves": len(sols), "oclf_solved_share": float(np.mean([s.ok for s in sols])),

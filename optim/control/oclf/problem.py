@@ -19,7 +19,7 @@ import numpy as np
 
 from ....errors import InputError
 from ....failures import Failure
-from ....status import Status
+from ....result import Result
 from ...core.lyapunov import QuadraticLyapunov, check_alpha
 from ...core.model import GeneratedModel, generated_model
 from .transcription import MultipleShooting, SingleShooting, transcription_of
@@ -192,32 +192,28 @@ class OCLFProblem:
 
 
 @dataclass(frozen=True)
-class OCLFSolution:
-    """One OCLF solve.  ``status``: :attr:`~stepmap.status.Status.SOLVED` (the exact step map
-    confirms the condition and every bound), ``INFEASIBLE`` (IPOPT's local infeasibility) or
-    ``FAILED`` (``message`` says why); ``solver_status``: IPOPT's return status (of the best
+class OCLFSolution(Result):
+    """One OCLF solve (a :class:`~stepmap.result.Result`; ``seconds``: the solve's wall time).
+    ``status``: :attr:`~stepmap.status.Status.SOLVED` (the exact step map confirms the condition
+    and every bound), ``INFEASIBLE`` (IPOPT's local infeasibility) or ``FAILED`` (``message`` says
+    why); ``solver_status``: IPOPT's return status (of the best
     attempt); ``failure``: the exact step's :class:`~stepmap.failures.Failure` at ``controls``.
-    ``next_state``, ``V_next``, ``mcot`` and ``outputs`` are the exact step map's at ``controls``
-    (NaN when that step fails or there are none)."""
+    ``next_state``, ``V_next``, ``cost`` (the declared cost, the output ``cost_name``) and
+    ``outputs`` are the exact step map's at ``controls`` (NaN when that step fails or there are
+    none)."""
 
-    status: Status
     solver_status: str
     state: dict[str, float]
     controls: dict[str, float]
     next_state: dict[str, float]
     V: float
     V_next: float
-    mcot: float
+    cost: float
+    cost_name: str
     outputs: dict[str, float]
     failure: Failure
-    solve_ms: float
     iterations: int
     attempts: int
-    message: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return self.status is Status.SOLVED
 
     @property
     def control_vector(self) -> np.ndarray:
@@ -226,13 +222,6 @@ class OCLFSolution:
     @property
     def state_vector(self) -> np.ndarray:
         return np.array(list(self.state.values()))
-
-    def as_json(self) -> dict:
-        return {"status": self.status.value, "solver_status": self.solver_status, "state": self.state,
-                "controls": self.controls, "next_state": self.next_state, "V": self.V, "V_next": self.V_next,
-                "mcot": self.mcot, "failure": None if self.failure == Failure.NONE else self.failure.name,
-                "solve_ms": self.solve_ms, "iterations": self.iterations, "attempts": self.attempts,
-                "message": self.message}
 
 
 __all__ = ["OCLFBounds", "OCLFProblem", "OCLFSolution"]

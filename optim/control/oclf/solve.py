@@ -170,11 +170,11 @@ class OCLF:
                     best = att[1]
             if best is not None and best.status is Status.SOLVED:
                 break
-        ms = 1e3 * (time.perf_counter() - t0)
+        seconds = time.perf_counter() - t0
         if best is None:
-            return self._result(x, Vk, np.full(self.model.nu, np.nan), Status.FAILED, "not_run", ms, iters, attempts,
+            return self._result(x, Vk, np.full(self.model.nu, np.nan), Status.FAILED, "not_run", seconds, iters, attempts,
                                 "no start controls within the bounds give a step the exact map can simulate")
-        return self._result(x, Vk, best.u, best.status, best.solver_status, ms, iters, attempts, best.message)
+        return self._result(x, Vk, best.u, best.status, best.solver_status, seconds, iters, attempts, best.message)
 
     def solve_many(self, states, warm=None) -> list[OCLFSolution]:
         """Solve for every row of ``states`` in order, each warm-started from the nearest state
@@ -275,7 +275,7 @@ class OCLF:
             return Verdict(Status.FAILED, np.inf, u, att.solver_status, "; ".join(msgs), max(excess, 0.0))
         return Verdict(Status.SOLVED, r.outputs[self.cost], u, att.solver_status, "")
 
-    def _result(self, x, Vk, u, status, solver_status, ms, iters, attempts, message) -> OCLFSolution:
+    def _result(self, x, Vk, u, status, solver_status, seconds, iters, attempts, message) -> OCLFSolution:
         m = self.model
         if np.all(np.isfinite(u)):
             r = self.F(x, u, self.p)
@@ -285,8 +285,8 @@ class OCLF:
         V_next = self.V(xn) if np.all(np.isfinite(xn)) else float("nan")
         return OCLFSolution(status=status, solver_status=solver_status, state=m.named("state", x),
                             controls=m.named("control", u), next_state=m.named("state", xn), V=Vk, V_next=V_next,
-                            mcot=float(outputs.get(self.cost, np.nan)), outputs=dict(outputs), failure=failure,
-                            solve_ms=ms, iterations=iters, attempts=attempts, message=message)
+                            cost=float(outputs.get(self.cost, np.nan)), cost_name=self.cost, outputs=dict(outputs),
+                            failure=failure, iterations=iters, attempts=attempts, seconds=seconds, message=message)
 
 
 def oclf_solve(fixed_point, state, warm=None, u_star=None, **fields) -> OCLFSolution:
