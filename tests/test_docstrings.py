@@ -66,6 +66,9 @@ def problems(obj) -> list[str]:
     sig = inspect.signature(obj)
     wanted = {spelled(p) for p in sig.parameters.values() if p.name != "self"}
     params, attrs = documented(obj.__doc__)
+    if inspect.isclass(obj):                      # fields a base documents (stepmap.result.Result's)
+        for base in obj.__mro__[1:-1]:
+            attrs |= documented(base.__doc__)[1] & _fields(base)
     have = params | attrs
     out = [f"parameter {n!r} is not documented" for n in sorted(wanted - have)]
     for n in sorted(have - wanted):
