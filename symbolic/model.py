@@ -46,7 +46,7 @@ import sympy as sp
 from ..errors import ModelError
 from ..meta import EVENT_KINDS, PATH_OUTPUT_KINDS, PHASE_KINDS
 from .drawing import Drawing, declare
-from .planning import Planning, planning_declaration, planning_problems
+from .planning import Planning, planning_declaration, planning_declaration_problems
 
 #: time since the start of the current phase
 t = sp.Symbol("t", real=True)
@@ -728,7 +728,7 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
         scope(f"output {name}", e, out_scope)
     _validate_defaults(model, {str(s) for s in path}, add)
     if model.planning is not None:
-        for problem in planning_problems(model.planning, model):
+        for problem in planning_declaration_problems(model.planning, model):
             add(problem)
     if len(found) == 1:
         raise ModelError(f"{model.name}: {found[0]}")

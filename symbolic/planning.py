@@ -26,7 +26,7 @@ section states and parameters:
 
 The failure conditions the model declares (``fails_if_negative``) are its feasibility: a step that
 fails is no plan.  The declaration is plain data (no SymPy); its checks against a model are
-:func:`planning_problems`, run by :meth:`~stepmap.symbolic.ModelBuilder.freeze`.
+:func:`planning_declaration_problems`, run by :meth:`~stepmap.symbolic.ModelBuilder.freeze`.
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def _pairs(mapping: Mapping | None) -> tuple:
 
 def _interval(value, allow_open: bool = False) -> tuple:
     """(lo, hi) as floats (None kept where ``allow_open``); a malformed value is returned as it
-    is, for :func:`planning_problems` to name."""
+    is, for :func:`planning_declaration_problems` to name."""
     try:
         lo, hi = value
         def number(v):
@@ -86,7 +86,7 @@ def planning_declaration(*, progress: str, progress_range: Sequence[float], foot
              start: Mapping[str, float] | None = None,
              guesses: Sequence[Mapping[str, float]] = ()) -> Planning:
     """The :class:`Planning` of the keyword arguments of :meth:`ModelBuilder.planning`, numbers
-    converted (not yet checked against the model: :func:`planning_problems`)."""
+    converted (not yet checked against the model: :func:`planning_declaration_problems`)."""
     return Planning(
         progress=str(progress), progress_range=_interval(progress_range), foothold=str(foothold),
         placement=str(placement), cost=str(cost), cost_scale=float(cost_scale),
@@ -109,7 +109,7 @@ def _within(v, bounds) -> bool:
     return (lo is None or v[0] >= lo) and (hi is None or v[1] <= hi)
 
 
-def planning_problems(p: Planning, model) -> list[str]:
+def planning_declaration_problems(p: Planning, model) -> list[str]:
     """Every mistake of the declaration ``p`` against ``model`` (a frozen
     :class:`~stepmap.symbolic.model.Model`: its names and bounds), one line each."""
     found: list[str] = []

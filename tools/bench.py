@@ -17,7 +17,7 @@ import numpy as np
 from ..status import Status
 
 #: name -> benchmark function (quick: bool) -> dict of figures, in registration order
-REGISTRY: dict[str, Callable[[bool], dict]] = {}
+BENCHMARKS: dict[str, Callable[[bool], dict]] = {}
 
 
 def benchmark(name: str):
@@ -29,9 +29,9 @@ def benchmark(name: str):
         A unique name for the benchmark (its figures keep their own keys).
     """
     def deco(fn):
-        if name in REGISTRY and REGISTRY[name] is not fn:
-            raise ValueError(f"benchmark: the name {name!r} is taken by {REGISTRY[name].__qualname__}")
-        REGISTRY[name] = fn
+        if name in BENCHMARKS and BENCHMARKS[name] is not fn:
+            raise ValueError(f"benchmark: the name {name!r} is taken by {BENCHMARKS[name].__qualname__}")
+        BENCHMARKS[name] = fn
         return fn
     return deco
 
@@ -310,7 +310,7 @@ def run_benchmarks(quick: bool = False) -> dict:
 
     load_targets()
     out: dict = {}
-    for b in REGISTRY.values():
+    for b in BENCHMARKS.values():
         out.update(b(quick))
     out.update(bench_codegen())
     return out

@@ -314,7 +314,7 @@ def _multiple_shooting(prob: _Problem) -> LimitCycle:
     if not prob.solve_state and len(prob.free) != m.nx:
         raise InputError(f"{m.name}: formulation='multiple' needs a square problem: free the state or "
                          f"{m.nx} controls, got free={list(prob.free)}")
-    sol = periodic_orbit(m, prob.x, prob.u, prob.p, prob.idx, tol=prob.tol, max_iter=prob.max_iter, mesh=prob.mesh)
+    sol = periodic_orbit(m, prob.x, prob.u, prob.p, prob.free, tol=prob.tol, max_iter=prob.max_iter, mesh=prob.mesh)
     if sol.failure != Failure.NONE:
         return _cycle(F, prob.x, prob.u, prob.p, 0, Status.STEP_FAILED, sol.failure,
                       "the exact step from the guess fails, so it gives no event schedule", "multiple")

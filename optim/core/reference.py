@@ -23,6 +23,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from ...failures import Failure
+# the hybrid systems' convention, one definition with the step map's integrator: see first_enabled_crossing
+from .integrate import ENABLE_TOL
 
 
 @dataclass(frozen=True)
@@ -49,8 +51,6 @@ def _segment(f, t0, z0, events, rtol, atol, t_max, dense=False):
     return (t, sol.y_events[i][0], i, sol.sol) if dense else (t, sol.y_events[i][0], i)
 
 
-#: the hybrid systems' convention (the step map's integrator uses the same): see first_enabled_crossing
-ENABLE_TOL = 1e-9
 
 
 @dataclass(frozen=True)

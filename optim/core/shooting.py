@@ -28,7 +28,9 @@ parameters ``p``, so one transcription serves every start state of an NLP.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
+from typing import Sequence
 
 import casadi as ca
 import numpy as np
@@ -37,6 +39,7 @@ from ...errors import InputError
 from ...failures import Failure
 from ...meta import DeclaredPhase
 from ..infra import registry
+from ..infra.deprecation import renamed_keywords
 from .integrate import PhaseIntegrator, PhaseTracer, rk_step
 from .model import GeneratedModel, ModelFailure, generated_model
 
@@ -200,12 +203,14 @@ def _tracer(model: GeneratedModel) -> _Tracer:
     return registry.get("step_tracer", model, (), lambda: _Tracer(model))
 
 
-def trace_step(model: GeneratedModel | str, x, u, p=None) -> StepTrace:
-    """Simulate one step exactly and return its event schedule and segment durations."""
+@renamed_keywords(p="parameters")
+def trace_step(model: GeneratedModel | str, x, u, parameters=None) -> StepTrace:
+    """Simulate one step exactly and return its event schedule and segment durations
+    (``parameters``: a vector, or None for the model's defaults)."""
     m = generated_model(model)
     xv = m.as_vector("state", x, m.nx)
     uv = m.as_vector("controls", u, m.nu)
-    pv = m.parameter_vector() if p is None else m.as_vector("parameters", p, m.np)
+    pv = m.parameter_vector() if parameters is None else m.as_vector("parameters", parameters, m.np)
     return _tracer(m)(xv, uv, pv)
 
 
@@ -578,7 +583,8 @@ class PeriodicOrbit:
     mesh: Mesh | None = None
 
 
-def matched_mesh(model: GeneratedModel | str, trace: StepTrace, x, u, p, substeps: int = 4) -> Mesh:
+@renamed_keywords(p="parameters")
+def matched_mesh(model: GeneratedModel | str, trace: StepTrace, x, u, parameters, substeps: int = 4) -> Mesh:
     """A mesh as accurate as the exact step map: in every segment at least as many intervals as
     the map takes RK8 steps there (step tau / steps_per_scale of its phase), each of ``substeps``
     RK8 steps.  The substeps matter because the last interval of a segment is one Henon step in
@@ -586,7 +592,7 @@ def matched_mesh(model: GeneratedModel | str, trace: StepTrace, x, u, p, substep
     m = generated_model(model)
     if not trace.ok:
         raise InputError(f"trace: the step fails ({trace.failure.name}); it has no segments")
-    fns = m.functions
+    fns, p = m.functions, parameters
     c = fns["constants"](x, u, p)
     phases = {ph.name: ph for ph in m.meta.phases}
     steps = 1
@@ -596,8 +602,9 @@ def matched_mesh(model: GeneratedModel | str, trace: StepTrace, x, u, p, substep
     return Mesh(intervals=max(2, steps), substeps=substeps)
 
 
-def periodic_orbit(model: GeneratedModel | str, x, u, p, free_controls: tuple[int, ...] = (), *, tol: float = 1e-11,
-                   max_iter: int = 40, mesh: Mesh | None = None) -> PeriodicOrbit:
+@renamed_keywords(p="parameters")
+def periodic_orbit(model: GeneratedModel | str, x, u, parameters, free_controls: Sequence[str] = (), *,
+                   tol: float = 1e-11, max_iter: int = 40, mesh: Mesh | None = None) -> PeriodicOrbit:
     """Solve the periodicity condition on the multiple-shooting transcription of the step.
 
     The schedule and the initial guess come from the exact step at (x, u, p) (:func:`trace_step`);
@@ -610,10 +617,10 @@ def periodic_orbit(model: GeneratedModel | str, x, u, p, free_controls: tuple[in
     Parameters
     ----------
     model : GeneratedModel or str
-    x, u, p : array_like
+    x, u, parameters : array_like
         The start (state, controls, parameters).
-    free_controls : tuple of int
-        Indices of the free controls (empty: the state is free).
+    free_controls : sequence of str
+        Names of the free controls (empty: the state is free).
     tol, max_iter : float, int
         The rootfinder's absolute tolerance and iterations.
     mesh : Mesh, optional
@@ -624,7 +631,15 @@ def periodic_orbit(model: GeneratedModel | str, x, u, p, free_controls: tuple[in
     PeriodicOrbit
     """
     m = generated_model(model)
-    x, u, p = (np.asarray(v, dtype=float) for v in (x, u, p))
+    x, u, p = (np.asarray(v, dtype=float) for v in (x, u, parameters))
+    if not isinstance(free_controls, str) and any(isinstance(n, (int, np.integer)) for n in free_controls):
+        warnings.warn("periodic_orbit: free_controls by index is deprecated, pass control names", DeprecationWarning,
+                      stacklevel=3)
+        free_controls = [m.control_names[n] if isinstance(n, (int, np.integer)) and 0 <= n < m.nu else n
+                         for n in free_controls]
+    unknown = [n for n in free_controls if n not in m.control_names]
+    if unknown or isinstance(free_controls, str):
+        raise InputError(f"free_controls: names of controls {m.control_names} expected, got {free_controls!r}")
     tr = trace_step(m, x, u, p)
     if not tr.ok:
         return PeriodicOrbit(x, u, np.zeros(0), 0, False, f"the step from the guess fails ({tr.failure.name})",
@@ -632,7 +647,7 @@ def periodic_orbit(model: GeneratedModel | str, x, u, p, free_controls: tuple[in
     mesh = mesh or matched_mesh(m, tr, x, u, p)
     T = transcribe(m, tr.schedule, mesh)
     w0 = T.guess(x, u, p, tr.durations)
-    free = tuple(int(i) for i in free_controls)
+    free = tuple(m.control_names.index(n) for n in free_controls)
     if free and len(free) != m.nx:
         raise InputError(f"free_controls: a square problem needs {m.nx} free controls, got {len(free)}")
     solver = _periodic_solver(m, tr.schedule, mesh, free, float(tol), int(max_iter))

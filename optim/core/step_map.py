@@ -21,6 +21,7 @@ from ...errors import InputError
 from ...failures import Failure
 from ...meta import DeclaredPhase
 from ..infra import registry
+from ..infra.deprecation import renamed_keywords
 from .compile import native
 from .inputs import check_parameters, real_array
 from .integrate import ENGINE_VERSION, EVENT_TOL, PhaseIntegrator
@@ -342,9 +343,11 @@ class StepMap:
         return self.model.parameter_vector(values)
 
     # -- evaluation ----------------------------------------------------------------------
-    def __call__(self, x, u=None, p=None) -> StepResult:
-        """One step from section state x (mapping or vector) with controls u and parameters p."""
-        xv, uv, pv = self._inputs(x, u, p)
+    @renamed_keywords(p="parameters")
+    def __call__(self, x, u=None, parameters=None) -> StepResult:
+        """One step from section state ``x`` with controls ``u`` and ``parameters`` (each a mapping
+        by name or a vector; None: the model's defaults)."""
+        xv, uv, pv = self._inputs(x, u, parameters)
         if not (np.isfinite(xv).all() and np.isfinite(uv).all() and np.isfinite(pv).all()):
             m = self.model
             for what, v, names in (("state", xv, m.state_names), ("control", uv, m.control_names),
@@ -362,8 +365,10 @@ class StepMap:
                           durations=dict(zip(m.phase_names, map(float, T))),
                           grazes={} if grazes is None else dict(zip(m.phase_names, (int(round(g)) for g in grazes))))
 
-    def batch(self, X, U, P=None) -> BatchResult:
-        """Steps for the rows of X (n, nx) and U (n, nu); P is (np,), (n, np) or None (defaults).
+    @renamed_keywords(P="parameters")
+    def batch(self, X, U, parameters=None) -> BatchResult:
+        """Steps for the rows of X (n, nx) and U (n, nu); ``parameters`` is (np,), (n, np) or None
+        (the defaults).
 
         Inputs are validated as every route is (:mod:`~stepmap.optim.core.inputs`): real numbers,
         finite parameters inside their declared ranges (a NaN row fails with
@@ -378,14 +383,15 @@ class StepMap:
             U = np.repeat(U, n, axis=0)
         if U.shape != (n, m.nu):
             raise InputError(f"{m.name}: U must have shape ({n}, {m.nu}) for controls {m.control_names}, got {U.shape}")
-        if P is None:
+        if parameters is None:
             P = np.repeat(m.parameter_vector()[None, :], n, axis=0)
         else:
-            P = np.atleast_2d(real_array(f"{m.name}: P", P, m.parameter_names))
+            P = np.atleast_2d(real_array(f"{m.name}: parameters", parameters, m.parameter_names))
             if P.shape == (1, m.np):
                 P = np.repeat(P, n, axis=0)
             if P.shape != (n, m.np):
-                raise InputError(f"{m.name}: P must have shape ({m.np},) or ({n}, {m.np}) for {m.parameter_names}")
+                raise InputError(f"{m.name}: parameters must have shape ({m.np},) or ({n}, {m.np}) for "
+                                 f"{m.parameter_names}")
             check_parameters(m.name, m.parameters, P)
         widths = (m.nx, 1, len(m.output_names), len(m.phase_names), len(m.phase_names))
         out = [np.empty((n, k)) for k in widths]
@@ -410,11 +416,12 @@ class StepMap:
         return BatchResult(out[0], np.rint(out[1][:, 0]).astype(int), out[2], out[3],
                            m.state_names, m.output_names, m.phase_names, m.failure_names, np.rint(out[4]).astype(int))
 
-    def jacobian(self, x, u=None, p=None, controls: Sequence[str] | None = None,
+    @renamed_keywords(p="parameters")
+    def jacobian(self, x, u=None, parameters=None, controls: Sequence[str] | None = None,
                  states: bool = True) -> StepJacobian:
-        """Jacobians at (x, u, p); ``controls`` limits dx_du/dy_du to those columns (cheaper),
-        ``states=False`` skips dx_dx/dy_dx."""
-        xv, uv, pv = self._inputs(x, u, p)
+        """Jacobians at (x, u, parameters); ``controls`` limits dx_du/dy_du to those columns
+        (cheaper), ``states=False`` skips dx_dx/dy_dx."""
+        xv, uv, pv = self._inputs(x, u, parameters)
         m = self.model
         si = tuple(range(m.nx)) if states else ()
         ci = tuple(range(m.nu)) if controls is None else tuple(m.control_names.index(c) for c in controls)
@@ -430,10 +437,11 @@ class StepMap:
         xn, fail, y = self.function(x, u, p)[:3]
         return xn, fail, y
 
-    def phase_ends(self, x, u=None, p=None) -> dict[str, np.ndarray]:
+    @renamed_keywords(p="parameters")
+    def phase_ends(self, x, u=None, parameters=None) -> dict[str, np.ndarray]:
         """The full state at the end of each phase (before its transition), e.g. for checking
         that the terminal guard is zero there."""
-        xv, uv, pv = self._inputs(x, u, p)
+        xv, uv, pv = self._inputs(x, u, parameters)
         flat = np.asarray(self.function(xv, uv, pv)[5]).ravel()
         out, i = {}, 0
         for ph in self.model.meta.phases:

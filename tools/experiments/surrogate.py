@@ -19,7 +19,7 @@ from ..comparison import compare, rows_json
 from ..reproduce import Context, Report, figure, pyplot, save_figure, table, renders, rounded, target
 
 #: readings of 7.4.1 examined for their failure counts
-VARIANTS = (FailureRules(), FailureRules(backwards="apex"), FailureRules(stance_limit=4.0),
+RULE_VARIANTS = (FailureRules(), FailureRules(backwards="apex"), FailureRules(stance_limit=4.0),
             FailureRules(backwards="apex", stance_limit=4.0), FailureRules(switch="ldot"),
             FailureRules(switch="ldot", backwards="apex", stance_limit=4.0))
 
@@ -63,8 +63,8 @@ def compute(ctx: Context) -> dict:
     sp = scipy_sample(points, 40 if ctx.quick else 300, ctx.seed)
     sp_loose = scipy_sample(points, 40 if ctx.quick else 300, ctx.seed, rtol=1e-6)
 
-    variants = rule_variants({"thesis grid": points}, VARIANTS[1:3] + VARIANTS[4:5] if ctx.quick else VARIANTS[1:])
-    variants += rule_variants({"y in 0.05 steps": literal_increment_grid().points()}, VARIANTS[:1])
+    variants = rule_variants({"thesis grid": points}, RULE_VARIANTS[1:3] + RULE_VARIANTS[4:5] if ctx.quick else RULE_VARIANTS[1:])
+    variants += rule_variants({"y in 0.05 steps": literal_increment_grid().points()}, RULE_VARIANTS[:1])
 
     fit = fit_step_surrogate(data, seed=ctx.seed)
     box = fit_planning_surrogate(data, seed=ctx.seed)
