@@ -174,6 +174,23 @@ def test_the_problem_is_one_frozen_picklable_description(oc):
     assert a.as_json()["status"] == "solved"
 
 
+def test_ipopt_options_are_set_on_the_problem_like_the_planners(oc, monkeypatch):
+    """``ipopt=`` (names without "ipopt.", as PlannerSettings.ipopt) reaches the solver: one
+    iteration per attempt cannot solve what the default options solve."""
+    monkeypatch.setenv("STEPMAP_JIT", "0")          # interpreted: no C compiled for this option set
+    capped = OCLF([5.0, 1.3], S=S0, alpha=0.9, model="hopper", ipopt={"max_iter": 1})
+    assert capped.problem.ipopt == (("max_iter", 1),) and capped.problem != oc.problem
+    sol = capped.solve([4.2, 1.48])
+    assert sol.status is Status.FAILED and sol.solver_status == "Maximum_Iterations_Exceeded"
+    assert 1 <= sol.iterations <= sol.attempts
+    assert oc.solve([4.2, 1.48]).ok
+    assert OCLFProblem("hopper", S=S0, alpha=0.9, ipopt=[("max_iter", 1)]) == capped.problem
+    with pytest.raises(ValueError, match="without 'ipopt.'"):
+        OCLFProblem("hopper", ipopt={"ipopt.max_iter": 1})
+    with pytest.raises(ValueError, match="number or a string"):
+        OCLFProblem("hopper", ipopt={"max_iter": None})
+
+
 def test_the_nlp_parameters_are_laid_out_by_name(oc):
     """The NLP reads x_k, x*, S and alpha by name from one flat vector (infra.layout)."""
     from stepmap.optim.control.oclf.transcription import parameter_layout

@@ -50,6 +50,7 @@ class AttemptRunner(Protocol):
     model: GeneratedModel
     p: np.ndarray
     cost: str
+    ipopt: tuple                #: IPOPT options (name without "ipopt.", value) pairs
 
     def run(self, nlp, x, u0, w0, backoff: float, box) -> Attempt:
         """Solve ``nlp`` from controls ``u0`` (and transcription variables ``w0``)."""

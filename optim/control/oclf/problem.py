@@ -71,6 +71,23 @@ def _pairs(d: Mapping | None) -> tuple:
                         for k, v in (d or {}).items()))
 
 
+def _ipopt_pairs(given) -> tuple:
+    """IPOPT options as sorted (name, value) pairs: names without ``"ipopt."``, values numbers or
+    strings (InputError otherwise)."""
+    items = given.items() if isinstance(given, Mapping) else tuple(given or ())
+    out = []
+    for item in items:
+        if not (isinstance(item, (tuple, list)) and len(item) == 2 and isinstance(item[0], str)):
+            raise InputError(f"ipopt: a mapping of IPOPT option names to values expected, got {given!r}")
+        name, value = item
+        if name.startswith("ipopt."):
+            raise InputError(f"ipopt: name the option without 'ipopt.' (as PlannerSettings.ipopt), got {name!r}")
+        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+            raise InputError(f"ipopt: option {name!r} needs a number or a string, got {value!r}")
+        out.append((name, value))
+    return tuple(sorted(out))
+
+
 @dataclass(frozen=True)
 class OCLFProblem:
     """Everything of an OCLF problem but its fixed point and start state (frozen, hashable,
@@ -101,6 +118,11 @@ class OCLFProblem:
         How the step becomes an NLP (:mod:`~stepmap.optim.control.oclf.transcription`).
     options : mapping, optional
         Build options of a built-in model (``stepmap.optim.core.model.builtin_model``).
+    ipopt : mapping, optional
+        IPOPT options on top of the transcription's
+        (:data:`~stepmap.optim.control.oclf.transcription.IPOPT_OPTIONS`), named without
+        ``"ipopt."`` as the planner's ``PlannerSettings.ipopt``: e.g. ``{"max_wall_time": 20.0}``
+        (a solver per option set; a compiled single-shooting NLP is compiled once per set).
     """
 
     model: str
@@ -113,6 +135,7 @@ class OCLFProblem:
     energy_switch: bool = False
     transcription: SingleShooting | MultipleShooting = SingleShooting()
     options: tuple = ()
+    ipopt: tuple = ()
 
     def __post_init__(self):
         if not isinstance(self.model, str):      # a loaded model: keep its picklable reference
@@ -123,6 +146,7 @@ class OCLFProblem:
             v = getattr(self, name)
             object.__setattr__(self, name, _pairs(v) if isinstance(v, Mapping) else tuple(v or ()))
         object.__setattr__(self, "options", tuple((str(k), str(v)) for k, v in self.options))
+        object.__setattr__(self, "ipopt", _ipopt_pairs(self.ipopt))
         object.__setattr__(self, "alpha", check_alpha(self.alpha))
         object.__setattr__(self, "transcription", transcription_of(self.transcription))
         m = self.load()

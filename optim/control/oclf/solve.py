@@ -77,7 +77,7 @@ class OCLF:
     **fields
         The fields of :class:`~stepmap.optim.control.oclf.problem.OCLFProblem` (``model``
         required; ``S``, ``alpha``, ``cost``, ``parameters``, ``controls``, ``path_max``,
-        ``energy_switch``, ``transcription``, ``options``).  A step map given as ``model`` is
+        ``energy_switch``, ``transcription``, ``options``, ``ipopt``).  A step map given as ``model`` is
         used as it is.
     """
 
@@ -98,6 +98,7 @@ class OCLF:
         self.x_star = self._state(fixed_point, "fixed_point")
         self.lyapunov = QuadraticLyapunov(self.x_star, problem.S_matrix)
         self.alpha, self.cost, self.transcription = problem.alpha, problem.cost, problem.transcription
+        self.ipopt = problem.ipopt
         self.bounds = problem.bounds(m)
         self.lower, self.upper = self.bounds.vectors(m)
         mag = np.maximum(np.where(np.isfinite(self.lower), np.abs(self.lower), 0),

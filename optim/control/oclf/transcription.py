@@ -47,6 +47,12 @@ IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "show_eval_warning
                  "ipopt.max_iter": 200, "ipopt.constr_viol_tol": 1e-10, "ipopt.honor_original_bounds": "yes",
                  "ipopt.max_wall_time": 5.0}
 IPOPT_SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def ipopt_options(base: dict, ipopt: tuple = ()) -> dict:
+    """``base`` (CasADi's nlpsol options) with the problem's IPOPT options, named without
+    ``"ipopt."`` (:attr:`~stepmap.optim.control.oclf.problem.OCLFProblem.ipopt`), on top."""
+    return {**base, **{f"ipopt.{k}": v for k, v in ipopt}}
 IPOPT_INFEASIBLE = ("Infeasible_Problem_Detected",)
 
 
@@ -82,8 +88,9 @@ def _oclf_rows(P: dict, x, x_next):
 class SingleShooting:
     """The step map as the only shooting interval (thesis 6.5.1; the default)."""
 
-    def nlp(self, F: StepMap, cost: str) -> NLP:
-        """The NLP for step map ``F`` minimising output ``cost`` (compiled C, cached)."""
+    def nlp(self, F: StepMap, cost: str, ipopt: tuple = ()) -> NLP:
+        """The NLP for step map ``F`` minimising output ``cost`` (compiled C, cached), with the
+        IPOPT options ``ipopt`` on top of :data:`IPOPT_OPTIONS`."""
         def build():
             m = F.model
             lay = parameter_layout(m)
@@ -97,17 +104,17 @@ class SingleShooting:
             ps = ca.MX.sym("path_scale", len(path))
             g = ca.vertcat(_oclf_rows(blocks, x, x_next), *[y[names.index(n)] / ps[i] for i, n in enumerate(path)])
             problem = {"x": v, "p": ca.vertcat(P, p, ps), "f": y[names.index(cost)], "g": g}
-            opts = dict(IPOPT_OPTIONS, **{"ipopt.hessian_approximation": "limited-memory"})
+            opts = ipopt_options(dict(IPOPT_OPTIONS, **{"ipopt.hessian_approximation": "limited-memory"}), ipopt)
             tag = f"oclf_single_{m.module}"
             solver = compiled_nlpsol(tag, "ipopt", problem, opts, tag)
             return NLP(solver, m.nu, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), {n: 1 for n in path},
                        None, problem)
-        return registry.get("oclf_nlp", F.model, ("single", cost), build)
+        return registry.get("oclf_nlp", F.model, ("single", cost, ipopt), build)
 
     def attempts(self, oc: AttemptRunner, x, Vk, u0, box) -> Iterator[tuple[Attempt, Verdict]]:
         """One NLP solve from ``u0`` (none when the exact step fails there: IPOPT cannot start)."""
         if oc.F(x, u0, oc.p).ok:
-            att = oc.run(self.nlp(oc.F, oc.cost), x, u0, np.zeros(0), BACKOFF, box)
+            att = oc.run(self.nlp(oc.F, oc.cost, oc.ipopt), x, u0, np.zeros(0), BACKOFF, box)
             yield att, oc.judge(x, Vk, att, box)
 
     def as_json(self) -> dict:
@@ -131,8 +138,9 @@ class MultipleShooting:
     mesh: Mesh = Mesh()
     split_kinks: bool = True
 
-    def nlp(self, model: GeneratedModel, schedule: Schedule, cost: str) -> NLP:
-        """The NLP for one event order ``schedule`` (interpreted, cached)."""
+    def nlp(self, model: GeneratedModel, schedule: Schedule, cost: str, ipopt: tuple = ()) -> NLP:
+        """The NLP for one event order ``schedule`` (interpreted, cached), with the IPOPT options
+        ``ipopt`` on top of :data:`IPOPT_OPTIONS`."""
         mesh = self.mesh
 
         def build():
@@ -149,10 +157,10 @@ class MultipleShooting:
             g = ca.vertcat(sub(T.g), _oclf_rows(blocks, x, sub(T.x_next)),
                            *[sub(T.path[n]) / ps[i] for i, n in enumerate(path)])
             problem = {"x": ca.vertcat(v, T.w), "p": ca.vertcat(P, p, ps), "f": sub(T.output(cost)), "g": g}
-            solver = ca.nlpsol(f"oclf_multiple_{model.module}", "ipopt", problem, IPOPT_OPTIONS)
+            solver = ca.nlpsol(f"oclf_multiple_{model.module}", "ipopt", problem, ipopt_options(IPOPT_OPTIONS, ipopt))
             return NLP(solver, model.nu, T.lbw, T.ubw, T.lbg, T.ubg, {n: T.path[n].numel() for n in path}, T,
                        problem)
-        return registry.get("oclf_nlp", model, ("multiple", schedule, mesh, cost), build)
+        return registry.get("oclf_nlp", model, ("multiple", schedule, mesh, cost, ipopt), build)
 
     def trace(self, oc: AttemptRunner, x, u) -> StepTrace:
         """The exact step's event order at (x, u) (kinks left out unless ``split_kinks``)."""
@@ -170,7 +178,7 @@ class MultipleShooting:
             return
         schedule, durations, seen, backoff, u = tr.schedule, tr.durations, set(), BACKOFF, u0
         for _ in range(5):
-            nlp = self.nlp(oc.model, schedule, oc.cost)
+            nlp = self.nlp(oc.model, schedule, oc.cost, oc.ipopt)
             w0 = nlp.transcription.guess(x, u, oc.p, durations)
             att = oc.run(nlp, x, u, w0, backoff, box)
             verdict = oc.judge(x, Vk, att, box)
