@@ -36,7 +36,6 @@ NUMBERS_FILE = "data/thesis_numbers.json"
 #: the docs chapter page of each thesis chapter (docs/chapters/<section>.md)
 SECTIONS = {2: "ch2-simplest-walker", 3: "ch3-kuo-walker", 4: "ch4-hopper-policies", 5: "ch5-funnels",
             6: "ch6-rrt", 7: "ch7-stepping-stones"}
-VERDICTS = ("match", "close", "differs")
 #: what counts as close when an entry states no tolerance
 DEFAULT_TOLERANCE = {"relative": 0.01}
 _NUMBER = re.compile(r"[-+]?\d[\d,]*(?:\.\d+)?")

@@ -65,12 +65,10 @@ ENABLE_TOL = 1e-9
 #: C holds one copy of the kernel's tangent code, not one per direction
 KERNEL_OPTIONS = {"max_num_dir": 1}
 #: a phase's kernels are inlined as SX (:meth:`PhaseIntegrator.inline`) when, so expanded, they
-#: hold at most this many SX instructions together.  The hopper's stance (6.8k nondimensional,
-#: 7.4k dimensional) is inlined: its step Jacobian then took 0.24 ms instead of 0.56 ms and its
-#: adjoint 0.13 ms instead of 0.25 ms, for 0.66 MB of Jacobian C instead of 0.49 MB.  The walkers'
-#: phases are not (Kuo's and the simplest walker's 9.7k-10.5k, the compass gait's 18k): inlined,
-#: their Jacobian C grew to 2.0 and 1.6 MB (from 1.05 and 0.46), past what is worth compiling
-#: (:data:`~stepmap.optim.core.step_map.JACOBIAN_MAX_C_BYTES`)
+#: hold at most this many SX instructions together: the hoppers' stance is, the walkers' phases
+#: are not (inlined, their Jacobian C outgrows
+#: :data:`~stepmap.optim.core.step_map.JACOBIAN_MAX_C_BYTES`; the measurements are in
+#: docs/design-notes.md, "Measurements behind the constants")
 INLINE_MAX_INSTRUCTIONS = 8000
 
 

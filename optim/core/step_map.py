@@ -33,8 +33,8 @@ BATCH_CHUNK = 256
 SMALL_CHUNK = 16
 JACOBIAN_MAX_C_BYTES = 1_200_000
 #: step Jacobians up to this size compile at -O3 (above it at -O1, :data:`~stepmap.optim.core.compile.LARGE_C_BYTES`):
-#: the hopper's 0.69 MB Jacobian C took 0.85 ms per call at -O3 against 1.35 ms at -O1 (11 s of
-#: gcc against 5 s), and it is the inner loop of the exact-map planners
+#: the hopper's Jacobian is the inner loop of the exact-map planners, and -O3 pays for its longer
+#: compile there (docs/design-notes.md, "Measurements behind the constants")
 JACOBIAN_O3_MAX_C_BYTES = 750_000
 
 
@@ -248,8 +248,7 @@ class StepMap:
 
         Compiled when its C source is below ``JACOBIAN_MAX_C_BYTES`` (every model so far: the
         phase integrator's kernels call one RK-step function and take one derivative direction
-        at a time, so the kneed walker's derivative C is 0.86 MB, not 5.9 MB); above it the
-        CasADi virtual machine runs it."""
+        at a time, see docs/design-notes.md); above it the CasADi virtual machine runs it."""
         if (states, controls) not in self._jacobians:
             self._jacobians[(states, controls)] = self._build_jacobian(states, controls)
         return self._jacobians[(states, controls)]
