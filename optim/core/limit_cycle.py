@@ -318,8 +318,7 @@ def _multiple_shooting(prob: _Problem) -> LimitCycle:
     if sol.failure != Failure.NONE:
         return _cycle(F, prob.x, prob.u, prob.p, 0, Status.STEP_FAILED, sol.failure,
                       "the exact step from the guess fails, so it gives no event schedule", "multiple")
-    status = Status.SOLVED if sol.ok else (Status.MAX_ITERATIONS if sol.iterations >= prob.max_iter else Status.FAILED)
-    lc = _cycle(F, sol.x, sol.u, prob.p, sol.iterations, status, Failure.NONE, sol.message, "multiple")
+    lc = _cycle(F, sol.x, sol.u, prob.p, sol.iterations, sol.status, Failure.NONE, sol.message, "multiple")
     if lc.ok and not lc.residual < max(1e3 * prob.tol, 1e-8):
         return replace(lc, status=Status.FAILED, message=f"the transcription's cycle is not periodic on the exact "
                                                          f"map (residual {lc.residual:.1e}): refine the mesh")

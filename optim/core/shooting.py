@@ -28,6 +28,7 @@ parameters ``p``, so one transcription serves every start state of an NLP.
 
 from __future__ import annotations
 
+import time
 import warnings
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -38,6 +39,8 @@ import numpy as np
 from ...errors import InputError
 from ...failures import Failure
 from ...meta import DeclaredPhase
+from ...result import Result
+from ...status import Status
 from ..infra import registry
 from ..infra.deprecation import renamed_keywords
 from .integrate import PhaseIntegrator, PhaseTracer, rk_step
@@ -567,17 +570,18 @@ def transcribe(model: GeneratedModel | str, schedule: Schedule, mesh: Mesh | Non
 
 # -- periodic steps on the transcription ----------------------------------------------------------
 @dataclass(frozen=True)
-class PeriodicOrbit:
+class PeriodicOrbit(Result):
     """A periodic step of the transcription: x_next(x, u, w) = x with every equality constraint
-    (defects, mesh steps, guards at the segment ends) satisfied.  ``ok`` is the rootfinder's
-    verdict on the transcription only; re-simulate on the exact map to certify it."""
+    (defects, mesh steps, guards at the segment ends) satisfied (a :class:`~stepmap.result.Result`).
+    ``status``: ``SOLVED`` is the rootfinder's verdict on the transcription only (re-simulate on
+    the exact map to certify it), ``MAX_ITERATIONS`` at its iteration limit, ``STEP_FAILED`` when
+    the exact step from the guess fails (``failure`` says how: there is no event schedule), else
+    ``FAILED``; ``message``: the rootfinder's return status."""
 
     x: np.ndarray
     u: np.ndarray
     w: np.ndarray = field(repr=False)
     iterations: int
-    ok: bool
-    message: str
     failure: Failure = Failure.NONE
     schedule: Schedule | None = None
     mesh: Mesh | None = None
@@ -630,6 +634,7 @@ def periodic_orbit(model: GeneratedModel | str, x, u, parameters, free_controls:
     -------
     PeriodicOrbit
     """
+    t0 = time.perf_counter()
     m = generated_model(model)
     x, u, p = (np.asarray(v, dtype=float) for v in (x, u, parameters))
     if not isinstance(free_controls, str) and any(isinstance(n, (int, np.integer)) for n in free_controls):
@@ -642,8 +647,9 @@ def periodic_orbit(model: GeneratedModel | str, x, u, parameters, free_controls:
         raise InputError(f"free_controls: names of controls {m.control_names} expected, got {free_controls!r}")
     tr = trace_step(m, x, u, p)
     if not tr.ok:
-        return PeriodicOrbit(x, u, np.zeros(0), 0, False, f"the step from the guess fails ({tr.failure.name})",
-                             tr.failure)
+        return PeriodicOrbit(x, u, np.zeros(0), 0, tr.failure, status=Status.STEP_FAILED,
+                             message=f"the step from the guess fails ({tr.failure.name})",
+                             seconds=time.perf_counter() - t0)
     mesh = mesh or matched_mesh(m, tr, x, u, p)
     T = transcribe(m, tr.schedule, mesh)
     w0 = T.guess(x, u, p, tr.durations)
@@ -659,9 +665,13 @@ def periodic_orbit(model: GeneratedModel | str, x, u, parameters, free_controls:
         uo[list(free)] = vs[:m.nx]
     else:
         xo = vs[:m.nx]
-    ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(vs)))
-    return PeriodicOrbit(xo, uo, vs[m.nx:], int(stats.get("iter_count", 0)), ok, str(stats.get("return_status", "")),
-                         schedule=tr.schedule, mesh=mesh)
+    iterations = int(stats.get("iter_count", 0))
+    if bool(stats.get("success", False)) and bool(np.all(np.isfinite(vs))):
+        status = Status.SOLVED
+    else:
+        status = Status.MAX_ITERATIONS if iterations >= max_iter else Status.FAILED
+    return PeriodicOrbit(xo, uo, vs[m.nx:], iterations, schedule=tr.schedule, mesh=mesh, status=status,
+                         message=str(stats.get("return_status", "")), seconds=time.perf_counter() - t0)
 
 
 def _periodic_solver(m: GeneratedModel, schedule: Schedule, mesh: Mesh, free: tuple[int, ...], tol: float,
