@@ -28,7 +28,8 @@ def _holds(oc: OCLF, sol: OCLFSolution, tol: float = 1e-9) -> None:
     assert r.ok
     V, Vn = oc.V(x), oc.V(r.next_vector)
     assert Vn <= 0.1 * V + tol
-    assert sol.V_next == pytest.approx(Vn, abs=1e-15) and sol.cost == pytest.approx(r.outputs["mcot"]) and sol.cost_name == "mcot"
+    assert sol.V_next == pytest.approx(Vn, abs=1e-15) and sol.cost == pytest.approx(r.outputs["mcot"]) \
+        and sol.cost_name == "mcot"
     assert np.all(u >= oc.lower - 1e-9) and np.all(u <= oc.upper + 1e-9)
     assert r.outputs["F_max"] <= oc.bounds.path_max["F_max"] * (1 + 1e-9)
     ref = reference.hopper_step(*x, *u)
@@ -131,10 +132,11 @@ def test_a_state_that_cannot_step_is_a_failure_not_an_exception(oc):
     assert np.isnan(sol.V_next) or not sol.V_next <= 0.1 * sol.V
 
 
-def test_energy_switch_uses_one_force_by_the_start_state_energy():
+def test_control_switch_uses_one_force_by_the_start_state_energy():
     """Thesis 4.4.2 / Fig. 19 (and every solved row of data/peer): Pb > 0 only where
     TE = 0.5 m xdot^2 + m g y exceeds the fixed point's TE0, Pt > 0 only below; both 0 at x*."""
-    sw = OCLF([5.0, 1.3], S=S0, alpha=0.9, energy_switch=True, model="hopper")
+    sw = OCLF([5.0, 1.3], S=S0, alpha=0.9, control_switch=True, model="hopper")
+
     def TE(x):
         return 0.5 * 80.0 * x[0] ** 2 + 80.0 * 10.0 * x[1]
     TE0 = TE([5.0, 1.3])
@@ -154,9 +156,9 @@ def test_energy_switch_uses_one_force_by_the_start_state_energy():
     assert np.array_equal(OCLF([5.0, 1.3], S=S0, model="hopper").control_bounds([5.6, 1.35])[1], sw.upper)
 
 
-def test_energy_switch_is_refused_for_models_without_the_forces():
-    with pytest.raises(ValueError, match="energy_switch"):
-        OCLF([-0.06, -0.05, -0.34], S=[1.0, 1.0, 1.0], model="simplest_walker", energy_switch=True, u_star=[-0.4],
+def test_control_switch_is_refused_for_models_that_declare_none():
+    with pytest.raises(ValueError, match="control_switch"):
+        OCLF([-0.06, -0.05, -0.34], S=[1.0, 1.0, 1.0], model="simplest_walker", control_switch=True, u_star=[-0.4],
              cost="step_length")
 
 
@@ -168,7 +170,7 @@ def test_the_problem_is_one_frozen_picklable_description(oc):
     prob = OCLFProblem("hopper", S=np.diag(S0), alpha=0.9)
     assert pickle.loads(pickle.dumps(prob)) == prob
     assert hash(prob) == hash(OCLFProblem("hopper", S=(1.0, 11.1), alpha=0.9)) and prob.S == (1.0, 11.1)
-    assert prob.cost == "mcot" and prob.energy_switch is False          # the model's declared cost
+    assert prob.cost == "mcot" and prob.control_switch is False          # the model's declared cost
     a, b = OCLF([5.0, 1.3], problem=prob).solve([4.6, 1.45]), oc.solve([4.6, 1.45])
     assert a.status is Status.SOLVED and a.controls == b.controls and a.cost == b.cost
     assert a.as_json()["status"] == "solved"
