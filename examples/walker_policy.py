@@ -52,7 +52,7 @@ problem = so.OCLFProblem(model="kuo_walker", S=S, alpha=0.9, cost="push_off_work
                          controls={"phi_minus": (-0.87, -0.69), "P": (0.0, 0.6)})
 samples = so.level_set_samples([cycle], S, levels=3 if QUICK else 5, points=12 if QUICK else 24)
 table = so.tabulate(problem, samples, workers=1)
-print(f"{len(table)} OCLF solves: {table.status_counts()}, median {np.median(table['solve_ms']):.0f} ms")
+print(f"{len(table)} OCLF solves: {table.status_counts()}, median {1e3 * np.median(table['seconds']):.0f} ms")
 ok = table.ok
 b = F.batch(table.states[ok], table.controls[ok], F.model.parameter_vector(parameters))
 lyapunov = so.QuadraticLyapunov(x_star, np.diag(S))
