@@ -70,6 +70,7 @@ _ENTRY_POINTS = {
     "train_cycle_policy": "control.cycle_policy",
     "passive_cycle": "control.walker_control",
     "kuo_nominal_cycle": "control.walker_control",
+    "kuo_cycle_family": "control.walker_control",
     "OCLFController": "control.walker_control",
     "EigenvalueController": "control.walker_control",
     # agility

@@ -123,6 +123,28 @@ def test_kuo_nominal_cycle(kuo):
     assert r.outputs["push_off_work"] == pytest.approx(kuo.controls["P"]**2 / 2)
 
 
+def test_kuo_cycle_family_follows_the_nominal_branch(kuo):
+    """Continuation in speed from the 3.5.1 cycle: every member is periodic on the exact map at
+    its speed, passive in the swing (zero hip work), and the family changes continuously
+    (neighbouring members' states within a few substeps' change of each other)."""
+    speeds = [0.395, 0.40, 0.42]
+    family = wc.kuo_cycle_family(kuo, speeds, speed=0.41)
+    assert list(family) == [0.395, 0.40, 0.41, 0.42] and family[0.41] is kuo
+    F = wc.walker_model("kuo_walker")
+    m = F.model
+    states = []
+    for v, c in family.items():
+        assert c.ok, c.message
+        x = m.state_vector(c.state)
+        r = F(x, m.control_vector(c.controls), m.parameter_vector(c.parameters))
+        np.testing.assert_allclose(r.next_vector, x, atol=1e-9)
+        assert r.outputs["speed"] == pytest.approx(v, abs=1e-10) and r.outputs["hip_work"] == 0
+        states.append(np.r_[x, c.controls["P"]])
+    assert np.abs(np.diff(states, axis=0)).max() < 0.1
+    with pytest.raises(ValueError, match="substep"):
+        wc.kuo_cycle_family(kuo, speeds, speed=0.41, substep=0.0)
+
+
 def test_belief_changes_the_controller_model_only(cycle):
     """Fig. 6: the controller believes gamma = 0.01; the plant keeps gamma = 0.009."""
     ctl = wc.OCLFController(cycle, 1.0, belief={"gamma": 0.01})

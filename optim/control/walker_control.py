@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import casadi as ca
 import numpy as np
@@ -211,6 +211,61 @@ def kuo_nominal_cycle(speed: float = 0.41, k: float = 2.11, push_guess: float = 
 
 
 # -- the controller's model of the step ----------------------------------------------------
+def kuo_cycle_family(nominal: NominalCycle, speeds: Sequence[float], speed: float, k: float = 2.11,
+                     substep: float = 0.004) -> dict[float, NominalCycle]:
+    """The branch of Kuo passive-swing cycles through ``nominal`` at ``speeds``: natural-parameter
+    continuation in speed (F(x, P) = x has one free parameter, 3.5.1), each member solved by
+    :func:`kuo_nominal_cycle` from its neighbour, in substeps of at most ``substep`` in speed
+    (near a crossing of two branches a longer step may converge to the other branch).
+
+    Parameters
+    ----------
+    nominal : NominalCycle
+        A solved cycle of the branch, at ``speed``.
+    speeds : sequence of float
+        The speeds wanted; those above ``speed`` are followed upwards from ``nominal``, those
+        below downwards, each side up to its first speed that does not solve.
+    speed : float
+        The speed ``nominal`` was solved at.
+    k : float
+        The hip spring constant (3.5.1: 2.11), as ``nominal``'s.
+    substep : float
+        The longest continuation step in speed, > 0.
+
+    Returns
+    -------
+    dict of float to NominalCycle
+        The members reached, by speed (``nominal`` at ``speed``), in increasing speed.
+
+    Examples
+    --------
+    >>> nominal = kuo_nominal_cycle(0.41)
+    >>> family = kuo_cycle_family(nominal, [0.40, 0.42], speed=0.41)
+    >>> sorted(family) == [0.40, 0.41, 0.42] and all(c.ok for c in family.values())
+    True
+    """
+    if not nominal.ok:
+        raise InputError(f"nominal: a solved cycle is needed to continue from, got status {nominal.status}")
+    if not (np.isfinite(substep) and substep > 0):
+        raise InputError(f"substep must be positive, got {substep}")
+    speeds = np.asarray(speeds, dtype=float)
+    family = {}
+    for side in (speeds[speeds > speed], speeds[speeds < speed][::-1]):
+        prev, v_prev = nominal, speed
+        for v in side:
+            for w in np.linspace(v_prev, v, 1 + max(1, int(np.ceil(abs(v - v_prev) / substep))))[1:]:
+                c = kuo_nominal_cycle(float(w), k, push_guess=prev.controls[PUSH], guess=prev.state)
+                if not c.ok:
+                    break
+                prev = c
+            if not c.ok:
+                break
+            family[float(v)] = c
+            v_prev = v
+    family[float(speed)] = nominal
+    return dict(sorted(family.items()))
+
+
 class EnergyMap:
     """theta_dot_{k+1}^2 predicted by eqs 2.12-2.13 (3.10-3.11), h = 0, with derivatives, for
     rows of (theta_dot_k, controls); from the model's generated step constants.  Evaluated in
@@ -518,6 +573,6 @@ def belief_shortfall(cycle, believed_gamma: float) -> float:
     return float(step.next_state[0, 0] - x0[0, 0])
 
 
-__all__ = ["belief_shortfall", "NominalCycle", "passive_cycle", "kuo_nominal_cycle", "EnergyMap", "ControlSolution",
+__all__ = ["belief_shortfall", "NominalCycle", "passive_cycle", "kuo_nominal_cycle", "kuo_cycle_family", "EnergyMap", "ControlSolution",
            "WalkerController", "PassiveController", "OCLFController", "EigenvalueController",
            "closed_loop_multipliers", "walker_model"]

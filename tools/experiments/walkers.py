@@ -20,8 +20,8 @@ from ...optim.infra.parallel import executor
 from ...optim.studies.robustness import rollout
 from ...optim.infra.store import save_table
 from ...optim.control.walker_control import (FOOT, PUSH, EigenvalueController, NominalCycle, OCLFController,
-                                             PassiveController,
-                                     belief_shortfall, closed_loop_multipliers, kuo_nominal_cycle, passive_cycle)
+                                             PassiveController, belief_shortfall, closed_loop_multipliers,
+                                             kuo_cycle_family, kuo_nominal_cycle, passive_cycle)
 from ...optim.studies.walker_robustness import TERRAIN_READINGS, ControllerSettings, RobustnessStudy, robustness_study
 from ..bench import benchmark
 from ..comparison import claim, compare, rows_json
@@ -707,11 +707,9 @@ KUO_START, KUO_STEPS = -0.7, 10
 KUO_SUBSTEP = 0.004
 
 
-def _kuo_cycle(speed: float, guess=None) -> NominalCycle:
-    """The Kuo walker's passive-swing cycle at ``speed`` (continued from the cycle ``guess``)."""
-    if guess is None:
-        return kuo_nominal_cycle(speed, THESIS["kuo"]["k"])
-    return kuo_nominal_cycle(speed, THESIS["kuo"]["k"], push_guess=guess.controls["P"], guess=guess.state)
+def _kuo_cycle(speed: float) -> NominalCycle:
+    """The Kuo walker's passive-swing cycle at ``speed`` (from the default guess)."""
+    return kuo_nominal_cycle(speed, THESIS["kuo"]["k"])
 
 
 def _kuo_row(c: NominalCycle) -> dict:
@@ -724,32 +722,17 @@ def _kuo_row(c: NominalCycle) -> dict:
 def _kuo_family(quick: bool, nominal: NominalCycle) -> dict:
     """The passive-swing cycles at speeds within 10 % of the nominal's (F(x, P) = x has one free
     parameter: three equations in theta_dot, phi, phi_dot, P), two ways: "continued" follows the
-    nominal's branch, each member from its neighbour (natural-parameter continuation); "fresh"
+    nominal's branch, each member from its neighbour (:func:`kuo_cycle_family`); "fresh"
     solves each speed from the default guess, as a user calling ``kuo_nominal_cycle`` does."""
     speed0 = THESIS["kuo"]["speed"]
     speeds = speed0 * (1 + np.linspace(-0.1, 0.1, 5 if quick else 9))
-    continued = {}
-    for side in (speeds[speeds > speed0], speeds[speeds < speed0][::-1]):
-        prev, v_prev = nominal, speed0
-        for v in side:
-            # substeps of at most KUO_SUBSTEP in speed: near a crossing of branches a long step
-            # may converge to the other branch
-            for w in np.linspace(v_prev, v, 1 + max(1, int(np.ceil(abs(v - v_prev) / KUO_SUBSTEP))))[1:]:
-                c = _kuo_cycle(float(w), prev)
-                if not c.ok:
-                    break
-                prev = c
-            if not c.ok:
-                break
-            continued[float(v)] = _kuo_row(c)
-            v_prev = v
-    continued[speed0] = _kuo_row(nominal)
+    continued = kuo_cycle_family(nominal, speeds, speed=speed0, k=THESIS["kuo"]["k"], substep=KUO_SUBSTEP)
     fresh = []
     for v in speeds:
         c = nominal if np.isclose(v, speed0) else _kuo_cycle(float(v))
         if c.ok:
             fresh.append(_kuo_row(c))
-    return {"continued": [continued[v] for v in sorted(continued)], "fresh": fresh}
+    return {"continued": [_kuo_row(c) for c in continued.values()], "fresh": fresh}
 
 
 @target("kuo-nominal", "3.5.1: the Kuo walker's passive-swing cycle at speed 0.41, k = 2.11 (and Fig. 9)")
