@@ -19,7 +19,7 @@ from ..status import Status
 from .ab import hopper_inputs
 
 #: name -> benchmark function (quick: bool) -> dict of figures, in registration order
-REGISTRY: dict[str, Callable[[bool], dict]] = {}
+BENCHMARKS: dict[str, Callable[[bool], dict]] = {}
 
 
 def benchmark(name: str):
@@ -31,9 +31,9 @@ def benchmark(name: str):
         A unique name for the benchmark (its figures keep their own keys).
     """
     def deco(fn):
-        if name in REGISTRY and REGISTRY[name] is not fn:
-            raise ValueError(f"benchmark: the name {name!r} is taken by {REGISTRY[name].__qualname__}")
-        REGISTRY[name] = fn
+        if name in BENCHMARKS and BENCHMARKS[name] is not fn:
+            raise ValueError(f"benchmark: the name {name!r} is taken by {BENCHMARKS[name].__qualname__}")
+        BENCHMARKS[name] = fn
         return fn
     return deco
 
@@ -376,13 +376,13 @@ def run_benchmarks(quick: bool = False, only: Sequence[str] | None = None, ab: s
     from .reproduce import load_targets
 
     load_targets()
-    names = [*REGISTRY, "codegen", "ab"]
+    names = [*BENCHMARKS, "codegen", "ab"]
     wanted = names if not only else list(only)
     unknown = [n for n in wanted if n not in names]
     if unknown:
         raise InputError(f"bench --only: unknown benchmark {', '.join(unknown)}; known: {', '.join(names)}")
     out: dict = {}
-    for name, b in REGISTRY.items():
+    for name, b in BENCHMARKS.items():
         if name in wanted:
             out.update(b(quick))
     if "codegen" in wanted:

@@ -95,15 +95,15 @@ class PeerComparison:
         return np.array([s.control_vector for s in self.solutions])
 
     @property
-    def solve_ms(self) -> np.ndarray:
-        return np.array([s.solve_ms for s in self.solutions])
+    def seconds(self) -> np.ndarray:
+        return np.array([s.seconds for s in self.solutions])
 
     def _stats(self, sel: np.ndarray) -> dict:
         peer_ok = self.peer.ok & sel
         both = peer_ok & self.ok
         diff = self.mcot[both] - self.peer.mcot[both]
         within = (self.ok & (self.mcot <= self.peer.mcot + MCOT_MARGIN))[peer_ok]
-        ms = self.solve_ms[sel]
+        ms = 1e3 * self.seconds[sel]
         return {
             "rows": int(sel.sum()), "peer_solved": int(peer_ok.sum()), "stepmap_solved": int((self.ok & sel).sum()),
             "stepmap_solved_where_peer_solved": int(both.sum()),

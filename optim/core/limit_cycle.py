@@ -32,6 +32,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...failures import Failure
+from ...result import Result
 from ...status import Status
 from ..infra import registry
 from .model import generated_model
@@ -41,7 +42,7 @@ FORMULATIONS = ("single", "multiple")
 
 
 @dataclass(frozen=True)
-class LimitCycle:
+class LimitCycle(Result):
     """A solved (or failed) fixed point x* = F(x*, u*, p) of the step map (eqs 2.14, 4.2).
 
     ``ok`` is True only for ``Status.SOLVED``; ``max_multiplier`` is the largest Floquet modulus.
@@ -74,7 +75,8 @@ class LimitCycle:
         Every multiplier has modulus below one (a unit multiplier, as in a conservative map, is
         not asymptotically stable).
     failure : Failure
-        The step's failure code when the step map fails at the answer, else ``Failure.NONE``.
+        The step's failure code when the step map fails at the answer, else ``Failure.NONE``
+        (``null`` in JSON).
     formulation : {"single", "multiple"}
         The formulation that solved it (see :func:`fixed_point`).
     message : str
@@ -93,16 +95,12 @@ class LimitCycle:
     period: float
     outputs: dict[str, float] = field(repr=False)
     iterations: int
-    status: Status
     stable: bool
     failure: Failure = Failure.NONE
     formulation: str = "single"
-    message: str = ""
-    seconds: float = float("nan")
 
-    @property
-    def ok(self) -> bool:
-        return self.status.ok
+    json_omit = ("jacobian",)
+    json_extra = ("max_multiplier",)
 
     @property
     def max_multiplier(self) -> float:
@@ -116,13 +114,9 @@ class LimitCycle:
         return m[keep] if keep.any() else m
 
     def as_json(self) -> dict:
-        return {"model": self.model, "state": self.state, "controls": self.controls, "parameters": self.parameters,
-                "multipliers": [float(abs(v)) for v in self.multipliers],
-                "multipliers_complex": [[float(v.real), float(v.imag)] for v in self.multipliers],
-                "max_multiplier": self.max_multiplier, "stable": self.stable,
-                "residual": self.residual, "period": self.period, "outputs": self.outputs,
-                "iterations": self.iterations, "status": str(self.status), "failure": self.failure.name,
-                "formulation": self.formulation, "message": self.message, "seconds": self.seconds}
+        """The fields (:meth:`Result.as_json`), the multipliers as moduli beside their complex values."""
+        return super().as_json() | {"multipliers": [float(abs(v)) for v in self.multipliers],
+                                    "multipliers_complex": [[float(v.real), float(v.imag)] for v in self.multipliers]}
 
 
 @dataclass(frozen=True)
@@ -322,12 +316,11 @@ def _multiple_shooting(prob: _Problem) -> LimitCycle:
     if not prob.solve_state and len(prob.free) != m.nx:
         raise InputError(f"{m.name}: formulation='multiple' needs a square problem: free the state or "
                          f"{m.nx} controls, got free={list(prob.free)}")
-    sol = periodic_orbit(m, prob.x, prob.u, prob.p, prob.idx, tol=prob.tol, max_iter=prob.max_iter, mesh=prob.mesh)
+    sol = periodic_orbit(m, prob.x, prob.u, prob.p, prob.free, tol=prob.tol, max_iter=prob.max_iter, mesh=prob.mesh)
     if sol.failure != Failure.NONE:
         return _cycle(F, prob.x, prob.u, prob.p, 0, Status.STEP_FAILED, sol.failure,
                       "the exact step from the guess fails, so it gives no event schedule", "multiple")
-    status = Status.SOLVED if sol.ok else (Status.MAX_ITERATIONS if sol.iterations >= prob.max_iter else Status.FAILED)
-    lc = _cycle(F, sol.x, sol.u, prob.p, sol.iterations, status, Failure.NONE, sol.message, "multiple")
+    lc = _cycle(F, sol.x, sol.u, prob.p, sol.iterations, sol.status, Failure.NONE, sol.message, "multiple")
     if lc.ok and not lc.residual < max(1e3 * prob.tol, 1e-8):
         return replace(lc, status=Status.FAILED, message=f"the transcription's cycle is not periodic on the exact "
                                                          f"map (residual {lc.residual:.1e}): refine the mesh")
@@ -482,7 +475,7 @@ class CycleFamily:
 
 
 @dataclass(frozen=True)
-class Continuation:
+class Continuation(Result):
     """A family of cycles followed in one parameter or control (see :func:`continuation`).
 
     ``stable`` and ``max_multipliers`` give, per cycle, :attr:`LimitCycle.stable` and
@@ -507,12 +500,6 @@ class Continuation:
     name: str
     values: np.ndarray
     cycles: tuple[LimitCycle, ...] = field(repr=False)
-    status: Status
-    message: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return self.status.ok
 
     @property
     def stable(self) -> np.ndarray:
@@ -521,10 +508,6 @@ class Continuation:
     @property
     def max_multipliers(self) -> np.ndarray:
         return np.array([c.max_multiplier for c in self.cycles])
-
-    def as_json(self) -> dict:
-        return {"name": self.name, "values": self.values.tolist(), "status": str(self.status), "message": self.message,
-                "cycles": [c.as_json() for c in self.cycles]}
 
 
 def continuation(model: StepMap | str, name: str, values: Sequence[float], state=None, controls=None,
@@ -596,7 +579,8 @@ def continuation(model: StepMap | str, name: str, values: Sequence[float], state
                         dict(base_p, **({name: vals[0]} if kind == "parameter" else {})), free=free, **options)
     reached, cycles = [vals[0]], [first]
     if not first.ok:
-        return Continuation(name, np.array([]), (), first.status, f"no cycle at {name} = {vals[0]}: {first.message}")
+        return Continuation(name, np.array([]), (), status=first.status,
+                            message=f"no cycle at {name} = {vals[0]}: {first.message}")
     for target in vals[1:]:
         cyc, value = None, target
         for _ in range(halvings + 1):
@@ -606,19 +590,19 @@ def continuation(model: StepMap | str, name: str, values: Sequence[float], state
                 break
             value = reached[-1] + (value - reached[-1]) / 2
         if not cyc.ok:
-            return Continuation(name, np.array(reached), tuple(cycles), cyc.status,
-                                f"solve failed near {name} = {value:g} after {halvings} halvings: {cyc.message}")
+            return Continuation(name, np.array(reached), tuple(cycles), status=cyc.status,
+                                message=f"solve failed near {name} = {value:g} after {halvings} halvings: {cyc.message}")
         fold = _fold_between(cycles[-1], cyc)
         reached.append(value)
         cycles.append(cyc)
         if fold:
-            return Continuation(name, np.array(reached), tuple(cycles), Status.FAILED,
-                                f"fold between {name} = {reached[-2]:g} and {reached[-1]:g}: a real multiplier "
+            return Continuation(name, np.array(reached), tuple(cycles), status=Status.FAILED,
+                                message=f"fold between {name} = {reached[-2]:g} and {reached[-1]:g}: a real multiplier "
                                 f"crossed +1 ({fold})")
         if value != target:
-            return Continuation(name, np.array(reached), tuple(cycles), Status.FAILED,
-                                f"stopped at {name} = {value:g}: the step to {target:g} needed halving")
-    return Continuation(name, np.array(reached), tuple(cycles), Status.SOLVED)
+            return Continuation(name, np.array(reached), tuple(cycles), status=Status.FAILED,
+                                message=f"stopped at {name} = {value:g}: the step to {target:g} needed halving")
+    return Continuation(name, np.array(reached), tuple(cycles), status=Status.SOLVED)
 
 
 def _predict(values, solutions, target):
