@@ -192,9 +192,9 @@ def test_a_file_another_user_owns_in_the_cache_is_refused(capsys, cache, ball):
     module = next((cache / "models").glob("*.py"))
     marker = cache.parent / "planted-code-ran"
     module.write_text(f"open({str(marker)!r}, 'w').close()\n" + module.read_text())
-    from stepmap.optim.core.compile import record_hash
+    from stepmap.optim.core.compile import record_library_hash
 
-    record_hash(module)                       # with its own checksum: a checksum proves nothing about who wrote it
+    record_library_hash(module)                       # with its own checksum: a checksum proves nothing about who wrote it
     for f in (module, Path(f"{module}.sha256")):
         os.chown(f, 65534, 65534)
     code, err = _fresh_step(ball, cache)
@@ -274,9 +274,9 @@ def test_a_library_without_the_expected_symbols_is_rebuilt(tmp_path):
     (tmp_path / "other.c").write_text("int not_cube(void) { return 1; }\n")
     subprocess.run([shutil.which("gcc") or shutil.which("cc"), "-shared", "-fPIC", str(tmp_path / "other.c"), "-o",
                     str(lib)], check=True)
-    from stepmap.optim.core.compile import record_hash
+    from stepmap.optim.core.compile import record_library_hash
 
-    record_hash(lib)
+    record_library_hash(lib)
     again = subprocess.run([sys.executable, "-c", LIBRARY], env=env, capture_output=True, text=True)
     assert again.returncode == 0 and float(again.stdout) == 8.0, again.stderr
     assert str(lib) in again.stderr and "rebuilding" in again.stderr

@@ -181,7 +181,7 @@ def test_a_library_that_stays_damaged_fails_naming_the_file_and_the_cache(tmp_pa
 
     def rebuild():
         lib.write_bytes(b"still not a library")
-        C.record_hash(lib)
+        C.record_library_hash(lib)
         return True
 
     with pytest.raises(C.CompiledLibraryError, match="broken.so") as err:

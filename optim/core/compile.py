@@ -136,7 +136,7 @@ def library(functions: Sequence[ca.Function], tag: str, opt: str = "-O3",
             if not _build(functions, lib, opt, max_c_bytes, large_c_bytes):
                 write_text(skip, "", PRIVATE)
                 return None
-            record_hash(lib)
+            record_library_hash(lib)
         except (OSError, subprocess.CalledProcessError) as exc:  # a broken toolchain must not stop the user
             log.warning("compiling %s failed (%s); using interpreted CasADi functions", tag, exc)
             return None
@@ -148,7 +148,7 @@ def library(functions: Sequence[ca.Function], tag: str, opt: str = "-O3",
 PRIVATE, PRIVATE_LIBRARY = 0o600, 0o700
 
 
-def record_hash(lib: Path) -> None:
+def record_library_hash(lib: Path) -> None:
     """Write ``<lib>.sha256`` (atomically, ``0600``) with the SHA-256 of the library just built."""
     files.record_hash(lib, PRIVATE)
 
@@ -209,7 +209,7 @@ def _loaded(functions: Sequence[ca.Function], tag: str, load: Callable[[Path], T
     def rebuild() -> bool:
         if not _build(functions, lib, opt, max_c_bytes, large_c_bytes):
             return False
-        record_hash(lib)
+        record_library_hash(lib)
         return True
 
     return load_verified(lib, load, rebuild)
@@ -348,7 +348,7 @@ def _build_process(argv: Sequence[str]) -> int:
     source, lib, opt, large, index = argv
     try:
         _compile(Path(source), Path(lib), opt, int(large))
-        record_hash(Path(lib))
+        record_library_hash(Path(lib))
         if index:
             write_text(Path(index), Path(lib).name + "\n", PRIVATE)
     finally:
@@ -590,7 +590,7 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, 
     def build() -> bool:
         with tempfile.TemporaryDirectory() as tmp:
             _compile(generate(Path(tmp)), lib, opt, large_c_bytes=2**62)
-        record_hash(lib)
+        record_library_hash(lib)
         return True
 
     if not lib.exists():
