@@ -9,6 +9,11 @@ the process when loaded, a changed one would run other code).  A library that fa
 fails to load is rebuilt once; if it still fails, :class:`CompiledLibraryError` names the file and
 the cache folder.  Without a compiler (or with
 ``STEPMAP_JIT=0``) the CasADi virtual machine runs the same functions, only slower.
+
+A warm process need not even build the functions: :func:`native_by_recipe` records each library
+under a hash of what its functions are made from (the source of the modules that build them) in
+an index file beside it, and loads the library that index names, shapes read from the library's
+own exports (:class:`NativeFunction` by name).
 """
 
 from __future__ import annotations
@@ -16,15 +21,19 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
+import re
 import shutil
 import subprocess
+import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Callable, Sequence, TypeVar
 
 import casadi as ca
 import numpy as np
 
+from ...errors import InputError
 from ..infra.store import write_text
 
 log = logging.getLogger(__name__)
@@ -173,28 +182,147 @@ def compiled(functions: Sequence[ca.Function], tag: str, **kw) -> dict[str, ca.F
     return _loaded(functions, tag, lambda lib: {f.name(): ca.external(f.name(), str(lib)) for f in functions}, **kw)
 
 
+def _generate(functions: Sequence[ca.Function], name: str, folder: Path) -> Path:
+    """The C source ``folder``/``name``.c of ``functions`` (CasADi's code generation)."""
+    cg = ca.CodeGenerator(f"{name}.c", CODEGEN_OPTIONS)
+    for f in functions:
+        cg.add(f)
+    cg.generate(str(folder) + os.sep)
+    return folder / f"{name}.c"
+
+
+def _compile(source: Path, lib: Path, opt: str, large_c_bytes: int = LARGE_C_BYTES) -> None:
+    """``source`` compiled into the shared library ``lib`` (written atomically: parallel workers may
+    compile the same library at once); sources above ``large_c_bytes`` at -O1."""
+    if source.stat().st_size > large_c_bytes and opt in ("-O2", "-O3"):
+        opt = "-O1"     # measured: half of -O3's gcc time on a 0.4 MB step; IEEE results unchanged
+    out = source.with_suffix(".so")
+    subprocess.run([compiler(), opt, "-shared", "-fPIC", str(source), "-o", str(out), "-lm"],
+                   check=True, capture_output=True)
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    partial = lib.with_suffix(f".{os.getpid()}.tmp")
+    shutil.copy(out, partial)
+    os.replace(partial, lib)
+
+
 def _build(functions: Sequence[ca.Function], lib: Path, opt: str, max_c_bytes: int | None,
            large_c_bytes: int = LARGE_C_BYTES) -> bool:
-    lib.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
-        name = lib.stem
-        cg = ca.CodeGenerator(f"{name}.c", CODEGEN_OPTIONS)
-        for f in functions:
-            cg.add(f)
-        cg.generate(tmp + os.sep)
-        source = Path(tmp) / f"{name}.c"
+        source = _generate(functions, lib.stem, Path(tmp))
         if max_c_bytes is not None and source.stat().st_size > max_c_bytes:
             return False
-        out = Path(tmp) / f"{name}.so"
-        if source.stat().st_size > large_c_bytes and opt in ("-O2", "-O3"):
-            opt = "-O1"     # measured: half of -O3's gcc time on a 0.4 MB step; IEEE results unchanged
-        subprocess.run([compiler(), opt, "-shared", "-fPIC", str(source), "-o", str(out), "-lm"],
-                       check=True, capture_output=True)
-        # atomic: parallel workers may compile the same library at once
-        partial = lib.with_suffix(f".{os.getpid()}.tmp")
-        shutil.copy(out, partial)
-        os.replace(partial, lib)
+        _compile(source, lib, opt, large_c_bytes)
     return True
+
+
+# -- compiling in the background ----------------------------------------------------------------
+def compile_in_background() -> bool:
+    """Whether a library missing from the cache is compiled by a process of its own while the
+    caller goes on with interpreted functions (``STEPMAP_COMPILE=background``, the default), or
+    before the first call returns (``STEPMAP_COMPILE=foreground``)."""
+    mode = os.environ.get("STEPMAP_COMPILE", "background")
+    if mode not in ("background", "foreground"):
+        raise InputError(f"STEPMAP_COMPILE must be 'background' or 'foreground', not {mode!r}")
+    return mode == "background"
+
+
+class BackgroundBuild:
+    """A library compiled by a process of its own (``python -m stepmap.optim.core.compile``): the
+    C is generated here (CasADi is not thread-safe), gcc runs there, and the process records the
+    library's hash (and its recipe's index) itself, so that a command that ends first still
+    leaves the library in the cache for the next one.
+
+    Parameters
+    ----------
+    source : Path
+        The C source, in a folder of its own that the process removes when done.
+    lib : Path
+        The library to write.
+    load : callable
+        ``load(lib)`` -> the loaded functions, once the library is there (verified first).
+    opt : str
+        The optimisation level.
+    index : Path, optional
+        A recipe's index file to write with the library's name (:func:`native_by_recipe`).
+    """
+
+    def __init__(self, source: Path, lib: Path, load: Callable[[Path], T], opt: str,
+                 large_c_bytes: int = LARGE_C_BYTES, index: Path | None = None):
+        self.lib, self._load, self._loaded, self.failed = lib, load, None, False
+        self.started = time.perf_counter()
+        self.seconds: float | None = None
+        command = [sys.executable, "-m", "stepmap.optim.core.compile", str(source), str(lib), opt,
+                   str(large_c_bytes), str(index or "")]
+        self.process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                        stderr=subprocess.PIPE)
+
+    def result(self, wait: bool = False):
+        """The loaded functions once compiled (None while compiling, or when compiling failed)."""
+        if self._loaded is not None or self.failed:
+            return self._loaded
+        if not wait and self.process.poll() is None:
+            return None
+        _, err = self.process.communicate()
+        self.seconds = time.perf_counter() - self.started
+        if self.process.returncode != 0:
+            self.failed = True
+            log.warning("compiling %s in the background failed (%s); its functions stay interpreted", self.lib.name,
+                        (err or b"").decode(errors="replace").strip().splitlines()[-1:] or "no message")
+            return None
+        try:
+            self._loaded = load_verified(self.lib, self._load, lambda: False)
+        except CompiledLibraryError as exc:
+            self.failed = True
+            log.warning("%s; its functions stay interpreted", exc)
+        return self._loaded
+
+
+def _build_process(argv: Sequence[str]) -> int:
+    """The background build's process: compile, record the hash, write the index, clean up."""
+    source, lib, opt, large, index = argv
+    try:
+        _compile(Path(source), Path(lib), opt, int(large))
+        record_hash(Path(lib))
+        if index:
+            write_text(Path(index), Path(lib).name + "\n")
+    finally:
+        shutil.rmtree(Path(source).parent, ignore_errors=True)
+    return 0
+
+
+def start_native(build: Callable[[], Sequence[ca.Function]], names: Sequence[str], tag: str, recipe: str | None,
+                 **kw) -> "dict[str, NativeFunction] | BackgroundBuild | None":
+    """The compiled functions ``names`` that ``build()`` makes, at once when the cache holds their
+    library (by ``recipe``, :func:`native_by_recipe`, or by the functions' serialisation), else a
+    :class:`BackgroundBuild` compiling it (with :func:`compile_in_background`; otherwise compiled
+    here, before this returns); None without a compiler or above ``max_c_bytes``."""
+    if not compile_in_background() or not jit_enabled():
+        return native(build(), tag, **kw) if recipe is None else native_by_recipe(build, names, tag, recipe, **kw)
+    index = None
+    if recipe is not None:
+        index = cache_dir() / f"{tag}_{recipe_key(recipe, **kw)}.index"
+        found = _by_index(index, tag, names)
+        if found is not None:
+            return found
+    functions = build()
+    opt, max_c, large = kw.get("opt", "-O3"), kw.get("max_c_bytes"), kw.get("large_c_bytes", LARGE_C_BYTES)
+    lib = cache_dir() / f"{tag}_{_key(functions, opt)}.so"
+    if lib.with_suffix(".skip").exists():
+        return None
+    if lib.exists():
+        out = native(functions, tag, **kw)
+        if out is not None and index is not None:
+            write_text(index, lib.name + "\n")
+        return out
+    folder = Path(tempfile.mkdtemp(prefix="stepmap-build-"))
+    source = _generate(functions, lib.stem, folder)
+    if max_c is not None and source.stat().st_size > max_c:
+        shutil.rmtree(folder, ignore_errors=True)
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        lib.with_suffix(".skip").touch()
+        return None
+    return BackgroundBuild(source, lib, lambda path: {f.name(): NativeFunction(path, f) for f in functions}, opt,
+                           large, index)
 
 
 class NativeFunction:
@@ -206,20 +334,27 @@ class NativeFunction:
     outputs must be dense; matrices are column-major (CasADi's order).
     """
 
-    def __init__(self, lib: Path, f: ca.Function):
+    def __init__(self, lib: Path, f: ca.Function | str):
+        """``f``: the function (its shapes are checked against it), or the name of one the library
+        exports (its shapes read from the library's own sparsity functions: no graph needed)."""
         import ctypes
 
         self._ct = ctypes
-        self.name = f.name()
-        for i in range(f.n_in()):
-            if not f.sparsity_in(i).is_dense():
-                raise ValueError(f"{self.name}: input {i} is not dense")
-        for i in range(f.n_out()):
-            if not f.sparsity_out(i).is_dense():
-                raise ValueError(f"{self.name}: output {i} is not dense")
-        self.in_shapes = [f.size_in(i) for i in range(f.n_in())]
-        self.out_shapes = [f.size_out(i) for i in range(f.n_out())]
+        self.library = Path(lib)
         self._lib = ctypes.CDLL(str(lib))
+        if isinstance(f, str):
+            self.name = f
+            self.in_shapes, self.out_shapes = _exported_shapes(self._lib, f)
+        else:
+            self.name = f.name()
+            for i in range(f.n_in()):
+                if not f.sparsity_in(i).is_dense():
+                    raise ValueError(f"{self.name}: input {i} is not dense")
+            for i in range(f.n_out()):
+                if not f.sparsity_out(i).is_dense():
+                    raise ValueError(f"{self.name}: output {i} is not dense")
+            self.in_shapes = [f.size_in(i) for i in range(f.n_in())]
+            self.out_shapes = [f.size_out(i) for i in range(f.n_out())]
         fn = getattr(self._lib, self.name)
         dp = ctypes.POINTER(ctypes.c_double)
         fn.argtypes = [ctypes.POINTER(dp), ctypes.POINTER(dp), ctypes.POINTER(ctypes.c_longlong), dp, ctypes.c_int]
@@ -239,23 +374,52 @@ class NativeFunction:
             n_arg, n_res, n_iw, n_w = self._sizes
             dp = ct.POINTER(ct.c_double)
             ins = [np.zeros(r * c) for r, c in self.in_shapes]
-            outs = [np.zeros(r * c) for r, c in self.out_shapes]
+            # the outputs are views of one buffer, so that a call copies them out at once
+            sizes = [r * c for r, c in self.out_shapes]
+            whole = np.zeros(max(sum(sizes), 1))
+            bounds = np.cumsum([0, *sizes])
+            outs = [whole[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
             arg = (dp * max(n_arg, 1))(*[x.ctypes.data_as(dp) for x in ins])
             res = (dp * max(n_res, 1))(*[x.ctypes.data_as(dp) for x in outs])
             iw = np.zeros(max(n_iw, 1), dtype=np.int64)
             w = np.zeros(max(n_w, 1))
-            b = (ins, outs, arg, res, iw.ctypes.data_as(ct.POINTER(ct.c_longlong)), w.ctypes.data_as(dp), iw, w)
+            b = (ins, whole, bounds.tolist(), arg, res, iw.ctypes.data_as(ct.POINTER(ct.c_longlong)),
+                 w.ctypes.data_as(dp), iw, w, outs)
             self._local.b = b
         return b
 
     def __call__(self, *inputs) -> list[np.ndarray]:
         """Evaluate; returns copies of the outputs as flat column-major arrays."""
-        ins, outs, arg, res, iw_p, w_p, _, _ = self._buffers()
+        ins, whole, bounds, arg, res, iw_p, w_p = self._buffers()[:7]
         for buf, x in zip(ins, inputs):
-            buf[:] = np.ravel(x, order="F")
+            buf[:] = x if np.ndim(x) < 2 else np.ravel(x, order="F")
         if self._fn(arg, res, iw_p, w_p, 0) != 0:
             raise RuntimeError(f"{self.name}: evaluation failed")
-        return [o.copy() for o in outs]
+        out = whole.copy()
+        return [out[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+
+
+def _exported_shapes(handle, name: str) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+    """(input shapes, output shapes) of the function ``name`` of a loaded CasADi-generated library,
+    from its ``<name>_n_in``/``_sparsity_in`` exports; ValueError unless every one is dense."""
+    import ctypes
+
+    shapes = []
+    for side in ("in", "out"):
+        count = getattr(handle, f"{name}_n_{side}")
+        count.restype = ctypes.c_longlong
+        sparsity = getattr(handle, f"{name}_sparsity_{side}")
+        sparsity.restype, sparsity.argtypes = ctypes.POINTER(ctypes.c_longlong), [ctypes.c_longlong]
+        found = []
+        for i in range(count()):
+            sp = sparsity(i)
+            rows, cols = sp[0], sp[1]
+            # CasADi writes a dense pattern compactly as {rows, cols, 1}; else colind[cols] is its nonzeros
+            if not (sp[2] == 1 or sp[2 + cols] == rows * cols):
+                raise ValueError(f"{name}: {side}put {i} is not dense")
+            found.append((int(rows), int(cols)))
+        shapes.append(found)
+    return shapes[0], shapes[1]
 
 
 def native(functions: Sequence[ca.Function], tag: str, **kw) -> dict[str, "NativeFunction"] | None:
@@ -263,10 +427,68 @@ def native(functions: Sequence[ca.Function], tag: str, **kw) -> dict[str, "Nativ
     return _loaded(functions, tag, lambda lib: {f.name(): NativeFunction(lib, f) for f in functions}, **kw)
 
 
-def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, opt: str = "-O1") -> ca.Function:
+def recipe_key(recipe: str, **options) -> str:
+    """The 20-digit key of a library by what its functions are made from (``recipe``, e.g. hashes
+    of the source that builds them) and how they are compiled (``options``, CasADi's version)."""
+    h = hashlib.sha256(ca.__version__.encode())
+    h.update(repr(sorted(options.items())).encode())
+    h.update(recipe.encode())
+    return h.hexdigest()[:20]
+
+
+def _by_index(index: Path, tag: str, names: Sequence[str]) -> "dict[str, NativeFunction] | None":
+    """The functions ``names`` of the library a recipe's ``index`` names, when it names one of this
+    cache that is intact; else None (then it is built again)."""
+    if not index.is_file():
+        return None
+    name = index.read_text().strip()
+    lib = index.parent / name
+    if not re.fullmatch(re.escape(tag) + r"_[0-9a-f]{20}\.so", name) or damage(lib) is not None:
+        return None
+    try:
+        return {n: NativeFunction(lib, n) for n in names}
+    except (OSError, AttributeError, ValueError) as exc:      # AttributeError: a missing export
+        log.info("compiled library %s (index %s): %s; building it again", lib, index.name, exc)
+        return None
+
+
+def native_by_recipe(build: Callable[[], Sequence[ca.Function]], names: Sequence[str], tag: str, recipe: str,
+                     **kw) -> dict[str, "NativeFunction"] | None:
+    """:func:`native` of the functions ``build()`` makes, found again by their ``recipe`` without
+    building them: the library a first call compiles (keyed as always by the functions' own
+    serialisation) is recorded under :func:`recipe_key` in an index file ``<tag>_<key>.index``
+    beside it, and later calls load the named functions (``names``) from the library that names,
+    once its bytes match their recorded hash.  Building a step's graph and serialising it for its
+    key took most of a warm command's second; a library found by recipe needs neither.
+
+    ``recipe`` must change whenever the functions would: hash the source of everything that builds
+    them (:func:`stepmap.optim.core.step_map.StepMap.recipe` does).  The index only names a file
+    of the cache, which is verified as every library is; a damaged or stale entry is rebuilt.
+    """
+    if not jit_enabled():
+        return native(build(), tag, **kw)
+    index = cache_dir() / f"{tag}_{recipe_key(recipe, **kw)}.index"
+    found = _by_index(index, tag, names)
+    if found is not None:
+        return found
+    functions = build()
+    if [f.name() for f in functions] != list(names):
+        raise ValueError(f"native_by_recipe: built {[f.name() for f in functions]}, named {list(names)}")
+    out = native(functions, tag, **kw)
+    if out is not None:
+        write_text(index, next(iter(out.values())).library.name + "\n")
+    return out
+
+
+def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, opt: str = "-O1",
+                    background: bool = False):
     """``casadi.nlpsol`` whose NLP functions (objective, constraints and the derivatives the
     solver needs) are compiled C from the cache (built on first use, keyed by a hash of the
-    problem and the options); the interpreted solver without a compiler or if compiling fails."""
+    problem and the options); the interpreted solver without a compiler or if compiling fails.
+
+    With ``background`` (and :func:`compile_in_background`) an NLP missing from the cache does not
+    wait for gcc: an :class:`UpgradingSolver` solves interpreted while a :class:`BackgroundBuild`
+    compiles it, and switches to the compiled solver for the solves after."""
     import json
 
     solver = ca.nlpsol(name, plugin, nlp, options)
@@ -284,27 +506,69 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, 
         return solver
     lib = cache_dir() / f"{tag}_{h.hexdigest()[:20]}.so"
 
-    def build() -> bool:
-        lib.parent.mkdir(parents=True, exist_ok=True)
+    def load(path: Path):
+        return ca.nlpsol(name, plugin, str(path), options)
+
+    def generate(folder: Path) -> Path:
         cwd = os.getcwd()
         try:
-            with tempfile.TemporaryDirectory() as tmp:
-                os.chdir(tmp)
-                source = solver.generate_dependencies(f"{lib.stem}.c", CODEGEN_OPTIONS)
-                subprocess.run([compiler(), opt, "-shared", "-fPIC", source, "-o", "nlp.so", "-lm"],
-                               check=True, capture_output=True)
-                partial = lib.with_suffix(f".{os.getpid()}.tmp")
-                shutil.copy("nlp.so", partial)
-                os.replace(partial, lib)
+            os.chdir(folder)
+            return folder / solver.generate_dependencies(f"{lib.stem}.c", CODEGEN_OPTIONS)
         finally:
             os.chdir(cwd)
+
+    def build() -> bool:
+        with tempfile.TemporaryDirectory() as tmp:
+            _compile(generate(Path(tmp)), lib, opt, large_c_bytes=2**62)
         record_hash(lib)
         return True
 
     if not lib.exists():
+        if background and compile_in_background():
+            return UpgradingSolver(solver, BackgroundBuild(generate(Path(tempfile.mkdtemp(prefix="stepmap-build-"))),
+                                                           lib, load, opt, 2**62))
         try:
             build()
         except (OSError, subprocess.CalledProcessError) as exc:
             log.warning("compiling the NLP %s failed (%s); using interpreted CasADi functions", tag, exc)
             return solver
-    return load_verified(lib, lambda path: ca.nlpsol(name, plugin, str(path), options), build)
+    return load_verified(lib, load, build)
+
+
+class UpgradingSolver:
+    """An NLP solver that solves interpreted until its compiled twin (a :class:`BackgroundBuild`)
+    is there, then compiled; called and asked for ``stats()`` like a CasADi solver."""
+
+    def __init__(self, interpreted: ca.Function, build: BackgroundBuild):
+        self._interpreted = self._solver = self._last = interpreted
+        self._build = build
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the solves run compiled now."""
+        self._upgrade(False)
+        return self._solver is not self._interpreted
+
+    def _upgrade(self, wait: bool) -> None:
+        if self._build is not None:
+            out = self._build.result(wait)
+            if out is not None:
+                self._solver = out
+            if out is not None or self._build.failed:
+                self._build = None
+
+    def wait(self) -> None:
+        """Wait for the compiled solver (if it is being compiled)."""
+        self._upgrade(True)
+
+    def __call__(self, **kwargs):
+        self._upgrade(False)
+        self._last = self._solver
+        return self._solver(**kwargs)
+
+    def stats(self) -> dict:
+        return self._last.stats()
+
+
+if __name__ == "__main__":        # the process of a BackgroundBuild
+    sys.exit(_build_process(sys.argv[1:]))

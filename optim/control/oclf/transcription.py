@@ -106,10 +106,15 @@ class SingleShooting:
             problem = {"x": v, "p": ca.vertcat(P, p, ps), "f": y[names.index(cost)], "g": g}
             opts = ipopt_options(dict(IPOPT_OPTIONS, **{"ipopt.hessian_approximation": "limited-memory"}), ipopt)
             tag = f"oclf_single_{m.module}"
-            solver = compiled_nlpsol(tag, "ipopt", problem, opts, tag)
+            solver = compiled_nlpsol(tag, "ipopt", problem, opts, tag, background=True)
             return NLP(solver, m.nu, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), {n: 1 for n in path},
                        None, problem)
         return registry.get("oclf_nlp", F.model, ("single", cost, ipopt), build)
+
+    def built(self, F: StepMap, cost: str) -> list[NLP]:
+        """The NLPs this transcription has built for ``F`` and ``cost`` in this process."""
+        nlp = registry.find("oclf_nlp", F.model, ("single", cost))
+        return [] if nlp is None else [nlp]
 
     def attempts(self, oc: AttemptRunner, x, Vk, u0, box) -> Iterator[tuple[Attempt, Verdict]]:
         """One NLP solve from ``u0`` (none when the exact step fails there: IPOPT cannot start)."""
@@ -161,6 +166,10 @@ class MultipleShooting:
             return NLP(solver, model.nu, T.lbw, T.ubw, T.lbg, T.ubg, {n: T.path[n].numel() for n in path}, T,
                        problem)
         return registry.get("oclf_nlp", model, ("multiple", schedule, mesh, cost, ipopt), build)
+
+    def built(self, F: StepMap, cost: str) -> list[NLP]:
+        """None to wait for: the multiple-shooting NLPs run interpreted."""
+        return []
 
     def trace(self, oc: AttemptRunner, x, u) -> StepTrace:
         """The exact step's event order at (x, u) (kinks left out unless ``split_kinks``)."""
