@@ -10,7 +10,8 @@ rate of its largest multiplier, after a first step on which V grows; with OCLF (
 chosen once per step, the cheapest that make V = (x - x*)' S (x - x*) fall by the factor
 1 - alpha) it returns at least as fast as (1 - alpha)^k.  (A push from behind of the same size
 makes this gait scuff: the swing foot meets the ground at mid-swing and the step is cut short --
-the compass gait's well-known foot-scuffing, which the step map reports as an early foot-strike.)
+the compass gait's well-known foot-scuffing, which the model declares as a failure of its own,
+SCUFFED.)
 The figure compares V per step.
 """
 

@@ -6,7 +6,9 @@ distance a from the foot, slope gamma) with two controls held over a step: a con
 foot-strike (Kuo 2002), which lets the walker gain the energy that foot-strike loses -- on level
 ground too.  The equations come from the package's compass-gait derivation with its push-off
 term and the package's declaration of the compass gait's step (``declare_step``); the controls,
-parameters, the extra output and the defaults are declared here, as a user extending a model would.
+parameters, the extra outputs (``effort``, ``speed``), a failure code of its own (``SCUFFED``: a foot-strike
+near mid-swing) and the defaults (including the region its datasets sample) are declared here, as a
+user extending a model would.
 
 Section: just after foot-strike, state (theta, theta_dot, phi_dot) with phi = 2 theta.
 """
@@ -14,7 +16,7 @@ Section: just after foot-strike, state (theta, theta_dot, phi_dot) with phi = 2 
 import sympy as sp
 
 from stepmap.symbolic import ModelBuilder
-from stepmap.symbolic.models.compass_gait import declare_step, derive
+from stepmap.symbolic.models.compass_gait import declare_step, derive, theta
 
 
 def build():
@@ -39,9 +41,13 @@ def build():
 
     eq = derive(M, m, leg, a, g, gamma, tau, 0, P)      # the compass gait's equations with the push-off term
     declare_step(b, eq, (th_k, thd_k, phd_k), leg, g)    # its step: swing to foot-strike, relabelling, outputs
+    b.failure_code("SCUFFED", "the swing foot met the ground near mid-swing: a step shorter than 0.1 leg lengths")
+    b.fails_if_negative("SCUFFED", th_k - 0.05, "foot-strike with the legs 0.1 rad apart or more", at="exit")
     T = sp.Symbol("T_swing", real=True)
     b.output("effort", (tau**2 * T + P**2 / (M + 2 * m)) / ((M + 2 * m) * g * leg),
              "hip-torque squared times time plus push-off energy scale, per weight times leg length")
-    b.defaults(control_ranges={"tau": (-5.0, 5.0), "P": (0.0, 5.0)}, cost="effort",
-               S={"theta": 10.0, "theta_dot": 1.0, "phi_dot": 1.0})
+    b.output("speed", 2 * leg * sp.sin(-theta) / T, "step length over step time (m/s)")
+    b.defaults(control_ranges={"tau": (-2.0, 2.0), "P": (0.0, 4.0)}, cost="effort",
+               S={"theta": 10.0, "theta_dot": 1.0, "phi_dot": 1.0},
+               state_ranges={"theta": (0.1, 0.2), "theta_dot": (-1.0, -0.5), "phi_dot": (-0.2, 0.0)})
     return b.freeze()

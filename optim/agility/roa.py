@@ -159,10 +159,19 @@ def _join(parts: Sequence[StateSolves]) -> StateSolves:
                        np.concatenate([p.cost for p in parts]))
 
 
+def _in_domain(model, X: np.ndarray) -> np.ndarray:
+    """Per row of X: finite and inside the model's declared section bounds."""
+    lo = np.array([q.lower for q in model.section])
+    hi = np.array([q.upper for q in model.section])
+    return np.all(np.isfinite(X) & (X >= lo) & (X <= hi), axis=1)
+
+
 def solve_states(jobs: Sequence[tuple[ROAProblem, np.ndarray]], executor: Executor | None = None,
                  chunk: int = 5) -> list[StateSolves]:
     """Solve the OCLF problem at every state of every (problem, states) job: one tabulation per
-    distinct OCLFProblem (its chunks in parallel on ``executor``), every job's rows in its order."""
+    distinct OCLFProblem (its chunks in parallel on ``executor``), every job's rows in its order.
+    A state outside the model's section bounds (a level set reaching past them) has no step: its
+    row is ``STEP_FAILED`` with NaN controls, unsolved."""
     ex = executor or SerialExecutor()
     out: list = [None] * len(jobs)
     by_spec: dict = {}
@@ -171,29 +180,36 @@ def solve_states(jobs: Sequence[tuple[ROAProblem, np.ndarray]], executor: Execut
     for spec, idx in by_spec.items():
         fixed, controls, states, job, index = [], [], [], [], []
         m = spec.load()
+        inside = {j: _in_domain(m, np.atleast_2d(np.asarray(jobs[j][1], dtype=float)).reshape(-1, m.nx)) for j in idx}
         for j in idx:
             X = np.atleast_2d(np.asarray(jobs[j][1], dtype=float))
             u = jobs[j][0].controls
-            for k, x in enumerate(X):
+            for k in np.flatnonzero(inside[j]):
                 fixed.append(jobs[j][0].fixed_point)
                 controls.append(np.full(m.nu, np.nan) if u is None else u)
-                states.append(x)
+                states.append(X[k])
                 job.append(j)
                 index.append(k)
-        if not states:
-            for j in idx:
-                out[j] = StateSolves.empty(m.nx, m.nu)
-            continue
         given = [jobs[j][0].controls is not None for j in idx]
         if any(given) and not all(given):
             raise InputError("solve_states: give every job's cycle controls or none (same OCLFProblem)")
-        samples = Samples(np.array(fixed), np.array(states), np.array(job), np.array(index), np.zeros(len(job)),
-                          {"kind": "ROA samples"}, np.array(controls) if all(given) else None)
-        tab = tabulate(spec, samples, executor=ex, chunk_size=chunk)
+        tab = None
+        if states:
+            samples = Samples(np.array(fixed), np.array(states), np.array(job), np.array(index), np.zeros(len(job)),
+                              {"kind": "ROA samples"}, np.array(controls) if all(given) else None)
+            tab = tabulate(spec, samples, executor=ex, chunk_size=chunk)
         for j in idx:
-            r = np.flatnonzero(tab["level"] == j)
-            out[j] = StateSolves(tab.states[r], tuple(str(s) for s in tab["status"][r]), tab.controls[r],
-                                 tab["V_next"][r], tab[spec.cost][r])
+            X = np.atleast_2d(np.asarray(jobs[j][1], dtype=float)).reshape(-1, m.nx)
+            n = len(X)
+            status = [Status.STEP_FAILED.value] * n
+            U, V_next, cost = np.full((n, m.nu), np.nan), np.full(n, np.nan), np.full(n, np.nan)
+            if tab is not None:
+                r = np.flatnonzero(tab["level"] == j)
+                k = np.asarray(tab["index"][r], dtype=int)
+                for kk, s in zip(k, tab["status"][r]):
+                    status[kk] = str(s)
+                U[k], V_next[k], cost[k] = tab.controls[r], tab["V_next"][r], tab[spec.cost][r]
+            out[j] = StateSolves(X, tuple(status), U, V_next, cost)
     return out
 
 

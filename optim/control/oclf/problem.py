@@ -200,7 +200,8 @@ class OCLFSolution:
     """One OCLF solve.  ``status``: :attr:`~stepmap.status.Status.SOLVED` (the exact step map
     confirms the condition and every bound), ``INFEASIBLE`` (IPOPT's local infeasibility) or
     ``FAILED`` (``message`` says why); ``solver_status``: IPOPT's return status (of the best
-    attempt); ``failure``: the exact step's :class:`~stepmap.failures.Failure` at ``controls``.
+    attempt; ``"fixed_point_controls"`` at x* where the fixed-point equalities leave u* the only
+    solution, :attr:`~stepmap.optim.control.oclf.solve.OCLF.only_u_star`); ``failure``: the exact step's :class:`~stepmap.failures.Failure` at ``controls``.
     ``next_state``, ``V_next``, ``cost`` (the problem's cost output, the hopper's MCOT) and
     ``outputs`` are the exact step map's at ``controls`` (NaN when that step fails or there are
     none)."""

@@ -46,6 +46,8 @@ from .transcription import IPOPT_INFEASIBLE, IPOPT_SOLVED, NLP, parameter_layout
 FEASIBILITY_TOL = 1e-9
 #: below this V(x_k) the start state is the fixed point and F(x_k, u) = x* is imposed
 V_ZERO = 1e-12
+#: the solver status of a solve at x* answered by u* itself (:attr:`OCLF.only_u_star`)
+AT_U_STAR = "fixed_point_controls"
 #: a coordinate of the next state whose sensitivity to the controls at the fixed point is below this
 #: (relative to the largest) is not moved by them (a walker's inner loop resets its swing angle to
 #: about 1e-10, the integration's accuracy)
@@ -159,6 +161,16 @@ class OCLF:
         size = np.abs(J.dx_du).max(axis=1) if self.model.nu else np.zeros(self.model.nx)
         return size > MOVED_RTOL * max(1.0, float(size.max(initial=0.0)))
 
+    @cached_property
+    def only_u_star(self) -> bool:
+        """At x_k = x* the equalities on the :attr:`moved` coordinates determine the controls: more
+        of them than controls, dF/du on them of full column rank, so u* is the one solution near
+        u* (a walker with push-off and hip torque moving all three coordinates of its section; an
+        NLP with more equalities than unknowns is refused by IPOPT)."""
+        J = self.F.jacobian(self.x_star, self.u_star, self.p)
+        A = J.dx_du[self.moved] if J.result.ok else np.zeros((0, self.model.nu))
+        return A.shape[0] > self.model.nu and np.linalg.matrix_rank(A) == self.model.nu
+
     def control_bounds(self, state) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) controls at start state ``state``: the bounds, with the controls the
         model's switch holds at 0 there fixed at 0 (with ``control_switch``)."""
@@ -182,7 +194,10 @@ class OCLF:
         Vk = self.V(x)
         box = self.control_bounds(x)
         best, attempts, iters = None, 0, 0
-        for u0 in self._starts(x, warm_u, box):
+        if Vk < V_ZERO and self.only_u_star:          # judged on the exact map like any solve
+            best = self.judge(x, Vk, Attempt(np.clip(self.u_star, *box), np.zeros(0), AT_U_STAR, 0), box)
+            attempts = 1
+        for u0 in ([] if best is not None and best.status is Status.SOLVED else self._starts(x, warm_u, box)):
             for att in self.transcription.attempts(self, x, Vk, u0, box):
                 attempts += 1
                 iters += att[0].iterations
@@ -276,7 +291,7 @@ class OCLF:
         u = att.u
         if att.solver_status in IPOPT_INFEASIBLE:
             return Verdict(Status.INFEASIBLE, np.inf, u, att.solver_status, "IPOPT: locally infeasible")
-        if att.solver_status not in IPOPT_SOLVED:
+        if att.solver_status not in IPOPT_SOLVED and att.solver_status != AT_U_STAR:
             return Verdict(Status.FAILED, np.inf, u, att.solver_status, f"IPOPT: {att.solver_status}")
         r = self.F(x, u, self.p)
         if not r.ok:
@@ -316,4 +331,4 @@ def oclf_solve(fixed_point, state, warm=None, u_star=None, **fields) -> OCLFSolu
     return OCLF(fixed_point, u_star=u_star, **fields).solve(state, warm=warm)
 
 
-__all__ = ["OCLF", "oclf_solve", "FEASIBILITY_TOL", "V_ZERO", "MOVED_RTOL"]
+__all__ = ["OCLF", "oclf_solve", "FEASIBILITY_TOL", "V_ZERO", "AT_U_STAR", "MOVED_RTOL"]
