@@ -62,6 +62,9 @@ def test_fit_quality_measure():
     assert q.max_abs == pytest.approx(1.0)
     assert q.max_rel == pytest.approx(0.25)
     assert q.rms == pytest.approx(np.sqrt((0.05**2 + 0.5**2 + 0.05**2 + 1.0) / 4))
+    # a true 0 (e.g. a push-off work at P = 0): relative error 0 where exact, infinite where not, never NaN
+    assert fit_quality(np.array([0.0, 2.0]), np.array([0.0, 2.2])).max_rel == pytest.approx(0.1)
+    assert fit_quality(np.array([0.0, 2.0]), np.array([1e-9, 2.0])).max_rel == np.inf
 
 
 def _synthetic_dataset(seed=0, n=3000):
