@@ -6,7 +6,7 @@ Spring-mass hopper with an axial leg actuator (thesis ch. 4-6, eqs 4.10-4.12, 5.
 
 import casadi as ca
 
-FORMULATION_HASH = '1022a6986706958be82b885c47b0dafa74e6c6833cd3a8c349344c02215eb67f'
+FORMULATION_HASH = '53f4ce22730c8f145e006897322c525fdd9c1843f954d15daaacf58b1a1b7c50'
 
 META = {'constants': [],
  'control_switch': {'doc': 'apex total energy TE (4.4.1): foot placement only trades kinetic for '
@@ -42,7 +42,7 @@ META = {'constants': [],
              'springs': [['foot', 'body']]},
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': '1022a6986706958be82b885c47b0dafa74e6c6833cd3a8c349344c02215eb67f',
+ 'formulation_hash': '53f4ce22730c8f145e006897322c525fdd9c1843f954d15daaacf58b1a1b7c50',
  'name': 'hopper',
  'options': {'switch': 'ldot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (J)', 'name': 'E_k'},
@@ -110,6 +110,7 @@ META = {'constants': [],
                          'once': True,
                          'terminal': True}],
              'final_states': [4, 5, 6],
+             'instant': True,
              'kind': 'numeric',
              'max_duration': 12.0,
              'name': 'stance',

@@ -206,7 +206,7 @@ def test_a_strike_that_dips_briefly_ahead_of_the_stance_foot_is_caught(depth):
 
 # -- kernels inlined as SX or called as MX functions ----------------------------------------------
 def test_inlined_kernels_give_the_same_step_and_derivatives(monkeypatch):
-    """The hopper's stance kernels are inlined (PhaseIntegrator.inline, its straight-line C is the
+    """The hopper's stance kernels are inlined (integrate.inline, its straight-line C is the
     exact-map planner's inner loop); the same step with them called as MX functions (the walkers'
     form) agrees to round-off in values and in its AD Jacobian, at grid points of 7.4.2.1 that
     land, take off with the l' = 0 kink in the last RK step, and fail."""
@@ -234,3 +234,39 @@ def test_inlined_kernels_give_the_same_step_and_derivatives(monkeypatch):
         assert a[1] == b[1]                              # the same failure code
         np.testing.assert_allclose(a[0], b[0], rtol=1e-12, atol=1e-13, equal_nan=True)
         np.testing.assert_allclose(a[2], b[2], rtol=1e-10, atol=1e-11, equal_nan=True)
+
+
+# -- the fold that skips the iterations after a phase's end ---------------------------------------
+@pytest.mark.parametrize("n,block", [(23, 10), (20, 10), (7, 10), (23, 4)])
+def test_skipping_fold_equals_the_plain_fold(n, block):
+    """Blocks of iterations that start done are skipped whole; the result is the plain fold's for a
+    step that leaves a done carry unchanged (a counter that stops at its target), the remainder
+    block included, whether the target is reached in a full block, the remainder or never."""
+    import casadi as ca
+
+    from stepmap.optim.core.integrate import skipping_fold
+
+    carry, par = ca.MX.sym("carry", 3), ca.MX.sym("par", 1)
+    x, done, count = carry[0], carry[1], carry[2]
+    grown = x + par[0]
+    body = ca.vertcat(grown, grown >= 5.0, count + 1)
+    step = ca.Function("count", [carry, par], [ca.if_else(done > 0.5, carry, body, True)])
+    skipping, plain = skipping_fold(step, n, 1, block), step.fold(n)
+    for rate in (0.3, 0.9, 2.5, 0.01):
+        a = np.asarray(skipping([0, 0, 0], rate)).ravel()
+        b = np.asarray(plain([0, 0, 0], rate)).ravel()
+        np.testing.assert_array_equal(a, b)
+
+
+def test_the_rk_tableau_is_scipys_dop853():
+    """The tableau kept in optim/core/dop853.py (so that building a step map does not import
+    scipy.integrate) is scipy's, bit for bit."""
+    from scipy.integrate._ivp import dop853_coefficients as dc
+
+    from stepmap.optim.core.integrate import tableau
+
+    A, b, c = tableau()
+    n = dc.N_STAGES
+    np.testing.assert_array_equal(A, dc.A[:n, :n])
+    np.testing.assert_array_equal(b, dc.B[:n])
+    np.testing.assert_array_equal(c, dc.C[:n])

@@ -28,7 +28,8 @@ def _holds(oc: OCLF, sol: OCLFSolution, tol: float = 1e-9) -> None:
     assert r.ok
     V, Vn = oc.V(x), oc.V(r.next_vector)
     assert Vn <= 0.1 * V + tol
-    assert sol.V_next == pytest.approx(Vn, abs=1e-15) and sol.cost == pytest.approx(r.outputs["mcot"])
+    assert sol.V_next == pytest.approx(Vn, abs=1e-15) and sol.cost == pytest.approx(r.outputs["mcot"]) \
+        and sol.cost_name == "mcot"
     assert np.all(u >= oc.lower - 1e-9) and np.all(u <= oc.upper + 1e-9)
     assert r.outputs["F_max"] <= oc.bounds.path_max["F_max"] * (1 + 1e-9)
     ref = reference.hopper_step(*x, *u)
@@ -173,6 +174,23 @@ def test_the_problem_is_one_frozen_picklable_description(oc):
     a, b = OCLF([5.0, 1.3], problem=prob).solve([4.6, 1.45]), oc.solve([4.6, 1.45])
     assert a.status is Status.SOLVED and a.controls == b.controls and a.cost == b.cost
     assert a.as_json()["status"] == "solved"
+
+
+def test_ipopt_options_are_set_on_the_problem_like_the_planners(oc, monkeypatch):
+    """``ipopt=`` (names without "ipopt.", as PlannerSettings.ipopt) reaches the solver: one
+    iteration per attempt cannot solve what the default options solve."""
+    monkeypatch.setenv("STEPMAP_JIT", "0")          # interpreted: no C compiled for this option set
+    capped = OCLF([5.0, 1.3], S=S0, alpha=0.9, model="hopper", ipopt={"max_iter": 1})
+    assert capped.problem.ipopt == (("max_iter", 1),) and capped.problem != oc.problem
+    sol = capped.solve([4.2, 1.48])
+    assert sol.status is Status.FAILED and sol.solver_status == "Maximum_Iterations_Exceeded"
+    assert 1 <= sol.iterations <= sol.attempts
+    assert oc.solve([4.2, 1.48]).ok
+    assert OCLFProblem("hopper", S=S0, alpha=0.9, ipopt=[("max_iter", 1)]) == capped.problem
+    with pytest.raises(ValueError, match="without 'ipopt.'"):
+        OCLFProblem("hopper", ipopt={"ipopt.max_iter": 1})
+    with pytest.raises(ValueError, match="number or a string"):
+        OCLFProblem("hopper", ipopt={"max_iter": None})
 
 
 def test_the_nlp_parameters_are_laid_out_by_name(oc):

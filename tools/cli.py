@@ -9,7 +9,7 @@
                  [--formulation single|multiple] [--control-switch] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap reproduce NAME|all --render-only [--out DIR] [--json]
-    stepmap bench [--quick] [--json]
+    stepmap bench [--quick] [--json] [--only NAME,...] [--ab REV|FILE.json|none] [--callgrind]
     stepmap animate MODEL [--show cycle|funnel|stepping-stones] ... --out FILE.gif|FILE.mp4
 
 MODEL is a built-in name, a user's file ``path/to/model.py[:build]`` or a module ``pkg.mod[:build]``
@@ -363,10 +363,10 @@ def cmd_oclf(args) -> int:
               control_switch=args.control_switch, cost=args.cost)
     sol = oc.solve(m.state_vector(state))
     data = sol.as_json()
-    text = (f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {sol.solve_ms:.1f} ms)\n"
+    text = (f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {1e3 * sol.seconds:.1f} ms)\n"
             f"  controls   {sol.controls}\n  next state {sol.next_state}\n"
             f"  V {sol.V:.6g} -> V_next {sol.V_next:.6g} (needs <= {(1 - oc.alpha) * sol.V:.6g})\n"
-            f"  {oc.cost} {sol.cost:.6g}" + (f"\n  {sol.message}" if sol.message else ""))
+            f"  {sol.cost_name} {sol.cost:.6g}" + (f"\n  {sol.message}" if sol.message else ""))
     _print(data, args.json, text)
     return 0 if sol.ok else 1
 
@@ -403,7 +403,8 @@ def cmd_reproduce(args) -> int:
 def cmd_bench(args) -> int:
     from .bench import run_benchmarks
 
-    results = run_benchmarks(quick=args.quick)
+    only = [n.strip() for n in args.only.split(",") if n.strip()] if args.only else None
+    results = run_benchmarks(quick=args.quick, only=only, ab=args.ab, callgrind=args.callgrind)
     text = "\n".join(f"{k:40s} {v:.6g}" if isinstance(v, (int, float)) else f"{k:40s} {v}" for k, v in results.items())
     _print(results, args.json, text)
     return 0
@@ -478,6 +479,12 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="time the step map, fixed points and codegen against scipy")
     b.add_argument("--quick", action="store_true")
     b.add_argument("--json", action="store_true")
+    b.add_argument("--only", metavar="NAME,...", help="only these benchmarks (e.g. hopper,startup,ab)")
+    b.add_argument("--ab", metavar="REV|FILE.json",
+                   help="time the step map against this git revision in the same run (default 46ce775 in a git "
+                        "checkout), or compare with a saved `stepmap bench --json` file; 'none' for no A/B")
+    b.add_argument("--callgrind", action="store_true",
+                   help="also count the A/B's instructions per step with valgrind (repeatable under load)")
     b.set_defaults(func=cmd_bench)
 
     from .animate import add_parser as add_animate   # stepmap animate (tools/animate.py)

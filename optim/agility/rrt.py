@@ -35,6 +35,7 @@ from ..infra.parallel import SerialExecutor
 from ..core.step_map import step_map
 from ..infra.store import job_key, run_chunked
 from ...errors import InputError
+from ...result import Result
 from ...status import Status
 
 #: new nodes closer than this (in the axes' metric) to a node of the tree are duplicates
@@ -85,14 +86,13 @@ class PathStep:
 
 
 @dataclass(frozen=True)
-class RRTPlan:
+class RRTPlan(Result):
     """A plan: ``path`` from the start to the first (RRT) or cheapest (RRT*) node with
     V_goal < goal_V; ``nodes``: tree size; ``first_solution``: nodes when the first was found."""
 
     start: tuple[float, ...]
     goal: tuple[float, ...]
     planner: str
-    reached: bool
     path: tuple[PathStep, ...]
     nodes: int
     iterations: int
@@ -101,15 +101,14 @@ class RRTPlan:
     tree: np.ndarray = field(repr=False)        # (nodes, nx) states
     parents: np.ndarray = field(repr=False)     # (nodes,) parent index (-1 at the root)
 
-    @property
-    def status(self) -> Status:
-        """``SOLVED`` when a goal-reaching node was found, else ``MAX_ITERATIONS`` (the node budget ran out)."""
-        return Status.SOLVED if self.reached else Status.MAX_ITERATIONS
+    json_omit = ("tree", "parents")
+    json_extra = ("reached", "steps")
 
     @property
-    def ok(self) -> bool:
-        """True when the plan reaches the goal."""
-        return self.reached
+    def reached(self) -> bool:
+        """True when the plan reaches the goal (``status`` is ``SOLVED``; ``MAX_ITERATIONS``: the
+        node budget ran out)."""
+        return self.ok
 
     @property
     def steps(self) -> int:
@@ -127,14 +126,6 @@ class RRTPlan:
     def controls(self) -> np.ndarray:
         """(steps, nu); (0, 0) for an empty path."""
         return np.array([s.controls for s in self.path]) if self.path else np.zeros((0, 0))
-
-    def as_json(self) -> dict:
-        return {"start": list(self.start), "goal": list(self.goal), "planner": self.planner, "reached": self.reached,
-                "status": str(self.status),
-                "steps": self.steps, "nodes": self.nodes, "iterations": self.iterations,
-                "rejected": self.rejected, "first_solution": self.first_solution,
-                "path": [{"state": list(s.state), "fixed_point": list(s.fixed_point), "controls": list(s.controls),
-                          "next_state": list(s.next_state), "outputs": dict(s.outputs)} for s in self.path]}
 
 
 def _point(x, what: str, names) -> np.ndarray:
@@ -296,8 +287,8 @@ def _grow(policy, start, goal, rng, st: RRTSettings, objective, fixed_points) ->
         path.append(edges[j])
         j = int(parent[j]) if parent[j] > 0 else None
     name = "RRT" if objective is None else f"RRT* ({objective})"
-    return RRTPlan(tuple(x0), tuple(xg), name, best is not None, tuple(reversed(path)), n, iters, rejected, first,
-                   X[:n].copy(), parent[:n].copy())
+    return RRTPlan(tuple(x0), tuple(xg), name, tuple(reversed(path)), n, iters, rejected, first, X[:n].copy(),
+                   parent[:n].copy(), status=Status.SOLVED if best is not None else Status.MAX_ITERATIONS)
 
 
 @dataclass(frozen=True)

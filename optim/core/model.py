@@ -86,8 +86,9 @@ class GeneratedModel:
     meta : stepmap.meta.ModelMeta
         The generated module's ``META``: quantities, phases, events, outputs, options, defaults
         and the formulation hash.
-    functions : dict of str to casadi.Function
-        The generated module's ``build()``: its CasADi functions by name.
+    functions : mapping of str to casadi.Function
+        The generated module's ``build()``: its CasADi functions by name (a
+        :class:`GeneratedFunctions`, built on first use).
     path : str, optional
         The generated module's file for a model outside the package (None for a built-in).
     """
@@ -125,8 +126,9 @@ class GeneratedModel:
             raise InputError(f"model: {name!r} is not a generated module "
                              "(it needs META and build(); write one with `stepmap codegen MODEL --out DIR`)")
         meta = ModelMeta.from_dict(raw, source=str(name))
+        path = getattr(module, "__file__", None)
         return cls(name=meta.name, module=f"{meta.name}_{meta.formulation_hash[:12]}", meta=meta,
-                   functions=module.build(), path=getattr(module, "__file__", None))
+                   functions=GeneratedFunctions(module.build, path), path=path)
 
     @property
     def formulation_hash(self) -> str:
@@ -368,14 +370,44 @@ def manifest() -> dict:
     return json.loads(resources.files("stepmap.generated").joinpath("MANIFEST.json").read_text())
 
 
-def _load(module: str) -> tuple[ModelMeta, dict]:
+class GeneratedFunctions(Mapping):
+    """A generated module's CasADi functions by name, built by its ``build()`` on first use (about
+    0.1 s for a hopper): a step whose compiled library the cache holds needs only the module's META.
+
+    Attributes
+    ----------
+    source : str or None
+        The file of the module the functions come from (part of a compiled step's recipe,
+        :meth:`stepmap.optim.core.step_map.StepMap.recipe`).
+    """
+
+    def __init__(self, build, source: str | None):
+        self._build, self.source, self._functions = build, source, None
+
+    def _all(self) -> dict:
+        if self._functions is None:
+            self._functions = self._build()
+        return self._functions
+
+    def __getitem__(self, name: str):
+        return self._all()[name]
+
+    def __iter__(self):
+        return iter(self._all())
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+
+def _load(module: str) -> tuple[ModelMeta, GeneratedFunctions]:
     """META (parsed and checked) and the functions of the built-in generated module ``module``
-    (imported and built once per process)."""
+    (imported once per process; the functions built on first use)."""
     key = ModelKey(module, manifest()["models"][module]["formulation_hash"])
 
     def build():
         mod = importlib.import_module(f"stepmap.generated.{module}")
-        return ModelMeta.from_dict(mod.META, source=f"stepmap.generated.{module}"), mod.build()
+        return (ModelMeta.from_dict(mod.META, source=f"stepmap.generated.{module}"),
+                GeneratedFunctions(mod.build, getattr(mod, "__file__", None)))
     return registry.get("generated_module", key, (), build)
 
 
