@@ -224,8 +224,10 @@ class OCLFSolution(Result):
     """One OCLF solve (a :class:`~stepmap.result.Result`; ``seconds``: the solve's wall time).
     ``status``: :attr:`~stepmap.status.Status.SOLVED` (the exact step map confirms the condition
     and every bound), ``INFEASIBLE`` (IPOPT's local infeasibility) or ``FAILED`` (``message`` says
-    why); ``solver_status``: IPOPT's return status (of the best
-    attempt); ``failure``: the exact step's :class:`~stepmap.failures.Failure` at ``controls``.
+    why); ``solver_status``: IPOPT's return status (of the best attempt; ``"fixed_point_controls"``
+    at x* where the fixed-point equalities leave u* the only solution,
+    :attr:`~stepmap.optim.control.oclf.solve.OCLF.only_u_star`); ``failure``: the exact step's
+    :class:`~stepmap.failures.Failure` at ``controls``.
     ``next_state``, ``V_next``, ``cost`` (the problem's cost output, named ``cost_name``: the
     hopper's MCOT) and
     ``outputs`` are the exact step map's at ``controls`` (NaN when that step fails or there are
