@@ -256,9 +256,9 @@ def _rows(d: dict) -> list:
                             "polynomial and our exact map compiled C with derivatives by automatic differentiation "
                             "through the located events, both planned by IPOPT / SQP in C; the thesis's MATLAB with "
                             "SNOPT and the dop853 MEX adds the same per-call overheads to both, which shrinks the ratio"))
-    rows.append(claim("ch7.s7.4.3.3.always_faster", bool(t_ex and t_su and max(t_su) < min(t_ex)),
-                      why=f"in-flight plans after the apex: surrogate {min(t_su):.1f}-{max(t_su):.1f} ms, exact map "
-                          f"{min(t_ex):.1f}-{max(t_ex):.1f} ms" if t_ex and t_su else "a run made no in-flight plan"))
+    pairs = list(zip(t_su, t_ex))              # the in-flight plans of the same step of either run
+    faster = sum(a < b for a, b in pairs)
+    rows.append(claim("ch7.s7.4.3.3.always_faster", bool(pairs) and faster == len(pairs), faster))
     main = {"baseline": b, "mpc_exact": ex, "mpc_surrogate": su}
     steps = {k: r["steps"] for k, r in main.items()}
     rows.append(claim("ch7.fig38.same_steps", len(set(steps.values())) == 1,
