@@ -1,7 +1,8 @@
 """``stepmap codegen``: print every model as a Python module of CasADi functions.
 
 Each generated module holds ``META`` (names, defaults, the phase schedule, failure codes, the
-formulation hash) and ``build()``, which returns the model's ``casadi.Function``s by name:
+formulation hash: :class:`stepmap.meta.ModelMeta` written as a dict literal, with its schema
+version) and ``build()``, which returns the model's ``casadi.Function``s by name:
 
 ==========================  ==============================================  ====================
 function                    inputs                                          outputs
@@ -20,8 +21,15 @@ function                    inputs                                          outp
 ``section_outputs``         x, u, p                                         y_section
 ==========================  ==============================================  ====================
 
-and the functions that show the motion within a step (``<phase>_state_at``, ``<phase>_points``,
-:mod:`stepmap.symbolic.drawing`).
+and the functions that show the motion within a step (:func:`motion_specs`):
+
+==========================  ==============================================  ====================
+function                    inputs                                          outputs
+==========================  ==============================================  ====================
+``<phase>_state_at``        z, t, c, u, p  (closed-form phases)             z_t, the state at t
+``<phase>_points``          z, t, c, u, p  (models with a drawing,          xy: x_1, y_1, x_2, ...
+                                           :mod:`stepmap.symbolic.drawing`)
+==========================  ==============================================  ====================
 
 ``fail`` entries are failure conditions (a negative value fails with the code listed in META);
 ``q`` are the step quadratures, ``T`` the phase durations, ``track`` the path maxima/minima.
@@ -43,8 +51,10 @@ from pathlib import Path
 
 import sympy as sp
 
-from .drawing import drawing_meta, motion_specs
-from .model import MODEL_CODES_START, Model, Phase, t
+from ..meta import (MODEL_CODES_START, DeclaredDefaults, DeclaredDrawing, DeclaredEvent, DeclaredPlanning,
+                    DeclaredFailureCode, DeclaredOutput, DeclaredPathOutput, DeclaredPhase, DeclaredQuantity, ModelMeta)
+from .model import Model, Phase, t
+from .planning import Planning
 from .printer import FunctionSpec, print_function
 
 GENERATOR = "stepmap.symbolic.codegen/1"
@@ -124,6 +134,27 @@ def function_specs(model: Model) -> list[FunctionSpec]:
     return specs + motion_specs(model)
 
 
+def motion_specs(model: Model) -> list[FunctionSpec]:
+    """``<phase>_state_at`` of every closed-form phase and ``<phase>_points`` of every phase when
+    the model has a drawing (see the module docstring)."""
+    ctx_of = {}
+    c = ("c", tuple(s for s, _ in model.constants))
+    u, p = ("u", tuple(q.symbol for q in model.controls)), ("p", tuple(q.symbol for q in model.parameters))
+    specs = []
+    for ph in model.phases:
+        ctx_of[ph.name] = (("z", ph.states), ("t", (t,)), c, u, p)
+        if ph.kind == "closed_form":
+            at = tuple(e.xreplace({model.duration_symbol(ph.name): t}) for e in ph.end_state)
+            specs.append(FunctionSpec(f"{ph.name}_state_at", ctx_of[ph.name], (("z_t", at),),
+                                      f"state of {ph.name} at time t"))
+    if model.drawing is not None:
+        for ph in model.phases:
+            xy = tuple(e for pt in model.drawing.of_phase(ph.name) for e in pt)
+            specs.append(FunctionSpec(f"{ph.name}_points", ctx_of[ph.name], (("xy", xy),),
+                                      f"drawing points of {ph.name}: x_1, y_1, x_2, ..."))
+    return specs
+
+
 def section_outputs(model: Model) -> dict[str, sp.Expr]:
     """The outputs known at the section, before any numeric phase is integrated: name -> a
     closed form in the section state, controls and parameters.
@@ -167,51 +198,64 @@ def _time_derivative(expr: sp.Expr, ph: Phase) -> sp.Expr:
     return sum((sp.diff(expr, s) * f for s, f in zip(ph.states, ph.flow)), sp.diff(expr, t))
 
 
-def metadata(model: Model) -> dict:
-    def q(qs, key="default"):
-        return [{"name": x.name, key: x.default, "units": x.units, "bounds": list(x.bounds), "doc": x.doc}
-                for x in qs]
+def metadata(model: Model) -> ModelMeta:
+    """The generated module's META (:mod:`stepmap.meta`) of a frozen declaration.
 
+    Parameters
+    ----------
+    model : Model
+
+    Returns
+    -------
+    stepmap.meta.ModelMeta
+    """
+    def quantities(qs) -> tuple[DeclaredQuantity, ...]:
+        return tuple(DeclaredQuantity(q.name, None if q.default is None else float(q.default), q.units,
+                                      tuple(None if b is None else float(b) for b in q.bounds), q.doc) for q in qs)
+
+    final = {ph.name: syms for ph, syms in model.final_states()}
     phases = []
     for ph in model.phases:
-        final = dict((p.name, syms) for p, syms in model.final_states())[ph.name]
-        d = {"name": ph.name, "kind": ph.kind, "doc": ph.doc, "states": [str(s) for s in ph.states],
-             "final_states": [ph.states.index(s) for s in final],
-             "transition_failures": [f.code for f in ph.transition_failures]}
+        common = dict(name=ph.name, kind=ph.kind, doc=ph.doc, states=tuple(str(s) for s in ph.states),
+                      final_states=tuple(ph.states.index(s) for s in final[ph.name]),
+                      transition_failures=tuple(f.code for f in ph.transition_failures))
         if ph.kind == "numeric":
-            d.update({
-                "events": [{"name": e.name, "kind": e.kind, "terminal": e.terminal, "once": e.once,
-                            "has_reset": bool(e.reset), "doc": e.doc} for e in ph.events],
-                "path_failures": [f.code for f in ph.path_failures],
-                "path_outputs": [{"name": str(s), "kind": k} for s, k, _ in ph.path_outputs],
-                "max_duration": ph.max_duration, "steps_per_scale": ph.steps_per_scale,
-                "timeout_failure": ph.timeout_failure})
-        phases.append(d)
-    return {
-        "name": model.name, "doc": model.doc, "thesis": model.thesis, "options": dict(model.options),
-        "formulation_hash": model.formulation_hash(),
-        "parameters": q(model.parameters), "controls": q(model.controls),
-        "section": q(model.section, key="guess"), "section_doc": model.section_doc,
-        "constants": [str(s) for s, _ in model.constants], "quadratures": [str(s) for s in model.quadratures],
-        "outputs": [{"name": n, "doc": d} for n, _, d in model.outputs],
-        "failure_codes": [{"name": n, "code": MODEL_CODES_START + i, "doc": d}
-                          for i, (n, d) in enumerate(model.failure_codes)],
-        "defaults": {k: _plain(v) for k, v in model.defaults},
-        "entry_failures": [f.code for f in model.entry_failures],
-        "exit_failures": [f.code for f in model.exit_failures],
-        "phases": phases,
-        "drawing": drawing_meta(model),
-        "section_outputs": list(section_outputs(model)),
-        **({"planning": model.planning.as_meta()} if model.planning is not None else {}),
-    }
+            common.update(
+                events=tuple(DeclaredEvent(e.name, e.kind, e.terminal, e.once, bool(e.reset), e.doc) for e in ph.events),
+                path_failures=tuple(f.code for f in ph.path_failures),
+                path_outputs=tuple(DeclaredPathOutput(str(s), k) for s, k, _ in ph.path_outputs),
+                max_duration=float(ph.max_duration), steps_per_scale=int(ph.steps_per_scale),
+                timeout_failure=ph.timeout_failure)
+        phases.append(DeclaredPhase(**common))
+    d = dict(model.defaults)
+    defaults = DeclaredDefaults(control_ranges={k: tuple(v) for k, v in d.get("control_ranges", ())},
+                                path_bounds=dict(d.get("path_bounds", ())), cost=d.get("cost"),
+                                S=dict(d["S"]) if "S" in d else None, free_controls=tuple(d.get("free_controls", ())))
+    drawing = model.drawing and DeclaredDrawing(
+        points=model.drawing.points, anchor=model.drawing.anchor, links=model.drawing.links,
+        springs=model.drawing.springs, ground=model.drawing.ground, masses=model.drawing.masses)
+    return ModelMeta(
+        name=model.name, doc=model.doc, thesis=model.thesis, formulation_hash=model.formulation_hash(),
+        parameters=quantities(model.parameters), controls=quantities(model.controls),
+        section=quantities(model.section), section_doc=model.section_doc,
+        constants=tuple(str(s) for s, _ in model.constants), quadratures=tuple(str(s) for s in model.quadratures),
+        outputs=tuple(DeclaredOutput(n, doc) for n, _, doc in model.outputs),
+        entry_failures=tuple(f.code for f in model.entry_failures),
+        exit_failures=tuple(f.code for f in model.exit_failures), phases=tuple(phases),
+        options=dict(model.options),
+        failure_codes=tuple(DeclaredFailureCode(n, MODEL_CODES_START + i, doc)
+                            for i, (n, doc) in enumerate(model.failure_codes)),
+        defaults=defaults, drawing=drawing, section_outputs=tuple(section_outputs(model)),
+        planning=None if model.planning is None else planning_meta(model.planning))
 
 
-def _plain(value):
-    """A declared default as JSON-like data: pairs of (name, value) become dicts."""
-    if isinstance(value, tuple) and value and all(isinstance(v, tuple) and len(v) == 2 and isinstance(v[0], str)
-                                                  for v in value):
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in value}
-    return list(value) if isinstance(value, tuple) else value
+def planning_meta(p: Planning) -> DeclaredPlanning:
+    """META's planning section of a declared planning interface (:mod:`stepmap.symbolic.planning`)."""
+    return DeclaredPlanning(progress=p.progress, progress_range=p.progress_range, foothold=p.foothold,
+                            placement=p.placement, cost=p.cost, cost_scale=p.cost_scale, controls=dict(p.controls),
+                            states=dict(p.states), duration=p.duration, time_unit=p.time_unit,
+                            constraints=dict(p.constraints), parameters=dict(p.parameters),
+                            smoothing=dict(p.smoothing), start=dict(p.start), guesses=tuple(dict(g) for g in p.guesses))
 
 
 def module_source(model: Model, module_name: str, source: str | None = None) -> str:
@@ -223,8 +267,8 @@ def module_source(model: Model, module_name: str, source: str | None = None) -> 
              f'"""CasADi functions of the `{model.name}` model ({model.thesis}).\n\n'
              f'{model.doc}\n"""\n\n',
              "import casadi as ca\n\n",
-             f"FORMULATION_HASH = {meta['formulation_hash']!r}\n\n",
-             f"META = {pprint.pformat(meta, width=100, sort_dicts=True)}\n\n\n"]
+             f"FORMULATION_HASH = {meta.formulation_hash!r}\n\n",
+             f"META = {pprint.pformat(meta.to_dict(), width=100, sort_dicts=True)}\n\n\n"]
     for spec in specs:
         parts.append(print_function(spec))
         parts.append("\n\n")

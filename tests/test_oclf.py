@@ -135,7 +135,8 @@ def test_energy_switch_uses_one_force_by_the_start_state_energy():
     """Thesis 4.4.2 / Fig. 19 (and every solved row of data/peer): Pb > 0 only where
     TE = 0.5 m xdot^2 + m g y exceeds the fixed point's TE0, Pt > 0 only below; both 0 at x*."""
     sw = OCLF([5.0, 1.3], S=S0, alpha=0.9, energy_switch=True, model="hopper")
-    TE = lambda x: 0.5 * 80.0 * x[0] ** 2 + 80.0 * 10.0 * x[1]
+    def TE(x):
+        return 0.5 * 80.0 * x[0] ** 2 + 80.0 * 10.0 * x[1]
     TE0 = TE([5.0, 1.3])
     for x in ([5.6, 1.35], [4.4, 1.25], [4.2, 1.48], [5.0, 1.3]):
         sol = sw.solve(x)
@@ -168,7 +169,7 @@ def test_the_problem_is_one_frozen_picklable_description(oc):
     assert pickle.loads(pickle.dumps(prob)) == prob
     assert hash(prob) == hash(OCLFProblem("hopper", S=(1.0, 11.1), alpha=0.9)) and prob.S == (1.0, 11.1)
     assert prob.cost == "mcot" and prob.energy_switch is False          # the model's declared cost
-    a, b = prob.solver([5.0, 1.3]).solve([4.6, 1.45]), oc.solve([4.6, 1.45])
+    a, b = OCLF([5.0, 1.3], problem=prob).solve([4.6, 1.45]), oc.solve([4.6, 1.45])
     assert a.status is Status.SOLVED and a.controls == b.controls and a.mcot == b.mcot
     assert a.as_json()["status"] == "solved"
 
