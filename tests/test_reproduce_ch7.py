@@ -58,3 +58,22 @@ def test_stepping_stones_quick_json(tmp_path, capsys, renders_from_data):
     fatrop = next(r for r in data["qp_solvers"] if r["qpsol"] == "fatrop")
     assert fatrop["converged"] == fatrop["problems"] or "fatrop failed" in fatrop["error"]
     renders_from_data("stepping-stones", tmp_path / "stepping-stones")    # the report from its data alone
+
+
+def test_always_faster_is_judged_plan_by_plan_and_explained_only_by_iterations():
+    from stepmap.tools.experiments.stepping_stones import always_faster
+
+    def plan(ms, iterations, solves=1):
+        return {"ms": ms, "solver": "realtime-sqp", "solves": solves, "iterations": iterations}
+
+    exact = [plan(10.0, 4), plan(12.0, 4), plan(9.0, 3)]
+    row = always_faster([plan(1.0, 4), plan(2.0, 5), plan(1.5, 3)], exact)
+    assert (row.verdict, row.ours, row.reason) == ("match", 3, None)
+    # slower once, with more iterations (10 against 3): the reason names that plan; 10x per iteration
+    row = always_faster([plan(1.0, 4), plan(1.2, 4), plan(10.0, 30)], exact)
+    assert row.verdict == "differs" and row.ours == 2
+    assert "plan 3 10.0 ms, 30 iterations" in row.reason and "10.0x faster" in row.reason
+    # slower with no more iterations: nothing explains it
+    row = always_faster([plan(1.0, 4), plan(20.0, 4), plan(1.0, 3)], exact)
+    assert (row.verdict, row.reason) == ("differs", None)
+    assert always_faster([], []).verdict == "differs"                   # no in-flight plan: not shown

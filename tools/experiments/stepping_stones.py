@@ -71,6 +71,32 @@ def inner_stats(run: Run) -> dict:
             "realtime_plans": sum(p.solver.startswith("realtime") for p in run.plans)}
 
 
+def in_flight_plans(run: Run) -> list[dict]:
+    """Each in-flight plan of ``run`` (after its apex): milliseconds, the solver that gave it, its
+    inner solves and their iterations in all (what a plan's time follows)."""
+    return [{"ms": 1e3 * p.seconds, "solver": p.solver, "solves": len(p.candidates),
+             "iterations": sum(c.iterations for c in p.candidates)} for p in run.plans[run.initial_plans:]]
+
+
+def always_faster(surrogate: list[dict], exact: list[dict]):
+    """Section 7.4.3.3's "always faster", plan by plan (the k-th in-flight plan of either
+    unprepared run): the row, ours = how many surrogate plans were faster.  Where some were not
+    and each of those took more inner iterations (or solves) than the exact map's, that is the
+    reason (with the time per iteration, which is the model's cost); otherwise there is none."""
+    pairs = list(zip(surrogate, exact))
+    slower = [(k, s, e) for k, (s, e) in enumerate(pairs, 1) if s["ms"] >= e["ms"]]
+    why = None
+    if slower and all(s["iterations"] > e["iterations"] or s["solves"] > e["solves"] for _, s, e in slower):
+        per_it = np.median([(e["ms"] / max(e["iterations"], 1)) / (s["ms"] / max(s["iterations"], 1)) for s, e in pairs])
+        why = ("the surrogate plan is slower only where it needed more inner iterations: "
+               + "; ".join(f"plan {k} {s['ms']:.1f} ms, {s['iterations']} iterations in {s['solves']} solve(s) "
+                           f"({s['solver']}) against {e['ms']:.1f} ms, {e['iterations']} in {e['solves']} ({e['solver']})"
+                           for k, s, e in slower)
+               + f"; per iteration the surrogate is {per_it:.1f}x faster (median). After the first step the two runs "
+                 "plan from different apexes, so the k-th plans are different problems and their iteration counts differ")
+    return claim("ch7.s7.4.3.3.always_faster", bool(pairs) and not slower, len(pairs) - len(slower), why=why)
+
+
 def planning_problems(run: Run) -> list[tuple]:
     """(apex state, position, distance, previous plan) of every plan of ``run`` after its first."""
     return [(s.state, s.x, p.distance, prev) for s, p, prev in zip(run.steps[1:], run.plans[1:], run.plans[:-1])]
@@ -227,7 +253,7 @@ def compute(ctx: Context) -> dict:
         "realtime_settings": dataclasses.asdict(RealTimeSettings()),
         "terrain_cost": {"height": cost.height, "margin": cost.margin},
         "classifier_probability": float(classifier.metadata["probability"]), "quick": bool(ctx.quick),
-        "plan_ms": {k: runs[k].solve_times_ms.tolist() for k in ("mpc_exact_unprepared", "mpc_surrogate_unprepared")},
+        "in_flight_plans": {k: in_flight_plans(runs[k]) for k in ("mpc_exact_unprepared", "mpc_surrogate_unprepared")},
         "run_sizes": {"terrain": f"{terrain.goal:g} l0 ({terrain.name}), horizon {cfg.horizon:g}",
                       "noisy closed loop": f"{len(seeds)} seeded terrains",
                       "QP plugins": f"{len(qp_rows)} on {qp_rows[0]['problems'] if qp_rows else 0} planning problems"}})
@@ -250,15 +276,13 @@ def _rows(d: dict) -> list:
             compare("ch7.s7.4.3.3.mpc_vs_baseline", 100 * (ex["mcot"] / b["mcot"] - 1), why=terrain_why),
             compare("ch7.s7.4.3.3.surrogate_vs_exact", 100 * (su["mcot"] / ex["mcot"] - 1), why=terrain_why),
             compare("ch7.fig39.surrogate_vs_baseline", 100 * (su["mcot"] / b["mcot"] - 1), why=terrain_why)]
-    t_ex, t_su = d["plan_ms"]["mpc_exact_unprepared"], d["plan_ms"]["mpc_surrogate_unprepared"]
     rows.append(compare("ch7.s7.4.3.3.speedup", d["speedup_surrogate_vs_exact"],
                         why="the ratio compares two implementations, not the method: our surrogate is a compiled "
                             "polynomial and our exact map compiled C with derivatives by automatic differentiation "
                             "through the located events, both planned by IPOPT / SQP in C; the thesis's MATLAB with "
                             "SNOPT and the dop853 MEX adds the same per-call overheads to both, which shrinks the ratio"))
-    pairs = list(zip(t_su, t_ex))              # the in-flight plans of the same step of either run
-    faster = sum(a < b for a, b in pairs)
-    rows.append(claim("ch7.s7.4.3.3.always_faster", bool(pairs) and faster == len(pairs), faster))
+    plans = d["in_flight_plans"]
+    rows.append(always_faster(plans["mpc_surrogate_unprepared"], plans["mpc_exact_unprepared"]))
     main = {"baseline": b, "mpc_exact": ex, "mpc_surrogate": su}
     steps = {k: r["steps"] for k, r in main.items()}
     rows.append(claim("ch7.fig38.same_steps", len(set(steps.values())) == 1,
