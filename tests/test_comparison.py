@@ -158,7 +158,15 @@ def test_summary_lists_every_row_in_chapter_order_with_sizes_and_counts(toy_with
     assert "1.5 min" in md and "* `toy`: steps 3" in md
     assert "**1** match" in md and "**1** differ with the reason" in md and "**0** differ unexplained" in md
     assert "### Chapter 2" in md and md.index("A = d theta_dot") < md.index("basin area against c")
-    assert "(./toy/report.md)" in md
+    assert "(./toy/report.md)" in md and "[2.5](./toy/report.md)" in md        # each row links to its report
+    assert "| [2: Simplest walker" in md and "| 2 | 1 | 0 | 1 | 0 |" in md             # the chapter's counts
+    assert "no experiment explains" not in md
+    # a difference without a reason is listed up front, before the chapter tables
+    rows[1] = claim("ch2.fig3.order", False).as_json()
+    md = reproduce.summary({"toy": Report("toy", "Toy", "", data={"comparisons": rows})})
+    listed = md.index("no experiment explains yet")
+    assert listed < md.index("basin area against c", listed) < md.index("### Chapter 2")
+    assert "**1** differ unexplained" in md and "| 2 | 1 | 0 | 0 | 1 |" in md
 
 
 def test_progress_lines_go_to_stdout_when_piped(tmp_path, capsys, toy_with_rows):
@@ -194,8 +202,8 @@ def test_comparison_rows_of_the_fast_targets(tmp_path):
 @pytest.mark.slow
 def test_reproduce_all_quick_has_a_row_for_every_printed_number(tmp_path, capsys):
     """`stepmap reproduce all --quick`: a row beside every number of data/thesis_numbers.json in
-    the targets' data, the summary at the top of README.md, one progress line per target start
-    and end on stdout."""
+    the targets' data, every "differs" row with its reason, the summary at the top of README.md,
+    one progress line per target start and end on stdout."""
     assert main(["reproduce", "all", "--quick", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     names = sorted(reproduce.load_targets())
@@ -204,6 +212,8 @@ def test_reproduce_all_quick_has_a_row_for_every_printed_number(tmp_path, capsys
     rows = {r["key"]: r for name in names
             for r in json.loads((tmp_path / name / "data.json").read_text())["data"]["comparisons"]}
     assert set(rows) == set(thesis_numbers())
+    unexplained = sorted(k for k, r in rows.items() if r["verdict"] == "differs" and not r["reason"])
+    assert not unexplained, f"differences without a reason: {unexplained}"
     readme = (tmp_path / "README.md").read_text()
     assert readme.index("## Summary") < readme.index("## ", readme.index("## Summary") + 3)
 

@@ -330,8 +330,9 @@ CHAPTERS = {2: "Simplest walker: OCLF, dead-beat and eigenvalue control", 3: "Ku
 
 def summary(reports: dict[str, Report], seconds: float | None = None) -> str:
     """The top of the combined report: the run's sizes (each target's ``run_sizes``, once), the
-    verdict counts and one table per chapter of every printed number beside ours (rows in the
-    order of ``data/thesis_numbers.json``, each linked to the report that computed it).
+    verdict counts (in all and per chapter), the differences nothing explains yet, and one table
+    per chapter of every printed number beside ours (rows in the order of
+    ``data/thesis_numbers.json``, each linked to the report that computed it).
 
     Parameters
     ----------
@@ -358,14 +359,27 @@ def summary(reports: dict[str, Report], seconds: float | None = None) -> str:
             f"(within the stated tolerance), **{n['differs_explained']}** differ with the reason found by experiment, "
             f"**{n['differs_unexplained']}** differ unexplained."), ""]
     order = [k for k in thesis_numbers() if k in rows] + sorted(set(rows) - set(thesis_numbers()))
-    for chapter in sorted({rows[k][1]["chapter"] for k in order}):
+    chapters = sorted({rows[k][1]["chapter"] for k in order})
+    md += ["| chapter | rows | match | close | differ, explained | differ, unexplained |", "|---|---|---|---|---|---|"]
+    for chapter in chapters:
+        c = counts(rows[k][1] for k in order if rows[k][1]["chapter"] == chapter)
+        md.append(f"| [{chapter}: {CHAPTERS.get(chapter, SECTIONS.get(chapter, ''))}](#chapter-{chapter}) | "
+                  f"{sum(c.values())} | {c['match']} | {c['close']} | {c['differs_explained']} | {c['differs_unexplained']} |")
+    md.append("")
+    unexplained = [k for k in order if rows[k][1]["verdict"] == "differs" and not rows[k][1]["reason"]]
+    if unexplained:
+        md += ["Differences no experiment explains yet:", ""]
+        md += [f"* ch. {r['chapter']}, [{r['where']}](./{name}/report.md): {r['quantity']}: thesis {r['thesis_text']}, "
+               f"ours {'—' if r['ours'] is None else format(r['ours'], '.6g')}"
+               for name, r in (rows[k] for k in unexplained)] + [""]
+    for chapter in chapters:
         keys = [k for k in order if rows[k][1]["chapter"] == chapter]
-        md += [f"### Chapter {chapter}: {CHAPTERS.get(chapter, SECTIONS.get(chapter, ''))}", ""]
+        md += [f'<a id="chapter-{chapter}"></a>', "", f"### Chapter {chapter}: {CHAPTERS.get(chapter, SECTIONS.get(chapter, ''))}", ""]
         by_target: dict[str, list] = {}
         for k in keys:
             by_target.setdefault(rows[k][0], []).append(rows[k][1])
         for name, trs in by_target.items():
-            md += [f"`{name}` ([report](./{name}/report.md))", "", markdown_rows(trs), ""]
+            md += [f"`{name}` ([report](./{name}/report.md))", "", markdown_rows(trs, link=f"./{name}/report.md"), ""]
     return "\n".join(md)
 
 
