@@ -183,3 +183,23 @@ def test_the_nlp_parameters_are_laid_out_by_name(oc):
     P = lay.pack(x_k=[4.6, 1.45], x_star=oc.x_star, S=oc.lyapunov.S, alpha=0.9, u_scale=oc.u_scale)
     blocks = lay.unpack(P)
     assert np.array_equal(blocks["S"], oc.lyapunov.S) and blocks["alpha"][0] == 0.9
+
+
+def test_period_one_steps_at_the_fixed_point_cost_less_with_a_force_bound():
+    """Fig. 20's MCOT at {5, 1.3} (0.39 printed, 0.4246 for the passive cycle): at V = 0 eq 4.8
+    forces the next apex onto the fixed point, and with P^b, P^t allowed the cheapest such step
+    pushes both forces to the bound with a smaller theta.  Each step is checked on the
+    independent scipy reference (a period-one step) and the passive one against the cycle."""
+    from stepmap.optim.core.limit_cycle import fixed_point
+    from stepmap.tools.experiments.fixed_points import _oclf_at_fixed_point
+
+    cyc = fixed_point("hopper", [5.0, 1.3], free=("theta",))
+    fam = _oclf_at_fixed_point(cyc, bounds=(0.0, 1000.0, 2000.0))
+    assert all(r["status"] == "solved" for r in fam)
+    assert fam[0]["mcot"] == pytest.approx(cyc.outputs["mcot"], abs=1e-6)
+    assert fam[0]["theta"] == pytest.approx(0.3465, abs=5e-5)                 # thesis 4.4.1
+    assert fam[0]["mcot"] > fam[1]["mcot"] > fam[2]["mcot"]
+    for r in fam:
+        ref = reference.hopper_step(5.0, 1.3, r["theta"], r["Pb"], r["Pt"])
+        assert np.allclose(ref.next_state, [5.0, 1.3], atol=1e-5)
+    assert fam[2]["Pb"] == pytest.approx(2000.0) and fam[2]["Pt"] == pytest.approx(2000.0)
