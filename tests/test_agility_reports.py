@@ -16,6 +16,9 @@ def test_hopper_funnels_json(tmp_path, capsys, renders_from_data):
     assert len(d["table_ii"]) == 5
     for r in d["table_ii"]:
         assert {"fixed_point", "theta", "max_eigenvalue", "E_k", "mcot"} <= set(r) and r["certified"]
+        assert r["E_k"] == pytest.approx(r["closed_form_E_k"], rel=1e-6)      # eq 5.4 of a passive stance
+    table2 = [r for r in d["comparisons"] if r["key"].startswith("ch5.table2.") and r["key"].endswith(".E_k")]
+    assert len(table2) == 5 and all(r["verdict"] != "differs" or "closed form" in r["reason"] for r in table2)
     for plan in (d["example_2"]["plan"], d["example_3"]["a"], d["example_3"]["b"]):      # Tables I and III
         assert plan["rows"] and all({"x", "theta", "Pb", "Pt", "mcot"} <= set(r) for r in plan["rows"])
     assert abs(d["example_3"]["a"]["steps"] - 7) <= 2 and abs(d["example_3"]["b"]["steps"] - 9) <= 2
@@ -32,3 +35,16 @@ def test_hopper_rrt_json(tmp_path, capsys, renders_from_data):
     for s in d["scenarios"]:
         assert {"name", "reached", "steps", "energy", "rrt_star"} <= set(s)
         assert {"reached", "steps", "energy"} <= set(s["rrt_star"])
+
+
+def test_passive_cycle_spring_work_is_its_closed_form():
+    """Eq 5.4's E^k integrated along the stance against k (l0 - l_min)^2 = F_max^2 / k, which holds
+    for a passive stance (the spring stores and returns (k/2) (l0 - l_min)^2): Table II's cycles."""
+    from stepmap.optim.core.limit_cycle import fixed_point
+    from stepmap.tools.experiments.funnels import _energy_check
+
+    for x in ((2.0, 1.2), (5.0, 2.0)):
+        lc = fixed_point("hopper", list(x), free=("theta",))
+        e = _energy_check(lc)
+        assert lc.outputs["E_k"] == pytest.approx(e["closed_form_E_k"], rel=1e-6)
+        assert lc.outputs["mcot"] == pytest.approx(lc.outputs["energy"] / (e["weight"] * e["step_length"]))

@@ -12,6 +12,7 @@ import numpy as np
 from ...optim.agility.compose import FunnelPlan, funnel_transition
 from ...optim.control.energy_switch import EnergySwitch
 from ...optim.agility.library import (TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary, leg_force_bound)
+from ...optim.core.limit_cycle import fixed_point
 from ...optim.core.model import builtin_model
 from ...optim.infra.parallel import executor
 from ...optim.agility.roa import ROASettings, certify_by_sampling
@@ -150,7 +151,7 @@ def compute(ctx: Context) -> dict:
                           certified=cert.certified, certified_samples=int(cert.holds.sum()),
                           certificate_samples=len(cert.holds),
                           infeasible_states=c.roa.infeasible_states.round(3).tolist() if c.roa.bracket[1] is not None
-                          else None)
+                          else None, **_energy_check(c.limit_cycle))
                      for c, cert in zip(lib.cycles, certs)],
         "example_1": {"cycle": lib1.cycles[0].summary().as_json(), "c": lib1.cycles[0].c, "plan": plan(lib1, e1),
                       "free": plan(lib1.with_structure(False), e1)},
@@ -173,6 +174,42 @@ def compute(ctx: Context) -> dict:
                          "certificate samples": n_cert, "states on V = 1 stepped twice": n_cert}
     data["comparisons"] = _rows(data)
     return data
+
+
+def _energy_check(lc) -> dict:
+    """Eq 5.4's E^k of a passive cycle in closed form: with P^b = P^t = 0 the stance is the spring
+    alone, so E^k = 2 (k/2) (l0 - l_min)^2 = F_max^2 / k (F_max = k (l0 - l_min)), an independent
+    check of the integrated E_i^k; the step length the MCOT divides by; and the cycle through the
+    same apex with ch. 4's g = 9.81 (a parameter reading that could lower the energy)."""
+    k, m, g = (lc.parameters[n] for n in ("k", "m", "g"))
+    return {"closed_form_E_k": lc.outputs["F_max"] ** 2 / k, "step_length": lc.outputs["step_length"],
+            "compression": lc.outputs["F_max"] / k, "weight": m * g,
+            "E_k_g981": fixed_point(lc.model, list(lc.state.values()), free=("theta",),
+                                    parameters={**lc.parameters, "g": 9.81}).outputs["E_k"]}
+
+
+def _table2_why(data: dict) -> str:
+    """Why Table II's E_i^k and MCOT_i differ: the experiments (closed form, implied step length,
+    Table III's own rows) that place the difference in the printed energy, not in the cycle."""
+    rp, t2 = data["replay"], data["table_ii"]
+    implied = [abs(r["replay"]["E_k"] / (r["printed"]["dE_k"] + _printed(f"ch5.table2.c{r['cycle']}.E_k")) - 1)
+               for r in rp["table3a"]]
+    E = [_printed(f"ch5.table2.c{i}.E_k") for i in range(1, len(t2) + 1)]
+    M = [_printed(f"ch5.table2.c{i}.mcot") for i in range(1, len(t2) + 1)]
+    drift = ", ".join(f"{100 * (t['E_k'] / e - 1):+.1f} %" for t, e in zip(t2, E))
+    closed = max(abs(t["E_k"] / t["closed_form_E_k"] - 1) for t in t2)
+    # the step length the printed columns imply (MCOT_i = E_i^k / (m g D)), against ours
+    D_err = max(abs(e / (mc * t["weight"]) / t["step_length"] - 1) for t, e, mc in zip(t2, E, M))
+    short = ", ".join(f"{1000 * t['compression'] * (1 - np.sqrt(e / t['closed_form_E_k'])):.1f}" for t, e in zip(t2, E))
+    g981 = ", ".join(f"{100 * (t['E_k_g981'] / e - 1):+.1f} %" for t, e in zip(t2, E))
+    return (f"our E_i^k is eq 5.4 for the cycle: it equals the closed form of a passive stance, k (l0 - l_min)^2, "
+            f"within {100 * closed:.1g} %; the printed MCOT_i / E_i^k implies a step length D within {100 * D_err:.2f} % of "
+            f"ours at every cycle and theta_i matches, so the cycles are the same and only the printed energy is lower: "
+            f"ours is {drift} of it from cycle 1 to 5 (growing with speed, and MCOT_i with it), the printed value being "
+            f"k (l0 - l)^2 at a compression short of ours by {short} mm. The thesis's own Table III rows give each step's E^k (the printed E^k - E_i^k plus this "
+            f"E_i^k) equal to our step's within {100 * max(implied):.3f} %, and Table I's E_i^k of {{2, 1.3}} is ours to "
+            f"all printed digits; with ch. 4's g = 9.81 the cycles through the same apexes are {g981} of the printed E_i^k: Table II's column "
+            "was computed otherwise than eq 5.4, by a route the thesis does not give")
 
 
 #: the columns of the thesis's Tables I and III replayed and solved again, and the step outputs they come from
@@ -295,15 +332,7 @@ def _rows(data: dict) -> list:
             compare("ch5.s5.5.2.x0.xdot", data["ditch"][0]), compare("ch5.s5.5.2.x0.y", data["ditch"][1]),
             compare("ch5.table1.E_k_cycle", c2["E_k"]), compare("ch5.table1.mcot_cycle", c2["mcot"])]
     rows += _table_rows("ch5.table1", rp["table1"], None)
-    # Table II: its E_i^k against the E^k the thesis's own Table III rows imply
-    implied = [abs(r["replay"]["E_k"] / (r["printed"]["dE_k"] + _printed(f"ch5.table2.c{r['cycle']}.E_k")) - 1)
-               for r in rp["table3a"]]
-    drift = ", ".join(f"{100 * (t['E_k'] / _printed(f'ch5.table2.c{i}.E_k') - 1):+.1f} %"
-                      for i, t in enumerate(data["table_ii"], 1))
-    table2_why = (f"the thesis's own Table III rows give each step's E^k (the printed E^k - E_i^k plus this E_i^k) equal "
-                  f"to our step's within {100 * max(implied):.3f} %, and Table I's E_i^k of {{2, 1.3}} is ours to "
-                  f"all printed digits; only this column differs, by {drift} from cycle 1 to 5 (growing with speed), so it "
-                  "was computed otherwise than eq 5.4; theta_i and the step length (MCOT_i / E_i^k) agree")
+    table2_why = _table2_why(data)
     for i, t in enumerate(data["table_ii"], 1):
         rows += [compare(f"ch5.table2.c{i}.max_eigenvalue", t["max_eigenvalue"]),
                  compare(f"ch5.table2.c{i}.theta", t["theta"]), compare(f"ch5.table2.c{i}.s2", t["S"][1]),
