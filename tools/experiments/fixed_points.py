@@ -45,7 +45,7 @@ def _oclf_at_fixed_point(h5, bounds=FORCE_BOUNDS) -> list[dict]:
     for P in bounds:
         ranges = {"theta": (0.0, 0.6), "Pb": (0.0, P), "Pt": (0.0, P)}
         sol = OCLF(x, u_star=dict(h5.controls), model="hopper", S=S0_CH4, alpha=0.9, controls=ranges).solve(x)
-        out.append({"force_bound": P, "status": str(sol.status), "mcot": sol.mcot,
+        out.append({"force_bound": P, "status": str(sol.status), "mcot": sol.cost,
                     **{n: float(sol.controls[n]) for n in ("theta", "Pb", "Pt")}})
     return out
 
