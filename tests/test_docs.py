@@ -55,3 +55,28 @@ def test_first_example_runs(monkeypatch, capsys):
     assert multiplier == pytest.approx(1.33, abs=5e-3)       # 5.5.1: largest eigenvalue 1.33
     ratios = [float(v) for v in re.search(r"ratios: \[([^\]]+)\]", out).group(1).split()]
     assert ratios and all(abs(r - multiplier) < 0.05 for r in ratios)   # the linearisation predicts the drift
+
+
+#: words that mark a page as unfinished: a placeholder for a figure still to be measured, or a
+#: thesis value said to be missing (the full thesis prints them all, data/thesis_numbers.json)
+UNFINISHED = re.compile(r"\b\w*PLACEHOLDER\w*\b|\bTBD\b|\bwithheld\b", re.I)
+
+
+def _written_pages():
+    yield ROOT / "README.md"
+    yield from sorted(DOCS.rglob("*.md"))
+    for folder in ("tools", "optim", "symbolic", "data"):
+        yield from sorted(p for p in (ROOT / folder).rglob("*") if p.suffix in (".py", ".md", ".json"))
+
+
+def test_no_placeholder_or_withheld_value_left():
+    found = [f"{p.relative_to(ROOT)}:{text[:m.start()].count(chr(10)) + 1}: {m.group()}"
+             for p in _written_pages() for text in [p.read_text(errors="replace")] for m in UNFINISHED.finditer(text)]
+    assert not found, "unfinished text: " + "; ".join(found)
+
+
+def test_readme_states_the_main_jobs_time_on_two_cores():
+    text = (ROOT / "README.md").read_text()
+    head = text.split("---")[0]
+    assert re.search(r"\b\d+(\.\d+)? min\b", head) and re.search(r"\b2[- ](idle )?cores?\b", head), \
+        "README: the main job's measured time on 2 cores"
