@@ -188,6 +188,24 @@ SCENARIO_KEYS = {"speed up": "ch6.fig32.steps.speed_up", "slow down": "ch6.fig32
                  "slow down, height up": "ch6.fig33.steps.slow_down_height_up"}
 
 
+def _steps_why(scenario: dict, printed: int) -> str | None:
+    """Why a scenario's step count differs from the printed one: the seeds' spread of the plain
+    RRT when it holds the printed count, else RRT* minimising the steps on the same seeds when it
+    reaches the printed count (a path that short exists in our model; the plain tree's first path
+    is not the shortest); None when neither does."""
+    def span(st):
+        return st["reached"] and (st["min_steps"] + 1, st["max_steps"] + 1)
+
+    rrt, star = span(scenario["rrt_over_seeds"]), span(scenario.get("rrt_star_steps", {"reached": 0}))
+    runs = scenario["rrt_over_seeds"]["runs"]
+    if rrt and rrt[0] <= printed <= rrt[1]:
+        return f"a random tree: over {runs} seeds {rrt[0]}-{rrt[1]} steps (edges + 1), the printed count among them"
+    if rrt and star and star[0] <= printed <= star[1]:
+        return (f"a random tree's first path is not the shortest: over {runs} seeds the plain RRT takes {rrt[0]}-{rrt[1]} "
+                f"steps, RRT* minimising the step count on the same seeds {star[0]}-{star[1]}, the printed count among them")
+    return None
+
+
 def _rows(data: dict) -> list:
     """Chapter 6's printed numbers beside ours (the policy with relative inputs, seed ``seed``)."""
     gen = data["generalisation"]
@@ -207,12 +225,8 @@ def _rows(data: dict) -> list:
     scen = {s["name"]: s for s in data["scenarios"]}
     for name, key in SCENARIO_KEYS.items():
         s = scen[name]
-        st = s["rrt_over_seeds"]
         printed = int(thesis_numbers()[key].value)
-        spread = st["reached"] and st["min_steps"] + 1 <= printed <= st["max_steps"] + 1
-        rows.append(compare(key, s["steps"] + 1 if s["reached"] else None,
-                            why=f"a random tree: over {st['runs']} seeds {st['min_steps'] + 1}-{st['max_steps'] + 1} "
-                                f"steps (edges + 1), the printed count among them" if spread else None))
+        rows.append(compare(key, s["steps"] + 1 if s["reached"] else None, why=_steps_why(s, printed)))
     U = {n: np.array(s["figure"]["controls"], dtype=float).reshape(-1, 3) for n, s in scen.items()}
     X = {n: np.array(s["figure"]["states"], dtype=float) for n, s in scen.items()}
     up, down = U["speed up"], U["slow down"]
