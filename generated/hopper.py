@@ -6,7 +6,7 @@ Spring-mass hopper with an axial leg actuator (thesis ch. 4-6, eqs 4.10-4.12, 5.
 
 import casadi as ca
 
-FORMULATION_HASH = '6dd27057c2d08403adac5da05fe4b703b52f059ec45f43e0475acdd017abcb64'
+FORMULATION_HASH = 'de28dfc3edf7d848cfc01f0e547f3d3d27455712188dd10afbb30985051cb106'
 
 META = {'constants': [],
  'control_switch': {'doc': 'apex total energy TE (4.4.1): foot placement only trades kinetic for '
@@ -42,7 +42,7 @@ META = {'constants': [],
              'springs': [['foot', 'body']]},
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': '6dd27057c2d08403adac5da05fe4b703b52f059ec45f43e0475acdd017abcb64',
+ 'formulation_hash': 'de28dfc3edf7d848cfc01f0e547f3d3d27455712188dd10afbb30985051cb106',
  'name': 'hopper',
  'options': {'switch': 'ydot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (J)', 'name': 'E_k'},
@@ -116,6 +116,7 @@ META = {'constants': [],
                          'once': True,
                          'terminal': True}],
              'final_states': [4, 5, 6],
+             'instant': True,
              'kind': 'numeric',
              'max_duration': 12.0,
              'name': 'stance',

@@ -94,6 +94,24 @@ def get(kind: str, model, key: Hashable, build: Callable[[], T], keep: int | Non
     return obj
 
 
+def find(kind: str, model, key: Hashable):
+    """The object of ``kind`` for ``model`` and ``key`` if it is registered, else None (nothing is
+    built: e.g. to wait for a compilation only when the object already exists).
+
+    Parameters
+    ----------
+    kind : str
+    model : GeneratedModel or ModelKey
+    key : hashable
+
+    Returns
+    -------
+    object or None
+    """
+    with _LOCK:
+        return _ENTRIES.get(kind, {}).get((ModelKey.of(model), key))
+
+
 def clear(model=None) -> int:
     """Drop every registered object, or only ``model``'s; returns how many were dropped.
 
@@ -135,4 +153,4 @@ def count(kind: str | None = None, model=None) -> int:
                    for e in objects if wanted is None or e[0] == wanted)
 
 
-__all__ = ["ModelKey", "get", "clear", "count"]
+__all__ = ["ModelKey", "get", "find", "clear", "count"]
