@@ -8,7 +8,7 @@ import pytest
 
 from stepmap.tools import comparison, reproduce
 from stepmap.tools.cli import main
-from stepmap.tools.comparison import (SECTIONS, Comparison, check_rows, claim, compare, counts, keys_of,
+from stepmap.tools.comparison import (SECTIONS, ThesisComparison, check_rows, claim, compare, counts, keys_of,
                                       parse_printed, thesis_numbers)
 from stepmap.tools.reproduce import Context, Report, captured_output, run_target
 
@@ -195,7 +195,7 @@ def test_comparison_rows_of_the_fast_targets(tmp_path):
         rows = report.data["comparisons"]
         assert sorted(r["key"] for r in rows) == sorted(keys_of(name))
         for r in rows:
-            Comparison(**r)
+            ThesisComparison(**r)
             assert r["verdict"] != "differs" or r["reason"], r["key"]
 
 

@@ -1,4 +1,4 @@
-"""The thesis's printed numbers beside ours: one :class:`Comparison` row per number.
+"""The thesis's printed numbers beside ours: one :class:`ThesisComparison` row per number.
 
 ``data/thesis_numbers.json`` lists every result the thesis prints (chapter, where, quantity, the
 text as printed, the target that reproduces it); a target builds its rows with :func:`compare`
@@ -121,7 +121,7 @@ def keys_of(target: str) -> list[str]:
 
 
 @dataclass(frozen=True)
-class Comparison:
+class ThesisComparison:
     """One printed number beside ours (the ``comparisons`` rows of a target's data.json)."""
 
     key: str
@@ -166,7 +166,7 @@ def _tolerance_text(tol: dict) -> str:
     return " or ".join(parts)
 
 
-def compare(key: str, ours, why: str | None = None) -> Comparison:
+def compare(key: str, ours, why: str | None = None) -> ThesisComparison:
     """The row of the printed number ``key`` beside ``ours``, with its verdict.
 
     Parameters
@@ -181,7 +181,7 @@ def compare(key: str, ours, why: str | None = None) -> Comparison:
 
     Returns
     -------
-    Comparison
+    ThesisComparison
     """
     n = thesis_numbers()[key]
     if n.claim:
@@ -205,11 +205,11 @@ def compare(key: str, ours, why: str | None = None) -> Comparison:
             if ref <= width and not n.upper:
                 verdict = "close"
                 reason = (f"within {_tolerance_text(tol)} of the printed value" + (f"; {why}" if why else ""))
-    return Comparison(n.key, n.chapter, n.where, n.quantity, value, n.thesis_text, mine, n.units, verdict,
+    return ThesisComparison(n.key, n.chapter, n.where, n.quantity, value, n.thesis_text, mine, n.units, verdict,
                       reason if verdict != "match" else None, n.section)
 
 
-def claim(key: str, holds: bool, ours=None, why: str | None = None) -> Comparison:
+def claim(key: str, holds: bool, ours=None, why: str | None = None) -> ThesisComparison:
     """The row of the thesis's statement ``key``: "match" where it holds in our data.
 
     Parameters
@@ -225,17 +225,17 @@ def claim(key: str, holds: bool, ours=None, why: str | None = None) -> Compariso
 
     Returns
     -------
-    Comparison
+    ThesisComparison
     """
     n = thesis_numbers()[key]
     if not n.claim:
         raise ValueError(f"claim: {key!r} is a number; use compare()")
     verdict = "match" if holds else "differs"
-    return Comparison(n.key, n.chapter, n.where, n.quantity, None, n.thesis_text, _finite(ours), n.units, verdict,
+    return ThesisComparison(n.key, n.chapter, n.where, n.quantity, None, n.thesis_text, _finite(ours), n.units, verdict,
                       None if holds else why, n.section)
 
 
-def rows_json(rows: Iterable[Comparison]) -> list[dict]:
+def rows_json(rows: Iterable[ThesisComparison]) -> list[dict]:
     """Rows as the JSON list a target's data keeps under ``"comparisons"``."""
     return [r.as_json() for r in rows]
 
@@ -299,5 +299,5 @@ def markdown_rows(rows: Sequence[dict], link: str | None = None) -> str:
     return "\n".join(out)
 
 
-__all__ = ["Comparison", "ThesisNumber", "check_rows", "claim", "compare", "counts", "keys_of", "markdown_rows",
+__all__ = ["ThesisComparison", "ThesisNumber", "check_rows", "claim", "compare", "counts", "keys_of", "markdown_rows",
            "parse_printed", "rows_json", "thesis_numbers"]
