@@ -9,15 +9,12 @@ the period-one limit cycle through the apex {5, 1.3} (thesis 5.5.1: θ* = 0.3465
 eigenvalue 1.33), and looks at the motion within a step and at the cycle's instability.
 """
 
-import os
-
 import matplotlib.pyplot as plt
 import numpy as np
 
 import stepmap.optim as so
 
 # sphinx_gallery_thumbnail_number = 2
-QUICK = os.environ.get("STEPMAP_EXAMPLES_QUICK") == "1"
 
 # %%
 # One step of the exact step map
@@ -67,7 +64,7 @@ fig.tight_layout()
 # cycle's controls: the distance to the fixed point grows by about the nontrivial multiplier
 # each step.  The apexes stay on the curve of that energy.
 g = F.model.named("parameter", F.model.parameter_vector())["g"]
-steps = 4 if QUICK else 8
+steps = 6
 x = np.array([np.sqrt(5.0**2 - 2 * g * 0.01), 1.31])
 apexes = [x]
 for _ in range(steps):
@@ -89,7 +86,6 @@ ax.set_xlabel("apex speed xdot (m/s)")
 ax.set_ylabel("apex height y (m)")
 ax.legend()
 fig.tight_layout()
-plt.show()
 
 # %%
 # Watch it

@@ -1,14 +1,11 @@
 """The documentation's generated parts: the API pages cover the front door, the gallery runs
-every example but not examples/models/, and the first example runs as a user would run it."""
+every example (in its order) but not examples/models/ (tests/test_examples.py runs them)."""
 
 import importlib.util
 import os
 import re
-import runpy
-import sys
 from pathlib import Path
 
-import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
@@ -38,21 +35,8 @@ def test_gallery_runs_every_example_but_not_the_model_files():
     for path in ("examples/first_limit_cycle.py", "examples/rimless_wheel.py"):
         assert re.search(run, path) and not re.search(ignore, os.path.normpath(str(ROOT / path)))
     order = _ext("gallery_order").ExampleOrder(str(ROOT / "examples"))
-    assert order("first_limit_cycle.py") < order("rimless_wheel.py") < order("stepping_stones.py") < order("zzz.py")
-
-
-def test_first_example_runs(monkeypatch, capsys):
-    monkeypatch.setenv("STEPMAP_EXAMPLES_QUICK", "1")
-    monkeypatch.setenv("MPLBACKEND", "Agg")
-    pytest.importorskip("matplotlib")
-    import matplotlib.pyplot as plt
-
-    runpy.run_path(str(ROOT / "examples" / "first_limit_cycle.py"), run_name="__main__")
-    plt.close("all")
-    out = capsys.readouterr().out
-    theta = float(re.search(r"theta\* = ([0-9.]+) rad", out).group(1))
-    assert theta == pytest.approx(0.3465, abs=5e-5)          # thesis 5.5.1, printed to 4 digits
-    multiplier = float(re.search(r"\|multipliers\|: \[([0-9.]+)", out).group(1))
-    assert multiplier == pytest.approx(1.33, abs=5e-3)       # 5.5.1: largest eigenvalue 1.33
-    ratios = [float(v) for v in re.search(r"ratios: \[([^\]]+)\]", out).group(1).split()]
-    assert ratios and all(abs(r - multiplier) < 0.05 for r in ratios)   # the linearisation predicts the drift
+    assert order("first_limit_cycle.py") < order("first_oclf.py") < order("stepping_stones.py") < order("rimless_wheel.py") \
+        < order("zzz.py")
+    listed = set(_ext("gallery_order").ORDER)
+    missing = {p.name for p in (ROOT / "examples").glob("*.py")} - listed
+    assert not missing, f"examples not placed in docs/_ext/gallery_order.py's ORDER: {sorted(missing)}"

@@ -1,5 +1,6 @@
-"""Every examples/*.py runs as a user would run it (a subprocess, from a temporary folder, quick
-mode) and prints numbers that match their closed forms."""
+"""Every examples/*.py runs as a user would run it (a subprocess, from the examples folder, as
+the gallery runs it), writes nothing there, and prints numbers that match their closed forms,
+the thesis's printed values or the certificates the example computes."""
 
 import os
 import re
@@ -11,13 +12,28 @@ import pytest
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 SCRIPTS = sorted(EXAMPLES.glob("*.py"))
+#: the examples that take more than a few seconds of CPU (datasets, tabulations, MPC runs); the
+#: docs build runs them all
+SLOW = {"funnels", "rrt", "surrogate", "stepping_stones"}
 
 
-def run_example(path: Path, tmp_path: Path) -> str:
-    env = dict(os.environ, STEPMAP_EXAMPLES_QUICK="1", STEPMAP_PROGRESS="0", MPLBACKEND="Agg")
-    proc = subprocess.run([sys.executable, str(path)], cwd=tmp_path, env=env, capture_output=True, text=True)
+def files(folder: Path) -> set[Path]:
+    """Every file under ``folder`` except Python's bytecode caches."""
+    return {p for p in folder.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
+
+
+def run_example(path: Path) -> str:
+    env = dict(os.environ, STEPMAP_PROGRESS="0", MPLBACKEND="Agg")
+    before = files(EXAMPLES)
+    proc = subprocess.run([sys.executable, path.name], cwd=EXAMPLES, env=env, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    written = files(EXAMPLES) - before
+    assert not written, f"{path.name} wrote into the examples folder: {sorted(map(str, written))}"
     return proc.stdout
+
+
+def numbers(pattern: str, text: str) -> list[float]:
+    return [float(v) for v in re.findall(pattern, text)]
 
 
 def errors(text: str, label: str) -> list[float]:
@@ -26,21 +42,99 @@ def errors(text: str, label: str) -> list[float]:
             for m in re.findall(r"error ([0-9.e+-]+)", line)]
 
 
-@pytest.mark.parametrize("path", SCRIPTS, ids=[p.stem for p in SCRIPTS])
-def test_example_runs_and_starts_with_a_gallery_title(path, tmp_path):
-    doc = path.read_text().split('"""')[1].strip().splitlines()
-    assert doc[0].strip() and set(doc[1].strip()) == {"="}, "a sphinx-gallery title: text, then ===="
-    if path.stem == "rimless_wheel":
-        return                                      # run (with its checks) below
-    run_example(path, tmp_path)
+def check_first_limit_cycle(out):
+    (theta,) = numbers(r"theta\* = ([0-9.]+) rad", out)
+    assert theta == pytest.approx(0.3465, abs=5e-5)               # thesis 5.5.1, 4 digits
+    multiplier = float(re.search(r"\|multipliers\|: \[([0-9.]+)", out).group(1))
+    assert multiplier == pytest.approx(1.33, abs=5e-3)            # 5.5.1: largest eigenvalue 1.33
+    ratios = [float(v) for v in re.search(r"ratios: \[([^\]]+)\]", out).group(1).split()]
+    assert ratios and all(abs(r - multiplier) < 0.1 for r in ratios)
 
 
-def test_rimless_wheel_matches_the_closed_forms(tmp_path):
-    out = run_example(EXAMPLES / "rimless_wheel.py", tmp_path)
+def check_first_oclf(out):
+    assert out.startswith("solved")
+    V, V_next, bound = (float(v) for v in re.search(r"V ([0-9.]+) -> ([0-9.]+) \(needs <= ([0-9.]+)\)", out).groups())
+    assert V == pytest.approx(1.0, abs=1e-3) and V_next <= bound + 1e-9     # 5.5.1: V from 1 to 0.1
+    per_step = numbers(r"([0-9.]+e[+-][0-9]+)", out.split("V per step:")[1].splitlines()[0])
+    assert len(per_step) == 5 and all(b <= 0.1 * a * (1 + 1e-6) for a, b in zip(per_step, per_step[1:]))
+    assert "energy switch: solved" in out and "'Pb': 0.0" in out.split("energy switch:")[1]
+
+
+def check_walker_control(out):
+    largest = numbers(r"\|multipliers\|: \[([0-9.]+)", out)[0]
+    assert largest == pytest.approx(0.5891, abs=5e-5)             # thesis 2.5, 4 digits
+    dead_beat = numbers(r"([0-9.]+e[+-][0-9]+)", out.split("c =  1.0:")[1].splitlines()[0])
+    assert max(dead_beat[1:]) < 1e-8                              # c = 1: on the cycle after one step
+    assert "h = 0.005, eigenvalue: theta_dot" in out and out.count("walks on") >= 3
+
+
+def check_kuo_walker_control(out):
+    (speed,) = numbers(r"speed ([0-9.]+), step length", out)
+    assert speed == pytest.approx(0.41, abs=1e-9)                 # 3.5.1: the nominal's speed
+    step_up_push = numbers(r"([0-9.]+e[+-][0-9]+)", out.split("h = -0.05, P        :")[1].splitlines()[0])
+    assert step_up_push[2] < 1e-8                                  # push-off: dead-beat after the step up
+    assert out.count("walks on") == 4
+
+
+def check_hopper_policy(out):
+    counts = re.search(r"(\d+) start states: \{'solved': (\d+)", out)
+    assert int(counts.group(2)) == int(counts.group(1))
+    assert out.count("0 steps failed") == 2
+
+
+def check_funnels(out):
+    assert re.search(r"^solved: \d+ steps \(reached\)", out, flags=re.M)
+
+
+def check_rrt(out):
+    assert re.search(r"^solved: \d+ steps", out, flags=re.M)
+
+
+def check_surrogate(out):
+    n, ok = (int(v) for v in re.search(r"(\d+) steps, (\d+) succeed", out).groups())
+    failures = {k: int(v) for k, v in re.findall(r"'(\w+)': (\d+)", out.splitlines()[0])}
+    assert n == 100_000 and ok + sum(failures.values()) == n     # 7.4.2.1: ten values of each input
+    assert len(numbers(r"within 10 %: +([0-9.]+) %", out)) == 7
+
+
+def check_stepping_stones(out):
+    runs = [line for line in out.splitlines() if line.startswith("MPC,")]
+    assert len(runs) == 2 and all(": solved," in r and "every foothold on a stone: True" in r for r in runs)
+
+
+def check_rimless_wheel(out):
     (omega,) = errors(out, "omega*")
     (mult,) = errors(out, "multiplier")
     (push,) = errors(out, "push P")
     assert omega < 1e-12 and mult < 1e-12
     assert push < 1e-6                               # the OCLF row's back-off (1e-9 in V) moves P by ~1e-8
     assert "OCLF on level ground from omega = 1.800 (cycle 2.0): solved" in out
-    assert (tmp_path / "rimless_wheel.png").stat().st_size > 0
+
+
+def check_compass_push_off(out):
+    rows = re.findall(r"V OCLF ([0-9.e+-]+) \(<= ([0-9.e+-]+)\)", out)
+    assert len(rows) == 3 and all(float(v) <= float(b) * (1 + 1e-6) for v, b in rows)
+
+
+def check_kneed_walker(out):
+    assert "stable gait: solved" in out and "(NOT stable)" in out and "(stable)" in out
+    for line in [ln for ln in out.splitlines() if "periodicity" in ln]:
+        periodic, unlocked, locked = numbers(r"(?:periodicity|unlocked|locked) ([0-9.e+-]+)", line)
+        losses, work = (float(v) for v in re.search(r"losses ([0-9.]+) J vs slope work ([0-9.]+)", line).groups())
+        assert periodic < 1e-9 and unlocked < 1e-8 and locked < 1e-8 and abs(losses - work) < 1e-6
+
+
+CHECKS = {name[len("check_"):]: fn for name, fn in globals().items() if name.startswith("check_")}
+
+
+def test_every_example_has_its_checks():
+    assert set(CHECKS) == {p.stem for p in SCRIPTS}
+
+
+@pytest.mark.parametrize("path", [pytest.param(p, id=p.stem, marks=[pytest.mark.slow] if p.stem in SLOW else [])
+                                  for p in SCRIPTS])
+def test_example_runs_and_prints_what_it_claims(path):
+    doc = path.read_text().split('"""')[1].strip().splitlines()
+    assert doc[0].strip() and set(doc[1].strip()) == {"="}, "a sphinx-gallery title: text, then ===="
+    assert "# %%" in path.read_text(), "sphinx-gallery cells: prose between the code"
+    CHECKS[path.stem](run_example(path))

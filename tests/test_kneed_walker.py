@@ -107,6 +107,7 @@ def test_multiple_shooting_agrees(walker, gait):
 def test_example_script_runs(monkeypatch, capsys):
     """examples/kneed_walker.py as a user runs it (quick mode)."""
     monkeypatch.setenv("STEPMAP_EXAMPLES_QUICK", "1")
+    monkeypatch.chdir(EXAMPLES)
     runpy.run_path(str(EXAMPLES / "kneed_walker.py"), run_name="__main__")
     out = capsys.readouterr().out
-    assert "stable gait" in out and "NOT stable" in out and "freeze" in out
+    assert "stable gait" in out and "NOT stable" in out and "impact losses" in out

@@ -1,20 +1,26 @@
-"""The gallery's order: from a first model to stepping-stone planning (sphinx-gallery sort key)."""
+"""The gallery's order: from a first model through the thesis's chapters to a user's own model
+and planning for any model (sphinx-gallery's ``within_subsection_order``)."""
 
 from pathlib import Path
 
-#: example files in reading order; files not listed follow, alphabetically
+#: example files in reading order; a file not listed follows them, alphabetically
 ORDER = (
-    "first_limit_cycle.py",      # a built-in model: step, fixed point, multipliers
-    "first_oclf.py",
-    "rimless_wheel.py",          # your own model: declare, generate, check the closed form
-    "compass_push_off.py",       # a user model stabilised by OCLF, continuation
-    "kneed_walker.py",           # a multi-phase user model
-    "walker_control.py",
-    "hopper_policy.py",
-    "funnels.py",
-    "rrt.py",
-    "surrogate.py",
-    "stepping_stones.py",
+    "first_limit_cycle.py",      # a built-in model: one step, a fixed point, its multipliers
+    "first_oclf.py",             # one OCLF solve, checked on the exact map, in closed loop
+    "walker_control.py",         # ch. 2: the simplest walker's foot placement against pole placement
+    "kuo_walker_control.py",     # ch. 3: the Kuo walker's foot placement against push-off
+    "hopper_policy.py",          # ch. 4: tabulate the OCLF, fit policies, verify them
+    "funnels.py",                # ch. 5: a cycle library, ROAs and a funnel transition
+    "rrt.py",                    # ch. 6: a policy over fixed points and an RRT over ROAs
+    "surrogate.py",              # ch. 7: the step dataset, the polynomial surrogate, the classifier
+    "stepping_stones.py",        # ch. 7: MPC across stepping stones, surrogate against exact map
+    "rimless_wheel.py",          # your own model: declare, load, check against the closed forms
+    "compass_push_off.py",       # your own model stabilised by OCLF
+    "kneed_walker.py",           # your own model with two phases of different dimension
+    # planning for any model (issue 24): the walkers' stepping stones, policies, funnels and RRT
+    "walker_stepping_stones.py",
+    "walker_policy.py",
+    "walker_funnels_rrt.py",
 )
 
 
