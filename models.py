@@ -26,7 +26,11 @@ from pathlib import Path
 
 
 from .errors import InputError
+
 DEFAULT_FUNCTION = "build"
+#: how the command line describes a MODEL argument (every command that takes one)
+SOURCE_HELP = ("a built-in model (compass_gait, simplest_walker, kuo_walker, hopper, hopper_nondim), a user's "
+               "FILE.py[:build] or a MODULE[:build] whose function returns the frozen model")
 
 
 @dataclass(frozen=True)

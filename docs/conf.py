@@ -1,9 +1,11 @@
 """Sphinx configuration of the stepmap documentation.
 
 Build: ``pip install -e '.[docs]' && python -m sphinx -W -b html docs docs/_build``.  The gallery
-runs every file of ``examples/`` (not ``examples/models/``, which holds model files) in its
-quick mode (``STEPMAP_EXAMPLES_QUICK=1``); the animations of the chapter pages are written at
-build time by ``docs/_ext/animations.py``; the API reference lists ``stepmap.optim.__all__``.
+runs every file of ``examples/`` (not ``examples/models/``, which holds model files), from the
+examples folder, in the order of ``docs/_ext/gallery_order.py``; the animations of the chapter
+pages are written at build time by ``docs/_ext/animations.py``; the API reference pages are
+written by ``docs/_ext/api_pages.py`` from the front doors; the command-line page is read from
+the command's parser (sphinx-argparse).
 """
 
 import os
@@ -12,7 +14,6 @@ from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
 sys.path.insert(0, str(DOCS / "_ext"))
-os.environ.setdefault("STEPMAP_EXAMPLES_QUICK", "1")
 os.environ.setdefault("STEPMAP_PROGRESS", "0")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
@@ -30,9 +31,12 @@ extensions = [
     "numpydoc",
     "matplotlib.sphinxext.plot_directive",
     "sphinx_gallery.gen_gallery",
+    "sphinxarg.ext",
     "animations",
 ]
 
+# "--out" stays two hyphens in the command's help (no en dashes); quotes and ellipses as usual
+smartquotes_action = "qe"
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 exclude_patterns = ["_build", "auto_examples/*.ipynb", "auto_examples/*.py", "auto_examples/*.zip",
                     "auto_examples/*.md5", "auto_examples/*.json"]
@@ -83,7 +87,7 @@ html_theme_options = {
     # the chapter pages need the width for their figures and tables
     "secondary_sidebar_items": {"chapters/*": [], "index": [],
                                 **{p: ["page-toc"] for p in ("getting-started", "own-model", "architecture",
-                                                             "design-notes", "api/**", "auto_examples/**")}},
+                                                             "design-notes", "cli", "api/**", "auto_examples/**")}},
     "footer_start": ["copyright"],
     "footer_end": [],
 }

@@ -40,3 +40,41 @@ def test_gallery_runs_every_example_but_not_the_model_files():
     listed = set(_ext("gallery_order").ORDER)
     missing = {p.name for p in (ROOT / "examples").glob("*.py")} - listed
     assert not missing, f"examples not placed in docs/_ext/gallery_order.py's ORDER: {sorted(missing)}"
+
+
+def subcommands():
+    """(name, parser) of every ``stepmap`` subcommand."""
+    import argparse
+
+    from stepmap.tools.cli import parser
+
+    sub = next(a for a in parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return list(sub.choices.items())
+
+
+def test_cli_page_is_generated_from_the_parser():
+    text = (DOCS / "cli.md").read_text()
+    assert re.search(r"\.\. argparse::\n   :module: stepmap\.tools\.cli\n   :func: parser\n", text)
+    assert "cli" in (DOCS / "index.md").read_text().split("```{toctree}")[1]
+
+
+def test_every_command_and_option_says_what_it_is():
+    """The generated page shows each command's and option's help: none may be missing, and a
+    MODEL is described the same way everywhere, naming every built-in model."""
+    import argparse
+
+    from stepmap.models import SOURCE_HELP
+    from stepmap.optim import model_names
+
+    assert all(name in SOURCE_HELP for name in model_names())
+    commands = subcommands()
+    assert {"codegen", "limit-cycle", "step", "oclf", "reproduce", "bench", "animate"} <= {n for n, _ in commands}
+    for name, sub in commands:
+        for action in sub._actions:
+            if isinstance(action, argparse._HelpAction):
+                continue
+            what = f"stepmap {name} {'/'.join(action.option_strings) or action.dest}"
+            assert action.help, f"{what} has no help"
+            assert "generated model" not in action.help, what
+            if action.dest == "model" and not action.option_strings:
+                assert action.help == SOURCE_HELP, what

@@ -9,7 +9,7 @@
 
 Each writes a GIF (matplotlib's ``PillowWriter``) or an MP4 (``FFMpegWriter``, needs ffmpeg),
 chosen by the file's suffix, atomically (a temporary file beside it, then renamed).  No numerics
-here: the motions come from :func:`stepmap.optim.core.trajectory.trajectory`.
+here: the motions come from :func:`stepmap.optim.core.trajectory.trajectory`::
 
     stepmap animate MODEL [--state NAME=V ...] [--control ...] [--param ...] [--free NAME ...] [--steps N]
                     [--no-cycle] [--view auto|drawing|phase] [--fps F] --out FILE.gif|FILE.mp4
@@ -27,6 +27,7 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import InputError
+from ..models import SOURCE_HELP
 
 SUFFIXES = (".gif", ".mp4")
 VIEWS = ("auto", "drawing", "phase")
@@ -510,7 +511,7 @@ def _stones(args, out: Path) -> int:
 def add_parser(sub) -> None:
     """Register ``stepmap animate`` on the CLI's subparsers."""
     a = sub.add_parser("animate", help="write a GIF/MP4 of a limit cycle, a funnel path or a stepping-stone run")
-    a.add_argument("model", help="a generated model (e.g. hopper, simplest_walker)")
+    a.add_argument("model", help=SOURCE_HELP)
     a.add_argument("--out", required=True, help="output file, .gif or .mp4")
     a.add_argument("--show", choices=SHOWS, default="cycle",
                    help="cycle (default), funnel (hopper: Algorithm 1 over Table II's ROAs), "
@@ -523,7 +524,7 @@ def add_parser(sub) -> None:
     a.add_argument("--no-cycle", action="store_true", help="animate the steps from --state as given")
     a.add_argument("--steps", type=int, default=3, help="steps to show (default 3)")
     a.add_argument("--view", choices=VIEWS, default="auto", help="the model's drawing, a phase plot, or auto")
-    a.add_argument("--fps", type=float, default=25)
+    a.add_argument("--fps", type=float, default=25, help="frames per second of a cycle's animation (default 25)")
     a.add_argument("--start", help="funnel start apex XDOT,Y (default 2,1.2)")
     a.add_argument("--goal", help="funnel goal apex XDOT,Y (default 5,2)")
     a.add_argument("--seed", type=int, default=0, help="stepping-stone terrain and fit seed (default 0)")

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Sequence
 
 from ..errors import InputError
+from ..models import SOURCE_HELP
 
 EXIT_USAGE = 2
 EXIT_INTERNAL = 1
@@ -443,8 +444,7 @@ def parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_codegen)
 
     def model_args(q):
-        q.add_argument("model", help="a built-in model (compass_gait, simplest_walker, kuo_walker, hopper, "
-                                     "hopper_nondim) or FILE.py[:build] / MODULE[:build]")
+        q.add_argument("model", help=SOURCE_HELP)
         q.add_argument("--param", nargs="*", metavar="NAME=VALUE", help="model parameters")
         q.add_argument("--state", nargs="*", metavar="NAME=VALUE", help="section state")
         q.add_argument("--control", nargs="*", metavar="NAME=VALUE", help="step controls")
@@ -462,7 +462,7 @@ def parser() -> argparse.ArgumentParser:
     st.set_defaults(func=cmd_step)
 
     o = sub.add_parser("oclf", help="OCLF trajectory optimisation of one step (thesis eqs 4.6-4.8)")
-    o.add_argument("model", help="a built-in model or FILE.py[:build] / MODULE[:build]")
+    o.add_argument("model", help=SOURCE_HELP)
     o.add_argument("--fixed", nargs="+", required=True, metavar="NAME=VALUE", help="the fixed point x*")
     o.add_argument("--state", nargs="+", required=True, metavar="NAME=VALUE", help="the start state x_k")
     o.add_argument("--alpha", type=float, default=0.9, help="decay rate, 0 < alpha <= 1 (default 0.9)")
@@ -481,10 +481,11 @@ def parser() -> argparse.ArgumentParser:
     o.set_defaults(func=cmd_oclf)
 
     r = sub.add_parser("reproduce", help="run a thesis experiment (NAME, 'all' or 'list')")
-    r.add_argument("name")
+    r.add_argument("name", help="a target of `stepmap reproduce list`, 'all' (every target, and a combined "
+                                "README.md) or 'list' (print the targets)")
     r.add_argument("--quick", action="store_true", help="small sizes (under a minute each)")
     r.add_argument("--out", default="reproduce-out", help="output folder (default reproduce-out)")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=int, default=0, help="seed of every random draw of the run (default 0)")
     r.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
     r.add_argument("--scheduler", help="dask.distributed scheduler address (default: local processes)")
     r.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
@@ -494,8 +495,8 @@ def parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_reproduce)
 
     b = sub.add_parser("bench", help="time the step map, fixed points and codegen against scipy")
-    b.add_argument("--quick", action="store_true")
-    b.add_argument("--json", action="store_true")
+    b.add_argument("--quick", action="store_true", help="fewer repetitions (seconds instead of minutes)")
+    b.add_argument("--json", action="store_true", help="print the timings as JSON")
     b.set_defaults(func=cmd_bench)
 
     from .animate import add_parser as add_animate   # stepmap animate (tools/animate.py)
