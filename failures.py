@@ -12,6 +12,9 @@ from enum import IntEnum
 
 
 class Failure(IntEnum):
+    """How a step ended: ``NONE``, or the first condition it violated (a model's own codes, from
+    100, are reported as ``stepmap.optim.core.model.ModelFailure``)."""
+
     NONE = 0
     NON_FINITE_INPUT = 1       #: NaN or inf in the state, controls or parameters
     EVENT_NOT_FOUND = 2        #: a phase did not reach its terminal event within its time limit

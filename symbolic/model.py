@@ -259,32 +259,163 @@ class PhaseBuilder:
         return sp.Symbol(f"T_{self.name}", real=True)
 
     def set_flow(self, derivatives: Mapping[sp.Symbol, sp.Expr]) -> "PhaseBuilder":
-        """dz/dt for every state (states left out are constant, e.g. flags)."""
+        """dz/dt of the phase's states (a state left out is constant, e.g. a flag).
+
+        Parameters
+        ----------
+        derivatives : mapping of sympy.Symbol to sympy expression
+            Phase state -> its time derivative, in the phase's states, ``t``, the step constants,
+            controls and parameters.
+
+        Returns
+        -------
+        PhaseBuilder
+            This phase, so that its verbs chain.
+
+        See Also
+        --------
+        integrands : the integrands of the model's quadratures in this phase.
+        grid : the fixed integration step, required with a flow.
+        event : what ends the phase.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a ball thrown up from the floor", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
+        >>> fly.set_flow({z: zdot, zdot: -g}) is fly
+        True
+        """
         self.flow.update({s: sp.sympify(e) for s, e in derivatives.items()})
         return self
 
     def integrands(self, quadratures: Mapping[sp.Symbol, sp.Expr]) -> "PhaseBuilder":
         """Integrands of the model's quadratures (:meth:`ModelBuilder.quadrature`) in this phase;
-        each quadrature is summed over the phases that give it an integrand."""
+        each quadrature is the sum of its integrals over the phases that give it an integrand.
+
+        Parameters
+        ----------
+        quadratures : mapping of sympy.Symbol to sympy expression
+            Quadrature symbol -> its integrand in this phase (e.g. a power, for an energy).
+
+        Returns
+        -------
+        PhaseBuilder
+            This phase.
+
+        See Also
+        --------
+        ModelBuilder.quadrature : declares the quadrature.
+        ModelBuilder.output : an output may use the integrated value.
+        kink : a zero of an absolute value inside an integrand.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a ball thrown up from the floor", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
+        >>> work = b.quadrature("work")
+        >>> fly.set_flow({z: zdot, zdot: -g}).integrands({work: sp.Abs(g * zdot)}) is fly
+        True
+        """
         self.quadratures.update({s: sp.sympify(e) for s, e in quadratures.items()})
         return self
 
     def event(self, name: str, guard: sp.Expr, *, terminal: bool = False, once: bool = True,
               reset: Mapping[sp.Symbol, sp.Expr] | None = None, enabled: sp.Expr | None = None,
               doc: str = "") -> "PhaseBuilder":
-        """A guard event: fires where ``guard`` goes from positive to zero."""
+        """A guard event: fires where ``guard`` goes from positive to zero (one sign convention).
+
+        Parameters
+        ----------
+        name : str
+            The event's name (unique in the phase).
+        guard : sympy expression
+            The scalar guard, in the phase's states, ``t``, constants, controls and parameters.
+        terminal : bool
+            True: the event ends the phase (a numeric phase has exactly one terminal event); False:
+            an internal event that applies ``reset`` and lets the phase go on.
+        once : bool
+            An internal event fires at most once per phase.
+        reset : mapping of sympy.Symbol to sympy expression, optional
+            The states an internal event sets, e.g. a force switch.
+        enabled : sympy expression, optional
+            The event fires only where this is positive (e.g. only while falling).
+        doc : str
+            What the event means.
+
+        Returns
+        -------
+        PhaseBuilder
+            This phase.
+
+        See Also
+        --------
+        kink : a sign change either way of an absolute value's argument.
+        then : the transition after the terminal event.
+        fails_if_negative : a failure condition along the phase.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a ball thrown up from the floor", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
+        >>> fly.event("landing", z, terminal=True, enabled=-zdot, doc="the ball lands, falling") is fly
+        True
+        """
         self.events.append(Event(name, sp.sympify(guard), "guard", terminal, once,
                                  tuple((s, sp.sympify(e)) for s, e in (reset or {}).items()),
                                  None if enabled is None else sp.sympify(enabled), doc))
         return self
 
     def kink(self, name: str, argument: sp.Expr, doc: str = "") -> "PhaseBuilder":
-        """A zero of the argument of an absolute value in a quadrature or flow."""
+        """A zero of the argument of an absolute value in a quadrature or the flow: the integrator
+        steps exactly onto it, so the integrals stay accurate across the kink.
+
+        Parameters
+        ----------
+        name : str
+            The kink's name.
+        argument : sympy expression
+            The argument of the absolute value.
+        doc : str
+            What it marks.
+
+        Returns
+        -------
+        PhaseBuilder
+            This phase.
+
+        See Also
+        --------
+        integrands : the integrands that hold the absolute value.
+        event : a guard that fires one way and may end the phase.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a ball thrown up from the floor", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
+        >>> fly.kink("apex", zdot, doc="the ball turns at the top") is fly
+        True
+        """
         self.events.append(Event(name, sp.sympify(argument), "kink", False, False, (), None, doc))
         return self
 
     def fails_if_negative(self, code: str, expr: sp.Expr, doc: str = "", *, at: str) -> "PhaseBuilder":
-        """The step fails with ``code`` where ``expr`` < 0.
+        """The step fails with ``code`` where ``expr`` < 0, checked along this phase.
 
         Parameters
         ----------
@@ -298,6 +429,27 @@ class PhaseBuilder:
         at : {"path", "end"}
             ``"path"``: at every integration step and event of the phase; ``"end"``: on the
             phase's end state, before its transition.
+
+        Returns
+        -------
+        PhaseBuilder
+            This phase.
+
+        See Also
+        --------
+        ModelBuilder.fails_if_negative : the same on the section state (``at="entry"``/``"exit"``).
+        ModelBuilder.failure_code : a failure code of the model's own.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a ball thrown up from the floor", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
+        >>> fly.fails_if_negative("BELOW_GROUND", z + 1e-9, "the ball went through the floor", at="path") is fly
+        True
         """
         failure = Failure(code, sp.sympify(expr), doc)
         if at == "path":
@@ -310,17 +462,85 @@ class PhaseBuilder:
         return self
 
     def track(self, symbol: sp.Symbol, kind: str, expr: sp.Expr) -> "PhaseBuilder":
-        """A path output: the max or min of ``expr`` over the phase (at steps and events)."""
+        """A path output: the largest or smallest value of ``expr`` over the phase (at its integration
+        steps and events), e.g. the peak leg force bounded by ``ModelBuilder.defaults(path_bounds=...)``.
+
+        Parameters
+        ----------
+        symbol : sympy.Symbol
+            The output's symbol; use it in :meth:`ModelBuilder.output`.
+        kind : {"max", "min"}
+            Which extreme is tracked.
+        expr : sympy expression
+            The tracked expression, in the phase's states, constants, controls and parameters.
+
+        Returns
+        -------
+        PhaseBuilder
+            This phase.
+
+        See Also
+        --------
+        ModelBuilder.output : makes the tracked value an output of the step.
+        ModelBuilder.defaults : ``path_bounds`` bound a tracked maximum in the optimisers.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a ball thrown up from the floor", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
+        >>> height = sp.Symbol("height", real=True)
+        >>> fly.track(height, "max", z) is fly
+        True
+        >>> _ = b.output("apex_height", height, "the highest point of the flight (m)")
+        """
         self.path_outputs.append((symbol, kind, sp.sympify(expr)))
         return self
 
     def grid(self, time_scale: sp.Expr, max_duration: float, steps_per_scale: int,
              timeout_failure: str = "EVENT_NOT_FOUND") -> "PhaseBuilder":
-        """The integration grid: fixed step h = time_scale / steps_per_scale; the phase fails with
-        ``timeout_failure`` after max_duration time scales without its terminal event.
+        """The phase's integration grid: a fixed step h = ``time_scale`` / ``steps_per_scale``.
 
-        Required for every numeric phase (freeze refuses a phase without it): the step count sets
-        the integration error, so it is never silently defaulted."""
+        Required for every numeric phase (:meth:`ModelBuilder.freeze` refuses a phase without it):
+        the step count sets the integration error, so it is never silently defaulted.
+
+        Parameters
+        ----------
+        time_scale : sympy expression
+            The phase's natural time scale, in parameters, controls and step constants (e.g.
+            sqrt(l / g) for a pendulum).
+        max_duration : float
+            The phase fails with ``timeout_failure`` after this many time scales without its
+            terminal event.
+        steps_per_scale : int
+            Integration steps per time scale.
+        timeout_failure : str
+            The failure code of a phase that times out.
+
+        Returns
+        -------
+        PhaseBuilder
+            This phase.
+
+        See Also
+        --------
+        set_flow : the flow integrated on the grid.
+        event : the terminal event the grid runs to.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a ball thrown up from the floor", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
+        >>> fly.grid(sp.sqrt(1 / g), max_duration=10.0, steps_per_scale=8) is fly
+        True
+        """
         self.time_scale = sp.sympify(time_scale)
         self.max_duration = float(max_duration)
         self.steps_per_scale = int(steps_per_scale)
@@ -328,19 +548,121 @@ class PhaseBuilder:
         return self
 
     def solution(self, duration: sp.Expr, end_state: Mapping[sp.Symbol, sp.Expr]) -> "PhaseBuilder":
-        """Closed form: duration and end state in terms of the start state."""
+        """A closed-form phase's duration and end state, in terms of its start state.
+
+        Parameters
+        ----------
+        duration : sympy expression
+            The phase's duration.
+        end_state : mapping of sympy.Symbol to sympy expression
+            Phase state -> its value at the end (a state left out keeps its start value).
+
+        Returns
+        -------
+        PhaseBuilder
+            This phase.
+
+        See Also
+        --------
+        ModelBuilder.closed_form_phase : declares the phase.
+        then : the transition after it.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a ball thrown up from the floor", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> fly = b.closed_form_phase("flight", (z, zdot), "ballistic flight, solved")
+        >>> fly.solution(2 * zdot / g, {zdot: -zdot}) is fly
+        True
+        """
         self.duration = sp.sympify(duration)
         self.end_state.update({s: sp.sympify(e) for s, e in end_state.items()})
         return self
 
     def then(self, transition: Mapping[sp.Symbol, sp.Expr]) -> "PhaseBuilder":
-        """Reset to the next phase's states (or to the section states after the last phase)."""
+        """The transition after the phase: the next phase's start states, or after the last phase
+        the next section state, in this phase's end state.
+
+        Parameters
+        ----------
+        transition : mapping of sympy.Symbol to sympy expression
+            Every state of the next phase (or every section state ``<name>_k``) -> its value; an
+            impact map or a relabelling of the legs goes here.
+
+        Returns
+        -------
+        PhaseBuilder
+            This phase.
+
+        See Also
+        --------
+        ModelBuilder.enter : the map from the section state to the first phase.
+        ModelBuilder.freeze : checks that every transition gives every state it must.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a ball thrown up from the floor", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
+        >>> v_k = b.section_state("v", "m/s", (0, None), "upward speed just after a bounce", guess=2.0)
+        >>> fly.then({v_k: -0.8 * zdot}) is fly
+        True
+        """
         self.transition = {s: sp.sympify(e) for s, e in transition.items()}
         return self
 
 
 class ModelBuilder:
-    """Declare a model, then :meth:`freeze` it (validation happens there)."""
+    """Declare a model, then :meth:`freeze` it (the whole declaration is validated there).
+
+    A step is a fixed schedule of phases between two crossings of the Poincaré section (see the
+    module docstring); the verbs below declare its quantities, its schedule, its outputs, the
+    optimisers' defaults and its drawing.
+
+    Parameters
+    ----------
+    name : str
+        The model's name (an identifier): the generated module's name and the name in messages.
+    doc : str
+        One line on what the model is.
+    thesis : str
+        Where its equations come from (a thesis section, a paper); may be empty.
+
+    See Also
+    --------
+    freeze : validate and return the immutable :class:`Model`.
+    stepmap.load_model : a frozen model, or a file whose ``build()`` returns one, to the numerics.
+    PhaseBuilder : the verbs of one phase.
+
+    Examples
+    --------
+    A ball thrown up from a floor that kicks it at every bounce, v' = e v + P:
+
+    >>> import sympy as sp
+    >>> from stepmap.symbolic import ModelBuilder
+    >>> b = ModelBuilder("ball", doc="a ball bouncing on a floor that kicks it", thesis="")
+    >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+    >>> e = b.parameter("e", 0.6, "", (0, 1), "restitution")
+    >>> P = b.control("P", 1.0, "m/s", (0, None), "the floor's kick")
+    >>> v_k = b.section_state("v", "m/s", (0, 10), "upward speed just after a bounce", guess=2.0)
+    >>> b.section("just after a bounce")
+    >>> z, zdot = sp.symbols("z zdot", real=True)
+    >>> b.enter({z: 0, zdot: v_k})
+    >>> fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
+    >>> _ = fly.set_flow({z: zdot, zdot: -g}).event("landing", z, terminal=True, enabled=-zdot)
+    >>> scale = b.constant("t_scale", v_k / g + 0.01)
+    >>> _ = fly.grid(scale, max_duration=10.0, steps_per_scale=4).then({v_k: -e * zdot + P})
+    >>> _ = b.output("flight_time", sp.Symbol("T_flight", real=True), "time between bounces (s)")
+    >>> model = b.freeze()
+    >>> model.name, model.section_names, model.control_names
+    ('ball', ('v',), ('P',))
+    """
 
     def __init__(self, name: str, doc: str, thesis: str):
         self.name, self.doc, self.thesis = name, doc, thesis
@@ -364,42 +686,229 @@ class ModelBuilder:
     # -- quantities ----------------------------------------------------------------------
     def parameter(self, name: str, default: float, units: str = "", bounds=(None, None),
                   doc: str = "") -> sp.Symbol:
+        """A parameter of the model: constant over a step, changeable per call (``--param``).
+
+        Parameters
+        ----------
+        name : str
+            Its name (also its SymPy symbol's).
+        default : float
+            Its default value.
+        units : str
+            Its units, e.g. ``"m/s^2"`` (shown in messages, tables and figures).
+        bounds : (float or None, float or None)
+            The values allowed (None: unbounded); a value outside them is refused as bad input.
+        doc : str
+            What it is.
+
+        Returns
+        -------
+        sympy.Symbol
+            The parameter's symbol, for the model's expressions.
+
+        See Also
+        --------
+        control : a quantity chosen once per step.
+        section_state : a coordinate of the Poincaré section.
+
+        Examples
+        --------
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a bouncing ball", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> g, g.is_real
+        (g, True)
+        """
         s = sp.Symbol(name, real=True)
         self._parameters.append(Quantity(name, s, float(default), units, tuple(bounds), doc))
         return s
 
     def control(self, name: str, default: float, units: str = "", bounds=(None, None),
                 doc: str = "") -> sp.Symbol:
+        """A control: chosen once per step and held over it (the optimisers' variables).
+
+        Parameters
+        ----------
+        name : str
+            Its name (also its SymPy symbol's).
+        default : float
+            Its value when a call gives none.
+        units : str
+            Its units.
+        bounds : (float or None, float or None)
+            Its physical range (None: unbounded); the optimisers search
+            ``defaults(control_ranges=...)`` within it.
+        doc : str
+            What it is.
+
+        Returns
+        -------
+        sympy.Symbol
+            The control's symbol.
+
+        See Also
+        --------
+        parameter : a quantity constant over a step.
+        defaults : the control ranges the optimisers search by default.
+
+        Examples
+        --------
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a bouncing ball", thesis="")
+        >>> P = b.control("P", 0.0, "m/s", (0, None), "the floor's kick at each bounce")
+        >>> P
+        P
+        """
         s = sp.Symbol(name, real=True)
         self._controls.append(Quantity(name, s, float(default), units, tuple(bounds), doc))
         return s
 
     def section_state(self, name: str, units: str = "", bounds=(None, None), doc: str = "",
                       guess: float | None = None) -> sp.Symbol:
-        """A coordinate of the Poincare section; its symbol is ``<name>_k``.  ``guess`` is only a
-        starting point for fixed-point searches (never a result)."""
+        """A coordinate of the Poincaré section; its symbol is ``<name>_k``.
+
+        Parameters
+        ----------
+        name : str
+            The coordinate's name (the symbol is ``<name>_k``).
+        units : str
+            Its units.
+        bounds : (float or None, float or None)
+            The section's extent in it: a start state outside fails the step with
+            ``OUTSIDE_SECTION``.
+        doc : str
+            What it is.
+        guess : float, optional
+            A starting point for fixed-point searches (never a result).
+
+        Returns
+        -------
+        sympy.Symbol
+            The symbol ``<name>_k``: x_k in :meth:`enter` and the failures at entry, x_k+1 in the
+            last phase's :meth:`PhaseBuilder.then`.
+
+        See Also
+        --------
+        section : says where the section lies.
+        enter : maps the section state to the first phase's states.
+
+        Examples
+        --------
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a bouncing ball", thesis="")
+        >>> b.section_state("v", "m/s", (0, 10), "upward speed just after a bounce", guess=2.0)
+        v_k
+        """
         s = sp.Symbol(f"{name}_k", real=True)
         self._section.append(Quantity(name, s, None if guess is None else float(guess), units, tuple(bounds), doc))
         return s
 
     def section(self, doc: str) -> None:
-        """Say where the Poincare section lies (e.g. "apex of flight, ydot = 0")."""
+        """Say where the Poincaré section lies (e.g. "apex of flight, ydot = 0").
+
+        Parameters
+        ----------
+        doc : str
+            The section, in words (shown in the model's description and reports).
+
+        See Also
+        --------
+        section_state : the section's coordinates.
+
+        Examples
+        --------
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a bouncing ball", thesis="")
+        >>> b.section("just after a bounce")
+        """
         self._section_doc = str(doc)
 
     def quadrature(self, name: str) -> sp.Symbol:
         """A step quadrature (e.g. an energy), integrated over the phases that give it
-        :meth:`PhaseBuilder.integrands`; usable in the outputs."""
+        :meth:`PhaseBuilder.integrands`; usable in the outputs.
+
+        Parameters
+        ----------
+        name : str
+            Its name (also its symbol's).
+
+        Returns
+        -------
+        sympy.Symbol
+            Its symbol: a phase's integrand is keyed by it, an output may use its total.
+
+        See Also
+        --------
+        PhaseBuilder.integrands : its integrand in a phase.
+        output : an output of the step that uses it.
+
+        Examples
+        --------
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a bouncing ball", thesis="")
+        >>> work = b.quadrature("work")
+        >>> _ = b.output("work_done", work, "work of the actuator over the step (J)")
+        """
         s = sp.Symbol(name, real=True)
         self._quadratures.append(s)
         return s
 
     def constant(self, name: str, expr: sp.Expr) -> sp.Symbol:
-        """A step constant: computed once from (x_k, u, p), usable everywhere after."""
+        """A step constant: computed once from (x_k, u, p) at the start of the step, usable in
+        every expression after it.
+
+        Parameters
+        ----------
+        name : str
+            Its name (also its symbol's).
+        expr : sympy expression
+            Its value, in the section states, controls, parameters and earlier constants.
+
+        Returns
+        -------
+        sympy.Symbol
+            Its symbol.
+
+        See Also
+        --------
+        enter : the first phase's start state, which may use constants.
+        PhaseBuilder.grid : a time scale is often a constant.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a bouncing ball", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> v_k = b.section_state("v", "m/s", (0, 10), "upward speed just after a bounce")
+        >>> b.constant("t_up", v_k / g)
+        t_up
+        """
         s = sp.Symbol(name, real=True)
         self._constants.append((s, sp.sympify(expr)))
         return s
 
     def option(self, name: str, value: str) -> None:
+        """A build-time option of the model, recorded in the generated module (a built-in model's
+        variants, e.g. the hopper's ``switch="ldot"``, are chosen by such options).
+
+        Parameters
+        ----------
+        name : str
+            The option's name.
+        value : str
+            Its value.
+
+        See Also
+        --------
+        stepmap.load_model : passes options to a model's build function.
+
+        Examples
+        --------
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a bouncing ball", thesis="")
+        >>> b.option("floor", "rigid")
+        """
         self._options[name] = str(value)
 
     def failure_code(self, name: str, doc: str = "") -> str:
@@ -416,6 +925,18 @@ class ModelBuilder:
         -------
         str
             ``name``, to pass to ``fails_if_negative``.
+
+        See Also
+        --------
+        fails_if_negative : uses the code in a failure condition.
+        stepmap.failures.Failure : the built-in codes.
+
+        Examples
+        --------
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a bouncing ball", thesis="")
+        >>> b.failure_code("NO_LIFT", "the ball leaves the floor too slowly to count as a bounce")
+        'NO_LIFT'
         """
         from ..failures import FAILURE_NAMES
 
@@ -446,6 +967,20 @@ class ModelBuilder:
         free_controls : iterable of str, optional
             The controls a fixed point solves for by default (the state held), e.g. the hopper's
             touchdown angle (5.4.1); empty or absent: the state is solved, controls held.
+
+        See Also
+        --------
+        stepmap.optim.OCLF : reads ``cost``, ``S`` and ``control_ranges`` when not given.
+        stepmap.optim.fixed_point : frees ``free_controls`` by default.
+
+        Examples
+        --------
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a bouncing ball", thesis="")
+        >>> P = b.control("P", 1.0, "m/s", (0, None), "the floor's kick")
+        >>> v_k = b.section_state("v", "m/s", (0, 10), "upward speed just after a bounce")
+        >>> _ = b.output("kick_energy", P**2 / 2, "kinetic energy of the kick per mass (J/kg)")
+        >>> b.defaults(control_ranges={"P": (0.0, 3.0)}, cost="kick_energy", S={"v": 1.0})
         """
         given = {"control_ranges": None if control_ranges is None else
                  tuple(sorted((k, (float(v[0]), float(v[1]))) for k, v in control_ranges.items())),
@@ -457,7 +992,28 @@ class ModelBuilder:
 
     # -- schedule ------------------------------------------------------------------------
     def enter(self, start: Mapping[sp.Symbol, sp.Expr]) -> None:
-        """Map the section state to the first phase's start state."""
+        """Map the section state to the first phase's start state.
+
+        Parameters
+        ----------
+        start : mapping of sympy.Symbol to sympy expression
+            Every state of the first phase -> its value, in the section states ``<name>_k``,
+            controls, parameters and constants.
+
+        See Also
+        --------
+        section_state : the symbols ``<name>_k`` used here.
+        PhaseBuilder.then : the map back to the section after the last phase.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a bouncing ball", thesis="")
+        >>> v_k = b.section_state("v", "m/s", (0, 10), "upward speed just after a bounce")
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> b.enter({z: 0, zdot: v_k})
+        """
         self._entry = {s: sp.sympify(e) for s, e in start.items()}
 
     def fails_if_negative(self, code: str, expr: sp.Expr, doc: str = "", *, at: str) -> None:
@@ -476,6 +1032,19 @@ class ModelBuilder:
         at : {"entry", "exit"}
             ``"entry"``: on x_k, before the step; ``"exit"``: on the next section state (the
             symbols ``<name>_k`` mean x_{k+1} there).
+
+        See Also
+        --------
+        PhaseBuilder.fails_if_negative : the same along a phase (``at="path"``/``"end"``).
+        failure_code : a failure code of the model's own.
+
+        Examples
+        --------
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a bouncing ball", thesis="")
+        >>> v_k = b.section_state("v", "m/s", (0, 10), "upward speed just after a bounce")
+        >>> code = b.failure_code("NO_LIFT", "the ball leaves the floor too slowly")
+        >>> b.fails_if_negative(code, v_k - 0.1, "slower than 0.1 m/s", at="entry")
         """
         failure = Failure(code, sp.sympify(expr), doc)
         if at == "entry":
@@ -487,25 +1056,152 @@ class ModelBuilder:
                                   "(a phase's at 'path' or 'end')")
 
     def numeric_phase(self, name: str, states: Iterable[sp.Symbol], doc: str = "") -> PhaseBuilder:
+        """A phase that integrates its flow until its terminal event.
+
+        Parameters
+        ----------
+        name : str
+            The phase's name (its duration symbol is ``T_<name>``).
+        states : iterable of sympy.Symbol
+            The phase's states, in order.
+        doc : str
+            What happens in the phase.
+
+        Returns
+        -------
+        PhaseBuilder
+            The phase, for its verbs (:meth:`PhaseBuilder.set_flow`, ``event``, ``grid``, ``then``).
+
+        See Also
+        --------
+        closed_form_phase : a phase whose duration and end state are known in closed form.
+        PhaseBuilder.grid : the integration grid every numeric phase declares.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a ball thrown up from the floor", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
+        >>> fly.name, fly.kind, fly.T
+        ('flight', 'numeric', T_flight)
+        """
         ph = PhaseBuilder(self, name, "numeric", tuple(states), doc)
         self._phases.append(ph)
         return ph
 
     def closed_form_phase(self, name: str, states: Iterable[sp.Symbol], doc: str = "") -> PhaseBuilder:
+        """A phase given in closed form: its duration and end state in terms of its start state.
+
+        Parameters
+        ----------
+        name : str
+            The phase's name (its duration symbol is ``T_<name>``).
+        states : iterable of sympy.Symbol
+            The phase's states, in order.
+        doc : str
+            What happens in the phase.
+
+        Returns
+        -------
+        PhaseBuilder
+            The phase, for :meth:`PhaseBuilder.solution` and :meth:`PhaseBuilder.then`.
+
+        See Also
+        --------
+        numeric_phase : a phase that is integrated.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a ball thrown up from the floor", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> fly = b.closed_form_phase("flight", (z, zdot), "ballistic flight, solved")
+        >>> fly.kind
+        'closed_form'
+        """
         ph = PhaseBuilder(self, name, "closed_form", tuple(states), doc)
         self._phases.append(ph)
         return ph
 
     def output(self, name: str, expr: sp.Expr, doc: str = "") -> sp.Symbol:
+        """An output of the step: a value the step map returns beside the next state.
+
+        Parameters
+        ----------
+        name : str
+            The output's name (``StepResult.outputs[name]``).
+        expr : sympy expression
+            Its value, in the section states, controls, parameters, constants, the phases' durations
+            ``T_<phase>``, quadratures, tracked path outputs and the end states.
+        doc : str
+            What it is, with its units.
+
+        Returns
+        -------
+        sympy.Symbol
+            The output's symbol.
+
+        See Also
+        --------
+        defaults : ``cost`` names the output an OCLF minimises.
+        PhaseBuilder.track : a path maximum or minimum to output.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a bouncing ball", thesis="")
+        >>> P = b.control("P", 0.0, "m/s", (0, None), "the floor's kick")
+        >>> b.output("kick_energy", P**2 / 2, "kinetic energy of the kick per mass (J/kg)")
+        kick_energy
+        """
         self._outputs.append((name, sp.sympify(expr), doc))
         return sp.Symbol(name, real=True)
 
     def draw(self, points: Mapping[str, tuple], *, phases: Mapping[str, Mapping[str, tuple]] | None = None,
              links: Iterable = (), springs: Iterable = (), ground: tuple[str, str] | None = None,
              masses: Iterable[str] = (), anchor: str | None = None) -> None:
-        """Declare how the model draws itself: named points as (x, y) expressions of the phase
-        states, the ``phases`` whose points differ, and the ``links``, ``springs``, ``ground``,
-        ``masses`` and ``anchor`` that name them (:func:`stepmap.symbolic.drawing.declare`)."""
+        """Declare how the model draws itself (for ``stepmap animate`` and
+        :func:`stepmap.optim.trajectory`'s points); see :func:`stepmap.symbolic.drawing.declare`.
+
+        Parameters
+        ----------
+        points : mapping of str to (sympy expression, sympy expression)
+            Point name -> (x, y) in the phases' states (and ``t``, constants, controls, parameters),
+            in the model's own frame.
+        phases : mapping of str to mapping, optional
+            Phase name -> the points that differ in that phase.
+        links, springs : iterable of (str, str)
+            Pairs of point names drawn as bars or as zig-zag springs.
+        ground : (str, str), optional
+            Two points on the ground line, drawn as a whole line through them.
+        masses : iterable of str
+            Points drawn as discs.
+        anchor : str, optional
+            A point that moves continuously in the world (the hip, the body): animations shift each
+            phase and step so that it does not jump where the frame changes.
+
+        See Also
+        --------
+        stepmap.symbolic.drawing.declare : checks the names and resolves the points per phase.
+        stepmap.tools.animate.animate_trajectory : draws the declared points over a trajectory.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a ball thrown up from the floor", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
+        >>> b.draw({"ball": (0, z), "floor_a": (-1, 0), "floor_b": (1, 0)}, masses=["ball"],
+        ...        ground=("floor_a", "floor_b"), anchor="ball")
+        """
         self._drawing = {"points": dict(points), "phases": phases, "links": tuple(links),
                          "springs": tuple(springs), "ground": ground, "masses": tuple(masses), "anchor": anchor}
 
@@ -513,11 +1209,53 @@ class ModelBuilder:
     def freeze(self) -> Model:
         """Validate the declaration and return the immutable model.
 
+        Every check runs (names, shapes, the scope of every expression, failure codes, defaults, the
+        drawing), so one error lists every problem of the declaration, not just the first.
+
+        Returns
+        -------
+        Model
+            The frozen model: what ``stepmap codegen`` prints and :func:`stepmap.load_model` loads.
+
         Raises
         ------
         ModelError
-            One error listing every problem of the declaration (names, shapes, scopes, codes,
-            defaults), not just the first.
+            One error listing every problem of the declaration, one line each.
+
+        See Also
+        --------
+        stepmap.load_model : loads a frozen model (or a file whose ``build()`` returns one).
+        ModelBuilder : the verbs that declare the model.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a ball bouncing on a floor that kicks it", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> e = b.parameter("e", 0.6, "", (0, 1), "restitution")
+        >>> P = b.control("P", 1.0, "m/s", (0, None), "the floor's kick")
+        >>> v_k = b.section_state("v", "m/s", (0, 10), "upward speed just after a bounce", guess=2.0)
+        >>> b.section("just after a bounce")
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> b.enter({z: 0, zdot: v_k})
+        >>> fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
+        >>> _ = fly.set_flow({z: zdot, zdot: -g}).event("landing", z, terminal=True, enabled=-zdot)
+        >>> scale = b.constant("t_scale", v_k / g + 0.01)
+        >>> _ = fly.grid(scale, max_duration=10.0, steps_per_scale=4).then({v_k: -e * zdot + P})
+        >>> _ = b.output("flight_time", sp.Symbol("T_flight", real=True), "time between bounces (s)")
+        >>> model = b.freeze()
+        >>> model.formulation_hash()[:8] == b.freeze().formulation_hash()[:8]
+        True
+
+        A declaration with mistakes is refused with all of them at once:
+
+        >>> bad = ModelBuilder("bad", doc="", thesis="")
+        >>> _ = bad.numeric_phase("swing", (z,), "no flow, grid, event or transition")
+        >>> bad.freeze()
+        Traceback (most recent call last):
+        ...
+        stepmap.symbolic.model.ModelError: ...
         """
         problems = list(self._problems)
         phases = []
