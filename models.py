@@ -93,6 +93,25 @@ def load_model(source, **options: str):
         When the source is none of the above, a file or module does not define the function, or
         the function returns something other than a frozen model; the message names what was
         given and what is expected.
+
+    See Also
+    --------
+    stepmap.optim.step_map : the step map of the loaded model.
+    stepmap.symbolic.ModelBuilder : declares a model of one's own.
+    stepmap.optim.builtin_model : a built-in model by name (what a name loads).
+
+    Examples
+    --------
+    A built-in model by name, and a user's file (its ``build()`` returns the frozen model):
+
+    >>> import stepmap
+    >>> stepmap.load_model("hopper").state_names
+    ('xdot', 'y')
+    >>> from pathlib import Path
+    >>> wheel = Path(stepmap.__file__).parent / "examples" / "models" / "rimless_wheel.py"
+    >>> model = stepmap.load_model(wheel)
+    >>> model.name, model.state_names, model.control_names
+    ('rimless_wheel', ('omega',), ('P',))
     """
     from .optim.core.model import GeneratedModel, builtin_model, model_names
     from .symbolic.model import Model

@@ -166,6 +166,23 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
     ValueError
         A non-finite or wrongly sized state, ``delta`` <= 0, ``max_steps`` < 1, an empty library
         or one whose ROAs are not estimated.
+
+    See Also
+    --------
+    CycleLibrary : the cycles and their ROAs.
+    stepmap.tools.animate.animate_funnel : draws the plan.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.agility.library import UNBOUNDED_CONTROLS, UNBOUNDED_PATH
+    >>> from stepmap.optim.agility.roa import ROASettings
+    >>> lib = so.CycleLibrary(controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH, roa=ROASettings(levels=1, points=4))
+    >>> _ = lib.add((5.0, 1.3))
+    >>> _ = lib.estimate_roas()
+    >>> plan = so.funnel_transition(lib, (4.2, 1.48), (5.0, 1.3))
+    >>> plan.status, plan.n_steps
+    (<Status.SOLVED: 'solved'>, 3)
     """
     names = tuple(q.name for q in step_map(library.model).model.section)
     x, g = _state(start, "start", names), _state(goal, "goal", names)

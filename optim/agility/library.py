@@ -164,6 +164,20 @@ class CycleLibrary:
     controls, path_max, alpha, roa, cache
         Control-range and path-bound overrides (default: the model's declared ones), the OCLF
         decay rate, the ROA settings and the folder of the ROA estimates kept on disk.
+
+    See Also
+    --------
+    funnel_transition : plans over its ROAs.
+    estimate_roas : the ROA estimates.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.agility.roa import ROASettings
+    >>> lib = so.CycleLibrary(roa=ROASettings(levels=1, points=4))
+    >>> cycle = lib.add((5.0, 1.3))
+    >>> round(cycle.summary().theta, 4), len(lib)
+    (0.3465, 1)
     """
 
     def __init__(self, model="hopper", alpha: float = 0.9, controls: Mapping[str, tuple[float, float]] | None = None,

@@ -230,6 +230,19 @@ def estimate_roas(problems: Sequence[ROAProblem], executor: Executor | None = No
     -------
     list of ROAEstimate
         One per problem, in order: c, the levels checked and their solves.
+
+    See Also
+    --------
+    CycleLibrary.estimate_roas : the same for a library's cycles.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.agility.roa import ROAProblem, ROASettings
+    >>> problem = ROAProblem((5.0, 1.3), so.OCLFProblem(model="hopper", S=(1.0, 11.1)))
+    >>> (roa,) = so.estimate_roas([problem], settings=ROASettings(levels=1, points=4))
+    >>> 0 < roa.c <= 1
+    True
     """
     st = settings or ROASettings()
     searches = [_Search(p) for p in problems]

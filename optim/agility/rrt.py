@@ -170,6 +170,24 @@ def plan_rrt(policy: CyclePolicy, start, goal, rng: np.random.Generator, setting
     ------
     ValueError
         ``start`` or ``goal`` not a finite pair; ``start`` already within V_goal < ``goal_V``.
+
+    See Also
+    --------
+    plan_rrt_star : the variant that rewires for fewer steps or less energy.
+    train_cycle_policy : the policy.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> import numpy as np
+    >>> from stepmap.optim.agility.rrt import RRTSettings
+    >>> S = (1.0, 1 / 0.09)
+    >>> problem = so.OCLFProblem(model="hopper", S=S, alpha=0.9, energy_switch=True)
+    >>> table = so.tabulate(problem, so.level_set_samples([(2, 1.3), (3, 1.3), (4, 1.4)], S, levels=[0.5, 1.0], points=5), workers=1)
+    >>> fit = so.train_cycle_policy(table, hidden=(6,), restarts=1, max_nfev=100)
+    >>> plan = so.plan_rrt(fit.policy, (2.0, 1.3), (3.0, 1.3), np.random.default_rng(0), RRTSettings(max_nodes=60))
+    >>> plan.status, plan.steps, plan.states.shape[1]
+    (<Status.SOLVED: 'solved'>, 3, 2)
     """
     return _grow(policy, start, goal, rng, settings or RRTSettings(), objective=None)
 
@@ -197,6 +215,23 @@ def plan_rrt_star(policy: CyclePolicy, start, goal, rng: np.random.Generator, se
     ------
     ValueError
         An unknown ``objective``, and as :func:`plan_rrt`.
+
+    See Also
+    --------
+    plan_rrt : the first path found.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> import numpy as np
+    >>> from stepmap.optim.agility.rrt import RRTSettings
+    >>> S = (1.0, 1 / 0.09)
+    >>> problem = so.OCLFProblem(model="hopper", S=S, alpha=0.9, energy_switch=True)
+    >>> table = so.tabulate(problem, so.level_set_samples([(2, 1.3), (3, 1.3), (4, 1.4)], S, levels=[0.5, 1.0], points=5), workers=1)
+    >>> fit = so.train_cycle_policy(table, hidden=(6,), restarts=1, max_nfev=100)
+    >>> plan = so.plan_rrt_star(fit.policy, (2.0, 1.3), (3.0, 1.3), np.random.default_rng(0), RRTSettings(max_nodes=60))
+    >>> plan.planner, plan.nodes <= 60
+    ('RRT* (steps)', True)
     """
     if objective not in OBJECTIVES:
         raise InputError(f"objective must be one of {OBJECTIVES}, got {objective!r}")

@@ -166,6 +166,23 @@ def train_cycle_policy(table: Tabulation, hidden: Sequence[int] = (12,), seed: i
     ------
     ValueError
         A table of another model, an unknown ``inputs``, fewer than 10 solved rows.
+
+    See Also
+    --------
+    tabulate : the training table around several fixed points.
+    plan_rrt, plan_rrt_star : plan with the policy.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> import numpy as np
+    >>> from stepmap.optim.agility.rrt import RRTSettings
+    >>> S = (1.0, 1 / 0.09)
+    >>> problem = so.OCLFProblem(model="hopper", S=S, alpha=0.9, energy_switch=True)
+    >>> table = so.tabulate(problem, so.level_set_samples([(2, 1.3), (3, 1.3), (4, 1.4)], S, levels=[0.5, 1.0], points=5), workers=1)
+    >>> fit = so.train_cycle_policy(table, hidden=(6,), restarts=1, max_nfev=100)
+    >>> sorted(fit.as_json()), fit.rows["theta"]
+    (['Pb', 'Pt', 'theta'], 30)
     """
     if tuple(table.control_names) != CONTROLS or tuple(table.state_names) != ("xdot", "y"):
         raise InputError(f"table: a hopper tabulation expected (controls {CONTROLS}), got {table.control_names}")

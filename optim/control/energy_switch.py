@@ -42,6 +42,18 @@ class EnergySwitch:
         Indices of xdot and y in the section state.
     force_index : (int, int)
         Indices of Pb and Pt in the controls.
+
+    See Also
+    --------
+    OCLF : ``energy_switch=True`` builds one.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> m = so.builtin_model("hopper")
+    >>> switch = so.EnergySwitch.for_model(m, [5.0, 1.3], m.parameter_vector())
+    >>> int(switch.side([4.2, 1.48])), int(switch.side([5.5, 1.3]))
+    (-1, 1)
     """
 
     TE0: float

@@ -411,6 +411,20 @@ def fit_policy(table, kind: str, **kw) -> Policy:
     ValueError
         An unknown ``kind``; keyword arguments with a polynomial kind; a table of several fixed points or without solved rows; fewer
         training rows than coefficients.
+
+    See Also
+    --------
+    tabulate : the table.
+    verify : the exact check of a fitted policy.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> problem = so.OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.9, energy_switch=True)
+    >>> table = so.tabulate(problem, so.level_set_samples([(5.0, 1.3)], problem.S, levels=[0.5, 1.0], points=9), workers=1)
+    >>> policy = so.fit_policy(table, "linear")
+    >>> policy.n_params, policy([5.0, 1.3]).round(3).tolist()
+    (9, [0.305, 0.0, 0.0])
     """
     if kw and kind in ("linear", "quadratic"):
         raise InputError(f"fit_policy: {', '.join(sorted(kw))} apply to kind='network' only, not {kind!r}")
@@ -485,6 +499,20 @@ def verify(policy: Policy, states) -> Verification:
     ------
     ValueError
         ``states`` without one column per section state.
+
+    See Also
+    --------
+    fit_policy : the policy.
+    stepmap.optim.control.policy.verification_states : start states inside V <= 1.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> problem = so.OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.9, energy_switch=True)
+    >>> table = so.tabulate(problem, so.level_set_samples([(5.0, 1.3)], problem.S, levels=[0.5, 1.0], points=9), workers=1)
+    >>> check = so.verify(so.fit_policy(table, "linear"), [[4.8, 1.32], [5.1, 1.29]])
+    >>> check.failure.tolist(), bool((check.V_next < 0.3).all())
+    ([0, 0], True)
     """
     from ..core.step_map import step_map
 

@@ -84,6 +84,18 @@ def level_set_samples(fixed_points, S, levels: int | Sequence[float] = 11, point
     -------
     Samples
         Each sample's fixed point, level number, point number, c and state.
+
+    See Also
+    --------
+    tabulate : solves the OCLF from them.
+    QuadraticLyapunov.level_set : the points of one level.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> samples = so.level_set_samples([(5.0, 1.3)], (1.0, 11.1), levels=3, points=4)
+    >>> len(samples), sorted(set(samples.c.tolist()))
+    (12, [0.0, 0.5, 1.0])
     """
     fps = np.atleast_2d(np.asarray(fixed_points, dtype=float))
     if isinstance(levels, (int, np.integer)):
@@ -302,6 +314,19 @@ def tabulate(problem: OCLFProblem, samples: Samples, directory=None, workers: in
     ValueError
         No samples; ``chunk_size`` < 1; ``resume`` without ``directory``; a directory that
         holds another job.
+
+    See Also
+    --------
+    level_set_samples : the start states.
+    fit_policy, train_cycle_policy : fitted to the table.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> problem = so.OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.9, energy_switch=True)
+    >>> table = so.tabulate(problem, so.level_set_samples([(5.0, 1.3)], problem.S, levels=[1.0], points=5), workers=1)
+    >>> len(table), table.status_counts()
+    (5, {'solved': 5, 'infeasible': 0, 'failed': 0})
     """
     import tempfile
 

@@ -116,6 +116,18 @@ def passive_cycle(model: StepMap | str = "simplest_walker", parameters: Mapping[
     -------
     NominalCycle
         State, phi_0^- (``controls["phi_minus"]``), multipliers, ``status`` and ``ok``.
+
+    See Also
+    --------
+    kuo_nominal_cycle : the Kuo walker's nominal cycle.
+    OCLFController, EigenvalueController : controllers around it.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> cycle = so.passive_cycle()
+    >>> cycle.status, round(cycle.controls["phi_minus"], 4), round(float(abs(cycle.multipliers).max()), 4)
+    (<Status.SOLVED: 'solved'>, -0.4006, 0.5891)
     """
     F = walker_model(model)
     m = F.model
@@ -169,6 +181,18 @@ def kuo_nominal_cycle(speed: float = 0.41, k: float = 2.11, push_guess: float = 
     NominalCycle
         The cycle with its push-off ``controls["P"]``; ``status`` SINGULAR, STEP_FAILED,
         FAILED or MAX_ITERATIONS when Newton stops without it.
+
+    See Also
+    --------
+    passive_cycle : the passive cycle at a given push-off.
+    OCLFController : stabilises it by foot placement or push-off.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> cycle = so.kuo_nominal_cycle(0.41, k=2.11)
+    >>> cycle.status, round(cycle.outputs["speed"], 6), round(cycle.controls["P"], 4)
+    (<Status.SOLVED: 'solved'>, 0.41, 0.2196)
     """
     if not (np.isfinite(speed) and speed > 0):
         raise InputError(f"speed must be positive, got {speed}")
@@ -389,6 +413,22 @@ class OCLFController(WalkerController):
         Parameters the controller believes (its model), overriding the cycle's.
     infeasible : {"saturate", "fail"}
         What to do where the condition cannot be met.
+
+    See Also
+    --------
+    EigenvalueController : the linear controller it is compared with.
+    rollout : runs it on the exact step map.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> import numpy as np
+    >>> cycle = so.passive_cycle()
+    >>> ctl = so.OCLFController(cycle, c=1.0)
+    >>> x0 = np.array([[-0.5, cycle.state["phi"], cycle.state["phi_dot"]]])
+    >>> run = so.rollout(ctl.F, ctl, x0, 2, parameters=ctl.parameters())
+    >>> bool(abs(run.states[0, 1, 0] - cycle.state["theta_dot"]) < 1e-8)
+    True
     """
 
     def __init__(self, cycle: NominalCycle, c: float, control: str = FOOT,
@@ -470,6 +510,20 @@ class EigenvalueController(WalkerController):
         Foot placement or push-off.
     A : {"energy", "passive"}
         Which A the gain uses (above).
+
+    See Also
+    --------
+    OCLFController : the nonlinear controller of the same energy map.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> import numpy as np
+    >>> cycle = so.passive_cycle()
+    >>> ctl = so.EigenvalueController(cycle, c=0.5)
+    >>> x0 = np.array([[-0.07, cycle.state["phi"], cycle.state["phi_dot"]]])
+    >>> so.rollout(ctl.F, ctl, x0, 3, parameters=ctl.parameters()).survived.tolist()
+    [True]
     """
 
     def __init__(self, cycle: NominalCycle, c: float, control: str = FOOT, A: str = "energy"):

@@ -79,6 +79,20 @@ class LimitCycle:
         Details of a failure (empty on success).
     seconds : float
         Wall-clock time of the solve (NaN when not measured).
+
+    See Also
+    --------
+    fixed_point : returns it.
+    continuation : returns a family of them.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> cycle = so.fixed_point("compass_gait")
+    >>> cycle.ok, cycle.stable, round(cycle.period, 4)
+    (True, True, 0.7345)
+    >>> sorted(cycle.as_json())[:4]
+    ['controls', 'failure', 'formulation', 'iterations']
     """
 
     model: str
@@ -193,6 +207,25 @@ def fixed_point(model: StepMap | str, state=None, controls=None, parameters=None
         An unknown ``formulation``; ``free`` not ``"state"`` or distinct control names;
         ``formulation="multiple"`` with a non-square problem; vectors of the wrong length or
         unknown names.
+
+    See Also
+    --------
+    floquet_multipliers : the multipliers at a given state.
+    continuation : a family of cycles along a parameter.
+    LimitCycle : what it returns.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> cycle = so.fixed_point("hopper", {"xdot": 5.0, "y": 1.3}, {"theta": 0.35}, free=("theta",))
+    >>> cycle.status, round(cycle.controls["theta"], 4), round(cycle.max_multiplier, 2)
+    (<Status.SOLVED: 'solved'>, 0.3465, 1.33)
+
+    The compass gait's passive walk, the state solved with the controls held:
+
+    >>> walk = so.fixed_point("compass_gait")
+    >>> walk.ok, walk.stable
+    (True, True)
     """
     F = step_map(model)
     m = F.model
@@ -379,6 +412,19 @@ def floquet_multipliers(model: StepMap | str, state, controls=None, parameters=N
     ------
     ValueError
         When the step from ``state`` fails (the message names the failure).
+
+    See Also
+    --------
+    fixed_point : finds the cycle and reports its multipliers too.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> import numpy as np
+    >>> cycle = so.fixed_point("compass_gait")
+    >>> mult = so.floquet_multipliers("compass_gait", cycle.state, cycle.controls)
+    >>> bool(np.allclose(np.abs(mult), np.abs(cycle.multipliers)))
+    True
     """
     F = step_map(model)
     J = F.jacobian(state, controls, parameters)
@@ -410,6 +456,18 @@ class Continuation:
     message : str
         Why the family stopped (a fold, where a real multiplier crosses +1 and the family turns
         back, or a failed solve); empty on success.
+
+    See Also
+    --------
+    continuation : returns it.
+    LimitCycle : one cycle of the family.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> family = so.continuation("compass_gait", "gamma", [0.0525, 0.056])
+    >>> family.ok, len(family.cycles), family.values.tolist()
+    (True, 2, [0.0525, 0.056])
     """
 
     name: str
@@ -472,6 +530,18 @@ def continuation(model: StepMap | str, name: str, values: Sequence[float], state
     ValueError
         ``name`` is neither a parameter nor a control of the model, or is a free control;
         ``values`` is empty.
+
+    See Also
+    --------
+    fixed_point : one cycle.
+    Continuation : what it returns.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> family = so.continuation("compass_gait", "gamma", [0.0525, 0.056])
+    >>> family.status, [round(c.state["theta_dot"], 4) for c in family.cycles]
+    (<Status.SOLVED: 'solved'>, [-1.0929, -1.1043])
     """
     F = step_map(model)
     m = F.model

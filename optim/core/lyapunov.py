@@ -38,6 +38,22 @@ class QuadraticLyapunov:
     ------
     ValueError
         ``S`` of the wrong shape, not symmetric or not positive definite; non-finite entries.
+
+    See Also
+    --------
+    OCLF : its constraint V(x_k+1) <= (1 - alpha) V(x_k).
+    level_set_samples : start states on its level sets.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> import numpy as np
+    >>> V = so.QuadraticLyapunov(np.array([5.0, 1.3]), np.diag([1.0, 11.1]))
+    >>> round(float(V([4.2, 1.48])), 4)
+    0.9996
+    >>> E = V.level_set(1.0, 4)
+    >>> np.round(V(E), 12)
+    array([1., 1., 1., 1.])
     """
 
     x_star: np.ndarray

@@ -116,6 +116,20 @@ class GeneratedModel:
         The generated module's ``build()``: its CasADi functions by name.
     path : str, optional
         The generated module's file for a model outside the package (None for a built-in).
+
+    See Also
+    --------
+    stepmap.load_model, builtin_model : make one.
+    step_map : its step map.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> m = so.builtin_model("hopper")
+    >>> m.nx, m.nu, m.parameter_names[:3]
+    (2, 3, ('m', 'l0', 'k'))
+    >>> m.state_vector({"xdot": 5.0, "y": 1.3})
+    array([5. , 1.3])
     """
 
     name: str
@@ -341,6 +355,17 @@ def model_names() -> tuple[str, ...]:
     Returns
     -------
     tuple of str
+
+    See Also
+    --------
+    builtin_model : loads one of them.
+    stepmap.load_model : loads a built-in or a user's model.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> so.model_names()
+    ('compass_gait', 'hopper', 'hopper_nondim', 'kuo_walker', 'simplest_walker')
     """
     return tuple(sorted({e["model"] for e in manifest()["models"].values()}))
 
@@ -401,6 +426,21 @@ def builtin_model(name: str, **options: str) -> GeneratedModel:
     ------
     ValueError
         An unknown model name, or options no generated variant has.
+
+    See Also
+    --------
+    model_names : the names.
+    step_map : the step map of a model.
+    stepmap.load_model : the same, for a user's model too.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> m = so.builtin_model("hopper")
+    >>> m.state_names, m.control_names
+    (('xdot', 'y'), ('theta', 'Pb', 'Pt'))
+    >>> so.builtin_model("hopper", switch="ldot").module
+    'hopper_switch_ldot'
     """
     module = module_name(name, **options)
     meta, functions = _load(module)
@@ -467,6 +507,17 @@ def generated_model(model, **options: str) -> GeneratedModel:
         For any other object, saying what to pass (a frozen ``stepmap.symbolic`` declaration goes
         through ``stepmap.load_model`` first: optim never imports the symbolic layer); for
         ``options`` with anything but a built-in name; for a ``.py`` path that is not a file.
+
+    See Also
+    --------
+    builtin_model : a built-in model by name.
+    stepmap.load_model : any model, a user's declaration included.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> so.generated_model("simplest_walker").state_names
+    ('theta_dot', 'phi', 'phi_dot')
     """
     if isinstance(model, str):
         if model.endswith(".py") and model not in model_names():

@@ -563,6 +563,22 @@ def transcribe(model: GeneratedModel | str, schedule: Schedule, mesh: Mesh | Non
     ------
     ValueError
         ``schedule`` is not a :class:`Schedule`.
+
+    See Also
+    --------
+    fixed_point : ``formulation="multiple"`` uses it.
+    MultipleShooting : the OCLF's transcription built on it.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.core.shooting import trace_step
+    >>> schedule = trace_step("hopper", [5.0, 1.3], [0.35, 0.0, 0.0]).schedule
+    >>> schedule.segments
+    (('stance', 'switch'), ('stance', 'max_compression'), ('stance', 'takeoff'))
+    >>> step = so.transcribe("hopper", schedule)
+    >>> type(step).__name__
+    'StepTranscription'
     """
     m = _resolve(model)
     if not isinstance(schedule, Schedule):

@@ -59,6 +59,20 @@ class StepResult:
         Time spent in each phase.
     grazes : dict of str to int
         Per phase, the located guard crossings that were grazes.
+
+    See Also
+    --------
+    StepMap : returns it.
+    stepmap.failures.Failure : the failure codes.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> r = so.step_map("hopper")({"xdot": 5.0, "y": 1.3}, {"theta": 0.35})
+    >>> r.ok, r.failure.name, sorted(r.durations)
+    (True, 'NONE', ['fall', 'rise', 'stance'])
+    >>> round(r.outputs["mcot"], 4)
+    0.4277
     """
 
     state: dict[str, float]
@@ -200,8 +214,15 @@ class StepMap:
     **options : str
         A built-in model's options (e.g. ``switch="ldot"``).
 
+    See Also
+    --------
+    step_map : the cached step map of a model (the usual way to get one).
+    StepResult : what a call returns.
+    fixed_point, OCLF : the solvers built on it.
+
     Examples
     --------
+    >>> from stepmap.optim import StepMap
     >>> F = StepMap("hopper")
     >>> r = F({"xdot": 5, "y": 1.3}, {"theta": 0.3465, "Pb": 0, "Pt": 0})
     >>> r.failure.name, round(r.next_state["y"], 4)
@@ -471,6 +492,23 @@ def step_map(model, **options: str) -> StepMap:
     ------
     ValueError
         For any other kind of object, saying what to pass.
+
+    See Also
+    --------
+    StepMap : the step map itself, its batch, Jacobian and adjoint.
+    fixed_point : a period-one cycle of the step map.
+    trajectory : the continuous motion within the steps.
+    stepmap.load_model : a user's model for ``model``.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> F = so.step_map("hopper")
+    >>> r = F({"xdot": 5.0, "y": 1.3}, {"theta": 0.35, "Pb": 0.0, "Pt": 0.0})
+    >>> r.failure.name, {k: round(v, 4) for k, v in r.next_state.items()}
+    ('NONE', {'xdot': 4.9727, 'y': 1.3136})
+    >>> F is so.step_map("hopper")
+    True
     """
     if isinstance(model, StepMap):
         if options:

@@ -166,6 +166,17 @@ def step_motion(model, x, controls=None, parameters=None, *, dt: float) -> StepM
     Returns
     -------
     StepMotion
+
+    See Also
+    --------
+    trajectory : several steps, for drawing.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> motion = so.step_motion("hopper", [5.0, 1.3], {"theta": 0.35}, dt=0.01)
+    >>> [p.phase for p in motion.phases], motion.failure.name
+    (['fall', 'stance', 'rise'], 'NONE')
     """
     m = _resolve(model)
     if not (np.isfinite(dt) and dt > 0):
@@ -242,6 +253,21 @@ def trajectory(model, x, controls=None, parameters=None, *, steps: int = 1, dt: 
     -------
     Trajectory
         With the drawing's points shifted so that its anchor point moves continuously.
+
+    See Also
+    --------
+    step_motion : one step at a fixed time step.
+    stepmap.tools.animate.animate_trajectory : draws it.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> cycle = so.fixed_point("compass_gait")
+    >>> traj = so.trajectory("compass_gait", cycle.state, cycle.controls, steps=2, samples_per_step=20)
+    >>> traj.ok, len(traj.steps), sorted(map(str, set(traj.phase)))
+    (True, 2, ['swing'])
+    >>> traj.points.shape[1:] == (len(traj.drawing["points"]), 2)
+    True
     """
     m = _resolve(model)
     if not isinstance(steps, (int, np.integer)) or steps < 1:

@@ -41,6 +41,20 @@ class Layout:
     **blocks : int or (int, int)
         Block name -> its length (a vector block) or its (rows, columns) (a matrix block, stored
         column-major).  Zero-length blocks are allowed (e.g. no path bounds).
+
+    See Also
+    --------
+    transcribe : lays out its NLP variables with it.
+
+    Examples
+    --------
+    >>> from stepmap.optim import Layout
+    >>> lay = Layout(x=2, A=(2, 2))
+    >>> lay.size, lay.slice("A")
+    (6, slice(2, 6, None))
+    >>> lay.unpack(lay.pack(x=[1, 2], A=[[1, 0], [0, 1]]))["A"]
+    array([[1., 0.],
+           [0., 1.]])
     """
 
     blocks: tuple[tuple[str, tuple[int, ...]], ...]

@@ -305,6 +305,18 @@ def executor(workers: int | None = None, scheduler=None, timeout: float | None =
     ValueError
         ``workers`` < 1; a non-positive ``timeout``; a Dask scheduler that does not answer or has
         no worker within ``timeout``.
+
+    See Also
+    --------
+    run_chunked : runs a resumable job on one.
+    tabulate : takes ``workers``/``scheduler`` or an executor.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> with so.executor(1) as ex:
+    ...     list(ex.map(abs, [-1, 2, -3], "abs"))
+    [1, 2, 3]
     """
     if scheduler is not None:
         return DaskExecutor(scheduler, timeout=timeout, connect_timeout=connect_timeout)

@@ -196,6 +196,21 @@ def save_table(path: Path, columns: Mapping[str, np.ndarray], metadata: Mapping,
     -------
     Path
         The ``.npz`` written.
+
+    See Also
+    --------
+    load_table : reads it back, checking its checksum.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import stepmap.optim as so
+    >>> import tempfile, pathlib
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     path = so.save_table(pathlib.Path(d) / "steps", {"x": np.arange(3.0)}, {"what": "example"})
+    ...     columns, meta = so.load_table(path)
+    >>> columns["x"], meta["what"]
+    (array([0., 1., 2.]), 'example')
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -236,6 +251,20 @@ def load_table(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     ------
     DamagedFileError
         Naming the ``.npz`` or ``.json`` that is damaged or does not match the other.
+
+    See Also
+    --------
+    save_table : writes it.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import stepmap.optim as so
+    >>> import tempfile, pathlib
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     columns, meta = so.load_table(so.save_table(pathlib.Path(d) / "t", {"y": np.ones(2)}, {}))
+    >>> columns["y"]
+    array([1., 1.])
     """
     path = Path(path)
     npz, js = path.with_suffix(".npz"), path.with_suffix(".json")
@@ -318,6 +347,22 @@ def run_chunked(fn: Callable[[Sequence], Mapping[str, np.ndarray]], items: Seque
     RuntimeError
         A worker returned something other than its chunk, wrote a damaged chunk, or chunks
         disagree on their columns.
+
+    See Also
+    --------
+    save_table, load_table : the chunks' file format.
+    executor : where the chunks run.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import stepmap.optim as so
+    >>> import tempfile
+    >>> squares = lambda xs: {"square": np.square(xs)}
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     cols = so.run_chunked(squares, [1.0, 2.0, 3.0], d, {"what": "squares"}, chunk_size=2)
+    >>> cols["square"]
+    array([1., 4., 9.])
     """
     directory = Path(directory).absolute()
     key = job_key(spec)

@@ -274,6 +274,19 @@ def step_dataset(points: np.ndarray, rules: FailureRules = FailureRules(), param
     ------
     ValueError
         ``points`` not of shape (n, 5); with ``resume``, a folder holding a different job.
+
+    See Also
+    --------
+    fit_step_surrogate, fit_success_classifier : fitted on it.
+    stepmap.optim.learning.dataset.thesis_grid : the thesis's 100,000 inputs.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> import numpy as np
+    >>> data = so.step_dataset(np.array([[1.0, 1.1, 0.3, 0.0, 0.0], [0.1, 1.1, 0.6, 0.0, 0.0]]))
+    >>> len(data), data.ok.tolist()
+    (2, [True, False])
     """
     points = np.atleast_2d(np.asarray(points, dtype=float))
     if points.ndim != 2 or points.shape[1] != len(INPUT_NAMES):

@@ -88,6 +88,19 @@ def fit_success_classifier(data: StepDataset, degree: int = 3, seed: int = 0, tr
     ------
     ValueError
         ``probability`` outside [0.5, 1); a dataset without both successes and failures.
+
+    See Also
+    --------
+    step_dataset : the labelled data.
+    surrogate_model, exact_model : use it as the planners' constraint.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.learning.dataset import thesis_grid
+    >>> clf, quality = so.fit_success_classifier(so.step_dataset(thesis_grid(5).points()))
+    >>> quality.accuracy > 0.8
+    True
     """
     if not 0.5 <= probability < 1:
         raise InputError(f"probability must be in [0.5, 1), got {probability}")

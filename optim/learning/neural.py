@@ -269,6 +269,20 @@ def train_mlp(X, Y, hidden: Sequence[int] = (12,), seed: int = 0, restarts: int 
     ValueError
         ``X`` and ``Y`` with different rows or non-finite entries; ``restarts`` < 1; ``l2`` < 0;
         fewer residuals than weights with ``l2 = 0``.
+
+    See Also
+    --------
+    fit_policy : ``kind="network"`` trains one per control.
+    train_cycle_policy : the policy over fixed points.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> import numpy as np
+    >>> X = np.linspace(-1, 1, 40)[:, None]
+    >>> fit = so.train_mlp(X, np.sin(2 * X), hidden=(6,), seed=0, restarts=1)
+    >>> float(fit.rmse[0]) < 0.05
+    True
     """
     from scipy.optimize import least_squares
 

@@ -310,6 +310,21 @@ def fit_step_surrogate(data: StepDataset, seed: int = 0, train_fraction: float =
         (0, 1); fewer training rows than coefficients.
     RuntimeError
         The constrained least squares of ``min_values`` fails.
+
+    See Also
+    --------
+    step_dataset : the data.
+    fit_planning_surrogate : the fit the planners use.
+    surrogate_model : the planners' model from a fit.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.learning.dataset import thesis_grid
+    >>> data = so.step_dataset(thesis_grid(5).points())
+    >>> fit = so.fit_step_surrogate(data, seed=0)
+    >>> sorted(fit.quality)[:3], fit.quality["next_y"].within_90pct > 0.5
+    (['energy', 'next_xdot', 'next_y'], True)
     """
     if select is not None and np.shape(select) != data.ok.shape:
         raise InputError(f"fit_step_surrogate: select must have one entry per row ({len(data)}), got {np.shape(select)}")
@@ -368,6 +383,19 @@ def fit_planning_surrogate(data: StepDataset, seed: int = 0) -> SurrogateFit:
     ------
     ValueError
         No successful step whose next apex stays in the box.
+
+    See Also
+    --------
+    fit_step_surrogate : the fit on every successful step.
+    surrogate_model : the planners' model from it.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.learning.dataset import thesis_grid
+    >>> fit = so.fit_planning_surrogate(so.step_dataset(thesis_grid(5).points()))
+    >>> fit.surrogate.metadata["fitted_on"]
+    'successful steps whose next apex stays in the data box'
     """
     return fit_step_surrogate(data, seed=seed, select=in_box(data),
                               label="successful steps whose next apex stays in the data box")

@@ -491,6 +491,21 @@ class Planner:
         The terrain cost of the footholds.
     settings : PlannerSettings, optional
         Horizon, bounds, weights, clearance and IPOPT options (defaults: the thesis's).
+
+    See Also
+    --------
+    RealTimePlanner : the real-time SQP planner over it.
+    run_mpc : runs it across a terrain.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.planning.terrain import random_terrain
+    >>> terrain = random_terrain(0, length=2.5, start=(-1.0, 0.75))
+    >>> planner = so.Planner(so.exact_model(), so.TerrainCost(terrain))
+    >>> plan = planner.plan([1.0, 1.1], 0.0)
+    >>> plan.status, len(plan.footholds) >= 1
+    (<Status.SOLVED: 'solved'>, True)
     """
 
     def __init__(self, model: PlanningModel, cost: TerrainCost, settings: PlannerSettings | None = None):
@@ -927,7 +942,21 @@ def run_mpc(planner: Planner, z0=(1.0, 1.1), x0: float = 0.0, F: StepMap | None 
     ``seconds`` the time from the apex to the plan: the correction, and first the time the
     preparation ran past the apex when it did not finish within the step (one planner: the
     step's duration in seconds, ``PlannerSettings.time_unit`` per unit of the model's time,
-    less the time the plan before took after its own apex)."""
+    less the time the plan before took after its own apex).
+
+    See Also
+    --------
+    Planner, RealTimePlanner : the planners.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.planning.terrain import random_terrain
+    >>> terrain = random_terrain(0, length=2.5, start=(-1.0, 0.75))
+    >>> run = so.run_mpc(so.RealTimePlanner(so.Planner(so.exact_model(), so.TerrainCost(terrain))))
+    >>> run.status, run.footholds_on_stones
+    (<Status.SOLVED: 'solved'>, True)
+    """
     F = F or step_map("hopper_nondim")
     # a RealTimePlanner wraps a converged Planner, whose settings (horizon, bounds) the run follows
     cfg, goal = getattr(planner, "planner", planner).settings, planner.cost.terrain.goal

@@ -121,6 +121,23 @@ def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | No
     ------
     ValueError
         A surrogate without one of the three auxiliary outputs.
+
+    See Also
+    --------
+    exact_model : the exact map for the same planners.
+    fit_planning_surrogate : the fit.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.planning.terrain import random_terrain
+    >>> terrain = random_terrain(0, length=2.5, start=(-1.0, 0.75))
+    >>> from stepmap.optim.learning.dataset import thesis_grid
+    >>> data = so.step_dataset(thesis_grid(5).points())
+    >>> model = so.surrogate_model(so.fit_planning_surrogate(data).surrogate)
+    >>> plan = so.Planner(model, so.TerrainCost(terrain)).plan([1.0, 1.1], 0.0)
+    >>> plan.status
+    <Status.SOLVED: 'solved'>
     """
     aux = surrogate.aux_names
     for need in ("energy", "step_length", "t_rise"):
@@ -159,6 +176,21 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
     -------
     PlanningModel
         The step as one CasADi function z, u -> z_next, energy, step_length, t_rise, margin.
+
+    See Also
+    --------
+    surrogate_model : a fitted polynomial instead.
+    Planner : plans on either.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.planning.terrain import random_terrain
+    >>> terrain = random_terrain(0, length=2.5, start=(-1.0, 0.75))
+    >>> planner = so.Planner(so.exact_model(), so.TerrainCost(terrain))
+    >>> plan = planner.plan([1.0, 1.1], 0.0)
+    >>> plan.status, len(plan.footholds) >= 1
+    (<Status.SOLVED: 'solved'>, True)
     """
     F = F or step_map("hopper_nondim")
     if not eps > 0:

@@ -295,6 +295,19 @@ class RealTimePlanner:
         The converged planner: its NLPs, settings and the fallback.
     settings : RealTimeSettings, optional
         SQP iterations, tolerances, Hessian, QP plugin and warm-start options.
+
+    See Also
+    --------
+    Planner : the converged planner it wraps.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.planning.terrain import random_terrain
+    >>> terrain = random_terrain(0, length=2.5, start=(-1.0, 0.75))
+    >>> run = so.run_mpc(so.RealTimePlanner(so.Planner(so.exact_model(), so.TerrainCost(terrain))))
+    >>> run.status, run.footholds_on_stones
+    (<Status.SOLVED: 'solved'>, True)
     """
 
     def __init__(self, planner: Planner, settings: RealTimeSettings | None = None):

@@ -126,6 +126,18 @@ def thesis_terrain(seed: int = 0) -> Terrain:
     -------
     Terrain
         Stones over 12 hopper leg lengths, widths in [0.35, 0.6], gaps in [0.2, 0.45].
+
+    See Also
+    --------
+    TerrainCost : the terrain as a cost.
+    stepmap.optim.planning.terrain.random_terrain : other stones.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> terrain = so.thesis_terrain(0)
+    >>> len(terrain.stones) > 5, terrain.goal
+    (True, 12.0)
     """
     return random_terrain(seed, length=12.0, width=(0.35, 0.6), gap=(0.2, 0.45), start=(-1.0, 0.75),
                           name=f"thesis-like stones (seed {seed})")
@@ -145,6 +157,20 @@ class TerrainCost:
     margin : float
         How far from a stone's edges a foothold costs nothing, >= 0 (smaller than half of
         every stone's width).
+
+    See Also
+    --------
+    thesis_terrain : a terrain.
+    Planner : minimises it.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> terrain = so.thesis_terrain(0)
+    >>> cost = so.TerrainCost(terrain)
+    >>> s = terrain.stones[1]
+    >>> bool(cost((s.start + s.end) / 2) < cost(s.end + 0.1))
+    True
     """
 
     terrain: Terrain

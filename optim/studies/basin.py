@@ -101,6 +101,18 @@ def basins(cycles: Sequence[NominalCycle], specs: Sequence[ControllerSettings], 
     ------
     ValueError
         ``n_steps`` or ``points`` < 1, ``tol`` <= 0.
+
+    See Also
+    --------
+    OCLFController : a controller whose basin it measures.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.studies.walker_robustness import ControllerSettings
+    >>> (basin,) = so.basins([so.passive_cycle()], [ControllerSettings("oclf", c=1.0)], n_steps=5, points=3, tol=0.05, max_rounds=2)
+    >>> basin.controller, len(basin.slices), basin.area > 0
+    ('oclf-1', 1, True)
     """
     if n_steps < 1 or points < 1 or not tol > 0:
         raise InputError(f"n_steps and points must be >= 1 and tol > 0, got {n_steps}, {points}, {tol}")

@@ -83,6 +83,22 @@ class ApexEstimator:
     ------
     ValueError
         A covariance of the wrong shape, not symmetric or not positive definite.
+
+    See Also
+    --------
+    rollout : its sensor-noise studies filter through it.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> import numpy as np
+    >>> F = so.step_map("hopper")
+    >>> ukf = so.ApexEstimator(F, R=[1e-4, 1e-4], Q=[1e-8, 1e-8])
+    >>> u = [0.3465, 0.0, 0.0]
+    >>> x = ukf.start(0, [5.0, 1.3])
+    >>> ukf.predict(0, u)
+    >>> np.round(ukf.update(0, F([5.0, 1.3], u).next_vector), 3)
+    array([5. , 1.3])
     """
 
     def __init__(self, F: StepMap, R, Q, parameters=None, P0=None):

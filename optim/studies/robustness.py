@@ -112,6 +112,23 @@ def rollout(F: StepMap, controller: Callable[[np.ndarray], np.ndarray] | Sequenc
     ValueError
         ``x0`` without ``nx`` columns; ``n_steps`` < 0; a sequence of controllers without
         ``groups``, or ``groups`` that are not one valid index per episode.
+
+    See Also
+    --------
+    OCLFController : a controller.
+    basins : basins of attraction from rollouts.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> import numpy as np
+    >>> F = so.step_map("compass_gait")
+    >>> cycle = so.fixed_point(F)
+    >>> hold = lambda X: np.repeat(F.model.control_vector(cycle.controls)[None], len(X), 0)
+    >>> x0 = np.array(list(cycle.state.values()))
+    >>> run = so.rollout(F, hold, np.array([x0, x0 + [0, 0.01, 0]]), 5)
+    >>> run.survived.tolist(), run.states.shape
+    ([True, True], (2, 6, 3))
     """
     m = F.model
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))

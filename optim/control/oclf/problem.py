@@ -101,6 +101,21 @@ class OCLFProblem:
         How the step becomes an NLP (:mod:`~stepmap.optim.control.oclf.transcription`).
     options : mapping, optional
         Build options of a built-in model (``stepmap.optim.core.model.builtin_model``).
+
+    See Also
+    --------
+    OCLF : solves it around a fixed point.
+    tabulate : solves it from many start states.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> problem = so.OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.9, energy_switch=True)
+    >>> problem.alpha, problem.S_matrix.diagonal().tolist()
+    (0.9, [1.0, 11.1])
+    >>> sol = so.OCLF([5.0, 1.3], problem).solve({"xdot": 4.2, "y": 1.48})
+    >>> sol.status, sol.controls["Pb"]
+    (<Status.SOLVED: 'solved'>, 0.0)
     """
 
     model: str

@@ -86,12 +86,10 @@ def _quiet_overconstrained(solver: ca.Function, args: dict) -> dict:
 
 # -- the solver --------------------------------------------------------------------------------
 class OCLF:
-    """The OCLF trajectory optimisation of one step around the fixed point ``fixed_point``.
-
-    >>> oc = OCLF([5.0, 1.3], S=[1.0, 11.1], alpha=0.9, model="hopper")
-    >>> sol = oc.solve({"xdot": 4.2, "y": 1.48})
-    >>> sol.status, sol.V_next <= 0.1 * sol.V
-    (<Status.SOLVED: 'solved'>, True)
+    """The OCLF trajectory optimisation of one step around the fixed point ``fixed_point``
+    (thesis eqs 4.6-4.8): minimise the step's cost subject to V(F(x_k, u)) <= (1 - alpha) V(x_k)
+    and the control and path bounds, by IPOPT on the exact step map; every answer is stepped
+    again on the exact map before it is reported ``solved``.
 
     Parameters
     ----------
@@ -108,6 +106,24 @@ class OCLF:
         required; ``S``, ``alpha``, ``cost``, ``parameters``, ``controls``, ``path_max``,
         ``energy_switch``, ``transcription``, ``options``).  A step map given as ``model`` is
         used as it is.
+
+    See Also
+    --------
+    OCLFProblem : the problem without its fixed point (what tabulate takes).
+    tabulate : OCLF solves from many start states.
+    QuadraticLyapunov : V.
+
+    Examples
+    --------
+    Thesis 5.5.1: from {4.2, 1.48}, on the level set V = 1, one step to V <= 0.1:
+
+    >>> import stepmap.optim as so
+    >>> oc = so.OCLF([5.0, 1.3], S=[1.0, 11.1], alpha=0.9, model="hopper")
+    >>> sol = oc.solve({"xdot": 4.2, "y": 1.48})
+    >>> sol.status, sol.V_next <= 0.1 * sol.V
+    (<Status.SOLVED: 'solved'>, True)
+    >>> round(sol.V, 3), round(sol.V_next, 3)
+    (1.0, 0.1)
     """
 
     def __init__(self, fixed_point, problem: OCLFProblem | None = None, u_star=None, **fields):
@@ -177,10 +193,37 @@ class OCLF:
 
     # -- solving ---------------------------------------------------------------------------------
     def solve(self, state, warm=None) -> OCLFSolution:
-        """Solve from section state ``state`` (mapping or vector).  ``warm``: controls to start
-        from (mapping, vector, or an :class:`OCLFSolution` such as the nearest solved neighbour);
-        then the fixed point's controls, then the best of a coarse grid over the bounds are tried
-        until one start gives a solution."""
+        """Solve the OCLF problem from one start state.
+
+        The starts tried, until one gives a solution: ``warm``, then the fixed point's controls,
+        then the best of a coarse grid over the bounds.
+
+        Parameters
+        ----------
+        state : mapping or sequence
+            The section state x_k, by name or in the model's order.
+        warm : mapping, sequence or OCLFSolution, optional
+            Controls to start from, e.g. the nearest solved neighbour's solution.
+
+        Returns
+        -------
+        OCLFSolution
+            ``status`` (``solved`` only when the exact step map confirms the decrease condition
+            and every bound), the controls, the exact next state, V, V_next and the cost.
+
+        See Also
+        --------
+        solve_many : many start states, each warm-started from its solved neighbour.
+
+        Examples
+        --------
+        >>> import stepmap.optim as so
+        >>> oc = so.OCLF([5.0, 1.3], model="hopper", S=[1.0, 11.1], alpha=0.9)
+        >>> first = oc.solve({"xdot": 4.2, "y": 1.48})
+        >>> second = oc.solve(first.next_state, warm=first)
+        >>> second.ok, second.V_next <= 0.1 * second.V
+        (True, True)
+        """
         x = self._state(state, "state")
         warm_u = None
         if warm is not None:

@@ -90,7 +90,20 @@ def _oclf_rows(P: dict, x, x_next):
 
 @dataclass(frozen=True)
 class SingleShooting:
-    """The step map as the only shooting interval (thesis 6.5.1; the default)."""
+    """The step map as the only shooting interval (thesis 6.5.1; the default).
+
+    See Also
+    --------
+    MultipleShooting : the other transcription.
+    OCLF : takes either as ``transcription``.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> oc = so.OCLF([5.0, 1.3], model="hopper", S=[1.0, 11.1], transcription=so.SingleShooting())
+    >>> oc.solve({"xdot": 4.2, "y": 1.48}).status
+    <Status.SOLVED: 'solved'>
+    """
 
     def nlp(self, F: StepMap, cost: str) -> NLP:
         """The NLP for step map ``F`` minimising output ``cost`` (compiled C, cached)."""
@@ -136,6 +149,22 @@ class MultipleShooting:
     split_kinks : bool
         Shoot across the kinks of absolute values (e.g. ``|P|`` in an energy cost) as segment ends,
         so that each segment's NLP functions are smooth.
+
+    See Also
+    --------
+    SingleShooting : the default transcription.
+    transcribe : the multiple-shooting transcription of a step.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.core.shooting import Mesh
+    >>> ms = so.MultipleShooting(Mesh(intervals=2, substeps=2))
+    >>> ms.mesh
+    Mesh(intervals=2, substeps=2)
+    >>> oc = so.OCLF([5.0, 1.3], model="hopper", S=[1.0, 11.1], transcription=ms)
+    >>> type(oc.transcription).__name__
+    'MultipleShooting'
     """
 
     mesh: Mesh = Mesh()
