@@ -185,3 +185,121 @@ def test_checker_agrees_with_numpydoc():
                   for n in p.name.split(",") if n.strip()}
         params, attrs = documented(obj.__doc__)
         assert theirs == params | attrs, f"{name}: numpydoc reads {sorted(theirs)}, we read {sorted(params | attrs)}"
+
+
+# -- Parameters, Returns, See Also and Examples on the front door and the builder verbs ---------
+import doctest  # noqa: E402
+
+import stepmap  # noqa: E402
+from stepmap.symbolic.model import ModelBuilder, PhaseBuilder  # noqa: E402
+
+#: the sections every front-door entry point and builder verb has (besides Parameters/Returns)
+REQUIRED_SECTIONS = ("See Also", "Examples")
+#: entry points whose Examples build and solve a planning NLP or fit on a dataset (3-15 s each):
+#: run with ``-m slow``
+SLOW_EXAMPLES = {"stepmap.optim.Planner", "stepmap.optim.exact_model", "stepmap.optim.RealTimePlanner",
+                 "stepmap.optim.run_mpc", "stepmap.optim.surrogate_model", "stepmap.optim.fit_planning_surrogate"}
+DOCTEST_FLAGS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
+
+
+def builder_verbs() -> list[tuple[str, object]]:
+    """ModelBuilder (its constructor's parameters in the class docstring) and every public method of
+    ModelBuilder and PhaseBuilder."""
+    out = [("stepmap.symbolic.ModelBuilder", ModelBuilder)]
+    for cls in (ModelBuilder, PhaseBuilder):
+        out += [(f"stepmap.symbolic.{cls.__name__}.{name}", getattr(cls, name)) for name, fn in vars(cls).items()
+                if not name.startswith("_") and inspect.isfunction(fn)]
+    return out
+
+
+def documented_entry_points() -> list[tuple[str, object]]:
+    """The front door (``stepmap.optim.__all__``, ``stepmap.load_model``) and the builder verbs."""
+    return ([(f"stepmap.optim.{n}", getattr(so, n)) for n in so.__all__]
+            + [("stepmap.load_model", stepmap.load_model)] + builder_verbs())
+
+
+def returns_something(fn) -> bool:
+    """False only for a function annotated ``-> None``."""
+    ann = inspect.signature(fn).return_annotation
+    return ann not in (None, "None")
+
+
+def missing_sections(obj) -> list[str]:
+    """The numpydoc sections ``obj``'s docstring lacks: Parameters (when it takes any; a class may
+    give them as Attributes), Returns (a function not annotated ``-> None``), See Also, Examples."""
+    secs = sections(obj.__doc__)
+    takes = [p for p in inspect.signature(obj).parameters if p != "self"]
+    missing = []
+    if takes and "Parameters" not in secs and not (inspect.isclass(obj) and "Attributes" in secs):
+        missing.append("Parameters")
+    if not inspect.isclass(obj) and returns_something(obj) and not ({"Returns", "Yields"} & set(secs)):
+        missing.append("Returns")
+    return missing + [s for s in REQUIRED_SECTIONS if s not in secs]
+
+
+def run_examples(name: str, obj) -> doctest.TestResults:
+    """Run the doctests of ``obj``'s own docstring (not its members'), in fresh globals."""
+    tests = doctest.DocTestFinder(recurse=False).find(obj, name, globs={})
+    runner = doctest.DocTestRunner(optionflags=DOCTEST_FLAGS)
+    for t in tests:
+        runner.run(t)
+    return runner.summarize(verbose=False)
+
+
+@pytest.mark.parametrize("name,obj", documented_entry_points(), ids=[n for n, _ in documented_entry_points()])
+def test_entry_point_has_parameters_returns_see_also_and_examples(name, obj):
+    assert not missing_sections(obj), f"{name} lacks the numpydoc sections {missing_sections(obj)}"
+
+
+@pytest.mark.parametrize("name,obj", [pytest.param(n, o, id=n, marks=[pytest.mark.slow] if n in SLOW_EXAMPLES else [])
+                                      for n, o in documented_entry_points()])
+def test_entry_point_examples_run(name, obj):
+    result = run_examples(name, obj)
+    assert result.attempted > 0, f"{name}: its Examples section has no >>> line"
+    assert result.failed == 0, f"{name}: {result.failed} of {result.attempted} examples failed (output above)"
+
+
+def test_section_checker_finds_what_is_missing():
+    def f(x):
+        """Summary.
+
+        Parameters
+        ----------
+        x : int
+            The input.
+        """
+
+    def g(x) -> None:
+        """Summary.
+
+        Parameters
+        ----------
+        x : int
+            The input.
+
+        See Also
+        --------
+        f : the other one.
+
+        Examples
+        --------
+        >>> 1 + 1
+        2
+        """
+
+    assert missing_sections(f) == ["Returns", "See Also", "Examples"]
+    assert missing_sections(g) == []
+    assert run_examples("g", g) == doctest.TestResults(0, 1)
+
+
+def test_a_failing_example_is_counted():
+    def h():
+        """Summary.
+
+        Examples
+        --------
+        >>> 1 + 1
+        3
+        """
+
+    assert run_examples("h", h).failed == 1
