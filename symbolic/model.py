@@ -1049,6 +1049,36 @@ class ModelBuilder:
         guesses : iterable of mapping, optional
             Values of planned controls other than ``placement`` that the default start of a plan
             tries, each with every placement it tries.
+
+        See Also
+        --------
+        output : the outputs the declaration names (progress, foothold, cost, duration).
+        stepmap.optim.Planner : plans on a model that declares it.
+
+        Examples
+        --------
+        A ball that hops forward at speed u: its progress and foothold are u times the flight.
+
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("hop", doc="a ball hopping forward", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> u = b.control("u", 1.0, "m/s", (0, None), "forward speed in the flight")
+        >>> P = b.control("P", 2.0, "m/s", (0, None), "the floor's kick")
+        >>> v_k = b.section_state("v", "m/s", (0, 10), "upward speed just after a bounce", guess=2.0)
+        >>> z, zdot = sp.symbols("z zdot", real=True)
+        >>> b.enter({z: 0, zdot: v_k})
+        >>> fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
+        >>> _ = fly.set_flow({z: zdot, zdot: -g}).event("landing", z, terminal=True, enabled=-zdot)
+        >>> _ = fly.grid(b.constant("t_scale", v_k / g + 0.01), 10.0, 4).then({v_k: P})
+        >>> T = sp.Symbol("T_flight", real=True)
+        >>> for name, expr in (("distance", u * T), ("flight_time", T), ("kick_energy", P**2 / 2)):
+        ...     _ = b.output(name, expr, name)
+        >>> b.planning(progress="distance", progress_range=(0.1, 2.0), foothold="distance", placement="u",
+        ...            cost="kick_energy", controls={"u": (0.0, 2.0), "P": (0.5, 3.0)}, states={"v": (0.5, 5.0)},
+        ...            duration="flight_time", time_unit=1.0)
+        >>> b.freeze().planning.placement
+        'u'
         """
         self._planning = planning_declaration(
             progress=progress, progress_range=progress_range, foothold=foothold, placement=placement, cost=cost,
