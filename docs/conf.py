@@ -33,6 +33,7 @@ extensions = [
     "sphinx_gallery.gen_gallery",
     "sphinxarg.ext",
     "animations",
+    "comparisons",
 ]
 
 # "--out" stays two hyphens in the command's help (no en dashes); quotes and ellipses as usual

@@ -6,6 +6,8 @@ import os
 import re
 from pathlib import Path
 
+import pytest
+
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
@@ -78,3 +80,63 @@ def test_every_command_and_option_says_what_it_is():
             assert "generated model" not in action.help, what
             if action.dest == "model" and not action.option_strings:
                 assert action.help == SOURCE_HELP, what
+
+
+# -- the comparison tables of the chapter pages (docs/_ext/comparisons.py) -----------------------
+def comparison_row(key, section, verdict="match", reason=None, ours=1.2361):
+    """A row in the shape of the reports' data.json ``comparisons`` (tools/comparison.py)."""
+    return {"key": key, "chapter": int(section[2]), "where": "Table II", "quantity": f"E_i^k ({key})",
+            "thesis": 1.234, "thesis_text": "1.234", "ours": ours, "units": "J/kg", "verdict": verdict,
+            "reason": reason, "section": section}
+
+
+def write_report(folder, target, rows):
+    import json
+
+    (folder / target).mkdir(parents=True)
+    (folder / target / "data.json").write_text(json.dumps({"title": target, "comparisons": rows}))
+
+
+def test_comparison_rows_are_read_per_chapter_page_in_report_order(tmp_path):
+    cmp = _ext("comparisons")
+    write_report(tmp_path, "b-funnels", [comparison_row("ch5.b", "ch5-funnels"), comparison_row("ch6.x", "ch6-rrt")])
+    write_report(tmp_path, "a-funnels", [comparison_row("ch5.a", "ch5-funnels", "differs", "a 1 % drift, see 5.5")])
+    (tmp_path / "no-rows").mkdir()                     # a report without data.json is no report
+    rows = cmp.read_reports(tmp_path, "ch5-funnels")
+    assert [r["key"] for r in rows] == ["ch5.a", "ch5.b"]
+    assert [r["key"] for r in cmp.read_reports(tmp_path, "ch6-rrt")] == ["ch6.x"]
+    text = cmp.table(rows).astext()
+    for piece in ("E_i^k (ch5.a)", "Table II", "1.234", "1.236 J/kg", "differs", "a 1 % drift, see 5.5", "match"):
+        assert piece in text
+
+
+def test_a_comparison_row_of_the_wrong_shape_is_refused(tmp_path):
+    cmp = _ext("comparisons")
+    bad = {"missing field": {k: v for k, v in comparison_row("k", "ch5-funnels").items() if k != "ours"},
+           "unknown verdict": comparison_row("k", "ch5-funnels", verdict="same"),
+           "differs without a reason": comparison_row("k", "ch5-funnels", verdict="differs")}
+    for what, row in bad.items():
+        folder = tmp_path / what.replace(" ", "_")
+        write_report(folder, "t", [row])
+        with pytest.raises(cmp.RowError):
+            cmp.read_reports(folder, "ch5-funnels")
+
+
+def test_table_formats_numbers_and_missing_values():
+    cmp = _ext("comparisons")
+    assert cmp.number(0.589057) == "0.5891"
+    assert cmp.number(44013) == "44,013" and cmp.number(68260.0, "steps") == "68,260 steps"
+    assert cmp.number(None) == cmp.number(float("nan")) == "—"
+    assert "verdict" not in cmp.table([_ext("beside").row("theta*", 0.3465, "0.3465")]).astext()
+
+
+def test_every_chapter_page_shows_its_comparisons():
+    pages = sorted((DOCS / "chapters").glob("ch*.md"))
+    assert len(pages) == 6
+    for page in pages:
+        assert f".. comparisons:: {page.stem}\n" in page.read_text(), page.name
+    try:
+        from stepmap.tools.comparison import SECTIONS       # the reports' side of the contract
+    except ImportError:
+        return
+    assert set(SECTIONS.values()) == {p.stem for p in pages}

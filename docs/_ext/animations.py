@@ -49,10 +49,18 @@ def _funnel(out: Path) -> None:
 
 
 def _stones(out: Path) -> None:
+    """The surrogate run across the thesis-like terrain, and its summary beside the animation
+    (``stepping_stones.json``, read by the chapter 7 page)."""
+    import json
+
+    from stepmap.optim.infra.store import atomic_file
     from stepmap.tools.animate import animate_stepping_stones, stepping_stone_run
 
     run, terrain, motion = stepping_stone_run(0)
     animate_stepping_stones(run, terrain, motion, out, max_frames=200)
+    with atomic_file(out.with_suffix(".json"), "w") as fh:
+        json.dump({"name": run.name, "terrain": terrain.name, "steps": len(run.steps), "mcot": run.mcot,
+                   "reached": run.ok, "footholds_on_stones": run.footholds_on_stones}, fh, indent=1)
 
 
 ANIMATIONS = {
@@ -76,7 +84,8 @@ def write_animations(app) -> None:
     newest = _newest_source()
     for name, make in ANIMATIONS.items():
         path = OUT / name
-        if path.exists() and (mode == "keep" or (mode != "refresh" and path.stat().st_mtime > newest)):
+        written = [path, *([path.with_suffix(".json")] if make is _stones else [])]
+        if all(p.exists() for p in written) and (mode == "keep" or (mode != "refresh" and path.stat().st_mtime > newest)):
             continue
         t0 = time.perf_counter()
         make(path)

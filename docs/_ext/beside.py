@@ -1,48 +1,34 @@
-"""For the chapter pages' plots: a figure with its numbers beside the thesis's, in one image."""
+"""For the chapter pages' ``beside`` blocks (docs/_ext/comparisons.py): a row of the table of a
+number computed while the site is built, beside the value the thesis prints."""
 
 from __future__ import annotations
 
-import matplotlib.pyplot as plt
 
-
-def figure_with_table(rows, source: str, width: float = 10.0, height: float = 3.6, plots: int = 1):
-    """A figure of ``plots`` axes and, on the right, a table of (quantity, stepmap, thesis) rows.
+def row(quantity: str, ours, thesis_text: str, units: str = "", where: str = "") -> dict:
+    """One row in the shape of the reports' comparison rows (without a verdict: the reports
+    judge each number at full size; the chapter pages compute a quick version).
 
     Parameters
     ----------
-    rows
-        (quantity, value computed now, the thesis's printed value) triples; numbers are formatted
-        with 4 significant digits.
-    source
-        Where the thesis's values are printed (e.g. "thesis 2.5").
-    plots
-        How many plot axes come before the table.
+    quantity : str
+        What the row shows.
+    ours : float, int, str or None
+        The value computed now.
+    thesis_text : str
+        The thesis's value exactly as printed ("" when it prints none).
+    units : str
+        The units of ``ours``.
+    where : str
+        Where the thesis prints it (a section, figure or table).
 
     Returns
     -------
-    (fig, axes)
-        The figure and its plot axes (a list of ``plots``).
+    dict
+        quantity, where, thesis_text, ours and units.
+
+    Examples
+    --------
+    >>> row("largest |eigenvalue|", 0.58906, "0.5891", where="2.5")["thesis_text"]
+    '0.5891'
     """
-    fig, axes = plt.subplots(1, plots + 1, figsize=(width, height),
-                             gridspec_kw={"width_ratios": [1.4] * plots + [1.25]})
-    table = axes[-1]
-    table.axis("off")
-    cells = [[q, _fmt(v), _fmt(t)] for q, v, t in rows]
-    tab = table.table(cellText=cells, colLabels=["", "stepmap", source], loc="center",
-                      cellLoc="center", colLoc="center")
-    tab.auto_set_font_size(False)
-    tab.set_fontsize(9)
-    tab.auto_set_column_width([0, 1, 2])
-    tab.scale(1.0, 1.5)
-    for (r, c), cell in tab.get_celld().items():
-        if r == 0:
-            cell.set_text_props(weight="bold")
-        if c == 0:
-            cell.set_text_props(ha="left")
-    return fig, list(axes[:-1])
-
-
-def _fmt(v) -> str:
-    if isinstance(v, str):
-        return v
-    return f"{v:.4g}"
+    return {"quantity": quantity, "where": where, "thesis_text": thesis_text, "ours": ours, "units": units}
