@@ -201,10 +201,15 @@ def _call(fn, label: str, options: dict):
 
 
 def generated_path(model) -> Path:
-    """Where the cache keeps the generated module of a frozen declaration (by name and hash)."""
+    """Where the cache keeps the generated module of a frozen declaration: by name, formulation
+    hash and, for a model with a drawing, a digest of the drawing (which the formulation hash
+    leaves out: it changes no number of the step, but it is printed into the module)."""
+    import hashlib
+
     from .optim.core.compile import cache_dir
 
-    return cache_dir() / "models" / f"{model.name}_{model.formulation_hash()[:16]}.py"
+    drawing = "" if model.drawing is None else "_" + hashlib.sha256(repr(model.drawing).encode()).hexdigest()[:8]
+    return cache_dir() / "models" / f"{model.name}_{model.formulation_hash()[:16]}{drawing}.py"
 
 
 def _from_declaration(model, label: str):

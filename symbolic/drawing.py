@@ -23,7 +23,8 @@ function                    inputs                                          outp
 ``<phase>_points``          z, t, c, u, p  (models with a drawing)          xy: x_1, y_1, x_2, ...
 ==========================  ==============================================  ====================
 
-and ``META["drawing"]`` (the point names, links, springs, ground, masses, anchor), or None.  The
+and ``META["drawing"]`` (the point names, links, springs, ground, masses, anchor and the units of
+length and time), or None.  The
 drawing is not part of the formulation hash: it changes no number of the step.
 """
 
@@ -52,6 +53,10 @@ class Drawing:
     ground: tuple[str, str] | None = None
     masses: tuple[str, ...] = ()
     anchor: str | None = None
+    #: the units of the points' coordinates and of time, as an animation labels them (a
+    #: nondimensional model's own, e.g. "l" and "√(l/g)")
+    length_unit: str = "m"
+    time_unit: str = "s"
 
     def of_phase(self, phase: str) -> tuple[PointExpr, ...]:
         return dict(self.phase_points)[phase]
@@ -60,7 +65,7 @@ class Drawing:
 def declare(model_name: str, phase_names: Sequence[str], points: Mapping[str, Sequence], *,
             phases: Mapping[str, Mapping[str, Sequence]] | None = None, links: Iterable = (),
             springs: Iterable = (), ground: Sequence[str] | None = None, masses: Iterable[str] = (),
-            anchor: str | None = None) -> Drawing:
+            anchor: str | None = None, units: Mapping[str, str] | None = None) -> Drawing:
     """Check the names of a drawing declaration and resolve its points per phase.
 
     Parameters
@@ -79,6 +84,9 @@ def declare(model_name: str, phase_names: Sequence[str], points: Mapping[str, Se
         Point names drawn as discs.
     anchor
         A point that moves continuously in the world; None: the first point.
+    units
+        ``{"length": ..., "time": ...}``: the units of the coordinates and of time (default
+        ``"m"`` and ``"s"``), as animations label their axes and clock.
 
     Returns
     -------
@@ -120,11 +128,15 @@ def declare(model_name: str, phase_names: Sequence[str], points: Mapping[str, Se
             out.append((known(item[0], what), known(item[1], what)))
         return tuple(out)
 
+    units = dict(units or {})
+    if set(units) - {"length", "time"} or not all(isinstance(v, str) and v for v in units.values()):
+        raise err(f"units must map 'length' and 'time' to non-empty labels, got {units!r}")
     return Drawing(points=names, phase_points=tuple(per_phase), links=pairs(links, "links"),
                    springs=pairs(springs, "springs"),
                    ground=None if ground is None else pairs([ground], "ground")[0],
                    masses=tuple(known(n, "masses") for n in masses),
-                   anchor=known(anchor, "anchor") if anchor is not None else names[0])
+                   anchor=known(anchor, "anchor") if anchor is not None else names[0],
+                   length_unit=units.get("length", "m"), time_unit=units.get("time", "s"))
 
 
 def validate_drawing(model: Model) -> None:
@@ -165,4 +177,5 @@ def drawing_meta(model: Model) -> dict | None:
     if d is None:
         return None
     return {"points": list(d.points), "links": [list(x) for x in d.links], "springs": [list(x) for x in d.springs],
-            "ground": None if d.ground is None else list(d.ground), "masses": list(d.masses), "anchor": d.anchor}
+            "ground": None if d.ground is None else list(d.ground), "masses": list(d.masses), "anchor": d.anchor,
+            "units": {"length": d.length_unit, "time": d.time_unit}}

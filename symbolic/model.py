@@ -1260,7 +1260,7 @@ class ModelBuilder:
 
     def draw(self, points: Mapping[str, tuple], *, phases: Mapping[str, Mapping[str, tuple]] | None = None,
              links: Iterable = (), springs: Iterable = (), ground: tuple[str, str] | None = None,
-             masses: Iterable[str] = (), anchor: str | None = None) -> None:
+             masses: Iterable[str] = (), anchor: str | None = None, units: Mapping[str, str] | None = None) -> None:
         """Declare how the model draws itself (for ``stepmap animate`` and
         :func:`stepmap.optim.trajectory`'s points); see :func:`stepmap.symbolic.drawing.declare`.
 
@@ -1280,6 +1280,10 @@ class ModelBuilder:
         anchor : str, optional
             A point that moves continuously in the world (the hip, the body): animations shift each
             phase and step so that it does not jump where the frame changes.
+        units : mapping, optional
+            ``{"length": ..., "time": ...}``: the units of the points' coordinates and of time
+            (default ``"m"`` and ``"s"``); a nondimensional model gives its own, e.g.
+            ``{"length": "l", "time": "√(l/g)"}``.  Animations label their axes and clock with them.
 
         See Also
         --------
@@ -1295,10 +1299,11 @@ class ModelBuilder:
         >>> z, zdot = sp.symbols("z zdot", real=True)
         >>> fly = b.numeric_phase("flight", (z, zdot), "ballistic flight")
         >>> b.draw({"ball": (0, z), "floor_a": (-1, 0), "floor_b": (1, 0)}, masses=["ball"],
-        ...        ground=("floor_a", "floor_b"), anchor="ball")
+        ...        ground=("floor_a", "floor_b"), anchor="ball", units={"length": "m", "time": "s"})
         """
         self._drawing = {"points": dict(points), "phases": phases, "links": tuple(links),
-                         "springs": tuple(springs), "ground": ground, "masses": tuple(masses), "anchor": anchor}
+                         "springs": tuple(springs), "ground": ground, "masses": tuple(masses), "anchor": anchor,
+                         "units": units}
 
     # -- freeze --------------------------------------------------------------------------
     def freeze(self) -> Model:

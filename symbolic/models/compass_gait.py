@@ -44,9 +44,10 @@ def _positions(th, ph, origin, l, a):
     return hip, origin + a * e_st, hip + (l - a) * e_sw, hip + l * e_sw
 
 
-def draw(b: ModelBuilder, l, a, gamma, leg_masses: bool) -> None:
+def draw(b: ModelBuilder, l, a, gamma, leg_masses: bool, units: dict | None = None) -> None:
     """The bipeds' drawing: two legs from the hip on the slope, the stance foot at the origin of
-    the slope frame, rotated by ``gamma`` so that the world's x is horizontal."""
+    the slope frame, rotated by ``gamma`` so that the world's x is horizontal; ``units`` of length
+    and time (default m and s)."""
     hip, p_st, p_sw, foot = _positions(theta, phi, sp.zeros(2, 1), l, a)
     c, s = sp.cos(gamma), sp.sin(gamma)
 
@@ -60,7 +61,7 @@ def draw(b: ModelBuilder, l, a, gamma, leg_masses: bool) -> None:
         points.update(stance_mass=world(p_st), swing_mass=world(p_sw))
         masses += ["stance_mass", "swing_mass"]
     b.draw(points, links=[("stance_foot", "hip"), ("hip", "swing_foot")], masses=masses,
-           ground=("stance_foot", "ground_ahead"), anchor="hip")
+           ground=("stance_foot", "ground_ahead"), anchor="hip", units=units)
 
 
 def derive(M, m, l, a, g, gamma, tau, spring, push_off) -> BipedEquations:

@@ -60,12 +60,14 @@ def step_outputs(b: ModelBuilder, quadratures, x, t_switch, F_max, weight, units
     b.output("step_time", T_fall + T_stance + T_rise, f"apex to apex{u['time']}")
 
 
-def draw(b: ModelBuilder, states, theta, l0, stance: dict) -> None:
+def draw(b: ModelBuilder, states, theta, l0, stance: dict, units: dict | None = None) -> None:
     """The hoppers' drawing: the body on a spring leg over the ground y = 0; in flight the leg
-    hangs at its touchdown angle ``theta``, in stance ``stance`` gives "body" and "foot"."""
+    hangs at its touchdown angle ``theta``, in stance ``stance`` gives "body" and "foot";
+    ``units`` of length and time (default m and s)."""
     x, _, y, _ = states
     foot = stance["foot"]
     b.draw({"body": (x, y), "foot": (x + l0 * sp.sin(theta), y - l0 * sp.cos(theta)),
             "ground_a": (x, 0), "ground_b": (x + l0, 0)},
            phases={"stance": {**stance, "ground_a": (foot[0], 0), "ground_b": (foot[0] + l0, 0)}},
-           springs=[("foot", "body")], masses=["body"], ground=("ground_a", "ground_b"), anchor="body")
+           springs=[("foot", "body")], masses=["body"], ground=("ground_a", "ground_b"), anchor="body",
+           units=units)

@@ -71,7 +71,8 @@ def build(switch: str = "ydot") -> Model:
     flight.rise(b, fly, (xdot_k, y_k), one)
     b.fails_if_negative("APEX_BELOW_LEG_LENGTH", y_k - 1, "rule (4): next apex below l0", at="exit")
 
-    flight.draw(b, fly, theta, one, {"body": (xc + l * sp.sin(psi), l * sp.cos(psi)), "foot": (xc, 0)})
+    flight.draw(b, fly, theta, one, {"body": (xc + l * sp.sin(psi), l * sp.cos(psi)), "foot": (xc, 0)},
+                units={"length": "l0", "time": "√(l0/g)"})
     flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, 1,
                         {"energy": "m g l0", "length": "l0", "time": "sqrt(l0/g)", "force": "m g"}, xc)
     # ch. 7: the fixed point through a chosen apex solves theta (as for the hopper, 5.4.1); MCOT

@@ -173,7 +173,7 @@ def build(name: str, doc: str, thesis: str, level_ground: bool, scuffing: bool =
     second.grid(1, max_duration=12.0, steps_per_scale=10, timeout_failure="EVENT_NOT_FOUND")
     second.then({thd_k: theta_dot, ph_k: phi, phd_k: phi_dot})
 
-    draw(b, 1, 0, gamma, leg_masses=False)
+    draw(b, 1, 0, gamma, leg_masses=False, units={"length": "l", "time": "√(l/g)"})
     Ta, Tb = sp.Symbol("T_to_strike", real=True), sp.Symbol("T_from_strike", real=True)
     b.output("step_time", Ta + Tb, "mid-stance to mid-stance time (units of sqrt(l/g))")
     b.output("step_length", d_step, "distance along the ground from the stance foot to the new contact (units of l)")
