@@ -87,7 +87,7 @@ def test_walker_lands_where_its_swing_foot_struck():
 
 
 # -- a user model that draws itself -----------------------------------------------------------
-def rimless_wheel(drawn: bool = True, name: str = "rimless_wheel_drawn"):
+def rimless_wheel(drawn: bool = True, name: str = "rimless_wheel_drawn", units=None):
     """A rimless wheel on a slope (l = g = 1): stance theta'' = sin(theta) from gamma - a to
     gamma + a, impact omega+ = cos(2a) omega-."""
     b = ModelBuilder(name if drawn else "rimless_wheel_plain", doc="rimless wheel", thesis="test")
@@ -105,7 +105,8 @@ def rimless_wheel(drawn: bool = True, name: str = "rimless_wheel_drawn"):
         hip = (sp.sin(th), sp.cos(th))                            # theta from the vertical
         b.draw({"foot": (0, 0), "hip": hip, "next_foot": (hip[0] + sp.sin(2 * a - th), hip[1] - sp.cos(2 * a - th)),
                 "down": (sp.cos(gamma), -sp.sin(gamma))},
-               links=[("foot", "hip"), ("hip", "next_foot")], masses=["hip"], ground=("foot", "down"), anchor="hip")
+               links=[("foot", "hip"), ("hip", "next_foot")], masses=["hip"], ground=("foot", "down"), anchor="hip",
+               units=units)
     return b.freeze()
 
 
@@ -217,8 +218,10 @@ def test_funnel_path_over_its_roas(tmp_path):
     assert plan.ok
     motion = trajectory("hopper", plan.start, [s.controls for s in plan.steps], steps=len(plan.steps))
     np.testing.assert_allclose(motion.sections, plan.states, atol=1e-9)   # the same exact steps
-    out = animate_funnel(lib, plan, tmp_path / "funnel.gif", motion=motion)
-    assert frames_of(out) == 6 * plan.n_steps + 1
+    out = animate_funnel(lib, plan, tmp_path / "funnel.gif", motion=motion, fps=10)
+    assert frames_of(out) == 10 * plan.n_steps + 1                      # 10 frames a step at 10 a second
+    with Image.open(out) as im:
+        assert im.info["duration"] == 100
 
 
 def test_stepping_stone_run_over_its_terrain(planning_fit, classifier, tmp_path, monkeypatch):
@@ -232,9 +235,9 @@ def test_stepping_stone_run_over_its_terrain(planning_fit, classifier, tmp_path,
     titles = []
     write = animate._write
 
-    def write_and_keep_title(fig, *args):
+    def write_and_keep_title(fig, *args, **kw):
         titles.append(fig.axes[0].get_title())
-        return write(fig, *args)
+        return write(fig, *args, **kw)
 
     monkeypatch.setattr(animate, "_write", write_and_keep_title)
     from stepmap.optim.planning.planning_model import surrogate_model
@@ -246,9 +249,84 @@ def test_stepping_stone_run_over_its_terrain(planning_fit, classifier, tmp_path,
     motion = trajectory("hopper_nondim", run.steps[0].state, [s.controls for s in run.steps], steps=len(run.steps))
     np.testing.assert_allclose(motion.sections[1:], [s.next_state for s in run.steps], atol=1e-9)
     out = animate_stepping_stones(run, terrain, motion, tmp_path / "stones.gif", max_frames=10)
-    assert frames_of(out) == 10
+    per_step = 10 // len(run.steps)
+    assert frames_of(out) == per_step * len(run.steps)                  # as many frames of every step
     assert run.ok and run.message == "reached"
     assert f"{len(run.steps)} steps, reached the goal, MCOT" in titles[-1]
     fell = dataclasses.replace(run, status=Status.STEP_FAILED, message="step failed: FELL")
     animate_stepping_stones(fell, terrain, motion, tmp_path / "fell.gif", max_frames=2)
     assert "goal not reached (step failed: FELL)" in titles[-1] and "reached the goal" not in titles[-1]
+
+
+# -- what an animation shows: units, one step a second, a counter, a camera with ticks ------------
+def recorded(monkeypatch):
+    """Replace the writer by one that keeps (fig, draw, frames, fps, moving) and writes nothing."""
+    from stepmap.tools import animate
+
+    calls = []
+
+    def keep(fig, draw, frames, out, fps, moving=False):
+        calls.append((fig, draw, list(frames), fps, moving))
+        return out
+    monkeypatch.setattr(animate, "_write", keep)
+    return calls
+
+
+def test_a_walker_is_shown_in_its_own_units_one_step_a_second(monkeypatch, tmp_path):
+    from stepmap.optim.control.walker_control import passive_cycle
+
+    cycle = passive_cycle()
+    traj = trajectory("simplest_walker", cycle.state, cycle.controls, cycle.parameters, steps=2, samples_per_step=40)
+    calls = recorded(monkeypatch)
+    animate_trajectory(traj, tmp_path / "w.gif", fps=10)
+    fig, draw, frames, fps, _ = calls[0]
+    assert fps == 10 and len(frames) == 20                               # 10 frames of each step, 1 s a step
+    assert [int((traj.step[frames] == k).sum()) for k in (0, 1)] == [10, 10]
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "x (l)" and ax.get_ylabel() == "height (l)"
+    texts = []
+    for k in (frames[0], frames[-1]):
+        draw(k)
+        texts.append(next(t.get_text() for t in ax.texts if t.get_text().startswith("t = ")))
+    assert "√(l/g)" in texts[0] and " s " not in texts[0] + " "
+    assert "step 1 of 2" in texts[0] and "step 2 of 2" in texts[1]
+
+
+def test_the_camera_follows_the_hopper_with_its_x_ticks(monkeypatch, tmp_path):
+    traj = trajectory("hopper", [5.0, 1.3], [0.3465, 0.0, 0.0], steps=3)
+    calls = recorded(monkeypatch)
+    animate_trajectory(traj, tmp_path / "h.gif")
+    fig, draw, frames, _, moving = calls[0]
+    ax = fig.axes[0]
+    assert moving and ax.get_xlabel() == "x (m)"
+    draw(frames[0])
+    first = ax.get_xlim()
+    draw(frames[-1])
+    last = ax.get_xlim()
+    assert last[0] > first[0] + 5.0                                      # three steps of about 2.5 m
+    ticks = [v for v in ax.get_xticks() if last[0] <= v <= last[1]]
+    assert len(ticks) >= 3
+
+
+def test_a_gif_shows_one_step_a_second(tmp_path):
+    from stepmap.optim.control.walker_control import passive_cycle
+
+    cycle = passive_cycle()
+    traj = trajectory("simplest_walker", cycle.state, cycle.controls, cycle.parameters, steps=2, samples_per_step=20)
+    out = animate_trajectory(traj, tmp_path / "w.gif", fps=5)
+    with Image.open(out) as im:                                          # (GIF times are in 10 ms)
+        assert im.n_frames == 10 and im.info["duration"] == 200            # 5 frames of 200 ms a step
+
+
+def test_a_changed_drawing_is_not_taken_from_the_cache():
+    """The formulation hash leaves the drawing out; the cached module must not (units here)."""
+    plain = stepmap.load_model(rimless_wheel(name="rimless_wheel_units"))
+    assert plain.meta["drawing"]["units"] == {"length": "m", "time": "s"}
+    own = stepmap.load_model(rimless_wheel(name="rimless_wheel_units", units={"length": "l", "time": "√(l/g)"}))
+    assert own.formulation_hash == plain.formulation_hash
+    assert own.meta["drawing"]["units"] == {"length": "l", "time": "√(l/g)"}
+
+
+def test_drawing_units_are_checked():
+    with pytest.raises(ModelError, match="units"):
+        rimless_wheel(name="rimless_wheel_bad_units", units={"speed": "m/s"})

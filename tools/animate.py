@@ -54,14 +54,15 @@ def output_path(out) -> Path:
     return path
 
 
-def _write(fig, draw, frames, out: Path, fps: float) -> Path:
+def _write(fig, draw, frames, out: Path, fps: float, moving: bool = False) -> Path:
     """Call ``draw(k)`` (which returns the artists it changed) for every frame k and write the
     frames to a temporary file beside ``out`` that then replaces it.
 
     GIF: the figure is rendered once without the changing artists, and each frame only redraws
-    those on a copy of it (blitting); the frames are quantised to the first frame's palette
-    (Pillow's own conversion costs about 0.3 s a frame).  MP4: every frame is a full render
-    piped to ffmpeg."""
+    those on a copy of it (blitting); with ``moving`` (a camera that follows the model, so the
+    axes' ticks change) every frame is rendered whole.  The frames are quantised to the last
+    frame's palette (Pillow's own conversion costs about 0.3 s a frame).  MP4: every frame is a
+    full render piped to ffmpeg."""
     from matplotlib import animation, pyplot as plt
     from PIL import Image
 
@@ -70,21 +71,28 @@ def _write(fig, draw, frames, out: Path, fps: float) -> Path:
     try:
         if out.suffix.lower() == ".gif":
             canvas = fig.canvas
-            for artist in draw(frames[0]):
-                artist.set_animated(True)
+
+            def render(k):
+                if moving:
+                    draw(k)
+                    canvas.draw()
+                else:
+                    canvas.restore_region(background)
+                    for artist in draw(k):
+                        fig.draw_artist(artist)
+
+            if not moving:
+                for artist in draw(frames[0]):
+                    artist.set_animated(True)
             canvas.draw()
             background = canvas.copy_from_bbox(fig.bbox)
             # the palette of the last frame, where every trace is complete
-            canvas.restore_region(background)
-            for artist in draw(frames[-1]):
-                fig.draw_artist(artist)
+            render(frames[-1])
             palette = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw", "RGBA", 0, 1) \
                 .convert("RGB").quantize(colors=128, method=Image.Quantize.MEDIANCUT)
             images = []
             for k in frames:
-                canvas.restore_region(background)
-                for artist in draw(k):
-                    fig.draw_artist(artist)
+                render(k)
                 im = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
                 im = im.convert("RGB")
                 images.append(im.quantize(palette=palette, dither=Image.Dither.NONE))
@@ -113,8 +121,48 @@ def _count(max_frames) -> int:
     return int(max_frames)
 
 
-def _frames(n: int, max_frames: int = MAX_FRAMES) -> np.ndarray:
-    return np.unique(np.linspace(0, n - 1, min(n, max_frames)).round().astype(int))
+def step_frames(step: np.ndarray, fps: float, max_frames: int = MAX_FRAMES) -> tuple[np.ndarray, float]:
+    """The samples to show so that each step takes about one second: ``fps`` samples of each
+    step, evenly spaced within it (fewer when the steps would need more than ``max_frames``),
+    and the frame rate that shows one step a second.
+
+    Parameters
+    ----------
+    step : ndarray of int
+        The step of every sample (``Trajectory.step``).
+    fps : float
+        Frames per second, at most.
+    max_frames : int
+        Most frames in all.
+
+    Returns
+    -------
+    (ndarray of int, float)
+        The sample indices and the frame rate.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> frames, fps = step_frames(np.repeat([0, 1, 2], 40), fps=10)
+    >>> len(frames), fps
+    (30, 10.0)
+    >>> step_frames(np.repeat([0, 1, 2], 40), fps=10, max_frames=15)[1]
+    5.0
+    """
+    steps = np.unique(step)
+    per_step = int(max(1, min(round(fps), max_frames // max(len(steps), 1))))
+    frames = []
+    for k in steps:
+        idx = np.flatnonzero(step == k)
+        frames.append(idx[np.unique(np.linspace(0, len(idx) - 1, min(len(idx), per_step)).round().astype(int))])
+    return np.concatenate(frames), float(per_step)
+
+
+def units(drawing: dict | None) -> tuple[str, str]:
+    """(length, time) units of a model's drawing (META["drawing"]["units"]; m and s when the
+    model declares none)."""
+    u = (drawing or {}).get("units") or {}
+    return u.get("length", "m"), u.get("time", "s")
 
 
 # -- drawing a model from its declaration ----------------------------------------------------
@@ -145,14 +193,16 @@ class _Figure:
         lo, hi = np.nanmin(P[..., 1]), np.nanmax(P[..., 1])
         ax.set_ylim(lo - 0.25 * self.scale, hi + 0.25 * self.scale)
         self.anchor = self.ix[drawing["anchor"]]
-        # following: the view stays, the drawing is shifted to keep the anchor at its first x
-        self.shift = points[:, self.anchor, 0] - points[0, self.anchor, 0] if follow else np.zeros(len(points))
+        # following: the camera moves with the anchor (the x ticks move with the world)
+        self.follow = follow
         if follow:
             x0 = points[0, self.anchor, 0]
             ax.set_xlim(x0 - 1.6 * self.scale, x0 + 1.6 * self.scale)
-            ax.set_xticks([])
         else:
             ax.set_xlim(np.nanmin(P[..., 0]) - 0.3 * self.scale, np.nanmax(P[..., 0]) + 0.3 * self.scale)
+        length, _ = units(drawing)
+        ax.set_xlabel(f"x ({length})")
+        ax.set_ylabel(f"height ({length})")
         ax.set_aspect("equal", adjustable="box")
         (self.ground,) = ax.plot([], [], color="0.35", lw=1.5)
         self.links = [ax.plot([], [], color="C0", lw=3, solid_capstyle="round")[0] for _ in drawing["links"]]
@@ -162,7 +212,10 @@ class _Figure:
 
     def update(self, k: int) -> list:
         d, ix = self.drawing, self.ix
-        P = self.points[k] - np.array([self.shift[k], 0.0])
+        P = self.points[k]
+        if self.follow:
+            xa = P[self.anchor, 0]
+            self.ax.set_xlim(xa - 1.6 * self.scale, xa + 1.6 * self.scale)
         if d["ground"]:
             g0, g1 = P[ix[d["ground"][0]]], P[ix[d["ground"][1]]]
             e = (g1 - g0) / max(np.hypot(*(g1 - g0)), 1e-12)
@@ -174,7 +227,7 @@ class _Figure:
             line.set_data(*_spring(P[ix[a]], P[ix[b]], width=0.05 * self.scale).T)
         m = np.array([P[ix[n]] for n in d["masses"]]).reshape(-1, 2)
         self.masses.set_data(m[:, 0], m[:, 1])
-        self.trace.set_data(self.points[:k + 1, self.anchor, 0] - self.shift[k], self.points[:k + 1, self.anchor, 1])
+        self.trace.set_data(self.points[:k + 1, self.anchor, 0], self.points[:k + 1, self.anchor, 1])
         return [self.ground, *self.links, *self.springs, self.masses, self.trace]
 
 
@@ -186,7 +239,7 @@ def _phase_plot(ax, traj, names: Sequence[str]):
         ax.set_ylabel(names[1])
     else:
         X, Y = traj.t, traj.states(names[0])
-        ax.set_xlabel("t (s)")
+        ax.set_xlabel("t")
         ax.set_ylabel(names[0])
     # no line across a reset (a foot-strike's relabelling): NaN between phases
     cuts = np.flatnonzero((traj.phase[1:] != traj.phase[:-1]) | (traj.step[1:] != traj.step[:-1])) + 1
@@ -218,11 +271,12 @@ def animate_trajectory(traj, out, *, view: str = "auto", fps: float = 25, title:
         "drawing" (the model's declared drawing), "phase" (a phase-plot trace of the continuous
         states) or "auto" (the drawing if the model declares one, else the phase plot).
     fps
-        Frames per second.
+        Frames per second, at most: each step takes about one second (``fps`` samples of it,
+        fewer when the steps would need more than ``max_frames``).
     title
         Figure title (default: the model's name).
     max_frames
-        Most frames written (the samples are thinned evenly).
+        Most frames written.
 
     Returns
     -------
@@ -243,23 +297,27 @@ def animate_trajectory(traj, out, *, view: str = "auto", fps: float = 25, title:
         raise InputError(f"model {traj.model!r}: no drawing and no state common to every phase to plot")
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=80)
     ax.set_title(title or traj.model)
+    moving = False
     if traj.drawing is not None and view != "phase":
         span = np.ptp(traj.points[..., 0])
-        update = _Figure(ax, traj.drawing, traj.points, follow=span > 6 * max(np.ptp(traj.points[..., 1]), 1e-3)).update
+        moving = bool(span > 6 * max(np.ptp(traj.points[..., 1]), 1e-3))
+        update = _Figure(ax, traj.drawing, traj.points, follow=moving).update
+        _, time = units(traj.drawing)
     else:
         update = _phase_plot(ax, traj, names)
+        time = ""
     label = ax.text(0.02, 0.95, "", transform=ax.transAxes, va="top", fontsize=9)
-    frames = _frames(len(traj.t), _count(max_frames))
+    frames, rate = step_frames(traj.step, fps, _count(max_frames))
 
     def draw(k):
-        label.set_text(f"t = {traj.t[k]:.2f} s   step {traj.step[k] + 1}   {traj.phase[k]}")
+        label.set_text(f"t = {traj.t[k]:.2f} {time}   step {traj.step[k] + 1} of {len(traj.steps)}   {traj.phase[k]}")
         return [*update(k), label]
     fig.tight_layout()
-    return _write(fig, draw, frames, out, fps)
+    return _write(fig, draw, frames, out, rate, moving=moving)
 
 
 # -- funnels over ROAs ---------------------------------------------------------------------------
-def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
+def animate_funnel(library, plan, out, *, motion=None, fps: float = 12) -> Path:
     """A funnel transition over its library's ROAs: the ellipses V_i = c_i in (xdot, y), the fixed
     points, the apex path growing step by step (the chosen cycle highlighted), and, with
     ``motion`` (a Trajectory of the plan's steps), the hopper moving beside it.
@@ -275,7 +333,7 @@ def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
     motion
         Optional Trajectory of the plan's steps (one frame per apex is shown).
     fps
-        Frames (apexes) per second.
+        Frames per second; each step takes one second (``fps`` frames between two apexes).
 
     Returns
     -------
@@ -298,8 +356,12 @@ def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
         ellipses.append(e)
     ax.plot(*plan.goal, "*", color="k", ms=12, label="goal")
     (path,) = ax.plot([], [], "o-", color="k", lw=1.2, ms=4)
-    ax.set_xlabel("apex speed xdot")
-    ax.set_ylabel("apex height y")
+    from ..optim.core.step_map import step_map
+
+    section = step_map(library.model).model.section
+    ax.set_xlabel(f"{section[0].name} ({section[0].units})")
+    ax.set_ylabel(f"{section[1].name} ({section[1].units})")
+    counter = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9)
     ax.set_title(f"funnel transition: {plan.n_steps} steps, {plan.reason}", fontsize=10)
     ax.legend(fontsize=7, loc="best")
     update_motion, apex_frames = None, None
@@ -310,22 +372,24 @@ def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
         update_motion = fig_m.update
         # the sample where each step starts, and the last one
         apex_frames = np.r_[[int(np.argmax(motion.step == k)) for k in range(len(motion.steps))], len(motion.t) - 1]
-    sub = 6 if update_motion else 1
+    sub = max(1, int(round(fps))) if update_motion else 1
 
     def draw(f):
         k = min(f // sub, len(X) - 1)
+        counter.set_text(f"step {min(k + 1, len(plan.steps))} of {len(plan.steps)}")
         path.set_data(X[:k + 1, 0], X[:k + 1, 1])
         for i, e in enumerate(ellipses):
             chosen = k < len(plan.steps) and plan.steps[k].cycle == i + 1
             e.set_linewidth(2.8 if chosen else 1.0)
-        artists = [path, *ellipses]
+        artists = [path, *ellipses, counter]
         if update_motion:
             a, b = apex_frames[min(k, len(apex_frames) - 1)], apex_frames[min(k + 1, len(apex_frames) - 1)]
             j = int(round(a + (b - a) * (f % sub) / sub)) if k < len(X) - 1 else b
             artists += update_motion(j)
         return artists
     fig.tight_layout()
-    return _write(fig, draw, range(sub * (len(X) - 1) + 1), out, fps * sub)
+    return _write(fig, draw, range(sub * (len(X) - 1) + 1), out, sub if update_motion else 1.0,
+                  moving=update_motion is not None)
 
 
 # -- stepping stones -----------------------------------------------------------------------------
@@ -345,7 +409,7 @@ def _run_outcome(run) -> str:
     return "reached the goal" if run.ok else f"goal not reached ({run.message or run.status})"
 
 
-def animate_stepping_stones(run, terrain, motion, out, *, fps: float = 25, max_frames: int = 2 * MAX_FRAMES) -> Path:
+def animate_stepping_stones(run, terrain, motion, out, *, fps: float = 15, max_frames: int = 2 * MAX_FRAMES) -> Path:
     """A stepping-stone run: the stones, the goal, the hopper's motion and its footholds.
 
     Parameters
@@ -360,7 +424,7 @@ def animate_stepping_stones(run, terrain, motion, out, *, fps: float = 25, max_f
     out
         A ``.gif`` or ``.mp4`` path.
     fps
-        Frames per second.
+        Frames per second, at most: each step takes about one second.
     max_frames
         Most frames written.
 
@@ -391,14 +455,19 @@ def animate_stepping_stones(run, terrain, motion, out, *, fps: float = 25, max_f
     (marks,) = ax.plot([], [], "v", color="C3", ms=7)
     ax.set_title(f"{run.name}: {len(run.steps)} steps, {_run_outcome(run)}, MCOT {run.mcot:.3f}, "
                  f"footholds on stones: {run.footholds_on_stones}", fontsize=10)
-    frames = _frames(len(motion.t), _count(max_frames))
+    length, time = units(motion.drawing)
+    ax.set_xlabel(f"x ({length})")
+    ax.set_ylabel(f"height ({length})")
+    counter = ax.text(0.01, 0.95, "", transform=ax.transAxes, va="top", fontsize=9)
+    frames, rate = step_frames(motion.step, fps, _count(max_frames))
 
     def draw(k):
         n = int(motion.step[k]) + (motion.phase[k] != motion.steps[0].phases[0].phase)
         marks.set_data(feet[:n], np.zeros(n))
-        return [*fig_m.update(k), marks]
+        counter.set_text(f"t = {motion.t[k]:.2f} {time}   step {motion.step[k] + 1} of {len(run.steps)}")
+        return [*fig_m.update(k), marks, counter]
     fig.tight_layout()
-    return _write(fig, draw, frames, out, fps)
+    return _write(fig, draw, frames, out, rate)
 
 
 # -- the command ---------------------------------------------------------------------------------
@@ -449,7 +518,7 @@ def cmd_animate(args) -> int:
         title = f"{m.name}: limit cycle, |multiplier| max {lc.max_multiplier:.3g}"
     traj = trajectory(F, x, u, p, steps=args.steps)
     animate_trajectory(traj, out, view=args.view, fps=args.fps, title=title, max_frames=args.frames)
-    print(f"wrote {out} ({len(_frames(len(traj.t), args.frames))} frames, {len(traj.steps)} steps"
+    print(f"wrote {out} ({len(step_frames(traj.step, args.fps, args.frames)[0])} frames, {len(traj.steps)} steps"
           f"{'' if traj.ok else ', stopped: ' + traj.failure.name})")
     return 0
 
@@ -524,7 +593,8 @@ def add_parser(sub) -> None:
     a.add_argument("--no-cycle", action="store_true", help="animate the steps from --state as given")
     a.add_argument("--steps", type=int, default=3, help="steps to show (default 3)")
     a.add_argument("--view", choices=VIEWS, default="auto", help="the model's drawing, a phase plot, or auto")
-    a.add_argument("--fps", type=float, default=25, help="frames per second of a cycle's animation (default 25)")
+    a.add_argument("--fps", type=float, default=25,
+                   help="frames per second at most; each step takes about one second (default 25)")
     a.add_argument("--start", help="funnel start apex XDOT,Y (default 2,1.2)")
     a.add_argument("--goal", help="funnel goal apex XDOT,Y (default 5,2)")
     a.add_argument("--seed", type=int, default=0, help="stepping-stone terrain and fit seed (default 0)")
@@ -532,4 +602,5 @@ def add_parser(sub) -> None:
     a.set_defaults(func=cmd_animate)
 
 
-__all__ = ["animate_funnel", "animate_stepping_stones", "animate_trajectory", "output_path", "add_parser"]
+__all__ = ["animate_funnel", "animate_stepping_stones", "animate_trajectory", "output_path", "step_frames", "units",
+           "add_parser"]

@@ -1,7 +1,7 @@
 """Sphinx extension: write the site's animations into ``docs/_generated/`` when the build starts.
 
 Each is made by :mod:`stepmap.tools.animate` from motions that :mod:`stepmap.optim` computes;
-nothing is committed.  An animation that exists and is newer than every file of the package is
+nothing is committed, and every one is shown on a page (index, chapters 2-7, the gallery).  An animation that exists and is newer than every file of the package is
 kept; ``STEPMAP_DOCS_ANIMATIONS=refresh`` rewrites them all, ``=keep`` keeps any that exists.
 """
 
@@ -66,9 +66,7 @@ def _stones(out: Path) -> None:
 ANIMATIONS = {
     "hopper.gif": _cycle("hopper", {"xdot": 5.0, "y": 1.3}, {"theta": 0.35}, free=("theta",)),
     "simplest_walker.gif": _cycle("simplest_walker", steps=4),
-    "compass_gait.gif": _cycle("compass_gait", steps=4),
     "kuo_walker.gif": _cycle("kuo_walker", {"theta_dot": -0.35, "phi": 0.0, "phi_dot": -1.2}, {"P": 0.2}, steps=4),
-    "hopper_nondim.gif": _cycle("hopper_nondim", {"xdot": 1.0, "y": 1.1}, {"theta": 0.3}, free=("theta",)),
     "funnel.gif": _funnel,
     "stepping_stones.gif": _stones,
 }

@@ -19,6 +19,9 @@ import sympy as sp
 
 from stepmap.symbolic import ModelBuilder
 
+#: half the angle between spokes: 8 spokes
+ALPHA = sp.pi / 8
+
 
 def build():
     b = ModelBuilder("rimless_wheel", doc="Rimless wheel with an impulsive push at impact; section just after impact.",
@@ -26,7 +29,7 @@ def build():
     m = b.parameter("m", 1.0, "kg", (0, None), "hub mass")
     l = b.parameter("l", 1.0, "m", (0, None), "spoke length")
     g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
-    alpha = b.parameter("alpha", float(sp.pi / 8), "rad", (0, 1.5), "half the angle between spokes")
+    alpha = b.parameter("alpha", float(ALPHA), "rad", (0, 1.5), "half the angle between spokes")
     gamma = b.parameter("gamma", 0.1, "rad", (-0.5, 0.5), "slope (positive downhill)")
     P = b.control("P", 0.0, "N s", (0, None), "push impulse along the trailing spoke at impact")
     omega_k = b.section_state("omega", "rad/s", (0, None), "stance spoke rate just after impact", guess=1.5)
@@ -45,4 +48,14 @@ def build():
     b.output("push", P, "push impulse (N s)")
     b.output("push_energy", P**2 / (2 * m), "kinetic energy an impulse P gives the hub at rest (J)")
     b.defaults(control_ranges={"P": (0.0, 2.0)}, cost="push_energy", S={"omega": 1.0})
+
+    # how stepmap animate draws it: the hub on its spokes over the slope, the stance spoke's foot
+    # at the origin (the hub is the anchor: the next impact moves the origin to the next foot)
+    hub = (l * sp.sin(theta), l * sp.cos(theta))
+    spokes = int(sp.pi / ALPHA)                    # drawn for the default alpha (2 pi / (2 alpha) spokes)
+    tips = {f"tip_{j}": (hub[0] - l * sp.sin(theta + 2 * alpha * j), hub[1] - l * sp.cos(theta + 2 * alpha * j))
+            for j in range(spokes)}
+    b.draw({"hub": hub, **tips, "slope_a": (0, 0), "slope_b": (sp.cos(gamma), -sp.sin(gamma))},
+           links=[("hub", tip) for tip in tips], masses=["hub"], ground=("slope_a", "slope_b"), anchor="hub",
+           units={"length": "m", "time": "s"})
     return b.freeze()
