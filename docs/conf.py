@@ -34,6 +34,7 @@ extensions = [
     "sphinxarg.ext",
     "animations",
     "comparisons",
+    "api_links",
 ]
 
 # "--out" stays two hyphens in the command's help (no en dashes); quotes and ellipses as usual

@@ -140,3 +140,26 @@ def test_every_chapter_page_shows_its_comparisons():
     except ImportError:
         return
     assert set(SECTIONS.values()) == {p.stem for p in pages}
+
+
+# -- inline names on the narrative pages link to the API (docs/_ext/api_links.py) --------------
+def test_inline_names_link_only_when_they_name_one_object():
+    import doctest
+
+    result = doctest.testmod(_ext("api_links"), optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 9 and result.failed == 0
+
+
+def test_inline_name_in_a_link_or_a_code_block_is_left_alone():
+    from docutils import nodes
+
+    links = _ext("api_links")
+    table = {"step_map": ("stepmap.optim.step_map", "api/optim", "stepmap.optim.step_map")}
+    inside = nodes.reference("", "", nodes.literal("", "step_map"), refuri="x.html")
+    block = nodes.literal("", "step_map", language="python")
+    called = nodes.literal("", "stepmap.optim.step_map(m, x)")
+    page = nodes.paragraph("", "", inside, block, called, nodes.literal("", "batch"))
+    assert links.link(page, "chapters/ch2", table | {"stepmap.optim.step_map": table["step_map"]},
+                      lambda a, b: "../" + b + ".html") == 1
+    assert page[2]["refuri"] == "../api/optim.html#stepmap.optim.step_map"
+    assert isinstance(page[0][0], nodes.literal) and isinstance(page[1], nodes.literal) and isinstance(page[3], nodes.literal)
