@@ -33,7 +33,7 @@ print(model.name, "| state:", model.state_names, "| controls:", model.control_na
 print("parameters:", {q.name: f"{q.default:g} {q.units}" for q in model.parameters})
 F = so.step_map(model)
 p = model.named("parameter", model.parameter_vector())
-alpha, gamma, g, l = p["alpha"], p["gamma"], p["g"], p["l"]
+alpha, gamma, g, leg = p["alpha"], p["gamma"], p["g"], p["l"]
 c = np.cos(2 * alpha)
 
 # %%
@@ -42,7 +42,7 @@ c = np.cos(2 * alpha)
 # Newton on F(ω) = ω with P = 0; the multiplier is the derivative of the step map at ω*, by
 # automatic differentiation through the located impact.
 cycle = so.fixed_point(F, [1.5], {"P": 0.0})
-omega_closed = c * np.sqrt(4 * (g / l) * np.sin(alpha) * np.sin(gamma) / (1 - c**2))
+omega_closed = c * np.sqrt(4 * (g / leg) * np.sin(alpha) * np.sin(gamma) / (1 - c**2))
 omega = cycle.state["omega"]
 mult = cycle.max_multiplier
 print(f"passive cycle: {cycle.status} in {cycle.iterations} iterations")
@@ -63,7 +63,7 @@ oc = so.OCLF([target], model=F, alpha=a, parameters=level)
 start = 0.9 * target
 sol = oc.solve([start])
 omega_next = target - np.sqrt(1 - a) * (target - start)
-push_closed = (omega_next - c * start) * p["m"] * l / np.sin(2 * alpha)
+push_closed = (omega_next - c * start) * p["m"] * leg / np.sin(2 * alpha)
 print(f"OCLF on level ground from omega = {start:.3f} (cycle {target}): {sol.status}")
 print(f"  push P = {sol.controls['P']:.10f}  closed form {push_closed:.10f}  error "
       f"{abs(sol.controls['P'] - push_closed):.2e}")

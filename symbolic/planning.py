@@ -61,15 +61,6 @@ class Planning:
     start: tuple[tuple[str, float], ...] = ()
     guesses: tuple[tuple[tuple[str, float], ...], ...] = ()
 
-    def as_meta(self) -> dict:
-        """The declaration as META data (plain dicts and lists)."""
-        return {"progress": self.progress, "progress_range": list(self.progress_range), "foothold": self.foothold,
-                "placement": self.placement, "cost": self.cost, "cost_scale": self.cost_scale,
-                "controls": {k: list(v) for k, v in self.controls}, "states": {k: list(v) for k, v in self.states},
-                "constraints": {k: list(v) for k, v in self.constraints}, "duration": self.duration,
-                "time_unit": self.time_unit, "parameters": dict(self.parameters), "smoothing": dict(self.smoothing),
-                "start": dict(self.start), "guesses": [dict(g) for g in self.guesses]}
-
 
 def _pairs(mapping: Mapping | None) -> tuple:
     return tuple((str(k), v) for k, v in (mapping or {}).items())
@@ -80,8 +71,9 @@ def _interval(value, allow_open: bool = False) -> tuple:
     is, for :func:`planning_problems` to name."""
     try:
         lo, hi = value
-        conv = (lambda v: None if v is None and allow_open else float(v))
-        return conv(lo), conv(hi)
+        def number(v):
+            return None if v is None and allow_open else float(v)
+        return number(lo), number(hi)
     except (TypeError, ValueError):
         return tuple(value) if isinstance(value, (tuple, list)) else (value,)
 

@@ -4,6 +4,7 @@ every example (in its order) but not examples/models/ (tests/test_examples.py ru
 import importlib.util
 import os
 import re
+import runpy
 from pathlib import Path
 
 import pytest

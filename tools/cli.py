@@ -37,36 +37,10 @@ from typing import Sequence
 
 from ..errors import InputError
 from ..models import SOURCE_HELP
+from .arguments import UsageError, model_options, name_values
 
 EXIT_USAGE = 2
 EXIT_INTERNAL = 1
-
-
-class UsageError(InputError):
-    """A command-line argument that cannot be used (exit 2)."""
-
-
-def _pairs(items: Sequence[str] | None, what: str) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for item in items or ():
-        if "=" not in item:
-            raise UsageError(f"--{what} expects NAME=VALUE, got {item!r}")
-        name, value = item.split("=", 1)
-        try:
-            out[name.strip()] = float(value)
-        except ValueError:
-            raise UsageError(f"--{what} {name}: {value!r} is not a number") from None
-    return out
-
-
-def _options(items: Sequence[str] | None) -> dict[str, str]:
-    out = {}
-    for item in items or ():
-        if "=" not in item:
-            raise UsageError(f"--option expects NAME=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        out[k] = v
-    return out
 
 
 #: where ``--json`` writes its document while every other print goes to standard error
@@ -211,7 +185,7 @@ def _step_map(args):
     from ..models import load_model
     from ..optim.core.step_map import step_map
 
-    return step_map(load_model(args.model, **_options(args.option)))
+    return step_map(load_model(args.model, **model_options(args.option)))
 
 
 # -- subcommands ---------------------------------------------------------------------------
@@ -273,9 +247,9 @@ def cmd_limit_cycle(args) -> int:
 
     F = _step_map(args)
     m = F.model
-    params = m.parameter_vector(_pairs(args.param, "param"))
-    state = _pairs(args.state, "state")
-    controls = _pairs(args.control, "control")
+    params = m.parameter_vector(name_values(args.param, "param"))
+    state = name_values(args.state, "state")
+    controls = name_values(args.control, "control")
     free = m.defaults.free_controls
     if free and set(state) != set(m.state_names):
         raise UsageError(f"{m.name} solves {', '.join(free)} through a given state: give "
@@ -295,15 +269,15 @@ def cmd_limit_cycle(args) -> int:
 def cmd_step(args) -> int:
     F = _step_map(args)
     m = F.model
-    params = _pairs(args.param, "param")
+    params = name_values(args.param, "param")
     if args.input or args.output:
         if not (args.input and args.output):
             raise UsageError("batch form needs both --input IN.csv and --output OUT.csv")
         if args.state or args.control:
             raise UsageError("give either --state/--control or --input/--output, not both")
         return _step_csv(F, Path(args.input), _output_file(Path(args.output), "--output"), params)
-    state = _pairs(args.state, "state")
-    controls = _pairs(args.control, "control")
+    state = name_values(args.state, "state")
+    controls = name_values(args.control, "control")
     r = F(m.section_point(state, "--state"), m.control_vector(controls), m.parameter_vector(params))
     data = {"next_state": r.next_state, "failure": None if r.ok else r.failure.name, "outputs": r.outputs,
             "durations": r.durations}
@@ -366,7 +340,7 @@ def cmd_oclf(args) -> int:
 
     F = _step_map(args)
     m = F.model
-    fixed, state = _pairs(args.fixed, "fixed"), _pairs(args.state, "state")
+    fixed, state = name_values(args.fixed, "fixed"), name_values(args.state, "state")
     for what, d in (("fixed", fixed), ("state", state)):
         if set(d) != set(m.state_names):
             raise UsageError(f"--{what}: give {' '.join(n + '=V' for n in m.state_names)}")
@@ -379,13 +353,13 @@ def cmd_oclf(args) -> int:
         if len(lo_hi) != 2:
             raise UsageError(f"--range {name}: expected LO,HI, got {text!r}")
         ranges[name] = tuple(lo_hi)
-    path_max = _pairs(args.path_max, "path-max")
+    path_max = name_values(args.path_max, "path-max")
     S = None
     if args.S:
         S = _floats(args.S, "S")
         if len(S) != m.nx:
             raise UsageError(f"--S: give {m.nx} comma-separated entries, one per state {m.state_names}, got {args.S!r}")
-    oc = OCLF(m.state_vector(fixed), S=S, alpha=args.alpha, model=F, parameters=_pairs(args.param, "param"),
+    oc = OCLF(m.state_vector(fixed), S=S, alpha=args.alpha, model=F, parameters=name_values(args.param, "param"),
               controls=ranges, path_max=path_max, transcription=args.formulation,
               energy_switch=args.energy_switch, cost=args.cost)
     sol = oc.solve(m.state_vector(state))
@@ -398,6 +372,11 @@ def cmd_oclf(args) -> int:
     return 0 if sol.ok else 1
 
 
+def _progress(line: str) -> None:
+    """A reproduce run's progress line: standard output (standard error under --json), flushed."""
+    print(line, flush=True)
+
+
 def cmd_reproduce(args) -> int:
     from .reproduce import Context, load_targets, render_target, run_all, run_target
 
@@ -408,13 +387,14 @@ def cmd_reproduce(args) -> int:
     ctx = Context(out=_output_folder(Path(args.out), "--out"), quick=args.quick, seed=args.seed, workers=args.workers,
                   scheduler=args.scheduler, resume=args.resume)
     if args.name == "all":
-        reports = run_all(ctx, render_only=args.render_only)
+        jobs = args.jobs if args.jobs is not None else min(2, os.cpu_count() or 1)
+        reports = run_all(ctx, render_only=args.render_only, progress=_progress, jobs=jobs)
         data = {n: r.data for n, r in reports.items()}
         text = "\n".join(f"{n}: {r.seconds:.1f} s -> {Path(args.out) / n / 'report.md'}" for n, r in reports.items())
         text += f"\ncombined report: {Path(args.out) / 'README.md'}"
     else:
         r = (render_target(args.name, Context(out=ctx.out / args.name)) if args.render_only
-             else run_target(args.name, ctx))
+             else run_target(args.name, ctx, _progress))
         data = r.data
         text = f"{r.title}: {r.seconds:.1f} s -> {Path(args.out) / args.name / 'report.md'}"
     _print(data, args.json, text)
@@ -489,6 +469,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
     r.add_argument("--scheduler", help="dask.distributed scheduler address (default: local processes)")
     r.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    r.add_argument("--jobs", type=int, help="with 'all': targets computed at once (default: 2, or 1 on one core)")
     r.add_argument("--json", action="store_true", help="print the results as JSON")
     r.add_argument("--render-only", action="store_true",
                    help="render the report again from the data.json a run saved in --out (no computing)")

@@ -17,10 +17,10 @@ ORDER = (
     "rimless_wheel.py",          # your own model: declare, load, check against the closed forms
     "compass_push_off.py",       # your own model stabilised by OCLF
     "kneed_walker.py",           # your own model with two phases of different dimension
-    # planning for any model (issue 24): the walkers' stepping stones, policies, funnels and RRT
-    "walker_stepping_stones.py",
-    "walker_policy.py",
-    "walker_funnels_rrt.py",
+    # planning for a model that is not a hopper (the Kuo walker), on the generic layers
+    "walker_stepping_stones.py", # stepping stones: the real-time planner on its exact map and a surrogate
+    "walker_policy.py",          # a tabulated OCLF policy and fitted policies, verified as in ch. 4
+    "walker_funnels.py",         # funnels and an RRT between two of its walking speeds
 )
 
 
