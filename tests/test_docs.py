@@ -4,7 +4,6 @@ every example (in its order) but not examples/models/ (tests/test_examples.py ru
 import importlib.util
 import os
 import re
-import runpy
 from pathlib import Path
 
 import pytest
@@ -129,6 +128,21 @@ def test_table_formats_numbers_and_missing_values():
     assert cmp.number(44013) == "44,013" and cmp.number(68260.0, "steps") == "68,260 steps"
     assert cmp.number(None) == cmp.number(float("nan")) == "—"
     assert "verdict" not in cmp.table([_ext("beside").row("theta*", 0.3465, "0.3465")]).astext()
+
+
+def test_without_reports_a_chapter_page_lists_the_thesis_numbers_and_their_targets():
+    from stepmap.tools.comparison import SECTIONS, thesis_numbers
+
+    cmp = _ext("comparisons")
+    numbers = list(thesis_numbers().values())
+    for section in SECTIONS.values():
+        rows, targets = cmp.printed_rows(section)
+        mine = [n for n in numbers if n.section == section]
+        assert len(rows) == len(mine) > 0, section
+        assert set(targets) == {n.target for n in mine}
+        text = cmp.table(rows).astext()
+        assert "verdict" not in text and all(n.thesis_text in text for n in mine)
+    assert sum(len(cmp.printed_rows(s)[0]) for s in SECTIONS.values()) == len(numbers)
 
 
 def test_every_chapter_page_shows_its_comparisons():

@@ -51,9 +51,9 @@ def build():
 
     # how stepmap animate draws it: the hub on its spokes over the slope, the stance spoke's foot
     # at the origin (the hub is the anchor: the next impact moves the origin to the next foot)
-    hub = (l * sp.sin(theta), l * sp.cos(theta))
+    hub = (leg * sp.sin(theta), leg * sp.cos(theta))
     spokes = int(sp.pi / ALPHA)                    # drawn for the default alpha (2 pi / (2 alpha) spokes)
-    tips = {f"tip_{j}": (hub[0] - l * sp.sin(theta + 2 * alpha * j), hub[1] - l * sp.cos(theta + 2 * alpha * j))
+    tips = {f"tip_{j}": (hub[0] - leg * sp.sin(theta + 2 * alpha * j), hub[1] - leg * sp.cos(theta + 2 * alpha * j))
             for j in range(spokes)}
     b.draw({"hub": hub, **tips, "slope_a": (0, 0), "slope_b": (sp.cos(gamma), -sp.sin(gamma))},
            links=[("hub", tip) for tip in tips], masses=["hub"], ground=("slope_a", "slope_b"), anchor="hub",
