@@ -13,7 +13,8 @@ Two directives render such rows with one renderer (:func:`table`):
 * ``.. comparisons:: SECTION`` -- every row of the reports whose ``section`` is SECTION, read
   from the ``*/data.json`` of the reports folder (``stepmap reproduce all --quick --out DIR``;
   the folder is ``$STEPMAP_DOCS_REPORTS``, default ``reproduce-out`` beside ``docs/``).  Without
-  that folder the page says how to fill the table; a row of the wrong shape fails the build.
+  that folder the table lists the thesis's numbers of the chapter (``data/thesis_numbers.json``)
+  and names the targets that compute ours; a row of the wrong shape fails the build.
 * ``.. beside::`` -- runs its Python code at build time (like matplotlib's ``plot``), which
   must leave a figure ``fig`` and a list ``rows`` (rows as above; ``verdict``, ``key`` and
   ``section`` may be left out); the figure and its table are placed side by side.
@@ -134,6 +135,17 @@ def table(rows: list[dict], caption: str = "") -> nodes.table:
     return tab
 
 
+def printed_rows(section: str) -> tuple[list[dict], list[str]]:
+    """The thesis's printed numbers of ``section`` (``data/thesis_numbers.json``) as rows with no
+    value of ours, and the ``stepmap reproduce`` targets that compute ours, in the file's order."""
+    from stepmap.tools.comparison import thesis_numbers
+
+    numbers = [n for n in thesis_numbers().values() if n.section == section]
+    rows = [{"quantity": n.quantity, "where": n.where, "thesis_text": n.thesis_text, "ours": None,
+             "units": n.units} for n in numbers]
+    return rows, list(dict.fromkeys(n.target for n in numbers))
+
+
 def reports_folder() -> Path:
     return Path(os.environ.get("STEPMAP_DOCS_REPORTS") or DOCS.parent / "reproduce-out")
 
@@ -147,11 +159,14 @@ class ComparisonsDirective(Directive):
         section = self.arguments[0]
         folder = reports_folder()
         if not folder.is_dir():
+            rows, targets = printed_rows(section)
             note = nodes.paragraph(text=(
-                f"The full table of this chapter, every number the thesis prints beside ours with a verdict, "
-                f"comes from the reports: build the site with STEPMAP_DOCS_REPORTS naming the folder of "
-                f"`stepmap reproduce all --quick --out DIR` (no such folder: {folder.name})."))
-            return [note]
+                f"The {len(rows)} numbers the thesis prints in this chapter.  Ours beside them, each with a "
+                f"verdict at the printed precision, are computed by `stepmap reproduce TARGET --quick` for "
+                f"the targets {', '.join(targets)}; this site was built without their reports (to show them, "
+                f"build it with STEPMAP_DOCS_REPORTS naming the folder of "
+                f"`stepmap reproduce all --quick --out DIR`; there is no folder {folder.name})."))
+            return [note, table(rows)] if rows else [note]
         try:
             rows = read_reports(folder, section)
         except (RowError, json.JSONDecodeError, OSError) as exc:
