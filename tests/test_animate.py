@@ -328,3 +328,32 @@ def test_a_changed_drawing_is_not_taken_from_the_cache():
 def test_drawing_units_are_checked():
     with pytest.raises(ModelError, match="units"):
         rimless_wheel(name="rimless_wheel_bad_units", units={"speed": "m/s"})
+
+
+def test_the_rimless_wheel_example_draws_its_spokes_on_the_slope():
+    """examples/models/rimless_wheel.py (the README's complete user model) declares a drawing:
+    through the first stance the stance spoke's foot stays at the origin and every spoke is
+    l long; at impact the next spoke's tip is on the slope, 2 l sin(alpha) down it."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "examples" / "models" / "rimless_wheel.py"
+    m = stepmap.load_model(str(path))
+    d = m.meta.drawing
+    assert d is not None and d.anchor == "hub"
+    traj = trajectory(m, [1.5], steps=2)
+    assert traj.ok
+    p = {q.name: q.default for q in m.parameters}                 # the file's defaults
+    leg, alpha, gamma = p["l"], p["alpha"], p["gamma"]
+    first = traj.step == 0
+    pts = traj.points[first]
+    hub = pts[:, d.points.index("hub")]
+    tips = [n for n in d.points if n.startswith("tip_")]
+    np.testing.assert_allclose(pts[:, d.points.index("tip_0")], 0.0, atol=1e-12)
+    for n in tips:
+        np.testing.assert_allclose(np.linalg.norm(pts[:, d.points.index(n)] - hub, axis=1), leg, rtol=1e-12)
+    end = pts[-1]
+    down = np.array([np.cos(gamma), -np.sin(gamma)])
+    normal = np.array([np.sin(gamma), np.cos(gamma)])
+    on_slope = [n for n in tips if abs(end[d.points.index(n)] @ normal) < 1e-6 and end[d.points.index(n)] @ down > 1e-6]
+    assert len(on_slope) == 1
+    assert end[d.points.index(on_slope[0])] @ down == pytest.approx(2 * leg * np.sin(alpha), rel=1e-6)
