@@ -160,12 +160,17 @@ class ComparisonsDirective(Directive):
         folder = reports_folder()
         if not folder.is_dir():
             rows, targets = printed_rows(section)
-            note = nodes.paragraph(text=(
-                f"The {len(rows)} numbers the thesis prints in this chapter.  Ours beside them, each with a "
-                f"verdict at the printed precision, are computed by `stepmap reproduce TARGET --quick` for "
-                f"the targets {', '.join(targets)}; this site was built without their reports (to show them, "
-                f"build it with STEPMAP_DOCS_REPORTS naming the folder of "
-                f"`stepmap reproduce all --quick --out DIR`; there is no folder {folder.name})."))
+            note = nodes.paragraph()
+            note += nodes.Text(f"The {len(rows)} numbers the thesis prints in this chapter.  Ours beside them, "
+                               "each with a verdict at the printed precision, are computed by ")
+            for i, target in enumerate(targets):
+                note += nodes.Text(", " if i else "")
+                note += nodes.literal(text=f"stepmap reproduce {target} --quick")
+            note += nodes.Text("; this site was built without their reports (to show them, build it with ")
+            note += nodes.literal(text="STEPMAP_DOCS_REPORTS")
+            note += nodes.Text(" naming the folder of ")
+            note += nodes.literal(text="stepmap reproduce all --quick --out DIR")
+            note += nodes.Text(f"; there is no folder {folder.name}).")
             return [note, table(rows)] if rows else [note]
         try:
             rows = read_reports(folder, section)
