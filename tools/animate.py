@@ -364,9 +364,11 @@ def animate_funnel(library, plan, out, *, motion=None, fps: float = 12) -> Path:
     section = step_map(library.model).model.section
     ax.set_xlabel(f"{section[0].name} ({section[0].units})")
     ax.set_ylabel(f"{section[1].name} ({section[1].units})")
-    counter = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9)
+    # the counter in the corner the legend leaves free, boxed so that no ellipse hides it
+    counter = ax.text(0.98, 0.97, "", transform=ax.transAxes, va="top", ha="right", fontsize=9, zorder=5,
+                      bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1.5})
     ax.set_title(f"funnel transition: {plan.n_steps} steps, {plan.reason}", fontsize=10)
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=7, loc="upper left")
     update_motion, apex_frames = None, None
     if motion is not None and motion.drawing is not None:
         ax2 = axes[0, 1]
