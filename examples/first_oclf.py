@@ -59,10 +59,10 @@ for k in range(4):
 print("V per step:", " ".join(f"{v:.2e}" for v in V))
 
 # %%
-# The forces are used only on one side of the cycle's energy with ``energy_switch=True``
-# (thesis Fig. 19): the braking force Pᵇ only above the fixed point's total energy, the thrust
-# Pᵗ only below it.  The start {4.2, 1.48} has less energy than the cycle, so Pᵇ is fixed at 0.
-switched = so.OCLF([5.0, 1.3], model="hopper", S=[1.0, 11.1], alpha=0.9, energy_switch=True)
+# With ``control_switch=True`` the OCLF uses the control switch the hopper declares
+# (``ModelBuilder.control_switch``, thesis Fig. 19): the braking force Pᵇ only above the fixed
+# point's total energy, the thrust Pᵗ only below it.  The start {4.2, 1.48} has less energy than the cycle, so Pᵇ is fixed at 0.
+switched = so.OCLF([5.0, 1.3], model="hopper", S=[1.0, 11.1], alpha=0.9, control_switch=True)
 s2 = switched.solve({"xdot": 4.2, "y": 1.48})
 print(f"energy switch: {s2.status}, controls", {k: round(v, 4) for k, v in s2.controls.items()},
       f"MCOT {s2.mcot:.4f} (free forces: {sol.mcot:.4f})")

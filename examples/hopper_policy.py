@@ -22,7 +22,7 @@ from stepmap.optim.control.policy import verification_states
 # :func:`stepmap.optim.level_set_samples` places start states on the level sets V = c;
 # :func:`stepmap.optim.tabulate` solves the OCLF from each (in chunks, each solve warm-started
 # from its solved neighbour) and keeps every row, solved or not, with its status.
-problem = so.OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.9, energy_switch=True)
+problem = so.OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.9, control_switch=True)
 samples = so.level_set_samples([(5.0, 1.3)], problem.S, levels=[0.25, 0.6, 1.0], points=13)
 table = so.tabulate(problem, samples, workers=1)
 print(len(table), "start states:", table.status_counts())

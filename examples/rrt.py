@@ -25,7 +25,7 @@ from stepmap.optim.agility.rrt import RRTSettings
 # sets (here 3 levels × 7 points around each cycle; the report uses 5 × 21).
 S = (1.0, 1 / 0.09)
 cycles = [(2, 1.3), (2, 1.6), (3, 1.5), (4, 1.4), (4, 1.6), (5, 1.4), (5, 1.6)]
-problem = so.OCLFProblem(model="hopper", S=S, alpha=0.9, energy_switch=True)
+problem = so.OCLFProblem(model="hopper", S=S, alpha=0.9, control_switch=True)
 table = so.tabulate(problem, so.level_set_samples(cycles, S, levels=3, points=7), workers=1)
 print(len(table), "OCLF solves:", table.status_counts())
 

@@ -6,9 +6,13 @@ Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.
 
 import casadi as ca
 
-FORMULATION_HASH = '6ab1cce5bf65207c07be81ee0657ace443caa666f7479a3b7b54b578a1140a5e'
+FORMULATION_HASH = '9324a3ce66ff4dafff4ea6ce9061e61998b6ace4f4e0c052b473077105dd268f'
 
 META = {'constants': [],
+ 'control_switch': {'doc': "apex total energy TE per m g l0 (as the hopper's, 4.4.1): above the "
+                           "cycle's TE only P^b acts, below only P^t (Fig. 19)",
+                    'off_above': ['Pt'],
+                    'off_below': ['Pb']},
  'controls': [{'bounds': [-1.5, 1.5],
                'default': 0.3,
                'doc': 'leg angle from the vertical at touchdown',
@@ -35,7 +39,7 @@ META = {'constants': [],
              'time_unit': '√(l0/g)'},
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': '6ab1cce5bf65207c07be81ee0657ace443caa666f7479a3b7b54b578a1140a5e',
+ 'formulation_hash': '9324a3ce66ff4dafff4ea6ce9061e61998b6ace4f4e0c052b473077105dd268f',
  'name': 'hopper_nondim',
  'options': {'switch': 'ydot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (m g l0)', 'name': 'E_k'},
@@ -481,6 +485,18 @@ def _section_outputs():
                        ['x', 'u', 'p'], ['y_section'])
 
 
+def _switch_measure():
+    "the control switch's measure of the section state"
+    x = ca.SX.sym('x', 2)
+    v0 = x[0]  # xdot_k
+    v1 = x[1]  # y_k
+    p = ca.SX.sym('p', 2)
+    v2 = p[0]  # beta
+    v3 = p[1]  # eps
+    return ca.Function('switch_measure', [x, p], [ca.SX(ca.vertcat(v0**2/2 + v1))],
+                       ['x', 'p'], ['measure'])
+
+
 def _fall_state_at():
     'state of fall at time t'
     z = ca.SX.sym('z', 4)
@@ -607,6 +623,7 @@ def build():
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
         'section_outputs': _section_outputs(),
+        'switch_measure': _switch_measure(),
         'fall_state_at': _fall_state_at(),
         'rise_state_at': _rise_state_at(),
         'fall_points': _fall_points(),
