@@ -1036,10 +1036,21 @@ class ModelBuilder:
         doc : str
             What the measure is and why the switch holds.
 
+        See Also
+        --------
+        stepmap.optim.ControlSwitch : the declared switch around one fixed point.
+        stepmap.optim.OCLF : ``control_switch=True`` uses it.
+
         Examples
         --------
-        >>> b.control_switch(m * xdot_k**2 / 2 + m * g * y_k, off_above=("Pt",), off_below=("Pb",),
-        ...          doc="apex total energy: brake above the cycle's, push below")   # doctest: +SKIP
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("ball", doc="a ball kicked up or braked at each bounce", thesis="")
+        >>> g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
+        >>> kick = b.control("kick", 0.0, "m/s", (0, None), "the floor's kick")
+        >>> brake = b.control("brake", 0.0, "m/s", (0, None), "the floor's brake")
+        >>> v_k = b.section_state("v", "m/s", (0, 10), "upward speed just after a bounce")
+        >>> b.control_switch(v_k**2 / 2, off_above=("kick",), off_below=("brake",),
+        ...                  doc="kinetic energy after the bounce: brake above the cycle's, kick below")
         """
         if self._switch is not None:
             self._problems.append("control switch declared twice (one per model)")

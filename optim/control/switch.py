@@ -50,6 +50,21 @@ class ControlSwitch:
         The model's ``switch_measure(x, p)``.
     nu : int
         Number of controls.
+
+    See Also
+    --------
+    stepmap.symbolic.ModelBuilder.control_switch : declares it.
+    OCLF : ``control_switch=True`` holds the switched controls at 0.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> m = so.builtin_model("hopper")
+    >>> switch = so.ControlSwitch.for_model(m, [5.0, 1.3], m.parameter_vector())
+    >>> int(switch.side([4.2, 1.48])), int(switch.side([5.5, 1.3]))   # less, more energy than the cycle
+    (-1, 1)
+    >>> [m.control_names[i] for i in switch.off_above], [m.control_names[i] for i in switch.off_below]
+    (['Pt'], ['Pb'])
     """
 
     level: float

@@ -460,8 +460,14 @@ class CycleFamily:
     parameters : tuple of (str, float)
         Parameters by name (the others at the model's defaults).
 
+    See Also
+    --------
+    fixed_point : one cycle, with the controls it frees.
+    CycleLibrary, train_cycle_policy : keep one to solve their cycles.
+
     Examples
     --------
+    >>> from stepmap.optim import CycleFamily
     >>> fam = CycleFamily.of("hopper")                        # theta free, the model's declaration
     >>> round(fam.through([5.0, 1.3]).controls["theta"], 4)
     0.3465

@@ -104,8 +104,14 @@ def dataset_grid(model, ranges: Mapping[str, tuple[float, float]] | None = None,
     InputError
         An unknown name in ``ranges``; an input without a finite range (the message names them).
 
+    See Also
+    --------
+    step_dataset : steps the grid's points.
+    stepmap.symbolic.ModelBuilder.defaults : declares a model's ``state_ranges`` and ``control_ranges``.
+
     Examples
     --------
+    >>> from stepmap.optim import dataset_grid
     >>> g = dataset_grid("hopper_nondim", {"xdot": (0.5, 2), "y": (1.01, 1.5), "Pb": (0, 7), "Pt": (0, 7)})
     >>> g.size
     100000
@@ -450,13 +456,12 @@ def step_dataset(model, points: np.ndarray, rules: FailureRules = FailureRules()
     See Also
     --------
     fit_step_surrogate, fit_success_classifier : fitted on it.
-    stepmap.optim.learning.dataset.thesis_grid : the thesis's 100,000 inputs.
+    dataset_grid : the full-factorial inputs (the thesis's 100,000 of 7.4.2.1).
 
     Examples
     --------
     >>> import stepmap.optim as so
-    >>> import numpy as np
-    >>> data = so.step_dataset(np.array([[1.0, 1.1, 0.3, 0.0, 0.0], [0.1, 1.1, 0.6, 0.0, 0.0]]))
+    >>> data = so.step_dataset("hopper_nondim", [[1.0, 1.1, 0.3, 0.0, 0.0], [0.1, 1.1, 0.6, 0.0, 0.0]])
     >>> len(data), data.ok.tolist()
     (2, [True, False])
     """

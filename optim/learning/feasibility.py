@@ -94,8 +94,8 @@ def fit_success_classifier(data: StepDataset, degree: int = 3, seed: int = 0, tr
     Examples
     --------
     >>> import stepmap.optim as so
-    >>> from stepmap.optim.learning.dataset import thesis_grid
-    >>> clf, quality = so.fit_success_classifier(so.step_dataset(thesis_grid(5).points()))
+    >>> grid = so.dataset_grid("hopper_nondim", {"xdot": (0.5, 2), "y": (1.01, 1.5), "Pb": (0, 7), "Pt": (0, 7)}, 5)
+    >>> clf, quality = so.fit_success_classifier(so.step_dataset("hopper_nondim", grid.points()))
     >>> quality.accuracy > 0.8
     True
     """

@@ -348,11 +348,11 @@ def fit_step_surrogate(data: StepDataset, seed: int = 0, train_fraction: float =
     Examples
     --------
     >>> import stepmap.optim as so
-    >>> from stepmap.optim.learning.dataset import thesis_grid
-    >>> data = so.step_dataset(thesis_grid(5).points())
+    >>> grid = so.dataset_grid("hopper_nondim", {"xdot": (0.5, 2), "y": (1.01, 1.5), "Pb": (0, 7), "Pt": (0, 7)}, 5)
+    >>> data = so.step_dataset("hopper_nondim", grid.points())
     >>> fit = so.fit_step_surrogate(data, seed=0)
-    >>> sorted(fit.quality)[:3], fit.quality["next_y"].within_90pct > 0.5
-    (['energy', 'next_xdot', 'next_y'], True)
+    >>> [n for n in fit.quality if n.startswith("next_")], fit.quality["next_y"].within_90pct > 0.5
+    (['next_xdot', 'next_y'], True)
     """
     if select is not None and np.shape(select) != data.ok.shape:
         raise InputError(f"fit_step_surrogate: select must have one entry per row ({len(data)}), got {np.shape(select)}")
@@ -430,10 +430,10 @@ def fit_planning_surrogate(data: StepDataset, seed: int = 0, outputs: Sequence[s
     Examples
     --------
     >>> import stepmap.optim as so
-    >>> from stepmap.optim.learning.dataset import thesis_grid
-    >>> fit = so.fit_planning_surrogate(so.step_dataset(thesis_grid(5).points()))
+    >>> grid = so.dataset_grid("hopper_nondim", {"xdot": (0.5, 2), "y": (1.01, 1.5), "Pb": (0, 7), "Pt": (0, 7)}, 5)
+    >>> fit = so.fit_planning_surrogate(so.step_dataset("hopper_nondim", grid.points()))
     >>> fit.surrogate.metadata["fitted_on"]
-    'successful steps whose next apex stays in the data box'
+    'successful steps whose next state stays in the data box'
     """
     return fit_step_surrogate(data, seed=seed, select=in_box(data), outputs=outputs,
                               label="successful steps whose next state stays in the data box")

@@ -53,9 +53,25 @@ def save_surrogate(path, surrogate: StepSurrogate, classifier: SuccessClassifier
     InputError
         A surrogate without a formulation hash; a classifier of other inputs.
 
+    See Also
+    --------
+    load_surrogate : reads it back, for its model only.
+    fit_step_surrogate, fit_success_classifier : what it saves.
+
     Examples
     --------
-    >>> save_surrogate(out / "walker-surrogate", fit.surrogate, clf)          # doctest: +SKIP
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import stepmap.optim as so
+    >>> grid = so.dataset_grid("hopper_nondim", {"xdot": (0.5, 2), "y": (1.01, 1.5), "Pb": (0, 7), "Pt": (0, 7)}, 5)
+    >>> data = so.step_dataset("hopper_nondim", grid.points())
+    >>> fit, (clf, _) = so.fit_step_surrogate(data, seed=0), so.fit_success_classifier(data)
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> so.save_surrogate(folder / "hopper-surrogate", fit.surrogate, clf).name
+    'hopper-surrogate.npz'
+    >>> saved = so.load_surrogate(folder / "hopper-surrogate", "hopper_nondim")
+    >>> saved.surrogate.input_names == fit.surrogate.input_names, saved.classifier is not None
+    (True, True)
     """
     meta = surrogate._meta()
     if not meta.get("formulation_hash"):
@@ -93,6 +109,26 @@ def load_surrogate(path, model) -> SavedSurrogate:
         Not a saved surrogate; a file of another model, formulation (hash) or inputs.
     DamagedFileError
         A file whose checksum does not match.
+
+    See Also
+    --------
+    save_surrogate : writes the file (its Examples save and load one).
+    surrogate_model : the planners' model from the surrogate.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import stepmap.optim as so
+    >>> grid = so.dataset_grid("hopper_nondim", {"xdot": (0.5, 2), "y": (1.01, 1.5), "Pb": (0, 7), "Pt": (0, 7)}, 4)
+    >>> fit = so.fit_step_surrogate(so.step_dataset("hopper_nondim", grid.points()), seed=0)
+    >>> path = so.save_surrogate(Path(tempfile.mkdtemp()) / "hopper-surrogate", fit.surrogate)
+    >>> so.load_surrogate(path, "hopper_nondim").classifier is None
+    True
+    >>> so.load_surrogate(path, "hopper")          # a surrogate serves only the model it was fitted to
+    Traceback (most recent call last):
+    ...
+    stepmap.errors.InputError: ...
     """
     m = generated_model(getattr(model, "model", model))
     cols, meta, names = load_polynomials(path, KIND)
