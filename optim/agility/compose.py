@@ -170,9 +170,9 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
     Examples
     --------
     >>> import stepmap.optim as so
-    >>> from stepmap.optim.agility.library import UNBOUNDED_CONTROLS, UNBOUNDED_PATH
     >>> from stepmap.optim.agility.roa import ROASettings
-    >>> lib = so.CycleLibrary(controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH, roa=ROASettings(levels=1, points=4))
+    >>> lib = so.CycleLibrary("hopper", controls={"Pb": (0, 1e4), "Pt": (0, 1e4)}, path_max={"F_max": float("inf")},
+    ...                       S=(1.0, 11.1), roa=ROASettings(levels=1, points=4))    # thesis 5.5.1, no force bound
     >>> _ = lib.add((5.0, 1.3))
     >>> _ = lib.estimate_roas()
     >>> plan = so.funnel_transition(lib, (4.2, 1.48), (5.0, 1.3))

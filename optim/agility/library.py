@@ -154,7 +154,7 @@ class CycleLibrary:
     >>> from stepmap.optim.agility.roa import ROASettings
     >>> lib = so.CycleLibrary("hopper", roa=ROASettings(levels=1, points=4))
     >>> cycle = lib.add((5.0, 1.3))
-    >>> round(cycle.summary().theta, 4), len(lib)
+    >>> round(cycle.summary().controls["theta"], 4), len(lib)
     (0.3465, 1)
     """
 

@@ -200,7 +200,8 @@ def plan_rrt(policy: CyclePolicy, start, goal, rng: np.random.Generator, setting
     >>> problem = so.OCLFProblem(model="hopper", S=S, alpha=0.9, control_switch=True)
     >>> table = so.tabulate(problem, so.level_set_samples([(2, 1.3), (3, 1.3), (4, 1.4)], S, levels=[0.5, 1.0], points=5), workers=1)
     >>> fit = so.train_cycle_policy(table, hidden=(6,), restarts=1, max_nfev=100)
-    >>> plan = so.plan_rrt(fit.policy, (2.0, 1.3), (3.0, 1.3), np.random.default_rng(0), RRTSettings(max_nodes=60))
+    >>> settings = RRTSettings(region=((0, 6), (1, 2)), axes=(1.0, 0.3), max_nodes=60)   # 6.6's planner
+    >>> plan = so.plan_rrt(fit.policy, (2.0, 1.3), (3.0, 1.3), np.random.default_rng(0), settings)
     >>> plan.status, plan.steps, plan.states.shape[1]
     (<Status.SOLVED: 'solved'>, 3, 2)
     """
@@ -246,7 +247,8 @@ def plan_rrt_star(policy: CyclePolicy, start, goal, rng: np.random.Generator, se
     >>> problem = so.OCLFProblem(model="hopper", S=S, alpha=0.9, control_switch=True)
     >>> table = so.tabulate(problem, so.level_set_samples([(2, 1.3), (3, 1.3), (4, 1.4)], S, levels=[0.5, 1.0], points=5), workers=1)
     >>> fit = so.train_cycle_policy(table, hidden=(6,), restarts=1, max_nfev=100)
-    >>> plan = so.plan_rrt_star(fit.policy, (2.0, 1.3), (3.0, 1.3), np.random.default_rng(0), RRTSettings(max_nodes=60))
+    >>> settings = RRTSettings(region=((0, 6), (1, 2)), axes=(1.0, 0.3), max_nodes=60)   # 6.6's planner
+    >>> plan = so.plan_rrt_star(fit.policy, (2.0, 1.3), (3.0, 1.3), np.random.default_rng(0), settings)
     >>> plan.planner, plan.nodes <= 60
     ('RRT* (steps)', True)
     """
