@@ -14,18 +14,28 @@ apex {ẋ, y} = {2, 1.2} to {5, 2}.
 import matplotlib.pyplot as plt
 
 import stepmap.optim as so
-from stepmap.optim.agility.library import TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH
 from stepmap.optim.agility.roa import ROASettings
 
 # %%
 # The library and its ROAs
 # ------------------------
-# :class:`stepmap.optim.CycleLibrary` solves each fixed point (θ* with no extra forces) and
-# builds its OCLF (α = 0.9, no actuator bounds as in 5.5.3 a).  An ROA is estimated at the
-# Poincaré section as the largest level c ≤ 1 of Vᵢ on which every sampled start has an OCLF
-# control (5.4.3); here 2 levels × 8 points per cycle (the reports use more).
-library = so.CycleLibrary(controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH, roa=ROASettings(levels=2, points=8))
-library.extend(TABLE_II)
+# :class:`stepmap.optim.CycleLibrary` solves each fixed point (θ* with no extra forces, the
+# hopper's declared family of cycles) and builds its OCLF (α = 0.9, no actuator bounds as in
+# 5.5.3 a: the forces in a box wider than they reach, no leg-force bound).  Each cycle's Sᵢ is
+# the ellipse of 5.4.3 that just touches the ground y = l₀: semi-axes 1 m/s and yᵢ - l₀.
+# An ROA is estimated at the Poincaré section as the largest level c ≤ 1 of Vᵢ on which every
+# sampled start has an OCLF control (5.4.3); here 2 levels × 8 points per cycle (the reports
+# use more).
+L0 = 1.0                                                   # the hopper's leg length (m)
+
+
+def touching_the_ground(fixed_point):
+    return (1.0, 1.0 / (fixed_point[1] - L0) ** 2)
+
+
+library = so.CycleLibrary("hopper", controls={"Pb": (0, 1e4), "Pt": (0, 1e4)}, path_max={"F_max": float("inf")},
+                          S=touching_the_ground, roa=ROASettings(levels=2, points=8))
+library.extend([(2.0, 1.2), (2.7, 1.4), (3.4, 1.6), (4.2, 1.8), (5.0, 2.0)])   # Table II
 library.estimate_roas()
 for i, cycle in enumerate(library.cycles, start=1):
     print(f"cycle {i}: x* = {tuple(float(v) for v in cycle.fixed_point)}, ROA level c = {cycle.c:.3g}")

@@ -43,8 +43,12 @@ for name, f in fit.as_json().items():
 # --------
 # :func:`stepmap.optim.plan_rrt` grows the tree until a node has V_goal < 0.1; every edge is an
 # exact step with the policy's controls, so the path is executable as planned.
-plan = so.plan_rrt(fit.policy, (2.0, 1.3), (5.0, 1.3), np.random.default_rng(0), RRTSettings(max_nodes=300))
-print(f"{plan.status}: {plan.steps} steps, {plan.nodes} nodes in the tree, actuator work {plan.energy:.0f} J")
+# The random states and new fixed points are drawn in the published planner's box (0-6 m/s,
+# 1-2 m), one ROA semi-axis (1 m/s, 0.3 m) from the nearest node (6.6).
+settings = RRTSettings(region=((0, 6), (1, 2)), axes=(1.0, 0.3), max_nodes=300)
+plan = so.plan_rrt(fit.policy, (2.0, 1.3), (5.0, 1.3), np.random.default_rng(0), settings)
+print(f"{plan.status}: {plan.steps} steps, {plan.nodes} nodes in the tree, "
+      f"actuator work {plan.total('energy'):.0f} J")
 for s in plan.path:
     print(f"  from {tuple(round(float(v), 3) for v in s.state)} towards the cycle",
           tuple(round(float(v), 2) for v in s.fixed_point), "->", tuple(round(float(v), 3) for v in s.next_state))
@@ -58,7 +62,7 @@ for i in range(1, len(tree)):
     ax.plot([a[0], b[0]], [a[1], b[1]], color="0.75", lw=0.6)
 X = plan.states
 ax.plot(X[:, 0], X[:, 1], "o-", color="C3", ms=4, label="path")
-goal = so.QuadraticLyapunov(np.array([5.0, 1.3]), RRTSettings().S).level_set(0.1, 100)
+goal = so.QuadraticLyapunov(np.array([5.0, 1.3]), settings.S).level_set(0.1, 100)
 ax.fill(goal[:, 0], goal[:, 1], color="C2", alpha=0.3, label="goal region")
 ax.plot(*plan.start, "ks", label="start")
 ax.set(xlabel="apex speed ẋ (m/s)", ylabel="apex height y (m)", title=f"RRT: {plan.nodes} nodes, {plan.steps} steps")

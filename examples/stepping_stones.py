@@ -15,7 +15,6 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import stepmap.optim as so
-from stepmap.optim.learning.dataset import thesis_grid
 from stepmap.optim.planning.terrain import random_terrain
 
 # %%
@@ -36,7 +35,8 @@ print(f"{len(terrain.stones)} stones, goal at x = {terrain.goal:.2f} l0")
 # box (:func:`stepmap.optim.fit_planning_surrogate`), so that a plan of several steps never
 # evaluates it outside what it was fitted on.  :func:`stepmap.optim.exact_model` wraps the exact
 # step map with its derivatives for the same planner.
-data = so.step_dataset(thesis_grid().points())
+RANGES = {"xdot": (0.5, 2.0), "y": (1.01, 1.5), "theta": (0.035, 0.7854), "Pb": (0.0, 7.0), "Pt": (0.0, 7.0)}
+data = so.step_dataset("hopper_nondim", so.dataset_grid("hopper_nondim", RANGES, 10).points())
 classifier, _ = so.fit_success_classifier(data)
 surrogate = so.surrogate_model(so.fit_planning_surrogate(data).surrogate, classifier)
 exact = so.exact_model(classifier=classifier)

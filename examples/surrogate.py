@@ -14,15 +14,16 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import stepmap.optim as so
-from stepmap.optim.learning.dataset import thesis_grid
-from stepmap.optim.learning.surrogate import THESIS_WITHIN_90
+from stepmap.tools.experiments.surrogate import THESIS_WITHIN_90     # the thesis's printed shares
 
 # %%
 # The dataset
 # -----------
-# Ten values of each input (7.4.2.1), one exact step each, computed as a batch on the compiled
-# step map.  Every row keeps its failure code: the fits use the successes, the classifier all.
-data = so.step_dataset(thesis_grid().points())
+# Ten values of each input over the ranges of 7.4.2.1 (apex speed and height in √(g l₀) and
+# l₀, θ in rad, the forces in m g; :func:`stepmap.optim.dataset_grid`), one exact step each,
+# computed as a batch on the compiled step map.  Every row keeps its failure code: the fits use the successes, the classifier all.
+RANGES = {"xdot": (0.5, 2.0), "y": (1.01, 1.5), "theta": (0.035, 0.7854), "Pb": (0.0, 7.0), "Pt": (0.0, 7.0)}
+data = so.step_dataset("hopper_nondim", so.dataset_grid("hopper_nondim", RANGES, 10).points())
 print(f"{len(data)} steps, {int(data.ok.sum())} succeed; failures per rule:", data.failure_counts())
 
 # %%
