@@ -29,7 +29,7 @@ oc = so.OCLF([5.0, 1.3], model="hopper", S=[1.0, 11.1], alpha=0.9)
 sol = oc.solve({"xdot": 4.2, "y": 1.48})
 print(f"{sol.status} in {sol.iterations} IPOPT iterations ({sol.solve_ms:.0f} ms)")
 print("controls:", {k: round(v, 4) for k, v in sol.controls.items()})
-print(f"V {sol.V:.4f} -> {sol.V_next:.4f} (needs <= {(1 - oc.alpha) * sol.V:.4f}), MCOT {sol.mcot:.4f}")
+print(f"V {sol.V:.4f} -> {sol.V_next:.4f} (needs <= {(1 - oc.alpha) * sol.V:.4f}), MCOT {sol.cost:.4f}")
 
 # %%
 # The answer is checked, not trusted
@@ -65,7 +65,7 @@ print("V per step:", " ".join(f"{v:.2e}" for v in V))
 switched = so.OCLF([5.0, 1.3], model="hopper", S=[1.0, 11.1], alpha=0.9, control_switch=True)
 s2 = switched.solve({"xdot": 4.2, "y": 1.48})
 print(f"energy switch: {s2.status}, controls", {k: round(v, 4) for k, v in s2.controls.items()},
-      f"MCOT {s2.mcot:.4f} (free forces: {sol.mcot:.4f})")
+      f"MCOT {s2.cost:.4f} (free forces: {sol.cost:.4f})")
 
 # %%
 # The figure: V per step against the guaranteed rate, and the controls chosen at each step.
