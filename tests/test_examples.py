@@ -14,7 +14,7 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 SCRIPTS = sorted(EXAMPLES.glob("*.py"))
 #: the examples that take more than a few seconds of CPU (datasets, tabulations, MPC runs); the
 #: docs build runs them all
-SLOW = {"funnels", "rrt", "surrogate", "stepping_stones"}
+SLOW = {"funnels", "rrt", "surrogate", "stepping_stones", "walker_policy", "walker_funnels"}
 
 
 def files(folder: Path) -> set[Path]:
@@ -94,12 +94,36 @@ def check_surrogate(out):
     n, ok = (int(v) for v in re.search(r"(\d+) steps, (\d+) succeed", out).groups())
     failures = {k: int(v) for k, v in re.findall(r"'(\w+)': (\d+)", out.splitlines()[0])}
     assert n == 100_000 and ok + sum(failures.values()) == n     # 7.4.2.1: ten values of each input
-    assert len(numbers(r"within 10 %: +([0-9.]+) %", out)) == 7
+    from stepmap.tools.experiments.surrogate import THESIS_WITHIN_90
+
+    for name in THESIS_WITHIN_90:                                  # 7.4.2.2: each beside the thesis's share
+        assert re.search(rf"^{name} +within 10 %: +[0-9.]+ % \(thesis [0-9.]+ %\)", out, flags=re.M), name
 
 
 def check_stepping_stones(out):
     runs = [line for line in out.splitlines() if line.startswith("MPC,")]
     assert len(runs) == 2 and all(": solved," in r and "every foothold on a stone: True" in r for r in runs)
+
+
+def check_walker_policy(out):
+    assert out.startswith("cycle: solved")
+    holds, solved = (int(v) for v in re.search(r"exact map: holds on (\d+) of (\d+) solved rows", out).groups())
+    assert solved > 0 and holds == solved                          # every solved row meets V+ <= (1 - alpha) V
+    for kind in ("linear", "quadratic", "network"):                # shares of V after one step, cumulative
+        found = re.search(rf"^{kind} +\d+ parameters: V after one step < 0.1 for ([0-9.]+), < 0.2 for ([0-9.]+), "
+                          rf"< 0.3 for ([0-9.]+)", out, flags=re.M)
+        assert found, kind
+        shares = [float(v) for v in found.groups()]
+        assert 0 <= shares[0] <= shares[1] <= shares[2] <= 1, kind
+    assert "bytes of C" in out
+
+
+def check_walker_funnels(out):
+    assert re.search(r"^continuation in P: solved", out, flags=re.M)
+    assert re.search(r"^funnel: solved \(reached\)", out, flags=re.M)
+    steps = re.findall(r"V ([0-9.e+-]+) -> ([0-9.e+-]+), speed", out)
+    assert steps and all(float(b) <= 0.1 * float(a) * (1 + 1e-6) + 1e-12 for a, b in steps)   # alpha = 0.9
+    assert len(re.findall(r"^RRT\*?[^:]*: solved", out, flags=re.M)) == 2
 
 
 def check_rimless_wheel(out):

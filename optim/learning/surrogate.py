@@ -174,7 +174,8 @@ def fit_quality(true: np.ndarray, predicted: np.ndarray, tolerance: float = 0.1)
     if t.shape != p.shape or t.size == 0:
         raise InputError(f"fit_quality: true and predicted need the same non-empty shape, got {t.shape}, {p.shape}")
     err = np.abs(p - t)
-    rel = err / np.abs(t)
+    with np.errstate(divide="ignore", invalid="ignore"):      # a true value of 0: relative error inf (or nan)
+        rel = err / np.abs(t)
     return FitQuality(float(np.mean(err <= tolerance * np.abs(t))), float(np.sqrt(np.mean(err**2))),
                       float(err.max()), float(np.max(rel)), int(t.size))
 
