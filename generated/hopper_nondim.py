@@ -6,7 +6,7 @@ Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.
 
 import casadi as ca
 
-FORMULATION_HASH = '9324a3ce66ff4dafff4ea6ce9061e61998b6ace4f4e0c052b473077105dd268f'
+FORMULATION_HASH = 'c004d8a63d8191100e5b62908bbc028158d3808dc59bcd42156e18293ced1c6c'
 
 META = {'constants': [],
  'control_switch': {'doc': "apex total energy TE per m g l0 (as the hopper's, 4.4.1): above the "
@@ -39,7 +39,7 @@ META = {'constants': [],
              'time_unit': '√(l0/g)'},
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': '9324a3ce66ff4dafff4ea6ce9061e61998b6ace4f4e0c052b473077105dd268f',
+ 'formulation_hash': 'c004d8a63d8191100e5b62908bbc028158d3808dc59bcd42156e18293ced1c6c',
  'name': 'hopper_nondim',
  'options': {'switch': 'ydot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (m g l0)', 'name': 'E_k'},
@@ -96,6 +96,7 @@ META = {'constants': [],
                          'once': True,
                          'terminal': True}],
              'final_states': [0, 1, 2, 3, 4, 5, 6],
+             'instant': True,
              'kind': 'numeric',
              'max_duration': 12.0,
              'name': 'stance',

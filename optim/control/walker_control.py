@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import casadi as ca
 import numpy as np
@@ -39,6 +39,7 @@ from ..core.model import GeneratedModel
 from ..core.step_map import StepMap, step_map
 from ..infra import registry
 from ...errors import InputError
+from ...result import Result
 from ...status import Status
 
 RATE = "theta_dot"
@@ -64,7 +65,7 @@ def walker_model(model: StepMap | str) -> StepMap:
 
 # -- nominal cycles ------------------------------------------------------------------------
 @dataclass(frozen=True)
-class NominalCycle:
+class NominalCycle(Result):
     """A period-one passive-swing cycle (hip torque off): the controllers' reference.
 
     ``controls`` holds the cycle's swing angle at foot-strike as ``phi_minus`` (phi_0^-, computed
@@ -77,13 +78,6 @@ class NominalCycle:
     outputs: dict[str, float]
     multipliers: np.ndarray = field(repr=False)
     residual: float
-    status: Status
-    message: str = ""
-
-    @property
-    def ok(self) -> bool:
-        """True when the cycle was solved and its step succeeds."""
-        return self.status.ok
 
     def controlled_parameters(self, **overrides: float) -> dict[str, float]:
         """Plant parameters with the inner loop on: actuated = 1 and the second swing trajectory
@@ -92,9 +86,8 @@ class NominalCycle:
                 "phi_dot_ref": self.state["phi_dot"], **overrides}
 
     def as_json(self) -> dict:
-        return {"model": self.model, "state": self.state, "controls": self.controls, "parameters": self.parameters,
-                "outputs": self.outputs, "multipliers": [float(abs(v)) for v in self.multipliers],
-                "residual": self.residual, "status": str(self.status), "message": self.message}
+        """The fields (:meth:`~stepmap.result.Result.as_json`), the multipliers as moduli."""
+        return super().as_json() | {"multipliers": [float(abs(v)) for v in self.multipliers]}
 
 
 def passive_cycle(model: StepMap | str = "simplest_walker", parameters: Mapping[str, float] | None = None,
@@ -147,7 +140,7 @@ def _cycle(F: StepMap, state: Mapping[str, float], u: np.ndarray, p: np.ndarray,
     controls = m.named("control", u)
     controls[FOOT] = r.outputs["phi_at_strike"]
     return NominalCycle(m.name, m.named("state", x), controls, m.named("parameter", p), r.outputs,
-                        np.asarray(multipliers), float(residual), status, message)
+                        np.asarray(multipliers), float(residual), status=status, message=message)
 
 
 #: where the Kuo cycle search starts (a walking state; from the model's generic guess the
@@ -242,6 +235,61 @@ def kuo_nominal_cycle(speed: float = 0.41, k: float = 2.11, push_guess: float = 
 
 
 # -- the controller's model of the step ----------------------------------------------------
+def kuo_cycle_family(nominal: NominalCycle, speeds: Sequence[float], speed: float, k: float = 2.11,
+                     substep: float = 0.004) -> dict[float, NominalCycle]:
+    """The branch of Kuo passive-swing cycles through ``nominal`` at ``speeds``: natural-parameter
+    continuation in speed (F(x, P) = x has one free parameter, 3.5.1), each member solved by
+    :func:`kuo_nominal_cycle` from its neighbour, in substeps of at most ``substep`` in speed
+    (near a crossing of two branches a longer step may converge to the other branch).
+
+    Parameters
+    ----------
+    nominal : NominalCycle
+        A solved cycle of the branch, at ``speed``.
+    speeds : sequence of float
+        The speeds wanted; those above ``speed`` are followed upwards from ``nominal``, those
+        below downwards, each side up to its first speed that does not solve.
+    speed : float
+        The speed ``nominal`` was solved at.
+    k : float
+        The hip spring constant (3.5.1: 2.11), as ``nominal``'s.
+    substep : float
+        The longest continuation step in speed, > 0.
+
+    Returns
+    -------
+    dict of float to NominalCycle
+        The members reached, by speed (``nominal`` at ``speed``), in increasing speed.
+
+    Examples
+    --------
+    >>> nominal = kuo_nominal_cycle(0.41)
+    >>> family = kuo_cycle_family(nominal, [0.40, 0.42], speed=0.41)
+    >>> sorted(family) == [0.40, 0.41, 0.42] and all(c.ok for c in family.values())
+    True
+    """
+    if not nominal.ok:
+        raise InputError(f"nominal: a solved cycle is needed to continue from, got status {nominal.status}")
+    if not (np.isfinite(substep) and substep > 0):
+        raise InputError(f"substep must be positive, got {substep}")
+    speeds = np.asarray(speeds, dtype=float)
+    family = {}
+    for side in (speeds[speeds > speed], speeds[speeds < speed][::-1]):
+        prev, v_prev = nominal, speed
+        for v in side:
+            for w in np.linspace(v_prev, v, 1 + max(1, int(np.ceil(abs(v - v_prev) / substep))))[1:]:
+                c = kuo_nominal_cycle(float(w), k, push_guess=prev.controls[PUSH], guess=prev.state)
+                if not c.ok:
+                    break
+                prev = c
+            if not c.ok:
+                break
+            family[float(v)] = c
+            v_prev = v
+    family[float(speed)] = nominal
+    return dict(sorted(family.items()))
+
+
 class EnergyMap:
     """theta_dot_{k+1}^2 predicted by eqs 2.12-2.13 (3.10-3.11), h = 0, with derivatives, for
     rows of (theta_dot_k, controls); from the model's generated step constants.  Evaluated in
@@ -579,6 +627,6 @@ def belief_shortfall(cycle, believed_gamma: float) -> float:
     return float(step.next_state[0, 0] - x0[0, 0])
 
 
-__all__ = ["belief_shortfall", "NominalCycle", "passive_cycle", "kuo_nominal_cycle", "EnergyMap", "ControlSolution",
+__all__ = ["belief_shortfall", "NominalCycle", "passive_cycle", "kuo_nominal_cycle", "kuo_cycle_family", "EnergyMap", "ControlSolution",
            "WalkerController", "PassiveController", "OCLFController", "EigenvalueController",
            "closed_loop_multipliers", "walker_model"]

@@ -9,9 +9,13 @@ differentiation through the event-located integration (saltation-correct).
 
 from __future__ import annotations
 
+import hashlib
+import json
+import math
 import os
+import sys
 from dataclasses import dataclass, field
-from functools import cached_property, lru_cache
+from functools import cache, cached_property, lru_cache
 from typing import Mapping, Sequence
 
 import casadi as ca
@@ -21,7 +25,8 @@ from ...errors import InputError
 from ...failures import Failure
 from ...meta import DeclaredPhase
 from ..infra import registry
-from .compile import native
+from ..infra.deprecation import renamed_keywords
+from .compile import start_native
 from .inputs import check_parameters, real_array
 from .integrate import ENGINE_VERSION, EVENT_TOL, PhaseIntegrator
 from .model import GeneratedModel, generated_model
@@ -32,8 +37,8 @@ BATCH_CHUNK = 256
 SMALL_CHUNK = 16
 JACOBIAN_MAX_C_BYTES = 1_200_000
 #: step Jacobians up to this size compile at -O3 (above it at -O1, :data:`~stepmap.optim.core.compile.LARGE_C_BYTES`):
-#: the hopper's 0.69 MB Jacobian C took 0.85 ms per call at -O3 against 1.35 ms at -O1 (11 s of
-#: gcc against 5 s), and it is the inner loop of the exact-map planners
+#: the hopper's Jacobian is the inner loop of the exact-map planners, and -O3 pays for its longer
+#: compile there (docs/design-notes.md, "Measurements behind the constants")
 JACOBIAN_O3_MAX_C_BYTES = 750_000
 
 
@@ -233,34 +238,74 @@ class StepMap:
 
     def __init__(self, model: GeneratedModel | str, compile: bool = True, **options: str):
         self.model = generated_model(model, **options)
-        self.function = build_step_function(self.model)
         self._compile = compile
-        self._jacobians: dict[tuple, object] = {}
+        self._made: list[Evaluator] = []          # every Evaluator made so far (wait_for_compilation)
+        self._jacobians: dict[tuple, Evaluator] = {}
+
+    @cached_property
+    def function(self) -> ca.Function:
+        """The whole step as one CasADi function (:func:`build_step_function`), built on first use:
+        a step whose compiled library the cache holds already is evaluated without it."""
+        return build_step_function(self.model)
 
     # -- compiled functions --------------------------------------------------------------
-    @cached_property
-    def _fast(self) -> dict:
-        """Callables returning flat (column-major) output arrays: compiled C through ctypes, or
-        the CasADi virtual machine when no compiler is available."""
-        fns = [self.function, self.function.map(BATCH_CHUNK, "serial"), self.function.map(SMALL_CHUNK, "serial")]
-        tag = f"{self.model.module}_{ENGINE_VERSION.replace('/', '')}"
-        out = native(fns, tag) if self._compile else None
-        if out is None:
-            def vm(f):
-                return lambda *a: [np.asarray(r).ravel(order="F") for r in f(*a)]
-            return {"single": vm(fns[0]), BATCH_CHUNK: vm(fns[1]), SMALL_CHUNK: vm(fns[2]), "native": False}
-        return {"single": out[fns[0].name()], BATCH_CHUNK: out[fns[1].name()], SMALL_CHUNK: out[fns[2].name()],
-                "native": True}
+    def recipe(self, *what) -> str | None:
+        """What this step map's compiled functions ``what`` are made from, to find their library
+        without building them (:func:`~stepmap.optim.core.compile.native_by_recipe`): the SHA-256 of
+        the generated module the model's functions come from, of its META (a variant may change
+        it, e.g. the dataset's failure rules) and :func:`engine_fingerprint`; None when the
+        functions' module has no file (their libraries are then found by their serialisation)."""
+        path = getattr(self.model.functions, "source", None)
+        if path is None or not os.path.isfile(path):
+            return None
+        meta = json.dumps(self.model.meta.to_dict(), sort_keys=True, default=repr)
+        return "|".join([_file_hash(path), hashlib.sha256(meta.encode()).hexdigest(), engine_fingerprint(), repr(what)])
+
+    def _evaluators(self, suffix: str, build, names: Sequence[str], what: tuple = (),
+                    interpret=None, **kw) -> list["Evaluator"]:
+        """:class:`Evaluator` s of the functions ``names`` that ``build()`` makes: compiled (their
+        library found by recipe where there is one, :func:`~stepmap.optim.core.compile.start_native`),
+        or interpreted while a background process compiles them (or without a compiler).
+        ``interpret(f)`` turns a CasADi function into a callable returning what the compiled one
+        returns (flat arrays by default)."""
+        build = cache(build)
+        shaped = interpret is _shaped
+        tag = f"{self.model.module}_{ENGINE_VERSION.replace('/', '')}" + (f"_{suffix}" if suffix else "")
+        out = start_native(build, names, tag, self.recipe(suffix, *what), **kw) if self._compile else None
+        if isinstance(out, dict):
+            made = [Evaluator(n, compiled=out[n], shaped=shaped) for n in names]
+        else:
+            made = [Evaluator(n, interpreted=(interpret or _flat)(f), build=out, shaped=shaped)
+                    for n, f in zip(names, build())]
+        self._made.extend(made)
+        return made
 
     @cached_property
-    def jacobian_function(self) -> ca.Function:
+    def _fast(self) -> "StepFunctions":
+        """The step's callables returning flat (column-major) output arrays: compiled C through
+        ctypes, or the CasADi virtual machine until it is compiled or without a compiler."""
+        def build():
+            return [self.function, self.function.map(BATCH_CHUNK, "serial"), self.function.map(SMALL_CHUNK, "serial")]
+
+        single, big, small = self._evaluators("", build, ("step", f"map{BATCH_CHUNK}_step", f"map{SMALL_CHUNK}_step"))
+        return StepFunctions({"single": single, BATCH_CHUNK: big, SMALL_CHUNK: small})
+
+    def wait_for_compilation(self) -> bool:
+        """Wait for the step's libraries being compiled in the background (the step's and those of
+        the derivatives asked for so far); whether they all run compiled now.  For callers that
+        evaluate so often that they should not start interpreted (planners)."""
+        self._fast
+        return all([e.wait() for e in self._made])
+
+    @cached_property
+    def jacobian_function(self) -> "Evaluator":
         """(x, u, p) -> (dx'/dx, dx'/du, dy/dx, dy/du, x', fail, y), by forward-mode AD."""
         return self._jacobian_function(tuple(range(self.model.nx)), tuple(range(self.model.nu)))
 
     @property
     def jacobian_compiled(self) -> bool:
-        """Whether the full step Jacobian runs as compiled C (else in the CasADi virtual machine)."""
-        return not isinstance(self.jacobian_function, ca.Function)
+        """Whether the full step Jacobian runs as compiled C now (else in the CasADi virtual machine)."""
+        return self.jacobian_function.native
 
     def _jacobian_function(self, states: tuple[int, ...], controls: tuple[int, ...]):
         """Forward-mode derivatives along the chosen state and control directions only (built
@@ -268,28 +313,30 @@ class StepMap:
 
         Compiled when its C source is below ``JACOBIAN_MAX_C_BYTES`` (every model so far: the
         phase integrator's kernels call one RK-step function and take one derivative direction
-        at a time, so the kneed walker's derivative C is 0.86 MB, not 5.9 MB); above it the
-        CasADi virtual machine runs it."""
+        at a time, see docs/design-notes.md); above it the CasADi virtual machine runs it."""
         if (states, controls) not in self._jacobians:
             self._jacobians[(states, controls)] = self._build_jacobian(states, controls)
         return self._jacobians[(states, controls)]
 
-    def _build_jacobian(self, states: tuple[int, ...], controls: tuple[int, ...]):
-        m = self.model
-        x, u, p = (ca.MX.sym(n, k) for n, k in (("x", m.nx), ("u", m.nu), ("p", m.np)))
-        outs = self.function(x, u, p)
-        ns, nc = len(states), len(controls)
-        sx, su = ca.DM.zeros(m.nx, ns + nc), ca.DM.zeros(m.nu, ns + nc)
-        for j, i in enumerate(states):
-            sx[i, j] = 1
-        for j, i in enumerate(controls):
-            su[i, ns + j] = 1
-        d = self.function.forward(ns + nc)(x, u, p, *outs, sx, su, ca.DM.zeros(m.np, ns + nc))
-        dxn, dy = d[0], d[2]
-        f = ca.Function("step_jacobian", [x, u, p],
-                        [ca.densify(e) for e in (dxn[:, :ns], dxn[:, ns:], dy[:, :ns], dy[:, ns:])] + list(outs[:3]),
-                        ["x", "u", "p"], ["dxn_dx", "dxn_du", "dy_dx", "dy_du", "x_next", "fail", "y"])
-        return self._derivative("jac", f)[0]
+    def _build_jacobian(self, states: tuple[int, ...], controls: tuple[int, ...]) -> "Evaluator":
+        def build():
+            m = self.model
+            x, u, p = (ca.MX.sym(n, k) for n, k in (("x", m.nx), ("u", m.nu), ("p", m.np)))
+            outs = self.function(x, u, p)
+            ns, nc = len(states), len(controls)
+            sx, su = ca.DM.zeros(m.nx, ns + nc), ca.DM.zeros(m.nu, ns + nc)
+            for j, i in enumerate(states):
+                sx[i, j] = 1
+            for j, i in enumerate(controls):
+                su[i, ns + j] = 1
+            d = self.function.forward(ns + nc)(x, u, p, *outs, sx, su, ca.DM.zeros(m.np, ns + nc))
+            dxn, dy = d[0], d[2]
+            return [ca.Function("step_jacobian", [x, u, p],
+                                [ca.densify(e) for e in (dxn[:, :ns], dxn[:, ns:], dy[:, :ns], dy[:, ns:])]
+                                + list(outs[:3]),
+                                ["x", "u", "p"], ["dxn_dx", "dxn_du", "dy_dx", "dy_du", "x_next", "fail", "y"])]
+
+        return self._derivative("jac", build, ("step_jacobian",), states, controls)[0]
 
     @cached_property
     def adjoint_function(self):
@@ -310,30 +357,24 @@ class StepMap:
 
     @cached_property
     def _adjoints(self):
-        m = self.model
-        x, u, p, cx, cy = (ca.MX.sym(n, k) for n, k in (("x", m.nx), ("u", m.nu), ("p", m.np), ("c_x", m.nx),
-                                                         ("c_y", len(m.output_names))))
-        xn, fail, y = self.function(x, u, p)[:3]
-        d = ca.densify(ca.gradient(ca.dot(cx, xn) + ca.dot(cy, y), ca.vertcat(x, u)))     # one reverse sweep
-        f = ca.Function("step_adjoint", [x, u, p, cx, cy], [d[:m.nx], d[m.nx:], fail],
-                        ["x", "u", "p", "c_x", "c_y"], ["d_dx", "d_du", "fail"])
-        batch = f.map("step_adjoints", "serial", m.nx + m.nu, [2, 3, 4], [])     # p and the weights shared
-        return self._derivative("adj", f, batch)
+        def build():
+            m = self.model
+            x, u, p, cx, cy = (ca.MX.sym(n, k) for n, k in (("x", m.nx), ("u", m.nu), ("p", m.np), ("c_x", m.nx),
+                                                             ("c_y", len(m.output_names))))
+            xn, fail, y = self.function(x, u, p)[:3]
+            d = ca.densify(ca.gradient(ca.dot(cx, xn) + ca.dot(cy, y), ca.vertcat(x, u)))     # one reverse sweep
+            f = ca.Function("step_adjoint", [x, u, p, cx, cy], [d[:m.nx], d[m.nx:], fail],
+                            ["x", "u", "p", "c_x", "c_y"], ["d_dx", "d_du", "fail"])
+            return [f, f.map("step_adjoints", "serial", m.nx + m.nu, [2, 3, 4], [])]  # p and the weights shared
 
-    def _derivative(self, suffix: str, *functions: ca.Function) -> list:
-        """``functions`` compiled into one library of C called through ctypes, each returning
-        arrays of its output shapes (-O3 up to ``JACOBIAN_O3_MAX_C_BYTES``; not compiled above
-        ``JACOBIAN_MAX_C_BYTES``), or the functions themselves."""
-        if self._compile:
-            tag = f"{self.model.module}_{ENGINE_VERSION.replace('/', '')}_{suffix}"
-            fast = native(list(functions), tag, opt="-O3", max_c_bytes=JACOBIAN_MAX_C_BYTES,
-                          large_c_bytes=JACOBIAN_O3_MAX_C_BYTES)
-            if fast is not None:
-                def wrap(f: ca.Function):
-                    nat, shapes = fast[f.name()], [f.size_out(i) for i in range(f.n_out())]
-                    return lambda *a: [r.reshape(sh, order="F") for r, sh in zip(nat(*a), shapes)]
-                return [wrap(f) for f in functions]
-        return list(functions)
+        return self._derivative("adj", build, ("step_adjoint", "step_adjoints"))
+
+    def _derivative(self, suffix: str, build, names: Sequence[str], *what) -> list["Evaluator"]:
+        """:class:`Evaluator` s of the functions ``build()`` makes (named ``names``), compiled into
+        one library of C called through ctypes, each returning arrays of its output shapes (-O3 up
+        to ``JACOBIAN_O3_MAX_C_BYTES``; never compiled above ``JACOBIAN_MAX_C_BYTES``)."""
+        return self._evaluators(suffix, build, names, what, interpret=_shaped, opt="-O3",
+                                max_c_bytes=JACOBIAN_MAX_C_BYTES, large_c_bytes=JACOBIAN_O3_MAX_C_BYTES)
 
     # -- inputs --------------------------------------------------------------------------
     def _inputs(self, x, u, p) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -363,10 +404,12 @@ class StepMap:
         return self.model.parameter_vector(values)
 
     # -- evaluation ----------------------------------------------------------------------
-    def __call__(self, x, u=None, p=None) -> StepResult:
-        """One step from section state x (mapping or vector) with controls u and parameters p."""
-        xv, uv, pv = self._inputs(x, u, p)
-        if not (np.isfinite(xv).all() and np.isfinite(uv).all() and np.isfinite(pv).all()):
+    @renamed_keywords(p="parameters")
+    def __call__(self, x, u=None, parameters=None) -> StepResult:
+        """One step from section state ``x`` with controls ``u`` and ``parameters`` (each a mapping
+        by name or a vector; None: the model's defaults)."""
+        xv, uv, pv = self._inputs(x, u, parameters)
+        if not math.isfinite(xv.sum() + uv.sum() + pv.sum()):     # one test for the common case
             m = self.model
             for what, v, names in (("state", xv, m.state_names), ("control", uv, m.control_names),
                                    ("parameter", pv, m.parameter_names)):
@@ -378,13 +421,18 @@ class StepMap:
 
     def _result(self, xv, uv, xn, fail, y, T, grazes=None) -> StepResult:
         m = self.model
-        return StepResult(state=m.named("state", xv), next_state=m.named("state", xn), controls=m.named("control", uv),
-                          failure=m.failure(int(round(fail))), outputs=m.named("output", y),
-                          durations=dict(zip(m.phase_names, map(float, T))),
-                          grazes={} if grazes is None else dict(zip(m.phase_names, (int(round(g)) for g in grazes))))
+        # (failure codes and graze counts are whole numbers in the compiled step's doubles)
+        return StepResult(state=dict(zip(m.state_names, np.asarray(xv, dtype=float).tolist())),
+                          next_state=dict(zip(m.state_names, np.asarray(xn, dtype=float).tolist())),
+                          controls=dict(zip(m.control_names, np.asarray(uv, dtype=float).tolist())),
+                          failure=m.failure(int(fail)), outputs=dict(zip(m.output_names, np.asarray(y).tolist())),
+                          durations=dict(zip(m.phase_names, np.asarray(T, dtype=float).tolist())),
+                          grazes={} if grazes is None else dict(zip(m.phase_names, map(int, np.asarray(grazes).tolist()))))
 
-    def batch(self, X, U, P=None) -> BatchResult:
-        """Steps for the rows of X (n, nx) and U (n, nu); P is (np,), (n, np) or None (defaults).
+    @renamed_keywords(P="parameters")
+    def batch(self, X, U, parameters=None) -> BatchResult:
+        """Steps for the rows of X (n, nx) and U (n, nu); ``parameters`` is (np,), (n, np) or None
+        (the defaults).
 
         Inputs are validated as every route is (:mod:`~stepmap.optim.core.inputs`): real numbers,
         finite parameters inside their declared ranges (a NaN row fails with
@@ -399,14 +447,15 @@ class StepMap:
             U = np.repeat(U, n, axis=0)
         if U.shape != (n, m.nu):
             raise InputError(f"{m.name}: U must have shape ({n}, {m.nu}) for controls {m.control_names}, got {U.shape}")
-        if P is None:
+        if parameters is None:
             P = np.repeat(m.parameter_vector()[None, :], n, axis=0)
         else:
-            P = np.atleast_2d(real_array(f"{m.name}: P", P, m.parameter_names))
+            P = np.atleast_2d(real_array(f"{m.name}: parameters", parameters, m.parameter_names))
             if P.shape == (1, m.np):
                 P = np.repeat(P, n, axis=0)
             if P.shape != (n, m.np):
-                raise InputError(f"{m.name}: P must have shape ({m.np},) or ({n}, {m.np}) for {m.parameter_names}")
+                raise InputError(f"{m.name}: parameters must have shape ({m.np},) or ({n}, {m.np}) for "
+                                 f"{m.parameter_names}")
             check_parameters(m.name, m.parameters, P)
         widths = (m.nx, 1, len(m.output_names), len(m.phase_names), len(m.phase_names))
         out = [np.empty((n, k)) for k in widths]
@@ -420,6 +469,8 @@ class StepMap:
             for o, r, wd in zip(out, res[:4] + res[6:7], widths):
                 o[start:stop] = r.reshape(size, wd)[:k]
 
+        if n > SMALL_CHUNK and not self._fast["native"]:
+            self._fast.wait()                 # a batch is worth waiting for the compiled step
         full = n - n % BATCH_CHUNK
         pieces = [(s0, BATCH_CHUNK) for s0 in range(0, full, BATCH_CHUNK)]
         pieces += [(s0, SMALL_CHUNK) for s0 in range(full, n, SMALL_CHUNK)]
@@ -431,11 +482,12 @@ class StepMap:
         return BatchResult(out[0], np.rint(out[1][:, 0]).astype(int), out[2], out[3],
                            m.state_names, m.output_names, m.phase_names, m.failure_names, np.rint(out[4]).astype(int))
 
-    def jacobian(self, x, u=None, p=None, controls: Sequence[str] | None = None,
+    @renamed_keywords(p="parameters")
+    def jacobian(self, x, u=None, parameters=None, controls: Sequence[str] | None = None,
                  states: bool = True) -> StepJacobian:
-        """Jacobians at (x, u, p); ``controls`` limits dx_du/dy_du to those columns (cheaper),
-        ``states=False`` skips dx_dx/dy_dx."""
-        xv, uv, pv = self._inputs(x, u, p)
+        """Jacobians at (x, u, parameters); ``controls`` limits dx_du/dy_du to those columns
+        (cheaper), ``states=False`` skips dx_dx/dy_dx."""
+        xv, uv, pv = self._inputs(x, u, parameters)
         m = self.model
         si = tuple(range(m.nx)) if states else ()
         ci = tuple(range(m.nu)) if controls is None else tuple(m.control_names.index(c) for c in controls)
@@ -451,10 +503,11 @@ class StepMap:
         xn, fail, y = self.function(x, u, p)[:3]
         return xn, fail, y
 
-    def phase_ends(self, x, u=None, p=None) -> dict[str, np.ndarray]:
+    @renamed_keywords(p="parameters")
+    def phase_ends(self, x, u=None, parameters=None) -> dict[str, np.ndarray]:
         """The full state at the end of each phase (before its transition), e.g. for checking
         that the terminal guard is zero there."""
-        xv, uv, pv = self._inputs(x, u, p)
+        xv, uv, pv = self._inputs(x, u, parameters)
         flat = np.asarray(self.function(xv, uv, pv)[5]).ravel()
         out, i = {}, 0
         for ph in self.model.meta.phases:
@@ -462,6 +515,123 @@ class StepMap:
             out[ph.name] = flat[i:i + n]
             i += n
         return out
+
+
+#: the modules whose code builds a step's CasADi graph: a library found by
+#: :meth:`StepMap.recipe` is stale once any of their source (or constants) changes
+_ENGINE_MODULES = ("stepmap.optim.core.integrate", "stepmap.optim.core.step_map", "stepmap.optim.core.model",
+                   "stepmap.optim.core.dop853", "stepmap.failures", "stepmap.meta")
+
+
+@lru_cache(maxsize=None)
+def _file_hash(path: str) -> str:
+    with open(path, "rb") as fh:
+        return hashlib.sha256(fh.read()).hexdigest()
+
+
+def engine_fingerprint() -> str:
+    """A hash of the source of the modules that build a step's graph (:data:`_ENGINE_MODULES`) and
+    of their public upper-case constants as they are now (a constant set at run time, e.g. in a
+    test, makes another graph).  Part of :meth:`StepMap.recipe`."""
+    h = hashlib.sha256()
+    for name in _ENGINE_MODULES:
+        mod = sys.modules.get(name) or __import__(name, fromlist=["_"])
+        h.update(_file_hash(mod.__file__).encode())
+        constants = [(k, repr(v)) for k, v in vars(mod).items()
+                     if k.isupper() and not k.startswith("_") and isinstance(v, (bool, int, float, str, tuple, dict))]
+        h.update(repr(sorted(constants)).encode())
+    return h.hexdigest()
+
+
+def _flat(f: ca.Function):
+    return lambda *a: [np.asarray(r).ravel(order="F") for r in f(*a)]
+
+
+def _shaped(f: ca.Function):
+    return lambda *a: [np.asarray(r) for r in f(*a)]
+
+
+class Evaluator:
+    """One of a step map's functions: compiled C once its library is loaded, else the CasADi
+    virtual machine (while a :class:`~stepmap.optim.core.compile.BackgroundBuild` compiles the
+    library, or without a compiler).  Called like the compiled function; switches to it on the
+    first call after its library is there.
+
+    Parameters
+    ----------
+    name : str
+        The function's name in its library.
+    compiled : NativeFunction, optional
+        The compiled function, when loaded already.
+    interpreted : callable, optional
+        The interpreted function, returning what the compiled one returns.
+    build : BackgroundBuild, optional
+        The library being compiled.
+    shaped : bool
+        Return the outputs in their shapes (else flat, column-major).
+    """
+
+    def __init__(self, name: str, compiled=None, interpreted=None, build=None, shaped: bool = False):
+        self.name, self._interpreted, self._build, self._shaped = name, interpreted, build, shaped
+        self._compiled = self.library = None
+        if compiled is not None:
+            self._adopt(compiled)
+
+    def _adopt(self, native) -> None:
+        self.library = native.library
+        if self._shaped:
+            shapes = native.out_shapes
+            self._compiled = lambda *a: [r.reshape(sh, order="F") for r, sh in zip(native(*a), shapes)]
+        else:
+            self._compiled = native
+
+    def _take(self, wait: bool) -> None:
+        out = self._build.result(wait)
+        if out is not None:
+            self._build = None
+            self._adopt(out[self.name])
+        elif self._build.failed:
+            self._build = None
+
+    @property
+    def native(self) -> bool:
+        """Whether it runs compiled now."""
+        if self._build is not None:
+            self._take(False)
+        return self._compiled is not None
+
+    def wait(self) -> bool:
+        """Wait until its library is compiled (if it is being compiled); whether it runs compiled."""
+        if self._build is not None:
+            self._take(True)
+        return self._compiled is not None
+
+    def __call__(self, *args):
+        if self._build is not None:
+            self._take(False)
+        return (self._compiled or self._interpreted)(*args)
+
+
+class StepFunctions(Mapping):
+    """The step's :class:`Evaluator` s by key (``"single"``, :data:`BATCH_CHUNK`,
+    :data:`SMALL_CHUNK`); ``["native"]`` says whether they all run compiled now."""
+
+    def __init__(self, evaluators: dict):
+        self.evaluators = evaluators
+
+    def __getitem__(self, key):
+        if key == "native":
+            return all(e.native for e in self.evaluators.values())
+        return self.evaluators[key]
+
+    def __iter__(self):
+        return iter([*self.evaluators, "native"])
+
+    def __len__(self) -> int:
+        return len(self.evaluators) + 1
+
+    def wait(self) -> bool:
+        return all([e.wait() for e in self.evaluators.values()])
 
 
 def threads() -> int:

@@ -19,7 +19,7 @@ import numpy as np
 
 from ....errors import InputError
 from ....failures import Failure
-from ....status import Status
+from ....result import Result
 from ...core.lyapunov import QuadraticLyapunov, check_alpha
 from ...core.model import GeneratedModel, generated_model
 from .transcription import MultipleShooting, SingleShooting, transcription_of
@@ -71,6 +71,23 @@ def _pairs(d: Mapping | None) -> tuple:
                         for k, v in (d or {}).items()))
 
 
+def _ipopt_pairs(given) -> tuple:
+    """IPOPT options as sorted (name, value) pairs: names without ``"ipopt."``, values numbers or
+    strings (InputError otherwise)."""
+    items = given.items() if isinstance(given, Mapping) else tuple(given or ())
+    out = []
+    for item in items:
+        if not (isinstance(item, (tuple, list)) and len(item) == 2 and isinstance(item[0], str)):
+            raise InputError(f"ipopt: a mapping of IPOPT option names to values expected, got {given!r}")
+        name, value = item
+        if name.startswith("ipopt."):
+            raise InputError(f"ipopt: name the option without 'ipopt.' (as PlannerSettings.ipopt), got {name!r}")
+        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+            raise InputError(f"ipopt: option {name!r} needs a number or a string, got {value!r}")
+        out.append((name, value))
+    return tuple(sorted(out))
+
+
 @dataclass(frozen=True)
 class OCLFProblem:
     """Everything of an OCLF problem but its fixed point and start state (frozen, hashable,
@@ -102,6 +119,11 @@ class OCLFProblem:
         How the step becomes an NLP (:mod:`~stepmap.optim.control.oclf.transcription`).
     options : mapping, optional
         Build options of a built-in model (``stepmap.optim.core.model.builtin_model``).
+    ipopt : mapping, optional
+        IPOPT options on top of the transcription's
+        (:data:`~stepmap.optim.control.oclf.transcription.IPOPT_OPTIONS`), named without
+        ``"ipopt."`` as the planner's ``PlannerSettings.ipopt``: e.g. ``{"max_wall_time": 20.0}``
+        (a solver per option set; a compiled single-shooting NLP is compiled once per set).
 
     See Also
     --------
@@ -129,6 +151,7 @@ class OCLFProblem:
     control_switch: bool = False
     transcription: SingleShooting | MultipleShooting = SingleShooting()
     options: tuple = ()
+    ipopt: tuple = ()
 
     def __post_init__(self):
         if not isinstance(self.model, str):      # a loaded model: keep its picklable reference
@@ -139,6 +162,7 @@ class OCLFProblem:
             v = getattr(self, name)
             object.__setattr__(self, name, _pairs(v) if isinstance(v, Mapping) else tuple(v or ()))
         object.__setattr__(self, "options", tuple((str(k), str(v)) for k, v in self.options))
+        object.__setattr__(self, "ipopt", _ipopt_pairs(self.ipopt))
         object.__setattr__(self, "alpha", check_alpha(self.alpha))
         object.__setattr__(self, "transcription", transcription_of(self.transcription))
         m = self.load()
@@ -211,16 +235,17 @@ class OCLFProblem:
 
 
 @dataclass(frozen=True)
-class OCLFSolution:
-    """One OCLF solve.  ``status``: :attr:`~stepmap.status.Status.SOLVED` (the exact step map
-    confirms the condition and every bound), ``INFEASIBLE`` (IPOPT's local infeasibility) or
-    ``FAILED`` (``message`` says why); ``solver_status``: IPOPT's return status (of the best
+class OCLFSolution(Result):
+    """One OCLF solve (a :class:`~stepmap.result.Result`; ``seconds``: the solve's wall time).
+    ``status``: :attr:`~stepmap.status.Status.SOLVED` (the exact step map confirms the condition
+    and every bound), ``INFEASIBLE`` (IPOPT's local infeasibility) or ``FAILED`` (``message`` says
+    why); ``solver_status``: IPOPT's return status (of the best
     attempt); ``failure``: the exact step's :class:`~stepmap.failures.Failure` at ``controls``.
-    ``next_state``, ``V_next``, ``cost`` (the problem's cost output, the hopper's MCOT) and
+    ``next_state``, ``V_next``, ``cost`` (the problem's cost output, named ``cost_name``: the
+    hopper's MCOT) and
     ``outputs`` are the exact step map's at ``controls`` (NaN when that step fails or there are
     none)."""
 
-    status: Status
     solver_status: str
     state: dict[str, float]
     controls: dict[str, float]
@@ -228,16 +253,11 @@ class OCLFSolution:
     V: float
     V_next: float
     cost: float
+    cost_name: str
     outputs: dict[str, float]
     failure: Failure
-    solve_ms: float
     iterations: int
     attempts: int
-    message: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return self.status is Status.SOLVED
 
     @property
     def control_vector(self) -> np.ndarray:
@@ -246,13 +266,6 @@ class OCLFSolution:
     @property
     def state_vector(self) -> np.ndarray:
         return np.array(list(self.state.values()))
-
-    def as_json(self) -> dict:
-        return {"status": self.status.value, "solver_status": self.solver_status, "state": self.state,
-                "controls": self.controls, "next_state": self.next_state, "V": self.V, "V_next": self.V_next,
-                "cost": self.cost, "failure": None if self.failure == Failure.NONE else self.failure.name,
-                "solve_ms": self.solve_ms, "iterations": self.iterations, "attempts": self.attempts,
-                "message": self.message}
 
 
 __all__ = ["OCLFBounds", "OCLFProblem", "OCLFSolution"]
