@@ -27,7 +27,7 @@ import stepmap.optim as so
 # built and compiled once per problem; later solves reuse it.
 oc = so.OCLF([5.0, 1.3], model="hopper", S=[1.0, 11.1], alpha=0.9)
 sol = oc.solve({"xdot": 4.2, "y": 1.48})
-print(f"{sol.status} in {sol.iterations} IPOPT iterations ({sol.solve_ms:.0f} ms)")
+print(f"{sol.status} in {sol.iterations} IPOPT iterations ({1000 * sol.seconds:.0f} ms)")
 print("controls:", {k: round(v, 4) for k, v in sol.controls.items()})
 print(f"V {sol.V:.4f} -> {sol.V_next:.4f} (needs <= {(1 - oc.alpha) * sol.V:.4f}), MCOT {sol.cost:.4f}")
 
