@@ -261,8 +261,14 @@ def kuo_cycle_family(nominal: NominalCycle, speeds: Sequence[float], speed: floa
     dict of float to NominalCycle
         The members reached, by speed (``nominal`` at ``speed``), in increasing speed.
 
+    See Also
+    --------
+    kuo_nominal_cycle : the cycle the family continues from.
+    continuation : the generic continuation of cycles in a control.
+
     Examples
     --------
+    >>> from stepmap.optim import kuo_cycle_family, kuo_nominal_cycle
     >>> nominal = kuo_nominal_cycle(0.41)
     >>> family = kuo_cycle_family(nominal, [0.40, 0.42], speed=0.41)
     >>> sorted(family) == [0.40, 0.41, 0.42] and all(c.ok for c in family.values())
