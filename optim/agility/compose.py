@@ -155,6 +155,23 @@ def funnel_transition(library: CycleLibrary, start, goal, delta: float = 0.01, m
     ValueError
         A non-finite or wrongly sized state, ``delta`` <= 0, ``max_steps`` < 1, an empty library
         or one whose ROAs are not estimated.
+
+    See Also
+    --------
+    CycleLibrary : the cycles and their ROAs.
+    stepmap.tools.animate.animate_funnel : draws the plan.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.agility.roa import ROASettings
+    >>> lib = so.CycleLibrary("hopper", controls={"Pb": (0, 1e4), "Pt": (0, 1e4)}, path_max={"F_max": float("inf")},
+    ...                       S=(1.0, 11.1), roa=ROASettings(levels=1, points=4))    # thesis 5.5.1, no force bound
+    >>> _ = lib.add((5.0, 1.3))
+    >>> _ = lib.estimate_roas()
+    >>> plan = so.funnel_transition(lib, (4.2, 1.48), (5.0, 1.3))
+    >>> plan.status, plan.n_steps
+    (<Status.SOLVED: 'solved'>, 3)
     """
     names = tuple(q.name for q in step_map(library.model).model.section)
     x, g = _state(start, "start", names), _state(goal, "goal", names)

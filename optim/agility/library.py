@@ -142,6 +142,20 @@ class CycleLibrary:
         The ROA estimates' settings.
     cache : path, optional
         The folder of the ROA estimates kept on disk.
+
+    See Also
+    --------
+    funnel_transition : plans over its ROAs.
+    estimate_roas : the ROA estimates.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.agility.roa import ROASettings
+    >>> lib = so.CycleLibrary("hopper", roa=ROASettings(levels=1, points=4))
+    >>> cycle = lib.add((5.0, 1.3))
+    >>> round(cycle.summary().controls["theta"], 4), len(lib)
+    (0.3465, 1)
     """
 
     def __init__(self, model, alpha: float = 0.9, cost: str | None = None,

@@ -124,6 +124,21 @@ class OCLFProblem:
         (:data:`~stepmap.optim.control.oclf.transcription.IPOPT_OPTIONS`), named without
         ``"ipopt."`` as the planner's ``PlannerSettings.ipopt``: e.g. ``{"max_wall_time": 20.0}``
         (a solver per option set; a compiled single-shooting NLP is compiled once per set).
+
+    See Also
+    --------
+    OCLF : solves it around a fixed point.
+    tabulate : solves it from many start states.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> problem = so.OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.9, control_switch=True)
+    >>> problem.alpha, problem.S_matrix.diagonal().tolist()
+    (0.9, [1.0, 11.1])
+    >>> sol = so.OCLF([5.0, 1.3], problem).solve({"xdot": 4.2, "y": 1.48})
+    >>> sol.status, sol.controls["Pb"]
+    (<Status.SOLVED: 'solved'>, 0.0)
     """
 
     model: str
