@@ -36,6 +36,18 @@ def load_step_map():
     return step_map
 
 
+def library_path(F) -> str:
+    """The file of the compiled single-step library, once compiled: an ``Evaluator`` with a
+    ``library`` path (compiling in the background first, since the first-use change), or the
+    compiled function itself with its ctypes library (before)."""
+    if hasattr(F, "wait_for_compilation"):
+        F.wait_for_compilation()
+    single = F._fast["single"]
+    if getattr(single, "library", None) is not None:
+        return str(single.library)
+    return single._lib._name
+
+
 def serve(replies) -> None:
     step_map = load_step_map()
     F = X = U = None
@@ -68,7 +80,7 @@ def serve(replies) -> None:
             p = F.parameters() if hasattr(F, "parameters") else F.model.parameter_vector()
             rows = np.c_[X, U, np.repeat(np.atleast_2d(p), len(X), axis=0)]
             rows.astype(np.float64).tofile(cmd["out"])
-            reply = {"path": F._fast["single"]._lib._name, "function": F.function.name()}
+            reply = {"path": library_path(F), "function": F.function.name()}
         elif op == "results":
             b = F.batch(X, U)
             np.savez(cmd["out"], next_state=b.next_state, failure=b.failure, outputs=b.outputs,
