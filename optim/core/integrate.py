@@ -157,17 +157,23 @@ def _hermite(s, g0, d0, g1, d1):
     return value, slope
 
 
-def hermite_root(g0, d0, g1, d1, iterations: int = 20):
+def hermite_root(g0, d0, g1, d1, iterations: int = 12):
     """A root in [0, 1] of the cubic with values g0, g1 and slopes d0, d1 (per unit step) at
-    0 and 1: safeguarded Newton (rtsafe, Numerical Recipes 9.4) from the secant root, bisecting
-    the sign-change bracket when Newton would leave it or is slow; 0 if g0, g1 have one sign.
-    Twenty iterations: a root near an end where the guard is flat (a ball landing 1e-5 of a step
-    after its apex, where the step was cut) is approached by halving until Newton takes over;
-    twelve left it 0.4 % off.  A converged root stays put, so the extra iterations change nothing
-    where twelve sufficed."""
+    0 and 1: safeguarded Newton (rtsafe, Numerical Recipes 9.4) from the root of the quadratic
+    with g0, d0 and g1, bisecting the sign-change bracket when Newton would leave it or is slow;
+    0 if g0, g1 have one sign.  The quadratic's root (the secant's where it has none in [0, 1])
+    is the start because a guard that is flat at one end (a ball landing 1e-5 of a step after
+    its apex, where the step was cut) has its root far from the secant's: from there twelve
+    iterations, halving the bracket, left it 0.4 % off."""
     S = type(g0)
     lo, hi = S(0), S(1)
-    s = g0 / (g0 - g1)
+    secant = g0 / (g0 - g1)
+    # q(s) = g0 + d0 s + c s^2 with q(1) = g1: its root in (0, 1) in the form that stays finite
+    # as c -> 0 (g0 and g1 of opposite signs)
+    c = g1 - g0 - d0
+    den = -d0 + ca.sign(g0) * ca.sqrt(ca.fmax(d0 * d0 - 4 * c * g0, 0))
+    quad = 2 * g0 / ca.if_else(den == 0, 1, den)
+    s = ca.if_else(ca.logic_and(ca.logic_and(quad >= 0, quad <= 1), den != 0), quad, secant)
     dx = dx_old = S(1)
     scale = 1e-15 * (ca.fabs(g0) + ca.fabs(g1) + ca.fabs(d0) + ca.fabs(d1))
     for _ in range(iterations):
