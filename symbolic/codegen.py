@@ -19,9 +19,12 @@ function                    inputs                                          outp
 ``exit_failures``           x, u, p, c                                      fail
 ``outputs``                 x, u, p, c, z_<phase>..., T, q, track           y
 ``section_outputs``         x, u, p                                         y_section
+``switch_measure``          x, p                                            measure
 ==========================  ==============================================  ====================
 
-and the functions that show the motion within a step (:func:`motion_specs`):
+(``section_outputs`` only for a model with outputs known at the section, ``switch_measure`` only for
+a model that declares a control switch, ``ModelBuilder.control_switch``) and the functions that show
+the motion within a step (:func:`motion_specs`):
 
 ==========================  ==============================================  ====================
 function                    inputs                                          outputs
@@ -52,8 +55,9 @@ from pathlib import Path
 import sympy as sp
 
 from ..meta import (MODEL_CODES_START, DeclaredDefaults, DeclaredDrawing, DeclaredEvent, DeclaredPlanning,
-                    DeclaredFailureCode, DeclaredOutput, DeclaredPathOutput, DeclaredPhase, DeclaredQuantity, ModelMeta)
-from .model import Model, Phase, t
+                    DeclaredFailureCode, DeclaredOutput, DeclaredPathOutput, DeclaredPhase, DeclaredQuantity, DeclaredSwitch,
+                    ModelMeta)
+from .model import Model, Phase, Switch, t
 from .planning import Planning
 from .printer import FunctionSpec, print_function
 
@@ -131,6 +135,9 @@ def function_specs(model: Model) -> list[FunctionSpec]:
     if early:
         specs.append(FunctionSpec("section_outputs", (X, U, P), (("y_section", tuple(early.values())),),
                                   "the outputs known at the section (closed forms of x, u, p)"))
+    if model.control_switch is not None:
+        specs.append(FunctionSpec("switch_measure", (X, P), (("measure", (model.control_switch.measure,)),),
+                                  "the control switch's measure of the section state"))
     return specs + motion_specs(model)
 
 
@@ -230,7 +237,8 @@ def metadata(model: Model) -> ModelMeta:
     d = dict(model.defaults)
     defaults = DeclaredDefaults(control_ranges={k: tuple(v) for k, v in d.get("control_ranges", ())},
                                 path_bounds=dict(d.get("path_bounds", ())), cost=d.get("cost"),
-                                S=dict(d["S"]) if "S" in d else None, free_controls=tuple(d.get("free_controls", ())))
+                                S=dict(d["S"]) if "S" in d else None, free_controls=tuple(d.get("free_controls", ())),
+                                state_ranges={k: tuple(v) for k, v in d.get("state_ranges", ())})
     drawing = model.drawing and DeclaredDrawing(
         points=model.drawing.points, anchor=model.drawing.anchor, links=model.drawing.links,
         springs=model.drawing.springs, ground=model.drawing.ground, masses=model.drawing.masses)
@@ -246,7 +254,14 @@ def metadata(model: Model) -> ModelMeta:
         failure_codes=tuple(DeclaredFailureCode(n, MODEL_CODES_START + i, doc)
                             for i, (n, doc) in enumerate(model.failure_codes)),
         defaults=defaults, drawing=drawing, section_outputs=tuple(section_outputs(model)),
-        planning=None if model.planning is None else planning_meta(model.planning))
+        planning=None if model.planning is None else planning_meta(model.planning),
+        control_switch=None if model.control_switch is None else switch_meta(model.control_switch))
+
+
+def switch_meta(sw: Switch) -> DeclaredSwitch:
+    """META's control_switch section of a declared control switch (its measure is the generated
+    function ``switch_measure``)."""
+    return DeclaredSwitch(off_above=tuple(sw.off_above), off_below=tuple(sw.off_below), doc=sw.doc)
 
 
 def planning_meta(p: Planning) -> DeclaredPlanning:
@@ -369,10 +384,12 @@ def _write_atomic(path: Path, text: str) -> None:
 
 
 def _write_manifest(out_dir: Path, written: list[GeneratedModule]) -> None:
-    _write_atomic(out_dir / "MANIFEST.json", json.dumps(manifest(out_dir, written), indent=2, sort_keys=True) + "\n")
+    _write_atomic(out_dir / "MANIFEST.json", json.dumps(updated_manifest(out_dir, written), indent=2, sort_keys=True) + "\n")
 
 
-def manifest(out_dir: Path, written: list[GeneratedModule]) -> dict:
+def updated_manifest(out_dir: Path, written: list[GeneratedModule]) -> dict:
+    """The MANIFEST.json of ``out_dir`` with the ``written`` modules' entries replaced (read back
+    by :func:`stepmap.optim.core.model.manifest`)."""
     path = out_dir / "MANIFEST.json"
     old = json.loads(path.read_text()) if path.exists() else {"models": {}}
     entries = dict(old.get("models", {}))

@@ -26,6 +26,9 @@ A step is a fixed schedule of phases between two crossings of the Poincare secti
 * Numerical defaults for the optimisation layer (control ranges, path bounds, the default OCLF
   cost and S, the controls a fixed point frees) are declared with :meth:`ModelBuilder.defaults`;
   generic code reads them from the generated META instead of knowing any model.
+* A control switch (:meth:`ModelBuilder.control_switch`): a measure of the section state and the controls
+  held at 0 above and below the measure of the fixed point steered to (the hopper's total energy:
+  only braking above the cycle's, only thrust below, thesis Fig. 19).
 * What a stepping-stone planner needs of a step (its progress, foothold, cost, the controls and
   state box of plans, per-step constraints) is declared with :meth:`ModelBuilder.planning`
   (:mod:`stepmap.symbolic.planning`).
@@ -46,7 +49,7 @@ import sympy as sp
 from ..errors import ModelError
 from ..meta import EVENT_KINDS, PATH_OUTPUT_KINDS, PHASE_KINDS
 from .drawing import Drawing, declare
-from .planning import Planning, planning_declaration, planning_problems
+from .planning import Planning, planning_declaration, planning_declaration_problems
 
 #: time since the start of the current phase
 t = sp.Symbol("t", real=True)
@@ -66,11 +69,23 @@ class Quantity:
 
 
 @dataclass(frozen=True)
-class Failure:
+class FailureCondition:
     """A failure condition: the step fails with ``code`` where ``expr < 0``."""
 
     code: str
     expr: sp.Expr
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Switch:
+    """A control switch around a fixed point x* (:meth:`ModelBuilder.control_switch`): where
+    ``measure(x) > measure(x*)`` the controls ``off_above`` are 0, where it is below the controls
+    ``off_below``, and at the tie both."""
+
+    measure: sp.Expr
+    off_above: tuple[str, ...]
+    off_below: tuple[str, ...]
     doc: str = ""
 
 
@@ -98,7 +113,7 @@ class Phase:
     flow: tuple[sp.Expr, ...] = ()
     quadratures: tuple[tuple[sp.Symbol, sp.Expr], ...] = ()
     events: tuple[Event, ...] = ()
-    path_failures: tuple[Failure, ...] = ()
+    path_failures: tuple[FailureCondition, ...] = ()
     path_outputs: tuple[tuple[sp.Symbol, str, sp.Expr], ...] = ()
     time_scale: sp.Expr | None = None
     max_duration: float | None = None
@@ -110,7 +125,7 @@ class Phase:
     end_state: tuple[sp.Expr, ...] = ()
     # map from this phase's end state to the next phase's start (or to the section)
     transition: tuple[sp.Expr, ...] = ()
-    transition_failures: tuple[Failure, ...] = ()
+    transition_failures: tuple[FailureCondition, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -126,9 +141,9 @@ class Model:
     section_doc: str
     constants: tuple[tuple[sp.Symbol, sp.Expr], ...]
     entry: tuple[sp.Expr, ...]
-    entry_failures: tuple[Failure, ...]
+    entry_failures: tuple[FailureCondition, ...]
     phases: tuple[Phase, ...]
-    exit_failures: tuple[Failure, ...]
+    exit_failures: tuple[FailureCondition, ...]
     quadratures: tuple[sp.Symbol, ...]
     outputs: tuple[tuple[str, sp.Expr, str], ...]
     options: tuple[tuple[str, str], ...] = ()
@@ -138,6 +153,8 @@ class Model:
     defaults: tuple[tuple[str, object], ...] = ()
     #: how the model draws itself (:mod:`stepmap.symbolic.drawing`); not in the formulation hash
     drawing: Drawing | None = None
+    #: the control switch (:meth:`ModelBuilder.control_switch`), None without one
+    control_switch: Switch | None = None
     #: the planning interface (:meth:`ModelBuilder.planning`), None when the model declares none
     planning: Planning | None = None
 
@@ -186,6 +203,9 @@ def canonical_text(model: Model) -> str:
     parts: list[str] = [model.name, model.doc, model.thesis, repr(model.options)]
     if model.failure_codes or model.defaults:       # absent from the text of models without them
         parts += [repr(model.failure_codes), repr(model.defaults)]
+    if model.control_switch is not None:            # likewise
+        sw = model.control_switch
+        parts.append(repr((sp.srepr(sw.measure), sw.off_above, sw.off_below, sw.doc)))
     if model.planning is not None:                  # absent from the text of models without one
         parts.append(repr(model.planning))
 
@@ -193,7 +213,7 @@ def canonical_text(model: Model) -> str:
         for x in qs:
             parts.append(repr((x.name, sp.srepr(x.symbol), x.default, x.units, x.bounds, x.doc)))
 
-    def f(fs: Iterable[Failure]) -> None:
+    def f(fs: Iterable[FailureCondition]) -> None:
         for x in fs:
             parts.append(repr((x.code, sp.srepr(x.expr), x.doc)))
 
@@ -240,7 +260,7 @@ class PhaseBuilder:
     flow: dict[sp.Symbol, sp.Expr] = field(default_factory=dict)
     quadratures: dict[sp.Symbol, sp.Expr] = field(default_factory=dict)
     events: list[Event] = field(default_factory=list)
-    path_failures: list[Failure] = field(default_factory=list)
+    path_failures: list[FailureCondition] = field(default_factory=list)
     path_outputs: list[tuple[sp.Symbol, str, sp.Expr]] = field(default_factory=list)
     time_scale: sp.Expr | None = None
     max_duration: float | None = None
@@ -249,7 +269,7 @@ class PhaseBuilder:
     duration: sp.Expr | None = None
     end_state: dict[sp.Symbol, sp.Expr] = field(default_factory=dict)
     transition: dict[sp.Symbol, sp.Expr] | None = None
-    transition_failures: list[Failure] = field(default_factory=list)
+    transition_failures: list[FailureCondition] = field(default_factory=list)
     instant: bool = False
 
     @property
@@ -298,7 +318,7 @@ class PhaseBuilder:
             ``"path"``: at every integration step and event of the phase; ``"end"``: on the
             phase's end state, before its transition.
         """
-        failure = Failure(code, sp.sympify(expr), doc)
+        failure = FailureCondition(code, sp.sympify(expr), doc)
         if at == "path":
             self.path_failures.append(failure)
         elif at == "end":
@@ -349,15 +369,16 @@ class ModelBuilder:
         self._section_doc = ""
         self._constants: list[tuple[sp.Symbol, sp.Expr]] = []
         self._entry: dict[sp.Symbol, sp.Expr] = {}
-        self._entry_failures: list[Failure] = []
+        self._entry_failures: list[FailureCondition] = []
         self._phases: list[PhaseBuilder] = []
-        self._exit_failures: list[Failure] = []
+        self._exit_failures: list[FailureCondition] = []
         self._quadratures: list[sp.Symbol] = []
         self._outputs: list[tuple[str, sp.Expr, str]] = []
         self._options: dict[str, str] = {}
         self._failure_codes: dict[str, str] = {}
         self._defaults: dict[str, object] = {}
         self._drawing: dict | None = None
+        self._switch: Switch | None = None
         self._planning: Planning | None = None
         self._problems: list[str] = []        # declaration mistakes found before freeze
 
@@ -428,7 +449,8 @@ class ModelBuilder:
 
     def defaults(self, *, control_ranges: Mapping[str, tuple[float, float]] | None = None,
                  path_bounds: Mapping[str, float] | None = None, cost: str | None = None,
-                 S: Mapping[str, float] | None = None, free_controls: Iterable[str] | None = None) -> None:
+                 S: Mapping[str, float] | None = None, free_controls: Iterable[str] | None = None,
+                 state_ranges: Mapping[str, tuple[float, float]] | None = None) -> None:
         """Numerical defaults of the optimisation layer, written into the generated META.
 
         Parameters
@@ -446,15 +468,49 @@ class ModelBuilder:
         free_controls : iterable of str, optional
             The controls a fixed point solves for by default (the state held), e.g. the hopper's
             touchdown angle (5.4.1); empty or absent: the state is solved, controls held.
+        state_ranges : mapping, optional
+            Section state name -> (low, high): the region generic code samples by default (the
+            dataset grid of thesis 7.4.2.1, ``stepmap.optim.learning.dataset.dataset_grid``),
+            within the states' bounds; the bounds where not given.
         """
-        given = {"control_ranges": None if control_ranges is None else
-                 tuple(sorted((k, (float(v[0]), float(v[1]))) for k, v in control_ranges.items())),
+        def pairs(ranges):
+            return None if ranges is None else tuple(sorted((k, (float(v[0]), float(v[1]))) for k, v in ranges.items()))
+
+        given = {"control_ranges": pairs(control_ranges), "state_ranges": pairs(state_ranges),
                  "path_bounds": None if path_bounds is None else
                  tuple(sorted((k, float(v)) for k, v in path_bounds.items())),
                  "cost": cost, "S": None if S is None else tuple((k, float(v)) for k, v in S.items()),
                  "free_controls": None if free_controls is None else tuple(free_controls)}
         self._defaults.update({k: v for k, v in given.items() if v is not None})
 
+    def control_switch(self, measure: sp.Expr, *, off_above: Iterable[str] = (), off_below: Iterable[str] = (),
+               doc: str = "") -> None:
+        """A control switch around the fixed point an optimiser steers to (thesis 4.4.3, Fig. 19).
+
+        Where the start state's ``measure`` is above the fixed point's the controls ``off_above``
+        are held at 0, where it is below the controls ``off_below``, and at the tie both.  Generic
+        code reads it from META (an OCLF problem with ``control_switch=True``, the policies fitted to its
+        tabulation, the cycle library's funnels).
+
+        Parameters
+        ----------
+        measure : sympy expression
+            A function of the section states ``<name>_k`` and the parameters (the hopper: the apex
+            total energy m xdot^2 / 2 + m g y).
+        off_above, off_below : iterable of str
+            Controls held at 0 above and below the fixed point's measure (the hopper: the thrust
+            ``Pt`` above, the braking force ``Pb`` below); disjoint, 0 within their bounds.
+        doc : str
+            What the measure is and why the switch holds.
+
+        Examples
+        --------
+        >>> b.control_switch(m * xdot_k**2 / 2 + m * g * y_k, off_above=("Pt",), off_below=("Pb",),
+        ...          doc="apex total energy: brake above the cycle's, push below")   # doctest: +SKIP
+        """
+        if self._switch is not None:
+            self._problems.append("control switch declared twice (one per model)")
+        self._switch = Switch(sp.sympify(measure), tuple(off_above), tuple(off_below), doc)
     def planning(self, *, progress: str, progress_range: tuple[float, float], foothold: str, placement: str,
                  cost: str, controls: Mapping[str, tuple[float, float]], states: Mapping[str, tuple[float, float]],
                  duration: str, time_unit: float, cost_scale: float = 1.0,
@@ -532,7 +588,7 @@ class ModelBuilder:
             ``"entry"``: on x_k, before the step; ``"exit"``: on the next section state (the
             symbols ``<name>_k`` mean x_{k+1} there).
         """
-        failure = Failure(code, sp.sympify(expr), doc)
+        failure = FailureCondition(code, sp.sympify(expr), doc)
         if at == "entry":
             self._entry_failures.append(failure)
         elif at == "exit":
@@ -615,7 +671,7 @@ class ModelBuilder:
             exit_failures=tuple(self._exit_failures), quadratures=tuple(self._quadratures),
             outputs=tuple(self._outputs), options=tuple(sorted(self._options.items())),
             failure_codes=tuple(self._failure_codes.items()), defaults=tuple(sorted(self._defaults.items())),
-            planning=self._planning)
+            control_switch=self._switch, planning=self._planning)
         validate(model, self, problems)
         return self._with_drawing(model)
 
@@ -722,7 +778,7 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
                 if ph.max_duration <= 0 or ph.steps_per_scale < 1:
                     add(f"phase {ph.name} needs max_duration > 0, steps_per_scale >= 1")
             failures += list(ph.path_failures)
-            failures.append(Failure(ph.timeout_failure, sp.Integer(0)))
+            failures.append(FailureCondition(ph.timeout_failure, sp.Integer(0)))
         elif ph.kind == "closed_form":
             if ph.duration is None:
                 add(f"closed-form phase {ph.name!r} needs .solution(...)")
@@ -748,8 +804,9 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
     for name, e, _ in model.outputs:
         scope(f"output {name}", e, out_scope)
     _validate_defaults(model, {str(s) for s in path}, add)
+    _validate_switch(model, add)
     if model.planning is not None:
-        for problem in planning_problems(model.planning, model):
+        for problem in planning_declaration_problems(model.planning, model):
             add(problem)
     if len(found) == 1:
         raise ModelError(f"{model.name}: {found[0]}")
@@ -768,10 +825,12 @@ def _validate_defaults(model: Model, path_outputs: set[str], add) -> None:
         if bad:
             add(f"defaults {what} names {bad}; allowed: {sorted(allowed)}")
 
-    for name, (lo, hi) in d.get("control_ranges", ()):
-        if not lo <= hi:
-            add(f"defaults control_ranges {name} = ({lo}, {hi}) is empty")
+    for what in ("control_ranges", "state_ranges"):
+        for name, (lo, hi) in d.get(what, ()):
+            if not lo <= hi:
+                add(f"defaults {what} {name} = ({lo}, {hi}) is empty")
     names("control_ranges", [k for k, _ in d.get("control_ranges", ())], model.control_names)
+    names("state_ranges", [k for k, _ in d.get("state_ranges", ())], model.section_names)
     bounded = [k for k, _ in d.get("path_bounds", ())]
     names("path_bounds", bounded, [n for n, e, _ in model.outputs if set(map(str, _free(e))) <= path_outputs
                                    and _free(e)])
@@ -782,6 +841,34 @@ def _validate_defaults(model: Model, path_outputs: set[str], add) -> None:
         if set(S) != set(model.section_names) or not all(v > 0 for v in S.values()):
             add(f"defaults S needs one positive entry per section state {model.section_names}, got {S}")
     names("free_controls", d.get("free_controls", ()), model.control_names)
+
+
+def _validate_switch(model: Model, add) -> None:
+    """The switch's measure depends on the section state (and parameters only); its controls
+    exist, are disjoint and may be 0 (each problem passed to ``add``)."""
+    sw = model.control_switch
+    if sw is None:
+        return
+    section = {q.symbol for q in model.section}
+    extra = _free(sw.measure) - section - {q.symbol for q in model.parameters}
+    if extra:
+        add(f"control switch measure uses {sorted(map(str, extra))}; it may use the section states "
+            f"{[str(q.symbol) for q in model.section]} and parameters only")
+    if not _free(sw.measure) & section:
+        add("control switch measure must depend on the section state")
+    named = sw.off_above + sw.off_below
+    bad = sorted(set(named) - set(model.control_names))
+    if bad:
+        add(f"control switch names {bad}; controls: {list(model.control_names)}")
+    if not named:
+        add("control switch holds no control at 0 (give off_above and/or off_below)")
+    both = sorted(set(sw.off_above) & set(sw.off_below))
+    if both:
+        add(f"control switch holds {both} at 0 both above and below (use the control's bounds instead)")
+    for q in model.controls:
+        lo, hi = q.bounds
+        if q.name in named and ((lo is not None and lo > 0) or (hi is not None and hi < 0)):
+            add(f"control switch holds {q.name} at 0, outside its bounds {q.bounds}")
 
 
 def _scope(model: Model, what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> None:

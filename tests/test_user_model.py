@@ -79,7 +79,7 @@ def test_oclf_nlp_cache_follows_the_formulation(F):
 
 
 def test_roa_tabulation_and_a_fitted_policy(model, F, tmp_path):
-    spec = OCLFProblem(model=model, S=(1.0,), alpha=0.5, energy_switch=False)
+    spec = OCLFProblem(model=model, S=(1.0,), alpha=0.5, control_switch=False)
     assert spec.cost == "kick_energy"
     samples = level_set_samples([(2.0,)], spec.S, levels=3, points=3, c_max=0.5)
     assert len(samples) == 9
@@ -183,6 +183,10 @@ def test_declarations_are_checked():
         toy(defaults={"cost": "nope"})
     with pytest.raises(ModelError, match="free_controls"):
         toy(defaults={"free_controls": ("Q",)})
+    with pytest.raises(ModelError, match=r"state_ranges names \['w'\]"):
+        toy(defaults={"state_ranges": {"w": (0.0, 1.0)}})
+    with pytest.raises(ModelError, match=r"state_ranges v = \(2.0, 1.0\) is empty"):
+        toy(defaults={"state_ranges": {"v": (2.0, 1.0)}})
 
 
 def test_a_declaration_with_three_mistakes_gets_one_error_naming_all_three():

@@ -32,14 +32,17 @@ import numpy as np
 
 from ...errors import InputError
 from ...failures import Failure
+from ...result import Result
 from ...status import Status
+from ..infra import registry
+from .model import generated_model
 from .step_map import StepMap, step_map
 
 FORMULATIONS = ("single", "multiple")
 
 
 @dataclass(frozen=True)
-class LimitCycle:
+class LimitCycle(Result):
     """A solved (or failed) fixed point x* = F(x*, u*, p) of the step map (eqs 2.14, 4.2).
 
     ``ok`` is True only for ``Status.SOLVED``; ``max_multiplier`` is the largest Floquet modulus.
@@ -72,7 +75,8 @@ class LimitCycle:
         Every multiplier has modulus below one (a unit multiplier, as in a conservative map, is
         not asymptotically stable).
     failure : Failure
-        The step's failure code when the step map fails at the answer, else ``Failure.NONE``.
+        The step's failure code when the step map fails at the answer, else ``Failure.NONE``
+        (``null`` in JSON).
     formulation : {"single", "multiple"}
         The formulation that solved it (see :func:`fixed_point`).
     message : str
@@ -91,16 +95,12 @@ class LimitCycle:
     period: float
     outputs: dict[str, float] = field(repr=False)
     iterations: int
-    status: Status
     stable: bool
     failure: Failure = Failure.NONE
     formulation: str = "single"
-    message: str = ""
-    seconds: float = float("nan")
 
-    @property
-    def ok(self) -> bool:
-        return self.status.ok
+    json_omit = ("jacobian",)
+    json_extra = ("max_multiplier",)
 
     @property
     def max_multiplier(self) -> float:
@@ -114,13 +114,9 @@ class LimitCycle:
         return m[keep] if keep.any() else m
 
     def as_json(self) -> dict:
-        return {"model": self.model, "state": self.state, "controls": self.controls, "parameters": self.parameters,
-                "multipliers": [float(abs(v)) for v in self.multipliers],
-                "multipliers_complex": [[float(v.real), float(v.imag)] for v in self.multipliers],
-                "max_multiplier": self.max_multiplier, "stable": self.stable,
-                "residual": self.residual, "period": self.period, "outputs": self.outputs,
-                "iterations": self.iterations, "status": str(self.status), "failure": self.failure.name,
-                "formulation": self.formulation, "message": self.message, "seconds": self.seconds}
+        """The fields (:meth:`Result.as_json`), the multipliers as moduli beside their complex values."""
+        return super().as_json() | {"multipliers": [float(abs(v)) for v in self.multipliers],
+                                    "multipliers_complex": [[float(v.real), float(v.imag)] for v in self.multipliers]}
 
 
 @dataclass(frozen=True)
@@ -320,12 +316,11 @@ def _multiple_shooting(prob: _Problem) -> LimitCycle:
     if not prob.solve_state and len(prob.free) != m.nx:
         raise InputError(f"{m.name}: formulation='multiple' needs a square problem: free the state or "
                          f"{m.nx} controls, got free={list(prob.free)}")
-    sol = periodic_orbit(m, prob.x, prob.u, prob.p, prob.idx, tol=prob.tol, max_iter=prob.max_iter, mesh=prob.mesh)
+    sol = periodic_orbit(m, prob.x, prob.u, prob.p, prob.free, tol=prob.tol, max_iter=prob.max_iter, mesh=prob.mesh)
     if sol.failure != Failure.NONE:
         return _cycle(F, prob.x, prob.u, prob.p, 0, Status.STEP_FAILED, sol.failure,
                       "the exact step from the guess fails, so it gives no event schedule", "multiple")
-    status = Status.SOLVED if sol.ok else (Status.MAX_ITERATIONS if sol.iterations >= prob.max_iter else Status.FAILED)
-    lc = _cycle(F, sol.x, sol.u, prob.p, sol.iterations, status, Failure.NONE, sol.message, "multiple")
+    lc = _cycle(F, sol.x, sol.u, prob.p, sol.iterations, sol.status, Failure.NONE, sol.message, "multiple")
     if lc.ok and not lc.residual < max(1e3 * prob.tol, 1e-8):
         return replace(lc, status=Status.FAILED, message=f"the transcription's cycle is not periodic on the exact "
                                                          f"map (residual {lc.residual:.1e}): refine the mesh")
@@ -389,8 +384,98 @@ def floquet_multipliers(model: StepMap | str, state, controls=None, parameters=N
 
 
 # -- families of cycles ---------------------------------------------------------------------------
+def _pairs(values) -> tuple[tuple[str, float], ...]:
+    return tuple(sorted((str(k), float(v)) for k, v in dict(values or {}).items()))
+
+
 @dataclass(frozen=True)
-class Continuation:
+class CycleFamily:
+    """The limit cycles through chosen section states: the state held, the controls ``free``
+    solved, the other controls held at ``controls`` (the hopper's: through every apex state,
+    theta free, Pb = Pt = 0, eq 5.2).  Frozen, hashable and picklable: a cycle library and a policy
+    over fixed points keep one, and :meth:`through` solves each state once per process.
+
+    Parameters
+    ----------
+    model : str
+        The model's :attr:`~stepmap.optim.core.model.GeneratedModel.reference` (a built-in name
+        or a generated file); :meth:`of` takes any model.
+    free : tuple of str
+        The controls solved, at least one.
+    controls : tuple of (str, float)
+        The held controls by name (the others at the model's defaults).
+    parameters : tuple of (str, float)
+        Parameters by name (the others at the model's defaults).
+
+    Examples
+    --------
+    >>> fam = CycleFamily.of("hopper")                        # theta free, the model's declaration
+    >>> round(fam.through([5.0, 1.3]).controls["theta"], 4)
+    0.3465
+    """
+
+    model: str
+    free: tuple[str, ...]
+    controls: tuple[tuple[str, float], ...] = ()
+    parameters: tuple[tuple[str, float], ...] = ()
+
+    @classmethod
+    def of(cls, model, free: Sequence[str] | None = None, controls: Mapping[str, float] | None = None,
+           parameters: Mapping[str, float] | None = None) -> "CycleFamily":
+        """The family of ``model`` (any model :func:`step_map` takes); ``free`` defaults to the
+        model's declared free controls; names are checked.
+
+        Parameters
+        ----------
+        model : str, GeneratedModel or StepMap
+            The model.
+        free : sequence of str, optional
+            The controls solved (default: the model's ``defaults.free_controls``).
+        controls, parameters : mapping, optional
+            Held controls and parameters by name.
+
+        Returns
+        -------
+        CycleFamily
+
+        Raises
+        ------
+        InputError
+            No free control (declared or given), unknown names.
+        """
+        m = step_map(model).model
+        names = tuple(default_free(m) if free is None else free)
+        if not names or names == ("state",):
+            raise InputError(f"free: the cycles through chosen states of {m.name} need free controls "
+                             f"(one of {m.control_names}); the model declares none (defaults free_controls)")
+        unknown = sorted(set(names) - set(m.control_names))
+        if unknown:
+            raise InputError(f"free: unknown control(s) {unknown}; controls: {m.control_names}")
+        m.control_vector(dict(controls or {}))
+        m.parameter_vector(dict(parameters or {}))
+        return cls(m.reference, names, _pairs(controls), _pairs(parameters))
+
+    def through(self, state) -> LimitCycle:
+        """The cycle through section state ``state`` (solved once per process; ``ok`` False when
+        there is none).
+
+        Parameters
+        ----------
+        state : sequence of float
+            The section state held.
+
+        Returns
+        -------
+        LimitCycle
+        """
+        key = (self, tuple(float(v) for v in np.ravel(state)))
+        return registry.get("cycle_through", generated_model(self.model), key,
+                            lambda: fixed_point(self.model, list(key[1]), dict(self.controls), dict(self.parameters),
+                                                free=self.free))
+
+
+@dataclass(frozen=True)
+class Continuation(Result):
     """A family of cycles followed in one parameter or control (see :func:`continuation`).
 
     ``stable`` and ``max_multipliers`` give, per cycle, :attr:`LimitCycle.stable` and
@@ -415,12 +500,6 @@ class Continuation:
     name: str
     values: np.ndarray
     cycles: tuple[LimitCycle, ...] = field(repr=False)
-    status: Status
-    message: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return self.status.ok
 
     @property
     def stable(self) -> np.ndarray:
@@ -429,10 +508,6 @@ class Continuation:
     @property
     def max_multipliers(self) -> np.ndarray:
         return np.array([c.max_multiplier for c in self.cycles])
-
-    def as_json(self) -> dict:
-        return {"name": self.name, "values": self.values.tolist(), "status": str(self.status), "message": self.message,
-                "cycles": [c.as_json() for c in self.cycles]}
 
 
 def continuation(model: StepMap | str, name: str, values: Sequence[float], state=None, controls=None,
@@ -504,7 +579,8 @@ def continuation(model: StepMap | str, name: str, values: Sequence[float], state
                         dict(base_p, **({name: vals[0]} if kind == "parameter" else {})), free=free, **options)
     reached, cycles = [vals[0]], [first]
     if not first.ok:
-        return Continuation(name, np.array([]), (), first.status, f"no cycle at {name} = {vals[0]}: {first.message}")
+        return Continuation(name, np.array([]), (), status=first.status,
+                            message=f"no cycle at {name} = {vals[0]}: {first.message}")
     for target in vals[1:]:
         cyc, value = None, target
         for _ in range(halvings + 1):
@@ -514,19 +590,19 @@ def continuation(model: StepMap | str, name: str, values: Sequence[float], state
                 break
             value = reached[-1] + (value - reached[-1]) / 2
         if not cyc.ok:
-            return Continuation(name, np.array(reached), tuple(cycles), cyc.status,
-                                f"solve failed near {name} = {value:g} after {halvings} halvings: {cyc.message}")
+            return Continuation(name, np.array(reached), tuple(cycles), status=cyc.status,
+                                message=f"solve failed near {name} = {value:g} after {halvings} halvings: {cyc.message}")
         fold = _fold_between(cycles[-1], cyc)
         reached.append(value)
         cycles.append(cyc)
         if fold:
-            return Continuation(name, np.array(reached), tuple(cycles), Status.FAILED,
-                                f"fold between {name} = {reached[-2]:g} and {reached[-1]:g}: a real multiplier "
+            return Continuation(name, np.array(reached), tuple(cycles), status=Status.FAILED,
+                                message=f"fold between {name} = {reached[-2]:g} and {reached[-1]:g}: a real multiplier "
                                 f"crossed +1 ({fold})")
         if value != target:
-            return Continuation(name, np.array(reached), tuple(cycles), Status.FAILED,
-                                f"stopped at {name} = {value:g}: the step to {target:g} needed halving")
-    return Continuation(name, np.array(reached), tuple(cycles), Status.SOLVED)
+            return Continuation(name, np.array(reached), tuple(cycles), status=Status.FAILED,
+                                message=f"stopped at {name} = {value:g}: the step to {target:g} needed halving")
+    return Continuation(name, np.array(reached), tuple(cycles), status=Status.SOLVED)
 
 
 def _predict(values, solutions, target):
@@ -547,5 +623,5 @@ def _fold_between(a: LimitCycle, b: LimitCycle) -> str:
     return ""
 
 
-__all__ = ["Continuation", "FORMULATIONS", "LimitCycle", "continuation", "default_free", "fixed_point",
+__all__ = ["Continuation", "CycleFamily", "FORMULATIONS", "LimitCycle", "continuation", "default_free", "fixed_point",
            "floquet_multipliers"]

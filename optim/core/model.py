@@ -20,7 +20,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...failures import Failure
-from ...meta import MODEL_CODES_START, DeclaredQuantity, ModelMeta
+from ...meta import MODEL_CODES_START, DeclaredQuantity, DeclaredSwitch, ModelMeta
 from ..infra import registry
 from ..infra.registry import ModelKey
 from .inputs import check_parameters, real_array
@@ -28,8 +28,8 @@ from .inputs import check_parameters, real_array
 @dataclass(frozen=True)
 class ModelDefaults:
     """Numerical defaults a model declares (``ModelBuilder.defaults``, META's
-    :class:`~stepmap.meta.DeclaredDefaults`) resolved for generic code: control ranges completed
-    by the controls' bounds, S in the order of the section states.
+    :class:`~stepmap.meta.DeclaredDefaults`) resolved for generic code: control and state ranges
+    completed by the controls' and states' bounds, S in the order of the section states.
 
     Attributes
     ----------
@@ -43,6 +43,9 @@ class ModelDefaults:
         Diagonal of the default Lyapunov weight, one entry per section state (eq 4.7).
     free_controls : tuple of str
         The controls a fixed point solves for by default (empty: the state is solved).
+    state_ranges : dict
+        Section state name -> (low, high) sampled by default (dataset grids); the declared state
+        bounds (possibly infinite) where not given.
     """
 
     control_ranges: dict
@@ -50,6 +53,7 @@ class ModelDefaults:
     cost: str | None
     S: tuple[float, ...] | None
     free_controls: tuple[str, ...]
+    state_ranges: dict
 
     def require(self, what: str, value, model: str):
         """``value`` if given, else this default; ValueError naming ``what`` when neither is."""
@@ -136,9 +140,16 @@ class GeneratedModel:
         d = self.meta.defaults
         ranges = {q.name: (q.lower, q.upper) for q in self.controls}
         ranges.update(d.control_ranges)
+        states = {q.name: (q.lower, q.upper) for q in self.section} | dict(d.state_ranges)
         return ModelDefaults(control_ranges=ranges, path_bounds=dict(d.path_bounds), cost=d.cost,
                              S=None if d.S is None else tuple(d.S[n] for n in self.state_names),
-                             free_controls=d.free_controls)
+                             free_controls=d.free_controls, state_ranges=states)
+
+    @cached_property
+    def control_switch(self) -> DeclaredSwitch | None:
+        """The control switch the model declares (its measure is the generated function
+        ``switch_measure``), or None."""
+        return self.meta.control_switch
 
     @cached_property
     def failure_names(self) -> dict[int, str]:
@@ -146,6 +157,19 @@ class GeneratedModel:
         names = {int(f): f.name for f in Failure}
         names.update({c.code: c.name for c in self.meta.failure_codes})
         return names
+
+    @cached_property
+    def declared_failures(self) -> tuple[str, ...]:
+        """The names of every failure a step of this model can end with, in the order of the step
+        (entry, each phase's path, time limit and end, exit), then ``NON_FINITE_INPUT``."""
+        names = list(self.meta.entry_failures)
+        for ph in self.meta.phases:
+            names += ph.path_failures
+            if ph.is_numeric:
+                names.append(ph.timeout_failure)
+            names += ph.transition_failures
+        names += list(self.meta.exit_failures) + [Failure.NON_FINITE_INPUT.name]
+        return tuple(dict.fromkeys(n for n in names if n != Failure.NONE.name))
 
     def failure(self, code: int) -> "Failure | ModelFailure":
         """The failure with integer ``code``: a built-in :class:`Failure` or a :class:`ModelFailure`."""
