@@ -193,6 +193,20 @@ def test_ipopt_options_are_set_on_the_problem_like_the_planners(oc, monkeypatch)
         OCLFProblem("hopper", ipopt={"max_iter": None})
 
 
+def test_no_default_option_depends_on_the_machine_load(oc, monkeypatch):
+    """A solve's work is bounded by iterations, never by wall time: the first solve of a model runs
+    interpreted while its NLP compiles in the background, and under load a 5 s cap failed it
+    (Maximum_WallTime_Exceeded).  Interpreted, the solve reaches the compiled one's controls."""
+    from stepmap.optim.control.oclf.transcription import IPOPT_OPTIONS
+
+    assert not [k for k in IPOPT_OPTIONS if k.endswith(("wall_time", "cpu_time"))]
+    monkeypatch.setenv("STEPMAP_JIT", "0")          # interpreted: a problem of its own, nothing compiled
+    interpreted = OCLF([5.0, 1.3], S=S0, alpha=0.9, model="hopper", ipopt={"max_iter": 200})
+    a, b = interpreted.solve([4.2, 1.48]), oc.solve([4.2, 1.48])
+    assert a.ok and b.ok
+    np.testing.assert_allclose(list(a.controls.values()), list(b.controls.values()), rtol=1e-6, atol=1e-6)
+
+
 def test_the_nlp_parameters_are_laid_out_by_name(oc):
     """The NLP reads x_k, x*, S and alpha by name from one flat vector (infra.layout)."""
     from stepmap.optim.control.oclf.transcription import parameter_layout

@@ -41,11 +41,14 @@ from .attempt import Attempt, AttemptRunner, Verdict
 #: the NLP asks for V_next <= (1 - alpha) V - BACKOFF (margin for the re-simulation)
 BACKOFF = 1e-9
 
+#: IPOPT's defaults for the OCLF: the work is bounded by ``max_iter``, never by a wall-time cap, so
+#: that a result does not depend on the machine's load (a 5 s cap made the first solve of a model
+#: fail under load while its NLP ran interpreted, compiling in the background); a caller that
+#: wants a time bound passes ``ipopt={"max_wall_time": ...}`` (``OCLFProblem.ipopt``)
 IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "show_eval_warnings": False, "calc_lam_p": False,
                  "ipopt.sb": "yes",
                  "ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-7, "ipopt.acceptable_iter": 5,
-                 "ipopt.max_iter": 200, "ipopt.constr_viol_tol": 1e-10, "ipopt.honor_original_bounds": "yes",
-                 "ipopt.max_wall_time": 5.0}
+                 "ipopt.max_iter": 200, "ipopt.constr_viol_tol": 1e-10, "ipopt.honor_original_bounds": "yes"}
 IPOPT_SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
