@@ -402,7 +402,25 @@ class DeclaredDefaults(MetaSection):
 @dataclass(frozen=True)
 class DeclaredDrawing(MetaSection):
     """The names of a model's drawing (:mod:`stepmap.symbolic.drawing`; the points' coordinates
-    are the generated ``<phase>_points`` functions, x_1, y_1, x_2, ... in the order of ``points``)."""
+    are the generated ``<phase>_points`` functions, x_1, y_1, x_2, ... in the order of ``points``)
+    and the units an animation labels its axes and clock with.
+
+    Attributes
+    ----------
+    points : tuple of str
+        The point names, in the order of ``<phase>_points``' coordinates.
+    anchor : str
+        The point that moves continuously in the world.
+    links, springs : tuple of (str, str)
+        Point pairs drawn as bars and as zig-zags.
+    ground : (str, str) or None
+        The two points the ground line passes through.
+    masses : tuple of str
+        Points drawn as discs.
+    length_unit, time_unit : str
+        The units of the points' coordinates and of the model's time (a nondimensional model's
+        own, e.g. ``"l"`` and ``"√(l/g)"``; default ``"m"`` and ``"s"``).
+    """
 
     points: tuple[str, ...]
     anchor: str
@@ -410,6 +428,8 @@ class DeclaredDrawing(MetaSection):
     springs: tuple[tuple[str, str], ...] = ()
     ground: tuple[str, str] | None = None
     masses: tuple[str, ...] = ()
+    length_unit: str = "m"
+    time_unit: str = "s"
 
     def problems(self, meta: "ModelMeta") -> list[str]:
         used = [self.anchor, *self.masses, *(n for pair in self.links + self.springs for n in pair), *(self.ground or ())]

@@ -29,6 +29,9 @@ from .errors import InputError
 
 log = logging.getLogger(__name__)
 DEFAULT_FUNCTION = "build"
+#: how the command line describes a MODEL argument (every command that takes one)
+SOURCE_HELP = ("a built-in model (compass_gait, simplest_walker, kuo_walker, hopper, hopper_nondim), a user's "
+               "FILE.py[:build] or a MODULE[:build] whose function returns the frozen model")
 
 
 @dataclass(frozen=True)
@@ -91,6 +94,25 @@ def load_model(source, **options: str):
         When the source is none of the above, a file or module does not define the function, or
         the function returns something other than a frozen model; the message names what was
         given and what is expected.
+
+    See Also
+    --------
+    stepmap.optim.step_map : the step map of the loaded model.
+    stepmap.symbolic.ModelBuilder : declares a model of one's own.
+    stepmap.optim.builtin_model : a built-in model by name (what a name loads).
+
+    Examples
+    --------
+    A built-in model by name, and a user's file (its ``build()`` returns the frozen model):
+
+    >>> import stepmap
+    >>> stepmap.load_model("hopper").state_names
+    ('xdot', 'y')
+    >>> from pathlib import Path
+    >>> wheel = Path(stepmap.__file__).parent / "examples" / "models" / "rimless_wheel.py"
+    >>> model = stepmap.load_model(wheel)
+    >>> model.name, model.state_names, model.control_names
+    ('rimless_wheel', ('omega',), ('P',))
     """
     from .optim.core.model import GeneratedModel, builtin_model, model_names
 
@@ -190,13 +212,18 @@ def _call(fn, label: str, options: dict):
 
 
 def generated_path(model) -> Path:
-    """Where the cache keeps the generated module of a frozen declaration (by name, hash and
-    META schema version: a cache shared by two versions of stepmap keeps one module for each), in
-    its private folder ``models/`` (made ``0700``; refused when not the user's own)."""
+    """Where the cache keeps the generated module of a frozen declaration: by name, formulation
+    hash, META schema version (a cache shared by two versions of stepmap keeps one module for
+    each) and, for a model with a drawing, a digest of the drawing (which the formulation hash
+    leaves out: it changes no number of the step, but it is printed into the module); in the
+    cache's private folder ``models/`` (made ``0700``; refused when not the user's own)."""
+    import hashlib
+
     from .meta import SCHEMA_VERSION
     from .optim.core.compile import cache_folder
 
-    return cache_folder("models") / f"{model.name}_{model.formulation_hash()[:16]}_meta{SCHEMA_VERSION}.py"
+    drawing = "" if model.drawing is None else "_" + hashlib.sha256(repr(model.drawing).encode()).hexdigest()[:8]
+    return cache_folder("models") / f"{model.name}_{model.formulation_hash()[:16]}{drawing}_meta{SCHEMA_VERSION}.py"
 
 
 def _from_declaration(model, label: str):

@@ -1,7 +1,7 @@
 """Sphinx extension: write the site's animations into ``docs/_generated/`` when the build starts.
 
 Each is made by :mod:`stepmap.tools.animate` from motions that :mod:`stepmap.optim` computes;
-nothing is committed.  An animation that exists and is newer than every file of the package is
+nothing is committed, and every one is shown on a page (index, chapters 2-7, the gallery).  An animation that exists and is newer than every file of the package is
 kept; ``STEPMAP_DOCS_ANIMATIONS=refresh`` rewrites them all, ``=keep`` keeps any that exists.
 """
 
@@ -48,18 +48,24 @@ def _funnel(out: Path) -> None:
 
 
 def _stones(out: Path) -> None:
+    """The surrogate run across the thesis-like terrain, and its summary beside the animation
+    (``stepping_stones.json``, read by the chapter 7 page)."""
+    import json
+
+    from stepmap.optim.infra.store import atomic_file
     from stepmap.tools.animate import animate_stepping_stones, stepping_stone_run
 
     run, terrain, motion = stepping_stone_run(0)
     animate_stepping_stones(run, terrain, motion, out, max_frames=200)
+    with atomic_file(out.with_suffix(".json"), "w") as fh:
+        json.dump({"name": run.name, "terrain": terrain.name, "steps": len(run.steps), "mcot": run.mcot,
+                   "reached": run.ok, "footholds_on_stones": run.footholds_on_stones}, fh, indent=1)
 
 
 ANIMATIONS = {
     "hopper.gif": _cycle("hopper", {"xdot": 5.0, "y": 1.3}, {"theta": 0.35}, free=("theta",)),
     "simplest_walker.gif": _cycle("simplest_walker", steps=4),
-    "compass_gait.gif": _cycle("compass_gait", steps=4),
     "kuo_walker.gif": _cycle("kuo_walker", {"theta_dot": -0.35, "phi": 0.0, "phi_dot": -1.2}, {"P": 0.2}, steps=4),
-    "hopper_nondim.gif": _cycle("hopper_nondim", {"xdot": 1.0, "y": 1.1}, {"theta": 0.3}, free=("theta",)),
     "funnel.gif": _funnel,
     "stepping_stones.gif": _stones,
 }
@@ -75,7 +81,8 @@ def write_animations(app) -> None:
     newest = _newest_source()
     for name, make in ANIMATIONS.items():
         path = OUT / name
-        if path.exists() and (mode == "keep" or (mode != "refresh" and path.stat().st_mtime > newest)):
+        written = [path, *([path.with_suffix(".json")] if make is _stones else [])]
+        if all(p.exists() for p in written) and (mode == "keep" or (mode != "refresh" and path.stat().st_mtime > newest)):
             continue
         t0 = time.perf_counter()
         make(path)

@@ -41,11 +41,14 @@ from .attempt import Attempt, AttemptRunner, Verdict
 #: the NLP asks for V_next <= (1 - alpha) V - BACKOFF (margin for the re-simulation)
 BACKOFF = 1e-9
 
+#: IPOPT's defaults for the OCLF: the work is bounded by ``max_iter``, never by a wall-time cap, so
+#: that a result does not depend on the machine's load (a 5 s cap made the first solve of a model
+#: fail under load while its NLP ran interpreted, compiling in the background); a caller that
+#: wants a time bound passes ``ipopt={"max_wall_time": ...}`` (``OCLFProblem.ipopt``)
 IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "show_eval_warnings": False, "calc_lam_p": False,
                  "ipopt.sb": "yes",
                  "ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-7, "ipopt.acceptable_iter": 5,
-                 "ipopt.max_iter": 200, "ipopt.constr_viol_tol": 1e-10, "ipopt.honor_original_bounds": "yes",
-                 "ipopt.max_wall_time": 5.0}
+                 "ipopt.max_iter": 200, "ipopt.constr_viol_tol": 1e-10, "ipopt.honor_original_bounds": "yes"}
 IPOPT_SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
@@ -86,7 +89,20 @@ def _oclf_rows(P: dict, x, x_next):
 
 @dataclass(frozen=True)
 class SingleShooting:
-    """The step map as the only shooting interval (thesis 6.5.1; the default)."""
+    """The step map as the only shooting interval (thesis 6.5.1; the default).
+
+    See Also
+    --------
+    MultipleShooting : the other transcription.
+    OCLF : takes either as ``transcription``.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> oc = so.OCLF([5.0, 1.3], model="hopper", S=[1.0, 11.1], transcription=so.SingleShooting())
+    >>> oc.solve({"xdot": 4.2, "y": 1.48}).status
+    <Status.SOLVED: 'solved'>
+    """
 
     def nlp(self, F: StepMap, cost: str, ipopt: tuple = ()) -> NLP:
         """The NLP for step map ``F`` minimising output ``cost`` (compiled C, cached), with the
@@ -138,6 +154,22 @@ class MultipleShooting:
     split_kinks : bool
         Shoot across the kinks of absolute values (e.g. ``|P|`` in an energy cost) as segment ends,
         so that each segment's NLP functions are smooth.
+
+    See Also
+    --------
+    SingleShooting : the default transcription.
+    transcribe : the multiple-shooting transcription of a step.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> from stepmap.optim.core.shooting import Mesh
+    >>> ms = so.MultipleShooting(Mesh(intervals=2, substeps=2))
+    >>> ms.mesh
+    Mesh(intervals=2, substeps=2)
+    >>> oc = so.OCLF([5.0, 1.3], model="hopper", S=[1.0, 11.1], transcription=ms)
+    >>> type(oc.transcription).__name__
+    'MultipleShooting'
     """
 
     mesh: Mesh = Mesh()
