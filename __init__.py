@@ -9,12 +9,17 @@ __version__ = "0.1.0"
 
 
 def __getattr__(name):
-    """``stepmap.load_model`` on first use (it imports sympy and casadi; ``import stepmap`` does not)."""
+    """``stepmap.load_model`` and ``stepmap.check_model`` on first use (they import sympy and
+    casadi; ``import stepmap`` does not)."""
     if name == "load_model":
         from .models import load_model
 
         return load_model
+    if name == "check_model":
+        from .check import check_model
+
+        return check_model
     raise AttributeError(f"module 'stepmap' has no attribute {name!r}")
 
 
-__all__ = ["load_model", "__version__"]
+__all__ = ["load_model", "check_model", "__version__"]

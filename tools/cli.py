@@ -7,6 +7,7 @@
     stepmap oclf MODEL --fixed NAME=VALUE ... --state NAME=VALUE ... [--alpha A] [--S s1,...] [--cost OUTPUT]
                  [--path-max NAME=VALUE ...] [--range NAME=LO,HI ...]
                  [--formulation single|multiple] [--energy-switch] [--json]
+    stepmap check MODEL [--samples N] [--seed S] [--tol T] [--spread W] [--param ...] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap reproduce NAME|all --render-only [--out DIR] [--json]
     stepmap bench [--quick] [--json]
@@ -397,6 +398,17 @@ def cmd_oclf(args) -> int:
     return 0 if sol.ok else 1
 
 
+def cmd_check(args) -> int:
+    """``stepmap check MODEL``: the generated step map against an independent simulation of the
+    declaration (:func:`stepmap.check.check_model`); exit 1 when they disagree."""
+    from ..check import check_model
+
+    report = check_model(args.model, samples=args.samples, seed=args.seed, parameters=_pairs(args.param, "param"),
+                         tol=args.tol, spread=args.spread, **_options(args.option))
+    _print(report.as_json(), args.json, report.summary())
+    return 0 if report.ok else 1
+
+
 def cmd_reproduce(args) -> int:
     from .reproduce import Context, load_targets, render_target, run_all, run_target
 
@@ -479,6 +491,20 @@ def parser() -> argparse.ArgumentParser:
     o.add_argument("--option", nargs="*", metavar="NAME=VALUE", help="model options, e.g. switch=ldot")
     o.add_argument("--json", action="store_true", help="print JSON")
     o.set_defaults(func=cmd_oclf)
+
+    k = sub.add_parser("check", help="the generated step map against an independent scipy simulation of the "
+                                     "declaration, at sampled states and controls")
+    k.add_argument("model", help="a built-in model or FILE.py[:build] / MODULE[:build]")
+    k.add_argument("--samples", type=int, default=20, help="states and controls sampled (default 20)")
+    k.add_argument("--seed", type=int, default=0, help="seed of the sampling (default 0)")
+    k.add_argument("--tol", type=float, default=1e-6,
+                   help="relative tolerance of next states, durations and outputs (default 1e-6)")
+    k.add_argument("--spread", type=float, default=0.2,
+                   help="half-width of the sampling box around each guess, relative to its size (default 0.2)")
+    k.add_argument("--param", nargs="*", metavar="NAME=VALUE", help="model parameters")
+    k.add_argument("--option", nargs="*", metavar="NAME=VALUE", help="model options, e.g. switch=ldot")
+    k.add_argument("--json", action="store_true", help="print JSON")
+    k.set_defaults(func=cmd_check)
 
     r = sub.add_parser("reproduce", help="run a thesis experiment (NAME, 'all' or 'list')")
     r.add_argument("name")
