@@ -213,12 +213,8 @@ def _declaration_and_model(source, options: dict, generated=None):
         return decl, builtin_model(source, **options) if generated is None else generated_model(generated)
     if isinstance(source, Model):
         decl = source
-    elif isinstance(source, str):
+    elif isinstance(source, str) or callable(source):
         decl = declaration(source, options)
-    elif callable(source):
-        decl = source(**options)
-        if not isinstance(decl, Model):
-            raise InputError(f"check: {source!r} returned {type(decl).__name__}, expected a frozen stepmap.symbolic.Model")
     else:
         raise InputError(f"check: expected a model source, got {type(source).__name__}")
     return decl, load_model(decl) if generated is None else generated_model(generated)

@@ -7,7 +7,12 @@ internal error (exit 1, with its traceback).  Validation raises it; numerics nev
 
 
 class InputError(ValueError):
-    """Bad input from the user: an argument, a value or a file, named in the message."""
+    """Bad input from the user: an argument, a value or a file, named in the message.
+
+    The ``stepmap`` command prints it on one line; a subclass whose message is a list of
+    problems, one per line (a model declaration's ``ModelError``), sets ``keep_lines``."""
+
+    keep_lines = False
 
 
 class DamagedFileError(InputError):

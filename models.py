@@ -106,7 +106,7 @@ def load_model(source, **options: str):
     if hasattr(source, "META") and hasattr(source, "build"):
         return GeneratedModel.from_module(source)
     if callable(source):
-        return _from_declaration(_call(source, getattr(source, "__qualname__", repr(source)), options),
+        return _from_declaration(declaration(source, options),
                                  label=getattr(source, "__module__", "?") + ":" + getattr(source, "__name__", "?"))
     raise InputError(f"model: expected a built-in name {model_names()}, FILE.py[:FUNCTION], MODULE[:FUNCTION], a "
                      f"frozen stepmap.symbolic.Model or a generated module; got {type(source).__name__}")
@@ -122,13 +122,13 @@ def _from_text(text: str, options: dict):
     return _from_declaration(declaration(src, options, module), label=src.label)
 
 
-def declaration(source: ModelSource | str, options: dict | None = None, module=None):
+def declaration(source, options: dict | None = None, module=None):
     """The frozen declaration a file or module source builds (``function(**options)``).
 
     Parameters
     ----------
-    source : ModelSource or str
-        Where the model is declared.
+    source : ModelSource, str or callable
+        Where the model is declared, or the function that declares it.
     options : dict, optional
         Keyword arguments of the function.
     module : module, optional
@@ -137,7 +137,18 @@ def declaration(source: ModelSource | str, options: dict | None = None, module=N
     Returns
     -------
     stepmap.symbolic.Model
+
+    Raises
+    ------
+    InputError
+        A source that defines no such function, a function that returns no frozen model, and
+        any exception of the user's own code (importing the file or building the model): its
+        type, message and the line of the user's file.  A declaration's ``ModelError`` (an
+        ``InputError``) is raised as it is, one line per problem.
     """
+    if callable(source) and not isinstance(source, (str, ModelSource)):
+        return _call(source, f"{getattr(source, '__module__', '?')}:{getattr(source, '__name__', '?')}",
+                     options or {}, _source_file(source))
     src = parse_source(source) if isinstance(source, str) else source
     if module is None:
         module = _import_source(src)
@@ -145,7 +156,7 @@ def declaration(source: ModelSource | str, options: dict | None = None, module=N
     if not callable(fn):
         raise InputError(f"model: {src.text!r} defines no function {src.function!r} "
                          f"(expected {src.file or src.module}:FUNCTION returning a frozen stepmap.symbolic.Model)")
-    return _call(fn, src.label, options or {})
+    return _call(fn, src.label, options or {}, _source_file(module))
 
 
 def _import_source(src: ModelSource):
@@ -156,21 +167,79 @@ def _import_source(src: ModelSource):
         if not src.file.is_file():
             raise InputError(f"model: {src.text!r} is neither a built-in model {model_names()} nor an existing file "
                              "(expected FILE.py[:FUNCTION] or MODULE[:FUNCTION])")
-        return import_file(src.file)
+        try:
+            return import_file(src.file)
+        except InputError:
+            raise
+        except Exception as exc:    # the user's file: their error, with their line
+            raise user_code_error(exc, f"importing {src.file}", src.file) from exc
     try:
         return importlib.import_module(src.module)
     except ImportError as exc:
         raise InputError(f"model: {src.text!r} is neither a built-in model {model_names()} nor an importable "
                          f"module ({exc}); expected FILE.py[:FUNCTION] or MODULE[:FUNCTION]") from None
+    except Exception as exc:        # the user's module: their error, with their line
+        raise user_code_error(exc, f"importing {src.module}", None) from exc
 
 
-def _call(fn, label: str, options: dict):
+def _source_file(obj) -> Path | None:
+    """The file a module or function of the user's was defined in (None if unknown)."""
+    import inspect
+
+    try:
+        name = inspect.getsourcefile(obj)
+    except TypeError:
+        return None
+    return Path(name) if name else None
+
+
+def user_code_error(exc: BaseException, what: str, file: Path | None) -> InputError:
+    """The user's own exception (raised while importing their file or building their model) as an
+    :class:`~stepmap.errors.InputError`: its type, its message and the line of their file where it
+    happened, so that the command exits 2 with one line instead of an internal error.
+
+    Parameters
+    ----------
+    exc : BaseException
+        What their code raised.
+    what : str
+        What was running (``"walker.py:build"``, ``"importing walker.py"``).
+    file : Path, optional
+        The user's file; without it, the innermost frame outside stepmap, the standard library
+        and the installed packages.
+
+    Returns
+    -------
+    InputError
+    """
+    import sysconfig
+    import traceback
+
+    if isinstance(exc, SyntaxError) and exc.filename:
+        at = f" ({exc.filename}, line {exc.lineno}: {(exc.text or '').strip()})"
+        return InputError(f"model: {what} raised SyntaxError: {exc.msg}{at}")
+    frames = traceback.extract_tb(exc.__traceback__)
+    if file is not None:
+        mine = [f for f in frames if Path(f.filename).resolve() == Path(file).resolve()]
+    else:
+        theirs = [Path(__file__).resolve().parent] + [Path(sysconfig.get_paths()[k]).resolve()
+                                                      for k in ("stdlib", "purelib", "platlib")]
+        mine = [f for f in frames if not any(Path(f.filename).resolve().is_relative_to(d) for d in theirs)]
+    at = f" ({mine[-1].filename}, line {mine[-1].lineno}: {(mine[-1].line or '').strip()})" if mine else ""
+    return InputError(f"model: {what} raised {type(exc).__name__}: {exc}{at}")
+
+
+def _call(fn, label: str, options: dict, file: Path | None = None):
+    """``fn(**options)``, which must return a frozen model; the user's exceptions as InputError
+    (:func:`user_code_error`), a declaration's ModelError as it is."""
     from .symbolic.model import Model
 
     try:
         model = fn(**options)
-    except TypeError as exc:
-        raise InputError(f"model: {label}(**{options}) failed: {exc}") from None
+    except InputError:              # ModelError included: the declaration's problems, one per line
+        raise
+    except Exception as exc:        # the user's code: their error, with their line
+        raise user_code_error(exc, f"{label}(**{options})" if options else label, file) from exc
     if not isinstance(model, Model):
         raise InputError(f"model: {label} returned {type(model).__name__}, expected a frozen stepmap.symbolic.Model "
                          "(call ModelBuilder.freeze())")
@@ -211,4 +280,4 @@ def _hash_of(path: Path) -> str | None:
     return None
 
 
-__all__ = ["load_model", "declaration", "parse_source", "ModelSource", "generated_path"]
+__all__ = ["load_model", "declaration", "parse_source", "ModelSource", "generated_path", "user_code_error"]

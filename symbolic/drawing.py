@@ -34,7 +34,7 @@ from typing import Iterable, Mapping, Sequence
 
 import sympy as sp
 
-from .model import Model, ModelError, _scope, t
+from .model import Model, t
 from .printer import FunctionSpec
 
 #: an (x, y) pair of expressions
@@ -57,18 +57,24 @@ class Drawing:
         return dict(self.phase_points)[phase]
 
 
-def declare(model_name: str, phase_names: Sequence[str], points: Mapping[str, Sequence], *,
+def declare(phase_names: Sequence[str], points: Mapping[str, Sequence], *, problems: list[str],
             phases: Mapping[str, Mapping[str, Sequence]] | None = None, links: Iterable = (),
             springs: Iterable = (), ground: Sequence[str] | None = None, masses: Iterable[str] = (),
             anchor: str | None = None) -> Drawing:
     """Check the names of a drawing declaration and resolve its points per phase.
 
+    Every problem found is appended to ``problems`` (``freeze`` reports them with the rest of the
+    declaration's, in one :class:`~stepmap.symbolic.model.ModelError`); the scope of the points
+    (:func:`drawing_scopes`) is checked by ``freeze`` too.
+
     Parameters
     ----------
-    model_name, phase_names
-        The model and its phases, in order (for messages and the per-phase points).
+    phase_names
+        The model's phases, in order (for the per-phase points).
     points
         Point name -> (x, y) expressions used in every phase.
+    problems
+        Where each problem goes, one line each.
     phases
         Phase name -> {point name: (x, y)}: the points that differ in that phase.
     links, springs
@@ -83,59 +89,64 @@ def declare(model_name: str, phase_names: Sequence[str], points: Mapping[str, Se
     Returns
     -------
     Drawing
+        As declared (even with problems, so that the scope of its points is checked too).
     """
-    def err(msg: str) -> ModelError:
-        return ModelError(f"{model_name}: draw: {msg}")
+    def err(msg: str) -> None:
+        problems.append(f"draw: {msg}")
 
     def pair(value, what: str) -> PointExpr:
-        if len(value) != 2:
-            raise err(f"{what} must be an (x, y) pair, got {value!r}")
+        if not isinstance(value, (tuple, list)) or len(value) != 2:
+            err(f"{what} must be an (x, y) pair, got {value!r}")
+            return sp.Integer(0), sp.Integer(0)
         return sp.sympify(value[0]), sp.sympify(value[1])
 
     names = tuple(points)
     if not names:
-        raise err("points must name at least one point")
+        err("points must name at least one point")
     phases = dict(phases or {})
     unknown = sorted(set(phases) - set(phase_names))
     if unknown:
-        raise err(f"phases {unknown} are not phases of the model {list(phase_names)}")
+        err(f"phases {unknown} are not phases of the model {list(phase_names)}")
     per_phase = []
     for ph in phase_names:
         over = dict(phases.get(ph, {}))
         extra = sorted(set(over) - set(names))
         if extra:
-            raise err(f"phase {ph!r} gives points {extra} not in points {list(names)}")
+            err(f"phase {ph!r} gives points {extra} not in points {list(names)}")
         per_phase.append((ph, tuple(pair(over.get(n, points[n]), f"point {n!r}") for n in names)))
 
     def known(n: str, what: str) -> str:
         if n not in names:
-            raise err(f"{what} names {n!r}, not a point; points are {list(names)}")
+            err(f"{what} names {n!r}, not a point; points are {list(names)}")
         return n
 
     def pairs(items, what: str) -> tuple[tuple[str, str], ...]:
         out = []
         for item in items:
             if len(item) != 2:
-                raise err(f"{what} must be pairs of point names, got {item!r}")
+                err(f"{what} must be pairs of point names, got {item!r}")
+                continue
             out.append((known(item[0], what), known(item[1], what)))
         return tuple(out)
 
     return Drawing(points=names, phase_points=tuple(per_phase), links=pairs(links, "links"),
                    springs=pairs(springs, "springs"),
-                   ground=None if ground is None else pairs([ground], "ground")[0],
+                   ground=None if ground is None else (pairs([ground], "ground") or (None,))[0],
                    masses=tuple(known(n, "masses") for n in masses),
-                   anchor=known(anchor, "anchor") if anchor is not None else names[0])
+                   anchor=known(anchor, "anchor") if anchor is not None else (names[0] if names else None))
 
 
-def validate_drawing(model: Model) -> None:
-    """Every point of a phase uses only that phase's states, t, constants, controls and parameters."""
+def drawing_scopes(model: Model) -> list[tuple[str, sp.Expr, set]]:
+    """(what, expression, symbols it may use) of every drawing point: the scope rule of a drawing
+    is that a phase's points use only that phase's states, ``t``, the step constants, the controls
+    and the parameters (not the section states ``<name>_k``: a drawing shows the motion inside a
+    phase)."""
     if model.drawing is None:
-        return
+        return []
     base = {q.symbol for q in model.parameters + model.controls} | {s for s, _ in model.constants}
-    for ph in model.phases:
-        for name, xy in zip(model.drawing.points, model.drawing.of_phase(ph.name)):
-            for e in xy:
-                _scope(model, f"drawing point {name!r} in {ph.name}", e, base | set(ph.states) | {t})
+    return [(f"drawing point {name!r} in {ph.name}", e, base | set(ph.states) | {t})
+            for ph in model.phases for name, xy in zip(model.drawing.points, model.drawing.of_phase(ph.name))
+            for e in xy]
 
 
 def motion_specs(model: Model) -> list[FunctionSpec]:

@@ -38,12 +38,15 @@ of the current phase.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Iterable, Mapping
 
 import sympy as sp
 
+from ..errors import InputError
 from .planning import Planning, planning_declaration, planning_problems
+from .printer import SUPPORTED, unsupported
 
 if TYPE_CHECKING:
     from .drawing import Drawing
@@ -235,8 +238,48 @@ def canonical_text(model: Model) -> str:
     return "\n".join(parts)
 
 
-class ModelError(ValueError):
-    """A model declaration that does not validate."""
+class ModelError(InputError):
+    """A model declaration that does not validate: the user's mistake (an
+    :class:`~stepmap.errors.InputError`: the ``stepmap`` command exits 2 with its lines, one per
+    problem)."""
+
+    keep_lines = True
+
+
+def declared_number(value, what: str, problems: list[str], *, optional: bool = False) -> float | None:
+    """A number the declaration gives (a default, a bound, a grid size) as a float: SymPy numbers
+    (``sp.pi``) are evaluated, an infinite bound is an open one (None, with ``optional``).  Anything
+    else (a symbol, text, NaN) is a problem appended to ``problems`` (None returned).
+
+    Parameters
+    ----------
+    value : number, SymPy number or None
+        What was declared.
+    what : str
+        Names it in the problem.
+    problems : list of str
+        Where a problem goes.
+    optional : bool
+        None (and an infinite value) mean "no bound": returned as None.
+
+    Returns
+    -------
+    float or None
+    """
+    if value is None and optional:
+        return None
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        number = value                  # kept as given (the formulation hash prints it)
+    else:
+        try:
+            number = float(sp.sympify(value))
+        except (TypeError, ValueError, sp.SympifyError):
+            problems.append(f"{what} must be a number, got {value!r}")
+            return None
+    if math.isnan(number) or (math.isinf(number) and not optional):
+        problems.append(f"{what} must be a finite number, got {value!r}")
+        return None
+    return None if math.isinf(number) else number
 
 
 @dataclass
@@ -330,9 +373,16 @@ class PhaseBuilder:
 
         Required for every numeric phase (freeze refuses a phase without it): the step count sets
         the integration error, so it is never silently defaulted."""
+        problems = self.owner._problems
         self.time_scale = sp.sympify(time_scale)
-        self.max_duration = float(max_duration)
-        self.steps_per_scale = int(steps_per_scale)
+        duration = declared_number(max_duration, f"phase {self.name!r}: grid max_duration", problems)
+        self.max_duration = None if duration is None else float(duration)
+        steps = declared_number(steps_per_scale, f"phase {self.name!r}: grid steps_per_scale", problems)
+        if steps is not None and steps != int(steps):
+            problems.append(f"phase {self.name!r}: grid steps_per_scale must be a whole number, got {steps_per_scale!r}")
+        self.steps_per_scale = None if steps is None else int(steps)
+        if self.max_duration is None or self.steps_per_scale is None:     # reported; not "missing" too
+            self.max_duration, self.steps_per_scale = 1.0, 1
         self.timeout_failure = timeout_failure
         return self
 
@@ -374,14 +424,18 @@ class ModelBuilder:
     # -- quantities ----------------------------------------------------------------------
     def parameter(self, name: str, default: float, units: str = "", bounds=(None, None),
                   doc: str = "") -> sp.Symbol:
+        """A model parameter with its default and bounds (numbers, SymPy numbers such as ``sp.pi``
+        evaluated; None or an infinity for an open side)."""
         s = sp.Symbol(name, real=True)
-        self._parameters.append(Quantity(name, s, float(default), units, tuple(bounds), doc))
+        self._parameters.append(self._quantity("parameter", name, s, default, units, bounds, doc))
         return s
 
     def control(self, name: str, default: float, units: str = "", bounds=(None, None),
                 doc: str = "") -> sp.Symbol:
+        """A control held over a step, with its default and bounds (as for :meth:`parameter`);
+        every route that steps the model refuses a control outside its bounds."""
         s = sp.Symbol(name, real=True)
-        self._controls.append(Quantity(name, s, float(default), units, tuple(bounds), doc))
+        self._controls.append(self._quantity("control", name, s, default, units, bounds, doc))
         return s
 
     def section_state(self, name: str, units: str = "", bounds=(None, None), doc: str = "",
@@ -389,8 +443,26 @@ class ModelBuilder:
         """A coordinate of the Poincare section; its symbol is ``<name>_k``.  ``guess`` is only a
         starting point for fixed-point searches (never a result)."""
         s = sp.Symbol(f"{name}_k", real=True)
-        self._section.append(Quantity(name, s, None if guess is None else float(guess), units, tuple(bounds), doc))
+        self._section.append(self._quantity("section state", name, s, guess, units, bounds, doc, optional=True))
         return s
+
+    def _quantity(self, kind: str, name: str, symbol: sp.Symbol, default, units: str, bounds, doc: str,
+                  optional: bool = False) -> Quantity:
+        """A Quantity with its numbers evaluated (:func:`declared_number`); problems go to freeze."""
+        problems = self._problems
+        value = declared_number(default, f"{kind} {name}: default" if not optional else f"{kind} {name}: guess",
+                                problems, optional=optional)
+        value = None if value is None else float(value)
+        try:
+            lo, hi = bounds
+        except (TypeError, ValueError):
+            problems.append(f"{kind} {name}: bounds must be a pair (low, high), None for an open side; got {bounds!r}")
+            lo = hi = None
+        lo = declared_number(lo, f"{kind} {name}: lower bound", problems, optional=True)
+        hi = declared_number(hi, f"{kind} {name}: upper bound", problems, optional=True)
+        if lo is not None and hi is not None and not lo <= hi:
+            problems.append(f"{kind} {name}: bounds ({lo}, {hi}) are empty (low above high)")
+        return Quantity(name, symbol, value, units, (lo, hi), doc)
 
     def section(self, doc: str) -> None:
         """Say where the Poincare section lies (e.g. "apex of flight, ydot = 0")."""
@@ -457,11 +529,22 @@ class ModelBuilder:
             The controls a fixed point solves for by default (the state held), e.g. the hopper's
             touchdown angle (5.4.1); empty or absent: the state is solved, controls held.
         """
+        problems = self._problems
+
+        def number(v, what):
+            return declared_number(v, f"defaults {what}", problems)
+
+        def pair(k, v):
+            if not (isinstance(v, (tuple, list)) and len(v) == 2):
+                problems.append(f"defaults control_ranges {k}: expected (low, high), got {v!r}")
+                return None
+            return number(v[0], f"control_ranges {k} low"), number(v[1], f"control_ranges {k} high")
+
         given = {"control_ranges": None if control_ranges is None else
-                 tuple(sorted((k, (float(v[0]), float(v[1]))) for k, v in control_ranges.items())),
+                 tuple(sorted((k, pair(k, v)) for k, v in control_ranges.items())),
                  "path_bounds": None if path_bounds is None else
-                 tuple(sorted((k, float(v)) for k, v in path_bounds.items())),
-                 "cost": cost, "S": None if S is None else tuple((k, float(v)) for k, v in S.items()),
+                 tuple(sorted((k, number(v, f"path_bounds {k}")) for k, v in path_bounds.items())),
+                 "cost": cost, "S": None if S is None else tuple((k, number(v, f"S {k}")) for k, v in S.items()),
                  "free_controls": None if free_controls is None else tuple(free_controls)}
         self._defaults.update({k: v for k, v in given.items() if v is not None})
 
@@ -609,20 +692,21 @@ class ModelBuilder:
             outputs=tuple(self._outputs), options=tuple(sorted(self._options.items())),
             failure_codes=tuple(self._failure_codes.items()), defaults=tuple(sorted(self._defaults.items())),
             planning=self._planning)
+        model = self._with_drawing(model, problems)
         validate(model, self, problems)
-        return self._with_drawing(model)
+        return model
 
-    def _with_drawing(self, model: Model) -> Model:
+    def _with_drawing(self, model: Model, problems: list[str]) -> Model:
+        """``model`` with its drawing declared (its naming problems appended to ``problems``; the
+        scope of its points is checked with the rest, in :func:`validate`)."""
         if self._drawing is None:
             return model
         from dataclasses import replace
 
-        from .drawing import declare, validate_drawing
+        from .drawing import declare
 
         d = dict(self._drawing)
-        drawn = replace(model, drawing=declare(self.name, [ph.name for ph in model.phases], d.pop("points"), **d))
-        validate_drawing(drawn)
-        return drawn
+        return replace(model, drawing=declare([ph.name for ph in model.phases], d.pop("points"), problems=problems, **d))
 
     def _ordered_transition(self, ph: PhaseBuilder, phases_so_far: int, problems: list[str]) -> tuple[sp.Expr, ...]:
         if ph.transition is None:
@@ -656,6 +740,10 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
         extra = _free(expr) - allowed
         if extra:
             add(f"{what} uses {sorted(map(str, extra))}, not in scope")
+        bad = unsupported(expr)
+        if bad:
+            add(f"{what} uses {', '.join(sorted(bad))}, which stepmap cannot print as CasADi; supported: "
+                f"{', '.join(SUPPORTED)}")
 
     names = [q.name for q in model.parameters + model.controls + model.section]
     dup = {n for n in names if names.count(n) > 1}
@@ -665,10 +753,13 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
         add("no phases")
     elif builder is not None and len(model.entry) != len(model.phases[0].states):
         add(f"entry map must give every state of phase {model.phases[0].name!r}")
-    for q in model.parameters:
-        lo, hi = q.bounds
-        if (lo is not None and q.default < lo) or (hi is not None and q.default > hi):
-            add(f"default of parameter {q.name} = {q.default} outside {q.bounds}")
+    for kind, qs in (("parameter", model.parameters), ("control", model.controls), ("guess of section state",
+                                                                                      model.section)):
+        for q in qs:
+            lo, hi = q.bounds
+            if q.default is not None and ((lo is not None and q.default < lo) or (hi is not None and q.default > hi)):
+                add(f"{'default of ' if kind != 'guess of section state' else ''}{kind} {q.name} = {q.default} "
+                    f"outside {q.bounds}")
 
     base = {q.symbol for q in model.parameters + model.controls}
     section = {q.symbol for q in model.section}
@@ -745,9 +836,15 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
     for name, e, _ in model.outputs:
         scope(f"output {name}", e, out_scope)
     _validate_defaults(model, {str(s) for s in path}, add)
+    if model.drawing is not None:
+        from .drawing import drawing_scopes
+
+        for what, expr, allowed in drawing_scopes(model):
+            scope(what, expr, allowed)
     if model.planning is not None:
         for problem in planning_problems(model.planning, model):
             add(problem)
+    found = list(dict.fromkeys(found))        # one line per problem, however many expressions show it
     if len(found) == 1:
         raise ModelError(f"{model.name}: {found[0]}")
     if found:
@@ -765,9 +862,9 @@ def _validate_defaults(model: Model, path_outputs: set[str], add) -> None:
         if bad:
             add(f"defaults {what} names {bad}; allowed: {sorted(allowed)}")
 
-    for name, (lo, hi) in d.get("control_ranges", ()):
-        if not lo <= hi:
-            add(f"defaults control_ranges {name} = ({lo}, {hi}) is empty")
+    for name, pair in d.get("control_ranges", ()):
+        if pair is not None and None not in pair and not pair[0] <= pair[1]:
+            add(f"defaults control_ranges {name} = {pair} is empty")
     names("control_ranges", [k for k, _ in d.get("control_ranges", ())], model.control_names)
     bounded = [k for k, _ in d.get("path_bounds", ())]
     names("path_bounds", bounded, [n for n, e, _ in model.outputs if set(map(str, _free(e))) <= path_outputs
@@ -776,14 +873,7 @@ def _validate_defaults(model: Model, path_outputs: set[str], add) -> None:
         names("cost", [d["cost"]], model.output_names)
     if "S" in d:
         S = dict(d["S"])
-        if set(S) != set(model.section_names) or not all(v > 0 for v in S.values()):
+        if set(S) != set(model.section_names) or not all(v is not None and v > 0 for v in S.values()):
             add(f"defaults S needs one positive entry per section state {model.section_names}, got {S}")
     names("free_controls", d.get("free_controls", ()), model.control_names)
 
-
-def _scope(model: Model, what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> None:
-    """Raise a ModelError when ``expr`` uses symbols outside ``allowed`` (for single checks, e.g.
-    a drawing's points)."""
-    extra = _free(expr) - allowed
-    if extra:
-        raise ModelError(f"{model.name}: {what} uses {sorted(map(str, extra))}, not in scope")

@@ -21,6 +21,39 @@ _FUNCTIONS = {
 }
 
 
+#: what a declaration's expressions may use (docs/own-model.md lists it): numbers, symbols, pi, E,
+#: infinities, + - * / ** (sqrt), these functions, Max, Min, Piecewise with comparisons and
+#: And/Or/Not in its conditions
+SUPPORTED = ("+ - * / ** (sqrt)", *sorted(_FUNCTIONS), "Max", "Min", "Piecewise", "pi", "E", "oo")
+_NODES = (sp.Symbol, sp.Rational, sp.Float, sp.Add, sp.Mul, sp.Pow, sp.Max, sp.Min, sp.Piecewise,
+          sp.functions.elementary.piecewise.ExprCondPair, sp.core.relational.Relational, sp.And, sp.Or, sp.Not,
+          sp.logic.boolalg.BooleanTrue, sp.logic.boolalg.BooleanFalse)
+_CONSTANTS = ("Pi", "Exp1", "Infinity", "NegativeInfinity")
+
+
+def unsupported(expr) -> set[str]:
+    """The names of what ``expr`` uses that :class:`CasadiPrinter` cannot print (empty: all of it
+    can), e.g. ``{"Mod"}`` or ``{"Derivative", "f"}``.
+
+    Parameters
+    ----------
+    expr : sympy expression
+
+    Returns
+    -------
+    set of str
+    """
+    bad = set()
+    walk = sp.preorder_traversal(sp.sympify(expr))
+    for node in walk:
+        name = type(node).__name__
+        if isinstance(node, _NODES) or name in _CONSTANTS or (isinstance(node, sp.Function) and name in _FUNCTIONS):
+            continue
+        bad.add(name)
+        walk.skip()                       # not what it is made of
+    return bad
+
+
 class CasadiPrinter(StrPrinter):
     """StrPrinter whose output is valid Python over ``import casadi as ca`` SX values."""
 

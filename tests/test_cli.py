@@ -87,12 +87,13 @@ def test_step_csv_missing_column(tmp_path, capsys):
 
 
 def test_oclf_json(capsys):
-    """`stepmap oclf --json` keys: controls, next_state, V, V_next, mcot, status."""
+    """`stepmap oclf --json` keys: controls, next_state, V, V_next, cost (and its name), status."""
     code, out, _ = run(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48",
                        "--alpha", "0.9", "--S", "1,11.1", "--path-max", "F_max=9000", "--json")
     data = json.loads(out)
     assert code == 0 and data["status"] == "solved"
-    assert {"controls", "next_state", "V", "V_next", "mcot", "status"} <= set(data)
+    assert {"controls", "next_state", "V", "V_next", "cost", "cost_name", "status"} <= set(data)
+    assert data["cost_name"] == "mcot" and 0 < data["cost"] < 1        # the hopper's declared cost, MCOT
     assert set(data["controls"]) == {"theta", "Pb", "Pt"} and set(data["next_state"]) == {"xdot", "y"}
     assert data["V_next"] <= 0.1 * data["V"] + 1e-9
 

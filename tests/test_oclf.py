@@ -28,7 +28,8 @@ def _holds(oc: OCLF, sol: OCLFSolution, tol: float = 1e-9) -> None:
     assert r.ok
     V, Vn = oc.V(x), oc.V(r.next_vector)
     assert Vn <= 0.1 * V + tol
-    assert sol.V_next == pytest.approx(Vn, abs=1e-15) and sol.mcot == pytest.approx(r.outputs["mcot"])
+    assert sol.V_next == pytest.approx(Vn, abs=1e-15) and sol.cost == pytest.approx(r.outputs["mcot"])
+    assert sol.cost_name == "mcot"
     assert np.all(u >= oc.lower - 1e-9) and np.all(u <= oc.upper + 1e-9)
     assert r.outputs["F_max"] <= oc.bounds.path_max["F_max"] * (1 + 1e-9)
     ref = reference.hopper_step(*x, *u)
@@ -66,7 +67,7 @@ def test_warm_start_reaches_the_same_solution(oc):
     b = oc.solve([4.6, 1.45], warm=a)
     c = oc.solve([4.6, 1.45], warm={"theta": 0.3, "Pb": 100.0, "Pt": 100.0})
     assert a.ok and b.ok and c.ok
-    assert b.mcot == pytest.approx(a.mcot, abs=1e-7) and c.mcot == pytest.approx(a.mcot, abs=1e-6)
+    assert b.cost == pytest.approx(a.cost, abs=1e-7) and c.cost == pytest.approx(a.cost, abs=1e-6)
     assert b.iterations <= a.iterations
 
 
@@ -90,7 +91,7 @@ def test_leg_force_bound_is_enforced_along_the_step(oc):
     sol = capped.solve([5.6, 1.45], warm=free)
     assert sol.ok, sol.message
     assert sol.outputs["F_max"] <= bound * (1 + 1e-9)
-    assert sol.mcot >= free.mcot - 1e-9
+    assert sol.cost >= free.cost - 1e-9
     _holds(capped, sol)
 
 
@@ -99,7 +100,7 @@ def test_multiple_shooting_agrees_with_single_shooting(oc):
     for x in ([4.5, 1.4], [5.5, 1.2]):
         a, b = oc.solve(x), ms.solve(x)
         assert a.ok and b.ok, b.message
-        assert b.mcot == pytest.approx(a.mcot, abs=1e-5)
+        assert b.cost == pytest.approx(a.cost, abs=1e-5)
         _holds(ms, b)
 
 
@@ -169,7 +170,7 @@ def test_the_problem_is_one_frozen_picklable_description(oc):
     assert hash(prob) == hash(OCLFProblem("hopper", S=(1.0, 11.1), alpha=0.9)) and prob.S == (1.0, 11.1)
     assert prob.cost == "mcot" and prob.energy_switch is False          # the model's declared cost
     a, b = prob.solver([5.0, 1.3]).solve([4.6, 1.45]), oc.solve([4.6, 1.45])
-    assert a.status is Status.SOLVED and a.controls == b.controls and a.mcot == b.mcot
+    assert a.status is Status.SOLVED and a.controls == b.controls and a.cost == b.cost
     assert a.as_json()["status"] == "solved"
 
 

@@ -1,7 +1,7 @@
 """The ``stepmap`` command.  Each subcommand is a thin wrapper over a library function.
 
     stepmap codegen [MODEL] [--model NAME] [--out DIR] [--check]
-    stepmap limit-cycle MODEL [--param NAME=VALUE ...] [--state NAME=VALUE ...] [--control ...] [--json]
+    stepmap limit-cycle MODEL [--param NAME=VALUE ...] [--state NAME=VALUE ...] [--control ...] [--free NAME ...] [--json]
     stepmap step MODEL --state NAME=VALUE ... --control NAME=VALUE ... [--param ...] [--json]
     stepmap step MODEL --input IN.csv --output OUT.csv [--param ...]
     stepmap oclf MODEL --fixed NAME=VALUE ... --state NAME=VALUE ... [--alpha A] [--S s1,...] [--cost OUTPUT]
@@ -276,20 +276,34 @@ def cmd_limit_cycle(args) -> int:
     params = m.parameter_vector(_pairs(args.param, "param"))
     state = _pairs(args.state, "state")
     controls = _pairs(args.control, "control")
-    free = m.defaults.free_controls
+    # --free NAME ...: those controls, the state held; --free (or --free state): the state
+    free = m.defaults.free_controls if args.free is None else tuple(n for n in args.free if n != "state")
     if free and set(state) != set(m.state_names):
         raise UsageError(f"{m.name} solves {', '.join(free)} through a given state: give "
-                         f"--state {' '.join(n + '=V' for n in m.state_names)}")
+                         f"--state {' '.join(n + '=V' for n in m.state_names)} (or --free state to solve the state)")
     x0 = m.section_point(state, "--state") if state else None
-    lc = fixed_point(F, x0, m.control_vector(controls), params, free=free or None)
-    data = lc.as_json()
-    text = (f"{lc.model}: {lc.status} after {lc.iterations} iterations (residual {lc.residual:.2e})\n"
-            f"  state     {lc.state}\n  controls  {lc.controls}\n"
-            f"  |multipliers| {[round(abs(v), 6) for v in lc.multipliers]} ({'stable' if lc.stable else 'NOT stable'})\n"
-            f"  period    {lc.period:.6g}\n"
-            f"  outputs   {lc.outputs}")
-    _print(data, args.json, text)
+    lc = fixed_point(F, x0, m.control_vector(controls), params, free=free)
+    _print(lc.as_json(), args.json, _cycle_text(lc))
     return 0 if lc.ok else 1
+
+
+def _cycle_text(lc) -> str:
+    """A limit cycle as text: the status and, unless solved, its reason first; stability only for
+    a solved cycle."""
+    moduli = ", ".join(f"{abs(v):.6g}" for v in lc.multipliers)
+    lines = [f"{lc.model}: {lc.status} after {lc.iterations} iterations (residual {lc.residual:.2e})"]
+    if not lc.ok:
+        lines.append(f"  reason    {lc.message or lc.failure.name}")
+    lines += [f"  state     {_numbers(lc.state)}", f"  controls  {_numbers(lc.controls)}",
+              f"  |multipliers| [{moduli}] " + ("(stable)" if lc.stable else "(NOT stable)" if lc.stable is False
+                                                else "(no cycle: stability not assessed)"),
+              f"  period    {lc.period:.6g}", f"  outputs   {_numbers(lc.outputs)}"]
+    return "\n".join(lines)
+
+
+def _numbers(values: dict) -> str:
+    """``{name: value}`` with plain numbers (not ``np.float64(...)``)."""
+    return "{" + ", ".join(f"{k}: {float(v):.10g}" for k, v in values.items()) + "}"
 
 
 def cmd_step(args) -> int:
@@ -315,7 +329,7 @@ def cmd_step(args) -> int:
 def _step_csv(F, src: Path, dst: Path, params: dict) -> int:
     import numpy as np
 
-    from ..optim.core.inputs import check_parameters
+    from ..optim.core.inputs import check_controls, check_parameters
     from ..optim.infra.store import atomic_file
 
     m = F.model
@@ -334,8 +348,10 @@ def _step_csv(F, src: Path, dst: Path, params: dict) -> int:
     base = m.parameter_vector(params)
     P = np.array([table.column(k, default=base[i]) if k in cols else [base[i]] * len(table.rows)
                   for i, k in enumerate(m.parameter_names)]).T
+    lines = [f"line {n}" for n in table.lines]
     try:
-        check_parameters(m.name, m.parameters, P, rows=[f"line {n}" for n in table.lines])
+        check_controls(m.name, m.controls, U, rows=lines)
+        check_parameters(m.name, m.parameters, P, rows=lines)
     except InputError as exc:
         raise UsageError(f"--input {src}: {exc}") from None
     b = F.batch(X, U, P)
@@ -389,12 +405,13 @@ def cmd_oclf(args) -> int:
               controls=ranges, path_max=path_max, transcription=args.formulation,
               energy_switch=args.energy_switch, cost=args.cost)
     sol = oc.solve(m.state_vector(state))
-    data = sol.as_json()
-    text = (f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {sol.solve_ms:.1f} ms)\n"
-            f"  controls   {sol.controls}\n  next state {sol.next_state}\n"
-            f"  V {sol.V:.6g} -> V_next {sol.V_next:.6g} (needs <= {(1 - oc.alpha) * sol.V:.6g})\n"
-            f"  {oc.cost} {sol.mcot:.6g}" + (f"\n  {sol.message}" if sol.message else ""))
-    _print(data, args.json, text)
+    lines = [f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {sol.solve_ms:.1f} ms)"]
+    if sol.message:
+        lines.append(f"  reason     {sol.message}" if not sol.ok else f"  {sol.message}")
+    lines += [f"  controls   {_numbers(sol.controls)}", f"  next state {_numbers(sol.next_state)}",
+              f"  V {sol.V:.6g} -> V_next {sol.V_next:.6g} (needs <= {(1 - oc.alpha) * sol.V:.6g})",
+              f"  cost       {sol.cost_name} = {sol.cost:.6g}"]
+    _print(sol.as_json(), args.json, "\n".join(lines))
     return 0 if sol.ok else 1
 
 
@@ -465,6 +482,9 @@ def parser() -> argparse.ArgumentParser:
 
     lc = sub.add_parser("limit-cycle", help="period-one fixed point and Floquet multipliers")
     model_args(lc)
+    lc.add_argument("--free", nargs="*", metavar="NAME",
+                    help="controls the fixed point solves for, the --state held (default: the model's declared ones); "
+                         "--free alone or --free state solves the state")
     lc.set_defaults(func=cmd_limit_cycle)
 
     st = sub.add_parser("step", help="one step of the exact step map (or a CSV of steps)")
@@ -537,7 +557,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         with _json_only_on_stdout(bool(getattr(args, "json", False))):
             return args.func(args)
     except InputError as exc:
-        print(f"stepmap {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        text = str(exc).strip() if exc.keep_lines else ' '.join(str(exc).split())
+        print(f"stepmap {args.command}: error: {text}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:        # the reader went away (`stepmap reproduce list | head`)
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

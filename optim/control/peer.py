@@ -87,7 +87,7 @@ class PeerComparison:
 
     @property
     def mcot(self) -> np.ndarray:
-        return np.array([s.mcot for s in self.solutions])
+        return np.array([s.cost for s in self.solutions])
 
     @property
     def controls(self) -> np.ndarray:
@@ -160,7 +160,7 @@ def local_improvement(table: PeerTable, rows, dtheta: float = 0.01, dP: float = 
         box = {"theta": (th - dtheta, th + dtheta), "Pb": (max(0.0, pb - dP), pb + dP), "Pt": (max(0.0, pt - dP), pt + dP)}
         oc = OCLF(tuple(table.fixed[i]), S=PEER_S, alpha=PEER_ALPHA, model="hopper", controls=box)
         sol = oc.solve(table.state[i], warm=table.controls[i])
-        out.append(table.mcot[i] - sol.mcot if sol.ok else np.nan)
+        out.append(table.mcot[i] - sol.cost if sol.ok else np.nan)
     return np.array(out)
 
 

@@ -2,10 +2,11 @@
 batch of rows, a CSV file's columns, the command line's ``--param``).
 
 Every route ends here: values must be real numbers (complex values, strings and objects are
-refused, never silently cast), in the declared shape, and a parameter inside its declared range
-(:attr:`~stepmap.optim.core.model.DeclaredQuantity.lower`, ``upper``; thesis Tables 1-2).  States and
-controls outside their declared domain are legitimate step-map inputs (the step reports a
-:class:`~stepmap.failures.Failure`), and a non-finite entry of a batch row fails that row with
+refused, never silently cast), in the declared shape, and a parameter or a control inside its
+declared range (:attr:`~stepmap.optim.core.model.DeclaredQuantity.lower`, ``upper``; thesis Tables
+1-2): a control is what the user or an optimiser chooses, so one outside its bounds is a mistake
+(an optimiser keeps to them).  A state outside its declared domain is a legitimate step-map input
+(the step reports ``Failure.OUTSIDE_SECTION``), and a non-finite entry of a batch row fails that row with
 ``Failure.NON_FINITE_INPUT``; a single step or a parameter given by name must be finite.
 Errors are :class:`~stepmap.errors.InputError` naming the argument, the quantity and, for a
 batch, the row.
@@ -60,20 +61,48 @@ def check_parameters(model_name: str, quantities, P: np.ndarray, finite: bool = 
     numpy.ndarray
         ``P`` unchanged.
     """
-    P2 = np.atleast_2d(P)
+    return check_ranges(model_name, "parameter", quantities, P, finite, rows)
+
+
+def check_controls(model_name: str, quantities, U: np.ndarray, finite: bool = False,
+                   rows: Sequence[str] | None = None) -> np.ndarray:
+    """Raise unless every finite entry of ``U`` (one vector or one row per step) is inside its
+    control's declared bounds (``ModelBuilder.control(..., bounds=...)``), as for parameters.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``U`` unchanged.
+    """
+    return check_ranges(model_name, "control", quantities, U, finite, rows)
+
+
+def check_ranges(model_name: str, kind: str, quantities, V: np.ndarray, finite: bool = False,
+                 rows: Sequence[str] | None = None) -> np.ndarray:
+    """:func:`check_parameters` and :func:`check_controls`: ``kind`` names the quantities in the
+    message.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``V`` unchanged.
+    """
+    V2 = np.atleast_2d(V)
+    if not V2.size:
+        return V
     lower = np.array([q.lower for q in quantities])
     upper = np.array([q.upper for q in quantities])
     with np.errstate(invalid="ignore"):
-        bad = np.isfinite(P2) & ((P2 < lower) | (P2 > upper))
+        bad = np.isfinite(V2) & ((V2 < lower) | (V2 > upper))
     if finite:
-        bad |= ~np.isfinite(P2)
+        bad |= ~np.isfinite(V2)
     if bad.any():
         row, col = map(int, np.argwhere(bad)[0])
-        q, v = quantities[col], P2[row, col]
-        where = f" ({rows[row] if rows is not None else f'row {row}'})" if P.ndim == 2 else ""
+        q, v = quantities[col], V2[row, col]
+        where = f" ({rows[row] if rows is not None else f'row {row}'})" if V.ndim == 2 else ""
         allowed = "a finite number" if not np.isfinite(v) else f"its range [{q.lower}, {q.upper}]"
-        raise InputError(f"{model_name}: parameter {q.name} = {v}{where} outside {allowed}")
-    return P
+        raise InputError(f"{model_name}: {kind} {q.name} = {v}{where} outside {allowed}")
+    return V
 
 
-__all__ = ["real_array", "check_parameters"]
+__all__ = ["real_array", "check_parameters", "check_controls", "check_ranges"]

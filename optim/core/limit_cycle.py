@@ -68,9 +68,10 @@ class LimitCycle:
     status : Status
         How the solve ended: ``SOLVED``, ``SINGULAR`` (singular Newton matrix), ``STEP_FAILED``
         (with ``failure``), ``MAX_ITERATIONS`` or ``FAILED``.
-    stable : bool
+    stable : bool or None
         Every multiplier has modulus below one (a unit multiplier, as in a conservative map, is
-        not asymptotically stable).
+        not asymptotically stable); None unless the solve succeeded (``status`` SOLVED): the
+        last iterate of a failed solve is no cycle.
     failure : Failure
         The step's failure code when the step map fails at the answer, else ``Failure.NONE``.
     formulation : {"single", "multiple"}
@@ -92,7 +93,7 @@ class LimitCycle:
     outputs: dict[str, float] = field(repr=False)
     iterations: int
     status: Status
-    stable: bool
+    stable: bool | None
     failure: Failure = Failure.NONE
     formulation: str = "single"
     message: str = ""
@@ -292,18 +293,24 @@ def _newton(prob: _Problem) -> LimitCycle:
             break
         x, u = moved
         J = None
+    if status is Status.MAX_ITERATIONS:
+        message = f"no convergence in {prob.max_iter} Newton iterations (tolerance {prob.tol:.0e})"
     return _cycle(F, x, u, p, it, status, failure, message, "single", J)
 
 
 def _damped(prob: _Problem, x, u, delta, res0):
-    """Backtracking on the residual: the longest of 1, 1/2, ... that reduces it (None if none)."""
+    """Backtracking on the residual: the longest of 1, 1/2, ... that reduces it (None if none).
+    Free controls stay inside their declared bounds (the step is projected onto them)."""
     step = 1.0
+    lower = np.array([q.lower for q in prob.F.model.controls])
+    upper = np.array([q.upper for q in prob.F.model.controls])
     for _ in range(16):
         xt, ut = x.copy(), u.copy()
         if prob.solve_state:
             xt = x + step * delta
         else:
             ut[list(prob.idx)] = u[list(prob.idx)] + step * delta
+            ut = np.clip(ut, lower, upper)
         r = prob.F(xt, ut, prob.p)
         if r.ok and np.abs(r.next_vector - xt).max() < res0:
             return xt, ut
@@ -350,7 +357,8 @@ def _cycle(F: StepMap, x, u, p, it, status: Status, failure: Failure, message: s
             status, failure = Status.STEP_FAILED, r.failure
     steps = F(x, u, p)
     period = float(sum(steps.durations.values())) if steps.ok else float("nan")
-    stable = bool(r.ok and np.abs(mult).max() < 1.0)
+    # stability is a property of a cycle: of the last iterate of a failed solve it says nothing
+    stable = bool(np.abs(mult).max() < 1.0) if status is Status.SOLVED else None
     return LimitCycle(model=m.name, state=m.named("state", x), controls=m.named("control", u),
                       parameters=m.named("parameter", p), multipliers=mult, jacobian=jac, residual=res,
                       period=period, outputs=steps.outputs, iterations=it, status=status, stable=stable,
@@ -393,8 +401,8 @@ def floquet_multipliers(model: StepMap | str, state, controls=None, parameters=N
 class Continuation:
     """A family of cycles followed in one parameter or control (see :func:`continuation`).
 
-    ``stable`` and ``max_multipliers`` give, per cycle, :attr:`LimitCycle.stable` and
-    :attr:`LimitCycle.max_multiplier`.
+    ``stable`` and ``max_multipliers`` give, per cycle, :attr:`LimitCycle.stable` (None for a
+    cycle whose solve failed) and :attr:`LimitCycle.max_multiplier`.
 
     Attributes
     ----------

@@ -20,7 +20,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...failures import Failure
-from .inputs import check_parameters, real_array
+from .inputs import check_controls, check_parameters, real_array
 
 #: the first code of model-declared failures (as stepmap.symbolic.model.MODEL_CODES_START)
 MODEL_CODES_START = 100
@@ -240,6 +240,8 @@ class GeneratedModel:
         return self._vector("parameter", self.parameters, merged, use_defaults=True)
 
     def control_vector(self, values: Mapping[str, float] | None = None, **overrides: float) -> np.ndarray:
+        """Defaults, overridden by name; unknown names, non-finite values or values outside a
+        control's declared bounds raise."""
         merged = dict(values or {}, **overrides)
         return self._vector("control", self.controls, merged, use_defaults=True)
 
@@ -264,7 +266,9 @@ class GeneratedModel:
             else:
                 raise InputError(f"{self.name}: {kind} {q.name!r} is required (give all of {names})")
             out[i] = _finite_float(f"{kind} {q.name}", v)
-        return check_parameters(self.name, quantities, out) if kind == "parameter" else out
+        if kind == "parameter":
+            return check_parameters(self.name, quantities, out)
+        return check_controls(self.name, quantities, out) if kind == "control" else out
 
     def section_point(self, values, what: str = "state") -> np.ndarray:
         """A section state (mapping or sequence) inside the model's domain; ValueError naming

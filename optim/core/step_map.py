@@ -20,7 +20,7 @@ import numpy as np
 from ...errors import InputError
 from ...failures import Failure
 from .compile import native
-from .inputs import check_parameters, real_array
+from .inputs import check_controls, check_parameters, real_array
 from .integrate import ENGINE_VERSION, EVENT_TOL, PhaseIntegrator
 from .model import GeneratedModel, generated_model
 
@@ -313,7 +313,8 @@ class StepMap:
         if u is None:
             uv = self._default_controls
         else:
-            uv = m.control_vector(u) if isinstance(u, Mapping) else m.as_vector("controls", u, m.nu)
+            uv = m.control_vector(u) if isinstance(u, Mapping) else \
+                check_controls(m.name, m.controls, m.as_vector("controls", u, m.nu))
         if p is None:
             pv = self._default_parameters
         elif isinstance(p, Mapping):
@@ -358,8 +359,9 @@ class StepMap:
         """Steps for the rows of X (n, nx) and U (n, nu); P is (np,), (n, np) or None (defaults).
 
         Inputs are validated as every route is (:mod:`~stepmap.optim.core.inputs`): real numbers,
-        finite parameters inside their declared ranges (a NaN row fails with
-        ``Failure.NON_FINITE_INPUT``); otherwise :class:`~stepmap.errors.InputError` names the row."""
+        controls inside their declared bounds, finite parameters inside their declared ranges (a
+        NaN row fails with ``Failure.NON_FINITE_INPUT``); otherwise
+        :class:`~stepmap.errors.InputError` names the row."""
         m = self.model
         X = np.atleast_2d(real_array(f"{m.name}: X", X, m.state_names))
         U = np.atleast_2d(real_array(f"{m.name}: U", U, m.control_names))
@@ -370,6 +372,7 @@ class StepMap:
             U = np.repeat(U, n, axis=0)
         if U.shape != (n, m.nu):
             raise InputError(f"{m.name}: U must have shape ({n}, {m.nu}) for controls {m.control_names}, got {U.shape}")
+        check_controls(m.name, m.controls, U)
         if P is None:
             P = np.repeat(m.parameter_vector()[None, :], n, axis=0)
         else:

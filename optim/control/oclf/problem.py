@@ -55,6 +55,9 @@ class OCLFBounds:
             a, b = (float(v) for v in self.controls.get(q.name, (q.lower, q.upper)))
             if not a <= b:
                 raise InputError(f"bounds: {q.name} range [{a}, {b}] is empty or NaN")
+            if a < q.lower or b > q.upper:
+                raise InputError(f"bounds: {q.name} range [{a}, {b}] reaches outside the control's declared bounds "
+                                 f"[{q.lower}, {q.upper}]; a range may only narrow them")
             lo.append(a)
             hi.append(b)
         unknown = sorted(set(self.path_max) - set(model.output_names))
@@ -201,10 +204,13 @@ class OCLFProblem:
 @dataclass(frozen=True)
 class OCLFSolution:
     """One OCLF solve.  ``status``: :attr:`~stepmap.status.Status.SOLVED` (the exact step map
-    confirms the condition and every bound), ``INFEASIBLE`` (IPOPT's local infeasibility) or
+    confirms the condition and every bound), ``INFEASIBLE`` (IPOPT's local infeasibility, or no
+    control tried gives a step at all: ``message`` names the failure every one ends in) or
     ``FAILED`` (``message`` says why); ``solver_status``: IPOPT's return status (of the best
-    attempt); ``failure``: the exact step's :class:`~stepmap.failures.Failure` at ``controls``.
-    ``next_state``, ``V_next``, ``mcot`` and ``outputs`` are the exact step map's at ``controls``
+    attempt); ``failure``: the exact step's :class:`~stepmap.failures.Failure` at ``controls``
+    (where there are none, the failure most controls tried end in).  ``cost`` is the value of the
+    output minimised, named ``cost_name`` (the model's declared cost unless another was given);
+    ``next_state``, ``V_next``, ``cost`` and ``outputs`` are the exact step map's at ``controls``
     (NaN when that step fails or there are none)."""
 
     status: Status
@@ -214,7 +220,8 @@ class OCLFSolution:
     next_state: dict[str, float]
     V: float
     V_next: float
-    mcot: float
+    cost: float
+    cost_name: str
     outputs: dict[str, float]
     failure: Failure
     solve_ms: float
@@ -237,7 +244,8 @@ class OCLFSolution:
     def as_json(self) -> dict:
         return {"status": self.status.value, "solver_status": self.solver_status, "state": self.state,
                 "controls": self.controls, "next_state": self.next_state, "V": self.V, "V_next": self.V_next,
-                "mcot": self.mcot, "failure": None if self.failure == Failure.NONE else self.failure.name,
+                "cost": self.cost, "cost_name": self.cost_name,
+                "failure": None if self.failure == Failure.NONE else self.failure.name,
                 "solve_ms": self.solve_ms, "iterations": self.iterations, "attempts": self.attempts,
                 "message": self.message}
 

@@ -199,11 +199,29 @@ class OCLF:
                     best = att[1]
             if best is not None and best.status is Status.SOLVED:
                 break
-        ms = 1e3 * (time.perf_counter() - t0)
         if best is None:
-            return self._result(x, Vk, np.full(self.model.nu, np.nan), Status.FAILED, "not_run", ms, iters, attempts,
-                                "no start controls within the bounds give a step the exact map can simulate")
+            failures = self._failures_everywhere(x, warm_u, box)
+            ms = 1e3 * (time.perf_counter() - t0)
+            return self._result(x, Vk, np.full(self.model.nu, np.nan), Status.INFEASIBLE, "not_run", ms, iters,
+                                attempts, _every_control_fails(failures), failure=max(failures, key=failures.get))
+        ms = 1e3 * (time.perf_counter() - t0)
         return self._result(x, Vk, best.u, best.status, best.solver_status, ms, iters, attempts, best.message)
+
+    def _failures_everywhere(self, x, warm_u, box, points: int = 5) -> dict:
+        """Failure -> count over the controls tried when no start gives a step: the starts and a
+        grid of ``points`` per control over the bounds (u* +- 50% where a bound is infinite)."""
+        m = self.model
+        U = [np.clip(u, *box) for u in (warm_u, self.u_star) if u is not None]
+        axes = [np.linspace(lo if np.isfinite(lo) else us - max(abs(us), 1.0) * 0.5,
+                            hi if np.isfinite(hi) else us + max(abs(us), 1.0) * 0.5, points)
+                for lo, hi, us in zip(*box, self.u_star)]
+        U = np.vstack(U + [np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, m.nu)])
+        codes = self.F.batch(np.repeat(x[None], len(U), axis=0), U, self.p).failure
+        out: dict = {}
+        for c in codes:
+            f = m.failure(c)
+            out[f] = out.get(f, 0) + 1
+        return out
 
     def solve_many(self, states, warm=None) -> list[OCLFSolution]:
         """Solve for every row of ``states`` in order, each warm-started from the nearest state
@@ -275,7 +293,10 @@ class OCLF:
             res = nlp.solver(**args)
         st = nlp.solver.stats()
         z = np.asarray(res["x"], dtype=float).ravel()
-        return Attempt(z[:nlp.n_u] * sc, z[nlp.n_u:], st["return_status"], int(st.get("iter_count", 0)))
+        # IPOPT may end up to its bound relaxation (1e-8 relative) outside the box: its answer is
+        # projected onto the box, which lies inside the controls' declared bounds
+        u = np.clip(z[:nlp.n_u] * sc, box[0], box[1])
+        return Attempt(u, z[nlp.n_u:], st["return_status"], int(st.get("iter_count", 0)))
 
     # -- the exact re-simulation ------------------------------------------------------------------
     def judge(self, x, Vk, att: Attempt, box) -> Verdict:
@@ -304,18 +325,30 @@ class OCLF:
             return Verdict(Status.FAILED, np.inf, u, att.solver_status, "; ".join(msgs), max(excess, 0.0))
         return Verdict(Status.SOLVED, r.outputs[self.cost], u, att.solver_status, "")
 
-    def _result(self, x, Vk, u, status, solver_status, ms, iters, attempts, message) -> OCLFSolution:
+    def _result(self, x, Vk, u, status, solver_status, ms, iters, attempts, message,
+                failure=Failure.SOLVER_FAILED) -> OCLFSolution:
+        """The solution at controls ``u`` (re-simulated on the exact map; ``failure`` where there
+        are none)."""
         m = self.model
         if np.all(np.isfinite(u)):
             r = self.F(x, u, self.p)
             xn, outputs, failure = r.next_vector, r.outputs, r.failure
         else:
-            xn, outputs, failure = np.full(m.nx, np.nan), {n: float("nan") for n in m.output_names}, Failure.SOLVER_FAILED
+            xn, outputs = np.full(m.nx, np.nan), {n: float("nan") for n in m.output_names}
         V_next = self.V(xn) if np.all(np.isfinite(xn)) else float("nan")
         return OCLFSolution(status=status, solver_status=solver_status, state=m.named("state", x),
                             controls=m.named("control", u), next_state=m.named("state", xn), V=Vk, V_next=V_next,
-                            mcot=float(outputs.get(self.cost, np.nan)), outputs=dict(outputs), failure=failure,
-                            solve_ms=ms, iterations=iters, attempts=attempts, message=message)
+                            cost=float(outputs.get(self.cost, np.nan)), cost_name=self.cost, outputs=dict(outputs),
+                            failure=failure, solve_ms=ms, iterations=iters, attempts=attempts, message=message)
+
+
+def _every_control_fails(failures: dict) -> str:
+    """The message of a start state where no control tried gives a step."""
+    n = sum(failures.values())
+    if len(failures) == 1:
+        return f"every control tried ends in {next(iter(failures)).name} ({n}: the starts and a grid over the bounds)"
+    counts = ", ".join(f"{f.name} ({k})" for f, k in sorted(failures.items(), key=lambda fk: -fk[1]))
+    return f"every control tried fails its step ({n}: the starts and a grid over the bounds): {counts}"
 
 
 def oclf_solve(fixed_point, state, warm=None, u_star=None, **fields) -> OCLFSolution:
