@@ -18,6 +18,7 @@ class Status(str, Enum):
     MAX_ITERATIONS = "max_iterations"  #: stopped at its iteration (or time) limit without converging
     SINGULAR = "singular"              #: a linear system on the way was singular (e.g. a Newton step)
     STEP_FAILED = "step_failed"        #: the step map failed at the answer (a Failure code says why)
+    DEGENERATE = "degenerate"          #: a fixed point the model declares no valid cycle (e.g. standing still)
     FAILED = "failed"                  #: any other solver failure (the result's message says which)
 
     def __str__(self) -> str:

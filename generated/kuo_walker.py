@@ -6,7 +6,7 @@ Point-mass hip, massless point feet, level ground, hip spring k; section at mid-
 
 import casadi as ca
 
-FORMULATION_HASH = 'c6812c35d42275b18151b22d60b6390ecae7903c4859c46f7b393bfa0439e038'
+FORMULATION_HASH = 'f90830d501a505cad295136fdb04ae19feb685e4e306fb469f10c2b6d0ba003c'
 
 META = {'constants': ['T_mid_fs',
                'phi_start',
@@ -19,10 +19,14 @@ META = {'constants': ['T_mid_fs',
                'name': 'phi_minus',
                'units': 'rad'},
               {'bounds': [0, None],
-               'default': 0.0,
-               'doc': 'impulsive push-off just before foot-strike (3.3.1)',
+               'default': 0.2196,
+               'doc': 'impulsive push-off just before foot-strike (3.3.1); default: the nominal '
+                      "gait's (3.5.1)",
                'name': 'P',
                'units': 'M sqrt(g l)'}],
+ 'cycle_conditions': [{'doc': 'a gait moves: its step length is at least 0.05 leg lengths '
+                              '(standing still is no gait; on level ground the walker needs a '
+                              'push-off P > 0)'}],
  'defaults': {},
  'doc': 'Point-mass hip, massless point feet, level ground, hip spring k; section at mid-stance; '
         'controls: foot placement phi_minus and push-off P (3.4).',
@@ -35,7 +39,7 @@ META = {'constants': ['T_mid_fs',
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
  'failure_codes': [],
- 'formulation_hash': 'c6812c35d42275b18151b22d60b6390ecae7903c4859c46f7b393bfa0439e038',
+ 'formulation_hash': 'f90830d501a505cad295136fdb04ae19feb685e4e306fb469f10c2b6d0ba003c',
  'name': 'kuo_walker',
  'options': {'scuffing': 'False'},
  'outputs': [{'doc': 'mid-stance to mid-stance time (units of sqrt(l/g))', 'name': 'step_time'},
@@ -190,17 +194,17 @@ META = {'constants': ['T_mid_fs',
  'quadratures': ['hip_work'],
  'section': [{'bounds': [None, 0],
               'doc': 'stance-leg rate at mid-stance (negative walks forward)',
-              'guess': -0.1,
+              'guess': -0.36608,
               'name': 'theta_dot',
               'units': 'rad/time'},
              {'bounds': [-1.5, 1.5],
               'doc': 'swing angle relative to the stance leg at mid-stance',
-              'guess': -0.1,
+              'guess': 0.0,
               'name': 'phi',
               'units': 'rad'},
              {'bounds': [None, None],
               'doc': 'swing rate at mid-stance',
-              'guess': -0.4,
+              'guess': -1.24952,
               'name': 'phi_dot',
               'units': 'rad/time'}],
  'section_doc': 'mid-stance, theta = 0 (stance leg normal to the ground, eqs 2.2, 3.7)',
@@ -844,6 +848,40 @@ def _section_outputs():
                        ['x', 'u', 'p'], ['y_section'])
 
 
+def _cycle_conditions():
+    'what a valid cycle is: each >= 0 at a fixed point (x, u, p, its outputs y)'
+    x = ca.SX.sym('x', 3)
+    v0 = x[0]  # theta_dot_k
+    v1 = x[1]  # phi_k
+    v2 = x[2]  # phi_dot_k
+    u = ca.SX.sym('u', 2)
+    v3 = u[0]  # phi_minus
+    v4 = u[1]  # P
+    p = ca.SX.sym('p', 7)
+    v5 = p[0]  # k
+    v6 = p[1]  # h
+    v7 = p[2]  # actuated
+    v8 = p[3]  # Kp
+    v9 = p[4]  # Kd
+    v10 = p[5]  # phi_ref
+    v11 = p[6]  # phi_dot_ref
+    y = ca.SX.sym('y', 12)
+    v12 = y[0]  # step_time
+    v13 = y[1]  # step_length
+    v14 = y[2]  # speed
+    v15 = y[3]  # hip_work
+    v16 = y[4]  # tau_max
+    v17 = y[5]  # t_to_strike
+    v18 = y[6]  # phi_at_strike
+    v19 = y[7]  # theta_dot_minus
+    v20 = y[8]  # T_mid_fs
+    v21 = y[9]  # theta_dot_energy_map
+    v22 = y[10]  # push_off_work
+    v23 = y[11]  # actuator_work
+    return ca.Function('cycle_conditions', [x, u, p, y], [ca.SX(ca.vertcat(v13 - 0.05))],
+                       ['x', 'u', 'p', 'y'], ['c'])
+
+
 def _to_strike_points():
     'drawing points of to_strike: x_1, y_1, x_2, ...'
     z = ca.SX.sym('z', 5)
@@ -938,6 +976,7 @@ def build():
         'exit_failures': _exit_failures(),
         'outputs': _outputs(),
         'section_outputs': _section_outputs(),
+        'cycle_conditions': _cycle_conditions(),
         'to_strike_points': _to_strike_points(),
         'from_strike_points': _from_strike_points(),
     }

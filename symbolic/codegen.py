@@ -18,6 +18,7 @@ function                    inputs                                          outp
 ``exit_failures``           x, u, p, c                                      fail
 ``outputs``                 x, u, p, c, z_<phase>..., T, q, track           y
 ``section_outputs``         x, u, p                                         y_section
+``cycle_conditions``        x, u, p, y  (models that declare them)          c
 ==========================  ==============================================  ====================
 
 and the functions that show the motion within a step (``<phase>_state_at``, ``<phase>_points``,
@@ -28,6 +29,8 @@ and the functions that show the motion within a step (``<phase>_state_at``, ``<p
 ``section_outputs`` (printed when there are any, named in ``META["section_outputs"]``) are the
 outputs known at the section, before the step is integrated (:func:`section_outputs`: e.g. a
 hopper's foothold, where a closed-form flight lands its foot), as closed forms of x, u, p.
+``cycle_conditions`` (printed when the model declares any, their docs in
+``META["cycle_conditions"]``) say what a valid cycle is: each is >= 0 at a valid fixed point.
 """
 
 from __future__ import annotations
@@ -121,6 +124,11 @@ def function_specs(model: Model) -> list[FunctionSpec]:
     if early:
         specs.append(FunctionSpec("section_outputs", (X, U, P), (("y_section", tuple(early.values())),),
                                   "the outputs known at the section (closed forms of x, u, p)"))
+    if model.cycle_conditions:
+        Y = ("y", tuple(sp.Symbol(name, real=True) for name in model.output_names))
+        specs.append(FunctionSpec("cycle_conditions", (X, U, P, Y),
+                                  (("c", tuple(cond.expr for cond in model.cycle_conditions)),),
+                                  "what a valid cycle is: each >= 0 at a fixed point (x, u, p, its outputs y)"))
     return specs + motion_specs(model)
 
 
@@ -203,6 +211,8 @@ def metadata(model: Model) -> dict:
         "drawing": drawing_meta(model),
         "section_outputs": list(section_outputs(model)),
         **({"planning": model.planning.as_meta()} if model.planning is not None else {}),
+        **({"cycle_conditions": [{"doc": cond.doc} for cond in model.cycle_conditions]} if model.cycle_conditions
+           else {}),
     }
 
 

@@ -84,6 +84,15 @@ class Failure:
 
 
 @dataclass(frozen=True)
+class CycleCondition:
+    """What a valid cycle of the model is: a fixed point of its step map is one only where
+    ``expr >= 0`` (``expr`` in the step's outputs, the section state, controls and parameters)."""
+
+    expr: sp.Expr
+    doc: str
+
+
+@dataclass(frozen=True)
 class Event:
     """A scalar event of a numeric phase (fires when ``guard`` goes from > 0 to <= 0)."""
 
@@ -152,6 +161,8 @@ class Model:
     drawing: "Drawing | None" = None
     #: the planning interface (:meth:`ModelBuilder.planning`), None when the model declares none
     planning: Planning | None = None
+    #: what a valid cycle is (:meth:`ModelBuilder.cycle_condition`), empty when anything periodic is
+    cycle_conditions: tuple[CycleCondition, ...] = ()
 
     # -- names ---------------------------------------------------------------------------
     @property
@@ -200,6 +211,8 @@ def canonical_text(model: Model) -> str:
         parts += [repr(model.failure_codes), repr(model.defaults)]
     if model.planning is not None:                  # absent from the text of models without one
         parts.append(repr(model.planning))
+    if model.cycle_conditions:                      # absent from the text of models without them
+        parts += [repr((sp.srepr(c.expr), c.doc)) for c in model.cycle_conditions]
 
     def q(qs: Iterable[Quantity]) -> None:
         for x in qs:
@@ -419,6 +432,7 @@ class ModelBuilder:
         self._defaults: dict[str, object] = {}
         self._drawing: dict | None = None
         self._planning: Planning | None = None
+        self._cycle_conditions: list[CycleCondition] = []
         self._problems: list[str] = []        # declaration mistakes found before freeze
 
     # -- quantities ----------------------------------------------------------------------
@@ -648,6 +662,21 @@ class ModelBuilder:
         self._outputs.append((name, sp.sympify(expr), doc))
         return sp.Symbol(name, real=True)
 
+    def cycle_condition(self, expr: sp.Expr, doc: str) -> None:
+        """What a valid cycle of this model is: a fixed point of the step map counts as a cycle
+        only where ``expr >= 0``; ``fixed_point`` reports one that violates it as
+        ``Status.DEGENERATE`` (e.g. a walker standing still: its step length below a minimum).
+
+        Parameters
+        ----------
+        expr : sympy expression
+            In the step's outputs (the symbols :meth:`output` returns), the section states
+            ``<name>_k`` (the cycle's state), the controls and the parameters.
+        doc : str
+            What a valid cycle is, for the message of a degenerate one.
+        """
+        self._cycle_conditions.append(CycleCondition(sp.sympify(expr), str(doc)))
+
     def draw(self, points: Mapping[str, tuple], *, phases: Mapping[str, Mapping[str, tuple]] | None = None,
              links: Iterable = (), springs: Iterable = (), ground: tuple[str, str] | None = None,
              masses: Iterable[str] = (), anchor: str | None = None) -> None:
@@ -691,7 +720,7 @@ class ModelBuilder:
             exit_failures=tuple(self._exit_failures), quadratures=tuple(self._quadratures),
             outputs=tuple(self._outputs), options=tuple(sorted(self._options.items())),
             failure_codes=tuple(self._failure_codes.items()), defaults=tuple(sorted(self._defaults.items())),
-            planning=self._planning)
+            planning=self._planning, cycle_conditions=tuple(self._cycle_conditions))
         model = self._with_drawing(model, problems)
         validate(model, self, problems)
         return model
@@ -835,6 +864,12 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
     out_scope = scope0 | ends | durations | set(model.quadratures) | path
     for name, e, _ in model.outputs:
         scope(f"output {name}", e, out_scope)
+    outputs = {sp.Symbol(name, real=True) for name in model.output_names}
+    for cond in model.cycle_conditions:
+        scope(f"cycle condition {cond.doc!r}", cond.expr, base | section | outputs)
+        clash = sorted(str(s) for s in _free(cond.expr) & outputs & (base | section))
+        if clash:
+            add(f"cycle condition {cond.doc!r}: {clash} name both an output and a parameter or control")
     _validate_defaults(model, {str(s) for s in path}, add)
     if model.drawing is not None:
         from .drawing import drawing_scopes

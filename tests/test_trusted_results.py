@@ -116,3 +116,46 @@ def test_oclf_where_every_control_fails_is_infeasible_and_names_the_failure(caps
     data = json.loads(out)
     assert data["status"] == "infeasible" and data["failure"] == "FELL_BACKWARDS"
     assert data["cost_name"] == "push_energy" and data["cost"] is None and "mcot" not in data
+
+
+# -- item 2: a model declares what a valid cycle is ---------------------------------------------------
+def test_the_kuo_walker_finds_its_nominal_gait_by_default_and_calls_standing_still_degenerate(capsys):
+    """Its guess and push-off default are the nominal gait of 3.5.1 (speed 0.41); the old guess
+    with no push-off settles on the walker standing still (step length 1e-4), which its cycle
+    condition (step length >= 0.05) calls degenerate: not solved, no stability claimed."""
+    gait = so.fixed_point("kuo_walker")
+    assert gait.ok and gait.stable is True
+    assert gait.outputs["step_length"] == pytest.approx(0.7613, abs=1e-3)
+    assert gait.outputs["speed"] == pytest.approx(0.41, abs=1e-4)
+    still = so.fixed_point("kuo_walker", [-0.1, -0.1, -0.4], {"P": 0.0})
+    assert still.status is Status.DEGENERATE and not still.ok and still.stable is None
+    assert still.residual < 1e-10 and still.outputs["step_length"] < 1e-3
+    assert "cycle condition (a gait moves: its step length is at least 0.05" in still.message
+    code, out, _ = run(capsys, "limit-cycle", "kuo_walker", "--control", "P=0", "--state", "theta_dot=-0.1",
+                       "phi=-0.1", "phi_dot=-0.4")
+    lines = out.splitlines()
+    assert code == 1 and lines[0].startswith("kuo_walker: degenerate")
+    assert lines[1].startswith("  reason    degenerate cycle") and "(no cycle: stability not assessed)" in out
+
+
+def test_a_users_cycle_condition_is_checked_at_every_fixed_point():
+    """The kicked ball's cycle v* = P / (1 - e): with a declared minimum flight time of 0.1 s a weak
+    kick's cycle (flight 2 v* / g = 0.05 s) is degenerate, a strong one's (0.51 s) solved."""
+    import sympy as sp
+
+    from stepmap.symbolic import ModelError
+    from toy_models import E, G, kicked_ball_declaration
+
+    ball = kicked_ball_declaration("ball_with_a_cycle_condition")
+    flight_time = sp.Symbol("flight_time", real=True)
+    ball.builder.cycle_condition(flight_time - 0.1, "a bounce lasts at least 0.1 s")
+    F = so.step_map(stepmap.load_model(ball.builder.freeze()))
+    weak = so.fixed_point(F, [2.0], {"P": 0.1})
+    assert weak.status is Status.DEGENERATE and "a bounce lasts at least 0.1 s" in weak.message
+    assert weak.state["v"] == pytest.approx(0.1 / (1 - E), rel=1e-10)
+    strong = so.fixed_point(F, [2.0], {"P": 1.0})
+    assert strong.ok and strong.outputs["flight_time"] == pytest.approx(2 / (1 - E) / G, rel=1e-10)
+    wrong = kicked_ball_declaration("ball_with_a_wrong_condition")
+    wrong.builder.cycle_condition(wrong.zdot + 1, "uses a phase state")
+    with pytest.raises(ModelError, match=r"cycle condition 'uses a phase state' uses \['zdot'\], not in scope"):
+        wrong.builder.freeze()

@@ -66,8 +66,9 @@ class LimitCycle:
     iterations : int
         Newton (or rootfinder) iterations taken.
     status : Status
-        How the solve ended: ``SOLVED``, ``SINGULAR`` (singular Newton matrix), ``STEP_FAILED``
-        (with ``failure``), ``MAX_ITERATIONS`` or ``FAILED``.
+        How the solve ended: ``SOLVED``, ``DEGENERATE`` (a fixed point that violates a cycle
+        condition the model declares, e.g. a walker standing still), ``SINGULAR`` (singular Newton
+        matrix), ``STEP_FAILED`` (with ``failure``), ``MAX_ITERATIONS`` or ``FAILED``.
     stable : bool or None
         Every multiplier has modulus below one (a unit multiplier, as in a conservative map, is
         not asymptotically stable); None unless the solve succeeded (``status`` SOLVED): the
@@ -357,6 +358,8 @@ def _cycle(F: StepMap, x, u, p, it, status: Status, failure: Failure, message: s
             status, failure = Status.STEP_FAILED, r.failure
     steps = F(x, u, p)
     period = float(sum(steps.durations.values())) if steps.ok else float("nan")
+    if status is Status.SOLVED and m.cycle_conditions:
+        status, message = _valid_cycle(F, x, u, p, steps.outputs, message)
     # stability is a property of a cycle: of the last iterate of a failed solve it says nothing
     stable = bool(np.abs(mult).max() < 1.0) if status is Status.SOLVED else None
     return LimitCycle(model=m.name, state=m.named("state", x), controls=m.named("control", u),
@@ -364,6 +367,19 @@ def _cycle(F: StepMap, x, u, p, it, status: Status, failure: Failure, message: s
                       period=period, outputs=steps.outputs, iterations=it, status=status, stable=stable,
                       failure=failure, formulation=formulation,
                       message=message or (f"step failed: {failure.name}" if failure != Failure.NONE else ""))
+
+
+def _valid_cycle(F: StepMap, x, u, p, outputs: dict, message: str) -> tuple[Status, str]:
+    """(SOLVED, message) when the fixed point meets every cycle condition the model declares, else
+    (DEGENERATE, which one it violates and by how much)."""
+    m = F.model
+    y = np.array([outputs[n] for n in m.output_names], dtype=float)
+    values = np.asarray(m.functions["cycle_conditions"](x, u, p, y), dtype=float).ravel()
+    bad = [(doc, v) for doc, v in zip(m.cycle_conditions, values) if not v >= 0]
+    if not bad:
+        return Status.SOLVED, message
+    doc, v = bad[0]
+    return Status.DEGENERATE, f"degenerate cycle: the fixed point violates the model's cycle condition ({doc}) by {-v:.3g}"
 
 
 def floquet_multipliers(model: StepMap | str, state, controls=None, parameters=None) -> np.ndarray:

@@ -168,6 +168,13 @@ class GeneratedModel:
                              free_controls=tuple(d.get("free_controls", ())))
 
     @cached_property
+    def cycle_conditions(self) -> tuple[str, ...]:
+        """What a valid cycle of this model is, one doc per condition the model declares
+        (``ModelBuilder.cycle_condition``; generated function ``cycle_conditions``, each entry >= 0
+        at a valid fixed point); empty when any fixed point is one."""
+        return tuple(c["doc"] for c in self.meta.get("cycle_conditions", ()))
+
+    @cached_property
     def failure_names(self) -> dict[int, str]:
         """Code -> name of every failure a step of this model can report (built-in and declared)."""
         names = {int(f): f.name for f in Failure}

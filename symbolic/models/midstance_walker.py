@@ -29,6 +29,14 @@ from ..model import Model, ModelBuilder, ModelError, t
 from .compass_gait import BipedEquations, derive, draw, phi, phi_dot, theta, theta_dot
 from .swing_control import Cubic, hip_torque, pendulum_time
 
+#: the Kuo walker's nominal gait (3.5.1: speed 0.41 with k = 2.11, passive swing; from
+#: ``stepmap.optim.control.walker_control.kuo_nominal_cycle``): its section state and push-off,
+#: the guess of its fixed points and the push's default
+NOMINAL_KUO_GAIT = {"theta_dot": -0.36608, "phi": 0.0, "phi_dot": -1.24952}
+NOMINAL_KUO_PUSH = 0.2196
+#: a Kuo walker's cycle with a shorter step (units of l) is standing still, not walking
+MIN_STEP_LENGTH = 0.05
+
 tau_hat, k_hat, P_hat, gamma_s = sp.symbols("tau_hat k_hat P_hat gamma_s", real=True)
 
 
@@ -105,12 +113,16 @@ def build(name: str, doc: str, thesis: str, level_ground: bool, scuffing: bool =
     phi_ref = b.parameter("phi_ref", 0.0, "rad", (-1.5, 1.5), "swing angle the second trajectory ends at (mid-stance)")
     phi_dot_ref = b.parameter("phi_dot_ref", 0.0, "rad/time", (None, None), "swing rate at mid-stance")
     phi_minus = b.control("phi_minus", -0.4, "rad", (-1.5, 0), "swing-leg angle at foot-strike (foot placement)")
-    push = b.control("P", 0.0, "M sqrt(g l)", (0, None), "impulsive push-off just before foot-strike (3.3.1)") \
+    push = b.control("P", NOMINAL_KUO_PUSH, "M sqrt(g l)", (0, None),
+                     "impulsive push-off just before foot-strike (3.3.1); default: the nominal gait's (3.5.1)") \
         if level_ground else sp.Integer(0)
+    # the Kuo walker's guesses are its nominal gait of 3.5.1 (speed 0.41, k = 2.11, P = 0.2196)
+    guess = NOMINAL_KUO_GAIT if level_ground else {"theta_dot": -0.1, "phi": -0.1, "phi_dot": -0.4}
     thd_k = b.section_state("theta_dot", "rad/time", (None, 0), "stance-leg rate at mid-stance (negative walks forward)",
-                            guess=-0.1)
-    ph_k = b.section_state("phi", "rad", (-1.5, 1.5), "swing angle relative to the stance leg at mid-stance", guess=-0.1)
-    phd_k = b.section_state("phi_dot", "rad/time", (None, None), "swing rate at mid-stance", guess=-0.4)
+                            guess=guess["theta_dot"])
+    ph_k = b.section_state("phi", "rad", (-1.5, 1.5), "swing angle relative to the stance leg at mid-stance",
+                           guess=guess["phi"])
+    phd_k = b.section_state("phi_dot", "rad/time", (None, None), "swing rate at mid-stance", guess=guess["phi_dot"])
     b.section("mid-stance, theta = 0 (stance leg normal to the ground, eqs 2.2, 3.7)")
 
     eq = point_foot_limit(level_ground)
@@ -189,6 +201,10 @@ def build(name: str, doc: str, thesis: str, level_ground: bool, scuffing: bool =
     if level_ground:
         b.output("push_off_work", push_off_work(push), "work of the push-off impulse (units of M g l)")
         b.output("actuator_work", hip_work + push_off_work(push), "hip work plus push-off work (units of M g l)")
+        # on level ground the walker standing still is a fixed point too (every rate -> 0): no gait
+        b.cycle_condition(sp.Symbol("step_length", real=True) - MIN_STEP_LENGTH,
+                          f"a gait moves: its step length is at least {MIN_STEP_LENGTH} leg lengths (standing still "
+                          "is no gait; on level ground the walker needs a push-off P > 0)")
         declare_planning(b)
     return b.freeze()
 
