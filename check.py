@@ -374,7 +374,7 @@ def _samples(m, n: int, rng, states, controls, spread: float) -> tuple[np.ndarra
     guess = np.array([np.nan if q.default is None else q.default for q in m.section])
     default_u = m.control_vector()
     xl, xh = sample_box(m.section, guess, spread)
-    ul, uh = sample_box(m.controls, default_u, spread, m.meta.get("defaults", {}).get("control_ranges", {}))
+    ul, uh = sample_box(m.controls, default_u, spread, m.meta.defaults.control_ranges)
     X = rng.uniform(xl, xh, size=(n, m.nx))
     U = rng.uniform(ul, uh, size=(n, m.nu))
     X[0] = np.clip(np.nan_to_num(guess, nan=0.0), xl, xh)

@@ -15,6 +15,14 @@ class InputError(ValueError):
     keep_lines = False
 
 
+class ModelError(InputError):
+    """A model declaration that does not validate (raised by ``stepmap.symbolic``: the builder,
+    ``freeze()`` and a drawing's declaration): the user's mistake, so the ``stepmap`` command
+    exits 2 with its lines, one per problem."""
+
+    keep_lines = True
+
+
 class DamagedFileError(InputError):
     """A file on disk (a table, a checkpoint, a cache entry) is truncated, empty or changed:
     its checksum or its format does not hold.  The message names the file."""
@@ -25,4 +33,4 @@ class DamagedFileError(InputError):
         super().__init__(f"{path}: {reason}")
 
 
-__all__ = ["InputError", "DamagedFileError"]
+__all__ = ["InputError", "ModelError", "DamagedFileError"]

@@ -17,7 +17,7 @@ A step is a fixed schedule of phases between two crossings of the Poincare secti
   ``at="path"`` (every integration step and event) or ``at="end"`` (the phase's end state, before
   its transition).  A negative value is a failure with the given code name: a built-in
   ``stepmap.failures.Failure`` or one the model declares with :meth:`ModelBuilder.failure_code`
-  (numbered from ``MODEL_CODES_START`` in declaration order).
+  (numbered from ``stepmap.meta.MODEL_CODES_START`` in declaration order).
 * A phase names what it integrates by noun: ``set_flow`` (dz/dt), ``integrands`` (of the
   model's quadratures), ``grid`` (the fixed integration step), ``event``/``kink``, ``track``;
   a closed-form phase gives its ``solution``; every phase ends with ``then`` (its transition).
@@ -39,27 +39,20 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from typing import Iterable, Mapping
 
 import sympy as sp
 
-from ..errors import InputError
+from ..errors import ModelError
+from ..meta import EVENT_KINDS, PATH_OUTPUT_KINDS, PHASE_KINDS
+from .drawing import Drawing, declare
 from .planning import Planning, planning_declaration, planning_problems
 from .printer import SUPPORTED, unsupported
-
-if TYPE_CHECKING:
-    from .drawing import Drawing
 
 #: time since the start of the current phase
 t = sp.Symbol("t", real=True)
 
-PHASE_KINDS = ("numeric", "closed_form")
-EVENT_KINDS = ("guard", "kink")
-PATH_OUTPUT_KINDS = ("max", "min")
-#: the first code of model-declared failures (the built-in ``Failure`` codes stay below it)
-MODEL_CODES_START = 100
-DEFAULT_KEYS = ("control_ranges", "path_bounds", "cost", "S", "free_controls")
 
 
 @dataclass(frozen=True)
@@ -129,10 +122,6 @@ class Phase:
     transition: tuple[sp.Expr, ...] = ()
     transition_failures: tuple[Failure, ...] = ()
 
-    @property
-    def terminal_event(self) -> Event | None:
-        return next((e for e in self.events if e.terminal), None)
-
 
 @dataclass(frozen=True)
 class Model:
@@ -158,7 +147,7 @@ class Model:
     #: declared numerical defaults, sorted (key, value) with tuple values (see ModelBuilder.defaults)
     defaults: tuple[tuple[str, object], ...] = ()
     #: how the model draws itself (:mod:`stepmap.symbolic.drawing`); not in the formulation hash
-    drawing: "Drawing | None" = None
+    drawing: Drawing | None = None
     #: the planning interface (:meth:`ModelBuilder.planning`), None when the model declares none
     planning: Planning | None = None
     #: what a valid cycle is (:meth:`ModelBuilder.cycle_condition`), empty when anything periodic is
@@ -249,14 +238,6 @@ def canonical_text(model: Model) -> str:
     parts += [sp.srepr(s) for s in model.quadratures]
     parts += [repr((n, sp.srepr(e), d)) for n, e, d in model.outputs]
     return "\n".join(parts)
-
-
-class ModelError(InputError):
-    """A model declaration that does not validate: the user's mistake (an
-    :class:`~stepmap.errors.InputError`: the ``stepmap`` command exits 2 with its lines, one per
-    problem)."""
-
-    keep_lines = True
 
 
 def declared_number(value, what: str, problems: list[str], *, optional: bool = False) -> float | None:
@@ -730,10 +711,6 @@ class ModelBuilder:
         scope of its points is checked with the rest, in :func:`validate`)."""
         if self._drawing is None:
             return model
-        from dataclasses import replace
-
-        from .drawing import declare
-
         d = dict(self._drawing)
         return replace(model, drawing=declare([ph.name for ph in model.phases], d.pop("points"), problems=problems, **d))
 
@@ -871,11 +848,8 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
         if clash:
             add(f"cycle condition {cond.doc!r}: {clash} name both an output and a parameter or control")
     _validate_defaults(model, {str(s) for s in path}, add)
-    if model.drawing is not None:
-        from .drawing import drawing_scopes
-
-        for what, expr, allowed in drawing_scopes(model):
-            scope(what, expr, allowed)
+    for what, expr, allowed in _drawing_scopes(model):
+        scope(what, expr, allowed)
     if model.planning is not None:
         for problem in planning_problems(model.planning, model):
             add(problem)
@@ -912,3 +886,15 @@ def _validate_defaults(model: Model, path_outputs: set[str], add) -> None:
             add(f"defaults S needs one positive entry per section state {model.section_names}, got {S}")
     names("free_controls", d.get("free_controls", ()), model.control_names)
 
+
+def _drawing_scopes(model: Model) -> list[tuple[str, sp.Expr, set]]:
+    """(what, expression, symbols it may use) of every drawing point: the scope rule of a drawing
+    is that a phase's points use only that phase's states, ``t``, the step constants, the controls
+    and the parameters (not the section states ``<name>_k``: a drawing shows the motion inside a
+    phase)."""
+    if model.drawing is None:
+        return []
+    base = {q.symbol for q in model.parameters + model.controls} | {s for s, _ in model.constants}
+    return [(f"drawing point {name!r} in {ph.name}", e, base | set(ph.states) | {t})
+            for ph in model.phases for name, xy in zip(model.drawing.points, model.drawing.of_phase(ph.name))
+            for e in xy]

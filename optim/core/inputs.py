@@ -3,7 +3,7 @@ batch of rows, a CSV file's columns, the command line's ``--param``).
 
 Every route ends here: values must be real numbers (complex values, strings and objects are
 refused, never silently cast), in the declared shape, and a parameter or a control inside its
-declared range (:attr:`~stepmap.optim.core.model.DeclaredQuantity.lower`, ``upper``; thesis Tables
+declared range (:attr:`~stepmap.meta.DeclaredQuantity.lower`, ``upper``; thesis Tables
 1-2): a control is what the user or an optimiser chooses, so one outside its bounds is a mistake
 (an optimiser keeps to them).  A state outside its declared domain is a legitimate step-map input
 (the step reports ``Failure.OUTSIDE_SECTION``), and a non-finite entry of a batch row fails that row with
