@@ -178,7 +178,8 @@ class ModelCheck:
         return "\n".join(lines)
 
     def as_json(self) -> dict:
-        big = lambda b: {"error": b.error, "quantity": b.quantity, "sample": b.sample}
+        def big(b):
+            return {"error": b.error, "quantity": b.quantity, "sample": b.sample}
         return {"model": self.model, "ok": self.ok, "message": self.message, "samples": self.samples,
                 "stepped": self.stepped, "tolerance": self.tolerance, "state": big(self.state),
                 "duration": big(self.duration), "output": big(self.output),
@@ -314,7 +315,8 @@ def check_model(model, samples: int = 20, *, seed: int = 0, states=None, control
     decl, gen = _declaration_and_model(model, options, generated)
     F = step_map(gen)
     m = F.model
-    names = lambda qs: tuple(q.name for q in qs)
+    def names(qs):
+        return tuple(q.name for q in qs)
     if (m.state_names, m.control_names, m.parameter_names, m.phase_names, m.output_names) != (
             decl.section_names, decl.control_names, decl.parameter_names, names(decl.phases), decl.output_names):
         raise InputError(f"check: the generated model {m.name!r} is not of the declaration {decl.name!r} (their states, "

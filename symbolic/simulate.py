@@ -51,7 +51,8 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from ..failures import Failure
-from .model import MODEL_CODES_START, Model, Phase, t
+from ..meta import MODEL_CODES_START
+from .model import Model, Phase, t
 
 #: points at which the guards are sampled inside every solver step (the solver's own steps are at
 #: most ``1 / GRID_SHARE`` of the declared grid step)
@@ -518,7 +519,8 @@ class ReferenceSimulator:
     @staticmethod
     def _root(fn: _Numeric, i, sol, a, b, nz, c, u, p) -> float:
         """The zero of entry i of ``fn`` along the dense solution in [a, b] (a sign change)."""
-        f = lambda s: float(fn(sol.sol(s)[:nz].tolist(), s, c, u, p)[i])
+        def f(s):
+            return float(fn(sol.sol(s)[:nz].tolist(), s, c, u, p)[i])
         fa, fb = f(a), f(b)
         if fa == 0:
             return a

@@ -61,10 +61,10 @@ def test_the_reference_steps_the_ball_and_the_rimless_wheel_as_their_closed_form
     wheel = declaration(EXAMPLES[0])
     sim = ReferenceSimulator(wheel, event_tol=EVENT_TOL, enable_tol=ENABLE_TOL)
     p = sim.default_parameters
-    _, l, g, alpha, gamma = p
+    _, leg, g, alpha, gamma = p
     for omega in (1.0, 1.5, 2.5):
         r = sim.step([omega], [0.0], p)
-        minus = np.sqrt(omega**2 + 2 * g / l * (np.cos(gamma - alpha) - np.cos(gamma + alpha)))
+        minus = np.sqrt(omega**2 + 2 * g / leg * (np.cos(gamma - alpha) - np.cos(gamma + alpha)))
         assert r.ok
         np.testing.assert_allclose(r.next_state, [np.cos(2 * alpha) * minus], rtol=1e-11)
     slow = sim.step([0.5], [0.0], p)                     # cannot vault: rolls back before impact
