@@ -10,7 +10,9 @@ failure codes disagree, and the grazes either side saw.
 
 Tolerance: a difference counts against ``tol`` (default 1e-6) relative to the size of its
 quantity over the samples: a state coordinate to the largest magnitude it takes (start or next
-state), a phase's duration to the longest step, an output to its largest magnitude.  The check
+state), a phase's duration to the longest step, an output to its largest magnitude; a quantity
+whose magnitude stays below ``SIZE_FLOOR`` at every sample is zero up to rounding (such as the
+length of a step that ends where it began) and its difference counts as it is.  The check
 passes when no failure code disagrees, every relative difference is within ``tol``, at least one
 sample steps successfully on both sides, and the generated module was printed from this very
 declaration (same formulation hash).
@@ -36,6 +38,9 @@ from .errors import InputError
 
 DEFAULT_TOL = 1e-6
 DEFAULT_SPREAD = 0.2
+#: below this magnitude at every sample a quantity is zero up to rounding (sqrt of the double
+#: precision epsilon): its difference counts absolutely
+SIZE_FLOOR = float(np.sqrt(np.finfo(float).eps))
 
 
 @dataclass(frozen=True)
@@ -390,7 +395,7 @@ def _largest(gen: np.ndarray, ref: np.ndarray, size: np.ndarray, rows: np.ndarra
     if not rows.any() or gen.shape[1] == 0:
         return Largest()
     with np.errstate(invalid="ignore", divide="ignore"):
-        rel = np.abs(gen - ref) / np.where(size > 0, size, 1.0)
+        rel = np.abs(gen - ref) / np.where(size > SIZE_FLOOR, size, 1.0)
     rel = np.where(rows[:, None], np.where(np.isnan(rel), np.inf, rel), -1.0)
     i, k = np.unravel_index(int(np.argmax(rel)), rel.shape)
     return Largest(float(rel[i, k]), names[k], int(i))

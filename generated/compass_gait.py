@@ -6,7 +6,7 @@ Compass gait walker with finite leg masses; Poincare section just after foot-str
 
 import casadi as ca
 
-FORMULATION_HASH = 'da0370f8dbab13cedf43bcc5a7812f86879ccb5704fcb5ae15e66465ca76c5a4'
+FORMULATION_HASH = 'a9efe1d18bacc600bf72bbee898e2257d1705c64b431ebb4b79be9ee0321fcc5'
 
 META = {'constants': [],
  'controls': [{'bounds': [None, None],
@@ -29,8 +29,13 @@ META = {'constants': [],
                         'swing_mass']},
  'entry_failures': ['FELL_BACKWARDS'],
  'exit_failures': [],
- 'formulation_hash': 'da0370f8dbab13cedf43bcc5a7812f86879ccb5704fcb5ae15e66465ca76c5a4',
+ 'failure_codes': [{'code': 100,
+                    'doc': 'the legs crossed with the stance leg past the slope normal: the swing '
+                           'foot went under the slope ahead of the stance foot',
+                    'name': 'FOOT_UNDER_SLOPE'}],
+ 'formulation_hash': 'a9efe1d18bacc600bf72bbee898e2257d1705c64b431ebb4b79be9ee0321fcc5',
  'name': 'compass_gait',
+ 'options': {'under_slope': 'fail'},
  'outputs': [{'doc': 'time between foot-strikes (s)', 'name': 'step_time'},
              {'doc': 'distance between the feet at foot-strike (m)', 'name': 'step_length'}],
  'parameters': [{'bounds': [0.0, None],
@@ -69,13 +74,21 @@ META = {'constants': [],
                          'kind': 'guard',
                          'name': 'foot_strike',
                          'once': True,
-                         'terminal': True}],
-             'final_states': [0, 1, 2, 3],
+                         'terminal': True},
+                        {'doc': 'the legs pass each other (phi = 0): the stance angle there, '
+                                'theta_cross, says whether the swing foot goes under the slope '
+                                'ahead of the stance foot',
+                         'has_reset': True,
+                         'kind': 'guard',
+                         'name': 'legs_cross',
+                         'once': True,
+                         'terminal': False}],
+             'final_states': [0, 1, 2, 3, 4],
              'kind': 'numeric',
              'max_duration': 12.0,
              'name': 'swing',
-             'path_failures': ['FELL_BACKWARDS'],
-             'states': ['theta', 'phi', 'theta_dot', 'phi_dot'],
+             'path_failures': ['FOOT_UNDER_SLOPE', 'FELL_BACKWARDS'],
+             'states': ['theta', 'phi', 'theta_dot', 'phi_dot', 'theta_cross'],
              'steps_per_scale': 10,
              'timeout_failure': 'NO_FOOT_STRIKE',
              'transition_failures': []}],
@@ -135,149 +148,176 @@ def _entry():
     v8 = p[4]  # g
     v9 = p[5]  # gamma
     c = ca.SX.sym('c', 0)
-    return ca.Function('entry', [x, u, p, c], [ca.SX(ca.vertcat(v0, 2*v0, v1, v2)), ca.SX(ca.vertcat(-v1))],
+    return ca.Function('entry', [x, u, p, c], [ca.SX(ca.vertcat(v0, 2*v0, v1, v2, v0)), ca.SX(ca.vertcat(-v1))],
                        ['x', 'u', 'p', 'c'], ['z0', 'fail'])
 
 
 def _swing_flow():
     'flow of swing'
-    z = ca.SX.sym('z', 4)
+    z = ca.SX.sym('z', 5)
     v0 = z[0]  # theta
     v1 = z[1]  # phi
     v2 = z[2]  # theta_dot
     v3 = z[3]  # phi_dot
+    v4 = z[4]  # theta_cross
     t = ca.SX.sym('t', 1)
-    v4 = t[0]  # t
+    v5 = t[0]  # t
     c = ca.SX.sym('c', 0)
     u = ca.SX.sym('u', 1)
-    v5 = u[0]  # tau
+    v6 = u[0]  # tau
     p = ca.SX.sym('p', 6)
-    v6 = p[0]  # M
-    v7 = p[1]  # m
-    v8 = p[2]  # l
-    v9 = p[3]  # a
-    v10 = p[4]  # g
-    v11 = p[5]  # gamma
-    w12 = v8**4
-    w13 = v6*v7
-    w14 = w12*w13
-    w15 = v7**2
-    w16 = w12*w15
-    w17 = v8**3
-    w18 = v9*w17
-    w19 = w13*w18
-    w20 = 2*w15
-    w21 = w18*w20
-    w22 = v9**3
-    w23 = w22*v8
-    w24 = w23*w20
-    w25 = v9**2
-    w26 = v8**2
-    w27 = w25*w26
-    w28 = w27*w20
-    w29 = ca.cos(v1)
-    w30 = w29**2
-    w31 = w27*w15
-    w32 = (1/(v9**4*w15 + w13*w27 - w24 + w28 - w30*w31 - w30*w16 + w30*w21 + w14 + w16 - 2*w19 - w21))
-    w33 = 2*v9
-    w34 = v7*v5
-    w35 = w33*w34*v8
-    w36 = w26*w34
-    w37 = w29*w36
-    w38 = ca.sin(v1)
-    w39 = w38*w16
-    w40 = v3*v2
-    w41 = 2*w39*w40
-    w42 = v3**2
-    w43 = v2**2
-    w44 = v11 - v0
-    w45 = ca.sin(w44)
-    w46 = w13*v10
-    w47 = w46*w17
-    w48 = w45*w47
-    w49 = w38*w15
-    w50 = w23*w49
-    w51 = w42*w50
-    w52 = w15*v10
-    w53 = w45*w52
-    w54 = w22*w53
-    w55 = w53*w17
-    w56 = 3*w42
-    w57 = w49*w18
-    w58 = w56*w57
-    w59 = w43*w57
-    w60 = w39*w43
-    w61 = w29*w60
-    w62 = w25*v8
-    w63 = w45*w46
-    w64 = w62*w63
-    w65 = w31*w38
-    w66 = 6*w40
-    w67 = w65*w66
-    w68 = w38*w43
-    w69 = w31*w68
-    w70 = ca.sin(w44 + v1)
-    w71 = v9*w26
-    w72 = w70*w71
-    w73 = w29*w72*w20*v10
-    w74 = w39*w42
-    w75 = w38*w40
-    w76 = 4*w59
-    w77 = w52*w70
-    w78 = w53*w62
-    w79 = w17*w77
-    w80 = w29*w42
-    w81 = w62*w77
-    return ca.Function('swing_flow', [z, t, c, u, p], [ca.SX(ca.vertcat(v2, v3, w32*(2*v6*v9*w26*w45*v10*v7 + v9*w26*w15*w45*v10 + 2*v9*w29*w38*w15*w43*w17 + v9*w29*v8*v7*v5 + 6*v9*w38*w15*w17*v3*v2 + w12*w38*w15*w42 + w12*w38*w15*w43 + 2*w22*w38*w15*v8*v3*v2 + 3*w25*w26*w38*w15*w42 + 3*w25*w26*w38*w15*w43 + w25*w29*w15*w70*v10*v8 + w25*w15*w45*v10*v8 + w25*v7*v5 + w26*v7*v5 + w29*w15*w17*w70*v10 - w29*w69 - w35 - w37 - w41 - w43*w50 - w48 - w51 - w54 - w55 - w58 - 3*w59 - w61 - w64 - w67 - w73), w32*(v6*w26*v5 + w22*w77 - w24*w68 + w24*w75 + 2*w25*w34 + w26*w33*w63 - w28*w29*w68 + w28*w29*w75 + w29*w35 - 4*w29*w40*w57 + w29*w41 + w29*w48 + w29*w55 - w29*w63*w71 - w29*w74 + w29*w76 - w29*w78 + w29*w79 + w29*w81 + w14*w68 - w35 + 2*w36 - 2*w37 + w38*w80*w21 - w41 + w46*w72 - w47*w70 - w48 - w51 + w53*w71 - w54 - w55 + w56*w65 + w57*w66 - w58 + 2*w60 - 2*w61 - w64 - w65*w80 - w67 - w68*w19 + 4*w69 + w71*w77 - w73 + w74 - w76 + w78 - w79 - w81))), ca.SX(0, 1)],
+    v7 = p[0]  # M
+    v8 = p[1]  # m
+    v9 = p[2]  # l
+    v10 = p[3]  # a
+    v11 = p[4]  # g
+    v12 = p[5]  # gamma
+    w13 = v9**4
+    w14 = v7*v8
+    w15 = w13*w14
+    w16 = v8**2
+    w17 = w13*w16
+    w18 = v9**3
+    w19 = v10*w18
+    w20 = w14*w19
+    w21 = 2*w16
+    w22 = w19*w21
+    w23 = v10**3
+    w24 = w23*v9
+    w25 = w24*w21
+    w26 = v10**2
+    w27 = v9**2
+    w28 = w26*w27
+    w29 = w28*w21
+    w30 = ca.cos(v1)
+    w31 = w30**2
+    w32 = w28*w16
+    w33 = (1/(v10**4*w16 + w14*w28 - w25 + w29 - w31*w32 - w31*w17 + w31*w22 + w15 + w17 - 2*w20 - w22))
+    w34 = 2*v10
+    w35 = v8*v6
+    w36 = w34*w35*v9
+    w37 = w27*w35
+    w38 = w30*w37
+    w39 = ca.sin(v1)
+    w40 = w39*w17
+    w41 = v3*v2
+    w42 = 2*w40*w41
+    w43 = v3**2
+    w44 = v2**2
+    w45 = v12 - v0
+    w46 = ca.sin(w45)
+    w47 = w14*v11
+    w48 = w47*w18
+    w49 = w46*w48
+    w50 = w39*w16
+    w51 = w24*w50
+    w52 = w43*w51
+    w53 = w16*v11
+    w54 = w46*w53
+    w55 = w23*w54
+    w56 = w54*w18
+    w57 = 3*w43
+    w58 = w50*w19
+    w59 = w57*w58
+    w60 = w44*w58
+    w61 = w40*w44
+    w62 = w30*w61
+    w63 = w26*v9
+    w64 = w46*w47
+    w65 = w63*w64
+    w66 = w32*w39
+    w67 = 6*w41
+    w68 = w66*w67
+    w69 = w39*w44
+    w70 = w32*w69
+    w71 = ca.sin(w45 + v1)
+    w72 = v10*w27
+    w73 = w71*w72
+    w74 = w30*w73*w21*v11
+    w75 = w40*w43
+    w76 = w39*w41
+    w77 = 4*w60
+    w78 = w53*w71
+    w79 = w54*w63
+    w80 = w18*w78
+    w81 = w30*w43
+    w82 = w63*w78
+    return ca.Function('swing_flow', [z, t, c, u, p], [ca.SX(ca.vertcat(v2, v3, w33*(2*v7*v10*w27*w46*v11*v8 + v10*w27*w16*w46*v11 + 2*v10*w30*w39*w16*w44*w18 + v10*w30*v9*v8*v6 + 6*v10*w39*w16*w18*v3*v2 + w13*w39*w16*w43 + w13*w39*w16*w44 + 2*w23*w39*w16*v9*v3*v2 + 3*w26*w27*w39*w16*w43 + 3*w26*w27*w39*w16*w44 + w26*w30*w16*w71*v11*v9 + w26*w16*w46*v11*v9 + w26*v8*v6 + w27*v8*v6 + w30*w16*w18*w71*v11 - w30*w70 - w36 - w38 - w42 - w44*w51 - w49 - w52 - w55 - w56 - w59 - 3*w60 - w62 - w65 - w68 - w74), w33*(v7*w27*v6 + w23*w78 - w25*w69 + w25*w76 + 2*w26*w35 + w27*w34*w64 - w29*w30*w69 + w29*w30*w76 + w30*w36 - 4*w30*w41*w58 + w30*w42 + w30*w49 + w30*w56 - w30*w64*w72 - w30*w75 + w30*w77 - w30*w79 + w30*w80 + w30*w82 + w15*w69 - w36 + 2*w37 - 2*w38 + w39*w81*w22 - w42 + w47*w73 - w48*w71 - w49 - w52 + w54*w72 - w55 - w56 + w57*w66 + w58*w67 - w59 + 2*w61 - 2*w62 - w65 - w66*w81 - w68 - w69*w20 + 4*w70 + w72*w78 - w74 + w75 - w77 + w79 - w80 - w82), 0)), ca.SX(0, 1)],
                        ['z', 't', 'c', 'u', 'p'], ['dz', 'dq'])
 
 
 def _swing_events():
     'event guards of swing and their time derivatives'
-    z = ca.SX.sym('z', 4)
+    z = ca.SX.sym('z', 5)
     v0 = z[0]  # theta
     v1 = z[1]  # phi
     v2 = z[2]  # theta_dot
     v3 = z[3]  # phi_dot
+    v4 = z[4]  # theta_cross
     t = ca.SX.sym('t', 1)
-    v4 = t[0]  # t
+    v5 = t[0]  # t
     c = ca.SX.sym('c', 0)
     u = ca.SX.sym('u', 1)
-    v5 = u[0]  # tau
+    v6 = u[0]  # tau
     p = ca.SX.sym('p', 6)
-    v6 = p[0]  # M
-    v7 = p[1]  # m
-    v8 = p[2]  # l
-    v9 = p[3]  # a
-    v10 = p[4]  # g
-    v11 = p[5]  # gamma
-    w12 = v1 - v0
-    w13 = ca.sin(w12)
-    w14 = -w13 - ca.sin(v0)
-    return ca.Function('swing_events', [z, t, c, u, p], [ca.SX(ca.vertcat(-ca.cos(w12) + ca.cos(v0))), ca.SX(ca.vertcat(w13*v3 + w14*v2)), ca.SX(ca.vertcat(w14))],
+    v7 = p[0]  # M
+    v8 = p[1]  # m
+    v9 = p[2]  # l
+    v10 = p[3]  # a
+    v11 = p[4]  # g
+    v12 = p[5]  # gamma
+    w13 = v1 - v0
+    w14 = ca.sin(w13)
+    w15 = -w14 - ca.sin(v0)
+    return ca.Function('swing_events', [z, t, c, u, p], [ca.SX(ca.vertcat(-ca.cos(w13) + ca.cos(v0), v1)), ca.SX(ca.vertcat(w14*v3 + w15*v2, v3)), ca.SX(ca.vertcat(w15, 1))],
                        ['z', 't', 'c', 'u', 'p'], ['g', 'gdot', 'enabled'])
+
+
+def _swing_reset_legs_cross():
+    'reset at legs_cross'
+    z = ca.SX.sym('z', 5)
+    v0 = z[0]  # theta
+    v1 = z[1]  # phi
+    v2 = z[2]  # theta_dot
+    v3 = z[3]  # phi_dot
+    v4 = z[4]  # theta_cross
+    t = ca.SX.sym('t', 1)
+    v5 = t[0]  # t
+    c = ca.SX.sym('c', 0)
+    u = ca.SX.sym('u', 1)
+    v6 = u[0]  # tau
+    p = ca.SX.sym('p', 6)
+    v7 = p[0]  # M
+    v8 = p[1]  # m
+    v9 = p[2]  # l
+    v10 = p[3]  # a
+    v11 = p[4]  # g
+    v12 = p[5]  # gamma
+    return ca.Function('swing_reset_legs_cross', [z, t, c, u, p], [ca.SX(ca.vertcat(v0, v1, v2, v3, v0))],
+                       ['z', 't', 'c', 'u', 'p'], ['z_reset'])
 
 
 def _swing_path():
     'path checks of swing'
-    z = ca.SX.sym('z', 4)
+    z = ca.SX.sym('z', 5)
     v0 = z[0]  # theta
     v1 = z[1]  # phi
     v2 = z[2]  # theta_dot
     v3 = z[3]  # phi_dot
+    v4 = z[4]  # theta_cross
     t = ca.SX.sym('t', 1)
-    v4 = t[0]  # t
+    v5 = t[0]  # t
     c = ca.SX.sym('c', 0)
     u = ca.SX.sym('u', 1)
-    v5 = u[0]  # tau
+    v6 = u[0]  # tau
     p = ca.SX.sym('p', 6)
-    v6 = p[0]  # M
-    v7 = p[1]  # m
-    v8 = p[2]  # l
-    v9 = p[3]  # a
-    v10 = p[4]  # g
-    v11 = p[5]  # gamma
-    return ca.Function('swing_path', [z, t, c, u, p], [ca.SX(ca.vertcat(-v2)), ca.SX(0, 1)],
+    v7 = p[0]  # M
+    v8 = p[1]  # m
+    v9 = p[2]  # l
+    v10 = p[3]  # a
+    v11 = p[4]  # g
+    v12 = p[5]  # gamma
+    return ca.Function('swing_path', [z, t, c, u, p], [ca.SX(ca.vertcat(v4, -v2)), ca.SX(0, 1)],
                        ['z', 't', 'c', 'u', 'p'], ['fail', 'track'])
 
 
@@ -299,50 +339,51 @@ def _swing_timescale():
 
 def _swing_transition():
     'end of swing -> next'
-    z = ca.SX.sym('z', 4)
+    z = ca.SX.sym('z', 5)
     v0 = z[0]  # theta
     v1 = z[1]  # phi
     v2 = z[2]  # theta_dot
     v3 = z[3]  # phi_dot
+    v4 = z[4]  # theta_cross
     t = ca.SX.sym('t', 1)
-    v4 = t[0]  # t
+    v5 = t[0]  # t
     c = ca.SX.sym('c', 0)
     u = ca.SX.sym('u', 1)
-    v5 = u[0]  # tau
+    v6 = u[0]  # tau
     p = ca.SX.sym('p', 6)
-    v6 = p[0]  # M
-    v7 = p[1]  # m
-    v8 = p[2]  # l
-    v9 = p[3]  # a
-    v10 = p[4]  # g
-    v11 = p[5]  # gamma
-    w12 = v8**4
-    w13 = v6*v7
-    w14 = w12*w13
-    w15 = v9**4
-    w16 = v7**2
-    w17 = w15*w16
-    w18 = v8**3
+    v7 = p[0]  # M
+    v8 = p[1]  # m
+    v9 = p[2]  # l
+    v10 = p[3]  # a
+    v11 = p[4]  # g
+    v12 = p[5]  # gamma
+    w13 = v9**4
+    w14 = v7*v8
+    w15 = w13*w14
+    w16 = v10**4
+    w17 = v8**2
+    w18 = w16*w17
     w19 = v9**3
-    w20 = v9**2
-    w21 = v8**2
-    w22 = w20*w21
-    w23 = w13*w22
-    w24 = 2*w16
-    w25 = w22*w24
-    w26 = ca.cos(v1)
-    w27 = w26**2
-    w28 = v9*w18
-    w29 = w24*w28
-    w30 = (1/(2*v6*v9*w18*v7 + 2*v9*w16*w18 + w12*w27*w16 - w12*w16 - w23 - w25 - w27*w29 + w27*w16*w20*w21 - w14 + 2*w16*w19*v8 - w17))
-    w31 = w28*w16
-    w32 = w19*v8
-    w33 = w32*w16
-    w34 = w26*v2
-    w35 = -2*v6*v9*w26*w18*v7*v2 + w23*w34 + w31*v3 + w14*w34 + 3*w33*v3 - w15*w16*v3 - 3*w16*w20*w21*v3
-    w36 = w25*v2
-    w37 = w13*w28
-    return ca.Function('swing_transition', [z, t, c, u, p], [ca.SX(ca.vertcat(-v1 + v0, w30*(v9*w16*w18*v2 - 3*w22*w16*v2 - w26*w31*v2 + 2*w26*w16*w20*w21*v2 - w33*w34 - w35 + 3*w16*w19*v8*v2 - w17*v2), w30*(v6*w12*w27*v7*v2 + v6*w20*w21*v7*v2 + v9*w26*w16*w18*v3 + 2*v9*w27*w16*w18*v2 - w24*w32*w34 - w25*w26*v3 + w26*w16*w19*v8*v3 + 4*w26*w16*w20*w21*v2 - w27*w36 - w27*w37*v2 - w29*w34 - w35 - w36 - w37*v2 + 2*w16*w19*v8*v2))), ca.SX(0, 1)],
+    w20 = v10**3
+    w21 = v10**2
+    w22 = v9**2
+    w23 = w21*w22
+    w24 = w14*w23
+    w25 = 2*w17
+    w26 = w23*w25
+    w27 = ca.cos(v1)
+    w28 = w27**2
+    w29 = v10*w19
+    w30 = w25*w29
+    w31 = (1/(2*v7*v10*w19*v8 + 2*v10*w17*w19 + w13*w28*w17 - w13*w17 - w24 - w26 - w28*w30 + w28*w17*w21*w22 - w15 + 2*w17*w20*v9 - w18))
+    w32 = w29*w17
+    w33 = w20*v9
+    w34 = w33*w17
+    w35 = w27*v2
+    w36 = -2*v7*v10*w27*w19*v8*v2 + w24*w35 + w32*v3 + w15*w35 + 3*w34*v3 - w16*w17*v3 - 3*w17*w21*w22*v3
+    w37 = w26*v2
+    w38 = w14*w29
+    return ca.Function('swing_transition', [z, t, c, u, p], [ca.SX(ca.vertcat(-v1 + v0, w31*(v10*w17*w19*v2 - 3*w23*w17*v2 - w27*w32*v2 + 2*w27*w17*w21*w22*v2 - w34*w35 - w36 + 3*w17*w20*v9*v2 - w18*v2), w31*(v7*w13*w28*v8*v2 + v7*w21*w22*v8*v2 + v10*w27*w17*w19*v3 + 2*v10*w28*w17*w19*v2 - w25*w33*w35 - w26*w27*v3 + w27*w17*w20*v9*v3 + 4*w27*w17*w21*w22*v2 - w28*w37 - w28*w38*v2 - w30*w35 - w36 - w37 - w38*v2 + 2*w17*w20*v9*v2))), ca.SX(0, 1)],
                        ['z', 't', 'c', 'u', 'p'], ['z_next', 'fail'])
 
 
@@ -382,55 +423,57 @@ def _outputs():
     v8 = p[4]  # g
     v9 = p[5]  # gamma
     c = ca.SX.sym('c', 0)
-    z_swing = ca.SX.sym('z_swing', 4)
+    z_swing = ca.SX.sym('z_swing', 5)
     v10 = z_swing[0]  # theta
     v11 = z_swing[1]  # phi
     v12 = z_swing[2]  # theta_dot
     v13 = z_swing[3]  # phi_dot
+    v14 = z_swing[4]  # theta_cross
     T = ca.SX.sym('T', 1)
-    v14 = T[0]  # T_swing
+    v15 = T[0]  # T_swing
     q = ca.SX.sym('q', 0)
     track = ca.SX.sym('track', 0)
-    return ca.Function('outputs', [x, u, p, c, z_swing, T, q, track], [ca.SX(ca.vertcat(v14, -2*v6*ca.sin(v10)))],
+    return ca.Function('outputs', [x, u, p, c, z_swing, T, q, track], [ca.SX(ca.vertcat(v15, v6*(-ca.sin(v10) - ca.sin(v11 - v10))))],
                        ['x', 'u', 'p', 'c', 'z_swing', 'T', 'q', 'track'], ['y'])
 
 
 def _swing_points():
     'drawing points of swing: x_1, y_1, x_2, ...'
-    z = ca.SX.sym('z', 4)
+    z = ca.SX.sym('z', 5)
     v0 = z[0]  # theta
     v1 = z[1]  # phi
     v2 = z[2]  # theta_dot
     v3 = z[3]  # phi_dot
+    v4 = z[4]  # theta_cross
     t = ca.SX.sym('t', 1)
-    v4 = t[0]  # t
+    v5 = t[0]  # t
     c = ca.SX.sym('c', 0)
     u = ca.SX.sym('u', 1)
-    v5 = u[0]  # tau
+    v6 = u[0]  # tau
     p = ca.SX.sym('p', 6)
-    v6 = p[0]  # M
-    v7 = p[1]  # m
-    v8 = p[2]  # l
-    v9 = p[3]  # a
-    v10 = p[4]  # g
-    v11 = p[5]  # gamma
-    w12 = ca.sin(v11)
-    w13 = ca.cos(v0)
-    w14 = w13*v8
-    w15 = ca.cos(v11)
-    w16 = ca.sin(v0)
-    w17 = w16*v8
-    w18 = v1 - v0
-    w19 = ca.cos(w18)
-    w20 = w14 - w19*v8
-    w21 = ca.sin(w18)
-    w22 = w17 + w21*v8
-    w23 = v9*w13
-    w24 = v9*w16
-    w25 = -v9 + v8
-    w26 = -w25*w19 + w14
-    w27 = w25*w21 + w17
-    return ca.Function('swing_points', [z, t, c, u, p], [ca.SX(ca.vertcat(0, 0, w12*w14 - w15*w17, w12*w17 + w14*w15, w12*w20 - w22*w15, w12*w22 + w15*w20, w15*v8, -w12*v8, w12*w23 - w24*w15, w12*w24 + w23*w15, w12*w26 - w27*w15, w12*w27 + w26*w15))],
+    v7 = p[0]  # M
+    v8 = p[1]  # m
+    v9 = p[2]  # l
+    v10 = p[3]  # a
+    v11 = p[4]  # g
+    v12 = p[5]  # gamma
+    w13 = ca.sin(v12)
+    w14 = ca.cos(v0)
+    w15 = w14*v9
+    w16 = ca.cos(v12)
+    w17 = ca.sin(v0)
+    w18 = w17*v9
+    w19 = v1 - v0
+    w20 = ca.cos(w19)
+    w21 = w15 - w20*v9
+    w22 = ca.sin(w19)
+    w23 = w18 + w22*v9
+    w24 = v10*w14
+    w25 = v10*w17
+    w26 = -v10 + v9
+    w27 = -w26*w20 + w15
+    w28 = w26*w22 + w18
+    return ca.Function('swing_points', [z, t, c, u, p], [ca.SX(ca.vertcat(0, 0, w13*w15 - w16*w18, w13*w18 + w15*w16, w13*w21 - w23*w16, w13*w23 + w16*w21, w16*v9, -w13*v9, w13*w24 - w25*w16, w13*w25 + w24*w16, w13*w27 - w28*w16, w13*w28 + w27*w16))],
                        ['z', 't', 'c', 'u', 'p'], ['xy'])
 
 
@@ -441,6 +484,7 @@ def build():
         'entry': _entry(),
         'swing_flow': _swing_flow(),
         'swing_events': _swing_events(),
+        'swing_reset_legs_cross': _swing_reset_legs_cross(),
         'swing_path': _swing_path(),
         'swing_timescale': _swing_timescale(),
         'swing_transition': _swing_transition(),

@@ -21,10 +21,11 @@ _FUNCTIONS = {
 
 
 #: what a declaration's expressions may use (docs/own-model.md lists it): numbers, symbols, pi, E,
-#: infinities, + - * / ** (sqrt), these functions, Max, Min, Piecewise with comparisons and
-#: And/Or/Not in its conditions
-SUPPORTED = ("+ - * / ** (sqrt)", *sorted(_FUNCTIONS), "Max", "Min", "Piecewise", "pi", "E", "oo")
-_NODES = (sp.Symbol, sp.Rational, sp.Float, sp.Add, sp.Mul, sp.Pow, sp.Max, sp.Min, sp.Piecewise,
+#: infinities, + - * / ** (sqrt), these functions, Max, Min, Heaviside (what SymPy differentiates
+#: Max and Min into, e.g. in a guard's rate), Piecewise with comparisons and And/Or/Not in its
+#: conditions
+SUPPORTED = ("+ - * / ** (sqrt)", *sorted(_FUNCTIONS), "Max", "Min", "Heaviside", "Piecewise", "pi", "E", "oo")
+_NODES = (sp.Symbol, sp.Rational, sp.Float, sp.Add, sp.Mul, sp.Pow, sp.Max, sp.Min, sp.Heaviside, sp.Piecewise,
           sp.functions.elementary.piecewise.ExprCondPair, sp.core.relational.Relational, sp.And, sp.Or, sp.Not,
           sp.logic.boolalg.BooleanTrue, sp.logic.boolalg.BooleanFalse)
 _CONSTANTS = ("Pi", "Exp1", "Infinity", "NegativeInfinity")
@@ -79,6 +80,12 @@ class CasadiPrinter(StrPrinter):
 
     def _print_Min(self, expr):
         return self._nary("ca.fmin", expr.args)
+
+    def _print_Heaviside(self, expr):
+        # H(x) = 1 for x > 0, 0 for x < 0 and H0 (SymPy's default 1/2) at 0
+        x = self._print(expr.args[0])
+        h0 = self._print(expr.args[1]) if len(expr.args) > 1 else "0.5"
+        return f"ca.if_else({x} > 0, 1, ca.if_else({x} < 0, 0, {h0}))"
 
     def _nary(self, fn, args):
         out = self._print(args[0])

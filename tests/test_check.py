@@ -213,17 +213,25 @@ def test_item_5_an_event_inside_the_first_step_is_found():
     assert report.ok, report.summary()
 
 
-@pytest.mark.xfail(strict=True, reason="issue 25 item 6: the swing foot under the slope ahead of the stance foot")
-def test_item_6_a_swing_foot_under_the_slope_ahead_is_no_normal_step():
+@pytest.mark.parametrize("rule", ["fail", "strike", "ignore"])
+def test_item_6_a_swing_foot_under_the_slope_ahead_is_no_normal_step(rule):
     """The compass gait near its unstable cycle (M 12, m 4, l 1.1, a 0.7, slope 0.06): the swing foot
-    runs under the slope once ahead of the stance foot; that step must fail (and the check agree)."""
+    runs under the slope once ahead of the stance foot.  By default that step fails (its own code);
+    Drake's rule strikes at the legs' crossing; the declared variant that ignores the dip strikes
+    later.  The check agrees with each."""
     from stepmap.optim.core.step_map import step_map
 
     params = {"M": 12.0, "m": 4.0, "l": 1.1, "a": 0.7, "gamma": 0.06}
     x = [0.2672559732647897, -1.2447274030839808, -0.8434134220341252]
-    F = step_map("compass_gait")
-    assert not F(x, [0.0], F.model.parameter_vector(params)).ok
-    report = check_model("compass_gait", states=[x], parameters=params)
+    if rule == "strike":
+        x = [x[0], 2 * x[0], *x[1:]]
+    F = step_map("compass_gait", under_slope=rule)
+    r = F(x, [0.0], F.model.parameter_vector(params))
+    assert r.failure.name == {"fail": "FOOT_UNDER_SLOPE", "strike": "NONE", "ignore": "NONE"}[rule]
+    if rule == "strike":
+        assert abs(r.next_vector[1]) < 1e-9 and r.outputs["step_time"] < 0.3     # at the crossing
+    report = check_model("compass_gait", states=[x], parameters=params, under_slope=rule)
+    assert report.ok or report.stepped == 0, report.summary()
     assert not report.mismatches, report.summary()
 
 

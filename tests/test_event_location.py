@@ -29,38 +29,88 @@ def test_short_stance_matches_reference(row):
 
 # -- guards that change sign between two grid states -----------------------------------------------
 #: the compass gait of the event-location contract (docs/design-notes.md): near its unstable
-#: period-one cycle the swing foot dips under the slope just after the legs pass each other, for less
-#: than one RK step (0.1 sqrt(l/g) = 0.034 s)
+#: period-one cycle the legs pass each other with the stance leg past the slope normal, and the
+#: swing foot, once ahead of the stance foot, dips under the slope, for less than one RK step
+#: (0.1 sqrt(l/g) = 0.034 s) in some steps
 CG = dict(M=12.0, m=4.0, l=1.1, a=0.7, gamma=0.06)
 CG_CYCLE = (0.2672559732647897, -1.2447274030839808, -0.8434134220341252)   # fixed_point from the default guess
+#: the rules for that dip (compass_gait.declare_step) and the failure of the default one
+UNDER_SLOPE = ("fail", "strike", "ignore")
 
 
 def _compass_samples():
+    """The cycle, three states near it and one at Drake's default guess: some steps dip under
+    the slope ahead, some do not."""
     rng = np.random.default_rng(0)
     yield np.array(CG_CYCLE)
     for _ in range(3):
         yield np.array(CG_CYCLE) + 0.02 * rng.normal(size=3)
+    yield np.array([0.25, -1.2, -1.0])
 
 
-def test_compass_gait_matches_event_dense_reference():
-    """Next state and step time agree to 1e-8 with an independent integration that locates every
-    zero of the foot height on a 2 ms grid: no crossing is missed and none is invented."""
-    F = step_map("compass_gait")
+@pytest.mark.parametrize("rule", UNDER_SLOPE)
+def test_compass_gait_matches_event_dense_reference(rule):
+    """Each rule for a swing foot under the slope ahead of the stance foot against an independent
+    integration on a 1 ms grid, written in absolute leg angles, that decides it from the foot's
+    height and position at every grid state ("fail"), from the first zero of Drake's collision
+    guard ("strike") or from the first zero of the foot height ahead ("ignore"): the same
+    failures, and next state and step time to 1e-8 where the step succeeds.  Both kinds of step
+    are among the samples, and where the legs cross with the stance leg upright or behind the
+    normal the three rules give one step."""
+    F = step_map("compass_gait", under_slope=rule)
     p = F.model.parameter_vector(CG)
-    h = 0.1 * np.sqrt(CG["l"] / 9.81)                       # the RK step
-    dips = []
+    kinds = set()
     for x in _compass_samples():
-        ref = reference.compass_gait_step(*x, max_step=2e-3, **CG)
-        got = F(x, [0.0], p)
-        assert got.failure == ref.failure == Failure.NONE
+        ref = reference.compass_gait_step(*x, max_step=1e-3, under_slope=rule, **CG)
+        start = np.r_[x[0], 2 * x[0], x[1:]] if rule == "strike" else x
+        got = F(start, [0.0], p)
+        assert got.failure.name == getattr(ref.failure, "name", ref.failure)
+        kinds.add(got.failure.name)
+        if not got.ok:
+            continue
         np.testing.assert_allclose(got.next_vector, ref.next_state, rtol=0, atol=1e-8)
         assert got.outputs["step_time"] == pytest.approx(ref.outputs["step_time"], abs=1e-8)
         assert got.grazes["swing"] == 0
-        # the foot height vanishes at the legs passing, and the foot stays under the slope for a
-        # while after it: a scuff (the foot never was above the slope while ahead), no strike
-        assert ref.outputs["disabled_zeros"] >= 1
-        dips += ref.outputs["disabled_dips"]
-    assert min(dips) < h                                   # some of them shorter than one RK step
+        if rule == "strike" and abs(got.next_vector[1] - 2 * got.next_vector[0]) > 1e-6:
+            kinds.add("AT_CROSSING")                       # struck at the legs' crossing: phi = 0 after
+            assert abs(got.next_vector[1]) < 1e-9
+            assert got.outputs["step_length"] == pytest.approx(0, abs=1e-9)
+    assert kinds == {"fail": {"NONE", "FOOT_UNDER_SLOPE"}, "strike": {"NONE", "AT_CROSSING"},
+                     "ignore": {"NONE"}}[rule]
+
+
+def test_the_rules_agree_where_the_foot_stays_above_the_slope_ahead():
+    """Drake's default guess at Drake's parameters: the legs cross with theta > 0, and the three
+    rules give the same step (the strike rule's next phi is 2 theta)."""
+    x = np.array([0.25, -1.2, -1.0])
+    steps = {rule: step_map("compass_gait", under_slope=rule) for rule in UNDER_SLOPE}
+    ignore = steps["ignore"](x, [0.0])
+    fail = steps["fail"](x, [0.0])
+    strike = steps["strike"](np.r_[x[0], 2 * x[0], x[1:]], [0.0])
+    assert ignore.ok and fail.ok and strike.ok
+    np.testing.assert_allclose(fail.next_vector, ignore.next_vector, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(np.delete(strike.next_vector, 1), ignore.next_vector, rtol=0, atol=1e-10)
+    assert strike.next_vector[1] == pytest.approx(2 * strike.next_vector[0], abs=1e-10)
+
+
+def test_an_unknown_under_slope_rule_is_a_user_error(capsys):
+    """From Python an InputError naming the allowed rules; from the command line exit 2 and one line."""
+    from stepmap.errors import InputError
+    from stepmap.symbolic.models import compass_gait
+    from stepmap.tools.cli import main
+
+    with pytest.raises(InputError, match="under_slope='trip'; allowed: fail, strike, ignore"):
+        compass_gait.build(under_slope="trip")
+    with pytest.raises(InputError, match="unsupported options"):
+        step_map("compass_gait", under_slope="trip")
+    code = main(["step", "compass_gait", "--state", "theta=0.25", "theta_dot=-1.2", "phi_dot=-1",
+                 "--option", "under_slope=trip"])
+    err = capsys.readouterr().err
+    assert code == 2 and "under_slope" in err and len(err.strip().splitlines()) == 1, err
+    code = main(["step", "compass_gait", "--state", "theta=0.2672559732647897", "theta_dot=-1.2447274030839808",
+                 "phi_dot=-0.8434134220341252", "--param", *[f"{k}={v}" for k, v in CG.items()]])
+    out = capsys.readouterr().out
+    assert "FOOT_UNDER_SLOPE" in out
 
 
 def test_scuff_is_skipped_from_mid_stance_with_the_swing_leg_behind():

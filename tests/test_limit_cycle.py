@@ -122,8 +122,10 @@ def test_singular_newton_matrix_returns_a_status():
 
 def test_stability_is_reported():
     """The compass gait's cycle at M = 12, m = 4, l = 1.1, a = 0.7, gamma = 0.06 is unstable
-    (|lambda| about 4.8): Newton converges, and the result says it is not stable."""
-    lc = fixed_point("compass_gait", parameters=UNSTABLE, settle=0)
+    (|lambda| about 4.8): Newton converges, and the result says it is not stable.  Its swing foot
+    dips under the slope ahead of the stance foot as the legs pass, a failed step by default: the
+    cycle is the declared variant's that ignores the dip."""
+    lc = fixed_point(step_map("compass_gait", under_slope="ignore"), parameters=UNSTABLE, settle=0)
     assert lc.ok and lc.max_multiplier > 1 and not lc.stable
     assert lc.as_json()["stable"] is False
     assert fixed_point("compass_gait").stable

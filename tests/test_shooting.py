@@ -92,8 +92,10 @@ UNSTABLE = {"M": 12.0, "m": 4.0, "l": 1.1, "a": 0.7, "gamma": 0.06}
 
 def test_multiple_shooting_fixed_point_agrees_with_single_shooting():
     """The compass gait's unstable cycle (|lambda| about 4.8) by both formulations: the states
-    agree to 1e-9 and the multiple-shooting answer is periodic when re-simulated on the exact map."""
-    F = step_map("compass_gait")
+    agree to 1e-9 and the multiple-shooting answer is periodic when re-simulated on the exact map.
+    Its swing foot dips under the slope ahead as the legs pass (a failed step by default): the
+    variant that ignores the dip."""
+    F = step_map("compass_gait", under_slope="ignore")
     single = fixed_point(F, parameters=UNSTABLE, settle=0)
     multiple = fixed_point(F, parameters=UNSTABLE, settle=0, formulation="multiple")
     assert single.ok and multiple.ok, multiple.message

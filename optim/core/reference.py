@@ -28,7 +28,7 @@ from ...failures import Failure
 @dataclass(frozen=True)
 class ReferenceStep:
     next_state: np.ndarray
-    failure: Failure
+    failure: Failure | str        #: a built-in code, or a model's own code by its name
     outputs: dict
 
 
@@ -343,7 +343,7 @@ def controlled_walker_step(theta_dot, phi, phi_dot, phi_minus, phi_ref, phi_dot_
 
 
 def compass_gait_step(theta, theta_dot, phi_dot, M=10.0, m=5.0, l=1.0, a=0.5, g=9.81, gamma=0.0525,  # noqa: E741 (the model parameter l)
-                      max_step=1e-3, rtol=1e-12, atol=1e-12) -> ReferenceStep:
+                      max_step=1e-3, rtol=1e-12, atol=1e-12, under_slope="fail", phi=None) -> ReferenceStep:
     """Foot-strike to foot-strike of the passive compass gait (Goswami, Thuilot and Espiau 1998).
 
     Absolute leg angles: theta (stance leg from the slope normal) and alpha = theta - phi (swing
@@ -355,7 +355,16 @@ def compass_gait_step(theta, theta_dot, phi_dot, M=10.0, m=5.0, l=1.0, a=0.5, g=
     the impact conserves the walker's angular momentum about the new contact and the trailing
     leg's about the hip, and the legs swap.  The section state is just after foot-strike
     (phi = 2 theta); outputs: step time, the swing foot's time below the slope had it gone on
-    (``time_below``: a graze when short) and the count of disabled zeros passed on the way."""
+    (``time_below``: a graze when short) and the count of disabled zeros passed on the way.
+
+    ``under_slope`` is the rule for a swing foot under the slope ahead of the stance foot (the
+    model's ``declare_step``), decided here on the dense grid, not from the legs' crossing:
+    ``"fail"``: the foot height is below zero while the foot is ahead at a state of the grid
+    before foot-strike (failure ``"FOOT_UNDER_SLOPE"``, the model's own code, by name);
+    ``"strike"``: the first downward zero of Drake's collision guard max(theta + alpha,
+    theta - alpha) is the strike (wherever the legs are), and the start and next state carry
+    ``phi`` (theta, phi, theta_dot, phi_dot); ``"ignore"``: the first strike ahead as above.
+    Resolving a dip needs ``max_step`` below its length (2 |theta| / |phi_dot| at the crossing)."""
     b = l - a
     I11 = M * l**2 + m * (a**2 + l**2)
     G1, G2 = g * (M * l + m * a + m * l), g * m * b
@@ -367,11 +376,29 @@ def compass_gait_step(theta, theta_dot, phi_dot, M=10.0, m=5.0, l=1.0, a=0.5, g=
         rhs = np.array([sn * ald**2 + G1 * np.sin(th - gamma), -sn * thd**2 - G2 * np.sin(al - gamma)])
         return np.r_[thd, ald, np.linalg.solve(H, rhs)]
 
-    z0 = np.array([theta, theta - 2 * theta, theta_dot, theta_dot - phi_dot])
-    hit = first_enabled_crossing(f, z0, lambda z: np.cos(z[0]) - np.cos(z[1]),
-                                 lambda z: np.sin(z[1]) - np.sin(z[0]), 12.0 * np.sqrt(l / g), max_step, rtol, atol)
+    strike = under_slope == "strike"
+    phi = 2 * theta if phi is None else phi
+    z0 = np.array([theta, theta - phi, theta_dot, theta_dot - phi_dot])
+    nx = 4 if strike else 3
+    def height(z):
+        return np.cos(z[0]) - np.cos(z[1])
+    def ahead(z):
+        return np.sin(z[1]) - np.sin(z[0])
+    t_max = 12.0 * np.sqrt(l / g)
+    if strike:
+        hit = first_enabled_crossing(f, z0, lambda z: max(z[0] + z[1], z[0] - z[1]), lambda z: 1.0, t_max, max_step,
+                                     rtol, atol)
+    else:
+        hit = first_enabled_crossing(f, z0, height, ahead, t_max, max_step, rtol, atol)
     if hit is None:
-        return ReferenceStep(np.full(3, np.nan), Failure.NO_FOOT_STRIKE, {})
+        return ReferenceStep(np.full(nx, np.nan), Failure.NO_FOOT_STRIKE, {})
+    if under_slope == "fail":
+        path = solve_ivp(f, (0, hit.t), z0, method="DOP853", rtol=rtol, atol=atol, max_step=max_step,
+                         dense_output=True)
+        ts = np.linspace(0, hit.t, int(np.ceil(4 * hit.t / max_step)) + 1)[1:-1]
+        Z = path.sol(ts)
+        if ((height(Z) < -1e-12) & (ahead(Z) > 1e-12)).any():
+            return ReferenceStep(np.full(nx, np.nan), "FOOT_UNDER_SLOPE", {})
     th, al, thd, ald = hit.z
     def e(q):  # from a foot up its leg
         return np.array([-np.sin(q), np.cos(q)])
@@ -398,5 +425,6 @@ def compass_gait_step(theta, theta_dot, phi_dot, M=10.0, m=5.0, l=1.0, a=0.5, g=
     A = np.column_stack([momenta(before_pts, after(w)) for w in ((1.0, 0.0), (0.0, 1.0))])
     thd2, ald2 = np.linalg.solve(A, momenta(before_pts, before_vel))
     out = {"step_time": hit.t, "time_below": hit.time_below, "disabled_zeros": hit.disabled_before,
-           "disabled_dips": hit.disabled_dips, "step_length": 2 * l * np.sin(-th)}
-    return ReferenceStep(np.array([al, thd2, thd2 - ald2]), Failure.NONE, out)
+           "disabled_dips": hit.disabled_dips, "step_length": l * (np.sin(al) - np.sin(th))}
+    x_next = [al, al - th, thd2, thd2 - ald2] if strike else [al, thd2, thd2 - ald2]
+    return ReferenceStep(np.array(x_next), Failure.NONE, out)

@@ -16,6 +16,8 @@ MODELS = {
 
 VARIANTS = {
     "compass_gait": ("compass_gait", {}),
+    "compass_gait_under_slope_strike": ("compass_gait", {"under_slope": "strike"}),
+    "compass_gait_under_slope_ignore": ("compass_gait", {"under_slope": "ignore"}),
     "simplest_walker": ("simplest_walker", {}),
     "simplest_walker_scuffing": ("simplest_walker", {"scuffing": True}),
     "kuo_walker": ("kuo_walker", {}),

@@ -19,9 +19,12 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ..mechanics import Conservation, PointMass, lagrange_accelerations, lagrangian, relabel, velocity, impact_velocities
+from ...errors import ModelError
 from ..model import ModelBuilder, Model
 
 theta, phi, theta_dot, phi_dot = sp.symbols("theta phi theta_dot phi_dot", real=True)
+#: the stance angle where the legs crossed (the rules under_slope="fail" and "strike")
+theta_cross = sp.Symbol("theta_cross", real=True)
 
 
 @dataclass(frozen=True)
@@ -94,10 +97,39 @@ def derive(M, m, leg, a, g, gamma, tau, spring, push_off) -> BipedEquations:
     return BipedEquations(thdd, phdd, vel_after[0], vel_after[1], sp.simplify(foot[1] / leg))
 
 
-def declare_step(b: ModelBuilder, eq: BipedEquations, section, leg, g) -> None:
-    """Declare the compass gait's step on builder ``b``: entry at foot-strike (phi = 2 theta),
-    the swing phase with equations ``eq`` up to the next foot-strike, the leg relabelling, and the
-    outputs ``step_time`` and ``step_length``.
+#: what the compass gait's step does when the legs cross with the stance leg already past the slope
+#: normal (theta < 0 at phi = 0): the swing foot, once ahead of the stance foot, is under the slope
+UNDER_SLOPE_RULES = ("fail", "strike", "ignore")
+
+
+def declare_step(b: ModelBuilder, eq: BipedEquations, section, leg, g, under_slope: str = "fail") -> None:
+    """Declare the compass gait's step on builder ``b``: entry at foot-strike, the swing phase with
+    equations ``eq`` up to the next foot-strike, the leg relabelling, and the outputs ``step_time``
+    and ``step_length``.
+
+    Foot-strike is the swing foot reaching the slope from above, ahead of the stance foot (the
+    foot height 2 sin(theta - phi/2) sin(-phi/2) goes to zero with phi < 0, at phi = 2 theta); the
+    zero of the foot height at the legs' crossing, phi = 0, is no strike.  When the legs cross
+    with theta > 0 the swing foot is behind the stance foot while under the slope (the mid-swing
+    scuff that Goswami et al. 1998 ignore).  When they cross with theta < 0 (the stance leg past
+    the slope normal) the foot, once ahead, is under the slope until phi = 2 theta and strikes
+    only on its next way down: a real walker trips there.  ``under_slope`` says what such a step
+    is:
+
+    * ``"fail"`` (default): the step fails with the model's code ``FOOT_UNDER_SLOPE``, at the
+      crossing (an internal event ``legs_cross`` at phi = 0 records theta there);
+    * ``"strike"``: the foot strikes at the crossing, as Drake's ``CompassGait`` decides it: the
+      collision guard max(2 theta - phi, phi) (Drake's max(2 slope - stance - swing, swing -
+      stance) in these coordinates), which is zero at phi = 2 theta ahead of the stance foot and
+      at phi = 0 with theta < 0 (the crossing is an internal event ``legs_cross`` that records
+      theta there, and from a crossing with theta < 0 on the guard is phi, so that its dip, much
+      shorter than a grid step when theta is small there, cannot be passed between two grid
+      states).  The state it leaves has phi = 0, not 2 theta, so the section
+      must hold phi: ``section`` is (theta_k, phi_k, theta_dot_k, phi_dot_k);
+    * ``"ignore"``: the dip is passed over and the foot strikes on its next way down (the rule
+      before issue 25).
+
+    Every rule gives the same step where the legs cross with theta > 0.
 
     Parameters
     ----------
@@ -106,32 +138,80 @@ def declare_step(b: ModelBuilder, eq: BipedEquations, section, leg, g) -> None:
     eq : BipedEquations
         From :func:`derive` (any torque, spring or push-off).
     section : tuple of sympy.Symbol
-        The section symbols (theta_k, theta_dot_k, phi_dot_k).
+        The section symbols (theta_k, theta_dot_k, phi_dot_k), phi = 2 theta_k; with
+        ``under_slope="strike"`` (theta_k, phi_k, theta_dot_k, phi_dot_k).
     leg, g : sympy.Symbol
         Leg length l and gravity (the integration time scale is sqrt(l / g)).
+    under_slope : {"fail", "strike", "ignore"}
+        The rule for a swing foot under the slope ahead of the stance foot (above).
+
+    Examples
+    --------
+    >>> from stepmap.symbolic.models import compass_gait
+    >>> model = compass_gait.build(under_slope="strike")
+    >>> model.section_names
+    ('theta', 'phi', 'theta_dot', 'phi_dot')
     """
-    th_k, thd_k, phd_k = section
+    if under_slope not in UNDER_SLOPE_RULES:
+        raise ModelError(f"compass gait: under_slope={under_slope!r}; allowed: {', '.join(UNDER_SLOPE_RULES)}")
+    b.option("under_slope", under_slope)
+    if under_slope == "strike":
+        th_k, ph_k, thd_k, phd_k = section
+    else:
+        (th_k, thd_k, phd_k), ph_k = section, 2 * section[0]
     states = (theta, phi, theta_dot, phi_dot)
-    b.enter({theta: th_k, phi: 2 * th_k, theta_dot: thd_k, phi_dot: phd_k})
+    start = {theta: th_k, phi: ph_k, theta_dot: thd_k, phi_dot: phd_k}
+    if under_slope != "ignore":
+        states += (theta_cross,)
+        start[theta_cross] = th_k
+    if under_slope == "fail":
+        b.failure_code("FOOT_UNDER_SLOPE", "the legs crossed with the stance leg past the slope normal: the swing "
+                                           "foot went under the slope ahead of the stance foot")
+    b.enter(start)
     b.fails_if_negative("FELL_BACKWARDS", -thd_k, "walker must move forward", at="entry")
     swing = b.numeric_phase("swing", states, "single stance from foot-strike to foot-strike")
     swing.set_flow({theta: theta_dot, phi: phi_dot, theta_dot: eq.theta_ddot, phi_dot: eq.phi_ddot})
-    swing.event("foot_strike", eq.foot_height, terminal=True, enabled=sp.sin(theta - phi) - sp.sin(theta),
-                doc="swing foot reaches the slope from above, ahead of the stance foot")
+    if under_slope == "strike":
+        # Drake's guard dips under zero after the crossing only until phi = 2 theta, for much less
+        # than a grid step when theta is small there: once the legs have crossed with theta < 0 the
+        # guard is phi itself (zero there, as Drake's, and negative after), so that it fires there
+        drake = sp.Max(2 * theta - phi, phi)
+        swing.event("foot_strike", sp.Piecewise((phi, theta_cross < 0), (drake, True)), terminal=True,
+                    doc="Drake's collision guard max(2 theta - phi, phi): the swing foot ahead of the stance foot "
+                        "(phi < 0) and at or under the slope (phi <= 2 theta)")
+    else:
+        swing.event("foot_strike", eq.foot_height, terminal=True, enabled=sp.sin(theta - phi) - sp.sin(theta),
+                    doc="swing foot reaches the slope from above, ahead of the stance foot")
+    if under_slope != "ignore":
+        swing.event("legs_cross", phi, reset={theta_cross: theta},
+                    doc="the legs pass each other (phi = 0): the stance angle there, theta_cross, says whether the "
+                        "swing foot goes under the slope ahead of the stance foot")
+    if under_slope == "fail":
+        swing.fails_if_negative("FOOT_UNDER_SLOPE", theta_cross, "the legs crossed with theta < 0", at="path")
     swing.fails_if_negative("FELL_BACKWARDS", -theta_dot, "stance leg rotates backwards", at="path")
     swing.grid(sp.sqrt(leg / g), max_duration=12.0, steps_per_scale=10, timeout_failure="NO_FOOT_STRIKE")
     th_r, ph_r = relabel(theta, phi)
-    swing.then({th_k: th_r, thd_k: eq.theta_dot_plus, phd_k: eq.phi_dot_plus})
+    after = {th_k: th_r, thd_k: eq.theta_dot_plus, phd_k: eq.phi_dot_plus}
+    if under_slope == "strike":
+        after[ph_k] = ph_r
+    swing.then(after)
     T = sp.Symbol("T_swing", real=True)
     b.output("step_time", T, "time between foot-strikes (s)")
-    b.output("step_length", 2 * leg * sp.sin(-theta), "distance between the feet at foot-strike (m)")
+    b.output("step_length", leg * (sp.sin(theta - phi) - sp.sin(theta)),
+             "distance between the feet at foot-strike (m)")
 
 
-def build() -> Model:
+def build(under_slope: str = "fail") -> Model:
+    """The compass gait with Drake's defaults; ``under_slope`` is the rule of :func:`declare_step`
+    for a swing foot under the slope ahead of the stance foot ("fail", "strike": Drake's, whose
+    section also holds phi, or "ignore")."""
+    strike = under_slope == "strike"
     b = ModelBuilder(
         "compass_gait",
         doc="Compass gait walker with finite leg masses; Poincare section just after foot-strike, "
-            "where both feet are on the slope (phi = 2 theta).  Defaults are Drake's CompassGait example.",
+            + ("state (theta, phi, theta_dot, phi_dot): a strike at the legs' crossing leaves phi = 0. " if strike else
+               "where both feet are on the slope (phi = 2 theta).  ")
+            + "Defaults are Drake's CompassGait example.",
         thesis="ch. 2 (2.1), Goswami et al. 1998")
     M = b.parameter("M", 10.0, "kg", (0, None), "hip mass")
     m = b.parameter("m", 5.0, "kg", (0, None), "mass of each leg")
@@ -140,12 +220,20 @@ def build() -> Model:
     g = b.parameter("g", 9.81, "m/s^2", (0, None), "gravity")
     gamma = b.parameter("gamma", 0.0525, "rad", (-0.5, 0.5), "slope")
     tau = b.control("tau", 0.0, "N m", (None, None), "constant hip torque on the swing leg during the step")
-    th_k = b.section_state("theta", "rad", (0, 1.5), "stance-leg angle from the slope normal just after foot-strike",
-                           guess=0.25)
+    th_k = b.section_state("theta", "rad", (-1.5, 1.5) if strike else (0, 1.5),
+                           "stance-leg angle from the slope normal just after foot-strike", guess=0.25)
+    ph_k = b.section_state("phi", "rad", (-3.0, 3.0), "swing-leg angle relative to the stance leg just after "
+                           "foot-strike (2 theta after a strike ahead, 0 after one at the crossing)",
+                           guess=0.5) if strike else None
     thd_k = b.section_state("theta_dot", "rad/s", (None, 0), "stance-leg rate (negative walks forward)", guess=-1.2)
     phd_k = b.section_state("phi_dot", "rad/s", (None, None), "swing-leg rate relative to the stance leg", guess=-1.0)
-    b.section("just after foot-strike; phi = 2 theta there (both feet on the slope)")
-
-    declare_step(b, derive(M, m, leg, a, g, gamma, tau, 0, 0), (th_k, thd_k, phd_k), leg, g)
+    if strike:
+        b.section("just after foot-strike: phi = 2 theta after a strike ahead of the stance foot, phi = 0 after "
+                  "one at the legs' crossing")
+        section = (th_k, ph_k, thd_k, phd_k)
+    else:
+        b.section("just after foot-strike; phi = 2 theta there (both feet on the slope)")
+        section = (th_k, thd_k, phd_k)
+    declare_step(b, derive(M, m, leg, a, g, gamma, tau, 0, 0), section, leg, g, under_slope)
     draw(b, leg, a, gamma, leg_masses=True)
     return b.freeze()
