@@ -15,8 +15,9 @@ quadratures and outputs, the failures checked at entry and exit, the phase sched
 (:class:`DeclaredPhase`: states, events and kinks, path failures and tracked path outputs, the
 integration grid, transition failures), the failure codes a model declares
 (:class:`DeclaredFailureCode`), its numerical defaults (:class:`DeclaredDefaults`), its drawing
-(:class:`DeclaredDrawing`), the outputs known at the section and its planning interface
-(:class:`DeclaredPlanning`) and what a valid cycle is (``cycle_conditions``).
+(:class:`DeclaredDrawing`), the outputs known at the section, its planning interface
+(:class:`DeclaredPlanning`), its control switch (:class:`DeclaredSwitch`) and what a valid cycle
+is (``cycle_conditions``).
 
 **Extending the schema.**  Every part is a frozen dataclass deriving from :class:`MetaSection`;
 the field annotations are the schema (``str``, ``int``, ``float``, ``bool``, ``X | None``,
@@ -373,6 +374,9 @@ class DeclaredDefaults(MetaSection):
         Section state name -> diagonal entry of the default Lyapunov weight (eq 4.7).
     free_controls : tuple of str
         The controls a fixed point solves for by default (empty: the state is solved).
+    state_ranges : dict of str to (float, float)
+        Section state name -> (low, high): the region generic code samples by default (dataset
+        grids, thesis 7.4.2.1).
     """
 
     control_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
@@ -380,6 +384,7 @@ class DeclaredDefaults(MetaSection):
     cost: str | None = None
     S: dict[str, float] | None = None
     free_controls: tuple[str, ...] = ()
+    state_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def problems(self, meta: "ModelMeta") -> list[str]:
         bad = _unknown("defaults control_ranges", self.control_ranges, meta.control_names)
@@ -388,6 +393,8 @@ class DeclaredDefaults(MetaSection):
         bad += _unknown("defaults cost", [self.cost] if self.cost is not None else [], meta.output_names)
         if self.S is not None and (set(self.S) != set(meta.state_names) or not all(v > 0 for v in self.S.values())):
             bad.append(f"defaults S needs one positive entry per section state {meta.state_names}, got {self.S}")
+        bad += _unknown("defaults state_ranges", self.state_ranges, meta.state_names)
+        bad += [f"defaults state_ranges {k} = {v} is empty" for k, v in self.state_ranges.items() if not v[0] <= v[1]]
         return bad + _unknown("defaults free_controls", self.free_controls, meta.control_names)
 
 
@@ -463,6 +470,31 @@ class DeclaredPlanning(MetaSection):
 
 
 @dataclass(frozen=True)
+class DeclaredSwitch(MetaSection):
+    """A model's control switch (``ModelBuilder.control_switch``; thesis 4.4.3.3, Fig. 19): around
+    a fixed point x*, where the generated ``switch_measure(x, p)`` is above its value at x* the
+    controls ``off_above`` are held at 0, below it the controls ``off_below``, at the tie both
+    (:class:`~stepmap.optim.control.switch.ControlSwitch` evaluates it).
+
+    Attributes
+    ----------
+    off_above, off_below : tuple of str
+        Controls held at 0 above and below the fixed point's measure (disjoint).
+    doc : str
+        What the measure is.
+    """
+
+    off_above: tuple[str, ...]
+    off_below: tuple[str, ...]
+    doc: str = ""
+
+    def problems(self, meta: "ModelMeta") -> list[str]:
+        bad = _unknown("control_switch", self.off_above + self.off_below, meta.control_names)
+        both = sorted(set(self.off_above) & set(self.off_below))
+        return bad + ([f"control_switch holds {both} at 0 both above and below"] if both else [])
+
+
+@dataclass(frozen=True)
 class ModelMeta(MetaSection):
     """The whole META of a generated module (see the module docstring).
 
@@ -500,6 +532,8 @@ class ModelMeta(MetaSection):
     cycle_conditions : tuple of str
         What a valid cycle is, one doc per condition the model declares (the generated
         ``cycle_conditions`` function's ``c``, in this order, each >= 0 at a valid fixed point).
+    control_switch : DeclaredSwitch or None
+        Its control switch, if it declares one.
     """
 
     name: str
@@ -523,6 +557,7 @@ class ModelMeta(MetaSection):
     section_outputs: tuple[str, ...] = ()
     planning: DeclaredPlanning | None = None
     cycle_conditions: tuple[str, ...] = ()
+    control_switch: DeclaredSwitch | None = None
 
     # -- names ---------------------------------------------------------------------------------
     @property
@@ -621,4 +656,5 @@ class ModelMeta(MetaSection):
 
 __all__ = ["SCHEMA_VERSION", "MODEL_CODES_START", "PHASE_KINDS", "EVENT_KINDS", "PATH_OUTPUT_KINDS", "MetaSection",
            "ModelMeta", "DeclaredQuantity", "DeclaredOutput", "DeclaredFailureCode", "DeclaredEvent",
-           "DeclaredPathOutput", "DeclaredPhase", "DeclaredDefaults", "DeclaredDrawing", "DeclaredPlanning"]
+           "DeclaredPathOutput", "DeclaredPhase", "DeclaredDefaults", "DeclaredDrawing", "DeclaredPlanning",
+           "DeclaredSwitch"]

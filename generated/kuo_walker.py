@@ -6,7 +6,7 @@ Point-mass hip, massless point feet, level ground, hip spring k; section at mid-
 
 import casadi as ca
 
-FORMULATION_HASH = 'f90830d501a505cad295136fdb04ae19feb685e4e306fb469f10c2b6d0ba003c'
+FORMULATION_HASH = '5cc3f5e1775129af13a13d9743c1d89978f8b5159ea33cc3dd85c1d37aca8a7c'
 
 META = {'constants': ['T_mid_fs',
                'phi_start',
@@ -26,6 +26,10 @@ META = {'constants': ['T_mid_fs',
                'units': 'M sqrt(g l)'}],
  'cycle_conditions': ['a gait moves: its step length is at least 0.05 leg lengths (standing still '
                       'is no gait; on level ground the walker needs a push-off P > 0)'],
+ 'defaults': {'control_ranges': {'P': [0.0, 0.5], 'phi_minus': [-0.87, -0.69]},
+              'state_ranges': {'phi': [-0.05, 0.05],
+                               'phi_dot': [-1.5, -1.0],
+                               'theta_dot': [-0.6, -0.2]}},
  'doc': 'Point-mass hip, massless point feet, level ground, hip spring k; section at mid-stance; '
         'controls: foot placement phi_minus and push-off P (3.4).',
  'drawing': {'anchor': 'hip',
@@ -35,7 +39,7 @@ META = {'constants': ['T_mid_fs',
              'points': ['stance_foot', 'hip', 'swing_foot', 'ground_ahead']},
  'entry_failures': ['FELL_BACKWARDS', 'FLIGHT_PHASE'],
  'exit_failures': [],
- 'formulation_hash': 'f90830d501a505cad295136fdb04ae19feb685e4e306fb469f10c2b6d0ba003c',
+ 'formulation_hash': '5cc3f5e1775129af13a13d9743c1d89978f8b5159ea33cc3dd85c1d37aca8a7c',
  'name': 'kuo_walker',
  'options': {'scuffing': 'False'},
  'outputs': [{'doc': 'mid-stance to mid-stance time (units of sqrt(l/g))', 'name': 'step_time'},

@@ -262,9 +262,10 @@ def animate_trajectory(traj, out, *, view: str = "auto", fps: float = 25, title:
 
 # -- funnels over ROAs ---------------------------------------------------------------------------
 def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
-    """A funnel transition over its library's ROAs: the ellipses V_i = c_i in (xdot, y), the fixed
-    points, the apex path growing step by step (the chosen cycle highlighted), and, with
-    ``motion`` (a Trajectory of the plan's steps), the hopper moving beside it.
+    """A funnel transition over its library's ROAs: the ellipses V_i = c_i in the first two section
+    states (the hopper's apex speed and height), the fixed points, the path growing step by step
+    (the chosen cycle highlighted), and, with ``motion`` (a Trajectory of the plan's steps), the
+    model moving beside it.
 
     Parameters
     ----------
@@ -285,6 +286,8 @@ def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
     """
     from matplotlib import pyplot as plt
 
+    from ..optim.core.step_map import step_map
+
     out = output_path(out)
     X = plan.states
     if len(X) < 2:
@@ -300,8 +303,9 @@ def animate_funnel(library, plan, out, *, motion=None, fps: float = 4) -> Path:
         ellipses.append(e)
     ax.plot(*plan.goal, "*", color="k", ms=12, label="goal")
     (path,) = ax.plot([], [], "o-", color="k", lw=1.2, ms=4)
-    ax.set_xlabel("apex speed xdot")
-    ax.set_ylabel("apex height y")
+    section = step_map(library.model).model.section          # the first two section states
+    ax.set_xlabel(f"{section[0].doc} {section[0].name} ({section[0].units})")
+    ax.set_ylabel(f"{section[1].doc} {section[1].name} ({section[1].units})")
     ax.set_title(f"funnel transition: {plan.n_steps} steps, {plan.reason}", fontsize=10)
     ax.legend(fontsize=7, loc="best")
     update_motion, apex_frames = None, None
@@ -456,13 +460,14 @@ def cmd_animate(args) -> int:
 
 def _funnel(args, out: Path) -> int:
     from ..optim.agility.compose import funnel_transition
-    from ..optim.agility.library import TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, CycleLibrary
+    from ..optim.agility.library import CycleLibrary
     from ..optim.agility.roa import ROASettings
     from ..optim.core.trajectory import trajectory
+    from .experiments.funnels import TABLE_II, UNBOUNDED_CONTROLS, UNBOUNDED_PATH, ground_touching_S
 
     start = _vector(args.start, "start") or (2.0, 1.2)
     goal = _vector(args.goal, "goal") or (5.0, 2.0)
-    lib = CycleLibrary(args.model, controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH,
+    lib = CycleLibrary(args.model, controls=UNBOUNDED_CONTROLS, path_max=UNBOUNDED_PATH, S=ground_touching_S,
                        roa=ROASettings(levels=3, points=12))
     lib.extend(TABLE_II)
     lib.estimate_roas()
@@ -479,14 +484,14 @@ def stepping_stone_run(seed: int = 0):
     7.4.2.1 dataset, the planning surrogate and the success classifier fitted on it.  Returns
     (run, terrain, motion) with the run's steps re-simulated for drawing."""
     from ..optim.core.trajectory import trajectory
-    from ..optim.learning.dataset import step_dataset, thesis_grid
     from ..optim.learning.feasibility import fit_success_classifier
     from ..optim.learning.surrogate import fit_planning_surrogate
+    from .experiments.surrogate import thesis_dataset
     from ..optim.planning.mpc import Planner, run_mpc
     from ..optim.planning.planning_model import surrogate_model
     from ..optim.planning.terrain import TerrainCost, thesis_terrain
 
-    data = step_dataset(thesis_grid().points())
+    data = thesis_dataset()
     fit = fit_planning_surrogate(data, seed)
     classifier, _ = fit_success_classifier(data, seed=seed)
     terrain = thesis_terrain(seed)

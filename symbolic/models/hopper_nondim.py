@@ -75,6 +75,9 @@ def build(switch: str = "ydot") -> Model:
     flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, 1,
                         {"energy": "m g l0", "length": "l0", "time": "sqrt(l0/g)", "force": "m g"}, xc)
     # ch. 7: the fixed point through a chosen apex solves theta (as for the hopper, 5.4.1); MCOT
+    b.control_switch(xdot_k**2 / 2 + y_k, off_above=("Pt",), off_below=("Pb",),
+             doc="apex total energy TE per m g l0 (as the hopper's, 4.4.1): above the cycle's TE only P^b "
+                 "acts, below only P^t (Fig. 19)")
     b.defaults(cost="mcot", free_controls=("theta",))
     # eq 7.3 over the 7.4.2.1 data box (where the surrogate is valid), rule 3 of 7.4.1 with a
     # margin (take-off speed t_rise >= 0.15, g = 1), the work integrals' |a| smoothed for the
