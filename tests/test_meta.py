@@ -99,9 +99,10 @@ def test_cross_references_that_do_not_hold_are_refused():
 
 
 def test_optional_sections_are_left_out_at_their_default():
-    raw = importlib.import_module("stepmap.generated.compass_gait").META
+    # the compass gait variant that ignores a swing foot under the slope declares no codes of its own
+    raw = importlib.import_module("stepmap.generated.compass_gait_under_slope_ignore").META
     assert "failure_codes" not in raw and "defaults" not in raw
-    meta = ModelMeta.from_dict(raw, "compass_gait")
+    meta = ModelMeta.from_dict(raw, "compass_gait_under_slope_ignore")
     assert meta.failure_codes == () and meta.defaults.cost is None and meta.defaults.free_controls == ()
     closed = next(ph for ph in ModelMeta.from_dict(_hopper_meta(), "hopper").phases if not ph.is_numeric)
     assert closed.events == () and closed.max_duration is None and "events" not in closed.to_dict()
