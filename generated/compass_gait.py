@@ -6,7 +6,7 @@ Compass gait walker with finite leg masses; Poincare section just after foot-str
 
 import casadi as ca
 
-FORMULATION_HASH = 'a9efe1d18bacc600bf72bbee898e2257d1705c64b431ebb4b79be9ee0321fcc5'
+FORMULATION_HASH = '1128410b3772b3afcd66253453ed91df4f5851f034f48555b42db5b0cbf730a9'
 
 META = {'constants': [],
  'controls': [{'bounds': [None, None],
@@ -33,7 +33,7 @@ META = {'constants': [],
                     'doc': 'the legs crossed with the stance leg past the slope normal: the swing '
                            'foot went under the slope ahead of the stance foot',
                     'name': 'FOOT_UNDER_SLOPE'}],
- 'formulation_hash': 'a9efe1d18bacc600bf72bbee898e2257d1705c64b431ebb4b79be9ee0321fcc5',
+ 'formulation_hash': '1128410b3772b3afcd66253453ed91df4f5851f034f48555b42db5b0cbf730a9',
  'name': 'compass_gait',
  'options': {'under_slope': 'fail'},
  'outputs': [{'doc': 'time between foot-strikes (s)', 'name': 'step_time'},
@@ -148,7 +148,7 @@ def _entry():
     v8 = p[4]  # g
     v9 = p[5]  # gamma
     c = ca.SX.sym('c', 0)
-    return ca.Function('entry', [x, u, p, c], [ca.SX(ca.vertcat(v0, 2*v0, v1, v2, v0)), ca.SX(ca.vertcat(-v1))],
+    return ca.Function('entry', [x, u, p, c], [ca.SX(ca.vertcat(v0, 2*v0, v1, v2, 0)), ca.SX(ca.vertcat(-v1))],
                        ['x', 'u', 'p', 'c'], ['z0', 'fail'])
 
 

@@ -6,7 +6,7 @@ Compass gait walker with finite leg masses; Poincare section just after foot-str
 
 import casadi as ca
 
-FORMULATION_HASH = 'd3813872d85ea83631d1fbfbef9a38414a4662a063dc2bae1622148d2517b77c'
+FORMULATION_HASH = '6478a0cc0de7cc4949922cb5e0f0a115a8643254a65aab1087acaba87ed99b2a'
 
 META = {'constants': [],
  'controls': [{'bounds': [None, None],
@@ -29,7 +29,7 @@ META = {'constants': [],
                         'swing_mass']},
  'entry_failures': ['FELL_BACKWARDS'],
  'exit_failures': [],
- 'formulation_hash': 'd3813872d85ea83631d1fbfbef9a38414a4662a063dc2bae1622148d2517b77c',
+ 'formulation_hash': '6478a0cc0de7cc4949922cb5e0f0a115a8643254a65aab1087acaba87ed99b2a',
  'name': 'compass_gait',
  'options': {'under_slope': 'strike'},
  'outputs': [{'doc': 'time between foot-strikes (s)', 'name': 'step_time'},
@@ -155,7 +155,7 @@ def _entry():
     v9 = p[4]  # g
     v10 = p[5]  # gamma
     c = ca.SX.sym('c', 0)
-    return ca.Function('entry', [x, u, p, c], [ca.SX(ca.vertcat(v0, v1, v2, v3, v0)), ca.SX(ca.vertcat(-v2))],
+    return ca.Function('entry', [x, u, p, c], [ca.SX(ca.vertcat(v0, v1, v2, v3, 0)), ca.SX(ca.vertcat(-v2))],
                        ['x', 'u', 'p', 'c'], ['z0', 'fail'])
 
 

@@ -162,8 +162,10 @@ def declare_step(b: ModelBuilder, eq: BipedEquations, section, leg, g, under_slo
     states = (theta, phi, theta_dot, phi_dot)
     start = {theta: th_k, phi: ph_k, theta_dot: thd_k, phi_dot: phd_k}
     if under_slope != "ignore":
+        # 0 until the legs cross: a step that starts with theta < 0 (after a strike at the
+        # crossing, rule "strike") has not crossed yet
         states += (theta_cross,)
-        start[theta_cross] = th_k
+        start[theta_cross] = sp.Integer(0)
     if under_slope == "fail":
         b.failure_code("FOOT_UNDER_SLOPE", "the legs crossed with the stance leg past the slope normal: the swing "
                                            "foot went under the slope ahead of the stance foot")
