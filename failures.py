@@ -12,6 +12,9 @@ from enum import IntEnum
 
 
 class Failure(IntEnum):
+    """How a step ended: ``NONE``, or the first condition it violated (a model's own codes, from
+    100, are reported as ``stepmap.optim.core.model.ModelFailure``)."""
+
     NONE = 0
     NON_FINITE_INPUT = 1       #: NaN or inf in the state, controls or parameters
     EVENT_NOT_FOUND = 2        #: a phase did not reach its terminal event within its time limit
@@ -25,6 +28,7 @@ class Failure(IntEnum):
     SOLVER_FAILED = 10         #: an optimisation or root-finding solve did not converge
     OUTSIDE_SECTION = 11       #: the start state is outside the section bounds the model declares
     GUARD_STARTS_NEGATIVE = 12  #: a phase timed out whose terminal guard started negative (and enabled)
+    ZERO_DURATION = 13         #: a numeric phase would end where it starts (its terminal guard at zero, not rising)
 
 
 FAILURE_NAMES = tuple(f.name for f in Failure)

@@ -312,7 +312,8 @@ class DeclaredPhase(MetaSection):
     no later phase overwrites), the failures checked at its end and, for a numeric phase, its
     events, path failures and tracked outputs and its integration grid (``max_duration`` in units
     of its time scale, ``steps_per_scale`` steps per unit; ``timeout_failure`` when no terminal
-    event is reached)."""
+    event is reached; ``instant``: the phase may end where it starts, else that is the failure
+    ``ZERO_DURATION``)."""
 
     name: str
     kind: str
@@ -327,6 +328,7 @@ class DeclaredPhase(MetaSection):
     max_duration: float | None = None
     steps_per_scale: int | None = None
     timeout_failure: str | None = None
+    instant: bool = False
 
     @property
     def is_numeric(self) -> bool:
@@ -349,7 +351,7 @@ class DeclaredPhase(MetaSection):
                 bad.append(f"numeric phase {self.name} needs max_duration, steps_per_scale and timeout_failure")
             if sum(e.terminal for e in self.events) != 1:
                 bad.append(f"numeric phase {self.name} needs exactly one terminal event")
-        elif self.events or self.path_failures or self.path_outputs or grid != (None, None, None):
+        elif self.events or self.path_failures or self.path_outputs or grid != (None, None, None) or self.instant:
             bad.append(f"closed-form phase {self.name} has events, path checks or a grid")
         bad += _duplicates(f"events of phase {self.name}", self.event_names)
         outside = [i for i in self.final_states if not 0 <= i < len(self.states)]
@@ -401,7 +403,25 @@ class DeclaredDefaults(MetaSection):
 @dataclass(frozen=True)
 class DeclaredDrawing(MetaSection):
     """The names of a model's drawing (:mod:`stepmap.symbolic.drawing`; the points' coordinates
-    are the generated ``<phase>_points`` functions, x_1, y_1, x_2, ... in the order of ``points``)."""
+    are the generated ``<phase>_points`` functions, x_1, y_1, x_2, ... in the order of ``points``)
+    and the units an animation labels its axes and clock with.
+
+    Attributes
+    ----------
+    points : tuple of str
+        The point names, in the order of ``<phase>_points``' coordinates.
+    anchor : str
+        The point that moves continuously in the world.
+    links, springs : tuple of (str, str)
+        Point pairs drawn as bars and as zig-zags.
+    ground : (str, str) or None
+        The two points the ground line passes through.
+    masses : tuple of str
+        Points drawn as discs.
+    length_unit, time_unit : str
+        The units of the points' coordinates and of the model's time (a nondimensional model's
+        own, e.g. ``"l"`` and ``"√(l/g)"``; default ``"m"`` and ``"s"``).
+    """
 
     points: tuple[str, ...]
     anchor: str
@@ -409,6 +429,8 @@ class DeclaredDrawing(MetaSection):
     springs: tuple[tuple[str, str], ...] = ()
     ground: tuple[str, str] | None = None
     masses: tuple[str, ...] = ()
+    length_unit: str = "m"
+    time_unit: str = "s"
 
     def problems(self, meta: "ModelMeta") -> list[str]:
         used = [self.anchor, *self.masses, *(n for pair in self.links + self.springs for n in pair), *(self.ground or ())]

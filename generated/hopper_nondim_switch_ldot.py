@@ -6,7 +6,7 @@ Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.
 
 import casadi as ca
 
-FORMULATION_HASH = '1fdf9084d734567601322b127995964811eb20a36edcfe97c2edd4f134466e1d'
+FORMULATION_HASH = 'ecc2c7326e9beac9b5ad4771488747e8b66facf6fbe5954bc911a5704488abc7'
 
 META = {'constants': [],
  'control_switch': {'doc': "apex total energy TE per m g l0 (as the hopper's, 4.4.1): above the "
@@ -32,12 +32,14 @@ META = {'constants': [],
  'doc': 'Nondimensional hopper with a polar stance phase (thesis ch. 7, eqs 7.4-7.5, 7.4.1).',
  'drawing': {'anchor': 'body',
              'ground': ['ground_a', 'ground_b'],
+             'length_unit': 'l0',
              'masses': ['body'],
              'points': ['body', 'foot', 'ground_a', 'ground_b'],
-             'springs': [['foot', 'body']]},
+             'springs': [['foot', 'body']],
+             'time_unit': '√(l0/g)'},
  'entry_failures': ['NO_TOUCHDOWN'],
  'exit_failures': ['APEX_BELOW_LEG_LENGTH'],
- 'formulation_hash': '1fdf9084d734567601322b127995964811eb20a36edcfe97c2edd4f134466e1d',
+ 'formulation_hash': 'ecc2c7326e9beac9b5ad4771488747e8b66facf6fbe5954bc911a5704488abc7',
  'name': 'hopper_nondim',
  'options': {'switch': 'ldot'},
  'outputs': [{'doc': 'spring work, integral of |k (l0 - l) ldot| (m g l0)', 'name': 'E_k'},
@@ -88,6 +90,7 @@ META = {'constants': [],
                          'once': True,
                          'terminal': True}],
              'final_states': [0, 1, 2, 3, 4, 5, 6],
+             'instant': True,
              'kind': 'numeric',
              'max_duration': 12.0,
              'name': 'stance',

@@ -240,7 +240,7 @@ def metadata(model: Model) -> ModelMeta:
                 path_failures=tuple(f.code for f in ph.path_failures),
                 path_outputs=tuple(DeclaredPathOutput(str(s), k) for s, k, _ in ph.path_outputs),
                 max_duration=float(ph.max_duration), steps_per_scale=int(ph.steps_per_scale),
-                timeout_failure=ph.timeout_failure)
+                timeout_failure=ph.timeout_failure, instant=ph.instant)
         phases.append(DeclaredPhase(**common))
     d = dict(model.defaults)
     defaults = DeclaredDefaults(control_ranges={k: tuple(v) for k, v in d.get("control_ranges", ())},
@@ -249,7 +249,8 @@ def metadata(model: Model) -> ModelMeta:
                                 state_ranges={k: tuple(v) for k, v in d.get("state_ranges", ())})
     drawing = model.drawing and DeclaredDrawing(
         points=model.drawing.points, anchor=model.drawing.anchor, links=model.drawing.links,
-        springs=model.drawing.springs, ground=model.drawing.ground, masses=model.drawing.masses)
+        springs=model.drawing.springs, ground=model.drawing.ground, masses=model.drawing.masses,
+        length_unit=model.drawing.length_unit, time_unit=model.drawing.time_unit)
     return ModelMeta(
         name=model.name, doc=model.doc, thesis=model.thesis, formulation_hash=model.formulation_hash(),
         parameters=quantities(model.parameters), controls=quantities(model.controls),

@@ -14,10 +14,11 @@ changes (a walker's foot-strike, the hopper's apex where x restarts at 0).  Decl
            phases={"stance": {"foot": (x_c, 0)}},
            springs=[("foot", "body")], masses=["body"], ground=("ground_a", "ground_b"), anchor="body")
 
-``stepmap codegen`` prints the points of every phase as ``<phase>_points`` and their names in
-META (:mod:`stepmap.symbolic.codegen`).  The drawing is not part of the formulation hash: it
-changes no number of the step.  This module only declares a drawing (it knows no model:
-:meth:`~stepmap.symbolic.ModelBuilder.freeze` checks the points' symbols).
+``stepmap codegen`` prints the points of every phase as ``<phase>_points`` and their names and
+units of length and time in META (:mod:`stepmap.symbolic.codegen`, :class:`stepmap.meta.DeclaredDrawing`).
+The drawing is not part of the formulation hash: it changes no number of the step.  This module
+only declares a drawing (it knows no model: :meth:`~stepmap.symbolic.ModelBuilder.freeze` checks
+the points' symbols).
 """
 
 from __future__ import annotations
@@ -42,6 +43,10 @@ class Drawing:
     ground: tuple[str, str] | None = None
     masses: tuple[str, ...] = ()
     anchor: str | None = None
+    #: the units of the points' coordinates and of time, as an animation labels them (a
+    #: nondimensional model's own, e.g. "l" and "√(l/g)")
+    length_unit: str = "m"
+    time_unit: str = "s"
 
     def of_phase(self, phase: str) -> tuple[PointExpr, ...]:
         return dict(self.phase_points)[phase]
@@ -50,7 +55,7 @@ class Drawing:
 def declare(phase_names: Sequence[str], points: Mapping[str, Sequence], *, problems: list[str],
             phases: Mapping[str, Mapping[str, Sequence]] | None = None, links: Iterable = (),
             springs: Iterable = (), ground: Sequence[str] | None = None, masses: Iterable[str] = (),
-            anchor: str | None = None) -> Drawing:
+            anchor: str | None = None, units: Mapping[str, str] | None = None) -> Drawing:
     """Check the names of a drawing declaration and resolve its points per phase.
 
     Every problem found is appended to ``problems`` (``freeze`` reports them with the rest of the
@@ -76,6 +81,9 @@ def declare(phase_names: Sequence[str], points: Mapping[str, Sequence], *, probl
         Point names drawn as discs.
     anchor
         A point that moves continuously in the world; None: the first point.
+    units
+        ``{"length": ..., "time": ...}``: the units of the coordinates and of time (default
+        ``"m"`` and ``"s"``), as animations label their axes and clock.
 
     Returns
     -------
@@ -120,8 +128,12 @@ def declare(phase_names: Sequence[str], points: Mapping[str, Sequence], *, probl
             out.append((known(item[0], what), known(item[1], what)))
         return tuple(out)
 
+    units = dict(units or {})
+    if set(units) - {"length", "time"} or not all(isinstance(v, str) and v for v in units.values()):
+        raise err(f"units must map 'length' and 'time' to non-empty labels, got {units!r}")
     return Drawing(points=names, phase_points=tuple(per_phase), links=pairs(links, "links"),
                    springs=pairs(springs, "springs"),
                    ground=None if ground is None else (pairs([ground], "ground") or (None,))[0],
                    masses=tuple(known(n, "masses") for n in masses),
-                   anchor=known(anchor, "anchor") if anchor is not None else (names[0] if names else None))
+                   anchor=known(anchor, "anchor") if anchor is not None else (names[0] if names else None),
+                   length_unit=units.get("length", "m"), time_unit=units.get("time", "s"))

@@ -28,8 +28,8 @@ def _holds(oc: OCLF, sol: OCLFSolution, tol: float = 1e-9) -> None:
     assert r.ok
     V, Vn = oc.V(x), oc.V(r.next_vector)
     assert Vn <= 0.1 * V + tol
-    assert sol.V_next == pytest.approx(Vn, abs=1e-15) and sol.cost == pytest.approx(r.outputs["mcot"])
-    assert sol.cost_name == "mcot"
+    assert sol.V_next == pytest.approx(Vn, abs=1e-15) and sol.cost == pytest.approx(r.outputs["mcot"]) \
+        and sol.cost_name == "mcot"
     assert np.all(u >= oc.lower - 1e-9) and np.all(u <= oc.upper + 1e-9)
     assert r.outputs["F_max"] <= oc.bounds.path_max["F_max"] * (1 + 1e-9)
     ref = reference.hopper_step(*x, *u)
@@ -176,6 +176,37 @@ def test_the_problem_is_one_frozen_picklable_description(oc):
     assert a.as_json()["status"] == "solved"
 
 
+def test_ipopt_options_are_set_on_the_problem_like_the_planners(oc, monkeypatch):
+    """``ipopt=`` (names without "ipopt.", as PlannerSettings.ipopt) reaches the solver: one
+    iteration per attempt cannot solve what the default options solve."""
+    monkeypatch.setenv("STEPMAP_JIT", "0")          # interpreted: no C compiled for this option set
+    capped = OCLF([5.0, 1.3], S=S0, alpha=0.9, model="hopper", ipopt={"max_iter": 1})
+    assert capped.problem.ipopt == (("max_iter", 1),) and capped.problem != oc.problem
+    sol = capped.solve([4.2, 1.48])
+    assert sol.status is Status.FAILED and sol.solver_status == "Maximum_Iterations_Exceeded"
+    assert 1 <= sol.iterations <= sol.attempts
+    assert oc.solve([4.2, 1.48]).ok
+    assert OCLFProblem("hopper", S=S0, alpha=0.9, ipopt=[("max_iter", 1)]) == capped.problem
+    with pytest.raises(ValueError, match="without 'ipopt.'"):
+        OCLFProblem("hopper", ipopt={"ipopt.max_iter": 1})
+    with pytest.raises(ValueError, match="number or a string"):
+        OCLFProblem("hopper", ipopt={"max_iter": None})
+
+
+def test_no_default_option_depends_on_the_machine_load(oc, monkeypatch):
+    """A solve's work is bounded by iterations, never by wall time: the first solve of a model runs
+    interpreted while its NLP compiles in the background, and under load a 5 s cap failed it
+    (Maximum_WallTime_Exceeded).  Interpreted, the solve reaches the compiled one's controls."""
+    from stepmap.optim.control.oclf.transcription import IPOPT_OPTIONS
+
+    assert not [k for k in IPOPT_OPTIONS if k.endswith(("wall_time", "cpu_time"))]
+    monkeypatch.setenv("STEPMAP_JIT", "0")          # interpreted: a problem of its own, nothing compiled
+    interpreted = OCLF([5.0, 1.3], S=S0, alpha=0.9, model="hopper", ipopt={"max_iter": 200})
+    a, b = interpreted.solve([4.2, 1.48]), oc.solve([4.2, 1.48])
+    assert a.ok and b.ok
+    np.testing.assert_allclose(list(a.controls.values()), list(b.controls.values()), rtol=1e-6, atol=1e-6)
+
+
 def test_the_nlp_parameters_are_laid_out_by_name(oc):
     """The NLP reads x_k, x*, S and alpha by name from one flat vector (infra.layout)."""
     from stepmap.optim.control.oclf.transcription import parameter_layout
@@ -185,3 +216,23 @@ def test_the_nlp_parameters_are_laid_out_by_name(oc):
     P = lay.pack(x_k=[4.6, 1.45], x_star=oc.x_star, S=oc.lyapunov.S, alpha=0.9, u_scale=oc.u_scale)
     blocks = lay.unpack(P)
     assert np.array_equal(blocks["S"], oc.lyapunov.S) and blocks["alpha"][0] == 0.9
+
+
+def test_period_one_steps_at_the_fixed_point_cost_less_with_a_force_bound():
+    """Fig. 20's MCOT at {5, 1.3} (0.39 printed, 0.4246 for the passive cycle): at V = 0 eq 4.8
+    forces the next apex onto the fixed point, and with P^b, P^t allowed the cheapest such step
+    pushes both forces to the bound with a smaller theta.  Each step is checked on the
+    independent scipy reference (a period-one step) and the passive one against the cycle."""
+    from stepmap.optim.core.limit_cycle import fixed_point
+    from stepmap.tools.experiments.fixed_points import _oclf_at_fixed_point
+
+    cyc = fixed_point("hopper", [5.0, 1.3], free=("theta",))
+    fam = _oclf_at_fixed_point(cyc, bounds=(0.0, 1000.0, 2000.0))
+    assert all(r["status"] == "solved" for r in fam)
+    assert fam[0]["mcot"] == pytest.approx(cyc.outputs["mcot"], abs=1e-6)
+    assert fam[0]["theta"] == pytest.approx(0.3465, abs=5e-5)                 # thesis 4.4.1
+    assert fam[0]["mcot"] > fam[1]["mcot"] > fam[2]["mcot"]
+    for r in fam:
+        ref = reference.hopper_step(5.0, 1.3, r["theta"], r["Pb"], r["Pt"])
+        assert np.allclose(ref.next_state, [5.0, 1.3], atol=1e-5)
+    assert fam[2]["Pb"] == pytest.approx(2000.0) and fam[2]["Pt"] == pytest.approx(2000.0)

@@ -10,7 +10,7 @@
     stepmap check MODEL [--samples N] [--seed S] [--tol T] [--spread W] [--param ...] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap reproduce NAME|all --render-only [--out DIR] [--json]
-    stepmap bench [--quick] [--json]
+    stepmap bench [--quick] [--json] [--only NAME,...] [--ab REV|FILE.json|none] [--callgrind]
     stepmap animate MODEL [--show cycle|funnel|stepping-stones] ... --out FILE.gif|FILE.mp4
 
 MODEL is a built-in name, a user's file ``path/to/model.py[:build]`` or a module ``pkg.mod[:build]``
@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Sequence
 
 from ..errors import InputError
+from ..models import SOURCE_HELP
 from .arguments import UsageError, model_options, name_values
 
 EXIT_USAGE = 2
@@ -379,7 +380,7 @@ def cmd_oclf(args) -> int:
               controls=ranges, path_max=path_max, transcription=args.formulation,
               control_switch=args.control_switch, cost=args.cost)
     sol = oc.solve(m.state_vector(state))
-    lines = [f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {sol.solve_ms:.1f} ms)"]
+    lines = [f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {1e3 * sol.seconds:.1f} ms)"]
     if sol.message:
         lines.append(f"  reason     {sol.message}" if not sol.ok else f"  {sol.message}")
     lines += [f"  controls   {_numbers(sol.controls)}", f"  next state {_numbers(sol.next_state)}",
@@ -432,7 +433,8 @@ def cmd_reproduce(args) -> int:
 def cmd_bench(args) -> int:
     from .bench import run_benchmarks
 
-    results = run_benchmarks(quick=args.quick)
+    only = [n.strip() for n in args.only.split(",") if n.strip()] if args.only else None
+    results = run_benchmarks(quick=args.quick, only=only, ab=args.ab, callgrind=args.callgrind)
     text = "\n".join(f"{k:40s} {v:.6g}" if isinstance(v, (int, float)) else f"{k:40s} {v}" for k, v in results.items())
     _print(results, args.json, text)
     return 0
@@ -452,8 +454,7 @@ def parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_codegen)
 
     def model_args(q):
-        q.add_argument("model", help="a built-in model (compass_gait, simplest_walker, kuo_walker, hopper, "
-                                     "hopper_nondim) or FILE.py[:build] / MODULE[:build]")
+        q.add_argument("model", help=SOURCE_HELP)
         q.add_argument("--param", nargs="*", metavar="NAME=VALUE", help="model parameters")
         q.add_argument("--state", nargs="*", metavar="NAME=VALUE", help="section state")
         q.add_argument("--control", nargs="*", metavar="NAME=VALUE", help="step controls")
@@ -474,7 +475,7 @@ def parser() -> argparse.ArgumentParser:
     st.set_defaults(func=cmd_step)
 
     o = sub.add_parser("oclf", help="OCLF trajectory optimisation of one step (thesis eqs 4.6-4.8)")
-    o.add_argument("model", help="a built-in model or FILE.py[:build] / MODULE[:build]")
+    o.add_argument("model", help=SOURCE_HELP)
     o.add_argument("--fixed", nargs="+", required=True, metavar="NAME=VALUE", help="the fixed point x*")
     o.add_argument("--state", nargs="+", required=True, metavar="NAME=VALUE", help="the start state x_k")
     o.add_argument("--alpha", type=float, default=0.9, help="decay rate, 0 < alpha <= 1 (default 0.9)")
@@ -508,10 +509,11 @@ def parser() -> argparse.ArgumentParser:
     k.set_defaults(func=cmd_check)
 
     r = sub.add_parser("reproduce", help="run a thesis experiment (NAME, 'all' or 'list')")
-    r.add_argument("name")
+    r.add_argument("name", help="a target of `stepmap reproduce list`, 'all' (every target, and a combined "
+                                "README.md) or 'list' (print the targets)")
     r.add_argument("--quick", action="store_true", help="small sizes (under a minute each)")
     r.add_argument("--out", default="reproduce-out", help="output folder (default reproduce-out)")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=int, default=0, help="seed of every random draw of the run (default 0)")
     r.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
     r.add_argument("--scheduler", help="dask.distributed scheduler address (default: local processes)")
     r.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
@@ -522,8 +524,14 @@ def parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_reproduce)
 
     b = sub.add_parser("bench", help="time the step map, fixed points and codegen against scipy")
-    b.add_argument("--quick", action="store_true")
-    b.add_argument("--json", action="store_true")
+    b.add_argument("--quick", action="store_true", help="fewer repetitions (seconds instead of minutes)")
+    b.add_argument("--json", action="store_true", help="print the timings as JSON")
+    b.add_argument("--only", metavar="NAME,...", help="only these benchmarks (e.g. hopper,startup,ab)")
+    b.add_argument("--ab", metavar="REV|FILE.json",
+                   help="time the step map against this git revision in the same run (default 46ce775 in a git "
+                        "checkout), or compare with a saved `stepmap bench --json` file; 'none' for no A/B")
+    b.add_argument("--callgrind", action="store_true",
+                   help="also count the A/B's instructions per step with valgrind (repeatable under load)")
     b.set_defaults(func=cmd_bench)
 
     from .animate import add_parser as add_animate   # stepmap animate (tools/animate.py)

@@ -42,7 +42,7 @@ from ..infra.parallel import executor as make_executor
 from ..infra.store import job_key, load_table, run_chunked, save_table
 
 #: columns that depend on the machine, not on the problem (left out of table comparisons)
-TIMING_COLUMNS = ("solve_ms",)
+TIMING_COLUMNS = ("seconds",)
 #: the statuses an OCLF solve ends with (every row has one)
 STATUSES = (Status.SOLVED, Status.INFEASIBLE, Status.FAILED)
 
@@ -90,6 +90,18 @@ def level_set_samples(fixed_points, S, levels: int | Sequence[float] = 11, point
     Samples
         Each sample's fixed point, level number, point number, c and state (and with cycles
         given, their controls).
+
+    See Also
+    --------
+    tabulate : solves the OCLF from them.
+    QuadraticLyapunov.level_set : the points of one level.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> samples = so.level_set_samples([(5.0, 1.3)], (1.0, 11.1), levels=3, points=4)
+    >>> len(samples), sorted(set(samples.c.tolist()))
+    (12, [0.0, 0.5, 1.0])
     """
     cycles = [f for f in fixed_points if hasattr(f, "controls") and hasattr(f, "state")]
     if cycles and len(cycles) != len(fixed_points):
@@ -144,7 +156,7 @@ def _columns(model: GeneratedModel) -> list[str]:
     return ([f"fixed_{n}" for n in s] + [f"fixed_{n}" for n in c] + ["level", "index", "c"] + list(s)
             + ["V", "status", "solver_status"]
             + list(c) + [f"next_{n}" for n in s] + ["V_next", "excess"] + list(model.output_names)
-            + ["switch_side", "iterations", "attempts", "solve_ms", "message"])
+            + ["switch_side", "iterations", "attempts", "seconds", "message"])
 
 
 def _row(model: GeneratedModel, item, sol: OCLFSolution, oc: OCLF) -> list:
@@ -154,7 +166,7 @@ def _row(model: GeneratedModel, item, sol: OCLFSolution, oc: OCLF) -> list:
     return (list(fixed) + list(oc.u_star) + [level, index, c] + list(x) + [sol.V, sol.status.value, sol.solver_status]
             + list(sol.controls.values()) + list(sol.next_state.values()) + [sol.V_next, excess]
             + [sol.outputs.get(n, np.nan) for n in model.output_names]
-            + [side, sol.iterations, sol.attempts, sol.solve_ms, sol.message])
+            + [side, sol.iterations, sol.attempts, sol.seconds, sol.message])
 
 
 def solve_chunk(problem: OCLFProblem, items: Sequence) -> dict[str, np.ndarray]:
@@ -348,6 +360,19 @@ def tabulate(problem: OCLFProblem, samples: Samples, directory=None, workers: in
     ValueError
         No samples; ``chunk_size`` < 1; ``resume`` without ``directory``; a directory that
         holds another job.
+
+    See Also
+    --------
+    level_set_samples : the start states.
+    fit_policy, train_cycle_policy : fitted to the table.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> problem = so.OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.9, control_switch=True)
+    >>> table = so.tabulate(problem, so.level_set_samples([(5.0, 1.3)], problem.S, levels=[1.0], points=5), workers=1)
+    >>> len(table), table.status_counts()
+    (5, {'solved': 5, 'infeasible': 0, 'failed': 0})
     """
     import tempfile
 

@@ -32,6 +32,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...failures import Failure
+from ...result import Result
 from ...status import Status
 from ..infra import registry
 from .model import generated_model
@@ -41,7 +42,7 @@ FORMULATIONS = ("single", "multiple")
 
 
 @dataclass(frozen=True)
-class LimitCycle:
+class LimitCycle(Result):
     """A solved (or failed) fixed point x* = F(x*, u*, p) of the step map (eqs 2.14, 4.2).
 
     ``ok`` is True only for ``Status.SOLVED``; ``max_multiplier`` is the largest Floquet modulus.
@@ -76,13 +77,28 @@ class LimitCycle:
         not asymptotically stable); None unless the solve succeeded (``status`` SOLVED): the
         last iterate of a failed solve is no cycle.
     failure : Failure
-        The step's failure code when the step map fails at the answer, else ``Failure.NONE``.
+        The step's failure code when the step map fails at the answer, else ``Failure.NONE``
+        (``null`` in JSON).
     formulation : {"single", "multiple"}
         The formulation that solved it (see :func:`fixed_point`).
     message : str
         Details of a failure (empty on success).
     seconds : float
         Wall-clock time of the solve (NaN when not measured).
+
+    See Also
+    --------
+    fixed_point : returns it.
+    continuation : returns a family of them.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> cycle = so.fixed_point("compass_gait")
+    >>> cycle.ok, cycle.stable, round(cycle.period, 4)
+    (True, True, 0.7345)
+    >>> sorted(cycle.as_json())[:4]
+    ['controls', 'failure', 'formulation', 'iterations']
     """
 
     model: str
@@ -95,16 +111,12 @@ class LimitCycle:
     period: float
     outputs: dict[str, float] = field(repr=False)
     iterations: int
-    status: Status
     stable: bool | None
     failure: Failure = Failure.NONE
     formulation: str = "single"
-    message: str = ""
-    seconds: float = float("nan")
 
-    @property
-    def ok(self) -> bool:
-        return self.status.ok
+    json_omit = ("jacobian",)
+    json_extra = ("max_multiplier",)
 
     @property
     def max_multiplier(self) -> float:
@@ -118,13 +130,9 @@ class LimitCycle:
         return m[keep] if keep.any() else m
 
     def as_json(self) -> dict:
-        return {"model": self.model, "state": self.state, "controls": self.controls, "parameters": self.parameters,
-                "multipliers": [float(abs(v)) for v in self.multipliers],
-                "multipliers_complex": [[float(v.real), float(v.imag)] for v in self.multipliers],
-                "max_multiplier": self.max_multiplier, "stable": self.stable,
-                "residual": self.residual, "period": self.period, "outputs": self.outputs,
-                "iterations": self.iterations, "status": str(self.status), "failure": self.failure.name,
-                "formulation": self.formulation, "message": self.message, "seconds": self.seconds}
+        """The fields (:meth:`Result.as_json`), the multipliers as moduli beside their complex values."""
+        return super().as_json() | {"multipliers": [float(abs(v)) for v in self.multipliers],
+                                    "multipliers_complex": [[float(v.real), float(v.imag)] for v in self.multipliers]}
 
 
 @dataclass(frozen=True)
@@ -197,6 +205,25 @@ def fixed_point(model: StepMap | str, state=None, controls=None, parameters=None
         An unknown ``formulation``; ``free`` not ``"state"`` or distinct control names;
         ``formulation="multiple"`` with a non-square problem; vectors of the wrong length or
         unknown names.
+
+    See Also
+    --------
+    floquet_multipliers : the multipliers at a given state.
+    continuation : a family of cycles along a parameter.
+    LimitCycle : what it returns.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> cycle = so.fixed_point("hopper", {"xdot": 5.0, "y": 1.3}, {"theta": 0.35}, free=("theta",))
+    >>> cycle.status, round(cycle.controls["theta"], 4), round(cycle.max_multiplier, 2)
+    (<Status.SOLVED: 'solved'>, 0.3465, 1.33)
+
+    The compass gait's passive walk, the state solved with the controls held:
+
+    >>> walk = so.fixed_point("compass_gait")
+    >>> walk.ok, walk.stable
+    (True, True)
     """
     F = step_map(model)
     m = F.model
@@ -330,12 +357,11 @@ def _multiple_shooting(prob: _Problem) -> LimitCycle:
     if not prob.solve_state and len(prob.free) != m.nx:
         raise InputError(f"{m.name}: formulation='multiple' needs a square problem: free the state or "
                          f"{m.nx} controls, got free={list(prob.free)}")
-    sol = periodic_orbit(m, prob.x, prob.u, prob.p, prob.idx, tol=prob.tol, max_iter=prob.max_iter, mesh=prob.mesh)
+    sol = periodic_orbit(m, prob.x, prob.u, prob.p, prob.free, tol=prob.tol, max_iter=prob.max_iter, mesh=prob.mesh)
     if sol.failure != Failure.NONE:
         return _cycle(F, prob.x, prob.u, prob.p, 0, Status.STEP_FAILED, sol.failure,
                       "the exact step from the guess fails, so it gives no event schedule", "multiple")
-    status = Status.SOLVED if sol.ok else (Status.MAX_ITERATIONS if sol.iterations >= prob.max_iter else Status.FAILED)
-    lc = _cycle(F, sol.x, sol.u, prob.p, sol.iterations, status, Failure.NONE, sol.message, "multiple")
+    lc = _cycle(F, sol.x, sol.u, prob.p, sol.iterations, sol.status, Failure.NONE, sol.message, "multiple")
     if lc.ok and not lc.residual < max(1e3 * prob.tol, 1e-8):
         return replace(lc, status=Status.FAILED, message=f"the transcription's cycle is not periodic on the exact "
                                                          f"map (residual {lc.residual:.1e}): refine the mesh")
@@ -405,6 +431,19 @@ def floquet_multipliers(model: StepMap | str, state, controls=None, parameters=N
     ------
     ValueError
         When the step from ``state`` fails (the message names the failure).
+
+    See Also
+    --------
+    fixed_point : finds the cycle and reports its multipliers too.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> import numpy as np
+    >>> cycle = so.fixed_point("compass_gait")
+    >>> mult = so.floquet_multipliers("compass_gait", cycle.state, cycle.controls)
+    >>> bool(np.allclose(np.abs(mult), np.abs(cycle.multipliers)))
+    True
     """
     F = step_map(model)
     J = F.jacobian(state, controls, parameters)
@@ -438,8 +477,14 @@ class CycleFamily:
     parameters : tuple of (str, float)
         Parameters by name (the others at the model's defaults).
 
+    See Also
+    --------
+    fixed_point : one cycle, with the controls it frees.
+    CycleLibrary, train_cycle_policy : keep one to solve their cycles.
+
     Examples
     --------
+    >>> from stepmap.optim import CycleFamily
     >>> fam = CycleFamily.of("hopper")                        # theta free, the model's declaration
     >>> round(fam.through([5.0, 1.3]).controls["theta"], 4)
     0.3465
@@ -506,7 +551,7 @@ class CycleFamily:
 
 
 @dataclass(frozen=True)
-class Continuation:
+class Continuation(Result):
     """A family of cycles followed in one parameter or control (see :func:`continuation`).
 
     ``stable`` and ``max_multipliers`` give, per cycle, :attr:`LimitCycle.stable` (None for a
@@ -526,17 +571,23 @@ class Continuation:
     message : str
         Why the family stopped (a fold, where a real multiplier crosses +1 and the family turns
         back, or a failed solve); empty on success.
+
+    See Also
+    --------
+    continuation : returns it.
+    LimitCycle : one cycle of the family.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> family = so.continuation("compass_gait", "gamma", [0.0525, 0.056])
+    >>> family.ok, len(family.cycles), family.values.tolist()
+    (True, 2, [0.0525, 0.056])
     """
 
     name: str
     values: np.ndarray
     cycles: tuple[LimitCycle, ...] = field(repr=False)
-    status: Status
-    message: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return self.status.ok
 
     @property
     def stable(self) -> np.ndarray:
@@ -545,10 +596,6 @@ class Continuation:
     @property
     def max_multipliers(self) -> np.ndarray:
         return np.array([c.max_multiplier for c in self.cycles])
-
-    def as_json(self) -> dict:
-        return {"name": self.name, "values": self.values.tolist(), "status": str(self.status), "message": self.message,
-                "cycles": [c.as_json() for c in self.cycles]}
 
 
 def continuation(model: StepMap | str, name: str, values: Sequence[float], state=None, controls=None,
@@ -588,6 +635,18 @@ def continuation(model: StepMap | str, name: str, values: Sequence[float], state
     ValueError
         ``name`` is neither a parameter nor a control of the model, or is a free control;
         ``values`` is empty.
+
+    See Also
+    --------
+    fixed_point : one cycle.
+    Continuation : what it returns.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> family = so.continuation("compass_gait", "gamma", [0.0525, 0.056])
+    >>> family.status, [round(c.state["theta_dot"], 4) for c in family.cycles]
+    (<Status.SOLVED: 'solved'>, [-1.0929, -1.1043])
     """
     F = step_map(model)
     m = F.model
@@ -620,7 +679,8 @@ def continuation(model: StepMap | str, name: str, values: Sequence[float], state
                         dict(base_p, **({name: vals[0]} if kind == "parameter" else {})), free=free, **options)
     reached, cycles = [vals[0]], [first]
     if not first.ok:
-        return Continuation(name, np.array([]), (), first.status, f"no cycle at {name} = {vals[0]}: {first.message}")
+        return Continuation(name, np.array([]), (), status=first.status,
+                            message=f"no cycle at {name} = {vals[0]}: {first.message}")
     for target in vals[1:]:
         cyc, value = None, target
         for _ in range(halvings + 1):
@@ -630,19 +690,19 @@ def continuation(model: StepMap | str, name: str, values: Sequence[float], state
                 break
             value = reached[-1] + (value - reached[-1]) / 2
         if not cyc.ok:
-            return Continuation(name, np.array(reached), tuple(cycles), cyc.status,
-                                f"solve failed near {name} = {value:g} after {halvings} halvings: {cyc.message}")
+            return Continuation(name, np.array(reached), tuple(cycles), status=cyc.status,
+                                message=f"solve failed near {name} = {value:g} after {halvings} halvings: {cyc.message}")
         fold = _fold_between(cycles[-1], cyc)
         reached.append(value)
         cycles.append(cyc)
         if fold:
-            return Continuation(name, np.array(reached), tuple(cycles), Status.FAILED,
-                                f"fold between {name} = {reached[-2]:g} and {reached[-1]:g}: a real multiplier "
+            return Continuation(name, np.array(reached), tuple(cycles), status=Status.FAILED,
+                                message=f"fold between {name} = {reached[-2]:g} and {reached[-1]:g}: a real multiplier "
                                 f"crossed +1 ({fold})")
         if value != target:
-            return Continuation(name, np.array(reached), tuple(cycles), Status.FAILED,
-                                f"stopped at {name} = {value:g}: the step to {target:g} needed halving")
-    return Continuation(name, np.array(reached), tuple(cycles), Status.SOLVED)
+            return Continuation(name, np.array(reached), tuple(cycles), status=Status.FAILED,
+                                message=f"stopped at {name} = {value:g}: the step to {target:g} needed halving")
+    return Continuation(name, np.array(reached), tuple(cycles), status=Status.SOLVED)
 
 
 def _predict(values, solutions, target):

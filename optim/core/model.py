@@ -86,10 +86,25 @@ class GeneratedModel:
     meta : stepmap.meta.ModelMeta
         The generated module's ``META``: quantities, phases, events, outputs, options, defaults
         and the formulation hash.
-    functions : dict of str to casadi.Function
-        The generated module's ``build()``: its CasADi functions by name.
+    functions : mapping of str to casadi.Function
+        The generated module's ``build()``: its CasADi functions by name (a
+        :class:`GeneratedFunctions`, built on first use).
     path : str, optional
         The generated module's file for a model outside the package (None for a built-in).
+
+    See Also
+    --------
+    stepmap.load_model, builtin_model : make one.
+    step_map : its step map.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> m = so.builtin_model("hopper")
+    >>> m.nx, m.nu, m.parameter_names[:3]
+    (2, 3, ('m', 'l0', 'k'))
+    >>> m.state_vector({"xdot": 5.0, "y": 1.3})
+    array([5. , 1.3])
     """
 
     name: str
@@ -125,8 +140,9 @@ class GeneratedModel:
             raise InputError(f"model: {name!r} is not a generated module "
                              "(it needs META and build(); write one with `stepmap codegen MODEL --out DIR`)")
         meta = ModelMeta.from_dict(raw, source=str(name))
+        path = getattr(module, "__file__", None)
         return cls(name=meta.name, module=f"{meta.name}_{meta.formulation_hash[:12]}", meta=meta,
-                   functions=module.build(), path=getattr(module, "__file__", None))
+                   functions=GeneratedFunctions(module.build, path), path=path)
 
     @property
     def formulation_hash(self) -> str:
@@ -347,6 +363,17 @@ def model_names() -> tuple[str, ...]:
     Returns
     -------
     tuple of str
+
+    See Also
+    --------
+    builtin_model : loads one of them.
+    stepmap.load_model : loads a built-in or a user's model.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> so.model_names()
+    ('compass_gait', 'hopper', 'hopper_nondim', 'kuo_walker', 'simplest_walker')
     """
     return tuple(sorted({e["model"] for e in manifest()["models"].values()}))
 
@@ -379,14 +406,44 @@ def manifest() -> dict:
     return json.loads(resources.files("stepmap.generated").joinpath("MANIFEST.json").read_text())
 
 
-def _load(module: str) -> tuple[ModelMeta, dict]:
+class GeneratedFunctions(Mapping):
+    """A generated module's CasADi functions by name, built by its ``build()`` on first use (about
+    0.1 s for a hopper): a step whose compiled library the cache holds needs only the module's META.
+
+    Attributes
+    ----------
+    source : str or None
+        The file of the module the functions come from (part of a compiled step's recipe,
+        :meth:`stepmap.optim.core.step_map.StepMap.recipe`).
+    """
+
+    def __init__(self, build, source: str | None):
+        self._build, self.source, self._functions = build, source, None
+
+    def _all(self) -> dict:
+        if self._functions is None:
+            self._functions = self._build()
+        return self._functions
+
+    def __getitem__(self, name: str):
+        return self._all()[name]
+
+    def __iter__(self):
+        return iter(self._all())
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+
+def _load(module: str) -> tuple[ModelMeta, GeneratedFunctions]:
     """META (parsed and checked) and the functions of the built-in generated module ``module``
-    (imported and built once per process)."""
+    (imported once per process; the functions built on first use)."""
     key = ModelKey(module, manifest()["models"][module]["formulation_hash"])
 
     def build():
         mod = importlib.import_module(f"stepmap.generated.{module}")
-        return ModelMeta.from_dict(mod.META, source=f"stepmap.generated.{module}"), mod.build()
+        return (ModelMeta.from_dict(mod.META, source=f"stepmap.generated.{module}"),
+                GeneratedFunctions(mod.build, getattr(mod, "__file__", None)))
     return registry.get("generated_module", key, (), build)
 
 
@@ -412,6 +469,21 @@ def builtin_model(name: str, **options: str) -> GeneratedModel:
     ------
     ValueError
         An unknown model name, or options no generated variant has.
+
+    See Also
+    --------
+    model_names : the names.
+    step_map : the step map of a model.
+    stepmap.load_model : the same, for a user's model too.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> m = so.builtin_model("hopper")
+    >>> m.state_names, m.control_names
+    (('xdot', 'y'), ('theta', 'Pb', 'Pt'))
+    >>> so.builtin_model("hopper", switch="ldot").module
+    'hopper_switch_ldot'
     """
     module = module_name(name, **options)
     meta, functions = _load(module)
@@ -478,6 +550,17 @@ def generated_model(model, **options: str) -> GeneratedModel:
         For any other object, saying what to pass (a frozen ``stepmap.symbolic`` declaration goes
         through ``stepmap.load_model`` first: optim never imports the symbolic layer); for
         ``options`` with anything but a built-in name; for a ``.py`` path that is not a file.
+
+    See Also
+    --------
+    builtin_model : a built-in model by name.
+    stepmap.load_model : any model, a user's declaration included.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> so.generated_model("simplest_walker").state_names
+    ('theta_dot', 'phi', 'phi_dot')
     """
     if isinstance(model, str):
         if model.endswith(".py") and model not in model_names():

@@ -85,6 +85,19 @@ def fit_success_classifier(data: StepDataset, degree: int = 3, seed: int = 0, tr
     ------
     ValueError
         ``probability`` outside [0.5, 1); a dataset without both successes and failures.
+
+    See Also
+    --------
+    step_dataset : the labelled data.
+    surrogate_model, exact_model : use it as the planners' constraint.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> grid = so.dataset_grid("hopper_nondim", {"xdot": (0.5, 2), "y": (1.01, 1.5), "Pb": (0, 7), "Pt": (0, 7)}, 5)
+    >>> clf, quality = so.fit_success_classifier(so.step_dataset("hopper_nondim", grid.points()))
+    >>> quality.accuracy > 0.8
+    True
     """
     if not 0.5 <= probability < 1:
         raise InputError(f"probability must be in [0.5, 1), got {probability}")

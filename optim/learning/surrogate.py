@@ -174,7 +174,8 @@ def fit_quality(true: np.ndarray, predicted: np.ndarray, tolerance: float = 0.1)
     if t.shape != p.shape or t.size == 0:
         raise InputError(f"fit_quality: true and predicted need the same non-empty shape, got {t.shape}, {p.shape}")
     err = np.abs(p - t)
-    rel = err / np.abs(t)
+    with np.errstate(divide="ignore", invalid="ignore"):     # a true 0: relative error 0 if exact, else inf
+        rel = np.where(t == 0, np.where(err == 0, 0.0, np.inf), err / np.abs(t))
     return FitQuality(float(np.mean(err <= tolerance * np.abs(t))), float(np.sqrt(np.mean(err**2))),
                       float(err.max()), float(np.max(rel)), int(t.size))
 
@@ -339,10 +340,20 @@ def fit_step_surrogate(data: StepDataset, seed: int = 0, train_fraction: float =
     RuntimeError
         The constrained least squares of ``min_values`` fails.
 
+    See Also
+    --------
+    step_dataset : the data.
+    fit_planning_surrogate : the fit the planners use.
+    surrogate_model : the planners' model from a fit.
+
     Examples
     --------
-    >>> fit = fit_step_surrogate(data, seed=0)                        # doctest: +SKIP
-    >>> fit.quality["next_y"].within_90pct                            # doctest: +SKIP
+    >>> import stepmap.optim as so
+    >>> grid = so.dataset_grid("hopper_nondim", {"xdot": (0.5, 2), "y": (1.01, 1.5), "Pb": (0, 7), "Pt": (0, 7)}, 5)
+    >>> data = so.step_dataset("hopper_nondim", grid.points())
+    >>> fit = so.fit_step_surrogate(data, seed=0)
+    >>> [n for n in fit.quality if n.startswith("next_")], fit.quality["next_y"].within_90pct > 0.5
+    (['next_xdot', 'next_y'], True)
     """
     if select is not None and np.shape(select) != data.ok.shape:
         raise InputError(f"fit_step_surrogate: select must have one entry per row ({len(data)}), got {np.shape(select)}")
@@ -411,6 +422,19 @@ def fit_planning_surrogate(data: StepDataset, seed: int = 0, outputs: Sequence[s
     ------
     ValueError
         No successful step whose next state stays in the box.
+
+    See Also
+    --------
+    fit_step_surrogate : the fit on every successful step.
+    surrogate_model : the planners' model from it.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> grid = so.dataset_grid("hopper_nondim", {"xdot": (0.5, 2), "y": (1.01, 1.5), "Pb": (0, 7), "Pt": (0, 7)}, 5)
+    >>> fit = so.fit_planning_surrogate(so.step_dataset("hopper_nondim", grid.points()))
+    >>> fit.surrogate.metadata["fitted_on"]
+    'successful steps whose next state stays in the data box'
     """
     return fit_step_surrogate(data, seed=seed, select=in_box(data), outputs=outputs,
                               label="successful steps whose next state stays in the data box")

@@ -46,7 +46,10 @@ def build(switch: str = "ydot") -> Model:
     fall.then({leg: 1, psi: -theta, l_dot: X * xdot + Y * ydot, psi_dot: Y * xdot - X * ydot,
                xc: x + sp.sin(theta), sw: 0, t_sw: 0})
 
-    st = b.numeric_phase("stance", (leg, psi, l_dot, psi_dot, xc, sw, t_sw), "touchdown to take-off, polar")
+    # instant: a leg that lengthens from touchdown on (foot behind the body) takes off at once, and
+    # the step fails by rule (3), ydot < 0 at take-off, as 7.4.1 counts it (the scipy reference agrees)
+    st = b.numeric_phase("stance", (leg, psi, l_dot, psi_dot, xc, sw, t_sw), "touchdown to take-off, polar",
+                         instant=True)
     P = Pb * (1 - sw) + Pt * sw
     F = beta * (1 - leg) + P
     st.set_flow({leg: l_dot, psi: psi_dot, l_dot: leg * psi_dot**2 - sp.cos(psi) + F,
@@ -71,7 +74,8 @@ def build(switch: str = "ydot") -> Model:
     flight.rise(b, fly, (xdot_k, y_k), one)
     b.fails_if_negative("APEX_BELOW_LEG_LENGTH", y_k - 1, "rule (4): next apex below l0", at="exit")
 
-    flight.draw(b, fly, theta, one, {"body": (xc + leg * sp.sin(psi), leg * sp.cos(psi)), "foot": (xc, 0)})
+    flight.draw(b, fly, theta, one, {"body": (xc + leg * sp.sin(psi), leg * sp.cos(psi)), "foot": (xc, 0)},
+                units={"length": "l0", "time": "√(l0/g)"})
     flight.step_outputs(b, (E_k, E_b, E_t), x, t_sw, F_max, 1,
                         {"energy": "m g l0", "length": "l0", "time": "sqrt(l0/g)", "force": "m g"}, xc)
     # ch. 7: the fixed point through a chosen apex solves theta (as for the hopper, 5.4.1); MCOT

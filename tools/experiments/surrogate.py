@@ -80,8 +80,9 @@ def reading_label(rules: FailureRules) -> str:
 
 
 #: readings of 7.4.1 examined for their failure counts
-VARIANTS = (reading(), reading(backwards="apex"), reading(stance_limit=4.0), reading(backwards="apex", stance_limit=4.0),
-            reading(switch="ldot"), reading(switch="ldot", backwards="apex", stance_limit=4.0))
+RULE_VARIANTS = (reading(), reading(backwards="apex"), reading(stance_limit=4.0),
+                 reading(backwards="apex", stance_limit=4.0), reading(switch="ldot"),
+                 reading(switch="ldot", backwards="apex", stance_limit=4.0))
 
 
 def scipy_sample(points: np.ndarray, n: int, seed: int, rtol: float = 1e-10) -> dict:
@@ -123,8 +124,9 @@ def compute(ctx: Context) -> dict:
     sp = scipy_sample(points, 40 if ctx.quick else 300, ctx.seed)
     sp_loose = scipy_sample(points, 40 if ctx.quick else 300, ctx.seed, rtol=1e-6)
 
-    variants = rule_variants(MODEL, {"thesis grid": points}, VARIANTS[1:3] + VARIANTS[4:5] if ctx.quick else VARIANTS[1:])
-    variants += rule_variants(MODEL, {"y in 0.05 steps": literal_increment_grid().points()}, VARIANTS[:1])
+    variants = rule_variants(MODEL, {"thesis grid": points},
+                             RULE_VARIANTS[1:3] + RULE_VARIANTS[4:5] if ctx.quick else RULE_VARIANTS[1:])
+    variants += rule_variants(MODEL, {"y in 0.05 steps": literal_increment_grid().points()}, RULE_VARIANTS[:1])
 
     fit = fit_step_surrogate(data, seed=ctx.seed)
     box = fit_planning_surrogate(data, seed=ctx.seed)
