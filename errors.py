@@ -11,12 +11,20 @@ import errno
 
 
 class InputError(ValueError):
-    """Bad input from the user: an argument, a value or a file, named in the message."""
+    """Bad input from the user: an argument, a value or a file, named in the message.
+
+    The ``stepmap`` command prints it on one line; a subclass whose message is a list of
+    problems, one per line (a model declaration's ``ModelError``), sets ``keep_lines``."""
+
+    keep_lines = False
 
 
-class ModelError(ValueError):
+class ModelError(InputError):
     """A model declaration that does not validate (raised by ``stepmap.symbolic``: the builder,
-    ``freeze()`` and a drawing's declaration)."""
+    ``freeze()`` and a drawing's declaration): the user's mistake, so the ``stepmap`` command
+    exits 2 with its lines, one per problem."""
+
+    keep_lines = True
 
 
 class DamagedFileError(InputError):

@@ -16,7 +16,8 @@ quadratures and outputs, the failures checked at entry and exit, the phase sched
 integration grid, transition failures), the failure codes a model declares
 (:class:`DeclaredFailureCode`), its numerical defaults (:class:`DeclaredDefaults`), its drawing
 (:class:`DeclaredDrawing`), the outputs known at the section, its planning interface
-(:class:`DeclaredPlanning`) and its control switch (:class:`DeclaredSwitch`).
+(:class:`DeclaredPlanning`), its control switch (:class:`DeclaredSwitch`) and what a valid cycle
+is (``cycle_conditions``).
 
 **Extending the schema.**  Every part is a frozen dataclass deriving from :class:`MetaSection`;
 the field annotations are the schema (``str``, ``int``, ``float``, ``bool``, ``X | None``,
@@ -550,6 +551,9 @@ class ModelMeta(MetaSection):
         ``section_outputs`` function's ``y_section``, in this order).
     planning : DeclaredPlanning or None
         Its planning interface, if it declares one.
+    cycle_conditions : tuple of str
+        What a valid cycle is, one doc per condition the model declares (the generated
+        ``cycle_conditions`` function's ``c``, in this order, each >= 0 at a valid fixed point).
     control_switch : DeclaredSwitch or None
         Its control switch, if it declares one.
     """
@@ -574,6 +578,7 @@ class ModelMeta(MetaSection):
     drawing: DeclaredDrawing | None = None
     section_outputs: tuple[str, ...] = ()
     planning: DeclaredPlanning | None = None
+    cycle_conditions: tuple[str, ...] = ()
     control_switch: DeclaredSwitch | None = None
 
     # -- names ---------------------------------------------------------------------------------

@@ -19,6 +19,7 @@ function                    inputs                                          outp
 ``exit_failures``           x, u, p, c                                      fail
 ``outputs``                 x, u, p, c, z_<phase>..., T, q, track           y
 ``section_outputs``         x, u, p                                         y_section
+``cycle_conditions``        x, u, p, y  (models that declare them)          c
 ``switch_measure``          x, p                                            measure
 ==========================  ==============================================  ====================
 
@@ -39,6 +40,8 @@ function                    inputs                                          outp
 ``section_outputs`` (printed when there are any, named in ``META["section_outputs"]``) are the
 outputs known at the section, before the step is integrated (:func:`section_outputs`: e.g. a
 hopper's foothold, where a closed-form flight lands its foot), as closed forms of x, u, p.
+``cycle_conditions`` (printed when the model declares any, their docs in
+``META["cycle_conditions"]``) say what a valid cycle is: each is >= 0 at a valid fixed point.
 """
 
 from __future__ import annotations
@@ -137,6 +140,11 @@ def function_specs(model: Model) -> list[FunctionSpec]:
     if early:
         specs.append(FunctionSpec("section_outputs", (X, U, P), (("y_section", tuple(early.values())),),
                                   "the outputs known at the section (closed forms of x, u, p)"))
+    if model.cycle_conditions:
+        Y = ("y", tuple(sp.Symbol(name, real=True) for name in model.output_names))
+        specs.append(FunctionSpec("cycle_conditions", (X, U, P, Y),
+                                  (("c", tuple(cond.expr for cond in model.cycle_conditions)),),
+                                  "what a valid cycle is: each >= 0 at a fixed point (x, u, p, its outputs y)"))
     if model.control_switch is not None:
         specs.append(FunctionSpec("switch_measure", (X, P), (("measure", (model.control_switch.measure,)),),
                                   "the control switch's measure of the section state"))
@@ -258,6 +266,7 @@ def metadata(model: Model) -> ModelMeta:
                             for i, (n, doc) in enumerate(model.failure_codes)),
         defaults=defaults, drawing=drawing, section_outputs=tuple(section_outputs(model)),
         planning=None if model.planning is None else planning_meta(model.planning),
+        cycle_conditions=tuple(cond.doc for cond in model.cycle_conditions),
         control_switch=None if model.control_switch is None else switch_meta(model.control_switch))
 
 

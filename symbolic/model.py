@@ -41,6 +41,7 @@ of the current phase.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass, field, replace
 from typing import Iterable, Mapping
 
@@ -50,6 +51,7 @@ from ..errors import ModelError
 from ..meta import EVENT_KINDS, PATH_OUTPUT_KINDS, PHASE_KINDS
 from .drawing import Drawing, declare
 from .planning import Planning, planning_declaration, planning_declaration_problems
+from .printer import SUPPORTED, unsupported
 
 #: time since the start of the current phase
 t = sp.Symbol("t", real=True)
@@ -75,6 +77,15 @@ class FailureCondition:
     code: str
     expr: sp.Expr
     doc: str = ""
+
+
+@dataclass(frozen=True)
+class CycleCondition:
+    """What a valid cycle of the model is: a fixed point of its step map is one only where
+    ``expr >= 0`` (``expr`` in the step's outputs, the section state, controls and parameters)."""
+
+    expr: sp.Expr
+    doc: str
 
 
 @dataclass(frozen=True)
@@ -157,6 +168,8 @@ class Model:
     control_switch: Switch | None = None
     #: the planning interface (:meth:`ModelBuilder.planning`), None when the model declares none
     planning: Planning | None = None
+    #: what a valid cycle is (:meth:`ModelBuilder.cycle_condition`), empty when anything periodic is
+    cycle_conditions: tuple[CycleCondition, ...] = ()
 
     # -- names ---------------------------------------------------------------------------
     @property
@@ -208,6 +221,8 @@ def canonical_text(model: Model) -> str:
         parts.append(repr((sp.srepr(sw.measure), sw.off_above, sw.off_below, sw.doc)))
     if model.planning is not None:                  # absent from the text of models without one
         parts.append(repr(model.planning))
+    if model.cycle_conditions:                      # absent from the text of models without them
+        parts += [repr((sp.srepr(c.expr), c.doc)) for c in model.cycle_conditions]
 
     def q(qs: Iterable[Quantity]) -> None:
         for x in qs:
@@ -246,6 +261,42 @@ def canonical_text(model: Model) -> str:
     parts += [sp.srepr(s) for s in model.quadratures]
     parts += [repr((n, sp.srepr(e), d)) for n, e, d in model.outputs]
     return "\n".join(parts)
+
+
+def declared_number(value, what: str, problems: list[str], *, optional: bool = False) -> float | None:
+    """A number the declaration gives (a default, a bound, a grid size) as a float: SymPy numbers
+    (``sp.pi``) are evaluated, an infinite bound is an open one (None, with ``optional``).  Anything
+    else (a symbol, text, NaN) is a problem appended to ``problems`` (None returned).
+
+    Parameters
+    ----------
+    value : number, SymPy number or None
+        What was declared.
+    what : str
+        Names it in the problem.
+    problems : list of str
+        Where a problem goes.
+    optional : bool
+        None (and an infinite value) mean "no bound": returned as None.
+
+    Returns
+    -------
+    float or None
+    """
+    if value is None and optional:
+        return None
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        number = value                  # kept as given (the formulation hash prints it)
+    else:
+        try:
+            number = float(sp.sympify(value))
+        except (TypeError, ValueError, sp.SympifyError):
+            problems.append(f"{what} must be a number, got {value!r}")
+            return None
+    if math.isnan(number) or (math.isinf(number) and not optional):
+        problems.append(f"{what} must be a finite number, got {value!r}")
+        return None
+    return None if math.isinf(number) else number
 
 
 @dataclass
@@ -560,9 +611,16 @@ class PhaseBuilder:
         >>> fly.grid(sp.sqrt(1 / g), max_duration=10.0, steps_per_scale=8) is fly
         True
         """
+        problems = self.owner._problems
         self.time_scale = sp.sympify(time_scale)
-        self.max_duration = float(max_duration)
-        self.steps_per_scale = int(steps_per_scale)
+        duration = declared_number(max_duration, f"phase {self.name!r}: grid max_duration", problems)
+        self.max_duration = None if duration is None else float(duration)
+        steps = declared_number(steps_per_scale, f"phase {self.name!r}: grid steps_per_scale", problems)
+        if steps is not None and steps != int(steps):
+            problems.append(f"phase {self.name!r}: grid steps_per_scale must be a whole number, got {steps_per_scale!r}")
+        self.steps_per_scale = None if steps is None else int(steps)
+        if self.max_duration is None or self.steps_per_scale is None:     # reported; not "missing" too
+            self.max_duration, self.steps_per_scale = 1.0, 1
         self.timeout_failure = timeout_failure
         return self
 
@@ -702,6 +760,7 @@ class ModelBuilder:
         self._drawing: dict | None = None
         self._switch: Switch | None = None
         self._planning: Planning | None = None
+        self._cycle_conditions: list[CycleCondition] = []
         self._problems: list[str] = []        # declaration mistakes found before freeze
 
     # -- quantities ----------------------------------------------------------------------
@@ -714,11 +773,12 @@ class ModelBuilder:
         name : str
             Its name (also its SymPy symbol's).
         default : float
-            Its default value.
+            Its default value (a number; SymPy numbers such as ``sp.pi`` are evaluated).
         units : str
             Its units, e.g. ``"m/s^2"`` (shown in messages, tables and figures).
         bounds : (float or None, float or None)
-            The values allowed (None: unbounded); a value outside them is refused as bad input.
+            The values allowed (None or an infinity: unbounded; SymPy numbers evaluated); a value
+            outside them is refused as bad input.
         doc : str
             What it is.
 
@@ -741,7 +801,7 @@ class ModelBuilder:
         (g, True)
         """
         s = sp.Symbol(name, real=True)
-        self._parameters.append(Quantity(name, s, float(default), units, tuple(bounds), doc))
+        self._parameters.append(self._quantity("parameter", name, s, default, units, bounds, doc))
         return s
 
     def control(self, name: str, default: float, units: str = "", bounds=(None, None),
@@ -757,8 +817,8 @@ class ModelBuilder:
         units : str
             Its units.
         bounds : (float or None, float or None)
-            Its physical range (None: unbounded); the optimisers search
-            ``defaults(control_ranges=...)`` within it.
+            Its physical range (None: unbounded); every route that steps the model refuses a
+            control outside it, and the optimisers search ``defaults(control_ranges=...)`` within it.
         doc : str
             What it is.
 
@@ -781,7 +841,7 @@ class ModelBuilder:
         P
         """
         s = sp.Symbol(name, real=True)
-        self._controls.append(Quantity(name, s, float(default), units, tuple(bounds), doc))
+        self._controls.append(self._quantity("control", name, s, default, units, bounds, doc))
         return s
 
     def section_state(self, name: str, units: str = "", bounds=(None, None), doc: str = "",
@@ -821,8 +881,26 @@ class ModelBuilder:
         v_k
         """
         s = sp.Symbol(f"{name}_k", real=True)
-        self._section.append(Quantity(name, s, None if guess is None else float(guess), units, tuple(bounds), doc))
+        self._section.append(self._quantity("section state", name, s, guess, units, bounds, doc, optional=True))
         return s
+
+    def _quantity(self, kind: str, name: str, symbol: sp.Symbol, default, units: str, bounds, doc: str,
+                  optional: bool = False) -> Quantity:
+        """A Quantity with its numbers evaluated (:func:`declared_number`); problems go to freeze."""
+        problems = self._problems
+        value = declared_number(default, f"{kind} {name}: default" if not optional else f"{kind} {name}: guess",
+                                problems, optional=optional)
+        value = None if value is None else float(value)
+        try:
+            lo, hi = bounds
+        except (TypeError, ValueError):
+            problems.append(f"{kind} {name}: bounds must be a pair (low, high), None for an open side; got {bounds!r}")
+            lo = hi = None
+        lo = declared_number(lo, f"{kind} {name}: lower bound", problems, optional=True)
+        hi = declared_number(hi, f"{kind} {name}: upper bound", problems, optional=True)
+        if lo is not None and hi is not None and not lo <= hi:
+            problems.append(f"{kind} {name}: bounds ({lo}, {hi}) are empty (low above high)")
+        return Quantity(name, symbol, value, units, (lo, hi), doc)
 
     def section(self, doc: str) -> None:
         """Say where the Poincaré section lies (e.g. "apex of flight, ydot = 0").
@@ -1010,13 +1088,24 @@ class ModelBuilder:
         >>> b.defaults(control_ranges={"P": (0.0, 3.0)}, cost="kick_energy", S={"v": 1.0},
         ...            state_ranges={"v": (1.0, 5.0)})
         """
-        def pairs(ranges):
-            return None if ranges is None else tuple(sorted((k, (float(v[0]), float(v[1]))) for k, v in ranges.items()))
+        problems = self._problems
 
-        given = {"control_ranges": pairs(control_ranges), "state_ranges": pairs(state_ranges),
+        def number(v, what):
+            return declared_number(v, f"defaults {what}", problems)
+
+        def pairs(what, ranges):
+            def pair(k, v):
+                if not (isinstance(v, (tuple, list)) and len(v) == 2):
+                    problems.append(f"defaults {what} {k}: expected (low, high), got {v!r}")
+                    return None
+                return number(v[0], f"{what} {k} low"), number(v[1], f"{what} {k} high")
+            return None if ranges is None else tuple(sorted((k, pair(k, v)) for k, v in ranges.items()))
+
+        given = {"control_ranges": pairs("control_ranges", control_ranges),
+                 "state_ranges": pairs("state_ranges", state_ranges),
                  "path_bounds": None if path_bounds is None else
-                 tuple(sorted((k, float(v)) for k, v in path_bounds.items())),
-                 "cost": cost, "S": None if S is None else tuple((k, float(v)) for k, v in S.items()),
+                 tuple(sorted((k, number(v, f"path_bounds {k}")) for k, v in path_bounds.items())),
+                 "cost": cost, "S": None if S is None else tuple((k, number(v, f"S {k}")) for k, v in S.items()),
                  "free_controls": None if free_controls is None else tuple(free_controls)}
         self._defaults.update({k: v for k, v in given.items() if v is not None})
 
@@ -1323,6 +1412,21 @@ class ModelBuilder:
         self._outputs.append((name, sp.sympify(expr), doc))
         return sp.Symbol(name, real=True)
 
+    def cycle_condition(self, expr: sp.Expr, doc: str) -> None:
+        """What a valid cycle of this model is: a fixed point of the step map counts as a cycle
+        only where ``expr >= 0``; ``fixed_point`` reports one that violates it as
+        ``Status.DEGENERATE`` (e.g. a walker standing still: its step length below a minimum).
+
+        Parameters
+        ----------
+        expr : sympy expression
+            In the step's outputs (the symbols :meth:`output` returns), the section states
+            ``<name>_k`` (the cycle's state), the controls and the parameters.
+        doc : str
+            What a valid cycle is, for the message of a degenerate one.
+        """
+        self._cycle_conditions.append(CycleCondition(sp.sympify(expr), str(doc)))
+
     def draw(self, points: Mapping[str, tuple], *, phases: Mapping[str, Mapping[str, tuple]] | None = None,
              links: Iterable = (), springs: Iterable = (), ground: tuple[str, str] | None = None,
              masses: Iterable[str] = (), anchor: str | None = None, units: Mapping[str, str] | None = None) -> None:
@@ -1446,17 +1550,19 @@ class ModelBuilder:
             exit_failures=tuple(self._exit_failures), quadratures=tuple(self._quadratures),
             outputs=tuple(self._outputs), options=tuple(sorted(self._options.items())),
             failure_codes=tuple(self._failure_codes.items()), defaults=tuple(sorted(self._defaults.items())),
-            control_switch=self._switch, planning=self._planning)
+            control_switch=self._switch, planning=self._planning,
+            cycle_conditions=tuple(self._cycle_conditions))
+        model = self._with_drawing(model, problems)
         validate(model, self, problems)
-        return self._with_drawing(model)
+        return model
 
-    def _with_drawing(self, model: Model) -> Model:
+    def _with_drawing(self, model: Model, problems: list[str]) -> Model:
+        """``model`` with its drawing declared (its naming problems appended to ``problems``; the
+        scope of its points is checked with the rest, in :func:`validate`)."""
         if self._drawing is None:
             return model
         d = dict(self._drawing)
-        drawn = replace(model, drawing=declare(self.name, [ph.name for ph in model.phases], d.pop("points"), **d))
-        _validate_drawing(drawn)
-        return drawn
+        return replace(model, drawing=declare([ph.name for ph in model.phases], d.pop("points"), problems=problems, **d))
 
     def _ordered_transition(self, ph: PhaseBuilder, phases_so_far: int, problems: list[str]) -> tuple[sp.Expr, ...]:
         if ph.transition is None:
@@ -1490,6 +1596,10 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
         extra = _free(expr) - allowed
         if extra:
             add(f"{what} uses {sorted(map(str, extra))}, not in scope")
+        bad = unsupported(expr)
+        if bad:
+            add(f"{what} uses {', '.join(sorted(bad))}, which stepmap cannot print as CasADi; supported: "
+                f"{', '.join(SUPPORTED)}")
 
     if not (isinstance(model.name, str) and model.name.isascii() and model.name.isidentifier()):
         add(f"model name {model.name!r} must be an ASCII identifier (letters, digits and _, not starting "
@@ -1502,10 +1612,13 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
         add("no phases")
     elif builder is not None and len(model.entry) != len(model.phases[0].states):
         add(f"entry map must give every state of phase {model.phases[0].name!r}")
-    for q in model.parameters:
-        lo, hi = q.bounds
-        if (lo is not None and q.default < lo) or (hi is not None and q.default > hi):
-            add(f"default of parameter {q.name} = {q.default} outside {q.bounds}")
+    for kind, qs in (("parameter", model.parameters), ("control", model.controls), ("guess of section state",
+                                                                                      model.section)):
+        for q in qs:
+            lo, hi = q.bounds
+            if q.default is not None and ((lo is not None and q.default < lo) or (hi is not None and q.default > hi)):
+                add(f"{'default of ' if kind != 'guess of section state' else ''}{kind} {q.name} = {q.default} "
+                    f"outside {q.bounds}")
 
     base = {q.symbol for q in model.parameters + model.controls}
     section = {q.symbol for q in model.section}
@@ -1581,11 +1694,20 @@ def validate(model: Model, builder: ModelBuilder | None = None, problems: list[s
     out_scope = scope0 | ends | durations | set(model.quadratures) | path
     for name, e, _ in model.outputs:
         scope(f"output {name}", e, out_scope)
+    outputs = {sp.Symbol(name, real=True) for name in model.output_names}
+    for cond in model.cycle_conditions:
+        scope(f"cycle condition {cond.doc!r}", cond.expr, base | section | outputs)
+        clash = sorted(str(s) for s in _free(cond.expr) & outputs & (base | section))
+        if clash:
+            add(f"cycle condition {cond.doc!r}: {clash} name both an output and a parameter or control")
     _validate_defaults(model, {str(s) for s in path}, add)
+    for what, expr, allowed in _drawing_scopes(model):
+        scope(what, expr, allowed)
     _validate_switch(model, add)
     if model.planning is not None:
         for problem in planning_declaration_problems(model.planning, model):
             add(problem)
+    found = list(dict.fromkeys(found))        # one line per problem, however many expressions show it
     if len(found) == 1:
         raise ModelError(f"{model.name}: {found[0]}")
     if found:
@@ -1604,9 +1726,9 @@ def _validate_defaults(model: Model, path_outputs: set[str], add) -> None:
             add(f"defaults {what} names {bad}; allowed: {sorted(allowed)}")
 
     for what in ("control_ranges", "state_ranges"):
-        for name, (lo, hi) in d.get(what, ()):
-            if not lo <= hi:
-                add(f"defaults {what} {name} = ({lo}, {hi}) is empty")
+        for name, pair in d.get(what, ()):
+            if pair is not None and None not in pair and not pair[0] <= pair[1]:
+                add(f"defaults {what} {name} = {pair} is empty")
     names("control_ranges", [k for k, _ in d.get("control_ranges", ())], model.control_names)
     names("state_ranges", [k for k, _ in d.get("state_ranges", ())], model.section_names)
     bounded = [k for k, _ in d.get("path_bounds", ())]
@@ -1616,7 +1738,7 @@ def _validate_defaults(model: Model, path_outputs: set[str], add) -> None:
         names("cost", [d["cost"]], model.output_names)
     if "S" in d:
         S = dict(d["S"])
-        if set(S) != set(model.section_names) or not all(v > 0 for v in S.values()):
+        if set(S) != set(model.section_names) or not all(v is not None and v > 0 for v in S.values()):
             add(f"defaults S needs one positive entry per section state {model.section_names}, got {S}")
     names("free_controls", d.get("free_controls", ()), model.control_names)
 
@@ -1649,18 +1771,14 @@ def _validate_switch(model: Model, add) -> None:
             add(f"control switch holds {q.name} at 0, outside its bounds {q.bounds}")
 
 
-def _scope(model: Model, what: str, expr: sp.Expr, allowed: set[sp.Symbol]) -> None:
-    """Raise a ModelError when ``expr`` uses symbols outside ``allowed`` (for single checks, e.g.
-    a drawing's points)."""
-    extra = _free(expr) - allowed
-    if extra:
-        raise ModelError(f"{model.name}: {what} uses {sorted(map(str, extra))}, not in scope")
-
-
-def _validate_drawing(model: Model) -> None:
-    """Every point of a phase uses only that phase's states, t, constants, controls and parameters."""
+def _drawing_scopes(model: Model) -> list[tuple[str, sp.Expr, set]]:
+    """(what, expression, symbols it may use) of every drawing point: the scope rule of a drawing
+    is that a phase's points use only that phase's states, ``t``, the step constants, the controls
+    and the parameters (not the section states ``<name>_k``: a drawing shows the motion inside a
+    phase)."""
+    if model.drawing is None:
+        return []
     base = {q.symbol for q in model.parameters + model.controls} | {s for s, _ in model.constants}
-    for ph in model.phases:
-        for name, xy in zip(model.drawing.points, model.drawing.of_phase(ph.name)):
-            for e in xy:
-                _scope(model, f"drawing point {name!r} in {ph.name}", e, base | set(ph.states) | {t})
+    return [(f"drawing point {name!r} in {ph.name}", e, base | set(ph.states) | {t})
+            for ph in model.phases for name, xy in zip(model.drawing.points, model.drawing.of_phase(ph.name))
+            for e in xy]

@@ -1,12 +1,13 @@
 """The ``stepmap`` command.  Each subcommand is a thin wrapper over a library function.
 
     stepmap codegen [MODEL] [--model NAME] [--out DIR] [--check]
-    stepmap limit-cycle MODEL [--param NAME=VALUE ...] [--state NAME=VALUE ...] [--control ...] [--json]
+    stepmap limit-cycle MODEL [--param NAME=VALUE ...] [--state NAME=VALUE ...] [--control ...] [--free NAME ...] [--json]
     stepmap step MODEL --state NAME=VALUE ... --control NAME=VALUE ... [--param ...] [--json]
     stepmap step MODEL --input IN.csv --output OUT.csv [--param ...]
     stepmap oclf MODEL --fixed NAME=VALUE ... --state NAME=VALUE ... [--alpha A] [--S s1,...] [--cost OUTPUT]
                  [--path-max NAME=VALUE ...] [--range NAME=LO,HI ...]
                  [--formulation single|multiple] [--control-switch] [--json]
+    stepmap check MODEL [--samples N] [--seed S] [--tol T] [--spread W] [--param ...] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap reproduce NAME|all --render-only [--out DIR] [--json]
     stepmap bench [--quick] [--json] [--only NAME,...] [--ab REV|FILE.json|none] [--callgrind]
@@ -42,7 +43,8 @@ from typing import Iterator, Sequence
 
 from ..errors import InputError
 from ..models import SOURCE_HELP
-from .arguments import UsageError, assignments, model_step_map, name_values, non_negative, notice_if_slow
+from .arguments import (UsageError, assignments, model_options, model_step_map, name_values, non_negative,
+                        notice_if_slow)
 
 EXIT_USAGE = 2
 EXIT_INTERNAL = 1
@@ -288,20 +290,34 @@ def cmd_limit_cycle(args) -> int:
     params = m.parameter_vector(name_values(args.param, "param"))
     state = name_values(args.state, "state")
     controls = name_values(args.control, "control")
-    free = m.defaults.free_controls
+    # --free NAME ...: those controls, the state held; --free (or --free state): the state
+    free = m.defaults.free_controls if args.free is None else tuple(n for n in args.free if n != "state")
     if free and set(state) != set(m.state_names):
         raise UsageError(f"{m.name} solves {', '.join(free)} through a given state: give "
-                         f"--state {' '.join(n + '=V' for n in m.state_names)}")
+                         f"--state {' '.join(n + '=V' for n in m.state_names)} (or --free state to solve the state)")
     x0 = m.section_point(state, "--state") if state else None
-    lc = fixed_point(F, x0, m.control_vector(controls), params, free=free or None)
-    data = lc.as_json()
-    text = (f"{lc.model}: {lc.status} after {lc.iterations} iterations (residual {lc.residual:.2e})\n"
-            f"  state     {lc.state}\n  controls  {lc.controls}\n"
-            f"  |multipliers| {[round(abs(v), 6) for v in lc.multipliers]} ({'stable' if lc.stable else 'NOT stable'})\n"
-            f"  period    {lc.period:.6g}\n"
-            f"  outputs   {lc.outputs}")
-    _print(data, args.json, text)
+    lc = fixed_point(F, x0, m.control_vector(controls), params, free=free)
+    _print(lc.as_json(), args.json, _cycle_text(lc))
     return 0 if lc.ok else 1
+
+
+def _cycle_text(lc) -> str:
+    """A limit cycle as text: the status and, unless solved, its reason first; stability only for
+    a solved cycle."""
+    moduli = ", ".join(f"{abs(v):.6g}" for v in lc.multipliers)
+    lines = [f"{lc.model}: {lc.status} after {lc.iterations} iterations (residual {lc.residual:.2e})"]
+    if not lc.ok:
+        lines.append(f"  reason    {lc.message or lc.failure.name}")
+    lines += [f"  state     {_numbers(lc.state)}", f"  controls  {_numbers(lc.controls)}",
+              f"  |multipliers| [{moduli}] " + ("(stable)" if lc.stable else "(NOT stable)" if lc.stable is False
+                                                else "(no cycle: stability not assessed)"),
+              f"  period    {lc.period:.6g}", f"  outputs   {_numbers(lc.outputs)}"]
+    return "\n".join(lines)
+
+
+def _numbers(values: dict) -> str:
+    """``{name: value}`` with plain numbers (not ``np.float64(...)``)."""
+    return "{" + ", ".join(f"{k}: {float(v):.10g}" for k, v in values.items()) + "}"
 
 
 def cmd_step(args) -> int:
@@ -366,15 +382,17 @@ def _batch_inputs(m, batch: CsvBatch, base):
     cell takes ``base``, the defaults overridden by ``--param``), range-checked per line."""
     import numpy as np
 
-    from ..optim.core.inputs import check_parameters
+    from ..optim.core.inputs import check_controls, check_parameters
 
     cols = set(batch.header)
     X = np.array([batch.column(k) for k in m.state_names]).T
     U = np.array([batch.column(k) for k in m.control_names]).T
     P = np.array([batch.column(k, default=base[i]) if k in cols else [base[i]] * len(batch.rows)
                   for i, k in enumerate(m.parameter_names)]).T
+    lines = [f"line {n}" for n in batch.lines]
     try:
-        check_parameters(m.name, m.parameters, P, rows=[f"line {n}" for n in batch.lines])
+        check_controls(m.name, m.controls, U, rows=lines)
+        check_parameters(m.name, m.parameters, P, rows=lines)
     except InputError as exc:
         raise UsageError(f"--input {batch.path}: {exc}") from None
     return X, U, P
@@ -412,13 +430,25 @@ def cmd_oclf(args) -> int:
               controls=ranges, path_max=path_max, transcription=args.formulation,
               control_switch=args.control_switch, cost=args.cost)
     sol = oc.solve(m.state_vector(state))
-    data = sol.as_json()
-    text = (f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {1e3 * sol.seconds:.1f} ms)\n"
-            f"  controls   {sol.controls}\n  next state {sol.next_state}\n"
-            f"  V {sol.V:.6g} -> V_next {sol.V_next:.6g} (needs <= {(1 - oc.alpha) * sol.V:.6g})\n"
-            f"  {sol.cost_name} {sol.cost:.6g}" + (f"\n  {sol.message}" if sol.message else ""))
-    _print(data, args.json, text)
+    lines = [f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {1e3 * sol.seconds:.1f} ms)"]
+    if sol.message:
+        lines.append(f"  reason     {sol.message}" if not sol.ok else f"  {sol.message}")
+    lines += [f"  controls   {_numbers(sol.controls)}", f"  next state {_numbers(sol.next_state)}",
+              f"  V {sol.V:.6g} -> V_next {sol.V_next:.6g} (needs <= {(1 - oc.alpha) * sol.V:.6g})",
+              f"  cost       {sol.cost_name} = {sol.cost:.6g}"]
+    _print(sol.as_json(), args.json, "\n".join(lines))
     return 0 if sol.ok else 1
+
+
+def cmd_check(args) -> int:
+    """``stepmap check MODEL``: the generated step map against an independent simulation of the
+    declaration (:func:`stepmap.check.check_model`); exit 1 when they disagree."""
+    from ..check import check_model
+
+    report = check_model(args.model, samples=args.samples, seed=args.seed, parameters=name_values(args.param, "param"),
+                         tol=args.tol, spread=args.spread, **model_options(args.option))
+    _print(report.as_json(), args.json, report.summary())
+    return 0 if report.ok else 1
 
 
 def _progress(line: str) -> None:
@@ -484,6 +514,9 @@ def parser() -> argparse.ArgumentParser:
 
     lc = sub.add_parser("limit-cycle", help="period-one fixed point and Floquet multipliers")
     model_args(lc)
+    lc.add_argument("--free", nargs="*", metavar="NAME",
+                    help="controls the fixed point solves for, the --state held (default: the model's declared ones); "
+                         "--free alone or --free state solves the state")
     lc.set_defaults(func=cmd_limit_cycle)
 
     st = sub.add_parser("step", help="one step of the exact step map (or a CSV of steps)")
@@ -511,6 +544,20 @@ def parser() -> argparse.ArgumentParser:
     o.add_argument("--option", nargs="*", metavar="NAME=VALUE", help="model options, e.g. switch=ldot")
     o.add_argument("--json", action="store_true", help="print JSON")
     o.set_defaults(func=cmd_oclf)
+
+    k = sub.add_parser("check", help="the generated step map against an independent scipy simulation of the "
+                                     "declaration, at sampled states and controls")
+    k.add_argument("model", help="a built-in model or FILE.py[:build] / MODULE[:build]")
+    k.add_argument("--samples", type=int, default=20, help="states and controls sampled (default 20)")
+    k.add_argument("--seed", type=int, default=0, help="seed of the sampling (default 0)")
+    k.add_argument("--tol", type=float, default=1e-6,
+                   help="relative tolerance of next states, durations and outputs (default 1e-6)")
+    k.add_argument("--spread", type=float, default=0.2,
+                   help="half-width of the sampling box around each guess, relative to its size (default 0.2)")
+    k.add_argument("--param", nargs="*", metavar="NAME=VALUE", help="model parameters")
+    k.add_argument("--option", nargs="*", metavar="NAME=VALUE", help="model options, e.g. switch=ldot")
+    k.add_argument("--json", action="store_true", help="print JSON")
+    k.set_defaults(func=cmd_check)
 
     r = sub.add_parser("reproduce", help="run a thesis experiment (NAME, 'all' or 'list')")
     r.add_argument("name", help="a target of `stepmap reproduce list`, 'all' (every target, and a combined "
@@ -592,7 +639,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         with _sigterm_unwinds(), _json_only_on_stdout(bool(getattr(args, "json", False))):
             return args.func(args)
     except InputError as exc:
-        print(f"stepmap {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        text = str(exc).strip() if exc.keep_lines else ' '.join(str(exc).split())
+        print(f"stepmap {args.command}: error: {text}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"stepmap {args.command}: interrupted{resume}", file=sys.stderr)

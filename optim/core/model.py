@@ -23,7 +23,7 @@ from ...failures import Failure
 from ...meta import MODEL_CODES_START, DeclaredQuantity, DeclaredSwitch, ModelMeta
 from ..infra import registry
 from ..infra.registry import ModelKey
-from .inputs import check_parameters, real_array
+from .inputs import check_controls, check_parameters, real_array
 
 @dataclass(frozen=True)
 class ModelDefaults:
@@ -166,6 +166,13 @@ class GeneratedModel:
         return self.meta.control_switch
 
     @cached_property
+    def cycle_conditions(self) -> tuple[str, ...]:
+        """What a valid cycle of this model is, one doc per condition the model declares
+        (``ModelBuilder.cycle_condition``; generated function ``cycle_conditions``, each entry >= 0
+        at a valid fixed point); empty when any fixed point is one."""
+        return self.meta.cycle_conditions
+
+    @cached_property
     def failure_names(self) -> dict[int, str]:
         """Code -> name of every failure a step of this model can report (built-in and declared)."""
         names = {int(f): f.name for f in Failure}
@@ -251,6 +258,8 @@ class GeneratedModel:
         return self._vector("parameter", self.parameters, merged, use_defaults=True)
 
     def control_vector(self, values: Mapping[str, float] | None = None, **overrides: float) -> np.ndarray:
+        """Defaults, overridden by name; unknown names, non-finite values or values outside a
+        control's declared bounds raise."""
         merged = dict(values or {}, **overrides)
         return self._vector("control", self.controls, merged, use_defaults=True)
 
@@ -275,7 +284,9 @@ class GeneratedModel:
             else:
                 raise InputError(f"{self.name}: {kind} {q.name!r} is required (give all of {names})")
             out[i] = _finite_float(f"{kind} {q.name}", v)
-        return check_parameters(self.name, quantities, out) if kind == "parameter" else out
+        if kind == "parameter":
+            return check_parameters(self.name, quantities, out)
+        return check_controls(self.name, quantities, out) if kind == "control" else out
 
     def section_point(self, values, what: str = "state") -> np.ndarray:
         """A section state (mapping or sequence) inside the model's domain; ValueError naming

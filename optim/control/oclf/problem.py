@@ -55,6 +55,9 @@ class OCLFBounds:
             a, b = (float(v) for v in self.controls.get(q.name, (q.lower, q.upper)))
             if not a <= b:
                 raise InputError(f"bounds: {q.name} range [{a}, {b}] is empty or NaN")
+            if a < q.lower or b > q.upper:
+                raise InputError(f"bounds: {q.name} range [{a}, {b}] reaches outside the control's declared bounds "
+                                 f"[{q.lower}, {q.upper}]; a range may only narrow them")
             lo.append(a)
             hi.append(b)
         unknown = sorted(set(self.path_max) - set(model.output_names))
@@ -238,13 +241,14 @@ class OCLFProblem:
 class OCLFSolution(Result):
     """One OCLF solve (a :class:`~stepmap.result.Result`; ``seconds``: the solve's wall time).
     ``status``: :attr:`~stepmap.status.Status.SOLVED` (the exact step map confirms the condition
-    and every bound), ``INFEASIBLE`` (IPOPT's local infeasibility) or ``FAILED`` (``message`` says
-    why); ``solver_status``: IPOPT's return status (of the best attempt; ``"fixed_point_controls"``
-    at x* where the fixed-point equalities leave u* the only solution,
+    and every bound), ``INFEASIBLE`` (IPOPT's local infeasibility, or no control tried gives a step
+    at all: ``message`` names the failure every one ends in) or ``FAILED`` (``message`` says why);
+    ``solver_status``: IPOPT's return status (of the best attempt; ``"fixed_point_controls"`` at x*
+    where the fixed-point equalities leave u* the only solution,
     :attr:`~stepmap.optim.control.oclf.solve.OCLF.only_u_star`); ``failure``: the exact step's
-    :class:`~stepmap.failures.Failure` at ``controls``.
-    ``next_state``, ``V_next``, ``cost`` (the problem's cost output, named ``cost_name``: the
-    hopper's MCOT) and
+    :class:`~stepmap.failures.Failure` at ``controls`` (where there are none, the failure most
+    controls tried end in).  ``next_state``, ``V_next``, ``cost`` (the value of the output
+    minimised, named ``cost_name``: the model's declared cost unless another was given) and
     ``outputs`` are the exact step map's at ``controls`` (NaN when that step fails or there are
     none)."""
 
