@@ -7,12 +7,16 @@ import numpy as np
 import pytest
 
 from stepmap.optim.core.step_map import step_map
-from stepmap.optim.planning.mpc import Planner, PlannerSettings, execute_step
+from stepmap.optim.planning.planner import Planner, PlannerSettings
 from stepmap.optim.planning.planning_model import CompiledStep, exact_model
+from stepmap.optim.planning.problem import PlanningProblem
+from stepmap.optim.planning.run import execute_step
 from stepmap.optim.planning.realtime import RealTimePlanner, RealTimeSettings
 from stepmap.optim.planning.terrain import TerrainCost, random_terrain
 
 F = step_map("hopper_nondim")
+PROBLEM = PlanningProblem.of(F)
+P = F.model.parameter_vector(eps=1e-3)
 pytestmark = pytest.mark.skipif(not CompiledStep.available(F), reason="the step map is not compiled (no C compiler)")
 
 #: apex states and controls inside the planner's box (7.4.2.1), all successful steps
@@ -24,13 +28,13 @@ def reference():
     """y(v), dy/dv and d2y_k/dv2 of (z_next, energy, step_length, t_rise) by AD of the MX graph."""
     v = ca.MX.sym("v", 5)
     xn, _, y = F.function(v[:2], v[2:], ca.DM(F.model.parameter_vector(eps=1e-3)))[:3]
-    out = ca.vertcat(xn, *[y[F.model.output_names.index(n)] for n in CompiledStep.OUTPUTS])
+    out = ca.vertcat(xn, *[y[F.model.output_names.index(n)] for n in PROBLEM.outputs])
     return ca.Function("ref", [v], [out, ca.jacobian(out, v)] + [ca.hessian(out[k], v)[0] for k in range(5)])
 
 
 @pytest.fixture(scope="module")
 def compiled():
-    return CompiledStep(F, 1e-3)
+    return CompiledStep(F, PROBLEM, P)
 
 
 @pytest.mark.parametrize("v", POINTS, ids=range(len(POINTS)))
@@ -90,8 +94,8 @@ def test_a_failed_step_has_nan_values_and_derivatives(compiled):
 @pytest.fixture(scope="module")
 def nlps(classifier):
     cost = TerrainCost(random_terrain(3, length=6.0, width=(0.35, 0.6), gap=(0.2, 0.45), start=(-1.0, 0.75)))
-    fast = Planner(exact_model(classifier=classifier[0]), cost).nlp(2)
-    slow = Planner(exact_model(classifier=classifier[0], compiled=False), cost).nlp(2)
+    fast = Planner(exact_model("hopper_nondim", classifier=classifier[0]), cost).nlp(2)
+    slow = Planner(exact_model("hopper_nondim", classifier=classifier[0], compiled=False), cost).nlp(2)
     return fast, slow
 
 
@@ -121,7 +125,7 @@ def test_a_real_time_exact_map_plan_is_a_kkt_point_of_the_ad_nlp(nlps, classifie
     time (the assembled Hessian); IPOPT on the MX graph's NLP (AD Hessian) started at that plan
     stays there: the same KKT point, reached by two routes to the derivatives."""
     fast, slow = nlps
-    planner = Planner(exact_model(classifier=classifier[0]), fast.cost)
+    planner = Planner(exact_model("hopper_nondim", classifier=classifier[0]), fast.cost)
     z0, x0, d = np.array([1.0, 1.1]), 0.0, 2.0
     first = planner.plan(z0, x0, d, steps=[2])
     assert first.ok, first.status
@@ -132,7 +136,7 @@ def test_a_real_time_exact_map_plan_is_a_kkt_point_of_the_ad_nlp(nlps, classifie
     assert plan.ok, plan.candidates
     warm = PlannerSettings(ipopt={"mu_init": 1e-9, "bound_push": 1e-10, "bound_frac": 1e-10,
                                   "warm_start_init_point": "yes"})
-    nlp = Planner(exact_model(classifier=classifier[0], compiled=False), fast.cost, warm).nlp(1)
+    nlp = Planner(exact_model("hopper_nondim", classifier=classifier[0], compiled=False), fast.cost, warm).nlp(1)
     w, p = nlp.pack(plan.controls, plan.states[1:], plan.positions[1:] - x1), nlp.parameters(z1, x1, rest)
     assert nlp.feasible(w, p, tol=1e-6)
     ref = nlp.solve(w, p)
@@ -143,7 +147,7 @@ def test_a_real_time_exact_map_plan_is_a_kkt_point_of_the_ad_nlp(nlps, classifie
 def test_output_hessians_are_reused_only_near_where_they_were_computed():
     """Within the radius in the step's inputs and in its weights (relative to max(1, |c|)) the
     lagged one, the nearest; outside it computed again."""
-    step = CompiledStep(F, 1e-3, reuse=1e-3)
+    step = CompiledStep(F, PROBLEM, P, reuse=1e-3)
     v, c = POINTS[0], np.array([0.5, -1.0, 2.0, 0.3, 0.1])
     W = step.output_hessian(v, c)
     assert np.array_equal(step.output_hessian(v + 5e-4, c), W)              # within the reuse radius: lagged
@@ -153,7 +157,7 @@ def test_output_hessians_are_reused_only_near_where_they_were_computed():
     assert not np.array_equal(moved, W)
     assert np.array_equal(step.output_hessian(v + np.array([0, 0, 5e-3, 0, 0]), c, reuse=1e-2), moved)
     assert np.array_equal(step.output_hessian(v + np.array([0, 0, 4e-3, 0, 0]), c, reuse=1e-2), moved)  # the nearest
-    fresh = CompiledStep(F, 1e-3, reuse=1e-3).output_hessian(v + 5e-4, c)
+    fresh = CompiledStep(F, PROBLEM, P, reuse=1e-3).output_hessian(v + 5e-4, c)
     np.testing.assert_allclose(W, fresh, atol=1e-2 * np.abs(W).max())      # the lag's error: small, not zero
 
 
@@ -163,8 +167,8 @@ def test_the_steps_second_derivatives_at_once_are_those_one_by_one():
     there, whatever its column."""
     V = np.column_stack(POINTS)
     C = np.column_stack([[0.5, -1.0, 2.0, 0.3, 0.1], [1.0, 0.2, -0.5, 0.0, 1.5], [-0.3, 0.7, 1.0, 2.0, 0.0]])
-    alone = [CompiledStep(F, 1e-3, reuse=0).output_hessian(v, c) for v, c in zip(V.T, C.T)]
-    step = CompiledStep(F, 1e-3, reuse=1e-3)
+    alone = [CompiledStep(F, PROBLEM, P, reuse=0).output_hessian(v, c) for v, c in zip(V.T, C.T)]
+    step = CompiledStep(F, PROBLEM, P, reuse=1e-3)
     together = step.output_hessians(V, C)
     for W, ref in zip(together, alone):
         np.testing.assert_array_equal(W, ref)
@@ -175,14 +179,14 @@ def test_the_steps_second_derivatives_at_once_are_those_one_by_one():
     mixed = step.output_hessians(moved, C)
     np.testing.assert_array_equal(mixed[[0, 2]], together[[0, 2]])
     assert not np.array_equal(mixed[1], together[1])
-    np.testing.assert_array_equal(mixed[1], CompiledStep(F, 1e-3, reuse=0).output_hessian(moved[:, 1], C[:, 1]))
+    np.testing.assert_array_equal(mixed[1], CompiledStep(F, PROBLEM, P, reuse=0).output_hessian(moved[:, 1], C[:, 1]))
 
 
 def test_asking_to_compile_an_nlp_with_the_compiled_step_falls_back_to_the_interpreted_solver(nlps, classifier):
     """The exact model's NLP calls Python callbacks, which CasADi cannot serialise or generate C
     for: ``compiled=True`` gives the interpreted solver (with a warning), which still plans."""
     fast, _ = nlps
-    planner = Planner(exact_model(classifier=classifier[0]), fast.cost)
+    planner = Planner(exact_model("hopper_nondim", classifier=classifier[0]), fast.cost)
     forced = RealTimePlanner(planner, RealTimeSettings(compiled=True))
     assert forced.compiled and not RealTimePlanner(planner).compiled
     solver = forced.solver(1)
@@ -199,22 +203,22 @@ def test_the_model_keeps_its_callback_alive():
     import dataclasses
     import gc
 
-    model = dataclasses.replace(exact_model(), output_hessians=None)
+    model = dataclasses.replace(exact_model("hopper_nondim"), output_hessians=None)
     gc.collect()
-    zn, e, L, tr, m = model(POINTS[0][:2], POINTS[0][2:])
+    s = model(POINTS[0][:2], POINTS[0][2:])
     r = F(POINTS[0][:2], POINTS[0][2:], F.model.parameter_vector(eps=1e-3))
-    np.testing.assert_allclose(zn, list(r.next_state.values()), rtol=1e-12)
-    assert L == pytest.approx(r.outputs["step_length"], rel=1e-12)
+    np.testing.assert_allclose(s.z_next, list(r.next_state.values()), rtol=1e-12)
+    assert s.progress == pytest.approx(r.outputs["step_length"], rel=1e-12)
 
 
 def test_on_the_exact_map_a_prepared_plan_is_the_plan_at_the_apex_reached(classifier):
     """The real-time planner prepares each plan during the step before its apex, from the apex
     the exact map predicts; with the apex measured exactly, the correction of the prepared plan
     converges at once: no SQP iteration, and no other start is tried."""
-    from stepmap.optim.planning.mpc import run_mpc
+    from stepmap.optim.planning.run import run_mpc
 
     cost = TerrainCost(random_terrain(3, length=6.0, width=(0.35, 0.6), gap=(0.2, 0.45), start=(-1.0, 0.75)))
-    rt = RealTimePlanner(Planner(exact_model(classifier=classifier[0]), cost))
+    rt = RealTimePlanner(Planner(exact_model("hopper_nondim", classifier=classifier[0]), cost))
     assert rt.prepares
     run = run_mpc(rt, name="exact prepared")
     assert run.ok and run.footholds_on_stones

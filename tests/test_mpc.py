@@ -5,8 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from stepmap.optim.planning.mpc import Planner, PlannerSettings, execute_step, foothold, run_baseline, run_mpc
+from stepmap.optim.planning.planner import Planner, PlannerSettings
 from stepmap.optim.planning.planning_model import exact_model, surrogate_model
+from stepmap.optim.planning.problem import PlanningProblem
+from stepmap.optim.planning.run import execute_step, run_baseline, run_mpc
 from stepmap.optim.core.step_map import step_map
 from stepmap.optim.planning.terrain import TerrainCost, random_terrain, stones
 from stepmap.failures import Failure
@@ -26,10 +28,12 @@ def test_foothold_is_ahead_of_the_body_at_touchdown():
     """The foot lands at x_touchdown + sin(theta): x_touchdown = x + xdot t_fall with the exact
     map's own apex-to-touchdown time (ch. 7 flight, eq 7.4)."""
     F = step_map("hopper_nondim")
+    problem = PlanningProblem.of(F)
+    assert problem.foothold_known                   # a closed form of the apex and theta
     for z, th in (((1.0, 1.1), 0.3), ((1.5, 1.3), 0.25), ((0.8, 1.2), 0.4)):
         r = F(np.array(z), np.array([th, 1.0, 1.0]))
         assert r.ok
-        xc = foothold(2.0, z, [th])
+        xc = 2.0 + problem.foothold(z, [th, 1.0, 1.0])
         assert xc == pytest.approx(2.0 + z[0] * r.outputs["t_fall"] + math.sin(th), abs=1e-12)
         assert xc > 2.0 + z[0] * r.outputs["t_fall"]
 
@@ -82,7 +86,7 @@ def test_baseline_sees_everything_and_is_no_worse(surrogate_planning_model):
     terrain = short_terrain()
     cost = TerrainCost(terrain)
     mpc = run_mpc(Planner(surrogate_planning_model, cost))
-    base = run_baseline(Planner(exact_model(), cost, PlannerSettings(outer="all")), steps=[len(mpc.steps)], seeds=[mpc])
+    base = run_baseline(Planner(exact_model("hopper_nondim"), cost, PlannerSettings(outer="all")), steps=[len(mpc.steps)], seeds=[mpc])
     assert base.ok and base.footholds_on_stones, base.message
     assert abs(base.extra["goal_error"]) < 1e-6
     assert base.mcot <= mpc.mcot + 1e-4          # up to the smoothing of |a| (eps = 1e-3) in the plans
@@ -92,7 +96,7 @@ def test_execute_step_reports_failures():
     F = step_map("hopper_nondim")
     cost = TerrainCost(short_terrain())
     s = execute_step(F, cost, np.array([0.5, 1.01]), 0.0, np.array([0.7854, 7.0, 0.0]))
-    assert isinstance(s.failure, Failure) and s.failure != Failure.NONE and not s.ok and math.isnan(s.energy)
+    assert isinstance(s.failure, Failure) and s.failure != Failure.NONE and not s.ok and math.isnan(s.cost)
 
 
 @pytest.mark.slow
@@ -102,8 +106,8 @@ def test_three_runs_of_figs_38_39(surrogate_planning_model):
     terrain = short_terrain(0, 5.5)
     cost = TerrainCost(terrain)
     sur = run_mpc(Planner(surrogate_planning_model, cost))
-    exact = run_mpc(Planner(exact_model(), cost))
-    base = run_baseline(Planner(exact_model(), cost, PlannerSettings(outer="all")), steps=[len(exact.steps)],
+    exact = run_mpc(Planner(exact_model("hopper_nondim"), cost))
+    base = run_baseline(Planner(exact_model("hopper_nondim"), cost, PlannerSettings(outer="all")), steps=[len(exact.steps)],
                         seeds=[exact, sur])
     for r in (sur, exact, base):
         assert r.ok, (r.name, r.message)
@@ -161,29 +165,36 @@ def test_the_study_says_where_a_foot_missed_its_stone():
     assert missed_footholds([{"seed": 8, "off_stones": []}]).startswith("Every executed foothold")
 
 
-def test_planner_config_from_the_model_declared_bounds():
-    F = step_map("hopper_nondim")
-    cfg = PlannerSettings.from_model(F.model)
-    assert cfg.theta == PlannerSettings().theta and cfg.Pb == PlannerSettings().Pb     # inside [-1.5, 1.5], [0, inf)
-    assert PlannerSettings.from_model(F.model, theta=(0.1, 2.0)).theta == (0.1, 1.5)
+def test_planner_bounds_are_the_declared_ones_narrowed_by_the_settings():
+    problem = PlanningProblem.of("hopper_nondim")
+    b = PlannerSettings().bounds(problem)
+    np.testing.assert_array_equal(b.controls[0], [0.035, 0.0, 0.0])        # the 7.4.2.1 data box, declared
+    np.testing.assert_array_equal(b.controls[1], [0.7854, 7.0, 7.0])
+    np.testing.assert_array_equal(b.states[0], [0.5, 1.01])
+    assert b.step_length == (0.5, 2.0) and b.terminal == 0.0                # every distance beyond one step
+    np.testing.assert_array_equal(b.constraints[0], [0.15])
+    narrow = PlannerSettings(controls={"theta": (0.1, 2.0)}).bounds(problem)
+    assert (narrow.controls[0][0], narrow.controls[1][0]) == (0.1, 1.5)    # clipped into [-1.5, 1.5]
     with pytest.raises(ValueError, match="outside the bounds"):
-        PlannerSettings.from_model(F.model, Pb=(-3.0, -1.0))
+        PlannerSettings(controls={"Pb": (-3.0, -1.0)}).bounds(problem)
+    with pytest.raises(ValueError, match="names 'speed'"):
+        PlannerSettings(controls={"speed": (0.0, 1.0)}).bounds(problem)
 
 
 def test_named_constraint_rows_partition_g_and_carry_the_bounds(surrogate_planning_model):
-    cfg = PlannerSettings()
-    nlp = Planner(surrogate_planning_model, TerrainCost(short_terrain()), cfg).nlp(3)
+    planner = Planner(surrogate_planning_model, TerrainCost(short_terrain()))
+    nlp, bounds = planner.nlp(3), planner.bounds
     rows = nlp.rows
     n = int(nlp.g.numel())
     covered = np.sort(np.concatenate([np.arange(n)[r] for r in rows.values()]))
     np.testing.assert_array_equal(covered, np.arange(n))                  # every row once, no gap, no overlap
     assert [len(rows[k]) for k in ("dynamics", "positions", "terminal", "step_length",
-                                                    "takeoff_speed", "margin")] == [6, 3, 1, 3, 3, 3]
-    np.testing.assert_array_equal(nlp.lbg[rows["step_length"]], cfg.step_length[0])
-    np.testing.assert_array_equal(nlp.ubg[rows["step_length"]], cfg.step_length[1])
+                                                    "t_rise", "margin")] == [6, 3, 1, 3, 3, 3]
+    np.testing.assert_array_equal(nlp.lbg[rows["step_length"]], bounds.step_length[0])
+    np.testing.assert_array_equal(nlp.ubg[rows["step_length"]], bounds.step_length[1])
     np.testing.assert_array_equal(nlp.lower_g(0.1)[rows["step_length"]], 0.1)
-    np.testing.assert_array_equal(nlp.lbg[rows["takeoff_speed"]], cfg.takeoff_speed_min)
-    assert np.all(np.isinf(nlp.ubg[rows["takeoff_speed"]])) and np.all(np.isinf(nlp.ubg[rows["margin"]]))
+    np.testing.assert_array_equal(nlp.lbg[rows["t_rise"]], 0.15)          # the declared take-off speed margin
+    assert np.all(np.isinf(nlp.ubg[rows["t_rise"]])) and np.all(np.isinf(nlp.ubg[rows["margin"]]))
     for name in ("dynamics", "positions", "terminal"):                     # equalities
         np.testing.assert_array_equal(nlp.lbg[rows[name]], 0.0)
         np.testing.assert_array_equal(nlp.ubg[rows[name]], 0.0)

@@ -8,7 +8,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from stepmap.optim.planning.mpc import Planner, run_mpc
+from stepmap.optim.planning.planner import Planner
+from stepmap.optim.planning.run import run_mpc
 from stepmap.optim.planning.planning_model import surrogate_model
 from stepmap.optim.planning.realtime import RealTimePlanner, RealTimeSettings
 from stepmap.optim.planning.terrain import TerrainCost, random_terrain
@@ -76,7 +77,7 @@ def test_step_count_keeps_n_and_drops_a_step_near_the_goal(realtime_run, planner
     horizon = planner.settings.horizon
     for warm in realtime_run.plans:
         lengths = np.diff(warm.positions)
-        if warm.steps < 3 or warm.distance < horizon or np.all(lengths >= planner.settings.step_length[1] - 0.02):
+        if warm.steps < 3 or warm.distance < horizon or np.all(lengths >= planner.bounds.step_length[1] - 0.02):
             continue
         x1 = warm.positions[1]
         assert rt.step_count(warm, x1, horizon) == warm.steps                  # the horizon moved on: keep N
@@ -122,7 +123,6 @@ def test_the_skipping_start_lands_on_the_foothold_after_the_next_and_keeps_the_r
     """The start that skips the previous plan's next foothold: its first foot lands where the
     previous plan's step after the next did (when in reach), its later steps are the previous
     plan's from there (controls, apex states, positions), its last apex is the horizon's end."""
-    from stepmap.optim.planning.mpc import foothold
     rt, horizon = RealTimePlanner(planner), planner.settings.horizon
     warm = next((p for p in realtime_run.plans if p.steps >= 4), None)
     if warm is None:
@@ -133,7 +133,7 @@ def test_the_skipping_start_lands_on_the_foothold_after_the_next_and_keeps_the_r
     U, Z, X = nlp.unpack(w)
     lo, hi = planner.reach(z1, x1)
     target = warm.footholds[2]
-    assert float(foothold(x1, z1, U[0])) == pytest.approx(min(max(target, lo), hi), abs=1e-9)
+    assert planner.foothold(x1, z1, U[0]) == pytest.approx(min(max(target, lo), hi), abs=1e-9)
     kept = warm.steps - 2                                 # the previous plan's steps 3..N
     np.testing.assert_array_equal(U[0, 1:], warm.controls[2, 1:])          # the forces of the step it replaces
     np.testing.assert_array_equal(U[1:kept], warm.controls[3:])
@@ -154,7 +154,7 @@ def test_neighbours_first_tries_n_plus_or_minus_one_after_a_run_off_the_stones(r
     rt = RealTimePlanner(planner, RealTimeSettings(neighbours_first=True))
     moved = 0
     for z, x, d, prev in planning_problems(realtime_run):
-        if d <= planner.settings.step_length[0]:
+        if d <= planner.bounds.step_length[0]:
             continue
         plan = rt.attempt(z, x, d, prev)
         first, *rest = plan.candidates
@@ -173,7 +173,7 @@ def test_the_search_tries_n_minus_one_n_plus_one_then_n_with_the_sqp_as_the_inne
     assert rt.settings.search                                   # on by default
     step, warm = realtime_run.steps[2], realtime_run.plans[1]
     d = min(cfg.horizon, planner.cost.terrain.goal - step.x)
-    assert d > cfg.step_length[0]
+    assert d > planner.bounds.step_length[0]
     plan = rt.search(step.state, step.x, d, warm)
     assert plan.ok and plan.solver == f"{rt.name} (search)"
     N, allowed = rt.step_count(warm, step.x, d), planner.step_counts(d)
@@ -194,20 +194,20 @@ def test_the_first_foothold_retry_holds_the_foot_on_the_nearest_stone_in_reach(p
     stone's edge, the bounds on theta hold the foot on the next stone's flat part (the stone
     shrunk by the cost's margin), both bounds within reach and mapping onto that part; a theta
     whose foot is on a flat part already needs none."""
-    from stepmap.optim.planning.mpc import foothold
     terrain, m = planner.cost.terrain, planner.cost.margin
-    th, z = planner.settings.theta, np.array([0.9, 1.05])
+    th, z = (planner.bounds.controls[0][0], planner.bounds.controls[1][0]), np.array([0.9, 1.05])
+    u = lambda theta: np.array([theta, 1.0, 1.0])                                  # noqa: E731
     stone, after = terrain.stones[1], terrain.stones[2]
-    x0 = stone.end - 0.01 - float(foothold(0.0, z, [th[0]]))              # shortest reach: 0.01 before the edge
-    lo, hi = planner.first_foothold_bounds(x0, z, th[0])
+    x0 = stone.end - 0.01 - planner.foothold(0.0, z, u(th[0]))              # shortest reach: 0.01 before the edge
+    lo, hi = planner.first_foothold_bounds(x0, z, u(th[0]))
     assert th[0] <= lo < hi <= th[1]
-    feet = [float(foothold(x0, z, [t])) for t in (lo, hi)]
-    reach = float(foothold(x0, z, [th[1]]))
+    feet = [planner.foothold(x0, z, u(t)) for t in (lo, hi)]
+    reach = planner.foothold(x0, z, u(th[1]))
     assert feet[0] == pytest.approx(after.start + m, abs=1e-9)
     assert feet[1] == pytest.approx(min(after.end - m, reach), abs=1e-9)
     assert np.all(terrain.on_stone(np.linspace(*feet, 7), m - 1e-9))
-    inside = planner.theta_for_foothold(x0, z, (after.start + after.end) / 2)
-    assert planner.first_foothold_bounds(x0, z, inside) is None
+    inside = planner.placement_for_foothold(x0, z, (after.start + after.end) / 2)
+    assert planner.first_foothold_bounds(x0, z, u(inside)) is None
 
 
 def test_the_retry_bounds_theta_and_starts_inside_the_bounds(planner):
@@ -215,15 +215,15 @@ def test_the_retry_bounds_theta_and_starts_inside_the_bounds(planner):
     (scaled like the decision vector) are the first-foothold bounds, the start's theta lies
     within them, the failed run's multipliers warm-start it; no retry when that foot is on a
     stone's flat part already, or when the run ended in NaN."""
-    from stepmap.optim.planning.mpc import foothold
-    terrain, th, z = planner.cost.terrain, planner.settings.theta, np.array([0.9, 1.05])
-    x0 = terrain.stones[1].end - 0.01 - float(foothold(0.0, z, [th[0]]))
+    terrain, z = planner.cost.terrain, np.array([0.9, 1.05])
+    th = (planner.bounds.controls[0][0], planner.bounds.controls[1][0])
+    x0 = terrain.stones[1].end - 0.01 - planner.foothold(0.0, z, [th[0], 1.0, 1.0])
     nlp, rt = planner.nlp(2), RealTimePlanner(planner, RealTimeSettings(first_foothold_retry=True))
     w = nlp.pack(np.array([[th[0], 1.0, 1.0], [0.3, 1.0, 1.0]]), np.array([[0.9, 1.05], [0.9, 1.05]]), [0.8, 1.6])
     bounds = dict(lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
     multipliers = np.arange(len(w) + len(nlp.lbg), dtype=float)
     start, out = rt._first_foothold_retry(nlp, w, z, x0, bounds, multipliers)
-    lo, hi = planner.first_foothold_bounds(x0, z, th[0])
+    lo, hi = planner.first_foothold_bounds(x0, z, [th[0], 1.0, 1.0])
     scale = nlp.scale[0]
     assert (out["lbx"][0], out["ubx"][0]) == pytest.approx((lo / scale, hi / scale))
     np.testing.assert_array_equal(out["lbx"][1:], nlp.lbx[1:])
@@ -231,7 +231,7 @@ def test_the_retry_bounds_theta_and_starts_inside_the_bounds(planner):
     np.testing.assert_array_equal(start[1:], w[1:])
     np.testing.assert_array_equal(np.r_[out["lam_x0"], out["lam_g0"]], multipliers)
     inside = w.copy()
-    inside[0] = planner.theta_for_foothold(x0, z, (terrain.stones[2].start + terrain.stones[2].end) / 2) / scale
+    inside[0] = planner.placement_for_foothold(x0, z, (terrain.stones[2].start + terrain.stones[2].end) / 2) / scale
     assert rt._first_foothold_retry(nlp, inside, z, x0, bounds, multipliers) is None
     assert rt._first_foothold_retry(nlp, np.full_like(w, np.nan), z, x0, bounds, None) is None
 
@@ -283,8 +283,8 @@ def test_a_prepared_plan_is_corrected_at_the_apex_the_step_reached(planner):
     correct starts the SQP from that plan as it is: at the predicted apex itself the prepared plan
     is already a KKT point (no iteration, the same plan), and at the apex the exact map reached
     (the surrogate's prediction is off by its error) it converges to a plan from that apex."""
-    from stepmap.optim.planning.mpc import execute_step
     from stepmap.optim.core.step_map import step_map
+    from stepmap.optim.planning.run import execute_step
 
     rt = RealTimePlanner(planner)
     assert rt.prepares and not RealTimePlanner(planner, RealTimeSettings(prepare=False)).prepares
@@ -304,7 +304,7 @@ def test_a_prepared_plan_is_corrected_at_the_apex_the_step_reached(planner):
                       warm=first, prepared=prepared)
     assert reached.ok and reached.preparation == prepared.seconds
     np.testing.assert_array_equal(reached.states[0], step.next_state)
-    exact = rt.prepare(first, d, apex=(step.next_state, x1))        # the apex the exact map predicts: it is the plan
+    exact = rt.prepare(first, d, section=(step.next_state, x1))        # the apex the exact map predicts: it is the plan
     assert exact.ok and np.array_equal(exact.states[0], step.next_state)
     at_once = rt.correct(step.next_state, x1, exact.distance, exact)
     assert at_once.ok and at_once.candidates[0].iterations == 0
@@ -338,12 +338,12 @@ def test_a_preparation_that_runs_past_the_apex_delays_the_plan(planner):
     time the plan before took after its apex) delays the plan at that apex by the overrun, so
     that a plan's ``seconds`` stay the time from the apex to the plan."""
     class Slow(RealTimePlanner):
-        def prepare(self, plan, distance, steps=None, min_step=None, apex=None):
-            prepared = super().prepare(plan, distance, steps, min_step, apex)
+        def prepare(self, plan, distance, steps=None, min_step=None, section=None):
+            prepared = super().prepare(plan, distance, steps, min_step, section)
             return None if prepared is None else dataclasses.replace(prepared, seconds=prepared.seconds + 5.0)
 
     run = run_mpc(Slow(planner), name="slow preparation")
-    unit = planner.settings.time_unit
+    unit = planner.problem.time_unit
     for i in range(run.initial_plans, len(run.plans)):
         plan, before = run.plans[i], run.plans[i - 1]
         budget = run.steps[i - 1].duration * unit - (before.seconds if i > run.initial_plans else 0.0)

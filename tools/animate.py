@@ -335,7 +335,7 @@ def _run_outcome(run) -> str:
     Parameters
     ----------
     run
-        A :class:`~stepmap.optim.planning.mpc.Run`.
+        A :class:`~stepmap.optim.planning.run.Run`.
 
     Returns
     -------
@@ -350,7 +350,7 @@ def animate_stepping_stones(run, terrain, motion, out, *, fps: float = 25, max_f
     Parameters
     ----------
     run
-        A :class:`~stepmap.optim.planning.mpc.Run`.
+        A :class:`~stepmap.optim.planning.run.Run`.
     terrain
         Its :class:`~stepmap.optim.planning.terrain.Terrain`.
     motion
@@ -481,7 +481,8 @@ def stepping_stone_run(seed: int = 0):
     from ..optim.learning.dataset import step_dataset, thesis_grid
     from ..optim.learning.feasibility import fit_success_classifier
     from ..optim.learning.surrogate import fit_planning_surrogate
-    from ..optim.planning.mpc import Planner, run_mpc
+    from ..optim.planning.planner import Planner
+    from ..optim.planning.run import run_mpc
     from ..optim.planning.planning_model import surrogate_model
     from ..optim.planning.terrain import TerrainCost, thesis_terrain
 

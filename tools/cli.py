@@ -11,6 +11,8 @@
     stepmap reproduce NAME|all --render-only [--out DIR] [--json]
     stepmap bench [--quick] [--json]
     stepmap animate MODEL [--show cycle|funnel|stepping-stones] ... --out FILE.gif|FILE.mp4
+    stepmap plan MODEL --stones FILE.csv --goal X [--surrogate FILE [--classifier FILE]]
+                 [--realtime|--converged] [--state NAME=VALUE ...] [--horizon D] [--margin M] [--json]
 
 MODEL is a built-in name, a user's file ``path/to/model.py[:build]`` or a module ``pkg.mod[:build]``
 (the function returns the frozen ``stepmap.symbolic`` model; see ``stepmap.load_model``).
@@ -420,6 +422,17 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def cmd_plan(args) -> int:
+    """``stepmap plan`` (tools/plan.py): exit 0 when the run reached the goal, 1 when not."""
+    from .plan import plan
+
+    report = plan(args.model, args.stones, args.goal, surrogate=args.surrogate, classifier=args.classifier,
+                  converged=args.converged, state=_pairs(args.state, "state"), horizon=args.horizon,
+                  margin=args.margin)
+    _print(report.data, args.json, report.text)
+    return 0 if report.ok else 1
+
+
 def cmd_bench(args) -> int:
     from .bench import run_benchmarks
 
@@ -500,6 +513,8 @@ def parser() -> argparse.ArgumentParser:
 
     from .animate import add_parser as add_animate   # stepmap animate (tools/animate.py)
     add_animate(sub)
+    from .plan import add_parser as add_plan         # stepmap plan (tools/plan.py)
+    add_plan(sub).set_defaults(func=cmd_plan)
     return p
 
 

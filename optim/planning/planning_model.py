@@ -1,22 +1,25 @@
 """The one-step models a stepping-stone planner optimises through (thesis 7.3.4: F or its
-approximation).
+approximation), for any model that declares a planning interface
+(:class:`~stepmap.optim.planning.problem.PlanningProblem`).
 
-A :class:`PlanningModel` is a CasADi function (z[2], u[3]) -> (z_next[2], energy, step_length,
-t_rise, margin); t_rise, the time from take-off to the apex, is the vertical take-off speed in
-these units (g = 1), which the planner keeps positive (rule 3 of 7.4.1); margin >= 0 where the
-model trusts the step (a :class:`~stepmap.optim.learning.feasibility.SuccessClassifier`'s log-odds above its
-threshold; the exact map needs none: margin is 1):
+A :class:`PlanningModel` is a CasADi function (z[nz], u[nu]) -> (z_next[nz], y, margin) of the
+section state z and the planned controls u, with y the problem's step outputs in its order
+(:attr:`~stepmap.optim.planning.problem.PlanningProblem.outputs`: the declared cost, the
+progress, the constrained outputs, the foothold unless known at the section); margin >= 0 where
+the model trusts the step (a :class:`~stepmap.optim.learning.feasibility.SuccessClassifier`'s
+log-odds above its threshold; without one margin is 1):
 
-* :func:`surrogate_model`: the polynomial surrogate (eq 7.2) as SX expressions (exact Hessians),
-  optionally with a success classifier;
-* :func:`exact_model`: the exact step map (eqs 7.4-7.5): its values and forward-mode AD Jacobian
-  through the located events as the step map's compiled C (:class:`CompiledStep`, all the steps
-  of a plan in one call: :class:`CompiledSteps`), the second derivatives of a weighted sum of its
-  outputs by forward differences of its compiled adjoint, from which the planner's NLP assembles
-  the Hessian of its Lagrangian (or, ``compiled=False``, the MX graph of the event-located RK8
-  fold, differentiated twice by CasADi in its virtual machine: 5-10x slower); the work
-  integrals use the smoothed |a| = sqrt(a^2 + eps^2) (eps = 1e-3 by default) so that they are
-  differentiable at touchdown and take-off, where the spring force is zero.  A failed step
+* :func:`surrogate_model`: a fitted polynomial surrogate (eq 7.2) as SX expressions (exact
+  Hessians), optionally with a success classifier;
+* :func:`exact_model`: the model's exact step map (for the hopper eqs 7.4-7.5): its values and
+  forward-mode AD Jacobian through the located events as the step map's compiled C
+  (:class:`CompiledStep`, all the steps of a plan in one call: :class:`CompiledSteps`), the
+  second derivatives of a weighted sum of its outputs by forward differences of its compiled
+  adjoint, from which the planner's NLP assembles the Hessian of its Lagrangian (or,
+  ``compiled=False``, the MX graph of the event-located RK8 fold, differentiated twice by CasADi
+  in its virtual machine: 5-10x slower), at the declared ``smoothing`` (the hopper's work
+  integrals use the smoothed |a| = sqrt(a^2 + eps^2), eps = 1e-3, so that they are
+  differentiable at touchdown and take-off, where the spring force is zero).  A failed step
   returns NaN, which IPOPT treats as an evaluation error (it shortens the step).
 """
 
@@ -25,7 +28,7 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Callable
+from typing import Callable, Mapping
 
 import casadi as ca
 import numpy as np
@@ -35,21 +38,23 @@ from ..core.compile import native
 from ..core.step_map import StepMap, step_map, thread_pool
 from ..learning.surrogate import StepSurrogate
 from ...errors import InputError
+from .problem import PlanningProblem, StepPrediction
 
 
 @dataclass(frozen=True)
 class PlanningModel:
-    """``step(z, u) -> (z_next, energy, step_length, t_rise, margin)``; ``symbolic`` is the CasADi type to build
-    NLPs in (SX inlines the surrogate); ``exact_hessian`` says whether second derivatives exist;
-    ``output_hessians``: (V, C) -> (n, 5, 5), the second derivatives d2(c'y)/dv2 of the step
-    outputs y = (z_next, energy, step_length, t_rise) weighted by c at n steps, v = (z, u) =
+    """``step(z, u) -> (z_next, y, margin)`` (module docstring) for ``problem``; ``symbolic``
+    is the CasADi type to build NLPs in (SX inlines a surrogate); ``exact_hessian`` says whether
+    second derivatives exist; ``output_hessians``: (V, C) -> (n, nv, nv), the second derivatives
+    d2(c'Y)/dv2 of the step's outputs Y = (z_next, y) weighted by c at n steps, v = (z, u) =
     V[:, i] and c = C[:, i] (a keyword ``reuse``: the radius within which lagged ones may be
-    reused, :meth:`CompiledStep.output_hessians`), from
-    which the NLP assembles the Hessian of its Lagrangian
-    (:meth:`~stepmap.optim.planning.mpc.PlanNLP.hessian`) instead of differentiating ``step``
-    twice (None: by AD); ``margin``: the margin as an SX function of (z, u) for that assembly."""
+    reused, :meth:`CompiledStep.output_hessians`), from which the NLP assembles the Hessian of
+    its Lagrangian (:meth:`~stepmap.optim.planning.nlp.PlanNLP.hessian`) instead of
+    differentiating ``step`` twice (None: by AD); ``margin``: the margin as an SX function of
+    (z, u) for that assembly."""
 
     name: str
+    problem: PlanningProblem
     step: ca.Function
     symbolic: type
     exact_hessian: bool
@@ -60,30 +65,34 @@ class PlanningModel:
     #: reference, and ``step`` does not hold one), kept alive as long as the model
     callbacks: tuple = field(default=(), repr=False, compare=False)
 
-    #: N -> a CasADi function of the N steps' inputs (5, N) -> outputs (5, N) = (z_next, energy,
-    #: step_length, t_rise) per column, for an NLP to take every step in one call (the exact
-    #: map's: their Jacobians in parallel threads); None: ``step`` per step
+    #: N -> a CasADi function of the N steps' inputs (nv, N) -> outputs (nz + ny, N) = (z_next,
+    #: y) per column, for an NLP to take every step in one call (the exact map's: their
+    #: Jacobians in parallel threads); None: ``step`` per step
     batch: Callable[[int], ca.Function] | None = field(default=None, repr=False, compare=False)
 
+    @property
+    def n_outputs(self) -> int:
+        """Rows of a step's outputs (z_next, y)."""
+        return self.problem.nz + len(self.problem.outputs)
+
     def steps(self, zs, us) -> list[tuple]:
-        """The outputs (z_next, energy, step_length, t_rise, margin) of the steps from apex
-        states ``zs[i]`` with controls ``us[i]`` (CasADi expressions): ``step`` per step, or
-        one call of ``batch`` (the margin from ``margin`` per step)."""
+        """The outputs (z_next, y, margin) of the steps from section states ``zs[i]`` with
+        controls ``us[i]`` (CasADi expressions): ``step`` per step, or one call of ``batch``
+        (the margin from ``margin`` per step)."""
         if self.batch is None:
             return [self.step(z, u) for z, u in zip(zs, us)]
+        nz = self.problem.nz
         Y = self.batch(len(zs))(ca.horzcat(*[ca.vertcat(z, u) for z, u in zip(zs, us)]))
-        return [(Y[:2, i], Y[2, i], Y[3, i], Y[4, i], self.margin(z, u) if self.has_margin else 1)
+        return [(Y[:nz, i], Y[nz:, i], self.margin(z, u) if self.has_margin else 1)
                 for i, (z, u) in enumerate(zip(zs, us))]
 
-    def __call__(self, z, u) -> tuple[np.ndarray, float, float, float, float]:
+    def __call__(self, z, u) -> StepPrediction:
         """One step from numbers (the planners' starts and plans): through :attr:`native` when
         the step compiles, else through CasADi."""
         native = self.native
-        if native is not None:
-            zn, e, L, tr, m = native(np.asarray(z, float), np.asarray(u, float))
-            return zn, float(e[0]), float(L[0]), float(tr[0]), float(m[0])
-        zn, e, L, tr, m = self.step(np.asarray(z, float), np.asarray(u, float))
-        return np.asarray(zn, dtype=float).ravel(), float(e), float(L), float(tr), float(m)
+        z, u = np.asarray(z, float), np.asarray(u, float)
+        out = native(z, u) if native is not None else self.step(z, u)
+        return self.problem.prediction(*(np.asarray(v, dtype=float) for v in out))
 
     @cached_property
     def native(self):
@@ -98,55 +107,77 @@ class PlanningModel:
         return None if fns is None else fns[self.step.name()]
 
 
+def _step_function(name: str, z, u, z_next, y, margin) -> ca.Function:
+    return ca.Function(name, [z, u], [z_next, y, margin], ["z", "u"], ["z_next", "y", "margin"])
+
+
 def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | None = None,
-                    name: str = "surrogate") -> PlanningModel:
-    """The planning model of 7.4.2: the hopper's step by its polynomial surrogates.
+                    name: str = "surrogate", model=None) -> PlanningModel:
+    """The planning model of 7.4.2: a model's step by its polynomial surrogates.
 
     Parameters
     ----------
     surrogate : StepSurrogate
-        Fitted step polynomials (:func:`fit_planning_surrogate`) with ``energy``,
-        ``step_length`` and ``t_rise`` among its auxiliary outputs.
+        Fitted step polynomials of the model's next section state, with the problem's step
+        outputs (the declared cost, progress, constrained outputs and, unless known at the
+        section, the foothold) among its auxiliary outputs.
     classifier : SuccessClassifier, optional
         Adds the margin constraint s(x, u) >= threshold (the step is predicted to succeed).
     name : str
         The model's name in plans and reports.
+    model : optional
+        The model the surrogate was fitted to (anything
+        :meth:`~stepmap.optim.planning.problem.PlanningProblem.of` takes; default the one its
+        metadata names).
 
     Returns
     -------
     PlanningModel
-        The step as one CasADi function z, u -> z_next, energy, step_length, t_rise, margin.
+        The step as one CasADi function z, u -> z_next, y, margin.
 
     Raises
     ------
-    ValueError
-        A surrogate without one of the three auxiliary outputs.
+    InputError
+        A surrogate without one of the problem's step outputs, or of another model's size.
+
+    Examples
+    --------
+    >>> from stepmap.optim.learning.dataset import step_dataset, thesis_grid
+    >>> from stepmap.optim.learning.surrogate import fit_planning_surrogate
+    >>> data = step_dataset(thesis_grid(4).points())                       # doctest: +SKIP
+    >>> planning = surrogate_model(fit_planning_surrogate(data).surrogate)   # doctest: +SKIP
     """
+    model = model if model is not None else surrogate.metadata.get("model")
+    if model is None:
+        raise InputError("surrogate_model: the surrogate's metadata names no model; pass model=...")
+    problem = PlanningProblem.of(model)
     aux = surrogate.aux_names
-    for need in ("energy", "step_length", "t_rise"):
-        if need not in aux:
-            raise InputError(f"surrogate_model: the surrogate has no {need!r} polynomial (has {aux})")
-    z, u = ca.SX.sym("z", 2), ca.SX.sym("u", 3)
-    zn, a = surrogate.function(z, u)
-    f = ca.Function("surrogate_step", [z, u], [zn] + [a[aux.index(n)] for n in ("energy", "step_length", "t_rise")]
-                    + [_margin(classifier, z, u, ca.SX)], ["z", "u"], ["z_next", "energy", "step_length", "t_rise", "margin"])
-    return PlanningModel(name, f, ca.SX, True, classifier is not None)
+    missing = [n for n in problem.outputs if n not in aux]
+    if missing:
+        raise InputError(f"surrogate_model: the surrogate has no {missing} polynomials, which the planning "
+                         f"interface of {problem.name!r} needs (has {list(aux)})")
+    z, u = ca.SX.sym("z", problem.nz), ca.SX.sym("u", problem.nu)
+    zn, a = surrogate.function(z, problem.full_controls_symbolic(u))
+    if zn.numel() != problem.nz:
+        raise InputError(f"surrogate_model: the surrogate predicts {zn.numel()} states, model {problem.name!r} "
+                         f"has {problem.nz}")
+    y = ca.vertcat(*[a[aux.index(n)] for n in problem.outputs])
+    f = _step_function("surrogate_step", z, u, zn, y, _margin(classifier, z, u, ca.SX, problem))
+    return PlanningModel(name, problem, f, ca.SX, True, classifier is not None)
 
 
-def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: SuccessClassifier | None = None,
-                name: str = "exact", compiled: bool = True) -> PlanningModel:
-    """The exact step map of ``hopper_nondim`` (beta = 40) as a planning model (module
-    docstring): compiled values, AD Jacobians and adjoints through the located events, second
-    derivatives from the adjoints.
+def exact_model(model, classifier: SuccessClassifier | None = None, name: str = "exact", compiled: bool = True,
+                smoothing: Mapping[str, float] | None = None) -> PlanningModel:
+    """A model's exact step map as a planning model (module docstring): compiled values, AD
+    Jacobians and adjoints through the located events, second derivatives from the adjoints.
 
     Parameters
     ----------
-    F : StepMap, optional
-        The hopper's step map (default ``step_map("hopper_nondim")``).
-    eps : float
-        Smoothing of ``|a|`` in the actuator energy, ``sqrt(a^2 + eps^2)``, > 0.
+    model
+        The model (a name, a generated model or its :class:`StepMap`) with a declared planning
+        interface.
     classifier : SuccessClassifier, optional
-        The same margin constraint as the surrogate's (the same feasible set).
+        The same margin constraint as a surrogate's (the same feasible set).
     name : str
         The model's name in plans and reports.
     compiled : bool
@@ -154,28 +185,37 @@ def exact_model(F: StepMap | None = None, eps: float = 1e-3, classifier: Success
         and give the NLPs the Hessian of their Lagrangian assembled from forward differences of
         its compiled adjoint (``output_hessians``), when the step map is compiled; otherwise (or
         False) the step is its MX graph, differentiated twice by CasADi in its virtual machine.
+    smoothing : mapping, optional
+        Parameter values of the planner's model of the step instead of the declared smoothing
+        (e.g. ``{"eps": 1e-2}`` for the hopper's |a|).
 
     Returns
     -------
     PlanningModel
-        The step as one CasADi function z, u -> z_next, energy, step_length, t_rise, margin.
+        The step as one CasADi function z, u -> z_next, y, margin.
+
+    Examples
+    --------
+    >>> planning = exact_model("hopper_nondim")
+    >>> planning([1.0, 1.1], [0.3, 1.0, 1.0]).progress > 0
+    True
     """
-    F = F or step_map("hopper_nondim")
-    if not eps > 0:
-        raise InputError(f"exact_model: eps must be > 0 (|a| is not differentiable at a = 0), got {eps}")
-    z, u = ca.MX.sym("z", 2), ca.MX.sym("u", 3)
-    compiled = CompiledStep(F, eps) if compiled and CompiledStep.available(F) else None
+    F = model if isinstance(model, StepMap) else step_map(model)
+    problem = PlanningProblem.of(F.model)
+    p = problem.plan_parameters if smoothing is None else F.model.parameter_vector(
+        {**problem.interface.parameters, **problem.interface.smoothing, **smoothing})
+    z, u = ca.MX.sym("z", problem.nz), ca.MX.sym("u", problem.nu)
+    compiled = CompiledStep(F, problem, p) if compiled and CompiledStep.available(F) else None
     if compiled is not None:
-        y = compiled(ca.vertcat(z, u))
-        xn, outputs = y[:2], [y[2], y[3], y[4]]
+        Y = compiled(ca.vertcat(z, u))
+        xn, y = Y[:problem.nz], Y[problem.nz:]
     else:
-        xn, _, y = F.function(z, u, ca.DM(F.model.parameter_vector(eps=eps)))[:3]
-        outputs = [y[F.model.output_names.index(n)] for n in ("energy", "step_length", "t_rise")]
-    f = ca.Function("exact_step", [z, u], [xn] + outputs + [_margin(classifier, z, u, ca.MX)],
-                    ["z", "u"], ["z_next", "energy", "step_length", "t_rise", "margin"])
-    zs, us = ca.SX.sym("z", 2), ca.SX.sym("u", 3)
-    margin = ca.Function("margin", [zs, us], [_margin(classifier, zs, us, ca.SX)])
-    return PlanningModel(name, f, ca.MX, True, classifier is not None,
+        xn, _, out = F.function(z, problem.full_controls_symbolic(u), ca.DM(p))[:3]
+        y = ca.vertcat(*[out[F.model.output_names.index(n)] for n in problem.outputs])
+    f = _step_function("exact_step", z, u, xn, y, _margin(classifier, z, u, ca.MX, problem))
+    zs, us = ca.SX.sym("z", problem.nz), ca.SX.sym("u", problem.nu)
+    margin = ca.Function("margin", [zs, us], [_margin(classifier, zs, us, ca.SX, problem)])
+    return PlanningModel(name, problem, f, ca.MX, True, classifier is not None,
                          compiled.output_hessians if compiled is not None else None, margin,
                          (compiled,) if compiled is not None else (), compiled.batch if compiled is not None else None)
 
@@ -212,25 +252,28 @@ class _DenseCallback(ca.Callback):
 
 
 class CompiledStep(_DenseCallback):
-    """The exact step y(v) = (z_next, energy, step_length, t_rise), v = (z, u), as a CasADi
-    function whose values are the step map's compiled C and whose Jacobian is its compiled
-    forward-mode AD through the located events (:attr:`~stepmap.optim.core.step_map.StepMap.jacobian_function`);
-    :meth:`output_hessians` gives the second derivatives of a weighted sum of the outputs by
-    forward differences of the compiled adjoint.  A failed step is NaN (solvers treat it as an
-    evaluation error)."""
+    """The exact step Y(v) = (z_next, y), v = (z, u), of a planning problem (y its step outputs)
+    as a CasADi function whose values are the step map's compiled C and whose Jacobian is its
+    compiled forward-mode AD through the located events
+    (:attr:`~stepmap.optim.core.step_map.StepMap.jacobian_function`); :meth:`output_hessians`
+    gives the second derivatives of a weighted sum of the outputs by forward differences of the
+    compiled adjoint.  The held controls (those a plan does not choose) enter at their declared
+    values.  A failed step is NaN (solvers treat it as an evaluation error)."""
 
-    OUTPUTS = ("energy", "step_length", "t_rise")
     MEMO = 1024        #: weighted second derivatives kept for reuse: a converged plan's IPOPT run over
     #: five step counts differentiates several hundred steps, and the next plan reuses those it kept
-    shapes_in, shape_out = ((5, 1),), (5, 1)
 
-    def __init__(self, F: StepMap, eps: float, reuse: float = 1e-3):
+    def __init__(self, F: StepMap, problem: PlanningProblem, parameters: np.ndarray, reuse: float = 1e-3):
         ca.Callback.__init__(self)
-        self.F, self.p, self.reuse = F, F.model.parameter_vector(eps=eps), reuse
-        self._points = np.full((self.MEMO, 10), np.inf)  # the steps and weights differentiated lately (a ring)
-        self._hessians = np.empty((self.MEMO, 5, 5))      # and their weighted second derivatives
+        self.F, self.problem, self.p, self.reuse = F, problem, np.asarray(parameters, dtype=float), reuse
+        self.nz, self.nv = problem.nz, problem.nz + problem.nu
+        self.ny = problem.nz + len(problem.outputs)
+        self.shapes_in, self.shape_out = ((self.nv, 1),), (self.ny, 1)
+        self._points = np.full((self.MEMO, self.nv + self.ny), np.inf)  # the steps and weights differentiated lately
+        self._hessians = np.empty((self.MEMO, self.nv, self.nv))        # (a ring) and their weighted second derivatives
         self._next = 0
-        self.rows = [F.model.output_names.index(n) for n in self.OUTPUTS]
+        self.rows = [F.model.output_names.index(n) for n in problem.outputs]
+        self.planned = list(problem.planned)
         self._jacobian = None
         self._batches: dict[int, CompiledSteps] = {}
         self._recent: dict[bytes, np.ndarray] = {}       # the last Jacobians, by the bytes of v
@@ -243,20 +286,24 @@ class CompiledStep(_DenseCallback):
         faster)."""
         return bool(F._fast["native"]) and F.jacobian_compiled and not isinstance(F.adjoint_function, ca.Function)
 
+    def _split(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(z, the model's control vector) of a step input v = (z, u)."""
+        return v[:self.nz], self.problem.full_controls(v[self.nz:])
+
     def values(self, v: np.ndarray) -> np.ndarray:
-        xn, fail, y = self.F._fast["single"](v[:2], v[2:], self.p)[:3]
+        xn, fail, y = self.F._fast["single"](*self._split(v), self.p)[:3]
         return np.concatenate([xn, y[self.rows]])
 
     def jacobian(self, v: np.ndarray) -> np.ndarray:
-        """dy/dv (5, 5); NaN where the step fails.  The last few are kept: a solver asks for the
-        Jacobian of the same step for the constraints and again for the Hessian."""
+        """dY/dv (ny, nv); NaN where the step fails.  The last few are kept: a solver asks for
+        the Jacobian of the same step for the constraints and again for the Hessian."""
         key = np.asarray(v, dtype=float).tobytes()
         with self._lock:
             J = self._recent.get(key)
         if J is None:
-            dxx, dxu, dyx, dyu, _, fail, _ = self.F.jacobian_function(v[:2], v[2:], self.p)
-            J = (np.full((5, 5), np.nan) if float(np.ravel(fail)[0]) != 0
-                 else np.vstack([np.hstack([dxx, dxu]), np.hstack([dyx, dyu])[self.rows]]))
+            dxx, dxu, dyx, dyu, _, fail, _ = self.F.jacobian_function(*self._split(v), self.p)
+            J = (np.full((self.ny, self.nv), np.nan) if float(np.ravel(fail)[0]) != 0
+                 else np.vstack([np.hstack([dxx, dxu[:, self.planned]]), np.hstack([dyx, dyu[:, self.planned]])[self.rows]]))
             with self._lock:                             # threads differentiate several steps at once
                 if len(self._recent) >= 64:
                     self._recent.pop(next(iter(self._recent)))
@@ -264,14 +311,14 @@ class CompiledStep(_DenseCallback):
         return J
 
     def output_hessian(self, v: np.ndarray, c: np.ndarray, step: float = 1e-6, reuse: float | None = None) -> np.ndarray:
-        """d2(c'y)/dv2 (5, 5) of one step: :meth:`output_hessians` of one column."""
-        return self.output_hessians(np.reshape(v, (5, 1)), np.reshape(c, (5, 1)), step, reuse)[0]
+        """d2(c'Y)/dv2 (nv, nv) of one step: :meth:`output_hessians` of one column."""
+        return self.output_hessians(np.reshape(v, (self.nv, 1)), np.reshape(c, (self.ny, 1)), step, reuse)[0]
 
     def output_hessians(self, V: np.ndarray, C: np.ndarray, step: float = 1e-6, reuse: float | None = None) -> np.ndarray:
-        """d2(c'y)/dv2 (n, 5, 5) at the n steps v = V[:, i] with weights c = C[:, i], the
-        second derivatives of the outputs y weighted by c (5,), by forward differences (relative
-        step ``step``) of the compiled adjoint c' dy/dv, symmetrised (:meth:`_stencil`).  NaN
-        where the step fails.
+        """d2(c'Y)/dv2 (n, nv, nv) at the n steps v = V[:, i] with weights c = C[:, i], the
+        second derivatives of the outputs Y weighted by c (ny,), by forward differences
+        (relative step ``step``) of the compiled adjoint c' dY/dv, symmetrised
+        (:meth:`_stencil`).  NaN where the step fails.
 
         The one of a step whose inputs and weights are within ``reuse`` (max-norm of the inputs
         and of the weights relative to max(1, |c|); None: the radius the step was made with) of
@@ -282,13 +329,14 @@ class CompiledStep(_DenseCallback):
         first in the first input alone, and the steps not found are differentiated in parallel
         threads: searched step by step over all its columns, it held the GIL for 0.17 ms a step,
         a third of the stencil's compiled C, and the threads ran 1.2x as fast as one."""
-        V, C = np.asarray(V, dtype=float).reshape(5, -1), np.asarray(C, dtype=float).reshape(5, -1)
+        nv = self.nv
+        V, C = np.asarray(V, dtype=float).reshape(nv, -1), np.asarray(C, dtype=float).reshape(self.ny, -1)
         n = V.shape[1]
         radius = self.reuse if reuse is None else reuse
-        points = np.vstack([V, C]).T                                     # (n, 10): v and c of each step
+        points = np.vstack([V, C]).T                                     # (n, nv + ny): v and c of each step
         scale = np.ones_like(points)
-        scale[:, 5:] = 1 / np.maximum(1.0, np.max(np.abs(C), axis=0))[:, None]
-        out, hit = np.empty((n, 5, 5)), np.zeros(n, dtype=bool)
+        scale[:, nv:] = 1 / np.maximum(1.0, np.max(np.abs(C), axis=0))[:, None]
+        out, hit = np.empty((n, nv, nv)), np.zeros(n, dtype=bool)
         with self._lock:                                                 # unused rows (inf) never match
             # the rows near in the first input, then the max-norm over those alone
             steps, rows = np.nonzero(np.abs(self._points[:, 0] - points[:, :1]) <= radius)
@@ -310,26 +358,36 @@ class CompiledStep(_DenseCallback):
         return out
 
     def _stencil(self, point: np.ndarray, step: float) -> np.ndarray:
-        """d2(c'y)/dv2 at point = (v, c) by forward differences of the compiled adjoint: its five
+        """d2(c'Y)/dv2 at point = (v, c) by forward differences of the compiled adjoint: its nv
         perturbed points in one call of compiled C
-        (:attr:`~stepmap.optim.core.step_map.StepMap.adjoint_batch`), and at v itself J' c when
+        (:attr:`~stepmap.optim.core.step_map.StepMap.adjoint_batch`, whose nx + nu columns the
+        unperturbed point fills when controls are held), and at v itself J' c when
         :meth:`jacobian` took J there lately (else one more adjoint), where differencing the
-        Jacobian took five Jacobians of five forward sweeps each."""
-        v, c = point[:5], point[5:]
-        cx, cy = c[:2], np.zeros(len(self.F.model.output_names))
-        cy[self.rows] = c[2:]
+        Jacobian took nv Jacobians of nv forward sweeps each."""
+        nz, nv = self.nz, self.nv
+        v, c = point[:nv], point[nv:]
+        cx, cy = c[:nz], np.zeros(len(self.F.model.output_names))
+        cy[self.rows] = c[nz:]
         h = step * np.maximum(1.0, np.abs(v))
         V = v[:, None] + np.diag(h)                      # the stencil's points, one per column
-        dx, du, fail = self.F.adjoint_batch(V[:2], V[2:], self.p, cx, cy)
+        m = self.F.model
+        X, U = V[:nz], np.repeat(self.problem.held[:, None], nv, axis=1)
+        U[self.planned] = V[nz:]
+        pad = m.nx + m.nu - nv                           # adjoint_batch takes nx + nu points
+        if pad:
+            X, U = np.hstack([X, np.repeat(v[:nz, None], pad, 1)]), np.hstack([U, np.repeat(U[:, :1], pad, 1)])
+        dx, du, fail = self.F.adjoint_batch(X, U, self.p, cx, cy)
+        dx, du, fail = dx[:, :nv], du[self.planned, :nv], np.ravel(fail)[:nv]
         with self._lock:                                 # the Jacobian at v, if the constraints' took it lately
             J = self._recent.get(v.tobytes())
         if J is None:
-            d0x, d0u, fail0 = self.F.adjoint_function(v[:2], v[2:], self.p, cx, cy)
-            g0 = np.concatenate([np.ravel(d0x), np.ravel(d0u)]) if float(np.ravel(fail0)[0]) == 0 else np.full(5, np.nan)
+            d0x, d0u, fail0 = self.F.adjoint_function(*self._split(v), self.p, cx, cy)
+            g0 = (np.concatenate([np.ravel(d0x), np.ravel(d0u)[self.planned]]) if float(np.ravel(fail0)[0]) == 0
+                  else np.full(nv, np.nan))
         else:
             g0 = J.T @ c
         W = (np.vstack([dx, du]) - g0[:, None]) / h
-        if np.any(np.ravel(fail) != 0):
+        if np.any(fail != 0):
             W[:] = np.nan
         return (W + W.T) / 2
 
@@ -347,7 +405,7 @@ class CompiledStep(_DenseCallback):
 
 
 class CompiledSteps(_DenseCallback):
-    """N exact steps at once, (5, N) inputs -> (5, N) outputs, each column a
+    """N exact steps at once, (nv, N) inputs -> (ny, N) outputs, each column a
     :class:`CompiledStep`'s: an NLP then asks for all the steps' Jacobians in one call, and they
     are computed in parallel threads (the compiled C releases the GIL); the Jacobian is
     block-diagonal."""
@@ -355,13 +413,13 @@ class CompiledSteps(_DenseCallback):
     def __init__(self, step: CompiledStep, N: int):
         ca.Callback.__init__(self)
         self.step, self.N = step, N
-        self.shapes_in, self.shape_out = ((5, N),), (5, N)
+        self.shapes_in, self.shape_out = ((step.nv, N),), (step.ny, N)
         self._jacobian = None
         self.last = _Last()
         self.construct(f"compiled_exact_steps_{N}", {})
 
     def eval(self, arg):
-        V = np.asarray(arg[0], dtype=float).reshape(5, self.N)
+        V = np.asarray(arg[0], dtype=float).reshape(self.step.nv, self.N)
         return [self.last(V, lambda: np.column_stack([self.step.values(v) for v in V.T]))]
 
     def jacobian_callback(self, name, opts):
@@ -374,8 +432,10 @@ class _StepsJacobian(_DenseCallback):
     def __init__(self, name: str, steps: CompiledSteps, opts: dict):
         ca.Callback.__init__(self)
         self.steps = steps
-        self.shapes_in = ((5, steps.N), (5, steps.N))
-        self.sparsity = ca.diagcat(*[ca.DM.ones(5, 5)] * steps.N).sparsity()
+        nv, ny = steps.step.nv, steps.step.ny
+        self.shapes_in = ((nv, steps.N), (ny, steps.N))
+        self.shape_out = (ny * steps.N, nv * steps.N)
+        self.sparsity = ca.diagcat(*[ca.DM.ones(ny, nv)] * steps.N).sparsity()
         self.last = _Last()
         self.construct(name, opts)
 
@@ -383,7 +443,7 @@ class _StepsJacobian(_DenseCallback):
         return self.sparsity
 
     def eval(self, arg):
-        V = np.asarray(arg[0], dtype=float).reshape(5, self.steps.N)
+        V = np.asarray(arg[0], dtype=float).reshape(self.steps.step.nv, self.steps.N)
         return [self.last(V, lambda: ca.DM(self.sparsity, np.concatenate(
             [J.ravel(order="F") for J in thread_pool().map(self.steps.step.jacobian, V.T)])))]
 
@@ -404,23 +464,23 @@ class _Last:
 
 
 class _StepJacobian(_DenseCallback):
-    """(v, y) -> dy/dv of a :class:`CompiledStep` (CasADi's Jacobian signature)."""
-
-    shapes_in, shape_out = ((5, 1), (5, 1)), (5, 5)
+    """(v, Y) -> dY/dv of a :class:`CompiledStep` (CasADi's Jacobian signature)."""
 
     def __init__(self, name: str, step: CompiledStep, opts: dict):
         ca.Callback.__init__(self)
         self.step = step
+        self.shapes_in, self.shape_out = ((step.nv, 1), (step.ny, 1)), (step.ny, step.nv)
         self.construct(name, opts)
 
     def eval(self, arg):
         return [self.step.jacobian(np.asarray(arg[0], dtype=float).ravel())]
 
 
-def _margin(classifier: SuccessClassifier | None, z, u, kind):
+def _margin(classifier: SuccessClassifier | None, z, u, kind, problem: PlanningProblem):
+    """The success classifier's log-odds less its threshold at (z, the model's controls), or 1."""
     if classifier is None:
         return kind(1.0)
-    return classifier.logit.casadi(ca.vertcat(z, u)) - classifier.threshold
+    return classifier.logit.casadi(ca.vertcat(z, problem.full_controls_symbolic(u))) - classifier.threshold
 
 
-__all__ = ["PlanningModel", "surrogate_model", "exact_model"]
+__all__ = ["PlanningModel", "surrogate_model", "exact_model", "CompiledStep"]

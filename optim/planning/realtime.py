@@ -2,7 +2,7 @@
 warm-started from the previous plan shifted by one step (thesis 7.3.4 run online, in the spirit of
 real-time iteration NMPC).
 
-At each apex the converged planner (:class:`~stepmap.optim.planning.mpc.Planner`) searches the step
+At each section the converged planner (:class:`~stepmap.optim.planning.planner.Planner`) searches the step
 count N and solves the NLP of eq 7.3 to convergence from several starts.  :class:`RealTimePlanner`
 instead
 
@@ -13,11 +13,11 @@ instead
 * warm-starts from the previous plan shifted by one step (its steps 2..N; a step appended to reach
   the new horizon end is predicted by the model with its foot moved onto a stone,
   :meth:`RealTimePlanner.shifted`), its multipliers shifted the same way (re-predicting every
-  step from the new apex instead was measured worse: its later steps drift from the previous
+  step from the new section instead was measured worse: its later steps drift from the previous
   plan's footholds, MCOT 0.210 against 0.152);
-* runs CasADi's ``sqpmethod`` on the same NLP (:class:`~stepmap.optim.planning.mpc.PlanNLP`: exact
+* runs CasADi's ``sqpmethod`` on the same NLP (:class:`~stepmap.optim.planning.nlp.PlanNLP`: exact
   gradients, Jacobians and Hessian of the Lagrangian by AD, or for the exact map assembled from
-  its compiled derivatives, :meth:`~stepmap.optim.planning.mpc.PlanNLP.hessian`; the Hessian
+  its compiled derivatives, :meth:`~stepmap.optim.planning.nlp.PlanNLP.hessian`; the Hessian
   convexified by clipping its negative eigenvalues, or limited-memory BFGS; an l1-merit
   backtracking line search) for at
   most ``RealTimeSettings.max_iterations`` iterations, each QP solved by ``RealTimeSettings.qpsol``
@@ -26,7 +26,7 @@ instead
   NLP's functions compiled when it is SX (``RealTimeSettings.compiled``);
 * when that does not converge, tries a second start (the controls rolled out onto the stones,
   :meth:`RealTimePlanner.starts`) and a third that skips the previous plan's next foothold (the
-  apex moved so that it is out of reach), then N - 1 (from the shifted and the skipping start)
+  section moved so that it is out of reach), then N - 1 (from the shifted and the skipping start)
   and N + 1 (``RealTimeSettings.neighbours``; on the exact map N +- 1 come first once a run at N
   converged with a foothold off the stones, ``RealTimeSettings.neighbours_first``), each
   run perhaps followed by a retry with its first foothold held on the stone in reach nearest to
@@ -41,16 +41,16 @@ instead
   or FAILED) it falls back to the converged planner, so every accepted plan comes from a
   converged solve.
 
-With ``RealTimeSettings.prepare`` (on by default), the plan for the next apex is made while the
-step to it is executed, from the apex the run's exact map predicts for that step
+With ``RealTimeSettings.prepare`` (on by default), the plan for the next section is made while the
+step to it is executed, from the section the run's exact map predicts for that step
 (:meth:`RealTimePlanner.prepare`: advanced-step NMPC, Zavala and Biegler 2009, the preparation
-phase of real-time iteration), and at the apex reached the SQP starts from it as it is
-(:meth:`RealTimePlanner.correct`) before the starts above; where the apex is measured exactly the
-correction converges at once (no iteration), and the time from the apex to the plan is a
+phase of real-time iteration), and at the section reached the SQP starts from it as it is
+(:meth:`RealTimePlanner.correct`) before the starts above; where the section is measured exactly the
+correction converges at once (no iteration), and the time from the section to the plan is a
 millisecond or a few, the preparation's time counted apart (``Plan.preparation``).
 
-The first plan of a run has no previous plan: it is the converged planner's, made with the hopper
-at rest at its initial apex before the first flight (:func:`~stepmap.optim.planning.mpc.run_mpc`
+The first plan of a run has no previous plan: it is the converged planner's, made with the robot
+at rest at its initial section before the first step (:func:`~stepmap.optim.planning.run.run_mpc`
 reports it apart from the in-flight plans).
 """
 
@@ -72,7 +72,8 @@ import numpy as np
 from ...errors import InputError
 from ...status import Status
 from ..core.compile import compiled_nlpsol
-from .mpc import Candidate, InnerSolve, Plan, Planner, PlanNLP, solver_status
+from .nlp import InnerSolve, PlanNLP, solver_status
+from .planner import Candidate, Plan, Planner
 
 
 #: the message of an SQP run that converged to a plan off the stones (or, re-checked, infeasible)
@@ -150,7 +151,7 @@ class RealTimeSettings:
     first_foothold_retry : bool
         When an SQP run does not give a plan and its first foothold (the one executed next) is
         off the stones, run it again from where it ended with that foot held on the stone in
-        reach nearest to it (:meth:`~stepmap.optim.planning.mpc.Planner.first_foothold_bounds`).
+        reach nearest to it (:meth:`~stepmap.optim.planning.planner.Planner.first_foothold_bounds`).
         Off by default: over 25 seeded terrains (5 thesis-like, 20 short) it cut the fallbacks
         to the converged planner from 16 to 9 of 146 in-flight plans, at the same mean MCOT, but
         the plan it rescues is the first that converges, and on the report's terrain that led
@@ -195,20 +196,20 @@ class RealTimeSettings:
     hessian : str
         "exact" (convexified) or sqpmethod's "limited-memory" BFGS.
     prepare : bool
-        Advanced-step planning (:meth:`RealTimePlanner.prepare`, :func:`~stepmap.optim.planning.mpc.run_mpc`):
-        while a step is executed, plan for the apex the step goes to, as the run's exact map
-        predicts it from the apex the planner saw and the step's controls; at the apex reached,
+        Advanced-step planning (:meth:`RealTimePlanner.prepare`, :func:`~stepmap.optim.planning.run.run_mpc`):
+        while a step is executed, plan for the section the step goes to, as the run's exact map
+        predicts it from the section the planner saw and the step's controls; at the section reached,
         correct the prepared plan (:meth:`RealTimePlanner.correct`: the SQP from it) before the
-        other starts.  A plan's ``seconds`` are then the time from the apex to the plan (the
+        other starts.  A plan's ``seconds`` are then the time from the section to the plan (the
         correction, and the rest when it fails) and its ``preparation`` the time spent before
-        the apex, during the step.  Where the apex is measured exactly the correction only
-        checks the prepared plan (no iteration) and the plans are those made after the apex.
+        the section, during the step.  Where the section is measured exactly the correction only
+        checks the prepared plan (no iteration) and the plans are those made after the section.
         On the report's terrain (three runs): surrogate 0.8-0.9 / 0.9-1.9 ms (median / max)
-        from the apex to the plan instead of 2.4-2.9 / 31-37, exact map 1.4-1.8 / 3-36 ms (the
-        max a preparation's overrun past its apex) instead of 32-42 / 265-278, the same MCOTs.
-        With the noisy apex and the UKF (20 thesis-like terrains): 20 runs of 20 with every
+        from the section to the plan instead of 2.4-2.9 / 31-37, exact map 1.4-1.8 / 3-36 ms (the
+        max a preparation's overrun past its section) instead of 32-42 / 265-278, the same MCOTs.
+        With the noisy section and the UKF (20 thesis-like terrains): 20 runs of 20 with every
         foothold on a stone instead of 16, plan max 40-45 ms instead of 71, MCOT median 0.213
-        instead of 0.199.  Predicting the apex by the plan's own model instead was measured
+        instead of 0.199.  Predicting the section by the plan's own model instead was measured
         worse for the surrogate: off by the surrogate's error, its corrections took 7-11 SQP
         iterations, 3 of 13 failed, and the run found other local optima (MCOT 0.219 instead
         of 0.179).
@@ -287,7 +288,7 @@ class RealTimeSettings:
 class RealTimePlanner:
     """Eq 7.3 by warm-started, bounded SQP on the NLPs of ``planner`` (module docstring), with
     ``planner`` itself as the fallback.  Has the :class:`Planner` interface that
-    :func:`~stepmap.optim.planning.mpc.run_mpc` uses.
+    :func:`~stepmap.optim.planning.run.run_mpc` uses.
 
     Parameters
     ----------
@@ -312,8 +313,12 @@ class RealTimePlanner:
     def model(self):
         return self.planner.model
 
-    def theta_onto_stone(self, x: float, z, theta: float) -> float:
-        return self.planner.theta_onto_stone(x, z, theta)
+    @property
+    def problem(self):
+        return self.planner.problem
+
+    def placement_onto_stone(self, x: float, z, u) -> float:
+        return self.planner.placement_onto_stone(x, z, u)
 
     @property
     def name(self) -> str:
@@ -327,8 +332,8 @@ class RealTimePlanner:
 
     @property
     def prepares(self) -> bool:
-        """Whether :func:`~stepmap.optim.planning.mpc.run_mpc` prepares each plan during the step
-        before its apex (``RealTimeSettings.prepare``)."""
+        """Whether :func:`~stepmap.optim.planning.run.run_mpc` prepares each plan during the step
+        before its section (``RealTimeSettings.prepare``)."""
         return bool(self.settings.prepare)
 
     @property
@@ -366,7 +371,7 @@ class RealTimePlanner:
     def step_count(self, warm: Plan, x0: float, distance: float) -> int:
         """N for the next plan from the previous plan ``warm`` (module docstring)."""
         counts = self.planner.step_counts(distance)
-        Lmin, Lmax = self.planner.settings.step_length
+        Lmin, Lmax = self.planner.bounds.step_length
         appended = x0 + distance - warm.positions[-1]
         N = warm.steps if appended >= Lmin else warm.steps - 1
         lengths = np.diff(warm.positions)
@@ -384,47 +389,48 @@ class RealTimePlanner:
     def shifted(self, nlp: PlanNLP, warm: Plan, z0, x0: float, distance: float, skip: int = 1) -> np.ndarray:
         """The previous plan shifted by one step, resized to ``nlp.N`` steps ending at x0 + distance.
 
-        The steps kept from ``warm`` keep its controls, apex states and positions.  Each step
-        appended beyond them (the horizon moved on by one step) starts from the last kept apex:
-        its theta puts the foot mid-stone on the nearest stone
-        (:meth:`~stepmap.optim.planning.mpc.Planner.theta_onto_stone`) and its apex state and
+        The steps kept from ``warm`` keep its controls, section states and positions.  Each step
+        appended beyond them (the horizon moved on by one step) starts from the last kept section:
+        its placement puts the foot on the nearest stone
+        (:meth:`~stepmap.optim.planning.planner.Planner.placement_onto_stone`) and its section state and
         position are the model's prediction, so that the start's only violated constraints are
-        the first step's (the apex the plan starts from moved) and the end of the horizon.
+        the first step's (the section the plan starts from moved) and the end of the horizon.
         Repeating the last step instead put the appended foothold in a gap in 8 of the 12
         in-flight problems of the thesis-like terrain, and the SQP then converged on 9 of them
         instead of 11 (``stepmap reproduce stepping-stones``).
 
         ``skip`` = 2 drops the previous plan's next foothold as well: the first step goes from the
-        new apex to the foothold after it (theta by :meth:`~stepmap.optim.planning.mpc.Planner.theta_for_foothold`),
+        new section to the foothold after it (its placement by
+        :meth:`~stepmap.optim.planning.planner.Planner.placement_for_foothold`),
         and the plan goes on with the previous plan's steps from there.  This is the start for
-        the case where the apex the plan starts from has moved so that the next foothold is no
-        longer reachable with the clearance (theta at its bound puts the foot at the stone's
-        edge)."""
-        s = min(skip, warm.steps - 1)
+        the case where the section the plan starts from has moved so that the next foothold is no
+        longer reachable with the clearance (the placement at its bound puts the foot at
+        the stone's edge)."""
+        s, k = min(skip, warm.steps - 1), self.planner.placement
         kept = (warm.controls[s:], warm.states[s + 1:], warm.positions[s + 1:])
         U, Z, X = (np.array(a, dtype=float) for a in self.planner.resize(*kept, nlp.N, x0, distance))
         if s > 1:                                        # the first step reaches the foothold it skips to
-            U[0, 0] = self.planner.theta_for_foothold(x0, z0, warm.footholds[s])
-        zl, zu = self.planner.settings.z_bounds
+            U[0, k] = self.planner.placement_for_foothold(x0, z0, warm.footholds[s], U[0])
+        zl, zu = self.planner.bounds.states
         for i in range(min(len(kept[0]), nlp.N), nlp.N):
             z, x = (np.asarray(z0, float), 0.0) if i == 0 else (Z[i - 1], X[i - 1])
-            U[i, 0] = self.planner.theta_onto_stone(x0 + x, z, U[i, 0])
-            zn, _, L, _, _ = self.model(z, U[i])
-            if not (np.all(np.isfinite(zn)) and np.isfinite(L)):
+            U[i, k] = self.planner.placement_onto_stone(x0 + x, z, U[i])
+            step = self.model(z, U[i])
+            if not step.ok:
                 break
-            Z[i] = np.clip(zn, zl, zu)
-            if i < nlp.N - 1:                            # the last apex stays at the horizon's end
-                X[i] = x + L
+            Z[i] = np.clip(step.z_next, zl, zu)
+            if i < nlp.N - 1:                            # the last section stays at the horizon's end
+                X[i] = x + step.progress
         return nlp.pack(U, Z, X)
 
     def plan(self, z0, x0: float, distance: float | None = None, warm: Plan | None = None,
              steps=None, min_step: float | None = None, prepared: Plan | None = None) -> Plan:
-        """A plan of eq 7.3 from apex ``z0`` at ``x0`` over ``distance`` (default the horizon):
-        the prepared plan corrected at this apex (:meth:`correct`), else the real-time SQP's
+        """A plan of eq 7.3 from section ``z0`` at ``x0`` over ``distance`` (default the horizon):
+        the prepared plan corrected at this section (:meth:`correct`), else the real-time SQP's
         (:meth:`attempt`), else its search's, each when it is SOLVED, else (no previous plan, or
         no SQP run converged to a feasible plan on the stones) the converged planner's.
         ``steps``: one step count to use (otherwise the N rule); ``min_step``: as for
-        :meth:`Planner.plan`; ``prepared``: the plan :meth:`prepare` made for this apex from
+        :meth:`Planner.plan`; ``prepared``: the plan :meth:`prepare` made for this section from
         ``warm`` (its time becomes the plan's ``preparation``)."""
         z0 = np.asarray(z0, dtype=float).ravel()
         distance = self.planner.settings.horizon if distance is None else float(distance)
@@ -441,23 +447,23 @@ class RealTimePlanner:
         return dataclasses.replace(first, preparation=ahead)
 
     def prepare(self, plan: Plan, distance: float, steps=None, min_step: float | None = None,
-                apex: tuple | None = None) -> Plan | None:
-        """The plan for the next apex, made while the step to it is executed (advanced-step NMPC:
+                section: tuple | None = None) -> Plan | None:
+        """The plan for the next section, made while the step to it is executed (advanced-step NMPC:
         Zavala and Biegler 2009; the preparation phase of real-time iteration): :meth:`plan` from
-        ``apex`` = (state, position), the apex predicted for the step ``plan`` starts with (default
-        the plan's own prediction, its second apex state and position), over ``distance``, with
-        ``plan`` as the previous plan.  At the apex reached, :meth:`correct` starts from it.  None
+        ``section`` = (state, position), the section predicted for the step ``plan`` starts with (default
+        the plan's own prediction, its second section state and position), over ``distance``, with
+        ``plan`` as the previous plan.  At the section reached, :meth:`correct` starts from it.  None
         when ``plan`` failed or has one step (the run's last)."""
         if not plan.ok or plan.steps < 2:
             return None
-        z1, x1 = (plan.states[1], float(plan.positions[1])) if apex is None else apex
+        z1, x1 = (plan.states[1], float(plan.positions[1])) if section is None else section
         return self.plan(z1, float(x1), distance, warm=plan, steps=steps, min_step=min_step)
 
     def correct(self, z0, x0: float, distance: float, prepared: Plan, steps=None,
                 min_step: float | None = None) -> Plan | None:
-        """The prepared plan (:meth:`prepare`) at the apex the step reached, ``z0`` at ``x0``:
-        the real-time SQP from it as it is (the same N, its apex states, its footholds, its last
-        apex moved to the end of this horizon, and its multipliers).  Where the step went as
+        """The prepared plan (:meth:`prepare`) at the section the step reached, ``z0`` at ``x0``:
+        the real-time SQP from it as it is (the same N, its section states, its footholds, its last
+        section moved to the end of this horizon, and its multipliers).  Where the step went as
         predicted it is already a KKT point: the SQP only checks it.  None when the prepared
         plan failed or its N is not allowed here (``steps``)."""
         N = prepared.steps
@@ -483,7 +489,7 @@ class RealTimePlanner:
                first: Plan | None = None) -> Plan:
         """For when :meth:`attempt` failed: the converged planner's starts (the previous plan's
         tail and its default guess, each rolled out onto the stones and as it is:
-        :meth:`~stepmap.optim.planning.mpc.Planner.plan` at one N) with the real-time SQP from
+        :meth:`~stepmap.optim.planning.planner.Planner.plan` at one N) with the real-time SQP from
         cold multipliers as the inner solver (:meth:`inner_solve`), at N - 1, N + 1 and then N of
         :meth:`step_count` (``steps``: those given), the first N whose plan converges on the
         stones; its time and candidates include ``first``'s."""
@@ -504,7 +510,7 @@ class RealTimePlanner:
 
     def inner_solve(self, nlp: PlanNLP, w0: np.ndarray, p: np.ndarray, min_step: float | None = None) -> InnerSolve:
         """One real-time SQP run on ``nlp`` from ``w0`` with cold multipliers, as the converged
-        planner's inner solve (:meth:`~stepmap.optim.planning.mpc.PlanNLP.solve`'s result)."""
+        planner's inner solve (:meth:`~stepmap.optim.planning.nlp.PlanNLP.solve`'s result)."""
         cands: list[Candidate] = []
         bounds = dict(p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lower_g(min_step), ubg=nlp.ubg)
         w, multipliers, status = self._solve(nlp.N, w0, bounds, nlp, p, min_step, cands)
@@ -514,12 +520,12 @@ class RealTimePlanner:
     def starts(self, nlp: PlanNLP, warm: Plan, z0, x0: float, distance: float) -> Iterator[np.ndarray]:
         """The warm starts the SQP tries in turn, each made only when asked for: the previous
         plan shifted (:meth:`shifted`), then the same controls stepped through the model from the
-        new apex with every foot moved onto a stone
-        (:meth:`~stepmap.optim.planning.mpc.Planner.stone_rollout`; skipped when it is the
+        new section with every foot moved onto a stone
+        (:meth:`~stepmap.optim.planning.planner.Planner.stone_rollout`; skipped when it is the
         same), then (``RealTimeSettings.skip_start``), when the stone of the previous plan's next
         foothold is out of reach (:meth:`next_foothold_out_of_reach`), the previous plan shifted by
         two steps, that foothold skipped (:meth:`shifted` with ``skip=2``).  The second start reaches other
-        stones than the first when the apex the plan starts from moved a foothold into a gap; as
+        stones than the first when the section the plan starts from moved a foothold into a gap; as
         the only start it was measured worse (module docstring)."""
         first = self.shifted(nlp, warm, z0, x0, distance)
         yield first
@@ -531,8 +537,8 @@ class RealTimePlanner:
 
     def next_foothold_out_of_reach(self, warm: Plan, z0, x0: float) -> bool:
         """Whether the stone of the previous plan's next foothold (its second) is out of reach
-        of the foot from apex ``z0`` at ``x0`` with the planner's clearance (theta over its
-        bounds), so that the plan must skip it; False for a plan of fewer than three steps."""
+        of the foot from section ``z0`` at ``x0`` with the planner's clearance (the placement over
+        its range), so that the plan must skip it; False for a plan of fewer than three steps."""
         if warm.steps < 3:
             return False
         terrain = self.planner.cost.terrain
@@ -622,20 +628,21 @@ class RealTimePlanner:
 
     def _first_foothold_retry(self, nlp: PlanNLP, w: np.ndarray, z0, x0: float, bounds: dict, multipliers):
         """(start, bounds) of a retry from where a failed SQP run ended, ``w``, with the first
-        step's theta bounded so that its foot lands on the stone in reach nearest to where it
-        landed (:meth:`~stepmap.optim.planning.mpc.Planner.first_foothold_bounds`), theta moved
+        step's placement bounded so that its foot lands on the stone in reach nearest to where it
+        landed (:meth:`~stepmap.optim.planning.planner.Planner.first_foothold_bounds`), the placement moved
         into those bounds and the multipliers of the failed run; None when that foot is on a
         stone already (or none is in reach, or the run ended in NaN)."""
         if not np.all(np.isfinite(w)):
             return None
-        scale = nlp.scale[0]
-        held = self.planner.first_foothold_bounds(x0, z0, w[0] * scale)
+        k = self.planner.placement
+        scale, u0 = nlp.scale[k], nlp.unpack(w)[0][0]
+        held = self.planner.first_foothold_bounds(x0, z0, u0)
         if held is None:
             return None
         lbx, ubx, start = bounds["lbx"].copy(), bounds["ubx"].copy(), w.copy()
-        lbx[0], ubx[0] = held[0] / scale, held[1] / scale
-        start[0] = self.planner.theta_onto_stone(x0, z0, w[0] * scale) / scale
-        start[0] = min(max(start[0], lbx[0]), ubx[0])
+        lbx[k], ubx[k] = held[0] / scale, held[1] / scale
+        start[k] = self.planner.placement_onto_stone(x0, z0, u0) / scale
+        start[k] = min(max(start[k], lbx[k]), ubx[k])
         out = {**bounds, "lbx": lbx, "ubx": ubx}
         if multipliers is not None and np.all(np.isfinite(multipliers)):
             out.update(lam_x0=multipliers[:len(w)], lam_g0=multipliers[len(w):])

@@ -224,4 +224,76 @@ def stones(intervals: Sequence[Sequence[float]], goal: float, name: str = "terra
     return Terrain(tuple(Stone(float(a), float(b)) for a, b in intervals), float(goal), name)
 
 
-__all__ = ["Stone", "Terrain", "TerrainCost", "random_terrain", "thesis_terrain", "terrain_from_json", "stones", "distance_to"]
+def load_stones(path, goal: float, start: float = 0.0) -> Terrain:
+    r"""A terrain from a CSV file of stone intervals, one ``start,end`` per line (in any order; a
+    header line ``start,end``, blank lines and lines beginning with ``#`` are skipped), with the
+    ``goal`` on the terrain and the robot's ``start`` position on a stone.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+    goal : float
+        The position to reach, between the first stone's start and the last stone's end.
+    start : float
+        Where the run starts; it must lie on a stone (the robot stands or lands there).
+
+    Returns
+    -------
+    Terrain
+        The stones in increasing order, named after the file.
+
+    Raises
+    ------
+    InputError
+        A missing or unreadable file, a line that is not two numbers, a stone with end <= start,
+        stones that touch or overlap, no stone, a goal off the terrain or a start off the stones;
+        the message names the file and the line.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> f = pathlib.Path(tempfile.mkdtemp()) / "stones.csv"
+    >>> _ = f.write_text("start,end\n-1,0.75\n0.95,1.5\n1.7,4\n")
+    >>> load_stones(f, goal=3.0).gaps
+    ((0.75, 0.95), (1.5, 1.7))
+    """
+    import csv
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise InputError(f"stones file {path}: cannot read it ({exc.strerror or exc})") from None
+    found = []
+    for n, row in enumerate(csv.reader(text.splitlines()), start=1):
+        cells = [c.strip() for c in row]
+        if not any(cells) or cells[0].startswith("#") or (n == 1 and [c.lower() for c in cells] == ["start", "end"]):
+            continue
+        try:
+            if len(cells) != 2:
+                raise ValueError
+            a, b = float(cells[0]), float(cells[1])
+        except ValueError:
+            raise InputError(f"stones file {path}: line {n} {','.join(cells)!r} is not 'start,end' (two numbers)") from None
+        if not (np.isfinite(a) and np.isfinite(b) and a < b):
+            raise InputError(f"stones file {path}: line {n}: a stone needs finite start < end, got [{a}, {b}]")
+        found.append((a, b, n))
+    if not found:
+        raise InputError(f"stones file {path}: no stone (one 'start,end' per line)")
+    found.sort()
+    for (a0, b0, n0), (a1, b1, n1) in zip(found, found[1:]):
+        if a1 <= b0:
+            raise InputError(f"stones file {path}: the stones of lines {n0} [{a0}, {b0}] and {n1} [{a1}, {b1}] "
+                             "touch or overlap (a gap must separate stones)")
+    if not (np.isfinite(goal) and found[0][0] <= goal <= found[-1][1]):
+        raise InputError(f"goal {goal}: off the terrain of {path}, which spans [{found[0][0]}, {found[-1][1]}]")
+    terrain = Terrain(tuple(Stone(a, b) for a, b, _ in found), float(goal), path.stem)
+    if not terrain.on_stone(start):
+        raise InputError(f"stones file {path}: the start x = {start:g} is on no stone (the robot starts there)")
+    return terrain
+
+
+__all__ = ["Stone", "Terrain", "TerrainCost", "random_terrain", "thesis_terrain", "terrain_from_json", "stones",
+           "distance_to", "load_stones"]

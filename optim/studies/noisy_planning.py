@@ -1,9 +1,11 @@
-"""Stepping-stone MPC in closed loop with a noisy apex measurement and the UKF (beyond thesis 7.4.3).
+"""Stepping-stone MPC in closed loop with a noisy section measurement and the UKF (beyond thesis
+7.4.3), for any model with a planning interface.
 
-The planner (converged or real-time, :mod:`stepmap.optim.planning`) sees the apex state through a
-sensor, z_seen = z + sigma U(-1, 1) per state, filtered by the section UKF of
-:mod:`~stepmap.optim.studies.estimation` (process model: the exact map under the applied
-controls); the apex position is known.  Every executed step is the exact map from the true state.
+The planner (converged or real-time, :mod:`stepmap.optim.planning`) sees the section state (the
+hopper's apex) through a sensor, z_seen = z + sigma U(-1, 1) per state, filtered by the section
+UKF of :mod:`~stepmap.optim.studies.estimation` (process model: the exact map under the applied
+controls); the body's position at the section is known.  Every executed step is the exact map
+from the true state.
 :func:`noisy_planning_study` repeats this over seeded terrains and noise draws and reports what
 reached the goal, the footholds, MCOT, plan times and how the failures happened.
 """
@@ -16,8 +18,9 @@ from typing import Callable
 
 import numpy as np
 
-from ..core.step_map import StepMap, step_map
-from ..planning.mpc import Run, run_mpc
+from ..core.step_map import StepMap
+from ..planning.problem import PlanningProblem
+from ..planning.run import Run, run_mpc
 from ..planning.terrain import Terrain
 from .estimation import ApexEstimator, R_FLOOR, DEFAULT_Q, uniform_variance
 
@@ -28,7 +31,7 @@ class NoisyRun:
 
     seed: int
     run: Run | None
-    estimate_errors: np.ndarray       # (apexes, 2) estimate - true state
+    estimate_errors: np.ndarray       # (sections, nz) estimate - true state
     error: str = ""                   # why the run stopped early (a planner exception), if it did
 
     @property
@@ -37,15 +40,19 @@ class NoisyRun:
 
 
 class FilteredApex:
-    """``observe`` for :func:`~stepmap.optim.planning.mpc.run_mpc`: the true apex plus sigma U(-1, 1)
-    noise, filtered by an :class:`ApexEstimator` on ``F`` (R: the noise's variance)."""
+    """``observe`` for :func:`~stepmap.optim.planning.run.run_mpc`: the true section state plus
+    sigma U(-1, 1) noise, filtered by an :class:`ApexEstimator` on ``F`` (R: the noise's variance)
+    under the planned controls (the held ones and the declared parameters of ``F``'s planning
+    interface added)."""
 
     def __init__(self, F: StepMap, sigma: float, rng: np.random.Generator, Q: float = DEFAULT_Q):
         if not (np.isfinite(sigma) and sigma >= 0):
             raise ValueError(f"sigma must be >= 0, got {sigma}")
         n = F.model.nx
+        self.problem = PlanningProblem.of(F)
         self.sigma, self.rng = float(sigma), rng
-        self.estimator = ApexEstimator(F, [max(uniform_variance(sigma), R_FLOOR)] * n, [Q] * n)
+        self.estimator = ApexEstimator(F, [max(uniform_variance(sigma), R_FLOOR)] * n, [Q] * n,
+                                       parameters=self.problem.parameters)
         self.errors: list[np.ndarray] = []
 
     def __call__(self, k: int, z, u_prev) -> np.ndarray:
@@ -54,23 +61,26 @@ class FilteredApex:
         if u_prev is None:
             est = self.estimator.start(0, measured)
         else:
-            self.estimator.predict(0, u_prev)
+            self.estimator.predict(0, self.problem.full_controls(u_prev))
             est = self.estimator.update(0, measured)
         self.errors.append(est - z)
         return est
 
 
 def noisy_run(make_planner: Callable[[Terrain], object], terrain: Terrain, sigma: float, seed: int,
-              F: StepMap | None = None, z0=(1.0, 1.1)) -> NoisyRun:
-    """One closed-loop run on ``terrain`` with noise draws from ``seed``."""
-    F = F or step_map("hopper_nondim")
+              F: StepMap | None = None, z0=None) -> NoisyRun:
+    """One closed-loop run on ``terrain`` with noise draws from ``seed``; ``F`` (default the
+    planner's exact map) executes the steps, from ``z0`` (default the declared start)."""
+    planner = make_planner(terrain)
+    problem = PlanningProblem.of(getattr(planner, "planner", planner))
+    F = F or problem.step_map
     observe = FilteredApex(F, sigma, np.random.default_rng(seed))
     try:
-        run = run_mpc(make_planner(terrain), z0=z0, F=F, name=f"noisy seed {seed}", observe=observe)
+        run = run_mpc(planner, z0=z0, F=F, name=f"noisy seed {seed}", observe=observe)
         error = ""
     except ValueError as exc:                          # e.g. no stone within reach of the estimate
         run, error = None, str(exc).splitlines()[0][:160]
-    return NoisyRun(seed, run, np.array(observe.errors).reshape(-1, 2), error)
+    return NoisyRun(seed, run, np.array(observe.errors).reshape(-1, problem.nz), error)
 
 
 def off_stone_footholds(run: Run, terrain: Terrain) -> list[dict]:

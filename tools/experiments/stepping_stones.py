@@ -13,9 +13,9 @@ import numpy as np
 
 from ...optim.learning.dataset import step_dataset, thesis_grid
 from ...optim.learning.feasibility import fit_success_classifier
-from ...optim.core.step_map import step_map
-from ...optim.planning.mpc import Planner, PlannerSettings, Run, run_baseline, run_mpc
+from ...optim.planning.planner import Planner, PlannerSettings
 from ...optim.planning.planning_model import exact_model, surrogate_model
+from ...optim.planning.run import Run, run_baseline, run_mpc
 from ...optim.learning.surrogate import fit_planning_surrogate, fit_step_surrogate
 from ...optim.planning.realtime import RealTimePlanner, RealTimeSettings, c_output_to_stderr
 from ...optim.planning.terrain import TerrainCost, random_terrain, thesis_terrain
@@ -54,6 +54,17 @@ def surrogates(seed: int):
     return fit_planning_surrogate(data, seed), fit_step_surrogate(data, seed=seed), fit_success_classifier(data, seed=seed)[0]
 
 
+def planner_config(planner: Planner) -> dict:
+    """The planner's settings and the bounds it keeps (declared by hopper_nondim), by name."""
+    b, problem = planner.bounds, planner.problem
+    ranges = {n: (float(lo), float(hi)) for n, lo, hi in zip(problem.control_names, *b.controls)}
+    box = {n: (float(lo), float(hi)) for n, lo, hi in zip(problem.state_names, *b.states)}
+    settings = {k: v for k, v in dataclasses.asdict(planner.settings).items() if v is not None}
+    return {**settings, **ranges, **box, "step_length": b.step_length, "goal_tolerance": planner.goal_tolerance,
+            "takeoff_speed_min": float(b.constraints[0][problem.constraint_names.index("t_rise")]),
+            "time_unit": problem.time_unit}
+
+
 def inner_stats(run: Run) -> dict:
     c = [c for p in run.plans for c in p.candidates]
     ok = [x for x in c if x.ok]
@@ -74,7 +85,7 @@ def compare_qp_solvers(planner: Planner, run: Run, qpsols=QP_SOLVERS, **settings
     how many converged, SQP iterations and milliseconds per attempt, and the cost against the
     converged plan of the same problem.  ``settings``: further :class:`RealTimeSettings`."""
     rows = []
-    short = planner.settings.step_length[0]
+    short = planner.bounds.step_length[0]
     for qp in qpsols:
         rt = RealTimePlanner(planner, RealTimeSettings(qpsol=qp, **settings))
         attempts, diffs, error = [], [], ""
@@ -162,9 +173,9 @@ def compute(ctx: Context) -> dict:
     executed steps), the QP plugins, the noisy closed-loop study, the terrain and the settings."""
     terrain = quick_terrain(ctx.seed) if ctx.quick else thesis_terrain(ctx.seed)
     cost = TerrainCost(terrain)
-    cfg = PlannerSettings.from_model(step_map("hopper_nondim").model)
+    cfg = PlannerSettings()
     plan_fit, thesis_fit, classifier = surrogates(ctx.seed)
-    sur, exact = surrogate_model(plan_fit.surrogate, classifier), exact_model(classifier=classifier)
+    sur, exact = surrogate_model(plan_fit.surrogate, classifier), exact_model("hopper_nondim", classifier=classifier)
     runs: dict[str, Run] = {}
     wall = {}
 
@@ -209,7 +220,7 @@ def compute(ctx: Context) -> dict:
         "speedup_surrogate_vs_exact_total": t["mpc_exact_unprepared"]["total"] / t["mpc_surrogate_unprepared"]["total"],
         "qp_solvers": qp_rows, "noisy_study": noisy,
         "mcot_ratio_surrogate_vs_baseline": runs["mpc_surrogate"].mcot / runs["baseline"].mcot,
-        "terrain": terrain.as_json(), "config": dataclasses.asdict(cfg),
+        "terrain": terrain.as_json(), "config": planner_config(Planner(sur, cost, cfg)),
         "realtime_settings": dataclasses.asdict(RealTimeSettings()),
         "terrain_cost": {"height": cost.height, "margin": cost.margin},
         "classifier_probability": float(classifier.metadata["probability"]), "quick": bool(ctx.quick)})
@@ -332,7 +343,8 @@ def bench_mpc(quick: bool) -> dict:
     terrain = quick_terrain(0) if quick else thesis_terrain(0)
     cost = TerrainCost(terrain)
     fit, _, classifier = surrogates(0)
-    models = {"surrogate": surrogate_model(fit.surrogate, classifier), "exact": exact_model(classifier=classifier)}
+    models = {"surrogate": surrogate_model(fit.surrogate, classifier),
+              "exact": exact_model("hopper_nondim", classifier=classifier)}
     out = {}
     for name, model in models.items():
         kinds = [("realtime", RealTimePlanner(Planner(model, cost))), ("converged", Planner(model, cost))]

@@ -1,0 +1,165 @@
+"""``stepmap plan``: a stepping-stone run of any model with a planning interface over the stones
+of a CSV file (thesis 7.4.3; :func:`stepmap.optim.planning.run.run_stepping_stones`).
+
+    stepmap plan MODEL --stones FILE.csv --goal X [--surrogate FILE [--classifier FILE]]
+                 [--realtime | --converged] [--state NAME=VALUE ...] [--horizon D] [--margin M] [--json]
+
+MODEL is a built-in name or a user's ``FILE.py[:build]`` / ``MODULE[:build]`` that declares
+``ModelBuilder.planning``; the CSV holds one stone ``start,end`` per line.  The run starts at
+x = 0 (on a stone) from the declared start state (or ``--state``) and plans with the real-time
+planner (default) on the exact map, or on a fitted surrogate saved by
+:meth:`~stepmap.optim.learning.surrogate.StepSurrogate.save` (data only, refused when it was
+fitted to another formulation of the model).  It prints the status ("reached", or why not),
+whether every foothold is on a stone, the steps, the mean declared cost per step (and the cost of
+transport, the hopper's MCOT), the plan times after each section crossing and the preparation
+times during the steps before them.  Exit 0 when the goal is reached, 1 when not; a bad input
+exits 2 with one line.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import InputError
+
+
+def _stats(values_ms) -> dict:
+    """{median, max} of milliseconds (None when there are none)."""
+    import numpy as np
+
+    v = np.asarray(values_ms, dtype=float)
+    return {"median": float(np.median(v)), "max": float(v.max())} if v.size else {"median": None, "max": None}
+
+
+def _surrogate(surrogate_file: str, classifier_file: str | None, model):
+    """The planning model of ``--surrogate`` (and ``--classifier``), checked against ``model``."""
+    from ..optim.learning.feasibility import SuccessClassifier
+    from ..optim.learning.surrogate import StepSurrogate
+    from ..optim.planning.planning_model import surrogate_model
+
+    def load(kind, path):
+        if not Path(path).with_suffix(".json").is_file() and not Path(path).is_file():
+            raise InputError(f"--{kind} {path}: no such file")
+        try:
+            return (StepSurrogate if kind == "surrogate" else SuccessClassifier).load(Path(path))
+        except (OSError, KeyError, ValueError) as exc:
+            if isinstance(exc, InputError):
+                raise
+            raise InputError(f"--{kind} {path}: not a saved {kind} ({exc})") from None
+
+    surrogate = load("surrogate", surrogate_file)
+    fitted = surrogate.metadata.get("formulation_hash")
+    if fitted is not None and fitted != model.formulation_hash:
+        raise InputError(f"--surrogate {surrogate_file}: fitted to another formulation of {model.name} "
+                         f"(hash {str(fitted)[:12]}, the model's {model.formulation_hash[:12]}); fit it again")
+    classifier = load("classifier", classifier_file) if classifier_file else None
+    return surrogate_model(surrogate, classifier, model=model)
+
+
+@dataclass(frozen=True)
+class PlanReport:
+    """What ``stepmap plan`` prints: the JSON document, its text and whether the goal was reached."""
+
+    data: dict
+    text: str
+    ok: bool
+
+
+def plan(model_source: str, stones: str, goal: float, *, surrogate: str | None = None, classifier: str | None = None,
+         converged: bool = False, state: dict | None = None, horizon: float | None = None,
+         margin: float = 0.05) -> PlanReport:
+    """The stepping-stone run of ``stepmap plan`` (module docstring) and its report.
+
+    Parameters
+    ----------
+    model_source : str
+        A built-in model name or a user's ``FILE.py[:build]`` / ``MODULE[:build]``.
+    stones : str
+        The CSV file of stones.
+    goal : float
+        The position to reach.
+    surrogate, classifier : str, optional
+        Saved surrogate (and success classifier) files to plan on instead of the exact map.
+    converged : bool
+        The converged IPOPT planner instead of the real-time one.
+    state : dict, optional
+        Section states to start from instead of the declared start.
+    horizon : float, optional
+        The distance each plan covers.
+    margin : float
+        The terrain cost's margin.
+
+    Returns
+    -------
+    PlanReport
+    """
+    import dataclasses
+
+    from ..models import load_model
+    from ..optim.planning.planner import PlannerSettings
+    from ..optim.planning.problem import PlanningProblem
+    from ..optim.planning.run import run_stepping_stones
+    from ..optim.planning.terrain import load_stones
+
+    if classifier and not surrogate:
+        raise InputError("--classifier goes with --surrogate (the exact map needs none)")
+    if not math.isfinite(goal):
+        raise InputError(f"--goal must be a finite number, got {goal}")
+    terrain = load_stones(stones, goal)
+    model = load_model(model_source)
+    problem = PlanningProblem.of(model)                  # refuses a model without a planning interface
+    z0 = model.section_point({**problem.interface.start, **state}, "--state") if state else None
+    settings = PlannerSettings(**({"horizon": horizon} if horizon is not None else {}))
+    planning_model = _surrogate(surrogate, classifier, model) if surrogate else None
+    run = run_stepping_stones(model, terrain, planning_model, realtime=not converged, settings=settings,
+                              margin=margin, z0=z0)
+    s = run.summary()
+    prepared = run.preparation_times_ms
+    data = {"model": model.name, "planner": "converged" if converged else "realtime",
+            "planning_model": "surrogate" if surrogate else "exact",
+            "status": s["message"] or str(run.status), "ok": run.ok,
+            "footholds_on_stones": s["footholds_on_stones"], "steps": s["steps"],
+            "cost": s["cost"], "cost_name": problem.interface.cost, "mcot": s["mcot"],
+            "plan_ms": _stats(run.solve_times_ms), "preparation_ms": _stats(prepared[prepared > 0]),
+            "initial_plan_ms": s["initial_plan_ms"], "failed_plans": s["failed_plans"],
+            "distance": s["distance"], "goal": terrain.goal, "goal_error": s["goal_error"],
+            "footholds": [st.foothold for st in run.steps], "terrain": terrain.as_json(),
+            "settings": {k: v for k, v in dataclasses.asdict(settings).items() if v is not None}}
+    t, p = data["plan_ms"], data["preparation_ms"]
+    text = (f"{model.name} over {len(terrain.stones)} stones to x = {terrain.goal:g} ({data['planner']} planner, "
+            f"{data['planning_model']} map): {data['status']}\n"
+            f"  steps {data['steps']}, every foothold on a stone: {data['footholds_on_stones']}\n"
+            f"  cost ({data['cost_name']}) per step {data['cost']:.5g}, per distance {data['mcot']:.5g}\n"
+            f"  plan after each crossing: median {_ms(t['median'])}, max {_ms(t['max'])}; "
+            f"prepared during the step before: median {_ms(p['median'])}, max {_ms(p['max'])}")
+    return PlanReport(data, text, run.ok)
+
+
+def _ms(v) -> str:
+    return "-" if v is None else f"{v:.2f} ms"
+
+
+def add_parser(sub):
+    """Register ``stepmap plan``'s arguments on the CLI's subparsers; returns its parser (the CLI
+    sets its function)."""
+    q = sub.add_parser("plan", help="a stepping-stone run of a model with a planning interface over a CSV of stones")
+    q.add_argument("model", help="a built-in model with a planning interface (hopper_nondim, hopper, kuo_walker) or "
+                                 "FILE.py[:build] / MODULE[:build]")
+    q.add_argument("--stones", required=True, metavar="FILE.csv", help="the stones, one 'start,end' per line")
+    q.add_argument("--goal", required=True, type=float, help="the position to reach")
+    kind = q.add_mutually_exclusive_group()
+    kind.add_argument("--realtime", action="store_true", help="the real-time SQP planner (default)")
+    kind.add_argument("--converged", action="store_true", help="the converged IPOPT planner")
+    q.add_argument("--surrogate", metavar="FILE", help="plan on a fitted surrogate saved by StepSurrogate.save")
+    q.add_argument("--classifier", metavar="FILE", help="with --surrogate: a success classifier (SuccessClassifier.save)")
+    q.add_argument("--state", nargs="*", metavar="NAME=VALUE", help="the initial section state (default: declared)")
+    q.add_argument("--horizon", type=float, help="the distance each plan covers (default 4)")
+    q.add_argument("--margin", type=float, default=0.05,
+                   help="how far inside a stone's edges a foothold costs nothing (default 0.05)")
+    q.add_argument("--json", action="store_true", help="print JSON")
+    return q
+
+
+__all__ = ["add_parser", "plan", "PlanReport"]
