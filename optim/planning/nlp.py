@@ -13,7 +13,9 @@ From a section state z_0 at position x_0 over a distance d:
 with L_i the declared progress, cost_i the declared cost and x_ci the foothold of step i: x_{i-1}
 plus the declared foothold output, from the closed form known at the section when the model has
 one (the hopper's: x_ci = x_{i-1} + xdot_{i-1} sqrt(2 (y_{i-1} - cos theta_i)) + sin theta_i,
-exact for either planning model) or from the step's own outputs.
+exact for either planning model), or else a decision variable F_i of its stage with the
+constraint y_foothold,i = F_i (a walker's step length), so that the Lagrangian stays linear in the
+steps' outputs (:meth:`PlanNLP.hessian`).
 """
 
 from __future__ import annotations
@@ -115,16 +117,18 @@ class PlanNLP:
     [x_0 u_0 x_1 u_1 ... x_N], constraints [gap_0 lincon_0 gap_1 lincon_1 ... lincon_N]).
 
     Stage i (0 <= i < N) holds the planned controls u_{i+1} of step i + 1 and, after them, the
-    state reached by that step: the section state z_{i+1} and the position X_{i+1} relative to
-    x_0 (multiple-shooting variables, so that the Hessian is block-diagonal by stage); the state
-    before the first step, (z_0, 0), is the parameter.  Decision vector [u_1 z_1 X_1 u_2 z_2 X_2
-    ...], divided by ``scale``; parameters [z_0, x_0, d] and the terrain's bump edges
-    (:meth:`parameters`, :meth:`~stepmap.optim.planning.terrain.TerrainCost.parameters`: the NLP,
-    and its compiled C, serve every terrain with as many gap slots).  The constraints of stage i:
-    the gap (F(z_i, u_{i+1}) - z_{i+1}, X_i + L_{i+1} - X_{i+1}), then the step length L_{i+1},
-    the declared constraints and the model's margin, all functions of stage i alone; the terminal
-    row X_N - d last.  ``rows`` names the constraint rows of each kind (the declared constraints
-    by their outputs' names).
+    state reached by that step: the section state z_{i+1}, the position X_{i+1} relative to x_0
+    and, when the foothold comes from the step's outputs (:attr:`lifted`), the foothold F_{i+1}
+    relative to X_i (multiple-shooting variables, so that the Hessian is block-diagonal by
+    stage); the state before the first step, (z_0, 0), is the parameter.  Decision vector [u_1
+    z_1 X_1 (F_1) u_2 z_2 X_2 (F_2) ...], divided by ``scale``; parameters [z_0, x_0, d] and the
+    terrain's bump edges (:meth:`parameters`,
+    :meth:`~stepmap.optim.planning.terrain.TerrainCost.parameters`: the NLP, and its compiled C,
+    serve every terrain with as many gap slots).  The constraints of stage i: the gap (F(z_i,
+    u_{i+1}) - z_{i+1}, X_i + L_{i+1} - X_{i+1}, and y_foothold - F_{i+1} when lifted), then the
+    step length L_{i+1}, the declared constraints and the model's margin, all functions of stage
+    i alone; the terminal row X_N - d last.  ``rows`` names the constraint rows of each kind (the
+    declared constraints by their outputs' names).
 
     Parameters
     ----------
@@ -142,7 +146,7 @@ class PlanNLP:
         Extra IPOPT options (names without ``ipopt.``).
     """
 
-    KINDS = ("dynamics", "positions", "terminal", "step_length", "margin")
+    KINDS = ("dynamics", "positions", "footholds", "terminal", "step_length", "margin")
 
     def __init__(self, model: PlanningModel, cost: TerrainCost, bounds: PlanBounds, N: int, tol: float = 1e-8,
                  max_iter: int = 200, ipopt: dict | None = None):
@@ -155,10 +159,12 @@ class PlanNLP:
         self.N, self.model, self.cost, self.bounds, self.problem = N, model, cost, bounds, problem
         self.tol, self.max_iter, self.ipopt = tol, max_iter, dict(ipopt or {})
         nz, nu = problem.nz, problem.nu
-        self.stage = nu + nz + 1                  #: variables per stage: controls, z, X
+        #: whether the foothold is a decision variable of each stage (it comes from the step's outputs)
+        self.lifted = problem.foothold_row is not None
+        self.stage = nu + nz + 1 + self.lifted    #: variables per stage: controls, z, X (and F)
         # decision variables scaled to O(1): the controls by their upper bounds
         ul, uu = bounds.controls
-        self.scale = np.tile(np.concatenate([np.maximum(np.abs(uu), 1.0), np.ones(nz + 1)]), N)
+        self.scale = np.tile(np.concatenate([np.maximum(np.abs(uu), 1.0), np.ones(nz + 1 + self.lifted)]), N)
         w, p = S.sym("w", self.stage * N), S.sym("p", nz + 2 + 2 * cost.gap_slots)
         if model.batch is None:
             f, g, gaps, energy, feet, X, _, kinds = self._transcribe(w, p, model.steps)
@@ -172,7 +178,8 @@ class PlanNLP:
         self.info = ca.Function("info", [w, p], [f, gaps, energy, ca.vertcat(*feet), p[nz] + X])
         self._g = ca.Function("g", [w, p], [g])
         k = 1 if model.has_margin else 0
-        n, self.stage_rows = len(kinds), nz + 2 + len(problem.constraint_names) + k   #: rows per stage
+        n = len(kinds)
+        self.stage_rows = nz + 2 + self.lifted + len(problem.constraint_names) + k   #: rows per stage
         self.lbg, self.ubg = np.zeros(n), np.zeros(n)           # dynamics, positions, terminal: equalities
         rows = self.rows
         self.lbg[rows["step_length"]], self.ubg[rows["step_length"]] = bounds.step_length
@@ -182,8 +189,9 @@ class PlanNLP:
             self.lbg[rows[name]], self.ubg[rows[name]] = bounds.constraints[0][j], bounds.constraints[1][j]
         self.ubg[rows["margin"]] = np.inf
         zl, zu = bounds.states
-        self.lbx = np.tile(np.concatenate([ul, zl, [-np.inf]]), N) / self.scale
-        self.ubx = np.tile(np.concatenate([uu, zu, [np.inf]]), N) / self.scale
+        free = [-np.inf] * (1 + self.lifted)
+        self.lbx = np.tile(np.concatenate([ul, zl, free]), N) / self.scale
+        self.ubx = np.tile(np.concatenate([uu, zu, -np.array(free)]), N) / self.scale
         self._solver = None
         self._hessians: dict[tuple, ca.Function] = {}
 
@@ -203,6 +211,7 @@ class PlanNLP:
         k = 1 if self.model.has_margin else 0
         wp = ca.reshape(w * ca.DM(self.scale), self.stage, N)
         U, Z, X = wp[:nu, :], wp[nu:nu + nz, :], wp[nu + nz, :].T
+        F = wp[nu + nz + 1, :].T if self.lifted else None
         z0, x0, d = p[:nz], p[nz], p[nz + 1]
         zs, us = [z0] + [Z[:, i] for i in range(N - 1)], [U[:, i] for i in range(N)]
         outputs = steps(zs, us)
@@ -212,13 +221,14 @@ class PlanNLP:
         for i in range(N):
             zn, y, mg = outputs[i]
             v.append(ca.vertcat(z_prev, U[:, i]))
-            xc = x0 + X_prev + (foothold(z_prev, U[:, i]) if row is None else y[row])
+            xc = x0 + X_prev + (foothold(z_prev, U[:, i]) if F is None else F[i])
             feet.append(xc)
             gaps = gaps + self.cost.casadi(xc, p[nz + 2:])
             energy = energy + y[0]
-            g += [zn - Z[:, i], X_prev + y[1] - X[i], y[1]] + [y[2 + j] for j in range(nc)] + ([mg] if k else [])
-            kinds += (["dynamics"] * nz + ["positions", "step_length"] + list(problem.constraint_names)
-                      + ["margin"] * k)
+            g += ([zn - Z[:, i], X_prev + y[1] - X[i]] + ([y[row] - F[i]] if F is not None else []) + [y[1]]
+                  + [y[2 + j] for j in range(nc)] + ([mg] if k else []))
+            kinds += (["dynamics"] * nz + ["positions"] + ["footholds"] * (F is not None) + ["step_length"]
+                      + list(problem.constraint_names) + ["margin"] * k)
             X_prev, z_prev = X[i], Z[:, i]
         g.append(X[N - 1] - d)
         kinds.append("terminal")
@@ -262,7 +272,9 @@ class PlanNLP:
         coefficients c_i = dL/dY_i that depend on the multipliers and d alone, so its Hessian is
         the Hessian of everything else (terrain cost, footholds known at the section, margin: by
         AD of SX) plus sum_i A_i' W_i A_i, with W_i = d2(c_i'Y_i)/dv_i2 the model's
-        ``output_hessians`` and v_i = A_i w + b the inputs of step i."""
+        ``output_hessians`` and v_i = A_i w + b the inputs of step i.  (A foothold from the
+        steps' outputs enters the terrain cost through its lifted variable F_i, so that the
+        Lagrangian stays linear in Y_i.)"""
         output_hessians = self.model.output_hessians
         if output_hessians is None:
             return None
@@ -293,8 +305,9 @@ class PlanNLP:
         """The stage structure of the NLP as HPIPM's options: horizon N, states (none before the
         first step), controls and the other constraints per stage."""
         nz, nu = self.problem.nz, self.problem.nu
-        other = self.stage_rows - nz - 1
-        return {"N": self.N, "nx": [0] + [nz + 1] * self.N, "nu": [nu] * self.N + [0], "ng": [other] * self.N + [1]}
+        state = nz + 1 + self.lifted
+        other = self.stage_rows - state
+        return {"N": self.N, "nx": [0] + [state] * self.N, "nu": [nu] * self.N + [0], "ng": [other] * self.N + [1]}
 
     def lower_g(self, min_step: float | None = None) -> np.ndarray:
         """Lower constraint bounds, the steps' lower length bound replaced by ``min_step`` if given."""
@@ -330,12 +343,16 @@ class PlanNLP:
         lam_x, lam_g = multipliers[:nx], multipliers[nx:nx + ng]
         return {"lam_x0": shifted(lam_x, self.stage), "lam_g0": np.append(shifted(lam_g[:-1], rows), lam_g[-1])}
 
-    def pack(self, U: np.ndarray, Z: np.ndarray, X: np.ndarray) -> np.ndarray:
-        """Decision vector (scaled) from controls (N, nu), section states (N, nz), positions (N,)."""
+    def pack(self, U: np.ndarray, Z: np.ndarray, X: np.ndarray, F: np.ndarray | None = None) -> np.ndarray:
+        """Decision vector (scaled) from controls (N, nu), section states (N, nz), positions (N,)
+        and, when :attr:`lifted`, the footholds relative to the position before each step (N,;
+        None: the progress X_i - X_{i-1}, a walker's foothold when its section is at mid-stance)."""
         nz, nu = self.problem.nz, self.problem.nu
-        w = np.column_stack([np.asarray(U, float).reshape(-1, nu), np.asarray(Z, float).reshape(-1, nz),
-                             np.asarray(X, float).ravel()]).ravel()
-        return w / self.scale
+        X = np.asarray(X, float).ravel()
+        cols = [np.asarray(U, float).reshape(-1, nu), np.asarray(Z, float).reshape(-1, nz), X]
+        if self.lifted:
+            cols.append(np.diff(X, prepend=0.0) if F is None else np.asarray(F, float).ravel())
+        return np.column_stack(cols).ravel() / self.scale
 
     def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(controls (N, nu), section states (N, nz), positions (N,)) of a decision vector."""

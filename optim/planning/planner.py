@@ -523,16 +523,17 @@ class Planner:
         U, _, _ = nlp.unpack(w0.copy())
         zl, zu = self.bounds.states
         k = self.placement
-        Z, X, z, x = [], [], np.asarray(z0, float), float(x0)
+        Z, X, F, z, x = [], [], [], np.asarray(z0, float), float(x0)
         for i in range(nlp.N):
             U[i, k] = self.placement_onto_stone(x, z, U[i])
             s = self.model(z, U[i])
             if not s.ok:
                 return None
+            F.append(s.foothold)
             z, x = np.clip(s.z_next, zl, zu), x + s.progress
             Z.append(z)
             X.append(x - x0)
-        return nlp.pack(U, np.array(Z), np.array(X))
+        return nlp.pack(U, np.array(Z), np.array(X), F if nlp.lifted else None)
 
     def _starts(self, nlp: PlanNLP, guesses: Iterable[np.ndarray], z0, x0: float) -> Iterator[np.ndarray]:
         """Each guess rolled out onto the stones, then the guesses as they are (duplicates dropped),

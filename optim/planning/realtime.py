@@ -476,7 +476,7 @@ class RealTimePlanner:
         p = nlp.parameters(z0, x0, distance)
         X = np.asarray(prepared.positions[1:], float) - x0
         X[-1] = distance
-        w0 = nlp.pack(prepared.controls, prepared.states[1:], X)
+        w0 = nlp.pack(prepared.controls, prepared.states[1:], X, prepared.footholds - prepared.positions[:-1])
         bounds = dict(p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lower_g(min_step), ubg=nlp.ubg)
         if self.settings.shift_multipliers and prepared.multipliers is not None:
             bounds.update(lam_x0=prepared.multipliers[:len(w0)], lam_g0=prepared.multipliers[len(w0):])
