@@ -1,4 +1,5 @@
-"""A model's planning interface as the planners read it: the ``planning`` section of its META.
+"""A model's planning interface as the planners read it: the ``planning`` section of its META
+(:class:`stepmap.meta.DeclaredPlanning`).
 
 The model declares it with :meth:`stepmap.symbolic.ModelBuilder.planning`
 (:mod:`stepmap.symbolic.planning` says what each entry means); :meth:`PlanningInterface.of` is
@@ -81,26 +82,24 @@ class PlanningInterface:
         from ..core.model import generated_model
 
         gm = generated_model(getattr(model, "model", model))
-        d = gm.meta.get("planning")
+        d = gm.meta.planning
         if d is None:
             raise InputError(f"model {gm.name!r} declares no planning interface: a planner needs its "
                              f"{', '.join(NEEDED)}; declare them with ModelBuilder.planning(...) and regenerate "
                              "(stepmap codegen)")
-        start = d["start"] or {q.name: q.default for q in gm.section}
+        start = d.start or {q.name: q.default for q in gm.section}
         if any(v is None for v in start.values()):
             raise InputError(f"model {gm.name!r}: its planning interface declares no start, and the section states "
                              f"{[k for k, v in start.items() if v is None]} have no guess; declare "
                              "ModelBuilder.planning(start=...)")
-        return cls(model=gm.name, progress=d["progress"], progress_range=_interval(d["progress_range"]),
-                   foothold=d["foothold"], placement=d["placement"], cost=d["cost"], cost_scale=float(d["cost_scale"]),
-                   controls={k: _interval(d["controls"][k]) for k in gm.control_names if k in d["controls"]},
-                   states={k: _interval(d["states"][k]) for k in gm.state_names},
-                   constraints={k: _interval(v) for k, v in d["constraints"].items()},
-                   duration=d["duration"], time_unit=float(d["time_unit"]),
-                   parameters={k: float(v) for k, v in d["parameters"].items()},
-                   smoothing={k: float(v) for k, v in d["smoothing"].items()},
-                   start={k: float(v) for k, v in start.items()},
-                   guesses=tuple({k: float(v) for k, v in g.items()} for g in d["guesses"]))
+        return cls(model=gm.name, progress=d.progress, progress_range=d.progress_range, foothold=d.foothold,
+                   placement=d.placement, cost=d.cost, cost_scale=d.cost_scale,
+                   controls={k: d.controls[k] for k in gm.control_names if k in d.controls},
+                   states={k: d.states[k] for k in gm.state_names},
+                   constraints={k: _interval(v) for k, v in d.constraints.items()},
+                   duration=d.duration, time_unit=d.time_unit, parameters=dict(d.parameters),
+                   smoothing=dict(d.smoothing), start={k: float(v) for k, v in start.items()},
+                   guesses=tuple(dict(g) for g in d.guesses))
 
 
 def _interval(v) -> tuple[float, float]:

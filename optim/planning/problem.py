@@ -188,7 +188,7 @@ class PlanningProblem:
         early = self.model.functions["section_outputs"]
         z, u = ca.SX.sym("z", self.nz), ca.SX.sym("u", self.nu)
         y = early(z, self.full_controls_symbolic(u), ca.DM(self.plan_parameters))
-        row = self.model.meta["section_outputs"].index(self.interface.foothold)
+        row = self.model.meta.section_outputs.index(self.interface.foothold)
         return ca.Function("foothold", [z, u], [y[row]], ["z", "u"], ["foothold"])
 
     @cached_property
@@ -239,7 +239,7 @@ class PlanningProblem:
         if self.foothold_known:
             y = np.asarray(self.model.functions["section_outputs"](np.asarray(z, float), self.full_controls(u),
                                                                    self.parameters), float).ravel()
-            return float(y[self.model.meta["section_outputs"].index(self.interface.foothold)])
+            return float(y[self.model.meta.section_outputs.index(self.interface.foothold)])
         return float(result.outputs[self.interface.foothold]) if result.ok else float("nan")
 
     def prediction(self, z_next, y, margin) -> StepPrediction:
@@ -256,7 +256,7 @@ def _problems(gm: GeneratedModel) -> PlanningProblem:
     if "_planning_problem" in gm.__dict__:
         return gm.__dict__["_planning_problem"]
     i = PlanningInterface.of(gm)
-    early = gm.meta.get("section_outputs", [])
+    early = gm.meta.section_outputs
     known = i.foothold in early and "section_outputs" in gm.functions
     outputs = [i.cost, i.progress, *i.constraints]
     if not known and i.foothold not in outputs:
