@@ -151,6 +151,13 @@ def _named(what: str, values: Mapping | None, allowed: Sequence[str]) -> dict:
     return out
 
 
+def _bounds(distance: float, Lmin: float, Lmax: float, w: float, max_steps: int) -> tuple[int, int]:
+    """The least and the most steps N with N Lmin <= distance + w and N Lmax >= distance - w
+    (strictly: all of N's steps at a bound left out), the most capped at ``max_steps``."""
+    return (max(1, math.ceil((distance - w) / Lmax + 1e-6)),
+            min(max_steps, math.floor((distance + w) / Lmin - 1e-6)))
+
+
 def _terminal(step_length: tuple[float, float]) -> float:
     """The default terminal tolerance (:class:`PlannerSettings`): 0 when the distances N steps
     cover, [N L_min, N L_max], leave no gap beyond one step; else half the widest gap, at least
@@ -264,8 +271,8 @@ class Planner:
         return self.problem.placement
 
     def step_counts(self, distance: float) -> list[int]:
-        """Every N with N L_min <= distance <= N L_max, within the terminal tolerance (the outer
-        loop of eq 7.3)."""
+        """Every N with N L_min <= distance <= N L_max, or where there is none, within the
+        terminal tolerance (the outer loop of eq 7.3)."""
         Lmin, Lmax = self.bounds.step_length
         w = self.bounds.terminal
         if not (np.isfinite(distance) and distance > 0):
@@ -273,9 +280,13 @@ class Planner:
         if distance + w <= Lmin:
             raise InputError(f"horizon {distance:.4g} is shorter than one step (the shortest step is "
                              f"step_length[0] = {Lmin:g}); plan over at least {Lmin:g}")
-        # N = distance / L exactly would pin every step at its bound: leave those out
-        lo = max(1, math.ceil((distance - w) / Lmax + 1e-6))
-        hi = min(self.settings.max_steps, math.floor((distance + w) / Lmin - 1e-6))
+        # N = distance / L exactly would pin every step at its bound: leave those out; the
+        # terminal tolerance widens the counts only where no N covers the distance itself (an N
+        # that needs it elsewhere crowds its steps against a bound: the walker's 6 steps of at
+        # least 0.68 over 4 took IPOPT 200 iterations without converging)
+        lo, hi = _bounds(distance, Lmin, Lmax, 0.0, self.settings.max_steps)
+        if lo > hi and w:
+            lo, hi = _bounds(distance, Lmin, Lmax, w, self.settings.max_steps)
         if lo > hi:
             raise InputError(f"distance {distance:.4g} needs between {lo} and {math.floor((distance + w) / Lmin)} "
                              f"steps, more than max_steps = {self.settings.max_steps}")
@@ -407,15 +418,17 @@ class Planner:
                         target * np.arange(1, nlp.N + 1))
 
     @staticmethod
-    def resize(U: np.ndarray, Z: np.ndarray, X: np.ndarray, N: int, x0: float, distance: float):
+    def resize(U: np.ndarray, Z: np.ndarray, X: np.ndarray, N: int, x0: float, distance: float,
+               tolerance: float = 0.0):
         """A guess of N steps from one of another length with absolute positions X: keep the
-        first steps where they were, move the last section to x0 + distance, spread appended
-        sections evenly up to it.  Returns positions relative to x0."""
+        first steps where they were, move the last section to within ``tolerance`` (the NLP's
+        terminal tolerance) of x0 + distance, spread appended sections evenly up to x0 +
+        distance.  Returns positions relative to x0."""
         U, Z, X = np.atleast_2d(U), np.atleast_2d(Z), np.asarray(X, float).ravel()
         end = x0 + distance
         if len(U) >= N:
             U, Z, X = U[:N], Z[:N], X[:N].copy()
-            X[-1] = end
+            X[-1] = np.clip(X[-1], end - tolerance, end + tolerance)
         else:
             k = N - len(U)
             last = X[-1] if len(X) else x0
@@ -476,7 +489,7 @@ class Planner:
 
             def guesses():                              # made only when the starts before them failed
                 for sd in seeds:
-                    yield nlp.pack(*self.resize(*sd, N, x0, distance))
+                    yield nlp.pack(*self.resize(*sd, N, x0, distance, self.bounds.terminal))
                 yield self._default_guess(nlp, z0, distance)
 
             for w0 in self._starts(nlp, guesses(), z0, x0):

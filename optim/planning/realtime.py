@@ -405,7 +405,8 @@ class RealTimePlanner:
         the stone's edge)."""
         s, k = min(skip, warm.steps - 1), self.planner.placement
         kept = (warm.controls[s:], warm.states[s + 1:], warm.positions[s + 1:])
-        U, Z, X = (np.array(a, dtype=float) for a in self.planner.resize(*kept, nlp.N, x0, distance))
+        U, Z, X = (np.array(a, dtype=float) for a in self.planner.resize(*kept, nlp.N, x0, distance,
+                                                                                   nlp.bounds.terminal))
         if s > 1:                                        # the first step reaches the foothold it skips to
             U[0, k] = self.planner.placement_for_foothold(x0, z0, warm.footholds[s], U[0])
         zl, zu = self.planner.bounds.states
@@ -416,8 +417,9 @@ class RealTimePlanner:
             if not step.ok:
                 break
             Z[i] = np.clip(step.z_next, zl, zu)
-            if i < nlp.N - 1:                            # the last section stays at the horizon's end
-                X[i] = x + step.progress
+            X[i] = x + step.progress                     # the last section within the terminal tolerance
+            if i == nlp.N - 1:                           # of the horizon's end (at it, when there is none)
+                X[i] = np.clip(X[i], distance - nlp.bounds.terminal, distance + nlp.bounds.terminal)
         return nlp.pack(U, Z, X)
 
     def plan(self, z0, x0: float, distance: float | None = None, warm: Plan | None = None,
@@ -460,7 +462,8 @@ class RealTimePlanner:
                 min_step: float | None = None) -> Plan | None:
         """The prepared plan (:meth:`prepare`) at the section the step reached, ``z0`` at ``x0``:
         the real-time SQP from it as it is (the same N, its section states, its footholds, its last
-        section moved to the end of this horizon, and its multipliers).  Where the step went as
+        section moved to within the terminal tolerance of the end of this horizon, and its
+        multipliers).  Where the step went as
         predicted it is already a KKT point: the SQP only checks it.  None when the prepared
         plan failed or its N is not allowed here (``steps``)."""
         N = prepared.steps
@@ -472,7 +475,7 @@ class RealTimePlanner:
         nlp = self.planner.nlp(N)
         p = nlp.parameters(z0, x0, distance)
         X = np.asarray(prepared.positions[1:], float) - x0
-        X[-1] = distance
+        X[-1] = np.clip(X[-1], distance - nlp.bounds.terminal, distance + nlp.bounds.terminal)
         w0 = nlp.pack(prepared.controls, prepared.states[1:], X, prepared.footholds - prepared.positions[:-1])
         bounds = dict(p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lower_g(min_step), ubg=nlp.ubg)
         if self.settings.shift_multipliers and prepared.multipliers is not None:

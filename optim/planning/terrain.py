@@ -131,6 +131,67 @@ def thesis_terrain(seed: int = 0) -> Terrain:
                           name=f"thesis-like stones (seed {seed})")
 
 
+def stride_terrain(seed: int, step_length: tuple[float, float], steps: int = 6,
+                   width: tuple[float, float] = (0.12, 0.24), pattern: Sequence[float] | None = None,
+                   start: float = -1.0, end_platform: float = 1.5, name: str | None = None) -> Terrain:
+    """Stones that a model whose steps are ``step_length`` = (lo, hi) long can cross from x = 0,
+    one stone per step: each foothold a step on from the last (uniform in (lo, hi), or the
+    lengths of ``pattern`` in turn), each stone a random width (uniform in ``width``) placed
+    at random around its foothold, then a final platform from the foothold after the last stone,
+    ``end_platform`` long, the goal in its middle (reproducible from ``seed``).
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the steps, the widths and where each stone lies around its foothold.
+    step_length : (float, float)
+        The step lengths drawn from (a planner's own range narrowed a little keeps its plans
+        off their bounds).
+    steps : int
+        Stones between the start platform [start, 0.1] and the final platform, >= 1.
+    width : (float, float)
+        The stones' widths, 0 < lo <= hi < the shortest step less 0.02 (so that stones do not
+        touch).
+    pattern : sequence of float, optional
+        Step lengths repeated in turn instead of random ones (e.g. a short and a long step:
+        a terrain that no constant step crosses).
+    start : float
+        Where the start platform begins (it ends at 0.1: the run starts at x = 0 on it).
+    end_platform : float
+        The final platform's length, > 0.
+
+    Returns
+    -------
+    Terrain
+
+    Examples
+    --------
+    >>> t = stride_terrain(0, (0.7, 0.82), steps=3)
+    >>> len(t.stones), bool(t.on_stone(0.0)), bool(t.on_stone(t.goal))
+    (5, True, True)
+    """
+    lo, hi = (float(v) for v in step_length)
+    if not 0 < lo <= hi:
+        raise InputError(f"stride_terrain: step_length must be (lo, hi) with 0 < lo <= hi, got {step_length}")
+    if not 0 < width[0] <= width[1] < lo - 0.02:
+        raise InputError(f"stride_terrain: width must be (lo, hi) with 0 < lo <= hi < {lo - 0.02:g}, got {width}")
+    if steps < 1 or not end_platform > 0:
+        raise InputError(f"stride_terrain: steps must be >= 1 and end_platform > 0, got {steps}, {end_platform}")
+    rng = np.random.default_rng(seed)
+    lengths = (np.resize(np.asarray(pattern, dtype=float), steps + 1) if pattern is not None
+               else rng.uniform(lo, hi, steps + 1))
+    footholds = np.cumsum(lengths)
+    out, previous_end = [Stone(float(start), 0.1)], 0.1
+    for f in footholds[:-1]:
+        w = rng.uniform(*width)
+        a = max(f - w * rng.uniform(0.25, 0.75), previous_end + 0.01)
+        out.append(Stone(float(a), float(max(a + w, f + 0.05))))
+        previous_end = out[-1].end
+    a = max(footholds[-1] - 0.1, previous_end + 0.01)
+    out.append(Stone(float(a), float(a + end_platform)))
+    return Terrain(tuple(out), float(a + end_platform / 2), name or f"stride stones (seed {seed})")
+
+
 @dataclass(frozen=True)
 class TerrainCost:
     """C_terrain(x) of 7.3.3: zero on the stones (shrunk by ``margin``), a cubic bump of
@@ -295,5 +356,5 @@ def load_stones(path, goal: float, start: float = 0.0) -> Terrain:
     return terrain
 
 
-__all__ = ["Stone", "Terrain", "TerrainCost", "random_terrain", "thesis_terrain", "terrain_from_json", "stones",
-           "distance_to", "load_stones"]
+__all__ = ["Stone", "Terrain", "TerrainCost", "distance_to", "load_stones", "random_terrain", "stones",
+           "stride_terrain", "terrain_from_json", "thesis_terrain"]

@@ -1,0 +1,116 @@
+"""``stepmap plan``: stepping stones for any model with a planning interface (issue 24, items 5-6).
+
+The Kuo walker (actuated swing: its step length is 2 sin(-phi_minus / 2), 0.68 to 0.84) crosses
+seeded terrains of one stone per step with the real-time planner on its exact map, also one that
+no constant step crosses; every executed step is the exact map, so a foothold on a stone is the
+model's own foot-strike position.  No wall-clock limit: the plan times are printed, not checked.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from stepmap.optim.planning.planner import Planner, PlannerSettings
+from stepmap.optim.planning.planning_model import exact_model
+from stepmap.optim.planning.realtime import RealTimePlanner
+from stepmap.optim.planning.run import run_mpc
+from stepmap.optim.planning.terrain import TerrainCost, stride_terrain
+from stepmap.tools.cli import main
+
+#: step lengths the terrains are drawn from: the walker's declared 0.68-0.84, narrowed a little
+STRIDES = (0.70, 0.82)
+#: two short steps, two long ones: no constant step crosses it (checked below)
+SHORT_LONG = (0.70, 0.70, 0.82, 0.82)
+
+
+def write_stones(path, terrain):
+    path.write_text("start,end\n" + "".join(f"{s.start!r},{s.end!r}\n" for s in terrain.stones))
+    return str(path)
+
+
+def plan_json(capsys, *argv):
+    code = main(["plan", *argv, "--json"])
+    out = capsys.readouterr()
+    return code, (json.loads(out.out) if out.out.strip() else None), out.err
+
+
+def walker_step_lengths(data) -> np.ndarray:
+    """The executed step lengths of a walker run: its footholds' differences (the foot lands a
+    step length ahead of the hip, which is over the stance foot at mid-stance)."""
+    return np.diff(np.concatenate([[0.0], data["footholds"]]))
+
+
+def assert_crossed(code, data, terrain):
+    assert code == 0, data
+    assert data["status"] == "reached" and data["ok"]
+    assert data["footholds_on_stones"] is True
+    assert all(terrain.on_stone(f) for f in data["footholds"])           # checked here too, by the terrain
+    assert data["goal"] - data["distance"] < 0.34 + 1e-9                 # within the goal tolerance (L_min / 2)
+    assert data["failed_plans"] == 0
+    lengths = walker_step_lengths(data)
+    assert np.all((lengths >= 0.68 - 1e-6) & (lengths <= 0.84 + 1e-6))  # the declared progress range
+    assert data["steps"] == len(data["footholds"]) and data["steps"] >= 6
+    assert data["cost"] > 0 and np.isfinite(data["mcot"])
+    assert set(data["plan_ms"]) == {"median", "max"} and data["plan_ms"]["max"] >= data["plan_ms"]["median"] > 0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_walker_crosses_seeded_stones_on_its_exact_map_in_real_time(tmp_path, capsys, seed):
+    terrain = stride_terrain(seed, STRIDES)
+    code, data, err = plan_json(capsys, "kuo_walker", "--stones", write_stones(tmp_path / "s.csv", terrain),
+                                "--goal", repr(terrain.goal))
+    assert_crossed(code, data, terrain)
+    assert data["planner"] == "realtime" and data["planning_model"] == "exact"
+    print(f"seed {seed}: plan_ms {data['plan_ms']}, preparation_ms {data['preparation_ms']}, cost {data['cost']:.4f}")
+
+
+def test_a_terrain_that_needs_short_and_long_steps(tmp_path, capsys):
+    terrain = stride_terrain(0, STRIDES, steps=7, width=(0.12, 0.14), pattern=SHORT_LONG)
+    # no constant step in the declared range puts every foot on a stone
+    constant = [L for L in np.arange(0.68, 0.84, 2e-4)
+                if all(terrain.on_stone(k * L) for k in range(1, len(terrain.stones) - 1))]
+    assert constant == []
+    code, data, _ = plan_json(capsys, "kuo_walker", "--stones", write_stones(tmp_path / "s.csv", terrain),
+                              "--goal", repr(terrain.goal))
+    assert_crossed(code, data, terrain)
+    lengths = walker_step_lengths(data)
+    assert lengths.max() - lengths.min() > 0.04                        # steps of different lengths were taken
+    print(f"short-long: lengths {np.round(lengths, 3)}, plan_ms {data['plan_ms']}")
+
+
+def test_the_hoppers_plan_is_its_mpc_run(tmp_path, capsys):
+    """stepmap plan hopper_nondim is the report's exact-map real-time MPC run (the same planner,
+    settings and terrain cost): the same footholds and MCOT."""
+    from stepmap.optim.planning.terrain import stones
+
+    terrain = stones([[-1.0, 0.75], [0.95, 1.5], [1.7, 2.3], [2.6, 4.0]], goal=3.4)
+    code, data, _ = plan_json(capsys, "hopper_nondim", "--stones", write_stones(tmp_path / "s.csv", terrain),
+                              "--goal", "3.4")
+    run = run_mpc(RealTimePlanner(Planner(exact_model("hopper_nondim"), TerrainCost(terrain), PlannerSettings())))
+    assert code == 0 and data["status"] == "reached" and data["footholds_on_stones"]
+    assert data["footholds"] == [s.foothold for s in run.steps]
+    assert data["mcot"] == run.mcot and data["steps"] == len(run.steps)
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["simplest_walker", "--stones", "{stones}", "--goal", "1"], "declares no planning interface"),
+    (["kuo_walker", "--stones", "{missing}", "--goal", "1"], "cannot read it"),
+    (["kuo_walker", "--stones", "{stones}", "--goal", "9"], "off the terrain"),
+    (["kuo_walker", "--stones", "{stones}", "--goal", "1", "--classifier", "c.json"], "goes with --surrogate"),
+    (["kuo_walker", "--stones", "{stones}", "--goal", "1", "--state", "nope=1"], "nope"),
+])
+def test_bad_input_exits_2_with_one_line(tmp_path, capsys, argv, words):
+    stones = write_stones(tmp_path / "s.csv", stride_terrain(0, STRIDES, steps=1))
+    argv = [a.format(stones=stones, missing=str(tmp_path / "none.csv")) for a in argv]
+    code, data, err = plan_json(capsys, *argv)
+    assert code == 2 and data is None
+    assert len(err.strip().splitlines()) == 1 and words in err
+
+
+def test_stride_terrains_are_reproducible_and_checked():
+    a, b = stride_terrain(3, STRIDES), stride_terrain(3, STRIDES)
+    assert a == b and a != stride_terrain(4, STRIDES)
+    assert a.on_stone(0.0) and a.on_stone(a.goal)
+    with pytest.raises(Exception, match="width"):
+        stride_terrain(0, STRIDES, width=(0.1, 0.7))
