@@ -71,7 +71,7 @@ lengths = np.array([st.step_length for st in run.steps])
 plan_ms, prepared_ms = run.solve_times_ms, run.preparation_times_ms
 print(f"{s['message']}: {s['steps']} steps, every foothold on a stone: {s['footholds_on_stones']}")
 print(f"step lengths {np.round(lengths, 3).tolist()}")
-print(f"actuator work per step {s['cost']:.4f} m g l, per distance {s['mcot']:.4f}")
+print(f"actuator work per step {s['cost']:.4f} m g l, per distance {s['cost_per_distance']:.4f}")
 print(f"plan after each crossing: median {np.median(plan_ms):.1f} ms, max {plan_ms.max():.1f} ms; "
       f"prepared during the step before: median {np.median(prepared_ms):.0f} ms "
       f"(a step takes {s['step_duration_ms']['median']:.0f} ms)")

@@ -83,6 +83,25 @@ def test_the_steps_taken_at_once_are_the_steps_one_by_one(compiled):
     assert not np.any(J)                                  # nothing off the diagonal blocks
 
 
+@pytest.mark.parametrize("v", POINTS, ids=range(len(POINTS)))
+def test_the_difference_stencil_agrees_with_ad_of_the_mx_graph(reference, v):
+    """derivatives="differences": the Jacobian and second derivatives from one stencil of the
+    compiled values, against CasADi's AD of the MX graph (central first differences: truncation
+    ~h^2 and round-off; second differences: ~h times the third derivative)."""
+    fd = CompiledStep(F, PROBLEM, P, derivatives="differences")
+    ref = [np.asarray(a, dtype=float) for a in reference(v)]
+    J, H = fd.differences(v)
+    np.testing.assert_allclose(J, ref[1], rtol=0, atol=1e-7 * max(1.0, np.abs(ref[1]).max()))
+    np.testing.assert_array_equal(fd.jacobian(v), J)
+    for k in range(5):
+        np.testing.assert_allclose(H[k], ref[2 + k], rtol=0, atol=2e-3 * max(1.0, np.abs(ref[2 + k]).max()))
+        np.testing.assert_array_equal(H[k], H[k].T)
+    c = np.array([0.7, -1.3, 0.4, 2.0, -0.5])
+    np.testing.assert_allclose(fd.output_hessian(v, c), np.tensordot(c, H, axes=1), rtol=0, atol=1e-12)
+    bad = np.array([1.0, 1.1, 1.4, 1.0, 1.0])            # a flat leg: the body reaches the ground
+    assert np.all(np.isnan(fd.jacobian(bad))) and np.all(np.isnan(fd.output_hessian(bad, np.ones(5))))
+
+
 def test_a_failed_step_has_nan_values_and_derivatives(compiled):
     v = np.array([1.0, 1.1, 1.4, 1.0, 1.0])             # a flat leg: the body reaches the ground
     r = F(v[:2], v[2:], F.model.parameter_vector(eps=1e-3))

@@ -171,7 +171,7 @@ def test_planner_bounds_are_the_declared_ones_narrowed_by_the_settings():
     np.testing.assert_array_equal(b.controls[0], [0.035, 0.0, 0.0])        # the 7.4.2.1 data box, declared
     np.testing.assert_array_equal(b.controls[1], [0.7854, 7.0, 7.0])
     np.testing.assert_array_equal(b.states[0], [0.5, 1.01])
-    assert b.step_length == (0.5, 2.0) and b.terminal == 0.0                # every distance beyond one step
+    assert b.progress_range == (0.5, 2.0) and b.terminal == 0.0                # every distance beyond one step
     np.testing.assert_array_equal(b.constraints[0], [0.15])
     narrow = PlannerSettings(controls={"theta": (0.1, 2.0)}).bounds(problem)
     assert (narrow.controls[0][0], narrow.controls[1][0]) == (0.1, 1.5)    # clipped into [-1.5, 1.5]
@@ -188,11 +188,11 @@ def test_named_constraint_rows_partition_g_and_carry_the_bounds(surrogate_planni
     n = int(nlp.g.numel())
     covered = np.sort(np.concatenate([np.arange(n)[r] for r in rows.values()]))
     np.testing.assert_array_equal(covered, np.arange(n))                  # every row once, no gap, no overlap
-    assert [len(rows[k]) for k in ("dynamics", "positions", "terminal", "step_length",
+    assert [len(rows[k]) for k in ("dynamics", "positions", "terminal", "progress",
                                                     "t_rise", "margin")] == [6, 3, 1, 3, 3, 3]
-    np.testing.assert_array_equal(nlp.lbg[rows["step_length"]], bounds.step_length[0])
-    np.testing.assert_array_equal(nlp.ubg[rows["step_length"]], bounds.step_length[1])
-    np.testing.assert_array_equal(nlp.lower_g(0.1)[rows["step_length"]], 0.1)
+    np.testing.assert_array_equal(nlp.lbg[rows["progress"]], bounds.progress_range[0])
+    np.testing.assert_array_equal(nlp.ubg[rows["progress"]], bounds.progress_range[1])
+    np.testing.assert_array_equal(nlp.lower_g(0.1)[rows["progress"]], 0.1)
     np.testing.assert_array_equal(nlp.lbg[rows["t_rise"]], 0.15)          # the declared take-off speed margin
     assert np.all(np.isinf(nlp.ubg[rows["t_rise"]])) and np.all(np.isinf(nlp.ubg[rows["margin"]]))
     for name in ("dynamics", "positions", "terminal"):                     # equalities

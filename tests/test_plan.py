@@ -51,7 +51,7 @@ def assert_crossed(code, data, terrain):
     lengths = walker_step_lengths(data)
     assert np.all((lengths >= 0.68 - 1e-6) & (lengths <= 0.84 + 1e-6))  # the declared progress range
     assert data["steps"] == len(data["footholds"]) and data["steps"] >= 6
-    assert data["cost"] > 0 and np.isfinite(data["mcot"])
+    assert data["cost"] > 0 and np.isfinite(data["cost_per_distance"])
     assert set(data["plan_ms"]) == {"median", "max"} and data["plan_ms"]["max"] >= data["plan_ms"]["median"] > 0
 
 
@@ -90,7 +90,7 @@ def test_the_hoppers_plan_is_its_mpc_run(tmp_path, capsys):
     run = run_mpc(RealTimePlanner(Planner(exact_model("hopper_nondim"), TerrainCost(terrain), PlannerSettings())))
     assert code == 0 and data["status"] == "reached" and data["footholds_on_stones"]
     assert data["footholds"] == [s.foothold for s in run.steps]
-    assert data["mcot"] == run.mcot and data["steps"] == len(run.steps)
+    assert data["cost_per_distance"] == run.mcot and data["steps"] == len(run.steps)
 
 
 @pytest.mark.parametrize("argv, words", [

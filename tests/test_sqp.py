@@ -77,7 +77,7 @@ def test_step_count_keeps_n_and_drops_a_step_near_the_goal(realtime_run, planner
     horizon = planner.settings.horizon
     for warm in realtime_run.plans:
         lengths = np.diff(warm.positions)
-        if warm.steps < 3 or warm.distance < horizon or np.all(lengths >= planner.bounds.step_length[1] - 0.02):
+        if warm.steps < 3 or warm.distance < horizon or np.all(lengths >= planner.bounds.progress_range[1] - 0.02):
             continue
         x1 = warm.positions[1]
         assert rt.step_count(warm, x1, horizon) == warm.steps                  # the horizon moved on: keep N
@@ -154,7 +154,7 @@ def test_neighbours_first_tries_n_plus_or_minus_one_after_a_run_off_the_stones(r
     rt = RealTimePlanner(planner, RealTimeSettings(neighbours_first=True))
     moved = 0
     for z, x, d, prev in planning_problems(realtime_run):
-        if d <= planner.bounds.step_length[0]:
+        if d <= planner.bounds.progress_range[0]:
             continue
         plan = rt.attempt(z, x, d, prev)
         first, *rest = plan.candidates
@@ -173,7 +173,7 @@ def test_the_search_tries_n_minus_one_n_plus_one_then_n_with_the_sqp_as_the_inne
     assert rt.settings.search                                   # on by default
     step, warm = realtime_run.steps[2], realtime_run.plans[1]
     d = min(cfg.horizon, planner.cost.terrain.goal - step.x)
-    assert d > planner.bounds.step_length[0]
+    assert d > planner.bounds.progress_range[0]
     plan = rt.search(step.state, step.x, d, warm)
     assert plan.ok and plan.solver == f"{rt.name} (search)"
     N, allowed = rt.step_count(warm, step.x, d), planner.step_counts(d)

@@ -121,7 +121,7 @@ def plan(model_source: str, stones: str, goal: float, *, surrogate: str | None =
             "planning_model": "surrogate" if surrogate else "exact",
             "status": s["message"] or str(run.status), "ok": run.ok,
             "footholds_on_stones": s["footholds_on_stones"], "steps": s["steps"],
-            "cost": s["cost"], "cost_name": problem.interface.cost, "mcot": s["mcot"],
+            "cost": s["cost"], "cost_name": problem.interface.cost, "cost_per_distance": s["cost_per_distance"],
             "plan_ms": _stats(run.solve_times_ms), "preparation_ms": _stats(prepared[prepared > 0]),
             "initial_plan_ms": s["initial_plan_ms"], "failed_plans": s["failed_plans"],
             "distance": s["distance"], "goal": terrain.goal, "goal_error": s["goal_error"],
@@ -130,8 +130,8 @@ def plan(model_source: str, stones: str, goal: float, *, surrogate: str | None =
     t, p = data["plan_ms"], data["preparation_ms"]
     text = (f"{model.name} over {len(terrain.stones)} stones to x = {terrain.goal:g} ({data['planner']} planner, "
             f"{data['planning_model']} map): {data['status']}\n"
-            f"  steps {data['steps']}, every foothold on a stone: {data['footholds_on_stones']}\n"
-            f"  cost ({data['cost_name']}) per step {data['cost']:.5g}, per distance {data['mcot']:.5g}\n"
+            f"  steps {data['steps']}, every foot on a stone: {data['footholds_on_stones']}\n"
+            f"  cost ({data['cost_name']}) per step {data['cost']:.5g}, per distance {data['cost_per_distance']:.5g}\n"
             f"  plan after each crossing: median {_ms(t['median'])}, max {_ms(t['max'])}; "
             f"prepared during the step before: median {_ms(p['median'])}, max {_ms(p['max'])}")
     return PlanReport(data, text, run.ok)
@@ -157,7 +157,7 @@ def add_parser(sub):
     q.add_argument("--state", nargs="*", metavar="NAME=VALUE", help="the initial section state (default: declared)")
     q.add_argument("--horizon", type=float, help="the distance each plan covers (default 4)")
     q.add_argument("--margin", type=float, default=0.05,
-                   help="how far inside a stone's edges a foothold costs nothing (default 0.05)")
+                   help="how far inside a stone's edges a foot costs nothing (default 0.05)")
     q.add_argument("--json", action="store_true", help="print JSON")
     return q
 

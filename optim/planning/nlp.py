@@ -54,7 +54,7 @@ class PlanBounds:
 
     controls: tuple[np.ndarray, np.ndarray]
     states: tuple[np.ndarray, np.ndarray]
-    step_length: tuple[float, float]
+    progress_range: tuple[float, float]
     constraints: tuple[np.ndarray, np.ndarray]
     terminal: float = 0.0
 
@@ -146,7 +146,7 @@ class PlanNLP:
         Extra IPOPT options (names without ``ipopt.``).
     """
 
-    KINDS = ("dynamics", "positions", "footholds", "terminal", "step_length", "margin")
+    KINDS = ("dynamics", "positions", "footholds", "terminal", "progress", "margin")
 
     def __init__(self, model: PlanningModel, cost: TerrainCost, bounds: PlanBounds, N: int, tol: float = 1e-8,
                  max_iter: int = 200, ipopt: dict | None = None):
@@ -182,7 +182,7 @@ class PlanNLP:
         self.stage_rows = nz + 2 + self.lifted + len(problem.constraint_names) + k   #: rows per stage
         self.lbg, self.ubg = np.zeros(n), np.zeros(n)           # dynamics, positions, terminal: equalities
         rows = self.rows
-        self.lbg[rows["step_length"]], self.ubg[rows["step_length"]] = bounds.step_length
+        self.lbg[rows["progress"]], self.ubg[rows["progress"]] = bounds.progress_range
         if bounds.terminal:
             self.lbg[rows["terminal"]], self.ubg[rows["terminal"]] = -bounds.terminal, bounds.terminal
         for j, name in enumerate(problem.constraint_names):
@@ -227,7 +227,7 @@ class PlanNLP:
             energy = energy + y[0]
             g += ([zn - Z[:, i], X_prev + y[1] - X[i]] + ([y[row] - F[i]] if F is not None else []) + [y[1]]
                   + [y[2 + j] for j in range(nc)] + ([mg] if k else []))
-            kinds += (["dynamics"] * nz + ["positions"] + ["footholds"] * (F is not None) + ["step_length"]
+            kinds += (["dynamics"] * nz + ["positions"] + ["footholds"] * (F is not None) + ["progress"]
                       + list(problem.constraint_names) + ["margin"] * k)
             X_prev, z_prev = X[i], Z[:, i]
         g.append(X[N - 1] - d)
@@ -314,7 +314,7 @@ class PlanNLP:
         if min_step is None:
             return self.lbg
         lbg = self.lbg.copy()
-        lbg[self.rows["step_length"]] = min_step
+        lbg[self.rows["progress"]] = min_step
         return lbg
 
     def feasible(self, w: np.ndarray, p: np.ndarray, min_step: float | None = None, tol: float = 1e-7) -> bool:

@@ -57,7 +57,7 @@ class PlannerSettings:
         beyond one step (N L_max >= (N + 1) L_min), else half the widest distance that no N
         covers, at least half the shortest step (a walker whose steps are 0.68-0.84 cannot end
         a plan anywhere).
-    step_length, controls, states, constraints : optional
+    progress_range, controls, states, constraints : optional
         Narrower bounds than the declared ones: (lo, hi) of the progress per step; name -> (lo,
         hi) of planned controls (clipped into the model's declared bounds), of section states, of
         constrained outputs.
@@ -75,7 +75,7 @@ class PlannerSettings:
     clearance: float = 0.5
     goal_tolerance: float | None = None
     terminal_tolerance: float | None = None
-    step_length: tuple[float, float] | None = None
+    progress_range: tuple[float, float] | None = None
     controls: Mapping[str, tuple[float, float]] | None = None
     states: Mapping[str, tuple[float, float]] | None = None
     constraints: Mapping[str, tuple[float, float]] | None = None
@@ -85,10 +85,10 @@ class PlannerSettings:
     ipopt: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        if self.step_length is not None:
-            _interval("step_length", self.step_length)
-            if self.step_length[0] <= 0:
-                raise InputError(f"PlannerSettings.step_length lower bound must be > 0, got {self.step_length}")
+        if self.progress_range is not None:
+            _interval("progress_range", self.progress_range)
+            if self.progress_range[0] <= 0:
+                raise InputError(f"PlannerSettings.progress_range lower bound must be > 0, got {self.progress_range}")
         for name in ("goal_tolerance", "terminal_tolerance"):
             v = getattr(self, name)
             if v is not None and not (np.isfinite(v) and v >= 0):
@@ -126,7 +126,7 @@ class PlannerSettings:
             controls[n] = clipped
         states = {**i.states, **_named("states", self.states, problem.state_names)}
         constraints = {**i.constraints, **_named("constraints", self.constraints, problem.constraint_names)}
-        L = tuple(float(v) for v in (self.step_length or i.progress_range))
+        L = tuple(float(v) for v in (self.progress_range or i.progress_range))
         terminal = self.terminal_tolerance if self.terminal_tolerance is not None else _terminal(L)
         arrays = (lambda d, names: (np.array([d[n][0] for n in names], dtype=float),     # noqa: E731
                                     np.array([d[n][1] for n in names], dtype=float)))
@@ -263,7 +263,7 @@ class Planner:
         """How close to the goal a run ends (``PlannerSettings.goal_tolerance``, default half the
         shortest step)."""
         g = self.settings.goal_tolerance
-        return self.bounds.step_length[0] / 2 if g is None else g
+        return self.bounds.progress_range[0] / 2 if g is None else g
 
     @property
     def placement(self) -> int:
@@ -273,13 +273,13 @@ class Planner:
     def step_counts(self, distance: float) -> list[int]:
         """Every N with N L_min <= distance <= N L_max, or where there is none, within the
         terminal tolerance (the outer loop of eq 7.3)."""
-        Lmin, Lmax = self.bounds.step_length
+        Lmin, Lmax = self.bounds.progress_range
         w = self.bounds.terminal
         if not (np.isfinite(distance) and distance > 0):
             raise InputError(f"distance must be a positive number, got {distance}")
         if distance + w <= Lmin:
             raise InputError(f"horizon {distance:.4g} is shorter than one step (the shortest step is "
-                             f"step_length[0] = {Lmin:g}); plan over at least {Lmin:g}")
+                             f"progress_range[0] = {Lmin:g}); plan over at least {Lmin:g}")
         # N = distance / L exactly would pin every step at its bound: leave those out; the
         # terminal tolerance widens the counts only where no N covers the distance itself (an N
         # that needs it elsewhere crowds its steps against a bound: the walker's 6 steps of at
@@ -330,7 +330,7 @@ class Planner:
             k = self.placement
             state = ", ".join(f"{n} = {v:.4g}" for n, v in zip(self.problem.state_names, np.ravel(z0)))
             raise InputError(f"terrain: no stone within reach of the section at x = {x0:.4g} ({state}): the next "
-                             f"foothold lands in [{lo:.4g}, {hi:.4g}] for {self.problem.control_names[k]} in "
+                             f"foot lands in [{lo:.4g}, {hi:.4g}] for {self.problem.control_names[k]} in "
                              f"{(float(self.bounds.controls[0][k]), float(self.bounds.controls[1][k]))}")
 
     def placement_for_foothold(self, x: float, z, target: float, u=None) -> float:

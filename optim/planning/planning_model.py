@@ -35,7 +35,7 @@ import numpy as np
 
 from ..learning.feasibility import SuccessClassifier
 from ..core.compile import native
-from ..core.step_map import StepMap, step_map, thread_pool
+from ..core.step_map import SMALL_CHUNK, StepMap, step_map, thread_pool
 from ..learning.surrogate import StepSurrogate
 from ...errors import InputError
 from .problem import PlanningProblem, StepPrediction
@@ -108,7 +108,7 @@ class PlanningModel:
 
 
 def _step_function(name: str, z, u, z_next, y, margin) -> ca.Function:
-    return ca.Function(name, [z, u], [z_next, y, margin], ["z", "u"], ["z_next", "y", "margin"])
+    return ca.Function(name, [z, u], [z_next, y, margin], ["z", "u"], ["z_next", "outputs", "margin"])
 
 
 def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | None = None,
@@ -167,7 +167,7 @@ def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | No
 
 
 def exact_model(model, classifier: SuccessClassifier | None = None, name: str = "exact", compiled: bool = True,
-                smoothing: Mapping[str, float] | None = None) -> PlanningModel:
+                smoothing: Mapping[str, float] | None = None, derivatives: str = "ad") -> PlanningModel:
     """A model's exact step map as a planning model (module docstring): compiled values, AD
     Jacobians and adjoints through the located events, second derivatives from the adjoints.
 
@@ -188,6 +188,13 @@ def exact_model(model, classifier: SuccessClassifier | None = None, name: str = 
     smoothing : mapping, optional
         Parameter values of the planner's model of the step instead of the declared smoothing
         (e.g. ``{"eps": 1e-2}`` for the hopper's |a|).
+    derivatives : {"ad", "differences"}
+        With ``compiled``: the Jacobian by the step map's compiled forward-mode AD and the second
+        derivatives from its adjoint ("ad"), or both from one stencil of the compiled step's
+        values (:meth:`CompiledStep.differences`, "differences"), which is cheaper where AD
+        through the located events costs many value evaluations (a walker's swing phase, whose
+        integration kernels are not inlined: its Jacobian took 24 and its adjoint 14 values'
+        time, the stencil's 31 values in two batched calls 13).
 
     Returns
     -------
@@ -205,7 +212,9 @@ def exact_model(model, classifier: SuccessClassifier | None = None, name: str = 
     p = problem.plan_parameters if smoothing is None else F.model.parameter_vector(
         {**problem.interface.parameters, **problem.interface.smoothing, **smoothing})
     z, u = ca.MX.sym("z", problem.nz), ca.MX.sym("u", problem.nu)
-    compiled = CompiledStep(F, problem, p) if compiled and CompiledStep.available(F) else None
+    if derivatives not in ("ad", "differences"):
+        raise InputError(f"exact_model: derivatives must be 'ad' or 'differences', got {derivatives!r}")
+    compiled = CompiledStep(F, problem, p, derivatives=derivatives) if compiled and CompiledStep.available(F) else None
     if compiled is not None:
         Y = compiled(ca.vertcat(z, u))
         xn, y = Y[:problem.nz], Y[problem.nz:]
@@ -258,14 +267,23 @@ class CompiledStep(_DenseCallback):
     (:attr:`~stepmap.optim.core.step_map.StepMap.jacobian_function`); :meth:`output_hessians`
     gives the second derivatives of a weighted sum of the outputs by forward differences of the
     compiled adjoint.  The held controls (those a plan does not choose) enter at their declared
-    values.  A failed step is NaN (solvers treat it as an evaluation error)."""
+    values.  A failed step is NaN (solvers treat it as an evaluation error).  With ``derivatives``
+    = "differences" the Jacobian and the second derivatives come from one stencil of the compiled
+    values instead (:meth:`differences`)."""
 
     MEMO = 1024        #: weighted second derivatives kept for reuse: a converged plan's IPOPT run over
     #: five step counts differentiates several hundred steps, and the next plan reuses those it kept
 
-    def __init__(self, F: StepMap, problem: PlanningProblem, parameters: np.ndarray, reuse: float = 1e-3):
+    #: relative steps of :meth:`differences`: central first differences (truncation ~h^2, the
+    #: located events' round-off ~1e-12 / h) and second differences (~h: 2-5e-4 relative on a walker)
+    FIRST_STEP, SECOND_STEP = 1e-6, 3e-5
+
+    def __init__(self, F: StepMap, problem: PlanningProblem, parameters: np.ndarray, reuse: float = 1e-3,
+                 derivatives: str = "ad"):
         ca.Callback.__init__(self)
         self.F, self.problem, self.p, self.reuse = F, problem, np.asarray(parameters, dtype=float), reuse
+        self.derivatives = derivatives
+        self._differenced: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}   # the last stencils, by v
         self.nz, self.nv = problem.nz, problem.nz + problem.nu
         self.ny = problem.nz + len(problem.outputs)
         self.shapes_in, self.shape_out = ((self.nv, 1),), (self.ny, 1)
@@ -294,9 +312,67 @@ class CompiledStep(_DenseCallback):
         xn, fail, y = self.F._fast["single"](*self._split(v), self.p)[:3]
         return np.concatenate([xn, y[self.rows]])
 
+    def values_at(self, V: np.ndarray) -> np.ndarray:
+        """Y at the columns of V (nv, n), in batched calls of the compiled step
+        (:data:`~stepmap.optim.core.step_map.SMALL_CHUNK` points each); NaN columns where a step fails."""
+        nz, size = self.nz, SMALL_CHUNK
+        n = V.shape[1]
+        m = self.F.model
+        out = np.empty((self.ny, n))
+        P = np.repeat(self.p[:, None], size, axis=1)
+        for start in range(0, n, size):
+            part = V[:, start:start + size]
+            k = part.shape[1]
+            part = np.hstack([part, np.repeat(part[:, -1:], size - k, axis=1)])
+            U = np.repeat(self.problem.held[:, None], size, axis=1)
+            U[self.planned] = part[nz:]
+            xn, fail, y = self.F._fast[size](part[:nz], U, P)[:3]
+            xn, y = xn.reshape(size, m.nx).T, y.reshape(size, -1).T
+            Y = np.vstack([xn, y[self.rows]])
+            Y[:, np.ravel(fail) != 0] = np.nan
+            out[:, start:start + k] = Y[:, :k]
+        return out
+
+    def differences(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(dY/dv (ny, nv), d2Y/dv2 (ny, nv, nv)) at v from one stencil of the compiled values
+        (:meth:`values_at`): central first differences with relative step :attr:`FIRST_STEP`,
+        second differences with :attr:`SECOND_STEP` (the diagonal central, the mixed terms
+        forward: f(v + h_i + h_j) - f(v + h_i) - f(v + h_j) + f(v)), 1 + 4 nv + nv (nv - 1) / 2
+        points; NaN where a point's step fails.  The last few are kept (by the bytes of v)."""
+        v = np.asarray(v, dtype=float).ravel()
+        key = v.tobytes()
+        with self._lock:
+            got = self._differenced.get(key)
+        if got is not None:
+            return got
+        nv, scale = self.nv, np.maximum(1.0, np.abs(v))
+        h1, h2 = self.FIRST_STEP * scale, self.SECOND_STEP * scale
+        pairs = [(i, j) for i in range(nv) for j in range(i + 1, nv)]
+        E1, E2 = np.diag(h1), np.diag(h2)
+        mixed = np.column_stack([v + E2[i] + E2[j] for i, j in pairs]) if pairs else np.empty((nv, 0))
+        V = np.hstack([v[:, None], v[:, None] + E1, v[:, None] - E1, v[:, None] + E2, v[:, None] - E2, mixed])
+        Y = self.values_at(V)
+        y0, plus1, minus1 = Y[:, 0], Y[:, 1:1 + nv], Y[:, 1 + nv:1 + 2 * nv]
+        plus2, minus2, both = Y[:, 1 + 2 * nv:1 + 3 * nv], Y[:, 1 + 3 * nv:1 + 4 * nv], Y[:, 1 + 4 * nv:]
+        J = (plus1 - minus1) / (2 * h1)
+        H = np.empty((self.ny, nv, nv))
+        for i in range(nv):
+            H[:, i, i] = (plus2[:, i] - 2 * y0 + minus2[:, i]) / h2[i] ** 2
+        for k, (i, j) in enumerate(pairs):
+            H[:, i, j] = H[:, j, i] = (both[:, k] - plus2[:, i] - plus2[:, j] + y0) / (h2[i] * h2[j])
+        if not np.all(np.isfinite(Y)):
+            J, H = np.full_like(J, np.nan), np.full_like(H, np.nan)
+        with self._lock:
+            if len(self._differenced) >= 64:
+                self._differenced.pop(next(iter(self._differenced)))
+            self._differenced[key] = (J, H)
+        return J, H
+
     def jacobian(self, v: np.ndarray) -> np.ndarray:
         """dY/dv (ny, nv); NaN where the step fails.  The last few are kept: a solver asks for
         the Jacobian of the same step for the constraints and again for the Hessian."""
+        if self.derivatives == "differences":
+            return self.differences(v)[0]
         key = np.asarray(v, dtype=float).tobytes()
         with self._lock:
             J = self._recent.get(key)
@@ -332,6 +408,9 @@ class CompiledStep(_DenseCallback):
         nv = self.nv
         V, C = np.asarray(V, dtype=float).reshape(nv, -1), np.asarray(C, dtype=float).reshape(self.ny, -1)
         n = V.shape[1]
+        if self.derivatives == "differences":        # the stencil's second derivatives, weighted
+            H = list(thread_pool().map(lambda v: self.differences(v)[1], V.T)) if n > 1 else [self.differences(V[:, 0])[1]]
+            return np.stack([np.tensordot(C[:, i], H[i], axes=1) for i in range(n)])
         radius = self.reuse if reuse is None else reuse
         points = np.vstack([V, C]).T                                     # (n, nv + ny): v and c of each step
         scale = np.ones_like(points)

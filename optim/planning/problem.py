@@ -189,7 +189,7 @@ class PlanningProblem:
         z, u = ca.SX.sym("z", self.nz), ca.SX.sym("u", self.nu)
         y = early(z, self.full_controls_symbolic(u), ca.DM(self.plan_parameters))
         row = self.model.meta.section_outputs.index(self.interface.foothold)
-        return ca.Function("foothold", [z, u], [y[row]], ["z", "u"], ["foothold"])
+        return ca.Function("section_foothold", [z, u], [y[row]], ["z", "u"], ["x_foot"])
 
     @cached_property
     def _foothold_native(self):

@@ -368,7 +368,7 @@ class RealTimePlanner:
     def step_count(self, warm: Plan, x0: float, distance: float) -> int:
         """N for the next plan from the previous plan ``warm`` (module docstring)."""
         counts = self.planner.step_counts(distance)
-        Lmin, Lmax = self.planner.bounds.step_length
+        Lmin, Lmax = self.planner.bounds.progress_range
         appended = x0 + distance - warm.positions[-1]
         N = warm.steps if appended >= Lmin else warm.steps - 1
         lengths = np.diff(warm.positions)

@@ -124,7 +124,7 @@ class Run:
 
     def summary(self) -> dict:
         t = self.solve_times_ms
-        return {"name": self.name, "status": self.status, "message": self.message, "mcot": self.mcot,
+        return {"name": self.name, "status": self.status, "message": self.message, "cost_per_distance": self.mcot,
                 "cost": self.mean_cost, "steps": len(self.steps),
                 "distance": self.distance, "goal": self.goal, "footholds_on_stones": self.footholds_on_stones,
                 "plans": len(self.plans), "plans_solved": int(sum(p.ok for p in self.plans)),
@@ -236,9 +236,9 @@ def run_mpc(planner, z0=None, x0: float = 0.0, F: StepMap | None = None, name: s
     inner: Planner = getattr(planner, "planner", planner)
     problem, cfg, goal = inner.problem, inner.settings, planner.cost.terrain.goal
     F = F or problem.step_map
-    Lmin, tolerance, k = inner.bounds.step_length[0], inner.goal_tolerance, inner.placement
+    Lmin, tolerance, k = inner.bounds.progress_range[0], inner.goal_tolerance, inner.placement
     if cfg.horizon < Lmin:
-        raise InputError(f"horizon {cfg.horizon:g} is shorter than one step (step_length[0] = {Lmin:g})")
+        raise InputError(f"horizon {cfg.horizon:g} is shorter than one step (progress_range[0] = {Lmin:g})")
     z, x = np.asarray(problem.start if z0 is None else z0, float), float(x0)
     steps, plans, warm, status, message, failed_plans = [], [], None, Status.SOLVED, "reached", 0
     prepares, prepared, late = bool(getattr(planner, "prepares", False)), None, 0.0

@@ -131,10 +131,10 @@ def thesis_terrain(seed: int = 0) -> Terrain:
                           name=f"thesis-like stones (seed {seed})")
 
 
-def stride_terrain(seed: int, step_length: tuple[float, float], steps: int = 6,
+def stride_terrain(seed: int, lengths: tuple[float, float], steps: int = 6,
                    width: tuple[float, float] = (0.12, 0.24), pattern: Sequence[float] | None = None,
                    start: float = -1.0, end_platform: float = 1.5, name: str | None = None) -> Terrain:
-    """Stones that a model whose steps are ``step_length`` = (lo, hi) long can cross from x = 0,
+    """Stones that a model whose steps are ``lengths`` = (lo, hi) long can cross from x = 0,
     one stone per step: each foothold a step on from the last (uniform in (lo, hi), or the
     lengths of ``pattern`` in turn), each stone a random width (uniform in ``width``) placed
     at random around its foothold, then a final platform from the foothold after the last stone,
@@ -144,7 +144,7 @@ def stride_terrain(seed: int, step_length: tuple[float, float], steps: int = 6,
     ----------
     seed : int
         Seed of the steps, the widths and where each stone lies around its foothold.
-    step_length : (float, float)
+    lengths : (float, float)
         The step lengths drawn from (a planner's own range narrowed a little keeps its plans
         off their bounds).
     steps : int
@@ -170,17 +170,17 @@ def stride_terrain(seed: int, step_length: tuple[float, float], steps: int = 6,
     >>> len(t.stones), bool(t.on_stone(0.0)), bool(t.on_stone(t.goal))
     (5, True, True)
     """
-    lo, hi = (float(v) for v in step_length)
+    lo, hi = (float(v) for v in lengths)
     if not 0 < lo <= hi:
-        raise InputError(f"stride_terrain: step_length must be (lo, hi) with 0 < lo <= hi, got {step_length}")
+        raise InputError(f"stride_terrain: lengths must be (lo, hi) with 0 < lo <= hi, got {lengths}")
     if not 0 < width[0] <= width[1] < lo - 0.02:
         raise InputError(f"stride_terrain: width must be (lo, hi) with 0 < lo <= hi < {lo - 0.02:g}, got {width}")
     if steps < 1 or not end_platform > 0:
         raise InputError(f"stride_terrain: steps must be >= 1 and end_platform > 0, got {steps}, {end_platform}")
     rng = np.random.default_rng(seed)
-    lengths = (np.resize(np.asarray(pattern, dtype=float), steps + 1) if pattern is not None
+    strides = (np.resize(np.asarray(pattern, dtype=float), steps + 1) if pattern is not None
                else rng.uniform(lo, hi, steps + 1))
-    footholds = np.cumsum(lengths)
+    footholds = np.cumsum(strides)
     out, previous_end = [Stone(float(start), 0.1)], 0.1
     for f in footholds[:-1]:
         w = rng.uniform(*width)

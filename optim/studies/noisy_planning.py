@@ -88,7 +88,7 @@ def off_stone_footholds(run: Run, terrain: Terrain) -> list[dict]:
     foothold its plan meant (the plan was made from the estimated apex, the step from the true
     one) and how far each is from the nearest stone (0 on a stone)."""
     off = terrain.distance_to_stone
-    return [{"step": k + 1, "foothold": float(step.foothold), "off_by": off(step.foothold),
+    return [{"step": k + 1, "landed": float(step.foothold), "off_by": off(step.foothold),
              "planned": float(plan.footholds[0]), "planned_off_by": off(float(plan.footholds[0]))}
             for k, (plan, step) in enumerate(zip(run.plans, run.steps)) if not step.on_stone]
 
@@ -110,18 +110,18 @@ def noisy_planning_study(make_planner: Callable[[Terrain], object], terrains: Ca
         if r.run is not None:
             s = r.run.summary()
             row.update(status=s["status"], message=s["message"], steps=s["steps"], footholds_on_stones=s["footholds_on_stones"],
-                       mcot=s["mcot"], plan_ms_median=s["solve_time_ms"]["median"],
+                       cost_per_distance=s["cost_per_distance"], plan_ms_median=s["solve_time_ms"]["median"],
                        plan_ms_max=s["solve_time_ms"]["max"], failed_plans=s["failed_plans"],
                        realtime_plans=sum(p.solver.startswith("realtime") for p in r.run.plans),
                        plans=len(r.run.plans), off_stones=off_stone_footholds(r.run, terrain))
             times.extend(r.run.solve_times_ms.tolist())
             ahead.extend(r.run.preparation_times_ms.tolist())
             if r.reached:
-                mcots.append(s["mcot"])
+                mcots.append(s["cost_per_distance"])
         rows.append(row)
     return {"sigma": sigma, "runs": len(rows), "reached": sum(r["reached"] for r in rows),
             "footholds_on_stones": sum(bool(r.get("footholds_on_stones")) for r in rows),
-            "mcot_median": float(statistics.median(mcots)) if mcots else float("nan"),
+            "cost_per_distance_median": float(statistics.median(mcots)) if mcots else float("nan"),
             "plan_ms_median": float(statistics.median(times)) if times else float("nan"),
             "plan_ms_max": float(max(times)) if times else float("nan"),
             "preparation_ms_median": float(statistics.median(ahead)) if ahead else float("nan"),

@@ -68,7 +68,7 @@ def planner_config(planner: Planner) -> dict:
     ranges = {n: (float(lo), float(hi)) for n, lo, hi in zip(problem.control_names, *b.controls)}
     box = {n: (float(lo), float(hi)) for n, lo, hi in zip(problem.state_names, *b.states)}
     settings = {k: v for k, v in dataclasses.asdict(planner.settings).items() if v is not None}
-    return {**settings, **ranges, **box, "step_length": b.step_length, "goal_tolerance": planner.goal_tolerance,
+    return {**settings, **ranges, **box, "step_length": b.progress_range, "goal_tolerance": planner.goal_tolerance,
             "takeoff_speed_min": float(b.constraints[0][problem.constraint_names.index("t_rise")]),
             "time_unit": problem.time_unit}
 
@@ -93,7 +93,7 @@ def compare_qp_solvers(planner: Planner, run: Run, qpsols=QP_SOLVERS, **settings
     how many converged, SQP iterations and milliseconds per attempt, and the cost against the
     converged plan of the same problem.  ``settings``: further :class:`RealTimeSettings`."""
     rows = []
-    short = planner.bounds.step_length[0]
+    short = planner.bounds.progress_range[0]
     for qp in qpsols:
         rt = RealTimePlanner(planner, RealTimeSettings(qpsol=qp, **settings))
         attempts, diffs, error = [], [], ""
@@ -225,7 +225,7 @@ def compute(ctx: Context) -> dict:
         timed("mpc_surrogate_no_classifier",
               lambda: run_mpc(RealTimePlanner(Planner(surrogate_model(plan_fit.surrogate), cost, cfg)),
                               name="mpc_surrogate_no_classifier"))
-    data = {k: {**r.summary(), "thesis_mcot": THESIS.get(k), "wall_s": wall[k], **inner_stats(r),
+    data = {k: {**r.summary(), "mcot": r.mcot, "thesis_mcot": THESIS.get(k), "wall_s": wall[k], **inner_stats(r),
                 "executed": executed(r)} for k, r in runs.items()}
     t = {k: data[k]["solve_time_ms"] for k in ("mpc_exact_unprepared", "mpc_surrogate_unprepared")}  # after the apex
     data.update({
@@ -250,7 +250,8 @@ def _rows(d: dict) -> list:
     """Section 7.4.3's printed numbers beside ours (the prepared real-time runs; plan times of
     the unprepared ones, planned after each apex)."""
     b, ex, su = d["baseline"], d["mpc_exact"], d["mpc_surrogate"]
-    noisy = [r["mcot"] for r in d["noisy_study"]["rows"] if r.get("reached") and r.get("mcot") is not None]
+    noisy = [r["cost_per_distance"] for r in d["noisy_study"]["rows"]
+             if r.get("reached") and r.get("cost_per_distance") is not None]
     terrain_why = ("the thesis's stones (Fig. 38) are not printed: ours are random thesis-like stones "
                    f"({d['terrain']['name']}, goal x = {d['terrain']['goal']:g}); MCOT depends on the terrain: over the "
                    f"noisy study's {len(noisy)} terrains the surrogate MPC's MCOT spans "
@@ -370,13 +371,13 @@ def render(data: dict, ctx: Context) -> Report:
           f"estimated by the section UKF (exact map as process model), the real-time surrogate planner on "
           f"{noisy['runs']} seeded terrains ({'short' if data['quick'] else 'thesis-like'}): {noisy['reached']} "
           f"reached the goal, {noisy['footholds_on_stones']} with every foothold on a stone; MCOT median "
-          f"{noisy['mcot_median']:.4f}; in-flight plan time median {noisy['plan_ms_median']:.1f} ms, max "
+          f"{noisy['cost_per_distance_median']:.4f}; in-flight plan time median {noisy['plan_ms_median']:.1f} ms, max "
           f"{noisy['plan_ms_max']:.0f} ms after the apex, prepared during the step before it in "
           f"{noisy['preparation_ms_median']:.1f} ms (median), {noisy['preparation_ms_max']:.0f} ms (max).", "",
           table(["seed", "reached", "status / error", "steps", "on stones", "MCOT", "plan median (ms)",
                  "plan max (ms)", "real-time plans", "estimate error (rms)"],
                 [[r["seed"], r["reached"], r.get("message") or r["error"], r.get("steps"), r.get("footholds_on_stones"),
-                  r.get("mcot"), r.get("plan_ms_median"), r.get("plan_ms_max"),
+                  r.get("cost_per_distance"), r.get("plan_ms_median"), r.get("plan_ms_max"),
                   f"{r.get('realtime_plans')}/{r.get('plans')}", r["estimate_error_rms"]] for r in noisy["rows"]], 4),
           "", missed_footholds(noisy["rows"])]
     return Report("stepping-stones", "Stepping stones: terrain cost and NMPC (thesis 7.3-7.4.3)", "\n".join(md),
@@ -392,7 +393,7 @@ def missed_footholds(rows: list[dict]) -> str:
                 if unknown else "Every executed foothold of every run is on a stone.")
     clauses = [f"seed {seed}, step {m['step']}: {m['off_by']:.3f} l0 off its stone, planned "
                + (f"{m['planned_off_by']:.3f} off too" if m["planned_off_by"] > 0 else
-                  f"on the stone, {abs(m['foothold'] - m['planned']):.3f} from where it landed")
+                  f"on the stone, {abs(m['landed'] - m['planned']):.3f} from where it landed")
                for seed, m in missed]
     return ("Where the feet missed (a plan is made from the estimated apex, its step from the true one): "
             + "; ".join(clauses) + ".")
