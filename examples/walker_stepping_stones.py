@@ -63,9 +63,12 @@ print("executed with:", problem.interface.parameters)
 # --------------------------------------------
 # Every step is executed with the exact step map (the foot lands where the model's own
 # foot-strike puts it); the first plan is made at rest before the first step, the others after
-# each mid-stance crossing.
+# each mid-stance crossing.  The plans differentiate the step by one stencil of its compiled
+# values (``derivatives="differences"``): AD through the walker's located events costs 24 step
+# evaluations per Jacobian, the stencil 31 evaluations for the Jacobian and the second
+# derivatives together.
 
-run = run_stepping_stones("kuo_walker", terrain)
+run = run_stepping_stones("kuo_walker", terrain, derivatives="differences")
 s = run.summary()
 lengths = np.array([st.step_length for st in run.steps])
 plan_ms, prepared_ms = run.solve_times_ms, run.preparation_times_ms

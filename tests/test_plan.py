@@ -22,6 +22,10 @@ from stepmap.tools.cli import main
 STRIDES = (0.70, 0.82)
 #: two short steps, two long ones: no constant step crosses it (checked below)
 SHORT_LONG = (0.70, 0.70, 0.82, 0.82)
+#: the walker's plans differentiate its step by a stencil of its compiled values (AD through its
+#: swing phase costs 24 values per Jacobian); plan times on the CPU clock (the time on a core of
+#: its own: the cores here are shared), printed, never checked
+WALKER = ("--derivatives", "differences", "--clock", "cpu")
 
 
 def write_stones(path, terrain):
@@ -59,9 +63,10 @@ def assert_crossed(code, data, terrain):
 def test_the_walker_crosses_seeded_stones_on_its_exact_map_in_real_time(tmp_path, capsys, seed):
     terrain = stride_terrain(seed, STRIDES)
     code, data, err = plan_json(capsys, "kuo_walker", "--stones", write_stones(tmp_path / "s.csv", terrain),
-                                "--goal", repr(terrain.goal))
+                                "--goal", repr(terrain.goal), *WALKER)
     assert_crossed(code, data, terrain)
-    assert data["planner"] == "realtime" and data["planning_model"] == "exact"
+    assert data["planner"] == "realtime" and data["planning_model"] == "exact" and data["derivatives"] == "differences"
+    assert data["clock"] == "cpu"
     print(f"seed {seed}: plan_ms {data['plan_ms']}, preparation_ms {data['preparation_ms']}, cost {data['cost']:.4f}")
 
 
@@ -72,7 +77,7 @@ def test_a_terrain_that_needs_short_and_long_steps(tmp_path, capsys):
                 if all(terrain.on_stone(k * L) for k in range(1, len(terrain.stones) - 1))]
     assert constant == []
     code, data, _ = plan_json(capsys, "kuo_walker", "--stones", write_stones(tmp_path / "s.csv", terrain),
-                              "--goal", repr(terrain.goal))
+                              "--goal", repr(terrain.goal), *WALKER)
     assert_crossed(code, data, terrain)
     lengths = walker_step_lengths(data)
     assert lengths.max() - lengths.min() > 0.04                        # steps of different lengths were taken
@@ -114,3 +119,19 @@ def test_stride_terrains_are_reproducible_and_checked():
     assert a.on_stone(0.0) and a.on_stone(a.goal)
     with pytest.raises(Exception, match="width"):
         stride_terrain(0, STRIDES, width=(0.1, 0.7))
+
+
+def test_the_clock_in_use_is_restored_and_checked():
+    from stepmap.errors import InputError
+    from stepmap.optim.planning import clock
+
+    assert clock.current() == "wall"
+    with clock.measured_by("cpu"):
+        assert clock.current() == "cpu"
+        with clock.measured_by("wall"):
+            assert clock.current() == "wall"
+        assert clock.current() == "cpu"
+    assert clock.current() == "wall"
+    with pytest.raises(InputError, match="clock must be one of"):
+        with clock.measured_by("sundial"):
+            pass

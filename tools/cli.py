@@ -408,7 +408,7 @@ def cmd_plan(args) -> int:
 
     report = plan(args.model, args.stones, args.goal, surrogate=args.surrogate, classifier=args.classifier,
                   converged=args.converged, state=name_values(args.state, "state"), horizon=args.horizon,
-                  margin=args.margin)
+                  margin=args.margin, derivatives=args.derivatives, clock=args.clock)
     _print(report.data, args.json, report.text)
     return 0 if report.ok else 1
 

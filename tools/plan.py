@@ -2,7 +2,8 @@
 of a CSV file (thesis 7.4.3; :func:`stepmap.optim.planning.run.run_stepping_stones`).
 
     stepmap plan MODEL --stones FILE.csv --goal X [--surrogate FILE [--classifier FILE]]
-                 [--realtime | --converged] [--state NAME=VALUE ...] [--horizon D] [--margin M] [--json]
+                 [--realtime | --converged] [--state NAME=VALUE ...] [--horizon D] [--margin M]
+                 [--derivatives ad|differences] [--clock wall|cpu] [--json]
 
 MODEL is a built-in name or a user's ``FILE.py[:build]`` / ``MODULE[:build]`` that declares
 ``ModelBuilder.planning``; the CSV holds one stone ``start,end`` per line.  The run starts at
@@ -69,7 +70,7 @@ class PlanReport:
 
 def plan(model_source: str, stones: str, goal: float, *, surrogate: str | None = None, classifier: str | None = None,
          converged: bool = False, state: dict | None = None, horizon: float | None = None,
-         margin: float = 0.05) -> PlanReport:
+         margin: float = 0.05, derivatives: str = "ad", clock: str = "wall") -> PlanReport:
     """The stepping-stone run of ``stepmap plan`` (module docstring) and its report.
 
     Parameters
@@ -90,6 +91,15 @@ def plan(model_source: str, stones: str, goal: float, *, surrogate: str | None =
         The distance each plan covers.
     margin : float
         The terrain cost's margin.
+    derivatives : {"ad", "differences"}
+        How the exact map's step is differentiated for the plans
+        (:func:`~stepmap.optim.planning.planning_model.exact_model`): AD through the located
+        events, or one stencil of its compiled values (cheaper for a model whose AD costs many
+        value evaluations, e.g. a walker).
+    clock : {"wall", "cpu"}
+        What the plan times (and the step's budget they are compared with) are measured by:
+        wall time, or the process's CPU time, the time on a core of its own
+        (:mod:`stepmap.optim.planning.clock`).
 
     Returns
     -------
@@ -99,6 +109,7 @@ def plan(model_source: str, stones: str, goal: float, *, surrogate: str | None =
 
     from ..models import load_model
     from ..optim.planning.planner import PlannerSettings
+    from ..optim.planning.clock import measured_by
     from ..optim.planning.problem import PlanningProblem
     from ..optim.planning.run import run_stepping_stones
     from ..optim.planning.terrain import load_stones
@@ -113,12 +124,14 @@ def plan(model_source: str, stones: str, goal: float, *, surrogate: str | None =
     z0 = model.section_point({**problem.interface.start, **state}, "--state") if state else None
     settings = PlannerSettings(**({"horizon": horizon} if horizon is not None else {}))
     planning_model = _surrogate(surrogate, classifier, model) if surrogate else None
-    run = run_stepping_stones(model, terrain, planning_model, realtime=not converged, settings=settings,
-                              margin=margin, z0=z0)
+    with measured_by(clock):
+        run = run_stepping_stones(model, terrain, planning_model, realtime=not converged, settings=settings,
+                                  margin=margin, z0=z0, derivatives=derivatives)
     s = run.summary()
     prepared = run.preparation_times_ms
     data = {"model": model.name, "planner": "converged" if converged else "realtime",
             "planning_model": "surrogate" if surrogate else "exact",
+            "derivatives": None if surrogate else derivatives, "clock": clock,
             "status": s["message"] or str(run.status), "ok": run.ok,
             "footholds_on_stones": s["footholds_on_stones"], "steps": s["steps"],
             "cost": s["cost"], "cost_name": problem.interface.cost, "cost_per_distance": s["cost_per_distance"],
@@ -132,7 +145,7 @@ def plan(model_source: str, stones: str, goal: float, *, surrogate: str | None =
             f"{data['planning_model']} map): {data['status']}\n"
             f"  steps {data['steps']}, every foot on a stone: {data['footholds_on_stones']}\n"
             f"  cost ({data['cost_name']}) per step {data['cost']:.5g}, per distance {data['cost_per_distance']:.5g}\n"
-            f"  plan after each crossing: median {_ms(t['median'])}, max {_ms(t['max'])}; "
+            f"  plan after each crossing ({clock} clock): median {_ms(t['median'])}, max {_ms(t['max'])}; "
             f"prepared during the step before: median {_ms(p['median'])}, max {_ms(p['max'])}")
     return PlanReport(data, text, run.ok)
 
@@ -158,6 +171,11 @@ def add_parser(sub):
     q.add_argument("--horizon", type=float, help="the distance each plan covers (default 4)")
     q.add_argument("--margin", type=float, default=0.05,
                    help="how far inside a stone's edges a foot costs nothing (default 0.05)")
+    q.add_argument("--derivatives", choices=("ad", "differences"), default="ad",
+                   help="the exact map's derivatives in the plans: AD through the located events (default) or one "
+                        "stencil of its compiled values (cheaper where AD costs many steps, e.g. a walker)")
+    q.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                   help="measure plan times by wall time (default) or the process's CPU time (a core of its own)")
     q.add_argument("--json", action="store_true", help="print JSON")
     return q
 

@@ -21,7 +21,6 @@ steps' outputs (:meth:`PlanNLP.hessian`).
 from __future__ import annotations
 
 import functools
-import time
 from dataclasses import dataclass
 
 import casadi as ca
@@ -29,6 +28,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...status import Status
+from . import clock
 from .planning_model import PlanningModel
 from .terrain import TerrainCost
 
@@ -378,16 +378,16 @@ class PlanNLP:
         """One inner solve from ``w0``; ``min_step`` overrides the steps' lower length bound."""
         s = self.solver()
         lbg = self.lower_g(min_step)
-        t0 = time.perf_counter()
+        t0 = clock.now()
         try:
             sol = s(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=lbg, ubg=self.ubg)
             st = s.stats()
             w = np.asarray(sol["x"], dtype=float).ravel()
             lam = np.concatenate([np.asarray(sol["lam_x"], float).ravel(), np.asarray(sol["lam_g"], float).ravel()])
             return InnerSolve(w, solver_status(st), str(st["return_status"]), int(st["iter_count"]),
-                              time.perf_counter() - t0, lam)
+                              clock.now() - t0, lam)
         except RuntimeError as exc:                     # evaluation errors at the initial point
-            return InnerSolve(w0, Status.FAILED, f"error: {exc}".splitlines()[0][:120], 0, time.perf_counter() - t0,
+            return InnerSolve(w0, Status.FAILED, f"error: {exc}".splitlines()[0][:120], 0, clock.now() - t0,
                               None)
 
 

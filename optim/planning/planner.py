@@ -15,7 +15,6 @@ theta, a walker's swing angle at foot-strike): a start moves each foot onto a st
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Iterable, Iterator, Mapping, Sequence
@@ -25,6 +24,7 @@ from scipy.optimize import brentq
 
 from ...errors import InputError
 from ...status import Status
+from . import clock
 from .nlp import PlanBounds, PlanNLP
 from .planning_model import PlanningModel
 from .problem import PlanningProblem
@@ -477,7 +477,7 @@ class Planner:
             raise InputError("steps must name at least one step count")
         self.check_reachable(z0, x0)
         p = self.nlp(counts[0]).parameters(z0, x0, distance)
-        t0 = time.perf_counter()
+        t0 = clock.now()
         cands: list[Candidate] = []
         results: dict[int, tuple[float, np.ndarray, np.ndarray | None]] = {}
         seeds = list(guesses)
@@ -516,7 +516,7 @@ class Planner:
         else:
             for N in counts:
                 solve_n(N)
-        seconds = time.perf_counter() - t0
+        seconds = clock.now() - t0
         N = min(results, key=lambda k: results[k][0])
         f, w, lam = results[N]
         return self.make_plan(self.nlp(N), w, p, z0, distance, Status.SOLVED if np.isfinite(f) else Status.FAILED,

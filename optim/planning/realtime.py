@@ -62,7 +62,6 @@ import dataclasses
 import math
 import os
 import sys
-import time
 from dataclasses import dataclass, field
 from typing import Iterator
 
@@ -72,6 +71,7 @@ import numpy as np
 from ...errors import InputError
 from ...status import Status
 from ..core.compile import compiled_nlpsol
+from . import clock
 from .nlp import InnerSolve, PlanNLP, solver_status
 from .planner import Candidate, Plan, Planner
 
@@ -470,7 +470,7 @@ class RealTimePlanner:
         if not prepared.ok or (steps is not None and N not in [int(n) for n in steps]):
             return None
         self.solver(N)                                   # built once per N: not part of the plan's time
-        t0 = time.perf_counter()
+        t0 = clock.now()
         z0 = np.asarray(z0, dtype=float).ravel()
         nlp = self.planner.nlp(N)
         p = nlp.parameters(z0, x0, distance)
@@ -482,7 +482,7 @@ class RealTimePlanner:
             bounds.update(lam_x0=prepared.multipliers[:len(w0)], lam_g0=prepared.multipliers[len(w0):])
         cands: list[Candidate] = []
         w, multipliers, status = self._solve(N, w0, bounds, nlp, p, min_step, cands)
-        plan = self.planner.make_plan(nlp, w, p, z0, distance, status, time.perf_counter() - t0, cands, multipliers)
+        plan = self.planner.make_plan(nlp, w, p, z0, distance, status, clock.now() - t0, cands, multipliers)
         return dataclasses.replace(plan, solver=f"{self.name} (prepared)")
 
     def search(self, z0, x0: float, distance: float, warm: Plan, steps=None, min_step: float | None = None,
@@ -566,7 +566,7 @@ class RealTimePlanner:
             counts = [N] + (neighbours if self.settings.neighbours else [])
         for n in counts:
             self.solver(n)                               # built once per N: not part of the plan's time
-        t0 = time.perf_counter()
+        t0 = clock.now()
         p = self.planner.nlp(counts[0]).parameters(z0, x0, distance)
         cands, order, deferred, status = [], list(counts), {}, None
         while order:
@@ -600,14 +600,14 @@ class RealTimePlanner:
             if status is Status.SOLVED:
                 break
         nlp, w, multipliers, status = last
-        plan = self.planner.make_plan(nlp, w, p, z0, distance, status, time.perf_counter() - t0, cands, multipliers)
+        plan = self.planner.make_plan(nlp, w, p, z0, distance, status, clock.now() - t0, cands, multipliers)
         return dataclasses.replace(plan, solver=self.name)
 
     def _solve(self, N: int, w0: np.ndarray, bounds: dict, nlp: PlanNLP, p: np.ndarray, min_step, cands: list):
         """One SQP run from ``w0``; appends its :class:`Candidate` to ``cands``.  Returns
         (w, multipliers, status)."""
         solver = self.solver(N)
-        t1 = time.perf_counter()
+        t1 = clock.now()
         w, multipliers, iterations = w0, None, 0
         try:
             with c_output_to_stderr():
@@ -618,7 +618,7 @@ class RealTimePlanner:
             status, message, iterations = solver_status(st), str(st["return_status"]), int(st["iter_count"])
         except RuntimeError as exc:                     # a QP plugin's own failure (e.g. OSQP's update)
             status, message = Status.FAILED, f"error: {exc}".splitlines()[0][:120]
-        secs = time.perf_counter() - t1
+        secs = clock.now() - t1
         if status is Status.SOLVED and not (nlp.feasible(w, p, min_step, tol=self.settings.tol)
                                             and self.planner.on_stones(nlp, w, p)):
             status, message = Status.FAILED, OFF_STONES      # re-checked: not a plan
@@ -650,10 +650,10 @@ class RealTimePlanner:
 
     def _fallback(self, z0, x0, distance, warm, steps, min_step, first: Plan | None) -> Plan:
         """The converged planner's plan; its time and candidates include the failed ``first``."""
-        t0 = time.perf_counter()
+        t0 = clock.now()
         plan = self.planner.plan(z0, x0, distance, warm=warm, steps=steps, min_step=min_step)
         before = (first.seconds, first.candidates) if first is not None else (0.0, ())
-        return dataclasses.replace(plan, seconds=before[0] + time.perf_counter() - t0,
+        return dataclasses.replace(plan, seconds=before[0] + clock.now() - t0,
                                    candidates=before[1] + plan.candidates,
                                    solver=f"{self.planner.settings.solver} (fallback)" if warm is not None else plan.solver)
 

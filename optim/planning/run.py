@@ -22,6 +22,7 @@ from ...errors import InputError
 from ...failures import Failure
 from ...status import Status
 from ..core.step_map import StepMap
+from . import clock
 from .planner import Plan, Planner, PlannerSettings
 from .planning_model import PlanningModel, exact_model
 from .problem import PlanningProblem
@@ -289,7 +290,7 @@ def run_mpc(planner, z0=None, x0: float = 0.0, F: StepMap | None = None, name: s
             status, message = Status.MAX_ITERATIONS, "max_plans"
             break
     return Run(name, tuple(steps), tuple(plans), status, goal, {"goal_error": float(goal - x), "failed_plans": failed_plans,
-                                                                "time_unit": problem.time_unit},
+                                                                "time_unit": problem.time_unit, "clock": clock.current()},
                message, initial_plans=min(1, len(plans)), cost_scale=problem.interface.cost_scale)
 
 
@@ -335,7 +336,7 @@ def run_baseline(planner: Planner, z0=None, x0: float = 0.0, F: StepMap | None =
 
 def run_stepping_stones(model, terrain: Terrain, planning_model: PlanningModel | None = None, realtime: bool = True,
                         settings: PlannerSettings | None = None, margin: float = 0.05, z0=None, x0: float = 0.0,
-                        name: str | None = None) -> Run:
+                        name: str | None = None, derivatives: str = "ad") -> Run:
     """A stepping-stone run of any model with a planning interface across ``terrain``: receding
     horizon MPC (:func:`run_mpc`) by the real-time planner (prepared during each step) or the
     converged one, on the exact map or a fitted surrogate, every step executed with the exact
@@ -361,6 +362,8 @@ def run_stepping_stones(model, terrain: Terrain, planning_model: PlanningModel |
         The initial section state (default the declared start) and position.
     name : str, optional
         The run's name (default "MODEL: realtime|converged, exact|surrogate").
+    derivatives : {"ad", "differences"}
+        How the default exact planning model differentiates the step (:func:`exact_model`).
 
     Returns
     -------
@@ -374,7 +377,7 @@ def run_stepping_stones(model, terrain: Terrain, planning_model: PlanningModel |
     >>> run.ok, run.footholds_on_stones                                         # doctest: +SKIP
     (True, True)
     """
-    planning_model = planning_model or exact_model(model)
+    planning_model = planning_model or exact_model(model, derivatives=derivatives)
     planner = Planner(planning_model, TerrainCost(terrain, margin=margin), settings)
     kind = "realtime" if realtime else "converged"
     name = name or f"{planning_model.problem.name}: {kind}, {planning_model.name}"
