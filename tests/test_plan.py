@@ -102,7 +102,7 @@ def test_the_hoppers_plan_is_its_mpc_run(tmp_path, capsys):
     (["simplest_walker", "--stones", "{stones}", "--goal", "1"], "declares no planning interface"),
     (["kuo_walker", "--stones", "{missing}", "--goal", "1"], "cannot read it"),
     (["kuo_walker", "--stones", "{stones}", "--goal", "9"], "off the terrain"),
-    (["kuo_walker", "--stones", "{stones}", "--goal", "1", "--classifier", "c.json"], "goes with --surrogate"),
+    (["kuo_walker", "--stones", "{stones}", "--goal", "1", "--classifier", "{missing}"], "no such file"),
     (["kuo_walker", "--stones", "{stones}", "--goal", "1", "--state", "nope=1"], "nope"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, argv, words):
@@ -135,3 +135,26 @@ def test_the_clock_in_use_is_restored_and_checked():
     with pytest.raises(InputError, match="clock must be one of"):
         with clock.measured_by("sundial"):
             pass
+
+
+@pytest.mark.slow
+def test_stepmap_plan_on_the_hopper_gives_the_ch7_reports_runs(tmp_path, capsys):
+    """``stepmap plan hopper_nondim`` over the ch. 7 report's quick terrain (seed 0), with the
+    report's success classifier and planning surrogate saved to files, makes the report's
+    exact-map and surrogate MPC runs (tools/experiments/stepping_stones.py: the same planner,
+    settings and terrain cost): the same footholds and cost of transport, exactly."""
+    from stepmap.optim.planning.planning_model import surrogate_model
+    from stepmap.tools.experiments.stepping_stones import quick_terrain, surrogates
+
+    terrain = quick_terrain(0)
+    plan_fit, _, classifier = surrogates(0)
+    sur, cls = str(plan_fit.surrogate.save(tmp_path / "surrogate")), str(classifier.save(tmp_path / "classifier"))
+    stones = write_stones(tmp_path / "s.csv", terrain)
+    for extra, planning in (([], exact_model("hopper_nondim", classifier=classifier)),
+                            (["--surrogate", sur], surrogate_model(plan_fit.surrogate, classifier))):
+        code, data, _ = plan_json(capsys, "hopper_nondim", "--stones", stones, "--goal", repr(terrain.goal),
+                                  "--classifier", cls, *extra)
+        report = run_mpc(RealTimePlanner(Planner(planning, TerrainCost(terrain), PlannerSettings())))
+        assert code == 0 and data["status"] == "reached" and data["footholds_on_stones"] and data["classifier"]
+        assert data["footholds"] == [s.foothold for s in report.steps]
+        assert data["cost_per_distance"] == report.mcot and data["steps"] == len(report.steps)

@@ -1,7 +1,7 @@
 """``stepmap plan``: a stepping-stone run of any model with a planning interface over the stones
 of a CSV file (thesis 7.4.3; :func:`stepmap.optim.planning.run.run_stepping_stones`).
 
-    stepmap plan MODEL --stones FILE.csv --goal X [--surrogate FILE [--classifier FILE]]
+    stepmap plan MODEL --stones FILE.csv --goal X [--surrogate FILE] [--classifier FILE]
                  [--realtime | --converged] [--state NAME=VALUE ...] [--horizon D] [--margin M]
                  [--derivatives ad|differences] [--clock wall|cpu] [--json]
 
@@ -34,28 +34,35 @@ def _stats(values_ms) -> dict:
     return {"median": float(np.median(v)), "max": float(v.max())} if v.size else {"median": None, "max": None}
 
 
-def _surrogate(surrogate_file: str, classifier_file: str | None, model):
-    """The planning model of ``--surrogate`` (and ``--classifier``), checked against ``model``."""
+def _load(kind: str, path: str):
+    """A saved surrogate or success classifier (data only), or a one-line InputError."""
     from ..optim.learning.feasibility import SuccessClassifier
     from ..optim.learning.surrogate import StepSurrogate
-    from ..optim.planning.planning_model import surrogate_model
 
-    def load(kind, path):
-        if not Path(path).with_suffix(".json").is_file() and not Path(path).is_file():
-            raise InputError(f"--{kind} {path}: no such file")
-        try:
-            return (StepSurrogate if kind == "surrogate" else SuccessClassifier).load(Path(path))
-        except (OSError, KeyError, ValueError) as exc:
-            if isinstance(exc, InputError):
-                raise
-            raise InputError(f"--{kind} {path}: not a saved {kind} ({exc})") from None
+    if not Path(path).with_suffix(".json").is_file() and not Path(path).is_file():
+        raise InputError(f"--{kind} {path}: no such file")
+    try:
+        return (StepSurrogate if kind == "surrogate" else SuccessClassifier).load(Path(path))
+    except (OSError, KeyError, ValueError) as exc:
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(f"--{kind} {path}: not a saved {kind} ({exc})") from None
 
-    surrogate = load("surrogate", surrogate_file)
+
+def _planning_model(model, surrogate_file: str | None, classifier_file: str | None, derivatives: str):
+    """The planning model of ``--surrogate`` (checked against ``model``) or the exact map, each
+    with the success classifier of ``--classifier`` (its margin constraint); None: the exact map
+    alone (:func:`~stepmap.optim.planning.run.run_stepping_stones`'s default)."""
+    from ..optim.planning.planning_model import exact_model, surrogate_model
+
+    classifier = _load("classifier", classifier_file) if classifier_file else None
+    if surrogate_file is None:
+        return exact_model(model, classifier=classifier, derivatives=derivatives) if classifier else None
+    surrogate = _load("surrogate", surrogate_file)
     fitted = surrogate.metadata.get("formulation_hash")
     if fitted is not None and fitted != model.formulation_hash:
         raise InputError(f"--surrogate {surrogate_file}: fitted to another formulation of {model.name} "
                          f"(hash {str(fitted)[:12]}, the model's {model.formulation_hash[:12]}); fit it again")
-    classifier = load("classifier", classifier_file) if classifier_file else None
     return surrogate_model(surrogate, classifier, model=model)
 
 
@@ -82,7 +89,8 @@ def plan(model_source: str, stones: str, goal: float, *, surrogate: str | None =
     goal : float
         The position to reach.
     surrogate, classifier : str, optional
-        Saved surrogate (and success classifier) files to plan on instead of the exact map.
+        A saved surrogate to plan on instead of the exact map, and a saved success classifier
+        whose margin every planned step keeps (on either map: the ch. 7 report's runs).
     converged : bool
         The converged IPOPT planner instead of the real-time one.
     state : dict, optional
@@ -114,8 +122,6 @@ def plan(model_source: str, stones: str, goal: float, *, surrogate: str | None =
     from ..optim.planning.run import run_stepping_stones
     from ..optim.planning.terrain import load_stones
 
-    if classifier and not surrogate:
-        raise InputError("--classifier goes with --surrogate (the exact map needs none)")
     if not math.isfinite(goal):
         raise InputError(f"--goal must be a finite number, got {goal}")
     terrain = load_stones(stones, goal)
@@ -123,7 +129,7 @@ def plan(model_source: str, stones: str, goal: float, *, surrogate: str | None =
     problem = PlanningProblem.of(model)                  # refuses a model without a planning interface
     z0 = model.section_point({**problem.interface.start, **state}, "--state") if state else None
     settings = PlannerSettings(**({"horizon": horizon} if horizon is not None else {}))
-    planning_model = _surrogate(surrogate, classifier, model) if surrogate else None
+    planning_model = _planning_model(model, surrogate, classifier, derivatives)
     with measured_by(clock):
         run = run_stepping_stones(model, terrain, planning_model, realtime=not converged, settings=settings,
                                   margin=margin, z0=z0, derivatives=derivatives)
@@ -132,6 +138,7 @@ def plan(model_source: str, stones: str, goal: float, *, surrogate: str | None =
     data = {"model": model.name, "planner": "converged" if converged else "realtime",
             "planning_model": "surrogate" if surrogate else "exact",
             "derivatives": None if surrogate else derivatives, "clock": clock,
+            "classifier": classifier is not None,
             "status": s["message"] or str(run.status), "ok": run.ok,
             "footholds_on_stones": s["footholds_on_stones"], "steps": s["steps"],
             "cost": s["cost"], "cost_name": problem.interface.cost, "cost_per_distance": s["cost_per_distance"],
@@ -166,7 +173,7 @@ def add_parser(sub):
     kind.add_argument("--realtime", action="store_true", help="the real-time SQP planner (default)")
     kind.add_argument("--converged", action="store_true", help="the converged IPOPT planner")
     q.add_argument("--surrogate", metavar="FILE", help="plan on a fitted surrogate saved by StepSurrogate.save")
-    q.add_argument("--classifier", metavar="FILE", help="with --surrogate: a success classifier (SuccessClassifier.save)")
+    q.add_argument("--classifier", metavar="FILE", help="a success classifier (SuccessClassifier.save) whose margin planned steps keep")
     q.add_argument("--state", nargs="*", metavar="NAME=VALUE", help="the initial section state (default: declared)")
     q.add_argument("--horizon", type=float, help="the distance each plan covers (default 4)")
     q.add_argument("--margin", type=float, default=0.05,
