@@ -29,6 +29,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from stepmap.optim.planning.clock import measured_by  # noqa: E402
 from stepmap.optim.planning.problem import PlanningProblem  # noqa: E402
 from stepmap.optim.planning.run import run_stepping_stones  # noqa: E402
 from stepmap.optim.planning.terrain import load_stones, stride_terrain  # noqa: E402
@@ -66,9 +67,12 @@ print("executed with:", problem.interface.parameters)
 # each mid-stance crossing.  The plans differentiate the step by one stencil of its compiled
 # values (``derivatives="differences"``): AD through the walker's located events costs 24 step
 # evaluations per Jacobian, the stencil 31 evaluations for the Jacobian and the second
-# derivatives together.
+# derivatives together.  The plan times are measured on the process's CPU clock: the time the
+# planner takes on a core of its own (the docs build shares its cores), and the preparation of
+# each plan has to fit in the step before it on that clock too (else the plan waits for it).
 
-run = run_stepping_stones("kuo_walker", terrain, derivatives="differences")
+with measured_by("cpu"):
+    run = run_stepping_stones("kuo_walker", terrain, derivatives="differences")
 s = run.summary()
 lengths = np.array([st.step_length for st in run.steps])
 plan_ms, prepared_ms = run.solve_times_ms, run.preparation_times_ms
