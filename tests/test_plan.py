@@ -7,6 +7,7 @@ model's own foot-strike position.  No wall-clock limit: the plan times are print
 """
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -158,3 +159,35 @@ def test_stepmap_plan_on_the_hopper_gives_the_ch7_reports_runs(tmp_path, capsys)
         assert code == 0 and data["status"] == "reached" and data["footholds_on_stones"] and data["classifier"]
         assert data["footholds"] == [s.foothold for s in report.steps]
         assert data["cost_per_distance"] == report.mcot and data["steps"] == len(report.steps)
+
+
+COMPASS = str(Path(__file__).resolve().parent.parent / "examples" / "models" / "compass_push_off.py")
+
+
+def compass_terrain(seed):
+    """Stones one per step of the compass push-off walker (examples/models/compass_push_off.py):
+    steps of 0.25-0.33 m, its stance foot l sin(theta) = 0.14 m ahead of the hip at the section."""
+    return stride_terrain(seed, (0.25, 0.33), width=(0.14, 0.2), end_platform=1.0, offset=0.14)
+
+
+def test_a_users_compass_walker_crosses_stones_with_its_hip_torque(tmp_path, capsys):
+    """A model the package has never seen (the user's compass gait with push-off): its declared
+    hip torque places the foot, and stepmap plan crosses seeded stones on its exact map."""
+    terrain = compass_terrain(1)
+    code, data, _ = plan_json(capsys, COMPASS, "--stones", write_stones(tmp_path / "s.csv", terrain),
+                              "--goal", repr(terrain.goal), "--horizon", "1.2", *WALKER)
+    assert code == 0 and data["status"] == "reached" and data["footholds_on_stones"] is True
+    assert all(terrain.on_stone(f) for f in data["footholds"]) and data["failed_plans"] == 0
+    print(f"compass: plan_ms {data['plan_ms']}, preparation_ms {data['preparation_ms']}, cost {data['cost']:.3g}")
+
+
+def test_where_the_compass_walkers_torque_does_not_reach_the_run_says_so(tmp_path, capsys):
+    """On seed 0 a 4-step horizon leads the compass walker to a section from which its hip torque
+    range cannot put the next foot on a stone (the stone ends 3 mm short of what it reaches with
+    the margin): the run stops there with that status (exit 1), not as bad input."""
+    terrain = compass_terrain(0)
+    code, data, err = plan_json(capsys, COMPASS, "--stones", write_stones(tmp_path / "s.csv", terrain),
+                                "--goal", repr(terrain.goal), "--horizon", "1.2", *WALKER)
+    assert code == 1 and data["ok"] is False
+    assert data["status"].startswith("terrain: no stone within reach of the section")
+    assert 0 < data["steps"] and data["footholds_on_stones"] is True        # the steps it took were on stones

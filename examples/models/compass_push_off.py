@@ -14,7 +14,7 @@ Section: just after foot-strike, state (theta, theta_dot, phi_dot) with phi = 2 
 import sympy as sp
 
 from stepmap.symbolic import ModelBuilder
-from stepmap.symbolic.models.compass_gait import declare_step, derive
+from stepmap.symbolic.models.compass_gait import declare_step, derive, theta
 
 
 def build():
@@ -44,4 +44,21 @@ def build():
              "hip-torque squared times time plus push-off energy scale, per weight times leg length")
     b.defaults(control_ranges={"tau": (-5.0, 5.0), "P": (0.0, 5.0)}, cost="effort",
                S={"theta": 10.0, "theta_dot": 1.0, "phi_dot": 1.0})
+    declare_planning(b, th_k, leg)
     return b.freeze()
+
+
+def declare_planning(b: ModelBuilder, th_k, leg) -> None:
+    """Stepping stones: the hip torque ``tau`` sets where the swing foot lands (a stronger forward
+    torque swings the leg through sooner: a shorter step; at the P = 2 N s gait 0.19 to 0.42 m for
+    tau = 1 to -2 N m), the push-off ``P`` the next step's speed.  At the section (just after
+    foot-strike) the hip is l sin(theta_k) behind the new stance foot; the next foot lands a step
+    length ahead of that foot, and the hip is then half a step length behind it."""
+    step = 2 * leg * sp.sin(-theta)                       # theta: the stance angle at the next foot-strike
+    b.output("progress", leg * sp.sin(th_k) + step / 2, "horizontal hip travel from section to section (m)")
+    b.output("foothold", leg * sp.sin(th_k) + step, "where the new foot lands, from the hip at the section (m)")
+    b.planning(progress="progress", progress_range=(0.2, 0.4), foothold="foothold", placement="tau", cost="effort",
+               controls={"tau": (-1.5, 1.0), "P": (0.0, 4.0)},
+               states={"theta": (0.05, 0.3), "theta_dot": (-1.2, -0.4), "phi_dot": (-0.6, 0.4)},
+               duration="step_time", time_unit=1.0,
+               start={"theta": 0.14072725, "theta_dot": -0.71291011, "phi_dot": -0.05610252}, guesses=({"P": 2.0},))

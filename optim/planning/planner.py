@@ -318,10 +318,21 @@ class Planner:
         out[self.placement] = value
         return out
 
+    #: placements tried across the range when a step at one of its ends fails (:meth:`reach`)
+    REACH_SAMPLES = 9
+
     def reach(self, z0, x0: float, u=None) -> tuple[float, float]:
-        """The interval the next foothold can land in (the placement control over its range)."""
+        """The interval the next foothold can land in (the placement control over its range).
+        Where the step fails at an end of the range (a walker's strongest torque tips it back),
+        the footholds of :attr:`REACH_SAMPLES` placements across it that succeed (NaN, NaN when
+        none does)."""
         lo, hi = self.bounds.controls[0][self.placement], self.bounds.controls[1][self.placement]
         a, b = (float(self.foothold(x0, z0, self._with_placement(u, v))) for v in (lo, hi))
+        if not (np.isfinite(a) and np.isfinite(b)):
+            feet = [float(self.foothold(x0, z0, self._with_placement(u, v)))
+                    for v in np.linspace(lo, hi, self.REACH_SAMPLES)]
+            feet = [f for f in feet if np.isfinite(f)]
+            a, b = (min(feet), max(feet)) if feet else (math.nan, math.nan)
         return (a, b) if not a > b else (b, a)
 
     def check_reachable(self, z0, x0: float) -> None:

@@ -255,7 +255,13 @@ def run_mpc(planner, z0=None, x0: float = 0.0, F: StepMap | None = None, name: s
             break
         d, last = horizon(x)
         seen = z if observe is None else np.asarray(observe(len(steps), z, steps[-1].controls if steps else None), float)
-        plan = planner.plan(seen, x, d, warm=warm, **last, **({"prepared": prepared} if prepared is not None else {}))
+        try:
+            plan = planner.plan(seen, x, d, warm=warm, **last, **({"prepared": prepared} if prepared is not None else {}))
+        except InputError as exc:                    # no stone within reach of a section the run reached
+            if not steps:
+                raise                                # from the start: the terrain cannot be crossed
+            status, message = Status.FAILED, str(exc).splitlines()[0]
+            break
         if late > 0:                                 # the preparation ran past the section: the plan waited for it
             plan = dataclasses.replace(plan, seconds=plan.seconds + late)
         if not plan.ok and warm is not None and not last:   # every N from fresh starts before giving up
@@ -275,7 +281,10 @@ def run_mpc(planner, z0=None, x0: float = 0.0, F: StepMap | None = None, name: s
             x_next = x + float(ahead.outputs[problem.interface.progress])
             if ahead.failure == Failure.NONE and goal - x_next >= tolerance:
                 d_next, last_next = horizon(x_next)
-                prepared = planner.prepare(plan, d_next, section=(ahead.next_vector, x_next), **last_next)
+                try:
+                    prepared = planner.prepare(plan, d_next, section=(ahead.next_vector, x_next), **last_next)
+                except InputError:                   # no stone within reach of the predicted section
+                    prepared = None
         step = execute_step(F, planner.cost, z, x, u)
         steps.append(step)
         late = 0.0 if prepared is None else max(0.0, prepared.seconds - preparation_budget(step, plan, len(plans) == 1,

@@ -133,7 +133,8 @@ def thesis_terrain(seed: int = 0) -> Terrain:
 
 def stride_terrain(seed: int, lengths: tuple[float, float], steps: int = 6,
                    width: tuple[float, float] = (0.12, 0.24), pattern: Sequence[float] | None = None,
-                   start: float = -1.0, end_platform: float = 1.5, name: str | None = None) -> Terrain:
+                   start: float = -1.0, end_platform: float = 1.5, offset: float = 0.0,
+                   name: str | None = None) -> Terrain:
     """Stones that a model whose steps are ``lengths`` = (lo, hi) long can cross from x = 0,
     one stone per step: each foothold a step on from the last (uniform in (lo, hi), or the
     lengths of ``pattern`` in turn), each stone a random width (uniform in ``width``) placed
@@ -156,9 +157,13 @@ def stride_terrain(seed: int, lengths: tuple[float, float], steps: int = 6,
         Step lengths repeated in turn instead of random ones (e.g. a short and a long step:
         a terrain that no constant step crosses).
     start : float
-        Where the start platform begins (it ends at 0.1: the run starts at x = 0 on it).
+        Where the start platform begins (it ends at 0.1 + ``offset``: the run starts at x = 0 on it).
     end_platform : float
         The final platform's length, > 0.
+    offset : float
+        How far ahead of the body the feet are (a walker whose section is just after foot-strike
+        has its stance foot ahead of the hip): the footholds are ``offset`` plus the sums of the
+        step lengths, and the start platform ends ``offset`` further on.
 
     Returns
     -------
@@ -180,8 +185,8 @@ def stride_terrain(seed: int, lengths: tuple[float, float], steps: int = 6,
     rng = np.random.default_rng(seed)
     strides = (np.resize(np.asarray(pattern, dtype=float), steps + 1) if pattern is not None
                else rng.uniform(lo, hi, steps + 1))
-    footholds = np.cumsum(strides)
-    out, previous_end = [Stone(float(start), 0.1)], 0.1
+    footholds = offset + np.cumsum(strides)
+    out, previous_end = [Stone(float(start), 0.1 + offset)], 0.1 + offset
     for f in footholds[:-1]:
         w = rng.uniform(*width)
         a = max(f - w * rng.uniform(0.25, 0.75), previous_end + 0.01)
