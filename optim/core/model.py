@@ -20,7 +20,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...failures import Failure
-from ...meta import MODEL_CODES_START, DeclaredQuantity, ModelMeta
+from ...meta import MODEL_CODES_START, DeclaredQuantity, DeclaredSwitch, ModelMeta
 from ..infra import registry
 from ..infra.registry import ModelKey
 from .inputs import check_parameters, real_array
@@ -28,8 +28,8 @@ from .inputs import check_parameters, real_array
 @dataclass(frozen=True)
 class ModelDefaults:
     """Numerical defaults a model declares (``ModelBuilder.defaults``, META's
-    :class:`~stepmap.meta.DeclaredDefaults`) resolved for generic code: control ranges completed
-    by the controls' bounds, S in the order of the section states.
+    :class:`~stepmap.meta.DeclaredDefaults`) resolved for generic code: control and state ranges
+    completed by the controls' and states' bounds, S in the order of the section states.
 
     Attributes
     ----------
@@ -43,6 +43,9 @@ class ModelDefaults:
         Diagonal of the default Lyapunov weight, one entry per section state (eq 4.7).
     free_controls : tuple of str
         The controls a fixed point solves for by default (empty: the state is solved).
+    state_ranges : dict
+        Section state name -> (low, high) sampled by default (dataset grids); the declared state
+        bounds (possibly infinite) where not given.
     """
 
     control_ranges: dict
@@ -50,6 +53,7 @@ class ModelDefaults:
     cost: str | None
     S: tuple[float, ...] | None
     free_controls: tuple[str, ...]
+    state_ranges: dict
 
     def require(self, what: str, value, model: str):
         """``value`` if given, else this default; ValueError naming ``what`` when neither is."""
@@ -82,8 +86,9 @@ class GeneratedModel:
     meta : stepmap.meta.ModelMeta
         The generated module's ``META``: quantities, phases, events, outputs, options, defaults
         and the formulation hash.
-    functions : dict of str to casadi.Function
-        The generated module's ``build()``: its CasADi functions by name.
+    functions : mapping of str to casadi.Function
+        The generated module's ``build()``: its CasADi functions by name (a
+        :class:`GeneratedFunctions`, built on first use).
     path : str, optional
         The generated module's file for a model outside the package (None for a built-in).
     """
@@ -121,8 +126,9 @@ class GeneratedModel:
             raise InputError(f"model: {name!r} is not a generated module "
                              "(it needs META and build(); write one with `stepmap codegen MODEL --out DIR`)")
         meta = ModelMeta.from_dict(raw, source=str(name))
+        path = getattr(module, "__file__", None)
         return cls(name=meta.name, module=f"{meta.name}_{meta.formulation_hash[:12]}", meta=meta,
-                   functions=module.build(), path=getattr(module, "__file__", None))
+                   functions=GeneratedFunctions(module.build, path), path=path)
 
     @property
     def formulation_hash(self) -> str:
@@ -134,9 +140,16 @@ class GeneratedModel:
         d = self.meta.defaults
         ranges = {q.name: (q.lower, q.upper) for q in self.controls}
         ranges.update(d.control_ranges)
+        states = {q.name: (q.lower, q.upper) for q in self.section} | dict(d.state_ranges)
         return ModelDefaults(control_ranges=ranges, path_bounds=dict(d.path_bounds), cost=d.cost,
                              S=None if d.S is None else tuple(d.S[n] for n in self.state_names),
-                             free_controls=d.free_controls)
+                             free_controls=d.free_controls, state_ranges=states)
+
+    @cached_property
+    def control_switch(self) -> DeclaredSwitch | None:
+        """The control switch the model declares (its measure is the generated function
+        ``switch_measure``), or None."""
+        return self.meta.control_switch
 
     @cached_property
     def failure_names(self) -> dict[int, str]:
@@ -144,6 +157,19 @@ class GeneratedModel:
         names = {int(f): f.name for f in Failure}
         names.update({c.code: c.name for c in self.meta.failure_codes})
         return names
+
+    @cached_property
+    def declared_failures(self) -> tuple[str, ...]:
+        """The names of every failure a step of this model can end with, in the order of the step
+        (entry, each phase's path, time limit and end, exit), then ``NON_FINITE_INPUT``."""
+        names = list(self.meta.entry_failures)
+        for ph in self.meta.phases:
+            names += ph.path_failures
+            if ph.is_numeric:
+                names.append(ph.timeout_failure)
+            names += ph.transition_failures
+        names += list(self.meta.exit_failures) + [Failure.NON_FINITE_INPUT.name]
+        return tuple(dict.fromkeys(n for n in names if n != Failure.NONE.name))
 
     def failure(self, code: int) -> "Failure | ModelFailure":
         """The failure with integer ``code``: a built-in :class:`Failure` or a :class:`ModelFailure`."""
@@ -344,14 +370,44 @@ def manifest() -> dict:
     return json.loads(resources.files("stepmap.generated").joinpath("MANIFEST.json").read_text())
 
 
-def _load(module: str) -> tuple[ModelMeta, dict]:
+class GeneratedFunctions(Mapping):
+    """A generated module's CasADi functions by name, built by its ``build()`` on first use (about
+    0.1 s for a hopper): a step whose compiled library the cache holds needs only the module's META.
+
+    Attributes
+    ----------
+    source : str or None
+        The file of the module the functions come from (part of a compiled step's recipe,
+        :meth:`stepmap.optim.core.step_map.StepMap.recipe`).
+    """
+
+    def __init__(self, build, source: str | None):
+        self._build, self.source, self._functions = build, source, None
+
+    def _all(self) -> dict:
+        if self._functions is None:
+            self._functions = self._build()
+        return self._functions
+
+    def __getitem__(self, name: str):
+        return self._all()[name]
+
+    def __iter__(self):
+        return iter(self._all())
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+
+def _load(module: str) -> tuple[ModelMeta, GeneratedFunctions]:
     """META (parsed and checked) and the functions of the built-in generated module ``module``
-    (imported and built once per process)."""
+    (imported once per process; the functions built on first use)."""
     key = ModelKey(module, manifest()["models"][module]["formulation_hash"])
 
     def build():
         mod = importlib.import_module(f"stepmap.generated.{module}")
-        return ModelMeta.from_dict(mod.META, source=f"stepmap.generated.{module}"), mod.build()
+        return (ModelMeta.from_dict(mod.META, source=f"stepmap.generated.{module}"),
+                GeneratedFunctions(mod.build, getattr(mod, "__file__", None)))
     return registry.get("generated_module", key, (), build)
 
 
