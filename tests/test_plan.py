@@ -37,7 +37,10 @@ def write_stones(path, terrain):
 def plan_json(capsys, *argv):
     code = main(["plan", *argv, "--json"])
     out = capsys.readouterr()
-    return code, (json.loads(out.out) if out.out.strip() else None), out.err
+    try:
+        return code, (json.loads(out.out) if out.out.strip() else None), out.err
+    except json.JSONDecodeError:
+        raise AssertionError(f"stepmap plan printed no JSON document: {out.out[:400]!r}") from None
 
 
 def walker_step_lengths(data) -> np.ndarray:
@@ -191,3 +194,32 @@ def test_where_the_compass_walkers_torque_does_not_reach_the_run_says_so(tmp_pat
     assert code == 1 and data["ok"] is False
     assert data["status"].startswith("terrain: no stone within reach of the section")
     assert 0 < data["steps"] and data["footholds_on_stones"] is True        # the steps it took were on stones
+
+
+def test_the_walker_crosses_on_a_surrogate_fitted_to_its_own_steps(tmp_path, capsys):
+    """The Kuo walker's own dataset (its planning box and controls on a 6^5 grid, stepped with
+    the declared parameters), the planning surrogate fitted to it and saved, and stepmap plan
+    --surrogate on it: every executed step is the exact map, every foot on a stone."""
+    from stepmap.optim.learning.dataset import dataset_grid, step_dataset
+    from stepmap.optim.learning.surrogate import fit_planning_surrogate
+    from stepmap.optim.planning.problem import PlanningProblem
+
+    problem = PlanningProblem.of("kuo_walker")
+    i = problem.interface
+    grid = dataset_grid("kuo_walker", {**i.states, **i.controls}, counts=6)
+    data = step_dataset("kuo_walker", grid.points(), parameters=problem.parameters, outputs=problem.outputs)
+    assert 0 < data.ok.sum() < len(data) and set(data.failure_counts()) >= {"FELL_BACKWARDS"}
+    fit = fit_planning_surrogate(data, outputs=problem.outputs)
+    assert fit.quality["step_length"].max_abs < 1e-6                # 2 sin(-phi_minus / 2): a polynomial fits it
+    saved = str(fit.surrogate.save(tmp_path / "walker_surrogate"))
+    capsys.readouterr()                                              # the dataset's progress lines
+    said = []
+    for seed in (0, 1):
+        terrain = stride_terrain(seed, STRIDES)
+        code, run, _ = plan_json(capsys, "kuo_walker", "--stones", write_stones(tmp_path / f"s{seed}.csv", terrain),
+                                 "--goal", repr(terrain.goal), "--surrogate", saved, "--clock", "cpu")
+        assert_crossed(code, run, terrain)
+        assert run["planning_model"] == "surrogate"
+        said.append(f"surrogate seed {seed}: plan_ms {run['plan_ms']}, preparation_ms {run['preparation_ms']}, "
+                    f"cost {run['cost']:.4f}")
+    print("\n".join(said))
