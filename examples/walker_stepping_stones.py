@@ -85,6 +85,32 @@ print(f"plan after each crossing: median {np.median(plan_ms):.1f} ms, max {plan_
 assert run.ok and run.footholds_on_stones
 
 # %%
+# The same on a surrogate fitted to the walker's own steps
+# ---------------------------------------------------------
+# A grid over the declared planning box and controls, stepped with the declared parameters
+# (``step_dataset``, its failures the walker's own: here it falls backwards), and the planning
+# surrogate of 7.4.2 fitted to the successful steps (polynomials of the next section state, the
+# cost and the progress).  The plans are made on the polynomials; every step is still executed
+# with the exact map.
+
+from stepmap.optim.learning.dataset import dataset_grid, step_dataset  # noqa: E402
+from stepmap.optim.learning.surrogate import fit_planning_surrogate  # noqa: E402
+from stepmap.optim.planning.planning_model import surrogate_model  # noqa: E402
+
+i = problem.interface
+grid = dataset_grid("kuo_walker", {**i.states, **i.controls}, counts=5 if QUICK else 6)
+data = step_dataset("kuo_walker", grid.points(), parameters=problem.parameters, outputs=problem.outputs)
+fit = fit_planning_surrogate(data, outputs=problem.outputs)
+print(f"dataset: {len(data)} steps, {int(data.ok.sum())} successful, failures {data.failure_counts()}")
+print("fit within 10 %: " + ", ".join(f"{n} {q.within_90pct:.2f}" for n, q in fit.quality.items()))
+with measured_by("cpu"):
+    on_surrogate = run_stepping_stones("kuo_walker", terrain, surrogate_model(fit.surrogate, model="kuo_walker"))
+t = on_surrogate.solve_times_ms
+print(f"surrogate plans: {on_surrogate.summary()['message']}, every foothold on a stone: "
+      f"{on_surrogate.footholds_on_stones}, plan after each crossing median {np.median(t):.1f} ms, max {t.max():.1f} ms, "
+      f"actuator work per step {on_surrogate.mean_cost:.4f} (exact-map plans {run.mean_cost:.4f})")
+
+# %%
 # The footholds on the stones, and the step lengths the plan chose
 # ----------------------------------------------------------------
 
@@ -92,10 +118,13 @@ fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 4.2), gridspec_kw={"height_r
 for stone in terrain.stones:
     top.fill_between([max(stone.start, -0.3), stone.end], -0.05, 0, color="0.6")
 feet = np.array([st.foothold for st in run.steps])
-top.plot(feet, np.zeros_like(feet), "v", color="C3", label="footholds")
+top.plot(feet, np.zeros_like(feet), "v", color="C3", label="footholds (exact-map plans)")
+feet_s = np.array([st.foothold for st in on_surrogate.steps])
+top.plot(feet_s, np.full_like(feet_s, 0.03), "^", color="C0", label="footholds (surrogate plans)")
 top.axvline(terrain.goal, color="C2", ls="--", label="goal")
 top.set_xlim(-0.3, terrain.stones[-1].start + 0.6)
 top.set_yticks([])
+top.set_ylim(-0.08, 0.12)
 top.set_xlabel("x (leg lengths)")
 top.legend(loc="upper left", fontsize=8, ncol=2)
 bottom.bar(np.arange(1, len(lengths) + 1), lengths, color=["C0" if L < 0.76 else "C1" for L in lengths])
