@@ -241,7 +241,8 @@ def metadata(model: Model) -> ModelMeta:
                                 state_ranges={k: tuple(v) for k, v in d.get("state_ranges", ())})
     drawing = model.drawing and DeclaredDrawing(
         points=model.drawing.points, anchor=model.drawing.anchor, links=model.drawing.links,
-        springs=model.drawing.springs, ground=model.drawing.ground, masses=model.drawing.masses)
+        springs=model.drawing.springs, ground=model.drawing.ground, masses=model.drawing.masses,
+        length_unit=model.drawing.length_unit, time_unit=model.drawing.time_unit)
     return ModelMeta(
         name=model.name, doc=model.doc, thesis=model.thesis, formulation_hash=model.formulation_hash(),
         parameters=quantities(model.parameters), controls=quantities(model.controls),

@@ -165,7 +165,7 @@ def instructions_per_step(worker: Worker, exe: Path, calls: int = CALLGRIND_STEP
 
 
 @dataclass(frozen=True)
-class Comparison:
+class RevisionComparison:
     """This checkout's step map beside a revision's on the same inputs (best of ``rounds``)."""
 
     revision: str
@@ -196,7 +196,7 @@ class Comparison:
 
 
 def compare_revision(revision: str = AB_BASELINE, steps: int = 20_000, single: int = 2_000, rounds: int = 3,
-                     callgrind: bool = False, model: str = "hopper") -> Comparison:
+                     callgrind: bool = False, model: str = "hopper") -> RevisionComparison:
     """Time this checkout's step map and ``revision``'s on the same perturbed hopper steps, in
     turn, in this run (see the module's docstring).
 
@@ -215,7 +215,7 @@ def compare_revision(revision: str = AB_BASELINE, steps: int = 20_000, single: i
 
     Returns
     -------
-    Comparison
+    RevisionComparison
         Rates, ratios and how far the two revisions' results differ.
 
     Examples
@@ -252,7 +252,7 @@ def compare_revision(revision: str = AB_BASELINE, steps: int = 20_000, single: i
         a, b = (np.load(tmp / f"results{i}.npz") for i in range(2))
         both = (a["failure"] == 0) & (b["failure"] == 0)
         diff = np.abs(a["next_state"][both] - b["next_state"][both])
-        return Comparison(revision, checkout, steps, rounds,
+        return RevisionComparison(revision, checkout, steps, rounds,
                           (steps / best["batch"][0], steps / best["batch"][1]),
                           (single / best["single"][0], single / best["single"][1]), counts,
                           float(diff.max()) if diff.size else float("nan"),

@@ -35,6 +35,7 @@ from ..infra.parallel import SerialExecutor
 from ..core.step_map import step_map
 from ..infra.store import job_key, run_chunked
 from ...errors import InputError
+from ...result import Result
 from ...status import Status
 
 #: new nodes closer than this (in the axes' metric) to a node of the tree are duplicates
@@ -85,14 +86,13 @@ class PathStep:
 
 
 @dataclass(frozen=True)
-class RRTPlan:
+class RRTPlan(Result):
     """A plan: ``path`` from the start to the first (RRT) or cheapest (RRT*) node with
     V_goal < goal_V; ``nodes``: tree size; ``first_solution``: nodes when the first was found."""
 
     start: tuple[float, ...]
     goal: tuple[float, ...]
     planner: str
-    reached: bool
     path: tuple[PathStep, ...]
     nodes: int
     iterations: int
@@ -101,15 +101,14 @@ class RRTPlan:
     tree: np.ndarray = field(repr=False)        # (nodes, nx) states
     parents: np.ndarray = field(repr=False)     # (nodes,) parent index (-1 at the root)
 
-    @property
-    def status(self) -> Status:
-        """``SOLVED`` when a goal-reaching node was found, else ``MAX_ITERATIONS`` (the node budget ran out)."""
-        return Status.SOLVED if self.reached else Status.MAX_ITERATIONS
+    json_omit = ("tree", "parents")
+    json_extra = ("reached", "steps")
 
     @property
-    def ok(self) -> bool:
-        """True when the plan reaches the goal."""
-        return self.reached
+    def reached(self) -> bool:
+        """True when the plan reaches the goal (``status`` is ``SOLVED``; ``MAX_ITERATIONS``: the
+        node budget ran out)."""
+        return self.ok
 
     @property
     def steps(self) -> int:
@@ -127,14 +126,6 @@ class RRTPlan:
     def controls(self) -> np.ndarray:
         """(steps, nu); (0, 0) for an empty path."""
         return np.array([s.controls for s in self.path]) if self.path else np.zeros((0, 0))
-
-    def as_json(self) -> dict:
-        return {"start": list(self.start), "goal": list(self.goal), "planner": self.planner, "reached": self.reached,
-                "status": str(self.status),
-                "steps": self.steps, "nodes": self.nodes, "iterations": self.iterations,
-                "rejected": self.rejected, "first_solution": self.first_solution,
-                "path": [{"state": list(s.state), "fixed_point": list(s.fixed_point), "controls": list(s.controls),
-                          "next_state": list(s.next_state), "outputs": dict(s.outputs)} for s in self.path]}
 
 
 def _point(x, what: str, names) -> np.ndarray:
@@ -186,10 +177,24 @@ def plan_rrt(policy: CyclePolicy, start, goal, rng: np.random.Generator, setting
         ``start``, ``goal`` or ``fixed_points`` not finite section states, a region of another
         dimension; ``start`` already within V_goal < ``goal_V``.
 
+    See Also
+    --------
+    plan_rrt_star : the variant that rewires for fewer steps or less energy.
+    train_cycle_policy : the policy.
+
     Examples
     --------
-    >>> plan = plan_rrt(policy, (2.0, 1.3), (5.0, 1.3), np.random.default_rng(0),
-    ...                 RRTSettings(((0, 6), (1, 2)), (1.0, 0.3)))     # doctest: +SKIP
+    >>> import stepmap.optim as so
+    >>> import numpy as np
+    >>> from stepmap.optim.agility.rrt import RRTSettings
+    >>> S = (1.0, 1 / 0.09)
+    >>> problem = so.OCLFProblem(model="hopper", S=S, alpha=0.9, control_switch=True)
+    >>> table = so.tabulate(problem, so.level_set_samples([(2, 1.3), (3, 1.3), (4, 1.4)], S, levels=[0.5, 1.0], points=5), workers=1)
+    >>> fit = so.train_cycle_policy(table, hidden=(6,), restarts=1, max_nfev=100)
+    >>> settings = RRTSettings(region=((0, 6), (1, 2)), axes=(1.0, 0.3), max_nodes=60)   # 6.6's planner
+    >>> plan = so.plan_rrt(fit.policy, (2.0, 1.3), (3.0, 1.3), np.random.default_rng(0), settings)
+    >>> plan.status, plan.steps, plan.states.shape[1]
+    (<Status.SOLVED: 'solved'>, 3, 2)
     """
     return _grow(policy, start, goal, rng, settings, None, fixed_points)
 
@@ -219,6 +224,24 @@ def plan_rrt_star(policy: CyclePolicy, start, goal, rng: np.random.Generator, se
     ValueError
         An ``objective`` that is neither ``"steps"`` nor an output of the model, and as
         :func:`plan_rrt`.
+
+    See Also
+    --------
+    plan_rrt : the first path found.
+
+    Examples
+    --------
+    >>> import stepmap.optim as so
+    >>> import numpy as np
+    >>> from stepmap.optim.agility.rrt import RRTSettings
+    >>> S = (1.0, 1 / 0.09)
+    >>> problem = so.OCLFProblem(model="hopper", S=S, alpha=0.9, control_switch=True)
+    >>> table = so.tabulate(problem, so.level_set_samples([(2, 1.3), (3, 1.3), (4, 1.4)], S, levels=[0.5, 1.0], points=5), workers=1)
+    >>> fit = so.train_cycle_policy(table, hidden=(6,), restarts=1, max_nfev=100)
+    >>> settings = RRTSettings(region=((0, 6), (1, 2)), axes=(1.0, 0.3), max_nodes=60)   # 6.6's planner
+    >>> plan = so.plan_rrt_star(fit.policy, (2.0, 1.3), (3.0, 1.3), np.random.default_rng(0), settings)
+    >>> plan.planner, plan.nodes <= 60
+    ('RRT* (steps)', True)
     """
     names = ("steps",) + policy.model.output_names
     if objective not in names:
@@ -296,8 +319,8 @@ def _grow(policy, start, goal, rng, st: RRTSettings, objective, fixed_points) ->
         path.append(edges[j])
         j = int(parent[j]) if parent[j] > 0 else None
     name = "RRT" if objective is None else f"RRT* ({objective})"
-    return RRTPlan(tuple(x0), tuple(xg), name, best is not None, tuple(reversed(path)), n, iters, rejected, first,
-                   X[:n].copy(), parent[:n].copy())
+    return RRTPlan(tuple(x0), tuple(xg), name, tuple(reversed(path)), n, iters, rejected, first, X[:n].copy(),
+                   parent[:n].copy(), status=Status.SOLVED if best is not None else Status.MAX_ITERATIONS)
 
 
 @dataclass(frozen=True)

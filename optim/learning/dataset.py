@@ -104,8 +104,14 @@ def dataset_grid(model, ranges: Mapping[str, tuple[float, float]] | None = None,
     InputError
         An unknown name in ``ranges``; an input without a finite range (the message names them).
 
+    See Also
+    --------
+    step_dataset : steps the grid's points.
+    stepmap.symbolic.ModelBuilder.defaults : declares a model's ``state_ranges`` and ``control_ranges``.
+
     Examples
     --------
+    >>> from stepmap.optim import dataset_grid
     >>> g = dataset_grid("hopper_nondim", {"xdot": (0.5, 2), "y": (1.01, 1.5), "Pb": (0, 7), "Pt": (0, 7)})
     >>> g.size
     100000
@@ -447,11 +453,17 @@ def step_dataset(model, points: np.ndarray, rules: FailureRules = FailureRules()
         ``points`` not of shape (n, nx + nu); unknown outputs; with ``resume``, a folder holding a
         different job.
 
+    See Also
+    --------
+    fit_step_surrogate, fit_success_classifier : fitted on it.
+    dataset_grid : the full-factorial inputs (the thesis's 100,000 of 7.4.2.1).
+
     Examples
     --------
-    >>> data = step_dataset("hopper_nondim", [[1.0, 1.2, 0.3, 0.0, 0.5]], outputs=("step_length",))
-    >>> data.failure_counts()["NO_TOUCHDOWN"], bool(data.ok[0])
-    (0, True)
+    >>> import stepmap.optim as so
+    >>> data = so.step_dataset("hopper_nondim", [[1.0, 1.1, 0.3, 0.0, 0.0], [0.1, 1.1, 0.6, 0.0, 0.0]])
+    >>> len(data), data.ok.tolist()
+    (2, [True, False])
     """
     m = rules_step_map(model, rules).model
     names = _output_names(m, outputs)

@@ -140,6 +140,11 @@ def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | No
     InputError
         A surrogate without one of the problem's step outputs, or of another model's size.
 
+    See Also
+    --------
+    exact_model : the exact map for the same planners.
+    fit_planning_surrogate : the fit.
+
     Examples
     --------
     >>> from stepmap.optim.learning.dataset import step_dataset, thesis_grid
@@ -200,6 +205,11 @@ def exact_model(model, classifier: SuccessClassifier | None = None, name: str = 
     -------
     PlanningModel
         The step as one CasADi function z, u -> z_next, y, margin.
+
+    See Also
+    --------
+    surrogate_model : a fitted polynomial instead.
+    Planner : plans on either.
 
     Examples
     --------

@@ -46,6 +46,8 @@ from .transcription import IPOPT_INFEASIBLE, IPOPT_SOLVED, NLP, parameter_layout
 FEASIBILITY_TOL = 1e-9
 #: below this V(x_k) the start state is the fixed point and F(x_k, u) = x* is imposed
 V_ZERO = 1e-12
+#: the solver status of a solve at x* answered by u* itself (:attr:`OCLF.only_u_star`)
+AT_U_STAR = "fixed_point_controls"
 #: a coordinate of the next state whose sensitivity to the controls at the fixed point is below this
 #: (relative to the largest) is not moved by them (a walker's inner loop resets its swing angle to
 #: about 1e-10, the integration's accuracy)
@@ -67,12 +69,10 @@ def _quiet_overconstrained(solver: ca.Function, args: dict) -> dict:
 
 # -- the solver --------------------------------------------------------------------------------
 class OCLF:
-    """The OCLF trajectory optimisation of one step around the fixed point ``fixed_point``.
-
-    >>> oc = OCLF([5.0, 1.3], S=[1.0, 11.1], alpha=0.9, model="hopper")
-    >>> sol = oc.solve({"xdot": 4.2, "y": 1.48})
-    >>> sol.status, sol.V_next <= 0.1 * sol.V
-    (<Status.SOLVED: 'solved'>, True)
+    """The OCLF trajectory optimisation of one step around the fixed point ``fixed_point``
+    (thesis eqs 4.6-4.8): minimise the step's cost subject to V(F(x_k, u)) <= (1 - alpha) V(x_k)
+    and the control and path bounds, by IPOPT on the exact step map; every answer is stepped
+    again on the exact map before it is reported ``solved``.
 
     Parameters
     ----------
@@ -87,8 +87,26 @@ class OCLF:
     **fields
         The fields of :class:`~stepmap.optim.control.oclf.problem.OCLFProblem` (``model``
         required; ``S``, ``alpha``, ``cost``, ``parameters``, ``controls``, ``path_max``,
-        ``control_switch``, ``transcription``, ``options``).  A step map given as ``model`` is
+        ``control_switch``, ``transcription``, ``options``, ``ipopt``).  A step map given as ``model`` is
         used as it is.
+
+    See Also
+    --------
+    OCLFProblem : the problem without its fixed point (what tabulate takes).
+    tabulate : OCLF solves from many start states.
+    QuadraticLyapunov : V.
+
+    Examples
+    --------
+    Thesis 5.5.1: from {4.2, 1.48}, on the level set V = 1, one step to V <= 0.1:
+
+    >>> import stepmap.optim as so
+    >>> oc = so.OCLF([5.0, 1.3], S=[1.0, 11.1], alpha=0.9, model="hopper")
+    >>> sol = oc.solve({"xdot": 4.2, "y": 1.48})
+    >>> sol.status, sol.V_next <= 0.1 * sol.V
+    (<Status.SOLVED: 'solved'>, True)
+    >>> round(sol.V, 3), round(sol.V_next, 3)
+    (1.0, 0.1)
     """
 
     def __init__(self, fixed_point, problem: OCLFProblem | None = None, u_star=None, **fields):
@@ -108,6 +126,7 @@ class OCLF:
         self.x_star = self._state(fixed_point, "fixed_point")
         self.lyapunov = QuadraticLyapunov(self.x_star, problem.S_matrix)
         self.alpha, self.cost, self.transcription = problem.alpha, problem.cost, problem.transcription
+        self.ipopt = problem.ipopt
         self.bounds = problem.bounds(m)
         self.lower, self.upper = self.bounds.vectors(m)
         mag = np.maximum(np.where(np.isfinite(self.lower), np.abs(self.lower), 0),
@@ -159,6 +178,16 @@ class OCLF:
         size = np.abs(J.dx_du).max(axis=1) if self.model.nu else np.zeros(self.model.nx)
         return size > MOVED_RTOL * max(1.0, float(size.max(initial=0.0)))
 
+    @cached_property
+    def only_u_star(self) -> bool:
+        """At x_k = x* the equalities on the :attr:`moved` coordinates determine the controls: more
+        of them than controls, dF/du on them of full column rank, so u* is the one solution near
+        u* (a walker with push-off and hip torque moving all three coordinates of its section; an
+        NLP with more equalities than unknowns is refused by IPOPT)."""
+        J = self.F.jacobian(self.x_star, self.u_star, self.p)
+        A = J.dx_du[self.moved] if J.result.ok else np.zeros((0, self.model.nu))
+        return A.shape[0] > self.model.nu and np.linalg.matrix_rank(A) == self.model.nu
+
     def control_bounds(self, state) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) controls at start state ``state``: the bounds, with the controls the
         model's switch holds at 0 there fixed at 0 (with ``control_switch``)."""
@@ -176,10 +205,37 @@ class OCLF:
 
     # -- solving ---------------------------------------------------------------------------------
     def solve(self, state, warm=None) -> OCLFSolution:
-        """Solve from section state ``state`` (mapping or vector).  ``warm``: controls to start
-        from (mapping, vector, or an :class:`OCLFSolution` such as the nearest solved neighbour);
-        then the fixed point's controls, then the best of a coarse grid over the bounds are tried
-        until one start gives a solution."""
+        """Solve the OCLF problem from one start state.
+
+        The starts tried, until one gives a solution: ``warm``, then the fixed point's controls,
+        then the best of a coarse grid over the bounds.
+
+        Parameters
+        ----------
+        state : mapping or sequence
+            The section state x_k, by name or in the model's order.
+        warm : mapping, sequence or OCLFSolution, optional
+            Controls to start from, e.g. the nearest solved neighbour's solution.
+
+        Returns
+        -------
+        OCLFSolution
+            ``status`` (``solved`` only when the exact step map confirms the decrease condition
+            and every bound), the controls, the exact next state, V, V_next and the cost.
+
+        See Also
+        --------
+        solve_many : many start states, each warm-started from its solved neighbour.
+
+        Examples
+        --------
+        >>> import stepmap.optim as so
+        >>> oc = so.OCLF([5.0, 1.3], model="hopper", S=[1.0, 11.1], alpha=0.9)
+        >>> first = oc.solve({"xdot": 4.2, "y": 1.48})
+        >>> second = oc.solve(first.next_state, warm=first)
+        >>> second.ok, second.V_next <= 0.1 * second.V
+        (True, True)
+        """
         x = self._state(state, "state")
         warm_u = None
         if warm is not None:
@@ -190,7 +246,10 @@ class OCLF:
         Vk = self.V(x)
         box = self.control_bounds(x)
         best, attempts, iters = None, 0, 0
-        for u0 in self._starts(x, warm_u, box):
+        if Vk < V_ZERO and self.only_u_star:          # judged on the exact map like any solve
+            best = self.judge(x, Vk, Attempt(np.clip(self.u_star, *box), np.zeros(0), AT_U_STAR, 0), box)
+            attempts = 1
+        for u0 in ([] if best is not None and best.status is Status.SOLVED else self._starts(x, warm_u, box)):
             for att in self.transcription.attempts(self, x, Vk, u0, box):
                 attempts += 1
                 iters += att[0].iterations
@@ -198,11 +257,11 @@ class OCLF:
                     best = att[1]
             if best is not None and best.status is Status.SOLVED:
                 break
-        ms = 1e3 * (time.perf_counter() - t0)
+        seconds = time.perf_counter() - t0
         if best is None:
-            return self._result(x, Vk, np.full(self.model.nu, np.nan), Status.FAILED, "not_run", ms, iters, attempts,
+            return self._result(x, Vk, np.full(self.model.nu, np.nan), Status.FAILED, "not_run", seconds, iters, attempts,
                                 "no start controls within the bounds give a step the exact map can simulate")
-        return self._result(x, Vk, best.u, best.status, best.solver_status, ms, iters, attempts, best.message)
+        return self._result(x, Vk, best.u, best.status, best.solver_status, seconds, iters, attempts, best.message)
 
     def solve_many(self, states, warm=None) -> list[OCLFSolution]:
         """Solve for every row of ``states`` in order, each warm-started from the nearest state
@@ -284,7 +343,7 @@ class OCLF:
         u = att.u
         if att.solver_status in IPOPT_INFEASIBLE:
             return Verdict(Status.INFEASIBLE, np.inf, u, att.solver_status, "IPOPT: locally infeasible")
-        if att.solver_status not in IPOPT_SOLVED:
+        if att.solver_status not in IPOPT_SOLVED and att.solver_status != AT_U_STAR:
             return Verdict(Status.FAILED, np.inf, u, att.solver_status, f"IPOPT: {att.solver_status}")
         r = self.F(x, u, self.p)
         if not r.ok:
@@ -304,7 +363,7 @@ class OCLF:
             return Verdict(Status.FAILED, np.inf, u, att.solver_status, "; ".join(msgs), max(excess, 0.0))
         return Verdict(Status.SOLVED, r.outputs[self.cost], u, att.solver_status, "")
 
-    def _result(self, x, Vk, u, status, solver_status, ms, iters, attempts, message) -> OCLFSolution:
+    def _result(self, x, Vk, u, status, solver_status, seconds, iters, attempts, message) -> OCLFSolution:
         m = self.model
         if np.all(np.isfinite(u)):
             r = self.F(x, u, self.p)
@@ -314,8 +373,8 @@ class OCLF:
         V_next = self.V(xn) if np.all(np.isfinite(xn)) else float("nan")
         return OCLFSolution(status=status, solver_status=solver_status, state=m.named("state", x),
                             controls=m.named("control", u), next_state=m.named("state", xn), V=Vk, V_next=V_next,
-                            cost=float(outputs.get(self.cost, np.nan)), outputs=dict(outputs), failure=failure,
-                            solve_ms=ms, iterations=iters, attempts=attempts, message=message)
+                            cost=float(outputs.get(self.cost, np.nan)), cost_name=self.cost, outputs=dict(outputs),
+                            failure=failure, iterations=iters, attempts=attempts, seconds=seconds, message=message)
 
 
 def oclf_solve(fixed_point, state, warm=None, u_star=None, **fields) -> OCLFSolution:
@@ -324,4 +383,4 @@ def oclf_solve(fixed_point, state, warm=None, u_star=None, **fields) -> OCLFSolu
     return OCLF(fixed_point, u_star=u_star, **fields).solve(state, warm=warm)
 
 
-__all__ = ["OCLF", "oclf_solve", "FEASIBILITY_TOL", "V_ZERO", "MOVED_RTOL"]
+__all__ = ["OCLF", "oclf_solve", "FEASIBILITY_TOL", "V_ZERO", "AT_U_STAR", "MOVED_RTOL"]
