@@ -67,6 +67,18 @@ class PlannerSettings:
         IPOPT's tolerance and iteration limit.
     ipopt : dict
         Extra IPOPT options (names without ``ipopt.``).
+
+    See Also
+    --------
+    Planner : the planner these settings configure.
+    stepmap.optim.planning.realtime.RealTimePlanner : the real-time planner over a Planner.
+
+    Examples
+    --------
+    >>> from stepmap.optim import PlannerSettings, PlanningProblem
+    >>> settings = PlannerSettings(horizon=2.0, progress_range=(0.7, 0.8))
+    >>> settings.bounds(PlanningProblem.of("kuo_walker")).progress_range
+    (0.7, 0.8)
     """
 
     horizon: float = 4.0
@@ -235,8 +247,14 @@ class Planner:
         Horizon, narrower bounds, clearance and IPOPT options (defaults: the thesis's; the
         bounds the model declares).
 
+    See Also
+    --------
+    PlannerSettings : horizon, bounds and solver options.
+    stepmap.optim.planning.run.run_mpc : the closed loop that calls the planner at each section.
+
     Examples
     --------
+    >>> from stepmap.optim import Planner
     >>> from stepmap.optim.planning.planning_model import exact_model
     >>> from stepmap.optim.planning.terrain import TerrainCost, stones
     >>> terrain = stones([[-1.0, 0.75], [0.95, 1.5], [1.7, 4.0]], goal=3.0)

@@ -77,8 +77,14 @@ class PlanningProblem:
         The parameter vectors of executed steps (the declared ``parameters``) and of the
         planner's model of the step (with the declared ``smoothing``).
 
+    See Also
+    --------
+    stepmap.symbolic.ModelBuilder.planning : the declaration this resolves.
+    exact_model, surrogate_model : the planning models built on a problem.
+
     Examples
     --------
+    >>> from stepmap.optim import PlanningProblem
     >>> problem = PlanningProblem.of("kuo_walker")
     >>> problem.control_names, problem.outputs, problem.foothold_known
     (('phi_minus', 'P'), ('actuator_work', 'step_length'), False)

@@ -209,6 +209,11 @@ def run_mpc(planner, z0=None, x0: float = 0.0, F: StepMap | None = None, name: s
         times; ``extra["failed_plans"]``: the plans that failed, after which the run followed
         the previous plan (its next step, the foot moved onto a stone).
 
+    See Also
+    --------
+    stepmap.optim.planning.planner.Planner : the converged planner.
+    stepmap.optim.planning.realtime.RealTimePlanner : the real-time planner (prepare / correct).
+
     Notes
     -----
     The first plan is made before the run starts, with the robot at rest at its initial section

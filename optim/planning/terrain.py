@@ -342,9 +342,15 @@ def load_stones(path, goal: float, start: float = 0.0) -> Terrain:
         stones that touch or overlap, no stone, a goal off the terrain or a start off the stones;
         the message names the file and the line.
 
+    See Also
+    --------
+    stones : a terrain from stone intervals in Python.
+    TerrainCost : the terrain cost of footholds on it.
+
     Examples
     --------
     >>> import pathlib, tempfile
+    >>> from stepmap.optim import load_stones
     >>> f = pathlib.Path(tempfile.mkdtemp()) / "stones.csv"
     >>> _ = f.write_text("start,end\n-1,0.75\n0.95,1.5\n1.7,4\n")
     >>> load_stones(f, goal=3.0).gaps
