@@ -44,11 +44,7 @@ MODEL_SPECIFIC = {
 }
 #: modules the planning items of issue 24 (1, 2 and 5, branch planning) make generic; remove each
 #: when its generic version lands
-PLANNING_PENDING = {
-    "optim/planning/mpc.py": "the hopper's MPC of ch. 7 (split into nlp / planner / run on branch planning)",
-    "optim/planning/planning_model.py": "the hopper's exact and surrogate planning models (branch planning)",
-    "optim/studies/noisy_planning.py": "the hopper's noisy stepping-stone study (branch planning)",
-}
+PLANNING_PENDING: dict[str, str] = {}     # empty since the planning branch made them generic
 #: (module, word): a word that is a built-in model's name but names something else there
 OTHER_MEANING = {
     ("optim/core/step_map.py", "y"): "the generated functions' output vector is called y (codegen)",

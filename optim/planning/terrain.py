@@ -143,6 +143,72 @@ def thesis_terrain(seed: int = 0) -> Terrain:
                           name=f"thesis-like stones (seed {seed})")
 
 
+def stride_terrain(seed: int, lengths: tuple[float, float], steps: int = 6,
+                   width: tuple[float, float] = (0.12, 0.24), pattern: Sequence[float] | None = None,
+                   start: float = -1.0, end_platform: float = 1.5, offset: float = 0.0,
+                   name: str | None = None) -> Terrain:
+    """Stones that a model whose steps are ``lengths`` = (lo, hi) long can cross from x = 0,
+    one stone per step: each foothold a step on from the last (uniform in (lo, hi), or the
+    lengths of ``pattern`` in turn), each stone a random width (uniform in ``width``) placed
+    at random around its foothold, then a final platform from the foothold after the last stone,
+    ``end_platform`` long, the goal in its middle (reproducible from ``seed``).
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the steps, the widths and where each stone lies around its foothold.
+    lengths : (float, float)
+        The step lengths drawn from (a planner's own range narrowed a little keeps its plans
+        off their bounds).
+    steps : int
+        Stones between the start platform [start, 0.1] and the final platform, >= 1.
+    width : (float, float)
+        The stones' widths, 0 < lo <= hi < the shortest step less 0.02 (so that stones do not
+        touch).
+    pattern : sequence of float, optional
+        Step lengths repeated in turn instead of random ones (e.g. a short and a long step:
+        a terrain that no constant step crosses).
+    start : float
+        Where the start platform begins (it ends at 0.1 + ``offset``: the run starts at x = 0 on it).
+    end_platform : float
+        The final platform's length, > 0.
+    offset : float
+        How far ahead of the body the feet are (a walker whose section is just after foot-strike
+        has its stance foot ahead of the hip): the footholds are ``offset`` plus the sums of the
+        step lengths, and the start platform ends ``offset`` further on.
+
+    Returns
+    -------
+    Terrain
+
+    Examples
+    --------
+    >>> t = stride_terrain(0, (0.7, 0.82), steps=3)
+    >>> len(t.stones), bool(t.on_stone(0.0)), bool(t.on_stone(t.goal))
+    (5, True, True)
+    """
+    lo, hi = (float(v) for v in lengths)
+    if not 0 < lo <= hi:
+        raise InputError(f"stride_terrain: lengths must be (lo, hi) with 0 < lo <= hi, got {lengths}")
+    if not 0 < width[0] <= width[1] < lo - 0.02:
+        raise InputError(f"stride_terrain: width must be (lo, hi) with 0 < lo <= hi < {lo - 0.02:g}, got {width}")
+    if steps < 1 or not end_platform > 0:
+        raise InputError(f"stride_terrain: steps must be >= 1 and end_platform > 0, got {steps}, {end_platform}")
+    rng = np.random.default_rng(seed)
+    strides = (np.resize(np.asarray(pattern, dtype=float), steps + 1) if pattern is not None
+               else rng.uniform(lo, hi, steps + 1))
+    footholds = offset + np.cumsum(strides)
+    out, previous_end = [Stone(float(start), 0.1 + offset)], 0.1 + offset
+    for f in footholds[:-1]:
+        w = rng.uniform(*width)
+        a = max(f - w * rng.uniform(0.25, 0.75), previous_end + 0.01)
+        out.append(Stone(float(a), float(max(a + w, f + 0.05))))
+        previous_end = out[-1].end
+    a = max(footholds[-1] - 0.1, previous_end + 0.01)
+    out.append(Stone(float(a), float(a + end_platform)))
+    return Terrain(tuple(out), float(a + end_platform / 2), name or f"stride stones (seed {seed})")
+
+
 @dataclass(frozen=True)
 class TerrainCost:
     """C_terrain(x) of 7.3.3: zero on the stones (shrunk by ``margin``), a cubic bump of
@@ -250,4 +316,82 @@ def stones(intervals: Sequence[Sequence[float]], goal: float, name: str = "terra
     return Terrain(tuple(Stone(float(a), float(b)) for a, b in intervals), float(goal), name)
 
 
-__all__ = ["Stone", "Terrain", "TerrainCost", "random_terrain", "thesis_terrain", "terrain_from_json", "stones", "distance_to"]
+def load_stones(path, goal: float, start: float = 0.0) -> Terrain:
+    r"""A terrain from a CSV file of stone intervals, one ``start,end`` per line (in any order; a
+    header line ``start,end``, blank lines and lines beginning with ``#`` are skipped), with the
+    ``goal`` on the terrain and the robot's ``start`` position on a stone.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+    goal : float
+        The position to reach, between the first stone's start and the last stone's end.
+    start : float
+        Where the run starts; it must lie on a stone (the robot stands or lands there).
+
+    Returns
+    -------
+    Terrain
+        The stones in increasing order, named after the file.
+
+    Raises
+    ------
+    InputError
+        A missing or unreadable file, a line that is not two numbers, a stone with end <= start,
+        stones that touch or overlap, no stone, a goal off the terrain or a start off the stones;
+        the message names the file and the line.
+
+    See Also
+    --------
+    stones : a terrain from stone intervals in Python.
+    TerrainCost : the terrain cost of footholds on it.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from stepmap.optim import load_stones
+    >>> f = pathlib.Path(tempfile.mkdtemp()) / "stones.csv"
+    >>> _ = f.write_text("start,end\n-1,0.75\n0.95,1.5\n1.7,4\n")
+    >>> load_stones(f, goal=3.0).gaps
+    ((0.75, 0.95), (1.5, 1.7))
+    """
+    import csv
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise InputError(f"stones file {path}: cannot read it ({exc.strerror or exc})") from None
+    found = []
+    for n, row in enumerate(csv.reader(text.splitlines()), start=1):
+        cells = [c.strip() for c in row]
+        if not any(cells) or cells[0].startswith("#") or (n == 1 and [c.lower() for c in cells] == ["start", "end"]):
+            continue
+        try:
+            if len(cells) != 2:
+                raise ValueError
+            a, b = float(cells[0]), float(cells[1])
+        except ValueError:
+            raise InputError(f"stones file {path}: line {n} {','.join(cells)!r} is not 'start,end' (two numbers)") from None
+        if not (np.isfinite(a) and np.isfinite(b) and a < b):
+            raise InputError(f"stones file {path}: line {n}: a stone needs finite start < end, got [{a}, {b}]")
+        found.append((a, b, n))
+    if not found:
+        raise InputError(f"stones file {path}: no stone (one 'start,end' per line)")
+    found.sort()
+    for (a0, b0, n0), (a1, b1, n1) in zip(found, found[1:]):
+        if a1 <= b0:
+            raise InputError(f"stones file {path}: the stones of lines {n0} [{a0}, {b0}] and {n1} [{a1}, {b1}] "
+                             "touch or overlap (a gap must separate stones)")
+    if not (np.isfinite(goal) and found[0][0] <= goal <= found[-1][1]):
+        raise InputError(f"goal {goal}: off the terrain of {path}, which spans [{found[0][0]}, {found[-1][1]}]")
+    terrain = Terrain(tuple(Stone(a, b) for a, b, _ in found), float(goal), path.stem)
+    if not terrain.on_stone(start):
+        raise InputError(f"stones file {path}: the start x = {start:g} is on no stone (the robot starts there)")
+    return terrain
+
+
+__all__ = ["Stone", "Terrain", "TerrainCost", "distance_to", "load_stones", "random_terrain", "stones",
+           "stride_terrain", "terrain_from_json", "thesis_terrain"]

@@ -12,9 +12,9 @@ import time
 import numpy as np
 
 from ...optim.learning.feasibility import fit_success_classifier
-from ...optim.core.step_map import step_map
-from ...optim.planning.mpc import Planner, PlannerSettings, Run, run_baseline, run_mpc
+from ...optim.planning.planner import Planner, PlannerSettings
 from ...optim.planning.planning_model import exact_model, surrogate_model
+from ...optim.planning.run import Run, run_baseline, run_mpc
 from ...optim.learning.surrogate import fit_planning_surrogate, fit_step_surrogate
 from .surrogate import thesis_dataset
 from ...optim.planning.realtime import RealTimePlanner, RealTimeSettings
@@ -60,6 +60,17 @@ def surrogates(seed: int):
     success classifier, all on the 7.4.2.1 dataset."""
     data = thesis_dataset()
     return fit_planning_surrogate(data, seed), fit_step_surrogate(data, seed=seed), fit_success_classifier(data, seed=seed)[0]
+
+
+def planner_config(planner: Planner) -> dict:
+    """The planner's settings and the bounds it keeps (declared by hopper_nondim), by name."""
+    b, problem = planner.bounds, planner.problem
+    ranges = {n: (float(lo), float(hi)) for n, lo, hi in zip(problem.control_names, *b.controls)}
+    box = {n: (float(lo), float(hi)) for n, lo, hi in zip(problem.state_names, *b.states)}
+    settings = {k: v for k, v in dataclasses.asdict(planner.settings).items() if v is not None}
+    return {**settings, **ranges, **box, "step_length": b.progress_range, "goal_tolerance": planner.goal_tolerance,
+            "takeoff_speed_min": float(b.constraints[0][problem.constraint_names.index("t_rise")]),
+            "time_unit": problem.time_unit}
 
 
 def inner_stats(run: Run) -> dict:
@@ -108,7 +119,7 @@ def compare_qp_solvers(planner: Planner, run: Run, qpsols=QP_SOLVERS, **settings
     how many converged, SQP iterations and milliseconds per attempt, and the cost against the
     converged plan of the same problem.  ``settings``: further :class:`RealTimeSettings`."""
     rows = []
-    short = planner.settings.step_length[0]
+    short = planner.bounds.progress_range[0]
     for qp in qpsols:
         rt = RealTimePlanner(planner, RealTimeSettings(qpsol=qp, **settings))
         attempts, diffs, error = [], [], ""
@@ -201,9 +212,9 @@ def compute(ctx: Context) -> dict:
     executed steps), the QP plugins, the noisy closed-loop study, the terrain and the settings."""
     terrain = quick_terrain(ctx.seed) if ctx.quick else thesis_terrain(ctx.seed)
     cost = TerrainCost(terrain)
-    cfg = PlannerSettings.from_model(step_map("hopper_nondim").model)
+    cfg = PlannerSettings()
     plan_fit, thesis_fit, classifier = surrogates(ctx.seed)
-    sur, exact = surrogate_model(plan_fit.surrogate, classifier), exact_model(classifier=classifier)
+    sur, exact = surrogate_model(plan_fit.surrogate, classifier), exact_model("hopper_nondim", classifier=classifier)
     runs: dict[str, Run] = {}
     wall = {}
 
@@ -240,7 +251,7 @@ def compute(ctx: Context) -> dict:
         timed("mpc_surrogate_no_classifier",
               lambda: run_mpc(RealTimePlanner(Planner(surrogate_model(plan_fit.surrogate), cost, cfg)),
                               name="mpc_surrogate_no_classifier"))
-    data = {k: {**r.summary(), "thesis_mcot": THESIS.get(k), "wall_s": wall[k], **inner_stats(r),
+    data = {k: {**r.summary(), "mcot": r.mcot, "thesis_mcot": THESIS.get(k), "wall_s": wall[k], **inner_stats(r),
                 "executed": executed(r)} for k, r in runs.items()}
     t = {k: data[k]["solve_time_ms"] for k in ("mpc_exact_unprepared", "mpc_surrogate_unprepared")}  # after the apex
     data.update({
@@ -249,7 +260,7 @@ def compute(ctx: Context) -> dict:
         "speedup_surrogate_vs_exact_total": t["mpc_exact_unprepared"]["total"] / t["mpc_surrogate_unprepared"]["total"],
         "qp_solvers": qp_rows, "noisy_study": noisy,
         "mcot_ratio_surrogate_vs_baseline": runs["mpc_surrogate"].mcot / runs["baseline"].mcot,
-        "terrain": terrain.as_json(), "config": dataclasses.asdict(cfg),
+        "terrain": terrain.as_json(), "config": planner_config(Planner(sur, cost, cfg)),
         "realtime_settings": dataclasses.asdict(RealTimeSettings()),
         "terrain_cost": {"height": cost.height, "margin": cost.margin},
         "classifier_probability": float(classifier.metadata["probability"]), "quick": bool(ctx.quick),
@@ -265,7 +276,8 @@ def _rows(d: dict) -> list:
     """Section 7.4.3's printed numbers beside ours (the prepared real-time runs; plan times of
     the unprepared ones, planned after each apex)."""
     b, ex, su = d["baseline"], d["mpc_exact"], d["mpc_surrogate"]
-    noisy = [r["mcot"] for r in d["noisy_study"]["rows"] if r.get("reached") and r.get("mcot") is not None]
+    noisy = [r["cost_per_distance"] for r in d["noisy_study"]["rows"]
+             if r.get("reached") and r.get("cost_per_distance") is not None]
     terrain_why = ("the thesis's stones (Fig. 38) are not printed: ours are random thesis-like stones "
                    f"({d['terrain']['name']}, goal x = {d['terrain']['goal']:g}); MCOT depends on the terrain: over the "
                    f"noisy study's {len(noisy)} terrains the surrogate MPC's MCOT spans "
@@ -383,13 +395,13 @@ def render(data: dict, ctx: Context) -> Report:
           f"estimated by the section UKF (exact map as process model), the real-time surrogate planner on "
           f"{noisy['runs']} seeded terrains ({'short' if data['quick'] else 'thesis-like'}): {noisy['reached']} "
           f"reached the goal, {noisy['footholds_on_stones']} with every foothold on a stone; MCOT median "
-          f"{noisy['mcot_median']:.4f}; in-flight plan time median {noisy['plan_ms_median']:.1f} ms, max "
+          f"{noisy['cost_per_distance_median']:.4f}; in-flight plan time median {noisy['plan_ms_median']:.1f} ms, max "
           f"{noisy['plan_ms_max']:.0f} ms after the apex, prepared during the step before it in "
           f"{noisy['preparation_ms_median']:.1f} ms (median), {noisy['preparation_ms_max']:.0f} ms (max).", "",
           table(["seed", "reached", "status / error", "steps", "on stones", "MCOT", "plan median (ms)",
                  "plan max (ms)", "real-time plans", "estimate error (rms)"],
                 [[r["seed"], r["reached"], r.get("message") or r["error"], r.get("steps"), r.get("footholds_on_stones"),
-                  r.get("mcot"), r.get("plan_ms_median"), r.get("plan_ms_max"),
+                  r.get("cost_per_distance"), r.get("plan_ms_median"), r.get("plan_ms_max"),
                   f"{r.get('realtime_plans')}/{r.get('plans')}", r["estimate_error_rms"]] for r in noisy["rows"]], 4),
           "", missed_footholds(noisy["rows"])]
     return Report("stepping-stones", "Stepping stones: terrain cost and NMPC (thesis 7.3-7.4.3)", "\n".join(md),
@@ -405,7 +417,7 @@ def missed_footholds(rows: list[dict]) -> str:
                 if unknown else "Every executed foothold of every run is on a stone.")
     clauses = [f"seed {seed}, step {m['step']}: {m['off_by']:.3f} l0 off its stone, planned "
                + (f"{m['planned_off_by']:.3f} off too" if m["planned_off_by"] > 0 else
-                  f"on the stone, {abs(m['foothold'] - m['planned']):.3f} from where it landed")
+                  f"on the stone, {abs(m['landed'] - m['planned']):.3f} from where it landed")
                for seed, m in missed]
     return ("Where the feet missed (a plan is made from the estimated apex, its step from the true one): "
             + "; ".join(clauses) + ".")
@@ -418,7 +430,8 @@ def bench_mpc(quick: bool) -> dict:
     terrain = quick_terrain(0) if quick else thesis_terrain(0)
     cost = TerrainCost(terrain)
     fit, _, classifier = surrogates(0)
-    models = {"surrogate": surrogate_model(fit.surrogate, classifier), "exact": exact_model(classifier=classifier)}
+    models = {"surrogate": surrogate_model(fit.surrogate, classifier),
+              "exact": exact_model("hopper_nondim", classifier=classifier)}
     out = {}
     for name, model in models.items():
         kinds = [("realtime", RealTimePlanner(Planner(model, cost))), ("converged", Planner(model, cost))]
