@@ -351,6 +351,8 @@ class ReferenceSimulator:
                     z_end = fns.end_state(z.tolist(), T, c, ul, pl)
             except _Fail as exc:
                 return failed(exc.code)
+            if ph.kind == "numeric" and not ph.instant and T <= 0:
+                return failed(int(Failure.ZERO_DURATION))
             durations[i] = T
             args = (z_end.tolist(), T, c, ul, pl)
             code = _first_negative(fns.end_fail(*args), fns.end_codes)
@@ -395,6 +397,16 @@ class ReferenceSimulator:
         path_check(0.0, w[:nz])
         state = _EventState(positive=g_start > self.event_tol, pending=np.zeros(ne, dtype=bool),
                             fired=np.zeros(ne, dtype=bool))
+        if abs(g_start[k_term]) <= self.event_tol and en_start[k_term] > self.enable_tol:
+            # the terminal guard at zero at the start: if it is not rising (a forward difference
+            # along the flow), the phase would end where it starts: a failure unless it is declared
+            # instant, when it ends at once (docs/design-notes.md, "Guards at zero")
+            d = 1e-7 * tau
+            z_d = w[:nz] + d * np.asarray(rhs(0.0, w), dtype=float)[:nz]
+            if fns.guards(z_d.tolist(), d, c, u, p)[k_term] - g_start[k_term] <= 0:
+                if not ph.instant:
+                    raise _Fail(int(Failure.ZERO_DURATION))
+                state.pending[k_term] = True
         declared = [self._tracked(fns, w[:nz, None], np.zeros(1), c, u, p)]   # what the declaration tracks
         continuous = list(declared)
         grazes, s0, origin = 0, 0.0, 0.0        # origin: where the grid restarts (the last event)

@@ -3,8 +3,10 @@
 The reference (stepmap.symbolic.simulate) is judged first against closed forms; then the check
 must pass on every built-in model variant, the examples' models and the kneed walker, and fail on
 a generated module whose step is deliberately miswritten.  The tests of items 1, 5 and 6 of issue
-25 (and of the integration horizon) run the check on a model that exhibits each: they are
-expected to fail until the integrator handles them, and then flip (strict xfail).
+25 run the check on a model that exhibits each (the reference applies the same rules: a guard
+fires once it has been positive, a phase that would end where it starts fails with ZERO_DURATION
+unless declared instant); the integration horizon's test is a strict xfail until the integrator
+stops at a phase's declared max_duration.
 """
 
 from dataclasses import replace
@@ -188,8 +190,7 @@ def test_check_refuses_bad_arguments_with_one_line(capsys):
         check_model(builtin_model("hopper"))
 
 
-# -- what the check catches and the integrator does not handle yet (issue 25) --------------------
-@pytest.mark.xfail(strict=True, reason="issue 25 item 1: a guard that starts at zero and moves away fires at once")
+# -- guards at zero and events inside the first step (issue 25 items 1 and 5) -------------------
 def test_item_1_a_guard_that_starts_at_zero_and_moves_away_never_fires():
     """The impact guard written with the wrong sign (-z, zero at the throw and negative after it):
     the event goes from positive to zero nowhere, so the step cannot end in a zero-length flight."""
@@ -197,7 +198,6 @@ def test_item_1_a_guard_that_starts_at_zero_and_moves_away_never_fires():
     assert not report.mismatches, report.summary()
 
 
-@pytest.mark.xfail(strict=True, reason="issue 25 item 1: the hopper's leg that lengthens from touchdown takes off at once")
 def test_item_1_a_leg_that_lengthens_at_touchdown_does_not_take_off_at_once():
     """hopper_nondim touching down with the leg behind (theta < 0) and lengthening: the take-off
     guard 1 - l starts at zero and goes negative."""
@@ -206,7 +206,6 @@ def test_item_1_a_leg_that_lengthens_at_touchdown_does_not_take_off_at_once():
     assert not report.mismatches, report.summary()
 
 
-@pytest.mark.xfail(strict=True, reason="issue 25 item 5: an event inside the first integration step is missed")
 def test_item_5_an_event_inside_the_first_step_is_found():
     """One RK step per second and a flight of 0.1 s: the ball lands inside the first step."""
     report = check_model(ball("ball_coarse", grid=(1.0, 10.0, 1)), states=[[0.5], [0.3]])
