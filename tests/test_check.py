@@ -206,7 +206,6 @@ def test_item_1_a_leg_that_lengthens_at_touchdown_does_not_take_off_at_once():
     assert not report.mismatches, report.summary()
 
 
-@pytest.mark.xfail(strict=True, reason="issue 25 item 5: an event inside the first integration step is missed")
 def test_item_5_an_event_inside_the_first_step_is_found():
     """One RK step per second and a flight of 0.1 s: the ball lands inside the first step."""
     report = check_model(ball("ball_coarse", grid=(1.0, 10.0, 1)), states=[[0.5], [0.3]])
