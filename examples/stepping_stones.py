@@ -39,7 +39,7 @@ RANGES = {"xdot": (0.5, 2.0), "y": (1.01, 1.5), "theta": (0.035, 0.7854), "Pb": 
 data = so.step_dataset("hopper_nondim", so.dataset_grid("hopper_nondim", RANGES, 10).points())
 classifier, _ = so.fit_success_classifier(data)
 surrogate = so.surrogate_model(so.fit_planning_surrogate(data).surrogate, classifier)
-exact = so.exact_model(classifier=classifier)
+exact = so.exact_model("hopper_nondim", classifier=classifier)
 
 # %%
 # The runs
