@@ -371,7 +371,7 @@ def generate_model(model: Model, out_dir: Path, source: str, module_name: str | 
     return written
 
 
-def check_model(model: Model, out_dir: Path, source: str, module_name: str | None = None) -> list[str]:
+def stale_modules(model: Model, out_dir: Path, source: str, module_name: str | None = None) -> list[str]:
     """The files of :func:`generate_model` in ``out_dir`` that differ from a fresh generation
     (empty: up to date)."""
     out_dir = Path(out_dir)

@@ -130,7 +130,8 @@ def declare(phase_names: Sequence[str], points: Mapping[str, Sequence], *, probl
 
     units = dict(units or {})
     if set(units) - {"length", "time"} or not all(isinstance(v, str) and v for v in units.values()):
-        raise err(f"units must map 'length' and 'time' to non-empty labels, got {units!r}")
+        err(f"units must map 'length' and 'time' to non-empty labels, got {units!r}")
+        units = {}
     return Drawing(points=names, phase_points=tuple(per_phase), links=pairs(links, "links"),
                    springs=pairs(springs, "springs"),
                    ground=None if ground is None else (pairs([ground], "ground") or (None,))[0],

@@ -1424,6 +1424,21 @@ class ModelBuilder:
             ``<name>_k`` (the cycle's state), the controls and the parameters.
         doc : str
             What a valid cycle is, for the message of a degenerate one.
+
+        See Also
+        --------
+        fails_if_negative : a failure of a step (not of a cycle).
+        stepmap.optim.fixed_point : the solve that reports a violated condition as DEGENERATE.
+
+        Examples
+        --------
+        >>> import sympy as sp
+        >>> from stepmap.symbolic import ModelBuilder
+        >>> b = ModelBuilder("walker", doc="a walker that must move", thesis="")
+        >>> length = b.output("step_length", sp.Symbol("s", real=True), "step length (m)")
+        >>> b.cycle_condition(length - 0.01, "a step of at least 1 cm: a walker standing still is no gait")
+        >>> len(b._cycle_conditions)
+        1
         """
         self._cycle_conditions.append(CycleCondition(sp.sympify(expr), str(doc)))
 

@@ -26,7 +26,7 @@ What a step means is written out here as the declaration API documents it (docs/
   enabled);
 * tracked path outputs are the max or min of their expression at the phase's start, at every
   grid state (every declared grid step h after the phase's start or its last event) and at every
-  event state before and after its reset (the declared semantics; :attr:`ReferenceStep.tracked_gap`
+  event state before and after its reset (the declared semantics; :attr:`SimulatedStep.tracked_gap`
   says how far the continuous extremum lies beyond);
 * a closed-form phase gives its duration and end state; then the end failures, in order, and the
   transition; after the last phase the exit failures on x_{k+1}, then the outputs.
@@ -61,7 +61,7 @@ GRID_SHARE = 4
 
 
 @dataclass(frozen=True)
-class ReferenceStep:
+class SimulatedStep:
     """One step of the reference simulation.
 
     Attributes
@@ -299,28 +299,28 @@ class ReferenceSimulator:
         return out
 
     # -- a step -----------------------------------------------------------------------------
-    def step(self, x, u, p) -> ReferenceStep:
+    def step(self, x, u, parameters) -> SimulatedStep:
         """One step from section state ``x`` with controls ``u`` and parameters ``p`` (vectors in
         the declaration's order).
 
         Parameters
         ----------
-        x, u, p : array_like
+        x, u, parameters : array_like
             The section state, the controls and the parameters.
 
         Returns
         -------
-        ReferenceStep
+        SimulatedStep
         """
         m = self.model
-        x, u, p = (np.asarray(v, dtype=float).ravel() for v in (x, u, p))
+        x, u, p = (np.asarray(v, dtype=float).ravel() for v in (x, u, parameters))
         nphase = len(m.phases)
         durations = np.full(nphase, np.nan)
         grazes = np.zeros(nphase, dtype=int)
         gaps = [0.0]
 
-        def failed(code: int) -> ReferenceStep:
-            return ReferenceStep(np.full(len(m.section), np.nan), code, self.names.get(code, str(code)),
+        def failed(code: int) -> SimulatedStep:
+            return SimulatedStep(np.full(len(m.section), np.nan), code, self.names.get(code, str(code)),
                                  np.full(len(m.outputs), np.nan), durations, grazes, max(gaps))
 
         if not (np.isfinite(x).all() and np.isfinite(u).all() and np.isfinite(p).all()):
@@ -367,7 +367,7 @@ class ReferenceSimulator:
             return failed(code)
         final = [[float(e[ph.states.index(s)]) for s in syms] for e, (ph, syms) in zip(ends, m.final_states())]
         y = self._outputs(xl, ul, pl, c, final, durations.tolist(), q.tolist(), tracks)
-        return ReferenceStep(x_next, 0, "NONE", y, durations, grazes, max(gaps))
+        return SimulatedStep(x_next, 0, "NONE", y, durations, grazes, max(gaps))
 
     # -- a numeric phase --------------------------------------------------------------------
     def _integrate(self, fns: _PhaseFunctions, z0, q0, c, u, p):
@@ -579,4 +579,4 @@ def _gap(declared: np.ndarray, continuous: np.ndarray) -> float:
     return float(np.max(np.abs(continuous - declared) / np.maximum(np.abs(continuous), 1e-300)))
 
 
-__all__ = ["ReferenceSimulator", "ReferenceStep"]
+__all__ = ["ReferenceSimulator", "SimulatedStep"]

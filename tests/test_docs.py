@@ -79,7 +79,7 @@ def test_every_command_and_option_says_what_it_is():
             assert action.help, f"{what} has no help"
             assert "generated model" not in action.help, what
             if action.dest == "model" and not action.option_strings:
-                assert action.help == SOURCE_HELP, what
+                assert action.help.startswith(SOURCE_HELP), what      # a command may add what it needs
 
 
 # -- the comparison tables of the chapter pages (docs/_ext/comparisons.py) -----------------------

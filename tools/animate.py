@@ -585,7 +585,7 @@ def _stones(args, out: Path) -> int:
     return 0 if run.ok else 1
 
 
-def add_parser(sub) -> None:
+def add_animate_parser(sub) -> None:
     """Register ``stepmap animate`` on the CLI's subparsers."""
     a = sub.add_parser("animate", help="write a GIF/MP4 of a limit cycle, a funnel path or a stepping-stone run")
     a.add_argument("model", help=SOURCE_HELP)
@@ -611,4 +611,4 @@ def add_parser(sub) -> None:
 
 
 __all__ = ["animate_funnel", "animate_stepping_stones", "animate_trajectory", "output_path", "step_frames", "units",
-           "add_parser"]
+           "add_animate_parser"]

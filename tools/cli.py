@@ -272,7 +272,7 @@ def _codegen_user(args) -> int:
         model = declaration(src)        # fails (exit 2) before any folder is created
     out = Path(args.out)
     if args.check:
-        stale = codegen.check_model(model, out, src.label)
+        stale = codegen.stale_modules(model, out, src.label)
         if stale:
             print(f"{out} is stale for {model.name}: {', '.join(stale)} differ; run `stepmap codegen "
                   f"{args.source} --out {out}`", file=sys.stderr)
@@ -560,7 +560,7 @@ def parser() -> argparse.ArgumentParser:
 
     k = sub.add_parser("check", help="the generated step map against an independent scipy simulation of the "
                                      "declaration, at sampled states and controls")
-    k.add_argument("model", help="a built-in model or FILE.py[:build] / MODULE[:build]")
+    k.add_argument("model", help=SOURCE_HELP)
     k.add_argument("--samples", type=int, default=20, help="states and controls sampled (default 20)")
     k.add_argument("--seed", type=int, default=0, help="seed of the sampling (default 0)")
     k.add_argument("--tol", type=float, default=1e-6,
@@ -598,9 +598,9 @@ def parser() -> argparse.ArgumentParser:
                    help="also count the A/B's instructions per step with valgrind (repeatable under load)")
     b.set_defaults(func=cmd_bench)
 
-    from .animate import add_parser as add_animate   # stepmap animate (tools/animate.py)
+    from .animate import add_animate_parser as add_animate  # stepmap animate (tools/animate.py)
     add_animate(sub)
-    from .plan import add_parser as add_plan         # stepmap plan (tools/plan.py)
+    from .plan import add_plan_parser as add_plan        # stepmap plan (tools/plan.py)
     add_plan(sub).set_defaults(func=cmd_plan)
     return p
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import InputError
+from ..models import SOURCE_HELP
 
 
 def _stats(values_ms) -> dict:
@@ -161,12 +162,12 @@ def _ms(v) -> str:
     return "-" if v is None else f"{v:.2f} ms"
 
 
-def add_parser(sub):
+def add_plan_parser(sub):
     """Register ``stepmap plan``'s arguments on the CLI's subparsers; returns its parser (the CLI
     sets its function)."""
     q = sub.add_parser("plan", help="a stepping-stone run of a model with a planning interface over a CSV of stones")
-    q.add_argument("model", help="a built-in model with a planning interface (hopper_nondim, hopper, kuo_walker) or "
-                                 "FILE.py[:build] / MODULE[:build]")
+    q.add_argument("model", help=SOURCE_HELP + "; it must declare a planning interface (ModelBuilder.planning: "
+                                 "the built-in hoppers and the Kuo walker do)")
     q.add_argument("--stones", required=True, metavar="FILE.csv", help="the stones, one 'start,end' per line")
     q.add_argument("--goal", required=True, type=float, help="the position to reach")
     kind = q.add_mutually_exclusive_group()
@@ -187,4 +188,4 @@ def add_parser(sub):
     return q
 
 
-__all__ = ["add_parser", "plan", "PlanReport"]
+__all__ = ["add_plan_parser", "plan", "PlanReport"]
