@@ -73,7 +73,8 @@ def test_generated_functions_equal_symbolic_values_and_jacobians(module, built, 
         first = spec.inputs[0][1]
         if not first:
             continue
-        J_sym = sp.Matrix(exprs).jacobian(sp.Matrix(first))
+        # (a Max/Min guard differentiates to Heaviside and then DiracDelta: zero at a random point)
+        J_sym = sp.Matrix(exprs).jacobian(sp.Matrix(first)).replace(sp.DiracDelta, lambda *a: sp.S.Zero)
         J_sym = np.array(sp.lambdify(syms, J_sym, "numpy", cse=True)(*values), dtype=float).reshape(len(exprs), -1)
         sx = [ca.SX.sym(g, len(grp)) for g, grp in spec.inputs]
         out = ca.vertcat(*_outs(fns[name](*sx)))
