@@ -14,7 +14,7 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 SCRIPTS = sorted(EXAMPLES.glob("*.py"))
 #: the examples that take more than a few seconds of CPU (datasets, tabulations, MPC runs); the
 #: docs build runs them all
-SLOW = {"funnels", "rrt", "surrogate", "stepping_stones", "walker_policy", "walker_funnels"}
+SLOW = {"funnels", "rrt", "surrogate", "stepping_stones", "walker_policy", "walker_funnels", "walker_stepping_stones"}
 
 
 def files(folder: Path) -> set[Path]:
@@ -103,6 +103,14 @@ def check_surrogate(out):
 def check_stepping_stones(out):
     runs = [line for line in out.splitlines() if line.startswith("MPC,")]
     assert len(runs) == 2 and all(": solved," in r and "every foothold on a stone: True" in r for r in runs)
+
+
+def check_walker_stepping_stones(out):
+    assert "constant step lengths that cross it: none" in out            # the terrain needs short and long steps
+    assert re.search(r"^reached: \d+ steps, every foothold on a stone: True", out, flags=re.M)
+    lengths = [float(v) for v in re.search(r"^step lengths \[([^\]]+)\]", out, flags=re.M).group(1).split(",")]
+    assert min(lengths) < 0.75 < max(lengths)                          # it chose both
+    assert re.search(r"^surrogate plans: reached, every foothold on a stone: True", out, flags=re.M)
 
 
 def check_walker_policy(out):

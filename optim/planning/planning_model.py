@@ -18,7 +18,7 @@ log-odds above its threshold; without one margin is 1):
   adjoint, from which the planner's NLP assembles the Hessian of its Lagrangian (or,
   ``compiled=False``, the MX graph of the event-located RK8 fold, differentiated twice by CasADi
   in its virtual machine: 5-10x slower), at the declared ``smoothing`` (the hopper's work
-  integrals use the smoothed |a| = sqrt(a^2 + eps^2), eps = 1e-3, so that they are
+  integrals use the smoothed ``|a| = sqrt(a^2 + eps^2)``, eps = 1e-3, so that they are
   differentiable at touchdown and take-off, where the spring force is zero).  A failed step
   returns NaN, which IPOPT treats as an evaluation error (it shortens the step).
 """
@@ -192,7 +192,7 @@ def exact_model(model, classifier: SuccessClassifier | None = None, name: str = 
         False) the step is its MX graph, differentiated twice by CasADi in its virtual machine.
     smoothing : mapping, optional
         Parameter values of the planner's model of the step instead of the declared smoothing
-        (e.g. ``{"eps": 1e-2}`` for the hopper's |a|).
+        (e.g. ``{"eps": 1e-2}`` for the hopper's ``|a|``).
     derivatives : {"ad", "differences"}
         With ``compiled``: the Jacobian by the step map's compiled forward-mode AD and the second
         derivatives from its adjoint ("ad"), or both from one stencil of the compiled step's
