@@ -188,14 +188,14 @@ def test_named_constraint_rows_partition_g_and_carry_the_bounds(surrogate_planni
     n = int(nlp.g.numel())
     covered = np.sort(np.concatenate([np.arange(n)[r] for r in rows.values()]))
     np.testing.assert_array_equal(covered, np.arange(n))                  # every row once, no gap, no overlap
-    assert [len(rows[k]) for k in ("dynamics", "positions", "terminal", "progress",
+    assert [len(rows[k]) for k in ("dynamics", "positions", "end_gap", "progress",
                                                     "t_rise", "margin")] == [6, 3, 1, 3, 3, 3]
     np.testing.assert_array_equal(nlp.lbg[rows["progress"]], bounds.progress_range[0])
     np.testing.assert_array_equal(nlp.ubg[rows["progress"]], bounds.progress_range[1])
     np.testing.assert_array_equal(nlp.lower_g(0.1)[rows["progress"]], 0.1)
     np.testing.assert_array_equal(nlp.lbg[rows["t_rise"]], 0.15)          # the declared take-off speed margin
     assert np.all(np.isinf(nlp.ubg[rows["t_rise"]])) and np.all(np.isinf(nlp.ubg[rows["margin"]]))
-    for name in ("dynamics", "positions", "terminal"):                     # equalities
+    for name in ("dynamics", "positions", "end_gap"):                     # equalities
         np.testing.assert_array_equal(nlp.lbg[rows[name]], 0.0)
         np.testing.assert_array_equal(nlp.ubg[rows[name]], 0.0)
 

@@ -127,7 +127,7 @@ class PlanNLP:
     serve every terrain with as many gap slots).  The constraints of stage i: the gap (F(z_i,
     u_{i+1}) - z_{i+1}, X_i + L_{i+1} - X_{i+1}, and y_foothold - F_{i+1} when lifted), then the
     step length L_{i+1}, the declared constraints and the model's margin, all functions of stage
-    i alone; the terminal row X_N - d last.  ``rows`` names the constraint rows of each kind (the
+    i alone; the end-gap row X_N - d last (kind ``"end_gap"``).  ``rows`` names the constraint rows of each kind (the
     declared constraints by their outputs' names).
 
     Parameters
@@ -146,7 +146,7 @@ class PlanNLP:
         Extra IPOPT options (names without ``ipopt.``).
     """
 
-    KINDS = ("dynamics", "positions", "footholds", "terminal", "progress", "margin")
+    KINDS = ("dynamics", "positions", "footholds", "end_gap", "progress", "margin")
 
     def __init__(self, model: PlanningModel, cost: TerrainCost, bounds: PlanBounds, N: int, tol: float = 1e-8,
                  max_iter: int = 200, ipopt: dict | None = None):
@@ -184,7 +184,7 @@ class PlanNLP:
         rows = self.rows
         self.lbg[rows["progress"]], self.ubg[rows["progress"]] = bounds.progress_range
         if bounds.terminal:
-            self.lbg[rows["terminal"]], self.ubg[rows["terminal"]] = -bounds.terminal, bounds.terminal
+            self.lbg[rows["end_gap"]], self.ubg[rows["end_gap"]] = -bounds.terminal, bounds.terminal
         for j, name in enumerate(problem.constraint_names):
             self.lbg[rows[name]], self.ubg[rows[name]] = bounds.constraints[0][j], bounds.constraints[1][j]
         self.ubg[rows["margin"]] = np.inf
@@ -231,7 +231,7 @@ class PlanNLP:
                       + list(problem.constraint_names) + ["margin"] * k)
             X_prev, z_prev = X[i], Z[:, i]
         g.append(X[N - 1] - d)
-        kinds.append("terminal")
+        kinds.append("end_gap")
         scale = problem.interface.cost_scale
         return (energy / (d if scale == 1 else scale * d) + gaps, ca.vertcat(*g), gaps, energy, feet, X, v,
                 np.array(kinds))
