@@ -46,6 +46,11 @@ def in_range(model, p) -> bool:
     return all(math.isfinite(v) and q.lower <= v <= q.upper for q, v in zip(model.parameters, p))
 
 
+def controls_in_range(model, u) -> bool:
+    """Controls inside their declared bounds (issue 25 item 4: outside them a step is refused)."""
+    return all(q.lower <= v <= q.upper for q, v in zip(model.controls, u))
+
+
 @pytest.mark.parametrize("name", MODELS)
 def test_a_single_step_is_a_result_or_a_named_refusal(name):
     F = step_map(name)
@@ -59,9 +64,9 @@ def test_a_single_step_is_a_result_or_a_named_refusal(name):
         try:
             r = F(x, u, np.array(p))
         except InputError as exc:
-            assert not (finite and in_range(m, p)), exc       # refused only for a reason
+            assert not (finite and in_range(m, p) and controls_in_range(m, u)), exc     # refused only for a reason
             return
-        assert finite and in_range(m, p)
+        assert finite and in_range(m, p) and controls_in_range(m, u)
         assert r.failure in set(Failure)
         if r.ok:
             assert all(map(math.isfinite, r.next_state.values())) and outputs_finite(r.outputs)
@@ -83,6 +88,13 @@ def test_a_batch_row_is_the_single_step_bit_for_bit(name):
     def check(data):
         A = np.array(data, dtype=float)
         X, U = A[:, :m.nx], A[:, m.nx:]
+        lower, upper = (np.array([getattr(q, k) for q in m.controls]) for k in ("lower", "upper"))
+        with np.errstate(invalid="ignore"):
+            outside = np.argwhere(np.isfinite(U) & ((U < lower) | (U > upper)))
+        if len(outside):                               # a finite control outside its bounds: refused, named
+            with pytest.raises(InputError, match=rf"{m.controls[outside[0][1]].name} = .* \(row {outside[0][0]}\)"):
+                F.batch(X, U)
+            return
         b = F.batch(X, U)
         assert set(np.unique(b.failure)) <= {int(f) for f in Failure}
         for i in range(len(A)):
