@@ -71,9 +71,17 @@ def test_the_step_map_agrees_with_46ce775_on_the_bench_inputs():
 CH7_RANGES = {"theta": (0.0, 0.5), "Pb": (0.0, 10.0), "Pt": (0.0, 10.0)}
 
 
+#: variants whose rule changed on purpose after ab.ENGINE_BASELINE (issue 25 item 6: the compass
+#: gait's swing foot under the slope now fails by default, or strikes in Drake's variant; both are
+#: checked against the reference simulation in tests/test_check.py): compared as the rule they had
+#: there, the old rule is the "ignore" variant's
+CHANGED_ON_PURPOSE = {"compass_gait", "compass_gait_under_slope_strike"}
+BASELINE_OPTIONS = {"compass_gait_under_slope_ignore": {}}
+
+
 @pytest.mark.slow
 @needs_git
-@pytest.mark.parametrize("name,ranges", [(n, None) for n in ab.built_in_models()]
+@pytest.mark.parametrize("name,ranges", [(n, None) for n in ab.built_in_models() if n not in CHANGED_ON_PURPOSE]
                          + [("hopper_nondim", CH7_RANGES), ("hopper_nondim_switch_ldot", CH7_RANGES)])
 def test_every_built_in_model_steps_as_before_armed_guards(name, ranges):
     """The step map with armed guards, zero-duration phases and rises from zero located inside a
@@ -82,7 +90,7 @@ def test_every_built_in_model_steps_as_before_armed_guards(name, ranges):
     with controls in its declared ranges: every failure code the same, and every next state,
     output and duration to 1e-12 (relative to max(1, |value|); 2.3e-14 measured, from the
     Hermite root's quadratic start)."""
-    a = ab.compare_results(ab.ENGINE_BASELINE, name, steps=150, ranges=ranges)
+    a = ab.compare_results(ab.ENGINE_BASELINE, name, steps=150, ranges=ranges, baseline_options=BASELINE_OPTIONS.get(name))
     assert a.failure_disagreements == 0
     assert a.successes > 0
     assert a.max_difference <= 1e-12

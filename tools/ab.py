@@ -321,7 +321,8 @@ class Agreement:
     max_difference: float                 # next states, outputs and durations, relative to max(1, |value|)
 
 
-def compare_results(revision: str, name: str, steps: int = 60, seed: int = 0, ranges: dict | None = None) -> Agreement:
+def compare_results(revision: str, name: str, steps: int = 60, seed: int = 0, ranges: dict | None = None,
+                    baseline_options: dict | None = None) -> Agreement:
     """Step the built-in model variant ``name`` (a generated module, :func:`built_in_models`)
     with this checkout's package and with ``revision``'s, on the same :func:`model_inputs`, both
     in CasADi's virtual machine (``STEPMAP_JIT=0``: nothing compiles), and compare the results.
@@ -338,6 +339,9 @@ def compare_results(revision: str, name: str, steps: int = 60, seed: int = 0, ra
         Of the inputs.
     ranges : dict, optional
         Control ranges instead of the declared ones (:func:`model_inputs`).
+    baseline_options : dict, optional
+        The model's options on the revision's side where they were spelled otherwise there
+        (e.g. ``{}`` for a rule that was the only one at the revision); default the same.
 
     Returns
     -------
@@ -361,7 +365,8 @@ def compare_results(revision: str, name: str, steps: int = 60, seed: int = 0, ra
                    Worker(revision, revision_tree(revision, tmp / "revision"), {"STEPMAP_JIT": "0"})]
         try:
             for i, w in enumerate(workers):
-                w.ask(op="setup", model=model_name, options=options, inputs=str(tmp / "inputs.npz"), warm=0)
+                side = options if i == 0 or baseline_options is None else baseline_options
+                w.ask(op="setup", model=model_name, options=side, inputs=str(tmp / "inputs.npz"), warm=0)
                 w.ask(op="results", out=str(tmp / f"results{i}.npz"))
         finally:
             for w in workers:
