@@ -40,7 +40,10 @@ def build():
     b.section("just after foot-strike; phi = 2 theta there")
 
     eq = derive(M, m, leg, a, g, gamma, tau, 0, P)      # the compass gait's equations with the push-off term
-    declare_step(b, eq, (th_k, thd_k, phd_k), leg, g)    # its step: swing to foot-strike, relabelling, outputs
+    # its step: swing to foot-strike, relabelling, outputs; the swing foot's dip under the ground
+    # at the legs' crossing is ignored (Goswami et al. 1998), this walker's own SCUFFED rule below
+    # judges the step at foot-strike instead
+    declare_step(b, eq, (th_k, thd_k, phd_k), leg, g, under_slope="ignore")
     b.failure_code("SCUFFED", "the swing foot met the ground near mid-swing: a step shorter than 0.1 leg lengths")
     b.fails_if_negative("SCUFFED", th_k - 0.05, "foot-strike with the legs 0.1 rad apart or more", at="exit")
     T = sp.Symbol("T_swing", real=True)
