@@ -448,9 +448,10 @@ def _chunk(task: ChunkTask) -> dict[str, np.ndarray]:
         raise DamagedFileError(path, f"it records chunk {recorded[0]} of size {recorded[1]}, this is chunk "
                                      f"{task.index} of size {task.chunk_size} (moved, or another chunking)")
     rows = {k: len(v) for k, v in arrays.items() if v.ndim}
-    if any(n != len(task.items) for n in rows.values()) or len(rows) != len(arrays):
-        raise DamagedFileError(path, f"its columns have {sorted(set(rows.values()))} rows, the chunk has "
-                                     f"{len(task.items)} items")
+    n = len(task.items)       # each item gives a column the same number of rows (one, or e.g. a rollout's steps)
+    if any((r % n) if n else r for r in rows.values()) or len(rows) != len(arrays):
+        raise DamagedFileError(path, f"its columns have {sorted(set(rows.values()))} rows, not a multiple of the "
+                                     f"chunk's {n} items")
     return arrays
 
 

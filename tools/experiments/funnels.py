@@ -307,7 +307,7 @@ def _replay(lib: CycleLibrary, prefix: str, start, path_max: dict) -> list[dict]
         u = [sol.controls[n] for n in ("theta", "Pb", "Pt")]
         out.append({"k": row["k"], "x": list(row["x"]), "cycle": row["cycle"], "printed": row,
                     "replay": _step_outputs(F, row["x"], [row["theta"], row["Pb"], row["Pt"]], E_printed),
-                    "ours": {**_step_outputs(F, row["x"], u, cyc.E_k), "status": str(sol.status)}})
+                    "ours": {**_step_outputs(F, row["x"], u, float(cyc.limit_cycle.outputs["E_k"])), "status": str(sol.status)}})
     return out
 
 
