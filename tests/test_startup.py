@@ -171,7 +171,7 @@ def test_a_first_oclf_solve_runs_interpreted_then_compiled(ball, monkeypatch):
     F = StepMap(ball)
     oc = OCLF([2.5], model=F, alpha=0.5)
     first = oc.solve([2.0], warm=[1.0])
-    nlp = oc.transcription.built(F, oc.cost)[0]
+    nlp = oc.transcription.built(F, oc.cost, oc.ipopt)[0]
     assert first.ok and not nlp.solver.compiled
     oc.wait_for_compilation()
     assert nlp.solver.compiled

@@ -199,7 +199,7 @@ class OCLF:
         """Wait for the step map's and the NLP's libraries being compiled in the background (a
         first solve runs interpreted while they compile; later solves switch to them)."""
         self.F.wait_for_compilation()
-        for nlp in self.transcription.built(self.F, self.cost):
+        for nlp in self.transcription.built(self.F, self.cost, self.ipopt):
             if hasattr(nlp.solver, "wait"):
                 nlp.solver.wait()
 

@@ -127,9 +127,10 @@ class SingleShooting:
                        None, problem)
         return registry.get("oclf_nlp", F.model, ("single", cost, ipopt), build)
 
-    def built(self, F: StepMap, cost: str) -> list[NLP]:
-        """The NLPs this transcription has built for ``F`` and ``cost`` in this process."""
-        nlp = registry.find("oclf_nlp", F.model, ("single", cost))
+    def built(self, F: StepMap, cost: str, ipopt: tuple = ()) -> list[NLP]:
+        """The NLPs this transcription has built for ``F``, ``cost`` and the IPOPT options
+        ``ipopt`` in this process (the key :meth:`nlp` builds them under)."""
+        nlp = registry.find("oclf_nlp", F.model, ("single", cost, ipopt))
         return [] if nlp is None else [nlp]
 
     def attempts(self, oc: AttemptRunner, x, Vk, u0, box) -> Iterator[tuple[Attempt, Verdict]]:
@@ -199,7 +200,7 @@ class MultipleShooting:
                        problem)
         return registry.get("oclf_nlp", model, ("multiple", schedule, mesh, cost, ipopt), build)
 
-    def built(self, F: StepMap, cost: str) -> list[NLP]:
+    def built(self, F: StepMap, cost: str, ipopt: tuple = ()) -> list[NLP]:
         """None to wait for: the multiple-shooting NLPs run interpreted."""
         return []
 
