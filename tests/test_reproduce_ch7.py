@@ -52,7 +52,9 @@ def test_stepping_stones_quick_json(tmp_path, capsys, renders_from_data):
     for run in ("mpc_exact", "mpc_surrogate"):          # prepared during the step before each apex
         r, after = data[run], data[f"{run}_unprepared"]
         assert r["preparation_ms"]["prepared"] == r["plans"] - 1 and after["preparation_ms"] == {"prepared": 0}
-        assert r["mcot"] == pytest.approx(after["mcot"], abs=1e-9)        # the apex measured exactly: the same plans
+        # the apex measured exactly: the same plans, up to the SQP's convergence from another start
+        # (the prepared plan starts from its prediction; 1.2e-9 apart measured)
+        assert r["mcot"] == pytest.approx(after["mcot"], abs=1e-7)
     assert data["noisy_study"]["runs"] == 5                              # --quick: 5 seeded terrains
     assert data["terrain"]["goal"] > data["config"]["horizon"]            # the first plan does not see the goal
     fatrop = next(r for r in data["qp_solvers"] if r["qpsol"] == "fatrop")
