@@ -53,8 +53,8 @@ def test_stepping_stones_quick_json(tmp_path, capsys, renders_from_data):
         r, after = data[run], data[f"{run}_unprepared"]
         assert r["preparation_ms"]["prepared"] == r["plans"] - 1 and after["preparation_ms"] == {"prepared": 0}
         # the apex measured exactly: the same plans, up to the SQP's convergence from another start
-        # (the prepared plan starts from its prediction; 1.2e-9 apart measured)
-        assert r["mcot"] == pytest.approx(after["mcot"], abs=1e-7)
+        # (the prepared plan starts from its prediction; 1.2e-9 apart measured; its tol is 1e-6)
+        assert r["mcot"] == pytest.approx(after["mcot"], abs=1e-6)
     assert data["noisy_study"]["runs"] == 5                              # --quick: 5 seeded terrains
     assert data["terrain"]["goal"] > data["config"]["horizon"]            # the first plan does not see the goal
     fatrop = next(r for r in data["qp_solvers"] if r["qpsol"] == "fatrop")
