@@ -147,9 +147,10 @@ def surrogate_model(surrogate: StepSurrogate, classifier: SuccessClassifier | No
 
     Examples
     --------
-    >>> from stepmap.optim.learning.dataset import step_dataset, thesis_grid
-    >>> from stepmap.optim.learning.surrogate import fit_planning_surrogate
-    >>> data = step_dataset(thesis_grid(4).points())                       # doctest: +SKIP
+    >>> from stepmap.optim import dataset_grid, fit_planning_surrogate, step_dataset, surrogate_model
+    >>> grid = dataset_grid("hopper_nondim", {"xdot": (0.5, 2), "y": (1.01, 1.5), "theta": (0.035, 0.7854),
+    ...                                       "Pb": (0, 7), "Pt": (0, 7)}, 4)
+    >>> data = step_dataset("hopper_nondim", grid.points())                # doctest: +SKIP
     >>> planning = surrogate_model(fit_planning_surrogate(data).surrogate)   # doctest: +SKIP
     """
     model = model if model is not None else surrogate.metadata.get("model")
@@ -213,6 +214,7 @@ def exact_model(model, classifier: SuccessClassifier | None = None, name: str = 
 
     Examples
     --------
+    >>> from stepmap.optim import exact_model
     >>> planning = exact_model("hopper_nondim")
     >>> planning([1.0, 1.1], [0.3, 1.0, 1.0]).progress > 0
     True

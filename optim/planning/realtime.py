@@ -306,7 +306,7 @@ class RealTimePlanner:
     >>> import stepmap.optim as so
     >>> from stepmap.optim.planning.terrain import random_terrain
     >>> terrain = random_terrain(0, length=2.5, start=(-1.0, 0.75))
-    >>> run = so.run_mpc(so.RealTimePlanner(so.Planner(so.exact_model(), so.TerrainCost(terrain))))
+    >>> run = so.run_mpc(so.RealTimePlanner(so.Planner(so.exact_model("hopper_nondim"), so.TerrainCost(terrain))))
     >>> run.status, run.footholds_on_stones
     (<Status.SOLVED: 'solved'>, True)
     """
