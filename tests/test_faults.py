@@ -681,7 +681,8 @@ def test_libraries_planted_in_the_cache_by_another_user_are_never_loaded(tmp_pat
 
     cache, marker = shared_tmp / "cache", shared_tmp / "constructor-ran"
     ball = _ball(shared_tmp)
-    env = {**os.environ, "STEPMAP_CACHE": str(cache), "STEPMAP_JIT": "1"}
+    # foreground: the first step leaves its compiled library in the cache before it exits
+    env = {**os.environ, "STEPMAP_CACHE": str(cache), "STEPMAP_JIT": "1", "STEPMAP_COMPILE": "foreground"}
     step = [sys.executable, "-m", "stepmap.tools.cli", "step", str(ball), "--state", "v=2", "--control", "P=0.5"]
     first = subprocess.run(step, env=env, capture_output=True, text=True)
     assert first.returncode == 0, first.stderr
