@@ -180,8 +180,8 @@ def test_checker_reads_class_attributes_and_constructor():
 
 def test_checker_agrees_with_numpydoc():
     """Our section reader sees the names numpydoc's parser sees (when numpydoc, the docs build's
-    parser, is installed), so a section numpydoc would misread is not passed here."""
-    docscrape = pytest.importorskip("numpydoc.docscrape")
+    parser, in the test extra), so a section numpydoc would misread is not passed here."""
+    from numpydoc import docscrape
     for name, obj in entry_points():
         doc = docscrape.NumpyDocString(inspect.cleandoc(obj.__doc__ or ""))
         theirs = {n.strip() for s in (*PARAMETER_SECTIONS, *ATTRIBUTE_SECTIONS) for p in doc[s]
