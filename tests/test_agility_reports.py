@@ -1,40 +1,9 @@
-"""``stepmap reproduce hopper-funnels`` and ``hopper-rrt`` (--quick): the JSON keys the reports promise
-and the step counts of thesis 5.5.3 (Example 3: 7 steps without bounds, 9 with 12 m g)."""
+"""The hopper-funnels and hopper-rrt reports' closed-form and reason checks (their --quick runs'
+JSON keys and the step counts of thesis 5.5.3 are checked in tests/test_main_job.py, on the main job)."""
 
-import json
 
 import pytest
 
-from stepmap.tools.cli import main
-
-
-@pytest.mark.slow
-def test_hopper_funnels_json(tmp_path, capsys, renders_from_data):
-    assert main(["reproduce", "hopper-funnels", "--quick", "--out", str(tmp_path), "--json", "--workers", "1"]) == 0
-    renders_from_data("hopper-funnels", tmp_path / "hopper-funnels")
-    d = json.loads(capsys.readouterr().out)
-    assert len(d["table_ii"]) == 5
-    for r in d["table_ii"]:
-        assert {"fixed_point", "theta", "max_eigenvalue", "E_k", "mcot"} <= set(r) and r["certified"]
-        assert r["E_k"] == pytest.approx(r["closed_form_E_k"], rel=1e-6)      # eq 5.4 of a passive stance
-    table2 = [r for r in d["comparisons"] if r["key"].startswith("ch5.table2.") and r["key"].endswith(".E_k")]
-    assert len(table2) == 5 and all(r["verdict"] != "differs" or "closed form" in r["reason"] for r in table2)
-    for plan in (d["example_2"]["plan"], d["example_3"]["a"], d["example_3"]["b"]):      # Tables I and III
-        assert plan["rows"] and all({"x", "theta", "Pb", "Pt", "mcot"} <= set(r) for r in plan["rows"])
-    assert abs(d["example_3"]["a"]["steps"] - 7) <= 2 and abs(d["example_3"]["b"]["steps"] - 9) <= 2
-
-
-@pytest.mark.slow
-def test_hopper_rrt_json(tmp_path, capsys, renders_from_data):
-    assert main(["reproduce", "hopper-rrt", "--quick", "--out", str(tmp_path), "--json", "--workers", "2"]) == 0
-    renders_from_data("hopper-rrt", tmp_path / "hopper-rrt")
-    d = json.loads(capsys.readouterr().out)
-    assert set(d["generalisation"]) == {"{3.5, 1.3}", "{2, 1.7}", "{7, 1.3}"}
-    assert all(0 <= g["share_V1_below_0.3"] <= 1 for g in d["generalisation"].values())
-    assert len(d["scenarios"]) == 4
-    for s in d["scenarios"]:
-        assert {"name", "reached", "steps", "energy", "rrt_star"} <= set(s)
-        assert {"reached", "steps", "energy"} <= set(s["rrt_star"])
 
 
 def test_passive_cycle_spring_work_is_its_closed_form():

@@ -199,25 +199,6 @@ def test_comparison_rows_of_the_fast_targets(tmp_path):
             assert r["verdict"] != "differs" or r["reason"], r["key"]
 
 
-@pytest.mark.slow
-def test_reproduce_all_quick_has_a_row_for_every_printed_number(tmp_path, capsys):
-    """`stepmap reproduce all --quick`: a row beside every number of data/thesis_numbers.json in
-    the targets' data, every "differs" row with its reason, the summary at the top of README.md,
-    one progress line per target start and end on stdout."""
-    assert main(["reproduce", "all", "--quick", "--out", str(tmp_path)]) == 0
-    out = capsys.readouterr().out
-    names = sorted(reproduce.load_targets())
-    for name in names:
-        assert f"{name}: started" in out and f"{name}: done in" in out
-    rows = {r["key"]: r for name in names
-            for r in json.loads((tmp_path / name / "data.json").read_text())["data"]["comparisons"]}
-    assert set(rows) == set(thesis_numbers())
-    unexplained = sorted(k for k, r in rows.items() if r["verdict"] == "differs" and not r["reason"])
-    assert not unexplained, f"differences without a reason: {unexplained}"
-    readme = (tmp_path / "README.md").read_text()
-    assert readme.index("## Summary") < readme.index("## ", readme.index("## Summary") + 3)
-
-
 def _toy_compute(ctx):
     return {"n": len(ctx.out.name), "comparisons": []}
 

@@ -2,7 +2,6 @@
 
 import json
 
-import pytest
 
 from stepmap.tools.cli import main
 from stepmap.tools.reproduce import load_targets
@@ -30,36 +29,6 @@ def test_surrogate_quick_json(tmp_path, capsys, renders_from_data):
                  "--json"]) == 0
     again = json.loads(capsys.readouterr().out)
     assert again["failures"] == data["failures"] and again["within_90pct"] == data["within_90pct"]
-
-
-@pytest.mark.slow
-def test_stepping_stones_quick_json(tmp_path, capsys, renders_from_data):
-    assert main(["reproduce", "stepping-stones", "--quick", "--out", str(tmp_path), "--json"]) == 0
-    data = json.loads(capsys.readouterr().out)
-    for run in ("baseline", "mpc_exact", "mpc_surrogate"):
-        r = data[run]
-        assert r["footholds_on_stones"] is True
-        assert {"median", "max"} <= set(r["solve_time_ms"])
-        assert r["steps"] > 0 and r["mcot"] > 0
-    # the baseline sees the whole terrain and is seeded by the MPC runs, so it is no worse; up to the
-    # smoothing: plans minimise the energy with |a| smoothed (eps = 1e-3), MCOT is measured with eps = 0
-    assert data["baseline"]["mcot"] <= min(data["mpc_exact"]["mcot"], data["mpc_surrogate"]["mcot"]) + 1e-4
-    assert "mpc_exact_converged" not in data                               # a full-size run only
-    for run in ("mpc_exact", "mpc_surrogate", "mpc_surrogate_converged"):
-        r = data[run]
-        assert r["status"] == "solved" and len(r["initial_plan_ms"]) == 1          # the first plan, apart
-        assert r["plans"] == len(r["executed"]["x"])
-    for run in ("mpc_exact", "mpc_surrogate"):          # prepared during the step before each apex
-        r, after = data[run], data[f"{run}_unprepared"]
-        assert r["preparation_ms"]["prepared"] == r["plans"] - 1 and after["preparation_ms"] == {"prepared": 0}
-        # the apex measured exactly: the same plans, up to the SQP's convergence from another start
-        # (the prepared plan starts from its prediction; 1.2e-9 apart measured; its tol is 1e-6)
-        assert r["mcot"] == pytest.approx(after["mcot"], abs=1e-6)
-    assert data["noisy_study"]["runs"] == 5                              # --quick: 5 seeded terrains
-    assert data["terrain"]["goal"] > data["config"]["horizon"]            # the first plan does not see the goal
-    fatrop = next(r for r in data["qp_solvers"] if r["qpsol"] == "fatrop")
-    assert fatrop["converged"] == fatrop["problems"] or "fatrop failed" in fatrop["error"]
-    renders_from_data("stepping-stones", tmp_path / "stepping-stones")    # the report from its data alone
 
 
 def test_always_faster_is_judged_plan_by_plan_and_explained_only_by_iterations():

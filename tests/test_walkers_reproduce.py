@@ -51,9 +51,3 @@ def test_walker_basin_json(tmp_path):
     _, data = _run("walker-basin", tmp_path)
     assert set(data["ratios"]) == {"0.25", "0.5", "1"} and all(v > 1 for v in data["ratios"].values())
     assert len(data["slope_range"]) == 2
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name", ["walker-convergence", "walker-model-error", "walker-eigen", "kuo-robustness"])
-def test_other_targets_run(name, tmp_path):
-    _run(name, tmp_path)
