@@ -745,7 +745,7 @@ def test_another_user_meets_a_cache_that_is_not_theirs(shared_tmp):
     COUNTS["permissions"] += 4
 
 
-# -- a CSV of 200 MB ---------------------------------------------------------------------------------------------
+# -- a large CSV ----------------------------------------------------------------------------------------------------
 RSS_CHILD = textwrap.dedent("""
     import resource, sys
     from stepmap.tools.cli import main
@@ -755,16 +755,18 @@ RSS_CHILD = textwrap.dedent("""
 """)
 
 
-def test_a_200_mb_csv_is_stepped_in_constant_memory(tmp_path):
-    """`stepmap step --input` of a 200 MB CSV (6.45 M rows) peaked at 5.35 GB: it streams now.
-    The hopper is dropped from below the ground (y < 0: no touchdown, the quickest failure), so
-    the test measures the reading and writing more than the integration."""
+def test_a_large_csv_is_stepped_in_constant_memory(tmp_path):
+    """`stepmap step --input` of a 200 MB CSV (6.45 M rows) peaked at 5.35 GB, 27 times the file:
+    it streams now.  A 40 MB file (1.3 M rows) read whole would peak near 1 GB; streamed it stays
+    under 300 MB (the interpreter, CasADi and the compiled step).  The hopper is dropped from
+    below the ground (y < 0: no touchdown, the quickest failure), so the test measures the reading
+    and writing more than the integration."""
     src, dst = tmp_path / "big.csv", tmp_path / "out.csv"
-    row = "5.1250,-1.3000,0.34650,0.0,0.0\n"                    # 31 bytes: 6.45 M rows, as in the issue
+    row = "5.1250,-1.3000,0.34650,0.0,0.0\n"                    # 31 bytes
     with open(src, "w") as fh:
         fh.write("xdot,y,theta,Pb,Pt\n")
         block = row * 100_000
-        while fh.tell() < 200_000_000:
+        while fh.tell() < 40_000_000:
             fh.write(block)
     rows = (src.stat().st_size - len("xdot,y,theta,Pb,Pt\n")) // len(row)
     script = tmp_path / "rss.py"
@@ -773,7 +775,7 @@ def test_a_200_mb_csv_is_stepped_in_constant_memory(tmp_path):
                          capture_output=True, text=True, env={**os.environ, "STEPMAP_PROGRESS": "0"})
     assert res.returncode == 0, res.stderr[-2000:]
     peak_mb = int(res.stderr.strip().splitlines()[-1]) / 1024
-    print(f"\n200 MB CSV ({rows} rows): peak RSS {peak_mb:.0f} MB")
+    print(f"\n{src.stat().st_size / 1e6:.0f} MB CSV ({rows} rows): peak RSS {peak_mb:.0f} MB")
     assert res.stdout.startswith(f"{rows} steps") and peak_mb < 300
     with open(dst) as fh:
         header, first = fh.readline(), fh.readline()
