@@ -52,7 +52,7 @@ runs = {name: so.run_mpc(so.RealTimePlanner(so.Planner(model, cost)), name=name)
 for name, run in runs.items():
     print(f"MPC, {name:9s}: {run.status}, {len(run.steps)} steps, MCOT {run.mcot:.3f}, "
           f"every foothold on a stone: {run.footholds_on_stones}, "
-          f"median plan {np.median(run.solve_times_ms):.0f} ms")
+          f"median plan {1e3 * np.median(run.solve_times):.0f} ms")
 
 # %%
 # The figure: the stones, the terrain cost, and each run's footholds.

@@ -73,15 +73,15 @@ print("executed with:", problem.interface.parameters)
 
 with measured_by("cpu"):
     run = run_stepping_stones("kuo_walker", terrain, derivatives="differences")
-s = run.summary()
+s = run.as_json()
 lengths = np.array([st.step_length for st in run.steps])
-plan_ms, prepared_ms = run.solve_times_ms, run.preparation_times_ms
+plan_ms, prepared_ms = 1e3 * run.solve_times, 1e3 * run.preparation_times
 print(f"{s['message']}: {s['steps']} steps, every foothold on a stone: {s['footholds_on_stones']}")
 print(f"step lengths {np.round(lengths, 3).tolist()}")
 print(f"actuator work per step {s['cost']:.4f} m g l, per distance {s['cost_per_distance']:.4f}")
 print(f"plan after each crossing: median {np.median(plan_ms):.1f} ms, max {plan_ms.max():.1f} ms; "
       f"prepared during the step before: median {np.median(prepared_ms):.0f} ms "
-      f"(a step takes {s['step_duration_ms']['median']:.0f} ms)")
+      f"(a step takes {1e3 * s['step_duration_seconds']['median']:.0f} ms)")
 assert run.ok and run.footholds_on_stones
 
 # %%
@@ -105,8 +105,8 @@ print(f"dataset: {len(data)} steps, {int(data.ok.sum())} successful, failures {d
 print("fit within 10 %: " + ", ".join(f"{n} {q.within_90pct:.2f}" for n, q in fit.quality.items()))
 with measured_by("cpu"):
     on_surrogate = run_stepping_stones("kuo_walker", terrain, surrogate_model(fit.surrogate, model="kuo_walker"))
-t = on_surrogate.solve_times_ms
-print(f"surrogate plans: {on_surrogate.summary()['message']}, every foothold on a stone: "
+t = 1e3 * on_surrogate.solve_times
+print(f"surrogate plans: {on_surrogate.message}, every foothold on a stone: "
       f"{on_surrogate.footholds_on_stones}, plan after each crossing median {np.median(t):.1f} ms, max {t.max():.1f} ms, "
       f"actuator work per step {on_surrogate.mean_cost:.4f} (exact-map plans {run.mean_cost:.4f})")
 

@@ -1,5 +1,6 @@
 """Step-level NMPC on stepping stones (thesis 7.3.4, eq 7.3; 7.4.3): footholds, runs, bad input."""
 
+import json
 import math
 
 import numpy as np
@@ -203,8 +204,14 @@ def test_named_constraint_rows_partition_g_and_carry_the_bounds(surrogate_planni
 def test_the_first_plan_is_reported_apart_from_the_in_flight_plans(surrogate_planning_model):
     r = run_mpc(Planner(surrogate_planning_model, TerrainCost(short_terrain())))
     assert r.ok and r.initial_plans == 1
-    s = r.summary()
-    assert s["initial_plan_ms"] == [1e3 * r.plans[0].seconds]
-    assert len(r.solve_times_ms) == len(r.plans) - 1
-    np.testing.assert_allclose(s["solve_time_ms"]["total"], sum(1e3 * p.seconds for p in r.plans[1:]))
+    s = r.as_json()
+    assert s["initial_plan_seconds"] == [r.plans[0].seconds]
+    assert len(r.solve_times) == len(r.plans) - 1
+    np.testing.assert_allclose(s["solve_seconds"]["total"], sum(p.seconds for p in r.plans[1:]))
     assert all(isinstance(c.status, Status) for p in r.plans for c in p.candidates)
+    # the run's seconds hold every plan's and every step's
+    assert s["status"] == "solved" and s["seconds"] == r.seconds >= sum(p.seconds for p in r.plans) > 0
+    plan = json.loads(json.dumps(r.plans[0].as_json()))               # a plan's JSON: the one encoder
+    assert plan["status"] == "solved" and plan["mcot"] == pytest.approx(r.plans[0].mcot) and "multipliers" not in plan
+    assert [c["status"] for c in plan["candidates"]] == [c.status.value for c in r.plans[0].candidates]
+    assert plan["seconds"] == r.plans[0].seconds

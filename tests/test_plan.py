@@ -60,7 +60,7 @@ def assert_crossed(code, data, terrain):
     assert np.all((lengths >= 0.68 - 1e-6) & (lengths <= 0.84 + 1e-6))  # the declared progress range
     assert data["steps"] == len(data["footholds"]) and data["steps"] >= 6
     assert data["cost"] > 0 and np.isfinite(data["cost_per_distance"])
-    assert set(data["plan_ms"]) == {"median", "max"} and data["plan_ms"]["max"] >= data["plan_ms"]["median"] > 0
+    assert set(data["plan_seconds"]) == {"median", "max"} and data["plan_seconds"]["max"] >= data["plan_seconds"]["median"] > 0
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -71,7 +71,7 @@ def test_the_walker_crosses_seeded_stones_on_its_exact_map_in_real_time(tmp_path
     assert_crossed(code, data, terrain)
     assert data["planner"] == "realtime" and data["planning_model"] == "exact" and data["derivatives"] == "differences"
     assert data["clock"] == "cpu"
-    print(f"seed {seed}: plan_ms {data['plan_ms']}, preparation_ms {data['preparation_ms']}, cost {data['cost']:.4f}")
+    print(f"seed {seed}: plan_seconds {data['plan_seconds']}, preparation_seconds {data['preparation_seconds']}, cost {data['cost']:.4f}")
 
 
 def test_a_terrain_that_needs_short_and_long_steps(tmp_path, capsys):
@@ -85,7 +85,7 @@ def test_a_terrain_that_needs_short_and_long_steps(tmp_path, capsys):
     assert_crossed(code, data, terrain)
     lengths = walker_step_lengths(data)
     assert lengths.max() - lengths.min() > 0.04                        # steps of different lengths were taken
-    print(f"short-long: lengths {np.round(lengths, 3)}, plan_ms {data['plan_ms']}")
+    print(f"short-long: lengths {np.round(lengths, 3)}, plan_seconds {data['plan_seconds']}")
 
 
 def test_the_hoppers_plan_is_its_mpc_run(tmp_path, capsys):
@@ -181,7 +181,7 @@ def test_a_users_compass_walker_crosses_stones_with_its_hip_torque(tmp_path, cap
                               "--goal", repr(terrain.goal), "--horizon", "1.2", *WALKER)
     assert code == 0 and data["status"] == "reached" and data["footholds_on_stones"] is True
     assert all(terrain.on_stone(f) for f in data["footholds"]) and data["failed_plans"] == 0
-    print(f"compass: plan_ms {data['plan_ms']}, preparation_ms {data['preparation_ms']}, cost {data['cost']:.3g}")
+    print(f"compass: plan_seconds {data['plan_seconds']}, preparation_seconds {data['preparation_seconds']}, cost {data['cost']:.3g}")
 
 
 def test_where_the_compass_walkers_torque_does_not_reach_the_run_says_so(tmp_path, capsys):
@@ -220,6 +220,6 @@ def test_the_walker_crosses_on_a_surrogate_fitted_to_its_own_steps(tmp_path, cap
                                  "--goal", repr(terrain.goal), "--surrogate", saved, "--clock", "cpu")
         assert_crossed(code, run, terrain)
         assert run["planning_model"] == "surrogate"
-        said.append(f"surrogate seed {seed}: plan_ms {run['plan_ms']}, preparation_ms {run['preparation_ms']}, "
+        said.append(f"surrogate seed {seed}: plan_seconds {run['plan_seconds']}, preparation_seconds {run['preparation_seconds']}, "
                     f"cost {run['cost']:.4f}")
     print("\n".join(said))

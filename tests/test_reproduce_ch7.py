@@ -39,7 +39,7 @@ def test_stepping_stones_quick_json(tmp_path, capsys, renders_from_data):
     for run in ("baseline", "mpc_exact", "mpc_surrogate"):
         r = data[run]
         assert r["footholds_on_stones"] is True
-        assert {"median", "max"} <= set(r["solve_time_ms"])
+        assert {"median", "max"} <= set(r["solve_seconds"])
         assert r["steps"] > 0 and r["mcot"] > 0
     # the baseline sees the whole terrain and is seeded by the MPC runs, so it is no worse; up to the
     # smoothing: plans minimise the energy with |a| smoothed (eps = 1e-3), MCOT is measured with eps = 0
@@ -47,11 +47,11 @@ def test_stepping_stones_quick_json(tmp_path, capsys, renders_from_data):
     assert "mpc_exact_converged" not in data                               # a full-size run only
     for run in ("mpc_exact", "mpc_surrogate", "mpc_surrogate_converged"):
         r = data[run]
-        assert r["status"] == "solved" and len(r["initial_plan_ms"]) == 1          # the first plan, apart
+        assert r["status"] == "solved" and len(r["initial_plan_seconds"]) == 1          # the first plan, apart
         assert r["plans"] == len(r["executed"]["x"])
     for run in ("mpc_exact", "mpc_surrogate"):          # prepared during the step before each apex
         r, after = data[run], data[f"{run}_unprepared"]
-        assert r["preparation_ms"]["prepared"] == r["plans"] - 1 and after["preparation_ms"] == {"prepared": 0}
+        assert r["preparation_seconds"]["prepared"] == r["plans"] - 1 and after["preparation_seconds"] == {"prepared": 0}
         # the apex measured exactly: the same plans, up to the SQP's convergence from another start
         # (the prepared plan starts from its prediction; 1.2e-9 apart measured; its tol is 1e-6)
         assert r["mcot"] == pytest.approx(after["mcot"], abs=1e-6)
@@ -66,7 +66,7 @@ def test_always_faster_is_judged_plan_by_plan_and_explained_only_by_iterations()
     from stepmap.tools.experiments.stepping_stones import always_faster
 
     def plan(ms, iterations, solves=1):
-        return {"ms": ms, "solver": "realtime-sqp", "solves": solves, "iterations": iterations}
+        return {"seconds": ms / 1e3, "solver": "realtime-sqp", "solves": solves, "iterations": iterations}
 
     exact = [plan(10.0, 4), plan(12.0, 4), plan(9.0, 3)]
     row = always_faster([plan(1.0, 4), plan(2.0, 5), plan(1.5, 3)], exact)

@@ -65,9 +65,6 @@ def test_a_limit_cycle_and_its_family_write_through_the_encoder():
 #: dataclasses with a ``status`` that are not a solve's result: one attempt's verdict inside an
 #: OCLF solve, and a status per state of a set of solves
 NOT_RESULTS = {"Verdict", "StateSolves"}
-#: packages whose results join the base when their owner moves them (the planner's Plan, Candidate,
-#: InnerSolve and Run: optim/planning is being split into nlp/planner/run on another branch)
-PENDING = ("stepmap.optim.planning.",)
 
 
 def test_every_solve_result_is_a_result():
@@ -85,8 +82,8 @@ def test_every_solve_result_is_a_result():
             if isinstance(cls, type) and is_dataclass(cls) and cls.__module__ == info.name and name not in NOT_RESULTS \
                     and ("status" in {f.name for f in fields(cls)} or isinstance(getattr(cls, "status", None), property)):
                 found.add(name)
-                if not issubclass(cls, Result) and not info.name.startswith(PENDING):
+                if not issubclass(cls, Result):
                     bad.append(f"{info.name}.{name}")
     assert not bad, f"results without the Result base: {bad}"
     assert {"LimitCycle", "Continuation", "OCLFSolution", "RRTPlan", "FunnelPlan", "TrainResult",
-            "NominalCycle"} <= found
+            "NominalCycle", "Plan", "Candidate", "InnerSolve", "Run"} <= found

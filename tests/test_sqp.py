@@ -324,12 +324,12 @@ def test_a_prepared_run_reports_the_preparation_apart_from_the_plan_time(planner
     inflight = run.plans[run.initial_plans:]
     assert all(p.preparation > 0 for p in inflight) and run.plans[0].preparation == 0
     assert all(p.solver.endswith("(prepared)") and p.candidates[0].iterations == 0 for p in inflight)
-    summary = run.summary()
-    assert summary["preparation_ms"]["prepared"] == len(inflight)
-    assert summary["preparation_ms"]["max"] == pytest.approx(1e3 * max(p.preparation for p in inflight))
-    assert 0 < summary["step_duration_ms"]["min"] <= summary["step_duration_ms"]["max"]
+    summary = run.as_json()
+    assert summary["preparation_seconds"]["prepared"] == len(inflight)
+    assert summary["preparation_seconds"]["max"] == pytest.approx(max(p.preparation for p in inflight))
+    assert 0 < summary["step_duration_seconds"]["min"] <= summary["step_duration_seconds"]["max"]
     after = run_mpc(RealTimePlanner(planner, RealTimeSettings(prepare=False)), name="unprepared")
-    assert after.summary()["preparation_ms"] == {"prepared": 0}
+    assert after.as_json()["preparation_seconds"] == {"prepared": 0}
     np.testing.assert_allclose([s.foothold for s in run.steps], [s.foothold for s in after.steps], atol=1e-6)
 
 
@@ -349,4 +349,4 @@ def test_a_preparation_that_runs_past_the_apex_delays_the_plan(planner):
         budget = run.steps[i - 1].duration * unit - (before.seconds if i > run.initial_plans else 0.0)
         assert plan.preparation > 5.0 and budget < 1.0
         assert plan.seconds >= plan.preparation - budget - 1e-9
-    assert run.summary()["preparation_ms"]["within_step"] == 0
+    assert run.as_json()["preparation_seconds"]["within_step"] == 0

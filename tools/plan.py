@@ -27,11 +27,11 @@ from ..errors import InputError
 from ..models import SOURCE_HELP
 
 
-def _stats(values_ms) -> dict:
-    """{median, max} of milliseconds (None when there are none)."""
+def _stats(values) -> dict:
+    """{median, max} of ``values`` (None when there are none)."""
     import numpy as np
 
-    v = np.asarray(values_ms, dtype=float)
+    v = np.asarray(values, dtype=float)
     return {"median": float(np.median(v)), "max": float(v.max())} if v.size else {"median": None, "max": None}
 
 
@@ -134,21 +134,21 @@ def plan(model_source: str, stones: str, goal: float, *, surrogate: str | None =
     with measured_by(clock):
         run = run_stepping_stones(model, terrain, planning_model, realtime=not converged, settings=settings,
                                   margin=margin, z0=z0, derivatives=derivatives)
-    s = run.summary()
-    prepared = run.preparation_times_ms
+    s = run.as_json()
+    prepared = run.preparation_times
     data = {"model": model.name, "planner": "converged" if converged else "realtime",
             "planning_model": "surrogate" if surrogate else "exact",
             "derivatives": None if surrogate else derivatives, "clock": clock,
             "classifier": classifier is not None,
-            "status": s["message"] or str(run.status), "ok": run.ok,
+            "status": s["message"] or s["status"], "ok": run.ok, "seconds": run.seconds,
             "footholds_on_stones": s["footholds_on_stones"], "steps": s["steps"],
             "cost": s["cost"], "cost_name": problem.interface.cost, "cost_per_distance": s["cost_per_distance"],
-            "plan_ms": _stats(run.solve_times_ms), "preparation_ms": _stats(prepared[prepared > 0]),
-            "initial_plan_ms": s["initial_plan_ms"], "failed_plans": s["failed_plans"],
+            "plan_seconds": _stats(run.solve_times), "preparation_seconds": _stats(prepared[prepared > 0]),
+            "initial_plan_seconds": s["initial_plan_seconds"], "failed_plans": s["failed_plans"],
             "distance": s["distance"], "goal": terrain.goal, "goal_error": s["goal_error"],
             "footholds": [st.foothold for st in run.steps], "terrain": terrain.as_json(),
             "settings": {k: v for k, v in dataclasses.asdict(settings).items() if v is not None}}
-    t, p = data["plan_ms"], data["preparation_ms"]
+    t, p = data["plan_seconds"], data["preparation_seconds"]
     text = (f"{model.name} over {len(terrain.stones)} stones to x = {terrain.goal:g} ({data['planner']} planner, "
             f"{data['planning_model']} map): {data['status']}\n"
             f"  steps {data['steps']}, every foot on a stone: {data['footholds_on_stones']}\n"
@@ -158,8 +158,8 @@ def plan(model_source: str, stones: str, goal: float, *, surrogate: str | None =
     return PlanReport(data, text, run.ok)
 
 
-def _ms(v) -> str:
-    return "-" if v is None else f"{v:.2f} ms"
+def _ms(seconds) -> str:
+    return "-" if seconds is None else f"{1e3 * seconds:.2f} ms"
 
 
 def add_plan_parser(sub):

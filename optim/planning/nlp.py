@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from ...errors import InputError
+from ...result import Result
 from ...status import Status
 from . import clock
 from .planning_model import PlanningModel
@@ -60,20 +61,16 @@ class PlanBounds:
 
 
 @dataclass(frozen=True)
-class InnerSolve:
-    """One solve of a :class:`PlanNLP`: the (scaled) decision vector, its status, the solver's
-    own message, iterations, seconds and the multipliers [lam_x, lam_g]."""
+class InnerSolve(Result):
+    """One solve of a :class:`PlanNLP`: the (scaled) decision vector, the iterations and the
+    multipliers [lam_x, lam_g]; its ``status``, the solver's own ``message`` and the ``seconds``
+    it took as every :class:`~stepmap.result.Result`."""
 
     w: np.ndarray
-    status: Status
-    message: str
     iterations: int
-    seconds: float
     multipliers: np.ndarray | None
 
-    @property
-    def ok(self) -> bool:
-        return self.status is Status.SOLVED
+    json_omit = ("w", "multipliers")
 
 
 class AssembledHessian(ca.Callback):
@@ -384,11 +381,11 @@ class PlanNLP:
             st = s.stats()
             w = np.asarray(sol["x"], dtype=float).ravel()
             lam = np.concatenate([np.asarray(sol["lam_x"], float).ravel(), np.asarray(sol["lam_g"], float).ravel()])
-            return InnerSolve(w, solver_status(st), str(st["return_status"]), int(st["iter_count"]),
-                              clock.now() - t0, lam)
+            return InnerSolve(w, int(st["iter_count"]), lam, status=solver_status(st),
+                              message=str(st["return_status"]), seconds=clock.now() - t0)
         except RuntimeError as exc:                     # evaluation errors at the initial point
-            return InnerSolve(w0, Status.FAILED, f"error: {exc}".splitlines()[0][:120], 0, clock.now() - t0,
-                              None)
+            return InnerSolve(w0, 0, None, status=Status.FAILED, message=f"error: {exc}".splitlines()[0][:120],
+                              seconds=clock.now() - t0)
 
 
 __all__ = ["PlanNLP", "PlanBounds", "InnerSolve", "AssembledHessian", "solver_status"]

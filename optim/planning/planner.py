@@ -23,6 +23,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from ...errors import InputError
+from ...result import Result
 from ...status import Status
 from . import clock
 from .nlp import PlanBounds, PlanNLP
@@ -181,28 +182,24 @@ def _terminal(step_length: tuple[float, float]) -> float:
 
 
 @dataclass(frozen=True)
-class Candidate:
-    """One inner solve of the outer loop over N (or one real-time attempt): its status, the
-    solver's own message, the cost (inf unless ok), seconds and iterations."""
+class Candidate(Result):
+    """One inner solve of the outer loop over N (or one real-time attempt): its step count, the
+    cost (inf unless ok) and the iterations; its ``status``, the solver's own ``message`` and the
+    ``seconds`` it took as every :class:`~stepmap.result.Result`."""
 
     steps: int
-    status: Status
-    message: str
     cost: float
-    seconds: float
     iterations: int
-
-    @property
-    def ok(self) -> bool:
-        return self.status is Status.SOLVED
 
 
 @dataclass(frozen=True)
-class Plan:
-    """The chosen solution of eq 7.3 from one section (``status`` SOLVED, or why not);
-    ``multipliers``: the solver's bound and constraint multipliers [lam_x, lam_g] (for warm
-    starts), if any.  ``costs``: the declared cost of each planned step; ``cost``: the NLP's
-    objective (including the terrain cost ``terrain_cost``)."""
+class Plan(Result):
+    """The chosen solution of eq 7.3 from one section (``status`` SOLVED, or why not; ``seconds``:
+    the whole outer loop, on the planning :mod:`~stepmap.optim.planning.clock`); ``multipliers``:
+    the solver's bound and constraint multipliers [lam_x, lam_g] (for warm starts), if any.
+    ``costs``: the declared cost of each planned step; ``cost``: the NLP's objective (including the
+    terrain cost ``terrain_cost``).  Its JSON (:class:`~stepmap.result.Result`) leaves the
+    multipliers out and adds :attr:`mcot`."""
 
     steps: int
     controls: np.ndarray        # (N, nu): the planned controls
@@ -213,8 +210,6 @@ class Plan:
     cost: float
     terrain_cost: float
     distance: float
-    status: Status
-    seconds: float              # the whole outer loop
     candidates: tuple[Candidate, ...]
     solver: str
     model: str
@@ -222,9 +217,8 @@ class Plan:
     preparation: float = 0.0    # seconds spent on it before its section (a real-time planner's prepare)
     cost_scale: float = 1.0
 
-    @property
-    def ok(self) -> bool:
-        return self.status is Status.SOLVED
+    json_omit = ("multipliers",)
+    json_extra = ("mcot",)
 
     @property
     def mcot(self) -> float:
@@ -524,7 +518,7 @@ class Planner:
             for w0 in self._starts(nlp, guesses(), z0, x0):
                 if nlp.feasible(w0, p, min_step) and self.on_stones(nlp, w0, p):
                     f0 = float(nlp.info(w0, p)[0])         # a feasible start is a plan already
-                    cands.append(Candidate(N, Status.SOLVED, "feasible start", f0, 0.0, 0))
+                    cands.append(Candidate(N, f0, 0, status=Status.SOLVED, message="feasible start", seconds=0.0))
                     if N not in results or f0 < results[N][0]:
                         results[N] = (f0, w0, None)
                 r = nlp.solve(w0, p, min_step) if solve is None else solve(nlp, w0, p, min_step)
@@ -533,7 +527,7 @@ class Planner:
                     status, message = Status.FAILED, "off_stones"
                 ok = status is Status.SOLVED
                 f = float(nlp.info(r.w, p)[0]) if ok else math.inf
-                cands.append(Candidate(N, status, message, f, r.seconds, r.iterations))
+                cands.append(Candidate(N, f, r.iterations, status=status, message=message, seconds=r.seconds))
                 if N not in results or f < results[N][0]:
                     results[N] = (f, r.w, r.multipliers)
                 if ok or status is Status.INFEASIBLE:   # another start rarely helps
@@ -629,8 +623,8 @@ class Planner:
             costs.append(self.model(z, U[i]).cost)
             z = Z[i]
         return Plan(nlp.N, U, np.vstack([z0, Z]), np.concatenate([[p[self.problem.nz]], xs]), feet, np.array(costs),
-                    float(f[0]), float(gaps[0]), distance, status, seconds, tuple(cands), self.settings.solver,
-                    self.model.name, multipliers, cost_scale=self.problem.interface.cost_scale)
+                    float(f[0]), float(gaps[0]), distance, tuple(cands), self.settings.solver, self.model.name,
+                    multipliers, cost_scale=self.problem.interface.cost_scale, status=status, seconds=seconds)
 
 
 def _rows(u: np.ndarray, k: int, values: np.ndarray) -> np.ndarray:

@@ -528,7 +528,7 @@ class RealTimePlanner:
         bounds = dict(p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lower_g(min_step), ubg=nlp.ubg)
         w, multipliers, status = self._solve(nlp.N, w0, bounds, nlp, p, min_step, cands)
         c = cands[-1]
-        return InnerSolve(w, status, c.message, c.iterations, c.seconds, multipliers)
+        return InnerSolve(w, c.iterations, multipliers, status=status, message=c.message, seconds=c.seconds)
 
     def starts(self, nlp: PlanNLP, warm: Plan, z0, x0: float, distance: float) -> Iterator[np.ndarray]:
         """The warm starts the SQP tries in turn, each made only when asked for: the previous
@@ -636,7 +636,7 @@ class RealTimePlanner:
                                             and self.planner.on_stones(nlp, w, p)):
             status, message = Status.FAILED, OFF_STONES      # re-checked: not a plan
         f = float(nlp.info(w, p)[0]) if status is Status.SOLVED else math.inf
-        cands.append(Candidate(N, status, message, f, secs, iterations))
+        cands.append(Candidate(N, f, iterations, status=status, message=message, seconds=secs))
         return w, multipliers, status
 
     def _first_foothold_retry(self, nlp: PlanNLP, w: np.ndarray, z0, x0: float, bounds: dict, multipliers):

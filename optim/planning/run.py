@@ -20,6 +20,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...failures import Failure
+from ...result import Result, to_json
 from ...status import Status
 from ..core.step_map import StepMap
 from . import clock
@@ -54,27 +55,23 @@ class ExecutedStep:
 
 
 @dataclass(frozen=True)
-class Run:
+class Run(Result):
     """A run across the terrain: the executed steps and the plans behind them.  ``status``:
     SOLVED when the run reached the goal, STEP_FAILED when an executed step failed,
     MAX_ITERATIONS at the plan limit, FAILED when the plan to execute failed; ``message`` says
-    more.  ``initial_plans``: how many leading plans were made before the run started, with the
-    robot at rest at its initial section; their time is reported apart from the in-flight plans'
-    (``solve_time_ms``).  ``cost_scale``: the declared normaliser of the cost per distance."""
+    more; ``seconds``: the whole run on the planning :mod:`~stepmap.optim.planning.clock`
+    (planning and executing).  ``initial_plans``: how many leading plans were made before the
+    run started, with the robot at rest at its initial section; their time is reported apart from
+    the in-flight plans' (:attr:`solve_times`).  ``cost_scale``: the declared normaliser of the
+    cost per distance.  Its JSON (:meth:`as_json`) is the run's summary, every time in seconds."""
 
     name: str
     steps: tuple[ExecutedStep, ...]
     plans: tuple[Plan, ...]
-    status: Status
     goal: float
     extra: dict = field(default_factory=dict)
-    message: str = ""
     initial_plans: int = 0
     cost_scale: float = 1.0
-
-    @property
-    def ok(self) -> bool:
-        return self.status is Status.SOLVED
 
     @property
     def distance(self) -> float:
@@ -102,49 +99,55 @@ class Run:
         return bool(self.steps) and all(s.on_stone for s in self.steps)
 
     @property
-    def solve_times_ms(self) -> np.ndarray:
-        """Milliseconds of each in-flight plan (the plans after the ``initial_plans``), from its
+    def solve_times(self) -> np.ndarray:
+        """Seconds of each in-flight plan (the plans after the ``initial_plans``), from its
         section to the plan."""
-        return np.array([1e3 * p.seconds for p in self.plans[self.initial_plans:]])
+        return np.array([p.seconds for p in self.plans[self.initial_plans:]])
 
     @property
-    def preparation_times_ms(self) -> np.ndarray:
-        """Milliseconds each in-flight plan was prepared before its section, during the step to
-        it (0: not prepared)."""
-        return np.array([1e3 * p.preparation for p in self.plans[self.initial_plans:]])
+    def preparation_times(self) -> np.ndarray:
+        """Seconds each in-flight plan was prepared before its section, during the step to it
+        (0: not prepared)."""
+        return np.array([p.preparation for p in self.plans[self.initial_plans:]])
 
     @property
-    def preparation_budgets_ms(self) -> np.ndarray:
-        """Milliseconds each in-flight plan could be prepared in: the step to its section (its
+    def preparation_budgets(self) -> np.ndarray:
+        """Seconds each in-flight plan could be prepared in: the step to its section (its
         duration in seconds, ``extra["time_unit"]`` per unit of the model's time) less the
         time the plan before it took after its own section (none for the first in-flight plan:
         the plan before it was made at rest)."""
         unit = self.extra.get("time_unit", math.nan)
-        return np.array([1e3 * preparation_budget(self.steps[i - 1], self.plans[i - 1], i == self.initial_plans, unit)
+        return np.array([preparation_budget(self.steps[i - 1], self.plans[i - 1], i == self.initial_plans, unit)
                          if i > 0 else math.nan for i in range(self.initial_plans, len(self.plans))])
 
-    def summary(self) -> dict:
-        t = self.solve_times_ms
-        return {"name": self.name, "status": self.status, "message": self.message, "cost_per_distance": self.mcot,
-                "cost": self.mean_cost, "steps": len(self.steps),
-                "distance": self.distance, "goal": self.goal, "footholds_on_stones": self.footholds_on_stones,
-                "plans": len(self.plans), "plans_solved": int(sum(p.ok for p in self.plans)),
-                "solve_time_ms": {"median": float(statistics.median(t)) if len(t) else math.nan,
-                                  "max": float(t.max()) if len(t) else math.nan,
-                                  "total": float(t.sum())},
-                "initial_plan_ms": [1e3 * p.seconds for p in self.plans[:self.initial_plans]],
-                "preparation_ms": self._preparation(),
-                "step_duration_ms": self._durations(),
-                **self.extra}
+    def as_json(self) -> dict:
+        """The run's summary through :func:`~stepmap.result.to_json`: name, status, message and
+        seconds, the cost per distance (:attr:`mcot`) and per step, steps, distance, goal,
+        footholds on stones, plans made and solved, ``solve_seconds`` (median, max, total over
+        the in-flight plans), ``initial_plan_seconds``, ``preparation_seconds`` (how many
+        in-flight plans were prepared, median, max, how many within their step and the largest
+        fraction of it), ``step_duration_seconds`` (median, min, max) and ``extra``'s entries."""
+        t = self.solve_times
+        return to_json({"name": self.name, "status": self.status, "message": self.message, "seconds": self.seconds,
+                        "cost_per_distance": self.mcot, "cost": self.mean_cost, "steps": len(self.steps),
+                        "distance": self.distance, "goal": self.goal, "footholds_on_stones": self.footholds_on_stones,
+                        "plans": len(self.plans), "plans_solved": int(sum(p.ok for p in self.plans)),
+                        "solve_seconds": {"median": float(statistics.median(t)) if len(t) else math.nan,
+                                          "max": float(t.max()) if len(t) else math.nan,
+                                          "total": float(t.sum())},
+                        "initial_plan_seconds": [p.seconds for p in self.plans[:self.initial_plans]],
+                        "preparation_seconds": self._preparation(),
+                        "step_duration_seconds": self._durations(),
+                        **self.extra})
 
     def _durations(self) -> dict:
-        """The executed steps' durations (ms, ``extra["time_unit"]`` seconds per unit of the model's time)."""
-        d = 1e3 * np.array([s.duration for s in self.steps if s.ok]) * self.extra.get("time_unit", math.nan)
+        """The executed steps' durations (seconds: ``extra["time_unit"]`` per unit of the model's time)."""
+        d = np.array([s.duration for s in self.steps if s.ok]) * self.extra.get("time_unit", math.nan)
         return {"median": float(np.median(d)), "min": float(d.min()), "max": float(d.max())} if len(d) else {}
 
     def _preparation(self) -> dict:
-        """Preparation times (ms) of the prepared in-flight plans, and how many fit their budget."""
-        ahead, budget = self.preparation_times_ms, self.preparation_budgets_ms
+        """Preparation times (seconds) of the prepared in-flight plans, and how many fit their budget."""
+        ahead, budget = self.preparation_times, self.preparation_budgets
         prepared = ahead > 0
         if not np.any(prepared):
             return {"prepared": 0}
@@ -245,6 +248,7 @@ def run_mpc(planner, z0=None, x0: float = 0.0, F: StepMap | None = None, name: s
     Lmin, tolerance, k = inner.bounds.progress_range[0], inner.goal_tolerance, inner.placement
     if cfg.horizon < Lmin:
         raise InputError(f"horizon {cfg.horizon:g} is shorter than one step (progress_range[0] = {Lmin:g})")
+    t0 = clock.now()
     z, x = np.asarray(problem.start if z0 is None else z0, float), float(x0)
     steps, plans, warm, status, message, failed_plans = [], [], None, Status.SOLVED, "reached", 0
     prepares, prepared, late = bool(getattr(planner, "prepares", False)), None, 0.0
@@ -303,9 +307,10 @@ def run_mpc(planner, z0=None, x0: float = 0.0, F: StepMap | None = None, name: s
         if len(plans) >= max_plans:
             status, message = Status.MAX_ITERATIONS, "max_plans"
             break
-    return Run(name, tuple(steps), tuple(plans), status, goal, {"goal_error": float(goal - x), "failed_plans": failed_plans,
-                                                                "time_unit": problem.time_unit, "clock": clock.current()},
-               message, initial_plans=min(1, len(plans)), cost_scale=problem.interface.cost_scale)
+    return Run(name, tuple(steps), tuple(plans), goal, {"goal_error": float(goal - x), "failed_plans": failed_plans,
+                                                        "time_unit": problem.time_unit, "clock": clock.current()},
+               initial_plans=min(1, len(plans)), cost_scale=problem.interface.cost_scale, status=status, message=message,
+               seconds=clock.now() - t0)
 
 
 def run_baseline(planner: Planner, z0=None, x0: float = 0.0, F: StepMap | None = None,
@@ -315,6 +320,7 @@ def run_baseline(planner: Planner, z0=None, x0: float = 0.0, F: StepMap | None =
     (the NLP is non-convex; the best local optimum over all starts, or a feasible start that is
     better, is kept); ``z0``: default the declared start; ``F``: default the planning model's
     exact map."""
+    t0 = clock.now()
     problem = planner.problem
     F = F or problem.step_map
     z0 = problem.start if z0 is None else z0
@@ -345,7 +351,8 @@ def run_baseline(planner: Planner, z0=None, x0: float = 0.0, F: StepMap | None =
              "cold_start_cost": cold.cost, "cold_start_status": cold.status,
              "cold_start_steps": cold.steps, "chosen": "cold" if plan is cold else "seeded"}
     plans = (cold,) if plan is cold else (cold, plan)
-    return Run(name, tuple(out), plans, status, goal, extra, message, cost_scale=problem.interface.cost_scale)
+    return Run(name, tuple(out), plans, goal, extra, cost_scale=problem.interface.cost_scale, status=status,
+               message=message, seconds=clock.now() - t0)
 
 
 def run_stepping_stones(model, terrain: Terrain, planning_model: PlanningModel | None = None, realtime: bool = True,

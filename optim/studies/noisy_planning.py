@@ -97,7 +97,7 @@ def noisy_planning_study(make_planner: Callable[[Terrain], object], terrains: Ca
                          seeds, sigma: float) -> dict:
     """:func:`noisy_run` for each seed (terrain ``terrains(seed)``, noise from the seed); returns
     the per-seed rows and the totals: runs that reached the goal, runs with every foothold on a
-    stone, MCOT median, plan time median and max over all plans (and of their preparation during
+    stone, MCOT median, plan time median and max (seconds) over all plans (and of their preparation during
     the step before, 0 where not prepared), the failures, and each
     foothold off the stones (:func:`off_stone_footholds`, in the rows)."""
     rows, times, mcots, ahead = [], [], [], []
@@ -108,24 +108,24 @@ def noisy_planning_study(make_planner: Callable[[Terrain], object], terrains: Ca
                "estimate_error_rms": float(np.sqrt(np.mean(r.estimate_errors ** 2))) if r.estimate_errors.size else
                float("nan")}
         if r.run is not None:
-            s = r.run.summary()
+            s = r.run.as_json()
             row.update(status=s["status"], message=s["message"], steps=s["steps"], footholds_on_stones=s["footholds_on_stones"],
-                       cost_per_distance=s["cost_per_distance"], plan_ms_median=s["solve_time_ms"]["median"],
-                       plan_ms_max=s["solve_time_ms"]["max"], failed_plans=s["failed_plans"],
+                       cost_per_distance=s["cost_per_distance"], plan_seconds_median=s["solve_seconds"]["median"],
+                       plan_seconds_max=s["solve_seconds"]["max"], failed_plans=s["failed_plans"],
                        realtime_plans=sum(p.solver.startswith("realtime") for p in r.run.plans),
                        plans=len(r.run.plans), off_stones=off_stone_footholds(r.run, terrain))
-            times.extend(r.run.solve_times_ms.tolist())
-            ahead.extend(r.run.preparation_times_ms.tolist())
+            times.extend(r.run.solve_times.tolist())
+            ahead.extend(r.run.preparation_times.tolist())
             if r.reached:
                 mcots.append(s["cost_per_distance"])
         rows.append(row)
     return {"sigma": sigma, "runs": len(rows), "reached": sum(r["reached"] for r in rows),
             "footholds_on_stones": sum(bool(r.get("footholds_on_stones")) for r in rows),
             "cost_per_distance_median": float(statistics.median(mcots)) if mcots else float("nan"),
-            "plan_ms_median": float(statistics.median(times)) if times else float("nan"),
-            "plan_ms_max": float(max(times)) if times else float("nan"),
-            "preparation_ms_median": float(statistics.median(ahead)) if ahead else float("nan"),
-            "preparation_ms_max": float(max(ahead)) if ahead else float("nan"),
+            "plan_seconds_median": float(statistics.median(times)) if times else float("nan"),
+            "plan_seconds_max": float(max(times)) if times else float("nan"),
+            "preparation_seconds_median": float(statistics.median(ahead)) if ahead else float("nan"),
+            "preparation_seconds_max": float(max(ahead)) if ahead else float("nan"),
             "failures": [{k: r.get(k) for k in ("seed", "status", "message", "error")} for r in rows if not r["reached"]],
             "rows": rows}
 

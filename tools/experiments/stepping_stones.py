@@ -73,19 +73,24 @@ def planner_config(planner: Planner) -> dict:
             "time_unit": problem.time_unit}
 
 
+def _ms(seconds):
+    """Milliseconds of ``seconds`` for the report's tables (the data keep seconds); None stays None."""
+    return None if seconds is None else 1e3 * seconds
+
+
 def inner_stats(run: Run) -> dict:
     c = [c for p in run.plans for c in p.candidates]
     ok = [x for x in c if x.ok]
     return {"inner_solves": len(c), "inner_converged": len(ok),
-            "inner_ms_median": float(np.median([1e3 * x.seconds for x in c])) if c else float("nan"),
+            "inner_seconds_median": float(np.median([x.seconds for x in c])) if c else float("nan"),
             "inner_iterations_median": float(np.median([x.iterations for x in c])) if c else float("nan"),
             "realtime_plans": sum(p.solver.startswith("realtime") for p in run.plans)}
 
 
 def in_flight_plans(run: Run) -> list[dict]:
-    """Each in-flight plan of ``run`` (after its apex): milliseconds, the solver that gave it, its
+    """Each in-flight plan of ``run`` (after its apex): seconds, the solver that gave it, its
     inner solves and their iterations in all (what a plan's time follows)."""
-    return [{"ms": 1e3 * p.seconds, "solver": p.solver, "solves": len(p.candidates),
+    return [{"seconds": p.seconds, "solver": p.solver, "solves": len(p.candidates),
              "iterations": sum(c.iterations for c in p.candidates)} for p in run.plans[run.initial_plans:]]
 
 
@@ -95,13 +100,15 @@ def always_faster(surrogate: list[dict], exact: list[dict]):
     and each of those took more inner iterations (or solves) than the exact map's, that is the
     reason (with the time per iteration, which is the model's cost); otherwise there is none."""
     pairs = list(zip(surrogate, exact))
-    slower = [(k, s, e) for k, (s, e) in enumerate(pairs, 1) if s["ms"] >= e["ms"]]
+    slower = [(k, s, e) for k, (s, e) in enumerate(pairs, 1) if s["seconds"] >= e["seconds"]]
     why = None
     if slower and all(s["iterations"] > e["iterations"] or s["solves"] > e["solves"] for _, s, e in slower):
-        per_it = np.median([(e["ms"] / max(e["iterations"], 1)) / (s["ms"] / max(s["iterations"], 1)) for s, e in pairs])
+        per_it = np.median([(e["seconds"] / max(e["iterations"], 1)) / (s["seconds"] / max(s["iterations"], 1))
+                            for s, e in pairs])
         why = ("the surrogate plan is slower only where it needed more inner iterations: "
-               + "; ".join(f"plan {k} {s['ms']:.1f} ms, {s['iterations']} iterations in {s['solves']} solve(s) "
-                           f"({s['solver']}) against {e['ms']:.1f} ms, {e['iterations']} in {e['solves']} ({e['solver']})"
+               + "; ".join(f"plan {k} {1e3 * s['seconds']:.1f} ms, {s['iterations']} iterations in {s['solves']} "
+                           f"solve(s) ({s['solver']}) against {1e3 * e['seconds']:.1f} ms, {e['iterations']} in "
+                           f"{e['solves']} ({e['solver']})"
                            for k, s, e in slower)
                + f"; per iteration the surrogate is {per_it:.1f}x faster (median). After the first step the two runs "
                  "plan from different apexes, so the k-th plans are different problems and their iteration counts differ")
@@ -116,7 +123,7 @@ def planning_problems(run: Run) -> list[tuple]:
 def compare_qp_solvers(planner: Planner, run: Run, qpsols=QP_SOLVERS, **settings) -> list[dict]:
     """The real-time SQP alone (:meth:`RealTimePlanner.attempt`, no fallback) with each QP plugin
     on the planning problems of the converged run ``run`` (same apex, distance and previous plan):
-    how many converged, SQP iterations and milliseconds per attempt, and the cost against the
+    how many converged, SQP iterations and seconds per attempt, and the cost against the
     converged plan of the same problem.  ``settings``: further :class:`RealTimeSettings`."""
     rows = []
     short = planner.bounds.progress_range[0]
@@ -144,9 +151,9 @@ def compare_qp_solvers(planner: Planner, run: Run, qpsols=QP_SOLVERS, **settings
                      "failed": sorted({a.candidates[-1].message for a in attempts if not a.ok}),
                      "second_start": sum(len(a.candidates) > 1 and a.ok for a in attempts),
                      "iterations_median": float(np.median(iterations)) if attempts else math.nan,
-                     "ms_median": float(np.median([1e3 * a.seconds for a in attempts])) if attempts else math.nan,
-                     "ms_max": float(max(1e3 * a.seconds for a in attempts)) if attempts else math.nan,
-                     "converged_ms_median": float(np.median([1e3 * a.seconds for a in acc])) if acc else math.nan,
+                     "seconds_median": float(np.median([a.seconds for a in attempts])) if attempts else math.nan,
+                     "seconds_max": float(max(a.seconds for a in attempts)) if attempts else math.nan,
+                     "converged_seconds_median": float(np.median([a.seconds for a in acc])) if acc else math.nan,
                      "cost_minus_converged_max": float(max(diffs)) if diffs else math.nan,
                      "cost_minus_converged_min": float(min(diffs)) if diffs else math.nan})
     return rows
@@ -251,9 +258,9 @@ def compute(ctx: Context) -> dict:
         timed("mpc_surrogate_no_classifier",
               lambda: run_mpc(RealTimePlanner(Planner(surrogate_model(plan_fit.surrogate), cost, cfg)),
                               name="mpc_surrogate_no_classifier"))
-    data = {k: {**r.summary(), "mcot": r.mcot, "thesis_mcot": THESIS.get(k), "wall_s": wall[k], **inner_stats(r),
+    data = {k: {**r.as_json(), "mcot": r.mcot, "thesis_mcot": THESIS.get(k), "wall_s": wall[k], **inner_stats(r),
                 "executed": executed(r)} for k, r in runs.items()}
-    t = {k: data[k]["solve_time_ms"] for k in ("mpc_exact_unprepared", "mpc_surrogate_unprepared")}  # after the apex
+    t = {k: data[k]["solve_seconds"] for k in ("mpc_exact_unprepared", "mpc_surrogate_unprepared")}  # after the apex
     data.update({
         "noisy_study_wall_s": wall["noisy_study"],
         "speedup_surrogate_vs_exact": t["mpc_exact_unprepared"]["median"] / t["mpc_surrogate_unprepared"]["median"],
@@ -325,11 +332,12 @@ def render(data: dict, ctx: Context) -> Report:
     others = {k: r for k, r in runs.items() if k not in main and r["steps"]}
     f38b = _fig38(others, terrain, ctx.out / "other_runs.png") if others else None
     rows = [[LABELS[k], r["thesis_mcot"], r["mcot"], r["steps"], r["footholds_on_stones"], r["message"] or r["status"],
-             r["solve_time_ms"]["median"], r["solve_time_ms"]["max"],
-             *((r["preparation_ms"]["median"], r["preparation_ms"]["max"],
-                f"{r['preparation_ms']['within_step']}/{r['preparation_ms']['prepared']}")
-               if r["preparation_ms"]["prepared"] else (None, None, None)),
-             max(r["initial_plan_ms"]) if r["initial_plan_ms"] else None, r["wall_s"]] for k, r in runs.items()]
+             _ms(r["solve_seconds"]["median"]), _ms(r["solve_seconds"]["max"]),
+             *((_ms(r["preparation_seconds"]["median"]), _ms(r["preparation_seconds"]["max"]),
+                f"{r['preparation_seconds']['within_step']}/{r['preparation_seconds']['prepared']}")
+               if r["preparation_seconds"]["prepared"] else (None, None, None)),
+             _ms(max(r["initial_plan_seconds"])) if r["initial_plan_seconds"] else None, r["wall_s"]]
+            for k, r in runs.items()]
     ex = runs["mpc_exact"]
     b, noisy = runs["baseline"], data["noisy_study"]
     best_mpc = min(runs[k]["mcot"] for k in ("mpc_exact", "mpc_surrogate"))
@@ -350,7 +358,8 @@ def render(data: dict, ctx: Context) -> Report:
           "apex reached correct that plan with the same SQP (with the apex measured exactly, the SQP only checks "
           "it); their preparation times are their own columns, with how many preparations finished within the "
           "step they were made in (its duration, less the time the plan before took after its apex; the steps of "
-          f"the exact-map run last {ex['step_duration_ms']['min']:.0f}-{ex['step_duration_ms']['max']:.0f} ms "
+          f"the exact-map run last {1e3 * ex['step_duration_seconds']['min']:.0f}-"
+          f"{1e3 * ex['step_duration_seconds']['max']:.0f} ms "
           "apex to apex, l0 = 1 m and g = 9.81 m/s^2); a preparation that did not finish within its step delays "
           "the plan at that apex by its overrun, which is in the plan's time. The unprepared runs plan after each "
           "apex.", "",
@@ -377,8 +386,8 @@ def render(data: dict, ctx: Context) -> Report:
           f"plan comes from a converged solve. Plan times exclude building the solvers (once per N). Inner solves "
           f"of each run (all candidates, real-time attempts first):", "",
           table(["run", "inner solves", "converged", "median ms per solve", "median iterations", "real-time plans"],
-                [[LABELS[k], *(r[c] for c in ("inner_solves", "inner_converged", "inner_ms_median",
-                                              "inner_iterations_median", "realtime_plans"))] for k, r in runs.items()],
+                [[LABELS[k], r["inner_solves"], r["inner_converged"], _ms(r["inner_seconds_median"]),
+                  r["inner_iterations_median"], r["realtime_plans"]] for k, r in runs.items()],
                 2), "",
           "QP plugins of CasADi's wheel in the real-time SQP, on the planning problems of the converged surrogate "
           "run (same apex, distance and previous plan), each attempt from the shifted previous plan and, when that "
@@ -388,20 +397,21 @@ def render(data: dict, ctx: Context) -> Report:
           table(["QP", "problems", "SQP converged", "of them from the second start", "median iterations",
                  "median ms", "max ms", "cost - converged (max)", "(min)", "error"],
                 [[r["qpsol"], r["problems"], r["converged"], r.get("second_start"), r["iterations_median"],
-                  r["ms_median"], r["ms_max"],
+                  _ms(r["seconds_median"]), _ms(r["seconds_max"]),
                   r["cost_minus_converged_max"], r["cost_minus_converged_min"], r["error"]]
                  for r in data["qp_solvers"]], 4), "",
           f"Closed loop beyond the thesis: the apex measured with noise {noisy['sigma']:g} U(-1, 1) per state, "
           f"estimated by the section UKF (exact map as process model), the real-time surrogate planner on "
           f"{noisy['runs']} seeded terrains ({'short' if data['quick'] else 'thesis-like'}): {noisy['reached']} "
           f"reached the goal, {noisy['footholds_on_stones']} with every foothold on a stone; MCOT median "
-          f"{noisy['cost_per_distance_median']:.4f}; in-flight plan time median {noisy['plan_ms_median']:.1f} ms, max "
-          f"{noisy['plan_ms_max']:.0f} ms after the apex, prepared during the step before it in "
-          f"{noisy['preparation_ms_median']:.1f} ms (median), {noisy['preparation_ms_max']:.0f} ms (max).", "",
+          f"{noisy['cost_per_distance_median']:.4f}; in-flight plan time median {1e3 * noisy['plan_seconds_median']:.1f} ms, "
+          f"max {1e3 * noisy['plan_seconds_max']:.0f} ms after the apex, prepared during the step before it in "
+          f"{1e3 * noisy['preparation_seconds_median']:.1f} ms (median), "
+          f"{1e3 * noisy['preparation_seconds_max']:.0f} ms (max).", "",
           table(["seed", "reached", "status / error", "steps", "on stones", "MCOT", "plan median (ms)",
                  "plan max (ms)", "real-time plans", "estimate error (rms)"],
                 [[r["seed"], r["reached"], r.get("message") or r["error"], r.get("steps"), r.get("footholds_on_stones"),
-                  r.get("cost_per_distance"), r.get("plan_ms_median"), r.get("plan_ms_max"),
+                  r.get("cost_per_distance"), _ms(r.get("plan_seconds_median")), _ms(r.get("plan_seconds_max")),
                   f"{r.get('realtime_plans')}/{r.get('plans')}", r["estimate_error_rms"]] for r in noisy["rows"]], 4),
           "", missed_footholds(noisy["rows"])]
     return Report("stepping-stones", "Stepping stones: terrain cost and NMPC (thesis 7.3-7.4.3)", "\n".join(md),
@@ -439,14 +449,14 @@ def bench_mpc(quick: bool) -> dict:
             kinds.insert(1, ("realtime_unprepared", RealTimePlanner(Planner(model, cost), RealTimeSettings(prepare=False))))
         for kind, planner in kinds:
             r = run_mpc(planner)
-            summary = r.summary()
-            t, ahead = summary["solve_time_ms"], summary["preparation_ms"]
-            out.update({f"{name}_{kind}_plan_ms_median": t["median"], f"{name}_{kind}_plan_ms_max": t["max"],
+            summary = r.as_json()
+            t, ahead = summary["solve_seconds"], summary["preparation_seconds"]
+            out.update({f"{name}_{kind}_plan_ms_median": 1e3 * t["median"], f"{name}_{kind}_plan_ms_max": 1e3 * t["max"],
                         f"{name}_{kind}_first_plan_ms": 1e3 * r.plans[0].seconds,
                         f"{name}_{kind}_mcot": r.mcot, f"{name}_{kind}_status": str(r.status)})
             if ahead["prepared"]:
-                out.update({f"{name}_{kind}_preparation_ms_median": ahead["median"],
-                            f"{name}_{kind}_preparation_ms_max": ahead["max"]})
+                out.update({f"{name}_{kind}_preparation_ms_median": 1e3 * ahead["median"],
+                            f"{name}_{kind}_preparation_ms_max": 1e3 * ahead["max"]})
         out[f"{name}_realtime_speedup_median"] = (out[f"{name}_converged_plan_ms_median"]
                                                  / out[f"{name}_realtime_plan_ms_median"])
     return out
