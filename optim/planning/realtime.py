@@ -21,9 +21,9 @@ instead
   convexified by clipping its negative eigenvalues, or limited-memory BFGS; an l1-merit
   backtracking line search) for at
   most ``RealTimeSettings.max_iterations`` iterations, each QP solved by ``RealTimeSettings.qpsol``
-  (DAQP by default: the dense active-set QP took 0.13 ms per SQP iteration where dense qpOASES
-  took 0.36 ms and HPIPM, on the NLP's stage order, 0.52 ms, with the same convergence), the
-  NLP's functions compiled when it is SX (``RealTimeSettings.compiled``);
+  (DAQP by default, the fastest of the plugins per SQP iteration with the same convergence: the
+  measurements are in docs/design-notes.md, "Measurements behind the constants"), the NLP's
+  functions compiled when it is SX (``RealTimeSettings.compiled``);
 * when that does not converge, tries a second start (the controls rolled out onto the stones,
   :meth:`RealTimePlanner.starts`) and a third that skips the previous plan's next foothold (the
   section moved so that it is out of reach), then N - 1 (from the shifted and the skipping start)
@@ -121,24 +121,19 @@ class RealTimeSettings:
     max_iterations : int
         SQP iterations per plan (the bound on the work of one plan), >= 1.
     qpsol : str
-        The CasADi QP plugin, a key of :data:`QP_OPTIONS`.  DAQP: 0.13 ms per SQP iteration
-        where dense qpOASES took 0.36 ms and HPIPM (on the NLP's stage order) 0.52 ms.
+        The CasADi QP plugin, a key of :data:`QP_OPTIONS` (DAQP: the fastest per SQP iteration).
     tol, tol_dual : float
         The SQP's primal tolerance (constraint violation; the plan is re-checked against it) and
         dual tolerance (stationarity of the Lagrangian; None: ``tol``).  A plan is SOLVED only
-        when both hold.  1e-5: the dual tolerance changes a plan's cost by about its square,
-        and against 1e-6 it took 225 SQP iterations instead of 243 on the 14 in-flight problems
-        of the exact-map run on the thesis-like terrain (median plan 131 ms instead of 138) and
-        355 instead of 394 on the surrogate's; over 16 seeded terrains (8 thesis-like, 8 short)
-        its closed loops had the same fallbacks and a mean MCOT on the thesis-like ones of 0.212
-        against 0.217 (1e-4: fewer iterations still, but 0.219, and 0.212 instead of 0.179 on the
-        report's terrain).
+        when both hold.  The dual tolerance changes a plan's cost by about its square: 1e-5 is
+        the loosest that keeps the closed loops' MCOT (fewer SQP iterations than 1e-6, the same
+        fallbacks; 1e-4 raises the MCOT).
     line_search : int
         Backtracking steps of the l1-merit line search.
     line_search_factor : float
         What each backtracking step shortens the step by (sqpmethod's ``beta``), in (0, 1).  0.5:
-        the SQP converged on 11 problems where CasADi's 0.8 converged on 9 (its line search
-        failed and the iterates cycled between two points).
+        CasADi's 0.8 converged on fewer problems (its line search failed and the iterates cycled
+        between two points).
     length_slack : float
         A step within this distance of a step-length bound is at that bound (the N rule of the
         module docstring).
