@@ -107,9 +107,23 @@ def test_oclf_control_switch(capsys):
     assert data["controls"]["Pb"] == 0.0 and data["controls"]["Pt"] > 0.0
 
 
+def test_oclf_ipopt_options(capsys, monkeypatch):
+    """--ipopt: IPOPT's own options on top of the OCLF's reach the solver: one iteration per
+    attempt does not solve what test_oclf_json solves, and the result says so (exit 1)."""
+    monkeypatch.setenv("STEPMAP_JIT", "0")          # interpreted: no C compiled for this option set
+    code, out, _ = run(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48",
+                       "--S", "1,11.1", "--ipopt", "max_iter=1", "mu_strategy=adaptive", "--json")
+    data = json.loads(out)
+    assert code == 1 and data["status"] == "failed" and data["solver_status"] == "Maximum_Iterations_Exceeded"
+    assert "Maximum_Iterations_Exceeded" in data["message"] and 1 <= data["iterations"] <= data["attempts"]
+
+
 @pytest.mark.parametrize("argv, match", [
     (["--alpha", "1.2"], "alpha"), (["--S", "1,-2"], "S"), (["--S", "1,x"], "--S"),
-    (["--range", "theta=0.1"], "--range"), (["--range", "phi=0,1"], "phi")])
+    (["--range", "theta=0.1"], "--range"), (["--range", "phi=0,1"], "phi"),
+    (["--ipopt", "max_itr=5"], "--ipopt max_itr: IPOPT has no such option"),
+    (["--ipopt", "max_iter=-1"], "--ipopt max_iter=-1: not a valid setting for IPOPT; allowed: 0 <="),
+    (["--ipopt", "mu_strategy=fast"], "allowed: monotone, adaptive"), (["--ipopt", "max_iter"], "NAME=VALUE")])
 def test_oclf_bad_usage_exits_2(capsys, argv, match):
     code, _, err = run(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48", *argv)
     assert code == 2 and match in err

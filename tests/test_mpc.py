@@ -52,6 +52,8 @@ def test_step_counts_and_bad_horizon(surrogate_planning_model):
         PlannerSettings(horizon=-1.0)
     with pytest.raises(ValueError, match="solver"):
         PlannerSettings(solver="snopt")
+    with pytest.raises(ValueError, match="^PlannerSettings.ipopt bound_psh: IPOPT has no such option$"):
+        PlannerSettings(ipopt={"mu_init": 1e-5, "bound_psh": 1e-8})
 
 
 def test_no_reachable_stone_is_an_error(surrogate_planning_model):

@@ -176,21 +176,21 @@ def test_the_problem_is_one_frozen_picklable_description(oc):
     assert a.as_json()["status"] == "solved"
 
 
-def test_ipopt_options_are_set_on_the_problem_like_the_planners(oc, monkeypatch):
-    """``ipopt=`` (names without "ipopt.", as PlannerSettings.ipopt) reaches the solver: one
-    iteration per attempt cannot solve what the default options solve."""
-    monkeypatch.setenv("STEPMAP_JIT", "0")          # interpreted: no C compiled for this option set
+def test_ipopt_options_are_set_on_the_problem_like_the_planners(oc):
+    """``ipopt=`` (names without "ipopt.", as PlannerSettings.ipopt) is part of the problem, and
+    what IPOPT refuses is refused when the problem is made (that the options reach the solver:
+    tests/test_cli.py::test_oclf_ipopt_options, one iteration per attempt solves nothing)."""
     capped = OCLF([5.0, 1.3], S=S0, alpha=0.9, model="hopper", ipopt={"max_iter": 1})
     assert capped.problem.ipopt == (("max_iter", 1),) and capped.problem != oc.problem
-    sol = capped.solve([4.2, 1.48])
-    assert sol.status is Status.FAILED and sol.solver_status == "Maximum_Iterations_Exceeded"
-    assert 1 <= sol.iterations <= sol.attempts
-    assert oc.solve([4.2, 1.48]).ok
     assert OCLFProblem("hopper", S=S0, alpha=0.9, ipopt=[("max_iter", 1)]) == capped.problem
     with pytest.raises(ValueError, match="without 'ipopt.'"):
         OCLFProblem("hopper", ipopt={"ipopt.max_iter": 1})
     with pytest.raises(ValueError, match="number or a string"):
         OCLFProblem("hopper", ipopt={"max_iter": None})
+    with pytest.raises(ValueError, match="^ipopt max_itr: IPOPT has no such option$"):
+        OCLFProblem("hopper", ipopt={"max_iter": 1, "max_itr": 1})
+    with pytest.raises(ValueError, match=r"ipopt tol=-1.0: not a valid setting for IPOPT; allowed: 0 < \(1e-08\)"):
+        OCLFProblem("hopper", ipopt={"tol": -1.0})
 
 
 def test_no_default_option_depends_on_the_machine_load(oc, monkeypatch):

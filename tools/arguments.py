@@ -67,6 +67,30 @@ def name_values(items: Sequence[str] | None, what: str) -> dict[str, float]:
     return out
 
 
+def typed_values(items: Sequence[str] | None, what: str) -> dict[str, int | float | str]:
+    """``NAME=VALUE`` arguments of ``--what`` by name, each value an int where it reads as one,
+    else a float where it reads as one, else the string (a solver's options: ``max_iter=0``,
+    ``tol=1e-8``, ``mu_strategy=adaptive``); a name given twice is refused (:func:`assignments`).
+
+    Examples
+    --------
+    >>> typed_values(["max_iter=0", "tol=1e-8", "mu_strategy=adaptive"], "ipopt")
+    {'max_iter': 0, 'tol': 1e-08, 'mu_strategy': 'adaptive'}
+    """
+    out: dict[str, int | float | str] = {}
+    for name, text in assignments(items, what).items():
+        text = text.strip()
+        for kind in (int, float):
+            try:
+                out[name] = kind(text)
+                break
+            except ValueError:
+                continue
+        else:
+            out[name] = text
+    return out
+
+
 def model_options(items: Sequence[str] | None) -> dict[str, str]:
     """``--option NAME=VALUE`` arguments as strings by name (a model's variant options; a name
     given twice is refused)."""
@@ -119,5 +143,5 @@ def model_step_map(args):
     return step_map(model)
 
 
-__all__ = ["UsageError", "assignments", "name_values", "model_options", "non_negative", "notice_if_slow",
+__all__ = ["UsageError", "assignments", "name_values", "typed_values", "model_options", "non_negative", "notice_if_slow",
            "BUILD_NOTICE_SECONDS", "model_step_map"]

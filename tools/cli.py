@@ -6,7 +6,7 @@
     stepmap step MODEL --input IN.csv --output OUT.csv [--param ...]
     stepmap oclf MODEL --fixed NAME=VALUE ... --state NAME=VALUE ... [--alpha A] [--S s1,...] [--cost OUTPUT]
                  [--path-max NAME=VALUE ...] [--range NAME=LO,HI ...]
-                 [--formulation single|multiple] [--control-switch] [--json]
+                 [--formulation single|multiple] [--control-switch] [--ipopt NAME=VALUE ...] [--json]
     stepmap check MODEL [--samples N] [--seed S] [--tol T] [--spread W] [--param ...] [--json]
     stepmap reproduce NAME|all [--quick] [--out DIR] [--seed S] [--workers N] [--scheduler ADDR] [--resume] [--json]
     stepmap reproduce NAME|all --render-only [--out DIR] [--json]
@@ -46,7 +46,7 @@ from typing import Iterator, Sequence
 from ..errors import InputError
 from ..models import SOURCE_HELP
 from .arguments import (UsageError, assignments, model_options, model_step_map, name_values, non_negative,
-                        notice_if_slow)
+                        notice_if_slow, typed_values)
 
 EXIT_USAGE = 2
 EXIT_INTERNAL = 1
@@ -409,6 +409,7 @@ def _floats(text: str, what: str) -> list[float]:
 
 def cmd_oclf(args) -> int:
     from ..optim.control.oclf import OCLF
+    from ..optim.core.ipopt import check_ipopt_options
 
     F = model_step_map(args)
     m = F.model
@@ -428,9 +429,11 @@ def cmd_oclf(args) -> int:
         S = _floats(args.S, "S")
         if len(S) != m.nx:
             raise UsageError(f"--S: give {m.nx} comma-separated entries, one per state {m.state_names}, got {args.S!r}")
+    ipopt = typed_values(args.ipopt, "ipopt")
+    check_ipopt_options(ipopt, "--ipopt")
     oc = OCLF(m.state_vector(fixed), S=S, alpha=args.alpha, model=F, parameters=name_values(args.param, "param"),
               controls=ranges, path_max=path_max, transcription=args.formulation,
-              control_switch=args.control_switch, cost=args.cost)
+              control_switch=args.control_switch, cost=args.cost, ipopt=ipopt)
     sol = oc.solve(m.state_vector(state))
     lines = [f"{m.name} OCLF: {sol.status} ({sol.solver_status}, {1e3 * sol.seconds:.1f} ms)"]
     if sol.message:
@@ -553,6 +556,9 @@ def parser() -> argparse.ArgumentParser:
     o.add_argument("--control-switch", action="store_true",
                    help="the model's declared control switch (ModelBuilder.control_switch: controls held at 0 "
                         "above or below the fixed point's measure, thesis Fig. 19)")
+    o.add_argument("--ipopt", nargs="*", metavar="NAME=VALUE",
+                   help="IPOPT options on top of the OCLF's, named without 'ipopt.' (e.g. max_iter=50 "
+                        "max_wall_time=20); values read as int, float or string; an option IPOPT refuses exits 2")
     o.add_argument("--param", nargs="*", metavar="NAME=VALUE", help="model parameters")
     o.add_argument("--option", nargs="*", metavar="NAME=VALUE", help="model options, e.g. switch=ldot")
     o.add_argument("--json", action="store_true", help="print JSON")

@@ -25,6 +25,7 @@ from scipy.optimize import brentq
 from ...errors import InputError
 from ...result import Result
 from ...status import Status
+from ..core.ipopt import check_ipopt_options
 from . import clock
 from .nlp import PlanBounds, PlanNLP
 from .planning_model import PlanningModel
@@ -67,7 +68,8 @@ class PlannerSettings:
     tol, max_iter : float, int
         IPOPT's tolerance and iteration limit.
     ipopt : dict
-        Extra IPOPT options (names without ``ipopt.``).
+        Extra IPOPT options (names without ``ipopt.``); one IPOPT refuses is an InputError here
+        (:func:`~stepmap.optim.core.ipopt.check_ipopt_options`).
 
     See Also
     --------
@@ -117,6 +119,7 @@ class PlannerSettings:
                              f"got {self.solver!r}")
         if self.max_steps < 1:
             raise InputError(f"PlannerSettings.max_steps must be >= 1, got {self.max_steps}")
+        check_ipopt_options(self.ipopt, "PlannerSettings.ipopt")    # as OCLFProblem.ipopt: refused here, not by a solve
 
     def bounds(self, problem: PlanningProblem) -> PlanBounds:
         """The bounds of eq 7.3 for ``problem``: its declared ones, narrowed by these settings

@@ -20,6 +20,7 @@ import numpy as np
 from ....errors import InputError
 from ....failures import Failure
 from ....result import Result
+from ...core.ipopt import check_ipopt_options
 from ...core.lyapunov import QuadraticLyapunov, check_alpha
 from ...core.model import GeneratedModel, generated_model
 from .transcription import MultipleShooting, SingleShooting, transcription_of
@@ -126,7 +127,9 @@ class OCLFProblem:
         IPOPT options on top of the transcription's
         (:data:`~stepmap.optim.control.oclf.transcription.IPOPT_OPTIONS`), named without
         ``"ipopt."`` as the planner's ``PlannerSettings.ipopt``: e.g. ``{"max_wall_time": 20.0}``
-        (a solver per option set; a compiled single-shooting NLP is compiled once per set).
+        (a solver per option set; a compiled single-shooting NLP is compiled once per set).  An
+        option IPOPT does not take is refused here
+        (:func:`~stepmap.optim.core.ipopt.check_ipopt_options`).
 
     See Also
     --------
@@ -166,6 +169,7 @@ class OCLFProblem:
             object.__setattr__(self, name, _pairs(v) if isinstance(v, Mapping) else tuple(v or ()))
         object.__setattr__(self, "options", tuple((str(k), str(v)) for k, v in self.options))
         object.__setattr__(self, "ipopt", _ipopt_pairs(self.ipopt))
+        check_ipopt_options(self.ipopt)              # a misspelt option is refused here, not by the first solve
         object.__setattr__(self, "alpha", check_alpha(self.alpha))
         object.__setattr__(self, "transcription", transcription_of(self.transcription))
         m = self.load()
