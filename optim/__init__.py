@@ -9,7 +9,7 @@ layer          what                                                             
                functions, independent scipy references
 ``learning``   step datasets, polynomial surrogates, success classifier, MLPs       4.4.3.3, 7.3-7.4
 ``control``    OCLF, control switches, tabulation, fitted policies, policies over   2.4, 3.3, 4.3-4.4,
-               fixed points, walker controllers, the peer comparison                6.5-6.6
+               fixed points, walker controllers                                     6.5-6.6
 ``agility``    ROA estimates, the cycle library, funnels, RRT and RRT*               5.4, 6.5.2
 ``planning``   terrain costs, planning models, stepping-stone MPC                    7.3-7.4
 ``studies``    Monte-Carlo rollouts, disturbances, UKF, walker terrains, basins      2.5, 3.5, 4.4.3.5

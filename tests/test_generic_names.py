@@ -29,13 +29,13 @@ FOLDERS = ("optim", "tools")
 #: modules about particular models by design, and why
 MODEL_SPECIFIC = {
     "optim/core/reference.py": "independent scipy references of each built-in model's step (test oracles)",
-    "optim/control/peer.py": "the published SNOPT solutions of the hopper's OCLF (data/peer)",
     "optim/control/walker_control.py": "the mid-stance walkers' controllers of ch. 2-3, by their declared names",
     "optim/studies/walker_robustness.py": "the mid-stance walkers' terrain study of ch. 2-3",
     "tools/bench.py": "times the thesis's workloads on the built-in models beside their baselines",
     "tools/experiments/fixed_points.py": "reproduces ch. 2-3's fixed points and the hopper's cycles (thesis report)",
     "tools/experiments/walkers.py": "reproduces ch. 2-3's walker figures and tables (thesis report)",
     "tools/experiments/hopper_policy.py": "reproduces ch. 4's hopper policies (thesis report)",
+    "tools/experiments/peer_solutions.py": "the published SNOPT solutions of the hopper's OCLF (data/peer)",
     "tools/experiments/peer_oclf.py": "reproduces ch. 4's comparison with the published OCLF solutions (thesis report)",
     "tools/experiments/funnels.py": "reproduces ch. 5's hopper funnels, Tables I-III (thesis report)",
     "tools/experiments/rrt.py": "reproduces ch. 6's hopper RRT (thesis report)",

@@ -214,6 +214,6 @@ def test_the_first_plan_is_reported_apart_from_the_in_flight_plans(surrogate_pla
     # the run's seconds hold every plan's and every step's
     assert s["status"] == "solved" and s["seconds"] == r.seconds >= sum(p.seconds for p in r.plans) > 0
     plan = json.loads(json.dumps(r.plans[0].as_json()))               # a plan's JSON: the one encoder
-    assert plan["status"] == "solved" and plan["mcot"] == pytest.approx(r.plans[0].mcot) and "multipliers" not in plan
+    assert plan["status"] == "solved" and plan["cost"] == r.plans[0].cost and "multipliers" not in plan
     assert [c["status"] for c in plan["candidates"]] == [c.status.value for c in r.plans[0].candidates]
     assert plan["seconds"] == r.plans[0].seconds

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from stepmap.optim.core.lyapunov import QuadraticLyapunov
-from stepmap.optim.control.peer import PEER_S, compare_with_peer, load_peer, quick_rows
+from stepmap.tools.experiments.peer_solutions import PEER_S, compare_with_peer, load_peer, quick_rows
 from stepmap.optim.core.step_map import step_map
 
 

@@ -8,7 +8,7 @@ import pytest
 from stepmap.optim.control import tabulation
 from stepmap.optim.control.switch import ControlSwitch
 from stepmap.optim.core.lyapunov import QuadraticLyapunov
-from stepmap.optim.control.peer import PEER_S, load_peer
+from stepmap.tools.experiments.peer_solutions import PEER_S, load_peer
 from stepmap.optim.core.step_map import step_map
 from stepmap.optim.control.oclf import OCLFProblem
 from stepmap.optim.control.tabulation import (TIMING_COLUMNS, Samples, Tabulation, level_set_samples,

@@ -202,7 +202,7 @@ class Plan(Result):
     the solver's bound and constraint multipliers [lam_x, lam_g] (for warm starts), if any.
     ``costs``: the declared cost of each planned step; ``cost``: the NLP's objective (including the
     terrain cost ``terrain_cost``).  Its JSON (:class:`~stepmap.result.Result`) leaves the
-    multipliers out and adds :attr:`mcot`."""
+    multipliers out."""
 
     steps: int
     controls: np.ndarray        # (N, nu): the planned controls
@@ -221,7 +221,6 @@ class Plan(Result):
     cost_scale: float = 1.0
 
     json_omit = ("multipliers",)
-    json_extra = ("mcot",)
 
     @property
     def mcot(self) -> float:

@@ -18,7 +18,7 @@ import numpy as np
 from ...optim.studies.disturbances import (ControlNoise, Factor, SensorNoise, StepHeight, damping_study,
                                            noise_study)
 from ...optim.studies.estimation import DEFAULT_Q, filtered_sensor
-from ...optim.control.peer import compare_with_peer, load_peer, quick_rows
+from .peer_solutions import compare_with_peer, load_peer, quick_rows
 from ...optim.control.policy import POLICY_KINDS, Policy, fit_policy, verification_states, verify
 from ...optim.core.step_map import step_map
 from ...optim.control.oclf import OCLFProblem

@@ -9,7 +9,7 @@ import time
 import numpy as np
 
 from ...optim.control.oclf import OCLF, OCLFBounds
-from ...optim.control.peer import MCOT_MARGIN, PeerComparison, compare_with_peer, load_peer, local_improvement, quick_rows
+from .peer_solutions import MCOT_MARGIN, PeerComparison, compare_with_peer, load_peer, local_improvement, quick_rows
 from ..bench import benchmark
 from ..comparison import compare, rows_json
 from ..reproduce import Context, Report, figure, pyplot, renders, save_figure, table, target

@@ -1,5 +1,9 @@
-"""The peer check: the published SNOPT solutions of the OCLF problem (data/peer, pab47/HopperRRT,
-ICRA 2019; thesis ch. 4 and 6) solved again by stepmap from the same start states.
+"""The peer check: the published SNOPT solutions of the hopper's OCLF problem (data/peer,
+pab47/HopperRRT, ICRA 2019; thesis ch. 4 and 6) solved again by stepmap from the same start
+states.  The CSV names the hopper's states and controls (xdot, y; theta, Pb, Pt), so this module
+is about that model (it lives with the reports that use it: ch. 4's peer comparison,
+:mod:`~stepmap.tools.experiments.peer_oclf`, and its policies,
+:mod:`~stepmap.tools.experiments.hopper_policy`), not under the generic ``optim/``.
 
 Same problem as every peer row: the hopper with g = 10, eps = 0.01, the ydot = 0 switch; fixed
 point x*, S = diag(1, 1/0.3^2), alpha = 0.9, minimise MCOT.  stepmap's bounds must be at least as
@@ -14,8 +18,8 @@ from importlib import resources
 
 import numpy as np
 
+from ...optim.control.oclf import OCLF, OCLFBounds, OCLFSolution
 from ...status import Status
-from .oclf import OCLF, OCLFBounds, OCLFSolution
 
 PEER_FILE = "data/peer/hopperrrt-oclf-samples.csv"
 PEER_S = (1.0, 1.0 / 0.3 ** 2)
