@@ -35,7 +35,7 @@ def test_always_faster_is_judged_plan_by_plan_and_explained_only_by_iterations()
     from stepmap.tools.experiments.stepping_stones import always_faster
 
     def plan(ms, iterations, solves=1):
-        return {"ms": ms, "solver": "realtime-sqp", "solves": solves, "iterations": iterations}
+        return {"seconds": ms / 1e3, "solver": "realtime-sqp", "solves": solves, "iterations": iterations}
 
     exact = [plan(10.0, 4), plan(12.0, 4), plan(9.0, 3)]
     row = always_faster([plan(1.0, 4), plan(2.0, 5), plan(1.5, 3)], exact)
