@@ -2,7 +2,6 @@
 
 import json
 
-
 from stepmap.tools.cli import main
 from stepmap.tools.reproduce import load_targets
 
