@@ -41,13 +41,21 @@ def test_passive_cycle_spring_work_is_its_closed_form():
     """Eq 5.4's E^k integrated along the stance against k (l0 - l_min)^2 = F_max^2 / k, which holds
     for a passive stance (the spring stores and returns (k/2) (l0 - l_min)^2): Table II's cycles."""
     from stepmap.optim.core.limit_cycle import fixed_point
+    from stepmap.optim.core.step_map import step_map
+    from stepmap.tools.comparison import thesis_numbers
     from stepmap.tools.experiments.funnels import _energy_check
 
-    for x in ((2.0, 1.2), (5.0, 2.0)):
+    for i, x in ((1, (2.0, 1.2)), (5, (5.0, 2.0))):
+        printed = thesis_numbers()[f"ch5.table2.c{i}.E_k"].value
         lc = fixed_point("hopper", list(x), free=("theta",))
-        e = _energy_check(lc)
+        e = _energy_check(lc, printed)
         assert lc.outputs["E_k"] == pytest.approx(e["closed_form_E_k"], rel=1e-6)
         assert lc.outputs["mcot"] == pytest.approx(lc.outputs["energy"] / (e["weight"] * e["step_length"]))
+        # the reason's parameter readings are certificates: each fitted value's step has the printed E
+        for name, v in e["fitted_parameters"].items():
+            out = step_map("hopper")(list(lc.state.values()), list(lc.controls.values()),
+                                     parameters={**lc.parameters, name: v}).outputs
+            assert out["E_k"] == pytest.approx(printed, rel=1e-6)
 
 
 def test_rrt_step_count_reasons_name_the_planner_that_reaches_the_printed_count():

@@ -8,6 +8,8 @@ import shutil
 import time
 
 import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
 
 from ...errors import InputError
 from ...optim.agility.compose import FunnelPlan, funnel_transition
@@ -204,8 +206,8 @@ def compute(ctx: Context) -> dict:
                           certified=cert.certified, certified_samples=int(cert.holds.sum()),
                           certificate_samples=len(cert.holds),
                           infeasible_states=c.roa.infeasible_states.round(3).tolist() if c.roa.bracket[1] is not None
-                          else None, **_energy_check(c.limit_cycle))
-                     for c, cert in zip(lib.cycles, certs)],
+                          else None, **_energy_check(c.limit_cycle, _printed(f"ch5.table2.c{i}.E_k")))
+                     for i, (c, cert) in enumerate(zip(lib.cycles, certs), start=1)],
         "example_1": {"cycle": cycle_json(lib1.cycles[0]), "c": lib1.cycles[0].c, "plan": plan(lib1, e1),
                       "free": plan(lib1.with_switch(False), e1)},
         "example_2": {"cycle": cycle_json(lib2.cycles[0]), "c": lib2.cycles[0].c, "plan": plan(lib2, e2),
@@ -229,16 +231,70 @@ def compute(ctx: Context) -> dict:
     return data
 
 
-def _energy_check(lc) -> dict:
+def _energy_check(lc, E_printed: float) -> dict:
     """Eq 5.4's E^k of a passive cycle in closed form: with P^b = P^t = 0 the stance is the spring
     alone, so E^k = 2 (k/2) (l0 - l_min)^2 = F_max^2 / k (F_max = k (l0 - l_min)), an independent
-    check of the integrated E_i^k; the step length the MCOT divides by; and the cycle through the
-    same apex with ch. 4's g = 9.81 (a parameter reading that could lower the energy)."""
+    check of the integrated E_i^k; the step length the MCOT divides by; and readings that could
+    lower the energy: k (l0 - l_min)^2 with l_min sampled as ode45 prints it, the parameter (one at
+    a time) that gives the printed ``E_printed``, and the cycle through the same apex with ch. 4's
+    g = 9.81."""
     k, m, g = (lc.parameters[n] for n in ("k", "m", "g"))
     return {"closed_form_E_k": lc.outputs["F_max"] ** 2 / k, "step_length": lc.outputs["step_length"],
             "compression": lc.outputs["F_max"] / k, "weight": m * g,
+            "E_k_ode45_sampled": k * _sampled_compression(lc) ** 2,
+            "fitted_parameters": _fitted_parameters(lc, E_printed),
             "E_k_g981": fixed_point(lc.model, list(lc.state.values()), free=("theta",),
                                     parameters={**lc.parameters, "g": 9.81}).outputs["E_k"]}
+
+
+#: MATLAB ode45's defaults (RelTol, AbsTol, Refine): a reading of how Table II's l_min could have been sampled
+ODE45_DEFAULTS = {"rtol": 1e-3, "atol": 1e-6, "refine": 4}
+#: the parameters fitted, one cycle at a time, to the printed E_i^k (a constant value would name the cause)
+FITTED_PARAMETERS = {"m": (60.0, 100.0), "g": (8.0, 14.0), "l0": (0.99, 1.2)}
+
+
+def _sampled_compression(lc) -> float:
+    """l0 - min l of the passive cycle ``lc``'s stance as ode45 would print it at its defaults:
+    eq 4.11 (P = 0) from touchdown to take-off by scipy's RK45 (ode45's Dormand-Prince pair) at
+    :data:`ODE45_DEFAULTS`, the leg length at ``refine`` points per accepted step (ode45's Refine)."""
+    m, l0, k, g = (lc.parameters[n] for n in ("m", "l0", "k", "g"))
+    xdot, y, theta = lc.state["xdot"], lc.state["y"], lc.controls["theta"]
+    y_td = l0 * np.cos(theta)
+    t_fall = np.sqrt(2 * (y - y_td) / g)
+    xc = xdot * t_fall + l0 * np.sin(theta)
+
+    def flow(t, z):
+        leg = np.hypot(z[0] - xc, z[1])
+        F = k * (l0 - leg)
+        return [z[2], z[3], F * (z[0] - xc) / (m * leg), F * z[1] / (m * leg) - g]
+
+    def takeoff(t, z):
+        return np.hypot(z[0] - xc, z[1]) - l0
+    takeoff.terminal, takeoff.direction = True, 1
+    o = ODE45_DEFAULTS
+    sol = solve_ivp(flow, (t_fall, t_fall + 2.0), [xdot * t_fall, y_td, xdot, -g * t_fall], method="RK45",
+                    rtol=o["rtol"], atol=o["atol"], events=takeoff, dense_output=True)
+    t = sol.t
+    ts = np.append((t[:-1, None] + np.diff(t)[:, None] * np.arange(o["refine"]) / o["refine"]).ravel(), t[-1])
+    z = sol.sol(ts)
+    return float(l0 - np.hypot(z[0] - xc, z[1]).min())
+
+
+def _fitted_parameters(lc, E_printed: float) -> dict:
+    """Each of :data:`FITTED_PARAMETERS` alone set so that the cycle's step (its apex and theta_i,
+    P = 0) has the printed E_i^k (None: no value in the range does)."""
+    F = step_map(lc.model)
+    x, u = list(lc.state.values()), list(lc.controls.values())
+
+    def gap(name, v):
+        return F(x, u, parameters={**lc.parameters, name: v}).outputs["E_k"] - E_printed
+    out = {}
+    for name, (lo, hi) in FITTED_PARAMETERS.items():
+        try:
+            out[name] = float(brentq(lambda v: gap(name, v), lo, hi, xtol=1e-6))
+        except ValueError:
+            out[name] = None
+    return out
 
 
 def _table2_why(data: dict) -> str:
@@ -255,14 +311,22 @@ def _table2_why(data: dict) -> str:
     D_err = max(abs(e / (mc * t["weight"]) / t["step_length"] - 1) for t, e, mc in zip(t2, E, M))
     short = ", ".join(f"{1000 * t['compression'] * (1 - np.sqrt(e / t['closed_form_E_k'])):.1f}" for t, e in zip(t2, E))
     g981 = ", ".join(f"{100 * (t['E_k_g981'] / e - 1):+.1f} %" for t, e in zip(t2, E))
+    sampled = ", ".join(f"{100 * (t['E_k_ode45_sampled'] / e - 1):+.1f} %" for t, e in zip(t2, E))
+    fits = "; ".join(f"{n} = " + ", ".join("none" if t["fitted_parameters"][n] is None else f"{t['fitted_parameters'][n]:.4g}"
+                                          for t in t2) for n in FITTED_PARAMETERS)
     return (f"our E_i^k is eq 5.4 for the cycle: it equals the closed form of a passive stance, k (l0 - l_min)^2, "
             f"within {100 * closed:.1g} %; the printed MCOT_i / E_i^k implies a step length D within {100 * D_err:.2f} % of "
             f"ours at every cycle and theta_i matches, so the cycles are the same and only the printed energy is lower: "
             f"ours is {drift} of it from cycle 1 to 5 (growing with speed, and MCOT_i with it), the printed value being "
             f"k (l0 - l)^2 at a compression short of ours by {short} mm. The thesis's own Table III rows give each step's E^k (the printed E^k - E_i^k plus this "
             f"E_i^k) equal to our step's within {100 * max(implied):.3f} %, and Table I's E_i^k of {{2, 1.3}} is ours to "
-            f"all printed digits; with ch. 4's g = 9.81 the cycles through the same apexes are {g981} of the printed E_i^k: Table II's column "
-            "was computed otherwise than eq 5.4, by a route the thesis does not give")
+            f"all printed digits. Readings tried: l_min sampled as MATLAB's ode45 prints it at its defaults (RelTol 1e-3, "
+            f"AbsTol 1e-6, Refine 4; scipy's RK45) gives {sampled} of the printed E_i^k: the samples fall near the bottom, "
+            f"so the drift stays and sampling does not explain it; "
+            f"one parameter fitted to each printed E_i^k (the cycle's apex and theta_i) needs {fits} from cycle 1 to 5 "
+            f"(no constant value, so no parameter of ch. 5's list explains it); with ch. 4's g = 9.81 the cycles through "
+            f"the same apexes are {g981} of the printed E_i^k: Table II's column was computed otherwise than eq 5.4, by a "
+            "route the thesis does not give")
 
 
 #: the columns of the thesis's Tables I and III replayed and solved again, and the step outputs they come from
