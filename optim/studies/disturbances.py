@@ -7,6 +7,7 @@ step from the rollout's seeded generator:
 * :class:`ControlNoise`: actuator noise, control_i + sigma U(low, high) (4.4.3.5: theta with
   U(-1, 1), the stance forces Pb and Pt with U(0, 1));
 * :class:`SensorNoise`: the measured section state, x_i + sigma U(-1, 1) (apex height, speed);
+* either with ``distribution="normal"``: sigma N(0, 1) instead (sigma read as a standard deviation);
 * :class:`StepHeight`: a step of height h ~ sigma U(-1, 1) at touchdown: the step starts from the
   apex height above the new ground (y - h), the controller still sees y above the old ground, and
   the next apex is measured from the new ground;
@@ -44,27 +45,49 @@ def _sigma(sigma: float) -> float:
     return s
 
 
+#: the noise distributions: "uniform", sigma U(low, high) (the thesis's, 4.4.3.5), or "normal",
+#: sigma N(0, 1) (sigma a standard deviation; one-sided, low >= 0: sigma |N(0, 1)|)
+DISTRIBUTIONS = ("uniform", "normal")
+
+
+def _draw(rng, distribution: str, low: float, high: float, shape) -> np.ndarray:
+    if distribution == "uniform":
+        return rng.uniform(low, high, shape)
+    z = rng.standard_normal(shape)
+    return np.abs(z) if low >= 0 else z
+
+
+def _distribution(distribution: str) -> str:
+    if distribution not in DISTRIBUTIONS:
+        raise InputError(f"distribution must be one of {DISTRIBUTIONS}, got {distribution!r}")
+    return distribution
+
+
 class ControlNoise(Disturbance):
-    """Applied controls ``names`` + sigma U(low, high), independently per control and step."""
+    """Applied controls ``names`` + sigma U(low, high) (``distribution="normal"``: + sigma N(0, 1),
+    or sigma |N(0, 1)| when ``low >= 0``), independently per control and step."""
 
     def __init__(self, control_names: Sequence[str], names: Sequence[str], sigma: float,
-                 low: float = -1.0, high: float = 1.0):
+                 low: float = -1.0, high: float = 1.0, distribution: str = "uniform"):
         self.idx, self.sigma, self.low, self.high = _index(control_names, names, "controls"), _sigma(sigma), low, high
+        self.distribution = _distribution(distribution)
 
     def applied_controls(self, controls, inputs, rng):
         u = np.array(controls, dtype=float)
-        u[:, self.idx] += self.sigma * rng.uniform(self.low, self.high, (u.shape[0], len(self.idx)))
+        u[:, self.idx] += self.sigma * _draw(rng, self.distribution, self.low, self.high, (u.shape[0], len(self.idx)))
         return u
 
 
 class SensorNoise(Disturbance):
-    """Measured state ``names`` + sigma U(-1, 1)."""
+    """Measured state ``names`` + sigma U(-1, 1) (``distribution="normal"``: + sigma N(0, 1))."""
 
-    def __init__(self, state_names: Sequence[str], names: Sequence[str], sigma: float):
+    def __init__(self, state_names: Sequence[str], names: Sequence[str], sigma: float, distribution: str = "uniform"):
         self.idx, self.sigma = _index(state_names, names, "states"), _sigma(sigma)
+        self.distribution = _distribution(distribution)
 
     def before_control(self, inputs: StepInputs, rng):
-        inputs.measured[:, self.idx] += self.sigma * rng.uniform(-1.0, 1.0, (inputs.measured.shape[0], len(self.idx)))
+        inputs.measured[:, self.idx] += self.sigma * _draw(rng, self.distribution, -1.0, 1.0,
+                                                           (inputs.measured.shape[0], len(self.idx)))
 
 
 class StepHeight(Disturbance):
@@ -213,6 +236,6 @@ def damping_study(F: StepMap, controller: Callable, states, parameter: str, valu
     return DampingStudy(parameter, np.asarray(values, dtype=float), np.array(Vs), np.array(fails), np.array(drops))
 
 
-__all__ = ["ControlNoise", "SensorNoise", "StepHeight", "ParameterChange", "Factor",
+__all__ = ["DISTRIBUTIONS", "ControlNoise", "SensorNoise", "StepHeight", "ParameterChange", "Factor",
            "NoiseStudy", "noise_study",
            "DampingStudy", "damping_study"]

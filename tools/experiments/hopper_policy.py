@@ -19,10 +19,12 @@ from ...optim.studies.disturbances import (ControlNoise, Factor, SensorNoise, St
                                            noise_study)
 from ...optim.studies.estimation import DEFAULT_Q, filtered_sensor
 from ...optim.control.peer import compare_with_peer, load_peer, quick_rows
-from ...optim.control.policy import POLICY_KINDS, Policy, fit_policy, verification_states, verify
+from ...optim.control.policy import (POLICY_KINDS, Policy, PolynomialPolicy, features, fit_policy,
+                                     verification_states, verify)
 from ...optim.core.step_map import step_map
 from ...optim.control.oclf import OCLFProblem
 from ...optim.control.tabulation import Tabulation, level_set_samples, tabulate
+from ...status import Status
 from ..bench import benchmark
 from ..comparison import claim, compare, rows_json
 from ..reproduce import Context, Report, figure, fmt, pyplot, renders, rounded, save_figure, table, target
@@ -71,16 +73,17 @@ class Sizes:
         return cls(5, 21, 10, 1500, 1414, 1, 0) if quick else cls(11, 41, None, 1500, 1414, 3, 1)
 
 
-def hopper_factors(state_names, control_names) -> dict[str, Factor]:
+def hopper_factors(state_names, control_names, distribution: str = "uniform") -> dict[str, Factor]:
     """The five factors of thesis 4.4.3.5, each varied alone: foot placement angle (theta + sigma
     U(-1, 1)), stance forces (Pb and Pt each + sigma U(0, 1)), apex speed and apex height sensors
-    (+ sigma U(-1, 1)), step height at touchdown (sigma U(-1, 1))."""
-    S, C = tuple(state_names), tuple(control_names)
+    (+ sigma U(-1, 1)), step height at touchdown (sigma U(-1, 1)); ``distribution="normal"``: the
+    first four with sigma a standard deviation (sigma N(0, 1), the forces sigma |N(0, 1)|)."""
+    S, C, d = tuple(state_names), tuple(control_names), distribution
     return {
-        "theta": Factor("theta", "foot placement angle", "rad", lambda s: ControlNoise(C, ["theta"], s)),
-        "P": Factor("P", "stance forces", "N", lambda s: ControlNoise(C, ["Pb", "Pt"], s, 0.0, 1.0)),
-        "xdot": Factor("xdot", "apex speed sensor", "m/s", lambda s: SensorNoise(S, ["xdot"], s)),
-        "y": Factor("y", "apex height sensor", "m", lambda s: SensorNoise(S, ["y"], s)),
+        "theta": Factor("theta", "foot placement angle", "rad", lambda s: ControlNoise(C, ["theta"], s, distribution=d)),
+        "P": Factor("P", "stance forces", "N", lambda s: ControlNoise(C, ["Pb", "Pt"], s, 0.0, 1.0, distribution=d)),
+        "xdot": Factor("xdot", "apex speed sensor", "m/s", lambda s: SensorNoise(S, ["xdot"], s, distribution=d)),
+        "y": Factor("y", "apex height sensor", "m", lambda s: SensorNoise(S, ["y"], s, distribution=d)),
         "h": Factor("h", "step height at touchdown", "m", lambda s: StepHeight(S, s, "y")),
     }
 
@@ -112,22 +115,87 @@ def _peer(sz: Sizes) -> dict:
     return out
 
 
-def _robustness(F, pol: Policy, sz: Sizes) -> dict:
+def _robustness(F, pol: Policy, sz: Sizes, u_star) -> dict:
+    """Figs. 22-24 with the policy ``pol``; ``u_star``: the cycle's own controls at x*, whose step
+    is "the periodic motion" whose energy loss 4.4.3.5 quotes (the policy at x* is off by its fit
+    error: the quadratic one places the foot about 0.007 rad short)."""
     ctx = pol.context
     ly, x0 = ctx.lyapunov, ctx.x_star
     factors = hopper_factors(F.model.state_names, F.model.control_names)
-    u_star = pol.batch(x0[None])[0]
     starts = ly.sample_inside(sz.damping_n, np.random.default_rng(11))
     damp = damping_study(F, pol.batch, starts, "c_v", [100.0, 200.0], ly, u_star, pol.switch.measure,
                          parameters=ctx.parameters)
     studies = {k: noise_study(F, pol.batch, x0, k, SIGMAS[k][sz.grid], f.make, ly, parameters=ctx.parameters, seed=100)
                for k, f in factors.items()}
+    normal = {k: noise_study(F, pol.batch, x0, k, SIGMAS[k][sz.grid], f.make, ly, parameters=ctx.parameters, seed=100)
+              for k, f in hopper_factors(F.model.state_names, F.model.control_names, "normal").items() if k != "h"}
     fig24 = {k: noise_study(F, pol.batch, x0, k, THESIS["fig24_sigmas"][k], f.make, ly, runs=1, n_steps=30,
                             parameters=ctx.parameters, seed=200) for k, f in factors.items()}
     ukf = {k: noise_study(F, pol.batch, x0, k, SIGMAS[k][sz.grid],
                           lambda s, k=k: filtered_sensor(F, [k], s, parameters=ctx.parameters), ly,
                           parameters=ctx.parameters, seed=100) for k in SENSOR}
-    return {"damping": damp, "noise": studies, "fig24": fig24, "ukf": ukf}
+    return {"damping": damp, "noise": studies, "noise_normal": normal, "fig24": fig24, "ukf": ukf}
+
+
+#: the published SNOPT solutions' fixed point nearest to ch. 4's {5, 1.3}, and their S (data/peer)
+PEER_FIXED, PEER_S = (5.0, 1.4), (1.0, 1 / 0.09)
+
+
+def _share_below(F, policy: Policy, U, X, c: float = 0.1) -> float:
+    """The share of start states ``X`` with V(x_{k+1}) < c under controls ``U`` (Fig. 21)."""
+    ctx = policy.context
+    r = F.batch(X, U, ctx.parameters)
+    Vn = np.where(r.ok, ctx.lyapunov(np.where(r.ok[:, None], r.next_state, ctx.x_star)), np.inf)
+    return float(np.mean(Vn < c))
+
+
+def _peer_table(template: Tabulation, rows) -> Tabulation:
+    """The published SNOPT solutions at :data:`PEER_FIXED` (``rows``: a boolean selection of them)
+    as a one-fixed-point tabulation on ``template``'s model and bounds, all counted solved."""
+    peer = load_peer()
+    sel = np.all(np.isclose(peer.fixed, PEER_FIXED), axis=1) & rows(peer)
+    X, U = peer.state[sel], peer.controls[sel]
+    S = [[PEER_S[0], 0.0], [0.0, PEER_S[1]]]
+    md = {**template.metadata, "fixed_points": [list(PEER_FIXED)], "S": S, "spec": {**template.metadata["spec"], "S": S}}
+    cols = {"status": np.array([Status.SOLVED.value] * len(X), dtype=object),
+            **{n: X[:, j] for j, n in enumerate(template.state_names)},
+            **{n: U[:, j] for j, n in enumerate(template.control_names)},
+            **{f"fixed_{n}": np.full(len(X), v) for n, v in zip(template.state_names, PEER_FIXED)}}
+    return Tabulation(cols, md)
+
+
+def _fig21_readings(F, tab: Tabulation, free: Tabulation, policies: dict, X, seed: int) -> dict:
+    """Readings of 4.4.3.1-4.4.3.4 that could lower Fig. 21's shares below 0.1, each the share of
+    the verification states ``X`` per policy kind: no thrust below TE0 (the printed case of P^t in
+    the linear and quadratic policies), the polynomials fitted on every row and then switched, the
+    policies fitted to the tabulation without the switch, and to the published SNOPT solutions at
+    :data:`PEER_FIXED` (every row, and the rows SNOPT solved; their own start states); the
+    polynomial policies only."""
+    sw = policies["linear"].switch
+    jt = list(tab.control_names).index("Pt")
+    below = np.asarray(sw.side(X)) < 0
+    out = {"no thrust below TE0": {}, "fitted on every row, then switched": {}}
+    ok = tab.ok
+    for k in ("linear", "quadratic"):
+        p = policies[k]
+        U = p.batch(X)
+        U[below, jt] = 0.0
+        out["no thrust below TE0"][k] = _share_below(F, p, U, X)
+        Phi = features(tab.states[ok] - p.context.x_star, p.degree)
+        every = PolynomialPolicy(p.context, p.degree, np.linalg.lstsq(Phi, tab.controls[ok], rcond=None)[0].T)
+        out["fitted on every row, then switched"][k] = _share_below(F, every, every.batch(X), X)
+    fits = {"fitted to the tabulation without the switch": (free, X)}
+    for name, rows in (("fitted to the published SNOPT solutions (all rows)", lambda pe: np.ones(len(pe), bool)),
+                       ("fitted to the published SNOPT solutions (solved rows)", lambda pe: pe.ok)):
+        t = _peer_table(tab, rows)
+        fits[name] = (t, None)
+    for name, (t, states) in fits.items():
+        out[name] = {}
+        for k in ("linear", "quadratic"):           # (a network fit costs seconds each: not in the quick run)
+            p = fit_policy(t, k)
+            Xk = states if states is not None else verification_states(p.context, len(X), seed=seed)
+            out[name][k] = _share_below(F, p, p.batch(Xk), Xk)
+    return out
 
 
 # -- figure data ---------------------------------------------------------------------------------
@@ -270,11 +338,12 @@ def compute(ctx: Context) -> dict:
         p.generate_c(ctx.out / f"policy_{k}.c")
     X = verification_states(policies["linear"].context, sz.verify_n, seed=ctx.seed)
     ver = {k: verify(p, X) for k, p in policies.items()}
-    rob = _robustness(F, policies["quadratic"], sz)
+    readings = _fig21_readings(F, tab, free, policies, X, ctx.seed)
+    rob = _robustness(F, policies["quadratic"], sz, tab.fixed_controls[0])
     data = {**_data(tab, free, t_tab, peer, policies, ver, rob), "quick": ctx.quick, "seed": ctx.seed,
             "sizes": {"levels": sz.levels, "points": sz.points, "verify_n": sz.verify_n},
             "figures": _figure_data(tab, policies["quadratic"], rob["fig24"]),
-            "fig24_within_roa": _within_roa(rob["fig24"]),
+            "fig24_within_roa": _within_roa(rob["fig24"]), "fig21_readings": readings,
             "run_sizes": {"start states": f"{sz.levels} levels x {sz.points} points", "verification states": sz.verify_n,
                           "damping starts": sz.damping_n, "network restarts": sz.restarts,
                           "noise runs": "10 x 100 steps per sigma"}}
@@ -285,6 +354,42 @@ def _within_roa(fig24: dict) -> dict:
     """Per factor and sigma of Fig. 24: whether the run took all its steps and its largest V."""
     return {k: [{"sigma": float(s), "survived": bool(st.steps[i, 0] == st.n_steps),
                  "max_V": float(np.nanmax(st.V[i, 0]))} for i, s in enumerate(st.sigmas)] for k, st in fig24.items()}
+
+
+def _fig23_why(d: dict) -> str:
+    """Why Fig. 23's thresholds differ: the noise read as printed (uniform) and as sigma a standard
+    deviation (normal), beside the thesis's four, on the run's sigma grids."""
+    names = ("theta", "P", "xdot", "y")
+
+    def four(t):
+        return " / ".join(f"{t[k]:g}" for k in names)
+
+    def same(t):
+        return ", ".join(k for k in names if np.isclose(t[k], THESIS["threshold"][k])) or "none"
+    grids = ", ".join(f"{k} " + " ".join(format(v, "g") for v in d["noise"][k]["sigmas"]) for k in names)
+    if same(d["thresholds_normal"]) == ", ".join(names):
+        return (f"with sigma read as the standard deviation the text calls it (normal noise, the forces' one-sided) the "
+                f"thresholds are the printed {four(d['thresholds_normal'])}; the printed uniform noise gives "
+                f"{four(d['thresholds'])}")
+    return (f"thresholds (sigma_theta / sigma_P / sigma_xdot / sigma_y, all 10 runs at 100 steps) with the noise as printed, "
+            f"uniform: {four(d['thresholds'])}; with sigma read as the standard deviation the text calls it (normal "
+            f"noise, the forces' one-sided): {four(d['thresholds_normal'])}; thesis {four(THESIS['threshold'])} (grids: "
+            f"{grids}). The uniform noise gives the printed threshold of {same(d['thresholds'])}, the normal reading of "
+            f"{same(d['thresholds_normal'])}: no one noise model gives the four, so the thesis's runs differed from both in "
+            "a way it does not give (another policy fit, or thresholds read off a coarser figure)")
+
+
+def _fig21_why(d: dict) -> str:
+    """Why Fig. 21's shares below 0.1 differ: each reading of :func:`_fig21_readings` with its shares."""
+    ours = " / ".join(f"{100 * d['verification'][k]:.0f}" for k in POLICY_KINDS)
+    printed = " / ".join(f"{100 * THESIS['share_below_0.1'][k]:.0f}" for k in POLICY_KINDS)
+    tried = "; ".join(f"{name} " + " / ".join(f"{100 * v[k]:.0f}" if k in v else "—" for k in POLICY_KINDS)
+                      for name, v in d["fig21_readings"].items())
+    return (f"our policies fit the tabulated OCLF controls more closely than the thesis's: {ours} % (linear / quadratic / "
+            f"network) below 0.1 against {printed} %, in the thesis's order. Readings tried, each linear / quadratic / "
+            f"network %: {tried} (at the peer's fixed point {{{PEER_FIXED[0]:g}, {PEER_FIXED[1]:g}}}, its own start "
+            "states). None gives the printed three; the thesis does not give its fits (lsqnonlin, the Deep Learning "
+            "Toolbox) in enough detail to follow them")
 
 
 def _rows(d: dict, tab: Tabulation) -> list:
@@ -303,17 +408,25 @@ def _rows(d: dict, tab: Tabulation) -> list:
                      why="one 2-12-1 tanh network per control (147 weights): the thesis's '12 hidden layers' with 484 "
                          "parameters matches no layout of three networks on two inputs we found" if k == "network" else None)
              for k in POLICY_KINDS]
-    rows += [compare(f"ch4.fig21.below_0.1.{k}", 100 * V[k]["share_below_0.1"]) for k in POLICY_KINDS]
+    rows += [compare(f"ch4.fig21.below_0.1.{k}", 100 * V[k]["share_below_0.1"], why=_fig21_why(d))
+             for k in POLICY_KINDS]
     rows += [compare("ch4.fig21.below_0.3.quadratic", 100 * V["quadratic"]["share_below_0.3"]),
              compare("ch4.fig21.below_0.2.network", 100 * V["network"]["share_below_0.2"])]
     for key, v, bound in (("ch4.fig22.c_v100", 100.0, 0.1), ("ch4.fig22.c_v200", 200.0, 0.3)):
         i = damp["values"].index(v)
-        peak = max(damp["max_V"][i][2:])
-        rows.append(claim(key, peak <= bound and not damp["failures"][i], peak))
+        peak, mean = max(damp["max_V"][i][2:]), damp["mean_V"][i]
+        later = next((n for n in range(2, len(mean)) if max(damp["max_V"][i][n:]) <= bound), None)
+        rows.append(claim(key, peak <= bound and not damp["failures"][i], peak,
+                          why=f"the largest V from step 2 on is {peak:.3f}, above {bound:g} "
+                              + (f"(every start is within {bound:g} from step {later} on)" if later else
+                                 "(and stays above)")
+                              + f"; Fig. 22 plots the mean over the {damp['starts']} starts (4.4.3.5: 'averaged'), ours "
+                              f"{mean[2]:.3f} after 2 steps and at most {max(mean[2:]):.3f} after, within {bound:g}: the "
+                              "figure's curve holds, the text's 'all initial conditions' does not"))
     rows += [compare(f"ch4.s4.4.3.5.energy_drop.c_v{v:g}", 100 * damp["energy_drop"][i])
              for i, v in enumerate(damp["values"])]
     for k in ("theta", "P", "xdot", "y"):
-        rows.append(compare(f"ch4.fig23.threshold.{k}", d["thresholds"][k]))
+        rows.append(compare(f"ch4.fig23.threshold.{k}", d["thresholds"][k], why=_fig23_why(d)))
     h24 = [r for r in d["fig24_within_roa"]["h"] if r["survived"]]
     rows.append(compare("ch4.fig23.threshold.h", d["thresholds"]["h"],
                         why="the thesis's own Fig. 24 runs step heights of sigma_h = 2, 5 and 8 cm inside the region of "
@@ -367,6 +480,7 @@ def _data(tab, free, t_tab, peer, policies, ver, rob) -> dict:
         "ukf": {k: st.summary() for k, st in ukf.items()}, "ukf_Q": DEFAULT_Q,
         "thresholds": {k: st.threshold() for k, st in noise.items()},
         "thresholds_ukf": {k: st.threshold() for k, st in ukf.items()},
+        "thresholds_normal": {k: st.threshold() for k, st in rob["noise_normal"].items()},
         "ukf_failures": {k: {"first_step": int(np.sum(st.steps == 0)),
                              "later": int(np.sum((st.steps > 0) & (st.steps < st.n_steps)))} for k, st in ukf.items()},
         "thesis": THESIS,

@@ -24,7 +24,7 @@ from ...optim.control.walker_control import (FOOT, PUSH, EigenvalueController, N
                                              kuo_cycle_family, kuo_nominal_cycle, passive_cycle)
 from ...optim.studies.walker_robustness import TERRAIN_READINGS, ControllerSettings, RobustnessStudy, robustness_study
 from ..bench import benchmark
-from ..comparison import claim, compare, rows_json
+from ..comparison import claim, compare, rows_json, thesis_numbers
 from ..reproduce import Context, Report, figure, fmt, pyplot, renders, save_figure, table, target
 
 GAMMA = 0.009
@@ -383,9 +383,22 @@ def _fig5_rows(studies: dict[str, SavedStudy]) -> list:
         vals = [studies[reading].value(lab, s) for lab in labels]
         return float(np.mean(vals)) if all(v is not None for v in vals) else None
 
-    # no reading explains the counts (the report's readings table has them all): no reason
-    rows = [compare(f"ch2.fig5a.steps.oclf.s{s:g}", steps("uniform", oclf, s)) for s in (0.005, 0.05)]
-    rows += [compare(f"ch2.fig5a.steps.passive.s{s:g}", steps("uniform", ["passive"], s)) for s in (0.005, 0.05)]
+    def tried(labels, s, key):
+        """What each terrain reading gives for a count that differs (the report's readings table)."""
+        printed = thesis_numbers()[key].value
+        got = {r: steps(r, labels, s) for r in studies}
+        near = [r for r, v in got.items() if v is not None and compare(key, v).verdict != "differs"]
+        return ("steps to failure at sigma = " + f"{s:g} ({st.n_terrains} terrains x {st.n_steps} steps) by the reading "
+                "of 'random step heights of maximum height sigma': " + ", ".join(
+                    f"{r} {'—' if v is None else format(v, '.1f')}" for r, v in got.items())
+                + f" against the printed {printed:g}: "
+                + (f"{', '.join(near)} within the row's tolerance, the uniform reading (the row's) not" if near
+                   else "no reading gives it"))
+
+    rows = [compare(f"ch2.fig5a.steps.oclf.s{s:g}", steps("uniform", oclf, s),
+                    why=tried(oclf, s, f"ch2.fig5a.steps.oclf.s{s:g}")) for s in (0.005, 0.05)]
+    rows += [compare(f"ch2.fig5a.steps.passive.s{s:g}", steps("uniform", ["passive"], s),
+                     why=tried(["passive"], s, f"ch2.fig5a.steps.passive.s{s:g}")) for s in (0.005, 0.05)]
     spread = max((max(st.value(lab, s) for lab in oclf) - min(st.value(lab, s) for lab in oclf))
                  / max(1.0, max(st.value(lab, s) for lab in oclf)) for s in rough)
     rows.append(claim("ch2.fig5a.same_for_c", spread <= 0.25, 100 * spread,
@@ -526,6 +539,23 @@ def _fig6_rows(studies: dict[str, SavedStudy], delta: float, flat: dict) -> list
     rows.append(claim("ch2.fig6c.torque", same and torque["oclf-0.25"] > max(torque["oclf-0.5"], torque["oclf-1"]),
                       why="mean maximum torque over sigma > 0: " + _fmt_by(torque)))
     return rows_json(rows)
+
+
+def _half_why(st: SavedStudy, down: list) -> str:
+    """Readings of 3.6 finding 4's 'hip COT for push-off control is half of that of foot placement
+    control' (c = 0.25, step-downs): the mean ratio, the ratio of the hip COT above the nominal
+    cycle's (the thesis's nominal swing is passive, ours tracks cubics and does hip work at sigma = 0),
+    and the ratio at each step-down sigma."""
+    push, foot = "push-oclf-0.25", "oclf-0.25"
+    p0, f0 = (float(st.value(lab, 0.0, "hip_cot")) for lab in (push, foot))
+    excess = (_mean(st, push, "hip_cot", down) - p0) / (_mean(st, foot, "hip_cot", down) - f0)
+    per = ", ".join(f"{s:g}: {st.value(push, s, 'hip_cot') / st.value(foot, s, 'hip_cot'):.2f}" for s in down)
+    return (f"ratio of the mean hip COT over step-downs {_mean(st, push, 'hip_cot', down):.4f} / "
+            f"{_mean(st, foot, 'hip_cot', down):.4f}; readings tried: above the nominal cycle's hip COT (ours {p0:.4f} / "
+            f"{f0:.4f} at sigma = 0 from the cubic swing tracking, the thesis's 0) {excess:.2f}; at each step-down sigma "
+            f"{per}" + ("; the reading above the nominal gives half within the row's tolerance: the thesis's ratio is "
+                        "of the hip work a disturbance adds" if compare("ch3.s3.6.finding4.hip_half", excess).verdict
+                        != "differs" else ": no reading gives half"))
 
 
 def _fig6_ordering(studies: dict[str, SavedStudy]) -> dict:
@@ -957,7 +987,7 @@ def _kuo_robustness_rows(data: dict) -> list:
                   "exception at c = 0.25, 3.5.3.3), so a push-off per shorter step costs more per distance")
     rows.append(claim("ch3.fig13.push_cot", general > len(pcot) / 2, why=exceptions))
     half = _mean(st, "push-oclf-0.25", "hip_cot", down) / _mean(st, "oclf-0.25", "hip_cot", down)
-    rows.append(compare("ch3.s3.6.finding4.hip_half", half))
+    rows.append(compare("ch3.s3.6.finding4.hip_half", half, why=_half_why(st, down)))
     ankle = sum(v["down"] < v["up"] for v in pcot.values())
     rows.append(claim("ch3.s3.6.finding4.ankle", ankle > len(pcot) / 2, why=exceptions))
     hcot = {lab: {"down": _mean(st, lab, "hip_cot", down), "up": _mean(st, lab, "hip_cot", up)} for lab in foot + push}
