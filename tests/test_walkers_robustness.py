@@ -90,3 +90,21 @@ def test_terrain_readings():
     assert (half.unit >= 0).all() and half.unit.max() > 1          # unbounded, unlike uniform
     with pytest.raises(ValueError, match="reading"):
         RandomStepTerrain.random(4, 50, 2, "gaussian")
+
+
+def test_finding4_reason_reads_the_hip_cot_above_the_nominal():
+    """3.6 finding 4's "half": the reason gives the ratio of the hip COT above the nominal cycle's
+    (the thesis's nominal swing is passive); where that reading is half, it says so, else that no
+    reading gives half (a study of two controllers, two sigmas, made up)."""
+    from stepmap.tools.experiments.walkers import SavedStudy, _half_why
+
+    def study(push, foot):
+        rows = [{"controller": lab, "sigma": s, "hip_cot": v} for lab, vals in (("push-oclf-0.25", push),
+                                                                             ("oclf-0.25", foot))
+                for s, v in zip((0.0, 0.02), vals)]
+        return SavedStudy({"labels": ["oclf-0.25", "push-oclf-0.25"], "sigmas": [0.0, 0.02], "n_terrains": 1,
+                           "n_steps": 10, "seed": 0, "rows": rows})
+    half = _half_why(study((0.2, 0.3), (0.2, 0.4)), [0.02])        # (0.3 - 0.2) / (0.4 - 0.2) = 0.5
+    assert "0.50" in half and "gives half within the row's tolerance" in half
+    other = _half_why(study((0.2, 0.38), (0.2, 0.4)), [0.02])       # 0.9: no reading gives half
+    assert "0.90" in other and "no reading gives half" in other
