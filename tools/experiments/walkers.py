@@ -392,7 +392,7 @@ def _fig5_rows(studies: dict[str, SavedStudy]) -> list:
                 "of 'random step heights of maximum height sigma': " + ", ".join(
                     f"{r} {'—' if v is None else format(v, '.1f')}" for r, v in got.items())
                 + f" against the printed {printed:g}: "
-                + (f"{', '.join(near)} within the row's tolerance, the uniform reading (the row's) not" if near
+                + (f"{', '.join(near)} within the row's tolerance" if near
                    else "no reading gives it"))
 
     rows = [compare(f"ch2.fig5a.steps.oclf.s{s:g}", steps("uniform", oclf, s),
