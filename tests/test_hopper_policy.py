@@ -22,6 +22,17 @@ def test_reproduce_hopper_policy_quick(tmp_path, renders_from_data):
         assert s["feasible_where_peer_feasible"] == 1.0 and s["share_mcot_within_1e-3"] >= 0.95
     assert data["peer"]["structured"]["share_braking_and_thrust"] == 0.0
     assert set(data["thresholds"]) == {"theta", "P", "xdot", "y", "h"} and set(data["thresholds_ukf"]) == {"xdot", "y"}
+    assert set(data["thresholds_normal"]) == {"theta", "P", "xdot", "y"}
+    rows = {r["key"]: r for r in data["comparisons"]}
+    # the periodic motion's own step loses the printed 6 % and 10 % (4.4.3.5)
+    assert all(rows[f"ch4.s4.4.3.5.energy_drop.c_v{v}"]["verdict"] == "match" for v in (100, 200))
+    # a differing Fig. 21 share or Fig. 23 threshold says what each reading tried gave
+    for k in ("linear", "quadratic", "network"):
+        r = rows[f"ch4.fig21.below_0.1.{k}"]
+        assert r["verdict"] != "differs" or all(w in r["reason"] for w in data["fig21_readings"])
+    for k in ("theta", "P", "xdot", "y"):
+        r = rows[f"ch4.fig23.threshold.{k}"]
+        assert r["verdict"] != "differs" or "normal" in r["reason"]
     report = (out / "report.md").read_text()
     assert "Fig. 21" in report and "thesis" in report
     for f in ("fig19_controls.png", "fig21_verification.png", "fig22_damping.png", "fig23_noise.png",
