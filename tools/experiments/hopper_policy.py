@@ -19,10 +19,10 @@ from ...optim.studies.disturbances import (ControlNoise, Factor, SensorNoise, St
                                            noise_study)
 from ...optim.studies.estimation import DEFAULT_Q, filtered_sensor
 from ...optim.control.peer import compare_with_peer, load_peer, quick_rows
-from ...optim.control.policy import (POLICY_KINDS, Policy, PolynomialPolicy, features, fit_policy,
-                                     verification_states, verify)
+from ...optim.control.policy import POLICY_KINDS, Policy, fit_policy, verification_states, verify
 from ...optim.core.step_map import step_map
 from ...optim.control.oclf import OCLFProblem
+from ...optim.control.policy import PolynomialPolicy, features
 from ...optim.control.tabulation import Tabulation, level_set_samples, tabulate
 from ...status import Status
 from ..bench import benchmark
