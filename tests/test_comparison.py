@@ -8,7 +8,7 @@ import pytest
 
 from stepmap.tools import comparison, reproduce
 from stepmap.tools.cli import main
-from stepmap.tools.comparison import (SECTIONS, ThesisComparison, check_rows, claim, compare, counts, keys_of,
+from stepmap.tools.comparison import (SECTIONS, check_rows, claim, compare, counts, keys_of,
                                       parse_printed, thesis_numbers)
 from stepmap.tools.reproduce import Context, Report, captured_output, run_target
 
@@ -185,18 +185,6 @@ def test_captured_output_takes_what_c_code_writes(capfd):
     assert said == ["qpOASES banner", "Assertion failed"]
     seen = capfd.readouterr()
     assert "banner" not in seen.out and "Assertion" not in seen.err
-
-
-def test_comparison_rows_of_the_fast_targets(tmp_path):
-    """The completeness check on real targets: each cheap target's run gives a row for each of
-    its printed numbers (run_target refuses one that does not), every difference with a reason."""
-    for name in ("fixed-points", "walker-convergence", "kuo-nominal"):
-        report = run_target(name, Context(out=tmp_path, quick=True))
-        rows = report.data["comparisons"]
-        assert sorted(r["key"] for r in rows) == sorted(keys_of(name))
-        for r in rows:
-            ThesisComparison(**r)
-            assert r["verdict"] != "differs" or r["reason"], r["key"]
 
 
 def _toy_compute(ctx):

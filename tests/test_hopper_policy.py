@@ -1,45 +1,8 @@
-"""`stepmap reproduce hopper-policy --quick` (thesis ch. 4): tabulation, the three policies,
-verification, robustness and the UKF study end to end; the JSON keys the issue names."""
-
-import json
+"""The hopper-policy report's (thesis ch. 4) experiments checked on their own; the --quick run's
+data (tabulation, the three policies, verification, robustness, the UKF study) is checked on the
+main job in tests/test_main_job.py."""
 
 import numpy as np
-
-from stepmap.optim.control.tabulation import Tabulation
-from stepmap.tools.cli import main
-
-
-def test_reproduce_hopper_policy_quick(tmp_path, renders_from_data):
-    assert main(["reproduce", "hopper-policy", "--quick", "--out", str(tmp_path), "--workers", "1"]) == 0
-    out = tmp_path / "hopper-policy"
-    renders_from_data("hopper-policy", out)
-    data = json.loads((out / "data.json").read_text())["data"]
-    ver = data["verification"]
-    assert set(ver) == {"linear", "quadratic", "network"} and all(0.0 <= v <= 1.0 for v in ver.values())
-    assert data["tabulation"]["status_counts"]["solved"] + data["tabulation"]["status_counts"]["failed"] \
-        + data["tabulation"]["status_counts"]["infeasible"] == data["tabulation"]["samples"] == 105
-    for s in data["peer"].values():                       # both formulations meet the issue's peer criteria
-        assert s["feasible_where_peer_feasible"] == 1.0 and s["share_mcot_within_1e-3"] >= 0.95
-    assert data["peer"]["structured"]["share_braking_and_thrust"] == 0.0
-    assert set(data["thresholds"]) == {"theta", "P", "xdot", "y", "h"} and set(data["thresholds_ukf"]) == {"xdot", "y"}
-    assert set(data["thresholds_normal"]) == {"theta", "P", "xdot", "y"}
-    rows = {r["key"]: r for r in data["comparisons"]}
-    # the periodic motion's own step loses the printed 6 % and 10 % (4.4.3.5)
-    assert all(rows[f"ch4.s4.4.3.5.energy_drop.c_v{v}"]["verdict"] == "match" for v in (100, 200))
-    # a differing Fig. 21 share or Fig. 23 threshold says what each reading tried gave
-    for k in ("linear", "quadratic", "network"):
-        r = rows[f"ch4.fig21.below_0.1.{k}"]
-        assert r["verdict"] != "differs" or all(w in r["reason"] for w in data["fig21_readings"])
-    for k in ("theta", "P", "xdot", "y"):
-        r = rows[f"ch4.fig23.threshold.{k}"]
-        assert r["verdict"] != "differs" or "normal" in r["reason"]
-    report = (out / "report.md").read_text()
-    assert "Fig. 21" in report and "thesis" in report
-    for f in ("fig19_controls.png", "fig21_verification.png", "fig22_damping.png", "fig23_noise.png",
-              "fig24_lyapunov.png", "ukf_sensor.png", "policy_quadratic.c", "table-structured.csv"):
-        assert (out / f).stat().st_size > 500, f
-    tab = Tabulation.load(out / "table-structured")
-    assert len(tab) == 105 and np.all(tab["Pt"][tab["switch_side"] > 0] == 0) and np.all(tab["Pb"][tab["switch_side"] < 0] == 0)
 
 
 def test_damping_energy_drop_of_the_periodic_motion_is_the_printed_one():

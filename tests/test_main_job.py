@@ -1,16 +1,20 @@
 """The main job, ``stepmap reproduce all --quick``, run once (slow): a row beside every number the
-thesis prints, and each target's promised data, checked on that one run (the per-target checks
-used to run their targets again, the stepping-stone report twice)."""
+thesis prints, each report rendered again from its data alone, and each target's promised data,
+checked on that one run (the per-target checks used to run their targets again, in the fast suite
+and the slow one, the stepping-stone report twice)."""
 
 import contextlib
 import io
+import json
 
+import numpy as np
 import pytest
 
+from stepmap.optim.control.tabulation import Tabulation
 from stepmap.optim.infra.store import read_sealed_json
 from stepmap.tools import reproduce
 from stepmap.tools.cli import main
-from stepmap.tools.comparison import thesis_numbers
+from stepmap.tools.comparison import ThesisComparison, keys_of, thesis_numbers
 
 pytestmark = pytest.mark.slow
 
@@ -101,3 +105,104 @@ def test_hopper_rrt(main_job):
     for s in d["scenarios"]:
         assert {"name", "reached", "steps", "energy", "rrt_star"} <= set(s)
         assert {"reached", "steps", "energy"} <= set(s["rrt_star"])
+
+
+def test_every_comparison_row_is_well_formed(main_job):
+    """Each target's run gives a row for each of its printed numbers (run_target refuses one that
+    does not), every row a valid ThesisComparison, every difference with a reason."""
+    for name in sorted(reproduce.load_targets()):
+        rows = data(main_job, name)["comparisons"]
+        assert sorted(r["key"] for r in rows) == sorted(keys_of(name))
+        for r in rows:
+            ThesisComparison(**r)
+            assert r["verdict"] != "differs" or r["reason"], r["key"]
+
+
+def test_hopper_policy(main_job):
+    """ch. 4: tabulation, the three policies, verification, robustness and the UKF study."""
+    out = main_job[0] / "hopper-policy"
+    d = data(main_job, "hopper-policy")
+    ver = d["verification"]
+    assert set(ver) == {"linear", "quadratic", "network"} and all(0.0 <= v <= 1.0 for v in ver.values())
+    counts = d["tabulation"]["status_counts"]
+    assert counts["solved"] + counts["failed"] + counts["infeasible"] == d["tabulation"]["samples"] == 105
+    for s in d["peer"].values():                       # both formulations meet the issue's peer criteria
+        assert s["feasible_where_peer_feasible"] == 1.0 and s["share_mcot_within_1e-3"] >= 0.95
+    assert d["peer"]["structured"]["share_braking_and_thrust"] == 0.0
+    assert set(d["thresholds"]) == {"theta", "P", "xdot", "y", "h"} and set(d["thresholds_ukf"]) == {"xdot", "y"}
+    assert set(d["thresholds_normal"]) == {"theta", "P", "xdot", "y"}
+    rows = {r["key"]: r for r in d["comparisons"]}
+    # the periodic motion's own step loses the printed 6 % and 10 % (4.4.3.5)
+    assert all(rows[f"ch4.s4.4.3.5.energy_drop.c_v{v}"]["verdict"] == "match" for v in (100, 200))
+    # a differing Fig. 21 share or Fig. 23 threshold says what each reading tried gave
+    for k in ("linear", "quadratic", "network"):
+        r = rows[f"ch4.fig21.below_0.1.{k}"]
+        assert r["verdict"] != "differs" or all(w in r["reason"] for w in d["fig21_readings"])
+    for k in ("theta", "P", "xdot", "y"):
+        r = rows[f"ch4.fig23.threshold.{k}"]
+        assert r["verdict"] != "differs" or "normal" in r["reason"]
+    report = (out / "report.md").read_text()
+    assert "Fig. 21" in report and "thesis" in report
+    for f in ("fig19_controls.png", "fig21_verification.png", "fig22_damping.png", "fig23_noise.png",
+              "fig24_lyapunov.png", "ukf_sensor.png", "policy_quadratic.c", "table-structured.csv"):
+        assert (out / f).stat().st_size > 500, f
+    tab = Tabulation.load(out / "table-structured")
+    assert len(tab) == 105 and np.all(tab["Pt"][tab["switch_side"] > 0] == 0) and np.all(tab["Pb"][tab["switch_side"] < 0] == 0)
+
+
+def test_peer_oclf(main_job):
+    out = main_job[0] / "peer-oclf"
+    d = data(main_job, "peer-oclf")
+    assert {"rows_compared", "feasible_where_peer_feasible", "share_mcot_within_1e-3", "median_solve_ms"} <= set(d)
+    assert d["feasible_where_peer_feasible"] == 1.0 and d["share_mcot_within_1e-3"] >= 0.95
+    assert len(d["per_fixed_point"]) == 7
+    assert (out / "control_maps.png").stat().st_size > 10_000 and (out / "rows.csv").exists()
+    assert "SNOPT" in (out / "report.md").read_text()
+
+
+def test_surrogate_and_its_resume(main_job, capsys):
+    """ch. 7's dataset and fits; a second run with --resume reuses the first's chunks and gives the
+    same counts and shares."""
+    d = data(main_job, "surrogate")
+    per_rule = d["failures"]["per_rule"]
+    for rule in ("FELL_BACKWARDS", "BELOW_GROUND", "TOOK_OFF_DOWNWARDS", "APEX_BELOW_LEG_LENGTH"):
+        assert rule in per_rule
+    assert d["failures"]["total"] == sum(per_rule.values())
+    assert d["failures"]["total"] + d["successes"] == 100_000
+    assert set(d["within_90pct"]) == {"next_xdot", "next_y", "energy", "t_fall", "t_stance", "t_rise", "step_length"}
+    for name in ("dataset.npz", "dataset.json", "surrogate_box.npz", "fit_quality.png", "report.md"):
+        assert (main_job[0] / "surrogate" / name).exists()
+    assert main(["reproduce", "surrogate", "--quick", "--out", str(main_job[0]), "--workers", "1", "--resume",
+                 "--json"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert again["failures"] == d["failures"] and again["within_90pct"] == d["within_90pct"]
+
+
+def test_walker_robustness(main_job):
+    d = data(main_job, "walker-robustness")
+    assert set(d["readings"]) == {"uniform", "difference", "half_normal"}
+    for study in d["readings"].values():
+        assert set(study["labels"]) == {"passive", "oclf-0.25", "oclf-0.5", "oclf-1"}
+        assert (study["n_terrains"], study["n_steps"]) == (3, 400)     # the thesis's 400 steps
+        assert {0.005, 0.025, 0.05} <= set(study["sigmas"])                           # where it prints counts
+        for r in study["rows"]:
+            assert {"controller", "sigma", "steps_to_failure", "energy_per_step", "step_length", "max_torque"} <= set(r)
+    assert "every compared count" in (main_job[0] / "walker-robustness" / "report.md").read_text()
+
+
+def test_kuo_nominal(main_job):
+    d = data(main_job, "kuo-nominal")
+    assert set(d["state"]) == {"theta_dot", "phi", "phi_dot"} and set(d["controls"]) == {"phi_minus", "P"}
+    assert d["speed"] == pytest.approx(0.41) and d["step_length"] > 0 and d["step_time"] > 0
+    speeds = [r["speed"] for r in d["family"]]
+    assert len(speeds) >= 3 and min(speeds) < 0.41 < max(speeds) and speeds == sorted(speeds)
+    nominal = min(d["family"], key=lambda r: abs(r["speed"] - 0.41))
+    assert nominal["theta_dot0"] == pytest.approx(d["state"]["theta_dot"], abs=1e-10)
+    # the continued family stays on the nominal's branch (phi0 = 0: the swing leg passes at mid-stance)
+    assert max(abs(r["phi0"]) for r in d["family"]) < 1e-7
+
+
+def test_walker_basin(main_job):
+    d = data(main_job, "walker-basin")
+    assert set(d["ratios"]) == {"0.25", "0.5", "1"} and all(v > 1 for v in d["ratios"].values())
+    assert len(d["slope_range"]) == 2

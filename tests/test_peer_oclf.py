@@ -64,22 +64,3 @@ def test_peer_all_rows():
     assert s["rows_compared"] == 735 and s["peer_solved"] == 668
 
 
-def test_reproduce_peer_oclf_quick(tmp_path):
-    """`stepmap reproduce peer-oclf --quick`: report, figures and its JSON keys."""
-    import json
-
-    from stepmap.tools.cli import main
-
-    assert main(["reproduce", "peer-oclf", "--quick", "--out", str(tmp_path)]) == 0
-    out = tmp_path / "peer-oclf"
-    data = json.loads((out / "data.json").read_text())["data"]
-    assert {"rows_compared", "feasible_where_peer_feasible", "share_mcot_within_1e-3", "median_solve_ms"} <= set(data)
-    assert data["feasible_where_peer_feasible"] == 1.0 and data["share_mcot_within_1e-3"] >= 0.95
-    assert len(data["per_fixed_point"]) == 7
-    assert (out / "control_maps.png").stat().st_size > 10_000 and (out / "rows.csv").exists()
-    report = (out / "report.md").read_text()
-    assert "SNOPT" in report
-    # the report comes from the saved data alone
-    (out / "report.md").unlink()
-    assert main(["reproduce", "peer-oclf", "--render-only", "--out", str(tmp_path)]) == 0
-    assert (out / "report.md").read_text() == report
