@@ -3,9 +3,9 @@ thesis prints, each report rendered again from its data alone, and each target's
 checked on that one run (the per-target checks used to run their targets again, in the fast suite
 and the slow one, the stepping-stone report twice)."""
 
-import contextlib
-import io
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -21,12 +21,13 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def main_job(tmp_path_factory):
-    """The folder of one ``reproduce all --quick`` run and what it printed."""
+    """The folder of one ``stepmap reproduce all --quick`` run and what it printed to a pipe."""
     out = tmp_path_factory.mktemp("reproduce-all")
-    printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
-        assert main(["reproduce", "all", "--quick", "--out", str(out)]) == 0
-    return out, printed.getvalue()
+    run = subprocess.run([sys.executable, "-m", "stepmap.tools.cli", "reproduce", "all", "--quick", "--out", str(out)],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr[-3000:]
+    print(run.stdout)                                   # the targets' times, for the CI log
+    return out, run.stdout
 
 
 def data(main_job, name):
