@@ -69,6 +69,7 @@ sphinx_gallery_conf = {
     "show_memory": False,
     "plot_gallery": "True",
     "abort_on_example_error": True,
+    "parallel": True,                                 # as many example processes as sphinx's -j
 }
 
 # -- plots on the chapter pages -----------------------------------------------------------------
