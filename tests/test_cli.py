@@ -107,10 +107,10 @@ def test_oclf_control_switch(capsys):
     assert data["controls"]["Pb"] == 0.0 and data["controls"]["Pt"] > 0.0
 
 
-def test_oclf_ipopt_options(capsys, monkeypatch):
+def test_oclf_ipopt_options(capsys):
     """--ipopt: IPOPT's own options on top of the OCLF's reach the solver: one iteration per
-    attempt does not solve what test_oclf_json solves, and the result says so (exit 1)."""
-    monkeypatch.setenv("STEPMAP_JIT", "0")          # interpreted: no C compiled for this option set
+    attempt does not solve what test_oclf_json solves, and the result says so (exit 1).  The
+    NLP's compiled library is test_oclf_json's (a library is keyed by its C, not by max_iter)."""
     code, out, _ = run(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48",
                        "--S", "1,11.1", "--ipopt", "max_iter=1", "mu_strategy=adaptive", "--json")
     data = json.loads(out)

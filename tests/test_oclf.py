@@ -193,6 +193,21 @@ def test_ipopt_options_are_set_on_the_problem_like_the_planners(oc):
         OCLFProblem("hopper", ipopt={"tol": -1.0})
 
 
+def test_iteration_options_share_the_nlps_compiled_library(oc, monkeypatch):
+    """OCLFs that differ in IPOPT's iteration options (max_iter, tol, print_level) solve NLPs of
+    one C: their solvers have one library key, so the first compiles it and the others load it
+    with their own options (tests/test_reliability.py::
+    test_an_nlps_library_is_keyed_by_its_functions_not_by_the_iteration_options)."""
+    from stepmap.optim.control.oclf.transcription import SingleShooting
+    from stepmap.optim.core.compile import nlp_library_key
+
+    monkeypatch.setenv("STEPMAP_JIT", "0")          # the interpreted solvers, made with every option; nothing compiled
+    solvers = [SingleShooting().nlp(oc.F, oc.cost, ipopt).solver
+               for ipopt in ((("max_iter", 1),), (("print_level", 0), ("tol", 1e-3)))]
+    assert solvers[0] is not solvers[1]
+    assert nlp_library_key(solvers[0], "ipopt", "-O1") == nlp_library_key(solvers[1], "ipopt", "-O1")
+
+
 def test_no_default_option_depends_on_the_machine_load(oc, monkeypatch):
     """A solve's work is bounded by iterations, never by wall time: the first solve of a model runs
     interpreted while its NLP compiles in the background, and under load a 5 s cap failed it

@@ -172,6 +172,40 @@ def test_the_optimisation_level_is_part_of_a_librarys_cache_key(tmp_path, monkey
     assert sorted(p.name for p in tmp_path.glob("optlevel_*.so")) == sorted([slow.name, fast.name])
 
 
+@pytest.mark.skipif(not (shutil.which("gcc") or shutil.which("cc")), reason="needs a C compiler")
+def test_an_nlps_library_is_keyed_by_its_functions_not_by_the_iteration_options(tmp_path, monkeypatch):
+    """Every IPOPT option was part of an NLP library's key: each max_iter, tol or print_level
+    compiled the same C again (a hopper OCLF's 22 s).  Solvers that differ only in such options
+    share one library and keep their own options (the capped one stops at its limit, the other
+    reaches the closed-form minimiser); a limited-memory Hessian is other C (no nlp_hess_l)."""
+    import casadi as ca
+    from stepmap.optim.core import compile as C
+
+    monkeypatch.setenv("STEPMAP_CACHE", str(tmp_path))
+    monkeypatch.setenv("STEPMAP_JIT", "1")
+    built = []
+    real = C._compile
+
+    def counting(source, lib, *args, **kw):
+        built.append(lib.name)
+        real(source, lib, *args, **kw)
+
+    monkeypatch.setattr(C, "_compile", counting)
+    x, p = ca.MX.sym("x", 2), ca.MX.sym("p")
+    nlp = {"x": x, "p": p, "f": (x[0] - p) ** 2 + 3 * (x[1] - 2 * p) ** 2 + x[0] ** 4, "g": x[0] + x[1]}
+    quiet = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes"}
+    capped = C.compiled_nlpsol("a", "ipopt", nlp, {**quiet, "ipopt.max_iter": 0}, "nlpkey")
+    tight = C.compiled_nlpsol("b", "ipopt", nlp, {**quiet, "ipopt.tol": 1e-12, "ipopt.print_level": 1}, "nlpkey")
+    assert len(built) == 1 and [q.name for q in tmp_path.glob("nlpkey_*.so")] == built
+    capped(x0=[3.0, 3.0], p=0.0, lbg=-10, ubg=10)
+    assert capped.stats()["return_status"] == "Maximum_Iterations_Exceeded"
+    sol = tight(x0=[3.0, 3.0], p=0.0, lbg=-10, ubg=10)
+    assert tight.stats()["return_status"] == "Solve_Succeeded"
+    np.testing.assert_allclose(sol["x"].full().ravel(), 0.0, atol=1e-8)         # p = 0: the minimiser is 0
+    C.compiled_nlpsol("c", "ipopt", nlp, {**quiet, "ipopt.hessian_approximation": "limited-memory"}, "nlpkey")
+    assert len(built) == 2 and len(set(built)) == 2
+
+
 def test_a_library_that_stays_damaged_fails_naming_the_file_and_the_cache(tmp_path, monkeypatch):
     from stepmap.optim.core import compile as C
 

@@ -550,31 +550,68 @@ def native_by_recipe(build: Callable[[], Sequence[ca.Function]], names: Sequence
     return out
 
 
+def nlp_library_key(solver: ca.Function, plugin: str, opt: str) -> str:
+    """The 20-digit key of the library of an NLP solver's functions: a hash of what its C is
+    generated from (``solver.generate_dependencies``: the oracle ``nlp`` and every function the
+    solver derived from it, by their serialisation), the C generator's options
+    (:data:`CODEGEN_OPTIONS`), the C compiler's ``opt``, the ``plugin`` it is loaded into and
+    CasADi's version.
+
+    The solver's options enter only through the functions they change (an exact or a
+    limited-memory Hessian, ``expand``, a given ``hess_lag``), so that options of the iterations
+    alone (``ipopt.max_iter``, ``ipopt.tol``, ``ipopt.print_level``, ...) never compile the same C
+    again.
+
+    Raises
+    ------
+    RuntimeError
+        A function cannot be serialised (a Python callback in the NLP): it has no C either.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> x = ca.MX.sym("x", 2)
+    >>> nlp = {"x": x, "f": ca.sumsqr(x - 1)}
+    >>> quiet = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes"}
+    >>> a = ca.nlpsol("a", "ipopt", nlp, {**quiet, "ipopt.max_iter": 1})
+    >>> b = ca.nlpsol("b", "ipopt", nlp, {**quiet, "ipopt.tol": 1e-3})
+    >>> nlp_library_key(a, "ipopt", "-O1") == nlp_library_key(b, "ipopt", "-O1")
+    True
+    >>> c = ca.nlpsol("c", "ipopt", nlp, {**quiet, "ipopt.hessian_approximation": "limited-memory"})
+    >>> nlp_library_key(c, "ipopt", "-O1") == nlp_library_key(a, "ipopt", "-O1")
+    False
+    """
+    functions = [solver.oracle(), *(solver.get_function(n) for n in sorted(solver.get_function()))]
+    packed = ca.StringSerializer()
+    packed.pack(functions)      # one stream: what the functions share (the oracle's graph) is written once
+    h = hashlib.sha256(ca.__version__.encode())
+    h.update(repr((plugin, opt, sorted(CODEGEN_OPTIONS.items()), [f.name() for f in functions])).encode())
+    h.update(packed.encode().encode())
+    return h.hexdigest()[:20]
+
+
 def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, opt: str = "-O1",
                     background: bool = False):
     """``casadi.nlpsol`` whose NLP functions (objective, constraints and the derivatives the
-    solver needs) are compiled C from the cache (built on first use, keyed by a hash of the
-    problem and the options); the interpreted solver without a compiler or if compiling fails.
+    solver needs) are compiled C from the cache (built on first use, keyed by
+    :func:`nlp_library_key`: by the functions the C is generated from, not by the solver's
+    options, so that solves with other iteration limits, tolerances or print levels share one
+    library, ``options`` given to the solver loaded from it); the interpreted solver without a
+    compiler or if compiling fails.
 
     With ``background`` (and :func:`compile_in_background`) an NLP missing from the cache does not
     wait for gcc: an :class:`UpgradingSolver` solves interpreted while a :class:`BackgroundBuild`
     compiles it, and switches to the compiled solver for the solves after."""
-    import json
-
     solver = ca.nlpsol(name, plugin, nlp, options)
     if not jit_enabled():
         return solver
-    problem = ca.Function("nlp_problem", [nlp["x"], nlp.get("p", ca.MX(0, 1))], [nlp["f"], nlp["g"]])
-    h = hashlib.sha256(ca.__version__.encode())
-    h.update(plugin.encode())
-    h.update(json.dumps(options, sort_keys=True, default=str).encode())
     try:
-        h.update(problem.serialize().encode())
+        key = nlp_library_key(solver, plugin, opt)
     except RuntimeError as exc:                     # a Python callback in the NLP: neither a key nor C
         log.warning("the NLP %s cannot be compiled (%s); using interpreted CasADi functions", tag,
                     str(exc).splitlines()[0][:120])
         return solver
-    lib = cache_folder() / f"{tag}_{h.hexdigest()[:20]}.so"
+    lib = cache_folder() / f"{tag}_{key}.so"
 
     def load(path: Path):
         return ca.nlpsol(name, plugin, str(path), options)
