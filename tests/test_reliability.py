@@ -206,6 +206,23 @@ def test_an_nlps_library_is_keyed_by_its_functions_not_by_the_iteration_options(
     assert len(built) == 2 and len(set(built)) == 2
 
 
+def test_a_given_hessian_is_part_of_an_nlps_library_key():
+    """The options were keyed by their text, and two ``hess_lag`` functions of one signature
+    (the planner's, with and without reuse) print alike: the second would have loaded the
+    first's C.  The key reads the functions themselves."""
+    import casadi as ca
+    from stepmap.optim.core.compile import nlp_library_key
+
+    x, p, lam_f, lam_g = ca.MX.sym("x", 2), ca.MX.sym("p"), ca.MX.sym("lam_f"), ca.MX.sym("lam_g")
+    nlp = {"x": x, "p": p, "f": p * ca.sumsqr(x), "g": x[0] + x[1]}
+    hessians = [ca.Function("hess_lag", [x, p, lam_f, lam_g], [ca.triu(scale * lam_f * p * ca.MX.eye(2))],
+                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]) for scale in (2.0, 3.0)]
+    assert str(hessians[0]) == str(hessians[1])
+    keys = {nlp_library_key(ca.nlpsol("s", "sqpmethod", nlp, {"hess_lag": h, "print_time": False}), "sqpmethod",
+                            "-O1") for h in hessians}
+    assert len(keys) == 2
+
+
 def test_a_library_that_stays_damaged_fails_naming_the_file_and_the_cache(tmp_path, monkeypatch):
     from stepmap.optim.core import compile as C
 
