@@ -109,13 +109,16 @@ def test_oclf_control_switch(capsys):
 
 def test_oclf_ipopt_options(capsys):
     """--ipopt: IPOPT's own options on top of the OCLF's reach the solver: one iteration per
-    attempt does not solve what test_oclf_json solves, and the result says so (exit 1).  The
-    NLP's compiled library is test_oclf_json's (a library is keyed by its C, not by max_iter)."""
+    attempt does not solve what test_oclf_json solves, and the result says so (exit 1) with the
+    status of a solve stopped at its iteration limit, every start having stopped there.  The NLP's
+    compiled library is test_oclf_json's (a library is keyed by its C, not by max_iter)."""
     code, out, _ = run(capsys, "oclf", "hopper", "--fixed", "xdot=5", "y=1.3", "--state", "xdot=4.2", "y=1.48",
                        "--S", "1,11.1", "--ipopt", "max_iter=1", "mu_strategy=adaptive", "--json")
     data = json.loads(out)
-    assert code == 1 and data["status"] == "failed" and data["solver_status"] == "Maximum_Iterations_Exceeded"
-    assert "Maximum_Iterations_Exceeded" in data["message"] and 1 <= data["iterations"] <= data["attempts"]
+    assert code == 1 and data["status"] == "max_iterations" and data["solver_status"] == "Maximum_Iterations_Exceeded"
+    n = data["attempts"]
+    assert data["message"] == f"IPOPT: Maximum_Iterations_Exceeded ({n} of {n} attempts stopped at IPOPT's limit)"
+    assert data["iterations"] == n              # one iteration each: none converged before the limit
 
 
 @pytest.mark.parametrize("argv, match", [

@@ -16,8 +16,7 @@ def test_reproduce_hopper_policy_quick(tmp_path, renders_from_data):
     data = json.loads((out / "data.json").read_text())["data"]
     ver = data["verification"]
     assert set(ver) == {"linear", "quadratic", "network"} and all(0.0 <= v <= 1.0 for v in ver.values())
-    assert data["tabulation"]["status_counts"]["solved"] + data["tabulation"]["status_counts"]["failed"] \
-        + data["tabulation"]["status_counts"]["infeasible"] == data["tabulation"]["samples"] == 105
+    assert sum(data["tabulation"]["status_counts"].values()) == data["tabulation"]["samples"] == 105
     for s in data["peer"].values():                       # both formulations meet the peer criteria
         assert s["feasible_where_peer_feasible"] == 1.0 and s["share_mcot_within_1e-3"] >= 0.95
     assert data["peer"]["structured"]["share_braking_and_thrust"] == 0.0

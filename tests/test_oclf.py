@@ -208,6 +208,21 @@ def test_iteration_options_share_the_nlps_compiled_library(oc, monkeypatch):
     assert nlp_library_key(solvers[0], "ipopt", "-O1") == nlp_library_key(solvers[1], "ipopt", "-O1")
 
 
+def test_an_attempt_stopped_at_the_iteration_limit_ranks_between_infeasible_and_failed():
+    """A multi-start reports its best attempt: one stopped at IPOPT's limit (more iterations may
+    solve it) is preferred to one that failed otherwise, never to a solved or an infeasible one
+    (``stepmap oclf --ipopt max_iter=1``: tests/test_cli.py::test_oclf_ipopt_options)."""
+    from stepmap.optim.control.oclf.attempt import Verdict
+
+    def verdict(status, cost=np.inf):
+        return Verdict(status, cost, np.zeros(1), "", "")
+
+    limited = verdict(Status.MAX_ITERATIONS)
+    assert limited.better_than(verdict(Status.FAILED)) and limited.better_than(None)
+    assert not limited.better_than(verdict(Status.INFEASIBLE)) and not limited.better_than(verdict(Status.SOLVED, 1.0))
+    assert verdict(Status.INFEASIBLE).better_than(limited) and not verdict(Status.FAILED).better_than(limited)
+
+
 def test_no_default_option_depends_on_the_machine_load(oc, monkeypatch):
     """A solve's work is bounded by iterations, never by wall time: the first solve of a model runs
     interpreted while its NLP compiles in the background, and under load a 5 s cap failed it

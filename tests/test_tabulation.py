@@ -79,7 +79,7 @@ def test_saved_table_has_metadata_and_loads_back(small_table, tmp_path):
     assert m["model"] == "hopper" and len(m["formulation_hash"]) >= 12 and m["alpha"] == 0.9
     assert m["S"] == [[1.0, 0.0], [0.0, 11.1]] and m["fixed_points"] == [[5.0, 1.3]]
     assert m["spec"]["control_switch"] is True and "F_max" in m["bounds"]["path_max"] and m["version"]
-    assert m["status_counts"] == {"solved": 18, "infeasible": 0, "failed": 0}
+    assert m["status_counts"] == {"solved": 18, "infeasible": 0, "max_iterations": 0, "failed": 0}
     header = (tmp_path / "tab.csv").read_text().splitlines()[0].split(",")
     assert {"xdot", "y", "status", "theta", "Pb", "Pt", "V_next", "mcot"} <= set(header)
 

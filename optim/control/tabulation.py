@@ -15,7 +15,7 @@ warm-started from the nearest sample already solved in its chunk (same fixed poi
 Chunks are written as they finish (:func:`~stepmap.optim.infra.store.run_chunked`), so ``resume=True``
 continues an interrupted run.  A chunk's result depends only on the chunk, never on the worker,
 so every executor gives the same table.  Every sample is a row: its ``status`` is "solved",
-"infeasible" or "failed" (never dropped).  The problem, an
+"infeasible", "max_iterations" or "failed" (never dropped).  The problem, an
 :class:`~stepmap.optim.control.oclf.problem.OCLFProblem`, is picklable; each worker builds its own
 solver from it (``OCLF(fixed_point, problem=problem)``, not picklable).
 """
@@ -44,7 +44,7 @@ from ..infra.store import job_key, load_table, run_chunked, save_table
 #: columns that depend on the machine, not on the problem (left out of table comparisons)
 TIMING_COLUMNS = ("seconds",)
 #: the statuses an OCLF solve ends with (every row has one)
-STATUSES = (Status.SOLVED, Status.INFEASIBLE, Status.FAILED)
+STATUSES = (Status.SOLVED, Status.INFEASIBLE, Status.MAX_ITERATIONS, Status.FAILED)
 
 
 @dataclass(frozen=True)
@@ -395,7 +395,7 @@ def tabulate(problem: OCLFProblem, samples: Samples, directory=None, workers: in
     >>> problem = so.OCLFProblem(model="hopper", S=(1.0, 11.1), alpha=0.9, control_switch=True)
     >>> table = so.tabulate(problem, so.level_set_samples([(5.0, 1.3)], problem.S, levels=[1.0], points=5), workers=1)
     >>> len(table), table.status_counts()
-    (5, {'solved': 5, 'infeasible': 0, 'failed': 0})
+    (5, {'solved': 5, 'infeasible': 0, 'max_iterations': 0, 'failed': 0})
     """
     import tempfile
 

@@ -14,8 +14,9 @@ from ....status import Status
 from ...core.model import GeneratedModel
 from ...core.step_map import StepMap
 
-#: the order in which verdicts are preferred (then by cost)
-_RANK = {Status.SOLVED: 0, Status.INFEASIBLE: 1, Status.FAILED: 2}
+#: the order in which verdicts are preferred (then by cost): an attempt stopped at IPOPT's limit
+#: ranks above one that failed otherwise, since more iterations may still solve it
+_RANK = {Status.SOLVED: 0, Status.INFEASIBLE: 1, Status.MAX_ITERATIONS: 2, Status.FAILED: 3}
 
 
 @dataclass(frozen=True)

@@ -246,7 +246,9 @@ class OCLFSolution(Result):
     """One OCLF solve (a :class:`~stepmap.result.Result`; ``seconds``: the solve's wall time).
     ``status``: :attr:`~stepmap.status.Status.SOLVED` (the exact step map confirms the condition
     and every bound), ``INFEASIBLE`` (IPOPT's local infeasibility, or no control tried gives a step
-    at all: ``message`` names the failure every one ends in) or ``FAILED`` (``message`` says why);
+    at all: ``message`` names the failure every one ends in), ``MAX_ITERATIONS`` (no attempt
+    solved or was infeasible, and at least one stopped at IPOPT's ``max_iter`` or a time cap of
+    ``ipopt``: ``message`` counts them) or ``FAILED`` (``message`` says why);
     ``solver_status``: IPOPT's return status (of the best attempt; ``"fixed_point_controls"`` at x*
     where the fixed-point equalities leave u* the only solution,
     :attr:`~stepmap.optim.control.oclf.solve.OCLF.only_u_star`); ``failure``: the exact step's

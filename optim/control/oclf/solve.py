@@ -40,7 +40,7 @@ from ...core.step_map import step_map
 from ..switch import ControlSwitch
 from .attempt import Attempt, Verdict
 from .problem import OCLFProblem, OCLFSolution
-from .transcription import IPOPT_INFEASIBLE, IPOPT_SOLVED, NLP, parameter_layout
+from .transcription import IPOPT_INFEASIBLE, IPOPT_LIMITS, IPOPT_SOLVED, NLP, parameter_layout
 
 #: the OCLF condition as checked on the exact map: V_next <= (1 - alpha) V + FEASIBILITY_TOL
 FEASIBILITY_TOL = 1e-9
@@ -245,7 +245,7 @@ class OCLF:
         t0 = time.perf_counter()
         Vk = self.V(x)
         box = self.control_bounds(x)
-        best, attempts, iters = None, 0, 0
+        best, attempts, iters, limited = None, 0, 0, 0
         if Vk < V_ZERO and self.only_u_star:          # judged on the exact map like any solve
             best = self.judge(x, Vk, Attempt(np.clip(self.u_star, *box), np.zeros(0), AT_U_STAR, 0), box)
             attempts = 1
@@ -253,6 +253,7 @@ class OCLF:
             for att in self.transcription.attempts(self, x, Vk, u0, box):
                 attempts += 1
                 iters += att[0].iterations
+                limited += att[1].status is Status.MAX_ITERATIONS
                 if att[1].better_than(best):
                     best = att[1]
             if best is not None and best.status is Status.SOLVED:
@@ -263,7 +264,10 @@ class OCLF:
             seconds = time.perf_counter() - t0
             return self._result(x, Vk, np.full(self.model.nu, np.nan), Status.INFEASIBLE, "not_run", seconds, iters,
                                 attempts, _every_control_fails(failures), failure=max(failures, key=failures.get))
-        return self._result(x, Vk, best.u, best.status, best.solver_status, seconds, iters, attempts, best.message)
+        message = best.message
+        if best.status is Status.MAX_ITERATIONS:
+            message += f" ({limited} of {attempts} attempts stopped at IPOPT's limit)"
+        return self._result(x, Vk, best.u, best.status, best.solver_status, seconds, iters, attempts, message)
 
     def _failures_everywhere(self, x, warm_u, box, points: int = 5) -> dict:
         """Failure -> count over the controls tried when no start gives a step: the starts and a
@@ -364,6 +368,8 @@ class OCLF:
         u = att.u
         if att.solver_status in IPOPT_INFEASIBLE:
             return Verdict(Status.INFEASIBLE, np.inf, u, att.solver_status, "IPOPT: locally infeasible")
+        if att.solver_status in IPOPT_LIMITS:
+            return Verdict(Status.MAX_ITERATIONS, np.inf, u, att.solver_status, f"IPOPT: {att.solver_status}")
         if att.solver_status not in IPOPT_SOLVED and att.solver_status != AT_U_STAR:
             return Verdict(Status.FAILED, np.inf, u, att.solver_status, f"IPOPT: {att.solver_status}")
         r = self.F(x, u, self.p)

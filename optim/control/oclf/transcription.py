@@ -57,6 +57,9 @@ def ipopt_options(base: dict, ipopt: tuple = ()) -> dict:
     ``"ipopt."`` (:attr:`~stepmap.optim.control.oclf.problem.OCLFProblem.ipopt`), on top."""
     return {**base, **{f"ipopt.{k}": v for k, v in ipopt}}
 IPOPT_INFEASIBLE = ("Infeasible_Problem_Detected",)
+#: IPOPT stopped by a limit of its own (``max_iter``; a CPU or wall-time cap when the caller sets
+#: one): :attr:`~stepmap.status.Status.MAX_ITERATIONS`, not converged and not refuted
+IPOPT_LIMITS = ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded")
 
 
 def parameter_layout(model: GeneratedModel) -> Layout:
