@@ -1,6 +1,12 @@
 """``stepmap bench``: time the real workloads beside scipy's solve_ivp in the same run.
 
 Every figure is measured here, now; nothing is asserted.  Ratios are stepmap / baseline.
+
+A figure's key ends in its unit: ``_ms`` milliseconds (per call, step or plan, e.g. the
+stepping-stones benchmark's ``surrogate_realtime_plan_ms_median``), ``_s`` seconds (a command or
+a build), ``_per_s`` a rate; ratios (``_speedup``, ``_over_``, ``_ratio``) have none.  The
+results these figures are read from keep SI seconds (a Run's ``solve_seconds``,
+:attr:`stepmap.result.Result.seconds`); a benchmark prints the unit its figures are read in.
 """
 
 from __future__ import annotations
