@@ -206,6 +206,43 @@ def test_an_nlps_library_is_keyed_by_its_functions_not_by_the_iteration_options(
     assert len(built) == 2 and len(set(built)) == 2
 
 
+@pytest.mark.skipif(not (shutil.which("gcc") or shutil.which("cc")), reason="needs a C compiler")
+def test_solvers_of_one_c_wait_for_one_background_build(tmp_path, monkeypatch):
+    """Compiled in the background (the OCLF's default), a second solver of the same C with other
+    options started a second gcc while the first was still compiling; it waits for that one and
+    then loads the library with its own options."""
+    import casadi as ca
+    from stepmap.optim.core import compile as C
+
+    monkeypatch.setenv("STEPMAP_CACHE", str(tmp_path))
+    monkeypatch.setenv("STEPMAP_JIT", "1")
+    monkeypatch.setenv("STEPMAP_COMPILE", "background")
+    started = []
+
+    class Counted(C.BackgroundBuild):
+        def __init__(self, *args, **kw):
+            started.append(args[1].name)
+            super().__init__(*args, **kw)
+
+    monkeypatch.setattr(C, "BackgroundBuild", Counted)
+    x = ca.MX.sym("x", 2)
+    nlp = {"x": x, "f": (x[0] - 1) ** 2 + (x[1] + 2) ** 2 + x[0] ** 4 / 10}
+    quiet = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes"}
+    capped, tight = (C.compiled_nlpsol(n, "ipopt", nlp, {**quiet, **o}, "nlpwait", background=True)
+                     for n, o in (("a", {"ipopt.max_iter": 0}), ("b", {"ipopt.tol": 1e-12})))
+    capped.wait()
+    tight.wait()
+    assert len(started) == 1 and capped.compiled and tight.compiled
+    assert [q.name for q in tmp_path.glob("nlpwait_*.so")] == started
+    capped(x0=[0.0, 0.0])
+    sol = tight(x0=[0.0, 0.0])
+    assert capped.stats()["return_status"] == "Maximum_Iterations_Exceeded"
+    assert tight.stats()["return_status"] == "Solve_Succeeded"
+    # the minimiser: x1 = -2 and 2 (x0 - 1) + 0.4 x0^3 = 0
+    x0 = sol["x"].full().ravel()
+    np.testing.assert_allclose([2 * (x0[0] - 1) + 0.4 * x0[0] ** 3, x0[1]], [0.0, -2.0], atol=1e-9)
+
+
 def test_a_given_hessian_is_part_of_an_nlps_library_key():
     """The options were keyed by their text, and two ``hess_lag`` functions of one signature
     (the planner's, with and without reuse) print alike: the second would have loaded the

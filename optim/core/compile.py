@@ -601,7 +601,9 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, 
 
     With ``background`` (and :func:`compile_in_background`) an NLP missing from the cache does not
     wait for gcc: an :class:`UpgradingSolver` solves interpreted while a :class:`BackgroundBuild`
-    compiles it, and switches to the compiled solver for the solves after."""
+    compiles it, and switches to the compiled solver for the solves after; a solver of the same
+    C made while that build runs (other options) starts no other: it solves interpreted too and
+    upgrades when that build is done (:class:`LoadWhenBuilt`)."""
     solver = ca.nlpsol(name, plugin, nlp, options)
     if not jit_enabled():
         return solver
@@ -632,8 +634,12 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, 
 
     if not lib.exists():
         if background and compile_in_background():
-            return UpgradingSolver(solver, BackgroundBuild(generate(Path(tempfile.mkdtemp(prefix="stepmap-build-"))),
-                                                           lib, load, opt, 2**62))
+            building = _nlp_builds.get(lib)
+            if building is not None and not building.failed:    # this C is compiling for other options
+                return UpgradingSolver(solver, LoadWhenBuilt(building, load))
+            build_now = BackgroundBuild(generate(Path(tempfile.mkdtemp(prefix="stepmap-build-"))), lib, load, opt, 2**62)
+            _nlp_builds[lib] = build_now
+            return UpgradingSolver(solver, build_now)
         try:
             build()
         except (OSError, subprocess.CalledProcessError) as exc:
@@ -642,11 +648,38 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, options: dict, tag: str, 
     return load_verified(lib, load, build)
 
 
+#: the NLP libraries this process compiles in the background, by path: a solver of the same C
+#: with other options waits for that build (:class:`LoadWhenBuilt`) instead of starting another
+_nlp_builds: dict[Path, BackgroundBuild] = {}
+
+
+class LoadWhenBuilt:
+    """``load`` of the library a :class:`BackgroundBuild` of this process is compiling for another
+    loader (an NLP solver of the same C with other options); asked like the build itself."""
+
+    def __init__(self, build: BackgroundBuild, load: Callable[[Path], T]):
+        self._build, self._load, self._loaded, self.failed = build, load, None, False
+
+    def result(self, wait: bool = False):
+        """The loaded functions once the build is done (None while compiling, or when it failed)."""
+        if self._loaded is not None or self.failed:
+            return self._loaded
+        if self._build.result(wait) is None:
+            self.failed = self._build.failed
+            return None
+        try:
+            self._loaded = load_verified(self._build.lib, self._load, lambda: False)
+        except CompiledLibraryError as exc:
+            self.failed = True
+            log.warning("%s; its functions stay interpreted", exc)
+        return self._loaded
+
+
 class UpgradingSolver:
     """An NLP solver that solves interpreted until its compiled twin (a :class:`BackgroundBuild`)
     is there, then compiled; called and asked for ``stats()`` like a CasADi solver."""
 
-    def __init__(self, interpreted: ca.Function, build: BackgroundBuild):
+    def __init__(self, interpreted: ca.Function, build: "BackgroundBuild | LoadWhenBuilt"):
         self._interpreted = self._solver = self._last = interpreted
         self._build = build
 
