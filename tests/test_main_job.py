@@ -125,8 +125,7 @@ def test_hopper_policy(main_job):
     d = data(main_job, "hopper-policy")
     ver = d["verification"]
     assert set(ver) == {"linear", "quadratic", "network"} and all(0.0 <= v <= 1.0 for v in ver.values())
-    counts = d["tabulation"]["status_counts"]
-    assert counts["solved"] + counts["failed"] + counts["infeasible"] == d["tabulation"]["samples"] == 105
+    assert sum(d["tabulation"]["status_counts"].values()) == d["tabulation"]["samples"] == 105
     for s in d["peer"].values():                       # both formulations meet the peer criteria
         assert s["feasible_where_peer_feasible"] == 1.0 and s["share_mcot_within_1e-3"] >= 0.95
     assert d["peer"]["structured"]["share_braking_and_thrust"] == 0.0
