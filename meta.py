@@ -40,6 +40,7 @@ that both the symbolic layer (which writes META) and optim (which reads it) impo
 from __future__ import annotations
 
 import dataclasses
+import functools
 import types
 import typing
 from dataclasses import dataclass, field
@@ -136,6 +137,15 @@ def _default(f: dataclasses.Field):
     return dataclasses.MISSING
 
 
+@functools.cache
+def _schema(cls) -> tuple[tuple[str, object, object], ...]:
+    """(name, annotation, default or MISSING) of every field of the section class ``cls``, read
+    once per class: resolving the string annotations (``typing.get_type_hints``) was most of the
+    time of reading and writing a META (a warm command's recipe writes it)."""
+    hints = typing.get_type_hints(cls)
+    return tuple((f.name, hints[f.name], _default(f)) for f in dataclasses.fields(cls))
+
+
 @dataclass(frozen=True)
 class MetaSection:
     """A part of META: a frozen dataclass read and written by its annotations (module docstring)."""
@@ -144,16 +154,16 @@ class MetaSection:
     def _parse(cls, data, where: str):
         if not isinstance(data, dict):
             raise _Invalid(where, f"expected a dict of {cls.__name__} fields, got {data!r}")
-        hints = typing.get_type_hints(cls)
-        fields = {f.name: f for f in dataclasses.fields(cls)}
+        schema = _schema(cls)
+        fields = [name for name, _, _ in schema]
         unknown = sorted(set(data) - set(fields))
         if unknown:
             raise _Invalid(where, f"unknown field(s) {unknown} of {cls.__name__} (known: {sorted(fields)})")
         values = {}
-        for name, f in fields.items():
+        for name, hint, default in schema:
             if name in data:
-                values[name] = _parse(hints[name], data[name], f"{where}.{name}")
-            elif _default(f) is dataclasses.MISSING:
+                values[name] = _parse(hint, data[name], f"{where}.{name}")
+            elif default is dataclasses.MISSING:
                 raise _Invalid(f"{where}.{name}", f"missing (a required field of {cls.__name__})")
         return cls(**values)
 
@@ -164,13 +174,12 @@ class MetaSection:
         -------
         dict
         """
-        hints = typing.get_type_hints(type(self))
         out = {}
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if _default(f) is not dataclasses.MISSING and value == _default(f):
+        for name, hint, default in _schema(type(self)):
+            value = getattr(self, name)
+            if default is not dataclasses.MISSING and value == default:
                 continue
-            out[f.name] = _plain(hints[f.name], value)
+            out[name] = _plain(hint, value)
         return out
 
     def problems(self, meta: "ModelMeta") -> list[str]:

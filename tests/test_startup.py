@@ -15,8 +15,10 @@ import numpy as np
 import pytest
 
 import stepmap
+from stepmap.meta import ModelMeta
 from stepmap.optim.core import compile as compile_mod
 from stepmap.optim.core import integrate
+from stepmap.optim.core.limit_cycle import fixed_point
 from stepmap.optim.core.step_map import StepMap
 from toy_models import kicked_ball_declaration
 
@@ -54,7 +56,7 @@ def ball(tmp_path, monkeypatch):
     return stepmap.load_model(kicked_ball_declaration("startup_ball").builder.freeze())
 
 
-def test_a_library_is_found_by_its_recipe_without_the_graph(ball):
+def test_a_library_is_found_by_its_recipe_without_the_graph(ball, monkeypatch):
     first = StepMap(ball)
     a = first([2.0], [1.0])
     assert "function" in first.__dict__                    # built and compiled once
@@ -66,6 +68,16 @@ def test_a_library_is_found_by_its_recipe_without_the_graph(ball):
     # its Jacobian too, and by the same numbers
     J1, J2 = first.jacobian([2.0], [1.0]), StepMap(ball).jacobian([2.0], [1.0])
     np.testing.assert_array_equal(J1.dx_dx, J2.dx_dx)
+    # and a fixed point's Newton iteration (that Jacobian): no graph, and the META written once
+    # for the recipe's hash, not once per compiled function looked up
+    written = []
+    to_dict = ModelMeta.to_dict
+    monkeypatch.setattr(ModelMeta, "to_dict", lambda self: written.append(1) or to_dict(self))
+    G = StepMap(ball)
+    lc = fixed_point(G, [2.0], [1.0], free=("state",))
+    assert lc.ok and lc.state["v"] == pytest.approx(1.0 / (1 - 0.6), rel=1e-12)     # v* = P / (1 - e)
+    assert "function" not in G.__dict__ and G._fast["native"] and G.jacobian_compiled
+    assert len(written) == 1
 
 
 def test_the_recipe_follows_the_engine_and_the_model(ball, monkeypatch):

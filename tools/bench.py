@@ -114,6 +114,7 @@ def bench_fixed_point(quick: bool) -> dict:
 #: the start-up commands (each a fresh process, warm: run once before it is timed), by figure name
 STARTUP_COMMANDS = {
     "startup_python_s": ["-c", "pass"],
+    "startup_numpy_s": ["-c", "import numpy"],
     "startup_import_s": ["-c", "import stepmap.optim"],
     "startup_step_map_s": ["-c", "import stepmap.optim as so; F = so.step_map('hopper'); "
                                  "F({'xdot': 5.0, 'y': 1.3}, {'theta': 0.3465, 'Pb': 0.0, 'Pt': 0.0})"],
@@ -128,26 +129,99 @@ def bench_startup(quick: bool) -> dict:
     """Seconds from a fresh Python process to its answer, warm (the compile cache filled by a run
     before): the interpreter alone, ``import stepmap.optim``, that plus ``step_map("hopper")`` and
     one step (goal 0.15 s), and the ``stepmap step`` / ``stepmap limit-cycle`` commands on the
-    hopper (goal 0.3 s); best of 3 (5 without ``quick``).  The processes keep their bytecode (in
-    a temporary ``PYTHONPYCACHEPREFIX``, whatever ``PYTHONDONTWRITEBYTECODE`` says), as an
-    installed package has it."""
+    hopper (goal 0.3 s); best of 3 (5 without ``quick``), each as wall-clock seconds and as CPU
+    seconds (``startup_<x>_cpu_s``, what the process itself spent: on a shared machine its wall
+    time also waits for the others).  ``startup_numpy_s`` (the interpreter and ``import numpy``)
+    is the floor every command stands on.  See :func:`startup_seconds`."""
+    return startup_seconds({"": None}, 3 if quick else 5)[""]
+
+
+def startup_seconds(packages: Mapping[str, Path | None], rounds: int) -> dict[str, dict[str, float]]:
+    """The best of ``rounds`` wall-clock seconds of each :data:`STARTUP_COMMANDS` command, and the
+    best of its CPU seconds (``<name>_cpu_s``), per package, the packages taking turns (so that
+    they share the machine's load).
+
+    Every command runs once first with ``STEPMAP_COMPILE=foreground``, so that what it compiles
+    is in the cache before it is timed (a background compile still running would time a cold
+    start, interpreted, beside gcc).  The processes keep their bytecode (in a temporary
+    ``PYTHONPYCACHEPREFIX``, whatever ``PYTHONDONTWRITEBYTECODE`` says), as an installed package
+    has it.
+
+    Parameters
+    ----------
+    packages : mapping of str to Path or None
+        label -> a folder holding a ``stepmap`` package to put first on ``PYTHONPATH``
+        (:func:`stepmap.tools.ab.revision_tree`), or None for this process's own.
+    rounds : int
+        Timings per command and package.
+
+    Returns
+    -------
+    dict
+        label -> figure name -> seconds.
+    """
     import os
     import subprocess
     import sys
 
-    out = {}
+    out: dict[str, dict[str, float]] = {label: {} for label in packages}
     with tempfile.TemporaryDirectory() as pycache:
-        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-        env["PYTHONPYCACHEPREFIX"] = pycache
+        base = {k: v for k, v in os.environ.items() if k not in ("PYTHONDONTWRITEBYTECODE", "PYTHONPATH")}
+        envs = {label: base | {"PYTHONPYCACHEPREFIX": str(Path(pycache) / str(i))}
+                       | ({} if folder is None else {"PYTHONPATH": str(folder)})
+                for i, (label, folder) in enumerate(packages.items())}
         for name, args in STARTUP_COMMANDS.items():
             command = [sys.executable, *args]
-            subprocess.run(command, check=True, capture_output=True, env=env)      # warm: compile, bytecode
-            times = []
-            for _ in range(3 if quick else 5):
-                t0 = time.perf_counter()
-                subprocess.run(command, check=True, capture_output=True, env=env)
-                times.append(time.perf_counter() - t0)
-            out[name] = min(times)
+            runs = []
+            for label, folder in packages.items():        # warm: compiled, bytecode written
+                warm = subprocess.run(command, capture_output=True, text=True,
+                                      env=envs[label] | {"STEPMAP_COMPILE": "foreground"})
+                if warm.returncode == 0:
+                    runs.append(label)
+                elif folder is None:
+                    raise RuntimeError(f"bench: {' '.join(args)} failed: {warm.stderr.strip()[-2000:]}")
+                else:           # a revision without the command (or broken): no figure for it
+                    out[label][name] = out[label][_cpu_name(name)] = float("nan")
+            times: dict[str, list[float]] = {label: [] for label in runs}
+            cpu: dict[str, list[float]] = {label: [] for label in runs}
+            for r in range(rounds):
+                for label in (runs if r % 2 == 0 else runs[::-1]):
+                    c0, t0 = _children_cpu(), time.perf_counter()
+                    subprocess.run(command, check=True, capture_output=True, env=envs[label])
+                    times[label].append(time.perf_counter() - t0)
+                    cpu[label].append(_children_cpu() - c0)
+            for label in runs:
+                out[label][name] = min(times[label])
+                out[label][_cpu_name(name)] = min(cpu[label])
+    return out
+
+
+def _children_cpu() -> float:
+    """CPU seconds (user + system) of this process's children that have ended."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _cpu_name(name: str) -> str:
+    """``startup_x_s`` -> ``startup_x_cpu_s``: the CPU time of a start-up command (its wall time
+    waits for the other processes of a shared machine too)."""
+    return name[:-2] + "_cpu_s"
+
+
+def compare_startup(revision: str, rounds: int = 3) -> dict:
+    """The start-up figures of this checkout beside those of the git ``revision``, in turn in this
+    run (:func:`startup_seconds`): ``ab_<figure>``, ``ab_<figure>_revision`` and ``ab_<figure>_ratio``
+    (this checkout / the revision)."""
+    from . import ab as abtest
+
+    with tempfile.TemporaryDirectory(prefix="stepmap-ab-startup-") as tmp:
+        found = startup_seconds({"here": None, "revision": abtest.revision_tree(revision, Path(tmp))}, rounds)
+    out = {}
+    for name, here in found["here"].items():
+        there = found["revision"][name]
+        out.update({f"ab_{name}": here, f"ab_{name}_revision": there, f"ab_{name}_ratio": here / there})
     return out
 
 
@@ -396,4 +470,6 @@ def run_benchmarks(quick: bool = False, only: Sequence[str] | None = None, ab: s
             c = abtest.compare_revision(ab or abtest.AB_BASELINE, single=2_000 if quick else 5_000,
                                         rounds=3, callgrind=callgrind)
             out.update(c.figures())
+            if "startup" in wanted:
+                out.update(compare_startup(ab or abtest.AB_BASELINE, rounds=3 if quick else 5))
     return out

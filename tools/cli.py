@@ -625,11 +625,13 @@ def _sigterm_unwinds():
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    import multiprocessing
 
     def terminated(signum, frame):
         _terminated.set()
-        for child in multiprocessing.active_children():
+        # a command that started workers has imported multiprocessing (importing it for every
+        # command cost a warm `stepmap step` tens of milliseconds)
+        multiprocessing = sys.modules.get("multiprocessing")
+        for child in multiprocessing.active_children() if multiprocessing is not None else ():
             child.terminate()
         raise Terminated()
 

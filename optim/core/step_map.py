@@ -258,8 +258,14 @@ class StepMap:
         path = getattr(self.model.functions, "source", None)
         if path is None or not os.path.isfile(path):
             return None
+        return "|".join([_file_hash(path), self._meta_hash, engine_fingerprint(), repr(what)])
+
+    @cached_property
+    def _meta_hash(self) -> str:
+        """The SHA-256 of the model's META as printed (frozen: written once per step map, not once
+        per compiled function looked up)."""
         meta = json.dumps(self.model.meta.to_dict(), sort_keys=True, default=repr)
-        return "|".join([_file_hash(path), hashlib.sha256(meta.encode()).hexdigest(), engine_fingerprint(), repr(what)])
+        return hashlib.sha256(meta.encode()).hexdigest()
 
     def _evaluators(self, suffix: str, build, names: Sequence[str], what: tuple = (),
                     interpret=None, **kw) -> list["Evaluator"]:

@@ -15,6 +15,7 @@ coincides with foot-strike, because eq 2.19 is the exact stance time to phi^-/2)
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import sympy as sp
@@ -22,7 +23,15 @@ from sympy.integrals.quadrature import gauss_legendre
 
 #: 32 nodes: the integrand is nearly singular where the mid-stance speed is small; the time is
 #: then within 1e-12 for a mid-stance speed of 0.03 and 3e-10 for 0.02 (16 nodes: 4e-7, 3e-5)
-_NODES, _WEIGHTS = gauss_legendre(32, 20)
+GAUSS_NODES = 32
+
+
+@functools.cache
+def _gauss_legendre() -> tuple[list, list]:
+    """The :data:`GAUSS_NODES` Gauss-Legendre nodes and weights to 20 digits, computed on first
+    use: SymPy isolates the Legendre polynomial's roots, seconds that every import of the
+    built-in models (a user's model reusing one derivation among them) paid before."""
+    return gauss_legendre(GAUSS_NODES, 20)
 
 
 def pendulum_time(theta_a: sp.Expr, theta_b: sp.Expr, speed_a: sp.Expr, gamma: sp.Expr) -> sp.Expr:
@@ -32,7 +41,7 @@ def pendulum_time(theta_a: sp.Expr, theta_b: sp.Expr, speed_a: sp.Expr, gamma: s
     radicand is floored at 1e-12 so that an unreachable end gives a long but finite time."""
     total = sp.Integer(0)
     span = theta_b - theta_a
-    for x, w in zip(_NODES, _WEIGHTS):
+    for x, w in zip(*_gauss_legendre()):
         s = (sp.Float(x) + 1) / 2
         th = theta_a + span * s
         radicand = speed_a**2 + 2 * (sp.cos(theta_a - gamma) - sp.cos(th - gamma))
