@@ -207,8 +207,16 @@ class Model:
         return out
 
     def formulation_hash(self) -> str:
-        """SHA-256 of a canonical text of everything codegen prints (not of the printout)."""
-        return hashlib.sha256(canonical_text(self).encode()).hexdigest()
+        """SHA-256 of a canonical text of everything codegen prints (not of the printout).
+
+        Computed once per frozen model: the text is SymPy's ``srepr`` of every expression,
+        seconds for a walker's long equations, and loading a model asks for it three times
+        (its cache path, its META, its index entry)."""
+        known = self.__dict__.get("_formulation_hash")
+        if known is None:
+            known = hashlib.sha256(canonical_text(self).encode()).hexdigest()
+            object.__setattr__(self, "_formulation_hash", known)      # frozen: a cache, not a field
+        return known
 
 
 def canonical_text(model: Model) -> str:

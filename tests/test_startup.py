@@ -106,6 +106,24 @@ def test_a_bad_index_entry_costs_a_rebuild_not_a_wrong_library(ball):
 
 
 # -- first use: compiled in the background (issue 27.4) ---------------------------------------------
+def test_loading_a_model_writes_its_formulation_text_once(tmp_path, monkeypatch):
+    """A frozen model's formulation hash (the SHA-256 of SymPy's srepr of every expression:
+    seconds for a walker) is computed once, though loading the model asks for it three times."""
+    import hashlib
+
+    from stepmap.symbolic import model as symbolic_model
+
+    monkeypatch.setenv("STEPMAP_CACHE", str(tmp_path / "cache"))
+    written = []
+    canonical_text = symbolic_model.canonical_text
+    monkeypatch.setattr(symbolic_model, "canonical_text", lambda m: written.append(m.name) or canonical_text(m))
+    frozen = kicked_ball_declaration("hash_ball").builder.freeze()
+    loaded = stepmap.load_model(frozen)
+    assert written == ["hash_ball"]
+    assert loaded.meta.formulation_hash == frozen.formulation_hash() == \
+        hashlib.sha256(canonical_text(frozen).encode()).hexdigest()
+
+
 def test_a_first_step_runs_interpreted_while_its_library_compiles(ball, monkeypatch):
     """Into an empty cache a first step does not wait for gcc: it runs in CasADi's virtual machine
     while a process of its own compiles the library, and the step map switches to the compiled
