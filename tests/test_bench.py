@@ -48,3 +48,30 @@ def test_a_failed_first_oclf_solve_is_recorded_as_failed():
     out = _pipeline_times(case)
     assert out["first_oclf_status"] == "infeasible"
     assert out["first_oclf_s"] > 0
+
+
+def test_startup_commands_are_timed_warm_in_turns_and_a_revision_without_one_gets_nan(tmp_path, monkeypatch):
+    """`stepmap bench`'s start-up figures (issue 27.3) time warm processes: each command runs first
+    with STEPMAP_COMPILE=foreground (what it compiles is in the cache before it is timed), then
+    without, the packages taking turns; a package whose command fails gets NaN, not a crash."""
+    import math
+
+    from stepmap.tools import bench
+
+    log = tmp_path / "runs.txt"
+    record = ("import os, sys; sys.path.insert(0, os.environ.get('PYTHONPATH', '')); "
+              f"open({str(log)!r}, 'a').write(os.environ.get('PYTHONPATH', 'here') + ' ' "
+              "+ os.environ.get('STEPMAP_COMPILE', 'default') + chr(10)); "
+              "sys.exit(int(os.path.isfile(os.path.join(os.environ.get('PYTHONPATH', ''), 'no'))))")
+    monkeypatch.setattr(bench, "STARTUP_COMMANDS", {"startup_record_s": ["-c", record]})
+    other = tmp_path / "other"
+    other.mkdir()
+    out = bench.startup_seconds({"here": None, "other": other}, rounds=2)
+    runs = log.read_text().splitlines()
+    assert runs == ["here foreground", f"{other} foreground", "here default", f"{other} default",
+                    f"{other} default", "here default"]
+    assert set(out) == {"here", "other"} and all(v > 0 for f in out.values() for v in f.values())
+    assert set(out["here"]) == {"startup_record_s", "startup_record_cpu_s"}
+    (other / "no").write_text("")                       # the other package's command now fails
+    out = bench.startup_seconds({"here": None, "other": other}, rounds=1)
+    assert math.isnan(out["other"]["startup_record_s"]) and out["here"]["startup_record_s"] > 0

@@ -11,9 +11,9 @@ from __future__ import annotations
 import importlib
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
-from importlib import resources
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -404,8 +404,11 @@ def _defaults(module: str) -> dict:
 
 @lru_cache(maxsize=1)
 def manifest() -> dict:
-    """generated/MANIFEST.json."""
-    return json.loads(resources.files("stepmap.generated").joinpath("MANIFEST.json").read_text())
+    """generated/MANIFEST.json (read beside the package's ``generated/__init__.py``:
+    ``importlib.resources`` would import its zip readers for every command, for a plain file)."""
+    folder = os.path.dirname(importlib.import_module("stepmap.generated").__file__)
+    with open(os.path.join(folder, "MANIFEST.json"), encoding="utf-8") as fh:
+        return json.load(fh)
 
 
 class GeneratedFunctions(Mapping):
