@@ -29,8 +29,8 @@ GAUSS_NODES = 32
 @functools.cache
 def _gauss_legendre() -> tuple[list, list]:
     """The :data:`GAUSS_NODES` Gauss-Legendre nodes and weights to 20 digits, computed on first
-    use: SymPy isolates the Legendre polynomial's roots, seconds that every import of the
-    built-in models (a user's model reusing one derivation among them) paid before."""
+    use, not at every import of the built-in models (a user's model that reuses one of their
+    derivations imports them all): SymPy isolates the Legendre polynomial's roots, 3 s CPU."""
     return gauss_legendre(GAUSS_NODES, 20)
 
 
