@@ -8,6 +8,7 @@ names is checked like any other, and a stale or damaged index entry only costs a
 
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 
@@ -126,15 +127,26 @@ def test_loading_a_model_writes_its_formulation_text_once(tmp_path, monkeypatch)
 
 def test_a_first_step_runs_interpreted_while_its_library_compiles(ball, monkeypatch):
     """Into an empty cache a first step does not wait for gcc: it runs in CasADi's virtual machine
-    while a process of its own compiles the library, and the step map switches to the compiled
-    step once it is there, with the same numbers; a batch waits for it."""
+    while a process of its own compiles the library (a second step map of the model meanwhile
+    waits for that library: no second gcc), and the step map switches to the compiled step once
+    it is there, with the same numbers; a batch waits for it."""
+    from stepmap.optim.core.compile import BackgroundBuild, OtherBuild, building_marker
+
     monkeypatch.setenv("STEPMAP_COMPILE", "background")
     F = StepMap(ball)
     first = F([2.0], [1.0])
     assert not F._fast["native"]                     # gcc has not finished within the first call
     J = F.jacobian([2.0], [1.0])
     assert not F.jacobian_compiled
+    # meanwhile a second step map of the model waits for that library, no second gcc
+    build = F._fast["single"]._build
+    waiting = StepMap(ball)
+    waiting([2.0], [1.0])
+    assert isinstance(build, BackgroundBuild) and building_marker(build.lib).exists()
+    assert isinstance(waiting._fast["single"]._build, OtherBuild) and waiting._fast["single"]._build.lib == build.lib
     assert F.wait_for_compilation()
+    assert waiting.wait_for_compilation() and not building_marker(build.lib).exists()
+    np.testing.assert_array_equal(waiting([2.0], [1.0]).next_vector, first.next_vector)
     assert F._fast["native"] and F.jacobian_compiled
     again = F([2.0], [1.0])
     np.testing.assert_allclose(again.next_vector, first.next_vector, rtol=1e-14, atol=0)
@@ -143,6 +155,28 @@ def test_a_first_step_runs_interpreted_while_its_library_compiles(ball, monkeypa
     G = StepMap(ball)
     G([2.0], [1.0])
     assert G._fast["native"] and "function" not in G.__dict__
+
+
+def test_a_build_marker_is_waited_for_while_its_process_lives(tmp_path, monkeypatch):
+    """The marker of a library being compiled names the process compiling it: a stale marker
+    (its process gone, killed mid-build) is taken over; a live one is waited for, and when its
+    process ends without the library, the functions stay interpreted."""
+    from stepmap.optim.core.compile import OtherBuild, building_marker, cache_folder, claim_build
+
+    monkeypatch.setenv("STEPMAP_CACHE", str(tmp_path / "cache"))
+    lib = cache_folder() / "never_built_0123456789abcdef0123.so"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    building_marker(lib).write_text(dead.stdout)
+    assert claim_build(lib) is True and building_marker(lib).read_text().strip() == str(os.getpid())
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        building_marker(lib).write_text(f"{other.pid}\n")
+        waiting = claim_build(lib)
+        assert isinstance(waiting, OtherBuild) and waiting.result() is None and not waiting.failed
+    finally:
+        other.kill()
+        other.wait()
+    assert waiting.result(wait=True) is None and waiting.failed and not building_marker(lib).exists()
 
 
 def test_a_batch_waits_for_the_compiled_step(ball, monkeypatch):

@@ -304,21 +304,26 @@ class BackgroundBuild:
         The optimisation level.
     index : Path, optional
         A recipe's index file to write with the library's name (:func:`native_by_recipe`).
+    claimed : bool
+        This process holds the library's build marker (:func:`claim_build`): the build process
+        takes it over and removes it when done.
     """
 
     def __init__(self, source: Path, lib: Path, load: Callable[[Path], T], opt: str,
-                 large_c_bytes: int = LARGE_C_BYTES, index: Path | None = None):
+                 large_c_bytes: int = LARGE_C_BYTES, index: Path | None = None, claimed: bool = False):
         self.lib, self._load, self._loaded, self.failed = lib, load, None, False
         self.started = time.perf_counter()
         self.seconds: float | None = None
         command = [sys.executable, "-m", "stepmap.optim.core.compile", str(source), str(lib), opt,
-                   str(large_c_bytes), str(index or "")]
+                   str(large_c_bytes), str(index or ""), str(building_marker(lib)) if claimed else ""]
         try:
             self.process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                             stderr=subprocess.PIPE)
         except OSError as exc:          # no process to compile in (e.g. this Python cannot be started again)
             self.process, self.failed = None, True
             shutil.rmtree(source.parent, ignore_errors=True)
+            if claimed:
+                building_marker(lib).unlink(missing_ok=True)
             log.warning("compiling %s in the background cannot start (%s); its functions stay interpreted",
                         lib.name, exc)
 
@@ -344,24 +349,112 @@ class BackgroundBuild:
 
 
 def _build_process(argv: Sequence[str]) -> int:
-    """The background build's process: compile, record the hash, write the index, clean up."""
-    source, lib, opt, large, index = argv
+    """The background build's process: take over the build marker (its own process id, so that
+    it outlives the command that started it), compile, record the hash, write the index, clean
+    up (the marker last: whoever waits on it then finds the library whole)."""
+    source, lib, opt, large, index, marker = argv
     try:
+        if marker:
+            write_text(Path(marker), f"{os.getpid()}\n", PRIVATE)
         _compile(Path(source), Path(lib), opt, int(large))
         record_library_hash(Path(lib))
         if index:
             write_text(Path(index), Path(lib).name + "\n", PRIVATE)
     finally:
         shutil.rmtree(Path(source).parent, ignore_errors=True)
+        if marker:
+            Path(marker).unlink(missing_ok=True)
     return 0
 
 
+# -- one build per library ----------------------------------------------------------------------
+def building_marker(lib: Path) -> Path:
+    """``<lib>.building``: the process id of the process compiling ``lib`` in the background."""
+    return lib.with_suffix(".building")
+
+
+def _builder(lib: Path) -> int | None:
+    """The process id of a live process compiling ``lib`` (its marker's), else None; a marker
+    whose process is gone (killed mid-build) is removed."""
+    marker = building_marker(lib)
+    try:
+        check_cached(marker)                # another user's marker is no one's build here
+        pid = int(marker.read_text().strip())
+        os.kill(pid, 0)
+        return pid
+    except FileNotFoundError:
+        return None
+    except PermissionError:                 # a live process of another user: not ours to wait for
+        return None
+    except (ProcessLookupError, ValueError):
+        marker.unlink(missing_ok=True)
+        return None
+
+
+def claim_build(lib: Path) -> "bool | OtherBuild":
+    """Claim the background build of ``lib``: True when this process is to build it (its marker
+    made, exclusively, with this process's id until the build process takes it over), or an
+    :class:`OtherBuild` when a live process builds it already.  A second command started while
+    the first one's gcc runs (a script stepping a new model in a loop) then waits for that
+    library instead of compiling it again."""
+    marker = building_marker(lib)
+    for _ in range(2):
+        pid = _builder(lib)
+        if pid is not None:
+            return OtherBuild(lib, pid)
+        try:
+            fd = os.open(marker, os.O_WRONLY | os.O_CREAT | os.O_EXCL, PRIVATE)
+        except FileExistsError:             # another process claimed it just now
+            continue
+        with os.fdopen(fd, "w") as fh:
+            fh.write(f"{os.getpid()}\n")
+        return True
+    return True                             # a marker that keeps coming back unreadable: build anyway
+
+
+class OtherBuild:
+    """A library that another process compiles (:func:`claim_build`): ``result`` gives nothing
+    while that process lives, then the library's functions (``load``, once set by the caller,
+    verified as every library is), or nothing and ``failed`` when it ended without a whole
+    library.  Has :class:`BackgroundBuild`'s ``result`` and ``failed``."""
+
+    #: seconds between looks at the marker while waiting
+    POLL = 0.05
+
+    def __init__(self, lib: Path, pid: int):
+        self.lib, self.pid, self.failed, self._loaded = lib, pid, False, None
+        self.load: Callable[[Path], T] | None = None
+        self.started = time.perf_counter()
+        self.seconds: float | None = None
+
+    def result(self, wait: bool = False):
+        """The loaded functions once the other process is done (None before, or if it failed)."""
+        if self._loaded is not None or self.failed:
+            return self._loaded
+        while _builder(self.lib) is not None:
+            if not wait:
+                return None
+            time.sleep(self.POLL)
+        self.seconds = time.perf_counter() - self.started
+        if damage(self.lib) is not None:
+            self.failed = True
+            log.info("the process that compiled %s ended without it; its functions stay interpreted", self.lib.name)
+            return None
+        try:
+            self._loaded = load_verified(self.lib, self.load, lambda: False)
+        except CompiledLibraryError as exc:
+            self.failed = True
+            log.warning("%s; its functions stay interpreted", exc)
+        return self._loaded
+
+
 def start_native(build: Callable[[], Sequence[ca.Function]], names: Sequence[str], tag: str, recipe: str | None,
-                 **kw) -> "dict[str, NativeFunction] | BackgroundBuild | None":
+                 **kw) -> "dict[str, NativeFunction] | BackgroundBuild | OtherBuild | None":
     """The compiled functions ``names`` that ``build()`` makes, at once when the cache holds their
     library (by ``recipe``, :func:`native_by_recipe`, or by the functions' serialisation), else a
     :class:`BackgroundBuild` compiling it (with :func:`compile_in_background`; otherwise compiled
-    here, before this returns); None without a compiler or above ``max_c_bytes``."""
+    here, before this returns), or an :class:`OtherBuild` when another process compiles it now
+    (:func:`claim_build`); None without a compiler or above ``max_c_bytes``."""
     if not compile_in_background() or not jit_enabled():
         return native(build(), tag, **kw) if recipe is None else native_by_recipe(build, names, tag, recipe, **kw)
     index = None
@@ -375,19 +468,34 @@ def start_native(build: Callable[[], Sequence[ca.Function]], names: Sequence[str
     lib = cache_folder() / f"{tag}_{_key(functions, opt)}.so"
     if lib.with_suffix(".skip").exists():
         return None
-    if lib.exists():
+
+    def cached():
         out = native(functions, tag, **kw)
         if out is not None and index is not None:
             write_text(index, lib.name + "\n", PRIVATE)
         return out
+
+    def load(path):
+        return {f.name(): NativeFunction(path, f) for f in functions}
+
+    # a library another process is writing is not loaded (nor rebuilt) before its hash is recorded
+    if lib.exists() and _builder(lib) is None:
+        return cached()
+    claim = claim_build(lib)
+    if isinstance(claim, OtherBuild):        # no second gcc for the same library
+        claim.load = load
+        return claim
+    if lib.exists():                         # finished between the two looks
+        building_marker(lib).unlink(missing_ok=True)
+        return cached()
     folder = Path(tempfile.mkdtemp(prefix="stepmap-build-"))
     source = _generate(functions, lib.stem, folder)
     if max_c is not None and source.stat().st_size > max_c:
         shutil.rmtree(folder, ignore_errors=True)
         write_text(lib.with_suffix(".skip"), "", PRIVATE)
+        building_marker(lib).unlink(missing_ok=True)
         return None
-    return BackgroundBuild(source, lib, lambda path: {f.name(): NativeFunction(path, f) for f in functions}, opt,
-                           large, index)
+    return BackgroundBuild(source, lib, load, opt, large, index, claimed=True)
 
 
 class NativeFunction:
