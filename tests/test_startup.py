@@ -167,11 +167,11 @@ def test_a_build_marker_is_waited_for_while_its_process_lives(tmp_path, monkeypa
     lib = cache_folder() / "never_built_0123456789abcdef0123.so"
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
     building_marker(lib).write_text(dead.stdout)
-    assert claim_build(lib) is True and building_marker(lib).read_text().strip() == str(os.getpid())
+    assert claim_build(lib, print) is True and building_marker(lib).read_text().strip() == str(os.getpid())
     other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
     try:
         building_marker(lib).write_text(f"{other.pid}\n")
-        waiting = claim_build(lib)
+        waiting = claim_build(lib, print)
         assert isinstance(waiting, OtherBuild) and waiting.result() is None and not waiting.failed
     finally:
         other.kill()

@@ -391,17 +391,18 @@ def _builder(lib: Path) -> int | None:
         return None
 
 
-def claim_build(lib: Path) -> "bool | OtherBuild":
+def claim_build(lib: Path, load: Callable[[Path], T]) -> "bool | OtherBuild":
     """Claim the background build of ``lib``: True when this process is to build it (its marker
     made, exclusively, with this process's id until the build process takes it over), or an
-    :class:`OtherBuild` when a live process builds it already.  A second command started while
+    :class:`OtherBuild` (loading the library with ``load`` once there) when a live process
+    builds it already.  A second command started while
     the first one's gcc runs (a script stepping a new model in a loop) then waits for that
     library instead of compiling it again."""
     marker = building_marker(lib)
     for _ in range(2):
         pid = _builder(lib)
         if pid is not None:
-            return OtherBuild(lib, pid)
+            return OtherBuild(lib, pid, load)
         try:
             fd = os.open(marker, os.O_WRONLY | os.O_CREAT | os.O_EXCL, PRIVATE)
         except FileExistsError:             # another process claimed it just now
@@ -414,16 +415,15 @@ def claim_build(lib: Path) -> "bool | OtherBuild":
 
 class OtherBuild:
     """A library that another process compiles (:func:`claim_build`): ``result`` gives nothing
-    while that process lives, then the library's functions (``load``, once set by the caller,
-    verified as every library is), or nothing and ``failed`` when it ended without a whole
-    library.  Has :class:`BackgroundBuild`'s ``result`` and ``failed``."""
+    while that process (``pid``) lives, then ``load(lib)`` (the library verified as every library
+    is), or nothing and ``failed`` when it ended without a whole library.  Has
+    :class:`BackgroundBuild`'s ``result`` and ``failed``."""
 
     #: seconds between looks at the marker while waiting
     POLL = 0.05
 
-    def __init__(self, lib: Path, pid: int):
-        self.lib, self.pid, self.failed, self._loaded = lib, pid, False, None
-        self.load: Callable[[Path], T] | None = None
+    def __init__(self, lib: Path, pid: int, load: Callable[[Path], T]):
+        self.lib, self.pid, self._load, self.failed, self._loaded = lib, pid, load, False, None
         self.started = time.perf_counter()
         self.seconds: float | None = None
 
@@ -441,7 +441,7 @@ class OtherBuild:
             log.info("the process that compiled %s ended without it; its functions stay interpreted", self.lib.name)
             return None
         try:
-            self._loaded = load_verified(self.lib, self.load, lambda: False)
+            self._loaded = load_verified(self.lib, self._load, lambda: False)
         except CompiledLibraryError as exc:
             self.failed = True
             log.warning("%s; its functions stay interpreted", exc)
@@ -481,9 +481,8 @@ def start_native(build: Callable[[], Sequence[ca.Function]], names: Sequence[str
     # a library another process is writing is not loaded (nor rebuilt) before its hash is recorded
     if lib.exists() and _builder(lib) is None:
         return cached()
-    claim = claim_build(lib)
+    claim = claim_build(lib, load)
     if isinstance(claim, OtherBuild):        # no second gcc for the same library
-        claim.load = load
         return claim
     if lib.exists():                         # finished between the two looks
         building_marker(lib).unlink(missing_ok=True)
