@@ -177,6 +177,11 @@ def test_a_build_marker_is_waited_for_while_its_process_lives(tmp_path, monkeypa
         other.kill()
         other.wait()
     assert waiting.result(wait=True) is None and waiting.failed and not building_marker(lib).exists()
+    for text in ("0\n", "-1\n", "not a process\n"):     # never a process group or every process
+        building_marker(lib).write_text(text)
+        assert claim_build(lib, print) is True
+    building_marker(lib).write_text("")                 # claimed this instant, its id not written yet
+    assert isinstance(claim_build(lib, print), OtherBuild)
 
 
 def test_a_batch_waits_for_the_compiled_step(ball, monkeypatch):

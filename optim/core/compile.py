@@ -373,31 +373,40 @@ def building_marker(lib: Path) -> Path:
     return lib.with_suffix(".building")
 
 
+#: seconds a build marker may stay empty (claimed, its process id not written yet) before it is stale
+CLAIM_SECONDS = 10.0
+
+
 def _builder(lib: Path) -> int | None:
-    """The process id of a live process compiling ``lib`` (its marker's), else None; a marker
-    whose process is gone (killed mid-build) is removed."""
+    """The process id of a live process compiling ``lib`` (its marker's; 0 for a marker claimed
+    this instant, its id not written yet), else None; a marker whose process is gone (killed
+    mid-build) is removed.  The marker is refused when not this user's own file, as every file
+    of the cache is (:func:`check_cached`)."""
     marker = building_marker(lib)
     try:
-        check_cached(marker)                # another user's marker is no one's build here
-        pid = int(marker.read_text().strip())
-        os.kill(pid, 0)
-        return pid
+        check_cached(marker)
+        text = marker.read_text().strip()
+        if not text and time.time() - marker.stat().st_mtime < CLAIM_SECONDS:
+            return 0
     except FileNotFoundError:
         return None
-    except PermissionError:                 # a live process of another user: not ours to wait for
-        return None
-    except (ProcessLookupError, ValueError):
-        marker.unlink(missing_ok=True)
-        return None
+    try:
+        pid = int(text)
+        if pid > 0:                         # never 0 or -1: kill() would ask the group or everyone
+            os.kill(pid, 0)
+            return pid
+    except (ValueError, ProcessLookupError, PermissionError):    # PermissionError: another user's process
+        pass
+    marker.unlink(missing_ok=True)
+    return None
 
 
 def claim_build(lib: Path, load: Callable[[Path], T]) -> "bool | OtherBuild":
     """Claim the background build of ``lib``: True when this process is to build it (its marker
     made, exclusively, with this process's id until the build process takes it over), or an
     :class:`OtherBuild` (loading the library with ``load`` once there) when a live process
-    builds it already.  A second command started while
-    the first one's gcc runs (a script stepping a new model in a loop) then waits for that
-    library instead of compiling it again."""
+    builds it already.  A second command started while the first one's gcc runs (a script
+    stepping a new model in a loop) then waits for that library instead of compiling it again."""
     marker = building_marker(lib)
     for _ in range(2):
         pid = _builder(lib)
@@ -410,7 +419,7 @@ def claim_build(lib: Path, load: Callable[[Path], T]) -> "bool | OtherBuild":
         with os.fdopen(fd, "w") as fh:
             fh.write(f"{os.getpid()}\n")
         return True
-    return True                             # a marker that keeps coming back unreadable: build anyway
+    return True                             # a marker that comes back at once, twice: build anyway
 
 
 class OtherBuild:
