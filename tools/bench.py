@@ -380,33 +380,65 @@ def _pipeline_times(case: PipelineCase) -> dict:
     return out
 
 
-@benchmark("user-model")
-def bench_user_model(quick: bool) -> dict:
-    """Users' models from files (the rimless wheel, examples/models/rimless_wheel.py, the compass
-    gait with push-off, examples/models/compass_push_off.py, and McGeer's kneed walker,
-    examples/models/kneed_walker.py) through the whole pipeline, first use (goal: a first fixed
-    point and a first OCLF solve within 3 s each, compilation included), beside
-    the built-in compass gait (:func:`compass_gait_baseline`) measured the same way in this run;
-    ratios are model / compass gait (the first OCLF solve's only where both are solved; each
-    ``first_oclf_status`` is recorded beside its ``first_oclf_s``)."""
+#: the folder of the users' model files the user-model benchmark loads
+USER_MODELS = Path(__file__).resolve().parents[1] / "examples" / "models"
+
+
+def user_model_cases() -> dict[str, PipelineCase]:
+    """The user-model benchmark's cases by label: the built-in compass gait
+    (:func:`compass_gait_baseline`) first, then users' models from files (the rimless wheel,
+    examples/models/rimless_wheel.py, the compass gait with push-off,
+    examples/models/compass_push_off.py, and McGeer's kneed walker, examples/models/kneed_walker.py)."""
     from ..models import declaration, parse_source
 
-    folder = Path(__file__).resolve().parents[1] / "examples" / "models"
-    if not folder.exists():       # an installed (not editable) package has no examples/
-        return {"user_model": f"not measured: {folder} is not there"}
-
     def user(name):
-        return lambda: declaration(parse_source(str(folder / f"{name}.py")))
+        return lambda: declaration(parse_source(str(USER_MODELS / f"{name}.py")))
 
-    cases = [PipelineCase("rimless_wheel", user("rimless_wheel"), oclf={}),
+    cases = [compass_gait_baseline(),
+             PipelineCase("rimless_wheel", user("rimless_wheel"), oclf={}),
              PipelineCase("compass_push_off", user("compass_push_off"), controls={"tau": 0.0, "P": 2.0}, oclf={}),
              PipelineCase("kneed_walker", user("kneed_walker"), [0.24, -1.1, -0.06])]
-    ref = _pipeline_times(compass_gait_baseline())
-    out = {f"compass_gait_{k}": v for k, v in ref.items()}
-    for case in cases:
-        times = _pipeline_times(case)
-        out.update({f"{case.label}_{k}": v for k, v in times.items()})
-        out.update({f"{case.label}_{k}_ratio": v / ref[k] for k, v in times.items()
+    return {case.label: case for case in cases}
+
+
+def first_use_times(label: str) -> dict:
+    """:func:`_pipeline_times` of the case ``label`` of :func:`user_model_cases` in a process of
+    its own, as a user's first command meets it: nothing imported before (SymPy's import is part
+    of the first freeze), nothing in the compile cache; ``launch_s``: the seconds from starting
+    the process to the declaration's build (the interpreter, NumPy, CasADi and stepmap)."""
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json, sys, time\n"
+            "launched = float(sys.argv[2])\n"
+            "from stepmap.tools.bench import _pipeline_times, user_model_cases\n"
+            "case = user_model_cases()[sys.argv[1]]\n"
+            "launch = time.time() - launched\n"
+            "print(json.dumps({'launch_s': launch, **_pipeline_times(case)}))\n")
+    done = subprocess.run([sys.executable, "-c", code, label, repr(time.time())], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"bench: the first use of {label} failed: {done.stderr.strip()[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+@benchmark("user-model")
+def bench_user_model(quick: bool) -> dict:
+    """Users' models from files (:func:`user_model_cases`) through the whole pipeline, first use,
+    each in a fresh process (:func:`first_use_times`; goal: a first fixed point and a first OCLF
+    solve within 3 s each, compilation included), beside the built-in compass gait
+    (:func:`compass_gait_baseline`) measured the same way in this run; ratios are model / compass
+    gait (the first OCLF solve's only where both are solved; each ``first_oclf_status`` is
+    recorded beside its ``first_oclf_s``)."""
+    if not USER_MODELS.exists():       # an installed (not editable) package has no examples/
+        return {"user_model": f"not measured: {USER_MODELS} is not there"}
+    labels = list(user_model_cases())
+    ref = first_use_times(labels[0])
+    out = {f"{labels[0]}_{k}": v for k, v in ref.items()}
+    for label in labels[1:]:
+        times = first_use_times(label)
+        out.update({f"{label}_{k}": v for k, v in times.items()})
+        out.update({f"{label}_{k}_ratio": v / ref[k] for k, v in times.items()
                     if k in ref and not isinstance(v, (bool, str)) and ref[k] > 0
                     and (k != "first_oclf_s" or times["first_oclf_status"] == ref["first_oclf_status"] == Status.SOLVED.value)})
     return out
@@ -417,10 +449,15 @@ def compass_gait_baseline() -> PipelineCase:
     declared slope, and an OCLF that minimises the step time with the hip torque, S of the passive
     cycle's linearisation (:func:`cycle_lyapunov_weight`; the model declares no S).  From the
     slowed-down start the passive step does not halve V, so the torque must act."""
+    return PipelineCase("compass_gait", _compass_gait, [0.27, -1.09, -0.38],
+                        oclf={"cost": "step_time"}, S_from_cycle=True)
+
+
+def _compass_gait():
+    """The built-in compass gait's declaration, frozen (SymPy imported here: part of its freeze)."""
     from ..symbolic.models import MODELS
 
-    return PipelineCase("compass_gait", MODELS["compass_gait"], [0.27, -1.09, -0.38],
-                        oclf={"cost": "step_time"}, S_from_cycle=True)
+    return MODELS["compass_gait"]()
 
 
 def run_benchmarks(quick: bool = False, only: Sequence[str] | None = None, ab: str | None = None,
