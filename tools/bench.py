@@ -159,6 +159,11 @@ def startup_seconds(packages: Mapping[str, Path | None], rounds: int) -> dict[st
     -------
     dict
         label -> figure name -> seconds.
+
+    Examples
+    --------
+    >>> startup_seconds({"here": None}, rounds=1)["here"]["startup_cli_step_cpu_s"]   # doctest: +SKIP
+    0.39
     """
     import os
     import subprocess
@@ -213,7 +218,13 @@ def _cpu_name(name: str) -> str:
 def compare_startup(revision: str, rounds: int = 3) -> dict:
     """The start-up figures of this checkout beside those of the git ``revision``, in turn in this
     run (:func:`startup_seconds`): ``ab_<figure>``, ``ab_<figure>_revision`` and ``ab_<figure>_ratio``
-    (this checkout / the revision)."""
+    (this checkout / the revision).
+
+    Examples
+    --------
+    >>> compare_startup("main", rounds=3)["ab_startup_cli_limit_cycle_cpu_s_ratio"]    # doctest: +SKIP
+    0.92
+    """
     from . import ab as abtest
 
     with tempfile.TemporaryDirectory(prefix="stepmap-ab-startup-") as tmp:
@@ -388,7 +399,13 @@ def user_model_cases() -> dict[str, PipelineCase]:
     """The user-model benchmark's cases by label: the built-in compass gait
     (:func:`compass_gait_baseline`) first, then users' models from files (the rimless wheel,
     examples/models/rimless_wheel.py, the compass gait with push-off,
-    examples/models/compass_push_off.py, and McGeer's kneed walker, examples/models/kneed_walker.py)."""
+    examples/models/compass_push_off.py, and McGeer's kneed walker, examples/models/kneed_walker.py).
+
+    Examples
+    --------
+    >>> list(user_model_cases())
+    ['compass_gait', 'rimless_wheel', 'compass_push_off', 'kneed_walker']
+    """
     from ..models import declaration, parse_source
 
     def user(name):
@@ -405,7 +422,13 @@ def first_use_times(label: str) -> dict:
     """:func:`_pipeline_times` of the case ``label`` of :func:`user_model_cases` in a process of
     its own, as a user's first command meets it: nothing imported before (SymPy's import is part
     of the first freeze), nothing in the compile cache; ``launch_s``: the seconds from starting
-    the process to the declaration's build (the interpreter, NumPy, CasADi and stepmap)."""
+    the process to the declaration's build (the interpreter, NumPy, CasADi and stepmap).
+
+    Examples
+    --------
+    >>> first_use_times("rimless_wheel")["first_fixed_point_s"]      # doctest: +SKIP
+    2.0
+    """
     import json
     import subprocess
     import sys

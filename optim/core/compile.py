@@ -406,7 +406,24 @@ def claim_build(lib: Path, load: Callable[[Path], T]) -> "bool | OtherBuild":
     made, exclusively, with this process's id until the build process takes it over), or an
     :class:`OtherBuild` (loading the library with ``load`` once there) when a live process
     builds it already.  A second command started while the first one's gcc runs (a script
-    stepping a new model in a loop) then waits for that library instead of compiling it again."""
+    stepping a new model in a loop) then waits for that library instead of compiling it again.
+
+    Parameters
+    ----------
+    lib : Path
+        The library to build, in the cache.
+    load : callable
+        ``load(lib)`` -> its functions, for the :class:`OtherBuild`.
+
+    Returns
+    -------
+    bool or OtherBuild
+
+    Examples
+    --------
+    >>> claim = claim_build(cache_folder() / "step_0123456789abcdef0123.so", print)   # doctest: +SKIP
+    >>> claim is True or claim.result(wait=True)                                    # doctest: +SKIP
+    """
     marker = building_marker(lib)
     for _ in range(2):
         pid = _builder(lib)
