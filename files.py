@@ -308,6 +308,50 @@ def recorded_hash_problem(path) -> str | None:
     return None
 
 
+# -- the compile cache's folder ---------------------------------------------------------------
+#: what to do about a cache that cannot be used, for messages
+CACHE_FIX = "set STEPMAP_CACHE to a folder of your own"
+
+
+def cache_dir() -> Path:
+    """The compile cache's folder: ``$STEPMAP_CACHE``, else ``~/.cache/stepmap`` (not made here).
+
+    Raises
+    ------
+    InputError
+        ``STEPMAP_CACHE`` is unset and there is no home folder (a service account without
+        ``HOME`` or a password entry).
+    """
+    given = os.environ.get("STEPMAP_CACHE")
+    if given:
+        return Path(given)
+    try:
+        return Path.home() / ".cache" / "stepmap"
+    except (RuntimeError, KeyError):
+        raise InputError("no home folder for the compile cache (HOME is unset and the user has no "
+                         "password entry): set STEPMAP_CACHE to a folder of your own") from None
+
+
+def cache_folder(sub: str = "") -> Path:
+    """The compile cache's folder (or its subfolder ``sub``), made ``0700`` when missing and
+    refused when another user owns it or group or others may write to it: the cache holds code
+    stepmap loads (:func:`stepmap.files.private_folder`).
+
+    Raises
+    ------
+    UnsafeFileError
+        Naming the folder and what to do.
+    """
+    root = private_folder(cache_dir(), "the compile cache", CACHE_FIX)
+    return private_folder(root / sub, "the compile cache folder", CACHE_FIX) if sub else root
+
+
+def check_cached(path: Path) -> None:
+    """Refuse a file of the cache that is not this user's own regular file, or that group or
+    others may write to (:class:`~stepmap.files.UnsafeFileError`), before it is loaded."""
+    check_private(path, "the cached file", CACHE_FIX, regular=True)
+
+
 __all__ = ["atomic_file", "write_text", "write_bytes", "lock", "folder_lock", "FolderInUseError", "FOLDER_LOCK",
            "private_folder", "check_private", "UnsafeFileError", "umask", "hash_path", "file_hash", "record_hash",
-           "recorded_hash_problem"]
+           "recorded_hash_problem", "CACHE_FIX", "cache_dir", "cache_folder", "check_cached"]

@@ -17,6 +17,8 @@ from typing import Sequence
 
 import sympy as sp
 
+from .derivations import tidied
+
 
 @dataclass(frozen=True)
 class PointMass:
@@ -62,8 +64,9 @@ def lagrange_accelerations(L: sp.Expr, q: Sequence[sp.Symbol], qdot: Sequence[sp
 
 
 def _tidy(A: sp.Matrix) -> sp.Matrix:
-    """Light simplification of each entry (keeps generated code small)."""
-    return A.applyfunc(lambda e: sp.trigsimp(sp.factor_terms(e)))
+    """Light simplification of each entry (keeps generated code small); seconds per system, so
+    kept in the compile cache for the next freeze (:func:`~stepmap.symbolic.derivations.tidied`)."""
+    return tidied(A, lambda M: M.applyfunc(lambda e: sp.trigsimp(sp.factor_terms(e))))
 
 
 def solve_linear(A: sp.Matrix, b: sp.Matrix) -> list[sp.Expr]:
