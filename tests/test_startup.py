@@ -8,6 +8,7 @@ names is checked like any other, and a stale or damaged index entry only costs a
 
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 
@@ -15,8 +16,10 @@ import numpy as np
 import pytest
 
 import stepmap
+from stepmap.meta import ModelMeta
 from stepmap.optim.core import compile as compile_mod
 from stepmap.optim.core import integrate
+from stepmap.optim.core.limit_cycle import fixed_point
 from stepmap.optim.core.step_map import StepMap
 from toy_models import kicked_ball_declaration
 
@@ -54,7 +57,7 @@ def ball(tmp_path, monkeypatch):
     return stepmap.load_model(kicked_ball_declaration("startup_ball").builder.freeze())
 
 
-def test_a_library_is_found_by_its_recipe_without_the_graph(ball):
+def test_a_library_is_found_by_its_recipe_without_the_graph(ball, monkeypatch):
     first = StepMap(ball)
     a = first([2.0], [1.0])
     assert "function" in first.__dict__                    # built and compiled once
@@ -66,6 +69,16 @@ def test_a_library_is_found_by_its_recipe_without_the_graph(ball):
     # its Jacobian too, and by the same numbers
     J1, J2 = first.jacobian([2.0], [1.0]), StepMap(ball).jacobian([2.0], [1.0])
     np.testing.assert_array_equal(J1.dx_dx, J2.dx_dx)
+    # and a fixed point's Newton iteration (that Jacobian): no graph, and the META written once
+    # for the recipe's hash, not once per compiled function looked up
+    written = []
+    to_dict = ModelMeta.to_dict
+    monkeypatch.setattr(ModelMeta, "to_dict", lambda self: written.append(1) or to_dict(self))
+    G = StepMap(ball)
+    lc = fixed_point(G, [2.0], [1.0], free=("state",))
+    assert lc.ok and lc.state["v"] == pytest.approx(1.0 / (1 - 0.6), rel=1e-12)     # v* = P / (1 - e)
+    assert "function" not in G.__dict__ and G._fast["native"] and G.jacobian_compiled
+    assert len(written) == 1
 
 
 def test_the_recipe_follows_the_engine_and_the_model(ball, monkeypatch):
@@ -94,17 +107,46 @@ def test_a_bad_index_entry_costs_a_rebuild_not_a_wrong_library(ball):
 
 
 # -- first use: compiled in the background (issue 27.4) ---------------------------------------------
+def test_loading_a_model_writes_its_formulation_text_once(tmp_path, monkeypatch):
+    """A frozen model's formulation hash (the SHA-256 of SymPy's srepr of every expression:
+    seconds for a walker) is computed once, though loading the model asks for it three times."""
+    import hashlib
+
+    from stepmap.symbolic import model as symbolic_model
+
+    monkeypatch.setenv("STEPMAP_CACHE", str(tmp_path / "cache"))
+    written = []
+    canonical_text = symbolic_model.canonical_text
+    monkeypatch.setattr(symbolic_model, "canonical_text", lambda m: written.append(m.name) or canonical_text(m))
+    frozen = kicked_ball_declaration("hash_ball").builder.freeze()
+    loaded = stepmap.load_model(frozen)
+    assert written == ["hash_ball"]
+    assert loaded.meta.formulation_hash == frozen.formulation_hash() == \
+        hashlib.sha256(canonical_text(frozen).encode()).hexdigest()
+
+
 def test_a_first_step_runs_interpreted_while_its_library_compiles(ball, monkeypatch):
     """Into an empty cache a first step does not wait for gcc: it runs in CasADi's virtual machine
-    while a process of its own compiles the library, and the step map switches to the compiled
-    step once it is there, with the same numbers; a batch waits for it."""
+    while a process of its own compiles the library (a second step map of the model meanwhile
+    waits for that library: no second gcc), and the step map switches to the compiled step once
+    it is there, with the same numbers; a batch waits for it."""
+    from stepmap.optim.core.compile import BackgroundBuild, OtherBuild, building_marker
+
     monkeypatch.setenv("STEPMAP_COMPILE", "background")
     F = StepMap(ball)
     first = F([2.0], [1.0])
     assert not F._fast["native"]                     # gcc has not finished within the first call
     J = F.jacobian([2.0], [1.0])
     assert not F.jacobian_compiled
+    # meanwhile a second step map of the model waits for that library, no second gcc
+    build = F._fast["single"]._build
+    waiting = StepMap(ball)
+    waiting([2.0], [1.0])
+    assert isinstance(build, BackgroundBuild) and building_marker(build.lib).exists()
+    assert isinstance(waiting._fast["single"]._build, OtherBuild) and waiting._fast["single"]._build.lib == build.lib
     assert F.wait_for_compilation()
+    assert waiting.wait_for_compilation() and not building_marker(build.lib).exists()
+    np.testing.assert_array_equal(waiting([2.0], [1.0]).next_vector, first.next_vector)
     assert F._fast["native"] and F.jacobian_compiled
     again = F([2.0], [1.0])
     np.testing.assert_allclose(again.next_vector, first.next_vector, rtol=1e-14, atol=0)
@@ -113,6 +155,33 @@ def test_a_first_step_runs_interpreted_while_its_library_compiles(ball, monkeypa
     G = StepMap(ball)
     G([2.0], [1.0])
     assert G._fast["native"] and "function" not in G.__dict__
+
+
+def test_a_build_marker_is_waited_for_while_its_process_lives(tmp_path, monkeypatch):
+    """The marker of a library being compiled names the process compiling it: a stale marker
+    (its process gone, killed mid-build) is taken over; a live one is waited for, and when its
+    process ends without the library, the functions stay interpreted."""
+    from stepmap.optim.core.compile import OtherBuild, building_marker, cache_folder, claim_build
+
+    monkeypatch.setenv("STEPMAP_CACHE", str(tmp_path / "cache"))
+    lib = cache_folder() / "never_built_0123456789abcdef0123.so"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    building_marker(lib).write_text(dead.stdout)
+    assert claim_build(lib, print) is True and building_marker(lib).read_text().strip() == str(os.getpid())
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        building_marker(lib).write_text(f"{other.pid}\n")
+        waiting = claim_build(lib, print)
+        assert isinstance(waiting, OtherBuild) and waiting.result() is None and not waiting.failed
+    finally:
+        other.kill()
+        other.wait()
+    assert waiting.result(wait=True) is None and waiting.failed and not building_marker(lib).exists()
+    for text in ("0\n", "-1\n", "not a process\n"):     # never a process group or every process
+        building_marker(lib).write_text(text)
+        assert claim_build(lib, print) is True
+    building_marker(lib).write_text("")                 # claimed this instant, its id not written yet
+    assert isinstance(claim_build(lib, print), OtherBuild)
 
 
 def test_a_batch_waits_for_the_compiled_step(ball, monkeypatch):

@@ -120,6 +120,7 @@ def bench_fixed_point(quick: bool) -> dict:
 #: the start-up commands (each a fresh process, warm: run once before it is timed), by figure name
 STARTUP_COMMANDS = {
     "startup_python_s": ["-c", "pass"],
+    "startup_numpy_s": ["-c", "import numpy"],
     "startup_import_s": ["-c", "import stepmap.optim"],
     "startup_step_map_s": ["-c", "import stepmap.optim as so; F = so.step_map('hopper'); "
                                  "F({'xdot': 5.0, 'y': 1.3}, {'theta': 0.3465, 'Pb': 0.0, 'Pt': 0.0})"],
@@ -134,26 +135,110 @@ def bench_startup(quick: bool) -> dict:
     """Seconds from a fresh Python process to its answer, warm (the compile cache filled by a run
     before): the interpreter alone, ``import stepmap.optim``, that plus ``step_map("hopper")`` and
     one step (goal 0.15 s), and the ``stepmap step`` / ``stepmap limit-cycle`` commands on the
-    hopper (goal 0.3 s); best of 3 (5 without ``quick``).  The processes keep their bytecode (in
-    a temporary ``PYTHONPYCACHEPREFIX``, whatever ``PYTHONDONTWRITEBYTECODE`` says), as an
-    installed package has it."""
+    hopper (goal 0.3 s); best of 3 (5 without ``quick``), each as wall-clock seconds and as CPU
+    seconds (``startup_<x>_cpu_s``, what the process itself spent: on a shared machine its wall
+    time also waits for the others).  ``startup_numpy_s`` (the interpreter and ``import numpy``)
+    is the floor every command stands on.  See :func:`startup_seconds`."""
+    return startup_seconds({"": None}, 3 if quick else 5)[""]
+
+
+def startup_seconds(packages: Mapping[str, Path | None], rounds: int) -> dict[str, dict[str, float]]:
+    """The best of ``rounds`` wall-clock seconds of each :data:`STARTUP_COMMANDS` command, and the
+    best of its CPU seconds (``<name>_cpu_s``), per package, the packages taking turns (so that
+    they share the machine's load).
+
+    Every command runs once first with ``STEPMAP_COMPILE=foreground``, so that what it compiles
+    is in the cache before it is timed (a background compile still running would time a cold
+    start, interpreted, beside gcc).  The processes keep their bytecode (in a temporary
+    ``PYTHONPYCACHEPREFIX``, whatever ``PYTHONDONTWRITEBYTECODE`` says), as an installed package
+    has it.
+
+    Parameters
+    ----------
+    packages : mapping of str to Path or None
+        label -> a folder holding a ``stepmap`` package to put first on ``PYTHONPATH``
+        (:func:`stepmap.tools.ab.revision_tree`), or None for this process's own.
+    rounds : int
+        Timings per command and package.
+
+    Returns
+    -------
+    dict
+        label -> figure name -> seconds.
+
+    Examples
+    --------
+    >>> startup_seconds({"here": None}, rounds=1)["here"]["startup_cli_step_cpu_s"]   # doctest: +SKIP
+    0.39
+    """
     import os
     import subprocess
     import sys
 
-    out = {}
+    out: dict[str, dict[str, float]] = {label: {} for label in packages}
     with tempfile.TemporaryDirectory() as pycache:
-        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-        env["PYTHONPYCACHEPREFIX"] = pycache
+        base = {k: v for k, v in os.environ.items() if k not in ("PYTHONDONTWRITEBYTECODE", "PYTHONPATH")}
+        envs = {label: base | {"PYTHONPYCACHEPREFIX": str(Path(pycache) / str(i))}
+                       | ({} if folder is None else {"PYTHONPATH": str(folder)})
+                for i, (label, folder) in enumerate(packages.items())}
         for name, args in STARTUP_COMMANDS.items():
             command = [sys.executable, *args]
-            subprocess.run(command, check=True, capture_output=True, env=env)      # warm: compile, bytecode
-            times = []
-            for _ in range(3 if quick else 5):
-                t0 = time.perf_counter()
-                subprocess.run(command, check=True, capture_output=True, env=env)
-                times.append(time.perf_counter() - t0)
-            out[name] = min(times)
+            runs = []
+            for label, folder in packages.items():        # warm: compiled, bytecode written
+                warm = subprocess.run(command, capture_output=True, text=True,
+                                      env=envs[label] | {"STEPMAP_COMPILE": "foreground"})
+                if warm.returncode == 0:
+                    runs.append(label)
+                elif folder is None:
+                    raise RuntimeError(f"bench: {' '.join(args)} failed: {warm.stderr.strip()[-2000:]}")
+                else:           # a revision without the command (or broken): no figure for it
+                    out[label][name] = out[label][_cpu_name(name)] = float("nan")
+            times: dict[str, list[float]] = {label: [] for label in runs}
+            cpu: dict[str, list[float]] = {label: [] for label in runs}
+            for r in range(rounds):
+                for label in (runs if r % 2 == 0 else runs[::-1]):
+                    c0, t0 = _children_cpu(), time.perf_counter()
+                    subprocess.run(command, check=True, capture_output=True, env=envs[label])
+                    times[label].append(time.perf_counter() - t0)
+                    cpu[label].append(_children_cpu() - c0)
+            for label in runs:
+                out[label][name] = min(times[label])
+                out[label][_cpu_name(name)] = min(cpu[label])
+    return out
+
+
+def _children_cpu() -> float:
+    """CPU seconds (user + system) of this process's children that have ended."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _cpu_name(name: str) -> str:
+    """``startup_x_s`` -> ``startup_x_cpu_s``: the CPU time of a start-up command (its wall time
+    waits for the other processes of a shared machine too)."""
+    return name[:-2] + "_cpu_s"
+
+
+def compare_startup(revision: str, rounds: int = 3) -> dict:
+    """The start-up figures of this checkout beside those of the git ``revision``, in turn in this
+    run (:func:`startup_seconds`): ``ab_<figure>``, ``ab_<figure>_revision`` and ``ab_<figure>_ratio``
+    (this checkout / the revision).
+
+    Examples
+    --------
+    >>> compare_startup("main", rounds=3)["ab_startup_cli_limit_cycle_cpu_s_ratio"]    # doctest: +SKIP
+    0.92
+    """
+    from . import ab as abtest
+
+    with tempfile.TemporaryDirectory(prefix="stepmap-ab-startup-") as tmp:
+        found = startup_seconds({"here": None, "revision": abtest.revision_tree(revision, Path(tmp))}, rounds)
+    out = {}
+    for name, here in found["here"].items():
+        there = found["revision"][name]
+        out.update({f"ab_{name}": here, f"ab_{name}_revision": there, f"ab_{name}_ratio": here / there})
     return out
 
 
@@ -312,33 +397,77 @@ def _pipeline_times(case: PipelineCase) -> dict:
     return out
 
 
-@benchmark("user-model")
-def bench_user_model(quick: bool) -> dict:
-    """Users' models from files (the rimless wheel, examples/models/rimless_wheel.py, the compass
-    gait with push-off, examples/models/compass_push_off.py, and McGeer's kneed walker,
-    examples/models/kneed_walker.py) through the whole pipeline, first use (goal: a first fixed
-    point and a first OCLF solve within 3 s each, compilation included), beside
-    the built-in compass gait (:func:`compass_gait_baseline`) measured the same way in this run;
-    ratios are model / compass gait (the first OCLF solve's only where both are solved; each
-    ``first_oclf_status`` is recorded beside its ``first_oclf_s``)."""
+#: the folder of the users' model files the user-model benchmark loads
+USER_MODELS = Path(__file__).resolve().parents[1] / "examples" / "models"
+
+
+def user_model_cases() -> dict[str, PipelineCase]:
+    """The user-model benchmark's cases by label: the built-in compass gait
+    (:func:`compass_gait_baseline`) first, then users' models from files (the rimless wheel,
+    examples/models/rimless_wheel.py, the compass gait with push-off,
+    examples/models/compass_push_off.py, and McGeer's kneed walker, examples/models/kneed_walker.py).
+
+    Examples
+    --------
+    >>> list(user_model_cases())
+    ['compass_gait', 'rimless_wheel', 'compass_push_off', 'kneed_walker']
+    """
     from ..models import declaration, parse_source
 
-    folder = Path(__file__).resolve().parents[1] / "examples" / "models"
-    if not folder.exists():       # an installed (not editable) package has no examples/
-        return {"user_model": f"not measured: {folder} is not there"}
-
     def user(name):
-        return lambda: declaration(parse_source(str(folder / f"{name}.py")))
+        return lambda: declaration(parse_source(str(USER_MODELS / f"{name}.py")))
 
-    cases = [PipelineCase("rimless_wheel", user("rimless_wheel"), oclf={}),
+    cases = [compass_gait_baseline(),
+             PipelineCase("rimless_wheel", user("rimless_wheel"), oclf={}),
              PipelineCase("compass_push_off", user("compass_push_off"), controls={"tau": 0.0, "P": 2.0}, oclf={}),
              PipelineCase("kneed_walker", user("kneed_walker"), [0.24, -1.1, -0.06])]
-    ref = _pipeline_times(compass_gait_baseline())
-    out = {f"compass_gait_{k}": v for k, v in ref.items()}
-    for case in cases:
-        times = _pipeline_times(case)
-        out.update({f"{case.label}_{k}": v for k, v in times.items()})
-        out.update({f"{case.label}_{k}_ratio": v / ref[k] for k, v in times.items()
+    return {case.label: case for case in cases}
+
+
+def first_use_times(label: str) -> dict:
+    """:func:`_pipeline_times` of the case ``label`` of :func:`user_model_cases` in a process of
+    its own, as a user's first command meets it: nothing imported before (SymPy's import is part
+    of the first freeze), nothing in the compile cache; ``launch_s``: the seconds from starting
+    the process to the declaration's build (the interpreter, NumPy, CasADi and stepmap).
+
+    Examples
+    --------
+    >>> first_use_times("rimless_wheel")["first_fixed_point_s"]      # doctest: +SKIP
+    2.0
+    """
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json, sys, time\n"
+            "launched = float(sys.argv[2])\n"
+            "from stepmap.tools.bench import _pipeline_times, user_model_cases\n"
+            "case = user_model_cases()[sys.argv[1]]\n"
+            "launch = time.time() - launched\n"
+            "print(json.dumps({'launch_s': launch, **_pipeline_times(case)}))\n")
+    done = subprocess.run([sys.executable, "-c", code, label, repr(time.time())], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"bench: the first use of {label} failed: {done.stderr.strip()[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+@benchmark("user-model")
+def bench_user_model(quick: bool) -> dict:
+    """Users' models from files (:func:`user_model_cases`) through the whole pipeline, first use,
+    each in a fresh process (:func:`first_use_times`; goal: a first fixed point and a first OCLF
+    solve within 3 s each, compilation included), beside the built-in compass gait
+    (:func:`compass_gait_baseline`) measured the same way in this run; ratios are model / compass
+    gait (the first OCLF solve's only where both are solved; each ``first_oclf_status`` is
+    recorded beside its ``first_oclf_s``)."""
+    if not USER_MODELS.exists():       # an installed (not editable) package has no examples/
+        return {"user_model": f"not measured: {USER_MODELS} is not there"}
+    labels = list(user_model_cases())
+    ref = first_use_times(labels[0])
+    out = {f"{labels[0]}_{k}": v for k, v in ref.items()}
+    for label in labels[1:]:
+        times = first_use_times(label)
+        out.update({f"{label}_{k}": v for k, v in times.items()})
+        out.update({f"{label}_{k}_ratio": v / ref[k] for k, v in times.items()
                     if k in ref and not isinstance(v, (bool, str)) and ref[k] > 0
                     and (k != "first_oclf_s" or times["first_oclf_status"] == ref["first_oclf_status"] == Status.SOLVED.value)})
     return out
@@ -349,10 +478,15 @@ def compass_gait_baseline() -> PipelineCase:
     declared slope, and an OCLF that minimises the step time with the hip torque, S of the passive
     cycle's linearisation (:func:`cycle_lyapunov_weight`; the model declares no S).  From the
     slowed-down start the passive step does not halve V, so the torque must act."""
+    return PipelineCase("compass_gait", _compass_gait, [0.27, -1.09, -0.38],
+                        oclf={"cost": "step_time"}, S_from_cycle=True)
+
+
+def _compass_gait():
+    """The built-in compass gait's declaration, frozen (SymPy imported here: part of its freeze)."""
     from ..symbolic.models import MODELS
 
-    return PipelineCase("compass_gait", MODELS["compass_gait"], [0.27, -1.09, -0.38],
-                        oclf={"cost": "step_time"}, S_from_cycle=True)
+    return MODELS["compass_gait"]()
 
 
 def run_benchmarks(quick: bool = False, only: Sequence[str] | None = None, ab: str | None = None,
@@ -402,4 +536,6 @@ def run_benchmarks(quick: bool = False, only: Sequence[str] | None = None, ab: s
             c = abtest.compare_revision(ab or abtest.AB_BASELINE, single=2_000 if quick else 5_000,
                                         rounds=3, callgrind=callgrind)
             out.update(c.figures())
+            if "startup" in wanted:
+                out.update(compare_startup(ab or abtest.AB_BASELINE, rounds=3 if quick else 5))
     return out

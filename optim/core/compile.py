@@ -35,7 +35,7 @@ import numpy as np
 
 from ... import files
 from ...errors import InputError
-from ...files import check_private, private_folder, write_text
+from ...files import CACHE_FIX, cache_dir, cache_folder, check_cached, write_text  # noqa: F401 (the cache's API here too)
 
 log = logging.getLogger(__name__)
 _warned = False
@@ -50,49 +50,6 @@ LARGE_C_BYTES = 500_000
 #: CasADi's C generation: no header, and no comment per operation (``verbose``), which were 40%
 #: of a walker's derivative C
 CODEGEN_OPTIONS = {"with_header": False, "verbose": False}
-
-
-#: what to do about a cache that cannot be used, for messages
-CACHE_FIX = "set STEPMAP_CACHE to a folder of your own"
-
-
-def cache_dir() -> Path:
-    """The compile cache's folder: ``$STEPMAP_CACHE``, else ``~/.cache/stepmap`` (not made here).
-
-    Raises
-    ------
-    InputError
-        ``STEPMAP_CACHE`` is unset and there is no home folder (a service account without
-        ``HOME`` or a password entry).
-    """
-    given = os.environ.get("STEPMAP_CACHE")
-    if given:
-        return Path(given)
-    try:
-        return Path.home() / ".cache" / "stepmap"
-    except (RuntimeError, KeyError):
-        raise InputError("no home folder for the compile cache (HOME is unset and the user has no "
-                         "password entry): set STEPMAP_CACHE to a folder of your own") from None
-
-
-def cache_folder(sub: str = "") -> Path:
-    """The compile cache's folder (or its subfolder ``sub``), made ``0700`` when missing and
-    refused when another user owns it or group or others may write to it: the cache holds code
-    stepmap loads (:func:`stepmap.files.private_folder`).
-
-    Raises
-    ------
-    UnsafeFileError
-        Naming the folder and what to do.
-    """
-    root = private_folder(cache_dir(), "the compile cache", CACHE_FIX)
-    return private_folder(root / sub, "the compile cache folder", CACHE_FIX) if sub else root
-
-
-def check_cached(path: Path) -> None:
-    """Refuse a file of the cache that is not this user's own regular file, or that group or
-    others may write to (:class:`~stepmap.files.UnsafeFileError`), before it is loaded."""
-    check_private(path, "the cached file", CACHE_FIX, regular=True)
 
 
 def jit_enabled() -> bool:
@@ -304,21 +261,26 @@ class BackgroundBuild:
         The optimisation level.
     index : Path, optional
         A recipe's index file to write with the library's name (:func:`native_by_recipe`).
+    claimed : bool
+        This process holds the library's build marker (:func:`claim_build`): the build process
+        takes it over and removes it when done.
     """
 
     def __init__(self, source: Path, lib: Path, load: Callable[[Path], T], opt: str,
-                 large_c_bytes: int = LARGE_C_BYTES, index: Path | None = None):
+                 large_c_bytes: int = LARGE_C_BYTES, index: Path | None = None, claimed: bool = False):
         self.lib, self._load, self._loaded, self.failed = lib, load, None, False
         self.started = time.perf_counter()
         self.seconds: float | None = None
         command = [sys.executable, "-m", "stepmap.optim.core.compile", str(source), str(lib), opt,
-                   str(large_c_bytes), str(index or "")]
+                   str(large_c_bytes), str(index or ""), str(building_marker(lib)) if claimed else ""]
         try:
             self.process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                             stderr=subprocess.PIPE)
         except OSError as exc:          # no process to compile in (e.g. this Python cannot be started again)
             self.process, self.failed = None, True
             shutil.rmtree(source.parent, ignore_errors=True)
+            if claimed:
+                building_marker(lib).unlink(missing_ok=True)
             log.warning("compiling %s in the background cannot start (%s); its functions stay interpreted",
                         lib.name, exc)
 
@@ -344,24 +306,138 @@ class BackgroundBuild:
 
 
 def _build_process(argv: Sequence[str]) -> int:
-    """The background build's process: compile, record the hash, write the index, clean up."""
-    source, lib, opt, large, index = argv
+    """The background build's process: take over the build marker (its own process id, so that
+    it outlives the command that started it), compile, record the hash, write the index, clean
+    up (the marker last: whoever waits on it then finds the library whole)."""
+    source, lib, opt, large, index, marker = argv
     try:
+        if marker:
+            write_text(Path(marker), f"{os.getpid()}\n", PRIVATE)
         _compile(Path(source), Path(lib), opt, int(large))
         record_library_hash(Path(lib))
         if index:
             write_text(Path(index), Path(lib).name + "\n", PRIVATE)
     finally:
         shutil.rmtree(Path(source).parent, ignore_errors=True)
+        if marker:
+            Path(marker).unlink(missing_ok=True)
     return 0
 
 
+# -- one build per library ----------------------------------------------------------------------
+def building_marker(lib: Path) -> Path:
+    """``<lib>.building``: the process id of the process compiling ``lib`` in the background."""
+    return lib.with_suffix(".building")
+
+
+#: seconds a build marker may stay empty (claimed, its process id not written yet) before it is stale
+CLAIM_SECONDS = 10.0
+
+
+def _builder(lib: Path) -> int | None:
+    """The process id of a live process compiling ``lib`` (its marker's; 0 for a marker claimed
+    this instant, its id not written yet), else None; a marker whose process is gone (killed
+    mid-build) is removed.  The marker is refused when not this user's own file, as every file
+    of the cache is (:func:`check_cached`)."""
+    marker = building_marker(lib)
+    try:
+        check_cached(marker)
+        text = marker.read_text().strip()
+        if not text and time.time() - marker.stat().st_mtime < CLAIM_SECONDS:
+            return 0
+    except FileNotFoundError:
+        return None
+    try:
+        pid = int(text)
+        if pid > 0:                         # never 0 or -1: kill() would ask the group or everyone
+            os.kill(pid, 0)
+            return pid
+    except (ValueError, ProcessLookupError, PermissionError):    # PermissionError: another user's process
+        pass
+    marker.unlink(missing_ok=True)
+    return None
+
+
+def claim_build(lib: Path, load: Callable[[Path], T]) -> "bool | OtherBuild":
+    """Claim the background build of ``lib``: True when this process is to build it (its marker
+    made, exclusively, with this process's id until the build process takes it over), or an
+    :class:`OtherBuild` (loading the library with ``load`` once there) when a live process
+    builds it already.  A second command started while the first one's gcc runs (a script
+    stepping a new model in a loop) then waits for that library instead of compiling it again.
+
+    Parameters
+    ----------
+    lib : Path
+        The library to build, in the cache.
+    load : callable
+        ``load(lib)`` -> its functions, for the :class:`OtherBuild`.
+
+    Returns
+    -------
+    bool or OtherBuild
+
+    Examples
+    --------
+    >>> claim = claim_build(cache_folder() / "step_0123456789abcdef0123.so", print)   # doctest: +SKIP
+    >>> claim is True or claim.result(wait=True)                                    # doctest: +SKIP
+    """
+    marker = building_marker(lib)
+    for _ in range(2):
+        pid = _builder(lib)
+        if pid is not None:
+            return OtherBuild(lib, pid, load)
+        try:
+            fd = os.open(marker, os.O_WRONLY | os.O_CREAT | os.O_EXCL, PRIVATE)
+        except FileExistsError:             # another process claimed it just now
+            continue
+        with os.fdopen(fd, "w") as fh:
+            fh.write(f"{os.getpid()}\n")
+        return True
+    return True                             # a marker that comes back at once, twice: build anyway
+
+
+class OtherBuild:
+    """A library that another process compiles (:func:`claim_build`): ``result`` gives nothing
+    while that process (``pid``) lives, then ``load(lib)`` (the library verified as every library
+    is), or nothing and ``failed`` when it ended without a whole library.  Has
+    :class:`BackgroundBuild`'s ``result`` and ``failed``."""
+
+    #: seconds between looks at the marker while waiting
+    POLL = 0.05
+
+    def __init__(self, lib: Path, pid: int, load: Callable[[Path], T]):
+        self.lib, self.pid, self._load, self.failed, self._loaded = lib, pid, load, False, None
+        self.started = time.perf_counter()
+        self.seconds: float | None = None
+
+    def result(self, wait: bool = False):
+        """The loaded functions once the other process is done (None before, or if it failed)."""
+        if self._loaded is not None or self.failed:
+            return self._loaded
+        while _builder(self.lib) is not None:
+            if not wait:
+                return None
+            time.sleep(self.POLL)
+        self.seconds = time.perf_counter() - self.started
+        if damage(self.lib) is not None:
+            self.failed = True
+            log.info("the process that compiled %s ended without it; its functions stay interpreted", self.lib.name)
+            return None
+        try:
+            self._loaded = load_verified(self.lib, self._load, lambda: False)
+        except CompiledLibraryError as exc:
+            self.failed = True
+            log.warning("%s; its functions stay interpreted", exc)
+        return self._loaded
+
+
 def start_native(build: Callable[[], Sequence[ca.Function]], names: Sequence[str], tag: str, recipe: str | None,
-                 **kw) -> "dict[str, NativeFunction] | BackgroundBuild | None":
+                 **kw) -> "dict[str, NativeFunction] | BackgroundBuild | OtherBuild | None":
     """The compiled functions ``names`` that ``build()`` makes, at once when the cache holds their
     library (by ``recipe``, :func:`native_by_recipe`, or by the functions' serialisation), else a
     :class:`BackgroundBuild` compiling it (with :func:`compile_in_background`; otherwise compiled
-    here, before this returns); None without a compiler or above ``max_c_bytes``."""
+    here, before this returns), or an :class:`OtherBuild` when another process compiles it now
+    (:func:`claim_build`); None without a compiler or above ``max_c_bytes``."""
     if not compile_in_background() or not jit_enabled():
         return native(build(), tag, **kw) if recipe is None else native_by_recipe(build, names, tag, recipe, **kw)
     index = None
@@ -375,19 +451,33 @@ def start_native(build: Callable[[], Sequence[ca.Function]], names: Sequence[str
     lib = cache_folder() / f"{tag}_{_key(functions, opt)}.so"
     if lib.with_suffix(".skip").exists():
         return None
-    if lib.exists():
+
+    def cached():
         out = native(functions, tag, **kw)
         if out is not None and index is not None:
             write_text(index, lib.name + "\n", PRIVATE)
         return out
+
+    def load(path):
+        return {f.name(): NativeFunction(path, f) for f in functions}
+
+    # a library another process is writing is not loaded (nor rebuilt) before its hash is recorded
+    if lib.exists() and _builder(lib) is None:
+        return cached()
+    claim = claim_build(lib, load)
+    if isinstance(claim, OtherBuild):        # no second gcc for the same library
+        return claim
+    if lib.exists():                         # finished between the two looks
+        building_marker(lib).unlink(missing_ok=True)
+        return cached()
     folder = Path(tempfile.mkdtemp(prefix="stepmap-build-"))
     source = _generate(functions, lib.stem, folder)
     if max_c is not None and source.stat().st_size > max_c:
         shutil.rmtree(folder, ignore_errors=True)
         write_text(lib.with_suffix(".skip"), "", PRIVATE)
+        building_marker(lib).unlink(missing_ok=True)
         return None
-    return BackgroundBuild(source, lib, lambda path: {f.name(): NativeFunction(path, f) for f in functions}, opt,
-                           large, index)
+    return BackgroundBuild(source, lib, load, opt, large, index, claimed=True)
 
 
 class NativeFunction:
