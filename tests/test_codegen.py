@@ -27,6 +27,14 @@ def test_manifest_hashes_match_fresh_models(built):
         assert manifest["models"][module]["options"] == dict(VARIANTS[module][1])
 
 
+def test_generated_modules_are_what_the_models_print_now(built):
+    """Byte for byte what `stepmap codegen --check` compares (a printer change that keeps the
+    formulation hash shows here): every generated/<module>.py is the text printed from its model."""
+    stale = [module for module, model in built.items()
+             if codegen.module_source(model, module) != (GENERATED / f"{module}.py").read_text()]
+    assert not stale, f"stale generated modules (run `stepmap codegen`): {stale}"
+
+
 def test_manifest_records_versions():
     manifest = json.loads((GENERATED / "MANIFEST.json").read_text())
     assert manifest["sympy"] == sp.__version__
