@@ -1,7 +1,14 @@
 """Every examples/*.py runs as a user would run it (a subprocess, from the examples folder, as
 the gallery runs it), writes nothing there, and prints numbers that match their closed forms,
-the thesis's printed values or the certificates the example computes."""
+the thesis's printed values or the certificates the example computes.
 
+Where the docs build has just executed the examples (CI builds the docs first, then sets
+``STEPMAP_GALLERY_OUTPUT`` to sphinx-gallery's output folder), each check reads what that run
+printed, as the gallery page shows it, instead of running the example a second time; the
+output must be of the example's current source (sphinx-gallery's MD5 of it), else the test fails.
+"""
+
+import hashlib
 import os
 import re
 import subprocess
@@ -22,7 +29,36 @@ def files(folder: Path) -> set[Path]:
     return {p for p in folder.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
 
 
+#: sphinx-gallery's output folder of a docs build from this checkout (set by .ci/run), or None
+GALLERY_OUTPUT = os.environ.get("STEPMAP_GALLERY_OUTPUT")
+
+
+def gallery_output(path: Path, folder: Path) -> str:
+    """What example ``path`` printed when the docs build ran it: the text of the gallery page's
+    output blocks (sphinx-gallery's ``sphx-glr-script-out``), in order."""
+    rst, md5 = folder / f"{path.stem}.rst", folder / f"{path.stem}.py.md5"
+    assert rst.exists() and md5.exists(), f"no gallery output of {path.name} in {folder}"
+    assert md5.read_text().strip() == hashlib.md5(path.read_bytes()).hexdigest(), \
+        f"the gallery output of {path.name} in {folder} is of another version of it"
+    lines, out, inside = rst.read_text().splitlines(), [], False
+    for i, line in enumerate(lines):
+        if line.startswith(".. rst-class:: sphx-glr-script-out"):
+            inside, block = True, []
+        elif inside and line.strip() == ".. code-block:: none":
+            continue
+        elif inside and (not line.strip() or line.startswith("    ")):
+            block.append(line[4:])
+        elif inside:
+            out.extend("\n".join(block).strip("\n").splitlines())
+            inside = False
+    if inside:
+        out.extend("\n".join(block).strip("\n").splitlines())
+    return "\n".join(out) + "\n"
+
+
 def run_example(path: Path) -> str:
+    if GALLERY_OUTPUT:
+        return gallery_output(path, Path(GALLERY_OUTPUT))
     env = dict(os.environ, STEPMAP_PROGRESS="0", MPLBACKEND="Agg")
     before = files(EXAMPLES)
     proc = subprocess.run([sys.executable, path.name], cwd=EXAMPLES, env=env, capture_output=True, text=True)
