@@ -31,6 +31,10 @@ def test_the_own_model_page_runs_as_written(tmp_path, monkeypatch, capsys):
     declaration = next(text for kind, text in blocks if kind == "python" and "def build(" in text)
     (tmp_path / "my_model.py").write_text(declaration)
     monkeypatch.chdir(tmp_path)
+    # CasADi's virtual machine, no C compiled: the page's numbers are the same (a user's first
+    # run also starts interpreted while its libraries compile), and a test process that ends
+    # leaves no compilation running for libraries nobody uses again
+    monkeypatch.setenv("STEPMAP_JIT", "0")
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.delitem(sys.modules, "my_model", raising=False)
     namespace: dict = {}
