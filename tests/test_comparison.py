@@ -156,7 +156,7 @@ def test_summary_lists_every_row_in_chapter_order_with_sizes_and_counts(toy_with
     rep = {"toy": Report("toy", "Toy", "", data={"comparisons": rows[::-1], "run_sizes": {"steps": 3}})}
     md = reproduce.summary(rep, seconds=90.0)
     assert "1.5 min" in md and "* `toy`: steps 3" in md
-    assert "**1** match" in md and "**1** differ with the reason" in md and "**0** differ unexplained" in md
+    assert "**1** match" in md and "**1** differ with a stated reason" in md and "**0** differ unexplained" in md
     assert "### Chapter 2" in md and md.index("A = d theta_dot") < md.index("basin area against c")
     assert "(./toy/report.md)" in md and "[2.5](./toy/report.md)" in md        # each row links to its report
     assert "| [2: Simplest walker" in md and "| 2 | 1 | 0 | 1 | 0 |" in md             # the chapter's counts

@@ -375,11 +375,12 @@ def summary(reports: dict[str, Report], seconds: float | None = None) -> str:
         md += ["Sizes of this run:", ""] + [f"* `{name}`: " + "; ".join(f"{k} {v}" for k, v in sz.items())
                                             for name, sz in sizes] + [""]
     md += [(f"{len(rows)} rows: **{n['match']}** match (equal to the printed precision), **{n['close']}** close "
-            f"(within the stated tolerance), **{n['differs_explained']}** differ with the reason found by experiment, "
+            f"(within the stated tolerance), **{n['differs_explained']}** differ with a stated reason (a cause shown by experiment, or the readings "
+            f"tried and what each gave where none reproduces the thesis), "
             f"**{n['differs_unexplained']}** differ unexplained."), ""]
     order = [k for k in thesis_numbers() if k in rows] + sorted(set(rows) - set(thesis_numbers()))
     chapters = sorted({rows[k][1]["chapter"] for k in order})
-    md += ["| chapter | rows | match | close | differ, explained | differ, unexplained |", "|---|---|---|---|---|---|"]
+    md += ["| chapter | rows | match | close | differ, with a reason | differ, unexplained |", "|---|---|---|---|---|---|"]
     for chapter in chapters:
         c = counts(rows[k][1] for k in order if rows[k][1]["chapter"] == chapter)
         md.append(f"| [{chapter}: {CHAPTERS.get(chapter, SECTIONS.get(chapter, ''))}](#chapter-{chapter}) | "
