@@ -297,12 +297,18 @@ class BackgroundBuild:
             log.warning("compiling %s in the background failed (%s); its functions stay interpreted", self.lib.name,
                         (err or b"").decode(errors="replace").strip().splitlines()[-1:] or "no message")
             return None
-        try:
-            self._loaded = load_verified(self.lib, self._load, lambda: False)
-        except CompiledLibraryError as exc:
-            self.failed = True
-            log.warning("%s; its functions stay interpreted", exc)
-        return self._loaded
+        return _load_finished(self)
+
+
+def _load_finished(build: "BackgroundBuild | OtherBuild"):
+    """The functions of a finished build's library (verified), or None with ``build.failed`` set
+    (its functions stay interpreted)."""
+    try:
+        build._loaded = load_verified(build.lib, build._load, lambda: False)
+    except CompiledLibraryError as exc:
+        build.failed = True
+        log.warning("%s; its functions stay interpreted", exc)
+    return build._loaded
 
 
 def _build_process(argv: Sequence[str]) -> int:
@@ -423,12 +429,7 @@ class OtherBuild:
             self.failed = True
             log.info("the process that compiled %s ended without it; its functions stay interpreted", self.lib.name)
             return None
-        try:
-            self._loaded = load_verified(self.lib, self._load, lambda: False)
-        except CompiledLibraryError as exc:
-            self.failed = True
-            log.warning("%s; its functions stay interpreted", exc)
-        return self._loaded
+        return _load_finished(self)
 
 
 def start_native(build: Callable[[], Sequence[ca.Function]], names: Sequence[str], tag: str, recipe: str | None,
